@@ -1,0 +1,7 @@
+//! The pure core: geometry, features, traversability and fusion.
+//!
+//! Nothing in here performs I/O, spawns threads or awaits: every function is a
+//! deterministic computation over in-memory data, which keeps it testable and
+//! lets every front-end (CLI, gRPC, HTTP, Zenoh) share it.
+
+pub mod cloud;

@@ -1,0 +1,86 @@
+//! The one domain error type of the crate.
+//!
+//! Every fallible library function returns [`Error`]. Front-ends map it exactly
+//! once: the CLI prints it, the gRPC layer turns it into a `tonic::Status`, the
+//! HTTP layer into a JSON error body. Messages name the offending file, field or
+//! place and say what was expected; they never carry internal state.
+
+use std::path::PathBuf;
+
+/// Result alias used throughout the library.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// What went wrong, in terms a caller can act on.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A file could not be opened, read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file concerned.
+        path: PathBuf,
+        /// The operating system's error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A file's content does not follow its format.
+    #[error("{}: at {place}: expected {expected}", path.display())]
+    Format {
+        /// The file concerned.
+        path: PathBuf,
+        /// Where in the file (line, byte offset, header key, point index, ...).
+        place: String,
+        /// What the reader expected to find there.
+        expected: String,
+    },
+    /// A caller-supplied value is out of range or inconsistent.
+    #[error("invalid argument `{field}`: {reason}")]
+    InvalidArgument {
+        /// Name of the argument or field (dotted path for nested fields).
+        field: String,
+        /// Why it was refused, including the accepted range where there is one.
+        reason: String,
+    },
+    /// A named thing (robot, profile, layer, file) does not exist.
+    #[error("not found: {what}")]
+    NotFound {
+        /// What was looked for.
+        what: String,
+    },
+    /// A request exceeds a configured size or rate limit.
+    #[error("resource exhausted: {what}")]
+    ResourceExhausted {
+        /// Which limit and by how much.
+        what: String,
+    },
+}
+
+impl Error {
+    /// Shorthand for [`Error::InvalidArgument`].
+    pub fn invalid(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        Error::InvalidArgument {
+            field: field.into(),
+            reason: reason.into(),
+        }
+    }
+
+    /// Shorthand for [`Error::Format`].
+    pub fn format(
+        path: impl Into<PathBuf>,
+        place: impl Into<String>,
+        expected: impl Into<String>,
+    ) -> Self {
+        Error::Format {
+            path: path.into(),
+            place: place.into(),
+            expected: expected.into(),
+        }
+    }
+
+    /// Shorthand for [`Error::Io`].
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io {
+            path: path.into(),
+            source,
+        }
+    }
+}

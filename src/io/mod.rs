@@ -1,0 +1,1 @@
+//! Scan and cloud readers (filled by the readers work).
