@@ -5,3 +5,10 @@
 //! lets every front-end (CLI, gRPC, HTTP, Zenoh) share it.
 
 pub mod cloud;
+pub mod eigen3;
+pub mod feature_map;
+pub mod features;
+pub mod grid;
+pub mod fusion;
+pub mod profile;
+pub mod traversability;

@@ -1,1 +1,6 @@
+mod common;
+mod features;
+mod fusion;
+mod grid;
 mod io;
+mod traversability;

@@ -1,0 +1,255 @@
+//! Traversability from feature maps, and its conversion into planner costs.
+//!
+//! * [`probabilistic`]: the paper's eq. (prob_trav2), the probability that every
+//!   feature is below the robot's critical value, `Π_f Φ((c_f - μ_f) / σ_f)`,
+//!   with the features taken as independent Gaussians.
+//! * [`deterministic`]: the Fankhauser / Chilian weighted sum, eq. (fank_trav),
+//!   turned into a traversability in `[0, 1]` as Fankhauser et al. do:
+//!   `1 - Σ_f α_f μ_f / c_f`, and 0 when any feature reaches its critical
+//!   value. Negative feature values count as 0.
+//!
+//! Both return one value per cell in grid order, NaN where a feature the
+//! profile uses has no value (unknown).
+//!
+//! A planner's **risk tolerance** `r` in `(0, 1]` is the largest probability
+//! of a cell being untraversable that it accepts. [`nav2_costs`] grades the
+//! accepted cells 0..=252 by `252 (1 - p) / r`, marks the rest lethal (254),
+//! unknown cells 255 and, if the profile has an inscribed radius, non-lethal
+//! cells within it of a lethal cell 253. [`occupancy_values`] maps the same to
+//! ROS `OccupancyGrid` values: -1 unknown, 0..=99 graded, 100 lethal.
+
+use crate::core::feature_map::{FEATURE_COUNT, FeatureMap};
+use crate::core::grid::GridSpec;
+use crate::core::profile::RobotProfile;
+use crate::error::{Error, Result};
+
+/// Standard deviations below this (in the feature's unit) are raised to it so
+/// that an exact value at exactly the critical value gives Φ(0) = 0.5 and no
+/// division by zero.
+pub const MIN_STDDEV: f32 = 1e-6;
+
+/// Nav2: free space.
+pub const NAV2_FREE: u8 = 0;
+/// Nav2: highest graded (non-lethal) cost.
+pub const NAV2_MAX_GRADED: u8 = 252;
+/// Nav2: inscribed in the robot's footprint of an obstacle.
+pub const NAV2_INSCRIBED: u8 = 253;
+/// Nav2: lethal obstacle.
+pub const NAV2_LETHAL: u8 = 254;
+/// Nav2: no information.
+pub const NAV2_UNKNOWN: u8 = 255;
+
+/// Which traversability function to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// The paper's product of Gaussian CDFs.
+    Probabilistic,
+    /// The Fankhauser / Chilian weighted sum on the means.
+    Deterministic,
+}
+
+/// Traversability of every cell by `method`.
+pub fn traversability(map: &FeatureMap, profile: &RobotProfile, method: Method) -> Result<Vec<f32>> {
+    match method {
+        Method::Probabilistic => probabilistic(map, profile),
+        Method::Deterministic => deterministic(map, profile),
+    }
+}
+
+/// `Π_f Φ((c_f - μ_f) / σ_f)` per cell over the features with a critical
+/// value. A map without stddev layers is treated as exact (σ = [`MIN_STDDEV`]).
+pub fn probabilistic(map: &FeatureMap, profile: &RobotProfile) -> Result<Vec<f32>> {
+    map.validate()?;
+    let n = map.grid.cell_count();
+    let mut p = vec![1.0f32; n];
+    for f in 0..FEATURE_COUNT {
+        let Some(crit) = profile.critical[f] else { continue };
+        let mu = &map.mean[f * n..(f + 1) * n];
+        match map.stddev.as_deref() {
+            Some(s) => multiply_cdf(&mut p, mu, &s[f * n..(f + 1) * n], crit),
+            None => multiply_cdf(&mut p, mu, &vec![MIN_STDDEV; n], crit),
+        }
+    }
+    Ok(p)
+}
+
+fn multiply_cdf(p: &mut [f32], mu: &[f32], sigma: &[f32], crit: f32) {
+    for ((p, &m), &s) in p.iter_mut().zip(mu).zip(sigma) {
+        let z = (crit - m) / s.max(MIN_STDDEV);
+        // NaN means propagate: an unknown feature makes the cell unknown.
+        *p *= norm_cdf(z);
+    }
+}
+
+/// `1 - Σ_f α_f max(μ_f, 0) / c_f`, or 0 where any `μ_f >= c_f`.
+pub fn deterministic(map: &FeatureMap, profile: &RobotProfile) -> Result<Vec<f32>> {
+    map.validate()?;
+    let n = map.grid.cell_count();
+    let mut cost = vec![0.0f32; n];
+    let mut blocked = vec![false; n];
+    for f in 0..FEATURE_COUNT {
+        let Some(crit) = profile.critical[f] else { continue };
+        let w = profile.weights[f];
+        let mu = &map.mean[f * n..(f + 1) * n];
+        for ((c, b), &m) in cost.iter_mut().zip(blocked.iter_mut()).zip(mu) {
+            *b |= m >= crit;
+            // a NaN mean propagates into the cost
+            *c += w * m.max(0.0) / crit + if m.is_nan() { f32::NAN } else { 0.0 };
+        }
+    }
+    Ok(cost
+        .iter()
+        .zip(&blocked)
+        .map(|(&c, &b)| if c.is_nan() { f32::NAN } else if b { 0.0 } else { (1.0 - c).clamp(0.0, 1.0) })
+        .collect())
+}
+
+/// Checks a planner's risk tolerance.
+pub fn validate_risk(risk_tolerance: f64) -> Result<()> {
+    if risk_tolerance > 0.0 && risk_tolerance <= 1.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            "risk_tolerance",
+            format!(
+                "is the largest accepted probability of a cell being untraversable and must be in (0, 1], got {risk_tolerance}"
+            ),
+        ))
+    }
+}
+
+/// Nav2 costs (grid order) from traversability probabilities.
+pub fn nav2_costs(
+    grid: &GridSpec,
+    probability: &[f32],
+    risk_tolerance: f64,
+    inscribed_radius_m: Option<f64>,
+) -> Result<Vec<u8>> {
+    validate_risk(risk_tolerance)?;
+    let scale = f64::from(NAV2_MAX_GRADED) / risk_tolerance;
+    let mut cost: Vec<u8> = probability
+        .iter()
+        .map(|&p| {
+            if p.is_nan() {
+                return NAV2_UNKNOWN;
+            }
+            let risk = 1.0 - f64::from(p.clamp(0.0, 1.0));
+            if risk > risk_tolerance {
+                NAV2_LETHAL
+            } else {
+                (risk * scale).round().min(f64::from(NAV2_MAX_GRADED)) as u8
+            }
+        })
+        .collect();
+    if let Some(r) = inscribed_radius_m {
+        inflate_inscribed(grid, &mut cost, r);
+    }
+    Ok(cost)
+}
+
+/// Marks graded cells within `radius_m` of a lethal cell as inscribed.
+fn inflate_inscribed(grid: &GridSpec, cost: &mut [u8], radius_m: f64) {
+    let n = grid.cells_per_side as isize;
+    let reach = (radius_m / grid.cell_size_m).floor() as isize;
+    if reach == 0 {
+        return;
+    }
+    let r2 = (radius_m / grid.cell_size_m).powi(2);
+    let lethal: Vec<usize> = (0..cost.len()).filter(|&i| cost[i] == NAV2_LETHAL).collect();
+    for i in lethal {
+        let (r, c) = ((i as isize) / n, (i as isize) % n);
+        for dr in -reach..=reach {
+            for dc in -reach..=reach {
+                let (rr, cc) = (r + dr, c + dc);
+                if rr < 0 || cc < 0 || rr >= n || cc >= n || ((dr * dr + dc * dc) as f64) > r2 {
+                    continue;
+                }
+                let j = (rr * n + cc) as usize;
+                if cost[j] <= NAV2_MAX_GRADED {
+                    cost[j] = NAV2_INSCRIBED;
+                }
+            }
+        }
+    }
+}
+
+/// ROS `OccupancyGrid` values (grid order) from Nav2 costs: -1 unknown,
+/// 100 lethal, 99 inscribed, graded costs scaled to 0..=98.
+pub fn occupancy_values(nav2: &[u8]) -> Vec<i8> {
+    nav2.iter()
+        .map(|&c| match c {
+            NAV2_UNKNOWN => -1,
+            NAV2_LETHAL => 100,
+            NAV2_INSCRIBED => 99,
+            g => ((f64::from(g) * 98.0 / f64::from(NAV2_MAX_GRADED)).round()) as i8,
+        })
+        .collect()
+}
+
+/// The standard normal CDF, Φ(z), to about 1e-7 absolute, NaN for NaN.
+///
+/// Branch-light and built from `f32` arithmetic only so the per-cell loops
+/// vectorise: `Φ(z) = erfc(-z / √2) / 2` with the Chebyshev-fitted `erfc` of
+/// Numerical Recipes (fractional error < 1.2e-7) and an `exp` by
+/// Cody-Waite range reduction and a degree-6 polynomial.
+#[inline]
+pub fn norm_cdf(z: f32) -> f32 {
+    let x = -z * std::f32::consts::FRAC_1_SQRT_2;
+    let ax = x.abs().min(10.0);
+    let t = 1.0 / (1.0 + 0.5 * ax);
+    let poly = -1.265_512_2
+        + t * (1.000_023_7
+            + t * (0.374_091_96
+                + t * (0.096_784_18
+                    + t * (-0.186_288_06
+                        + t * (0.278_868_07
+                            + t * (-1.135_203_98
+                                + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
+    let erfc_abs = t * fast_exp(-ax * ax + poly);
+    let erfc = if x >= 0.0 { erfc_abs } else { 2.0 - erfc_abs };
+    if z.is_nan() { f32::NAN } else { 0.5 * erfc }
+}
+
+/// `e^x` for `x` in about [-87, 0]; 2 ulp-level accuracy, vectorisable.
+#[inline]
+fn fast_exp(x: f32) -> f32 {
+    let x = x.max(-87.0);
+    let y = x * std::f32::consts::LOG2_E;
+    // round to nearest via the 1.5 * 2^23 trick (no libm call)
+    let k = (y + 12_582_912.0) - 12_582_912.0;
+    let f = (y - k) * std::f32::consts::LN_2; // |f| <= ln2 / 2
+    let p = 1.0
+        + f * (1.0 + f * (0.5 + f * (1.0 / 6.0 + f * (1.0 / 24.0 + f * (1.0 / 120.0 + f * (1.0 / 720.0))))));
+    let bits = ((k as i32 + 127) as u32) << 23;
+    p * f32::from_bits(bits)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn erf_reference(x: f64) -> f64 {
+        // Taylor series, fine for |x| < 3 at f64
+        let mut sum = 0.0;
+        let mut term = x;
+        for n in 0..200 {
+            sum += term / (2 * n + 1) as f64;
+            term *= -x * x / (n + 1) as f64;
+        }
+        2.0 / std::f64::consts::PI.sqrt() * sum
+    }
+
+    #[test]
+    fn norm_cdf_matches_series() {
+        for i in -400..=400 {
+            let z = f64::from(i) / 100.0;
+            let want = 0.5 * (1.0 + erf_reference(z / 2f64.sqrt()));
+            let got = f64::from(norm_cdf(z as f32));
+            assert!((got - want).abs() < 3e-7, "z={z}: {got} vs {want}");
+        }
+        assert_eq!(norm_cdf(f32::INFINITY), 1.0);
+        assert!(norm_cdf(f32::NEG_INFINITY) < 1e-30);
+        assert!(norm_cdf(f32::NAN).is_nan());
+    }
+}

@@ -1,0 +1,186 @@
+use crate::it::common::{Rng, lattice, median, real_data};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use unrealnet::PointCloud;
+use unrealnet::core::feature_map::Feature;
+use unrealnet::core::features::{MappingParams, compute_features};
+use unrealnet::core::grid::GridSpec;
+
+fn features(cloud: &PointCloud, grid: &GridSpec) -> unrealnet::core::feature_map::FeatureMap {
+    let params = MappingParams {
+        max_height_above_sensor_m: 100.0,
+        ..MappingParams::default()
+    };
+    compute_features(cloud, &Isometry3::identity(), grid, &params)
+        .expect("features")
+        .0
+}
+
+#[test]
+fn tilted_plane_gives_its_slope_whatever_the_direction() {
+    let grid = GridSpec::new(3.0, 0.05).unwrap();
+    for (tilt_deg, dir_deg) in [(10.0f64, 0.0f64), (20.0, 37.0), (30.0, 115.0)] {
+        let (t, d) = (tilt_deg.to_radians().tan(), dir_deg.to_radians());
+        let cloud = lattice(1.6, 0.01, |x, y| t * (x * d.cos() + y * d.sin()) - 0.3);
+        let map = features(&cloud, &grid);
+        for f in [Feature::Slope, Feature::LocalSlope] {
+            let layer = map.layer(f);
+            let m = median(layer.iter().copied()).to_degrees();
+            assert!((f64::from(m) - tilt_deg).abs() < 0.5, "{f:?} median {m} vs {tilt_deg}");
+            let worst = layer
+                .iter()
+                .filter(|v| v.is_finite())
+                .map(|v| (f64::from(v.to_degrees()) - tilt_deg).abs())
+                .fold(0.0, f64::max);
+            assert!(worst < 2.0, "{f:?} worst error {worst} deg at tilt {tilt_deg}");
+        }
+        // a plane is smooth: roughness far below a centimetre
+        assert!(median(map.layer(Feature::Rough).iter().copied()) < 0.005);
+    }
+}
+
+#[test]
+fn box_gives_its_height_as_step_at_its_edges() {
+    let height = 0.25;
+    let (x0, x1, y0, y1) = (0.52, 1.33, -0.41, 0.47);
+    let inside = |x: f64, y: f64| x >= x0 && x <= x1 && y >= y0 && y <= y1;
+    let mut cloud = lattice(1.5, 0.01, |x, y| if inside(x, y) { height } else { 0.0 });
+    // the box's vertical sides, as a scanner sees them
+    let mut z = 0.0;
+    while z < height {
+        let mut s = 0.0;
+        while s <= 1.0 {
+            for (x, y) in [
+                (x0 + s * (x1 - x0), y0),
+                (x0 + s * (x1 - x0), y1),
+                (x0, y0 + s * (y1 - y0)),
+                (x1, y0 + s * (y1 - y0)),
+            ] {
+                cloud.xyz.push([x as f32, y as f32, z as f32]);
+            }
+            s += 0.01;
+        }
+        z += 0.01;
+    }
+    let grid = GridSpec::new(3.0, 0.05).unwrap();
+    let map = features(&cloud, &grid);
+    let step = map.layer(Feature::Step);
+    let elevation = map.layer(Feature::Elevation);
+    let max_step = step.iter().copied().filter(|v| v.is_finite()).fold(0.0f32, f32::max);
+    assert!((f64::from(max_step) - height).abs() < 0.011, "max step {max_step}");
+    for r in 0..grid.cells_per_side {
+        for c in 0..grid.cells_per_side {
+            let [x, y] = grid.cell_centre(r, c);
+            let i = grid.index(r, c);
+            let far = x < x0 - 0.1 || x > x1 + 0.1 || y < y0 - 0.1 || y > y1 + 0.1;
+            let deep = x > x0 + 0.1 && x < x1 - 0.1 && y > y0 + 0.1 && y < y1 - 0.1;
+            if far {
+                assert!(step[i].abs() < 1e-6 && elevation[i].abs() < 1e-6, "floor cell ({x},{y})");
+            }
+            if deep {
+                assert!((f64::from(elevation[i]) - height).abs() < 1e-6, "box top ({x},{y})");
+            }
+        }
+    }
+    // edge cells straddling the side see floor and top in one cell
+    let edge = grid.cell_of(x0, 0.0).unwrap();
+    assert!((f64::from(step[grid.index(edge.0, edge.1)]) - height).abs() < 0.011);
+}
+
+#[test]
+fn height_noise_of_known_spread_gives_that_roughness() {
+    let sigma = 0.02;
+    let grid = GridSpec::new(5.0, 0.05).unwrap();
+    let mut rng = Rng(7);
+    // one point per cell, at its centre, on a gently tilted plane plus noise
+    let mut xyz = Vec::new();
+    for r in 0..grid.cells_per_side {
+        for c in 0..grid.cells_per_side {
+            let [x, y] = grid.cell_centre(r, c);
+            let z = 0.1 * x - 0.05 * y + sigma * rng.normal();
+            xyz.push([x as f32, y as f32, z as f32]);
+        }
+    }
+    let map = features(&PointCloud::from_xyz(xyz), &grid);
+    let rough = median(map.layer(Feature::Rough).iter().copied());
+    assert!((f64::from(rough) / sigma - 1.0).abs() < 0.05, "rough {rough} vs {sigma}");
+    // the foothold disc holds 13 cells: the plane fit takes 3 degrees of freedom
+    let local = median(map.layer(Feature::LocalRough).iter().copied());
+    let expected = sigma * (10.0f64 / 12.0).sqrt();
+    assert!((f64::from(local) / expected - 1.0).abs() < 0.12, "local rough {local} vs {expected}");
+    // more noise, more roughness
+    assert!(rough > 0.9 * sigma as f32);
+}
+
+#[test]
+fn points_above_the_height_cap_and_outside_the_grid_are_counted_not_hidden() {
+    let mut cloud = lattice(1.0, 0.05, |_, _| -0.5);
+    cloud.xyz.push([0.0, 0.0, 2.0]); // ceiling, 2 m above the sensor
+    cloud.xyz.push([50.0, 0.0, -0.5]); // far away
+    let grid = GridSpec::new(3.0, 0.05).unwrap();
+    let (map, stats) = compute_features(&cloud, &Isometry3::identity(), &grid, &MappingParams::default()).unwrap();
+    assert_eq!(stats.points_in, cloud.len());
+    assert_eq!(stats.points_above_height_cap, 1);
+    assert_eq!(stats.points_outside_grid, 1);
+    assert_eq!(stats.points_used + 2, cloud.len());
+    let centre = grid.cell_of(0.0, 0.0).unwrap();
+    let elev = map.layer(Feature::Elevation)[grid.index(centre.0, centre.1)];
+    assert!((elev + 0.5).abs() < 1e-6, "ceiling point leaked into elevation: {elev}");
+}
+
+#[test]
+fn a_pose_moves_heights_into_the_map_frame() {
+    let cloud = lattice(1.0, 0.02, |_, _| -0.6);
+    let pose = Isometry3::from_parts(
+        Translation3::new(5.0, 2.0, 0.6),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, 0.7),
+    );
+    let grid = GridSpec::new(2.0, 0.05).unwrap().centred_at([5.0, 2.0]);
+    let (map, _) = compute_features(&cloud, &pose, &grid, &MappingParams::default()).unwrap();
+    let t = median(map.layer(Feature::Terrain).iter().copied());
+    assert!(t.abs() < 1e-5, "ground should be at map z = 0, got {t}");
+}
+
+#[test]
+fn nan_points_are_refused_with_their_index() {
+    let mut cloud = lattice(1.0, 0.1, |_, _| 0.0);
+    cloud.xyz[17][1] = f32::NAN;
+    let e = compute_features(&cloud, &Isometry3::identity(), &GridSpec::default(), &MappingParams::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("points[17]") && e.contains("finite"), "{e}");
+}
+
+#[test]
+fn real_ouster_frame_finds_the_street_at_one_height_with_low_slope() {
+    let cloud = unrealnet::io::read_cloud(&real_data("ouster_os1_128_seq/frame0.bin"), None).expect("real frame");
+    assert!(cloud.len() > 100_000);
+    // the sensor is vehicle-mounted ~1.9 m up: the ground appears beyond 3.5 m
+    let grid = GridSpec::new(20.0, 0.1).unwrap();
+    let (map, stats) = compute_features(&cloud, &Isometry3::identity(), &grid, &MappingParams::default()).unwrap();
+    assert!(stats.points_used > 20_000, "{stats:?}");
+    let terrain = map.layer(Feature::Terrain);
+    let step = map.layer(Feature::Step);
+    let slope = map.layer(Feature::Slope);
+    // ground cells: flat (tiny step) cells in the ring 4..9 m
+    let mut ground_heights = Vec::new();
+    let mut ground_slopes = Vec::new();
+    for r in 0..grid.cells_per_side {
+        for c in 0..grid.cells_per_side {
+            let [x, y] = grid.cell_centre(r, c);
+            let d = (x * x + y * y).sqrt();
+            let i = grid.index(r, c);
+            if (4.0..9.0).contains(&d) && step[i] < 0.05 {
+                ground_heights.push(terrain[i]);
+                ground_slopes.push(slope[i]);
+            }
+        }
+    }
+    assert!(ground_heights.len() > 1000, "too few ground cells: {}", ground_heights.len());
+    let h = median(ground_heights.iter().copied());
+    assert!((-2.1..=-1.7).contains(&h), "ground height {h}");
+    // one height: most ground cells within 15 cm of the median
+    let near = ground_heights.iter().filter(|&&z| (z - h).abs() < 0.15).count();
+    assert!(near as f64 > 0.8 * ground_heights.len() as f64, "{near} of {}", ground_heights.len());
+    let s = median(ground_slopes.iter().copied());
+    assert!(s.to_degrees() < 5.0, "ground slope {} deg", s.to_degrees());
+}

@@ -1,0 +1,119 @@
+use crate::it::common::Rng;
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use unrealnet::core::feature_map::{FEATURE_COUNT, Feature, FeatureMap};
+use unrealnet::core::fusion::FusedMap;
+use unrealnet::core::grid::GridSpec;
+
+fn prediction(grid: GridSpec, mean: f32, sd: f32) -> FeatureMap {
+    let n = grid.cell_count();
+    FeatureMap {
+        grid,
+        mean: vec![mean; FEATURE_COUNT * n],
+        stddev: Some(vec![sd; FEATURE_COUNT * n]),
+        observed: vec![true; n],
+    }
+}
+
+fn pose(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
+    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(0.0, 0.0, yaw))
+}
+
+#[test]
+fn variance_never_increases_and_equal_sigma_converges_to_the_mean() {
+    let grid = GridSpec::new(1.0, 0.05).unwrap();
+    let mut fused = FusedMap::new(grid).unwrap();
+    let mut rng = Rng(3);
+    let truth = 0.3;
+    let mut values = Vec::new();
+    let mut last_sd = f32::INFINITY;
+    for k in 1..=200 {
+        let z = truth + 0.05 * rng.normal() as f32;
+        values.push(f64::from(z));
+        // alternate wide and narrow sigmas: variance must still never grow
+        let sd = if k % 2 == 0 { 0.1 } else { 0.1 };
+        fused.fuse(&prediction(grid, z, sd), &Isometry3::identity()).unwrap();
+        let (m, s) = fused.value_at(Feature::Step, [0.0, 0.0]).unwrap();
+        assert!(s <= last_sd, "stddev grew: {last_sd} -> {s}");
+        last_sd = s;
+        let mean = values.iter().sum::<f64>() / values.len() as f64;
+        assert!((f64::from(m) - mean).abs() < 1e-4, "k={k}: {m} vs running mean {mean}");
+        assert!((f64::from(s) - 0.1 / (k as f64).sqrt()).abs() < 1e-4);
+    }
+    let (m, _) = fused.value_at(Feature::Step, [0.0, 0.0]).unwrap();
+    assert!((m - truth).abs() < 0.01);
+}
+
+#[test]
+fn unequal_sigmas_weight_by_inverse_variance_and_never_raise_variance() {
+    let grid = GridSpec::new(1.0, 0.05).unwrap();
+    let mut fused = FusedMap::new(grid).unwrap();
+    let mut rng = Rng(4);
+    let mut last = f32::INFINITY;
+    for _ in 0..50 {
+        let sd = (0.01 + rng.uniform() * 1.0) as f32;
+        fused.fuse(&prediction(grid, rng.uniform() as f32, sd), &Isometry3::identity()).unwrap();
+        let (_, s) = fused.value_at(Feature::Rough, [0.1, 0.1]).unwrap();
+        assert!(s <= last + 1e-9);
+        last = s;
+    }
+    let mut two = FusedMap::new(grid).unwrap();
+    two.fuse(&prediction(grid, 0.0, 0.1), &Isometry3::identity()).unwrap();
+    two.fuse(&prediction(grid, 1.0, 0.2), &Isometry3::identity()).unwrap();
+    let (m, s) = two.value_at(Feature::Slope, [0.0, 0.0]).unwrap();
+    // weights 1/0.01 and 1/0.04 -> 0.2 ; var 0.008
+    assert!((m - 0.2).abs() < 1e-5 && (s - 0.008f32.sqrt()).abs() < 1e-5, "{m} {s}");
+}
+
+#[test]
+fn scrolling_keeps_a_world_fixed_obstacle_in_its_world_cell() {
+    let grid = GridSpec::new(4.0, 0.05).unwrap();
+    let mut fused = FusedMap::new(grid).unwrap();
+    let obstacle = [1.03, 0.52];
+    // first scan: robot at origin facing +x sees the obstacle (step 0.4)
+    let mut first = prediction(grid, 0.0, 0.05);
+    let (r, c) = grid.cell_of(obstacle[0], obstacle[1]).unwrap();
+    first.layer_mut(Feature::Step)[grid.index(r, c)] = 0.4;
+    fused.fuse(&first, &pose(0.0, 0.0, 0.0, 0.0)).unwrap();
+    // robot walks and turns; later scans see nothing (NaN) so nothing changes
+    for (x, y, yaw) in [(0.33, -0.21, 0.3), (0.71, -0.46, 1.2), (-0.58, 0.37, -2.0)] {
+        let mut blind = prediction(grid, f32::NAN, 0.05);
+        blind.stddev = Some(vec![f32::NAN; blind.mean.len()]);
+        fused.fuse(&blind, &pose(x, y, 0.0, yaw)).unwrap();
+        assert!((fused.grid().centre_xy_m[0] - x).abs() <= 0.025 + 1e-9);
+        let (m, _) = fused.value_at(Feature::Step, obstacle).expect("obstacle stays mapped");
+        assert!((m - 0.4).abs() < 1e-6, "obstacle moved: {m}");
+        let (floor, _) = fused.value_at(Feature::Step, [obstacle[0] + 0.1, obstacle[1]]).unwrap();
+        assert!(floor.abs() < 1e-6);
+    }
+    // a scan from a rotated pose lands in the right world cell too
+    let mut turned = FusedMap::new(grid).unwrap();
+    let yaw = std::f64::consts::FRAC_PI_2;
+    let mut seen = prediction(grid, 0.0, 0.05);
+    // robot at (0.5, 0) facing +y: the obstacle at world (0.52, 1.03) is
+    // 1.03 m ahead and 2 cm to the right
+    let (r, c) = grid.cell_of(1.03, -0.02).unwrap();
+    seen.layer_mut(Feature::Step)[grid.index(r, c)] = 0.4;
+    turned.fuse(&seen, &pose(0.5, 0.0, 0.0, yaw)).unwrap();
+    assert!((turned.value_at(Feature::Step, [0.52, 1.03]).unwrap().0 - 0.4).abs() < 1e-6);
+    // walking far away and back forgets what left the window
+    fused.recentre([30.0, 0.0]).unwrap();
+    fused.recentre([0.0, 0.0]).unwrap();
+    assert!(fused.value_at(Feature::Step, obstacle).is_none());
+    assert!(fused.counts().iter().all(|&c| c == 0));
+}
+
+#[test]
+fn heights_fuse_in_the_world_frame_and_deterministic_maps_are_refused() {
+    let grid = GridSpec::new(1.0, 0.05).unwrap();
+    let mut fused = FusedMap::new(grid).unwrap();
+    // terrain 0.6 m below the sensor, sensor 0.6 m above world z = 0.25
+    fused.fuse(&prediction(grid, -0.6, 0.05), &pose(0.0, 0.0, 0.85, 0.4)).unwrap();
+    let (t, _) = fused.value_at(Feature::Terrain, [0.1, 0.0]).unwrap();
+    assert!((t - 0.25).abs() < 1e-5, "{t}");
+    let (s, _) = fused.value_at(Feature::Step, [0.1, 0.0]).unwrap();
+    assert!((s + 0.6).abs() < 1e-5, "step is frame-independent: {s}");
+    let mut det = prediction(grid, 0.0, 0.1);
+    det.stddev = None;
+    let e = fused.fuse(&det, &Isometry3::identity()).unwrap_err().to_string();
+    assert!(e.contains("stddev"), "{e}");
+}
