@@ -1,1 +1,98 @@
-fn main(){}
+//! Benchmarks of the pure core on this machine (`cargo bench --bench core`).
+//!
+//! * features on the real Ouster OS1-128 frame (107k points): on a 20 m grid
+//!   at 0.1 m (where the vehicle-mounted sensor sees the ground) and on the
+//!   paper's 7 m grid at 5 cm;
+//! * probabilistic and deterministic traversability over 140 x 140 x 7 cells;
+//! * one Kalman update of the whole 140 x 140 x 7 fused map.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use std::hint::black_box;
+use std::path::Path;
+use unrealnet::core::feature_map::{FEATURE_COUNT, FeatureMap};
+use unrealnet::core::features::{MappingParams, compute_features};
+use unrealnet::core::fusion::FusedMap;
+use unrealnet::core::grid::GridSpec;
+use unrealnet::core::profile::RobotProfile;
+use unrealnet::core::traversability::{deterministic, nav2_costs, probabilistic};
+
+fn ouster_frame() -> unrealnet::PointCloud {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/real/ouster_os1_128_seq/frame0.bin");
+    unrealnet::io::read_cloud(&path, None).expect("the real Ouster frame in ../shared/data/real")
+}
+
+/// A dense probabilistic map with plausible values (deterministic LCG).
+fn dense_map(grid: GridSpec) -> FeatureMap {
+    let n = grid.cell_count();
+    let mut state = 1u64;
+    let mut next = move || {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (state >> 40) as f32 / (1u64 << 24) as f32
+    };
+    FeatureMap {
+        grid,
+        mean: (0..FEATURE_COUNT * n).map(|_| next() * 0.5).collect(),
+        stddev: Some((0..FEATURE_COUNT * n).map(|_| 0.01 + next() * 0.1).collect()),
+        observed: vec![true; n],
+    }
+}
+
+fn features(c: &mut Criterion) {
+    let cloud = ouster_frame();
+    let params = MappingParams::default();
+    let mut g = c.benchmark_group("features");
+    for (name, extent, cell) in [("ouster_107k_20m_0.10", 20.0, 0.1), ("ouster_107k_7m_0.05", 7.0, 0.05)] {
+        let grid = GridSpec::new(extent, cell).expect("grid");
+        g.bench_function(name, |b| {
+            b.iter(|| compute_features(black_box(&cloud), &Isometry3::identity(), &grid, &params).expect("features"))
+        });
+    }
+    g.finish();
+}
+
+fn traversability(c: &mut Criterion) {
+    let grid = GridSpec::default();
+    let map = dense_map(grid);
+    let mut all = std::collections::BTreeMap::new();
+    for f in unrealnet::core::feature_map::Feature::ALL {
+        all.insert(f.name().to_string(), 0.3);
+    }
+    let seven = RobotProfile::new("all7", &all, &Default::default(), None).expect("profile");
+    let spot = RobotProfile::preset("spot").expect("spot");
+    let mut g = c.benchmark_group("traversability_140x140");
+    g.bench_function("probabilistic_7_features", |b| b.iter(|| probabilistic(black_box(&map), &seven)));
+    g.bench_function("probabilistic_spot_5_features", |b| b.iter(|| probabilistic(black_box(&map), &spot)));
+    g.bench_function("deterministic_7_features", |b| b.iter(|| deterministic(black_box(&map), &seven)));
+    let p = probabilistic(&map, &spot).expect("p");
+    g.bench_function("nav2_costs_inscribed", |b| {
+        b.iter(|| nav2_costs(&grid, black_box(&p), 0.2, spot.inscribed_radius_m))
+    });
+    g.finish();
+}
+
+fn fusion(c: &mut Criterion) {
+    let grid = GridSpec::default();
+    let pred = dense_map(grid);
+    let mut fused = FusedMap::new(grid).expect("map");
+    let mut k = 0u32;
+    c.bench_function("fusion_140x140x7_kalman_update", |b| {
+        b.iter(|| {
+            // a new pose each update: the window scrolls, the lookup rotates
+            k += 1;
+            let yaw = f64::from(k % 100) * 0.01;
+            let pose = Isometry3::from_parts(
+                Translation3::new(f64::from(k % 7) * 0.05, 0.0, 0.5),
+                UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+            );
+            fused.fuse(black_box(&pred), &pose).expect("fuse")
+        })
+    });
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(3)).warm_up_time(std::time::Duration::from_secs(1));
+    targets = features, traversability, fusion
+}
+criterion_main!(benches);

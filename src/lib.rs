@@ -19,6 +19,7 @@
 //! `target_from_source`, so `p_target = target_from_source * p_source`. Grids
 //! are row-major with cell (0, 0) at the front-left corner (largest x, largest
 //! y); see [`core::grid`].
+pub mod cli;
 pub mod core;
 pub mod error;
 pub mod io;

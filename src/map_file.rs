@@ -26,21 +26,32 @@ pub fn to_bytes(map: &FeatureMap) -> Result<Vec<u8>> {
     let observed: Vec<u8> = map.observed.iter().map(|&o| u8::from(o)).collect();
     let shape = vec![FEATURE_COUNT, n, n];
     let view = |d, s: Vec<usize>, b| {
-        TensorView::new(d, s, b).map_err(|e| Error::invalid("map", format!("cannot serialise: {e}")))
+        TensorView::new(d, s, b)
+            .map_err(|e| Error::invalid("map", format!("cannot serialise: {e}")))
     };
     let mut tensors = vec![
         ("mean".to_string(), view(Dtype::F32, shape.clone(), &mean)?),
-        ("observed".to_string(), view(Dtype::U8, vec![n, n], &observed)?),
+        (
+            "observed".to_string(),
+            view(Dtype::U8, vec![n, n], &observed)?,
+        ),
     ];
     if let Some(s) = &stddev {
         tensors.push(("stddev".to_string(), view(Dtype::F32, shape, s)?));
     }
     let meta: HashMap<String, String> = [
-        ("grid".to_string(), serde_json::to_string(&map.grid).unwrap_or_default()),
-        ("features".to_string(), Feature::ALL.map(Feature::name).join(",")),
+        (
+            "grid".to_string(),
+            serde_json::to_string(&map.grid).unwrap_or_default(),
+        ),
+        (
+            "features".to_string(),
+            Feature::ALL.map(Feature::name).join(","),
+        ),
     ]
     .into();
-    safetensors::serialize(tensors, Some(meta)).map_err(|e| Error::invalid("map", format!("cannot serialise: {e}")))
+    safetensors::serialize(tensors, Some(meta))
+        .map_err(|e| Error::invalid("map", format!("cannot serialise: {e}")))
 }
 
 /// Writes a feature map file.
@@ -64,12 +75,22 @@ pub fn load(path: &Path) -> Result<FeatureMap> {
     if meta.get("features") != Some(&names) {
         return Err(bad("metadata.features", format!("`{names}`")));
     }
-    let st = SafeTensors::deserialize(&bytes).map_err(|e| bad("tensors", format!("valid safetensors data ({e})")))?;
+    let st = SafeTensors::deserialize(&bytes)
+        .map_err(|e| bad("tensors", format!("valid safetensors data ({e})")))?;
     let n = grid.cells_per_side;
     let read_f32 = |name: &str| -> Result<Option<Vec<f32>>> {
-        let Ok(t) = st.tensor(name) else { return Ok(None) };
+        let Ok(t) = st.tensor(name) else {
+            return Ok(None);
+        };
         if t.dtype() != Dtype::F32 || t.shape() != [FEATURE_COUNT, n, n] {
-            return Err(bad(name, format!("F32 of shape [{FEATURE_COUNT}, {n}, {n}], got {:?} {:?}", t.dtype(), t.shape())));
+            return Err(bad(
+                name,
+                format!(
+                    "F32 of shape [{FEATURE_COUNT}, {n}, {n}], got {:?} {:?}",
+                    t.dtype(),
+                    t.shape()
+                ),
+            ));
         }
         Ok(Some(
             t.data()
@@ -80,7 +101,9 @@ pub fn load(path: &Path) -> Result<FeatureMap> {
     };
     let mean = read_f32("mean")?.ok_or_else(|| bad("mean", "a `mean` tensor".into()))?;
     let stddev = read_f32("stddev")?;
-    let obs = st.tensor("observed").map_err(|_| bad("observed", "an `observed` tensor".into()))?;
+    let obs = st
+        .tensor("observed")
+        .map_err(|_| bad("observed", "an `observed` tensor".into()))?;
     if obs.dtype() != Dtype::U8 || obs.shape() != [n, n] {
         return Err(bad("observed", format!("U8 of shape [{n}, {n}]")));
     }

@@ -14,9 +14,13 @@ pub const NO_DATA_RGB: [u8; 3] = [40, 40, 40];
 pub fn turbo(t: f32) -> [u8; 3] {
     let t = t.clamp(0.0, 1.0);
     let (t2, t3, t4, t5) = (t * t, t * t * t, t * t * t * t, t * t * t * t * t);
-    let r = 0.135_721_4 + 4.615_392_6 * t - 42.660_324 * t2 + 132.131_08 * t3 - 152.942_4 * t4 + 59.286_38 * t5;
-    let g = 0.091_402_6 + 2.194_188_4 * t + 4.842_966_6 * t2 - 14.185_033 * t3 + 4.277_298_6 * t4 + 2.829_566 * t5;
-    let b = 0.106_673_3 + 12.641_946 * t - 60.582_05 * t2 + 110.362_77 * t3 - 89.903_11 * t4 + 27.348_25 * t5;
+    let r = 0.135_721_4 + 4.615_392_6 * t - 42.660_324 * t2 + 132.131_08 * t3 - 152.942_4 * t4
+        + 59.286_38 * t5;
+    let g = 0.091_402_6 + 2.194_188_4 * t + 4.842_966_6 * t2 - 14.185_033 * t3
+        + 4.277_298_6 * t4
+        + 2.829_566 * t5;
+    let b = 0.106_673_3 + 12.641_946 * t - 60.582_05 * t2 + 110.362_77 * t3 - 89.903_11 * t4
+        + 27.348_25 * t5;
     [r, g, b].map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
 }
 
@@ -31,7 +35,11 @@ pub fn heat_map_rgb(layer: &[f32], side: usize, range: (f32, f32), scale: usize)
     for r in 0..side {
         for c in 0..side {
             let v = layer[r * side + c];
-            let px = if v.is_finite() { turbo((v - lo) / span) } else { NO_DATA_RGB };
+            let px = if v.is_finite() {
+                turbo((v - lo) / span)
+            } else {
+                NO_DATA_RGB
+            };
             for dy in 0..scale {
                 let row = (r * scale + dy) * w;
                 for dx in 0..scale {
@@ -49,7 +57,9 @@ pub fn finite_range(layer: &[f32]) -> (f32, f32) {
     let (lo, hi) = layer
         .iter()
         .filter(|v| v.is_finite())
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
     if lo <= hi { (lo, hi) } else { (0.0, 1.0) }
 }
 
@@ -79,7 +89,12 @@ pub fn write_layer_png(path: &Path, layer: &[f32], side: usize) -> Result<(f32, 
 }
 
 /// Writes a layer as a heat map PNG over a fixed range.
-pub fn write_layer_png_in(path: &Path, layer: &[f32], side: usize, range: (f32, f32)) -> Result<()> {
+pub fn write_layer_png_in(
+    path: &Path,
+    layer: &[f32],
+    side: usize,
+    range: (f32, f32),
+) -> Result<()> {
     let scale = scale_for(side);
     let rgb = heat_map_rgb(layer, side, range, scale);
     write_png_rgb(path, side * scale, side * scale, &rgb)

@@ -96,17 +96,30 @@ mod tests {
     fn agrees_with_nalgebra_on_random_matrices() {
         let mut seed = 12345u64;
         let mut rnd = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
         };
         for _ in 0..500 {
             let m = Matrix3::from_fn(|_, _| rnd());
             let a = m * m.transpose();
-            let (l, v) = smallest_eigenpair(a[(0, 0)], a[(0, 1)], a[(0, 2)], a[(1, 1)], a[(1, 2)], a[(2, 2)])
-                .expect("random matrices are not degenerate");
+            let (l, v) = smallest_eigenpair(
+                a[(0, 0)],
+                a[(0, 1)],
+                a[(0, 2)],
+                a[(1, 1)],
+                a[(1, 2)],
+                a[(2, 2)],
+            )
+            .expect("random matrices are not degenerate");
             let e = SymmetricEigen::new(a);
             let k = e.eigenvalues.imin();
-            assert!((l - e.eigenvalues[k]).abs() < 1e-9, "{l} vs {}", e.eigenvalues[k]);
+            assert!(
+                (l - e.eigenvalues[k]).abs() < 1e-9,
+                "{l} vs {}",
+                e.eigenvalues[k]
+            );
             let ev = e.eigenvectors.column(k);
             let dot = (v[0] * ev[0] + v[1] * ev[1] + v[2] * ev[2]).abs();
             assert!(dot > 1.0 - 1e-6, "eigenvectors differ: dot {dot}");

@@ -88,7 +88,10 @@ impl MappingParams {
         if !(self.max_height_above_sensor_m > 0.0) {
             return Err(Error::invalid(
                 "max_height_above_sensor_m",
-                format!("must be > 0 m (use a large value to keep everything), got {}", self.max_height_above_sensor_m),
+                format!(
+                    "must be > 0 m (use a large value to keep everything), got {}",
+                    self.max_height_above_sensor_m
+                ),
             ));
         }
         for (name, r) in [
@@ -96,7 +99,10 @@ impl MappingParams {
             ("footprint_radius_m", self.footprint_radius_m),
         ] {
             if !(r.is_finite() && r > 0.0 && r <= 5.0) {
-                return Err(Error::invalid(name, format!("must be in (0, 5] m, got {r}")));
+                return Err(Error::invalid(
+                    name,
+                    format!("must be in (0, 5] m, got {r}"),
+                ));
             }
         }
         if self.min_fit_cells < 3 {
@@ -146,7 +152,11 @@ pub fn compute_features(
     let elevation = map.layer(Feature::Elevation).to_vec();
     let planes = PlaneFitter::new(grid, &elevation);
     for (radius, slope, rough) in [
-        (params.foothold_radius_m, Feature::LocalSlope, Feature::LocalRough),
+        (
+            params.foothold_radius_m,
+            Feature::LocalSlope,
+            Feature::LocalRough,
+        ),
         (params.footprint_radius_m, Feature::Slope, Feature::Rough),
     ] {
         let (s, r) = planes.fit_all(radius, params.min_fit_cells, &map.observed);
@@ -239,7 +249,8 @@ fn fill_height_layers(bins: &HeightBins, params: &MappingParams, map: &mut Featu
     }
     let step: Vec<f32> = elevation.iter().zip(&terrain).map(|(e, t)| e - t).collect();
     map.layer_mut(Feature::Terrain).copy_from_slice(&terrain);
-    map.layer_mut(Feature::Elevation).copy_from_slice(&elevation);
+    map.layer_mut(Feature::Elevation)
+        .copy_from_slice(&elevation);
     map.layer_mut(Feature::Step).copy_from_slice(&step);
 }
 
@@ -300,7 +311,13 @@ impl PlaneFitter {
         // Half-width of the disc on each row offset: cells whose centres lie
         // within the radius of the centre cell's centre.
         let half: Vec<isize> = (-reach..=reach)
-            .map(|dy| ((radius_cells * radius_cells - (dy * dy) as f64).max(0.0).sqrt() + 1e-9).floor() as isize)
+            .map(|dy| {
+                ((radius_cells * radius_cells - (dy * dy) as f64)
+                    .max(0.0)
+                    .sqrt()
+                    + 1e-9)
+                    .floor() as isize
+            })
             .collect();
         let mut slope = vec![f32::NAN; n * n];
         let mut rough = vec![f32::NAN; n * n];

@@ -153,7 +153,11 @@ impl FusedMap {
     /// Fuses one probabilistic prediction, laid on a grid in frame `G`, with
     /// `world_from_grid` the pose of `G` in the world. The map is recentred on
     /// the pose's position first.
-    pub fn fuse(&mut self, prediction: &FeatureMap, world_from_grid: &Isometry3<f64>) -> Result<FuseStats> {
+    pub fn fuse(
+        &mut self,
+        prediction: &FeatureMap,
+        world_from_grid: &Isometry3<f64>,
+    ) -> Result<FuseStats> {
         prediction.validate()?;
         let Some(pred_std) = prediction.stddev.as_deref() else {
             return Err(Error::invalid(
@@ -178,7 +182,9 @@ impl FusedMap {
                 let [xw, yw] = self.grid.cell_centre(r, c);
                 let (dx, dy) = (xw - t.x, yw - t.y);
                 let (xg, yg) = (cos * dx + sin * dy, -sin * dx + cos * dy);
-                let Some((pr, pc)) = pg.cell_of(xg, yg) else { continue };
+                let Some((pr, pc)) = pg.cell_of(xg, yg) else {
+                    continue;
+                };
                 let pi = pg.index(pr, pc);
                 let mi = r * n + c;
                 let mut any = false;

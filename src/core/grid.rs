@@ -70,9 +70,7 @@ impl GridSpec {
         if (cells - rounded).abs() > 1e-6 * cells.max(1.0) {
             return Err(Error::invalid(
                 "extent_m",
-                format!(
-                    "{extent_m} m is not a whole number of {cell_size_m} m cells ({cells:.3})"
-                ),
+                format!("{extent_m} m is not a whole number of {cell_size_m} m cells ({cells:.3})"),
             ));
         }
         let spec = Self {

@@ -8,7 +8,7 @@ pub mod cloud;
 pub mod eigen3;
 pub mod feature_map;
 pub mod features;
-pub mod grid;
 pub mod fusion;
+pub mod grid;
 pub mod profile;
 pub mod traversability;

@@ -105,7 +105,10 @@ impl RobotProfile {
                 let f = Feature::from_name(k)
                     .map_err(|_| Error::invalid(format!("weights.{k}"), "unknown feature"))?;
                 if !(v.is_finite() && v >= 0.0) {
-                    return Err(Error::invalid(format!("weights.{k}"), format!("must be >= 0, got {v}")));
+                    return Err(Error::invalid(
+                        format!("weights.{k}"),
+                        format!("must be >= 0, got {v}"),
+                    ));
                 }
                 if crit[f.index()].is_none() {
                     return Err(Error::invalid(
@@ -126,7 +129,10 @@ impl RobotProfile {
         if let Some(r) = inscribed_radius_m
             && !(r.is_finite() && (0.0..=5.0).contains(&r))
         {
-            return Err(Error::invalid("inscribed_radius_m", format!("must be in [0, 5] m, got {r}")));
+            return Err(Error::invalid(
+                "inscribed_radius_m",
+                format!("must be in [0, 5] m, got {r}"),
+            ));
         }
         Ok(Self {
             name: name.to_string(),
@@ -139,9 +145,18 @@ impl RobotProfile {
     /// Parses a TOML profile; `source` names the file in errors.
     pub fn from_toml(text: &str, source: &str) -> Result<Self> {
         let file: ProfileFile = toml::from_str(text).map_err(|e| {
-            Error::format(source, "robot profile", format!("a valid profile ({})", e.message()))
+            Error::format(
+                source,
+                "robot profile",
+                format!("a valid profile ({})", e.message()),
+            )
         })?;
-        Self::new(&file.name, &file.critical, &file.weights, file.inscribed_radius_m)
+        Self::new(
+            &file.name,
+            &file.critical,
+            &file.weights,
+            file.inscribed_radius_m,
+        )
     }
 
     /// A named preset: `spot` or `aliengo`.

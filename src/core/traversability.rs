@@ -50,7 +50,11 @@ pub enum Method {
 }
 
 /// Traversability of every cell by `method`.
-pub fn traversability(map: &FeatureMap, profile: &RobotProfile, method: Method) -> Result<Vec<f32>> {
+pub fn traversability(
+    map: &FeatureMap,
+    profile: &RobotProfile,
+    method: Method,
+) -> Result<Vec<f32>> {
     match method {
         Method::Probabilistic => probabilistic(map, profile),
         Method::Deterministic => deterministic(map, profile),
@@ -63,22 +67,32 @@ pub fn probabilistic(map: &FeatureMap, profile: &RobotProfile) -> Result<Vec<f32
     map.validate()?;
     let n = map.grid.cell_count();
     let mut p = vec![1.0f32; n];
+    let exact = vec![MIN_STDDEV; if map.stddev.is_some() { 0 } else { n }];
     for f in 0..FEATURE_COUNT {
-        let Some(crit) = profile.critical[f] else { continue };
+        let Some(crit) = profile.critical[f] else {
+            continue;
+        };
         let mu = &map.mean[f * n..(f + 1) * n];
-        match map.stddev.as_deref() {
-            Some(s) => multiply_cdf(&mut p, mu, &s[f * n..(f + 1) * n], crit),
-            None => multiply_cdf(&mut p, mu, &vec![MIN_STDDEV; n], crit),
-        }
+        let sigma = match map.stddev.as_deref() {
+            Some(s) => &s[f * n..(f + 1) * n],
+            None => exact.as_slice(),
+        };
+        multiply_cdf(&mut p, mu, sigma, crit);
     }
     Ok(p)
 }
 
+/// Probabilities below this are taken as 0, per feature factor and for the
+/// running product, so that the loop never computes with subnormal floats
+/// (which costs ~100x on x86).
+pub const MIN_PROBABILITY: f32 = 1e-7;
+
 fn multiply_cdf(p: &mut [f32], mu: &[f32], sigma: &[f32], crit: f32) {
     for ((p, &m), &s) in p.iter_mut().zip(mu).zip(sigma) {
         let z = (crit - m) / s.max(MIN_STDDEV);
-        // NaN means propagate: an unknown feature makes the cell unknown.
-        *p *= norm_cdf(z);
+        // NaN propagates: an unknown feature makes the cell unknown.
+        let q = *p * norm_cdf(z);
+        *p = if q < 1e-30 { 0.0 } else { q };
     }
 }
 
@@ -89,7 +103,9 @@ pub fn deterministic(map: &FeatureMap, profile: &RobotProfile) -> Result<Vec<f32
     let mut cost = vec![0.0f32; n];
     let mut blocked = vec![false; n];
     for f in 0..FEATURE_COUNT {
-        let Some(crit) = profile.critical[f] else { continue };
+        let Some(crit) = profile.critical[f] else {
+            continue;
+        };
         let w = profile.weights[f];
         let mu = &map.mean[f * n..(f + 1) * n];
         for ((c, b), &m) in cost.iter_mut().zip(blocked.iter_mut()).zip(mu) {
@@ -101,7 +117,15 @@ pub fn deterministic(map: &FeatureMap, profile: &RobotProfile) -> Result<Vec<f32
     Ok(cost
         .iter()
         .zip(&blocked)
-        .map(|(&c, &b)| if c.is_nan() { f32::NAN } else if b { 0.0 } else { (1.0 - c).clamp(0.0, 1.0) })
+        .map(|(&c, &b)| {
+            if c.is_nan() {
+                f32::NAN
+            } else if b {
+                0.0
+            } else {
+                (1.0 - c).clamp(0.0, 1.0)
+            }
+        })
         .collect())
 }
 
@@ -156,7 +180,9 @@ fn inflate_inscribed(grid: &GridSpec, cost: &mut [u8], radius_m: f64) {
         return;
     }
     let r2 = (radius_m / grid.cell_size_m).powi(2);
-    let lethal: Vec<usize> = (0..cost.len()).filter(|&i| cost[i] == NAV2_LETHAL).collect();
+    let lethal: Vec<usize> = (0..cost.len())
+        .filter(|&i| cost[i] == NAV2_LETHAL)
+        .collect();
     for i in lethal {
         let (r, c) = ((i as isize) / n, (i as isize) % n);
         for dr in -reach..=reach {
@@ -187,7 +213,8 @@ pub fn occupancy_values(nav2: &[u8]) -> Vec<i8> {
         .collect()
 }
 
-/// The standard normal CDF, Φ(z), to about 1e-7 absolute, NaN for NaN.
+/// The standard normal CDF, Φ(z), to about 1e-7 absolute, NaN for NaN;
+/// values below [`MIN_PROBABILITY`] are returned as 0 (|z| > 5.2).
 ///
 /// Branch-light and built from `f32` arithmetic only so the per-cell loops
 /// vectorise: `Φ(z) = erfc(-z / √2) / 2` with the Chebyshev-fitted `erfc` of
@@ -196,7 +223,7 @@ pub fn occupancy_values(nav2: &[u8]) -> Vec<i8> {
 #[inline]
 pub fn norm_cdf(z: f32) -> f32 {
     let x = -z * std::f32::consts::FRAC_1_SQRT_2;
-    let ax = x.abs().min(10.0);
+    let ax = x.abs().min(4.0); // erfc(4) / 2 < MIN_PROBABILITY: flushed below
     let t = 1.0 / (1.0 + 0.5 * ax);
     let poly = -1.265_512_2
         + t * (1.000_023_7
@@ -208,10 +235,17 @@ pub fn norm_cdf(z: f32) -> f32 {
                                 + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
     let erfc_abs = t * fast_exp(-ax * ax + poly);
     let erfc = if x >= 0.0 { erfc_abs } else { 2.0 - erfc_abs };
-    if z.is_nan() { f32::NAN } else { 0.5 * erfc }
+    let cdf = 0.5 * erfc;
+    if z.is_nan() {
+        f32::NAN
+    } else if cdf < MIN_PROBABILITY {
+        0.0
+    } else {
+        cdf
+    }
 }
 
-/// `e^x` for `x` in about [-87, 0]; 2 ulp-level accuracy, vectorisable.
+/// `e^x` for `x` in about [-87, 0]; ~1e-7 relative accuracy, vectorisable.
 #[inline]
 fn fast_exp(x: f32) -> f32 {
     let x = x.max(-87.0);
@@ -220,7 +254,9 @@ fn fast_exp(x: f32) -> f32 {
     let k = (y + 12_582_912.0) - 12_582_912.0;
     let f = (y - k) * std::f32::consts::LN_2; // |f| <= ln2 / 2
     let p = 1.0
-        + f * (1.0 + f * (0.5 + f * (1.0 / 6.0 + f * (1.0 / 24.0 + f * (1.0 / 120.0 + f * (1.0 / 720.0))))));
+        + f * (1.0
+            + f * (0.5
+                + f * (1.0 / 6.0 + f * (1.0 / 24.0 + f * (1.0 / 120.0 + f * (1.0 / 720.0))))));
     let bits = ((k as i32 + 127) as u32) << 23;
     p * f32::from_bits(bits)
 }

@@ -125,7 +125,13 @@ pub fn read(bin: &Path) -> Result<PointCloud> {
     let rows = (0..car.point_count).map(|i| i * stride);
     let xyz = rows
         .clone()
-        .map(|at| [f32_le(&bytes, at + 4 * ix), f32_le(&bytes, at + 4 * iy), f32_le(&bytes, at + 4 * iz)])
+        .map(|at| {
+            [
+                f32_le(&bytes, at + 4 * ix),
+                f32_le(&bytes, at + 4 * iy),
+                f32_le(&bytes, at + 4 * iz),
+            ]
+        })
         .collect();
     let intensity = ii.map(|ii| rows.map(|at| f32_le(&bytes, at + 4 * ii)).collect());
     Ok(PointCloud { xyz, intensity })

@@ -38,7 +38,11 @@ pub fn read(path: &Path) -> Result<PointCloud> {
 /// were skipped as invalid.
 pub fn read_counted(path: &Path) -> Result<E57Cloud> {
     let mut reader = E57Reader::new(open(path)?).map_err(|e| {
-        Error::format(path, "E57 header and XML section", format!("a valid E57 file ({e})"))
+        Error::format(
+            path,
+            "E57 header and XML section",
+            format!("a valid E57 file ({e})"),
+        )
     })?;
     let scans = reader.pointclouds();
     let with_intensity = !scans.is_empty() && scans.iter().all(|s| s.has_intensity());
@@ -46,7 +50,11 @@ pub fn read_counted(path: &Path) -> Result<E57Cloud> {
     let mut intensity = Vec::new();
     let mut skipped_invalid = 0;
     for (k, scan) in scans.iter().enumerate() {
-        let name = scan.guid.as_deref().or(scan.name.as_deref()).unwrap_or("no guid");
+        let name = scan
+            .guid
+            .as_deref()
+            .or(scan.name.as_deref())
+            .unwrap_or("no guid");
         let place = |i: Option<u64>| match i {
             Some(i) => format!("point cloud {k} ({name}), point {i}"),
             None => format!("point cloud {k} ({name})"),

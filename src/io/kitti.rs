@@ -26,8 +26,7 @@ pub fn read(path: &Path) -> Result<PointCloud> {
             format!("byte {} (end of file)", len - len % POINT_BYTES),
             format!(
                 "a multiple of {POINT_BYTES} bytes (x, y, z, intensity as little-endian f32 per \
-                 point), found {len} bytes: {} whole points and {} stray bytes",
-                len / POINT_BYTES,
+                 point), found {len} bytes, {} past the last whole point",
                 len % POINT_BYTES
             ),
         ));
@@ -36,7 +35,11 @@ pub fn read(path: &Path) -> Result<PointCloud> {
     let mut xyz = Vec::with_capacity(n);
     let mut intensity = Vec::with_capacity(n);
     for at in (0..len).step_by(POINT_BYTES) {
-        xyz.push([f32_le(&bytes, at), f32_le(&bytes, at + 4), f32_le(&bytes, at + 8)]);
+        xyz.push([
+            f32_le(&bytes, at),
+            f32_le(&bytes, at + 4),
+            f32_le(&bytes, at + 8),
+        ]);
         intensity.push(f32_le(&bytes, at + 12));
     }
     Ok(PointCloud {

@@ -20,9 +20,15 @@ const BATCH: u64 = 1 << 20;
 /// A file with fewer point records than its header says is an
 /// [`Error::Format`] naming the first missing point.
 pub fn read(path: &Path) -> Result<PointCloud> {
-    let mut reader = ::las::Reader::new(open(path)?)
-        .map_err(|e| Error::format(path, "header", format!("a LAS/LAZ header ({e})")))?;
+    let mut reader = ::las::Reader::new(open(path)?).map_err(|e| {
+        Error::format(
+            path,
+            "header, variable length records or LAZ chunk table",
+            format!("a LAS/LAZ file ({e})"),
+        )
+    })?;
     let total = reader.header().number_of_points();
+    check_size(path, reader.header(), total)?;
     let cap = usize::try_from(total.min(BATCH)).unwrap_or(0);
     let mut xyz = Vec::with_capacity(cap);
     let mut intensity = Vec::with_capacity(cap);
@@ -59,4 +65,33 @@ pub fn read(path: &Path) -> Result<PointCloud> {
         xyz,
         intensity: Some(intensity),
     })
+}
+
+/// For uncompressed LAS, refuses up front a file too short for the point
+/// records its header announces, naming the first missing point.
+fn check_size(path: &Path, header: &::las::Header, total: u64) -> Result<()> {
+    let format = header.point_format();
+    if format.is_compressed {
+        return Ok(());
+    }
+    let Ok(raw) = header.clone().into_raw() else {
+        return Ok(());
+    };
+    let file_len = std::fs::metadata(path)
+        .map_err(|e| Error::io(path, e))?
+        .len();
+    let start = u64::from(raw.offset_to_point_data);
+    let record = u64::from(format.len());
+    let whole = file_len.saturating_sub(start) / record.max(1);
+    if whole < total {
+        return Err(Error::format(
+            path,
+            format!("byte {file_len} (end of file, point {whole} of {total})"),
+            format!(
+                "{total} point records of {record} bytes from byte {start} as the header says, \
+                 found {whole}"
+            ),
+        ));
+    }
+    Ok(())
 }

@@ -131,7 +131,9 @@ pub fn read(path: &Path) -> Result<PointCloud> {
                     ),
                 ));
             }
-            Ok(gather(data, &header, used, fi, header.point_bytes(), |f| f.offset))
+            Ok(gather(data, &header, used, fi, header.point_bytes(), |f| {
+                f.offset
+            }))
         }
         Encoding::BinaryCompressed => {
             let data = decompress(path, &bytes, &header)?;
@@ -153,9 +155,8 @@ pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<Header> {
             .iter()
             .position(|&b| b == b'\n')
             .map_or(bytes.len(), |p| start + p);
-        let text = std::str::from_utf8(&bytes[start..end]).map_err(|_| {
-            Error::format(path, format!("line {line_no}"), "a text header line")
-        })?;
+        let text = std::str::from_utf8(&bytes[start..end])
+            .map_err(|_| Error::format(path, format!("line {line_no}"), "a text header line"))?;
         start = (end + 1).min(bytes.len());
         let text = text.trim();
         if text.is_empty() || text.starts_with('#') {
@@ -182,9 +183,17 @@ pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<Header> {
         Error::format(path, format!("header key {key} (line {line})"), expected)
     };
     let missing = |key: &str, what: &str| {
-        Error::format(path, format!("header key {key}"), format!("a {key} line giving {what}"))
+        Error::format(
+            path,
+            format!("header key {key}"),
+            format!("a {key} line giving {what}"),
+        )
     };
-    let encoding = match data_values.first().map(|s| s.to_ascii_lowercase()).as_deref() {
+    let encoding = match data_values
+        .first()
+        .map(|s| s.to_ascii_lowercase())
+        .as_deref()
+    {
         Some("ascii") => Encoding::Ascii,
         Some("binary") => Encoding::Binary,
         Some("binary_compressed") => Encoding::BinaryCompressed,
@@ -192,7 +201,10 @@ pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<Header> {
             return Err(err(
                 "DATA",
                 data_line,
-                format!("ascii, binary or binary_compressed, found {:?}", other.unwrap_or("")),
+                format!(
+                    "ascii, binary or binary_compressed, found {:?}",
+                    other.unwrap_or("")
+                ),
             ));
         }
     };
@@ -247,13 +259,24 @@ pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<Header> {
             None => 1,
         };
         let kind = kind.chars().next().unwrap_or('F');
-        fields.push(Field { name: name.clone(), size, kind, count, offset, column });
+        fields.push(Field {
+            name: name.clone(),
+            size,
+            kind,
+            count,
+            offset,
+            column,
+        });
         let next = size
             .checked_mul(count)
             .and_then(|b| Some((offset.checked_add(b)?, column.checked_add(count)?)));
         let Some(next) = next else {
             let line = counts.map_or(sizes.2, |c| c.2);
-            return Err(err("COUNT", line, format!("a reasonable COUNT for field `{name}`")));
+            return Err(err(
+                "COUNT",
+                line,
+                format!("a reasonable COUNT for field `{name}`"),
+            ));
         };
         (offset, column) = next;
     }
@@ -277,13 +300,21 @@ pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<Header> {
     }
     if points.checked_mul(offset).is_none() {
         let line = get("POINTS").map_or(data_line, |e| e.2);
-        return Err(err("POINTS", line, format!("a point count whose data fit in memory, found {points}")));
+        return Err(err(
+            "POINTS",
+            line,
+            format!("a point count whose data fit in memory, found {points}"),
+        ));
     }
     let mut viewpoint = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
     if let Some((_, v, line)) = get("VIEWPOINT") {
         let parsed: Vec<f64> = v.iter().filter_map(|s| s.parse().ok()).collect();
         if v.len() != 7 || parsed.len() != 7 {
-            return Err(err("VIEWPOINT", *line, format!("7 numbers tx ty tz qw qx qy qz, found {v:?}")));
+            return Err(err(
+                "VIEWPOINT",
+                *line,
+                format!("7 numbers tx ty tz qw qx qy qz, found {v:?}"),
+            ));
         }
         viewpoint.copy_from_slice(&parsed);
     }
@@ -326,7 +357,11 @@ fn gather(
     base: impl Fn(&Field) -> usize,
 ) -> PointCloud {
     let at = |f: &Field, i: usize| {
-        let step = if stride == 0 { f.size * f.count } else { stride };
+        let step = if stride == 0 {
+            f.size * f.count
+        } else {
+            stride
+        };
         value(&data[base(f) + i * step..], f.kind, f.size)
     };
     let n = header.points;
@@ -386,12 +421,15 @@ fn decompress(path: &Path, bytes: &[u8], header: &Header) -> Result<Vec<u8>> {
         Ok(out) => Err(Error::format(
             path,
             format!("byte {start} (LZF data)"),
-            format!("LZF data decompressing to {uncompressed} bytes, got {}", out.len()),
+            format!(
+                "LZF data decompressing to {uncompressed} bytes, got {}",
+                out.len()
+            ),
         )),
         Err(e) => Err(Error::format(
             path,
             format!("byte {start} (LZF data)"),
-            format!("valid LZF data decompressing to {uncompressed} bytes ({e:?})"),
+            format!("valid LZF data decompressing to {uncompressed} bytes ({e})"),
         )),
     }
 }
@@ -435,7 +473,10 @@ fn read_ascii(
             return Err(Error::format(
                 path,
                 format!("line {line_no} (point {})", xyz.len()),
-                format!("{per_line} values as FIELDS/COUNT declare, found {}", values.len()),
+                format!(
+                    "{per_line} values as FIELDS/COUNT declare, found {}",
+                    values.len()
+                ),
             ));
         }
         let get = |f: &Field| -> Result<f32> {

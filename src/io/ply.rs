@@ -35,7 +35,10 @@ impl PropertyAccess for Vertex {
             "x" => &mut self.xyz[0],
             "y" => &mut self.xyz[1],
             "z" => &mut self.xyz[2],
-            _ => match INTENSITY_NAMES.iter().position(|n| n.eq_ignore_ascii_case(name)) {
+            _ => match INTENSITY_NAMES
+                .iter()
+                .position(|n| n.eq_ignore_ascii_case(name))
+            {
                 Some(k) => &mut self.intensity[k],
                 None => return PropertyAccessResult::Ignored,
             },
@@ -52,7 +55,21 @@ impl PropertyAccess for Vertex {
 
 /// Where a parser error happened: its line when it knows one.
 fn place(e: &ParseError, otherwise: &str) -> String {
-    e.line().map_or_else(|| otherwise.to_string(), |l| format!("line {l}"))
+    e.line()
+        .map_or_else(|| otherwise.to_string(), |l| format!("line {l}"))
+}
+
+/// The parser's message on one line, without its own `Line N:` prefix.
+fn detail(e: &ParseError) -> String {
+    let text = e.to_string();
+    let text = match e.line() {
+        Some(l) => text
+            .strip_prefix(&format!("Line {l}: "))
+            .unwrap_or(&text)
+            .to_string(),
+        None => text,
+    };
+    text.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
 /// Reads the vertices of a PLY file: positions in metres in the file's frame,
@@ -61,10 +78,18 @@ pub fn read(path: &Path) -> Result<PointCloud> {
     let mut reader = Reader::new(open(path)?);
     let parser = Parser::<Vertex>::new();
     let header = parser.read_header(&mut reader).map_err(|e| {
-        Error::format(path, place(&e, "header"), format!("a PLY header ({e})"))
+        Error::format(
+            path,
+            place(&e, "header"),
+            format!("a PLY header ({})", detail(&e)),
+        )
     })?;
     let Some(vertex) = header.elements.get("vertex") else {
-        return Err(Error::format(path, "header", "an `element vertex` declaration"));
+        return Err(Error::format(
+            path,
+            "header",
+            "an `element vertex` declaration",
+        ));
     };
     for axis in ["x", "y", "z"] {
         match vertex.properties.get(axis).map(|p| &p.data_type) {
@@ -91,7 +116,11 @@ pub fn read(path: &Path) -> Result<PointCloud> {
                 Error::format(
                     path,
                     place(&e, &format!("element `{name}`")),
-                    format!("{} `{name}` elements as the header declares ({e})", element.count),
+                    format!(
+                        "{} `{name}` elements as the header declares ({})",
+                        element.count,
+                        detail(&e)
+                    ),
                 )
             })?;
         if name == "vertex" {
@@ -101,5 +130,9 @@ pub fn read(path: &Path) -> Result<PointCloud> {
             });
         }
     }
-    Err(Error::format(path, "header", "an `element vertex` declaration"))
+    Err(Error::format(
+        path,
+        "header",
+        "an `element vertex` declaration",
+    ))
 }

@@ -25,13 +25,19 @@ fn tilted_plane_gives_its_slope_whatever_the_direction() {
         for f in [Feature::Slope, Feature::LocalSlope] {
             let layer = map.layer(f);
             let m = median(layer.iter().copied()).to_degrees();
-            assert!((f64::from(m) - tilt_deg).abs() < 0.5, "{f:?} median {m} vs {tilt_deg}");
+            assert!(
+                (f64::from(m) - tilt_deg).abs() < 0.5,
+                "{f:?} median {m} vs {tilt_deg}"
+            );
             let worst = layer
                 .iter()
                 .filter(|v| v.is_finite())
                 .map(|v| (f64::from(v.to_degrees()) - tilt_deg).abs())
                 .fold(0.0, f64::max);
-            assert!(worst < 2.0, "{f:?} worst error {worst} deg at tilt {tilt_deg}");
+            assert!(
+                worst < 2.0,
+                "{f:?} worst error {worst} deg at tilt {tilt_deg}"
+            );
         }
         // a plane is smooth: roughness far below a centimetre
         assert!(median(map.layer(Feature::Rough).iter().copied()) < 0.005);
@@ -65,8 +71,15 @@ fn box_gives_its_height_as_step_at_its_edges() {
     let map = features(&cloud, &grid);
     let step = map.layer(Feature::Step);
     let elevation = map.layer(Feature::Elevation);
-    let max_step = step.iter().copied().filter(|v| v.is_finite()).fold(0.0f32, f32::max);
-    assert!((f64::from(max_step) - height).abs() < 0.011, "max step {max_step}");
+    let max_step = step
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(0.0f32, f32::max);
+    assert!(
+        (f64::from(max_step) - height).abs() < 0.011,
+        "max step {max_step}"
+    );
     for r in 0..grid.cells_per_side {
         for c in 0..grid.cells_per_side {
             let [x, y] = grid.cell_centre(r, c);
@@ -74,10 +87,16 @@ fn box_gives_its_height_as_step_at_its_edges() {
             let far = x < x0 - 0.1 || x > x1 + 0.1 || y < y0 - 0.1 || y > y1 + 0.1;
             let deep = x > x0 + 0.1 && x < x1 - 0.1 && y > y0 + 0.1 && y < y1 - 0.1;
             if far {
-                assert!(step[i].abs() < 1e-6 && elevation[i].abs() < 1e-6, "floor cell ({x},{y})");
+                assert!(
+                    step[i].abs() < 1e-6 && elevation[i].abs() < 1e-6,
+                    "floor cell ({x},{y})"
+                );
             }
             if deep {
-                assert!((f64::from(elevation[i]) - height).abs() < 1e-6, "box top ({x},{y})");
+                assert!(
+                    (f64::from(elevation[i]) - height).abs() < 1e-6,
+                    "box top ({x},{y})"
+                );
             }
         }
     }
@@ -102,11 +121,17 @@ fn height_noise_of_known_spread_gives_that_roughness() {
     }
     let map = features(&PointCloud::from_xyz(xyz), &grid);
     let rough = median(map.layer(Feature::Rough).iter().copied());
-    assert!((f64::from(rough) / sigma - 1.0).abs() < 0.05, "rough {rough} vs {sigma}");
+    assert!(
+        (f64::from(rough) / sigma - 1.0).abs() < 0.05,
+        "rough {rough} vs {sigma}"
+    );
     // the foothold disc holds 13 cells: the plane fit takes 3 degrees of freedom
     let local = median(map.layer(Feature::LocalRough).iter().copied());
     let expected = sigma * (10.0f64 / 12.0).sqrt();
-    assert!((f64::from(local) / expected - 1.0).abs() < 0.12, "local rough {local} vs {expected}");
+    assert!(
+        (f64::from(local) / expected - 1.0).abs() < 0.12,
+        "local rough {local} vs {expected}"
+    );
     // more noise, more roughness
     assert!(rough > 0.9 * sigma as f32);
 }
@@ -117,14 +142,23 @@ fn points_above_the_height_cap_and_outside_the_grid_are_counted_not_hidden() {
     cloud.xyz.push([0.0, 0.0, 2.0]); // ceiling, 2 m above the sensor
     cloud.xyz.push([50.0, 0.0, -0.5]); // far away
     let grid = GridSpec::new(3.0, 0.05).unwrap();
-    let (map, stats) = compute_features(&cloud, &Isometry3::identity(), &grid, &MappingParams::default()).unwrap();
+    let (map, stats) = compute_features(
+        &cloud,
+        &Isometry3::identity(),
+        &grid,
+        &MappingParams::default(),
+    )
+    .unwrap();
     assert_eq!(stats.points_in, cloud.len());
     assert_eq!(stats.points_above_height_cap, 1);
     assert_eq!(stats.points_outside_grid, 1);
     assert_eq!(stats.points_used + 2, cloud.len());
     let centre = grid.cell_of(0.0, 0.0).unwrap();
     let elev = map.layer(Feature::Elevation)[grid.index(centre.0, centre.1)];
-    assert!((elev + 0.5).abs() < 1e-6, "ceiling point leaked into elevation: {elev}");
+    assert!(
+        (elev + 0.5).abs() < 1e-6,
+        "ceiling point leaked into elevation: {elev}"
+    );
 }
 
 #[test]
@@ -144,19 +178,31 @@ fn a_pose_moves_heights_into_the_map_frame() {
 fn nan_points_are_refused_with_their_index() {
     let mut cloud = lattice(1.0, 0.1, |_, _| 0.0);
     cloud.xyz[17][1] = f32::NAN;
-    let e = compute_features(&cloud, &Isometry3::identity(), &GridSpec::default(), &MappingParams::default())
-        .unwrap_err()
-        .to_string();
+    let e = compute_features(
+        &cloud,
+        &Isometry3::identity(),
+        &GridSpec::default(),
+        &MappingParams::default(),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("points[17]") && e.contains("finite"), "{e}");
 }
 
 #[test]
 fn real_ouster_frame_finds_the_street_at_one_height_with_low_slope() {
-    let cloud = unrealnet::io::read_cloud(&real_data("ouster_os1_128_seq/frame0.bin"), None).expect("real frame");
+    let cloud = unrealnet::io::read_cloud(&real_data("ouster_os1_128_seq/frame0.bin"), None)
+        .expect("real frame");
     assert!(cloud.len() > 100_000);
     // the sensor is vehicle-mounted ~1.9 m up: the ground appears beyond 3.5 m
     let grid = GridSpec::new(20.0, 0.1).unwrap();
-    let (map, stats) = compute_features(&cloud, &Isometry3::identity(), &grid, &MappingParams::default()).unwrap();
+    let (map, stats) = compute_features(
+        &cloud,
+        &Isometry3::identity(),
+        &grid,
+        &MappingParams::default(),
+    )
+    .unwrap();
     assert!(stats.points_used > 20_000, "{stats:?}");
     let terrain = map.layer(Feature::Terrain);
     let step = map.layer(Feature::Step);
@@ -175,12 +221,23 @@ fn real_ouster_frame_finds_the_street_at_one_height_with_low_slope() {
             }
         }
     }
-    assert!(ground_heights.len() > 1000, "too few ground cells: {}", ground_heights.len());
+    assert!(
+        ground_heights.len() > 1000,
+        "too few ground cells: {}",
+        ground_heights.len()
+    );
     let h = median(ground_heights.iter().copied());
     assert!((-2.1..=-1.7).contains(&h), "ground height {h}");
     // one height: most ground cells within 15 cm of the median
-    let near = ground_heights.iter().filter(|&&z| (z - h).abs() < 0.15).count();
-    assert!(near as f64 > 0.8 * ground_heights.len() as f64, "{near} of {}", ground_heights.len());
+    let near = ground_heights
+        .iter()
+        .filter(|&&z| (z - h).abs() < 0.15)
+        .count();
+    assert!(
+        near as f64 > 0.8 * ground_heights.len() as f64,
+        "{near} of {}",
+        ground_heights.len()
+    );
     let s = median(ground_slopes.iter().copied());
     assert!(s.to_degrees() < 5.0, "ground slope {} deg", s.to_degrees());
 }

@@ -15,7 +15,10 @@ fn prediction(grid: GridSpec, mean: f32, sd: f32) -> FeatureMap {
 }
 
 fn pose(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(0.0, 0.0, yaw))
+    Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+    )
 }
 
 #[test]
@@ -31,12 +34,17 @@ fn variance_never_increases_and_equal_sigma_converges_to_the_mean() {
         values.push(f64::from(z));
         // alternate wide and narrow sigmas: variance must still never grow
         let sd = if k % 2 == 0 { 0.1 } else { 0.1 };
-        fused.fuse(&prediction(grid, z, sd), &Isometry3::identity()).unwrap();
+        fused
+            .fuse(&prediction(grid, z, sd), &Isometry3::identity())
+            .unwrap();
         let (m, s) = fused.value_at(Feature::Step, [0.0, 0.0]).unwrap();
         assert!(s <= last_sd, "stddev grew: {last_sd} -> {s}");
         last_sd = s;
         let mean = values.iter().sum::<f64>() / values.len() as f64;
-        assert!((f64::from(m) - mean).abs() < 1e-4, "k={k}: {m} vs running mean {mean}");
+        assert!(
+            (f64::from(m) - mean).abs() < 1e-4,
+            "k={k}: {m} vs running mean {mean}"
+        );
         assert!((f64::from(s) - 0.1 / (k as f64).sqrt()).abs() < 1e-4);
     }
     let (m, _) = fused.value_at(Feature::Step, [0.0, 0.0]).unwrap();
@@ -51,17 +59,27 @@ fn unequal_sigmas_weight_by_inverse_variance_and_never_raise_variance() {
     let mut last = f32::INFINITY;
     for _ in 0..50 {
         let sd = (0.01 + rng.uniform() * 1.0) as f32;
-        fused.fuse(&prediction(grid, rng.uniform() as f32, sd), &Isometry3::identity()).unwrap();
+        fused
+            .fuse(
+                &prediction(grid, rng.uniform() as f32, sd),
+                &Isometry3::identity(),
+            )
+            .unwrap();
         let (_, s) = fused.value_at(Feature::Rough, [0.1, 0.1]).unwrap();
         assert!(s <= last + 1e-9);
         last = s;
     }
     let mut two = FusedMap::new(grid).unwrap();
-    two.fuse(&prediction(grid, 0.0, 0.1), &Isometry3::identity()).unwrap();
-    two.fuse(&prediction(grid, 1.0, 0.2), &Isometry3::identity()).unwrap();
+    two.fuse(&prediction(grid, 0.0, 0.1), &Isometry3::identity())
+        .unwrap();
+    two.fuse(&prediction(grid, 1.0, 0.2), &Isometry3::identity())
+        .unwrap();
     let (m, s) = two.value_at(Feature::Slope, [0.0, 0.0]).unwrap();
     // weights 1/0.01 and 1/0.04 -> 0.2 ; var 0.008
-    assert!((m - 0.2).abs() < 1e-5 && (s - 0.008f32.sqrt()).abs() < 1e-5, "{m} {s}");
+    assert!(
+        (m - 0.2).abs() < 1e-5 && (s - 0.008f32.sqrt()).abs() < 1e-5,
+        "{m} {s}"
+    );
 }
 
 #[test]
@@ -80,9 +98,13 @@ fn scrolling_keeps_a_world_fixed_obstacle_in_its_world_cell() {
         blind.stddev = Some(vec![f32::NAN; blind.mean.len()]);
         fused.fuse(&blind, &pose(x, y, 0.0, yaw)).unwrap();
         assert!((fused.grid().centre_xy_m[0] - x).abs() <= 0.025 + 1e-9);
-        let (m, _) = fused.value_at(Feature::Step, obstacle).expect("obstacle stays mapped");
+        let (m, _) = fused
+            .value_at(Feature::Step, obstacle)
+            .expect("obstacle stays mapped");
         assert!((m - 0.4).abs() < 1e-6, "obstacle moved: {m}");
-        let (floor, _) = fused.value_at(Feature::Step, [obstacle[0] + 0.1, obstacle[1]]).unwrap();
+        let (floor, _) = fused
+            .value_at(Feature::Step, [obstacle[0] + 0.1, obstacle[1]])
+            .unwrap();
         assert!(floor.abs() < 1e-6);
     }
     // a scan from a rotated pose lands in the right world cell too
@@ -107,13 +129,18 @@ fn heights_fuse_in_the_world_frame_and_deterministic_maps_are_refused() {
     let grid = GridSpec::new(1.0, 0.05).unwrap();
     let mut fused = FusedMap::new(grid).unwrap();
     // terrain 0.6 m below the sensor, sensor 0.6 m above world z = 0.25
-    fused.fuse(&prediction(grid, -0.6, 0.05), &pose(0.0, 0.0, 0.85, 0.4)).unwrap();
+    fused
+        .fuse(&prediction(grid, -0.6, 0.05), &pose(0.0, 0.0, 0.85, 0.4))
+        .unwrap();
     let (t, _) = fused.value_at(Feature::Terrain, [0.1, 0.0]).unwrap();
     assert!((t - 0.25).abs() < 1e-5, "{t}");
     let (s, _) = fused.value_at(Feature::Step, [0.1, 0.0]).unwrap();
     assert!((s + 0.6).abs() < 1e-5, "step is frame-independent: {s}");
     let mut det = prediction(grid, 0.0, 0.1);
     det.stddev = None;
-    let e = fused.fuse(&det, &Isometry3::identity()).unwrap_err().to_string();
+    let e = fused
+        .fuse(&det, &Isometry3::identity())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("stddev"), "{e}");
 }

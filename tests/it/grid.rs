@@ -13,7 +13,10 @@ fn cell_zero_zero_is_front_left_and_centres_round_trip() {
     let g = GridSpec::new(2.0, 0.1).unwrap().centred_at([10.0, -3.0]);
     // front-left corner: largest x, largest y
     let [x, y] = g.cell_centre(0, 0);
-    assert!((x - 10.95).abs() < 1e-9 && (y - (-2.05)).abs() < 1e-9, "{x} {y}");
+    assert!(
+        (x - 10.95).abs() < 1e-9 && (y - (-2.05)).abs() < 1e-9,
+        "{x} {y}"
+    );
     for r in 0..g.cells_per_side {
         for c in 0..g.cells_per_side {
             let [x, y] = g.cell_centre(r, c);
@@ -47,5 +50,8 @@ fn ros_layout_puts_min_corner_first_and_x_along_rows() {
     // ROS index 3: one step along +y -> row 2, col 1 = 7
     assert_eq!(ros[3], 7);
     let o = g.ros_origin_xy_m();
-    assert!((o[0] + 0.15).abs() < 1e-12 && (o[1] + 0.15).abs() < 1e-12, "{o:?}");
+    assert!(
+        (o[0] + 0.15).abs() < 1e-12 && (o[1] + 0.15).abs() < 1e-12,
+        "{o:?}"
+    );
 }

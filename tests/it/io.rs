@@ -11,7 +11,9 @@ const N: usize = 300;
 const REAL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/real");
 
 fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
 }
 
 /// The grid make_fixtures.py writes: point i and its intensity.
@@ -60,8 +62,14 @@ fn format_names_parse() {
     ] {
         assert_eq!(CloudFormat::from_str(s).ok(), Some(f), "{s}");
     }
-    let e = CloudFormat::from_str("xyz").err().map(|e| e.to_string()).unwrap_or_default();
-    assert!(e.contains("xyz") && e.contains("kitti, bin, pcd, ply, las, laz, e57"), "{e}");
+    let e = CloudFormat::from_str("xyz")
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(
+        e.contains("xyz") && e.contains("kitti, bin, pcd, ply, las, laz, e57"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -74,12 +82,23 @@ fn format_from_extension() {
     assert_eq!(f("b.e57"), Some(CloudFormat::E57));
     let kitti = fixture("cloud.kitti.bin");
     let sidecar = fixture("cloud_sidecar.bin");
-    assert_eq!(CloudFormat::from_path(&kitti).ok(), Some(CloudFormat::Kitti));
-    assert_eq!(CloudFormat::from_path(&sidecar).ok(), Some(CloudFormat::Bin));
+    assert_eq!(
+        CloudFormat::from_path(&kitti).ok(),
+        Some(CloudFormat::Kitti)
+    );
+    assert_eq!(
+        CloudFormat::from_path(&sidecar).ok(),
+        Some(CloudFormat::Bin)
+    );
     for bad in ["scan.xyz", "scan"] {
-        let e = CloudFormat::from_path(Path::new(bad)).err().map(|e| e.to_string());
+        let e = CloudFormat::from_path(Path::new(bad))
+            .err()
+            .map(|e| e.to_string());
         let e = e.unwrap_or_default();
-        assert!(e.contains(bad) && e.contains("--format") && e.contains(".pcd"), "{e}");
+        assert!(
+            e.contains(bad) && e.contains("--format") && e.contains(".pcd"),
+            "{e}"
+        );
     }
 }
 
@@ -95,7 +114,11 @@ fn sidecar_fixture() {
 
 #[test]
 fn pcd_fixtures() {
-    for name in ["cloud_ascii.pcd", "cloud_binary.pcd", "cloud_binary_compressed.pcd"] {
+    for name in [
+        "cloud_ascii.pcd",
+        "cloud_binary.pcd",
+        "cloud_binary_compressed.pcd",
+    ] {
         assert_grid(&read_fixture(name), 0.0, Some(1.0));
     }
 }
@@ -122,7 +145,10 @@ fn e57_fixture_matches_pye57() {
     let inten = want["intensity"].as_array().expect("intensity");
     let r = e57::read_counted(&fixture("cloud.e57")).expect("cloud.e57");
     assert_eq!(r.scans, 2);
-    assert_eq!(r.skipped_invalid as u64, want["skipped_invalid"].as_u64().expect("skipped"));
+    assert_eq!(
+        r.skipped_invalid as u64,
+        want["skipped_invalid"].as_u64().expect("skipped")
+    );
     assert_eq!(r.cloud.len(), pts.len());
     let got_i = r.cloud.intensity.as_ref().expect("intensity");
     for (i, (p, q)) in r.cloud.xyz.iter().zip(pts).enumerate() {
@@ -139,20 +165,35 @@ fn e57_fixture_matches_pye57() {
 /// Reads a real file and checks it against its sidecar: count, fields, bounds.
 fn check_real(rel: &str, with_intensity: bool) {
     let path = Path::new(REAL).join(rel);
-    assert!(path.exists(), "{} missing: shared/ must lie next to the crate", path.display());
+    assert!(
+        path.exists(),
+        "{} missing: shared/ must lie next to the crate",
+        path.display()
+    );
     let car = bin_sidecar::read_sidecar(&path).expect("sidecar");
     let cloud = read_cloud(&path, None).expect("real cloud");
     assert_eq!(cloud.len(), car.point_count);
     assert_eq!(cloud.intensity.is_some(), with_intensity);
-    let meta: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(bin_sidecar::sidecar_path(&path)).expect("json"))
-            .expect("json");
+    let meta: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(bin_sidecar::sidecar_path(&path)).expect("json"),
+    )
+    .expect("json");
     for k in 0..3 {
         let lo = cloud.xyz.iter().map(|p| p[k]).fold(f32::INFINITY, f32::min);
-        let hi = cloud.xyz.iter().map(|p| p[k]).fold(f32::NEG_INFINITY, f32::max);
+        let hi = cloud
+            .xyz
+            .iter()
+            .map(|p| p[k])
+            .fold(f32::NEG_INFINITY, f32::max);
         // The sidecar prints the f32 bounds as f64; compare as f32.
-        assert_eq!(lo, meta["bounds_min"][k].as_f64().expect("bounds_min") as f32);
-        assert_eq!(hi, meta["bounds_max"][k].as_f64().expect("bounds_max") as f32);
+        assert_eq!(
+            lo,
+            meta["bounds_min"][k].as_f64().expect("bounds_min") as f32
+        );
+        assert_eq!(
+            hi,
+            meta["bounds_max"][k].as_f64().expect("bounds_max") as f32
+        );
     }
 }
 
@@ -192,12 +233,19 @@ fn read_broken(name: &str, bytes: &[u8], format: Option<CloudFormat>) -> String 
 
 fn broken_at(path: &Path, format: Option<CloudFormat>) -> String {
     let e = match read_cloud(path, format) {
-        Ok(c) => panic!("{} read {} points, expected an error", path.display(), c.len()),
+        Ok(c) => panic!(
+            "{} read {} points, expected an error",
+            path.display(),
+            c.len()
+        ),
         Err(e) => e,
     };
     assert!(matches!(e, Error::Format { .. }), "{e:?}");
     let msg = e.to_string();
-    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or_default();
     assert!(msg.contains(name), "message does not name the file: {msg}");
     msg
 }
@@ -213,8 +261,15 @@ fn cut(mut bytes: Vec<u8>, n: usize) -> Vec<u8> {
 
 #[test]
 fn truncated_binary_pcd() {
-    let msg = read_broken("short.pcd", &cut(fixture_bytes("cloud_binary.pcd"), 10), None);
-    assert!(msg.contains("bytes of binary data") && msg.contains("POINTS 300"), "{msg}");
+    let msg = read_broken(
+        "short.pcd",
+        &cut(fixture_bytes("cloud_binary.pcd"), 10),
+        None,
+    );
+    assert!(
+        msg.contains("bytes of binary data") && msg.contains("POINTS 300"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -223,7 +278,11 @@ fn truncated_binary_compressed_pcd() {
     let msg = read_broken("short.pcd", &cut(bytes.clone(), 10), None);
     assert!(msg.contains("LZF data"), "{msg}");
     // cut inside the two size words
-    let header_end = bytes.windows(18).position(|w| w == b"binary_compressed\n").expect("DATA") + 18;
+    let header_end = bytes
+        .windows(18)
+        .position(|w| w == b"binary_compressed\n")
+        .expect("DATA")
+        + 18;
     let msg = read_broken("short.pcd", &bytes[..header_end + 5], None);
     assert!(msg.contains("uncompressed size"), "{msg}");
 }
@@ -242,7 +301,11 @@ fn truncated_ascii_pcd() {
 #[test]
 fn pcd_header_missing_key() {
     let text = String::from_utf8(fixture_bytes("cloud_ascii.pcd")).expect("utf8");
-    let no_size: String = text.lines().filter(|l| !l.starts_with("SIZE")).map(|l| format!("{l}\n")).collect();
+    let no_size: String = text
+        .lines()
+        .filter(|l| !l.starts_with("SIZE"))
+        .map(|l| format!("{l}\n"))
+        .collect();
     let msg = read_broken("nosize.pcd", no_size.as_bytes(), None);
     assert!(msg.contains("header key SIZE"), "{msg}");
     let no_data = text.replace("DATA ascii", "");
@@ -256,7 +319,10 @@ fn pcd_header_missing_key() {
 #[test]
 fn kitti_with_17_bytes() {
     let msg = read_broken("scan.bin", &[0u8; 17], None);
-    assert!(msg.contains("17 bytes") && msg.contains("multiple of 16"), "{msg}");
+    assert!(
+        msg.contains("17 bytes") && msg.contains("multiple of 16"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -267,7 +333,11 @@ fn ply_with_bad_header() {
     let no_z = b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nend_header\n1 2\n";
     let msg = read_broken("noz.ply", no_z, None);
     assert!(msg.contains("`z`"), "{msg}");
-    let msg = read_broken("short.ply", &cut(fixture_bytes("cloud_binary_le.ply"), 7), None);
+    let msg = read_broken(
+        "short.ply",
+        &cut(fixture_bytes("cloud_binary_le.ply"), 7),
+        None,
+    );
     assert!(msg.contains("300 `vertex` elements"), "{msg}");
 }
 
@@ -280,11 +350,17 @@ fn sidecar_shorter_than_point_count() {
     std::fs::write(dir.path().join("short.json"), json).expect("json");
     assert_eq!(CloudFormat::from_path(&bin).ok(), Some(CloudFormat::Bin));
     let msg = broken_at(&bin, None);
-    assert!(msg.contains("point_count 20") && msg.contains("240 bytes") && msg.contains("found 120"), "{msg}");
+    assert!(
+        msg.contains("point_count 20") && msg.contains("240 bytes") && msg.contains("found 120"),
+        "{msg}"
+    );
 
     let json = r#"{"fields": ["x", "y", "i"], "stride_bytes": 12, "point_count": 10}"#;
     std::fs::write(dir.path().join("short.json"), json).expect("json");
-    let e = read_cloud(&bin, None).err().map(|e| e.to_string()).unwrap_or_default();
+    let e = read_cloud(&bin, None)
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
     assert!(e.contains("short.json") && e.contains("x, y and z"), "{e}");
 }
 

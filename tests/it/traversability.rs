@@ -4,14 +4,21 @@ use unrealnet::core::feature_map::{FEATURE_COUNT, Feature, FeatureMap};
 use unrealnet::core::grid::GridSpec;
 use unrealnet::core::profile::RobotProfile;
 use unrealnet::core::traversability::{
-    NAV2_INSCRIBED, NAV2_LETHAL, NAV2_UNKNOWN, deterministic, nav2_costs, occupancy_values, probabilistic,
+    NAV2_INSCRIBED, NAV2_LETHAL, NAV2_UNKNOWN, deterministic, nav2_costs, occupancy_values,
+    probabilistic,
 };
 
 fn random_map(rng: &mut Rng, grid: GridSpec) -> FeatureMap {
     let n = grid.cell_count();
     let mut map = FeatureMap::empty(grid);
-    map.mean = (0..FEATURE_COUNT * n).map(|_| (rng.uniform() * 0.6) as f32).collect();
-    map.stddev = Some((0..FEATURE_COUNT * n).map(|_| (0.01 + rng.uniform() * 0.2) as f32).collect());
+    map.mean = (0..FEATURE_COUNT * n)
+        .map(|_| (rng.uniform() * 0.6) as f32)
+        .collect();
+    map.stddev = Some(
+        (0..FEATURE_COUNT * n)
+            .map(|_| (0.01 + rng.uniform() * 0.2) as f32)
+            .collect(),
+    );
     map.observed = vec![true; n];
     map
 }
@@ -25,7 +32,12 @@ fn profile(pairs: &[(&str, f64)]) -> RobotProfile {
 fn cdf_product_is_monotone_in_each_threshold() {
     let mut rng = Rng(1);
     let map = random_map(&mut rng, GridSpec::new(1.0, 0.05).unwrap());
-    let base = [("step", 0.2), ("slope", 0.3), ("rough", 0.25), ("local_slope", 0.35)];
+    let base = [
+        ("step", 0.2),
+        ("slope", 0.3),
+        ("rough", 0.25),
+        ("local_slope", 0.35),
+    ];
     let p0 = probabilistic(&map, &profile(&base)).unwrap();
     for i in 0..base.len() {
         let mut raised = base;
@@ -36,7 +48,11 @@ fn cdf_product_is_monotone_in_each_threshold() {
             assert!(b >= a, "raising {} lowered p: {a} -> {b}", base[i].0);
             strictly += usize::from(b > a);
         }
-        assert!(strictly > p0.len() / 2, "raising {} changed too few cells", base[i].0);
+        assert!(
+            strictly > p0.len() / 2,
+            "raising {} changed too few cells",
+            base[i].0
+        );
     }
 }
 
@@ -47,7 +63,8 @@ fn cdf_product_moves_towards_one_half_as_sigma_grows() {
     let mut map = FeatureMap::empty(grid);
     map.observed = vec![true; 4];
     let n = grid.cell_count();
-    map.layer_mut(Feature::Step).copy_from_slice(&[0.10, 0.10, 0.30, 0.30]);
+    map.layer_mut(Feature::Step)
+        .copy_from_slice(&[0.10, 0.10, 0.30, 0.30]);
     let prof = profile(&[("step", 0.2)]);
     let mut last: Option<Vec<f32>> = None;
     for sigma in [0.01f32, 0.05, 0.1, 0.2, 0.5] {
@@ -56,7 +73,10 @@ fn cdf_product_moves_towards_one_half_as_sigma_grows() {
         map.stddev = Some(s);
         let p = probabilistic(&map, &prof).unwrap();
         if let Some(prev) = &last {
-            assert!(p[0] < prev[0] && p[2] > prev[2], "sigma {sigma}: {p:?} after {prev:?}");
+            assert!(
+                p[0] < prev[0] && p[2] > prev[2],
+                "sigma {sigma}: {p:?} after {prev:?}"
+            );
         }
         assert!(p[0] > 0.5 && p[2] < 0.5);
         last = Some(p);
@@ -85,16 +105,27 @@ fn deterministic_sum_follows_fankhauser() {
     let grid = GridSpec::new(0.1, 0.05).unwrap();
     let mut map = FeatureMap::empty(grid);
     map.observed = vec![true; 4];
-    map.layer_mut(Feature::Step).copy_from_slice(&[0.0, 0.1, 0.1, 0.25]);
-    map.layer_mut(Feature::Slope).copy_from_slice(&[0.0, 0.0, 0.2, 0.0]);
-    let crit: BTreeMap<String, f64> = [("step".to_string(), 0.2), ("slope".to_string(), 0.4)].into();
-    let weights: BTreeMap<String, f64> = [("step".to_string(), 3.0), ("slope".to_string(), 1.0)].into();
+    map.layer_mut(Feature::Step)
+        .copy_from_slice(&[0.0, 0.1, 0.1, 0.25]);
+    map.layer_mut(Feature::Slope)
+        .copy_from_slice(&[0.0, 0.0, 0.2, 0.0]);
+    let crit: BTreeMap<String, f64> =
+        [("step".to_string(), 0.2), ("slope".to_string(), 0.4)].into();
+    let weights: BTreeMap<String, f64> =
+        [("step".to_string(), 3.0), ("slope".to_string(), 1.0)].into();
     let prof = RobotProfile::new("w", &crit, &weights, None).unwrap();
     let t = deterministic(&map, &prof).unwrap();
     assert!((t[0] - 1.0).abs() < 1e-6);
     assert!((t[1] - (1.0 - 0.75 * 0.5)).abs() < 1e-6, "{}", t[1]);
-    assert!((t[2] - (1.0 - 0.75 * 0.5 - 0.25 * 0.5)).abs() < 1e-6, "{}", t[2]);
-    assert_eq!(t[3], 0.0, "a feature over its critical value blocks the cell");
+    assert!(
+        (t[2] - (1.0 - 0.75 * 0.5 - 0.25 * 0.5)).abs() < 1e-6,
+        "{}",
+        t[2]
+    );
+    assert_eq!(
+        t[3], 0.0,
+        "a feature over its critical value blocks the cell"
+    );
 }
 
 #[test]
@@ -119,7 +150,10 @@ fn risk_tolerance_turns_probability_into_nav2_and_occupancy_values() {
     assert_eq!(c[57], NAV2_INSCRIBED); // 2 cells = 0.1 m
     assert_eq!(c[58], 0);
     let occ = occupancy_values(&c);
-    assert_eq!((occ[0], occ[55], occ[56], occ[3], occ[9]), (-1, 100, 99, 99, 0));
+    assert_eq!(
+        (occ[0], occ[55], occ[56], occ[3], occ[9]),
+        (-1, 100, 99, 99, 0)
+    );
     for r in [0.0, -0.1, 1.5, f64::NAN] {
         let e = nav2_costs(&grid, &p, r, None).unwrap_err().to_string();
         assert!(e.contains("risk_tolerance"), "{e}");
@@ -142,13 +176,23 @@ fn profiles_parse_from_toml_and_bad_ones_name_the_field() {
         ("name = \"x\"\n[critical]\n", "critical"),
         ("name = \"x\"\ncritical = 3\n", "mine.toml"),
     ] {
-        let e = RobotProfile::from_toml(text, "mine.toml").unwrap_err().to_string();
+        let e = RobotProfile::from_toml(text, "mine.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains(needle), "{text:?}: {e}");
     }
     assert!(RobotProfile::preset("spot").is_ok());
     assert!(RobotProfile::preset("aliengo").is_ok());
-    assert!(RobotProfile::preset("anymal").unwrap_err().to_string().contains("presets"));
+    assert!(
+        RobotProfile::preset("anymal")
+            .unwrap_err()
+            .to_string()
+            .contains("presets")
+    );
     // the two presets differ: AlienGo is the more cautious robot
-    let (s, a) = (RobotProfile::preset("spot").unwrap(), RobotProfile::preset("aliengo").unwrap());
+    let (s, a) = (
+        RobotProfile::preset("spot").unwrap(),
+        RobotProfile::preset("aliengo").unwrap(),
+    );
     assert!(a.critical[Feature::Step.index()] < s.critical[Feature::Step.index()]);
 }

@@ -1,0 +1,49 @@
+//! Command-line front-end: argument types and one function per subcommand.
+//! The binary only parses arguments and prints errors.
+
+pub mod features;
+pub mod traversability;
+
+use clap::{Parser, Subcommand};
+
+/// unrealnet: terrain features and traversability for legged robots.
+#[derive(Debug, Parser)]
+#[command(name = "unrealnet", version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Compute the paper's mapping-baseline features of one cloud.
+    Features(features::FeaturesArgs),
+    /// Turn a feature map into traversability and Nav2 costs for a robot.
+    Traversability(traversability::TraversabilityArgs),
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Features(a) => features::run(&a),
+        Command::Traversability(a) => traversability::run(&a),
+    }
+}
+
+/// Milliseconds since `t`.
+pub(crate) fn ms_since(t: std::time::Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// Creates the output folder, naming it in the error.
+pub(crate) fn create_out_dir(dir: &std::path::Path) -> crate::Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| crate::Error::io(dir, e))
+}
+
+/// Writes pretty JSON, naming the file in the error.
+pub(crate) fn write_json(path: &std::path::Path, value: &serde_json::Value) -> crate::Result<()> {
+    let text = serde_json::to_string_pretty(value).unwrap_or_default();
+    std::fs::write(path, text + "\n").map_err(|e| crate::Error::io(path, e))
+}
