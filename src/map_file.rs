@@ -113,6 +113,6 @@ pub fn load(path: &Path) -> Result<FeatureMap> {
         stddev,
         observed: obs.data().iter().map(|&b| b != 0).collect(),
     };
-    map.validate()?;
+    map.validate_values()?;
     Ok(map)
 }

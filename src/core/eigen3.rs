@@ -4,10 +4,17 @@
 //! thousands of fits per scan); an iterative eigen-solver costs about a
 //! microsecond each, the closed form below (Smith 1961) a small fraction.
 
-/// Smallest eigenvalue and its unit eigenvector of the symmetric matrix
-/// `[[a00, a01, a02], [a01, a11, a12], [a02, a12, a22]]`, or `None` when the
-/// two smallest eigenvalues are indistinguishable (points on a line or a
-/// single point), where the plane is undefined.
+/// Smallest eigenvalue and its unit eigenvector of the symmetric positive
+/// semi-definite matrix `[[a00, a01, a02], [a01, a11, a12], [a02, a12, a22]]`
+/// (a covariance), or `None` when the two smallest eigenvalues vanish
+/// together (points on a line or a single point), where the plane is
+/// undefined.
+///
+/// The eigenvalue is the smallest root of the characteristic polynomial
+/// `p(λ) = λ³ - tr λ² + m λ - det`. All roots are >= 0 and `p` is increasing
+/// and concave left of the smallest one, so Newton's method started at 0
+/// climbs to it monotonically, and for plane-like neighbourhoods (smallest
+/// eigenvalue far below the others) converges in two or three steps.
 pub fn smallest_eigenpair(
     a00: f64,
     a01: f64,
@@ -16,45 +23,33 @@ pub fn smallest_eigenpair(
     a12: f64,
     a22: f64,
 ) -> Option<(f64, [f64; 3])> {
-    let p1 = a01 * a01 + a02 * a02 + a12 * a12;
-    let q = (a00 + a11 + a22) / 3.0;
-    let p2 = (a00 - q).powi(2) + (a11 - q).powi(2) + (a22 - q).powi(2) + 2.0 * p1;
-    let p = (p2 / 6.0).sqrt();
-    if !(p > 0.0) {
-        return None; // a multiple of the identity: every direction is a normal
-    }
-    let (b00, b11, b22) = ((a00 - q) / p, (a11 - q) / p, (a22 - q) / p);
-    let (b01, b02, b12) = (a01 / p, a02 / p, a12 / p);
-    let det = b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02)
-        + b02 * (b01 * b12 - b11 * b02);
-    let r = (0.5 * det).clamp(-1.0, 1.0);
-    let phi = r.acos() / 3.0;
-    let largest = q + 2.0 * p * phi.cos();
-    let smallest = q + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos();
-    let middle = 3.0 * q - largest - smallest;
-    // acos is ill-conditioned near ±1, which leaves ~1e-8 relative error in
-    // the closed form; separate roots are then refined by Newton's method on
-    // the characteristic polynomial, which restores full precision.
-    if middle - smallest <= 1e-6 * largest.abs().max(1e-300) {
-        return None;
-    }
     let trace = a00 + a11 + a22;
     let minors = a00 * a11 - a01 * a01 + a00 * a22 - a02 * a02 + a11 * a22 - a12 * a12;
-    let det_a = a00 * (a11 * a22 - a12 * a12) - a01 * (a01 * a22 - a12 * a02)
+    let det = a00 * (a11 * a22 - a12 * a12) - a01 * (a01 * a22 - a12 * a02)
         + a02 * (a01 * a12 - a11 * a02);
-    let mut smallest = smallest;
-    for _ in 0..2 {
-        let f = ((-smallest + trace) * smallest - minors) * smallest + det_a;
-        let df = (-3.0 * smallest + 2.0 * trace) * smallest - minors;
-        if df != 0.0 {
-            smallest -= f / df;
+    // minors = λ1λ2 + λ1λ3 + λ2λ3: tiny relative to trace² means at most one
+    // direction of spread, i.e. collinear points.
+    if !(trace > 0.0) || minors <= 1e-10 * trace * trace {
+        return None;
+    }
+    let mut lambda = 0.0f64;
+    for _ in 0..32 {
+        let p = ((lambda - trace) * lambda + minors) * lambda - det;
+        let dp = (3.0 * lambda - 2.0 * trace) * lambda + minors;
+        if !(dp > 0.0) {
+            break;
+        }
+        let step = -p / dp;
+        lambda += step;
+        if step.abs() <= 1e-13 * trace {
+            break;
         }
     }
     // The eigenvector is orthogonal to the rows of (A - λI): take the best
     // conditioned cross product of two of them.
-    let r0 = [a00 - smallest, a01, a02];
-    let r1 = [a01, a11 - smallest, a12];
-    let r2 = [a02, a12, a22 - smallest];
+    let r0 = [a00 - lambda, a01, a02];
+    let r1 = [a01, a11 - lambda, a12];
+    let r2 = [a02, a12, a22 - lambda];
     let c01 = cross(r0, r1);
     let c02 = cross(r0, r2);
     let c12 = cross(r1, r2);
@@ -70,7 +65,7 @@ pub fn smallest_eigenpair(
         return None;
     }
     let inv = 1.0 / n.sqrt();
-    Some((smallest.max(0.0), [v[0] * inv, v[1] * inv, v[2] * inv]))
+    Some((lambda.max(0.0), [v[0] * inv, v[1] * inv, v[2] * inv]))
 }
 
 #[inline]

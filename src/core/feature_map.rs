@@ -147,37 +147,53 @@ impl FeatureMap {
         self.observed.iter().filter(|&&o| o).count()
     }
 
-    /// Checks that the layer sizes agree with the grid.
+    /// Checks that the layer sizes agree with the grid (cheap: no pass over
+    /// the values; see [`FeatureMap::validate_values`] for input from outside).
     pub fn validate(&self) -> Result<()> {
         self.grid.validate()?;
         let cells = self.grid.cell_count();
         if self.mean.len() != FEATURE_COUNT * cells {
             return Err(Error::invalid(
                 "mean",
-                format!(
-                    "has {} values, expected {FEATURE_COUNT} x {cells}",
-                    self.mean.len()
-                ),
+                format!("has {} values, expected {FEATURE_COUNT} x {cells}", self.mean.len()),
             ));
         }
-        if let Some(s) = &self.stddev {
-            if s.len() != self.mean.len() {
-                return Err(Error::invalid(
-                    "stddev",
-                    format!("has {} values, expected {}", s.len(), self.mean.len()),
-                ));
-            }
-            if let Some(i) = s.iter().position(|v| v.is_finite() && *v < 0.0) {
-                return Err(Error::invalid(
-                    format!("stddev[{i}]"),
-                    format!("must be >= 0, got {}", s[i]),
-                ));
-            }
+        if let Some(s) = &self.stddev
+            && s.len() != self.mean.len()
+        {
+            return Err(Error::invalid(
+                "stddev",
+                format!("has {} values, expected {}", s.len(), self.mean.len()),
+            ));
         }
         if self.observed.len() != cells {
             return Err(Error::invalid(
                 "observed",
                 format!("has {} cells, expected {cells}", self.observed.len()),
+            ));
+        }
+        Ok(())
+    }
+
+    /// [`FeatureMap::validate`] plus the values: no infinite mean and no
+    /// negative or infinite stddev. For maps that arrive from outside
+    /// (files, requests); maps the core computes hold by construction.
+    pub fn validate_values(&self) -> Result<()> {
+        self.validate()?;
+        let cells = self.grid.cell_count();
+        let place = |i: usize| format!("[{}][{}]", Feature::ALL[i / cells].name(), i % cells);
+        if let Some(i) = self.mean.iter().position(|v| v.is_infinite()) {
+            return Err(Error::invalid(
+                format!("mean{}", place(i)),
+                format!("must be finite or NaN (no value), got {}", self.mean[i]),
+            ));
+        }
+        if let Some(s) = &self.stddev
+            && let Some(i) = s.iter().position(|v| *v < 0.0 || v.is_infinite())
+        {
+            return Err(Error::invalid(
+                format!("stddev{}", place(i)),
+                format!("must be >= 0 and finite, or NaN (no value), got {}", s[i]),
             ));
         }
         Ok(())

@@ -29,7 +29,7 @@
 use crate::core::feature_map::{FEATURE_COUNT, Feature, FeatureMap};
 use crate::core::grid::GridSpec;
 use crate::error::{Error, Result};
-use nalgebra::{Isometry3, Point3};
+use nalgebra::Isometry3;
 
 /// Counts of one update, for logs and metrics.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -119,34 +119,13 @@ impl FusedMap {
         // shifts content towards higher rows.
         let n = self.grid.cells_per_side as i64;
         let cells = (n * n) as usize;
-        let shift = |layer: &mut [f32], fill: f32| {
-            let old_layer = layer.to_vec();
-            for r in 0..n {
-                for c in 0..n {
-                    let (ro, co) = (r - kx, c - ky);
-                    layer[(r * n + c) as usize] = if ro >= 0 && ro < n && co >= 0 && co < n {
-                        old_layer[(ro * n + co) as usize]
-                    } else {
-                        fill
-                    };
-                }
-            }
-        };
+        let mut scratch = vec![0f32; cells];
         for f in 0..FEATURE_COUNT {
-            shift(&mut self.mean[f * cells..(f + 1) * cells], f32::NAN);
-            shift(&mut self.var[f * cells..(f + 1) * cells], f32::INFINITY);
+            shift_layer(&mut self.mean[f * cells..(f + 1) * cells], &mut scratch, n, kx, ky, f32::NAN);
+            shift_layer(&mut self.var[f * cells..(f + 1) * cells], &mut scratch, n, kx, ky, f32::INFINITY);
         }
-        let old_count = self.count.clone();
-        for r in 0..n {
-            for c in 0..n {
-                let (ro, co) = (r - kx, c - ky);
-                self.count[(r * n + c) as usize] = if ro >= 0 && ro < n && co >= 0 && co < n {
-                    old_count[(ro * n + co) as usize]
-                } else {
-                    0
-                };
-            }
-        }
+        let mut scratch = vec![0u32; cells];
+        shift_layer(&mut self.count, &mut scratch, n, kx, ky, 0);
         Ok((kx, ky))
     }
 
@@ -176,49 +155,46 @@ impl FusedMap {
         let n = self.grid.cells_per_side;
         let cells = n * n;
         let pcells = pg.cell_count();
+        // Pass 1, per map cell: the prediction cell under its centre and the
+        // world height of that cell's grid-frame origin (for heights).
+        let mut source = vec![0u32; cells];
+        let mut inside = vec![false; cells];
+        let mut z_offset = vec![0f32; cells];
+        let lookup = Lookup {
+            n,
+            map_top_left: [self.grid.cell_centre(0, 0)[0] - t.x, self.grid.cell_centre(0, 0)[1] - t.y],
+            map_cell_m: self.grid.cell_size_m,
+            cos_sin: [cos, sin],
+            pred_top_left: [pg.centre_xy_m[0] + 0.5 * pg.extent_m(), pg.centre_xy_m[1] + 0.5 * pg.extent_m()],
+            pred_cell_m: pg.cell_size_m,
+            pred_n: pg.cells_per_side,
+            height: [t.z, r20, r21],
+        };
+        lookup.fill(&mut source, &mut inside, &mut z_offset);
+        // Pass 2, per feature: gather the prediction under each cell and fuse.
+        let mut updated = vec![false; cells];
+        for f in Feature::ALL {
+            let k = f.index();
+            let layer = Gathered {
+                mean: &prediction.mean[k * pcells..(k + 1) * pcells],
+                stddev: &pred_std[k * pcells..(k + 1) * pcells],
+                source: &source,
+                inside: &inside,
+                height: f.is_height().then_some((z_offset.as_slice(), r22 as f32)),
+            };
+            kalman_update(
+                &mut self.mean[k * cells..(k + 1) * cells],
+                &mut self.var[k * cells..(k + 1) * cells],
+                &layer,
+                &mut updated,
+            );
+        }
         let mut stats = FuseStats::default();
-        for r in 0..n {
-            for c in 0..n {
-                let [xw, yw] = self.grid.cell_centre(r, c);
-                let (dx, dy) = (xw - t.x, yw - t.y);
-                let (xg, yg) = (cos * dx + sin * dy, -sin * dx + cos * dy);
-                let Some((pr, pc)) = pg.cell_of(xg, yg) else {
-                    continue;
-                };
-                let pi = pg.index(pr, pc);
-                let mi = r * n + c;
-                let mut any = false;
-                for f in Feature::ALL {
-                    let k = f.index();
-                    let mut mu = prediction.mean[k * pcells + pi];
-                    let sd = pred_std[k * pcells + pi];
-                    if !(mu.is_finite() && sd.is_finite()) {
-                        continue;
-                    }
-                    if f.is_height() {
-                        let [xc, yc] = pg.cell_centre(pr, pc);
-                        mu = (t.z + r20 * xc + r21 * yc + r22 * f64::from(mu)) as f32;
-                    }
-                    let var_m = (sd * sd).max(1e-12);
-                    let j = k * cells + mi;
-                    let var_hat = self.var[j];
-                    if var_hat.is_finite() {
-                        let denom = var_hat + var_m;
-                        self.mean[j] = (self.mean[j] * var_m + mu * var_hat) / denom;
-                        self.var[j] = var_hat * var_m / denom;
-                    } else {
-                        self.mean[j] = mu;
-                        self.var[j] = var_m;
-                    }
-                    any = true;
-                }
-                if any {
-                    if self.count[mi] == 0 {
-                        stats.cells_new += 1;
-                    }
-                    self.count[mi] += 1;
-                    stats.cells_updated += 1;
-                }
+        for (count, &u) in self.count.iter_mut().zip(&updated) {
+            if u {
+                stats.cells_new += usize::from(*count == 0);
+                *count += 1;
+                stats.cells_updated += 1;
             }
         }
         Ok(stats)
@@ -234,7 +210,173 @@ impl FusedMap {
     }
 }
 
-/// Convenience for callers holding a point: its world cell centre.
-pub fn world_point(x: f64, y: f64, z: f64) -> Point3<f64> {
-    Point3::new(x, y, z)
+/// Moves a row-major `n x n` layer by `(kx, ky)` cells: new `(r, c)` takes
+/// old `(r - kx, c - ky)`, cells without a source take `fill`.
+fn shift_layer<T: Copy>(layer: &mut [T], scratch: &mut [T], n: i64, kx: i64, ky: i64, fill: T) {
+    scratch.copy_from_slice(layer);
+    let nu = n as usize;
+    // columns that have a source: c - ky in [0, n)
+    let (c_lo, c_hi) = (ky.clamp(0, n) as usize, (n + ky).clamp(0, n) as usize);
+    for r in 0..n {
+        let row = &mut layer[r as usize * nu..(r as usize + 1) * nu];
+        let ro = r - kx;
+        if ro < 0 || ro >= n || c_lo >= c_hi {
+            row.fill(fill);
+            continue;
+        }
+        let src = &scratch[ro as usize * nu..(ro as usize + 1) * nu];
+        row[..c_lo].fill(fill);
+        row[c_hi..].fill(fill);
+        let s_lo = (c_lo as i64 - ky) as usize;
+        row[c_lo..c_hi].copy_from_slice(&src[s_lo..s_lo + (c_hi - c_lo)]);
+    }
+}
+
+/// Where each map cell finds its prediction cell.
+struct Lookup {
+    /// Map cells per side.
+    n: usize,
+    /// Centre of map cell (0, 0) relative to the pose's position (world axes).
+    map_top_left: [f64; 2],
+    /// Map cell edge (m).
+    map_cell_m: f64,
+    /// Cosine and sine of the pose's yaw.
+    cos_sin: [f64; 2],
+    /// Front-left corner of the prediction grid (grid frame).
+    pred_top_left: [f64; 2],
+    /// Prediction cell edge (m) and cells per side.
+    pred_cell_m: f64,
+    pred_n: usize,
+    /// `t_z, r20, r21` of the pose, for the world height of a grid point.
+    height: [f64; 3],
+}
+
+impl Lookup {
+    fn fill(&self, source: &mut [u32], inside: &mut [bool], z_offset: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU was just checked to have AVX-512F.
+                return unsafe { self.fill_avx512(source, inside, z_offset) };
+            }
+        }
+        self.fill_portable(source, inside, z_offset);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn fill_avx512(&self, source: &mut [u32], inside: &mut [bool], z_offset: &mut [f32]) {
+        self.fill_portable(source, inside, z_offset);
+    }
+
+    #[inline(always)]
+    fn fill_portable(&self, source: &mut [u32], inside: &mut [bool], z_offset: &mut [f32]) {
+        let n = self.n;
+        let [cos, sin] = self.cos_sin;
+        let inv = 1.0 / self.pred_cell_m;
+        let pn = self.pred_n as f64;
+        let [tz, r20, r21] = self.height;
+        for r in 0..n {
+            let dx = self.map_top_left[0] - r as f64 * self.map_cell_m;
+            let (src, ins, zo) = (
+                &mut source[r * n..(r + 1) * n],
+                &mut inside[r * n..(r + 1) * n],
+                &mut z_offset[r * n..(r + 1) * n],
+            );
+            for c in 0..n {
+                let dy = self.map_top_left[1] - c as f64 * self.map_cell_m;
+                let (xg, yg) = (cos * dx + sin * dy, -sin * dx + cos * dy);
+                let fr = (self.pred_top_left[0] - xg) * inv;
+                let fc = (self.pred_top_left[1] - yg) * inv;
+                let ok = fr >= 0.0 && fc >= 0.0 && fr < pn && fc < pn;
+                let (pr, pc) = (fr.floor().clamp(0.0, pn - 1.0), fc.floor().clamp(0.0, pn - 1.0));
+                src[c] = (pr * pn + pc) as u32;
+                ins[c] = ok;
+                let xc = self.pred_top_left[0] - (pr + 0.5) * self.pred_cell_m;
+                let yc = self.pred_top_left[1] - (pc + 0.5) * self.pred_cell_m;
+                zo[c] = (tz + r20 * xc + r21 * yc) as f32;
+            }
+        }
+    }
+}
+
+/// `out[i] = src[idx[i]]`.
+fn gather(src: &[f32], idx: &[u32], out: &mut [f32]) {
+    for (o, &j) in out.iter_mut().zip(idx) {
+        *o = src[j as usize];
+    }
+}
+
+/// One prediction layer as seen from the map's cells.
+struct Gathered<'a> {
+    /// Prediction means and stddevs of the layer (prediction grid order).
+    mean: &'a [f32],
+    stddev: &'a [f32],
+    /// Per map cell: index of the prediction cell under it...
+    source: &'a [u32],
+    /// ...valid only where this is true.
+    inside: &'a [bool],
+    /// For heights: per map cell world z of the prediction cell's origin,
+    /// and the pose's r22, so that `z_world = offset + r22 * h`.
+    height: Option<(&'a [f32], f32)>,
+}
+
+/// The Kalman update of one layer, branch-free so it vectorises: cells with
+/// a finite measurement are fused, others keep their state.
+fn kalman_update(mean: &mut [f32], var: &mut [f32], layer: &Gathered, updated: &mut [bool]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU was just checked to have AVX-512F.
+            return unsafe { kalman_update_avx512(mean, var, layer, updated) };
+        }
+    }
+    kalman_update_portable(mean, var, layer, updated);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn kalman_update_avx512(mean: &mut [f32], var: &mut [f32], layer: &Gathered, updated: &mut [bool]) {
+    kalman_update_portable(mean, var, layer, updated);
+}
+
+#[inline(always)]
+fn kalman_update_portable(mean: &mut [f32], var: &mut [f32], layer: &Gathered, updated: &mut [bool]) {
+    match layer.height {
+        Some((offset, r22)) => kalman_loop::<true>(mean, var, layer, offset, r22, updated),
+        None => kalman_loop::<false>(mean, var, layer, &[], 1.0, updated),
+    }
+}
+
+#[inline(always)]
+fn kalman_loop<const HEIGHT: bool>(
+    mean: &mut [f32],
+    var: &mut [f32],
+    layer: &Gathered,
+    offset: &[f32],
+    r22: f32,
+    updated: &mut [bool],
+) {
+    let n = mean.len();
+    // Gather first (scalar, two loads a cell), then update contiguous arrays
+    // in a loop the compiler vectorises.
+    let mut z = vec![0f32; n];
+    let mut v = vec![0f32; n];
+    gather(layer.mean, &layer.source[..n], &mut z);
+    gather(layer.stddev, &layer.source[..n], &mut v);
+    let (var, inside, updated) = (&mut var[..n], &layer.inside[..n], &mut updated[..n]);
+    let offset = if HEIGHT { &offset[..n] } else { offset };
+    for i in 0..n {
+        let z = if HEIGHT { offset[i] + r22 * z[i] } else { z[i] };
+        let v = (v[i] * v[i]).max(1e-12);
+        let (m_hat, v_hat) = (mean[i], var[i]);
+        let valid = inside[i] & z.is_finite() & v.is_finite();
+        let seen = v_hat.is_finite();
+        let gain = v_hat / (v_hat + v);
+        let new_mean = if seen { m_hat + gain * (z - m_hat) } else { z };
+        let new_var = if seen { v_hat * v / (v_hat + v) } else { v };
+        mean[i] = if valid { new_mean } else { m_hat };
+        var[i] = if valid { new_var } else { v_hat };
+        updated[i] |= valid;
+    }
 }

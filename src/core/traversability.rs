@@ -87,7 +87,37 @@ pub fn probabilistic(map: &FeatureMap, profile: &RobotProfile) -> Result<Vec<f32
 /// (which costs ~100x on x86).
 pub const MIN_PROBABILITY: f32 = 1e-7;
 
+/// `p *= Φ((crit - μ) / σ)` over a layer, on the widest vector unit the CPU
+/// has (checked at run time, so one binary runs on any x86-64).
 fn multiply_cdf(p: &mut [f32], mu: &[f32], sigma: &[f32], crit: f32) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU was just checked to have AVX-512F.
+            return unsafe { multiply_cdf_avx512(p, mu, sigma, crit) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU was just checked to have AVX2.
+            return unsafe { multiply_cdf_avx2(p, mu, sigma, crit) };
+        }
+    }
+    multiply_cdf_portable(p, mu, sigma, crit);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn multiply_cdf_avx512(p: &mut [f32], mu: &[f32], sigma: &[f32], crit: f32) {
+    multiply_cdf_portable(p, mu, sigma, crit);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn multiply_cdf_avx2(p: &mut [f32], mu: &[f32], sigma: &[f32], crit: f32) {
+    multiply_cdf_portable(p, mu, sigma, crit);
+}
+
+#[inline(always)]
+fn multiply_cdf_portable(p: &mut [f32], mu: &[f32], sigma: &[f32], crit: f32) {
     for ((p, &m), &s) in p.iter_mut().zip(mu).zip(sigma) {
         let z = (crit - m) / s.max(MIN_STDDEV);
         // NaN propagates: an unknown feature makes the cell unknown.
@@ -172,29 +202,40 @@ pub fn nav2_costs(
     Ok(cost)
 }
 
-/// Marks graded cells within `radius_m` of a lethal cell as inscribed.
+/// Marks graded cells within `radius_m` of a lethal cell as inscribed: a disc
+/// dilation done as, per row offset, a window count over row prefix sums of
+/// the lethal cells (O(cells x disc rows), whatever the number of obstacles).
 fn inflate_inscribed(grid: &GridSpec, cost: &mut [u8], radius_m: f64) {
-    let n = grid.cells_per_side as isize;
-    let reach = (radius_m / grid.cell_size_m).floor() as isize;
+    let n = grid.cells_per_side;
+    let radius_cells = radius_m / grid.cell_size_m;
+    let reach = radius_cells.floor() as isize;
     if reach == 0 {
         return;
     }
-    let r2 = (radius_m / grid.cell_size_m).powi(2);
-    let lethal: Vec<usize> = (0..cost.len())
-        .filter(|&i| cost[i] == NAV2_LETHAL)
+    let half: Vec<usize> = (-reach..=reach)
+        .map(|dy| ((radius_cells * radius_cells - (dy * dy) as f64).max(0.0).sqrt() + 1e-9).floor() as usize)
         .collect();
-    for i in lethal {
-        let (r, c) = ((i as isize) / n, (i as isize) % n);
-        for dr in -reach..=reach {
-            for dc in -reach..=reach {
-                let (rr, cc) = (r + dr, c + dc);
-                if rr < 0 || cc < 0 || rr >= n || cc >= n || ((dr * dr + dc * dc) as f64) > r2 {
-                    continue;
+    let mut prefix = vec![0u32; n * (n + 1)];
+    for r in 0..n {
+        for c in 0..n {
+            prefix[r * (n + 1) + c + 1] = prefix[r * (n + 1) + c] + u32::from(cost[r * n + c] == NAV2_LETHAL);
+        }
+    }
+    for r in 0..n {
+        for c in 0..n {
+            if cost[r * n + c] > NAV2_MAX_GRADED {
+                continue;
+            }
+            let near = (-reach..=reach).zip(&half).any(|(dy, &h)| {
+                let rr = r as isize + dy;
+                if rr < 0 || rr >= n as isize {
+                    return false;
                 }
-                let j = (rr * n + cc) as usize;
-                if cost[j] <= NAV2_MAX_GRADED {
-                    cost[j] = NAV2_INSCRIBED;
-                }
+                let row = &prefix[rr as usize * (n + 1)..(rr as usize + 1) * (n + 1)];
+                row[(c + h + 1).min(n)] > row[c.saturating_sub(h)]
+            });
+            if near {
+                cost[r * n + c] = NAV2_INSCRIBED;
             }
         }
     }
@@ -213,40 +254,28 @@ pub fn occupancy_values(nav2: &[u8]) -> Vec<i8> {
         .collect()
 }
 
-/// The standard normal CDF, Φ(z), to about 1e-7 absolute, NaN for NaN;
-/// values below [`MIN_PROBABILITY`] are returned as 0 (|z| > 5.2).
+/// The standard normal CDF, Φ(z), to 1e-7 absolute, NaN for NaN; values
+/// below [`MIN_PROBABILITY`] are returned as 0 (z < -5.2).
 ///
-/// Branch-light and built from `f32` arithmetic only so the per-cell loops
-/// vectorise: `Φ(z) = erfc(-z / √2) / 2` with the Chebyshev-fitted `erfc` of
-/// Numerical Recipes (fractional error < 1.2e-7) and an `exp` by
-/// Cody-Waite range reduction and a degree-6 polynomial.
-#[inline]
+/// Abramowitz & Stegun 26.2.17 (|error| < 7.5e-8): for `a = |z|`,
+/// `Q(a) = φ(a) (b1 t + ... + b5 t^5)` with `t = 1 / (1 + 0.2316419 a)`, and
+/// `Φ(z) = 1 - Q` for `z >= 0`, `Q` otherwise. Built from `f32` arithmetic
+/// and an own `exp` only, so per-cell loops vectorise.
+#[inline(always)]
 pub fn norm_cdf(z: f32) -> f32 {
-    let x = -z * std::f32::consts::FRAC_1_SQRT_2;
-    let ax = x.abs().min(4.0); // erfc(4) / 2 < MIN_PROBABILITY: flushed below
-    let t = 1.0 / (1.0 + 0.5 * ax);
-    let poly = -1.265_512_2
-        + t * (1.000_023_7
-            + t * (0.374_091_96
-                + t * (0.096_784_18
-                    + t * (-0.186_288_06
-                        + t * (0.278_868_07
-                            + t * (-1.135_203_98
-                                + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
-    let erfc_abs = t * fast_exp(-ax * ax + poly);
-    let erfc = if x >= 0.0 { erfc_abs } else { 2.0 - erfc_abs };
-    let cdf = 0.5 * erfc;
-    if z.is_nan() {
-        f32::NAN
-    } else if cdf < MIN_PROBABILITY {
-        0.0
-    } else {
-        cdf
-    }
+    const INV_SQRT_2PI: f32 = 0.398_942_3;
+    // Q(5.3) < MIN_PROBABILITY: clamping there keeps exp's argument normal.
+    let a = z.abs().min(5.3);
+    let t = 1.0 / (1.0 + 0.231_641_9 * a);
+    let poly = t * (0.319_381_53 + t * (-0.356_563_78 + t * (1.781_477_9 + t * (-1.821_256 + t * 1.330_274_4))));
+    let q = INV_SQRT_2PI * fast_exp(-0.5 * a * a) * poly;
+    let q = if q < MIN_PROBABILITY { 0.0 } else { q };
+    let cdf = if z >= 0.0 { 1.0 - q } else { q };
+    if z.is_nan() { f32::NAN } else { cdf }
 }
 
 /// `e^x` for `x` in about [-87, 0]; ~1e-7 relative accuracy, vectorisable.
-#[inline]
+#[inline(always)]
 fn fast_exp(x: f32) -> f32 {
     let x = x.max(-87.0);
     let y = x * std::f32::consts::LOG2_E;
@@ -257,7 +286,13 @@ fn fast_exp(x: f32) -> f32 {
         + f * (1.0
             + f * (0.5
                 + f * (1.0 / 6.0 + f * (1.0 / 24.0 + f * (1.0 / 120.0 + f * (1.0 / 720.0))))));
-    let bits = ((k as i32 + 127) as u32) << 23;
+    // 2^k from the bits of the rounded sum: its low mantissa bits hold k
+    // (integer ops only, so the loop stays vectorised).
+    let bits = (y + 12_582_912.0)
+        .to_bits()
+        .wrapping_sub(0x4B40_0000)
+        .wrapping_add(127)
+        << 23;
     p * f32::from_bits(bits)
 }
 
