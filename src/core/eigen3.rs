@@ -23,28 +23,84 @@ pub fn smallest_eigenpair(
     a12: f64,
     a22: f64,
 ) -> Option<(f64, [f64; 3])> {
+    let (lambda, v, ok, _) = kernel([a00, a01, a02, a11, a12, a22], MAX_NEWTON_STEPS);
+    ok.then_some((lambda, v))
+}
+
+/// Newton steps of the vectorised pass; quadratic convergence makes 8 ample
+/// for plane-like neighbourhoods, and a fixed count keeps it branch-free.
+const NEWTON_STEPS: usize = 8;
+/// Newton steps for the few matrices (nearly isotropic spreads) that the
+/// vectorised pass leaves unconverged.
+const MAX_NEWTON_STEPS: usize = 100;
+
+/// Covariance matrices in structure-of-arrays form, `[a00, a01, a02, a11,
+/// a12, a22]` per entry.
+pub type Covariances = Vec<[f64; 6]>;
+
+/// [`smallest_eigenpair`] over many matrices at once: for each, the smallest
+/// eigenvalue, `|z|` of its unit eigenvector, and whether the plane is
+/// defined. Branch-free, so it vectorises across matrices (AVX-512 where the
+/// CPU has it).
+pub fn smallest_eigen_batch(cov: &[[f64; 6]], lambda: &mut [f64], normal_z: &mut [f64], ok: &mut [bool]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU was just checked to have AVX-512F.
+            return unsafe { batch_avx512(cov, lambda, normal_z, ok) };
+        }
+    }
+    batch_portable(cov, lambda, normal_z, ok);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn batch_avx512(cov: &[[f64; 6]], lambda: &mut [f64], normal_z: &mut [f64], ok: &mut [bool]) {
+    batch_portable(cov, lambda, normal_z, ok);
+}
+
+#[inline(always)]
+fn batch_portable(cov: &[[f64; 6]], lambda: &mut [f64], normal_z: &mut [f64], ok: &mut [bool]) {
+    let n = cov.len();
+    let (lambda, normal_z, ok) = (&mut lambda[..n], &mut normal_z[..n], &mut ok[..n]);
+    let mut unconverged = vec![false; n];
+    for i in 0..n {
+        let (l, v, good, done) = kernel(cov[i], NEWTON_STEPS);
+        lambda[i] = l;
+        normal_z[i] = v[2].abs();
+        ok[i] = good;
+        unconverged[i] = !done;
+    }
+    for i in (0..n).filter(|&i| unconverged[i]) {
+        let (l, v, good, _) = kernel(cov[i], MAX_NEWTON_STEPS);
+        lambda[i] = l;
+        normal_z[i] = v[2].abs();
+        ok[i] = good;
+    }
+}
+
+#[inline(always)]
+/// Smallest eigenvalue, its unit eigenvector, whether the plane is defined,
+/// and whether Newton's method converged within `steps`.
+fn kernel(a: [f64; 6], steps: usize) -> (f64, [f64; 3], bool, bool) {
+    let [a00, a01, a02, a11, a12, a22] = a;
     let trace = a00 + a11 + a22;
     let minors = a00 * a11 - a01 * a01 + a00 * a22 - a02 * a02 + a11 * a22 - a12 * a12;
     let det = a00 * (a11 * a22 - a12 * a12) - a01 * (a01 * a22 - a12 * a02)
         + a02 * (a01 * a12 - a11 * a02);
     // minors = λ1λ2 + λ1λ3 + λ2λ3: tiny relative to trace² means at most one
     // direction of spread, i.e. collinear points.
-    if !(trace > 0.0) || minors <= 1e-10 * trace * trace {
-        return None;
-    }
+    let spread = trace > 0.0 && minors > 1e-10 * trace * trace;
     let mut lambda = 0.0f64;
-    for _ in 0..32 {
+    let mut step = 0.0f64;
+    for _ in 0..steps {
         let p = ((lambda - trace) * lambda + minors) * lambda - det;
         let dp = (3.0 * lambda - 2.0 * trace) * lambda + minors;
-        if !(dp > 0.0) {
-            break;
-        }
-        let step = -p / dp;
+        step = if dp > 0.0 { -p / dp } else { 0.0 };
         lambda += step;
-        if step.abs() <= 1e-13 * trace {
-            break;
-        }
     }
+    // relative precision 1e-9 in λ: roughness (sqrt λ) to 5e-10
+    let converged = step.abs() <= 1e-9 * lambda + 1e-15 * trace;
     // The eigenvector is orthogonal to the rows of (A - λI): take the best
     // conditioned cross product of two of them.
     let r0 = [a00 - lambda, a01, a02];
@@ -54,18 +110,14 @@ pub fn smallest_eigenpair(
     let c02 = cross(r0, r2);
     let c12 = cross(r1, r2);
     let (n01, n02, n12) = (norm2(c01), norm2(c02), norm2(c12));
-    let (v, n) = if n01 >= n02 && n01 >= n12 {
-        (c01, n01)
-    } else if n02 >= n12 {
-        (c02, n02)
-    } else {
-        (c12, n12)
-    };
-    if !(n > 0.0) {
-        return None;
-    }
-    let inv = 1.0 / n.sqrt();
-    Some((lambda.max(0.0), [v[0] * inv, v[1] * inv, v[2] * inv]))
+    let pick01 = n01 >= n02 && n01 >= n12;
+    let pick02 = !pick01 && n02 >= n12;
+    let sel = |k: usize| if pick01 { c01[k] } else if pick02 { c02[k] } else { c12[k] };
+    let v = [sel(0), sel(1), sel(2)];
+    let nn = if pick01 { n01 } else if pick02 { n02 } else { n12 };
+    let good = spread && nn > 0.0;
+    let inv = if good { 1.0 / nn.sqrt() } else { 0.0 };
+    (lambda.max(0.0), [v[0] * inv, v[1] * inv, v[2] * inv], good, converged)
 }
 
 #[inline]

@@ -21,7 +21,7 @@
 //! elevations are collinear.
 
 use crate::core::cloud::PointCloud;
-use crate::core::eigen3::smallest_eigenpair;
+use crate::core::eigen3::smallest_eigen_batch;
 use crate::core::feature_map::{Feature, FeatureMap};
 use crate::core::grid::GridSpec;
 use crate::error::{Error, Result};
@@ -257,17 +257,22 @@ fn fill_height_layers(bins: &HeightBins, params: &MappingParams, map: &mut Featu
 /// The `q` quantile of `v` by nearest rank on `round(q * (len - 1))`;
 /// reorders `v`.
 fn quantile_in_place(v: &mut [f32], q: f64) -> f32 {
-    let k = (q * (v.len() - 1) as f64).round() as usize;
+    let k = (q * (v.len() - 1) as f64 + 0.5) as usize; // nearest rank, no libm call
     *v.select_nth_unstable_by(k, f32::total_cmp).1
 }
 
 /// Disc sums of plane-fit moments over an elevation layer, by row prefix sums.
+///
+/// Within one grid row x is constant, so a row span's x moments follow from
+/// its count and y, z sums: the prefix sums hold only the six moments
+/// 1, y, z, yy, yz, zz (y in metres from the left column, z from the mean
+/// elevation).
 struct PlaneFitter {
     n: usize,
     cell_size_m: f64,
-    /// Moments per cell: 1, x, y, z, xx, xy, xz, yy, yz, zz (cells without an
-    /// elevation contribute zeros); as row prefix sums, `(n + 1)` per row.
-    prefix: Vec<[f64; 10]>,
+    /// Row prefix sums, `(n + 1)` per row, of the moments above (cells
+    /// without an elevation contribute zeros).
+    prefix: Vec<[f64; 6]>,
 }
 
 impl PlaneFitter {
@@ -280,16 +285,16 @@ impl PlaneFitter {
             .filter(|e| e.is_finite())
             .fold((0.0f64, 0usize), |(s, c), &e| (s + f64::from(e), c + 1));
         let z_ref = if count > 0 { sum / count as f64 } else { 0.0 };
-        let mut prefix = vec![[0.0f64; 10]; n * (n + 1)];
+        let mut prefix = vec![[0.0f64; 6]; n * (n + 1)];
         for r in 0..n {
             let base = r * (n + 1);
             for c in 0..n {
                 let e = elevation[r * n + c];
                 let mut m = prefix[base + c];
                 if e.is_finite() {
-                    let (x, y, z) = (r as f64 * s, c as f64 * s, f64::from(e) - z_ref);
-                    let add = [1.0, x, y, z, x * x, x * y, x * z, y * y, y * z, z * z];
-                    for k in 0..10 {
+                    let (y, z) = (c as f64 * s, f64::from(e) - z_ref);
+                    let add = [1.0, y, z, y * y, y * z, z * z];
+                    for k in 0..6 {
                         m[k] += add[k];
                     }
                 }
@@ -321,12 +326,16 @@ impl PlaneFitter {
             .collect();
         let mut slope = vec![f32::NAN; n * n];
         let mut rough = vec![f32::NAN; n * n];
+        // Moments per cell first, then all plane fits in one batch.
+        let (mut cells, mut counts, mut cov) = (Vec::new(), Vec::new(), Vec::new());
         for r in 0..n as isize {
             for c in 0..n as isize {
                 let cell = r as usize * n + c as usize;
                 if !mask[cell] {
                     continue;
                 }
+                // moments 1, x, y, z, xx, xy, xz, yy, yz, zz with x relative
+                // to this cell's row
                 let mut m = [0.0f64; 10];
                 for (i, dy) in (-reach..=reach).enumerate() {
                     let rr = r + dy;
@@ -337,37 +346,74 @@ impl PlaneFitter {
                     let hi = ((c + half[i] + 1).min(n as isize)) as usize;
                     let row = &self.prefix[rr as usize * (n + 1)..];
                     let (a, b) = (&row[lo], &row[hi]);
-                    for k in 0..10 {
-                        m[k] += b[k] - a[k];
-                    }
+                    let span = [b[0] - a[0], b[1] - a[1], b[2] - a[2], b[3] - a[3], b[4] - a[4], b[5] - a[5]];
+                    let x = dy as f64 * self.cell_size_m;
+                    m[0] += span[0];
+                    m[1] += span[0] * x;
+                    m[2] += span[1];
+                    m[3] += span[2];
+                    m[4] += span[0] * x * x;
+                    m[5] += span[1] * x;
+                    m[6] += span[2] * x;
+                    m[7] += span[3];
+                    m[8] += span[4];
+                    m[9] += span[5];
                 }
-                if let Some((s, rg)) = plane_from_moments(&m, min_cells) {
-                    slope[cell] = s as f32;
-                    rough[cell] = rg as f32;
+                if m[0] >= min_cells as f64 {
+                    cells.push(cell as u32);
+                    counts.push(m[0]);
+                    cov.push(covariance(&m));
                 }
+            }
+        }
+        let k = cells.len();
+        let (mut lambda, mut nz, mut ok) = (vec![0.0; k], vec![0.0; k], vec![false; k]);
+        smallest_eigen_batch(&cov, &mut lambda, &mut nz, &mut ok);
+        for i in 0..k {
+            if ok[i] {
+                let cell = cells[i] as usize;
+                slope[cell] = acos_unit(nz[i].min(1.0)) as f32;
+                rough[cell] = (lambda[i] * counts[i] / (counts[i] - 1.0)).sqrt() as f32;
             }
         }
         (slope, rough)
     }
 }
 
-/// Slope (rad) and roughness (m) of the PCA plane of the moments `m`
+/// The covariance `[cxx, cxy, cxz, cyy, cyz, czz]` of the moments `m`
 /// (count, first and second moments of x, y, z).
-fn plane_from_moments(m: &[f64; 10], min_cells: usize) -> Option<(f64, f64)> {
-    let count = m[0];
-    if count < min_cells as f64 {
-        return None;
-    }
-    let inv = 1.0 / count;
+fn covariance(m: &[f64; 10]) -> [f64; 6] {
+    let inv = 1.0 / m[0];
     let (mx, my, mz) = (m[1] * inv, m[2] * inv, m[3] * inv);
-    let cxx = m[4] * inv - mx * mx;
-    let cxy = m[5] * inv - mx * my;
-    let cxz = m[6] * inv - mx * mz;
-    let cyy = m[7] * inv - my * my;
-    let cyz = m[8] * inv - my * mz;
-    let czz = m[9] * inv - mz * mz;
-    let (lambda_min, normal) = smallest_eigenpair(cxx, cxy, cxz, cyy, cyz, czz)?;
-    let slope = normal[2].abs().min(1.0).acos();
-    let rough = (lambda_min * count / (count - 1.0)).sqrt();
-    Some((slope, rough))
+    [
+        m[4] * inv - mx * mx,
+        m[5] * inv - mx * my,
+        m[6] * inv - mx * mz,
+        m[7] * inv - my * my,
+        m[8] * inv - my * mz,
+        m[9] * inv - mz * mz,
+    ]
+}
+
+/// `acos(x)` for `x` in [0, 1], Abramowitz & Stegun 4.4.46 (|error| <= 2e-8
+/// rad), several times cheaper than libm's.
+#[inline]
+fn acos_unit(x: f64) -> f64 {
+    let p = 1.570_796_305_0
+        + x * (-0.214_598_801_6
+            + x * (0.088_978_987_4
+                + x * (-0.050_174_304_3
+                    + x * (0.030_891_881_0 + x * (-0.017_088_125_6 + x * (0.006_670_090_1 + x * -0.001_262_491_1))))));
+    (1.0 - x).sqrt() * p
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn acos_unit_matches_libm() {
+        for i in 0..=10_000 {
+            let x = f64::from(i) / 10_000.0;
+            assert!((super::acos_unit(x) - x.acos()).abs() < 3e-8, "x = {x}");
+        }
+    }
 }
