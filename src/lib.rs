@@ -25,6 +25,7 @@ pub mod error;
 pub mod io;
 pub mod map_file;
 pub mod render;
+pub mod sim;
 
 pub use crate::core::cloud::PointCloud;
 pub use crate::error::{Error, Result};

@@ -1,3 +1,4 @@
+mod cli;
 mod common;
 mod features;
 mod fusion;
