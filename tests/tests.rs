@@ -1,2 +1,3 @@
 //! One integration-test binary; a module per area.
+#![allow(clippy::unwrap_used)]
 mod it;

@@ -43,6 +43,14 @@ pub struct MappingParams {
     /// overhangs the robot walks under; it is also the upper end of the
     /// paper's ceiling-crop range (0.5-1.0 m).
     pub max_height_above_sensor_m: f64,
+    /// Ground-truth mode for dense scans of whole environments: when set, the
+    /// height cap is this far above each cell's own `terrain` instead of
+    /// above the sensor (a building has no single sensor height; floors at
+    /// different levels each keep what stands on them, ceilings go). The
+    /// dataset uses 1.6 m: the sensor-relative cap of a robot whose sensor is
+    /// 0.6 m up.
+    #[serde(default)]
+    pub cap_above_terrain_m: Option<f64>,
     /// Radius of the foothold disc for `local_slope` / `local_rough` (m).
     /// Default 0.10 m: a quadruped foot is 2-5 cm across and is placed with a
     /// few centimetres of error, so the ground within 10 cm decides a step.
@@ -61,6 +69,7 @@ impl Default for MappingParams {
             terrain_quantile: 0.01,
             elevation_quantile: 0.99,
             max_height_above_sensor_m: 1.0,
+            cap_above_terrain_m: None,
             foothold_radius_m: 0.10,
             footprint_radius_m: 0.30,
             min_fit_cells: 3,
@@ -85,7 +94,7 @@ impl MappingParams {
                 "must not exceed elevation_quantile",
             ));
         }
-        if !(self.max_height_above_sensor_m > 0.0) {
+        if self.max_height_above_sensor_m.is_nan() || self.max_height_above_sensor_m <= 0.0 {
             return Err(Error::invalid(
                 "max_height_above_sensor_m",
                 format!(
@@ -104,6 +113,11 @@ impl MappingParams {
                     format!("must be in (0, 5] m, got {r}"),
                 ));
             }
+        }
+        if let Some(c) = self.cap_above_terrain_m
+            && !(c.is_finite() && c > 0.0)
+        {
+            return Err(Error::invalid("cap_above_terrain_m", format!("must be > 0 m, got {c}")));
         }
         if self.min_fit_cells < 3 {
             return Err(Error::invalid(
@@ -145,10 +159,13 @@ pub fn compute_features(
     grid.validate()?;
     params.validate()?;
     cloud.check_finite()?;
-    let height_cap_z = map_from_sensor.translation.z + params.max_height_above_sensor_m;
-    let (bins, stats) = bin_heights(cloud, map_from_sensor, grid, height_cap_z);
+    let height_cap_z = match params.cap_above_terrain_m {
+        Some(_) => f64::INFINITY,
+        None => map_from_sensor.translation.z + params.max_height_above_sensor_m,
+    };
+    let (bins, mut stats) = bin_heights(cloud, map_from_sensor, grid, height_cap_z);
     let mut map = FeatureMap::empty(*grid);
-    fill_height_layers(&bins, params, &mut map);
+    stats.points_above_height_cap += fill_height_layers(&bins, params, &mut map);
     let elevation = map.layer(Feature::Elevation).to_vec();
     let planes = PlaneFitter::new(grid, &elevation);
     for (radius, slope, rough) in [
@@ -232,7 +249,10 @@ fn bin_heights(
     (HeightBins { start, z }, stats)
 }
 
-fn fill_height_layers(bins: &HeightBins, params: &MappingParams, map: &mut FeatureMap) {
+/// Fills terrain, elevation and step; returns how many points the
+/// terrain-relative cap removed (0 without one).
+fn fill_height_layers(bins: &HeightBins, params: &MappingParams, map: &mut FeatureMap) -> usize {
+    let mut capped = 0;
     let n_cells = map.grid.cell_count();
     let mut z = bins.z.clone();
     let mut terrain = vec![f32::NAN; n_cells];
@@ -244,7 +264,22 @@ fn fill_height_layers(bins: &HeightBins, params: &MappingParams, map: &mut Featu
         }
         let heights = &mut z[a..b];
         terrain[cell] = quantile_in_place(heights, params.terrain_quantile);
-        elevation[cell] = quantile_in_place(heights, params.elevation_quantile);
+        let kept = match params.cap_above_terrain_m {
+            Some(cap) => {
+                let limit = terrain[cell] + cap as f32;
+                let mut k = 0;
+                for j in 0..heights.len() {
+                    if heights[j] <= limit {
+                        heights.swap(j, k);
+                        k += 1;
+                    }
+                }
+                capped += heights.len() - k;
+                k
+            }
+            None => heights.len(),
+        };
+        elevation[cell] = quantile_in_place(&mut heights[..kept], params.elevation_quantile);
         map.observed[cell] = true;
     }
     let step: Vec<f32> = elevation.iter().zip(&terrain).map(|(e, t)| e - t).collect();
@@ -252,6 +287,7 @@ fn fill_height_layers(bins: &HeightBins, params: &MappingParams, map: &mut Featu
     map.layer_mut(Feature::Elevation)
         .copy_from_slice(&elevation);
     map.layer_mut(Feature::Step).copy_from_slice(&step);
+    capped
 }
 
 /// The `q` quantile of `v` by nearest rank on `round(q * (len - 1))`;

@@ -120,7 +120,7 @@ impl RobotProfile {
             }
         }
         let total: f32 = w.iter().sum();
-        if !(total > 0.0) {
+        if total <= 0.0 || total.is_nan() {
             return Err(Error::invalid("weights", "must not all be zero"));
         }
         for x in &mut w {

@@ -3,5 +3,9 @@
 //! simulated lidar, noising, label crops and dataset shards. Pure
 //! computation: files are read and written by the CLI.
 
+pub mod dataset;
 pub mod env;
+pub mod lidar;
+pub mod noise;
 pub mod rng;
+pub mod shard;

@@ -32,8 +32,7 @@ fn variance_never_increases_and_equal_sigma_converges_to_the_mean() {
     for k in 1..=200 {
         let z = truth + 0.05 * rng.normal() as f32;
         values.push(f64::from(z));
-        // alternate wide and narrow sigmas: variance must still never grow
-        let sd = if k % 2 == 0 { 0.1 } else { 0.1 };
+        let sd = 0.1;
         fused
             .fuse(&prediction(grid, z, sd), &Isometry3::identity())
             .unwrap();

@@ -4,4 +4,5 @@ mod features;
 mod fusion;
 mod grid;
 mod io;
+mod sim;
 mod traversability;

@@ -1,0 +1,303 @@
+//! `unrealnet datagen`: training shards from one environment.
+
+use crate::cli::{create_out_dir, write_json};
+use crate::core::cloud::PointCloud;
+use crate::core::feature_map::{Feature, FeatureMap};
+use crate::core::profile::RobotProfile;
+use crate::core::traversability::probabilistic;
+use crate::error::Error;
+use crate::io::{CloudFormat, read_cloud};
+use crate::render::{heat_map_rgb, turbo, write_png_rgb, NO_DATA_RGB};
+use crate::sim::dataset::{DatasetParams, Prepared, Sample, Split, generate_sample};
+use crate::sim::env::{ProceduralParams, procedural};
+use crate::sim::lidar::LidarModel;
+use crate::sim::noise::NoiseConfig;
+use crate::sim::rng::Rng;
+use crate::sim::shard;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// Arguments of `unrealnet datagen`.
+#[derive(Debug, Args)]
+pub struct DatagenArgs {
+    /// The environment: `procedural:SEED` or a dense scan file (any reader format).
+    #[arg(long)]
+    pub env: String,
+    /// Format of a scan file, when the extension does not tell.
+    #[arg(long)]
+    pub format: Option<CloudFormat>,
+    /// Number of samples.
+    #[arg(long)]
+    pub samples: usize,
+    /// Seed of poses and noise (the environment's own seed is in `--env`).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output folder for shards and manifest.json.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Simulated sensor: os1-64 or os1-128.
+    #[arg(long, default_value = "os1-64")]
+    pub sensor: String,
+    /// Columns per revolution: 512, 1024 or 2048.
+    #[arg(long, default_value_t = 1024)]
+    pub columns: usize,
+    /// Clean data: skip the noising pipeline (the paper's no-aug ablation).
+    #[arg(long)]
+    pub clean: bool,
+    /// Region of the environment: train (first 70% along x) or test.
+    #[arg(long, default_value = "train")]
+    pub split: Split,
+    /// Environment id written into the shards (index in a multi-environment dataset).
+    #[arg(long, default_value_t = 0)]
+    pub env_id: i32,
+    /// Samples per shard file.
+    #[arg(long, default_value_t = 32)]
+    pub shard_size: usize,
+    /// Worker threads (default: all cores). The output does not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Also draw the paper's dataset figure for the first samples here.
+    #[arg(long)]
+    pub preview: Option<PathBuf>,
+    /// How many samples to draw with --preview.
+    #[arg(long, default_value_t = 4)]
+    pub preview_samples: usize,
+    /// Point spacing of procedural environments (m).
+    #[arg(long, default_value_t = ProceduralParams::default().spacing_m)]
+    pub env_spacing_m: f64,
+    /// Edge of procedural environments (m).
+    #[arg(long, default_value_t = ProceduralParams::default().size_m)]
+    pub env_size_m: f64,
+}
+
+/// The environment's cloud and a description for the manifest.
+fn load_env(a: &DatagenArgs) -> crate::Result<(PointCloud, serde_json::Value)> {
+    if let Some(seed) = a.env.strip_prefix("procedural:") {
+        let seed: u64 = seed
+            .parse()
+            .map_err(|_| Error::invalid("env", format!("`procedural:SEED` needs an integer seed, got `{seed}`")))?;
+        let params = ProceduralParams {
+            spacing_m: a.env_spacing_m,
+            size_m: a.env_size_m,
+            ..ProceduralParams::default()
+        };
+        let env = procedural(seed, &params)?;
+        let desc = json!({ "source": a.env, "name": env.name, "kind": env.kind, "seed": seed, "params": {
+            "spacing_m": params.spacing_m, "noise_m": params.noise_m, "size_m": params.size_m } });
+        Ok((env.cloud, desc))
+    } else {
+        let path = Path::new(&a.env);
+        let mut cloud = read_cloud(path, a.format)?;
+        let dropped = cloud.remove_nonfinite();
+        Ok((cloud, json!({ "source": a.env, "name": a.env, "kind": "scan", "dropped_nonfinite": dropped })))
+    }
+}
+
+/// Runs `unrealnet datagen`.
+pub fn run(a: &DatagenArgs) -> anyhow::Result<()> {
+    let model = LidarModel::by_name(&a.sensor, a.columns)?;
+    let noise_cfg = NoiseConfig { clean: a.clean, ..NoiseConfig::default() };
+    noise_cfg.validate()?;
+    if a.samples == 0 || a.shard_size == 0 {
+        return Err(Error::invalid("samples", "--samples and --shard-size must be at least 1").into());
+    }
+    let params = DatasetParams::default();
+    create_out_dir(&a.out)?;
+    let t_all = Instant::now();
+
+    let t = Instant::now();
+    let (cloud, env_desc) = load_env(a)?;
+    let env_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let env = Prepared::new(&cloud, &params)?;
+    let pose_cells = env.pose_cells(a.split);
+    let truth_s = t.elapsed().as_secs_f64();
+    eprintln!(
+        "{}: {} points, ground truth {} x {} cells ({} observed, {} free, {} pose cells in {:?}) in {:.1} s + {:.1} s",
+        a.env, cloud.len(), env.truth.grid.cells_per_side, env.truth.grid.cells_per_side,
+        env.truth.observed_cells(), env.free.iter().filter(|&&f| f).count(), pose_cells.len(), a.split, env_s, truth_s
+    );
+    drop(cloud);
+
+    let threads = a.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
+    let root = Rng::new(a.seed);
+    let bar = ProgressBar::new(a.samples as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} samples  {per_sec}  eta {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let t = Instant::now();
+    let mut shards = Vec::new();
+    let mut stats = NoiseTally::default();
+    let mut previewed = 0;
+    for (shard_no, first) in (0..a.samples).step_by(a.shard_size).enumerate() {
+        let count = a.shard_size.min(a.samples - first);
+        let slots: Vec<Mutex<Option<crate::Result<Sample>>>> = (0..count).map(|_| Mutex::new(None)).collect();
+        std::thread::scope(|s| {
+            for w in 0..threads {
+                let (slots, env, params, model, noise_cfg, pose_cells, root, bar) =
+                    (&slots, &env, &params, &model, &noise_cfg, &pose_cells, &root, &bar);
+                s.spawn(move || {
+                    for j in (w..count).step_by(threads) {
+                        let mut rng = root.fork((first + j) as u64);
+                        let sample = generate_sample(env, params, model, noise_cfg, a.split, pose_cells, &mut rng);
+                        if let Ok(mut slot) = slots[j].lock() {
+                            *slot = Some(sample);
+                        }
+                        bar.inc(1);
+                    }
+                });
+            }
+        });
+        let mut samples = Vec::with_capacity(count);
+        for slot in slots {
+            let sample = slot.into_inner().ok().flatten().ok_or_else(|| anyhow::anyhow!("a worker thread failed"))??;
+            samples.push(sample);
+        }
+        for s in &samples {
+            stats.add(s);
+        }
+        if let Some(dir) = &a.preview {
+            create_out_dir(dir)?;
+            for s in samples.iter().take(a.preview_samples.saturating_sub(previewed)) {
+                preview(dir, previewed, s, &params, &model)?;
+                previewed += 1;
+            }
+        }
+        let name = format!("shard-{shard_no:05}.safetensors");
+        let path = a.out.join(&name);
+        std::fs::write(&path, shard::to_bytes(&samples, a.env_id, &params.grid)?).map_err(|e| Error::io(&path, e))?;
+        shards.push(json!({ "file": name, "samples": count }));
+    }
+    bar.finish();
+    let samples_s = t.elapsed().as_secs_f64();
+    let manifest = json!({
+        "format_version": shard::SHARD_FORMAT_VERSION,
+        "samples": a.samples,
+        "shards": shards,
+        "environment": env_desc,
+        "env_id": a.env_id,
+        "split": a.split,
+        "split_x_m": env.split_x_m,
+        "seed": a.seed,
+        "sensor": model,
+        "noise": noise_cfg,
+        "dataset": params,
+        "ground_truth": {
+            "grid": env.truth.grid, "observed_cells": env.truth.observed_cells(),
+            "free_cells": env.free.iter().filter(|&&f| f).count(), "pose_cells": pose_cells.len(),
+        },
+        "noise_stats": stats.to_json(),
+        "timings_s": { "environment": env_s, "ground_truth": truth_s, "samples": samples_s,
+            "total": t_all.elapsed().as_secs_f64(), "samples_per_s": a.samples as f64 / samples_s, "threads": threads },
+    });
+    write_json(&a.out.join("manifest.json"), &manifest)?;
+    eprintln!(
+        "{} samples in {:.1} s ({:.1} samples/s, {} threads), whole run {:.1} s -> {}",
+        a.samples, samples_s, a.samples as f64 / samples_s, threads, t_all.elapsed().as_secs_f64(), a.out.display()
+    );
+    Ok(())
+}
+
+/// Running counts of what the noising pipeline did.
+#[derive(Default)]
+struct NoiseTally {
+    samples: usize,
+    ceiling: usize,
+    masks: [usize; 4],
+    returns: usize,
+    salt_pepper_replaced: usize,
+    points: usize,
+}
+
+impl NoiseTally {
+    fn add(&mut self, s: &Sample) {
+        self.samples += 1;
+        self.ceiling += usize::from(s.noise.ceiling_dz_max_m.is_some());
+        if let Some(m) = s.noise.robot_mask {
+            self.masks[m as usize] += 1;
+        }
+        self.returns += s.noise.returns_in;
+        self.salt_pepper_replaced += s.noise.salt_pepper_replaced;
+        self.points += s.points.len();
+    }
+
+    fn to_json(&self) -> serde_json::Value {
+        let n = self.samples.max(1) as f64;
+        json!({
+            "ceiling_crop_fraction": self.ceiling as f64 / n,
+            "robot_mask_fraction": self.masks.iter().sum::<usize>() as f64 / n,
+            "robot_mask_counts": self.masks,
+            "salt_pepper_replaced_fraction": self.salt_pepper_replaced as f64 / self.returns.max(1) as f64,
+            "mean_points_per_sample": self.points as f64 / n,
+        })
+    }
+}
+
+/// The paper's dataset figure for one sample: range image before and after
+/// noising (top), bird's-eye views of both clouds, the ground-truth
+/// elevation crop and a Spot traversability map (bottom).
+fn preview(dir: &Path, k: usize, s: &Sample, params: &DatasetParams, model: &LidarModel) -> crate::Result<()> {
+    let (w, h) = (model.columns, model.beams);
+    let row_scale = (256 / h).max(1);
+    let range_rgb = |r: &[f32]| -> Vec<u8> {
+        let mut out = Vec::with_capacity(w * h * row_scale * 3);
+        for row in 0..h {
+            for _ in 0..row_scale {
+                for col in 0..w {
+                    let v = r[row * w + col];
+                    out.extend_from_slice(&if v > 0.0 { turbo(v / 10.0) } else { NO_DATA_RGB });
+                }
+            }
+        }
+        out
+    };
+    let grid = params.grid;
+    let side = grid.cells_per_side;
+    let bev = |pts: &[[f32; 3]]| -> Vec<f32> {
+        let mut top = vec![f32::NAN; side * side];
+        for p in pts {
+            if let Some((r, c)) = grid.cell_of(f64::from(p[0]), f64::from(p[1])) {
+                let v = &mut top[grid.index(r, c)];
+                *v = if v.is_nan() { p[2] } else { v.max(p[2]) };
+            }
+        }
+        top
+    };
+    let n = grid.cell_count();
+    let label = FeatureMap {
+        grid,
+        mean: s.label_mean.clone(),
+        stddev: None,
+        observed: s.label_mask.iter().map(|&m| m != 0).collect(),
+    };
+    let trav = probabilistic(&label, &RobotProfile::preset("spot")?)?;
+    let elevation = &s.label_mean[Feature::Elevation.index() * n..(Feature::Elevation.index() + 1) * n];
+    let scale = 3;
+    let panels = [
+        heat_map_rgb(&bev(&s.clean_points), side, (-1.0, 1.0), scale),
+        heat_map_rgb(&bev(&s.points), side, (-1.0, 1.0), scale),
+        heat_map_rgb(elevation, side, (-1.0, 1.0), scale),
+        heat_map_rgb(&trav, side, (0.0, 1.0), scale),
+    ];
+    let pw = side * scale;
+    let width = (2 * w).max(4 * pw + 30);
+    let height = h * row_scale + 10 + pw;
+    let mut canvas = vec![255u8; width * height * 3];
+    let mut blit = |img: &[u8], iw: usize, ih: usize, x0: usize, y0: usize| {
+        for y in 0..ih {
+            let dst = ((y0 + y) * width + x0) * 3;
+            canvas[dst..dst + iw * 3].copy_from_slice(&img[y * iw * 3..(y + 1) * iw * 3]);
+        }
+    };
+    blit(&range_rgb(&s.range_clean), w, h * row_scale, 0, 0);
+    blit(&range_rgb(&s.range_noised), w, h * row_scale, w, 0);
+    for (i, p) in panels.iter().enumerate() {
+        blit(p, pw, pw, i * (pw + 10), h * row_scale + 10);
+    }
+    write_png_rgb(&dir.join(format!("sample{k:02}.png")), width, height, &canvas)
+}
