@@ -105,9 +105,9 @@ impl LidarModel {
             return None;
         }
         let w = self.columns as f64;
-        let col = ((std::f64::consts::PI - az) / std::f64::consts::TAU * w).floor();
-        let col = col.rem_euclid(w) as usize;
-        Some((row as usize, col.min(self.columns - 1)))
+        // az in [-π, π] gives a column in [0, w]; w itself wraps to 0
+        let col = ((std::f64::consts::PI - az) / std::f64::consts::TAU * w) as usize;
+        Some((row as usize, if col >= self.columns { col - self.columns } else { col }))
     }
 }
 
@@ -280,7 +280,7 @@ pub fn simulate(
             if r < r_min || r > r_max {
                 continue;
             }
-            let Some((row, col)) = model.pixel_of(y.atan2(x), z.atan2(horiz)) else { continue };
+            let Some((row, col)) = model.pixel_of(fast_atan2(y, x), fast_atan2(z, horiz)) else { continue };
             let i = row * model.columns + col;
             if r < best[i] {
                 best[i] = r;
@@ -366,7 +366,45 @@ pub fn remove_see_through(scan: &mut Scan) {
     }
 }
 
+/// `atan2(y, x)` to within 1.1e-5 rad (a pixel is 3e-3 rad wide or more),
+/// several times cheaper than libm's: a minimax polynomial on [0, 1] and
+/// octant reflections.
+#[inline]
+pub fn fast_atan2(y: f64, x: f64) -> f64 {
+    let (ax, ay) = (x.abs(), y.abs());
+    let (lo, hi) = if ax < ay { (ax, ay) } else { (ay, ax) };
+    if hi == 0.0 {
+        return 0.0;
+    }
+    let a = lo / hi;
+    let s = a * a;
+    let mut r = ((-0.046_496_474_9 * s + 0.159_314_22) * s - 0.327_622_764) * s * a + a;
+    if ay > ax {
+        r = std::f64::consts::FRAC_PI_2 - r;
+    }
+    if x < 0.0 {
+        r = std::f64::consts::PI - r;
+    }
+    if y < 0.0 { -r } else { r }
+}
+
 /// The world point a return came from, for tests and previews.
 pub fn return_in_world(world_from_sensor: &Isometry3<f64>, p: [f32; 3]) -> Point3<f64> {
     world_from_sensor * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]))
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn fast_atan2_is_within_about_1e5_rad() {
+        for i in 0..3600 {
+            let a = (f64::from(i) / 10.0).to_radians() - std::f64::consts::PI;
+            for r in [0.01, 1.0, 50.0] {
+                let (y, x) = (r * a.sin(), r * a.cos());
+                let d = super::fast_atan2(y, x) - y.atan2(x);
+                let d = (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+                assert!(d.abs() < 1.1e-5, "{a}: {d}");
+            }
+        }
+    }
 }
