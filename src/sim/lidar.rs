@@ -366,9 +366,9 @@ pub fn remove_see_through(scan: &mut Scan) {
     }
 }
 
-/// `atan2(y, x)` to within 1.2e-5 rad (a pixel is 3e-3 rad wide or more),
-/// several times cheaper than libm's: a minimax polynomial on [0, 1] and
-/// octant reflections.
+/// `atan2(y, x)` to within 1e-7 rad, several times cheaper than libm's:
+/// Abramowitz & Stegun 4.4.49 on [0, 1] (|error| <= 2e-8) and octant
+/// reflections.
 #[inline]
 pub fn fast_atan2(y: f64, x: f64) -> f64 {
     let (ax, ay) = (x.abs(), y.abs());
@@ -378,7 +378,13 @@ pub fn fast_atan2(y: f64, x: f64) -> f64 {
     }
     let a = lo / hi;
     let s = a * a;
-    let mut r = ((-0.046_496_474_9 * s + 0.159_314_22) * s - 0.327_622_764) * s * a + a;
+    let mut r = a
+        * (1.0
+            + s * (-0.333_331_452_8
+                + s * (0.199_935_508_5
+                    + s * (-0.142_088_994_4
+                        + s * (0.106_562_639_3
+                            + s * (-0.075_289_640_0 + s * (0.042_909_613_8 + s * (-0.016_165_736_7 + s * 0.002_866_225_7))))))));
     if ay > ax {
         r = std::f64::consts::FRAC_PI_2 - r;
     }
@@ -396,14 +402,14 @@ pub fn return_in_world(world_from_sensor: &Isometry3<f64>, p: [f32; 3]) -> Point
 #[cfg(test)]
 mod tests {
     #[test]
-    fn fast_atan2_is_within_about_1e5_rad() {
+    fn fast_atan2_is_within_1e7_rad() {
         for i in 0..3600 {
             let a = (f64::from(i) / 10.0).to_radians() - std::f64::consts::PI;
             for r in [0.01, 1.0, 50.0] {
                 let (y, x) = (r * a.sin(), r * a.cos());
                 let d = super::fast_atan2(y, x) - y.atan2(x);
                 let d = (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-                assert!(d.abs() < 1.2e-5, "{a}: {d}");
+                assert!(d.abs() < 1e-7, "{a}: {d}");
             }
         }
     }
