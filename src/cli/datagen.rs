@@ -282,7 +282,8 @@ fn preview(dir: &Path, k: usize, s: &Sample, params: &DatasetParams, model: &Lid
         heat_map_rgb(&bev(&s.clean_points), side, (-1.0, 1.0), scale),
         heat_map_rgb(&bev(&s.points), side, (-1.0, 1.0), scale),
         heat_map_rgb(elevation, side, (-1.0, 1.0), scale),
-        heat_map_rgb(&trav, side, (0.0, 1.0), scale),
+        // untraversable is hot: 1 - p on the same colour map
+        heat_map_rgb(&trav.iter().map(|p| 1.0 - p).collect::<Vec<f32>>(), side, (0.0, 1.0), scale),
     ];
     let pw = side * scale;
     let width = (2 * w).max(4 * pw + 30);

@@ -1,6 +1,7 @@
 //! Command-line front-end: argument types and one function per subcommand.
 //! The binary only parses arguments and prints errors.
 
+pub mod datagen;
 pub mod features;
 pub mod traversability;
 
@@ -22,6 +23,8 @@ pub enum Command {
     Features(features::FeaturesArgs),
     /// Turn a feature map into traversability and Nav2 costs for a robot.
     Traversability(traversability::TraversabilityArgs),
+    /// Generate training shards from a dense environment (simulated lidar + noising).
+    Datagen(datagen::DatagenArgs),
 }
 
 /// Runs a parsed command line.
@@ -29,6 +32,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Features(a) => features::run(&a),
         Command::Traversability(a) => traversability::run(&a),
+        Command::Datagen(a) => datagen::run(&a),
     }
 }
 

@@ -1,1 +1,2292 @@
-//! (being written)
+//! Procedural construction-site environments: dense, scanner-like point
+//! clouds standing in for the paper's registered FARO / Leica scans (section
+//! "Creating a High-Quality, Real-World Dataset"), from which ground-truth
+//! maps are computed and a simulated lidar samples from poses in free space.
+//!
+//! # Frame and units
+//! Every coordinate is in the site's world frame: metres, z up, x and y in
+//! `[0, size_m]`. The main floor lies at z = 0; outdoor terrain undulates
+//! about its level, pits and trenches go below it, raised floors above it.
+//! Angles are radians, headings counter-clockwise from +x.
+//!
+//! # How an environment is built
+//! 1. *Composition*, one function per kind, places things with a seeded
+//!    [`Rng`]: levels, ramps, stairs, pits and trenches reshape the ground;
+//!    heaps, walls, pillars, boxes, pallets and clutter stand on it; cables and
+//!    pipes are tubes lying on it; ceilings and door lintels are flat panels.
+//!    Each placed thing is also recorded as a [`Landmark`].
+//! 2. *Sampling*: the ground and everything standing on it form one 2.5-D
+//!    height field, sampled on a jittered lattice of `spacing_m`. Where two
+//!    neighbouring samples differ by more than a step, the vertical face
+//!    between them is found by bisection and sampled as a column of points
+//!    (walls, box sides, risers, pit walls, kerbs). Tubes and panels are
+//!    sampled on their own surfaces. Gaussian noise of `noise_m` is added along
+//!    z on the height field and along the surface normal elsewhere.
+//! 3. One of the eight symmetries of the square footprint (quarter turns and
+//!    a mirror) is applied, so the orientation of a layout varies too.
+//!
+//! # Density
+//! Everything a legged robot walks on or bumps into is sampled at
+//! `spacing_m`: the height field, tubes, and the lowest
+//! [`FINE_FACE_HEIGHT_M`] of every vertical face. Higher up, faces thin out
+//! (2 x spacing up to 2 m above their foot, [`COARSE_SPACING_FACTOR`] x above),
+//! and ceilings and lintels use [`COARSE_SPACING_FACTOR`] x: they only occlude
+//! and bound the lidar, and a 24 m site of walls at 1 cm would be 20-30 M
+//! points. A consumer that splats points (the lidar simulation) should allow
+//! for that coarser spacing above 0.3 m on walls.
+//!
+//! # What a height field cannot hold
+//! Overhangs other than ceilings and lintels: the sides of a stacked box that
+//! overhangs the box below, and the fork openings of a pallet, are filled
+//! down to the ground, as a scanner looking from afar would nearly see them.
+//! Undersides are never sampled (a terrestrial scanner stands on the floor).
+
+use crate::core::cloud::PointCloud;
+use crate::error::{Error, Result};
+use crate::sim::rng::Rng;
+use serde::{Deserialize, Serialize};
+use std::f64::consts::{FRAC_PI_2, PI, TAU};
+
+/// The six procedural environment kinds, in the order `procedural(seed)`
+/// picks them (`seed % 6`); the layout within a kind varies with the seed.
+///
+/// * `offices`: rooms off a corridor, doorways, ceiling; boxes, pallets,
+///   cables, clutter, floor ducts.
+/// * `split_level`: a lower and a raised floor joined by a ramp and stairs,
+///   an unguarded drop-off, a pit, pillars, partitions, ceiling.
+/// * `yard`: uneven outdoor ground with gravel/sand heaps, concrete slabs, a
+///   site container, pallet stacks, pipe bundles, bricks, cables, a trench.
+/// * `hall`: a large hall with a pillar grid, a loading dock reached by a
+///   ramp, an inspection pit, rows of loaded pallets, ceiling.
+/// * `excavation`: uneven ground around a deep pit reached by an earth ramp
+///   and stairs, trenches, spoil heaps, large pipes.
+/// * `mixed`: a building (rooms, pillar, ceiling) on a slab above a yard,
+///   with stairs and a ramp down, heaps, pallets and clutter outside.
+pub const PROCEDURAL_KINDS: [&str; 6] =
+    ["offices", "split_level", "yard", "hall", "excavation", "mixed"];
+
+/// Smallest accepted footprint edge (m).
+pub const MIN_SIZE_M: f64 = 8.0;
+/// Largest accepted footprint edge (m).
+pub const MAX_SIZE_M: f64 = 100.0;
+/// Largest accepted number of height-field lattice points, `(size_m / spacing_m)²`.
+pub const MAX_LATTICE_POINTS: f64 = 6.4e7;
+/// Height (m) above its foot up to which a vertical face is sampled at
+/// `spacing_m`.
+pub const FINE_FACE_HEIGHT_M: f64 = 0.3;
+/// Spacing multiplier of the coarsest surfaces: faces more than 2 m above
+/// their foot, ceilings and lintels.
+pub const COARSE_SPACING_FACTOR: f64 = 4.0;
+
+/// Parameters of a procedural environment.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ProceduralParams {
+    /// Point spacing on the sampled surfaces (m), as in a registered and
+    /// subsampled scanner cloud. Default 0.01 m; accepted 0.002-0.2 m.
+    pub spacing_m: f64,
+    /// Standard deviation of the Gaussian noise added to every point along z
+    /// (height field) or the surface normal (faces, tubes, panels), in m.
+    /// Default 0.002 m (a FARO Focus at 10-25 m); accepted 0-0.05 m.
+    pub noise_m: f64,
+    /// Edge of the square footprint (m). Default 24 m; accepted 8-100 m.
+    pub size_m: f64,
+}
+
+impl Default for ProceduralParams {
+    fn default() -> Self {
+        Self {
+            spacing_m: 0.01,
+            noise_m: 0.002,
+            size_m: 24.0,
+        }
+    }
+}
+
+impl ProceduralParams {
+    /// Checks ranges and the point budget; errors name the parameter.
+    pub fn validate(&self) -> Result<()> {
+        if !(0.002..=0.2).contains(&self.spacing_m) {
+            return Err(Error::invalid(
+                "spacing_m",
+                format!("must be in [0.002, 0.2] m, got {}", self.spacing_m),
+            ));
+        }
+        if !(0.0..=0.05).contains(&self.noise_m) {
+            return Err(Error::invalid(
+                "noise_m",
+                format!("must be in [0, 0.05] m, got {}", self.noise_m),
+            ));
+        }
+        if !(MIN_SIZE_M..=MAX_SIZE_M).contains(&self.size_m) {
+            return Err(Error::invalid(
+                "size_m",
+                format!(
+                    "must be in [{MIN_SIZE_M}, {MAX_SIZE_M}] m, got {}",
+                    self.size_m
+                ),
+            ));
+        }
+        let lattice = (self.size_m / self.spacing_m).powi(2);
+        if lattice > MAX_LATTICE_POINTS {
+            return Err(Error::invalid(
+                "spacing_m",
+                format!(
+                    "{} m over a {} m footprint would sample {:.0} M ground points, more than \
+                     the {:.0} M accepted; use a coarser spacing or a smaller size_m",
+                    self.spacing_m,
+                    self.size_m,
+                    lattice / 1e6,
+                    MAX_LATTICE_POINTS / 1e6
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A generated environment: a dense cloud and what was placed in it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Environment {
+    /// Display name, e.g. `procedural:7 (split_level)`.
+    pub name: String,
+    /// The kind, one of [`PROCEDURAL_KINDS`].
+    pub kind: String,
+    /// The seed it was generated from.
+    pub seed: u64,
+    /// The parameters it was generated with.
+    pub params: ProceduralParams,
+    /// The points, world frame (m, z up, x and y in `[0, size_m]`).
+    pub cloud: PointCloud,
+    /// Smallest x, y, z over the points (m, world frame).
+    pub bounds_min: [f64; 3],
+    /// Largest x, y, z over the points (m, world frame).
+    pub bounds_max: [f64; 3],
+    /// Everything placed, in placement order, world frame.
+    pub landmarks: Vec<Landmark>,
+}
+
+impl Environment {
+    /// The landmarks of one kind, by name ([`LandmarkKind::name`]).
+    pub fn landmarks_named<'a>(&'a self, name: &'a str) -> impl Iterator<Item = &'a Landmark> {
+        self.landmarks.iter().filter(move |l| l.kind.name() == name)
+    }
+}
+
+/// One placed thing, as metadata for tests, pose sampling and inspection.
+///
+/// Its footprint is a rectangle in the world frame: centre `centre_xy`, half
+/// extents `half_extent_xy` along its own axes `u` (at `heading_rad` from +x)
+/// and `v` (90° counter-clockwise from `u`). Ramps and stairs rise along +u.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Landmark {
+    /// What it is, with kind-specific dimensions.
+    pub kind: LandmarkKind,
+    /// Centre of the footprint, `[x, y]` in m.
+    pub centre_xy: [f64; 2],
+    /// Half extents along `u` and `v`, m.
+    pub half_extent_xy: [f64; 2],
+    /// Direction of `u`, rad counter-clockwise from +x, in (-π, π].
+    pub heading_rad: f64,
+    /// Lowest z of the thing (m): its foot, or for a hole its bottom at the
+    /// centre.
+    pub z_min: f64,
+    /// Highest z of the thing (m): its top, or for a hole the rim at the
+    /// centre (for a pit, the highest rim).
+    pub z_max: f64,
+}
+
+impl Landmark {
+    /// `[u, v]` of world point `(x, y)` in the landmark's axes (m).
+    pub fn to_local(&self, x: f64, y: f64) -> [f64; 2] {
+        let (s, c) = self.heading_rad.sin_cos();
+        let (dx, dy) = (x - self.centre_xy[0], y - self.centre_xy[1]);
+        [dx * c + dy * s, -dx * s + dy * c]
+    }
+
+    /// World `[x, y]` of local `(u, v)` (m).
+    pub fn to_world(&self, u: f64, v: f64) -> [f64; 2] {
+        let (s, c) = self.heading_rad.sin_cos();
+        [
+            self.centre_xy[0] + u * c - v * s,
+            self.centre_xy[1] + u * s + v * c,
+        ]
+    }
+
+    /// True when `(x, y)` lies in the footprint shrunk by `margin_m` on every
+    /// side (a negative margin grows it).
+    pub fn contains_xy(&self, x: f64, y: f64, margin_m: f64) -> bool {
+        let [u, v] = self.to_local(x, y);
+        u.abs() <= self.half_extent_xy[0] - margin_m && v.abs() <= self.half_extent_xy[1] - margin_m
+    }
+}
+
+/// The kinds of [`Landmark`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum LandmarkKind {
+    /// A flat patch of floor kept free of everything (cables included):
+    /// `z_min == z_max` is its height.
+    ClearFloor,
+    /// A raised or lowered floor (mezzanine, loading dock, building slab) at
+    /// `z_max`, with at least one unguarded edge (a drop-off).
+    Level,
+    /// A plane ramp rising along +u from `z_min` to `z_max`.
+    Ramp {
+        /// Inclination from the horizontal (rad).
+        angle_rad: f64,
+    },
+    /// A straight flight rising along +u from `z_min` to `z_max`; step `k`
+    /// (0-based) covers `u` in `[-half + k tread, -half + (k+1) tread)` at
+    /// `z_min + (k + 1) riser`, the last one flush with the upper floor.
+    Stairs {
+        /// Height of one step (m).
+        riser_m: f64,
+        /// Depth of one step (m).
+        tread_m: f64,
+        /// Number of risers.
+        steps: u32,
+    },
+    /// A piece of wall between doorways (`half_extent_xy[1]` is half its
+    /// thickness), standing on the floor up to `z_max`.
+    Wall,
+    /// The gap of a doorway: `z_min` is the floor, `z_max` the head (the
+    /// lintel's underside, or the wall top where there is no ceiling).
+    Doorway,
+    /// A ceiling panel at `z_max`.
+    Ceiling,
+    /// A pillar from the floor to `z_max`.
+    Pillar {
+        /// Round (diameter `2 half_extent_xy[0]`) rather than square.
+        round: bool,
+    },
+    /// A heap of loose material (gravel, sand, spoil): a rounded cone of
+    /// footprint radius `half_extent_xy[0]` from `z_min` to about `z_max`.
+    Heap,
+    /// A box (`z_min` its underside, `z_max` its top); stacks are one
+    /// landmark per box.
+    Box,
+    /// One EUR pallet or a stack of them (1.2 x 0.8 m, 0.144 m each, with
+    /// gaps between the top boards).
+    Pallet,
+    /// A loose cable lying on the floor.
+    Cable {
+        /// Diameter (m).
+        diameter_m: f64,
+        /// Centreline points (m, world frame), about 5 cm apart.
+        path: Vec<[f64; 3]>,
+    },
+    /// A straight pipe lying on the floor along u.
+    Pipe {
+        /// Diameter (m).
+        diameter_m: f64,
+    },
+    /// A small solid piece of clutter: brick, debris, plank offcut.
+    Clutter,
+    /// A pit, trench or floor duct: `z_min` its bottom, `z_max` its rim.
+    Hole,
+    /// The whole footprint has uneven outdoor ground.
+    RoughGround {
+        /// Largest deviation of the smooth terrain from its mean level (m).
+        amplitude_m: f64,
+    },
+}
+
+impl LandmarkKind {
+    /// snake_case name of the kind.
+    pub fn name(&self) -> &'static str {
+        match self {
+            LandmarkKind::ClearFloor => "clear_floor",
+            LandmarkKind::Level => "level",
+            LandmarkKind::Ramp { .. } => "ramp",
+            LandmarkKind::Stairs { .. } => "stairs",
+            LandmarkKind::Wall => "wall",
+            LandmarkKind::Doorway => "doorway",
+            LandmarkKind::Ceiling => "ceiling",
+            LandmarkKind::Pillar { .. } => "pillar",
+            LandmarkKind::Heap => "heap",
+            LandmarkKind::Box => "box",
+            LandmarkKind::Pallet => "pallet",
+            LandmarkKind::Cable { .. } => "cable",
+            LandmarkKind::Pipe { .. } => "pipe",
+            LandmarkKind::Clutter => "clutter",
+            LandmarkKind::Hole => "hole",
+            LandmarkKind::RoughGround { .. } => "rough_ground",
+        }
+    }
+}
+
+/// Generates procedural environment `seed`: kind `PROCEDURAL_KINDS[seed % 6]`,
+/// layout, content and noise all drawn from the seed, identical bit for bit
+/// for the same seed and parameters.
+pub fn procedural(seed: u64, params: &ProceduralParams) -> Result<Environment> {
+    params.validate()?;
+    let kind_index = (seed % COMPOSERS.len() as u64) as usize;
+    let kind = PROCEDURAL_KINDS[kind_index];
+    let root = Rng::new(seed);
+    let mut layout = Layout::new(params.size_m, root.fork(STREAM_LAYOUT));
+    COMPOSERS[kind_index](&mut layout);
+    let mut xyz = layout.render(params, &root.fork(STREAM_SAMPLING));
+    let symmetry = Symmetry::draw(&mut root.fork(STREAM_SYMMETRY), params.size_m);
+    for p in &mut xyz {
+        let (x, y) = symmetry.point(f64::from(p[0]), f64::from(p[1]));
+        (p[0], p[1]) = (x as f32, y as f32);
+    }
+    let landmarks = layout
+        .landmarks
+        .into_iter()
+        .map(|l| symmetry.landmark(l))
+        .collect();
+    let (bounds_min, bounds_max) = bounds(&xyz)?;
+    Ok(Environment {
+        name: format!("procedural:{seed} ({kind})"),
+        kind: kind.to_string(),
+        seed,
+        params: *params,
+        cloud: PointCloud::from_xyz(xyz),
+        bounds_min,
+        bounds_max,
+        landmarks,
+    })
+}
+
+const STREAM_LAYOUT: u64 = 1;
+const STREAM_SAMPLING: u64 = 2;
+const STREAM_SYMMETRY: u64 = 3;
+
+/// One composition function per kind, in [`PROCEDURAL_KINDS`] order.
+const COMPOSERS: [fn(&mut Layout); 6] = [offices, split_level, yard, hall, excavation, mixed];
+
+fn bounds(xyz: &[[f32; 3]]) -> Result<([f64; 3], [f64; 3])> {
+    if xyz.is_empty() {
+        return Err(Error::invalid("params", "the environment has no points"));
+    }
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in xyz {
+        for k in 0..3 {
+            lo[k] = lo[k].min(f64::from(p[k]));
+            hi[k] = hi[k].max(f64::from(p[k]));
+        }
+    }
+    Ok((lo, hi))
+}
+
+// ---------------------------------------------------------------------------
+// Plane geometry
+// ---------------------------------------------------------------------------
+
+/// An axis-aligned rectangle in the x-y plane (m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Aabb {
+    min: [f64; 2],
+    max: [f64; 2],
+}
+
+impl Aabb {
+    fn new(x0: f64, y0: f64, x1: f64, y1: f64) -> Self {
+        Self {
+            min: [x0.min(x1), y0.min(y1)],
+            max: [x0.max(x1), y0.max(y1)],
+        }
+    }
+
+    /// Grown by `m` on every side (shrunk for negative `m`).
+    fn expand(self, m: f64) -> Self {
+        Self {
+            min: [self.min[0] - m, self.min[1] - m],
+            max: [self.max[0] + m, self.max[1] + m],
+        }
+    }
+
+    fn size(&self) -> [f64; 2] {
+        [self.max[0] - self.min[0], self.max[1] - self.min[1]]
+    }
+
+    fn area(&self) -> f64 {
+        let [w, h] = self.size();
+        w.max(0.0) * h.max(0.0)
+    }
+
+    fn overlaps(&self, o: &Aabb) -> bool {
+        self.min[0] < o.max[0] && o.min[0] < self.max[0] && self.min[1] < o.max[1] && o.min[1] < self.max[1]
+    }
+
+    fn contains(&self, p: [f64; 2]) -> bool {
+        p[0] >= self.min[0] && p[0] <= self.max[0] && p[1] >= self.min[1] && p[1] <= self.max[1]
+    }
+}
+
+/// An oriented rectangle: centre, half extents along its axes u and v, and
+/// the direction of u.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Rect2 {
+    centre: [f64; 2],
+    half: [f64; 2],
+    cos: f64,
+    sin: f64,
+}
+
+impl Rect2 {
+    fn new(centre: [f64; 2], half: [f64; 2], heading: f64) -> Self {
+        let (sin, cos) = heading.sin_cos();
+        Self { centre, half, cos, sin }
+    }
+
+    fn axis_aligned(a: Aabb) -> Self {
+        Self {
+            centre: [0.5 * (a.min[0] + a.max[0]), 0.5 * (a.min[1] + a.max[1])],
+            half: [0.5 * (a.max[0] - a.min[0]), 0.5 * (a.max[1] - a.min[1])],
+            cos: 1.0,
+            sin: 0.0,
+        }
+    }
+
+    fn heading(&self) -> f64 {
+        self.sin.atan2(self.cos)
+    }
+
+    fn local(&self, x: f64, y: f64) -> [f64; 2] {
+        let (dx, dy) = (x - self.centre[0], y - self.centre[1]);
+        [dx * self.cos + dy * self.sin, -dx * self.sin + dy * self.cos]
+    }
+
+    fn inside(&self, x: f64, y: f64) -> Option<[f64; 2]> {
+        let [u, v] = self.local(x, y);
+        (u.abs() <= self.half[0] && v.abs() <= self.half[1]).then_some([u, v])
+    }
+
+    fn world(&self, u: f64, v: f64) -> [f64; 2] {
+        [
+            self.centre[0] + u * self.cos - v * self.sin,
+            self.centre[1] + u * self.sin + v * self.cos,
+        ]
+    }
+
+    fn aabb(&self) -> Aabb {
+        let ex = self.cos.abs() * self.half[0] + self.sin.abs() * self.half[1];
+        let ey = self.sin.abs() * self.half[0] + self.cos.abs() * self.half[1];
+        Aabb::new(
+            self.centre[0] - ex,
+            self.centre[1] - ey,
+            self.centre[0] + ex,
+            self.centre[1] + ey,
+        )
+    }
+
+    /// Centre, corners and edge midpoints: where to probe the ground under it.
+    fn probes(&self) -> [[f64; 2]; 9] {
+        let [hu, hv] = self.half;
+        let mut out = [[0.0; 2]; 9];
+        let mut k = 0;
+        for u in [-hu, 0.0, hu] {
+            for v in [-hv, 0.0, hv] {
+                out[k] = self.world(u, v);
+                k += 1;
+            }
+        }
+        out
+    }
+}
+
+fn wrap_angle(a: f64) -> f64 {
+    let a = a.rem_euclid(TAU);
+    if a > PI { a - TAU } else { a }
+}
+
+/// One of the eight symmetries of the square `[0, size]²`: an optional mirror
+/// (y -> size - y) followed by `quarter_turns` counter-clockwise quarter
+/// turns about the centre.
+#[derive(Debug, Clone, Copy)]
+struct Symmetry {
+    quarter_turns: u8,
+    mirror: bool,
+    size: f64,
+}
+
+impl Symmetry {
+    fn draw(rng: &mut Rng, size: f64) -> Self {
+        let k = rng.below(8);
+        Self {
+            quarter_turns: (k % 4) as u8,
+            mirror: k >= 4,
+            size,
+        }
+    }
+
+    fn point(&self, x: f64, y: f64) -> (f64, f64) {
+        let s = self.size;
+        let (x, y) = if self.mirror { (x, s - y) } else { (x, y) };
+        match self.quarter_turns {
+            0 => (x, y),
+            1 => (s - y, x),
+            2 => (s - x, s - y),
+            _ => (y, s - x),
+        }
+    }
+
+    fn heading(&self, h: f64) -> f64 {
+        let h = if self.mirror { -h } else { h };
+        wrap_angle(h + f64::from(self.quarter_turns) * FRAC_PI_2)
+    }
+
+    fn landmark(&self, mut l: Landmark) -> Landmark {
+        let (x, y) = self.point(l.centre_xy[0], l.centre_xy[1]);
+        l.centre_xy = [x, y];
+        l.heading_rad = self.heading(l.heading_rad);
+        if let LandmarkKind::Cable { path, .. } = &mut l.kind {
+            for p in path.iter_mut() {
+                (p[0], p[1]) = self.point(p[0], p[1]);
+            }
+        }
+        l
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Ground and shapes: the height field
+// ---------------------------------------------------------------------------
+
+/// Smooth 2-D value noise in [-1, 1] on a square lattice of `cell` metres.
+#[derive(Debug, Clone)]
+struct ValueNoise {
+    n: usize,
+    inv_cell: f64,
+    values: Vec<f32>,
+}
+
+impl ValueNoise {
+    fn new(rng: &mut Rng, extent_m: f64, cell_m: f64) -> Self {
+        let n = (extent_m / cell_m).ceil() as usize + 4;
+        let values = (0..n * n).map(|_| rng.range(-1.0, 1.0) as f32).collect();
+        Self {
+            n,
+            inv_cell: 1.0 / cell_m,
+            values,
+        }
+    }
+
+    fn at(&self, x: f64, y: f64) -> f64 {
+        let lim = (self.n - 2) as f64;
+        let fx = (x * self.inv_cell + 1.0).clamp(0.0, lim);
+        let fy = (y * self.inv_cell + 1.0).clamp(0.0, lim);
+        let (ix, iy) = (fx as usize, fy as usize);
+        let (tx, ty) = (fade(fx - ix as f64), fade(fy - iy as f64));
+        let v = |i: usize, j: usize| f64::from(self.values[j * self.n + i]);
+        let a = lerp(v(ix, iy), v(ix + 1, iy), tx);
+        let b = lerp(v(ix, iy + 1), v(ix + 1, iy + 1), tx);
+        lerp(a, b, ty)
+    }
+}
+
+fn fade(t: f64) -> f64 {
+    t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
+}
+
+fn lerp(a: f64, b: f64, t: f64) -> f64 {
+    a + (b - a) * t
+}
+
+/// The bare ground: a level, optionally with smooth terrain and fine grit.
+#[derive(Debug, Clone)]
+struct Ground {
+    /// Mean level (m).
+    level: f64,
+    /// Terrain octaves: noise and amplitude (m).
+    octaves: Vec<(ValueNoise, f64)>,
+    /// Fine texture (6 cm cells), also used on heaps.
+    texture: ValueNoise,
+    /// Amplitude of the texture on the bare ground (m).
+    grit: f64,
+}
+
+impl Ground {
+    fn height(&self, x: f64, y: f64) -> f64 {
+        let mut z = self.level;
+        for (noise, amp) in &self.octaves {
+            z += amp * noise.at(x, y);
+        }
+        if self.grit > 0.0 {
+            z += self.grit * self.texture.at(x, y);
+        }
+        z
+    }
+}
+
+/// How a shape combines with what lies below it: ground shapes replace the
+/// height so far (in placement order), heaps and solids raise it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Layer {
+    Ground,
+    Heap,
+    Solid,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Area {
+    Rect(Rect2),
+    Disc { centre: [f64; 2], radius: f64 },
+}
+
+/// The height of a shape over its area.
+#[derive(Debug, Clone, Copy)]
+enum Form {
+    /// At a fixed height.
+    Flat(f64),
+    /// This far below the height so far (trenches in terrain).
+    Lowered(f64),
+    /// Rising linearly along u across the rectangle.
+    Ramp { z_low: f64, z_high: f64 },
+    /// Steps rising along u.
+    Stairs { z_low: f64, riser: f64, tread: f64, steps: u32 },
+    /// The deck of an EUR pallet whose underside is at `z_base`.
+    Pallet { z_base: f64 },
+    /// A rounded cone with a wobbly outline and textured surface.
+    Heap { z_base: f64, height: f64, radius: f64, wobble: [f64; 4], texture: f64 },
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Shape {
+    area: Area,
+    form: Form,
+    layer: Layer,
+    /// False for tops hidden in the ceiling (walls, pillars).
+    top_visible: bool,
+    aabb: Aabb,
+}
+
+impl Shape {
+    fn new(area: Area, form: Form, layer: Layer, top_visible: bool) -> Self {
+        let aabb = match area {
+            Area::Rect(r) => r.aabb(),
+            Area::Disc { centre, radius } => Aabb::new(
+                centre[0] - radius,
+                centre[1] - radius,
+                centre[0] + radius,
+                centre[1] + radius,
+            ),
+        };
+        Self { area, form, layer, top_visible, aabb }
+    }
+
+    /// Height of the shape at `(x, y)`, given the height `below` so far;
+    /// `None` outside it (or in a gap of it).
+    fn height(&self, x: f64, y: f64, below: f64, ground: &Ground) -> Option<f64> {
+        let (local, half) = match self.area {
+            Area::Rect(r) => (r.inside(x, y)?, r.half),
+            Area::Disc { centre, radius } => {
+                let d = [x - centre[0], y - centre[1]];
+                if d[0] * d[0] + d[1] * d[1] > radius * radius {
+                    return None;
+                }
+                (d, [radius, radius])
+            }
+        };
+        let along = (local[0] + half[0]) / (2.0 * half[0]).max(1e-9);
+        Some(match self.form {
+            Form::Flat(z) => z,
+            Form::Lowered(depth) => below - depth,
+            Form::Ramp { z_low, z_high } => lerp(z_low, z_high, along.clamp(0.0, 1.0)),
+            Form::Stairs { z_low, riser, tread, steps } => {
+                let k = ((local[0] + half[0]) / tread).floor().clamp(0.0, f64::from(steps) - 1.0);
+                z_low + (k + 1.0) * riser
+            }
+            Form::Pallet { z_base } => z_base + pallet_deck(local)?,
+            Form::Heap { z_base, height, radius, wobble, texture } => {
+                let theta = local[1].atan2(local[0]);
+                let outline = radius
+                    * (1.0 + wobble[0] * (2.0 * theta + wobble[1]).sin() + wobble[2] * (3.0 * theta + wobble[3]).sin());
+                let rho = local[0].hypot(local[1]) / outline;
+                if rho >= 1.0 {
+                    return None;
+                }
+                let profile = 1.0 - rho.powf(1.5);
+                z_base + height * profile + texture * profile.sqrt() * ground.texture.at(x, y)
+            }
+        })
+    }
+}
+
+/// EUR pallet (EN 13698-1) seen from above, local `[u, v]` with u along the
+/// 1.2 m side: the height of the deck above the pallet's underside, or
+/// `None` in a gap down to the floor.
+fn pallet_deck([u, v]: [f64; 2]) -> Option<f64> {
+    /// Top deck boards across v: 145, 100, 145, 100, 145 mm, equal gaps.
+    const TOP_BOARDS: [(f64, f64); 5] = [
+        (-0.4, -0.255),
+        (-0.21375, -0.11375),
+        (-0.0725, 0.0725),
+        (0.11375, 0.21375),
+        (0.255, 0.4),
+    ];
+    /// Cross boards under the top deck, across u: 145 mm each.
+    const CROSS_BOARDS: [(f64, f64); 3] = [(-0.6, -0.455), (-0.0725, 0.0725), (0.455, 0.6)];
+    if TOP_BOARDS.iter().any(|&(a, b)| (a..=b).contains(&v)) {
+        Some(PALLET_HEIGHT_M)
+    } else if CROSS_BOARDS.iter().any(|&(a, b)| (a..=b).contains(&u)) {
+        Some(PALLET_HEIGHT_M - 0.022)
+    } else {
+        None
+    }
+}
+
+const PALLET_HALF_M: [f64; 2] = [0.6, 0.4];
+const PALLET_HEIGHT_M: f64 = 0.144;
+
+/// The ground plus shapes sorted by layer: the height field.
+struct Field<'a> {
+    ground: &'a Ground,
+    shapes: &'a [Shape],
+}
+
+impl Field<'_> {
+    /// Height at `(x, y)` from the shapes listed in `idx` (ascending), and
+    /// whether the top there is visible.
+    fn height(&self, idx: &[u32], x: f64, y: f64) -> (f64, bool) {
+        self.combine(idx.iter().map(|&k| &self.shapes[k as usize]), x, y)
+    }
+
+    /// Height at `(x, y)` from all shapes.
+    fn height_all(&self, x: f64, y: f64) -> f64 {
+        self.combine(self.shapes.iter(), x, y).0
+    }
+
+    fn combine<'s>(&self, shapes: impl Iterator<Item = &'s Shape>, x: f64, y: f64) -> (f64, bool) {
+        let mut z = self.ground.height(x, y);
+        let mut visible = true;
+        for s in shapes {
+            if let Some(h) = s.height(x, y, z, self.ground)
+                && (s.layer == Layer::Ground || h > z)
+            {
+                z = h;
+                visible = s.top_visible;
+            }
+        }
+        (z, visible)
+    }
+
+    /// Indices of the shapes whose bounding box meets `region`.
+    fn shapes_in(&self, region: &Aabb) -> Vec<u32> {
+        (0..self.shapes.len() as u32)
+            .filter(|&k| self.shapes[k as usize].aabb.overlaps(region))
+            .collect()
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Surface sampling
+// ---------------------------------------------------------------------------
+
+/// Lattice points per tile side: tiles bound the shapes each point tests
+/// and are the unit of parallel work.
+const TILE: usize = 64;
+/// Jitter of a lattice point, as a fraction of the spacing either way.
+const JITTER: f64 = 0.3;
+/// Bisection steps locating a vertical face between two lattice points.
+const BISECTIONS: usize = 12;
+/// Bands of a vertical face by height above its foot: top of the band (m)
+/// and spacing multiplier.
+const FACE_BANDS: [(f64, f64); 3] = [
+    (FINE_FACE_HEIGHT_M, 1.0),
+    (2.0, 2.0),
+    (f64::INFINITY, COARSE_SPACING_FACTOR),
+];
+
+/// The jittered sampling lattice over `[0, size]²`.
+#[derive(Debug, Clone, Copy)]
+struct Lattice {
+    /// Points per side.
+    n: usize,
+    /// Distance between points (m).
+    step: f64,
+}
+
+/// One height-field sample.
+#[derive(Debug, Clone, Copy)]
+struct Sample {
+    x: f64,
+    y: f64,
+    z: f64,
+    visible: bool,
+}
+
+/// The random stream of lattice point `(i, j)`, sub-stream `k` (0: position,
+/// 1: top noise, 2 and 3: faces towards +x and +y).
+fn lattice_rng(base: &Rng, i: usize, j: usize, k: u64) -> Rng {
+    base.fork(((i as u64) << 34) | ((j as u64) << 4) | k)
+}
+
+/// Samples the height field: its visible tops and its vertical faces.
+///
+/// Work is split by tiles over threads; every point's randomness comes from
+/// its own lattice stream and tiles are concatenated in order, so the result
+/// does not depend on the number of threads.
+fn sample_height_field(field: &Field, lattice: Lattice, noise: f64, rng: &Rng) -> Vec<[f32; 3]> {
+    let tiles_per_side = lattice.n.div_ceil(TILE);
+    let tiles: Vec<(usize, usize)> = (0..tiles_per_side)
+        .flat_map(|ti| (0..tiles_per_side).map(move |tj| (ti, tj)))
+        .collect();
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .clamp(1, 8)
+        .min(tiles.len());
+    let chunk = tiles.len().div_ceil(threads);
+    let parts: Vec<Vec<[f32; 3]>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = tiles
+            .chunks(chunk)
+            .map(|part| {
+                scope.spawn(move || {
+                    let mut out = Vec::new();
+                    let mut buf = Vec::new();
+                    for &tile in part {
+                        sample_tile(field, lattice, noise, rng, tile, &mut buf, &mut out);
+                    }
+                    out
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .collect()
+    });
+    parts.concat()
+}
+
+fn sample_tile(
+    field: &Field,
+    lat: Lattice,
+    noise: f64,
+    rng: &Rng,
+    (ti, tj): (usize, usize),
+    buf: &mut Vec<Sample>,
+    out: &mut Vec<[f32; 3]>,
+) {
+    let (i0, j0) = (ti * TILE, tj * TILE);
+    let (i1, j1) = ((i0 + TILE).min(lat.n), (j0 + TILE).min(lat.n));
+    // one more row and column: the neighbours faces are looked for towards
+    let (ie, je) = ((i1 + 1).min(lat.n), (j1 + 1).min(lat.n));
+    let h = lat.step;
+    let region = Aabb::new(i0 as f64 * h, j0 as f64 * h, ie as f64 * h, je as f64 * h).expand(h);
+    let idx = field.shapes_in(&region);
+    let w = je - j0;
+    buf.clear();
+    for i in i0..ie {
+        for j in j0..je {
+            let mut r = lattice_rng(rng, i, j, 0);
+            let x = (i as f64 + 0.5 + JITTER * (2.0 * r.uniform() - 1.0)) * h;
+            let y = (j as f64 + 0.5 + JITTER * (2.0 * r.uniform() - 1.0)) * h;
+            let (z, visible) = field.height(&idx, x, y);
+            buf.push(Sample { x, y, z, visible });
+        }
+    }
+    let cliff = 1.5 * h;
+    for i in i0..i1 {
+        for j in j0..j1 {
+            let a = buf[(i - i0) * w + (j - j0)];
+            if a.visible {
+                let z = a.z + noise * lattice_rng(rng, i, j, 1).normal();
+                out.push([a.x as f32, a.y as f32, z as f32]);
+            }
+            for (k, (di, dj)) in [(2, (1, 0)), (3, (0, 1))] {
+                let (ib, jb) = (i + di, j + dj);
+                if ib >= ie || jb >= je {
+                    continue;
+                }
+                let b = buf[(ib - i0) * w + (jb - j0)];
+                if (a.z - b.z).abs() > cliff {
+                    let mut r = lattice_rng(rng, i, j, k);
+                    sample_face(field, &idx, a, b, cliff, h, noise, &mut r, out);
+                }
+            }
+        }
+    }
+}
+
+/// Samples the vertical face between samples `a` and `b`, if there is one:
+/// its position is found by bisection, its extent from the heights either
+/// side of it.
+#[allow(clippy::too_many_arguments)]
+fn sample_face(
+    field: &Field,
+    idx: &[u32],
+    a: Sample,
+    b: Sample,
+    cliff: f64,
+    spacing: f64,
+    noise: f64,
+    rng: &mut Rng,
+    out: &mut Vec<[f32; 3]>,
+) {
+    let (mut lo, mut hi, mut z_a, mut z_b) = (0.0, 1.0, a.z, b.z);
+    for _ in 0..BISECTIONS {
+        let t = 0.5 * (lo + hi);
+        let (z, _) = field.height(idx, lerp(a.x, b.x, t), lerp(a.y, b.y, t));
+        if (z - a.z).abs() <= (z - b.z).abs() {
+            (lo, z_a) = (t, z);
+        } else {
+            (hi, z_b) = (t, z);
+        }
+    }
+    let (foot, top) = (z_a.min(z_b), z_a.max(z_b));
+    if top - foot <= cliff {
+        return; // a steep slope, not a step
+    }
+    let t = 0.5 * (lo + hi);
+    let (x, y) = (lerp(a.x, b.x, t), lerp(a.y, b.y, t));
+    let len = (b.x - a.x).hypot(b.y - a.y).max(1e-12);
+    let normal = [(b.x - a.x) / len, (b.y - a.y) / len];
+    sample_column([x, y], normal, foot, top, spacing, noise, rng, out);
+}
+
+/// Points on the vertical segment `foot..top` at `xy`, thinning out with
+/// height by [`FACE_BANDS`]; noise along the horizontal `normal`.
+#[allow(clippy::too_many_arguments)]
+fn sample_column(
+    xy: [f64; 2],
+    normal: [f64; 2],
+    foot: f64,
+    top: f64,
+    spacing: f64,
+    noise: f64,
+    rng: &mut Rng,
+    out: &mut Vec<[f32; 3]>,
+) {
+    let height = top - foot;
+    let mut band_lo = 0.0;
+    for (band_top, factor) in FACE_BANDS {
+        let band_hi = band_top.min(height);
+        if band_hi <= band_lo {
+            break;
+        }
+        // a factor f thins both ways: every f-th column, f x spacing apart
+        if factor == 1.0 || rng.chance(1.0 / factor) {
+            let step = factor * spacing;
+            let count = ((band_hi - band_lo) / step).ceil() as usize;
+            for k in 0..count {
+                let dz = band_lo + (k as f64 + rng.uniform()) * step;
+                if dz < band_hi {
+                    let e = noise * rng.normal();
+                    out.push([
+                        (xy[0] + e * normal[0]) as f32,
+                        (xy[1] + e * normal[1]) as f32,
+                        (foot + dz) as f32,
+                    ]);
+                }
+            }
+        }
+        band_lo = band_hi;
+    }
+}
+
+/// A tube (cable, pipe) along a polyline centreline.
+#[derive(Debug, Clone)]
+struct Tube {
+    path: Vec<[f64; 3]>,
+    radius: f64,
+}
+
+/// A flat parallelogram `origin + s e1 + t e2`, `s, t` in [0, 1], sampled at
+/// `coarseness` x spacing.
+#[derive(Debug, Clone, Copy)]
+struct Panel {
+    origin: [f64; 3],
+    e1: [f64; 3],
+    e2: [f64; 3],
+    coarseness: f64,
+}
+
+fn sub3(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+fn norm3(a: [f64; 3]) -> f64 {
+    (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
+}
+
+fn cross3(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+fn axpy3(p: [f64; 3], s: f64, d: [f64; 3]) -> [f64; 3] {
+    [p[0] + s * d[0], p[1] + s * d[1], p[2] + s * d[2]]
+}
+
+/// Samples a panel on a jittered lattice; noise along its normal.
+fn sample_panel(p: &Panel, spacing: f64, noise: f64, rng: &mut Rng, out: &mut Vec<[f32; 3]>) {
+    let step = spacing * p.coarseness;
+    let n1 = (norm3(p.e1) / step).ceil().max(1.0) as usize;
+    let n2 = (norm3(p.e2) / step).ceil().max(1.0) as usize;
+    let c = cross3(p.e1, p.e2);
+    let normal = [c[0] / norm3(c), c[1] / norm3(c), c[2] / norm3(c)];
+    for a in 0..n1 {
+        for b in 0..n2 {
+            let s = (a as f64 + 0.5 + JITTER * (2.0 * rng.uniform() - 1.0)) / n1 as f64;
+            let t = (b as f64 + 0.5 + JITTER * (2.0 * rng.uniform() - 1.0)) / n2 as f64;
+            let q = axpy3(axpy3(p.origin, s, p.e1), t, p.e2);
+            let q = axpy3(q, noise * rng.normal(), normal);
+            out.push([q[0] as f32, q[1] as f32, q[2] as f32]);
+        }
+    }
+}
+
+/// Samples a tube: rings `spacing` apart along the centreline, points about
+/// `spacing` apart (at least 8) around each ring, leaving out the bottom
+/// where it rests on the floor; noise along the radius.
+fn sample_tube(tube: &Tube, spacing: f64, noise: f64, rng: &mut Rng, out: &mut Vec<[f32; 3]>) {
+    let r = tube.radius;
+    let around = ((TAU * r / spacing).ceil() as usize).max(8);
+    let mut s = spacing * rng.uniform(); // arc length of the next ring along the segment
+    for seg in tube.path.windows(2) {
+        let d = sub3(seg[1], seg[0]);
+        let len = norm3(d);
+        if len < 1e-9 {
+            continue;
+        }
+        let t = [d[0] / len, d[1] / len, d[2] / len];
+        let h = t[0].hypot(t[1]).max(1e-9);
+        let side = [-t[1] / h, t[0] / h, 0.0];
+        let up = cross3(t, side);
+        while s < len {
+            let c = axpy3(seg[0], s, t);
+            let phase = rng.uniform();
+            for k in 0..around {
+                let (sn, cs) = ((k as f64 + phase) / around as f64 * TAU).sin_cos();
+                if sn < -0.6 {
+                    continue;
+                }
+                let radial = [side[0] * cs + up[0] * sn, side[1] * cs + up[1] * sn, up[2] * sn];
+                let q = axpy3(c, r + noise * rng.normal(), radial);
+                out.push([q[0] as f32, q[1] as f32, q[2] as f32]);
+            }
+            s += spacing;
+        }
+        s -= len;
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Layout: placing things
+// ---------------------------------------------------------------------------
+
+/// A footprint later objects must keep off.
+#[derive(Debug, Clone, Copy)]
+struct Reserved {
+    aabb: Aabb,
+    /// Cables stop at it too (false for the passage through a doorway).
+    blocks_cables: bool,
+}
+
+/// A wall's build: thickness, top height, and whether the top meets the
+/// ceiling (and so is hidden, and doorways get lintels).
+#[derive(Debug, Clone, Copy)]
+struct WallSpec {
+    thickness: f64,
+    top: f64,
+    ceiling: bool,
+}
+
+/// A doorway in a wall: centre (m along the wall from its start) and width.
+#[derive(Debug, Clone, Copy)]
+struct Door {
+    at: f64,
+    width: f64,
+}
+
+/// What to put in a region.
+#[derive(Debug, Clone, Copy, Default)]
+struct Contents {
+    clear_floors: usize,
+    heaps: usize,
+    pallets: usize,
+    box_stacks: usize,
+    pipes: usize,
+    clutter: usize,
+}
+
+/// Attempts at finding a free spot before giving up on an object.
+const PLACEMENT_TRIES: usize = 60;
+/// Step along a cable's centreline (m).
+const CABLE_STEP_M: f64 = 0.05;
+
+/// An environment being composed, in the canonical frame (before the
+/// symmetry).
+struct Layout {
+    size: f64,
+    rng: Rng,
+    ground: Ground,
+    /// Sorted by layer, placement order within a layer.
+    shapes: Vec<Shape>,
+    tubes: Vec<Tube>,
+    panels: Vec<Panel>,
+    landmarks: Vec<Landmark>,
+    reserved: Vec<Reserved>,
+}
+
+impl Layout {
+    fn new(size: f64, mut rng: Rng) -> Self {
+        let texture = ValueNoise::new(&mut rng, size, 0.06);
+        Self {
+            size,
+            rng,
+            ground: Ground {
+                level: 0.0,
+                octaves: Vec::new(),
+                texture,
+                grit: 0.0,
+            },
+            shapes: Vec::new(),
+            tubes: Vec::new(),
+            panels: Vec::new(),
+            landmarks: Vec::new(),
+            reserved: Vec::new(),
+        }
+    }
+
+    /// Samples everything into points (canonical frame, inside the footprint).
+    fn render(&self, params: &ProceduralParams, rng: &Rng) -> Vec<[f32; 3]> {
+        let n = (self.size / params.spacing_m).round().max(1.0) as usize;
+        let lattice = Lattice {
+            n,
+            step: self.size / n as f64,
+        };
+        let field = Field {
+            ground: &self.ground,
+            shapes: &self.shapes,
+        };
+        let mut xyz = sample_height_field(&field, lattice, params.noise_m, &rng.fork(1));
+        let mut r = rng.fork(2);
+        for p in &self.panels {
+            sample_panel(p, lattice.step, params.noise_m, &mut r, &mut xyz);
+        }
+        let mut r = rng.fork(3);
+        for t in &self.tubes {
+            sample_tube(t, lattice.step, params.noise_m, &mut r, &mut xyz);
+        }
+        let s = self.size as f32;
+        xyz.retain(|p| (0.0..=s).contains(&p[0]) && (0.0..=s).contains(&p[1]));
+        xyz
+    }
+
+    // ---- the ground and the height field so far -------------------------
+
+    fn footprint(&self) -> Aabb {
+        Aabb::new(0.0, 0.0, self.size, self.size)
+    }
+
+    /// Uneven ground: smooth terrain of peak `amplitude` about `level`, with
+    /// fine `grit`.
+    fn set_terrain(&mut self, amplitude: f64, level: f64, grit: f64) {
+        let mut octaves = Vec::new();
+        for (cell, weight) in [(7.0, 0.6), (3.0, 0.3), (1.2, 0.1)] {
+            octaves.push((ValueNoise::new(&mut self.rng, self.size, cell), amplitude * weight));
+        }
+        self.ground.level = level;
+        self.ground.octaves = octaves;
+        self.ground.grit = grit;
+        self.landmarks.push(landmark(
+            LandmarkKind::RoughGround { amplitude_m: amplitude },
+            &Rect2::axis_aligned(self.footprint()),
+            level - amplitude,
+            level + amplitude,
+        ));
+    }
+
+    fn height_at(&self, p: [f64; 2]) -> f64 {
+        let field = Field {
+            ground: &self.ground,
+            shapes: &self.shapes,
+        };
+        field.height_all(p[0], p[1])
+    }
+
+    fn max_height_under(&self, r: &Rect2) -> f64 {
+        r.probes().iter().map(|&p| self.height_at(p)).fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    fn min_height_under(&self, r: &Rect2) -> f64 {
+        r.probes().iter().map(|&p| self.height_at(p)).fold(f64::INFINITY, f64::min)
+    }
+
+    fn add_shape(&mut self, area: Area, form: Form, layer: Layer, top_visible: bool) {
+        let at = self.shapes.partition_point(|s| s.layer <= layer);
+        self.shapes.insert(at, Shape::new(area, form, layer, top_visible));
+    }
+
+    fn mark(&mut self, kind: LandmarkKind, r: &Rect2, z_min: f64, z_max: f64) {
+        self.landmarks.push(landmark(kind, r, z_min, z_max));
+    }
+
+    // ---- free space ------------------------------------------------------
+
+    fn is_free(&self, a: &Aabb) -> bool {
+        self.footprint().expand(1e-9).contains(a.min)
+            && self.footprint().expand(1e-9).contains(a.max)
+            && self.reserved.iter().all(|r| !r.aabb.overlaps(a))
+    }
+
+    fn reserve(&mut self, aabb: Aabb, blocks_cables: bool) {
+        self.reserved.push(Reserved { aabb, blocks_cables });
+    }
+
+    /// Keeps a strip either side of each edge of `r` free (drop-offs, pit
+    /// rims), so nothing straddles an edge.
+    fn reserve_edges(&mut self, r: &Rect2, margin: f64) {
+        let [hu, hv] = r.half;
+        for (u, v, du, dv) in [(hu, 0.0, margin, hv), (-hu, 0.0, margin, hv), (0.0, hv, hu, margin), (0.0, -hv, hu, margin)] {
+            let strip = Rect2 {
+                centre: r.world(u, v),
+                half: [du, dv],
+                ..*r
+            };
+            self.reserve(strip.aabb(), true);
+        }
+    }
+
+    fn cable_free(&self, p: [f64; 2], radius: f64) -> bool {
+        self.reserved
+            .iter()
+            .all(|r| !r.blocks_cables || !r.aabb.expand(radius).contains(p))
+    }
+
+    /// A free spot in `region` for a rectangle of half extents `half`, keeping
+    /// `margin` from everything reserved; random heading unless given.
+    fn find_spot(&mut self, region: Aabb, half: [f64; 2], heading: Option<f64>, margin: f64) -> Option<Rect2> {
+        for _ in 0..PLACEMENT_TRIES {
+            let h = match heading {
+                Some(h) => h,
+                None => self.rng.range(-PI, PI),
+            };
+            let probe = Rect2::new([0.0, 0.0], half, h).aabb();
+            let [ex, ey] = [probe.max[0], probe.max[1]];
+            let [w, d] = region.size();
+            if w + 1e-9 < 2.0 * ex || d + 1e-9 < 2.0 * ey {
+                continue;
+            }
+            let c = [
+                self.rng.range(region.min[0] + ex, region.max[0] - ex),
+                self.rng.range(region.min[1] + ey, region.max[1] - ey),
+            ];
+            let r = Rect2::new(c, half, h);
+            if self.is_free(&r.aabb().expand(margin)) {
+                return Some(r);
+            }
+        }
+        None
+    }
+
+    // ---- structure ---------------------------------------------------------
+
+    /// A doorway of random width 0.8-1.2 m centred somewhere in `lo..hi` (m
+    /// along a wall), or none if that span is too short.
+    fn random_door(&mut self, lo: f64, hi: f64) -> Option<Door> {
+        let width = self.rng.range(0.8, 1.2);
+        if hi - lo < width + 0.4 {
+            return None;
+        }
+        let at = self.rng.range(lo + 0.2 + width / 2.0, hi - 0.2 - width / 2.0);
+        Some(Door { at, width })
+    }
+
+    /// A straight wall along its centreline `from -> to`, with doorways.
+    fn wall(&mut self, from: [f64; 2], to: [f64; 2], spec: WallSpec, doors: &[Door]) {
+        let d = [to[0] - from[0], to[1] - from[1]];
+        let len = d[0].hypot(d[1]);
+        if len < 1e-6 {
+            return;
+        }
+        let dir = [d[0] / len, d[1] / len];
+        let mut doors = doors.to_vec();
+        doors.sort_by(|a, b| a.at.total_cmp(&b.at));
+        let mut start = 0.0;
+        for door in doors {
+            let (a, b) = (door.at - door.width / 2.0, door.at + door.width / 2.0);
+            if a < start || b > len {
+                continue;
+            }
+            self.wall_piece(from, dir, (start, a), spec);
+            self.doorway(from, dir, door, spec);
+            start = b;
+        }
+        self.wall_piece(from, dir, (start, len), spec);
+    }
+
+    fn wall_piece(&mut self, from: [f64; 2], dir: [f64; 2], (a, b): (f64, f64), spec: WallSpec) {
+        if b - a < 0.02 {
+            return;
+        }
+        let m = 0.5 * (a + b);
+        let r = Rect2 {
+            centre: [from[0] + dir[0] * m, from[1] + dir[1] * m],
+            half: [0.5 * (b - a), 0.5 * spec.thickness],
+            cos: dir[0],
+            sin: dir[1],
+        };
+        let floor = self.height_at(r.centre);
+        self.add_shape(Area::Rect(r), Form::Flat(spec.top), Layer::Solid, !spec.ceiling);
+        self.mark(LandmarkKind::Wall, &r, floor, spec.top);
+        self.reserve(r.aabb().expand(0.05), true);
+    }
+
+    fn doorway(&mut self, from: [f64; 2], dir: [f64; 2], door: Door, spec: WallSpec) {
+        let gap = Rect2 {
+            centre: [from[0] + dir[0] * door.at, from[1] + dir[1] * door.at],
+            half: [0.5 * door.width, 0.5 * spec.thickness],
+            cos: dir[0],
+            sin: dir[1],
+        };
+        let floor = self.height_at(gap.centre);
+        let head = if spec.ceiling {
+            self.rng.range(2.0, 2.1).min(spec.top - 0.2).max(floor + 1.9)
+        } else {
+            spec.top
+        };
+        self.mark(LandmarkKind::Doorway, &gap, floor, head);
+        let passage = Rect2 {
+            half: [gap.half[0], gap.half[1] + 0.8],
+            ..gap
+        };
+        self.reserve(passage.aabb(), false);
+        if spec.ceiling && head < spec.top {
+            self.lintel(&gap, head, spec.top);
+        }
+    }
+
+    /// The wall above a doorway: its underside and both faces.
+    fn lintel(&mut self, gap: &Rect2, head: f64, top: f64) {
+        let [hu, hv] = gap.half;
+        let corner = |u: f64, v: f64, z: f64| {
+            let p = gap.world(u, v);
+            [p[0], p[1], z]
+        };
+        let along = [2.0 * hu * gap.cos, 2.0 * hu * gap.sin, 0.0];
+        let across = [-2.0 * hv * gap.sin, 2.0 * hv * gap.cos, 0.0];
+        let up = [0.0, 0.0, top - head];
+        let coarseness = COARSE_SPACING_FACTOR;
+        self.panels.push(Panel { origin: corner(-hu, -hv, head), e1: along, e2: across, coarseness });
+        for v in [-hv, hv] {
+            self.panels.push(Panel { origin: corner(-hu, v, head), e1: along, e2: up, coarseness });
+        }
+    }
+
+    /// Walls along the four sides of the footprint, inside it; doors per side
+    /// (south, north, west, east), measured from the west / south end.
+    fn perimeter(&mut self, spec: WallSpec, doors: [Vec<Door>; 4]) {
+        let (s, t) = (self.size, spec.thickness);
+        let [south, north, west, east] = doors;
+        self.wall([0.0, t / 2.0], [s, t / 2.0], spec, &south);
+        self.wall([0.0, s - t / 2.0], [s, s - t / 2.0], spec, &north);
+        self.wall([t / 2.0, t], [t / 2.0, s - t], spec, &west);
+        self.wall([s - t / 2.0, t], [s - t / 2.0, s - t], spec, &east);
+    }
+
+    fn ceiling(&mut self, area: Aabb, z: f64) {
+        let [w, d] = area.size();
+        self.panels.push(Panel {
+            origin: [area.min[0], area.min[1], z],
+            e1: [w, 0.0, 0.0],
+            e2: [0.0, d, 0.0],
+            coarseness: COARSE_SPACING_FACTOR,
+        });
+        self.mark(LandmarkKind::Ceiling, &Rect2::axis_aligned(area), z, z);
+    }
+
+    fn pillar(&mut self, centre: [f64; 2], width: f64, round: bool, spec: WallSpec) -> bool {
+        let r = Rect2::new(centre, [width / 2.0, width / 2.0], 0.0);
+        if !self.is_free(&r.aabb().expand(0.3)) {
+            return false;
+        }
+        let floor = self.height_at(centre);
+        let area = if round {
+            Area::Disc { centre, radius: width / 2.0 }
+        } else {
+            Area::Rect(r)
+        };
+        self.add_shape(area, Form::Flat(spec.top), Layer::Solid, !spec.ceiling);
+        self.mark(LandmarkKind::Pillar { round }, &r, floor, spec.top);
+        self.reserve(r.aabb().expand(0.05), true);
+        true
+    }
+
+    /// A raised or lowered floor over `r` at height `z`. Its edges are to be
+    /// kept clear with [`Layout::reserve_edges`] once its ramps and stairs
+    /// are placed.
+    fn level(&mut self, r: Rect2, z: f64) {
+        self.add_shape(Area::Rect(r), Form::Flat(z), Layer::Ground, true);
+        self.mark(LandmarkKind::Level, &r, z, z);
+    }
+
+    /// A ramp over `r` rising along its u axis from `z_low` to `z_high`.
+    fn ramp(&mut self, r: Rect2, z_low: f64, z_high: f64) {
+        self.add_shape(Area::Rect(r), Form::Ramp { z_low, z_high }, Layer::Ground, true);
+        let angle_rad = ((z_high - z_low) / (2.0 * r.half[0])).atan();
+        self.mark(LandmarkKind::Ramp { angle_rad }, &r, z_low, z_high);
+        self.reserve(r.aabb().expand(0.2), true);
+    }
+
+    /// A flight of `steps` risers from `z_low`, rising along the u axis of a
+    /// rectangle centred at `centre` (its length is `steps * tread`).
+    fn stairs(&mut self, centre: [f64; 2], heading: f64, width: f64, z_low: f64, (steps, riser, tread): (u32, f64, f64)) {
+        let r = Rect2::new(centre, [0.5 * f64::from(steps) * tread, 0.5 * width], heading);
+        self.add_shape(Area::Rect(r), Form::Stairs { z_low, riser, tread, steps }, Layer::Ground, true);
+        let kind = LandmarkKind::Stairs { riser_m: riser, tread_m: tread, steps };
+        self.mark(kind, &r, z_low, z_low + f64::from(steps) * riser);
+        self.reserve(r.aabb().expand(0.2), true);
+    }
+
+    /// A pit with a flat bottom `depth` below the floor at its centre.
+    fn pit(&mut self, r: Rect2, depth: f64) {
+        let rim = self.height_at(r.centre);
+        self.add_shape(Area::Rect(r), Form::Flat(rim - depth), Layer::Ground, true);
+        self.mark(LandmarkKind::Hole, &r, rim - depth, rim);
+        self.reserve(r.aabb().expand(0.1), true);
+    }
+
+    /// A pit of random size (`a` by `b`, m) and depth somewhere in `region`.
+    fn random_pit(&mut self, region: Aabb, a: (f64, f64), b: (f64, f64), depth: (f64, f64)) {
+        let half = [0.5 * self.rng.range(a.0, a.1), 0.5 * self.rng.range(b.0, b.1)];
+        let heading = if self.rng.chance(0.5) { 0.0 } else { FRAC_PI_2 };
+        let depth = self.rng.range(depth.0, depth.1);
+        if let Some(r) = self.find_spot(region, half, Some(heading), 0.3) {
+            self.pit(r, depth);
+        }
+    }
+
+    /// A trench following the terrain, of random heading, in `region`.
+    fn trench(&mut self, region: Aabb, width: (f64, f64), length: (f64, f64), depth: (f64, f64)) {
+        let half = [0.5 * self.rng.range(length.0, length.1), 0.5 * self.rng.range(width.0, width.1)];
+        let depth = self.rng.range(depth.0, depth.1);
+        let Some(r) = self.find_spot(region, half, None, 0.3) else {
+            return;
+        };
+        let rim = self.height_at(r.centre);
+        self.add_shape(Area::Rect(r), Form::Lowered(depth), Layer::Ground, true);
+        self.mark(LandmarkKind::Hole, &r, rim - depth, rim);
+        self.reserve(r.aabb().expand(0.1), true);
+    }
+
+    // ---- content -----------------------------------------------------------
+
+    fn furnish(&mut self, region: Aabb, c: Contents) {
+        for _ in 0..c.clear_floors {
+            self.clear_floor(region);
+        }
+        for _ in 0..c.heaps {
+            self.heap(region);
+        }
+        for _ in 0..c.pallets {
+            self.pallet(region);
+        }
+        for _ in 0..c.box_stacks {
+            self.box_stack(region);
+        }
+        for _ in 0..c.pipes {
+            self.pipe(region, (0.03, 0.15), (0.5, 2.5));
+        }
+        for _ in 0..c.clutter {
+            self.clutter(region);
+        }
+    }
+
+    /// A flat patch kept free of everything, on the (flat) floor.
+    fn clear_floor(&mut self, region: Aabb) {
+        let [w, d] = region.size();
+        let side = self.rng.range(1.2, 2.5).min(w.min(d) - 0.3);
+        if side < 0.8 {
+            return;
+        }
+        if let Some(r) = self.find_spot(region, [side / 2.0; 2], Some(0.0), 0.1) {
+            let z = self.height_at(r.centre);
+            self.mark(LandmarkKind::ClearFloor, &r, z, z);
+            self.reserve(r.aabb(), true);
+        }
+    }
+
+    /// A concrete slab on uneven ground, kept clear: flat, its top 2-5 cm
+    /// above the highest ground under it.
+    fn slab(&mut self, region: Aabb, side: (f64, f64)) {
+        let half = [0.5 * self.rng.range(side.0, side.1), 0.5 * self.rng.range(side.0, side.1)];
+        if let Some(r) = self.find_spot(region, half, Some(0.0), 0.3) {
+            let z = self.max_height_under(&r) + self.rng.range(0.02, 0.05);
+            self.add_shape(Area::Rect(r), Form::Flat(z), Layer::Ground, true);
+            self.mark(LandmarkKind::ClearFloor, &r, z, z);
+            self.reserve(r.aabb().expand(0.05), true);
+        }
+    }
+
+    /// A heap of loose material 0.3-1.5 m high.
+    fn heap(&mut self, region: Aabb) {
+        let height = self.rng.range(0.3, 1.5);
+        let radius = height * self.rng.range(1.5, 2.4);
+        let bound = radius * 1.2;
+        let Some(r) = self.find_spot(region, [bound, bound], Some(0.0), 0.2) else {
+            return;
+        };
+        let z_base = self.min_height_under(&r) - 0.02;
+        let wobble = [
+            self.rng.range(0.0, 0.12),
+            self.rng.range(0.0, TAU),
+            self.rng.range(0.0, 0.08),
+            self.rng.range(0.0, TAU),
+        ];
+        let texture = self.rng.range(0.005, 0.02);
+        let form = Form::Heap { z_base, height, radius, wobble, texture };
+        let area = Area::Disc { centre: r.centre, radius: bound };
+        self.add_shape(area, form, Layer::Heap, true);
+        let outline = Rect2::new(r.centre, [radius, radius], 0.0);
+        self.mark(LandmarkKind::Heap, &outline, z_base, z_base + height);
+        self.reserve(r.aabb(), true);
+    }
+
+    /// A box of `half` extents and height `h` with its underside at `z`.
+    fn add_box(&mut self, r: Rect2, z: f64, h: f64) {
+        self.add_shape(Area::Rect(r), Form::Flat(z + h), Layer::Solid, true);
+        self.mark(LandmarkKind::Box, &r, z, z + h);
+    }
+
+    /// Boxes stacked on `support` from height `z`, each within the one below,
+    /// the stack at most `max_top` high; the first box fills `support` if
+    /// `fill_first`.
+    fn boxes_on(&mut self, support: Rect2, z: f64, layers: usize, fill_first: bool, max_top: f64) {
+        let (mut support, mut z) = (support, z);
+        for k in 0..layers {
+            let h = self.rng.range(0.2, 0.7);
+            if z + h > max_top {
+                break;
+            }
+            let r = if k == 0 && fill_first {
+                support
+            } else {
+                let half = [
+                    support.half[0] * self.rng.range(0.55, 1.0),
+                    support.half[1] * self.rng.range(0.55, 1.0),
+                ];
+                let off = [
+                    self.rng.range(-1.0, 1.0) * (support.half[0] - half[0]),
+                    self.rng.range(-1.0, 1.0) * (support.half[1] - half[1]),
+                ];
+                let heading = support.heading() + self.rng.range(-0.15, 0.15);
+                Rect2::new(support.world(off[0], off[1]), half, heading)
+            };
+            self.add_box(r, z, h);
+            (support, z) = (r, z + h);
+        }
+    }
+
+    /// A stack of 1-3 boxes of random sizes, at most 1.8 m high.
+    fn box_stack(&mut self, region: Aabb) {
+        let half = [self.rng.range(0.15, 0.6), self.rng.range(0.15, 0.5)];
+        let Some(r) = self.find_spot(region, half, None, 0.15) else {
+            return;
+        };
+        let floor = self.max_height_under(&r);
+        self.reserve(r.aabb().expand(0.05), true);
+        let layers = 1 + self.rng.below(3) as usize;
+        self.boxes_on(r, floor, layers, true, floor + 1.8);
+    }
+
+    /// A pallet somewhere in `region`.
+    fn pallet(&mut self, region: Aabb) {
+        if let Some(r) = self.find_spot(region, PALLET_HALF_M, None, 0.15) {
+            self.pallet_at(r);
+        }
+    }
+
+    /// An EUR pallet (or a stack of 2-5 empty ones) at `r`, maybe loaded with
+    /// boxes.
+    fn pallet_at(&mut self, r: Rect2) {
+        let floor = self.max_height_under(&r);
+        let stack = if self.rng.chance(0.3) { 2 + self.rng.below(4) } else { 1 };
+        for k in 0..stack {
+            let z_base = floor + k as f64 * PALLET_HEIGHT_M;
+            self.add_shape(Area::Rect(r), Form::Pallet { z_base }, Layer::Solid, true);
+        }
+        let top = floor + stack as f64 * PALLET_HEIGHT_M;
+        self.mark(LandmarkKind::Pallet, &r, floor, top);
+        self.reserve(r.aabb().expand(0.05), true);
+        if stack == 1 && self.rng.chance(0.6) {
+            let cargo = Rect2 {
+                half: [0.55, 0.37],
+                ..r
+            };
+            let layers = 1 + self.rng.below(2) as usize;
+            self.boxes_on(cargo, top, layers, false, floor + 1.8);
+        }
+    }
+
+    /// A straight pipe lying on the ground.
+    fn pipe(&mut self, region: Aabb, diameter: (f64, f64), length: (f64, f64)) {
+        let d = self.rng.range(diameter.0, diameter.1);
+        let len = self.rng.range(length.0, length.1);
+        if let Some(r) = self.find_spot(region, [len / 2.0, d / 2.0], None, 0.05) {
+            let z = self.max_height_under(&r);
+            self.add_pipe(&r, z, d);
+            self.reserve(r.aabb().expand(0.02), true);
+        }
+    }
+
+    /// A pipe of diameter `d` along the u axis of `r`, resting at height `z`.
+    fn add_pipe(&mut self, r: &Rect2, z: f64, d: f64) {
+        let c = z + d / 2.0;
+        let (a, b) = (r.world(-r.half[0], 0.0), r.world(r.half[0], 0.0));
+        self.tubes.push(Tube {
+            path: vec![[a[0], a[1], c], [b[0], b[1], c]],
+            radius: d / 2.0,
+        });
+        let outline = Rect2 {
+            half: [r.half[0], d / 2.0],
+            ..*r
+        };
+        self.mark(LandmarkKind::Pipe { diameter_m: d }, &outline, z, z + d);
+    }
+
+    /// 3-6 pipes side by side with a second layer in the grooves.
+    fn pipe_bundle(&mut self, region: Aabb, diameter: (f64, f64)) {
+        let d = self.rng.range(diameter.0, diameter.1);
+        let n = 3 + self.rng.below(4) as usize;
+        let len = self.rng.range(2.0, 5.0).min(0.4 * self.size);
+        let Some(r) = self.find_spot(region, [len / 2.0, n as f64 * d / 2.0], None, 0.2) else {
+            return;
+        };
+        let z = self.max_height_under(&r);
+        self.reserve(r.aabb().expand(0.05), true);
+        for layer in 0..2 {
+            let count = n - layer;
+            for k in 0..count {
+                let v = (k as f64 - 0.5 * (count as f64 - 1.0)) * d;
+                let pipe = Rect2 {
+                    centre: r.world(0.0, v),
+                    ..r
+                };
+                self.add_pipe(&pipe, z + layer as f64 * d * 0.866, d);
+            }
+        }
+    }
+
+    /// One piece of low clutter: a brick, a pile of bricks, debris, a plank
+    /// offcut or a short pipe.
+    fn clutter(&mut self, region: Aabb) {
+        match self.rng.below(10) {
+            0..=3 => {
+                let heading = self.rng.range(-PI, PI);
+                if let Some(r) = self.find_spot(region, BRICK_HALF_M, Some(heading), 0.03) {
+                    self.small_block(r, BRICK_HEIGHT_M);
+                }
+            }
+            4 | 5 => self.brick_pile(region),
+            6 | 7 => {
+                let half = [self.rng.range(0.01, 0.075), self.rng.range(0.01, 0.075)];
+                let h = self.rng.range(0.02, 0.15);
+                if let Some(r) = self.find_spot(region, half, None, 0.03) {
+                    self.small_block(r, h);
+                }
+            }
+            8 => {
+                let half = [self.rng.range(0.15, 0.6), self.rng.range(0.025, 0.1)];
+                let h = self.rng.range(0.02, 0.05);
+                if let Some(r) = self.find_spot(region, half, None, 0.03) {
+                    self.small_block(r, h);
+                }
+            }
+            _ => self.pipe(region, (0.03, 0.12), (0.3, 1.2)),
+        }
+    }
+
+    /// A small block of height `h` on the ground at `r`.
+    fn small_block(&mut self, r: Rect2, h: f64) {
+        let z = self.max_height_under(&r);
+        self.add_shape(Area::Rect(r), Form::Flat(z + h), Layer::Solid, true);
+        self.mark(LandmarkKind::Clutter, &r, z, z + h);
+        self.reserve(r.aabb().expand(0.01), true);
+    }
+
+    /// 3-8 bricks dropped in a small area, lying on each other where they
+    /// overlap.
+    fn brick_pile(&mut self, region: Aabb) {
+        let half = [self.rng.range(0.2, 0.4), self.rng.range(0.15, 0.3)];
+        let Some(pile) = self.find_spot(region, half, None, 0.05) else {
+            return;
+        };
+        self.reserve(pile.aabb().expand(0.02), true);
+        for _ in 0..3 + self.rng.below(6) {
+            let (u, v) = (
+                self.rng.range(-1.0, 1.0) * (half[0] - BRICK_HALF_M[0]).max(0.0),
+                self.rng.range(-1.0, 1.0) * (half[1] - BRICK_HALF_M[0]).max(0.0),
+            );
+            let heading = self.rng.range(-PI, PI);
+            let brick = Rect2::new(pile.world(u, v), BRICK_HALF_M, heading);
+            let z = self.max_height_under(&brick);
+            self.add_shape(Area::Rect(brick), Form::Flat(z + BRICK_HEIGHT_M), Layer::Solid, true);
+            self.mark(LandmarkKind::Clutter, &brick, z, z + BRICK_HEIGHT_M);
+        }
+    }
+
+    /// `count` loose cables in `region`.
+    fn cables(&mut self, region: Aabb, count: usize) {
+        for _ in 0..count {
+            self.cable(region);
+        }
+    }
+
+    /// A loose cable, 1-3 cm thick, along a smooth random curve on the floor
+    /// from a free start point until it has its length or meets an obstacle,
+    /// an edge or the region's border.
+    fn cable(&mut self, region: Aabb) {
+        let d = self.rng.range(0.01, 0.03);
+        let r = d / 2.0;
+        let target = self.rng.range(2.0, 12.0).min(0.8 * self.size);
+        let inner = region.expand(-0.05);
+        for _ in 0..20 {
+            let start = [
+                self.rng.range(inner.min[0], inner.max[0]),
+                self.rng.range(inner.min[1], inner.max[1]),
+            ];
+            if !self.cable_free(start, r) {
+                continue;
+            }
+            let path = self.cable_path(start, r, target, inner);
+            if path.len() >= 20 {
+                self.add_cable(path, d);
+                return;
+            }
+        }
+    }
+
+    fn cable_path(&mut self, start: [f64; 2], r: f64, target: f64, inner: Aabb) -> Vec<[f64; 3]> {
+        let mut heading = self.rng.range(-PI, PI);
+        let mut curvature = 0.0;
+        let mut path = vec![[start[0], start[1], self.height_at(start) + r]];
+        let steps = (target / CABLE_STEP_M) as usize;
+        for _ in 0..steps {
+            // curvature (1/m) follows an Ornstein-Uhlenbeck walk: smooth bends
+            curvature = (0.92 * curvature + 0.6 * self.rng.normal()).clamp(-3.0, 3.0);
+            heading += curvature * CABLE_STEP_M;
+            let [x, y, z] = path[path.len() - 1];
+            let p = [x + CABLE_STEP_M * heading.cos(), y + CABLE_STEP_M * heading.sin()];
+            if !inner.contains(p) || !self.cable_free(p, r) {
+                break;
+            }
+            let zp = self.height_at(p) + r;
+            if (zp - z).abs() > 0.02 {
+                break; // an edge: cables here do not hang over drops
+            }
+            path.push([p[0], p[1], zp]);
+        }
+        path
+    }
+
+    fn add_cable(&mut self, path: Vec<[f64; 3]>, d: f64) {
+        let r = d / 2.0;
+        let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        for p in &path {
+            for k in 0..3 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        let outline = Rect2::axis_aligned(Aabb::new(lo[0], lo[1], hi[0], hi[1]).expand(r));
+        self.tubes.push(Tube { path: path.clone(), radius: r });
+        let kind = LandmarkKind::Cable { diameter_m: d, path };
+        self.mark(kind, &outline, lo[2] - r, hi[2] + r);
+    }
+
+    // ---- helpers shared by the kinds --------------------------------------
+
+    fn wall_spec(&mut self, top: f64, ceiling: bool) -> WallSpec {
+        WallSpec {
+            thickness: self.rng.range(0.1, 0.2),
+            top,
+            ceiling,
+        }
+    }
+
+    /// Clutter pieces for a region: `per_m2` of its area.
+    fn clutter_count(&mut self, region: Aabb, per_m2: f64) -> usize {
+        let mean = region.area() * per_m2;
+        (mean * self.rng.range(0.7, 1.3)).round() as usize
+    }
+
+    fn some(&mut self, lo: usize, hi: usize) -> usize {
+        lo + self.rng.below((hi - lo + 1) as u64) as usize
+    }
+}
+
+const BRICK_HALF_M: [f64; 2] = [0.1075, 0.05125];
+const BRICK_HEIGHT_M: f64 = 0.065;
+
+fn landmark(kind: LandmarkKind, r: &Rect2, z_min: f64, z_max: f64) -> Landmark {
+    Landmark {
+        kind,
+        centre_xy: r.centre,
+        half_extent_xy: r.half,
+        heading_rad: wrap_angle(r.heading()),
+        z_min,
+        z_max,
+    }
+}
+
+/// Risers for an exact `rise` (m): the fewest steps of at most 0.2 m; for a
+/// rise of at least 0.3 m the riser is then 0.15-0.2 m (except 0.4-0.45 m).
+fn steps_for(rise: f64) -> (u32, f64) {
+    let steps = (rise / 0.2).ceil().max(1.0);
+    (steps as u32, rise / steps)
+}
+
+/// Length of a ramp of `angle_deg` (drawn in `angle_range_deg`) climbing
+/// `rise`, shortened to at most `max_len` by steepening it.
+fn ramp_length(rng: &mut Rng, rise: f64, angle_range_deg: (f64, f64), max_len: f64) -> f64 {
+    let angle = rng.range(angle_range_deg.0, angle_range_deg.1).to_radians();
+    (rise / angle.tan()).min(max_len)
+}
+
+// ---------------------------------------------------------------------------
+// The kinds
+// ---------------------------------------------------------------------------
+
+/// Offices under construction: a corridor along x with rooms either side,
+/// doorways into the corridor and between rooms, a ceiling; boxes, pallets,
+/// pipes, clutter, cables and floor ducts in the rooms.
+fn offices(l: &mut Layout) {
+    let s = l.size;
+    let top = l.rng.range(2.6, 3.0);
+    let spec = l.wall_spec(top, true);
+    let t = spec.thickness;
+    let corridor = l.rng.range(1.6, 2.2);
+    let yc = s * l.rng.range(0.4, 0.6);
+    let (y_lo, y_hi) = (yc - corridor / 2.0, yc + corridor / 2.0);
+    let mut doors: [Vec<Door>; 4] = Default::default();
+    let end = if l.rng.chance(0.5) { 2 } else { 3 };
+    doors[end].extend(l.random_door(y_lo - t, y_hi - t));
+    l.perimeter(spec, doors);
+    let mut rooms = Vec::new();
+    for (y_wall, y0, y1) in [(y_lo - t / 2.0, t, y_lo - t), (y_hi + t / 2.0, y_hi + t, s - t)] {
+        let spans = room_spans(&mut l.rng, t, s - t, t);
+        let mut corridor_doors = Vec::new();
+        for (k, &(x0, x1)) in spans.iter().enumerate() {
+            corridor_doors.extend(l.random_door(x0 - t, x1 - t));
+            if k + 1 < spans.len() {
+                let cross_doors: Vec<Door> = if l.rng.chance(0.5) {
+                    l.random_door(0.0, y1 - y0).into_iter().collect()
+                } else {
+                    Vec::new()
+                };
+                l.wall([x1 + t / 2.0, y0], [x1 + t / 2.0, y1], spec, &cross_doors);
+            }
+            rooms.push(Aabb::new(x0, y0, x1, y1).expand(-0.05));
+        }
+        l.wall([t, y_wall], [s - t, y_wall], spec, &corridor_doors);
+    }
+    let hall = Aabb::new(t, y_lo, s - t, y_hi).expand(-0.05);
+    for (k, &room) in rooms.iter().enumerate() {
+        let contents = Contents {
+            clear_floors: usize::from(k == 0 || l.rng.chance(0.4)),
+            pallets: usize::from(l.rng.chance(0.4)),
+            box_stacks: l.some(0, 2),
+            pipes: l.some(0, 1),
+            clutter: l.clutter_count(room, 0.5),
+            ..Contents::default()
+        };
+        l.furnish(room, contents);
+        if l.rng.chance(0.35) {
+            l.random_pit(room, (0.2, 0.4), (1.2, 3.0), (0.1, 0.3));
+        }
+    }
+    let n = l.clutter_count(hall, 0.1);
+    l.furnish(hall, Contents { clutter: n, ..Contents::default() });
+    for room in rooms {
+        let n = l.some(1, 3);
+        l.cables(room, n);
+    }
+    let n = l.some(1, 2);
+    l.cables(hall, n);
+    l.ceiling(l.footprint(), top);
+}
+
+/// Rooms along `lo..hi` (m): spans 3.5-6 m wide separated by walls of
+/// thickness `t`, the last one taking what is left (at least 3 m).
+fn room_spans(rng: &mut Rng, lo: f64, hi: f64, t: f64) -> Vec<(f64, f64)> {
+    let mut spans = Vec::new();
+    let mut x0 = lo;
+    loop {
+        let w = rng.range(3.5, 6.0);
+        if x0 + w + t + 3.0 > hi {
+            spans.push((x0, hi));
+            return spans;
+        }
+        spans.push((x0, x0 + w));
+        x0 += w + t;
+    }
+}
+
+/// A split-level interior: a raised floor along the east side (canonical
+/// frame) joined to the lower floor by a ramp and a flight of stairs, the rest
+/// of its edge an unguarded drop-off; a partition across both levels, pillars
+/// and a pit on the lower floor, content on both, a ceiling.
+fn split_level(l: &mut Layout) {
+    let s = l.size;
+    let depth = s * l.rng.range(0.35, 0.45);
+    let x_edge = s - depth;
+    let ramp_max = (x_edge - 1.5).min(0.6 * s);
+    let angle = l.rng.range(5.0f64, 20.0).to_radians();
+    let z_up = l.rng.range(0.6, 1.2).min(ramp_max * angle.tan()).max(0.45);
+    let top = z_up + l.rng.range(2.5, 2.9);
+    let spec = l.wall_spec(top, true);
+    let t = spec.thickness;
+    let mut doors: [Vec<Door>; 4] = Default::default();
+    doors[2].extend(l.random_door(0.0, s - 2.0 * t));
+    l.perimeter(spec, doors);
+    let upper_floor = Rect2::axis_aligned(Aabb::new(x_edge, 0.0, s, s));
+    l.level(upper_floor, z_up);
+    let yw = s * l.rng.range(0.45, 0.55);
+    let partition_doors: Vec<Door> = [l.random_door(0.3, x_edge - t - 2.0), l.random_door(x_edge - t + 0.5, s - 2.0 * t)]
+        .into_iter()
+        .flatten()
+        .collect();
+    l.wall([t, yw], [s - t, yw], spec, &partition_doors);
+    // ramp in the north half, stairs in the south half, both ending at the edge
+    let ramp_len = (z_up / angle.tan()).min(ramp_max);
+    let ramp_w = l.rng.range(1.5, 2.4).min(s - t - yw - 1.2);
+    let ramp_y = l.rng.range(yw + 0.6 + ramp_w / 2.0, s - t - 0.6 - ramp_w / 2.0);
+    let ramp = Rect2::new([x_edge - ramp_len / 2.0, ramp_y], [ramp_len / 2.0, ramp_w / 2.0], 0.0);
+    l.ramp(ramp, 0.0, z_up);
+    let (steps, riser) = steps_for(z_up);
+    let tread = l.rng.range(0.25, 0.3);
+    let stairs_w = l.rng.range(1.0, 1.6);
+    let stairs_y = l.rng.range(t + 0.6 + stairs_w / 2.0, yw - 0.6 - stairs_w / 2.0);
+    let run = f64::from(steps) * tread;
+    l.stairs([x_edge - run / 2.0, stairs_y], 0.0, stairs_w, 0.0, (steps, riser, tread));
+    l.reserve_edges(&upper_floor, 0.3);
+    let lower = Aabb::new(t, t, x_edge, s - t).expand(-0.05);
+    let upper = Aabb::new(x_edge, t, s - t, s - t).expand(-0.05);
+    let round = l.rng.chance(0.5);
+    let width = l.rng.range(0.3, 0.6);
+    for _ in 0..l.some(2, 3) {
+        if let Some(r) = l.find_spot(lower, [width / 2.0; 2], Some(0.0), 0.6) {
+            l.pillar(r.centre, width, round, spec);
+        }
+    }
+    l.random_pit(lower, (1.0, 2.5), (1.0, 2.0), (0.4, 1.0));
+    for region in [lower, upper] {
+        let contents = Contents {
+            clear_floors: 1,
+            pallets: l.some(0, 2),
+            box_stacks: l.some(1, 3),
+            pipes: l.some(0, 2),
+            clutter: l.clutter_count(region, 0.3),
+            ..Contents::default()
+        };
+        l.furnish(region, contents);
+    }
+    let n = l.some(2, 4);
+    l.cables(lower, n);
+    let n = l.some(1, 2);
+    l.cables(upper, n);
+    l.ceiling(l.footprint(), top);
+}
+
+/// An outdoor storage yard: uneven ground with concrete slabs, a site
+/// container, gravel and sand heaps, pallet stacks, boxes, pipe bundles, a
+/// trench, bricks and debris, cables.
+fn yard(l: &mut Layout) {
+    let s = l.size;
+    let amplitude = l.rng.range(0.05, 0.3);
+    let grit = l.rng.range(0.002, 0.006);
+    l.set_terrain(amplitude, 0.0, grit);
+    let all = l.footprint().expand(-0.2);
+    l.slab(all, (2.5, (0.35 * s).min(6.0)));
+    if l.rng.chance(0.5) {
+        l.slab(all, (2.0, (0.3 * s).min(4.0)));
+    }
+    let length = if s >= 14.0 { 6.06 } else { 2.99 };
+    if let Some(r) = l.find_spot(all, [length / 2.0, 1.22], Some(0.0), 0.5) {
+        let floor = l.min_height_under(&r);
+        l.add_box(r, floor, 2.59);
+        l.reserve(r.aabb().expand(0.05), true);
+    }
+    l.trench(all, (0.4, 0.8), (0.3 * s, 0.6 * s), (0.5, 1.2));
+    let contents = Contents {
+        heaps: l.some(2, 4),
+        pallets: l.some(2, 4),
+        box_stacks: l.some(1, 2),
+        pipes: l.some(1, 3),
+        clutter: l.clutter_count(all, 0.12),
+        ..Contents::default()
+    };
+    l.furnish(all, contents);
+    for _ in 0..l.some(1, 2) {
+        l.pipe_bundle(all, (0.1, 0.3));
+    }
+    let n = l.some(2, 4);
+    l.cables(all, n);
+}
+
+/// A large hall: a pillar grid, a loading dock along the east wall
+/// (canonical frame) reached by a ramp and maybe stairs, an inspection pit,
+/// rows of loaded pallets, boxes, clutter, cables, a ceiling.
+fn hall(l: &mut Layout) {
+    let s = l.size;
+    let top = l.rng.range(2.9, 3.2);
+    let spec = l.wall_spec(top, true);
+    let t = spec.thickness;
+    let mut doors: [Vec<Door>; 4] = Default::default();
+    for _ in 0..l.some(1, 3) {
+        let side = l.rng.below(3) as usize; // the east side holds the dock
+        let door = l.random_door(0.0, s - 2.0 * t);
+        doors[side].extend(door);
+    }
+    l.perimeter(spec, doors);
+    let dock = l.rng.range(2.0, 3.5).min(0.3 * s);
+    let x_edge = s - dock;
+    let z_dock = l.rng.range(0.5, 1.0);
+    let dock_floor = Rect2::axis_aligned(Aabb::new(x_edge, 0.0, s, s));
+    l.level(dock_floor, z_dock);
+    let ramp_len = ramp_length(&mut l.rng, z_dock, (5.0, 20.0), 0.4 * s);
+    let ramp_w = l.rng.range(2.0, 3.0);
+    let ramp_y = l.rng.range(t + 0.6 + ramp_w / 2.0, s - t - 0.6 - ramp_w / 2.0);
+    let ramp = Rect2::new([x_edge - ramp_len / 2.0, ramp_y], [ramp_len / 2.0, ramp_w / 2.0], 0.0);
+    l.ramp(ramp, 0.0, z_dock);
+    if l.rng.chance(0.5) {
+        let (steps, riser) = steps_for(z_dock);
+        let tread = l.rng.range(0.25, 0.3);
+        let run = f64::from(steps) * tread;
+        let region = Aabb::new(x_edge - run, t, x_edge, s - t);
+        if let Some(r) = l.find_spot(region, [run / 2.0, 0.6], Some(0.0), 0.3) {
+            l.stairs(r.centre, 0.0, 1.2, 0.0, (steps, riser, tread));
+        }
+    }
+    l.reserve_edges(&dock_floor, 0.3);
+    let floor = Aabb::new(t, t, x_edge, s - t).expand(-0.05);
+    let pit_len = l.rng.range(3.0, 5.0).min(0.35 * s);
+    l.random_pit(floor, (0.8, 1.0), (pit_len, pit_len + 0.01), (1.0, 1.5));
+    let pitch = l.rng.range(5.0, 7.5);
+    let round = l.rng.chance(0.5);
+    let width = l.rng.range(0.3, 0.6);
+    let x0 = t + l.rng.range(1.5, pitch.min(s / 3.0));
+    let y0 = t + l.rng.range(1.5, pitch.min(s / 3.0));
+    let columns = ((x_edge - 1.0 - x0) / pitch).ceil().max(0.0) as usize;
+    let rows = ((s - t - 1.0 - y0) / pitch).ceil().max(0.0) as usize;
+    for i in 0..columns {
+        for j in 0..rows {
+            let centre = [x0 + i as f64 * pitch, y0 + j as f64 * pitch];
+            l.pillar(centre, width, round, spec);
+        }
+    }
+    for _ in 0..l.some(1, 2) {
+        pallet_row(l, floor);
+    }
+    let upper = Aabb::new(x_edge, t, s - t, s - t).expand(-0.05);
+    for (region, boxes) in [(floor, l.some(2, 4)), (upper, l.some(1, 2))] {
+        let contents = Contents {
+            clear_floors: 1,
+            box_stacks: boxes,
+            pallets: 1,
+            pipes: l.some(0, 2),
+            clutter: l.clutter_count(region, 0.15),
+            ..Contents::default()
+        };
+        l.furnish(region, contents);
+    }
+    let n = l.some(3, 5);
+    l.cables(floor, n);
+    l.cables(upper, 1);
+    l.ceiling(l.footprint(), top);
+}
+
+/// A row of pallets along y, 0.9-1.1 m apart, where there is room.
+fn pallet_row(l: &mut Layout, region: Aabb) {
+    let x = l.rng.range(region.min[0] + 0.8, (region.max[0] - 0.8).max(region.min[0] + 0.8));
+    let pitch = l.rng.range(0.9, 1.1);
+    let count = l.some(3, 6);
+    let mut y = l.rng.range(region.min[1] + 0.5, (region.max[1] - 0.5).max(region.min[1] + 0.5));
+    for _ in 0..count {
+        let r = Rect2::new([x, y], PALLET_HALF_M, 0.0);
+        if !region.contains(r.aabb().min) || !region.contains(r.aabb().max) {
+            break;
+        }
+        if l.is_free(&r.aabb().expand(0.05)) {
+            l.pallet_at(r);
+        }
+        y += pitch;
+    }
+}
+
+/// An excavation: uneven ground around a deep pit with sheet-pile walls,
+/// reached by an earth ramp (west side, canonical frame) and stairs (east
+/// side); spoil heaps, trenches, large pipes, clutter and cables around it;
+/// a clear flat patch, pipes and clutter on its bottom.
+fn excavation(l: &mut Layout) {
+    let s = l.size;
+    let amplitude = l.rng.range(0.1, 0.3);
+    let grit = l.rng.range(0.004, 0.01);
+    l.set_terrain(amplitude, 0.0, grit);
+    let (px, py) = (s * l.rng.range(0.45, 0.6), s * l.rng.range(0.35, 0.5));
+    let (x0, y0) = (l.rng.range(1.0, s - 1.0 - px), l.rng.range(1.0, s - 1.0 - py));
+    let pit = Rect2::axis_aligned(Aabb::new(x0, y0, x0 + px, y0 + py));
+    let rim = rim_heights(l, &pit);
+    let rim_low = rim.iter().copied().fold(f64::INFINITY, f64::min);
+    let rim_high = rim.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let angle = l.rng.range(10.0f64, 20.0).to_radians();
+    let ramp_w = l.rng.range(2.5, 3.5).min(0.6 * py);
+    let ramp_y = l.rng.range(y0 + 0.3 + ramp_w / 2.0, y0 + py - 0.3 - ramp_w / 2.0);
+    let ramp_top = l.height_at([x0, ramp_y]);
+    let depth = l
+        .rng
+        .range(1.2, 2.5)
+        .min(0.5 * px * angle.tan() - (ramp_top - rim_low))
+        .min(0.3 * px)
+        .max(0.45);
+    let bottom = rim_low - depth;
+    l.add_shape(Area::Rect(pit), Form::Flat(bottom), Layer::Ground, true);
+    l.mark(LandmarkKind::Hole, &pit, bottom, rim_high);
+    let ramp_len = ((ramp_top - bottom) / angle.tan()).min(0.6 * px);
+    let ramp = Rect2::new([x0 + ramp_len / 2.0, ramp_y], [ramp_len / 2.0, ramp_w / 2.0], PI);
+    l.ramp(ramp, bottom, ramp_top);
+    // stairs down the east wall, clear of the ramp
+    let stairs_w = l.rng.range(1.0, 1.4);
+    let x1 = x0 + px;
+    let tread = l.rng.range(0.25, 0.3);
+    let run = f64::from(steps_for(rim_high - bottom).0) * tread;
+    let wall = Aabb::new(x1 - run, y0 + 0.3, x1, y0 + py - 0.3);
+    if let Some(r) = l.find_spot(wall, [run / 2.0, stairs_w / 2.0], Some(0.0), 0.0) {
+        // exact rise to the rim where the stairs arrive
+        let (steps, riser) = steps_for(l.height_at([x1 + 0.05, r.centre[1]]) - bottom);
+        let run = f64::from(steps) * tread;
+        l.stairs([x1 - run / 2.0, r.centre[1]], 0.0, stairs_w, bottom, (steps, riser, tread));
+    }
+    l.reserve_edges(&pit, 0.3);
+    let inside = pit.aabb().expand(-0.35);
+    let contents = Contents {
+        clear_floors: 1,
+        pipes: l.some(0, 2),
+        clutter: l.clutter_count(inside, 0.1),
+        ..Contents::default()
+    };
+    l.furnish(inside, contents);
+    let all = l.footprint().expand(-0.2);
+    for _ in 0..l.some(1, 2) {
+        l.trench(all, (0.4, 0.9), (2.0, 0.5 * s), (0.4, 1.2));
+    }
+    let contents = Contents {
+        heaps: l.some(2, 4),
+        pallets: l.some(0, 1),
+        clutter: l.clutter_count(all, 0.06),
+        ..Contents::default()
+    };
+    l.furnish(all, contents);
+    l.pipe_bundle(all, (0.2, 0.4));
+    for _ in 0..l.some(1, 2) {
+        l.pipe(all, (0.15, 0.4), (1.0, 4.0));
+    }
+    let n = l.some(1, 2);
+    l.cables(inside, n);
+    let n = l.some(1, 2);
+    l.cables(all, n);
+}
+
+/// Ground heights around the rim of `r`, every 0.5 m.
+fn rim_heights(l: &Layout, r: &Rect2) -> Vec<f64> {
+    let a = r.aabb();
+    let [w, d] = a.size();
+    let (nx, ny) = ((w / 0.5).ceil() as usize, (d / 0.5).ceil() as usize);
+    let mut out = Vec::new();
+    for k in 0..=nx {
+        let x = a.min[0] + w * k as f64 / nx as f64;
+        out.push(l.height_at([x, a.min[1]]));
+        out.push(l.height_at([x, a.max[1]]));
+    }
+    for k in 0..=ny {
+        let y = a.min[1] + d * k as f64 / ny as f64;
+        out.push(l.height_at([a.min[0], y]));
+        out.push(l.height_at([a.max[0], y]));
+    }
+    out
+}
+
+/// Half building, half yard: a building on a slab at z = 0 (west, canonical
+/// frame) with two rooms, a pillar, a floor opening and a ceiling; a terrace
+/// and a drop-off to a yard 0.3-0.6 m lower, reached by stairs and a ramp;
+/// heaps, pallets, pipes, a trench and clutter in the yard.
+fn mixed(l: &mut Layout) {
+    let s = l.size;
+    let bx = s * l.rng.range(0.4, 0.5);
+    let x_slab = bx + l.rng.range(0.8, 1.5);
+    let yard_len = s - x_slab;
+    let ramp_max = 0.45 * yard_len;
+    let drop = l.rng.range(0.3, 0.6).min(ramp_max * 18f64.to_radians().tan());
+    let amplitude = l.rng.range(0.05, 0.12);
+    let grit = l.rng.range(0.002, 0.005);
+    l.set_terrain(amplitude, -drop, grit);
+    let slab = Rect2::axis_aligned(Aabb::new(0.0, 0.0, x_slab, s));
+    l.level(slab, 0.0);
+    let top = l.rng.range(2.6, 3.0);
+    let spec = l.wall_spec(top, true);
+    let t = spec.thickness;
+    l.wall([t / 2.0, 0.0], [t / 2.0, s], spec, &[]);
+    l.wall([t, t / 2.0], [bx, t / 2.0], spec, &[]);
+    l.wall([t, s - t / 2.0], [bx, s - t / 2.0], spec, &[]);
+    let yw = s * l.rng.range(0.4, 0.6);
+    let inner_doors: Vec<Door> = l.random_door(0.0, bx - 2.0 * t).into_iter().collect();
+    l.wall([t, yw], [bx - t, yw], spec, &inner_doors);
+    let door_south = l.random_door(0.0, yw - 2.0 * t);
+    let door_north = l.random_door(yw - t, s - 2.0 * t);
+    let facade: Vec<Door> = door_south.into_iter().chain(door_north).collect();
+    l.wall([bx - t / 2.0, t], [bx - t / 2.0, s - t], spec, &facade);
+    l.ceiling(Aabb::new(0.0, 0.0, bx, s), top);
+    // stairs down from the terrace in front of the south door, a ramp in
+    // front of the north one
+    let riser = l.rng.range(0.15, 0.2);
+    let steps = ((drop / riser).round() as u32).max(2);
+    let tread = l.rng.range(0.25, 0.3);
+    let run = f64::from(steps) * tread;
+    let stairs_y = door_south.map_or(0.25 * s, |d| t + d.at).clamp(t + 1.0, s - t - 1.0);
+    l.stairs([x_slab + run / 2.0, stairs_y], PI, 1.2, -f64::from(steps) * riser, (steps, riser, tread));
+    let ramp_len = ramp_length(&mut l.rng, drop, (5.0, 18.0), ramp_max);
+    let ramp_w = l.rng.range(1.5, 2.2);
+    let ramp_y = door_north.map_or(0.75 * s, |d| t + d.at).clamp(t + 0.5 + ramp_w / 2.0, s - t - 0.5 - ramp_w / 2.0);
+    if (ramp_y - stairs_y).abs() > 0.5 * ramp_w + 1.0 {
+        let ramp = Rect2::new([x_slab + ramp_len / 2.0, ramp_y], [ramp_len / 2.0, ramp_w / 2.0], PI);
+        l.ramp(ramp, -drop, 0.0);
+    }
+    l.reserve_edges(&slab, 0.3);
+    let rooms = [
+        Aabb::new(t, t, bx - t, yw - t / 2.0).expand(-0.05),
+        Aabb::new(t, yw + t / 2.0, bx - t, s - t).expand(-0.05),
+    ];
+    let round = l.rng.chance(0.5);
+    let width = l.rng.range(0.3, 0.5);
+    if let Some(r) = l.find_spot(rooms[0], [width / 2.0; 2], Some(0.0), 0.6) {
+        l.pillar(r.centre, width, round, spec);
+    }
+    l.random_pit(rooms[1], (0.5, 1.0), (0.5, 1.0), (0.3, 0.6));
+    for (k, room) in rooms.into_iter().enumerate() {
+        let contents = Contents {
+            clear_floors: usize::from(k == 0),
+            pallets: usize::from(l.rng.chance(0.5)),
+            box_stacks: l.some(1, 2),
+            clutter: l.clutter_count(room, 0.3),
+            ..Contents::default()
+        };
+        l.furnish(room, contents);
+    }
+    let outside = Aabb::new(x_slab, 0.0, s, s).expand(-0.2);
+    if l.rng.chance(0.5) {
+        l.trench(outside, (0.4, 0.7), (1.5, 0.3 * s), (0.4, 0.9));
+    }
+    let contents = Contents {
+        heaps: l.some(1, 2),
+        pallets: l.some(1, 2),
+        pipes: l.some(1, 2),
+        clutter: l.clutter_count(outside, 0.12),
+        ..Contents::default()
+    };
+    l.furnish(outside, contents);
+    for room in rooms {
+        let n = l.some(1, 2);
+        l.cables(room, n);
+    }
+    let n = l.some(1, 3);
+    l.cables(outside, n);
+}

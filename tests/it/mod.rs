@@ -1,8 +1,10 @@
 mod cli;
 mod common;
+mod datagen;
 mod features;
 mod fusion;
 mod grid;
 mod io;
 mod sim;
+mod sim_env;
 mod traversability;
