@@ -1278,6 +1278,28 @@ impl Layout {
         None
     }
 
+    /// As [`Layout::find_spot`], shrinking the rectangle by a quarter after
+    /// each round of failed tries, down to `min_scale` of its size; returns
+    /// the spot and the scale it was found at.
+    fn find_spot_shrinking(
+        &mut self,
+        region: Aabb,
+        half: [f64; 2],
+        heading: Option<f64>,
+        margin: f64,
+        min_scale: f64,
+    ) -> Option<(Rect2, f64)> {
+        let mut scale = 1.0;
+        while scale >= min_scale - 1e-9 {
+            let half = [half[0] * scale, half[1] * scale];
+            if let Some(r) = self.find_spot(region, half, heading, margin) {
+                return Some((r, scale));
+            }
+            scale *= 0.75;
+        }
+        None
+    }
+
     // ---- structure ---------------------------------------------------------
 
     /// A doorway of random width 0.8-1.2 m centred somewhere in `lo..hi` (m
@@ -1450,7 +1472,7 @@ impl Layout {
         let half = [0.5 * self.rng.range(a.0, a.1), 0.5 * self.rng.range(b.0, b.1)];
         let heading = if self.rng.chance(0.5) { 0.0 } else { FRAC_PI_2 };
         let depth = self.rng.range(depth.0, depth.1);
-        if let Some(r) = self.find_spot(region, half, Some(heading), 0.3) {
+        if let Some((r, _)) = self.find_spot_shrinking(region, half, Some(heading), 0.3, 0.5) {
             self.pit(r, depth);
         }
     }
@@ -1498,7 +1520,8 @@ impl Layout {
         if side < 0.8 {
             return;
         }
-        if let Some(r) = self.find_spot(region, [side / 2.0; 2], Some(0.0), 0.1) {
+        let half = [side / 2.0; 2];
+        if let Some((r, _)) = self.find_spot_shrinking(region, half, Some(0.0), 0.1, 0.6 / side) {
             let z = self.height_at(r.centre);
             self.mark(LandmarkKind::ClearFloor, &r, z, z);
             self.reserve(r.aabb(), true);
@@ -1520,11 +1543,13 @@ impl Layout {
     /// A heap of loose material 0.3-1.5 m high.
     fn heap(&mut self, region: Aabb) {
         let height = self.rng.range(0.3, 1.5);
-        let radius = height * self.rng.range(1.5, 2.4);
-        let bound = radius * 1.2;
-        let Some(r) = self.find_spot(region, [bound, bound], Some(0.0), 0.2) else {
+        let spread = self.rng.range(1.5, 2.4);
+        let bound = height * spread * 1.2;
+        let min_scale = 0.3 / height;
+        let Some((r, scale)) = self.find_spot_shrinking(region, [bound, bound], Some(0.0), 0.2, min_scale) else {
             return;
         };
+        let (height, radius, bound) = (height * scale, height * scale * spread, bound * scale);
         let z_base = self.min_height_under(&r) - 0.02;
         let wobble = [
             self.rng.range(0.0, 0.12),
@@ -1758,24 +1783,45 @@ impl Layout {
     fn cable_path(&mut self, start: [f64; 2], r: f64, target: f64, inner: Aabb) -> Vec<[f64; 3]> {
         let mut heading = self.rng.range(-PI, PI);
         let mut curvature = 0.0;
-        let mut path = vec![[start[0], start[1], self.height_at(start) + r]];
+        let mut floor = self.height_at(start);
+        let mut path = vec![[start[0], start[1], self.cable_rest(start, floor, r)]];
         let steps = (target / CABLE_STEP_M) as usize;
         for _ in 0..steps {
             // curvature (1/m) follows an Ornstein-Uhlenbeck walk: smooth bends
             curvature = (0.92 * curvature + 0.6 * self.rng.normal()).clamp(-3.0, 3.0);
             heading += curvature * CABLE_STEP_M;
-            let [x, y, z] = path[path.len() - 1];
+            let [x, y, _] = path[path.len() - 1];
             let p = [x + CABLE_STEP_M * heading.cos(), y + CABLE_STEP_M * heading.sin()];
             if !inner.contains(p) || !self.cable_free(p, r) {
                 break;
             }
-            let zp = self.height_at(p) + r;
-            if (zp - z).abs() > 0.02 {
+            let floor_p = self.height_at(p);
+            if (floor_p - floor).abs() > 0.02 {
                 break; // an edge: cables here do not hang over drops
             }
-            path.push([p[0], p[1], zp]);
+            floor = floor_p;
+            path.push([p[0], p[1], self.cable_rest(p, floor, r)]);
         }
         path
+    }
+
+    /// Height of the centre of a cable of radius `r` at `p`: on the floor, or
+    /// on top of an earlier cable it crosses.
+    fn cable_rest(&self, p: [f64; 2], floor: f64, r: f64) -> f64 {
+        let mut z = floor + r;
+        for tube in &self.tubes {
+            let reach = r + tube.radius;
+            for seg in tube.path.windows(2) {
+                let (a, b) = (seg[0], seg[1]);
+                let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+                let t = (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / (dx * dx + dy * dy).max(1e-12)).clamp(0.0, 1.0);
+                let d = (a[0] + t * dx - p[0]).hypot(a[1] + t * dy - p[1]);
+                if d < reach {
+                    z = z.max(lerp(a[2], b[2], t) + (reach * reach - d * d).sqrt());
+                }
+            }
+        }
+        z
     }
 
     fn add_cable(&mut self, path: Vec<[f64; 3]>, d: f64) {
@@ -1961,6 +2007,7 @@ fn split_level(l: &mut Layout) {
     l.reserve_edges(&upper_floor, 0.3);
     let lower = Aabb::new(t, t, x_edge, s - t).expand(-0.05);
     let upper = Aabb::new(x_edge, t, s - t, s - t).expand(-0.05);
+    l.random_pit(lower, (1.0, 2.5), (1.0, 2.0), (0.4, 1.0));
     let round = l.rng.chance(0.5);
     let width = l.rng.range(0.3, 0.6);
     for _ in 0..l.some(2, 3) {
@@ -1968,7 +2015,6 @@ fn split_level(l: &mut Layout) {
             l.pillar(r.centre, width, round, spec);
         }
     }
-    l.random_pit(lower, (1.0, 2.5), (1.0, 2.0), (0.4, 1.0));
     for region in [lower, upper] {
         let contents = Contents {
             clear_floors: 1,
@@ -2122,15 +2168,18 @@ fn excavation(l: &mut Layout) {
     let amplitude = l.rng.range(0.1, 0.3);
     let grit = l.rng.range(0.004, 0.01);
     l.set_terrain(amplitude, 0.0, grit);
-    let (px, py) = (s * l.rng.range(0.45, 0.6), s * l.rng.range(0.35, 0.5));
+    // at least 4 x 3.5 m: room for a ramp, stairs and a clear patch
+    let px = (s * l.rng.range(0.45, 0.6)).max(4.0);
+    let py = (s * l.rng.range(0.35, 0.5)).max(3.5);
     let (x0, y0) = (l.rng.range(1.0, s - 1.0 - px), l.rng.range(1.0, s - 1.0 - py));
     let pit = Rect2::axis_aligned(Aabb::new(x0, y0, x0 + px, y0 + py));
     let rim = rim_heights(l, &pit);
     let rim_low = rim.iter().copied().fold(f64::INFINITY, f64::min);
     let rim_high = rim.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let angle = l.rng.range(10.0f64, 20.0).to_radians();
-    let ramp_w = l.rng.range(2.5, 3.5).min(0.6 * py);
-    let ramp_y = l.rng.range(y0 + 0.3 + ramp_w / 2.0, y0 + py - 0.3 - ramp_w / 2.0);
+    // the ramp runs along the south or north wall of the pit
+    let ramp_w = l.rng.range(2.5, 3.5).min(0.5 * py);
+    let ramp_y = if l.rng.chance(0.5) { y0 + ramp_w / 2.0 } else { y0 + py - ramp_w / 2.0 };
     let ramp_top = l.height_at([x0, ramp_y]);
     let depth = l
         .rng

@@ -2,7 +2,8 @@
 //!
 //! The environments are generated at 12 m and 2 cm spacing to stay fast in
 //! the debug profile; the six kinds (seeds 0..5) are generated once and
-//! shared by the tests.
+//! shared by the tests. To run the checks over other layouts, set
+//! `UNREALNET_SIM_ENV_BASE_SEED` to a multiple of 6 (seeds base..base+5).
 
 use crate::it::common::median;
 use nalgebra::Isometry3;
@@ -25,10 +26,14 @@ fn small() -> ProceduralParams {
     }
 }
 
-/// Seeds 0..5: one environment of each kind.
+/// Seeds base..base+5: one environment of each kind.
 fn six() -> &'static [Environment] {
     static ENVS: OnceLock<Vec<Environment>> = OnceLock::new();
-    ENVS.get_or_init(|| (0..6).map(|seed| procedural(seed, &small()).unwrap()).collect())
+    ENVS.get_or_init(|| {
+        let base: u64 = std::env::var("UNREALNET_SIM_ENV_BASE_SEED").map_or(0, |s| s.parse().unwrap());
+        assert_eq!(base % 6, 0, "the base seed must be a multiple of 6");
+        (base..base + 6).map(|seed| procedural(seed, &small()).unwrap()).collect()
+    })
 }
 
 /// The mapping baseline over `grid`, ignoring points more than `cap_z` m
@@ -99,9 +104,9 @@ fn same_seed_same_cloud_bit_for_bit_and_other_seeds_differ() {
 fn six_seeds_give_the_six_kinds() {
     let kinds: Vec<&str> = six().iter().map(|e| e.kind.as_str()).collect();
     assert_eq!(kinds, PROCEDURAL_KINDS);
-    for (seed, env) in six().iter().enumerate() {
-        assert_eq!(env.seed, seed as u64);
-        assert_eq!(env.name, format!("procedural:{seed} ({})", env.kind));
+    for (k, env) in six().iter().enumerate() {
+        assert_eq!(env.seed % 6, k as u64);
+        assert_eq!(env.name, format!("procedural:{} ({})", env.seed, env.kind));
     }
 }
 
@@ -239,7 +244,18 @@ fn cables_are_thin_steps_on_the_floor() {
             let LandmarkKind::Cable { diameter_m, path } = &c.kind else { unreachable!() };
             assert!((0.01..=0.03).contains(diameter_m), "{}: diameter {diameter_m}", env.name);
             assert!(path.len() >= 20);
-            let v = path[path.len() / 2];
+            // a vertex clear of other cables and clutter, from the middle out
+            let clean = |v: &[f64; 3]| {
+                !covered(env, [v[0], v[1]], v[2] - 1.0, 0.06)
+                    && named(env, "cable").iter().filter(|o| !std::ptr::eq(**o, c)).all(|o| {
+                        let LandmarkKind::Cable { path: other, .. } = &o.kind else { unreachable!() };
+                        other.iter().all(|q| (q[0] - v[0]).hypot(q[1] - v[1]) > 0.1)
+                    })
+            };
+            let mid = path.len() / 2;
+            let Some(v) = (0..mid).flat_map(|k| [path[mid + k], path[mid - k]]).find(clean) else {
+                continue;
+            };
             let step = f64::from(feature_at(env, Feature::Step, [v[0], v[1]], 0.05, v[2] + 0.5));
             let d = *diameter_m;
             assert!((0.6 * d..=d + 0.012).contains(&step), "{}: step {step} over a {d} m cable", env.name);
@@ -307,6 +323,34 @@ fn each_kind_holds_its_signature_content_and_together_all() {
     ];
     for name in every {
         assert!(all.contains(name), "no kind holds a {name}");
+    }
+}
+
+#[test]
+fn the_smallest_footprint_still_holds_every_kind() {
+    let params = ProceduralParams { size_m: 8.0, spacing_m: 0.05, ..ProceduralParams::default() };
+    for seed in 0..60 {
+        let env = procedural(seed, &params).unwrap();
+        assert!(env.bounds_min[0] >= 0.0 && env.bounds_max[0] <= 8.0, "{}", env.name);
+        assert!(env.bounds_min[1] >= 0.0 && env.bounds_max[1] <= 8.0, "{}", env.name);
+        for l in &env.landmarks {
+            let [x, y] = l.centre_xy;
+            assert!((0.0..=8.0).contains(&x) && (0.0..=8.0).contains(&y), "{}: {l:?}", env.name);
+        }
+        assert!(env.landmarks_named("clear_floor").next().is_some(), "{}: no clear floor", env.name);
+        assert!(env.landmarks_named("cable").next().is_some(), "{}: no cable", env.name);
+        let want = match env.kind.as_str() {
+            "split_level" | "hall" | "excavation" => Some("ramp"),
+            "mixed" => Some("stairs"),
+            _ => None,
+        };
+        if let Some(w) = want {
+            assert!(env.landmarks_named(w).next().is_some(), "{}: no {w}", env.name);
+        }
+        for ramp in env.landmarks_named("ramp") {
+            let LandmarkKind::Ramp { angle_rad } = ramp.kind else { unreachable!() };
+            assert!((4.9..=22.0).contains(&angle_rad.to_degrees()), "{}: {}°", env.name, angle_rad.to_degrees());
+        }
     }
 }
 
