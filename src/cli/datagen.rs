@@ -48,7 +48,8 @@ pub struct DatagenArgs {
     /// Clean data: skip the noising pipeline (the paper's no-aug ablation).
     #[arg(long)]
     pub clean: bool,
-    /// Region of the environment: train (first 70% along x) or test.
+    /// Region of the environment: train (first 70% along x), test (the
+    /// rest), or all (a wholly held-out environment).
     #[arg(long, default_value = "train")]
     pub split: Split,
     /// Environment id written into the shards (index in a multi-environment dataset).

@@ -35,6 +35,9 @@ pub enum Split {
     Train,
     /// The rest, beyond the buffer.
     Test,
+    /// The whole footprint: for environments held out entirely (e.g. a real
+    /// scan used only for testing).
+    All,
 }
 
 impl std::str::FromStr for Split {
@@ -43,7 +46,8 @@ impl std::str::FromStr for Split {
         match s {
             "train" => Ok(Split::Train),
             "test" => Ok(Split::Test),
-            _ => Err(Error::invalid("split", format!("expected train or test, got `{s}`"))),
+            "all" => Ok(Split::All),
+            _ => Err(Error::invalid("split", format!("expected train, test or all, got `{s}`"))),
         }
     }
 }
@@ -164,6 +168,11 @@ impl Prepared {
         }
     }
 
+    /// True when world x lies in `split`'s region.
+    pub fn in_split(&self, x_m: f64, split: Split) -> bool {
+        split == Split::All || self.region_of(x_m) == Some(split)
+    }
+
     /// Ground-truth cells where a pose of `split` may stand.
     pub fn pose_cells(&self, split: Split) -> Vec<usize> {
         let g = &self.truth.grid;
@@ -171,14 +180,16 @@ impl Prepared {
             .filter(|&i| self.free[i])
             .filter(|&i| {
                 let [x, _] = g.cell_centre(i / g.cells_per_side, i % g.cells_per_side);
-                self.region_of(x) == Some(split)
+                self.in_split(x, split)
             })
             .collect()
     }
 }
 
 /// Cells that are flat, smooth and low enough to stand on, eroded by the
-/// robot's clearance.
+/// robot's clearance: a free cell must have no *observed* obstacle cell
+/// within the clearance (unobserved cells, common in sparse real scans,
+/// neither count as free nor block).
 fn free_space(truth: &FeatureMap, p: &DatasetParams) -> Vec<bool> {
     let (step, slope, rough) = (
         truth.layer(Feature::Step),
@@ -192,6 +203,7 @@ fn free_space(truth: &FeatureMap, p: &DatasetParams) -> Vec<bool> {
                 && rough[i] <= p.free_max_rough_m as f32
         })
         .collect();
+    let blocked: Vec<bool> = ok.iter().zip(&truth.observed).map(|(&ok, &seen)| seen && !ok).collect();
     let n = truth.grid.cells_per_side as isize;
     let reach = (p.free_clearance_m / truth.grid.cell_size_m).round() as isize;
     let mut free = ok.clone();
@@ -206,7 +218,7 @@ fn free_space(truth: &FeatureMap, p: &DatasetParams) -> Vec<bool> {
                         continue;
                     }
                     let (rr, cc) = (r + dr, c + dc);
-                    if rr < 0 || cc < 0 || rr >= n || cc >= n || !ok[(rr * n + cc) as usize] {
+                    if rr < 0 || cc < 0 || rr >= n || cc >= n || blocked[(rr * n + cc) as usize] {
                         free[(r * n + c) as usize] = false;
                         break 'disc;
                     }
@@ -281,7 +293,7 @@ pub fn generate_sample(
     let points: Vec<[f32; 3]> = cloud
         .xyz
         .into_iter()
-        .filter(|p| env.region_of(to_world_x(p)) == Some(split))
+        .filter(|p| env.in_split(to_world_x(p), split))
         .filter_map(|p| {
             let (r, c) = grid.cell_of(f64::from(p[0]), f64::from(p[1]))?;
             input_observed[grid.index(r, c)] = 1;
@@ -317,7 +329,7 @@ pub fn crop_label(env: &Prepared, grid: &GridSpec, world_from_g: &Isometry3<f64>
         for c in 0..grid.cells_per_side {
             let [xg, yg] = grid.cell_centre(r, c);
             let (xw, yw) = (t.x + cos * xg - sin * yg, t.y + sin * xg + cos * yg);
-            if env.region_of(xw) != Some(split) {
+            if !env.in_split(xw, split) {
                 continue;
             }
             let Some((tr, tc)) = tg.cell_of(xw, yw) else { continue };

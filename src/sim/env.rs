@@ -62,8 +62,14 @@ use std::f64::consts::{FRAC_PI_2, PI, TAU};
 ///   and stairs, trenches, spoil heaps, large pipes.
 /// * `mixed`: a building (rooms, pillar, ceiling) on a slab above a yard,
 ///   with stairs and a ramp down, heaps, pallets and clutter outside.
-pub const PROCEDURAL_KINDS: [&str; 6] =
-    ["offices", "split_level", "yard", "hall", "excavation", "mixed"];
+pub const PROCEDURAL_KINDS: [&str; 6] = [
+    "offices",
+    "split_level",
+    "yard",
+    "hall",
+    "excavation",
+    "mixed",
+];
 
 /// Smallest accepted footprint edge (m).
 pub const MIN_SIZE_M: f64 = 8.0;
@@ -408,7 +414,10 @@ impl Aabb {
     }
 
     fn overlaps(&self, o: &Aabb) -> bool {
-        self.min[0] < o.max[0] && o.min[0] < self.max[0] && self.min[1] < o.max[1] && o.min[1] < self.max[1]
+        self.min[0] < o.max[0]
+            && o.min[0] < self.max[0]
+            && self.min[1] < o.max[1]
+            && o.min[1] < self.max[1]
     }
 
     fn contains(&self, p: [f64; 2]) -> bool {
@@ -429,7 +438,12 @@ struct Rect2 {
 impl Rect2 {
     fn new(centre: [f64; 2], half: [f64; 2], heading: f64) -> Self {
         let (sin, cos) = heading.sin_cos();
-        Self { centre, half, cos, sin }
+        Self {
+            centre,
+            half,
+            cos,
+            sin,
+        }
     }
 
     fn axis_aligned(a: Aabb) -> Self {
@@ -447,7 +461,10 @@ impl Rect2 {
 
     fn local(&self, x: f64, y: f64) -> [f64; 2] {
         let (dx, dy) = (x - self.centre[0], y - self.centre[1]);
-        [dx * self.cos + dy * self.sin, -dx * self.sin + dy * self.cos]
+        [
+            dx * self.cos + dy * self.sin,
+            -dx * self.sin + dy * self.cos,
+        ]
     }
 
     fn inside(&self, x: f64, y: f64) -> Option<[f64; 2]> {
@@ -637,11 +654,22 @@ enum Form {
     /// Rising linearly along u across the rectangle.
     Ramp { z_low: f64, z_high: f64 },
     /// Steps rising along u.
-    Stairs { z_low: f64, riser: f64, tread: f64, steps: u32 },
+    Stairs {
+        z_low: f64,
+        riser: f64,
+        tread: f64,
+        steps: u32,
+    },
     /// The deck of an EUR pallet whose underside is at `z_base`.
     Pallet { z_base: f64 },
     /// A rounded cone with a wobbly outline and textured surface.
-    Heap { z_base: f64, height: f64, radius: f64, wobble: [f64; 4], texture: f64 },
+    Heap {
+        z_base: f64,
+        height: f64,
+        radius: f64,
+        wobble: [f64; 4],
+        texture: f64,
+    },
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -665,7 +693,13 @@ impl Shape {
                 centre[1] + radius,
             ),
         };
-        Self { area, form, layer, top_visible, aabb }
+        Self {
+            area,
+            form,
+            layer,
+            top_visible,
+            aabb,
+        }
     }
 
     /// Height of the shape at `(x, y)`, given the height `below` so far;
@@ -686,15 +720,30 @@ impl Shape {
             Form::Flat(z) => z,
             Form::Lowered(depth) => below - depth,
             Form::Ramp { z_low, z_high } => lerp(z_low, z_high, along.clamp(0.0, 1.0)),
-            Form::Stairs { z_low, riser, tread, steps } => {
-                let k = ((local[0] + half[0]) / tread).floor().clamp(0.0, f64::from(steps) - 1.0);
+            Form::Stairs {
+                z_low,
+                riser,
+                tread,
+                steps,
+            } => {
+                let k = ((local[0] + half[0]) / tread)
+                    .floor()
+                    .clamp(0.0, f64::from(steps) - 1.0);
                 z_low + (k + 1.0) * riser
             }
             Form::Pallet { z_base } => z_base + pallet_deck(local)?,
-            Form::Heap { z_base, height, radius, wobble, texture } => {
+            Form::Heap {
+                z_base,
+                height,
+                radius,
+                wobble,
+                texture,
+            } => {
                 let theta = local[1].atan2(local[0]);
                 let outline = radius
-                    * (1.0 + wobble[0] * (2.0 * theta + wobble[1]).sin() + wobble[2] * (3.0 * theta + wobble[3]).sin());
+                    * (1.0
+                        + wobble[0] * (2.0 * theta + wobble[1]).sin()
+                        + wobble[2] * (3.0 * theta + wobble[3]).sin());
                 let rho = local[0].hypot(local[1]) / outline;
                 if rho >= 1.0 {
                     return None;
@@ -1058,7 +1107,11 @@ fn sample_tube(tube: &Tube, spacing: f64, noise: f64, rng: &mut Rng, out: &mut V
                 if sn < -0.6 {
                     continue;
                 }
-                let radial = [side[0] * cs + up[0] * sn, side[1] * cs + up[1] * sn, up[2] * sn];
+                let radial = [
+                    side[0] * cs + up[0] * sn,
+                    side[1] * cs + up[1] * sn,
+                    up[2] * sn,
+                ];
                 let q = axpy3(c, r + noise * rng.normal(), radial);
                 out.push([q[0] as f32, q[1] as f32, q[2] as f32]);
             }
@@ -1182,13 +1235,18 @@ impl Layout {
     fn set_terrain(&mut self, amplitude: f64, level: f64, grit: f64) {
         let mut octaves = Vec::new();
         for (cell, weight) in [(7.0, 0.6), (3.0, 0.3), (1.2, 0.1)] {
-            octaves.push((ValueNoise::new(&mut self.rng, self.size, cell), amplitude * weight));
+            octaves.push((
+                ValueNoise::new(&mut self.rng, self.size, cell),
+                amplitude * weight,
+            ));
         }
         self.ground.level = level;
         self.ground.octaves = octaves;
         self.ground.grit = grit;
         self.landmarks.push(landmark(
-            LandmarkKind::RoughGround { amplitude_m: amplitude },
+            LandmarkKind::RoughGround {
+                amplitude_m: amplitude,
+            },
             &Rect2::axis_aligned(self.footprint()),
             level - amplitude,
             level + amplitude,
@@ -1204,16 +1262,23 @@ impl Layout {
     }
 
     fn max_height_under(&self, r: &Rect2) -> f64 {
-        r.probes().iter().map(|&p| self.height_at(p)).fold(f64::NEG_INFINITY, f64::max)
+        r.probes()
+            .iter()
+            .map(|&p| self.height_at(p))
+            .fold(f64::NEG_INFINITY, f64::max)
     }
 
     fn min_height_under(&self, r: &Rect2) -> f64 {
-        r.probes().iter().map(|&p| self.height_at(p)).fold(f64::INFINITY, f64::min)
+        r.probes()
+            .iter()
+            .map(|&p| self.height_at(p))
+            .fold(f64::INFINITY, f64::min)
     }
 
     fn add_shape(&mut self, area: Area, form: Form, layer: Layer, top_visible: bool) {
         let at = self.shapes.partition_point(|s| s.layer <= layer);
-        self.shapes.insert(at, Shape::new(area, form, layer, top_visible));
+        self.shapes
+            .insert(at, Shape::new(area, form, layer, top_visible));
     }
 
     fn mark(&mut self, kind: LandmarkKind, r: &Rect2, z_min: f64, z_max: f64) {
@@ -1229,14 +1294,22 @@ impl Layout {
     }
 
     fn reserve(&mut self, aabb: Aabb, blocks_cables: bool) {
-        self.reserved.push(Reserved { aabb, blocks_cables });
+        self.reserved.push(Reserved {
+            aabb,
+            blocks_cables,
+        });
     }
 
     /// Keeps a strip either side of each edge of `r` free (drop-offs, pit
     /// rims), so nothing straddles an edge.
     fn reserve_edges(&mut self, r: &Rect2, margin: f64) {
         let [hu, hv] = r.half;
-        for (u, v, du, dv) in [(hu, 0.0, margin, hv), (-hu, 0.0, margin, hv), (0.0, hv, hu, margin), (0.0, -hv, hu, margin)] {
+        for (u, v, du, dv) in [
+            (hu, 0.0, margin, hv),
+            (-hu, 0.0, margin, hv),
+            (0.0, hv, hu, margin),
+            (0.0, -hv, hu, margin),
+        ] {
             let strip = Rect2 {
                 centre: r.world(u, v),
                 half: [du, dv],
@@ -1254,7 +1327,13 @@ impl Layout {
 
     /// A free spot in `region` for a rectangle of half extents `half`, keeping
     /// `margin` from everything reserved; random heading unless given.
-    fn find_spot(&mut self, region: Aabb, half: [f64; 2], heading: Option<f64>, margin: f64) -> Option<Rect2> {
+    fn find_spot(
+        &mut self,
+        region: Aabb,
+        half: [f64; 2],
+        heading: Option<f64>,
+        margin: f64,
+    ) -> Option<Rect2> {
         for _ in 0..PLACEMENT_TRIES {
             let h = match heading {
                 Some(h) => h,
@@ -1309,7 +1388,9 @@ impl Layout {
         if hi - lo < width + 0.4 {
             return None;
         }
-        let at = self.rng.range(lo + 0.2 + width / 2.0, hi - 0.2 - width / 2.0);
+        let at = self
+            .rng
+            .range(lo + 0.2 + width / 2.0, hi - 0.2 - width / 2.0);
         Some(Door { at, width })
     }
 
@@ -1348,7 +1429,12 @@ impl Layout {
             sin: dir[1],
         };
         let floor = self.height_at(r.centre);
-        self.add_shape(Area::Rect(r), Form::Flat(spec.top), Layer::Solid, !spec.ceiling);
+        self.add_shape(
+            Area::Rect(r),
+            Form::Flat(spec.top),
+            Layer::Solid,
+            !spec.ceiling,
+        );
         self.mark(LandmarkKind::Wall, &r, floor, spec.top);
         self.reserve(r.aabb().expand(0.05), true);
     }
@@ -1362,7 +1448,10 @@ impl Layout {
         };
         let floor = self.height_at(gap.centre);
         let head = if spec.ceiling {
-            self.rng.range(2.0, 2.1).min(spec.top - 0.2).max(floor + 1.9)
+            self.rng
+                .range(2.0, 2.1)
+                .min(spec.top - 0.2)
+                .max(floor + 1.9)
         } else {
             spec.top
         };
@@ -1388,9 +1477,19 @@ impl Layout {
         let across = [-2.0 * hv * gap.sin, 2.0 * hv * gap.cos, 0.0];
         let up = [0.0, 0.0, top - head];
         let coarseness = COARSE_SPACING_FACTOR;
-        self.panels.push(Panel { origin: corner(-hu, -hv, head), e1: along, e2: across, coarseness });
+        self.panels.push(Panel {
+            origin: corner(-hu, -hv, head),
+            e1: along,
+            e2: across,
+            coarseness,
+        });
         for v in [-hv, hv] {
-            self.panels.push(Panel { origin: corner(-hu, v, head), e1: along, e2: up, coarseness });
+            self.panels.push(Panel {
+                origin: corner(-hu, v, head),
+                e1: along,
+                e2: up,
+                coarseness,
+            });
         }
     }
 
@@ -1423,7 +1522,10 @@ impl Layout {
         }
         let floor = self.height_at(centre);
         let area = if round {
-            Area::Disc { centre, radius: width / 2.0 }
+            Area::Disc {
+                centre,
+                radius: width / 2.0,
+            }
         } else {
             Area::Rect(r)
         };
@@ -1443,7 +1545,12 @@ impl Layout {
 
     /// A ramp over `r` rising along its u axis from `z_low` to `z_high`.
     fn ramp(&mut self, r: Rect2, z_low: f64, z_high: f64) {
-        self.add_shape(Area::Rect(r), Form::Ramp { z_low, z_high }, Layer::Ground, true);
+        self.add_shape(
+            Area::Rect(r),
+            Form::Ramp { z_low, z_high },
+            Layer::Ground,
+            true,
+        );
         let angle_rad = ((z_high - z_low) / (2.0 * r.half[0])).atan();
         self.mark(LandmarkKind::Ramp { angle_rad }, &r, z_low, z_high);
         self.reserve(r.aabb().expand(0.2), true);
@@ -1451,10 +1558,35 @@ impl Layout {
 
     /// A flight of `steps` risers from `z_low`, rising along the u axis of a
     /// rectangle centred at `centre` (its length is `steps * tread`).
-    fn stairs(&mut self, centre: [f64; 2], heading: f64, width: f64, z_low: f64, (steps, riser, tread): (u32, f64, f64)) {
-        let r = Rect2::new(centre, [0.5 * f64::from(steps) * tread, 0.5 * width], heading);
-        self.add_shape(Area::Rect(r), Form::Stairs { z_low, riser, tread, steps }, Layer::Ground, true);
-        let kind = LandmarkKind::Stairs { riser_m: riser, tread_m: tread, steps };
+    fn stairs(
+        &mut self,
+        centre: [f64; 2],
+        heading: f64,
+        width: f64,
+        z_low: f64,
+        (steps, riser, tread): (u32, f64, f64),
+    ) {
+        let r = Rect2::new(
+            centre,
+            [0.5 * f64::from(steps) * tread, 0.5 * width],
+            heading,
+        );
+        self.add_shape(
+            Area::Rect(r),
+            Form::Stairs {
+                z_low,
+                riser,
+                tread,
+                steps,
+            },
+            Layer::Ground,
+            true,
+        );
+        let kind = LandmarkKind::Stairs {
+            riser_m: riser,
+            tread_m: tread,
+            steps,
+        };
         self.mark(kind, &r, z_low, z_low + f64::from(steps) * riser);
         self.reserve(r.aabb().expand(0.2), true);
     }
@@ -1469,7 +1601,10 @@ impl Layout {
 
     /// A pit of random size (`a` by `b`, m) and depth somewhere in `region`.
     fn random_pit(&mut self, region: Aabb, a: (f64, f64), b: (f64, f64), depth: (f64, f64)) {
-        let half = [0.5 * self.rng.range(a.0, a.1), 0.5 * self.rng.range(b.0, b.1)];
+        let half = [
+            0.5 * self.rng.range(a.0, a.1),
+            0.5 * self.rng.range(b.0, b.1),
+        ];
         let heading = if self.rng.chance(0.5) { 0.0 } else { FRAC_PI_2 };
         let depth = self.rng.range(depth.0, depth.1);
         if let Some((r, _)) = self.find_spot_shrinking(region, half, Some(heading), 0.3, 0.5) {
@@ -1479,7 +1614,10 @@ impl Layout {
 
     /// A trench following the terrain, of random heading, in `region`.
     fn trench(&mut self, region: Aabb, width: (f64, f64), length: (f64, f64), depth: (f64, f64)) {
-        let half = [0.5 * self.rng.range(length.0, length.1), 0.5 * self.rng.range(width.0, width.1)];
+        let half = [
+            0.5 * self.rng.range(length.0, length.1),
+            0.5 * self.rng.range(width.0, width.1),
+        ];
         let depth = self.rng.range(depth.0, depth.1);
         let Some(r) = self.find_spot(region, half, None, 0.3) else {
             return;
@@ -1531,7 +1669,10 @@ impl Layout {
     /// A concrete slab on uneven ground, kept clear: flat, its top 2-5 cm
     /// above the highest ground under it.
     fn slab(&mut self, region: Aabb, side: (f64, f64)) {
-        let half = [0.5 * self.rng.range(side.0, side.1), 0.5 * self.rng.range(side.0, side.1)];
+        let half = [
+            0.5 * self.rng.range(side.0, side.1),
+            0.5 * self.rng.range(side.0, side.1),
+        ];
         if let Some(r) = self.find_spot(region, half, Some(0.0), 0.3) {
             let z = self.max_height_under(&r) + self.rng.range(0.02, 0.05);
             self.add_shape(Area::Rect(r), Form::Flat(z), Layer::Ground, true);
@@ -1546,7 +1687,9 @@ impl Layout {
         let spread = self.rng.range(1.5, 2.4);
         let bound = height * spread * 1.2;
         let min_scale = 0.3 / height;
-        let Some((r, scale)) = self.find_spot_shrinking(region, [bound, bound], Some(0.0), 0.2, min_scale) else {
+        let Some((r, scale)) =
+            self.find_spot_shrinking(region, [bound, bound], Some(0.0), 0.2, min_scale)
+        else {
             return;
         };
         let (height, radius, bound) = (height * scale, height * scale * spread, bound * scale);
@@ -1558,8 +1701,17 @@ impl Layout {
             self.rng.range(0.0, TAU),
         ];
         let texture = self.rng.range(0.005, 0.02);
-        let form = Form::Heap { z_base, height, radius, wobble, texture };
-        let area = Area::Disc { centre: r.centre, radius: bound };
+        let form = Form::Heap {
+            z_base,
+            height,
+            radius,
+            wobble,
+            texture,
+        };
+        let area = Area::Disc {
+            centre: r.centre,
+            radius: bound,
+        };
         self.add_shape(area, form, Layer::Heap, true);
         let outline = Rect2::new(r.centre, [radius, radius], 0.0);
         self.mark(LandmarkKind::Heap, &outline, z_base, z_base + height);
@@ -1624,7 +1776,11 @@ impl Layout {
     /// boxes.
     fn pallet_at(&mut self, r: Rect2) {
         let floor = self.max_height_under(&r);
-        let stack = if self.rng.chance(0.3) { 2 + self.rng.below(4) } else { 1 };
+        let stack = if self.rng.chance(0.3) {
+            2 + self.rng.below(4)
+        } else {
+            1
+        };
         for k in 0..stack {
             let z_base = floor + k as f64 * PALLET_HEIGHT_M;
             self.add_shape(Area::Rect(r), Form::Pallet { z_base }, Layer::Solid, true);
@@ -1744,7 +1900,12 @@ impl Layout {
             let heading = self.rng.range(-PI, PI);
             let brick = Rect2::new(pile.world(u, v), BRICK_HALF_M, heading);
             let z = self.max_height_under(&brick);
-            self.add_shape(Area::Rect(brick), Form::Flat(z + BRICK_HEIGHT_M), Layer::Solid, true);
+            self.add_shape(
+                Area::Rect(brick),
+                Form::Flat(z + BRICK_HEIGHT_M),
+                Layer::Solid,
+                true,
+            );
             self.mark(LandmarkKind::Clutter, &brick, z, z + BRICK_HEIGHT_M);
         }
     }
@@ -1791,7 +1952,10 @@ impl Layout {
             curvature = (0.92 * curvature + 0.6 * self.rng.normal()).clamp(-3.0, 3.0);
             heading += curvature * CABLE_STEP_M;
             let [x, y, _] = path[path.len() - 1];
-            let p = [x + CABLE_STEP_M * heading.cos(), y + CABLE_STEP_M * heading.sin()];
+            let p = [
+                x + CABLE_STEP_M * heading.cos(),
+                y + CABLE_STEP_M * heading.sin(),
+            ];
             if !inner.contains(p) || !self.cable_free(p, r) {
                 break;
             }
@@ -1814,7 +1978,9 @@ impl Layout {
             for seg in tube.path.windows(2) {
                 let (a, b) = (seg[0], seg[1]);
                 let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
-                let t = (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / (dx * dx + dy * dy).max(1e-12)).clamp(0.0, 1.0);
+                let t = (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy)
+                    / (dx * dx + dy * dy).max(1e-12))
+                .clamp(0.0, 1.0);
                 let d = (a[0] + t * dx - p[0]).hypot(a[1] + t * dy - p[1]);
                 if d < reach {
                     z = z.max(lerp(a[2], b[2], t) + (reach * reach - d * d).sqrt());
@@ -1834,8 +2000,14 @@ impl Layout {
             }
         }
         let outline = Rect2::axis_aligned(Aabb::new(lo[0], lo[1], hi[0], hi[1]).expand(r));
-        self.tubes.push(Tube { path: path.clone(), radius: r });
-        let kind = LandmarkKind::Cable { diameter_m: d, path };
+        self.tubes.push(Tube {
+            path: path.clone(),
+            radius: r,
+        });
+        let kind = LandmarkKind::Cable {
+            diameter_m: d,
+            path,
+        };
         self.mark(kind, &outline, lo[2] - r, hi[2] + r);
     }
 
@@ -1908,7 +2080,10 @@ fn offices(l: &mut Layout) {
     doors[end].extend(l.random_door(y_lo - t, y_hi - t));
     l.perimeter(spec, doors);
     let mut rooms = Vec::new();
-    for (y_wall, y0, y1) in [(y_lo - t / 2.0, t, y_lo - t), (y_hi + t / 2.0, y_hi + t, s - t)] {
+    for (y_wall, y0, y1) in [
+        (y_lo - t / 2.0, t, y_lo - t),
+        (y_hi + t / 2.0, y_hi + t, s - t),
+    ] {
         let spans = room_spans(&mut l.rng, t, s - t, t);
         let mut corridor_doors = Vec::new();
         for (k, &(x0, x1)) in spans.iter().enumerate() {
@@ -1941,7 +2116,13 @@ fn offices(l: &mut Layout) {
         }
     }
     let n = l.clutter_count(hall, 0.1);
-    l.furnish(hall, Contents { clutter: n, ..Contents::default() });
+    l.furnish(
+        hall,
+        Contents {
+            clutter: n,
+            ..Contents::default()
+        },
+    );
     for room in rooms {
         let n = l.some(1, 3);
         l.cables(room, n);
@@ -1987,23 +2168,40 @@ fn split_level(l: &mut Layout) {
     let upper_floor = Rect2::axis_aligned(Aabb::new(x_edge, 0.0, s, s));
     l.level(upper_floor, z_up);
     let yw = s * l.rng.range(0.45, 0.55);
-    let partition_doors: Vec<Door> = [l.random_door(0.3, x_edge - t - 2.0), l.random_door(x_edge - t + 0.5, s - 2.0 * t)]
-        .into_iter()
-        .flatten()
-        .collect();
+    let partition_doors: Vec<Door> = [
+        l.random_door(0.3, x_edge - t - 2.0),
+        l.random_door(x_edge - t + 0.5, s - 2.0 * t),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
     l.wall([t, yw], [s - t, yw], spec, &partition_doors);
     // ramp in the north half, stairs in the south half, both ending at the edge
     let ramp_len = (z_up / angle.tan()).min(ramp_max);
     let ramp_w = l.rng.range(1.5, 2.4).min(s - t - yw - 1.2);
-    let ramp_y = l.rng.range(yw + 0.6 + ramp_w / 2.0, s - t - 0.6 - ramp_w / 2.0);
-    let ramp = Rect2::new([x_edge - ramp_len / 2.0, ramp_y], [ramp_len / 2.0, ramp_w / 2.0], 0.0);
+    let ramp_y = l
+        .rng
+        .range(yw + 0.6 + ramp_w / 2.0, s - t - 0.6 - ramp_w / 2.0);
+    let ramp = Rect2::new(
+        [x_edge - ramp_len / 2.0, ramp_y],
+        [ramp_len / 2.0, ramp_w / 2.0],
+        0.0,
+    );
     l.ramp(ramp, 0.0, z_up);
     let (steps, riser) = steps_for(z_up);
     let tread = l.rng.range(0.25, 0.3);
     let stairs_w = l.rng.range(1.0, 1.6);
-    let stairs_y = l.rng.range(t + 0.6 + stairs_w / 2.0, yw - 0.6 - stairs_w / 2.0);
+    let stairs_y = l
+        .rng
+        .range(t + 0.6 + stairs_w / 2.0, yw - 0.6 - stairs_w / 2.0);
     let run = f64::from(steps) * tread;
-    l.stairs([x_edge - run / 2.0, stairs_y], 0.0, stairs_w, 0.0, (steps, riser, tread));
+    l.stairs(
+        [x_edge - run / 2.0, stairs_y],
+        0.0,
+        stairs_w,
+        0.0,
+        (steps, riser, tread),
+    );
     l.reserve_edges(&upper_floor, 0.3);
     let lower = Aabb::new(t, t, x_edge, s - t).expand(-0.05);
     let upper = Aabb::new(x_edge, t, s - t, s - t).expand(-0.05);
@@ -2091,8 +2289,14 @@ fn hall(l: &mut Layout) {
     l.level(dock_floor, z_dock);
     let ramp_len = ramp_length(&mut l.rng, z_dock, (5.0, 20.0), 0.4 * s);
     let ramp_w = l.rng.range(2.0, 3.0);
-    let ramp_y = l.rng.range(t + 0.6 + ramp_w / 2.0, s - t - 0.6 - ramp_w / 2.0);
-    let ramp = Rect2::new([x_edge - ramp_len / 2.0, ramp_y], [ramp_len / 2.0, ramp_w / 2.0], 0.0);
+    let ramp_y = l
+        .rng
+        .range(t + 0.6 + ramp_w / 2.0, s - t - 0.6 - ramp_w / 2.0);
+    let ramp = Rect2::new(
+        [x_edge - ramp_len / 2.0, ramp_y],
+        [ramp_len / 2.0, ramp_w / 2.0],
+        0.0,
+    );
     l.ramp(ramp, 0.0, z_dock);
     if l.rng.chance(0.5) {
         let (steps, riser) = steps_for(z_dock);
@@ -2143,10 +2347,16 @@ fn hall(l: &mut Layout) {
 
 /// A row of pallets along y, 0.9-1.1 m apart, where there is room.
 fn pallet_row(l: &mut Layout, region: Aabb) {
-    let x = l.rng.range(region.min[0] + 0.8, (region.max[0] - 0.8).max(region.min[0] + 0.8));
+    let x = l.rng.range(
+        region.min[0] + 0.8,
+        (region.max[0] - 0.8).max(region.min[0] + 0.8),
+    );
     let pitch = l.rng.range(0.9, 1.1);
     let count = l.some(3, 6);
-    let mut y = l.rng.range(region.min[1] + 0.5, (region.max[1] - 0.5).max(region.min[1] + 0.5));
+    let mut y = l.rng.range(
+        region.min[1] + 0.5,
+        (region.max[1] - 0.5).max(region.min[1] + 0.5),
+    );
     for _ in 0..count {
         let r = Rect2::new([x, y], PALLET_HALF_M, 0.0);
         if !region.contains(r.aabb().min) || !region.contains(r.aabb().max) {
@@ -2171,7 +2381,10 @@ fn excavation(l: &mut Layout) {
     // at least 4 x 3.5 m: room for a ramp, stairs and a clear patch
     let px = (s * l.rng.range(0.45, 0.6)).max(4.0);
     let py = (s * l.rng.range(0.35, 0.5)).max(3.5);
-    let (x0, y0) = (l.rng.range(1.0, s - 1.0 - px), l.rng.range(1.0, s - 1.0 - py));
+    let (x0, y0) = (
+        l.rng.range(1.0, s - 1.0 - px),
+        l.rng.range(1.0, s - 1.0 - py),
+    );
     let pit = Rect2::axis_aligned(Aabb::new(x0, y0, x0 + px, y0 + py));
     let rim = rim_heights(l, &pit);
     let rim_low = rim.iter().copied().fold(f64::INFINITY, f64::min);
@@ -2179,7 +2392,11 @@ fn excavation(l: &mut Layout) {
     let angle = l.rng.range(10.0f64, 20.0).to_radians();
     // the ramp runs along the south or north wall of the pit
     let ramp_w = l.rng.range(2.5, 3.5).min(0.5 * py);
-    let ramp_y = if l.rng.chance(0.5) { y0 + ramp_w / 2.0 } else { y0 + py - ramp_w / 2.0 };
+    let ramp_y = if l.rng.chance(0.5) {
+        y0 + ramp_w / 2.0
+    } else {
+        y0 + py - ramp_w / 2.0
+    };
     let ramp_top = l.height_at([x0, ramp_y]);
     let depth = l
         .rng
@@ -2191,7 +2408,11 @@ fn excavation(l: &mut Layout) {
     l.add_shape(Area::Rect(pit), Form::Flat(bottom), Layer::Ground, true);
     l.mark(LandmarkKind::Hole, &pit, bottom, rim_high);
     let ramp_len = ((ramp_top - bottom) / angle.tan()).min(0.6 * px);
-    let ramp = Rect2::new([x0 + ramp_len / 2.0, ramp_y], [ramp_len / 2.0, ramp_w / 2.0], PI);
+    let ramp = Rect2::new(
+        [x0 + ramp_len / 2.0, ramp_y],
+        [ramp_len / 2.0, ramp_w / 2.0],
+        PI,
+    );
     l.ramp(ramp, bottom, ramp_top);
     // stairs down the east wall, clear of the ramp
     let stairs_w = l.rng.range(1.0, 1.4);
@@ -2203,7 +2424,13 @@ fn excavation(l: &mut Layout) {
         // exact rise to the rim where the stairs arrive
         let (steps, riser) = steps_for(l.height_at([x1 + 0.05, r.centre[1]]) - bottom);
         let run = f64::from(steps) * tread;
-        l.stairs([x1 - run / 2.0, r.centre[1]], 0.0, stairs_w, bottom, (steps, riser, tread));
+        l.stairs(
+            [x1 - run / 2.0, r.centre[1]],
+            0.0,
+            stairs_w,
+            bottom,
+            (steps, riser, tread),
+        );
     }
     l.reserve_edges(&pit, 0.3);
     let inside = pit.aabb().expand(-0.35);
@@ -2264,7 +2491,10 @@ fn mixed(l: &mut Layout) {
     let x_slab = bx + l.rng.range(0.8, 1.5);
     let yard_len = s - x_slab;
     let ramp_max = 0.45 * yard_len;
-    let drop = l.rng.range(0.3, 0.6).min(ramp_max * 18f64.to_radians().tan());
+    let drop = l
+        .rng
+        .range(0.3, 0.6)
+        .min(ramp_max * 18f64.to_radians().tan());
     let amplitude = l.rng.range(0.05, 0.12);
     let grit = l.rng.range(0.002, 0.005);
     l.set_terrain(amplitude, -drop, grit);
@@ -2290,13 +2520,27 @@ fn mixed(l: &mut Layout) {
     let steps = ((drop / riser).round() as u32).max(2);
     let tread = l.rng.range(0.25, 0.3);
     let run = f64::from(steps) * tread;
-    let stairs_y = door_south.map_or(0.25 * s, |d| t + d.at).clamp(t + 1.0, s - t - 1.0);
-    l.stairs([x_slab + run / 2.0, stairs_y], PI, 1.2, -f64::from(steps) * riser, (steps, riser, tread));
+    let stairs_y = door_south
+        .map_or(0.25 * s, |d| t + d.at)
+        .clamp(t + 1.0, s - t - 1.0);
+    l.stairs(
+        [x_slab + run / 2.0, stairs_y],
+        PI,
+        1.2,
+        -f64::from(steps) * riser,
+        (steps, riser, tread),
+    );
     let ramp_len = ramp_length(&mut l.rng, drop, (5.0, 18.0), ramp_max);
     let ramp_w = l.rng.range(1.5, 2.2);
-    let ramp_y = door_north.map_or(0.75 * s, |d| t + d.at).clamp(t + 0.5 + ramp_w / 2.0, s - t - 0.5 - ramp_w / 2.0);
+    let ramp_y = door_north
+        .map_or(0.75 * s, |d| t + d.at)
+        .clamp(t + 0.5 + ramp_w / 2.0, s - t - 0.5 - ramp_w / 2.0);
     if (ramp_y - stairs_y).abs() > 0.5 * ramp_w + 1.0 {
-        let ramp = Rect2::new([x_slab + ramp_len / 2.0, ramp_y], [ramp_len / 2.0, ramp_w / 2.0], PI);
+        let ramp = Rect2::new(
+            [x_slab + ramp_len / 2.0, ramp_y],
+            [ramp_len / 2.0, ramp_w / 2.0],
+            PI,
+        );
         l.ramp(ramp, -drop, 0.0);
     }
     l.reserve_edges(&slab, 0.3);

@@ -229,6 +229,7 @@ fn train_and_test_regions_never_overlap() {
             let ok = |x: f64| match split {
                 Split::Train => x < env.split_x_m - env.buffer_m,
                 Split::Test => x >= env.split_x_m,
+                Split::All => true,
             };
             assert!(ok(s.world_from_sensor.translation.x));
             for p in &s.points {

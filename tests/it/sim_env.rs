@@ -13,7 +13,9 @@ use unrealnet::PointCloud;
 use unrealnet::core::feature_map::{Feature, FeatureMap};
 use unrealnet::core::features::{MappingParams, compute_features};
 use unrealnet::core::grid::GridSpec;
-use unrealnet::sim::env::{Environment, Landmark, LandmarkKind, PROCEDURAL_KINDS, ProceduralParams, procedural};
+use unrealnet::sim::env::{
+    Environment, Landmark, LandmarkKind, PROCEDURAL_KINDS, ProceduralParams, procedural,
+};
 
 const SIZE_M: f64 = 12.0;
 const SPACING_M: f64 = 0.02;
@@ -30,9 +32,12 @@ fn small() -> ProceduralParams {
 fn six() -> &'static [Environment] {
     static ENVS: OnceLock<Vec<Environment>> = OnceLock::new();
     ENVS.get_or_init(|| {
-        let base: u64 = std::env::var("UNREALNET_SIM_ENV_BASE_SEED").map_or(0, |s| s.parse().unwrap());
+        let base: u64 =
+            std::env::var("UNREALNET_SIM_ENV_BASE_SEED").map_or(0, |s| s.parse().unwrap());
         assert_eq!(base % 6, 0, "the base seed must be a multiple of 6");
-        (base..base + 6).map(|seed| procedural(seed, &small()).unwrap()).collect()
+        (base..base + 6)
+            .map(|seed| procedural(seed, &small()).unwrap())
+            .collect()
     })
 }
 
@@ -43,7 +48,9 @@ fn features(cloud: &PointCloud, grid: &GridSpec, cap_z: f64) -> FeatureMap {
         max_height_above_sensor_m: cap_z,
         ..MappingParams::default()
     };
-    compute_features(cloud, &Isometry3::identity(), grid, &params).unwrap().0
+    compute_features(cloud, &Isometry3::identity(), grid, &params)
+        .unwrap()
+        .0
 }
 
 /// Value of feature `f` in a cell of `cell` m centred on `(x, y)`, from the
@@ -77,7 +84,11 @@ fn covered(env: &Environment, xy: [f64; 2], z: f64, margin: f64) -> bool {
     env.landmarks.iter().any(|o| {
         matches!(
             o.kind,
-            LandmarkKind::Box | LandmarkKind::Pallet | LandmarkKind::Clutter | LandmarkKind::Pipe { .. } | LandmarkKind::Heap
+            LandmarkKind::Box
+                | LandmarkKind::Pallet
+                | LandmarkKind::Clutter
+                | LandmarkKind::Pipe { .. }
+                | LandmarkKind::Heap
         ) && o.z_max > z + 1e-6
             && o.contains_xy(xy[0], xy[1], -margin)
     })
@@ -89,7 +100,11 @@ fn same_seed_same_cloud_bit_for_bit_and_other_seeds_differ() {
     let b = procedural(3, &small()).unwrap();
     assert_eq!(a.cloud.len(), b.cloud.len());
     assert!(
-        a.cloud.xyz.iter().zip(&b.cloud.xyz).all(|(p, q)| p.map(f32::to_bits) == q.map(f32::to_bits)),
+        a.cloud
+            .xyz
+            .iter()
+            .zip(&b.cloud.xyz)
+            .all(|(p, q)| p.map(f32::to_bits) == q.map(f32::to_bits)),
         "same seed, different points"
     );
     assert_eq!(a.landmarks, b.landmarks);
@@ -122,11 +137,25 @@ fn points_lie_within_bounds_and_the_footprint() {
             }
         }
         assert_eq!((lo, hi), (env.bounds_min, env.bounds_max), "{}", env.name);
-        assert!(lo[0] >= 0.0 && lo[1] >= 0.0 && hi[0] <= SIZE_M && hi[1] <= SIZE_M, "{}: {lo:?} {hi:?}", env.name);
-        assert!(lo[2] > -4.0 && hi[2] < 5.0, "{}: z {} .. {}", env.name, lo[2], hi[2]);
+        assert!(
+            lo[0] >= 0.0 && lo[1] >= 0.0 && hi[0] <= SIZE_M && hi[1] <= SIZE_M,
+            "{}: {lo:?} {hi:?}",
+            env.name
+        );
+        assert!(
+            lo[2] > -4.0 && hi[2] < 5.0,
+            "{}: z {} .. {}",
+            env.name,
+            lo[2],
+            hi[2]
+        );
         for l in &env.landmarks {
             let [x, y] = l.centre_xy;
-            assert!((0.0..=SIZE_M).contains(&x) && (0.0..=SIZE_M).contains(&y), "{}: {l:?}", env.name);
+            assert!(
+                (0.0..=SIZE_M).contains(&x) && (0.0..=SIZE_M).contains(&y),
+                "{}: {l:?}",
+                env.name
+            );
             assert!(l.z_min <= l.z_max, "{}: {l:?}", env.name);
         }
     }
@@ -145,11 +174,17 @@ fn clear_floor_has_the_spacing_and_the_noise() {
             .xyz
             .iter()
             .map(|p| p.map(f64::from))
-            .filter(|p| (p[0] - f.centre_xy[0]).abs() <= 0.2 && (p[1] - f.centre_xy[1]).abs() <= 0.2)
+            .filter(|p| {
+                (p[0] - f.centre_xy[0]).abs() <= 0.2 && (p[1] - f.centre_xy[1]).abs() <= 0.2
+            })
             .filter(|p| p[2] < z + 2.0) // not the ceiling
             .collect();
         assert!(patch.len() > 200, "{}: {} points", env.name, patch.len());
-        assert!(patch.iter().all(|p| (p[2] - z).abs() < 0.02), "{}: not flat", env.name);
+        assert!(
+            patch.iter().all(|p| (p[2] - z).abs() < 0.02),
+            "{}: not flat",
+            env.name
+        );
         let nn: Vec<f32> = patch
             .iter()
             .map(|p| {
@@ -161,12 +196,20 @@ fn clear_floor_has_the_spacing_and_the_noise() {
             })
             .collect();
         let m = f64::from(median(nn));
-        assert!((0.5 * SPACING_M..=1.5 * SPACING_M).contains(&m), "{}: median NN {m}", env.name);
+        assert!(
+            (0.5 * SPACING_M..=1.5 * SPACING_M).contains(&m),
+            "{}: median NN {m}",
+            env.name
+        );
         let n = patch.len() as f64;
         let mean = patch.iter().map(|p| p[2]).sum::<f64>() / n;
         let sd = (patch.iter().map(|p| (p[2] - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
         let noise = env.params.noise_m;
-        assert!((0.5 * noise..=1.5 * noise).contains(&sd), "{}: z spread {sd} vs {noise}", env.name);
+        assert!(
+            (0.5 * noise..=1.5 * noise).contains(&sd),
+            "{}: z spread {sd} vs {noise}",
+            env.name
+        );
     }
 }
 
@@ -175,17 +218,26 @@ fn ramps_have_their_slope() {
     let mut seen = BTreeSet::new();
     for env in six() {
         for ramp in named(env, "ramp") {
-            let LandmarkKind::Ramp { angle_rad } = ramp.kind else { unreachable!() };
+            let LandmarkKind::Ramp { angle_rad } = ramp.kind else {
+                unreachable!()
+            };
             let deg = angle_rad.to_degrees();
             assert!((4.9..=22.0).contains(&deg), "{}: ramp of {deg}°", env.name);
             // the largest axis-aligned square of whole 5 cm cells well inside it
             let (s, c) = ramp.heading_rad.sin_cos();
-            let fit = 0.6 * 2.0 * ramp.half_extent_xy[0].min(ramp.half_extent_xy[1]) / (s.abs() + c.abs());
+            let fit = 0.6 * 2.0 * ramp.half_extent_xy[0].min(ramp.half_extent_xy[1])
+                / (s.abs() + c.abs());
             let extent = (fit / 0.05).floor() * 0.05;
-            let grid = GridSpec::new(extent, 0.05).unwrap().centred_at(ramp.centre_xy);
+            let grid = GridSpec::new(extent, 0.05)
+                .unwrap()
+                .centred_at(ramp.centre_xy);
             let map = features(&env.cloud, &grid, ramp.z_max + 0.5);
             let slope = f64::from(median(map.layer(Feature::Slope).iter().copied())).to_degrees();
-            assert!((slope - deg).abs() < 1.0, "{}: slope {slope}° on a {deg}° ramp", env.name);
+            assert!(
+                (slope - deg).abs() < 1.0,
+                "{}: slope {slope}° on a {deg}° ramp",
+                env.name
+            );
             seen.insert(env.kind.clone());
         }
     }
@@ -199,16 +251,35 @@ fn stairs_have_their_steps() {
     let mut seen = BTreeSet::new();
     for env in six() {
         for st in named(env, "stairs") {
-            let LandmarkKind::Stairs { riser_m, tread_m, steps } = st.kind else { unreachable!() };
-            assert!((0.15 - 1e-9..=0.2 + 1e-9).contains(&riser_m), "{}: riser {riser_m}", env.name);
-            assert!((0.25..=0.3).contains(&tread_m), "{}: tread {tread_m}", env.name);
+            let LandmarkKind::Stairs {
+                riser_m,
+                tread_m,
+                steps,
+            } = st.kind
+            else {
+                unreachable!()
+            };
+            assert!(
+                (0.15 - 1e-9..=0.2 + 1e-9).contains(&riser_m),
+                "{}: riser {riser_m}",
+                env.name
+            );
+            assert!(
+                (0.25..=0.3).contains(&tread_m),
+                "{}: tread {tread_m}",
+                env.name
+            );
             assert!((2.0 * st.half_extent_xy[0] - f64::from(steps) * tread_m).abs() < 1e-9);
             for k in 0..steps {
                 let u = -st.half_extent_xy[0] + (f64::from(k) + 0.5) * tread_m;
                 let near = points_near(&env.cloud, st.to_world(u, 0.0), 0.04);
                 let z = f64::from(median(near.iter().map(|p| p[2])));
                 let want = st.z_min + f64::from(k + 1) * riser_m;
-                assert!((z - want).abs() < 0.01, "{}: step {k} at {z}, want {want}", env.name);
+                assert!(
+                    (z - want).abs() < 0.01,
+                    "{}: step {k} at {z}, want {want}",
+                    env.name
+                );
             }
             seen.insert(env.kind.clone());
         }
@@ -227,7 +298,12 @@ fn boxes_have_their_height() {
                 continue;
             }
             let top = feature_at(env, Feature::Elevation, b.centre_xy, 0.05, b.z_max + 0.3);
-            assert!((f64::from(top) - b.z_max).abs() < 0.012, "{}: box top {top} vs {}", env.name, b.z_max);
+            assert!(
+                (f64::from(top) - b.z_max).abs() < 0.012,
+                "{}: box top {top} vs {}",
+                env.name,
+                b.z_max
+            );
             checked += 1;
         }
     }
@@ -241,24 +317,48 @@ fn cables_are_thin_steps_on_the_floor() {
         let cables = named(env, "cable");
         assert!(!cables.is_empty(), "{}: no cable", env.name);
         for c in cables {
-            let LandmarkKind::Cable { diameter_m, path } = &c.kind else { unreachable!() };
-            assert!((0.01..=0.03).contains(diameter_m), "{}: diameter {diameter_m}", env.name);
+            let LandmarkKind::Cable { diameter_m, path } = &c.kind else {
+                unreachable!()
+            };
+            assert!(
+                (0.01..=0.03).contains(diameter_m),
+                "{}: diameter {diameter_m}",
+                env.name
+            );
             assert!(path.len() >= 20);
             // a vertex clear of other cables and clutter, from the middle out
             let clean = |v: &[f64; 3]| {
                 !covered(env, [v[0], v[1]], v[2] - 1.0, 0.06)
-                    && named(env, "cable").iter().filter(|o| !std::ptr::eq(**o, c)).all(|o| {
-                        let LandmarkKind::Cable { path: other, .. } = &o.kind else { unreachable!() };
-                        other.iter().all(|q| (q[0] - v[0]).hypot(q[1] - v[1]) > 0.1)
-                    })
+                    && named(env, "cable")
+                        .iter()
+                        .filter(|o| !std::ptr::eq(**o, c))
+                        .all(|o| {
+                            let LandmarkKind::Cable { path: other, .. } = &o.kind else {
+                                unreachable!()
+                            };
+                            other.iter().all(|q| (q[0] - v[0]).hypot(q[1] - v[1]) > 0.1)
+                        })
             };
             let mid = path.len() / 2;
-            let Some(v) = (0..mid).flat_map(|k| [path[mid + k], path[mid - k]]).find(clean) else {
+            let Some(v) = (0..mid)
+                .flat_map(|k| [path[mid + k], path[mid - k]])
+                .find(clean)
+            else {
                 continue;
             };
-            let step = f64::from(feature_at(env, Feature::Step, [v[0], v[1]], 0.05, v[2] + 0.5));
+            let step = f64::from(feature_at(
+                env,
+                Feature::Step,
+                [v[0], v[1]],
+                0.05,
+                v[2] + 0.5,
+            ));
             let d = *diameter_m;
-            assert!((0.6 * d..=d + 0.012).contains(&step), "{}: step {step} over a {d} m cable", env.name);
+            assert!(
+                (0.6 * d..=d + 0.012).contains(&step),
+                "{}: step {step} over a {d} m cable",
+                env.name
+            );
             checked += 1;
         }
     }
@@ -275,7 +375,12 @@ fn holes_go_down_to_their_bottom() {
                 continue;
             }
             let terrain = feature_at(env, Feature::Terrain, h.centre_xy, 0.1, h.z_max + 0.5);
-            assert!((f64::from(terrain) - h.z_min).abs() < 0.03, "{}: bottom {terrain} vs {}", env.name, h.z_min);
+            assert!(
+                (f64::from(terrain) - h.z_min).abs() < 0.03,
+                "{}: bottom {terrain} vs {}",
+                env.name,
+                h.z_min
+            );
             seen.insert(env.kind.clone());
         }
     }
@@ -287,7 +392,9 @@ fn holes_go_down_to_their_bottom() {
 #[test]
 fn a_third_of_every_footprint_is_walkable_floor() {
     for env in six() {
-        let grid = GridSpec::new(SIZE_M, 0.1).unwrap().centred_at([SIZE_M / 2.0; 2]);
+        let grid = GridSpec::new(SIZE_M, 0.1)
+            .unwrap()
+            .centred_at([SIZE_M / 2.0; 2]);
         // drop ceilings: keep what a robot 0.6 m tall could meet on a 1 m high floor
         let map = features(&env.cloud, &grid, 2.2);
         let (step, slope) = (map.layer(Feature::Step), map.layer(Feature::Slope));
@@ -302,12 +409,53 @@ fn a_third_of_every_footprint_is_walkable_floor() {
 #[test]
 fn each_kind_holds_its_signature_content_and_together_all() {
     let signature: [&[&str]; 6] = [
-        &["wall", "doorway", "ceiling", "clear_floor", "cable", "clutter", "box"],
-        &["level", "ramp", "stairs", "pillar", "hole", "wall", "ceiling", "cable"],
-        &["rough_ground", "heap", "pallet", "hole", "clear_floor", "pipe", "cable", "clutter"],
-        &["level", "ramp", "pillar", "hole", "pallet", "box", "wall", "doorway", "ceiling", "cable"],
-        &["rough_ground", "hole", "ramp", "stairs", "heap", "pipe", "cable", "clear_floor"],
-        &["level", "stairs", "wall", "doorway", "ceiling", "rough_ground", "heap", "pillar", "cable"],
+        &[
+            "wall",
+            "doorway",
+            "ceiling",
+            "clear_floor",
+            "cable",
+            "clutter",
+            "box",
+        ],
+        &[
+            "level", "ramp", "stairs", "pillar", "hole", "wall", "ceiling", "cable",
+        ],
+        &[
+            "rough_ground",
+            "heap",
+            "pallet",
+            "hole",
+            "clear_floor",
+            "pipe",
+            "cable",
+            "clutter",
+        ],
+        &[
+            "level", "ramp", "pillar", "hole", "pallet", "box", "wall", "doorway", "ceiling",
+            "cable",
+        ],
+        &[
+            "rough_ground",
+            "hole",
+            "ramp",
+            "stairs",
+            "heap",
+            "pipe",
+            "cable",
+            "clear_floor",
+        ],
+        &[
+            "level",
+            "stairs",
+            "wall",
+            "doorway",
+            "ceiling",
+            "rough_ground",
+            "heap",
+            "pillar",
+            "cable",
+        ],
     ];
     let mut all = BTreeSet::new();
     for (env, want) in six().iter().zip(signature) {
@@ -318,8 +466,22 @@ fn each_kind_holds_its_signature_content_and_together_all() {
         all.extend(names);
     }
     let every = [
-        "clear_floor", "level", "ramp", "stairs", "wall", "doorway", "ceiling", "pillar", "heap", "box", "pallet",
-        "cable", "pipe", "clutter", "hole", "rough_ground",
+        "clear_floor",
+        "level",
+        "ramp",
+        "stairs",
+        "wall",
+        "doorway",
+        "ceiling",
+        "pillar",
+        "heap",
+        "box",
+        "pallet",
+        "cable",
+        "pipe",
+        "clutter",
+        "hole",
+        "rough_ground",
     ];
     for name in every {
         assert!(all.contains(name), "no kind holds a {name}");
@@ -328,28 +490,63 @@ fn each_kind_holds_its_signature_content_and_together_all() {
 
 #[test]
 fn the_smallest_footprint_still_holds_every_kind() {
-    let params = ProceduralParams { size_m: 8.0, spacing_m: 0.05, ..ProceduralParams::default() };
+    let params = ProceduralParams {
+        size_m: 8.0,
+        spacing_m: 0.05,
+        ..ProceduralParams::default()
+    };
     for seed in 0..60 {
         let env = procedural(seed, &params).unwrap();
-        assert!(env.bounds_min[0] >= 0.0 && env.bounds_max[0] <= 8.0, "{}", env.name);
-        assert!(env.bounds_min[1] >= 0.0 && env.bounds_max[1] <= 8.0, "{}", env.name);
+        assert!(
+            env.bounds_min[0] >= 0.0 && env.bounds_max[0] <= 8.0,
+            "{}",
+            env.name
+        );
+        assert!(
+            env.bounds_min[1] >= 0.0 && env.bounds_max[1] <= 8.0,
+            "{}",
+            env.name
+        );
         for l in &env.landmarks {
             let [x, y] = l.centre_xy;
-            assert!((0.0..=8.0).contains(&x) && (0.0..=8.0).contains(&y), "{}: {l:?}", env.name);
+            assert!(
+                (0.0..=8.0).contains(&x) && (0.0..=8.0).contains(&y),
+                "{}: {l:?}",
+                env.name
+            );
         }
-        assert!(env.landmarks_named("clear_floor").next().is_some(), "{}: no clear floor", env.name);
-        assert!(env.landmarks_named("cable").next().is_some(), "{}: no cable", env.name);
+        assert!(
+            env.landmarks_named("clear_floor").next().is_some(),
+            "{}: no clear floor",
+            env.name
+        );
+        assert!(
+            env.landmarks_named("cable").next().is_some(),
+            "{}: no cable",
+            env.name
+        );
         let want = match env.kind.as_str() {
             "split_level" | "hall" | "excavation" => Some("ramp"),
             "mixed" => Some("stairs"),
             _ => None,
         };
         if let Some(w) = want {
-            assert!(env.landmarks_named(w).next().is_some(), "{}: no {w}", env.name);
+            assert!(
+                env.landmarks_named(w).next().is_some(),
+                "{}: no {w}",
+                env.name
+            );
         }
         for ramp in env.landmarks_named("ramp") {
-            let LandmarkKind::Ramp { angle_rad } = ramp.kind else { unreachable!() };
-            assert!((4.9..=22.0).contains(&angle_rad.to_degrees()), "{}: {}°", env.name, angle_rad.to_degrees());
+            let LandmarkKind::Ramp { angle_rad } = ramp.kind else {
+                unreachable!()
+            };
+            assert!(
+                (4.9..=22.0).contains(&angle_rad.to_degrees()),
+                "{}: {}°",
+                env.name,
+                angle_rad.to_degrees()
+            );
         }
     }
 }
@@ -357,11 +554,42 @@ fn the_smallest_footprint_still_holds_every_kind() {
 #[test]
 fn parameters_out_of_range_are_refused_by_name() {
     let cases = [
-        (ProceduralParams { spacing_m: 0.0, ..small() }, "spacing_m"),
-        (ProceduralParams { spacing_m: f64::NAN, ..small() }, "spacing_m"),
-        (ProceduralParams { noise_m: -0.001, ..small() }, "noise_m"),
-        (ProceduralParams { size_m: 5.0, ..small() }, "size_m"),
-        (ProceduralParams { size_m: 100.0, spacing_m: 0.005, ..small() }, "spacing_m"),
+        (
+            ProceduralParams {
+                spacing_m: 0.0,
+                ..small()
+            },
+            "spacing_m",
+        ),
+        (
+            ProceduralParams {
+                spacing_m: f64::NAN,
+                ..small()
+            },
+            "spacing_m",
+        ),
+        (
+            ProceduralParams {
+                noise_m: -0.001,
+                ..small()
+            },
+            "noise_m",
+        ),
+        (
+            ProceduralParams {
+                size_m: 5.0,
+                ..small()
+            },
+            "size_m",
+        ),
+        (
+            ProceduralParams {
+                size_m: 100.0,
+                spacing_m: 0.005,
+                ..small()
+            },
+            "spacing_m",
+        ),
     ];
     for (params, field) in cases {
         let err = procedural(0, &params).unwrap_err().to_string();
@@ -397,13 +625,21 @@ fn scratch_pictures() {
     let out = std::path::Path::new("/tmp/envpics");
     std::fs::create_dir_all(out).unwrap();
     for seed in 0..6u64 {
-        let p = ProceduralParams { spacing_m: 0.02, ..ProceduralParams::default() };
+        let p = ProceduralParams {
+            spacing_m: 0.02,
+            ..ProceduralParams::default()
+        };
         let env = procedural(seed, &p).unwrap();
         let s = p.size_m;
         let grid = GridSpec::new(s, 0.05).unwrap().centred_at([s / 2.0; 2]);
         let map = features(&env.cloud, &grid, 1.7);
         for f in [Feature::Elevation, Feature::Slope, Feature::Step] {
-            unrealnet::render::write_layer_png(&out.join(format!("{seed}_{}.png", f.name())), map.layer(f), grid.cells_per_side).unwrap();
+            unrealnet::render::write_layer_png(
+                &out.join(format!("{seed}_{}.png", f.name())),
+                map.layer(f),
+                grid.cells_per_side,
+            )
+            .unwrap();
         }
     }
 }
