@@ -24,6 +24,9 @@ use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
+/// Names of the preset profiles.
+pub const PRESETS: [&str; 2] = ["spot", "aliengo"];
+
 /// A robot's critical feature values and deterministic-cost weights.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobotProfile {
@@ -159,46 +162,20 @@ impl RobotProfile {
         )
     }
 
-    /// A named preset: `spot` or `aliengo`.
+    /// A named preset: `spot` or `aliengo`, from the TOML files in
+    /// `profiles/` (embedded in the binary; the sources of each value are
+    /// given there).
     pub fn preset(name: &str) -> Result<Self> {
-        let (crit, inscribed): (&[(&str, f64)], f64) = match name {
-            // Boston Dynamics Spot. Step 0.30 m and slope 30° are the
-            // manufacturer's published limits; the rest are argued: a foot
-            // (~5 cm pad) copes with a foothold tilted 40° and 4 cm of
-            // unevenness under it; body-scale unevenness of 8 cm is about
-            // a third of its 0.5 m leg clearance.
-            "spot" => (
-                &[
-                    ("step", 0.30),
-                    ("local_slope", 0.70),
-                    ("local_rough", 0.04),
-                    ("slope", 0.52),
-                    ("rough", 0.08),
-                ],
-                0.25,
-            ),
-            // Unitree AlienGo (standing height ~0.4 m, legs 2 x 0.25 m):
-            // argued values, not a published spec: about half Spot's step
-            // (0.15 m), slopes of 25° body / 35° foothold, and proportionally
-            // less unevenness for its smaller (~2 cm) feet.
-            "aliengo" => (
-                &[
-                    ("step", 0.15),
-                    ("local_slope", 0.61),
-                    ("local_rough", 0.025),
-                    ("slope", 0.44),
-                    ("rough", 0.05),
-                ],
-                0.15,
-            ),
+        let text = match name {
+            "spot" => include_str!("../../profiles/spot.toml"),
+            "aliengo" => include_str!("../../profiles/aliengo.toml"),
             _ => {
                 return Err(Error::NotFound {
-                    what: format!("robot profile `{name}` (presets: spot, aliengo)"),
+                    what: format!("robot profile `{name}` (presets: {})", PRESETS.join(", ")),
                 });
             }
         };
-        let critical = crit.iter().map(|(k, v)| (k.to_string(), *v)).collect();
-        Self::new(name, &critical, &BTreeMap::new(), Some(inscribed))
+        Self::from_toml(text, &format!("profiles/{name}.toml"))
     }
 
     /// Critical values by feature name, for echoing back to callers.
