@@ -309,8 +309,9 @@ fn gather(src: &[f32], idx: &[u32], out: &mut [f32]) {
 
 /// One prediction layer as seen from the map's cells.
 struct Gathered<'a> {
-    /// Prediction means and stddevs of the layer (prediction grid order).
+    /// Prediction means of the layer (prediction grid order).
     mean: &'a [f32],
+    /// Prediction stddevs of the layer.
     stddev: &'a [f32],
     /// Per map cell: index of the prediction cell under it...
     source: &'a [u32],

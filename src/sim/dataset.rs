@@ -64,10 +64,11 @@ pub struct DatasetParams {
     pub sensor_height_m: [f64; 2],
     /// Largest roll and pitch (deg), each sampled uniformly in ±this.
     pub max_tilt_deg: f64,
-    /// Free space: largest step, slope and roughness of a cell a robot can
-    /// stand on (m, rad, m).
+    /// Free space: largest step of a cell a robot can stand on (m).
     pub free_max_step_m: f64,
+    /// Free space: largest footprint slope (rad).
     pub free_max_slope_rad: f64,
+    /// Free space: largest footprint roughness (m).
     pub free_max_rough_m: f64,
     /// Free space is eroded by this radius (m): the robot's half-width.
     pub free_clearance_m: f64,
@@ -109,8 +110,9 @@ pub struct Prepared {
     /// Estimated sampling distance of the dense cloud (m), for the lidar's
     /// splatting: `cell / sqrt(median points per observed cell)`.
     pub point_spacing_m: f64,
-    /// World x where the test region starts, and the buffer's start.
+    /// World x where the test region starts.
     pub split_x_m: f64,
+    /// Width of the buffer before it, which belongs to neither region (m).
     pub buffer_m: f64,
 }
 
@@ -246,8 +248,9 @@ pub struct Sample {
     pub world_from_sensor: Isometry3<f64>,
     /// What the noising did.
     pub noise: NoiseReport,
-    /// Range images before and after noising (for previews), `beams x columns`.
+    /// Range image before noising (for previews), `beams x columns`, m.
     pub range_clean: Vec<f32>,
+    /// Range image after noising.
     pub range_noised: Vec<f32>,
 }
 

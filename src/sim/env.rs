@@ -27,13 +27,15 @@
 //!
 //! # Density
 //! Everything a legged robot walks on or bumps into is sampled at
-//! `spacing_m`: the height field, tubes, and the lowest
-//! [`FINE_FACE_HEIGHT_M`] of every vertical face. Higher up, faces thin out
-//! (2 x spacing up to 2 m above their foot, [`COARSE_SPACING_FACTOR`] x above),
-//! and ceilings and lintels use [`COARSE_SPACING_FACTOR`] x: they only occlude
-//! and bound the lidar, and a 24 m site of walls at 1 cm would be 20-30 M
-//! points. A consumer that splats points (the lidar simulation) should allow
-//! for that coarser spacing above 0.3 m on walls.
+//! `spacing_m`: the height field (floors, tops, heaps, terrain), tubes, and
+//! the lowest [`FINE_FACE_HEIGHT_M`] of every vertical face. Higher up, faces
+//! thin out: 2 x spacing up to [`MID_FACE_HEIGHT_M`] above their foot,
+//! [`COARSE_SPACING_FACTOR`] x above; ceilings and lintels use
+//! [`COARSE_SPACING_FACTOR`] x. Those surfaces only occlude and bound the
+//! lidar (the mapping baseline drops points more than 1 m above the sensor),
+//! and an office floor of walls at 1 cm would be 20-30 M points. A consumer
+//! that splats points (the lidar simulation) should allow for the coarser
+//! spacing on walls above 0.3 m and on ceilings.
 //!
 //! # What a height field cannot hold
 //! Overhangs other than ceilings and lintels: the sides of a stacked box that
@@ -80,8 +82,11 @@ pub const MAX_LATTICE_POINTS: f64 = 6.4e7;
 /// Height (m) above its foot up to which a vertical face is sampled at
 /// `spacing_m`.
 pub const FINE_FACE_HEIGHT_M: f64 = 0.3;
-/// Spacing multiplier of the coarsest surfaces: faces more than 2 m above
-/// their foot, ceilings and lintels.
+/// Height (m) above its foot up to which a vertical face is sampled at
+/// 2 x `spacing_m` (above [`FINE_FACE_HEIGHT_M`]).
+pub const MID_FACE_HEIGHT_M: f64 = 1.5;
+/// Spacing multiplier of the coarsest surfaces: faces more than
+/// [`MID_FACE_HEIGHT_M`] above their foot, ceilings and lintels.
 pub const COARSE_SPACING_FACTOR: f64 = 4.0;
 
 /// Parameters of a procedural environment.
@@ -836,7 +841,7 @@ const BISECTIONS: usize = 12;
 /// and spacing multiplier.
 const FACE_BANDS: [(f64, f64); 3] = [
     (FINE_FACE_HEIGHT_M, 1.0),
-    (2.0, 2.0),
+    (MID_FACE_HEIGHT_M, 2.0),
     (f64::INFINITY, COARSE_SPACING_FACTOR),
 ];
 
@@ -869,15 +874,18 @@ fn lattice_rng(base: &Rng, i: usize, j: usize, k: u64) -> Rng {
 /// Work is split by tiles over threads; every point's randomness comes from
 /// its own lattice stream and tiles are concatenated in order, so the result
 /// does not depend on the number of threads.
-fn sample_height_field(field: &Field, lattice: Lattice, noise: f64, rng: &Rng) -> Vec<[f32; 3]> {
+fn sample_height_field(
+    field: &Field,
+    lattice: Lattice,
+    noise: f64,
+    rng: &Rng,
+    threads: usize,
+) -> Vec<[f32; 3]> {
     let tiles_per_side = lattice.n.div_ceil(TILE);
     let tiles: Vec<(usize, usize)> = (0..tiles_per_side)
         .flat_map(|ti| (0..tiles_per_side).map(move |tj| (ti, tj)))
         .collect();
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |n| n.get())
-        .clamp(1, 8)
-        .min(tiles.len());
+    let threads = threads.clamp(1, tiles.len());
     let chunk = tiles.len().div_ceil(threads);
     let parts: Vec<Vec<[f32; 3]>> = std::thread::scope(|scope| {
         let handles: Vec<_> = tiles
@@ -1210,7 +1218,8 @@ impl Layout {
             ground: &self.ground,
             shapes: &self.shapes,
         };
-        let mut xyz = sample_height_field(&field, lattice, params.noise_m, &rng.fork(1));
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(8));
+        let mut xyz = sample_height_field(&field, lattice, params.noise_m, &rng.fork(1), threads);
         let mut r = rng.fork(2);
         for p in &self.panels {
             sample_panel(p, lattice.step, params.noise_m, &mut r, &mut xyz);
@@ -1448,10 +1457,8 @@ impl Layout {
         };
         let floor = self.height_at(gap.centre);
         let head = if spec.ceiling {
-            self.rng
-                .range(2.0, 2.1)
-                .min(spec.top - 0.2)
-                .max(floor + 1.9)
+            // a lintel 2.0-2.1 m above this floor, unless that leaves no wall
+            (floor + self.rng.range(2.0, 2.1)).min(spec.top)
         } else {
             spec.top
         };
@@ -1461,7 +1468,7 @@ impl Layout {
             ..gap
         };
         self.reserve(passage.aabb(), false);
-        if spec.ceiling && head < spec.top {
+        if spec.ceiling && head < spec.top - 0.05 {
             self.lintel(&gap, head, spec.top);
         }
     }
@@ -1599,7 +1606,8 @@ impl Layout {
         self.reserve(r.aabb().expand(0.1), true);
     }
 
-    /// A pit of random size (`a` by `b`, m) and depth somewhere in `region`.
+    /// A pit of random size (`a` by `b`, m, each drawn from its range) and
+    /// depth somewhere in `region`.
     fn random_pit(&mut self, region: Aabb, a: (f64, f64), b: (f64, f64), depth: (f64, f64)) {
         let half = [
             0.5 * self.rng.range(a.0, a.1),
@@ -1655,7 +1663,7 @@ impl Layout {
     fn clear_floor(&mut self, region: Aabb) {
         let [w, d] = region.size();
         let side = self.rng.range(1.2, 2.5).min(w.min(d) - 0.3);
-        if side < 0.8 {
+        if side < 0.6 {
             return;
         }
         let half = [side / 2.0; 2];
@@ -1802,7 +1810,11 @@ impl Layout {
     fn pipe(&mut self, region: Aabb, diameter: (f64, f64), length: (f64, f64)) {
         let d = self.rng.range(diameter.0, diameter.1);
         let len = self.rng.range(length.0, length.1);
-        if let Some(r) = self.find_spot(region, [len / 2.0, d / 2.0], None, 0.05) {
+        // shorter where there is no room for the whole length
+        let spot = [1.0, 0.7, 0.5]
+            .into_iter()
+            .find_map(|k| self.find_spot(region, [k * len / 2.0, d / 2.0], None, 0.05));
+        if let Some(r) = spot {
             let z = self.max_height_under(&r);
             self.add_pipe(&r, z, d);
             self.reserve(r.aabb().expand(0.02), true);
@@ -1829,7 +1841,11 @@ impl Layout {
         let d = self.rng.range(diameter.0, diameter.1);
         let n = 3 + self.rng.below(4) as usize;
         let len = self.rng.range(2.0, 5.0).min(0.4 * self.size);
-        let Some(r) = self.find_spot(region, [len / 2.0, n as f64 * d / 2.0], None, 0.2) else {
+        let width = n as f64 * d / 2.0;
+        let spot = [1.0, 0.7, 0.5]
+            .into_iter()
+            .find_map(|k| self.find_spot(region, [k * len / 2.0, width], None, 0.2));
+        let Some(r) = spot else {
             return;
         };
         let z = self.max_height_under(&r);
@@ -2053,8 +2069,8 @@ fn steps_for(rise: f64) -> (u32, f64) {
     (steps as u32, rise / steps)
 }
 
-/// Length of a ramp of `angle_deg` (drawn in `angle_range_deg`) climbing
-/// `rise`, shortened to at most `max_len` by steepening it.
+/// Length of a ramp climbing `rise` (m) at an angle drawn from
+/// `angle_range_deg` (degrees), capped at `max_len` (m), which steepens it.
 fn ramp_length(rng: &mut Rng, rise: f64, angle_range_deg: (f64, f64), max_len: f64) -> f64 {
     let angle = rng.range(angle_range_deg.0, angle_range_deg.1).to_radians();
     (rise / angle.tan()).min(max_len)
@@ -2310,19 +2326,27 @@ fn hall(l: &mut Layout) {
     l.reserve_edges(&dock_floor, 0.3);
     let floor = Aabb::new(t, t, x_edge, s - t).expand(-0.05);
     let pit_len = l.rng.range(3.0, 5.0).min(0.35 * s);
-    l.random_pit(floor, (0.8, 1.0), (pit_len, pit_len + 0.01), (1.0, 1.5));
-    let pitch = l.rng.range(5.0, 7.5);
+    l.random_pit(floor, (0.8, 1.0), (pit_len, pit_len), (1.0, 1.5));
+    // a grid of 5-7.5 m (closer in a small hall); grid points on the ramp,
+    // the pit or a doorway are left out, and at least one pillar stands
+    let pitch = l.rng.range(5.0, 7.5).min(s / 3.0);
     let round = l.rng.chance(0.5);
     let width = l.rng.range(0.3, 0.6);
-    let x0 = t + l.rng.range(1.5, pitch.min(s / 3.0));
-    let y0 = t + l.rng.range(1.5, pitch.min(s / 3.0));
+    let x0 = t + l.rng.range(1.5, pitch);
+    let y0 = t + l.rng.range(1.5, pitch);
     let columns = ((x_edge - 1.0 - x0) / pitch).ceil().max(0.0) as usize;
     let rows = ((s - t - 1.0 - y0) / pitch).ceil().max(0.0) as usize;
+    let mut pillars = 0;
     for i in 0..columns {
         for j in 0..rows {
             let centre = [x0 + i as f64 * pitch, y0 + j as f64 * pitch];
-            l.pillar(centre, width, round, spec);
+            pillars += usize::from(l.pillar(centre, width, round, spec));
         }
+    }
+    if pillars == 0
+        && let Some(r) = l.find_spot(floor, [width / 2.0; 2], Some(0.0), 0.6)
+    {
+        l.pillar(r.centre, width, round, spec);
     }
     for _ in 0..l.some(1, 2) {
         pallet_row(l, floor);
@@ -2582,4 +2606,69 @@ fn mixed(l: &mut Layout) {
     }
     let n = l.some(1, 3);
     l.cables(outside, n);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn height_field_does_not_depend_on_the_thread_count() {
+        let mut layout = Layout::new(MIN_SIZE_M, Rng::new(5));
+        split_level(&mut layout);
+        let field = Field {
+            ground: &layout.ground,
+            shapes: &layout.shapes,
+        };
+        let lattice = Lattice {
+            n: 200,
+            step: MIN_SIZE_M / 200.0,
+        };
+        let rng = Rng::new(9);
+        let one = sample_height_field(&field, lattice, 0.002, &rng, 1);
+        let three = sample_height_field(&field, lattice, 0.002, &rng, 3);
+        assert!(one.len() > 40_000);
+        assert_eq!(one, three);
+    }
+
+    #[test]
+    fn symmetries_map_the_square_onto_itself_with_headings() {
+        for k in 0..8u8 {
+            let sym = Symmetry {
+                quarter_turns: k % 4,
+                mirror: k >= 4,
+                size: 10.0,
+            };
+            for (x, y) in [(0.0, 0.0), (10.0, 0.0), (2.0, 7.0)] {
+                let (u, v) = sym.point(x, y);
+                assert!((0.0..=10.0).contains(&u) && (0.0..=10.0).contains(&v));
+            }
+            // a heading maps like the direction between two mapped points
+            let h = 0.3f64;
+            let (a, b) = (sym.point(5.0, 5.0), sym.point(5.0 + h.cos(), 5.0 + h.sin()));
+            let mapped = (b.1 - a.1).atan2(b.0 - a.0);
+            assert!(
+                wrap_angle(sym.heading(h) - mapped).abs() < 1e-9,
+                "symmetry {k}"
+            );
+        }
+    }
+
+    #[test]
+    fn pallet_deck_has_gaps_between_its_top_boards() {
+        assert_eq!(pallet_deck([0.3, 0.0]), Some(PALLET_HEIGHT_M));
+        // between the first two top boards: a cross board at an end, the floor elsewhere
+        assert_eq!(pallet_deck([0.58, -0.23]), Some(PALLET_HEIGHT_M - 0.022));
+        assert_eq!(pallet_deck([0.3, -0.23]), None);
+    }
+
+    #[test]
+    fn steps_for_gives_risers_of_15_to_20_cm() {
+        for k in 0..100 {
+            let rise = 0.45 + 0.03 * f64::from(k);
+            let (n, r) = steps_for(rise);
+            assert!((0.15..=0.2 + 1e-12).contains(&r), "rise {rise}: {n} x {r}");
+            assert!((f64::from(n) * r - rise).abs() < 1e-9);
+        }
+    }
 }

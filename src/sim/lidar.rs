@@ -114,7 +114,7 @@ impl LidarModel {
 /// One simulated revolution.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scan {
-    /// The sensor that took it.
+    /// Beams of the sensor that took it (image rows).
     pub beams: usize,
     /// Columns per revolution.
     pub columns: usize,
@@ -169,8 +169,9 @@ pub fn world_from_gravity_aligned(world_from_sensor: &Isometry3<f64>) -> Isometr
 pub struct SpatialIndex {
     /// Edge of one bin (m).
     bin_m: f64,
-    /// Lattice origin (m, world x/y of bin (0, 0)'s corner) and size in bins.
+    /// Lattice origin (m, world x/y of bin (0, 0)'s corner).
     origin: [f64; 2],
+    /// Lattice size in bins along x and y.
     dims: [usize; 2],
     /// `start[b]..start[b + 1]` indexes `xyz` for bin `b = iy * dims[0] + ix`.
     start: Vec<u32>,

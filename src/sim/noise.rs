@@ -169,8 +169,9 @@ pub struct NoiseReport {
     pub robot_mask: Option<RobotMask>,
     /// Returns removed by it.
     pub mask_removed: usize,
-    /// Whether salt-and-pepper noise ran, and how many ranges it replaced.
+    /// Whether salt-and-pepper noise ran.
     pub salt_pepper: bool,
+    /// How many ranges it replaced.
     pub salt_pepper_replaced: usize,
     /// The range-noise slope `m` when range noise ran.
     pub range_noise_m: Option<f64>,
