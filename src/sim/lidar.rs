@@ -247,6 +247,9 @@ impl SpatialIndex {
 /// through them). Each point therefore also claims the neighbouring pixels
 /// its surface patch (`point_spacing_m` wide) covers; a pixel won by such a
 /// splat returns the splatting point's range along the pixel's own ray.
+/// Points above the sensor splat with twice that spacing, more than 1 m
+/// above it with four times (walls and ceilings are sampled more coarsely
+/// than the ground, in scanner clouds as in `sim::env`).
 pub fn simulate(
     model: &LidarModel,
     index: &SpatialIndex,
@@ -288,8 +291,11 @@ pub fn simulate(
                 best_xyz[i] = [x as f32, y as f32, z as f32];
                 splat[i] = false;
             }
-            // the patch's angular half-width, in pixels
-            let half = 0.5 * point_spacing_m / f64::from(r);
+            // the patch's angular half-width, in pixels; dense scans (and the
+            // procedural environments) sample high walls and ceilings more
+            // coarsely than the ground, so points above the sensor splat wider
+            let spacing = point_spacing_m * if z > 1.0 { 4.0 } else if z > 0.0 { 2.0 } else { 1.0 };
+            let half = 0.5 * spacing / f64::from(r);
             let (hc, hr) = ((half / col_rad - 0.5).ceil().max(0.0) as isize, (half / row_rad - 0.5).ceil().max(0.0) as isize);
             if hc == 0 && hr == 0 {
                 continue;

@@ -354,8 +354,14 @@ fn cables_are_thin_steps_on_the_floor() {
                 v[2] + 0.5,
             ));
             let d = *diameter_m;
+            // noise adds ~4σ; rough ground has up to ~2 cm of its own relief
+            let ground = if named(env, "rough_ground").is_empty() {
+                0.0
+            } else {
+                0.02
+            };
             assert!(
-                (0.6 * d..=d + 0.012).contains(&step),
+                (0.6 * d..=d + 0.012 + ground).contains(&step),
                 "{}: step {step} over a {d} m cable",
                 env.name
             );
@@ -616,30 +622,5 @@ fn defaults_points_and_time_per_kind() {
             env.bounds_max[2],
             env.landmarks.len()
         );
-    }
-}
-
-#[test]
-#[ignore = "scratch: pictures"]
-fn scratch_pictures() {
-    let out = std::path::Path::new("/tmp/envpics");
-    std::fs::create_dir_all(out).unwrap();
-    for seed in 0..6u64 {
-        let p = ProceduralParams {
-            spacing_m: 0.02,
-            ..ProceduralParams::default()
-        };
-        let env = procedural(seed, &p).unwrap();
-        let s = p.size_m;
-        let grid = GridSpec::new(s, 0.05).unwrap().centred_at([s / 2.0; 2]);
-        let map = features(&env.cloud, &grid, 1.7);
-        for f in [Feature::Elevation, Feature::Slope, Feature::Step] {
-            unrealnet::render::write_layer_png(
-                &out.join(format!("{seed}_{}.png", f.name())),
-                map.layer(f),
-                grid.cells_per_side,
-            )
-            .unwrap();
-        }
     }
 }
