@@ -262,33 +262,44 @@ pub fn simulate(
     let mut best_xyz = vec![[0f32; 3]; n_pix];
     let mut splat = vec![false; n_pix];
     let (col_rad, row_rad) = (std::f64::consts::TAU / model.columns as f64, model.beam_spacing_rad());
-    let sensor_from_world = world_from_sensor.inverse();
-    let m = sensor_from_world.rotation.to_rotation_matrix();
-    let m = m.matrix();
-    let t = sensor_from_world.translation.vector;
+    let half_pixel_min = 0.5 * col_rad.min(row_rad);
+    let (el_top, inv_row, beams_f) = (model.elevation_max_deg.to_radians(), 1.0 / row_rad, model.beams as f64);
+    let col_scale = model.columns as f64 / std::f64::consts::TAU;
     let (sx, sy) = (world_from_sensor.translation.x, world_from_sensor.translation.y);
+    let m = world_from_sensor.rotation.inverse().to_rotation_matrix();
+    let m = m.matrix();
     let (r_min, r_max) = (model.min_range_m as f32, model.max_range_m as f32);
     let r2_crop = (crop_radius_m * crop_radius_m) as f32;
+    let projector = Projector {
+        rot: [
+            [m[(0, 0)] as f32, m[(0, 1)] as f32, m[(0, 2)] as f32],
+            [m[(1, 0)] as f32, m[(1, 1)] as f32, m[(1, 2)] as f32],
+            [m[(2, 0)] as f32, m[(2, 1)] as f32, m[(2, 2)] as f32],
+        ],
+        // the sensor position in world coordinates, subtracted first so that
+        // f32 keeps millimetres far from the world origin
+        sensor: [sx as f32, sy as f32, world_from_sensor.translation.z as f32],
+        r2_crop,
+        r_range: [r_min, r_max],
+        el_top: el_top as f32,
+        inv_row: inv_row as f32,
+        beams: beams_f as f32,
+        col_scale: col_scale as f32,
+        columns: model.columns as u32,
+    };
+    let mut projected = Vec::new();
     index.for_each_near(sx, sy, crop_radius_m, |points| {
-        for p in points {
-            let (dx, dy) = (p[0] - sx as f32, p[1] - sy as f32);
-            if dx * dx + dy * dy > r2_crop {
+        projector.project(points, &mut projected);
+        for q in &projected {
+            if q.pixel == u32::MAX {
                 continue;
             }
-            let (px, py, pz) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-            let x = m[(0, 0)] * px + m[(0, 1)] * py + m[(0, 2)] * pz + t.x;
-            let y = m[(1, 0)] * px + m[(1, 1)] * py + m[(1, 2)] * pz + t.y;
-            let z = m[(2, 0)] * px + m[(2, 1)] * py + m[(2, 2)] * pz + t.z;
-            let horiz = (x * x + y * y).sqrt();
-            let r = (horiz * horiz + z * z).sqrt() as f32;
-            if r < r_min || r > r_max {
-                continue;
-            }
-            let Some((row, col)) = model.pixel_of(fast_atan2(y, x), fast_atan2(z, horiz)) else { continue };
-            let i = row * model.columns + col;
+            let (r, [x, y, z]) = (q.range_m, q.xyz);
+            let i = q.pixel as usize;
+            let (row, col) = (i / model.columns, i % model.columns);
             if r < best[i] {
                 best[i] = r;
-                best_xyz[i] = [x as f32, y as f32, z as f32];
+                best_xyz[i] = [x, y, z];
                 splat[i] = false;
             }
             // the patch's angular half-width, in pixels; dense scans (and the
@@ -296,10 +307,10 @@ pub fn simulate(
             // coarsely than the ground, so points above the sensor splat wider
             let spacing = point_spacing_m * if z > 1.0 { 4.0 } else if z > 0.0 { 2.0 } else { 1.0 };
             let half = 0.5 * spacing / f64::from(r);
-            let (hc, hr) = ((half / col_rad - 0.5).ceil().max(0.0) as isize, (half / row_rad - 0.5).ceil().max(0.0) as isize);
-            if hc == 0 && hr == 0 {
-                continue;
+            if half <= half_pixel_min {
+                continue; // covers no neighbour: the common, far case
             }
+            let (hc, hr) = ((half / col_rad - 0.5).ceil().max(0.0) as isize, (half / row_rad - 0.5).ceil().max(0.0) as isize);
             for dr in -hr.min(2)..=hr.min(2) {
                 let rr = row as isize + dr;
                 if rr < 0 || rr >= model.beams as isize {
@@ -340,6 +351,105 @@ pub fn simulate(
     };
     remove_see_through(&mut scan);
     scan
+}
+
+/// One dense point as the sensor sees it.
+#[derive(Debug, Clone, Copy, Default)]
+struct Projected {
+    /// Pixel index (`row * columns + col`), `u32::MAX` when outside the
+    /// crop, the range limits or the field of view.
+    pixel: u32,
+    /// Range (m).
+    range_m: f32,
+    /// Position in the sensor frame (m).
+    xyz: [f32; 3],
+}
+
+/// Constants of one scan's projection, so the per-point loop is plain
+/// arithmetic that vectorises (`f32`, no early exits).
+struct Projector {
+    /// Rotation sensor_from_world (row-major).
+    rot: [[f32; 3]; 3],
+    /// Sensor position in the world (m).
+    sensor: [f32; 3],
+    /// Squared horizontal crop radius (m²).
+    r2_crop: f32,
+    /// Range limits (m).
+    r_range: [f32; 2],
+    /// Highest beam's elevation (rad), 1 / beam spacing, beam count.
+    el_top: f32,
+    inv_row: f32,
+    beams: f32,
+    /// Columns per radian, and columns.
+    col_scale: f32,
+    columns: u32,
+}
+
+impl Projector {
+    fn project(&self, points: &[[f32; 3]], out: &mut Vec<Projected>) {
+        out.clear();
+        out.resize(points.len(), Projected::default());
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU was just checked to have AVX-512F.
+                return unsafe { self.project_avx512(points, out) };
+            }
+        }
+        self.project_portable(points, out);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn project_avx512(&self, points: &[[f32; 3]], out: &mut [Projected]) {
+        self.project_portable(points, out);
+    }
+
+    #[inline(always)]
+    fn project_portable(&self, points: &[[f32; 3]], out: &mut [Projected]) {
+        let [[a, b, c], [d, e, f], [g, h, k]] = self.rot;
+        let [sx, sy, sz] = self.sensor;
+        for (p, o) in points.iter().zip(out.iter_mut()) {
+            let (wx, wy, wz) = (p[0] - sx, p[1] - sy, p[2] - sz);
+            let x = a * wx + b * wy + c * wz;
+            let y = d * wx + e * wy + f * wz;
+            let z = g * wx + h * wy + k * wz;
+            let horiz = (x * x + y * y).sqrt();
+            let r = (horiz * horiz + z * z).sqrt();
+            let row_f = (self.el_top - fast_atan2_f32(z, horiz)) * self.inv_row + 0.5;
+            let col = ((std::f32::consts::PI - fast_atan2_f32(y, x)) * self.col_scale) as u32;
+            let col = if col >= self.columns { col - self.columns } else { col };
+            let ok = wx * wx + wy * wy <= self.r2_crop
+                && r >= self.r_range[0]
+                && r <= self.r_range[1]
+                && row_f >= 0.0
+                && row_f < self.beams;
+            let pixel = (row_f as u32) * self.columns + col;
+            *o = Projected {
+                pixel: if ok { pixel } else { u32::MAX },
+                range_m: r,
+                xyz: [x, y, z],
+            };
+        }
+    }
+}
+
+/// [`fast_atan2`] in `f32` (error below 1e-6 rad), for the projection loop.
+#[inline(always)]
+fn fast_atan2_f32(y: f32, x: f32) -> f32 {
+    let (ax, ay) = (x.abs(), y.abs());
+    let (lo, hi) = if ax < ay { (ax, ay) } else { (ay, ax) };
+    let a = if hi > 0.0 { lo / hi } else { 0.0 };
+    let s = a * a;
+    let mut r = a
+        * (1.0
+            + s * (-0.333_331_45
+                + s * (0.199_935_51
+                    + s * (-0.142_088_99
+                        + s * (0.106_562_64 + s * (-0.075_289_64 + s * (0.042_909_614 + s * (-0.016_165_737 + s * 0.002_866_225_7))))))));
+    r = if ay > ax { std::f32::consts::FRAC_PI_2 - r } else { r };
+    r = if x < 0.0 { std::f32::consts::PI - r } else { r };
+    if y < 0.0 { -r } else { r }
 }
 
 /// Drops returns seen through gaps of a nearer surface.
