@@ -82,7 +82,7 @@ impl NoiseConfig {
                 return Err(Error::invalid(format!("noise.{name}"), format!("must be [lo, hi] with 0 <= lo <= hi, got [{lo}, {hi}]")));
             }
         }
-        if !(self.salt_pepper_r_max_m > 0.0) || !(self.range_noise_c_m >= 0.0) {
+        if self.salt_pepper_r_max_m.is_nan() || self.salt_pepper_r_max_m <= 0.0 || self.range_noise_c_m.is_nan() || self.range_noise_c_m < 0.0 {
             return Err(Error::invalid("noise", "salt_pepper_r_max_m must be > 0 and range_noise_c_m >= 0"));
         }
         Ok(())

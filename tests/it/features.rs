@@ -15,6 +15,14 @@ fn features(cloud: &PointCloud, grid: &GridSpec) -> unrealnet::core::feature_map
         .0
 }
 
+/// The baseline with default parameters in the cloud's own frame.
+fn default_features(
+    cloud: &PointCloud,
+    grid: &GridSpec,
+) -> (unrealnet::core::feature_map::FeatureMap, unrealnet::core::features::MappingStats) {
+    compute_features(cloud, &Isometry3::identity(), grid, &MappingParams::default()).unwrap()
+}
+
 #[test]
 fn tilted_plane_gives_its_slope_whatever_the_direction() {
     let grid = GridSpec::new(3.0, 0.05).unwrap();
@@ -142,13 +150,7 @@ fn points_above_the_height_cap_and_outside_the_grid_are_counted_not_hidden() {
     cloud.xyz.push([0.0, 0.0, 2.0]); // ceiling, 2 m above the sensor
     cloud.xyz.push([50.0, 0.0, -0.5]); // far away
     let grid = GridSpec::new(3.0, 0.05).unwrap();
-    let (map, stats) = compute_features(
-        &cloud,
-        &Isometry3::identity(),
-        &grid,
-        &MappingParams::default(),
-    )
-    .unwrap();
+    let (map, stats) = default_features(&cloud, &grid);
     assert_eq!(stats.points_in, cloud.len());
     assert_eq!(stats.points_above_height_cap, 1);
     assert_eq!(stats.points_outside_grid, 1);
@@ -196,13 +198,7 @@ fn real_ouster_frame_finds_the_street_at_one_height_with_low_slope() {
     assert!(cloud.len() > 100_000);
     // the sensor is vehicle-mounted ~1.9 m up: the ground appears beyond 3.5 m
     let grid = GridSpec::new(20.0, 0.1).unwrap();
-    let (map, stats) = compute_features(
-        &cloud,
-        &Isometry3::identity(),
-        &grid,
-        &MappingParams::default(),
-    )
-    .unwrap();
+    let (map, stats) = default_features(&cloud, &grid);
     assert!(stats.points_used > 20_000, "{stats:?}");
     let terrain = map.layer(Feature::Terrain);
     let step = map.layer(Feature::Step);
