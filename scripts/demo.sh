@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The main job on embedded defaults: build unrealnet, then compute the paper's
 # mapping-baseline features and robot-specific traversability on the real
-# scans in ../shared/data/real, writing JSON and PNG heat maps under out/demo.
+# scans in ../shared/data/real and generate a small training set from a
+# procedural site, writing JSON, PNG heat maps and shards under out/demo.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REAL="${UNREALNET_REAL_DATA:-../shared/data/real}"
@@ -25,4 +26,8 @@ done
 "$BIN" features --cloud "$REAL/pcl_room_scan1.bin" --extent-m 14 --cell-m 0.05 --out "$OUT/room_features"
 "$BIN" traversability --features "$OUT/room_features" --robot spot --out "$OUT/room_spot"
 
-echo "done: open $OUT/*/ *.png (heat maps) and *.json (summaries)"
+# training data: a procedural construction site, simulated OS1-64 scans through
+# the paper's noising pipeline, shards + manifest, and the dataset figure
+"$BIN" datagen --env procedural:0 --samples 64 --seed 1 --out "$OUT/datagen" --preview "$OUT/datagen_preview"
+
+echo "done: open $OUT/*/*.png (heat maps, dataset figure) and $OUT/*/*.json (summaries)"
