@@ -119,11 +119,13 @@ impl FusedMap {
         // shifts content towards higher rows.
         let n = self.grid.cells_per_side as i64;
         let cells = (n * n) as usize;
+        let mut scratch = vec![0f32; cells];
         for f in 0..FEATURE_COUNT {
-            shift_layer(&mut self.mean[f * cells..(f + 1) * cells], n, kx, ky, f32::NAN);
-            shift_layer(&mut self.var[f * cells..(f + 1) * cells], n, kx, ky, f32::INFINITY);
+            shift_layer(&mut self.mean[f * cells..(f + 1) * cells], &mut scratch, n, kx, ky, f32::NAN);
+            shift_layer(&mut self.var[f * cells..(f + 1) * cells], &mut scratch, n, kx, ky, f32::INFINITY);
         }
-        shift_layer(&mut self.count, n, kx, ky, 0);
+        let mut scratch = vec![0u32; cells];
+        shift_layer(&mut self.count, &mut scratch, n, kx, ky, 0);
         Ok((kx, ky))
     }
 
@@ -169,31 +171,14 @@ impl FusedMap {
             height: [t.z, r20, r21],
         };
         lookup.fill(&mut source, &mut inside, &mut z_offset);
-        // Pass 2: the prediction made cell-major (one sequential pass), so
-        // that each map cell reads its 14 values from one place instead of 14
-        // random places; then gathered into per-feature rows.
-        const W: usize = 2 * FEATURE_COUNT;
-        let mut by_cell = vec![0f32; pcells * W];
-        for (j, chunk) in by_cell.chunks_exact_mut(W).enumerate() {
-            for f in 0..FEATURE_COUNT {
-                chunk[f] = prediction.mean[f * pcells + j];
-                chunk[FEATURE_COUNT + f] = pred_std[f * pcells + j];
-            }
-        }
-        let mut rows = vec![0f32; W * cells];
-        for (mi, &j) in source.iter().enumerate() {
-            let v = &by_cell[j as usize * W..(j as usize + 1) * W];
-            for (f, &x) in v.iter().enumerate() {
-                rows[f * cells + mi] = x;
-            }
-        }
-        // Pass 3, per feature: the Kalman update.
+        // Pass 2, per feature: gather the prediction under each cell and fuse.
         let mut updated = vec![false; cells];
         for f in Feature::ALL {
             let k = f.index();
             let layer = Gathered {
-                mean: &rows[k * cells..(k + 1) * cells],
-                stddev: &rows[(FEATURE_COUNT + k) * cells..(FEATURE_COUNT + k + 1) * cells],
+                mean: &prediction.mean[k * pcells..(k + 1) * pcells],
+                stddev: &pred_std[k * pcells..(k + 1) * pcells],
+                source: &source,
                 inside: &inside,
                 height: f.is_height().then_some((z_offset.as_slice(), r22 as f32)),
             };
@@ -225,26 +210,25 @@ impl FusedMap {
     }
 }
 
-/// Moves a row-major `n x n` layer by `(kx, ky)` cells in place: new
-/// `(r, c)` takes old `(r - kx, c - ky)`, cells without a source take `fill`.
-/// Rows are visited so that every source row is read before it is
-/// overwritten; within a row `copy_within` (memmove) handles the overlap.
-fn shift_layer<T: Copy>(layer: &mut [T], n: i64, kx: i64, ky: i64, fill: T) {
+/// Moves a row-major `n x n` layer by `(kx, ky)` cells: new `(r, c)` takes
+/// old `(r - kx, c - ky)`, cells without a source take `fill`.
+fn shift_layer<T: Copy>(layer: &mut [T], scratch: &mut [T], n: i64, kx: i64, ky: i64, fill: T) {
+    scratch.copy_from_slice(layer);
     let nu = n as usize;
     // columns that have a source: c - ky in [0, n)
     let (c_lo, c_hi) = (ky.clamp(0, n) as usize, (n + ky).clamp(0, n) as usize);
-    let rows: Box<dyn Iterator<Item = i64>> = if kx > 0 { Box::new((0..n).rev()) } else { Box::new(0..n) };
-    for r in rows {
+    for r in 0..n {
+        let row = &mut layer[r as usize * nu..(r as usize + 1) * nu];
         let ro = r - kx;
-        let dst = r as usize * nu;
         if ro < 0 || ro >= n || c_lo >= c_hi {
-            layer[dst..dst + nu].fill(fill);
+            row.fill(fill);
             continue;
         }
-        let src = ro as usize * nu + (c_lo as i64 - ky) as usize;
-        layer.copy_within(src..src + (c_hi - c_lo), dst + c_lo);
-        layer[dst..dst + c_lo].fill(fill);
-        layer[dst + c_hi..dst + nu].fill(fill);
+        let src = &scratch[ro as usize * nu..(ro as usize + 1) * nu];
+        row[..c_lo].fill(fill);
+        row[c_hi..].fill(fill);
+        let s_lo = (c_lo as i64 - ky) as usize;
+        row[c_lo..c_hi].copy_from_slice(&src[s_lo..s_lo + (c_hi - c_lo)]);
     }
 }
 
@@ -316,13 +300,22 @@ impl Lookup {
     }
 }
 
-/// One prediction layer as seen from the map's cells (map grid order).
+/// `out[i] = src[idx[i]]`.
+fn gather(src: &[f32], idx: &[u32], out: &mut [f32]) {
+    for (o, &j) in out.iter_mut().zip(idx) {
+        *o = src[j as usize];
+    }
+}
+
+/// One prediction layer as seen from the map's cells.
 struct Gathered<'a> {
-    /// Prediction means under each map cell.
+    /// Prediction means of the layer (prediction grid order).
     mean: &'a [f32],
-    /// Prediction stddevs under each map cell.
+    /// Prediction stddevs of the layer.
     stddev: &'a [f32],
-    /// Per map cell: does the prediction grid cover it.
+    /// Per map cell: index of the prediction cell under it...
+    source: &'a [u32],
+    /// ...valid only where this is true.
     inside: &'a [bool],
     /// For heights: per map cell world z of the prediction cell's origin,
     /// and the pose's r22, so that `z_world = offset + r22 * h`.
@@ -366,7 +359,12 @@ fn kalman_loop<const HEIGHT: bool>(
     updated: &mut [bool],
 ) {
     let n = mean.len();
-    let (z, v) = (&layer.mean[..n], &layer.stddev[..n]);
+    // Gather first (scalar, two loads a cell), then update contiguous arrays
+    // in a loop the compiler vectorises.
+    let mut z = vec![0f32; n];
+    let mut v = vec![0f32; n];
+    gather(layer.mean, &layer.source[..n], &mut z);
+    gather(layer.stddev, &layer.source[..n], &mut v);
     let (var, inside, updated) = (&mut var[..n], &layer.inside[..n], &mut updated[..n]);
     let offset = if HEIGHT { &offset[..n] } else { offset };
     for i in 0..n {
@@ -389,13 +387,14 @@ mod tests {
     use super::shift_layer;
 
     #[test]
-    fn in_place_shift_matches_the_definition() {
+    fn shift_matches_the_definition() {
         let n = 7i64;
         let layer: Vec<i32> = (0..(n * n) as i32).collect();
+        let mut scratch = vec![0; layer.len()];
         for kx in -8..=8 {
             for ky in -8..=8 {
                 let mut got = layer.clone();
-                shift_layer(&mut got, n, kx, ky, -1);
+                shift_layer(&mut got, &mut scratch, n, kx, ky, -1);
                 for r in 0..n {
                     for c in 0..n {
                         let (ro, co) = (r - kx, c - ky);
