@@ -163,17 +163,13 @@ pub fn compute_features(
         Some(_) => f64::INFINITY,
         None => map_from_sensor.translation.z + params.max_height_above_sensor_m,
     };
-    let (bins, mut stats) = bin_heights(cloud, map_from_sensor, grid, height_cap_z);
+    let (mut bins, mut stats) = bin_heights(cloud, map_from_sensor, grid, height_cap_z);
     let mut map = FeatureMap::empty(*grid);
-    stats.points_above_height_cap += fill_height_layers(&bins, params, &mut map);
+    stats.points_above_height_cap += fill_height_layers(&mut bins, params, &mut map);
     let elevation = map.layer(Feature::Elevation).to_vec();
     let planes = PlaneFitter::new(grid, &elevation);
     for (radius, slope, rough) in [
-        (
-            params.foothold_radius_m,
-            Feature::LocalSlope,
-            Feature::LocalRough,
-        ),
+        (params.foothold_radius_m, Feature::LocalSlope, Feature::LocalRough),
         (params.footprint_radius_m, Feature::Slope, Feature::Rough),
     ] {
         let (s, r) = planes.fit_all(radius, params.min_fit_cells, &map.observed);
@@ -251,10 +247,10 @@ fn bin_heights(
 
 /// Fills terrain, elevation and step; returns how many points the
 /// terrain-relative cap removed (0 without one).
-fn fill_height_layers(bins: &HeightBins, params: &MappingParams, map: &mut FeatureMap) -> usize {
+fn fill_height_layers(bins: &mut HeightBins, params: &MappingParams, map: &mut FeatureMap) -> usize {
     let mut capped = 0;
     let n_cells = map.grid.cell_count();
-    let mut z = bins.z.clone();
+    let mut z = std::mem::take(&mut bins.z);
     let mut terrain = vec![f32::NAN; n_cells];
     let mut elevation = vec![f32::NAN; n_cells];
     for cell in 0..n_cells {
