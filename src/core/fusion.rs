@@ -172,7 +172,11 @@ impl FusedMap {
         };
         lookup.fill(&mut source, &mut inside, &mut z_offset);
         // Pass 2, per feature: gather the prediction under each cell and fuse.
-        let mut updated = vec![false; cells];
+        let mut work = Work {
+            updated: vec![false; cells],
+            z: vec![0.0; cells],
+            v: vec![0.0; cells],
+        };
         for f in Feature::ALL {
             let k = f.index();
             let layer = Gathered {
@@ -186,11 +190,11 @@ impl FusedMap {
                 &mut self.mean[k * cells..(k + 1) * cells],
                 &mut self.var[k * cells..(k + 1) * cells],
                 &layer,
-                &mut updated,
+                &mut work,
             );
         }
         let mut stats = FuseStats::default();
-        for (count, &u) in self.count.iter_mut().zip(&updated) {
+        for (count, &u) in self.count.iter_mut().zip(&work.updated) {
             if u {
                 stats.cells_new += usize::from(*count == 0);
                 *count += 1;
@@ -301,10 +305,24 @@ impl Lookup {
 }
 
 /// `out[i] = src[idx[i]]`.
+/// Indices are clamped to the slice (they are in range by construction), which
+/// lets the compiler drop the bounds check and use vector gathers.
+#[inline(always)]
 fn gather(src: &[f32], idx: &[u32], out: &mut [f32]) {
+    let Some(last) = src.len().checked_sub(1) else { return };
     for (o, &j) in out.iter_mut().zip(idx) {
-        *o = src[j as usize];
+        *o = src[(j as usize).min(last)];
     }
+}
+
+/// Per-update buffers, allocated once per [`FusedMap::fuse`] call.
+struct Work {
+    /// Per map cell: did any feature fuse.
+    updated: Vec<bool>,
+    /// Gathered prediction means of the current layer.
+    z: Vec<f32>,
+    /// Gathered prediction stddevs of the current layer.
+    v: Vec<f32>,
 }
 
 /// One prediction layer as seen from the map's cells.
@@ -324,28 +342,28 @@ struct Gathered<'a> {
 
 /// The Kalman update of one layer, branch-free so it vectorises: cells with
 /// a finite measurement are fused, others keep their state.
-fn kalman_update(mean: &mut [f32], var: &mut [f32], layer: &Gathered, updated: &mut [bool]) {
+fn kalman_update(mean: &mut [f32], var: &mut [f32], layer: &Gathered, work: &mut Work) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU was just checked to have AVX-512F.
-            return unsafe { kalman_update_avx512(mean, var, layer, updated) };
+            return unsafe { kalman_update_avx512(mean, var, layer, work) };
         }
     }
-    kalman_update_portable(mean, var, layer, updated);
+    kalman_update_portable(mean, var, layer, work);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn kalman_update_avx512(mean: &mut [f32], var: &mut [f32], layer: &Gathered, updated: &mut [bool]) {
-    kalman_update_portable(mean, var, layer, updated);
+fn kalman_update_avx512(mean: &mut [f32], var: &mut [f32], layer: &Gathered, work: &mut Work) {
+    kalman_update_portable(mean, var, layer, work);
 }
 
 #[inline(always)]
-fn kalman_update_portable(mean: &mut [f32], var: &mut [f32], layer: &Gathered, updated: &mut [bool]) {
+fn kalman_update_portable(mean: &mut [f32], var: &mut [f32], layer: &Gathered, work: &mut Work) {
     match layer.height {
-        Some((offset, r22)) => kalman_loop::<true>(mean, var, layer, offset, r22, updated),
-        None => kalman_loop::<false>(mean, var, layer, &[], 1.0, updated),
+        Some((offset, r22)) => kalman_loop::<true>(mean, var, layer, offset, r22, work),
+        None => kalman_loop::<false>(mean, var, layer, &[], 1.0, work),
     }
 }
 
@@ -356,15 +374,15 @@ fn kalman_loop<const HEIGHT: bool>(
     layer: &Gathered,
     offset: &[f32],
     r22: f32,
-    updated: &mut [bool],
+    work: &mut Work,
 ) {
     let n = mean.len();
     // Gather first (scalar, two loads a cell), then update contiguous arrays
     // in a loop the compiler vectorises.
-    let mut z = vec![0f32; n];
-    let mut v = vec![0f32; n];
-    gather(layer.mean, &layer.source[..n], &mut z);
-    gather(layer.stddev, &layer.source[..n], &mut v);
+    let Work { updated, z, v } = work;
+    let (z, v) = (&mut z[..n], &mut v[..n]);
+    gather(layer.mean, &layer.source[..n], z);
+    gather(layer.stddev, &layer.source[..n], v);
     let (var, inside, updated) = (&mut var[..n], &layer.inside[..n], &mut updated[..n]);
     let offset = if HEIGHT { &offset[..n] } else { offset };
     for i in 0..n {
