@@ -76,31 +76,33 @@ impl CloudFormat {
             .and_then(|e| e.to_str())
             .map(str::to_ascii_lowercase)
             .unwrap_or_default();
-        match ext.as_str() {
-            "bin" => Ok(if bin_sidecar::has_sidecar(path) {
+        if ext == "bin" {
+            return Ok(if bin_sidecar::has_sidecar(path) {
                 CloudFormat::Bin
             } else {
                 CloudFormat::Kitti
-            }),
-            "pcd" => Ok(CloudFormat::Pcd),
-            "ply" => Ok(CloudFormat::Ply),
-            "las" | "laz" => Ok(CloudFormat::Las),
-            "e57" => Ok(CloudFormat::E57),
-            _ => Err(Error::invalid(
-                "format",
-                format!(
-                    "cannot tell the point-cloud format of {} from its extension{}; known \
-                     extensions: .bin (KITTI, or float32 rows with a NAME.json sidecar), .pcd, \
-                     .ply, .las, .laz, .e57; name the format with --format ({FORMAT_NAMES})",
-                    path.display(),
-                    if ext.is_empty() {
-                        " (it has none)".to_string()
-                    } else {
-                        format!(" `.{ext}`")
-                    }
-                ),
-            )),
+            });
         }
+        // the other extensions are the format names themselves
+        ext.parse::<CloudFormat>()
+            .ok()
+            .filter(|f| !matches!(f, CloudFormat::Kitti | CloudFormat::Bin))
+            .ok_or_else(|| {
+                Error::invalid(
+                    "format",
+                    format!(
+                        "cannot tell the point-cloud format of {} from its extension{}; known \
+                         extensions: .bin (KITTI, or float32 rows with a NAME.json sidecar), .pcd, \
+                         .ply, .las, .laz, .e57; name the format with --format ({FORMAT_NAMES})",
+                        path.display(),
+                        if ext.is_empty() {
+                            " (it has none)".to_string()
+                        } else {
+                            format!(" `.{ext}`")
+                        }
+                    ),
+                )
+            })
     }
 }
 
