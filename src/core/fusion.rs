@@ -119,13 +119,11 @@ impl FusedMap {
         // shifts content towards higher rows.
         let n = self.grid.cells_per_side as i64;
         let cells = (n * n) as usize;
-        let mut scratch = vec![0f32; cells];
         for f in 0..FEATURE_COUNT {
-            shift_layer(&mut self.mean[f * cells..(f + 1) * cells], &mut scratch, n, kx, ky, f32::NAN);
-            shift_layer(&mut self.var[f * cells..(f + 1) * cells], &mut scratch, n, kx, ky, f32::INFINITY);
+            shift_layer(&mut self.mean[f * cells..(f + 1) * cells], n, kx, ky, f32::NAN);
+            shift_layer(&mut self.var[f * cells..(f + 1) * cells], n, kx, ky, f32::INFINITY);
         }
-        let mut scratch = vec![0u32; cells];
-        shift_layer(&mut self.count, &mut scratch, n, kx, ky, 0);
+        shift_layer(&mut self.count, n, kx, ky, 0);
         Ok((kx, ky))
     }
 
@@ -214,25 +212,26 @@ impl FusedMap {
     }
 }
 
-/// Moves a row-major `n x n` layer by `(kx, ky)` cells: new `(r, c)` takes
-/// old `(r - kx, c - ky)`, cells without a source take `fill`.
-fn shift_layer<T: Copy>(layer: &mut [T], scratch: &mut [T], n: i64, kx: i64, ky: i64, fill: T) {
-    scratch.copy_from_slice(layer);
+/// Moves a row-major `n x n` layer by `(kx, ky)` cells in place: new
+/// `(r, c)` takes old `(r - kx, c - ky)`, cells without a source take `fill`.
+/// Rows are visited so that every source row is read before it is
+/// overwritten; within a row `copy_within` (memmove) handles the overlap.
+fn shift_layer<T: Copy>(layer: &mut [T], n: i64, kx: i64, ky: i64, fill: T) {
     let nu = n as usize;
     // columns that have a source: c - ky in [0, n)
     let (c_lo, c_hi) = (ky.clamp(0, n) as usize, (n + ky).clamp(0, n) as usize);
-    for r in 0..n {
-        let row = &mut layer[r as usize * nu..(r as usize + 1) * nu];
+    let rows: Box<dyn Iterator<Item = i64>> = if kx > 0 { Box::new((0..n).rev()) } else { Box::new(0..n) };
+    for r in rows {
         let ro = r - kx;
+        let dst = r as usize * nu;
         if ro < 0 || ro >= n || c_lo >= c_hi {
-            row.fill(fill);
+            layer[dst..dst + nu].fill(fill);
             continue;
         }
-        let src = &scratch[ro as usize * nu..(ro as usize + 1) * nu];
-        row[..c_lo].fill(fill);
-        row[c_hi..].fill(fill);
-        let s_lo = (c_lo as i64 - ky) as usize;
-        row[c_lo..c_hi].copy_from_slice(&src[s_lo..s_lo + (c_hi - c_lo)]);
+        let src = ro as usize * nu + (c_lo as i64 - ky) as usize;
+        layer.copy_within(src..src + (c_hi - c_lo), dst + c_lo);
+        layer[dst..dst + c_lo].fill(fill);
+        layer[dst + c_hi..dst + nu].fill(fill);
     }
 }
 
@@ -408,11 +407,10 @@ mod tests {
     fn shift_matches_the_definition() {
         let n = 7i64;
         let layer: Vec<i32> = (0..(n * n) as i32).collect();
-        let mut scratch = vec![0; layer.len()];
         for kx in -8..=8 {
             for ky in -8..=8 {
                 let mut got = layer.clone();
-                shift_layer(&mut got, &mut scratch, n, kx, ky, -1);
+                shift_layer(&mut got, n, kx, ky, -1);
                 for r in 0..n {
                     for c in 0..n {
                         let (ro, co) = (r - kx, c - ky);
