@@ -1,6 +1,6 @@
 //! # unrealnet
 //!
-//! Traversability for legged robots after UNRealNet (Hanna et al.): features
+//! Traversability for legged robots after UNRealNet (Triest et al.): features
 //! of the terrain around a robot, with uncertainty, turned into traversability
 //! for any robot from its critical values, and fused over time.
 //!
