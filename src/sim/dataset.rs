@@ -24,7 +24,7 @@ use crate::error::{Error, Result};
 use crate::sim::lidar::{self, LidarModel, Scan, SpatialIndex};
 use crate::sim::noise::{self, NoiseConfig, NoiseReport};
 use crate::sim::rng::Rng;
-use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 
 /// Which part of an environment a sample comes from.
@@ -290,8 +290,7 @@ pub fn generate_sample(
     let cloud = scan.to_gravity_aligned(&world_from_sensor);
     // keep the input inside the grid and inside the sample's region
     let grid = params.grid;
-    let (cos, sin) = (world_from_g.rotation.euler_angles().2.cos(), world_from_g.rotation.euler_angles().2.sin());
-    let to_world_x = |p: &[f32; 3]| x + cos * f64::from(p[0]) - sin * f64::from(p[1]);
+    let to_world_x = |p: &[f32; 3]| (world_from_g * Point3::new(f64::from(p[0]), f64::from(p[1]), 0.0)).x;
     let mut input_observed = vec![0u8; grid.cell_count()];
     let points: Vec<[f32; 3]> = cloud
         .xyz

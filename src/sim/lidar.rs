@@ -19,7 +19,7 @@
 
 use crate::core::cloud::PointCloud;
 use crate::error::{Error, Result};
-use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// Geometry of a spinning multi-beam lidar.
@@ -94,20 +94,6 @@ impl LidarModel {
     /// Azimuth of the centre of column `col` (rad), per the module convention.
     pub fn column_azimuth_rad(&self, col: usize) -> f64 {
         std::f64::consts::PI - (col as f64 + 0.5) * std::f64::consts::TAU / self.columns as f64
-    }
-
-    /// The pixel a direction falls in, if within the field of view: `(row,
-    /// col)` for azimuth `az` and elevation `el` in the sensor frame (rad).
-    #[inline]
-    pub fn pixel_of(&self, az: f64, el: f64) -> Option<(usize, usize)> {
-        let row = (self.elevation_max_deg.to_radians() - el) / self.beam_spacing_rad() + 0.5;
-        if !(0.0..self.beams as f64).contains(&row) {
-            return None;
-        }
-        let w = self.columns as f64;
-        // az in [-π, π] gives a column in [0, w]; w itself wraps to 0
-        let col = ((std::f64::consts::PI - az) / std::f64::consts::TAU * w) as usize;
-        Some((row as usize, if col >= self.columns { col - self.columns } else { col }))
     }
 }
 
@@ -262,6 +248,8 @@ pub fn simulate(
     let mut best_xyz = vec![[0f32; 3]; n_pix];
     let mut splat = vec![false; n_pix];
     let (col_rad, row_rad) = (std::f64::consts::TAU / model.columns as f64, model.beam_spacing_rad());
+    // the pixel convention of the module docs: row from the elevation below
+    // the top beam, column from the azimuth counted from behind
     let half_pixel_min = 0.5 * col_rad.min(row_rad);
     let (el_top, inv_row, beams_f) = (model.elevation_max_deg.to_radians(), 1.0 / row_rad, model.beams as f64);
     let col_scale = model.columns as f64 / std::f64::consts::TAU;
@@ -434,7 +422,10 @@ impl Projector {
     }
 }
 
-/// [`fast_atan2`] in `f32` (error below 1e-6 rad), for the projection loop.
+/// `atan2(y, x)` in `f32` to within 1e-6 rad (a pixel is 3e-3 rad wide or
+/// more), several times cheaper than libm's: Abramowitz & Stegun 4.4.49 on
+/// [0, 1] (|error| <= 2e-8) and octant reflections, branch-free so the
+/// projection loop vectorises.
 #[inline(always)]
 fn fast_atan2_f32(y: f32, x: f32) -> f32 {
     let (ax, ay) = (x.abs(), y.abs());
@@ -483,50 +474,17 @@ pub fn remove_see_through(scan: &mut Scan) {
     }
 }
 
-/// `atan2(y, x)` to within 1e-7 rad, several times cheaper than libm's:
-/// Abramowitz & Stegun 4.4.49 on [0, 1] (|error| <= 2e-8) and octant
-/// reflections.
-#[inline]
-pub fn fast_atan2(y: f64, x: f64) -> f64 {
-    let (ax, ay) = (x.abs(), y.abs());
-    let (lo, hi) = if ax < ay { (ax, ay) } else { (ay, ax) };
-    if hi == 0.0 {
-        return 0.0;
-    }
-    let a = lo / hi;
-    let s = a * a;
-    let mut r = a
-        * (1.0
-            + s * (-0.333_331_452_8
-                + s * (0.199_935_508_5
-                    + s * (-0.142_088_994_4
-                        + s * (0.106_562_639_3
-                            + s * (-0.075_289_640_0 + s * (0.042_909_613_8 + s * (-0.016_165_736_7 + s * 0.002_866_225_7))))))));
-    if ay > ax {
-        r = std::f64::consts::FRAC_PI_2 - r;
-    }
-    if x < 0.0 {
-        r = std::f64::consts::PI - r;
-    }
-    if y < 0.0 { -r } else { r }
-}
-
-/// The world point a return came from, for tests and previews.
-pub fn return_in_world(world_from_sensor: &Isometry3<f64>, p: [f32; 3]) -> Point3<f64> {
-    world_from_sensor * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]))
-}
-
 #[cfg(test)]
 mod tests {
     #[test]
-    fn fast_atan2_is_within_1e7_rad() {
+    fn fast_atan2_is_within_1e6_rad() {
         for i in 0..3600 {
             let a = (f64::from(i) / 10.0).to_radians() - std::f64::consts::PI;
             for r in [0.01, 1.0, 50.0] {
                 let (y, x) = (r * a.sin(), r * a.cos());
-                let d = super::fast_atan2(y, x) - y.atan2(x);
+                let d = f64::from(super::fast_atan2_f32(y as f32, x as f32)) - y.atan2(x);
                 let d = (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-                assert!(d.abs() < 1e-7, "{a}: {d}");
+                assert!(d.abs() < 1e-6, "{a}: {d}");
             }
         }
     }
