@@ -52,6 +52,28 @@ pub enum Error {
         /// Which limit and by how much.
         what: String,
     },
+    /// A needed component is not available (e.g. the ONNX Runtime library or
+    /// the model); the message says how to fix it.
+    #[error("unavailable: {what}")]
+    Unavailable {
+        /// What is missing and how to provide it.
+        what: String,
+    },
+    /// The work was abandoned (e.g. a queued scan superseded by a newer one).
+    #[error("aborted: {what}")]
+    Aborted {
+        /// What was abandoned and why.
+        what: String,
+    },
+    /// A failure inside the service that the caller cannot fix; details are
+    /// logged by the service, the message names only the stage.
+    #[error("internal error in {stage}")]
+    Internal {
+        /// The pipeline stage that failed.
+        stage: String,
+        /// The underlying cause (logged, never sent to callers).
+        detail: String,
+    },
 }
 
 impl Error {
@@ -73,6 +95,14 @@ impl Error {
             path: path.into(),
             place: place.into(),
             expected: expected.into(),
+        }
+    }
+
+    /// Shorthand for [`Error::Internal`].
+    pub fn internal(stage: impl Into<String>, detail: impl std::fmt::Display) -> Self {
+        Error::Internal {
+            stage: stage.into(),
+            detail: detail.to_string(),
         }
     }
 

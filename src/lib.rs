@@ -19,13 +19,20 @@
 //! `target_from_source`, so `p_target = target_from_source * p_source`. Grids
 //! are row-major with cell (0, 0) at the front-left corner (largest x, largest
 //! y); see [`core::grid`].
+pub mod api;
 pub mod cli;
+pub mod config;
 pub mod core;
 pub mod error;
 pub mod io;
 pub mod map_file;
+pub mod model;
 pub mod render;
+pub mod server;
+pub mod ros;
+pub mod service;
 pub mod sim;
+pub mod util;
 
 pub use crate::core::cloud::PointCloud;
 pub use crate::error::{Error, Result};

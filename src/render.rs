@@ -68,16 +68,49 @@ pub fn scale_for(side: usize) -> usize {
     (420 / side.max(1)).clamp(1, 8)
 }
 
-/// Writes an 8-bit RGB PNG.
-pub fn write_png_rgb(path: &Path, width: usize, height: usize, rgb: &[u8]) -> Result<()> {
-    let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), width as u32, height as u32);
+/// Encodes an 8-bit RGB PNG in memory.
+pub fn encode_png_rgb(width: usize, height: usize, rgb: &[u8]) -> Result<Vec<u8>> {
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, width as u32, height as u32);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
-    let to_io = |e: png::EncodingError| Error::io(path, std::io::Error::other(e.to_string()));
-    let mut writer = enc.write_header().map_err(to_io)?;
-    writer.write_image_data(rgb).map_err(to_io)?;
-    writer.finish().map_err(to_io)
+    let bad = |e: png::EncodingError| Error::internal("png", e);
+    let mut writer = enc.write_header().map_err(bad)?;
+    writer.write_image_data(rgb).map_err(bad)?;
+    writer.finish().map_err(bad)?;
+    Ok(out)
+}
+
+/// Writes an 8-bit RGB PNG.
+pub fn write_png_rgb(path: &Path, width: usize, height: usize, rgb: &[u8]) -> Result<()> {
+    let bytes = encode_png_rgb(width, height, rgb)?;
+    std::fs::write(path, bytes).map_err(|e| Error::io(path, e))
+}
+
+/// Colour of a Nav2 cost: green (free) to red (graded), purple inscribed,
+/// black lethal, grey unknown.
+pub fn nav2_rgb(c: u8) -> [u8; 3] {
+    use crate::core::traversability::{NAV2_INSCRIBED, NAV2_LETHAL, NAV2_MAX_GRADED, NAV2_UNKNOWN};
+    match c {
+        NAV2_UNKNOWN => [110, 110, 110],
+        NAV2_LETHAL => [0, 0, 0],
+        NAV2_INSCRIBED => [120, 40, 160],
+        g => {
+            let t = f32::from(g) / f32::from(NAV2_MAX_GRADED);
+            [(255.0 * t) as u8, (200.0 * (1.0 - t) + 30.0) as u8, 40]
+        }
+    }
+}
+
+/// A Nav2 cost layer as RGB pixels, each cell `scale` x `scale`.
+pub fn nav2_map_rgb(costs: &[u8], side: usize, scale: usize) -> Vec<u8> {
+    let w = side * scale;
+    let mut rgb = vec![0u8; w * w * 3];
+    for (i, px) in rgb.chunks_exact_mut(3).enumerate() {
+        let (y, x) = (i / w / scale, (i % w) / scale);
+        px.copy_from_slice(&nav2_rgb(costs[y * side + x]));
+    }
+    rgb
 }
 
 /// Writes a layer as a heat map PNG scaled over its own finite range; returns

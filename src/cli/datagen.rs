@@ -3,6 +3,7 @@
 use crate::cli::{create_out_dir, write_json};
 use crate::core::cloud::PointCloud;
 use crate::core::feature_map::{Feature, FeatureMap};
+use crate::core::features::compute_features;
 use crate::core::profile::RobotProfile;
 use crate::core::traversability::probabilistic;
 use crate::error::Error;
@@ -15,6 +16,7 @@ use crate::sim::noise::NoiseConfig;
 use crate::sim::rng::Rng;
 use crate::sim::shard;
 use clap::Args;
+use nalgebra::Isometry3;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -55,6 +57,10 @@ pub struct DatagenArgs {
     /// Environment id written into the shards (index in a multi-environment dataset).
     #[arg(long, default_value_t = 0)]
     pub env_id: i32,
+    /// Also store the mapping baseline run on each sample's input points
+    /// (`baseline_mean`, for evaluation against the paper's baselines).
+    #[arg(long)]
+    pub baseline: bool,
     /// Samples per shard file.
     #[arg(long, default_value_t = 32)]
     pub shard_size: usize,
@@ -169,9 +175,11 @@ pub fn run(a: &DatagenArgs) -> anyhow::Result<()> {
                 previewed += 1;
             }
         }
+        let baselines = if a.baseline { Some(baseline_maps(&samples, &params)?) } else { None };
         let name = format!("shard-{shard_no:05}.safetensors");
         let path = a.out.join(&name);
-        std::fs::write(&path, shard::to_bytes(&samples, a.env_id, &params.grid)?).map_err(|e| Error::io(&path, e))?;
+        let bytes = shard::to_bytes(&samples, baselines.as_deref(), a.env_id, &params.grid)?;
+        std::fs::write(&path, bytes).map_err(|e| Error::io(&path, e))?;
         shards.push(json!({ "file": name, "samples": count }));
     }
     bar.finish();
@@ -183,6 +191,7 @@ pub fn run(a: &DatagenArgs) -> anyhow::Result<()> {
         "environment": env_desc,
         "env_id": a.env_id,
         "split": a.split,
+        "baseline": a.baseline,
         "split_x_m": env.split_x_m,
         "seed": a.seed,
         "sensor": model,
@@ -202,6 +211,19 @@ pub fn run(a: &DatagenArgs) -> anyhow::Result<()> {
         a.samples, samples_s, a.samples as f64 / samples_s, threads, t_all.elapsed().as_secs_f64(), a.out.display()
     );
     Ok(())
+}
+
+/// The mapping baseline (the labels' own method and parameters) on each
+/// sample's input points, in `G`.
+fn baseline_maps(samples: &[Sample], params: &DatasetParams) -> crate::Result<Vec<Vec<f32>>> {
+    samples
+        .iter()
+        .map(|s| {
+            let cloud = PointCloud::from_xyz(s.points.clone());
+            let (map, _) = compute_features(&cloud, &Isometry3::identity(), &params.grid, &params.mapping)?;
+            Ok(map.mean)
+        })
+        .collect()
 }
 
 /// Running counts of what the noising pipeline did.

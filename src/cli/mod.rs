@@ -1,8 +1,12 @@
 //! Command-line front-end: argument types and one function per subcommand.
 //! The binary only parses arguments and prints errors.
 
+pub mod bench;
 pub mod datagen;
 pub mod features;
+pub mod pillarize;
+pub mod predict;
+pub mod serve;
 pub mod traversability;
 
 use clap::{Parser, Subcommand};
@@ -25,6 +29,14 @@ pub enum Command {
     Traversability(traversability::TraversabilityArgs),
     /// Generate training shards from a dense environment (simulated lidar + noising).
     Datagen(datagen::DatagenArgs),
+    /// Write the network's pillar input for one cloud (parity checks with Python).
+    Pillarize(pillarize::PillarizeArgs),
+    /// Predict the learned features of one cloud with the ONNX model.
+    Predict(predict::PredictArgs),
+    /// Time the per-scan pipeline (the paper's timing table).
+    Bench(bench::BenchArgs),
+    /// Run the service: gRPC, HTTP/JSON + web view, Zenoh.
+    Serve(serve::ServeArgs),
 }
 
 /// Runs a parsed command line.
@@ -33,6 +45,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Features(a) => features::run(&a),
         Command::Traversability(a) => traversability::run(&a),
         Command::Datagen(a) => datagen::run(&a),
+        Command::Pillarize(a) => pillarize::run(&a),
+        Command::Serve(a) => serve::run(&a),
+        Command::Predict(a) => predict::run(&a),
+        Command::Bench(a) => bench::run(&a),
     }
 }
 

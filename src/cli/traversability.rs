@@ -8,7 +8,7 @@ use crate::core::traversability::{
 };
 use crate::error::Error;
 use crate::map_file;
-use crate::render::{scale_for, write_layer_png_in, write_png_rgb};
+use crate::render::{nav2_rgb, scale_for, write_layer_png_in, write_png_rgb};
 use clap::{Args, ValueEnum};
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -51,20 +51,6 @@ pub fn load_profile(robot: &str) -> crate::Result<RobotProfile> {
         RobotProfile::from_toml(&text, robot)
     } else {
         RobotProfile::preset(robot)
-    }
-}
-
-/// RGB of a Nav2 cost: graded costs green to red, inscribed purple, lethal
-/// black, unknown grey.
-pub fn nav2_rgb(c: u8) -> [u8; 3] {
-    match c {
-        NAV2_UNKNOWN => [110, 110, 110],
-        NAV2_LETHAL => [0, 0, 0],
-        NAV2_INSCRIBED => [120, 40, 160],
-        g => {
-            let t = f32::from(g) / f32::from(NAV2_MAX_GRADED);
-            [(255.0 * t) as u8, (200.0 * (1.0 - t) + 30.0) as u8, 40]
-        }
     }
 }
 

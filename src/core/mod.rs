@@ -10,5 +10,6 @@ pub mod feature_map;
 pub mod features;
 pub mod fusion;
 pub mod grid;
+pub mod pillar;
 pub mod profile;
 pub mod traversability;

@@ -12,6 +12,7 @@
 //! | `input_observed` | U8 | `[K, N, N]` | 1 where the input has a point |
 //! | `pose` | F64 | `[K, 7]` | `world_from_sensor`: tx, ty, tz, qx, qy, qz, qw |
 //! | `env_id` | I32 | `[K]` | index into the manifest's environments |
+//! | `baseline_mean` | F32 | `[K, 7, N, N]` | only with `datagen --baseline`: the mapping baseline on the input points (NaN = no value) |
 //!
 //! Metadata holds one key, `unrealnet`, a JSON object with the format
 //! version, grid and feature names (one key, so the bytes are deterministic).
@@ -31,7 +32,8 @@ fn bytes_of<T: Copy, const N: usize>(v: &[T], to: impl Fn(T) -> [u8; N]) -> Vec<
 }
 
 /// Serialises samples of one environment into shard bytes.
-pub fn to_bytes(samples: &[Sample], env_id: i32, grid: &GridSpec) -> Result<Vec<u8>> {
+/// `baselines`, when given, holds one `[7][N][N]` map per sample.
+pub fn to_bytes(samples: &[Sample], baselines: Option<&[Vec<f32>]>, env_id: i32, grid: &GridSpec) -> Result<Vec<u8>> {
     let k = samples.len();
     let n = grid.cells_per_side;
     let mut points = Vec::new();
@@ -50,7 +52,7 @@ pub fn to_bytes(samples: &[Sample], env_id: i32, grid: &GridSpec) -> Result<Vec<
         let q = s.world_from_sensor.rotation.into_inner().coords; // (i, j, k, w)
         pose.extend_from_slice(&[t.x, t.y, t.z, q.x, q.y, q.z, q.w]);
     }
-    let buffers = [
+    let mut buffers = vec![
         ("points", Dtype::F32, vec![offsets[k] as usize, 3], bytes_of(&points, f32::to_le_bytes)),
         ("point_offsets", Dtype::I64, vec![k + 1], bytes_of(&offsets, i64::to_le_bytes)),
         ("label_mean", Dtype::F32, vec![k, FEATURE_COUNT, n, n], bytes_of(&label_mean, f32::to_le_bytes)),
@@ -59,6 +61,13 @@ pub fn to_bytes(samples: &[Sample], env_id: i32, grid: &GridSpec) -> Result<Vec<
         ("pose", Dtype::F64, vec![k, 7], bytes_of(&pose, f64::to_le_bytes)),
         ("env_id", Dtype::I32, vec![k], bytes_of(&vec![env_id; k], i32::to_le_bytes)),
     ];
+    if let Some(b) = baselines {
+        if b.len() != k || b.iter().any(|m| m.len() != FEATURE_COUNT * n * n) {
+            return Err(Error::invalid("baselines", format!("need {k} maps of {} values", FEATURE_COUNT * n * n)));
+        }
+        let flat: Vec<f32> = b.iter().flatten().copied().collect();
+        buffers.push(("baseline_mean", Dtype::F32, vec![k, FEATURE_COUNT, n, n], bytes_of(&flat, f32::to_le_bytes)));
+    }
     let bad = |e: safetensors::SafeTensorError| Error::invalid("shard", format!("cannot serialise: {e}"));
     let mut views = Vec::new();
     for (name, dtype, shape, data) in &buffers {

@@ -5,6 +5,8 @@ mod features;
 mod fusion;
 mod grid;
 mod io;
+mod ros;
+mod service;
 mod sim;
 mod sim_env;
 mod traversability;

@@ -1,0 +1,232 @@
+//! Protobuf messages <-> domain types, with validation naming the field.
+
+use crate::api::pb;
+use crate::core::feature_map::{FEATURE_COUNT, Feature, FeatureMap};
+use crate::core::grid::GridSpec;
+use crate::core::traversability::Method;
+use crate::error::{Error, Result};
+use crate::model::Prediction;
+use crate::service::query::{Cells, DEFAULT_RISK_TOLERANCE, Encoding, Limits, Source, TravQuery, TravResult};
+use crate::service::robot::FusedSnapshot;
+use crate::service::{pose7, pose_from_parts};
+use nalgebra::Isometry3;
+use std::collections::BTreeMap;
+
+/// Pose message -> isometry.
+pub fn pose_from_pb(p: &pb::Pose, field: &str) -> Result<Isometry3<f64>> {
+    pose_from_parts(field, [p.x_m, p.y_m, p.z_m], [p.qx, p.qy, p.qz, p.qw])
+}
+
+/// Isometry -> pose message.
+pub fn pose_to_pb(p: &Isometry3<f64>) -> pb::Pose {
+    let [x_m, y_m, z_m, qx, qy, qz, qw] = pose7(p);
+    pb::Pose { x_m, y_m, z_m, qx, qy, qz, qw }
+}
+
+/// Grid -> message.
+pub fn grid_to_pb(g: &GridSpec) -> pb::GridSpec {
+    pb::GridSpec { cell_size_m: g.cell_size_m, cells_per_side: g.cells_per_side as u32, centre_x_m: g.centre_xy_m[0], centre_y_m: g.centre_xy_m[1] }
+}
+
+/// Message -> grid (validated).
+pub fn grid_from_pb(g: Option<&pb::GridSpec>, field: &str) -> Result<GridSpec> {
+    let g = g.ok_or_else(|| Error::invalid(field, "is missing"))?;
+    let grid = GridSpec { cell_size_m: g.cell_size_m, cells_per_side: g.cells_per_side as usize, centre_xy_m: [g.centre_x_m, g.centre_y_m] };
+    grid.validate().map_err(|e| Error::invalid(field, e.to_string()))?;
+    Ok(grid)
+}
+
+/// Feature map -> message.
+pub fn map_to_pb(m: &FeatureMap) -> pb::FeatureMap {
+    let n = m.grid.cell_count();
+    let layers = Feature::ALL
+        .iter()
+        .map(|&f| pb::FeatureLayer {
+            name: f.name().into(),
+            unit: f.unit().into(),
+            mean: m.layer(f).to_vec(),
+            stddev: m.stddev.as_ref().map(|s| s[f.index() * n..(f.index() + 1) * n].to_vec()).unwrap_or_default(),
+        })
+        .collect();
+    pb::FeatureMap { grid: Some(grid_to_pb(&m.grid)), layers, observed: m.observed.iter().map(|&o| u8::from(o)).collect() }
+}
+
+/// Message -> feature map (validated shapes and values). Layers are matched
+/// by name; a map needs all seven. An empty `observed` marks cells with any
+/// finite mean.
+pub fn map_from_pb(m: &pb::FeatureMap, field: &str) -> Result<FeatureMap> {
+    let grid = grid_from_pb(m.grid.as_ref(), &format!("{field}.grid"))?;
+    let n = grid.cell_count();
+    let mut mean = vec![f32::NAN; FEATURE_COUNT * n];
+    let mut stddev: Option<Vec<f32>> = None;
+    let mut seen = [false; FEATURE_COUNT];
+    for (i, layer) in m.layers.iter().enumerate() {
+        let f = Feature::from_name(&layer.name).map_err(|e| Error::invalid(format!("{field}.layers[{i}].name"), e.to_string()))?;
+        if std::mem::replace(&mut seen[f.index()], true) {
+            return Err(Error::invalid(format!("{field}.layers[{i}]"), format!("feature `{}` appears twice", f.name())));
+        }
+        if layer.mean.len() != n {
+            return Err(Error::invalid(format!("{field}.layers[{i}].mean"), format!("has {} values, the grid has {n} cells", layer.mean.len())));
+        }
+        mean[f.index() * n..(f.index() + 1) * n].copy_from_slice(&layer.mean);
+        if !layer.stddev.is_empty() {
+            if layer.stddev.len() != n {
+                return Err(Error::invalid(format!("{field}.layers[{i}].stddev"), format!("has {} values, the grid has {n} cells (or send none)", layer.stddev.len())));
+            }
+            let s = stddev.get_or_insert_with(|| vec![f32::NAN; FEATURE_COUNT * n]);
+            s[f.index() * n..(f.index() + 1) * n].copy_from_slice(&layer.stddev);
+        }
+    }
+    if let Some(missing) = Feature::ALL.iter().find(|f| !seen[f.index()]) {
+        return Err(Error::invalid(format!("{field}.layers"), format!("feature `{}` is missing; a map needs all seven", missing.name())));
+    }
+    if stddev.is_some() && m.layers.iter().any(|l| l.stddev.is_empty()) {
+        return Err(Error::invalid(format!("{field}.layers"), "either every layer carries stddev or none does"));
+    }
+    let observed = if m.observed.is_empty() {
+        (0..n).map(|c| (0..FEATURE_COUNT).any(|f| mean[f * n + c].is_finite())).collect()
+    } else if m.observed.len() == n {
+        m.observed.iter().map(|&b| b != 0).collect()
+    } else {
+        return Err(Error::invalid(format!("{field}.observed"), format!("has {} bytes, the grid has {n} cells", m.observed.len())));
+    };
+    let map = FeatureMap { grid, mean, stddev, observed };
+    map.validate_values().map_err(|e| Error::invalid(field, e.to_string()))?;
+    Ok(map)
+}
+
+/// Limits message -> domain limits.
+pub fn limits_from_pb(l: Option<&pb::RobotLimits>, field: &str) -> Result<Limits> {
+    match l.and_then(|l| l.limits.as_ref()) {
+        None => Err(Error::invalid(field, "is missing: give a profile name (spot, aliengo) or custom thresholds")),
+        Some(pb::robot_limits::Limits::Profile(name)) => Ok(Limits::Profile(name.clone())),
+        Some(pb::robot_limits::Limits::Custom(c)) => {
+            let mut critical = BTreeMap::new();
+            let mut weights = BTreeMap::new();
+            for (i, t) in c.thresholds.iter().enumerate() {
+                if critical.insert(t.feature.clone(), t.critical).is_some() {
+                    return Err(Error::invalid(format!("{field}.custom.thresholds[{i}]"), format!("feature `{}` given twice", t.feature)));
+                }
+                if t.weight != 0.0 {
+                    weights.insert(t.feature.clone(), t.weight);
+                }
+            }
+            let radius = (c.inscribed_radius_m != 0.0).then_some(c.inscribed_radius_m);
+            if let Some(r) = radius.filter(|r| !(r.is_finite() && *r > 0.0)) {
+                return Err(Error::invalid(format!("{field}.custom.inscribed_radius_m"), format!("must be a positive number of metres, got {r}")));
+            }
+            Ok(Limits::Custom { critical, weights, inscribed_radius_m: radius })
+        }
+    }
+}
+
+/// Method enum -> domain.
+pub fn method_from_pb(v: i32) -> Result<Method> {
+    match pb::TraversabilityMethod::try_from(v) {
+        Ok(pb::TraversabilityMethod::Probabilistic) => Ok(Method::Probabilistic),
+        Ok(pb::TraversabilityMethod::Deterministic) => Ok(Method::Deterministic),
+        Err(_) => Err(Error::invalid("method", format!("unknown value {v}"))),
+    }
+}
+
+/// Encoding enum -> domain.
+pub fn encoding_from_pb(v: i32) -> Result<Encoding> {
+    match pb::CostEncoding::try_from(v) {
+        Ok(pb::CostEncoding::Probability) => Ok(Encoding::Probability),
+        Ok(pb::CostEncoding::Nav2) => Ok(Encoding::Nav2),
+        Ok(pb::CostEncoding::Occupancy) => Ok(Encoding::Occupancy),
+        Err(_) => Err(Error::invalid("encoding", format!("unknown value {v}"))),
+    }
+}
+
+/// A risk of 0 means the default.
+pub fn risk_or_default(r: f64) -> f64 {
+    if r == 0.0 { DEFAULT_RISK_TOLERANCE } else { r }
+}
+
+/// Request -> query.
+pub fn query_from_pb(r: &pb::TraversabilityRequest) -> Result<TravQuery> {
+    use pb::traversability_request::Source as S;
+    let source = match &r.source {
+        None => return Err(Error::invalid("source", "is missing: give inline_map, fused_robot or latest_robot")),
+        Some(S::InlineMap(m)) => Source::Inline(Box::new(map_from_pb(m, "inline_map")?)),
+        Some(S::FusedRobot(id)) => Source::Fused(id.clone()),
+        Some(S::LatestRobot(id)) => Source::Latest(id.clone()),
+    };
+    Ok(TravQuery {
+        source,
+        limits: limits_from_pb(r.limits.as_ref(), "limits")?,
+        method: method_from_pb(r.method)?,
+        risk_tolerance: risk_or_default(r.risk_tolerance),
+        encoding: encoding_from_pb(r.encoding)?,
+        ros_layout: r.ros_layout,
+    })
+}
+
+/// Result -> response.
+pub fn trav_to_pb(t: &TravResult) -> pb::TraversabilityResponse {
+    let mut out = pb::TraversabilityResponse {
+        grid: Some(grid_to_pb(&t.grid)),
+        source: t.source.into(),
+        robot_id: t.robot_id.clone(),
+        thresholds: Feature::ALL
+            .iter()
+            .filter_map(|f| {
+                t.profile.critical[f.index()].map(|c| pb::FeatureThreshold { feature: f.name().into(), critical: f64::from(c), weight: f64::from(t.profile.weights[f.index()]) })
+            })
+            .collect(),
+        profile_name: t.profile.name.clone(),
+        method: match t.method {
+            Method::Probabilistic => pb::TraversabilityMethod::Probabilistic,
+            Method::Deterministic => pb::TraversabilityMethod::Deterministic,
+        } as i32,
+        risk_tolerance: t.risk_tolerance,
+        ros_layout: t.ros_layout,
+        inscribed_radius_m: t.profile.inscribed_radius_m.unwrap_or(0.0),
+        stamp_ns: t.stamp_ns,
+        sequence: t.sequence,
+        age_ms: t.age_ms,
+        map_from_grid: Some(pose_to_pb(&t.map_from_grid)),
+        traversability_ms: t.traversability_ms,
+        ..Default::default()
+    };
+    match &t.cells {
+        Cells::Probability(p) => {
+            out.probability = p.clone();
+            out.encoding = pb::CostEncoding::Probability as i32;
+        }
+        Cells::Nav2(c) => {
+            out.nav2_cost = c.clone();
+            out.encoding = pb::CostEncoding::Nav2 as i32;
+        }
+        Cells::Occupancy(o) => {
+            out.occupancy = o.iter().map(|&v| v as u8).collect();
+            out.encoding = pb::CostEncoding::Occupancy as i32;
+        }
+    }
+    out
+}
+
+/// Snapshot -> message.
+pub fn fused_to_pb(s: &FusedSnapshot) -> pb::FusedMap {
+    pb::FusedMap {
+        robot_id: s.robot_id.clone(),
+        map: Some(map_to_pb(&s.map)),
+        observation_count: s.counts.clone(),
+        map_from_sensor: Some(pose_to_pb(&s.map_from_sensor)),
+        stamp_ns: s.stamp_ns,
+        sequence: s.sequence,
+    }
+}
+
+/// Prediction -> response.
+pub fn prediction_to_pb(p: &Prediction, model_version: &str, serialize_ms: f64) -> pb::PredictFeaturesResponse {
+    pb::PredictFeaturesResponse {
+        map: Some(map_to_pb(&p.map)),
+        points_used: p.points_used as u64,
+        points_outside_grid: p.points_outside_grid as u64,
+        points_outside_height_range: p.points_outside_height_range as u64,
+        timings: Some(pb::StageTimings { preprocess_ms: p.preprocess_ms, inference_ms: p.inference_ms, serialize_ms, ..Default::default() }),
+        model_version: model_version.into(),
+    }
+}

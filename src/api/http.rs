@@ -1,0 +1,367 @@
+//! The HTTP/JSON front-end (axum) for debugging and the web view.
+//!
+//! | route | what |
+//! |---|---|
+//! | `GET /` | the web view |
+//! | `GET /healthz`, `GET /readyz` | liveness; readiness (model loaded) |
+//! | `GET /metrics` | Prometheus text format |
+//! | `GET /v1/model` | model metadata |
+//! | `POST /v1/predict` | a cloud in, features out: JSON `{"xyz_m": [...], "map_from_sensor": {...}}` or raw little-endian float32 (`application/octet-stream`, `?fields=3` x,y,z or `4` x,y,z,intensity per point) |
+//! | `GET /v1/robots` | robots and their pipeline counters |
+//! | `GET /v1/robots/{robot}/map` | the fused map (`?layers=true` for all cells) |
+//! | `GET /v1/robots/{robot}/costmap` | traversability of the fused (or `?source=latest`) map: `profile=spot` or `critical=step:0.3,slope:0.5`, `weights=...`, `inscribed_radius_m`, `method`, `risk`, `encoding=probability|nav2|occupancy`, `ros_layout` |
+//! | `GET /v1/robots/{robot}/layers/{layer}.png` | a picture: a feature name (mean), `{feature}_stddev`, `observed`, `count`, `traversability` or `nav2` (with the costmap parameters) |
+//! | `POST /v1/robots/{robot}/cloud` | ingest a cloud (JSON as for predict, plus `stamp_ns`) |
+//!
+//! Errors are JSON `{"error": {"code": "invalid_argument", "message": "..."}}`
+//! with 400, 404, 409, 413, 503 or 500.
+
+use crate::api::status::{class, http_code, public_message};
+use crate::core::feature_map::{Feature, FeatureMap, LayerSummary};
+use crate::core::traversability::Method;
+use crate::error::{Error, Result};
+use crate::render;
+use crate::service::query::{Cells, Encoding, Limits, Source, TravQuery, TravResult};
+use crate::service::{Service, pose_from_parts, pose7};
+use axum::body::Bytes;
+use axum::extract::{DefaultBodyLimit, Path, Query, State};
+use axum::http::{HeaderMap, header};
+use axum::response::{Html, IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use serde::Deserialize;
+use serde_json::{Value, json};
+use std::collections::{BTreeMap, HashMap};
+use std::sync::Arc;
+
+/// The web view page (served as is; the user builds nothing).
+const INDEX_HTML: &str = include_str!("../../web/index.html");
+
+/// A domain error as an HTTP response.
+pub struct ApiError(Error);
+
+impl From<Error> for ApiError {
+    fn from(e: Error) -> Self {
+        ApiError(e)
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let body = json!({ "error": { "code": class(&self.0), "message": public_message(&self.0) } });
+        (http_code(&self.0), Json(body)).into_response()
+    }
+}
+
+type ApiResult<T> = std::result::Result<T, ApiError>;
+
+#[derive(Clone)]
+struct AppState {
+    service: Arc<Service>,
+}
+
+/// The router over `service`.
+pub fn router(service: Arc<Service>) -> Router {
+    let limit = service.config().server.max_message_bytes;
+    Router::new()
+        .route("/", get(|| async { Html(INDEX_HTML) }))
+        .route("/healthz", get(|| async { "ok\n" }))
+        .route("/readyz", get(readyz))
+        .route("/metrics", get(metrics))
+        .route("/v1/model", get(model_info))
+        .route("/v1/predict", post(predict))
+        .route("/v1/robots", get(robots))
+        .route("/v1/robots/{robot}/map", get(fused_map))
+        .route("/v1/robots/{robot}/costmap", get(costmap))
+        .route("/v1/robots/{robot}/layers/{layer}", get(layer_png))
+        .route("/v1/robots/{robot}/cloud", post(ingest))
+        .fallback(|| async { ApiError(Error::NotFound { what: "this route (see the API list at /)".into() }) })
+        .layer(DefaultBodyLimit::max(limit))
+        .with_state(AppState { service })
+}
+
+/// Serves HTTP on `listener` until `shutdown` resolves.
+pub async fn serve(
+    service: Arc<Service>,
+    listener: tokio::net::TcpListener,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
+    axum::serve(listener, router(service)).with_graceful_shutdown(shutdown).await?;
+    Ok(())
+}
+
+fn counted<T>(s: &Service, r: Result<T>) -> ApiResult<T> {
+    match r {
+        Ok(v) => {
+            s.metrics.request("http", "ok");
+            Ok(v)
+        }
+        Err(e) => {
+            s.metrics.request("http", class(&e));
+            Err(ApiError(e))
+        }
+    }
+}
+
+async fn blocking<T: Send + 'static>(f: impl FnOnce() -> Result<T> + Send + 'static) -> Result<T> {
+    tokio::task::spawn_blocking(f).await.map_err(|e| Error::internal("worker", e))?
+}
+
+async fn readyz(State(st): State<AppState>) -> Json<Value> {
+    let m = st.service.model().metadata();
+    Json(json!({ "ready": true, "model": m.name, "model_version": m.model_version }))
+}
+
+async fn metrics(State(st): State<AppState>) -> impl IntoResponse {
+    ([(header::CONTENT_TYPE, "application/openmetrics-text; version=1.0.0; charset=utf-8")], st.service.metrics.encode())
+}
+
+async fn model_info(State(st): State<AppState>) -> Json<Value> {
+    let m = st.service.model();
+    Json(json!({ "path": m.path(), "sha256": m.sha256(), "metadata": m.metadata() }))
+}
+
+/// JSON body of predict and ingest.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CloudBody {
+    /// x, y, z, x, y, z, ... (m, sensor frame)
+    #[serde(default)]
+    xyz_m: Vec<f32>,
+    /// `[x, y, z, qx, qy, qz, qw]`
+    #[serde(default)]
+    map_from_sensor: Option<[f64; 7]>,
+    #[serde(default)]
+    stamp_ns: u64,
+}
+
+/// Query of predict and map.
+#[derive(Debug, Deserialize, Default)]
+struct LayersQuery {
+    #[serde(default)]
+    layers: bool,
+    #[serde(default)]
+    fields: Option<usize>,
+}
+
+fn parse_cloud(svc: &Service, headers: &HeaderMap, q: &LayersQuery, body: &Bytes) -> Result<(Vec<[f32; 3]>, Option<nalgebra::Isometry3<f64>>, u64)> {
+    let ctype = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("");
+    if ctype.starts_with("application/octet-stream") {
+        let fields = q.fields.unwrap_or(3);
+        if !(3..=16).contains(&fields) {
+            return Err(Error::invalid("fields", format!("must be 3 to 16 float32 values per point, got {fields}")));
+        }
+        let stride = 4 * fields;
+        if body.len() % stride != 0 {
+            return Err(Error::invalid("body", format!("{} bytes is not a whole number of {fields}-float32 points ({stride} bytes each)", body.len())));
+        }
+        let f = |b: &[u8]| f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+        let points: Vec<[f32; 3]> = body.chunks_exact(stride).map(|p| [f(&p[0..4]), f(&p[4..8]), f(&p[8..12])]).collect();
+        svc.check_points(&points, "body")?;
+        Ok((points, None, 0))
+    } else if ctype.starts_with("application/json") {
+        let b: CloudBody = serde_json::from_slice(body).map_err(|e| Error::invalid("body", format!("not the expected JSON ({e})")))?;
+        let points = svc.points_from_flat(&b.xyz_m, "xyz_m")?;
+        let pose = b.map_from_sensor.map(|p| pose_from_parts("map_from_sensor", [p[0], p[1], p[2]], [p[3], p[4], p[5], p[6]])).transpose()?;
+        Ok((points, pose, b.stamp_ns))
+    } else {
+        Err(Error::invalid("content-type", format!("`{ctype}` is not application/json or application/octet-stream")))
+    }
+}
+
+fn summaries(map: &FeatureMap) -> Value {
+    let n = map.grid.cell_count();
+    let mut out = serde_json::Map::new();
+    for f in Feature::ALL {
+        let mean = LayerSummary::of(map.layer(f), &map.observed);
+        let std = map.stddev.as_ref().and_then(|s| LayerSummary::of(&s[f.index() * n..(f.index() + 1) * n], &map.observed));
+        out.insert(f.name().into(), json!({ "unit": f.unit(), "mean": mean, "stddev": std }));
+    }
+    Value::Object(out)
+}
+
+fn layers_json(map: &FeatureMap) -> Value {
+    let n = map.grid.cell_count();
+    let nan_null = |v: &[f32]| v.iter().map(|x| if x.is_finite() { json!(x) } else { Value::Null }).collect::<Vec<_>>();
+    let mut out = serde_json::Map::new();
+    for f in Feature::ALL {
+        let std = map.stddev.as_ref().map(|s| nan_null(&s[f.index() * n..(f.index() + 1) * n]));
+        out.insert(f.name().into(), json!({ "mean": nan_null(map.layer(f)), "stddev": std }));
+    }
+    Value::Object(out)
+}
+
+async fn predict(State(st): State<AppState>, Query(q): Query<LayersQuery>, headers: HeaderMap, body: Bytes) -> ApiResult<Json<Value>> {
+    let svc = st.service.clone();
+    let r = blocking(move || {
+        let (points, pose, _) = parse_cloud(&svc, &headers, &q, &body)?;
+        let p = svc.predict(&points, pose.as_ref())?;
+        let mut v = json!({
+            "grid": p.map.grid, "observed_cells": p.map.observed_cells(), "points_used": p.points_used,
+            "points_outside_grid": p.points_outside_grid, "points_outside_height_range": p.points_outside_height_range,
+            "features": summaries(&p.map),
+            "timings_ms": { "preprocess": p.preprocess_ms, "inference": p.inference_ms },
+            "model_version": svc.model().metadata().model_version,
+        });
+        if q.layers {
+            v["layers"] = layers_json(&p.map);
+        }
+        Ok(Json(v))
+    })
+    .await;
+    counted(&st.service, r)
+}
+
+async fn ingest(State(st): State<AppState>, Path(robot): Path<String>, headers: HeaderMap, body: Bytes) -> ApiResult<Json<Value>> {
+    let svc = st.service.clone();
+    let r = async {
+        let (points, pose, stamp) = parse_cloud(&svc, &headers, &LayersQuery::default(), &body)?;
+        let o = svc.ingest(&robot, points, stamp, pose)?.await.map_err(|_| Error::internal("ingest", "worker stopped"))??;
+        Ok(Json(json!({ "robot_id": robot, "sequence": o.sequence, "cells_updated": o.cells_updated,
+            "timings_ms": { "preprocess": o.preprocess_ms, "inference": o.inference_ms, "fusion": o.fusion_ms } })))
+    }
+    .await;
+    counted(&st.service, r)
+}
+
+async fn robots(State(st): State<AppState>) -> ApiResult<Json<Value>> {
+    let r = st.service.robots().map(|rs| Json(json!({ "robots": rs })));
+    counted(&st.service, r)
+}
+
+async fn fused_map(State(st): State<AppState>, Path(robot): Path<String>, Query(q): Query<LayersQuery>) -> ApiResult<Json<Value>> {
+    let r = st.service.fused_map(&robot).map(|s| {
+        let mut v = json!({
+            "robot_id": s.robot_id, "grid": s.map.grid, "observed_cells": s.map.observed_cells(),
+            "map_from_sensor": pose7(&s.map_from_sensor), "stamp_ns": s.stamp_ns, "sequence": s.sequence, "age_ms": s.age_ms,
+            "features": summaries(&s.map),
+        });
+        if q.layers {
+            v["layers"] = layers_json(&s.map);
+            v["observation_count"] = json!(s.counts);
+        }
+        Json(v)
+    });
+    counted(&st.service, r)
+}
+
+/// Parses `name:value,name:value`.
+fn pairs(field: &str, s: &str) -> Result<BTreeMap<String, f64>> {
+    s.split(',')
+        .filter(|p| !p.trim().is_empty())
+        .map(|p| {
+            let (k, v) = p.split_once(':').ok_or_else(|| Error::invalid(field, format!("`{p}` is not feature:value")))?;
+            let v: f64 = v.trim().parse().map_err(|_| Error::invalid(field, format!("`{v}` in `{p}` is not a number")))?;
+            Ok((k.trim().to_string(), v))
+        })
+        .collect()
+}
+
+fn query_from_params(robot: &str, q: &HashMap<String, String>) -> Result<TravQuery> {
+    let known = ["source", "profile", "critical", "weights", "inscribed_radius_m", "method", "risk", "encoding", "ros_layout"];
+    if let Some(k) = q.keys().find(|k| !known.contains(&k.as_str())) {
+        return Err(Error::invalid(k.as_str(), format!("unknown parameter; known: {}", known.join(", "))));
+    }
+    let source = match q.get("source").map(String::as_str).unwrap_or("fused") {
+        "fused" => Source::Fused(robot.into()),
+        "latest" => Source::Latest(robot.into()),
+        s => return Err(Error::invalid("source", format!("`{s}` must be fused or latest"))),
+    };
+    let limits = match (q.get("profile"), q.get("critical")) {
+        (Some(_), Some(_)) => return Err(Error::invalid("profile", "give either profile or critical, not both")),
+        (Some(p), None) => Limits::Profile(p.clone()),
+        (None, Some(c)) => Limits::Custom {
+            critical: pairs("critical", c)?,
+            weights: q.get("weights").map(|w| pairs("weights", w)).transpose()?.unwrap_or_default(),
+            inscribed_radius_m: q.get("inscribed_radius_m").map(|r| r.parse().map_err(|_| Error::invalid("inscribed_radius_m", format!("`{r}` is not a number")))).transpose()?,
+        },
+        (None, None) => Limits::Profile("spot".into()),
+    };
+    let method = match q.get("method").map(String::as_str).unwrap_or("probabilistic") {
+        "probabilistic" => Method::Probabilistic,
+        "deterministic" => Method::Deterministic,
+        m => return Err(Error::invalid("method", format!("`{m}` must be probabilistic or deterministic"))),
+    };
+    let risk_tolerance = match q.get("risk") {
+        Some(r) => r.parse().map_err(|_| Error::invalid("risk", format!("`{r}` is not a number")))?,
+        None => crate::service::query::DEFAULT_RISK_TOLERANCE,
+    };
+    let encoding: Encoding = q.get("encoding").map(|e| e.parse()).transpose()?.unwrap_or(Encoding::Nav2);
+    let ros_layout = q.get("ros_layout").is_some_and(|v| v == "true" || v == "1");
+    Ok(TravQuery { source, limits, method, risk_tolerance, encoding, ros_layout })
+}
+
+fn trav_json(t: &TravResult) -> Value {
+    let cells = match &t.cells {
+        Cells::Probability(p) => json!(p.iter().map(|x| if x.is_finite() { json!(x) } else { Value::Null }).collect::<Vec<_>>()),
+        Cells::Nav2(c) => json!(c),
+        Cells::Occupancy(o) => json!(o),
+    };
+    json!({
+        "grid": t.grid, "cells": cells, "source": t.source, "robot_id": t.robot_id,
+        "profile": { "name": t.profile.name, "critical": t.profile.critical_by_name(), "inscribed_radius_m": t.profile.inscribed_radius_m },
+        "method": t.method, "risk_tolerance": t.risk_tolerance, "ros_layout": t.ros_layout,
+        "stamp_ns": t.stamp_ns, "sequence": t.sequence, "age_ms": t.age_ms,
+        "map_from_grid": pose7(&t.map_from_grid), "traversability_ms": t.traversability_ms,
+    })
+}
+
+async fn costmap(State(st): State<AppState>, Path(robot): Path<String>, Query(q): Query<HashMap<String, String>>) -> ApiResult<Json<Value>> {
+    let svc = st.service.clone();
+    let r = blocking(move || {
+        let query = query_from_params(&robot, &q)?;
+        Ok(Json(trav_json(&svc.traversability(&query)?)))
+    })
+    .await;
+    counted(&st.service, r)
+}
+
+fn png_response(bytes: Vec<u8>) -> Response {
+    ([(header::CONTENT_TYPE, "image/png"), (header::CACHE_CONTROL, "no-store")], bytes).into_response()
+}
+
+async fn layer_png(State(st): State<AppState>, Path((robot, layer)): Path<(String, String)>, Query(mut q): Query<HashMap<String, String>>) -> ApiResult<Response> {
+    let svc = st.service.clone();
+    let r = blocking(move || {
+        let name = layer.strip_suffix(".png").unwrap_or(&layer).to_string();
+        let snap = svc.fused_map(&robot)?;
+        let side = snap.map.grid.cells_per_side;
+        let scale = render::scale_for(side);
+        let n = snap.map.grid.cell_count();
+        let rgb = match name.as_str() {
+            "traversability" | "nav2" => {
+                q.insert("encoding".into(), if name == "nav2" { "nav2" } else { "probability" }.into());
+                let t = svc.traversability(&query_from_params(&robot, &q)?)?;
+                match t.cells {
+                    Cells::Probability(p) => render::heat_map_rgb(&p, side, (0.0, 1.0), scale),
+                    Cells::Nav2(c) => render::nav2_map_rgb(&c, side, scale),
+                    Cells::Occupancy(_) => return Err(Error::internal("png", "unexpected encoding")),
+                }
+            }
+            "observed" => {
+                let v: Vec<f32> = snap.map.observed.iter().map(|&o| f32::from(u8::from(o))).collect();
+                render::heat_map_rgb(&v, side, (0.0, 1.0), scale)
+            }
+            "count" => {
+                let v: Vec<f32> = snap.counts.iter().map(|&c| c as f32).collect();
+                render::heat_map_rgb(&v, side, render::finite_range(&v), scale)
+            }
+            other => {
+                let (fname, std) = match other.strip_suffix("_stddev") { Some(f) => (f, true), None => (other, false) };
+                let f = Feature::from_name(fname).map_err(|_| Error::NotFound {
+                    what: format!("layer `{other}` (layers: the feature names, `<feature>_stddev`, observed, count, traversability, nav2)"),
+                })?;
+                let v = if std {
+                    snap.map.stddev.as_ref().map(|s| s[f.index() * n..(f.index() + 1) * n].to_vec()).unwrap_or_default()
+                } else {
+                    snap.map.layer(f).to_vec()
+                };
+                render::heat_map_rgb(&v, side, render::finite_range(&v), scale)
+            }
+        };
+        render::encode_png_rgb(side * scale, side * scale, &rgb)
+    })
+    .await;
+    counted(&st.service, r).map(png_response)
+}
+

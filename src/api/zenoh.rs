@@ -1,0 +1,213 @@
+//! The Zenoh front-end: robots publish clouds and poses, the service
+//! publishes cost maps and answers planners' queries.
+//!
+//! Keys (`{p}` = `zenoh.key_prefix`, default `unrealnet`; `{robot}` matches
+//! `zenoh.robots`, default `*`):
+//!
+//! | key | direction | payload |
+//! |---|---|---|
+//! | `{p}/robots/{robot}/cloud` | robot -> service | `unrealnet.v1.RobotCloud` (protobuf) |
+//! | `{p}/robots/{robot}/pose` | robot -> service | `unrealnet.v1.RobotPose` |
+//! | `{p}/robots/{robot}/costmap` | service -> all | `unrealnet.v1.TraversabilityResponse`: Nav2 costs of the fused map for `zenoh.publish_profile` after each update |
+//! | `{p}/query/costmap` | queryable | query payload `unrealnet.v1.TraversabilityRequest`, reply `TraversabilityResponse`, or an error reply `{"code", "message"}` (JSON) |
+//! | ROS 2 (rmw_zenoh / zenoh-bridge-ros2dds) | robot -> service | `sensor_msgs/PointCloud2`, `nav_msgs/Odometry` in CDR; see [`crate::ros`] |
+//!
+//! The robot id is the key's `{robot}` segment; a payload naming another
+//! robot is refused. Bad payloads are counted against the robot and logged;
+//! nothing stops the other robots.
+
+use crate::api::convert::{self, pose_from_pb, trav_to_pb};
+use crate::api::pb;
+use crate::api::status::{class, public_message};
+use crate::config::ZenohConfig;
+use crate::error::{Error, Result};
+use crate::service::Service;
+use crate::service::query::{Encoding, Limits, Source, TravQuery};
+use prost::Message;
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Builds the Zenoh session config from ours.
+pub fn session_config(cfg: &ZenohConfig) -> Result<zenoh::Config> {
+    let mut c = zenoh::Config::default();
+    fn bad(what: &'static str) -> impl Fn(Box<dyn std::error::Error + Send + Sync>) -> Error {
+        move |e| Error::invalid(format!("zenoh.{what}"), e.to_string())
+    }
+    let json_list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
+    c.insert_json5("mode", &format!("\"{}\"", cfg.mode)).map_err(bad("mode"))?;
+    c.insert_json5("listen/endpoints", &json_list(&cfg.listen)).map_err(bad("listen"))?;
+    c.insert_json5("connect/endpoints", &json_list(&cfg.connect)).map_err(bad("connect"))?;
+    c.insert_json5("scouting/multicast/enabled", if cfg.multicast_scouting { "true" } else { "false" }).map_err(bad("multicast_scouting"))?;
+    Ok(c)
+}
+
+/// Opens a session.
+pub async fn open(cfg: &ZenohConfig) -> Result<zenoh::Session> {
+    zenoh::open(session_config(cfg)?).await.map_err(|e| Error::Unavailable { what: format!("cannot open the Zenoh session: {e}") })
+}
+
+/// The robot segment of `{p}/robots/{robot}/...`.
+fn robot_of_key(key: &str) -> Option<&str> {
+    let mut parts = key.split('/');
+    parts.next()?;
+    (parts.next()? == "robots").then_some(())?;
+    parts.next()
+}
+
+/// A running Zenoh front-end; dropping it stops its tasks.
+pub struct ZenohFrontend {
+    /// The session (tests use it to learn the bound endpoints).
+    pub session: zenoh::Session,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+}
+
+impl Drop for ZenohFrontend {
+    fn drop(&mut self) {
+        for t in &self.tasks {
+            t.abort();
+        }
+    }
+}
+
+fn ingest_cloud(service: &Arc<Service>, key: &str, payload: &[u8]) -> Result<()> {
+    let robot = robot_of_key(key).ok_or_else(|| Error::invalid("key", format!("`{key}` has no robot segment")))?;
+    let result = (|| {
+        let msg = pb::RobotCloud::decode(payload).map_err(|e| Error::invalid("payload", format!("not an unrealnet.v1.RobotCloud protobuf ({e})")))?;
+        if !msg.robot_id.is_empty() && msg.robot_id != robot {
+            return Err(Error::invalid("robot_id", format!("payload names `{}` but was published under robot `{robot}`", msg.robot_id)));
+        }
+        let cloud = msg.cloud.ok_or_else(|| Error::invalid("cloud", "is missing"))?;
+        let points = service.points_from_flat(&cloud.xyz_m, "cloud.xyz_m")?;
+        let pose = msg.map_from_sensor.as_ref().map(|p| pose_from_pb(p, "map_from_sensor")).transpose()?;
+        Ok((points, cloud.stamp_ns, pose))
+    })();
+    match result {
+        Ok((points, stamp, pose)) => service.ingest(robot, points, stamp, pose).map(drop),
+        Err(e) => {
+            service.record_rejection(robot, &e);
+            Err(e)
+        }
+    }
+}
+
+fn ingest_pose(service: &Arc<Service>, key: &str, payload: &[u8]) -> Result<()> {
+    let robot = robot_of_key(key).ok_or_else(|| Error::invalid("key", format!("`{key}` has no robot segment")))?;
+    let result = (|| {
+        let msg = pb::RobotPose::decode(payload).map_err(|e| Error::invalid("payload", format!("not an unrealnet.v1.RobotPose protobuf ({e})")))?;
+        if !msg.robot_id.is_empty() && msg.robot_id != robot {
+            return Err(Error::invalid("robot_id", format!("payload names `{}` but was published under robot `{robot}`", msg.robot_id)));
+        }
+        let pose = msg.map_from_sensor.as_ref().ok_or_else(|| Error::invalid("map_from_sensor", "is missing"))?;
+        Ok((msg.stamp_ns, pose_from_pb(pose, "map_from_sensor")?))
+    })();
+    match result {
+        Ok((stamp, pose)) => service.record_pose(robot, stamp, pose),
+        Err(e) => {
+            service.record_rejection(robot, &e);
+            Err(e)
+        }
+    }
+}
+
+fn log_err(what: &str, key: &str, e: &Error) {
+    eprintln!("unrealnet: zenoh {what} on `{key}` refused: {}", public_message(e));
+}
+
+/// Starts the subscribers, the cost-map publisher and the queryable.
+pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<ZenohFrontend> {
+    let cfg = service.config().zenoh.clone();
+    let p = &cfg.key_prefix;
+    let zerr = |e: Box<dyn std::error::Error + Send + Sync>| Error::Unavailable { what: format!("zenoh: {e}") };
+    let mut tasks = Vec::new();
+
+    let clouds = session.declare_subscriber(format!("{p}/robots/{}/cloud", cfg.robots)).await.map_err(zerr)?;
+    let svc = service.clone();
+    tasks.push(tokio::spawn(async move {
+        while let Ok(sample) = clouds.recv_async().await {
+            let key = sample.key_expr().as_str().to_string();
+            if let Err(e) = ingest_cloud(&svc, &key, &sample.payload().to_bytes()) {
+                svc.metrics.request("zenoh", class(&e));
+                log_err("cloud", &key, &e);
+            }
+        }
+    }));
+
+    let poses = session.declare_subscriber(format!("{p}/robots/{}/pose", cfg.robots)).await.map_err(zerr)?;
+    let svc = service.clone();
+    tasks.push(tokio::spawn(async move {
+        while let Ok(sample) = poses.recv_async().await {
+            let key = sample.key_expr().as_str().to_string();
+            if let Err(e) = ingest_pose(&svc, &key, &sample.payload().to_bytes()) {
+                svc.metrics.request("zenoh", class(&e));
+                log_err("pose", &key, &e);
+            }
+        }
+    }));
+
+    if cfg.ros {
+        tasks.extend(crate::api::zenoh_ros::start(service.clone(), &session).await?);
+    }
+
+    // cost maps after each update, for the configured profile
+    let svc = service.clone();
+    let pub_session = session.clone();
+    let prefix = p.clone();
+    tasks.push(tokio::spawn(async move {
+        let mut published: HashMap<String, u64> = HashMap::new();
+        let mut tick = tokio::time::interval(Duration::from_millis(50));
+        loop {
+            tick.tick().await;
+            let Ok(robots) = svc.robots() else { continue };
+            for r in robots {
+                if r.sequence == 0 || published.get(&r.robot_id) == Some(&r.sequence) {
+                    continue;
+                }
+                published.insert(r.robot_id.clone(), r.sequence);
+                let q = TravQuery {
+                    source: Source::Fused(r.robot_id.clone()),
+                    limits: Limits::Profile(svc.config().zenoh.publish_profile.clone()),
+                    method: crate::core::traversability::Method::Probabilistic,
+                    risk_tolerance: svc.config().zenoh.publish_risk_tolerance,
+                    encoding: Encoding::Nav2,
+                    ros_layout: false,
+                };
+                let s2 = svc.clone();
+                let Ok(Ok(t)) = tokio::task::spawn_blocking(move || s2.traversability(&q)).await else { continue };
+                let bytes = trav_to_pb(&t).encode_to_vec();
+                let _ = pub_session.put(format!("{prefix}/robots/{}/costmap", r.robot_id), bytes).await;
+            }
+        }
+    }));
+
+    let queryable = session.declare_queryable(format!("{p}/query/costmap")).await.map_err(zerr)?;
+    let svc = service.clone();
+    tasks.push(tokio::spawn(async move {
+        while let Ok(query) = queryable.recv_async().await {
+            let payload = query.payload().map(|b| b.to_bytes().into_owned()).unwrap_or_default();
+            let s2 = svc.clone();
+            let answer = tokio::task::spawn_blocking(move || -> Result<Vec<u8>> {
+                let req = pb::TraversabilityRequest::decode(payload.as_slice())
+                    .map_err(|e| Error::invalid("payload", format!("not an unrealnet.v1.TraversabilityRequest protobuf ({e})")))?;
+                let q = convert::query_from_pb(&req)?;
+                Ok(trav_to_pb(&s2.traversability(&q)?).encode_to_vec())
+            })
+            .await
+            .unwrap_or_else(|e| Err(Error::internal("zenoh query", e)));
+            let key = query.key_expr().clone();
+            match answer {
+                Ok(bytes) => {
+                    svc.metrics.request("zenoh", "ok");
+                    let _ = query.reply(key, bytes).await;
+                }
+                Err(e) => {
+                    svc.metrics.request("zenoh", class(&e));
+                    let body = serde_json::json!({ "code": class(&e), "message": public_message(&e) }).to_string();
+                    let _ = query.reply_err(body).await;
+                }
+            }
+        }
+    }));
+
+    Ok(ZenohFrontend { session, tasks })
+}

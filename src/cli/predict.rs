@@ -1,0 +1,86 @@
+//! `unrealnet predict`: the learned features of one cloud file.
+
+use crate::cli::{create_out_dir, write_json};
+use crate::config::resolve_data_path;
+use crate::core::feature_map::{Feature, LayerSummary};
+use crate::core::grid::GridSpec;
+use crate::error::Error;
+use crate::io::{CloudFormat, read_cloud};
+use crate::model::Model;
+use crate::render::write_layer_png;
+use clap::Args;
+use serde_json::json;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `unrealnet predict`.
+#[derive(Debug, Args)]
+pub struct PredictArgs {
+    /// The cloud, in a level sensor frame (x forward, y left, z up).
+    #[arg(long)]
+    pub cloud: PathBuf,
+    /// Format, when the extension does not tell.
+    #[arg(long)]
+    pub format: Option<CloudFormat>,
+    /// The ONNX model.
+    #[arg(long, default_value = "models/unrealnet-v1.onnx")]
+    pub model: PathBuf,
+    /// Cores for inference.
+    #[arg(long, default_value_t = 2)]
+    pub threads: usize,
+    /// Remove NaN/Inf points (and report how many) instead of refusing the cloud.
+    #[arg(long)]
+    pub drop_nonfinite: bool,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Loads a model by a path that may be relative to the install or source tree.
+pub fn load_model(path: &Path, threads: usize) -> crate::Result<Model> {
+    let p = resolve_data_path(path).ok_or_else(|| Error::Unavailable { what: format!("model file `{}` not found", path.display()) })?;
+    Model::load(&p, &GridSpec::default(), threads)
+}
+
+/// Reads a cloud, refusing (or with `drop` removing and counting) NaN points.
+pub fn read_points(path: &Path, format: Option<CloudFormat>, drop: bool) -> crate::Result<(Vec<[f32; 3]>, usize)> {
+    let mut cloud = read_cloud(path, format)?;
+    let dropped = if drop { cloud.remove_nonfinite() } else { 0 };
+    crate::service::cloud::check_points(&cloud.xyz, &path.display().to_string(), usize::MAX)?;
+    Ok((cloud.xyz, dropped))
+}
+
+/// Runs `unrealnet predict`.
+pub fn run(a: &PredictArgs) -> anyhow::Result<()> {
+    let model = load_model(&a.model, a.threads)?;
+    let (points, dropped) = read_points(&a.cloud, a.format, a.drop_nonfinite)?;
+    create_out_dir(&a.out)?;
+    let p = model.predict(&points)?;
+    let side = p.map.grid.cells_per_side;
+    let n = p.map.grid.cell_count();
+    let mut features = serde_json::Map::new();
+    for f in Feature::ALL {
+        let std = p.map.stddev.as_ref().map(|s| s[f.index() * n..(f.index() + 1) * n].to_vec()).unwrap_or_default();
+        // the network predicts every cell: summarise over all of them
+        let all = vec![true; n];
+        let mean_range = write_layer_png(&a.out.join(format!("{}_mean.png", f.name())), p.map.layer(f), side)?;
+        let std_range = write_layer_png(&a.out.join(format!("{}_stddev.png", f.name())), &std, side)?;
+        features.insert(
+            f.name().into(),
+            json!({ "unit": f.unit(), "mean": LayerSummary::of(p.map.layer(f), &all), "stddev": LayerSummary::of(&std, &all),
+                "png_range": { "mean": [mean_range.0, mean_range.1], "stddev": [std_range.0, std_range.1] } }),
+        );
+    }
+    let obs: Vec<f32> = p.map.observed.iter().map(|&o| f32::from(u8::from(o))).collect();
+    crate::render::write_layer_png_in(&a.out.join("observed.png"), &obs, side, (0.0, 1.0))?;
+    let report = json!({
+        "cloud": a.cloud, "model": { "path": model.path(), "sha256": model.sha256(), "name": model.metadata().name, "version": model.metadata().model_version },
+        "grid": p.map.grid, "frame": "G (the cloud taken as level: x forward, y left, z up; heights relative to the sensor)",
+        "points_in": points.len(), "points_dropped_nonfinite": dropped, "points_used": p.points_used,
+        "points_outside_grid": p.points_outside_grid, "points_outside_height_range": p.points_outside_height_range,
+        "observed_cells": p.map.observed_cells(), "features": features,
+        "timings_ms": { "preprocess": p.preprocess_ms, "inference": p.inference_ms },
+    });
+    write_json(&a.out.join("prediction.json"), &report)?;
+    eprintln!("{} points -> {} cells observed, preprocess {:.2} ms, inference {:.2} ms -> {}", points.len(), p.map.observed_cells(), p.preprocess_ms, p.inference_ms, a.out.display());
+    Ok(())
+}

@@ -1,0 +1,71 @@
+//! `unrealnet serve`: the service with its gRPC, HTTP and Zenoh front-ends.
+
+use crate::config::Config;
+use clap::Args;
+use std::path::PathBuf;
+
+/// Arguments of `unrealnet serve` (they override the config file and the
+/// environment).
+#[derive(Debug, Args, Default)]
+pub struct ServeArgs {
+    /// TOML config (see deploy/unrealnet.toml); defaults run without one.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// HTTP/JSON and web view address.
+    #[arg(long)]
+    pub http_addr: Option<String>,
+    /// gRPC address.
+    #[arg(long)]
+    pub grpc_addr: Option<String>,
+    /// The ONNX model.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Zenoh endpoint to listen on (repeatable), e.g. tcp/0.0.0.0:7447.
+    #[arg(long)]
+    pub zenoh_listen: Vec<String>,
+    /// Zenoh endpoint to connect to (repeatable), e.g. a zenohd router.
+    #[arg(long)]
+    pub zenoh_connect: Vec<String>,
+    /// Run without Zenoh.
+    #[arg(long)]
+    pub no_zenoh: bool,
+}
+
+/// The config from file, environment and arguments, validated.
+pub fn build_config(a: &ServeArgs) -> crate::Result<Config> {
+    let mut c = match &a.config {
+        Some(p) => Config::from_file(p)?,
+        None => Config::default(),
+    };
+    c.apply_env()?;
+    if let Some(v) = &a.http_addr { c.server.http_addr = v.clone(); }
+    if let Some(v) = &a.grpc_addr { c.server.grpc_addr = v.clone(); }
+    if let Some(v) = &a.model { c.model.path = v.clone(); }
+    if !a.zenoh_listen.is_empty() { c.zenoh.listen = a.zenoh_listen.clone(); }
+    if !a.zenoh_connect.is_empty() { c.zenoh.connect = a.zenoh_connect.clone(); }
+    if a.no_zenoh { c.zenoh.enabled = false; }
+    c.validate()?;
+    Ok(c)
+}
+
+/// Runs `unrealnet serve` until Ctrl-C.
+pub fn run(a: &ServeArgs) -> anyhow::Result<()> {
+    let config = build_config(a)?;
+    let rt = tokio::runtime::Runtime::new()?;
+    rt.block_on(async move {
+        let running = crate::server::start(config).await?;
+        let m = running.service.model().metadata();
+        eprintln!(
+            "unrealnet: model {} {} | HTTP http://{} | gRPC {} | Zenoh {}",
+            m.name,
+            m.model_version,
+            running.http_addr,
+            running.grpc_addr,
+            if running.zenoh.is_some() { "on" } else { "off" }
+        );
+        tokio::signal::ctrl_c().await?;
+        eprintln!("unrealnet: shutting down");
+        running.shutdown().await;
+        Ok(())
+    })
+}

@@ -1,0 +1,286 @@
+//! The service's configuration: one typed TOML file, environment overrides,
+//! command-line overrides, validated before anything binds or loads.
+//!
+//! Every field has a default that runs on a fresh checkout
+//! (`unrealnet serve` with no file). Environment overrides:
+//! `UNREALNET_HTTP_ADDR`, `UNREALNET_GRPC_ADDR`, `UNREALNET_MODEL`,
+//! `UNREALNET_ZENOH_ENABLED` (true/false), `UNREALNET_ZENOH_MODE`,
+//! `UNREALNET_ZENOH_LISTEN` and `UNREALNET_ZENOH_CONNECT` (comma-separated
+//! endpoints), `UNREALNET_ZENOH_ROBOTS` (key expression of served robots).
+
+use crate::core::grid::GridSpec;
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Listening sockets and message limits.
+    pub server: ServerConfig,
+    /// The model.
+    pub model: ModelConfig,
+    /// Input limits.
+    pub limits: LimitsConfig,
+    /// Per-robot fused maps.
+    pub fusion: FusionConfig,
+    /// Zenoh ingestion and publication.
+    pub zenoh: ZenohConfig,
+}
+
+/// Sockets.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServerConfig {
+    /// HTTP/JSON and web view.
+    pub http_addr: String,
+    /// gRPC.
+    pub grpc_addr: String,
+    /// Largest accepted request (gRPC message or HTTP body), bytes. The
+    /// defaults of tonic (4 MiB) and axum (2 MB) are too small for a 130k-point
+    /// cloud with extra fields.
+    pub max_message_bytes: usize,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        Self { http_addr: "127.0.0.1:8080".into(), grpc_addr: "127.0.0.1:50051".into(), max_message_bytes: 64 << 20 }
+    }
+}
+
+/// The model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// The ONNX file; a relative path is looked up from the current
+    /// directory, then beside the executable and in the source tree.
+    pub path: PathBuf,
+    /// Cores per inference.
+    pub intra_threads: usize,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self { path: PathBuf::from("models/unrealnet-v1.onnx"), intra_threads: 2 }
+    }
+}
+
+/// Input limits.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LimitsConfig {
+    /// Largest cloud, points.
+    pub max_points: usize,
+    /// Most robots tracked at once.
+    pub max_robots: usize,
+}
+
+impl Default for LimitsConfig {
+    fn default() -> Self {
+        Self { max_points: 1 << 20, max_robots: 64 }
+    }
+}
+
+/// Per-robot fused maps (world-aligned, robot-centred, scrolling).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FusionConfig {
+    /// Cell edge, m (the model's 0.05 m).
+    pub cell_size_m: f64,
+    /// Cells per side (10 m at the default).
+    pub cells_per_side: usize,
+    /// A cloud without a pose uses the robot's pose message nearest in time
+    /// if within this, ms; otherwise it is refused.
+    pub max_pose_age_ms: f64,
+}
+
+impl Default for FusionConfig {
+    fn default() -> Self {
+        Self { cell_size_m: 0.05, cells_per_side: 200, max_pose_age_ms: 200.0 }
+    }
+}
+
+impl FusionConfig {
+    /// The fused map's grid (centred at the origin until the robot moves).
+    pub fn grid(&self) -> Result<GridSpec> {
+        let g = GridSpec { cell_size_m: self.cell_size_m, cells_per_side: self.cells_per_side, centre_xy_m: [0.0, 0.0] };
+        g.validate()?;
+        Ok(g)
+    }
+}
+
+/// Zenoh.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ZenohConfig {
+    /// Open a Zenoh session at all.
+    pub enabled: bool,
+    /// `peer` or `client` (client needs `connect`, e.g. a zenohd router).
+    pub mode: String,
+    /// Endpoints to listen on, e.g. `tcp/0.0.0.0:7447`.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to.
+    pub connect: Vec<String>,
+    /// Multicast scouting (off by default: explicit endpoints only).
+    pub multicast_scouting: bool,
+    /// First key segment of the service's own keys.
+    pub key_prefix: String,
+    /// Key expression (one segment) of the robots this replica serves, e.g.
+    /// `*` or `fleet-a-*`; replicas split a fleet by disjoint expressions.
+    pub robots: String,
+    /// Ingest ROS 2 PointCloud2 / Odometry (rmw_zenoh and zenoh-bridge-ros2dds keys).
+    pub ros: bool,
+    /// Robot id for ROS topics without a namespace.
+    pub ros_default_robot: String,
+    /// Profile of the cost maps published after each update.
+    pub publish_profile: String,
+    /// Risk tolerance of the published cost maps.
+    pub publish_risk_tolerance: f64,
+}
+
+impl Default for ZenohConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            mode: "peer".into(),
+            listen: Vec::new(),
+            connect: Vec::new(),
+            multicast_scouting: false,
+            key_prefix: "unrealnet".into(),
+            robots: "*".into(),
+            ros: true,
+            ros_default_robot: "robot".into(),
+            publish_profile: "spot".into(),
+            publish_risk_tolerance: 0.1,
+        }
+    }
+}
+
+fn parse_addr(field: &str, s: &str) -> Result<SocketAddr> {
+    s.parse().map_err(|_| Error::invalid(field, format!("`{s}` is not a socket address like 127.0.0.1:8080")))
+}
+
+fn check_endpoint(field: &str, e: &str) -> Result<()> {
+    let ok = e.split_once('/').is_some_and(|(proto, addr)| !proto.is_empty() && !addr.is_empty());
+    if ok { Ok(()) } else { Err(Error::invalid(field, format!("`{e}` is not a Zenoh endpoint like tcp/127.0.0.1:7447"))) }
+}
+
+impl Config {
+    /// Reads a TOML file (every field optional).
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        toml::from_str(&text).map_err(|e| {
+            let place = e.span().map_or("the file".to_string(), |s| format!("byte {}", s.start));
+            Error::format(path, place, format!("a valid unrealnet config ({})", e.message()))
+        })
+    }
+
+    /// Applies the `UNREALNET_*` environment overrides.
+    pub fn apply_env(&mut self) -> Result<()> {
+        self.apply_vars(|k| std::env::var(k).ok())
+    }
+
+    /// Applies overrides from `get` (the environment, or a test's map).
+    pub fn apply_vars(&mut self, get: impl Fn(&str) -> Option<String>) -> Result<()> {
+        let list = |v: String| v.split(',').map(str::trim).filter(|s| !s.is_empty()).map(String::from).collect();
+        if let Some(v) = get("UNREALNET_HTTP_ADDR") { self.server.http_addr = v; }
+        if let Some(v) = get("UNREALNET_GRPC_ADDR") { self.server.grpc_addr = v; }
+        if let Some(v) = get("UNREALNET_MODEL") { self.model.path = v.into(); }
+        if let Some(v) = get("UNREALNET_ZENOH_ENABLED") {
+            self.zenoh.enabled = v.parse().map_err(|_| Error::invalid("UNREALNET_ZENOH_ENABLED", format!("`{v}` is not true or false")))?;
+        }
+        if let Some(v) = get("UNREALNET_ZENOH_MODE") { self.zenoh.mode = v; }
+        if let Some(v) = get("UNREALNET_ZENOH_LISTEN") { self.zenoh.listen = list(v); }
+        if let Some(v) = get("UNREALNET_ZENOH_CONNECT") { self.zenoh.connect = list(v); }
+        if let Some(v) = get("UNREALNET_ZENOH_ROBOTS") { self.zenoh.robots = v; }
+        Ok(())
+    }
+
+    /// Checks every field; run before anything binds.
+    pub fn validate(&self) -> Result<()> {
+        parse_addr("server.http_addr", &self.server.http_addr)?;
+        parse_addr("server.grpc_addr", &self.server.grpc_addr)?;
+        if self.server.max_message_bytes < 1024 {
+            return Err(Error::invalid("server.max_message_bytes", "must be at least 1024"));
+        }
+        if self.model.intra_threads == 0 {
+            return Err(Error::invalid("model.intra_threads", "must be at least 1"));
+        }
+        if self.limits.max_points == 0 || self.limits.max_robots == 0 {
+            return Err(Error::invalid("limits", "max_points and max_robots must be at least 1"));
+        }
+        self.fusion.grid().map_err(|e| Error::invalid("fusion", e.to_string()))?;
+        if !(self.fusion.max_pose_age_ms.is_finite() && self.fusion.max_pose_age_ms >= 0.0) {
+            return Err(Error::invalid("fusion.max_pose_age_ms", "must be a non-negative number"));
+        }
+        let z = &self.zenoh;
+        if !matches!(z.mode.as_str(), "peer" | "client") {
+            return Err(Error::invalid("zenoh.mode", format!("`{}` must be peer or client", z.mode)));
+        }
+        if z.mode == "client" && z.connect.is_empty() {
+            return Err(Error::invalid("zenoh.connect", "client mode needs at least one endpoint (a router)"));
+        }
+        for e in &z.listen { check_endpoint("zenoh.listen", e)?; }
+        for e in &z.connect { check_endpoint("zenoh.connect", e)?; }
+        let seg_ok = |s: &str| !s.is_empty() && !s.contains(['/', '?', '#', '$']) || s == "*";
+        if !seg_ok(&z.key_prefix) || z.key_prefix.contains('*') {
+            return Err(Error::invalid("zenoh.key_prefix", format!("`{}` must be one key segment without wildcards", z.key_prefix)));
+        }
+        if !seg_ok(&z.robots) {
+            return Err(Error::invalid("zenoh.robots", format!("`{}` must be one key-expression segment such as * or fleet-a-*", z.robots)));
+        }
+        crate::core::profile::RobotProfile::preset(&z.publish_profile).map_err(|e| Error::invalid("zenoh.publish_profile", e.to_string()))?;
+        crate::core::traversability::validate_risk(z.publish_risk_tolerance).map_err(|e| Error::invalid("zenoh.publish_risk_tolerance", e.to_string()))?;
+        crate::service::cloud::check_robot_id(&z.ros_default_robot).map_err(|e| Error::invalid("zenoh.ros_default_robot", e.to_string()))?;
+        Ok(())
+    }
+
+    /// The model file: `model.path` as given if it exists, else looked up
+    /// beside the executable and in the source tree.
+    pub fn resolve_model_path(&self) -> Result<PathBuf> {
+        resolve_data_path(&self.model.path).ok_or_else(|| Error::Unavailable {
+            what: format!(
+                "model file `{}` not found (looked in the current directory, beside the executable and in the source tree); \
+                 set model.path in the config or UNREALNET_MODEL",
+                self.model.path.display()
+            ),
+        })
+    }
+}
+
+/// Finds a shipped file (model, web assets) by a relative path.
+pub fn resolve_data_path(p: &Path) -> Option<PathBuf> {
+    if p.is_absolute() || p.exists() {
+        return p.exists().then(|| p.to_path_buf());
+    }
+    let mut roots: Vec<PathBuf> = Vec::new();
+    if let Ok(exe) = std::env::current_exe() {
+        roots.extend(exe.ancestors().skip(1).take(4).map(Path::to_path_buf));
+    }
+    roots.push(PathBuf::from(env!("CARGO_MANIFEST_DIR")));
+    roots.push(PathBuf::from("/usr/share/unrealnet"));
+    roots.into_iter().map(|r| r.join(p)).find(|c| c.exists())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_validate_and_bad_values_are_named() {
+        Config::default().validate().unwrap();
+        let mut c = Config::default();
+        c.server.grpc_addr = "nope".into();
+        assert!(c.validate().unwrap_err().to_string().contains("server.grpc_addr"));
+        let mut c = Config::default();
+        c.zenoh.mode = "client".into();
+        assert!(c.validate().unwrap_err().to_string().contains("zenoh.connect"));
+        let mut c = Config::default();
+        c.apply_vars(|k| (k == "UNREALNET_ZENOH_LISTEN").then(|| "tcp/127.0.0.1:7447, tcp/[::1]:7447".into())).unwrap();
+        assert_eq!(c.zenoh.listen.len(), 2);
+        let e = toml::from_str::<Config>("[server]\nhttp_adr = \"x\"").unwrap_err().to_string();
+        assert!(e.contains("http_adr"), "{e}");
+    }
+}

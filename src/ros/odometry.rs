@@ -1,0 +1,137 @@
+//! `nav_msgs/msg/Odometry` and `geometry_msgs/msg/PoseStamped` to poses.
+//!
+//! A `geometry_msgs/Pose` is a position (metres) and an orientation
+//! quaternion (x, y, z, w) of the body in `header.frame_id`, so it is the
+//! transform `frame_from_body`: `p_frame = pose * p_body`. Both decoders
+//! refuse a non-finite position or orientation, and a quaternion whose norm
+//! is further than [`QUATERNION_NORM_TOLERANCE`] from 1; nearer ones are
+//! normalised. Covariances and twists are passed through unchecked.
+
+use super::Header;
+use super::cdr::CdrReader;
+use crate::error::{Error, Result};
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+
+/// ROS type name of [`Odometry`], also the `path` of its errors.
+pub const ODOMETRY_TYPE: &str = "nav_msgs/msg/Odometry";
+/// ROS type name of [`PoseStamped`], also the `path` of its errors.
+pub const POSE_STAMPED_TYPE: &str = "geometry_msgs/msg/PoseStamped";
+/// Largest accepted `|‖q‖ - 1|` for an orientation quaternion.
+pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
+
+/// A decoded `nav_msgs/msg/Odometry`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Odometry {
+    /// `header.stamp` in nanoseconds since the epoch.
+    pub stamp_ns: u64,
+    /// `header.frame_id`: the fixed frame of the pose (`map`, `odom`, ...).
+    pub frame_id: String,
+    /// `child_frame_id`: the body frame (`base_link`, ...), also the frame of
+    /// the twist.
+    pub child_frame_id: String,
+    /// The pose: `p_frame_id = map_from_child * p_child_frame_id`, metres.
+    pub map_from_child: Isometry3<f64>,
+    /// Row-major 6x6 pose covariance over (x, y, z, rotation about x, y, z),
+    /// m² and rad², as sent.
+    pub pose_covariance: [f64; 36],
+    /// Linear velocity in `child_frame_id`, m/s, as sent.
+    pub linear_velocity: Vector3<f64>,
+    /// Angular velocity in `child_frame_id`, rad/s, as sent.
+    pub angular_velocity: Vector3<f64>,
+    /// Row-major 6x6 twist covariance, as sent.
+    pub twist_covariance: [f64; 36],
+}
+
+/// A decoded `geometry_msgs/msg/PoseStamped`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PoseStamped {
+    /// `header.stamp` in nanoseconds since the epoch.
+    pub stamp_ns: u64,
+    /// `header.frame_id`: the frame the pose is given in.
+    pub frame_id: String,
+    /// The pose of the body: `p_frame_id = map_from_body * p_body`, metres.
+    pub map_from_body: Isometry3<f64>,
+}
+
+/// Decodes a Zenoh payload (encapsulation header + CDR) holding a
+/// `nav_msgs/msg/Odometry`.
+pub fn decode_odometry(payload: &[u8]) -> Result<Odometry> {
+    let mut r = CdrReader::new(payload, ODOMETRY_TYPE)?;
+    let header = Header::read(&mut r)?;
+    let child_frame_id = r.string("child_frame_id")?;
+    let map_from_child = read_pose(&mut r, "pose.pose")?;
+    let pose_covariance = r.f64_array::<36>("pose.covariance")?;
+    let linear_velocity = read_vector3(&mut r, "twist.twist.linear")?;
+    let angular_velocity = read_vector3(&mut r, "twist.twist.angular")?;
+    let twist_covariance = r.f64_array::<36>("twist.covariance")?;
+    Ok(Odometry {
+        stamp_ns: header.stamp_ns,
+        frame_id: header.frame_id,
+        child_frame_id,
+        map_from_child,
+        pose_covariance,
+        linear_velocity,
+        angular_velocity,
+        twist_covariance,
+    })
+}
+
+/// Decodes a Zenoh payload (encapsulation header + CDR) holding a
+/// `geometry_msgs/msg/PoseStamped`.
+pub fn decode_pose_stamped(payload: &[u8]) -> Result<PoseStamped> {
+    let mut r = CdrReader::new(payload, POSE_STAMPED_TYPE)?;
+    let header = Header::read(&mut r)?;
+    let map_from_body = read_pose(&mut r, "pose")?;
+    Ok(PoseStamped {
+        stamp_ns: header.stamp_ns,
+        frame_id: header.frame_id,
+        map_from_body,
+    })
+}
+
+/// Reads a `geometry_msgs/Vector3` (three f64).
+fn read_vector3(r: &mut CdrReader<'_>, field: &str) -> Result<Vector3<f64>> {
+    let x = r.f64(&format!("{field}.x"))?;
+    let y = r.f64(&format!("{field}.y"))?;
+    let z = r.f64(&format!("{field}.z"))?;
+    Ok(Vector3::new(x, y, z))
+}
+
+/// Reads a `geometry_msgs/Pose` named `field` and checks it (see the module
+/// documentation).
+fn read_pose(r: &mut CdrReader<'_>, field: &str) -> Result<Isometry3<f64>> {
+    let names = [
+        "position.x",
+        "position.y",
+        "position.z",
+        "orientation.x",
+        "orientation.y",
+        "orientation.z",
+        "orientation.w",
+    ];
+    let mut v = [0.0; 7];
+    for (slot, name) in v.iter_mut().zip(names) {
+        let place = format!("{field}.{name}");
+        *slot = r.f64(&place)?;
+        if !slot.is_finite() {
+            return Err(r.value_error(&place, format!("a finite number, got {slot}")));
+        }
+    }
+    let [px, py, pz, qx, qy, qz, qw] = v;
+    let q = Quaternion::new(qw, qx, qy, qz);
+    let norm = q.norm();
+    if !norm.is_finite() || (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
+        return Err(Error::format(
+            r.msg_type(),
+            format!("{field}.orientation"),
+            format!(
+                "a unit quaternion (norm within {QUATERNION_NORM_TOLERANCE} of 1), got \
+                 (x {qx}, y {qy}, z {qz}, w {qw}) of norm {norm}"
+            ),
+        ));
+    }
+    Ok(Isometry3::from_parts(
+        Translation3::new(px, py, pz),
+        UnitQuaternion::from_quaternion(q),
+    ))
+}

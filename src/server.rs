@@ -1,0 +1,76 @@
+//! Starting and stopping the whole server: gRPC, HTTP and Zenoh front-ends
+//! over one [`Service`]. Used by `unrealnet serve`, the demo and the tests.
+
+use crate::api;
+use crate::config::Config;
+use crate::error::{Error, Result};
+use crate::service::Service;
+use std::net::SocketAddr;
+use std::sync::Arc;
+
+/// A running server.
+pub struct Running {
+    /// The service.
+    pub service: Arc<Service>,
+    /// Bound HTTP address.
+    pub http_addr: SocketAddr,
+    /// Bound gRPC address.
+    pub grpc_addr: SocketAddr,
+    /// The Zenoh front-end, when enabled.
+    pub zenoh: Option<api::zenoh::ZenohFrontend>,
+    stop: tokio::sync::watch::Sender<bool>,
+    tasks: Vec<tokio::task::JoinHandle<anyhow::Result<()>>>,
+}
+
+async fn bind(field: &str, addr: &str) -> Result<tokio::net::TcpListener> {
+    tokio::net::TcpListener::bind(addr)
+        .await
+        .map_err(|e| Error::Unavailable { what: format!("cannot listen on {addr} ({field}): {e}") })
+}
+
+/// Loads the model, binds the sockets and starts every front-end. The config
+/// is validated (and the model checked) before anything binds.
+pub async fn start(config: Config) -> Result<Running> {
+    config.validate()?;
+    let service = tokio::task::spawn_blocking(move || Service::from_config(config))
+        .await
+        .map_err(|e| Error::internal("model load", e))??;
+    start_with(service).await
+}
+
+/// Starts the front-ends over an existing service.
+pub async fn start_with(service: Arc<Service>) -> Result<Running> {
+    let cfg = service.config().clone();
+    let http = bind("server.http_addr", &cfg.server.http_addr).await?;
+    let grpc = bind("server.grpc_addr", &cfg.server.grpc_addr).await?;
+    let (http_addr, grpc_addr) = (
+        http.local_addr().map_err(|e| Error::internal("bind", e))?,
+        grpc.local_addr().map_err(|e| Error::internal("bind", e))?,
+    );
+    let (stop, stop_rx) = tokio::sync::watch::channel(false);
+    let until = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
+        let _ = rx.wait_for(|s| *s).await;
+    };
+    let tasks = vec![
+        tokio::spawn(api::http::serve(service.clone(), http, until(stop_rx.clone()))),
+        tokio::spawn(api::grpc::serve(service.clone(), grpc, until(stop_rx.clone()))),
+    ];
+    let zenoh = if cfg.zenoh.enabled {
+        let session = api::zenoh::open(&cfg.zenoh).await?;
+        Some(api::zenoh::start(service.clone(), session).await?)
+    } else {
+        None
+    };
+    Ok(Running { service, http_addr, grpc_addr, zenoh, stop, tasks })
+}
+
+impl Running {
+    /// Stops the front-ends and waits for them.
+    pub async fn shutdown(self) {
+        let _ = self.stop.send(true);
+        for t in self.tasks {
+            let _ = t.await;
+        }
+        drop(self.zenoh);
+    }
+}

@@ -1,0 +1,209 @@
+//! One robot's pipeline state: its fused map, latest prediction, recent
+//! poses, counters, and a queue of one that keeps only the newest scan.
+
+use crate::core::feature_map::FeatureMap;
+use crate::core::fusion::FusedMap;
+use crate::error::{Error, Result};
+use crate::model::Prediction;
+use nalgebra::Isometry3;
+use std::collections::VecDeque;
+use std::sync::Mutex;
+use std::time::Instant;
+use tokio::sync::{Notify, oneshot, watch};
+
+/// Poses kept per robot for matching clouds that come without one.
+pub const POSE_HISTORY: usize = 64;
+
+/// What one ingested scan did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IngestOutcome {
+    /// The map's sequence number after this scan.
+    pub sequence: u64,
+    /// Map cells that received a value.
+    pub cells_updated: usize,
+    /// Pillarisation, ms.
+    pub preprocess_ms: f64,
+    /// Network, ms.
+    pub inference_ms: f64,
+    /// Kalman update, ms.
+    pub fusion_ms: f64,
+}
+
+/// A scan waiting for the robot's worker.
+#[derive(Debug)]
+pub struct Job {
+    /// Points in the sensor frame, m (validated finite).
+    pub points: Vec<[f32; 3]>,
+    /// Acquisition time, ns.
+    pub stamp_ns: u64,
+    /// `map_from_sensor` at `stamp_ns`, if the message carried it.
+    pub map_from_sensor: Option<Isometry3<f64>>,
+    /// Where to send the outcome (gRPC IngestCloud waits on it).
+    pub reply: Option<oneshot::Sender<Result<IngestOutcome>>>,
+}
+
+/// The robot's latest single-scan prediction.
+#[derive(Debug, Clone)]
+pub struct Latest {
+    /// The prediction in `G`.
+    pub prediction: Prediction,
+    /// `map_from_G` at the scan.
+    pub map_from_g: Isometry3<f64>,
+}
+
+/// Mutable state behind the robot's lock.
+#[derive(Debug)]
+pub struct RobotState {
+    /// The fused map.
+    pub fused: FusedMap,
+    /// The latest prediction.
+    pub latest: Option<Latest>,
+    /// Recent `(stamp_ns, map_from_sensor)`, oldest first.
+    pub poses: VecDeque<(u64, Isometry3<f64>)>,
+    /// Latest sensor pose used.
+    pub map_from_sensor: Isometry3<f64>,
+    /// Stamp of the latest fused scan.
+    pub stamp_ns: u64,
+    /// Updates of the fused map so far.
+    pub sequence: u64,
+    /// When the map last changed (service clock).
+    pub updated_at: Option<Instant>,
+    /// Scans fused.
+    pub scans_fused: u64,
+    /// Scans superseded in the queue.
+    pub scans_dropped: u64,
+    /// Scans refused or failed.
+    pub scans_rejected: u64,
+    /// The latest refusal or failure, for operators.
+    pub last_error: String,
+}
+
+/// A robot known to the service.
+#[derive(Debug)]
+pub struct Robot {
+    /// Its id.
+    pub id: String,
+    /// State.
+    pub state: Mutex<RobotState>,
+    slot: Mutex<Option<Job>>,
+    pub(crate) notify: Notify,
+    /// Sends the sequence number after each fused scan.
+    pub updates: watch::Sender<u64>,
+}
+
+/// A consistent copy of a robot's fused map.
+#[derive(Debug, Clone)]
+pub struct FusedSnapshot {
+    /// The robot.
+    pub robot_id: String,
+    /// Means and stddevs in the map frame.
+    pub map: FeatureMap,
+    /// Predictions fused per cell.
+    pub counts: Vec<u32>,
+    /// The latest sensor pose.
+    pub map_from_sensor: Isometry3<f64>,
+    /// Stamp of the latest fused scan.
+    pub stamp_ns: u64,
+    /// Sequence number.
+    pub sequence: u64,
+    /// Time since the map last changed, ms.
+    pub age_ms: f64,
+}
+
+impl Robot {
+    /// A robot with an empty fused map on `fused`.
+    pub fn new(id: &str, fused: FusedMap) -> Self {
+        Robot {
+            id: id.to_string(),
+            state: Mutex::new(RobotState {
+                fused,
+                latest: None,
+                poses: VecDeque::with_capacity(POSE_HISTORY),
+                map_from_sensor: Isometry3::identity(),
+                stamp_ns: 0,
+                sequence: 0,
+                updated_at: None,
+                scans_fused: 0,
+                scans_dropped: 0,
+                scans_rejected: 0,
+                last_error: String::new(),
+            }),
+            slot: Mutex::new(None),
+            notify: Notify::new(),
+            updates: watch::channel(0).0,
+        }
+    }
+
+    /// Locks the state.
+    pub fn lock(&self) -> Result<std::sync::MutexGuard<'_, RobotState>> {
+        self.state.lock().map_err(|_| Error::internal("robot state", "lock poisoned"))
+    }
+
+    /// Puts `job` in the queue; a job already waiting is superseded (its
+    /// caller gets `Aborted`) and counted as dropped. Returns whether one was.
+    pub fn enqueue(&self, job: Job) -> Result<bool> {
+        let old = self.slot.lock().map_err(|_| Error::internal("robot queue", "lock poisoned"))?.replace(job);
+        let dropped = old.is_some();
+        if let Some(old) = old {
+            self.lock()?.scans_dropped += 1;
+            if let Some(reply) = old.reply {
+                let _ = reply.send(Err(Error::Aborted {
+                    what: format!("scan of robot `{}` at {} ns superseded by a newer scan before processing", self.id, old.stamp_ns),
+                }));
+            }
+        }
+        self.notify.notify_one();
+        Ok(dropped)
+    }
+
+    /// Takes the waiting job.
+    pub fn take(&self) -> Option<Job> {
+        self.slot.lock().ok()?.take()
+    }
+
+    /// Whether a job is waiting.
+    pub fn queued(&self) -> usize {
+        self.slot.lock().map_or(0, |s| usize::from(s.is_some()))
+    }
+
+    /// Records a pose message.
+    pub fn record_pose(&self, stamp_ns: u64, map_from_sensor: Isometry3<f64>) -> Result<()> {
+        let mut s = self.lock()?;
+        if s.poses.len() == POSE_HISTORY {
+            s.poses.pop_front();
+        }
+        s.poses.push_back((stamp_ns, map_from_sensor));
+        Ok(())
+    }
+
+    /// The pose for a cloud at `stamp_ns`: the recorded pose nearest in time,
+    /// if within `max_age_ms`; identity for a robot that never sent a pose.
+    pub fn pose_at(state: &RobotState, robot: &str, stamp_ns: u64, max_age_ms: f64) -> Result<Isometry3<f64>> {
+        let Some(&(t, pose)) = state.poses.iter().min_by_key(|(t, _)| t.abs_diff(stamp_ns)) else {
+            return Ok(Isometry3::identity());
+        };
+        let age_ms = t.abs_diff(stamp_ns) as f64 * 1e-6;
+        if age_ms <= max_age_ms {
+            Ok(pose)
+        } else {
+            Err(Error::invalid(
+                "map_from_sensor",
+                format!("robot `{robot}`'s cloud at {stamp_ns} ns has no pose and its nearest pose message is {age_ms:.0} ms away (fusion.max_pose_age_ms = {max_age_ms})"),
+            ))
+        }
+    }
+
+    /// A copy of the fused map.
+    pub fn snapshot(&self) -> Result<FusedSnapshot> {
+        let s = self.lock()?;
+        Ok(FusedSnapshot {
+            robot_id: self.id.clone(),
+            map: s.fused.snapshot(),
+            counts: s.fused.counts().to_vec(),
+            map_from_sensor: s.map_from_sensor,
+            stamp_ns: s.stamp_ns,
+            sequence: s.sequence,
+            age_ms: s.updated_at.map_or(0.0, |t| t.elapsed().as_secs_f64() * 1e3),
+        })
+    }
+}

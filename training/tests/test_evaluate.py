@@ -1,0 +1,245 @@
+"""evaluate.py and report.py end to end, with a tiny ONNX model.
+
+The tiny model scatters the points' mean z into every feature layer and
+predicts sigma = 0.1: the right interface (inputs ``points`` [N, 8] and
+``cell_index`` [N], outputs ``mean`` / ``stddev`` [1, 7, 140, 140]), no
+training.
+"""
+
+import hashlib
+import json
+import subprocess
+
+import numpy as np
+import pytest
+import torch
+from safetensors.numpy import save_file
+
+from unrealnet_train import evaluate as E
+from unrealnet_train import report as R
+from unrealnet_train.metrics import FEATURES, SETS
+from unrealnet_train.pillars import PillarSpec, occupancy, pillarize
+
+SIDE = 140
+
+
+class _Tiny(torch.nn.Module):
+    def __init__(self, offset: float = 0.0):
+        super().__init__()
+        self.offset = offset
+
+    def forward(self, points, cell_index):
+        z = points[:, 2]
+        s = torch.zeros(SIDE * SIDE, dtype=points.dtype).scatter_add(0, cell_index, z)
+        c = torch.zeros(SIDE * SIDE, dtype=points.dtype).scatter_add(0, cell_index, torch.ones_like(z))
+        m = (s / c.clamp(min=1.0)).reshape(1, 1, SIDE, SIDE).expand(1, 7, SIDE, SIDE)
+        return m + self.offset, m * 0.0 + 0.1
+
+
+def make_tiny_onnx(path, offset=0.0, name="tiny"):
+    import onnx
+
+    torch.onnx.export(
+        _Tiny(offset),
+        (torch.zeros(5, 8), torch.zeros(5, dtype=torch.int64)),
+        str(path),
+        input_names=["points", "cell_index"],
+        output_names=["mean", "stddev"],
+        dynamic_axes={"points": {0: "n"}, "cell_index": {0: "n"}},
+        opset_version=17,
+        dynamo=False,
+    )
+    model = onnx.load(str(path))
+    prop = model.metadata_props.add()
+    prop.key = "unrealnet"
+    prop.value = json.dumps(
+        {"name": name, "model_version": "0.0.1", "features": [{"name": f, "unit": "m"} for f in FEATURES],
+         "pillar": PillarSpec().to_json()}
+    )
+    onnx.save(model, str(path))
+    return path
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory):
+    d = tmp_path_factory.mktemp("models")
+    return make_tiny_onnx(d / "net.onnx"), make_tiny_onnx(d / "noaug.onnx", 0.05, "noaug")
+
+
+def write_synthetic_shards(folder, k=3, seed=0, baseline=True):
+    """A shard of ``k`` synthetic samples: a tilted floor with a box, and a
+    baseline map that is the label plus noise on observed cells."""
+    rng = np.random.default_rng(seed)
+    folder.mkdir(parents=True, exist_ok=True)
+    pts, offs = [], [0]
+    labels, masks, obs, bases = [], [], [], []
+    r, c = np.mgrid[0:SIDE, 0:SIDE]
+    for i in range(k):
+        n = 4000
+        xy = rng.uniform(-3.4, 3.4, (n, 2)) * rng.uniform(0.2, 1.0, (n, 1))
+        z = -0.6 + 0.02 * xy[:, 0] + rng.normal(0, 0.01, n)
+        p = np.column_stack([xy, z]).astype(np.float32)
+        pts.append(p)
+        offs.append(offs[-1] + n)
+        _, cell = pillarize(p)
+        o = occupancy(cell)
+        ground = (-0.6 + 0.02 * (3.5 - (r + 0.5) * 0.05)).astype(np.float32)
+        lab = np.stack([ground, ground + 0.01 * i] + [np.full_like(ground, 0.02 * f) for f in range(5)])
+        mask = np.ones((SIDE, SIDE), np.uint8)
+        mask[:, :10] = 0
+        lab[:, mask == 0] = np.nan
+        base = lab + rng.normal(0, 0.01, lab.shape).astype(np.float32)
+        base[:, o == 0] = np.nan
+        base[2, :5] = np.nan  # a hole on observed cells too
+        labels.append(lab)
+        masks.append(mask)
+        obs.append(o)
+        bases.append(base)
+    tensors = {
+        "points": np.concatenate(pts),
+        "point_offsets": np.array(offs, np.int64),
+        "label_mean": np.stack(labels).astype(np.float32),
+        "label_mask": np.stack(masks),
+        "input_observed": np.stack(obs),
+        "pose": np.zeros((k, 7)),
+        "env_id": np.zeros(k, np.int32),
+    }
+    if baseline:
+        tensors["baseline_mean"] = np.stack(bases).astype(np.float32)
+    save_file(tensors, str(folder / "shard-00000.safetensors"))
+    (folder / "manifest.json").write_text(
+        json.dumps({"samples": k, "environment": {"name": "synthetic ramp"}})
+    )
+    return folder
+
+
+def check_schema(res, samples, with_no_aug):
+    want = {"net", "oracle", "telea", "ns", "baseline"} | ({"no_aug"} if with_no_aug else set())
+    assert want <= set(res["methods"])
+    assert ("no_aug" in res["methods"]) == with_no_aug
+    for name, m in res["methods"].items():
+        for s in SETS:
+            assert isinstance(m[s], float), (name, s)
+            assert set(m["per_feature"][s]) == set(FEATURES)
+    assert isinstance(res["trav_mae"]["prob"], float)
+    assert isinstance(res["trav_mae"]["det"], float)
+    assert 0.0 <= res["trav_mae"]["prob"] <= 1.0 and 0.0 <= res["trav_mae"]["det"] <= 1.0
+    assert set(res["trav_mae_std"]) == {"prob", "det"}
+    for s in SETS:
+        cal = res["calibration"][s]
+        assert {"within_1sigma", "within_2sigma", "mean_z2", "per_feature"} <= set(cal)
+    assert res["samples"] == samples
+    assert res["model"]["name"] == "tiny" and len(res["model"]["sha256"]) == 64
+    assert res["model"]["version"] == "0.0.1"
+    # the oracle's fill is the RMSE-minimising constant: never worse than 0 on "both"
+    for f in FEATURES:
+        o = res["methods"]["oracle"]["per_feature"]["both"][f]
+        b = res["methods"]["baseline"]["per_feature"]["both"][f]
+        assert o <= b + 1e-9
+
+
+def test_evaluate_synthetic_shards_and_report(tmp_path, models):
+    net, noaug = models
+    data = write_synthetic_shards(tmp_path / "data", k=3)
+    out = tmp_path / "eval"
+    assert E.main(["--model", str(net), "--no-aug-model", str(noaug), "--data", str(data),
+                   "--seed", "4", "--out", str(out), "--no-progress"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    check_schema(res, 3, with_no_aug=True)
+    assert res["env"] == "synthetic ramp"
+    assert res["model"]["sha256"] == hashlib.sha256(net.read_bytes()).hexdigest()
+    assert res["holes"]["unreached_cells"] == {"telea": 0, "telea_unscaled": 0, "ns": 0}
+
+    # same seed, same numbers
+    out2 = tmp_path / "eval2"
+    E.main(["--model", str(net), "--data", str(data), "--seed", "4", "--out", str(out2),
+            "--no-progress"])
+    res2 = json.loads((out2 / "results.json").read_text())
+    assert res2["trav_mae"] == res["trav_mae"]
+    assert res2["methods"]["net"] == res["methods"]["net"]
+    assert "no_aug" not in res2["methods"]
+
+    notes = tmp_path / "notes.md"
+    notes.write_text("Trained for 1 minute.\n")
+    md = tmp_path / "results.md"
+    assert R.main(["--results", f"synth={out / 'results.json'}", "--results",
+                   f"synth2={out2 / 'results.json'}", "--out", str(md), "--notes", str(notes)]) == 0
+    text = md.read_text()
+    assert "| synth | net (ours) |" in text and "| no aug |" in text
+    assert "0.2326" in text and "0.3000" in text
+    assert "**" in text and "Verdict" in text and "within 1σ" in text
+    assert "Trained for 1 minute." in text
+    # the tiny model is no good: the verdict must say so
+    assert "**MISSED**" in text and "Targets missed" in text
+
+
+def test_verdict_all_met():
+    good = {
+        "methods": {
+            "net": {"observed": 0.1, "inpaint": 0.1, "both": 0.1},
+            "oracle": {"observed": 0.3, "inpaint": 0.3, "both": 0.3},
+            "baseline": {"observed": 0.3, "inpaint": 0.4, "both": 0.35},
+        },
+        "trav_mae": {"prob": 0.2, "det": 0.3},
+    }
+    lines, missed = R.verdict("e", good)
+    assert missed == [] and all(line.startswith("- MET") for line in lines)
+    bad = json.loads(json.dumps(good))
+    bad["methods"]["net"]["both"] = 0.25  # beats all, but not <= 0.6 x 0.35
+    bad["trav_mae"]["prob"] = 0.31
+    _, missed = R.verdict("e", bad)
+    assert missed == ["e: net both <= 0.6 x baseline both", "e: Prob. MAE below Det."]
+
+
+def test_data_without_baseline_is_a_clear_error(tmp_path, models):
+    data = write_synthetic_shards(tmp_path / "data", k=1, baseline=False)
+    with pytest.raises(ValueError, match="baseline_mean.*--baseline"):
+        E.main(["--model", str(models[0]), "--data", str(data), "--out", str(tmp_path / "o"),
+                "--no-progress"])
+
+
+def test_missing_binary_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setenv("UNREALNET_BIN", str(tmp_path / "nope"))
+    with pytest.raises(FileNotFoundError, match="UNREALNET_BIN"):
+        E.find_binary()
+
+
+def _binary_or_skip():
+    try:
+        binary = E.find_binary()
+    except FileNotFoundError as e:
+        pytest.skip(f"no unrealnet binary: {e}")
+    if not E.binary_has_baseline(binary):
+        pytest.skip(f"{binary} has no `datagen --baseline` yet (rebuild the crate)")
+    return binary
+
+
+def test_end_to_end_with_datagen(tmp_path, models):
+    _binary_or_skip()
+    net, _ = models
+    out = tmp_path / "eval"
+    assert E.main(["--model", str(net), "--env", "procedural:3", "--samples", "3", "--seed", "1",
+                   "--env-size-m", "10", "--split", "all", "--out", str(out), "--no-progress"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    check_schema(res, 3, with_no_aug=False)
+    assert res["env"] == "procedural:3"
+    assert (out / "samples" / "manifest.json").is_file()
+    # the baseline map is the labels' method on the input: observed cells nearly agree
+    assert res["methods"]["baseline"]["observed"] < res["methods"]["baseline"]["inpaint"]
+
+
+def test_cli_help_runs():
+    r = subprocess.run([E.sys.executable, "-m", "unrealnet_train.evaluate", "--help"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0 and "--no-aug-model" in r.stdout
+
+
+def test_tiny_model_means_z_per_cell(models):
+    model = E.OnnxModel(models[0])
+    pts = np.array([[0.01, 0.01, -0.5], [0.02, 0.02, -0.3], [1.0, 1.0, 0.2]], np.float32)
+    mean, std = model.predict(pts)
+    assert mean.shape == std.shape == (7, SIDE, SIDE)
+    _, cell = pillarize(pts)
+    flat = mean.reshape(7, -1)
+    assert flat[3, cell[0]] == pytest.approx(-0.4) and flat[0, cell[2]] == pytest.approx(0.2)
+    assert np.allclose(std, 0.1)

@@ -1,0 +1,96 @@
+"""Training run outputs, resume, and the single-file ONNX export with metadata."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import torch
+
+from unrealnet_train import FEATURES, train
+from unrealnet_train.export import ExportModel, export, load_checkpoint, read_metadata
+from unrealnet_train.pillars import PILLAR_FEATURE_NAMES, pillarize
+
+
+def test_train_writes_log_checkpoint_and_summary(tiny_run, tiny_data):
+    log = (tiny_run / "train.log").read_text()
+    assert "parameters" in log and "step=1 " in log and "samples_per_s=" in log
+    assert "epoch=0 train_loss=" in log and "val_loss=" in log
+    s = json.loads((tiny_run / "summary.json").read_text())
+    assert s["samples"] == {"total": 4, "train": 3, "val": 1}
+    assert s["steps"] == 2 and s["epochs_completed"] == 1 and s["stopped"] == "epochs"
+    assert s["hardware"]["device"] == "cpu" and s["hardware"]["torch_version"] == torch.__version__
+    assert np.isfinite(s["final"]["train_loss"]) and np.isfinite(s["final"]["val_loss"])
+    assert list(s["dataset_manifest_sha256"]) == [str(tiny_data)]
+    assert len(s["dataset_manifest_sha256"][str(tiny_data)]) == 64
+    ck = torch.load(tiny_run / "checkpoint.pt", map_location="cpu", weights_only=False)
+    assert {"model", "optimizer", "scheduler", "state", "rng", "model_config", "train_idx", "val_idx"} <= set(ck)
+    assert ck["state"]["step"] == 2 and ck["state"]["epoch"] == 1
+
+
+def test_resume_continues_and_max_minutes_stops_cleanly(tiny_run, tiny_data, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    s = train.main(["--data", str(tiny_data), "--out", str(run), "--epochs", "2", "--batch-size", "2",
+                    "--threads", "1", "--resume", "--no-progress", "--warmup-steps", "1"])
+    assert s["steps"] == 4 and s["epochs_completed"] == 2
+    assert "resumed from" in (run / "train.log").read_text()
+    run2 = tmp_path / "run2"
+    s = train.main(["--data", str(tiny_data), "--out", str(run2), "--epochs", "50", "--batch-size", "1",
+                    "--threads", "1", "--max-minutes", "0.01", "--no-progress", "--no-augment"])
+    assert s["stopped"] == "max_minutes" and s["steps"] >= 1 and s["epochs_completed"] < 50
+    assert (run2 / "checkpoint.pt").is_file() and (run2 / "summary.json").is_file()
+
+
+def test_export_matches_torch_and_carries_the_metadata(tiny_run, tiny_dataset, tmp_path):
+    out = tmp_path / "models" / "unrealnet-test.onnx"
+    report = export(tiny_run / "checkpoint.pt", out, name="unrealnet-test", model_version="0.0.1", verbose=False)
+    assert all(c["ok"] for c in report["checks"])
+    assert [p.name for p in out.parent.iterdir()] == [out.name]  # one file, no external data
+
+    proto = onnx.load(str(out))
+    assert {o.domain or "ai.onnx": o.version for o in proto.opset_import}["ai.onnx"] == 18
+    assert not any(t.data_location == onnx.TensorProto.EXTERNAL for t in proto.graph.initializer)
+
+    sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    ins = {i.name: i for i in sess.get_inputs()}
+    outs = {o.name: o for o in sess.get_outputs()}
+    assert set(ins) == {"points", "cell_index"} and set(outs) == {"mean", "stddev"}
+    assert ins["points"].type == "tensor(float)" and ins["points"].shape[1] == 8
+    assert not isinstance(ins["points"].shape[0], int)  # dynamic N
+    assert ins["cell_index"].type == "tensor(int64)"
+    assert outs["mean"].shape == [1, 7, 140, 140] and outs["stddev"].shape == [1, 7, 140, 140]
+
+    model, _ = load_checkpoint(tiny_run / "checkpoint.pt")
+    wrapper = ExportModel(model).eval()
+    for pts in (tiny_dataset.points(3), tiny_dataset.points(3)[:1]):
+        f, c = pillarize(pts)
+        om, os_ = sess.run(["mean", "stddev"], {"points": f, "cell_index": c})
+        with torch.no_grad():
+            tm, ts = wrapper(torch.from_numpy(f), torch.from_numpy(c))
+        np.testing.assert_allclose(om, tm.numpy(), rtol=0, atol=1e-4)
+        np.testing.assert_allclose(os_, ts.numpy(), rtol=0, atol=1e-4)
+        assert (os_ > 0).all()
+    # the service's warm-up input: one zero point in cell 0
+    om, _ = sess.run(None, {"points": np.zeros((1, 8), np.float32), "cell_index": np.zeros(1, np.int64)})
+    assert om.shape == (1, 7, 140, 140) and np.isfinite(om).all()
+
+    meta = read_metadata(out)
+    assert meta["format"] == "unrealnet-model" and meta["format_version"] == 1
+    assert meta["name"] == "unrealnet-test" and meta["model_version"] == "0.0.1"
+    assert meta["features"] == [{"name": n, "unit": u} for n, u in FEATURES]
+    assert meta["grid"]["cell_size_m"] == 0.05 and meta["grid"]["cells_per_side"] == 140
+    assert meta["grid"]["centre_xy_m"] == [0.0, 0.0] and meta["grid"]["frame"].startswith("G")
+    p = meta["pillar"]
+    assert (p["version"], p["z_min_m"], p["z_max_m"]) == (1, -4.0, 4.0)
+    assert p["value_names"] == list(PILLAR_FEATURE_NAMES)
+    assert meta["inputs"]["points"] == {"shape": ["N", 8], "dtype": "float32", "content": meta["inputs"]["points"]["content"]}
+    assert meta["inputs"]["cell_index"]["dtype"] == "int64"
+    assert meta["outputs"]["mean"]["shape"] == [1, 7, 140, 140]
+    summary = json.loads((tiny_run / "summary.json").read_text())
+    assert meta["dataset_manifest_sha256"] == summary["dataset_manifest_sha256"]
+    assert meta["training"]["samples"] == summary["samples"] and meta["training"]["hardware"] == summary["hardware"]
+    assert meta["training"]["wall_time_s"] == summary["wall_time_s"]

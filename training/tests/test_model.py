@@ -1,0 +1,172 @@
+"""UNRealNet: sizes of the paper's table, the cell layout, the fused layers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from unrealnet_train.loss import gaussian_nll
+from unrealnet_train.model import (
+    LOG_STD_MAX, LOG_STD_MIN, OUTPUT_SCALE, ModelConfig, PointLinearBN, UNRealNet, build_model,
+    parameter_count, predict, scatter_max,
+)
+from unrealnet_train.pillars import pillarize
+from unrealnet_train import FEATURE_NAMES
+
+
+def cloud(seed=0, n=3000):
+    rng = np.random.default_rng(seed)
+    pts = np.c_[rng.uniform(-3.4, 3.4, (n, 2)), rng.normal(-0.6, 0.05, n)]
+    return pts.astype(np.float32)
+
+
+def batch_of(clouds):
+    feats, cells = [], []
+    for b, p in enumerate(clouds):
+        f, c = pillarize(p)
+        feats.append(f)
+        cells.append(c + b * 19600)
+    return torch.from_numpy(np.concatenate(feats)), torch.from_numpy(np.concatenate(cells))
+
+
+def test_parameter_count_and_output_shapes():
+    torch.manual_seed(0)
+    m = UNRealNet()
+    n = parameter_count(m)
+    assert 1.8e6 < n < 2.3e6, n
+    f, c = batch_of([cloud(0), cloud(1)])
+    mean, std = m(f, c, 2)
+    assert mean.shape == std.shape == (2, 7, 140, 140)
+    assert torch.isfinite(mean).all() and (std > 0).all()
+    scale = torch.tensor([OUTPUT_SCALE[k] for k in FEATURE_NAMES]).view(1, 7, 1, 1)
+    ls = (std / scale).log()
+    assert (ls >= LOG_STD_MIN - 1e-4).all() and (ls <= LOG_STD_MAX + 1e-4).all()
+    # initial heights start near -0.6 m
+    assert abs(float(mean[:, 0].detach().mean()) + 0.6) < 0.1
+
+
+def test_layer_sizes_follow_the_table():
+    m = UNRealNet().eval()
+    sizes = {}
+    for name in ("down1", "down2", "down3", "down4", "channel_fc", "up1", "up2", "up3", "up4"):
+        getattr(m, name).register_forward_hook(lambda mod, i, o, name=name: sizes.__setitem__(name, tuple(o.shape[1:])))
+    f, c = batch_of([cloud()])
+    with torch.no_grad():
+        m(f, c, 1)
+    assert sizes == {
+        "down1": (32, 70, 70), "down2": (64, 35, 35), "down3": (128, 17, 17), "down4": (256, 8, 8),
+        "channel_fc": (256, 8, 8), "up1": (128, 17, 17), "up2": (64, 35, 35), "up3": (32, 70, 70),
+        "up4": (32, 140, 140),
+    }
+
+
+def test_cell_index_maps_to_row_and_col_per_sample():
+    m = UNRealNet().eval()
+    # one point in sample 0 at cell (3, 100), one in sample 1 at cell (120, 7)
+    feats = torch.rand(2, 8)
+    cells = torch.tensor([3 * 140 + 100, 19600 + 120 * 140 + 7])
+    with torch.no_grad():
+        g = m.grid_features(feats, cells, 2)
+    assert g.shape == (2, 32, 140, 140)
+    nz = g.abs().sum(1).nonzero().tolist()
+    expect = []
+    if g[0, :, 3, 100].abs().sum() > 0:
+        expect.append([0, 3, 100])
+    if g[1, :, 120, 7].abs().sum() > 0:
+        expect.append([1, 120, 7])
+    assert nz == expect and len(expect) == 2
+
+
+def test_scatter_max_equals_relu_then_max_pool_with_gradients():
+    torch.manual_seed(1)
+    f = torch.randn(500, 32, dtype=torch.float64, requires_grad=True)
+    c = torch.randint(0, 60, (500,))
+    out = scatter_max(f, c, 64, 32)
+    g = torch.randn_like(out)
+    out.backward(g)
+    g1 = f.grad.clone()
+    f.grad = None
+    ref = torch.zeros(64, 32, dtype=torch.float64).scatter_reduce(
+        0, c.view(-1, 1).expand(-1, 32), torch.relu(f), reduce="amax", include_self=True)
+    ref.backward(g)
+    torch.testing.assert_close(out, ref)
+    torch.testing.assert_close(g1, f.grad)
+    assert (out[60:] == 0).all()  # empty cells are zero
+
+
+def test_point_linear_bn_equals_linear_then_batchnorm():
+    torch.manual_seed(2)
+    x = (torch.randn(4000, 8) * torch.tensor([3, 3, 1, 0.02, 0.02, 0.1, 0.1, 2.0]) + 0.3).double()
+    fused = PointLinearBN(8, 32).double()
+    ref = nn.Sequential(nn.Linear(8, 32), nn.BatchNorm1d(32)).double()
+    with torch.no_grad():
+        fused.bn.weight.uniform_(0.5, 2)
+        fused.bn.bias.uniform_(-1, 1)
+    ref[0].load_state_dict(fused.linear.state_dict())
+    ref[1].load_state_dict(fused.bn.state_dict())
+    for _ in range(2):
+        y1, y2 = fused(x), ref(x)
+        torch.testing.assert_close(y1, y2)
+        g = torch.randn_like(y1)
+        y1.backward(g)
+        y2.backward(g)
+    for a, b in [(fused.linear.weight, ref[0].weight), (fused.linear.bias, ref[0].bias),
+                 (fused.bn.weight, ref[1].weight), (fused.bn.bias, ref[1].bias)]:
+        torch.testing.assert_close(a.grad, b.grad, rtol=1e-9, atol=1e-9)
+    torch.testing.assert_close(fused.bn.running_mean, ref[1].running_mean)
+    torch.testing.assert_close(fused.bn.running_var, ref[1].running_var)
+    fused.eval()
+    ref.eval()
+    torch.testing.assert_close(fused(x), ref(x))
+    assert set(fused.state_dict()) == {"linear.weight", "linear.bias", "bn.weight", "bn.bias", "bn.running_mean",
+                                       "bn.running_var", "bn.num_batches_tracked"}
+
+
+def test_point_order_does_not_matter():
+    m = UNRealNet().eval()
+    f, c = batch_of([cloud(3)])
+    perm = torch.randperm(len(f), generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        a = m(f, c, 1)
+        b = m(f[perm], c[perm], 1)
+    torch.testing.assert_close(a[0], b[0], rtol=0, atol=1e-6)
+    torch.testing.assert_close(a[1], b[1], rtol=0, atol=1e-6)
+
+
+def test_two_pointnet_layers_and_config_round_trip():
+    cfg = ModelConfig(pointnet_layers=2)
+    m = build_model(cfg.to_dict())
+    assert m.config == cfg
+    f, c = batch_of([cloud()])
+    mean, std = m(f, c, 1)
+    assert mean.shape == (1, 7, 140, 140)
+    with pytest.raises(ValueError):
+        UNRealNet(ModelConfig(cells_per_side=100))
+
+
+def test_predict_helper_and_a_few_steps_reduce_the_loss():
+    torch.manual_seed(0)
+    m = UNRealNet()
+    pts = cloud(5, 4000)
+    f, c = batch_of([pts])
+    label = torch.full((1, 7, 140, 140), float("nan"))
+    mask = torch.zeros(1, 140, 140, dtype=torch.bool)
+    mask[:, 20:120, 20:120] = True
+    label[:, :, 20:120, 20:120] = torch.tensor([-0.6, -0.58, 0.02, 0.05, 0.005, 0.05, 0.01]).view(1, 7, 1, 1)
+    opt = torch.optim.Adam(m.parameters(), lr=1e-3)
+    losses = []
+    for _ in range(12):
+        mean, std = m(f, c, 1)
+        loss = gaussian_nll(mean, std, label, mask)
+        opt.zero_grad()
+        loss.backward()
+        assert all(torch.isfinite(p.grad).all() for p in m.parameters() if p.grad is not None)
+        torch.nn.utils.clip_grad_norm_(m.parameters(), 5.0)  # as train.py
+        opt.step()
+        losses.append(float(loss.detach()))
+    assert losses[-1] < losses[0] - 0.3, losses
+    mean, std = predict(m, [pts, pts[:100]])
+    assert mean.shape == std.shape == (2, 7, 140, 140) and mean.dtype == np.float32
+    assert m.training  # restored

@@ -1,0 +1,413 @@
+"""Evaluation of a trained UNRealNet against the paper's baselines.
+
+    python -m unrealnet_train.evaluate --model net.onnx [--no-aug-model noaug.onnx] \\
+        (--env PATH|procedural:SEED | --data DIR) [--samples N] [--seed S] \\
+        [--split all|test] --out DIR
+
+``--env`` first generates ``N`` samples with ``unrealnet datagen --env ENV
+--samples N --seed S --split SPLIT --baseline --out DIR/samples`` (binary:
+``$UNREALNET_BIN``, else the repository's ``target/release/unrealnet``, else
+``target/debug/unrealnet``); ``--data`` evaluates existing shards, which must
+hold ``baseline_mean`` (datagen ``--baseline``).
+
+Writes ``DIR/results.json``::
+
+    {"methods": {"net"|"no_aug"|"oracle"|"telea"|"telea_unscaled"|"ns"|"baseline":
+                   {"observed": x, "inpaint": y, "both": z,
+                    "per_feature": {set: {feature: rmse}}, "cells": {...}}},
+     "trav_mae": {"prob": a, "det": b}, "trav_mae_std": {"prob": .., "det": ..},
+     "trav_samples": n, "calibration": {...}, "samples": N, "env": ..,
+     "model": {"path", "sha256", "name", "version", "metadata"}, ...}
+
+RMSEs are in the features' units (m / rad) and averaged over the seven
+features as described in :mod:`unrealnet_train.metrics`; the methods without
+a model are described in :mod:`unrealnet_train.baselines`. ``no_aug`` is only
+present with ``--no-aug-model``. Traversability MAE and calibration are of
+``net``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+from safetensors import safe_open
+from safetensors.numpy import load_file
+from tqdm import tqdm
+
+from . import baselines, metrics
+from .data import find_shards, sha256_file
+from .pillars import PillarSpec, pillarize
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+"""The Rust crate's root (``training/`` lives in it)."""
+
+BASELINE_TENSOR = "baseline_mean"
+INPAINT_NAMES = ("telea", "telea_unscaled", "ns")
+NON_LEARNED = ("oracle", "telea", "telea_unscaled", "ns", "baseline")
+
+
+# --------------------------------------------------------------------------
+# data generation
+
+
+def find_binary() -> Path:
+    """The ``unrealnet`` binary: ``$UNREALNET_BIN``, release, then debug build."""
+    env = os.environ.get("UNREALNET_BIN")
+    if env:
+        p = Path(env)
+        if not p.is_file():
+            raise FileNotFoundError(f"UNREALNET_BIN={env} is not a file")
+        return p
+    for kind in ("release", "debug"):
+        p = REPO_ROOT / "target" / kind / "unrealnet"
+        if p.is_file():
+            return p
+    raise FileNotFoundError(
+        f"no unrealnet binary: set UNREALNET_BIN or build it (cargo build --release) "
+        f"so that {REPO_ROOT / 'target/release/unrealnet'} exists"
+    )
+
+
+def binary_has_baseline(binary: Path) -> bool:
+    """Whether ``unrealnet datagen`` of this binary knows ``--baseline``."""
+    help_text = subprocess.run(
+        [str(binary), "datagen", "--help"], capture_output=True, text=True, check=False
+    ).stdout
+    return "--baseline" in help_text
+
+
+def generate(
+    env: str,
+    samples: int,
+    seed: int,
+    split: str,
+    out: Path,
+    env_size_m: float | None = None,
+    threads: int = 2,
+    progress: bool = True,
+) -> Path:
+    """Runs ``unrealnet datagen ... --baseline`` into ``out``; returns ``out``.
+
+    Shards already in ``out`` (an earlier run's) are deleted first; datagen's
+    output goes to ``out/../datagen.log``. The progress bar counts samples
+    as shards appear on disk.
+    """
+    binary = find_binary()
+    if not binary_has_baseline(binary):
+        raise RuntimeError(
+            f"{binary} has no `datagen --baseline`; rebuild the crate with the baseline flag"
+        )
+    cmd = [
+        str(binary), "datagen", "--env", env, "--samples", str(samples), "--seed", str(seed),
+        "--split", split, "--baseline", "--threads", str(threads), "--out", str(out),
+    ]
+    if env_size_m is not None:
+        cmd += ["--env-size-m", str(env_size_m)]
+    out.mkdir(parents=True, exist_ok=True)
+    for old in out.glob("shard-*.safetensors"):  # a previous run's, not to be mixed in
+        old.unlink()
+    log_path = out.parent / "datagen.log"
+    with open(log_path, "w") as log, tqdm(
+        total=samples, desc="datagen", unit="sample", disable=not progress
+    ) as bar:
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+        shard_size = 32
+        while proc.poll() is None:
+            time.sleep(0.5)
+            done = min(samples, len(list(out.glob("shard-*.safetensors"))) * shard_size)
+            bar.update(max(0, done - bar.n))
+        bar.update(samples - bar.n)
+    if proc.returncode != 0:
+        raise RuntimeError(
+            f"datagen failed (exit {proc.returncode}): {' '.join(cmd)}\n{log_path.read_text()[-2000:]}"
+        )
+    return out
+
+
+# --------------------------------------------------------------------------
+# data
+
+
+def check_shards(data_dir: Path) -> list[Path]:
+    """The shards of ``data_dir``; raises if any lacks ``baseline_mean``."""
+    shards = find_shards([data_dir])
+    for s in shards:
+        with safe_open(str(s), framework="np") as f:
+            if BASELINE_TENSOR not in f.keys():
+                raise ValueError(
+                    f"{s} has no `{BASELINE_TENSOR}`: generate the data with "
+                    f"`unrealnet datagen ... --baseline` (or use --env)"
+                )
+    return shards
+
+
+def iter_samples(shards: list[Path], limit: int | None = None):
+    """Yields per-sample dicts, shard by shard (nothing else held in RAM).
+
+    Keys: ``points`` float32 [n, 3] (G, m), ``label_mean`` and
+    ``baseline_mean`` float32 [7, H, W] (NaN = no value), ``label_mask`` and
+    ``input_observed`` [H, W] uint8.
+    """
+    k = 0
+    for s in shards:
+        d = load_file(str(s))
+        off = d["point_offsets"]
+        for j in range(len(off) - 1):
+            if limit is not None and k >= limit:
+                return
+            yield {
+                "points": d["points"][off[j] : off[j + 1]],
+                "label_mean": d["label_mean"][j],
+                "label_mask": d["label_mask"][j],
+                "input_observed": d["input_observed"][j],
+                "baseline_mean": d[BASELINE_TENSOR][j],
+            }
+            k += 1
+
+
+def count_samples(shards: list[Path]) -> int:
+    n = 0
+    for s in shards:
+        with safe_open(str(s), framework="np") as f:
+            n += int(f.get_slice("point_offsets").get_shape()[0]) - 1
+    return n
+
+
+def describe_env(data_dir: Path) -> str:
+    """Environment name(s) from the manifests below ``data_dir``."""
+    names = []
+    for m in sorted(data_dir.rglob("manifest.json")):
+        try:
+            e = json.loads(m.read_text()).get("environment", {})
+        except (OSError, json.JSONDecodeError):
+            continue
+        names.append(str(e.get("name") or e.get("source") or m.parent.name))
+    return ", ".join(dict.fromkeys(names)) or str(data_dir)
+
+
+# --------------------------------------------------------------------------
+# model
+
+
+class OnnxModel:
+    """An exported UNRealNet: ``pillarize`` + onnxruntime (``threads`` intra-op).
+
+    ``predict(points)`` returns mean and stddev, float32 [7, H, W], in the
+    features' physical units.
+    """
+
+    def __init__(self, path: str | Path, threads: int = 2) -> None:
+        import onnxruntime as ort
+
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise FileNotFoundError(f"no model file {self.path}")
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = threads
+        opts.inter_op_num_threads = 1
+        self.session = ort.InferenceSession(
+            str(self.path), sess_options=opts, providers=["CPUExecutionProvider"]
+        )
+        props = self.session.get_modelmeta().custom_metadata_map
+        self.metadata = json.loads(props["unrealnet"]) if "unrealnet" in props else {}
+        self._check_features()
+        self.spec = self._pillar_spec()
+
+    def _pillar_spec(self) -> PillarSpec:
+        """The pillar spec the model was exported with (``pillar`` in its
+        metadata), else the default one."""
+        p = self.metadata.get("pillar") or self.metadata.get("pillars")
+        if not p:
+            return PillarSpec()
+        keys = ("cells_per_side", "cell_size_m", "z_min_m", "z_max_m", "version")
+        return PillarSpec(**{k: p[k] for k in keys if k in p})
+
+    def _check_features(self) -> None:
+        names = self.metadata.get("features")
+        if not names:
+            return
+        names = [n["name"] if isinstance(n, dict) else n for n in names]
+        if list(names) != list(metrics.FEATURES):
+            raise ValueError(f"{self.path}: model features {names} != {list(metrics.FEATURES)}")
+
+    def predict(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        feats, cell = pillarize(points, self.spec)
+        mean, std = self.session.run(
+            ["mean", "stddev"], {"points": feats, "cell_index": cell}
+        )
+        return mean[0], std[0]
+
+    def info(self) -> dict:
+        return {
+            "path": str(self.path),
+            "sha256": sha256_file(self.path),
+            "name": self.metadata.get("name"),
+            "version": self.metadata.get("model_version", self.metadata.get("version")),
+            "metadata": self.metadata,
+        }
+
+
+# --------------------------------------------------------------------------
+# evaluation
+
+
+def evaluate(
+    shards: list[Path],
+    net: OnnxModel | None,
+    no_aug: OnnxModel | None = None,
+    seed: int = 0,
+    limit: int | None = None,
+    progress: bool = True,
+    threads: int = 2,
+) -> dict:
+    """Scores every method on the samples of ``shards``; returns results.json's body.
+
+    ``net=None`` scores only the non-learned methods. The inpainting (OpenCV,
+    which releases the GIL) runs on ``threads`` worker threads beside the
+    model.
+    """
+    rmse = {m: metrics.RmseAccumulator() for m in NON_LEARNED if m != "oracle"}
+    models = {"net": net, "no_aug": no_aug}
+    for name, model in models.items():
+        if model is not None:
+            rmse[name] = metrics.RmseAccumulator()
+    oracle = baselines.OracleAccumulator()
+    trav = metrics.TravAccumulator(seed)
+    calib = metrics.CalibrationAccumulator()
+    unreached = {m: 0 for m in INPAINT_NAMES}
+    hole_cells = 0
+    total = count_samples(shards) if limit is None else min(limit, count_samples(shards))
+    n = 0
+    with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
+        for s in tqdm(iter_samples(shards, limit), total=total, desc="evaluate", unit="sample",
+                      disable=not progress):
+            label = s["label_mean"]
+            base = s["baseline_mean"]
+            if base.shape != label.shape:
+                raise ValueError(f"baseline_mean {base.shape} != label_mean {label.shape}")
+            sets = metrics.cell_sets(label, s["label_mask"], s["input_observed"])
+            hole_cells += int((baselines.holes(base) & sets["both"]).sum())
+            jobs = {m: pool.submit(baselines.inpaint, base, m) for m in INPAINT_NAMES}
+            rmse["baseline"].add(baselines.fill_zero(base), label, sets)
+            oracle.add(base, label, sets)
+            for name, model in models.items():
+                if model is None:
+                    continue
+                mean, std = model.predict(s["points"])
+                if mean.shape != label.shape:
+                    raise ValueError(f"{name} model output {mean.shape} != label {label.shape}")
+                rmse[name].add(mean, label, sets)
+                if name == "net":
+                    trav.add(mean, std, label, s["label_mask"])
+                    calib.add(mean, std, label, sets)
+            for m, job in jobs.items():
+                filled, miss = job.result()
+                unreached[m] += miss
+                rmse[m].add(filled, label, sets)
+            n += 1
+    if n == 0:
+        raise ValueError("no samples to evaluate")
+
+    oracle_rmse = metrics.RmseAccumulator()
+    for st in metrics.SETS:
+        oracle_rmse.add_sums(st, *oracle.sums(st))
+    methods = {}
+    for name in ("net", "no_aug", "oracle", "telea", "telea_unscaled", "ns", "baseline"):
+        acc = oracle_rmse if name == "oracle" else rmse.get(name)
+        if acc is not None:
+            methods[name] = acc.result()
+    methods["oracle"]["fill"] = {
+        f: float(c) for f, c in zip(metrics.FEATURES, oracle.constants())
+    }
+    out: dict = {
+        "methods": methods,
+        "samples": n,
+        "rmse": "per cell set: mean over the 7 features of the per-feature RMSE over all "
+        "cells of the test set (features' units: m, rad)",
+        "holes": {
+            "evaluated_hole_cells": hole_cells,
+            "inpaint_radius_cells": baselines.INPAINT_RADIUS,
+            "telea_scale": baselines.TELEA_SCALE,
+            "unreached_cells": unreached,
+        },
+    }
+    if net is not None:
+        t = trav.result()
+        out["trav_mae"] = t["mean"]
+        out["trav_mae_std"] = t["std"]
+        out["trav_samples"] = t["samples"]
+        out["trav_thresholds"] = {
+            "seed": seed,
+            "ranges": {k: list(v) for k, v in metrics.THRESHOLD_RANGES.items()},
+            "weights": "equal (1/5 each) for Det.",
+        }
+        out["calibration"] = calib.result()
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m unrealnet_train.evaluate",
+        description="RMSE of UNRealNet and the paper's baselines, traversability MAE, calibration",
+    )
+    ap.add_argument("--model", help="ONNX model (net); without it only the baselines are scored")
+    ap.add_argument("--no-aug-model", help="ONNX model trained without augmentation")
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--env", help="scan file or procedural:SEED to generate test samples from")
+    src.add_argument("--data", help="existing shards (with baseline_mean)")
+    ap.add_argument("--samples", type=int, help="samples to generate (--env, default 100) "
+                    "or the first N to evaluate (--data, default all)")
+    ap.add_argument("--seed", type=int, default=0, help="datagen seed and threshold seed")
+    ap.add_argument("--split", choices=["all", "test"], default="all",
+                    help="datagen region: all (held-out environment) or test (its last 30%%)")
+    ap.add_argument("--env-size-m", type=float, help="procedural environment edge (m)")
+    ap.add_argument("--out", required=True, help="output folder (results.json)")
+    ap.add_argument("--threads", type=int, default=2,
+                    help="threads for datagen, onnxruntime and the inpainting (default 2)")
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    progress = not a.no_progress
+    net = OnnxModel(a.model, a.threads) if a.model else None
+    no_aug = OnnxModel(a.no_aug_model, a.threads) if a.no_aug_model else None
+    if a.env:
+        n = a.samples or 100
+        data_dir = generate(a.env, n, a.seed, a.split, out / "samples", a.env_size_m,
+                            threads=a.threads, progress=progress)
+        env_name, limit = a.env, None
+    else:
+        data_dir = Path(a.data)
+        env_name, limit = describe_env(data_dir), a.samples
+    shards = check_shards(data_dir)
+    res = evaluate(shards, net, no_aug, seed=a.seed, limit=limit, progress=progress,
+                   threads=a.threads)
+    res["env"] = env_name
+    res["data"] = str(data_dir)
+    res["split"] = a.split if a.env else None
+    res["seed"] = a.seed
+    if net is not None:
+        res["model"] = net.info()
+    if no_aug is not None:
+        res["no_aug_model"] = no_aug.info()
+    path = out / "results.json"
+    path.write_text(json.dumps(res, indent=2, allow_nan=False) + "\n")
+    print(f"wrote {path}")
+    both = {m: v["both"] for m, v in res["methods"].items()}
+    print("RMSE (both): " + ", ".join(f"{m} {v:.4f}" for m, v in both.items() if v is not None))
+    if "trav_mae" in res:
+        print(f"trav MAE: prob {res['trav_mae']['prob']}, det {res['trav_mae']['det']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

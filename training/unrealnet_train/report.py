@@ -1,0 +1,284 @@
+"""Markdown report of evaluation results in the paper's layout.
+
+    python -m unrealnet_train.report --results NAME=DIR/results.json [...] \\
+        --out docs/results.md [--notes FILE]
+
+One ``NAME=results.json`` per test environment (from
+:mod:`unrealnet_train.evaluate`). Writes the RMSE table (rows net, no aug,
+oracle, telea, ns, baseline; columns observed, inpaint, both; the best per
+column in bold), the ratio net / baseline on "both", the traversability MAE
+table (Prob. vs Det., with the paper's values beside), the calibration
+table and a verdict per environment against the targets:
+
+1. the net beats every non-learned baseline on every RMSE column;
+2. net "both" <= 0.6 x baseline "both";
+3. net "both" below the oracle's;
+4. Prob. MAE below Det. MAE.
+
+RMSEs are in the features' units (m / rad), each the mean over the seven
+features of the per-feature RMSE.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .metrics import FEATURES, SETS
+
+ROWS = [
+    ("net", "net (ours)"),
+    ("no_aug", "no aug"),
+    ("oracle", "oracle"),
+    ("telea", "telea"),
+    ("telea_unscaled", "telea (OpenCV float, unscaled)"),
+    ("ns", "ns"),
+    ("baseline", "baseline"),
+]
+BASELINES = ("oracle", "telea", "telea_unscaled", "ns", "baseline")
+PAPER_TRAV = {"det": (0.3000, 0.0546), "prob": (0.2326, 0.0694)}
+RATIO_TARGET = 0.6
+
+
+def _f(x, digits=4) -> str:
+    return "n/a" if x is None else f"{x:.{digits}f}"
+
+
+def _pm(mean, std) -> str:
+    return "n/a" if mean is None else f"{mean:.4f} ± {_f(std)}"
+
+
+def load(specs: list[str]) -> list[tuple[str, dict]]:
+    """``NAME=PATH`` strings -> ``[(name, results)]``."""
+    out = []
+    for spec in specs:
+        name, sep, path = spec.partition("=")
+        if not sep or not name or not path:
+            raise ValueError(f"--results wants NAME=PATH, got {spec!r}")
+        out.append((name, json.loads(Path(path).read_text())))
+    return out
+
+
+def rmse_table(envs: list[tuple[str, dict]]) -> list[str]:
+    lines = [
+        "| Env | Method | RMSE (observed) | RMSE (inpaint) | RMSE (both) |",
+        "|---|---|---|---|---|",
+    ]
+    for env, r in envs:
+        methods = r["methods"]
+        best = {}
+        for s in SETS:
+            vals = [m[s] for m in methods.values() if m.get(s) is not None]
+            best[s] = min(vals) if vals else None
+        first = True
+        for key, label in ROWS:
+            if key not in methods:
+                continue
+            cells = []
+            for s in SETS:
+                v = methods[key].get(s)
+                txt = _f(v)
+                cells.append(f"**{txt}**" if v is not None and v == best[s] else txt)
+            lines.append(f"| {env if first else ''} | {label} | " + " | ".join(cells) + " |")
+            first = False
+    return lines
+
+
+def ratio_table(envs: list[tuple[str, dict]]) -> list[str]:
+    lines = [
+        "| Env | net (both) | baseline (both) | net / baseline | target |",
+        "|---|---|---|---|---|",
+    ]
+    for env, r in envs:
+        m = r["methods"]
+        net = m.get("net", {}).get("both")
+        base = m.get("baseline", {}).get("both")
+        ratio = net / base if net is not None and base else None
+        lines.append(f"| {env} | {_f(net)} | {_f(base)} | {_f(ratio, 3)} | <= {RATIO_TARGET} |")
+    return lines
+
+
+def trav_table(envs: list[tuple[str, dict]]) -> list[str]:
+    lines = [
+        "| Env | samples | Det. | Prob. (ours) | paper Det. | paper Prob. |",
+        "|---|---|---|---|---|---|",
+    ]
+    pd, pp = PAPER_TRAV["det"], PAPER_TRAV["prob"]
+    for env, r in envs:
+        if "trav_mae" not in r:
+            continue
+        mae, std = r["trav_mae"], r.get("trav_mae_std", {})
+        det = _pm(mae.get("det"), std.get("det"))
+        prob = _pm(mae.get("prob"), std.get("prob"))
+        if mae.get("det") is not None and mae.get("prob") is not None:
+            if mae["prob"] < mae["det"]:
+                prob = f"**{prob}**"
+            elif mae["det"] < mae["prob"]:
+                det = f"**{det}**"
+        lines.append(
+            f"| {env} | {r.get('trav_samples', '')} | {det} | {prob} | "
+            f"{pd[0]:.4f} ± {pd[1]:.4f} | {pp[0]:.4f} ± {pp[1]:.4f} |"
+        )
+    return lines
+
+
+def calibration_tables(envs: list[tuple[str, dict]]) -> list[str]:
+    lines = [
+        "| Env | cells | cell count | within 1σ | within 2σ | mean z² |",
+        "|---|---|---|---|---|---|",
+    ]
+    ideal = None
+    for env, r in envs:
+        c = r.get("calibration")
+        if not c:
+            continue
+        ideal = c.get("ideal", ideal)
+        for i, s in enumerate(SETS):
+            d = c[s]
+            lines.append(
+                f"| {env if i == 0 else ''} | {s} | {d['cells']} | {_f(d['within_1sigma'], 3)} | "
+                f"{_f(d['within_2sigma'], 3)} | {_f(d['mean_z2'], 3)} |"
+            )
+    if ideal:
+        lines.append(
+            f"| ideal (Gaussian) | | | {ideal['within_1sigma']:.3f} | "
+            f"{ideal['within_2sigma']:.3f} | {ideal['mean_z2']:.3f} |"
+        )
+    lines += ["", "Per feature, cells with a label (both):", ""]
+    lines += [
+        "| Env | " + " | ".join(FEATURES) + " |",
+        "|---|" + "---|" * len(FEATURES),
+    ]
+    for env, r in envs:
+        c = r.get("calibration")
+        if not c:
+            continue
+        pf = c["both"]["per_feature"]
+        cells = [
+            f"{_f(pf[f]['within_1sigma'], 2)} / {_f(pf[f]['within_2sigma'], 2)} / "
+            f"{_f(pf[f]['mean_z2'], 2)}"
+            for f in FEATURES
+        ]
+        lines.append(f"| {env} | " + " | ".join(cells) + " |")
+    lines += ["", "(within 1σ / within 2σ / mean z²)"]
+    return lines
+
+
+def verdict(env: str, r: dict) -> tuple[list[str], list[str]]:
+    """Lines of one environment's verdict and the names of missed targets."""
+    m = r["methods"]
+    if "net" not in m:
+        return [f"- {env}: no net results (evaluated without --model)."], [f"{env}: no net"]
+    net = m["net"]
+    lines, missed = [], []
+
+    def check(ok: bool, name: str, detail: str) -> None:
+        lines.append(f"- {'MET' if ok else '**MISSED**'}: {name} ({detail})")
+        if not ok:
+            missed.append(f"{env}: {name}")
+
+    losses = []
+    for b in BASELINES:
+        if b not in m:
+            continue
+        for s in SETS:
+            nv, bv = net.get(s), m[b].get(s)
+            if nv is None or bv is None:
+                continue
+            if not nv < bv:
+                losses.append(f"{s}: net {nv:.4f} >= {b} {bv:.4f}")
+    check(not losses, "net beats every baseline on every metric",
+          "; ".join(losses) if losses else "all columns")
+    nb, bb, ob = net.get("both"), m.get("baseline", {}).get("both"), m.get("oracle", {}).get("both")
+    if nb is not None and bb:
+        check(nb <= RATIO_TARGET * bb, f"net both <= {RATIO_TARGET} x baseline both",
+              f"{nb:.4f} vs {RATIO_TARGET * bb:.4f}, ratio {nb / bb:.3f}")
+    if nb is not None and ob is not None:
+        check(nb < ob, "net both below oracle's", f"{nb:.4f} vs {ob:.4f}")
+    t = r.get("trav_mae", {})
+    if t.get("prob") is not None and t.get("det") is not None:
+        check(t["prob"] < t["det"], "Prob. MAE below Det.",
+              f"{t['prob']:.4f} vs {t['det']:.4f}")
+    if "no_aug" in m and m["no_aug"].get("both") is not None and nb is not None:
+        na = m["no_aug"]["both"]
+        lines.append(f"- (info) net vs no aug, both: {nb:.4f} vs {na:.4f}")
+    return lines, missed
+
+
+def render(envs: list[tuple[str, dict]], notes: str | None = None) -> str:
+    out = ["# UNRealNet evaluation results", ""]
+    out += ["Generated by `python -m unrealnet_train.report` from:", ""]
+    for env, r in envs:
+        model = r.get("model", {})
+        out.append(
+            f"- **{env}**: {r.get('samples')} samples of `{r.get('env')}`"
+            + (f", model `{model.get('path')}` (sha256 `{str(model.get('sha256'))[:12]}`)"
+               if model else "")
+        )
+    out += [
+        "",
+        "## Local mapping accuracy (paper table rmse_results)",
+        "",
+        "RMSE per feature over all cells of the test set in a cell set, then the mean over "
+        "the seven features (terrain, elevation, step, local_rough, rough in m; local_slope, "
+        "slope in rad). observed: label valid and an input point in the cell; inpaint: label "
+        "valid, no input point; both: label valid. Best per column in bold.",
+        "",
+    ]
+    out += rmse_table(envs)
+    if any("telea_unscaled" in r["methods"] for _, r in envs):
+        out += [
+            "",
+            "telea runs `cv2.inpaint` on layers scaled to mm / mrad; *telea (OpenCV float, "
+            "unscaled)* runs it on the layers in m / rad, where OpenCV's float Telea adds up to "
+            "√2 units per inpainted cell (likely the paper's poor Telea numbers).",
+        ]
+    out += ["", "## Net / baseline (both)", ""] + ratio_table(envs)
+    out += [
+        "",
+        "## Traversability MAE (paper table prob_trav)",
+        "",
+        "Per sample a random set of critical values (step U[0.1, 0.4] m, local_slope "
+        "U[0.3, 0.9] rad, local_rough U[0.02, 0.08] m, slope U[0.2, 0.6] rad, rough "
+        "U[0.03, 0.12] m); ground truth 1 where no label feature exceeds its critical value. "
+        "Prob. = Π Φ((c − μ)/σ) (eq. prob_trav2), Det. = Fankhauser/Chilian with equal "
+        "weights, both on the net's output; mean ± std over samples of the per-sample MAE.",
+        "",
+    ]
+    out += trav_table(envs)
+    out += ["", "## Calibration of the predicted σ", ""] + calibration_tables(envs)
+    out += ["", "## Verdict", ""]
+    all_missed = []
+    for env, r in envs:
+        lines, missed = verdict(env, r)
+        out += [f"### {env}", ""] + lines + [""]
+        all_missed += missed
+    if all_missed:
+        out += ["**Targets missed:** " + "; ".join(all_missed) + "."]
+    else:
+        out += ["All targets met."]
+    if notes:
+        out += ["", "## Notes", "", notes.rstrip()]
+    return "\n".join(out) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m unrealnet_train.report", description=__doc__.split("\n")[0])
+    ap.add_argument("--results", action="append", required=True, metavar="NAME=PATH",
+                    help="an environment's results.json (repeatable)")
+    ap.add_argument("--out", required=True, help="markdown file to write")
+    ap.add_argument("--notes", help="markdown file appended as Notes (training budget etc.)")
+    a = ap.parse_args(argv)
+    envs = load(a.results)
+    notes = Path(a.notes).read_text() if a.notes else None
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(render(envs, notes))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
