@@ -129,10 +129,14 @@ impl Unrealnet for GrpcApi {
         let r = req.into_inner();
         let svc = self.service.clone();
         let out = async {
-            let cloud = r.cloud.ok_or_else(|| Error::invalid("cloud", "is missing"))?;
-            let points = svc.points_from_flat(&cloud.xyz_m, "cloud.xyz_m")?;
-            let pose = r.map_from_sensor.as_ref().map(|p| convert::pose_from_pb(p, "map_from_sensor")).transpose()?;
-            let rx = svc.ingest(&r.robot_id, points, cloud.stamp_ns, pose)?;
+            let parsed = (|| {
+                let cloud = r.cloud.as_ref().ok_or_else(|| Error::invalid("cloud", "is missing"))?;
+                let points = svc.points_from_flat(&cloud.xyz_m, "cloud.xyz_m")?;
+                let pose = r.map_from_sensor.as_ref().map(|p| convert::pose_from_pb(p, "map_from_sensor")).transpose()?;
+                Ok((points, cloud.stamp_ns, pose))
+            })();
+            let (points, stamp_ns, pose) = parsed.inspect_err(|e| svc.record_rejection(&r.robot_id, e))?;
+            let rx = svc.ingest(&r.robot_id, points, stamp_ns, pose)?;
             let o = rx.await.map_err(|_| Error::internal("ingest", "worker stopped"))??;
             Ok(pb::IngestCloudResponse {
                 robot_id: r.robot_id.clone(),

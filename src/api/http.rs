@@ -215,7 +215,8 @@ async fn predict(State(st): State<AppState>, Query(q): Query<LayersQuery>, heade
 async fn ingest(State(st): State<AppState>, Path(robot): Path<String>, headers: HeaderMap, body: Bytes) -> ApiResult<Json<Value>> {
     let svc = st.service.clone();
     let r = async {
-        let (points, pose, stamp) = parse_cloud(&svc, &headers, &LayersQuery::default(), &body)?;
+        let (points, pose, stamp) =
+            parse_cloud(&svc, &headers, &LayersQuery::default(), &body).inspect_err(|e| svc.record_rejection(&robot, e))?;
         let o = svc.ingest(&robot, points, stamp, pose)?.await.map_err(|_| Error::internal("ingest", "worker stopped"))??;
         Ok(Json(json!({ "robot_id": robot, "sequence": o.sequence, "cells_updated": o.cells_updated,
             "timings_ms": { "preprocess": o.preprocess_ms, "inference": o.inference_ms, "fusion": o.fusion_ms } })))

@@ -1,11 +1,96 @@
-//! ROS 2 ingestion over Zenoh (rmw_zenoh and zenoh-bridge-ros2dds keys):
-//! PointCloud2 and Odometry in CDR, decoded by [`crate::ros`].
+//! ROS 2 ingestion over Zenoh, without a ROS install: `sensor_msgs/PointCloud2`
+//! and `nav_msgs/Odometry` in CDR, from rmw_zenoh keys (any domain, any type
+//! hash) and from zenoh-bridge-ros2dds keys (bare topic names; the kind comes
+//! from the topic name, [`TopicKinds`]). Decoding is [`crate::ros`].
+//!
+//! The robot id is the topic's namespace (`robot1` for `/robot1/points`),
+//! or `zenoh.ros_default_robot` for a topic without one. Odometry is taken
+//! as the sensor's pose (`map_from_sensor`): publish the sensor's odometry,
+//! or a pose whose child frame is the sensor. Organised clouds carry NaN for
+//! pixels without a return: those points are removed and counted
+//! (`unrealnet_ros_nonfinite_points_removed_total`), every other problem
+//! refuses the message.
 
-use crate::error::Result;
+use crate::error::{Error, Result};
+use crate::ros::keys::{TopicKind, TopicKinds, parse_key};
+use crate::ros::{odometry, pointcloud2};
 use crate::service::Service;
 use std::sync::Arc;
 
+/// Key expressions subscribed to: rmw_zenoh's typed keys and the bridge's
+/// bare topics for the default topic names.
+pub fn subscriptions() -> Vec<String> {
+    let mut keys: Vec<String> = [TopicKind::Cloud, TopicKind::Odometry]
+        .iter()
+        .map(|k| format!("*/**/{}/*", k.dds_type()))
+        .collect();
+    for topic in ["points", "cloud", "odom", "odometry"] {
+        keys.push(format!("*/{topic}"));
+        keys.push(topic.to_string());
+    }
+    keys
+}
+
+fn robot_served(pattern: &str, robot: &str) -> bool {
+    if pattern == "*" {
+        return true;
+    }
+    match (zenoh::key_expr::keyexpr::new(pattern), zenoh::key_expr::keyexpr::new(robot)) {
+        (Ok(p), Ok(r)) => p.intersects(r),
+        _ => false,
+    }
+}
+
+/// Handles one ROS sample. Returns the robot id it was for, if any.
+pub fn handle(service: &Arc<Service>, key: &str, payload: &[u8], kinds: &TopicKinds) -> Result<Option<String>> {
+    let cfg = &service.config().zenoh;
+    let parsed = parse_key(key, None, kinds)?;
+    let Some(kind) = parsed.kind else { return Ok(None) };
+    let robot = parsed.robot.unwrap_or_else(|| cfg.ros_default_robot.clone());
+    if !robot_served(&cfg.robots, &robot) {
+        return Ok(None);
+    }
+    let result = match kind {
+        TopicKind::Cloud => pointcloud2::decode(payload).and_then(|msg| {
+            let removed = msg.nonfinite;
+            let mut cloud = msg.cloud;
+            cloud.remove_nonfinite();
+            if removed > 0 {
+                service.metrics.ros_nonfinite_removed.get_or_create(&crate::service::metrics::robot(&robot)).inc_by(removed as u64);
+            }
+            if cloud.xyz.is_empty() {
+                return Err(Error::invalid("PointCloud2.data", format!("all {removed} points are NaN or infinite")));
+            }
+            service.ingest(&robot, cloud.xyz, msg.stamp_ns, None).map(drop)
+        }),
+        TopicKind::Odometry => odometry::decode_odometry(payload).and_then(|o| service.record_pose(&robot, o.stamp_ns, o.map_from_child)),
+        TopicKind::Pose => odometry::decode_pose_stamped(payload).and_then(|p| service.record_pose(&robot, p.stamp_ns, p.map_from_body)),
+    };
+    if let Err(e) = &result {
+        service.record_rejection(&robot, e);
+    }
+    result.map(|_| Some(robot))
+}
+
 /// Starts the ROS subscribers.
-pub async fn start(_service: Arc<Service>, _session: &zenoh::Session) -> Result<Vec<tokio::task::JoinHandle<()>>> {
-    Ok(Vec::new())
+pub async fn start(service: Arc<Service>, session: &zenoh::Session) -> Result<Vec<tokio::task::JoinHandle<()>>> {
+    let mut tasks = Vec::new();
+    for key in subscriptions() {
+        let sub = session
+            .declare_subscriber(key.clone())
+            .await
+            .map_err(|e| Error::Unavailable { what: format!("zenoh: cannot subscribe to `{key}`: {e}") })?;
+        let svc = service.clone();
+        tasks.push(tokio::spawn(async move {
+            let kinds = TopicKinds::default();
+            while let Ok(sample) = sub.recv_async().await {
+                let k = sample.key_expr().as_str().to_string();
+                if let Err(e) = handle(&svc, &k, &sample.payload().to_bytes(), &kinds) {
+                    svc.metrics.request("zenoh", crate::api::status::class(&e));
+                    eprintln!("unrealnet: ROS message on `{k}` refused: {}", crate::api::status::public_message(&e));
+                }
+            }
+        }));
+    }
+    Ok(tasks)
 }

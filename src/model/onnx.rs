@@ -70,7 +70,7 @@ impl Model {
         let env = runtime::environment()?;
         let bad_model = |e: ort::Error| Error::format(path, "the ONNX graph", format!("a model ONNX Runtime can load ({e})"));
         let builder_err = |e: ort::Error<ort::session::builder::SessionBuilder>| Error::internal("model.load", e);
-        let mut session = Session::builder(env)
+        let session = Session::builder(env)
             .map_err(|e| Error::internal("model.load", e))?
             .with_intra_threads(intra_threads.max(1))
             .map_err(builder_err)?

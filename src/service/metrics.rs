@@ -45,6 +45,8 @@ pub struct Metrics {
     pub queue_depth: Family<RobotLabel, Gauge>,
     /// Requests by front-end and outcome.
     pub requests: Family<RequestLabel, Counter>,
+    /// NaN/Inf points removed from ROS PointCloud2 messages (no-return pixels).
+    pub ros_nonfinite_removed: Family<RobotLabel, Counter>,
 }
 
 impl std::fmt::Debug for Metrics {
@@ -65,13 +67,15 @@ impl Default for Metrics {
         let scans_rejected = Family::<RobotLabel, Counter>::default();
         let queue_depth = Family::<RobotLabel, Gauge>::default();
         let requests = Family::<RequestLabel, Counter>::default();
+        let ros_nonfinite_removed = Family::<RobotLabel, Counter>::default();
         registry.register("stage_seconds", "Wall time of each pipeline stage", stage_seconds.clone());
         registry.register("scans_fused", "Scans fused into a robot's map", scans_fused.clone());
         registry.register("scans_dropped", "Scans superseded by a newer scan before processing", scans_dropped.clone());
         registry.register("scans_rejected", "Scans refused as bad input or failed", scans_rejected.clone());
         registry.register("queue_depth", "Scans waiting in a robot's queue", queue_depth.clone());
         registry.register("requests", "Requests by front-end and outcome", requests.clone());
-        Self { registry, stage_seconds, scans_fused, scans_dropped, scans_rejected, queue_depth, requests }
+        registry.register("ros_nonfinite_points_removed", "NaN/Inf points removed from ROS clouds", ros_nonfinite_removed.clone());
+        Self { registry, stage_seconds, scans_fused, scans_dropped, scans_rejected, queue_depth, requests, ros_nonfinite_removed }
     }
 }
 

@@ -9,6 +9,8 @@ training.
 import hashlib
 import json
 import subprocess
+import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -36,9 +38,7 @@ class _Tiny(torch.nn.Module):
         return m + self.offset, m * 0.0 + 0.1
 
 
-def make_tiny_onnx(path, offset=0.0, name="tiny"):
-    import onnx
-
+def _export(path, offset):
     torch.onnx.export(
         _Tiny(offset),
         (torch.zeros(5, 8), torch.zeros(5, dtype=torch.int64)),
@@ -49,6 +49,14 @@ def make_tiny_onnx(path, offset=0.0, name="tiny"):
         opset_version=17,
         dynamo=False,
     )
+
+
+def make_tiny_onnx(path, offset=0.0, name="tiny"):
+    import onnx
+
+    with warnings.catch_warnings():  # the legacy exporter's deprecation notices
+        warnings.simplefilter("ignore")
+        _export(path, offset)
     model = onnx.load(str(path))
     prop = model.metadata_props.add()
     prop.key = "unrealnet"
@@ -219,7 +227,8 @@ def test_end_to_end_with_datagen(tmp_path, models):
     net, _ = models
     out = tmp_path / "eval"
     assert E.main(["--model", str(net), "--env", "procedural:3", "--samples", "3", "--seed", "1",
-                   "--env-size-m", "10", "--split", "all", "--out", str(out), "--no-progress"]) == 0
+                   "--env-size-m", "10", "--split", "all", "--threads", "1", "--out", str(out),
+                   "--no-progress"]) == 0
     res = json.loads((out / "results.json").read_text())
     check_schema(res, 3, with_no_aug=False)
     assert res["env"] == "procedural:3"
@@ -229,7 +238,7 @@ def test_end_to_end_with_datagen(tmp_path, models):
 
 
 def test_cli_help_runs():
-    r = subprocess.run([E.sys.executable, "-m", "unrealnet_train.evaluate", "--help"],
+    r = subprocess.run([sys.executable, "-m", "unrealnet_train.evaluate", "--help"],
                        capture_output=True, text=True)
     assert r.returncode == 0 and "--no-aug-model" in r.stdout
 

@@ -183,7 +183,15 @@ def test_parity_with_rust_on_the_real_ouster_frame(tmp_path):
     assert raw.shape[0] == side["point_count"]
     xyz = raw[:, [side["fields"].index(k) for k in ("x", "y", "z")]]
     f, c = assert_parity(binary, xyz, frame, tmp_path)
-    assert len(f) > 1000  # a street scene: plenty of points on the 7 m grid
+    # a car-roof sensor in a street sees little within 3.5 m (12 points of this frame)
+    assert len(f) > 0
+    # the same frame scaled by 1/4 about the sensor (exact in float32) puts its
+    # street structure, ~60 k points, on the grid
+    small = xyz * np.float32(0.25)
+    path = tmp_path / "frame0_quarter.bin"
+    write_bin(path, small)
+    f, c = assert_parity(binary, small, path, tmp_path)
+    assert len(f) > 10000 and len(np.unique(c)) > 2000
 
 
 def test_parity_with_rust_on_boundary_cases(tmp_path):

@@ -80,7 +80,8 @@ def rmse_table(envs: list[tuple[str, dict]]) -> list[str]:
             for s in SETS:
                 v = methods[key].get(s)
                 txt = _f(v)
-                cells.append(f"**{txt}**" if v is not None and v == best[s] else txt)
+                # ties at the printed precision are all bold
+                cells.append(f"**{txt}**" if v is not None and txt == _f(best[s]) else txt)
             lines.append(f"| {env if first else ''} | {label} | " + " | ".join(cells) + " |")
             first = False
     return lines
