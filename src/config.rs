@@ -158,6 +158,14 @@ impl Default for ZenohConfig {
     }
 }
 
+impl ZenohConfig {
+    /// `robots` as a Zenoh key-expression segment: a `*` inside a segment
+    /// (`fleet-a-*`) is Zenoh's `$*`.
+    pub fn robots_key_expr(&self) -> String {
+        if self.robots == "*" { "*".into() } else { self.robots.replace("$*", "*").replace('*', "$*") }
+    }
+}
+
 fn parse_addr(field: &str, s: &str) -> Result<SocketAddr> {
     s.parse().map_err(|_| Error::invalid(field, format!("`{s}` is not a socket address like 127.0.0.1:8080")))
 }
@@ -228,7 +236,7 @@ impl Config {
         if !seg_ok(&z.key_prefix) || z.key_prefix.contains('*') {
             return Err(Error::invalid("zenoh.key_prefix", format!("`{}` must be one key segment without wildcards", z.key_prefix)));
         }
-        if !seg_ok(&z.robots) {
+        if !seg_ok(&z.robots) || zenoh::key_expr::OwnedKeyExpr::autocanonize(z.robots_key_expr()).is_err() {
             return Err(Error::invalid("zenoh.robots", format!("`{}` must be one key-expression segment such as * or fleet-a-*", z.robots)));
         }
         crate::core::profile::RobotProfile::preset(&z.publish_profile).map_err(|e| Error::invalid("zenoh.publish_profile", e.to_string()))?;
@@ -278,6 +286,12 @@ mod tests {
         c.zenoh.mode = "client".into();
         assert!(c.validate().unwrap_err().to_string().contains("zenoh.connect"));
         let mut c = Config::default();
+        let mut z = ZenohConfig::default();
+        z.robots = "fleet-a-*".into();
+        assert_eq!(z.robots_key_expr(), "fleet-a-$*");
+        let mut c2 = Config::default();
+        c2.zenoh.robots = "fleet-a-*".into();
+        c2.validate().unwrap();
         c.apply_vars(|k| (k == "UNREALNET_ZENOH_LISTEN").then(|| "tcp/127.0.0.1:7447, tcp/[::1]:7447".into())).unwrap();
         assert_eq!(c.zenoh.listen.len(), 2);
         let e = toml::from_str::<Config>("[server]\nhttp_adr = \"x\"").unwrap_err().to_string();

@@ -121,7 +121,7 @@ pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<Zen
     let zerr = |e: Box<dyn std::error::Error + Send + Sync>| Error::Unavailable { what: format!("zenoh: {e}") };
     let mut tasks = Vec::new();
 
-    let clouds = session.declare_subscriber(format!("{p}/robots/{}/cloud", cfg.robots)).await.map_err(zerr)?;
+    let clouds = session.declare_subscriber(format!("{p}/robots/{}/cloud", cfg.robots_key_expr())).await.map_err(zerr)?;
     let svc = service.clone();
     tasks.push(tokio::spawn(async move {
         while let Ok(sample) = clouds.recv_async().await {
@@ -133,7 +133,7 @@ pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<Zen
         }
     }));
 
-    let poses = session.declare_subscriber(format!("{p}/robots/{}/pose", cfg.robots)).await.map_err(zerr)?;
+    let poses = session.declare_subscriber(format!("{p}/robots/{}/pose", cfg.robots_key_expr())).await.map_err(zerr)?;
     let svc = service.clone();
     tasks.push(tokio::spawn(async move {
         while let Ok(sample) = poses.recv_async().await {

@@ -47,7 +47,7 @@ pub fn handle(service: &Arc<Service>, key: &str, payload: &[u8], kinds: &TopicKi
     let parsed = parse_key(key, None, kinds)?;
     let Some(kind) = parsed.kind else { return Ok(None) };
     let robot = parsed.robot.unwrap_or_else(|| cfg.ros_default_robot.clone());
-    if !robot_served(&cfg.robots, &robot) {
+    if !robot_served(&cfg.robots_key_expr(), &robot) {
         return Ok(None);
     }
     let result = match kind {

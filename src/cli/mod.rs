@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod datagen;
+pub mod demo;
 pub mod features;
 pub mod pillarize;
 pub mod predict;
@@ -31,6 +32,8 @@ pub enum Command {
     Datagen(datagen::DatagenArgs),
     /// Write the network's pillar input for one cloud (parity checks with Python).
     Pillarize(pillarize::PillarizeArgs),
+    /// The whole system on one machine: server, simulated robot over Zenoh, planner.
+    Demo(demo::DemoArgs),
     /// Predict the learned features of one cloud with the ONNX model.
     Predict(predict::PredictArgs),
     /// Time the per-scan pipeline (the paper's timing table).
@@ -48,6 +51,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Pillarize(a) => pillarize::run(&a),
         Command::Serve(a) => serve::run(&a),
         Command::Predict(a) => predict::run(&a),
+        Command::Demo(a) => demo::run(&a),
         Command::Bench(a) => bench::run(&a),
     }
 }

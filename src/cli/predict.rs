@@ -12,7 +12,9 @@ use clap::Args;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
-/// Arguments of `unrealnet predict`.
+/// Arguments of `unrealnet predict`. Writes `prediction.json` (summaries,
+/// timings), `prediction.safetensors` (every cell: `mean`, `stddev`
+/// `[7, N, N]`, `observed`) and a PNG per layer.
 #[derive(Debug, Args)]
 pub struct PredictArgs {
     /// The cloud, in a level sensor frame (x forward, y left, z up).
@@ -81,6 +83,8 @@ pub fn run(a: &PredictArgs) -> anyhow::Result<()> {
         "timings_ms": { "preprocess": p.preprocess_ms, "inference": p.inference_ms },
     });
     write_json(&a.out.join("prediction.json"), &report)?;
+    // every cell's mean and stddev, for parity checks and further analysis
+    crate::map_file::save(&a.out.join("prediction.safetensors"), &p.map)?;
     eprintln!("{} points -> {} cells observed, preprocess {:.2} ms, inference {:.2} ms -> {}", points.len(), p.map.observed_cells(), p.preprocess_ms, p.inference_ms, a.out.display());
     Ok(())
 }

@@ -63,9 +63,25 @@ pub fn run(a: &ServeArgs) -> anyhow::Result<()> {
             running.grpc_addr,
             if running.zenoh.is_some() { "on" } else { "off" }
         );
-        tokio::signal::ctrl_c().await?;
+        shutdown_signal().await;
         eprintln!("unrealnet: shutting down");
         running.shutdown().await;
         Ok(())
     })
+}
+
+/// Resolves on Ctrl-C (SIGINT) or SIGTERM (containers, systemd).
+pub async fn shutdown_signal() {
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = term => {}
+    }
 }

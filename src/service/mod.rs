@@ -49,6 +49,8 @@ pub struct RobotStatus {
     pub map_from_sensor: [f64; 7],
     /// Latest refusal or failure.
     pub last_error: String,
+    /// Pipeline time of the latest scan (predict + fuse), ms.
+    pub last_pipeline_ms: f64,
 }
 
 /// Pose as `[x, y, z, qx, qy, qz, qw]`.
@@ -255,7 +257,11 @@ impl Service {
         };
         let fusion_ms = t.elapsed().as_secs_f64() * 1e3;
         self.metrics.observe_ms("fusion", fusion_ms);
-        self.metrics.observe_ms("total", t_all.elapsed().as_secs_f64() * 1e3);
+        let total_ms = t_all.elapsed().as_secs_f64() * 1e3;
+        self.metrics.observe_ms("total", total_ms);
+        if let Ok(mut s) = robot.lock() {
+            s.last_pipeline_ms = total_ms;
+        }
         self.metrics.scans_fused.get_or_create(&metrics::robot(&robot.id)).inc();
         robot.updates.send_replace(sequence);
         let (cells_updated, preprocess_ms, inference_ms) = cells_updated;
@@ -285,6 +291,7 @@ impl Service {
                     sequence: s.sequence,
                     map_from_sensor: pose7(&s.map_from_sensor),
                     last_error: s.last_error.clone(),
+                    last_pipeline_ms: s.last_pipeline_ms,
                 })
             })
             .collect()

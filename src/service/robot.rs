@@ -76,6 +76,8 @@ pub struct RobotState {
     pub scans_rejected: u64,
     /// The latest refusal or failure, for operators.
     pub last_error: String,
+    /// Wall time of the latest scan's pipeline (predict + fuse), ms.
+    pub last_pipeline_ms: f64,
 }
 
 /// A robot known to the service.
@@ -127,6 +129,7 @@ impl Robot {
                 scans_dropped: 0,
                 scans_rejected: 0,
                 last_error: String::new(),
+                last_pipeline_ms: 0.0,
             }),
             slot: Mutex::new(None),
             notify: Notify::new(),

@@ -9,3 +9,4 @@ pub mod lidar;
 pub mod noise;
 pub mod rng;
 pub mod shard;
+pub mod walker;

@@ -1,0 +1,573 @@
+"""Typed results (dataclasses holding numpy arrays) and the conversions
+between them and the ``unrealnet.v1`` protobuf messages.
+
+Shared by the gRPC :class:`~unrealnet_client.Client` and the Zenoh
+:class:`~unrealnet_client.ZenohNode`.
+
+Conventions (see ``proto/unrealnet/v1/unrealnet.proto``): metres, radians,
+nanoseconds since the Unix epoch; frames x forward, y left, z up. A grid
+layer is an ``[N, N]`` array indexed ``[row, col]`` with row 0 the
+forward-most row (largest x) and col 0 the left-most column (largest y),
+unless a cost map was asked for with ``ros_layout=True`` (then
+``[iy, ix]`` from the minimum-x, minimum-y corner, as ``nav_msgs/OccupancyGrid``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+from ._pb.unrealnet.v1 import unrealnet_pb2 as pb
+
+#: The seven features, in the service's order (index into ``FeatureMap.mean``).
+FEATURES: Tuple[str, ...] = ("terrain", "elevation", "step", "local_slope", "local_rough", "slope", "rough")
+#: Their units.
+UNITS: Tuple[str, ...] = ("m", "m", "m", "rad", "m", "rad", "m")
+
+#: Nav2 cost values (``encoding="nav2"``): 0..252 graded.
+NAV2_INSCRIBED = 253
+NAV2_LETHAL = 254
+NAV2_UNKNOWN = 255
+#: OccupancyGrid unknown (``encoding="occupancy"``): 0..100 otherwise.
+OCCUPANCY_UNKNOWN = -1
+
+_METHODS = {
+    "probabilistic": pb.TRAVERSABILITY_METHOD_PROBABILISTIC,
+    "deterministic": pb.TRAVERSABILITY_METHOD_DETERMINISTIC,
+}
+_METHOD_NAMES = {v: k for k, v in _METHODS.items()}
+_ENCODINGS = {
+    "probability": pb.COST_ENCODING_PROBABILITY,
+    "nav2": pb.COST_ENCODING_NAV2,
+    "occupancy": pb.COST_ENCODING_OCCUPANCY,
+}
+_ENCODING_NAMES = {v: k for k, v in _ENCODINGS.items()}
+_SOURCES = ("fused", "latest")
+
+
+# --------------------------------------------------------------------------
+# geometry
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A rigid transform ``parent_from_child``: translation (m) and a unit
+    quaternion ``(qx, qy, qz, qw)``."""
+
+    xyz: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    quat_xyzw: Tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+
+    @classmethod
+    def identity(cls) -> "Pose":
+        return cls()
+
+    @classmethod
+    def of(cls, value: "PoseLike") -> "Pose":
+        """A pose from a :class:`Pose`, ``(xyz, quat_xyzw)`` or 7 numbers
+        ``[x, y, z, qx, qy, qz, qw]``."""
+        if isinstance(value, Pose):
+            return value
+        if isinstance(value, pb.Pose):
+            return cls.from_pb(value)
+        seq = list(value)
+        if len(seq) == 2:
+            xyz, q = (tuple(float(v) for v in part) for part in seq)
+        elif len(seq) == 7:
+            xyz, q = tuple(float(v) for v in seq[:3]), tuple(float(v) for v in seq[3:])
+        else:
+            raise ValueError("a pose is (xyz, quat_xyzw) or [x, y, z, qx, qy, qz, qw]")
+        if len(xyz) != 3 or len(q) != 4:
+            raise ValueError("a pose is (xyz, quat_xyzw): 3 and 4 numbers")
+        return cls(xyz, q)  # type: ignore[arg-type]
+
+    @classmethod
+    def from_pb(cls, p: pb.Pose) -> "Pose":
+        return cls((p.x_m, p.y_m, p.z_m), (p.qx, p.qy, p.qz, p.qw))
+
+    def to_pb(self) -> pb.Pose:
+        (x, y, z), (qx, qy, qz, qw) = self.xyz, self.quat_xyzw
+        return pb.Pose(x_m=x, y_m=y, z_m=z, qx=qx, qy=qy, qz=qz, qw=qw)
+
+    def as_array(self) -> np.ndarray:
+        """``[x, y, z, qx, qy, qz, qw]``."""
+        return np.array([*self.xyz, *self.quat_xyzw], dtype=np.float64)
+
+    def matrix(self) -> np.ndarray:
+        """The 4x4 homogeneous matrix."""
+        qx, qy, qz, qw = self.quat_xyzw
+        n = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw) or 1.0
+        qx, qy, qz, qw = qx / n, qy / n, qz / n, qw / n
+        m = np.eye(4)
+        m[:3, :3] = [
+            [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw)],
+            [2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw)],
+            [2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy)],
+        ]
+        m[:3, 3] = self.xyz
+        return m
+
+
+PoseLike = Union[Pose, Tuple[Sequence[float], Sequence[float]], Sequence[float]]
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A square grid of ``cells_per_side`` x ``cells_per_side`` cells of
+    ``cell_size_m``, centred on (``centre_x_m``, ``centre_y_m``) of its frame."""
+
+    cell_size_m: float
+    cells_per_side: int
+    centre_x_m: float = 0.0
+    centre_y_m: float = 0.0
+
+    @classmethod
+    def from_pb(cls, g: pb.GridSpec) -> "Grid":
+        return cls(g.cell_size_m, int(g.cells_per_side), g.centre_x_m, g.centre_y_m)
+
+    def to_pb(self) -> pb.GridSpec:
+        return pb.GridSpec(cell_size_m=self.cell_size_m, cells_per_side=self.cells_per_side, centre_x_m=self.centre_x_m, centre_y_m=self.centre_y_m)
+
+    @property
+    def shape(self) -> Tuple[int, int]:
+        return (self.cells_per_side, self.cells_per_side)
+
+    @property
+    def extent_m(self) -> float:
+        return self.cell_size_m * self.cells_per_side
+
+    def cell_centres(self) -> Tuple[np.ndarray, np.ndarray]:
+        """``(x, y)`` of every cell centre, each ``[N, N]`` in the service's
+        layout (row 0 = largest x, col 0 = largest y)."""
+        n, h, c = self.cells_per_side, 0.5 * self.extent_m, self.cell_size_m
+        idx = np.arange(n) + 0.5
+        x = self.centre_x_m + h - idx * c  # per row
+        y = self.centre_y_m + h - idx * c  # per col
+        return np.broadcast_to(x[:, None], (n, n)).copy(), np.broadcast_to(y[None, :], (n, n)).copy()
+
+    def cell_of(self, x_m: float, y_m: float) -> Optional[Tuple[int, int]]:
+        """``(row, col)`` of the cell holding ``(x, y)``, or ``None`` outside."""
+        h = 0.5 * self.extent_m
+        r = (self.centre_x_m + h - x_m) / self.cell_size_m
+        c = (self.centre_y_m + h - y_m) / self.cell_size_m
+        n = self.cells_per_side
+        if 0 <= r < n and 0 <= c < n:
+            return int(r), int(c)
+        return None
+
+    @property
+    def ros_origin_xy_m(self) -> Tuple[float, float]:
+        """The minimum corner: ``info.origin`` of a ROS OccupancyGrid."""
+        h = 0.5 * self.extent_m
+        return (self.centre_x_m - h, self.centre_y_m - h)
+
+    @staticmethod
+    def to_ros_layout(layer: np.ndarray) -> np.ndarray:
+        """``[row, col]`` (service layout) -> ``[iy, ix]`` (ROS layout)."""
+        return np.ascontiguousarray(layer[::-1, ::-1].T)
+
+    @staticmethod
+    def from_ros_layout(layer: np.ndarray) -> np.ndarray:
+        """``[iy, ix]`` (ROS layout) -> ``[row, col]`` (service layout)."""
+        return np.ascontiguousarray(layer.T[::-1, ::-1])
+
+
+# --------------------------------------------------------------------------
+# results
+
+
+@dataclass
+class FeatureMap:
+    """A feature map: per feature and cell, the mean and (when the map
+    carries uncertainty) the standard deviation. NaN = unknown.
+
+    ``mean`` and ``stddev`` are float32 ``[7, N, N]`` indexed
+    ``[feature, row, col]`` with the features in :data:`FEATURES` order;
+    ``observed`` is bool ``[N, N]``.
+    """
+
+    grid: Grid
+    mean: np.ndarray
+    stddev: Optional[np.ndarray]
+    observed: np.ndarray
+    features: Tuple[str, ...] = FEATURES
+    units: Tuple[str, ...] = UNITS
+    # filled by Client.predict
+    points_used: Optional[int] = None
+    points_outside_grid: Optional[int] = None
+    points_outside_height_range: Optional[int] = None
+    model_version: Optional[str] = None
+    timings_ms: dict = field(default_factory=dict)
+
+    def index(self, feature: str) -> int:
+        try:
+            return self.features.index(feature)
+        except ValueError:
+            raise KeyError(f"unknown feature `{feature}`; the features are {', '.join(self.features)}") from None
+
+    def layer(self, feature: str) -> np.ndarray:
+        """The ``[N, N]`` mean of one feature."""
+        return self.mean[self.index(feature)]
+
+    def layer_stddev(self, feature: str) -> Optional[np.ndarray]:
+        """The ``[N, N]`` standard deviation of one feature (``None`` if the
+        map has none)."""
+        return None if self.stddev is None else self.stddev[self.index(feature)]
+
+    def unit(self, feature: str) -> str:
+        return self.units[self.index(feature)]
+
+    @classmethod
+    def from_pb(cls, m: pb.FeatureMap) -> "FeatureMap":
+        grid = Grid.from_pb(m.grid)
+        n = grid.cells_per_side
+        count = n * n
+        mean = np.full((len(FEATURES), n, n), np.nan, dtype=np.float32)
+        stddev = np.full((len(FEATURES), n, n), np.nan, dtype=np.float32)
+        has_std = False
+        units = list(UNITS)
+        for layer in m.layers:
+            if layer.name not in FEATURES:
+                continue  # a newer server's extra feature
+            i = FEATURES.index(layer.name)
+            units[i] = layer.unit or units[i]
+            mean[i] = _floats(layer.mean, count, f"layers[{layer.name}].mean").reshape(n, n)
+            if len(layer.stddev):
+                stddev[i] = _floats(layer.stddev, count, f"layers[{layer.name}].stddev").reshape(n, n)
+                has_std = True
+        if len(m.observed) == count:
+            observed = np.frombuffer(m.observed, dtype=np.uint8).reshape(n, n) != 0
+        else:
+            observed = np.isfinite(mean).any(axis=0)
+        return cls(grid, mean, stddev if has_std else None, observed, FEATURES, tuple(units))
+
+    def to_pb(self) -> pb.FeatureMap:
+        """As a message (e.g. to send as an inline map to ``traversability``)."""
+        out = pb.FeatureMap(grid=self.grid.to_pb(), observed=np.ascontiguousarray(self.observed, dtype=np.uint8).tobytes())
+        for i, name in enumerate(self.features):
+            layer = pb.FeatureLayer(name=name, unit=self.units[i])
+            mean = _packed_floats(3, self.mean[i])
+            std = b"" if self.stddev is None else _packed_floats(4, self.stddev[i])
+            layer.MergeFromString(mean + std)
+            out.layers.append(layer)
+        return out
+
+
+@dataclass
+class FusedMap:
+    """A robot's fused map (grid axis-aligned with the map frame)."""
+
+    robot_id: str
+    map: FeatureMap
+    #: ``[N, N]`` uint32: predictions fused into each cell.
+    observation_count: np.ndarray
+    map_from_sensor: Pose
+    stamp_ns: int
+    sequence: int
+
+    @classmethod
+    def from_pb(cls, m: pb.FusedMap) -> "FusedMap":
+        fm = FeatureMap.from_pb(m.map)
+        n = fm.grid.cells_per_side
+        counts = np.array(m.observation_count, dtype=np.uint32).ravel()
+        counts = counts.reshape(n, n) if counts.size == n * n else np.zeros((n, n), dtype=np.uint32)
+        return cls(m.robot_id, fm, counts, Pose.from_pb(m.map_from_sensor), int(m.stamp_ns), int(m.sequence))
+
+
+@dataclass
+class CostMap:
+    """Traversability of a feature map for one robot's limits.
+
+    ``values`` is ``[N, N]``: float32 probability of being traversable
+    (``encoding="probability"``, NaN unknown), uint8 Nav2 cost
+    (``"nav2"``: 0..252 graded, 253 inscribed, 254 lethal, 255 unknown) or
+    int8 OccupancyGrid value (``"occupancy"``: 0..100, -1 unknown). Indexed
+    ``[row, col]`` in the service's layout, or ``[iy, ix]`` when
+    ``ros_layout`` (see :class:`Grid`). The other fields echo what the
+    service used.
+    """
+
+    grid: Grid
+    values: np.ndarray
+    encoding: str
+    ros_layout: bool
+    source: str
+    robot_id: str
+    profile: str
+    #: feature -> critical value (feature unit) actually used.
+    thresholds: dict
+    #: feature -> weight (deterministic method).
+    weights: dict
+    method: str
+    risk_tolerance: float
+    inscribed_radius_m: float
+    stamp_ns: int
+    sequence: int
+    age_ms: float
+    map_from_grid: Pose
+    traversability_ms: float
+
+    @property
+    def unknown(self) -> np.ndarray:
+        """Bool ``[N, N]``: cells without a value."""
+        if self.encoding == "probability":
+            return ~np.isfinite(self.values)
+        if self.encoding == "nav2":
+            return self.values == NAV2_UNKNOWN
+        return self.values == OCCUPANCY_UNKNOWN
+
+    @property
+    def lethal(self) -> np.ndarray:
+        """Bool ``[N, N]``: cells the robot must not enter (Nav2 lethal or
+        inscribed, occupancy 100, probability below ``1 - risk_tolerance``)."""
+        if self.encoding == "probability":
+            with np.errstate(invalid="ignore"):
+                return np.isfinite(self.values) & (self.values < 1.0 - self.risk_tolerance)
+        if self.encoding == "nav2":
+            return (self.values == NAV2_LETHAL) | (self.values == NAV2_INSCRIBED)
+        return self.values == 100
+
+    def in_service_layout(self) -> np.ndarray:
+        """``values`` as ``[row, col]`` whatever ``ros_layout`` was."""
+        return Grid.from_ros_layout(self.values) if self.ros_layout else self.values
+
+    @classmethod
+    def from_pb(cls, r: pb.TraversabilityResponse) -> "CostMap":
+        grid = Grid.from_pb(r.grid)
+        n = grid.cells_per_side
+        enc = _ENCODING_NAMES.get(r.encoding, str(r.encoding))
+        if enc == "nav2":
+            values = np.frombuffer(r.nav2_cost, dtype=np.uint8).copy()
+        elif enc == "occupancy":
+            values = np.frombuffer(r.occupancy, dtype=np.int8).copy()
+        else:
+            values = _floats(r.probability, n * n, "probability")
+        if values.size != n * n:
+            raise ValueError(f"cost map has {values.size} cells, its grid {n * n}")
+        return cls(
+            grid=grid,
+            values=values.reshape(n, n),
+            encoding=enc,
+            ros_layout=r.ros_layout,
+            source=r.source,
+            robot_id=r.robot_id,
+            profile=r.profile_name,
+            thresholds={t.feature: t.critical for t in r.thresholds},
+            weights={t.feature: t.weight for t in r.thresholds},
+            method=_METHOD_NAMES.get(r.method, str(r.method)),
+            risk_tolerance=r.risk_tolerance,
+            inscribed_radius_m=r.inscribed_radius_m,
+            stamp_ns=int(r.stamp_ns),
+            sequence=int(r.sequence),
+            age_ms=r.age_ms,
+            map_from_grid=Pose.from_pb(r.map_from_grid),
+            traversability_ms=r.traversability_ms,
+        )
+
+
+@dataclass
+class RobotStatus:
+    """A robot the service knows and its pipeline counters."""
+
+    robot_id: str
+    scans_fused: int
+    scans_dropped: int
+    scans_rejected: int
+    stamp_ns: int
+    sequence: int
+    map_from_sensor: Pose
+    last_error: str
+
+    @classmethod
+    def from_pb(cls, r: pb.RobotStatus) -> "RobotStatus":
+        return cls(r.robot_id, int(r.scans_fused), int(r.scans_dropped), int(r.scans_rejected), int(r.stamp_ns), int(r.sequence), Pose.from_pb(r.map_from_sensor), r.last_error)
+
+
+@dataclass
+class IngestResult:
+    """What ``Client.ingest`` returns once the cloud is fused."""
+
+    robot_id: str
+    sequence: int
+    cells_updated: int
+    timings_ms: dict
+
+
+@dataclass
+class ModelInfo:
+    """The loaded model."""
+
+    name: str
+    model_version: str
+    grid: Grid
+    features: Tuple[str, ...]
+    units: Tuple[str, ...]
+    #: The model's metadata (pillar spec, training, dataset hash).
+    metadata: dict
+    path: str
+    sha256: str
+
+
+# --------------------------------------------------------------------------
+# requests
+
+
+def points_array(points: Any, what: str = "points") -> np.ndarray:
+    """``points`` as a C-contiguous float32 ``[n, 3]`` array. A ``[n, k]``
+    array with ``k > 3`` (e.g. x, y, z, intensity) keeps its first three
+    columns; a flat array of ``3n`` values is reshaped. Finiteness is left
+    to the service, whose error names the field."""
+    a = np.asarray(points, dtype=np.float32)
+    if a.ndim == 1 and a.size % 3 == 0:
+        a = a.reshape(-1, 3)
+    if a.ndim != 2 or a.shape[1] < 3:
+        raise ValueError(f"{what} must be an [n, 3] array of x, y, z (m), got shape {a.shape}")
+    return np.ascontiguousarray(a[:, :3])
+
+
+def point_cloud_pb(points: Any, stamp_ns: int = 0, frame_id: str = "") -> pb.PointCloud:
+    """A ``PointCloud`` message; the coordinates are written as one packed
+    field (fast for 100k+ points)."""
+    xyz = points_array(points)
+    msg = pb.PointCloud(stamp_ns=int(stamp_ns), frame_id=frame_id)
+    msg.MergeFromString(_packed_floats(1, xyz))
+    return msg
+
+
+def limits_pb(
+    profile: Optional[str] = None,
+    critical: Optional[Mapping[str, float]] = None,
+    weights: Optional[Mapping[str, float]] = None,
+    inscribed_radius_m: Optional[float] = None,
+) -> pb.RobotLimits:
+    """A preset (``profile="spot"``) or custom limits (``critical={"step":
+    0.3, ...}``, optional ``weights`` for the deterministic method and
+    ``inscribed_radius_m`` for Nav2 inflation). Neither: ``"spot"``."""
+    if critical is not None:
+        if profile is not None:
+            raise ValueError("give either profile or critical, not both")
+        weights = dict(weights or {})
+        extra = set(weights) - set(critical)
+        if extra:
+            raise ValueError(f"weights for features without a critical value: {sorted(extra)}")
+        custom = pb.CustomLimits(
+            thresholds=[pb.FeatureThreshold(feature=f, critical=float(c), weight=float(weights.get(f, 0.0))) for f, c in critical.items()],
+            inscribed_radius_m=float(inscribed_radius_m or 0.0),
+        )
+        return pb.RobotLimits(custom=custom)
+    if weights or inscribed_radius_m:
+        raise ValueError("weights and inscribed_radius_m go with critical=...; a profile carries its own")
+    return pb.RobotLimits(profile=profile or "spot")
+
+
+def method_pb(method: Union[str, int]) -> int:
+    if isinstance(method, int):
+        return method
+    try:
+        return _METHODS[method]
+    except KeyError:
+        raise ValueError(f"method must be one of {list(_METHODS)}, got {method!r}") from None
+
+
+def encoding_pb(encoding: Union[str, int]) -> int:
+    if isinstance(encoding, int):
+        return encoding
+    try:
+        return _ENCODINGS[encoding]
+    except KeyError:
+        raise ValueError(f"encoding must be one of {list(_ENCODINGS)}, got {encoding!r}") from None
+
+
+def traversability_request(
+    robot: Optional[str] = None,
+    *,
+    source: str = "fused",
+    feature_map: Optional[Union[FeatureMap, pb.FeatureMap]] = None,
+    profile: Optional[str] = None,
+    critical: Optional[Mapping[str, float]] = None,
+    weights: Optional[Mapping[str, float]] = None,
+    inscribed_radius_m: Optional[float] = None,
+    method: Union[str, int] = "probabilistic",
+    risk: float = 0.1,
+    encoding: Union[str, int] = "nav2",
+    ros_layout: bool = False,
+) -> pb.TraversabilityRequest:
+    """A ``TraversabilityRequest``: of ``robot``'s fused (``source="fused"``)
+    or latest single-scan (``"latest"``) map, or of ``feature_map`` sent
+    inline (then ``robot`` is not given)."""
+    req = pb.TraversabilityRequest(
+        limits=limits_pb(profile, critical, weights, inscribed_radius_m),
+        method=method_pb(method),
+        risk_tolerance=float(risk),
+        encoding=encoding_pb(encoding),
+        ros_layout=bool(ros_layout),
+    )
+    if feature_map is not None:
+        if robot is not None:
+            raise ValueError("give either robot or feature_map, not both")
+        req.inline_map.CopyFrom(feature_map.to_pb() if isinstance(feature_map, FeatureMap) else feature_map)
+    elif robot is None:
+        raise ValueError("give robot (with source='fused' or 'latest') or feature_map")
+    elif source == "fused":
+        req.fused_robot = robot
+    elif source == "latest":
+        req.latest_robot = robot
+    else:
+        raise ValueError(f"source must be one of {list(_SOURCES)}, got {source!r}")
+    return req
+
+
+# --------------------------------------------------------------------------
+# fast packed floats
+
+
+def _varint(v: int) -> bytes:
+    out = bytearray()
+    while True:
+        b = v & 0x7F
+        v >>= 7
+        if v:
+            out.append(b | 0x80)
+        else:
+            out.append(b)
+            return bytes(out)
+
+
+def _packed_floats(field_number: int, values: np.ndarray) -> bytes:
+    """The wire bytes of a packed ``repeated float`` field."""
+    raw = np.ascontiguousarray(values, dtype="<f4").tobytes()
+    if not raw:
+        return b""
+    return _varint((field_number << 3) | 2) + _varint(len(raw)) + raw
+
+
+def _floats(values: Sequence[float], expected: int, what: str) -> np.ndarray:
+    a = np.array(values, dtype=np.float32)  # upb containers convert in C
+    if a.size != expected:
+        raise ValueError(f"{what} has {a.size} values, the grid has {expected} cells")
+    return a
+
+
+__all__ = [
+    "FEATURES",
+    "UNITS",
+    "NAV2_INSCRIBED",
+    "NAV2_LETHAL",
+    "NAV2_UNKNOWN",
+    "OCCUPANCY_UNKNOWN",
+    "Pose",
+    "PoseLike",
+    "Grid",
+    "FeatureMap",
+    "FusedMap",
+    "CostMap",
+    "RobotStatus",
+    "IngestResult",
+    "ModelInfo",
+    "points_array",
+    "point_cloud_pb",
+    "limits_pb",
+    "traversability_request",
+]

@@ -1,0 +1,165 @@
+# The service config and the robot profiles, mounted together at
+# /etc/unrealnet (a projected volume, see deployment.yaml and fleet.yaml).
+#
+# unrealnet.toml is a copy of deploy/unrealnet.toml and the profiles are
+# verbatim copies of profiles/spot.toml and profiles/aliengo.toml;
+# `python deploy/validate.py` fails when they drift apart.
+# Per-Deployment differences (Zenoh on/off, client mode, the robots a
+# replica serves) are environment overrides in the Deployments, not here.
+# After editing: `kubectl -n unrealnet rollout restart deployment` (the
+# service reads its config once, at start).
+apiVersion: v1
+kind: ConfigMap
+metadata:
+  name: unrealnet-config
+  namespace: unrealnet
+  labels:
+    app.kubernetes.io/name: unrealnet
+    app.kubernetes.io/part-of: unrealnet
+data:
+  unrealnet.toml: |
+    # unrealnet service configuration: container / cluster profile.
+    #
+    # This is the file the image ships at /etc/unrealnet/unrealnet.toml and runs
+    # by default (`unrealnet serve --config /etc/unrealnet/unrealnet.toml`).
+    # The schema is `src/config.rs`: every section and every field is optional
+    # (a missing one takes the default shown here), and an unknown key is an
+    # error, so a typo fails at start-up instead of being ignored.
+    #
+    # Precedence, lowest to highest: defaults < this file < environment < flags.
+    #   Environment: UNREALNET_HTTP_ADDR, UNREALNET_GRPC_ADDR, UNREALNET_MODEL,
+    #     UNREALNET_ZENOH_ENABLED (true|false), UNREALNET_ZENOH_MODE,
+    #     UNREALNET_ZENOH_LISTEN, UNREALNET_ZENOH_CONNECT (comma-separated
+    #     endpoints; an empty value clears the list), UNREALNET_ZENOH_ROBOTS.
+    #   Flags of `unrealnet serve`: --http-addr, --grpc-addr, --model,
+    #     --zenoh-listen, --zenoh-connect (repeatable), --no-zenoh.
+    # Not configured here: UNREALNET_ORT_LIB (path of libonnxruntime.so.1.31.1;
+    # the image sets it to /usr/lib/unrealnet/libonnxruntime.so.1.31.1).
+
+    [server]
+    # HTTP/JSON API, web view, /healthz, /readyz and /metrics.
+    # 0.0.0.0 so the port is reachable from outside the container.
+    # Default: "127.0.0.1:8080".
+    http_addr = "0.0.0.0:8080"
+    # gRPC API (unrealnet.v1.Unrealnet), grpc.health.v1 and server reflection.
+    # Default: "127.0.0.1:50051".
+    grpc_addr = "0.0.0.0:50051"
+    # Largest accepted request (gRPC message or HTTP body), bytes; at least 1024.
+    # 64 MiB fits a ~130k-point cloud with extra fields. Default: 67108864.
+    max_message_bytes = 67108864
+
+    [model]
+    # The ONNX model. An absolute path is used as is; a relative one is looked up
+    # from the working directory, beside the executable, in the source tree and
+    # under /usr/share/unrealnet/. Default: "models/unrealnet-v1.onnx".
+    path = "/usr/share/unrealnet/models/unrealnet-v1.onnx"
+    # Threads per inference (ONNX Runtime intra-op); at least 1. Match the CPU
+    # the container is given (the k8s manifests give 2 cores). Default: 2.
+    intra_threads = 2
+
+    [limits]
+    # Largest accepted cloud, points; at least 1. Default: 1048576.
+    max_points = 1048576
+    # Most robots tracked (fused maps kept) at once; at least 1. Default: 64.
+    max_robots = 64
+
+    [fusion]
+    # Per-robot fused maps: world-aligned, robot-centred, scrolling.
+    # Cell edge, m; the model is trained at 0.05 m. Default: 0.05.
+    cell_size_m = 0.05
+    # Cells per side, 1..=8192 (200 x 0.05 m = 10 m). Default: 200.
+    cells_per_side = 200
+    # A cloud without its own pose takes the robot's pose message nearest in time
+    # if it is within this many ms; otherwise the cloud is refused; >= 0.
+    # Default: 200.0.
+    max_pose_age_ms = 200.0
+
+    [zenoh]
+    # Open a Zenoh session at all (false: gRPC/HTTP only). Default: true.
+    enabled = true
+    # "peer" or "client". Standalone container: a peer that robots connect to on
+    # 7447. Behind a zenohd router (docker-compose, Kubernetes) the deployment
+    # overrides this with UNREALNET_ZENOH_MODE=client and
+    # UNREALNET_ZENOH_CONNECT=tcp/<router>:7447. Default: "peer".
+    mode = "peer"
+    # Endpoints to listen on (peer mode), e.g. "tcp/0.0.0.0:7447",
+    # "tcp/[::]:7447". Default: [] (listen on nothing).
+    listen = ["tcp/0.0.0.0:7447"]
+    # Endpoints to connect to, e.g. a router "tcp/zenohd:7447"; client mode
+    # needs at least one. Default: [].
+    connect = []
+    # Multicast scouting (discovery on the LAN). Off: explicit endpoints only,
+    # which is what works across container networks. Default: false.
+    multicast_scouting = false
+    # First key segment of the service's keys:
+    #   {key_prefix}/robots/{robot}/cloud    robot -> service (RobotCloud protobuf)
+    #   {key_prefix}/robots/{robot}/pose     robot -> service (RobotPose)
+    #   {key_prefix}/robots/{robot}/costmap  service -> all (TraversabilityResponse)
+    #   {key_prefix}/query/costmap           queryable (TraversabilityRequest)
+    # One key segment without wildcards. Default: "unrealnet".
+    key_prefix = "unrealnet"
+    # The robots this replica serves: one key-expression segment matched against
+    # {robot}, e.g. "*" (all), "fleet-a-*". Replicas split a fleet by disjoint
+    # expressions (Kubernetes: UNREALNET_ZENOH_ROBOTS per fleet Deployment).
+    # Default: "*".
+    robots = "*"
+    # Also ingest ROS 2 sensor_msgs/PointCloud2 and nav_msgs/Odometry (CDR) from
+    # rmw_zenoh and zenoh-bridge-ros2dds keys; the robot id is the topic's
+    # namespace. Default: true.
+    ros = true
+    # Robot id for ROS topics without a namespace (e.g. a bare /points):
+    # 1-64 characters of A-Z a-z 0-9 _ -. Default: "robot".
+    ros_default_robot = "robot"
+    # Robot profile of the cost maps published on {key_prefix}/robots/{robot}/costmap
+    # after each update: a preset, "spot" or "aliengo". Default: "spot".
+    publish_profile = "spot"
+    # Risk tolerance of the published cost maps (probabilistic method): the
+    # largest accepted probability that a cell is untraversable, in (0, 1].
+    # Default: 0.1.
+    publish_risk_tolerance = 0.1
+---
+# The preset robot profiles. The service's presets (`spot`, `aliengo`) are
+# compiled into the binary from these same files; this ConfigMap makes them
+# readable in the pod (/etc/unrealnet/profiles/*.toml), e.g. for
+# `kubectl exec ... -- unrealnet traversability --robot /etc/unrealnet/profiles/spot.toml ...`
+# and as the reference for clients that send custom critical values.
+# Editing it does NOT change the service's presets.
+apiVersion: v1
+kind: ConfigMap
+metadata:
+  name: unrealnet-profiles
+  namespace: unrealnet
+  labels:
+    app.kubernetes.io/name: unrealnet
+    app.kubernetes.io/part-of: unrealnet
+data:
+  spot.toml: |
+    # Boston Dynamics Spot.
+    # step 0.30 m and slope 30 deg (0.52 rad) are the manufacturer's published
+    # limits (Spot specifications: "max step height 30 cm", "slopes +-30 deg").
+    # The rest are argued, not measured: a foot (~5 cm pad) copes with a foothold
+    # tilted 40 deg (0.70 rad) and 4 cm of unevenness under it; body-scale
+    # unevenness of 8 cm is about a third of its ~0.5 m leg clearance.
+    name = "spot"
+    inscribed_radius_m = 0.25   # half of Spot's 0.5 m body width
+
+    [critical]
+    step = 0.30          # m
+    local_slope = 0.70   # rad
+    local_rough = 0.04   # m
+    slope = 0.52         # rad
+    rough = 0.08         # m
+  aliengo.toml: |
+    # Unitree AlienGo (standing height ~0.4 m, two 0.25 m leg links).
+    # Argued values, not a published spec: about half Spot's step (0.15 m),
+    # slopes of 25 deg (0.44 rad) for the body and 35 deg (0.61 rad) under a
+    # foot, and proportionally less unevenness for its smaller (~2 cm) feet.
+    name = "aliengo"
+    inscribed_radius_m = 0.15   # half of its ~0.3 m body width
+
+    [critical]
+    step = 0.15          # m
+    local_slope = 0.61   # rad
+    local_rough = 0.025  # m
+    slope = 0.44         # rad
+    rough = 0.05         # m

@@ -1,0 +1,184 @@
+//! `unrealnet demo`: the whole system on one machine. The server (shipped
+//! model, gRPC, HTTP + web view, an embedded Zenoh peer), a simulated robot
+//! walking through a generated environment and publishing clouds and poses
+//! over Zenoh at 10 Hz, and a planner asking for cost maps for two robot
+//! profiles at two risk tolerances. Prints a status line per second.
+
+use crate::api::pb::{self, unrealnet_client::UnrealnetClient};
+use crate::cli::serve::{ServeArgs, build_config};
+use crate::sim::walker::Walker;
+use clap::Args;
+use prost::Message;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+/// Arguments of `unrealnet demo`.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Stop after this many seconds (default: run until Ctrl-C).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Seed of the generated environment.
+    #[arg(long, default_value_t = 5)]
+    pub env_seed: u64,
+    /// Robot id.
+    #[arg(long, default_value = "demo-robot")]
+    pub robot: String,
+    /// Scans per second.
+    #[arg(long, default_value_t = 10.0)]
+    pub rate_hz: f64,
+    /// HTTP address of the server (web view).
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    pub http_addr: String,
+    /// gRPC address of the server.
+    #[arg(long, default_value = "127.0.0.1:50051")]
+    pub grpc_addr: String,
+    /// Zenoh endpoint the server listens on (the robot connects to it).
+    #[arg(long, default_value = "tcp/127.0.0.1:7447")]
+    pub zenoh_listen: String,
+    /// Run only the simulated robot, publishing to this Zenoh endpoint (e.g. a
+    /// zenohd router); no server, no planner.
+    #[arg(long)]
+    pub robot_only: Option<String>,
+}
+
+fn pose_pb(p: &nalgebra::Isometry3<f64>) -> pb::Pose {
+    let [x_m, y_m, z_m, qx, qy, qz, qw] = crate::service::pose7(p);
+    pb::Pose { x_m, y_m, z_m, qx, qy, qz, qw }
+}
+
+async fn robot_session(endpoint: &str) -> anyhow::Result<zenoh::Session> {
+    let cfg = crate::config::ZenohConfig { connect: vec![endpoint.to_string()], ..Default::default() };
+    Ok(crate::api::zenoh::open(&cfg).await?)
+}
+
+/// The simulated robot: a scan and a pose every `1 / rate_hz` s.
+async fn run_robot(session: zenoh::Session, robot: String, seed: u64, rate_hz: f64, published: Arc<AtomicU64>) -> anyhow::Result<()> {
+    let mut walker = tokio::task::spawn_blocking(move || Walker::new(seed)).await??;
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rate_hz.max(0.1)));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    loop {
+        tick.tick().await;
+        let (w, pose, points) = tokio::task::spawn_blocking(move || {
+            let (pose, points) = walker.step();
+            (walker, pose, points)
+        })
+        .await?;
+        walker = w;
+        let stamp_ns = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
+        let pose_msg = pb::RobotPose { robot_id: robot.clone(), stamp_ns, map_from_sensor: Some(pose_pb(&pose)) };
+        session.put(format!("unrealnet/robots/{robot}/pose"), pose_msg.encode_to_vec()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+        let cloud = pb::RobotCloud {
+            robot_id: robot.clone(),
+            cloud: Some(pb::PointCloud { xyz_m: points.iter().flatten().copied().collect(), stamp_ns, frame_id: "sim_lidar".into() }),
+            map_from_sensor: Some(pose_pb(&pose)),
+        };
+        session.put(format!("unrealnet/robots/{robot}/cloud"), cloud.encode_to_vec()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+        published.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// The planner: cost maps for two profiles at two risks, once a second.
+async fn run_planner(grpc: String, robot: String, queries: Arc<AtomicU64>, failures: Arc<AtomicU64>) -> anyhow::Result<()> {
+    let mut client = UnrealnetClient::connect(format!("http://{grpc}")).await?.max_decoding_message_size(64 << 20);
+    let mut tick = tokio::time::interval(Duration::from_secs(1));
+    loop {
+        tick.tick().await;
+        for profile in ["spot", "aliengo"] {
+            for risk in [0.05, 0.3] {
+                let req = pb::TraversabilityRequest {
+                    source: Some(pb::traversability_request::Source::FusedRobot(robot.clone())),
+                    limits: Some(pb::RobotLimits { limits: Some(pb::robot_limits::Limits::Profile(profile.into())) }),
+                    risk_tolerance: risk,
+                    encoding: pb::CostEncoding::Nav2 as i32,
+                    ..Default::default()
+                };
+                match client.query_traversability(req).await {
+                    Ok(_) => {
+                        queries.fetch_add(1, Ordering::Relaxed);
+                    }
+                    // before the robot's first scan is fused it is unknown
+                    Err(e) if e.code() == tonic::Code::NotFound => {}
+                    Err(_) => {
+                        failures.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Runs `unrealnet demo`.
+pub fn run(a: &DemoArgs) -> anyhow::Result<()> {
+    let rt = tokio::runtime::Runtime::new()?;
+    rt.block_on(async move {
+        let published = Arc::new(AtomicU64::new(0));
+        let deadline = a.duration.map(|d| Instant::now() + Duration::from_secs_f64(d));
+        if let Some(endpoint) = &a.robot_only {
+            let session = robot_session(endpoint).await?;
+            eprintln!("unrealnet demo: robot `{}` publishing to {endpoint} at {} Hz", a.robot, a.rate_hz);
+            let robot = tokio::spawn(run_robot(session, a.robot.clone(), a.env_seed, a.rate_hz, published.clone()));
+            wait(deadline).await;
+            robot.abort();
+            return Ok(());
+        }
+        let config = build_config(&ServeArgs {
+            http_addr: Some(a.http_addr.clone()),
+            grpc_addr: Some(a.grpc_addr.clone()),
+            zenoh_listen: vec![a.zenoh_listen.clone()],
+            ..ServeArgs::default()
+        })?;
+        let running = crate::server::start(config).await?;
+        eprintln!(
+            "unrealnet demo: web view http://{}/  gRPC {}  Zenoh {}  (model {})",
+            running.http_addr,
+            running.grpc_addr,
+            a.zenoh_listen,
+            running.service.model().metadata().name
+        );
+        eprintln!("unrealnet demo: generating the environment and starting robot `{}` ...", a.robot);
+        let session = robot_session(&a.zenoh_listen).await?;
+        let (queries, failures) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
+        let robot = tokio::spawn(run_robot(session, a.robot.clone(), a.env_seed, a.rate_hz, published.clone()));
+        let planner = tokio::spawn(run_planner(running.grpc_addr.to_string(), a.robot.clone(), queries.clone(), failures.clone()));
+        let svc = running.service.clone();
+        let start = Instant::now();
+        let status = async {
+            let mut tick = tokio::time::interval(Duration::from_secs(1));
+            tick.tick().await;
+            loop {
+                tick.tick().await;
+                let s = svc.robots().ok().and_then(|rs| rs.into_iter().find(|r| r.robot_id == a.robot));
+                let (fused, dropped, rejected, latency) =
+                    s.as_ref().map_or((0, 0, 0, 0.0), |s| (s.scans_fused, s.scans_dropped, s.scans_rejected, s.last_pipeline_ms));
+                println!(
+                    "t={:>5.1}s published={} fused={} dropped={} rejected={} pipeline={:.1}ms costmap_queries={} failed={}",
+                    start.elapsed().as_secs_f64(),
+                    published.load(Ordering::Relaxed),
+                    fused,
+                    dropped,
+                    rejected,
+                    latency,
+                    queries.load(Ordering::Relaxed),
+                    failures.load(Ordering::Relaxed)
+                );
+            }
+        };
+        tokio::select! {
+            _ = status => {}
+            _ = wait(deadline) => {}
+            r = robot => { if let Ok(Err(e)) = r { eprintln!("unrealnet demo: robot stopped: {e}"); } }
+        }
+        planner.abort();
+        running.shutdown().await;
+        Ok(())
+    })
+}
+
+async fn wait(deadline: Option<Instant>) {
+    match deadline {
+        Some(d) => tokio::time::sleep_until(d.into()).await,
+        None => crate::cli::serve::shutdown_signal().await,
+    }
+}
