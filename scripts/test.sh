@@ -12,3 +12,10 @@ export UNREALNET_BIN="$PWD/target/debug/unrealnet"
 PYTESTS=(training/tests)
 [ -d clients/python/tests ] && PYTESTS+=(clients/python/tests)
 .venv/bin/python -m pytest -q "${PYTESTS[@]}"
+# the web view in headless Chromium against a running demo (.ci/run installs
+# Debian's chromium; elsewhere: apt-get install chromium)
+if command -v chromium >/dev/null; then
+  bash scripts/webview_check.sh target/debug/unrealnet out/web_view.png
+else
+  echo "note: web view check not run: chromium is not installed (apt-get install chromium)"
+fi

@@ -286,8 +286,7 @@ mod tests {
         c.zenoh.mode = "client".into();
         assert!(c.validate().unwrap_err().to_string().contains("zenoh.connect"));
         let mut c = Config::default();
-        let mut z = ZenohConfig::default();
-        z.robots = "fleet-a-*".into();
+        let z = ZenohConfig { robots: "fleet-a-*".into(), ..Default::default() };
         assert_eq!(z.robots_key_expr(), "fleet-a-$*");
         let mut c2 = Config::default();
         c2.zenoh.robots = "fleet-a-*".into();

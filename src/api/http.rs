@@ -144,7 +144,10 @@ struct LayersQuery {
     fields: Option<usize>,
 }
 
-fn parse_cloud(svc: &Service, headers: &HeaderMap, q: &LayersQuery, body: &Bytes) -> Result<(Vec<[f32; 3]>, Option<nalgebra::Isometry3<f64>>, u64)> {
+/// A parsed cloud body: points (sensor frame), optional pose, stamp (ns).
+type CloudBodyParts = (Vec<[f32; 3]>, Option<nalgebra::Isometry3<f64>>, u64);
+
+fn parse_cloud(svc: &Service, headers: &HeaderMap, q: &LayersQuery, body: &Bytes) -> Result<CloudBodyParts> {
     let ctype = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("");
     if ctype.starts_with("application/octet-stream") {
         let fields = q.fields.unwrap_or(3);
@@ -152,7 +155,7 @@ fn parse_cloud(svc: &Service, headers: &HeaderMap, q: &LayersQuery, body: &Bytes
             return Err(Error::invalid("fields", format!("must be 3 to 16 float32 values per point, got {fields}")));
         }
         let stride = 4 * fields;
-        if body.len() % stride != 0 {
+        if !body.len().is_multiple_of(stride) {
             return Err(Error::invalid("body", format!("{} bytes is not a whole number of {fields}-float32 points ({stride} bytes each)", body.len())));
         }
         let f = |b: &[u8]| f32::from_le_bytes([b[0], b[1], b[2], b[3]]);

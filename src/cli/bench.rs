@@ -7,38 +7,24 @@
 //! probabilistic function for the Spot preset, then Nav2 costs).
 
 use crate::api::convert::prediction_to_pb;
-use crate::cli::predict::{load_model, read_points};
+use crate::cli::predict::{CloudModelArgs, load_model, read_points};
 use crate::core::profile::RobotProfile;
 use crate::core::traversability::{Method, nav2_costs, traversability};
-use crate::io::CloudFormat;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use prost::Message;
 use serde_json::json;
-use std::path::PathBuf;
 use std::time::Instant;
 
 /// Arguments of `unrealnet bench`.
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// The cloud (e.g. the real Ouster frame).
-    #[arg(long)]
-    pub cloud: PathBuf,
-    /// Format, when the extension does not tell.
-    #[arg(long)]
-    pub format: Option<CloudFormat>,
-    /// The ONNX model.
-    #[arg(long, default_value = "models/unrealnet-v1.onnx")]
-    pub model: PathBuf,
-    /// Cores for inference.
-    #[arg(long, default_value_t = 2)]
-    pub threads: usize,
+    /// Cloud (e.g. the real Ouster frame) and model.
+    #[command(flatten)]
+    pub input: CloudModelArgs,
     /// Timed runs (after 5 warm-up runs).
     #[arg(long, default_value_t = 100)]
     pub iterations: usize,
-    /// Remove NaN/Inf points instead of refusing the cloud.
-    #[arg(long)]
-    pub drop_nonfinite: bool,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -53,8 +39,9 @@ fn stats(v: &mut [f64]) -> (f64, f64) {
 
 /// Runs `unrealnet bench`.
 pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
-    let model = load_model(&a.model, a.threads)?;
-    let (points, _) = read_points(&a.cloud, a.format, a.drop_nonfinite)?;
+    let i = &a.input;
+    let model = load_model(&i.model, i.threads)?;
+    let (points, _) = read_points(&i.cloud, i.format, i.drop_nonfinite)?;
     let profile = RobotProfile::preset("spot")?;
     let iterations = a.iterations.max(1);
     let mut t = [Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new()];
@@ -92,7 +79,7 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     if a.json {
         println!("{}", serde_json::Value::Object(out));
     } else {
-        println!("{} points, {} runs, model {}, {} inference threads", points.len(), iterations, model.metadata().name, a.threads);
+        println!("{} points, {} runs, model {}, {} inference threads", points.len(), iterations, model.metadata().name, i.threads);
         println!("{:<16} {:>10} {:>10} {:>22}", "stage", "median ms", "p95 ms", "paper (Ryzen+RTX3060)");
         for (name, median, p95, paper) in rows {
             println!("{name:<16} {median:>10.2} {p95:>10.2} {paper:>22.2}");

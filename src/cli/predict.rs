@@ -12,11 +12,9 @@ use clap::Args;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
-/// Arguments of `unrealnet predict`. Writes `prediction.json` (summaries,
-/// timings), `prediction.safetensors` (every cell: `mean`, `stddev`
-/// `[7, N, N]`, `observed`) and a PNG per layer.
+/// A cloud file and the model to run on it (shared by `predict` and `bench`).
 #[derive(Debug, Args)]
-pub struct PredictArgs {
+pub struct CloudModelArgs {
     /// The cloud, in a level sensor frame (x forward, y left, z up).
     #[arg(long)]
     pub cloud: PathBuf,
@@ -32,6 +30,16 @@ pub struct PredictArgs {
     /// Remove NaN/Inf points (and report how many) instead of refusing the cloud.
     #[arg(long)]
     pub drop_nonfinite: bool,
+}
+
+/// Arguments of `unrealnet predict`. Writes `prediction.json` (summaries,
+/// timings), `prediction.safetensors` (every cell: `mean`, `stddev`
+/// `[7, N, N]`, `observed`) and a PNG per layer.
+#[derive(Debug, Args)]
+pub struct PredictArgs {
+    /// Cloud and model.
+    #[command(flatten)]
+    pub input: CloudModelArgs,
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
@@ -53,8 +61,9 @@ pub fn read_points(path: &Path, format: Option<CloudFormat>, drop: bool) -> crat
 
 /// Runs `unrealnet predict`.
 pub fn run(a: &PredictArgs) -> anyhow::Result<()> {
-    let model = load_model(&a.model, a.threads)?;
-    let (points, dropped) = read_points(&a.cloud, a.format, a.drop_nonfinite)?;
+    let i = &a.input;
+    let model = load_model(&i.model, i.threads)?;
+    let (points, dropped) = read_points(&i.cloud, i.format, i.drop_nonfinite)?;
     create_out_dir(&a.out)?;
     let p = model.predict(&points)?;
     let side = p.map.grid.cells_per_side;
@@ -75,7 +84,7 @@ pub fn run(a: &PredictArgs) -> anyhow::Result<()> {
     let obs: Vec<f32> = p.map.observed.iter().map(|&o| f32::from(u8::from(o))).collect();
     crate::render::write_layer_png_in(&a.out.join("observed.png"), &obs, side, (0.0, 1.0))?;
     let report = json!({
-        "cloud": a.cloud, "model": { "path": model.path(), "sha256": model.sha256(), "name": model.metadata().name, "version": model.metadata().model_version },
+        "cloud": i.cloud, "model": { "path": model.path(), "sha256": model.sha256(), "name": model.metadata().name, "version": model.metadata().model_version },
         "grid": p.map.grid, "frame": "G (the cloud taken as level: x forward, y left, z up; heights relative to the sensor)",
         "points_in": points.len(), "points_dropped_nonfinite": dropped, "points_used": p.points_used,
         "points_outside_grid": p.points_outside_grid, "points_outside_height_range": p.points_outside_height_range,

@@ -6,7 +6,7 @@ use crate::error::{Error, Result};
 /// returns it as points. Refuses empty, oversized or non-finite clouds with a
 /// message naming `field` and the first offending point.
 pub fn points_from_flat(xyz: &[f32], field: &str, max_points: usize) -> Result<Vec<[f32; 3]>> {
-    if xyz.len() % 3 != 0 {
+    if !xyz.len().is_multiple_of(3) {
         return Err(Error::invalid(field, format!("holds {} floats, not a multiple of 3 (x, y, z per point)", xyz.len())));
     }
     let points: Vec<[f32; 3]> = xyz.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();

@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Loads the web view in headless Chromium (Debian's `chromium`) against a
+# running demo and checks that the map canvas shows data, not a blank; saves a
+# screenshot. Usage: scripts/webview_check.sh [BIN] [OUT_PNG]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+BIN="${1:-target/release/unrealnet}"
+PNG="${2:-out/web_view.png}"
+CHROMIUM="${CHROMIUM:-$(command -v chromium || command -v chromium-browser || true)}"
+[ -n "$CHROMIUM" ] || { echo "error: chromium not found (apt-get install chromium)" >&2; exit 1; }
+HTTP=127.0.0.1:18480 GRPC=127.0.0.1:18451 ZEN=tcp/127.0.0.1:18447
+mkdir -p "$(dirname "$PNG")"
+"$BIN" demo --duration 90 --http-addr $HTTP --grpc-addr $GRPC --zenoh-listen $ZEN > out/webview_demo.log 2>&1 &
+DEMO=$!
+trap 'kill $DEMO 2>/dev/null || true' EXIT
+# wait until the robot has fused a few scans
+for _ in $(seq 1 120); do
+  if curl -fs "http://$HTTP/v1/robots" 2>/dev/null | grep -q '"scans_fused":[1-9][0-9]*'; then break; fi
+  sleep 0.5
+done
+sleep 3
+URL="http://$HTTP/?robot=demo-robot&layer=elevation"
+FLAGS=(--headless --no-sandbox --disable-gpu --disable-quic --no-first-run --disable-background-networking
+       --disable-component-update --disable-sync --user-data-dir="$(mktemp -d)" --virtual-time-budget=8000)
+DOM=$("$CHROMIUM" "${FLAGS[@]}" --dump-dom "$URL" 2>/dev/null)
+"$CHROMIUM" "${FLAGS[@]}" --window-size=1400,900 --screenshot="$PNG" "$URL" >/dev/null 2>&1 || true
+cells=$(printf '%s' "$DOM" | grep -o 'data-drawn-cells="[0-9]*"' | head -1 | grep -o '[0-9]*' || echo 0)
+ready=$(printf '%s' "$DOM" | grep -c 'data-ready="1"' || true)
+echo "web view: ready=$ready drawn cells=$cells screenshot=$PNG"
+[ "$ready" -ge 1 ] && [ "$cells" -gt 100 ] || { echo "error: the map canvas shows no data" >&2; exit 1; }
