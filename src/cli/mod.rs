@@ -7,6 +7,7 @@ pub mod demo;
 pub mod features;
 pub mod pillarize;
 pub mod predict;
+pub mod query;
 pub mod serve;
 pub mod traversability;
 
@@ -36,6 +37,8 @@ pub enum Command {
     Demo(demo::DemoArgs),
     /// Predict the learned features of one cloud with the ONNX model.
     Predict(predict::PredictArgs),
+    /// Ask a running service over gRPC (the Rust client crate).
+    Query(query::QueryArgs),
     /// Time the per-scan pipeline (the paper's timing table).
     Bench(bench::BenchArgs),
     /// Run the service: gRPC, HTTP/JSON + web view, Zenoh.
@@ -53,6 +56,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Predict(a) => predict::run(&a),
         Command::Demo(a) => demo::run(&a),
         Command::Bench(a) => bench::run(&a),
+        Command::Query(a) => query::run(&a),
     }
 }
 

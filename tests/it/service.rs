@@ -402,3 +402,35 @@ async fn ros2_pointcloud2_and_odometry_over_zenoh() {
     ros.close().await.unwrap();
     r.shutdown().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rust_client_crate_and_query_subcommand() {
+    let r = server::start(test_config(None)).await.unwrap();
+    let addr = format!("http://{}", r.grpc_addr);
+    let mut c = unrealnet_client::Client::connect(addr.clone()).await.unwrap();
+    c.raw()
+        .ingest_cloud(unrealnet_client::pb::RobotCloud {
+            robot_id: "q1".into(),
+            cloud: Some(unrealnet_client::pb::PointCloud { xyz_m: ouster_xyz(), stamp_ns: 5, frame_id: String::new() }),
+            map_from_sensor: None,
+        })
+        .await
+        .unwrap();
+    let t = c.cost_map(unrealnet_client::Source::Fused("q1".into()), "aliengo", 0.3, unrealnet_client::pb::CostEncoding::Nav2).await.unwrap();
+    assert_eq!((t.profile_name.as_str(), t.sequence, t.nav2_cost.len()), ("aliengo", 1, 40_000));
+    let e = c.fused_map("nope").await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::NotFound);
+    // the CLI subcommand, as a user runs it
+    let out = tokio::process::Command::new(env!("CARGO_BIN_EXE_unrealnet"))
+        .args(["query", "--addr", &addr, "costmap", "--robot", "q1", "--profile", "spot"])
+        .output()
+        .await
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["profile"], "spot");
+    assert_eq!(v["cells"], 40_000);
+    let sum: u64 = ["free", "graded", "inscribed", "lethal", "unknown"].iter().map(|k| v[*k].as_u64().unwrap()).sum();
+    assert_eq!(sum, 40_000);
+    r.shutdown().await;
+}

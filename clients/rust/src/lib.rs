@@ -1,0 +1,99 @@
+//! Rust client of the unrealnet service: the generated gRPC stubs ([`pb`])
+//! and [`Client`], a thin typed wrapper for the common calls.
+//!
+//! Frames, units and cell order are documented in
+//! `proto/unrealnet/v1/unrealnet.proto`: metres and radians, x forward,
+//! y left, z up; layers row-major with row 0 the forward-most row and col 0
+//! the left-most column.
+
+/// The generated protobuf types and the tonic client.
+#[allow(missing_docs, clippy::all)]
+pub mod pb {
+    tonic::include_proto!("unrealnet.v1");
+}
+
+use pb::unrealnet_client::UnrealnetClient;
+use tonic::transport::Channel;
+
+/// Largest message accepted or sent (a fused map with all layers is ~2 MB,
+/// a 130k-point cloud ~1.6 MB).
+pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
+
+/// A connected client.
+#[derive(Debug, Clone)]
+pub struct Client {
+    inner: UnrealnetClient<Channel>,
+}
+
+/// Where a cost map's features come from.
+#[derive(Debug, Clone)]
+pub enum Source {
+    /// The robot's fused map.
+    Fused(String),
+    /// The robot's latest single-scan prediction.
+    Latest(String),
+}
+
+impl Client {
+    /// Connects to `addr` (`http://127.0.0.1:50051`).
+    pub async fn connect(addr: impl Into<String>) -> Result<Self, tonic::transport::Error> {
+        let inner = UnrealnetClient::connect(addr.into())
+            .await?
+            .max_decoding_message_size(MAX_MESSAGE_BYTES)
+            .max_encoding_message_size(MAX_MESSAGE_BYTES);
+        Ok(Self { inner })
+    }
+
+    /// The generated client, for calls without a helper here.
+    pub fn raw(&mut self) -> &mut UnrealnetClient<Channel> {
+        &mut self.inner
+    }
+
+    /// Features of one cloud (`xyz_m`: x, y, z, ... in the sensor frame, m).
+    pub async fn predict(&mut self, xyz_m: Vec<f32>) -> Result<pb::PredictFeaturesResponse, tonic::Status> {
+        let req = pb::PredictFeaturesRequest {
+            cloud: Some(pb::PointCloud { xyz_m, stamp_ns: 0, frame_id: String::new() }),
+            map_from_sensor: None,
+        };
+        Ok(self.inner.predict_features(req).await?.into_inner())
+    }
+
+    /// A cost map for a named profile (`spot`, `aliengo`) at `risk_tolerance`
+    /// in (0, 1], encoded per `encoding`.
+    pub async fn cost_map(
+        &mut self,
+        source: Source,
+        profile: &str,
+        risk_tolerance: f64,
+        encoding: pb::CostEncoding,
+    ) -> Result<pb::TraversabilityResponse, tonic::Status> {
+        use pb::traversability_request::Source as S;
+        let req = pb::TraversabilityRequest {
+            source: Some(match source {
+                Source::Fused(r) => S::FusedRobot(r),
+                Source::Latest(r) => S::LatestRobot(r),
+            }),
+            limits: Some(pb::RobotLimits { limits: Some(pb::robot_limits::Limits::Profile(profile.into())) }),
+            method: pb::TraversabilityMethod::Probabilistic as i32,
+            risk_tolerance,
+            encoding: encoding as i32,
+            ros_layout: false,
+        };
+        Ok(self.inner.query_traversability(req).await?.into_inner())
+    }
+
+    /// A robot's fused map.
+    pub async fn fused_map(&mut self, robot_id: &str) -> Result<pb::FusedMap, tonic::Status> {
+        Ok(self.inner.get_fused_map(pb::GetFusedMapRequest { robot_id: robot_id.into() }).await?.into_inner())
+    }
+
+    /// The robots the service knows.
+    pub async fn robots(&mut self) -> Result<Vec<pb::RobotStatus>, tonic::Status> {
+        Ok(self.inner.list_robots(pb::ListRobotsRequest {}).await?.into_inner().robots)
+    }
+
+    /// The loaded model.
+    pub async fn model_info(&mut self) -> Result<pb::ModelInfo, tonic::Status> {
+        Ok(self.inner.get_model_info(pb::GetModelInfoRequest {}).await?.into_inner())
+    }
+}

@@ -1,0 +1,102 @@
+//! `unrealnet query ...`: ask a running service over gRPC, through the Rust
+//! client crate `clients/rust` (`unrealnet-client`).
+
+use clap::{Args, Subcommand};
+use serde_json::json;
+use std::path::PathBuf;
+use unrealnet_client::{Client, Source, pb};
+
+/// Arguments of `unrealnet query`.
+#[derive(Debug, Args)]
+pub struct QueryArgs {
+    /// The service's gRPC address.
+    #[arg(long, default_value = "http://127.0.0.1:50051")]
+    pub addr: String,
+    /// What to ask.
+    #[command(subcommand)]
+    pub what: QueryWhat,
+}
+
+/// The queries.
+#[derive(Debug, Subcommand)]
+pub enum QueryWhat {
+    /// The robots and their pipeline counters.
+    Robots,
+    /// The loaded model.
+    Model,
+    /// A cost map of a robot's fused map: summary as JSON.
+    Costmap {
+        /// Robot id.
+        #[arg(long)]
+        robot: String,
+        /// Preset profile.
+        #[arg(long, default_value = "spot")]
+        profile: String,
+        /// Risk tolerance in (0, 1].
+        #[arg(long, default_value_t = 0.1)]
+        risk: f64,
+        /// Use the latest single-scan prediction instead of the fused map.
+        #[arg(long)]
+        latest: bool,
+    },
+    /// A robot's fused map: summary as JSON.
+    FusedMap {
+        /// Robot id.
+        #[arg(long)]
+        robot: String,
+    },
+    /// Predict the features of a cloud file (sent as is, sensor frame).
+    Predict {
+        /// The cloud.
+        #[arg(long)]
+        cloud: PathBuf,
+    },
+}
+
+fn status_err(s: tonic::Status) -> anyhow::Error {
+    anyhow::anyhow!("{:?}: {}", s.code(), s.message())
+}
+
+/// Runs `unrealnet query`; prints one JSON object.
+pub fn run(a: &QueryArgs) -> anyhow::Result<()> {
+    let rt = tokio::runtime::Runtime::new()?;
+    let out = rt.block_on(async {
+        let mut c = Client::connect(a.addr.clone()).await.map_err(|e| anyhow::anyhow!("cannot connect to {}: {e}", a.addr))?;
+        let v = match &a.what {
+            QueryWhat::Robots => {
+                let rs = c.robots().await.map_err(status_err)?;
+                json!({ "robots": rs.iter().map(|r| json!({ "robot_id": r.robot_id, "scans_fused": r.scans_fused,
+                    "scans_dropped": r.scans_dropped, "scans_rejected": r.scans_rejected, "sequence": r.sequence,
+                    "last_error": r.last_error })).collect::<Vec<_>>() })
+            }
+            QueryWhat::Model => {
+                let m = c.model_info().await.map_err(status_err)?;
+                json!({ "name": m.name, "model_version": m.model_version, "features": m.features, "sha256": m.sha256 })
+            }
+            QueryWhat::Costmap { robot, profile, risk, latest } => {
+                let src = if *latest { Source::Latest(robot.clone()) } else { Source::Fused(robot.clone()) };
+                let t = c.cost_map(src, profile, *risk, pb::CostEncoding::Nav2).await.map_err(status_err)?;
+                let count = |f: &dyn Fn(u8) -> bool| t.nav2_cost.iter().filter(|&&v| f(v)).count();
+                json!({ "robot_id": t.robot_id, "profile": t.profile_name, "risk_tolerance": t.risk_tolerance,
+                    "sequence": t.sequence, "stamp_ns": t.stamp_ns, "age_ms": t.age_ms, "cells": t.nav2_cost.len(),
+                    "free": count(&|v| v == 0), "graded": count(&|v| (1..=252).contains(&v)), "inscribed": count(&|v| v == 253),
+                    "lethal": count(&|v| v == 254), "unknown": count(&|v| v == 255) })
+            }
+            QueryWhat::FusedMap { robot } => {
+                let f = c.fused_map(robot).await.map_err(status_err)?;
+                let observed = f.observation_count.iter().filter(|&&n| n > 0).count();
+                json!({ "robot_id": f.robot_id, "sequence": f.sequence, "stamp_ns": f.stamp_ns,
+                    "cells": f.observation_count.len(), "observed_cells": observed })
+            }
+            QueryWhat::Predict { cloud } => {
+                let pc = crate::io::read_cloud(cloud, None)?;
+                let p = c.predict(pc.xyz.iter().flatten().copied().collect()).await.map_err(status_err)?;
+                json!({ "points_used": p.points_used, "points_outside_grid": p.points_outside_grid,
+                    "layers": p.map.map_or(0, |m| m.layers.len()), "model_version": p.model_version })
+            }
+        };
+        anyhow::Ok(v)
+    })?;
+    println!("{out}");
+    Ok(())
+}
