@@ -10,7 +10,7 @@ CHROMIUM="${CHROMIUM:-$(command -v chromium || command -v chromium-browser || tr
 [ -n "$CHROMIUM" ] || { echo "error: chromium not found (apt-get install chromium)" >&2; exit 1; }
 HTTP=127.0.0.1:18480 GRPC=127.0.0.1:18451 ZEN=tcp/127.0.0.1:18447
 mkdir -p "$(dirname "$PNG")"
-"$BIN" demo --duration 90 --http-addr $HTTP --grpc-addr $GRPC --zenoh-listen $ZEN > out/webview_demo.log 2>&1 &
+"$BIN" demo --duration 300 --http-addr $HTTP --grpc-addr $GRPC --zenoh-listen $ZEN > out/webview_demo.log 2>&1 &
 DEMO=$!
 trap 'kill $DEMO 2>/dev/null || true' EXIT
 # wait until the robot has fused a few scans
@@ -21,10 +21,17 @@ done
 sleep 3
 URL="http://$HTTP/?robot=demo-robot&layer=elevation"
 FLAGS=(--headless --no-sandbox --disable-gpu --disable-quic --no-first-run --disable-background-networking
-       --disable-component-update --disable-sync --user-data-dir="$(mktemp -d)" --virtual-time-budget=8000)
-DOM=$("$CHROMIUM" "${FLAGS[@]}" --dump-dom "$URL" 2>/dev/null)
-"$CHROMIUM" "${FLAGS[@]}" --window-size=1400,900 --screenshot="$PNG" "$URL" >/dev/null 2>&1 || true
-cells=$(printf '%s' "$DOM" | grep -o 'data-drawn-cells="[0-9]*"' | head -1 | grep -o '[0-9]*' || echo 0)
-ready=$(printf '%s' "$DOM" | grep -c 'data-ready="1"' || true)
+       --disable-component-update --disable-sync --virtual-time-budget=8000)
+# a fresh Chromium profile can stall on its first start: bound each run and retry
+cells=0; ready=0
+for attempt in 1 2 3; do
+  DOM=$(timeout 60 "$CHROMIUM" "${FLAGS[@]}" --user-data-dir="$(mktemp -d)" --dump-dom "$URL" 2>/dev/null || true)
+  cells=$(printf '%s' "$DOM" | grep -o 'data-drawn-cells="[0-9]*"' | head -1 | grep -o '[0-9]*' || true)
+  cells=${cells:-0}
+  ready=$(printf '%s' "$DOM" | grep -c 'data-ready="1"' || true)
+  [ "$ready" -ge 1 ] && [ "$cells" -gt 100 ] && break
+  echo "web view: attempt $attempt saw ready=$ready cells=$cells, retrying" >&2
+done
+timeout 60 "$CHROMIUM" "${FLAGS[@]}" --user-data-dir="$(mktemp -d)" --window-size=1400,900 --screenshot="$PNG" "$URL" >/dev/null 2>&1 || true
 echo "web view: ready=$ready drawn cells=$cells screenshot=$PNG"
 [ "$ready" -ge 1 ] && [ "$cells" -gt 100 ] || { echo "error: the map canvas shows no data" >&2; exit 1; }
