@@ -23,6 +23,19 @@ pub fn pose_to_pb(p: &Isometry3<f64>) -> pb::Pose {
     pb::Pose { x_m, y_m, z_m, qx, qy, qz, qw }
 }
 
+/// A cloud message and its optional pose -> validated points (sensor frame),
+/// stamp and pose; errors name `cloud.xyz_m` / `map_from_sensor`.
+pub fn cloud_from_pb(
+    service: &crate::service::Service,
+    cloud: Option<&pb::PointCloud>,
+    pose: Option<&pb::Pose>,
+) -> Result<crate::service::cloud::CloudParts> {
+    let cloud = cloud.ok_or_else(|| Error::invalid("cloud", "is missing"))?;
+    let points = service.points_from_flat(&cloud.xyz_m, "cloud.xyz_m")?;
+    let pose = pose.map(|p| pose_from_pb(p, "map_from_sensor")).transpose()?;
+    Ok((points, cloud.stamp_ns, pose))
+}
+
 /// Grid -> message.
 pub fn grid_to_pb(g: &GridSpec) -> pb::GridSpec {
     pb::GridSpec { cell_size_m: g.cell_size_m, cells_per_side: g.cells_per_side as u32, centre_x_m: g.centre_xy_m[0], centre_y_m: g.centre_xy_m[1] }

@@ -53,9 +53,7 @@ impl Unrealnet for GrpcApi {
         let r = req.into_inner();
         let svc = self.service.clone();
         let out = blocking(move || {
-            let cloud = r.cloud.ok_or_else(|| Error::invalid("cloud", "is missing"))?;
-            let points = svc.points_from_flat(&cloud.xyz_m, "cloud.xyz_m")?;
-            let pose = r.map_from_sensor.as_ref().map(|p| convert::pose_from_pb(p, "map_from_sensor")).transpose()?;
+            let (points, _, pose) = convert::cloud_from_pb(&svc, r.cloud.as_ref(), r.map_from_sensor.as_ref())?;
             let pred = svc.predict(&points, pose.as_ref())?;
             let t = Instant::now();
             let mut msg = prediction_to_pb(&pred, &svc.model().metadata().model_version, 0.0);
@@ -129,13 +127,8 @@ impl Unrealnet for GrpcApi {
         let r = req.into_inner();
         let svc = self.service.clone();
         let out = async {
-            let parsed = (|| {
-                let cloud = r.cloud.as_ref().ok_or_else(|| Error::invalid("cloud", "is missing"))?;
-                let points = svc.points_from_flat(&cloud.xyz_m, "cloud.xyz_m")?;
-                let pose = r.map_from_sensor.as_ref().map(|p| convert::pose_from_pb(p, "map_from_sensor")).transpose()?;
-                Ok((points, cloud.stamp_ns, pose))
-            })();
-            let (points, stamp_ns, pose) = parsed.inspect_err(|e| svc.record_rejection(&r.robot_id, e))?;
+            let (points, stamp_ns, pose) = convert::cloud_from_pb(&svc, r.cloud.as_ref(), r.map_from_sensor.as_ref())
+                .inspect_err(|e| svc.record_rejection(&r.robot_id, e))?;
             let rx = svc.ingest(&r.robot_id, points, stamp_ns, pose)?;
             let o = rx.await.map_err(|_| Error::internal("ingest", "worker stopped"))??;
             Ok(pb::IngestCloudResponse {

@@ -144,10 +144,7 @@ struct LayersQuery {
     fields: Option<usize>,
 }
 
-/// A parsed cloud body: points (sensor frame), optional pose, stamp (ns).
-type CloudBodyParts = (Vec<[f32; 3]>, Option<nalgebra::Isometry3<f64>>, u64);
-
-fn parse_cloud(svc: &Service, headers: &HeaderMap, q: &LayersQuery, body: &Bytes) -> Result<CloudBodyParts> {
+fn parse_cloud(svc: &Service, headers: &HeaderMap, q: &LayersQuery, body: &Bytes) -> Result<crate::service::cloud::CloudParts> {
     let ctype = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("");
     if ctype.starts_with("application/octet-stream") {
         let fields = q.fields.unwrap_or(3);
@@ -161,12 +158,12 @@ fn parse_cloud(svc: &Service, headers: &HeaderMap, q: &LayersQuery, body: &Bytes
         let f = |b: &[u8]| f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
         let points: Vec<[f32; 3]> = body.chunks_exact(stride).map(|p| [f(&p[0..4]), f(&p[4..8]), f(&p[8..12])]).collect();
         svc.check_points(&points, "body")?;
-        Ok((points, None, 0))
+        Ok((points, 0, None))
     } else if ctype.starts_with("application/json") {
         let b: CloudBody = serde_json::from_slice(body).map_err(|e| Error::invalid("body", format!("not the expected JSON ({e})")))?;
         let points = svc.points_from_flat(&b.xyz_m, "xyz_m")?;
         let pose = b.map_from_sensor.map(|p| pose_from_parts("map_from_sensor", [p[0], p[1], p[2]], [p[3], p[4], p[5], p[6]])).transpose()?;
-        Ok((points, pose, b.stamp_ns))
+        Ok((points, b.stamp_ns, pose))
     } else {
         Err(Error::invalid("content-type", format!("`{ctype}` is not application/json or application/octet-stream")))
     }
@@ -197,7 +194,7 @@ fn layers_json(map: &FeatureMap) -> Value {
 async fn predict(State(st): State<AppState>, Query(q): Query<LayersQuery>, headers: HeaderMap, body: Bytes) -> ApiResult<Json<Value>> {
     let svc = st.service.clone();
     let r = blocking(move || {
-        let (points, pose, _) = parse_cloud(&svc, &headers, &q, &body)?;
+        let (points, _, pose) = parse_cloud(&svc, &headers, &q, &body)?;
         let p = svc.predict(&points, pose.as_ref())?;
         let mut v = json!({
             "grid": p.map.grid, "observed_cells": p.map.observed_cells(), "points_used": p.points_used,
@@ -218,7 +215,7 @@ async fn predict(State(st): State<AppState>, Query(q): Query<LayersQuery>, heade
 async fn ingest(State(st): State<AppState>, Path(robot): Path<String>, headers: HeaderMap, body: Bytes) -> ApiResult<Json<Value>> {
     let svc = st.service.clone();
     let r = async {
-        let (points, pose, stamp) =
+        let (points, stamp, pose) =
             parse_cloud(&svc, &headers, &LayersQuery::default(), &body).inspect_err(|e| svc.record_rejection(&robot, e))?;
         let o = svc.ingest(&robot, points, stamp, pose)?.await.map_err(|_| Error::internal("ingest", "worker stopped"))??;
         Ok(Json(json!({ "robot_id": robot, "sequence": o.sequence, "cells_updated": o.cells_updated,

@@ -77,10 +77,7 @@ fn ingest_cloud(service: &Arc<Service>, key: &str, payload: &[u8]) -> Result<()>
         if !msg.robot_id.is_empty() && msg.robot_id != robot {
             return Err(Error::invalid("robot_id", format!("payload names `{}` but was published under robot `{robot}`", msg.robot_id)));
         }
-        let cloud = msg.cloud.ok_or_else(|| Error::invalid("cloud", "is missing"))?;
-        let points = service.points_from_flat(&cloud.xyz_m, "cloud.xyz_m")?;
-        let pose = msg.map_from_sensor.as_ref().map(|p| pose_from_pb(p, "map_from_sensor")).transpose()?;
-        Ok((points, cloud.stamp_ns, pose))
+        convert::cloud_from_pb(service, msg.cloud.as_ref(), msg.map_from_sensor.as_ref())
     })();
     match result {
         Ok((points, stamp, pose)) => service.ingest(robot, points, stamp, pose).map(drop),

@@ -2,6 +2,10 @@
 
 use crate::error::{Error, Result};
 
+/// A validated incoming cloud: points in the sensor frame (m), stamp (ns) and
+/// the optional `map_from_sensor` pose.
+pub type CloudParts = (Vec<[f32; 3]>, u64, Option<nalgebra::Isometry3<f64>>);
+
 /// Validates a flat `x, y, z, x, y, z, ...` buffer (metres, sensor frame) and
 /// returns it as points. Refuses empty, oversized or non-finite clouds with a
 /// message naming `field` and the first offending point.
