@@ -2,7 +2,7 @@
 //!
 //! * features on the real Ouster OS1-128 frame (107k points): on a 20 m grid
 //!   at 0.1 m (where the vehicle-mounted sensor sees the ground) and on the
-//!   paper's 7 m grid at 5 cm;
+//!   paper's 7 m grid at 5 cm, on one thread and split over two;
 //! * probabilistic and deterministic traversability over 140 x 140 x 7 cells;
 //! * one Kalman update of the whole 140 x 140 x 7 fused map.
 
@@ -11,7 +11,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use std::hint::black_box;
 use std::path::Path;
 use unrealnet::core::feature_map::{FEATURE_COUNT, FeatureMap};
-use unrealnet::core::features::{MappingParams, compute_features};
+use unrealnet::core::features::{MappingParams, compute_features, compute_features_threaded};
 use unrealnet::core::fusion::FusedMap;
 use unrealnet::core::grid::GridSpec;
 use unrealnet::core::profile::RobotProfile;
@@ -44,8 +44,13 @@ fn features(c: &mut Criterion) {
     let mut g = c.benchmark_group("features");
     for (name, extent, cell) in [("ouster_107k_20m_0.10", 20.0, 0.1), ("ouster_107k_7m_0.05", 7.0, 0.05)] {
         let grid = GridSpec::new(extent, cell).expect("grid");
-        g.bench_function(name, |b| {
+        g.bench_function(format!("{name}/1_thread"), |b| {
             b.iter(|| compute_features(black_box(&cloud), &Isometry3::identity(), &grid, &params).expect("features"))
+        });
+        g.bench_function(format!("{name}/2_threads"), |b| {
+            b.iter(|| {
+                compute_features_threaded(black_box(&cloud), &Isometry3::identity(), &grid, &params, 2).expect("features")
+            })
         });
     }
     g.finish();

@@ -8,7 +8,7 @@ use crate::core::profile::RobotProfile;
 use crate::core::traversability::probabilistic;
 use crate::error::Error;
 use crate::io::{CloudFormat, read_cloud};
-use crate::render::{heat_map_rgb, turbo, write_png_rgb, NO_DATA_RGB};
+use crate::render::{NO_DATA_RGB, heat_map_rgb, turbo, write_png_rgb};
 use crate::sim::dataset::{DatasetParams, Prepared, Sample, Split, generate_sample};
 use crate::sim::env::{ProceduralParams, procedural};
 use crate::sim::lidar::LidarModel;
@@ -16,8 +16,8 @@ use crate::sim::noise::NoiseConfig;
 use crate::sim::rng::Rng;
 use crate::sim::shard;
 use clap::Args;
-use nalgebra::Isometry3;
 use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::Isometry3;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -79,38 +79,84 @@ pub struct DatagenArgs {
     /// Edge of procedural environments (m).
     #[arg(long, default_value_t = ProceduralParams::default().size_m)]
     pub env_size_m: f64,
+    /// Drop the environment's points above this z (m, the scan's frame)
+    /// before anything else: for single-viewpoint scans, whose floors are
+    /// only partly seen, so that a ceiling over an unscanned floor does not
+    /// become "terrain" (and a place for poses).
+    #[arg(long)]
+    pub env_max_z_m: Option<f64>,
+}
+
+/// Drops the points above `max_z_m`; returns how many went.
+fn crop_above(cloud: &mut PointCloud, max_z_m: f64) -> crate::Result<usize> {
+    if !max_z_m.is_finite() {
+        return Err(Error::invalid(
+            "env_max_z_m",
+            format!("must be a finite height in m, got {max_z_m}"),
+        ));
+    }
+    let before = cloud.len();
+    cloud.retain(|p| f64::from(p[2]) <= max_z_m);
+    if cloud.is_empty() {
+        return Err(Error::invalid(
+            "env_max_z_m",
+            format!("no point of the environment lies at or below z = {max_z_m} m"),
+        ));
+    }
+    Ok(before - cloud.len())
 }
 
 /// The environment's cloud and a description for the manifest.
 fn load_env(a: &DatagenArgs) -> crate::Result<(PointCloud, serde_json::Value)> {
     if let Some(seed) = a.env.strip_prefix("procedural:") {
-        let seed: u64 = seed
-            .parse()
-            .map_err(|_| Error::invalid("env", format!("`procedural:SEED` needs an integer seed, got `{seed}`")))?;
+        let seed: u64 = seed.parse().map_err(|_| {
+            Error::invalid(
+                "env",
+                format!("`procedural:SEED` needs an integer seed, got `{seed}`"),
+            )
+        })?;
         let params = ProceduralParams {
             spacing_m: a.env_spacing_m,
             size_m: a.env_size_m,
             ..ProceduralParams::default()
         };
-        let env = procedural(seed, &params)?;
+        let mut env = procedural(seed, &params)?;
+        let cropped = a
+            .env_max_z_m
+            .map(|z| crop_above(&mut env.cloud, z))
+            .transpose()?;
         let desc = json!({ "source": a.env, "name": env.name, "kind": env.kind, "seed": seed, "params": {
-            "spacing_m": params.spacing_m, "noise_m": params.noise_m, "size_m": params.size_m } });
+            "spacing_m": params.spacing_m, "noise_m": params.noise_m, "size_m": params.size_m },
+            "max_z_m": a.env_max_z_m, "cropped_above_max_z": cropped });
         Ok((env.cloud, desc))
     } else {
         let path = Path::new(&a.env);
         let mut cloud = read_cloud(path, a.format)?;
         let dropped = cloud.remove_nonfinite();
-        Ok((cloud, json!({ "source": a.env, "name": a.env, "kind": "scan", "dropped_nonfinite": dropped })))
+        let cropped = a
+            .env_max_z_m
+            .map(|z| crop_above(&mut cloud, z))
+            .transpose()?;
+        Ok((
+            cloud,
+            json!({ "source": a.env, "name": a.env, "kind": "scan", "dropped_nonfinite": dropped,
+            "max_z_m": a.env_max_z_m, "cropped_above_max_z": cropped }),
+        ))
     }
 }
 
 /// Runs `unrealnet datagen`.
 pub fn run(a: &DatagenArgs) -> anyhow::Result<()> {
     let model = LidarModel::by_name(&a.sensor, a.columns)?;
-    let noise_cfg = NoiseConfig { clean: a.clean, ..NoiseConfig::default() };
+    let noise_cfg = NoiseConfig {
+        clean: a.clean,
+        ..NoiseConfig::default()
+    };
     noise_cfg.validate()?;
     if a.samples == 0 || a.shard_size == 0 {
-        return Err(Error::invalid("samples", "--samples and --shard-size must be at least 1").into());
+        return Err(
+            Error::invalid("samples", "--samples and --shard-size must be at least 1").into(),
+        );
     }
     let params = DatasetParams::default();
     create_out_dir(&a.out)?;
@@ -125,12 +171,23 @@ pub fn run(a: &DatagenArgs) -> anyhow::Result<()> {
     let truth_s = t.elapsed().as_secs_f64();
     eprintln!(
         "{}: {} points, ground truth {} x {} cells ({} observed, {} free, {} pose cells in {:?}) in {:.1} s + {:.1} s",
-        a.env, cloud.len(), env.truth.grid.cells_per_side, env.truth.grid.cells_per_side,
-        env.truth.observed_cells(), env.free.iter().filter(|&&f| f).count(), pose_cells.len(), a.split, env_s, truth_s
+        a.env,
+        cloud.len(),
+        env.truth.grid.cells_per_side,
+        env.truth.grid.cells_per_side,
+        env.truth.observed_cells(),
+        env.free.iter().filter(|&&f| f).count(),
+        pose_cells.len(),
+        a.split,
+        env_s,
+        truth_s
     );
     drop(cloud);
 
-    let threads = a.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
+    let threads = a
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1);
     let root = Rng::new(a.seed);
     let bar = ProgressBar::new(a.samples as u64);
     bar.set_style(
@@ -143,15 +200,26 @@ pub fn run(a: &DatagenArgs) -> anyhow::Result<()> {
     let mut previewed = 0;
     for (shard_no, first) in (0..a.samples).step_by(a.shard_size).enumerate() {
         let count = a.shard_size.min(a.samples - first);
-        let slots: Vec<Mutex<Option<crate::Result<Sample>>>> = (0..count).map(|_| Mutex::new(None)).collect();
+        let slots: Vec<Mutex<Option<crate::Result<Sample>>>> =
+            (0..count).map(|_| Mutex::new(None)).collect();
         std::thread::scope(|s| {
             for w in 0..threads {
-                let (slots, env, params, model, noise_cfg, pose_cells, root, bar) =
-                    (&slots, &env, &params, &model, &noise_cfg, &pose_cells, &root, &bar);
+                let (slots, env, params, model, noise_cfg, pose_cells, root, bar) = (
+                    &slots,
+                    &env,
+                    &params,
+                    &model,
+                    &noise_cfg,
+                    &pose_cells,
+                    &root,
+                    &bar,
+                );
                 s.spawn(move || {
                     for j in (w..count).step_by(threads) {
                         let mut rng = root.fork((first + j) as u64);
-                        let sample = generate_sample(env, params, model, noise_cfg, a.split, pose_cells, &mut rng);
+                        let sample = generate_sample(
+                            env, params, model, noise_cfg, a.split, pose_cells, &mut rng,
+                        );
                         if let Ok(mut slot) = slots[j].lock() {
                             *slot = Some(sample);
                         }
@@ -162,7 +230,11 @@ pub fn run(a: &DatagenArgs) -> anyhow::Result<()> {
         });
         let mut samples = Vec::with_capacity(count);
         for slot in slots {
-            let sample = slot.into_inner().ok().flatten().ok_or_else(|| anyhow::anyhow!("a worker thread failed"))??;
+            let sample = slot
+                .into_inner()
+                .ok()
+                .flatten()
+                .ok_or_else(|| anyhow::anyhow!("a worker thread failed"))??;
             samples.push(sample);
         }
         for s in &samples {
@@ -170,12 +242,19 @@ pub fn run(a: &DatagenArgs) -> anyhow::Result<()> {
         }
         if let Some(dir) = &a.preview {
             create_out_dir(dir)?;
-            for s in samples.iter().take(a.preview_samples.saturating_sub(previewed)) {
+            for s in samples
+                .iter()
+                .take(a.preview_samples.saturating_sub(previewed))
+            {
                 preview(dir, previewed, s, &params, &model)?;
                 previewed += 1;
             }
         }
-        let baselines = if a.baseline { Some(baseline_maps(&samples, &params)?) } else { None };
+        let baselines = if a.baseline {
+            Some(baseline_maps(&samples, &params)?)
+        } else {
+            None
+        };
         let name = format!("shard-{shard_no:05}.safetensors");
         let path = a.out.join(&name);
         let bytes = shard::to_bytes(&samples, baselines.as_deref(), a.env_id, &params.grid)?;
@@ -208,7 +287,12 @@ pub fn run(a: &DatagenArgs) -> anyhow::Result<()> {
     write_json(&a.out.join("manifest.json"), &manifest)?;
     eprintln!(
         "{} samples in {:.1} s ({:.1} samples/s, {} threads), whole run {:.1} s -> {}",
-        a.samples, samples_s, a.samples as f64 / samples_s, threads, t_all.elapsed().as_secs_f64(), a.out.display()
+        a.samples,
+        samples_s,
+        a.samples as f64 / samples_s,
+        threads,
+        t_all.elapsed().as_secs_f64(),
+        a.out.display()
     );
     Ok(())
 }
@@ -220,7 +304,12 @@ fn baseline_maps(samples: &[Sample], params: &DatasetParams) -> crate::Result<Ve
         .iter()
         .map(|s| {
             let cloud = PointCloud::from_xyz(s.points.clone());
-            let (map, _) = compute_features(&cloud, &Isometry3::identity(), &params.grid, &params.mapping)?;
+            let (map, _) = compute_features(
+                &cloud,
+                &Isometry3::identity(),
+                &params.grid,
+                &params.mapping,
+            )?;
             Ok(map.mean)
         })
         .collect()
@@ -264,7 +353,13 @@ impl NoiseTally {
 /// The paper's dataset figure for one sample: range image before and after
 /// noising (top), bird's-eye views of both clouds, the ground-truth
 /// elevation crop and a Spot traversability map (bottom).
-fn preview(dir: &Path, k: usize, s: &Sample, params: &DatasetParams, model: &LidarModel) -> crate::Result<()> {
+fn preview(
+    dir: &Path,
+    k: usize,
+    s: &Sample,
+    params: &DatasetParams,
+    model: &LidarModel,
+) -> crate::Result<()> {
     let (w, h) = (model.columns, model.beams);
     let row_scale = (256 / h).max(1);
     let range_rgb = |r: &[f32]| -> Vec<u8> {
@@ -273,7 +368,11 @@ fn preview(dir: &Path, k: usize, s: &Sample, params: &DatasetParams, model: &Lid
             for _ in 0..row_scale {
                 for col in 0..w {
                     let v = r[row * w + col];
-                    out.extend_from_slice(&if v > 0.0 { turbo(v / 10.0) } else { NO_DATA_RGB });
+                    out.extend_from_slice(&if v > 0.0 {
+                        turbo(v / 10.0)
+                    } else {
+                        NO_DATA_RGB
+                    });
                 }
             }
         }
@@ -299,14 +398,20 @@ fn preview(dir: &Path, k: usize, s: &Sample, params: &DatasetParams, model: &Lid
         observed: s.label_mask.iter().map(|&m| m != 0).collect(),
     };
     let trav = probabilistic(&label, &RobotProfile::preset("spot")?)?;
-    let elevation = &s.label_mean[Feature::Elevation.index() * n..(Feature::Elevation.index() + 1) * n];
+    let elevation =
+        &s.label_mean[Feature::Elevation.index() * n..(Feature::Elevation.index() + 1) * n];
     let scale = 3;
     let panels = [
         heat_map_rgb(&bev(&s.clean_points), side, (-1.0, 1.0), scale),
         heat_map_rgb(&bev(&s.points), side, (-1.0, 1.0), scale),
         heat_map_rgb(elevation, side, (-1.0, 1.0), scale),
         // untraversable is hot: 1 - p on the same colour map
-        heat_map_rgb(&trav.iter().map(|p| 1.0 - p).collect::<Vec<f32>>(), side, (0.0, 1.0), scale),
+        heat_map_rgb(
+            &trav.iter().map(|p| 1.0 - p).collect::<Vec<f32>>(),
+            side,
+            (0.0, 1.0),
+            scale,
+        ),
     ];
     let pw = side * scale;
     let width = (2 * w).max(4 * pw + 30);
@@ -323,5 +428,10 @@ fn preview(dir: &Path, k: usize, s: &Sample, params: &DatasetParams, model: &Lid
     for (i, p) in panels.iter().enumerate() {
         blit(p, pw, pw, i * (pw + 10), h * row_scale + 10);
     }
-    write_png_rgb(&dir.join(format!("sample{k:02}.png")), width, height, &canvas)
+    write_png_rgb(
+        &dir.join(format!("sample{k:02}.png")),
+        width,
+        height,
+        &canvas,
+    )
 }

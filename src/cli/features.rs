@@ -2,7 +2,7 @@
 
 use crate::cli::{create_out_dir, ms_since, write_json};
 use crate::core::feature_map::{Feature, LayerSummary};
-use crate::core::features::{MappingParams, compute_features};
+use crate::core::features::{MappingParams, compute_features_threaded};
 use crate::core::grid::GridSpec;
 use crate::io::{CloudFormat, read_cloud};
 use crate::map_file;
@@ -41,6 +41,10 @@ pub struct FeaturesArgs {
     /// of refusing the cloud.
     #[arg(long)]
     pub drop_nonfinite: bool,
+    /// Threads for the features (default: all cores); the result does not
+    /// depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
@@ -61,10 +65,19 @@ pub fn run(a: &FeaturesArgs) -> anyhow::Result<()> {
     let t = Instant::now();
     let mut cloud = read_cloud(&a.cloud, a.format)?;
     let read_ms = ms_since(t);
-    let dropped_nonfinite = if a.drop_nonfinite { cloud.remove_nonfinite() } else { 0 };
+    let dropped_nonfinite = if a.drop_nonfinite {
+        cloud.remove_nonfinite()
+    } else {
+        0
+    };
 
     let t = Instant::now();
-    let (map, stats) = compute_features(&cloud, &Isometry3::identity(), &grid, &params)?;
+    let threads = a
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1);
+    let (map, stats) =
+        compute_features_threaded(&cloud, &Isometry3::identity(), &grid, &params, threads)?;
     let features_ms = ms_since(t);
 
     let t = Instant::now();
@@ -82,7 +95,11 @@ pub fn run(a: &FeaturesArgs) -> anyhow::Result<()> {
             }),
         );
     }
-    let observed: Vec<f32> = map.observed.iter().map(|&o| f32::from(u8::from(o))).collect();
+    let observed: Vec<f32> = map
+        .observed
+        .iter()
+        .map(|&o| f32::from(u8::from(o)))
+        .collect();
     write_layer_png_in(&a.out.join("observed.png"), &observed, side, (0.0, 1.0))?;
     map_file::save(&a.out.join("features.safetensors"), &map)?;
     let write_ms = ms_since(t);
@@ -95,6 +112,7 @@ pub fn run(a: &FeaturesArgs) -> anyhow::Result<()> {
         "observed_cells": map.observed_cells(),
         "features": summary,
         "timings_ms": { "read": read_ms, "features": features_ms, "write": write_ms },
+        "threads": threads,
         "files": {
             "map": "features.safetensors",
             "pngs": Feature::ALL.iter().map(|f| format!("{}.png", f.name())).chain(["observed.png".to_string()]).collect::<Vec<_>>(),

@@ -84,19 +84,21 @@ impl PointCloud {
     /// Removes points with a non-finite coordinate and returns how many were
     /// removed, so the caller can report it.
     pub fn remove_nonfinite(&mut self) -> usize {
-        let keep: Vec<bool> = self
-            .xyz
-            .iter()
-            .map(|p| p[0].is_finite() && p[1].is_finite() && p[2].is_finite())
-            .collect();
         let before = self.xyz.len();
+        self.retain(|p| p[0].is_finite() && p[1].is_finite() && p[2].is_finite());
+        before - self.xyz.len()
+    }
+
+    /// Keeps the points for which `keep` holds (intensities stay with their
+    /// points), in order.
+    pub fn retain(&mut self, keep: impl Fn(&[f32; 3]) -> bool) {
+        let keep: Vec<bool> = self.xyz.iter().map(&keep).collect();
         let mut k = keep.iter();
         self.xyz.retain(|_| *k.next().unwrap_or(&false));
         if let Some(intensity) = &mut self.intensity {
             let mut k = keep.iter();
             intensity.retain(|_| *k.next().unwrap_or(&false));
         }
-        before - self.xyz.len()
     }
 
     /// The cloud expressed in another frame: `p_target = target_from_source * p`.

@@ -117,7 +117,10 @@ impl MappingParams {
         if let Some(c) = self.cap_above_terrain_m
             && !(c.is_finite() && c > 0.0)
         {
-            return Err(Error::invalid("cap_above_terrain_m", format!("must be > 0 m, got {c}")));
+            return Err(Error::invalid(
+                "cap_above_terrain_m",
+                format!("must be > 0 m, got {c}"),
+            ));
         }
         if self.min_fit_cells < 3 {
             return Err(Error::invalid(
@@ -142,7 +145,7 @@ pub struct MappingStats {
     pub points_above_height_cap: usize,
 }
 
-/// Computes the seven features of `cloud` on `grid`.
+/// Computes the seven features of `cloud` on `grid` on the calling thread.
 ///
 /// * `cloud`: points in the sensor frame (x forward, y left, z up, m); it must
 ///   hold only finite coordinates ([`PointCloud::check_finite`]).
@@ -156,27 +159,82 @@ pub fn compute_features(
     grid: &GridSpec,
     params: &MappingParams,
 ) -> Result<(FeatureMap, MappingStats)> {
+    compute_features_threaded(cloud, map_from_sensor, grid, params, 1)
+}
+
+/// [`compute_features`] split over `threads` threads (scoped, joined before
+/// it returns; 1 runs on the caller's thread only). The result does not
+/// depend on `threads`. Use it where one map is wanted fast (the CLI, a
+/// whole environment's ground truth); callers that already run one map per
+/// core (dataset workers) should stay at 1.
+pub fn compute_features_threaded(
+    cloud: &PointCloud,
+    map_from_sensor: &Isometry3<f64>,
+    grid: &GridSpec,
+    params: &MappingParams,
+    threads: usize,
+) -> Result<(FeatureMap, MappingStats)> {
     grid.validate()?;
     params.validate()?;
     cloud.check_finite()?;
+    let threads = threads.clamp(1, grid.cells_per_side);
     let height_cap_z = match params.cap_above_terrain_m {
         Some(_) => f64::INFINITY,
         None => map_from_sensor.translation.z + params.max_height_above_sensor_m,
     };
-    let (mut bins, mut stats) = bin_heights(cloud, map_from_sensor, grid, height_cap_z);
+    let (mut bins, mut stats) = bin_heights(cloud, map_from_sensor, grid, height_cap_z, threads);
     let mut map = FeatureMap::empty(*grid);
-    stats.points_above_height_cap += fill_height_layers(&mut bins, params, &mut map);
-    let elevation = map.layer(Feature::Elevation).to_vec();
-    let planes = PlaneFitter::new(grid, &elevation);
-    for (radius, slope, rough) in [
-        (params.foothold_radius_m, Feature::LocalSlope, Feature::LocalRough),
-        (params.footprint_radius_m, Feature::Slope, Feature::Rough),
-    ] {
-        let (s, r) = planes.fit_all(radius, params.min_fit_cells, &map.observed);
-        map.layer_mut(slope).copy_from_slice(&s);
-        map.layer_mut(rough).copy_from_slice(&r);
-    }
+    stats.points_above_height_cap += fill_height_layers(&mut bins, params, &mut map, threads);
+    let radii = [params.foothold_radius_m, params.footprint_radius_m];
+    let [(local_slope, local_rough), (slope, rough)] = fit_planes(
+        grid,
+        map.layer(Feature::Elevation),
+        radii,
+        params.min_fit_cells,
+        &map.observed,
+        threads,
+    );
+    map.layer_mut(Feature::LocalSlope)
+        .copy_from_slice(&local_slope);
+    map.layer_mut(Feature::LocalRough)
+        .copy_from_slice(&local_rough);
+    map.layer_mut(Feature::Slope).copy_from_slice(&slope);
+    map.layer_mut(Feature::Rough).copy_from_slice(&rough);
     Ok((map, stats))
+}
+
+/// Runs `work` on every job, each on its own scoped thread (the first on the
+/// caller's), and returns the results in job order when all are done.
+fn run_jobs<T: Send, R: Send>(jobs: Vec<T>, work: impl Fn(T) -> R + Sync) -> Vec<R> {
+    let mut jobs = jobs.into_iter();
+    let Some(first) = jobs.next() else {
+        return Vec::new();
+    };
+    if jobs.len() == 0 {
+        return vec![work(first)];
+    }
+    std::thread::scope(|s| {
+        let work = &work;
+        let others: Vec<_> = jobs.map(|job| s.spawn(move || work(job))).collect();
+        let mut out = vec![work(first)];
+        for handle in others {
+            // a panic in a job is a bug: carry it to the caller
+            out.push(
+                handle
+                    .join()
+                    .unwrap_or_else(|e| std::panic::resume_unwind(e)),
+            );
+        }
+        out
+    })
+}
+
+/// `0..len` cut into `parts` contiguous ranges of nearly equal length.
+fn split_even(len: usize, parts: usize) -> Vec<std::ops::Range<usize>> {
+    let parts = parts.clamp(1, len.max(1));
+    (0..parts)
+        .map(|i| i * len / parts..(i + 1) * len / parts)
+        .collect()
 }
 
 /// Point heights grouped by cell (compressed sparse rows).
@@ -187,27 +245,28 @@ struct HeightBins {
     z: Vec<f32>,
 }
 
+/// `cell_of_point` marker of a point outside the grid.
+const OUTSIDE_GRID: u32 = u32::MAX;
+/// `cell_of_point` marker of a point above the height cap.
+const ABOVE_CAP: u32 = u32::MAX - 1;
+
 fn bin_heights(
     cloud: &PointCloud,
     map_from_sensor: &Isometry3<f64>,
     grid: &GridSpec,
     height_cap_z: f64,
+    threads: usize,
 ) -> (HeightBins, MappingStats) {
     let n_cells = grid.cell_count();
     let rot = map_from_sensor.rotation.to_rotation_matrix();
-    let m = rot.matrix();
+    let m = *rot.matrix();
     let t = map_from_sensor.translation.vector;
     let identity = map_from_sensor.rotation.angle() == 0.0 && t.norm() == 0.0;
-    let mut stats = MappingStats {
-        points_in: cloud.len(),
-        ..MappingStats::default()
-    };
-    let mut cell_of_point: Vec<u32> = Vec::with_capacity(cloud.len());
-    let mut z_of_point: Vec<f32> = Vec::with_capacity(cloud.len());
-    let mut counts = vec![0u32; n_cells + 1];
-    for p in &cloud.xyz {
+    // The map-frame position of a point (one expression for both passes, so
+    // both get the same bits).
+    let to_map = |p: &[f32; 3]| {
         let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-        let (x, y, z) = if identity {
+        if identity {
             (x, y, z)
         } else {
             (
@@ -215,114 +274,241 @@ fn bin_heights(
                 m[(1, 0)] * x + m[(1, 1)] * y + m[(1, 2)] * z + t.y,
                 m[(2, 0)] * x + m[(2, 1)] * y + m[(2, 2)] * z + t.z,
             )
-        };
-        if z > height_cap_z {
-            stats.points_above_height_cap += 1;
-            continue;
         }
-        match grid.cell_of(x, y) {
-            Some((r, c)) => {
-                let cell = grid.index(r, c);
-                counts[cell + 1] += 1;
-                cell_of_point.push(cell as u32);
-                z_of_point.push(z as f32);
-            }
-            None => stats.points_outside_grid += 1,
+    };
+    // Pass 1 (parallel over points): each point's cell, or why it has none.
+    let chunks = split_even(cloud.len(), if cloud.len() < 20_000 { 1 } else { threads });
+    let located = run_jobs(chunks, |range| {
+        cloud.xyz[range]
+            .iter()
+            .map(|p| {
+                let (x, y, z) = to_map(p);
+                if z > height_cap_z {
+                    ABOVE_CAP
+                } else {
+                    match grid.cell_of(x, y) {
+                        Some((r, c)) => grid.index(r, c) as u32,
+                        None => OUTSIDE_GRID,
+                    }
+                }
+            })
+            .collect::<Vec<u32>>()
+    });
+    // Pass 2: a counting sort of the heights by cell.
+    let mut stats = MappingStats {
+        points_in: cloud.len(),
+        ..MappingStats::default()
+    };
+    let mut counts = vec![0u32; n_cells + 1];
+    for &cell in located.iter().flatten() {
+        match cell {
+            OUTSIDE_GRID => stats.points_outside_grid += 1,
+            ABOVE_CAP => stats.points_above_height_cap += 1,
+            c => counts[c as usize + 1] += 1,
         }
     }
-    stats.points_used = cell_of_point.len();
+    stats.points_used = cloud.len() - stats.points_outside_grid - stats.points_above_height_cap;
     for i in 0..n_cells {
         counts[i + 1] += counts[i];
     }
     let start = counts;
     let mut fill = start.clone();
     let mut z = vec![0f32; stats.points_used];
-    for (&cell, &h) in cell_of_point.iter().zip(&z_of_point) {
-        let slot = &mut fill[cell as usize];
-        z[*slot as usize] = h;
-        *slot += 1;
+    for (&cell, p) in located.iter().flatten().zip(&cloud.xyz) {
+        if cell < ABOVE_CAP {
+            let slot = &mut fill[cell as usize];
+            z[*slot as usize] = to_map(p).2 as f32;
+            *slot += 1;
+        }
     }
     (HeightBins { start, z }, stats)
 }
 
 /// Fills terrain, elevation and step; returns how many points the
 /// terrain-relative cap removed (0 without one).
-fn fill_height_layers(bins: &mut HeightBins, params: &MappingParams, map: &mut FeatureMap) -> usize {
-    let mut capped = 0;
+fn fill_height_layers(
+    bins: &mut HeightBins,
+    params: &MappingParams,
+    map: &mut FeatureMap,
+    threads: usize,
+) -> usize {
     let n_cells = map.grid.cell_count();
-    let mut z = std::mem::take(&mut bins.z);
     let mut terrain = vec![f32::NAN; n_cells];
     let mut elevation = vec![f32::NAN; n_cells];
-    for cell in 0..n_cells {
-        let (a, b) = (bins.start[cell] as usize, bins.start[cell + 1] as usize);
-        if a == b {
-            continue;
-        }
-        let heights = &mut z[a..b];
-        terrain[cell] = quantile_in_place(heights, params.terrain_quantile);
-        let kept = match params.cap_above_terrain_m {
-            Some(cap) => {
-                let limit = terrain[cell] + cap as f32;
-                let mut k = 0;
-                for j in 0..heights.len() {
-                    if heights[j] <= limit {
-                        heights.swap(j, k);
-                        k += 1;
-                    }
-                }
-                capped += heights.len() - k;
-                k
-            }
-            None => heights.len(),
-        };
-        elevation[cell] = quantile_in_place(&mut heights[..kept], params.elevation_quantile);
-        map.observed[cell] = true;
+    // Jobs over contiguous cell ranges, each with its own part of the heights.
+    let threads = if bins.z.len() < 20_000 { 1 } else { threads };
+    let mut jobs = Vec::new();
+    let (mut z_rest, mut t_rest, mut e_rest, mut o_rest) = (
+        bins.z.as_mut_slice(),
+        terrain.as_mut_slice(),
+        elevation.as_mut_slice(),
+        map.observed.as_mut_slice(),
+    );
+    for range in split_even(n_cells, threads) {
+        let (z_lo, z_hi) = (
+            bins.start[range.start] as usize,
+            bins.start[range.end] as usize,
+        );
+        let (z, zr) = z_rest.split_at_mut(z_hi - z_lo);
+        let (t, tr) = t_rest.split_at_mut(range.len());
+        let (e, er) = e_rest.split_at_mut(range.len());
+        let (o, or) = o_rest.split_at_mut(range.len());
+        (z_rest, t_rest, e_rest, o_rest) = (zr, tr, er, or);
+        let start = &bins.start[range.start..=range.end];
+        jobs.push((start, z, t, e, o));
     }
+    let capped = run_jobs(jobs, |(start, z, terrain, elevation, observed)| {
+        let z0 = start[0] as usize;
+        let mut cut = 0;
+        for cell in 0..terrain.len() {
+            let (a, b) = (start[cell] as usize - z0, start[cell + 1] as usize - z0);
+            if a == b {
+                continue;
+            }
+            let heights = &mut z[a..b];
+            terrain[cell] = quantile_in_place(heights, params.terrain_quantile);
+            let kept = match params.cap_above_terrain_m {
+                Some(cap) => {
+                    let limit = terrain[cell] + cap as f32;
+                    let mut k = 0;
+                    for j in 0..heights.len() {
+                        if heights[j] <= limit {
+                            heights.swap(j, k);
+                            k += 1;
+                        }
+                    }
+                    cut += heights.len() - k;
+                    k
+                }
+                None => heights.len(),
+            };
+            elevation[cell] = quantile_in_place(&mut heights[..kept], params.elevation_quantile);
+            observed[cell] = true;
+        }
+        cut
+    });
     let step: Vec<f32> = elevation.iter().zip(&terrain).map(|(e, t)| e - t).collect();
     map.layer_mut(Feature::Terrain).copy_from_slice(&terrain);
     map.layer_mut(Feature::Elevation)
         .copy_from_slice(&elevation);
     map.layer_mut(Feature::Step).copy_from_slice(&step);
-    capped
+    capped.into_iter().sum()
 }
 
 /// The `q` quantile of `v` by nearest rank on `round(q * (len - 1))`;
-/// reorders `v`.
+/// reorders `v` (except when the rank is the first or the last: the 1st and
+/// 99th percentiles of cells with up to 50 points, most cells, are their
+/// minimum and maximum, found without reordering).
 fn quantile_in_place(v: &mut [f32], q: f64) -> f32 {
     let k = (q * (v.len() - 1) as f64 + 0.5) as usize; // nearest rank, no libm call
+    if k == 0 {
+        return v.iter().copied().fold(f32::INFINITY, f32::min);
+    }
+    if k + 1 == v.len() {
+        return v.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    }
     *v.select_nth_unstable_by(k, f32::total_cmp).1
+}
+
+/// Slope (rad) and roughness (m) layers of one disc radius.
+type SlopeRough = (Vec<f32>, Vec<f32>);
+
+/// Disc cells within `radius_m`: the reach in rows and, per row offset
+/// `-reach..=reach`, the half-width in columns (cells whose centres lie
+/// within the radius of the centre cell's centre).
+fn disc(radius_m: f64, cell_size_m: f64) -> (usize, Vec<usize>) {
+    let radius_cells = radius_m / cell_size_m;
+    // + 1e-9: 0.3 / 0.1 is 2.9999999999999996 in floating point
+    let reach = (radius_cells + 1e-9).floor() as usize;
+    let half = (0..=2 * reach)
+        .map(|i| {
+            let dy = i as f64 - reach as f64;
+            ((radius_cells * radius_cells - dy * dy).max(0.0).sqrt() + 1e-9).floor() as usize
+        })
+        .collect();
+    (reach, half)
+}
+
+/// Slope and roughness for both disc radii of every cell in `mask` (NaN
+/// elsewhere), rows split over `threads`; each job sums the prefix rows it
+/// needs (its rows and the discs' reach around them) itself.
+fn fit_planes(
+    grid: &GridSpec,
+    elevation: &[f32],
+    radii_m: [f64; 2],
+    min_cells: usize,
+    mask: &[bool],
+    threads: usize,
+) -> [SlopeRough; 2] {
+    let n = grid.cells_per_side;
+    // Heights relative to the mean elevation keep the moments well scaled.
+    let (sum, count) = elevation
+        .iter()
+        .filter(|e| e.is_finite())
+        .fold((0.0f64, 0usize), |(s, c), &e| (s + f64::from(e), c + 1));
+    let z_ref = if count > 0 { sum / count as f64 } else { 0.0 };
+    let discs = radii_m.map(|r| disc(r, grid.cell_size_m));
+    let max_reach = discs[0].0.max(discs[1].0);
+    let mut out: [SlopeRough; 2] =
+        std::array::from_fn(|_| (vec![f32::NAN; n * n], vec![f32::NAN; n * n]));
+    let mut jobs = Vec::new();
+    {
+        let [(s0, r0), (s1, r1)] = &mut out;
+        let mut rest = [
+            s0.as_mut_slice(),
+            r0.as_mut_slice(),
+            s1.as_mut_slice(),
+            r1.as_mut_slice(),
+        ];
+        for rows in split_even(n, threads) {
+            let parts = rest.map(|layer| layer.split_at_mut(rows.len() * n));
+            let (mine, others): (Vec<_>, Vec<_>) = parts.into_iter().unzip();
+            rest = others
+                .try_into()
+                .unwrap_or_else(|_| unreachable!("four layers"));
+            let [a, b, c, d]: [&mut [f32]; 4] = mine
+                .try_into()
+                .unwrap_or_else(|_| unreachable!("four layers"));
+            jobs.push((rows, [(a, b), (c, d)]));
+        }
+    }
+    run_jobs(jobs, |(rows, outs)| {
+        let halo = rows.start.saturating_sub(max_reach)..(rows.end + max_reach).min(n);
+        let fitter = PlaneFitter::new(grid, elevation, z_ref, halo);
+        for ((slope, rough), (reach, half)) in outs.into_iter().zip(&discs) {
+            fitter.fit_rows(*reach, half, min_cells, mask, rows.clone(), slope, rough);
+        }
+    });
+    out
 }
 
 /// Disc sums of plane-fit moments over an elevation layer, by row prefix sums.
 ///
 /// Within one grid row x is constant, so a row span's x moments follow from
 /// its count and y, z sums: the prefix sums hold only the six moments
-/// 1, y, z, yy, yz, zz (y in metres from the left column, z from the mean
-/// elevation).
+/// 1, y, z, yy, yz, zz (y in metres from the left column, z from `z_ref`),
+/// one array per moment so that a whole row of discs is summed in vector
+/// loops.
 struct PlaneFitter {
     n: usize,
     cell_size_m: f64,
-    /// Row prefix sums, `(n + 1)` per row, of the moments above (cells
-    /// without an elevation contribute zeros).
-    prefix: Vec<[f64; 6]>,
+    /// The grid rows these prefix sums cover.
+    rows: std::ops::Range<usize>,
+    /// Row prefix sums, `(n + 1)` per row of `rows`, of each moment above
+    /// (cells without an elevation contribute zeros).
+    prefix: [Vec<f64>; 6],
 }
 
 impl PlaneFitter {
-    fn new(grid: &GridSpec, elevation: &[f32]) -> Self {
+    fn new(grid: &GridSpec, elevation: &[f32], z_ref: f64, rows: std::ops::Range<usize>) -> Self {
         let n = grid.cells_per_side;
         let s = grid.cell_size_m;
-        // Heights relative to the mean elevation keep the moments well scaled.
-        let (sum, count) = elevation
-            .iter()
-            .filter(|e| e.is_finite())
-            .fold((0.0f64, 0usize), |(s, c), &e| (s + f64::from(e), c + 1));
-        let z_ref = if count > 0 { sum / count as f64 } else { 0.0 };
-        let mut prefix = vec![[0.0f64; 6]; n * (n + 1)];
-        for r in 0..n {
-            let base = r * (n + 1);
+        let mut prefix: [Vec<f64>; 6] = std::array::from_fn(|_| vec![0.0f64; rows.len() * (n + 1)]);
+        for (local, r) in rows.clone().enumerate() {
+            let base = local * (n + 1);
+            let mut m = [0.0f64; 6];
             for c in 0..n {
                 let e = elevation[r * n + c];
-                let mut m = prefix[base + c];
                 if e.is_finite() {
                     let (y, z) = (c as f64 * s, f64::from(e) - z_ref);
                     let add = [1.0, y, z, y * y, y * z, z * z];
@@ -330,69 +516,49 @@ impl PlaneFitter {
                         m[k] += add[k];
                     }
                 }
-                prefix[base + c + 1] = m;
+                for k in 0..6 {
+                    prefix[k][base + c + 1] = m[k];
+                }
             }
         }
         Self {
             n,
             cell_size_m: s,
+            rows,
             prefix,
         }
     }
 
-    /// Slope (rad) and roughness (m) of every cell in `mask`, NaN elsewhere.
-    fn fit_all(&self, radius_m: f64, min_cells: usize, mask: &[bool]) -> (Vec<f32>, Vec<f32>) {
+    /// Slope and roughness of the disc `(reach, half)` ([`disc`]) over
+    /// `rows`; `slope` and `rough` hold those rows only.
+    #[allow(clippy::too_many_arguments)]
+    fn fit_rows(
+        &self,
+        reach: usize,
+        half: &[usize],
+        min_cells: usize,
+        mask: &[bool],
+        rows: std::ops::Range<usize>,
+        slope: &mut [f32],
+        rough: &mut [f32],
+    ) {
         let n = self.n;
-        let radius_cells = radius_m / self.cell_size_m;
-        let reach = radius_cells.floor() as isize;
-        // Half-width of the disc on each row offset: cells whose centres lie
-        // within the radius of the centre cell's centre.
-        let half: Vec<isize> = (-reach..=reach)
-            .map(|dy| {
-                ((radius_cells * radius_cells - (dy * dy) as f64)
-                    .max(0.0)
-                    .sqrt()
-                    + 1e-9)
-                    .floor() as isize
-            })
-            .collect();
-        let mut slope = vec![f32::NAN; n * n];
-        let mut rough = vec![f32::NAN; n * n];
+        let mut moments: [Vec<f64>; 10] = std::array::from_fn(|_| vec![0.0; n]);
         // Moments per cell first, then all plane fits in one batch.
         let (mut cells, mut counts, mut cov) = (Vec::new(), Vec::new(), Vec::new());
-        for r in 0..n as isize {
-            for c in 0..n as isize {
-                let cell = r as usize * n + c as usize;
-                if !mask[cell] {
-                    continue;
-                }
-                // moments 1, x, y, z, xx, xy, xz, yy, yz, zz with x relative
-                // to this cell's row
-                let mut m = [0.0f64; 10];
-                for (i, dy) in (-reach..=reach).enumerate() {
-                    let rr = r + dy;
-                    if rr < 0 || rr >= n as isize {
-                        continue;
-                    }
-                    let lo = (c - half[i]).max(0) as usize;
-                    let hi = ((c + half[i] + 1).min(n as isize)) as usize;
-                    let row = &self.prefix[rr as usize * (n + 1)..];
-                    let (a, b) = (&row[lo], &row[hi]);
-                    let span = [b[0] - a[0], b[1] - a[1], b[2] - a[2], b[3] - a[3], b[4] - a[4], b[5] - a[5]];
-                    let x = dy as f64 * self.cell_size_m;
-                    m[0] += span[0];
-                    m[1] += span[0] * x;
-                    m[2] += span[1];
-                    m[3] += span[2];
-                    m[4] += span[0] * x * x;
-                    m[5] += span[1] * x;
-                    m[6] += span[2] * x;
-                    m[7] += span[3];
-                    m[8] += span[4];
-                    m[9] += span[5];
-                }
-                if m[0] >= min_cells as f64 {
-                    cells.push(cell as u32);
+        for r in rows.clone() {
+            // only the columns from the row's first to its last masked cell
+            let row_mask = &mask[r * n..(r + 1) * n];
+            let Some(first) = row_mask.iter().position(|&m| m) else {
+                continue;
+            };
+            let last = row_mask.iter().rposition(|&m| m).unwrap_or(first);
+            self.row_moments(r, first..last + 1, reach, half, &mut moments);
+            for c in first..=last {
+                let cell = r * n + c;
+                if row_mask[c] && moments[0][c] >= min_cells as f64 {
+                    let m: [f64; 10] = std::array::from_fn(|k| moments[k][c]);
+                    cells.push((cell - rows.start * n) as u32);
                     counts.push(m[0]);
                     cov.push(covariance(&m));
                 }
@@ -408,8 +574,125 @@ impl PlaneFitter {
                 rough[cell] = (lambda[i] * counts[i] / (counts[i] - 1.0)).sqrt() as f32;
             }
         }
-        (slope, rough)
     }
+
+    /// The disc moments 1, x, y, z, xx, xy, xz, yy, yz, zz (x relative to
+    /// row `r`) of the columns `cols` of row `r`, into `m[k][c]`.
+    fn row_moments(
+        &self,
+        r: usize,
+        cols: std::ops::Range<usize>,
+        reach: usize,
+        half: &[usize],
+        m: &mut [Vec<f64>; 10],
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU was just checked to have AVX-512F.
+                return unsafe { self.row_moments_avx512(r, cols, reach, half, m) };
+            }
+        }
+        self.row_moments_portable(r, cols, reach, half, m);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn row_moments_avx512(
+        &self,
+        r: usize,
+        cols: std::ops::Range<usize>,
+        reach: usize,
+        half: &[usize],
+        m: &mut [Vec<f64>; 10],
+    ) {
+        self.row_moments_portable(r, cols, reach, half, m);
+    }
+
+    #[inline(always)]
+    fn row_moments_portable(
+        &self,
+        r: usize,
+        cols: std::ops::Range<usize>,
+        reach: usize,
+        half: &[usize],
+        m: &mut [Vec<f64>; 10],
+    ) {
+        let n = self.n;
+        for layer in m.iter_mut() {
+            layer[cols.clone()].fill(0.0);
+        }
+        for (i, &h) in half.iter().enumerate() {
+            let rr = (r + i).wrapping_sub(reach);
+            if rr >= n {
+                continue; // above the first or below the last row
+            }
+            let x = (i as f64 - reach as f64) * self.cell_size_m;
+            let base = (rr - self.rows.start) * (n + 1);
+            let p: [&[f64]; 6] = std::array::from_fn(|k| &self.prefix[k][base..base + n + 1]);
+            // Column c sums prefix[hi] - prefix[lo], lo = max(c - h, 0),
+            // hi = min(c + h + 1, n): where neither bound clips (`mid`) in
+            // vector loops, the other columns one by one.
+            let mid = h.max(cols.start)..n.saturating_sub(h).min(cols.end);
+            let mid = if mid.start < mid.end {
+                mid
+            } else {
+                cols.end..cols.end
+            };
+            for c in (cols.start..mid.start).chain(mid.end..cols.end) {
+                let (lo, hi) = (c.saturating_sub(h), (c + h + 1).min(n));
+                let s: [f64; 6] = std::array::from_fn(|k| p[k][hi] - p[k][lo]);
+                add_span(m, c, s, x);
+            }
+            let len = mid.len();
+            if len == 0 {
+                continue;
+            }
+            // One short loop per moment (a few streams each, so each one
+            // vectorises): s_k = b_k - a_k over the span, x moments scaled.
+            let (lo0, hi0) = (mid.start - h, mid.start + h + 1);
+            let span = |k: usize| (&p[k][lo0..lo0 + len], &p[k][hi0..hi0 + len]);
+            let [m0, m1, m2, m3, m4, m5, m6, m7, m8, m9] = m;
+            let (a0, b0) = span(0);
+            add_diff(&mut m0[mid.clone()], a0, b0, 1.0);
+            add_diff(&mut m1[mid.clone()], a0, b0, x);
+            add_diff(&mut m4[mid.clone()], a0, b0, x * x);
+            let (a1, b1) = span(1);
+            add_diff(&mut m2[mid.clone()], a1, b1, 1.0);
+            add_diff(&mut m5[mid.clone()], a1, b1, x);
+            let (a2, b2) = span(2);
+            add_diff(&mut m3[mid.clone()], a2, b2, 1.0);
+            add_diff(&mut m6[mid.clone()], a2, b2, x);
+            for (k, dst) in [(3, m7), (4, m8), (5, m9)] {
+                let (ak, bk) = span(k);
+                add_diff(&mut dst[mid.clone()], ak, bk, 1.0);
+            }
+        }
+    }
+}
+
+/// `dst[j] += (b[j] - a[j]) * scale`.
+#[inline(always)]
+fn add_diff(dst: &mut [f64], a: &[f64], b: &[f64], scale: f64) {
+    for ((d, &a), &b) in dst.iter_mut().zip(a).zip(b) {
+        *d += (b - a) * scale;
+    }
+}
+
+/// Adds one row span's sums `s` (of 1, y, z, yy, yz, zz) at row offset `x`
+/// (m) to column `c`'s moments.
+#[inline(always)]
+fn add_span(m: &mut [Vec<f64>; 10], c: usize, s: [f64; 6], x: f64) {
+    m[0][c] += s[0];
+    m[1][c] += s[0] * x;
+    m[2][c] += s[1];
+    m[3][c] += s[2];
+    m[4][c] += s[0] * x * x;
+    m[5][c] += s[1] * x;
+    m[6][c] += s[2] * x;
+    m[7][c] += s[3];
+    m[8][c] += s[4];
+    m[9][c] += s[5];
 }
 
 /// The covariance `[cxx, cxy, cxz, cyy, cyz, czz]` of the moments `m`
@@ -435,7 +718,8 @@ fn acos_unit(x: f64) -> f64 {
         + x * (-0.214_598_801_6
             + x * (0.088_978_987_4
                 + x * (-0.050_174_304_3
-                    + x * (0.030_891_881_0 + x * (-0.017_088_125_6 + x * (0.006_670_090_1 + x * -0.001_262_491_1))))));
+                    + x * (0.030_891_881_0
+                        + x * (-0.017_088_125_6 + x * (0.006_670_090_1 + x * -0.001_262_491_1))))));
     (1.0 - x).sqrt() * p
 }
 

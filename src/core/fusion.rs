@@ -120,8 +120,20 @@ impl FusedMap {
         let n = self.grid.cells_per_side as i64;
         let cells = (n * n) as usize;
         for f in 0..FEATURE_COUNT {
-            shift_layer(&mut self.mean[f * cells..(f + 1) * cells], n, kx, ky, f32::NAN);
-            shift_layer(&mut self.var[f * cells..(f + 1) * cells], n, kx, ky, f32::INFINITY);
+            shift_layer(
+                &mut self.mean[f * cells..(f + 1) * cells],
+                n,
+                kx,
+                ky,
+                f32::NAN,
+            );
+            shift_layer(
+                &mut self.var[f * cells..(f + 1) * cells],
+                n,
+                kx,
+                ky,
+                f32::INFINITY,
+            );
         }
         shift_layer(&mut self.count, n, kx, ky, 0);
         Ok((kx, ky))
@@ -160,10 +172,16 @@ impl FusedMap {
         let mut z_offset = vec![0f32; cells];
         let lookup = Lookup {
             n,
-            map_top_left: [self.grid.cell_centre(0, 0)[0] - t.x, self.grid.cell_centre(0, 0)[1] - t.y],
+            map_top_left: [
+                self.grid.cell_centre(0, 0)[0] - t.x,
+                self.grid.cell_centre(0, 0)[1] - t.y,
+            ],
             map_cell_m: self.grid.cell_size_m,
             cos_sin: [cos, sin],
-            pred_top_left: [pg.centre_xy_m[0] + 0.5 * pg.extent_m(), pg.centre_xy_m[1] + 0.5 * pg.extent_m()],
+            pred_top_left: [
+                pg.centre_xy_m[0] + 0.5 * pg.extent_m(),
+                pg.centre_xy_m[1] + 0.5 * pg.extent_m(),
+            ],
             pred_cell_m: pg.cell_size_m,
             pred_n: pg.cells_per_side,
             height: [t.z, r20, r21],
@@ -220,7 +238,11 @@ fn shift_layer<T: Copy>(layer: &mut [T], n: i64, kx: i64, ky: i64, fill: T) {
     let nu = n as usize;
     // columns that have a source: c - ky in [0, n)
     let (c_lo, c_hi) = (ky.clamp(0, n) as usize, (n + ky).clamp(0, n) as usize);
-    let rows: Box<dyn Iterator<Item = i64>> = if kx > 0 { Box::new((0..n).rev()) } else { Box::new(0..n) };
+    let rows: Box<dyn Iterator<Item = i64>> = if kx > 0 {
+        Box::new((0..n).rev())
+    } else {
+        Box::new(0..n)
+    };
     for r in rows {
         let ro = r - kx;
         let dst = r as usize * nu;
@@ -292,7 +314,10 @@ impl Lookup {
                 let fr = (self.pred_top_left[0] - xg) * inv;
                 let fc = (self.pred_top_left[1] - yg) * inv;
                 let ok = fr >= 0.0 && fc >= 0.0 && fr < pn && fc < pn;
-                let (pr, pc) = (fr.floor().clamp(0.0, pn - 1.0), fc.floor().clamp(0.0, pn - 1.0));
+                let (pr, pc) = (
+                    fr.floor().clamp(0.0, pn - 1.0),
+                    fc.floor().clamp(0.0, pn - 1.0),
+                );
                 src[c] = (pr * pn + pc) as u32;
                 ins[c] = ok;
                 let xc = self.pred_top_left[0] - (pr + 0.5) * self.pred_cell_m;
@@ -300,17 +325,6 @@ impl Lookup {
                 zo[c] = (tz + r20 * xc + r21 * yc) as f32;
             }
         }
-    }
-}
-
-/// `out[i] = src[idx[i]]`.
-/// Indices are clamped to the slice (they are in range by construction), which
-/// lets the compiler drop the bounds check and use vector gathers.
-#[inline(always)]
-fn gather(src: &[f32], idx: &[u32], out: &mut [f32]) {
-    let Some(last) = src.len().checked_sub(1) else { return };
-    for (o, &j) in out.iter_mut().zip(idx) {
-        *o = src[(j as usize).min(last)];
     }
 }
 
@@ -342,6 +356,17 @@ struct Gathered<'a> {
 /// The Kalman update of one layer, branch-free so it vectorises: cells with
 /// a finite measurement are fused, others keep their state.
 fn kalman_update(mean: &mut [f32], var: &mut [f32], layer: &Gathered, work: &mut Work) {
+    // Gather first, with scalar loads: AVX-512 gathers are several times
+    // slower on CPUs with the Gather Data Sampling (Downfall) microcode fix,
+    // and this loop is kept out of the AVX-512 function so none are emitted.
+    let n = mean.len();
+    gather_pair(
+        layer.mean,
+        layer.stddev,
+        &layer.source[..n],
+        &mut work.z[..n],
+        &mut work.v[..n],
+    );
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
@@ -350,6 +375,23 @@ fn kalman_update(mean: &mut [f32], var: &mut [f32], layer: &Gathered, work: &mut
         }
     }
     kalman_update_portable(mean, var, layer, work);
+}
+
+/// `z[i] = mean[idx[i]]`, `v[i] = stddev[idx[i]]`, one scalar load each (see
+/// [`kalman_update`]); indices are clamped to the slices (they are in range
+/// by construction), which drops the bounds checks.
+#[inline(never)]
+fn gather_pair(mean: &[f32], stddev: &[f32], idx: &[u32], z: &mut [f32], v: &mut [f32]) {
+    let last = mean.len().min(stddev.len());
+    let Some(last) = last.checked_sub(1) else {
+        return;
+    };
+    let (mean, stddev) = (&mean[..=last], &stddev[..=last]);
+    for ((z, v), &j) in z.iter_mut().zip(v.iter_mut()).zip(idx) {
+        let j = (j as usize).min(last);
+        *z = mean[j];
+        *v = stddev[j];
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -376,12 +418,10 @@ fn kalman_loop<const HEIGHT: bool>(
     work: &mut Work,
 ) {
     let n = mean.len();
-    // Gather first (scalar, two loads a cell), then update contiguous arrays
-    // in a loop the compiler vectorises.
+    // `work.z`, `work.v` hold the gathered prediction: update contiguous
+    // arrays in a loop the compiler vectorises.
     let Work { updated, z, v } = work;
-    let (z, v) = (&mut z[..n], &mut v[..n]);
-    gather(layer.mean, &layer.source[..n], z);
-    gather(layer.stddev, &layer.source[..n], v);
+    let (z, v) = (&z[..n], &v[..n]);
     let (var, inside, updated) = (&mut var[..n], &layer.inside[..n], &mut updated[..n]);
     let offset = if HEIGHT { &offset[..n] } else { offset };
     for i in 0..n {
@@ -414,8 +454,16 @@ mod tests {
                 for r in 0..n {
                     for c in 0..n {
                         let (ro, co) = (r - kx, c - ky);
-                        let want = if (0..n).contains(&ro) && (0..n).contains(&co) { layer[(ro * n + co) as usize] } else { -1 };
-                        assert_eq!(got[(r * n + c) as usize], want, "shift ({kx}, {ky}) at ({r}, {c})");
+                        let want = if (0..n).contains(&ro) && (0..n).contains(&co) {
+                            layer[(ro * n + co) as usize]
+                        } else {
+                            -1
+                        };
+                        assert_eq!(
+                            got[(r * n + c) as usize],
+                            want,
+                            "shift ({kx}, {ky}) at ({r}, {c})"
+                        );
                     }
                 }
             }

@@ -92,38 +92,47 @@ pub const MIN_PROBABILITY: f32 = 1e-7;
 fn multiply_cdf(p: &mut [f32], mu: &[f32], sigma: &[f32], crit: f32) {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU was just checked to have AVX-512F.
+        let fma = std::arch::is_x86_feature_detected!("fma");
+        if fma && std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU was just checked to have AVX-512F and FMA.
             return unsafe { multiply_cdf_avx512(p, mu, sigma, crit) };
         }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU was just checked to have AVX2.
+        if fma && std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU was just checked to have AVX2 and FMA.
             return unsafe { multiply_cdf_avx2(p, mu, sigma, crit) };
         }
     }
-    multiply_cdf_portable(p, mu, sigma, crit);
+    multiply_cdf_portable::<false>(p, mu, sigma, crit);
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
+#[target_feature(enable = "avx512f,fma")]
 fn multiply_cdf_avx512(p: &mut [f32], mu: &[f32], sigma: &[f32], crit: f32) {
-    multiply_cdf_portable(p, mu, sigma, crit);
+    multiply_cdf_portable::<true>(p, mu, sigma, crit);
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 fn multiply_cdf_avx2(p: &mut [f32], mu: &[f32], sigma: &[f32], crit: f32) {
-    multiply_cdf_portable(p, mu, sigma, crit);
+    multiply_cdf_portable::<true>(p, mu, sigma, crit);
 }
 
+/// `FMA`: fuse the polynomials' multiply-adds (only where the CPU has FMA;
+/// elsewhere `mul_add` would be a slow library call).
 #[inline(always)]
-fn multiply_cdf_portable(p: &mut [f32], mu: &[f32], sigma: &[f32], crit: f32) {
+fn multiply_cdf_portable<const FMA: bool>(p: &mut [f32], mu: &[f32], sigma: &[f32], crit: f32) {
     for ((p, &m), &s) in p.iter_mut().zip(mu).zip(sigma) {
         let z = (crit - m) / s.max(MIN_STDDEV);
         // NaN propagates: an unknown feature makes the cell unknown.
-        let q = *p * norm_cdf(z);
+        let q = *p * norm_cdf_impl::<FMA>(z);
         *p = if q < 1e-30 { 0.0 } else { q };
     }
+}
+
+/// `a * b + c`, fused when `FMA`.
+#[inline(always)]
+fn madd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
+    if FMA { a.mul_add(b, c) } else { a * b + c }
 }
 
 /// `1 - Σ_f α_f max(μ_f, 0) / c_f`, or 0 where any `μ_f >= c_f`.
@@ -208,17 +217,25 @@ pub fn nav2_costs(
 fn inflate_inscribed(grid: &GridSpec, cost: &mut [u8], radius_m: f64) {
     let n = grid.cells_per_side;
     let radius_cells = radius_m / grid.cell_size_m;
-    let reach = radius_cells.floor() as isize;
+    // + 1e-9: 0.3 / 0.1 is 2.9999999999999996 in floating point
+    let reach = (radius_cells + 1e-9).floor() as isize;
     if reach == 0 {
         return;
     }
     let half: Vec<usize> = (-reach..=reach)
-        .map(|dy| ((radius_cells * radius_cells - (dy * dy) as f64).max(0.0).sqrt() + 1e-9).floor() as usize)
+        .map(|dy| {
+            ((radius_cells * radius_cells - (dy * dy) as f64)
+                .max(0.0)
+                .sqrt()
+                + 1e-9)
+                .floor() as usize
+        })
         .collect();
     let mut prefix = vec![0u32; n * (n + 1)];
     for r in 0..n {
         for c in 0..n {
-            prefix[r * (n + 1) + c + 1] = prefix[r * (n + 1) + c] + u32::from(cost[r * n + c] == NAV2_LETHAL);
+            prefix[r * (n + 1) + c + 1] =
+                prefix[r * (n + 1) + c] + u32::from(cost[r * n + c] == NAV2_LETHAL);
         }
     }
     for r in 0..n {
@@ -263,12 +280,21 @@ pub fn occupancy_values(nav2: &[u8]) -> Vec<i8> {
 /// and an own `exp` only, so per-cell loops vectorise.
 #[inline(always)]
 pub fn norm_cdf(z: f32) -> f32 {
+    norm_cdf_impl::<false>(z)
+}
+
+#[inline(always)]
+fn norm_cdf_impl<const FMA: bool>(z: f32) -> f32 {
     const INV_SQRT_2PI: f32 = 0.398_942_3;
     // Q(5.3) < MIN_PROBABILITY: clamping there keeps exp's argument normal.
     let a = z.abs().min(5.3);
-    let t = 1.0 / (1.0 + 0.231_641_9 * a);
-    let poly = t * (0.319_381_53 + t * (-0.356_563_78 + t * (1.781_477_9 + t * (-1.821_256 + t * 1.330_274_4))));
-    let q = INV_SQRT_2PI * fast_exp(-0.5 * a * a) * poly;
+    let t = 1.0 / madd::<FMA>(0.231_641_9, a, 1.0);
+    let mut poly = 1.330_274_4;
+    for c in [-1.821_256, 1.781_477_9, -0.356_563_78, 0.319_381_53] {
+        poly = madd::<FMA>(poly, t, c);
+    }
+    let poly = poly * t;
+    let q = INV_SQRT_2PI * fast_exp::<FMA>(-0.5 * a * a) * poly;
     let q = if q < MIN_PROBABILITY { 0.0 } else { q };
     let cdf = if z >= 0.0 { 1.0 - q } else { q };
     if z.is_nan() { f32::NAN } else { cdf }
@@ -276,16 +302,17 @@ pub fn norm_cdf(z: f32) -> f32 {
 
 /// `e^x` for `x` in about [-87, 0]; ~1e-7 relative accuracy, vectorisable.
 #[inline(always)]
-fn fast_exp(x: f32) -> f32 {
+fn fast_exp<const FMA: bool>(x: f32) -> f32 {
     let x = x.max(-87.0);
     let y = x * std::f32::consts::LOG2_E;
     // round to nearest via the 1.5 * 2^23 trick (no libm call)
     let k = (y + 12_582_912.0) - 12_582_912.0;
     let f = (y - k) * std::f32::consts::LN_2; // |f| <= ln2 / 2
-    let p = 1.0
-        + f * (1.0
-            + f * (0.5
-                + f * (1.0 / 6.0 + f * (1.0 / 24.0 + f * (1.0 / 120.0 + f * (1.0 / 720.0))))));
+    // Taylor series of e^f to f^6 / 720, Horner form
+    let mut p = 1.0 / 720.0;
+    for c in [1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+        p = madd::<FMA>(p, f, c);
+    }
     // 2^k from the bits of the rounded sum: its low mantissa bits hold k
     // (integer ops only, so the loop stays vectorised).
     let bits = (y + 12_582_912.0)
@@ -309,6 +336,21 @@ mod tests {
             term *= -x * x / (n + 1) as f64;
         }
         2.0 / std::f64::consts::PI.sqrt() * sum
+    }
+
+    #[test]
+    fn vector_paths_match_the_scalar_cdf() {
+        let n = 4099; // not a multiple of any vector width
+        let mu: Vec<f32> = (0..n).map(|i| (i as f32 * 0.618).fract() - 0.2).collect();
+        let sigma: Vec<f32> = (0..n)
+            .map(|i| 0.01 + (i as f32 * 0.377).fract() * 0.2)
+            .collect();
+        let mut p = vec![1.0f32; n];
+        multiply_cdf(&mut p, &mu, &sigma, 0.3);
+        for i in 0..n {
+            let want = norm_cdf((0.3 - mu[i]) / sigma[i]);
+            assert!((p[i] - want).abs() < 1e-6, "cell {i}: {} vs {want}", p[i]);
+        }
     }
 
     #[test]

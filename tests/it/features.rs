@@ -2,7 +2,7 @@ use crate::it::common::{Rng, lattice, median, real_data};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use unrealnet::PointCloud;
 use unrealnet::core::feature_map::Feature;
-use unrealnet::core::features::{MappingParams, compute_features};
+use unrealnet::core::features::{MappingParams, compute_features, compute_features_threaded};
 use unrealnet::core::grid::GridSpec;
 
 fn features(cloud: &PointCloud, grid: &GridSpec) -> unrealnet::core::feature_map::FeatureMap {
@@ -236,4 +236,76 @@ fn real_ouster_frame_finds_the_street_at_one_height_with_low_slope() {
     );
     let s = median(ground_slopes.iter().copied());
     assert!(s.to_degrees() < 5.0, "ground slope {} deg", s.to_degrees());
+}
+
+/// Slope and roughness of one cell by brute force: every elevation cell whose
+/// centre lies within `radius_m`, its covariance and nalgebra's eigen-solver.
+fn brute_force_fit(map: &unrealnet::core::feature_map::FeatureMap, r: usize, c: usize, radius_m: f64) -> Option<(f64, f64)> {
+    let g = &map.grid;
+    let elevation = map.layer(Feature::Elevation);
+    let centre = g.cell_centre(r, c);
+    let mut pts = Vec::new();
+    for rr in 0..g.cells_per_side {
+        for cc in 0..g.cells_per_side {
+            let [x, y] = g.cell_centre(rr, cc);
+            let e = elevation[g.index(rr, cc)];
+            if e.is_finite() && (x - centre[0]).hypot(y - centre[1]) <= radius_m + 1e-9 {
+                pts.push(nalgebra::Vector3::new(x, y, f64::from(e)));
+            }
+        }
+    }
+    if pts.len() < 3 {
+        return None;
+    }
+    let n = pts.len() as f64;
+    let mean = pts.iter().sum::<nalgebra::Vector3<f64>>() / n;
+    let cov = pts.iter().map(|p| (p - mean) * (p - mean).transpose()).sum::<nalgebra::Matrix3<f64>>() / n;
+    let eig = nalgebra::SymmetricEigen::new(cov);
+    let k = eig.eigenvalues.imin();
+    let nz = eig.eigenvectors.column(k)[2].abs().min(1.0);
+    Some((nz.acos(), (eig.eigenvalues[k].max(0.0) * n / (n - 1.0)).sqrt()))
+}
+
+#[test]
+fn threaded_and_vectorised_fits_equal_a_brute_force_fit_on_the_real_frame() {
+    let cloud = unrealnet::io::read_cloud(&real_data("ouster_os1_128_seq/frame0.bin"), None).expect("real frame");
+    let grid = GridSpec::new(20.0, 0.1).unwrap();
+    let params = MappingParams::default();
+    let (one, stats1) = compute_features(&cloud, &Isometry3::identity(), &grid, &params).unwrap();
+    for threads in [2, 3, 7] {
+        let (many, stats) = compute_features_threaded(&cloud, &Isometry3::identity(), &grid, &params, threads).unwrap();
+        assert_eq!(stats, stats1, "{threads} threads");
+        assert_eq!(many.observed, one.observed, "{threads} threads");
+        let same = one.mean.iter().zip(&many.mean).all(|(a, b)| a.to_bits() == b.to_bits());
+        assert!(same, "{threads} threads changed a value");
+    }
+    // every 7th observed cell, the grid's edge rows and columns included
+    let n = grid.cells_per_side;
+    let mut checked = 0;
+    for r in 0..n {
+        for c in 0..n {
+            let i = grid.index(r, c);
+            let edge = r < 4 || c < 4 || r + 4 >= n || c + 4 >= n;
+            if !one.observed[i] || !(edge || i.is_multiple_of(7)) {
+                continue;
+            }
+            for (radius, slope, rough) in [
+                (params.foothold_radius_m, Feature::LocalSlope, Feature::LocalRough),
+                (params.footprint_radius_m, Feature::Slope, Feature::Rough),
+            ] {
+                let (s, k) = (one.layer(slope)[i], one.layer(rough)[i]);
+                match brute_force_fit(&one, r, c, radius) {
+                    Some((want_s, want_k)) if s.is_finite() => {
+                        assert!((f64::from(s) - want_s).abs() < 2e-3, "slope at ({r}, {c}) r={radius}: {s} vs {want_s}");
+                        assert!((f64::from(k) - want_k).abs() < 1e-4, "rough at ({r}, {c}) r={radius}: {k} vs {want_k}");
+                        checked += 1;
+                    }
+                    // collinear discs: no plane, NaN
+                    Some((_, want_k)) => assert!(want_k < 1e-3 || s.is_nan(), "({r}, {c}): {s}"),
+                    None => assert!(s.is_nan(), "({r}, {c}) r={radius}: fitted {s} with fewer than 3 cells"),
+                }
+            }
+        }
+    }
+    assert!(checked > 3000, "only {checked} fits checked");
 }

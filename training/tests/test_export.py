@@ -6,6 +6,7 @@ import json
 import shutil
 
 import numpy as np
+import pytest
 import onnx
 import onnxruntime as ort
 import torch
@@ -94,3 +95,16 @@ def test_export_matches_torch_and_carries_the_metadata(tiny_run, tiny_dataset, t
     assert meta["dataset_manifest_sha256"] == summary["dataset_manifest_sha256"]
     assert meta["training"]["samples"] == summary["samples"] and meta["training"]["hardware"] == summary["hardware"]
     assert meta["training"]["wall_time_s"] == summary["wall_time_s"]
+
+
+def test_warm_restart_starts_a_new_cosine_cycle_and_survives_a_checkpoint():
+    sched = train.CosineSchedule(1e-3, warmup_steps=10, total_steps=100)
+    assert sched.lr(100, 0.0, None) == pytest.approx(1e-5)  # end of the first cycle: 1 % of lr
+    sched.restart(3e-4, step=100, total_steps=50)
+    assert sched.lr(100, 0.0, None) == pytest.approx(3e-5)  # warm-up step 1 of 10
+    assert sched.lr(110, 0.0, None) > 2.5e-4  # after warm-up, near the new peak
+    assert sched.lr(150, 0.0, None) == pytest.approx(3e-6)  # end of the new cycle
+    again = train.CosineSchedule(1e-3, warmup_steps=10, total_steps=100)
+    again.load_state_dict(sched.state_dict())
+    assert again.lr(125, 0.0, None) == pytest.approx(sched.lr(125, 0.0, None))
+    assert again.lr(125, 0.0, None) < 3e-4

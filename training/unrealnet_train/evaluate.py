@@ -93,6 +93,7 @@ def generate(
     env_size_m: float | None = None,
     threads: int = 2,
     progress: bool = True,
+    env_max_z_m: float | None = None,
 ) -> Path:
     """Runs ``unrealnet datagen ... --baseline`` into ``out``; returns ``out``.
 
@@ -111,6 +112,8 @@ def generate(
     ]
     if env_size_m is not None:
         cmd += ["--env-size-m", str(env_size_m)]
+    if env_max_z_m is not None:
+        cmd += ["--env-max-z-m", str(env_max_z_m)]
     out.mkdir(parents=True, exist_ok=True)
     for old in out.glob("shard-*.safetensors"):  # a previous run's, not to be mixed in
         old.unlink()
@@ -369,6 +372,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--split", choices=["all", "test"], default="all",
                     help="datagen region: all (held-out environment) or test (its last 30%%)")
     ap.add_argument("--env-size-m", type=float, help="procedural environment edge (m)")
+    ap.add_argument("--env-max-z-m", type=float,
+                    help="drop the scan's points above this z first (single-viewpoint scans: the ceiling)")
     ap.add_argument("--out", required=True, help="output folder (results.json)")
     ap.add_argument("--threads", type=int, default=2,
                     help="threads for datagen, onnxruntime and the inpainting (default 2)")
@@ -383,7 +388,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.env:
         n = a.samples or 100
         data_dir = generate(a.env, n, a.seed, a.split, out / "samples", a.env_size_m,
-                            threads=a.threads, progress=progress)
+                            threads=a.threads, progress=progress, env_max_z_m=a.env_max_z_m)
         env_name, limit = a.env, None
     else:
         data_dir = Path(a.data)

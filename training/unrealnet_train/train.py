@@ -69,6 +69,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--workers", type=int, default=0, help="DataLoader workers (pillarising runs there)")
     p.add_argument("--max-minutes", type=float, default=None, help="wall budget of this process")
     p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoint.pt")
+    p.add_argument("--restart-lr", type=float, default=None,
+                   help="with --resume: a new warm-up + cosine cycle from this lr (weights and optimiser kept)")
     p.add_argument("--augment", action=argparse.BooleanOptionalAction, default=True,
                    help="random symmetry of the square per sample (exact labels)")
     p.add_argument("--val-fraction", type=float, default=0.05)
@@ -91,20 +93,33 @@ class CosineSchedule:
         self.total_steps = max(1, total_steps)
         self.time_progress0 = 0.0  # time progress reached by earlier runs
         self.time_progress = 0.0
+        self.step0 = 0  # first step of the current cycle (> 0 after a warm restart)
+
+    def restart(self, base_lr: float, step: int, total_steps: int) -> None:
+        """Start a new cycle at `step`: warm-up and cosine from `base_lr` over
+        `total_steps` more steps (or this process's time budget)."""
+        self.base_lr = base_lr
+        self.step0 = step
+        self.total_steps = max(1, total_steps)
+        self.time_progress0 = self.time_progress = 0.0
 
     def lr(self, step: int, run_seconds: float, budget_s: float | None) -> float:
         if budget_s:
             self.time_progress = self.time_progress0 + (1 - self.time_progress0) * min(1.0, run_seconds / budget_s)
+        step -= self.step0
         progress = min(1.0, max(step / self.total_steps, self.time_progress))
         warm = min(1.0, (step + 1) / self.warmup_steps) if self.warmup_steps else 1.0
         return self.base_lr * warm * (0.01 + 0.99 * 0.5 * (1 + math.cos(math.pi * progress)))
 
     def state_dict(self) -> dict:
         return {"base_lr": self.base_lr, "warmup_steps": self.warmup_steps, "total_steps": self.total_steps,
-                "time_progress": self.time_progress}
+                "time_progress": self.time_progress, "step0": self.step0}
 
     def load_state_dict(self, d: dict) -> None:
         self.time_progress0 = self.time_progress = float(d.get("time_progress", 0.0))
+        self.base_lr = float(d.get("base_lr", self.base_lr))
+        self.total_steps = int(d.get("total_steps", self.total_steps))
+        self.step0 = int(d.get("step0", 0))
 
 
 def hardware(device: torch.device, threads: int) -> dict:
@@ -250,6 +265,10 @@ def main(argv=None) -> dict:
         state.update(resume["state"])
         set_rng_state(resume["rng"])
         log(f"resumed from {ckpt_path}: epoch {state['epoch']}, step {state['step']}")
+        if args.restart_lr is not None:
+            sched.restart(args.restart_lr, state["step"], max(1, args.epochs - state["epoch"]) * steps_per_epoch)
+            log(f"warm restart: cosine from lr {args.restart_lr:g} over the remaining "
+                f"{args.epochs - state['epoch']} epochs or this run's --max-minutes")
     wall0 = state["wall_seconds"]
 
     budget_s = args.max_minutes * 60.0 if args.max_minutes else None
