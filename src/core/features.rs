@@ -22,7 +22,7 @@
 
 use crate::core::cloud::PointCloud;
 use crate::core::eigen3::smallest_eigen_batch;
-use crate::core::feature_map::{Feature, FeatureMap};
+use crate::core::feature_map::FeatureMap;
 use crate::core::grid::GridSpec;
 use crate::error::{Error, Result};
 use nalgebra::Isometry3;
@@ -184,22 +184,31 @@ pub fn compute_features_threaded(
     };
     let (mut bins, mut stats) = bin_heights(cloud, map_from_sensor, grid, height_cap_z, threads);
     let mut map = FeatureMap::empty(*grid);
-    stats.points_above_height_cap += fill_height_layers(&mut bins, params, &mut map, threads);
-    let radii = [params.foothold_radius_m, params.footprint_radius_m];
-    let [(local_slope, local_rough), (slope, rough)] = fit_planes(
+    // The seven layers of `map.mean` (in `Feature::ALL` order), written in place.
+    let mut layers = map.mean.chunks_exact_mut(grid.cell_count());
+    let mut next = || {
+        layers
+            .next()
+            .unwrap_or_else(|| unreachable!("seven layers"))
+    };
+    let (terrain, elevation, step) = (next(), next(), next());
+    let (local_slope, local_rough, slope, rough) = (next(), next(), next(), next());
+    let heights = HeightLayers {
+        terrain,
+        elevation: &mut *elevation,
+        step,
+        observed: &mut map.observed,
+    };
+    stats.points_above_height_cap += fill_height_layers(&mut bins, params, heights, threads);
+    fit_planes(
         grid,
-        map.layer(Feature::Elevation),
-        radii,
+        elevation,
+        [params.foothold_radius_m, params.footprint_radius_m],
         params.min_fit_cells,
         &map.observed,
         threads,
+        [(local_slope, local_rough), (slope, rough)],
     );
-    map.layer_mut(Feature::LocalSlope)
-        .copy_from_slice(&local_slope);
-    map.layer_mut(Feature::LocalRough)
-        .copy_from_slice(&local_rough);
-    map.layer_mut(Feature::Slope).copy_from_slice(&slope);
-    map.layer_mut(Feature::Rough).copy_from_slice(&rough);
     Ok((map, stats))
 }
 
@@ -326,23 +335,35 @@ fn bin_heights(
 
 /// Fills terrain, elevation and step; returns how many points the
 /// terrain-relative cap removed (0 without one).
+/// The layers [`fill_height_layers`] writes (NaN where a cell has no point).
+struct HeightLayers<'a> {
+    terrain: &'a mut [f32],
+    elevation: &'a mut [f32],
+    step: &'a mut [f32],
+    observed: &'a mut [bool],
+}
+
 fn fill_height_layers(
     bins: &mut HeightBins,
     params: &MappingParams,
-    map: &mut FeatureMap,
+    out: HeightLayers,
     threads: usize,
 ) -> usize {
-    let n_cells = map.grid.cell_count();
-    let mut terrain = vec![f32::NAN; n_cells];
-    let mut elevation = vec![f32::NAN; n_cells];
+    let HeightLayers {
+        terrain,
+        elevation,
+        step,
+        observed,
+    } = out;
+    let n_cells = terrain.len();
     // Jobs over contiguous cell ranges, each with its own part of the heights.
     let threads = if bins.z.len() < 20_000 { 1 } else { threads };
     let mut jobs = Vec::new();
     let (mut z_rest, mut t_rest, mut e_rest, mut o_rest) = (
         bins.z.as_mut_slice(),
-        terrain.as_mut_slice(),
-        elevation.as_mut_slice(),
-        map.observed.as_mut_slice(),
+        &mut *terrain,
+        &mut *elevation,
+        &mut *observed,
     );
     for range in split_even(n_cells, threads) {
         let (z_lo, z_hi) = (
@@ -387,11 +408,9 @@ fn fill_height_layers(
         }
         cut
     });
-    let step: Vec<f32> = elevation.iter().zip(&terrain).map(|(e, t)| e - t).collect();
-    map.layer_mut(Feature::Terrain).copy_from_slice(&terrain);
-    map.layer_mut(Feature::Elevation)
-        .copy_from_slice(&elevation);
-    map.layer_mut(Feature::Step).copy_from_slice(&step);
+    for ((s, e), t) in step.iter_mut().zip(elevation.iter()).zip(terrain.iter()) {
+        *s = e - t;
+    }
     capped.into_iter().sum()
 }
 
@@ -410,9 +429,6 @@ fn quantile_in_place(v: &mut [f32], q: f64) -> f32 {
     *v.select_nth_unstable_by(k, f32::total_cmp).1
 }
 
-/// Slope (rad) and roughness (m) layers of one disc radius.
-type SlopeRough = (Vec<f32>, Vec<f32>);
-
 /// Disc cells within `radius_m`: the reach in rows and, per row offset
 /// `-reach..=reach`, the half-width in columns (cells whose centres lie
 /// within the radius of the centre cell's centre).
@@ -429,9 +445,9 @@ fn disc(radius_m: f64, cell_size_m: f64) -> (usize, Vec<usize>) {
     (reach, half)
 }
 
-/// Slope and roughness for both disc radii of every cell in `mask` (NaN
-/// elsewhere), rows split over `threads`; each job sums the prefix rows it
-/// needs (its rows and the discs' reach around them) itself.
+/// Slope and roughness for both disc radii of every cell in `mask` into
+/// `out` (left as they are elsewhere, NaN in a fresh map), rows split over
+/// `threads`.
 fn fit_planes(
     grid: &GridSpec,
     elevation: &[f32],
@@ -439,7 +455,8 @@ fn fit_planes(
     min_cells: usize,
     mask: &[bool],
     threads: usize,
-) -> [SlopeRough; 2] {
+    out: [(&mut [f32], &mut [f32]); 2],
+) {
     let n = grid.cells_per_side;
     // Heights relative to the mean elevation keep the moments well scaled.
     let (sum, count) = elevation
@@ -448,38 +465,110 @@ fn fit_planes(
         .fold((0.0f64, 0usize), |(s, c), &e| (s + f64::from(e), c + 1));
     let z_ref = if count > 0 { sum / count as f64 } else { 0.0 };
     let discs = radii_m.map(|r| disc(r, grid.cell_size_m));
-    let max_reach = discs[0].0.max(discs[1].0);
-    let mut out: [SlopeRough; 2] =
-        std::array::from_fn(|_| (vec![f32::NAN; n * n], vec![f32::NAN; n * n]));
+    // a few thousand fits cost less than starting a thread
+    let threads = if mask.iter().filter(|&&m| m).count() < 4096 { 1 } else { threads };
     let mut jobs = Vec::new();
-    {
-        let [(s0, r0), (s1, r1)] = &mut out;
-        let mut rest = [
-            s0.as_mut_slice(),
-            r0.as_mut_slice(),
-            s1.as_mut_slice(),
-            r1.as_mut_slice(),
-        ];
-        for rows in split_even(n, threads) {
-            let parts = rest.map(|layer| layer.split_at_mut(rows.len() * n));
-            let (mine, others): (Vec<_>, Vec<_>) = parts.into_iter().unzip();
-            rest = others
-                .try_into()
-                .unwrap_or_else(|_| unreachable!("four layers"));
-            let [a, b, c, d]: [&mut [f32]; 4] = mine
-                .try_into()
-                .unwrap_or_else(|_| unreachable!("four layers"));
-            jobs.push((rows, [(a, b), (c, d)]));
-        }
+    let [(s0, r0), (s1, r1)] = out;
+    let mut rest = [s0, r0, s1, r1];
+    for rows in split_even(n, threads) {
+        let parts = rest.map(|layer| layer.split_at_mut(rows.len() * n));
+        let (mine, others): (Vec<_>, Vec<_>) = parts.into_iter().unzip();
+        rest = others
+            .try_into()
+            .unwrap_or_else(|_| unreachable!("four layers"));
+        let [a, b, c, d]: [&mut [f32]; 4] = mine
+            .try_into()
+            .unwrap_or_else(|_| unreachable!("four layers"));
+        jobs.push((rows, [(a, b), (c, d)]));
     }
-    run_jobs(jobs, |(rows, outs)| {
-        let halo = rows.start.saturating_sub(max_reach)..(rows.end + max_reach).min(n);
-        let fitter = PlaneFitter::new(grid, elevation, z_ref, halo);
-        for ((slope, rough), (reach, half)) in outs.into_iter().zip(&discs) {
-            fitter.fit_rows(*reach, half, min_cells, mask, rows.clone(), slope, rough);
+    run_jobs(jobs, |(rows, mut outs)| {
+        let mut fitter = PlaneFitter::new(
+            grid,
+            elevation,
+            z_ref,
+            discs.iter().map(|d| d.0).max().unwrap_or(0),
+        );
+        let mut fits: [Fits; 2] = Default::default();
+        let mut moments: [Vec<f64>; 10] = std::array::from_fn(|_| vec![0.0; n]);
+        for r in rows.clone() {
+            // only the columns from the row's first to its last masked cell
+            let row_mask = &mask[r * n..(r + 1) * n];
+            let Some(first) = row_mask.iter().position(|&m| m) else {
+                continue;
+            };
+            let last = row_mask.iter().rposition(|&m| m).unwrap_or(first);
+            fitter.advance_to(r);
+            for (((reach, half), fit), (slope, rough)) in
+                discs.iter().zip(&mut fits).zip(outs.iter_mut())
+            {
+                fitter.row_moments(r, first..last + 1, *reach, half, &mut moments);
+                for c in first..=last {
+                    if row_mask[c] && moments[0][c] >= min_cells as f64 {
+                        let m: [f64; 10] = std::array::from_fn(|k| moments[k][c]);
+                        fit.cells.push(((r - rows.start) * n + c) as u32);
+                        fit.counts.push(m[0]);
+                        fit.cov.push(covariance(&m));
+                    }
+                }
+                // solve in batches that stay small (cache, no fresh pages)
+                if fit.cells.len() >= Fits::BATCH {
+                    fit.solve_into(slope, rough);
+                }
+            }
+        }
+        for (fit, (slope, rough)) in fits.iter_mut().zip(outs) {
+            fit.solve_into(slope, rough);
         }
     });
-    out
+}
+
+/// Pending plane fits of one disc radius over a block of rows.
+#[derive(Default)]
+struct Fits {
+    /// Cell index within the block.
+    cells: Vec<u32>,
+    /// Elevation cells in the disc.
+    counts: Vec<f64>,
+    /// Their covariance `[cxx, cxy, cxz, cyy, cyz, czz]`.
+    cov: Vec<[f64; 6]>,
+    /// Solver outputs: smallest eigenvalue, |z| of its vector, plane defined.
+    lambda: Vec<f64>,
+    normal_z: Vec<f64>,
+    ok: Vec<bool>,
+}
+
+impl Fits {
+    /// Fits solved together (about 100 KB of covariances).
+    const BATCH: usize = 2048;
+
+    /// Solves the pending fits, writes slope (rad) and roughness (m) of
+    /// each, and empties the batch.
+    fn solve_into(&mut self, slope: &mut [f32], rough: &mut [f32]) {
+        let k = self.cells.len();
+        for v in [&mut self.lambda, &mut self.normal_z] {
+            v.clear();
+            v.resize(k, 0.0);
+        }
+        self.ok.clear();
+        self.ok.resize(k, false);
+        smallest_eigen_batch(
+            &self.cov,
+            &mut self.lambda,
+            &mut self.normal_z,
+            &mut self.ok,
+        );
+        for i in 0..k {
+            if self.ok[i] {
+                let cell = self.cells[i] as usize;
+                slope[cell] = acos_unit(self.normal_z[i].min(1.0)) as f32;
+                let n = self.counts[i];
+                rough[cell] = (self.lambda[i] * n / (n - 1.0)).sqrt() as f32;
+            }
+        }
+        self.cells.clear();
+        self.counts.clear();
+        self.cov.clear();
+    }
 }
 
 /// Disc sums of plane-fit moments over an elevation layer, by row prefix sums.
@@ -488,91 +577,71 @@ fn fit_planes(
 /// its count and y, z sums: the prefix sums hold only the six moments
 /// 1, y, z, yy, yz, zz (y in metres from the left column, z from `z_ref`),
 /// one array per moment so that a whole row of discs is summed in vector
-/// loops.
-struct PlaneFitter {
+/// loops. Only the rows within `reach` of the current row are kept, in a
+/// ring of `2 reach + 1` rows (small enough to stay in cache).
+struct PlaneFitter<'a> {
     n: usize,
     cell_size_m: f64,
-    /// The grid rows these prefix sums cover.
-    rows: std::ops::Range<usize>,
-    /// Row prefix sums, `(n + 1)` per row of `rows`, of each moment above
-    /// (cells without an elevation contribute zeros).
+    elevation: &'a [f32],
+    z_ref: f64,
+    reach: usize,
+    /// Ring slot `rr % ring` holds row `rr`'s prefix sums, `(n + 1)` values
+    /// per moment, for the rows in `ready`.
+    ring: usize,
+    ready: std::ops::Range<usize>,
     prefix: [Vec<f64>; 6],
 }
 
-impl PlaneFitter {
-    fn new(grid: &GridSpec, elevation: &[f32], z_ref: f64, rows: std::ops::Range<usize>) -> Self {
+impl<'a> PlaneFitter<'a> {
+    fn new(grid: &GridSpec, elevation: &'a [f32], z_ref: f64, reach: usize) -> Self {
         let n = grid.cells_per_side;
-        let s = grid.cell_size_m;
-        let mut prefix: [Vec<f64>; 6] = std::array::from_fn(|_| vec![0.0f64; rows.len() * (n + 1)]);
-        for (local, r) in rows.clone().enumerate() {
-            let base = local * (n + 1);
-            let mut m = [0.0f64; 6];
-            for c in 0..n {
-                let e = elevation[r * n + c];
-                if e.is_finite() {
-                    let (y, z) = (c as f64 * s, f64::from(e) - z_ref);
-                    let add = [1.0, y, z, y * y, y * z, z * z];
-                    for k in 0..6 {
-                        m[k] += add[k];
-                    }
-                }
-                for k in 0..6 {
-                    prefix[k][base + c + 1] = m[k];
-                }
-            }
-        }
+        let ring = 2 * reach + 1;
         Self {
             n,
-            cell_size_m: s,
-            rows,
-            prefix,
+            cell_size_m: grid.cell_size_m,
+            elevation,
+            z_ref,
+            reach,
+            ring,
+            ready: 0..0,
+            prefix: std::array::from_fn(|_| vec![0.0f64; ring * (n + 1)]),
         }
     }
 
-    /// Slope and roughness of the disc `(reach, half)` ([`disc`]) over
-    /// `rows`; `slope` and `rough` hold those rows only.
-    #[allow(clippy::too_many_arguments)]
-    fn fit_rows(
-        &self,
-        reach: usize,
-        half: &[usize],
-        min_cells: usize,
-        mask: &[bool],
-        rows: std::ops::Range<usize>,
-        slope: &mut [f32],
-        rough: &mut [f32],
-    ) {
-        let n = self.n;
-        let mut moments: [Vec<f64>; 10] = std::array::from_fn(|_| vec![0.0; n]);
-        // Moments per cell first, then all plane fits in one batch.
-        let (mut cells, mut counts, mut cov) = (Vec::new(), Vec::new(), Vec::new());
-        for r in rows.clone() {
-            // only the columns from the row's first to its last masked cell
-            let row_mask = &mask[r * n..(r + 1) * n];
-            let Some(first) = row_mask.iter().position(|&m| m) else {
-                continue;
-            };
-            let last = row_mask.iter().rposition(|&m| m).unwrap_or(first);
-            self.row_moments(r, first..last + 1, reach, half, &mut moments);
-            for c in first..=last {
-                let cell = r * n + c;
-                if row_mask[c] && moments[0][c] >= min_cells as f64 {
-                    let m: [f64; 10] = std::array::from_fn(|k| moments[k][c]);
-                    cells.push((cell - rows.start * n) as u32);
-                    counts.push(m[0]);
-                    cov.push(covariance(&m));
+    /// Makes the prefix rows within `reach` of row `r` ready (rows must come
+    /// in increasing order).
+    fn advance_to(&mut self, r: usize) {
+        let want = r.saturating_sub(self.reach)..(r + self.reach + 1).min(self.n);
+        let from = if self.ready.end > want.start && self.ready.start <= want.start {
+            self.ready.end
+        } else {
+            want.start
+        };
+        for rr in from..want.end {
+            self.fill_row(rr);
+        }
+        self.ready = want;
+    }
+
+    fn fill_row(&mut self, r: usize) {
+        let (n, s) = (self.n, self.cell_size_m);
+        let base = (r % self.ring) * (n + 1);
+        let row = &self.elevation[r * n..(r + 1) * n];
+        let mut m = [0.0f64; 6];
+        for (c, &e) in row.iter().enumerate() {
+            if e.is_finite() {
+                let (y, z) = (c as f64 * s, f64::from(e) - self.z_ref);
+                let add = [1.0, y, z, y * y, y * z, z * z];
+                for k in 0..6 {
+                    m[k] += add[k];
                 }
             }
-        }
-        let k = cells.len();
-        let (mut lambda, mut nz, mut ok) = (vec![0.0; k], vec![0.0; k], vec![false; k]);
-        smallest_eigen_batch(&cov, &mut lambda, &mut nz, &mut ok);
-        for i in 0..k {
-            if ok[i] {
-                let cell = cells[i] as usize;
-                slope[cell] = acos_unit(nz[i].min(1.0)) as f32;
-                rough[cell] = (lambda[i] * counts[i] / (counts[i] - 1.0)).sqrt() as f32;
+            for k in 0..6 {
+                self.prefix[k][base + c + 1] = m[k];
             }
+        }
+        for k in 0..6 {
+            self.prefix[k][base] = 0.0;
         }
     }
 
@@ -628,7 +697,7 @@ impl PlaneFitter {
                 continue; // above the first or below the last row
             }
             let x = (i as f64 - reach as f64) * self.cell_size_m;
-            let base = (rr - self.rows.start) * (n + 1);
+            let base = (rr % self.ring) * (n + 1);
             let p: [&[f64]; 6] = std::array::from_fn(|k| &self.prefix[k][base..base + n + 1]);
             // Column c sums prefix[hi] - prefix[lo], lo = max(c - h, 0),
             // hi = min(c + h + 1, n): where neither bound clips (`mid`) in

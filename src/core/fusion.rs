@@ -51,6 +51,22 @@ pub struct FusedMap {
     var: Vec<f32>,
     /// Per cell: how many predictions have been fused into it.
     count: Vec<u32>,
+    /// Per-update buffers, kept between updates (no allocation per update).
+    scratch: Scratch,
+}
+
+/// Buffers of one [`FusedMap::fuse`], one value per map cell each.
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    /// Index of the prediction cell under the map cell...
+    source: Vec<u32>,
+    /// ...valid only where this is true.
+    inside: Vec<bool>,
+    /// World z of that prediction cell's grid-frame origin (for heights).
+    z_offset: Vec<f32>,
+    /// Gathered prediction means and stddevs of the current layer, and
+    /// whether any feature fused.
+    work: Work,
 }
 
 impl FusedMap {
@@ -64,6 +80,7 @@ impl FusedMap {
             mean: vec![f32::NAN; FEATURE_COUNT * cells],
             var: vec![f32::INFINITY; FEATURE_COUNT * cells],
             count: vec![0; cells],
+            scratch: Scratch::default(),
         })
     }
 
@@ -167,9 +184,19 @@ impl FusedMap {
         let pcells = pg.cell_count();
         // Pass 1, per map cell: the prediction cell under its centre and the
         // world height of that cell's grid-frame origin (for heights).
-        let mut source = vec![0u32; cells];
-        let mut inside = vec![false; cells];
-        let mut z_offset = vec![0f32; cells];
+        let Scratch {
+            source,
+            inside,
+            z_offset,
+            work,
+        } = &mut self.scratch;
+        source.resize(cells, 0);
+        inside.resize(cells, false);
+        z_offset.resize(cells, 0.0);
+        work.z.resize(cells, 0.0);
+        work.v.resize(cells, 0.0);
+        work.updated.clear();
+        work.updated.resize(cells, false);
         let lookup = Lookup {
             n,
             map_top_left: [
@@ -186,27 +213,22 @@ impl FusedMap {
             pred_n: pg.cells_per_side,
             height: [t.z, r20, r21],
         };
-        lookup.fill(&mut source, &mut inside, &mut z_offset);
+        lookup.fill(source, inside, z_offset);
         // Pass 2, per feature: gather the prediction under each cell and fuse.
-        let mut work = Work {
-            updated: vec![false; cells],
-            z: vec![0.0; cells],
-            v: vec![0.0; cells],
-        };
         for f in Feature::ALL {
             let k = f.index();
             let layer = Gathered {
                 mean: &prediction.mean[k * pcells..(k + 1) * pcells],
                 stddev: &pred_std[k * pcells..(k + 1) * pcells],
-                source: &source,
-                inside: &inside,
+                source,
+                inside,
                 height: f.is_height().then_some((z_offset.as_slice(), r22 as f32)),
             };
             kalman_update(
                 &mut self.mean[k * cells..(k + 1) * cells],
                 &mut self.var[k * cells..(k + 1) * cells],
                 &layer,
-                &mut work,
+                work,
             );
         }
         let mut stats = FuseStats::default();
@@ -328,7 +350,8 @@ impl Lookup {
     }
 }
 
-/// Per-update buffers, allocated once per [`FusedMap::fuse`] call.
+/// Per-update buffers of the Kalman loop.
+#[derive(Debug, Clone, Default)]
 struct Work {
     /// Per map cell: did any feature fuse.
     updated: Vec<bool>,
@@ -379,7 +402,8 @@ fn kalman_update(mean: &mut [f32], var: &mut [f32], layer: &Gathered, work: &mut
 
 /// `z[i] = mean[idx[i]]`, `v[i] = stddev[idx[i]]`, one scalar load each (see
 /// [`kalman_update`]); indices are clamped to the slices (they are in range
-/// by construction), which drops the bounds checks.
+/// by construction), which drops the bounds checks. (Skipping the cells off
+/// the rotated prediction with a branch measured 20% slower.)
 #[inline(never)]
 fn gather_pair(mean: &[f32], stddev: &[f32], idx: &[u32], z: &mut [f32], v: &mut [f32]) {
     let last = mean.len().min(stddev.len());
@@ -430,9 +454,11 @@ fn kalman_loop<const HEIGHT: bool>(
         let (m_hat, v_hat) = (mean[i], var[i]);
         let valid = inside[i] & z.is_finite() & v.is_finite();
         let seen = v_hat.is_finite();
+        // one division: gain = v̂ / (v̂ + v), v̂' = v̂ v / (v̂ + v) = gain v,
+        // capped by both variances so rounding can never make it grow
         let gain = v_hat / (v_hat + v);
         let new_mean = if seen { m_hat + gain * (z - m_hat) } else { z };
-        let new_var = if seen { v_hat * v / (v_hat + v) } else { v };
+        let new_var = if seen { (gain * v).min(v).min(v_hat) } else { v };
         mean[i] = if valid { new_mean } else { m_hat };
         var[i] = if valid { new_var } else { v_hat };
         updated[i] |= valid;
