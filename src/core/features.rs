@@ -466,7 +466,11 @@ fn fit_planes(
     let z_ref = if count > 0 { sum / count as f64 } else { 0.0 };
     let discs = radii_m.map(|r| disc(r, grid.cell_size_m));
     // a few thousand fits cost less than starting a thread
-    let threads = if mask.iter().filter(|&&m| m).count() < 4096 { 1 } else { threads };
+    let threads = if mask.iter().filter(|&&m| m).count() < 4096 {
+        1
+    } else {
+        threads
+    };
     let mut jobs = Vec::new();
     let [(s0, r0), (s1, r1)] = out;
     let mut rest = [s0, r0, s1, r1];
@@ -501,7 +505,13 @@ fn fit_planes(
             for (((reach, half), fit), (slope, rough)) in
                 discs.iter().zip(&mut fits).zip(outs.iter_mut())
             {
-                fitter.row_moments(r, first..last + 1, *reach, half, &mut moments);
+                let row = DiscRow {
+                    r,
+                    cols: first..last + 1,
+                    reach: *reach,
+                    half,
+                };
+                fitter.row_moments(&row, &mut moments);
                 for c in first..=last {
                     if row_mask[c] && moments[0][c] >= min_cells as f64 {
                         let m: [f64; 10] = std::array::from_fn(|k| moments[k][c]);
@@ -520,6 +530,15 @@ fn fit_planes(
             fit.solve_into(slope, rough);
         }
     });
+}
+
+/// One row of disc sums to compute: row `r`, columns `cols`, of the disc
+/// `(reach, half)` ([`disc`]).
+struct DiscRow<'a> {
+    r: usize,
+    cols: std::ops::Range<usize>,
+    reach: usize,
+    half: &'a [usize],
 }
 
 /// Pending plane fits of one disc radius over a block of rows.
@@ -646,47 +665,33 @@ impl<'a> PlaneFitter<'a> {
     }
 
     /// The disc moments 1, x, y, z, xx, xy, xz, yy, yz, zz (x relative to
-    /// row `r`) of the columns `cols` of row `r`, into `m[k][c]`.
-    fn row_moments(
-        &self,
-        r: usize,
-        cols: std::ops::Range<usize>,
-        reach: usize,
-        half: &[usize],
-        m: &mut [Vec<f64>; 10],
-    ) {
+    /// the row) of the columns `row.cols` of row `row.r`, into `m[k][c]`.
+    fn row_moments(&self, row: &DiscRow, m: &mut [Vec<f64>; 10]) {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f") {
                 // SAFETY: the CPU was just checked to have AVX-512F.
-                return unsafe { self.row_moments_avx512(r, cols, reach, half, m) };
+                return unsafe { self.row_moments_avx512(row, m) };
             }
         }
-        self.row_moments_portable(r, cols, reach, half, m);
+        self.row_moments_portable(row, m);
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
-    fn row_moments_avx512(
-        &self,
-        r: usize,
-        cols: std::ops::Range<usize>,
-        reach: usize,
-        half: &[usize],
-        m: &mut [Vec<f64>; 10],
-    ) {
-        self.row_moments_portable(r, cols, reach, half, m);
+    fn row_moments_avx512(&self, row: &DiscRow, m: &mut [Vec<f64>; 10]) {
+        self.row_moments_portable(row, m);
     }
 
     #[inline(always)]
-    fn row_moments_portable(
-        &self,
-        r: usize,
-        cols: std::ops::Range<usize>,
-        reach: usize,
-        half: &[usize],
-        m: &mut [Vec<f64>; 10],
-    ) {
+    fn row_moments_portable(&self, row: &DiscRow, m: &mut [Vec<f64>; 10]) {
+        let DiscRow {
+            r,
+            ref cols,
+            reach,
+            half,
+        } = *row;
+        let cols = cols.clone();
         let n = self.n;
         for layer in m.iter_mut() {
             layer[cols.clone()].fill(0.0);

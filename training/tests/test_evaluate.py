@@ -237,6 +237,30 @@ def test_end_to_end_with_datagen(tmp_path, models):
     assert res["methods"]["baseline"]["observed"] < res["methods"]["baseline"]["inpaint"]
 
 
+def test_real_room_with_its_ceiling_cropped_puts_every_pose_on_the_floor(tmp_path, models):
+    """The real single-viewpoint room scan: without the crop, ceiling cells with
+    no floor scanned below them are flat "terrain" 3 m up and get poses; with
+    --env-max-z-m 0.3 (1.58 m above its floor) every pose stands on the floor."""
+    _binary_or_skip()
+    from conftest import find_shared
+
+    room = find_shared("data", "real", "pcl_room_scan1.bin")
+    assert room is not None, "the real room scan is missing (../shared/data/real)"
+    net, _ = models
+    out = tmp_path / "eval"
+    assert E.main(["--model", str(net), "--env", str(room), "--env-max-z-m", "0.3", "--samples", "6",
+                   "--seed", "2001", "--threads", "1", "--out", str(out), "--no-progress"]) == 0
+    manifest = json.loads((out / "samples" / "manifest.json").read_text())
+    assert manifest["environment"]["max_z_m"] == 0.3
+    assert manifest["environment"]["cropped_above_max_z"] > 10_000
+    from safetensors.numpy import load_file
+
+    poses = np.concatenate([load_file(f)["pose"] for f in sorted((out / "samples").glob("shard-*.safetensors"))])
+    floor_z = -1.28  # the sidecar's measured floor height
+    assert len(poses) == 6
+    assert np.all(poses[:, 2] > floor_z + 0.35) and np.all(poses[:, 2] < floor_z + 0.85), poses[:, 2]
+
+
 def test_cli_help_runs():
     r = subprocess.run([sys.executable, "-m", "unrealnet_train.evaluate", "--help"],
                        capture_output=True, text=True)
