@@ -192,7 +192,10 @@ def describe_env(data_dir: Path) -> str:
             e = json.loads(m.read_text()).get("environment", {})
         except (OSError, json.JSONDecodeError):
             continue
-        names.append(str(e.get("name") or e.get("source") or m.parent.name))
+        name = str(e.get("name") or e.get("source") or m.parent.name)
+        if e.get("max_z_m") is not None:
+            name += f" (points above z = {e['max_z_m']} m cropped)"
+        names.append(name)
     return ", ".join(dict.fromkeys(names)) or str(data_dir)
 
 
@@ -389,7 +392,8 @@ def main(argv: list[str] | None = None) -> int:
         n = a.samples or 100
         data_dir = generate(a.env, n, a.seed, a.split, out / "samples", a.env_size_m,
                             threads=a.threads, progress=progress, env_max_z_m=a.env_max_z_m)
-        env_name, limit = a.env, None
+        crop = f" (points above z = {a.env_max_z_m} m cropped)" if a.env_max_z_m is not None else ""
+        env_name, limit = a.env + crop, None
     else:
         data_dir = Path(a.data)
         env_name, limit = describe_env(data_dir), a.samples
