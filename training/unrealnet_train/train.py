@@ -23,7 +23,9 @@ Schedule: AdamW, linear warm-up then cosine decay to 1 % of `--lr`. The
 decay's progress is the larger of step / (epochs * steps per epoch) and the
 fraction of the `--max-minutes` budget used, so a time-limited run still
 anneals before it stops. After `--resume` with `--max-minutes M`, the remaining
-part of the schedule is spread over the new M minutes. `--max-minutes` counts
+part of the schedule is spread over the new M minutes; `--resume --restart-lr
+LR` instead starts a new warm-up + cosine cycle from LR (weights and optimiser
+state kept) over the remaining epochs or this run's budget. `--max-minutes` counts
 this process's wall time from the start (loading included) and stops early
 enough for the final validation and checkpoint.
 """
