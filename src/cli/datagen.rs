@@ -1,6 +1,6 @@
 //! `unrealnet datagen`: training shards from one environment.
 
-use crate::cli::{create_out_dir, write_json};
+use crate::cli::{create_out_dir, threads_or_all_cores, write_json};
 use crate::core::cloud::PointCloud;
 use crate::core::feature_map::{Feature, FeatureMap};
 use crate::core::features::compute_features;
@@ -184,10 +184,7 @@ pub fn run(a: &DatagenArgs) -> anyhow::Result<()> {
     );
     drop(cloud);
 
-    let threads = a
-        .threads
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .max(1);
+    let threads = threads_or_all_cores(a.threads);
     let root = Rng::new(a.seed);
     let bar = ProgressBar::new(a.samples as u64);
     bar.set_style(

@@ -1,6 +1,6 @@
 //! `unrealnet features`: the mapping baseline on one cloud file.
 
-use crate::cli::{create_out_dir, ms_since, write_json};
+use crate::cli::{create_out_dir, ms_since, threads_or_all_cores, write_json};
 use crate::core::feature_map::{Feature, LayerSummary};
 use crate::core::features::{MappingParams, compute_features_threaded};
 use crate::core::grid::GridSpec;
@@ -72,10 +72,7 @@ pub fn run(a: &FeaturesArgs) -> anyhow::Result<()> {
     };
 
     let t = Instant::now();
-    let threads = a
-        .threads
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .max(1);
+    let threads = threads_or_all_cores(a.threads);
     let (map, stats) =
         compute_features_threaded(&cloud, &Isometry3::identity(), &grid, &params, threads)?;
     let features_ms = ms_since(t);

@@ -60,6 +60,13 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
+/// A `--threads` value, or every core when not given; at least 1.
+pub(crate) fn threads_or_all_cores(threads: Option<usize>) -> usize {
+    threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1)
+}
+
 /// Milliseconds since `t`.
 pub(crate) fn ms_since(t: std::time::Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3

@@ -254,9 +254,9 @@ struct HeightBins {
     z: Vec<f32>,
 }
 
-/// `cell_of_point` marker of a point outside the grid.
+/// Cell marker (in `bin_heights`) of a point outside the grid.
 const OUTSIDE_GRID: u32 = u32::MAX;
-/// `cell_of_point` marker of a point above the height cap.
+/// Cell marker (in `bin_heights`) of a point above the height cap.
 const ABOVE_CAP: u32 = u32::MAX - 1;
 
 fn bin_heights(
@@ -333,8 +333,6 @@ fn bin_heights(
     (HeightBins { start, z }, stats)
 }
 
-/// Fills terrain, elevation and step; returns how many points the
-/// terrain-relative cap removed (0 without one).
 /// The layers [`fill_height_layers`] writes (NaN where a cell has no point).
 struct HeightLayers<'a> {
     terrain: &'a mut [f32],
@@ -343,6 +341,8 @@ struct HeightLayers<'a> {
     observed: &'a mut [bool],
 }
 
+/// Fills terrain, elevation and step; returns how many points the
+/// terrain-relative cap removed (0 without one).
 fn fill_height_layers(
     bins: &mut HeightBins,
     params: &MappingParams,
@@ -655,13 +655,11 @@ impl<'a> PlaneFitter<'a> {
                     m[k] += add[k];
                 }
             }
-            for k in 0..6 {
-                self.prefix[k][base + c + 1] = m[k];
+            for (prefix, &mk) in self.prefix.iter_mut().zip(&m) {
+                prefix[base + c + 1] = mk;
             }
         }
-        for k in 0..6 {
-            self.prefix[k][base] = 0.0;
-        }
+        // `prefix[k][base]` (the empty span) is never written: it stays 0
     }
 
     /// The disc moments 1, x, y, z, xx, xy, xz, yy, yz, zz (x relative to

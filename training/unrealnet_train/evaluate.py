@@ -184,6 +184,11 @@ def count_samples(shards: list[Path]) -> int:
     return n
 
 
+def crop_note(max_z_m: float | None) -> str:
+    """How an environment cropped with ``datagen --env-max-z-m`` is named."""
+    return "" if max_z_m is None else f" (points above z = {max_z_m} m cropped)"
+
+
 def describe_env(data_dir: Path) -> str:
     """Environment name(s) from the manifests below ``data_dir``."""
     names = []
@@ -192,10 +197,7 @@ def describe_env(data_dir: Path) -> str:
             e = json.loads(m.read_text()).get("environment", {})
         except (OSError, json.JSONDecodeError):
             continue
-        name = str(e.get("name") or e.get("source") or m.parent.name)
-        if e.get("max_z_m") is not None:
-            name += f" (points above z = {e['max_z_m']} m cropped)"
-        names.append(name)
+        names.append(str(e.get("name") or e.get("source") or m.parent.name) + crop_note(e.get("max_z_m")))
     return ", ".join(dict.fromkeys(names)) or str(data_dir)
 
 
@@ -392,8 +394,7 @@ def main(argv: list[str] | None = None) -> int:
         n = a.samples or 100
         data_dir = generate(a.env, n, a.seed, a.split, out / "samples", a.env_size_m,
                             threads=a.threads, progress=progress, env_max_z_m=a.env_max_z_m)
-        crop = f" (points above z = {a.env_max_z_m} m cropped)" if a.env_max_z_m is not None else ""
-        env_name, limit = a.env + crop, None
+        env_name, limit = a.env + crop_note(a.env_max_z_m), None
     else:
         data_dir = Path(a.data)
         env_name, limit = describe_env(data_dir), a.samples
