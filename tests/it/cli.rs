@@ -39,6 +39,19 @@ fn features_then_traversability_on_the_real_ouster_frame() {
     assert!((-2.2..-1.5).contains(&terrain), "terrain median {terrain}");
     assert!(json["timings_ms"]["features"].as_f64().unwrap() > 0.0);
     assert!(feat.join("observed.png").exists());
+    // --threads 1 (the default is every core) gives the same map
+    let one = dir.path().join("f1");
+    let out = unrealnet(&[
+        "features", "--cloud", cloud.to_str().unwrap(), "--extent-m", "20", "--cell-m", "0.1",
+        "--threads", "1", "--out", one.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json1: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(one.join("features.json")).unwrap()).unwrap();
+    assert_eq!(json1["threads"], 1);
+    assert!(json["threads"].as_u64().unwrap() >= 1);
+    assert_eq!(json1["features"], json["features"]);
+    assert_eq!(json1["observed_cells"], json["observed_cells"]);
 
     let trav = dir.path().join("t");
     for robot in ["spot", "aliengo"] {
@@ -77,4 +90,14 @@ fn bad_input_gets_a_one_line_error_naming_the_problem() {
     let out = unrealnet(&["traversability", "--features", dir.path().to_str().unwrap(), "--robot", "hexapod", "--out", "o"]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("hexapod") && err.contains("presets"), "{err}");
+
+    let room = real_data("pcl_room_scan1.bin");
+    let out_dir = dir.path().join("dg");
+    for (z, says) in [("--env-max-z-m=NaN", "finite"), ("--env-max-z-m=-5", "no point of the environment")] {
+        let out = unrealnet(&[
+            "datagen", "--env", room.to_str().unwrap(), "--samples", "1", z, "--out", out_dir.to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains("env_max_z_m") && err.contains(says), "{err}");
+    }
 }
