@@ -7,7 +7,10 @@
 //! scrolls the window by whole cells (the centre snaps to a multiple of the
 //! cell size, so world cells never straddle map cells). Cells that leave the
 //! window are forgotten; cells that enter it start *unobserved*: NaN mean,
-//! infinite variance, count 0.
+//! infinite variance, count 0. The layers are stored as 2-D ring buffers, so
+//! a scroll only clears the rows and columns that enter instead of moving
+//! every cell; [`FusedMap::snapshot`] and [`FusedMap::counts`] return the
+//! map in the usual row-major order of its [`GridSpec`].
 //!
 //! # An update
 //! [`FusedMap::fuse`] takes a prediction on a grid in the robot's
@@ -45,28 +48,37 @@ pub struct FuseStats {
 pub struct FusedMap {
     /// The map's grid in the world frame; its centre follows the robot.
     grid: GridSpec,
-    /// Fused means, feature-major like [`FeatureMap::mean`]; NaN unobserved.
+    /// Fused means, feature-major; each layer is a ring buffer (see
+    /// `origin`); NaN unobserved.
     mean: Vec<f32>,
     /// Fused variances, same layout; +inf unobserved.
     var: Vec<f32>,
-    /// Per cell: how many predictions have been fused into it.
+    /// Per cell: how many predictions have been fused into it (same ring).
     count: Vec<u32>,
+    /// Where map cell `(r, c)` is stored: at row `(r + origin[0]) % n`,
+    /// column `(c + origin[1]) % n` of each `n x n` layer.
+    origin: [usize; 2],
     /// Per-update buffers, kept between updates (no allocation per update).
     scratch: Scratch,
 }
 
-/// Buffers of one [`FusedMap::fuse`], one value per map cell each.
+/// Buffers of one [`FusedMap::fuse`], kept between updates.
 #[derive(Debug, Clone, Default)]
 struct Scratch {
-    /// Index of the prediction cell under the map cell...
+    /// Per map cell: index of the prediction cell under its centre, or the
+    /// prediction's cell count when it is off the prediction. Only written
+    /// (and read) inside `spans`.
     source: Vec<u32>,
-    /// ...valid only where this is true.
-    inside: Vec<bool>,
-    /// World z of that prediction cell's grid-frame origin (for heights).
+    /// Per map row: the columns `[start, end)` that may lie over the
+    /// prediction, a conservative superset; the others are left alone.
+    spans: Vec<(usize, usize)>,
+    /// Per map cell (inside `spans`): world z of the grid-frame origin of
+    /// the prediction cell under it (for heights, `z_world = z_offset + r22 h`).
     z_offset: Vec<f32>,
-    /// Gathered prediction means and stddevs of the current layer, and
-    /// whether any feature fused.
-    work: Work,
+    /// One map row's gathered pairs.
+    row: Vec<[f32; 2]>,
+    /// Per map cell: did any feature fuse.
+    updated: Vec<bool>,
 }
 
 impl FusedMap {
@@ -80,6 +92,7 @@ impl FusedMap {
             mean: vec![f32::NAN; FEATURE_COUNT * cells],
             var: vec![f32::INFINITY; FEATURE_COUNT * cells],
             count: vec![0; cells],
+            origin: [0, 0],
             scratch: Scratch::default(),
         })
     }
@@ -89,25 +102,50 @@ impl FusedMap {
         &self.grid
     }
 
-    /// Per cell: number of predictions fused into it.
-    pub fn counts(&self) -> &[u32] {
-        &self.count
+    /// Per cell, in the grid's row-major order: number of predictions fused
+    /// into it.
+    pub fn counts(&self) -> Vec<u32> {
+        self.unrolled(&self.count)
     }
 
     /// Fused means and stddevs as a probabilistic [`FeatureMap`] on the world
     /// grid; `observed` marks cells with at least one fused prediction.
     pub fn snapshot(&self) -> FeatureMap {
+        let cells = self.grid.cell_count();
+        let (mut mean, mut stddev) = (Vec::with_capacity(self.mean.len()), Vec::new());
+        for k in 0..FEATURE_COUNT {
+            mean.extend(self.unrolled(&self.mean[k * cells..(k + 1) * cells]));
+            let var = self.unrolled(&self.var[k * cells..(k + 1) * cells]);
+            stddev.extend(
+                var.iter()
+                    .map(|&v| if v.is_finite() { v.sqrt() } else { f32::NAN }),
+            );
+        }
         FeatureMap {
             grid: self.grid,
-            mean: self.mean.clone(),
-            stddev: Some(
-                self.var
-                    .iter()
-                    .map(|&v| if v.is_finite() { v.sqrt() } else { f32::NAN })
-                    .collect(),
-            ),
-            observed: self.count.iter().map(|&c| c > 0).collect(),
+            mean,
+            stddev: Some(stddev),
+            observed: self.counts().iter().map(|&c| c > 0).collect(),
         }
+    }
+
+    /// One ring-buffer layer in row-major grid order.
+    fn unrolled<T: Copy>(&self, layer: &[T]) -> Vec<T> {
+        let n = self.grid.cells_per_side;
+        let [o_r, o_c] = self.origin;
+        let mut out = Vec::with_capacity(n * n);
+        for r in 0..n {
+            let row = &layer[(r + o_r) % n * n..][..n];
+            out.extend_from_slice(&row[o_c..]);
+            out.extend_from_slice(&row[..o_c]);
+        }
+        out
+    }
+
+    /// Storage index of map cell `(r, c)` in a layer.
+    fn storage_index(&self, r: usize, c: usize) -> usize {
+        let n = self.grid.cells_per_side;
+        (r + self.origin[0]) % n * n + (c + self.origin[1]) % n
     }
 
     /// Scrolls the window so that it is centred on the cell holding
@@ -133,27 +171,53 @@ impl FusedMap {
         }
         self.grid.centre_xy_m = [new[0] as f64 * s, new[1] as f64 * s];
         // New cell (r, c) shows world cell of old (r - kx, c - ky): moving +x
-        // shifts content towards higher rows.
-        let n = self.grid.cells_per_side as i64;
-        let cells = (n * n) as usize;
-        for f in 0..FEATURE_COUNT {
-            shift_layer(
-                &mut self.mean[f * cells..(f + 1) * cells],
-                n,
-                kx,
-                ky,
-                f32::NAN,
-            );
-            shift_layer(
-                &mut self.var[f * cells..(f + 1) * cells],
-                n,
-                kx,
-                ky,
-                f32::INFINITY,
-            );
+        // shifts content towards higher rows. In storage nothing moves: the
+        // origin moves by (-kx, -ky) and the cells that enter are cleared.
+        let n = self.grid.cells_per_side;
+        if kx.unsigned_abs() >= n as u64 || ky.unsigned_abs() >= n as u64 {
+            self.mean.fill(f32::NAN);
+            self.var.fill(f32::INFINITY);
+            self.count.fill(0);
+            return Ok((kx, ky));
         }
-        shift_layer(&mut self.count, n, kx, ky, 0);
+        let ni = n as i64;
+        self.origin = [
+            (self.origin[0] as i64 - kx).rem_euclid(ni) as usize,
+            (self.origin[1] as i64 - ky).rem_euclid(ni) as usize,
+        ];
+        // entering rows: r - kx outside [0, n); the same for columns
+        let entering = |k: i64| {
+            if k >= 0 {
+                0..k as usize
+            } else {
+                n - k.unsigned_abs() as usize..n
+            }
+        };
+        for r in entering(kx) {
+            let start = (r + self.origin[0]) % n * n;
+            self.clear_cells(start..start + n);
+        }
+        for c in entering(ky) {
+            let col = (c + self.origin[1]) % n;
+            self.clear_cells((col..n * n).step_by(n));
+        }
         Ok((kx, ky))
+    }
+
+    /// Makes the cells at storage indices `cells` unobserved in every layer.
+    fn clear_cells(&mut self, cells: impl Iterator<Item = usize> + Clone) {
+        let per_layer = self.grid.cell_count();
+        for k in 0..FEATURE_COUNT {
+            let mean = &mut self.mean[k * per_layer..(k + 1) * per_layer];
+            let var = &mut self.var[k * per_layer..(k + 1) * per_layer];
+            for i in cells.clone() {
+                mean[i] = f32::NAN;
+                var[i] = f32::INFINITY;
+            }
+        }
+        for i in cells {
+            self.count[i] = 0;
+        }
     }
 
     /// Fuses one probabilistic prediction, laid on a grid in frame `G`, with
@@ -182,21 +246,19 @@ impl FusedMap {
         let n = self.grid.cells_per_side;
         let cells = n * n;
         let pcells = pg.cell_count();
-        // Pass 1, per map cell: the prediction cell under its centre and the
-        // world height of that cell's grid-frame origin (for heights).
         let Scratch {
             source,
-            inside,
+            spans,
             z_offset,
-            work,
+            row,
+            updated,
         } = &mut self.scratch;
         source.resize(cells, 0);
-        inside.resize(cells, false);
+        spans.resize(n, (0, 0));
         z_offset.resize(cells, 0.0);
-        work.z.resize(cells, 0.0);
-        work.v.resize(cells, 0.0);
-        work.updated.clear();
-        work.updated.resize(cells, false);
+        row.resize(n, [0.0; 2]);
+        updated.clear();
+        updated.resize(cells, false);
         let lookup = Lookup {
             n,
             map_top_left: [
@@ -213,31 +275,33 @@ impl FusedMap {
             pred_n: pg.cells_per_side,
             height: [t.z, r20, r21],
         };
-        lookup.fill(source, inside, z_offset);
-        // Pass 2, per feature: gather the prediction under each cell and fuse.
+        // Pass 1, per map cell: the prediction cell under its centre and the
+        // world height of that cell's grid-frame origin.
+        lookup.fill(source, spans, z_offset);
+        // Pass 2, per feature and map row: gather the prediction under the
+        // row's cells and fuse.
         for f in Feature::ALL {
             let k = f.index();
-            let layer = Gathered {
+            let layer = Layer {
                 mean: &prediction.mean[k * pcells..(k + 1) * pcells],
                 stddev: &pred_std[k * pcells..(k + 1) * pcells],
-                source,
-                inside,
-                height: f.is_height().then_some((z_offset.as_slice(), r22 as f32)),
+                height: f.is_height().then_some(r22 as f32),
             };
-            kalman_update(
-                &mut self.mean[k * cells..(k + 1) * cells],
-                &mut self.var[k * cells..(k + 1) * cells],
-                &layer,
-                work,
-            );
+            let state = State {
+                n,
+                origin: self.origin,
+                mean: &mut self.mean[k * cells..(k + 1) * cells],
+                var: &mut self.var[k * cells..(k + 1) * cells],
+                updated,
+            };
+            update_layer(state, &layer, source, spans, z_offset, row);
         }
         let mut stats = FuseStats::default();
-        for (count, &u) in self.count.iter_mut().zip(&work.updated) {
-            if u {
-                stats.cells_new += usize::from(*count == 0);
-                *count += 1;
-                stats.cells_updated += 1;
-            }
+        // branch-free, so that it vectorises
+        for (count, &u) in self.count.iter_mut().zip(updated.iter()) {
+            stats.cells_new += usize::from(u & (*count == 0));
+            stats.cells_updated += usize::from(u);
+            *count += u32::from(u);
         }
         Ok(stats)
     }
@@ -246,36 +310,9 @@ impl FusedMap {
     /// `None` outside the window or where unobserved.
     pub fn value_at(&self, feature: Feature, world_xy_m: [f64; 2]) -> Option<(f32, f32)> {
         let (r, c) = self.grid.cell_of(world_xy_m[0], world_xy_m[1])?;
-        let j = feature.index() * self.grid.cell_count() + self.grid.index(r, c);
+        let j = feature.index() * self.grid.cell_count() + self.storage_index(r, c);
         let v = self.var[j];
         v.is_finite().then(|| (self.mean[j], v.sqrt()))
-    }
-}
-
-/// Moves a row-major `n x n` layer by `(kx, ky)` cells in place: new
-/// `(r, c)` takes old `(r - kx, c - ky)`, cells without a source take `fill`.
-/// Rows are visited so that every source row is read before it is
-/// overwritten; within a row `copy_within` (memmove) handles the overlap.
-fn shift_layer<T: Copy>(layer: &mut [T], n: i64, kx: i64, ky: i64, fill: T) {
-    let nu = n as usize;
-    // columns that have a source: c - ky in [0, n)
-    let (c_lo, c_hi) = (ky.clamp(0, n) as usize, (n + ky).clamp(0, n) as usize);
-    let rows: Box<dyn Iterator<Item = i64>> = if kx > 0 {
-        Box::new((0..n).rev())
-    } else {
-        Box::new(0..n)
-    };
-    for r in rows {
-        let ro = r - kx;
-        let dst = r as usize * nu;
-        if ro < 0 || ro >= n || c_lo >= c_hi {
-            layer[dst..dst + nu].fill(fill);
-            continue;
-        }
-        let src = ro as usize * nu + (c_lo as i64 - ky) as usize;
-        layer.copy_within(src..src + (c_hi - c_lo), dst + c_lo);
-        layer[dst..dst + c_lo].fill(fill);
-        layer[dst + c_hi..dst + nu].fill(fill);
     }
 }
 
@@ -299,166 +336,280 @@ struct Lookup {
 }
 
 impl Lookup {
-    fn fill(&self, source: &mut [u32], inside: &mut [bool], z_offset: &mut [f32]) {
+    /// Fills `spans` and, inside them, `source` and `z_offset` (see
+    /// [`Scratch`]).
+    fn fill(&self, source: &mut [u32], spans: &mut [(usize, usize)], z_offset: &mut [f32]) {
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f") {
                 // SAFETY: the CPU was just checked to have AVX-512F.
-                return unsafe { self.fill_avx512(source, inside, z_offset) };
+                return unsafe { self.fill_avx512(source, spans, z_offset) };
             }
         }
-        self.fill_portable(source, inside, z_offset);
+        self.fill_portable(source, spans, z_offset);
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
-    fn fill_avx512(&self, source: &mut [u32], inside: &mut [bool], z_offset: &mut [f32]) {
-        self.fill_portable(source, inside, z_offset);
+    fn fill_avx512(&self, source: &mut [u32], spans: &mut [(usize, usize)], z_offset: &mut [f32]) {
+        self.fill_portable(source, spans, z_offset);
     }
 
     #[inline(always)]
-    fn fill_portable(&self, source: &mut [u32], inside: &mut [bool], z_offset: &mut [f32]) {
+    fn fill_portable(
+        &self,
+        source: &mut [u32],
+        spans: &mut [(usize, usize)],
+        z_offset: &mut [f32],
+    ) {
         let n = self.n;
         let [cos, sin] = self.cos_sin;
         let inv = 1.0 / self.pred_cell_m;
         let pn = self.pred_n as f64;
+        let off = (self.pred_n * self.pred_n) as f64;
         let [tz, r20, r21] = self.height;
-        for r in 0..n {
-            let dx = self.map_top_left[0] - r as f64 * self.map_cell_m;
-            let (src, ins, zo) = (
-                &mut source[r * n..(r + 1) * n],
-                &mut inside[r * n..(r + 1) * n],
-                &mut z_offset[r * n..(r + 1) * n],
-            );
-            for c in 0..n {
-                let dy = self.map_top_left[1] - c as f64 * self.map_cell_m;
+        let [tl_x, tl_y] = self.map_top_left;
+        for (r, span) in spans.iter_mut().enumerate() {
+            let dx = tl_x - r as f64 * self.map_cell_m;
+            // Along the row, the prediction row and column coordinates are
+            // affine in c: keep only the columns where both may be in range.
+            let fr0 = (self.pred_top_left[0] - (cos * dx + sin * tl_y)) * inv;
+            let fc0 = (self.pred_top_left[1] - (-sin * dx + cos * tl_y)) * inv;
+            let step = self.map_cell_m * inv;
+            let (a0, a1) = columns_where(fr0, sin * step, pn, n);
+            let (b0, b1) = columns_where(fc0, cos * step, pn, n);
+            let (c0, c1) = (a0.max(b0), a1.min(b1));
+            *span = if c0 < c1 { (c0, c1) } else { (0, 0) };
+            let cells = r * n + span.0..r * n + span.1;
+            let zo = &mut z_offset[cells.clone()];
+            for (i, s) in source[cells].iter_mut().enumerate() {
+                let dy = tl_y - (span.0 + i) as f64 * self.map_cell_m;
                 let (xg, yg) = (cos * dx + sin * dy, -sin * dx + cos * dy);
                 let fr = (self.pred_top_left[0] - xg) * inv;
                 let fc = (self.pred_top_left[1] - yg) * inv;
                 let ok = fr >= 0.0 && fc >= 0.0 && fr < pn && fc < pn;
-                let (pr, pc) = (
-                    fr.floor().clamp(0.0, pn - 1.0),
-                    fc.floor().clamp(0.0, pn - 1.0),
-                );
-                src[c] = (pr * pn + pc) as u32;
-                ins[c] = ok;
+                let (pr, pc) = (fr.floor(), fc.floor());
+                let j = if ok { pr * pn + pc } else { off };
+                // SAFETY: `j` is the cell count or `pr * pn + pc` with
+                // `0 <= pr, pc < pn`: a whole number in [0, 8192²], which
+                // u32 holds. (The checked `as` conversion does not vectorise.)
+                *s = unsafe { j.to_int_unchecked::<u32>() };
                 let xc = self.pred_top_left[0] - (pr + 0.5) * self.pred_cell_m;
                 let yc = self.pred_top_left[1] - (pc + 0.5) * self.pred_cell_m;
-                zo[c] = (tz + r20 * xc + r21 * yc) as f32;
+                zo[i] = (tz + r20 * xc + r21 * yc) as f32;
             }
         }
     }
 }
 
-/// Per-update buffers of the Kalman loop.
-#[derive(Debug, Clone, Default)]
-struct Work {
-    /// Per map cell: did any feature fuse.
-    updated: Vec<bool>,
-    /// Gathered prediction means of the current layer.
-    z: Vec<f32>,
-    /// Gathered prediction stddevs of the current layer.
-    v: Vec<f32>,
+/// The columns `c` of `[0, n)` where `0 <= v0 + dv * c < hi` may hold, as
+/// `(start, end)`: a superset, widened well beyond floating-point rounding
+/// (the exact test is made per cell).
+fn columns_where(v0: f64, dv: f64, hi: f64, n: usize) -> (usize, usize) {
+    // in units of prediction cells; rounding in the per-cell test is ~1e-12
+    const MARGIN: f64 = 1e-6;
+    if dv.abs() < 1e-12 {
+        // at most 8192 * 1e-12 cells of change along the row
+        let all = v0 >= -MARGIN && v0 < hi + MARGIN;
+        return if all { (0, n) } else { (0, 0) };
+    }
+    let (a, b) = ((-MARGIN - v0) / dv, (hi + MARGIN - v0) / dv);
+    let (lo, hi) = if a <= b { (a, b) } else { (b, a) };
+    let nf = n as f64;
+    let start = lo.floor().clamp(0.0, nf) as usize;
+    let end = (hi.ceil() + 1.0).clamp(0.0, nf) as usize;
+    (start, end)
 }
 
-/// One prediction layer as seen from the map's cells.
-struct Gathered<'a> {
+/// One prediction layer.
+struct Layer<'a> {
     /// Prediction means of the layer (prediction grid order).
     mean: &'a [f32],
     /// Prediction stddevs of the layer.
     stddev: &'a [f32],
-    /// Per map cell: index of the prediction cell under it...
-    source: &'a [u32],
-    /// ...valid only where this is true.
-    inside: &'a [bool],
-    /// For heights: per map cell world z of the prediction cell's origin,
-    /// and the pose's r22, so that `z_world = offset + r22 * h`.
-    height: Option<(&'a [f32], f32)>,
+    /// For heights: the pose's r22, so that `z_world = z_offset + r22 * h`.
+    height: Option<f32>,
 }
 
-/// The Kalman update of one layer, branch-free so it vectorises: cells with
-/// a finite measurement are fused, others keep their state.
-fn kalman_update(mean: &mut [f32], var: &mut [f32], layer: &Gathered, work: &mut Work) {
-    // Gather first, with scalar loads: AVX-512 gathers are several times
-    // slower on CPUs with the Gather Data Sampling (Downfall) microcode fix,
-    // and this loop is kept out of the AVX-512 function so none are emitted.
-    let n = mean.len();
-    gather_pair(
-        layer.mean,
-        layer.stddev,
-        &layer.source[..n],
-        &mut work.z[..n],
-        &mut work.v[..n],
-    );
+/// One layer of the map's state.
+struct State<'a> {
+    /// Map cells per side.
+    n: usize,
+    /// The ring buffers' origin (see [`FusedMap`]).
+    origin: [usize; 2],
+    mean: &'a mut [f32],
+    var: &'a mut [f32],
+    /// Per map cell: did any feature fuse (shared by the layers).
+    updated: &'a mut [bool],
+}
+
+/// Per map row: gathers `layer` under the cells of the row's span and runs
+/// the Kalman update there.
+fn update_layer(
+    state: State,
+    layer: &Layer,
+    source: &[u32],
+    spans: &[(usize, usize)],
+    z_offset: &[f32],
+    row: &mut [[f32; 2]],
+) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU was just checked to have AVX-512F.
-            return unsafe { kalman_update_avx512(mean, var, layer, work) };
+            return unsafe { update_layer_avx512(state, layer, source, spans, z_offset, row) };
         }
     }
-    kalman_update_portable(mean, var, layer, work);
-}
-
-/// `z[i] = mean[idx[i]]`, `v[i] = stddev[idx[i]]`, one scalar load each (see
-/// [`kalman_update`]); indices are clamped to the slices (they are in range
-/// by construction), which drops the bounds checks. (Skipping the cells off
-/// the rotated prediction with a branch measured 20% slower.)
-#[inline(never)]
-fn gather_pair(mean: &[f32], stddev: &[f32], idx: &[u32], z: &mut [f32], v: &mut [f32]) {
-    let last = mean.len().min(stddev.len());
-    let Some(last) = last.checked_sub(1) else {
-        return;
-    };
-    let (mean, stddev) = (&mean[..=last], &stddev[..=last]);
-    for ((z, v), &j) in z.iter_mut().zip(v.iter_mut()).zip(idx) {
-        let j = (j as usize).min(last);
-        *z = mean[j];
-        *v = stddev[j];
-    }
+    update_layer_portable(state, layer, source, spans, z_offset, row);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn kalman_update_avx512(mean: &mut [f32], var: &mut [f32], layer: &Gathered, work: &mut Work) {
-    kalman_update_portable(mean, var, layer, work);
+fn update_layer_avx512(
+    state: State,
+    layer: &Layer,
+    source: &[u32],
+    spans: &[(usize, usize)],
+    z_offset: &[f32],
+    row: &mut [[f32; 2]],
+) {
+    update_layer_portable(state, layer, source, spans, z_offset, row);
 }
 
 #[inline(always)]
-fn kalman_update_portable(mean: &mut [f32], var: &mut [f32], layer: &Gathered, work: &mut Work) {
-    match layer.height {
-        Some((offset, r22)) => kalman_loop::<true>(mean, var, layer, offset, r22, work),
-        None => kalman_loop::<false>(mean, var, layer, &[], 1.0, work),
+fn update_layer_portable(
+    state: State,
+    layer: &Layer,
+    source: &[u32],
+    spans: &[(usize, usize)],
+    z_offset: &[f32],
+    row: &mut [[f32; 2]],
+) {
+    let State {
+        n,
+        origin: [o_r, o_c],
+        mean,
+        var,
+        updated,
+    } = state;
+    for (r, &(c0, c1)) in spans.iter().enumerate() {
+        if c0 >= c1 {
+            continue;
+        }
+        if let Some(&(p0, p1)) = spans.get(r + PREFETCH_ROWS) {
+            let ahead = (r + PREFETCH_ROWS) * n;
+            prefetch(layer.mean, layer.stddev, &source[ahead + p0..ahead + p1]);
+        }
+        let zv = &mut row[..c1 - c0];
+        let cells = r * n + c0..r * n + c1;
+        let height = layer.height.map(|r22| (&z_offset[cells.clone()], r22));
+        gather_row(layer.mean, layer.stddev, &source[cells], height, zv);
+        // map columns [c0, c1) lie at storage columns c + o_c, which wrap to
+        // 0 at c = n - o_c: at most two contiguous pieces
+        let start = (r + o_r) % n * n;
+        let wrap = n - o_c;
+        for (lo, hi) in [(c0, c1.min(wrap)), (c0.max(wrap), c1)] {
+            if lo >= hi {
+                continue;
+            }
+            let cells = start + (lo + o_c) % n..start + (lo + o_c) % n + (hi - lo);
+            kalman_row(
+                &mut mean[cells.clone()],
+                &mut var[cells.clone()],
+                &zv[lo - c0..hi - c0],
+                &mut updated[cells],
+            );
+        }
     }
 }
 
+/// How many map rows ahead [`prefetch`] asks for the prediction cells.
+const PREFETCH_ROWS: usize = 3;
+
+/// Asks the CPU to fetch the cache lines of `mean` and `stddev` that a
+/// later [`gather_row`] over `idx` reads: the gathers walk the prediction
+/// along rotated lines, which the hardware prefetchers do not follow.
+/// Every 4th index is enough (a line holds 16 cells).
 #[inline(always)]
-fn kalman_loop<const HEIGHT: bool>(
-    mean: &mut [f32],
-    var: &mut [f32],
-    layer: &Gathered,
-    offset: &[f32],
-    r22: f32,
-    work: &mut Work,
+fn prefetch(mean: &[f32], stddev: &[f32], idx: &[u32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        for &j in idx.iter().step_by(4) {
+            // SAFETY: SSE is part of the x86_64 baseline, and a prefetch
+            // neither reads into the program nor faults, so an address past
+            // the end is harmless.
+            unsafe {
+                _mm_prefetch::<_MM_HINT_T0>(mean.as_ptr().wrapping_add(j as usize).cast());
+                _mm_prefetch::<_MM_HINT_T0>(stddev.as_ptr().wrapping_add(j as usize).cast());
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (mean, stddev, idx);
+}
+
+/// `zv[i] = (mean[idx[i]], stddev[idx[i]])`, NaN where `idx[i]` is out of
+/// range (off the prediction), heights moved into the world as
+/// `z_offset[i] + r22 * h`. Scalar loads, kept outside the AVX-512 function
+/// so that no vector gathers are emitted: those are several times slower on
+/// CPUs with the Gather Data Sampling (Downfall) microcode fix. (The row
+/// spans skip most off-prediction cells; the branch here is rarely taken.)
+#[inline(never)]
+fn gather_row(
+    mean: &[f32],
+    stddev: &[f32],
+    idx: &[u32],
+    height: Option<(&[f32], f32)>,
+    zv: &mut [[f32; 2]],
 ) {
+    let len = mean.len().min(stddev.len());
+    let (mean, stddev) = (&mean[..len], &stddev[..len]);
+    let at = |j: u32| {
+        let j = j as usize;
+        if j < len {
+            [mean[j], stddev[j]]
+        } else {
+            [f32::NAN; 2]
+        }
+    };
+    match height {
+        None => {
+            for (zv, &j) in zv.iter_mut().zip(idx) {
+                *zv = at(j);
+            }
+        }
+        Some((z_offset, r22)) => {
+            for ((zv, &j), &zo) in zv.iter_mut().zip(idx).zip(z_offset) {
+                let [h, s] = at(j);
+                *zv = [zo + r22 * h, s];
+            }
+        }
+    }
+}
+
+/// The Kalman update of one row segment, branch-free so that it vectorises:
+/// cells with a finite measurement `(z, σ)` are fused, others keep their
+/// state.
+#[inline(always)]
+fn kalman_row(mean: &mut [f32], var: &mut [f32], zv: &[[f32; 2]], updated: &mut [bool]) {
     let n = mean.len();
-    // `work.z`, `work.v` hold the gathered prediction: update contiguous
-    // arrays in a loop the compiler vectorises.
-    let Work { updated, z, v } = work;
-    let (z, v) = (&z[..n], &v[..n]);
-    let (var, inside, updated) = (&mut var[..n], &layer.inside[..n], &mut updated[..n]);
-    let offset = if HEIGHT { &offset[..n] } else { offset };
+    let (var, zv, updated) = (&mut var[..n], &zv[..n], &mut updated[..n]);
     for i in 0..n {
-        let z = if HEIGHT { offset[i] + r22 * z[i] } else { z[i] };
-        let v = (v[i] * v[i]).max(1e-12);
+        let [z, s] = zv[i];
+        let v = (s * s).max(1e-12);
         let (m_hat, v_hat) = (mean[i], var[i]);
-        let valid = inside[i] & z.is_finite() & v.is_finite();
+        let valid = z.is_finite() & v.is_finite() & s.is_finite();
         let seen = v_hat.is_finite();
         // one division: gain = v̂ / (v̂ + v), v̂' = v̂ v / (v̂ + v) = gain v,
         // capped by both variances so rounding can never make it grow
         let gain = v_hat / (v_hat + v);
         let new_mean = if seen { m_hat + gain * (z - m_hat) } else { z };
-        let new_var = if seen { (gain * v).min(v).min(v_hat) } else { v };
+        let new_var = if seen {
+            (gain * v).min(v).min(v_hat)
+        } else {
+            v
+        };
         mean[i] = if valid { new_mean } else { m_hat };
         var[i] = if valid { new_var } else { v_hat };
         updated[i] |= valid;
@@ -467,30 +618,81 @@ fn kalman_loop<const HEIGHT: bool>(
 
 #[cfg(test)]
 mod tests {
-    use super::shift_layer;
+    use super::*;
+
+    /// Sets map cell `(r, c)` of every layer to `value` (count 1).
+    fn set(map: &mut FusedMap, r: usize, c: usize, value: f32) {
+        let (cells, j) = (map.grid.cell_count(), map.storage_index(r, c));
+        for k in 0..FEATURE_COUNT {
+            map.mean[k * cells + j] = value + k as f32;
+            map.var[k * cells + j] = 1.0;
+        }
+        map.count[j] = 1;
+    }
 
     #[test]
-    fn shift_matches_the_definition() {
-        let n = 7i64;
-        let layer: Vec<i32> = (0..(n * n) as i32).collect();
-        for kx in -8..=8 {
-            for ky in -8..=8 {
-                let mut got = layer.clone();
-                shift_layer(&mut got, n, kx, ky, -1);
-                for r in 0..n {
-                    for c in 0..n {
-                        let (ro, co) = (r - kx, c - ky);
-                        let want = if (0..n).contains(&ro) && (0..n).contains(&co) {
-                            layer[(ro * n + co) as usize]
-                        } else {
-                            -1
-                        };
-                        assert_eq!(
-                            got[(r * n + c) as usize],
-                            want,
-                            "shift ({kx}, {ky}) at ({r}, {c})"
-                        );
-                    }
+    fn scrolling_the_ring_matches_moving_every_cell() {
+        let n = 7;
+        let mut map = FusedMap::new(GridSpec::new(0.35, 0.05).unwrap()).unwrap();
+        // `want`: the map in row-major order, moved cell by cell by definition
+        let mut want = vec![f32::NAN; n * n];
+        let mut next = 0.0;
+        let moves = [
+            (1, 0),
+            (0, -1),
+            (3, 2),
+            (-2, 5),
+            (6, -6),
+            (-1, -1),
+            (0, 0),
+            (7, 0),
+            (2, -9),
+            (-3, 1),
+        ];
+        for (step, (kx, ky)) in moves.into_iter().enumerate() {
+            // fill every unobserved cell with a new value
+            for (i, w) in want.iter_mut().enumerate() {
+                if w.is_nan() {
+                    next += 10.0;
+                    *w = next;
+                    set(&mut map, i / n, i % n, next);
+                }
+            }
+            let [x, y] = map.grid.centre_xy_m;
+            let got = map
+                .recentre([x + kx as f64 * 0.05, y + ky as f64 * 0.05])
+                .unwrap();
+            assert_eq!(got, (kx, ky));
+            let old = want.clone();
+            for r in 0..n as i64 {
+                for c in 0..n as i64 {
+                    let (ro, co) = (r - kx, c - ky);
+                    let inside = (0..n as i64).contains(&ro) && (0..n as i64).contains(&co);
+                    want[(r * n as i64 + c) as usize] = if inside {
+                        old[(ro * n as i64 + co) as usize]
+                    } else {
+                        f32::NAN
+                    };
+                }
+            }
+            let snap = map.snapshot();
+            let counts = map.counts();
+            for k in 0..FEATURE_COUNT {
+                for i in 0..n * n {
+                    let (m, w) = (snap.mean[k * n * n + i], want[i] + k as f32);
+                    assert!(
+                        m == w || (m.is_nan() && w.is_nan()),
+                        "move {step} ({kx}, {ky}), layer {k}, cell {i}: {m} vs {w}"
+                    );
+                    assert_eq!(counts[i], u32::from(w.is_finite()), "move {step}, cell {i}");
+                    let r = (i / n, i % n);
+                    let [cx, cy] = map.grid.cell_centre(r.0, r.1);
+                    let at = map.value_at(Feature::ALL[k], [cx, cy]).map(|(m, _)| m);
+                    assert_eq!(
+                        at,
+                        w.is_finite().then_some(w),
+                        "value_at, move {step}, cell {i}"
+                    );
                 }
             }
         }

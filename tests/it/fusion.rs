@@ -143,3 +143,100 @@ fn heights_fuse_in_the_world_frame_and_deterministic_maps_are_refused() {
         .to_string();
     assert!(e.contains("stddev"), "{e}");
 }
+
+/// Brute-force reference for one update into an empty map: every map cell
+/// takes the prediction cell under its centre (yaw and translation of the
+/// pose), heights moved into the world with the full pose; cells off the
+/// prediction, or under a NaN prediction, stay unobserved.
+fn check_against_brute_force(
+    map_grid: GridSpec,
+    pred_grid: GridSpec,
+    world_from_grid: Isometry3<f64>,
+) {
+    let pn = pred_grid.cell_count();
+    let mut pred = prediction(pred_grid, 0.0, 0.0);
+    let sd = pred.stddev.as_mut().unwrap();
+    for k in 0..FEATURE_COUNT {
+        for i in 0..pn {
+            // distinct per cell and feature; every 11th cell unobserved in one layer
+            pred.mean[k * pn + i] = if (i + k) % 11 == 0 {
+                f32::NAN
+            } else {
+                (k * 1000 + i) as f32 * 1e-4
+            };
+            sd[k * pn + i] = 0.01 + (i % 13) as f32 * 1e-3;
+        }
+    }
+    let mut fused = FusedMap::new(map_grid).unwrap();
+    fused.fuse(&pred, &world_from_grid).unwrap();
+    let g = *fused.grid();
+    let (_, _, yaw) = world_from_grid.rotation.euler_angles();
+    let t = world_from_grid.translation.vector;
+    let (sin, cos) = yaw.sin_cos();
+    let sd = pred.stddev.as_ref().unwrap();
+    let (mut seen, mut off) = (0, 0);
+    for r in 0..g.cells_per_side {
+        for c in 0..g.cells_per_side {
+            let [xw, yw] = g.cell_centre(r, c);
+            let (dx, dy) = (xw - t.x, yw - t.y);
+            let (xg, yg) = (cos * dx + sin * dy, -sin * dx + cos * dy);
+            let under = pred_grid.cell_of(xg, yg);
+            for f in Feature::ALL {
+                let got = fused.value_at(f, [xw, yw]);
+                let k = f.index();
+                let want = under.and_then(|(pr, pc)| {
+                    let i = k * pn + pred_grid.index(pr, pc);
+                    let h = pred.mean[i];
+                    h.is_finite().then(|| {
+                        let m = if f.is_height() {
+                            let [xc, yc] = pred_grid.cell_centre(pr, pc);
+                            (world_from_grid * nalgebra::Point3::new(xc, yc, f64::from(h))).z as f32
+                        } else {
+                            h
+                        };
+                        (m, sd[i])
+                    })
+                });
+                match (got, want) {
+                    (None, None) => off += 1,
+                    (Some((m, s)), Some((wm, ws))) => {
+                        assert!(
+                            (m - wm).abs() < 1e-4 && (s - ws).abs() < 1e-6,
+                            "{f:?} at ({r}, {c}): got ({m}, {s}), want ({wm}, {ws})"
+                        );
+                        seen += 1;
+                    }
+                    _ => panic!("{f:?} at ({r}, {c}): got {got:?}, want {want:?}"),
+                }
+            }
+        }
+    }
+    assert!(
+        seen > 0 && off > 0,
+        "the case must have cells on and off the prediction: {seen} / {off}"
+    );
+}
+
+#[test]
+fn each_map_cell_takes_the_prediction_cell_under_its_centre() {
+    let tilted = Isometry3::from_parts(
+        Translation3::new(0.537, -0.261, 0.8),
+        UnitQuaternion::from_euler_angles(0.05, -0.08, 0.7),
+    );
+    // prediction smaller than the map, larger than it, and the same size rotated by more than 90°
+    check_against_brute_force(
+        GridSpec::new(3.0, 0.05).unwrap(),
+        GridSpec::new(2.0, 0.05).unwrap(),
+        tilted,
+    );
+    check_against_brute_force(
+        GridSpec::new(2.0, 0.05).unwrap(),
+        GridSpec::new(3.0, 0.1).unwrap(),
+        tilted,
+    );
+    check_against_brute_force(
+        GridSpec::new(7.0, 0.05).unwrap(),
+        GridSpec::new(7.0, 0.05).unwrap(),
+        pose(-3.01, 2.22, 0.4, -2.3),
+    );
+}
