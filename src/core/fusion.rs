@@ -26,8 +26,8 @@
 //!   `σ̂'² = σ̂² σ² / (σ̂² + σ²)`.
 //!
 //! Variances therefore never grow, and equal-σ predictions converge to their
-//! mean. Prediction cells with NaN means are skipped, so unobserved input
-//! never erases what the map knows.
+//! mean. Prediction cells with a NaN mean or a non-finite stddev are
+//! skipped, so unobserved input never erases what the map knows.
 
 use crate::core::feature_map::{FEATURE_COUNT, Feature, FeatureMap};
 use crate::core::grid::GridSpec;
@@ -77,7 +77,7 @@ struct Scratch {
     z_offset: Vec<f32>,
     /// One map row's gathered pairs.
     row: Vec<[f32; 2]>,
-    /// Per map cell: did any feature fuse.
+    /// Per map cell (storage order): did any feature fuse.
     updated: Vec<bool>,
 }
 

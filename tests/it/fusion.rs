@@ -164,7 +164,12 @@ fn check_against_brute_force(
             } else {
                 (k * 1000 + i) as f32 * 1e-4
             };
-            sd[k * pn + i] = 0.01 + (i % 13) as f32 * 1e-3;
+            // and every 17th has a finite mean but no usable stddev
+            sd[k * pn + i] = match (i + 2 * k) % 17 {
+                0 => f32::NAN,
+                1 => f32::INFINITY,
+                _ => 0.01 + (i % 13) as f32 * 1e-3,
+            };
         }
     }
     let mut fused = FusedMap::new(map_grid).unwrap();
@@ -187,7 +192,7 @@ fn check_against_brute_force(
                 let want = under.and_then(|(pr, pc)| {
                     let i = k * pn + pred_grid.index(pr, pc);
                     let h = pred.mean[i];
-                    h.is_finite().then(|| {
+                    (h.is_finite() && sd[i].is_finite()).then(|| {
                         let m = if f.is_height() {
                             let [xc, yc] = pred_grid.cell_centre(pr, pc);
                             (world_from_grid * nalgebra::Point3::new(xc, yc, f64::from(h))).z as f32
