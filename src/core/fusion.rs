@@ -392,7 +392,7 @@ impl Lookup {
                 let j = if ok { pr * pn + pc } else { off };
                 // SAFETY: `j` is the cell count or `pr * pn + pc` with
                 // `0 <= pr, pc < pn`: a whole number in [0, 8192²], which
-                // u32 holds. (The checked `as` conversion does not vectorise.)
+                // u32 holds. (The saturating `as` conversion does not vectorise.)
                 *s = unsafe { j.to_int_unchecked::<u32>() };
                 let xc = self.pred_top_left[0] - (pr + 0.5) * self.pred_cell_m;
                 let yc = self.pred_top_left[1] - (pc + 0.5) * self.pred_cell_m;
