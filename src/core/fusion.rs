@@ -280,6 +280,11 @@ impl FusedMap {
         lookup.fill(source, spans, z_offset);
         // Pass 2, per feature and map row: gather the prediction under the
         // row's cells and fuse.
+        let placement = Placement {
+            source,
+            spans,
+            z_offset,
+        };
         for f in Feature::ALL {
             let k = f.index();
             let layer = Layer {
@@ -293,8 +298,9 @@ impl FusedMap {
                 mean: &mut self.mean[k * cells..(k + 1) * cells],
                 var: &mut self.var[k * cells..(k + 1) * cells],
                 updated,
+                row,
             };
-            update_layer(state, &layer, source, spans, z_offset, row);
+            update_layer(state, &layer, &placement);
         }
         let mut stats = FuseStats::default();
         // branch-free, so that it vectorises
@@ -441,57 +447,52 @@ struct State<'a> {
     var: &'a mut [f32],
     /// Per map cell: did any feature fuse (shared by the layers).
     updated: &'a mut [bool],
+    /// Buffer for one map row's gathered `(mean, stddev)` pairs.
+    row: &'a mut [[f32; 2]],
+}
+
+/// Where the map's cells find the prediction (pass 1 of an update, see
+/// [`Scratch`]).
+struct Placement<'a> {
+    source: &'a [u32],
+    spans: &'a [(usize, usize)],
+    z_offset: &'a [f32],
 }
 
 /// Per map row: gathers `layer` under the cells of the row's span and runs
 /// the Kalman update there.
-fn update_layer(
-    state: State,
-    layer: &Layer,
-    source: &[u32],
-    spans: &[(usize, usize)],
-    z_offset: &[f32],
-    row: &mut [[f32; 2]],
-) {
+fn update_layer(state: State, layer: &Layer, placement: &Placement) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU was just checked to have AVX-512F.
-            return unsafe { update_layer_avx512(state, layer, source, spans, z_offset, row) };
+            return unsafe { update_layer_avx512(state, layer, placement) };
         }
     }
-    update_layer_portable(state, layer, source, spans, z_offset, row);
+    update_layer_portable(state, layer, placement);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn update_layer_avx512(
-    state: State,
-    layer: &Layer,
-    source: &[u32],
-    spans: &[(usize, usize)],
-    z_offset: &[f32],
-    row: &mut [[f32; 2]],
-) {
-    update_layer_portable(state, layer, source, spans, z_offset, row);
+fn update_layer_avx512(state: State, layer: &Layer, placement: &Placement) {
+    update_layer_portable(state, layer, placement);
 }
 
 #[inline(always)]
-fn update_layer_portable(
-    state: State,
-    layer: &Layer,
-    source: &[u32],
-    spans: &[(usize, usize)],
-    z_offset: &[f32],
-    row: &mut [[f32; 2]],
-) {
+fn update_layer_portable(state: State, layer: &Layer, placement: &Placement) {
     let State {
         n,
         origin: [o_r, o_c],
         mean,
         var,
         updated,
+        row,
     } = state;
+    let Placement {
+        source,
+        spans,
+        z_offset,
+    } = *placement;
     for (r, &(c0, c1)) in spans.iter().enumerate() {
         if c0 >= c1 {
             continue;
