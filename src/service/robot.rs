@@ -202,7 +202,7 @@ impl Robot {
         Ok(FusedSnapshot {
             robot_id: self.id.clone(),
             map: s.fused.snapshot(),
-            counts: s.fused.counts().to_vec(),
+            counts: s.fused.counts(),
             map_from_sensor: s.map_from_sensor,
             stamp_ns: s.stamp_ns,
             sequence: s.sequence,
