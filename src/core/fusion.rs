@@ -105,21 +105,23 @@ impl FusedMap {
     /// Per cell, in the grid's row-major order: number of predictions fused
     /// into it.
     pub fn counts(&self) -> Vec<u32> {
-        self.unrolled(&self.count)
+        let mut counts = Vec::with_capacity(self.count.len());
+        self.unroll_into(&self.count, &mut counts);
+        counts
     }
 
     /// Fused means and stddevs as a probabilistic [`FeatureMap`] on the world
     /// grid; `observed` marks cells with at least one fused prediction.
     pub fn snapshot(&self) -> FeatureMap {
         let cells = self.grid.cell_count();
-        let (mut mean, mut stddev) = (Vec::with_capacity(self.mean.len()), Vec::new());
+        let mut mean = Vec::with_capacity(self.mean.len());
+        let mut stddev = Vec::with_capacity(self.var.len());
         for k in 0..FEATURE_COUNT {
-            mean.extend(self.unrolled(&self.mean[k * cells..(k + 1) * cells]));
-            let var = self.unrolled(&self.var[k * cells..(k + 1) * cells]);
-            stddev.extend(
-                var.iter()
-                    .map(|&v| if v.is_finite() { v.sqrt() } else { f32::NAN }),
-            );
+            self.unroll_into(&self.mean[k * cells..(k + 1) * cells], &mut mean);
+            self.unroll_into(&self.var[k * cells..(k + 1) * cells], &mut stddev);
+        }
+        for v in &mut stddev {
+            *v = if v.is_finite() { v.sqrt() } else { f32::NAN };
         }
         FeatureMap {
             grid: self.grid,
@@ -129,17 +131,15 @@ impl FusedMap {
         }
     }
 
-    /// One ring-buffer layer in row-major grid order.
-    fn unrolled<T: Copy>(&self, layer: &[T]) -> Vec<T> {
+    /// Appends one ring-buffer layer to `out` in row-major grid order.
+    fn unroll_into<T: Copy>(&self, layer: &[T], out: &mut Vec<T>) {
         let n = self.grid.cells_per_side;
         let [o_r, o_c] = self.origin;
-        let mut out = Vec::with_capacity(n * n);
         for r in 0..n {
             let row = &layer[(r + o_r) % n * n..][..n];
             out.extend_from_slice(&row[o_c..]);
             out.extend_from_slice(&row[..o_c]);
         }
-        out
     }
 
     /// Storage index of map cell `(r, c)` in a layer.
@@ -375,13 +375,14 @@ impl Lookup {
         let off = (self.pred_n * self.pred_n) as f64;
         let [tz, r20, r21] = self.height;
         let [tl_x, tl_y] = self.map_top_left;
+        // one map cell along a row, in prediction cells
+        let step = self.map_cell_m * inv;
         for (r, span) in spans.iter_mut().enumerate() {
             let dx = tl_x - r as f64 * self.map_cell_m;
             // Along the row, the prediction row and column coordinates are
             // affine in c: keep only the columns where both may be in range.
             let fr0 = (self.pred_top_left[0] - (cos * dx + sin * tl_y)) * inv;
             let fc0 = (self.pred_top_left[1] - (-sin * dx + cos * tl_y)) * inv;
-            let step = self.map_cell_m * inv;
             let (a0, a1) = columns_where(fr0, sin * step, pn, n);
             let (b0, b1) = columns_where(fc0, cos * step, pn, n);
             let (c0, c1) = (a0.max(b0), a1.min(b1));
