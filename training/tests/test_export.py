@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import shutil
 
 import numpy as np
@@ -108,3 +109,10 @@ def test_warm_restart_starts_a_new_cosine_cycle_and_survives_a_checkpoint():
     again.load_state_dict(sched.state_dict())
     assert again.lr(125, 0.0, None) == pytest.approx(sched.lr(125, 0.0, None))
     assert again.lr(125, 0.0, None) < 3e-4
+
+
+def test_bf16_training_records_its_precision(tiny_data, tmp_path):
+    s = train.main(["--data", str(tiny_data), "--out", str(tmp_path / "run"), "--epochs", "1", "--batch-size", "2",
+                    "--threads", "1", "--no-progress", "--warmup-steps", "1", "--bf16"])
+    assert s["precision"].startswith("bfloat16") and s["history"][-1]["bf16"] is True
+    assert math.isfinite(s["final"]["val_loss"])

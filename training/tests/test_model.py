@@ -170,3 +170,35 @@ def test_predict_helper_and_a_few_steps_reduce_the_loss():
     mean, std = predict(m, [pts, pts[:100]])
     assert mean.shape == std.shape == (2, 7, 140, 140) and mean.dtype == np.float32
     assert m.training  # restored
+
+
+def test_bf16_autocast_keeps_the_pointnet_and_mean_head_in_float32():
+    torch.manual_seed(0)
+    m = UNRealNet()
+    with torch.no_grad():  # non-trivial heads, so the UNet's output matters
+        for head in (m.mean_head, m.std_head):
+            head.weight.normal_(std=0.05)
+    f, c = batch_of([cloud(0), cloud(1)])
+    m.eval()
+    with torch.no_grad():
+        mean32, std32 = m(f, c, 2)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            mean16, std16 = m(f, c, 2)
+    assert mean16.dtype == std16.dtype == torch.float32
+    # only the UNet body is rounded to 8 mantissa bits: close, not equal
+    scale = torch.tensor([OUTPUT_SCALE[k] for k in FEATURE_NAMES]).view(1, 7, 1, 1)
+    err = ((mean16 - mean32) / scale).abs()
+    assert 0 < float(err.max()) < 0.05, float(err.max())
+    assert float((std16 / std32).log().abs().max()) < 0.05
+    # the PointNet grid is float32 under autocast (exact ties and the additive skip keep full precision)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        g = m.grid_features(f, c, 2)
+    assert g.dtype == torch.float32
+    m.train()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        mean, std = m(f, c, 2)
+    lab = torch.zeros(2, 7, 140, 140)
+    gaussian_nll(mean, std, lab, torch.ones(2, 140, 140, dtype=torch.bool)).backward()
+    for name, p in m.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all(), name
+        assert p.grad.dtype == torch.float32, name

@@ -50,6 +50,7 @@ metre coordinates start at comparable magnitudes.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import asdict, dataclass
 
@@ -171,16 +172,17 @@ class _ScatterMax(torch.autograd.Function):
     goes to the points that attain it (all of them on exact ties)."""
 
     @staticmethod
-    def forward(ctx, f, idx, cells: int):
+    def forward(ctx, f, cell_index, idx, cells: int):
         out = torch.zeros(cells, f.shape[1], dtype=f.dtype, device=f.device)
         out = out.scatter_reduce(0, idx, f, reduce="amax", include_self=True)
-        ctx.save_for_backward(idx, (f != out.gather(0, idx)) | (f <= 0))  # True = no gradient
+        # row gathers (index_select) are faster on CPU than gather with the expanded index
+        ctx.save_for_backward(cell_index, (f != out.index_select(0, cell_index)) | (f <= 0))  # True = no gradient
         return out
 
     @staticmethod
     def backward(ctx, grad):
-        idx, lose = ctx.saved_tensors
-        return grad.gather(0, idx).masked_fill_(lose, 0.0), None, None
+        cell_index, lose = ctx.saved_tensors
+        return grad.index_select(0, cell_index).masked_fill_(lose, 0.0), None, None, None
 
 
 def scatter_max(f: torch.Tensor, cell_index: torch.Tensor, cells: int, channels: int) -> torch.Tensor:
@@ -194,7 +196,7 @@ def scatter_max(f: torch.Tensor, cell_index: torch.Tensor, cells: int, channels:
     """
     idx = cell_index.view(-1, 1).expand(-1, channels)
     if torch.is_grad_enabled() and f.requires_grad and not torch.jit.is_tracing() and not torch.onnx.is_in_onnx_export():
-        return _ScatterMax.apply(f, idx, cells)
+        return _ScatterMax.apply(f, cell_index, idx, cells)
     out = torch.zeros(cells, channels, dtype=f.dtype, device=f.device)
     return out.scatter_reduce(0, idx, f, reduce="amax", include_self=True)
 
@@ -247,15 +249,17 @@ class UNRealNet(nn.Module):
     def grid_features(self, features: torch.Tensor, cell_index: torch.Tensor, batch_size: int) -> torch.Tensor:
         """PointNet + cell-wise max pool: [B, 32, 140, 140] (channel-first,
         [row, col] = cell index row * 140 + col)."""
-        f = self.pointnet(features / self.input_scale)  # [M, C], before the ReLU
-        c = self.config.pointnet_channels  # a Python int keeps the ONNX graph static
-        pooled = scatter_max(f, cell_index, batch_size * self.side * self.side, c)  # ReLU + max pool
+        with _float32(features.device.type):
+            f = self.pointnet(features.float() / self.input_scale)  # [M, C], before the ReLU
+            c = self.config.pointnet_channels  # a Python int keeps the ONNX graph static
+            pooled = scatter_max(f, cell_index, batch_size * self.side * self.side, c)  # ReLU + max pool
         # [B, H, W, C] seen as [B, C, H, W]: exactly the channels_last layout, no copy
         grid = pooled.view(batch_size, self.side, self.side, c).permute(0, 3, 1, 2)
         return grid.contiguous(memory_format=torch.channels_last)
 
-    def forward(self, features: torch.Tensor, cell_index: torch.Tensor, batch_size: int):
-        g = self.grid_features(features, cell_index, batch_size)
+    def unet(self, g: torch.Tensor) -> torch.Tensor:
+        """The encoder-decoder between the pillar grid and the heads (in the
+        autocast dtype when autocast is on)."""
         d1 = self.down1(g)
         d2 = self.down2(d1)
         d3 = self.down3(d2)
@@ -263,10 +267,31 @@ class UNRealNet(nn.Module):
         x = self.channel_fc(d4)
         x = self.up2(torch.cat([self.up1(x), d3], 1))
         x = self.up3(torch.cat([x, d2], 1))
-        x = self.up4(torch.cat([x, d1], 1)) + g
-        mean = self.mean_head(x) * self.output_scale
-        log_std = self.std_head(x).clamp(LOG_STD_MIN, LOG_STD_MAX) + self.log_output_scale
+        return self.up4(torch.cat([x, d1], 1))
+
+    def heads(self, x: torch.Tensor, g: torch.Tensor):
+        """(mean, stddev) in m / rad from the UNet output x and the pillar grid g."""
+        with _float32(x.device.type):
+            x = x.float() + g
+            mean = self.mean_head(x) * self.output_scale
+        log_std = self.std_head(x).float().clamp(LOG_STD_MIN, LOG_STD_MAX) + self.log_output_scale
         return mean, torch.exp(log_std)
+
+    def forward(self, features: torch.Tensor, cell_index: torch.Tensor, batch_size: int):
+        g = self.grid_features(features, cell_index, batch_size)
+        return self.heads(self.unet(g), g)
+
+
+def _float32(device_type: str):
+    """Mixed precision (`train --bf16`) covers the UNet's convolutions and the
+    stddev head only. The PointNet (exact max-pool ties), the additive skip and
+    the mean head stay float32 inside this context, so the means keep float32
+    resolution (bfloat16 has 8 mantissa bits: 8 mm steps at 2 m); a bfloat16
+    log-stddev is off by at most 0.4 % of the stddev. Without autocast (eval,
+    ONNX export) it is a no-op."""
+    if torch.is_autocast_enabled(device_type):
+        return torch.autocast(device_type, enabled=False)
+    return contextlib.nullcontext()
 
 
 def parameter_count(model: nn.Module) -> int:

@@ -83,6 +83,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--max-samples", type=int, default=None, help="load at most this many samples")
     p.add_argument("--pointnet-layers", type=int, default=1, help="1 = the paper's table")
     p.add_argument("--no-progress", action="store_true", help="no tqdm bars")
+    p.add_argument("--bf16", action="store_true",
+                   help="train the UNet's convolutions in bfloat16 autocast (fast on CPUs with AMX or "
+                        "AVX512-BF16 and on recent GPUs); the PointNet, the mean head and validation stay float32")
     return p.parse_args(argv)
 
 
@@ -299,6 +302,7 @@ def main(argv=None) -> dict:
             "augment": bool(args.augment),
             "lr": args.lr,
             "optimizer": "AdamW, warm-up + cosine",
+            "precision": "bfloat16 autocast (UNet convolutions, stddev head)" if args.bf16 else "float32",
             "seed": args.seed,
             "stopped": stopped,
             "data_dirs": [str(Path(d).resolve()) for d in args.data],
@@ -339,7 +343,8 @@ def main(argv=None) -> dict:
             lr = sched.lr(state["step"], time.time() - t_start - load_s, train_budget_s)
             for g in opt.param_groups:
                 g["lr"] = lr
-            mean, std = model(b["features"], b["cell_index"], b["batch_size"])
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=args.bf16):
+                mean, std = model(b["features"], b["cell_index"], b["batch_size"])
             loss = gaussian_nll(mean, std, b["label_mean"], b["label_mask"])
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -382,7 +387,8 @@ def main(argv=None) -> dict:
             break
         val = evaluate(model, data, val_idx, args.batch_size, device, spec, args.workers, not args.no_progress)
         train_loss = epoch_loss["sum"] / max(1, epoch_loss["n"])
-        state["history"].append({"epoch": epoch, "step": state["step"], "train_loss": train_loss, "val_loss": val["loss"]})
+        state["history"].append({"epoch": epoch, "step": state["step"], "train_loss": train_loss, "val_loss": val["loss"],
+                                 "bf16": bool(args.bf16)})
         log(f"epoch={epoch} train_loss={train_loss:.4f} val_loss={val['loss']:.4f} "
             f"val_nll={json.dumps({k: round(v, 3) for k, v in val.get('nll_per_feature', {}).items()})} "
             f"val_mae={json.dumps({k: round(v, 4) for k, v in val.get('mae_per_feature', {}).items()})}")
