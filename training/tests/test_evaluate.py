@@ -157,6 +157,10 @@ def test_evaluate_synthetic_shards_and_report(tmp_path, models):
     assert res["env"] == "synthetic ramp"
     assert res["model"]["sha256"] == hashlib.sha256(net.read_bytes()).hexdigest()
     assert res["holes"]["unreached_cells"] == {"telea": 0, "telea_unscaled": 0, "ns": 0}
+    hb = res["height_bands"]
+    assert set(hb["methods"]) == {"net", "no_aug", "baseline"} and hb["samples"] + hb["skipped_samples"] == 3
+    for m in hb["methods"].values():  # the bands partition the cells with a terrain label
+        assert sum(b["cells"] for b in m["both"].values()) == res["methods"]["net"]["cells"]["both"]["terrain"]
 
     # same seed, same numbers
     out2 = tmp_path / "eval2"
@@ -177,6 +181,7 @@ def test_evaluate_synthetic_shards_and_report(tmp_path, models):
     assert "0.2326" in text and "0.3000" in text
     assert "**" in text and "Verdict" in text and "within 1σ" in text
     assert "Trained for 1 minute." in text
+    assert "## Where the height error is" in text and "| synth | below (< -0.5 m) |" in text
     # the tiny model is no good: the verdict must say so
     assert "**MISSED**" in text and "Targets missed" in text
 

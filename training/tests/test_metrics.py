@@ -189,3 +189,45 @@ def test_calibration_of_exact_gaussian_samples():
         assert r[s]["per_feature"]["slope"]["within_1sigma"] == pytest.approx(0.6827, abs=0.03)
     assert r["both"]["cells"] == 7 * 100 * 100
     assert r["ideal"]["within_1sigma"] == pytest.approx(0.6827, abs=1e-4)
+
+
+def test_height_bands_split_the_error_by_terrain_relative_to_the_robots_floor():
+    n = 40  # the 20-cell floor window sits at rows / cols 10..29
+    label = np.full((7, n, n), 0.1, dtype=np.float32)
+    label[0] = label[1] = -0.6  # floor 0.6 m below the sensor
+    label[0, :5] = label[1, :5] = 1.0  # a box top 1.6 m above the floor (rows 0-4)
+    label[0, 35:] = label[1, 35:] = -2.0  # a pit floor 1.4 m down (rows 35-39)
+    label[0, 20, 0] = np.nan  # no terrain label: in no band
+    mask = np.ones((n, n), dtype=np.uint8)
+    seen = np.zeros((n, n), dtype=np.uint8)
+    seen[5:35] = 1  # the floor strip observed, box top and pit not
+    sets = M.cell_sets(label, mask, seen)
+    pred = label.copy()
+    pred[0, 20, 0] = 0.0
+    pred[0, :5] = pred[1, :5] = -0.6  # the box top predicted at floor level: 1.6 m off
+    pred[0, 35:] = pred[1, 35:] = -1.0  # the pit 1 m too shallow
+    pred[0, 5:35] += 0.1  # 10 cm off on the floor
+    acc = M.HeightBandAccumulator()
+    band = acc.bands(label, mask)
+    assert (band[:5] == 2).all() and (band[35:] == 0).all() and band[20, 0] == -1
+    assert (band[5:35][:, 1:] == 1).all()
+    acc.add("net", pred, label, band, sets)
+    r = acc.result()
+    assert r["samples"] == 1 and r["skipped_samples"] == 0
+    both = r["methods"]["net"]["both"]
+    assert both["above"]["cells"] == 5 * n and both["below"]["cells"] == 5 * n
+    assert both["floor"]["cells"] == 30 * n - 1
+    assert both["above"]["terrain"] == pytest.approx(1.6, abs=1e-6)
+    assert both["above"]["elevation"] == pytest.approx(1.6, abs=1e-6)
+    assert both["below"]["terrain"] == pytest.approx(1.0, abs=1e-6)
+    assert both["floor"]["terrain"] == pytest.approx(0.1, abs=1e-6)
+    assert both["floor"]["elevation"] == pytest.approx(0.0, abs=1e-6)
+    sse = {"above": 200 * 1.6**2, "below": 200 * 1.0, "floor": (30 * n - 1) * 0.01}
+    for k, v in sse.items():
+        assert both[k]["terrain_sse_share"] == pytest.approx(v / sum(sse.values()), rel=1e-5)
+    # the unobserved box top and pit are the inpaint set; the floor strip is observed
+    assert r["methods"]["net"]["inpaint"]["floor"]["cells"] == 0
+    assert r["methods"]["net"]["observed"]["above"]["cells"] == 0
+    # a sample with no label under the sensor has no floor: skipped and counted
+    label[0, 10:30, 10:30] = np.nan
+    assert acc.bands(label, mask) is None and acc.result()["skipped_samples"] == 1

@@ -290,6 +290,7 @@ def evaluate(
     oracle = baselines.OracleAccumulator()
     trav = metrics.TravAccumulator(seed)
     calib = metrics.CalibrationAccumulator()
+    height = metrics.HeightBandAccumulator()
     unreached = {m: 0 for m in INPAINT_NAMES}
     hole_cells = 0
     total = count_samples(shards) if limit is None else min(limit, count_samples(shards))
@@ -304,8 +305,12 @@ def evaluate(
             sets = metrics.cell_sets(label, s["label_mask"], s["input_observed"])
             hole_cells += int((baselines.holes(base) & sets["both"]).sum())
             jobs = {m: pool.submit(baselines.inpaint, base, m) for m in INPAINT_NAMES}
-            rmse["baseline"].add(baselines.fill_zero(base), label, sets)
+            base0 = baselines.fill_zero(base)
+            rmse["baseline"].add(base0, label, sets)
             oracle.add(base, label, sets)
+            band = height.bands(label, s["label_mask"])
+            if band is not None:
+                height.add("baseline", base0, label, band, sets)
             for name, model in models.items():
                 if model is None:
                     continue
@@ -313,6 +318,8 @@ def evaluate(
                 if mean.shape != label.shape:
                     raise ValueError(f"{name} model output {mean.shape} != label {label.shape}")
                 rmse[name].add(mean, label, sets)
+                if band is not None:
+                    height.add(name, mean, label, band, sets)
                 if name == "net":
                     trav.add(mean, std, label, s["label_mask"])
                     calib.add(mean, std, label, sets)
@@ -346,6 +353,7 @@ def evaluate(
             "telea_scale": baselines.TELEA_SCALE,
             "unreached_cells": unreached,
         },
+        "height_bands": height.result(),
     }
     if net is not None:
         t = trav.result()

@@ -33,6 +33,15 @@ result is the mean and standard deviation over samples.
 over all features, the fraction of valid cells with ``|y - mu| <= sigma`` and
 ``<= 2 sigma`` (ideal 0.683 and 0.954 for a Gaussian) and the mean of
 ``z^2 = ((y - mu) / sigma)^2`` (ideal 1), on each cell set.
+
+**Height bands** (:class:`HeightBandAccumulator`, not in the paper): where
+the height error comes from. Each cell with a terrain label is put in a band
+by its label terrain relative to the robot's floor (the median label terrain
+of the 1 m x 1 m window at the grid centre, under the sensor): ``below``
+(more than 0.5 m down: pits, lower levels), ``floor`` (within 0.5 m) or
+``above`` (more than 0.5 m up: tops of boxes, walls, platforms). Per method,
+cell set and band: the cell count and the terrain and elevation RMSE (m),
+and the band's share of the method's terrain squared error.
 """
 
 from __future__ import annotations
@@ -357,3 +366,102 @@ class CalibrationAccumulator:
             "mean_z2": 1.0,
         }
         return out
+
+
+# --------------------------------------------------------------------------
+# height bands
+
+HEIGHT_BANDS: tuple[tuple[str, float, float], ...] = (
+    ("below", -math.inf, -0.5),
+    ("floor", -0.5, 0.5),
+    ("above", 0.5, math.inf),
+)
+"""Bands of label terrain relative to the robot's floor (m): [lo, hi)."""
+
+FLOOR_WINDOW_CELLS = 20
+"""Side of the window at the grid centre whose median label terrain is the
+robot's floor (20 cells of 5 cm: 1 m)."""
+
+
+def floor_height(label_mean: np.ndarray, label_mask: np.ndarray) -> float | None:
+    """Median label terrain (m, frame G) of the central window, or None where
+    no cell of the window has a terrain label."""
+    _, h, w = label_mean.shape
+    r0, c0 = (h - FLOOR_WINDOW_CELLS) // 2, (w - FLOOR_WINDOW_CELLS) // 2
+    win = label_mean[0, r0 : r0 + FLOOR_WINDOW_CELLS, c0 : c0 + FLOOR_WINDOW_CELLS]
+    ok = np.isfinite(win) & (np.asarray(label_mask)[r0 : r0 + FLOOR_WINDOW_CELLS, c0 : c0 + FLOOR_WINDOW_CELLS] != 0)
+    return float(np.median(win[ok])) if ok.any() else None
+
+
+class HeightBandAccumulator:
+    """Terrain and elevation squared errors per method, cell set and height band."""
+
+    HEIGHTS = (FEATURES.index("terrain"), FEATURES.index("elevation"))
+
+    def __init__(self) -> None:
+        nb = len(HEIGHT_BANDS)
+        self.sse: dict[str, dict[str, np.ndarray]] = {}
+        self.count: dict[str, dict[str, np.ndarray]] = {}
+        self.shape = (nb, len(self.HEIGHTS))
+        self.samples = 0
+        self.skipped = 0
+
+    def bands(self, label_mean: np.ndarray, label_mask: np.ndarray) -> np.ndarray | None:
+        """``[H, W]`` band index per cell (-1: no terrain label), None when the
+        sample has no floor (no label under the sensor); counts samples."""
+        floor = floor_height(label_mean, label_mask)
+        if floor is None:
+            self.skipped += 1
+            return None
+        self.samples += 1
+        rel = label_mean[0].astype(np.float64) - floor
+        out = np.full(rel.shape, -1, dtype=np.int8)
+        for i, (_, lo, hi) in enumerate(HEIGHT_BANDS):
+            out[(rel >= lo) & (rel < hi)] = i
+        return out
+
+    def add(self, method: str, pred: np.ndarray, label_mean: np.ndarray, band: np.ndarray,
+            sets: dict[str, np.ndarray]) -> None:
+        """Adds one sample of ``method``: ``pred``, ``label_mean`` ``[7, H, W]``,
+        ``band`` from :meth:`bands` of the same sample."""
+        sse = self.sse.setdefault(method, {s: np.zeros(self.shape) for s in SETS})
+        cnt = self.count.setdefault(method, {s: np.zeros(self.shape, dtype=np.int64) for s in SETS})
+        for j, f in enumerate(self.HEIGHTS):
+            err2 = (pred[f].astype(np.float64) - label_mean[f].astype(np.float64)) ** 2
+            for s in SETS:
+                m = sets[s][f]
+                for i in range(len(HEIGHT_BANDS)):
+                    k = m & (band == i)
+                    e = err2[k]
+                    if not np.isfinite(e).all():
+                        raise ValueError(f"{method} prediction is not finite on {s} cells")
+                    sse[s][i, j] += e.sum()
+                    cnt[s][i, j] += k.sum()
+
+    def result(self) -> dict:
+        """``{"bands", "floor_window_m", "samples", "skipped_samples", "methods":
+        {method: {set: {band: {"cells", "terrain", "elevation", "terrain_sse_share"}}}}}``."""
+        methods: dict = {}
+        for method, sse in self.sse.items():
+            cnt = self.count[method]
+            methods[method] = {}
+            for s in SETS:
+                total = sse[s][:, 0].sum()
+                d = {}
+                for i, (name, _, _) in enumerate(HEIGHT_BANDS):
+                    n = cnt[s][i]
+                    d[name] = {
+                        "cells": int(n[0]),
+                        "terrain": _nan_to_none(math.sqrt(sse[s][i, 0] / n[0])) if n[0] else None,
+                        "elevation": _nan_to_none(math.sqrt(sse[s][i, 1] / n[1])) if n[1] else None,
+                        "terrain_sse_share": float(sse[s][i, 0] / total) if total > 0 else None,
+                    }
+                methods[method][s] = d
+        return {
+            "bands": {name: [None if math.isinf(lo) else lo, None if math.isinf(hi) else hi]
+                      for name, lo, hi in HEIGHT_BANDS},
+            "floor_window_m": FLOOR_WINDOW_CELLS * 0.05,
+            "samples": self.samples,
+            "skipped_samples": self.skipped,
+            "methods": methods,
+        }

@@ -167,6 +167,41 @@ def calibration_tables(envs: list[tuple[str, dict]]) -> list[str]:
     return lines
 
 
+def height_band_table(envs: list[tuple[str, dict]], cell_set: str = "both") -> list[str]:
+    """Terrain / elevation RMSE per height band (results without
+    ``height_bands``, from an older evaluate, are left out)."""
+    rows = []
+    for env, r in envs:
+        hb = r.get("height_bands")
+        if not hb or "net" not in hb.get("methods", {}):
+            continue
+        net, base = hb["methods"]["net"][cell_set], hb["methods"].get("baseline", {}).get(cell_set, {})
+        total = sum(b["cells"] for b in net.values()) or 1
+        first = True
+        for band, (lo, hi) in hb["bands"].items():
+            n, b = net[band], base.get(band, {})
+            if lo is None:
+                span = f"< {hi:g}"
+            elif hi is None:
+                span = f">= {lo:g}"
+            else:
+                span = f"{lo:g} to {hi:g}"
+            share = n["terrain_sse_share"]
+            rows.append(
+                f"| {env if first else ''} | {band} ({span} m) | {100 * n['cells'] / total:.1f} % | "
+                f"{_f(n['terrain'])} / {_f(b.get('terrain'))} | {_f(n['elevation'])} / {_f(b.get('elevation'))} | "
+                f"{'n/a' if share is None else f'{100 * share:.1f} %'} |"
+            )
+            first = False
+    if not rows:
+        return []
+    return [
+        "| Env | band (terrain label vs the robot's floor) | cells | terrain RMSE net / baseline (m) "
+        "| elevation RMSE net / baseline (m) | share of net's terrain squared error |",
+        "|---|---|---|---|---|---|",
+    ] + rows
+
+
 def verdict(env: str, r: dict) -> tuple[list[str], list[str]]:
     """Lines of one environment's verdict and the names of missed targets."""
     m = r["methods"]
@@ -250,6 +285,17 @@ def render(envs: list[tuple[str, dict]], notes: str | None = None) -> str:
     ]
     out += trav_table(envs)
     out += ["", "## Calibration of the predicted σ", ""] + calibration_tables(envs)
+    bands = height_band_table(envs)
+    if bands:
+        out += [
+            "",
+            "## Where the height error is",
+            "",
+            "Cells with a label (both) by their label terrain relative to the robot's floor (the median "
+            "label terrain of the 1 m x 1 m window under the sensor); not in the paper. Tops of walls and "
+            "boxes and the floors of pits or lower levels are often out of the sensor's sight.",
+            "",
+        ] + bands
     out += ["", "## Verdict", ""]
     all_missed = []
     for env, r in envs:
