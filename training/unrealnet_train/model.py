@@ -286,9 +286,9 @@ def _float32(device_type: str):
     """Mixed precision (`train --bf16`) covers the UNet's convolutions and the
     stddev head only. The PointNet (exact max-pool ties), the additive skip and
     the mean head stay float32 inside this context, so the means keep float32
-    resolution (bfloat16 has 8 mantissa bits: 8 mm steps at 2 m); a bfloat16
-    log-stddev is off by at most 0.4 % of the stddev. Without autocast (eval,
-    ONNX export) it is a no-op."""
+    resolution (bfloat16 keeps 8 significant bits: 16 mm steps at 2 m); the
+    bfloat16 log-stddev (|value| <= 7) is rounded by at most 0.016, 1.6 % of
+    the stddev. Without autocast (eval, ONNX export) it is a no-op."""
     if torch.is_autocast_enabled(device_type):
         return torch.autocast(device_type, enabled=False)
     return contextlib.nullcontext()
