@@ -116,3 +116,24 @@ def test_bf16_training_records_its_precision(tiny_data, tmp_path):
                     "--threads", "1", "--no-progress", "--warmup-steps", "1", "--bf16"])
     assert s["precision"].startswith("bfloat16") and s["history"][-1]["bf16"] is True
     assert math.isfinite(s["final"]["val_loss"])
+
+
+def test_resume_with_added_data_grows_the_training_split_and_keeps_validation(tiny_run, tiny_data, tmp_path):
+    more = tmp_path / "more"
+    shutil.copytree(tiny_data, more)  # 4 more samples in a new folder
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    before = torch.load(run / "checkpoint.pt", map_location="cpu", weights_only=False)
+    s = train.main(["--data", str(tiny_data), str(more), "--out", str(run), "--epochs", "2", "--batch-size", "2",
+                    "--threads", "1", "--resume", "--no-progress", "--warmup-steps", "1"])
+    after = torch.load(run / "checkpoint.pt", map_location="cpu", weights_only=False)
+    assert after["val_idx"] == before["val_idx"]
+    assert after["train_idx"] == before["train_idx"] + [4, 5, 6, 7]
+    assert s["samples"] == {"total": 8, "train": 7, "val": 1}
+    assert "4 samples added since the checkpoint join the training split" in (run / "train.log").read_text()
+    # the new folder listed first would shift the old samples: refused, naming the fix
+    run2 = tmp_path / "run2"
+    shutil.copytree(tiny_run, run2)
+    with pytest.raises(SystemExit, match="list the checkpoint's data folders first"):
+        train.main(["--data", str(more), str(tiny_data), "--out", str(run2), "--epochs", "2", "--batch-size", "2",
+                    "--threads", "1", "--resume", "--no-progress"])

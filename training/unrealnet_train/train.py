@@ -219,6 +219,36 @@ def set_rng_state(st: dict) -> None:
         torch.cuda.set_rng_state_all(st["cuda"])
 
 
+def resume_split(resume: dict, data, log) -> tuple[np.ndarray, np.ndarray]:
+    """The checkpoint's train / validation split, grown by any data added since.
+
+    The checkpoint's split covers samples 0 .. K-1 of the data it was trained
+    on. When `--data` now holds more, those K samples must come first, from
+    the same folders with unchanged manifests (list the old folders first);
+    the samples after them join the training split and the validation split
+    is kept, so validation losses stay comparable across the runs.
+    """
+    train_idx, val_idx = np.asarray(resume["train_idx"]), np.asarray(resume["val_idx"])
+    old_total = len(train_idx) + len(val_idx)
+    if max(train_idx.max(initial=0), val_idx.max(initial=0)) >= len(data):
+        raise SystemExit("--resume: the checkpoint's split does not fit this data")
+    if len(data) == old_total:
+        return train_idx, val_idx
+    if len(data) < old_total:
+        raise SystemExit(f"--resume: the checkpoint was trained on {old_total} samples, --data holds {len(data)}")
+    old_manifests = resume.get("dataset_manifest_sha256") or {}
+    changed = sorted(k for k, v in old_manifests.items() if data.manifest_sha256.get(k) != v)
+    if changed:
+        raise SystemExit(f"--resume: data folders changed or missing since the checkpoint: {changed}")
+    folder = np.array([str(p.parent) in old_manifests for p in data.shards])[data.shard_of]
+    if not (folder[:old_total].all() and not folder[old_total:].any()):
+        raise SystemExit("--resume: list the checkpoint's data folders first in --data, then the new ones")
+    added = np.arange(old_total, len(data))
+    log(f"--resume: {len(added)} samples added since the checkpoint join the training split "
+        f"({len(train_idx)} -> {len(train_idx) + len(added)}); the {len(val_idx)} validation samples are kept")
+    return np.concatenate([train_idx, added]), val_idx
+
+
 def main(argv=None) -> dict:
     args = parse_args(argv)
     t_start = time.time()
@@ -244,9 +274,7 @@ def main(argv=None) -> dict:
     log(f"{len(data)} samples from {len(data.shards)} shards in {len(data.manifest_sha256)} folders, "
         f"{data.nbytes() / 1e9:.2f} GB in RAM, {time.time() - t_start:.1f} s")
     if resume is not None:
-        train_idx, val_idx = np.asarray(resume["train_idx"]), np.asarray(resume["val_idx"])
-        if max(train_idx.max(initial=0), val_idx.max(initial=0)) >= len(data):
-            raise SystemExit("--resume: the checkpoint's split does not fit this data")
+        train_idx, val_idx = resume_split(resume, data, log)
     else:
         train_idx, val_idx = split_indices(len(data), args.val_fraction, args.seed)
     if len(train_idx) == 0:
