@@ -426,17 +426,16 @@ class HeightBandAccumulator:
         ``band`` from :meth:`bands` of the same sample."""
         sse = self.sse.setdefault(method, {s: np.zeros(self.shape) for s in SETS})
         cnt = self.count.setdefault(method, {s: np.zeros(self.shape, dtype=np.int64) for s in SETS})
+        nb = len(HEIGHT_BANDS)
         for j, f in enumerate(self.HEIGHTS):
             err2 = (pred[f].astype(np.float64) - label_mean[f].astype(np.float64)) ** 2
             for s in SETS:
-                m = sets[s][f]
-                for i in range(len(HEIGHT_BANDS)):
-                    k = m & (band == i)
-                    e = err2[k]
-                    if not np.isfinite(e).all():
-                        raise ValueError(f"{method} prediction is not finite on {s} cells")
-                    sse[s][i, j] += e.sum()
-                    cnt[s][i, j] += k.sum()
+                k = sets[s][f] & (band >= 0)
+                e = err2[k]
+                if not np.isfinite(e).all():
+                    raise ValueError(f"{method} prediction is not finite on {s} cells")
+                sse[s][:, j] += np.bincount(band[k], weights=e, minlength=nb)
+                cnt[s][:, j] += np.bincount(band[k], minlength=nb)
 
     def result(self) -> dict:
         """``{"bands", "floor_window_m", "samples", "skipped_samples", "methods":

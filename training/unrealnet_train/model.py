@@ -172,7 +172,8 @@ class _ScatterMax(torch.autograd.Function):
     goes to the points that attain it (all of them on exact ties)."""
 
     @staticmethod
-    def forward(ctx, f, cell_index, idx, cells: int):
+    def forward(ctx, f, cell_index, cells: int):
+        idx = cell_index.view(-1, 1).expand(-1, f.shape[1])
         out = torch.zeros(cells, f.shape[1], dtype=f.dtype, device=f.device)
         out = out.scatter_reduce(0, idx, f, reduce="amax", include_self=True)
         # row gathers (index_select) are faster on CPU than gather with the expanded index
@@ -182,7 +183,7 @@ class _ScatterMax(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad):
         cell_index, lose = ctx.saved_tensors
-        return grad.index_select(0, cell_index).masked_fill_(lose, 0.0), None, None, None
+        return grad.index_select(0, cell_index).masked_fill_(lose, 0.0), None, None
 
 
 def scatter_max(f: torch.Tensor, cell_index: torch.Tensor, cells: int, channels: int) -> torch.Tensor:
@@ -194,9 +195,9 @@ def scatter_max(f: torch.Tensor, cell_index: torch.Tensor, cells: int, channels:
     lean custom backward (gather at the winners; faster on CPU than
     scatter_reduce's own, which also splits the gradient among ties).
     """
-    idx = cell_index.view(-1, 1).expand(-1, channels)
     if torch.is_grad_enabled() and f.requires_grad and not torch.jit.is_tracing() and not torch.onnx.is_in_onnx_export():
-        return _ScatterMax.apply(f, cell_index, idx, cells)
+        return _ScatterMax.apply(f, cell_index, cells)
+    idx = cell_index.view(-1, 1).expand(-1, channels)
     out = torch.zeros(cells, channels, dtype=f.dtype, device=f.device)
     return out.scatter_reduce(0, idx, f, reduce="amax", include_self=True)
 
