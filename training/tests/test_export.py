@@ -131,6 +131,21 @@ def test_resume_with_added_data_grows_the_training_split_and_keeps_validation(ti
     assert after["train_idx"] == before["train_idx"] + [4, 5, 6, 7]
     assert s["samples"] == {"total": 8, "train": 7, "val": 1}
     assert "4 samples added since the checkpoint join the training split" in (run / "train.log").read_text()
+    assert s["epochs"] == pytest.approx(2.0)  # one pass over 3 samples, then one over 7
+    assert after["state"]["step"] == before["state"]["step"] + 4
+    # stopped part-way through an epoch (batch 1 of 2), from a checkpoint that predates `passes`:
+    # the grown split starts a new epoch instead of skipping batches of a permutation it never saw
+    run3 = tmp_path / "run3"
+    shutil.copytree(tiny_run, run3)
+    ck = torch.load(run3 / "checkpoint.pt", map_location="cpu", weights_only=False)
+    ck["state"].update(epoch=0, step_in_epoch=1, step=1)
+    del ck["state"]["passes"]
+    torch.save(ck, run3 / "checkpoint.pt")
+    s3 = train.main(["--data", str(tiny_data), str(more), "--out", str(run3), "--epochs", "2", "--batch-size", "2",
+                     "--threads", "1", "--resume", "--no-progress", "--warmup-steps", "1"])
+    assert "the part-done epoch 0 (1 batches) is closed and epoch 1 starts" in (run3 / "train.log").read_text()
+    assert s3["steps"] == 1 + 4 and s3["epochs_completed"] == 2
+    assert s3["epochs"] == pytest.approx(0.5 + 1.0)
     # the new folder listed first would shift the old samples: refused, naming the fix
     run2 = tmp_path / "run2"
     shutil.copytree(tiny_run, run2)

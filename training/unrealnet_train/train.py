@@ -16,7 +16,8 @@ Writes into RUN_DIR:
 * `checkpoint.pt`: model, optimiser, schedule, epoch, step, RNG states, the
   split; every `--checkpoint-minutes`, after each epoch and at the end.
   `--resume` continues from it (the data and split must be the same).
-* `summary.json`: samples, epochs, steps, wall time, hardware, final losses,
+* `summary.json`: samples, epochs (passes over the training split as it was
+  at each step), steps, wall time, hardware, final losses,
   data folders and the sha256 of each folder's manifest.json.
 
 Schedule: AdamW, linear warm-up then cosine decay to 1 % of `--lr`. The
@@ -289,7 +290,8 @@ def main(argv=None) -> dict:
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     steps_per_epoch = math.ceil(len(train_idx) / args.batch_size)
     sched = CosineSchedule(args.lr, args.warmup_steps, args.epochs * steps_per_epoch)
-    state = {"epoch": 0, "step_in_epoch": 0, "step": 0, "samples_seen": 0, "train_seconds": 0.0,
+    # `passes`: passes over the training split as it was at each step (it grows when data is added)
+    state = {"epoch": 0, "step_in_epoch": 0, "step": 0, "samples_seen": 0, "passes": 0.0, "train_seconds": 0.0,
              "wall_seconds": 0.0, "history": []}
     if resume is not None:
         model.load_state_dict(resume["model"])
@@ -298,6 +300,13 @@ def main(argv=None) -> dict:
         state.update(resume["state"])
         set_rng_state(resume["rng"])
         log(f"resumed from {ckpt_path}: epoch {state['epoch']}, step {state['step']}")
+        old_train = len(resume["train_idx"])
+        if "passes" not in resume["state"]:  # checkpoints before `passes`: every epoch so far was over this split
+            state["passes"] = state["epoch"] + state["step_in_epoch"] / math.ceil(old_train / resume["args"]["batch_size"])
+        if len(train_idx) != old_train and state["step_in_epoch"] > 0:
+            log(f"--resume: the training split grew, so the part-done epoch {state['epoch']} "
+                f"({state['step_in_epoch']} batches) is closed and epoch {state['epoch'] + 1} starts over all of it")
+            state.update(epoch=state["epoch"] + 1, step_in_epoch=0, epoch_loss={"sum": 0.0, "n": 0})
         if args.restart_lr is not None:
             sched.restart(args.restart_lr, state["step"], max(1, args.epochs - state["epoch"]) * steps_per_epoch)
             log(f"warm restart: cosine from lr {args.restart_lr:g} over the remaining "
@@ -315,7 +324,7 @@ def main(argv=None) -> dict:
     def summary(final: dict, stopped: str) -> dict:
         return {
             "samples": {"total": len(data), "train": int(len(train_idx)), "val": int(len(val_idx))},
-            "epochs": round(state["samples_seen"] / len(train_idx), 4),
+            "epochs": round(state["passes"], 4),
             "epochs_completed": state["epoch"],
             "steps": state["step"],
             "batch_size": args.batch_size,
@@ -387,6 +396,7 @@ def main(argv=None) -> dict:
             state["step"] += 1
             state["step_in_epoch"] += 1
             state["samples_seen"] += nb
+            state["passes"] += nb / len(train_idx)
             state["train_seconds"] += time.time() - t_step
             epoch_loss["sum"] += lv * nb
             epoch_loss["n"] += nb
