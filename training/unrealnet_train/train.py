@@ -15,7 +15,9 @@ Writes into RUN_DIR:
   validation NLL and mean absolute error per feature).
 * `checkpoint.pt`: model, optimiser, schedule, epoch, step, RNG states, the
   split; every `--checkpoint-minutes`, after each epoch and at the end.
-  `--resume` continues from it (the data and split must be the same).
+  `--resume` continues from it: the checkpoint's data folders first and
+  unchanged, then any added folders, whose samples join the training split
+  (the validation split is kept; see `resume_split`).
 * `summary.json`: samples, epochs (passes over the training split as it was
   at each step), steps, wall time, hardware, final losses,
   data folders and the sha256 of each folder's manifest.json.
