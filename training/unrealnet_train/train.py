@@ -303,7 +303,9 @@ def main(argv=None) -> dict:
         set_rng_state(resume["rng"])
         log(f"resumed from {ckpt_path}: epoch {state['epoch']}, step {state['step']}")
         old_train = len(resume["train_idx"])
-        if "passes" not in resume["state"]:  # checkpoints before `passes`: every epoch so far was over this split
+        if "passes" not in resume["state"]:
+            # checkpoints before `passes`: each completed epoch was one pass over the split of its time,
+            # the part-done one a fraction of the checkpoint's split
             state["passes"] = state["epoch"] + state["step_in_epoch"] / math.ceil(old_train / resume["args"]["batch_size"])
         if len(train_idx) != old_train and state["step_in_epoch"] > 0:
             log(f"--resume: the training split grew, so the part-done epoch {state['epoch']} "
