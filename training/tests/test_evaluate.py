@@ -51,7 +51,7 @@ def _export(path, offset):
     )
 
 
-def make_tiny_onnx(path, offset=0.0, name="tiny"):
+def make_tiny_onnx(path, offset=0.0, name="tiny", **metadata):
     import onnx
 
     with warnings.catch_warnings():  # the legacy exporter's deprecation notices
@@ -62,7 +62,7 @@ def make_tiny_onnx(path, offset=0.0, name="tiny"):
     prop.key = "unrealnet"
     prop.value = json.dumps(
         {"name": name, "model_version": "0.0.1", "features": [{"name": f, "unit": "m"} for f in FEATURES],
-         "pillar": PillarSpec().to_json()}
+         "pillar": PillarSpec().to_json(), **metadata}
     )
     onnx.save(model, str(path))
     return path
@@ -74,9 +74,11 @@ def models(tmp_path_factory):
     return make_tiny_onnx(d / "net.onnx"), make_tiny_onnx(d / "noaug.onnx", 0.05, "noaug")
 
 
-def write_synthetic_shards(folder, k=3, seed=0, baseline=True):
+def write_synthetic_shards(folder, k=3, seed=0, baseline=True, extra=None, manifest=None, flat=False):
     """A shard of ``k`` synthetic samples: a tilted floor with a box, and a
-    baseline map that is the label plus noise on observed cells."""
+    baseline map that is the label plus noise on observed cells. ``extra``
+    tensors are added to (or replace those of) the shard, ``manifest`` keys
+    to its manifest.json. ``flat``: step, slopes and roughs 0 (a flat floor)."""
     rng = np.random.default_rng(seed)
     folder.mkdir(parents=True, exist_ok=True)
     pts, offs = [], [0]
@@ -92,7 +94,8 @@ def write_synthetic_shards(folder, k=3, seed=0, baseline=True):
         _, cell = pillarize(p)
         o = occupancy(cell)
         ground = (-0.6 + 0.02 * (3.5 - (r + 0.5) * 0.05)).astype(np.float32)
-        lab = np.stack([ground, ground + 0.01 * i] + [np.full_like(ground, 0.02 * f) for f in range(5)])
+        lab = np.stack([ground, ground + 0.01 * i] + [np.full_like(ground, 0.0 if flat else 0.02 * f)
+                                                      for f in range(5)])
         mask = np.ones((SIDE, SIDE), np.uint8)
         mask[:, :10] = 0
         lab[:, mask == 0] = np.nan
@@ -114,9 +117,10 @@ def write_synthetic_shards(folder, k=3, seed=0, baseline=True):
     }
     if baseline:
         tensors["baseline_mean"] = np.stack(bases).astype(np.float32)
+    tensors.update(extra or {})
     save_file(tensors, str(folder / "shard-00000.safetensors"))
     (folder / "manifest.json").write_text(
-        json.dumps({"samples": k, "environment": {"name": "synthetic ramp"}})
+        json.dumps({"samples": k, "environment": {"name": "synthetic ramp"}, **(manifest or {})})
     )
     return folder
 
@@ -184,6 +188,113 @@ def test_evaluate_synthetic_shards_and_report(tmp_path, models):
     assert "## Where the height error is" in text and "| synth | below (< -0.5 m) |" in text
     # the tiny model is no good: the verdict must say so
     assert "**MISSED**" in text and "Targets missed" in text
+
+    # the figures of issue 14
+    inv = res["invalid_values"]
+    assert inv["cells"] == 3 * SIDE * SIDE and inv["samples"] == 3
+    # the tiny model puts the points' mean z (about -0.6) in every layer:
+    # negative steps, slopes and roughs wherever there are points, none elsewhere
+    assert inv["per_feature"]["step"]["range"]["count"] > 0
+    assert inv["per_feature"]["elevation"]["range"]["count"] == 0  # elevation == terrain
+    assert inv["per_feature"]["terrain"]["bad_stddev"]["count"] == 0
+    lat = res["lattice"]
+    assert lat["samples"] + lat["skipped_samples"] == 3 and lat["headline"] == "span_p1_p99"
+    sb = res["sensor_breakdown"]
+    # old shards: no sensor_height_m, so from the label (0.6 m under the sensor at the centre)
+    assert sb["height_bands"]["height_source"] == {"tensor": 0, "label": 3, "unknown": 0}
+    assert len(sb["height_bands"]["groups"]) == 1  # all three 0.6 m above the floor
+    assert set(sb["sensors"]["groups"]) == {"unknown"}  # no sensor in this manifest
+    g = next(iter(sb["height_bands"]["groups"].values()))
+    assert g["samples"] == 3 and g["methods"]["net"] == res["methods"]["net"]
+    assert res["sigma_scale"] is None and res["calibration_raw"] == res["calibration"]
+    # the three samples share a pose: the 2nd is fused with the 1st, the 3rd with both
+    assert res["fused"]["group_sizes"] == {"2": 1, "3": 1} and "fused_raw" not in res
+    for s in SETS:
+        assert {"within_1sigma", "mean_z2"} <= set(res["calibration"][s]["per_feature"]["slope"])
+    assert "## Invalid values in the net's prediction" in text and "## Lattice artefact on flat floors" in text
+    assert "## Error by sensor height and sensor" in text and "### Fused maps" in text
+    assert "### Per cell set and feature" in text and "unobserved (inpaint)" in text
+
+
+def test_sensor_height_and_sensor_tensors_and_sigma_scale(tmp_path):
+    heights = np.array([0.45, 1.7, np.nan], np.float32)  # the third: from its label
+    poses = np.zeros((3, 7))
+    poses[:, 6] = 1.0
+    poses[:, 0] = [0.0, 1.0, 10.0]  # the 2nd within 2 m of the 1st, the 3rd far
+    data = write_synthetic_shards(
+        tmp_path / "data", k=3,
+        extra={"sensor_height_m": heights, "sensor_id": np.array([0, 1, 1], np.int32), "pose": poses},
+        manifest={"sensors": [{"name": "os1-64"}, {"name": "os1-128"}]}, flat=True,
+    )
+    net = make_tiny_onnx(tmp_path / "net.onnx", sigma_scale={"terrain": 2.0, "step": 0.5})
+    m = E.OnnxModel(net, threads=1)
+    assert m.sigma_scale == {"terrain": 2.0, "step": 0.5}
+    out = tmp_path / "eval"
+    assert E.main(["--model", str(net), "--data", str(data), "--out", str(out), "--threads", "1",
+                   "--no-progress"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    hb = res["sensor_breakdown"]["height_bands"]
+    assert hb["height_source"] == {"tensor": 2, "label": 1, "unknown": 0}
+    from safetensors.numpy import load_file
+
+    from unrealnet_train import metrics as M
+
+    d = load_file(str(data / "shard-00000.safetensors"))
+    third = M.sensor_height_band(M.label_sensor_height(d["label_mean"][2], d["label_mask"][2]))
+    assert third in ("0.3-0.6", "0.6-1.0")  # the synthetic floor lies 0.6 m below the sensor
+    want = {"0.3-0.6": 1, "1.5-2.0": 1}
+    want[third] = want.get(third, 0) + 1
+    assert {k: v["samples"] for k, v in hb["groups"].items()} == want
+    assert list(hb["groups"]) == sorted(want, key=["0.3-0.6", "0.6-1.0", "1.5-2.0"].index)
+    sensors = res["sensor_breakdown"]["sensors"]["groups"]
+    assert sensors["os1-64"]["samples"] == 1 and sensors["os1-128"]["samples"] == 2
+    assert set(sensors["os1-64"]["methods"]) == {"net", "baseline"}
+    # the scales reach calibration: z^2 of terrain / 4, of step x 4, the rest unchanged
+    cal, raw = res["calibration"]["both"]["per_feature"], res["calibration_raw"]["both"]["per_feature"]
+    assert res["sigma_scale"] == {"terrain": 2.0, "step": 0.5}
+    assert cal["terrain"]["mean_z2"] == pytest.approx(raw["terrain"]["mean_z2"] / 4, rel=1e-5)
+    assert cal["step"]["mean_z2"] == pytest.approx(raw["step"]["mean_z2"] * 4, rel=1e-5)
+    assert cal["slope"] == raw["slope"]
+    assert res["fused"]["group_sizes"] == {"2": 1} and res["fused_raw"]["group_sizes"] == {"2": 1}
+    # a flat floor: the tiny model's terrain (0 in cells without points) is no floor at all
+    lat = res["lattice"]
+    assert lat["samples"] == 3 and lat["stats"]["span_p1_p99"]["median"] > 0.1
+    assert lat["label"]["span_p1_p99"]["max"] < 1e-6  # the label floor is a plane
+    md = tmp_path / "r.md"
+    assert R.main(["--results", f"s={out / 'results.json'}", "--out", str(md)]) == 0
+    text = md.read_text()
+    assert "| s | height: 0.3-0.6 m |" in text and "sensor: os1-128 | 2 |" in text
+    assert "| calibrated |" in text and "`sigma_scale`" in text
+    assert "**MISSED**: flat-floor terrain span under 2 cm" in text
+
+
+def test_report_renders_old_results_without_the_new_keys():
+    old = {
+        "samples": 2, "env": "e",
+        "methods": {
+            "net": {"observed": 0.1, "inpaint": 0.1, "both": 0.1},
+            "baseline": {"observed": 0.3, "inpaint": 0.4, "both": 0.35},
+        },
+        "trav_mae": {"prob": 0.2, "det": 0.3},
+        "calibration": {s: {"within_1sigma": 0.6, "within_2sigma": 0.9, "mean_z2": 1.2, "cells": 5,
+                            "per_feature": {f: {"within_1sigma": 0.6, "within_2sigma": 0.9, "mean_z2": 1.2}
+                                            for f in FEATURES}} for s in SETS},
+    }
+    text = R.render([("e", old)])
+    assert "## Verdict" in text and "## Lattice" not in text and "## Invalid values" not in text
+    assert "### Per cell set and feature" in text  # from the old calibration's per-feature entries
+    lines, missed = R.verdict("e", old)
+    assert not any("flat-floor" in line for line in lines)
+
+
+def test_verdict_checks_the_lattice_target():
+    r = {"methods": {"net": {"both": 0.1}},
+         "lattice": {"samples": 4, "target_m": 0.02,
+                     "stats": {"span_p1_p99": {"median": 0.025, "max": 0.04}}}}
+    lines, missed = R.verdict("e", r)
+    assert missed == ["e: flat-floor terrain span under 2 cm"]
+    r["lattice"]["stats"]["span_p1_p99"]["median"] = 0.01
+    assert R.verdict("e", r)[1] == []
 
 
 def test_verdict_all_met():

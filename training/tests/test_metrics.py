@@ -231,3 +231,250 @@ def test_height_bands_split_the_error_by_terrain_relative_to_the_robots_floor():
     # a sample with no label under the sensor has no floor: skipped and counted
     label[0, 10:30, 10:30] = np.nan
     assert acc.bands(label, mask) is None and acc.result()["skipped_samples"] == 1
+
+
+# --------------------------------------------------------------------------
+# invalid values
+
+
+def test_invalid_values_are_counted_per_feature():
+    n = 6
+    mean = np.zeros((7, n, n), np.float32)
+    mean[0] = -0.5  # terrain
+    mean[1] = -0.5  # elevation == terrain: valid
+    std = np.full_like(mean, 0.1)
+    f = M.FEATURES.index
+    mean[f("step"), 0, :3] = -0.01  # 3 negative steps
+    mean[f("elevation"), 1, :2] = -0.6  # 2 cells with elevation below terrain
+    mean[f("local_slope"), 2, 0] = -0.1
+    mean[f("slope"), 2, :4] = 1.7  # 4 slopes above pi/2
+    mean[f("slope"), 3, 0] = np.float32(np.pi / 2)  # float32(pi/2) is fine
+    mean[f("rough"), 4, :5] = -1e-4
+    mean[f("local_rough"), 4, 0] = np.nan  # non-finite, not "range"
+    std[f("terrain"), 5, :2] = 0.0  # two bad stddevs
+    std[f("step"), 5, 5] = np.inf
+    acc = M.InvalidAccumulator()
+    acc.add(mean, std)
+    acc.add(np.zeros_like(mean), np.ones_like(std))  # a clean sample halves the shares
+    r = acc.result()
+    pf = r["per_feature"]
+    assert r["cells"] == 2 * n * n and r["samples"] == 2
+    assert pf["step"]["range"]["count"] == 3
+    assert pf["step"]["range"]["share"] == pytest.approx(3 / 72)
+    assert pf["elevation"]["range"]["count"] == 2
+    assert pf["local_slope"]["range"]["count"] == 1 and pf["slope"]["range"]["count"] == 4
+    assert pf["rough"]["range"]["count"] == 5
+    assert pf["local_rough"]["range"]["count"] == 0 and pf["local_rough"]["nonfinite_mean"]["count"] == 1
+    assert pf["terrain"]["bad_stddev"]["count"] == 2 and pf["step"]["bad_stddev"]["count"] == 1
+    assert pf["step"]["any"]["count"] == 4
+    # cells with any feature invalid: rows 0 (3), 1 (2), 2 (4), 4 (5), 5 (2 + 1)
+    assert r["any_cell"]["count"] == 3 + 2 + 4 + 5 + 3
+    assert sum(pf[k]["any"]["count"] for k in M.FEATURES) == 3 + 2 + 1 + 4 + 5 + 1 + 3
+    clean = M.InvalidAccumulator()
+    ok = np.random.default_rng(0).uniform(0, 1.5, (7, n, n))  # slopes within pi/2
+    ok[1] = ok[0] + 0.1  # elevation above terrain
+    clean.add(ok, np.ones((7, n, n)))
+    assert clean.result()["any_cell"]["count"] == 0
+
+
+# --------------------------------------------------------------------------
+# lattice artefact
+
+N = 64
+
+
+def _plane(n=N):
+    r, c = np.mgrid[0:n, 0:n]
+    return -0.6 + 0.001 * r - 0.0005 * c
+
+
+def test_smooth_plane_has_no_lattice():
+    mask = np.ones((N, N), bool)
+    r = M.lattice_artifact(_plane(), mask)
+    assert r["cells"] == N * N
+    assert r["ptp"] < 1e-9 and r["span_p1_p99"] < 1e-9 and r["rms"] < 1e-9
+    assert r["spectral_share"] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_checkerboard_period_2_fails_the_target():
+    r, c = np.mgrid[0:N, 0:N]
+    t = _plane() + 0.01 * (-1.0) ** (r + c)  # +-1 cm alternating
+    res = M.lattice_artifact(t, np.ones((N, N), bool))
+    assert res["ptp"] >= M.LATTICE_TARGET_M - 1e-9
+    assert res["span_p1_p99"] >= M.LATTICE_TARGET_M - 1e-9
+    assert res["rms"] == pytest.approx(0.01, rel=1e-6)
+    assert res["spectral_share"] > 0.99 and res["share_period_2"] > 0.99
+    assert res["chance_share"] < 0.5
+
+
+def test_period_4_pattern_and_masked_floor():
+    r, c = np.mgrid[0:N, 0:N]
+    t = _plane() + 0.01 * np.where((c // 2) % 2 == 0, 1.0, -1.0)  # period 4 along columns
+    mask = np.ones((N, N), bool)
+    mask[:10] = False  # a wall
+    mask[30:40, 20:30] = False  # a box in the middle
+    t[~mask] = 1.0  # whatever is there is not the floor
+    res = M.lattice_artifact(t, mask)
+    assert res["cells"] == mask.sum()
+    assert res["span_p1_p99"] >= M.LATTICE_TARGET_M - 1e-6
+    assert res["share_period_4"] > 0.8 and res["spectral_share"] > 0.8
+    assert res["share_period_2"] < 0.2
+    # noise-free plane on the same mask: nothing
+    assert M.lattice_artifact(_plane(), mask)["span_p1_p99"] < 1e-9
+
+
+def test_white_noise_share_is_near_chance_and_one_spike_moves_only_ptp():
+    rng = np.random.default_rng(1)
+    t = _plane() + rng.normal(0, 0.001, (N, N))
+    mask = np.ones((N, N), bool)
+    res = M.lattice_artifact(t, mask)
+    assert abs(res["spectral_share"] - res["chance_share"]) < 0.05
+    t[5, 5] += 0.05
+    spiked = M.lattice_artifact(t, mask)
+    assert spiked["ptp"] > 0.05 and spiked["span_p1_p99"] < 0.01
+
+
+def test_largest_flat_region_and_flat_floor_mask():
+    label = np.zeros((7, N, N), np.float32)
+    label[0] = -0.6
+    label[0, :, 40:] = 0.2  # a flat box top: flat, but another region
+    label[2, :, 38:42] = 0.8  # step at the box edge
+    mask = np.ones((N, N), np.uint8)
+    mask[0] = 0
+    flat = M.flat_floor_mask(label, mask)
+    assert not flat[0].any() and not flat[:, 38:42].any() and flat[1:, :38].all() and flat[1:, 42:].all()
+    region = M.largest_component(flat)
+    assert region[1:, :38].all() and not region[:, 42:].any()
+    # the floor and the box top fitted together would be 0.8 m "peak-to-peak"
+    res = M.lattice_artifact(label[0], flat)
+    assert res["ptp"] < 1e-6
+    assert M.lattice_artifact(label[0], flat, connected=False)["ptp"] > 0.5
+
+
+def test_lattice_accumulator_median_max_and_label_reference():
+    r, c = np.mgrid[0:N, 0:N]
+    label = _plane()
+    mask = np.ones((N, N), bool)
+    acc = M.LatticeAccumulator()
+    acc.add(label, mask, label)
+    acc.add(label + 0.01 * (-1.0) ** (r + c), mask, label)
+    acc.add(label, np.zeros((N, N), bool), label)  # no flat floor: skipped
+    res = acc.result()
+    assert res["samples"] == 2 and res["skipped_samples"] == 1
+    assert res["headline"] == "span_p1_p99" and res["under_target"] == 0.5
+    assert res["stats"]["ptp"]["max"] >= 0.02 - 1e-9 and res["stats"]["ptp"]["median"] >= 0.01 - 1e-9
+    assert res["label"]["ptp"]["max"] < 1e-9
+
+
+# --------------------------------------------------------------------------
+# sensor breakdown
+
+
+def test_sensor_height_bands():
+    b = M.sensor_height_band
+    assert b(0.3) == "0.3-0.6" and b(0.59) == "0.3-0.6" and b(0.6) == "0.6-1.0"
+    assert b(1.2) == "1.0-1.5" and b(1.5) == "1.5-2.0" and b(2.0) == "1.5-2.0"
+    assert b(0.1) == "<0.3" and b(2.5) == ">2.0" and b(None) == "unknown" and b(float("nan")) == "unknown"
+
+
+def test_sensor_height_from_label_centre():
+    label = np.full((7, 10, 10), np.nan, np.float32)
+    label[0] = -1.7
+    label[0, 4:6, 4:6] = -1.2  # the four centre cells of the even grid
+    mask = np.ones((10, 10), np.uint8)
+    assert M.label_sensor_height(label, mask) == pytest.approx(1.2)
+    mask[4:6, 4:6] = 0
+    assert M.label_sensor_height(label, mask) is None
+
+
+def test_group_rmse_puts_samples_in_their_bands():
+    label = np.zeros((7, H, W), np.float32)
+    sets = M.cell_sets(label, np.ones((H, W)), np.ones((H, W)))
+    acc = M.GroupRmseAccumulator(("0.3-0.6", "1.5-2.0"))
+    for h, err in ((0.4, 0.1), (1.8, 0.5), (1.9, 0.5), (None, 1.0)):
+        acc.add(M.sensor_height_band(h), {"net": label + err, "baseline": label + 2 * err}, label, sets)
+    r = acc.result()
+    assert list(r) == ["0.3-0.6", "1.5-2.0", "unknown"]
+    assert r["1.5-2.0"]["samples"] == 2 and r["0.3-0.6"]["samples"] == 1
+    assert r["0.3-0.6"]["methods"]["net"]["both"] == pytest.approx(0.1)
+    assert r["1.5-2.0"]["methods"]["baseline"]["both"] == pytest.approx(1.0)
+    assert r["unknown"]["methods"]["net"]["observed"] == pytest.approx(1.0)
+
+
+# --------------------------------------------------------------------------
+# fusion
+
+
+def test_kalman_update_matches_hand_computation():
+    mean = np.array([np.nan, 1.0, 1.0, 1.0, 2.0], np.float32)
+    var = np.array([np.inf, 4.0, 4.0, 4.0, 1.0], np.float32)
+    z = np.array([3.0, 3.0, np.nan, 3.0, 2.0], np.float32)
+    s = np.array([2.0, 1.0, 1.0, np.inf, 0.0], np.float32)
+    m2, v2, ok = M.kalman_update(mean, var, z, s, rho=0.0)
+    assert list(ok) == [True, True, False, False, True]
+    assert m2[0] == 3.0 and v2[0] == 4.0  # unobserved: takes the measurement
+    # gain 4 / (4 + 1) = 0.8: 1 + 0.8 * 2, var 0.8 * 1
+    assert m2[1] == pytest.approx(2.6) and v2[1] == pytest.approx(0.8)
+    assert m2[2] == 1.0 and v2[2] == 4.0 and m2[3] == 1.0 and v2[3] == 4.0  # skipped
+    assert m2[4] == 2.0 and v2[4] == pytest.approx(1e-12)  # sigma 0: the 1e-12 floor
+    # equal sigmas converge to the mean, variance 1/k of one
+    m, v = np.full(1, np.nan, np.float32), np.full(1, np.inf, np.float32)
+    for x in (1.0, 2.0, 6.0):
+        m, v, _ = M.kalman_update(m, v, np.float32([x]), np.float32([0.3]), rho=0.0)
+    assert m[0] == pytest.approx(3.0, rel=1e-6) and v[0] == pytest.approx(0.09 / 3, rel=1e-5)
+    # the service's default floor: the variance stops at rho * 0.09, the mean is the same
+    m, v = np.full(1, np.nan, np.float32), np.full(1, np.inf, np.float32)
+    for x in (1.0, 2.0, 6.0):
+        m, v, _ = M.kalman_update(m, v, np.float32([x]), np.float32([0.3]))
+    assert m[0] == pytest.approx(3.0, rel=1e-6) and v[0] == pytest.approx(0.5 * 0.09, rel=1e-5)
+
+
+def _pose(x, y, z, yaw):
+    return np.array([x, y, z, 0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)])
+
+
+def test_resample_to_reference_shifts_and_rotates():
+    n, cs = 8, 0.5
+    layer = np.arange(n * n, dtype=np.float32).reshape(1, n, n)
+    ref = _pose(0.0, 0.0, 1.0, 0.0)
+    # the other sample 1 m ahead (+x) and 0.2 m higher: ref row r is its row r + 2
+    out = M.resample_to_reference(layer, _pose(1.0, 0.0, 1.2, 0.0), ref, cs, heights=(0,))
+    np.testing.assert_allclose(out[0, :-2], layer[0, 2:] + 0.2, rtol=1e-6)
+    assert np.isnan(out[0, -2:]).all()
+    # the other sample turned by 90 deg at the same place: its x axis is the ref's y
+    out = M.resample_to_reference(layer, _pose(0.0, 0.0, 1.0, math.pi / 2), ref, cs, heights=())
+    # ref cell (r, c) at x = 1.75 - 0.5 r, y = 1.75 - 0.5 c; in the other frame x' = y, y' = -x
+    for r, c in ((0, 0), (1, 5), (7, 2)):
+        assert out[0, r, c] == layer[0, c, n - 1 - r]
+    assert M.yaw_of(np.zeros(7)) == 0.0
+
+
+def test_fused_accumulator_sharpens_sigma_and_scores_against_labels():
+    n = 16
+    rng = np.random.default_rng(0)
+    label = np.zeros((7, n, n), np.float32)
+    mask = np.ones((n, n), np.uint8)
+    obs = np.ones((n, n), np.uint8)
+    acc = M.FusedCalibrationAccumulator(k=3, radius_m=2.0, cell_size_m=0.1)
+    sizes = []
+    # three samples at one place with independent unit-variance errors and sigma = 1
+    for i in range(3):
+        mean = rng.normal(0, 1, (7, n, n)).astype(np.float32)
+        sizes.append(acc.add(0, mean, np.ones_like(mean), _pose(0.1 * i, 0, 0, 0), label, mask, obs))
+    # far away: no neighbour
+    sizes.append(acc.add(0, label, np.ones_like(label), _pose(50, 0, 0, 0), label, mask, obs))
+    # another environment at the same place: not fused with env 0
+    sizes.append(acc.add(1, label, np.ones_like(label), _pose(0, 0, 0, 0), label, mask, obs))
+    assert sizes == [0, 2, 3, 0, 0]
+    r = acc.result()
+    assert r["samples"] == 2 and r["samples_seen"] == 5 and r["group_sizes"] == {"2": 1, "3": 1}
+    # independent errors: the fused map stays calibrated (sigma^2 = 1/2, 1/3)
+    assert r["fused"]["both"]["mean_z2"] == pytest.approx(1.0, abs=0.15)
+    assert r["rmse"]["fused"]["both"] < r["rmse"]["single"]["both"]
+    # the same error fused k times is overconfident: mean z^2 ~ k
+    acc = M.FusedCalibrationAccumulator(k=3, radius_m=2.0, cell_size_m=0.1)
+    mean = rng.normal(0, 1, (7, n, n)).astype(np.float32)
+    for i in range(3):
+        acc.add(0, mean, np.ones_like(mean), _pose(0, 0, 0, 0), label, mask, obs)
+    r = acc.result()
+    assert r["fused"]["both"]["mean_z2"] > 2.0 * r["single"]["both"]["mean_z2"]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -43,8 +45,8 @@ def test_parameter_count_and_output_shapes():
     scale = torch.tensor([OUTPUT_SCALE[k] for k in FEATURE_NAMES]).view(1, 7, 1, 1)
     ls = (std / scale).log()
     assert (ls >= LOG_STD_MIN - 1e-4).all() and (ls <= LOG_STD_MAX + 1e-4).all()
-    # initial heights start near -0.6 m
-    assert abs(float(mean[:, 0].detach().mean()) + 0.6) < 0.1
+    # initial heights start near -1.1 m (the middle of the trained sensor heights)
+    assert abs(float(mean[:, 0].detach().mean()) + 1.1) < 0.1
 
 
 def test_layer_sizes_follow_the_table():
@@ -202,3 +204,76 @@ def test_bf16_autocast_keeps_the_pointnet_and_mean_head_in_float32():
     for name, p in m.named_parameters():
         assert p.grad is not None and torch.isfinite(p.grad).all(), name
         assert p.grad.dtype == torch.float32, name
+
+
+def test_outputs_are_valid_by_construction_even_for_extreme_raw_values():
+    from unrealnet_train.model import valid_features
+
+    torch.manual_seed(1)
+    raw = torch.cat([torch.randn(2, 6, 20, 20) * 50, torch.full((1, 6, 20, 20), -1e4), torch.full((1, 6, 20, 20), 1e4)])
+    f = valid_features(raw)
+    i = {n: k for k, n in enumerate(FEATURE_NAMES)}
+    assert torch.isfinite(f).all()
+    assert (f[:, i["step"]] >= 0).all() and (f[:, i["local_rough"]] >= 0).all() and (f[:, i["rough"]] >= 0).all()
+    for a in ("local_slope", "slope"):
+        assert (f[:, i[a]] >= 0).all() and (f[:, i[a]] <= math.pi / 2).all()
+    assert (f[:, i["elevation"]] >= f[:, i["terrain"]]).all()
+    assert torch.equal(f[:, i["elevation"]], f[:, i["terrain"]] + f[:, i["step"]])
+    # near the identity of the raw (normalised) value where labels lie: a 0.3 rad slope stays 0.3 rad within 2 %
+    r = torch.zeros(1, 6, 1, 1)
+    r[0, 4] = 0.3 / OUTPUT_SCALE["slope"]
+    assert abs(float(valid_features(r)[0, i["slope"]]) - 0.3) < 0.006
+
+
+def test_stddev_is_positive_and_bounded_for_extreme_inputs():
+    m = UNRealNet().eval()
+    with torch.no_grad():
+        m.std_head.bias.fill_(1e4)
+        f, c = batch_of([cloud()])
+        _, hi = m(f, c, 1)
+        m.std_head.bias.fill_(-1e4)
+        _, lo = m(f, c, 1)
+    scale = torch.tensor([OUTPUT_SCALE[k] for k in FEATURE_NAMES]).view(1, 7, 1, 1)
+    assert torch.isfinite(hi).all() and (lo > 0).all()
+    assert ((hi / scale).log() <= LOG_STD_MAX + 1e-3).all() and ((lo / scale).log() >= LOG_STD_MIN - 1e-3).all()
+
+
+def test_upsampling_cannot_make_a_checkerboard():
+    """A constant and a linear ramp stay exactly constant / linear through each
+    fixed interpolation, whatever the parity of the output cell (a 3x3
+    stride-2 transposed conv gives even and odd cells 2 and 1 taps)."""
+    from unrealnet_train.model import LinearUp2
+
+    for odd, h in ((True, 8), (True, 17), (False, 35), (False, 70)):
+        up = LinearUp2(3, odd)
+        const = up(torch.full((1, 3, h, h), 2.5))
+        assert torch.allclose(const, torch.full_like(const, 2.5))
+        ramp = torch.arange(h, dtype=torch.float32).view(1, 1, 1, h).expand(1, 3, h, h)
+        y = up(ramp)[0, 0, 0]
+        d = y[2:-2].diff()
+        assert torch.allclose(d, torch.full_like(d, 0.5)), (odd, h, d)
+    # the old layer on the same constant input: even and odd outputs differ
+    t = torch.nn.ConvTranspose2d(1, 1, 3, stride=2, bias=False)
+    torch.nn.init.constant_(t.weight, 1.0)
+    y = t(torch.ones(1, 1, 8, 8))[0, 0, 4]
+    assert y[3] != y[4]
+
+
+def test_warm_start_from_a_1x_state_keeps_the_encoder_and_maps_the_heads():
+    from unrealnet_train.model import RAW_MEAN_FEATURES, warm_start_state
+
+    torch.manual_seed(3)
+    new = UNRealNet()
+    old = {k: v.clone() for k, v in new.state_dict().items() if not k.startswith(("up", "mean_head"))}
+    old["up1.0.weight"] = torch.randn(256, 128, 3, 3)
+    old["up1.0.bias"] = torch.randn(128)
+    old["mean_head.weight"] = torch.randn(7, 32, 3, 3)
+    old["mean_head.bias"] = torch.randn(7)
+    st = warm_start_state(old, new)
+    new.load_state_dict(st)
+    assert torch.equal(st["down3.0.weight"], old["down3.0.weight"])
+    w = st["up1.conv.weight"]
+    assert w.shape == (128, 256, 3, 3) and torch.equal(w[:, :, 0], torch.zeros_like(w[:, :, 0]))
+    assert torch.allclose(w[:, :, 1, 1], old["up1.0.weight"].sum((2, 3)).t() / 4)
+    k = RAW_MEAN_FEATURES.index("slope")
+    assert torch.equal(st["mean_head.weight"][k], old["mean_head.weight"][FEATURE_NAMES.index("slope")])

@@ -17,7 +17,32 @@ Writes ``DIR/results.json``::
                     "per_feature": {set: {feature: rmse}}, "cells": {...}}},
      "trav_mae": {"prob": a, "det": b}, "trav_mae_std": {"prob": .., "det": ..},
      "trav_samples": n, "calibration": {...}, "samples": N, "env": ..,
-     "model": {"path", "sha256", "name", "version", "metadata"}, ...}
+     "model": {"path", "sha256", "name", "version", "metadata"},
+     "sigma_scale": {feature: s} | null, "calibration_raw": {...},
+     "fused": {...}, "fused_raw": {...}, "invalid_values": {...}, "lattice": {...},
+     "sensor_breakdown": {"height_bands": {"bands", "height_source", "groups"},
+                          "sensors": {"groups"}}, "height_bands": {...}, ...}
+
+* ``calibration`` / ``calibration_raw``: coverage (within 1 and 2 sigma) and
+  mean z^2 per cell set (observed, inpaint = unobserved, both = all labelled)
+  and feature (:class:`metrics.CalibrationAccumulator`), of the stddev scaled
+  by the model metadata's ``sigma_scale`` (:mod:`unrealnet_train.calibrate`;
+  ``sigma_scale`` null and the two equal without one) and of the raw stddev;
+* ``fused`` (``fused_raw`` only with scales): the same for the net's
+  predictions of up to 3 nearby samples of one environment (poses within
+  2 m) fused with the Rust service's Kalman update, beside the single
+  predictions of the same reference samples
+  (:class:`metrics.FusedCalibrationAccumulator`);
+* ``invalid_values``: counts of impossible predicted values over all grid
+  cells (:class:`metrics.InvalidAccumulator`);
+* ``lattice``: the flat-floor terrain artefact (:class:`metrics.LatticeAccumulator`);
+* ``sensor_breakdown``: RMSE of net, no_aug and baseline per band of the
+  sensor's height above the terrain (shards' ``sensor_height_m``, else minus
+  the label terrain under the sensor, else ``unknown``; ``height_source``
+  counts which) and per sensor name (shards' ``sensor_id`` into the
+  manifest's ``sensors``, or an older manifest's single ``sensor``):
+  ``groups = {group: {"samples", "methods": {method: {observed, inpaint,
+  both, per_feature, cells}}}}``.
 
 RMSEs are in the features' units (m / rad) and averaged over the seven
 features as described in :mod:`unrealnet_train.metrics`; the methods without
@@ -42,7 +67,7 @@ from safetensors import safe_open
 from safetensors.numpy import load_file
 from tqdm import tqdm
 
-from . import baselines, metrics
+from . import baselines, calibrate, metrics
 from .data import find_shards, sha256_file
 from .pillars import PillarSpec, pillarize
 
@@ -156,8 +181,11 @@ def iter_samples(shards: list[Path], limit: int | None = None):
     """Yields per-sample dicts, shard by shard (nothing else held in RAM).
 
     Keys: ``points`` float32 [n, 3] (G, m), ``label_mean`` and
-    ``baseline_mean`` float32 [7, H, W] (NaN = no value), ``label_mask`` and
-    ``input_observed`` [H, W] uint8.
+    ``baseline_mean`` float32 [7, H, W] (NaN = no value; ``baseline_mean``
+    None where the shard has none), ``label_mask`` and ``input_observed``
+    [H, W] uint8, ``pose`` float64 [7] (None without), ``env_id`` int,
+    ``sensor_height_m`` float and ``sensor_id`` int (None in older shards),
+    ``shard`` (its path).
     """
     k = 0
     for s in shards:
@@ -166,14 +194,52 @@ def iter_samples(shards: list[Path], limit: int | None = None):
         for j in range(len(off) - 1):
             if limit is not None and k >= limit:
                 return
+
+            def opt(name, cast):
+                return cast(d[name][j]) if name in d else None
+
             yield {
                 "points": d["points"][off[j] : off[j + 1]],
                 "label_mean": d["label_mean"][j],
                 "label_mask": d["label_mask"][j],
                 "input_observed": d["input_observed"][j],
-                "baseline_mean": d[BASELINE_TENSOR][j],
+                "baseline_mean": d[BASELINE_TENSOR][j] if BASELINE_TENSOR in d else None,
+                "pose": d["pose"][j].astype(np.float64) if "pose" in d else None,
+                "env_id": opt("env_id", int),
+                "sensor_height_m": opt("sensor_height_m", float),
+                "sensor_id": opt("sensor_id", int),
+                "shard": s,
             }
             k += 1
+
+
+def manifest_sensor_names(folder: Path) -> list[str]:
+    """Sensor names of ``folder/manifest.json``: its ``sensors`` list (entries'
+    ``name``), else the single ``sensor`` of older manifests; [] without."""
+    try:
+        m = json.loads((Path(folder) / "manifest.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return []
+
+    def name(e) -> str:
+        return str(e.get("name", "unknown")) if isinstance(e, dict) else str(e)
+
+    if isinstance(m.get("sensors"), list):
+        return [name(e) for e in m["sensors"]]
+    if m.get("sensor") is not None:
+        return [name(m["sensor"])]
+    return []
+
+
+def sensor_name(names: list[str], sensor_id: int | None) -> str:
+    """The sensor of a sample: ``names[sensor_id]``; without ``sensor_id`` the
+    manifest's only sensor; else ``"unknown"`` (``"sensor N"`` for an id the
+    manifest does not list)."""
+    if sensor_id is None:
+        return names[0] if len(names) == 1 else "unknown"
+    if 0 <= sensor_id < len(names):
+        return names[sensor_id]
+    return f"sensor {sensor_id}"
 
 
 def count_samples(shards: list[Path]) -> int:
@@ -227,6 +293,9 @@ class OnnxModel:
         props = self.session.get_modelmeta().custom_metadata_map
         self.metadata = json.loads(props["unrealnet"]) if "unrealnet" in props else {}
         self._check_features()
+        self.sigma_scale = calibrate.parse_sigma_scale(self.metadata.get(calibrate.METADATA_KEY))
+        """The metadata's per-feature stddev scales (None without); ``predict``
+        returns the raw stddev, :meth:`predict_calibrated` the scaled one."""
         self.spec = self._pillar_spec()
 
     def _pillar_spec(self) -> PillarSpec:
@@ -252,6 +321,12 @@ class OnnxModel:
             ["mean", "stddev"], {"points": feats, "cell_index": cell}
         )
         return mean[0], std[0]
+
+    def predict_calibrated(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Mean, stddev scaled by :attr:`sigma_scale` (the raw one without
+        scales) and the raw stddev."""
+        mean, std = self.predict(points)
+        return mean, calibrate.apply_sigma_scale(std, self.sigma_scale), std
 
     def info(self) -> dict:
         return {
@@ -280,7 +355,9 @@ def evaluate(
 
     ``net=None`` scores only the non-learned methods. The inpainting (OpenCV,
     which releases the GIL) runs on ``threads`` worker threads beside the
-    model.
+    model. The net's stddev is scaled by its metadata's ``sigma_scale``
+    where it has one (traversability, ``calibration``, ``fused``);
+    ``calibration_raw`` and ``fused_raw`` are of the unscaled stddev.
     """
     rmse = {m: metrics.RmseAccumulator() for m in NON_LEARNED if m != "oracle"}
     models = {"net": net, "no_aug": no_aug}
@@ -290,7 +367,19 @@ def evaluate(
     oracle = baselines.OracleAccumulator()
     trav = metrics.TravAccumulator(seed)
     calib = metrics.CalibrationAccumulator()
+    calib_raw = metrics.CalibrationAccumulator()
     height = metrics.HeightBandAccumulator()
+    invalid = metrics.InvalidAccumulator()
+    lattice = metrics.LatticeAccumulator()
+    band_order = tuple(b[0] for b in metrics.SENSOR_HEIGHT_BANDS) + metrics.SENSOR_HEIGHT_OTHER
+    by_height = metrics.GroupRmseAccumulator(band_order)
+    by_sensor = metrics.GroupRmseAccumulator()
+    height_source = {"tensor": 0, "label": 0, "unknown": 0}
+    scaled = net is not None and bool(net.sigma_scale)
+    cell_m = net.spec.cell_size_m if net is not None else PillarSpec().cell_size_m
+    fused = metrics.FusedCalibrationAccumulator(cell_size_m=cell_m)
+    fused_raw = metrics.FusedCalibrationAccumulator(cell_size_m=cell_m) if scaled else None
+    sensor_names: dict[Path, list[str]] = {}
     unreached = {m: 0 for m in INPAINT_NAMES}
     hole_cells = 0
     total = count_samples(shards) if limit is None else min(limit, count_samples(shards))
@@ -300,6 +389,8 @@ def evaluate(
                       disable=not progress):
             label = s["label_mean"]
             base = s["baseline_mean"]
+            if base is None:
+                raise ValueError(f"{s['shard']} has no `{BASELINE_TENSOR}`")
             if base.shape != label.shape:
                 raise ValueError(f"baseline_mean {base.shape} != label_mean {label.shape}")
             sets = metrics.cell_sets(label, s["label_mask"], s["input_observed"])
@@ -311,18 +402,42 @@ def evaluate(
             band = height.bands(label, s["label_mask"])
             if band is not None:
                 height.add("baseline", base0, label, band, sets)
+            group_preds = {"baseline": base0}
             for name, model in models.items():
                 if model is None:
                     continue
-                mean, std = model.predict(s["points"])
+                mean, std, std_raw = model.predict_calibrated(s["points"])
                 if mean.shape != label.shape:
                     raise ValueError(f"{name} model output {mean.shape} != label {label.shape}")
+                if name == "net":
+                    # counted before anything that refuses non-finite values
+                    invalid.add(mean, std_raw)
                 rmse[name].add(mean, label, sets)
+                group_preds[name] = mean
                 if band is not None:
                     height.add(name, mean, label, band, sets)
                 if name == "net":
                     trav.add(mean, std, label, s["label_mask"])
                     calib.add(mean, std, label, sets)
+                    calib_raw.add(mean, std_raw, label, sets)
+                    lattice.add(mean[0], metrics.flat_floor_mask(label, s["label_mask"]), label[0])
+                    if s["pose"] is not None:
+                        key = (str(Path(s["shard"]).parent), s["env_id"])
+                        args = (s["pose"], label, s["label_mask"], s["input_observed"])
+                        fused.add(key, mean, std, *args)
+                        if fused_raw is not None:
+                            fused_raw.add(key, mean, std_raw, *args)
+            h = s["sensor_height_m"]
+            if h is not None and np.isfinite(h):
+                height_source["tensor"] += 1
+            else:
+                h = metrics.label_sensor_height(label, s["label_mask"])
+                height_source["label" if h is not None else "unknown"] += 1
+            folder = Path(s["shard"]).parent
+            if folder not in sensor_names:
+                sensor_names[folder] = manifest_sensor_names(folder)
+            by_height.add(metrics.sensor_height_band(h), group_preds, label, sets)
+            by_sensor.add(sensor_name(sensor_names[folder], s["sensor_id"]), group_preds, label, sets)
             for m, job in jobs.items():
                 filled, miss = job.result()
                 unreached[m] += miss
@@ -354,6 +469,14 @@ def evaluate(
             "unreached_cells": unreached,
         },
         "height_bands": height.result(),
+        "sensor_breakdown": {
+            "height_bands": {
+                "bands": {name: [lo, hi] for name, lo, hi in metrics.SENSOR_HEIGHT_BANDS},
+                "height_source": height_source,
+                "groups": by_height.result(),
+            },
+            "sensors": {"groups": by_sensor.result()},
+        },
     }
     if net is not None:
         t = trav.result()
@@ -365,8 +488,66 @@ def evaluate(
             "ranges": {k: list(v) for k, v in metrics.THRESHOLD_RANGES.items()},
             "weights": "equal (1/5 each) for Det.",
         }
+        out["sigma_scale"] = net.sigma_scale
         out["calibration"] = calib.result()
+        out["calibration_raw"] = calib_raw.result()
+        out["fused"] = fused.result()
+        if fused_raw is not None:
+            out["fused_raw"] = fused_raw.result()
+        out["invalid_values"] = invalid.result()
+        out["lattice"] = lattice.result()
     return out
+
+
+def summary_lines(res: dict) -> list[str]:
+    """The printed summary of a results.json body."""
+    lines = []
+    both = {m: v["both"] for m, v in res["methods"].items()}
+    lines.append("RMSE (both): " + ", ".join(f"{m} {v:.4f}" for m, v in both.items() if v is not None))
+    if "trav_mae" in res:
+        lines.append(f"trav MAE: prob {res['trav_mae']['prob']}, det {res['trav_mae']['det']}")
+
+    def g(x, d=3):
+        return "n/a" if x is None else f"{x:.{d}f}"
+
+    inv = res.get("invalid_values")
+    if inv:
+        bad = [f"{f} {d['any']['count']} ({100 * (d['any']['share'] or 0):.2f} %)"
+               for f, d in inv["per_feature"].items() if d["any"]["count"]]
+        lines.append(f"invalid values: {inv['any_cell']['count']} of {inv['cells']} cells"
+                     + (": " + ", ".join(bad) if bad else ""))
+    lat = res.get("lattice")
+    if lat and lat.get("samples"):
+        st = lat["stats"]
+        lines.append(
+            f"flat-floor terrain ({lat['samples']} samples): span p1-p99 median {g(st['span_p1_p99']['median'], 4)} "
+            f"max {g(st['span_p1_p99']['max'], 4)} m, ptp median {g(st['ptp']['median'], 4)} m, "
+            f"period 2/4/8 power share median {g(st['spectral_share']['median'])} "
+            f"(white noise {g(lat.get('chance_share'))}), target < {lat['target_m']} m")
+    sb = res.get("sensor_breakdown")
+    if sb:
+        for kind, d in (("sensor height", sb["height_bands"]), ("sensor", sb["sensors"])):
+            parts = []
+            for grp, v in d["groups"].items():
+                ms = v["methods"]
+                parts.append(f"{grp} (n={v['samples']}): net {g(ms.get('net', {}).get('both'), 4)} / "
+                             f"baseline {g(ms.get('baseline', {}).get('both'), 4)}")
+            lines.append(f"RMSE (both) by {kind}: " + "; ".join(parts))
+    for key, name in (("calibration_raw", "raw σ"), ("calibration", "calibrated σ")):
+        c = res.get(key)
+        if not c or (key == "calibration" and not res.get("sigma_scale")):
+            continue
+        pf = c["both"]["per_feature"]
+        lines.append(f"within 1σ / mean z² ({name}, all labelled cells): " + ", ".join(
+            f"{f} {g(pf[f]['within_1sigma'], 2)}/{g(pf[f]['mean_z2'], 2)}" for f in metrics.FEATURES))
+    fu = res.get("fused")
+    if fu and fu.get("samples"):
+        fb, sb1 = fu["fused"]["both"], fu["single"]["both"]
+        lines.append(
+            f"fused over <= {fu['k']} samples within {fu['radius_m']} m ({fu['samples']} maps): within 1σ "
+            f"{g(fb['within_1sigma'])} (single {g(sb1['within_1sigma'])}), mean z² {g(fb['mean_z2'], 2)} "
+            f"(single {g(sb1['mean_z2'], 2)})")
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -420,10 +601,8 @@ def main(argv: list[str] | None = None) -> int:
     path = out / "results.json"
     path.write_text(json.dumps(res, indent=2, allow_nan=False) + "\n")
     print(f"wrote {path}")
-    both = {m: v["both"] for m, v in res["methods"].items()}
-    print("RMSE (both): " + ", ".join(f"{m} {v:.4f}" for m, v in both.items() if v is not None))
-    if "trav_mae" in res:
-        print(f"trav MAE: prob {res['trav_mae']['prob']}, det {res['trav_mae']['det']}")
+    for line in summary_lines(res):
+        print(line)
     return 0
 
 

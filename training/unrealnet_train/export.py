@@ -35,7 +35,7 @@ import torch
 from torch import nn
 
 from . import FEATURES
-from .model import ModelConfig, UNRealNet
+from .model import HEADS_VERSION, UPSAMPLING, ModelConfig, UNRealNet
 from .pillars import PILLAR_FEATURE_NAMES, PillarSpec, pillarize
 
 METADATA_KEY = "unrealnet"
@@ -115,7 +115,33 @@ def example_cloud(ck: dict) -> tuple[np.ndarray, str]:
     return synthetic_cloud(), "a synthetic floor / wall / box cloud"
 
 
-def build_metadata(ck: dict, name: str, model_version: str, spec: PillarSpec, summary: dict | None) -> dict:
+def trained_on(ck: dict) -> dict:
+    """Sensor heights and sensors of the training data, from the manifests of
+    the checkpoint's data folders (those still on disk)."""
+    heights, sensors, folders = [], set(), 0
+    for folder in (ck.get("dataset_manifest_sha256") or {}):
+        m = Path(folder) / "manifest.json"
+        if not m.is_file():
+            continue
+        folders += 1
+        man = json.loads(m.read_text())
+        h = (man.get("dataset") or {}).get("sensor_height_m")
+        if h:
+            heights.append(h)
+        for sensor in man.get("sensors") or [man.get("sensor")]:
+            if isinstance(sensor, dict) and sensor.get("name"):
+                sensors.add(sensor["name"])
+    out = {"manifests_read": folders, "sensors": sorted(sensors)}
+    if heights:
+        out["sensor_height_m"] = [min(h[0] for h in heights), max(h[1] for h in heights)]
+    return out
+
+
+def build_metadata(ck: dict, name: str, model_version: str, spec: PillarSpec, summary: dict | None,
+                   sigma_scale: dict | None = None) -> dict:
+    """The model's metadata JSON. `sigma_scale` (feature -> factor, from
+    `unrealnet_train.calibrate`) is the post-hoc stddev calibration that the
+    service and `evaluate` apply to the graph's stddev output."""
     n = spec.cells_per_side
     training = summary if summary is not None else ck.get("summary", {})
     training = {k: v for k, v in training.items() if k != "history"} if isinstance(training, dict) else {}
@@ -137,13 +163,20 @@ def build_metadata(ck: dict, name: str, model_version: str, spec: PillarSpec, su
             "mean": {"shape": [1, len(FEATURES), n, n], "dtype": "float32", "content": "Gaussian mean per feature, m / rad"},
             "stddev": {"shape": [1, len(FEATURES), n, n], "dtype": "float32", "content": "Gaussian stddev per feature, m / rad"},
         },
+        "heads": {"version": HEADS_VERSION, "valid_by_construction": [
+            "step >= 0", "elevation = terrain + step", "local_slope, slope in [0, pi/2]",
+            "local_rough, rough >= 0", "stddev > 0"]},
+        "upsampling": UPSAMPLING,
+        "trained_on": trained_on(ck),
+        "sigma_scale": {f: float(sigma_scale[f]) for f, _ in FEATURES} if sigma_scale else None,
         "dataset_manifest_sha256": ck.get("dataset_manifest_sha256", {}),
         "training": training,
     }
 
 
 def export(checkpoint: str | Path, out: str | Path, name: str = "unrealnet-v1", model_version: str = "1.0.0",
-           atol: float = 1e-4, summary_path: str | Path | None = None, verbose: bool = True) -> dict:
+           atol: float = 1e-4, summary_path: str | Path | None = None, verbose: bool = True,
+           sigma_scale: dict | None = None) -> dict:
     """Exports, embeds the metadata, verifies with onnxruntime; returns a report."""
     import onnx
     import onnxruntime as ort
@@ -165,7 +198,7 @@ def export(checkpoint: str | Path, out: str | Path, name: str = "unrealnet-v1", 
     out.parent.mkdir(parents=True, exist_ok=True)
     exporter = _export_graph(wrapper, f_t, c_t, out, say)
     proto = onnx.load(str(out))
-    meta = build_metadata(ck, name, model_version, spec, summary)
+    meta = build_metadata(ck, name, model_version, spec, summary, sigma_scale)
     del proto.metadata_props[:]
     entry = proto.metadata_props.add()
     entry.key, entry.value = METADATA_KEY, json.dumps(meta, sort_keys=True)
@@ -217,10 +250,19 @@ def main(argv=None) -> dict:
     p.add_argument("--name", default="unrealnet-v1")
     p.add_argument("--summary", default=None, help="summary.json (default: next to the checkpoint)")
     p.add_argument("--atol", type=float, default=1e-4)
+    p.add_argument("--sigma-scale", default=None,
+                   help="calibration JSON of `python -m unrealnet_train.calibrate` (its `sigma_scale` object)")
     p.add_argument("--threads", type=int, default=2)
     a = p.parse_args(argv)
     torch.set_num_threads(a.threads)
-    report = export(a.checkpoint, a.out, a.name, a.model_version, a.atol, a.summary)
+    scales = None
+    if a.sigma_scale:
+        cal = json.loads(Path(a.sigma_scale).read_text())
+        scales = cal.get("sigma_scale", cal)
+        missing = [f for f, _ in FEATURES if f not in scales]
+        if missing:
+            raise SystemExit(f"--sigma-scale {a.sigma_scale}: no scale for {missing}")
+    report = export(a.checkpoint, a.out, a.name, a.model_version, a.atol, a.summary, sigma_scale=scales)
     print(json.dumps(report, indent=2))
     return report
 

@@ -42,6 +42,25 @@ of the 1 m x 1 m window at the grid centre, under the sensor): ``below``
 ``above`` (more than 0.5 m up: tops of boxes, walls, platforms). Per method,
 cell set and band: the cell count and the terrain and elevation RMSE (m),
 and the band's share of the method's terrain squared error.
+
+**Invalid values** (:func:`invalid_masks`, :class:`InvalidAccumulator`):
+counts and shares, over every grid cell of every sample, of predicted
+values no map can hold: step < 0, elevation < terrain (under
+``elevation``), local_slope / slope outside [0, pi/2], local_rough / rough
+< 0, a non-finite mean, a stddev <= 0 or non-finite.
+
+**Lattice artefact** (:func:`lattice_artifact`, :class:`LatticeAccumulator`):
+on the label's flat-floor cells (:func:`flat_floor_mask`), the predicted
+terrain minus a least-squares plane: its 1-99 percentile span (the headline,
+target < 2 cm), peak-to-peak, RMS, and the share of its 2-D spectral power at
+periods of 2, 4 and 8 cells; median and max over samples.
+
+**Sensor breakdown** (:func:`sensor_height_band`, :class:`GroupRmseAccumulator`):
+RMSE per band of the sensor's height above the terrain and per sensor model.
+
+**Fused coverage** (:func:`kalman_update`, :class:`FusedCalibrationAccumulator`):
+calibration of the net's predictions of nearby samples fused with the Rust
+service's per-cell Kalman update.
 """
 
 from __future__ import annotations
@@ -463,4 +482,594 @@ class HeightBandAccumulator:
             "samples": self.samples,
             "skipped_samples": self.skipped,
             "methods": methods,
+        }
+
+
+# --------------------------------------------------------------------------
+# invalid values
+
+SLOPE_MAX_RAD = math.pi / 2
+"""Largest valid slope (rad); slopes live in ``[0, pi/2]``."""
+
+ANGLE_TOL_RAD = 1e-6
+"""Slack above :data:`SLOPE_MAX_RAD`: ``float32(pi/2)`` is 4e-8 above pi/2,
+so a net clamping at pi/2 in float32 is not counted."""
+
+INVALID_RULES: dict[str, str] = {
+    "terrain": "none (only non-finite values)",
+    "elevation": "elevation < terrain",
+    "step": "step < 0",
+    "local_slope": "outside [0, pi/2]",
+    "local_rough": "local_rough < 0",
+    "slope": "outside [0, pi/2]",
+    "rough": "rough < 0",
+}
+"""The range rule of each feature, as :func:`invalid_masks` checks it."""
+
+INVALID_CHECKS: tuple[str, ...] = ("range", "nonfinite_mean", "bad_stddev", "any")
+
+
+def invalid_masks(mean: np.ndarray, stddev: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Cells of a prediction that no valid map can hold, ``{check: [7, H, W] bool}``.
+
+    * ``range``: the feature's rule in :data:`INVALID_RULES` is broken
+      (elevation below terrain is counted under ``elevation``; a NaN compares
+      false, it is counted by ``nonfinite_mean`` instead);
+    * ``nonfinite_mean``: the mean is NaN or infinite;
+    * ``bad_stddev``: the stddev is ``<= 0`` or non-finite (all False without
+      ``stddev``);
+    * ``any``: any of the three.
+
+    Comparisons are strict (a step of exactly 0 is valid) except the slope's
+    upper bound, which has :data:`ANGLE_TOL_RAD` of slack.
+    """
+    m = np.asarray(mean, dtype=np.float64)
+    i = FEATURES.index
+    rng = np.zeros(m.shape, dtype=bool)
+    with np.errstate(invalid="ignore"):
+        rng[i("elevation")] = m[i("elevation")] < m[i("terrain")]
+        rng[i("step")] = m[i("step")] < 0.0
+        for f in ("local_slope", "slope"):
+            rng[i(f)] = (m[i(f)] < 0.0) | (m[i(f)] > SLOPE_MAX_RAD + ANGLE_TOL_RAD)
+        for f in ("local_rough", "rough"):
+            rng[i(f)] = m[i(f)] < 0.0
+    nonfinite = ~np.isfinite(m)
+    if stddev is None:
+        bad = np.zeros(m.shape, dtype=bool)
+    else:
+        s = np.asarray(stddev, dtype=np.float64)
+        with np.errstate(invalid="ignore"):
+            bad = ~(np.isfinite(s) & (s > 0.0))
+    return {"range": rng, "nonfinite_mean": nonfinite, "bad_stddev": bad,
+            "any": rng | nonfinite | bad}
+
+
+class InvalidAccumulator:
+    """Counts of invalid predicted values (:func:`invalid_masks`) over every
+    grid cell of every sample (labelled or not), per feature and check."""
+
+    def __init__(self) -> None:
+        self.counts = {c: np.zeros(len(FEATURES), dtype=np.int64) for c in INVALID_CHECKS}
+        self.any_cell = 0
+        self.cells = 0
+        self.samples = 0
+
+    def add(self, mean: np.ndarray, stddev: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Adds one sample; returns its masks."""
+        masks = invalid_masks(mean, stddev)
+        for c in INVALID_CHECKS:
+            self.counts[c] += masks[c].sum(axis=(1, 2))
+        self.any_cell += int(masks["any"].any(axis=0).sum())
+        self.cells += int(np.prod(mean.shape[1:]))
+        self.samples += 1
+        return masks
+
+    def result(self) -> dict:
+        """``{"samples", "cells" (per feature), "rules", "per_feature": {feature:
+        {check: {"count", "share"}}}, "any_cell": {"count", "share"}}``; shares
+        of all grid cells, ``any_cell`` counts cells with any feature invalid."""
+
+        def cs(n: int) -> dict:
+            return {"count": int(n), "share": (n / self.cells) if self.cells else None}
+
+        return {
+            "samples": self.samples,
+            "cells": self.cells,
+            "rules": dict(INVALID_RULES),
+            "per_feature": {
+                f: {c: cs(int(self.counts[c][k])) for c in INVALID_CHECKS}
+                for k, f in enumerate(FEATURES)
+            },
+            "any_cell": cs(self.any_cell),
+        }
+
+
+# --------------------------------------------------------------------------
+# lattice (checkerboard) artefact on flat floors
+
+FLAT_MAX_SLOPE_RAD = 0.05
+FLAT_MAX_STEP_M = 0.02
+FLAT_MAX_ROUGH_M = 0.01
+LATTICE_PERIODS: tuple[int, ...] = (2, 4, 8)
+"""Periods (cells) whose spectral power :func:`lattice_artifact` measures."""
+LATTICE_MIN_CELLS = 64
+"""Fewest flat cells for a sample to be measured."""
+LATTICE_MIN_SIDE = 16
+"""Smallest side (cells) of the flat region's bounding box for a spectrum."""
+LATTICE_TARGET_M = 0.02
+"""Issue 14's target: flat-floor terrain peak-to-peak under 2 cm."""
+LATTICE_MIN_RMS_M = 1e-6
+"""Residuals with a smaller RMS (m) have no spectrum worth the name: shares 0."""
+LATTICE_STATS: tuple[str, ...] = ("span_p1_p99", "ptp", "rms", "spectral_share") + tuple(
+    f"share_period_{p}" for p in LATTICE_PERIODS
+)
+
+
+def flat_floor_mask(
+    label_mean: np.ndarray,
+    label_mask: np.ndarray,
+    max_slope_rad: float = FLAT_MAX_SLOPE_RAD,
+    max_step_m: float = FLAT_MAX_STEP_M,
+    max_rough_m: float = FLAT_MAX_ROUGH_M,
+) -> np.ndarray:
+    """``[H, W]`` cells whose label is a flat floor: labelled, with a finite
+    terrain, slope and local_slope below ``max_slope_rad``, step below
+    ``max_step_m`` and rough and local_rough below ``max_rough_m``."""
+    y = np.asarray(label_mean, dtype=np.float64)
+    i = FEATURES.index
+    with np.errstate(invalid="ignore"):
+        ok = (np.asarray(label_mask) != 0) & np.isfinite(y[i("terrain")])
+        ok &= (np.abs(y[i("slope")]) < max_slope_rad) & (np.abs(y[i("local_slope")]) < max_slope_rad)
+        ok &= np.abs(y[i("step")]) < max_step_m
+        ok &= (np.abs(y[i("rough")]) < max_rough_m) & (np.abs(y[i("local_rough")]) < max_rough_m)
+    return ok
+
+
+def largest_component(mask: np.ndarray) -> np.ndarray:
+    """The largest 4-connected region of ``mask`` (``[H, W]`` bool)."""
+    import cv2
+
+    m = np.ascontiguousarray(np.asarray(mask, dtype=np.uint8))
+    if not m.any():
+        return m.astype(bool)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=4)
+    best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    return lab == best
+
+
+def detrend_plane(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``values`` (``[H, W]``) minus the least-squares plane ``a + b r + c col``
+    fitted over ``mask``; NaN outside ``mask``."""
+    r, c = np.nonzero(mask)
+    v = np.asarray(values, dtype=np.float64)[r, c]
+    a = np.column_stack([np.ones_like(v), r, c]).astype(np.float64)
+    coef, *_ = np.linalg.lstsq(a, v, rcond=None)
+    out = np.full(np.shape(values), np.nan)
+    out[r, c] = v - a @ coef
+    return out
+
+
+def lattice_bands(shape: tuple[int, int], periods=LATTICE_PERIODS, bins: int = 1) -> dict:
+    """FFT-bin masks (``np.fft.fft2`` layout) within ``bins`` bins of the
+    frequency ``1/p`` (cycles/cell) along rows or along columns, per period
+    ``p``, and their union (key ``"all"``); the DC bin is in none."""
+    fr = np.abs(np.fft.fftfreq(shape[0]))[:, None]
+    fc = np.abs(np.fft.fftfreq(shape[1]))[None, :]
+    eps = 1e-9
+    out = {}
+    for p in periods:
+        f0 = 1.0 / p
+        band = (np.abs(fr - f0) <= bins / shape[0] + eps) | (np.abs(fc - f0) <= bins / shape[1] + eps)
+        band[0, 0] = False
+        out[p] = band
+    out["all"] = np.logical_or.reduce([out[p] for p in periods])
+    return out
+
+
+def lattice_artifact(
+    terrain: np.ndarray,
+    mask: np.ndarray,
+    min_cells: int = LATTICE_MIN_CELLS,
+    connected: bool = True,
+    periods=LATTICE_PERIODS,
+) -> dict | None:
+    """Lattice / checkerboard artefact of one predicted terrain map over the
+    cells ``mask`` (``[H, W]`` bool; e.g. :func:`flat_floor_mask`, or on a
+    real frame any mask of cells known to be a flat floor).
+
+    With ``connected`` only the largest 4-connected region of ``mask`` is
+    used (a floor and a flat box top are two regions at two heights). A
+    least-squares plane is fitted to ``terrain`` over those cells and
+    removed; of the residual (m):
+
+    * ``span_p1_p99``: 99th minus 1st percentile. **The headline**: the
+      issue's "peak-to-peak under 2 cm" (:data:`LATTICE_TARGET_M`) is judged
+      on it, as a single outlier cell cannot move it;
+    * ``ptp``: max minus min (one spike shows here);
+    * ``rms``: root mean square.
+
+    Spectrum: the residual is zero-filled outside the region and cut to the
+    region's bounding box (no window); ``spectral_share`` is the share of the
+    2-D power (``|fft2|^2``, DC excluded) in the bins within one bin of 1/2,
+    1/4 or 1/8 cycles/cell along rows or columns (:func:`lattice_bands`),
+    ``share_period_P`` the same for one period. Zero-filling keeps the
+    geometry simple; the fill scales the total and the band power alike, so
+    shares need no normalisation by the kept fraction (the mask's edge leaks
+    a little power into neighbouring bins, which the ±1 bin absorbs for
+    blob-like regions). ``chance_share`` is the bands' share of the non-DC
+    bins: what white noise would give. The spectrum is None when the box has
+    a side under :data:`LATTICE_MIN_SIDE` cells; the shares are 0 when the
+    residual's RMS is under :data:`LATTICE_MIN_RMS_M` (a plane up to rounding).
+
+    Returns None when fewer than ``min_cells`` cells remain or a terrain
+    value there is not finite (invalid values are counted elsewhere).
+    """
+    m = np.asarray(mask, dtype=bool)
+    if connected:
+        m = largest_component(m)
+    t = np.asarray(terrain, dtype=np.float64)
+    if m.sum() < max(min_cells, 3) or not np.isfinite(t[m]).all():
+        return None
+    res = detrend_plane(t, m)
+    v = res[m]
+    p1, p99 = np.percentile(v, [1.0, 99.0])
+    out: dict = {
+        "cells": int(m.sum()),
+        "ptp": float(v.max() - v.min()),
+        "span_p1_p99": float(p99 - p1),
+        "rms": float(np.sqrt(np.mean(v**2))),
+        "spectral_share": None,
+        "chance_share": None,
+    }
+    for p in periods:
+        out[f"share_period_{p}"] = None
+    rows, cols = np.nonzero(m)
+    r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+    if min(r1 - r0, c1 - c0) >= LATTICE_MIN_SIDE:
+        x = np.where(m, res, 0.0)[r0:r1, c0:c1]
+        power = np.abs(np.fft.fft2(x)) ** 2
+        power[0, 0] = 0.0
+        total = power.sum()
+        bands = lattice_bands(x.shape, periods)
+        out["chance_share"] = float(bands["all"].sum() / (x.size - 1))
+        if total > 0 and out["rms"] >= LATTICE_MIN_RMS_M:
+            out["spectral_share"] = float(power[bands["all"]].sum() / total)
+            for p in periods:
+                out[f"share_period_{p}"] = float(power[bands[p]].sum() / total)
+        else:  # a plane up to rounding: no power worth the name
+            out["spectral_share"] = 0.0
+            for p in periods:
+                out[f"share_period_{p}"] = 0.0
+    return out
+
+
+def _median_max(values: list) -> dict:
+    v = [x for x in values if x is not None]
+    if not v:
+        return {"median": None, "max": None}
+    return {"median": float(np.median(v)), "max": float(np.max(v))}
+
+
+class LatticeAccumulator:
+    """Per-sample :func:`lattice_artifact` of the predicted terrain on the
+    label's flat-floor cells, summarised as median and max over samples.
+
+    With ``label_terrain`` the label's own residual is measured on the same
+    cells (``label``): a floor that is not flat in the ground truth shows
+    there, not as a lattice.
+    """
+
+    def __init__(self) -> None:
+        self.per: list[dict] = []
+        self.label: list[dict] = []
+        self.skipped = 0
+
+    def add(self, terrain: np.ndarray, mask: np.ndarray,
+            label_terrain: np.ndarray | None = None) -> dict | None:
+        m = largest_component(mask)
+        r = lattice_artifact(terrain, m, connected=False)
+        if r is None:
+            self.skipped += 1
+            return None
+        self.per.append(r)
+        if label_terrain is not None:
+            lr = lattice_artifact(label_terrain, m, connected=False)
+            if lr is not None:
+                self.label.append(lr)
+        return r
+
+    def result(self) -> dict:
+        """``{"samples", "skipped_samples", "headline", "target_m",
+        "under_target" (share of samples with span_p1_p99 < target),
+        "thresholds", "periods", "stats": {stat: {"median", "max"}},
+        "chance_share", "cells": {"median", "max"}, "label": {"span_p1_p99",
+        "ptp", "rms"}}``."""
+        spans = [r["span_p1_p99"] for r in self.per]
+        return {
+            "samples": len(self.per),
+            "skipped_samples": self.skipped,
+            "headline": "span_p1_p99",
+            "target_m": LATTICE_TARGET_M,
+            "under_target": (float(np.mean([s < LATTICE_TARGET_M for s in spans]))
+                             if spans else None),
+            "thresholds": {"max_slope_rad": FLAT_MAX_SLOPE_RAD, "max_step_m": FLAT_MAX_STEP_M,
+                           "max_rough_m": FLAT_MAX_ROUGH_M, "min_cells": LATTICE_MIN_CELLS,
+                           "min_side_cells": LATTICE_MIN_SIDE},
+            "periods": list(LATTICE_PERIODS),
+            "stats": {k: _median_max([r[k] for r in self.per]) for k in LATTICE_STATS},
+            "chance_share": _median_max([r["chance_share"] for r in self.per])["median"],
+            "cells": _median_max([r["cells"] for r in self.per]),
+            "label": {k: _median_max([r[k] for r in self.label])
+                      for k in ("span_p1_p99", "ptp", "rms")},
+        }
+
+
+# --------------------------------------------------------------------------
+# breakdown by sensor height and sensor
+
+SENSOR_HEIGHT_BANDS: tuple[tuple[str, float, float], ...] = (
+    ("0.3-0.6", 0.3, 0.6),
+    ("0.6-1.0", 0.6, 1.0),
+    ("1.0-1.5", 1.0, 1.5),
+    ("1.5-2.0", 1.5, 2.0),
+)
+"""Bands of the sensor's height above the terrain (m): ``[lo, hi)``, the last
+one closed (datagen draws heights in [0.3, 2.0])."""
+
+SENSOR_HEIGHT_OTHER = ("<0.3", ">2.0", "unknown")
+"""The groups of heights outside the bands and of samples without a height."""
+
+
+def sensor_height_band(height_m: float | None) -> str:
+    """The band name of a sensor height (m), ``"<0.3"`` / ``">2.0"`` outside
+    them, ``"unknown"`` for None or NaN."""
+    if height_m is None or not math.isfinite(height_m):
+        return "unknown"
+    for name, lo, hi in SENSOR_HEIGHT_BANDS:
+        last = name == SENSOR_HEIGHT_BANDS[-1][0]
+        if lo <= height_m < hi or (last and height_m == hi):
+            return name
+    return SENSOR_HEIGHT_OTHER[0] if height_m < SENSOR_HEIGHT_BANDS[0][1] else SENSOR_HEIGHT_OTHER[1]
+
+
+def label_sensor_height(label_mean: np.ndarray, label_mask: np.ndarray) -> float | None:
+    """The sensor's height above the label terrain under it (m): minus the
+    median label terrain of the grid's centre cell (the 2 x 2 cells around
+    the centre of an even grid), over those that are labelled; None if none
+    is. Labels' heights are relative to the sensor, so no pose is needed."""
+    _, h, w = label_mean.shape
+    rs = slice((h - 1) // 2, h // 2 + 1)
+    cs = slice((w - 1) // 2, w // 2 + 1)
+    t = np.asarray(label_mean[0, rs, cs], dtype=np.float64)
+    ok = np.isfinite(t) & (np.asarray(label_mask)[rs, cs] != 0)
+    return float(-np.median(t[ok])) if ok.any() else None
+
+
+class GroupRmseAccumulator:
+    """RMSE (as :class:`RmseAccumulator`) per group of samples and method."""
+
+    def __init__(self, order: tuple[str, ...] = ()) -> None:
+        self.order = order
+        self.acc: dict[str, dict[str, RmseAccumulator]] = {}
+        self.samples: dict[str, int] = {}
+
+    def add(self, group: str, preds: dict[str, np.ndarray], label_mean: np.ndarray,
+            sets: dict[str, np.ndarray]) -> None:
+        """Adds one sample of ``group``: ``preds`` maps method -> ``[7, H, W]``."""
+        g = self.acc.setdefault(group, {})
+        self.samples[group] = self.samples.get(group, 0) + 1
+        for method, pred in preds.items():
+            g.setdefault(method, RmseAccumulator()).add(pred, label_mean, sets)
+
+    def result(self) -> dict:
+        """``{group: {"samples", "methods": {method: RmseAccumulator.result()}}}``,
+        groups in ``order`` first, then sorted."""
+        keys = [k for k in self.order if k in self.acc] + sorted(k for k in self.acc if k not in self.order)
+        return {
+            k: {"samples": self.samples[k], "methods": {m: a.result() for m, a in self.acc[k].items()}}
+            for k in keys
+        }
+
+
+# --------------------------------------------------------------------------
+# fusion over a sequence (the Rust service's Kalman update)
+
+FUSION_VAR_FLOOR = 1e-12
+"""The measurement variance floor of ``src/core/fusion.rs::kalman_row``."""
+
+
+#: The service's default `fusion.error_correlation` (src/core/fusion.rs).
+FUSION_ERROR_CORRELATION = 0.5
+
+
+def kalman_update(
+    mean_hat: np.ndarray, var_hat: np.ndarray, z: np.ndarray, sigma: np.ndarray,
+    rho: float = FUSION_ERROR_CORRELATION,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One per-cell 1-D Kalman update, as ``src/core/fusion.rs::kalman_row``
+    (float32, no process noise): the measurement variance is
+    ``v = max(sigma^2, 1e-12)``; a cell with a non-finite ``z`` or ``sigma``
+    keeps its state; an unobserved cell (infinite ``var_hat``) takes
+    ``(z, v)``; otherwise ``gain = var_hat / (var_hat + v)``, ``mean =
+    mean_hat + gain (z - mean_hat)``, ``var = min(max(gain v, rho v), v,
+    var_hat)``: the service's variance floor for correlated errors
+    (``fusion.error_correlation``, default 0.5; 0 is the paper's filter).
+
+    Returns ``(mean, var, fused)``, ``fused`` the cells that took the
+    measurement. The unobserved state is ``(NaN, +inf)``.
+    """
+    m0 = np.asarray(mean_hat, dtype=np.float32)
+    v0 = np.asarray(var_hat, dtype=np.float32)
+    z = np.asarray(z, dtype=np.float32)
+    s = np.asarray(sigma, dtype=np.float32)
+    with np.errstate(invalid="ignore", over="ignore"):
+        v = np.maximum(s * s, np.float32(FUSION_VAR_FLOOR))
+        valid = np.isfinite(z) & np.isfinite(v) & np.isfinite(s)
+        seen = np.isfinite(v0)
+        gain = v0 / (v0 + v)
+        new_mean = np.where(seen, m0 + gain * (z - m0), z)
+        new_var = np.where(seen, np.minimum(np.minimum(np.maximum(gain * v, np.float32(rho) * v), v), v0), v)
+    return (np.where(valid, new_mean, m0).astype(np.float32),
+            np.where(valid, new_var, v0).astype(np.float32), valid)
+
+
+def yaw_of(pose: np.ndarray) -> float:
+    """Yaw (rad) of a pose ``[tx, ty, tz, qx, qy, qz, qw]`` (nalgebra's
+    ``euler_angles`` yaw, ``atan2(R10, R00)``); an all-zero quaternion is
+    the identity."""
+    _, _, _, x, y, z, w = (float(v) for v in pose)
+    if x == y == z == w == 0.0:
+        return 0.0
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def resample_to_reference(
+    layers: np.ndarray, pose: np.ndarray, ref_pose: np.ndarray, cell_size_m: float,
+    heights: tuple[int, ...] = (0, 1),
+) -> np.ndarray:
+    """``layers`` (``[C, N, N]``, on the gravity-aligned grid ``G`` of the
+    sample at ``pose``) looked up under the cell centres of the grid of the
+    sample at ``ref_pose``: nearest cell (the one containing the point), NaN
+    off the grid, as ``fusion.rs``'s lookup. The layers in ``heights`` (m,
+    relative to the sensor) are moved by ``tz - tz_ref``: ``G`` is levelled
+    (``world_from_gravity_aligned`` has only yaw), so ``z_world = tz + h``.
+    Integer layers come back as float (NaN off the grid)."""
+    c_, n, n2 = layers.shape
+    assert n == n2
+    half = 0.5 * n * cell_size_m
+    k = (np.arange(n) + 0.5) * cell_size_m
+    xr = (half - k)[:, None] * np.ones((1, n))
+    yr = np.ones((n, 1)) * (half - k)[None, :]
+    a, b = yaw_of(ref_pose), yaw_of(pose)
+    wx = ref_pose[0] + math.cos(a) * xr - math.sin(a) * yr - pose[0]
+    wy = ref_pose[1] + math.sin(a) * xr + math.cos(a) * yr - pose[1]
+    xg = math.cos(b) * wx + math.sin(b) * wy
+    yg = -math.sin(b) * wx + math.cos(b) * wy
+    fr = (half - xg) / cell_size_m
+    fc = (half - yg) / cell_size_m
+    ok = (fr >= 0) & (fc >= 0) & (fr < n) & (fc < n)
+    ri = np.clip(np.floor(fr).astype(np.int64), 0, n - 1)
+    ci = np.clip(np.floor(fc).astype(np.int64), 0, n - 1)
+    out = layers[:, ri, ci].astype(np.float64 if layers.dtype.kind != "f" else layers.dtype)
+    out[:, ~ok] = np.nan
+    dz = float(pose[2]) - float(ref_pose[2])
+    for h in heights:
+        out[h] = out[h] + dz
+    return out
+
+
+def fuse_on_reference(
+    means: list[np.ndarray], stddevs: list[np.ndarray], poses: list[np.ndarray],
+    ref_pose: np.ndarray, cell_size_m: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Fuses predictions ``[7, N, N]`` of samples at ``poses`` (in order) with
+    :func:`kalman_update`, each looked up on the grid of ``ref_pose``
+    (:func:`resample_to_reference`); returns the fused mean and stddev
+    (``[7, N, N]`` float32, NaN where nothing fused), heights relative to the
+    reference sensor. A prediction at ``ref_pose`` itself is used as is."""
+    shape = means[0].shape
+    mean = np.full(shape, np.nan, dtype=np.float32)
+    var = np.full(shape, np.inf, dtype=np.float32)
+    for mu, sd, pose in zip(means, stddevs, poses):
+        if not np.array_equal(np.asarray(pose), np.asarray(ref_pose)):
+            both = resample_to_reference(np.concatenate([mu, sd]), pose, ref_pose, cell_size_m)
+            mu, sd = both[: shape[0]], both[shape[0]:]
+        mean, var, _ = kalman_update(mean, var, mu, sd)
+    with np.errstate(invalid="ignore"):
+        std = np.where(np.isfinite(var), np.sqrt(var), np.nan).astype(np.float32)
+    return mean, std
+
+
+class FusedCalibrationAccumulator:
+    """Calibration and RMSE of the net's predictions fused over nearby samples.
+
+    Datagen shards hold independent random poses, not sequences, so a
+    "sequence" is made from poses: each added sample (the *reference*) is
+    fused with up to ``k - 1`` earlier samples of the same environment
+    (``key``; among the last ``buffer`` of it) whose pose lies within
+    ``radius_m`` (x/y) of its own, the nearest ones, oldest first, then the
+    reference last. Consecutive samples of a real sequence are found the
+    same way. Samples with no such neighbour are not scored here.
+
+    The fusion is :func:`fuse_on_reference`: the Rust service's Kalman
+    update (:func:`kalman_update`), laid on the reference's grid instead of a
+    world-aligned one (each map cell is still one world location; heights
+    in world z, shifted to the reference sensor). The fused map is scored
+    against the reference's labels: ``fused`` with the cell sets of the
+    labelled cells where the fused map has a value, ``observed`` meaning an
+    input point in the cell in any of the fused scans; ``single`` is the
+    reference's own prediction on its own cell sets, for comparison.
+    Correlated errors of overlapping predictions make fused maps
+    overconfident: ``fused`` mean z^2 well above ``single``'s shows that.
+    """
+
+    def __init__(self, k: int = 3, radius_m: float = 2.0, buffer: int = 32,
+                 cell_size_m: float = 0.05) -> None:
+        from collections import deque
+
+        self.k, self.radius_m, self.cell_size_m = k, radius_m, cell_size_m
+        self.buffer = buffer
+        self._deque = deque
+        self.buffers: dict = {}
+        self.fused = CalibrationAccumulator()
+        self.single = CalibrationAccumulator()
+        self.rmse_fused = RmseAccumulator()
+        self.rmse_single = RmseAccumulator()
+        self.group_sizes: dict[int, int] = {}
+        self.seen = 0
+
+    def add(self, key, mean: np.ndarray, stddev: np.ndarray, pose: np.ndarray,
+            label_mean: np.ndarray, label_mask: np.ndarray, input_observed: np.ndarray) -> int:
+        """Adds one sample; returns how many predictions were fused for it
+        (0: no neighbour)."""
+        self.seen += 1
+        pose = np.asarray(pose, dtype=np.float64)
+        buf = self.buffers.setdefault(key, self._deque(maxlen=self.buffer))
+        near = []
+        for j, e in enumerate(buf):
+            d = math.hypot(e["pose"][0] - pose[0], e["pose"][1] - pose[1])
+            if d <= self.radius_m:
+                near.append((d, j))
+        chosen = sorted(j for _, j in sorted(near)[: self.k - 1])
+        size = 0
+        if chosen:
+            es = [buf[j] for j in chosen]
+            fm, fs = fuse_on_reference(
+                [e["mean"] for e in es] + [mean], [e["std"] for e in es] + [stddev],
+                [e["pose"] for e in es] + [pose], pose, self.cell_size_m,
+            )
+            seen = np.asarray(input_observed) != 0
+            for e in es:
+                o = resample_to_reference(e["observed"][None].astype(np.float32), e["pose"], pose,
+                                          self.cell_size_m, heights=())[0]
+                seen |= o > 0.5
+            sets = cell_sets(label_mean, label_mask, seen)
+            ok = np.isfinite(fm) & np.isfinite(fs)
+            sets = {s: m & ok for s, m in sets.items()}
+            self.fused.add(np.nan_to_num(fm), np.nan_to_num(fs, nan=1.0), label_mean, sets)
+            self.rmse_fused.add(np.where(ok, fm, 0.0), label_mean, sets)
+            own = cell_sets(label_mean, label_mask, input_observed)
+            self.single.add(mean, stddev, label_mean, own)
+            self.rmse_single.add(mean, label_mean, own)
+            size = len(es) + 1
+            self.group_sizes[size] = self.group_sizes.get(size, 0) + 1
+        buf.append({"mean": np.asarray(mean, dtype=np.float32).copy(),
+                    "std": np.asarray(stddev, dtype=np.float32).copy(),
+                    "observed": np.asarray(input_observed) != 0, "pose": pose})
+        return size
+
+    def result(self) -> dict:
+        """``{"k", "radius_m", "buffer", "samples" (scored), "samples_seen",
+        "group_sizes", "fused", "single"`` (CalibrationAccumulator results),
+        ``"rmse": {"fused", "single"}`` (RmseAccumulator results)``}``."""
+        return {
+            "k": self.k,
+            "radius_m": self.radius_m,
+            "buffer": self.buffer,
+            "samples": int(sum(self.group_sizes.values())),
+            "samples_seen": self.seen,
+            "group_sizes": {str(k): v for k, v in sorted(self.group_sizes.items())},
+            "fused": self.fused.result(),
+            "single": self.single.result(),
+            "rmse": {"fused": self.rmse_fused.result(), "single": self.rmse_single.result()},
         }

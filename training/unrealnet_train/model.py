@@ -16,12 +16,18 @@ Downsample 3         64 x 35         128 x 17        conv 3x3 s2 p0 + ReLU
 Downsample 4         128 x 17        256 x 8         conv 3x3 s2 p0 + ReLU
 Channel-Wise Conv    256 x 8 x 8     256 x 8 x 8     per-channel FC over the 64
                                                      positions, no activation
-Upsample 1           256 x 8         128 x 17        tconv 3x3 s2 p0 + ReLU
-Upsample 2           128 x 17        64 x 35         tconv 3x3 s2 p0 + ReLU (*)
-Upsample 3           64 x 35         32 x 70         tconv 3x3 s2 p1 op1 + ReLU (*)
-Upsample 4           32 x 70         32 x 140        tconv 3x3 s2 p1 op1 + ReLU (*)
-Mean head            32 x 140        7 x 140         conv 3x3 p1
-Stddev head          32 x 140        7 x 140         conv 3x3 p1, exp
+Upsample 1           256 x 8         128 x 17        conv 3x3 p1 + ReLU at 8 x 8,
+                                                     then linear interpolation
+                                                     to 17 (input i at 2i+1) (**)
+Upsample 2           128 x 17        64 x 35         the same, 17 -> 35 (*)
+Upsample 3           64 x 35         32 x 70         the same, 35 -> 70 (input i
+                                                     at 2i) (*)
+Upsample 4           32 x 70         32 x 140        the same, 70 -> 140 (*)
+Mean head            32 x 140        7 x 140         conv 3x3 p1 to 6 raw values,
+                                                     mapped to valid features
+                                                     (***)
+Stddev head          32 x 140        7 x 140         conv 3x3 p1, smoothly bounded
+                                                     log, exp
 ===================  ==============  ==============  ==========================
 
 (*) UNet skips: the output of Upsample 1, 2, 3 is concatenated with the encoder
@@ -34,6 +40,28 @@ fusion conv after each concatenation would cost twice the compute (the one at
 140 x 140 alone is 40 % of it) for little gain on a 2-core CPU. About 2.0 M
 parameters, 1.0 M of them the channel-wise layer; about 0.4 GMAC per sample.
 
+(**) Changed in model 2.0: the table's transposed convolutions (3x3,
+stride 2) gave a 2-, 4- and 8-cell checkerboard (a kernel not divisible by the
+stride covers even and odd output cells with 2 and 1 taps). Each upsampling
+is now a 3x3 convolution at the input resolution followed by a fixed linear
+interpolation (a depthwise transposed convolution with the kernel
+[0.5, 1, 0.5] per axis, after edge replication), with exactly the old layer's
+geometry: same resolutions, channels and sampling positions, the same MACs,
+and nothing in it that can tell an even from an odd output cell. The learned
+kernels are warm-started from a 1.x model's transposed convolutions
+(`warm_start_state`): the new kernel's centre tap is the old kernel's taps
+summed over their positions / 4, the old layer's response to a smooth input.
+
+(***) Valid by construction (model 2.0): the mean head gives six raw values
+per cell (terrain, step, local_slope, local_rough, slope, rough); terrain is
+their first value times its scale, step and the roughnesses are
+scale * softplus_10(raw) >= 0 (softplus with sharpness 10 on the normalised
+value: within 1.4 % of the feature's scale of max(raw, 0)), both slopes are
+(pi/2) tanh(softplus_10(raw) 0.3 / (pi/2)) in [0, pi/2), and elevation =
+terrain + step >= terrain. The stddev's log is bounded smoothly to
+[LOG_STD_MIN, LOG_STD_MAX] (two softplus, no clamp) before the exp, so the
+stddev is positive and finite. Nothing is clamped after the fact.
+
 The table's heads have 8 channels; our labels have 7 features (terrain,
 elevation, step, local_slope, local_rough, slope, rough), so the heads have 7.
 
@@ -41,9 +69,9 @@ Units: the heads predict normalised values; the model multiplies the mean by
 fixed per-feature scales (`OUTPUT_SCALE`, buffers) and adds log(scale) to the
 log-stddev, so `mean` and `stddev` come out in physical units (m, rad) in the
 gravity-aligned sensor frame G (heights relative to the sensor). The raw
-log-stddev is clamped to [LOG_STD_MIN, LOG_STD_MAX] = [-7, 3] before the exp
-(stddev between 9e-4 and 20 times the feature's scale), so the NLL cannot
-diverge on over-confident cells. The inputs are divided by fixed per-value
+log-stddev is bounded smoothly to [LOG_STD_MIN, LOG_STD_MAX] = [-7, 3] before
+the exp (stddev between 9e-4 and 20 times the feature's scale), so the NLL
+cannot diverge on over-confident cells. The inputs are divided by fixed per-value
 scales (`INPUT_SCALE`) before the PointNet so that centimetre offsets and
 metre coordinates start at comparable magnitudes.
 """
@@ -73,10 +101,25 @@ OUTPUT_SCALE = {
     "slope": 0.3,
     "rough": 0.03,
 }
-#: Initial mean of the height features (m, relative to the sensor).
-INITIAL_MEAN_M = {"terrain": -0.6, "elevation": -0.6}
+#: Initial mean of the height features (m, relative to the sensor; the
+#: middle of the trained sensor heights 0.3-2.0 m).
+INITIAL_MEAN_M = {"terrain": -1.1}
 LOG_STD_MIN = -7.0
 LOG_STD_MAX = 3.0
+#: The mean head's raw values, in this order; elevation = terrain + step.
+RAW_MEAN_FEATURES = ("terrain", "step", "local_slope", "local_rough", "slope", "rough")
+#: Sharpness of the softplus that keeps step and roughness >= 0.
+SOFTPLUS_BETA = 10.0
+#: Features that are angles in [0, pi/2].
+ANGLE_FEATURES = ("local_slope", "slope")
+#: Features that are >= 0 (besides the angles).
+NONNEGATIVE_FEATURES = ("step", "local_rough", "rough")
+#: Version of the output parametrisation (metadata `heads.version`): 1 = the
+#: raw heads of models 1.x, 2 = valid by construction.
+HEADS_VERSION = 2
+#: Version of the upsampling (metadata `upsampling`): "tconv3x3" for 1.x,
+#: "conv3x3+linear" from 2.0.
+UPSAMPLING = "conv3x3+linear"
 
 
 @dataclass
@@ -119,10 +162,53 @@ def _conv(cin, cout, k=3, s=1, p=1):
     return nn.Sequential(nn.Conv2d(cin, cout, k, stride=s, padding=p), nn.ReLU(inplace=True))
 
 
-def _tconv(cin, cout, p, op):
-    return nn.Sequential(
-        nn.ConvTranspose2d(cin, cout, 3, stride=2, padding=p, output_padding=op), nn.ReLU(inplace=True)
-    )
+def softplus(x: torch.Tensor, beta: float = 1.0) -> torch.Tensor:
+    """log(1 + exp(beta x)) / beta, written so it neither overflows nor needs
+    a threshold branch (ONNX: Relu, Abs, Exp, Log): relu(x) + log1p(exp(-beta |x|)) / beta."""
+    return torch.relu(x) + torch.log(1.0 + torch.exp(-beta * torch.abs(x))) / beta
+
+
+def _up_axis(x: torch.Tensor, dim: int, odd: bool) -> torch.Tensor:
+    """Linear interpolation x 2 along `dim` (see :class:`LinearUp2`)."""
+    n = x.shape[dim]
+    nxt = torch.cat([x.narrow(dim, 1, n - 1), x.narrow(dim, n - 1, 1)], dim)  # x[i + 1], edge repeated
+    y = torch.stack([x, 0.5 * (x + nxt)], dim + 1).flatten(dim, dim + 1)  # x[0], mid, x[1], mid, ...
+    return torch.cat([x.narrow(dim, 0, 1), y], dim) if odd else y
+
+
+class LinearUp2(nn.Module):
+    """Fixed linear interpolation to twice the resolution, per channel.
+
+    ``odd=True``: H -> 2H + 1 with input i at output 2i + 1 (the geometry of a
+    3x3 stride-2 transposed conv without padding); ``odd=False``: H -> 2H with
+    input i at output 2i (padding 1, output padding 1). Cells between two
+    inputs get their mean; the border cells repeat the edge. Every output cell
+    is a convex combination of inputs with weights that depend only on the
+    position between them, so the layer cannot make a checkerboard. (Written
+    as slices, a mean and an interleave per axis: cheap memory operations in
+    ONNX Runtime, where a depthwise transposed conv is several times slower.)
+    """
+
+    def __init__(self, channels: int, odd: bool):
+        super().__init__()
+        self.channels = channels
+        self.odd = odd
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return _up_axis(_up_axis(x, 3, self.odd), 2, self.odd)
+
+
+class Up(nn.Module):
+    """Upsampling block: 3x3 conv + ReLU at the input resolution, then
+    :class:`LinearUp2` (resolution x 2, the old transposed conv's geometry)."""
+
+    def __init__(self, cin: int, cout: int, odd: bool):
+        super().__init__()
+        self.conv = nn.Conv2d(cin, cout, 3, padding=1)
+        self.up = LinearUp2(cout, odd)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.up(torch.relu(self.conv(x)))
 
 
 class PointLinearBN(nn.Module):
@@ -228,17 +314,19 @@ class UNRealNet(nn.Module):
         self.down3 = _conv(c2, c3, s=2, p=0)  # 35 -> 17
         self.down4 = _conv(c3, c4, s=2, p=0)  # 17 -> 8
         self.channel_fc = ChannelWiseFC(c4, 8 * 8)
-        self.up1 = _tconv(c4, c3, p=0, op=0)  # 8 -> 17
-        self.up2 = _tconv(2 * c3, c2, p=0, op=0)  # 17 -> 35, input [up1, down3]
-        self.up3 = _tconv(2 * c2, c1, p=1, op=1)  # 35 -> 70, input [up2, down2]
-        self.up4 = _tconv(2 * c1, c0, p=1, op=1)  # 70 -> 140, input [up3, down1]
-        self.mean_head = nn.Conv2d(c0, cfg.features, 3, padding=1)
+        self.up1 = Up(c4, c3, odd=True)  # 8 -> 17
+        self.up2 = Up(2 * c3, c2, odd=True)  # 17 -> 35, input [up1, down3]
+        self.up3 = Up(2 * c2, c1, odd=False)  # 35 -> 70, input [up2, down2]
+        self.up4 = Up(2 * c1, c0, odd=False)  # 70 -> 140, input [up3, down1]
+        if cfg.features != len(FEATURE_NAMES):
+            raise ValueError(f"the heads are for the {len(FEATURE_NAMES)} features {FEATURE_NAMES}")
+        self.mean_head = nn.Conv2d(c0, len(RAW_MEAN_FEATURES), 3, padding=1)
         self.std_head = nn.Conv2d(c0, cfg.features, 3, padding=1)
         for head in (self.mean_head, self.std_head):
             nn.init.normal_(head.weight, std=1e-3)
             nn.init.zeros_(head.bias)
-        with torch.no_grad():  # start terrain and elevation at a typical -0.6 m (sensor 0.4-0.8 m up)
-            for i, name in enumerate(FEATURE_NAMES[: cfg.features]):
+        with torch.no_grad():  # start terrain at a typical -1.1 m (sensor 0.3-2.0 m up)
+            for i, name in enumerate(RAW_MEAN_FEATURES):
                 if name in INITIAL_MEAN_M:
                     self.mean_head.bias[i] = INITIAL_MEAN_M[name] / OUTPUT_SCALE[name]
         # channels_last conv weights: NHWC convolutions, ~10 % faster on CPU (values unchanged)
@@ -246,6 +334,8 @@ class UNRealNet(nn.Module):
         scale = torch.tensor([OUTPUT_SCALE[n] for n in FEATURE_NAMES[: cfg.features]], dtype=torch.float32)
         self.register_buffer("output_scale", scale.view(1, -1, 1, 1))
         self.register_buffer("log_output_scale", scale.log().view(1, -1, 1, 1))
+        raw_scale = torch.tensor([OUTPUT_SCALE[n] for n in RAW_MEAN_FEATURES], dtype=torch.float32)
+        self.register_buffer("raw_scale", raw_scale.view(1, -1, 1, 1))
 
     def grid_features(self, features: torch.Tensor, cell_index: torch.Tensor, batch_size: int) -> torch.Tensor:
         """PointNet + cell-wise max pool: [B, 32, 140, 140] (channel-first,
@@ -274,13 +364,73 @@ class UNRealNet(nn.Module):
         """(mean, stddev) in m / rad from the UNet output x and the pillar grid g."""
         with _float32(x.device.type):
             x = x.float() + g
-            mean = self.mean_head(x) * self.output_scale
-        log_std = self.std_head(x).float().clamp(LOG_STD_MIN, LOG_STD_MAX) + self.log_output_scale
+            mean = valid_features(self.mean_head(x))
+        raw = self.std_head(x).float()
+        # smooth bounds [LOG_STD_MIN, LOG_STD_MAX] (no clamp: a gradient everywhere)
+        lo = LOG_STD_MIN + softplus(raw - LOG_STD_MIN)
+        log_std = LOG_STD_MAX - softplus(LOG_STD_MAX - lo) + self.log_output_scale
         return mean, torch.exp(log_std)
 
     def forward(self, features: torch.Tensor, cell_index: torch.Tensor, batch_size: int):
         g = self.grid_features(features, cell_index, batch_size)
         return self.heads(self.unet(g), g)
+
+
+def valid_features(raw: torch.Tensor) -> torch.Tensor:
+    """[B, 6, H, W] raw mean-head values (RAW_MEAN_FEATURES, normalised) ->
+    [B, 7, H, W] features in m / rad (FEATURE_NAMES order), valid by
+    construction: step, roughnesses >= 0; slopes in [0, pi/2]; elevation =
+    terrain + step."""
+    half_pi = math.pi / 2
+    out = {}
+    for i, name in enumerate(RAW_MEAN_FEATURES):
+        r, scale = raw[:, i : i + 1], OUTPUT_SCALE[name]
+        if name == "terrain":
+            out[name] = r * scale
+        elif name in ANGLE_FEATURES:
+            out[name] = half_pi * torch.tanh(softplus(r, SOFTPLUS_BETA) * (scale / half_pi))
+        else:
+            out[name] = softplus(r, SOFTPLUS_BETA) * scale
+    out["elevation"] = out["terrain"] + out["step"]
+    return torch.cat([out[n] for n in FEATURE_NAMES], 1)
+
+
+def warm_start_state(old: dict, new_model: "UNRealNet") -> dict:
+    """A state dict for `new_model` (model 2.x) from a 1.x model's weights
+    (`old`: a state dict, or the ONNX initializers by the same names, with
+    `pointnet.0.linear.*` / `bn.*` already filled).
+
+    Unchanged layers are copied. Each transposed conv `upK.0.weight`
+    [cin, cout, 3, 3] becomes the new `upK.conv.weight` [cout, cin, 3, 3]
+    with only the centre tap set, to the old taps summed / 4 (the mean over the
+    four output parities of the taps each one receives: the old layer's
+    response to a smooth input); biases are copied. The mean head's rows are
+    picked by feature (RAW_MEAN_FEATURES; elevation's row is dropped): the
+    new parametrisation is close to the identity of the old raw values
+    wherever the labels lie (terrain exactly, step and roughness via softplus,
+    slopes via tanh).
+    """
+    state = new_model.state_dict()
+    out = {}
+    for k, v in state.items():
+        if k in old and tuple(old[k].shape) == tuple(v.shape) and k not in ("mean_head.weight", "mean_head.bias"):
+            out[k] = old[k].to(v.dtype)
+    for i in (1, 2, 3, 4):
+        w = old.get(f"up{i}.0.weight")
+        if w is None:
+            continue
+        new_w = torch.zeros_like(state[f"up{i}.conv.weight"])
+        new_w[:, :, 1, 1] = w.sum(dim=(2, 3)).t() / 4.0
+        out[f"up{i}.conv.weight"] = new_w
+        out[f"up{i}.conv.bias"] = old[f"up{i}.0.bias"].to(new_w.dtype)
+    if "mean_head.weight" in old:
+        rows = [FEATURE_NAMES.index(n) for n in RAW_MEAN_FEATURES]
+        out["mean_head.weight"] = old["mean_head.weight"][rows].clone()
+        out["mean_head.bias"] = old["mean_head.bias"][rows].clone()
+    missing = [k for k in state if k not in out]
+    for k in missing:
+        out[k] = state[k]
+    return out
 
 
 def _float32(device_type: str):

@@ -8,12 +8,20 @@ One ``NAME=results.json`` per test environment (from
 oracle, telea, ns, baseline; columns observed, inpaint, both; the best per
 column in bold), the ratio net / baseline on "both", the traversability MAE
 table (Prob. vs Det., with the paper's values beside), the calibration
-table and a verdict per environment against the targets:
+table (raw and, with the model's ``sigma_scale``, calibrated σ; per cell
+set and feature; single vs fused maps), the invalid-value counts, the
+flat-floor lattice artefact, the RMSE per sensor height band and per sensor,
+and a verdict per environment against the targets:
 
 1. the net beats every non-learned baseline on every RMSE column;
 2. net "both" <= 0.6 x baseline "both";
 3. net "both" below the oracle's;
-4. Prob. MAE below Det. MAE.
+4. Prob. MAE below Det. MAE;
+5. flat-floor terrain span (1st-99th percentile after removing a plane,
+   median over samples) under 2 cm (only where results.json has ``lattice``).
+
+Results from an older evaluate, without the newer keys, render without the
+tables they lack.
 
 RMSEs are in the features' units (m / rad), each the mean over the seven
 features of the per-feature RMSE.
@@ -26,7 +34,7 @@ import json
 import sys
 from pathlib import Path
 
-from .metrics import FEATURES, SETS
+from .metrics import FEATURES, SETS, SENSOR_HEIGHT_BANDS
 
 ROWS = [
     ("net", "net (ours)"),
@@ -44,6 +52,14 @@ RATIO_TARGET = 0.6
 
 def _f(x, digits=4) -> str:
     return "n/a" if x is None else f"{x:.{digits}f}"
+
+
+def _pct(x, digits=2) -> str:
+    return "n/a" if x is None else f"{100 * x:.{digits}f} %"
+
+
+def _cm(x) -> str:
+    return "n/a" if x is None else f"{100 * x:.2f}"
 
 
 def _pm(mean, std) -> str:
@@ -202,6 +218,155 @@ def height_band_table(envs: list[tuple[str, dict]], cell_set: str = "both") -> l
     ] + rows
 
 
+SET_NAMES = {"observed": "observed", "inpaint": "unobserved (inpaint)", "both": "all labelled"}
+
+
+def sigma_scale_table(envs: list[tuple[str, dict]]) -> list[str]:
+    """The σ scales the model's metadata carried (envs without: left out)."""
+    rows = [f"| {env} | " + " | ".join(_f(r["sigma_scale"].get(f), 3) if f in r["sigma_scale"] else "1"
+                                       for f in FEATURES) + " |"
+            for env, r in envs if r.get("sigma_scale")]
+    if not rows:
+        return []
+    return ["| Env | " + " | ".join(FEATURES) + " |", "|---|" + "---|" * len(FEATURES)] + rows
+
+
+def calibration_feature_table(envs: list[tuple[str, dict]]) -> list[str]:
+    """Within 1σ / mean z² per cell set and feature; raw and calibrated rows
+    where the model had σ scales."""
+    rows = []
+    for env, r in envs:
+        variants = []
+        if r.get("sigma_scale") and r.get("calibration_raw"):
+            variants = [("raw", r["calibration_raw"]), ("calibrated", r.get("calibration"))]
+        elif r.get("calibration"):
+            variants = [("raw", r["calibration"])]
+        first = True
+        for name, c in variants:
+            if not c:
+                continue
+            for s in SETS:
+                if s not in c or "per_feature" not in c[s]:
+                    continue
+                pf = c[s]["per_feature"]
+                cells = [f"{_f(pf[f]['within_1sigma'], 2)} / {_f(pf[f]['mean_z2'], 2)}" for f in FEATURES]
+                rows.append(f"| {env if first else ''} | {name} | {SET_NAMES[s]} | " + " | ".join(cells) + " |")
+                first = False
+    if not rows:
+        return []
+    return ["| Env | σ | cells | " + " | ".join(FEATURES) + " |",
+            "|---|---|---|" + "---|" * len(FEATURES)] + rows + ["", "(within 1σ / mean z²; ideal 0.683 / 1)"]
+
+
+def fused_table(envs: list[tuple[str, dict]]) -> list[str]:
+    """Single vs fused predictions of the same reference samples."""
+    rows = []
+    for env, r in envs:
+        first = True
+        for key, name in (("fused_raw", "raw"), ("fused", "calibrated" if r.get("sigma_scale") else "raw")):
+            fu = r.get(key)
+            if not fu or not fu.get("samples"):
+                continue
+            sizes = ", ".join(f"{v}×{k}" for k, v in fu.get("group_sizes", {}).items())
+            for s in SETS:
+                a, b = fu["single"][s], fu["fused"][s]
+                ra = fu["rmse"]["single"].get(s)
+                rb = fu["rmse"]["fused"].get(s)
+                rows.append(
+                    f"| {env if first else ''} | {name} | {fu['samples'] if s == 'observed' else ''} "
+                    f"{'(' + sizes + ')' if s == 'observed' and sizes else ''} | {SET_NAMES[s]} | "
+                    f"{_f(a['within_1sigma'], 3)} / {_f(a['mean_z2'], 2)} | "
+                    f"{_f(b['within_1sigma'], 3)} / {_f(b['mean_z2'], 2)} | {_f(ra)} / {_f(rb)} |"
+                )
+                first = False
+    if not rows:
+        return []
+    return ["| Env | σ | reference samples (groups × size) | cells | single: within 1σ / mean z² "
+            "| fused: within 1σ / mean z² | RMSE single / fused |",
+            "|---|---|---|---|---|---|---|"] + rows
+
+
+def invalid_table(envs: list[tuple[str, dict]]) -> list[str]:
+    """Counts of impossible predicted values (envs without: left out)."""
+    rows = []
+    for env, r in envs:
+        inv = r.get("invalid_values")
+        if not inv:
+            continue
+        pf = inv["per_feature"]
+        cells = []
+        for f in FEATURES:
+            d = pf[f]
+            cells.append(f"{d['range']['count']} / {d['nonfinite_mean']['count']} / {d['bad_stddev']['count']}")
+        rows.append(f"| {env} | {inv['cells']} | " + " | ".join(cells)
+                    + f" | {inv['any_cell']['count']} ({_pct(inv['any_cell']['share'], 3)}) |")
+    if not rows:
+        return []
+    return ["| Env | grid cells | " + " | ".join(FEATURES) + " | cells with any |",
+            "|---|---|" + "---|" * len(FEATURES) + "---|"] + rows + [
+        "", "(out of range / non-finite mean / σ <= 0 or non-finite; out of range: step < 0, elevation < "
+        "terrain, local_slope and slope outside [0, π/2], local_rough and rough < 0)"]
+
+
+def lattice_table(envs: list[tuple[str, dict]]) -> list[str]:
+    """Flat-floor terrain artefact (envs without ``lattice``: left out)."""
+    rows = []
+    for env, r in envs:
+        lat = r.get("lattice")
+        if not lat:
+            continue
+        st = lat["stats"]
+        target = lat.get("target_m", 0.02)
+        med = st["span_p1_p99"]["median"]
+        span = f"{_cm(med)} / {_cm(st['span_p1_p99']['max'])}"
+        if med is not None and med < target:
+            span = f"**{span}**"
+        share = st["spectral_share"]
+        periods = " / ".join(_f(st.get(f"share_period_{p}", {}).get("median"), 2) for p in lat.get("periods", []))
+        rows.append(
+            f"| {env} | {lat['samples']} ({lat['skipped_samples']}) | {span} | "
+            f"{_cm(st['ptp']['median'])} / {_cm(st['ptp']['max'])} | {_cm(st['rms']['median'])} | "
+            f"{_f(share['median'], 2)} / {_f(share['max'], 2)} ({_f(lat.get('chance_share'), 2)}) | {periods} | "
+            f"{_cm(lat['label']['span_p1_p99']['median'])} | {_pct(lat.get('under_target'), 0)} |"
+        )
+    if not rows:
+        return []
+    return ["| Env | samples (skipped) | span p1–p99 median / max (cm) | peak-to-peak median / max (cm) "
+            "| RMS median (cm) | power at periods 2, 4, 8: median / max (white noise) "
+            "| by period 2 / 4 / 8 (median) | label span median (cm) | samples under 2 cm |",
+            "|---|---|---|---|---|---|---|---|---|"] + rows
+
+
+def sensor_tables(envs: list[tuple[str, dict]]) -> list[str]:
+    """RMSE of net and baseline per sensor height band and per sensor."""
+    rows = []
+    for env, r in envs:
+        sb = r.get("sensor_breakdown")
+        if not sb:
+            continue
+        first = True
+        for kind, d in (("height", sb.get("height_bands", {})), ("sensor", sb.get("sensors", {}))):
+            for grp, v in d.get("groups", {}).items():
+                ms = v["methods"]
+                net, base = ms.get("net", {}), ms.get("baseline", {})
+                nb, bb = net.get("both"), base.get("both")
+                ratio = nb / bb if nb is not None and bb else None
+                label = f"{grp} m" if kind == "height" and grp != "unknown" else grp
+                rows.append(
+                    f"| {env if first else ''} | {kind}: {label} | {v['samples']} | {_f(net.get('observed'))} | "
+                    f"{_f(net.get('inpaint'))} | {_f(nb)} | {_f(bb)} | {_f(ratio, 3)} |"
+                )
+                first = False
+        src = sb.get("height_bands", {}).get("height_source")
+        if src and (src.get("label") or src.get("unknown")):
+            rows.append(f"| | (heights: {src.get('tensor', 0)} from the shards, {src.get('label', 0)} from "
+                        f"the labels, {src.get('unknown', 0)} unknown) | | | | | | |")
+    if not rows:
+        return []
+    return ["| Env | group | samples | net observed | net inpaint | net both | baseline both | net / baseline |",
+            "|---|---|---|---|---|---|---|---|"] + rows
+
+
 def verdict(env: str, r: dict) -> tuple[list[str], list[str]]:
     """Lines of one environment's verdict and the names of missed targets."""
     m = r["methods"]
@@ -237,6 +402,16 @@ def verdict(env: str, r: dict) -> tuple[list[str], list[str]]:
     if t.get("prob") is not None and t.get("det") is not None:
         check(t["prob"] < t["det"], "Prob. MAE below Det.",
               f"{t['prob']:.4f} vs {t['det']:.4f}")
+    lat = r.get("lattice")
+    if lat and lat.get("samples"):
+        med = lat["stats"]["span_p1_p99"]["median"]
+        target = lat.get("target_m", 0.02)
+        check(med < target, f"flat-floor terrain span under {100 * target:g} cm",
+              f"p1–p99 median {100 * med:.2f} cm, max {100 * lat['stats']['span_p1_p99']['max']:.2f} cm "
+              f"over {lat['samples']} samples")
+    inv = r.get("invalid_values")
+    if inv:
+        lines.append(f"- (info) invalid predicted values: {inv['any_cell']['count']} of {inv['cells']} cells")
     if "no_aug" in m and m["no_aug"].get("both") is not None and nb is not None:
         na = m["no_aug"]["both"]
         lines.append(f"- (info) net vs no aug, both: {nb:.4f} vs {na:.4f}")
@@ -285,6 +460,54 @@ def render(envs: list[tuple[str, dict]], notes: str | None = None) -> str:
     ]
     out += trav_table(envs)
     out += ["", "## Calibration of the predicted σ", ""] + calibration_tables(envs)
+    scales = sigma_scale_table(envs)
+    if scales:
+        out += ["", "The first table is of the σ scaled by the model's `sigma_scale` "
+                "(fitted by `python -m unrealnet_train.calibrate` on a validation split):", ""] + scales
+    per_set = calibration_feature_table(envs)
+    if per_set:
+        out += ["", "### Per cell set and feature", ""] + per_set
+    fused = fused_table(envs)
+    if fused:
+        out += [
+            "",
+            "### Fused maps",
+            "",
+            "Each sample with earlier samples of the same environment within 2 m is fused with up to two of "
+            "them (the nearest) by the service's per-cell Kalman update (no process noise), on its own grid, "
+            "and scored against its labels; *single* is its own prediction. Overlapping predictions with "
+            "correlated errors make the fused σ too small (mean z² above single's).",
+            "",
+        ] + fused
+    invalid = invalid_table(envs)
+    if invalid:
+        out += ["", "## Invalid values in the net's prediction", "",
+                "Over every grid cell of every sample, labelled or not.", ""] + invalid
+    lattice = lattice_table(envs)
+    if lattice:
+        out += [
+            "",
+            "## Lattice artefact on flat floors",
+            "",
+            "Cells whose label is a flat floor (slope < 0.05 rad, step < 2 cm, rough < 1 cm; the largest "
+            "connected region per sample): the net's terrain minus a least-squares plane. Headline: the "
+            "1st–99th percentile span (target < 2 cm, bold where the median meets it); peak-to-peak beside it. "
+            "Power share: of the residual's 2-D spectrum (zero-filled outside the region), the bins within one "
+            "bin of 1/2, 1/4, 1/8 cycles/cell along rows or columns; white noise would give the share in "
+            "brackets. The label span is the ground truth's own on the same cells.",
+            "",
+        ] + lattice
+    sensors = sensor_tables(envs)
+    if sensors:
+        bands = ", ".join(f"{lo:g}–{hi:g}" for _, lo, hi in SENSOR_HEIGHT_BANDS)
+        out += [
+            "",
+            "## Error by sensor height and sensor",
+            "",
+            f"RMSE (mean over the seven features) per band of the sensor's height above the terrain under it "
+            f"({bands} m) and per sensor model.",
+            "",
+        ] + sensors
     bands = height_band_table(envs)
     if bands:
         out += [

@@ -74,6 +74,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--workers", type=int, default=0, help="DataLoader workers (pillarising runs there)")
     p.add_argument("--max-minutes", type=float, default=None, help="wall budget of this process")
     p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoint.pt")
+    p.add_argument("--init-onnx", default=None,
+                   help="a fresh run starts from this exported model's weights (see unrealnet_train.warmstart)")
     p.add_argument("--restart-lr", type=float, default=None,
                    help="with --resume: a new warm-up + cosine cycle from this lr (weights and optimiser kept)")
     p.add_argument("--augment", action=argparse.BooleanOptionalAction, default=True,
@@ -287,6 +289,11 @@ def main(argv=None) -> dict:
     model = UNRealNet(cfg).to(device)
     nparams = parameter_count(model)
     log(f"model UNRealNet, {nparams} parameters ({nparams / 1e6:.2f} M), config {cfg.to_dict()}")
+    if args.init_onnx and resume is None:
+        from .warmstart import init_from_onnx, sample_features
+
+        init_from_onnx(model, args.init_onnx, sample_features(data, train_idx, spec, seed=args.seed), log)
+        model.to(device)
     hw = hardware(device, args.threads)
     log(f"hardware {json.dumps(hw)}")
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
