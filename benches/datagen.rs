@@ -20,7 +20,7 @@ fn datagen(c: &mut Criterion) {
     for seed in [0u64, 2] {
         let env = procedural(seed, &ProceduralParams::default()).expect("environment");
         let prepared = Prepared::new(&env.cloud, &params).expect("ground truth");
-        let cells = prepared.pose_cells(Split::Train);
+        let cells = prepared.pose_cells(Split::Train, &params);
         let mut rng = Rng::new(7);
         g.bench_function(format!("{}_{}", env.kind, env.cloud.len()), |b| {
             b.iter(|| generate_sample(&prepared, &params, &model, &noise, Split::Train, &cells, &mut rng).expect("sample"))

@@ -143,6 +143,7 @@ TYPE_CHECK = {
     "bool": lambda v: isinstance(v, bool),
     "usize": lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0,
     "f64": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+    "f32": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
     "Vec<String>": lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v),
 }
 
@@ -150,7 +151,7 @@ DEFAULTS = {
     "server": {"http_addr": "127.0.0.1:8080", "grpc_addr": "127.0.0.1:50051", "max_message_bytes": 64 << 20},
     "model": {"path": "models/unrealnet-v1.onnx", "intra_threads": 2},
     "limits": {"max_points": 1 << 20, "max_robots": 64},
-    "fusion": {"cell_size_m": 0.05, "cells_per_side": 200, "max_pose_age_ms": 200.0},
+    "fusion": {"cell_size_m": 0.05, "cells_per_side": 200, "max_pose_age_ms": 200.0, "error_correlation": 0.5},
     "zenoh": {
         "enabled": True, "mode": "peer", "listen": [], "connect": [], "multicast_scouting": False,
         "key_prefix": "unrealnet", "robots": "*", "ros": True, "ros_default_robot": "robot",
@@ -237,6 +238,8 @@ def validate_config(c: dict) -> list[str]:
         errs.append(f"fusion.cells_per_side must be in 1..={max_cells}")
     if not c["fusion"]["max_pose_age_ms"] >= 0:
         errs.append("fusion.max_pose_age_ms must be >= 0")
+    if not 0 <= c["fusion"]["error_correlation"] <= 1:
+        errs.append("fusion.error_correlation must lie in [0, 1]")
     z = c["zenoh"]
     if z["mode"] not in ("peer", "client"):
         errs.append(f"zenoh.mode `{z['mode']}` must be peer or client")

@@ -94,11 +94,21 @@ pub struct FusionConfig {
     /// A cloud without a pose uses the robot's pose message nearest in time
     /// if within this, ms; otherwise it is refused.
     pub max_pose_age_ms: f64,
+    /// Assumed correlation of successive predictions' errors, in [0, 1]:
+    /// the fused variance never goes below this times the latest
+    /// prediction's (see `core::fusion`, "the variance floor"); 0 is the
+    /// paper's filter.
+    #[serde(default = "default_error_correlation")]
+    pub error_correlation: f32,
+}
+
+fn default_error_correlation() -> f32 {
+    crate::core::fusion::DEFAULT_ERROR_CORRELATION
 }
 
 impl Default for FusionConfig {
     fn default() -> Self {
-        Self { cell_size_m: 0.05, cells_per_side: 200, max_pose_age_ms: 200.0 }
+        Self { cell_size_m: 0.05, cells_per_side: 200, max_pose_age_ms: 200.0, error_correlation: default_error_correlation() }
     }
 }
 
@@ -222,6 +232,9 @@ impl Config {
         self.fusion.grid().map_err(|e| Error::invalid("fusion", e.to_string()))?;
         if !(self.fusion.max_pose_age_ms.is_finite() && self.fusion.max_pose_age_ms >= 0.0) {
             return Err(Error::invalid("fusion.max_pose_age_ms", "must be a non-negative number"));
+        }
+        if !(0.0..=1.0).contains(&self.fusion.error_correlation) {
+            return Err(Error::invalid("fusion.error_correlation", format!("must lie in [0, 1], got {}", self.fusion.error_correlation)));
         }
         let z = &self.zenoh;
         if !matches!(z.mode.as_str(), "peer" | "client") {

@@ -41,10 +41,16 @@ pub struct DatagenArgs {
     /// Output folder for shards and manifest.json.
     #[arg(long)]
     pub out: PathBuf,
-    /// Simulated sensor: os1-64 or os1-128.
+    /// Simulated sensors, comma-separated: os1-64, os1-128, os0-128, vlp16,
+    /// xt32, mid360, each optionally as NAME:COLUMNS (e.g. vlp16:900 for its
+    /// 20 Hz mode). Each sample takes one, drawn uniformly from its own rng
+    /// (a name listed twice is drawn twice as often).
     #[arg(long, default_value = "os1-64")]
     pub sensor: String,
-    /// Columns per revolution: 512, 1024 or 2048.
+    /// Columns per revolution of the Ouster sensors (os1-*, os0-*) listed
+    /// without their own: 512, 1024 or 2048. The others use their own
+    /// default (vlp16 1800, xt32 2000, mid360 1440) unless given as
+    /// NAME:COLUMNS.
     #[arg(long, default_value_t = 1024)]
     pub columns: usize,
     /// Clean data: skip the noising pipeline (the paper's no-aug ablation).
@@ -85,6 +91,44 @@ pub struct DatagenArgs {
     /// become "terrain" (and a place for poses).
     #[arg(long)]
     pub env_max_z_m: Option<f64>,
+}
+
+/// The sensor models of `--sensor` (see [`DatagenArgs::sensor`]).
+pub fn sensor_models(spec: &str, ouster_columns: usize) -> crate::Result<Vec<LidarModel>> {
+    let models = spec
+        .split(',')
+        .map(str::trim)
+        .map(|entry| match entry.split_once(':') {
+            Some((name, cols)) => {
+                let cols: usize = cols.trim().parse().map_err(|_| {
+                    Error::invalid(
+                        "sensor",
+                        format!("`{entry}`: COLUMNS in NAME:COLUMNS must be an integer"),
+                    )
+                })?;
+                LidarModel::by_name(name.trim(), cols)
+            }
+            None if LidarModel::is_ouster(entry) => LidarModel::by_name(entry, ouster_columns),
+            None => LidarModel::by_name(entry, 0),
+        })
+        .collect::<crate::Result<Vec<_>>>()?;
+    if models.len() > i32::MAX as usize {
+        return Err(Error::invalid("sensor", "too many sensors"));
+    }
+    Ok(models)
+}
+
+/// Stream of a sample's rng that draws its sensor: a fork, so the sample's
+/// pose and noise draws are the same whatever sensors are listed.
+const SENSOR_STREAM: u64 = 0x5E45_0000;
+
+/// Index of the sensor sample `rng` takes among `n` (no draw for one).
+pub fn pick_sensor(rng: &Rng, n: usize) -> usize {
+    if n > 1 {
+        rng.fork(SENSOR_STREAM).below(n as u64) as usize
+    } else {
+        0
+    }
 }
 
 /// Drops the points above `max_z_m`; returns how many went.
@@ -145,9 +189,12 @@ fn load_env(a: &DatagenArgs) -> crate::Result<(PointCloud, serde_json::Value)> {
     }
 }
 
+/// A worker's result for one sample: the sample and its sensor's index.
+type Slot = Mutex<Option<(crate::Result<Sample>, usize)>>;
+
 /// Runs `unrealnet datagen`.
 pub fn run(a: &DatagenArgs) -> anyhow::Result<()> {
-    let model = LidarModel::by_name(&a.sensor, a.columns)?;
+    let models = sensor_models(&a.sensor, a.columns)?;
     let noise_cfg = NoiseConfig {
         clean: a.clean,
         ..NoiseConfig::default()
@@ -167,7 +214,7 @@ pub fn run(a: &DatagenArgs) -> anyhow::Result<()> {
     let env_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let env = Prepared::new(&cloud, &params)?;
-    let pose_cells = env.pose_cells(a.split);
+    let pose_cells = env.pose_cells(a.split, &params);
     let truth_s = t.elapsed().as_secs_f64();
     eprintln!(
         "{}: {} points, ground truth {} x {} cells ({} observed, {} free, {} pose cells in {:?}) in {:.1} s + {:.1} s",
@@ -195,17 +242,17 @@ pub fn run(a: &DatagenArgs) -> anyhow::Result<()> {
     let mut shards = Vec::new();
     let mut stats = NoiseTally::default();
     let mut previewed = 0;
+    let mut sensor_counts = vec![0usize; models.len()];
     for (shard_no, first) in (0..a.samples).step_by(a.shard_size).enumerate() {
         let count = a.shard_size.min(a.samples - first);
-        let slots: Vec<Mutex<Option<crate::Result<Sample>>>> =
-            (0..count).map(|_| Mutex::new(None)).collect();
+        let slots: Vec<Slot> = (0..count).map(|_| Mutex::new(None)).collect();
         std::thread::scope(|s| {
             for w in 0..threads {
-                let (slots, env, params, model, noise_cfg, pose_cells, root, bar) = (
+                let (slots, env, params, models, noise_cfg, pose_cells, root, bar) = (
                     &slots,
                     &env,
                     &params,
-                    &model,
+                    &models,
                     &noise_cfg,
                     &pose_cells,
                     &root,
@@ -214,11 +261,18 @@ pub fn run(a: &DatagenArgs) -> anyhow::Result<()> {
                 s.spawn(move || {
                     for j in (w..count).step_by(threads) {
                         let mut rng = root.fork((first + j) as u64);
+                        let sensor = pick_sensor(&rng, models.len());
                         let sample = generate_sample(
-                            env, params, model, noise_cfg, a.split, pose_cells, &mut rng,
+                            env,
+                            params,
+                            &models[sensor],
+                            noise_cfg,
+                            a.split,
+                            pose_cells,
+                            &mut rng,
                         );
                         if let Ok(mut slot) = slots[j].lock() {
-                            *slot = Some(sample);
+                            *slot = Some((sample, sensor));
                         }
                         bar.inc(1);
                     }
@@ -226,24 +280,28 @@ pub fn run(a: &DatagenArgs) -> anyhow::Result<()> {
             }
         });
         let mut samples = Vec::with_capacity(count);
+        let mut sensor_ids = Vec::with_capacity(count);
         for slot in slots {
-            let sample = slot
+            let (sample, sensor) = slot
                 .into_inner()
                 .ok()
                 .flatten()
-                .ok_or_else(|| anyhow::anyhow!("a worker thread failed"))??;
-            samples.push(sample);
+                .ok_or_else(|| anyhow::anyhow!("a worker thread failed"))?;
+            samples.push(sample?);
+            sensor_ids.push(sensor as i32);
+            sensor_counts[sensor] += 1;
         }
         for s in &samples {
             stats.add(s);
         }
         if let Some(dir) = &a.preview {
             create_out_dir(dir)?;
-            for s in samples
+            for (s, &sensor) in samples
                 .iter()
+                .zip(&sensor_ids)
                 .take(a.preview_samples.saturating_sub(previewed))
             {
-                preview(dir, previewed, s, &params, &model)?;
+                preview(dir, previewed, s, &params, &models[sensor as usize])?;
                 previewed += 1;
             }
         }
@@ -254,7 +312,13 @@ pub fn run(a: &DatagenArgs) -> anyhow::Result<()> {
         };
         let name = format!("shard-{shard_no:05}.safetensors");
         let path = a.out.join(&name);
-        let bytes = shard::to_bytes(&samples, baselines.as_deref(), a.env_id, &params.grid)?;
+        let bytes = shard::to_bytes(
+            &samples,
+            &sensor_ids,
+            baselines.as_deref(),
+            a.env_id,
+            &params.grid,
+        )?;
         std::fs::write(&path, bytes).map_err(|e| Error::io(&path, e))?;
         shards.push(json!({ "file": name, "samples": count }));
     }
@@ -270,7 +334,10 @@ pub fn run(a: &DatagenArgs) -> anyhow::Result<()> {
         "baseline": a.baseline,
         "split_x_m": env.split_x_m,
         "seed": a.seed,
-        "sensor": model,
+        // `sensor`: the first model, for readers of single-sensor manifests
+        "sensor": models[0],
+        "sensors": models,
+        "sensor_counts": sensor_counts,
         "noise": noise_cfg,
         "dataset": params,
         "ground_truth": {

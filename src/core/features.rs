@@ -19,6 +19,27 @@
 //! Cells without points have NaN in every layer; slope and roughness are
 //! also NaN where the disc holds fewer than `min_fit_cells` elevations or the
 //! elevations are collinear.
+//!
+//! # Ground-truth mode
+//! With [`MappingParams::cap_above_terrain_m`] set (the dataset's ground
+//! truth from a dense scan of a whole site) there is no sensor-relative cap.
+//! Step 2 instead takes the paper's height cap from the *local floor*:
+//! * the overhead limit of a cell is the lowest, over the floor cells within
+//!   [`FLOOR_RADIUS_M`] that have an overhang over open floor (a ceiling, a
+//!   lintel, a shelf), of `max(floor + cap, overhang - OVERHEAD_TOLERANCE_M)`
+//!   (`+inf` where no such floor is near: outdoors, under nothing);
+//! * a cell whose own terrain lies above its limit is not floor but overhead
+//!   (a ceiling seen where the floor under it was not scanned): its points
+//!   above the limit are dropped and its terrain taken from the rest, and it
+//!   is unobserved when none remain;
+//! * `elevation` keeps the heights at most `min(limit, terrain + cap)`.
+//!
+//! Every other cell keeps the terrain of its own points, so stairs, ramps
+//! and raised floors under a ceiling more than the tolerance above them, the
+//! ground around open pits and sites without overhangs are unchanged; only a
+//! surface more than the cap above a nearby floor *and* near or above the
+//! overhang seen over it becomes unobserved. See `overhead_limits` for the
+//! details and `tests/it/ground_truth.rs` for the cases.
 
 use crate::core::cloud::PointCloud;
 use crate::core::eigen3::smallest_eigen_batch;
@@ -44,11 +65,23 @@ pub struct MappingParams {
     /// paper's ceiling-crop range (0.5-1.0 m).
     pub max_height_above_sensor_m: f64,
     /// Ground-truth mode for dense scans of whole environments: when set, the
-    /// height cap is this far above each cell's own `terrain` instead of
-    /// above the sensor (a building has no single sensor height; floors at
-    /// different levels each keep what stands on them, ceilings go). The
-    /// dataset uses 1.6 m: the sensor-relative cap of a robot whose sensor is
-    /// 0.6 m up.
+    /// height cap is this far above the local floor instead of above the
+    /// sensor (a building has no single sensor height; floors at different
+    /// levels each keep what stands on them, ceilings go). The dataset uses
+    /// 1.6 m: the sensor-relative cap of a robot whose sensor is 0.6 m up.
+    ///
+    /// The cap is taken from the local floor, not from each cell's own
+    /// lowest point, so that a ceiling over a floor the scanner did not see
+    /// never becomes terrain: a cell whose own terrain lies more than the
+    /// cap above a floor within [`FLOOR_RADIUS_M`] (4 m) and no more than
+    /// [`OVERHEAD_TOLERANCE_M`] (1 m) below the lowest overhang seen over
+    /// that floor loses its points above that limit (unobserved if none is
+    /// left); `elevation` keeps what lies at most the cap above the cell's
+    /// terrain and below the limit. Elsewhere the cap is this far above the
+    /// cell's own terrain, as before: stairs, ramps and raised floors keep
+    /// their treads under a ceiling at least 1 m above them however much
+    /// they rise within the radius, and so do loads beside a covered pit.
+    /// Details in the module docs ("Ground-truth mode").
     #[serde(default)]
     pub cap_above_terrain_m: Option<f64>,
     /// Radius of the foothold disc for `local_slope` / `local_rough` (m).
@@ -141,7 +174,8 @@ pub struct MappingStats {
     pub points_used: usize,
     /// Points dropped for lying outside the grid.
     pub points_outside_grid: usize,
-    /// Points dropped for lying more than the height cap above the sensor.
+    /// Points dropped for lying more than the height cap above the sensor
+    /// (in ground-truth mode: above the cap over the terrain, or overhead).
     pub points_above_height_cap: usize,
 }
 
@@ -199,7 +233,7 @@ pub fn compute_features_threaded(
         step,
         observed: &mut map.observed,
     };
-    stats.points_above_height_cap += fill_height_layers(&mut bins, params, heights, threads);
+    stats.points_above_height_cap += fill_height_layers(&mut bins, params, grid, heights, threads);
     fit_planes(
         grid,
         elevation,
@@ -342,10 +376,20 @@ struct HeightLayers<'a> {
 }
 
 /// Fills terrain, elevation and step; returns how many points the
-/// terrain-relative cap removed (0 without one).
+/// ground-truth mode's caps removed (0 without them).
+///
+/// Without ground-truth mode `terrain` and `elevation` are the quantiles of
+/// all the cell's heights (the sensor-relative cap was applied when
+/// binning). In ground-truth mode, per cell with overhead limit `L`
+/// ([`overhead_limits`]): `terrain` is the low quantile of its heights; if
+/// that lies above `L` (a ceiling, not a floor), the heights above `L` are
+/// dropped and `terrain` is taken again from the rest (none left: the cell
+/// stays unobserved); `elevation` is the high quantile of the heights at
+/// most `min(L, terrain + cap_above_terrain_m)`.
 fn fill_height_layers(
     bins: &mut HeightBins,
     params: &MappingParams,
+    grid: &GridSpec,
     out: HeightLayers,
     threads: usize,
 ) -> usize {
@@ -358,6 +402,9 @@ fn fill_height_layers(
     let n_cells = terrain.len();
     // Jobs over contiguous cell ranges, each with its own part of the heights.
     let threads = if bins.z.len() < 20_000 { 1 } else { threads };
+    let limits = params
+        .cap_above_terrain_m
+        .map(|cap| overhead_limits(bins, params.terrain_quantile, cap as f32, grid, threads));
     let mut jobs = Vec::new();
     let (mut z_rest, mut t_rest, mut e_rest, mut o_rest) = (
         bins.z.as_mut_slice(),
@@ -376,9 +423,10 @@ fn fill_height_layers(
         let (o, or) = o_rest.split_at_mut(range.len());
         (z_rest, t_rest, e_rest, o_rest) = (zr, tr, er, or);
         let start = &bins.start[range.start..=range.end];
-        jobs.push((start, z, t, e, o));
+        let lim = limits.as_deref().map(|l| &l[range.clone()]);
+        jobs.push((start, lim, z, t, e, o));
     }
-    let capped = run_jobs(jobs, |(start, z, terrain, elevation, observed)| {
+    let capped = run_jobs(jobs, |(start, lim, z, terrain, elevation, observed)| {
         let z0 = start[0] as usize;
         let mut cut = 0;
         for cell in 0..terrain.len() {
@@ -386,23 +434,29 @@ fn fill_height_layers(
             if a == b {
                 continue;
             }
-            let heights = &mut z[a..b];
-            terrain[cell] = quantile_in_place(heights, params.terrain_quantile);
-            let kept = match params.cap_above_terrain_m {
-                Some(cap) => {
-                    let limit = terrain[cell] + cap as f32;
-                    let mut k = 0;
-                    for j in 0..heights.len() {
-                        if heights[j] <= limit {
-                            heights.swap(j, k);
-                            k += 1;
+            let mut heights = &mut z[a..b];
+            let mut t = quantile_in_place(heights, params.terrain_quantile);
+            let kept = match (params.cap_above_terrain_m, lim) {
+                (Some(cap), Some(lim)) => {
+                    let limit = lim[cell];
+                    if t > limit {
+                        // the cell's own terrain is overhead: drop what is
+                        // above the limit and start again from the rest
+                        let k = keep_at_most(heights, limit);
+                        cut += heights.len() - k;
+                        heights = &mut heights[..k];
+                        if k == 0 {
+                            continue; // all overhead: unobserved
                         }
+                        t = quantile_in_place(heights, params.terrain_quantile);
                     }
+                    let k = keep_at_most(heights, limit.min(t + cap as f32));
                     cut += heights.len() - k;
                     k
                 }
-                None => heights.len(),
+                _ => heights.len(),
             };
+            terrain[cell] = t;
             elevation[cell] = quantile_in_place(&mut heights[..kept], params.elevation_quantile);
             observed[cell] = true;
         }
@@ -412,6 +466,195 @@ fn fill_height_layers(
         *s = e - t;
     }
     capped.into_iter().sum()
+}
+
+/// Moves the heights `<= limit` to the front of `v`; returns their count.
+fn keep_at_most(v: &mut [f32], limit: f32) -> usize {
+    let mut k = 0;
+    for j in 0..v.len() {
+        if v[j] <= limit {
+            v.swap(j, k);
+            k += 1;
+        }
+    }
+    k
+}
+
+/// Ground-truth mode: radius of the neighbourhood whose floors set a cell's
+/// overhead limit (m). 4 m: the ceiling over a floor hidden from the
+/// scanner (behind furniture, beyond its range) is dropped up to 4 m from
+/// the nearest floor seen under the same ceiling; on the shared single-scan
+/// room scan a smaller radius leaves more of the far ceiling as terrain
+/// (2.5 m: 108 cells, 4 m: 62, 6 m: 38). Stairs, ramps and raised floors do
+/// not depend on it (see [`OVERHEAD_TOLERANCE_M`]).
+pub const FLOOR_RADIUS_M: f64 = 4.0;
+
+/// Ground-truth mode: side of the square blocks the neighbourhood is
+/// computed on (m): a cell's neighbourhood is every block whose centre lies
+/// within [`FLOOR_RADIUS_M`] of the centre of the cell's block (a cell's own
+/// disc to within half a block diagonal, 0.35 m).
+pub const FLOOR_BLOCK_M: f64 = 0.5;
+
+/// Ground-truth mode: an overhang is seen over a floor cell only where
+/// nothing lies between this height above the floor (m) and the cap, in
+/// the cell and in its 8 neighbours: a ceiling over open floor, not the
+/// continuous face of a wall, a pillar, a pit side, nor the foot of a
+/// container whose top shares the cell while its side falls in the next.
+pub const OVERHANG_GAP_M: f64 = 0.3;
+
+/// Ground-truth mode: a surface up to this far below the lowest overhang
+/// seen over a nearby floor (m), and more than the cap above that floor,
+/// is overhead. 1 m: lamps, ducts and beams hanging below a ceiling count as
+/// the ceiling, while a stair tread, a ramp, a raised floor or a load stays
+/// terrain under any ceiling more than 1 m above it (stairs need 2 m of
+/// headroom), however far it rises above the lower floor. Under a low
+/// overhang (a door lintel 2 m up, a 2.6 m office ceiling) the limit is the
+/// floor plus the cap, so a box stacked higher than the cap loses its top
+/// (unobserved), as a crop at the cap would.
+pub const OVERHEAD_TOLERANCE_M: f64 = 1.0;
+
+/// Ground-truth mode: the height per cell (map frame, m) above which its
+/// points are overhead and dropped, `+inf` where nothing is.
+///
+/// Per cell `n` with points, from its raw heights (before any cap):
+/// `t(n)`, their `terrain_quantile`; `o(n)`, the lowest height more than
+/// `cap` above `t(n)`, counted only when no height of `n` or of its 8
+/// neighbours lies between `t(n) + OVERHANG_GAP_M` and `t(n) + cap` (an
+/// overhang over open floor);
+/// and the floor's limit `h(n) = max(t(n) + cap, o(n) - OVERHEAD_TOLERANCE_M)`
+/// (`+inf` without such an overhang). A cell's limit is the minimum of `h`
+/// over its neighbourhood ([`FLOOR_RADIUS_M`], on blocks of
+/// [`FLOOR_BLOCK_M`]). So a point is overhead when it lies more than `cap`
+/// above a floor within the radius and at most the tolerance below an
+/// overhang seen over that floor: a ceiling above a hidden floor, but not a
+/// stair tread, a ramp, a raised floor or a load on it under a high ceiling,
+/// nor the ground around an open pit (nothing overhangs there).
+///
+/// Reorders each cell's heights (keeping the set).
+fn overhead_limits(
+    bins: &mut HeightBins,
+    terrain_quantile: f64,
+    cap: f32,
+    grid: &GridSpec,
+    threads: usize,
+) -> Vec<f32> {
+    let n_cells = grid.cell_count();
+    let (gap, tol) = (OVERHANG_GAP_M as f32, OVERHEAD_TOLERANCE_M as f32);
+    // per cell: its own terrain and the overhang over it (+inf if none)
+    let mut own = vec![f32::NAN; n_cells];
+    let mut over = vec![f32::INFINITY; n_cells];
+    let mut jobs = Vec::new();
+    let (mut z_rest, mut t_rest, mut o_rest) = (
+        bins.z.as_mut_slice(),
+        own.as_mut_slice(),
+        over.as_mut_slice(),
+    );
+    for range in split_even(n_cells, threads) {
+        let (z_lo, z_hi) = (
+            bins.start[range.start] as usize,
+            bins.start[range.end] as usize,
+        );
+        let (z, zr) = z_rest.split_at_mut(z_hi - z_lo);
+        let (t, tr) = t_rest.split_at_mut(range.len());
+        let (o, or) = o_rest.split_at_mut(range.len());
+        (z_rest, t_rest, o_rest) = (zr, tr, or);
+        jobs.push((&bins.start[range.start..=range.end], z, t, o));
+    }
+    run_jobs(jobs, |(start, z, own, over)| {
+        let z0 = start[0] as usize;
+        for cell in 0..own.len() {
+            let (a, b) = (start[cell] as usize - z0, start[cell + 1] as usize - z0);
+            if a == b {
+                continue;
+            }
+            let heights = &mut z[a..b];
+            let t = quantile_in_place(heights, terrain_quantile);
+            own[cell] = t;
+            let (gap_top, cap_top) = (t + gap, t + cap);
+            let mut lowest = f32::INFINITY;
+            for &v in heights.iter() {
+                if v > cap_top {
+                    lowest = lowest.min(v);
+                } else if v > gap_top {
+                    lowest = f32::INFINITY; // something stands between
+                    break;
+                }
+            }
+            over[cell] = lowest;
+        }
+    });
+    // A floor's limit, where nothing lies in its band (gap to cap above its
+    // terrain) in its 8 neighbours either: at the foot of a box, a
+    // container or a wall the cell may hold the ground and the top but not
+    // the side between them, which then lies in a neighbour.
+    let n = grid.cells_per_side;
+    let mut h = vec![f32::INFINITY; n_cells];
+    let (bins, own, over) = (&*bins, &own, &over);
+    let mut rest = h.as_mut_slice();
+    let mut jobs = Vec::new();
+    for r in split_even(n, threads) {
+        let (mine, others) = rest.split_at_mut(r.len() * n);
+        rest = others;
+        jobs.push((r, mine));
+    }
+    run_jobs(jobs, |(rows, h)| {
+        for r in rows.clone() {
+            for c in 0..n {
+                let i = r * n + c;
+                if !over[i].is_finite() {
+                    continue;
+                }
+                let (lo, hi) = (own[i] + gap, own[i] + cap);
+                let open = (r.saturating_sub(1)..(r + 2).min(n)).all(|rr| {
+                    (c.saturating_sub(1)..(c + 2).min(n)).all(|cc| {
+                        let j = rr * n + cc;
+                        let z = &bins.z[bins.start[j] as usize..bins.start[j + 1] as usize];
+                        z.iter().all(|&v| !(v > lo && v <= hi))
+                    })
+                });
+                if open {
+                    h[(r - rows.start) * n + c] = hi.max(over[i] - tol);
+                }
+            }
+        }
+    });
+    // minimum per block, then over the blocks of each block's disc
+    let bc = ((FLOOR_BLOCK_M / grid.cell_size_m).round() as usize).max(1);
+    let nb = n.div_ceil(bc);
+    let mut block = vec![f32::INFINITY; nb * nb];
+    for r in 0..n {
+        let row = &h[r * n..(r + 1) * n];
+        let brow = &mut block[(r / bc) * nb..(r / bc + 1) * nb];
+        for (c, &v) in row.iter().enumerate() {
+            let b = &mut brow[c / bc];
+            *b = b.min(v);
+        }
+    }
+    let (reach, half) = disc(FLOOR_RADIUS_M, bc as f64 * grid.cell_size_m);
+    let mut near = vec![f32::INFINITY; nb * nb];
+    for br in 0..nb {
+        for (i, &w) in half.iter().enumerate() {
+            let rr = (br + i).wrapping_sub(reach);
+            if rr >= nb {
+                continue;
+            }
+            let src = &block[rr * nb..(rr + 1) * nb];
+            for bcol in 0..nb {
+                let lo = bcol.saturating_sub(w);
+                let hi = (bcol + w + 1).min(nb);
+                let m = src[lo..hi].iter().copied().fold(f32::INFINITY, f32::min);
+                let d = &mut near[br * nb + bcol];
+                *d = d.min(m);
+            }
+        }
+    }
+    for r in 0..n {
+        let nrow = &near[(r / bc) * nb..(r / bc + 1) * nb];
+        for (c, v) in h[r * n..(r + 1) * n].iter_mut().enumerate() {
+            *v = nrow[c / bc];
+        }
+    }
+    h
 }
 
 /// The `q` quantile of `v` by nearest rank on `round(q * (len - 1))`;
@@ -797,6 +1040,64 @@ fn acos_unit(x: f64) -> f64 {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
+    /// A 3 m floor at z = 0 (4 points per 0.1 m cell) except the cell at
+    /// (1.05, 1.05), which holds a surface 2.5 m up instead, and a ceiling
+    /// at `ceiling` over all of it.
+    fn floor_and_ceiling(ceiling: Option<f32>) -> PointCloud {
+        let mut xyz = Vec::new();
+        for i in 0..60 {
+            for j in 0..60 {
+                let (x, y) = (-1.475 + 0.05 * i as f32, -1.475 + 0.05 * j as f32);
+                let raised = (1.0..1.1).contains(&x) && (1.0..1.1).contains(&y);
+                xyz.push([x, y, if raised { 2.5 } else { 0.0 }]);
+                if let Some(z) = ceiling {
+                    xyz.push([x, y, z]);
+                }
+            }
+        }
+        PointCloud::from_xyz(xyz)
+    }
+
+    #[test]
+    fn overhead_limits_come_from_the_floors_and_the_overhangs_over_them() {
+        let grid = GridSpec::new(3.0, 0.1).unwrap();
+        let id = Isometry3::identity();
+        // ceiling 2.6 m: the floor plus the cap; 4 m: 1 m below the ceiling
+        for (ceiling, want) in [
+            (Some(2.6f32), 1.6f32),
+            (Some(4.0), 3.0),
+            (None, f32::INFINITY),
+        ] {
+            let cloud = floor_and_ceiling(ceiling);
+            let (mut bins, _) = bin_heights(&cloud, &id, &grid, f64::INFINITY, 1);
+            let limits = overhead_limits(&mut bins, 0.01, 1.6, &grid, 1);
+            assert!(
+                limits.iter().all(|&l| l == want),
+                "{ceiling:?}: want {want}"
+            );
+            let params = MappingParams {
+                cap_above_terrain_m: Some(1.6),
+                ..MappingParams::default()
+            };
+            let (map, _) = compute_features(&cloud, &id, &grid, &params).unwrap();
+            let i = grid
+                .cell_of(1.05, 1.05)
+                .map(|(r, c)| grid.index(r, c))
+                .unwrap();
+            // the surface 2.5 m up is overhead under the low ceiling only
+            let seen = map.observed[i];
+            assert_eq!(seen, ceiling != Some(2.6), "{ceiling:?}");
+            if seen {
+                assert_eq!(
+                    map.layer(crate::core::feature_map::Feature::Terrain)[i],
+                    2.5
+                );
+            }
+        }
+    }
+
     #[test]
     fn acos_unit_matches_libm() {
         for i in 0..=10_000 {

@@ -28,11 +28,30 @@
 //! Variances therefore never grow, and equal-σ predictions converge to their
 //! mean. Prediction cells with a NaN mean or a non-finite stddev are
 //! skipped, so unobserved input never erases what the map knows.
+//!
+//! # Correlated errors: the variance floor
+//! The update above assumes that each prediction's error is independent of
+//! the map's. Predictions of consecutive scans are not: the same network
+//! looks at nearly the same points of the same place, so most of its error
+//! (a bias on a surface it misreads) repeats. If any two predictions' errors
+//! have correlation `ρ`, the mean of `N` of them, each of variance `σ²`, has
+//! variance `σ² (ρ + (1 - ρ) / N)`, which tends to `ρ σ²`, not to 0: the
+//! plain filter, whose `σ̂²` shrinks as `σ² / N`, becomes overconfident
+//! exactly where it has seen a place most often. So the fused variance is
+//! never taken below `ρ σ²`, `σ²` being the variance of the prediction
+//! being fused ([`FusedMap::set_error_correlation`], default
+//! [`DEFAULT_ERROR_CORRELATION`]; 0 gives the paper's filter), and still
+//! never above `σ̂²` (variances never grow). The mean update is unchanged.
 
 use crate::core::feature_map::{FEATURE_COUNT, Feature, FeatureMap};
 use crate::core::grid::GridSpec;
 use crate::error::{Error, Result};
 use nalgebra::Isometry3;
+
+/// Default correlation of the errors of successive predictions of one cell
+/// (the variance floor of the module doc): 0.5, so fusing many scans of a
+/// place shrinks its stddev by at most √2 below a single prediction's.
+pub const DEFAULT_ERROR_CORRELATION: f32 = 0.5;
 
 /// Counts of one update, for logs and metrics.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -58,6 +77,9 @@ pub struct FusedMap {
     /// Where map cell `(r, c)` is stored: at row `(r + origin[0]) % n`,
     /// column `(c + origin[1]) % n` of each `n x n` layer.
     origin: [usize; 2],
+    /// Correlation of successive predictions' errors, in [0, 1]: the fused
+    /// variance never goes below this times the fused prediction's variance.
+    error_correlation: f32,
     /// Per-update buffers, kept between updates (no allocation per update).
     scratch: Scratch,
 }
@@ -93,8 +115,26 @@ impl FusedMap {
             var: vec![f32::INFINITY; FEATURE_COUNT * cells],
             count: vec![0; cells],
             origin: [0, 0],
+            error_correlation: DEFAULT_ERROR_CORRELATION,
             scratch: Scratch::default(),
         })
+    }
+
+    /// Sets the assumed correlation `ρ` of successive predictions' errors
+    /// (module doc): the fused variance never goes below `ρ σ²` of the
+    /// prediction being fused. `ρ` must lie in [0, 1]; 0 is the paper's
+    /// filter, 1 never lets a map be surer than its latest prediction.
+    pub fn set_error_correlation(&mut self, rho: f32) -> Result<()> {
+        if !(0.0..=1.0).contains(&rho) {
+            return Err(Error::invalid("error_correlation", format!("must lie in [0, 1], got {rho}")));
+        }
+        self.error_correlation = rho;
+        Ok(())
+    }
+
+    /// The assumed correlation of successive predictions' errors.
+    pub fn error_correlation(&self) -> f32 {
+        self.error_correlation
     }
 
     /// The map's current grid (world frame).
@@ -294,6 +334,7 @@ impl FusedMap {
             };
             let state = State {
                 n,
+                rho: self.error_correlation,
                 origin: self.origin,
                 mean: &mut self.mean[k * cells..(k + 1) * cells],
                 var: &mut self.var[k * cells..(k + 1) * cells],
@@ -442,6 +483,8 @@ struct Layer<'a> {
 struct State<'a> {
     /// Map cells per side.
     n: usize,
+    /// The variance floor's error correlation.
+    rho: f32,
     /// The ring buffers' origin (see [`FusedMap`]).
     origin: [usize; 2],
     mean: &'a mut [f32],
@@ -483,6 +526,7 @@ fn update_layer_avx512(state: State, layer: &Layer, placement: &Placement) {
 fn update_layer_portable(state: State, layer: &Layer, placement: &Placement) {
     let State {
         n,
+        rho,
         origin: [o_r, o_c],
         mean,
         var,
@@ -520,6 +564,7 @@ fn update_layer_portable(state: State, layer: &Layer, placement: &Placement) {
                 &mut var[cells.clone()],
                 &zv[lo - c0..hi - c0],
                 &mut updated[cells],
+                rho,
             );
         }
     }
@@ -594,7 +639,7 @@ fn gather_row(
 /// cells with a finite measurement `(z, σ)` are fused, others keep their
 /// state.
 #[inline(always)]
-fn kalman_row(mean: &mut [f32], var: &mut [f32], zv: &[[f32; 2]], updated: &mut [bool]) {
+fn kalman_row(mean: &mut [f32], var: &mut [f32], zv: &[[f32; 2]], updated: &mut [bool], rho: f32) {
     let n = mean.len();
     let (var, zv, updated) = (&mut var[..n], &zv[..n], &mut updated[..n]);
     for i in 0..n {
@@ -604,11 +649,12 @@ fn kalman_row(mean: &mut [f32], var: &mut [f32], zv: &[[f32; 2]], updated: &mut 
         let valid = z.is_finite() & v.is_finite() & s.is_finite();
         let seen = v_hat.is_finite();
         // one division: gain = v̂ / (v̂ + v), v̂' = v̂ v / (v̂ + v) = gain v,
-        // capped by both variances so rounding can never make it grow
+        // not below the correlation floor rho v, and capped by both
+        // variances so neither rounding nor the floor can make it grow
         let gain = v_hat / (v_hat + v);
         let new_mean = if seen { m_hat + gain * (z - m_hat) } else { z };
         let new_var = if seen {
-            (gain * v).min(v).min(v_hat)
+            (gain * v).max(rho * v).min(v).min(v_hat)
         } else {
             v
         };

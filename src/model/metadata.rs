@@ -60,6 +60,12 @@ pub struct ModelMetadata {
     pub grid: ModelGrid,
     /// The input.
     pub pillar: ModelPillar,
+    /// Post-hoc stddev calibration (model 2.0 on): feature name -> factor
+    /// applied to the graph's stddev output, fitted on the validation split
+    /// by `python -m unrealnet_train.calibrate`. `None` (older models, or
+    /// JSON null): factor 1.
+    #[serde(default)]
+    pub sigma_scale: Option<std::collections::BTreeMap<String, f64>>,
     /// Everything else (inputs, outputs, training, dataset hash), kept as is.
     #[serde(flatten)]
     pub extra: serde_json::Map<String, serde_json::Value>,
@@ -84,6 +90,12 @@ impl ModelMetadata {
     }
 
     /// The model's grid as a [`GridSpec`].
+    /// The stddev factor per feature, in [`Feature::ALL`] order (all 1
+    /// without a calibration). [`ModelMetadata::check`] has validated them.
+    pub fn sigma_factors(&self) -> [f32; crate::core::feature_map::FEATURE_COUNT] {
+        Feature::ALL.map(|f| self.sigma_scale.as_ref().and_then(|m| m.get(f.name())).map_or(1.0, |&s| s as f32))
+    }
+
     pub fn grid_spec(&self) -> GridSpec {
         GridSpec {
             cell_size_m: self.grid.cell_size_m,
@@ -121,6 +133,18 @@ impl ModelMetadata {
                 format!("{} x {} cells of {} m centred at {:?}", grid.cells_per_side, grid.cells_per_side, grid.cell_size_m, grid.centre_xy_m),
             ));
         }
+        if let Some(scales) = &self.sigma_scale {
+            for f in Feature::ALL {
+                match scales.get(f.name()) {
+                    Some(s) if s.is_finite() && (0.01..=100.0).contains(s) => {}
+                    Some(s) => return Err(mismatch(&format!("sigma_scale.{}", f.name()), "a factor in [0.01, 100]".into(), s.to_string())),
+                    None => return Err(mismatch("sigma_scale", format!("a factor for `{}`", f.name()), format!("{:?}", scales.keys().collect::<Vec<_>>()))),
+                }
+            }
+            if let Some(k) = scales.keys().find(|k| Feature::ALL.iter().all(|f| f.name() != k.as_str())) {
+                return Err(mismatch("sigma_scale", "only the seven features".into(), format!("an unknown key `{k}`")));
+            }
+        }
         if self.pillar.version != PILLAR_VERSION {
             return Err(mismatch("pillar.version", PILLAR_VERSION.to_string(), self.pillar.version.to_string()));
         }
@@ -141,6 +165,7 @@ mod tests {
             features,
             grid: ModelGrid { cell_size_m: 0.05, cells_per_side: 140, centre_xy_m: [0.0, 0.0] },
             pillar: ModelPillar { version: PILLAR_VERSION, z_min_m: -4.0, z_max_m: 4.0 },
+            sigma_scale: None,
             extra: Default::default(),
         }
     }
@@ -152,6 +177,25 @@ mod tests {
         let other = GridSpec { cells_per_side: 100, ..GridSpec::default() };
         let e = m.check(&other, "m.onnx").unwrap_err().to_string();
         assert!(e.contains("grid") && e.contains("100 x 100") && e.contains("140 x 140"), "{e}");
+    }
+
+    #[test]
+    fn sigma_scale_is_validated_and_defaults_to_one() {
+        let mut m = sample();
+        assert_eq!(m.sigma_factors(), [1.0; 7]);
+        let mut scales: std::collections::BTreeMap<String, f64> = Feature::ALL.iter().map(|f| (f.name().to_string(), 1.5)).collect();
+        scales.insert("slope".into(), 2.0);
+        m.sigma_scale = Some(scales.clone());
+        assert!(m.check(&GridSpec::default(), "m").is_ok());
+        assert_eq!(m.sigma_factors()[Feature::Slope.index()], 2.0);
+        scales.insert("slope".into(), f64::NAN);
+        m.sigma_scale = Some(scales.clone());
+        let e = m.check(&GridSpec::default(), "m").unwrap_err().to_string();
+        assert!(e.contains("sigma_scale.slope"), "{e}");
+        scales.remove("slope");
+        m.sigma_scale = Some(scales);
+        let e = m.check(&GridSpec::default(), "m").unwrap_err().to_string();
+        assert!(e.contains("sigma_scale") && e.contains("slope"), "{e}");
     }
 
     #[test]

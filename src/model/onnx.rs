@@ -22,7 +22,8 @@ pub const OUTPUT_MEAN: &str = "mean";
 /// `[1, 7, N, N]` standard deviations.
 pub const OUTPUT_STDDEV: &str = "stddev";
 
-/// A prediction for one cloud.
+/// A prediction for one cloud. The stddevs carry the model's calibration
+/// (metadata `sigma_scale`).
 #[derive(Debug, Clone)]
 pub struct Prediction {
     /// Means and stddevs on the model's grid in `G`; `observed` marks cells
@@ -38,6 +39,17 @@ pub struct Prediction {
     pub preprocess_ms: f64,
     /// Network time, ms.
     pub inference_ms: f64,
+}
+
+/// Multiplies each feature's stddev layer (`cells` values each, feature
+/// order) by its factor: the model's post-hoc calibration (metadata
+/// `sigma_scale`).
+fn apply_sigma_scale(stddev: &mut [f32], factors: &[f32; FEATURE_COUNT], cells: usize) {
+    for (layer, &factor) in stddev.chunks_exact_mut(cells).zip(factors) {
+        if factor != 1.0 {
+            layer.iter_mut().for_each(|s| *s *= factor);
+        }
+    }
 }
 
 /// A loaded ONNX model. Inference is serialised through one session (the
@@ -144,7 +156,8 @@ impl Model {
             ));
         }
         let t = Instant::now();
-        let (mean, stddev) = self.run(&pillars)?;
+        let (mean, mut stddev) = self.run(&pillars)?;
+        apply_sigma_scale(&mut stddev, &self.metadata.sigma_factors(), self.spec.grid.cell_count());
         let inference_ms = t.elapsed().as_secs_f64() * 1e3;
         let grid = self.spec.grid;
         let mut observed = vec![false; grid.cell_count()];
@@ -180,5 +193,24 @@ impl Model {
             Ok(data.to_vec())
         };
         Ok((take(OUTPUT_MEAN)?, take(OUTPUT_STDDEV)?))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sigma_scale_multiplies_each_feature_layer_by_its_factor() {
+        let cells = 3;
+        let mut sd: Vec<f32> = (0..FEATURE_COUNT * cells).map(|i| 1.0 + i as f32).collect();
+        let before = sd.clone();
+        let mut factors = [1.0f32; FEATURE_COUNT];
+        factors[2] = 2.0;
+        factors[6] = 0.5;
+        apply_sigma_scale(&mut sd, &factors, cells);
+        for (i, (a, b)) in sd.iter().zip(&before).enumerate() {
+            assert_eq!(*a, b * factors[i / cells], "value {i}");
+        }
     }
 }

@@ -148,7 +148,9 @@ impl Service {
                 what: format!("already tracking {} robots (limits.max_robots); `{id}` refused", robots.len()),
             });
         }
-        let robot = Arc::new(Robot::new(id, FusedMap::new(self.fused_grid)?));
+        let mut map = FusedMap::new(self.fused_grid)?;
+        map.set_error_correlation(self.config.fusion.error_correlation)?;
+        let robot = Arc::new(Robot::new(id, map));
         robots.insert(id.to_string(), robot.clone());
         drop(robots);
         self.spawn_worker(robot.clone());

@@ -60,8 +60,15 @@ pub struct DatasetParams {
     pub grid: GridSpec,
     /// Mapping parameters of the ground truth (with a terrain-relative cap).
     pub mapping: MappingParams,
-    /// Sensor height above the terrain under it (m), sampled uniformly.
+    /// Sensor height above the terrain under it (m), sampled uniformly:
+    /// 0.3-2.0 m covers legged robots (0.3-0.8 m), wheeled platforms and
+    /// cars (1.5-2.0 m). Where something overhangs the pose cell the upper
+    /// end is lowered to stay `headroom_margin_m` below it (see
+    /// [`Prepared::headroom_m`]).
     pub sensor_height_m: [f64; 2],
+    /// Smallest gap between the sensor and anything above it (m).
+    #[serde(default = "default_headroom_margin_m")]
+    pub headroom_margin_m: f64,
     /// Largest roll and pitch (deg), each sampled uniformly in ±this.
     pub max_tilt_deg: f64,
     /// Free space: largest step of a cell a robot can stand on (m).
@@ -86,7 +93,8 @@ impl Default for DatasetParams {
                 cap_above_terrain_m: Some(1.6),
                 ..MappingParams::default()
             },
-            sensor_height_m: [0.4, 0.8],
+            sensor_height_m: [0.3, 2.0],
+            headroom_margin_m: default_headroom_margin_m(),
             max_tilt_deg: 5.0,
             free_max_step_m: 0.1,
             free_max_slope_rad: 20f64.to_radians(),
@@ -97,6 +105,14 @@ impl Default for DatasetParams {
         }
     }
 }
+
+fn default_headroom_margin_m() -> f64 {
+    0.15
+}
+
+/// Points less than this far above a cell's terrain are its ground (m), not
+/// an overhang, when measuring headroom.
+const OVERHANG_MIN_M: f32 = 0.3;
 
 /// An environment prepared for sampling: its dense points, ground-truth map
 /// and free space.
@@ -114,6 +130,10 @@ pub struct Prepared {
     pub split_x_m: f64,
     /// Width of the buffer before it, which belongs to neither region (m).
     pub buffer_m: f64,
+    /// Per ground-truth cell: height above its terrain of the lowest dense
+    /// point more than 0.3 m above it (a table top, a shelf, a pipe, a
+    /// ceiling), infinite where nothing overhangs (m).
+    pub headroom_m: Vec<f32>,
 }
 
 impl Prepared {
@@ -140,9 +160,16 @@ impl Prepared {
         let (truth, _) = compute_features(cloud, &Isometry3::identity(), &grid, &params.mapping)?;
         let free = free_space(&truth, params);
         let mut per_cell = vec![0u32; grid.cell_count()];
+        let mut headroom_m = vec![f32::INFINITY; grid.cell_count()];
+        let terrain = truth.layer(Feature::Terrain);
         for p in &cloud.xyz {
             if let Some((r, c)) = grid.cell_of(f64::from(p[0]), f64::from(p[1])) {
-                per_cell[grid.index(r, c)] += 1;
+                let i = grid.index(r, c);
+                per_cell[i] += 1;
+                let above = p[2] - terrain[i];
+                if above > OVERHANG_MIN_M && above < headroom_m[i] {
+                    headroom_m[i] = above;
+                }
             }
         }
         let mut counts: Vec<u32> = per_cell.into_iter().filter(|&c| c > 0).collect();
@@ -156,6 +183,7 @@ impl Prepared {
             split_x_m: lo[0] + params.train_fraction * (hi[0] - lo[0]),
             buffer_m: params.split_buffer_m,
             truth,
+            headroom_m,
         })
     }
 
@@ -175,11 +203,20 @@ impl Prepared {
         split == Split::All || self.region_of(x_m) == Some(split)
     }
 
-    /// Ground-truth cells where a pose of `split` may stand.
-    pub fn pose_cells(&self, split: Split) -> Vec<usize> {
+    /// Highest sensor height above the terrain of `cell` that keeps
+    /// `params.headroom_margin_m` below any overhang (m), at most the top of
+    /// `params.sensor_height_m`.
+    pub fn max_sensor_height_m(&self, cell: usize, params: &DatasetParams) -> f64 {
+        (f64::from(self.headroom_m[cell]) - params.headroom_margin_m).min(params.sensor_height_m[1])
+    }
+
+    /// Ground-truth cells where a pose of `split` may stand: free, and with
+    /// room above for the lowest sensor height.
+    pub fn pose_cells(&self, split: Split, params: &DatasetParams) -> Vec<usize> {
         let g = &self.truth.grid;
         (0..g.cell_count())
             .filter(|&i| self.free[i])
+            .filter(|&i| self.max_sensor_height_m(i, params) >= params.sensor_height_m[0])
             .filter(|&i| {
                 let [x, _] = g.cell_centre(i / g.cells_per_side, i % g.cells_per_side);
                 self.in_split(x, split)
@@ -246,6 +283,8 @@ pub struct Sample {
     pub input_observed: Vec<u8>,
     /// The sensor's pose in the environment.
     pub world_from_sensor: Isometry3<f64>,
+    /// The sensor's height above the ground-truth terrain of its pose cell (m).
+    pub sensor_height_m: f32,
     /// What the noising did.
     pub noise: NoiseReport,
     /// Range image before noising (for previews), `beams x columns`, m.
@@ -275,7 +314,8 @@ pub fn generate_sample(
     let cell = pose_cells[rng.below(pose_cells.len() as u64) as usize];
     let [cx, cy] = g.cell_centre(cell / g.cells_per_side, cell % g.cells_per_side);
     let (x, y) = (cx + rng.range(-0.5, 0.5) * g.cell_size_m, cy + rng.range(-0.5, 0.5) * g.cell_size_m);
-    let z = f64::from(env.truth.layer(Feature::Terrain)[cell]) + rng.range(params.sensor_height_m[0], params.sensor_height_m[1]);
+    let height_m = rng.range(params.sensor_height_m[0], env.max_sensor_height_m(cell, params).max(params.sensor_height_m[0]));
+    let z = f64::from(env.truth.layer(Feature::Terrain)[cell]) + height_m;
     let tilt = params.max_tilt_deg.to_radians();
     let (roll, pitch, yaw) = (rng.range(-tilt, tilt), rng.range(-tilt, tilt), rng.range(-std::f64::consts::PI, std::f64::consts::PI));
     let world_from_sensor = Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(roll, pitch, yaw));
@@ -310,6 +350,7 @@ pub fn generate_sample(
         label_mask,
         input_observed,
         world_from_sensor,
+        sensor_height_m: height_m as f32,
         noise,
         range_clean,
         range_noised: scan.range_m,

@@ -1,6 +1,11 @@
 //! The paper's noising pipeline (Appendix, Table "noising_params"), applied
-//! to a simulated scan in range-image space, in the paper's order:
+//! to a simulated scan in range-image space, in the paper's order, after the
+//! sensor's own scan pattern and followed by the sensor's own range noise:
 //!
+//! 0. **scan pattern** (sensors with [`ScanPattern::NonRepetitive`] only,
+//!    e.g. `mid360`): keep the pixels this scan samples
+//!    ([`LidarModel::pattern_mask`], one draw of `rng` seeds it). This is
+//!    the sensor's geometry, not noise: it runs with `clean` too;
 //! 1. **ceiling crop** (p = 0.5): drop returns more than `Δz_max ~ U[0.5, 1.0]`
 //!    m above the sensor (z of the gravity-aligned frame);
 //! 2. **robot mask** (p = 0.8): drop returns in one of four masks of legged
@@ -8,23 +13,39 @@
 //! 3. **salt and pepper** (p = 1.0): each range is kept with probability
 //!    `p_r = 0.999`, else replaced by `U(0, r_max = 10 m)`;
 //! 4. **range noise** (p = 1.0): `r += N(0, σ = m r + c)`, `c = 0`,
-//!    `m ~ U[0.001, 0.01]` per scan.
+//!    `m ~ U[0.001, 0.01]` per scan;
+//! 5. **sensor range noise** (p = `sensor_noise_p`, 1.0; not in the paper):
+//!    `r += N(0, σ_s)` with `σ_s = sqrt(σ_model² - σ_ref²)` (0 when
+//!    negative), `σ_model` the model's datasheet precision
+//!    ([`LidarModel::range_noise_m`]) and `σ_ref = sensor_noise_reference_m`
+//!    (1.5 cm, the Ouster OS1's). The paper tuned stage 4 to make scans look
+//!    like its Ouster's (it cites the Ouster datasheet), so stage 4 already
+//!    stands for `σ_ref`; this stage adds only what a noisier sensor has
+//!    beyond it (VLP-16 2.6 cm, Mid-360 1.3 cm, Ouster and XT32 nothing: a
+//!    more precise sensor cannot be made so by adding noise). Where `σ_s` is
+//!    0 the stage draws nothing, so Ouster scans are those of the paper's
+//!    pipeline bit for bit. `sensor_noise_reference_m = 0` adds each
+//!    sensor's full datasheet noise on top of stage 4.
 //!
-//! Moving a return along its ray keeps its direction. Ranges that noise
-//! pushes below the sensor's minimum are dropped (as a real sensor reports
-//! nothing there), and counted.
+//! `clean` skips stages 1 to 5. Moving a return along its ray keeps its
+//! direction. Ranges that noise pushes below the sensor's minimum are dropped
+//! (as a real sensor reports nothing there), and counted.
 
 use crate::sim::lidar::{LidarModel, Scan};
+#[cfg(doc)]
+use crate::sim::lidar::ScanPattern;
 use crate::sim::rng::Rng;
 use crate::error::{Error, Result};
 use nalgebra::UnitQuaternion;
 use serde::{Deserialize, Serialize};
 
-/// Parameters of all four stages; defaults are the paper's table.
+/// Parameters of the noising stages; defaults are the paper's table (stages
+/// 1-4) and, for the sensor's own noise (stage 5), the Ouster OS1 reference.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct NoiseConfig {
-    /// Skip every stage (the paper's "no-aug" ablation).
+    /// Skip stages 1-5 (the paper's "no-aug" ablation; a sensor's scan
+    /// pattern, stage 0, still applies).
     pub clean: bool,
     /// Probability of applying the ceiling crop to a scan.
     pub ceiling_p: f64,
@@ -44,6 +65,21 @@ pub struct NoiseConfig {
     pub range_noise_c_m: f64,
     /// Range of the proportional part `m` of the noise stddev (per metre).
     pub range_noise_m: [f64; 2],
+    /// Probability of applying the sensor's own range noise (stage 5).
+    #[serde(default = "default_sensor_noise_p")]
+    pub sensor_noise_p: f64,
+    /// The range noise stddev stage 4 already stands for (m): stage 5 adds
+    /// `sqrt(σ_model² - this²)`.
+    #[serde(default = "default_sensor_noise_reference_m")]
+    pub sensor_noise_reference_m: f64,
+}
+
+fn default_sensor_noise_p() -> f64 {
+    1.0
+}
+
+fn default_sensor_noise_reference_m() -> f64 {
+    0.015
 }
 
 impl Default for NoiseConfig {
@@ -59,6 +95,8 @@ impl Default for NoiseConfig {
             range_noise_p: 1.0,
             range_noise_c_m: 0.0,
             range_noise_m: [0.001, 0.01],
+            sensor_noise_p: default_sensor_noise_p(),
+            sensor_noise_reference_m: default_sensor_noise_reference_m(),
         }
     }
 }
@@ -72,6 +110,7 @@ impl NoiseConfig {
             ("salt_pepper_p", self.salt_pepper_p),
             ("salt_pepper_keep_p", self.salt_pepper_keep_p),
             ("range_noise_p", self.range_noise_p),
+            ("sensor_noise_p", self.sensor_noise_p),
         ] {
             if !(0.0..=1.0).contains(&p) {
                 return Err(Error::invalid(format!("noise.{name}"), format!("is a probability, got {p}")));
@@ -84,6 +123,12 @@ impl NoiseConfig {
         }
         if self.salt_pepper_r_max_m.is_nan() || self.salt_pepper_r_max_m <= 0.0 || self.range_noise_c_m.is_nan() || self.range_noise_c_m < 0.0 {
             return Err(Error::invalid("noise", "salt_pepper_r_max_m must be > 0 and range_noise_c_m >= 0"));
+        }
+        if !(self.sensor_noise_reference_m >= 0.0 && self.sensor_noise_reference_m.is_finite()) {
+            return Err(Error::invalid(
+                "noise.sensor_noise_reference_m",
+                format!("must be a finite stddev >= 0 m, got {}", self.sensor_noise_reference_m),
+            ));
         }
         Ok(())
     }
@@ -159,7 +204,11 @@ impl RobotMask {
 /// What the pipeline did to one scan.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct NoiseReport {
-    /// Returns before noising.
+    /// Returns the scan pattern (stage 0) removed: pixels this scan did not
+    /// sample.
+    #[serde(default)]
+    pub pattern_removed: usize,
+    /// Returns before noising (after the scan pattern).
     pub returns_in: usize,
     /// `Δz_max` when the ceiling crop ran.
     pub ceiling_dz_max_m: Option<f64>,
@@ -175,6 +224,9 @@ pub struct NoiseReport {
     pub salt_pepper_replaced: usize,
     /// The range-noise slope `m` when range noise ran.
     pub range_noise_m: Option<f64>,
+    /// The stddev of the sensor's own range noise when stage 5 ran (m).
+    #[serde(default)]
+    pub sensor_noise_m: Option<f64>,
     /// Returns dropped because noise moved them below the minimum range.
     pub below_min_range: usize,
     /// Returns after noising.
@@ -190,7 +242,22 @@ pub fn apply(
     level_from_sensor: &UnitQuaternion<f64>,
     rng: &mut Rng,
 ) -> NoiseReport {
+    let drop = |scan: &mut Scan, i: usize| {
+        scan.range_m[i] = 0.0;
+        scan.xyz_sensor[i] = [0.0; 3];
+    };
+    // 0. the sensor's scan pattern (not noise: also when clean)
+    let mut pattern_removed = 0;
+    if let Some(mask) = model.pattern_mask(rng) {
+        for (i, sampled) in mask.into_iter().enumerate() {
+            if !sampled && scan.range_m[i] > 0.0 {
+                drop(scan, i);
+                pattern_removed += 1;
+            }
+        }
+    }
     let mut rep = NoiseReport {
+        pattern_removed,
         returns_in: scan.returns(),
         ..NoiseReport::default()
     };
@@ -198,10 +265,6 @@ pub fn apply(
         rep.returns_out = rep.returns_in;
         return rep;
     }
-    let drop = |scan: &mut Scan, i: usize| {
-        scan.range_m[i] = 0.0;
-        scan.xyz_sensor[i] = [0.0; 3];
-    };
     // 1. ceiling crop, on z of the gravity-aligned frame
     if rng.chance(cfg.ceiling_p) {
         let dz = rng.range(cfg.ceiling_dz_max_m[0], cfg.ceiling_dz_max_m[1]);
@@ -232,6 +295,11 @@ pub fn apply(
     rep.salt_pepper = salt;
     let slope = rng.chance(cfg.range_noise_p).then(|| rng.range(cfg.range_noise_m[0], cfg.range_noise_m[1]));
     rep.range_noise_m = slope;
+    // 5. the sensor's own noise beyond the reference stage 4 stands for; no
+    // draw at all where there is none (Ouster: the paper's pipeline exactly)
+    let excess = (model.range_noise_m.powi(2) - cfg.sensor_noise_reference_m.powi(2)).max(0.0).sqrt();
+    let sensor_sigma = (excess > 0.0 && rng.chance(cfg.sensor_noise_p)).then_some(excess);
+    rep.sensor_noise_m = sensor_sigma;
     for i in 0..scan.range_m.len() {
         let r0 = scan.range_m[i];
         if r0 <= 0.0 {
@@ -244,6 +312,9 @@ pub fn apply(
         }
         if let Some(m) = slope {
             r += rng.normal() * (m * r + cfg.range_noise_c_m);
+        }
+        if let Some(sigma) = sensor_sigma {
+            r += rng.normal() * sigma;
         }
         if r < model.min_range_m {
             drop(scan, i);

@@ -12,6 +12,8 @@
 //! | `input_observed` | U8 | `[K, N, N]` | 1 where the input has a point |
 //! | `pose` | F64 | `[K, 7]` | `world_from_sensor`: tx, ty, tz, qx, qy, qz, qw |
 //! | `env_id` | I32 | `[K]` | index into the manifest's environments |
+//! | `sensor_height_m` | F32 | `[K]` | the sensor's height above the terrain of its pose cell (m) |
+//! | `sensor_id` | I32 | `[K]` | index into the manifest's `sensors` (the lidar model that took the sample) |
 //! | `baseline_mean` | F32 | `[K, 7, N, N]` | only with `datagen --baseline`: the mapping baseline on the input points (NaN = no value) |
 //!
 //! Metadata holds one key, `unrealnet`, a JSON object with the format
@@ -32,9 +34,19 @@ fn bytes_of<T: Copy, const N: usize>(v: &[T], to: impl Fn(T) -> [u8; N]) -> Vec<
 }
 
 /// Serialises samples of one environment into shard bytes.
-/// `baselines`, when given, holds one `[7][N][N]` map per sample.
-pub fn to_bytes(samples: &[Sample], baselines: Option<&[Vec<f32>]>, env_id: i32, grid: &GridSpec) -> Result<Vec<u8>> {
+/// `sensor_ids` holds each sample's index into the manifest's `sensors`;
+/// `baselines`, when given, one `[7][N][N]` map per sample.
+pub fn to_bytes(
+    samples: &[Sample],
+    sensor_ids: &[i32],
+    baselines: Option<&[Vec<f32>]>,
+    env_id: i32,
+    grid: &GridSpec,
+) -> Result<Vec<u8>> {
     let k = samples.len();
+    if sensor_ids.len() != k {
+        return Err(Error::invalid("sensor_ids", format!("need one per sample: {k}, got {}", sensor_ids.len())));
+    }
     let n = grid.cells_per_side;
     let mut points = Vec::new();
     let mut offsets = vec![0i64];
@@ -42,6 +54,7 @@ pub fn to_bytes(samples: &[Sample], baselines: Option<&[Vec<f32>]>, env_id: i32,
     let mut label_mask = Vec::with_capacity(k * n * n);
     let mut observed = Vec::with_capacity(k * n * n);
     let mut pose = Vec::with_capacity(k * 7);
+    let heights: Vec<f32> = samples.iter().map(|s| s.sensor_height_m).collect();
     for s in samples {
         points.extend(s.points.iter().flatten().copied());
         offsets.push(offsets[offsets.len() - 1] + s.points.len() as i64);
@@ -60,6 +73,8 @@ pub fn to_bytes(samples: &[Sample], baselines: Option<&[Vec<f32>]>, env_id: i32,
         ("input_observed", Dtype::U8, vec![k, n, n], observed),
         ("pose", Dtype::F64, vec![k, 7], bytes_of(&pose, f64::to_le_bytes)),
         ("env_id", Dtype::I32, vec![k], bytes_of(&vec![env_id; k], i32::to_le_bytes)),
+        ("sensor_height_m", Dtype::F32, vec![k], bytes_of(&heights, f32::to_le_bytes)),
+        ("sensor_id", Dtype::I32, vec![k], bytes_of(sensor_ids, i32::to_le_bytes)),
     ];
     if let Some(b) = baselines {
         if b.len() != k || b.iter().any(|m| m.len() != FEATURE_COUNT * n * n) {

@@ -33,8 +33,9 @@ impl Walker {
     /// cell; `os1-64` at 512 columns keeps a scan near 20 ms.
     pub fn new(seed: u64) -> Result<Self> {
         let env_cloud = procedural(seed, &ProceduralParams::default())?.cloud;
-        let env = Prepared::new(&env_cloud, &DatasetParams::default())?;
-        let cells = env.pose_cells(Split::All);
+        let params = DatasetParams::default();
+        let env = Prepared::new(&env_cloud, &params)?;
+        let cells = env.pose_cells(Split::All, &params);
         if cells.is_empty() {
             return Err(Error::invalid("environment", "has no free space for the robot"));
         }

@@ -25,6 +25,7 @@ fn pose(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
 fn variance_never_increases_and_equal_sigma_converges_to_the_mean() {
     let grid = GridSpec::new(1.0, 0.05).unwrap();
     let mut fused = FusedMap::new(grid).unwrap();
+    fused.set_error_correlation(0.0).unwrap(); // the paper's filter
     let mut rng = Rng(3);
     let truth = 0.3;
     let mut values = Vec::new();
@@ -51,6 +52,28 @@ fn variance_never_increases_and_equal_sigma_converges_to_the_mean() {
 }
 
 #[test]
+fn correlated_errors_floor_the_fused_variance_at_rho_times_the_prediction() {
+    // The same biased prediction 50 times: the plain filter would claim
+    // sigma / sqrt(50) = 0.014 around a wrong value; with rho = 0.5 the
+    // stddev stops at sqrt(0.5) * 0.1 and the mean is unchanged.
+    let grid = GridSpec::new(1.0, 0.05).unwrap();
+    let mut fused = FusedMap::new(grid).unwrap();
+    assert_eq!(fused.error_correlation(), unrealnet::core::fusion::DEFAULT_ERROR_CORRELATION);
+    fused.set_error_correlation(0.5).unwrap();
+    for _ in 0..50 {
+        fused.fuse(&prediction(grid, 0.3, 0.1), &Isometry3::identity()).unwrap();
+    }
+    let (m, s) = fused.value_at(Feature::Terrain, [0.0, 0.0]).unwrap();
+    assert!((m - 0.3).abs() < 1e-5, "{m}");
+    assert!((s - 0.5f32.sqrt() * 0.1).abs() < 1e-5, "{s}");
+    // a much surer prediction still lowers it, to its own floor
+    fused.fuse(&prediction(grid, 0.3, 0.01), &Isometry3::identity()).unwrap();
+    let (_, s2) = fused.value_at(Feature::Terrain, [0.0, 0.0]).unwrap();
+    assert!((s2 - 0.5f32.sqrt() * 0.01).abs() < 1e-6 || s2 <= 0.01, "{s2}");
+    assert!(fused.set_error_correlation(1.5).is_err() && fused.set_error_correlation(f32::NAN).is_err());
+}
+
+#[test]
 fn unequal_sigmas_weight_by_inverse_variance_and_never_raise_variance() {
     let grid = GridSpec::new(1.0, 0.05).unwrap();
     let mut fused = FusedMap::new(grid).unwrap();
@@ -69,6 +92,7 @@ fn unequal_sigmas_weight_by_inverse_variance_and_never_raise_variance() {
         last = s;
     }
     let mut two = FusedMap::new(grid).unwrap();
+    two.set_error_correlation(0.0).unwrap();
     two.fuse(&prediction(grid, 0.0, 0.1), &Isometry3::identity())
         .unwrap();
     two.fuse(&prediction(grid, 1.0, 0.2), &Isometry3::identity())

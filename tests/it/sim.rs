@@ -187,7 +187,7 @@ fn a_ramp_shows_its_slope_in_the_label_whatever_the_yaw() {
     let ramp = lattice(6.0, 0.02, |x, _| angle.tan() * x);
     let params = DatasetParams::default();
     let env = Prepared::new(&ramp, &params).unwrap();
-    let cells = env.pose_cells(Split::Train);
+    let cells = env.pose_cells(Split::Train, &params);
     assert!(!cells.is_empty());
     let model = LidarModel::os1_64(512).unwrap();
     let mut rng = Rng::new(5);
@@ -201,10 +201,12 @@ fn a_ramp_shows_its_slope_in_the_label_whatever_the_yaw() {
         assert!(valid.len() > 1000);
         let m = f64::from(median(valid)).to_degrees();
         assert!((m - 15.0).abs() < 0.5, "label slope {m} deg");
-        // terrain relative to the sensor: 0.4..0.8 m below it under the robot
+        // terrain relative to the sensor: the sampled height below it under
+        // the robot (0.3..2.0 m; a 5 cm cell on a 15 degree ramp adds 1.4 cm)
         let centre = params.grid.cell_of(0.01, 0.01).unwrap();
         let t = s.label_mean[Feature::Terrain.index() * n + params.grid.index(centre.0, centre.1)];
-        assert!((-0.85..=-0.35).contains(&t), "terrain under the sensor {t}");
+        assert!((t + s.sensor_height_m).abs() < 0.03, "terrain under the sensor {t}, height {}", s.sensor_height_m);
+        assert!((0.3..=2.0).contains(&s.sensor_height_m), "{}", s.sensor_height_m);
         yaws.push(s.world_from_sensor.rotation.euler_angles().2);
         total_points += s.points.len();
     }
@@ -221,7 +223,7 @@ fn train_and_test_regions_never_overlap() {
     let model = LidarModel::os1_64(512).unwrap();
     let mut rng = Rng::new(1);
     for split in [Split::Train, Split::Test] {
-        let cells = env.pose_cells(split);
+        let cells = env.pose_cells(split, &params);
         for _ in 0..3 {
             let s = generate_sample(&env, &params, &model, &NoiseConfig::default(), split, &cells, &mut rng).unwrap();
             let g = unrealnet::sim::lidar::world_from_gravity_aligned(&s.world_from_sensor);

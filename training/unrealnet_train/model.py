@@ -195,7 +195,9 @@ class LinearUp2(nn.Module):
         self.odd = odd
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return _up_axis(_up_axis(x, 3, self.odd), 2, self.odd)
+        # channels_last like the convolutions' weights: other layouts send
+        # bfloat16 convolutions down PyTorch's slow (non-oneDNN) path
+        return _up_axis(_up_axis(x, 3, self.odd), 2, self.odd).contiguous(memory_format=torch.channels_last)
 
 
 class Up(nn.Module):
@@ -355,7 +357,7 @@ class UNRealNet(nn.Module):
         d2 = self.down2(d1)
         d3 = self.down3(d2)
         d4 = self.down4(d3)
-        x = self.channel_fc(d4)
+        x = self.channel_fc(d4).contiguous(memory_format=torch.channels_last)
         x = self.up2(torch.cat([self.up1(x), d3], 1))
         x = self.up3(torch.cat([x, d2], 1))
         return self.up4(torch.cat([x, d1], 1))

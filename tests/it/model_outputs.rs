@@ -1,0 +1,71 @@
+//! The shipped model's outputs on real scans are valid by construction
+//! (model 2.0: the heads' parametrisation, `training/unrealnet_train/model.py`):
+//! step >= 0, elevation = terrain + step, slopes in [0, pi/2], roughness >= 0,
+//! stddev positive and finite, and the metadata's sigma calibration is applied.
+
+use crate::it::common::real_data;
+use unrealnet::core::feature_map::{FEATURE_COUNT, Feature};
+use unrealnet::core::grid::GridSpec;
+use unrealnet::io::read_cloud;
+use unrealnet::model::onnx::Model;
+
+fn shipped() -> Model {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/unrealnet-v1.onnx");
+    Model::load(&path, &GridSpec::default(), 1).expect("the shipped model loads")
+}
+
+/// Counts of invalid values per feature of one prediction.
+fn invalid_counts(mean: &[f32], stddev: &[f32], cells: usize) -> [usize; FEATURE_COUNT] {
+    let layer = |f: Feature| &mean[f.index() * cells..(f.index() + 1) * cells];
+    let mut bad = [0usize; FEATURE_COUNT];
+    for f in Feature::ALL {
+        let (m, s) = (layer(f), &stddev[f.index() * cells..(f.index() + 1) * cells]);
+        for i in 0..cells {
+            let v = m[i];
+            let range_ok = match f {
+                Feature::Step | Feature::LocalRough | Feature::Rough => v >= 0.0,
+                Feature::LocalSlope | Feature::Slope => (0.0..=std::f32::consts::FRAC_PI_2).contains(&v),
+                Feature::Elevation => v >= layer(Feature::Terrain)[i],
+                Feature::Terrain => true,
+            };
+            let ok = v.is_finite() && range_ok && s[i].is_finite() && s[i] > 0.0;
+            bad[f.index()] += usize::from(!ok);
+        }
+    }
+    bad
+}
+
+#[test]
+fn real_frames_give_no_invalid_value() {
+    let model = shipped();
+    let heads = model.metadata().extra.get("heads").and_then(|h| h.get("version")).and_then(|v| v.as_u64());
+    assert_eq!(heads, Some(2), "the shipped model is not one with heads valid by construction");
+    let mut frames: Vec<(String, Vec<[f32; 3]>)> = (0..3)
+        .map(|k| {
+            let name = format!("ouster_os1_128_seq/frame{k}.bin");
+            let cloud = read_cloud(&real_data(&name), None).unwrap();
+            (name, cloud.xyz)
+        })
+        .collect();
+    // the interior scan, and the Ouster frame lowered to legged-robot height
+    // with its points scaled towards the sensor (a dense load on the grid)
+    frames.push(("pcl_room_scan1.bin".into(), read_cloud(&real_data("pcl_room_scan1.bin"), None).unwrap().xyz));
+    let dense: Vec<[f32; 3]> = frames[0].1.iter().map(|p| [p[0] / 4.0, p[1] / 4.0, p[2] / 4.0]).collect();
+    frames.push(("frame0 scaled by 1/4".into(), dense));
+    let cells = model.pillar_spec().grid.cell_count();
+    for (name, xyz) in &frames {
+        let p = model.predict(xyz).unwrap();
+        let sd = p.map.stddev.as_deref().unwrap();
+        let bad = invalid_counts(&p.map.mean, sd, cells);
+        assert_eq!(bad, [0; FEATURE_COUNT], "{name}: invalid values per feature {bad:?}");
+    }
+}
+
+#[test]
+fn the_shipped_model_carries_a_valid_sigma_calibration() {
+    let model = shipped();
+    let scales = model.metadata().sigma_scale.as_ref().expect("the shipped model has no sigma_scale");
+    assert_eq!(scales.len(), FEATURE_COUNT);
+    let factors = model.metadata().sigma_factors();
+    assert!(factors.iter().all(|f| f.is_finite() && *f > 0.0), "{factors:?}");
+}
