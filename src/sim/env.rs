@@ -1,7 +1,19 @@
-//! Procedural construction-site environments: dense, scanner-like point
-//! clouds standing in for the paper's registered FARO / Leica scans (section
-//! "Creating a High-Quality, Real-World Dataset"), from which ground-truth
-//! maps are computed and a simulated lidar samples from poses in free space.
+//! Procedural construction-site and interior environments: dense,
+//! scanner-like point clouds standing in for the paper's registered FARO /
+//! Leica scans (section "Creating a High-Quality, Real-World Dataset"), from
+//! which ground-truth maps are computed and a simulated lidar samples from
+//! poses in free space.
+//!
+//! # Kinds and seeds
+//! `procedural(seed, params)` builds one kind per seed ([`procedural_kind`]):
+//! * seeds in [`INTERIOR_SEEDS`] (100000-199999): the furnished interiors
+//!   [`INTERIOR_KINDS`] (`office`, `apartment`, `plant_room`), by
+//!   `(seed - 100000) % 3`: `procedural:100000` is an office,
+//!   `procedural:100001` an apartment, `procedural:100002` a plant room;
+//! * every other seed: the construction sites [`PROCEDURAL_KINDS`], by
+//!   `seed % 6`. These seeds define existing datasets and test sets and keep
+//!   producing the same environments bit for bit (the integration test
+//!   `sim_interiors::old_seeds_keep_their_environments` pins them).
 //!
 //! # Frame and units
 //! Every coordinate is in the site's world frame: metres, z up, x and y in
@@ -14,6 +26,12 @@
 //!    [`Rng`]: levels, ramps, stairs, pits and trenches reshape the ground;
 //!    heaps, walls, pillars, boxes, pallets and clutter stand on it; cables and
 //!    pipes are tubes lying on it; ceilings and door lintels are flat panels.
+//!    The interiors add a floor plan (rooms through doorways with frames and
+//!    open door leaves) and furniture, fittings and services that overhang
+//!    the floor: table tops, chair seats, shelf boards, beds, wall-mounted
+//!    radiators, cabinets and basins, beams and ducts are boxes of panels
+//!    floating over the height field (their legs, posts and side panels
+//!    stand in it); overhead pipes and rails are tubes sampled all round.
 //!    Each placed thing is also recorded as a [`Landmark`].
 //! 2. *Sampling*: the ground and everything standing on it form one 2.5-D
 //!    height field, sampled on a jittered lattice of `spacing_m`. Where two
@@ -27,21 +45,32 @@
 //!
 //! # Density
 //! Everything a legged robot walks on or bumps into is sampled at
-//! `spacing_m`: the height field (floors, tops, heaps, terrain), tubes, and
+//! `spacing_m`: the height field (floors, tops, heaps, terrain), tubes lying
+//! on the floor, the tops of floating boxes up to 2 m above their floor, and
 //! the lowest [`FINE_FACE_HEIGHT_M`] of every vertical face. Higher up, faces
 //! thin out: 2 x spacing up to [`MID_FACE_HEIGHT_M`] above their foot,
+//! [`COARSE_SPACING_FACTOR`] x above; the sides of floating boxes and
+//! tubes hung above the floor follow the same bands by their height above
+//! the floor, undersides use 2 x up to [`MID_FACE_HEIGHT_M`] and
 //! [`COARSE_SPACING_FACTOR`] x above; ceilings and lintels use
 //! [`COARSE_SPACING_FACTOR`] x. Those surfaces only occlude and bound the
 //! lidar (the mapping baseline drops points more than 1 m above the sensor),
 //! and an office floor of walls at 1 cm would be 20-30 M points. A consumer
 //! that splats points (the lidar simulation) should allow for the coarser
-//! spacing on walls above 0.3 m and on ceilings.
+//! spacing on walls above 0.3 m, on undersides, overhead and on ceilings.
 //!
 //! # What a height field cannot hold
 //! Overhangs other than ceilings and lintels: the sides of a stacked box that
 //! overhangs the box below, and the fork openings of a pallet, are filled
 //! down to the ground, as a scanner looking from afar would nearly see them.
-//! Undersides are never sampled (a terrestrial scanner stands on the floor).
+//! The construction sites never sample undersides (a terrestrial scanner
+//! stands on the floor). The interiors hold real overhangs instead, for a
+//! sensor 0.3-2 m above the floor that sees them from below: the floor under
+//! a table, a bed, a shelf's lowest board, a radiator or basin, a pipe, beam
+//! or duct stays in the height field, and the overhang's top, underside and
+//! sides are sampled, so a ground-truth cell holds both (terrain the floor,
+//! elevation the top). Closed furniture (cabinets, wardrobes, worktops,
+//! sofas, machines, tanks) is solid down to the floor, as a scan sees it.
 
 use crate::core::cloud::PointCloud;
 use crate::error::{Error, Result};
@@ -72,6 +101,50 @@ pub const PROCEDURAL_KINDS: [&str; 6] = [
     "excavation",
     "mixed",
 ];
+
+/// The three interior kinds, furnished rooms as a scanner finds buildings
+/// in use, generated for the seeds in [`INTERIOR_SEEDS`]:
+/// `INTERIOR_KINDS[(seed - 100_000) % 3]`, so `procedural:100000` is an
+/// office, `procedural:100001` an apartment, `procedural:100002` a plant
+/// room, `procedural:100003` another office.
+///
+/// * `office`: an open-plan room with blocks of desks (drawer pedestals,
+///   monitors) and office chairs, a meeting room with a long table ringed by
+///   chairs and a whiteboard, small offices, a kitchenette; shelving,
+///   cabinets, radiators, boxes on the walls, beams under the ceiling,
+///   doorways with frames and open doors.
+/// * `apartment`: a living room (sofa, coffee table on a rug, TV on a
+///   sideboard, bookcases, floor lamp), kitchen (worktop, wall cabinets,
+///   fridge, dining table and chairs), bedrooms (beds on legs, wardrobes), a
+///   bathroom (bath, toilet, wall-hung basin), a study or hall (coats on
+///   hooks, shoe rack); stairs up through an opening in the ceiling,
+///   radiators, wall shelves, exposed pipes, toys and shoes on the floor.
+/// * `plant_room`: pipe racks, ducts, cable trays and beams overhead at
+///   2.05-2.5 m, pipes along the walls at 1.05-2 m, risers; a raised
+///   platform with stairs (maybe a ramp) and guard rails, tanks, pump sets,
+///   electrical cabinets, workbenches with tool boards, shelving racks,
+///   pallets and debris.
+pub const INTERIOR_KINDS: [&str; 3] = ["office", "apartment", "plant_room"];
+
+/// The seeds of the [`INTERIOR_KINDS`]; every other seed keeps its
+/// construction-site kind `PROCEDURAL_KINDS[seed % 6]`.
+pub const INTERIOR_SEEDS: std::ops::Range<u64> = 100_000..200_000;
+
+/// The kind `procedural(seed, _)` generates: one of [`PROCEDURAL_KINDS`], or
+/// of [`INTERIOR_KINDS`] for a seed in [`INTERIOR_SEEDS`].
+pub fn procedural_kind(seed: u64) -> &'static str {
+    kind_and_composer(seed).0
+}
+
+fn kind_and_composer(seed: u64) -> (&'static str, fn(&mut Layout)) {
+    if INTERIOR_SEEDS.contains(&seed) {
+        let k = ((seed - INTERIOR_SEEDS.start) % INTERIOR_COMPOSERS.len() as u64) as usize;
+        (INTERIOR_KINDS[k], INTERIOR_COMPOSERS[k])
+    } else {
+        let k = (seed % COMPOSERS.len() as u64) as usize;
+        (PROCEDURAL_KINDS[k], COMPOSERS[k])
+    }
+}
 
 /// Smallest accepted footprint edge (m).
 pub const MIN_SIZE_M: f64 = 8.0;
@@ -161,7 +234,7 @@ impl ProceduralParams {
 pub struct Environment {
     /// Display name, e.g. `procedural:7 (split_level)`.
     pub name: String,
-    /// The kind, one of [`PROCEDURAL_KINDS`].
+    /// The kind, one of [`PROCEDURAL_KINDS`] or [`INTERIOR_KINDS`].
     pub kind: String,
     /// The seed it was generated from.
     pub seed: u64,
@@ -291,7 +364,8 @@ pub enum LandmarkKind {
         /// Diameter (m).
         diameter_m: f64,
     },
-    /// A small solid piece of clutter: brick, debris, plank offcut.
+    /// A small solid piece of clutter: brick, debris, plank offcut; in the
+    /// interiors also bins, bags, shoes, toys, plant pots, rugs, floor lamps.
     Clutter,
     /// A pit, trench or floor duct: `z_min` its bottom, `z_max` its rim.
     Hole,
@@ -300,6 +374,101 @@ pub enum LandmarkKind {
         /// Largest deviation of the smooth terrain from its mean level (m).
         amplitude_m: f64,
     },
+    /// A table, desk or workbench: a top whose surface is at `z_max`, on
+    /// legs, with free floor (`z_min`) under it.
+    Table {
+        /// Thickness of the top (m): its underside is this below `z_max`.
+        top_thickness_m: f64,
+    },
+    /// A chair facing +u: four legs or an office chair's base and column, a
+    /// seat, a backrest up to `z_max`.
+    Chair {
+        /// Height of the seat's surface above the floor `z_min` (m).
+        seat_m: f64,
+    },
+    /// Shelving (u along it, v its depth, the back at -v): boards on posts
+    /// or in a case, things on them, free floor under the lowest board
+    /// (between the floor `z_min` and that board's underside); `z_max` is
+    /// the top board.
+    Shelf {
+        /// Heights of the boards' surfaces, lowest first (m).
+        board_tops_m: Vec<f64>,
+        /// Thickness of a board (m).
+        board_thickness_m: f64,
+    },
+    /// A bed on legs, its head at -v: the mattress at `z_max`, free floor
+    /// under its frame.
+    Bed {
+        /// Height of the frame's underside (m, world z).
+        underside_m: f64,
+    },
+    /// The frame of a doorway: jambs standing out of the wall either side of
+    /// the gap, up to its head `z_max`.
+    DoorFrame,
+    /// An open door leaf (u along it), standing in the room beside its
+    /// doorway from the floor `z_min` to `z_max`.
+    DoorLeaf,
+    /// Something fixed to a wall (its back at -v): `z_min` its underside,
+    /// above the floor, `z_max` its top.
+    WallMounted {
+        /// What it is.
+        item: MountedItem,
+    },
+    /// A straight pipe overhead along u (sampled all round): `z_min` the
+    /// lowest point of its surface, `z_max` the highest.
+    OverheadPipe {
+        /// Diameter (m).
+        diameter_m: f64,
+    },
+    /// A beam along u under the ceiling: `z_min` its underside, `z_max` the
+    /// ceiling.
+    Beam,
+    /// A duct or cable tray hung along u: `z_min` its underside, `z_max` its
+    /// top.
+    Duct,
+    /// A standing tank, boiler or cylinder of radius `half_extent_xy[0]`,
+    /// from the floor to `z_max`.
+    Tank,
+    /// A guard rail or handrail along u: posts and rails from their foot
+    /// `z_min` up to `z_max`.
+    Railing,
+}
+
+/// What a [`LandmarkKind::WallMounted`] is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MountedItem {
+    /// A radiator, 0.1-0.2 m above the floor.
+    Radiator,
+    /// A wall cabinet (over a worktop, a mirror cabinet).
+    Cabinet,
+    /// A fuse box, control panel, switch or extinguisher box.
+    Box,
+    /// A single shelf.
+    Shelf,
+    /// A wash basin, free floor under it.
+    Basin,
+    /// A whiteboard, pin board or tool board.
+    Board,
+    /// Coats hanging from hooks.
+    Coats,
+    /// A wall-hung toilet.
+    Toilet,
+}
+
+impl MountedItem {
+    /// snake_case name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            MountedItem::Radiator => "radiator",
+            MountedItem::Cabinet => "cabinet",
+            MountedItem::Box => "box",
+            MountedItem::Shelf => "shelf",
+            MountedItem::Basin => "basin",
+            MountedItem::Board => "board",
+            MountedItem::Coats => "coats",
+            MountedItem::Toilet => "toilet",
+        }
+    }
 }
 
 impl LandmarkKind {
@@ -322,20 +491,32 @@ impl LandmarkKind {
             LandmarkKind::Clutter => "clutter",
             LandmarkKind::Hole => "hole",
             LandmarkKind::RoughGround { .. } => "rough_ground",
+            LandmarkKind::Table { .. } => "table",
+            LandmarkKind::Chair { .. } => "chair",
+            LandmarkKind::Shelf { .. } => "shelf",
+            LandmarkKind::Bed { .. } => "bed",
+            LandmarkKind::DoorFrame => "door_frame",
+            LandmarkKind::DoorLeaf => "door_leaf",
+            LandmarkKind::WallMounted { .. } => "wall_mounted",
+            LandmarkKind::OverheadPipe { .. } => "overhead_pipe",
+            LandmarkKind::Beam => "beam",
+            LandmarkKind::Duct => "duct",
+            LandmarkKind::Tank => "tank",
+            LandmarkKind::Railing => "railing",
         }
     }
 }
 
 /// Generates procedural environment `seed`: kind `PROCEDURAL_KINDS[seed % 6]`,
+/// or an interior kind for a seed in [`INTERIOR_SEEDS`] ([`procedural_kind`]);
 /// layout, content and noise all drawn from the seed, identical bit for bit
 /// for the same seed and parameters.
 pub fn procedural(seed: u64, params: &ProceduralParams) -> Result<Environment> {
     params.validate()?;
-    let kind_index = (seed % COMPOSERS.len() as u64) as usize;
-    let kind = PROCEDURAL_KINDS[kind_index];
+    let (kind, compose) = kind_and_composer(seed);
     let root = Rng::new(seed);
     let mut layout = Layout::new(params.size_m, root.fork(STREAM_LAYOUT));
-    COMPOSERS[kind_index](&mut layout);
+    compose(&mut layout);
     let mut xyz = layout.render(params, &root.fork(STREAM_SAMPLING));
     let symmetry = Symmetry::draw(&mut root.fork(STREAM_SYMMETRY), params.size_m);
     for p in &mut xyz {
@@ -366,6 +547,9 @@ const STREAM_SYMMETRY: u64 = 3;
 
 /// One composition function per kind, in [`PROCEDURAL_KINDS`] order.
 const COMPOSERS: [fn(&mut Layout); 6] = [offices, split_level, yard, hall, excavation, mixed];
+
+/// One composition function per interior kind, in [`INTERIOR_KINDS`] order.
+const INTERIOR_COMPOSERS: [fn(&mut Layout); 3] = [office, apartment, plant_room];
 
 fn bounds(xyz: &[[f32; 3]]) -> Result<([f64; 3], [f64; 3])> {
     if xyz.is_empty() {
@@ -507,6 +691,22 @@ impl Rect2 {
             }
         }
         out
+    }
+}
+
+/// The unit vector of `heading`, exact for the four axis directions.
+fn axis_dir(heading: f64) -> [f64; 2] {
+    if heading == 0.0 {
+        [1.0, 0.0]
+    } else if heading == PI || heading == -PI {
+        [-1.0, 0.0]
+    } else if heading == FRAC_PI_2 {
+        [0.0, 1.0]
+    } else if heading == -FRAC_PI_2 {
+        [0.0, -1.0]
+    } else {
+        let (s, c) = heading.sin_cos();
+        [c, s]
     }
 }
 
@@ -1040,6 +1240,21 @@ fn sample_column(
 struct Tube {
     path: Vec<[f64; 3]>,
     radius: f64,
+    /// Sampled all round (overhead pipes, rails); otherwise the bottom,
+    /// where it rests on the floor, is left out.
+    full: bool,
+    /// Spacing multiplier along and around it (1 for what lies on the
+    /// floor; by [`band_factor`] for what hangs higher).
+    coarseness: f64,
+}
+
+/// Spacing multiplier of a surface `h` m above its floor, by the bands of
+/// the vertical faces ([`FACE_BANDS`]).
+fn band_factor(h: f64) -> f64 {
+    FACE_BANDS
+        .iter()
+        .find(|(top, _)| h < *top)
+        .map_or(COARSE_SPACING_FACTOR, |&(_, f)| f)
 }
 
 /// A flat parallelogram `origin + s e1 + t e2`, `s, t` in [0, 1], sampled at
@@ -1092,8 +1307,9 @@ fn sample_panel(p: &Panel, spacing: f64, noise: f64, rng: &mut Rng, out: &mut Ve
 
 /// Samples a tube: rings `spacing` apart along the centreline, points about
 /// `spacing` apart (at least 8) around each ring, leaving out the bottom
-/// where it rests on the floor; noise along the radius.
+/// where it rests on the floor unless [`Tube::full`]; noise along the radius.
 fn sample_tube(tube: &Tube, spacing: f64, noise: f64, rng: &mut Rng, out: &mut Vec<[f32; 3]>) {
+    let spacing = spacing * tube.coarseness;
     let r = tube.radius;
     let around = ((TAU * r / spacing).ceil() as usize).max(8);
     let mut s = spacing * rng.uniform(); // arc length of the next ring along the segment
@@ -1104,15 +1320,20 @@ fn sample_tube(tube: &Tube, spacing: f64, noise: f64, rng: &mut Rng, out: &mut V
             continue;
         }
         let t = [d[0] / len, d[1] / len, d[2] / len];
-        let h = t[0].hypot(t[1]).max(1e-9);
-        let side = [-t[1] / h, t[0] / h, 0.0];
-        let up = cross3(t, side);
+        let (side, up) = if t[0].hypot(t[1]) >= 1e-6 {
+            let h = t[0].hypot(t[1]).max(1e-9);
+            let side = [-t[1] / h, t[0] / h, 0.0];
+            (side, cross3(t, side))
+        } else {
+            // a vertical segment: any horizontal frame
+            ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+        };
         while s < len {
             let c = axpy3(seg[0], s, t);
             let phase = rng.uniform();
             for k in 0..around {
                 let (sn, cs) = ((k as f64 + phase) / around as f64 * TAU).sin_cos();
-                if sn < -0.6 {
+                if sn < -0.6 && !tube.full {
                     continue;
                 }
                 let radial = [
@@ -1139,6 +1360,9 @@ struct Reserved {
     aabb: Aabb,
     /// Cables stop at it too (false for the passage through a doorway).
     blocks_cables: bool,
+    /// A wall's: things placed against a wall ([`Layout::spot_on_wall`])
+    /// may stand in it.
+    wall: bool,
 }
 
 /// A wall's build: thickness, top height, and whether the top meets the
@@ -1306,6 +1530,7 @@ impl Layout {
         self.reserved.push(Reserved {
             aabb,
             blocks_cables,
+            wall: false,
         });
     }
 
@@ -1446,6 +1671,9 @@ impl Layout {
         );
         self.mark(LandmarkKind::Wall, &r, floor, spec.top);
         self.reserve(r.aabb().expand(0.05), true);
+        if let Some(last) = self.reserved.last_mut() {
+            last.wall = true;
+        }
     }
 
     fn doorway(&mut self, from: [f64; 2], dir: [f64; 2], door: Door, spec: WallSpec) {
@@ -1596,6 +1824,53 @@ impl Layout {
         };
         self.mark(kind, &r, z_low, z_low + f64::from(steps) * riser);
         self.reserve(r.aabb().expand(0.2), true);
+    }
+
+    /// A flight `(steps, riser, tread)` for an exact `rise` (m): risers by
+    /// [`steps_for`], a tread of 0.25-0.3 m.
+    fn flight(&mut self, rise: f64) -> (u32, f64, f64) {
+        let (steps, riser) = steps_for(rise);
+        let tread = self.rng.range(0.25, 0.3);
+        (steps, riser, tread)
+    }
+
+    /// A flight of stairs rising along `heading` whose top step ends at
+    /// `top_edge` (the foot of the upper floor's edge), as [`Layout::stairs`].
+    fn stairs_to_edge(
+        &mut self,
+        top_edge: [f64; 2],
+        heading: f64,
+        width: f64,
+        z_low: f64,
+        flight: (u32, f64, f64),
+    ) {
+        let run = f64::from(flight.0) * flight.2;
+        let d = axis_dir(heading);
+        let centre = [
+            top_edge[0] - d[0] * run / 2.0,
+            top_edge[1] - d[1] * run / 2.0,
+        ];
+        self.stairs(centre, heading, width, z_low, flight);
+    }
+
+    /// A ramp `len` long and `width` wide rising along `heading` from `z_low`
+    /// to `z_high`, its top end at `top_edge`, as [`Layout::ramp`].
+    fn ramp_to_edge(
+        &mut self,
+        top_edge: [f64; 2],
+        heading: f64,
+        len: f64,
+        width: f64,
+        z_low: f64,
+        z_high: f64,
+    ) {
+        let d = axis_dir(heading);
+        let centre = [
+            top_edge[0] - d[0] * len / 2.0,
+            top_edge[1] - d[1] * len / 2.0,
+        ];
+        let r = Rect2::new(centre, [len / 2.0, width / 2.0], heading);
+        self.ramp(r, z_low, z_high);
     }
 
     /// A pit with a flat bottom `depth` below the floor at its centre.
@@ -1828,6 +2103,8 @@ impl Layout {
         self.tubes.push(Tube {
             path: vec![[a[0], a[1], c], [b[0], b[1], c]],
             radius: d / 2.0,
+            full: false,
+            coarseness: 1.0,
         });
         let outline = Rect2 {
             half: [r.half[0], d / 2.0],
@@ -2019,6 +2296,8 @@ impl Layout {
         self.tubes.push(Tube {
             path: path.clone(),
             radius: r,
+            full: false,
+            coarseness: 1.0,
         });
         let kind = LandmarkKind::Cable {
             diameter_m: d,
@@ -2198,26 +2477,13 @@ fn split_level(l: &mut Layout) {
     let ramp_y = l
         .rng
         .range(yw + 0.6 + ramp_w / 2.0, s - t - 0.6 - ramp_w / 2.0);
-    let ramp = Rect2::new(
-        [x_edge - ramp_len / 2.0, ramp_y],
-        [ramp_len / 2.0, ramp_w / 2.0],
-        0.0,
-    );
-    l.ramp(ramp, 0.0, z_up);
-    let (steps, riser) = steps_for(z_up);
-    let tread = l.rng.range(0.25, 0.3);
+    l.ramp_to_edge([x_edge, ramp_y], 0.0, ramp_len, ramp_w, 0.0, z_up);
+    let flight = l.flight(z_up);
     let stairs_w = l.rng.range(1.0, 1.6);
     let stairs_y = l
         .rng
         .range(t + 0.6 + stairs_w / 2.0, yw - 0.6 - stairs_w / 2.0);
-    let run = f64::from(steps) * tread;
-    l.stairs(
-        [x_edge - run / 2.0, stairs_y],
-        0.0,
-        stairs_w,
-        0.0,
-        (steps, riser, tread),
-    );
+    l.stairs_to_edge([x_edge, stairs_y], 0.0, stairs_w, 0.0, flight);
     l.reserve_edges(&upper_floor, 0.3);
     let lower = Aabb::new(t, t, x_edge, s - t).expand(-0.05);
     let upper = Aabb::new(x_edge, t, s - t, s - t).expand(-0.05);
@@ -2308,19 +2574,13 @@ fn hall(l: &mut Layout) {
     let ramp_y = l
         .rng
         .range(t + 0.6 + ramp_w / 2.0, s - t - 0.6 - ramp_w / 2.0);
-    let ramp = Rect2::new(
-        [x_edge - ramp_len / 2.0, ramp_y],
-        [ramp_len / 2.0, ramp_w / 2.0],
-        0.0,
-    );
-    l.ramp(ramp, 0.0, z_dock);
+    l.ramp_to_edge([x_edge, ramp_y], 0.0, ramp_len, ramp_w, 0.0, z_dock);
     if l.rng.chance(0.5) {
-        let (steps, riser) = steps_for(z_dock);
-        let tread = l.rng.range(0.25, 0.3);
-        let run = f64::from(steps) * tread;
+        let flight = l.flight(z_dock);
+        let run = f64::from(flight.0) * flight.2;
         let region = Aabb::new(x_edge - run, t, x_edge, s - t);
         if let Some(r) = l.find_spot(region, [run / 2.0, 0.6], Some(0.0), 0.3) {
-            l.stairs(r.centre, 0.0, 1.2, 0.0, (steps, riser, tread));
+            l.stairs(r.centre, 0.0, 1.2, 0.0, flight);
         }
     }
     l.reserve_edges(&dock_floor, 0.3);
@@ -2432,12 +2692,7 @@ fn excavation(l: &mut Layout) {
     l.add_shape(Area::Rect(pit), Form::Flat(bottom), Layer::Ground, true);
     l.mark(LandmarkKind::Hole, &pit, bottom, rim_high);
     let ramp_len = ((ramp_top - bottom) / angle.tan()).min(0.6 * px);
-    let ramp = Rect2::new(
-        [x0 + ramp_len / 2.0, ramp_y],
-        [ramp_len / 2.0, ramp_w / 2.0],
-        PI,
-    );
-    l.ramp(ramp, bottom, ramp_top);
+    l.ramp_to_edge([x0, ramp_y], PI, ramp_len, ramp_w, bottom, ramp_top);
     // stairs down the east wall, clear of the ramp
     let stairs_w = l.rng.range(1.0, 1.4);
     let x1 = x0 + px;
@@ -2447,9 +2702,8 @@ fn excavation(l: &mut Layout) {
     if let Some(r) = l.find_spot(wall, [run / 2.0, stairs_w / 2.0], Some(0.0), 0.0) {
         // exact rise to the rim where the stairs arrive
         let (steps, riser) = steps_for(l.height_at([x1 + 0.05, r.centre[1]]) - bottom);
-        let run = f64::from(steps) * tread;
-        l.stairs(
-            [x1 - run / 2.0, r.centre[1]],
+        l.stairs_to_edge(
+            [x1, r.centre[1]],
             0.0,
             stairs_w,
             bottom,
@@ -2543,12 +2797,11 @@ fn mixed(l: &mut Layout) {
     let riser = l.rng.range(0.15, 0.2);
     let steps = ((drop / riser).round() as u32).max(2);
     let tread = l.rng.range(0.25, 0.3);
-    let run = f64::from(steps) * tread;
     let stairs_y = door_south
         .map_or(0.25 * s, |d| t + d.at)
         .clamp(t + 1.0, s - t - 1.0);
-    l.stairs(
-        [x_slab + run / 2.0, stairs_y],
+    l.stairs_to_edge(
+        [x_slab, stairs_y],
         PI,
         1.2,
         -f64::from(steps) * riser,
@@ -2560,12 +2813,7 @@ fn mixed(l: &mut Layout) {
         .map_or(0.75 * s, |d| t + d.at)
         .clamp(t + 0.5 + ramp_w / 2.0, s - t - 0.5 - ramp_w / 2.0);
     if (ramp_y - stairs_y).abs() > 0.5 * ramp_w + 1.0 {
-        let ramp = Rect2::new(
-            [x_slab + ramp_len / 2.0, ramp_y],
-            [ramp_len / 2.0, ramp_w / 2.0],
-            PI,
-        );
-        l.ramp(ramp, -drop, 0.0);
+        l.ramp_to_edge([x_slab, ramp_y], PI, ramp_len, ramp_w, -drop, 0.0);
     }
     l.reserve_edges(&slab, 0.3);
     let rooms = [
@@ -2606,6 +2854,2235 @@ fn mixed(l: &mut Layout) {
     }
     let n = l.some(1, 3);
     l.cables(outside, n);
+}
+
+// ---------------------------------------------------------------------------
+// Interiors: floor plans, furniture, fittings and services overhead
+// ---------------------------------------------------------------------------
+
+/// Faces of a [`Layout::hover_box`], as bits: its top and underside, and
+/// its sides at -u, +u, -v (the back of things against a wall) and +v.
+const FACE_TOP: u8 = 1;
+const FACE_BOTTOM: u8 = 2;
+const FACE_U_NEG: u8 = 4;
+const FACE_U_POS: u8 = 8;
+const FACE_V_NEG: u8 = 16;
+const FACE_V_POS: u8 = 32;
+const FACES_ALL: u8 = 63;
+/// All but the back, for things fixed to a wall.
+const FACES_FRONT: u8 = FACES_ALL & !FACE_V_NEG;
+
+/// Tallest furniture of the interior kinds (m above its floor).
+const FURNITURE_MAX_M: f64 = 2.0;
+/// Lowest underside of the services overhead that cross rooms freely (m
+/// above the floor): above all furniture. Lower pipes run along walls and
+/// keep the floor under them clear.
+const OVERHEAD_CLEAR_M: f64 = 2.05;
+/// Gap between a wall and what stands against it (m).
+const WALL_GAP_M: f64 = 0.02;
+
+/// A room of an interior floor plan.
+#[derive(Debug, Clone, Copy)]
+struct Room {
+    /// Between the faces of its walls.
+    inner: Aabb,
+    /// Which sides are the building's outer wall: south, north, west, east.
+    exterior: [bool; 4],
+}
+
+impl Room {
+    /// Where free-standing things go: off the walls' reservations.
+    fn floor_area(&self) -> Aabb {
+        self.inner.expand(-0.06)
+    }
+
+    fn exterior_sides(&self) -> Vec<usize> {
+        (0..4).filter(|&k| self.exterior[k]).collect()
+    }
+
+    /// The shorter extent runs along x.
+    fn narrow_along_x(&self) -> bool {
+        let [w, d] = self.inner.size();
+        w <= d
+    }
+}
+
+/// A rectangle against side `side` (0 south, 1 north, 2 west, 3 east) of
+/// `room`, `len` along the wall centred `at` m from the side's west or south
+/// end, `depth` deep, `gap` off the wall: u runs along the wall, v into the
+/// room.
+fn against(room: &Aabb, side: usize, at: f64, len: f64, depth: f64, gap: f64) -> Rect2 {
+    let half = [len / 2.0, depth / 2.0];
+    let off = gap + depth / 2.0;
+    match side {
+        0 => Rect2::new([room.min[0] + at, room.min[1] + off], half, 0.0),
+        1 => Rect2::new([room.min[0] + at, room.max[1] - off], half, PI),
+        2 => Rect2::new([room.min[0] + off, room.min[1] + at], half, -FRAC_PI_2),
+        _ => Rect2::new([room.max[0] - off, room.min[1] + at], half, FRAC_PI_2),
+    }
+}
+
+/// A doorway of the plan: the faces of its wall across the wall (`along_x`:
+/// the wall runs along x, the faces are y values) and its span along it.
+#[derive(Debug, Clone, Copy)]
+struct DoorSpan {
+    along_x: bool,
+    faces: (f64, f64),
+    span: (f64, f64),
+}
+
+/// A wall of a floor plan, from one wall's face to another's, with a door.
+#[derive(Debug, Clone, Copy)]
+struct PlanWall {
+    from: [f64; 2],
+    to: [f64; 2],
+    door: Door,
+}
+
+/// What an interior room is used as.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Use {
+    OpenPlan,
+    Meeting,
+    SmallOffice,
+    Kitchen,
+    Living,
+    Bedroom,
+    Bathroom,
+    Study,
+    Plant,
+    Workshop,
+    Store,
+}
+
+impl Layout {
+    // ---- placing against walls ------------------------------------------
+
+    /// As [`Layout::is_free`], but walls' reservations do not count.
+    fn is_free_off_walls(&self, a: &Aabb) -> bool {
+        let f = self.footprint().expand(1e-9);
+        f.contains(a.min)
+            && f.contains(a.max)
+            && self.reserved.iter().all(|r| r.wall || !r.aabb.overlaps(a))
+    }
+
+    /// A free stretch of `room`'s walls (on one of `sides`, any if empty) for
+    /// something `len` along the wall and `depth` deep, `gap` off it, keeping
+    /// `margin` from everything but walls: the rectangle (see [`against`])
+    /// and its side.
+    fn spot_on_wall(
+        &mut self,
+        room: &Room,
+        sides: &[usize],
+        (len, depth, gap): (f64, f64, f64),
+        margin: f64,
+    ) -> Option<(Rect2, usize)> {
+        let [w, d] = room.inner.size();
+        for _ in 0..PLACEMENT_TRIES {
+            let side = if sides.is_empty() {
+                self.rng.below(4) as usize
+            } else {
+                sides[self.rng.below(sides.len() as u64) as usize]
+            };
+            let (edge, across) = if side < 2 { (w, d) } else { (d, w) };
+            if edge < len + 0.04 || across < depth + gap + 0.4 {
+                continue;
+            }
+            let at = self.rng.range(len / 2.0 + 0.02, edge - len / 2.0 - 0.02);
+            let r = against(&room.inner, side, at, len, depth, gap);
+            // the margin within the room: beyond its walls is another's
+            let a = r.aabb().expand(margin);
+            let inside = Aabb::new(
+                a.min[0].max(room.inner.min[0]),
+                a.min[1].max(room.inner.min[1]),
+                a.max[0].min(room.inner.max[0]),
+                a.max[1].min(room.inner.max[1]),
+            );
+            if self.is_free_off_walls(&inside) {
+                return Some((r, side));
+            }
+        }
+        None
+    }
+
+    // ---- surfaces off the height field ----------------------------------
+
+    /// A box floating over the height field from `z0` to `z1` (m), its
+    /// `faces` sampled as panels; the floor under it stays in the height
+    /// field. Tops within 2 m of `floor` are sampled at the spacing, higher
+    /// ones coarse; undersides at twice the spacing up to
+    /// [`MID_FACE_HEIGHT_M`] above `floor`, coarse above; sides by the bands
+    /// of the vertical faces.
+    fn hover_box(&mut self, r: &Rect2, z0: f64, z1: f64, faces: u8, floor: f64) {
+        let [hu, hv] = r.half;
+        let along = [2.0 * hu * r.cos, 2.0 * hu * r.sin, 0.0];
+        let across = [-2.0 * hv * r.sin, 2.0 * hv * r.cos, 0.0];
+        let o = r.world(-hu, -hv);
+        if faces & FACE_TOP != 0 {
+            let coarseness = if z1 - floor <= 2.0 {
+                1.0
+            } else {
+                COARSE_SPACING_FACTOR
+            };
+            self.panels.push(Panel {
+                origin: [o[0], o[1], z1],
+                e1: along,
+                e2: across,
+                coarseness,
+            });
+        }
+        if faces & FACE_BOTTOM != 0 {
+            let coarseness = if z0 - floor <= MID_FACE_HEIGHT_M {
+                2.0
+            } else {
+                COARSE_SPACING_FACTOR
+            };
+            self.panels.push(Panel {
+                origin: [o[0], o[1], z0],
+                e1: along,
+                e2: across,
+                coarseness,
+            });
+        }
+        let sides = [
+            (FACE_U_NEG, (-hu, -hv), (-hu, hv)),
+            (FACE_U_POS, (hu, -hv), (hu, hv)),
+            (FACE_V_NEG, (-hu, -hv), (hu, -hv)),
+            (FACE_V_POS, (-hu, hv), (hu, hv)),
+        ];
+        for (bit, a, b) in sides {
+            if faces & bit != 0 {
+                self.upright_panel(r.world(a.0, a.1), r.world(b.0, b.1), z0, z1, floor);
+            }
+        }
+    }
+
+    /// A vertical rectangle over the segment `a -> b` from `z0` to `z1`,
+    /// sampled by the bands of [`FACE_BANDS`] above `floor`.
+    fn upright_panel(&mut self, a: [f64; 2], b: [f64; 2], z0: f64, z1: f64, floor: f64) {
+        let e1 = [b[0] - a[0], b[1] - a[1], 0.0];
+        if norm3(e1) < 1e-6 {
+            return;
+        }
+        let mut band_lo = f64::NEG_INFINITY;
+        for (band_top, factor) in FACE_BANDS {
+            let (lo, hi) = (z0.max(floor + band_lo), z1.min(floor + band_top));
+            if hi - lo > 1e-3 {
+                self.panels.push(Panel {
+                    origin: [a[0], a[1], lo],
+                    e1,
+                    e2: [0.0, 0.0, hi - lo],
+                    coarseness: factor,
+                });
+            }
+            band_lo = band_top;
+        }
+    }
+
+    /// A ceiling at `z` over `area` but for an opening `hole` (a stairwell),
+    /// whose edges are the upper floor's slab, `slab` thick.
+    fn ceiling_around(&mut self, area: Aabb, hole: Option<Aabb>, z: f64, slab: f64) {
+        let Some(h) = hole else {
+            self.ceiling(area, z);
+            return;
+        };
+        let h = Aabb::new(
+            h.min[0].max(area.min[0]),
+            h.min[1].max(area.min[1]),
+            h.max[0].min(area.max[0]),
+            h.max[1].min(area.max[1]),
+        );
+        let pieces = [
+            Aabb::new(area.min[0], area.min[1], area.max[0], h.min[1]),
+            Aabb::new(area.min[0], h.max[1], area.max[0], area.max[1]),
+            Aabb::new(area.min[0], h.min[1], h.min[0], h.max[1]),
+            Aabb::new(h.max[0], h.min[1], area.max[0], h.max[1]),
+        ];
+        for p in pieces {
+            let [w, d] = p.size();
+            if w > 0.01 && d > 0.01 {
+                self.ceiling(p, z);
+            }
+        }
+        let corners = [
+            [h.min[0], h.min[1]],
+            [h.max[0], h.min[1]],
+            [h.max[0], h.max[1]],
+            [h.min[0], h.max[1]],
+        ];
+        for k in 0..4 {
+            let (a, b) = (corners[k], corners[(k + 1) % 4]);
+            self.panels.push(Panel {
+                origin: [a[0], a[1], z],
+                e1: [b[0] - a[0], b[1] - a[1], 0.0],
+                e2: [0.0, 0.0, slab],
+                coarseness: COARSE_SPACING_FACTOR,
+            });
+        }
+    }
+
+    // ---- doors -----------------------------------------------------------
+
+    /// Frames in the doorways marked since landmark `from`, and open leaves
+    /// in a share `leaf_chance` of them, swung towards `towards` if given
+    /// (into the building, for outer doors), else either way.
+    fn door_fittings(&mut self, from: usize, leaf_chance: f64, towards: Option<[f64; 2]>) {
+        let gaps: Vec<(Rect2, f64, f64)> = self.landmarks[from..]
+            .iter()
+            .filter(|l| l.kind == LandmarkKind::Doorway)
+            .map(|l| {
+                let r = Rect2::new(l.centre_xy, l.half_extent_xy, l.heading_rad);
+                (r, l.z_min, l.z_max)
+            })
+            .collect();
+        for (gap, floor, head) in gaps {
+            let frame = self.rng.range(0.04, 0.06);
+            let proud = self.rng.range(0.01, 0.02);
+            let [hw, ht] = gap.half;
+            for su in [-1.0, 1.0] {
+                let jamb = Rect2::new(
+                    gap.world(su * (hw - frame / 2.0), 0.0),
+                    [frame / 2.0, ht + proud],
+                    gap.heading(),
+                );
+                self.add_shape(Area::Rect(jamb), Form::Flat(head), Layer::Solid, false);
+            }
+            let outline = Rect2 {
+                half: [hw, ht + proud],
+                ..gap
+            };
+            self.mark(LandmarkKind::DoorFrame, &outline, floor, head);
+            if !self.rng.chance(leaf_chance) {
+                continue;
+            }
+            let side = match towards {
+                Some(p) => {
+                    if gap.local(p[0], p[1])[1] >= 0.0 {
+                        1.0
+                    } else {
+                        -1.0
+                    }
+                }
+                None => {
+                    if self.rng.chance(0.5) {
+                        1.0
+                    } else {
+                        -1.0
+                    }
+                }
+            };
+            let hinge_u = if self.rng.chance(0.5) { 1.0 } else { -1.0 };
+            let angle = self.rng.range(60f64, 100.0).to_radians();
+            let len = 2.0 * (hw - frame) - 0.01;
+            let hinge = [hinge_u * (hw - frame), side * (ht + proud)];
+            // closed, the leaf would run from the hinge across the gap
+            let dir = [-hinge_u * angle.cos(), side * angle.sin()];
+            let centre = gap.world(hinge[0] + dir[0] * len / 2.0, hinge[1] + dir[1] * len / 2.0);
+            let heading = wrap_angle(gap.heading() + dir[1].atan2(dir[0]));
+            let leaf = Rect2::new(centre, [len / 2.0, 0.02], heading);
+            let probe = Rect2 {
+                half: [len / 2.0 - 0.03, 0.02],
+                ..leaf
+            };
+            if self.max_height_under(&probe) > floor + 0.01 {
+                continue; // a wall, a frame or another leaf in the way
+            }
+            let top = head - 0.01;
+            self.add_shape(Area::Rect(leaf), Form::Flat(top), Layer::Solid, true);
+            self.mark(LandmarkKind::DoorLeaf, &leaf, floor, top);
+            self.reserve(leaf.aabb().expand(0.05), true);
+        }
+    }
+
+    // ---- furniture -------------------------------------------------------
+
+    /// Legs `leg` square at the corners of `r`, set in by 3 cm, from the floor
+    /// up to `z` (hidden under what they carry).
+    fn legs(&mut self, r: &Rect2, leg: f64, z: f64) {
+        let [hu, hv] = r.half;
+        let inset = 0.03 + leg / 2.0;
+        for (su, sv) in [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
+            let c = r.world(su * (hu - inset), sv * (hv - inset));
+            let foot = Rect2::new(c, [leg / 2.0; 2], r.heading());
+            self.add_shape(Area::Rect(foot), Form::Flat(z), Layer::Solid, false);
+        }
+    }
+
+    /// A table (desk, workbench) over `r`: a top `thickness` thick whose
+    /// surface is `top` above the floor, on four legs `leg` square, free
+    /// floor under it. Returns the surface's height.
+    fn table(&mut self, r: Rect2, top: f64, thickness: f64, leg: f64) -> f64 {
+        let floor = self.max_height_under(&r);
+        let (z_top, under) = (floor + top, floor + top - thickness);
+        self.legs(&r, leg, under);
+        self.hover_box(&r, under, z_top, FACES_ALL, floor);
+        let kind = LandmarkKind::Table {
+            top_thickness_m: thickness,
+        };
+        self.mark(kind, &r, floor, z_top);
+        z_top
+    }
+
+    /// A small thing (monitor, toolbox, lamp) standing on a surface at `z`.
+    fn thing_on(&mut self, r: Rect2, z: f64, h: f64, floor: f64) {
+        self.hover_box(&r, z, z + h, FACES_ALL & !FACE_BOTTOM, floor);
+        self.mark(LandmarkKind::Box, &r, z, z + h);
+    }
+
+    /// A chair at `centre` facing `heading`: four legs, or an office chair's
+    /// five-armed base and column; a seat, a backrest.
+    fn chair(&mut self, centre: [f64; 2], heading: f64, office: bool) {
+        let w = self.rng.range(0.42, 0.5);
+        let seat = self.rng.range(0.43, 0.5);
+        let th = if office {
+            self.rng.range(0.06, 0.09)
+        } else {
+            self.rng.range(0.03, 0.05)
+        };
+        let back_top = self.rng.range(0.8, if office { 1.05 } else { 0.95 });
+        let r = Rect2::new(centre, [w / 2.0; 2], heading);
+        let floor = self.max_height_under(&r);
+        let under = floor + seat - th;
+        if office {
+            let spin = self.rng.range(0.0, TAU);
+            for k in 0..5 {
+                let a = spin + f64::from(k) * TAU / 5.0;
+                let c = [centre[0] + 0.15 * a.cos(), centre[1] + 0.15 * a.sin()];
+                let arm = Rect2::new(c, [0.15, 0.025], a);
+                self.add_shape(
+                    Area::Rect(arm),
+                    Form::Flat(floor + 0.07),
+                    Layer::Solid,
+                    true,
+                );
+            }
+            let column = Area::Disc {
+                centre,
+                radius: 0.03,
+            };
+            self.add_shape(column, Form::Flat(under), Layer::Solid, false);
+        } else {
+            self.legs(
+                &Rect2 {
+                    half: [w / 2.0 - 0.01; 2],
+                    ..r
+                },
+                0.03,
+                under,
+            );
+        }
+        self.hover_box(&r, under, floor + seat, FACES_ALL, floor);
+        let back = Rect2::new(r.world(-w / 2.0 + 0.025, 0.0), [0.025, 0.45 * w], heading);
+        let back_foot = floor + seat + if office { 0.08 } else { 0.0 };
+        self.hover_box(&back, back_foot, floor + back_top, FACES_ALL, floor);
+        self.mark(
+            LandmarkKind::Chair { seat_m: seat },
+            &r,
+            floor,
+            floor + back_top,
+        );
+    }
+
+    /// Shelving over `r` (u along it, v its depth, the back at -v): `boards`
+    /// boards, the lowest one's surface `lowest` and the top one's `height`
+    /// above the floor, on four posts or (`cased`) between side panels with a
+    /// back; things on the boards; free floor under the lowest board.
+    fn shelving(&mut self, r: Rect2, height: f64, boards: usize, lowest: f64, cased: bool) {
+        let floor = self.max_height_under(&r);
+        let [hu, hv] = r.half;
+        let h = r.heading();
+        let th = self.rng.range(0.018, 0.03);
+        let inner = if cased {
+            for su in [-1.0, 1.0] {
+                let side = Rect2::new(r.world(su * (hu - 0.01), 0.0), [0.01, hv], h);
+                self.add_shape(
+                    Area::Rect(side),
+                    Form::Flat(floor + height),
+                    Layer::Solid,
+                    true,
+                );
+            }
+            let back = Rect2::new(r.world(0.0, -hv + 0.01), [hu, 0.01], h);
+            self.add_shape(
+                Area::Rect(back),
+                Form::Flat(floor + height),
+                Layer::Solid,
+                true,
+            );
+            Rect2::new(r.world(0.0, 0.01), [hu - 0.02, hv - 0.01], h)
+        } else {
+            let post = self.rng.range(0.03, 0.04);
+            for (su, sv) in [(-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0), (1.0, 1.0)] {
+                let c = r.world(su * (hu - post / 2.0), sv * (hv - post / 2.0));
+                let p = Rect2::new(c, [post / 2.0; 2], h);
+                self.add_shape(
+                    Area::Rect(p),
+                    Form::Flat(floor + height),
+                    Layer::Solid,
+                    true,
+                );
+            }
+            r
+        };
+        let boards = boards.max(1);
+        let tops: Vec<f64> = (0..boards)
+            .map(|k| {
+                if boards == 1 {
+                    floor + lowest
+                } else {
+                    floor + lowest + (height - lowest) * k as f64 / (boards - 1) as f64
+                }
+            })
+            .collect();
+        for &z in &tops {
+            self.hover_box(&inner, z - th, z, FACES_ALL, floor);
+        }
+        // boxes, files and books, pushed to the back
+        for k in 0..boards {
+            let room_above = if k + 1 < boards {
+                tops[k + 1] - th - tops[k] - 0.03
+            } else {
+                (floor + FURNITURE_MAX_M - tops[k]).min(0.35)
+            };
+            if room_above < 0.08 {
+                continue;
+            }
+            let mut u = -inner.half[0] + 0.02;
+            loop {
+                let len = self.rng.range(0.08, 0.45);
+                if u + len > inner.half[0] - 0.02 {
+                    break;
+                }
+                if self.rng.chance(0.7) {
+                    let depth = 2.0 * inner.half[1] * self.rng.range(0.6, 0.95);
+                    let hh = self.rng.range(0.06, room_above.min(0.4));
+                    let c = inner.world(u + len / 2.0, -inner.half[1] + depth / 2.0);
+                    let item = Rect2::new(c, [len / 2.0, depth / 2.0], h);
+                    self.thing_on(item, tops[k], hh, floor);
+                }
+                u += len + self.rng.range(0.0, 0.1);
+            }
+        }
+        let kind = LandmarkKind::Shelf {
+            board_tops_m: tops,
+            board_thickness_m: th,
+        };
+        self.mark(kind, &r, floor, floor + height);
+    }
+
+    /// Something fixed to a wall at `r` (the back at -v), `z0` to `z1` above
+    /// the building's floor (the ground level).
+    fn wall_item(&mut self, r: Rect2, z0: f64, z1: f64, item: MountedItem) {
+        let floor = self.ground.level;
+        self.hover_box(&r, floor + z0, floor + z1, FACES_FRONT, floor);
+        self.mark(
+            LandmarkKind::WallMounted { item },
+            &r,
+            floor + z0,
+            floor + z1,
+        );
+    }
+
+    /// A fitting of `item`'s usual size and height on a free stretch of
+    /// `room`'s walls (`sides`, any if empty).
+    fn wall_fixture(&mut self, room: &Room, sides: &[usize], item: MountedItem) -> Option<Rect2> {
+        let r = |l: &mut Layout, a: f64, b: f64| l.rng.range(a, b);
+        let (len, depth, gap, z0, z1) = match item {
+            MountedItem::Radiator => {
+                let z0 = r(self, 0.1, 0.2);
+                let z1 = z0 + r(self, 0.4, 0.7);
+                (r(self, 0.6, 1.6), r(self, 0.08, 0.12), 0.04, z0, z1)
+            }
+            MountedItem::Cabinet => {
+                let z0 = r(self, 1.4, 1.55);
+                (
+                    r(self, 0.6, 1.2),
+                    r(self, 0.3, 0.36),
+                    0.005,
+                    z0,
+                    r(self, 1.9, 2.0),
+                )
+            }
+            MountedItem::Box => {
+                let z0 = r(self, 0.8, 1.6);
+                let z1 = (z0 + r(self, 0.25, 0.6)).min(FURNITURE_MAX_M);
+                (r(self, 0.25, 0.6), r(self, 0.1, 0.25), 0.0, z0, z1)
+            }
+            MountedItem::Shelf => {
+                let z0 = r(self, 1.0, 1.7);
+                (
+                    r(self, 0.6, 1.2),
+                    r(self, 0.2, 0.3),
+                    0.0,
+                    z0,
+                    z0 + r(self, 0.02, 0.03),
+                )
+            }
+            MountedItem::Basin => {
+                let z0 = r(self, 0.66, 0.72);
+                (
+                    r(self, 0.45, 0.6),
+                    r(self, 0.4, 0.5),
+                    0.0,
+                    z0,
+                    r(self, 0.82, 0.88),
+                )
+            }
+            MountedItem::Board => {
+                let z0 = r(self, 0.9, 1.05);
+                (
+                    r(self, 0.9, 2.0),
+                    r(self, 0.02, 0.03),
+                    0.0,
+                    z0,
+                    r(self, 1.8, 2.0),
+                )
+            }
+            MountedItem::Coats => {
+                let z0 = r(self, 0.9, 1.1);
+                (
+                    r(self, 0.6, 1.2),
+                    r(self, 0.3, 0.4),
+                    0.0,
+                    z0,
+                    r(self, 1.65, 1.8),
+                )
+            }
+            MountedItem::Toilet => {
+                let z0 = r(self, 0.2, 0.25);
+                (
+                    r(self, 0.36, 0.4),
+                    r(self, 0.5, 0.56),
+                    0.0,
+                    z0,
+                    r(self, 0.4, 0.43),
+                )
+            }
+        };
+        let (rect, _) = self.spot_on_wall(room, sides, (len, depth, gap), 0.05)?;
+        self.wall_item(rect, z0, z1, item);
+        self.reserve(rect.aabb(), item != MountedItem::Board);
+        Some(rect)
+    }
+
+    /// A solid piece of furniture (cabinet, wardrobe, counter, fridge,
+    /// machine) on a free stretch of `room`'s walls, `len` along the wall,
+    /// `depth` deep and `height` high, keeping `margin` clear around it.
+    fn wall_block(
+        &mut self,
+        room: &Room,
+        (len, depth, height): (f64, f64, f64),
+        margin: f64,
+    ) -> Option<Rect2> {
+        let (r, _) = self.spot_on_wall(room, &[], (len, depth, WALL_GAP_M), margin)?;
+        let floor = self.max_height_under(&r);
+        self.add_box(r, floor, height);
+        self.reserve(r.aabb().expand(0.02), true);
+        Some(r)
+    }
+
+    /// A desk against a wall with a chair in front of it, maybe a monitor.
+    fn desk_on_wall(&mut self, room: &Room) -> bool {
+        let (len, depth) = (self.rng.range(1.2, 1.6), self.rng.range(0.65, 0.8));
+        let Some((r, _)) = self.spot_on_wall(room, &[], (len, depth + 0.8, WALL_GAP_M), 0.05)
+        else {
+            return false;
+        };
+        self.reserve(r.aabb(), true);
+        let desk = Rect2::new(r.world(0.0, -0.4), [len / 2.0, depth / 2.0], r.heading());
+        let top = self.rng.range(0.72, 0.76);
+        let th = self.rng.range(0.025, 0.035);
+        let z = self.table(desk, top, th, 0.04);
+        if self.rng.chance(0.6) {
+            self.monitor(&desk, z, -1.0);
+        }
+        let c = desk.world(
+            self.rng.range(-0.2, 0.2),
+            depth / 2.0 + self.rng.range(0.15, 0.4),
+        );
+        let facing = desk.heading() - FRAC_PI_2 + self.rng.range(-0.4, 0.4);
+        self.chair(c, facing, true);
+        true
+    }
+
+    /// A monitor on desk `desk` (top at `z`), towards its `back` side (-1:
+    /// -v, 1: +v).
+    fn monitor(&mut self, desk: &Rect2, z: f64, back: f64) {
+        let floor = z - 0.75;
+        let u = self.rng.range(-0.3, 0.3) * desk.half[0];
+        let v = back * (desk.half[1] - 0.12);
+        let stand = Rect2::new(desk.world(u, v), [0.1, 0.08], desk.heading());
+        self.hover_box(&stand, z, z + 0.015, FACES_ALL & !FACE_BOTTOM, floor);
+        let screen = Rect2::new(desk.world(u, v), [0.27, 0.02], desk.heading());
+        let h = self.rng.range(0.3, 0.4);
+        self.thing_on(screen, z + 0.1, h, floor);
+    }
+
+    /// A block of desks in `region`: 2-4 side by side, in one row or two back
+    /// to back, a chair at each, drawer pedestals and monitors, walkways
+    /// round it.
+    fn desk_block(&mut self, region: Aabb) -> bool {
+        let (w, d) = (self.rng.range(1.2, 1.6), self.rng.range(0.7, 0.8));
+        let (mut n, mut rows) = (self.some(2, 4), self.some(1, 2));
+        let heading = if self.rng.chance(0.5) { 0.0 } else { FRAC_PI_2 };
+        // fewer desks where the block does not fit
+        let zone = loop {
+            let half = [n as f64 * w / 2.0, rows as f64 * d / 2.0 + 0.75];
+            let spot = self
+                .find_spot(region, half, Some(heading), 0.5)
+                .or_else(|| self.find_spot(region, half, Some(heading + FRAC_PI_2), 0.5));
+            match spot {
+                Some(zone) => break zone,
+                None if n > 1 => n -= 1,
+                None if rows > 1 => (n, rows) = (2, 1),
+                None => return false,
+            }
+        };
+        self.reserve(zone.aabb(), true);
+        let top = self.rng.range(0.72, 0.76);
+        let th = self.rng.range(0.025, 0.035);
+        for row in 0..rows {
+            // the chair side: -v for a single row and the first of two
+            let front = if row == 0 { -1.0 } else { 1.0 };
+            let v = if rows == 2 {
+                (row as f64 - 0.5) * d
+            } else {
+                0.0
+            };
+            for k in 0..n {
+                let u = -(n as f64) * w / 2.0 + (k as f64 + 0.5) * w;
+                let desk = Rect2::new(
+                    zone.world(u, v),
+                    [w / 2.0 - 0.005, d / 2.0 - 0.005],
+                    zone.heading(),
+                );
+                let floor = self.max_height_under(&desk);
+                if self.rng.chance(0.5) {
+                    let su = if self.rng.chance(0.5) { 1.0 } else { -1.0 };
+                    let ped = Rect2::new(
+                        desk.world(su * (desk.half[0] - 0.23), 0.0),
+                        [0.2, desk.half[1] - 0.05],
+                        desk.heading(),
+                    );
+                    let z = floor + top - th - 0.01;
+                    self.add_shape(Area::Rect(ped), Form::Flat(z), Layer::Solid, false);
+                    self.mark(LandmarkKind::Box, &ped, floor, z);
+                }
+                let z = self.table(desk, top, th, 0.04);
+                if self.rng.chance(0.6) {
+                    self.monitor(&desk, z, -front);
+                }
+                if self.rng.chance(0.9) {
+                    let c = desk.world(
+                        self.rng.range(-0.2, 0.2),
+                        front * (d / 2.0 + self.rng.range(0.15, 0.45)),
+                    );
+                    let facing = desk.heading() - front * FRAC_PI_2 + self.rng.range(-0.5, 0.5);
+                    self.chair(c, facing, true);
+                }
+            }
+        }
+        true
+    }
+
+    /// A table `len` x `depth` with chairs round it (`per_side` on each long
+    /// side, maybe one at each end) somewhere free in `region`.
+    fn table_with_chairs(
+        &mut self,
+        region: Aabb,
+        (len, depth, top): (f64, f64, f64),
+        per_side: usize,
+        office: bool,
+    ) -> bool {
+        let ends = len >= 1.6 && self.rng.chance(0.5);
+        let half = [
+            len / 2.0 + if ends { 0.7 } else { 0.15 },
+            depth / 2.0 + 0.65,
+        ];
+        let heading = if self.rng.chance(0.5) { 0.0 } else { FRAC_PI_2 };
+        let Some(zone) = self.find_spot(region, half, Some(heading), 0.15) else {
+            return false;
+        };
+        self.reserve(zone.aabb(), true);
+        let r = Rect2 {
+            half: [len / 2.0, depth / 2.0],
+            ..zone
+        };
+        let th = self.rng.range(0.03, 0.05);
+        let leg = self.rng.range(0.04, 0.06);
+        self.table(r, top, th, leg);
+        for sv in [-1.0, 1.0] {
+            for k in 0..per_side {
+                if !self.rng.chance(0.85) {
+                    continue;
+                }
+                let u = ((k as f64 + 0.5) / per_side as f64 - 0.5) * len;
+                let c = r.world(
+                    u + self.rng.range(-0.05, 0.05),
+                    sv * (depth / 2.0 + self.rng.range(0.2, 0.3)),
+                );
+                let facing = r.heading() - sv * FRAC_PI_2 + self.rng.range(-0.3, 0.3);
+                self.chair(c, facing, office);
+            }
+        }
+        if ends {
+            for su in [-1.0, 1.0] {
+                let c = r.world(su * (len / 2.0 + self.rng.range(0.2, 0.3)), 0.0);
+                let facing = r.heading() + if su > 0.0 { PI } else { 0.0 };
+                let turn = self.rng.range(-0.3, 0.3);
+                self.chair(c, facing + turn, office);
+            }
+        }
+        true
+    }
+
+    /// A sofa (or an armchair) `len` long against a wall: a seat, a back, arms.
+    fn sofa(&mut self, room: &Room, len: f64) -> Option<Rect2> {
+        let depth = self.rng.range(0.8, 0.95);
+        let (r, _) = self.spot_on_wall(room, &[], (len, depth, WALL_GAP_M), 0.1)?;
+        let floor = self.max_height_under(&r);
+        let [hu, hv] = r.half;
+        let back = self.rng.range(0.15, 0.22);
+        let arm = self.rng.range(0.12, 0.2);
+        let seat = self.rng.range(0.4, 0.46);
+        self.add_box(r, floor, seat);
+        let b = Rect2::new(
+            r.world(0.0, -hv + back / 2.0),
+            [hu, back / 2.0],
+            r.heading(),
+        );
+        let back_top = self.rng.range(0.78, 0.9);
+        self.add_box(b, floor, back_top);
+        let arm_top = self.rng.range(0.55, 0.65);
+        for su in [-1.0, 1.0] {
+            let a = Rect2::new(
+                r.world(su * (hu - arm / 2.0), 0.0),
+                [arm / 2.0, hv],
+                r.heading(),
+            );
+            self.add_box(a, floor, arm_top);
+        }
+        self.reserve(r.aabb().expand(0.02), true);
+        Some(r)
+    }
+
+    /// A sofa with a coffee table on a rug in front of it.
+    fn sofa_set(&mut self, room: &Room) {
+        let len = self.rng.range(1.6, 2.4);
+        let Some(sofa) = self.sofa(room, len) else {
+            return;
+        };
+        let (hu, hv) = (
+            self.rng.range(0.4, 0.6).min(0.35 * len),
+            self.rng.range(0.25, 0.35),
+        );
+        let off = sofa.half[1] + self.rng.range(0.35, 0.5) + hv;
+        let table = Rect2::new(sofa.world(0.0, off), [hu, hv], sofa.heading());
+        let rug = Rect2 {
+            half: [hu + 0.4, hv + 0.35],
+            ..table
+        };
+        if !self.is_free(&rug.aabb().expand(0.05)) {
+            return;
+        }
+        let floor = self.max_height_under(&rug);
+        let z = floor + self.rng.range(0.008, 0.015);
+        self.add_shape(Area::Rect(rug), Form::Flat(z), Layer::Solid, true);
+        self.mark(LandmarkKind::Clutter, &rug, floor, z);
+        self.reserve(rug.aabb().expand(0.05), true);
+        let top = self.rng.range(0.38, 0.46);
+        let th = self.rng.range(0.03, 0.05);
+        self.table(table, top, th, 0.04);
+    }
+
+    /// A TV on a low sideboard against a wall.
+    fn tv_sideboard(&mut self, room: &Room) {
+        let len = self.rng.range(1.2, 2.0);
+        let dims = (len, self.rng.range(0.4, 0.5), self.rng.range(0.45, 0.6));
+        let Some(r) = self.wall_block(room, dims, 0.3) else {
+            return;
+        };
+        let floor = self.height_at(r.centre);
+        let z = floor + dims.2;
+        let (tw, th) = (
+            self.rng.range(0.45, 0.7).min(r.half[0]),
+            self.rng.range(0.55, 0.8),
+        );
+        let stand = Rect2::new(r.world(0.0, -0.05), [0.15, 0.1], r.heading());
+        self.thing_on(stand, z, 0.08, floor);
+        let screen = Rect2::new(r.world(0.0, -0.08), [tw, 0.025], r.heading());
+        self.thing_on(
+            screen,
+            z + 0.08,
+            th.min(floor + FURNITURE_MAX_M - z - 0.08),
+            floor,
+        );
+    }
+
+    /// A bed on legs, its head against a wall, with bedside tables.
+    fn bed(&mut self, room: &Room) {
+        let width = if self.rng.chance(0.5) {
+            self.rng.range(0.9, 1.0)
+        } else {
+            self.rng.range(1.4, 1.8)
+        };
+        let length = self.rng.range(2.0, 2.1);
+        let Some((r, _)) = self.spot_on_wall(room, &[], (width, length, WALL_GAP_M), 0.3) else {
+            return;
+        };
+        let floor = self.max_height_under(&r);
+        let under = floor + self.rng.range(0.15, 0.35);
+        let top = floor + self.rng.range(0.45, 0.6);
+        self.legs(&r, 0.05, under);
+        self.hover_box(&r, under, top, FACES_ALL, floor);
+        self.mark(LandmarkKind::Bed { underside_m: under }, &r, floor, top);
+        let head = Rect2::new(
+            r.world(0.0, -r.half[1] + 0.03),
+            [r.half[0], 0.03],
+            r.heading(),
+        );
+        let head_top = self.rng.range(0.9, 1.1);
+        self.add_box(head, floor, head_top);
+        self.reserve(r.aabb().expand(0.02), true);
+        for su in [-1.0, 1.0] {
+            if !self.rng.chance(0.7) {
+                continue;
+            }
+            let c = r.world(su * (r.half[0] + 0.05 + 0.22), -r.half[1] + 0.21);
+            let side = Rect2::new(c, [0.22, 0.2], r.heading());
+            if self.is_free_off_walls(&side.aabb().expand(0.01)) {
+                let h = self.rng.range(0.45, 0.6);
+                self.add_box(side, floor, h);
+                self.reserve(side.aabb().expand(0.01), true);
+            }
+        }
+    }
+
+    /// A bath against a wall: a rim round a hollow.
+    fn bathtub(&mut self, room: &Room) {
+        let dims = (
+            self.rng.range(1.5, 1.8),
+            self.rng.range(0.7, 0.8),
+            WALL_GAP_M,
+        );
+        let Some((r, _)) = self.spot_on_wall(room, &[], dims, 0.05) else {
+            return;
+        };
+        let floor = self.max_height_under(&r);
+        let rim_top = floor + self.rng.range(0.55, 0.6);
+        let [hu, hv] = r.half;
+        let rim = 0.06;
+        for (u, v, a, b) in [
+            (0.0, -hv + rim / 2.0, hu, rim / 2.0),
+            (0.0, hv - rim / 2.0, hu, rim / 2.0),
+            (-hu + rim / 2.0, 0.0, rim / 2.0, hv),
+            (hu - rim / 2.0, 0.0, rim / 2.0, hv),
+        ] {
+            let piece = Rect2::new(r.world(u, v), [a, b], r.heading());
+            self.add_shape(Area::Rect(piece), Form::Flat(rim_top), Layer::Solid, true);
+        }
+        let bottom = Rect2 {
+            half: [hu - rim, hv - rim],
+            ..r
+        };
+        self.add_shape(
+            Area::Rect(bottom),
+            Form::Flat(floor + 0.12),
+            Layer::Solid,
+            true,
+        );
+        self.mark(LandmarkKind::Box, &r, floor, rim_top);
+        self.reserve(r.aabb().expand(0.02), true);
+    }
+
+    /// A floor-standing toilet: a cistern against the wall, a bowl.
+    fn toilet(&mut self, room: &Room) {
+        let Some((r, _)) = self.spot_on_wall(room, &[], (0.4, 0.68, WALL_GAP_M), 0.15) else {
+            return;
+        };
+        let floor = self.max_height_under(&r);
+        let cistern = Rect2::new(r.world(0.0, -r.half[1] + 0.09), [0.2, 0.09], r.heading());
+        let h = self.rng.range(0.78, 0.85);
+        self.add_box(cistern, floor, h);
+        let bowl = Rect2::new(r.world(0.0, 0.09), [0.18, r.half[1] - 0.09], r.heading());
+        let h = self.rng.range(0.38, 0.42);
+        self.add_box(bowl, floor, h);
+        self.reserve(r.aabb().expand(0.02), true);
+    }
+
+    /// A kitchen run against a wall: base units with a worktop, wall
+    /// cabinets above.
+    fn kitchen_run(&mut self, room: &Room) {
+        let len = self.rng.range(1.8, 3.6);
+        let h = self.rng.range(0.88, 0.92);
+        let fitted = [1.0, 0.75, 0.55]
+            .into_iter()
+            .find_map(|k| self.wall_block(room, (k * len, 0.6, h), 0.3));
+        let Some(r) = fitted else {
+            return;
+        };
+        let z0 = self.rng.range(1.45, 1.55);
+        let z1 = self.rng.range(1.9, 2.0);
+        let units = 1 + (r.half[0] / 0.6) as usize;
+        let pitch = 2.0 * r.half[0] / units as f64;
+        for k in 0..units {
+            if !self.rng.chance(0.75) {
+                continue;
+            }
+            let u = -r.half[0] + (k as f64 + 0.5) * pitch;
+            let c = r.world(u, -r.half[1] + 0.165 - WALL_GAP_M / 2.0);
+            let cab = Rect2::new(c, [pitch / 2.0 - 0.005, 0.165], r.heading());
+            self.wall_item(cab, z0, z1, MountedItem::Cabinet);
+        }
+    }
+
+    /// A workbench against a wall: a top on legs, a shelf under it, tools
+    /// on it, a tool board on the wall above.
+    fn workbench(&mut self, room: &Room) -> bool {
+        let (len, depth) = (self.rng.range(1.5, 2.5), self.rng.range(0.7, 0.8));
+        let spot = [1.0, 0.7, 0.5]
+            .into_iter()
+            .find_map(|k| self.spot_on_wall(room, &[], (k * len, depth, WALL_GAP_M), 0.3));
+        let Some((r, _)) = spot else {
+            return false;
+        };
+        self.reserve(r.aabb().expand(0.02), true);
+        let top = self.rng.range(0.85, 0.92);
+        let th = self.rng.range(0.04, 0.06);
+        let z = self.table(r, top, th, 0.06);
+        let floor = self.height_at(r.centre);
+        if self.rng.chance(0.7) {
+            let shelf = Rect2 {
+                half: [r.half[0] - 0.09, r.half[1] - 0.09],
+                ..r
+            };
+            let zs = floor + self.rng.range(0.15, 0.25);
+            self.hover_box(&shelf, zs - 0.02, zs, FACES_ALL, floor);
+            let kind = LandmarkKind::Shelf {
+                board_tops_m: vec![zs],
+                board_thickness_m: 0.02,
+            };
+            self.mark(kind, &shelf, floor, zs);
+            if self.rng.chance(0.6) {
+                let b = Rect2::new(
+                    shelf.world(self.rng.range(-0.3, 0.3) * shelf.half[0], 0.0),
+                    [0.25, 0.2],
+                    r.heading(),
+                );
+                let h = self.rng.range(0.1, 0.3);
+                self.thing_on(b, zs, h, floor);
+            }
+        }
+        for _ in 0..self.some(1, 3) {
+            let (a, b) = (self.rng.range(0.08, 0.3), self.rng.range(0.08, 0.2));
+            let u = self.rng.range(-1.0, 1.0) * (r.half[0] - a);
+            let v = self.rng.range(-1.0, 1.0) * (r.half[1] - b);
+            let t = Rect2::new(
+                r.world(u, v),
+                [a, b],
+                r.heading() + self.rng.range(-0.3, 0.3),
+            );
+            let h = self.rng.range(0.05, 0.3);
+            self.thing_on(t, z, h, floor);
+        }
+        if self.rng.chance(0.7) {
+            let board = Rect2::new(
+                r.world(0.0, -r.half[1] - WALL_GAP_M + 0.0125),
+                [r.half[0] * 0.9, 0.0125],
+                r.heading(),
+            );
+            let z1 = self.rng.range(1.8, 2.0);
+            self.wall_item(board, top + 0.15, z1, MountedItem::Board);
+        }
+        true
+    }
+
+    /// Shelving on a free stretch of wall, or free-standing in the room.
+    fn shelves_in(&mut self, room: &Room, cased: bool) -> bool {
+        let len = self.rng.range(0.8, 2.0);
+        let depth = if cased {
+            self.rng.range(0.3, 0.4)
+        } else {
+            self.rng.range(0.4, 0.6)
+        };
+        let height = self.rng.range(1.2, FURNITURE_MAX_M);
+        let boards = self.some(3, 5);
+        let lowest = if cased {
+            self.rng.range(0.05, 0.12)
+        } else {
+            self.rng.range(0.12, 0.35)
+        };
+        let spot = if cased || self.rng.chance(0.6) {
+            self.spot_on_wall(room, &[], (len, depth, WALL_GAP_M), 0.3)
+                .map(|(r, _)| r)
+        } else {
+            let heading = if self.rng.chance(0.5) { 0.0 } else { FRAC_PI_2 };
+            self.find_spot(
+                room.floor_area(),
+                [len / 2.0, depth / 2.0],
+                Some(heading),
+                0.7,
+            )
+        };
+        let Some(r) = spot else {
+            return false;
+        };
+        self.reserve(r.aabb().expand(0.02), true);
+        self.shelving(r, height, boards, lowest, cased);
+        true
+    }
+
+    /// A small round thing on the floor (bin, plant pot, bucket).
+    fn small_disc(&mut self, region: Aabb, radius: f64, h: f64) {
+        if let Some(r) = self.find_spot(region, [radius; 2], Some(0.0), 0.05) {
+            let floor = self.max_height_under(&r);
+            let area = Area::Disc {
+                centre: r.centre,
+                radius,
+            };
+            self.add_shape(area, Form::Flat(floor + h), Layer::Solid, true);
+            self.mark(LandmarkKind::Clutter, &r, floor, floor + h);
+            self.reserve(r.aabb().expand(0.02), true);
+        }
+    }
+
+    /// One piece of what lies about in rooms in use: a bin, a bag, a box,
+    /// shoes, a toy, a plant pot, a pile of paper, a floor lamp.
+    fn room_clutter(&mut self, region: Aabb) {
+        let block = |l: &mut Layout, a: (f64, f64), b: (f64, f64), h: (f64, f64)| {
+            let half = [l.rng.range(a.0, a.1), l.rng.range(b.0, b.1)];
+            let h = l.rng.range(h.0, h.1);
+            if let Some(r) = l.find_spot(region, half, None, 0.05) {
+                l.small_block(r, h);
+            }
+        };
+        match self.rng.below(8) {
+            0 => {
+                let (r, h) = (self.rng.range(0.12, 0.18), self.rng.range(0.3, 0.4));
+                self.small_disc(region, r, h);
+            }
+            1 => block(self, (0.15, 0.25), (0.1, 0.15), (0.3, 0.45)),
+            2 => block(self, (0.15, 0.3), (0.12, 0.25), (0.15, 0.45)),
+            3 => block(self, (0.13, 0.16), (0.09, 0.12), (0.08, 0.12)),
+            4 => block(self, (0.03, 0.1), (0.03, 0.1), (0.03, 0.12)),
+            5 => {
+                let (r, h) = (self.rng.range(0.12, 0.25), self.rng.range(0.25, 0.5));
+                self.small_disc(region, r, h);
+            }
+            6 => block(self, (0.1, 0.2), (0.08, 0.15), (0.05, 0.2)),
+            _ => self.floor_lamp(region),
+        }
+    }
+
+    /// A floor lamp: a base, a thin pole, a shade.
+    fn floor_lamp(&mut self, region: Aabb) {
+        let Some(r) = self.find_spot(region, [0.2; 2], Some(0.0), 0.1) else {
+            return;
+        };
+        let floor = self.max_height_under(&r);
+        let top = floor + self.rng.range(1.5, 1.7);
+        let base = Area::Disc {
+            centre: r.centre,
+            radius: 0.14,
+        };
+        self.add_shape(base, Form::Flat(floor + 0.03), Layer::Solid, true);
+        let pole = Area::Disc {
+            centre: r.centre,
+            radius: 0.013,
+        };
+        self.add_shape(pole, Form::Flat(top - 0.2), Layer::Solid, false);
+        let shade = Rect2::new(r.centre, [0.17; 2], 0.0);
+        self.hover_box(&shade, top - 0.25, top, FACES_ALL, floor);
+        self.mark(LandmarkKind::Clutter, &r, floor, top);
+        self.reserve(r.aabb(), true);
+    }
+
+    /// A standing tank, boiler or cylinder.
+    fn tank(&mut self, region: Aabb) {
+        let radius = self.rng.range(0.3, 0.7);
+        if let Some(r) = self.find_spot(region, [radius; 2], Some(0.0), 0.5) {
+            let floor = self.max_height_under(&r);
+            let top = floor + self.rng.range(1.2, FURNITURE_MAX_M);
+            let area = Area::Disc {
+                centre: r.centre,
+                radius,
+            };
+            self.add_shape(area, Form::Flat(top), Layer::Solid, true);
+            self.mark(LandmarkKind::Tank, &r, floor, top);
+            self.reserve(r.aabb().expand(0.05), true);
+        }
+    }
+
+    /// A pump or fan set: a plinth, a body, maybe a motor beside it.
+    fn machine(&mut self, region: Aabb) {
+        let half = [self.rng.range(0.4, 0.7), self.rng.range(0.3, 0.5)];
+        let heading = if self.rng.chance(0.5) { 0.0 } else { FRAC_PI_2 };
+        let Some(r) = self.find_spot(region, half, Some(heading), 0.5) else {
+            return;
+        };
+        let floor = self.max_height_under(&r);
+        let plinth = self.rng.range(0.1, 0.15);
+        self.add_box(r, floor, plinth);
+        let body = Rect2 {
+            half: [
+                half[0] * self.rng.range(0.5, 0.8),
+                half[1] * self.rng.range(0.6, 0.9),
+            ],
+            ..r
+        };
+        let h = self.rng.range(0.3, 0.8);
+        self.add_box(body, floor + plinth, h);
+        self.reserve(r.aabb().expand(0.05), true);
+    }
+
+    /// A riser: a vertical pipe by a wall from the floor to the ceiling.
+    fn riser(&mut self, room: &Room, top: f64) {
+        let d = self.rng.range(0.05, 0.2);
+        if let Some((r, _)) = self.spot_on_wall(room, &[], (d, d, 0.05), 0.05) {
+            let spec = WallSpec {
+                thickness: 0.0,
+                top,
+                ceiling: true,
+            };
+            self.pillar_here(r.centre, d, spec);
+        }
+    }
+
+    /// A round pillar of diameter `d` at `centre`, without the free-space
+    /// check of [`Layout::pillar`].
+    fn pillar_here(&mut self, centre: [f64; 2], d: f64, spec: WallSpec) {
+        let r = Rect2::new(centre, [d / 2.0; 2], 0.0);
+        let floor = self.height_at(centre);
+        let area = Area::Disc {
+            centre,
+            radius: d / 2.0,
+        };
+        self.add_shape(area, Form::Flat(spec.top), Layer::Solid, !spec.ceiling);
+        self.mark(LandmarkKind::Pillar { round: true }, &r, floor, spec.top);
+        self.reserve(r.aabb().expand(0.05), true);
+    }
+
+    // ---- rails and stairs --------------------------------------------------
+
+    /// A guard rail along `a -> b` standing at `z`: posts every 1.2 m or less
+    /// and two rails, at 0.5 and 1.0 m.
+    fn railing(&mut self, a: [f64; 2], b: [f64; 2], z: f64) {
+        let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+        if len < 0.3 {
+            return;
+        }
+        let n = (len / 1.2).ceil() as usize;
+        for k in 0..=n {
+            let t = k as f64 / n as f64;
+            let c = [lerp(a[0], b[0], t), lerp(a[1], b[1], t)];
+            let post = Area::Disc {
+                centre: c,
+                radius: 0.025,
+            };
+            self.add_shape(post, Form::Flat(z + 1.0), Layer::Solid, true);
+        }
+        for h in [0.5, 0.98] {
+            self.tubes.push(Tube {
+                path: vec![[a[0], a[1], z + h], [b[0], b[1], z + h]],
+                radius: 0.02,
+                full: true,
+                coarseness: band_factor(h),
+            });
+        }
+        let r = Rect2::new(
+            [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])],
+            [len / 2.0, 0.025],
+            (b[1] - a[1]).atan2(b[0] - a[0]),
+        );
+        self.mark(LandmarkKind::Railing, &r, z, z + 1.0);
+    }
+
+    /// Stairs up to the floor above (`top` the ceiling, `slab` its
+    /// thickness) along a wall of the first of `rooms` with room for them
+    /// and a landing, a handrail on the open side; returns the stairwell to
+    /// leave open in the ceiling.
+    fn stairs_up(&mut self, rooms: &[Room], top: f64, slab: f64) -> Option<Aabb> {
+        let flight = self.flight(top + slab);
+        let (steps, riser, tread) = flight;
+        let run = f64::from(steps) * tread;
+        let width = self.rng.range(0.85, 1.0);
+        let up = if self.rng.chance(0.5) { 1.0 } else { -1.0 };
+        for landing in [0.9, 0.6] {
+            for room in rooms {
+                let Some((r, _)) = self.spot_on_wall(room, &[], (run + landing, width, 0.0), 0.05)
+                else {
+                    continue;
+                };
+                // the flight at the far end from the landing, rising along
+                // +u (up = 1) or -u
+                let centre = r.world(up * landing / 2.0, 0.0);
+                let heading = wrap_angle(r.heading() + if up > 0.0 { 0.0 } else { PI });
+                let z_low = self.height_at(centre);
+                self.stairs(centre, heading, width, z_low, flight);
+                self.reserve(r.aabb(), true);
+                let f = Rect2::new(centre, [run / 2.0, width / 2.0], heading);
+                // the open side is the room's (+v of r)
+                let v = up * (width / 2.0 - 0.05);
+                let z0 = z_low + riser + 0.9;
+                let z1 = z_low + f64::from(steps) * riser + 0.9;
+                // up to the ceiling, where the upper floor's rail would go on
+                let t = ((z_low + top - z0) / (z1 - z0)).clamp(0.0, 1.0);
+                let a = f.world(-run / 2.0 + tread / 2.0, v);
+                let b = f.world(-run / 2.0 + tread / 2.0 + t * (run - tread), v);
+                self.tubes.push(Tube {
+                    path: vec![[a[0], a[1], z0], [b[0], b[1], lerp(z0, z1, t)]],
+                    radius: 0.02,
+                    full: true,
+                    coarseness: band_factor(0.9),
+                });
+                let post = Area::Disc {
+                    centre: a,
+                    radius: 0.025,
+                };
+                self.add_shape(post, Form::Flat(z0), Layer::Solid, true);
+                let rail = Rect2::new(
+                    [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])],
+                    [0.5 * t * (run - tread), 0.025],
+                    heading,
+                );
+                self.mark(LandmarkKind::Railing, &rail, z_low + riser, lerp(z0, z1, t));
+                return Some(f.aabb().expand(0.05));
+            }
+        }
+        None
+    }
+
+    /// A raised platform in a corner of `room`, reached by stairs and maybe
+    /// a ramp, guard rails along its open edges, a machine on it.
+    fn platform(&mut self, room: &Room) -> bool {
+        let a = room.inner;
+        let [w, d] = a.size();
+        let pw = self.rng.range(2.5, 4.5).min(0.45 * w);
+        let pd = self.rng.range(2.0, 3.0).min(0.45 * d);
+        if pw < 1.8 || pd < 1.6 {
+            return false;
+        }
+        let z = self.rng.range(0.6, 1.2);
+        let floor = self.ground.level;
+        let (west, south) = (self.rng.chance(0.5), self.rng.chance(0.5));
+        let (x0, x1) = if west {
+            (a.min[0], a.min[0] + pw)
+        } else {
+            (a.max[0] - pw, a.max[0])
+        };
+        let (y0, y1) = if south {
+            (a.min[1], a.min[1] + pd)
+        } else {
+            (a.max[1] - pd, a.max[1])
+        };
+        let plat = Aabb::new(x0, y0, x1, y1);
+        // the open edges: at x = xe (facing the room along x), y = ye
+        let (xe, ye) = (if west { x1 } else { x0 }, if south { y1 } else { y0 });
+        let (y_wall, x_wall) = (if south { y0 } else { y1 }, if west { x0 } else { x1 });
+        if !self.is_free_off_walls(&plat.expand(-0.05)) {
+            return false;
+        }
+        let machine = Rect2::new(
+            [0.5 * (x0 + x1), 0.5 * (y0 + y1)],
+            [0.3 * pw, 0.25 * pd],
+            0.0,
+        );
+        self.level(Rect2::axis_aligned(plat), floor + z);
+        // stairs down the x-facing edge, rising towards the platform
+        let flight = self.flight(z);
+        let run = f64::from(flight.0) * flight.2;
+        let sw = self.rng.range(0.8, 1.0);
+        let heading = if west { PI } else { 0.0 };
+        let y_lo = y0.min(y1) + sw / 2.0 + 0.15;
+        let y_hi = y0.max(y1) - sw / 2.0 - 0.15;
+        let mut stair_span = None;
+        if w - pw > run + 1.0 && y_hi > y_lo {
+            let ys = self.rng.range(y_lo, y_hi);
+            self.stairs_to_edge([xe, ys], heading, sw, floor, flight);
+            stair_span = Some((ys - sw / 2.0, ys + sw / 2.0));
+        }
+        // maybe a ramp down the y-facing edge
+        let mut ramp_span = None;
+        let ramp_len = ramp_length(&mut self.rng, z, (8.0, 15.0), 0.6 * (d - pd));
+        let rw = self.rng.range(1.0, 1.4);
+        if self.rng.chance(0.4) && (z / ramp_len).atan() <= 20f64.to_radians() && pw > rw + 0.6 {
+            let xr = self
+                .rng
+                .range(x0.min(x1) + rw / 2.0 + 0.2, x0.max(x1) - rw / 2.0 - 0.2);
+            let heading = if south { -FRAC_PI_2 } else { FRAC_PI_2 };
+            self.ramp_to_edge([xr, ye], heading, ramp_len, rw, floor, floor + z);
+            ramp_span = Some((xr - rw / 2.0, xr + rw / 2.0));
+        }
+        if stair_span.is_none() && ramp_span.is_none() {
+            // no way up: stairs along the y-facing edge instead
+            let x_lo = x0.min(x1) + sw / 2.0 + 0.15;
+            let x_hi = x0.max(x1) - sw / 2.0 - 0.15;
+            if d - pd > run + 1.0 && x_hi > x_lo {
+                let xs = self.rng.range(x_lo, x_hi);
+                let heading = if south { -FRAC_PI_2 } else { FRAC_PI_2 };
+                self.stairs_to_edge([xs, ye], heading, sw, floor, flight);
+                ramp_span = Some((xs - sw / 2.0, xs + sw / 2.0));
+            }
+        }
+        // guard rails 5 cm in from the open edges, broken for the way up
+        let zr = floor + z;
+        let inset_x = if west { -0.05 } else { 0.05 };
+        let inset_y = if south { -0.05 } else { 0.05 };
+        let (xa, xb) = (xe + inset_x, x_wall);
+        let (ya, yb) = (ye + inset_y, y_wall);
+        let mut x_edge = vec![(ya, yb)];
+        if let Some((lo, hi)) = stair_span {
+            x_edge = split_span((ya, yb), (lo, hi));
+        }
+        for (p, q) in x_edge {
+            self.railing([xa, p], [xa, q], zr);
+        }
+        let mut y_edge = vec![(xa, xb)];
+        if let Some((lo, hi)) = ramp_span {
+            y_edge = split_span((xa, xb), (lo, hi));
+        }
+        for (p, q) in y_edge {
+            self.railing([p, ya], [q, ya], zr);
+        }
+        let h = self.rng.range(0.4, 0.8);
+        self.add_box(machine, zr, h);
+        self.reserve_edges(&Rect2::axis_aligned(plat), 0.3);
+        self.reserve(plat.expand(0.05), true);
+        true
+    }
+
+    // ---- services overhead -------------------------------------------------
+
+    /// Pieces of the segment `p -> q` (at least 0.3 m long) that stay clear
+    /// of the height field at and above `z_block`, of doorways (their
+    /// lintels) and, if `avoid_passages`, of the passages through doorways.
+    fn clear_spans(
+        &self,
+        p: [f64; 2],
+        q: [f64; 2],
+        z_block: f64,
+        avoid_passages: bool,
+    ) -> Vec<([f64; 2], [f64; 2])> {
+        let len = (q[0] - p[0]).hypot(q[1] - p[1]);
+        let n = (len / 0.01).ceil().max(1.0) as usize;
+        let field = Field {
+            ground: &self.ground,
+            shapes: &self.shapes,
+        };
+        let idx = field.shapes_in(&Aabb::new(p[0], p[1], q[0], q[1]).expand(0.05));
+        let doorways: Vec<&Landmark> = self.landmarks_of(&LandmarkKind::Doorway);
+        let at = |t: f64| [lerp(p[0], q[0], t), lerp(p[1], q[1], t)];
+        let clear = |t: f64| {
+            let c = at(t);
+            field.height(&idx, c[0], c[1]).0 < z_block
+                && doorways.iter().all(|d| !d.contains_xy(c[0], c[1], -0.03))
+                && (!avoid_passages
+                    || self
+                        .reserved
+                        .iter()
+                        .all(|r| r.blocks_cables || !r.aabb.contains(c)))
+        };
+        let mut out = Vec::new();
+        let mut start: Option<f64> = None;
+        let mut last = 0.0;
+        for k in 0..=n {
+            let t = k as f64 / n as f64;
+            match (clear(t), start) {
+                (true, None) => start = Some(t),
+                (false, Some(s0)) => {
+                    out.push((s0, last));
+                    start = None;
+                }
+                _ => {}
+            }
+            last = t;
+        }
+        if let Some(s0) = start {
+            out.push((s0, 1.0));
+        }
+        out.into_iter()
+            .filter(|(a, b)| (b - a) * len >= 0.3)
+            .map(|(a, b)| (at(a), at(b)))
+            .collect()
+    }
+
+    fn landmarks_of(&self, kind: &LandmarkKind) -> Vec<&Landmark> {
+        self.landmarks.iter().filter(|l| l.kind == *kind).collect()
+    }
+
+    /// Pipes side by side along `p -> q` (the first centred on it, the others
+    /// to its left), diameters drawn from `d`, their undersides at `low`;
+    /// clipped as [`Layout::clear_spans`] at `z_block`. Returns the strip
+    /// they cover.
+    fn pipe_run(
+        &mut self,
+        (p, q): ([f64; 2], [f64; 2]),
+        count: usize,
+        d: (f64, f64),
+        low: f64,
+        z_block: f64,
+        avoid_passages: bool,
+    ) -> Option<Rect2> {
+        let len = (q[0] - p[0]).hypot(q[1] - p[1]);
+        if len < 0.3 {
+            return None;
+        }
+        let dir = [(q[0] - p[0]) / len, (q[1] - p[1]) / len];
+        let n = [-dir[1], dir[0]];
+        let mut offset = 0.0;
+        let mut width = 0.0;
+        for k in 0..count {
+            let dk = self.rng.range(d.0, d.1);
+            if k > 0 {
+                offset += self.rng.range(0.05, 0.12) + dk / 2.0;
+            }
+            let (a, b) = (
+                [p[0] + n[0] * offset, p[1] + n[1] * offset],
+                [q[0] + n[0] * offset, q[1] + n[1] * offset],
+            );
+            let z = low + dk / 2.0;
+            for (sa, sb) in self.clear_spans(a, b, z_block, avoid_passages) {
+                self.tubes.push(Tube {
+                    path: vec![[sa[0], sa[1], z], [sb[0], sb[1], z]],
+                    radius: dk / 2.0,
+                    full: true,
+                    coarseness: band_factor(low - self.ground.level),
+                });
+                let seg = (sb[0] - sa[0]).hypot(sb[1] - sa[1]);
+                let r = Rect2::new(
+                    [0.5 * (sa[0] + sb[0]), 0.5 * (sa[1] + sb[1])],
+                    [seg / 2.0, dk / 2.0],
+                    dir[1].atan2(dir[0]),
+                );
+                self.mark(
+                    LandmarkKind::OverheadPipe { diameter_m: dk },
+                    &r,
+                    low,
+                    low + dk,
+                );
+            }
+            width = offset + dk / 2.0;
+            offset += dk / 2.0;
+        }
+        let c = [
+            0.5 * (p[0] + q[0]) + n[0] * (width - 0.1) / 2.0,
+            0.5 * (p[1] + q[1]) + n[1] * (width - 0.1) / 2.0,
+        ];
+        Some(Rect2::new(
+            c,
+            [len / 2.0, (width + 0.1) / 2.0],
+            dir[1].atan2(dir[0]),
+        ))
+    }
+
+    /// A beam (its top at the ceiling) or a duct or cable tray (`duct`)
+    /// along `p -> q`, `width` wide, from `z0` to `z1`, clipped at walls and
+    /// doorways.
+    fn overhead_box(
+        &mut self,
+        (p, q): ([f64; 2], [f64; 2]),
+        width: f64,
+        (z0, z1): (f64, f64),
+        duct: bool,
+        floor: f64,
+    ) {
+        for (a, b) in self.clear_spans(p, q, z0, false) {
+            let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+            let r = Rect2::new(
+                [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1])],
+                [len / 2.0, width / 2.0],
+                (b[1] - a[1]).atan2(b[0] - a[0]),
+            );
+            let faces = FACE_BOTTOM | FACE_V_NEG | FACE_V_POS | if duct { FACE_TOP } else { 0 };
+            self.hover_box(&r, z0, z1, faces, floor);
+            let kind = if duct {
+                LandmarkKind::Duct
+            } else {
+                LandmarkKind::Beam
+            };
+            self.mark(kind, &r, z0, z1);
+        }
+    }
+
+    /// A line across `area` along x (`along_x`) or y, at a random position
+    /// `margin` in from its sides.
+    fn line_across(&mut self, area: Aabb, along_x: bool, margin: f64) -> ([f64; 2], [f64; 2]) {
+        if along_x {
+            let y = self.rng.range(
+                area.min[1] + margin,
+                (area.max[1] - margin).max(area.min[1] + margin),
+            );
+            ([area.min[0], y], [area.max[0], y])
+        } else {
+            let x = self.rng.range(
+                area.min[0] + margin,
+                (area.max[0] - margin).max(area.min[0] + margin),
+            );
+            ([x, area.min[1]], [x, area.max[1]])
+        }
+    }
+
+    /// A beam across `room` (the short way) under the ceiling at `top`.
+    fn beam_across(&mut self, room: &Room, top: f64) {
+        let depth = self.rng.range(0.3, 0.5);
+        let under = (top - depth).clamp(OVERHEAD_CLEAR_M, 2.5);
+        let width = self.rng.range(0.2, 0.35);
+        let floor = self.ground.level;
+        let line = self.line_across(room.inner, room.narrow_along_x(), 0.6);
+        self.overhead_box(line, width, (under, top), false, floor);
+    }
+
+    /// Pipes along a wall of `room`, `off` from it, their undersides `low`
+    /// above the floor, stopping at what stands on the floor and at
+    /// doorways; the floor under them is kept clear.
+    fn pipes_along_wall(&mut self, room: &Room, count: usize, d: (f64, f64), low: f64) {
+        let side = self.rng.below(4) as usize;
+        let a = room.inner;
+        let off = self.rng.range(0.08, 0.3);
+        let (p, q) = match side {
+            0 => ([a.min[0], a.min[1] + off], [a.max[0], a.min[1] + off]),
+            1 => ([a.max[0], a.max[1] - off], [a.min[0], a.max[1] - off]),
+            2 => ([a.min[0] + off, a.max[1]], [a.min[0] + off, a.min[1]]),
+            _ => ([a.max[0] - off, a.min[1]], [a.max[0] - off, a.max[1]]),
+        };
+        // the first pipe nearest the wall, the others further into the room
+        let floor = self.ground.level;
+        if let Some(strip) = self.pipe_run((p, q), count, d, floor + low, floor + 0.05, true) {
+            // from the wall to 5 cm beyond the last pipe
+            let width = 2.0 * strip.half[1] - 0.1;
+            let depth = off + width + 0.05;
+            let n = [-strip.sin, strip.cos];
+            let mid = [0.5 * (p[0] + q[0]), 0.5 * (p[1] + q[1])];
+            let centre = [
+                mid[0] + n[0] * (depth / 2.0 - off),
+                mid[1] + n[1] * (depth / 2.0 - off),
+            ];
+            let band = Rect2 {
+                centre,
+                half: [strip.half[0], depth / 2.0],
+                ..strip
+            };
+            self.reserve(band.aabb(), false);
+        }
+    }
+}
+
+/// `whole` without `cut` (both spans of one line): what is left either side.
+fn split_span(whole: (f64, f64), cut: (f64, f64)) -> Vec<(f64, f64)> {
+    let (lo, hi) = (whole.0.min(whole.1), whole.0.max(whole.1));
+    let mut out = Vec::new();
+    if cut.0 > lo {
+        out.push((lo, cut.0.min(hi)));
+    }
+    if cut.1 < hi {
+        out.push((cut.1.max(lo), hi));
+    }
+    out
+}
+
+/// Outer walls of `spec` round the footprint with `count` doors `width`
+/// wide (sides drawn at random): the area inside and the doors' spans.
+fn outer_walls(
+    l: &mut Layout,
+    spec: WallSpec,
+    count: usize,
+    width: (f64, f64),
+) -> (Aabb, Vec<DoorSpan>) {
+    let (s, t) = (l.size, spec.thickness);
+    let mut doors: [Vec<Door>; 4] = Default::default();
+    let mut spans = Vec::new();
+    for _ in 0..count {
+        let side = l.rng.below(4) as usize;
+        let w = l.rng.range(width.0, width.1);
+        // along the wall's own coordinate (see Layout::perimeter)
+        let (lo, hi) = if side < 2 {
+            (t, s - t)
+        } else {
+            (0.0, s - 2.0 * t)
+        };
+        if hi - lo < w + 0.8 {
+            continue;
+        }
+        let at = l.rng.range(lo + 0.4 + w / 2.0, hi - 0.4 - w / 2.0);
+        if doors[side]
+            .iter()
+            .any(|d| (d.at - at).abs() < (d.width + w) / 2.0 + 0.4)
+        {
+            continue;
+        }
+        doors[side].push(Door { at, width: w });
+        let (along_x, faces, centre) = match side {
+            0 => (true, (0.0, t), at),
+            1 => (true, (s - t, s), at),
+            2 => (false, (0.0, t), t + at),
+            _ => (false, (s - t, s), t + at),
+        };
+        spans.push(DoorSpan {
+            along_x,
+            faces,
+            span: (centre - w / 2.0, centre + w / 2.0),
+        });
+    }
+    l.perimeter(spec, doors);
+    (Aabb::new(t, t, s - t, s - t), spans)
+}
+
+/// Splits `area` (between the outer walls' faces) into rooms by walls
+/// `t` thick, each with one door `door_width` wide, recursively, so that
+/// every room can be reached: a region splits while longer than
+/// `max_room`, else by `split_chance`, into rooms at least `min_room`
+/// across, never with a new wall ending in a doorway of the walls round it
+/// (`doors`: theirs).
+fn floor_plan(
+    l: &mut Layout,
+    area: Aabb,
+    t: f64,
+    (min_room, max_room, split_chance): (f64, f64, f64),
+    door_width: (f64, f64),
+    mut doors: Vec<DoorSpan>,
+) -> (Vec<Room>, Vec<PlanWall>) {
+    const EPS: f64 = 1e-6;
+    let room_of = |r: Aabb| Room {
+        inner: r,
+        exterior: [
+            (r.min[1] - area.min[1]).abs() < EPS,
+            (r.max[1] - area.max[1]).abs() < EPS,
+            (r.min[0] - area.min[0]).abs() < EPS,
+            (r.max[0] - area.max[0]).abs() < EPS,
+        ],
+    };
+    let mut stack = vec![area];
+    let (mut rooms, mut walls) = (Vec::new(), Vec::new());
+    while let Some(r) = stack.pop() {
+        let [w, d] = r.size();
+        let fits = |len: f64| len >= 2.0 * min_room + t;
+        let want = w.max(d) > max_room || l.rng.chance(split_chance);
+        if !want || !(fits(w) || fits(d)) {
+            rooms.push(room_of(r));
+            continue;
+        }
+        // across the longer side where it can: a wall along y cuts x
+        let cut_x = if w >= d { fits(w) } else { !fits(d) };
+        let (k, o) = if cut_x { (0, 1) } else { (1, 0) };
+        let mut cut = None;
+        for _ in 0..20 {
+            let c = l
+                .rng
+                .range(r.min[k] + min_room + t / 2.0, r.max[k] - min_room - t / 2.0);
+            let m = t / 2.0 + 0.2;
+            let blocked = doors.iter().any(|dd| {
+                dd.along_x == cut_x
+                    && ((dd.faces.1 - r.min[o]).abs() < EPS || (dd.faces.0 - r.max[o]).abs() < EPS)
+                    && dd.span.0 - m < c
+                    && c < dd.span.1 + m
+            });
+            if !blocked {
+                cut = Some(c);
+                break;
+            }
+        }
+        let Some(c) = cut else {
+            rooms.push(room_of(r));
+            continue;
+        };
+        let span = r.max[o] - r.min[o];
+        let width = l.rng.range(door_width.0, door_width.1).min(span - 0.6);
+        let at = l.rng.range(0.3 + width / 2.0, span - 0.3 - width / 2.0);
+        let mut from = [0.0; 2];
+        from[k] = c;
+        from[o] = r.min[o];
+        let mut to = from;
+        to[o] = r.max[o];
+        walls.push(PlanWall {
+            from,
+            to,
+            door: Door { at, width },
+        });
+        doors.push(DoorSpan {
+            along_x: !cut_x,
+            faces: (c - t / 2.0, c + t / 2.0),
+            span: (r.min[o] + at - width / 2.0, r.min[o] + at + width / 2.0),
+        });
+        let (mut a, mut b) = (r, r);
+        a.max[k] = c - t / 2.0;
+        b.min[k] = c + t / 2.0;
+        stack.push(a);
+        stack.push(b);
+    }
+    (rooms, walls)
+}
+
+/// The building shell of an interior: outer walls with `outer_doors`, a
+/// floor plan inside, door frames and open leaves; the rooms, largest
+/// first.
+fn shell(
+    l: &mut Layout,
+    (outer, inner): (WallSpec, WallSpec),
+    outer_doors: (usize, (f64, f64)),
+    plan: (f64, f64, f64),
+    door_width: (f64, f64),
+    leaf_chance: f64,
+) -> Vec<Room> {
+    let first = l.landmarks.len();
+    let (area, spans) = outer_walls(l, outer, outer_doors.0, outer_doors.1);
+    let centre = [l.size / 2.0; 2];
+    l.door_fittings(first, leaf_chance, Some(centre));
+    let (mut rooms, walls) = floor_plan(l, area, inner.thickness, plan, door_width, spans);
+    let first = l.landmarks.len();
+    for w in &walls {
+        l.wall(w.from, w.to, inner, &[w.door]);
+    }
+    l.door_fittings(first, leaf_chance, None);
+    rooms.sort_by(|a, b| b.inner.area().total_cmp(&a.inner.area()));
+    rooms
+}
+
+/// Uses for the rooms of an interior, largest first: `first` in order for
+/// the largest ones, then `rest` in turn; the smallest takes `smallest` if
+/// given and there are more rooms than `first`.
+fn room_uses(n: usize, first: &[Use], rest: &[Use], smallest: Option<Use>) -> Vec<Use> {
+    let mut uses: Vec<Use> = (0..n)
+        .map(|k| {
+            if k < first.len() {
+                first[k]
+            } else {
+                rest[(k - first.len()) % rest.len()]
+            }
+        })
+        .collect();
+    if let Some(u) = smallest
+        && n > first.len()
+    {
+        uses[n - 1] = u;
+    }
+    uses
+}
+
+/// A furnished office floor: outer walls with radiators under the windows,
+/// rooms off each other through doorways with frames and open doors, a
+/// ceiling at 2.6-3.0 m with beams under it; the largest room open-plan
+/// (blocks of desks with chairs, drawer pedestals, monitors, shelving and
+/// cabinets), a meeting room (a long table ringed by chairs, a whiteboard),
+/// small offices (desks against the walls, bookcases), a kitchenette
+/// (worktop with wall cabinets, fridge, table and chairs); boxes on the
+/// walls, bins, bags, boxes, plants, lamps and cables on the floor.
+fn office(l: &mut Layout) {
+    let top = l.rng.range(2.6, 3.0);
+    let outer = WallSpec {
+        thickness: l.rng.range(0.2, 0.3),
+        top,
+        ceiling: true,
+    };
+    let inner = WallSpec {
+        thickness: l.rng.range(0.1, 0.15),
+        top,
+        ceiling: true,
+    };
+    let doors = l.some(1, 2);
+    let rooms = shell(
+        l,
+        (outer, inner),
+        (doors, (0.9, 1.2)),
+        (3.0, 9.0, 0.35),
+        (0.9, 1.1),
+        0.6,
+    );
+    let uses = room_uses(
+        rooms.len(),
+        &[Use::OpenPlan, Use::Meeting],
+        &[Use::SmallOffice, Use::OpenPlan],
+        Some(Use::Kitchen),
+    );
+    for (room, u) in rooms.iter().zip(uses) {
+        furnish_room(l, room, u, top);
+    }
+    l.ceiling(l.footprint(), top);
+}
+
+/// A home: outer walls, rooms through doorways with frames and open doors,
+/// stairs to the floor above through an opening in the ceiling (2.4-2.7
+/// m); a living room (sofa and armchair, coffee table on a rug, TV on a
+/// sideboard, bookcases, a floor lamp), a kitchen (worktop and wall
+/// cabinets, fridge, dining table and chairs), bedrooms (beds on legs,
+/// bedside tables, wardrobes, a desk), a bathroom (bath, toilet, basin,
+/// mirror cabinet), a study or hall (desk, bookcases, coats on hooks, a shoe
+/// rack); radiators, shelves on the walls, exposed pipes and beams
+/// overhead, toys, shoes, bags, bins and cables on the floor.
+fn apartment(l: &mut Layout) {
+    let top = l.rng.range(2.4, 2.7);
+    let outer = WallSpec {
+        thickness: l.rng.range(0.25, 0.35),
+        top,
+        ceiling: true,
+    };
+    let inner = WallSpec {
+        thickness: l.rng.range(0.08, 0.12),
+        top,
+        ceiling: true,
+    };
+    let rooms = shell(
+        l,
+        (outer, inner),
+        (1, (0.9, 1.0)),
+        (2.5, 7.0, 0.25),
+        (0.8, 0.9),
+        0.75,
+    );
+    let slab = l.rng.range(0.18, 0.25);
+    let hole = l.stairs_up(&rooms, top, slab);
+    let uses = room_uses(
+        rooms.len(),
+        &[Use::Living, Use::Kitchen, Use::Bedroom],
+        &[
+            Use::Bedroom,
+            Use::Bathroom,
+            Use::Study,
+            Use::Kitchen,
+            Use::Bedroom,
+            Use::Living,
+        ],
+        Some(Use::Bathroom),
+    );
+    for (k, (room, u)) in rooms.iter().zip(uses).enumerate() {
+        furnish_room(l, room, u, top);
+        if rooms.len() == 1 && k == 0 {
+            // one room: living and kitchen in it
+            furnish_room(l, room, Use::Kitchen, top);
+        }
+    }
+    l.ceiling_around(l.footprint(), hole, top, slab);
+}
+
+/// A plant room and workshop: thick outer walls, rooms through wide
+/// doorways, a ceiling at 2.8-3.0 m; pipe racks, ducts, cable trays and
+/// beams overhead at 2.05-2.5 m, pipes along the walls at 1.05-2.0 m,
+/// risers; in the plant room a raised platform with stairs (and maybe a
+/// ramp) and guard rails, tanks, pump sets on plinths, electrical cabinets,
+/// control boxes on the walls; workshops with workbenches, tool boards,
+/// shelving racks, tool cabinets; stores with racks, pallets and box stacks;
+/// debris, offcuts and cables on the floor.
+fn plant_room(l: &mut Layout) {
+    let top = l.rng.range(2.8, 3.0);
+    let outer = WallSpec {
+        thickness: l.rng.range(0.25, 0.35),
+        top,
+        ceiling: true,
+    };
+    let inner = WallSpec {
+        thickness: l.rng.range(0.15, 0.25),
+        top,
+        ceiling: true,
+    };
+    let doors = l.some(1, 2);
+    let rooms = shell(
+        l,
+        (outer, inner),
+        (doors, (1.0, 1.6)),
+        (4.0, 14.0, 0.3),
+        (1.0, 1.4),
+        0.5,
+    );
+    let uses = room_uses(
+        rooms.len(),
+        &[Use::Plant],
+        &[Use::Workshop, Use::Store, Use::Plant],
+        None,
+    );
+    for (room, u) in rooms.iter().zip(uses) {
+        furnish_room(l, room, u, top);
+    }
+    // services across the whole floor, above everything standing
+    let t = outer.thickness;
+    let inside = Aabb::new(t, t, l.size - t, l.size - t);
+    let floor = 0.0;
+    let racks = ((inside.area() / 80.0).round() as usize).clamp(1, 6);
+    for _ in 0..racks {
+        let along_x = l.rng.chance(0.5);
+        let line = l.line_across(inside, along_x, 0.5);
+        let count = l.some(2, 5);
+        let low = l.rng.range(OVERHEAD_CLEAR_M, 2.45).min(top - 0.35);
+        l.pipe_run(line, count, (0.05, 0.25), floor + low, floor + low, false);
+    }
+    for _ in 0..l.some(0, 2) {
+        let along_x = l.rng.chance(0.5);
+        let line = l.line_across(inside, along_x, 0.8);
+        let (w, h) = (l.rng.range(0.4, 1.0), l.rng.range(0.25, 0.45));
+        let z0 = l.rng.range(OVERHEAD_CLEAR_M, 2.3).min(top - h - 0.05);
+        l.overhead_box(line, w, (z0, z0 + h), true, floor);
+    }
+    if l.rng.chance(0.6) {
+        let along_x = l.rng.chance(0.5);
+        let line = l.line_across(inside, along_x, 0.5);
+        let z0 = l.rng.range(2.1, 2.4);
+        let w = l.rng.range(0.3, 0.6);
+        l.overhead_box(line, w, (z0, z0 + 0.08), true, floor);
+    }
+    for _ in 0..l.some(1, 3) {
+        let along_x = l.rng.chance(0.5);
+        let line = l.line_across(inside, along_x, 0.5);
+        let under = l.rng.range(2.2, 2.5);
+        let w = l.rng.range(0.15, 0.3);
+        l.overhead_box(line, w, (under, top), false, floor);
+    }
+    l.ceiling(l.footprint(), top);
+}
+
+/// Fills `room` for its use `u` (ceiling at `top`).
+fn furnish_room(l: &mut Layout, room: &Room, u: Use, top: f64) {
+    let region = room.floor_area();
+    let area = room.inner.area();
+    let ext = room.exterior_sides();
+    let spec = WallSpec {
+        thickness: 0.0,
+        top,
+        ceiling: true,
+    };
+    if u == Use::Plant {
+        l.platform(room);
+        for _ in 0..l.some(1, 3) {
+            l.riser(room, spec.top);
+        }
+        for _ in 0..l.some(1, 3) {
+            l.tank(region);
+        }
+    }
+    // services low along the walls before the furniture: the floor under
+    // them stays clear
+    if u == Use::Plant || (u == Use::Workshop && l.rng.chance(0.5)) {
+        for _ in 0..l.some(1, 2) {
+            let count = l.some(1, 3);
+            let low = l.rng.range(1.05, 2.0);
+            l.pipes_along_wall(room, count, (0.04, 0.15), low);
+        }
+    }
+    let homely = matches!(
+        u,
+        Use::Living | Use::Kitchen | Use::Bedroom | Use::Bathroom | Use::Study
+    );
+    let offices = matches!(u, Use::OpenPlan | Use::Meeting | Use::SmallOffice);
+    if (homely || offices) && !ext.is_empty() {
+        for _ in 0..l.some(1, 2) {
+            l.wall_fixture(room, &ext, MountedItem::Radiator);
+        }
+    }
+    match u {
+        Use::OpenPlan => {
+            let blocks = ((area / 18.0).round() as usize).clamp(1, 8);
+            let mut placed = 0;
+            for _ in 0..blocks {
+                placed += usize::from(l.desk_block(region));
+            }
+            if placed == 0 {
+                l.desk_on_wall(room);
+            }
+            for _ in 0..l.some(1, 2) {
+                let cased = l.rng.chance(0.5);
+                l.shelves_in(room, cased);
+            }
+            for _ in 0..l.some(0, 2) {
+                let dims = (
+                    l.rng.range(0.4, 0.8),
+                    l.rng.range(0.45, 0.6),
+                    l.rng.range(0.7, 1.3),
+                );
+                l.wall_block(room, dims, 0.5);
+            }
+        }
+        Use::Meeting => {
+            let [w, d] = room.inner.size();
+            let len = l.rng.range(1.8, 3.6).min(w.max(d) - 2.0).max(1.2);
+            let per_side = ((len / 0.7).floor() as usize).max(1);
+            let top_h = l.rng.range(0.72, 0.76);
+            let depth = l.rng.range(0.9, 1.2);
+            if !l.table_with_chairs(region, (len, depth, top_h), per_side, true) {
+                l.table_with_chairs(region, (1.2, 0.8, top_h), 1, true);
+            }
+            l.wall_fixture(room, &[], MountedItem::Board);
+            let dims = (l.rng.range(1.2, 1.8), 0.45, l.rng.range(0.75, 0.9));
+            l.wall_block(room, dims, 0.4);
+        }
+        Use::SmallOffice | Use::Study => {
+            let desks = if u == Use::Study || area < 12.0 { 1 } else { 2 };
+            for _ in 0..desks {
+                l.desk_on_wall(room);
+            }
+            l.shelves_in(room, true);
+            if l.rng.chance(0.6) {
+                let dims = (
+                    l.rng.range(0.4, 0.8),
+                    l.rng.range(0.45, 0.6),
+                    l.rng.range(0.7, 1.3),
+                );
+                l.wall_block(room, dims, 0.4);
+            }
+            if l.rng.chance(0.5) {
+                l.wall_fixture(room, &[], MountedItem::Shelf);
+            }
+            if u == Use::Study {
+                l.wall_fixture(room, &[], MountedItem::Coats);
+                if l.rng.chance(0.6) {
+                    let len = l.rng.range(0.6, 1.0);
+                    if let Some((r, _)) = l.spot_on_wall(room, &[], (len, 0.3, WALL_GAP_M), 0.3) {
+                        l.reserve(r.aabb().expand(0.02), true);
+                        let h = l.rng.range(0.4, 0.5);
+                        let lowest = l.rng.range(0.06, 0.1);
+                        l.shelving(r, h, 2, lowest, false);
+                    }
+                }
+            }
+        }
+        Use::Kitchen => {
+            l.kitchen_run(room);
+            let dims = (0.6, 0.65, l.rng.range(1.75, 1.95));
+            l.wall_block(room, dims, 0.3);
+            let seats = l.some(1, 2);
+            let len = 0.8 + 0.6 * (seats - 1) as f64 + l.rng.range(0.0, 0.2);
+            let top_h = l.rng.range(0.72, 0.76);
+            let depth = l.rng.range(0.75, 0.9);
+            l.table_with_chairs(region, (len, depth, top_h), seats, false);
+        }
+        Use::Living => {
+            l.sofa_set(room);
+            if l.rng.chance(0.6) {
+                let len = l.rng.range(0.8, 0.95);
+                l.sofa(room, len);
+            }
+            l.tv_sideboard(room);
+            for _ in 0..l.some(1, 2) {
+                l.shelves_in(room, true);
+            }
+            l.floor_lamp(region);
+            if l.rng.chance(0.5) {
+                l.wall_fixture(room, &[], MountedItem::Shelf);
+            }
+        }
+        Use::Bedroom => {
+            l.bed(room);
+            let dims = (
+                l.rng.range(1.0, 2.0),
+                l.rng.range(0.55, 0.62),
+                l.rng.range(1.8, FURNITURE_MAX_M),
+            );
+            l.wall_block(room, dims, 0.6);
+            if l.rng.chance(0.5) {
+                l.desk_on_wall(room);
+            }
+            if l.rng.chance(0.4) {
+                l.wall_fixture(room, &[], MountedItem::Shelf);
+            }
+        }
+        Use::Bathroom => {
+            if l.rng.chance(0.7) {
+                l.bathtub(room);
+            } else {
+                let dims = (0.9, 0.9, 0.04);
+                l.wall_block(room, dims, 0.05);
+            }
+            if l.rng.chance(0.5) {
+                l.wall_fixture(room, &[], MountedItem::Toilet);
+            } else {
+                l.toilet(room);
+            }
+            if let Some(basin) = l.wall_fixture(room, &[], MountedItem::Basin) {
+                // a mirror cabinet above it
+                let c = Rect2::new(
+                    basin.world(0.0, -basin.half[1] + 0.07),
+                    [basin.half[0], 0.07],
+                    basin.heading(),
+                );
+                let z0 = l.rng.range(1.2, 1.3);
+                let h = l.rng.range(0.5, 0.65);
+                l.wall_item(c, z0, z0 + h, MountedItem::Cabinet);
+            }
+            if l.rng.chance(0.5) {
+                l.wall_block(room, (0.6, 0.6, 0.85), 0.1);
+            }
+        }
+        Use::Plant => {
+            l.workbench(room);
+            for _ in 0..l.some(1, 3) {
+                l.machine(region);
+            }
+            for _ in 0..l.some(1, 2) {
+                let dims = (
+                    l.rng.range(0.6, 2.4),
+                    l.rng.range(0.4, 0.6),
+                    l.rng.range(1.8, FURNITURE_MAX_M),
+                );
+                l.wall_block(room, dims, 0.6);
+            }
+            l.shelves_in(room, false);
+            for _ in 0..l.some(1, 3) {
+                l.wall_fixture(room, &[], MountedItem::Box);
+            }
+        }
+        Use::Workshop => {
+            let benches = ((area / 20.0).round() as usize).clamp(1, 3);
+            for _ in 0..benches {
+                l.workbench(room);
+            }
+            for _ in 0..l.some(1, 3) {
+                l.shelves_in(room, false);
+            }
+            for _ in 0..l.some(0, 2) {
+                let dims = (l.rng.range(0.6, 1.0), 0.5, l.rng.range(0.9, 1.0));
+                l.wall_block(room, dims, 0.4);
+            }
+            for _ in 0..l.some(1, 2) {
+                l.wall_fixture(room, &[], MountedItem::Box);
+            }
+        }
+        Use::Store => {
+            for _ in 0..l.some(2, 4) {
+                l.shelves_in(room, false);
+            }
+        }
+    }
+    if u != Use::Bathroom && l.rng.chance(0.5) {
+        l.wall_fixture(room, &[], MountedItem::Box);
+    }
+    // open floor between the furniture, then what lies about
+    l.clear_floor(region);
+    if homely || offices {
+        let per_m2 = if homely { 0.15 } else { 0.1 };
+        for _ in 0..l.clutter_count(region, per_m2) {
+            l.room_clutter(region);
+        }
+    } else {
+        let contents = Contents {
+            pallets: l.some(0, 1) + usize::from(u == Use::Store),
+            box_stacks: l.some(0, 2),
+            pipes: l.some(0, 2),
+            clutter: l.clutter_count(region, 0.15),
+            ..Contents::default()
+        };
+        l.furnish(region, contents);
+    }
+    let n = l.some(1, 2);
+    l.cables(region, n);
+    // overhead, clear of everything standing
+    match u {
+        Use::OpenPlan | Use::Meeting | Use::SmallOffice if l.rng.chance(0.4) => {
+            l.beam_across(room, top);
+        }
+        Use::Living if l.rng.chance(0.3) => l.beam_across(room, top),
+        Use::Kitchen | Use::Bathroom if l.rng.chance(0.6) => {
+            // an exposed pipe along a wall just under the ceiling
+            let d = l.rng.range(0.02, 0.05);
+            let low = (top - l.rng.range(0.12, 0.25) - d).clamp(OVERHEAD_CLEAR_M, 2.45);
+            let side = l.rng.below(4) as usize;
+            let a = room.inner;
+            let off = 0.05 + d / 2.0;
+            let line = match side {
+                0 => ([a.min[0], a.min[1] + off], [a.max[0], a.min[1] + off]),
+                1 => ([a.min[0], a.max[1] - off], [a.max[0], a.max[1] - off]),
+                2 => ([a.min[0] + off, a.min[1]], [a.min[0] + off, a.max[1]]),
+                _ => ([a.max[0] - off, a.min[1]], [a.max[0] - off, a.max[1]]),
+            };
+            l.pipe_run(line, 1, (d, d), low, low, false);
+        }
+        _ => {}
+    }
 }
 
 #[cfg(test)]

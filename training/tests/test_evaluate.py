@@ -353,10 +353,11 @@ def test_end_to_end_with_datagen(tmp_path, models):
     assert res["methods"]["baseline"]["observed"] < res["methods"]["baseline"]["inpaint"]
 
 
-def test_real_room_with_its_ceiling_cropped_puts_every_pose_on_the_floor(tmp_path, models):
-    """The real single-viewpoint room scan: without the crop, ceiling cells with
-    no floor scanned below them are flat "terrain" 3 m up and get poses; with
-    --env-max-z-m 0.3 (1.58 m above its floor) every pose stands on the floor."""
+def test_real_room_without_a_crop_flag_puts_every_pose_on_the_floor(tmp_path, models):
+    """The real single-viewpoint room scan, without `--env-max-z-m`: the
+    ground truth's cap follows the local floor, so ceiling cells with no floor
+    scanned below them are not "terrain" 3 m up and get no poses; every
+    sensor stands 0.3-2.0 m above the floor and below the ceiling."""
     _binary_or_skip()
     from conftest import find_shared
 
@@ -364,17 +365,20 @@ def test_real_room_with_its_ceiling_cropped_puts_every_pose_on_the_floor(tmp_pat
     assert room is not None, "the real room scan is missing (../shared/data/real)"
     net, _ = models
     out = tmp_path / "eval"
-    assert E.main(["--model", str(net), "--env", str(room), "--env-max-z-m", "0.3", "--samples", "6",
+    assert E.main(["--model", str(net), "--env", str(room), "--samples", "6",
                    "--seed", "2001", "--threads", "1", "--out", str(out), "--no-progress"]) == 0
     manifest = json.loads((out / "samples" / "manifest.json").read_text())
-    assert manifest["environment"]["max_z_m"] == 0.3
-    assert manifest["environment"]["cropped_above_max_z"] > 10_000
+    assert manifest["environment"].get("max_z_m") is None
     from safetensors.numpy import load_file
 
-    poses = np.concatenate([load_file(f)["pose"] for f in sorted((out / "samples").glob("shard-*.safetensors"))])
-    floor_z = -1.28  # the sidecar's measured floor height
+    shards = [load_file(f) for f in sorted((out / "samples").glob("shard-*.safetensors"))]
+    poses = np.concatenate([s["pose"] for s in shards])
+    heights = np.concatenate([s["sensor_height_m"] for s in shards])
+    floor_z, ceiling_z = -1.28, 1.7  # the sidecar's measured floor; the ceiling about 3 m above it
     assert len(poses) == 6
-    assert np.all(poses[:, 2] > floor_z + 0.35) and np.all(poses[:, 2] < floor_z + 0.85), poses[:, 2]
+    ground = poses[:, 2] - heights
+    assert np.all(np.abs(ground - floor_z) < 0.12), ground
+    assert np.all((heights >= 0.3) & (heights <= 2.0)) and np.all(poses[:, 2] < ceiling_z - 0.15), poses[:, 2]
 
 
 def test_cli_help_runs():
