@@ -49,19 +49,22 @@ def test_sigma_two_times_too_large_and_single_sample_shapes():
     assert all(s == pytest.approx(0.5, rel=0.03) for s in scales.values())
 
 
-def test_heavy_tails_clip_to_the_coverage_window():
+def test_heavy_tails_keep_mean_z2_within_its_bound():
     rng = np.random.default_rng(2)
     mean, std, label, mask = _maps(rng, 1.0, heavy=True)
     scales, infos = C.fit_sigma_scale_details(mean, std, label, mask)
     r = C.standardized_residuals(mean, std, label, mask)
     for f, v in zip(FEATURES, r):
         info = infos[f]
-        # the NLL optimum sqrt(mean r^2) ~ 6.4 covers ~92 %: clipped to the top of the window
-        assert info["nll_scale"] > 5.0 and info["choice"] == "coverage_high"
+        # the NLL optimum sqrt(mean r^2) ~ 6.4 covers ~92 %; the top of the
+        # coverage window would give mean z^2 far above 1.5 (10 % outliers),
+        # so s is the least one with mean z^2 = 1.5, above the window
+        assert info["nll_scale"] > 5.0 and info["choice"] == "mean_z2_bound"
         cov = C.coverage_stats(v, scales[f])
-        assert C.COVERAGE_BOUNDS[0] <= cov["within_1sigma"] <= C.COVERAGE_BOUNDS[1]
-        assert cov["within_1sigma"] == pytest.approx(0.74, abs=0.002)
-        assert info["coverage_ok"] and not info["mean_z2_ok"]  # 10 % outliers: z^2 cannot be met
+        assert cov["mean_z2"] == pytest.approx(1.5, rel=1e-3)
+        assert cov["within_1sigma"] > C.COVERAGE_BOUNDS[1]
+        assert info["mean_z2_ok"] and not info["coverage_ok"]
+        assert scales[f] == pytest.approx(info["nll_scale"] / np.sqrt(1.5), rel=1e-6)
 
 
 def test_masked_and_nan_labels_are_ignored_and_ties_fall_back():

@@ -305,6 +305,11 @@ def test_checkerboard_period_2_fails_the_target():
     assert res["rms"] == pytest.approx(0.01, rel=1e-6)
     assert res["spectral_share"] > 0.99 and res["share_period_2"] > 0.99
     assert res["chance_share"] < 0.5
+    assert res["band_rms_m"] == pytest.approx(0.01, rel=0.01)  # the lattice's own amplitude
+    # a smooth bowl of the same RMS has almost none of it at those periods
+    bowl = _plane() + 0.02 * (((r - N / 2) / N) ** 2 + ((c - N / 2) / N) ** 2)
+    smooth = M.lattice_artifact(bowl, np.ones((N, N), bool))
+    assert smooth["band_rms_m"] < 0.1 * smooth["rms"]
 
 
 def test_period_4_pattern_and_masked_floor():

@@ -28,14 +28,18 @@ in the model's metadata as ``"sigma_scale": {feature: s}``;
    heavy-tailed errors that minimum is set by the outliers and leaves most
    cells' intervals far too wide;
 2. so ``s`` is the NLL minimiser subject to the share of ``|z| <= 1`` lying
-   in ``[0.62, 0.74]`` and, if possible, ``mean z^2 <= 1.5``. Coverage is the
-   empirical CDF of ``|r|`` at ``s``, so its window is an interval
-   ``[lo, hi]`` of ``s`` (quantiles 0.62 and 0.74 of ``|r|``), and by
-   unimodality the constrained minimum, which a 1-D search would find, is
-   ``s_nll`` clipped to it. ``mean z^2 = mean r^2 / s^2`` is 1 at ``s_nll``
-   and falls with ``s``: it can only exceed 1.5 when ``s_nll > hi`` (heavy
-   tails), and then ``hi`` is also the least-z^2 ``s`` of the window:
-   coverage wins, ``mean_z2_ok`` says whether the bound was met;
+   in ``[0.62, 0.74]`` and ``mean z^2 <= 1.5``. Coverage is the empirical
+   CDF of ``|r|`` at ``s``, so its window is an interval ``[lo, hi]`` of
+   ``s`` (quantiles 0.62 and 0.74 of ``|r|``), and by unimodality the
+   constrained minimum, which a 1-D search would find, is ``s_nll`` clipped
+   to it. ``mean z^2 = mean r^2 / s^2`` is 1 at ``s_nll`` and falls with
+   ``s``: it can only exceed 1.5 when ``s_nll > hi`` (heavy tails). Then no
+   ``s`` meets both bounds, and the z^2 bound wins: ``s = sqrt(mean r^2 /
+   1.5)``, the least ``s`` with ``mean z^2 <= 1.5``, whose coverage lies
+   above the window (``coverage_ok`` false, choice ``mean_z2_bound``). Too
+   wide intervals on most cells cost a planner some caution; too narrow
+   ones on the outliers (a missed step edge at 10 sigma) cost a fall, so an
+   overconfident map is the worse miss;
 3. where ties in ``|r|`` (e.g. many exact zeros) make the coverage jump over
    the whole window, ``s`` is the value whose coverage is nearest to 68.27 %
    (``coverage_ok`` false).
@@ -120,7 +124,8 @@ def fit_scale(r: np.ndarray) -> tuple[float, dict]:
     docstring's rule); returns ``(s, info)`` with ``info = {"nll_scale",
     "choice", "coverage_ok", "mean_z2_ok", "cells"}``, ``choice`` one of
     ``nll`` (unconstrained optimum), ``coverage_low`` / ``coverage_high``
-    (clipped to a coverage bound), ``nearest_coverage`` (ties), ``none``
+    (clipped to a coverage bound), ``mean_z2_bound`` (heavy tails: the least
+    ``s`` with mean z^2 <= 1.5, coverage above the window), ``nearest_coverage`` (ties), ``none``
     (no cells, or every residual 0)."""
     a = np.sort(np.abs(np.asarray(r, dtype=np.float64)))
     a = a[np.isfinite(a)]
@@ -154,6 +159,9 @@ def fit_scale(r: np.ndarray) -> tuple[float, dict]:
         # of the window, is also the s of the window with the least mean z^2
         s = min(max(s_nll, s_lo), s_hi)
         choice = "nll" if s == s_nll else ("coverage_high" if s == s_hi else "coverage_low")
+        if m2 / (s * s) > MEAN_Z2_MAX:
+            s = math.sqrt(m2 / MEAN_Z2_MAX) * (1.0 + 1e-9)
+            choice = "mean_z2_bound"
     else:
         # ties: every s gives a coverage outside the window; of the s half-way
         # between distinct |r| (and beyond both ends), the one whose coverage

@@ -600,7 +600,7 @@ LATTICE_TARGET_M = 0.02
 """Issue 14's target: flat-floor terrain peak-to-peak under 2 cm."""
 LATTICE_MIN_RMS_M = 1e-6
 """Residuals with a smaller RMS (m) have no spectrum worth the name: shares 0."""
-LATTICE_STATS: tuple[str, ...] = ("span_p1_p99", "ptp", "rms", "spectral_share") + tuple(
+LATTICE_STATS: tuple[str, ...] = ("span_p1_p99", "ptp", "rms", "spectral_share", "band_rms_m") + tuple(
     f"share_period_{p}" for p in LATTICE_PERIODS
 )
 
@@ -719,6 +719,7 @@ def lattice_artifact(
         "span_p1_p99": float(p99 - p1),
         "rms": float(np.sqrt(np.mean(v**2))),
         "spectral_share": None,
+        "band_rms_m": None,
         "chance_share": None,
     }
     for p in periods:
@@ -734,10 +735,14 @@ def lattice_artifact(
         out["chance_share"] = float(bands["all"].sum() / (x.size - 1))
         if total > 0 and out["rms"] >= LATTICE_MIN_RMS_M:
             out["spectral_share"] = float(power[bands["all"]].sum() / total)
+            # the RMS amplitude (m) of the residual's part at those periods
+            # alone: what a lattice adds, apart from smooth shape errors
+            out["band_rms_m"] = out["rms"] * math.sqrt(out["spectral_share"])
             for p in periods:
                 out[f"share_period_{p}"] = float(power[bands[p]].sum() / total)
         else:  # a plane up to rounding: no power worth the name
             out["spectral_share"] = 0.0
+            out["band_rms_m"] = 0.0
             for p in periods:
                 out[f"share_period_{p}"] = 0.0
     return out

@@ -44,9 +44,8 @@ parameters, 1.0 M of them the channel-wise layer; about 0.4 GMAC per sample.
 stride 2) gave a 2-, 4- and 8-cell checkerboard (a kernel not divisible by the
 stride covers even and odd output cells with 2 and 1 taps). Each upsampling
 is now a 3x3 convolution at the input resolution followed by a fixed linear
-interpolation (a depthwise transposed convolution with the kernel
-[0.5, 1, 0.5] per axis, after edge replication), with exactly the old layer's
-geometry: same resolutions, channels and sampling positions, the same MACs,
+interpolation (`LinearUp2`: the mean of two neighbours between them, the
+edge repeated at the borders), with exactly the old layer's geometry: same resolutions, channels and sampling positions, the same MACs,
 and nothing in it that can tell an even from an odd output cell. The learned
 kernels are warm-started from a 1.x model's transposed convolutions
 (`warm_start_state`): the new kernel's centre tap is the old kernel's taps
@@ -112,8 +111,6 @@ RAW_MEAN_FEATURES = ("terrain", "step", "local_slope", "local_rough", "slope", "
 SOFTPLUS_BETA = 10.0
 #: Features that are angles in [0, pi/2].
 ANGLE_FEATURES = ("local_slope", "slope")
-#: Features that are >= 0 (besides the angles).
-NONNEGATIVE_FEATURES = ("step", "local_rough", "rough")
 #: Version of the output parametrisation (metadata `heads.version`): 1 = the
 #: raw heads of models 1.x, 2 = valid by construction.
 HEADS_VERSION = 2

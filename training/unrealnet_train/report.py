@@ -327,14 +327,16 @@ def lattice_table(envs: list[tuple[str, dict]]) -> list[str]:
             f"| {env} | {lat['samples']} ({lat['skipped_samples']}) | {span} | "
             f"{_cm(st['ptp']['median'])} / {_cm(st['ptp']['max'])} | {_cm(st['rms']['median'])} | "
             f"{_f(share['median'], 2)} / {_f(share['max'], 2)} ({_f(lat.get('chance_share'), 2)}) | {periods} | "
+            f"{_cm((st.get('band_rms_m') or {}).get('median'))} / {_cm((st.get('band_rms_m') or {}).get('max'))} | "
             f"{_cm(lat['label']['span_p1_p99']['median'])} | {_pct(lat.get('under_target'), 0)} |"
         )
     if not rows:
         return []
     return ["| Env | samples (skipped) | span p1–p99 median / max (cm) | peak-to-peak median / max (cm) "
             "| RMS median (cm) | power at periods 2, 4, 8: median / max (white noise) "
-            "| by period 2 / 4 / 8 (median) | label span median (cm) | samples under 2 cm |",
-            "|---|---|---|---|---|---|---|---|---|"] + rows
+            "| by period 2 / 4 / 8 (median) | RMS at those periods median / max (cm) "
+            "| label span median (cm) | samples under 2 cm |",
+            "|---|---|---|---|---|---|---|---|---|---|"] + rows
 
 
 def sensor_tables(envs: list[tuple[str, dict]]) -> list[str]:
@@ -425,20 +427,21 @@ def real_frames_section(rf: dict) -> list[str]:
            "blind disc: cells nearer than the nearest ground return. Targets: median |error| <= 0.1 m "
            "overall and in the blind disc, 0 invalid values, lattice span < 2 cm.", "",
            "| frame | street (m) | observed cells | median abs err all (m) | blind disc (m) | bias (m) | "
-           "median σ (m) | within 1σ | invalid | lattice span (cm) | lattice spectral share |",
-           "|---|---|---|---|---|---|---|---|---|---|---|"]
+           "median σ (m) | within 1σ | invalid | detrended span (cm) | power at periods 2/4/8 | RMS at those periods (cm) |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     rows = list(rf.get("frames", {}).items())
     for name, fr in rows:
         t, b, lat = fr["terrain"]["all"], fr["terrain"].get("blind_disc") or {}, fr.get("lattice") or {}
         out.append(f"| {name} | {fr['street_height_at_sensor_m']:+.2f} | {fr['points_on_grid_cells']} | "
                    f"{t['median_abs_err_m']:.3f} | {_f(b.get('median_abs_err_m'), 3)} | {t['median_bias_m']:+.3f} | "
                    f"{t['median_sigma_m']:.3f} | {_pct(t['within_1_sigma'], 0)} | {sum(fr['invalid'].values())} | "
-                   f"{_f(100 * lat['span_p1_p99'] if lat else None, 1)} | {_f(lat.get('spectral_share'), 3)} |")
+                   f"{_f(100 * lat['span_p1_p99'] if lat else None, 1)} | {_f(lat.get('spectral_share'), 3)} | "
+                   f"{_f(100 * lat['band_rms_m'] if lat.get('band_rms_m') is not None else None, 2)} |")
     if "fused" in rf:
         t = rf["fused"]["terrain"]["all"]
         out.append(f"| fused ({rf['fused']['frames']} frames) | | | {t['median_abs_err_m']:.3f} | "
                    f"{_f((rf['fused']['terrain'].get('blind_disc') or {}).get('median_abs_err_m'), 3)} | "
-                   f"{t['median_bias_m']:+.3f} | {t['median_sigma_m']:.3f} | {_pct(t['within_1_sigma'], 0)} | | | |")
+                   f"{t['median_bias_m']:+.3f} | {t['median_sigma_m']:.3f} | {_pct(t['within_1_sigma'], 0)} | | | | |")
     return out
 
 
