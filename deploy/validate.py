@@ -150,7 +150,8 @@ TYPE_CHECK = {
 DEFAULTS = {
     "server": {"http_addr": "127.0.0.1:8080", "grpc_addr": "127.0.0.1:50051", "max_message_bytes": 64 << 20},
     "model": {"path": "models/unrealnet-v1.onnx", "intra_threads": 2},
-    "limits": {"max_points": 1 << 20, "max_robots": 64},
+    "limits": {"max_points": 1 << 20, "max_robots": 64, "max_inline_map_cells": 250_000,
+               "max_inscribed_radius_cells": 40, "world_box_m": 100_000.0, "world_box_z_m": 10_000.0},
     "fusion": {"cell_size_m": 0.05, "cells_per_side": 200, "max_pose_age_ms": 200.0, "error_correlation": 0.5},
     "zenoh": {
         "enabled": True, "mode": "peer", "listen": [], "connect": [], "multicast_scouting": False,
@@ -232,6 +233,13 @@ def validate_config(c: dict) -> list[str]:
         errs.append("model.intra_threads must be at least 1")
     if c["limits"]["max_points"] < 1 or c["limits"]["max_robots"] < 1:
         errs.append("limits: max_points and max_robots must be at least 1")
+    for k in ("max_inline_map_cells", "max_inscribed_radius_cells"):
+        if c["limits"][k] < 1:
+            errs.append(f"limits.{k} must be at least 1")
+    for k in ("world_box_m", "world_box_z_m"):
+        v = c["limits"][k]
+        if not (v > 0 and v != float("inf")):
+            errs.append(f"limits.{k} must be a positive number of metres")
     if not c["fusion"]["cell_size_m"] > 0:
         errs.append("fusion.cell_size_m must be positive")
     if not 1 <= c["fusion"]["cells_per_side"] <= max_cells:

@@ -75,11 +75,49 @@ pub struct LimitsConfig {
     pub max_points: usize,
     /// Most robots tracked at once.
     pub max_robots: usize,
+    /// Most cells (`cells_per_side`²) of a map sent inline with a
+    /// traversability query; checked before anything is allocated.
+    pub max_inline_map_cells: usize,
+    /// Largest inscribed (inflation) radius of a cost-map query, in cells of
+    /// the queried map's grid (the inflation costs cells x radius).
+    pub max_inscribed_radius_cells: usize,
+    /// Half-width of the world box on x and y, m: a pose outside it is refused.
+    pub world_box_m: f64,
+    /// Half-height of the world box on z, m.
+    pub world_box_z_m: f64,
 }
 
 impl Default for LimitsConfig {
     fn default() -> Self {
-        Self { max_points: 1 << 20, max_robots: 64 }
+        Self {
+            max_points: 1 << 20,
+            max_robots: 64,
+            max_inline_map_cells: 250_000,
+            max_inscribed_radius_cells: 40,
+            world_box_m: 100_000.0,
+            world_box_z_m: 10_000.0,
+        }
+    }
+}
+
+impl LimitsConfig {
+    /// Checks the limits (part of [`Config::validate`]).
+    pub fn validate(&self) -> Result<()> {
+        if self.max_points == 0 || self.max_robots == 0 {
+            return Err(Error::invalid("limits", "max_points and max_robots must be at least 1"));
+        }
+        if self.max_inline_map_cells == 0 {
+            return Err(Error::invalid("limits.max_inline_map_cells", "must be at least 1"));
+        }
+        if self.max_inscribed_radius_cells == 0 {
+            return Err(Error::invalid("limits.max_inscribed_radius_cells", "must be at least 1"));
+        }
+        for (field, v) in [("limits.world_box_m", self.world_box_m), ("limits.world_box_z_m", self.world_box_z_m)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::invalid(field, format!("must be a positive number of metres, got {v}")));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -226,9 +264,7 @@ impl Config {
         if self.model.intra_threads == 0 {
             return Err(Error::invalid("model.intra_threads", "must be at least 1"));
         }
-        if self.limits.max_points == 0 || self.limits.max_robots == 0 {
-            return Err(Error::invalid("limits", "max_points and max_robots must be at least 1"));
-        }
+        self.limits.validate()?;
         self.fusion.grid().map_err(|e| Error::invalid("fusion", e.to_string()))?;
         if !(self.fusion.max_pose_age_ms.is_finite() && self.fusion.max_pose_age_ms >= 0.0) {
             return Err(Error::invalid("fusion.max_pose_age_ms", "must be a non-negative number"));

@@ -62,6 +62,18 @@ data:
     max_points = 1048576
     # Most robots tracked (fused maps kept) at once; at least 1. Default: 64.
     max_robots = 64
+    # Most cells (cells_per_side squared) of a map sent inline with a
+    # traversability query, checked before anything is allocated (500 x 500);
+    # at least 1. Default: 250000.
+    max_inline_map_cells = 250000
+    # Largest inscribed (inflation) radius of a Nav2 / occupancy cost-map query,
+    # in cells of the queried map (2 m at 0.05 m); at least 1. Default: 40.
+    max_inscribed_radius_cells = 40
+    # World box, m: a pose (map_from_sensor) with |x| or |y| over world_box_m, or
+    # |z| over world_box_z_m, is refused; both positive. Defaults: 100000.0
+    # (+-100 km) and 10000.0 (+-10 km).
+    world_box_m = 100000.0
+    world_box_z_m = 10000.0
 
     [fusion]
     # Per-robot fused maps: world-aligned, robot-centred, scrolling.
@@ -73,6 +85,11 @@ data:
     # if it is within this many ms; otherwise the cloud is refused; >= 0.
     # Default: 200.0.
     max_pose_age_ms = 200.0
+    # Assumed correlation of successive predictions' errors, in [0, 1]: a fused
+    # cell's variance never goes below this times the latest prediction's (the
+    # same network misreads a place the same way scan after scan); 0 is the
+    # paper's plain filter. Default: 0.5.
+    error_correlation = 0.5
 
     [zenoh]
     # Open a Zenoh session at all (false: gRPC/HTTP only). Default: true.

@@ -1,6 +1,7 @@
 //! Protobuf messages <-> domain types, with validation naming the field.
 
 use crate::api::pb;
+use crate::config::LimitsConfig;
 use crate::core::feature_map::{FEATURE_COUNT, Feature, FeatureMap};
 use crate::core::grid::GridSpec;
 use crate::core::traversability::Method;
@@ -8,7 +9,7 @@ use crate::error::{Error, Result};
 use crate::model::Prediction;
 use crate::service::query::{Cells, DEFAULT_RISK_TOLERANCE, Encoding, Limits, Source, TravQuery, TravResult};
 use crate::service::robot::FusedSnapshot;
-use crate::service::{pose7, pose_from_parts};
+use crate::service::{check_inline_cells, pose7, pose_from_parts};
 use nalgebra::Isometry3;
 use std::collections::BTreeMap;
 
@@ -67,12 +68,19 @@ pub fn map_to_pb(m: &FeatureMap) -> pb::FeatureMap {
 /// Message -> feature map (validated shapes and values). Layers are matched
 /// by name; a map needs all seven. An empty `observed` marks cells with any
 /// finite mean.
-pub fn map_from_pb(m: &pb::FeatureMap, field: &str) -> Result<FeatureMap> {
+///
+/// Every size is checked before anything is allocated: the declared grid
+/// against `limits.max_inline_map_cells`, and every layer against the grid
+/// (a map whose layers cannot fill the grid it declares is refused without
+/// allocating that grid). So a 24-byte request declaring 8192 x 8192 cells
+/// costs nothing.
+pub fn map_from_pb(m: &pb::FeatureMap, field: &str, limits: &LimitsConfig) -> Result<FeatureMap> {
     let grid = grid_from_pb(m.grid.as_ref(), &format!("{field}.grid"))?;
     let n = grid.cell_count();
-    let mut mean = vec![f32::NAN; FEATURE_COUNT * n];
-    let mut stddev: Option<Vec<f32>> = None;
+    check_inline_cells(n, &format!("{field}.grid.cells_per_side"), limits)?;
+    // shapes first, with no allocation of the grid's size
     let mut seen = [false; FEATURE_COUNT];
+    let mut layer_of = Vec::with_capacity(m.layers.len());
     for (i, layer) in m.layers.iter().enumerate() {
         let f = Feature::from_name(&layer.name).map_err(|e| Error::invalid(format!("{field}.layers[{i}].name"), e.to_string()))?;
         if std::mem::replace(&mut seen[f.index()], true) {
@@ -81,27 +89,34 @@ pub fn map_from_pb(m: &pb::FeatureMap, field: &str) -> Result<FeatureMap> {
         if layer.mean.len() != n {
             return Err(Error::invalid(format!("{field}.layers[{i}].mean"), format!("has {} values, the grid has {n} cells", layer.mean.len())));
         }
-        mean[f.index() * n..(f.index() + 1) * n].copy_from_slice(&layer.mean);
-        if !layer.stddev.is_empty() {
-            if layer.stddev.len() != n {
-                return Err(Error::invalid(format!("{field}.layers[{i}].stddev"), format!("has {} values, the grid has {n} cells (or send none)", layer.stddev.len())));
-            }
-            let s = stddev.get_or_insert_with(|| vec![f32::NAN; FEATURE_COUNT * n]);
-            s[f.index() * n..(f.index() + 1) * n].copy_from_slice(&layer.stddev);
+        if !layer.stddev.is_empty() && layer.stddev.len() != n {
+            return Err(Error::invalid(format!("{field}.layers[{i}].stddev"), format!("has {} values, the grid has {n} cells (or send none)", layer.stddev.len())));
         }
+        layer_of.push(f);
     }
     if let Some(missing) = Feature::ALL.iter().find(|f| !seen[f.index()]) {
         return Err(Error::invalid(format!("{field}.layers"), format!("feature `{}` is missing; a map needs all seven", missing.name())));
     }
-    if stddev.is_some() && m.layers.iter().any(|l| l.stddev.is_empty()) {
+    let with_stddev = m.layers.iter().filter(|l| !l.stddev.is_empty()).count();
+    if with_stddev != 0 && with_stddev != m.layers.len() {
         return Err(Error::invalid(format!("{field}.layers"), "either every layer carries stddev or none does"));
+    }
+    if !m.observed.is_empty() && m.observed.len() != n {
+        return Err(Error::invalid(format!("{field}.observed"), format!("has {} bytes, the grid has {n} cells", m.observed.len())));
+    }
+    // the sizes are those of data the caller sent: now copy
+    let mut mean = vec![f32::NAN; FEATURE_COUNT * n];
+    let mut stddev: Option<Vec<f32>> = (with_stddev != 0).then(|| vec![f32::NAN; FEATURE_COUNT * n]);
+    for (layer, f) in m.layers.iter().zip(layer_of) {
+        mean[f.index() * n..(f.index() + 1) * n].copy_from_slice(&layer.mean);
+        if let Some(s) = stddev.as_mut() {
+            s[f.index() * n..(f.index() + 1) * n].copy_from_slice(&layer.stddev);
+        }
     }
     let observed = if m.observed.is_empty() {
         (0..n).map(|c| (0..FEATURE_COUNT).any(|f| mean[f * n + c].is_finite())).collect()
-    } else if m.observed.len() == n {
-        m.observed.iter().map(|&b| b != 0).collect()
     } else {
-        return Err(Error::invalid(format!("{field}.observed"), format!("has {} bytes, the grid has {n} cells", m.observed.len())));
+        m.observed.iter().map(|&b| b != 0).collect()
     };
     let map = FeatureMap { grid, mean, stddev, observed };
     map.validate_values().map_err(|e| Error::invalid(field, e.to_string()))?;
@@ -157,12 +172,13 @@ pub fn risk_or_default(r: f64) -> f64 {
     if r == 0.0 { DEFAULT_RISK_TOLERANCE } else { r }
 }
 
-/// Request -> query.
-pub fn query_from_pb(r: &pb::TraversabilityRequest) -> Result<TravQuery> {
+/// Request -> query; an inline map is checked against `limits` before it is
+/// allocated (see [`map_from_pb`]).
+pub fn query_from_pb(r: &pb::TraversabilityRequest, limits: &LimitsConfig) -> Result<TravQuery> {
     use pb::traversability_request::Source as S;
     let source = match &r.source {
         None => return Err(Error::invalid("source", "is missing: give inline_map, fused_robot or latest_robot")),
-        Some(S::InlineMap(m)) => Source::Inline(Box::new(map_from_pb(m, "inline_map")?)),
+        Some(S::InlineMap(m)) => Source::Inline(Box::new(map_from_pb(m, "inline_map", limits)?)),
         Some(S::FusedRobot(id)) => Source::Fused(id.clone()),
         Some(S::LatestRobot(id)) => Source::Latest(id.clone()),
     };

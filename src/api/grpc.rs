@@ -72,7 +72,7 @@ impl Unrealnet for GrpcApi {
         let r = req.into_inner();
         let svc = self.service.clone();
         let out = blocking(move || {
-            let q = convert::query_from_pb(&r)?;
+            let q = convert::query_from_pb(&r, &svc.config().limits)?;
             Ok(trav_to_pb(&svc.traversability(&q)?))
         })
         .await;
@@ -98,8 +98,12 @@ impl Unrealnet for GrpcApi {
                 encoding: convert::encoding_from_pb(r.encoding)?,
                 ros_layout: r.ros_layout,
             };
-            // refuse bad limits or risk now, not in the stream
-            q.limits.profile()?;
+            // refuse bad limits, radius or risk now, not in the stream
+            let profile = q.limits.profile()?;
+            if q.encoding != crate::service::query::Encoding::Probability {
+                let limits = &self.service.config().limits;
+                crate::service::check_inscribed_radius(profile.inscribed_radius_m, &profile.name, self.service.fused_grid(), limits)?;
+            }
             crate::core::traversability::validate_risk(q.risk_tolerance)?;
             Ok((q, self.service.subscribe(&r.robot_id)?))
         })();

@@ -11,7 +11,7 @@
 //! | `GET /v1/robots/{robot}/map` | the fused map (`?layers=true` for all cells) |
 //! | `GET /v1/robots/{robot}/costmap` | traversability of the fused (or `?source=latest`) map: `profile=spot` or `critical=step:0.3,slope:0.5`, `weights=...`, `inscribed_radius_m`, `method`, `risk`, `encoding=probability|nav2|occupancy`, `ros_layout` |
 //! | `GET /v1/robots/{robot}/layers/{layer}.png` | a picture: a feature name (mean), `{feature}_stddev`, `observed`, `count`, `traversability` or `nav2` (with the costmap parameters) |
-//! | `POST /v1/robots/{robot}/cloud` | ingest a cloud (JSON as for predict, plus `stamp_ns`) |
+//! | `POST /v1/robots/{robot}/cloud` | ingest a cloud: JSON as for predict, plus `stamp_ns`, or raw float32 with `?fields=` as for predict (no pose: the robot's pose messages are used) |
 //!
 //! Errors are JSON `{"error": {"code": "invalid_argument", "message": "..."}}`
 //! with 400, 404, 409, 413, 503 or 500.
@@ -153,13 +153,16 @@ fn parse_cloud(svc: &Service, headers: &HeaderMap, q: &LayersQuery, body: &Bytes
         }
         let stride = 4 * fields;
         if !body.len().is_multiple_of(stride) {
-            return Err(Error::invalid("body", format!("{} bytes is not a whole number of {fields}-float32 points ({stride} bytes each)", body.len())));
+            return Err(Error::invalid("body", format!("{} bytes is not a whole number of points of {fields} float32 values (fields={fields}: {stride} bytes each)", body.len())));
         }
         let f = |b: &[u8]| f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
         let points: Vec<[f32; 3]> = body.chunks_exact(stride).map(|p| [f(&p[0..4]), f(&p[4..8]), f(&p[8..12])]).collect();
         svc.check_points(&points, "body")?;
         Ok((points, 0, None))
     } else if ctype.starts_with("application/json") {
+        if let Some(f) = q.fields.filter(|&f| f != 3) {
+            return Err(Error::invalid("fields", format!("{f} applies to application/octet-stream bodies only; JSON `xyz_m` is x, y, z per point")));
+        }
         let b: CloudBody = serde_json::from_slice(body).map_err(|e| Error::invalid("body", format!("not the expected JSON ({e})")))?;
         let points = svc.points_from_flat(&b.xyz_m, "xyz_m")?;
         let pose = b.map_from_sensor.map(|p| pose_from_parts("map_from_sensor", [p[0], p[1], p[2]], [p[3], p[4], p[5], p[6]])).transpose()?;
@@ -212,11 +215,16 @@ async fn predict(State(st): State<AppState>, Query(q): Query<LayersQuery>, heade
     counted(&st.service, r)
 }
 
-async fn ingest(State(st): State<AppState>, Path(robot): Path<String>, headers: HeaderMap, body: Bytes) -> ApiResult<Json<Value>> {
+async fn ingest(
+    State(st): State<AppState>,
+    Path(robot): Path<String>,
+    Query(q): Query<LayersQuery>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> ApiResult<Json<Value>> {
     let svc = st.service.clone();
     let r = async {
-        let (points, stamp, pose) =
-            parse_cloud(&svc, &headers, &LayersQuery::default(), &body).inspect_err(|e| svc.record_rejection(&robot, e))?;
+        let (points, stamp, pose) = parse_cloud(&svc, &headers, &q, &body).inspect_err(|e| svc.record_rejection(&robot, e))?;
         let o = svc.ingest(&robot, points, stamp, pose)?.await.map_err(|_| Error::internal("ingest", "worker stopped"))??;
         Ok(Json(json!({ "robot_id": robot, "sequence": o.sequence, "cells_updated": o.cells_updated,
             "timings_ms": { "preprocess": o.preprocess_ms, "inference": o.inference_ms, "fusion": o.fusion_ms } })))

@@ -186,7 +186,7 @@ pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<Zen
             let answer = tokio::task::spawn_blocking(move || -> Result<Vec<u8>> {
                 let req = pb::TraversabilityRequest::decode(payload.as_slice())
                     .map_err(|e| Error::invalid("payload", format!("not an unrealnet.v1.TraversabilityRequest protobuf ({e})")))?;
-                let q = convert::query_from_pb(&req)?;
+                let q = convert::query_from_pb(&req, &s2.config().limits)?;
                 Ok(trav_to_pb(&s2.traversability(&q)?).encode_to_vec())
             })
             .await

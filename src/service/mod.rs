@@ -14,7 +14,7 @@ pub mod metrics;
 pub mod query;
 pub mod robot;
 
-use crate::config::Config;
+use crate::config::{Config, LimitsConfig};
 use crate::core::fusion::FusedMap;
 use crate::core::grid::GridSpec;
 use crate::error::{Error, Result};
@@ -97,6 +97,11 @@ impl Service {
         &self.config
     }
 
+    /// The grid of every robot's fused map (its centre follows the robot).
+    pub fn fused_grid(&self) -> &GridSpec {
+        &self.fused_grid
+    }
+
     /// Validates a flat cloud from a front-end.
     pub fn points_from_flat(&self, xyz: &[f32], field: &str) -> Result<Vec<[f32; 3]>> {
         cloud::points_from_flat(xyz, field, self.config.limits.max_points)
@@ -111,6 +116,7 @@ impl Service {
     /// pitch of `map_from_sensor` are used (to level it into `G`). Blocking.
     pub fn predict(&self, points_sensor: &[[f32; 3]], map_from_sensor: Option<&Isometry3<f64>>) -> Result<Prediction> {
         self.check_points(points_sensor, "cloud")?;
+        check_pose(map_from_sensor, &self.config.limits)?;
         let points_g = match map_from_sensor {
             Some(pose) => {
                 let level = level_from_sensor(pose).cast::<f32>();
@@ -190,7 +196,7 @@ impl Service {
         map_from_sensor: Option<Isometry3<f64>>,
     ) -> Result<tokio::sync::oneshot::Receiver<Result<IngestOutcome>>> {
         let robot = self.robot_or_create(robot_id)?;
-        if let Err(e) = self.check_points(&points, "cloud").and_then(|_| check_pose(map_from_sensor.as_ref())) {
+        if let Err(e) = self.check_points(&points, "cloud").and_then(|_| check_pose(map_from_sensor.as_ref(), &self.config.limits)) {
             self.reject(&robot, &e);
             return Err(e);
         }
@@ -205,7 +211,7 @@ impl Service {
 
     /// Records a robot's pose message.
     pub fn record_pose(self: &Arc<Self>, robot_id: &str, stamp_ns: u64, map_from_sensor: Isometry3<f64>) -> Result<()> {
-        check_pose(Some(&map_from_sensor))?;
+        check_pose(Some(&map_from_sensor), &self.config.limits)?;
         self.robot_or_create(robot_id)?.record_pose(stamp_ns, map_from_sensor)
     }
 
@@ -303,6 +309,9 @@ impl Service {
     pub fn traversability(&self, q: &TravQuery) -> Result<TravResult> {
         let t = Instant::now();
         let profile = q.limits.profile()?;
+        if let Source::Inline(map) = &q.source {
+            check_inline_cells(map.grid.cell_count(), "inline_map.grid.cells_per_side", &self.config.limits)?;
+        }
         let (map, robot_id, stamp_ns, sequence, age_ms, map_from_grid) = match &q.source {
             Source::Inline(map) => {
                 map.validate()?;
@@ -322,6 +331,9 @@ impl Service {
                 (latest.prediction.map.clone(), id.clone(), s.stamp_ns, s.sequence, age, latest.map_from_g)
             }
         };
+        if matches!(q.encoding, query::Encoding::Nav2 | query::Encoding::Occupancy) {
+            check_inscribed_radius(profile.inscribed_radius_m, &profile.name, &map.grid, &self.config.limits)?;
+        }
         let cells = query::evaluate(&map, &profile, q.method, q.risk_tolerance, q.encoding, q.ros_layout)?;
         let traversability_ms = t.elapsed().as_secs_f64() * 1e3;
         self.metrics.observe_ms("traversability", traversability_ms);
@@ -348,13 +360,63 @@ impl Service {
     }
 }
 
-/// Refuses a pose with non-finite values.
-pub fn check_pose(p: Option<&Isometry3<f64>>) -> Result<()> {
-    if let Some(p) = p {
-        let ok = p.translation.vector.iter().chain(p.rotation.coords.iter()).all(|v| v.is_finite());
-        if !ok {
-            return Err(Error::invalid("map_from_sensor", "has NaN or infinite values"));
+/// Largest distance of a pose's quaternion norm from 1 that is accepted.
+pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
+
+/// Refuses a pose (`map_from_sensor`) with non-finite values, a rotation that
+/// is not a unit quaternion, or a position outside the world box
+/// (`limits.world_box_m` on x and y, `limits.world_box_z_m` on z). Every pose
+/// that enters the service (clouds, pose messages, predictions) passes here.
+pub fn check_pose(p: Option<&Isometry3<f64>>, limits: &LimitsConfig) -> Result<()> {
+    let Some(p) = p else { return Ok(()) };
+    let field = "map_from_sensor";
+    if !p.translation.vector.iter().chain(p.rotation.coords.iter()).all(|v| v.is_finite()) {
+        return Err(Error::invalid(field, "has NaN or infinite values"));
+    }
+    let norm = p.rotation.coords.norm();
+    if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
+        return Err(Error::invalid(field, format!("rotation quaternion has norm {norm:.6}, expected 1 within {QUATERNION_NORM_TOLERANCE}")));
+    }
+    let t = p.translation.vector;
+    for (axis, v, half, key) in [("x", t.x, limits.world_box_m, "world_box_m"), ("y", t.y, limits.world_box_m, "world_box_m"), ("z", t.z, limits.world_box_z_m, "world_box_z_m")] {
+        if v.abs() > half {
+            return Err(Error::invalid(
+                format!("{field}.{axis}_m"),
+                format!("{v:e} m is outside the world box of +-{half} m (limits.{key}); a pose that far out is a bug or an attack, not a robot"),
+            ));
         }
+    }
+    Ok(())
+}
+
+/// Refuses an inline map of more cells than `limits.max_inline_map_cells`
+/// (run before anything of that size is allocated).
+pub fn check_inline_cells(cells: usize, field: &str, limits: &LimitsConfig) -> Result<()> {
+    if cells > limits.max_inline_map_cells {
+        return Err(Error::ResourceExhausted {
+            what: format!(
+                "`{field}` declares a grid of {cells} cells, over the limit of {} cells (limits.max_inline_map_cells)",
+                limits.max_inline_map_cells
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// Refuses an inscribed radius of more than `limits.max_inscribed_radius_cells`
+/// cells of `grid` (the inflation's work grows with the radius in cells).
+pub fn check_inscribed_radius(radius_m: Option<f64>, profile: &str, grid: &GridSpec, limits: &LimitsConfig) -> Result<()> {
+    let Some(r) = radius_m else { return Ok(()) };
+    let cells = r / grid.cell_size_m;
+    let max = limits.max_inscribed_radius_cells;
+    if cells.is_nan() || cells > max as f64 {
+        return Err(Error::invalid(
+            "inscribed_radius_m",
+            format!(
+                "{r} m (profile `{profile}`) is {cells:.0} cells of {} m on the queried map, over the limit of {max} cells (limits.max_inscribed_radius_cells)",
+                grid.cell_size_m
+            ),
+        ));
     }
     Ok(())
 }

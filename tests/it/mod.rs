@@ -5,6 +5,7 @@ mod features;
 mod fusion;
 mod grid;
 mod ground_truth;
+mod hostile;
 mod io;
 mod model_outputs;
 mod ros;

@@ -21,7 +21,7 @@ pub fn ouster_xyz() -> Vec<f32> {
     cloud.xyz.iter().flatten().copied().collect()
 }
 
-fn free_port() -> u16 {
+pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
 
@@ -39,19 +39,19 @@ pub fn test_config(zenoh_port: Option<u16>) -> Config {
     c
 }
 
-async fn client(r: &Running) -> UnrealnetClient<tonic::transport::Channel> {
+pub async fn client(r: &Running) -> UnrealnetClient<tonic::transport::Channel> {
     UnrealnetClient::connect(format!("http://{}", r.grpc_addr)).await.unwrap().max_decoding_message_size(64 << 20).max_encoding_message_size(64 << 20)
 }
 
-fn cloud(xyz: Vec<f32>, stamp_ns: u64) -> pb::PointCloud {
+pub fn cloud(xyz: Vec<f32>, stamp_ns: u64) -> pb::PointCloud {
     pb::PointCloud { xyz_m: xyz, stamp_ns, frame_id: "os_sensor".into() }
 }
 
-fn pose(x: f64, y: f64) -> pb::Pose {
+pub fn pose(x: f64, y: f64) -> pb::Pose {
     pb::Pose { x_m: x, y_m: y, z_m: 0.0, qx: 0.0, qy: 0.0, qz: 0.0, qw: 1.0 }
 }
 
-fn spot_nav2(robot: &str) -> pb::TraversabilityRequest {
+pub fn spot_nav2(robot: &str) -> pb::TraversabilityRequest {
     pb::TraversabilityRequest {
         source: Some(pb::traversability_request::Source::FusedRobot(robot.into())),
         limits: Some(pb::RobotLimits { limits: Some(pb::robot_limits::Limits::Profile("spot".into())) }),
@@ -62,7 +62,7 @@ fn spot_nav2(robot: &str) -> pb::TraversabilityRequest {
     }
 }
 
-async fn ingest(c: &mut UnrealnetClient<tonic::transport::Channel>, robot: &str, xyz: Vec<f32>, stamp: u64, x: f64) -> pb::IngestCloudResponse {
+pub async fn ingest(c: &mut UnrealnetClient<tonic::transport::Channel>, robot: &str, xyz: Vec<f32>, stamp: u64, x: f64) -> pb::IngestCloudResponse {
     c.ingest_cloud(pb::RobotCloud { robot_id: robot.into(), cloud: Some(cloud(xyz, stamp)), map_from_sensor: Some(pose(x, 0.0)) })
         .await
         .unwrap()
