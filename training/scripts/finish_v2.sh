@@ -5,9 +5,9 @@
 set -euo pipefail
 RUN=${RUN:-runs/v2}
 VERSION=${VERSION:-2.0.0}
-PY=.venv/bin/python
+PY=../.venv/bin/python
 T=data/test2
-REAL=../shared/data/real
+REAL=../../shared/data/real
 export UNREALNET_BIN=${UNREALNET_BIN:-target/release/unrealnet}
 cd training
 $PY -m unrealnet_train.export --checkpoint ../$RUN/checkpoint.pt --out ../$RUN/raw.onnx --model-version $VERSION \
