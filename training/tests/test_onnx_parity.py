@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import subprocess
 
+import json
+
 import numpy as np
 import onnxruntime as ort
 import pytest
@@ -41,7 +43,13 @@ def test_rust_prediction_equals_python_onnxruntime(unrealnet_bin, tmp_path):
     mean, std = sess.run(["mean", "stddev"], {"points": feats, "cell_index": cells})
     assert rust["mean"].shape == mean[0].shape == (7, 140, 140)
     np.testing.assert_allclose(rust["mean"], mean[0], rtol=1e-4, atol=1e-4)
-    np.testing.assert_allclose(rust["stddev"], std[0], rtol=1e-4, atol=1e-4)
+    # the service applies the model's stddev calibration (metadata sigma_scale)
+    from unrealnet_train import calibrate
+
+    meta = json.loads(sess.get_modelmeta().custom_metadata_map["unrealnet"])
+    scales = calibrate.parse_sigma_scale(meta.get("sigma_scale"))
+    assert scales is not None, "the shipped model has no sigma_scale"
+    np.testing.assert_allclose(rust["stddev"], calibrate.apply_sigma_scale(std[0], scales), rtol=1e-4, atol=1e-4)
     observed = np.zeros(140 * 140, bool)
     observed[cells] = True
     np.testing.assert_array_equal(rust["observed"].reshape(-1).astype(bool), observed)
