@@ -96,6 +96,10 @@ def test_export_matches_torch_and_carries_the_metadata(tiny_run, tiny_dataset, t
     assert meta["dataset_manifest_sha256"] == summary["dataset_manifest_sha256"]
     assert meta["training"]["samples"] == summary["samples"] and meta["training"]["hardware"] == summary["hardware"]
     assert meta["training"]["wall_time_s"] == summary["wall_time_s"]
+    # model 2.0: the heads' validity, the upsampling, what it was trained on
+    assert meta["heads"]["version"] == 2 and meta["upsampling"] == "conv3x3+linear"
+    assert meta["trained_on"]["manifests_read"] >= 1 and meta["trained_on"]["sensors"]
+    assert meta["sigma_scale"] is None  # no --sigma-scale given
 
 
 def test_warm_restart_starts_a_new_cosine_cycle_and_survives_a_checkpoint():

@@ -119,9 +119,12 @@ def trained_on(ck: dict) -> dict:
     """Sensor heights and sensors of the training data, from the manifests of
     the checkpoint's data folders (those still on disk)."""
     heights, sensors, folders = [], set(), 0
+    # the manifest keys are the folders as given to train, relative to where
+    # it ran (usually the repository root)
+    repo = Path(__file__).resolve().parents[2]
     for folder in (ck.get("dataset_manifest_sha256") or {}):
-        m = Path(folder) / "manifest.json"
-        if not m.is_file():
+        m = next((c / "manifest.json" for c in (Path(folder), repo / folder) if (c / "manifest.json").is_file()), None)
+        if m is None:
             continue
         folders += 1
         man = json.loads(m.read_text())
