@@ -277,3 +277,25 @@ def test_warm_start_from_a_1x_state_keeps_the_encoder_and_maps_the_heads():
     assert torch.allclose(w[:, :, 1, 1], old["up1.0.weight"].sum((2, 3)).t() / 4)
     k = RAW_MEAN_FEATURES.index("slope")
     assert torch.equal(st["mean_head.weight"][k], old["mean_head.weight"][FEATURE_NAMES.index("slope")])
+
+
+def test_warm_start_from_the_shipped_onnx_reproduces_it():
+    """`train --init-onnx models/unrealnet-v1.onnx` on a fresh machine: the
+    committed model's initializers give back its predictions (eval mode)."""
+    from pathlib import Path
+
+    import onnxruntime as ort
+
+    from unrealnet_train import warmstart
+
+    path = Path(__file__).resolve().parents[2] / "models" / "unrealnet-v1.onnx"
+    f, c = batch_of([cloud(0)])
+    m = UNRealNet()
+    warmstart.init_from_onnx(m, path, f, log=lambda *_: None)
+    m.eval()
+    with torch.no_grad():
+        mean, std = m(f, c, 1)
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    om, os_ = sess.run(["mean", "stddev"], {"points": f.numpy(), "cell_index": c.numpy()})
+    np.testing.assert_allclose(mean.numpy(), om, atol=2e-4)
+    np.testing.assert_allclose(std.numpy(), os_, rtol=1e-3, atol=1e-5)

@@ -395,7 +395,7 @@ def valid_features(raw: torch.Tensor) -> torch.Tensor:
 
 
 def warm_start_state(old: dict, new_model: "UNRealNet") -> dict:
-    """A state dict for `new_model` (model 2.x) from a 1.x model's weights
+    """A state dict for `new_model` (model 2.x) from a 1.x or 2.x model's weights
     (`old`: a state dict, or the ONNX initializers by the same names, with
     `pointnet.0.linear.*` / `bn.*` already filled).
 
@@ -423,9 +423,13 @@ def warm_start_state(old: dict, new_model: "UNRealNet") -> dict:
         out[f"up{i}.conv.weight"] = new_w
         out[f"up{i}.conv.bias"] = old[f"up{i}.0.bias"].to(new_w.dtype)
     if "mean_head.weight" in old:
-        rows = [FEATURE_NAMES.index(n) for n in RAW_MEAN_FEATURES]
-        out["mean_head.weight"] = old["mean_head.weight"][rows].clone()
-        out["mean_head.bias"] = old["mean_head.bias"][rows].clone()
+        w, b = old["mean_head.weight"], old["mean_head.bias"]
+        if w.shape[0] == len(RAW_MEAN_FEATURES):  # a 2.x model: the same raw layout
+            out["mean_head.weight"], out["mean_head.bias"] = w.clone(), b.clone()
+        else:
+            rows = [FEATURE_NAMES.index(n) for n in RAW_MEAN_FEATURES]
+            out["mean_head.weight"] = w[rows].clone()
+            out["mean_head.bias"] = b[rows].clone()
     missing = [k for k in state if k not in out]
     for k in missing:
         out[k] = state[k]
