@@ -14,7 +14,8 @@ flat-floor lattice artefact, the RMSE per sensor height band and per sensor,
 and a verdict per environment against the targets:
 
 1. the net beats every non-learned baseline on every RMSE column;
-2. net "both" <= 0.6 x baseline "both";
+2. net "both" <= 0.5 x baseline "both" on procedural sets, 0.6 x on real
+   scans (a set whose environment is a scan file, not ``procedural:``);
 3. net "both" below the oracle's;
 4. Prob. MAE below Det. MAE;
 5. flat-floor terrain span (1st-99th percentile after removing a plane,
@@ -48,6 +49,14 @@ ROWS = [
 BASELINES = ("oracle", "telea", "telea_unscaled", "ns", "baseline")
 PAPER_TRAV = {"det": (0.3000, 0.0546), "prob": (0.2326, 0.0694)}
 RATIO_TARGET = 0.6
+"""net / baseline target on real scans (issue 14)."""
+RATIO_TARGET_PROCEDURAL = 0.5
+"""... and on procedural test sets."""
+
+
+def ratio_target(r: dict) -> float:
+    """The net / baseline target of one set's results (by its environment)."""
+    return RATIO_TARGET_PROCEDURAL if str(r.get("env", "")).startswith("procedural") else RATIO_TARGET
 
 
 def _f(x, digits=4) -> str:
@@ -113,7 +122,7 @@ def ratio_table(envs: list[tuple[str, dict]]) -> list[str]:
         net = m.get("net", {}).get("both")
         base = m.get("baseline", {}).get("both")
         ratio = net / base if net is not None and base else None
-        lines.append(f"| {env} | {_f(net)} | {_f(base)} | {_f(ratio, 3)} | <= {RATIO_TARGET} |")
+        lines.append(f"| {env} | {_f(net)} | {_f(base)} | {_f(ratio, 3)} | <= {ratio_target(r)} |")
     return lines
 
 
@@ -396,8 +405,9 @@ def verdict(env: str, r: dict) -> tuple[list[str], list[str]]:
           "; ".join(losses) if losses else "all columns")
     nb, bb, ob = net.get("both"), m.get("baseline", {}).get("both"), m.get("oracle", {}).get("both")
     if nb is not None and bb:
-        check(nb <= RATIO_TARGET * bb, f"net both <= {RATIO_TARGET} x baseline both",
-              f"{nb:.4f} vs {RATIO_TARGET * bb:.4f}, ratio {nb / bb:.3f}")
+        t = ratio_target(r)
+        check(nb <= t * bb, f"net both <= {t} x baseline both",
+              f"{nb:.4f} vs {t * bb:.4f}, ratio {nb / bb:.3f}")
     if nb is not None and ob is not None:
         check(nb < ob, "net both below oracle's", f"{nb:.4f} vs {ob:.4f}")
     t = r.get("trav_mae", {})
