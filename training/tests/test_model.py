@@ -245,7 +245,7 @@ def test_upsampling_cannot_make_a_checkerboard():
     from unrealnet_train.model import LinearUp2
 
     for odd, h in ((True, 8), (True, 17), (False, 35), (False, 70)):
-        up = LinearUp2(3, odd)
+        up = LinearUp2(odd)
         const = up(torch.full((1, 3, h, h), 2.5))
         assert torch.allclose(const, torch.full_like(const, 2.5))
         ramp = torch.arange(h, dtype=torch.float32).view(1, 1, 1, h).expand(1, 3, h, h)

@@ -186,9 +186,8 @@ class LinearUp2(nn.Module):
     ONNX Runtime, where a depthwise transposed conv is several times slower.)
     """
 
-    def __init__(self, channels: int, odd: bool):
+    def __init__(self, odd: bool):
         super().__init__()
-        self.channels = channels
         self.odd = odd
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -204,7 +203,7 @@ class Up(nn.Module):
     def __init__(self, cin: int, cout: int, odd: bool):
         super().__init__()
         self.conv = nn.Conv2d(cin, cout, 3, padding=1)
-        self.up = LinearUp2(cout, odd)
+        self.up = LinearUp2(odd)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.up(torch.relu(self.conv(x)))

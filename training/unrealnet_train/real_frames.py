@@ -42,6 +42,7 @@ import numpy as np
 
 from . import metrics
 from .evaluate import OnnxModel
+from .pillars import pillarize
 
 TERRAIN = 0
 
@@ -85,13 +86,11 @@ def cell_centres(n: int, cell_m: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def observed_cells(xyz: np.ndarray, spec) -> np.ndarray:
-    n, s = spec.cells_per_side, spec.cell_size_m
-    row = np.floor(n / 2 - xyz[:, 0] / s).astype(np.int64)
-    col = np.floor(n / 2 - xyz[:, 1] / s).astype(np.int64)
-    ok = (row >= 0) & (row < n) & (col >= 0) & (col < n) & (xyz[:, 2] >= spec.z_min_m) & (xyz[:, 2] <= spec.z_max_m)
-    obs = np.zeros((n, n), bool)
-    obs[row[ok], col[ok]] = True
-    return obs
+    """[n, n] bool: cells holding a point the model takes (the pillar input's cells)."""
+    _, cells = pillarize(xyz, spec)
+    obs = np.zeros(spec.cells_per_side * spec.cells_per_side, bool)
+    obs[cells] = True
+    return obs.reshape(spec.cells_per_side, spec.cells_per_side)
 
 
 def terrain_figures(terrain: np.ndarray, sigma: np.ndarray, ref: np.ndarray, masks: dict) -> dict:
