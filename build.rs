@@ -7,7 +7,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let fds = protox::compile(protos, ["proto"])?;
     let out = std::path::PathBuf::from(std::env::var("OUT_DIR")?);
-    std::fs::write(out.join("unrealnet_descriptor.bin"), prost::Message::encode_to_vec(&fds))?;
-    tonic_prost_build::configure().codec_path("crate::api::codec::Codec2").compile_fds(fds)?;
+    std::fs::write(
+        out.join("unrealnet_descriptor.bin"),
+        prost::Message::encode_to_vec(&fds),
+    )?;
+    tonic_prost_build::configure()
+        .codec_path("crate::api::codec::Codec2")
+        .compile_fds(fds)?;
     Ok(())
 }

@@ -18,7 +18,8 @@ use unrealnet::core::profile::RobotProfile;
 use unrealnet::core::traversability::{deterministic, nav2_costs, probabilistic};
 
 fn ouster_frame() -> unrealnet::PointCloud {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/real/ouster_os1_128_seq/frame0.bin");
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data/real/ouster_os1_128_seq/frame0.bin");
     unrealnet::io::read_cloud(&path, None).expect("the real Ouster frame in ../shared/data/real")
 }
 
@@ -27,13 +28,19 @@ fn dense_map(grid: GridSpec) -> FeatureMap {
     let n = grid.cell_count();
     let mut state = 1u64;
     let mut next = move || {
-        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         (state >> 40) as f32 / (1u64 << 24) as f32
     };
     FeatureMap {
         grid,
         mean: (0..FEATURE_COUNT * n).map(|_| next() * 0.5).collect(),
-        stddev: Some((0..FEATURE_COUNT * n).map(|_| 0.01 + next() * 0.1).collect()),
+        stddev: Some(
+            (0..FEATURE_COUNT * n)
+                .map(|_| 0.01 + next() * 0.1)
+                .collect(),
+        ),
         observed: vec![true; n],
     }
 }
@@ -42,14 +49,27 @@ fn features(c: &mut Criterion) {
     let cloud = ouster_frame();
     let params = MappingParams::default();
     let mut g = c.benchmark_group("features");
-    for (name, extent, cell) in [("ouster_107k_20m_0.10", 20.0, 0.1), ("ouster_107k_7m_0.05", 7.0, 0.05)] {
+    for (name, extent, cell) in [
+        ("ouster_107k_20m_0.10", 20.0, 0.1),
+        ("ouster_107k_7m_0.05", 7.0, 0.05),
+    ] {
         let grid = GridSpec::new(extent, cell).expect("grid");
         g.bench_function(format!("{name}/1_thread"), |b| {
-            b.iter(|| compute_features(black_box(&cloud), &Isometry3::identity(), &grid, &params).expect("features"))
+            b.iter(|| {
+                compute_features(black_box(&cloud), &Isometry3::identity(), &grid, &params)
+                    .expect("features")
+            })
         });
         g.bench_function(format!("{name}/2_threads"), |b| {
             b.iter(|| {
-                compute_features_threaded(black_box(&cloud), &Isometry3::identity(), &grid, &params, 2).expect("features")
+                compute_features_threaded(
+                    black_box(&cloud),
+                    &Isometry3::identity(),
+                    &grid,
+                    &params,
+                    2,
+                )
+                .expect("features")
             })
         });
     }
@@ -66,9 +86,15 @@ fn traversability(c: &mut Criterion) {
     let seven = RobotProfile::new("all7", &all, &Default::default(), None).expect("profile");
     let spot = RobotProfile::preset("spot").expect("spot");
     let mut g = c.benchmark_group("traversability_140x140");
-    g.bench_function("probabilistic_7_features", |b| b.iter(|| probabilistic(black_box(&map), &seven)));
-    g.bench_function("probabilistic_spot_5_features", |b| b.iter(|| probabilistic(black_box(&map), &spot)));
-    g.bench_function("deterministic_7_features", |b| b.iter(|| deterministic(black_box(&map), &seven)));
+    g.bench_function("probabilistic_7_features", |b| {
+        b.iter(|| probabilistic(black_box(&map), &seven))
+    });
+    g.bench_function("probabilistic_spot_5_features", |b| {
+        b.iter(|| probabilistic(black_box(&map), &spot))
+    });
+    g.bench_function("deterministic_7_features", |b| {
+        b.iter(|| deterministic(black_box(&map), &seven))
+    });
     let p = probabilistic(&map, &spot).expect("p");
     g.bench_function("nav2_costs_inscribed", |b| {
         b.iter(|| nav2_costs(&grid, black_box(&p), 0.2, spot.inscribed_radius_m))

@@ -23,7 +23,18 @@ fn datagen(c: &mut Criterion) {
         let cells = prepared.pose_cells(Split::Train, &params);
         let mut rng = Rng::new(7);
         g.bench_function(format!("{}_{}", env.kind, env.cloud.len()), |b| {
-            b.iter(|| generate_sample(&prepared, &params, &model, &noise, Split::Train, &cells, &mut rng).expect("sample"))
+            b.iter(|| {
+                generate_sample(
+                    &prepared,
+                    &params,
+                    &model,
+                    &noise,
+                    Split::Train,
+                    &cells,
+                    &mut rng,
+                )
+                .expect("sample")
+            })
         });
     }
     g.finish();

@@ -46,7 +46,11 @@ pub struct ServerConfig {
 
 impl Default for ServerConfig {
     fn default() -> Self {
-        Self { http_addr: "127.0.0.1:8080".into(), grpc_addr: "127.0.0.1:50051".into(), max_message_bytes: 64 << 20 }
+        Self {
+            http_addr: "127.0.0.1:8080".into(),
+            grpc_addr: "127.0.0.1:50051".into(),
+            max_message_bytes: 64 << 20,
+        }
     }
 }
 
@@ -63,7 +67,10 @@ pub struct ModelConfig {
 
 impl Default for ModelConfig {
     fn default() -> Self {
-        Self { path: PathBuf::from("models/unrealnet-v1.onnx"), intra_threads: 2 }
+        Self {
+            path: PathBuf::from("models/unrealnet-v1.onnx"),
+            intra_threads: 2,
+        }
     }
 }
 
@@ -104,17 +111,32 @@ impl LimitsConfig {
     /// Checks the limits (part of [`Config::validate`]).
     pub fn validate(&self) -> Result<()> {
         if self.max_points == 0 || self.max_robots == 0 {
-            return Err(Error::invalid("limits", "max_points and max_robots must be at least 1"));
+            return Err(Error::invalid(
+                "limits",
+                "max_points and max_robots must be at least 1",
+            ));
         }
         if self.max_inline_map_cells == 0 {
-            return Err(Error::invalid("limits.max_inline_map_cells", "must be at least 1"));
+            return Err(Error::invalid(
+                "limits.max_inline_map_cells",
+                "must be at least 1",
+            ));
         }
         if self.max_inscribed_radius_cells == 0 {
-            return Err(Error::invalid("limits.max_inscribed_radius_cells", "must be at least 1"));
+            return Err(Error::invalid(
+                "limits.max_inscribed_radius_cells",
+                "must be at least 1",
+            ));
         }
-        for (field, v) in [("limits.world_box_m", self.world_box_m), ("limits.world_box_z_m", self.world_box_z_m)] {
+        for (field, v) in [
+            ("limits.world_box_m", self.world_box_m),
+            ("limits.world_box_z_m", self.world_box_z_m),
+        ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(Error::invalid(field, format!("must be a positive number of metres, got {v}")));
+                return Err(Error::invalid(
+                    field,
+                    format!("must be a positive number of metres, got {v}"),
+                ));
             }
         }
         Ok(())
@@ -146,14 +168,23 @@ fn default_error_correlation() -> f32 {
 
 impl Default for FusionConfig {
     fn default() -> Self {
-        Self { cell_size_m: 0.05, cells_per_side: 200, max_pose_age_ms: 200.0, error_correlation: default_error_correlation() }
+        Self {
+            cell_size_m: 0.05,
+            cells_per_side: 200,
+            max_pose_age_ms: 200.0,
+            error_correlation: default_error_correlation(),
+        }
     }
 }
 
 impl FusionConfig {
     /// The fused map's grid (centred at the origin until the robot moves).
     pub fn grid(&self) -> Result<GridSpec> {
-        let g = GridSpec { cell_size_m: self.cell_size_m, cells_per_side: self.cells_per_side, centre_xy_m: [0.0, 0.0] };
+        let g = GridSpec {
+            cell_size_m: self.cell_size_m,
+            cells_per_side: self.cells_per_side,
+            centre_xy_m: [0.0, 0.0],
+        };
         g.validate()?;
         Ok(g)
     }
@@ -210,17 +241,35 @@ impl ZenohConfig {
     /// `robots` as a Zenoh key-expression segment: a `*` inside a segment
     /// (`fleet-a-*`) is Zenoh's `$*`.
     pub fn robots_key_expr(&self) -> String {
-        if self.robots == "*" { "*".into() } else { self.robots.replace("$*", "*").replace('*', "$*") }
+        if self.robots == "*" {
+            "*".into()
+        } else {
+            self.robots.replace("$*", "*").replace('*', "$*")
+        }
     }
 }
 
 fn parse_addr(field: &str, s: &str) -> Result<SocketAddr> {
-    s.parse().map_err(|_| Error::invalid(field, format!("`{s}` is not a socket address like 127.0.0.1:8080")))
+    s.parse().map_err(|_| {
+        Error::invalid(
+            field,
+            format!("`{s}` is not a socket address like 127.0.0.1:8080"),
+        )
+    })
 }
 
 fn check_endpoint(field: &str, e: &str) -> Result<()> {
-    let ok = e.split_once('/').is_some_and(|(proto, addr)| !proto.is_empty() && !addr.is_empty());
-    if ok { Ok(()) } else { Err(Error::invalid(field, format!("`{e}` is not a Zenoh endpoint like tcp/127.0.0.1:7447"))) }
+    let ok = e
+        .split_once('/')
+        .is_some_and(|(proto, addr)| !proto.is_empty() && !addr.is_empty());
+    if ok {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            field,
+            format!("`{e}` is not a Zenoh endpoint like tcp/127.0.0.1:7447"),
+        ))
+    }
 }
 
 impl Config {
@@ -228,8 +277,14 @@ impl Config {
     pub fn from_file(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         toml::from_str(&text).map_err(|e| {
-            let place = e.span().map_or("the file".to_string(), |s| format!("byte {}", s.start));
-            Error::format(path, place, format!("a valid unrealnet config ({})", e.message()))
+            let place = e
+                .span()
+                .map_or("the file".to_string(), |s| format!("byte {}", s.start));
+            Error::format(
+                path,
+                place,
+                format!("a valid unrealnet config ({})", e.message()),
+            )
         })
     }
 
@@ -240,17 +295,42 @@ impl Config {
 
     /// Applies overrides from `get` (the environment, or a test's map).
     pub fn apply_vars(&mut self, get: impl Fn(&str) -> Option<String>) -> Result<()> {
-        let list = |v: String| v.split(',').map(str::trim).filter(|s| !s.is_empty()).map(String::from).collect();
-        if let Some(v) = get("UNREALNET_HTTP_ADDR") { self.server.http_addr = v; }
-        if let Some(v) = get("UNREALNET_GRPC_ADDR") { self.server.grpc_addr = v; }
-        if let Some(v) = get("UNREALNET_MODEL") { self.model.path = v.into(); }
-        if let Some(v) = get("UNREALNET_ZENOH_ENABLED") {
-            self.zenoh.enabled = v.parse().map_err(|_| Error::invalid("UNREALNET_ZENOH_ENABLED", format!("`{v}` is not true or false")))?;
+        let list = |v: String| {
+            v.split(',')
+                .map(str::trim)
+                .filter(|s| !s.is_empty())
+                .map(String::from)
+                .collect()
+        };
+        if let Some(v) = get("UNREALNET_HTTP_ADDR") {
+            self.server.http_addr = v;
         }
-        if let Some(v) = get("UNREALNET_ZENOH_MODE") { self.zenoh.mode = v; }
-        if let Some(v) = get("UNREALNET_ZENOH_LISTEN") { self.zenoh.listen = list(v); }
-        if let Some(v) = get("UNREALNET_ZENOH_CONNECT") { self.zenoh.connect = list(v); }
-        if let Some(v) = get("UNREALNET_ZENOH_ROBOTS") { self.zenoh.robots = v; }
+        if let Some(v) = get("UNREALNET_GRPC_ADDR") {
+            self.server.grpc_addr = v;
+        }
+        if let Some(v) = get("UNREALNET_MODEL") {
+            self.model.path = v.into();
+        }
+        if let Some(v) = get("UNREALNET_ZENOH_ENABLED") {
+            self.zenoh.enabled = v.parse().map_err(|_| {
+                Error::invalid(
+                    "UNREALNET_ZENOH_ENABLED",
+                    format!("`{v}` is not true or false"),
+                )
+            })?;
+        }
+        if let Some(v) = get("UNREALNET_ZENOH_MODE") {
+            self.zenoh.mode = v;
+        }
+        if let Some(v) = get("UNREALNET_ZENOH_LISTEN") {
+            self.zenoh.listen = list(v);
+        }
+        if let Some(v) = get("UNREALNET_ZENOH_CONNECT") {
+            self.zenoh.connect = list(v);
+        }
+        if let Some(v) = get("UNREALNET_ZENOH_ROBOTS") {
+            self.zenoh.robots = v;
+        }
         Ok(())
     }
 
@@ -259,38 +339,76 @@ impl Config {
         parse_addr("server.http_addr", &self.server.http_addr)?;
         parse_addr("server.grpc_addr", &self.server.grpc_addr)?;
         if self.server.max_message_bytes < 1024 {
-            return Err(Error::invalid("server.max_message_bytes", "must be at least 1024"));
+            return Err(Error::invalid(
+                "server.max_message_bytes",
+                "must be at least 1024",
+            ));
         }
         if self.model.intra_threads == 0 {
             return Err(Error::invalid("model.intra_threads", "must be at least 1"));
         }
         self.limits.validate()?;
-        self.fusion.grid().map_err(|e| Error::invalid("fusion", e.to_string()))?;
+        self.fusion
+            .grid()
+            .map_err(|e| Error::invalid("fusion", e.to_string()))?;
         if !(self.fusion.max_pose_age_ms.is_finite() && self.fusion.max_pose_age_ms >= 0.0) {
-            return Err(Error::invalid("fusion.max_pose_age_ms", "must be a non-negative number"));
+            return Err(Error::invalid(
+                "fusion.max_pose_age_ms",
+                "must be a non-negative number",
+            ));
         }
         if !(0.0..=1.0).contains(&self.fusion.error_correlation) {
-            return Err(Error::invalid("fusion.error_correlation", format!("must lie in [0, 1], got {}", self.fusion.error_correlation)));
+            return Err(Error::invalid(
+                "fusion.error_correlation",
+                format!("must lie in [0, 1], got {}", self.fusion.error_correlation),
+            ));
         }
         let z = &self.zenoh;
         if !matches!(z.mode.as_str(), "peer" | "client") {
-            return Err(Error::invalid("zenoh.mode", format!("`{}` must be peer or client", z.mode)));
+            return Err(Error::invalid(
+                "zenoh.mode",
+                format!("`{}` must be peer or client", z.mode),
+            ));
         }
         if z.mode == "client" && z.connect.is_empty() {
-            return Err(Error::invalid("zenoh.connect", "client mode needs at least one endpoint (a router)"));
+            return Err(Error::invalid(
+                "zenoh.connect",
+                "client mode needs at least one endpoint (a router)",
+            ));
         }
-        for e in &z.listen { check_endpoint("zenoh.listen", e)?; }
-        for e in &z.connect { check_endpoint("zenoh.connect", e)?; }
+        for e in &z.listen {
+            check_endpoint("zenoh.listen", e)?;
+        }
+        for e in &z.connect {
+            check_endpoint("zenoh.connect", e)?;
+        }
         let seg_ok = |s: &str| !s.is_empty() && !s.contains(['/', '?', '#', '$']) || s == "*";
         if !seg_ok(&z.key_prefix) || z.key_prefix.contains('*') {
-            return Err(Error::invalid("zenoh.key_prefix", format!("`{}` must be one key segment without wildcards", z.key_prefix)));
+            return Err(Error::invalid(
+                "zenoh.key_prefix",
+                format!(
+                    "`{}` must be one key segment without wildcards",
+                    z.key_prefix
+                ),
+            ));
         }
-        if !seg_ok(&z.robots) || zenoh::key_expr::OwnedKeyExpr::autocanonize(z.robots_key_expr()).is_err() {
-            return Err(Error::invalid("zenoh.robots", format!("`{}` must be one key-expression segment such as * or fleet-a-*", z.robots)));
+        if !seg_ok(&z.robots)
+            || zenoh::key_expr::OwnedKeyExpr::autocanonize(z.robots_key_expr()).is_err()
+        {
+            return Err(Error::invalid(
+                "zenoh.robots",
+                format!(
+                    "`{}` must be one key-expression segment such as * or fleet-a-*",
+                    z.robots
+                ),
+            ));
         }
-        crate::core::profile::RobotProfile::preset(&z.publish_profile).map_err(|e| Error::invalid("zenoh.publish_profile", e.to_string()))?;
-        crate::core::traversability::validate_risk(z.publish_risk_tolerance).map_err(|e| Error::invalid("zenoh.publish_risk_tolerance", e.to_string()))?;
-        crate::service::cloud::check_robot_id(&z.ros_default_robot).map_err(|e| Error::invalid("zenoh.ros_default_robot", e.to_string()))?;
+        crate::core::profile::RobotProfile::preset(&z.publish_profile)
+            .map_err(|e| Error::invalid("zenoh.publish_profile", e.to_string()))?;
+        crate::core::traversability::validate_risk(z.publish_risk_tolerance)
+            .map_err(|e| Error::invalid("zenoh.publish_risk_tolerance", e.to_string()))?;
+        crate::service::cloud::check_robot_id(&z.ros_default_robot)
+            .map_err(|e| Error::invalid("zenoh.ros_default_robot", e.to_string()))?;
         Ok(())
     }
 
@@ -330,19 +448,37 @@ mod tests {
         Config::default().validate().unwrap();
         let mut c = Config::default();
         c.server.grpc_addr = "nope".into();
-        assert!(c.validate().unwrap_err().to_string().contains("server.grpc_addr"));
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("server.grpc_addr")
+        );
         let mut c = Config::default();
         c.zenoh.mode = "client".into();
-        assert!(c.validate().unwrap_err().to_string().contains("zenoh.connect"));
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("zenoh.connect")
+        );
         let mut c = Config::default();
-        let z = ZenohConfig { robots: "fleet-a-*".into(), ..Default::default() };
+        let z = ZenohConfig {
+            robots: "fleet-a-*".into(),
+            ..Default::default()
+        };
         assert_eq!(z.robots_key_expr(), "fleet-a-$*");
         let mut c2 = Config::default();
         c2.zenoh.robots = "fleet-a-*".into();
         c2.validate().unwrap();
-        c.apply_vars(|k| (k == "UNREALNET_ZENOH_LISTEN").then(|| "tcp/127.0.0.1:7447, tcp/[::1]:7447".into())).unwrap();
+        c.apply_vars(|k| {
+            (k == "UNREALNET_ZENOH_LISTEN").then(|| "tcp/127.0.0.1:7447, tcp/[::1]:7447".into())
+        })
+        .unwrap();
         assert_eq!(c.zenoh.listen.len(), 2);
-        let e = toml::from_str::<Config>("[server]\nhttp_adr = \"x\"").unwrap_err().to_string();
+        let e = toml::from_str::<Config>("[server]\nhttp_adr = \"x\"")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("http_adr"), "{e}");
     }
 }

@@ -25,7 +25,9 @@ pub struct Running {
 async fn bind(field: &str, addr: &str) -> Result<tokio::net::TcpListener> {
     tokio::net::TcpListener::bind(addr)
         .await
-        .map_err(|e| Error::Unavailable { what: format!("cannot listen on {addr} ({field}): {e}") })
+        .map_err(|e| Error::Unavailable {
+            what: format!("cannot listen on {addr} ({field}): {e}"),
+        })
 }
 
 /// Loads the model, binds the sockets and starts every front-end. The config
@@ -52,8 +54,16 @@ pub async fn start_with(service: Arc<Service>) -> Result<Running> {
         let _ = rx.wait_for(|s| *s).await;
     };
     let tasks = vec![
-        tokio::spawn(api::http::serve(service.clone(), http, until(stop_rx.clone()))),
-        tokio::spawn(api::grpc::serve(service.clone(), grpc, until(stop_rx.clone()))),
+        tokio::spawn(api::http::serve(
+            service.clone(),
+            http,
+            until(stop_rx.clone()),
+        )),
+        tokio::spawn(api::grpc::serve(
+            service.clone(),
+            grpc,
+            until(stop_rx.clone()),
+        )),
     ];
     let zenoh = if cfg.zenoh.enabled {
         let session = api::zenoh::open(&cfg.zenoh).await?;
@@ -61,7 +71,14 @@ pub async fn start_with(service: Arc<Service>) -> Result<Running> {
     } else {
         None
     };
-    Ok(Running { service, http_addr, grpc_addr, zenoh, stop, tasks })
+    Ok(Running {
+        service,
+        http_addr,
+        grpc_addr,
+        zenoh,
+        stop,
+        tasks,
+    })
 }
 
 impl Running {

@@ -47,8 +47,13 @@ impl<U: Message + Default> Decoder for MessageDecoder<U> {
 
     fn decode(&mut self, buf: &mut DecodeBuf<'_>) -> Result<Option<U>, Status> {
         U::decode(buf).map(Some).map_err(|e| {
-            let name = std::any::type_name::<U>().rsplit("::").next().unwrap_or("message");
-            Status::invalid_argument(format!("malformed protobuf: not a valid unrealnet.v1.{name} ({e})"))
+            let name = std::any::type_name::<U>()
+                .rsplit("::")
+                .next()
+                .unwrap_or("message");
+            Status::invalid_argument(format!(
+                "malformed protobuf: not a valid unrealnet.v1.{name} ({e})"
+            ))
         })
     }
 }

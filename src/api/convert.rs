@@ -7,9 +7,11 @@ use crate::core::grid::GridSpec;
 use crate::core::traversability::Method;
 use crate::error::{Error, Result};
 use crate::model::Prediction;
-use crate::service::query::{Cells, DEFAULT_RISK_TOLERANCE, Encoding, Limits, Source, TravQuery, TravResult};
+use crate::service::query::{
+    Cells, DEFAULT_RISK_TOLERANCE, Encoding, Limits, Source, TravQuery, TravResult,
+};
 use crate::service::robot::FusedSnapshot;
-use crate::service::{check_inline_cells, pose7, pose_from_parts};
+use crate::service::{check_inline_cells, pose_from_parts, pose7};
 use nalgebra::Isometry3;
 use std::collections::BTreeMap;
 
@@ -21,7 +23,15 @@ pub fn pose_from_pb(p: &pb::Pose, field: &str) -> Result<Isometry3<f64>> {
 /// Isometry -> pose message.
 pub fn pose_to_pb(p: &Isometry3<f64>) -> pb::Pose {
     let [x_m, y_m, z_m, qx, qy, qz, qw] = pose7(p);
-    pb::Pose { x_m, y_m, z_m, qx, qy, qz, qw }
+    pb::Pose {
+        x_m,
+        y_m,
+        z_m,
+        qx,
+        qy,
+        qz,
+        qw,
+    }
 }
 
 /// A cloud message and its optional pose -> validated points (sensor frame),
@@ -33,20 +43,32 @@ pub fn cloud_from_pb(
 ) -> Result<crate::service::cloud::CloudParts> {
     let cloud = cloud.ok_or_else(|| Error::invalid("cloud", "is missing"))?;
     let points = service.points_from_flat(&cloud.xyz_m, "cloud.xyz_m")?;
-    let pose = pose.map(|p| pose_from_pb(p, "map_from_sensor")).transpose()?;
+    let pose = pose
+        .map(|p| pose_from_pb(p, "map_from_sensor"))
+        .transpose()?;
     Ok((points, cloud.stamp_ns, pose))
 }
 
 /// Grid -> message.
 pub fn grid_to_pb(g: &GridSpec) -> pb::GridSpec {
-    pb::GridSpec { cell_size_m: g.cell_size_m, cells_per_side: g.cells_per_side as u32, centre_x_m: g.centre_xy_m[0], centre_y_m: g.centre_xy_m[1] }
+    pb::GridSpec {
+        cell_size_m: g.cell_size_m,
+        cells_per_side: g.cells_per_side as u32,
+        centre_x_m: g.centre_xy_m[0],
+        centre_y_m: g.centre_xy_m[1],
+    }
 }
 
 /// Message -> grid (validated).
 pub fn grid_from_pb(g: Option<&pb::GridSpec>, field: &str) -> Result<GridSpec> {
     let g = g.ok_or_else(|| Error::invalid(field, "is missing"))?;
-    let grid = GridSpec { cell_size_m: g.cell_size_m, cells_per_side: g.cells_per_side as usize, centre_xy_m: [g.centre_x_m, g.centre_y_m] };
-    grid.validate().map_err(|e| Error::invalid(field, e.to_string()))?;
+    let grid = GridSpec {
+        cell_size_m: g.cell_size_m,
+        cells_per_side: g.cells_per_side as usize,
+        centre_xy_m: [g.centre_x_m, g.centre_y_m],
+    };
+    grid.validate()
+        .map_err(|e| Error::invalid(field, e.to_string()))?;
     Ok(grid)
 }
 
@@ -59,10 +81,18 @@ pub fn map_to_pb(m: &FeatureMap) -> pb::FeatureMap {
             name: f.name().into(),
             unit: f.unit().into(),
             mean: m.layer(f).to_vec(),
-            stddev: m.stddev.as_ref().map(|s| s[f.index() * n..(f.index() + 1) * n].to_vec()).unwrap_or_default(),
+            stddev: m
+                .stddev
+                .as_ref()
+                .map(|s| s[f.index() * n..(f.index() + 1) * n].to_vec())
+                .unwrap_or_default(),
         })
         .collect();
-    pb::FeatureMap { grid: Some(grid_to_pb(&m.grid)), layers, observed: m.observed.iter().map(|&o| u8::from(o)).collect() }
+    pb::FeatureMap {
+        grid: Some(grid_to_pb(&m.grid)),
+        layers,
+        observed: m.observed.iter().map(|&o| u8::from(o)).collect(),
+    }
 }
 
 /// Message -> feature map (validated shapes and values). Layers are matched
@@ -82,31 +112,57 @@ pub fn map_from_pb(m: &pb::FeatureMap, field: &str, limits: &LimitsConfig) -> Re
     let mut seen = [false; FEATURE_COUNT];
     let mut layer_of = Vec::with_capacity(m.layers.len());
     for (i, layer) in m.layers.iter().enumerate() {
-        let f = Feature::from_name(&layer.name).map_err(|e| Error::invalid(format!("{field}.layers[{i}].name"), e.to_string()))?;
+        let f = Feature::from_name(&layer.name)
+            .map_err(|e| Error::invalid(format!("{field}.layers[{i}].name"), e.to_string()))?;
         if std::mem::replace(&mut seen[f.index()], true) {
-            return Err(Error::invalid(format!("{field}.layers[{i}]"), format!("feature `{}` appears twice", f.name())));
+            return Err(Error::invalid(
+                format!("{field}.layers[{i}]"),
+                format!("feature `{}` appears twice", f.name()),
+            ));
         }
         if layer.mean.len() != n {
-            return Err(Error::invalid(format!("{field}.layers[{i}].mean"), format!("has {} values, the grid has {n} cells", layer.mean.len())));
+            return Err(Error::invalid(
+                format!("{field}.layers[{i}].mean"),
+                format!("has {} values, the grid has {n} cells", layer.mean.len()),
+            ));
         }
         if !layer.stddev.is_empty() && layer.stddev.len() != n {
-            return Err(Error::invalid(format!("{field}.layers[{i}].stddev"), format!("has {} values, the grid has {n} cells (or send none)", layer.stddev.len())));
+            return Err(Error::invalid(
+                format!("{field}.layers[{i}].stddev"),
+                format!(
+                    "has {} values, the grid has {n} cells (or send none)",
+                    layer.stddev.len()
+                ),
+            ));
         }
         layer_of.push(f);
     }
     if let Some(missing) = Feature::ALL.iter().find(|f| !seen[f.index()]) {
-        return Err(Error::invalid(format!("{field}.layers"), format!("feature `{}` is missing; a map needs all seven", missing.name())));
+        return Err(Error::invalid(
+            format!("{field}.layers"),
+            format!(
+                "feature `{}` is missing; a map needs all seven",
+                missing.name()
+            ),
+        ));
     }
     let with_stddev = m.layers.iter().filter(|l| !l.stddev.is_empty()).count();
     if with_stddev != 0 && with_stddev != m.layers.len() {
-        return Err(Error::invalid(format!("{field}.layers"), "either every layer carries stddev or none does"));
+        return Err(Error::invalid(
+            format!("{field}.layers"),
+            "either every layer carries stddev or none does",
+        ));
     }
     if !m.observed.is_empty() && m.observed.len() != n {
-        return Err(Error::invalid(format!("{field}.observed"), format!("has {} bytes, the grid has {n} cells", m.observed.len())));
+        return Err(Error::invalid(
+            format!("{field}.observed"),
+            format!("has {} bytes, the grid has {n} cells", m.observed.len()),
+        ));
     }
     // the sizes are those of data the caller sent: now copy
     let mut mean = vec![f32::NAN; FEATURE_COUNT * n];
-    let mut stddev: Option<Vec<f32>> = (with_stddev != 0).then(|| vec![f32::NAN; FEATURE_COUNT * n]);
+    let mut stddev: Option<Vec<f32>> =
+        (with_stddev != 0).then(|| vec![f32::NAN; FEATURE_COUNT * n]);
     for (layer, f) in m.layers.iter().zip(layer_of) {
         mean[f.index() * n..(f.index() + 1) * n].copy_from_slice(&layer.mean);
         if let Some(s) = stddev.as_mut() {
@@ -114,26 +170,40 @@ pub fn map_from_pb(m: &pb::FeatureMap, field: &str, limits: &LimitsConfig) -> Re
         }
     }
     let observed = if m.observed.is_empty() {
-        (0..n).map(|c| (0..FEATURE_COUNT).any(|f| mean[f * n + c].is_finite())).collect()
+        (0..n)
+            .map(|c| (0..FEATURE_COUNT).any(|f| mean[f * n + c].is_finite()))
+            .collect()
     } else {
         m.observed.iter().map(|&b| b != 0).collect()
     };
-    let map = FeatureMap { grid, mean, stddev, observed };
-    map.validate_values().map_err(|e| Error::invalid(field, e.to_string()))?;
+    let map = FeatureMap {
+        grid,
+        mean,
+        stddev,
+        observed,
+    };
+    map.validate_values()
+        .map_err(|e| Error::invalid(field, e.to_string()))?;
     Ok(map)
 }
 
 /// Limits message -> domain limits.
 pub fn limits_from_pb(l: Option<&pb::RobotLimits>, field: &str) -> Result<Limits> {
     match l.and_then(|l| l.limits.as_ref()) {
-        None => Err(Error::invalid(field, "is missing: give a profile name (spot, aliengo) or custom thresholds")),
+        None => Err(Error::invalid(
+            field,
+            "is missing: give a profile name (spot, aliengo) or custom thresholds",
+        )),
         Some(pb::robot_limits::Limits::Profile(name)) => Ok(Limits::Profile(name.clone())),
         Some(pb::robot_limits::Limits::Custom(c)) => {
             let mut critical = BTreeMap::new();
             let mut weights = BTreeMap::new();
             for (i, t) in c.thresholds.iter().enumerate() {
                 if critical.insert(t.feature.clone(), t.critical).is_some() {
-                    return Err(Error::invalid(format!("{field}.custom.thresholds[{i}]"), format!("feature `{}` given twice", t.feature)));
+                    return Err(Error::invalid(
+                        format!("{field}.custom.thresholds[{i}]"),
+                        format!("feature `{}` given twice", t.feature),
+                    ));
                 }
                 if t.weight != 0.0 {
                     weights.insert(t.feature.clone(), t.weight);
@@ -141,9 +211,16 @@ pub fn limits_from_pb(l: Option<&pb::RobotLimits>, field: &str) -> Result<Limits
             }
             let radius = (c.inscribed_radius_m != 0.0).then_some(c.inscribed_radius_m);
             if let Some(r) = radius.filter(|r| !(r.is_finite() && *r > 0.0)) {
-                return Err(Error::invalid(format!("{field}.custom.inscribed_radius_m"), format!("must be a positive number of metres, got {r}")));
+                return Err(Error::invalid(
+                    format!("{field}.custom.inscribed_radius_m"),
+                    format!("must be a positive number of metres, got {r}"),
+                ));
             }
-            Ok(Limits::Custom { critical, weights, inscribed_radius_m: radius })
+            Ok(Limits::Custom {
+                critical,
+                weights,
+                inscribed_radius_m: radius,
+            })
         }
     }
 }
@@ -177,7 +254,12 @@ pub fn risk_or_default(r: f64) -> f64 {
 pub fn query_from_pb(r: &pb::TraversabilityRequest, limits: &LimitsConfig) -> Result<TravQuery> {
     use pb::traversability_request::Source as S;
     let source = match &r.source {
-        None => return Err(Error::invalid("source", "is missing: give inline_map, fused_robot or latest_robot")),
+        None => {
+            return Err(Error::invalid(
+                "source",
+                "is missing: give inline_map, fused_robot or latest_robot",
+            ));
+        }
         Some(S::InlineMap(m)) => Source::Inline(Box::new(map_from_pb(m, "inline_map", limits)?)),
         Some(S::FusedRobot(id)) => Source::Fused(id.clone()),
         Some(S::LatestRobot(id)) => Source::Latest(id.clone()),
@@ -201,7 +283,11 @@ pub fn trav_to_pb(t: &TravResult) -> pb::TraversabilityResponse {
         thresholds: Feature::ALL
             .iter()
             .filter_map(|f| {
-                t.profile.critical[f.index()].map(|c| pb::FeatureThreshold { feature: f.name().into(), critical: f64::from(c), weight: f64::from(t.profile.weights[f.index()]) })
+                t.profile.critical[f.index()].map(|c| pb::FeatureThreshold {
+                    feature: f.name().into(),
+                    critical: f64::from(c),
+                    weight: f64::from(t.profile.weights[f.index()]),
+                })
             })
             .collect(),
         profile_name: t.profile.name.clone(),
@@ -249,13 +335,22 @@ pub fn fused_to_pb(s: &FusedSnapshot) -> pb::FusedMap {
 }
 
 /// Prediction -> response.
-pub fn prediction_to_pb(p: &Prediction, model_version: &str, serialize_ms: f64) -> pb::PredictFeaturesResponse {
+pub fn prediction_to_pb(
+    p: &Prediction,
+    model_version: &str,
+    serialize_ms: f64,
+) -> pb::PredictFeaturesResponse {
     pb::PredictFeaturesResponse {
         map: Some(map_to_pb(&p.map)),
         points_used: p.points_used as u64,
         points_outside_grid: p.points_outside_grid as u64,
         points_outside_height_range: p.points_outside_height_range as u64,
-        timings: Some(pb::StageTimings { preprocess_ms: p.preprocess_ms, inference_ms: p.inference_ms, serialize_ms, ..Default::default() }),
+        timings: Some(pb::StageTimings {
+            preprocess_ms: p.preprocess_ms,
+            inference_ms: p.inference_ms,
+            serialize_ms,
+            ..Default::default()
+        }),
         model_version: model_version.into(),
     }
 }

@@ -2,7 +2,10 @@
 //! `grpc.health.v1` and server reflection.
 
 use crate::api::convert::{self, fused_to_pb, grid_to_pb, prediction_to_pb, trav_to_pb};
-use crate::api::pb::{self, unrealnet_server::{Unrealnet, UnrealnetServer}};
+use crate::api::pb::{
+    self,
+    unrealnet_server::{Unrealnet, UnrealnetServer},
+};
 use crate::api::status::{class, to_status};
 use crate::core::feature_map::Feature;
 use crate::error::{Error, Result};
@@ -42,18 +45,25 @@ impl GrpcApi {
 
 /// Runs blocking work off the async threads.
 async fn blocking<T: Send + 'static>(f: impl FnOnce() -> Result<T> + Send + 'static) -> Result<T> {
-    tokio::task::spawn_blocking(f).await.map_err(|e| Error::internal("worker", e))?
+    tokio::task::spawn_blocking(f)
+        .await
+        .map_err(|e| Error::internal("worker", e))?
 }
 
-type CostMapStream = Pin<Box<dyn Stream<Item = std::result::Result<pb::TraversabilityResponse, Status>> + Send>>;
+type CostMapStream =
+    Pin<Box<dyn Stream<Item = std::result::Result<pb::TraversabilityResponse, Status>> + Send>>;
 
 #[tonic::async_trait]
 impl Unrealnet for GrpcApi {
-    async fn predict_features(&self, req: Request<pb::PredictFeaturesRequest>) -> std::result::Result<Response<pb::PredictFeaturesResponse>, Status> {
+    async fn predict_features(
+        &self,
+        req: Request<pb::PredictFeaturesRequest>,
+    ) -> std::result::Result<Response<pb::PredictFeaturesResponse>, Status> {
         let r = req.into_inner();
         let svc = self.service.clone();
         let out = blocking(move || {
-            let (points, _, pose) = convert::cloud_from_pb(&svc, r.cloud.as_ref(), r.map_from_sensor.as_ref())?;
+            let (points, _, pose) =
+                convert::cloud_from_pb(&svc, r.cloud.as_ref(), r.map_from_sensor.as_ref())?;
             let pred = svc.predict(&points, pose.as_ref())?;
             let t = Instant::now();
             let mut msg = prediction_to_pb(&pred, &svc.model().metadata().model_version, 0.0);
@@ -68,7 +78,10 @@ impl Unrealnet for GrpcApi {
         self.done(out)
     }
 
-    async fn query_traversability(&self, req: Request<pb::TraversabilityRequest>) -> std::result::Result<Response<pb::TraversabilityResponse>, Status> {
+    async fn query_traversability(
+        &self,
+        req: Request<pb::TraversabilityRequest>,
+    ) -> std::result::Result<Response<pb::TraversabilityResponse>, Status> {
         let r = req.into_inner();
         let svc = self.service.clone();
         let out = blocking(move || {
@@ -79,7 +92,10 @@ impl Unrealnet for GrpcApi {
         self.done(out)
     }
 
-    async fn get_fused_map(&self, req: Request<pb::GetFusedMapRequest>) -> std::result::Result<Response<pb::FusedMap>, Status> {
+    async fn get_fused_map(
+        &self,
+        req: Request<pb::GetFusedMapRequest>,
+    ) -> std::result::Result<Response<pb::FusedMap>, Status> {
         let r = req.into_inner();
         let out = self.service.fused_map(&r.robot_id).map(|s| fused_to_pb(&s));
         self.done(out)
@@ -87,7 +103,10 @@ impl Unrealnet for GrpcApi {
 
     type SubscribeCostMapsStream = CostMapStream;
 
-    async fn subscribe_cost_maps(&self, req: Request<pb::SubscribeCostMapsRequest>) -> std::result::Result<Response<CostMapStream>, Status> {
+    async fn subscribe_cost_maps(
+        &self,
+        req: Request<pb::SubscribeCostMapsRequest>,
+    ) -> std::result::Result<Response<CostMapStream>, Status> {
         let r = req.into_inner();
         let setup = (|| -> Result<_> {
             let q = TravQuery {
@@ -102,7 +121,12 @@ impl Unrealnet for GrpcApi {
             let profile = q.limits.profile()?;
             if q.encoding != crate::service::query::Encoding::Probability {
                 let limits = &self.service.config().limits;
-                crate::service::check_inscribed_radius(profile.inscribed_radius_m, &profile.name, self.service.fused_grid(), limits)?;
+                crate::service::check_inscribed_radius(
+                    profile.inscribed_radius_m,
+                    &profile.name,
+                    self.service.fused_grid(),
+                    limits,
+                )?;
             }
             crate::core::traversability::validate_risk(q.risk_tolerance)?;
             Ok((q, self.service.subscribe(&r.robot_id)?))
@@ -118,7 +142,9 @@ impl Unrealnet for GrpcApi {
                     return;
                 }
                 let (svc, q) = (svc.clone(), q.clone());
-                let msg = blocking(move || Ok(trav_to_pb(&svc.traversability(&q)?))).await.map_err(|e| to_status(&e));
+                let msg = blocking(move || Ok(trav_to_pb(&svc.traversability(&q)?)))
+                    .await
+                    .map_err(|e| to_status(&e));
                 if tx.send(msg).await.is_err() {
                     return;
                 }
@@ -127,26 +153,40 @@ impl Unrealnet for GrpcApi {
         self.done(Ok(stream))
     }
 
-    async fn ingest_cloud(&self, req: Request<pb::RobotCloud>) -> std::result::Result<Response<pb::IngestCloudResponse>, Status> {
+    async fn ingest_cloud(
+        &self,
+        req: Request<pb::RobotCloud>,
+    ) -> std::result::Result<Response<pb::IngestCloudResponse>, Status> {
         let r = req.into_inner();
         let svc = self.service.clone();
         let out = async {
-            let (points, stamp_ns, pose) = convert::cloud_from_pb(&svc, r.cloud.as_ref(), r.map_from_sensor.as_ref())
-                .inspect_err(|e| svc.record_rejection(&r.robot_id, e))?;
+            let (points, stamp_ns, pose) =
+                convert::cloud_from_pb(&svc, r.cloud.as_ref(), r.map_from_sensor.as_ref())
+                    .inspect_err(|e| svc.record_rejection(&r.robot_id, e))?;
             let rx = svc.ingest(&r.robot_id, points, stamp_ns, pose)?;
-            let o = rx.await.map_err(|_| Error::internal("ingest", "worker stopped"))??;
+            let o = rx
+                .await
+                .map_err(|_| Error::internal("ingest", "worker stopped"))??;
             Ok(pb::IngestCloudResponse {
                 robot_id: r.robot_id.clone(),
                 sequence: o.sequence,
                 cells_updated: o.cells_updated as u64,
-                timings: Some(pb::StageTimings { preprocess_ms: o.preprocess_ms, inference_ms: o.inference_ms, fusion_ms: o.fusion_ms, ..Default::default() }),
+                timings: Some(pb::StageTimings {
+                    preprocess_ms: o.preprocess_ms,
+                    inference_ms: o.inference_ms,
+                    fusion_ms: o.fusion_ms,
+                    ..Default::default()
+                }),
             })
         }
         .await;
         self.done(out)
     }
 
-    async fn list_robots(&self, _req: Request<pb::ListRobotsRequest>) -> std::result::Result<Response<pb::ListRobotsResponse>, Status> {
+    async fn list_robots(
+        &self,
+        _req: Request<pb::ListRobotsRequest>,
+    ) -> std::result::Result<Response<pb::ListRobotsResponse>, Status> {
         let out = self.service.robots().map(|rs| pb::ListRobotsResponse {
             robots: rs
                 .into_iter()
@@ -159,7 +199,15 @@ impl Unrealnet for GrpcApi {
                         scans_rejected: r.scans_rejected,
                         stamp_ns: r.stamp_ns,
                         sequence: r.sequence,
-                        map_from_sensor: Some(pb::Pose { x_m, y_m, z_m, qx, qy, qz, qw }),
+                        map_from_sensor: Some(pb::Pose {
+                            x_m,
+                            y_m,
+                            z_m,
+                            qx,
+                            qy,
+                            qz,
+                            qw,
+                        }),
                         last_error: r.last_error,
                     }
                 })
@@ -168,7 +216,10 @@ impl Unrealnet for GrpcApi {
         self.done(out)
     }
 
-    async fn get_model_info(&self, _req: Request<pb::GetModelInfoRequest>) -> std::result::Result<Response<pb::ModelInfo>, Status> {
+    async fn get_model_info(
+        &self,
+        _req: Request<pb::GetModelInfoRequest>,
+    ) -> std::result::Result<Response<pb::ModelInfo>, Status> {
         let m = self.service.model();
         let meta = m.metadata();
         let info = pb::ModelInfo {
@@ -188,7 +239,9 @@ impl Unrealnet for GrpcApi {
 /// A stream fed by a task through a bounded channel.
 fn async_stream<F, Fut>(f: F) -> CostMapStream
 where
-    F: FnOnce(tokio::sync::mpsc::Sender<std::result::Result<pb::TraversabilityResponse, Status>>) -> Fut,
+    F: FnOnce(
+        tokio::sync::mpsc::Sender<std::result::Result<pb::TraversabilityResponse, Status>>,
+    ) -> Fut,
     Fut: std::future::Future<Output = ()> + Send + 'static,
 {
     let (tx, rx) = tokio::sync::mpsc::channel(4);
@@ -204,17 +257,24 @@ pub async fn serve(
 ) -> anyhow::Result<()> {
     let max = service.config().server.max_message_bytes;
     let (health_reporter, health_service) = tonic_health::server::health_reporter();
-    health_reporter.set_serving::<UnrealnetServer<GrpcApi>>().await;
+    health_reporter
+        .set_serving::<UnrealnetServer<GrpcApi>>()
+        .await;
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1()?;
-    let api = UnrealnetServer::new(GrpcApi::new(service)).max_decoding_message_size(max).max_encoding_message_size(max);
+    let api = UnrealnetServer::new(GrpcApi::new(service))
+        .max_decoding_message_size(max)
+        .max_encoding_message_size(max);
     tonic::transport::Server::builder()
         .add_service(health_service)
         .add_service(reflection)
         .add_service(api)
-        .serve_with_incoming_shutdown(tokio_stream::wrappers::TcpListenerStream::new(listener), shutdown)
+        .serve_with_incoming_shutdown(
+            tokio_stream::wrappers::TcpListenerStream::new(listener),
+            shutdown,
+        )
         .await?;
     Ok(())
 }

@@ -48,7 +48,8 @@ impl From<Error> for ApiError {
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        let body = json!({ "error": { "code": class(&self.0), "message": public_message(&self.0) } });
+        let body =
+            json!({ "error": { "code": class(&self.0), "message": public_message(&self.0) } });
         (http_code(&self.0), Json(body)).into_response()
     }
 }
@@ -75,7 +76,11 @@ pub fn router(service: Arc<Service>) -> Router {
         .route("/v1/robots/{robot}/costmap", get(costmap))
         .route("/v1/robots/{robot}/layers/{layer}", get(layer_png))
         .route("/v1/robots/{robot}/cloud", post(ingest))
-        .fallback(|| async { ApiError(Error::NotFound { what: "this route (see the API list at /)".into() }) })
+        .fallback(|| async {
+            ApiError(Error::NotFound {
+                what: "this route (see the API list at /)".into(),
+            })
+        })
         .layer(DefaultBodyLimit::max(limit))
         .with_state(AppState { service })
 }
@@ -86,7 +91,9 @@ pub async fn serve(
     listener: tokio::net::TcpListener,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
-    axum::serve(listener, router(service)).with_graceful_shutdown(shutdown).await?;
+    axum::serve(listener, router(service))
+        .with_graceful_shutdown(shutdown)
+        .await?;
     Ok(())
 }
 
@@ -104,7 +111,9 @@ fn counted<T>(s: &Service, r: Result<T>) -> ApiResult<T> {
 }
 
 async fn blocking<T: Send + 'static>(f: impl FnOnce() -> Result<T> + Send + 'static) -> Result<T> {
-    tokio::task::spawn_blocking(f).await.map_err(|e| Error::internal("worker", e))?
+    tokio::task::spawn_blocking(f)
+        .await
+        .map_err(|e| Error::internal("worker", e))?
 }
 
 async fn readyz(State(st): State<AppState>) -> Json<Value> {
@@ -113,7 +122,13 @@ async fn readyz(State(st): State<AppState>) -> Json<Value> {
 }
 
 async fn metrics(State(st): State<AppState>) -> impl IntoResponse {
-    ([(header::CONTENT_TYPE, "application/openmetrics-text; version=1.0.0; charset=utf-8")], st.service.metrics.encode())
+    (
+        [(
+            header::CONTENT_TYPE,
+            "application/openmetrics-text; version=1.0.0; charset=utf-8",
+        )],
+        st.service.metrics.encode(),
+    )
 }
 
 async fn model_info(State(st): State<AppState>) -> Json<Value> {
@@ -144,31 +159,69 @@ struct LayersQuery {
     fields: Option<usize>,
 }
 
-fn parse_cloud(svc: &Service, headers: &HeaderMap, q: &LayersQuery, body: &Bytes) -> Result<crate::service::cloud::CloudParts> {
-    let ctype = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("");
+fn parse_cloud(
+    svc: &Service,
+    headers: &HeaderMap,
+    q: &LayersQuery,
+    body: &Bytes,
+) -> Result<crate::service::cloud::CloudParts> {
+    let ctype = headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("");
     if ctype.starts_with("application/octet-stream") {
         let fields = q.fields.unwrap_or(3);
         if !(3..=16).contains(&fields) {
-            return Err(Error::invalid("fields", format!("must be 3 to 16 float32 values per point, got {fields}")));
+            return Err(Error::invalid(
+                "fields",
+                format!("must be 3 to 16 float32 values per point, got {fields}"),
+            ));
         }
         let stride = 4 * fields;
         if !body.len().is_multiple_of(stride) {
-            return Err(Error::invalid("body", format!("{} bytes is not a whole number of points of {fields} float32 values (fields={fields}: {stride} bytes each)", body.len())));
+            return Err(Error::invalid(
+                "body",
+                format!(
+                    "{} bytes is not a whole number of points of {fields} float32 values (fields={fields}: {stride} bytes each)",
+                    body.len()
+                ),
+            ));
         }
         let f = |b: &[u8]| f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-        let points: Vec<[f32; 3]> = body.chunks_exact(stride).map(|p| [f(&p[0..4]), f(&p[4..8]), f(&p[8..12])]).collect();
+        let points: Vec<[f32; 3]> = body
+            .chunks_exact(stride)
+            .map(|p| [f(&p[0..4]), f(&p[4..8]), f(&p[8..12])])
+            .collect();
         svc.check_points(&points, "body")?;
         Ok((points, 0, None))
     } else if ctype.starts_with("application/json") {
         if let Some(f) = q.fields.filter(|&f| f != 3) {
-            return Err(Error::invalid("fields", format!("{f} applies to application/octet-stream bodies only; JSON `xyz_m` is x, y, z per point")));
+            return Err(Error::invalid(
+                "fields",
+                format!(
+                    "{f} applies to application/octet-stream bodies only; JSON `xyz_m` is x, y, z per point"
+                ),
+            ));
         }
-        let b: CloudBody = serde_json::from_slice(body).map_err(|e| Error::invalid("body", format!("not the expected JSON ({e})")))?;
+        let b: CloudBody = serde_json::from_slice(body)
+            .map_err(|e| Error::invalid("body", format!("not the expected JSON ({e})")))?;
         let points = svc.points_from_flat(&b.xyz_m, "xyz_m")?;
-        let pose = b.map_from_sensor.map(|p| pose_from_parts("map_from_sensor", [p[0], p[1], p[2]], [p[3], p[4], p[5], p[6]])).transpose()?;
+        let pose = b
+            .map_from_sensor
+            .map(|p| {
+                pose_from_parts(
+                    "map_from_sensor",
+                    [p[0], p[1], p[2]],
+                    [p[3], p[4], p[5], p[6]],
+                )
+            })
+            .transpose()?;
         Ok((points, b.stamp_ns, pose))
     } else {
-        Err(Error::invalid("content-type", format!("`{ctype}` is not application/json or application/octet-stream")))
+        Err(Error::invalid(
+            "content-type",
+            format!("`{ctype}` is not application/json or application/octet-stream"),
+        ))
     }
 }
 
@@ -177,24 +230,45 @@ fn summaries(map: &FeatureMap) -> Value {
     let mut out = serde_json::Map::new();
     for f in Feature::ALL {
         let mean = LayerSummary::of(map.layer(f), &map.observed);
-        let std = map.stddev.as_ref().and_then(|s| LayerSummary::of(&s[f.index() * n..(f.index() + 1) * n], &map.observed));
-        out.insert(f.name().into(), json!({ "unit": f.unit(), "mean": mean, "stddev": std }));
+        let std = map
+            .stddev
+            .as_ref()
+            .and_then(|s| LayerSummary::of(&s[f.index() * n..(f.index() + 1) * n], &map.observed));
+        out.insert(
+            f.name().into(),
+            json!({ "unit": f.unit(), "mean": mean, "stddev": std }),
+        );
     }
     Value::Object(out)
 }
 
 fn layers_json(map: &FeatureMap) -> Value {
     let n = map.grid.cell_count();
-    let nan_null = |v: &[f32]| v.iter().map(|x| if x.is_finite() { json!(x) } else { Value::Null }).collect::<Vec<_>>();
+    let nan_null = |v: &[f32]| {
+        v.iter()
+            .map(|x| if x.is_finite() { json!(x) } else { Value::Null })
+            .collect::<Vec<_>>()
+    };
     let mut out = serde_json::Map::new();
     for f in Feature::ALL {
-        let std = map.stddev.as_ref().map(|s| nan_null(&s[f.index() * n..(f.index() + 1) * n]));
-        out.insert(f.name().into(), json!({ "mean": nan_null(map.layer(f)), "stddev": std }));
+        let std = map
+            .stddev
+            .as_ref()
+            .map(|s| nan_null(&s[f.index() * n..(f.index() + 1) * n]));
+        out.insert(
+            f.name().into(),
+            json!({ "mean": nan_null(map.layer(f)), "stddev": std }),
+        );
     }
     Value::Object(out)
 }
 
-async fn predict(State(st): State<AppState>, Query(q): Query<LayersQuery>, headers: HeaderMap, body: Bytes) -> ApiResult<Json<Value>> {
+async fn predict(
+    State(st): State<AppState>,
+    Query(q): Query<LayersQuery>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> ApiResult<Json<Value>> {
     let svc = st.service.clone();
     let r = blocking(move || {
         let (points, _, pose) = parse_cloud(&svc, &headers, &q, &body)?;
@@ -238,7 +312,11 @@ async fn robots(State(st): State<AppState>) -> ApiResult<Json<Value>> {
     counted(&st.service, r)
 }
 
-async fn fused_map(State(st): State<AppState>, Path(robot): Path<String>, Query(q): Query<LayersQuery>) -> ApiResult<Json<Value>> {
+async fn fused_map(
+    State(st): State<AppState>,
+    Path(robot): Path<String>,
+    Query(q): Query<LayersQuery>,
+) -> ApiResult<Json<Value>> {
     let r = st.service.fused_map(&robot).map(|s| {
         let mut v = json!({
             "robot_id": s.robot_id, "grid": s.map.grid, "observed_cells": s.map.observed_cells(),
@@ -259,50 +337,115 @@ fn pairs(field: &str, s: &str) -> Result<BTreeMap<String, f64>> {
     s.split(',')
         .filter(|p| !p.trim().is_empty())
         .map(|p| {
-            let (k, v) = p.split_once(':').ok_or_else(|| Error::invalid(field, format!("`{p}` is not feature:value")))?;
-            let v: f64 = v.trim().parse().map_err(|_| Error::invalid(field, format!("`{v}` in `{p}` is not a number")))?;
+            let (k, v) = p
+                .split_once(':')
+                .ok_or_else(|| Error::invalid(field, format!("`{p}` is not feature:value")))?;
+            let v: f64 = v
+                .trim()
+                .parse()
+                .map_err(|_| Error::invalid(field, format!("`{v}` in `{p}` is not a number")))?;
             Ok((k.trim().to_string(), v))
         })
         .collect()
 }
 
 fn query_from_params(robot: &str, q: &HashMap<String, String>) -> Result<TravQuery> {
-    let known = ["source", "profile", "critical", "weights", "inscribed_radius_m", "method", "risk", "encoding", "ros_layout"];
+    let known = [
+        "source",
+        "profile",
+        "critical",
+        "weights",
+        "inscribed_radius_m",
+        "method",
+        "risk",
+        "encoding",
+        "ros_layout",
+    ];
     if let Some(k) = q.keys().find(|k| !known.contains(&k.as_str())) {
-        return Err(Error::invalid(k.as_str(), format!("unknown parameter; known: {}", known.join(", "))));
+        return Err(Error::invalid(
+            k.as_str(),
+            format!("unknown parameter; known: {}", known.join(", ")),
+        ));
     }
     let source = match q.get("source").map(String::as_str).unwrap_or("fused") {
         "fused" => Source::Fused(robot.into()),
         "latest" => Source::Latest(robot.into()),
-        s => return Err(Error::invalid("source", format!("`{s}` must be fused or latest"))),
+        s => {
+            return Err(Error::invalid(
+                "source",
+                format!("`{s}` must be fused or latest"),
+            ));
+        }
     };
     let limits = match (q.get("profile"), q.get("critical")) {
-        (Some(_), Some(_)) => return Err(Error::invalid("profile", "give either profile or critical, not both")),
+        (Some(_), Some(_)) => {
+            return Err(Error::invalid(
+                "profile",
+                "give either profile or critical, not both",
+            ));
+        }
         (Some(p), None) => Limits::Profile(p.clone()),
         (None, Some(c)) => Limits::Custom {
             critical: pairs("critical", c)?,
-            weights: q.get("weights").map(|w| pairs("weights", w)).transpose()?.unwrap_or_default(),
-            inscribed_radius_m: q.get("inscribed_radius_m").map(|r| r.parse().map_err(|_| Error::invalid("inscribed_radius_m", format!("`{r}` is not a number")))).transpose()?,
+            weights: q
+                .get("weights")
+                .map(|w| pairs("weights", w))
+                .transpose()?
+                .unwrap_or_default(),
+            inscribed_radius_m: q
+                .get("inscribed_radius_m")
+                .map(|r| {
+                    r.parse().map_err(|_| {
+                        Error::invalid("inscribed_radius_m", format!("`{r}` is not a number"))
+                    })
+                })
+                .transpose()?,
         },
         (None, None) => Limits::Profile("spot".into()),
     };
-    let method = match q.get("method").map(String::as_str).unwrap_or("probabilistic") {
+    let method = match q
+        .get("method")
+        .map(String::as_str)
+        .unwrap_or("probabilistic")
+    {
         "probabilistic" => Method::Probabilistic,
         "deterministic" => Method::Deterministic,
-        m => return Err(Error::invalid("method", format!("`{m}` must be probabilistic or deterministic"))),
+        m => {
+            return Err(Error::invalid(
+                "method",
+                format!("`{m}` must be probabilistic or deterministic"),
+            ));
+        }
     };
     let risk_tolerance = match q.get("risk") {
-        Some(r) => r.parse().map_err(|_| Error::invalid("risk", format!("`{r}` is not a number")))?,
+        Some(r) => r
+            .parse()
+            .map_err(|_| Error::invalid("risk", format!("`{r}` is not a number")))?,
         None => crate::service::query::DEFAULT_RISK_TOLERANCE,
     };
-    let encoding: Encoding = q.get("encoding").map(|e| e.parse()).transpose()?.unwrap_or(Encoding::Nav2);
+    let encoding: Encoding = q
+        .get("encoding")
+        .map(|e| e.parse())
+        .transpose()?
+        .unwrap_or(Encoding::Nav2);
     let ros_layout = q.get("ros_layout").is_some_and(|v| v == "true" || v == "1");
-    Ok(TravQuery { source, limits, method, risk_tolerance, encoding, ros_layout })
+    Ok(TravQuery {
+        source,
+        limits,
+        method,
+        risk_tolerance,
+        encoding,
+        ros_layout,
+    })
 }
 
 fn trav_json(t: &TravResult) -> Value {
     let cells = match &t.cells {
-        Cells::Probability(p) => json!(p.iter().map(|x| if x.is_finite() { json!(x) } else { Value::Null }).collect::<Vec<_>>()),
+        Cells::Probability(p) => json!(
+            p.iter()
+                .map(|x| if x.is_finite() { json!(x) } else { Value::Null })
+                .collect::<Vec<_>>()
+        ),
         Cells::Nav2(c) => json!(c),
         Cells::Occupancy(o) => json!(o),
     };
@@ -315,7 +458,11 @@ fn trav_json(t: &TravResult) -> Value {
     })
 }
 
-async fn costmap(State(st): State<AppState>, Path(robot): Path<String>, Query(q): Query<HashMap<String, String>>) -> ApiResult<Json<Value>> {
+async fn costmap(
+    State(st): State<AppState>,
+    Path(robot): Path<String>,
+    Query(q): Query<HashMap<String, String>>,
+) -> ApiResult<Json<Value>> {
     let svc = st.service.clone();
     let r = blocking(move || {
         let query = query_from_params(&robot, &q)?;
@@ -326,10 +473,21 @@ async fn costmap(State(st): State<AppState>, Path(robot): Path<String>, Query(q)
 }
 
 fn png_response(bytes: Vec<u8>) -> Response {
-    ([(header::CONTENT_TYPE, "image/png"), (header::CACHE_CONTROL, "no-store")], bytes).into_response()
+    (
+        [
+            (header::CONTENT_TYPE, "image/png"),
+            (header::CACHE_CONTROL, "no-store"),
+        ],
+        bytes,
+    )
+        .into_response()
 }
 
-async fn layer_png(State(st): State<AppState>, Path((robot, layer)): Path<(String, String)>, Query(mut q): Query<HashMap<String, String>>) -> ApiResult<Response> {
+async fn layer_png(
+    State(st): State<AppState>,
+    Path((robot, layer)): Path<(String, String)>,
+    Query(mut q): Query<HashMap<String, String>>,
+) -> ApiResult<Response> {
     let svc = st.service.clone();
     let r = blocking(move || {
         let name = layer.strip_suffix(".png").unwrap_or(&layer).to_string();
@@ -373,4 +531,3 @@ async fn layer_png(State(st): State<AppState>, Path((robot, layer)): Path<(Strin
     .await;
     counted(&st.service, r).map(png_response)
 }
-

@@ -17,5 +17,6 @@ pub mod pb {
     tonic::include_proto!("unrealnet.v1");
 
     /// The file descriptor set, for gRPC server reflection.
-    pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("unrealnet_descriptor");
+    pub const FILE_DESCRIPTOR_SET: &[u8] =
+        tonic::include_file_descriptor_set!("unrealnet_descriptor");
 }

@@ -34,7 +34,9 @@ pub fn public_message(e: &Error) -> String {
 pub fn to_status(e: &Error) -> tonic::Status {
     let msg = public_message(e);
     match e {
-        Error::InvalidArgument { .. } | Error::Format { .. } => tonic::Status::invalid_argument(msg),
+        Error::InvalidArgument { .. } | Error::Format { .. } => {
+            tonic::Status::invalid_argument(msg)
+        }
         Error::NotFound { .. } => tonic::Status::not_found(msg),
         Error::ResourceExhausted { .. } => tonic::Status::resource_exhausted(msg),
         Error::Unavailable { .. } => tonic::Status::unavailable(msg),

@@ -35,16 +35,31 @@ pub fn session_config(cfg: &ZenohConfig) -> Result<zenoh::Config> {
         move |e| Error::invalid(format!("zenoh.{what}"), e.to_string())
     }
     let json_list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
-    c.insert_json5("mode", &format!("\"{}\"", cfg.mode)).map_err(bad("mode"))?;
-    c.insert_json5("listen/endpoints", &json_list(&cfg.listen)).map_err(bad("listen"))?;
-    c.insert_json5("connect/endpoints", &json_list(&cfg.connect)).map_err(bad("connect"))?;
-    c.insert_json5("scouting/multicast/enabled", if cfg.multicast_scouting { "true" } else { "false" }).map_err(bad("multicast_scouting"))?;
+    c.insert_json5("mode", &format!("\"{}\"", cfg.mode))
+        .map_err(bad("mode"))?;
+    c.insert_json5("listen/endpoints", &json_list(&cfg.listen))
+        .map_err(bad("listen"))?;
+    c.insert_json5("connect/endpoints", &json_list(&cfg.connect))
+        .map_err(bad("connect"))?;
+    c.insert_json5(
+        "scouting/multicast/enabled",
+        if cfg.multicast_scouting {
+            "true"
+        } else {
+            "false"
+        },
+    )
+    .map_err(bad("multicast_scouting"))?;
     Ok(c)
 }
 
 /// Opens a session.
 pub async fn open(cfg: &ZenohConfig) -> Result<zenoh::Session> {
-    zenoh::open(session_config(cfg)?).await.map_err(|e| Error::Unavailable { what: format!("cannot open the Zenoh session: {e}") })
+    zenoh::open(session_config(cfg)?)
+        .await
+        .map_err(|e| Error::Unavailable {
+            what: format!("cannot open the Zenoh session: {e}"),
+        })
 }
 
 /// The robot segment of `{p}/robots/{robot}/...`.
@@ -71,11 +86,23 @@ impl Drop for ZenohFrontend {
 }
 
 fn ingest_cloud(service: &Arc<Service>, key: &str, payload: &[u8]) -> Result<()> {
-    let robot = robot_of_key(key).ok_or_else(|| Error::invalid("key", format!("`{key}` has no robot segment")))?;
+    let robot = robot_of_key(key)
+        .ok_or_else(|| Error::invalid("key", format!("`{key}` has no robot segment")))?;
     let result = (|| {
-        let msg = pb::RobotCloud::decode(payload).map_err(|e| Error::invalid("payload", format!("not an unrealnet.v1.RobotCloud protobuf ({e})")))?;
+        let msg = pb::RobotCloud::decode(payload).map_err(|e| {
+            Error::invalid(
+                "payload",
+                format!("not an unrealnet.v1.RobotCloud protobuf ({e})"),
+            )
+        })?;
         if !msg.robot_id.is_empty() && msg.robot_id != robot {
-            return Err(Error::invalid("robot_id", format!("payload names `{}` but was published under robot `{robot}`", msg.robot_id)));
+            return Err(Error::invalid(
+                "robot_id",
+                format!(
+                    "payload names `{}` but was published under robot `{robot}`",
+                    msg.robot_id
+                ),
+            ));
         }
         convert::cloud_from_pb(service, msg.cloud.as_ref(), msg.map_from_sensor.as_ref())
     })();
@@ -89,13 +116,28 @@ fn ingest_cloud(service: &Arc<Service>, key: &str, payload: &[u8]) -> Result<()>
 }
 
 fn ingest_pose(service: &Arc<Service>, key: &str, payload: &[u8]) -> Result<()> {
-    let robot = robot_of_key(key).ok_or_else(|| Error::invalid("key", format!("`{key}` has no robot segment")))?;
+    let robot = robot_of_key(key)
+        .ok_or_else(|| Error::invalid("key", format!("`{key}` has no robot segment")))?;
     let result = (|| {
-        let msg = pb::RobotPose::decode(payload).map_err(|e| Error::invalid("payload", format!("not an unrealnet.v1.RobotPose protobuf ({e})")))?;
+        let msg = pb::RobotPose::decode(payload).map_err(|e| {
+            Error::invalid(
+                "payload",
+                format!("not an unrealnet.v1.RobotPose protobuf ({e})"),
+            )
+        })?;
         if !msg.robot_id.is_empty() && msg.robot_id != robot {
-            return Err(Error::invalid("robot_id", format!("payload names `{}` but was published under robot `{robot}`", msg.robot_id)));
+            return Err(Error::invalid(
+                "robot_id",
+                format!(
+                    "payload names `{}` but was published under robot `{robot}`",
+                    msg.robot_id
+                ),
+            ));
         }
-        let pose = msg.map_from_sensor.as_ref().ok_or_else(|| Error::invalid("map_from_sensor", "is missing"))?;
+        let pose = msg
+            .map_from_sensor
+            .as_ref()
+            .ok_or_else(|| Error::invalid("map_from_sensor", "is missing"))?;
         Ok((msg.stamp_ns, pose_from_pb(pose, "map_from_sensor")?))
     })();
     match result {
@@ -108,17 +150,25 @@ fn ingest_pose(service: &Arc<Service>, key: &str, payload: &[u8]) -> Result<()> 
 }
 
 fn log_err(what: &str, key: &str, e: &Error) {
-    eprintln!("unrealnet: zenoh {what} on `{key}` refused: {}", public_message(e));
+    eprintln!(
+        "unrealnet: zenoh {what} on `{key}` refused: {}",
+        public_message(e)
+    );
 }
 
 /// Starts the subscribers, the cost-map publisher and the queryable.
 pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<ZenohFrontend> {
     let cfg = service.config().zenoh.clone();
     let p = &cfg.key_prefix;
-    let zerr = |e: Box<dyn std::error::Error + Send + Sync>| Error::Unavailable { what: format!("zenoh: {e}") };
+    let zerr = |e: Box<dyn std::error::Error + Send + Sync>| Error::Unavailable {
+        what: format!("zenoh: {e}"),
+    };
     let mut tasks = Vec::new();
 
-    let clouds = session.declare_subscriber(format!("{p}/robots/{}/cloud", cfg.robots_key_expr())).await.map_err(zerr)?;
+    let clouds = session
+        .declare_subscriber(format!("{p}/robots/{}/cloud", cfg.robots_key_expr()))
+        .await
+        .map_err(zerr)?;
     let svc = service.clone();
     tasks.push(tokio::spawn(async move {
         while let Ok(sample) = clouds.recv_async().await {
@@ -130,7 +180,10 @@ pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<Zen
         }
     }));
 
-    let poses = session.declare_subscriber(format!("{p}/robots/{}/pose", cfg.robots_key_expr())).await.map_err(zerr)?;
+    let poses = session
+        .declare_subscriber(format!("{p}/robots/{}/pose", cfg.robots_key_expr()))
+        .await
+        .map_err(zerr)?;
     let svc = service.clone();
     tasks.push(tokio::spawn(async move {
         while let Ok(sample) = poses.recv_async().await {
@@ -170,22 +223,37 @@ pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<Zen
                     ros_layout: false,
                 };
                 let s2 = svc.clone();
-                let Ok(Ok(t)) = tokio::task::spawn_blocking(move || s2.traversability(&q)).await else { continue };
+                let Ok(Ok(t)) = tokio::task::spawn_blocking(move || s2.traversability(&q)).await
+                else {
+                    continue;
+                };
                 let bytes = trav_to_pb(&t).encode_to_vec();
-                let _ = pub_session.put(format!("{prefix}/robots/{}/costmap", r.robot_id), bytes).await;
+                let _ = pub_session
+                    .put(format!("{prefix}/robots/{}/costmap", r.robot_id), bytes)
+                    .await;
             }
         }
     }));
 
-    let queryable = session.declare_queryable(format!("{p}/query/costmap")).await.map_err(zerr)?;
+    let queryable = session
+        .declare_queryable(format!("{p}/query/costmap"))
+        .await
+        .map_err(zerr)?;
     let svc = service.clone();
     tasks.push(tokio::spawn(async move {
         while let Ok(query) = queryable.recv_async().await {
-            let payload = query.payload().map(|b| b.to_bytes().into_owned()).unwrap_or_default();
+            let payload = query
+                .payload()
+                .map(|b| b.to_bytes().into_owned())
+                .unwrap_or_default();
             let s2 = svc.clone();
             let answer = tokio::task::spawn_blocking(move || -> Result<Vec<u8>> {
-                let req = pb::TraversabilityRequest::decode(payload.as_slice())
-                    .map_err(|e| Error::invalid("payload", format!("not an unrealnet.v1.TraversabilityRequest protobuf ({e})")))?;
+                let req = pb::TraversabilityRequest::decode(payload.as_slice()).map_err(|e| {
+                    Error::invalid(
+                        "payload",
+                        format!("not an unrealnet.v1.TraversabilityRequest protobuf ({e})"),
+                    )
+                })?;
                 let q = convert::query_from_pb(&req, &s2.config().limits)?;
                 Ok(trav_to_pb(&s2.traversability(&q)?).encode_to_vec())
             })
@@ -199,7 +267,9 @@ pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<Zen
                 }
                 Err(e) => {
                     svc.metrics.request("zenoh", class(&e));
-                    let body = serde_json::json!({ "code": class(&e), "message": public_message(&e) }).to_string();
+                    let body =
+                        serde_json::json!({ "code": class(&e), "message": public_message(&e) })
+                            .to_string();
                     let _ = query.reply_err(body).await;
                 }
             }

@@ -35,18 +35,30 @@ fn robot_served(pattern: &str, robot: &str) -> bool {
     if pattern == "*" {
         return true;
     }
-    match (zenoh::key_expr::keyexpr::new(pattern), zenoh::key_expr::keyexpr::new(robot)) {
+    match (
+        zenoh::key_expr::keyexpr::new(pattern),
+        zenoh::key_expr::keyexpr::new(robot),
+    ) {
         (Ok(p), Ok(r)) => p.intersects(r),
         _ => false,
     }
 }
 
 /// Handles one ROS sample. Returns the robot id it was for, if any.
-pub fn handle(service: &Arc<Service>, key: &str, payload: &[u8], kinds: &TopicKinds) -> Result<Option<String>> {
+pub fn handle(
+    service: &Arc<Service>,
+    key: &str,
+    payload: &[u8],
+    kinds: &TopicKinds,
+) -> Result<Option<String>> {
     let cfg = &service.config().zenoh;
     let parsed = parse_key(key, None, kinds)?;
-    let Some(kind) = parsed.kind else { return Ok(None) };
-    let robot = parsed.robot.unwrap_or_else(|| cfg.ros_default_robot.clone());
+    let Some(kind) = parsed.kind else {
+        return Ok(None);
+    };
+    let robot = parsed
+        .robot
+        .unwrap_or_else(|| cfg.ros_default_robot.clone());
     if !robot_served(&cfg.robots_key_expr(), &robot) {
         return Ok(None);
     }
@@ -56,15 +68,26 @@ pub fn handle(service: &Arc<Service>, key: &str, payload: &[u8], kinds: &TopicKi
             let mut cloud = msg.cloud;
             cloud.remove_nonfinite();
             if removed > 0 {
-                service.metrics.ros_nonfinite_removed.get_or_create(&crate::service::metrics::robot(&robot)).inc_by(removed as u64);
+                service
+                    .metrics
+                    .ros_nonfinite_removed
+                    .get_or_create(&crate::service::metrics::robot(&robot))
+                    .inc_by(removed as u64);
             }
             if cloud.xyz.is_empty() {
-                return Err(Error::invalid("PointCloud2.data", format!("all {removed} points are NaN or infinite")));
+                return Err(Error::invalid(
+                    "PointCloud2.data",
+                    format!("all {removed} points are NaN or infinite"),
+                ));
             }
-            service.ingest(&robot, cloud.xyz, msg.stamp_ns, None).map(drop)
+            service
+                .ingest(&robot, cloud.xyz, msg.stamp_ns, None)
+                .map(drop)
         }),
-        TopicKind::Odometry => odometry::decode_odometry(payload).and_then(|o| service.record_pose(&robot, o.stamp_ns, o.map_from_child)),
-        TopicKind::Pose => odometry::decode_pose_stamped(payload).and_then(|p| service.record_pose(&robot, p.stamp_ns, p.map_from_body)),
+        TopicKind::Odometry => odometry::decode_odometry(payload)
+            .and_then(|o| service.record_pose(&robot, o.stamp_ns, o.map_from_child)),
+        TopicKind::Pose => odometry::decode_pose_stamped(payload)
+            .and_then(|p| service.record_pose(&robot, p.stamp_ns, p.map_from_body)),
     };
     if let Err(e) = &result {
         service.record_rejection(&robot, e);
@@ -73,13 +96,19 @@ pub fn handle(service: &Arc<Service>, key: &str, payload: &[u8], kinds: &TopicKi
 }
 
 /// Starts the ROS subscribers.
-pub async fn start(service: Arc<Service>, session: &zenoh::Session) -> Result<Vec<tokio::task::JoinHandle<()>>> {
+pub async fn start(
+    service: Arc<Service>,
+    session: &zenoh::Session,
+) -> Result<Vec<tokio::task::JoinHandle<()>>> {
     let mut tasks = Vec::new();
     for key in subscriptions() {
-        let sub = session
-            .declare_subscriber(key.clone())
-            .await
-            .map_err(|e| Error::Unavailable { what: format!("zenoh: cannot subscribe to `{key}`: {e}") })?;
+        let sub =
+            session
+                .declare_subscriber(key.clone())
+                .await
+                .map_err(|e| Error::Unavailable {
+                    what: format!("zenoh: cannot subscribe to `{key}`: {e}"),
+                })?;
         let svc = service.clone();
         tasks.push(tokio::spawn(async move {
             let kinds = TopicKinds::default();
@@ -87,7 +116,10 @@ pub async fn start(service: Arc<Service>, session: &zenoh::Session) -> Result<Ve
                 let k = sample.key_expr().as_str().to_string();
                 if let Err(e) = handle(&svc, &k, &sample.payload().to_bytes(), &kinds) {
                     svc.metrics.request("zenoh", crate::api::status::class(&e));
-                    eprintln!("unrealnet: ROS message on `{k}` refused: {}", crate::api::status::public_message(&e));
+                    eprintln!(
+                        "unrealnet: ROS message on `{k}` refused: {}",
+                        crate::api::status::public_message(&e)
+                    );
                 }
             }
         }));

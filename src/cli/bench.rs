@@ -45,8 +45,15 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     let profile = RobotProfile::preset("spot")?;
     let iterations = a.iterations.max(1);
     let mut t = [Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new()];
-    let bar = if a.json { ProgressBar::hidden() } else { ProgressBar::new((iterations + 5) as u64) };
-    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} scans {per_sec}").unwrap_or_else(|_| ProgressStyle::default_bar()));
+    let bar = if a.json {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new((iterations + 5) as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} scans {per_sec}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
     for i in 0..iterations + 5 {
         let start = Instant::now();
         let p = model.predict(&points)?;
@@ -60,14 +67,26 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
         let total_ms = start.elapsed().as_secs_f64() * 1e3;
         std::hint::black_box((bytes.len(), costs.len()));
         if i >= 5 {
-            for (v, x) in t.iter_mut().zip([p.preprocess_ms, p.inference_ms, serialize_ms, trav_ms, total_ms]) {
+            for (v, x) in t.iter_mut().zip([
+                p.preprocess_ms,
+                p.inference_ms,
+                serialize_ms,
+                trav_ms,
+                total_ms,
+            ]) {
                 v.push(x);
             }
         }
         bar.inc(1);
     }
     bar.finish_and_clear();
-    let names = ["preprocess_ms", "inference_ms", "serialize_ms", "traversability_ms", "total_ms"];
+    let names = [
+        "preprocess_ms",
+        "inference_ms",
+        "serialize_ms",
+        "traversability_ms",
+        "total_ms",
+    ];
     let paper = [75.82, 29.09, 30.25, 4.47, 139.63];
     let mut out = serde_json::Map::new();
     let mut rows = Vec::new();
@@ -79,8 +98,17 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     if a.json {
         println!("{}", serde_json::Value::Object(out));
     } else {
-        println!("{} points, {} runs, model {}, {} inference threads", points.len(), iterations, model.metadata().name, i.threads);
-        println!("{:<16} {:>10} {:>10} {:>22}", "stage", "median ms", "p95 ms", "paper (Ryzen+RTX3060)");
+        println!(
+            "{} points, {} runs, model {}, {} inference threads",
+            points.len(),
+            iterations,
+            model.metadata().name,
+            i.threads
+        );
+        println!(
+            "{:<16} {:>10} {:>10} {:>22}",
+            "stage", "median ms", "p95 ms", "paper (Ryzen+RTX3060)"
+        );
         for (name, median, p95, paper) in rows {
             println!("{name:<16} {median:>10.2} {p95:>10.2} {paper:>22.2}");
         }

@@ -45,16 +45,33 @@ pub struct DemoArgs {
 
 fn pose_pb(p: &nalgebra::Isometry3<f64>) -> pb::Pose {
     let [x_m, y_m, z_m, qx, qy, qz, qw] = crate::service::pose7(p);
-    pb::Pose { x_m, y_m, z_m, qx, qy, qz, qw }
+    pb::Pose {
+        x_m,
+        y_m,
+        z_m,
+        qx,
+        qy,
+        qz,
+        qw,
+    }
 }
 
 async fn robot_session(endpoint: &str) -> anyhow::Result<zenoh::Session> {
-    let cfg = crate::config::ZenohConfig { connect: vec![endpoint.to_string()], ..Default::default() };
+    let cfg = crate::config::ZenohConfig {
+        connect: vec![endpoint.to_string()],
+        ..Default::default()
+    };
     Ok(crate::api::zenoh::open(&cfg).await?)
 }
 
 /// The simulated robot: a scan and a pose every `1 / rate_hz` s.
-async fn run_robot(session: zenoh::Session, robot: String, seed: u64, rate_hz: f64, published: Arc<AtomicU64>) -> anyhow::Result<()> {
+async fn run_robot(
+    session: zenoh::Session,
+    robot: String,
+    seed: u64,
+    rate_hz: f64,
+    published: Arc<AtomicU64>,
+) -> anyhow::Result<()> {
     let mut walker = tokio::task::spawn_blocking(move || Walker::new(seed)).await??;
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rate_hz.max(0.1)));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -66,30 +83,63 @@ async fn run_robot(session: zenoh::Session, robot: String, seed: u64, rate_hz: f
         })
         .await?;
         walker = w;
-        let stamp_ns = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64);
-        let pose_msg = pb::RobotPose { robot_id: robot.clone(), stamp_ns, map_from_sensor: Some(pose_pb(&pose)) };
-        session.put(format!("unrealnet/robots/{robot}/pose"), pose_msg.encode_to_vec()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
-        let cloud = pb::RobotCloud {
+        let stamp_ns = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64);
+        let pose_msg = pb::RobotPose {
             robot_id: robot.clone(),
-            cloud: Some(pb::PointCloud { xyz_m: points.iter().flatten().copied().collect(), stamp_ns, frame_id: "sim_lidar".into() }),
+            stamp_ns,
             map_from_sensor: Some(pose_pb(&pose)),
         };
-        session.put(format!("unrealnet/robots/{robot}/cloud"), cloud.encode_to_vec()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+        session
+            .put(
+                format!("unrealnet/robots/{robot}/pose"),
+                pose_msg.encode_to_vec(),
+            )
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let cloud = pb::RobotCloud {
+            robot_id: robot.clone(),
+            cloud: Some(pb::PointCloud {
+                xyz_m: points.iter().flatten().copied().collect(),
+                stamp_ns,
+                frame_id: "sim_lidar".into(),
+            }),
+            map_from_sensor: Some(pose_pb(&pose)),
+        };
+        session
+            .put(
+                format!("unrealnet/robots/{robot}/cloud"),
+                cloud.encode_to_vec(),
+            )
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
         published.fetch_add(1, Ordering::Relaxed);
     }
 }
 
 /// The planner: cost maps for two profiles at two risks, once a second.
-async fn run_planner(grpc: String, robot: String, queries: Arc<AtomicU64>, failures: Arc<AtomicU64>) -> anyhow::Result<()> {
-    let mut client = UnrealnetClient::connect(format!("http://{grpc}")).await?.max_decoding_message_size(64 << 20);
+async fn run_planner(
+    grpc: String,
+    robot: String,
+    queries: Arc<AtomicU64>,
+    failures: Arc<AtomicU64>,
+) -> anyhow::Result<()> {
+    let mut client = UnrealnetClient::connect(format!("http://{grpc}"))
+        .await?
+        .max_decoding_message_size(64 << 20);
     let mut tick = tokio::time::interval(Duration::from_secs(1));
     loop {
         tick.tick().await;
         for profile in ["spot", "aliengo"] {
             for risk in [0.05, 0.3] {
                 let req = pb::TraversabilityRequest {
-                    source: Some(pb::traversability_request::Source::FusedRobot(robot.clone())),
-                    limits: Some(pb::RobotLimits { limits: Some(pb::robot_limits::Limits::Profile(profile.into())) }),
+                    source: Some(pb::traversability_request::Source::FusedRobot(
+                        robot.clone(),
+                    )),
+                    limits: Some(pb::RobotLimits {
+                        limits: Some(pb::robot_limits::Limits::Profile(profile.into())),
+                    }),
                     risk_tolerance: risk,
                     encoding: pb::CostEncoding::Nav2 as i32,
                     ..Default::default()

@@ -28,12 +28,24 @@ pub fn run(a: &PillarizeArgs) -> anyhow::Result<()> {
     let spec = PillarSpec::default();
     let p = spec.pillarize(&cloud.xyz, &mut PillarWork::default());
     let n = p.cell_index.len();
-    let feats: Vec<u8> = p.features.iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
+    let feats: Vec<u8> = p
+        .features
+        .iter()
+        .flatten()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
     let cells: Vec<u8> = p.cell_index.iter().flat_map(|v| v.to_le_bytes()).collect();
-    let bad = |e: safetensors::SafeTensorError| Error::invalid("out", format!("cannot serialise: {e}"));
+    let bad =
+        |e: safetensors::SafeTensorError| Error::invalid("out", format!("cannot serialise: {e}"));
     let views = vec![
-        ("features".to_string(), TensorView::new(Dtype::F32, vec![n, PILLAR_FEATURES], &feats).map_err(bad)?),
-        ("cell_index".to_string(), TensorView::new(Dtype::I64, vec![n], &cells).map_err(bad)?),
+        (
+            "features".to_string(),
+            TensorView::new(Dtype::F32, vec![n, PILLAR_FEATURES], &feats).map_err(bad)?,
+        ),
+        (
+            "cell_index".to_string(),
+            TensorView::new(Dtype::I64, vec![n], &cells).map_err(bad)?,
+        ),
     ];
     let bytes = safetensors::serialize(views, None).map_err(bad)?;
     std::fs::write(&a.out, bytes).map_err(|e| Error::io(&a.out, e))?;

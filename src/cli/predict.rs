@@ -47,12 +47,18 @@ pub struct PredictArgs {
 
 /// Loads a model by a path that may be relative to the install or source tree.
 pub fn load_model(path: &Path, threads: usize) -> crate::Result<Model> {
-    let p = resolve_data_path(path).ok_or_else(|| Error::Unavailable { what: format!("model file `{}` not found", path.display()) })?;
+    let p = resolve_data_path(path).ok_or_else(|| Error::Unavailable {
+        what: format!("model file `{}` not found", path.display()),
+    })?;
     Model::load(&p, &GridSpec::default(), threads)
 }
 
 /// Reads a cloud, refusing (or with `drop` removing and counting) NaN points.
-pub fn read_points(path: &Path, format: Option<CloudFormat>, drop: bool) -> crate::Result<(Vec<[f32; 3]>, usize)> {
+pub fn read_points(
+    path: &Path,
+    format: Option<CloudFormat>,
+    drop: bool,
+) -> crate::Result<(Vec<[f32; 3]>, usize)> {
     let mut cloud = read_cloud(path, format)?;
     let dropped = if drop { cloud.remove_nonfinite() } else { 0 };
     crate::service::cloud::check_points(&cloud.xyz, &path.display().to_string(), usize::MAX)?;
@@ -70,18 +76,33 @@ pub fn run(a: &PredictArgs) -> anyhow::Result<()> {
     let n = p.map.grid.cell_count();
     let mut features = serde_json::Map::new();
     for f in Feature::ALL {
-        let std = p.map.stddev.as_ref().map(|s| s[f.index() * n..(f.index() + 1) * n].to_vec()).unwrap_or_default();
+        let std = p
+            .map
+            .stddev
+            .as_ref()
+            .map(|s| s[f.index() * n..(f.index() + 1) * n].to_vec())
+            .unwrap_or_default();
         // the network predicts every cell: summarise over all of them
         let all = vec![true; n];
-        let mean_range = write_layer_png(&a.out.join(format!("{}_mean.png", f.name())), p.map.layer(f), side)?;
-        let std_range = write_layer_png(&a.out.join(format!("{}_stddev.png", f.name())), &std, side)?;
+        let mean_range = write_layer_png(
+            &a.out.join(format!("{}_mean.png", f.name())),
+            p.map.layer(f),
+            side,
+        )?;
+        let std_range =
+            write_layer_png(&a.out.join(format!("{}_stddev.png", f.name())), &std, side)?;
         features.insert(
             f.name().into(),
             json!({ "unit": f.unit(), "mean": LayerSummary::of(p.map.layer(f), &all), "stddev": LayerSummary::of(&std, &all),
                 "png_range": { "mean": [mean_range.0, mean_range.1], "stddev": [std_range.0, std_range.1] } }),
         );
     }
-    let obs: Vec<f32> = p.map.observed.iter().map(|&o| f32::from(u8::from(o))).collect();
+    let obs: Vec<f32> = p
+        .map
+        .observed
+        .iter()
+        .map(|&o| f32::from(u8::from(o)))
+        .collect();
     crate::render::write_layer_png_in(&a.out.join("observed.png"), &obs, side, (0.0, 1.0))?;
     let report = json!({
         "cloud": i.cloud, "model": { "path": model.path(), "sha256": model.sha256(), "name": model.metadata().name, "version": model.metadata().model_version },
@@ -94,6 +115,13 @@ pub fn run(a: &PredictArgs) -> anyhow::Result<()> {
     write_json(&a.out.join("prediction.json"), &report)?;
     // every cell's mean and stddev, for parity checks and further analysis
     crate::map_file::save(&a.out.join("prediction.safetensors"), &p.map)?;
-    eprintln!("{} points -> {} cells observed, preprocess {:.2} ms, inference {:.2} ms -> {}", points.len(), p.map.observed_cells(), p.preprocess_ms, p.inference_ms, a.out.display());
+    eprintln!(
+        "{} points -> {} cells observed, preprocess {:.2} ms, inference {:.2} ms -> {}",
+        points.len(),
+        p.map.observed_cells(),
+        p.preprocess_ms,
+        p.inference_ms,
+        a.out.display()
+    );
     Ok(())
 }

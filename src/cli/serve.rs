@@ -38,12 +38,24 @@ pub fn build_config(a: &ServeArgs) -> crate::Result<Config> {
         None => Config::default(),
     };
     c.apply_env()?;
-    if let Some(v) = &a.http_addr { c.server.http_addr = v.clone(); }
-    if let Some(v) = &a.grpc_addr { c.server.grpc_addr = v.clone(); }
-    if let Some(v) = &a.model { c.model.path = v.clone(); }
-    if !a.zenoh_listen.is_empty() { c.zenoh.listen = a.zenoh_listen.clone(); }
-    if !a.zenoh_connect.is_empty() { c.zenoh.connect = a.zenoh_connect.clone(); }
-    if a.no_zenoh { c.zenoh.enabled = false; }
+    if let Some(v) = &a.http_addr {
+        c.server.http_addr = v.clone();
+    }
+    if let Some(v) = &a.grpc_addr {
+        c.server.grpc_addr = v.clone();
+    }
+    if let Some(v) = &a.model {
+        c.model.path = v.clone();
+    }
+    if !a.zenoh_listen.is_empty() {
+        c.zenoh.listen = a.zenoh_listen.clone();
+    }
+    if !a.zenoh_connect.is_empty() {
+        c.zenoh.connect = a.zenoh_connect.clone();
+    }
+    if a.no_zenoh {
+        c.zenoh.enabled = false;
+    }
     c.validate()?;
     Ok(c)
 }

@@ -4,7 +4,8 @@
 use crate::cli::{create_out_dir, ms_since, write_json};
 use crate::core::profile::RobotProfile;
 use crate::core::traversability::{
-    Method, NAV2_INSCRIBED, NAV2_LETHAL, NAV2_MAX_GRADED, NAV2_UNKNOWN, nav2_costs, occupancy_values, traversability,
+    Method, NAV2_INSCRIBED, NAV2_LETHAL, NAV2_MAX_GRADED, NAV2_UNKNOWN, nav2_costs,
+    occupancy_values, traversability,
 };
 use crate::error::Error;
 use crate::map_file;
@@ -79,7 +80,12 @@ pub fn run(a: &TraversabilityArgs) -> anyhow::Result<()> {
             rgb.extend_from_slice(&nav2_rgb(costs[(r / scale) * side + c / scale]));
         }
     }
-    write_png_rgb(&a.out.join("nav2_costs.png"), side * scale, side * scale, &rgb)?;
+    write_png_rgb(
+        &a.out.join("nav2_costs.png"),
+        side * scale,
+        side * scale,
+        &rgb,
+    )?;
     let count = |pred: &dyn Fn(u8) -> bool| costs.iter().filter(|&&c| pred(c)).count();
     let report = json!({
         "grid": map.grid,

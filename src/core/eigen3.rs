@@ -42,7 +42,12 @@ pub type Covariances = Vec<[f64; 6]>;
 /// eigenvalue, `|z|` of its unit eigenvector, and whether the plane is
 /// defined. Branch-free, so it vectorises across matrices (AVX-512 where the
 /// CPU has it).
-pub fn smallest_eigen_batch(cov: &[[f64; 6]], lambda: &mut [f64], normal_z: &mut [f64], ok: &mut [bool]) {
+pub fn smallest_eigen_batch(
+    cov: &[[f64; 6]],
+    lambda: &mut [f64],
+    normal_z: &mut [f64],
+    ok: &mut [bool],
+) {
     #[cfg(target_arch = "x86_64")]
     {
         if std::arch::is_x86_feature_detected!("avx512f") {
@@ -112,12 +117,31 @@ fn kernel(a: [f64; 6], steps: usize) -> (f64, [f64; 3], bool, bool) {
     let (n01, n02, n12) = (norm2(c01), norm2(c02), norm2(c12));
     let pick01 = n01 >= n02 && n01 >= n12;
     let pick02 = !pick01 && n02 >= n12;
-    let sel = |k: usize| if pick01 { c01[k] } else if pick02 { c02[k] } else { c12[k] };
+    let sel = |k: usize| {
+        if pick01 {
+            c01[k]
+        } else if pick02 {
+            c02[k]
+        } else {
+            c12[k]
+        }
+    };
     let v = [sel(0), sel(1), sel(2)];
-    let nn = if pick01 { n01 } else if pick02 { n02 } else { n12 };
+    let nn = if pick01 {
+        n01
+    } else if pick02 {
+        n02
+    } else {
+        n12
+    };
     let good = spread && nn > 0.0;
     let inv = if good { 1.0 / nn.sqrt() } else { 0.0 };
-    (lambda.max(0.0), [v[0] * inv, v[1] * inv, v[2] * inv], good, converged)
+    (
+        lambda.max(0.0),
+        [v[0] * inv, v[1] * inv, v[2] * inv],
+        good,
+        converged,
+    )
 }
 
 #[inline]

@@ -155,7 +155,10 @@ impl FeatureMap {
         if self.mean.len() != FEATURE_COUNT * cells {
             return Err(Error::invalid(
                 "mean",
-                format!("has {} values, expected {FEATURE_COUNT} x {cells}", self.mean.len()),
+                format!(
+                    "has {} values, expected {FEATURE_COUNT} x {cells}",
+                    self.mean.len()
+                ),
             ));
         }
         if let Some(s) = &self.stddev

@@ -126,7 +126,10 @@ impl FusedMap {
     /// filter, 1 never lets a map be surer than its latest prediction.
     pub fn set_error_correlation(&mut self, rho: f32) -> Result<()> {
         if !(0.0..=1.0).contains(&rho) {
-            return Err(Error::invalid("error_correlation", format!("must lie in [0, 1], got {rho}")));
+            return Err(Error::invalid(
+                "error_correlation",
+                format!("must lie in [0, 1], got {rho}"),
+            ));
         }
         self.error_correlation = rho;
         Ok(())

@@ -30,8 +30,16 @@ use serde::{Deserialize, Serialize};
 pub const PILLAR_FEATURES: usize = 8;
 
 /// Names of the eight values, as stored in the model's metadata.
-pub const PILLAR_FEATURE_NAMES: [&str; PILLAR_FEATURES] =
-    ["x", "y", "z", "dx_cell", "dy_cell", "dz_cell_mean", "dz_cell_min", "ln1p_cell_count"];
+pub const PILLAR_FEATURE_NAMES: [&str; PILLAR_FEATURES] = [
+    "x",
+    "y",
+    "z",
+    "dx_cell",
+    "dy_cell",
+    "dz_cell_mean",
+    "dz_cell_min",
+    "ln1p_cell_count",
+];
 
 /// Version of the computation above; the model's metadata must carry the same.
 pub const PILLAR_VERSION: u32 = 1;
@@ -49,7 +57,11 @@ pub struct PillarSpec {
 
 impl Default for PillarSpec {
     fn default() -> Self {
-        Self { grid: GridSpec::default(), z_min_m: -4.0, z_max_m: 4.0 }
+        Self {
+            grid: GridSpec::default(),
+            z_min_m: -4.0,
+            z_max_m: 4.0,
+        }
     }
 }
 
@@ -85,7 +97,10 @@ impl PillarSpec {
         if !(self.z_min_m.is_finite() && self.z_max_m.is_finite() && self.z_min_m < self.z_max_m) {
             return Err(Error::invalid(
                 "pillar.z_range_m",
-                format!("needs finite z_min_m < z_max_m, got [{}, {}]", self.z_min_m, self.z_max_m),
+                format!(
+                    "needs finite z_min_m < z_max_m, got [{}, {}]",
+                    self.z_min_m, self.z_max_m
+                ),
             ));
         }
         Ok(())
@@ -156,7 +171,12 @@ mod tests {
     fn cell_statistics_per_point() {
         let spec = PillarSpec::default();
         // two points in the cell just ahead-left of the sensor, one far out
-        let pts = [[0.01, 0.02, -0.5], [0.03, 0.04, -0.3], [10.0, 0.0, 0.0], [0.0, 0.0, 9.0]];
+        let pts = [
+            [0.01, 0.02, -0.5],
+            [0.03, 0.04, -0.3],
+            [10.0, 0.0, 0.0],
+            [0.0, 0.0, 9.0],
+        ];
         let p = spec.pillarize(&pts, &mut PillarWork::default());
         assert_eq!(p.features.len(), 2);
         assert_eq!((p.outside_grid, p.outside_height_range), (1, 1));

@@ -93,7 +93,12 @@ impl ModelMetadata {
     /// The stddev factor per feature, in [`Feature::ALL`] order (all 1
     /// without a calibration). [`ModelMetadata::check`] has validated them.
     pub fn sigma_factors(&self) -> [f32; crate::core::feature_map::FEATURE_COUNT] {
-        Feature::ALL.map(|f| self.sigma_scale.as_ref().and_then(|m| m.get(f.name())).map_or(1.0, |&s| s as f32))
+        Feature::ALL.map(|f| {
+            self.sigma_scale
+                .as_ref()
+                .and_then(|m| m.get(f.name()))
+                .map_or(1.0, |&s| s as f32)
+        })
     }
 
     pub fn grid_spec(&self) -> GridSpec {
@@ -106,47 +111,95 @@ impl ModelMetadata {
 
     /// The pillar input this model expects.
     pub fn pillar_spec(&self) -> PillarSpec {
-        PillarSpec { grid: self.grid_spec(), z_min_m: self.pillar.z_min_m, z_max_m: self.pillar.z_max_m }
+        PillarSpec {
+            grid: self.grid_spec(),
+            z_min_m: self.pillar.z_min_m,
+            z_max_m: self.pillar.z_max_m,
+        }
     }
 
     /// Refuses a model that does not predict the seven features in order, on
     /// `expected` grid, from this build's pillar computation.
     pub fn check(&self, expected: &GridSpec, source: &str) -> Result<()> {
         let mismatch = |field: &str, want: String, got: String| {
-            Error::format(source, format!("metadata_props[{METADATA_KEY}].{field}"), format!("{want}, the model has {got}"))
+            Error::format(
+                source,
+                format!("metadata_props[{METADATA_KEY}].{field}"),
+                format!("{want}, the model has {got}"),
+            )
         };
         let names: Vec<&str> = self.features.iter().map(|f| f.name.as_str()).collect();
         let want: Vec<&str> = Feature::ALL.iter().map(|f| f.name()).collect();
         if names != want {
-            return Err(mismatch("features", format!("{want:?}"), format!("{names:?}")));
+            return Err(mismatch(
+                "features",
+                format!("{want:?}"),
+                format!("{names:?}"),
+            ));
         }
         for (f, info) in Feature::ALL.iter().zip(&self.features) {
             if info.unit != f.unit() {
-                return Err(mismatch(&format!("features.{}.unit", f.name()), f.unit().into(), info.unit.clone()));
+                return Err(mismatch(
+                    &format!("features.{}.unit", f.name()),
+                    f.unit().into(),
+                    info.unit.clone(),
+                ));
             }
         }
         let grid = self.grid_spec();
         if grid != *expected {
             return Err(mismatch(
                 "grid",
-                format!("the service's grid ({} x {} cells of {} m centred at {:?})", expected.cells_per_side, expected.cells_per_side, expected.cell_size_m, expected.centre_xy_m),
-                format!("{} x {} cells of {} m centred at {:?}", grid.cells_per_side, grid.cells_per_side, grid.cell_size_m, grid.centre_xy_m),
+                format!(
+                    "the service's grid ({} x {} cells of {} m centred at {:?})",
+                    expected.cells_per_side,
+                    expected.cells_per_side,
+                    expected.cell_size_m,
+                    expected.centre_xy_m
+                ),
+                format!(
+                    "{} x {} cells of {} m centred at {:?}",
+                    grid.cells_per_side, grid.cells_per_side, grid.cell_size_m, grid.centre_xy_m
+                ),
             ));
         }
         if let Some(scales) = &self.sigma_scale {
             for f in Feature::ALL {
                 match scales.get(f.name()) {
                     Some(s) if s.is_finite() && (0.01..=100.0).contains(s) => {}
-                    Some(s) => return Err(mismatch(&format!("sigma_scale.{}", f.name()), "a factor in [0.01, 100]".into(), s.to_string())),
-                    None => return Err(mismatch("sigma_scale", format!("a factor for `{}`", f.name()), format!("{:?}", scales.keys().collect::<Vec<_>>()))),
+                    Some(s) => {
+                        return Err(mismatch(
+                            &format!("sigma_scale.{}", f.name()),
+                            "a factor in [0.01, 100]".into(),
+                            s.to_string(),
+                        ));
+                    }
+                    None => {
+                        return Err(mismatch(
+                            "sigma_scale",
+                            format!("a factor for `{}`", f.name()),
+                            format!("{:?}", scales.keys().collect::<Vec<_>>()),
+                        ));
+                    }
                 }
             }
-            if let Some(k) = scales.keys().find(|k| Feature::ALL.iter().all(|f| f.name() != k.as_str())) {
-                return Err(mismatch("sigma_scale", "only the seven features".into(), format!("an unknown key `{k}`")));
+            if let Some(k) = scales
+                .keys()
+                .find(|k| Feature::ALL.iter().all(|f| f.name() != k.as_str()))
+            {
+                return Err(mismatch(
+                    "sigma_scale",
+                    "only the seven features".into(),
+                    format!("an unknown key `{k}`"),
+                ));
             }
         }
         if self.pillar.version != PILLAR_VERSION {
-            return Err(mismatch("pillar.version", PILLAR_VERSION.to_string(), self.pillar.version.to_string()));
+            return Err(mismatch(
+                "pillar.version",
+                PILLAR_VERSION.to_string(),
+                self.pillar.version.to_string(),
+            ));
         }
         self.pillar_spec().validate()
     }
@@ -157,14 +210,27 @@ mod tests {
     use super::*;
 
     fn sample() -> ModelMetadata {
-        let features = Feature::ALL.map(|f| FeatureInfo { name: f.name().into(), unit: f.unit().into() }).to_vec();
+        let features = Feature::ALL
+            .map(|f| FeatureInfo {
+                name: f.name().into(),
+                unit: f.unit().into(),
+            })
+            .to_vec();
         ModelMetadata {
             format_version: 1,
             name: "t".into(),
             model_version: "0".into(),
             features,
-            grid: ModelGrid { cell_size_m: 0.05, cells_per_side: 140, centre_xy_m: [0.0, 0.0] },
-            pillar: ModelPillar { version: PILLAR_VERSION, z_min_m: -4.0, z_max_m: 4.0 },
+            grid: ModelGrid {
+                cell_size_m: 0.05,
+                cells_per_side: 140,
+                centre_xy_m: [0.0, 0.0],
+            },
+            pillar: ModelPillar {
+                version: PILLAR_VERSION,
+                z_min_m: -4.0,
+                z_max_m: 4.0,
+            },
             sigma_scale: None,
             extra: Default::default(),
         }
@@ -174,16 +240,25 @@ mod tests {
     fn grid_mismatch_is_refused_naming_both_grids() {
         let m = sample();
         assert!(m.check(&GridSpec::default(), "m.onnx").is_ok());
-        let other = GridSpec { cells_per_side: 100, ..GridSpec::default() };
+        let other = GridSpec {
+            cells_per_side: 100,
+            ..GridSpec::default()
+        };
         let e = m.check(&other, "m.onnx").unwrap_err().to_string();
-        assert!(e.contains("grid") && e.contains("100 x 100") && e.contains("140 x 140"), "{e}");
+        assert!(
+            e.contains("grid") && e.contains("100 x 100") && e.contains("140 x 140"),
+            "{e}"
+        );
     }
 
     #[test]
     fn sigma_scale_is_validated_and_defaults_to_one() {
         let mut m = sample();
         assert_eq!(m.sigma_factors(), [1.0; 7]);
-        let mut scales: std::collections::BTreeMap<String, f64> = Feature::ALL.iter().map(|f| (f.name().to_string(), 1.5)).collect();
+        let mut scales: std::collections::BTreeMap<String, f64> = Feature::ALL
+            .iter()
+            .map(|f| (f.name().to_string(), 1.5))
+            .collect();
         scales.insert("slope".into(), 2.0);
         m.sigma_scale = Some(scales.clone());
         assert!(m.check(&GridSpec::default(), "m").is_ok());
@@ -202,9 +277,19 @@ mod tests {
     fn feature_order_and_pillar_version_are_checked() {
         let mut m = sample();
         m.features.swap(0, 1);
-        assert!(m.check(&GridSpec::default(), "m").unwrap_err().to_string().contains("features"));
+        assert!(
+            m.check(&GridSpec::default(), "m")
+                .unwrap_err()
+                .to_string()
+                .contains("features")
+        );
         let mut m = sample();
         m.pillar.version = 99;
-        assert!(m.check(&GridSpec::default(), "m").unwrap_err().to_string().contains("pillar.version"));
+        assert!(
+            m.check(&GridSpec::default(), "m")
+                .unwrap_err()
+                .to_string()
+                .contains("pillar.version")
+        );
     }
 }

@@ -65,7 +65,10 @@ pub struct Model {
 
 impl std::fmt::Debug for Model {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Model").field("path", &self.path).field("name", &self.metadata.name).finish()
+        f.debug_struct("Model")
+            .field("path", &self.path)
+            .field("name", &self.metadata.name)
+            .finish()
     }
 }
 
@@ -80,8 +83,15 @@ impl Model {
         let source = path.display().to_string();
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
         let env = runtime::environment()?;
-        let bad_model = |e: ort::Error| Error::format(path, "the ONNX graph", format!("a model ONNX Runtime can load ({e})"));
-        let builder_err = |e: ort::Error<ort::session::builder::SessionBuilder>| Error::internal("model.load", e);
+        let bad_model = |e: ort::Error| {
+            Error::format(
+                path,
+                "the ONNX graph",
+                format!("a model ONNX Runtime can load ({e})"),
+            )
+        };
+        let builder_err =
+            |e: ort::Error<ort::session::builder::SessionBuilder>| Error::internal("model.load", e);
         let session = Session::builder(env)
             .map_err(|e| Error::internal("model.load", e))?
             .with_intra_threads(intra_threads.max(1))
@@ -94,26 +104,56 @@ impl Model {
             .metadata()
             .map_err(bad_model)?
             .custom(METADATA_KEY)
-            .ok_or_else(|| Error::format(path, format!("metadata_props[{METADATA_KEY}]"), "the unrealnet model metadata (export with unrealnet_train.export)"))?;
+            .ok_or_else(|| {
+                Error::format(
+                    path,
+                    format!("metadata_props[{METADATA_KEY}]"),
+                    "the unrealnet model metadata (export with unrealnet_train.export)",
+                )
+            })?;
         let metadata = ModelMetadata::from_json(&meta_json, &source)?;
         metadata.check(grid, &source)?;
-        let names = |outlets: &[ort::value::Outlet]| outlets.iter().map(|o| o.name().to_string()).collect::<Vec<_>>();
+        let names = |outlets: &[ort::value::Outlet]| {
+            outlets
+                .iter()
+                .map(|o| o.name().to_string())
+                .collect::<Vec<_>>()
+        };
         let (inputs, outputs) = (names(session.inputs()), names(session.outputs()));
         for want in [INPUT_POINTS, INPUT_CELL_INDEX] {
             if !inputs.iter().any(|n| n == want) {
-                return Err(Error::format(path, "graph inputs", format!("an input `{want}`, the graph has {inputs:?}")));
+                return Err(Error::format(
+                    path,
+                    "graph inputs",
+                    format!("an input `{want}`, the graph has {inputs:?}"),
+                ));
             }
         }
         for want in [OUTPUT_MEAN, OUTPUT_STDDEV] {
             if !outputs.iter().any(|n| n == want) {
-                return Err(Error::format(path, "graph outputs", format!("an output `{want}`, the graph has {outputs:?}")));
+                return Err(Error::format(
+                    path,
+                    "graph outputs",
+                    format!("an output `{want}`, the graph has {outputs:?}"),
+                ));
             }
         }
         let sha256 = crate::util::sha256_hex(&bytes);
         let spec = metadata.pillar_spec();
         // one warm-up run, so the first request does not pay for allocation
-        let model = Model { session: Mutex::new(session), work: Mutex::new(PillarWork::default()), metadata, spec, path: path.to_path_buf(), sha256 };
-        model.run(&Pillars { features: vec![[0.0; PILLAR_FEATURES]], cell_index: vec![0], ..Pillars::default() })?;
+        let model = Model {
+            session: Mutex::new(session),
+            work: Mutex::new(PillarWork::default()),
+            metadata,
+            spec,
+            path: path.to_path_buf(),
+            sha256,
+        };
+        model.run(&Pillars {
+            features: vec![[0.0; PILLAR_FEATURES]],
+            cell_index: vec![0],
+            ..Pillars::default()
+        })?;
         Ok(model)
     }
 
@@ -142,7 +182,10 @@ impl Model {
     pub fn predict(&self, points_g: &[[f32; 3]]) -> Result<Prediction> {
         let t = Instant::now();
         let pillars = {
-            let mut work = self.work.lock().map_err(|_| Error::internal("preprocess", "pillar buffers poisoned"))?;
+            let mut work = self
+                .work
+                .lock()
+                .map_err(|_| Error::internal("preprocess", "pillar buffers poisoned"))?;
             self.spec.pillarize(points_g, &mut work)
         };
         let preprocess_ms = t.elapsed().as_secs_f64() * 1e3;
@@ -151,13 +194,21 @@ impl Model {
                 "cloud",
                 format!(
                     "no point lies on the model's {:.2} m grid within z [{}, {}] m of the sensor ({} outside the grid, {} outside the height range)",
-                    self.spec.grid.extent_m(), self.spec.z_min_m, self.spec.z_max_m, pillars.outside_grid, pillars.outside_height_range
+                    self.spec.grid.extent_m(),
+                    self.spec.z_min_m,
+                    self.spec.z_max_m,
+                    pillars.outside_grid,
+                    pillars.outside_height_range
                 ),
             ));
         }
         let t = Instant::now();
         let (mean, mut stddev) = self.run(&pillars)?;
-        apply_sigma_scale(&mut stddev, &self.metadata.sigma_factors(), self.spec.grid.cell_count());
+        apply_sigma_scale(
+            &mut stddev,
+            &self.metadata.sigma_factors(),
+            self.spec.grid.cell_count(),
+        );
         let inference_ms = t.elapsed().as_secs_f64() * 1e3;
         let grid = self.spec.grid;
         let mut observed = vec![false; grid.cell_count()];
@@ -165,7 +216,12 @@ impl Model {
             observed[i as usize] = true;
         }
         Ok(Prediction {
-            map: FeatureMap { grid, mean, stddev: Some(stddev), observed },
+            map: FeatureMap {
+                grid,
+                mean,
+                stddev: Some(stddev),
+                observed,
+            },
             points_used: pillars.cell_index.len(),
             points_outside_grid: pillars.outside_grid,
             points_outside_height_range: pillars.outside_height_range,
@@ -178,17 +234,27 @@ impl Model {
     fn run(&self, pillars: &Pillars) -> Result<(Vec<f32>, Vec<f32>)> {
         let n = pillars.cell_index.len();
         let flat: &[f32] = pillars.features.as_flattened();
-        let points = TensorRef::from_array_view(([n, PILLAR_FEATURES], flat)).map_err(ort_err("inference.input"))?;
-        let cells = TensorRef::from_array_view(([n], pillars.cell_index.as_slice())).map_err(ort_err("inference.input"))?;
-        let mut session = self.session.lock().map_err(|_| Error::internal("inference", "session poisoned"))?;
+        let points = TensorRef::from_array_view(([n, PILLAR_FEATURES], flat))
+            .map_err(ort_err("inference.input"))?;
+        let cells = TensorRef::from_array_view(([n], pillars.cell_index.as_slice()))
+            .map_err(ort_err("inference.input"))?;
+        let mut session = self
+            .session
+            .lock()
+            .map_err(|_| Error::internal("inference", "session poisoned"))?;
         let outputs = session
             .run(ort::inputs![INPUT_POINTS => points, INPUT_CELL_INDEX => cells])
             .map_err(ort_err("inference"))?;
         let want = FEATURE_COUNT * self.spec.grid.cell_count();
         let take = |name: &str| -> Result<Vec<f32>> {
-            let (_, data) = outputs[name].try_extract_tensor::<f32>().map_err(ort_err("inference.output"))?;
+            let (_, data) = outputs[name]
+                .try_extract_tensor::<f32>()
+                .map_err(ort_err("inference.output"))?;
             if data.len() != want {
-                return Err(Error::internal("inference.output", format!("`{name}` has {} values, expected {want}", data.len())));
+                return Err(Error::internal(
+                    "inference.output",
+                    format!("`{name}` has {} values, expected {want}", data.len()),
+                ));
             }
             Ok(data.to_vec())
         };

@@ -61,18 +61,24 @@ pub fn find_library() -> Result<PathBuf> {
     })
 }
 
-static ENVIRONMENT: OnceLock<std::result::Result<ort::environment::Environment, String>> = OnceLock::new();
+static ENVIRONMENT: OnceLock<std::result::Result<ort::environment::Environment, String>> =
+    OnceLock::new();
 
 /// The process's one ONNX Runtime environment, created on first use.
 pub fn environment() -> Result<&'static ort::environment::Environment> {
     let env = ENVIRONMENT.get_or_init(|| {
         let path = find_library().map_err(|e| e.to_string())?;
-        let builder = ort::init_from(&path)
-            .map_err(|e| format!("cannot load the ONNX Runtime library {}: {e}", path.display()))?;
+        let builder = ort::init_from(&path).map_err(|e| {
+            format!(
+                "cannot load the ONNX Runtime library {}: {e}",
+                path.display()
+            )
+        })?;
         builder
             .with_name("unrealnet")
             .build()
             .map_err(|e| format!("cannot create the ONNX Runtime environment: {e}"))
     });
-    env.as_ref().map_err(|what| Error::Unavailable { what: what.clone() })
+    env.as_ref()
+        .map_err(|what| Error::Unavailable { what: what.clone() })
 }

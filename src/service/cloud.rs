@@ -11,7 +11,13 @@ pub type CloudParts = (Vec<[f32; 3]>, u64, Option<nalgebra::Isometry3<f64>>);
 /// message naming `field` and the first offending point.
 pub fn points_from_flat(xyz: &[f32], field: &str, max_points: usize) -> Result<Vec<[f32; 3]>> {
     if !xyz.len().is_multiple_of(3) {
-        return Err(Error::invalid(field, format!("holds {} floats, not a multiple of 3 (x, y, z per point)", xyz.len())));
+        return Err(Error::invalid(
+            field,
+            format!(
+                "holds {} floats, not a multiple of 3 (x, y, z per point)",
+                xyz.len()
+            ),
+        ));
     }
     let points: Vec<[f32; 3]> = xyz.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
     check_points(&points, field, max_points)?;
@@ -21,18 +27,31 @@ pub fn points_from_flat(xyz: &[f32], field: &str, max_points: usize) -> Result<V
 /// Validates points: at least one, at most `max_points`, all finite.
 pub fn check_points(points: &[[f32; 3]], field: &str, max_points: usize) -> Result<()> {
     if points.is_empty() {
-        return Err(Error::invalid(field, "is empty: a cloud needs at least one point"));
+        return Err(Error::invalid(
+            field,
+            "is empty: a cloud needs at least one point",
+        ));
     }
     if points.len() > max_points {
         return Err(Error::ResourceExhausted {
-            what: format!("`{field}` has {} points, over the limit of {max_points} (limits.max_points)", points.len()),
+            what: format!(
+                "`{field}` has {} points, over the limit of {max_points} (limits.max_points)",
+                points.len()
+            ),
         });
     }
     if let Some(i) = points.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
-        let bad = points.iter().filter(|p| !p.iter().all(|v| v.is_finite())).count();
+        let bad = points
+            .iter()
+            .filter(|p| !p.iter().all(|v| v.is_finite()))
+            .count();
         return Err(Error::invalid(
             field,
-            format!("point {i} is {:?}: {bad} of {} points are NaN or infinite; remove them (e.g. no-return pixels of an organised cloud) before sending", points[i], points.len()),
+            format!(
+                "point {i} is {:?}: {bad} of {} points are NaN or infinite; remove them (e.g. no-return pixels of an organised cloud) before sending",
+                points[i],
+                points.len()
+            ),
         ));
     }
     Ok(())
@@ -41,11 +60,18 @@ pub fn check_points(points: &[[f32; 3]], field: &str, max_points: usize) -> Resu
 /// Validates a robot id: 1 to 64 characters of `A-Z a-z 0-9 _ -` (it becomes
 /// part of Zenoh keys and URLs).
 pub fn check_robot_id(id: &str) -> Result<()> {
-    let ok = !id.is_empty() && id.len() <= 64 && id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+    let ok = !id.is_empty()
+        && id.len() <= 64
+        && id
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
     if ok {
         Ok(())
     } else {
-        Err(Error::invalid("robot_id", format!("`{id}` must be 1 to 64 characters of A-Z, a-z, 0-9, `_` or `-`")))
+        Err(Error::invalid(
+            "robot_id",
+            format!("`{id}` must be 1 to 64 characters of A-Z, a-z, 0-9, `_` or `-`"),
+        ))
     }
 }
 
@@ -55,11 +81,30 @@ mod tests {
 
     #[test]
     fn bad_clouds_are_named() {
-        assert!(points_from_flat(&[1.0, 2.0], "cloud.xyz_m", 10).unwrap_err().to_string().contains("multiple of 3"));
-        assert!(points_from_flat(&[], "cloud.xyz_m", 10).unwrap_err().to_string().contains("empty"));
-        let e = points_from_flat(&[0.0, 0.0, 0.0, f32::NAN, 1.0, 1.0], "cloud.xyz_m", 10).unwrap_err().to_string();
+        assert!(
+            points_from_flat(&[1.0, 2.0], "cloud.xyz_m", 10)
+                .unwrap_err()
+                .to_string()
+                .contains("multiple of 3")
+        );
+        assert!(
+            points_from_flat(&[], "cloud.xyz_m", 10)
+                .unwrap_err()
+                .to_string()
+                .contains("empty")
+        );
+        let e = points_from_flat(&[0.0, 0.0, 0.0, f32::NAN, 1.0, 1.0], "cloud.xyz_m", 10)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("point 1") && e.contains("1 of 2"), "{e}");
-        assert!(matches!(points_from_flat(&[0.0; 9], "c", 2), Err(Error::ResourceExhausted { .. })));
-        assert!(check_robot_id("robot_1").is_ok() && check_robot_id("a/b").is_err() && check_robot_id("").is_err());
+        assert!(matches!(
+            points_from_flat(&[0.0; 9], "c", 2),
+            Err(Error::ResourceExhausted { .. })
+        ));
+        assert!(
+            check_robot_id("robot_1").is_ok()
+                && check_robot_id("a/b").is_err()
+                && check_robot_id("").is_err()
+        );
     }
 }

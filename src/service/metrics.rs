@@ -60,7 +60,9 @@ impl Default for Metrics {
         let mut registry = Registry::with_prefix("unrealnet");
         // 0.1 ms .. ~6.5 s
         let stage_seconds = Family::<StageLabel, Histogram>::new_with_constructor(|| {
-            Histogram::new(prometheus_client::metrics::histogram::exponential_buckets(1e-4, 2.0, 17))
+            Histogram::new(prometheus_client::metrics::histogram::exponential_buckets(
+                1e-4, 2.0, 17,
+            ))
         });
         let scans_fused = Family::<RobotLabel, Counter>::default();
         let scans_dropped = Family::<RobotLabel, Counter>::default();
@@ -68,26 +70,72 @@ impl Default for Metrics {
         let queue_depth = Family::<RobotLabel, Gauge>::default();
         let requests = Family::<RequestLabel, Counter>::default();
         let ros_nonfinite_removed = Family::<RobotLabel, Counter>::default();
-        registry.register("stage_seconds", "Wall time of each pipeline stage", stage_seconds.clone());
-        registry.register("scans_fused", "Scans fused into a robot's map", scans_fused.clone());
-        registry.register("scans_dropped", "Scans superseded by a newer scan before processing", scans_dropped.clone());
-        registry.register("scans_rejected", "Scans refused as bad input or failed", scans_rejected.clone());
-        registry.register("queue_depth", "Scans waiting in a robot's queue", queue_depth.clone());
-        registry.register("requests", "Requests by front-end and outcome", requests.clone());
-        registry.register("ros_nonfinite_points_removed", "NaN/Inf points removed from ROS clouds", ros_nonfinite_removed.clone());
-        Self { registry, stage_seconds, scans_fused, scans_dropped, scans_rejected, queue_depth, requests, ros_nonfinite_removed }
+        registry.register(
+            "stage_seconds",
+            "Wall time of each pipeline stage",
+            stage_seconds.clone(),
+        );
+        registry.register(
+            "scans_fused",
+            "Scans fused into a robot's map",
+            scans_fused.clone(),
+        );
+        registry.register(
+            "scans_dropped",
+            "Scans superseded by a newer scan before processing",
+            scans_dropped.clone(),
+        );
+        registry.register(
+            "scans_rejected",
+            "Scans refused as bad input or failed",
+            scans_rejected.clone(),
+        );
+        registry.register(
+            "queue_depth",
+            "Scans waiting in a robot's queue",
+            queue_depth.clone(),
+        );
+        registry.register(
+            "requests",
+            "Requests by front-end and outcome",
+            requests.clone(),
+        );
+        registry.register(
+            "ros_nonfinite_points_removed",
+            "NaN/Inf points removed from ROS clouds",
+            ros_nonfinite_removed.clone(),
+        );
+        Self {
+            registry,
+            stage_seconds,
+            scans_fused,
+            scans_dropped,
+            scans_rejected,
+            queue_depth,
+            requests,
+            ros_nonfinite_removed,
+        }
     }
 }
 
 impl Metrics {
     /// Records `ms` for `stage`.
     pub fn observe_ms(&self, stage: &str, ms: f64) {
-        self.stage_seconds.get_or_create(&StageLabel { stage: stage.to_string() }).observe(ms * 1e-3);
+        self.stage_seconds
+            .get_or_create(&StageLabel {
+                stage: stage.to_string(),
+            })
+            .observe(ms * 1e-3);
     }
 
     /// Counts one request outcome.
     pub fn request(&self, frontend: &str, outcome: &str) {
-        self.requests.get_or_create(&RequestLabel { frontend: frontend.into(), outcome: outcome.into() }).inc();
+        self.requests
+            .get_or_create(&RequestLabel {
+                frontend: frontend.into(),
+                outcome: outcome.into(),
+            })
+            .inc();
     }
 
     /// The text exposition format.
@@ -102,5 +150,7 @@ impl Metrics {
 
 /// Label for a robot.
 pub fn robot(id: &str) -> RobotLabel {
-    RobotLabel { robot: id.to_string() }
+    RobotLabel {
+        robot: id.to_string(),
+    }
 }

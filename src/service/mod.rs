@@ -76,14 +76,24 @@ impl Service {
     pub fn new(model: Arc<Model>, config: Config) -> Result<Arc<Self>> {
         config.validate()?;
         let fused_grid = config.fusion.grid()?;
-        Ok(Arc::new(Service { model, config, fused_grid, robots: RwLock::new(BTreeMap::new()), metrics: Metrics::default() }))
+        Ok(Arc::new(Service {
+            model,
+            config,
+            fused_grid,
+            robots: RwLock::new(BTreeMap::new()),
+            metrics: Metrics::default(),
+        }))
     }
 
     /// Loads the configured model and builds the service.
     pub fn from_config(config: Config) -> Result<Arc<Self>> {
         config.validate()?;
         let path = config.resolve_model_path()?;
-        let model = Model::load(&path, &crate::core::grid::GridSpec::default(), config.model.intra_threads)?;
+        let model = Model::load(
+            &path,
+            &crate::core::grid::GridSpec::default(),
+            config.model.intra_threads,
+        )?;
         Self::new(Arc::new(model), config)
     }
 
@@ -114,13 +124,20 @@ impl Service {
 
     /// Predicts the features of one cloud in the sensor frame; only roll and
     /// pitch of `map_from_sensor` are used (to level it into `G`). Blocking.
-    pub fn predict(&self, points_sensor: &[[f32; 3]], map_from_sensor: Option<&Isometry3<f64>>) -> Result<Prediction> {
+    pub fn predict(
+        &self,
+        points_sensor: &[[f32; 3]],
+        map_from_sensor: Option<&Isometry3<f64>>,
+    ) -> Result<Prediction> {
         self.check_points(points_sensor, "cloud")?;
         check_pose(map_from_sensor, &self.config.limits)?;
         let points_g = match map_from_sensor {
             Some(pose) => {
                 let level = level_from_sensor(pose).cast::<f32>();
-                points_sensor.iter().map(|p| (level * nalgebra::Point3::from(*p)).coords.into()).collect()
+                points_sensor
+                    .iter()
+                    .map(|p| (level * nalgebra::Point3::from(*p)).coords.into())
+                    .collect()
             }
             None => points_sensor.to_vec(),
         };
@@ -132,10 +149,22 @@ impl Service {
 
     /// The robot, if known.
     pub fn robot(&self, id: &str) -> Result<Arc<Robot>> {
-        let robots = self.robots.read().map_err(|_| Error::internal("robots", "lock poisoned"))?;
+        let robots = self
+            .robots
+            .read()
+            .map_err(|_| Error::internal("robots", "lock poisoned"))?;
         robots.get(id).cloned().ok_or_else(|| {
             let known: Vec<&str> = robots.keys().map(String::as_str).collect();
-            Error::NotFound { what: format!("robot `{id}` (known robots: {})", if known.is_empty() { "none yet".into() } else { known.join(", ") }) }
+            Error::NotFound {
+                what: format!(
+                    "robot `{id}` (known robots: {})",
+                    if known.is_empty() {
+                        "none yet".into()
+                    } else {
+                        known.join(", ")
+                    }
+                ),
+            }
         })
     }
 
@@ -145,13 +174,19 @@ impl Service {
         if let Ok(r) = self.robot(id) {
             return Ok(r);
         }
-        let mut robots = self.robots.write().map_err(|_| Error::internal("robots", "lock poisoned"))?;
+        let mut robots = self
+            .robots
+            .write()
+            .map_err(|_| Error::internal("robots", "lock poisoned"))?;
         if let Some(r) = robots.get(id) {
             return Ok(r.clone());
         }
         if robots.len() >= self.config.limits.max_robots {
             return Err(Error::ResourceExhausted {
-                what: format!("already tracking {} robots (limits.max_robots); `{id}` refused", robots.len()),
+                what: format!(
+                    "already tracking {} robots (limits.max_robots); `{id}` refused",
+                    robots.len()
+                ),
             });
         }
         let mut map = FusedMap::new(self.fused_grid)?;
@@ -170,7 +205,10 @@ impl Service {
                 robot.notify.notified().await;
                 while let Some(job) = robot.take() {
                     let Some(svc) = service.upgrade() else { return };
-                    svc.metrics.queue_depth.get_or_create(&metrics::robot(&robot.id)).set(robot.queued() as i64);
+                    svc.metrics
+                        .queue_depth
+                        .get_or_create(&metrics::robot(&robot.id))
+                        .set(robot.queued() as i64);
                     let r = robot.clone();
                     let reply_and_job = tokio::task::spawn_blocking(move || {
                         let mut job = job;
@@ -196,23 +234,43 @@ impl Service {
         map_from_sensor: Option<Isometry3<f64>>,
     ) -> Result<tokio::sync::oneshot::Receiver<Result<IngestOutcome>>> {
         let robot = self.robot_or_create(robot_id)?;
-        if let Err(e) = self.check_points(&points, "cloud").and_then(|_| check_pose(map_from_sensor.as_ref(), &self.config.limits)) {
+        if let Err(e) = self
+            .check_points(&points, "cloud")
+            .and_then(|_| check_pose(map_from_sensor.as_ref(), &self.config.limits))
+        {
             self.reject(&robot, &e);
             return Err(e);
         }
         let (tx, rx) = tokio::sync::oneshot::channel();
-        let dropped = robot.enqueue(Job { points, stamp_ns, map_from_sensor, reply: Some(tx) })?;
+        let dropped = robot.enqueue(Job {
+            points,
+            stamp_ns,
+            map_from_sensor,
+            reply: Some(tx),
+        })?;
         if dropped {
-            self.metrics.scans_dropped.get_or_create(&metrics::robot(robot_id)).inc();
+            self.metrics
+                .scans_dropped
+                .get_or_create(&metrics::robot(robot_id))
+                .inc();
         }
-        self.metrics.queue_depth.get_or_create(&metrics::robot(robot_id)).set(robot.queued() as i64);
+        self.metrics
+            .queue_depth
+            .get_or_create(&metrics::robot(robot_id))
+            .set(robot.queued() as i64);
         Ok(rx)
     }
 
     /// Records a robot's pose message.
-    pub fn record_pose(self: &Arc<Self>, robot_id: &str, stamp_ns: u64, map_from_sensor: Isometry3<f64>) -> Result<()> {
+    pub fn record_pose(
+        self: &Arc<Self>,
+        robot_id: &str,
+        stamp_ns: u64,
+        map_from_sensor: Isometry3<f64>,
+    ) -> Result<()> {
         check_pose(Some(&map_from_sensor), &self.config.limits)?;
-        self.robot_or_create(robot_id)?.record_pose(stamp_ns, map_from_sensor)
+        self.robot_or_create(robot_id)?
+            .record_pose(stamp_ns, map_from_sensor)
     }
 
     /// Counts a refused message against a robot (created if new and valid).
@@ -223,7 +281,10 @@ impl Service {
     }
 
     fn reject(&self, robot: &Robot, e: &Error) {
-        self.metrics.scans_rejected.get_or_create(&metrics::robot(&robot.id)).inc();
+        self.metrics
+            .scans_rejected
+            .get_or_create(&metrics::robot(&robot.id))
+            .inc();
         if let Ok(mut s) = robot.lock() {
             s.scans_rejected += 1;
             s.last_error = e.to_string();
@@ -235,7 +296,10 @@ impl Service {
         let result = self.process_inner(robot, job);
         if let Err(e) = &result {
             if let Error::Internal { stage, detail } = e {
-                eprintln!("unrealnet: robot `{}`: internal error in {stage}: {detail}", robot.id);
+                eprintln!(
+                    "unrealnet: robot `{}`: internal error in {stage}: {detail}",
+                    robot.id
+                );
             }
             self.reject(robot, e);
         }
@@ -246,7 +310,12 @@ impl Service {
         let t_all = Instant::now();
         let pose = match job.map_from_sensor {
             Some(p) => p,
-            None => Robot::pose_at(&*robot.lock()?, &robot.id, job.stamp_ns, self.config.fusion.max_pose_age_ms)?,
+            None => Robot::pose_at(
+                &*robot.lock()?,
+                &robot.id,
+                job.stamp_ns,
+                self.config.fusion.max_pose_age_ms,
+            )?,
         };
         let prediction = self.predict(&job.points, Some(&pose))?;
         let map_from_g = world_from_gravity_aligned(&pose);
@@ -260,7 +329,10 @@ impl Service {
             s.map_from_sensor = pose;
             s.updated_at = Some(Instant::now());
             let (pre, inf) = (prediction.preprocess_ms, prediction.inference_ms);
-            s.latest = Some(Latest { prediction, map_from_g });
+            s.latest = Some(Latest {
+                prediction,
+                map_from_g,
+            });
             (s.sequence, (stats.cells_updated, pre, inf))
         };
         let fusion_ms = t.elapsed().as_secs_f64() * 1e3;
@@ -270,10 +342,19 @@ impl Service {
         if let Ok(mut s) = robot.lock() {
             s.last_pipeline_ms = total_ms;
         }
-        self.metrics.scans_fused.get_or_create(&metrics::robot(&robot.id)).inc();
+        self.metrics
+            .scans_fused
+            .get_or_create(&metrics::robot(&robot.id))
+            .inc();
         robot.updates.send_replace(sequence);
         let (cells_updated, preprocess_ms, inference_ms) = cells_updated;
-        Ok(IngestOutcome { sequence, cells_updated, preprocess_ms, inference_ms, fusion_ms })
+        Ok(IngestOutcome {
+            sequence,
+            cells_updated,
+            preprocess_ms,
+            inference_ms,
+            fusion_ms,
+        })
     }
 
     /// A robot's fused map.
@@ -283,8 +364,13 @@ impl Service {
 
     /// All robots, by id.
     pub fn robots(&self) -> Result<Vec<RobotStatus>> {
-        let robots: Vec<Arc<Robot>> =
-            self.robots.read().map_err(|_| Error::internal("robots", "lock poisoned"))?.values().cloned().collect();
+        let robots: Vec<Arc<Robot>> = self
+            .robots
+            .read()
+            .map_err(|_| Error::internal("robots", "lock poisoned"))?
+            .values()
+            .cloned()
+            .collect();
         robots
             .iter()
             .map(|r| {
@@ -310,31 +396,75 @@ impl Service {
         let t = Instant::now();
         let profile = q.limits.profile()?;
         if let Source::Inline(map) = &q.source {
-            check_inline_cells(map.grid.cell_count(), "inline_map.grid.cells_per_side", &self.config.limits)?;
+            check_inline_cells(
+                map.grid.cell_count(),
+                "inline_map.grid.cells_per_side",
+                &self.config.limits,
+            )?;
         }
         let (map, robot_id, stamp_ns, sequence, age_ms, map_from_grid) = match &q.source {
             Source::Inline(map) => {
                 map.validate()?;
                 map.validate_values()?;
-                ((**map).clone(), String::new(), 0, 0, 0.0, Isometry3::identity())
+                (
+                    (**map).clone(),
+                    String::new(),
+                    0,
+                    0,
+                    0.0,
+                    Isometry3::identity(),
+                )
             }
             Source::Fused(id) => {
                 let s = self.fused_map(id)?;
                 let c = s.map.grid.centre_xy_m;
-                (s.map, s.robot_id, s.stamp_ns, s.sequence, s.age_ms, Isometry3::translation(c[0], c[1], 0.0))
+                (
+                    s.map,
+                    s.robot_id,
+                    s.stamp_ns,
+                    s.sequence,
+                    s.age_ms,
+                    Isometry3::translation(c[0], c[1], 0.0),
+                )
             }
             Source::Latest(id) => {
                 let robot = self.robot(id)?;
                 let s = robot.lock()?;
-                let latest = s.latest.as_ref().ok_or_else(|| Error::NotFound { what: format!("a prediction of robot `{id}` (no scan fused yet)") })?;
-                let age = s.updated_at.map_or(0.0, |t| t.elapsed().as_secs_f64() * 1e3);
-                (latest.prediction.map.clone(), id.clone(), s.stamp_ns, s.sequence, age, latest.map_from_g)
+                let latest = s.latest.as_ref().ok_or_else(|| Error::NotFound {
+                    what: format!("a prediction of robot `{id}` (no scan fused yet)"),
+                })?;
+                let age = s
+                    .updated_at
+                    .map_or(0.0, |t| t.elapsed().as_secs_f64() * 1e3);
+                (
+                    latest.prediction.map.clone(),
+                    id.clone(),
+                    s.stamp_ns,
+                    s.sequence,
+                    age,
+                    latest.map_from_g,
+                )
             }
         };
-        if matches!(q.encoding, query::Encoding::Nav2 | query::Encoding::Occupancy) {
-            check_inscribed_radius(profile.inscribed_radius_m, &profile.name, &map.grid, &self.config.limits)?;
+        if matches!(
+            q.encoding,
+            query::Encoding::Nav2 | query::Encoding::Occupancy
+        ) {
+            check_inscribed_radius(
+                profile.inscribed_radius_m,
+                &profile.name,
+                &map.grid,
+                &self.config.limits,
+            )?;
         }
-        let cells = query::evaluate(&map, &profile, q.method, q.risk_tolerance, q.encoding, q.ros_layout)?;
+        let cells = query::evaluate(
+            &map,
+            &profile,
+            q.method,
+            q.risk_tolerance,
+            q.encoding,
+            q.ros_layout,
+        )?;
         let traversability_ms = t.elapsed().as_secs_f64() * 1e3;
         self.metrics.observe_ms("traversability", traversability_ms);
         Ok(TravResult {
@@ -370,19 +500,36 @@ pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
 pub fn check_pose(p: Option<&Isometry3<f64>>, limits: &LimitsConfig) -> Result<()> {
     let Some(p) = p else { return Ok(()) };
     let field = "map_from_sensor";
-    if !p.translation.vector.iter().chain(p.rotation.coords.iter()).all(|v| v.is_finite()) {
+    if !p
+        .translation
+        .vector
+        .iter()
+        .chain(p.rotation.coords.iter())
+        .all(|v| v.is_finite())
+    {
         return Err(Error::invalid(field, "has NaN or infinite values"));
     }
     let norm = p.rotation.coords.norm();
     if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
-        return Err(Error::invalid(field, format!("rotation quaternion has norm {norm:.6}, expected 1 within {QUATERNION_NORM_TOLERANCE}")));
+        return Err(Error::invalid(
+            field,
+            format!(
+                "rotation quaternion has norm {norm:.6}, expected 1 within {QUATERNION_NORM_TOLERANCE}"
+            ),
+        ));
     }
     let t = p.translation.vector;
-    for (axis, v, half, key) in [("x", t.x, limits.world_box_m, "world_box_m"), ("y", t.y, limits.world_box_m, "world_box_m"), ("z", t.z, limits.world_box_z_m, "world_box_z_m")] {
+    for (axis, v, half, key) in [
+        ("x", t.x, limits.world_box_m, "world_box_m"),
+        ("y", t.y, limits.world_box_m, "world_box_m"),
+        ("z", t.z, limits.world_box_z_m, "world_box_z_m"),
+    ] {
         if v.abs() > half {
             return Err(Error::invalid(
                 format!("{field}.{axis}_m"),
-                format!("{v:e} m is outside the world box of +-{half} m (limits.{key}); a pose that far out is a bug or an attack, not a robot"),
+                format!(
+                    "{v:e} m is outside the world box of +-{half} m (limits.{key}); a pose that far out is a bug or an attack, not a robot"
+                ),
             ));
         }
     }
@@ -405,7 +552,12 @@ pub fn check_inline_cells(cells: usize, field: &str, limits: &LimitsConfig) -> R
 
 /// Refuses an inscribed radius of more than `limits.max_inscribed_radius_cells`
 /// cells of `grid` (the inflation's work grows with the radius in cells).
-pub fn check_inscribed_radius(radius_m: Option<f64>, profile: &str, grid: &GridSpec, limits: &LimitsConfig) -> Result<()> {
+pub fn check_inscribed_radius(
+    radius_m: Option<f64>,
+    profile: &str,
+    grid: &GridSpec,
+    limits: &LimitsConfig,
+) -> Result<()> {
     let Some(r) = radius_m else { return Ok(()) };
     let cells = r / grid.cell_size_m;
     let max = limits.max_inscribed_radius_cells;
@@ -430,7 +582,13 @@ pub fn pose_from_parts(field: &str, t: [f64; 3], q: [f64; 4]) -> Result<Isometry
     let quat = nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]);
     let norm = quat.norm();
     if (norm - 1.0).abs() > 1e-3 {
-        return Err(Error::invalid(field, format!("rotation quaternion has norm {norm:.6}, expected 1 (qx, qy, qz, qw)")));
+        return Err(Error::invalid(
+            field,
+            format!("rotation quaternion has norm {norm:.6}, expected 1 (qx, qy, qz, qw)"),
+        ));
     }
-    Ok(Isometry3::from_parts(nalgebra::Translation3::new(t[0], t[1], t[2]), nalgebra::UnitQuaternion::from_quaternion(quat)))
+    Ok(Isometry3::from_parts(
+        nalgebra::Translation3::new(t[0], t[1], t[2]),
+        nalgebra::UnitQuaternion::from_quaternion(quat),
+    ))
 }

@@ -55,9 +55,11 @@ impl Limits {
     pub fn profile(&self) -> Result<RobotProfile> {
         match self {
             Limits::Profile(name) => RobotProfile::preset(name),
-            Limits::Custom { critical, weights, inscribed_radius_m } => {
-                RobotProfile::new("custom", critical, weights, *inscribed_radius_m)
-            }
+            Limits::Custom {
+                critical,
+                weights,
+                inscribed_radius_m,
+            } => RobotProfile::new("custom", critical, weights, *inscribed_radius_m),
         }
     }
 }
@@ -81,7 +83,10 @@ impl std::str::FromStr for Encoding {
             "probability" => Ok(Encoding::Probability),
             "nav2" => Ok(Encoding::Nav2),
             "occupancy" => Ok(Encoding::Occupancy),
-            _ => Err(Error::invalid("encoding", format!("`{s}` must be probability, nav2 or occupancy"))),
+            _ => Err(Error::invalid(
+                "encoding",
+                format!("`{s}` must be probability, nav2 or occupancy"),
+            )),
         }
     }
 }
@@ -159,8 +164,17 @@ pub fn evaluate(
     let cells = match encoding {
         Encoding::Probability => Cells::Probability(p),
         Encoding::Nav2 | Encoding::Occupancy => {
-            let nav2 = traversability::nav2_costs(&map.grid, &p, risk_tolerance, profile.inscribed_radius_m)?;
-            if encoding == Encoding::Nav2 { Cells::Nav2(nav2) } else { Cells::Occupancy(traversability::occupancy_values(&nav2)) }
+            let nav2 = traversability::nav2_costs(
+                &map.grid,
+                &p,
+                risk_tolerance,
+                profile.inscribed_radius_m,
+            )?;
+            if encoding == Encoding::Nav2 {
+                Cells::Nav2(nav2)
+            } else {
+                Cells::Occupancy(traversability::occupancy_values(&nav2))
+            }
         }
     };
     Ok(if ros_layout {

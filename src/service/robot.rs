@@ -139,19 +139,28 @@ impl Robot {
 
     /// Locks the state.
     pub fn lock(&self) -> Result<std::sync::MutexGuard<'_, RobotState>> {
-        self.state.lock().map_err(|_| Error::internal("robot state", "lock poisoned"))
+        self.state
+            .lock()
+            .map_err(|_| Error::internal("robot state", "lock poisoned"))
     }
 
     /// Puts `job` in the queue; a job already waiting is superseded (its
     /// caller gets `Aborted`) and counted as dropped. Returns whether one was.
     pub fn enqueue(&self, job: Job) -> Result<bool> {
-        let old = self.slot.lock().map_err(|_| Error::internal("robot queue", "lock poisoned"))?.replace(job);
+        let old = self
+            .slot
+            .lock()
+            .map_err(|_| Error::internal("robot queue", "lock poisoned"))?
+            .replace(job);
         let dropped = old.is_some();
         if let Some(old) = old {
             self.lock()?.scans_dropped += 1;
             if let Some(reply) = old.reply {
                 let _ = reply.send(Err(Error::Aborted {
-                    what: format!("scan of robot `{}` at {} ns superseded by a newer scan before processing", self.id, old.stamp_ns),
+                    what: format!(
+                        "scan of robot `{}` at {} ns superseded by a newer scan before processing",
+                        self.id, old.stamp_ns
+                    ),
                 }));
             }
         }
@@ -181,7 +190,12 @@ impl Robot {
 
     /// The pose for a cloud at `stamp_ns`: the recorded pose nearest in time,
     /// if within `max_age_ms`; identity for a robot that never sent a pose.
-    pub fn pose_at(state: &RobotState, robot: &str, stamp_ns: u64, max_age_ms: f64) -> Result<Isometry3<f64>> {
+    pub fn pose_at(
+        state: &RobotState,
+        robot: &str,
+        stamp_ns: u64,
+        max_age_ms: f64,
+    ) -> Result<Isometry3<f64>> {
         let Some(&(t, pose)) = state.poses.iter().min_by_key(|(t, _)| t.abs_diff(stamp_ns)) else {
             return Ok(Isometry3::identity());
         };
@@ -191,7 +205,9 @@ impl Robot {
         } else {
             Err(Error::invalid(
                 "map_from_sensor",
-                format!("robot `{robot}`'s cloud at {stamp_ns} ns has no pose and its nearest pose message is {age_ms:.0} ms away (fusion.max_pose_age_ms = {max_age_ms})"),
+                format!(
+                    "robot `{robot}`'s cloud at {stamp_ns} ns has no pose and its nearest pose message is {age_ms:.0} ms away (fusion.max_pose_age_ms = {max_age_ms})"
+                ),
             ))
         }
     }
@@ -206,7 +222,9 @@ impl Robot {
             map_from_sensor: s.map_from_sensor,
             stamp_ns: s.stamp_ns,
             sequence: s.sequence,
-            age_ms: s.updated_at.map_or(0.0, |t| t.elapsed().as_secs_f64() * 1e3),
+            age_ms: s
+                .updated_at
+                .map_or(0.0, |t| t.elapsed().as_secs_f64() * 1e3),
         })
     }
 }

@@ -47,7 +47,10 @@ impl std::str::FromStr for Split {
             "train" => Ok(Split::Train),
             "test" => Ok(Split::Test),
             "all" => Ok(Split::All),
-            _ => Err(Error::invalid("split", format!("expected train, test or all, got `{s}`"))),
+            _ => Err(Error::invalid(
+                "split",
+                format!("expected train, test or all, got `{s}`"),
+            )),
         }
     }
 }
@@ -242,7 +245,11 @@ fn free_space(truth: &FeatureMap, p: &DatasetParams) -> Vec<bool> {
                 && rough[i] <= p.free_max_rough_m as f32
         })
         .collect();
-    let blocked: Vec<bool> = ok.iter().zip(&truth.observed).map(|(&ok, &seen)| seen && !ok).collect();
+    let blocked: Vec<bool> = ok
+        .iter()
+        .zip(&truth.observed)
+        .map(|(&ok, &seen)| seen && !ok)
+        .collect();
     let n = truth.grid.cells_per_side as isize;
     let reach = (p.free_clearance_m / truth.grid.cell_size_m).round() as isize;
     let mut free = ok.clone();
@@ -313,15 +320,35 @@ pub fn generate_sample(
     let g = &env.truth.grid;
     let cell = pose_cells[rng.below(pose_cells.len() as u64) as usize];
     let [cx, cy] = g.cell_centre(cell / g.cells_per_side, cell % g.cells_per_side);
-    let (x, y) = (cx + rng.range(-0.5, 0.5) * g.cell_size_m, cy + rng.range(-0.5, 0.5) * g.cell_size_m);
-    let height_m = rng.range(params.sensor_height_m[0], env.max_sensor_height_m(cell, params).max(params.sensor_height_m[0]));
+    let (x, y) = (
+        cx + rng.range(-0.5, 0.5) * g.cell_size_m,
+        cy + rng.range(-0.5, 0.5) * g.cell_size_m,
+    );
+    let height_m = rng.range(
+        params.sensor_height_m[0],
+        env.max_sensor_height_m(cell, params)
+            .max(params.sensor_height_m[0]),
+    );
     let z = f64::from(env.truth.layer(Feature::Terrain)[cell]) + height_m;
     let tilt = params.max_tilt_deg.to_radians();
-    let (roll, pitch, yaw) = (rng.range(-tilt, tilt), rng.range(-tilt, tilt), rng.range(-std::f64::consts::PI, std::f64::consts::PI));
-    let world_from_sensor = Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(roll, pitch, yaw));
+    let (roll, pitch, yaw) = (
+        rng.range(-tilt, tilt),
+        rng.range(-tilt, tilt),
+        rng.range(-std::f64::consts::PI, std::f64::consts::PI),
+    );
+    let world_from_sensor = Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_euler_angles(roll, pitch, yaw),
+    );
 
     let crop_m = 0.5 * params.grid.extent_m() * std::f64::consts::SQRT_2 + 0.1;
-    let mut scan: Scan = lidar::simulate(model, &env.index, &world_from_sensor, crop_m, env.point_spacing_m);
+    let mut scan: Scan = lidar::simulate(
+        model,
+        &env.index,
+        &world_from_sensor,
+        crop_m,
+        env.point_spacing_m,
+    );
     let range_clean = scan.range_m.clone();
     let clean_points = scan.to_gravity_aligned(&world_from_sensor).xyz;
     let level = lidar::level_from_sensor(&world_from_sensor);
@@ -330,7 +357,8 @@ pub fn generate_sample(
     let cloud = scan.to_gravity_aligned(&world_from_sensor);
     // keep the input inside the grid and inside the sample's region
     let grid = params.grid;
-    let to_world_x = |p: &[f32; 3]| (world_from_g * Point3::new(f64::from(p[0]), f64::from(p[1]), 0.0)).x;
+    let to_world_x =
+        |p: &[f32; 3]| (world_from_g * Point3::new(f64::from(p[0]), f64::from(p[1]), 0.0)).x;
     let mut input_observed = vec![0u8; grid.cell_count()];
     let points: Vec<[f32; 3]> = cloud
         .xyz
@@ -359,7 +387,12 @@ pub fn generate_sample(
 
 /// The ground truth resampled (nearest cell) on `grid` in `G`, heights made
 /// relative to the sensor; cells outside `split`'s region are masked out.
-pub fn crop_label(env: &Prepared, grid: &GridSpec, world_from_g: &Isometry3<f64>, split: Split) -> (Vec<f32>, Vec<u8>) {
+pub fn crop_label(
+    env: &Prepared,
+    grid: &GridSpec,
+    world_from_g: &Isometry3<f64>,
+    split: Split,
+) -> (Vec<f32>, Vec<u8>) {
     let n = grid.cell_count();
     let tg = &env.truth.grid;
     let tn = tg.cell_count();
@@ -375,7 +408,9 @@ pub fn crop_label(env: &Prepared, grid: &GridSpec, world_from_g: &Isometry3<f64>
             if !env.in_split(xw, split) {
                 continue;
             }
-            let Some((tr, tc)) = tg.cell_of(xw, yw) else { continue };
+            let Some((tr, tc)) = tg.cell_of(xw, yw) else {
+                continue;
+            };
             let ti = tg.index(tr, tc);
             if !env.truth.observed[ti] {
                 continue;

@@ -155,12 +155,20 @@ impl LidarModel {
         Self::ouster("os0-128", 128, 45.0, 50.0, columns)
     }
 
-    fn ouster(name: &str, beams: usize, half_fov_deg: f64, max_range_m: f64, columns: usize) -> Result<Self> {
+    fn ouster(
+        name: &str,
+        beams: usize,
+        half_fov_deg: f64,
+        max_range_m: f64,
+        columns: usize,
+    ) -> Result<Self> {
         let columns = if columns == 0 { 1024 } else { columns };
         if !OUSTER_COLUMNS.contains(&columns) {
             return Err(Error::invalid(
                 "columns",
-                format!("Ouster {name} modes have 512, 1024 or 2048 columns (0: 1024), got {columns}"),
+                format!(
+                    "Ouster {name} modes have 512, 1024 or 2048 columns (0: 1024), got {columns}"
+                ),
             ));
         }
         Ok(Self {
@@ -237,7 +245,10 @@ impl LidarModel {
             max_range_m: 40.0,
             beam_elevations_deg: None,
             range_noise_m: 0.02,
-            pattern: ScanPattern::NonRepetitive { points_per_scan: 20_000, centre_density: 2.0 },
+            pattern: ScanPattern::NonRepetitive {
+                points_per_scan: 20_000,
+                centre_density: 2.0,
+            },
             exact_rays: true,
         })
     }
@@ -253,7 +264,11 @@ impl LidarModel {
         let list: Vec<String> = modes.iter().map(usize::to_string).collect();
         Err(Error::invalid(
             "columns",
-            format!("{name} has {} columns (0: {}), got {columns}", list.join(" or "), modes[0]),
+            format!(
+                "{name} has {} columns (0: {}), got {columns}",
+                list.join(" or "),
+                modes[0]
+            ),
         ))
     }
 
@@ -267,7 +282,9 @@ impl LidarModel {
         range_noise_m: f64,
     ) -> Result<Self> {
         if elevations_deg.len() < 2
-            || elevations_deg.iter().any(|e| !e.is_finite() || e.abs() >= 90.0)
+            || elevations_deg
+                .iter()
+                .any(|e| !e.is_finite() || e.abs() >= 90.0)
             || elevations_deg.windows(2).any(|w| w[1] >= w[0])
         {
             return Err(Error::invalid(
@@ -277,7 +294,10 @@ impl LidarModel {
         }
         let noise_ok = range_noise_m.is_finite() && range_noise_m >= 0.0;
         if columns < 2 || !(range_m[0] >= 0.0 && range_m[0] < range_m[1]) || !noise_ok {
-            return Err(Error::invalid("sensor", "needs >= 2 columns, 0 <= min range < max range and noise >= 0"));
+            return Err(Error::invalid(
+                "sensor",
+                "needs >= 2 columns, 0 <= min range < max range and noise >= 0",
+            ));
         }
         Ok(Self {
             name: name.to_string(),
@@ -306,7 +326,10 @@ impl LidarModel {
             "mid360" => Self::mid360(columns),
             _ => Err(Error::invalid(
                 "sensor",
-                format!("unknown sensor `{name}`; known: {}", SENSOR_NAMES.join(", ")),
+                format!(
+                    "unknown sensor `{name}`; known: {}",
+                    SENSOR_NAMES.join(", ")
+                ),
             )),
         }
     }
@@ -320,7 +343,8 @@ impl LidarModel {
     /// Angle between neighbouring beams (rad); the mean spacing for a beam
     /// table.
     pub fn beam_spacing_rad(&self) -> f64 {
-        (self.elevation_max_deg - self.elevation_min_deg).to_radians() / (self.beams - 1).max(1) as f64
+        (self.elevation_max_deg - self.elevation_min_deg).to_radians()
+            / (self.beams - 1).max(1) as f64
     }
 
     /// Elevation angle of beam `row` (rad).
@@ -339,7 +363,11 @@ impl LidarModel {
     /// The pixels one scan samples (`beams x columns`, true = sampled), drawn
     /// from `rng`; `None` for a full pattern (every pixel, no draw).
     pub fn pattern_mask(&self, rng: &mut Rng) -> Option<Vec<bool>> {
-        let ScanPattern::NonRepetitive { points_per_scan, centre_density } = self.pattern else {
+        let ScanPattern::NonRepetitive {
+            points_per_scan,
+            centre_density,
+        } = self.pattern
+        else {
             return None;
         };
         // density per row: 1 at the top and bottom rows, `centre_density` at
@@ -431,7 +459,10 @@ pub fn level_from_sensor(world_from_sensor: &Isometry3<f64>) -> UnitQuaternion<f
 /// The pose of `G` in the world: the sensor's position and yaw only.
 pub fn world_from_gravity_aligned(world_from_sensor: &Isometry3<f64>) -> Isometry3<f64> {
     let (_, _, yaw) = world_from_sensor.rotation.euler_angles();
-    Isometry3::from_parts(world_from_sensor.translation, UnitQuaternion::from_euler_angles(0.0, 0.0, yaw))
+    Isometry3::from_parts(
+        world_from_sensor.translation,
+        UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+    )
 }
 
 /// Dense-cloud points binned on a horizontal square lattice, so a scan reads
@@ -464,7 +495,10 @@ impl SpatialIndex {
                 hi[k] = hi[k].max(f64::from(p[k]));
             }
         }
-        let dims = [((hi[0] - lo[0]) / bin_m) as usize + 1, ((hi[1] - lo[1]) / bin_m) as usize + 1];
+        let dims = [
+            ((hi[0] - lo[0]) / bin_m) as usize + 1,
+            ((hi[1] - lo[1]) / bin_m) as usize + 1,
+        ];
         let bin = |p: &[f32; 3]| {
             let ix = ((f64::from(p[0]) - lo[0]) / bin_m) as usize;
             let iy = ((f64::from(p[1]) - lo[1]) / bin_m) as usize;
@@ -484,22 +518,37 @@ impl SpatialIndex {
             xyz[fill[b] as usize] = *p;
             fill[b] += 1;
         }
-        Ok(Self { bin_m, origin: lo, dims, start, xyz })
+        Ok(Self {
+            bin_m,
+            origin: lo,
+            dims,
+            start,
+            xyz,
+        })
     }
 
     /// Calls `f` with every slice of points in bins touching the disc of
     /// `radius_m` around `(x, y)`.
     pub fn for_each_near(&self, x: f64, y: f64, radius_m: f64, mut f: impl FnMut(&[[f32; 3]])) {
-        let ix0 = (((x - radius_m - self.origin[0]) / self.bin_m).floor().max(0.0)) as usize;
-        let iy0 = (((y - radius_m - self.origin[1]) / self.bin_m).floor().max(0.0)) as usize;
-        let ix1 = (((x + radius_m - self.origin[0]) / self.bin_m).floor() as isize).min(self.dims[0] as isize - 1);
-        let iy1 = (((y + radius_m - self.origin[1]) / self.bin_m).floor() as isize).min(self.dims[1] as isize - 1);
+        let ix0 = (((x - radius_m - self.origin[0]) / self.bin_m)
+            .floor()
+            .max(0.0)) as usize;
+        let iy0 = (((y - radius_m - self.origin[1]) / self.bin_m)
+            .floor()
+            .max(0.0)) as usize;
+        let ix1 = (((x + radius_m - self.origin[0]) / self.bin_m).floor() as isize)
+            .min(self.dims[0] as isize - 1);
+        let iy1 = (((y + radius_m - self.origin[1]) / self.bin_m).floor() as isize)
+            .min(self.dims[1] as isize - 1);
         if ix1 < 0 || iy1 < 0 {
             return;
         }
         for iy in iy0..=iy1 as usize {
             let row = iy * self.dims[0];
-            let (a, b) = (self.start[row + ix0] as usize, self.start[row + ix1 as usize + 1] as usize);
+            let (a, b) = (
+                self.start[row + ix0] as usize,
+                self.start[row + ix1 as usize + 1] as usize,
+            );
             if a < b {
                 f(&self.xyz[a..b]);
             }
@@ -539,18 +588,35 @@ pub fn simulate(
     let mut best = vec![f32::INFINITY; n_pix];
     let mut best_xyz = vec![[0f32; 3]; n_pix];
     let mut splat = vec![false; n_pix];
-    let (col_rad, row_rad) = (std::f64::consts::TAU / model.columns as f64, model.beam_spacing_rad());
+    let (col_rad, row_rad) = (
+        std::f64::consts::TAU / model.columns as f64,
+        model.beam_spacing_rad(),
+    );
     // the pixel convention of the module docs: row from the elevation below
     // the top beam, column from the azimuth counted from behind
     let half_pixel_min = 0.5 * col_rad.min(row_rad);
     // a beam table projects on its fine lookup grid first, then to rows
-    let lookup = model.beam_elevations_deg.as_deref().map(LidarModel::row_lookup);
+    let lookup = model
+        .beam_elevations_deg
+        .as_deref()
+        .map(LidarModel::row_lookup);
     let (el_top, inv_row, beams_f) = match &lookup {
-        None => (model.elevation_max_deg.to_radians(), 1.0 / row_rad, model.beams as f64),
-        Some((top_deg, rows)) => (top_deg.to_radians(), 1.0 / TABLE_BIN_DEG.to_radians(), rows.len() as f64),
+        None => (
+            model.elevation_max_deg.to_radians(),
+            1.0 / row_rad,
+            model.beams as f64,
+        ),
+        Some((top_deg, rows)) => (
+            top_deg.to_radians(),
+            1.0 / TABLE_BIN_DEG.to_radians(),
+            rows.len() as f64,
+        ),
     };
     let col_scale = model.columns as f64 / std::f64::consts::TAU;
-    let (sx, sy) = (world_from_sensor.translation.x, world_from_sensor.translation.y);
+    let (sx, sy) = (
+        world_from_sensor.translation.x,
+        world_from_sensor.translation.y,
+    );
     let m = world_from_sensor.rotation.inverse().to_rotation_matrix();
     let m = m.matrix();
     let (r_min, r_max) = (model.min_range_m as f32, model.max_range_m as f32);
@@ -582,12 +648,19 @@ pub fn simulate(
             let columns = model.columns as u32;
             for q in projected.iter_mut().filter(|q| q.pixel != u32::MAX) {
                 let row = rows[(q.pixel / columns) as usize];
-                let seen = row != u32::MAX && (!model.exact_rays || {
-                    let [x, y, z] = q.xyz;
-                    let dev = (f64::from(z).atan2(f64::from(x).hypot(f64::from(y))) - model.beam_elevation_rad(row as usize)).abs();
-                    dev * f64::from(q.range_m) <= point_spacing_m * f64::from(patch_scale(z))
-                });
-                q.pixel = if seen { row * columns + q.pixel % columns } else { u32::MAX };
+                let seen = row != u32::MAX
+                    && (!model.exact_rays || {
+                        let [x, y, z] = q.xyz;
+                        let dev = (f64::from(z).atan2(f64::from(x).hypot(f64::from(y)))
+                            - model.beam_elevation_rad(row as usize))
+                        .abs();
+                        dev * f64::from(q.range_m) <= point_spacing_m * f64::from(patch_scale(z))
+                    });
+                q.pixel = if seen {
+                    row * columns + q.pixel % columns
+                } else {
+                    u32::MAX
+                };
             }
         }
         for q in &projected {
@@ -605,12 +678,22 @@ pub fn simulate(
             // the patch's angular half-width, in pixels; dense scans (and the
             // procedural environments) sample high walls and ceilings more
             // coarsely than the ground, so points above the sensor splat wider
-            let spacing = point_spacing_m * if z > 1.0 { 4.0 } else if z > 0.0 { 2.0 } else { 1.0 };
+            let spacing = point_spacing_m
+                * if z > 1.0 {
+                    4.0
+                } else if z > 0.0 {
+                    2.0
+                } else {
+                    1.0
+                };
             let half = 0.5 * spacing / f64::from(r);
             if half <= half_pixel_min {
                 continue; // covers no neighbour: the common, far case
             }
-            let (hc, hr) = ((half / col_rad - 0.5).ceil().max(0.0) as isize, (half / row_rad - 0.5).ceil().max(0.0) as isize);
+            let (hc, hr) = (
+                (half / col_rad - 0.5).ceil().max(0.0) as isize,
+                (half / row_rad - 0.5).ceil().max(0.0) as isize,
+            );
             for dr in -hr.min(2)..=hr.min(2) {
                 let rr = row as isize + dr;
                 if rr < 0 || rr >= model.beams as isize {
@@ -642,7 +725,10 @@ pub fn simulate(
             ];
         }
     }
-    let range_m: Vec<f32> = best.iter().map(|&r| if r.is_finite() { r } else { 0.0 }).collect();
+    let range_m: Vec<f32> = best
+        .iter()
+        .map(|&r| if r.is_finite() { r } else { 0.0 })
+        .collect();
     let mut scan = Scan {
         beams: model.beams,
         columns: model.columns,
@@ -750,7 +836,11 @@ impl Projector {
             let r = (horiz * horiz + z * z).sqrt();
             let row_f = (self.el_top - fast_atan2_f32(z, horiz)) * self.inv_row + 0.5;
             let col = ((std::f32::consts::PI - fast_atan2_f32(y, x)) * self.col_scale) as u32;
-            let col = if col >= self.columns { col - self.columns } else { col };
+            let col = if col >= self.columns {
+                col - self.columns
+            } else {
+                col
+            };
             let ok = wx * wx + wy * wy <= self.r2_crop
                 && r >= self.r_range[0]
                 && r <= self.r_range[1]
@@ -759,7 +849,10 @@ impl Projector {
             let row = row_f as u32;
             // the point's distance from its beam's ray (m), within its patch's
             // reach (one point spacing: dense clouds are sampled irregularly)
-            let ok = ok && (!EXACT || ((row_f - row as f32) - 0.5).abs() * self.row_rad * r <= self.spacing_m * patch_scale(z));
+            let ok = ok
+                && (!EXACT
+                    || ((row_f - row as f32) - 0.5).abs() * self.row_rad * r
+                        <= self.spacing_m * patch_scale(z));
             let pixel = row * self.columns + col;
             *o = Projected {
                 pixel: if ok { pixel } else { u32::MAX },
@@ -785,8 +878,15 @@ fn fast_atan2_f32(y: f32, x: f32) -> f32 {
             + s * (-0.333_331_45
                 + s * (0.199_935_51
                     + s * (-0.142_089
-                        + s * (0.106_562_64 + s * (-0.075_289_64 + s * (0.042_909_614 + s * (-0.016_165_737 + s * 0.002_866_225_7))))))));
-    r = if ay > ax { std::f32::consts::FRAC_PI_2 - r } else { r };
+                        + s * (0.106_562_64
+                            + s * (-0.075_289_64
+                                + s * (0.042_909_614
+                                    + s * (-0.016_165_737 + s * 0.002_866_225_7))))))));
+    r = if ay > ax {
+        std::f32::consts::FRAC_PI_2 - r
+    } else {
+        r
+    };
     r = if x < 0.0 { std::f32::consts::PI - r } else { r };
     if y < 0.0 { -r } else { r }
 }
@@ -833,10 +933,16 @@ mod tests {
         for (b, &row) in rows.iter().enumerate() {
             let el = top - b as f64 * bin;
             // nearest beam, none more than half a gap outside the outer beams
-            let nearest = (0..table.len()).min_by(|&i, &j| (table[i] - el).abs().total_cmp(&(table[j] - el).abs())).unwrap_or(0);
+            let nearest = (0..table.len())
+                .min_by(|&i, &j| (table[i] - el).abs().total_cmp(&(table[j] - el).abs()))
+                .unwrap_or(0);
             if el < -9.0 {
                 assert_eq!(row, u32::MAX, "{el}");
-            } else if (el - 7.0).abs() > bin && (el - 3.0).abs() > bin && (el - 1.0).abs() > bin && (el + 3.0).abs() > bin {
+            } else if (el - 7.0).abs() > bin
+                && (el - 3.0).abs() > bin
+                && (el - 1.0).abs() > bin
+                && (el + 3.0).abs() > bin
+            {
                 assert_eq!(row as usize, nearest, "{el}");
             }
         }
@@ -850,7 +956,8 @@ mod tests {
             for r in [0.01, 1.0, 50.0] {
                 let (y, x) = (r * a.sin(), r * a.cos());
                 let d = f64::from(super::fast_atan2_f32(y as f32, x as f32)) - y.atan2(x);
-                let d = (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+                let d = (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                    - std::f64::consts::PI;
                 assert!(d.abs() < 1e-6, "{a}: {d}");
             }
         }

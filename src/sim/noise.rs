@@ -31,11 +31,11 @@
 //! direction. Ranges that noise pushes below the sensor's minimum are dropped
 //! (as a real sensor reports nothing there), and counted.
 
-use crate::sim::lidar::{LidarModel, Scan};
+use crate::error::{Error, Result};
 #[cfg(doc)]
 use crate::sim::lidar::ScanPattern;
+use crate::sim::lidar::{LidarModel, Scan};
 use crate::sim::rng::Rng;
-use crate::error::{Error, Result};
 use nalgebra::UnitQuaternion;
 use serde::{Deserialize, Serialize};
 
@@ -113,21 +113,40 @@ impl NoiseConfig {
             ("sensor_noise_p", self.sensor_noise_p),
         ] {
             if !(0.0..=1.0).contains(&p) {
-                return Err(Error::invalid(format!("noise.{name}"), format!("is a probability, got {p}")));
+                return Err(Error::invalid(
+                    format!("noise.{name}"),
+                    format!("is a probability, got {p}"),
+                ));
             }
         }
-        for (name, [lo, hi]) in [("ceiling_dz_max_m", self.ceiling_dz_max_m), ("range_noise_m", self.range_noise_m)] {
+        for (name, [lo, hi]) in [
+            ("ceiling_dz_max_m", self.ceiling_dz_max_m),
+            ("range_noise_m", self.range_noise_m),
+        ] {
             if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && lo <= hi) {
-                return Err(Error::invalid(format!("noise.{name}"), format!("must be [lo, hi] with 0 <= lo <= hi, got [{lo}, {hi}]")));
+                return Err(Error::invalid(
+                    format!("noise.{name}"),
+                    format!("must be [lo, hi] with 0 <= lo <= hi, got [{lo}, {hi}]"),
+                ));
             }
         }
-        if self.salt_pepper_r_max_m.is_nan() || self.salt_pepper_r_max_m <= 0.0 || self.range_noise_c_m.is_nan() || self.range_noise_c_m < 0.0 {
-            return Err(Error::invalid("noise", "salt_pepper_r_max_m must be > 0 and range_noise_c_m >= 0"));
+        if self.salt_pepper_r_max_m.is_nan()
+            || self.salt_pepper_r_max_m <= 0.0
+            || self.range_noise_c_m.is_nan()
+            || self.range_noise_c_m < 0.0
+        {
+            return Err(Error::invalid(
+                "noise",
+                "salt_pepper_r_max_m must be > 0 and range_noise_c_m >= 0",
+            ));
         }
         if !(self.sensor_noise_reference_m >= 0.0 && self.sensor_noise_reference_m.is_finite()) {
             return Err(Error::invalid(
                 "noise.sensor_noise_reference_m",
-                format!("must be a finite stddev >= 0 m, got {}", self.sensor_noise_reference_m),
+                format!(
+                    "must be a finite stddev >= 0 m, got {}",
+                    self.sensor_noise_reference_m
+                ),
             ));
         }
         Ok(())
@@ -170,7 +189,8 @@ impl RobotMask {
         let deg = |v: f64| v.to_radians();
         // smallest angular distance between two azimuths
         let near = |a: f64, centre_deg: f64, half_deg: f64| {
-            let d = (a - deg(centre_deg) + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+            let d = (a - deg(centre_deg) + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI;
             d.abs() <= deg(half_deg)
         };
         match self {
@@ -179,11 +199,19 @@ impl RobotMask {
             }
             RobotMask::SpotPayloadTop => {
                 (elevation < deg(-25.0) && (near(azimuth, 0.0, 50.0) || near(azimuth, 180.0, 50.0)))
-                    || (elevation < deg(-15.0) && [45.0, -45.0, 135.0, -135.0].iter().any(|&c| near(azimuth, c, 10.0)))
+                    || (elevation < deg(-15.0)
+                        && [45.0, -45.0, 135.0, -135.0]
+                            .iter()
+                            .any(|&c| near(azimuth, c, 10.0)))
             }
-            RobotMask::AlienGoTop => elevation < deg(-32.0) || (elevation < deg(-5.0) && near(azimuth, 180.0, 40.0)),
+            RobotMask::AlienGoTop => {
+                elevation < deg(-32.0) || (elevation < deg(-5.0) && near(azimuth, 180.0, 40.0))
+            }
             RobotMask::CagedPayload => {
-                elevation < deg(-20.0) || [30.0, -30.0, 150.0, -150.0].iter().any(|&c| near(azimuth, c, 1.5))
+                elevation < deg(-20.0)
+                    || [30.0, -30.0, 150.0, -150.0]
+                        .iter()
+                        .any(|&c| near(azimuth, c, 1.5))
             }
         }
     }
@@ -273,7 +301,9 @@ pub fn apply(
         let (r20, r21, r22) = (row_z[(2, 0)], row_z[(2, 1)], row_z[(2, 2)]);
         for i in 0..scan.range_m.len() {
             let p = scan.xyz_sensor[i];
-            if scan.range_m[i] > 0.0 && r20 * f64::from(p[0]) + r21 * f64::from(p[1]) + r22 * f64::from(p[2]) > dz {
+            if scan.range_m[i] > 0.0
+                && r20 * f64::from(p[0]) + r21 * f64::from(p[1]) + r22 * f64::from(p[2]) > dz
+            {
                 drop(scan, i);
                 rep.ceiling_removed += 1;
             }
@@ -293,11 +323,15 @@ pub fn apply(
     // 3. salt and pepper, 4. range noise: both move returns along their rays
     let salt = rng.chance(cfg.salt_pepper_p);
     rep.salt_pepper = salt;
-    let slope = rng.chance(cfg.range_noise_p).then(|| rng.range(cfg.range_noise_m[0], cfg.range_noise_m[1]));
+    let slope = rng
+        .chance(cfg.range_noise_p)
+        .then(|| rng.range(cfg.range_noise_m[0], cfg.range_noise_m[1]));
     rep.range_noise_m = slope;
     // 5. the sensor's own noise beyond the reference stage 4 stands for; no
     // draw at all where there is none (Ouster: the paper's pipeline exactly)
-    let excess = (model.range_noise_m.powi(2) - cfg.sensor_noise_reference_m.powi(2)).max(0.0).sqrt();
+    let excess = (model.range_noise_m.powi(2) - cfg.sensor_noise_reference_m.powi(2))
+        .max(0.0)
+        .sqrt();
     let sensor_sigma = (excess > 0.0 && rng.chance(cfg.sensor_noise_p)).then_some(excess);
     rep.sensor_noise_m = sensor_sigma;
     for i in 0..scan.range_m.len() {

@@ -45,7 +45,10 @@ pub fn to_bytes(
 ) -> Result<Vec<u8>> {
     let k = samples.len();
     if sensor_ids.len() != k {
-        return Err(Error::invalid("sensor_ids", format!("need one per sample: {k}, got {}", sensor_ids.len())));
+        return Err(Error::invalid(
+            "sensor_ids",
+            format!("need one per sample: {k}, got {}", sensor_ids.len()),
+        ));
     }
     let n = grid.cells_per_side;
     let mut points = Vec::new();
@@ -66,27 +69,74 @@ pub fn to_bytes(
         pose.extend_from_slice(&[t.x, t.y, t.z, q.x, q.y, q.z, q.w]);
     }
     let mut buffers = vec![
-        ("points", Dtype::F32, vec![offsets[k] as usize, 3], bytes_of(&points, f32::to_le_bytes)),
-        ("point_offsets", Dtype::I64, vec![k + 1], bytes_of(&offsets, i64::to_le_bytes)),
-        ("label_mean", Dtype::F32, vec![k, FEATURE_COUNT, n, n], bytes_of(&label_mean, f32::to_le_bytes)),
+        (
+            "points",
+            Dtype::F32,
+            vec![offsets[k] as usize, 3],
+            bytes_of(&points, f32::to_le_bytes),
+        ),
+        (
+            "point_offsets",
+            Dtype::I64,
+            vec![k + 1],
+            bytes_of(&offsets, i64::to_le_bytes),
+        ),
+        (
+            "label_mean",
+            Dtype::F32,
+            vec![k, FEATURE_COUNT, n, n],
+            bytes_of(&label_mean, f32::to_le_bytes),
+        ),
         ("label_mask", Dtype::U8, vec![k, n, n], label_mask),
         ("input_observed", Dtype::U8, vec![k, n, n], observed),
-        ("pose", Dtype::F64, vec![k, 7], bytes_of(&pose, f64::to_le_bytes)),
-        ("env_id", Dtype::I32, vec![k], bytes_of(&vec![env_id; k], i32::to_le_bytes)),
-        ("sensor_height_m", Dtype::F32, vec![k], bytes_of(&heights, f32::to_le_bytes)),
-        ("sensor_id", Dtype::I32, vec![k], bytes_of(sensor_ids, i32::to_le_bytes)),
+        (
+            "pose",
+            Dtype::F64,
+            vec![k, 7],
+            bytes_of(&pose, f64::to_le_bytes),
+        ),
+        (
+            "env_id",
+            Dtype::I32,
+            vec![k],
+            bytes_of(&vec![env_id; k], i32::to_le_bytes),
+        ),
+        (
+            "sensor_height_m",
+            Dtype::F32,
+            vec![k],
+            bytes_of(&heights, f32::to_le_bytes),
+        ),
+        (
+            "sensor_id",
+            Dtype::I32,
+            vec![k],
+            bytes_of(sensor_ids, i32::to_le_bytes),
+        ),
     ];
     if let Some(b) = baselines {
         if b.len() != k || b.iter().any(|m| m.len() != FEATURE_COUNT * n * n) {
-            return Err(Error::invalid("baselines", format!("need {k} maps of {} values", FEATURE_COUNT * n * n)));
+            return Err(Error::invalid(
+                "baselines",
+                format!("need {k} maps of {} values", FEATURE_COUNT * n * n),
+            ));
         }
         let flat: Vec<f32> = b.iter().flatten().copied().collect();
-        buffers.push(("baseline_mean", Dtype::F32, vec![k, FEATURE_COUNT, n, n], bytes_of(&flat, f32::to_le_bytes)));
+        buffers.push((
+            "baseline_mean",
+            Dtype::F32,
+            vec![k, FEATURE_COUNT, n, n],
+            bytes_of(&flat, f32::to_le_bytes),
+        ));
     }
-    let bad = |e: safetensors::SafeTensorError| Error::invalid("shard", format!("cannot serialise: {e}"));
+    let bad =
+        |e: safetensors::SafeTensorError| Error::invalid("shard", format!("cannot serialise: {e}"));
     let mut views = Vec::new();
     for (name, dtype, shape, data) in &buffers {
-        views.push((name.to_string(), TensorView::new(*dtype, shape.clone(), data).map_err(bad)?));
+        views.push((
+            name.to_string(),
+            TensorView::new(*dtype, shape.clone(), data).map_err(bad)?,
+        ));
     }
     let meta = serde_json::json!({
         "format_version": SHARD_FORMAT_VERSION,

@@ -37,7 +37,10 @@ impl Walker {
         let env = Prepared::new(&env_cloud, &params)?;
         let cells = env.pose_cells(Split::All, &params);
         if cells.is_empty() {
-            return Err(Error::invalid("environment", "has no free space for the robot"));
+            return Err(Error::invalid(
+                "environment",
+                "has no free space for the robot",
+            ));
         }
         let mut rng = Rng::new(seed ^ 0x5eed);
         let g = env.truth.grid;
@@ -57,12 +60,15 @@ impl Walker {
 
     fn free_at(&self, xy: [f64; 2]) -> bool {
         let g = &self.env.truth.grid;
-        g.cell_of(xy[0], xy[1]).is_some_and(|(r, c)| self.env.free[g.index(r, c)])
+        g.cell_of(xy[0], xy[1])
+            .is_some_and(|(r, c)| self.env.free[g.index(r, c)])
     }
 
     fn terrain_at(&self, xy: [f64; 2]) -> f64 {
         let g = &self.env.truth.grid;
-        g.cell_of(xy[0], xy[1]).map_or(0.0, |(r, c)| f64::from(self.env.truth.layer(Feature::Terrain)[g.index(r, c)]))
+        g.cell_of(xy[0], xy[1]).map_or(0.0, |(r, c)| {
+            f64::from(self.env.truth.layer(Feature::Terrain)[g.index(r, c)])
+        })
     }
 
     /// Moves one step (turning away from obstacles) and returns the sensor's
@@ -70,9 +76,13 @@ impl Walker {
     pub fn step(&mut self) -> (Isometry3<f64>, Vec<[f32; 3]>) {
         for attempt in 0..12 {
             if attempt > 0 || self.rng.uniform() < 0.05 {
-                self.heading_rad += self.rng.range(0.5, 2.5) * if self.rng.uniform() < 0.5 { -1.0 } else { 1.0 };
+                self.heading_rad +=
+                    self.rng.range(0.5, 2.5) * if self.rng.uniform() < 0.5 { -1.0 } else { 1.0 };
             }
-            let next = [self.xy_m[0] + self.step_m * self.heading_rad.cos(), self.xy_m[1] + self.step_m * self.heading_rad.sin()];
+            let next = [
+                self.xy_m[0] + self.step_m * self.heading_rad.cos(),
+                self.xy_m[1] + self.step_m * self.heading_rad.sin(),
+            ];
             if self.free_at(next) {
                 self.xy_m = next;
                 break;
@@ -84,7 +94,13 @@ impl Walker {
             UnitQuaternion::from_euler_angles(0.0, 0.0, self.heading_rad),
         );
         let crop_m = 0.5 * 7.0 * std::f64::consts::SQRT_2 + 0.5;
-        let mut scan = lidar::simulate(&self.model, &self.env.index, &pose, crop_m, self.env.point_spacing_m);
+        let mut scan = lidar::simulate(
+            &self.model,
+            &self.env.index,
+            &pose,
+            crop_m,
+            self.env.point_spacing_m,
+        );
         let level = lidar::level_from_sensor(&pose);
         noise::apply(&self.noise, &self.model, &mut scan, &level, &mut self.rng);
         let points = scan.to_gravity_aligned(&pose).xyz;

@@ -4,11 +4,16 @@ use crate::it::common::real_data;
 use std::process::Command;
 
 fn unrealnet(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_unrealnet")).args(args).output().expect("run unrealnet")
+    Command::new(env!("CARGO_BIN_EXE_unrealnet"))
+        .args(args)
+        .output()
+        .expect("run unrealnet")
 }
 
 fn png_size(path: &std::path::Path) -> (u32, u32) {
-    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).expect("png")));
+    let decoder = png::Decoder::new(std::io::BufReader::new(
+        std::fs::File::open(path).expect("png"),
+    ));
     let reader = decoder.read_info().expect("valid png");
     let info = reader.info();
     (info.width, info.height)
@@ -20,17 +25,40 @@ fn features_then_traversability_on_the_real_ouster_frame() {
     let feat = dir.path().join("f");
     let cloud = real_data("ouster_os1_128_seq/frame0.bin");
     let out = unrealnet(&[
-        "features", "--cloud", cloud.to_str().unwrap(), "--extent-m", "20", "--cell-m", "0.1",
-        "--out", feat.to_str().unwrap(),
+        "features",
+        "--cloud",
+        cloud.to_str().unwrap(),
+        "--extent-m",
+        "20",
+        "--cell-m",
+        "0.1",
+        "--out",
+        feat.to_str().unwrap(),
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let json: serde_json::Value =
         serde_json::from_slice(&std::fs::read(feat.join("features.json")).unwrap()).unwrap();
     assert_eq!(json["grid"]["cells_per_side"], 200);
     assert!(json["observed_cells"].as_u64().unwrap() > 5000);
-    for name in ["terrain", "elevation", "step", "local_slope", "local_rough", "slope", "rough"] {
+    for name in [
+        "terrain",
+        "elevation",
+        "step",
+        "local_slope",
+        "local_rough",
+        "slope",
+        "rough",
+    ] {
         let f = &json["features"][name];
-        let (min, med, max) = (f["min"].as_f64().unwrap(), f["median"].as_f64().unwrap(), f["max"].as_f64().unwrap());
+        let (min, med, max) = (
+            f["min"].as_f64().unwrap(),
+            f["median"].as_f64().unwrap(),
+            f["max"].as_f64().unwrap(),
+        );
         assert!(min <= med && med <= max, "{name}: {min} {med} {max}");
         assert_eq!(png_size(&feat.join(format!("{name}.png"))), (400, 400));
     }
@@ -42,10 +70,23 @@ fn features_then_traversability_on_the_real_ouster_frame() {
     // --threads 1 (the default is every core) gives the same map
     let one = dir.path().join("f1");
     let out = unrealnet(&[
-        "features", "--cloud", cloud.to_str().unwrap(), "--extent-m", "20", "--cell-m", "0.1",
-        "--threads", "1", "--out", one.to_str().unwrap(),
+        "features",
+        "--cloud",
+        cloud.to_str().unwrap(),
+        "--extent-m",
+        "20",
+        "--cell-m",
+        "0.1",
+        "--threads",
+        "1",
+        "--out",
+        one.to_str().unwrap(),
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let json1: serde_json::Value =
         serde_json::from_slice(&std::fs::read(one.join("features.json")).unwrap()).unwrap();
     assert_eq!(json1["threads"], 1);
@@ -56,20 +97,38 @@ fn features_then_traversability_on_the_real_ouster_frame() {
     let trav = dir.path().join("t");
     for robot in ["spot", "aliengo"] {
         let out = unrealnet(&[
-            "traversability", "--features", feat.to_str().unwrap(), "--robot", robot, "--risk", "0.3",
-            "--out", trav.to_str().unwrap(),
+            "traversability",
+            "--features",
+            feat.to_str().unwrap(),
+            "--robot",
+            robot,
+            "--risk",
+            "0.3",
+            "--out",
+            trav.to_str().unwrap(),
         ]);
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let t: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(trav.join("traversability.json")).unwrap()).unwrap();
+            serde_json::from_slice(&std::fs::read(trav.join("traversability.json")).unwrap())
+                .unwrap();
         assert_eq!(t["robot"]["name"], robot);
         assert_eq!(t["risk_tolerance"], 0.3);
         let costs = t["nav2_costs"].as_array().unwrap();
         assert_eq!(costs.len(), 40_000);
         let unknown = costs.iter().filter(|c| c.as_u64() == Some(255)).count() as u64;
         assert_eq!(unknown, t["cells"]["unknown"].as_u64().unwrap());
-        assert!(t["cells"]["free"].as_u64().unwrap() > 1000, "a street is mostly walkable");
-        assert!(t["cells"]["lethal"].as_u64().unwrap() > 100, "cars, kerbs and walls are not");
+        assert!(
+            t["cells"]["free"].as_u64().unwrap() > 1000,
+            "a street is mostly walkable"
+        );
+        assert!(
+            t["cells"]["lethal"].as_u64().unwrap() > 100,
+            "cars, kerbs and walls are not"
+        );
         assert_eq!(png_size(&trav.join("nav2_costs.png")), (400, 400));
     }
 }
@@ -78,26 +137,58 @@ fn features_then_traversability_on_the_real_ouster_frame() {
 fn bad_input_gets_a_one_line_error_naming_the_problem() {
     let dir = tempfile::tempdir().unwrap();
     let missing = dir.path().join("nope.pcd");
-    let out = unrealnet(&["features", "--cloud", missing.to_str().unwrap(), "--out", dir.path().to_str().unwrap()]);
+    let out = unrealnet(&[
+        "features",
+        "--cloud",
+        missing.to_str().unwrap(),
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("nope.pcd"), "{err}");
 
-    let out = unrealnet(&["features", "--cloud", "x.bin", "--cell-m", "0.03", "--out", "o"]);
+    let out = unrealnet(&[
+        "features", "--cloud", "x.bin", "--cell-m", "0.03", "--out", "o",
+    ]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("extent_m"), "{err}");
 
-    let out = unrealnet(&["traversability", "--features", dir.path().to_str().unwrap(), "--robot", "hexapod", "--out", "o"]);
+    let out = unrealnet(&[
+        "traversability",
+        "--features",
+        dir.path().to_str().unwrap(),
+        "--robot",
+        "hexapod",
+        "--out",
+        "o",
+    ]);
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("hexapod") && err.contains("presets"), "{err}");
+    assert!(
+        !out.status.success() && err.contains("hexapod") && err.contains("presets"),
+        "{err}"
+    );
 
     let room = real_data("pcl_room_scan1.bin");
     let out_dir = dir.path().join("dg");
-    for (z, says) in [("--env-max-z-m=NaN", "finite"), ("--env-max-z-m=-5", "no point of the environment")] {
+    for (z, says) in [
+        ("--env-max-z-m=NaN", "finite"),
+        ("--env-max-z-m=-5", "no point of the environment"),
+    ] {
         let out = unrealnet(&[
-            "datagen", "--env", room.to_str().unwrap(), "--samples", "1", z, "--out", out_dir.to_str().unwrap(),
+            "datagen",
+            "--env",
+            room.to_str().unwrap(),
+            "--samples",
+            "1",
+            z,
+            "--out",
+            out_dir.to_str().unwrap(),
         ]);
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(!out.status.success() && err.contains("env_max_z_m") && err.contains(says), "{err}");
+        assert!(
+            !out.status.success() && err.contains("env_max_z_m") && err.contains(says),
+            "{err}"
+        );
     }
 }

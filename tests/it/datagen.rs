@@ -5,9 +5,25 @@ use std::process::Command;
 fn datagen(out: &std::path::Path, seed: &str, threads: &str) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_unrealnet"))
         .args([
-            "datagen", "--env", "procedural:1", "--env-size-m", "12", "--env-spacing-m", "0.02",
-            "--samples", "6", "--shard-size", "4", "--seed", seed, "--columns", "512", "--threads", threads,
-            "--out", out.to_str().unwrap(),
+            "datagen",
+            "--env",
+            "procedural:1",
+            "--env-size-m",
+            "12",
+            "--env-spacing-m",
+            "0.02",
+            "--samples",
+            "6",
+            "--shard-size",
+            "4",
+            "--seed",
+            seed,
+            "--columns",
+            "512",
+            "--threads",
+            threads,
+            "--out",
+            out.to_str().unwrap(),
         ])
         .output()
         .expect("run unrealnet")
@@ -16,7 +32,11 @@ fn datagen(out: &std::path::Path, seed: &str, threads: &str) -> std::process::Ou
 #[test]
 fn same_arguments_give_the_same_shard_bytes_whatever_the_threads() {
     let dir = tempfile::tempdir().unwrap();
-    let (a, b, c) = (dir.path().join("a"), dir.path().join("b"), dir.path().join("c"));
+    let (a, b, c) = (
+        dir.path().join("a"),
+        dir.path().join("b"),
+        dir.path().join("c"),
+    );
     for (out, seed, threads) in [(&a, "3", "1"), (&b, "3", "2"), (&c, "4", "2")] {
         let o = datagen(out, seed, threads);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -28,7 +48,11 @@ fn same_arguments_give_the_same_shard_bytes_whatever_the_threads() {
     assert_eq!(manifest["noise"]["salt_pepper_keep_p"], 0.999);
     assert_eq!(manifest["sensor"]["name"], "os1-64");
     for shard in ["shard-00000.safetensors", "shard-00001.safetensors"] {
-        let (x, y, z) = (std::fs::read(a.join(shard)).unwrap(), std::fs::read(b.join(shard)).unwrap(), std::fs::read(c.join(shard)).unwrap());
+        let (x, y, z) = (
+            std::fs::read(a.join(shard)).unwrap(),
+            std::fs::read(b.join(shard)).unwrap(),
+            std::fs::read(c.join(shard)).unwrap(),
+        );
         assert!(x == y, "{shard} differs between 1 and 2 threads");
         assert!(x != z, "{shard} is the same for another seed");
     }
@@ -47,9 +71,20 @@ fn same_arguments_give_the_same_shard_bytes_whatever_the_threads() {
 #[test]
 fn bad_environments_are_refused_by_name() {
     let dir = tempfile::tempdir().unwrap();
-    for (env, needle) in [("procedural:abc", "integer seed"), ("/nonexistent/site.e57", "site.e57")] {
+    for (env, needle) in [
+        ("procedural:abc", "integer seed"),
+        ("/nonexistent/site.e57", "site.e57"),
+    ] {
         let o = Command::new(env!("CARGO_BIN_EXE_unrealnet"))
-            .args(["datagen", "--env", env, "--samples", "1", "--out", dir.path().to_str().unwrap()])
+            .args([
+                "datagen",
+                "--env",
+                env,
+                "--samples",
+                "1",
+                "--out",
+                dir.path().to_str().unwrap(),
+            ])
             .output()
             .unwrap();
         let err = String::from_utf8_lossy(&o.stderr);

@@ -19,8 +19,17 @@ fn features(cloud: &PointCloud, grid: &GridSpec) -> unrealnet::core::feature_map
 fn default_features(
     cloud: &PointCloud,
     grid: &GridSpec,
-) -> (unrealnet::core::feature_map::FeatureMap, unrealnet::core::features::MappingStats) {
-    compute_features(cloud, &Isometry3::identity(), grid, &MappingParams::default()).unwrap()
+) -> (
+    unrealnet::core::feature_map::FeatureMap,
+    unrealnet::core::features::MappingStats,
+) {
+    compute_features(
+        cloud,
+        &Isometry3::identity(),
+        grid,
+        &MappingParams::default(),
+    )
+    .unwrap()
 }
 
 #[test]
@@ -240,7 +249,12 @@ fn real_ouster_frame_finds_the_street_at_one_height_with_low_slope() {
 
 /// Slope and roughness of one cell by brute force: every elevation cell whose
 /// centre lies within `radius_m`, its covariance and nalgebra's eigen-solver.
-fn brute_force_fit(map: &unrealnet::core::feature_map::FeatureMap, r: usize, c: usize, radius_m: f64) -> Option<(f64, f64)> {
+fn brute_force_fit(
+    map: &unrealnet::core::feature_map::FeatureMap,
+    r: usize,
+    c: usize,
+    radius_m: f64,
+) -> Option<(f64, f64)> {
     let g = &map.grid;
     let elevation = map.layer(Feature::Elevation);
     let centre = g.cell_centre(r, c);
@@ -259,24 +273,38 @@ fn brute_force_fit(map: &unrealnet::core::feature_map::FeatureMap, r: usize, c: 
     }
     let n = pts.len() as f64;
     let mean = pts.iter().sum::<nalgebra::Vector3<f64>>() / n;
-    let cov = pts.iter().map(|p| (p - mean) * (p - mean).transpose()).sum::<nalgebra::Matrix3<f64>>() / n;
+    let cov = pts
+        .iter()
+        .map(|p| (p - mean) * (p - mean).transpose())
+        .sum::<nalgebra::Matrix3<f64>>()
+        / n;
     let eig = nalgebra::SymmetricEigen::new(cov);
     let k = eig.eigenvalues.imin();
     let nz = eig.eigenvectors.column(k)[2].abs().min(1.0);
-    Some((nz.acos(), (eig.eigenvalues[k].max(0.0) * n / (n - 1.0)).sqrt()))
+    Some((
+        nz.acos(),
+        (eig.eigenvalues[k].max(0.0) * n / (n - 1.0)).sqrt(),
+    ))
 }
 
 #[test]
 fn threaded_and_vectorised_fits_equal_a_brute_force_fit_on_the_real_frame() {
-    let cloud = unrealnet::io::read_cloud(&real_data("ouster_os1_128_seq/frame0.bin"), None).expect("real frame");
+    let cloud = unrealnet::io::read_cloud(&real_data("ouster_os1_128_seq/frame0.bin"), None)
+        .expect("real frame");
     let grid = GridSpec::new(20.0, 0.1).unwrap();
     let params = MappingParams::default();
     let (one, stats1) = compute_features(&cloud, &Isometry3::identity(), &grid, &params).unwrap();
     for threads in [2, 3, 7] {
-        let (many, stats) = compute_features_threaded(&cloud, &Isometry3::identity(), &grid, &params, threads).unwrap();
+        let (many, stats) =
+            compute_features_threaded(&cloud, &Isometry3::identity(), &grid, &params, threads)
+                .unwrap();
         assert_eq!(stats, stats1, "{threads} threads");
         assert_eq!(many.observed, one.observed, "{threads} threads");
-        let same = one.mean.iter().zip(&many.mean).all(|(a, b)| a.to_bits() == b.to_bits());
+        let same = one
+            .mean
+            .iter()
+            .zip(&many.mean)
+            .all(|(a, b)| a.to_bits() == b.to_bits());
         assert!(same, "{threads} threads changed a value");
     }
     // every 7th observed cell, the grid's edge rows and columns included
@@ -290,19 +318,32 @@ fn threaded_and_vectorised_fits_equal_a_brute_force_fit_on_the_real_frame() {
                 continue;
             }
             for (radius, slope, rough) in [
-                (params.foothold_radius_m, Feature::LocalSlope, Feature::LocalRough),
+                (
+                    params.foothold_radius_m,
+                    Feature::LocalSlope,
+                    Feature::LocalRough,
+                ),
                 (params.footprint_radius_m, Feature::Slope, Feature::Rough),
             ] {
                 let (s, k) = (one.layer(slope)[i], one.layer(rough)[i]);
                 match brute_force_fit(&one, r, c, radius) {
                     Some((want_s, want_k)) if s.is_finite() => {
-                        assert!((f64::from(s) - want_s).abs() < 2e-3, "slope at ({r}, {c}) r={radius}: {s} vs {want_s}");
-                        assert!((f64::from(k) - want_k).abs() < 1e-4, "rough at ({r}, {c}) r={radius}: {k} vs {want_k}");
+                        assert!(
+                            (f64::from(s) - want_s).abs() < 2e-3,
+                            "slope at ({r}, {c}) r={radius}: {s} vs {want_s}"
+                        );
+                        assert!(
+                            (f64::from(k) - want_k).abs() < 1e-4,
+                            "rough at ({r}, {c}) r={radius}: {k} vs {want_k}"
+                        );
                         checked += 1;
                     }
                     // collinear discs: no plane, NaN
                     Some((_, want_k)) => assert!(want_k < 1e-3 || s.is_nan(), "({r}, {c}): {s}"),
-                    None => assert!(s.is_nan(), "({r}, {c}) r={radius}: fitted {s} with fewer than 3 cells"),
+                    None => assert!(
+                        s.is_nan(),
+                        "({r}, {c}) r={radius}: fitted {s} with fewer than 3 cells"
+                    ),
                 }
             }
         }

@@ -58,19 +58,31 @@ fn correlated_errors_floor_the_fused_variance_at_rho_times_the_prediction() {
     // stddev stops at sqrt(0.5) * 0.1 and the mean is unchanged.
     let grid = GridSpec::new(1.0, 0.05).unwrap();
     let mut fused = FusedMap::new(grid).unwrap();
-    assert_eq!(fused.error_correlation(), unrealnet::core::fusion::DEFAULT_ERROR_CORRELATION);
+    assert_eq!(
+        fused.error_correlation(),
+        unrealnet::core::fusion::DEFAULT_ERROR_CORRELATION
+    );
     fused.set_error_correlation(0.5).unwrap();
     for _ in 0..50 {
-        fused.fuse(&prediction(grid, 0.3, 0.1), &Isometry3::identity()).unwrap();
+        fused
+            .fuse(&prediction(grid, 0.3, 0.1), &Isometry3::identity())
+            .unwrap();
     }
     let (m, s) = fused.value_at(Feature::Terrain, [0.0, 0.0]).unwrap();
     assert!((m - 0.3).abs() < 1e-5, "{m}");
     assert!((s - 0.5f32.sqrt() * 0.1).abs() < 1e-5, "{s}");
     // a much surer prediction still lowers it, to its own floor
-    fused.fuse(&prediction(grid, 0.3, 0.01), &Isometry3::identity()).unwrap();
+    fused
+        .fuse(&prediction(grid, 0.3, 0.01), &Isometry3::identity())
+        .unwrap();
     let (_, s2) = fused.value_at(Feature::Terrain, [0.0, 0.0]).unwrap();
-    assert!((s2 - 0.5f32.sqrt() * 0.01).abs() < 1e-6 || s2 <= 0.01, "{s2}");
-    assert!(fused.set_error_correlation(1.5).is_err() && fused.set_error_correlation(f32::NAN).is_err());
+    assert!(
+        (s2 - 0.5f32.sqrt() * 0.01).abs() < 1e-6 || s2 <= 0.01,
+        "{s2}"
+    );
+    assert!(
+        fused.set_error_correlation(1.5).is_err() && fused.set_error_correlation(f32::NAN).is_err()
+    );
 }
 
 #[test]

@@ -19,12 +19,17 @@ fn invalid_counts(mean: &[f32], stddev: &[f32], cells: usize) -> [usize; FEATURE
     let layer = |f: Feature| &mean[f.index() * cells..(f.index() + 1) * cells];
     let mut bad = [0usize; FEATURE_COUNT];
     for f in Feature::ALL {
-        let (m, s) = (layer(f), &stddev[f.index() * cells..(f.index() + 1) * cells]);
+        let (m, s) = (
+            layer(f),
+            &stddev[f.index() * cells..(f.index() + 1) * cells],
+        );
         for i in 0..cells {
             let v = m[i];
             let range_ok = match f {
                 Feature::Step | Feature::LocalRough | Feature::Rough => v >= 0.0,
-                Feature::LocalSlope | Feature::Slope => (0.0..=std::f32::consts::FRAC_PI_2).contains(&v),
+                Feature::LocalSlope | Feature::Slope => {
+                    (0.0..=std::f32::consts::FRAC_PI_2).contains(&v)
+                }
                 Feature::Elevation => v >= layer(Feature::Terrain)[i],
                 Feature::Terrain => true,
             };
@@ -38,8 +43,17 @@ fn invalid_counts(mean: &[f32], stddev: &[f32], cells: usize) -> [usize; FEATURE
 #[test]
 fn real_frames_give_no_invalid_value() {
     let model = shipped();
-    let heads = model.metadata().extra.get("heads").and_then(|h| h.get("version")).and_then(|v| v.as_u64());
-    assert_eq!(heads, Some(2), "the shipped model is not one with heads valid by construction");
+    let heads = model
+        .metadata()
+        .extra
+        .get("heads")
+        .and_then(|h| h.get("version"))
+        .and_then(|v| v.as_u64());
+    assert_eq!(
+        heads,
+        Some(2),
+        "the shipped model is not one with heads valid by construction"
+    );
     let mut frames: Vec<(String, Vec<[f32; 3]>)> = (0..3)
         .map(|k| {
             let name = format!("ouster_os1_128_seq/frame{k}.bin");
@@ -49,23 +63,42 @@ fn real_frames_give_no_invalid_value() {
         .collect();
     // the interior scan, and the Ouster frame lowered to legged-robot height
     // with its points scaled towards the sensor (a dense load on the grid)
-    frames.push(("pcl_room_scan1.bin".into(), read_cloud(&real_data("pcl_room_scan1.bin"), None).unwrap().xyz));
-    let dense: Vec<[f32; 3]> = frames[0].1.iter().map(|p| [p[0] / 4.0, p[1] / 4.0, p[2] / 4.0]).collect();
+    frames.push((
+        "pcl_room_scan1.bin".into(),
+        read_cloud(&real_data("pcl_room_scan1.bin"), None)
+            .unwrap()
+            .xyz,
+    ));
+    let dense: Vec<[f32; 3]> = frames[0]
+        .1
+        .iter()
+        .map(|p| [p[0] / 4.0, p[1] / 4.0, p[2] / 4.0])
+        .collect();
     frames.push(("frame0 scaled by 1/4".into(), dense));
     let cells = model.pillar_spec().grid.cell_count();
     for (name, xyz) in &frames {
         let p = model.predict(xyz).unwrap();
         let sd = p.map.stddev.as_deref().unwrap();
         let bad = invalid_counts(&p.map.mean, sd, cells);
-        assert_eq!(bad, [0; FEATURE_COUNT], "{name}: invalid values per feature {bad:?}");
+        assert_eq!(
+            bad, [0; FEATURE_COUNT],
+            "{name}: invalid values per feature {bad:?}"
+        );
     }
 }
 
 #[test]
 fn the_shipped_model_carries_a_valid_sigma_calibration() {
     let model = shipped();
-    let scales = model.metadata().sigma_scale.as_ref().expect("the shipped model has no sigma_scale");
+    let scales = model
+        .metadata()
+        .sigma_scale
+        .as_ref()
+        .expect("the shipped model has no sigma_scale");
     assert_eq!(scales.len(), FEATURE_COUNT);
     let factors = model.metadata().sigma_factors();
-    assert!(factors.iter().all(|f| f.is_finite() && *f > 0.0), "{factors:?}");
+    assert!(
+        factors.iter().all(|f| f.is_finite() && *f > 0.0),
+        "{factors:?}"
+    );
 }

@@ -37,7 +37,10 @@ fn box_room(lx: f64, ly: f64, lz: f64, spacing: f64) -> PointCloud {
 }
 
 fn pose(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(0.0, 0.0, yaw))
+    Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+    )
 }
 
 /// Median range of near-horizontal beams looking along azimuth `az_deg`.
@@ -65,7 +68,13 @@ fn a_scan_from_the_middle_of_a_box_room_sees_the_walls_at_their_ranges() {
     let index = SpatialIndex::new(&room, 1.0).unwrap();
     let model = LidarModel::os1_64(1024).unwrap();
     for yaw_deg in [0.0f64, 30.0] {
-        let scan = simulate(&model, &index, &pose(3.0, 2.0, 0.5, yaw_deg.to_radians()), 20.0, 0.02);
+        let scan = simulate(
+            &model,
+            &index,
+            &pose(3.0, 2.0, 0.5, yaw_deg.to_radians()),
+            20.0,
+            0.02,
+        );
         // in the sensor frame: the +x wall is 3 m away only at yaw 0
         if yaw_deg == 0.0 {
             for (az, want) in [(0.0, 3.0), (90.0, 2.0), (180.0, 3.0), (-90.0, 2.0)] {
@@ -79,7 +88,11 @@ fn a_scan_from_the_middle_of_a_box_room_sees_the_walls_at_their_ranges() {
             assert!((got - 3.0).abs() < 0.03, "{got}");
         }
         // every pixel has a return (a closed room) except beyond the field of view
-        assert!(scan.returns() as f64 > 0.98 * (model.beams * model.columns) as f64, "{}", scan.returns());
+        assert!(
+            scan.returns() as f64 > 0.98 * (model.beams * model.columns) as f64,
+            "{}",
+            scan.returns()
+        );
     }
 }
 
@@ -89,14 +102,19 @@ fn nothing_behind_a_surface_is_seen() {
     let mut cloud = box_room(6.0, 4.0, 3.0, 0.02);
     for i in 0..=50 {
         for k in 0..=100 {
-            cloud.xyz.push([4.5, 1.5 + i as f32 * 0.02, k as f32 * 0.02]);
+            cloud
+                .xyz
+                .push([4.5, 1.5 + i as f32 * 0.02, k as f32 * 0.02]);
         }
     }
     let index = SpatialIndex::new(&cloud, 1.0).unwrap();
     let model = LidarModel::os1_64(1024).unwrap();
     let scan = simulate(&model, &index, &pose(3.0, 2.0, 0.5, 0.0), 20.0, 0.02);
     let got = range_towards(&model, &scan, 0.0);
-    assert!((got - 1.5).abs() < 0.02, "the panel, not the wall behind: {got}");
+    assert!(
+        (got - 1.5).abs() < 0.02,
+        "the panel, not the wall behind: {got}"
+    );
     // no return in the panel's shadow comes from the wall (x = 6)
     for (i, p) in scan.xyz_sensor.iter().enumerate() {
         if scan.range_m[i] > 0.0 && p[1].abs() < 0.4 && p[2] > -0.4 && p[2] < 1.4 {
@@ -134,7 +152,10 @@ fn each_noise_stage_hits_its_configured_rate() {
             assert!((0.5..=1.0).contains(&dz));
             for i in 0..scan.range_m.len() {
                 if clean.range_m[i] > 0.0 && f64::from(clean.xyz_sensor[i][2]) > dz {
-                    assert_eq!(scan.range_m[i], 0.0, "a return above the ceiling crop survived");
+                    assert_eq!(
+                        scan.range_m[i], 0.0,
+                        "a return above the ceiling crop survived"
+                    );
                 }
             }
         }
@@ -153,16 +174,37 @@ fn each_noise_stage_hits_its_configured_rate() {
         }
     }
     let frac = |k: usize| k as f64 / trials as f64;
-    assert!((frac(ceiling) - 0.5).abs() < 0.07, "ceiling crop rate {}", frac(ceiling));
-    assert!((frac(masked) - 0.8).abs() < 0.05, "robot mask rate {}", frac(masked));
-    assert!(mask_kinds.iter().all(|&k| k > masked / 8), "all four masks are used: {mask_kinds:?}");
+    assert!(
+        (frac(ceiling) - 0.5).abs() < 0.07,
+        "ceiling crop rate {}",
+        frac(ceiling)
+    );
+    assert!(
+        (frac(masked) - 0.8).abs() < 0.05,
+        "robot mask rate {}",
+        frac(masked)
+    );
+    assert!(
+        mask_kinds.iter().all(|&k| k > masked / 8),
+        "all four masks are used: {mask_kinds:?}"
+    );
     let sp = replaced as f64 / returns as f64;
     assert!((sp - 0.001).abs() < 0.0002, "salt-and-pepper rate {sp}");
     let var = z_err.iter().map(|e| e * e).sum::<f64>() / z_err.len() as f64;
-    assert!((var.sqrt() - 1.0).abs() < 0.05, "range noise stddev / (m r) = {}", var.sqrt());
+    assert!(
+        (var.sqrt() - 1.0).abs() < 0.05,
+        "range noise stddev / (m r) = {}",
+        var.sqrt()
+    );
     // the clean switch does nothing
     let mut scan = clean.clone();
-    noise::apply(&NoiseConfig { clean: true, ..cfg }, &model, &mut scan, &level, &mut rng);
+    noise::apply(
+        &NoiseConfig { clean: true, ..cfg },
+        &model,
+        &mut scan,
+        &level,
+        &mut rng,
+    );
     assert_eq!(scan, clean);
 }
 
@@ -172,7 +214,10 @@ fn robot_masks_are_distinct_and_block_low_beams() {
     let imgs: Vec<Vec<bool>> = RobotMask::ALL.iter().map(|m| m.image(&model)).collect();
     for i in 0..4 {
         let hidden = imgs[i].iter().filter(|&&h| h).count();
-        assert!(hidden > 1000 && hidden < imgs[i].len() / 2, "mask {i} hides {hidden}");
+        assert!(
+            hidden > 1000 && hidden < imgs[i].len() / 2,
+            "mask {i} hides {hidden}"
+        );
         for j in 0..i {
             assert_ne!(imgs[i], imgs[j]);
         }
@@ -194,10 +239,24 @@ fn a_ramp_shows_its_slope_in_the_label_whatever_the_yaw() {
     let mut yaws = Vec::new();
     let mut total_points = 0;
     for _ in 0..4 {
-        let s = generate_sample(&env, &params, &model, &NoiseConfig::default(), Split::Train, &cells, &mut rng).unwrap();
+        let s = generate_sample(
+            &env,
+            &params,
+            &model,
+            &NoiseConfig::default(),
+            Split::Train,
+            &cells,
+            &mut rng,
+        )
+        .unwrap();
         let n = params.grid.cell_count();
         let slope = &s.label_mean[Feature::Slope.index() * n..(Feature::Slope.index() + 1) * n];
-        let valid: Vec<f32> = slope.iter().zip(&s.label_mask).filter(|(_, m)| **m == 1).map(|(v, _)| *v).collect();
+        let valid: Vec<f32> = slope
+            .iter()
+            .zip(&s.label_mask)
+            .filter(|(_, m)| **m == 1)
+            .map(|(v, _)| *v)
+            .collect();
         assert!(valid.len() > 1000);
         let m = f64::from(median(valid)).to_degrees();
         assert!((m - 15.0).abs() < 0.5, "label slope {m} deg");
@@ -205,12 +264,23 @@ fn a_ramp_shows_its_slope_in_the_label_whatever_the_yaw() {
         // the robot (0.3..2.0 m; a 5 cm cell on a 15 degree ramp adds 1.4 cm)
         let centre = params.grid.cell_of(0.01, 0.01).unwrap();
         let t = s.label_mean[Feature::Terrain.index() * n + params.grid.index(centre.0, centre.1)];
-        assert!((t + s.sensor_height_m).abs() < 0.03, "terrain under the sensor {t}, height {}", s.sensor_height_m);
-        assert!((0.3..=2.0).contains(&s.sensor_height_m), "{}", s.sensor_height_m);
+        assert!(
+            (t + s.sensor_height_m).abs() < 0.03,
+            "terrain under the sensor {t}, height {}",
+            s.sensor_height_m
+        );
+        assert!(
+            (0.3..=2.0).contains(&s.sensor_height_m),
+            "{}",
+            s.sensor_height_m
+        );
         yaws.push(s.world_from_sensor.rotation.euler_angles().2);
         total_points += s.points.len();
     }
-    assert!(yaws.iter().any(|&y| (y - yaws[0]).abs() > 0.5), "yaws vary: {yaws:?}");
+    assert!(
+        yaws.iter().any(|&y| (y - yaws[0]).abs() > 0.5),
+        "yaws vary: {yaws:?}"
+    );
     // (one pose, at the edge of this small ramp looking out over it, sees little)
     assert!(total_points > 5000, "{total_points} points");
 }
@@ -225,7 +295,16 @@ fn train_and_test_regions_never_overlap() {
     for split in [Split::Train, Split::Test] {
         let cells = env.pose_cells(split, &params);
         for _ in 0..3 {
-            let s = generate_sample(&env, &params, &model, &NoiseConfig::default(), split, &cells, &mut rng).unwrap();
+            let s = generate_sample(
+                &env,
+                &params,
+                &model,
+                &NoiseConfig::default(),
+                split,
+                &cells,
+                &mut rng,
+            )
+            .unwrap();
             let g = unrealnet::sim::lidar::world_from_gravity_aligned(&s.world_from_sensor);
             let world_x = |x: f64, y: f64| (g * nalgebra::Point3::new(x, y, 0.0)).x;
             let ok = |x: f64| match split {
@@ -235,7 +314,10 @@ fn train_and_test_regions_never_overlap() {
             };
             assert!(ok(s.world_from_sensor.translation.x));
             for p in &s.points {
-                assert!(ok(world_x(f64::from(p[0]), f64::from(p[1]))), "{split:?} input point across the split");
+                assert!(
+                    ok(world_x(f64::from(p[0]), f64::from(p[1]))),
+                    "{split:?} input point across the split"
+                );
             }
             let grid = params.grid;
             for r in 0..grid.cells_per_side {
@@ -249,4 +331,3 @@ fn train_and_test_regions_never_overlap() {
         }
     }
 }
-

@@ -50,9 +50,16 @@ impl Client {
     }
 
     /// Features of one cloud (`xyz_m`: x, y, z, ... in the sensor frame, m).
-    pub async fn predict(&mut self, xyz_m: Vec<f32>) -> Result<pb::PredictFeaturesResponse, tonic::Status> {
+    pub async fn predict(
+        &mut self,
+        xyz_m: Vec<f32>,
+    ) -> Result<pb::PredictFeaturesResponse, tonic::Status> {
         let req = pb::PredictFeaturesRequest {
-            cloud: Some(pb::PointCloud { xyz_m, stamp_ns: 0, frame_id: String::new() }),
+            cloud: Some(pb::PointCloud {
+                xyz_m,
+                stamp_ns: 0,
+                frame_id: String::new(),
+            }),
             map_from_sensor: None,
         };
         Ok(self.inner.predict_features(req).await?.into_inner())
@@ -73,7 +80,9 @@ impl Client {
                 Source::Fused(r) => S::FusedRobot(r),
                 Source::Latest(r) => S::LatestRobot(r),
             }),
-            limits: Some(pb::RobotLimits { limits: Some(pb::robot_limits::Limits::Profile(profile.into())) }),
+            limits: Some(pb::RobotLimits {
+                limits: Some(pb::robot_limits::Limits::Profile(profile.into())),
+            }),
             method: pb::TraversabilityMethod::Probabilistic as i32,
             risk_tolerance,
             encoding: encoding as i32,
@@ -84,16 +93,31 @@ impl Client {
 
     /// A robot's fused map.
     pub async fn fused_map(&mut self, robot_id: &str) -> Result<pb::FusedMap, tonic::Status> {
-        Ok(self.inner.get_fused_map(pb::GetFusedMapRequest { robot_id: robot_id.into() }).await?.into_inner())
+        Ok(self
+            .inner
+            .get_fused_map(pb::GetFusedMapRequest {
+                robot_id: robot_id.into(),
+            })
+            .await?
+            .into_inner())
     }
 
     /// The robots the service knows.
     pub async fn robots(&mut self) -> Result<Vec<pb::RobotStatus>, tonic::Status> {
-        Ok(self.inner.list_robots(pb::ListRobotsRequest {}).await?.into_inner().robots)
+        Ok(self
+            .inner
+            .list_robots(pb::ListRobotsRequest {})
+            .await?
+            .into_inner()
+            .robots)
     }
 
     /// The loaded model.
     pub async fn model_info(&mut self) -> Result<pb::ModelInfo, tonic::Status> {
-        Ok(self.inner.get_model_info(pb::GetModelInfoRequest {}).await?.into_inner())
+        Ok(self
+            .inner
+            .get_model_info(pb::GetModelInfoRequest {})
+            .await?
+            .into_inner())
     }
 }
