@@ -49,7 +49,7 @@ impl Default for ServerConfig {
         Self {
             http_addr: "127.0.0.1:8080".into(),
             grpc_addr: "127.0.0.1:50051".into(),
-            max_message_bytes: 64 << 20,
+            max_message_bytes: unrealnet_proto::MAX_MESSAGE_BYTES,
         }
     }
 }
@@ -407,7 +407,7 @@ impl Config {
             .map_err(|e| Error::invalid("zenoh.publish_profile", e.to_string()))?;
         crate::core::traversability::validate_risk(z.publish_risk_tolerance)
             .map_err(|e| Error::invalid("zenoh.publish_risk_tolerance", e.to_string()))?;
-        crate::service::cloud::check_robot_id(&z.ros_default_robot)
+        crate::core::robot_id::check_robot_id(&z.ros_default_robot)
             .map_err(|e| Error::invalid("zenoh.ros_default_robot", e.to_string()))?;
         Ok(())
     }

@@ -5,13 +5,20 @@
 //! for any robot from its critical values, and fused over time.
 //!
 //! ## Layout
-//! The data path, in module order:
-//! * [`io`]: scan and cloud readers (KITTI, sidecar `.bin`, PCD, PLY, LAS/LAZ, E57).
-//! * [`core`]: the pure core: [`core::cloud`] point clouds, [`core::grid`]
-//!   grids, [`core::features`] the paper's mapping baseline,
+//! The workspace's crates are its layers; the compiler keeps the edges:
+//! * `unrealnet-core` (re-exported here as [`core`], with [`io`], [`ros`],
+//!   [`map_file`], [`render`], [`error`]): the pure core. [`core::cloud`]
+//!   point clouds, [`core::grid`] grids, [`core::frames`] sensor / gravity /
+//!   world frames, [`core::features`] the paper's mapping baseline,
 //!   [`core::traversability`] and [`core::profile`] robot-agnostic
-//!   traversability and costs, [`core::fusion`] Kalman fusion over time.
-//! * [`map_file`], [`render`]: feature maps on disk and as pictures.
+//!   traversability and costs, [`core::fusion`] Kalman fusion over time; cloud
+//!   readers, ROS 2 message decoding, feature maps on disk and as pictures.
+//! * `unrealnet-sim` (re-exported as [`sim`]): environments, simulated lidar,
+//!   noising, label crops, dataset shards and the datagen orchestration.
+//! * `unrealnet-proto` (re-exported as [`api::pb`]): the generated gRPC code.
+//! * this crate: [`model`] (the ONNX network through `ort`), [`service`] (the
+//!   one service layer every front-end shares), [`api`] (gRPC, HTTP, Zenoh),
+//!   [`config`], [`server`], [`cli`].
 //!
 //! ## Frames and units
 //! Metres, radians, seconds; timestamps are integer nanoseconds. Frames follow
@@ -19,20 +26,19 @@
 //! `target_from_source`, so `p_target = target_from_source * p_source`. Grids
 //! are row-major with cell (0, 0) at the front-left corner (largest x, largest
 //! y); see [`core::grid`].
+#![forbid(unsafe_code)]
+
 pub mod api;
 pub mod cli;
 pub mod config;
-pub mod core;
-pub mod error;
-pub mod io;
-pub mod map_file;
 pub mod model;
-pub mod render;
-pub mod ros;
 pub mod server;
 pub mod service;
-pub mod sim;
 pub mod util;
+
+pub use unrealnet_core as core;
+pub use unrealnet_core::{error, io, map_file, render, ros};
+pub use unrealnet_sim as sim;
 
 pub use crate::core::cloud::PointCloud;
 pub use crate::error::{Error, Result};

@@ -3,7 +3,6 @@
 //! generated protobuf types and [`convert`] the mapping to domain types.
 //! Each maps the domain [`crate::Error`] exactly once ([`status`]).
 
-pub mod codec;
 pub mod convert;
 pub mod grpc;
 pub mod http;
@@ -11,12 +10,6 @@ pub mod status;
 pub mod zenoh;
 pub mod zenoh_ros;
 
-/// Generated protobuf and tonic code of `proto/unrealnet/v1/unrealnet.proto`.
-#[allow(missing_docs, clippy::all, clippy::pedantic)]
-pub mod pb {
-    tonic::include_proto!("unrealnet.v1");
-
-    /// The file descriptor set, for gRPC server reflection.
-    pub const FILE_DESCRIPTOR_SET: &[u8] =
-        tonic::include_file_descriptor_set!("unrealnet_descriptor");
-}
+/// Generated protobuf and tonic code of `proto/unrealnet/v1/unrealnet.proto`
+/// (the workspace's one copy, in `unrealnet-proto`).
+pub use unrealnet_proto::pb;

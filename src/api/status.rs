@@ -57,9 +57,3 @@ pub fn http_code(e: &Error) -> axum::http::StatusCode {
         Error::Io { .. } | Error::Internal { .. } => StatusCode::INTERNAL_SERVER_ERROR,
     }
 }
-
-impl From<Error> for tonic::Status {
-    fn from(e: Error) -> Self {
-        to_status(&e)
-    }
-}

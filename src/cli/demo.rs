@@ -4,7 +4,7 @@
 //! over Zenoh at 10 Hz, and a planner asking for cost maps for two robot
 //! profiles at two risk tolerances. Prints a status line per second.
 
-use crate::api::pb::{self, unrealnet_client::UnrealnetClient};
+use crate::api::pb;
 use crate::cli::serve::{ServeArgs, build_config};
 use crate::sim::walker::Walker;
 use clap::Args;
@@ -125,9 +125,7 @@ async fn run_planner(
     queries: Arc<AtomicU64>,
     failures: Arc<AtomicU64>,
 ) -> anyhow::Result<()> {
-    let mut client = UnrealnetClient::connect(format!("http://{grpc}"))
-        .await?
-        .max_decoding_message_size(64 << 20);
+    let mut client = unrealnet_client::Client::connect(format!("http://{grpc}")).await?;
     let mut tick = tokio::time::interval(Duration::from_secs(1));
     loop {
         tick.tick().await;
@@ -144,7 +142,7 @@ async fn run_planner(
                     encoding: pb::CostEncoding::Nav2 as i32,
                     ..Default::default()
                 };
-                match client.query_traversability(req).await {
+                match client.raw().query_traversability(req).await {
                     Ok(_) => {
                         queries.fetch_add(1, Ordering::Relaxed);
                     }

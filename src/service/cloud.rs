@@ -57,24 +57,6 @@ pub fn check_points(points: &[[f32; 3]], field: &str, max_points: usize) -> Resu
     Ok(())
 }
 
-/// Validates a robot id: 1 to 64 characters of `A-Z a-z 0-9 _ -` (it becomes
-/// part of Zenoh keys and URLs).
-pub fn check_robot_id(id: &str) -> Result<()> {
-    let ok = !id.is_empty()
-        && id.len() <= 64
-        && id
-            .bytes()
-            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
-    if ok {
-        Ok(())
-    } else {
-        Err(Error::invalid(
-            "robot_id",
-            format!("`{id}` must be 1 to 64 characters of A-Z, a-z, 0-9, `_` or `-`"),
-        ))
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -101,10 +83,5 @@ mod tests {
             points_from_flat(&[0.0; 9], "c", 2),
             Err(Error::ResourceExhausted { .. })
         ));
-        assert!(
-            check_robot_id("robot_1").is_ok()
-                && check_robot_id("a/b").is_err()
-                && check_robot_id("").is_err()
-        );
     }
 }

@@ -15,11 +15,11 @@ pub mod query;
 pub mod robot;
 
 use crate::config::{Config, LimitsConfig};
+use crate::core::frames::{level_from_sensor, world_from_gravity_aligned};
 use crate::core::fusion::FusedMap;
 use crate::core::grid::GridSpec;
 use crate::error::{Error, Result};
 use crate::model::{Model, Prediction};
-use crate::sim::lidar::{level_from_sensor, world_from_gravity_aligned};
 use metrics::Metrics;
 use nalgebra::Isometry3;
 use query::{Source, TravQuery, TravResult};
@@ -170,7 +170,7 @@ impl Service {
 
     /// The robot, created (with its worker) on first contact.
     pub fn robot_or_create(self: &Arc<Self>, id: &str) -> Result<Arc<Robot>> {
-        cloud::check_robot_id(id)?;
+        crate::core::robot_id::check_robot_id(id)?;
         if let Ok(r) = self.robot(id) {
             return Ok(r);
         }

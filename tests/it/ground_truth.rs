@@ -551,7 +551,7 @@ fn baseline_rmse(env: &Prepared, poses: &[Isometry3<f64>], params: &DatasetParam
         let (label, mask) = crop_label(
             env,
             &grid,
-            &lidar::world_from_gravity_aligned(pose),
+            &unrealnet::core::frames::world_from_gravity_aligned(pose),
             Split::All,
         );
         for f in Feature::ALL {

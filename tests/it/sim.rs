@@ -305,7 +305,7 @@ fn train_and_test_regions_never_overlap() {
                 &mut rng,
             )
             .unwrap();
-            let g = unrealnet::sim::lidar::world_from_gravity_aligned(&s.world_from_sensor);
+            let g = unrealnet::core::frames::world_from_gravity_aligned(&s.world_from_sensor);
             let world_x = |x: f64, y: f64| (g * nalgebra::Point3::new(x, y, 0.0)).x;
             let ok = |x: f64| match split {
                 Split::Train => x < env.split_x_m - env.buffer_m,

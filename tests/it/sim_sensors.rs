@@ -6,9 +6,7 @@ use crate::it::common::lattice;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use std::process::Command;
 use unrealnet::PointCloud;
-use unrealnet::sim::lidar::{
-    self, LidarModel, SENSOR_NAMES, Scan, ScanPattern, SpatialIndex, simulate,
-};
+use unrealnet::sim::lidar::{LidarModel, SENSOR_NAMES, Scan, ScanPattern, SpatialIndex, simulate};
 use unrealnet::sim::noise::{self, NoiseConfig};
 use unrealnet::sim::rng::Rng;
 
@@ -94,7 +92,7 @@ fn ouster_scans_and_noise_are_bit_identical_to_the_single_model_simulator() {
         Translation3::new(0.3, -0.2, 0.6),
         UnitQuaternion::from_euler_angles(0.04, -0.03, 0.7),
     );
-    let level = lidar::level_from_sensor(&at);
+    let level = unrealnet::core::frames::level_from_sensor(&at);
     for (name, cols, returns, clean, noised) in [
         (
             "os1-64",

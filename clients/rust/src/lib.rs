@@ -6,18 +6,16 @@
 //! y left, z up; layers row-major with row 0 the forward-most row and col 0
 //! the left-most column.
 
-/// The generated protobuf types and the tonic client.
-#[allow(missing_docs, clippy::all)]
-pub mod pb {
-    tonic::include_proto!("unrealnet.v1");
-}
+/// The generated protobuf types and the tonic client (the workspace's one
+/// copy of the generated code, shared with the server).
+pub use unrealnet_proto::pb;
 
 use pb::unrealnet_client::UnrealnetClient;
 use tonic::transport::Channel;
 
 /// Largest message accepted or sent (a fused map with all layers is ~2 MB,
-/// a 130k-point cloud ~1.6 MB).
-pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
+/// a 130k-point cloud ~1.6 MB); the server's default limit.
+pub use unrealnet_proto::MAX_MESSAGE_BYTES;
 
 /// A connected client.
 #[derive(Debug, Clone)]

@@ -1,0 +1,60 @@
+//! The protobuf codec of the generated gRPC code (server and client stubs):
+//! tonic's prost codec, except that a message that does not parse is
+//! answered INVALID_ARGUMENT (the peer sent bad bytes) instead of tonic's
+//! INTERNAL.
+
+use prost::Message;
+use std::marker::PhantomData;
+use tonic::Status;
+use tonic::codec::{Codec, DecodeBuf, Decoder};
+use tonic_prost::ProstEncoder;
+
+/// Prost codec with caller-facing decode errors.
+#[derive(Debug, Clone, Copy)]
+pub struct Codec2<T, U>(PhantomData<(T, U)>);
+
+impl<T, U> Default for Codec2<T, U> {
+    fn default() -> Self {
+        Self(PhantomData)
+    }
+}
+
+impl<T, U> Codec for Codec2<T, U>
+where
+    T: Message + Send + 'static,
+    U: Message + Default + Send + 'static,
+{
+    type Encode = T;
+    type Decode = U;
+    type Encoder = ProstEncoder<T>;
+    type Decoder = MessageDecoder<U>;
+
+    fn encoder(&mut self) -> Self::Encoder {
+        ProstEncoder::default()
+    }
+
+    fn decoder(&mut self) -> Self::Decoder {
+        MessageDecoder(PhantomData)
+    }
+}
+
+/// Decodes `U`, naming the message type in errors.
+#[derive(Debug, Clone, Copy)]
+pub struct MessageDecoder<U>(PhantomData<U>);
+
+impl<U: Message + Default> Decoder for MessageDecoder<U> {
+    type Item = U;
+    type Error = Status;
+
+    fn decode(&mut self, buf: &mut DecodeBuf<'_>) -> Result<Option<U>, Status> {
+        U::decode(buf).map(Some).map_err(|e| {
+            let name = std::any::type_name::<U>()
+                .rsplit("::")
+                .next()
+                .unwrap_or("message");
+            Status::invalid_argument(format!(
+                "malformed protobuf: not a valid unrealnet.v1.{name} ({e})"
+            ))
+        })
+    }
+}
