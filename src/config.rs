@@ -8,6 +8,18 @@
 //! `UNREALNET_ZENOH_LISTEN` and `UNREALNET_ZENOH_CONNECT` (comma-separated
 //! endpoints), `UNREALNET_ZENOH_ROBOTS` (key expression of served robots).
 
+/// The environment variables [`Config::apply_env`] reads.
+pub const ENV_VARS: &[&str] = &[
+    "UNREALNET_HTTP_ADDR",
+    "UNREALNET_GRPC_ADDR",
+    "UNREALNET_MODEL",
+    "UNREALNET_ZENOH_ENABLED",
+    "UNREALNET_ZENOH_MODE",
+    "UNREALNET_ZENOH_LISTEN",
+    "UNREALNET_ZENOH_CONNECT",
+    "UNREALNET_ZENOH_ROBOTS",
+];
+
 use crate::core::grid::GridSpec;
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -272,6 +284,20 @@ fn check_endpoint(field: &str, e: &str) -> Result<()> {
     }
 }
 
+/// A [`Config`] that passed [`Config::validate`]: built only by
+/// [`Config::into_valid`], read-only afterwards (it derefs to `Config`). The
+/// edge (CLI, tests) validates once; the server and the service take this
+/// type and never check again.
+#[derive(Debug, Clone)]
+pub struct ValidConfig(Config);
+
+impl std::ops::Deref for ValidConfig {
+    type Target = Config;
+    fn deref(&self) -> &Config {
+        &self.0
+    }
+}
+
 impl Config {
     /// Reads a TOML file (every field optional).
     pub fn from_file(path: &Path) -> Result<Self> {
@@ -412,6 +438,13 @@ impl Config {
         Ok(())
     }
 
+    /// Validates the config into a [`ValidConfig`], the only form the
+    /// server and the service take.
+    pub fn into_valid(self) -> Result<ValidConfig> {
+        self.validate()?;
+        Ok(ValidConfig(self))
+    }
+
     /// The model file: `model.path` as given if it exists, else looked up
     /// beside the executable and in the source tree.
     pub fn resolve_model_path(&self) -> Result<PathBuf> {
@@ -480,5 +513,29 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("http_adr"), "{e}");
+    }
+
+    #[test]
+    fn every_listed_variable_is_read() {
+        for var in ENV_VARS {
+            let mut c = Config::default();
+            let value = match *var {
+                "UNREALNET_ZENOH_ENABLED" => "false",
+                "UNREALNET_ZENOH_MODE" => "client",
+                "UNREALNET_ZENOH_ROBOTS" => "fleet-*",
+                "UNREALNET_MODEL" => "other.onnx",
+                _ => "tcp/127.0.0.9:1",
+            };
+            c.apply_vars(|k| (k == *var).then(|| value.to_string()))
+                .unwrap();
+            assert_ne!(c, Config::default(), "{var} changed nothing");
+        }
+    }
+
+    #[test]
+    fn defaults_round_trip_through_toml() {
+        let text = toml::to_string_pretty(&Config::default()).unwrap();
+        let back: Config = toml::from_str(&text).unwrap();
+        assert_eq!(back, Config::default());
     }
 }

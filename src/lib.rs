@@ -31,6 +31,7 @@
 pub mod api;
 pub mod cli;
 pub mod config;
+pub mod logging;
 pub mod model;
 pub mod server;
 pub mod service;

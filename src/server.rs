@@ -2,7 +2,7 @@
 //! over one [`Service`]. Used by `unrealnet serve`, the demo and the tests.
 
 use crate::api;
-use crate::config::Config;
+use crate::config::ValidConfig;
 use crate::error::{Error, Result};
 use crate::service::Service;
 use std::net::SocketAddr;
@@ -31,9 +31,9 @@ async fn bind(field: &str, addr: &str) -> Result<tokio::net::TcpListener> {
 }
 
 /// Loads the model, binds the sockets and starts every front-end. The config
-/// is validated (and the model checked) before anything binds.
-pub async fn start(config: Config) -> Result<Running> {
-    config.validate()?;
+/// was validated at the edge (its type says so) and the model is loaded and
+/// checked before anything binds.
+pub async fn start(config: ValidConfig) -> Result<Running> {
     let service = tokio::task::spawn_blocking(move || Service::from_config(config))
         .await
         .map_err(|e| Error::internal("model load", e))??;

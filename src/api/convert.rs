@@ -7,9 +7,8 @@ use crate::core::grid::GridSpec;
 use crate::core::traversability::Method;
 use crate::error::{Error, Result};
 use crate::model::Prediction;
-use crate::service::query::{
-    Cells, DEFAULT_RISK_TOLERANCE, Encoding, Limits, Source, TravQuery, TravResult,
-};
+use crate::service::cloud::ValidatedCloud;
+use crate::service::query::{Cells, Encoding, Limits, QueryParams, Source, TravQuery, TravResult};
 use crate::service::robot::FusedSnapshot;
 use crate::service::{check_inline_cells, pose_from_parts, pose7};
 use nalgebra::Isometry3;
@@ -34,19 +33,18 @@ pub fn pose_to_pb(p: &Isometry3<f64>) -> pb::Pose {
     }
 }
 
-/// A cloud message and its optional pose -> validated points (sensor frame),
-/// stamp and pose; errors name `cloud.xyz_m` / `map_from_sensor`.
+/// A cloud message and its optional pose -> a validated cloud; errors name
+/// `cloud.xyz_m` / `map_from_sensor`.
 pub fn cloud_from_pb(
     service: &crate::service::Service,
     cloud: Option<&pb::PointCloud>,
     pose: Option<&pb::Pose>,
-) -> Result<crate::service::cloud::CloudParts> {
+) -> Result<ValidatedCloud> {
     let cloud = cloud.ok_or_else(|| Error::invalid("cloud", "is missing"))?;
-    let points = service.points_from_flat(&cloud.xyz_m, "cloud.xyz_m")?;
     let pose = pose
         .map(|p| pose_from_pb(p, "map_from_sensor"))
         .transpose()?;
-    Ok((points, cloud.stamp_ns, pose))
+    service.validate_flat_cloud(&cloud.xyz_m, cloud.stamp_ns, pose, "cloud.xyz_m")
 }
 
 /// Grid -> message.
@@ -187,14 +185,12 @@ pub fn map_from_pb(m: &pb::FeatureMap, field: &str, limits: &LimitsConfig) -> Re
     Ok(map)
 }
 
-/// Limits message -> domain limits.
-pub fn limits_from_pb(l: Option<&pb::RobotLimits>, field: &str) -> Result<Limits> {
+/// Limits message -> domain limits (`None` when the caller sent none: the
+/// query model says what that means).
+pub fn limits_from_pb(l: Option<&pb::RobotLimits>, field: &str) -> Result<Option<Limits>> {
     match l.and_then(|l| l.limits.as_ref()) {
-        None => Err(Error::invalid(
-            field,
-            "is missing: give a profile name (spot, aliengo) or custom thresholds",
-        )),
-        Some(pb::robot_limits::Limits::Profile(name)) => Ok(Limits::Profile(name.clone())),
+        None => Ok(None),
+        Some(pb::robot_limits::Limits::Profile(name)) => Ok(Some(Limits::Profile(name.clone()))),
         Some(pb::robot_limits::Limits::Custom(c)) => {
             let mut critical = BTreeMap::new();
             let mut weights = BTreeMap::new();
@@ -216,11 +212,11 @@ pub fn limits_from_pb(l: Option<&pb::RobotLimits>, field: &str) -> Result<Limits
                     format!("must be a positive number of metres, got {r}"),
                 ));
             }
-            Ok(Limits::Custom {
+            Ok(Some(Limits::Custom {
                 critical,
                 weights,
                 inscribed_radius_m: radius,
-            })
+            }))
         }
     }
 }
@@ -244,9 +240,35 @@ pub fn encoding_from_pb(v: i32) -> Result<Encoding> {
     }
 }
 
-/// A risk of 0 means the default.
-pub fn risk_or_default(r: f64) -> f64 {
-    if r == 0.0 { DEFAULT_RISK_TOLERANCE } else { r }
+/// The question fields of a traversability request or subscription. Proto3
+/// has no field presence: a risk of 0 means "none given"; the method and
+/// encoding enums' zero values are the query model's defaults.
+pub fn params_from_pb(
+    limits: Option<&pb::RobotLimits>,
+    method: i32,
+    risk_tolerance: f64,
+    encoding: i32,
+    ros_layout: bool,
+) -> Result<QueryParams> {
+    Ok(QueryParams {
+        limits: limits_from_pb(limits, "limits")?,
+        method: Some(method_from_pb(method)?),
+        risk_tolerance: (risk_tolerance != 0.0).then_some(risk_tolerance),
+        encoding: Some(encoding_from_pb(encoding)?),
+        ros_layout: Some(ros_layout),
+    })
+}
+
+/// Subscription -> the query it asks of each new fused map.
+pub fn subscription_from_pb(r: &pb::SubscribeCostMapsRequest) -> Result<TravQuery> {
+    let params = params_from_pb(
+        r.limits.as_ref(),
+        r.method,
+        r.risk_tolerance,
+        r.encoding,
+        r.ros_layout,
+    )?;
+    TravQuery::new(Source::Fused(r.robot_id.clone()), params)
 }
 
 /// Request -> query; an inline map is checked against `limits` before it is
@@ -264,14 +286,14 @@ pub fn query_from_pb(r: &pb::TraversabilityRequest, limits: &LimitsConfig) -> Re
         Some(S::FusedRobot(id)) => Source::Fused(id.clone()),
         Some(S::LatestRobot(id)) => Source::Latest(id.clone()),
     };
-    Ok(TravQuery {
-        source,
-        limits: limits_from_pb(r.limits.as_ref(), "limits")?,
-        method: method_from_pb(r.method)?,
-        risk_tolerance: risk_or_default(r.risk_tolerance),
-        encoding: encoding_from_pb(r.encoding)?,
-        ros_layout: r.ros_layout,
-    })
+    let params = params_from_pb(
+        r.limits.as_ref(),
+        r.method,
+        r.risk_tolerance,
+        r.encoding,
+        r.ros_layout,
+    )?;
+    TravQuery::new(source, params)
 }
 
 /// Result -> response.

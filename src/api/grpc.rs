@@ -10,7 +10,6 @@ use crate::api::status::{class, to_status};
 use crate::core::feature_map::Feature;
 use crate::error::{Error, Result};
 use crate::service::Service;
-use crate::service::query::{Source, TravQuery};
 use std::pin::Pin;
 use std::sync::Arc;
 use std::time::Instant;
@@ -62,9 +61,8 @@ impl Unrealnet for GrpcApi {
         let r = req.into_inner();
         let svc = self.service.clone();
         let out = blocking(move || {
-            let (points, _, pose) =
-                convert::cloud_from_pb(&svc, r.cloud.as_ref(), r.map_from_sensor.as_ref())?;
-            let pred = svc.predict(&points, pose.as_ref())?;
+            let cloud = convert::cloud_from_pb(&svc, r.cloud.as_ref(), r.map_from_sensor.as_ref())?;
+            let pred = svc.predict(&cloud)?;
             let t = Instant::now();
             let mut msg = prediction_to_pb(&pred, &svc.model().metadata().model_version, 0.0);
             let serialize_ms = t.elapsed().as_secs_f64() * 1e3;
@@ -109,26 +107,9 @@ impl Unrealnet for GrpcApi {
     ) -> std::result::Result<Response<CostMapStream>, Status> {
         let r = req.into_inner();
         let setup = (|| -> Result<_> {
-            let q = TravQuery {
-                source: Source::Fused(r.robot_id.clone()),
-                limits: convert::limits_from_pb(r.limits.as_ref(), "limits")?,
-                method: convert::method_from_pb(r.method)?,
-                risk_tolerance: convert::risk_or_default(r.risk_tolerance),
-                encoding: convert::encoding_from_pb(r.encoding)?,
-                ros_layout: r.ros_layout,
-            };
             // refuse bad limits, radius or risk now, not in the stream
-            let profile = q.limits.profile()?;
-            if q.encoding != crate::service::query::Encoding::Probability {
-                let limits = &self.service.config().limits;
-                crate::service::check_inscribed_radius(
-                    profile.inscribed_radius_m,
-                    &profile.name,
-                    self.service.fused_grid(),
-                    limits,
-                )?;
-            }
-            crate::core::traversability::validate_risk(q.risk_tolerance)?;
+            let q = convert::subscription_from_pb(&r)?;
+            self.service.check_query_on_fused(&q)?;
             Ok((q, self.service.subscribe(&r.robot_id)?))
         })();
         let (q, mut rx) = match setup {
@@ -160,10 +141,9 @@ impl Unrealnet for GrpcApi {
         let r = req.into_inner();
         let svc = self.service.clone();
         let out = async {
-            let (points, stamp_ns, pose) =
-                convert::cloud_from_pb(&svc, r.cloud.as_ref(), r.map_from_sensor.as_ref())
-                    .inspect_err(|e| svc.record_rejection(&r.robot_id, e))?;
-            let rx = svc.ingest(&r.robot_id, points, stamp_ns, pose)?;
+            let cloud = convert::cloud_from_pb(&svc, r.cloud.as_ref(), r.map_from_sensor.as_ref())
+                .inspect_err(|e| svc.record_rejection(&r.robot_id, e))?;
+            let rx = svc.ingest(&r.robot_id, cloud)?;
             let o = rx
                 .await
                 .map_err(|_| Error::internal("ingest", "worker stopped"))??;
@@ -268,6 +248,7 @@ pub async fn serve(
         .max_decoding_message_size(max)
         .max_encoding_message_size(max);
     tonic::transport::Server::builder()
+        .trace_fn(|req| tracing::info_span!("grpc", path = %req.uri().path()))
         .add_service(health_service)
         .add_service(reflection)
         .add_service(api)

@@ -9,7 +9,7 @@
 //! | `POST /v1/predict` | a cloud in, features out: JSON `{"xyz_m": [...], "map_from_sensor": {...}}` or raw little-endian float32 (`application/octet-stream`, `?fields=3` x,y,z or `4` x,y,z,intensity per point) |
 //! | `GET /v1/robots` | robots and their pipeline counters |
 //! | `GET /v1/robots/{robot}/map` | the fused map (`?layers=true` for all cells) |
-//! | `GET /v1/robots/{robot}/costmap` | traversability of the fused (or `?source=latest`) map: `profile=spot` or `critical=step:0.3,slope:0.5`, `weights=...`, `inscribed_radius_m`, `method`, `risk`, `encoding=probability|nav2|occupancy`, `ros_layout` |
+//! | `GET /v1/robots/{robot}/costmap` | traversability of the fused (or `?source=latest`) map: `profile=spot` or `critical=step:0.3,slope:0.5` (required), `weights=...`, `inscribed_radius_m`, `method`, `risk`, `encoding=probability|nav2|occupancy`, `ros_layout`; defaults are the query model's (`service::query`) |
 //! | `GET /v1/robots/{robot}/layers/{layer}.png` | a picture: a feature name (mean), `{feature}_stddev`, `observed`, `count`, `traversability` or `nav2` (with the costmap parameters) |
 //! | `POST /v1/robots/{robot}/cloud` | ingest a cloud: JSON as for predict, plus `stamp_ns`, or raw float32 with `?fields=` as for predict (no pose: the robot's pose messages are used) |
 //!
@@ -21,7 +21,8 @@ use crate::core::feature_map::{Feature, FeatureMap, LayerSummary};
 use crate::core::traversability::Method;
 use crate::error::{Error, Result};
 use crate::render;
-use crate::service::query::{Cells, Encoding, Limits, Source, TravQuery, TravResult};
+use crate::service::cloud::ValidatedCloud;
+use crate::service::query::{Cells, Encoding, Limits, QueryParams, Source, TravQuery, TravResult};
 use crate::service::{Service, pose_from_parts, pose7};
 use axum::body::Bytes;
 use axum::extract::{DefaultBodyLimit, Path, Query, State};
@@ -48,6 +49,7 @@ impl From<Error> for ApiError {
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
+        crate::api::status::log_internal(&self.0);
         let body =
             json!({ "error": { "code": class(&self.0), "message": public_message(&self.0) } });
         (http_code(&self.0), Json(body)).into_response()
@@ -82,6 +84,7 @@ pub fn router(service: Arc<Service>) -> Router {
             })
         })
         .layer(DefaultBodyLimit::max(limit))
+        .layer(axum::middleware::from_fn(request_span))
         .with_state(AppState { service })
 }
 
@@ -95,6 +98,14 @@ pub async fn serve(
         .with_graceful_shutdown(shutdown)
         .await?;
     Ok(())
+}
+
+/// Runs each request inside an `http` span naming its method and path, so
+/// every log line it causes carries them.
+async fn request_span(req: axum::extract::Request, next: axum::middleware::Next) -> Response {
+    use tracing::Instrument;
+    let span = tracing::info_span!("http", method = %req.method(), path = %req.uri().path());
+    next.run(req).instrument(span).await
 }
 
 fn counted<T>(s: &Service, r: Result<T>) -> ApiResult<T> {
@@ -164,7 +175,7 @@ fn parse_cloud(
     headers: &HeaderMap,
     q: &LayersQuery,
     body: &Bytes,
-) -> Result<crate::service::cloud::CloudParts> {
+) -> Result<ValidatedCloud> {
     let ctype = headers
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
@@ -192,8 +203,7 @@ fn parse_cloud(
             .chunks_exact(stride)
             .map(|p| [f(&p[0..4]), f(&p[4..8]), f(&p[8..12])])
             .collect();
-        svc.check_points(&points, "body")?;
-        Ok((points, 0, None))
+        svc.validate_cloud(points, 0, None, "body")
     } else if ctype.starts_with("application/json") {
         if let Some(f) = q.fields.filter(|&f| f != 3) {
             return Err(Error::invalid(
@@ -205,7 +215,6 @@ fn parse_cloud(
         }
         let b: CloudBody = serde_json::from_slice(body)
             .map_err(|e| Error::invalid("body", format!("not the expected JSON ({e})")))?;
-        let points = svc.points_from_flat(&b.xyz_m, "xyz_m")?;
         let pose = b
             .map_from_sensor
             .map(|p| {
@@ -216,7 +225,7 @@ fn parse_cloud(
                 )
             })
             .transpose()?;
-        Ok((points, b.stamp_ns, pose))
+        svc.validate_flat_cloud(&b.xyz_m, b.stamp_ns, pose, "xyz_m")
     } else {
         Err(Error::invalid(
             "content-type",
@@ -271,8 +280,8 @@ async fn predict(
 ) -> ApiResult<Json<Value>> {
     let svc = st.service.clone();
     let r = blocking(move || {
-        let (points, _, pose) = parse_cloud(&svc, &headers, &q, &body)?;
-        let p = svc.predict(&points, pose.as_ref())?;
+        let cloud = parse_cloud(&svc, &headers, &q, &body)?;
+        let p = svc.predict(&cloud)?;
         let mut v = json!({
             "grid": p.map.grid, "observed_cells": p.map.observed_cells(), "points_used": p.points_used,
             "points_outside_grid": p.points_outside_grid, "points_outside_height_range": p.points_outside_height_range,
@@ -298,8 +307,8 @@ async fn ingest(
 ) -> ApiResult<Json<Value>> {
     let svc = st.service.clone();
     let r = async {
-        let (points, stamp, pose) = parse_cloud(&svc, &headers, &q, &body).inspect_err(|e| svc.record_rejection(&robot, e))?;
-        let o = svc.ingest(&robot, points, stamp, pose)?.await.map_err(|_| Error::internal("ingest", "worker stopped"))??;
+        let cloud = parse_cloud(&svc, &headers, &q, &body).inspect_err(|e| svc.record_rejection(&robot, e))?;
+        let o = svc.ingest(&robot, cloud)?.await.map_err(|_| Error::internal("ingest", "worker stopped"))??;
         Ok(Json(json!({ "robot_id": robot, "sequence": o.sequence, "cells_updated": o.cells_updated,
             "timings_ms": { "preprocess": o.preprocess_ms, "inference": o.inference_ms, "fusion": o.fusion_ms } })))
     }
@@ -384,8 +393,8 @@ fn query_from_params(robot: &str, q: &HashMap<String, String>) -> Result<TravQue
                 "give either profile or critical, not both",
             ));
         }
-        (Some(p), None) => Limits::Profile(p.clone()),
-        (None, Some(c)) => Limits::Custom {
+        (Some(p), None) => Some(Limits::Profile(p.clone())),
+        (None, Some(c)) => Some(Limits::Custom {
             critical: pairs("critical", c)?,
             weights: q
                 .get("weights")
@@ -400,43 +409,49 @@ fn query_from_params(robot: &str, q: &HashMap<String, String>) -> Result<TravQue
                     })
                 })
                 .transpose()?,
-        },
-        (None, None) => Limits::Profile("spot".into()),
+        }),
+        (None, None) => None,
     };
-    let method = match q
+    let method = q
         .get("method")
-        .map(String::as_str)
-        .unwrap_or("probabilistic")
-    {
-        "probabilistic" => Method::Probabilistic,
-        "deterministic" => Method::Deterministic,
-        m => {
-            return Err(Error::invalid(
+        .map(|m| match m.as_str() {
+            "probabilistic" => Ok(Method::Probabilistic),
+            "deterministic" => Ok(Method::Deterministic),
+            m => Err(Error::invalid(
                 "method",
                 format!("`{m}` must be probabilistic or deterministic"),
-            ));
-        }
-    };
-    let risk_tolerance = match q.get("risk") {
-        Some(r) => r
-            .parse()
-            .map_err(|_| Error::invalid("risk", format!("`{r}` is not a number")))?,
-        None => crate::service::query::DEFAULT_RISK_TOLERANCE,
-    };
-    let encoding: Encoding = q
-        .get("encoding")
-        .map(|e| e.parse())
-        .transpose()?
-        .unwrap_or(Encoding::Nav2);
-    let ros_layout = q.get("ros_layout").is_some_and(|v| v == "true" || v == "1");
-    Ok(TravQuery {
+            )),
+        })
+        .transpose()?;
+    let risk_tolerance = q
+        .get("risk")
+        .map(|r| {
+            r.parse()
+                .map_err(|_| Error::invalid("risk", format!("`{r}` is not a number")))
+        })
+        .transpose()?;
+    let encoding: Option<Encoding> = q.get("encoding").map(|e| e.parse()).transpose()?;
+    let ros_layout = q
+        .get("ros_layout")
+        .map(|v| match v.as_str() {
+            "true" | "1" => Ok(true),
+            "false" | "0" => Ok(false),
+            v => Err(Error::invalid(
+                "ros_layout",
+                format!("`{v}` must be true or false"),
+            )),
+        })
+        .transpose()?;
+    TravQuery::new(
         source,
-        limits,
-        method,
-        risk_tolerance,
-        encoding,
-        ros_layout,
-    })
+        QueryParams {
+            limits,
+            method,
+            risk_tolerance,
+            encoding,
+            ros_layout,
+        },
+    )
 }
 
 fn trav_json(t: &TravResult) -> Value {

@@ -1,7 +1,11 @@
 //! The one mapping of domain errors to gRPC status codes and HTTP responses.
-//! Internal details are logged here and never sent.
+//! Internal details are never sent: [`log_internal`] (in `crate::logging`) logs them, once per
+//! error, at the one place each error is mapped (gRPC [`to_status`], the
+//! HTTP error response, the Zenoh query reply, or the robot worker for scans
+//! nobody waits on).
 
 use crate::error::Error;
+pub use crate::logging::log_internal;
 
 /// Short class name of an error, for metrics and JSON bodies.
 pub fn class(e: &Error) -> &'static str {
@@ -15,23 +19,20 @@ pub fn class(e: &Error) -> &'static str {
     }
 }
 
-/// The message a caller sees.
+/// The message a caller sees (no side effect; internal details left out).
 pub fn public_message(e: &Error) -> String {
     match e {
-        Error::Internal { stage, detail } => {
-            eprintln!("unrealnet: internal error in {stage}: {detail}");
-            e.to_string()
-        }
-        Error::Io { path, source } => {
-            eprintln!("unrealnet: I/O error on {}: {source}", path.display());
+        Error::Io { .. } => {
             "internal error: a server-side file could not be read or written".into()
         }
         _ => e.to_string(),
     }
 }
 
-/// gRPC status for a domain error.
+/// gRPC status for a domain error (logs internal details, see
+/// [`log_internal`]).
 pub fn to_status(e: &Error) -> tonic::Status {
+    log_internal(e);
     let msg = public_message(e);
     match e {
         Error::InvalidArgument { .. } | Error::Format { .. } => {

@@ -22,9 +22,8 @@ use crate::api::status::{class, public_message};
 use crate::config::ZenohConfig;
 use crate::error::{Error, Result};
 use crate::service::Service;
-use crate::service::query::{Encoding, Limits, Source, TravQuery};
+use crate::service::query::{Encoding, Limits, QueryParams, Source, TravQuery};
 use prost::Message;
-use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -107,7 +106,7 @@ fn ingest_cloud(service: &Arc<Service>, key: &str, payload: &[u8]) -> Result<()>
         convert::cloud_from_pb(service, msg.cloud.as_ref(), msg.map_from_sensor.as_ref())
     })();
     match result {
-        Ok((points, stamp, pose)) => service.ingest(robot, points, stamp, pose).map(drop),
+        Ok(cloud) => service.ingest(robot, cloud).map(drop),
         Err(e) => {
             service.record_rejection(robot, &e);
             Err(e)
@@ -149,11 +148,68 @@ fn ingest_pose(service: &Arc<Service>, key: &str, payload: &[u8]) -> Result<()> 
     }
 }
 
-fn log_err(what: &str, key: &str, e: &Error) {
-    eprintln!(
-        "unrealnet: zenoh {what} on `{key}` refused: {}",
-        public_message(e)
-    );
+/// One log line per key expression per 10 s for refused Zenoh messages
+/// (each is counted in `/metrics` all the same).
+pub(crate) static REFUSALS: std::sync::LazyLock<crate::logging::RateLimited> =
+    std::sync::LazyLock::new(|| crate::logging::RateLimited::new(Duration::from_secs(10)));
+
+/// Logs a refused Zenoh message, rate-limited per key (see [`REFUSALS`]).
+pub(crate) fn log_err(what: &str, key: &str, e: &Error) {
+    crate::logging::log_internal(e);
+    if let Some(held_back) = REFUSALS.allow(key) {
+        tracing::warn!(
+            key = %key,
+            held_back,
+            "zenoh {what} refused: {}",
+            public_message(e)
+        );
+    }
+}
+
+/// The query the cost-map publisher asks of each new fused map: the
+/// configured `zenoh.publish_profile` and `zenoh.publish_risk_tolerance`, in
+/// Nav2 costs (validated with the config; built through the query model all
+/// the same).
+fn publish_query(svc: &Service, robot_id: &str) -> Result<TravQuery> {
+    let z = &svc.config().zenoh;
+    TravQuery::new(
+        Source::Fused(robot_id.to_string()),
+        QueryParams {
+            limits: Some(Limits::Profile(z.publish_profile.clone())),
+            risk_tolerance: Some(z.publish_risk_tolerance),
+            encoding: Some(Encoding::Nav2),
+            ..QueryParams::default()
+        },
+    )
+}
+
+/// Publishes `robot_id`'s cost map on `{prefix}/robots/{robot}/costmap`
+/// after each update of its fused map, until the robot goes away.
+async fn publish_costmaps(
+    svc: Arc<Service>,
+    session: zenoh::Session,
+    prefix: String,
+    robot_id: String,
+) {
+    let (Ok(mut updates), Ok(q)) = (svc.subscribe(&robot_id), publish_query(&svc, &robot_id))
+    else {
+        return;
+    };
+    let key = format!("{prefix}/robots/{robot_id}/costmap");
+    while updates.changed().await.is_ok() {
+        let (s2, q2) = (svc.clone(), q.clone());
+        match tokio::task::spawn_blocking(move || s2.traversability(&q2)).await {
+            Ok(Ok(t)) => {
+                if let Err(e) = session.put(&key, trav_to_pb(&t).encode_to_vec()).await {
+                    tracing::warn!(robot = %robot_id, "zenoh cost-map put failed: {e}");
+                }
+            }
+            Ok(Err(e)) => {
+                tracing::warn!(robot = %robot_id, "cost map for zenoh: {}", public_message(&e))
+            }
+            Err(e) => tracing::error!(robot = %robot_id, "cost-map task failed: {e}"),
+        }
+    }
 }
 
 /// Starts the subscribers, the cost-map publisher and the queryable.
@@ -199,38 +255,46 @@ pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<Zen
         tasks.extend(crate::api::zenoh_ros::start(service.clone(), &session).await?);
     }
 
-    // cost maps after each update, for the configured profile
+    // cost maps after each update, for the configured profile: one task per
+    // robot, woken by the robot's own update channel (no polling); new
+    // robots are announced by the service. The JoinSet lives in the task,
+    // so stopping the front-end stops every robot's publisher too.
     let svc = service.clone();
     let pub_session = session.clone();
     let prefix = p.clone();
     tasks.push(tokio::spawn(async move {
-        let mut published: HashMap<String, u64> = HashMap::new();
-        let mut tick = tokio::time::interval(Duration::from_millis(50));
+        let (known, mut announced) = svc.watch_robots();
+        let mut publishers = tokio::task::JoinSet::new();
+        let mut started = std::collections::HashSet::new();
+        let mut start = |id: String, publishers: &mut tokio::task::JoinSet<()>| {
+            if started.insert(id.clone()) {
+                publishers.spawn(publish_costmaps(
+                    svc.clone(),
+                    pub_session.clone(),
+                    prefix.clone(),
+                    id,
+                ));
+            }
+        };
+        for id in known {
+            start(id, &mut publishers);
+        }
         loop {
-            tick.tick().await;
-            let Ok(robots) = svc.robots() else { continue };
-            for r in robots {
-                if r.sequence == 0 || published.get(&r.robot_id) == Some(&r.sequence) {
-                    continue;
+            match announced.recv().await {
+                Ok(id) => start(id, &mut publishers),
+                // more robots than the channel holds arrived at once: take
+                // the ones not yet served from the service's own list
+                Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {
+                    tracing::warn!(
+                        "zenoh cost-map publisher lagged behind new robots; resynchronising"
+                    );
+                    let (known, rx) = svc.watch_robots();
+                    announced = rx;
+                    for id in known {
+                        start(id, &mut publishers);
+                    }
                 }
-                published.insert(r.robot_id.clone(), r.sequence);
-                let q = TravQuery {
-                    source: Source::Fused(r.robot_id.clone()),
-                    limits: Limits::Profile(svc.config().zenoh.publish_profile.clone()),
-                    method: crate::core::traversability::Method::Probabilistic,
-                    risk_tolerance: svc.config().zenoh.publish_risk_tolerance,
-                    encoding: Encoding::Nav2,
-                    ros_layout: false,
-                };
-                let s2 = svc.clone();
-                let Ok(Ok(t)) = tokio::task::spawn_blocking(move || s2.traversability(&q)).await
-                else {
-                    continue;
-                };
-                let bytes = trav_to_pb(&t).encode_to_vec();
-                let _ = pub_session
-                    .put(format!("{prefix}/robots/{}/costmap", r.robot_id), bytes)
-                    .await;
+                Err(tokio::sync::broadcast::error::RecvError::Closed) => return,
             }
         }
     }));
@@ -267,6 +331,7 @@ pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<Zen
                 }
                 Err(e) => {
                     svc.metrics.request("zenoh", class(&e));
+                    crate::logging::log_internal(&e);
                     let body =
                         serde_json::json!({ "code": class(&e), "message": public_message(&e) })
                             .to_string();

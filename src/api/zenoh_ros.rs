@@ -80,9 +80,9 @@ pub fn handle(
                     format!("all {removed} points are NaN or infinite"),
                 ));
             }
-            service
-                .ingest(&robot, cloud.xyz, msg.stamp_ns, None)
-                .map(drop)
+            let cloud =
+                service.validate_cloud(cloud.xyz, msg.stamp_ns, None, "PointCloud2.data")?;
+            service.ingest(&robot, cloud).map(drop)
         }),
         TopicKind::Odometry => odometry::decode_odometry(payload)
             .and_then(|o| service.record_pose(&robot, o.stamp_ns, o.map_from_child)),
@@ -116,10 +116,7 @@ pub async fn start(
                 let k = sample.key_expr().as_str().to_string();
                 if let Err(e) = handle(&svc, &k, &sample.payload().to_bytes(), &kinds) {
                     svc.metrics.request("zenoh", crate::api::status::class(&e));
-                    eprintln!(
-                        "unrealnet: ROS message on `{k}` refused: {}",
-                        crate::api::status::public_message(&e)
-                    );
+                    crate::api::zenoh::log_err("ROS message", &k, &e);
                 }
             }
         }));

@@ -2,6 +2,7 @@
 //! The binary only parses arguments and prints errors.
 
 pub mod bench;
+pub mod config;
 pub mod datagen;
 pub mod demo;
 pub mod features;
@@ -43,6 +44,8 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// Run the service: gRPC, HTTP/JSON + web view, Zenoh.
     Serve(serve::ServeArgs),
+    /// Print the default configuration, or check a config file.
+    Config(config::ConfigArgs),
 }
 
 /// Runs a parsed command line.
@@ -57,6 +60,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Demo(a) => demo::run(&a),
         Command::Bench(a) => bench::run(&a),
         Command::Query(a) => query::run(&a),
+        Command::Config(a) => config::run(&a),
     }
 }
 

@@ -1,6 +1,6 @@
 //! `unrealnet serve`: the service with its gRPC, HTTP and Zenoh front-ends.
 
-use crate::config::Config;
+use crate::config::{Config, ValidConfig};
 use clap::Args;
 use std::path::PathBuf;
 
@@ -32,7 +32,7 @@ pub struct ServeArgs {
 }
 
 /// The config from file, environment and arguments, validated.
-pub fn build_config(a: &ServeArgs) -> crate::Result<Config> {
+pub fn build_config(a: &ServeArgs) -> crate::Result<ValidConfig> {
     let mut c = match &a.config {
         Some(p) => Config::from_file(p)?,
         None => Config::default(),
@@ -56,8 +56,7 @@ pub fn build_config(a: &ServeArgs) -> crate::Result<Config> {
     if a.no_zenoh {
         c.zenoh.enabled = false;
     }
-    c.validate()?;
-    Ok(c)
+    c.into_valid()
 }
 
 /// Runs `unrealnet serve` until Ctrl-C.
@@ -67,16 +66,17 @@ pub fn run(a: &ServeArgs) -> anyhow::Result<()> {
     rt.block_on(async move {
         let running = crate::server::start(config).await?;
         let m = running.service.model().metadata();
-        eprintln!(
-            "unrealnet: model {} {} | HTTP http://{} | gRPC {} | Zenoh {}",
-            m.name,
-            m.model_version,
-            running.http_addr,
-            running.grpc_addr,
-            if running.zenoh.is_some() { "on" } else { "off" }
+        tracing::info!(
+            model = %m.name,
+            version = %m.model_version,
+            http = %running.http_addr,
+            grpc = %running.grpc_addr,
+            zenoh = running.zenoh.is_some(),
+            "unrealnet serving: web view http://{}/",
+            running.http_addr
         );
         shutdown_signal().await;
-        eprintln!("unrealnet: shutting down");
+        tracing::info!("shutting down");
         running.shutdown().await;
         Ok(())
     })

@@ -1,10 +1,80 @@
 //! Checks on clouds arriving from any front-end, before any work is done.
+//!
+//! A front-end turns what it received into a [`ValidatedCloud`] once, at the
+//! boundary; the service, its queue and the model take only that type and
+//! never check the points or the pose again.
 
+use crate::config::LimitsConfig;
 use crate::error::{Error, Result};
+use nalgebra::Isometry3;
 
-/// A validated incoming cloud: points in the sensor frame (m), stamp (ns) and
-/// the optional `map_from_sensor` pose.
-pub type CloudParts = (Vec<[f32; 3]>, u64, Option<nalgebra::Isometry3<f64>>);
+/// A cloud that passed every check: 1 to `limits.max_points` finite points
+/// in the sensor frame (m; x forward, y left, z up), its stamp (ns), and, if
+/// the message carried one, a `map_from_sensor` pose that
+/// [`super::check_pose`] accepted. Built only by [`ValidatedCloud::new`] and
+/// [`ValidatedCloud::from_flat`].
+#[derive(Debug, Clone)]
+pub struct ValidatedCloud {
+    points: Vec<[f32; 3]>,
+    stamp_ns: u64,
+    map_from_sensor: Option<Isometry3<f64>>,
+}
+
+impl ValidatedCloud {
+    /// Checks `points` (errors name `field`) and the pose against `limits`.
+    pub fn new(
+        points: Vec<[f32; 3]>,
+        stamp_ns: u64,
+        map_from_sensor: Option<Isometry3<f64>>,
+        field: &str,
+        limits: &LimitsConfig,
+    ) -> Result<Self> {
+        check_points(&points, field, limits.max_points)?;
+        super::check_pose(map_from_sensor.as_ref(), limits)?;
+        Ok(Self {
+            points,
+            stamp_ns,
+            map_from_sensor,
+        })
+    }
+
+    /// [`ValidatedCloud::new`] over a flat `x, y, z, x, y, z, ...` buffer.
+    pub fn from_flat(
+        xyz: &[f32],
+        stamp_ns: u64,
+        map_from_sensor: Option<Isometry3<f64>>,
+        field: &str,
+        limits: &LimitsConfig,
+    ) -> Result<Self> {
+        let points = points_from_flat(xyz, field, limits.max_points)?;
+        Self::new(points, stamp_ns, map_from_sensor, field, limits)
+    }
+
+    /// The points, sensor frame, m.
+    pub fn points(&self) -> &[[f32; 3]] {
+        &self.points
+    }
+
+    /// Acquisition time, ns.
+    pub fn stamp_ns(&self) -> u64 {
+        self.stamp_ns
+    }
+
+    /// The pose the message carried, if any.
+    pub fn map_from_sensor(&self) -> Option<&Isometry3<f64>> {
+        self.map_from_sensor.as_ref()
+    }
+
+    /// How many points.
+    pub fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// Never true (a validated cloud has a point); for API symmetry.
+    pub fn is_empty(&self) -> bool {
+        self.points.is_empty()
+    }
+}
 
 /// Validates a flat `x, y, z, x, y, z, ...` buffer (metres, sensor frame) and
 /// returns it as points. Refuses empty, oversized or non-finite clouds with a

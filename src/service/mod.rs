@@ -14,12 +14,13 @@ pub mod metrics;
 pub mod query;
 pub mod robot;
 
-use crate::config::{Config, LimitsConfig};
+use crate::config::{LimitsConfig, ValidConfig};
 use crate::core::frames::{level_from_sensor, world_from_gravity_aligned};
 use crate::core::fusion::FusedMap;
 use crate::core::grid::GridSpec;
 use crate::error::{Error, Result};
 use crate::model::{Model, Prediction};
+use cloud::ValidatedCloud;
 use metrics::Metrics;
 use nalgebra::Isometry3;
 use query::{Source, TravQuery, TravResult};
@@ -27,6 +28,10 @@ use robot::{FusedSnapshot, IngestOutcome, Job, Latest, Robot};
 use std::collections::BTreeMap;
 use std::sync::{Arc, RwLock};
 use std::time::Instant;
+
+/// Robots announced at once before the Zenoh publisher falls behind (it then
+/// re-reads the list).
+const NEW_ROBOTS_CHANNEL: usize = 256;
 
 /// A robot's status for listings.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -64,30 +69,31 @@ pub fn pose7(p: &Isometry3<f64>) -> [f64; 7] {
 #[derive(Debug)]
 pub struct Service {
     model: Arc<Model>,
-    config: Config,
+    config: ValidConfig,
     fused_grid: GridSpec,
     robots: RwLock<BTreeMap<String, Arc<Robot>>>,
+    /// Announces each robot's id when it is first admitted.
+    new_robots: tokio::sync::broadcast::Sender<String>,
     /// Metrics of every front-end and pipeline.
     pub metrics: Metrics,
 }
 
 impl Service {
-    /// A service over a loaded model; `config` must have been validated.
-    pub fn new(model: Arc<Model>, config: Config) -> Result<Arc<Self>> {
-        config.validate()?;
+    /// A service over a loaded model.
+    pub fn new(model: Arc<Model>, config: ValidConfig) -> Result<Arc<Self>> {
         let fused_grid = config.fusion.grid()?;
         Ok(Arc::new(Service {
             model,
             config,
             fused_grid,
             robots: RwLock::new(BTreeMap::new()),
+            new_robots: tokio::sync::broadcast::channel(NEW_ROBOTS_CHANNEL).0,
             metrics: Metrics::default(),
         }))
     }
 
     /// Loads the configured model and builds the service.
-    pub fn from_config(config: Config) -> Result<Arc<Self>> {
-        config.validate()?;
+    pub fn from_config(config: ValidConfig) -> Result<Arc<Self>> {
         let path = config.resolve_model_path()?;
         let model = Model::load(
             &path,
@@ -103,7 +109,7 @@ impl Service {
     }
 
     /// The configuration.
-    pub fn config(&self) -> &Config {
+    pub fn config(&self) -> &crate::config::Config {
         &self.config
     }
 
@@ -112,25 +118,49 @@ impl Service {
         &self.fused_grid
     }
 
-    /// Validates a flat cloud from a front-end.
-    pub fn points_from_flat(&self, xyz: &[f32], field: &str) -> Result<Vec<[f32; 3]>> {
-        cloud::points_from_flat(xyz, field, self.config.limits.max_points)
+    /// Checks a front-end's cloud against the configured limits (errors
+    /// name `field`): the one check a cloud gets.
+    pub fn validate_cloud(
+        &self,
+        points: Vec<[f32; 3]>,
+        stamp_ns: u64,
+        map_from_sensor: Option<Isometry3<f64>>,
+        field: &str,
+    ) -> Result<ValidatedCloud> {
+        ValidatedCloud::new(
+            points,
+            stamp_ns,
+            map_from_sensor,
+            field,
+            &self.config.limits,
+        )
     }
 
-    /// Validates points from a front-end.
-    pub fn check_points(&self, points: &[[f32; 3]], field: &str) -> Result<()> {
-        cloud::check_points(points, field, self.config.limits.max_points)
+    /// [`Service::validate_cloud`] over a flat `x, y, z, ...` buffer.
+    pub fn validate_flat_cloud(
+        &self,
+        xyz: &[f32],
+        stamp_ns: u64,
+        map_from_sensor: Option<Isometry3<f64>>,
+        field: &str,
+    ) -> Result<ValidatedCloud> {
+        ValidatedCloud::from_flat(xyz, stamp_ns, map_from_sensor, field, &self.config.limits)
     }
 
     /// Predicts the features of one cloud in the sensor frame; only roll and
-    /// pitch of `map_from_sensor` are used (to level it into `G`). Blocking.
-    pub fn predict(
+    /// pitch of its `map_from_sensor` are used (to level it into `G`).
+    /// Blocking.
+    pub fn predict(&self, cloud: &ValidatedCloud) -> Result<Prediction> {
+        self.predict_at(cloud.points(), cloud.map_from_sensor())
+    }
+
+    /// [`Service::predict`] with the pose given apart (the pipeline's pose,
+    /// looked up for clouds that came without one).
+    fn predict_at(
         &self,
         points_sensor: &[[f32; 3]],
         map_from_sensor: Option<&Isometry3<f64>>,
     ) -> Result<Prediction> {
-        self.check_points(points_sensor, "cloud")?;
-        check_pose(map_from_sensor, &self.config.limits)?;
         let points_g = match map_from_sensor {
             Some(pose) => {
                 let level = level_from_sensor(pose).cast::<f32>();
@@ -168,6 +198,19 @@ impl Service {
         })
     }
 
+    /// The robots known now and a receiver of those admitted later
+    /// (subscribed before the list is taken, so none falls in between; a
+    /// robot may appear in both).
+    pub fn watch_robots(&self) -> (Vec<String>, tokio::sync::broadcast::Receiver<String>) {
+        let rx = self.new_robots.subscribe();
+        let known = self
+            .robots
+            .read()
+            .map(|r| r.keys().cloned().collect())
+            .unwrap_or_default();
+        (known, rx)
+    }
+
     /// The robot, created (with its worker) on first contact.
     pub fn robot_or_create(self: &Arc<Self>, id: &str) -> Result<Arc<Robot>> {
         crate::core::robot_id::check_robot_id(id)?;
@@ -194,6 +237,8 @@ impl Service {
         let robot = Arc::new(Robot::new(id, map));
         robots.insert(id.to_string(), robot.clone());
         drop(robots);
+        // no receiver (no Zenoh front-end) is fine
+        let _ = self.new_robots.send(id.to_string());
         self.spawn_worker(robot.clone());
         Ok(robot)
     }
@@ -216,36 +261,31 @@ impl Service {
                         (svc.process(&r, job), reply)
                     })
                     .await;
-                    if let Ok((outcome, Some(reply))) = reply_and_job {
-                        let _ = reply.send(outcome);
+                    match reply_and_job {
+                        // the front-end that waits maps (and logs) the error
+                        Ok((outcome, Some(reply))) => {
+                            let _ = reply.send(outcome);
+                        }
+                        Ok((Err(e), None)) => crate::logging::log_internal(&e),
+                        Ok((Ok(_), None)) => {}
+                        Err(e) => tracing::error!(robot = %robot.id, "scan task failed: {e}"),
                     }
                 }
             }
         });
     }
 
-    /// Queues a robot's scan (validated here, before queueing). The returned
+    /// Queues a robot's scan (validated at the boundary). The returned
     /// receiver yields the outcome once fused (or `Aborted` if superseded).
     pub fn ingest(
         self: &Arc<Self>,
         robot_id: &str,
-        points: Vec<[f32; 3]>,
-        stamp_ns: u64,
-        map_from_sensor: Option<Isometry3<f64>>,
+        cloud: ValidatedCloud,
     ) -> Result<tokio::sync::oneshot::Receiver<Result<IngestOutcome>>> {
         let robot = self.robot_or_create(robot_id)?;
-        if let Err(e) = self
-            .check_points(&points, "cloud")
-            .and_then(|_| check_pose(map_from_sensor.as_ref(), &self.config.limits))
-        {
-            self.reject(&robot, &e);
-            return Err(e);
-        }
         let (tx, rx) = tokio::sync::oneshot::channel();
         let dropped = robot.enqueue(Job {
-            points,
-            stamp_ns,
-            map_from_sensor,
+            cloud,
             reply: Some(tx),
         })?;
         if dropped {
@@ -293,61 +333,61 @@ impl Service {
 
     /// Runs one scan through predict and fuse (blocking).
     fn process(&self, robot: &Robot, job: Job) -> Result<IngestOutcome> {
+        let _span = tracing::info_span!("scan", robot = %robot.id).entered();
         let result = self.process_inner(robot, job);
-        if let Err(e) = &result {
-            if let Error::Internal { stage, detail } = e {
-                eprintln!(
-                    "unrealnet: robot `{}`: internal error in {stage}: {detail}",
-                    robot.id
-                );
+        match &result {
+            Ok(o) => tracing::debug!(sequence = o.sequence, cells = o.cells_updated, "fused"),
+            Err(e) => {
+                tracing::debug!("scan refused: {e}");
+                self.reject(robot, e);
             }
-            self.reject(robot, e);
         }
         result
     }
 
+    /// Predict, then fuse. The robot's lock is taken once, for the fusion
+    /// and its bookkeeping (and once more before inference only when the
+    /// cloud came without a pose and one is looked up in the history).
     fn process_inner(&self, robot: &Robot, job: Job) -> Result<IngestOutcome> {
         let t_all = Instant::now();
-        let pose = match job.map_from_sensor {
-            Some(p) => p,
+        let cloud = &job.cloud;
+        let pose = match cloud.map_from_sensor() {
+            Some(p) => *p,
             None => Robot::pose_at(
                 &*robot.lock()?,
                 &robot.id,
-                job.stamp_ns,
+                cloud.stamp_ns(),
                 self.config.fusion.max_pose_age_ms,
             )?,
         };
-        let prediction = self.predict(&job.points, Some(&pose))?;
+        let prediction = self.predict_at(cloud.points(), Some(&pose))?;
+        let (preprocess_ms, inference_ms) = (prediction.preprocess_ms, prediction.inference_ms);
         let map_from_g = world_from_gravity_aligned(&pose);
         let t = Instant::now();
-        let (sequence, cells_updated) = {
+        let (sequence, cells_updated, fusion_ms, total_ms) = {
             let mut s = robot.lock()?;
             let stats = s.fused.fuse(&prediction.map, &map_from_g)?;
             s.sequence += 1;
             s.scans_fused += 1;
-            s.stamp_ns = job.stamp_ns;
+            s.stamp_ns = cloud.stamp_ns();
             s.map_from_sensor = pose;
             s.updated_at = Some(Instant::now());
-            let (pre, inf) = (prediction.preprocess_ms, prediction.inference_ms);
             s.latest = Some(Latest {
                 prediction,
                 map_from_g,
             });
-            (s.sequence, (stats.cells_updated, pre, inf))
-        };
-        let fusion_ms = t.elapsed().as_secs_f64() * 1e3;
-        self.metrics.observe_ms("fusion", fusion_ms);
-        let total_ms = t_all.elapsed().as_secs_f64() * 1e3;
-        self.metrics.observe_ms("total", total_ms);
-        if let Ok(mut s) = robot.lock() {
+            let fusion_ms = t.elapsed().as_secs_f64() * 1e3;
+            let total_ms = t_all.elapsed().as_secs_f64() * 1e3;
             s.last_pipeline_ms = total_ms;
-        }
+            (s.sequence, stats.cells_updated, fusion_ms, total_ms)
+        };
+        self.metrics.observe_ms("fusion", fusion_ms);
+        self.metrics.observe_ms("total", total_ms);
         self.metrics
             .scans_fused
             .get_or_create(&metrics::robot(&robot.id))
             .inc();
         robot.updates.send_replace(sequence);
-        let (cells_updated, preprocess_ms, inference_ms) = cells_updated;
         Ok(IngestOutcome {
             sequence,
             cells_updated,
@@ -391,35 +431,24 @@ impl Service {
             .collect()
     }
 
+    /// Refuses a query whose Nav2 inflation would be too much work on the
+    /// fused grid (a subscription checks this once, before its stream).
+    pub fn check_query_on_fused(&self, q: &TravQuery) -> Result<()> {
+        check_query_radius(q, &self.fused_grid, &self.config.limits)
+    }
+
     /// Answers a traversability query (blocking: runs the maths).
     pub fn traversability(&self, q: &TravQuery) -> Result<TravResult> {
         let t = Instant::now();
-        let profile = q.limits.profile()?;
-        if let Source::Inline(map) = &q.source {
-            check_inline_cells(
-                map.grid.cell_count(),
-                "inline_map.grid.cells_per_side",
-                &self.config.limits,
-            )?;
-        }
-        let (map, robot_id, stamp_ns, sequence, age_ms, map_from_grid) = match &q.source {
-            Source::Inline(map) => {
-                map.validate()?;
-                map.validate_values()?;
-                (
-                    (**map).clone(),
-                    String::new(),
-                    0,
-                    0,
-                    0.0,
-                    Isometry3::identity(),
-                )
-            }
+        let fetched;
+        let (map, robot_id, stamp_ns, sequence, age_ms, map_from_grid) = match q.source() {
+            Source::Inline(map) => (&**map, String::new(), 0, 0, 0.0, Isometry3::identity()),
             Source::Fused(id) => {
                 let s = self.fused_map(id)?;
                 let c = s.map.grid.centre_xy_m;
+                fetched = s.map;
                 (
-                    s.map,
+                    &fetched,
                     s.robot_id,
                     s.stamp_ns,
                     s.sequence,
@@ -436,45 +465,32 @@ impl Service {
                 let age = s
                     .updated_at
                     .map_or(0.0, |t| t.elapsed().as_secs_f64() * 1e3);
+                let stamp_sequence = (s.stamp_ns, s.sequence);
+                let map_from_g = latest.map_from_g;
+                fetched = latest.prediction.map.clone();
+                drop(s);
                 (
-                    latest.prediction.map.clone(),
+                    &fetched,
                     id.clone(),
-                    s.stamp_ns,
-                    s.sequence,
+                    stamp_sequence.0,
+                    stamp_sequence.1,
                     age,
-                    latest.map_from_g,
+                    map_from_g,
                 )
             }
         };
-        if matches!(
-            q.encoding,
-            query::Encoding::Nav2 | query::Encoding::Occupancy
-        ) {
-            check_inscribed_radius(
-                profile.inscribed_radius_m,
-                &profile.name,
-                &map.grid,
-                &self.config.limits,
-            )?;
-        }
-        let cells = query::evaluate(
-            &map,
-            &profile,
-            q.method,
-            q.risk_tolerance,
-            q.encoding,
-            q.ros_layout,
-        )?;
+        check_query_radius(q, &map.grid, &self.config.limits)?;
+        let cells = query::evaluate(map, q)?;
         let traversability_ms = t.elapsed().as_secs_f64() * 1e3;
         self.metrics.observe_ms("traversability", traversability_ms);
         Ok(TravResult {
             grid: map.grid,
             cells,
-            profile,
-            method: q.method,
-            risk_tolerance: q.risk_tolerance,
-            ros_layout: q.ros_layout,
-            source: q.source.kind(),
+            profile: q.profile().clone(),
+            method: q.method(),
+            risk_tolerance: q.risk_tolerance(),
+            ros_layout: q.ros_layout(),
+            source: q.source().kind(),
             robot_id,
             stamp_ns,
             sequence,
@@ -548,6 +564,16 @@ pub fn check_inline_cells(cells: usize, field: &str, limits: &LimitsConfig) -> R
         });
     }
     Ok(())
+}
+
+/// [`check_inscribed_radius`] for a query whose answer is inflated (Nav2
+/// and occupancy encodings), on the grid it will be answered on.
+fn check_query_radius(q: &TravQuery, grid: &GridSpec, limits: &LimitsConfig) -> Result<()> {
+    if q.encoding() == query::Encoding::Probability {
+        return Ok(());
+    }
+    let profile = q.profile();
+    check_inscribed_radius(profile.inscribed_radius_m, &profile.name, grid, limits)
 }
 
 /// Refuses an inscribed radius of more than `limits.max_inscribed_radius_cells`

@@ -1,5 +1,20 @@
 //! Traversability queries: where the features come from, the caller's
 //! limits, the method, the risk and the encoding of the answer.
+//!
+//! This module owns the request model of every front-end. A front-end only
+//! translates its fields into [`QueryParams`] (`None` where the caller gave
+//! nothing); [`TravQuery::new`] applies the one set of defaults and every
+//! check, so the same question gets the same answer through gRPC, HTTP and
+//! Zenoh:
+//!
+//! | question | default |
+//! |---|---|
+//! | limits (profile or critical values) | none: required, refused with a message naming the presets |
+//! | method | probabilistic ([`DEFAULT_METHOD`]) |
+//! | risk tolerance | 0.1 ([`DEFAULT_RISK_TOLERANCE`]; in (0, 1]) |
+//! | encoding | probability ([`DEFAULT_ENCODING`], the proto's zero value) |
+//! | ROS cell order | off |
+//! | source (HTTP, where the path names only the robot) | the fused map |
 
 use crate::core::feature_map::FeatureMap;
 use crate::core::grid::GridSpec;
@@ -11,6 +26,13 @@ use std::collections::BTreeMap;
 
 /// Risk tolerance used when the caller gives none.
 pub const DEFAULT_RISK_TOLERANCE: f64 = 0.1;
+
+/// Method used when the caller gives none.
+pub const DEFAULT_METHOD: Method = Method::Probabilistic;
+
+/// Encoding used when the caller gives none (the proto's zero value, so a
+/// gRPC or Zenoh request that leaves the field out means the same).
+pub const DEFAULT_ENCODING: Encoding = Encoding::Probability;
 
 /// Where the feature map comes from.
 #[derive(Debug, Clone)]
@@ -91,21 +113,104 @@ impl std::str::FromStr for Encoding {
     }
 }
 
-/// A traversability query.
+/// A cost-map question as a front-end received it: `None` wherever the
+/// caller gave nothing. [`TravQuery::new`] turns it into a query.
+#[derive(Debug, Clone, Default)]
+pub struct QueryParams {
+    /// The robot's limits (required).
+    pub limits: Option<Limits>,
+    /// Probabilistic (paper) or deterministic (baseline).
+    pub method: Option<Method>,
+    /// Accepted probability of failure in (0, 1].
+    pub risk_tolerance: Option<f64>,
+    /// Output encoding.
+    pub encoding: Option<Encoding>,
+    /// Reorder cells into ROS OccupancyGrid order.
+    pub ros_layout: Option<bool>,
+}
+
+/// A validated traversability query: the limits resolved into a profile,
+/// the risk checked, every default applied (see the module docs). Built
+/// only by [`TravQuery::new`].
 #[derive(Debug, Clone)]
 pub struct TravQuery {
-    /// The features.
-    pub source: Source,
-    /// The robot's limits.
-    pub limits: Limits,
-    /// Probabilistic (paper) or deterministic (baseline).
-    pub method: Method,
-    /// Accepted probability of failure in (0, 1].
-    pub risk_tolerance: f64,
-    /// Output encoding.
-    pub encoding: Encoding,
-    /// Reorder cells into ROS OccupancyGrid order.
-    pub ros_layout: bool,
+    source: Source,
+    profile: RobotProfile,
+    method: Method,
+    risk_tolerance: f64,
+    encoding: Encoding,
+    ros_layout: bool,
+}
+
+impl TravQuery {
+    /// Applies the defaults to `params` and checks them: the limits must be
+    /// given and name a preset or valid critical values, the risk must lie
+    /// in (0, 1], an inline map must be a valid map.
+    pub fn new(source: Source, params: QueryParams) -> Result<Self> {
+        let limits = params.limits.ok_or_else(|| {
+            Error::invalid(
+                "limits",
+                format!(
+                    "is missing: give a profile name ({}) or custom critical values",
+                    crate::core::profile::PRESETS.join(", ")
+                ),
+            )
+        })?;
+        let profile = limits.profile()?;
+        let risk_tolerance = params.risk_tolerance.unwrap_or(DEFAULT_RISK_TOLERANCE);
+        traversability::validate_risk(risk_tolerance)?;
+        if let Source::Inline(map) = &source {
+            map.validate()?;
+            map.validate_values()?;
+        }
+        Ok(Self {
+            source,
+            profile,
+            method: params.method.unwrap_or(DEFAULT_METHOD),
+            risk_tolerance,
+            encoding: params.encoding.unwrap_or(DEFAULT_ENCODING),
+            ros_layout: params.ros_layout.unwrap_or(false),
+        })
+    }
+
+    /// Where the features come from.
+    pub fn source(&self) -> &Source {
+        &self.source
+    }
+
+    /// The profile the limits describe.
+    pub fn profile(&self) -> &RobotProfile {
+        &self.profile
+    }
+
+    /// The method.
+    pub fn method(&self) -> Method {
+        self.method
+    }
+
+    /// The risk tolerance, in (0, 1].
+    pub fn risk_tolerance(&self) -> f64 {
+        self.risk_tolerance
+    }
+
+    /// The encoding of the answer.
+    pub fn encoding(&self) -> Encoding {
+        self.encoding
+    }
+
+    /// Whether cells are returned in ROS order.
+    pub fn ros_layout(&self) -> bool {
+        self.ros_layout
+    }
+
+    /// The same question about another source (a subscription asks it of
+    /// each new map).
+    pub fn with_source(&self, source: Source) -> Self {
+        Self {
+            source,
+            ..self.clone()
+        }
+    }
 }
 
 /// The answer's cells.
@@ -150,16 +255,16 @@ pub struct TravResult {
     pub traversability_ms: f64,
 }
 
-/// Computes the cells for `map` (the pure part of a query).
-pub fn evaluate(
-    map: &FeatureMap,
-    profile: &RobotProfile,
-    method: Method,
-    risk_tolerance: f64,
-    encoding: Encoding,
-    ros_layout: bool,
-) -> Result<Cells> {
-    traversability::validate_risk(risk_tolerance)?;
+/// Computes the cells of query `q` for `map` (the pure part of a query).
+pub fn evaluate(map: &FeatureMap, q: &TravQuery) -> Result<Cells> {
+    let TravQuery {
+        ref profile,
+        method,
+        risk_tolerance,
+        encoding,
+        ros_layout,
+        ..
+    } = *q;
     let p = traversability::traversability(map, profile, method)?;
     let cells = match encoding {
         Encoding::Probability => Cells::Probability(p),

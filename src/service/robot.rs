@@ -32,12 +32,8 @@ pub struct IngestOutcome {
 /// A scan waiting for the robot's worker.
 #[derive(Debug)]
 pub struct Job {
-    /// Points in the sensor frame, m (validated finite).
-    pub points: Vec<[f32; 3]>,
-    /// Acquisition time, ns.
-    pub stamp_ns: u64,
-    /// `map_from_sensor` at `stamp_ns`, if the message carried it.
-    pub map_from_sensor: Option<Isometry3<f64>>,
+    /// The cloud, validated at the boundary.
+    pub cloud: super::cloud::ValidatedCloud,
     /// Where to send the outcome (gRPC IngestCloud waits on it).
     pub reply: Option<oneshot::Sender<Result<IngestOutcome>>>,
 }
@@ -159,7 +155,8 @@ impl Robot {
                 let _ = reply.send(Err(Error::Aborted {
                     what: format!(
                         "scan of robot `{}` at {} ns superseded by a newer scan before processing",
-                        self.id, old.stamp_ns
+                        self.id,
+                        old.cloud.stamp_ns()
                     ),
                 }));
             }

@@ -30,7 +30,7 @@ pub fn free_port() -> u16 {
 }
 
 /// A config on ephemeral ports; Zenoh listening on `zenoh_port` when given.
-pub fn test_config(zenoh_port: Option<u16>) -> Config {
+pub fn test_config(zenoh_port: Option<u16>) -> unrealnet::config::ValidConfig {
     let mut c = Config::default();
     c.server.http_addr = "127.0.0.1:0".into();
     c.server.grpc_addr = "127.0.0.1:0".into();
@@ -40,7 +40,7 @@ pub fn test_config(zenoh_port: Option<u16>) -> Config {
         Some(p) => c.zenoh.listen = vec![format!("tcp/127.0.0.1:{p}")],
         None => c.zenoh.enabled = false,
     }
-    c
+    c.into_valid().unwrap()
 }
 
 pub async fn client(r: &Running) -> UnrealnetClient<tonic::transport::Channel> {
@@ -656,16 +656,17 @@ async fn ros2_pointcloud2_and_odometry_over_zenoh() {
         status("bridged").unwrap().last_error
     );
     // the rosbot's map is still served
-    let t = r
-        .service
-        .traversability(&unrealnet::service::query::TravQuery {
-            source: unrealnet::service::query::Source::Fused("rosbot".into()),
-            limits: unrealnet::service::query::Limits::Profile("spot".into()),
-            method: unrealnet::core::traversability::Method::Probabilistic,
-            risk_tolerance: 0.1,
-            encoding: unrealnet::service::query::Encoding::Probability,
-            ros_layout: true,
-        });
+    let t = r.service.traversability(
+        &unrealnet::service::query::TravQuery::new(
+            unrealnet::service::query::Source::Fused("rosbot".into()),
+            unrealnet::service::query::QueryParams {
+                limits: Some(unrealnet::service::query::Limits::Profile("spot".into())),
+                ros_layout: Some(true),
+                ..Default::default()
+            },
+        )
+        .unwrap(),
+    );
     assert!(t.is_ok());
     let metrics = r.service.metrics.encode();
     assert!(
