@@ -12,7 +12,9 @@
 #   ort      - the ONNX Runtime shared library, extracted from the PyPI wheel
 #              onnxruntime==${ORT_VERSION} (the version the `ort` crate is
 #              pinned to; see src/model/runtime.rs and scripts/setup.sh).
-#   builder  - `cargo build --release --locked`.
+#   builder  - `cargo build --release --locked` of the Cargo workspace (the
+#              root package plus crates/* and clients/rust; the generated
+#              gRPC code comes from crates/unrealnet-proto/build.rs).
 #   runtime  - debian:bookworm-slim, non-root (uid 10001), binary, library,
 #              model and a default config.
 
@@ -22,7 +24,8 @@ ARG RUNTIME_IMAGE=debian:bookworm-slim
 
 # ---------------------------------------------------------------------------
 FROM ${PYTHON_IMAGE} AS ort
-# Must match ORT_VERSION in src/model/runtime.rs.
+# Must match ORT_VERSION in src/model/runtime.rs and scripts/setup.sh
+# (deploy/validate.py compares this with setup.sh).
 ARG ORT_VERSION=1.31.1
 WORKDIR /ort
 # The wheel is a zip: Python's zipfile module unpacks it (no `unzip`
@@ -40,6 +43,8 @@ WORKDIR /build
 # 1 (default): strip debug info from the binary (about 144 MB -> 28 MB).
 # 0: keep the release profile's line tables (backtraces, perf).
 ARG STRIP=1
+# The whole (filtered) context: the workspace manifests, src/, crates/,
+# clients/rust/, proto/ and what the build compiles in (web/, profiles/).
 COPY . .
 # The registry and target caches survive between builds (BuildKit cache
 # mounts); the binary is copied out of the cached target/ into the layer.

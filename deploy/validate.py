@@ -5,12 +5,24 @@ cluster.
     python deploy/validate.py             static checks (+ external tools found on PATH)
     python deploy/validate.py --smoke     also run the built binary with these configs
 
+Nothing here reads the Rust source: what the code accepts is asked of the
+built binary (`unrealnet`, from $UNREALNET_BIN, else the newer of
+target/debug/unrealnet and target/release/unrealnet, else built with
+`cargo build --bin unrealnet`), and what the build reads comes from Cargo's
+dep-info file next to it.
+
 Static checks (need Python >= 3.11 and PyYAML or ruamel.yaml):
-  * the TOML configs parse (tomllib), every key is one src/config.rs knows,
-    with the right type, and the values pass the rules of Config::validate;
-    so do they with each Deployment's / compose service's environment
-    overrides applied, and every UNREALNET_* variable used is one the code
-    reads;
+  * the TOML configs parse (tomllib) and every key is one of
+    `unrealnet config defaults` (the default Config, every field) with the
+    default's TOML type; deploy/unrealnet.toml, the documented example, sets
+    every field; `unrealnet config check --config FILE` (the parsing and
+    validation `serve` does) accepts each; and again with each Deployment's
+    / compose service's UNREALNET_* overrides (`--env KEY=VALUE`); every
+    UNREALNET_* variable a deploy file sets is one `unrealnet config env`
+    lists or one of NON_CONFIG_ENV (read outside the config);
+  * every `unrealnet` invocation (Dockerfile CMD, compose commands, k8s
+    args, systemd ExecStart) names a subcommand and flags that
+    `unrealnet <cmd> --help` lists;
   * the copies inside the Kubernetes ConfigMaps equal deploy/unrealnet.toml,
     profiles/*.toml and deploy/zenoh/router.json5;
   * every Kubernetes object has its required fields; selectors match pod
@@ -19,9 +31,14 @@ Static checks (need Python >= 3.11 and PyYAML or ruamel.yaml):
     not a fleet group; fleet groups are single-replica, Recreate, with
     pairwise disjoint robot expressions;
   * docker-compose.yml refers to files that exist;
-  * the Dockerfile's ORT version equals src/model/runtime.rs and
-    scripts/setup.sh, its COPY sources and everything the build reads
-    (include_str!, benches, build.rs protos) pass Dockerfile.dockerignore;
+  * the Dockerfile's ORT_VERSION equals scripts/setup.sh's (the Rust pin in
+    src/model/runtime.rs is not read: setup.sh is the one the project keeps
+    in step with it), and every UNREALNET_ORT_LIB names that version's
+    library; Dockerfile.dockerignore admits its COPY sources, the workspace
+    members' manifests, the declared benches and every file the last build
+    read (Cargo's dep-info target/<profile>/unrealnet.d: sources,
+    include_str!/include_bytes! targets, build-script inputs such as the
+    protos; skipped when there is no build);
   * the Zenoh json5 files load in Zenoh's own config parser (when the
     `zenoh` Python module is importable).
 External tools, each run when on PATH (else reported as skipped):
@@ -41,10 +58,10 @@ stops each replica cleanly. Loopback addresses only.
 from __future__ import annotations
 
 import argparse
-import ipaddress
 import json
 import os
 import re
+import shlex
 import shutil
 import signal
 import socket
@@ -77,9 +94,16 @@ DEPLOY = Path(__file__).resolve().parent
 ROOT = DEPLOY.parent
 K8S = DEPLOY / "k8s"
 
+# UNREALNET_* variables the binary reads outside the Config, so
+# `unrealnet config env` does not list them (and `config check --env`
+# refuses them): the ONNX Runtime library's path (src/model/runtime.rs) and
+# JSON log lines (src/logging.rs). Kept here by hand.
+NON_CONFIG_ENV = {"UNREALNET_ORT_LIB", "UNREALNET_LOG_FORMAT"}
+
 failures: list[str] = []
 notes: list[str] = []
 warnings: list[str] = []
+passes = [0]
 
 
 def warn(msg: str) -> None:
@@ -103,6 +127,7 @@ def import_zenoh():
 
 
 def ok(msg: str) -> None:
+    passes[0] += 1
     print(f"ok   {msg}")
 
 
@@ -111,225 +136,244 @@ def skip(msg: str) -> None:
     print(f"skip {msg}")
 
 
+def rel(p: Path) -> str:
+    try:
+        return str(p.resolve().relative_to(ROOT))
+    except ValueError:
+        return str(p)
+
+
 # --------------------------------------------------------------------------
-# The config schema, read from src/config.rs
+# The code's own answers: the built binary and Cargo's dep-info
 
 
-def read_schema() -> tuple[dict[str, dict[str, str]], set[str]]:
-    """{section: {field: rust type}} and the UNREALNET_* variables read."""
-    text = (ROOT / "src/config.rs").read_text()
-    structs: dict[str, dict[str, str]] = {}
-    for m in re.finditer(r"pub struct (\w+) \{(.*?)\n\}", text, re.S):
-        fields = dict(re.findall(r"^\s*pub (\w+): ([^,\n]+),", m.group(2), re.M))
-        structs[m.group(1)] = fields
-    top = structs.pop("Config")
-    schema = {section: structs[ty] for section, ty in top.items()}
-    env = set(re.findall(r'get\("(UNREALNET_\w+)"\)', text))
-    runtime = (ROOT / "src/model/runtime.rs").read_text()
-    env |= set(re.findall(r'"(UNREALNET_\w+)"', runtime))
-    return schema, env
+def find_binary(build: bool) -> Path | None:
+    """$UNREALNET_BIN, else the newer of target/{debug,release}/unrealnet,
+    else `cargo build --bin unrealnet` (when `build` and cargo is on PATH)."""
+    if os.environ.get("UNREALNET_BIN"):
+        p = Path(os.environ["UNREALNET_BIN"])
+        if p.is_file():
+            return p
+        fail(f"UNREALNET_BIN={p} is not a file")
+        return None
+    have = [p for p in (ROOT / "target/debug/unrealnet", ROOT / "target/release/unrealnet") if p.is_file()]
+    if have:
+        return max(have, key=lambda p: p.stat().st_mtime)
+    if not build or not shutil.which("cargo"):
+        return None
+    print("...  no unrealnet binary: cargo build --bin unrealnet (a first build takes minutes)", flush=True)
+    env = {"CARGO_PROFILE_DEV_DEBUG": "line-tables-only", "CARGO_INCREMENTAL": "0", **os.environ}
+    r = subprocess.run(["cargo", "build", "--bin", "unrealnet"], cwd=ROOT, env=env,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    if r.returncode != 0:
+        fail(f"cargo build --bin unrealnet exited {r.returncode}:\n{r.stderr[-2000:]}")
+        return None
+    p = ROOT / "target/debug/unrealnet"
+    return p if p.is_file() else None
 
 
-def rust_const(path: str, name: str) -> str:
-    m = re.search(rf"{name}[^=]*=\s*([^;]+);", (ROOT / path).read_text())
-    if not m:
-        raise SystemExit(f"cannot find {name} in {path}")
-    return m.group(1).strip()
+def read_dep_info(path: Path) -> set[str]:
+    """The inputs a Cargo dep-info file (Makefile syntax, `out: in in ...`)
+    lists, as paths relative to the repository; generated files under
+    target/ and files outside the repository (the registry) left out."""
+    text = path.read_text().replace("\\\n", " ")
+    out = set()
+    for line in text.splitlines():
+        if line.startswith("#") or ":" not in line:
+            continue
+        # `out: deps`; a Windows drive letter or a path with ':' is not expected here.
+        _, _, deps = line.partition(": ")
+        for dep in re.split(r"(?<!\\)\s+", deps.strip()):
+            if not dep:
+                continue
+            p = Path(dep.replace("\\ ", " "))
+            p = p if p.is_absolute() else ROOT / p
+            try:
+                r = p.resolve().relative_to(ROOT)
+            except ValueError:
+                continue
+            if r.parts and r.parts[0] != "target":
+                out.add(str(r))
+    return out
 
 
-TYPE_CHECK = {
-    "String": lambda v: isinstance(v, str),
-    "PathBuf": lambda v: isinstance(v, str),
-    "bool": lambda v: isinstance(v, bool),
-    "usize": lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0,
-    "f64": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
-    "f32": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
-    "Vec<String>": lambda v: isinstance(v, list) and all(isinstance(x, str) for x in v),
-}
-
-DEFAULTS = {
-    "server": {"http_addr": "127.0.0.1:8080", "grpc_addr": "127.0.0.1:50051", "max_message_bytes": 64 << 20},
-    "model": {"path": "models/unrealnet-v1.onnx", "intra_threads": 2},
-    "limits": {"max_points": 1 << 20, "max_robots": 64, "max_inline_map_cells": 250_000,
-               "max_inscribed_radius_cells": 40, "world_box_m": 100_000.0, "world_box_z_m": 10_000.0},
-    "fusion": {"cell_size_m": 0.05, "cells_per_side": 200, "max_pose_age_ms": 200.0, "error_correlation": 0.5},
-    "zenoh": {
-        "enabled": True, "mode": "peer", "listen": [], "connect": [], "multicast_scouting": False,
-        "key_prefix": "unrealnet", "robots": "*", "ros": True, "ros_default_robot": "robot",
-        "publish_profile": "spot", "publish_risk_tolerance": 0.1,
-    },
-}
+def dep_info_for(exe: Path | None) -> Path | None:
+    """The dep-info file of `exe` (Cargo writes target/<profile>/unrealnet.d
+    next to the binary), else the newest of target/{debug,release}/unrealnet.d."""
+    if exe is not None:
+        d = exe.with_name(exe.name + ".d")
+        if d.is_file():
+            return d
+    have = [p for p in (ROOT / "target/debug/unrealnet.d", ROOT / "target/release/unrealnet.d") if p.is_file()]
+    return max(have, key=lambda p: p.stat().st_mtime) if have else None
 
 
-def check_keys(name: str, cfg: dict, schema: dict[str, dict[str, str]]) -> None:
+class Code:
+    """`unrealnet config defaults|env|check` and `unrealnet <cmd> --help`."""
+
+    def __init__(self, exe: Path):
+        self.exe = exe
+        # The answers must not depend on this process's environment.
+        self.env = {k: v for k, v in os.environ.items() if not k.startswith("UNREALNET_")}
+        self._help: dict[str, set[str] | None] = {}
+
+    def run(self, *args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([str(self.exe), *args], cwd=ROOT, env=self.env, capture_output=True, text=True, timeout=60)
+
+    def answer(self, *args: str) -> str:
+        r = self.run(*args)
+        if r.returncode != 0:
+            raise SystemExit(f"`unrealnet {' '.join(args)}` exited {r.returncode}: {r.stderr.strip()[-2000:]}")
+        return r.stdout
+
+    def defaults(self) -> dict:
+        """The default Config, every section and key: the schema."""
+        return tomllib.loads(self.answer("config", "defaults"))
+
+    def env_vars(self) -> set[str]:
+        return {ln.strip() for ln in self.answer("config", "env").splitlines() if ln.strip()}
+
+    def check(self, path: Path, env: dict[str, str] | None = None) -> tuple[bool, str]:
+        """`unrealnet config check`: (accepted, the binary's message)."""
+        args = ["config", "check", "--config", str(path)]
+        for k, v in (env or {}).items():
+            args += ["--env", f"{k}={v}"]
+        r = self.run(*args)
+        msg = (r.stdout + r.stderr).strip()
+        if r.returncode == 0 and r.stdout.strip() == f"ok: {path}":
+            return True, msg
+        return False, msg or f"exit status {r.returncode}"
+
+    def flags(self, cmd: str) -> set[str] | None:
+        """The long flags `unrealnet CMD --help` lists; None: no such subcommand."""
+        if cmd not in self._help:
+            r = self.run(cmd, "--help")
+            self._help[cmd] = (set(re.findall(r"^\s*(?:-\w,\s*)?(--[\w-]+)", r.stdout, re.M))
+                               if r.returncode == 0 else None)
+        return self._help[cmd]
+
+
+def check_freshness(exe: Path, dep_info: Path | None) -> None:
+    """The binary's answers are those of the sources it was built from: warn
+    when a file its build read changed since."""
+    if dep_info is None:
+        return
+    t = exe.stat().st_mtime
+    newer = sorted(p for p in read_dep_info(dep_info) if (ROOT / p).exists() and (ROOT / p).stat().st_mtime > t)
+    if newer:
+        shown = ", ".join(newer[:5]) + (f" and {len(newer) - 5} more" if len(newer) > 5 else "")
+        warn(f"{rel(exe)} is older than {shown}: its answers may be stale (cargo build --bin unrealnet)")
+
+
+# --------------------------------------------------------------------------
+# Service configs
+
+
+def toml_type(v) -> str:
+    for ty, name in ((bool, "boolean"), (int, "integer"), (float, "float"), (str, "string"),
+                     (list, "array"), (dict, "table")):
+        if isinstance(v, ty):
+            return name
+    return type(v).__name__
+
+
+def type_ok(value, default) -> bool:
+    want, got = toml_type(default), toml_type(value)
+    if want == "float":
+        return got in ("float", "integer")  # serde reads a TOML integer into an f64
+    if want == "array":
+        if got != "array":
+            return False
+        elem = {toml_type(x) for x in default}
+        return not elem or all(toml_type(x) in elem for x in value)
+    return want == got
+
+
+def check_keys(name: str, cfg: dict, schema: dict) -> None:
+    """Sections, keys and TOML types against `unrealnet config defaults`
+    (all problems at once; `config check` stops at the first)."""
     for section, body in cfg.items():
         if section not in schema:
-            fail(f"{name}: unknown section [{section}] (src/config.rs has {sorted(schema)})")
+            fail(f"{name}: unknown section [{section}] (`unrealnet config defaults` has {sorted(schema)})")
             continue
         if not isinstance(body, dict):
             fail(f"{name}: [{section}] is not a table")
             continue
         for key, value in body.items():
-            ty = schema[section].get(key)
-            if ty is None:
+            if key not in schema[section]:
                 fail(f"{name}: unknown key {section}.{key}")
-            elif ty not in TYPE_CHECK:
-                fail(f"{name}: validate.py does not know the Rust type {ty} of {section}.{key}")
-            elif not TYPE_CHECK[ty](value):
-                fail(f"{name}: {section}.{key} = {value!r} is not a {ty}")
-    for section, fields in schema.items():
-        missing = set(fields) - set(cfg.get(section, {}))
-        if missing and name.endswith("deploy/unrealnet.toml"):
-            fail(f"{name}: the documented example lacks {section}.{sorted(missing)}")
-    if set(DEFAULTS) != set(schema) or any(set(DEFAULTS[s]) != set(schema[s]) for s in schema):
-        fail("validate.py's DEFAULTS no longer match src/config.rs (update them)")
+            elif not type_ok(value, schema[section][key]):
+                d = schema[section][key]
+                fail(f"{name}: {section}.{key} = {value!r} is of TOML type {toml_type(value)}, "
+                     f"the default {d!r} of type {toml_type(d)}")
+    if name == "deploy/unrealnet.toml":
+        for section, fields in schema.items():
+            missing = set(fields) - set(cfg.get(section, {}))
+            if missing:
+                fail(f"{name}: the documented example lacks {section}.{sorted(missing)}")
 
 
-def merged(cfg: dict) -> dict:
-    out = {s: dict(d) for s, d in DEFAULTS.items()}
-    for s, body in cfg.items():
-        out.setdefault(s, {}).update(body)
-    return out
-
-
-def apply_env(cfg: dict, env: dict[str, str]) -> dict:
-    """Config::apply_vars."""
-    c = {s: dict(d) for s, d in cfg.items()}
-    lst = lambda v: [x.strip() for x in v.split(",") if x.strip()]  # noqa: E731
-    simple = {"UNREALNET_HTTP_ADDR": ("server", "http_addr"), "UNREALNET_GRPC_ADDR": ("server", "grpc_addr"),
-              "UNREALNET_MODEL": ("model", "path"), "UNREALNET_ZENOH_MODE": ("zenoh", "mode"),
-              "UNREALNET_ZENOH_ROBOTS": ("zenoh", "robots")}
-    for var, value in env.items():
-        if var in simple:
-            s, k = simple[var]
-            c[s][k] = value
-        elif var == "UNREALNET_ZENOH_ENABLED":
-            if value not in ("true", "false"):
-                raise ValueError(f"UNREALNET_ZENOH_ENABLED=`{value}` is not true or false")
-            c["zenoh"]["enabled"] = value == "true"
-        elif var == "UNREALNET_ZENOH_LISTEN":
-            c["zenoh"]["listen"] = lst(value)
-        elif var == "UNREALNET_ZENOH_CONNECT":
-            c["zenoh"]["connect"] = lst(value)
-    return c
-
-
-def validate_config(c: dict) -> list[str]:
-    """The rules of Config::validate; returns the problems."""
-    errs = []
-    presets = re.findall(r'"(\w+)"', rust_const("src/core/profile.rs", "PRESETS"))
-    max_cells = int(rust_const("src/core/grid.rs", "MAX_CELLS_PER_SIDE"))
-    for f in ("http_addr", "grpc_addr"):
-        a = c["server"][f]
-        host, _, port = a.rpartition(":")
+def check_tomls(code: Code | None, schema: dict | None, extra: list[Path]) -> set[str]:
+    """The configs that parse (as given: repository-relative or not)."""
+    out = set()
+    for path in [ROOT / "deploy/unrealnet.toml", ROOT / "deploy/unrealnet-robot.toml", *extra]:
+        name = rel(path)
         try:
-            ipaddress.ip_address(host.strip("[]"))
-            assert 0 <= int(port) <= 65535
-        except (ValueError, AssertionError):
-            errs.append(f"server.{f} `{a}` is not a socket address like 127.0.0.1:8080")
-    if c["server"]["max_message_bytes"] < 1024:
-        errs.append("server.max_message_bytes must be at least 1024")
-    if c["model"]["intra_threads"] < 1:
-        errs.append("model.intra_threads must be at least 1")
-    if c["limits"]["max_points"] < 1 or c["limits"]["max_robots"] < 1:
-        errs.append("limits: max_points and max_robots must be at least 1")
-    for k in ("max_inline_map_cells", "max_inscribed_radius_cells"):
-        if c["limits"][k] < 1:
-            errs.append(f"limits.{k} must be at least 1")
-    for k in ("world_box_m", "world_box_z_m"):
-        v = c["limits"][k]
-        if not (v > 0 and v != float("inf")):
-            errs.append(f"limits.{k} must be a positive number of metres")
-    if not c["fusion"]["cell_size_m"] > 0:
-        errs.append("fusion.cell_size_m must be positive")
-    if not 1 <= c["fusion"]["cells_per_side"] <= max_cells:
-        errs.append(f"fusion.cells_per_side must be in 1..={max_cells}")
-    if not c["fusion"]["max_pose_age_ms"] >= 0:
-        errs.append("fusion.max_pose_age_ms must be >= 0")
-    if not 0 <= c["fusion"]["error_correlation"] <= 1:
-        errs.append("fusion.error_correlation must lie in [0, 1]")
-    z = c["zenoh"]
-    if z["mode"] not in ("peer", "client"):
-        errs.append(f"zenoh.mode `{z['mode']}` must be peer or client")
-    if z["mode"] == "client" and not z["connect"]:
-        errs.append("zenoh.connect: client mode needs at least one endpoint")
-    for f in ("listen", "connect"):
-        for e in z[f]:
-            proto, _, addr = e.partition("/")
-            if not proto or not addr:
-                errs.append(f"zenoh.{f}: `{e}` is not an endpoint like tcp/127.0.0.1:7447")
-    seg_ok = lambda s: (s != "" and not any(ch in s for ch in "/?#$")) or s == "*"  # noqa: E731
-    if not seg_ok(z["key_prefix"]) or "*" in z["key_prefix"]:
-        errs.append("zenoh.key_prefix must be one key segment without wildcards")
-    if not seg_ok(z["robots"]):
-        errs.append(f"zenoh.robots `{z['robots']}` must be one key-expression segment")
-    if z["publish_profile"] not in presets:
-        errs.append(f"zenoh.publish_profile `{z['publish_profile']}` is not one of {presets}")
-    if not 0 < z["publish_risk_tolerance"] <= 1:
-        errs.append("zenoh.publish_risk_tolerance must be in (0, 1]")
-    if not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", z["ros_default_robot"]):
-        errs.append("zenoh.ros_default_robot must be 1-64 of A-Z a-z 0-9 _ -")
-    return errs
-
-
-def check_robots_keyexpr(name: str, c: dict) -> None:
-    """The service declares `{key_prefix}/robots/{robots}/cloud` with
-    zenoh.robots as written. Zenoh allows `*` only as a whole chunk (`*`);
-    inside a chunk it must be `$*` (`fleet-a-$*`), which Config::validate
-    refuses (`$`). Until the service translates `*` -> `$*` (detected as a
-    `$*` in src/api/zenoh.rs), a partial wildcard makes it exit at start."""
-    z = c["zenoh"]
-    if not z["enabled"] or z["robots"] == "*" or "*" not in z["robots"]:
-        return
-    if "$*" in (ROOT / "src/api/zenoh.rs").read_text():
-        return
-    zenoh = import_zenoh()
-    if zenoh is None:
-        return
-    try:
-        zenoh.KeyExpr(f"{z['key_prefix']}/robots/{z['robots']}/cloud")
-    except Exception as e:  # noqa: BLE001
-        warn(f"{name}: zenoh.robots `{z['robots']}` is not a valid Zenoh key expression as the service uses it "
-             f"(Zenoh spells it `{zenoh_chunk(z['robots'])}`, which Config::validate refuses): the replica "
-             f"exits at start until src/api/zenoh.rs translates it ({str(e).split(' at ')[0]})")
-
-
-def check_tomls(schema, known_env) -> dict[str, dict]:
-    out = {}
-    for rel in ("deploy/unrealnet.toml", "deploy/unrealnet-robot.toml"):
-        try:
-            cfg = tomllib.loads((ROOT / rel).read_text())
-        except tomllib.TOMLDecodeError as e:
-            fail(f"{rel}: {e}")
+            cfg = tomllib.loads(path.read_text())
+        except (OSError, tomllib.TOMLDecodeError) as e:
+            fail(f"{name}: {e}")
+            continue
+        out.add(name)
+        if code is None:
             continue
         n = len(failures)
-        check_keys(rel, cfg, schema)
-        errs = validate_config(merged(cfg))
-        for e in errs:
-            fail(f"{rel}: {e}")
+        check_keys(name, cfg, schema)
+        good, msg = code.check(path)
+        if not good:
+            fail(f"{name}: unrealnet config check: {msg}")
         if len(failures) == n:
-            ok(f"{rel}: parses, {sum(len(v) for v in cfg.values())} keys known to src/config.rs, values valid")
-        out[rel] = merged(cfg)
+            ok(f"{name}: {sum(len(v) for v in cfg.values())} keys of `unrealnet config defaults`, "
+               f"types match; `unrealnet config check` accepts it")
+    if code is None:
+        skip("TOML configs against the code: no unrealnet binary (set UNREALNET_BIN or cargo build --bin unrealnet)")
     return out
 
 
-def check_env_overrides(name: str, env: dict[str, str], base: dict, known_env: set[str]) -> None:
-    unknown = [k for k in env if k.startswith("UNREALNET_") and k not in known_env]
+def check_env_overrides(code: Code | None, name: str, env: dict[str, str], base: str, known_env: set[str] | None) -> None:
+    """`unrealnet config check --config BASE --env K=V...` with the object's
+    UNREALNET_* variables (those the config reads; NON_CONFIG_ENV by name)."""
+    if code is None or known_env is None:
+        return  # reported once by check_tomls
+    ours = {k: v for k, v in env.items() if k.startswith("UNREALNET_")}
+    unknown = sorted(k for k in ours if k not in known_env | NON_CONFIG_ENV)
     if unknown:
-        fail(f"{name}: environment variables the code does not read: {unknown}")
-    try:
-        c = apply_env(base, env)
-    except ValueError as e:
-        fail(f"{name}: {e}")
+        fail(f"{name}: environment variables the code does not read: {unknown} "
+             f"(`unrealnet config env` lists {sorted(known_env)}; NON_CONFIG_ENV {sorted(NON_CONFIG_ENV)})")
+    overrides = {k: v for k, v in ours.items() if k in known_env}
+    good, msg = code.check(ROOT / base, overrides)
+    if not good:
+        fail(f"{name}: unrealnet config check --config {base} with its environment: {msg}")
+    elif not unknown:
+        desc = " ".join(f"{k.removeprefix('UNREALNET_')}={v!r}" for k, v in overrides.items()) or "none"
+        ok(f"{name}: `unrealnet config check` accepts {base} with its overrides ({desc})")
+
+
+def check_invocation(code: Code | None, where: str, argv: list[str]) -> None:
+    """`unrealnet ARGV...`: the subcommand and its long flags exist."""
+    if code is None:
+        skip(f"{where}: `unrealnet {' '.join(argv)}` not checked (no unrealnet binary)")
         return
-    errs = validate_config(c)
-    for e in errs:
-        fail(f"{name}: with its environment: {e}")
-    check_robots_keyexpr(name, c)
-    if not errs and not unknown:
-        z = c["zenoh"]
-        desc = f"zenoh {'off' if not z['enabled'] else z['mode'] + ' robots=' + z['robots']}"
-        ok(f"{name}: environment overrides valid ({desc})")
+    if not argv:
+        return
+    flags = code.flags(argv[0])
+    if flags is None:
+        fail(f"{where}: runs `unrealnet {argv[0]}`, which `unrealnet --help` does not list")
+        return
+    bad = [a for a in argv[1:] if a.startswith("--") and a.split("=")[0] not in flags]
+    if bad:
+        fail(f"{where}: `unrealnet {' '.join(argv)}`: flags `unrealnet {argv[0]} --help` lacks: {bad} (has {sorted(flags)})")
+    else:
+        ok(f"{where}: `unrealnet {' '.join(argv)}`: flags listed by `unrealnet {argv[0]} --help`")
 
 
 # --------------------------------------------------------------------------
@@ -367,7 +411,7 @@ def load_k8s() -> list[tuple[str, dict]]:
     return docs
 
 
-def check_k8s(docs, tomls, known_env, schema) -> None:
+def check_k8s(docs, code: Code | None, tomls: set[str], known_env: set[str] | None) -> None:
     by_kind: dict[str, dict[str, dict]] = {}
     for fname, d in docs:
         kind, name = d.get("kind"), dig(d, "metadata.name")
@@ -408,7 +452,7 @@ def check_k8s(docs, tomls, known_env, schema) -> None:
         fail(f"ConfigMap unrealnet-profiles does not hold exactly profiles/{profiles_dir}")
 
     deps = by_kind.get("Deployment", {})
-    base = tomls.get("deploy/unrealnet.toml")
+    base = "deploy/unrealnet.toml" if "deploy/unrealnet.toml" in tomls else None
     fleet_exprs: dict[str, str] = {}
     for name, d in deps.items():
         spec = d["spec"]
@@ -448,7 +492,8 @@ def check_k8s(docs, tomls, known_env, schema) -> None:
                     fail(f"{where}: no CPU/memory limits")
                 env = {e["name"]: e.get("value", "") for e in c.get("env", [])}
                 if base:
-                    check_env_overrides(f"Deployment/{name}", env, base, known_env)
+                    check_env_overrides(code, f"Deployment/{name}", env, base, known_env)
+                check_invocation(code, f"Deployment/{name}", [*c.get("command", [])[1:], *c.get("args", [])])
                 if dig(d, "spec.template.metadata.labels")["app.kubernetes.io/component"] == "fleet":
                     fleet_exprs[name] = env.get("UNREALNET_ZENOH_ROBOTS", "*")
                     if spec.get("replicas") != 1:
@@ -544,53 +589,81 @@ def expr_intersect(a: str, b: str) -> bool:
 # Compose, Dockerfile, Zenoh
 
 
-def check_compose(tomls, known_env) -> None:
-    rel = "deploy/docker-compose.yml"
+def check_compose(code: Code | None, tomls: set[str], known_env: set[str] | None) -> None:
+    cf = "deploy/docker-compose.yml"
     try:
         comp = load_yaml((DEPLOY / "docker-compose.yml").read_text())
     except YAMLError as e:
-        fail(f"{rel}: {e}")
+        fail(f"{cf}: {e}")
         return
     services = comp.get("services", {})
     for want in ("zenohd", "unrealnet", "robot"):
         if want not in services:
-            fail(f"{rel}: no service {want}")
+            fail(f"{cf}: no service {want}")
     for name, s in services.items():
         for v in s.get("volumes", []):
             src = v.split(":")[0]
             if src.startswith(".") and not (DEPLOY / src).exists():
-                fail(f"{rel}: {name} mounts missing {src}")
+                fail(f"{cf}: {name} mounts missing {src}")
         b = s.get("build")
         if b:
             ctx = (DEPLOY / b["context"]).resolve()
             if not (ctx / b["dockerfile"]).is_file():
-                fail(f"{rel}: {name} builds missing {b['dockerfile']}")
+                fail(f"{cf}: {name} builds missing {b['dockerfile']}")
         for dep, cond in (s.get("depends_on") or {}).items():
             if dep not in services:
-                fail(f"{rel}: {name} depends on unknown {dep}")
+                fail(f"{cf}: {name} depends on unknown {dep}")
             if cond.get("condition") == "service_healthy" and not services[dep].get("healthcheck"):
-                fail(f"{rel}: {name} waits for {dep} to be healthy but it has no healthcheck")
+                fail(f"{cf}: {name} waits for {dep} to be healthy but it has no healthcheck")
         env = {k: str(v) for k, v in (s.get("environment") or {}).items()}
         if name == "unrealnet" and "deploy/unrealnet.toml" in tomls:
-            check_env_overrides(f"compose service {name}", env, tomls["deploy/unrealnet.toml"], known_env)
-    # The flags of the subcommands the services run exist in src/cli/.
+            check_env_overrides(code, f"compose service {name}", env, "deploy/unrealnet.toml", known_env)
+    # The subcommands and flags the services run exist (`unrealnet CMD --help`).
     for name, s in services.items():
         cmd = s.get("command") or []
-        if cmd and (ROOT / f"src/cli/{cmd[0]}.rs").exists():
-            src = (ROOT / f"src/cli/{cmd[0]}.rs").read_text()
-            flags = {"--" + f.replace("_", "-") for f in re.findall(r"#\[arg\(long[^\]]*\)\]\s*pub (\w+):", src)}
-            bad = [c for c in cmd[1:] if c.startswith("--") and c.split("=")[0] not in flags]
-            if bad:
-                fail(f"{rel}: {name} runs `unrealnet {cmd[0]}` with flags src/cli/{cmd[0]}.rs lacks: {bad} (has {sorted(flags)})")
-            else:
-                ok(f"{rel}: {name}'s `unrealnet {' '.join(cmd)}` flags exist in src/cli/{cmd[0]}.rs")
-        elif cmd and name != "zenohd":
-            fail(f"{rel}: {name} runs `unrealnet {cmd[0]}`, which has no src/cli/{cmd[0]}.rs")
+        if cmd and name != "zenohd":
+            if isinstance(cmd, str):
+                cmd = shlex.split(cmd)
+            check_invocation(code, f"compose service {name}", cmd)
     hc = dig(services.get("unrealnet", {}), "healthcheck.test") or []
     image_hc = json.loads(re.search(r"HEALTHCHECK .*?CMD (\[.*?\])\n", (DEPLOY / "Dockerfile").read_text(), re.S).group(1))
     if hc[:1] != ["CMD"] or hc[1:] != image_hc:
-        fail(f"{rel}: the unrealnet healthcheck differs from the Dockerfile's HEALTHCHECK")
-    ok(f"{rel}: services {sorted(services)}, mounted files and build context exist, healthcheck = image's")
+        fail(f"{cf}: the unrealnet healthcheck differs from the Dockerfile's HEALTHCHECK")
+    ok(f"{cf}: services {sorted(services)}, mounted files and build context exist, healthcheck = image's")
+
+
+def setup_ort_version() -> str | None:
+    m = re.search(r"^ORT_VERSION=(\S+)", (ROOT / "scripts/setup.sh").read_text(), re.M)
+    return m.group(1) if m else None
+
+
+def check_ort(docs) -> None:
+    """The Dockerfile's ORT_VERSION = scripts/setup.sh's, and every
+    UNREALNET_ORT_LIB a deploy file sets names that version's library. (The
+    `ort` crate's pin, src/model/runtime.rs, is Rust source and not read:
+    setup.sh is what the project keeps in step with it.)"""
+    text = (DEPLOY / "Dockerfile").read_text()
+    versions = set(re.findall(r"^ARG ORT_VERSION=(\S+)", text, re.M))
+    setup = setup_ort_version()
+    if setup is None or versions != {setup}:
+        fail(f"ORT versions differ: Dockerfile ARG ORT_VERSION {sorted(versions)}, scripts/setup.sh {setup}")
+        return
+    ok(f"Dockerfile ORT_VERSION {setup} = scripts/setup.sh")
+    libs = [("Dockerfile ENV", v.replace("${ORT_VERSION}", setup))
+            for v in re.findall(r"^ENV UNREALNET_ORT_LIB=(\S+)", text, re.M)]
+    for fname, d in docs:
+        if d.get("kind") == "Deployment":
+            for c in dig(d, "spec.template.spec.containers") or []:
+                libs += [(f"k8s/{fname} Deployment/{d['metadata']['name']}", e.get("value", ""))
+                         for e in c.get("env", []) if e.get("name") == "UNREALNET_ORT_LIB"]
+    unit = (DEPLOY / "systemd/unrealnet.service").read_text()
+    libs += [("systemd/unrealnet.service", v) for v in re.findall(r"^Environment=UNREALNET_ORT_LIB=(\S+)", unit, re.M)]
+    want = f"libonnxruntime.so.{setup}"
+    bad = [f"{w}: {v}" for w, v in libs if Path(v).name != want]
+    if bad:
+        fail(f"UNREALNET_ORT_LIB does not name {want}: {bad}")
+    else:
+        ok(f"UNREALNET_ORT_LIB names {want} in {len(libs)} places (Dockerfile, k8s, systemd)")
 
 
 def dockerignore_allows(path: str, patterns: list[str]) -> bool:
@@ -604,43 +677,90 @@ def dockerignore_allows(path: str, patterns: list[str]) -> bool:
     return allowed
 
 
-def check_dockerfile() -> None:
+def workspace_inputs() -> set[str]:
+    """What Cargo reads to load the workspace, from the manifests (tomllib):
+    the root and every [workspace].members manifest, their build scripts
+    (`package.build`, else a build.rs beside the manifest) and declared
+    bench/test/example targets (Cargo refuses a manifest whose declared
+    target file is missing)."""
+    root = tomllib.loads((ROOT / "Cargo.toml").read_text())
+    members = root.get("workspace", {}).get("members", ["."])
+    dirs = []
+    for m in members:
+        dirs += sorted(p for p in ROOT.glob(m) if (p / "Cargo.toml").is_file()) if any(ch in m for ch in "*?[") else [ROOT / m]
+    out = {"Cargo.toml", "Cargo.lock"}
+    for d in dirs:
+        manifest = d / "Cargo.toml"
+        out.add(rel(manifest))
+        if not manifest.is_file():
+            continue
+        pkg = tomllib.loads(manifest.read_text())
+        build = pkg.get("package", {}).get("build")
+        if isinstance(build, str):
+            out.add(rel(d / build))
+        elif build is None and (d / "build.rs").is_file():
+            out.add(rel(d / "build.rs"))
+        for kind, folder in (("bench", "benches"), ("test", "tests"), ("example", "examples")):
+            for t in pkg.get(kind, []):
+                out.add(rel(d / t.get("path", f"{folder}/{t['name']}.rs")))
+    return out
+
+
+def check_dockerfile(code: Code | None, exe: Path | None) -> None:
     text = (DEPLOY / "Dockerfile").read_text()
-    versions = set(re.findall(r"ARG ORT_VERSION=(\S+)", text))
-    code = rust_const("src/model/runtime.rs", "ORT_VERSION").strip('"')
-    setup = re.search(r"^ORT_VERSION=(\S+)", (ROOT / "scripts/setup.sh").read_text(), re.M).group(1)
-    if versions != {code} or setup != code:
-        fail(f"ORT versions differ: Dockerfile {versions}, runtime.rs {code}, setup.sh {setup}")
-    else:
-        ok(f"Dockerfile ORT_VERSION {code} = src/model/runtime.rs = scripts/setup.sh")
     patterns = [ln.strip() for ln in (DEPLOY / "Dockerfile.dockerignore").read_text().splitlines()
                 if ln.strip() and not ln.strip().startswith("#")]
     needed = set()
     for m in re.finditer(r"^COPY (?!--from)(\S+) ", text, re.M):
         if m.group(1) != ".":
             needed.add(m.group(1).rstrip("/"))
-    needed |= {"Cargo.toml", "Cargo.lock", "build.rs", "src/lib.rs", "src/bin/unrealnet.rs"}
-    for rs in (ROOT / "src").rglob("*.rs"):
-        for inc in re.findall(r'include_(?:str|bytes)!\("([^"]+)"\)', rs.read_text()):
-            needed.add(os.path.relpath((rs.parent / inc).resolve(), ROOT))
-    cargo = tomllib.loads((ROOT / "Cargo.toml").read_text())
-    for b in cargo.get("bench", []):
-        needed.add(b.get("path", f"benches/{b['name']}.rs"))
-    needed |= set(re.findall(r'"(proto/[^"]+\.proto)"', (ROOT / "build.rs").read_text()))
+    needed |= workspace_inputs()
+    dep_info = dep_info_for(exe)
+    built = read_dep_info(dep_info) if dep_info else set()
+    if dep_info is None:
+        skip("build inputs: no Cargo dep-info (target/debug/unrealnet.d appears after cargo build --bin unrealnet): "
+             "only COPY sources and manifests checked against Dockerfile.dockerignore")
+    needed |= built
     bad = sorted(p for p in needed if not dockerignore_allows(p, patterns))
     missing = sorted(p for p in needed if not (ROOT / p).exists())
     if bad:
         fail(f"Dockerfile.dockerignore excludes what the build needs: {bad}")
     if missing:
         fail(f"the build needs files that do not exist: {missing}")
-    for p in ("target", ".venv", "vendor/onnxruntime", ".git", "out", "training"):
+    for p in ("target", ".venv", "vendor", ".git", "out", "training", "clients/python"):
         if dockerignore_allows(p, patterns):
             fail(f"Dockerfile.dockerignore lets {p} into the context")
     if not bad and not missing:
-        ok(f"Dockerfile.dockerignore admits the {len(needed)} paths the build reads, keeps target/.venv/vendor/.git out")
+        src = f", {len(built)} inputs of the last build ({rel(dep_info)})" if dep_info else ""
+        ok(f"Dockerfile.dockerignore admits the {len(needed)} paths the build reads (COPY sources, "
+           f"workspace manifests, build scripts, benches{src}); keeps target/.venv/vendor/.git/training out")
     expose = set(re.search(r"^EXPOSE (.+)$", text, re.M).group(1).split())
     if expose != {"8080", "50051", "7447"}:
         fail(f"Dockerfile EXPOSE {expose}")
+    cmd = re.search(r"^CMD (\[.*\])$", text, re.M)
+    entry = re.search(r"^ENTRYPOINT (\[.*\])$", text, re.M)
+    if not cmd or not entry or json.loads(entry.group(1)) != ["unrealnet"]:
+        fail("Dockerfile: ENTRYPOINT is not [\"unrealnet\"] with an exec-form CMD")
+    else:
+        check_invocation(code, "Dockerfile CMD", json.loads(cmd.group(1)))
+
+
+def check_systemd(code: Code | None, known_env: set[str] | None) -> None:
+    """The unit's ExecStart subcommand and flags, its UNREALNET_* names, and
+    its config (deploy/unrealnet-robot.toml, installed as the file it names)
+    with its overrides."""
+    unit = (DEPLOY / "systemd/unrealnet.service").read_text()
+    m = re.search(r"^ExecStart=/usr/local/bin/unrealnet (.*)$", unit, re.M)
+    if not m:
+        fail("systemd/unrealnet.service: ExecStart does not run /usr/local/bin/unrealnet")
+        return
+    check_invocation(code, "systemd/unrealnet.service ExecStart", shlex.split(m.group(1)))
+    env = {}
+    for line in re.findall(r"^Environment=(.*)$", unit, re.M):
+        for kv in shlex.split(line):
+            k, _, v = kv.partition("=")
+            env[k] = v
+    check_env_overrides(code, "systemd/unrealnet.service", env, "deploy/unrealnet-robot.toml", known_env)
 
 
 def check_zenoh_json5() -> None:
@@ -762,7 +882,7 @@ def smoke(fleet_exprs: list[str] | None = None) -> None:
         fail("smoke: the `zenoh` Python module is needed (use /work/main/.venv/bin/python)")
         return
     binary = ROOT / "target/release/unrealnet"
-    lib = os.environ.get("UNREALNET_ORT_LIB") or str(ROOT / "vendor/onnxruntime/libonnxruntime.so.1.31.1")
+    lib = os.environ.get("UNREALNET_ORT_LIB") or str(ROOT / f"vendor/onnxruntime/libonnxruntime.so.{setup_ort_version()}")
     if not binary.exists() or not Path(lib).exists():
         fail(f"smoke: needs {binary} (cargo build --release) and {lib} (bash scripts/setup.sh)")
         return
@@ -880,19 +1000,32 @@ def main() -> int:
     ap.add_argument("--no-tools", action="store_true", help="skip the external tools")
     ap.add_argument("--fleet-exprs", nargs=2, metavar=("A", "B"),
                     help="smoke: UNREALNET_ZENOH_ROBOTS of fleet-a and fleet-b instead of the manifests' values")
+    ap.add_argument("--config", action="append", type=Path, default=[], metavar="FILE",
+                    help="also check FILE as a service config (schema and `unrealnet config check`)")
+    ap.add_argument("--no-build", action="store_true", help="do not run cargo build when no unrealnet binary exists")
     a = ap.parse_args()
-    schema, known_env = read_schema()
-    tomls = check_tomls(schema, known_env)
-    check_k8s(load_k8s(), tomls, known_env, schema)
-    check_compose(tomls, known_env)
-    check_dockerfile()
+    exe = find_binary(build=not a.no_build)
+    code = Code(exe) if exe else None
+    schema = known_env = None
+    if code is not None:
+        schema, known_env = code.defaults(), code.env_vars()
+        ok(f"{rel(exe)}: `config defaults` ({sum(len(v) for v in schema.values())} keys in {len(schema)} sections), "
+           f"`config env` ({len(known_env)} variables)")
+        check_freshness(exe, dep_info_for(exe))
+    docs = load_k8s()
+    tomls = check_tomls(code, schema, [p.resolve() for p in a.config])
+    check_k8s(docs, code, tomls, known_env)
+    check_compose(code, tomls, known_env)
+    check_systemd(code, known_env)
+    check_ort(docs)
+    check_dockerfile(code, exe)
     check_zenoh_json5()
     if not a.no_tools:
         external_tools()
     if a.smoke:
         smoke(a.fleet_exprs)
     print()
-    print(f"{len(failures)} failed, {len(notes)} skipped, {len(warnings)} warnings")
+    print(f"{passes[0]} ok, {len(failures)} failed, {len(notes)} skipped, {len(warnings)} warnings")
     return 1 if failures else 0
 
 

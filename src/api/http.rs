@@ -464,8 +464,13 @@ fn trav_json(t: &TravResult) -> Value {
         Cells::Nav2(c) => json!(c),
         Cells::Occupancy(o) => json!(o),
     };
+    let encoding = match &t.cells {
+        Cells::Probability(_) => "probability",
+        Cells::Nav2(_) => "nav2",
+        Cells::Occupancy(_) => "occupancy",
+    };
     json!({
-        "grid": t.grid, "cells": cells, "source": t.source, "robot_id": t.robot_id,
+        "grid": t.grid, "cells": cells, "encoding": encoding, "source": t.source, "robot_id": t.robot_id,
         "profile": { "name": t.profile.name, "critical": t.profile.critical_by_name(), "inscribed_radius_m": t.profile.inscribed_radius_m },
         "method": t.method, "risk_tolerance": t.risk_tolerance, "ros_layout": t.ros_layout,
         "stamp_ns": t.stamp_ns, "sequence": t.sequence, "age_ms": t.age_ms,

@@ -9,6 +9,7 @@ mod hostile;
 mod io;
 mod model_outputs;
 mod ros;
+mod same_answer;
 mod service;
 mod sim;
 mod sim_env;

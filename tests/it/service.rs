@@ -446,18 +446,18 @@ async fn http_json_png_metrics_and_errors() {
 }
 
 /// A minimal HTTP/1.1 client over tokio (one request per connection).
-struct HttpClient;
+pub struct HttpClient;
 impl HttpClient {
-    fn new() -> Self {
+    pub fn new() -> Self {
         HttpClient
     }
-    async fn get(&self, url: &str) -> (u16, Vec<u8>) {
+    pub async fn get(&self, url: &str) -> (u16, Vec<u8>) {
         self.request("GET", url, "", Vec::new()).await
     }
-    async fn post(&self, url: &str, ctype: &str, body: Vec<u8>) -> (u16, Vec<u8>) {
+    pub async fn post(&self, url: &str, ctype: &str, body: Vec<u8>) -> (u16, Vec<u8>) {
         self.request("POST", url, ctype, body).await
     }
-    async fn request(&self, method: &str, url: &str, ctype: &str, body: Vec<u8>) -> (u16, Vec<u8>) {
+    pub async fn request(&self, method: &str, url: &str, ctype: &str, body: Vec<u8>) -> (u16, Vec<u8>) {
         use tokio::io::{AsyncReadExt, AsyncWriteExt};
         let rest = url.strip_prefix("http://").unwrap();
         let (host, path) = rest.split_at(rest.find('/').unwrap());

@@ -1,0 +1,197 @@
+//! The same cost-map question asked through gRPC, HTTP and Zenoh gets the
+//! same answer: the query model (defaults and checks) lives in the service,
+//! the front-ends only translate fields.
+
+use super::service::{HttpClient, client, free_port, ingest, ouster_xyz, test_config, zenoh_peer};
+use prost::Message;
+use std::time::Duration;
+use unrealnet::api::pb;
+use unrealnet::server;
+
+/// One answer, whatever door it came through: cells as `Option<f32>` (NaN
+/// / null = unknown) or Nav2 bytes, and what the service says it used.
+#[derive(Debug, PartialEq)]
+struct Answer {
+    probability: Vec<Option<f32>>,
+    nav2: Vec<u8>,
+    profile: String,
+    method: String,
+    risk_tolerance: f64,
+    ros_layout: bool,
+    sequence: u64,
+}
+
+fn from_pb(t: &pb::TraversabilityResponse) -> Answer {
+    Answer {
+        probability: t
+            .probability
+            .iter()
+            .map(|&p| p.is_finite().then_some(p))
+            .collect(),
+        nav2: t.nav2_cost.clone(),
+        profile: t.profile_name.clone(),
+        method: match t.method() {
+            pb::TraversabilityMethod::Probabilistic => "probabilistic".into(),
+            pb::TraversabilityMethod::Deterministic => "deterministic".into(),
+        },
+        risk_tolerance: t.risk_tolerance,
+        ros_layout: t.ros_layout,
+        sequence: t.sequence,
+    }
+}
+
+fn from_json(v: &serde_json::Value) -> Answer {
+    let cells = v["cells"].as_array().expect("cells");
+    let (probability, nav2) = if v["encoding"] == "nav2" {
+        (
+            Vec::new(),
+            cells.iter().map(|c| c.as_u64().unwrap() as u8).collect(),
+        )
+    } else {
+        (
+            cells.iter().map(|c| c.as_f64().map(|p| p as f32)).collect(),
+            Vec::new(),
+        )
+    };
+    Answer {
+        probability,
+        nav2,
+        profile: v["profile"]["name"].as_str().unwrap().into(),
+        method: v["method"].as_str().unwrap().into(),
+        risk_tolerance: v["risk_tolerance"].as_f64().unwrap(),
+        ros_layout: v["ros_layout"].as_bool().unwrap(),
+        sequence: v["sequence"].as_u64().unwrap(),
+    }
+}
+
+/// The gRPC / Zenoh form of a question about robot `robot`'s fused map.
+fn request(robot: &str, profile: Option<&str>) -> pb::TraversabilityRequest {
+    pb::TraversabilityRequest {
+        source: Some(pb::traversability_request::Source::FusedRobot(robot.into())),
+        limits: profile.map(|p| pb::RobotLimits {
+            limits: Some(pb::robot_limits::Limits::Profile(p.into())),
+        }),
+        ..Default::default()
+    }
+}
+
+/// Asks over Zenoh's `unrealnet/query/costmap`: the answer or the error body.
+async fn zenoh_ask(
+    z: &zenoh::Session,
+    req: &pb::TraversabilityRequest,
+) -> Result<pb::TraversabilityResponse, String> {
+    let replies = z
+        .get("unrealnet/query/costmap")
+        .payload(req.encode_to_vec())
+        .await
+        .unwrap();
+    let reply = tokio::time::timeout(Duration::from_secs(10), replies.recv_async())
+        .await
+        .expect("a zenoh reply within 10 s")
+        .unwrap();
+    match reply.result() {
+        Ok(s) => Ok(pb::TraversabilityResponse::decode(&*s.payload().to_bytes()).unwrap()),
+        Err(e) => Err(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned()),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_question_one_answer_on_grpc_http_and_zenoh() {
+    let port = free_port();
+    let r = server::start(test_config(Some(port))).await.unwrap();
+    let mut grpc = client(&r).await;
+    ingest(&mut grpc, "same1", ouster_xyz(), 3, 0.5).await;
+    let z = zenoh_peer(port).await;
+    let http = HttpClient::new();
+    let base = format!("http://{}/v1/robots/same1/costmap", r.http_addr);
+    // let the Zenoh peers meet before the first get
+    tokio::time::sleep(Duration::from_millis(500)).await;
+
+    // 1. only the limits given: every other field takes the one default
+    let req = request("same1", Some("aliengo"));
+    let by_grpc = from_pb(
+        &grpc
+            .query_traversability(req.clone())
+            .await
+            .unwrap()
+            .into_inner(),
+    );
+    let by_zenoh = from_pb(&zenoh_ask(&z, &req).await.unwrap());
+    let (code, body) = http.get(&format!("{base}?profile=aliengo")).await;
+    assert_eq!(code, 200, "{}", String::from_utf8_lossy(&body));
+    let by_http = from_json(&serde_json::from_slice(&body).unwrap());
+    assert_eq!(
+        by_grpc.probability.len(),
+        40_000,
+        "probability is the default encoding"
+    );
+    assert!(by_grpc.probability.iter().any(Option::is_some));
+    assert_eq!(
+        (
+            by_grpc.method.as_str(),
+            by_grpc.risk_tolerance,
+            by_grpc.ros_layout
+        ),
+        ("probabilistic", 0.1, false)
+    );
+    assert_eq!(by_grpc, by_http, "gRPC and HTTP differ");
+    assert_eq!(by_grpc, by_zenoh, "gRPC and Zenoh differ");
+
+    // 2. every field given
+    let mut req = request("same1", Some("spot"));
+    req.method = pb::TraversabilityMethod::Deterministic as i32;
+    req.risk_tolerance = 0.3;
+    req.encoding = pb::CostEncoding::Nav2 as i32;
+    req.ros_layout = true;
+    let by_grpc = from_pb(
+        &grpc
+            .query_traversability(req.clone())
+            .await
+            .unwrap()
+            .into_inner(),
+    );
+    let by_zenoh = from_pb(&zenoh_ask(&z, &req).await.unwrap());
+    let (code, body) = http
+        .get(&format!(
+            "{base}?profile=spot&method=deterministic&risk=0.3&encoding=nav2&ros_layout=true"
+        ))
+        .await;
+    assert_eq!(code, 200, "{}", String::from_utf8_lossy(&body));
+    let by_http = from_json(&serde_json::from_slice(&body).unwrap());
+    assert_eq!(by_grpc.nav2.len(), 40_000);
+    assert_eq!(
+        (
+            by_grpc.method.as_str(),
+            by_grpc.risk_tolerance,
+            by_grpc.ros_layout
+        ),
+        ("deterministic", 0.3, true)
+    );
+    assert_eq!(by_grpc, by_http, "gRPC and HTTP differ");
+    assert_eq!(by_grpc, by_zenoh, "gRPC and Zenoh differ");
+
+    // 3. no limits: refused the same way by every door (no silent profile)
+    let req = request("same1", None);
+    let e = grpc.query_traversability(req.clone()).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument);
+    assert!(
+        e.message().contains("limits") && e.message().contains("spot"),
+        "{e}"
+    );
+    let ze = zenoh_ask(&z, &req).await.unwrap_err();
+    assert!(
+        ze.contains("invalid_argument") && ze.contains("limits"),
+        "{ze}"
+    );
+    let (code, body) = http.get(&base).await;
+    let v: serde_json::Value = serde_json::from_slice(&body).unwrap();
+    assert_eq!(code, 400);
+    assert_eq!(v["error"]["code"], "invalid_argument");
+    assert_eq!(
+        v["error"]["message"].as_str().unwrap(),
+        e.message(),
+        "the same message on both doors"
+    );
+    z.close().await.unwrap();
+    r.shutdown().await;
+}
