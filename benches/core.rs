@@ -97,7 +97,7 @@ fn traversability(c: &mut Criterion) {
     });
     let p = probabilistic(&map, &spot).expect("p");
     g.bench_function("nav2_costs_inscribed", |b| {
-        b.iter(|| nav2_costs(&grid, black_box(&p), 0.2, spot.inscribed_radius_m))
+        b.iter(|| nav2_costs(&grid, black_box(&p), 0.2, spot.inscribed_radius_m()))
     });
     g.finish();
 }

@@ -72,18 +72,13 @@ pub fn grid_from_pb(g: Option<&pb::GridSpec>, field: &str) -> Result<GridSpec> {
 
 /// Feature map -> message.
 pub fn map_to_pb(m: &FeatureMap) -> pb::FeatureMap {
-    let n = m.grid.cell_count();
     let layers = Feature::ALL
         .iter()
         .map(|&f| pb::FeatureLayer {
             name: f.name().into(),
             unit: f.unit().into(),
             mean: m.layer(f).to_vec(),
-            stddev: m
-                .stddev
-                .as_ref()
-                .map(|s| s[f.index() * n..(f.index() + 1) * n].to_vec())
-                .unwrap_or_default(),
+            stddev: m.stddev_layer(f).map(<[f32]>::to_vec).unwrap_or_default(),
         })
         .collect();
     pb::FeatureMap {
@@ -305,21 +300,21 @@ pub fn trav_to_pb(t: &TravResult) -> pb::TraversabilityResponse {
         thresholds: Feature::ALL
             .iter()
             .filter_map(|f| {
-                t.profile.critical[f.index()].map(|c| pb::FeatureThreshold {
+                t.profile.critical()[f.index()].map(|c| pb::FeatureThreshold {
                     feature: f.name().into(),
                     critical: f64::from(c),
-                    weight: f64::from(t.profile.weights[f.index()]),
+                    weight: f64::from(t.profile.weights()[f.index()]),
                 })
             })
             .collect(),
-        profile_name: t.profile.name.clone(),
+        profile_name: t.profile.name().to_string(),
         method: match t.method {
             Method::Probabilistic => pb::TraversabilityMethod::Probabilistic,
             Method::Deterministic => pb::TraversabilityMethod::Deterministic,
         } as i32,
         risk_tolerance: t.risk_tolerance,
         ros_layout: t.ros_layout,
-        inscribed_radius_m: t.profile.inscribed_radius_m.unwrap_or(0.0),
+        inscribed_radius_m: t.profile.inscribed_radius_m().unwrap_or(0.0),
         stamp_ns: t.stamp_ns,
         sequence: t.sequence,
         age_ms: t.age_ms,

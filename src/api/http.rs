@@ -235,14 +235,12 @@ fn parse_cloud(
 }
 
 fn summaries(map: &FeatureMap) -> Value {
-    let n = map.grid.cell_count();
     let mut out = serde_json::Map::new();
     for f in Feature::ALL {
         let mean = LayerSummary::of(map.layer(f), &map.observed);
         let std = map
-            .stddev
-            .as_ref()
-            .and_then(|s| LayerSummary::of(&s[f.index() * n..(f.index() + 1) * n], &map.observed));
+            .stddev_layer(f)
+            .and_then(|s| LayerSummary::of(s, &map.observed));
         out.insert(
             f.name().into(),
             json!({ "unit": f.unit(), "mean": mean, "stddev": std }),
@@ -252,7 +250,6 @@ fn summaries(map: &FeatureMap) -> Value {
 }
 
 fn layers_json(map: &FeatureMap) -> Value {
-    let n = map.grid.cell_count();
     let nan_null = |v: &[f32]| {
         v.iter()
             .map(|x| if x.is_finite() { json!(x) } else { Value::Null })
@@ -260,10 +257,7 @@ fn layers_json(map: &FeatureMap) -> Value {
     };
     let mut out = serde_json::Map::new();
     for f in Feature::ALL {
-        let std = map
-            .stddev
-            .as_ref()
-            .map(|s| nan_null(&s[f.index() * n..(f.index() + 1) * n]));
+        let std = map.stddev_layer(f).map(nan_null);
         out.insert(
             f.name().into(),
             json!({ "mean": nan_null(map.layer(f)), "stddev": std }),
@@ -471,7 +465,7 @@ fn trav_json(t: &TravResult) -> Value {
     };
     json!({
         "grid": t.grid, "cells": cells, "encoding": encoding, "source": t.source, "robot_id": t.robot_id,
-        "profile": { "name": t.profile.name, "critical": t.profile.critical_by_name(), "inscribed_radius_m": t.profile.inscribed_radius_m },
+        "profile": { "name": t.profile.name(), "critical": t.profile.critical_by_name(), "inscribed_radius_m": t.profile.inscribed_radius_m() },
         "method": t.method, "risk_tolerance": t.risk_tolerance, "ros_layout": t.ros_layout,
         "stamp_ns": t.stamp_ns, "sequence": t.sequence, "age_ms": t.age_ms,
         "map_from_grid": pose7(&t.map_from_grid), "traversability_ms": t.traversability_ms,
@@ -514,7 +508,6 @@ async fn layer_png(
         let snap = svc.fused_map(&robot)?;
         let side = snap.map.grid.cells_per_side;
         let scale = render::scale_for(side);
-        let n = snap.map.grid.cell_count();
         let rgb = match name.as_str() {
             "traversability" | "nav2" => {
                 q.insert("encoding".into(), if name == "nav2" { "nav2" } else { "probability" }.into());
@@ -539,7 +532,7 @@ async fn layer_png(
                     what: format!("layer `{other}` (layers: the feature names, `<feature>_stddev`, observed, count, traversability, nav2)"),
                 })?;
                 let v = if std {
-                    snap.map.stddev.as_ref().map(|s| s[f.index() * n..(f.index() + 1) * n].to_vec()).unwrap_or_default()
+                    snap.map.stddev_layer(f).map(<[f32]>::to_vec).unwrap_or_default()
                 } else {
                     snap.map.layer(f).to_vec()
                 };

@@ -62,7 +62,7 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
         let serialize_ms = s.elapsed().as_secs_f64() * 1e3;
         let s = Instant::now();
         let prob = traversability(&p.map, &profile, Method::Probabilistic)?;
-        let costs = nav2_costs(&p.map.grid, &prob, 0.1, profile.inscribed_radius_m)?;
+        let costs = nav2_costs(&p.map.grid, &prob, 0.1, profile.inscribed_radius_m())?;
         let trav_ms = s.elapsed().as_secs_f64() * 1e3;
         let total_ms = start.elapsed().as_secs_f64() * 1e3;
         std::hint::black_box((bytes.len(), costs.len()));

@@ -69,7 +69,7 @@ pub fn run(a: &TraversabilityArgs) -> anyhow::Result<()> {
     let p = traversability(&map, &profile, method)?;
     let trav_ms = ms_since(t);
     let t = Instant::now();
-    let costs = nav2_costs(&map.grid, &p, a.risk, profile.inscribed_radius_m)?;
+    let costs = nav2_costs(&map.grid, &p, a.risk, profile.inscribed_radius_m())?;
     let cost_ms = ms_since(t);
     let side = map.grid.cells_per_side;
     write_layer_png_in(&a.out.join("traversability.png"), &p, side, (0.0, 1.0))?;
@@ -89,7 +89,7 @@ pub fn run(a: &TraversabilityArgs) -> anyhow::Result<()> {
     let count = |pred: &dyn Fn(u8) -> bool| costs.iter().filter(|&&c| pred(c)).count();
     let report = json!({
         "grid": map.grid,
-        "robot": { "name": profile.name, "critical": profile.critical_by_name(), "inscribed_radius_m": profile.inscribed_radius_m },
+        "robot": { "name": profile.name(), "critical": profile.critical_by_name(), "inscribed_radius_m": profile.inscribed_radius_m() },
         "method": method,
         "risk_tolerance": a.risk,
         "cells": {
@@ -107,7 +107,7 @@ pub fn run(a: &TraversabilityArgs) -> anyhow::Result<()> {
     write_json(&a.out.join("traversability.json"), &report)?;
     println!(
         "{} ({:?}, risk {}): traversability in {:.3} ms, costs in {:.3} ms -> {}",
-        profile.name,
+        profile.name(),
         method,
         a.risk,
         trav_ms,

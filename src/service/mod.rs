@@ -573,7 +573,7 @@ fn check_query_radius(q: &TravQuery, grid: &GridSpec, limits: &LimitsConfig) -> 
         return Ok(());
     }
     let profile = q.profile();
-    check_inscribed_radius(profile.inscribed_radius_m, &profile.name, grid, limits)
+    check_inscribed_radius(profile.inscribed_radius_m(), profile.name(), grid, limits)
 }
 
 /// Refuses an inscribed radius of more than `limits.max_inscribed_radius_cells`

@@ -273,7 +273,7 @@ pub fn evaluate(map: &FeatureMap, q: &TravQuery) -> Result<Cells> {
                 &map.grid,
                 &p,
                 risk_tolerance,
-                profile.inscribed_radius_m,
+                profile.inscribed_radius_m(),
             )?;
             if encoding == Encoding::Nav2 {
                 Cells::Nav2(nav2)

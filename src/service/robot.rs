@@ -81,8 +81,8 @@ pub struct RobotState {
 pub struct Robot {
     /// Its id.
     pub id: String,
-    /// State.
-    pub state: Mutex<RobotState>,
+    /// State, reached through [`Robot::lock`] only.
+    state: Mutex<RobotState>,
     slot: Mutex<Option<Job>>,
     pub(crate) notify: Notify,
     /// Sends the sequence number after each fused scan.

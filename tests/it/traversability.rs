@@ -167,9 +167,9 @@ fn profiles_parse_from_toml_and_bad_ones_name_the_field() {
         "mine.toml",
     )
     .unwrap();
-    assert_eq!(p.critical[Feature::Step.index()], Some(0.2));
-    assert_eq!(p.critical[Feature::Rough.index()], None);
-    assert!((p.weights.iter().sum::<f32>() - 1.0).abs() < 1e-6);
+    assert_eq!(p.critical()[Feature::Step.index()], Some(0.2));
+    assert_eq!(p.critical()[Feature::Rough.index()], None);
+    assert!((p.weights().iter().sum::<f32>() - 1.0).abs() < 1e-6);
     for (text, needle) in [
         ("name = \"x\"\n[critical]\nstepp = 0.2\n", "critical.stepp"),
         ("name = \"x\"\n[critical]\nslope = -0.2\n", "critical.slope"),
@@ -194,5 +194,5 @@ fn profiles_parse_from_toml_and_bad_ones_name_the_field() {
         RobotProfile::preset("spot").unwrap(),
         RobotProfile::preset("aliengo").unwrap(),
     );
-    assert!(a.critical[Feature::Step.index()] < s.critical[Feature::Step.index()]);
+    assert!(a.critical()[Feature::Step.index()] < s.critical()[Feature::Step.index()]);
 }

@@ -1,6 +1,6 @@
 """Reading the shards `unrealnet datagen` writes, and batching them for training.
 
-Shard layout (`src/sim/shard.rs`, `docs/dataset.md`): `DIR/shard-NNNNN.safetensors`
+Shard layout (`crates/unrealnet-sim/src/shard.rs`, `docs/dataset.md`): `DIR/shard-NNNNN.safetensors`
 plus `DIR/manifest.json`, tensors
 
 =================  =====  ==================  ==========================================

@@ -25,7 +25,7 @@ from a seeded generator; the ground truth is 1 where no ground-truth feature
 exceeds its critical value and 0 otherwise, on cells where every used label
 feature is valid. Prob. is eq. prob_trav2, ``prod_f Phi((c_f - mu_f) /
 sigma_f)``; Det. is the Fankhauser/Chilian function exactly as the Rust crate
-implements it (``src/core/traversability.rs::deterministic``) on the predicted
+implements it (``crates/unrealnet-core/src/traversability.rs::deterministic``) on the predicted
 means with equal weights. Per sample the MAE over the evaluated cells; the
 result is the mean and standard deviation over samples.
 
@@ -880,10 +880,10 @@ class GroupRmseAccumulator:
 # fusion over a sequence (the Rust service's Kalman update)
 
 FUSION_VAR_FLOOR = 1e-12
-"""The measurement variance floor of ``src/core/fusion.rs::kalman_row``."""
+"""The measurement variance floor of ``crates/unrealnet-core/src/fusion.rs::kalman_row``."""
 
 
-#: The service's default `fusion.error_correlation` (src/core/fusion.rs).
+#: The service's default `fusion.error_correlation` (crates/unrealnet-core/src/fusion.rs).
 FUSION_ERROR_CORRELATION = 0.5
 
 
@@ -891,7 +891,7 @@ def kalman_update(
     mean_hat: np.ndarray, var_hat: np.ndarray, z: np.ndarray, sigma: np.ndarray,
     rho: float = FUSION_ERROR_CORRELATION,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One per-cell 1-D Kalman update, as ``src/core/fusion.rs::kalman_row``
+    """One per-cell 1-D Kalman update, as ``crates/unrealnet-core/src/fusion.rs::kalman_row``
     (float32, no process noise): the measurement variance is
     ``v = max(sigma^2, 1e-12)``; a cell with a non-finite ``z`` or ``sigma``
     keeps its state; an unobserved cell (infinite ``var_hat``) takes

@@ -1,6 +1,6 @@
 """The network's input: PointPillars-style per-point features on the grid.
 
-Bit-for-bit (up to float rounding) the Rust `src/core/pillar.rs`; the parity
+Bit-for-bit (up to float rounding) the Rust `crates/unrealnet-core/src/pillar.rs`; the parity
 test `tests/test_pillars.py` runs both on a real Ouster frame.
 
 Frame and grid

@@ -27,20 +27,18 @@ use std::collections::BTreeMap;
 /// Names of the preset profiles.
 pub const PRESETS: [&str; 2] = ["spot", "aliengo"];
 
-/// A robot's critical feature values and deterministic-cost weights.
+/// A robot's critical feature values and deterministic-cost weights. The
+/// fields are private: a profile is built only by the validating
+/// constructors ([`RobotProfile::new`], [`RobotProfile::preset`],
+/// [`RobotProfile::from_toml`] and the like), so its invariants hold (at
+/// least one critical value, each finite and > 0 for non-height features;
+/// weights >= 0, zero without a critical value, summing to one).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobotProfile {
-    /// Name the profile is known by.
-    pub name: String,
-    /// Per feature (layer order of [`Feature::ALL`]): the critical value in
-    /// the feature's unit, or `None` when the feature does not limit the robot.
-    pub critical: [Option<f32>; FEATURE_COUNT],
-    /// Per feature: weight `α_f` of the deterministic cost; zero for features
-    /// without a critical value; the weights sum to one.
-    pub weights: [f32; FEATURE_COUNT],
-    /// Radius of the circle inscribed in the robot's footprint (m): cells this
-    /// close to a lethal cell get Nav2's "inscribed" cost. `None`: no inflation.
-    pub inscribed_radius_m: Option<f64>,
+    name: String,
+    critical: [Option<f32>; FEATURE_COUNT],
+    weights: [f32; FEATURE_COUNT],
+    inscribed_radius_m: Option<f64>,
 }
 
 /// The TOML / JSON shape of a profile.
@@ -56,6 +54,29 @@ struct ProfileFile {
 }
 
 impl RobotProfile {
+    /// Name the profile is known by.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Per feature (layer order of [`Feature::ALL`]): the critical value in
+    /// the feature's unit, or `None` when the feature does not limit the robot.
+    pub fn critical(&self) -> &[Option<f32>; FEATURE_COUNT] {
+        &self.critical
+    }
+
+    /// Per feature: weight `α_f` of the deterministic cost; zero for features
+    /// without a critical value; the weights sum to one.
+    pub fn weights(&self) -> &[f32; FEATURE_COUNT] {
+        &self.weights
+    }
+
+    /// Radius of the circle inscribed in the robot's footprint (m): cells this
+    /// close to a lethal cell get Nav2's "inscribed" cost. `None`: no inflation.
+    pub fn inscribed_radius_m(&self) -> Option<f64> {
+        self.inscribed_radius_m
+    }
+
     /// Builds a profile from `(feature name, critical value)` pairs and
     /// optional weights (equal weights when empty), validating both.
     pub fn new(

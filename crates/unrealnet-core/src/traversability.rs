@@ -69,7 +69,7 @@ pub fn probabilistic(map: &FeatureMap, profile: &RobotProfile) -> Result<Vec<f32
     let mut p = vec![1.0f32; n];
     let exact = vec![MIN_STDDEV; if map.stddev.is_some() { 0 } else { n }];
     for f in 0..FEATURE_COUNT {
-        let Some(crit) = profile.critical[f] else {
+        let Some(crit) = profile.critical()[f] else {
             continue;
         };
         let mu = &map.mean[f * n..(f + 1) * n];
@@ -122,10 +122,10 @@ pub fn deterministic(map: &FeatureMap, profile: &RobotProfile) -> Result<Vec<f32
     let mut cost = vec![0.0f32; n];
     let mut blocked = vec![false; n];
     for f in 0..FEATURE_COUNT {
-        let Some(crit) = profile.critical[f] else {
+        let Some(crit) = profile.critical()[f] else {
             continue;
         };
-        let w = profile.weights[f];
+        let w = profile.weights()[f];
         let mu = &map.mean[f * n..(f + 1) * n];
         for ((c, b), &m) in cost.iter_mut().zip(blocked.iter_mut()).zip(mu) {
             *b |= m >= crit;

@@ -1,0 +1,587 @@
+//! Procedural construction-site and interior environments: dense,
+//! scanner-like point clouds standing in for the paper's registered FARO /
+//! Leica scans (section "Creating a High-Quality, Real-World Dataset"), from
+//! which ground-truth maps are computed and a simulated lidar samples from
+//! poses in free space.
+//!
+//! # Kinds and seeds
+//! `procedural(seed, params)` builds one kind per seed ([`procedural_kind`]):
+//! * seeds in [`INTERIOR_SEEDS`] (100000-199999): the furnished interiors
+//!   [`INTERIOR_KINDS`] (`office`, `apartment`, `plant_room`), by
+//!   `(seed - 100000) % 3`: `procedural:100000` is an office,
+//!   `procedural:100001` an apartment, `procedural:100002` a plant room;
+//! * every other seed: the construction sites [`PROCEDURAL_KINDS`], by
+//!   `seed % 6`. These seeds define existing datasets and test sets and keep
+//!   producing the same environments bit for bit (the integration test
+//!   `sim_interiors::old_seeds_keep_their_environments` pins them).
+//!
+//! # Frame and units
+//! Every coordinate is in the site's world frame: metres, z up, x and y in
+//! `[0, size_m]`. The main floor lies at z = 0; outdoor terrain undulates
+//! about its level, pits and trenches go below it, raised floors above it.
+//! Angles are radians, headings counter-clockwise from +x.
+//!
+//! # How an environment is built
+//! 1. *Composition*, one function per kind, places things with a seeded
+//!    [`Rng`]: levels, ramps, stairs, pits and trenches reshape the ground;
+//!    heaps, walls, pillars, boxes, pallets and clutter stand on it; cables and
+//!    pipes are tubes lying on it; ceilings and door lintels are flat panels.
+//!    The interiors add a floor plan (rooms through doorways with frames and
+//!    open door leaves) and furniture, fittings and services that overhang
+//!    the floor: table tops, chair seats, shelf boards, beds, wall-mounted
+//!    radiators, cabinets and basins, beams and ducts are boxes of panels
+//!    floating over the height field (their legs, posts and side panels
+//!    stand in it); overhead pipes and rails are tubes sampled all round.
+//!    Each placed thing is also recorded as a [`Landmark`].
+//! 2. *Sampling*: the ground and everything standing on it form one 2.5-D
+//!    height field, sampled on a jittered lattice of `spacing_m`. Where two
+//!    neighbouring samples differ by more than a step, the vertical face
+//!    between them is found by bisection and sampled as a column of points
+//!    (walls, box sides, risers, pit walls, kerbs). Tubes and panels are
+//!    sampled on their own surfaces. Gaussian noise of `noise_m` is added along
+//!    z on the height field and along the surface normal elsewhere.
+//! 3. One of the eight symmetries of the square footprint (quarter turns and
+//!    a mirror) is applied, so the orientation of a layout varies too.
+//!
+//! # Density
+//! Everything a legged robot walks on or bumps into is sampled at
+//! `spacing_m`: the height field (floors, tops, heaps, terrain), tubes lying
+//! on the floor, the tops of floating boxes up to 2 m above their floor, and
+//! the lowest [`FINE_FACE_HEIGHT_M`] of every vertical face. Higher up, faces
+//! thin out: 2 x spacing up to [`MID_FACE_HEIGHT_M`] above their foot,
+//! [`COARSE_SPACING_FACTOR`] x above; the sides of floating boxes and
+//! tubes hung above the floor follow the same bands by their height above
+//! the floor, undersides use 2 x up to [`MID_FACE_HEIGHT_M`] and
+//! [`COARSE_SPACING_FACTOR`] x above; ceilings and lintels use
+//! [`COARSE_SPACING_FACTOR`] x. Those surfaces only occlude and bound the
+//! lidar (the mapping baseline drops points more than 1 m above the sensor),
+//! and an office floor of walls at 1 cm would be 20-30 M points. A consumer
+//! that splats points (the lidar simulation) should allow for the coarser
+//! spacing on walls above 0.3 m, on undersides, overhead and on ceilings.
+//!
+//! # What a height field cannot hold
+//! Overhangs other than ceilings and lintels: the sides of a stacked box that
+//! overhangs the box below, and the fork openings of a pallet, are filled
+//! down to the ground, as a scanner looking from afar would nearly see them.
+//! The construction sites never sample undersides (a terrestrial scanner
+//! stands on the floor). The interiors hold real overhangs instead, for a
+//! sensor 0.3-2 m above the floor that sees them from below: the floor under
+//! a table, a bed, a shelf's lowest board, a radiator or basin, a pipe, beam
+//! or duct stays in the height field, and the overhang's top, underside and
+//! sides are sampled, so a ground-truth cell holds both (terrain the floor,
+//! elevation the top). Closed furniture (cabinets, wardrobes, worktops,
+//! sofas, machines, tanks) is solid down to the floor, as a scan sees it.
+
+// How the code is laid out: `geometry` (plane geometry, the symmetries),
+// `field` (the ground and shapes: the height field), `layout` (the
+// environment being composed and its placement queries) with `structure`
+// (walls, doorways, ceilings, pillars), `levels` (levels and the ramps and
+// stairs onto them, pits, trenches) and `content` (loose things on the
+// floor); `sites` and `interiors` (the kinds, one file each, and what the
+// interiors share); `sampling` (surfaces into points).
+mod content;
+mod field;
+mod geometry;
+mod interiors;
+mod layout;
+mod levels;
+mod sampling;
+mod sites;
+mod structure;
+
+use crate::rng::Rng;
+use geometry::Symmetry;
+use interiors::{apartment, office, plant_room};
+use layout::Layout;
+use serde::{Deserialize, Serialize};
+use sites::{excavation, hall, mixed, offices, split_level, yard};
+use unrealnet_core::cloud::PointCloud;
+use unrealnet_core::error::{Error, Result};
+
+/// The six procedural environment kinds, in the order `procedural(seed)`
+/// picks them (`seed % 6`); the layout within a kind varies with the seed.
+///
+/// * `offices`: rooms off a corridor, doorways, ceiling; boxes, pallets,
+///   cables, clutter, floor ducts.
+/// * `split_level`: a lower and a raised floor joined by a ramp and stairs,
+///   an unguarded drop-off, a pit, pillars, partitions, ceiling.
+/// * `yard`: uneven outdoor ground with gravel/sand heaps, concrete slabs, a
+///   site container, pallet stacks, pipe bundles, bricks, cables, a trench.
+/// * `hall`: a large hall with a pillar grid, a loading dock reached by a
+///   ramp, an inspection pit, rows of loaded pallets, ceiling.
+/// * `excavation`: uneven ground around a deep pit reached by an earth ramp
+///   and stairs, trenches, spoil heaps, large pipes.
+/// * `mixed`: a building (rooms, pillar, ceiling) on a slab above a yard,
+///   with stairs and a ramp down, heaps, pallets and clutter outside.
+pub const PROCEDURAL_KINDS: [&str; 6] = [
+    "offices",
+    "split_level",
+    "yard",
+    "hall",
+    "excavation",
+    "mixed",
+];
+
+/// The three interior kinds, furnished rooms as a scanner finds buildings
+/// in use, generated for the seeds in [`INTERIOR_SEEDS`]:
+/// `INTERIOR_KINDS[(seed - 100_000) % 3]`, so `procedural:100000` is an
+/// office, `procedural:100001` an apartment, `procedural:100002` a plant
+/// room, `procedural:100003` another office.
+///
+/// * `office`: an open-plan room with blocks of desks (drawer pedestals,
+///   monitors) and office chairs, a meeting room with a long table ringed by
+///   chairs and a whiteboard, small offices, a kitchenette; shelving,
+///   cabinets, radiators, boxes on the walls, beams under the ceiling,
+///   doorways with frames and open doors.
+/// * `apartment`: a living room (sofa, coffee table on a rug, TV on a
+///   sideboard, bookcases, floor lamp), kitchen (worktop, wall cabinets,
+///   fridge, dining table and chairs), bedrooms (beds on legs, wardrobes), a
+///   bathroom (bath, toilet, wall-hung basin), a study or hall (coats on
+///   hooks, shoe rack); stairs up through an opening in the ceiling,
+///   radiators, wall shelves, exposed pipes, toys and shoes on the floor.
+/// * `plant_room`: pipe racks, ducts, cable trays and beams overhead at
+///   2.05-2.5 m, pipes along the walls at 1.05-2 m, risers; a raised
+///   platform with stairs (maybe a ramp) and guard rails, tanks, pump sets,
+///   electrical cabinets, workbenches with tool boards, shelving racks,
+///   pallets and debris.
+pub const INTERIOR_KINDS: [&str; 3] = ["office", "apartment", "plant_room"];
+
+/// The seeds of the [`INTERIOR_KINDS`]; every other seed keeps its
+/// construction-site kind `PROCEDURAL_KINDS[seed % 6]`.
+pub const INTERIOR_SEEDS: std::ops::Range<u64> = 100_000..200_000;
+
+/// The kind `procedural(seed, _)` generates: one of [`PROCEDURAL_KINDS`], or
+/// of [`INTERIOR_KINDS`] for a seed in [`INTERIOR_SEEDS`].
+pub fn procedural_kind(seed: u64) -> &'static str {
+    kind_and_composer(seed).0
+}
+
+fn kind_and_composer(seed: u64) -> (&'static str, fn(&mut Layout)) {
+    if INTERIOR_SEEDS.contains(&seed) {
+        let k = ((seed - INTERIOR_SEEDS.start) % INTERIOR_COMPOSERS.len() as u64) as usize;
+        (INTERIOR_KINDS[k], INTERIOR_COMPOSERS[k])
+    } else {
+        let k = (seed % COMPOSERS.len() as u64) as usize;
+        (PROCEDURAL_KINDS[k], COMPOSERS[k])
+    }
+}
+
+/// Smallest accepted footprint edge (m).
+pub const MIN_SIZE_M: f64 = 8.0;
+/// Largest accepted footprint edge (m).
+pub const MAX_SIZE_M: f64 = 100.0;
+/// Largest accepted number of height-field lattice points, `(size_m / spacing_m)²`.
+pub const MAX_LATTICE_POINTS: f64 = 6.4e7;
+/// Height (m) above its foot up to which a vertical face is sampled at
+/// `spacing_m`.
+pub const FINE_FACE_HEIGHT_M: f64 = 0.3;
+/// Height (m) above its foot up to which a vertical face is sampled at
+/// 2 x `spacing_m` (above [`FINE_FACE_HEIGHT_M`]).
+pub const MID_FACE_HEIGHT_M: f64 = 1.5;
+/// Spacing multiplier of the coarsest surfaces: faces more than
+/// [`MID_FACE_HEIGHT_M`] above their foot, ceilings and lintels.
+pub const COARSE_SPACING_FACTOR: f64 = 4.0;
+
+/// Parameters of a procedural environment.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ProceduralParams {
+    /// Point spacing on the sampled surfaces (m), as in a registered and
+    /// subsampled scanner cloud. Default 0.01 m; accepted 0.002-0.2 m.
+    pub spacing_m: f64,
+    /// Standard deviation of the Gaussian noise added to every point along z
+    /// (height field) or the surface normal (faces, tubes, panels), in m.
+    /// Default 0.002 m (a FARO Focus at 10-25 m); accepted 0-0.05 m.
+    pub noise_m: f64,
+    /// Edge of the square footprint (m). Default 24 m; accepted 8-100 m.
+    pub size_m: f64,
+}
+
+impl Default for ProceduralParams {
+    fn default() -> Self {
+        Self {
+            spacing_m: 0.01,
+            noise_m: 0.002,
+            size_m: 24.0,
+        }
+    }
+}
+
+impl ProceduralParams {
+    /// Checks ranges and the point budget; errors name the parameter.
+    pub fn validate(&self) -> Result<()> {
+        if !(0.002..=0.2).contains(&self.spacing_m) {
+            return Err(Error::invalid(
+                "spacing_m",
+                format!("must be in [0.002, 0.2] m, got {}", self.spacing_m),
+            ));
+        }
+        if !(0.0..=0.05).contains(&self.noise_m) {
+            return Err(Error::invalid(
+                "noise_m",
+                format!("must be in [0, 0.05] m, got {}", self.noise_m),
+            ));
+        }
+        if !(MIN_SIZE_M..=MAX_SIZE_M).contains(&self.size_m) {
+            return Err(Error::invalid(
+                "size_m",
+                format!(
+                    "must be in [{MIN_SIZE_M}, {MAX_SIZE_M}] m, got {}",
+                    self.size_m
+                ),
+            ));
+        }
+        let lattice = (self.size_m / self.spacing_m).powi(2);
+        if lattice > MAX_LATTICE_POINTS {
+            return Err(Error::invalid(
+                "spacing_m",
+                format!(
+                    "{} m over a {} m footprint would sample {:.0} M ground points, more than \
+                     the {:.0} M accepted; use a coarser spacing or a smaller size_m",
+                    self.spacing_m,
+                    self.size_m,
+                    lattice / 1e6,
+                    MAX_LATTICE_POINTS / 1e6
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A generated environment: a dense cloud and what was placed in it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Environment {
+    /// Display name, e.g. `procedural:7 (split_level)`.
+    pub name: String,
+    /// The kind, one of [`PROCEDURAL_KINDS`] or [`INTERIOR_KINDS`].
+    pub kind: String,
+    /// The seed it was generated from.
+    pub seed: u64,
+    /// The parameters it was generated with.
+    pub params: ProceduralParams,
+    /// The points, world frame (m, z up, x and y in `[0, size_m]`).
+    pub cloud: PointCloud,
+    /// Smallest x, y, z over the points (m, world frame).
+    pub bounds_min: [f64; 3],
+    /// Largest x, y, z over the points (m, world frame).
+    pub bounds_max: [f64; 3],
+    /// Everything placed, in placement order, world frame.
+    pub landmarks: Vec<Landmark>,
+}
+
+impl Environment {
+    /// The landmarks of one kind, by name ([`LandmarkKind::name`]).
+    pub fn landmarks_named<'a>(&'a self, name: &'a str) -> impl Iterator<Item = &'a Landmark> {
+        self.landmarks.iter().filter(move |l| l.kind.name() == name)
+    }
+}
+
+/// One placed thing, as metadata for tests, pose sampling and inspection.
+///
+/// Its footprint is a rectangle in the world frame: centre `centre_xy`, half
+/// extents `half_extent_xy` along its own axes `u` (at `heading_rad` from +x)
+/// and `v` (90° counter-clockwise from `u`). Ramps and stairs rise along +u.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Landmark {
+    /// What it is, with kind-specific dimensions.
+    pub kind: LandmarkKind,
+    /// Centre of the footprint, `[x, y]` in m.
+    pub centre_xy: [f64; 2],
+    /// Half extents along `u` and `v`, m.
+    pub half_extent_xy: [f64; 2],
+    /// Direction of `u`, rad counter-clockwise from +x, in (-π, π].
+    pub heading_rad: f64,
+    /// Lowest z of the thing (m): its foot, or for a hole its bottom at the
+    /// centre.
+    pub z_min: f64,
+    /// Highest z of the thing (m): its top, or for a hole the rim at the
+    /// centre (for a pit, the highest rim).
+    pub z_max: f64,
+}
+
+impl Landmark {
+    /// `[u, v]` of world point `(x, y)` in the landmark's axes (m).
+    pub fn to_local(&self, x: f64, y: f64) -> [f64; 2] {
+        let (s, c) = self.heading_rad.sin_cos();
+        let (dx, dy) = (x - self.centre_xy[0], y - self.centre_xy[1]);
+        [dx * c + dy * s, -dx * s + dy * c]
+    }
+
+    /// World `[x, y]` of local `(u, v)` (m).
+    pub fn to_world(&self, u: f64, v: f64) -> [f64; 2] {
+        let (s, c) = self.heading_rad.sin_cos();
+        [
+            self.centre_xy[0] + u * c - v * s,
+            self.centre_xy[1] + u * s + v * c,
+        ]
+    }
+
+    /// True when `(x, y)` lies in the footprint shrunk by `margin_m` on every
+    /// side (a negative margin grows it).
+    pub fn contains_xy(&self, x: f64, y: f64, margin_m: f64) -> bool {
+        let [u, v] = self.to_local(x, y);
+        u.abs() <= self.half_extent_xy[0] - margin_m && v.abs() <= self.half_extent_xy[1] - margin_m
+    }
+}
+
+/// The kinds of [`Landmark`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum LandmarkKind {
+    /// A flat patch of floor kept free of everything (cables included):
+    /// `z_min == z_max` is its height.
+    ClearFloor,
+    /// A raised or lowered floor (mezzanine, loading dock, building slab) at
+    /// `z_max`, with at least one unguarded edge (a drop-off).
+    Level,
+    /// A plane ramp rising along +u from `z_min` to `z_max`.
+    Ramp {
+        /// Inclination from the horizontal (rad).
+        angle_rad: f64,
+    },
+    /// A straight flight rising along +u from `z_min` to `z_max`; step `k`
+    /// (0-based) covers `u` in `[-half + k tread, -half + (k+1) tread)` at
+    /// `z_min + (k + 1) riser`, the last one flush with the upper floor.
+    Stairs {
+        /// Height of one step (m).
+        riser_m: f64,
+        /// Depth of one step (m).
+        tread_m: f64,
+        /// Number of risers.
+        steps: u32,
+    },
+    /// A piece of wall between doorways (`half_extent_xy[1]` is half its
+    /// thickness), standing on the floor up to `z_max`.
+    Wall,
+    /// The gap of a doorway: `z_min` is the floor, `z_max` the head (the
+    /// lintel's underside, or the wall top where there is no ceiling).
+    Doorway,
+    /// A ceiling panel at `z_max`.
+    Ceiling,
+    /// A pillar from the floor to `z_max`.
+    Pillar {
+        /// Round (diameter `2 half_extent_xy[0]`) rather than square.
+        round: bool,
+    },
+    /// A heap of loose material (gravel, sand, spoil): a rounded cone of
+    /// footprint radius `half_extent_xy[0]` from `z_min` to about `z_max`.
+    Heap,
+    /// A box (`z_min` its underside, `z_max` its top); stacks are one
+    /// landmark per box.
+    Box,
+    /// One EUR pallet or a stack of them (1.2 x 0.8 m, 0.144 m each, with
+    /// gaps between the top boards).
+    Pallet,
+    /// A loose cable lying on the floor.
+    Cable {
+        /// Diameter (m).
+        diameter_m: f64,
+        /// Centreline points (m, world frame), about 5 cm apart.
+        path: Vec<[f64; 3]>,
+    },
+    /// A straight pipe lying on the floor along u.
+    Pipe {
+        /// Diameter (m).
+        diameter_m: f64,
+    },
+    /// A small solid piece of clutter: brick, debris, plank offcut; in the
+    /// interiors also bins, bags, shoes, toys, plant pots, rugs, floor lamps.
+    Clutter,
+    /// A pit, trench or floor duct: `z_min` its bottom, `z_max` its rim.
+    Hole,
+    /// The whole footprint has uneven outdoor ground.
+    RoughGround {
+        /// Largest deviation of the smooth terrain from its mean level (m).
+        amplitude_m: f64,
+    },
+    /// A table, desk or workbench: a top whose surface is at `z_max`, on
+    /// legs, with free floor (`z_min`) under it.
+    Table {
+        /// Thickness of the top (m): its underside is this below `z_max`.
+        top_thickness_m: f64,
+    },
+    /// A chair facing +u: four legs or an office chair's base and column, a
+    /// seat, a backrest up to `z_max`.
+    Chair {
+        /// Height of the seat's surface above the floor `z_min` (m).
+        seat_m: f64,
+    },
+    /// Shelving (u along it, v its depth, the back at -v): boards on posts
+    /// or in a case, things on them, free floor under the lowest board
+    /// (between the floor `z_min` and that board's underside); `z_max` is
+    /// the top board.
+    Shelf {
+        /// Heights of the boards' surfaces, lowest first (m).
+        board_tops_m: Vec<f64>,
+        /// Thickness of a board (m).
+        board_thickness_m: f64,
+    },
+    /// A bed on legs, its head at -v: the mattress at `z_max`, free floor
+    /// under its frame.
+    Bed {
+        /// Height of the frame's underside (m, world z).
+        underside_m: f64,
+    },
+    /// The frame of a doorway: jambs standing out of the wall either side of
+    /// the gap, up to its head `z_max`.
+    DoorFrame,
+    /// An open door leaf (u along it), standing in the room beside its
+    /// doorway from the floor `z_min` to `z_max`.
+    DoorLeaf,
+    /// Something fixed to a wall (its back at -v): `z_min` its underside,
+    /// above the floor, `z_max` its top.
+    WallMounted {
+        /// What it is.
+        item: MountedItem,
+    },
+    /// A straight pipe overhead along u (sampled all round): `z_min` the
+    /// lowest point of its surface, `z_max` the highest.
+    OverheadPipe {
+        /// Diameter (m).
+        diameter_m: f64,
+    },
+    /// A beam along u under the ceiling: `z_min` its underside, `z_max` the
+    /// ceiling.
+    Beam,
+    /// A duct or cable tray hung along u: `z_min` its underside, `z_max` its
+    /// top.
+    Duct,
+    /// A standing tank, boiler or cylinder of radius `half_extent_xy[0]`,
+    /// from the floor to `z_max`.
+    Tank,
+    /// A guard rail or handrail along u: posts and rails from their foot
+    /// `z_min` up to `z_max`.
+    Railing,
+}
+
+/// What a [`LandmarkKind::WallMounted`] is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MountedItem {
+    /// A radiator, 0.1-0.2 m above the floor.
+    Radiator,
+    /// A wall cabinet (over a worktop, a mirror cabinet).
+    Cabinet,
+    /// A fuse box, control panel, switch or extinguisher box.
+    Box,
+    /// A single shelf.
+    Shelf,
+    /// A wash basin, free floor under it.
+    Basin,
+    /// A whiteboard, pin board or tool board.
+    Board,
+    /// Coats hanging from hooks.
+    Coats,
+    /// A wall-hung toilet.
+    Toilet,
+}
+
+impl MountedItem {
+    /// snake_case name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            MountedItem::Radiator => "radiator",
+            MountedItem::Cabinet => "cabinet",
+            MountedItem::Box => "box",
+            MountedItem::Shelf => "shelf",
+            MountedItem::Basin => "basin",
+            MountedItem::Board => "board",
+            MountedItem::Coats => "coats",
+            MountedItem::Toilet => "toilet",
+        }
+    }
+}
+
+impl LandmarkKind {
+    /// snake_case name of the kind.
+    pub fn name(&self) -> &'static str {
+        match self {
+            LandmarkKind::ClearFloor => "clear_floor",
+            LandmarkKind::Level => "level",
+            LandmarkKind::Ramp { .. } => "ramp",
+            LandmarkKind::Stairs { .. } => "stairs",
+            LandmarkKind::Wall => "wall",
+            LandmarkKind::Doorway => "doorway",
+            LandmarkKind::Ceiling => "ceiling",
+            LandmarkKind::Pillar { .. } => "pillar",
+            LandmarkKind::Heap => "heap",
+            LandmarkKind::Box => "box",
+            LandmarkKind::Pallet => "pallet",
+            LandmarkKind::Cable { .. } => "cable",
+            LandmarkKind::Pipe { .. } => "pipe",
+            LandmarkKind::Clutter => "clutter",
+            LandmarkKind::Hole => "hole",
+            LandmarkKind::RoughGround { .. } => "rough_ground",
+            LandmarkKind::Table { .. } => "table",
+            LandmarkKind::Chair { .. } => "chair",
+            LandmarkKind::Shelf { .. } => "shelf",
+            LandmarkKind::Bed { .. } => "bed",
+            LandmarkKind::DoorFrame => "door_frame",
+            LandmarkKind::DoorLeaf => "door_leaf",
+            LandmarkKind::WallMounted { .. } => "wall_mounted",
+            LandmarkKind::OverheadPipe { .. } => "overhead_pipe",
+            LandmarkKind::Beam => "beam",
+            LandmarkKind::Duct => "duct",
+            LandmarkKind::Tank => "tank",
+            LandmarkKind::Railing => "railing",
+        }
+    }
+}
+
+/// Generates procedural environment `seed`: kind `PROCEDURAL_KINDS[seed % 6]`,
+/// or an interior kind for a seed in [`INTERIOR_SEEDS`] ([`procedural_kind`]);
+/// layout, content and noise all drawn from the seed, identical bit for bit
+/// for the same seed and parameters.
+pub fn procedural(seed: u64, params: &ProceduralParams) -> Result<Environment> {
+    params.validate()?;
+    let (kind, compose) = kind_and_composer(seed);
+    let root = Rng::new(seed);
+    let mut layout = Layout::new(params.size_m, root.fork(STREAM_LAYOUT));
+    compose(&mut layout);
+    let mut xyz = layout.render(params, &root.fork(STREAM_SAMPLING));
+    let symmetry = Symmetry::draw(&mut root.fork(STREAM_SYMMETRY), params.size_m);
+    for p in &mut xyz {
+        let (x, y) = symmetry.point(f64::from(p[0]), f64::from(p[1]));
+        (p[0], p[1]) = (x as f32, y as f32);
+    }
+    let landmarks = layout
+        .landmarks
+        .into_iter()
+        .map(|l| symmetry.landmark(l))
+        .collect();
+    let (bounds_min, bounds_max) = bounds(&xyz)?;
+    Ok(Environment {
+        name: format!("procedural:{seed} ({kind})"),
+        kind: kind.to_string(),
+        seed,
+        params: *params,
+        cloud: PointCloud::from_xyz(xyz),
+        bounds_min,
+        bounds_max,
+        landmarks,
+    })
+}
+
+const STREAM_LAYOUT: u64 = 1;
+const STREAM_SAMPLING: u64 = 2;
+const STREAM_SYMMETRY: u64 = 3;
+
+/// One composition function per kind, in [`PROCEDURAL_KINDS`] order.
+const COMPOSERS: [fn(&mut Layout); 6] = [offices, split_level, yard, hall, excavation, mixed];
+
+/// One composition function per interior kind, in [`INTERIOR_KINDS`] order.
+const INTERIOR_COMPOSERS: [fn(&mut Layout); 3] = [office, apartment, plant_room];
+
+fn bounds(xyz: &[[f32; 3]]) -> Result<([f64; 3], [f64; 3])> {
+    if xyz.is_empty() {
+        return Err(Error::invalid("params", "the environment has no points"));
+    }
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in xyz {
+        for k in 0..3 {
+            lo[k] = lo[k].min(f64::from(p[k]));
+            hi[k] = hi[k].max(f64::from(p[k]));
+        }
+    }
+    Ok((lo, hi))
+}
