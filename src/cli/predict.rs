@@ -76,7 +76,11 @@ pub fn run(a: &PredictArgs) -> anyhow::Result<()> {
     let n = p.map.grid.cell_count();
     let mut features = serde_json::Map::new();
     for f in Feature::ALL {
-        let std = p.map.stddev_layer(f).map(<[f32]>::to_vec).unwrap_or_default();
+        let std = p
+            .map
+            .stddev_layer(f)
+            .map(<[f32]>::to_vec)
+            .unwrap_or_default();
         // the network predicts every cell: summarise over all of them
         let all = vec![true; n];
         let mean_range = write_layer_png(

@@ -457,7 +457,13 @@ impl HttpClient {
     pub async fn post(&self, url: &str, ctype: &str, body: Vec<u8>) -> (u16, Vec<u8>) {
         self.request("POST", url, ctype, body).await
     }
-    pub async fn request(&self, method: &str, url: &str, ctype: &str, body: Vec<u8>) -> (u16, Vec<u8>) {
+    pub async fn request(
+        &self,
+        method: &str,
+        url: &str,
+        ctype: &str,
+        body: Vec<u8>,
+    ) -> (u16, Vec<u8>) {
         use tokio::io::{AsyncReadExt, AsyncWriteExt};
         let rest = url.strip_prefix("http://").unwrap();
         let (host, path) = rest.split_at(rest.find('/').unwrap());
