@@ -36,6 +36,7 @@ enough for the final validation and checkpoint.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime as dt
 import functools
 import json
@@ -254,14 +255,15 @@ def resume_split(resume: dict, data, log) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([train_idx, added]), val_idx
 
 
-def main(argv=None) -> dict:
-    args = parse_args(argv)
-    t_start = time.time()
-    torch.set_num_threads(args.threads)
+def select_device(args: argparse.Namespace) -> torch.device:
+    """`--device`, with `auto` meaning CUDA when there is one."""
     if args.device == "auto":
-        device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    else:
-        device = torch.device(args.device)
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(args.device)
+
+
+def open_run(args: argparse.Namespace) -> tuple[Path, Logger, Path, dict | None]:
+    """The run folder, its log, its checkpoint path and, with `--resume`, the checkpoint."""
     run = Path(args.out)
     run.mkdir(parents=True, exist_ok=True)
     log = Logger(run / "train.log", quiet=args.no_progress)
@@ -269,7 +271,11 @@ def main(argv=None) -> dict:
     resume = torch.load(ckpt_path, map_location="cpu", weights_only=False) if args.resume and ckpt_path.exists() else None
     if args.resume and resume is None:
         log(f"--resume: no {ckpt_path}, starting afresh")
+    return run, log, ckpt_path, resume
 
+
+def load_data(args: argparse.Namespace, resume: dict | None, log, t_start: float):
+    """Seeds the RNGs, loads the shards and splits them: (spec, data, train_idx, val_idx)."""
     random.seed(args.seed)
     np.random.seed(args.seed)
     torch.manual_seed(args.seed)
@@ -284,7 +290,12 @@ def main(argv=None) -> dict:
         train_idx, val_idx = split_indices(len(data), args.val_fraction, args.seed)
     if len(train_idx) == 0:
         raise SystemExit("no training samples")
+    return spec, data, train_idx, val_idx
 
+
+def build_model(args: argparse.Namespace, resume: dict | None, data, train_idx, spec, device, log):
+    """The network (the checkpoint's config on resume), warm-started from `--init-onnx` on a
+    fresh run: (cfg, model, parameter count)."""
     cfg = ModelConfig.from_dict(resume["model_config"]) if resume else ModelConfig(pointnet_layers=args.pointnet_layers)
     model = UNRealNet(cfg).to(device)
     nparams = parameter_count(model)
@@ -294,57 +305,98 @@ def main(argv=None) -> dict:
 
         init_from_onnx(model, args.init_onnx, sample_features(data, train_idx, spec, seed=args.seed), log)
         model.to(device)
-    hw = hardware(device, args.threads)
-    log(f"hardware {json.dumps(hw)}")
+    return cfg, model, nparams
+
+
+def make_optimizer(args: argparse.Namespace, model, n_train: int):
+    """AdamW and the warm-up + cosine schedule: (opt, sched, steps per epoch)."""
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
-    steps_per_epoch = math.ceil(len(train_idx) / args.batch_size)
+    steps_per_epoch = math.ceil(n_train / args.batch_size)
     sched = CosineSchedule(args.lr, args.warmup_steps, args.epochs * steps_per_epoch)
+    return opt, sched, steps_per_epoch
+
+
+def initial_state() -> dict:
+    """The progress counters of a fresh run."""
     # `passes`: passes over the training split as it was at each step (it grows when data is added)
-    state = {"epoch": 0, "step_in_epoch": 0, "step": 0, "samples_seen": 0, "passes": 0.0, "train_seconds": 0.0,
-             "wall_seconds": 0.0, "history": []}
-    if resume is not None:
-        model.load_state_dict(resume["model"])
-        opt.load_state_dict(resume["optimizer"])
-        sched.load_state_dict(resume["scheduler"])
-        state.update(resume["state"])
-        set_rng_state(resume["rng"])
-        log(f"resumed from {ckpt_path}: epoch {state['epoch']}, step {state['step']}")
-        old_train = len(resume["train_idx"])
-        if "passes" not in resume["state"]:
-            # checkpoints before `passes`: each completed epoch was one pass over the split of its time,
-            # the part-done one a fraction of the checkpoint's split
-            state["passes"] = state["epoch"] + state["step_in_epoch"] / math.ceil(old_train / resume["args"]["batch_size"])
-        if len(train_idx) != old_train and state["step_in_epoch"] > 0:
-            log(f"--resume: the training split grew, so the part-done epoch {state['epoch']} "
-                f"({state['step_in_epoch']} batches) is closed and epoch {state['epoch'] + 1} starts over all of it")
-            state.update(epoch=state["epoch"] + 1, step_in_epoch=0, epoch_loss={"sum": 0.0, "n": 0})
-        if args.restart_lr is not None:
-            sched.restart(args.restart_lr, state["step"], max(1, args.epochs - state["epoch"]) * steps_per_epoch)
-            log(f"warm restart: cosine from lr {args.restart_lr:g} over the remaining "
-                f"{args.epochs - state['epoch']} epochs or this run's --max-minutes")
-    wall0 = state["wall_seconds"]
+    return {"epoch": 0, "step_in_epoch": 0, "step": 0, "samples_seen": 0, "passes": 0.0, "train_seconds": 0.0,
+            "wall_seconds": 0.0, "history": []}
 
-    budget_s = args.max_minutes * 60.0 if args.max_minutes else None
-    load_s = time.time() - t_start
-    train_budget_s = max(1.0, budget_s - load_s) if budget_s else None
-    base = {"format": "unrealnet-train-checkpoint", "version": 1, "model_config": cfg.to_dict(),
-            "pillar_spec": spec.to_json(), "args": vars(args), "train_idx": train_idx.tolist(),
-            "val_idx": val_idx.tolist(), "data_dirs": [str(Path(d).resolve()) for d in args.data],
-            "dataset_manifest_sha256": data.manifest_sha256}
 
-    def summary(final: dict, stopped: str) -> dict:
+def restore(resume: dict, args, model, opt, sched, state: dict, n_train: int, steps_per_epoch: int,
+            ckpt_path: Path, log) -> None:
+    """Loads the checkpoint's weights, optimiser, schedule, counters and RNG states; closes a part-done
+    epoch when the training split grew; starts a new cycle with `--restart-lr`."""
+    model.load_state_dict(resume["model"])
+    opt.load_state_dict(resume["optimizer"])
+    sched.load_state_dict(resume["scheduler"])
+    state.update(resume["state"])
+    set_rng_state(resume["rng"])
+    log(f"resumed from {ckpt_path}: epoch {state['epoch']}, step {state['step']}")
+    old_train = len(resume["train_idx"])
+    if "passes" not in resume["state"]:
+        # checkpoints before `passes`: each completed epoch was one pass over the split of its time,
+        # the part-done one a fraction of the checkpoint's split
+        state["passes"] = state["epoch"] + state["step_in_epoch"] / math.ceil(old_train / resume["args"]["batch_size"])
+    if n_train != old_train and state["step_in_epoch"] > 0:
+        log(f"--resume: the training split grew, so the part-done epoch {state['epoch']} "
+            f"({state['step_in_epoch']} batches) is closed and epoch {state['epoch'] + 1} starts over all of it")
+        state.update(epoch=state["epoch"] + 1, step_in_epoch=0, epoch_loss={"sum": 0.0, "n": 0})
+    if args.restart_lr is not None:
+        sched.restart(args.restart_lr, state["step"], max(1, args.epochs - state["epoch"]) * steps_per_epoch)
+        log(f"warm restart: cosine from lr {args.restart_lr:g} over the remaining "
+            f"{args.epochs - state['epoch']} epochs or this run's --max-minutes")
+
+
+@dataclasses.dataclass
+class Trainer:
+    """One training process from its first step: the epoch loop, checkpoints and the summary."""
+
+    args: argparse.Namespace
+    t_start: float
+    device: torch.device
+    run: Path
+    log: Logger
+    ckpt_path: Path
+    spec: PillarSpec
+    data: object
+    train_idx: np.ndarray
+    val_idx: np.ndarray
+    cfg: ModelConfig
+    model: UNRealNet
+    nparams: int
+    hw: dict
+    opt: torch.optim.Optimizer
+    sched: CosineSchedule
+    state: dict
+
+    def __post_init__(self) -> None:
+        args = self.args
+        self.wall0 = self.state["wall_seconds"]
+        self.budget_s = args.max_minutes * 60.0 if args.max_minutes else None
+        self.load_s = time.time() - self.t_start
+        self.train_budget_s = max(1.0, self.budget_s - self.load_s) if self.budget_s else None
+        self.base = {"format": "unrealnet-train-checkpoint", "version": 1, "model_config": self.cfg.to_dict(),
+                     "pillar_spec": self.spec.to_json(), "args": vars(args), "train_idx": self.train_idx.tolist(),
+                     "val_idx": self.val_idx.tolist(), "data_dirs": [str(Path(d).resolve()) for d in args.data],
+                     "dataset_manifest_sha256": self.data.manifest_sha256}
+        self.train_set = SampleSet(self.data, indices=None, augment=args.augment)
+        self.last_ckpt = time.time()
+
+    def summary(self, final: dict, stopped: str) -> dict:
+        args, state = self.args, self.state
         return {
-            "samples": {"total": len(data), "train": int(len(train_idx)), "val": int(len(val_idx))},
+            "samples": {"total": len(self.data), "train": int(len(self.train_idx)), "val": int(len(self.val_idx))},
             "epochs": round(state["passes"], 4),
             "epochs_completed": state["epoch"],
             "steps": state["step"],
             "batch_size": args.batch_size,
             "samples_seen": state["samples_seen"],
-            "wall_time_s": round(wall0 + time.time() - t_start, 1),
+            "wall_time_s": round(self.wall0 + time.time() - self.t_start, 1),
             "train_time_s": round(state["train_seconds"], 1),
             "samples_per_s": round(state["samples_seen"] / max(1e-9, state["train_seconds"]), 2),
-            "hardware": hw,
-            "model": {"name": "UNRealNet", "parameters": nparams, "config": cfg.to_dict()},
+            "hardware": self.hw,
+            "model": {"name": "UNRealNet", "parameters": self.nparams, "config": self.cfg.to_dict()},
             "final": final,
             "history": state["history"],
             "augment": bool(args.augment),
@@ -354,111 +406,167 @@ def main(argv=None) -> dict:
             "seed": args.seed,
             "stopped": stopped,
             "data_dirs": [str(Path(d).resolve()) for d in args.data],
-            "dataset_manifest_sha256": data.manifest_sha256,
+            "dataset_manifest_sha256": self.data.manifest_sha256,
             "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
         }
 
-    def checkpoint(final=None, stopped="running"):
-        state["wall_seconds"] = wall0 + time.time() - t_start
-        save_checkpoint(ckpt_path, {**base, "model": model.state_dict(), "optimizer": opt.state_dict(),
-                                    "scheduler": sched.state_dict(), "state": dict(state), "rng": rng_state(),
-                                    "summary": summary(final or {}, stopped)})
+    def checkpoint(self, final=None, stopped="running") -> None:
+        self.state["wall_seconds"] = self.wall0 + time.time() - self.t_start
+        save_checkpoint(self.ckpt_path, {**self.base, "model": self.model.state_dict(),
+                                         "optimizer": self.opt.state_dict(), "scheduler": self.sched.state_dict(),
+                                         "state": dict(self.state), "rng": rng_state(),
+                                         "summary": self.summary(final or {}, stopped)})
 
-    train_set = SampleSet(data, indices=None, augment=args.augment)
-    est_val_s = 0.0
-    last_ckpt = time.time()
-    stopped = "epochs"
-    epoch_loss = {"sum": 0.0, "n": 0}
-    model.train()
-    while state["epoch"] < args.epochs:
+    def validate(self) -> dict:
+        args = self.args
+        return evaluate(self.model, self.data, self.val_idx, args.batch_size, self.device, self.spec, args.workers,
+                        not args.no_progress)
+
+    def train(self) -> tuple[dict, str]:
+        """Epochs until `--epochs` or the time budget: (the last epoch's loss tally, why it stopped)."""
+        stopped = "epochs"
+        epoch_loss = {"sum": 0.0, "n": 0}
+        self.model.train()
+        while self.state["epoch"] < self.args.epochs:
+            epoch = self.state["epoch"]
+            epoch_loss, out_of_time, n_batches = self.train_epoch()
+            if out_of_time:
+                stopped = "max_minutes"
+                self.log(f"--max-minutes {self.args.max_minutes} reached at step {self.state['step']} (epoch {epoch}, "
+                         f"batch {self.state['step_in_epoch']}/{n_batches})")
+                break
+            self.end_epoch(epoch, epoch_loss)
+        return epoch_loss, stopped
+
+    def train_epoch(self) -> tuple[dict, bool, int]:
+        """The rest of the current epoch: (its loss tally, whether time ran out, its batch count)."""
+        args, state = self.args, self.state
         epoch = state["epoch"]
-        perm = np.random.default_rng([args.seed, epoch]).permutation(train_idx)
+        perm = np.random.default_rng([args.seed, epoch]).permutation(self.train_idx)
         batches = [list(perm[i : i + args.batch_size]) for i in range(0, len(perm), args.batch_size)]
         start = state["step_in_epoch"]
         if start == 0:
             epoch_loss = {"sum": 0.0, "n": 0}
         else:
             epoch_loss = state.get("epoch_loss", {"sum": 0.0, "n": 0})
-        loader = torch.utils.data.DataLoader(train_set, batch_sampler=batches[start:],
-                                             collate_fn=functools.partial(collate, spec=spec), num_workers=args.workers)
+        loader = torch.utils.data.DataLoader(self.train_set, batch_sampler=batches[start:],
+                                             collate_fn=functools.partial(collate, spec=self.spec),
+                                             num_workers=args.workers)
         bar = tqdm(loader, total=len(batches), initial=start, desc=f"epoch {epoch}", unit="batch",
                    disable=args.no_progress, dynamic_ncols=True)
         t_log, n_log, loss_log = time.time(), 0, 0.0
         out_of_time = False
         for batch in bar:
-            t_step = time.time()
-            b = to_device(batch, device)
-            lr = sched.lr(state["step"], time.time() - t_start - load_s, train_budget_s)
-            for g in opt.param_groups:
-                g["lr"] = lr
-            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=args.bf16):
-                mean, std = model(b["features"], b["cell_index"], b["batch_size"])
-            loss = gaussian_nll(mean, std, b["label_mean"], b["label_mask"])
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            if args.clip_grad > 0:
-                torch.nn.utils.clip_grad_norm_(model.parameters(), args.clip_grad)
-            opt.step()
-            lv = float(loss.detach())
-            if not math.isfinite(lv):
-                checkpoint(stopped="non-finite loss")
-                raise SystemExit(f"non-finite loss at step {state['step']}")
-            nb = b["batch_size"]
-            state["step"] += 1
-            state["step_in_epoch"] += 1
-            state["samples_seen"] += nb
-            state["passes"] += nb / len(train_idx)
-            state["train_seconds"] += time.time() - t_step
-            epoch_loss["sum"] += lv * nb
-            epoch_loss["n"] += nb
-            state["epoch_loss"] = epoch_loss
+            lv, lr, nb = self.step(batch, epoch_loss)
             n_log += nb
             loss_log += lv * nb
             bar.set_postfix(loss=f"{lv:.3f}", lr=f"{lr:.1e}")
             if state["step"] % args.log_every == 0:
                 sps = n_log / max(1e-9, time.time() - t_log)
-                log(f"step={state['step']} epoch={epoch} loss={loss_log / n_log:.4f} samples_per_s={sps:.2f} lr={lr:.3e}")
+                self.log(f"step={state['step']} epoch={epoch} loss={loss_log / n_log:.4f} samples_per_s={sps:.2f} "
+                         f"lr={lr:.3e}")
                 t_log, n_log, loss_log = time.time(), 0, 0.0
-            if time.time() - last_ckpt > args.checkpoint_minutes * 60:
-                checkpoint()
-                last_ckpt = time.time()
-            if budget_s is not None:
-                sps_all = state["samples_seen"] / max(1e-9, state["train_seconds"])
-                est_val_s = len(val_idx) / max(1e-9, 2.0 * sps_all) + 10.0
-                if time.time() - t_start + est_val_s >= budget_s:
-                    out_of_time = True
-                    break
+            if time.time() - self.last_ckpt > args.checkpoint_minutes * 60:
+                self.checkpoint()
+                self.last_ckpt = time.time()
+            if self.out_of_time():
+                out_of_time = True
+                break
         bar.close()
-        if out_of_time:
-            stopped = "max_minutes"
-            log(f"--max-minutes {args.max_minutes} reached at step {state['step']} (epoch {epoch}, "
-                f"batch {state['step_in_epoch']}/{len(batches)})")
-            break
-        val = evaluate(model, data, val_idx, args.batch_size, device, spec, args.workers, not args.no_progress)
+        return epoch_loss, out_of_time, len(batches)
+
+    def step(self, batch: dict, epoch_loss: dict) -> tuple[float, float, int]:
+        """One optimiser step on `batch`, counted into the state and `epoch_loss`: (loss, lr, samples)."""
+        args, state = self.args, self.state
+        t_step = time.time()
+        b = to_device(batch, self.device)
+        lr = self.sched.lr(state["step"], time.time() - self.t_start - self.load_s, self.train_budget_s)
+        for g in self.opt.param_groups:
+            g["lr"] = lr
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=args.bf16):
+            mean, std = self.model(b["features"], b["cell_index"], b["batch_size"])
+        loss = gaussian_nll(mean, std, b["label_mean"], b["label_mask"])
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if args.clip_grad > 0:
+            torch.nn.utils.clip_grad_norm_(self.model.parameters(), args.clip_grad)
+        self.opt.step()
+        lv = float(loss.detach())
+        if not math.isfinite(lv):
+            self.checkpoint(stopped="non-finite loss")
+            raise SystemExit(f"non-finite loss at step {state['step']}")
+        nb = b["batch_size"]
+        state["step"] += 1
+        state["step_in_epoch"] += 1
+        state["samples_seen"] += nb
+        state["passes"] += nb / len(self.train_idx)
+        state["train_seconds"] += time.time() - t_step
+        epoch_loss["sum"] += lv * nb
+        epoch_loss["n"] += nb
+        state["epoch_loss"] = epoch_loss
+        return lv, lr, nb
+
+    def out_of_time(self) -> bool:
+        """Whether the next step would leave too little of `--max-minutes` for the final validation."""
+        if self.budget_s is None:
+            return False
+        state = self.state
+        sps_all = state["samples_seen"] / max(1e-9, state["train_seconds"])
+        est_val_s = len(self.val_idx) / max(1e-9, 2.0 * sps_all) + 10.0
+        return time.time() - self.t_start + est_val_s >= self.budget_s
+
+    def end_epoch(self, epoch: int, epoch_loss: dict) -> None:
+        """Validation, the history and log lines, and a checkpoint after a completed epoch."""
+        state = self.state
+        val = self.validate()
         train_loss = epoch_loss["sum"] / max(1, epoch_loss["n"])
-        state["history"].append({"epoch": epoch, "step": state["step"], "train_loss": train_loss, "val_loss": val["loss"],
-                                 "bf16": bool(args.bf16)})
-        log(f"epoch={epoch} train_loss={train_loss:.4f} val_loss={val['loss']:.4f} "
-            f"val_nll={json.dumps({k: round(v, 3) for k, v in val.get('nll_per_feature', {}).items()})} "
-            f"val_mae={json.dumps({k: round(v, 4) for k, v in val.get('mae_per_feature', {}).items()})}")
+        state["history"].append({"epoch": epoch, "step": state["step"], "train_loss": train_loss,
+                                 "val_loss": val["loss"], "bf16": bool(self.args.bf16)})
+        self.log(f"epoch={epoch} train_loss={train_loss:.4f} val_loss={val['loss']:.4f} "
+                 f"val_nll={json.dumps({k: round(v, 3) for k, v in val.get('nll_per_feature', {}).items()})} "
+                 f"val_mae={json.dumps({k: round(v, 4) for k, v in val.get('mae_per_feature', {}).items()})}")
         state["epoch"] += 1
         state["step_in_epoch"] = 0
         state["epoch_loss"] = {"sum": 0.0, "n": 0}
-        checkpoint()
-        last_ckpt = time.time()
+        self.checkpoint()
+        self.last_ckpt = time.time()
 
-    val = evaluate(model, data, val_idx, args.batch_size, device, spec, args.workers, not args.no_progress)
-    train_loss = epoch_loss["sum"] / max(1, epoch_loss["n"]) if epoch_loss["n"] else (
-        state["history"][-1]["train_loss"] if state["history"] else float("nan"))
-    final = {"train_loss": train_loss, "val_loss": val["loss"],
-             "val_nll_per_feature": val.get("nll_per_feature"), "val_mae_per_feature": val.get("mae_per_feature")}
-    checkpoint(final, stopped)
-    summ = summary(final, stopped)
-    (run / "summary.json").write_text(json.dumps(summ, indent=2) + "\n")
-    log(f"done ({stopped}): {state['step']} steps, {summ['epochs']} epochs, {summ['wall_time_s']} s, "
-        f"{summ['samples_per_s']} samples/s, train_loss={train_loss:.4f} val_loss={val['loss']:.4f}; "
-        f"{ckpt_path}, {run / 'summary.json'}")
-    return summ
+    def finish(self, epoch_loss: dict, stopped: str) -> dict:
+        """The final validation, checkpoint and summary.json; returns the summary."""
+        state = self.state
+        val = self.validate()
+        train_loss = epoch_loss["sum"] / max(1, epoch_loss["n"]) if epoch_loss["n"] else (
+            state["history"][-1]["train_loss"] if state["history"] else float("nan"))
+        final = {"train_loss": train_loss, "val_loss": val["loss"],
+                 "val_nll_per_feature": val.get("nll_per_feature"), "val_mae_per_feature": val.get("mae_per_feature")}
+        self.checkpoint(final, stopped)
+        summ = self.summary(final, stopped)
+        (self.run / "summary.json").write_text(json.dumps(summ, indent=2) + "\n")
+        self.log(f"done ({stopped}): {state['step']} steps, {summ['epochs']} epochs, {summ['wall_time_s']} s, "
+                 f"{summ['samples_per_s']} samples/s, train_loss={train_loss:.4f} val_loss={val['loss']:.4f}; "
+                 f"{self.ckpt_path}, {self.run / 'summary.json'}")
+        return summ
+
+
+def main(argv=None) -> dict:
+    args = parse_args(argv)
+    t_start = time.time()
+    torch.set_num_threads(args.threads)
+    device = select_device(args)
+    run, log, ckpt_path, resume = open_run(args)
+    spec, data, train_idx, val_idx = load_data(args, resume, log, t_start)
+    cfg, model, nparams = build_model(args, resume, data, train_idx, spec, device, log)
+    hw = hardware(device, args.threads)
+    log(f"hardware {json.dumps(hw)}")
+    opt, sched, steps_per_epoch = make_optimizer(args, model, len(train_idx))
+    state = initial_state()
+    if resume is not None:
+        restore(resume, args, model, opt, sched, state, len(train_idx), steps_per_epoch, ckpt_path, log)
+    trainer = Trainer(args=args, t_start=t_start, device=device, run=run, log=log, ckpt_path=ckpt_path, spec=spec,
+                      data=data, train_idx=train_idx, val_idx=val_idx, cfg=cfg, model=model, nparams=nparams, hw=hw,
+                      opt=opt, sched=sched, state=state)
+    epoch_loss, stopped = trainer.train()
+    return trainer.finish(epoch_loss, stopped)
 
 
 if __name__ == "__main__":

@@ -145,10 +145,51 @@ pub fn read(path: &Path) -> Result<PointCloud> {
 
 /// Parses the header of `bytes`, up to and including the `DATA` line.
 pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<Header> {
-    let mut keys: Vec<(String, Vec<String>, usize)> = Vec::new();
+    let raw = scan_header(path, bytes)?;
+    let encoding = raw.encoding()?;
+    let (fields, point_bytes) = raw.fields()?;
+    let (width, height, points) = raw.point_counts(point_bytes)?;
+    let viewpoint = raw.viewpoint()?;
+    Ok(Header {
+        fields,
+        width,
+        height,
+        points,
+        viewpoint,
+        encoding,
+        data_offset: raw.data_offset,
+        data_line: raw.data.line + 1,
+    })
+}
+
+/// One `KEY value...` line of a header.
+struct KeyLine {
+    /// The key, upper-cased.
+    key: String,
+    /// The words after the key.
+    values: Vec<String>,
+    /// 1-based line number.
+    line: usize,
+}
+
+/// A header split into its key lines, before any value is interpreted.
+struct RawHeader<'a> {
+    /// The file, for errors.
+    path: &'a Path,
+    /// The key lines before `DATA`, in file order.
+    keys: Vec<KeyLine>,
+    /// The `DATA` line.
+    data: KeyLine,
+    /// Byte offset just after the `DATA` line.
+    data_offset: usize,
+}
+
+/// Splits the header of `bytes` into key lines, skipping blank and `#`
+/// comment lines, up to and including the `DATA` line.
+fn scan_header<'a>(path: &'a Path, bytes: &[u8]) -> Result<RawHeader<'a>> {
+    let mut keys = Vec::new();
     let mut start = 0;
     let mut line_no = 0;
-    let mut data = None;
     while start < bytes.len() {
         line_no += 1;
         let end = bytes[start..]
@@ -164,170 +205,228 @@ pub fn parse_header(path: &Path, bytes: &[u8]) -> Result<Header> {
         }
         let mut words = text.split_whitespace().map(str::to_string);
         let key = words.next().unwrap_or_default().to_ascii_uppercase();
-        let values: Vec<String> = words.collect();
-        if key == "DATA" {
-            data = Some((values, line_no));
-            break;
+        let entry = KeyLine {
+            key,
+            values: words.collect(),
+            line: line_no,
+        };
+        if entry.key == "DATA" {
+            return Ok(RawHeader {
+                path,
+                keys,
+                data: entry,
+                data_offset: start,
+            });
         }
-        keys.push((key, values, line_no));
+        keys.push(entry);
     }
-    let Some((data_values, data_line)) = data else {
-        return Err(Error::format(
-            path,
-            "header key DATA",
-            "a `DATA ascii|binary|binary_compressed` line ending the header",
-        ));
-    };
-    let get = |key: &str| keys.iter().rev().find(|(k, _, _)| k == key);
-    let err = |key: &str, line: usize, expected: String| {
-        Error::format(path, format!("header key {key} (line {line})"), expected)
-    };
-    let missing = |key: &str, what: &str| {
+    Err(Error::format(
+        path,
+        "header key DATA",
+        "a `DATA ascii|binary|binary_compressed` line ending the header",
+    ))
+}
+
+impl RawHeader<'_> {
+    /// The last line of `key`.
+    fn get(&self, key: &str) -> Option<&KeyLine> {
+        self.keys.iter().rev().find(|e| e.key == key)
+    }
+
+    /// A malformed value of `key` on `line`.
+    fn err(&self, key: &str, line: usize, expected: String) -> Error {
         Error::format(
-            path,
+            self.path,
+            format!("header key {key} (line {line})"),
+            expected,
+        )
+    }
+
+    /// A required `key` that is not there.
+    fn missing(&self, key: &str, what: &str) -> Error {
+        Error::format(
+            self.path,
             format!("header key {key}"),
             format!("a {key} line giving {what}"),
         )
-    };
-    let encoding = match data_values
-        .first()
-        .map(|s| s.to_ascii_lowercase())
-        .as_deref()
-    {
-        Some("ascii") => Encoding::Ascii,
-        Some("binary") => Encoding::Binary,
-        Some("binary_compressed") => Encoding::BinaryCompressed,
-        other => {
-            return Err(err(
+    }
+
+    /// The required per-field list `key`, with one value for each of `n` fields.
+    fn list(&self, key: &str, what: &str, n: usize) -> Result<&KeyLine> {
+        let entry = self.get(key).ok_or_else(|| self.missing(key, what))?;
+        if entry.values.len() != n {
+            return Err(self.err(
+                key,
+                entry.line,
+                format!("{n} values, one per field, found {}", entry.values.len()),
+            ));
+        }
+        Ok(entry)
+    }
+
+    /// `v`, a value of `key` on `line`, as a non-negative integer.
+    fn number(&self, key: &str, line: usize, v: &str) -> Result<usize> {
+        v.parse()
+            .map_err(|_| self.err(key, line, format!("a non-negative integer, found `{v}`")))
+    }
+
+    /// The optional one-integer key `key`.
+    fn single(&self, key: &str) -> Result<Option<usize>> {
+        match self.get(key) {
+            None => Ok(None),
+            Some(e) if e.values.len() == 1 => self.number(key, e.line, &e.values[0]).map(Some),
+            Some(e) => Err(self.err(
+                key,
+                e.line,
+                format!("one integer, found {}", e.values.len()),
+            )),
+        }
+    }
+
+    /// `DATA`: how the point data are stored.
+    fn encoding(&self) -> Result<Encoding> {
+        match self
+            .data
+            .values
+            .first()
+            .map(|s| s.to_ascii_lowercase())
+            .as_deref()
+        {
+            Some("ascii") => Ok(Encoding::Ascii),
+            Some("binary") => Ok(Encoding::Binary),
+            Some("binary_compressed") => Ok(Encoding::BinaryCompressed),
+            other => Err(self.err(
                 "DATA",
-                data_line,
+                self.data.line,
                 format!(
                     "ascii, binary or binary_compressed, found {:?}",
                     other.unwrap_or("")
                 ),
-            ));
+            )),
         }
-    };
-    let (_, names, _) = get("FIELDS")
-        .or_else(|| get("COLUMNS"))
-        .ok_or_else(|| missing("FIELDS", "the field names"))?;
-    let n = names.len();
-    let list = |key: &str, what: &str| -> Result<&(String, Vec<String>, usize)> {
-        let entry = get(key).ok_or_else(|| missing(key, what))?;
-        if entry.1.len() != n {
-            return Err(err(
-                key,
-                entry.2,
-                format!("{n} values, one per field, found {}", entry.1.len()),
-            ));
+    }
+
+    /// `FIELDS` (or `COLUMNS`), `SIZE`, `TYPE` and `COUNT`: the fields with
+    /// their record offsets and ascii columns, and the bytes per point.
+    fn fields(&self) -> Result<(Vec<Field>, usize)> {
+        let names = &self
+            .get("FIELDS")
+            .or_else(|| self.get("COLUMNS"))
+            .ok_or_else(|| self.missing("FIELDS", "the field names"))?
+            .values;
+        let n = names.len();
+        let sizes = self.list("SIZE", "the bytes per value of each field", n)?;
+        let types = self.list("TYPE", "the type (F, I or U) of each field", n)?;
+        let counts = match self.get("COUNT") {
+            Some(_) => Some(self.list("COUNT", "the values per point of each field", n)?),
+            None => None,
+        };
+        let mut fields = Vec::with_capacity(n);
+        let (mut offset, mut column) = (0, 0);
+        for (i, name) in names.iter().enumerate() {
+            let (size, kind) = self.field_type(name, sizes, types, i)?;
+            let count = match counts {
+                Some(c) => self.number("COUNT", c.line, &c.values[i])?,
+                None => 1,
+            };
+            fields.push(Field {
+                name: name.clone(),
+                size,
+                kind,
+                count,
+                offset,
+                column,
+            });
+            let next = size
+                .checked_mul(count)
+                .and_then(|b| Some((offset.checked_add(b)?, column.checked_add(count)?)));
+            let Some(next) = next else {
+                let line = counts.map_or(sizes.line, |c| c.line);
+                return Err(self.err(
+                    "COUNT",
+                    line,
+                    format!("a reasonable COUNT for field `{name}`"),
+                ));
+            };
+            (offset, column) = next;
         }
-        Ok(entry)
-    };
-    let number = |key: &str, line: usize, v: &str| -> Result<usize> {
-        v.parse()
-            .map_err(|_| err(key, line, format!("a non-negative integer, found `{v}`")))
-    };
-    let sizes = list("SIZE", "the bytes per value of each field")?;
-    let types = list("TYPE", "the type (F, I or U) of each field")?;
-    let counts = match get("COUNT") {
-        Some(_) => Some(list("COUNT", "the values per point of each field")?),
-        None => None,
-    };
-    let mut fields = Vec::with_capacity(n);
-    let (mut offset, mut column) = (0, 0);
-    for (i, name) in names.iter().enumerate() {
-        let size = number("SIZE", sizes.2, &sizes.1[i])?;
-        let kind = types.1[i].to_ascii_uppercase();
+        Ok((fields, offset))
+    }
+
+    /// The `SIZE` and `TYPE` of field `i` (`name`), checked against each other.
+    fn field_type(
+        &self,
+        name: &str,
+        sizes: &KeyLine,
+        types: &KeyLine,
+        i: usize,
+    ) -> Result<(usize, char)> {
+        let size = self.number("SIZE", sizes.line, &sizes.values[i])?;
+        let kind = types.values[i].to_ascii_uppercase();
         let ok = match kind.as_str() {
             "F" => size == 4 || size == 8,
             "I" | "U" => matches!(size, 1 | 2 | 4 | 8),
             _ => false,
         };
         if !ok {
-            return Err(err(
+            return Err(self.err(
                 "TYPE",
-                types.2,
+                types.line,
                 format!(
                     "F with SIZE 4 or 8, or I/U with SIZE 1, 2, 4 or 8 for field `{name}`, \
                      found TYPE {} SIZE {size}",
-                    types.1[i]
+                    types.values[i]
                 ),
             ));
         }
-        let count = match counts {
-            Some(c) => number("COUNT", c.2, &c.1[i])?,
-            None => 1,
-        };
-        let kind = kind.chars().next().unwrap_or('F');
-        fields.push(Field {
-            name: name.clone(),
-            size,
-            kind,
-            count,
-            offset,
-            column,
-        });
-        let next = size
-            .checked_mul(count)
-            .and_then(|b| Some((offset.checked_add(b)?, column.checked_add(count)?)));
-        let Some(next) = next else {
-            let line = counts.map_or(sizes.2, |c| c.2);
-            return Err(err(
-                "COUNT",
-                line,
-                format!("a reasonable COUNT for field `{name}`"),
-            ));
-        };
-        (offset, column) = next;
+        Ok((size, kind.chars().next().unwrap_or('F')))
     }
-    let single = |key: &str| -> Result<Option<usize>> {
-        match get(key) {
-            None => Ok(None),
-            Some((_, v, line)) if v.len() == 1 => number(key, *line, &v[0]).map(Some),
-            Some((_, v, line)) => Err(err(key, *line, format!("one integer, found {}", v.len()))),
-        }
-    };
-    let width = single("WIDTH")?.ok_or_else(|| missing("WIDTH", "the number of points per row"))?;
-    let height = single("HEIGHT")?.unwrap_or(1);
-    let points = single("POINTS")?.unwrap_or(width.saturating_mul(height));
-    if width.checked_mul(height) != Some(points) {
-        let line = get("POINTS").map_or(data_line, |e| e.2);
-        return Err(err(
-            "POINTS",
-            line,
-            format!("WIDTH x HEIGHT = {width} x {height} points, found POINTS {points}"),
-        ));
-    }
-    if points.checked_mul(offset).is_none() {
-        let line = get("POINTS").map_or(data_line, |e| e.2);
-        return Err(err(
-            "POINTS",
-            line,
-            format!("a point count whose data fit in memory, found {points}"),
-        ));
-    }
-    let mut viewpoint = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
-    if let Some((_, v, line)) = get("VIEWPOINT") {
-        let parsed: Vec<f64> = v.iter().filter_map(|s| s.parse().ok()).collect();
-        if v.len() != 7 || parsed.len() != 7 {
-            return Err(err(
-                "VIEWPOINT",
-                *line,
-                format!("7 numbers tx ty tz qw qx qy qz, found {v:?}"),
+
+    /// `WIDTH`, `HEIGHT` and `POINTS`, consistent with each other and with
+    /// data of `point_bytes` per point that fit in memory.
+    fn point_counts(&self, point_bytes: usize) -> Result<(usize, usize, usize)> {
+        let width = self
+            .single("WIDTH")?
+            .ok_or_else(|| self.missing("WIDTH", "the number of points per row"))?;
+        let height = self.single("HEIGHT")?.unwrap_or(1);
+        let points = self
+            .single("POINTS")?
+            .unwrap_or(width.saturating_mul(height));
+        let points_line = self.get("POINTS").map_or(self.data.line, |e| e.line);
+        if width.checked_mul(height) != Some(points) {
+            return Err(self.err(
+                "POINTS",
+                points_line,
+                format!("WIDTH x HEIGHT = {width} x {height} points, found POINTS {points}"),
             ));
         }
-        viewpoint.copy_from_slice(&parsed);
+        if points.checked_mul(point_bytes).is_none() {
+            return Err(self.err(
+                "POINTS",
+                points_line,
+                format!("a point count whose data fit in memory, found {points}"),
+            ));
+        }
+        Ok((width, height, points))
     }
-    Ok(Header {
-        fields,
-        width,
-        height,
-        points,
-        viewpoint,
-        encoding,
-        data_offset: start,
-        data_line: data_line + 1,
-    })
+
+    /// `VIEWPOINT`, identity when absent.
+    fn viewpoint(&self) -> Result<[f64; 7]> {
+        let mut viewpoint = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
+        if let Some(e) = self.get("VIEWPOINT") {
+            let v = &e.values;
+            let parsed: Vec<f64> = v.iter().filter_map(|s| s.parse().ok()).collect();
+            if v.len() != 7 || parsed.len() != 7 {
+                return Err(self.err(
+                    "VIEWPOINT",
+                    e.line,
+                    format!("7 numbers tx ty tz qw qx qy qz, found {v:?}"),
+                ));
+            }
+            viewpoint.copy_from_slice(&parsed);
+        }
+        Ok(viewpoint)
+    }
 }
 
 /// Decodes one value of type `kind`/`size` at `b[..size]`, little-endian.
