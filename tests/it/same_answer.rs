@@ -95,6 +95,32 @@ async fn zenoh_ask(
     }
 }
 
+/// Asks `req` over gRPC and Zenoh and `query` over HTTP (robot `same1`),
+/// checks that the three answers are equal, and returns the gRPC one.
+async fn ask_every_door(
+    r: &server::Running,
+    z: &zenoh::Session,
+    req: pb::TraversabilityRequest,
+    query: &str,
+) -> Answer {
+    let mut grpc = client(r).await;
+    let by_grpc = from_pb(
+        &grpc
+            .query_traversability(req.clone())
+            .await
+            .unwrap()
+            .into_inner(),
+    );
+    let by_zenoh = from_pb(&zenoh_ask(z, &req).await.unwrap());
+    let url = format!("http://{}/v1/robots/same1/costmap?{query}", r.http_addr);
+    let (code, body) = HttpClient::new().get(&url).await;
+    assert_eq!(code, 200, "{}", String::from_utf8_lossy(&body));
+    let by_http = from_json(&serde_json::from_slice(&body).unwrap());
+    assert_eq!(by_grpc, by_http, "gRPC and HTTP differ");
+    assert_eq!(by_grpc, by_zenoh, "gRPC and Zenoh differ");
+    by_grpc
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn one_question_one_answer_on_grpc_http_and_zenoh() {
     let port = free_port();
@@ -108,34 +134,20 @@ async fn one_question_one_answer_on_grpc_http_and_zenoh() {
     tokio::time::sleep(Duration::from_millis(500)).await;
 
     // 1. only the limits given: every other field takes the one default
-    let req = request("same1", Some("aliengo"));
-    let by_grpc = from_pb(
-        &grpc
-            .query_traversability(req.clone())
-            .await
-            .unwrap()
-            .into_inner(),
-    );
-    let by_zenoh = from_pb(&zenoh_ask(&z, &req).await.unwrap());
-    let (code, body) = http.get(&format!("{base}?profile=aliengo")).await;
-    assert_eq!(code, 200, "{}", String::from_utf8_lossy(&body));
-    let by_http = from_json(&serde_json::from_slice(&body).unwrap());
+    let by_grpc =
+        ask_every_door(&r, &z, request("same1", Some("aliengo")), "profile=aliengo").await;
     assert_eq!(
         by_grpc.probability.len(),
         40_000,
         "probability is the default encoding"
     );
     assert!(by_grpc.probability.iter().any(Option::is_some));
-    assert_eq!(
-        (
-            by_grpc.method.as_str(),
-            by_grpc.risk_tolerance,
-            by_grpc.ros_layout
-        ),
-        ("probabilistic", 0.1, false)
+    let echoed = (
+        by_grpc.method.as_str(),
+        by_grpc.risk_tolerance,
+        by_grpc.ros_layout,
     );
-    assert_eq!(by_grpc, by_http, "gRPC and HTTP differ");
-    assert_eq!(by_grpc, by_zenoh, "gRPC and Zenoh differ");
+    assert_eq!(echoed, ("probabilistic", 0.1, false));
 
     // 2. every field given
     let mut req = request("same1", Some("spot"));
@@ -143,32 +155,15 @@ async fn one_question_one_answer_on_grpc_http_and_zenoh() {
     req.risk_tolerance = 0.3;
     req.encoding = pb::CostEncoding::Nav2 as i32;
     req.ros_layout = true;
-    let by_grpc = from_pb(
-        &grpc
-            .query_traversability(req.clone())
-            .await
-            .unwrap()
-            .into_inner(),
-    );
-    let by_zenoh = from_pb(&zenoh_ask(&z, &req).await.unwrap());
-    let (code, body) = http
-        .get(&format!(
-            "{base}?profile=spot&method=deterministic&risk=0.3&encoding=nav2&ros_layout=true"
-        ))
-        .await;
-    assert_eq!(code, 200, "{}", String::from_utf8_lossy(&body));
-    let by_http = from_json(&serde_json::from_slice(&body).unwrap());
+    let query = "profile=spot&method=deterministic&risk=0.3&encoding=nav2&ros_layout=true";
+    let by_grpc = ask_every_door(&r, &z, req, query).await;
     assert_eq!(by_grpc.nav2.len(), 40_000);
-    assert_eq!(
-        (
-            by_grpc.method.as_str(),
-            by_grpc.risk_tolerance,
-            by_grpc.ros_layout
-        ),
-        ("deterministic", 0.3, true)
+    let echoed = (
+        by_grpc.method.as_str(),
+        by_grpc.risk_tolerance,
+        by_grpc.ros_layout,
     );
-    assert_eq!(by_grpc, by_http, "gRPC and HTTP differ");
-    assert_eq!(by_grpc, by_zenoh, "gRPC and Zenoh differ");
+    assert_eq!(echoed, ("deterministic", 0.3, true));
 
     // 3. no limits: refused the same way by every door (no silent profile)
     let req = request("same1", None);
