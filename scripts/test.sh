@@ -6,7 +6,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh --python
-cargo test --all-targets
+cargo test --workspace --all-targets
 # the Python tests drive the debug binary that cargo test just built
 export UNREALNET_BIN="$PWD/target/debug/unrealnet"
 PYTESTS=(training/tests)
