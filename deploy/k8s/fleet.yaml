@@ -78,8 +78,8 @@ spec:
             # Clear the config file's peer listen endpoint.
             - name: UNREALNET_ZENOH_LISTEN
               value: ""
-            # Needs the service to translate `*` inside a key chunk to Zenoh's
-            # `$*` (deploy/README.md, "Known problem"); exact ids work today.
+            # `*` inside the chunk is sent to Zenoh as `$*` (config.rs,
+            # ZenohConfig::robots_key_expr): fleet-a-* matches fleet-a-01.
             - name: UNREALNET_ZENOH_ROBOTS
               value: fleet-a-*
             - name: UNREALNET_ORT_LIB
@@ -233,8 +233,8 @@ spec:
             # Clear the config file's peer listen endpoint.
             - name: UNREALNET_ZENOH_LISTEN
               value: ""
-            # Needs the service to translate `*` inside a key chunk to Zenoh's
-            # `$*` (deploy/README.md, "Known problem"); exact ids work today.
+            # `*` inside the chunk is sent to Zenoh as `$*` (config.rs,
+            # ZenohConfig::robots_key_expr): fleet-a-* matches fleet-a-01.
             - name: UNREALNET_ZENOH_ROBOTS
               value: fleet-b-*
             - name: UNREALNET_ORT_LIB
