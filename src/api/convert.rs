@@ -21,7 +21,11 @@ pub fn pose_from_pb(p: &pb::Pose, field: &str) -> Result<Isometry3<f64>> {
 
 /// Isometry -> pose message.
 pub fn pose_to_pb(p: &Isometry3<f64>) -> pb::Pose {
-    let [x_m, y_m, z_m, qx, qy, qz, qw] = pose7(p);
+    pose7_to_pb(pose7(p))
+}
+
+/// `[x, y, z, qx, qy, qz, qw]` (see [`pose7`]) -> pose message.
+pub fn pose7_to_pb([x_m, y_m, z_m, qx, qy, qz, qw]: [f64; 7]) -> pb::Pose {
     pb::Pose {
         x_m,
         y_m,

@@ -170,26 +170,15 @@ impl Unrealnet for GrpcApi {
         let out = self.service.robots().map(|rs| pb::ListRobotsResponse {
             robots: rs
                 .into_iter()
-                .map(|r| {
-                    let [x_m, y_m, z_m, qx, qy, qz, qw] = r.map_from_sensor;
-                    pb::RobotStatus {
-                        robot_id: r.robot_id,
-                        scans_fused: r.scans_fused,
-                        scans_dropped: r.scans_dropped,
-                        scans_rejected: r.scans_rejected,
-                        stamp_ns: r.stamp_ns,
-                        sequence: r.sequence,
-                        map_from_sensor: Some(pb::Pose {
-                            x_m,
-                            y_m,
-                            z_m,
-                            qx,
-                            qy,
-                            qz,
-                            qw,
-                        }),
-                        last_error: r.last_error,
-                    }
+                .map(|r| pb::RobotStatus {
+                    robot_id: r.robot_id,
+                    scans_fused: r.scans_fused,
+                    scans_dropped: r.scans_dropped,
+                    scans_rejected: r.scans_rejected,
+                    stamp_ns: r.stamp_ns,
+                    sequence: r.sequence,
+                    map_from_sensor: Some(convert::pose7_to_pb(r.map_from_sensor)),
+                    last_error: r.last_error,
                 })
                 .collect(),
         });

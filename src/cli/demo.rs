@@ -4,6 +4,7 @@
 //! over Zenoh at 10 Hz, and a planner asking for cost maps for two robot
 //! profiles at two risk tolerances. Prints a status line per second.
 
+use crate::api::convert::pose_to_pb;
 use crate::api::pb;
 use crate::cli::serve::{ServeArgs, build_config};
 use crate::sim::walker::Walker;
@@ -43,19 +44,6 @@ pub struct DemoArgs {
     pub robot_only: Option<String>,
 }
 
-fn pose_pb(p: &nalgebra::Isometry3<f64>) -> pb::Pose {
-    let [x_m, y_m, z_m, qx, qy, qz, qw] = crate::service::pose7(p);
-    pb::Pose {
-        x_m,
-        y_m,
-        z_m,
-        qx,
-        qy,
-        qz,
-        qw,
-    }
-}
-
 async fn robot_session(endpoint: &str) -> anyhow::Result<zenoh::Session> {
     let cfg = crate::config::ZenohConfig {
         connect: vec![endpoint.to_string()],
@@ -89,7 +77,7 @@ async fn run_robot(
         let pose_msg = pb::RobotPose {
             robot_id: robot.clone(),
             stamp_ns,
-            map_from_sensor: Some(pose_pb(&pose)),
+            map_from_sensor: Some(pose_to_pb(&pose)),
         };
         session
             .put(
@@ -105,7 +93,7 @@ async fn run_robot(
                 stamp_ns,
                 frame_id: "sim_lidar".into(),
             }),
-            map_from_sensor: Some(pose_pb(&pose)),
+            map_from_sensor: Some(pose_to_pb(&pose)),
         };
         session
             .put(

@@ -64,16 +64,6 @@ impl ValidatedCloud {
     pub fn map_from_sensor(&self) -> Option<&Isometry3<f64>> {
         self.map_from_sensor.as_ref()
     }
-
-    /// How many points.
-    pub fn len(&self) -> usize {
-        self.points.len()
-    }
-
-    /// Never true (a validated cloud has a point); for API symmetry.
-    pub fn is_empty(&self) -> bool {
-        self.points.is_empty()
-    }
 }
 
 /// Validates a flat `x, y, z, x, y, z, ...` buffer (metres, sensor frame) and
