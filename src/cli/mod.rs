@@ -6,6 +6,7 @@ pub mod config;
 pub mod datagen;
 pub mod demo;
 pub mod features;
+pub mod loadtest;
 pub mod pillarize;
 pub mod predict;
 pub mod query;
@@ -46,6 +47,8 @@ pub enum Command {
     Serve(serve::ServeArgs),
     /// Print the default configuration, or check a config file.
     Config(config::ConfigArgs),
+    /// Load a service with a simulated fleet (Zenoh) and a planner (gRPC); report what it kept up with.
+    Loadtest(loadtest::LoadtestArgs),
 }
 
 /// Runs a parsed command line.
@@ -61,6 +64,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(a) => bench::run(&a),
         Command::Query(a) => query::run(&a),
         Command::Config(a) => config::run(&a),
+        Command::Loadtest(a) => loadtest::run(&a),
     }
 }
 

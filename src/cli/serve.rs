@@ -33,6 +33,12 @@ pub struct ServeArgs {
 
 /// The config from file, environment and arguments, validated.
 pub fn build_config(a: &ServeArgs) -> crate::Result<ValidConfig> {
+    config_from(a)?.into_valid()
+}
+
+/// The config from file, environment and arguments, not yet validated (for
+/// callers that adjust it first, e.g. `loadtest` raising `limits.max_robots`).
+pub fn config_from(a: &ServeArgs) -> crate::Result<Config> {
     let mut c = match &a.config {
         Some(p) => Config::from_file(p)?,
         None => Config::default(),
@@ -56,7 +62,7 @@ pub fn build_config(a: &ServeArgs) -> crate::Result<ValidConfig> {
     if a.no_zenoh {
         c.zenoh.enabled = false;
     }
-    c.into_valid()
+    Ok(c)
 }
 
 /// Runs `unrealnet serve` until Ctrl-C.

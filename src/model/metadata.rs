@@ -66,6 +66,11 @@ pub struct ModelMetadata {
     /// JSON null): factor 1.
     #[serde(default)]
     pub sigma_scale: Option<std::collections::BTreeMap<String, f64>>,
+    /// Where the service cuts the graph (the PointNet runs in Rust, the
+    /// rest in ONNX Runtime); required by this build, see
+    /// [`crate::model::split`].
+    #[serde(default)]
+    pub split: Option<crate::model::split::SplitMeta>,
     /// Everything else (inputs, outputs, training, dataset hash), kept as is.
     #[serde(flatten)]
     pub extra: serde_json::Map<String, serde_json::Value>,
@@ -232,6 +237,7 @@ mod tests {
                 z_max_m: 4.0,
             },
             sigma_scale: None,
+            split: None,
             extra: Default::default(),
         }
     }

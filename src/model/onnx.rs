@@ -1,14 +1,23 @@
-//! One loaded model: pillarise a cloud in `G`, run the network, return the
-//! per-cell Gaussian (mean, stddev) of every feature.
+//! One loaded model: pillarise a cloud in `G`, run the PointNet and the
+//! cell max-pool in Rust, the rest of the network in ONNX Runtime, and
+//! return the per-cell Gaussian (mean, stddev) of every feature.
+//!
+//! The model file holds the whole exported graph. [`Model::load`] cuts it at
+//! the pooled grid (metadata `split`, [`crate::model::split`]); the whole
+//! graph stays loadable as a [`ReferenceGraph`], which the parity tests and
+//! `unrealnet bench --reference` run against the cut path.
 
 use crate::core::feature_map::{FEATURE_COUNT, FeatureMap};
 use crate::core::grid::GridSpec;
 use crate::core::pillar::{PILLAR_FEATURES, PillarSpec, PillarWork, Pillars};
+use crate::core::pointnet::{POINTNET_CHANNELS, PointNet};
 use crate::error::{Error, Result};
 use crate::model::metadata::{METADATA_KEY, ModelMetadata};
-use crate::model::runtime;
-use ort::session::Session;
-use ort::value::TensorRef;
+use crate::model::{runtime, split};
+use ort::memory::Allocator;
+use ort::session::builder::GraphOptimizationLevel;
+use ort::session::{IoBinding, Session};
+use ort::value::{Tensor, TensorRef};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::Instant;
@@ -35,9 +44,17 @@ pub struct Prediction {
     pub points_outside_grid: usize,
     /// Points outside the pillar height range.
     pub points_outside_height_range: usize,
-    /// Pillarisation time, ms.
+    /// Time before ONNX Runtime, ms: pillarisation plus
+    /// [`Prediction::pointnet_ms`].
     pub preprocess_ms: f64,
-    /// Network time, ms.
+    /// The PointNet and the cell max-pool (in Rust), ms; part of
+    /// `preprocess_ms`.
+    pub pointnet_ms: f64,
+    /// Time waiting for the shared ONNX Runtime session (another scan was
+    /// running), ms; not part of `inference_ms`.
+    pub session_wait_ms: f64,
+    /// ONNX Runtime time (the graph from the pooled grid to the heads) and
+    /// the stddev calibration, ms.
     pub inference_ms: f64,
 }
 
@@ -52,11 +69,181 @@ fn apply_sigma_scale(stddev: &mut [f32], factors: &[f32; FEATURE_COUNT], cells: 
     }
 }
 
-/// A loaded ONNX model. Inference is serialised through one session (the
-/// session itself uses `intra_threads` cores).
+/// How ONNX Runtime runs the network (config `[model]`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OrtSettings {
+    /// Threads of one inference (ONNX Runtime's intra-op pool), >= 1.
+    pub intra_threads: usize,
+    /// Whether idle intra-op threads spin waiting for work (lower latency
+    /// for back-to-back runs, a busy core in between).
+    pub spinning: bool,
+}
+
+impl OrtSettings {
+    /// `intra_threads` threads, no spinning (the service's default: the
+    /// cores are shared with fusion and the front-ends).
+    pub fn threads(intra_threads: usize) -> Self {
+        Self {
+            intra_threads,
+            spinning: false,
+        }
+    }
+}
+
+fn ort_err(stage: &'static str) -> impl Fn(ort::Error) -> Error {
+    move |e| Error::internal(stage, e)
+}
+
+/// A session on the ONNX file `bytes` (`path` names it in errors).
+fn build_session(bytes: &[u8], path: &Path, ort: &OrtSettings) -> Result<Session> {
+    let env = runtime::environment()?;
+    let bad_model = |e: ort::Error| {
+        Error::format(
+            path,
+            "the ONNX graph",
+            format!("a model ONNX Runtime can load ({e})"),
+        )
+    };
+    let builder_err =
+        |e: ort::Error<ort::session::builder::SessionBuilder>| Error::internal("model.load", e);
+    Session::builder(env)
+        .map_err(|e| Error::internal("model.load", e))?
+        .with_optimization_level(GraphOptimizationLevel::All)
+        .map_err(builder_err)?
+        .with_intra_threads(ort.intra_threads.max(1))
+        .map_err(builder_err)?
+        .with_inter_threads(1)
+        .map_err(builder_err)?
+        .with_intra_op_spinning(ort.spinning)
+        .map_err(builder_err)?
+        .with_inter_op_spinning(false)
+        .map_err(builder_err)?
+        .commit_from_memory(bytes)
+        .map_err(bad_model)
+}
+
+/// Reads the model file and its metadata, checked against `grid`.
+fn read_model(path: &Path, grid: &GridSpec) -> Result<(Vec<u8>, ModelMetadata)> {
+    let source = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let entries = crate::model::onnx_file::metadata(&bytes)
+        .map_err(|e| Error::format(path, "the ONNX file", e))?;
+    let meta_json = entries
+        .into_iter()
+        .find_map(|(k, v)| (k == METADATA_KEY).then_some(v))
+        .ok_or_else(|| {
+            Error::format(
+                path,
+                format!("metadata_props[{METADATA_KEY}]"),
+                "the unrealnet model metadata (export with unrealnet_train.export)",
+            )
+        })?;
+    let metadata = ModelMetadata::from_json(&meta_json, &source)?;
+    metadata.check(grid, &source)?;
+    Ok((bytes, metadata))
+}
+
+/// Refuses a session without the named inputs and outputs.
+fn check_io(session: &Session, path: &Path, inputs: &[&str]) -> Result<()> {
+    let names = |outlets: &[ort::value::Outlet]| {
+        outlets
+            .iter()
+            .map(|o| o.name().to_string())
+            .collect::<Vec<_>>()
+    };
+    let (have_in, have_out) = (names(session.inputs()), names(session.outputs()));
+    let missing = |have: &[String], want: &str, what: &str| {
+        (!have.iter().any(|n| n == want)).then(|| {
+            Error::format(
+                path,
+                format!("graph {what}s"),
+                format!("an {what} `{want}`, the graph has {have:?}"),
+            )
+        })
+    };
+    for want in inputs {
+        if let Some(e) = missing(&have_in, want, "input") {
+            return Err(e);
+        }
+    }
+    for want in [OUTPUT_MEAN, OUTPUT_STDDEV] {
+        if let Some(e) = missing(&have_out, want, "output") {
+            return Err(e);
+        }
+    }
+    Ok(())
+}
+
+/// Copies the `mean` and `stddev` outputs out of a run, checking their size.
+fn take_outputs(
+    outputs: &ort::session::SessionOutputs<'_>,
+    want: usize,
+) -> Result<(Vec<f32>, Vec<f32>)> {
+    let take = |name: &str| -> Result<Vec<f32>> {
+        let (_, data) = outputs[name]
+            .try_extract_tensor::<f32>()
+            .map_err(ort_err("inference.output"))?;
+        if data.len() != want {
+            return Err(Error::internal(
+                "inference.output",
+                format!("`{name}` has {} values, expected {want}", data.len()),
+            ));
+        }
+        Ok(data.to_vec())
+    };
+    Ok((take(OUTPUT_MEAN)?, take(OUTPUT_STDDEV)?))
+}
+
+/// The session of the cut graph with its input and outputs bound to
+/// tensors allocated once: a run writes the pooled grid into `grid` and
+/// ONNX Runtime writes `mean` and `stddev` into the bound outputs, so no
+/// `[1, 7, N, N]` output is allocated per call.
+struct Runner {
+    session: Session,
+    binding: IoBinding,
+    /// `[cells, 32]`, bound to the graph's grid input.
+    grid: Tensor<f32>,
+    /// The cells of `grid` the last scan wrote (all others are 0).
+    dirty: Vec<u32>,
+}
+
+impl Runner {
+    fn new(session: Session, grid_input: &str, cells: usize) -> Result<Self> {
+        let alloc = Allocator::default();
+        let tensor =
+            |shape: Vec<usize>| Tensor::<f32>::new(&alloc, shape).map_err(ort_err("model.load"));
+        let mut grid = tensor(vec![cells, POINTNET_CHANNELS])?;
+        grid.extract_tensor_mut().1.fill(0.0);
+        let mut binding = session.create_binding().map_err(ort_err("model.load"))?;
+        binding
+            .bind_input(grid_input, &grid)
+            .map_err(ort_err("model.load"))?;
+        let side = (cells as f64).sqrt() as usize;
+        for name in [OUTPUT_MEAN, OUTPUT_STDDEV] {
+            let out = tensor(vec![1, FEATURE_COUNT, side, side])?;
+            binding
+                .bind_output(name, out)
+                .map_err(ort_err("model.load"))?;
+        }
+        Ok(Self {
+            session,
+            binding,
+            grid,
+            dirty: Vec::new(),
+        })
+    }
+}
+
+/// A loaded model: the PointNet in Rust, the rest of the network in one
+/// ONNX Runtime session (the session itself uses `intra_threads` cores;
+/// scans take turns on it, pillarising outside the turn and running the
+/// PointNet into the session's bound grid inside it).
 pub struct Model {
-    session: Mutex<Session>,
-    work: Mutex<PillarWork>,
+    runner: Mutex<Runner>,
+    /// Free pillarisation buffers; a scan takes one (or makes one) and
+    /// gives it back.
+    work: Mutex<Vec<PillarWork>>,
+    pointnet: PointNet,
     metadata: ModelMetadata,
     spec: PillarSpec,
     path: PathBuf,
@@ -72,88 +259,39 @@ impl std::fmt::Debug for Model {
     }
 }
 
-fn ort_err(stage: &'static str) -> impl Fn(ort::Error) -> Error {
-    move |e| Error::internal(stage, e)
-}
-
 impl Model {
-    /// Loads `path`, checks its metadata against `grid` and its graph's
-    /// inputs and outputs; `intra_threads` cores per inference.
+    /// Loads `path` with `intra_threads` ONNX Runtime threads per inference
+    /// (no spinning); see [`Model::load_with`].
     pub fn load(path: &Path, grid: &GridSpec, intra_threads: usize) -> Result<Self> {
-        let source = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        let env = runtime::environment()?;
-        let bad_model = |e: ort::Error| {
-            Error::format(
-                path,
-                "the ONNX graph",
-                format!("a model ONNX Runtime can load ({e})"),
-            )
-        };
-        let builder_err =
-            |e: ort::Error<ort::session::builder::SessionBuilder>| Error::internal("model.load", e);
-        let session = Session::builder(env)
-            .map_err(|e| Error::internal("model.load", e))?
-            .with_intra_threads(intra_threads.max(1))
-            .map_err(builder_err)?
-            .with_inter_threads(1)
-            .map_err(builder_err)?
-            .commit_from_memory(&bytes)
-            .map_err(bad_model)?;
-        let meta_json = session
-            .metadata()
-            .map_err(bad_model)?
-            .custom(METADATA_KEY)
-            .ok_or_else(|| {
-                Error::format(
-                    path,
-                    format!("metadata_props[{METADATA_KEY}]"),
-                    "the unrealnet model metadata (export with unrealnet_train.export)",
-                )
-            })?;
-        let metadata = ModelMetadata::from_json(&meta_json, &source)?;
-        metadata.check(grid, &source)?;
-        let names = |outlets: &[ort::value::Outlet]| {
-            outlets
-                .iter()
-                .map(|o| o.name().to_string())
-                .collect::<Vec<_>>()
-        };
-        let (inputs, outputs) = (names(session.inputs()), names(session.outputs()));
-        for want in [INPUT_POINTS, INPUT_CELL_INDEX] {
-            if !inputs.iter().any(|n| n == want) {
-                return Err(Error::format(
-                    path,
-                    "graph inputs",
-                    format!("an input `{want}`, the graph has {inputs:?}"),
-                ));
-            }
-        }
-        for want in [OUTPUT_MEAN, OUTPUT_STDDEV] {
-            if !outputs.iter().any(|n| n == want) {
-                return Err(Error::format(
-                    path,
-                    "graph outputs",
-                    format!("an output `{want}`, the graph has {outputs:?}"),
-                ));
-            }
-        }
-        let sha256 = crate::util::sha256_hex(&bytes);
+        Self::load_with(path, grid, &OrtSettings::threads(intra_threads))
+    }
+
+    /// Loads `path`, checks its metadata against `grid`, cuts the graph at
+    /// the pooled grid (metadata `split`) and checks the cut graph's inputs
+    /// and outputs.
+    pub fn load_with(path: &Path, grid: &GridSpec, ort: &OrtSettings) -> Result<Self> {
+        let (bytes, metadata) = read_model(path, grid)?;
         let spec = metadata.pillar_spec();
-        // one warm-up run, so the first request does not pay for allocation
+        let cells = spec.grid.cell_count();
+        let cut = split::split(
+            &bytes,
+            metadata.split.as_ref(),
+            cells,
+            &path.display().to_string(),
+        )?;
+        let session = build_session(&cut.unet_model, path, ort)?;
+        check_io(&session, path, &[cut.grid_input.as_str()])?;
         let model = Model {
-            session: Mutex::new(session),
-            work: Mutex::new(PillarWork::default()),
+            runner: Mutex::new(Runner::new(session, &cut.grid_input, cells)?),
+            work: Mutex::new(Vec::new()),
+            pointnet: cut.pointnet,
             metadata,
             spec,
             path: path.to_path_buf(),
-            sha256,
+            sha256: crate::util::sha256_hex(&bytes),
         };
-        model.run(&Pillars {
-            features: vec![[0.0; PILLAR_FEATURES]],
-            cell_index: vec![0],
-            ..Pillars::default()
-        })?;
+        // one warm-up run, so the first request does not pay for allocation
+        model.predict(&[[0.5, 0.5, -1.0]])?;
         Ok(model)
     }
 
@@ -177,61 +315,133 @@ impl Model {
         &self.sha256
     }
 
+    fn take_work(&self) -> PillarWork {
+        self.work
+            .lock()
+            .map(|mut free| free.pop().unwrap_or_default())
+            .unwrap_or_default()
+    }
+
+    fn give_back(&self, work: PillarWork) {
+        if let Ok(mut free) = self.work.lock() {
+            free.push(work);
+        }
+    }
+
     /// Predicts the features of `points_g` (gravity-aligned sensor frame G,
     /// m; the caller has checked they are finite).
     pub fn predict(&self, points_g: &[[f32; 3]]) -> Result<Prediction> {
+        let mut work = self.take_work();
+        let result = self.predict_in(points_g, &mut work);
+        self.give_back(work);
+        result
+    }
+
+    fn predict_in(&self, points_g: &[[f32; 3]], work: &mut PillarWork) -> Result<Prediction> {
         let t = Instant::now();
-        let pillars = {
-            let mut work = self
-                .work
-                .lock()
-                .map_err(|_| Error::internal("preprocess", "pillar buffers poisoned"))?;
-            self.spec.pillarize(points_g, &mut work)
-        };
-        let preprocess_ms = t.elapsed().as_secs_f64() * 1e3;
+        let pillars = self.spec.pillarize(points_g, work);
         if pillars.cell_index.is_empty() {
-            return Err(Error::invalid(
-                "cloud",
-                format!(
-                    "no point lies on the model's {:.2} m grid within z [{}, {}] m of the sensor ({} outside the grid, {} outside the height range)",
-                    self.spec.grid.extent_m(),
-                    self.spec.z_min_m,
-                    self.spec.z_max_m,
-                    pillars.outside_grid,
-                    pillars.outside_height_range
-                ),
-            ));
+            return Err(no_point_on_grid(&self.spec, &pillars));
         }
-        let t = Instant::now();
-        let (mean, mut stddev) = self.run(&pillars)?;
-        apply_sigma_scale(
-            &mut stddev,
-            &self.metadata.sigma_factors(),
-            self.spec.grid.cell_count(),
-        );
-        let inference_ms = t.elapsed().as_secs_f64() * 1e3;
-        let grid = self.spec.grid;
-        let mut observed = vec![false; grid.cell_count()];
-        for &i in &pillars.cell_index {
-            observed[i as usize] = true;
-        }
+        let pillarize_ms = ms_since(t);
+        let cells = self.spec.grid.cell_count();
+        let waited = Instant::now();
+        let mut runner = self
+            .runner
+            .lock()
+            .map_err(|_| Error::internal("inference", "session poisoned"))?;
+        let session_wait_ms = ms_since(waited);
+        let t_pointnet = Instant::now();
+        let Runner {
+            session,
+            binding,
+            grid,
+            dirty,
+        } = &mut *runner;
+        self.pointnet
+            .pool_reusing(&pillars, cells, grid.extract_tensor_mut().1, dirty)?;
+        let pointnet_ms = ms_since(t_pointnet);
+        let t_run = Instant::now();
+        let outputs = session.run_binding(binding).map_err(ort_err("inference"))?;
+        let (mean, mut stddev) = take_outputs(&outputs, FEATURE_COUNT * cells)?;
+        drop(outputs);
+        drop(runner);
+        apply_sigma_scale(&mut stddev, &self.metadata.sigma_factors(), cells);
+        let inference_ms = ms_since(t_run);
         Ok(Prediction {
             map: FeatureMap {
-                grid,
+                grid: self.spec.grid,
                 mean,
                 stddev: Some(stddev),
-                observed,
+                observed: observed_cells(&pillars, cells),
             },
             points_used: pillars.cell_index.len(),
             points_outside_grid: pillars.outside_grid,
             points_outside_height_range: pillars.outside_height_range,
-            preprocess_ms,
+            preprocess_ms: pillarize_ms + pointnet_ms,
+            pointnet_ms,
+            session_wait_ms,
             inference_ms,
         })
     }
+}
 
-    /// Runs the graph on pillarised input; returns (mean, stddev) `[7][N][N]`.
-    fn run(&self, pillars: &Pillars) -> Result<(Vec<f32>, Vec<f32>)> {
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+fn observed_cells(pillars: &Pillars, cells: usize) -> Vec<bool> {
+    let mut observed = vec![false; cells];
+    for &i in &pillars.occupied_cells {
+        observed[i as usize] = true;
+    }
+    observed
+}
+
+fn no_point_on_grid(spec: &PillarSpec, pillars: &Pillars) -> Error {
+    Error::invalid(
+        "cloud",
+        format!(
+            "no point lies on the model's {:.2} m grid within z [{}, {}] m of the sensor ({} outside the grid, {} outside the height range)",
+            spec.grid.extent_m(),
+            spec.z_min_m,
+            spec.z_max_m,
+            pillars.outside_grid,
+            pillars.outside_height_range
+        ),
+    )
+}
+
+/// The whole exported graph (`points`, `cell_index` -> `mean`, `stddev`),
+/// uncut: the reference the cut [`Model`] is checked against, and what
+/// `unrealnet bench --reference` times.
+pub struct ReferenceGraph {
+    session: Mutex<Session>,
+    metadata: ModelMetadata,
+    spec: PillarSpec,
+}
+
+impl ReferenceGraph {
+    /// Loads the whole graph of the model file `path`.
+    pub fn load(path: &Path, grid: &GridSpec, ort: &OrtSettings) -> Result<Self> {
+        let (bytes, metadata) = read_model(path, grid)?;
+        let session = build_session(&bytes, path, ort)?;
+        check_io(&session, path, &[INPUT_POINTS, INPUT_CELL_INDEX])?;
+        let spec = metadata.pillar_spec();
+        Ok(Self {
+            session: Mutex::new(session),
+            metadata,
+            spec,
+        })
+    }
+
+    /// Means and stddevs `[7][N][N]` of `points_g` (stddev calibrated as
+    /// [`Model::predict`] does), and the ONNX Runtime time in ms.
+    pub fn predict(&self, points_g: &[[f32; 3]]) -> Result<(Vec<f32>, Vec<f32>, f64)> {
+        let pillars = self.spec.pillarize(points_g, &mut PillarWork::default());
+        if pillars.cell_index.is_empty() {
+            return Err(no_point_on_grid(&self.spec, &pillars));
+        }
         let n = pillars.cell_index.len();
         let flat: &[f32] = pillars.features.as_flattened();
         let points = TensorRef::from_array_view(([n, PILLAR_FEATURES], flat))
@@ -242,23 +452,14 @@ impl Model {
             .session
             .lock()
             .map_err(|_| Error::internal("inference", "session poisoned"))?;
+        let t = Instant::now();
         let outputs = session
             .run(ort::inputs![INPUT_POINTS => points, INPUT_CELL_INDEX => cells])
             .map_err(ort_err("inference"))?;
-        let want = FEATURE_COUNT * self.spec.grid.cell_count();
-        let take = |name: &str| -> Result<Vec<f32>> {
-            let (_, data) = outputs[name]
-                .try_extract_tensor::<f32>()
-                .map_err(ort_err("inference.output"))?;
-            if data.len() != want {
-                return Err(Error::internal(
-                    "inference.output",
-                    format!("`{name}` has {} values, expected {want}", data.len()),
-                ));
-            }
-            Ok(data.to_vec())
-        };
-        Ok((take(OUTPUT_MEAN)?, take(OUTPUT_STDDEV)?))
+        let count = self.spec.grid.cell_count();
+        let (mean, mut stddev) = take_outputs(&outputs, FEATURE_COUNT * count)?;
+        apply_sigma_scale(&mut stddev, &self.metadata.sigma_factors(), count);
+        Ok((mean, stddev, ms_since(t)))
     }
 }
 

@@ -13,7 +13,17 @@ The graph (opset 18, weights embedded in the one file, batch 1):
 
 `metadata_props["unrealnet"]` holds the JSON self-description the Rust
 `src/model/metadata.rs` reads (format, names, features and units, grid, pillar
-spec, inputs, outputs, dataset manifest hashes, training summary).
+spec, inputs, outputs, dataset manifest hashes, training summary) and `split`:
+where the graph may be cut so that the service runs the PointNet and the
+cell max-pool itself (the tensor that holds the pooled grid and the names of
+the PointNet's initializers, see :func:`pointnet_split`). The file keeps the
+whole graph: the service cuts it at load time, and the whole graph stays the
+reference the cut is checked against.
+
+    python -m unrealnet_train.export --annotate-split models/unrealnet-v1.onnx
+
+adds (or renews) `split` in an already exported model without touching its
+graph or weights.
 
 After writing, the file is checked: loaded with onnx (checker) and with
 onnxruntime, whose outputs must match torch's eval outputs within `--atol`
@@ -80,6 +90,70 @@ def _export_graph(wrapper: nn.Module, f_t: torch.Tensor, c_t: torch.Tensor, out:
         torch.onnx.export(wrapper, (f_t, c_t), str(out), dynamo=False,
                           dynamic_axes={"points": {0: "N"}, "cell_index": {0: "N"}}, do_constant_folding=True, **kw)
     return "torchscript"
+
+
+SPLIT_VERSION = 1
+
+
+def pointnet_split(graph) -> dict:
+    """The `split` metadata of an exported graph: the PointNet (Div by the
+    input scales, then one Gemm) feeding the ScatterElements(max) into zeros
+    that is the cell-wise max pool. Raises ValueError when the graph does not
+    have that shape (e.g. a two-layer PointNet)."""
+    from onnx import helper, numpy_helper
+
+    producer = {o: n for n in graph.node for o in n.output}
+    inits = {i.name: numpy_helper.to_array(i) for i in graph.initializer}
+    pools = [n for n in graph.node if n.op_type == "ScatterElements"]
+    if len(pools) != 1:
+        raise ValueError(f"expected one ScatterElements (the cell max-pool), found {len(pools)}")
+    pool = pools[0]
+    attrs = {a.name: helper.get_attribute_value(a) for a in pool.attribute}
+    gemm = producer.get(pool.input[2])
+    div = producer.get(gemm.input[0]) if gemm is not None else None
+    if attrs.get("reduction") != b"max" or gemm is None or gemm.op_type != "Gemm" or div is None \
+            or div.op_type != "Div" or div.input[0] != "points":
+        raise ValueError("the pool is not ScatterElements(max) of Gemm(Div(points, scale), W, b)")
+    g = {a.name: helper.get_attribute_value(a) for a in gemm.attribute}
+    if g.get("transA", 0) or g.get("transB", 0) or g.get("alpha", 1.0) != 1.0 or g.get("beta", 1.0) != 1.0:
+        raise ValueError(f"the PointNet Gemm has attributes {g}; expected plain A @ B + C")
+    scale, weight, bias = div.input[1], gemm.input[1], gemm.input[2]
+    for name in (scale, weight, bias):
+        if name not in inits:
+            raise ValueError(f"the PointNet's `{name}` is not an initializer")
+    cin, channels = inits[weight].shape
+    return {
+        "version": SPLIT_VERSION,
+        "grid": {
+            "tensor": pool.output[0],
+            "shape": [None, int(channels)],
+            "layout": "cells x channels, cell = row * cells_per_side + col; max(0, max of the cell's points' "
+                      "PointNet outputs) per channel, empty cells 0",
+        },
+        "pointnet": {
+            "input_scale": scale, "weight": weight, "bias": bias,
+            "inputs": int(cin), "channels": int(channels),
+            "formula": "y = (x / input_scale) @ weight + bias, weight [inputs, channels]",
+        },
+    }
+
+
+def annotate_split(path: str | Path) -> dict:
+    """Adds (or renews) `split` in the metadata of the model at `path`; the
+    graph and weights are left as they are. Returns the split."""
+    import onnx
+
+    proto = onnx.load(str(path))
+    entries = {e.key: e for e in proto.metadata_props}
+    if METADATA_KEY not in entries:
+        raise ValueError(f"{path} has no `{METADATA_KEY}` metadata (not exported by this package)")
+    meta = json.loads(entries[METADATA_KEY].value)
+    split = pointnet_split(proto.graph)
+    split["grid"]["shape"][0] = meta["grid"]["cells_per_side"] ** 2
+    meta["split"] = split
+    entries[METADATA_KEY].value = json.dumps(meta, sort_keys=True)
+    onnx.save_model(proto, str(path), save_as_external_data=False)
+    return split
 
 
 def load_checkpoint(path: str | Path) -> tuple[UNRealNet, dict]:
@@ -202,6 +276,8 @@ def export(checkpoint: str | Path, out: str | Path, name: str = "unrealnet-v1", 
     exporter = _export_graph(wrapper, f_t, c_t, out, say)
     proto = onnx.load(str(out))
     meta = build_metadata(ck, name, model_version, spec, summary, sigma_scale)
+    meta["split"] = pointnet_split(proto.graph)
+    meta["split"]["grid"]["shape"][0] = spec.cell_count
     del proto.metadata_props[:]
     entry = proto.metadata_props.add()
     entry.key, entry.value = METADATA_KEY, json.dumps(meta, sort_keys=True)
@@ -247,8 +323,10 @@ def read_metadata(path: str | Path) -> dict:
 
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(prog="python -m unrealnet_train.export", description=__doc__.split("\n\n")[0])
-    p.add_argument("--checkpoint", required=True)
-    p.add_argument("--out", required=True)
+    p.add_argument("--checkpoint")
+    p.add_argument("--out")
+    p.add_argument("--annotate-split", metavar="MODEL", default=None,
+                   help="add the `split` metadata to an exported MODEL in place (no checkpoint needed)")
     p.add_argument("--model-version", default="1.0.0")
     p.add_argument("--name", default="unrealnet-v1")
     p.add_argument("--summary", default=None, help="summary.json (default: next to the checkpoint)")
@@ -257,6 +335,12 @@ def main(argv=None) -> dict:
                    help="calibration JSON of `python -m unrealnet_train.calibrate` (its `sigma_scale` object)")
     p.add_argument("--threads", type=int, default=2)
     a = p.parse_args(argv)
+    if a.annotate_split:
+        split = annotate_split(a.annotate_split)
+        print(json.dumps(split, indent=2))
+        return split
+    if not (a.checkpoint and a.out):
+        p.error("--checkpoint and --out are required (or --annotate-split MODEL)")
     torch.set_num_threads(a.threads)
     scales = None
     if a.sigma_scale:

@@ -48,7 +48,18 @@ pub fn smallest_eigen_batch(
     normal_z: &mut [f64],
     ok: &mut [bool],
 ) {
-    crate::simd::with_avx512f(|| batch_portable(cov, lambda, normal_z, ok));
+    crate::simd::with_avx512f(Batch(cov, lambda, normal_z, ok));
+}
+
+/// [`batch_portable`] as a [`crate::simd::Kernel`].
+struct Batch<'a>(&'a [[f64; 6]], &'a mut [f64], &'a mut [f64], &'a mut [bool]);
+
+impl crate::simd::Kernel for Batch<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        batch_portable(self.0, self.1, self.2, self.3);
+    }
 }
 
 #[inline(always)]

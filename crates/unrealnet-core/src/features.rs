@@ -854,6 +854,17 @@ struct PlaneFitter<'a> {
     prefix: [Vec<f64>; 6],
 }
 
+/// [`PlaneFitter::row_moments_portable`] as a [`crate::simd::Kernel`].
+struct RowMoments<'a, 'f>(&'a PlaneFitter<'f>, &'a DiscRow<'a>, &'a mut [Vec<f64>; 10]);
+
+impl crate::simd::Kernel for RowMoments<'_, '_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        PlaneFitter::row_moments_portable(self.0, self.1, self.2);
+    }
+}
+
 impl<'a> PlaneFitter<'a> {
     fn new(grid: &GridSpec, elevation: &'a [f32], z_ref: f64, reach: usize) -> Self {
         let n = grid.cells_per_side;
@@ -908,11 +919,11 @@ impl<'a> PlaneFitter<'a> {
     /// The disc moments 1, x, y, z, xx, xy, xz, yy, yz, zz (x relative to
     /// the row) of the columns `row.cols` of row `row.r`, into `m[k][c]`.
     fn row_moments(&self, row: &DiscRow, m: &mut [Vec<f64>; 10]) {
-        crate::simd::with_avx512f(|| self.row_moments_portable(row, m));
+        crate::simd::with_avx512f(RowMoments(self, row, m));
     }
 
     #[inline(always)]
-    fn row_moments_portable(&self, row: &DiscRow, m: &mut [Vec<f64>; 10]) {
+    fn row_moments_portable(this: &Self, row: &DiscRow, m: &mut [Vec<f64>; 10]) {
         let DiscRow {
             r,
             ref cols,
@@ -920,7 +931,7 @@ impl<'a> PlaneFitter<'a> {
             half,
         } = *row;
         let cols = cols.clone();
-        let n = self.n;
+        let n = this.n;
         for layer in m.iter_mut() {
             layer[cols.clone()].fill(0.0);
         }
@@ -929,9 +940,9 @@ impl<'a> PlaneFitter<'a> {
             if rr >= n {
                 continue; // above the first or below the last row
             }
-            let x = (i as f64 - reach as f64) * self.cell_size_m;
-            let base = (rr % self.ring) * (n + 1);
-            let p: [&[f64]; 6] = std::array::from_fn(|k| &self.prefix[k][base..base + n + 1]);
+            let x = (i as f64 - reach as f64) * this.cell_size_m;
+            let base = (rr % this.ring) * (n + 1);
+            let p: [&[f64]; 6] = std::array::from_fn(|k| &this.prefix[k][base..base + n + 1]);
             // Column c sums prefix[hi] - prefix[lo], lo = max(c - h, 0),
             // hi = min(c + h + 1, n): where neither bound clips (`mid`) in
             // vector loops, the other columns one by one.

@@ -385,35 +385,51 @@ struct Lookup {
     height: [f64; 3],
 }
 
+/// [`Lookup::fill_portable`] as a [`crate::simd::Kernel`].
+struct Fill<'a>(
+    &'a Lookup,
+    &'a mut [u32],
+    &'a mut [(usize, usize)],
+    &'a mut [f32],
+);
+
+impl crate::simd::Kernel for Fill<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        Lookup::fill_portable(self.0, self.1, self.2, self.3);
+    }
+}
+
 impl Lookup {
     /// Fills `spans` and, inside them, `source` and `z_offset` (see
     /// [`Scratch`]).
     fn fill(&self, source: &mut [u32], spans: &mut [(usize, usize)], z_offset: &mut [f32]) {
-        crate::simd::with_avx512f(|| self.fill_portable(source, spans, z_offset));
+        crate::simd::with_avx512f(Fill(self, source, spans, z_offset));
     }
 
     #[inline(always)]
     fn fill_portable(
-        &self,
+        this: &Self,
         source: &mut [u32],
         spans: &mut [(usize, usize)],
         z_offset: &mut [f32],
     ) {
-        let n = self.n;
-        let [cos, sin] = self.cos_sin;
-        let inv = 1.0 / self.pred_cell_m;
-        let pn = self.pred_n as f64;
-        let off = (self.pred_n * self.pred_n) as f64;
-        let [tz, r20, r21] = self.height;
-        let [tl_x, tl_y] = self.map_top_left;
+        let n = this.n;
+        let [cos, sin] = this.cos_sin;
+        let inv = 1.0 / this.pred_cell_m;
+        let pn = this.pred_n as f64;
+        let off = (this.pred_n * this.pred_n) as f64;
+        let [tz, r20, r21] = this.height;
+        let [tl_x, tl_y] = this.map_top_left;
         // one map cell along a row, in prediction cells
-        let step = self.map_cell_m * inv;
+        let step = this.map_cell_m * inv;
         for (r, span) in spans.iter_mut().enumerate() {
-            let dx = tl_x - r as f64 * self.map_cell_m;
+            let dx = tl_x - r as f64 * this.map_cell_m;
             // Along the row, the prediction row and column coordinates are
             // affine in c: keep only the columns where both may be in range.
-            let fr0 = (self.pred_top_left[0] - (cos * dx + sin * tl_y)) * inv;
-            let fc0 = (self.pred_top_left[1] - (-sin * dx + cos * tl_y)) * inv;
+            let fr0 = (this.pred_top_left[0] - (cos * dx + sin * tl_y)) * inv;
+            let fc0 = (this.pred_top_left[1] - (-sin * dx + cos * tl_y)) * inv;
             let (a0, a1) = columns_where(fr0, sin * step, pn, n);
             let (b0, b1) = columns_where(fc0, cos * step, pn, n);
             let (c0, c1) = (a0.max(b0), a1.min(b1));
@@ -421,16 +437,16 @@ impl Lookup {
             let cells = r * n + span.0..r * n + span.1;
             let zo = &mut z_offset[cells.clone()];
             for (i, s) in source[cells].iter_mut().enumerate() {
-                let dy = tl_y - (span.0 + i) as f64 * self.map_cell_m;
+                let dy = tl_y - (span.0 + i) as f64 * this.map_cell_m;
                 let (xg, yg) = (cos * dx + sin * dy, -sin * dx + cos * dy);
-                let fr = (self.pred_top_left[0] - xg) * inv;
-                let fc = (self.pred_top_left[1] - yg) * inv;
+                let fr = (this.pred_top_left[0] - xg) * inv;
+                let fc = (this.pred_top_left[1] - yg) * inv;
                 let ok = fr >= 0.0 && fc >= 0.0 && fr < pn && fc < pn;
                 let (pr, pc) = (fr.floor(), fc.floor());
                 let j = if ok { pr * pn + pc } else { off };
                 *s = whole_to_u32(j);
-                let xc = self.pred_top_left[0] - (pr + 0.5) * self.pred_cell_m;
-                let yc = self.pred_top_left[1] - (pc + 0.5) * self.pred_cell_m;
+                let xc = this.pred_top_left[0] - (pr + 0.5) * this.pred_cell_m;
+                let yc = this.pred_top_left[1] - (pc + 0.5) * this.pred_cell_m;
                 zo[i] = (tz + r20 * xc + r21 * yc) as f32;
             }
         }
@@ -503,7 +519,18 @@ struct Placement<'a> {
 /// Per map row: gathers `layer` under the cells of the row's span and runs
 /// the Kalman update there.
 fn update_layer(state: State, layer: &Layer, placement: &Placement) {
-    crate::simd::with_avx512f(|| update_layer_portable(state, layer, placement));
+    crate::simd::with_avx512f(UpdateLayer(state, layer, placement));
+}
+
+/// [`update_layer_portable`] as a [`crate::simd::Kernel`].
+struct UpdateLayer<'a, 's>(State<'s>, &'a Layer<'a>, &'a Placement<'a>);
+
+impl crate::simd::Kernel for UpdateLayer<'_, '_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        update_layer_portable(self.0, self.1, self.2);
+    }
 }
 
 #[inline(always)]

@@ -19,8 +19,9 @@
 //! ## Modules
 //! * [`cloud`], [`grid`], [`frames`]: point clouds, grids and the frames
 //!   between sensor, gravity-aligned and world.
-//! * [`pillar`], [`features`], [`eigen3`]: the pillar contract of the network
-//!   input and the paper's geometric features (the ground-truth baseline).
+//! * [`pillar`], [`pointnet`], [`features`], [`eigen3`]: the pillar contract
+//!   of the network input, its first layer (PointNet + cell max-pool), and
+//!   the paper's geometric features (the ground-truth baseline).
 //! * [`feature_map`], [`traversability`], [`profile`]: feature maps with
 //!   uncertainty, robot-agnostic traversability and costs.
 //! * [`fusion`]: per-cell Kalman fusion over time.
@@ -46,6 +47,7 @@ pub mod grid;
 pub mod io;
 pub mod map_file;
 pub mod pillar;
+pub mod pointnet;
 pub mod profile;
 pub mod render;
 pub mod robot_id;

@@ -72,6 +72,8 @@ pub struct Pillars {
     pub features: Vec<[f32; PILLAR_FEATURES]>,
     /// `[N]` cell index of each kept point.
     pub cell_index: Vec<i64>,
+    /// The cells holding a kept point, each once, in the order first met.
+    pub occupied_cells: Vec<u32>,
     /// Input points that were outside the grid.
     pub outside_grid: usize,
     /// Input points inside the grid but outside `[z_min_m, z_max_m]`.
@@ -88,6 +90,12 @@ pub struct PillarWork {
     sum_z: Vec<f64>,
     min_z: Vec<f64>,
     kept: Vec<(u32, [f32; 3])>,
+    /// Cells holding a kept point, each once.
+    touched: Vec<u32>,
+    /// Per touched cell: mean z and ln(1 + count) (computed once per cell,
+    /// the same values as per point).
+    mean_z: Vec<f64>,
+    ln1p_count: Vec<f32>,
 }
 
 impl PillarSpec {
@@ -117,6 +125,7 @@ impl PillarSpec {
         work.min_z.clear();
         work.min_z.resize(n, f64::INFINITY);
         work.kept.clear();
+        work.touched.clear();
         let mut out = Pillars::default();
         for p in points_g {
             if !p.iter().all(|v| v.is_finite()) {
@@ -133,11 +142,23 @@ impl PillarSpec {
                 continue;
             }
             let i = grid.index(r, c);
+            if work.count[i] == 0 {
+                work.touched.push(i as u32);
+            }
             work.count[i] += 1;
             work.sum_z[i] += z;
             work.min_z[i] = work.min_z[i].min(z);
             work.kept.push((i as u32, *p));
         }
+        work.mean_z.resize(n, 0.0);
+        work.ln1p_count.resize(n, 0.0);
+        for &i in &work.touched {
+            let i = i as usize;
+            let count = f64::from(work.count[i]);
+            work.mean_z[i] = work.sum_z[i] / count;
+            work.ln1p_count[i] = count.ln_1p() as f32;
+        }
+        out.occupied_cells.extend_from_slice(&work.touched);
         out.features.reserve(work.kept.len());
         out.cell_index.reserve(work.kept.len());
         let side = grid.cells_per_side;
@@ -145,17 +166,15 @@ impl PillarSpec {
             let i = i as usize;
             let [xc, yc] = grid.cell_centre(i / side, i % side);
             let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-            let count = f64::from(work.count[i]);
-            let mean_z = work.sum_z[i] / count;
             out.features.push([
                 p[0],
                 p[1],
                 p[2],
                 (x - xc) as f32,
                 (y - yc) as f32,
-                (z - mean_z) as f32,
+                (z - work.mean_z[i]) as f32,
                 (z - work.min_z[i]) as f32,
-                count.ln_1p() as f32,
+                work.ln1p_count[i],
             ]);
             out.cell_index.push(i as i64);
         }

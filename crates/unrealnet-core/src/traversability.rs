@@ -90,11 +90,18 @@ pub const MIN_PROBABILITY: f32 = 1e-7;
 /// `p *= Φ((crit - μ) / σ)` over a layer, on the widest vector unit the CPU
 /// has (checked at run time, so one binary runs on any x86-64).
 fn multiply_cdf(p: &mut [f32], mu: &[f32], sigma: &[f32], crit: f32) {
-    crate::simd::with_fma(
-        p,
-        |p| multiply_cdf_portable::<true>(p, mu, sigma, crit),
-        |p| multiply_cdf_portable::<false>(p, mu, sigma, crit),
-    );
+    crate::simd::with_fma(MultiplyCdf(p, mu, sigma, crit));
+}
+
+/// [`multiply_cdf_portable`] as a [`crate::simd::FmaKernel`].
+struct MultiplyCdf<'a>(&'a mut [f32], &'a [f32], &'a [f32], f32);
+
+impl crate::simd::FmaKernel for MultiplyCdf<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<const FMA: bool>(self) {
+        multiply_cdf_portable::<FMA>(self.0, self.1, self.2, self.3);
+    }
 }
 
 /// `FMA`: fuse the polynomials' multiply-adds (only where the CPU has FMA;

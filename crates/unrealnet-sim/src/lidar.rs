@@ -778,23 +778,38 @@ fn patch_scale(z: f32) -> f32 {
     }
 }
 
+/// [`Projector::project_portable`] as a kernel of
+/// [`unrealnet_core::simd::with_avx512f`].
+struct Project<'a, const EXACT: bool>(&'a Projector, &'a [[f32; 3]], &'a mut [Projected]);
+
+impl<const EXACT: bool> unrealnet_core::simd::Kernel for Project<'_, EXACT> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        Projector::project_portable::<EXACT>(self.0, self.1, self.2);
+    }
+}
+
 impl Projector {
     fn project(&self, points: &[[f32; 3]], out: &mut Vec<Projected>) {
         out.clear();
         out.resize(points.len(), Projected::default());
-        unrealnet_core::simd::with_avx512f(|| {
-            if self.exact {
-                self.project_portable::<true>(points, out);
-            } else {
-                self.project_portable::<false>(points, out);
-            }
-        });
+        let out = out.as_mut_slice();
+        if self.exact {
+            unrealnet_core::simd::with_avx512f(Project::<true>(self, points, out));
+        } else {
+            unrealnet_core::simd::with_avx512f(Project::<false>(self, points, out));
+        }
     }
 
     #[inline(always)]
-    fn project_portable<const EXACT: bool>(&self, points: &[[f32; 3]], out: &mut [Projected]) {
-        let [[a, b, c], [d, e, f], [g, h, k]] = self.rot;
-        let [sx, sy, sz] = self.sensor;
+    fn project_portable<const EXACT: bool>(
+        this: &Self,
+        points: &[[f32; 3]],
+        out: &mut [Projected],
+    ) {
+        let [[a, b, c], [d, e, f], [g, h, k]] = this.rot;
+        let [sx, sy, sz] = this.sensor;
         for (p, o) in points.iter().zip(out.iter_mut()) {
             let (wx, wy, wz) = (p[0] - sx, p[1] - sy, p[2] - sz);
             let x = a * wx + b * wy + c * wz;
@@ -802,26 +817,26 @@ impl Projector {
             let z = g * wx + h * wy + k * wz;
             let horiz = (x * x + y * y).sqrt();
             let r = (horiz * horiz + z * z).sqrt();
-            let row_f = (self.el_top - fast_atan2_f32(z, horiz)) * self.inv_row + 0.5;
-            let col = ((std::f32::consts::PI - fast_atan2_f32(y, x)) * self.col_scale) as u32;
-            let col = if col >= self.columns {
-                col - self.columns
+            let row_f = (this.el_top - fast_atan2_f32(z, horiz)) * this.inv_row + 0.5;
+            let col = ((std::f32::consts::PI - fast_atan2_f32(y, x)) * this.col_scale) as u32;
+            let col = if col >= this.columns {
+                col - this.columns
             } else {
                 col
             };
-            let ok = wx * wx + wy * wy <= self.r2_crop
-                && r >= self.r_range[0]
-                && r <= self.r_range[1]
+            let ok = wx * wx + wy * wy <= this.r2_crop
+                && r >= this.r_range[0]
+                && r <= this.r_range[1]
                 && row_f >= 0.0
-                && row_f < self.beams;
+                && row_f < this.beams;
             let row = row_f as u32;
             // the point's distance from its beam's ray (m), within its patch's
             // reach (one point spacing: dense clouds are sampled irregularly)
             let ok = ok
                 && (!EXACT
-                    || ((row_f - row as f32) - 0.5).abs() * self.row_rad * r
-                        <= self.spacing_m * patch_scale(z));
-            let pixel = row * self.columns + col;
+                    || ((row_f - row as f32) - 0.5).abs() * this.row_rad * r
+                        <= this.spacing_m * patch_scale(z));
+            let pixel = row * this.columns + col;
             *o = Projected {
                 pixel: if ok { pixel } else { u32::MAX },
                 range_m: r,

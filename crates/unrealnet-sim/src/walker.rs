@@ -33,6 +33,13 @@ impl Walker {
     /// A walker in procedural environment `seed`, starting at a random free
     /// cell; `os1-64` at 512 columns keeps a scan near 20 ms.
     pub fn new(seed: u64) -> Result<Self> {
+        Self::with_lidar(seed, "os1-64", 512)
+    }
+
+    /// A walker as [`Walker::new`] with the lidar `sensor` (a
+    /// [`LidarModel::by_name`] name) at `columns` columns per revolution.
+    pub fn with_lidar(seed: u64, sensor: &str, columns: usize) -> Result<Self> {
+        let model = LidarModel::by_name(sensor, columns)?;
         let env_cloud = procedural(seed, &ProceduralParams::default())?.cloud;
         let params = DatasetParams::default();
         let env = Prepared::new(&env_cloud, &params)?;
@@ -49,7 +56,7 @@ impl Walker {
         let xy_m = g.cell_centre(start / g.cells_per_side, start % g.cells_per_side);
         Ok(Walker {
             env,
-            model: LidarModel::by_name("os1-64", 512)?,
+            model,
             noise: NoiseConfig::default(),
             heading_rad: rng.range(-std::f64::consts::PI, std::f64::consts::PI),
             rng,

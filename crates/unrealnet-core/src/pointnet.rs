@@ -1,0 +1,323 @@
+//! The network's first layer, run here instead of in ONNX Runtime: the
+//! PointNet (one affine map per point, Linear + BatchNorm folded on export)
+//! and the cell-wise max-pool into the pillar grid.
+//!
+//! For every pillarised point `x` (the eight [`crate::pillar`] values) the
+//! PointNet computes `y = (x / input_scale) @ weight + bias` with `weight`
+//! `[8, 32]`; the grid holds, per cell and channel, `max(0, max of y over
+//! the cell's points)`, and 0 in empty cells. That is the exported graph's
+//! `Div`, `Gemm` and `ScatterElements(reduction = max)` into zeros, which
+//! ONNX Runtime runs on one thread; here it is one pass over the points,
+//! vectorised (AVX2 / AVX-512 with FMA where the CPU has them, chosen at run
+//! time through [`crate::simd::with_fma`]).
+//!
+//! Grid layout: `[cells][channels]` row-major (`cell = row *
+//! cells_per_side + col`), i.e. the graph's `[cells, 32]` pool output, which
+//! the graph then reshapes to `[1, 140, 140, 32]` and transposes to NCHW.
+
+use crate::error::{Error, Result};
+use crate::pillar::{PILLAR_FEATURES, Pillars};
+
+/// Output channels of the PointNet this build runs (the paper's table).
+pub const POINTNET_CHANNELS: usize = 32;
+
+/// The folded PointNet layer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PointNet {
+    input_scale: [f32; PILLAR_FEATURES],
+    /// `[input][channel]`.
+    weight: [[f32; POINTNET_CHANNELS]; PILLAR_FEATURES],
+    bias: [f32; POINTNET_CHANNELS],
+}
+
+impl PointNet {
+    /// Builds the layer from the model's initializers: `input_scale` `[8]`,
+    /// `weight` `[8, 32]` row-major (input-major), `bias` `[32]`. Refuses
+    /// other sizes, non-finite values and a zero scale, naming the tensor.
+    pub fn new(input_scale: &[f32], weight: &[f32], bias: &[f32]) -> Result<Self> {
+        let check = |name: &str, v: &[f32], len: usize| -> Result<()> {
+            if v.len() != len {
+                return Err(Error::invalid(
+                    format!("pointnet.{name}"),
+                    format!("needs {len} values, got {}", v.len()),
+                ));
+            }
+            if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+                return Err(Error::invalid(
+                    format!("pointnet.{name}"),
+                    format!("value {i} is {}", v[i]),
+                ));
+            }
+            Ok(())
+        };
+        check("input_scale", input_scale, PILLAR_FEATURES)?;
+        check("weight", weight, PILLAR_FEATURES * POINTNET_CHANNELS)?;
+        check("bias", bias, POINTNET_CHANNELS)?;
+        if input_scale.contains(&0.0) {
+            return Err(Error::invalid(
+                "pointnet.input_scale",
+                "a scale is 0 (every input is divided by its scale)",
+            ));
+        }
+        let mut out = PointNet {
+            input_scale: [0.0; PILLAR_FEATURES],
+            weight: [[0.0; POINTNET_CHANNELS]; PILLAR_FEATURES],
+            bias: [0.0; POINTNET_CHANNELS],
+        };
+        out.input_scale.copy_from_slice(input_scale);
+        out.bias.copy_from_slice(bias);
+        for (row, w) in out
+            .weight
+            .iter_mut()
+            .zip(weight.chunks_exact(POINTNET_CHANNELS))
+        {
+            row.copy_from_slice(w);
+        }
+        Ok(out)
+    }
+
+    /// Values of the grid for `cells` cells (`cells * 32`).
+    pub fn grid_len(cells: usize) -> usize {
+        cells * POINTNET_CHANNELS
+    }
+
+    /// Runs the layer on every point of `pillars` and max-pools into `grid`
+    /// (`[cells][32]`, [`PointNet::grid_len`] values, zeroed first).
+    /// `pillars.cell_index` must be below `cells` (as
+    /// [`crate::pillar::PillarSpec::pillarize`] makes them); an index that is
+    /// not, or a grid of another size, is an error.
+    pub fn pool(&self, pillars: &Pillars, cells: usize, grid: &mut [f32]) -> Result<()> {
+        check_grid(cells, grid)?;
+        grid.fill(0.0);
+        self.pool_onto_zeros(pillars, cells, grid)
+    }
+
+    /// [`PointNet::pool`] for a grid reused scan after scan: only the cells
+    /// in `dirty` (those the previous call wrote, which this call leaves
+    /// there in turn) are zeroed, not the whole grid (2.5 MB at
+    /// 140 x 140 x 32). `grid` must be zero outside `dirty`: a new grid of
+    /// zeros with an empty `dirty`, then written only by this function.
+    pub fn pool_reusing(
+        &self,
+        pillars: &Pillars,
+        cells: usize,
+        grid: &mut [f32],
+        dirty: &mut Vec<u32>,
+    ) -> Result<()> {
+        check_grid(cells, grid)?;
+        for &cell in dirty.iter() {
+            let start = cell as usize * POINTNET_CHANNELS;
+            if let Some(c) = grid.get_mut(start..start + POINTNET_CHANNELS) {
+                c.fill(0.0);
+            }
+        }
+        dirty.clear();
+        let result = self.pool_onto_zeros(pillars, cells, grid);
+        // a refused call wrote nothing: the grid is all zeros again
+        if result.is_ok() {
+            dirty.extend_from_slice(&pillars.occupied_cells);
+        }
+        result
+    }
+
+    /// The pool into a grid of zeros.
+    fn pool_onto_zeros(&self, pillars: &Pillars, cells: usize, grid: &mut [f32]) -> Result<()> {
+        if let Some(&bad) = pillars
+            .cell_index
+            .iter()
+            .find(|&&i| !(0..cells as i64).contains(&i))
+        {
+            return Err(Error::invalid(
+                "pillars.cell_index",
+                format!("cell {bad} is outside the grid's {cells} cells"),
+            ));
+        }
+        if pillars.features.len() != pillars.cell_index.len() {
+            return Err(Error::invalid(
+                "pillars",
+                format!(
+                    "{} feature rows for {} cell indices",
+                    pillars.features.len(),
+                    pillars.cell_index.len()
+                ),
+            ));
+        }
+        crate::simd::with_fma(Pool(self, pillars, grid));
+        Ok(())
+    }
+}
+
+fn check_grid(cells: usize, grid: &[f32]) -> Result<()> {
+    if grid.len() != PointNet::grid_len(cells) {
+        return Err(Error::invalid(
+            "pointnet.grid",
+            format!(
+                "needs {} values for {cells} cells, got {}",
+                PointNet::grid_len(cells),
+                grid.len()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The loop of [`PointNet::pool`] as a [`crate::simd::FmaKernel`].
+struct Pool<'a>(&'a PointNet, &'a Pillars, &'a mut [f32]);
+
+impl crate::simd::FmaKernel for Pool<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<const FMA: bool>(self) {
+        pool_points::<FMA>(self.0, self.1, self.2);
+    }
+}
+
+/// The loop of [`PointNet::pool`]; `FUSED` uses `mul_add` (one instruction
+/// with FMA). Indices were checked by the caller.
+#[inline(always)]
+fn pool_points<const FUSED: bool>(net: &PointNet, pillars: &Pillars, grid: &mut [f32]) {
+    for (x, &cell) in pillars.features.iter().zip(&pillars.cell_index) {
+        let y = affine::<FUSED>(net, x);
+        let start = cell as usize * POINTNET_CHANNELS;
+        let out = &mut grid[start..start + POINTNET_CHANNELS];
+        for (o, v) in out.iter_mut().zip(y) {
+            *o = o.max(v);
+        }
+    }
+}
+
+/// `(x / input_scale) @ weight + bias` for one point: the products summed
+/// over the inputs in order, then the bias added (the order of ONNX
+/// Runtime's Gemm with a bias).
+#[inline(always)]
+fn affine<const FUSED: bool>(
+    net: &PointNet,
+    x: &[f32; PILLAR_FEATURES],
+) -> [f32; POINTNET_CHANNELS] {
+    // the eight divisions as one vector division
+    let xs: [f32; PILLAR_FEATURES] = std::array::from_fn(|k| x[k] / net.input_scale[k]);
+    let mut acc = [0.0f32; POINTNET_CHANNELS];
+    for (&xk, w) in xs.iter().zip(&net.weight) {
+        for (a, &wk) in acc.iter_mut().zip(w) {
+            *a = if FUSED {
+                xk.mul_add(wk, *a)
+            } else {
+                *a + xk * wk
+            };
+        }
+    }
+    for (a, b) in acc.iter_mut().zip(&net.bias) {
+        *a += b;
+    }
+    acc
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn net() -> PointNet {
+        let scale = [1.0, 2.0, 1.0, 0.5, 1.0, 1.0, 4.0, 1.0];
+        let weight: Vec<f32> = (0..PILLAR_FEATURES * POINTNET_CHANNELS)
+            .map(|i| ((i * 37 % 17) as f32 - 8.0) / 8.0)
+            .collect();
+        let bias: Vec<f32> = (0..POINTNET_CHANNELS)
+            .map(|c| c as f32 / 32.0 - 0.5)
+            .collect();
+        PointNet::new(&scale, &weight, &bias).unwrap()
+    }
+
+    /// The textbook formula, in f64.
+    fn reference(net: &PointNet, x: &[f32; 8]) -> Vec<f64> {
+        (0..POINTNET_CHANNELS)
+            .map(|c| {
+                let dot: f64 = (0..8)
+                    .map(|k| {
+                        f64::from(x[k]) / f64::from(net.input_scale[k])
+                            * f64::from(net.weight[k][c])
+                    })
+                    .sum();
+                dot + f64::from(net.bias[c])
+            })
+            .collect()
+    }
+
+    #[test]
+    fn pool_is_relu_of_the_max_per_cell_and_zero_where_empty() {
+        let net = net();
+        let pts = [
+            [0.1, -0.2, 0.3, 0.01, -0.02, 0.0, 0.05, 0.7],
+            [1.0, 0.5, -0.3, -0.01, 0.02, 0.1, 0.0, 0.7],
+            [-2.0, 1.5, 0.2, 0.0, 0.0, 0.0, 0.0, 0.69],
+        ];
+        let pillars = Pillars {
+            features: pts.to_vec(),
+            cell_index: vec![2, 2, 0],
+            ..Pillars::default()
+        };
+        let mut grid = vec![f32::NAN; PointNet::grid_len(4)];
+        net.pool(&pillars, 4, &mut grid).unwrap();
+        assert_eq!(grid.len(), 4 * POINTNET_CHANNELS);
+        let (r0, r1, r2) = (
+            reference(&net, &pts[0]),
+            reference(&net, &pts[1]),
+            reference(&net, &pts[2]),
+        );
+        for c in 0..POINTNET_CHANNELS {
+            let cell2 = r0[c].max(r1[c]).max(0.0);
+            let cell0 = r2[c].max(0.0);
+            assert!(
+                (f64::from(grid[2 * POINTNET_CHANNELS + c]) - cell2).abs() < 1e-5,
+                "cell 2 ch {c}"
+            );
+            assert!((f64::from(grid[c]) - cell0).abs() < 1e-5, "cell 0 ch {c}");
+            assert_eq!(grid[POINTNET_CHANNELS + c], 0.0, "empty cell 1");
+            assert_eq!(grid[3 * POINTNET_CHANNELS + c], 0.0, "empty cell 3");
+        }
+        assert!(grid.iter().any(|&v| v > 0.0));
+        // the reusing pool gives the same grid, scan after scan, with only
+        // the written cells cleared in between
+        let mut reused = vec![0.0; PointNet::grid_len(4)];
+        let mut dirty = Vec::new();
+        let first = Pillars {
+            occupied_cells: vec![2, 0],
+            ..pillars.clone()
+        };
+        let other = Pillars {
+            features: vec![pts[1]],
+            cell_index: vec![1],
+            occupied_cells: vec![1],
+            ..Pillars::default()
+        };
+        for p in [&first, &other, &first] {
+            net.pool_reusing(p, 4, &mut reused, &mut dirty).unwrap();
+            let mut fresh = vec![0.0; PointNet::grid_len(4)];
+            net.pool(p, 4, &mut fresh).unwrap();
+            assert_eq!(reused, fresh);
+        }
+    }
+
+    #[test]
+    fn bad_weights_and_cells_are_refused_by_name() {
+        let w = vec![0.0; PILLAR_FEATURES * POINTNET_CHANNELS];
+        let e = PointNet::new(&[1.0; 8], &w[1..], &[0.0; 32]).unwrap_err();
+        assert!(e.to_string().contains("pointnet.weight"), "{e}");
+        let mut s = [1.0; 8];
+        s[3] = f32::NAN;
+        let e = PointNet::new(&s, &w, &[0.0; 32]).unwrap_err();
+        assert!(
+            e.to_string().contains("input_scale") && e.to_string().contains("value 3"),
+            "{e}"
+        );
+        let pillars = Pillars {
+            features: vec![[0.0; 8]],
+            cell_index: vec![9],
+            ..Pillars::default()
+        };
+        let mut grid = vec![0.0; PointNet::grid_len(4)];
+        let e = net().pool(&pillars, 4, &mut grid).unwrap_err();
+        assert!(e.to_string().contains("cell 9"), "{e}");
+        let e = net().pool(&pillars, 4, &mut grid[1..]).unwrap_err();
+        assert!(e.to_string().contains("pointnet.grid"), "{e}");
+    }
+}

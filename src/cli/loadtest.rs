@@ -1,0 +1,755 @@
+//! `unrealnet loadtest`: a simulated fleet against one service. N robots
+//! publish the same real cloud and a pose per scan over Zenoh at F Hz while a
+//! planner fetches cost maps over gRPC, round-robin over the robots. The
+//! report is per robot what the service did with the scans (its own
+//! counters, gRPC `ListRobots`), cost-map latency and the server's memory.
+//!
+//! By default the service runs in-process (shipped model, default config,
+//! 127.0.0.1 on ephemeral ports); `--connect` + `--grpc` aim at a running one.
+
+use crate::api::pb;
+use crate::cli::predict::read_points;
+use crate::cli::serve::{ServeArgs, config_from};
+use crate::config::ZenohConfig;
+use crate::error::{Error, Result};
+use crate::io::CloudFormat;
+use crate::server::Running;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use prost::Message;
+use serde::Serialize;
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+use unrealnet_client::{Client, Source};
+use zenoh::qos::CongestionControl;
+
+/// Most simulated robots.
+pub const MAX_ROBOTS: usize = 256;
+/// Highest scan rate and planner rate per robot, Hz.
+pub const MAX_HZ: f64 = 100.0;
+/// Longest run, s.
+pub const MAX_DURATION_S: f64 = 3600.0;
+/// The service's default `zenoh.key_prefix`.
+const KEY_PREFIX: &str = "unrealnet";
+/// Radius of each robot's circular path, m.
+const PATH_RADIUS_M: f64 = 5.0;
+/// Walking speed along it, m/s (slow: the map scrolls a cell now and then).
+const SPEED_M_S: f64 = 0.5;
+/// Longest wait for the service to account for the last scans, s.
+const DRAIN_S: f64 = 30.0;
+
+/// Arguments of `unrealnet loadtest`.
+#[derive(Debug, Args)]
+pub struct LoadtestArgs {
+    /// Simulated robots, 1 to 256; ids `load-0` .. `load-{N-1}`.
+    #[arg(long, default_value_t = 4)]
+    pub robots: usize,
+    /// Scans (each with a pose) per second per robot, Hz; above 0, at most 100.
+    #[arg(long, default_value_t = 10.0)]
+    pub hz: f64,
+    /// How long the robots publish, s; above 0, at most 3600.
+    #[arg(long, default_value_t = 20.0)]
+    pub duration: f64,
+    /// The cloud every robot publishes, in a level sensor frame (e.g. a KITTI .bin).
+    #[arg(long)]
+    pub cloud: PathBuf,
+    /// Format of the cloud, when the extension does not tell.
+    #[arg(long)]
+    pub format: Option<CloudFormat>,
+    /// Cost maps the planner asks per second per robot (round-robin), Hz;
+    /// above 0, at most 100.
+    #[arg(long, default_value_t = 10.0)]
+    pub planner_hz: f64,
+    /// Zenoh endpoint of a running service (e.g. tcp/10.0.0.5:7447); with
+    /// --grpc. Default: start the service in-process.
+    #[arg(long, requires = "grpc")]
+    pub connect: Option<String>,
+    /// gRPC address of that service (host:port or http://host:port); with --connect.
+    #[arg(long, requires = "connect")]
+    pub grpc: Option<String>,
+    /// Publish with Zenoh congestion control Block instead of Drop (the
+    /// default, as the demo and the Python publisher): no scan is lost in
+    /// transport, a congested link slows the robots instead.
+    #[arg(long)]
+    pub block: bool,
+    /// Print one JSON object instead of the table (and no progress bar).
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl LoadtestArgs {
+    /// Refuses values outside the documented bounds, naming the flag.
+    pub fn validate(&self) -> Result<()> {
+        if !(1..=MAX_ROBOTS).contains(&self.robots) {
+            return Err(Error::invalid(
+                "--robots",
+                format!("must be 1 to {MAX_ROBOTS}, got {}", self.robots),
+            ));
+        }
+        for (flag, v, max) in [
+            ("--hz", self.hz, MAX_HZ),
+            ("--planner-hz", self.planner_hz, MAX_HZ),
+            ("--duration", self.duration, MAX_DURATION_S),
+        ] {
+            if !(v > 0.0 && v <= max) {
+                return Err(Error::invalid(
+                    flag,
+                    format!("must be above 0 and at most {max}, got {v}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What the service did with one robot's scans during the run.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct RobotReport {
+    /// The robot id.
+    pub robot_id: String,
+    /// Scans the robot published.
+    pub published: u64,
+    /// Scans fused into its map (service counter).
+    pub fused: u64,
+    /// Scans replaced in its queue of one by a newer scan (service counter).
+    pub dropped: u64,
+    /// Scans refused or failed (service counter; pose refusals count here too).
+    pub rejected: u64,
+    /// Scans no counter saw: `published - fused - dropped - rejected`
+    /// (dropped in Zenoh transport under congestion control Drop, or refused
+    /// before the robot was admitted).
+    pub lost: i64,
+    /// Fused scans per second of the run, Hz.
+    pub fused_hz: f64,
+}
+
+/// Cost-map latency over the successful requests, ms.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Latency {
+    /// Median, ms.
+    pub p50: Option<f64>,
+    /// 99th percentile, ms.
+    pub p99: Option<f64>,
+    /// Largest, ms.
+    pub max: Option<f64>,
+}
+
+/// What the planner saw.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct CostMapReport {
+    /// Cost maps received.
+    pub ok: u64,
+    /// NOT_FOUND answers (a robot asked for before its first fused scan).
+    pub not_found: u64,
+    /// Any other error.
+    pub errors: u64,
+    /// The latest error's message, if any.
+    pub last_error: Option<String>,
+    /// Cost maps received per second of the run, Hz.
+    pub achieved_hz: f64,
+    /// Latency of the cost maps received.
+    pub latency_ms: Latency,
+    #[serde(skip)]
+    samples_ms: Vec<f64>,
+}
+
+/// The server's resident memory (in-process only; `None` for a remote one).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct RssReport {
+    /// After the server started, before the load, MiB.
+    pub start_mib: Option<f64>,
+    /// After the last scan was accounted for, MiB.
+    pub end_mib: Option<f64>,
+    /// `end / start - 1`, %.
+    pub growth_pct: Option<f64>,
+}
+
+/// The whole result of a run.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    /// `in-process` or `remote`.
+    pub target: &'static str,
+    /// The Zenoh endpoint the robots published to.
+    pub zenoh: String,
+    /// The gRPC address the planner asked.
+    pub grpc: String,
+    /// Robots.
+    pub robots: usize,
+    /// Scan rate per robot, Hz.
+    pub hz: f64,
+    /// Publishing time, s.
+    pub duration_s: f64,
+    /// Planner rate per robot, Hz.
+    pub planner_hz: f64,
+    /// Zenoh congestion control of the robots' puts: `drop` or `block`.
+    pub congestion: &'static str,
+    /// Points in the published cloud.
+    pub cloud_points: usize,
+    /// Per robot, in id order.
+    pub per_robot: Vec<RobotReport>,
+    /// The sums over the robots (`fused_hz`: the fleet's).
+    pub total: RobotReport,
+    /// The planner's cost maps.
+    pub costmap: CostMapReport,
+    /// Server memory.
+    pub rss: RssReport,
+}
+
+/// Where the load goes; holds the in-process server when there is one.
+struct Target {
+    server: Option<Running>,
+    zenoh: String,
+    grpc: String,
+}
+
+/// The service's fused, dropped and rejected counts per robot.
+type Counters = HashMap<String, [u64; 3]>;
+
+/// Runs `unrealnet loadtest`.
+pub fn run(a: &LoadtestArgs) -> anyhow::Result<()> {
+    let rt = tokio::runtime::Runtime::new()?;
+    let report = rt.block_on(loadtest(a))?;
+    if a.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        print_report(&report);
+    }
+    Ok(())
+}
+
+/// Runs the load and returns its report (in-process server stopped after).
+pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
+    a.validate()?;
+    let (points, _) = read_points(&a.cloud, a.format, false)?;
+    let target = target(a).await?;
+    let rss_start = target.server.as_ref().and_then(|_| vm_rss_mib());
+    let mut client = Client::connect(target.grpc.clone())
+        .await
+        .map_err(|e| unavailable(format!("cannot connect to gRPC {}: {e}", target.grpc)))?;
+    let baseline = counters(&mut client).await?;
+    let ids: Vec<String> = (0..a.robots).map(|i| format!("load-{i}")).collect();
+    let sessions = robot_sessions(&target.zenoh, ids.len()).await?;
+    let payload = Arc::new(points_payload(&points));
+    let (published, costmap) = drive(a, &ids, &sessions, payload, client.clone()).await?;
+    let done = drain(&mut client, &baseline, &ids, &published).await?;
+    let rss_end = target.server.as_ref().and_then(|_| vm_rss_mib());
+    for s in sessions {
+        let _ = s.close().await;
+    }
+    if let Some(server) = target.server {
+        server.shutdown().await;
+    }
+    let per_robot = robot_reports(&ids, &published, &done, a.duration);
+    Ok(Report {
+        target: if a.connect.is_some() {
+            "remote"
+        } else {
+            "in-process"
+        },
+        zenoh: target.zenoh,
+        grpc: target.grpc,
+        robots: a.robots,
+        hz: a.hz,
+        duration_s: a.duration,
+        planner_hz: a.planner_hz,
+        congestion: if a.block { "block" } else { "drop" },
+        cloud_points: points.len(),
+        total: total(&per_robot, a.duration),
+        per_robot,
+        costmap,
+        rss: rss_report(rss_start, rss_end),
+    })
+}
+
+/// The running service to load: the one named, or a fresh in-process one.
+async fn target(a: &LoadtestArgs) -> Result<Target> {
+    if let (Some(zenoh), Some(grpc)) = (&a.connect, &a.grpc) {
+        let grpc = if grpc.contains("://") {
+            grpc.clone()
+        } else {
+            format!("http://{grpc}")
+        };
+        return Ok(Target {
+            server: None,
+            zenoh: zenoh.clone(),
+            grpc,
+        });
+    }
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map_err(|e| unavailable(format!("no free port on 127.0.0.1 for Zenoh: {e}")))?
+        .port();
+    let zenoh = format!("tcp/127.0.0.1:{port}");
+    let mut config = config_from(&ServeArgs {
+        http_addr: Some("127.0.0.1:0".into()),
+        grpc_addr: Some("127.0.0.1:0".into()),
+        zenoh_listen: vec![zenoh.clone()],
+        ..ServeArgs::default()
+    })?;
+    // the default (64) would refuse a larger fleet
+    config.limits.max_robots = config.limits.max_robots.max(a.robots);
+    let server = crate::server::start(config.into_valid()?).await?;
+    Ok(Target {
+        grpc: format!("http://{}", server.grpc_addr),
+        server: Some(server),
+        zenoh,
+    })
+}
+
+/// Publishes and plans for `--duration` s with a progress bar; returns each
+/// robot's published count and the planner's report.
+async fn drive(
+    a: &LoadtestArgs,
+    ids: &[String],
+    sessions: &[zenoh::Session],
+    payload: Arc<Vec<u8>>,
+    client: Client,
+) -> Result<(Vec<u64>, CostMapReport)> {
+    let until = Instant::now() + Duration::from_secs_f64(a.duration);
+    let counts: Vec<Arc<AtomicU64>> = ids.iter().map(|_| Arc::default()).collect();
+    let mut robots = Vec::new();
+    for (i, (id, s)) in ids.iter().zip(sessions).enumerate() {
+        let robot = SimRobot {
+            session: s.clone(),
+            id: id.clone(),
+            index: i,
+            payload: payload.clone(),
+            published: counts[i].clone(),
+            congestion: if a.block {
+                CongestionControl::Block
+            } else {
+                CongestionControl::Drop
+            },
+        };
+        robots.push(tokio::spawn(robot.run(a.hz, until)));
+    }
+    let ok = Arc::new(AtomicU64::new(0));
+    let planner = tokio::spawn(plan(client, ids.to_vec(), a.planner_hz, until, ok.clone()));
+    let (bar, start) = (progress_bar(a), Instant::now());
+    while Instant::now() < until {
+        tokio::time::sleep(Duration::from_millis(250)).await;
+        let published: u64 = counts.iter().map(|c| c.load(Ordering::Relaxed)).sum();
+        let ok = ok.load(Ordering::Relaxed);
+        bar.set_position(start.elapsed().as_secs());
+        bar.set_message(format!("{published} scans published, {ok} cost maps"));
+    }
+    bar.finish_and_clear();
+    for r in robots {
+        r.await
+            .map_err(|e| Error::internal("loadtest robot", e))??;
+    }
+    let mut costmap = planner
+        .await
+        .map_err(|e| Error::internal("loadtest planner", e))?;
+    costmap.summarise(a.duration);
+    Ok((
+        counts.iter().map(|c| c.load(Ordering::Relaxed)).collect(),
+        costmap,
+    ))
+}
+
+fn progress_bar(a: &LoadtestArgs) -> ProgressBar {
+    let bar = if a.json {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(a.duration.ceil() as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} s {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar
+}
+
+/// One Zenoh session per robot, each connected to `endpoint` (waits up to
+/// 10 s for each to meet a peer or router).
+async fn robot_sessions(endpoint: &str, n: usize) -> Result<Vec<zenoh::Session>> {
+    let opening: Vec<_> = (0..n)
+        .map(|_| tokio::spawn(robot_session(endpoint.to_string())))
+        .collect();
+    let mut sessions = Vec::with_capacity(n);
+    for s in opening {
+        sessions.push(s.await.map_err(|e| Error::internal("zenoh open", e))??);
+    }
+    // let the service's subscriptions reach the new sessions (as the tests do)
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    Ok(sessions)
+}
+
+async fn robot_session(endpoint: String) -> Result<zenoh::Session> {
+    let cfg = ZenohConfig {
+        connect: vec![endpoint.clone()],
+        ..ZenohConfig::default()
+    };
+    let session = crate::api::zenoh::open(&cfg).await?;
+    let until = Instant::now() + Duration::from_secs(10);
+    loop {
+        let info = session.info();
+        if info.peers_zid().await.next().is_some() || info.routers_zid().await.next().is_some() {
+            return Ok(session);
+        }
+        if Instant::now() > until {
+            let _ = session.close().await;
+            return Err(unavailable(format!(
+                "no Zenoh peer or router answered at {endpoint} within 10 s"
+            )));
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// A simulated robot publishing over its own Zenoh session.
+struct SimRobot {
+    session: zenoh::Session,
+    id: String,
+    /// Its place in the fleet (phase on its path).
+    index: usize,
+    /// The encoded points (see [`points_payload`]).
+    payload: Arc<Vec<u8>>,
+    /// Scans published so far.
+    published: Arc<AtomicU64>,
+    /// What a put does when the link is congested.
+    congestion: CongestionControl,
+}
+
+impl SimRobot {
+    /// A pose and a cloud every `1 / hz` s until `until`; stamps increase.
+    async fn run(self, hz: f64, until: Instant) -> Result<()> {
+        let (start, epoch_ns) = (Instant::now(), unix_ns());
+        let pose_key = format!("{KEY_PREFIX}/robots/{}/pose", self.id);
+        let cloud_key = format!("{KEY_PREFIX}/robots/{}/cloud", self.id);
+        let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / hz));
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        loop {
+            tick.tick().await;
+            if Instant::now() >= until {
+                return Ok(());
+            }
+            let t = start.elapsed();
+            let stamp_ns = epoch_ns + t.as_nanos() as u64;
+            let pose = path_pose(self.index, t.as_secs_f64());
+            let pose_msg = pb::RobotPose {
+                robot_id: self.id.clone(),
+                stamp_ns,
+                map_from_sensor: Some(pose),
+            };
+            self.put(&pose_key, pose_msg.encode_to_vec()).await?;
+            let scan = scan_payload(&self.payload, &self.id, stamp_ns, pose);
+            self.put(&cloud_key, scan).await?;
+            self.published.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    async fn put(&self, key: &str, bytes: Vec<u8>) -> Result<()> {
+        self.session
+            .put(key, bytes)
+            .congestion_control(self.congestion)
+            .await
+            .map_err(|e| unavailable(format!("zenoh put on `{key}`: {e}")))
+    }
+}
+
+/// The points as an encoded `RobotCloud` (nothing else set), built once.
+pub fn points_payload(points: &[[f32; 3]]) -> Vec<u8> {
+    pb::RobotCloud {
+        cloud: Some(pb::PointCloud {
+            xyz_m: points.iter().flatten().copied().collect(),
+            ..Default::default()
+        }),
+        ..Default::default()
+    }
+    .encode_to_vec()
+}
+
+/// One scan's `RobotCloud`: the points' encoding followed by the robot id,
+/// stamp and pose. Protobuf merges concatenated messages (the `cloud`
+/// fields are merged field by field), so the points are copied, not
+/// re-encoded.
+pub fn scan_payload(points: &[u8], robot_id: &str, stamp_ns: u64, pose: pb::Pose) -> Vec<u8> {
+    let rest = pb::RobotCloud {
+        robot_id: robot_id.into(),
+        cloud: Some(pb::PointCloud {
+            xyz_m: Vec::new(),
+            stamp_ns,
+            frame_id: "load_lidar".into(),
+        }),
+        map_from_sensor: Some(pose),
+    };
+    let mut bytes = Vec::with_capacity(points.len() + rest.encoded_len());
+    bytes.extend_from_slice(points);
+    bytes.extend(rest.encode_to_vec());
+    bytes
+}
+
+/// Robot `index`'s sensor pose `t_s` s into the run: on a circle of
+/// [`PATH_RADIUS_M`] at [`SPEED_M_S`], facing along it, level.
+pub fn path_pose(index: usize, t_s: f64) -> pb::Pose {
+    let theta = index as f64 * 0.7 + SPEED_M_S / PATH_RADIUS_M * t_s;
+    let half_yaw = (theta + std::f64::consts::FRAC_PI_2) / 2.0;
+    pb::Pose {
+        x_m: PATH_RADIUS_M * theta.cos(),
+        y_m: PATH_RADIUS_M * theta.sin(),
+        z_m: 0.0,
+        qx: 0.0,
+        qy: 0.0,
+        qz: half_yaw.sin(),
+        qw: half_yaw.cos(),
+    }
+}
+
+/// The planner: Nav2 cost maps (Spot, risk 0.1) of the robots' fused maps,
+/// round-robin, `hz` per robot, until `until`; `ok` counts the answers.
+async fn plan(
+    mut client: Client,
+    robots: Vec<String>,
+    hz: f64,
+    until: Instant,
+    ok: Arc<AtomicU64>,
+) -> CostMapReport {
+    let mut r = CostMapReport::default();
+    let period = Duration::from_secs_f64(1.0 / (hz * robots.len() as f64));
+    let mut tick = tokio::time::interval(period);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    for robot in robots.iter().cycle() {
+        tick.tick().await;
+        if Instant::now() >= until {
+            break;
+        }
+        let t = Instant::now();
+        let src = Source::Fused(robot.clone());
+        match client
+            .cost_map(src, "spot", 0.1, pb::CostEncoding::Nav2)
+            .await
+        {
+            Ok(_) => {
+                r.samples_ms.push(crate::cli::ms_since(t));
+                ok.fetch_add(1, Ordering::Relaxed);
+            }
+            Err(e) if e.code() == tonic::Code::NotFound => r.not_found += 1,
+            Err(e) => {
+                r.errors += 1;
+                r.last_error = Some(format!("{:?}: {}", e.code(), e.message()));
+            }
+        }
+    }
+    r
+}
+
+impl CostMapReport {
+    /// Fills the counts, rate and percentiles from the samples of a run of
+    /// `duration_s` s.
+    fn summarise(&mut self, duration_s: f64) {
+        self.samples_ms.sort_by(f64::total_cmp);
+        let v = &self.samples_ms;
+        // nearest rank
+        let at = |q: f64| {
+            let rank = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len().max(1));
+            v.get(rank - 1).copied()
+        };
+        self.ok = v.len() as u64;
+        self.achieved_hz = v.len() as f64 / duration_s;
+        self.latency_ms = Latency {
+            p50: at(0.5),
+            p99: at(0.99),
+            max: v.last().copied(),
+        };
+    }
+}
+
+/// The service's counters per robot (gRPC `ListRobots`).
+async fn counters(client: &mut Client) -> Result<Counters> {
+    let robots = client
+        .robots()
+        .await
+        .map_err(|e| unavailable(format!("ListRobots: {:?}: {}", e.code(), e.message())))?;
+    Ok(robots
+        .into_iter()
+        .map(|r| {
+            (
+                r.robot_id,
+                [r.scans_fused, r.scans_dropped, r.scans_rejected],
+            )
+        })
+        .collect())
+}
+
+/// Waits until the service has counted every published scan (a scan may
+/// still be queued or in the worker when publishing stops), or its counts
+/// stop changing for 2 s, or [`DRAIN_S`]; returns the counts of the run
+/// (`baseline` subtracted: a remote service may know the ids already).
+async fn drain(
+    client: &mut Client,
+    baseline: &Counters,
+    ids: &[String],
+    published: &[u64],
+) -> Result<Counters> {
+    let start = Instant::now();
+    let (mut last, mut changed) = (Counters::new(), Instant::now());
+    loop {
+        let mut now = counters(client).await?;
+        for (id, c) in &mut now {
+            let b = baseline.get(id).copied().unwrap_or_default();
+            *c = [0, 1, 2].map(|k| c[k].saturating_sub(b[k]));
+        }
+        let seen = |id: &String| now.get(id).map_or(0, |c| c.iter().sum::<u64>());
+        if ids.iter().zip(published).all(|(id, &p)| seen(id) >= p)
+            || changed.elapsed() > Duration::from_secs(2)
+            || start.elapsed().as_secs_f64() > DRAIN_S
+        {
+            return Ok(now);
+        }
+        if now != last {
+            (last, changed) = (now, Instant::now());
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+fn robot_reports(
+    ids: &[String],
+    published: &[u64],
+    done: &Counters,
+    duration_s: f64,
+) -> Vec<RobotReport> {
+    ids.iter()
+        .zip(published)
+        .map(|(id, &published)| {
+            let [fused, dropped, rejected] = done.get(id).copied().unwrap_or_default();
+            RobotReport {
+                robot_id: id.clone(),
+                published,
+                fused,
+                dropped,
+                rejected,
+                lost: published as i64 - (fused + dropped + rejected) as i64,
+                fused_hz: fused as f64 / duration_s,
+            }
+        })
+        .collect()
+}
+
+fn total(robots: &[RobotReport], duration_s: f64) -> RobotReport {
+    let sum = |f: fn(&RobotReport) -> u64| robots.iter().map(f).sum::<u64>();
+    let fused = sum(|r| r.fused);
+    RobotReport {
+        robot_id: "total".into(),
+        published: sum(|r| r.published),
+        fused,
+        dropped: sum(|r| r.dropped),
+        rejected: sum(|r| r.rejected),
+        lost: robots.iter().map(|r| r.lost).sum(),
+        fused_hz: fused as f64 / duration_s,
+    }
+}
+
+/// This process's resident memory (`VmRSS` in /proc/self/status), MiB.
+fn vm_rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
+}
+
+fn rss_report(start_mib: Option<f64>, end_mib: Option<f64>) -> RssReport {
+    RssReport {
+        start_mib,
+        end_mib,
+        growth_pct: start_mib.zip(end_mib).map(|(s, e)| (e / s - 1.0) * 100.0),
+    }
+}
+
+fn unix_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+fn unavailable(what: String) -> Error {
+    Error::Unavailable { what }
+}
+
+/// `x` to one decimal with its unit, or `n/a`.
+fn or_na(x: Option<f64>, unit: &str) -> String {
+    x.map_or("n/a".into(), |v| format!("{v:.1} {unit}"))
+}
+
+fn print_report(r: &Report) {
+    println!(
+        "{} robots x {} Hz for {} s, {} points per scan, {} server (gRPC {}, Zenoh {}, congestion {})",
+        r.robots, r.hz, r.duration_s, r.cloud_points, r.target, r.grpc, r.zenoh, r.congestion
+    );
+    println!(
+        "{:<10} {:>9} {:>7} {:>8} {:>8} {:>6} {:>9}",
+        "robot", "published", "fused", "dropped", "rejected", "lost", "fused Hz"
+    );
+    for x in r.per_robot.iter().chain([&r.total]) {
+        println!(
+            "{:<10} {:>9} {:>7} {:>8} {:>8} {:>6} {:>9.2}",
+            x.robot_id, x.published, x.fused, x.dropped, x.rejected, x.lost, x.fused_hz
+        );
+    }
+    let c = &r.costmap;
+    println!(
+        "cost maps: {} ok ({:.1}/s of {:.1}/s asked), {} not found (before a first fused scan), {} errors{}",
+        c.ok,
+        c.achieved_hz,
+        r.planner_hz * r.robots as f64,
+        c.not_found,
+        c.errors,
+        c.last_error
+            .as_ref()
+            .map_or(String::new(), |e| format!(" (latest: {e})"))
+    );
+    let l = &c.latency_ms;
+    println!(
+        "cost-map latency: p50 {}, p99 {}, max {}",
+        or_na(l.p50, "ms"),
+        or_na(l.p99, "ms"),
+        or_na(l.max, "ms")
+    );
+    println!(
+        "server RSS: {} at start, {} at end, growth {}",
+        or_na(r.rss.start_mib, "MiB"),
+        or_na(r.rss.end_mib, "MiB"),
+        or_na(r.rss.growth_pct, "%")
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_scan_payload_decodes_as_one_robot_cloud() {
+        let points = [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]];
+        let bytes = scan_payload(&points_payload(&points), "load-3", 42, path_pose(3, 1.0));
+        let msg = pb::RobotCloud::decode(bytes.as_slice()).unwrap();
+        assert_eq!(msg.robot_id, "load-3");
+        let cloud = msg.cloud.unwrap();
+        assert_eq!(cloud.xyz_m, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+        assert_eq!(
+            (cloud.stamp_ns, cloud.frame_id.as_str()),
+            (42, "load_lidar")
+        );
+        let q = msg.map_from_sensor.unwrap();
+        assert!((q.qz * q.qz + q.qw * q.qw - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn percentiles_by_nearest_rank() {
+        let mut c = CostMapReport {
+            samples_ms: (1..=100).rev().map(f64::from).collect(),
+            ..Default::default()
+        };
+        c.summarise(10.0);
+        assert_eq!((c.ok, c.achieved_hz), (100, 10.0));
+        let l = &c.latency_ms;
+        assert_eq!((l.p50, l.p99, l.max), (Some(50.0), Some(99.0), Some(100.0)));
+        let mut empty = CostMapReport::default();
+        empty.summarise(1.0);
+        assert_eq!(empty.latency_ms.p50, None);
+    }
+}
