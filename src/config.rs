@@ -73,8 +73,15 @@ pub struct ModelConfig {
     /// The ONNX file; a relative path is looked up from the current
     /// directory, then beside the executable and in the source tree.
     pub path: PathBuf,
-    /// Cores per inference.
+    /// Cores per inference (ONNX Runtime intra-op threads of a session).
     pub intra_threads: usize,
+    /// ONNX Runtime sessions running scans side by side, 1..=16 (each with
+    /// `intra_threads` threads): with several robots, `sessions = 2,
+    /// intra_threads = 1` keeps two cores busier than one session of two.
+    pub sessions: usize,
+    /// Whether idle ONNX Runtime threads spin between runs (lower latency
+    /// for one robot, a busy core for everyone else).
+    pub spinning: bool,
 }
 
 impl Default for ModelConfig {
@@ -82,6 +89,8 @@ impl Default for ModelConfig {
         Self {
             path: PathBuf::from("models/unrealnet-v1.onnx"),
             intra_threads: 2,
+            sessions: 1,
+            spinning: false,
         }
     }
 }
@@ -372,6 +381,16 @@ impl Config {
         }
         if self.model.intra_threads == 0 {
             return Err(Error::invalid("model.intra_threads", "must be at least 1"));
+        }
+        if !(1..=crate::model::onnx::MAX_SESSIONS).contains(&self.model.sessions) {
+            return Err(Error::invalid(
+                "model.sessions",
+                format!(
+                    "must be in 1..={}, got {}",
+                    crate::model::onnx::MAX_SESSIONS,
+                    self.model.sessions
+                ),
+            ));
         }
         self.limits.validate()?;
         self.fusion

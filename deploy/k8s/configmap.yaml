@@ -53,9 +53,16 @@ data:
     # from the working directory, beside the executable, in the source tree and
     # under /usr/share/unrealnet/. Default: "models/unrealnet-v1.onnx".
     path = "/usr/share/unrealnet/models/unrealnet-v1.onnx"
-    # Threads per inference (ONNX Runtime intra-op); at least 1. Match the CPU
-    # the container is given (the k8s manifests give 2 cores). Default: 2.
-    intra_threads = 2
+    # Threads per inference (ONNX Runtime intra-op); at least 1. Default: 2.
+    # ONNX Runtime sessions running scans side by side, 1 to 16. Default: 1.
+    # A fleet server: one session per core of one thread each (the k8s
+    # manifests give 2 cores) fuses more scans per second than one session of
+    # two threads (docs/benchmarks.md, "Fleet load"); one robot alone gets its
+    # map sooner from sessions = 1, intra_threads = 2.
+    intra_threads = 1
+    sessions = 2
+    # Idle ONNX Runtime threads spin between runs (a busy core). Default: false.
+    spinning = false
 
     [limits]
     # Largest accepted cloud, points; at least 1. Default: 1048576.

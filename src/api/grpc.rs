@@ -242,7 +242,9 @@ pub async fn serve(
         .add_service(reflection)
         .add_service(api)
         .serve_with_incoming_shutdown(
-            tokio_stream::wrappers::TcpListenerStream::new(listener),
+            // TCP_NODELAY: a cost map's last segment must not wait for the
+            // client's delayed ACK (40 ms per answer under load without it)
+            tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true)),
             shutdown,
         )
         .await?;

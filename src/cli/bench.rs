@@ -106,7 +106,19 @@ fn stats(v: &mut [f64]) -> (f64, f64) {
 
 /// Reads one `--cloud` value (see [`BenchArgs::cloud`]).
 fn load_cloud(spec: &str, format: Option<CloudFormat>) -> crate::Result<BenchCloud> {
-    let points = if spec == "sim" || spec.starts_with("sim:") {
+    Ok(BenchCloud {
+        label: spec.to_string(),
+        points: read_bench_cloud(spec, format)?,
+        times: Default::default(),
+        points_on_grid: 0,
+        reference_ms: Vec::new(),
+    })
+}
+
+/// The points of a `--cloud` value: a cloud file, `PATH@F` (scaled by F)
+/// or `sim[:SEED]` (see [`BenchArgs::cloud`]); in `G`, m.
+pub fn read_bench_cloud(spec: &str, format: Option<CloudFormat>) -> crate::Result<Vec<[f32; 3]>> {
+    Ok(if spec == "sim" || spec.starts_with("sim:") {
         let seed = match spec.strip_prefix("sim:") {
             Some(s) => s.parse::<u64>().map_err(|_| {
                 Error::invalid(
@@ -140,13 +152,6 @@ fn load_cloud(spec: &str, format: Option<CloudFormat>) -> crate::Result<BenchClo
             points.iter_mut().for_each(|p| *p = p.map(|v| v * scale));
         }
         points
-    };
-    Ok(BenchCloud {
-        label: spec.to_string(),
-        points,
-        times: Default::default(),
-        points_on_grid: 0,
-        reference_ms: Vec::new(),
     })
 }
 
@@ -209,6 +214,7 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     let ort = OrtSettings {
         intra_threads: a.threads,
         spinning: a.spinning,
+        sessions: 1,
     };
     let path = resolve_data_path(&a.model).ok_or_else(|| Error::Unavailable {
         what: format!("model file `{}` not found", a.model.display()),

@@ -8,7 +8,6 @@
 //! 127.0.0.1 on ephemeral ports); `--connect` + `--grpc` aim at a running one.
 
 use crate::api::pb;
-use crate::cli::predict::read_points;
 use crate::cli::serve::{ServeArgs, config_from};
 use crate::config::ZenohConfig;
 use crate::error::{Error, Result};
@@ -19,7 +18,6 @@ use indicatif::{ProgressBar, ProgressStyle};
 use prost::Message;
 use serde::Serialize;
 use std::collections::HashMap;
-use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -53,9 +51,11 @@ pub struct LoadtestArgs {
     /// How long the robots publish, s; above 0, at most 3600.
     #[arg(long, default_value_t = 20.0)]
     pub duration: f64,
-    /// The cloud every robot publishes, in a level sensor frame (e.g. a KITTI .bin).
+    /// The cloud every robot publishes, in a level sensor frame (e.g. a
+    /// KITTI .bin); `PATH@F` scales it by F, `sim[:SEED]` is a simulated
+    /// legged-robot scan (as `unrealnet bench --cloud`).
     #[arg(long)]
-    pub cloud: PathBuf,
+    pub cloud: String,
     /// Format of the cloud, when the extension does not tell.
     #[arg(long)]
     pub format: Option<CloudFormat>,
@@ -78,6 +78,15 @@ pub struct LoadtestArgs {
     /// Print one JSON object instead of the table (and no progress bar).
     #[arg(long)]
     pub json: bool,
+    /// Config file of the in-process service (as `unrealnet serve --config`).
+    #[arg(long)]
+    pub config: Option<std::path::PathBuf>,
+    /// In-process service: ONNX Runtime sessions (config `model.sessions`).
+    #[arg(long)]
+    pub sessions: Option<usize>,
+    /// In-process service: threads per session (config `model.intra_threads`).
+    #[arg(long)]
+    pub intra_threads: Option<usize>,
 }
 
 impl LoadtestArgs {
@@ -161,11 +170,21 @@ pub struct CostMapReport {
 pub struct RssReport {
     /// After the server started, before the load, MiB.
     pub start_mib: Option<f64>,
+    /// After the warm-up (the first [`WARM_UP_S`] s of load, or a third of a
+    /// shorter run: buffers, arenas and every robot's map allocated), MiB.
+    pub warm_mib: Option<f64>,
     /// After the last scan was accounted for, MiB.
     pub end_mib: Option<f64>,
     /// `end / start - 1`, %.
     pub growth_pct: Option<f64>,
+    /// `end / warm - 1`, %: growth under steady load (a leak shows here).
+    pub growth_after_warm_up_pct: Option<f64>,
+    /// `[seconds into the load, MiB]` every 10 s.
+    pub samples: Vec<[f64; 2]>,
 }
+
+/// Seconds of load after which the RSS counts as warmed up.
+pub const WARM_UP_S: f64 = 10.0;
 
 /// The whole result of a run.
 #[derive(Debug, Clone, Serialize)]
@@ -223,7 +242,7 @@ pub fn run(a: &LoadtestArgs) -> anyhow::Result<()> {
 /// Runs the load and returns its report (in-process server stopped after).
 pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
     a.validate()?;
-    let (points, _) = read_points(&a.cloud, a.format, false)?;
+    let points = crate::cli::bench::read_bench_cloud(&a.cloud, a.format)?;
     let target = target(a).await?;
     let rss_start = target.server.as_ref().and_then(|_| vm_rss_mib());
     let mut client = Client::connect(target.grpc.clone())
@@ -233,7 +252,20 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
     let ids: Vec<String> = (0..a.robots).map(|i| format!("load-{i}")).collect();
     let sessions = robot_sessions(&target.zenoh, ids.len()).await?;
     let payload = Arc::new(points_payload(&points));
-    let (published, costmap) = drive(a, &ids, &sessions, payload, client.clone()).await?;
+    let mut rss_samples = Vec::new();
+    let (published, costmap) = drive(
+        a,
+        &ids,
+        &sessions,
+        payload,
+        client.clone(),
+        &mut rss_samples,
+    )
+    .await?;
+    if target.server.is_none() {
+        // this process's memory says nothing about a remote server
+        rss_samples.clear();
+    }
     let done = drain(&mut client, &baseline, &ids, &published).await?;
     let rss_end = target.server.as_ref().and_then(|_| vm_rss_mib());
     for s in sessions {
@@ -260,7 +292,7 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
         total: total(&per_robot, a.duration),
         per_robot,
         costmap,
-        rss: rss_report(rss_start, rss_end),
+        rss: rss_report(rss_start, rss_samples, rss_end),
     })
 }
 
@@ -287,8 +319,15 @@ async fn target(a: &LoadtestArgs) -> Result<Target> {
         http_addr: Some("127.0.0.1:0".into()),
         grpc_addr: Some("127.0.0.1:0".into()),
         zenoh_listen: vec![zenoh.clone()],
+        config: a.config.clone(),
         ..ServeArgs::default()
     })?;
+    if let Some(n) = a.sessions {
+        config.model.sessions = n;
+    }
+    if let Some(n) = a.intra_threads {
+        config.model.intra_threads = n;
+    }
     // the default (64) would refuse a larger fleet
     config.limits.max_robots = config.limits.max_robots.max(a.robots);
     let server = crate::server::start(config.into_valid()?).await?;
@@ -307,6 +346,7 @@ async fn drive(
     sessions: &[zenoh::Session],
     payload: Arc<Vec<u8>>,
     client: Client,
+    rss: &mut Vec<[f64; 2]>,
 ) -> Result<(Vec<u64>, CostMapReport)> {
     let until = Instant::now() + Duration::from_secs_f64(a.duration);
     let counts: Vec<Arc<AtomicU64>> = ids.iter().map(|_| Arc::default()).collect();
@@ -329,8 +369,21 @@ async fn drive(
     let ok = Arc::new(AtomicU64::new(0));
     let planner = tokio::spawn(plan(client, ids.to_vec(), a.planner_hz, until, ok.clone()));
     let (bar, start) = (progress_bar(a), Instant::now());
+    let warm_s = WARM_UP_S.min(a.duration / 3.0);
+    let mut next_sample = warm_s;
     while Instant::now() < until {
         tokio::time::sleep(Duration::from_millis(250)).await;
+        let t = start.elapsed().as_secs_f64();
+        if t >= next_sample {
+            if let Some(mib) = vm_rss_mib() {
+                rss.push([t, mib]);
+            }
+            next_sample = if next_sample < 10.0 {
+                10.0
+            } else {
+                next_sample + 10.0
+            };
+        }
         let published: u64 = counts.iter().map(|c| c.load(Ordering::Relaxed)).sum();
         let ok = ok.load(Ordering::Relaxed);
         bar.set_position(start.elapsed().as_secs());
@@ -653,11 +706,16 @@ fn vm_rss_mib() -> Option<f64> {
     Some(kib / 1024.0)
 }
 
-fn rss_report(start_mib: Option<f64>, end_mib: Option<f64>) -> RssReport {
+fn rss_report(start_mib: Option<f64>, samples: Vec<[f64; 2]>, end_mib: Option<f64>) -> RssReport {
+    let growth = |from: Option<f64>| from.zip(end_mib).map(|(s, e)| (e / s - 1.0) * 100.0);
+    let warm_mib = samples.first().map(|s| s[1]);
     RssReport {
         start_mib,
+        warm_mib,
         end_mib,
-        growth_pct: start_mib.zip(end_mib).map(|(s, e)| (e / s - 1.0) * 100.0),
+        growth_pct: growth(start_mib),
+        growth_after_warm_up_pct: growth(warm_mib),
+        samples,
     }
 }
 
@@ -711,9 +769,11 @@ fn print_report(r: &Report) {
         or_na(l.max, "ms")
     );
     println!(
-        "server RSS: {} at start, {} at end, growth {}",
+        "server RSS: {} at start, {} after warm-up, {} at end; growth {} since warm-up ({} since start)",
         or_na(r.rss.start_mib, "MiB"),
+        or_na(r.rss.warm_mib, "MiB"),
         or_na(r.rss.end_mib, "MiB"),
+        or_na(r.rss.growth_after_warm_up_pct, "%"),
         or_na(r.rss.growth_pct, "%")
     );
 }

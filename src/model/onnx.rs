@@ -20,6 +20,7 @@ use ort::session::{IoBinding, Session};
 use ort::value::{Tensor, TensorRef};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 /// Input and output names of the exported graph.
@@ -77,7 +78,15 @@ pub struct OrtSettings {
     /// Whether idle intra-op threads spin waiting for work (lower latency
     /// for back-to-back runs, a busy core in between).
     pub spinning: bool,
+    /// Sessions that run scans side by side (1..=[`MAX_SESSIONS`]); each
+    /// holds its own bound buffers and thread pool. With several robots,
+    /// two sessions of one thread each keep two cores busier than one of
+    /// two threads (docs/benchmarks.md).
+    pub sessions: usize,
 }
+
+/// Most ONNX Runtime sessions one model holds.
+pub const MAX_SESSIONS: usize = 16;
 
 impl OrtSettings {
     /// `intra_threads` threads, no spinning (the service's default: the
@@ -86,6 +95,7 @@ impl OrtSettings {
         Self {
             intra_threads,
             spinning: false,
+            sessions: 1,
         }
     }
 }
@@ -239,7 +249,10 @@ impl Runner {
 /// scans take turns on it, pillarising outside the turn and running the
 /// PointNet into the session's bound grid inside it).
 pub struct Model {
-    runner: Mutex<Runner>,
+    /// The sessions; a scan takes a free one, or waits for one.
+    runners: Vec<Mutex<Runner>>,
+    /// Where the next scan starts looking for a free session.
+    next_runner: AtomicUsize,
     /// Free pillarisation buffers; a scan takes one (or makes one) and
     /// gives it back.
     work: Mutex<Vec<PillarWork>>,
@@ -279,10 +292,21 @@ impl Model {
             cells,
             &path.display().to_string(),
         )?;
-        let session = build_session(&cut.unet_model, path, ort)?;
-        check_io(&session, path, &[cut.grid_input.as_str()])?;
+        if !(1..=MAX_SESSIONS).contains(&ort.sessions) {
+            return Err(Error::invalid(
+                "model.sessions",
+                format!("must be in 1..={MAX_SESSIONS}, got {}", ort.sessions),
+            ));
+        }
+        let mut runners = Vec::with_capacity(ort.sessions);
+        for _ in 0..ort.sessions {
+            let session = build_session(&cut.unet_model, path, ort)?;
+            check_io(&session, path, &[cut.grid_input.as_str()])?;
+            runners.push(Mutex::new(Runner::new(session, &cut.grid_input, cells)?));
+        }
         let model = Model {
-            runner: Mutex::new(Runner::new(session, &cut.grid_input, cells)?),
+            runners,
+            next_runner: AtomicUsize::new(0),
             work: Mutex::new(Vec::new()),
             pointnet: cut.pointnet,
             metadata,
@@ -290,8 +314,10 @@ impl Model {
             path: path.to_path_buf(),
             sha256: crate::util::sha256_hex(&bytes),
         };
-        // one warm-up run, so the first request does not pay for allocation
-        model.predict(&[[0.5, 0.5, -1.0]])?;
+        // one warm-up run per session, so no request pays for allocation
+        for _ in 0..model.runners.len() {
+            model.predict(&[[0.5, 0.5, -1.0]])?;
+        }
         Ok(model)
     }
 
@@ -313,6 +339,21 @@ impl Model {
     /// SHA-256 of the model file, hex.
     pub fn sha256(&self) -> &str {
         &self.sha256
+    }
+
+    /// A free session, or (when all are busy) the next one in turn once it
+    /// is free.
+    fn free_runner(&self) -> Result<std::sync::MutexGuard<'_, Runner>> {
+        let n = self.runners.len();
+        let start = self.next_runner.fetch_add(1, Ordering::Relaxed) % n;
+        for i in 0..n {
+            if let Ok(guard) = self.runners[(start + i) % n].try_lock() {
+                return Ok(guard);
+            }
+        }
+        self.runners[start]
+            .lock()
+            .map_err(|_| Error::internal("inference", "session poisoned"))
     }
 
     fn take_work(&self) -> PillarWork {
@@ -346,10 +387,7 @@ impl Model {
         let pillarize_ms = ms_since(t);
         let cells = self.spec.grid.cell_count();
         let waited = Instant::now();
-        let mut runner = self
-            .runner
-            .lock()
-            .map_err(|_| Error::internal("inference", "session poisoned"))?;
+        let mut runner = self.free_runner()?;
         let session_wait_ms = ms_since(waited);
         let t_pointnet = Instant::now();
         let Runner {

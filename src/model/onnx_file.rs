@@ -349,15 +349,19 @@ impl Graph<'_> {
                 needed.extend(n.inputs.iter().filter(|t| !t.is_empty()).cloned());
             }
         }
-        let made: HashSet<&String> = self
-            .nodes
-            .iter()
-            .zip(&keep)
-            .filter(|(_, k)| **k)
-            .flat_map(|(n, _)| &n.outputs)
-            .collect();
+        let made = self.outputs_of(&keep);
         needed.retain(|t| !made.contains(t) || t == cut);
         (keep, needed)
+    }
+
+    /// The tensors made by the nodes flagged in `keep`.
+    fn outputs_of(&self, keep: &[bool]) -> HashSet<&String> {
+        self.nodes
+            .iter()
+            .zip(keep)
+            .filter(|(_, k)| **k)
+            .flat_map(|(n, _)| &n.outputs)
+            .collect()
     }
 }
 
@@ -404,13 +408,7 @@ pub fn cut_at(model: &[u8], tensor: &str, shape: &[i64]) -> Result<Vec<u8>, Prob
     {
         return Err(format!("no subgraph (If/Loop) after `{tensor}`"));
     }
-    let made: HashSet<&String> = g
-        .nodes
-        .iter()
-        .zip(&keep)
-        .filter(|(_, k)| **k)
-        .flat_map(|(n, _)| &n.outputs)
-        .collect();
+    let made = g.outputs_of(&keep);
     let mut out = Vec::with_capacity(model.len());
     let mut nodes = g.nodes.iter().zip(&keep);
     let mut input_written = false;
@@ -510,6 +508,12 @@ mod tests {
 
     /// A model: graph { node A(x) -> a; node B(a, w) -> y; init w; input x; output y }.
     fn tiny() -> Vec<u8> {
+        tiny_with_second_input("w")
+    }
+
+    /// [`tiny`] with B's second input named `second` (`x`: B also reads
+    /// the graph input).
+    fn tiny_with_second_input(second: &str) -> Vec<u8> {
         let node = |op: &str, ins: &[&str], outs: &[&str]| {
             let mut n = Vec::new();
             for i in ins {
@@ -528,7 +532,7 @@ mod tests {
         put_bytes(&mut w, TENSOR_RAW_DATA, &[0, 0, 128, 63, 0, 0, 0, 64]);
         let mut g = Vec::new();
         put_bytes(&mut g, GRAPH_NODE, &node("Relu", &["x"], &["a"]));
-        put_bytes(&mut g, GRAPH_NODE, &node("Mul", &["a", "w"], &["y"]));
+        put_bytes(&mut g, GRAPH_NODE, &node("Mul", &["a", second], &["y"]));
         put_bytes(&mut g, GRAPH_INITIALIZER, &w);
         put_bytes(&mut g, GRAPH_INPUT, &float_value_info("x", &[2]));
         put_bytes(&mut g, GRAPH_OUTPUT, &float_value_info("y", &[2]));
@@ -560,6 +564,9 @@ mod tests {
         assert!(e.contains("`nope`"), "{e}");
         let e = cut_at(&m, "x", &[2]).unwrap_err();
         assert!(e.contains("made by a node"), "{e}");
+        // a graph whose later part still reads the input cannot be cut there
+        let e = cut_at(&tiny_with_second_input("x"), "a", &[2]).unwrap_err();
+        assert!(e.contains("also reads the input `x`"), "{e}");
     }
 
     #[test]

@@ -95,11 +95,12 @@ impl Service {
     /// Loads the configured model and builds the service.
     pub fn from_config(config: ValidConfig) -> Result<Arc<Self>> {
         let path = config.resolve_model_path()?;
-        let model = Model::load(
-            &path,
-            &crate::core::grid::GridSpec::default(),
-            config.model.intra_threads,
-        )?;
+        let ort = crate::model::OrtSettings {
+            intra_threads: config.model.intra_threads,
+            spinning: config.model.spinning,
+            sessions: config.model.sessions,
+        };
+        let model = Model::load_with(&path, &crate::core::grid::GridSpec::default(), &ort)?;
         Self::new(Arc::new(model), config)
     }
 
@@ -173,6 +174,9 @@ impl Service {
         };
         let pred = self.model.predict(&points_g)?;
         self.metrics.observe_ms("preprocess", pred.preprocess_ms);
+        self.metrics.observe_ms("pointnet", pred.pointnet_ms);
+        self.metrics
+            .observe_ms("session_wait", pred.session_wait_ms);
         self.metrics.observe_ms("inference", pred.inference_ms);
         Ok(pred)
     }

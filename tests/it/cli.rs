@@ -192,3 +192,48 @@ fn bad_input_gets_a_one_line_error_naming_the_problem() {
         );
     }
 }
+
+#[test]
+fn bench_times_several_clouds_side_by_side_and_reports_points_on_the_grid() {
+    let frame = real_data("ouster_os1_128_seq/frame0.bin");
+    let frame = frame.to_str().unwrap();
+    let dense = format!("{frame}@0.25");
+    let out = unrealnet(&[
+        "bench",
+        "--cloud",
+        frame,
+        "--cloud",
+        &dense,
+        "--iterations",
+        "2",
+        "--threads",
+        "1",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    let rows = report["clouds"].as_array().expect("clouds");
+    assert_eq!(rows.len(), 2);
+    let on_grid: Vec<u64> = rows
+        .iter()
+        .map(|r| r["points_on_grid"].as_u64().unwrap())
+        .collect();
+    // the vehicle frame leaves the 7 m grid nearly empty; scaled by 1/4 it
+    // puts tens of thousands of real points on it
+    assert!(on_grid[0] < 100 && on_grid[1] > 60_000, "{on_grid:?}");
+    for r in rows {
+        for stage in ["preprocess_ms", "pointnet_ms", "inference_ms", "total_ms"] {
+            let median = r[stage]["median"].as_f64().unwrap();
+            assert!(median > 0.0 && median.is_finite(), "{stage}: {median}");
+        }
+    }
+    assert_eq!(rows[0]["total_vs_first"].as_f64(), Some(1.0));
+    assert!(report["machine"]["cores"].as_u64().unwrap() >= 1);
+    let bad = unrealnet(&["bench", "--cloud", &format!("{frame}@0"), "--json"]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("scale must be > 0"));
+}

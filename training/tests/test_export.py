@@ -100,6 +100,55 @@ def test_export_matches_torch_and_carries_the_metadata(tiny_run, tiny_dataset, t
     assert meta["heads"]["version"] == 2 and meta["upsampling"] == "conv3x3+linear"
     assert meta["trained_on"]["manifests_read"] >= 1 and meta["trained_on"]["sensors"]
     assert meta["sigma_scale"] is None  # no --sigma-scale given
+    _check_split(proto, meta)
+
+
+def _check_split(proto, meta):
+    """The `split` metadata names the graph's pool, Gemm and Div, and the
+    named tensors compute the pool: (x / scale) @ W + b, max with 0 per cell."""
+    from onnx import numpy_helper
+
+    split = meta["split"]
+    assert split["version"] == 1 and split["grid"]["shape"] == [140 * 140, 32]
+    producer = {o: n for n in proto.graph.node for o in n.output}
+    assert producer[split["grid"]["tensor"]].op_type == "ScatterElements"
+    inits = {i.name: numpy_helper.to_array(i) for i in proto.graph.initializer}
+    p = split["pointnet"]
+    w, b, scale = inits[p["weight"]], inits[p["bias"]], inits[p["input_scale"]]
+    assert w.shape == (8, 32) and b.shape == (32,) and scale.shape == (8,)
+    x = np.random.default_rng(0).normal(size=(5, 8)).astype(np.float32)
+    cells = np.array([0, 0, 3, 7, 7], np.int64)
+    y = (x / scale) @ w + b
+    want = np.zeros((140 * 140, 32), np.float32)
+    for i, c in enumerate(cells):
+        want[c] = np.maximum(want[c], y[i])
+    from onnx import utils
+
+    # the graph itself up to the pool tensor gives the same grid
+    sub = utils.Extractor(proto).extract_model(["points", "cell_index"], [split["grid"]["tensor"]])
+    sess = ort.InferenceSession(sub.SerializeToString(), providers=["CPUExecutionProvider"])
+    (got,) = sess.run(None, {"points": x, "cell_index": cells})
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
+
+
+def test_the_shipped_model_carries_its_split_and_annotate_renews_it(tmp_path):
+    from conftest import REPO_ROOT
+    from unrealnet_train.export import annotate_split
+
+    shipped = REPO_ROOT / "models" / "unrealnet-v1.onnx"
+    meta = read_metadata(shipped)
+    _check_split(onnx.load(str(shipped)), meta)
+    copy = tmp_path / "m.onnx"
+    shutil.copy(shipped, copy)
+    proto = onnx.load(str(copy))
+    entry = next(e for e in proto.metadata_props if e.key == "unrealnet")
+    stripped = {k: v for k, v in json.loads(entry.value).items() if k != "split"}
+    entry.value = json.dumps(stripped)
+    onnx.save_model(proto, str(copy))
+    assert "split" not in read_metadata(copy)
+    assert annotate_split(copy) == meta["split"]
+    renewed = onnx.load(str(copy))
+    assert renewed.graph.SerializeToString() == onnx.load(str(shipped)).graph.SerializeToString()
 
 
 def test_warm_restart_starts_a_new_cosine_cycle_and_survives_a_checkpoint():

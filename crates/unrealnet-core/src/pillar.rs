@@ -92,10 +92,11 @@ pub struct PillarWork {
     kept: Vec<(u32, [f32; 3])>,
     /// Cells holding a kept point, each once.
     touched: Vec<u32>,
-    /// Per touched cell: mean z and ln(1 + count) (computed once per cell,
-    /// the same values as per point).
+    /// Per touched cell: mean z, ln(1 + count) and the cell's centre
+    /// (computed once per cell, the same values as per point).
     mean_z: Vec<f64>,
     ln1p_count: Vec<f32>,
+    centre: Vec<[f64; 2]>,
 }
 
 impl PillarSpec {
@@ -152,19 +153,21 @@ impl PillarSpec {
         }
         work.mean_z.resize(n, 0.0);
         work.ln1p_count.resize(n, 0.0);
+        work.centre.resize(n, [0.0; 2]);
+        let side = grid.cells_per_side;
         for &i in &work.touched {
             let i = i as usize;
             let count = f64::from(work.count[i]);
             work.mean_z[i] = work.sum_z[i] / count;
             work.ln1p_count[i] = count.ln_1p() as f32;
+            work.centre[i] = grid.cell_centre(i / side, i % side);
         }
         out.occupied_cells.extend_from_slice(&work.touched);
         out.features.reserve(work.kept.len());
         out.cell_index.reserve(work.kept.len());
-        let side = grid.cells_per_side;
         for &(i, p) in &work.kept {
             let i = i as usize;
-            let [xc, yc] = grid.cell_centre(i / side, i % side);
+            let [xc, yc] = work.centre[i];
             let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
             out.features.push([
                 p[0],

@@ -161,6 +161,9 @@ fn check_grid(cells: usize, grid: &[f32]) -> Result<()> {
     Ok(())
 }
 
+/// How many points ahead [`pool_points`] prefetches the grid cell.
+const PREFETCH_AHEAD: usize = 16;
+
 /// The loop of [`PointNet::pool`] as a [`crate::simd::FmaKernel`].
 struct Pool<'a>(&'a PointNet, &'a Pillars, &'a mut [f32]);
 
@@ -176,7 +179,15 @@ impl crate::simd::FmaKernel for Pool<'_> {
 /// with FMA). Indices were checked by the caller.
 #[inline(always)]
 fn pool_points<const FUSED: bool>(net: &PointNet, pillars: &Pillars, grid: &mut [f32]) {
-    for (x, &cell) in pillars.features.iter().zip(&pillars.cell_index) {
+    let cells = &pillars.cell_index;
+    for (i, (x, &cell)) in pillars.features.iter().zip(cells).enumerate() {
+        // the grid (2.5 MB) is written in the points' order, not the
+        // cells': ask for a later point's cell (two cache lines) early
+        if let Some(&ahead) = cells.get(i + PREFETCH_AHEAD) {
+            let at = ahead as usize * POINTNET_CHANNELS;
+            crate::simd::prefetch(grid, at);
+            crate::simd::prefetch(grid, at + POINTNET_CHANNELS / 2);
+        }
         let y = affine::<FUSED>(net, x);
         let start = cell as usize * POINTNET_CHANNELS;
         let out = &mut grid[start..start + POINTNET_CHANNELS];
