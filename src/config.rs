@@ -82,6 +82,10 @@ pub struct ModelConfig {
     /// Whether idle ONNX Runtime threads spin between runs (lower latency
     /// for one robot, a busy core for everyone else).
     pub spinning: bool,
+    /// The model file's SHA-256 (64 hex digits), pinned: a file with any
+    /// other content is refused before it is parsed. `None`: not checked
+    /// (the hash is still logged and reported by GetModelInfo).
+    pub sha256: Option<String>,
 }
 
 impl Default for ModelConfig {
@@ -91,6 +95,7 @@ impl Default for ModelConfig {
             intra_threads: 2,
             sessions: 1,
             spinning: false,
+            sha256: None,
         }
     }
 }
@@ -109,6 +114,10 @@ pub struct LimitsConfig {
     /// Largest inscribed (inflation) radius of a cost-map query, in cells of
     /// the queried map's grid (the inflation costs cells x radius).
     pub max_inscribed_radius_cells: usize,
+    /// A robot that sent no scan or pose for this long (s) loses its slot
+    /// (map, worker, metric series) when a new robot needs one and
+    /// `max_robots` are tracked.
+    pub robot_idle_expiry_s: f64,
     /// Half-width of the world box on x and y, m: a pose outside it is refused.
     pub world_box_m: f64,
     /// Half-height of the world box on z, m.
@@ -122,6 +131,7 @@ impl Default for LimitsConfig {
             max_robots: 64,
             max_inline_map_cells: 250_000,
             max_inscribed_radius_cells: 40,
+            robot_idle_expiry_s: 600.0,
             world_box_m: 100_000.0,
             world_box_z_m: 10_000.0,
         }
@@ -131,6 +141,15 @@ impl Default for LimitsConfig {
 impl LimitsConfig {
     /// Checks the limits (part of [`Config::validate`]).
     pub fn validate(&self) -> Result<()> {
+        if !(self.robot_idle_expiry_s.is_finite() && self.robot_idle_expiry_s > 0.0) {
+            return Err(Error::invalid(
+                "limits.robot_idle_expiry_s",
+                format!(
+                    "must be a finite number of seconds > 0, got {}",
+                    self.robot_idle_expiry_s
+                ),
+            ));
+        }
         if self.max_points == 0 || self.max_robots == 0 {
             return Err(Error::invalid(
                 "limits",
@@ -382,6 +401,14 @@ impl Config {
         if self.model.intra_threads == 0 {
             return Err(Error::invalid("model.intra_threads", "must be at least 1"));
         }
+        if let Some(pin) = &self.model.sha256
+            && !(pin.len() == 64 && pin.bytes().all(|b| b.is_ascii_hexdigit()))
+        {
+            return Err(Error::invalid(
+                "model.sha256",
+                format!("needs 64 hex digits (the file's SHA-256), got `{pin}`"),
+            ));
+        }
         if !(1..=crate::model::onnx::MAX_SESSIONS).contains(&self.model.sessions) {
             return Err(Error::invalid(
                 "model.sessions",
@@ -462,6 +489,26 @@ impl Config {
     pub fn into_valid(self) -> Result<ValidConfig> {
         self.validate()?;
         Ok(ValidConfig(self))
+    }
+
+    /// Refuses the model file at `path` when `model.sha256` pins another
+    /// content; reads the file once.
+    pub fn check_model_pin(&self, path: &Path) -> Result<()> {
+        let Some(pin) = &self.model.sha256 else {
+            return Ok(());
+        };
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let actual = crate::util::sha256_hex(&bytes);
+        if !actual.eq_ignore_ascii_case(pin) {
+            return Err(Error::invalid(
+                "model.sha256",
+                format!(
+                    "the model file {} has SHA-256 {actual}, the config pins {pin}: refusing a model that is not the one pinned",
+                    path.display()
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// The model file: `model.path` as given if it exists, else looked up

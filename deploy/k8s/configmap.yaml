@@ -63,12 +63,20 @@ data:
     sessions = 2
     # Idle ONNX Runtime threads spin between runs (a busy core). Default: false.
     spinning = false
+    # Pin the model file's SHA-256 (64 hex digits; `sha256sum` of the file, also
+    # in GetModelInfo): any other content is refused before it is parsed.
+    # Default: not pinned.
+    # sha256 = "<64 hex digits>"
 
     [limits]
     # Largest accepted cloud, points; at least 1. Default: 1048576.
     max_points = 1048576
     # Most robots tracked (fused maps kept) at once; at least 1. Default: 64.
     max_robots = 64
+    # A robot that sent no scan or pose for this long (s) gives its slot (map,
+    # worker, metric series) to a new robot when max_robots are tracked; > 0.
+    # Default: 600.
+    robot_idle_expiry_s = 600.0
     # Most cells (cells_per_side squared) of a map sent inline with a
     # traversability query, checked before anything is allocated (500 x 500);
     # at least 1. Default: 250000.

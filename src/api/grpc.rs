@@ -179,6 +179,7 @@ impl Unrealnet for GrpcApi {
                     sequence: r.sequence,
                     map_from_sensor: Some(convert::pose7_to_pb(r.map_from_sensor)),
                     last_error: r.last_error,
+                    idle_s: r.idle_s,
                 })
                 .collect(),
         });

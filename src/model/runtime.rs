@@ -43,8 +43,25 @@ pub fn candidate_paths() -> Vec<PathBuf> {
     out
 }
 
-/// The first existing candidate, or an error that says how to get one.
+/// The first existing candidate, or an error that says how to get one. A
+/// path named by `UNREALNET_ORT_LIB` or `ORT_DYLIB_PATH` that is not a file
+/// is an error (never a silent fall-back to another library).
 pub fn find_library() -> Result<PathBuf> {
+    for var in ["UNREALNET_ORT_LIB", "ORT_DYLIB_PATH"] {
+        if let Some(p) = std::env::var_os(var).filter(|v| !v.is_empty()) {
+            let path = PathBuf::from(p);
+            if !path.is_file() {
+                return Err(Error::Unavailable {
+                    what: format!(
+                        "{var} names {}, which is not a file (unset it to use the library from \
+                         `bash scripts/setup.sh`)",
+                        path.display()
+                    ),
+                });
+            }
+            return Ok(path);
+        }
+    }
     let candidates = candidate_paths();
     if let Some(p) = candidates.iter().find(|p| p.is_file()) {
         return Ok(p.clone());

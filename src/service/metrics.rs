@@ -119,6 +119,18 @@ impl Default for Metrics {
 }
 
 impl Metrics {
+    /// Removes every per-robot series of `robot` (its slot expired).
+    pub fn forget_robot(&self, robot: &str) {
+        let label = RobotLabel {
+            robot: robot.to_string(),
+        };
+        self.scans_fused.remove(&label);
+        self.scans_dropped.remove(&label);
+        self.scans_rejected.remove(&label);
+        self.queue_depth.remove(&label);
+        self.ros_nonfinite_removed.remove(&label);
+    }
+
     /// Records `ms` for `stage`.
     pub fn observe_ms(&self, stage: &str, ms: f64) {
         self.stage_seconds

@@ -56,6 +56,9 @@ pub struct RobotStatus {
     pub last_error: String,
     /// Pipeline time of the latest scan (predict + fuse), ms.
     pub last_pipeline_ms: f64,
+    /// Time since the robot last sent a scan or a pose, s (its slot may be
+    /// given to a new robot after `limits.robot_idle_expiry_s`).
+    pub idle_s: f64,
 }
 
 /// Pose as `[x, y, z, qx, qy, qz, qw]`.
@@ -95,6 +98,7 @@ impl Service {
     /// Loads the configured model and builds the service.
     pub fn from_config(config: ValidConfig) -> Result<Arc<Self>> {
         let path = config.resolve_model_path()?;
+        config.check_model_pin(&path)?;
         let ort = crate::model::OrtSettings {
             intra_threads: config.model.intra_threads,
             spinning: config.model.spinning,
@@ -229,10 +233,15 @@ impl Service {
             return Ok(r.clone());
         }
         if robots.len() >= self.config.limits.max_robots {
+            self.expire_idle(&mut robots);
+        }
+        if robots.len() >= self.config.limits.max_robots {
             return Err(Error::ResourceExhausted {
                 what: format!(
-                    "already tracking {} robots (limits.max_robots); `{id}` refused",
-                    robots.len()
+                    "already tracking {} robots (limits.max_robots), none idle for {} s \
+                     (limits.robot_idle_expiry_s); `{id}` refused",
+                    robots.len(),
+                    self.config.limits.robot_idle_expiry_s
                 ),
             });
         }
@@ -247,11 +256,33 @@ impl Service {
         Ok(robot)
     }
 
+    /// Frees the slots of robots idle for `limits.robot_idle_expiry_s` with
+    /// no scan waiting: their maps, workers and metric series go (a flood of
+    /// one-off ids cannot keep a real robot out for longer than that).
+    fn expire_idle(&self, robots: &mut BTreeMap<String, Arc<Robot>>) {
+        let expiry = std::time::Duration::from_secs_f64(self.config.limits.robot_idle_expiry_s);
+        let idle: Vec<String> = robots
+            .values()
+            .filter(|r| r.idle_for() >= expiry && r.queued() == 0)
+            .map(|r| r.id.clone())
+            .collect();
+        for id in idle {
+            if let Some(r) = robots.remove(&id) {
+                r.close();
+                self.metrics.forget_robot(&id);
+                tracing::info!(robot = %id, "robot slot expired (idle)");
+            }
+        }
+    }
+
     fn spawn_worker(self: &Arc<Self>, robot: Arc<Robot>) {
         let service = Arc::downgrade(self);
         tokio::spawn(async move {
             loop {
                 robot.notify.notified().await;
+                if robot.is_closed() {
+                    return;
+                }
                 while let Some(job) = robot.take() {
                     let Some(svc) = service.upgrade() else { return };
                     svc.metrics
@@ -317,7 +348,9 @@ impl Service {
             .record_pose(stamp_ns, map_from_sensor)
     }
 
-    /// Counts a refused message against a robot (created if new and valid).
+    /// Counts a refused message against a robot (created if new and valid,
+    /// so a robot whose every message is refused is listed with its last
+    /// error; such slots expire like any idle robot's).
     pub fn record_rejection(self: &Arc<Self>, robot_id: &str, e: &Error) {
         if let Ok(robot) = self.robot_or_create(robot_id) {
             self.reject(&robot, e);
@@ -430,6 +463,7 @@ impl Service {
                     map_from_sensor: pose7(&s.map_from_sensor),
                     last_error: s.last_error.clone(),
                     last_pipeline_ms: s.last_pipeline_ms,
+                    idle_s: r.idle_for().as_secs_f64(),
                 })
             })
             .collect()

@@ -87,6 +87,10 @@ pub struct Robot {
     pub(crate) notify: Notify,
     /// Sends the sequence number after each fused scan.
     pub updates: watch::Sender<u64>,
+    /// When the robot last sent a scan or a pose.
+    last_seen: Mutex<std::time::Instant>,
+    /// Set when the robot's slot expired: its worker stops.
+    closed: std::sync::atomic::AtomicBool,
 }
 
 /// A consistent copy of a robot's fused map.
@@ -130,7 +134,35 @@ impl Robot {
             slot: Mutex::new(None),
             notify: Notify::new(),
             updates: watch::channel(0).0,
+            last_seen: Mutex::new(std::time::Instant::now()),
+            closed: std::sync::atomic::AtomicBool::new(false),
         }
+    }
+
+    /// Notes that the robot sent something now.
+    fn touch(&self) {
+        if let Ok(mut t) = self.last_seen.lock() {
+            *t = std::time::Instant::now();
+        }
+    }
+
+    /// Time since the robot last sent a scan or a pose.
+    pub fn idle_for(&self) -> std::time::Duration {
+        self.last_seen
+            .lock()
+            .map_or(std::time::Duration::ZERO, |t| t.elapsed())
+    }
+
+    /// Whether the robot's slot has expired (its worker stops).
+    pub fn is_closed(&self) -> bool {
+        self.closed.load(std::sync::atomic::Ordering::Acquire)
+    }
+
+    /// Marks the slot expired and wakes the worker so that it stops.
+    pub(crate) fn close(&self) {
+        self.closed
+            .store(true, std::sync::atomic::Ordering::Release);
+        self.notify.notify_one();
     }
 
     /// Locks the state.
@@ -143,6 +175,7 @@ impl Robot {
     /// Puts `job` in the queue; a job already waiting is superseded (its
     /// caller gets `Aborted`) and counted as dropped. Returns whether one was.
     pub fn enqueue(&self, job: Job) -> Result<bool> {
+        self.touch();
         let old = self
             .slot
             .lock()
@@ -177,6 +210,7 @@ impl Robot {
 
     /// Records a pose message.
     pub fn record_pose(&self, stamp_ns: u64, map_from_sensor: Isometry3<f64>) -> Result<()> {
+        self.touch();
         let mut s = self.lock()?;
         if s.poses.len() == POSE_HISTORY {
             s.poses.pop_front();
