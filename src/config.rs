@@ -100,6 +100,17 @@ impl Default for ModelConfig {
     }
 }
 
+impl ModelConfig {
+    /// How ONNX Runtime is to run the model.
+    pub fn ort_settings(&self) -> crate::model::OrtSettings {
+        crate::model::OrtSettings {
+            intra_threads: self.intra_threads,
+            spinning: self.spinning,
+            sessions: self.sessions,
+        }
+    }
+}
+
 /// Input limits.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -398,25 +409,13 @@ impl Config {
                 "must be at least 1024",
             ));
         }
-        if self.model.intra_threads == 0 {
-            return Err(Error::invalid("model.intra_threads", "must be at least 1"));
-        }
+        self.model.ort_settings().validate()?;
         if let Some(pin) = &self.model.sha256
             && !(pin.len() == 64 && pin.bytes().all(|b| b.is_ascii_hexdigit()))
         {
             return Err(Error::invalid(
                 "model.sha256",
                 format!("needs 64 hex digits (the file's SHA-256), got `{pin}`"),
-            ));
-        }
-        if !(1..=crate::model::onnx::MAX_SESSIONS).contains(&self.model.sessions) {
-            return Err(Error::invalid(
-                "model.sessions",
-                format!(
-                    "must be in 1..={}, got {}",
-                    crate::model::onnx::MAX_SESSIONS,
-                    self.model.sessions
-                ),
             ));
         }
         self.limits.validate()?;
@@ -491,14 +490,13 @@ impl Config {
         Ok(ValidConfig(self))
     }
 
-    /// Refuses the model file at `path` when `model.sha256` pins another
-    /// content; reads the file once.
-    pub fn check_model_pin(&self, path: &Path) -> Result<()> {
+    /// Refuses the model file `bytes` (read from `path`) when `model.sha256`
+    /// pins another content.
+    pub fn check_model_pin(&self, path: &Path, bytes: &[u8]) -> Result<()> {
         let Some(pin) = &self.model.sha256 else {
             return Ok(());
         };
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        let actual = crate::util::sha256_hex(&bytes);
+        let actual = crate::util::sha256_hex(bytes);
         if !actual.eq_ignore_ascii_case(pin) {
             return Err(Error::invalid(
                 "model.sha256",

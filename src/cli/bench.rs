@@ -15,7 +15,7 @@
 //! row sees the same phase of a shared machine and the rows compare.
 
 use crate::api::convert::prediction_to_pb;
-use crate::cli::predict::read_points;
+use crate::cli::predict::{read_points, resolve_model};
 use crate::config::resolve_data_path;
 use crate::core::grid::GridSpec;
 use crate::core::profile::RobotProfile;
@@ -216,9 +216,7 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
         spinning: a.spinning,
         sessions: 1,
     };
-    let path = resolve_data_path(&a.model).ok_or_else(|| Error::Unavailable {
-        what: format!("model file `{}` not found", a.model.display()),
-    })?;
+    let path = resolve_model(&a.model)?;
     let model = Model::load_with(&path, &GridSpec::default(), &ort)?;
     let reference = if a.reference {
         Some(ReferenceGraph::load(&path, &GridSpec::default(), &ort)?)

@@ -75,10 +75,7 @@ pub(crate) fn threads_or_all_cores(threads: Option<usize>) -> usize {
         .max(1)
 }
 
-/// Milliseconds since `t`.
-pub(crate) fn ms_since(t: std::time::Instant) -> f64 {
-    t.elapsed().as_secs_f64() * 1e3
-}
+pub(crate) use crate::util::ms_since;
 
 /// Creates the output folder, naming it in the error.
 pub(crate) fn create_out_dir(dir: &std::path::Path) -> crate::Result<()> {

@@ -45,12 +45,17 @@ pub struct PredictArgs {
     pub out: PathBuf,
 }
 
+/// Finds a model file by a path that may be relative to the install or
+/// source tree.
+pub fn resolve_model(path: &Path) -> crate::Result<PathBuf> {
+    resolve_data_path(path).ok_or_else(|| Error::Unavailable {
+        what: format!("model file `{}` not found", path.display()),
+    })
+}
+
 /// Loads a model by a path that may be relative to the install or source tree.
 pub fn load_model(path: &Path, threads: usize) -> crate::Result<Model> {
-    let p = resolve_data_path(path).ok_or_else(|| Error::Unavailable {
-        what: format!("model file `{}` not found", path.display()),
-    })?;
-    Model::load(&p, &GridSpec::default(), threads)
+    Model::load(&resolve_model(path)?, &GridSpec::default(), threads)
 }
 
 /// Reads a cloud, refusing (or with `drop` removing and counting) NaN points.

@@ -14,6 +14,7 @@ use crate::core::pointnet::{POINTNET_CHANNELS, PointNet};
 use crate::error::{Error, Result};
 use crate::model::metadata::{METADATA_KEY, ModelMetadata};
 use crate::model::{runtime, split};
+use crate::util::ms_since;
 use ort::memory::Allocator;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::session::{IoBinding, Session};
@@ -51,8 +52,8 @@ pub struct Prediction {
     /// The PointNet and the cell max-pool (in Rust), ms; part of
     /// `preprocess_ms`.
     pub pointnet_ms: f64,
-    /// Time waiting for the shared ONNX Runtime session (another scan was
-    /// running), ms; not part of `inference_ms`.
+    /// Time waiting for a free ONNX Runtime session (other scans held them
+    /// all), ms; not part of `inference_ms`.
     pub session_wait_ms: f64,
     /// ONNX Runtime time (the graph from the pooled grid to the heads) and
     /// the stddev calibration, ms.
@@ -98,6 +99,21 @@ impl OrtSettings {
             sessions: 1,
         }
     }
+
+    /// Refuses 0 threads and a session count outside 1..=[`MAX_SESSIONS`],
+    /// naming the config field (`model.intra_threads`, `model.sessions`).
+    pub fn validate(&self) -> Result<()> {
+        if self.intra_threads == 0 {
+            return Err(Error::invalid("model.intra_threads", "must be at least 1"));
+        }
+        if !(1..=MAX_SESSIONS).contains(&self.sessions) {
+            return Err(Error::invalid(
+                "model.sessions",
+                format!("must be in 1..={MAX_SESSIONS}, got {}", self.sessions),
+            ));
+        }
+        Ok(())
+    }
 }
 
 fn ort_err(stage: &'static str) -> impl Fn(ort::Error) -> Error {
@@ -120,7 +136,7 @@ fn build_session(bytes: &[u8], path: &Path, ort: &OrtSettings) -> Result<Session
         .map_err(|e| Error::internal("model.load", e))?
         .with_optimization_level(GraphOptimizationLevel::All)
         .map_err(builder_err)?
-        .with_intra_threads(ort.intra_threads.max(1))
+        .with_intra_threads(ort.intra_threads)
         .map_err(builder_err)?
         .with_inter_threads(1)
         .map_err(builder_err)?
@@ -132,11 +148,11 @@ fn build_session(bytes: &[u8], path: &Path, ort: &OrtSettings) -> Result<Session
         .map_err(bad_model)
 }
 
-/// Reads the model file and its metadata, checked against `grid`.
-fn read_model(path: &Path, grid: &GridSpec) -> Result<(Vec<u8>, ModelMetadata)> {
+/// The metadata of the model file `bytes` (read from `path`), checked
+/// against `grid`.
+fn parse_model(bytes: &[u8], path: &Path, grid: &GridSpec) -> Result<ModelMetadata> {
     let source = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let entries = crate::model::onnx_file::metadata(&bytes)
+    let entries = crate::model::onnx_file::metadata(bytes)
         .map_err(|e| Error::format(path, "the ONNX file", e))?;
     let meta_json = entries
         .into_iter()
@@ -150,7 +166,7 @@ fn read_model(path: &Path, grid: &GridSpec) -> Result<(Vec<u8>, ModelMetadata)> 
         })?;
     let metadata = ModelMetadata::from_json(&meta_json, &source)?;
     metadata.check(grid, &source)?;
-    Ok((bytes, metadata))
+    Ok(metadata)
 }
 
 /// Refuses a session without the named inputs and outputs.
@@ -218,7 +234,8 @@ struct Runner {
 }
 
 impl Runner {
-    fn new(session: Session, grid_input: &str, cells: usize) -> Result<Self> {
+    fn new(session: Session, grid_input: &str, grid_spec: &GridSpec) -> Result<Self> {
+        let (side, cells) = (grid_spec.cells_per_side, grid_spec.cell_count());
         let alloc = Allocator::default();
         let tensor =
             |shape: Vec<usize>| Tensor::<f32>::new(&alloc, shape).map_err(ort_err("model.load"));
@@ -228,7 +245,6 @@ impl Runner {
         binding
             .bind_input(grid_input, &grid)
             .map_err(ort_err("model.load"))?;
-        let side = (cells as f64).sqrt() as usize;
         for name in [OUTPUT_MEAN, OUTPUT_STDDEV] {
             let out = tensor(vec![1, FEATURE_COUNT, side, side])?;
             binding
@@ -244,10 +260,10 @@ impl Runner {
     }
 }
 
-/// A loaded model: the PointNet in Rust, the rest of the network in one
-/// ONNX Runtime session (the session itself uses `intra_threads` cores;
-/// scans take turns on it, pillarising outside the turn and running the
-/// PointNet into the session's bound grid inside it).
+/// A loaded model: the PointNet in Rust, the rest of the network in
+/// `sessions` ONNX Runtime sessions of `intra_threads` cores each. A scan
+/// pillarises on its own, then takes a free session (or waits for one) and
+/// runs the PointNet into that session's bound grid and the network.
 pub struct Model {
     /// The sessions; a scan takes a free one, or waits for one.
     runners: Vec<Mutex<Runner>>,
@@ -283,7 +299,21 @@ impl Model {
     /// the pooled grid (metadata `split`) and checks the cut graph's inputs
     /// and outputs.
     pub fn load_with(path: &Path, grid: &GridSpec, ort: &OrtSettings) -> Result<Self> {
-        let (bytes, metadata) = read_model(path, grid)?;
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        Self::from_bytes(bytes, path, grid, ort)
+    }
+
+    /// [`Model::load_with`] for a model file already read (`bytes`, from
+    /// `path`): the service reads it once, checks its pinned hash, and
+    /// parses those very bytes.
+    pub fn from_bytes(
+        bytes: Vec<u8>,
+        path: &Path,
+        grid: &GridSpec,
+        ort: &OrtSettings,
+    ) -> Result<Self> {
+        ort.validate()?;
+        let metadata = parse_model(&bytes, path, grid)?;
         let spec = metadata.pillar_spec();
         let cells = spec.grid.cell_count();
         let cut = split::split(
@@ -292,17 +322,15 @@ impl Model {
             cells,
             &path.display().to_string(),
         )?;
-        if !(1..=MAX_SESSIONS).contains(&ort.sessions) {
-            return Err(Error::invalid(
-                "model.sessions",
-                format!("must be in 1..={MAX_SESSIONS}, got {}", ort.sessions),
-            ));
-        }
         let mut runners = Vec::with_capacity(ort.sessions);
         for _ in 0..ort.sessions {
             let session = build_session(&cut.unet_model, path, ort)?;
             check_io(&session, path, &[cut.grid_input.as_str()])?;
-            runners.push(Mutex::new(Runner::new(session, &cut.grid_input, cells)?));
+            runners.push(Mutex::new(Runner::new(
+                session,
+                &cut.grid_input,
+                &spec.grid,
+            )?));
         }
         let model = Model {
             runners,
@@ -424,10 +452,6 @@ impl Model {
     }
 }
 
-fn ms_since(t: Instant) -> f64 {
-    t.elapsed().as_secs_f64() * 1e3
-}
-
 fn observed_cells(pillars: &Pillars, cells: usize) -> Vec<bool> {
     let mut observed = vec![false; cells];
     for &i in &pillars.occupied_cells {
@@ -462,7 +486,9 @@ pub struct ReferenceGraph {
 impl ReferenceGraph {
     /// Loads the whole graph of the model file `path`.
     pub fn load(path: &Path, grid: &GridSpec, ort: &OrtSettings) -> Result<Self> {
-        let (bytes, metadata) = read_model(path, grid)?;
+        ort.validate()?;
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let metadata = parse_model(&bytes, path, grid)?;
         let session = build_session(&bytes, path, ort)?;
         check_io(&session, path, &[INPUT_POINTS, INPUT_CELL_INDEX])?;
         let spec = metadata.pillar_spec();

@@ -98,13 +98,11 @@ impl Service {
     /// Loads the configured model and builds the service.
     pub fn from_config(config: ValidConfig) -> Result<Arc<Self>> {
         let path = config.resolve_model_path()?;
-        config.check_model_pin(&path)?;
-        let ort = crate::model::OrtSettings {
-            intra_threads: config.model.intra_threads,
-            spinning: config.model.spinning,
-            sessions: config.model.sessions,
-        };
-        let model = Model::load_with(&path, &crate::core::grid::GridSpec::default(), &ort)?;
+        // read once: the pinned hash is checked on the bytes that are parsed
+        let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+        config.check_model_pin(&path, &bytes)?;
+        let grid = crate::core::grid::GridSpec::default();
+        let model = Model::from_bytes(bytes, &path, &grid, &config.model.ort_settings())?;
         Self::new(Arc::new(model), config)
     }
 
