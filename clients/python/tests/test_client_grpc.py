@@ -65,6 +65,8 @@ def test_bad_request_names_the_field(client, ouster):
     assert "cloud.xyz_m" in e.value.message
     status = client.robot("pytest-nan")
     assert status is not None and status.scans_rejected >= 1 and status.scans_fused == 0
+    # it has just sent something: idle for well under the service's expiry
+    assert 0.0 <= status.idle_s < 60.0
 
 
 def test_bad_pose_and_unknown_robot(client, ouster):

@@ -379,10 +379,13 @@ class RobotStatus:
     sequence: int
     map_from_sensor: Pose
     last_error: str
+    #: seconds since the robot last sent a scan or a pose (its slot may go to
+    #: a new robot after the service's ``limits.robot_idle_expiry_s``)
+    idle_s: float
 
     @classmethod
     def from_pb(cls, r: pb.RobotStatus) -> "RobotStatus":
-        return cls(r.robot_id, int(r.scans_fused), int(r.scans_dropped), int(r.scans_rejected), int(r.stamp_ns), int(r.sequence), Pose.from_pb(r.map_from_sensor), r.last_error)
+        return cls(r.robot_id, int(r.scans_fused), int(r.scans_dropped), int(r.scans_rejected), int(r.stamp_ns), int(r.sequence), Pose.from_pb(r.map_from_sensor), r.last_error, float(r.idle_s))
 
 
 @dataclass

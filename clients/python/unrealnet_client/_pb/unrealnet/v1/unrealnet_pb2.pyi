@@ -284,7 +284,7 @@ class ListRobotsRequest(_message.Message):
     def __init__(self) -> None: ...
 
 class RobotStatus(_message.Message):
-    __slots__ = ("robot_id", "scans_fused", "scans_dropped", "scans_rejected", "stamp_ns", "sequence", "map_from_sensor", "last_error")
+    __slots__ = ("robot_id", "scans_fused", "scans_dropped", "scans_rejected", "stamp_ns", "sequence", "map_from_sensor", "last_error", "idle_s")
     ROBOT_ID_FIELD_NUMBER: _ClassVar[int]
     SCANS_FUSED_FIELD_NUMBER: _ClassVar[int]
     SCANS_DROPPED_FIELD_NUMBER: _ClassVar[int]
@@ -293,6 +293,7 @@ class RobotStatus(_message.Message):
     SEQUENCE_FIELD_NUMBER: _ClassVar[int]
     MAP_FROM_SENSOR_FIELD_NUMBER: _ClassVar[int]
     LAST_ERROR_FIELD_NUMBER: _ClassVar[int]
+    IDLE_S_FIELD_NUMBER: _ClassVar[int]
     robot_id: str
     scans_fused: int
     scans_dropped: int
@@ -301,7 +302,8 @@ class RobotStatus(_message.Message):
     sequence: int
     map_from_sensor: Pose
     last_error: str
-    def __init__(self, robot_id: _Optional[str] = ..., scans_fused: _Optional[int] = ..., scans_dropped: _Optional[int] = ..., scans_rejected: _Optional[int] = ..., stamp_ns: _Optional[int] = ..., sequence: _Optional[int] = ..., map_from_sensor: _Optional[_Union[Pose, _Mapping]] = ..., last_error: _Optional[str] = ...) -> None: ...
+    idle_s: float
+    def __init__(self, robot_id: _Optional[str] = ..., scans_fused: _Optional[int] = ..., scans_dropped: _Optional[int] = ..., scans_rejected: _Optional[int] = ..., stamp_ns: _Optional[int] = ..., sequence: _Optional[int] = ..., map_from_sensor: _Optional[_Union[Pose, _Mapping]] = ..., last_error: _Optional[str] = ..., idle_s: _Optional[float] = ...) -> None: ...
 
 class ListRobotsResponse(_message.Message):
     __slots__ = ("robots",)
