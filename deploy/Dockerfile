@@ -60,13 +60,14 @@ FROM ${RUNTIME_IMAGE} AS runtime
 ARG ORT_VERSION=1.31.1
 # libstdc++6 and libgcc-s1: needed by libonnxruntime.so (the binary itself
 # needs only libc, libm and libgcc_s). ca-certificates: for TLS Zenoh
-# endpoints. No curl/wget: the health check uses bash's /dev/tcp.
+# endpoints. openssl: the health check's TLS client (s_client). No
+# curl/wget: the plaintext fallback uses bash's /dev/tcp.
 # Not version-pinned (DL3008): Debian drops superseded versions from its
 # mirrors at each point release, so exact pins break rebuilds; the base
 # image tag pins the release.
 # hadolint ignore=DL3008
 RUN apt-get update \
- && apt-get install -y --no-install-recommends ca-certificates libstdc++6 libgcc-s1 \
+ && apt-get install -y --no-install-recommends ca-certificates libstdc++6 libgcc-s1 openssl \
  && rm -rf /var/lib/apt/lists/* \
  && groupadd --system --gid 10001 unrealnet \
  && useradd --system --uid 10001 --gid 10001 --home-dir /var/lib/unrealnet \
@@ -92,9 +93,11 @@ EXPOSE 8080 50051 7447
 # handler it would ignore `docker stop`'s default SIGTERM until the SIGKILL.
 STOPSIGNAL SIGINT
 
-# GET /healthz over bash's /dev/tcp: no curl or wget in the image.
+# GET /healthz over TLS with openssl s_client (the config turns TLS on; no
+# certificate check, /healthz needs no token), else in plaintext over bash's
+# /dev/tcp (a config with tls.enabled = false). No curl or wget in the image.
 HEALTHCHECK --interval=15s --timeout=3s --start-period=20s --retries=3 \
-    CMD ["bash", "-c", "exec 3<>/dev/tcp/127.0.0.1/8080 && printf 'GET /healthz HTTP/1.0\\r\\nHost: localhost\\r\\n\\r\\n' >&3 && head -n 1 <&3 | grep -q ' 200 '"]
+    CMD ["bash", "-c", "printf 'GET /healthz HTTP/1.0\\r\\nHost: localhost\\r\\n\\r\\n' | openssl s_client -quiet -connect 127.0.0.1:8080 2>/dev/null | head -n 1 | grep -q ' 200 ' || { exec 3<>/dev/tcp/127.0.0.1/8080 && printf 'GET /healthz HTTP/1.0\\r\\nHost: localhost\\r\\n\\r\\n' >&3 && head -n 1 <&3 | grep -q ' 200 '; }"]
 
 ENTRYPOINT ["unrealnet"]
 CMD ["serve", "--config", "/etc/unrealnet/unrealnet.toml"]

@@ -2,7 +2,10 @@
 #
 #   docker compose -f deploy/docker-compose.yml up --build
 #
-# then open http://localhost:8080 (web view), gRPC on localhost:50051, and
+# after making the secrets (bash deploy/secrets/make-dev-secrets.sh: a token
+# per role and a self-signed certificate for localhost), then open
+# https://localhost:8080/?access_token=<token> (web view), gRPC over TLS on
+# localhost:50051 (`authorization: Bearer <token>`), and
 # Zenoh clients (deploy/zenoh/client.json5 with tcp/localhost:7447) through
 # the router. Paths are relative to this file (deploy/); the build context
 # is the repository root. The project name defaults to this folder's
@@ -38,6 +41,14 @@ services:
         condition: service_started
     volumes:
       - ./unrealnet.toml:/etc/unrealnet/unrealnet.toml:ro
+      # tokens.toml, tls.crt, tls.key: auth and TLS are on in unrealnet.toml.
+      # Make them first (bash deploy/secrets/make-dev-secrets.sh, or your
+      # own; deploy/README.md, "Secrets"); git ignores them.
+      - ./secrets:/run/secrets/unrealnet:ro
+      # state.dir: the fused-map checkpoints, kept across restarts and
+      # re-creations of the container (the image's /var/lib/unrealnet is
+      # owned by its user 10001).
+      - unrealnet-state:/var/lib/unrealnet
     environment:
       # A Zenoh client of the router instead of the file's listening peer.
       # A client that cannot reach the router at start exits; `restart`
@@ -50,12 +61,13 @@ services:
       - "8080:8080"
       - "50051:50051"
     healthcheck:
-      # GET /healthz over bash's /dev/tcp (the image has no curl).
+      # The image's HEALTHCHECK: GET /healthz over TLS (openssl s_client),
+      # else plaintext over bash's /dev/tcp (the image has no curl).
       test:
         - CMD
         - bash
         - -c
-        - "exec 3<>/dev/tcp/127.0.0.1/8080 && printf 'GET /healthz HTTP/1.0\\r\\nHost: localhost\\r\\n\\r\\n' >&3 && head -n 1 <&3 | grep -q ' 200 '"
+        - "printf 'GET /healthz HTTP/1.0\\r\\nHost: localhost\\r\\n\\r\\n' | openssl s_client -quiet -connect 127.0.0.1:8080 2>/dev/null | head -n 1 | grep -q ' 200 ' || { exec 3<>/dev/tcp/127.0.0.1/8080 && printf 'GET /healthz HTTP/1.0\\r\\nHost: localhost\\r\\n\\r\\n' >&3 && head -n 1 <&3 | grep -q ' 200 '; }"
       interval: 15s
       timeout: 3s
       start_period: 20s
@@ -79,3 +91,7 @@ services:
     # Not a server: the image's HEALTHCHECK (GET :8080/healthz) does not apply.
     healthcheck:
       disable: true
+
+volumes:
+  # Fused-map checkpoints (state.dir in unrealnet.toml).
+  unrealnet-state:

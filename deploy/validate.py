@@ -31,6 +31,16 @@ Static checks (need Python >= 3.11 and PyYAML or ruamel.yaml):
     not a fleet group; fleet groups are single-replica, Recreate, with
     pairwise disjoint robot expressions;
   * docker-compose.yml refers to files that exist;
+  * secrets: `config check` runs with stand-ins for the secret files
+    (a tokens file, and a self-signed certificate made with openssl when it
+    is on PATH; without it TLS is checked off) passed as
+    UNREALNET_AUTH_TOKENS_FILE / UNREALNET_TLS_CERT_FILE / _KEY_FILE; the
+    real paths the configs name (auth.tokens_file, tls.*_file) must lie in a
+    Secret volume mount of every unrealnet Deployment, in a compose volume
+    of the unrealnet service that git ignores, and, for the robot profile, in
+    the systemd unit's credentials directory with a LoadCredential= of the
+    same name; with TLS on, the Deployments probe over HTTPS (the kubelet's
+    gRPC probe has no TLS), else over gRPC;
   * the Dockerfile's ORT_VERSION equals scripts/setup.sh's (the Rust pin in
     src/model/runtime.rs is not read: setup.sh is the one the project keeps
     in step with it), and every UNREALNET_ORT_LIB names that version's
@@ -52,7 +62,10 @@ fleet-b-*) in client mode with deploy/unrealnet.toml and the fleet
 Deployments' environment, one Zenoh-off API replica; checks /readyz, the
 image's HEALTHCHECK command, grpc.health.v1, that a pose published for
 fleet-a-01 / fleet-b-01 reaches only the matching replica, and that SIGINT
-stops each replica cleanly. Loopback addresses only.
+stops each replica cleanly. Loopback addresses only. Auth stays on (a
+stand-in tokens file with an admin token, sent to /v1/robots); TLS is
+turned off (UNREALNET_TLS_ENABLED=false): the smoke's clients speak
+plaintext, TLS is tested by tests/it/tls.rs.
 """
 
 from __future__ import annotations
@@ -99,6 +112,19 @@ K8S = DEPLOY / "k8s"
 # refuses them): the ONNX Runtime library's path (src/model/runtime.rs) and
 # JSON log lines (src/logging.rs). Kept here by hand.
 NON_CONFIG_ENV = {"UNREALNET_ORT_LIB", "UNREALNET_LOG_FORMAT"}
+
+# Optional fields whose default is "not set" (`Option::None` in
+# src/config.rs), so `unrealnet config defaults` cannot print them: their
+# TOML type, kept here by hand. `config check` still parses and validates
+# the files that set them.
+OPTIONAL_KEYS = {("state", "dir"): "/var/lib/unrealnet", ("model", "sha256"): "0" * 64}
+
+# Secret files the configs name (auth.tokens_file, tls.*_file): not in the
+# repository, so `config check` runs with stand-ins made at start
+# (make_standins) passed as these variables.
+SECRET_ENV = ("UNREALNET_AUTH_TOKENS_FILE", "UNREALNET_TLS_CERT_FILE", "UNREALNET_TLS_KEY_FILE")
+STANDIN_ADMIN_TOKEN = "validate-py-admin-token"
+standins: dict[str, str] = {}
 
 failures: list[str] = []
 notes: list[str] = []
@@ -234,9 +260,12 @@ class Code:
         return {ln.strip() for ln in self.answer("config", "env").splitlines() if ln.strip()}
 
     def check(self, path: Path, env: dict[str, str] | None = None) -> tuple[bool, str]:
-        """`unrealnet config check`: (accepted, the binary's message)."""
+        """`unrealnet config check`: (accepted, the binary's message), with
+        the secret files replaced by stand-ins (make_standins)."""
         args = ["config", "check", "--config", str(path)]
-        for k, v in (env or {}).items():
+        env = dict(env or {})
+        env.update(standins)
+        for k, v in env.items():
             args += ["--env", f"{k}={v}"]
         r = self.run(*args)
         msg = (r.stdout + r.stderr).strip()
@@ -251,6 +280,55 @@ class Code:
             self._help[cmd] = (set(re.findall(r"^\s*(?:-\w,\s*)?(--[\w-]+)", r.stdout, re.M))
                                if r.returncode == 0 else None)
         return self._help[cmd]
+
+
+def make_standins(tmp: Path) -> None:
+    """Stand-in secrets in `tmp`: a tokens file (one admin token) and, with
+    openssl on PATH, a self-signed certificate and key; without openssl,
+    TLS is checked off (and said so)."""
+    import hashlib
+
+    tokens = tmp / "tokens.toml"
+    digest = hashlib.sha256(STANDIN_ADMIN_TOKEN.encode()).hexdigest()
+    tokens.write_text(f'[[tokens]]\nname = "validate-admin"\nsha256 = "{digest}"\nrole = "admin"\n')
+    standins["UNREALNET_AUTH_TOKENS_FILE"] = str(tokens)
+    crt, key = tmp / "tls.crt", tmp / "tls.key"
+    if shutil.which("openssl"):
+        r = subprocess.run(["openssl", "req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1",
+                            "-nodes", "-days", "1", "-subj", "/CN=localhost", "-keyout", str(key), "-out", str(crt)],
+                           capture_output=True, text=True)
+        if r.returncode == 0:
+            standins["UNREALNET_TLS_CERT_FILE"], standins["UNREALNET_TLS_KEY_FILE"] = str(crt), str(key)
+            return
+        warn(f"openssl req failed ({r.stderr.strip()[-300:]}): TLS sections checked with tls.enabled = false")
+    else:
+        skip("TLS files: openssl not on PATH, TLS sections checked with tls.enabled = false")
+    standins["UNREALNET_TLS_ENABLED"] = "false"
+
+
+def secret_paths(cfg: dict, env: dict[str, str]) -> dict[str, str]:
+    """The secret files a config (with `env`'s overrides) reads:
+    {field: path} of auth.tokens_file and tls.cert_file / key_file /
+    client_ca_file, for the sections that are enabled."""
+    def on(section: str, var: str) -> bool:
+        v = env.get(var)
+        return v == "true" if v is not None else bool(cfg.get(section, {}).get("enabled", False))
+    out = {}
+    if on("auth", "UNREALNET_AUTH_ENABLED"):
+        out["auth.tokens_file"] = env.get("UNREALNET_AUTH_TOKENS_FILE", cfg.get("auth", {}).get("tokens_file", ""))
+    if on("tls", "UNREALNET_TLS_ENABLED"):
+        for f in ("cert_file", "key_file", "client_ca_file"):
+            out[f"tls.{f}"] = env.get(f"UNREALNET_TLS_{f.upper()}", cfg.get("tls", {}).get(f, ""))
+    return {k: v for k, v in out.items() if v}
+
+
+def tls_on(cfg: dict, env: dict[str, str]) -> bool:
+    v = env.get("UNREALNET_TLS_ENABLED")
+    return v == "true" if v is not None else bool(cfg.get("tls", {}).get("enabled", False))
+
+
+def under(path: str, mount: str) -> bool:
+    return path == mount or path.startswith(mount.rstrip("/") + "/")
 
 
 def check_freshness(exe: Path, dep_info: Path | None) -> None:
@@ -300,7 +378,10 @@ def check_keys(name: str, cfg: dict, schema: dict) -> None:
             fail(f"{name}: [{section}] is not a table")
             continue
         for key, value in body.items():
-            if key not in schema[section]:
+            if key not in schema[section] and (section, key) in OPTIONAL_KEYS:
+                if not type_ok(value, OPTIONAL_KEYS[(section, key)]):
+                    fail(f"{name}: {section}.{key} = {value!r} is not a TOML {toml_type(OPTIONAL_KEYS[(section, key)])}")
+            elif key not in schema[section]:
                 fail(f"{name}: unknown key {section}.{key}")
             elif not type_ok(value, schema[section][key]):
                 d = schema[section][key]
@@ -383,6 +464,7 @@ def check_invocation(code: Code | None, where: str, argv: list[str]) -> None:
 REQUIRED = {
     "Namespace": [],
     "ConfigMap": ["data"],
+    "Secret": [],
     "Deployment": ["spec.selector.matchLabels", "spec.template.metadata.labels", "spec.template.spec.containers"],
     "Service": ["spec.ports", "spec.selector"],
     "HorizontalPodAutoscaler": ["spec.scaleTargetRef", "spec.maxReplicas", "spec.metrics"],
@@ -483,10 +565,26 @@ def check_k8s(docs, code: Code | None, tomls: set[str], known_env: set[str] | No
                     fail(f"{where}: root file system not read-only")
                 if pod.get("securityContext", {}).get("runAsNonRoot") is not True:
                     fail(f"{where}: runAsNonRoot is not set")
-                if "grpc" not in (c.get("readinessProbe") or {}) or "grpc" not in (c.get("livenessProbe") or {}):
+                env_here = {e["name"]: e.get("value", "") for e in c.get("env", [])}
+                base_cfg = tomllib.loads((ROOT / base).read_text()) if base else {}
+                if tls_on(base_cfg, env_here):
+                    # the kubelet's gRPC probe speaks plaintext only
+                    for probe in ("startupProbe", "readinessProbe", "livenessProbe"):
+                        if dig(c, f"{probe}.httpGet.scheme") != "HTTPS":
+                            fail(f"{where}: TLS is on but {probe} is not an HTTPS httpGet")
+                elif "grpc" not in (c.get("readinessProbe") or {}) or "grpc" not in (c.get("livenessProbe") or {}):
                     fail(f"{where}: readiness/liveness are not gRPC probes")
                 if dig(c, "startupProbe.httpGet.path") != "/readyz":
                     fail(f"{where}: startupProbe is not GET /readyz")
+                # the secret files the config reads are in Secret volumes
+                secret_mounts = []
+                for m in c.get("volumeMounts", []):
+                    v = volumes.get(m["name"]) or {}
+                    if "secret" in v or any("secret" in src for src in dig(v, "projected.sources") or []):
+                        secret_mounts.append(m["mountPath"])
+                for field, path in secret_paths(base_cfg, env_here).items():
+                    if not any(under(path, mp) for mp in secret_mounts):
+                        fail(f"{where}: {field} = {path} is not in a Secret volume mount ({secret_mounts})")
                 lim = dig(c, "resources.limits") or {}
                 if not lim.get("cpu") or not lim.get("memory"):
                     fail(f"{where}: no CPU/memory limits")
@@ -618,6 +716,17 @@ def check_compose(code: Code | None, tomls: set[str], known_env: set[str] | None
         env = {k: str(v) for k, v in (s.get("environment") or {}).items()}
         if name == "unrealnet" and "deploy/unrealnet.toml" in tomls:
             check_env_overrides(code, f"compose service {name}", env, "deploy/unrealnet.toml", known_env)
+            cfg = tomllib.loads((DEPLOY / "unrealnet.toml").read_text())
+            mounts = [(v.split(":")[0], v.split(":")[1]) for v in s.get("volumes", []) if isinstance(v, str)]
+            for field, path in secret_paths(cfg, env).items():
+                src = next((src for src, target in mounts if under(path, target)), None)
+                if src is None:
+                    fail(f"{cf}: {name}: {field} = {path} is not in a mounted volume")
+                    continue
+                host = (DEPLOY / src).resolve()
+                r = subprocess.run(["git", "check-ignore", "-q", str(host / "tokens.toml")], cwd=ROOT, capture_output=True)
+                if shutil.which("git") and r.returncode == 1:
+                    fail(f"{cf}: {name}: {field} comes from {src}, which git does not ignore (secrets would be committed)")
     # The subcommands and flags the services run exist (`unrealnet CMD --help`).
     for name, s in services.items():
         cmd = s.get("command") or []
@@ -761,6 +870,16 @@ def check_systemd(code: Code | None, known_env: set[str] | None) -> None:
             k, _, v = kv.partition("=")
             env[k] = v
     check_env_overrides(code, "systemd/unrealnet.service", env, "deploy/unrealnet-robot.toml", known_env)
+    creds = set(re.findall(r"^LoadCredential=([^:\s]+):", unit, re.M))
+    cfg = tomllib.loads((DEPLOY / "unrealnet-robot.toml").read_text())
+    credir = "/run/credentials/unrealnet.service/"
+    bad = [f"{f} = {p}" for f, p in secret_paths(cfg, env).items()
+           if not (p.startswith(credir) and p[len(credir):] in creds)]
+    if bad:
+        fail(f"systemd/unrealnet.service: deploy/unrealnet-robot.toml reads secrets that are not "
+             f"LoadCredential= files in {credir}: {bad} (credentials: {sorted(creds)})")
+    else:
+        ok(f"systemd/unrealnet.service: the robot profile's secrets are its credentials {sorted(creds)}")
 
 
 def check_zenoh_json5() -> None:
@@ -842,7 +961,9 @@ def free_port() -> int:
 
 
 def http_get(port: int, path: str, timeout: float = 2.0) -> tuple[int, str]:
-    with urllib.request.urlopen(f"http://127.0.0.1:{port}{path}", timeout=timeout) as r:
+    req = urllib.request.Request(f"http://127.0.0.1:{port}{path}",
+                                 headers={"Authorization": f"Bearer {STANDIN_ADMIN_TOKEN}"})
+    with urllib.request.urlopen(req, timeout=timeout) as r:
         return r.status, r.read().decode()
 
 
@@ -913,6 +1034,8 @@ def smoke(fleet_exprs: list[str] | None = None) -> None:
             if fleet_exprs and name.startswith("unrealnet-fleet-"):
                 env["UNREALNET_ZENOH_ROBOTS"] = fleet_exprs[0 if name.endswith("-a") else 1]
             hp, gp = free_port(), free_port()
+            env.update(standins)
+            env["UNREALNET_TLS_ENABLED"] = "false"  # the smoke's clients are plaintext
             env.update({
                 "UNREALNET_HTTP_ADDR": f"127.0.0.1:{hp}", "UNREALNET_GRPC_ADDR": f"127.0.0.1:{gp}",
                 "UNREALNET_ORT_LIB": lib, "UNREALNET_MODEL": str(ROOT / "models/unrealnet-v1.onnx"),
@@ -1012,6 +1135,8 @@ def main() -> int:
         ok(f"{rel(exe)}: `config defaults` ({sum(len(v) for v in schema.values())} keys in {len(schema)} sections), "
            f"`config env` ({len(known_env)} variables)")
         check_freshness(exe, dep_info_for(exe))
+    standin_dir = tempfile.TemporaryDirectory(prefix="unrealnet-validate-")
+    make_standins(Path(standin_dir.name))
     docs = load_k8s()
     tomls = check_tomls(code, schema, [p.resolve() for p in a.config])
     check_k8s(docs, code, tomls, known_env)

@@ -6,7 +6,13 @@
 //! `UNREALNET_HTTP_ADDR`, `UNREALNET_GRPC_ADDR`, `UNREALNET_MODEL`,
 //! `UNREALNET_ZENOH_ENABLED` (true/false), `UNREALNET_ZENOH_MODE`,
 //! `UNREALNET_ZENOH_LISTEN` and `UNREALNET_ZENOH_CONNECT` (comma-separated
-//! endpoints), `UNREALNET_ZENOH_ROBOTS` (key expression of served robots).
+//! endpoints), `UNREALNET_ZENOH_ROBOTS` (key expression of served robots),
+//! `UNREALNET_ZENOH_CONFIG_FILE` (a Zenoh json5 config; empty: none),
+//! `UNREALNET_STATE_DIR` (the checkpoint directory; empty: none),
+//! `UNREALNET_AUTH_ENABLED`, `UNREALNET_AUTH_TOKENS_FILE`,
+//! `UNREALNET_TLS_ENABLED`, `UNREALNET_TLS_CERT_FILE`,
+//! `UNREALNET_TLS_KEY_FILE`, `UNREALNET_TLS_CLIENT_CA_FILE` (`[auth]`,
+//! `[tls]`; an empty path: none).
 
 /// The environment variables [`Config::apply_env`] reads.
 pub const ENV_VARS: &[&str] = &[
@@ -18,6 +24,14 @@ pub const ENV_VARS: &[&str] = &[
     "UNREALNET_ZENOH_LISTEN",
     "UNREALNET_ZENOH_CONNECT",
     "UNREALNET_ZENOH_ROBOTS",
+    "UNREALNET_STATE_DIR",
+    "UNREALNET_AUTH_ENABLED",
+    "UNREALNET_AUTH_TOKENS_FILE",
+    "UNREALNET_TLS_ENABLED",
+    "UNREALNET_TLS_CERT_FILE",
+    "UNREALNET_TLS_KEY_FILE",
+    "UNREALNET_TLS_CLIENT_CA_FILE",
+    "UNREALNET_ZENOH_CONFIG_FILE",
 ];
 
 use crate::core::grid::GridSpec;
@@ -40,6 +54,12 @@ pub struct Config {
     pub fusion: FusionConfig,
     /// Zenoh ingestion and publication.
     pub zenoh: ZenohConfig,
+    /// Where fused maps are checkpointed (off unless `state.dir` is set).
+    pub state: StateConfig,
+    /// Bearer tokens and roles on gRPC and HTTP (`crate::api::auth`).
+    pub auth: crate::api::auth::AuthConfig,
+    /// TLS (and mTLS) on gRPC and HTTP (`crate::api::tls`).
+    pub tls: crate::api::tls::TlsConfig,
 }
 
 /// Sockets.
@@ -54,6 +74,32 @@ pub struct ServerConfig {
     /// defaults of tonic (4 MiB) and axum (2 MB) are too small for a 130k-point
     /// cloud with extra fields.
     pub max_message_bytes: usize,
+    /// Open connections per front-end (gRPC and HTTP each); a connection
+    /// past it is closed at once and counted
+    /// (`unrealnet_connections_refused_total`).
+    pub max_connections: usize,
+    /// Open connections per front-end from one peer IP address.
+    pub max_connections_per_ip: usize,
+    /// Seconds a client has to send a request's headers (HTTP/1) or its
+    /// first bytes (any protocol) before the connection is closed.
+    pub header_timeout_s: f64,
+    /// Seconds a connection may stay without a byte in either direction
+    /// before it is closed (HTTP/2 keep-alive pings keep live streams busy).
+    pub idle_timeout_s: f64,
+    /// Seconds between HTTP/2 keep-alive pings; a peer that does not answer
+    /// one within the same time is dropped (abandoned streams end).
+    pub keepalive_s: f64,
+    /// Longest a request may run, seconds; a caller's shorter deadline
+    /// (`grpc-timeout`, HTTP `x-request-timeout-ms`) wins. Work past it
+    /// stops with DEADLINE_EXCEEDED / 504.
+    pub request_timeout_s: f64,
+    /// Concurrent HTTP/2 streams (gRPC calls) per connection.
+    pub max_streams_per_connection: u32,
+    /// Open cost-map subscriptions (gRPC streams) in all.
+    pub max_subscriptions: usize,
+    /// Seconds SIGTERM waits for in-flight requests before the process
+    /// exits anyway (streams are ended with a final status at once).
+    pub shutdown_grace_s: f64,
 }
 
 impl Default for ServerConfig {
@@ -62,7 +108,61 @@ impl Default for ServerConfig {
             http_addr: "127.0.0.1:8080".into(),
             grpc_addr: "127.0.0.1:50051".into(),
             max_message_bytes: unrealnet_proto::MAX_MESSAGE_BYTES,
+            max_connections: 1024,
+            max_connections_per_ip: 256,
+            header_timeout_s: 10.0,
+            idle_timeout_s: 120.0,
+            keepalive_s: 20.0,
+            request_timeout_s: 30.0,
+            max_streams_per_connection: 64,
+            max_subscriptions: 256,
+            shutdown_grace_s: 5.0,
         }
+    }
+}
+
+impl ServerConfig {
+    /// Checks the connection and request limits.
+    pub fn validate_limits(&self) -> Result<()> {
+        let counts = [
+            ("server.max_connections", self.max_connections),
+            ("server.max_connections_per_ip", self.max_connections_per_ip),
+            (
+                "server.max_streams_per_connection",
+                self.max_streams_per_connection as usize,
+            ),
+            ("server.max_subscriptions", self.max_subscriptions),
+        ];
+        for (field, v) in counts {
+            if v == 0 {
+                return Err(Error::invalid(field, "must be at least 1"));
+            }
+        }
+        let seconds = [
+            ("server.header_timeout_s", self.header_timeout_s),
+            ("server.idle_timeout_s", self.idle_timeout_s),
+            ("server.keepalive_s", self.keepalive_s),
+            ("server.request_timeout_s", self.request_timeout_s),
+            ("server.shutdown_grace_s", self.shutdown_grace_s),
+        ];
+        for (field, v) in seconds {
+            if !(v.is_finite() && v > 0.0 && v <= 86_400.0) {
+                return Err(Error::invalid(
+                    field,
+                    format!("must be a number of seconds in (0, 86400], got {v}"),
+                ));
+            }
+        }
+        if self.idle_timeout_s <= self.keepalive_s {
+            return Err(Error::invalid(
+                "server.idle_timeout_s",
+                format!(
+                    "must exceed server.keepalive_s ({} s), or live idle streams are cut, got {}",
+                    self.keepalive_s, self.idle_timeout_s
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -129,6 +229,10 @@ pub struct LimitsConfig {
     /// (map, worker, metric series) when a new robot needs one and
     /// `max_robots` are tracked.
     pub robot_idle_expiry_s: f64,
+    /// Scans per second accepted from one robot (bursts of as many); more
+    /// are refused with RESOURCE_EXHAUSTED and counted
+    /// (`unrealnet_scans_rate_limited_total`).
+    pub max_scans_per_s: f64,
     /// Half-width of the world box on x and y, m: a pose outside it is refused.
     pub world_box_m: f64,
     /// Half-height of the world box on z, m.
@@ -143,6 +247,7 @@ impl Default for LimitsConfig {
             max_inline_map_cells: 250_000,
             max_inscribed_radius_cells: 40,
             robot_idle_expiry_s: 600.0,
+            max_scans_per_s: 50.0,
             world_box_m: 100_000.0,
             world_box_z_m: 10_000.0,
         }
@@ -152,6 +257,15 @@ impl Default for LimitsConfig {
 impl LimitsConfig {
     /// Checks the limits (part of [`Config::validate`]).
     pub fn validate(&self) -> Result<()> {
+        if !(self.max_scans_per_s.is_finite() && self.max_scans_per_s > 0.0) {
+            return Err(Error::invalid(
+                "limits.max_scans_per_s",
+                format!(
+                    "must be a finite number of scans per second > 0, got {}",
+                    self.max_scans_per_s
+                ),
+            ));
+        }
         if !(self.robot_idle_expiry_s.is_finite() && self.robot_idle_expiry_s > 0.0) {
             return Err(Error::invalid(
                 "limits.robot_idle_expiry_s",
@@ -241,6 +355,47 @@ impl FusionConfig {
     }
 }
 
+/// Checkpoints of the fused maps (`crate::service::checkpoint`): written
+/// to `dir` on an interval and at shutdown, reloaded at start.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StateConfig {
+    /// The state directory (created if missing); `None`: no checkpoints
+    /// (the default; the deploy profiles set it).
+    pub dir: Option<PathBuf>,
+    /// Seconds between checkpoints of the maps that changed, in [1, 86400].
+    pub checkpoint_interval_s: f64,
+}
+
+impl Default for StateConfig {
+    fn default() -> Self {
+        Self {
+            dir: None,
+            checkpoint_interval_s: 30.0,
+        }
+    }
+}
+
+impl StateConfig {
+    /// Checks the state section (part of [`Config::validate`]).
+    pub fn validate(&self) -> Result<()> {
+        if self.dir.as_ref().is_some_and(|d| d.as_os_str().is_empty()) {
+            return Err(Error::invalid(
+                "state.dir",
+                "must be a directory path; leave it out to turn checkpoints off",
+            ));
+        }
+        let s = self.checkpoint_interval_s;
+        if !(s.is_finite() && (1.0..=86_400.0).contains(&s)) {
+            return Err(Error::invalid(
+                "state.checkpoint_interval_s",
+                format!("must be a number of seconds in [1, 86400], got {s}"),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// Zenoh.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -268,6 +423,15 @@ pub struct ZenohConfig {
     pub publish_profile: String,
     /// Risk tolerance of the published cost maps.
     pub publish_risk_tolerance: f64,
+    /// A Zenoh json5 (or yaml) config file loaded as the base of the
+    /// session's config, for Zenoh's own security: `transport.link.tls`
+    /// (TLS, mTLS), `transport.auth.usrpwd` (user/password), and
+    /// `access_control`. `mode`, `listen`, `connect` and
+    /// `multicast_scouting` above always replace the file's values (an empty
+    /// `listen` listens nowhere); every other key comes from the file. Paths
+    /// in it (and this one) are relative to the working directory. See
+    /// docs/service.md, "Zenoh security", and deploy/zenoh/.
+    pub config_file: Option<PathBuf>,
 }
 
 impl Default for ZenohConfig {
@@ -284,6 +448,7 @@ impl Default for ZenohConfig {
             ros_default_robot: "robot".into(),
             publish_profile: "spot".into(),
             publish_risk_tolerance: 0.1,
+            config_file: None,
         }
     }
 }
@@ -396,11 +561,32 @@ impl Config {
         if let Some(v) = get("UNREALNET_ZENOH_ROBOTS") {
             self.zenoh.robots = v;
         }
+        if let Some(v) = get("UNREALNET_STATE_DIR") {
+            // empty: checkpoints off
+            self.state.dir = (!v.is_empty()).then(|| v.into());
+        }
+        if let Some(v) = get("UNREALNET_AUTH_ENABLED") {
+            self.auth.enabled = v.parse().map_err(|_| {
+                Error::invalid(
+                    "UNREALNET_AUTH_ENABLED",
+                    format!("`{v}` is not true or false"),
+                )
+            })?;
+        }
+        if let Some(v) = get(crate::api::auth::ENV_TOKENS_FILE) {
+            self.auth.tokens_file = (!v.trim().is_empty()).then(|| PathBuf::from(v.trim()));
+        }
+        self.tls.apply_vars(&get)?;
+        if let Some(v) = get("UNREALNET_ZENOH_CONFIG_FILE") {
+            self.zenoh.config_file = (!v.trim().is_empty()).then(|| PathBuf::from(v.trim()));
+        }
         Ok(())
     }
 
     /// Checks every field; run before anything binds.
     pub fn validate(&self) -> Result<()> {
+        self.auth.validate()?;
+        self.tls.validate()?;
         parse_addr("server.http_addr", &self.server.http_addr)?;
         parse_addr("server.grpc_addr", &self.server.grpc_addr)?;
         if self.server.max_message_bytes < 1024 {
@@ -409,6 +595,7 @@ impl Config {
                 "must be at least 1024",
             ));
         }
+        self.server.validate_limits()?;
         self.model.ort_settings().validate()?;
         if let Some(pin) = &self.model.sha256
             && !(pin.len() == 64 && pin.bytes().all(|b| b.is_ascii_hexdigit()))
@@ -419,6 +606,7 @@ impl Config {
             ));
         }
         self.limits.validate()?;
+        self.state.validate()?;
         self.fusion
             .grid()
             .map_err(|e| Error::invalid("fusion", e.to_string()))?;
@@ -480,6 +668,16 @@ impl Config {
             .map_err(|e| Error::invalid("zenoh.publish_risk_tolerance", e.to_string()))?;
         crate::core::robot_id::check_robot_id(&z.ros_default_robot)
             .map_err(|e| Error::invalid("zenoh.ros_default_robot", e.to_string()))?;
+        if let (true, Some(path)) = (z.enabled, &z.config_file) {
+            if !path.is_file() {
+                return Err(Error::invalid(
+                    "zenoh.config_file",
+                    format!("`{}` is not a readable file", path.display()),
+                ));
+            }
+            // the file parses in Zenoh's own parser, and our fields apply on top
+            crate::api::zenoh::session_config(z)?;
+        }
         Ok(())
     }
 
@@ -585,6 +783,7 @@ mod tests {
             let mut c = Config::default();
             let value = match *var {
                 "UNREALNET_ZENOH_ENABLED" => "false",
+                "UNREALNET_AUTH_ENABLED" | "UNREALNET_TLS_ENABLED" => "true",
                 "UNREALNET_ZENOH_MODE" => "client",
                 "UNREALNET_ZENOH_ROBOTS" => "fleet-*",
                 "UNREALNET_MODEL" => "other.onnx",

@@ -43,6 +43,8 @@ pub async fn start(config: ValidConfig) -> Result<Running> {
 /// Starts the front-ends over an existing service.
 pub async fn start_with(service: Arc<Service>) -> Result<Running> {
     let cfg = service.config().clone();
+    // certificates are read before anything binds
+    let tls = api::tls::acceptor(&cfg.tls)?;
     let http = bind("server.http_addr", &cfg.server.http_addr).await?;
     let grpc = bind("server.grpc_addr", &cfg.server.grpc_addr).await?;
     let (http_addr, grpc_addr) = (
@@ -53,18 +55,27 @@ pub async fn start_with(service: Arc<Service>) -> Result<Running> {
     let until = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
         let _ = rx.wait_for(|s| *s).await;
     };
-    let tasks = vec![
+    let mut tasks = vec![
         tokio::spawn(api::http::serve(
             service.clone(),
             http,
+            tls.clone(),
             until(stop_rx.clone()),
         )),
         tokio::spawn(api::grpc::serve(
             service.clone(),
             grpc,
+            tls,
             until(stop_rx.clone()),
         )),
     ];
+    if let Some(every) = service.checkpoint_interval() {
+        tasks.push(tokio::spawn(crate::service::checkpoint::run_interval(
+            Arc::downgrade(&service),
+            every,
+            until(stop_rx.clone()),
+        )));
+    }
     let zenoh = if cfg.zenoh.enabled {
         let session = api::zenoh::open(&cfg.zenoh).await?;
         Some(api::zenoh::start(service.clone(), session).await?)
@@ -82,12 +93,28 @@ pub async fn start_with(service: Arc<Service>) -> Result<Running> {
 }
 
 impl Running {
-    /// Stops the front-ends and waits for them.
+    /// Stops the front-ends and waits for them: open cost-map streams end
+    /// at once with UNAVAILABLE, the listeners close, in-flight requests
+    /// get `server.shutdown_grace_s` to finish (then their connections are
+    /// dropped), and the Zenoh front-end stops.
     pub async fn shutdown(self) {
+        self.service.begin_shutdown();
         let _ = self.stop.send(true);
         for t in self.tasks {
             let _ = t.await;
         }
         drop(self.zenoh);
+        // the maps as they are now, after the front-ends stopped
+        let svc = self.service.clone();
+        match tokio::task::spawn_blocking(move || svc.checkpoint_all()).await {
+            Ok(Ok(r)) if r.enabled => tracing::info!(
+                written = r.written,
+                failed = r.failed,
+                "fused maps checkpointed at shutdown"
+            ),
+            Ok(Ok(_)) => {}
+            Ok(Err(e)) => tracing::warn!("checkpoint at shutdown failed: {e}"),
+            Err(e) => tracing::warn!("checkpoint at shutdown failed: {e}"),
+        }
     }
 }

@@ -31,6 +31,10 @@ data:
     #     UNREALNET_ZENOH_ENABLED (true|false), UNREALNET_ZENOH_MODE,
     #     UNREALNET_ZENOH_LISTEN, UNREALNET_ZENOH_CONNECT (comma-separated
     #     endpoints; an empty value clears the list), UNREALNET_ZENOH_ROBOTS.
+    #   Secrets (deploy/README.md, "Secrets"): UNREALNET_AUTH_ENABLED,
+    #     UNREALNET_AUTH_TOKENS_FILE, UNREALNET_TLS_ENABLED,
+    #     UNREALNET_TLS_CERT_FILE, UNREALNET_TLS_KEY_FILE,
+    #     UNREALNET_TLS_CLIENT_CA_FILE (an empty path: none).
     #   Flags of `unrealnet serve`: --http-addr, --grpc-addr, --model,
     #     --zenoh-listen, --zenoh-connect (repeatable), --no-zenoh.
     # Not configured here: UNREALNET_ORT_LIB (path of libonnxruntime.so.1.31.1;
@@ -47,6 +51,31 @@ data:
     # Largest accepted request (gRPC message or HTTP body), bytes; at least 1024.
     # 64 MiB fits a ~130k-point cloud with extra fields. Default: 67108864.
     max_message_bytes = 67108864
+    # Open connections per front-end (gRPC and HTTP each); one past it is closed
+    # at once and counted (unrealnet_connections_refused_total). Default: 1024.
+    max_connections = 1024
+    # Open connections per front-end from one peer IP address. Default: 256.
+    max_connections_per_ip = 256
+    # Seconds a client has to send a request's headers (HTTP/1) or its first
+    # bytes before the connection is closed. Default: 10.0.
+    header_timeout_s = 10.0
+    # Seconds a connection may stay without a byte either way before it is
+    # closed; must exceed keepalive_s. Default: 120.0.
+    idle_timeout_s = 120.0
+    # Seconds between HTTP/2 keep-alive pings; a peer that does not answer one
+    # within the same time is dropped. Default: 20.0.
+    keepalive_s = 20.0
+    # Longest a request may run, s; a caller's shorter deadline (grpc-timeout,
+    # HTTP x-request-timeout-ms) wins; past it: DEADLINE_EXCEEDED / 504.
+    # Default: 30.0.
+    request_timeout_s = 30.0
+    # Concurrent HTTP/2 streams (gRPC calls) per connection. Default: 64.
+    max_streams_per_connection = 64
+    # Open cost-map subscriptions (gRPC streams) in all. Default: 256.
+    max_subscriptions = 256
+    # Seconds SIGTERM waits for in-flight requests before exiting anyway
+    # (streams end with a final status at once). Default: 5.0.
+    shutdown_grace_s = 5.0
 
     [model]
     # The ONNX model. An absolute path is used as is; a relative one is looked up
@@ -77,6 +106,10 @@ data:
     # worker, metric series) to a new robot when max_robots are tracked; > 0.
     # Default: 600.
     robot_idle_expiry_s = 600.0
+    # Scans per second accepted from one robot (bursts of as many); more are
+    # refused with RESOURCE_EXHAUSTED and counted
+    # (unrealnet_scans_rate_limited_total). Default: 50.0.
+    max_scans_per_s = 50.0
     # Most cells (cells_per_side squared) of a map sent inline with a
     # traversability query, checked before anything is allocated (500 x 500);
     # at least 1. Default: 250000.
@@ -105,6 +138,19 @@ data:
     # same network misreads a place the same way scan after scan); 0 is the
     # paper's plain filter. Default: 0.5.
     error_correlation = 0.5
+
+    [state]
+    # Fused maps that survive restarts: each robot's map is checkpointed to
+    # <dir>/<robot-id>.unrealnet-map (atomically, SHA-256-checksummed) every
+    # checkpoint_interval_s when it changed, and at shutdown, and reloaded at
+    # start (a corrupt or foreign file is logged, counted in
+    # unrealnet_checkpoints_skipped_total and skipped). A volume: compose's
+    # `unrealnet-state`, the Kubernetes Deployment's `state`. Leave dir out to
+    # turn checkpoints off (the CLI's default); UNREALNET_STATE_DIR overrides it
+    # (empty: off). Default: not set.
+    dir = "/var/lib/unrealnet"
+    # Seconds between checkpoints, 1 to 86400. Default: 30.0.
+    checkpoint_interval_s = 30.0
 
     [zenoh]
     # Open a Zenoh session at all (false: gRPC/HTTP only). Default: true.
@@ -149,6 +195,38 @@ data:
     # largest accepted probability that a cell is untraversable, in (0, 1].
     # Default: 0.1.
     publish_risk_tolerance = 0.1
+
+    [auth]
+    # Bearer tokens with roles on gRPC (`authorization: Bearer <token>`
+    # metadata) and HTTP (`Authorization: Bearer <token>`, or `?access_token=`
+    # for the web view's browser). Roles: robot (ingest for / read the robots its
+    # `robots` globs match), planner (queries and reads, no ingestion), admin.
+    # /healthz, /readyz, /metrics, the web view page and grpc.health.v1 stay
+    # open. Off by default (the default addresses are loopback); on here, where
+    # every port is 0.0.0.0. Default: false.
+    enabled = true
+    # The tokens file: [[tokens]] entries of name, sha256 (hex SHA-256 of the
+    # token; the token itself is stored nowhere), role and robots; made with
+    # `unrealnet token new --name N --role robot --robots 'fleet-a-*'`. A mounted
+    # secret: Kubernetes Secret unrealnet-tokens (k8s/secret.example.yaml),
+    # compose deploy/secrets/tokens.toml. Read once at start. Default: "" (none).
+    tokens_file = "/run/secrets/unrealnet/tokens.toml"
+
+    [tls]
+    # TLS on both gRPC and HTTP (rustls; ALPN h2 and http/1.1): plaintext
+    # connections are refused. Default: false.
+    enabled = true
+    # The server's certificate chain and private key, PEM. Mounted secrets:
+    # Kubernetes Secret unrealnet-tls (`kubectl create secret tls`, or
+    # cert-manager), compose deploy/secrets/tls.crt and tls.key. The certificate
+    # must name the address clients dial (the Service's DNS name, or the host).
+    # Default: "" (none).
+    cert_file = "/run/secrets/unrealnet/tls.crt"
+    key_file = "/run/secrets/unrealnet/tls.key"
+    # CA certificates (PEM) that client certificates must chain to: set it for
+    # mutual TLS (every client, probes included, then needs a certificate).
+    # Default: "" (no client certificates asked for).
+    client_ca_file = ""
 ---
 # The preset robot profiles. The service's presets (`spot`, `aliengo`) are
 # compiled into the binary from these same files; this ConfigMap makes them

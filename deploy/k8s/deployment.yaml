@@ -78,24 +78,31 @@ spec:
               cpu: "2"
               memory: 1Gi
           # The model loads before the sockets bind, so HTTP answering
-          # /readyz means the model is loaded.
+          # /readyz means the model is loaded. HTTPS: the config turns TLS
+          # on, and the kubelet's gRPC probe speaks plaintext only (its
+          # HTTPS probe skips certificate checks; /readyz and /healthz need
+          # no token).
           startupProbe:
             httpGet:
               path: /readyz
               port: http
+              scheme: HTTPS
             periodSeconds: 2
             failureThreshold: 30
             timeoutSeconds: 2
-          # grpc.health.v1, overall server status (service "").
           readinessProbe:
-            grpc:
-              port: 50051
+            httpGet:
+              path: /readyz
+              port: http
+              scheme: HTTPS
             periodSeconds: 5
             timeoutSeconds: 2
             failureThreshold: 2
           livenessProbe:
-            grpc:
-              port: 50051
+            httpGet:
+              path: /healthz
+              port: http
+              scheme: HTTPS
             periodSeconds: 10
             timeoutSeconds: 3
             failureThreshold: 3
@@ -111,7 +118,32 @@ spec:
               readOnly: true
             - name: tmp
               mountPath: /tmp
+            # state.dir: fused-map checkpoints
+            - name: state
+              mountPath: /var/lib/unrealnet
+            # tokens.toml, tls.crt, tls.key (auth.tokens_file, tls.*_file)
+            - name: secrets
+              mountPath: /run/secrets/unrealnet
+              readOnly: true
       volumes:
+        # The tokens (hashes only) and the server certificate: Secrets, not
+        # ConfigMaps (secret.example.yaml; deploy/README.md, "Secrets").
+        - name: secrets
+          projected:
+            defaultMode: 0440
+            sources:
+              - secret:
+                  name: unrealnet-tokens
+                  items:
+                    - key: tokens.toml
+                      path: tokens.toml
+              - secret:
+                  name: unrealnet-tls
+                  items:
+                    - key: tls.crt
+                      path: tls.crt
+                    - key: tls.key
+                      path: tls.key
         - name: config
           projected:
             sources:
@@ -130,3 +162,12 @@ spec:
         - name: tmp
           emptyDir:
             sizeLimit: 64Mi
+        # Fused-map checkpoints (state.dir): an emptyDir survives container
+        # restarts (crash, OOM kill) but not the pod's deletion or
+        # rescheduling. For maps that outlive the pod, replace it with a
+        # PersistentVolumeClaim (ReadWriteOnce, ~2 MiB per robot at the
+        # default grid) and keep replicas: 1, or one claim per replica. The
+        # pod's fsGroup (10001) makes it writable.
+        - name: state
+          emptyDir:
+            sizeLimit: 256Mi

@@ -93,22 +93,29 @@ spec:
               memory: 1Gi
           # A client that cannot reach zenohd at start exits; the pod restarts
           # (CrashLoopBackOff) until the router is up.
+          # HTTPS probes: TLS is on, and the kubelet's gRPC probe speaks
+          # plaintext only (see deployment.yaml).
           startupProbe:
             httpGet:
               path: /readyz
               port: http
+              scheme: HTTPS
             periodSeconds: 2
             failureThreshold: 30
             timeoutSeconds: 2
           readinessProbe:
-            grpc:
-              port: 50051
+            httpGet:
+              path: /readyz
+              port: http
+              scheme: HTTPS
             periodSeconds: 5
             timeoutSeconds: 2
             failureThreshold: 2
           livenessProbe:
-            grpc:
-              port: 50051
+            httpGet:
+              path: /healthz
+              port: http
+              scheme: HTTPS
             periodSeconds: 10
             timeoutSeconds: 3
             failureThreshold: 3
@@ -124,7 +131,29 @@ spec:
               readOnly: true
             - name: tmp
               mountPath: /tmp
+            # state.dir: fused-map checkpoints (see deployment.yaml)
+            - name: state
+              mountPath: /var/lib/unrealnet
+            - name: secrets
+              mountPath: /run/secrets/unrealnet
+              readOnly: true
       volumes:
+        - name: secrets
+          projected:
+            defaultMode: 0440
+            sources:
+              - secret:
+                  name: unrealnet-tokens
+                  items:
+                    - key: tokens.toml
+                      path: tokens.toml
+              - secret:
+                  name: unrealnet-tls
+                  items:
+                    - key: tls.crt
+                      path: tls.crt
+                    - key: tls.key
+                      path: tls.key
         - name: config
           projected:
             sources:
@@ -143,6 +172,11 @@ spec:
         - name: tmp
           emptyDir:
             sizeLimit: 64Mi
+        # Fused-map checkpoints (state.dir); a PersistentVolumeClaim keeps
+        # them across pod deletion (see deployment.yaml).
+        - name: state
+          emptyDir:
+            sizeLimit: 256Mi
 ---
 apiVersion: v1
 kind: Service
@@ -248,22 +282,29 @@ spec:
               memory: 1Gi
           # A client that cannot reach zenohd at start exits; the pod restarts
           # (CrashLoopBackOff) until the router is up.
+          # HTTPS probes: TLS is on, and the kubelet's gRPC probe speaks
+          # plaintext only (see deployment.yaml).
           startupProbe:
             httpGet:
               path: /readyz
               port: http
+              scheme: HTTPS
             periodSeconds: 2
             failureThreshold: 30
             timeoutSeconds: 2
           readinessProbe:
-            grpc:
-              port: 50051
+            httpGet:
+              path: /readyz
+              port: http
+              scheme: HTTPS
             periodSeconds: 5
             timeoutSeconds: 2
             failureThreshold: 2
           livenessProbe:
-            grpc:
-              port: 50051
+            httpGet:
+              path: /healthz
+              port: http
+              scheme: HTTPS
             periodSeconds: 10
             timeoutSeconds: 3
             failureThreshold: 3
@@ -279,7 +320,29 @@ spec:
               readOnly: true
             - name: tmp
               mountPath: /tmp
+            # state.dir: fused-map checkpoints (see deployment.yaml)
+            - name: state
+              mountPath: /var/lib/unrealnet
+            - name: secrets
+              mountPath: /run/secrets/unrealnet
+              readOnly: true
       volumes:
+        - name: secrets
+          projected:
+            defaultMode: 0440
+            sources:
+              - secret:
+                  name: unrealnet-tokens
+                  items:
+                    - key: tokens.toml
+                      path: tokens.toml
+              - secret:
+                  name: unrealnet-tls
+                  items:
+                    - key: tls.crt
+                      path: tls.crt
+                    - key: tls.key
+                      path: tls.key
         - name: config
           projected:
             sources:
@@ -298,6 +361,11 @@ spec:
         - name: tmp
           emptyDir:
             sizeLimit: 64Mi
+        # Fused-map checkpoints (state.dir); a PersistentVolumeClaim keeps
+        # them across pod deletion (see deployment.yaml).
+        - name: state
+          emptyDir:
+            sizeLimit: 256Mi
 ---
 apiVersion: v1
 kind: Service

@@ -5,6 +5,8 @@ namespace: unrealnet
 resources:
   - namespace.yaml
   - configmap.yaml
+  # example tokens (all-zero hashes: nobody gets in until replaced)
+  - secret.example.yaml
   - zenohd.yaml
   - deployment.yaml
   - service.yaml

@@ -1,6 +1,7 @@
 //! The gRPC front-end (tonic): the `unrealnet.v1.Unrealnet` service,
 //! `grpc.health.v1` and server reflection.
 
+use crate::api::auth::Action;
 use crate::api::convert::{self, fused_to_pb, grid_to_pb, prediction_to_pb, trav_to_pb};
 use crate::api::pb::{
     self,
@@ -28,6 +29,25 @@ impl GrpcApi {
         Self { service }
     }
 
+    /// The call's deadline: its `grpc-timeout` or `server.request_timeout_s`.
+    fn deadline<T>(&self, req: &Request<T>) -> Result<crate::core::deadline::Deadline> {
+        crate::api::deadline::of_request(
+            req.metadata().as_ref(),
+            self.service.config().server.request_timeout_s,
+        )
+    }
+
+    /// Authenticates the call's `authorization` metadata (`Bearer <token>`)
+    /// and authorises `action` (`auth::authorize`, the rule HTTP applies
+    /// too); passes everything when auth is off.
+    fn authorize<T>(&self, req: &Request<T>, action: Action<'_>) -> Result<()> {
+        let value = req
+            .metadata()
+            .get("authorization")
+            .map(|v| v.to_str().unwrap_or(""));
+        self.service.auth().check(value, None, action)
+    }
+
     fn done<T>(&self, r: Result<T>) -> std::result::Result<Response<T>, Status> {
         match r {
             Ok(v) => {
@@ -39,6 +59,15 @@ impl GrpcApi {
                 Err(to_status(&e))
             }
         }
+    }
+}
+
+/// What a traversability query reads: a robot's map, or an inline one.
+fn query_action(r: &pb::TraversabilityRequest) -> Action<'_> {
+    use pb::traversability_request::Source;
+    match &r.source {
+        Some(Source::FusedRobot(id) | Source::LatestRobot(id)) => Action::ReadRobot(id),
+        Some(Source::InlineMap(_)) | None => Action::Compute,
     }
 }
 
@@ -58,11 +87,18 @@ impl Unrealnet for GrpcApi {
         &self,
         req: Request<pb::PredictFeaturesRequest>,
     ) -> std::result::Result<Response<pb::PredictFeaturesResponse>, Status> {
+        if let Err(e) = self.authorize(&req, Action::Compute) {
+            return self.done(Err(e));
+        }
+        let deadline = match self.deadline(&req) {
+            Ok(d) => d,
+            Err(e) => return self.done(Err(e)),
+        };
         let r = req.into_inner();
         let svc = self.service.clone();
         let out = blocking(move || {
             let cloud = convert::cloud_from_pb(&svc, r.cloud.as_ref(), r.map_from_sensor.as_ref())?;
-            let pred = svc.predict(&cloud)?;
+            let pred = svc.predict_until(&cloud, &deadline)?;
             let t = Instant::now();
             let mut msg = prediction_to_pb(&pred, &svc.model().metadata().model_version, 0.0);
             let serialize_ms = t.elapsed().as_secs_f64() * 1e3;
@@ -80,10 +116,17 @@ impl Unrealnet for GrpcApi {
         &self,
         req: Request<pb::TraversabilityRequest>,
     ) -> std::result::Result<Response<pb::TraversabilityResponse>, Status> {
+        if let Err(e) = self.authorize(&req, query_action(req.get_ref())) {
+            return self.done(Err(e));
+        }
+        let deadline = match self.deadline(&req) {
+            Ok(d) => d,
+            Err(e) => return self.done(Err(e)),
+        };
         let r = req.into_inner();
         let svc = self.service.clone();
         let out = blocking(move || {
-            let q = convert::query_from_pb(&r, &svc.config().limits)?;
+            let q = convert::query_from_pb(&r, &svc.config().limits)?.with_deadline(deadline);
             Ok(trav_to_pb(&svc.traversability(&q)?))
         })
         .await;
@@ -94,6 +137,9 @@ impl Unrealnet for GrpcApi {
         &self,
         req: Request<pb::GetFusedMapRequest>,
     ) -> std::result::Result<Response<pb::FusedMap>, Status> {
+        if let Err(e) = self.authorize(&req, Action::ReadRobot(&req.get_ref().robot_id)) {
+            return self.done(Err(e));
+        }
         let r = req.into_inner();
         let out = self.service.fused_map(&r.robot_id).map(|s| fused_to_pb(&s));
         self.done(out)
@@ -105,22 +151,38 @@ impl Unrealnet for GrpcApi {
         &self,
         req: Request<pb::SubscribeCostMapsRequest>,
     ) -> std::result::Result<Response<CostMapStream>, Status> {
+        if let Err(e) = self.authorize(&req, Action::ReadRobot(&req.get_ref().robot_id)) {
+            return self.done::<CostMapStream>(Err(e));
+        }
         let r = req.into_inner();
         let setup = (|| -> Result<_> {
             // refuse bad limits, radius or risk now, not in the stream
             let q = convert::subscription_from_pb(&r)?;
             self.service.check_query_on_fused(&q)?;
-            Ok((q, self.service.subscribe(&r.robot_id)?))
+            let slot = self.service.subscription_slot()?;
+            Ok((q, self.service.subscribe(&r.robot_id)?, slot))
         })();
-        let (q, mut rx) = match setup {
+        let (q, mut rx, slot) = match setup {
             Ok(v) => v,
             Err(e) => return self.done::<CostMapStream>(Err(e)),
         };
         let svc = self.service.clone();
+        let stopped = self.service.stopped();
         let stream = async_stream(move |tx| async move {
+            let _slot = slot;
+            tokio::pin!(stopped);
             loop {
-                if rx.changed().await.is_err() {
-                    return;
+                tokio::select! {
+                    r = rx.changed() => if r.is_err() { return },
+                    // the client went away: free the slot now, not at the
+                    // next map update
+                    () = tx.closed() => return,
+                    () = &mut stopped => {
+                        let _ = tx.send(Err(Status::unavailable(
+                            "the server is shutting down; resubscribe to another replica or after restart",
+                        ))).await;
+                        return;
+                    }
                 }
                 let (svc, q) = (svc.clone(), q.clone());
                 let msg = blocking(move || Ok(trav_to_pb(&svc.traversability(&q)?)))
@@ -138,9 +200,13 @@ impl Unrealnet for GrpcApi {
         &self,
         req: Request<pb::RobotCloud>,
     ) -> std::result::Result<Response<pb::IngestCloudResponse>, Status> {
+        if let Err(e) = self.authorize(&req, Action::Ingest(&req.get_ref().robot_id)) {
+            return self.done(Err(e));
+        }
         let r = req.into_inner();
         let svc = self.service.clone();
         let out = async {
+            svc.admit_scan(&r.robot_id, r.sequence)?;
             let cloud = convert::cloud_from_pb(&svc, r.cloud.as_ref(), r.map_from_sensor.as_ref())
                 .inspect_err(|e| svc.record_rejection(&r.robot_id, e))?;
             let rx = svc.ingest(&r.robot_id, cloud)?;
@@ -165,8 +231,11 @@ impl Unrealnet for GrpcApi {
 
     async fn list_robots(
         &self,
-        _req: Request<pb::ListRobotsRequest>,
+        req: Request<pb::ListRobotsRequest>,
     ) -> std::result::Result<Response<pb::ListRobotsResponse>, Status> {
+        if let Err(e) = self.authorize(&req, Action::ListRobots) {
+            return self.done(Err(e));
+        }
         let out = self.service.robots().map(|rs| pb::ListRobotsResponse {
             robots: rs
                 .into_iter()
@@ -180,6 +249,8 @@ impl Unrealnet for GrpcApi {
                     map_from_sensor: Some(convert::pose7_to_pb(r.map_from_sensor)),
                     last_error: r.last_error,
                     idle_s: r.idle_s,
+                    scans_rate_limited: r.scans_rate_limited,
+                    scans_lost_in_transport: r.scans_lost_in_transport,
                 })
                 .collect(),
         });
@@ -188,8 +259,11 @@ impl Unrealnet for GrpcApi {
 
     async fn get_model_info(
         &self,
-        _req: Request<pb::GetModelInfoRequest>,
+        req: Request<pb::GetModelInfoRequest>,
     ) -> std::result::Result<Response<pb::ModelInfo>, Status> {
+        if let Err(e) = self.authorize(&req, Action::ModelInfo) {
+            return self.done(Err(e));
+        }
         let m = self.service.model();
         let meta = m.metadata();
         let info = pb::ModelInfo {
@@ -223,6 +297,7 @@ where
 pub async fn serve(
     service: Arc<Service>,
     listener: tokio::net::TcpListener,
+    tls: crate::api::conn::Tls,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
     let max = service.config().server.max_message_bytes;
@@ -234,20 +309,23 @@ pub async fn serve(
         .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1()?;
+    let settings = crate::api::conn::ConnSettings::new("grpc", &service.config().server);
+    let metrics = service.metrics.clone();
     let api = UnrealnetServer::new(GrpcApi::new(service))
         .max_decoding_message_size(max)
         .max_encoding_message_size(max);
-    tonic::transport::Server::builder()
-        .trace_fn(|req| tracing::info_span!("grpc", path = %req.uri().path()))
-        .add_service(health_service)
+    let app = tonic::service::Routes::new(health_service)
         .add_service(reflection)
         .add_service(api)
-        .serve_with_incoming_shutdown(
-            // TCP_NODELAY: a cost map's last segment must not wait for the
-            // client's delayed ACK (40 ms per answer under load without it)
-            tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true)),
-            shutdown,
-        )
-        .await?;
-    Ok(())
+        .prepare()
+        .into_axum_router()
+        .layer(axum::middleware::from_fn(grpc_span));
+    crate::api::conn::serve(listener, app, tls, settings, metrics, shutdown).await
+}
+
+/// Runs each call inside a `grpc` span naming its method path.
+async fn grpc_span(req: axum::extract::Request, next: axum::middleware::Next) -> axum::response::Response {
+    use tracing::Instrument;
+    let span = tracing::info_span!("grpc", path = %req.uri().path());
+    next.run(req).instrument(span).await
 }

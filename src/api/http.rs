@@ -11,11 +11,12 @@
 //! | `GET /v1/robots/{robot}/map` | the fused map (`?layers=true` for all cells) |
 //! | `GET /v1/robots/{robot}/costmap` | traversability of the fused (or `?source=latest`) map: `profile=spot` or `critical=step:0.3,slope:0.5` (required), `weights=...`, `inscribed_radius_m`, `method`, `risk`, `encoding=probability|nav2|occupancy`, `ros_layout`; defaults are the query model's (`service::query`) |
 //! | `GET /v1/robots/{robot}/layers/{layer}.png` | a picture: a feature name (mean), `{feature}_stddev`, `observed`, `count`, `traversability` or `nav2` (with the costmap parameters) |
-//! | `POST /v1/robots/{robot}/cloud` | ingest a cloud: JSON as for predict, plus `stamp_ns`, or raw float32 with `?fields=` as for predict (no pose: the robot's pose messages are used) |
+//! | `POST /v1/robots/{robot}/cloud` | ingest a cloud: JSON as for predict, plus `stamp_ns`, or raw float32 with `?fields=` as for predict (no pose: the robot's pose messages are used); `?sequence=N` numbers the scan (gaps: `scans_lost_in_transport`) |
 //!
 //! Errors are JSON `{"error": {"code": "invalid_argument", "message": "..."}}`
-//! with 400, 404, 409, 413, 503 or 500.
+//! with 400, 401, 403, 404, 409, 413, 429, 503, 504 or 500.
 
+use crate::api::auth::Action;
 use crate::api::status::{class, http_code, public_message};
 use crate::core::feature_map::{Feature, FeatureMap, LayerSummary};
 use crate::core::traversability::Method;
@@ -26,7 +27,7 @@ use crate::service::query::{Cells, Encoding, Limits, QueryParams, Source, TravQu
 use crate::service::{Service, pose_from_parts, pose7};
 use axum::body::Bytes;
 use axum::extract::{DefaultBodyLimit, Path, Query, State};
-use axum::http::{HeaderMap, header};
+use axum::http::{HeaderMap, HeaderValue, header};
 use axum::response::{Html, IntoResponse, Response};
 use axum::routing::{get, post};
 use axum::{Json, Router};
@@ -84,27 +85,157 @@ pub fn router(service: Arc<Service>) -> Router {
             })
         })
         .layer(DefaultBodyLimit::max(limit))
+        .layer(axum::middleware::from_fn_with_state(
+            service.clone(),
+            require_token,
+        ))
         .layer(axum::middleware::from_fn(request_span))
         .with_state(AppState { service })
 }
 
-/// Serves HTTP on `listener` until `shutdown` resolves.
+/// What a request to `path` does, for [`crate::api::auth::authorize`]:
+/// `None` for the open routes (`/`, `/healthz`, `/readyz`, `/metrics`);
+/// a path with no rule of its own is [`Action::Other`] (admin only), so a
+/// new route is closed until it gets one.
+fn route_action(path: &str) -> Option<Action<'_>> {
+    let mut it = path.split('/');
+    let s: [Option<&str>; 6] = std::array::from_fn(|_| it.next());
+    if it.next().is_some() {
+        return Some(Action::Other);
+    }
+    Some(match s {
+        [Some(""), Some("" | "healthz" | "readyz" | "metrics"), None, ..] => return None,
+        [Some(""), Some("v1"), Some("model"), None, ..] => Action::ModelInfo,
+        [Some(""), Some("v1"), Some("predict"), None, ..] => Action::Compute,
+        [Some(""), Some("v1"), Some("robots"), None, ..] => Action::ListRobots,
+        [Some(""), Some("v1"), Some("robots"), Some(r), Some("cloud"), None] => Action::Ingest(r),
+        [Some(""), Some("v1"), Some("robots"), Some(r), Some("map" | "costmap"), None]
+        | [Some(""), Some("v1"), Some("robots"), Some(r), Some("layers"), Some(_)] => {
+            Action::ReadRobot(r)
+        }
+        _ => Action::Other,
+    })
+}
+
+/// A refused request, counted as the handlers count theirs.
+fn refused(svc: &Service, e: Error) -> Response {
+    svc.metrics.request("http", class(&e));
+    let unauthenticated = matches!(e, Error::Unauthenticated { .. });
+    let mut resp = ApiError(e).into_response();
+    if unauthenticated {
+        resp.headers_mut()
+            .insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+    }
+    resp
+}
+
+/// `%XX` and `+` of a query value decoded (`None`: not UTF-8 or a bad escape).
+fn query_decode(v: &str) -> Option<String> {
+    let b = v.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        match b[i] {
+            b'%' => {
+                let hex = std::str::from_utf8(b.get(i + 1..i + 3)?).ok()?;
+                out.push(u8::from_str_radix(hex, 16).ok()?);
+                i += 3;
+            }
+            b'+' => {
+                out.push(b' ');
+                i += 1;
+            }
+            c => {
+                out.push(c);
+                i += 1;
+            }
+        }
+    }
+    String::from_utf8(out).ok()
+}
+
+/// With `[auth]` on, every route but the open ones needs a token
+/// (`Authorization: Bearer <token>`, or `?access_token=<token>` for the
+/// browser view, removed from the query before the handler sees it), and
+/// the token's role and robots must allow what the route does (the rule
+/// gRPC applies: `auth::authorize`). Checked before the body is read.
+async fn require_token(
+    State(svc): State<Arc<Service>>,
+    mut req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    if !svc.auth().enabled() {
+        return next.run(req).await;
+    }
+    let query = req.uri().query().unwrap_or("");
+    let token_param = query
+        .split('&')
+        .find_map(|kv| kv.strip_prefix("access_token="));
+    let verdict = match route_action(req.uri().path()) {
+        None => return next.run(req).await,
+        Some(action) => {
+            let header = req
+                .headers()
+                .get(header::AUTHORIZATION)
+                .map(|v| v.to_str().unwrap_or(""));
+            let token = match token_param.map(query_decode) {
+                Some(None) => Err(Error::Unauthenticated {
+                    what: "the access_token parameter is not valid percent-encoded UTF-8".into(),
+                }),
+                Some(Some(t)) => Ok(Some(t)),
+                None => Ok(None),
+            };
+            token.and_then(|t| {
+                let robot = match action {
+                    Action::Ingest(r) | Action::ReadRobot(r) => Some(r),
+                    _ => None,
+                };
+                svc.auth().check(header, t.as_deref(), action)?;
+                // robot ids need no escapes: an escaped one could match a
+                // scope that its decoded form does not
+                match robot {
+                    Some(r) if r.contains('%') => Err(Error::invalid(
+                        "robot",
+                        format!("`{r}`: robot ids (A-Z, a-z, 0-9, `_`, `-`) are not percent-encoded"),
+                    )),
+                    _ => Ok(()),
+                }
+            })
+        }
+    };
+    if let Err(e) = verdict {
+        return refused(&svc, e);
+    }
+    if token_param.is_some() {
+        let path = req.uri().path();
+        let rest: Vec<&str> = query
+            .split('&')
+            .filter(|kv| !kv.starts_with("access_token=") && !kv.is_empty())
+            .collect();
+        let pq = if rest.is_empty() {
+            path.to_string()
+        } else {
+            format!("{path}?{}", rest.join("&"))
+        };
+        match pq.parse::<axum::http::Uri>() {
+            Ok(uri) => *req.uri_mut() = uri,
+            Err(e) => return refused(&svc, Error::invalid("uri", e.to_string())),
+        }
+    }
+    next.run(req).await
+}
+
+/// Serves HTTP on `listener` until `shutdown` resolves (connection limits,
+/// timeouts and the shutdown grace of [`crate::api::conn`]).
 pub async fn serve(
     service: Arc<Service>,
     listener: tokio::net::TcpListener,
+    tls: crate::api::conn::Tls,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
-    use axum::serve::ListenerExt;
-    // TCP_NODELAY, as on gRPC: no answer waits for a delayed ACK
-    let listener = listener.tap_io(|tcp| {
-        if let Err(e) = tcp.set_nodelay(true) {
-            tracing::debug!("TCP_NODELAY not set: {e}");
-        }
-    });
-    axum::serve(listener, router(service))
-        .with_graceful_shutdown(shutdown)
-        .await?;
-    Ok(())
+    let settings = crate::api::conn::ConnSettings::new("http", &service.config().server);
+    let metrics = service.metrics.clone();
+    crate::api::conn::serve(listener, router(service), tls, settings, metrics, shutdown).await
 }
 
 /// Runs each request inside an `http` span naming its method and path, so
@@ -113,6 +244,13 @@ async fn request_span(req: axum::extract::Request, next: axum::middleware::Next)
     use tracing::Instrument;
     let span = tracing::info_span!("http", method = %req.method(), path = %req.uri().path());
     next.run(req).instrument(span).await
+}
+
+/// The request's deadline (`x-request-timeout-ms` / `grpc-timeout`, or
+/// `server.request_timeout_s`). Taken when the handler starts, so the time
+/// the body took to arrive does not count.
+fn deadline_of(svc: &Service, headers: &HeaderMap) -> Result<crate::core::deadline::Deadline> {
+    crate::api::deadline::of_request(headers, svc.config().server.request_timeout_s)
 }
 
 fn counted<T>(s: &Service, r: Result<T>) -> ApiResult<T> {
@@ -175,6 +313,9 @@ struct LayersQuery {
     layers: bool,
     #[serde(default)]
     fields: Option<usize>,
+    /// The sender's scan counter (ingest only; 0 or absent: not numbered).
+    #[serde(default)]
+    sequence: u64,
 }
 
 fn parse_cloud(
@@ -281,8 +422,9 @@ async fn predict(
 ) -> ApiResult<Json<Value>> {
     let svc = st.service.clone();
     let r = blocking(move || {
+        let deadline = deadline_of(&svc, &headers)?;
         let cloud = parse_cloud(&svc, &headers, &q, &body)?;
-        let p = svc.predict(&cloud)?;
+        let p = svc.predict_until(&cloud, &deadline)?;
         let mut v = json!({
             "grid": p.map.grid, "observed_cells": p.map.observed_cells(), "points_used": p.points_used,
             "points_outside_grid": p.points_outside_grid, "points_outside_height_range": p.points_outside_height_range,
@@ -308,6 +450,7 @@ async fn ingest(
 ) -> ApiResult<Json<Value>> {
     let svc = st.service.clone();
     let r = async {
+        svc.admit_scan(&robot, q.sequence)?;
         let cloud = parse_cloud(&svc, &headers, &q, &body).inspect_err(|e| svc.record_rejection(&robot, e))?;
         let o = svc.ingest(&robot, cloud)?.await.map_err(|_| Error::internal("ingest", "worker stopped"))??;
         Ok(Json(json!({ "robot_id": robot, "sequence": o.sequence, "cells_updated": o.cells_updated,
@@ -483,10 +626,12 @@ async fn costmap(
     State(st): State<AppState>,
     Path(robot): Path<String>,
     Query(q): Query<HashMap<String, String>>,
+    headers: HeaderMap,
 ) -> ApiResult<Json<Value>> {
     let svc = st.service.clone();
     let r = blocking(move || {
-        let query = query_from_params(&robot, &q)?;
+        let deadline = deadline_of(&svc, &headers)?;
+        let query = query_from_params(&robot, &q)?.with_deadline(deadline);
         Ok(Json(trav_json(&svc.traversability(&query)?)))
     })
     .await;

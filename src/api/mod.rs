@@ -3,10 +3,14 @@
 //! generated protobuf types and [`convert`] the mapping to domain types.
 //! Each maps the domain [`crate::Error`] exactly once ([`status`]).
 
+pub mod auth;
+pub mod conn;
 pub mod convert;
+pub mod deadline;
 pub mod grpc;
 pub mod http;
 pub mod status;
+pub mod tls;
 pub mod zenoh;
 pub mod zenoh_ros;
 

@@ -13,8 +13,12 @@ pub fn class(e: &Error) -> &'static str {
         Error::InvalidArgument { .. } | Error::Format { .. } => "invalid_argument",
         Error::NotFound { .. } => "not_found",
         Error::ResourceExhausted { .. } => "resource_exhausted",
+        Error::RateLimited { .. } => "rate_limited",
         Error::Unavailable { .. } => "unavailable",
         Error::Aborted { .. } => "aborted",
+        Error::Unauthenticated { .. } => "unauthenticated",
+        Error::PermissionDenied { .. } => "permission_denied",
+        Error::DeadlineExceeded { .. } => "deadline_exceeded",
         Error::Io { .. } | Error::Internal { .. } => "internal",
     }
 }
@@ -39,9 +43,14 @@ pub fn to_status(e: &Error) -> tonic::Status {
             tonic::Status::invalid_argument(msg)
         }
         Error::NotFound { .. } => tonic::Status::not_found(msg),
-        Error::ResourceExhausted { .. } => tonic::Status::resource_exhausted(msg),
+        Error::ResourceExhausted { .. } | Error::RateLimited { .. } => {
+            tonic::Status::resource_exhausted(msg)
+        }
         Error::Unavailable { .. } => tonic::Status::unavailable(msg),
         Error::Aborted { .. } => tonic::Status::aborted(msg),
+        Error::Unauthenticated { .. } => tonic::Status::unauthenticated(msg),
+        Error::PermissionDenied { .. } => tonic::Status::permission_denied(msg),
+        Error::DeadlineExceeded { .. } => tonic::Status::deadline_exceeded(msg),
         Error::Io { .. } | Error::Internal { .. } => tonic::Status::internal(msg),
     }
 }
@@ -53,8 +62,12 @@ pub fn http_code(e: &Error) -> axum::http::StatusCode {
         Error::InvalidArgument { .. } | Error::Format { .. } => StatusCode::BAD_REQUEST,
         Error::NotFound { .. } => StatusCode::NOT_FOUND,
         Error::ResourceExhausted { .. } => StatusCode::PAYLOAD_TOO_LARGE,
+        Error::RateLimited { .. } => StatusCode::TOO_MANY_REQUESTS,
         Error::Unavailable { .. } => StatusCode::SERVICE_UNAVAILABLE,
         Error::Aborted { .. } => StatusCode::CONFLICT,
+        Error::Unauthenticated { .. } => StatusCode::UNAUTHORIZED,
+        Error::PermissionDenied { .. } => StatusCode::FORBIDDEN,
+        Error::DeadlineExceeded { .. } => StatusCode::GATEWAY_TIMEOUT,
         Error::Io { .. } | Error::Internal { .. } => StatusCode::INTERNAL_SERVER_ERROR,
     }
 }

@@ -27,9 +27,20 @@ use prost::Message;
 use std::sync::Arc;
 use std::time::Duration;
 
-/// Builds the Zenoh session config from ours.
+/// Builds the Zenoh session config from ours: `zenoh.config_file` (Zenoh's
+/// own json5, for its TLS, user/password auth and access control) or Zenoh's
+/// defaults as the base, then `mode`, `listen`, `connect` and
+/// `multicast_scouting` on top, always (an empty list replaces the file's).
 pub fn session_config(cfg: &ZenohConfig) -> Result<zenoh::Config> {
-    let mut c = zenoh::Config::default();
+    let mut c = match &cfg.config_file {
+        Some(path) => zenoh::Config::from_file(path).map_err(|e| {
+            Error::invalid(
+                "zenoh.config_file",
+                format!("`{}` is not a valid Zenoh config: {e}", path.display()),
+            )
+        })?,
+        None => zenoh::Config::default(),
+    };
     fn bad(what: &'static str) -> impl Fn(Box<dyn std::error::Error + Send + Sync>) -> Error {
         move |e| Error::invalid(format!("zenoh.{what}"), e.to_string())
     }
@@ -84,6 +95,38 @@ impl Drop for ZenohFrontend {
     }
 }
 
+/// Payloads over `server.max_message_bytes`: dropped before they are
+/// copied or decoded, counted (`unrealnet_zenoh_oversize_payloads_total`)
+/// and logged once per key (up to [`OversizeLog::MAX_KEYS`] keys).
+#[derive(Default)]
+pub struct OversizeLog {
+    logged: std::collections::HashSet<String>,
+}
+
+impl OversizeLog {
+    /// Keys remembered for the log-once rule.
+    pub const MAX_KEYS: usize = 1024;
+
+    /// Whether a payload of `len` bytes on `key` is refused.
+    pub fn refuse(&mut self, service: &Service, key: &str, len: usize) -> bool {
+        let max = service.config().server.max_message_bytes;
+        if len <= max {
+            return false;
+        }
+        service.metrics.zenoh_oversize.inc();
+        service.metrics.request("zenoh", "resource_exhausted");
+        if self.logged.len() < Self::MAX_KEYS && self.logged.insert(key.to_string()) {
+            tracing::warn!(
+                key,
+                bytes = len,
+                max,
+                "zenoh payload over server.max_message_bytes dropped (logged once per key)"
+            );
+        }
+        true
+    }
+}
+
 fn ingest_cloud(service: &Arc<Service>, key: &str, payload: &[u8]) -> Result<()> {
     let robot = robot_of_key(key)
         .ok_or_else(|| Error::invalid("key", format!("`{key}` has no robot segment")))?;
@@ -103,10 +146,13 @@ fn ingest_cloud(service: &Arc<Service>, key: &str, payload: &[u8]) -> Result<()>
                 ),
             ));
         }
+        service.admit_scan(robot, msg.sequence)?;
         convert::cloud_from_pb(service, msg.cloud.as_ref(), msg.map_from_sensor.as_ref())
     })();
     match result {
         Ok(cloud) => service.ingest(robot, cloud).map(drop),
+        // counted apart (scans_rate_limited), not as a bad scan
+        Err(e @ Error::RateLimited { .. }) => Err(e),
         Err(e) => {
             service.record_rejection(robot, &e);
             Err(e)
@@ -227,8 +273,12 @@ pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<Zen
         .map_err(zerr)?;
     let svc = service.clone();
     tasks.push(tokio::spawn(async move {
+        let mut oversize = OversizeLog::default();
         while let Ok(sample) = clouds.recv_async().await {
             let key = sample.key_expr().as_str().to_string();
+            if oversize.refuse(&svc, &key, sample.payload().len()) {
+                continue;
+            }
             if let Err(e) = ingest_cloud(&svc, &key, &sample.payload().to_bytes()) {
                 svc.metrics.request("zenoh", class(&e));
                 log_err("cloud", &key, &e);
@@ -242,8 +292,12 @@ pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<Zen
         .map_err(zerr)?;
     let svc = service.clone();
     tasks.push(tokio::spawn(async move {
+        let mut oversize = OversizeLog::default();
         while let Ok(sample) = poses.recv_async().await {
             let key = sample.key_expr().as_str().to_string();
+            if oversize.refuse(&svc, &key, sample.payload().len()) {
+                continue;
+            }
             if let Err(e) = ingest_pose(&svc, &key, &sample.payload().to_bytes()) {
                 svc.metrics.request("zenoh", class(&e));
                 log_err("pose", &key, &e);

@@ -62,18 +62,13 @@ pub fn handle(
     if !robot_served(&cfg.robots_key_expr(), &robot) {
         return Ok(None);
     }
+    let mut removed = 0;
     let result = match kind {
-        TopicKind::Cloud => pointcloud2::decode(payload).and_then(|msg| {
-            let removed = msg.nonfinite;
+        TopicKind::Cloud => service.admit_scan(&robot, 0).and_then(|()| {
+            let msg = pointcloud2::decode(payload)?;
+            removed = msg.nonfinite;
             let mut cloud = msg.cloud;
             cloud.remove_nonfinite();
-            if removed > 0 {
-                service
-                    .metrics
-                    .ros_nonfinite_removed
-                    .get_or_create(&crate::service::metrics::robot(&robot))
-                    .inc_by(removed as u64);
-            }
             if cloud.xyz.is_empty() {
                 return Err(Error::invalid(
                     "PointCloud2.data",
@@ -89,10 +84,22 @@ pub fn handle(
         TopicKind::Pose => odometry::decode_pose_stamped(payload)
             .and_then(|p| service.record_pose(&robot, p.stamp_ns, p.map_from_body)),
     };
-    if let Err(e) = &result {
-        service.record_rejection(&robot, e);
+    match &result {
+        // counted apart (scans_rate_limited), not as a bad scan
+        Err(Error::RateLimited { .. }) => {}
+        Err(e) => service.record_rejection(&robot, e),
+        Ok(()) => {}
     }
-    result.map(|_| Some(robot))
+    // per-robot series only for admitted robots (a flood of namespaces
+    // refused by limits.max_robots creates none)
+    if removed > 0 && service.robot(&robot).is_ok() {
+        service
+            .metrics
+            .ros_nonfinite_removed
+            .get_or_create(&crate::service::metrics::robot(&robot))
+            .inc_by(removed as u64);
+    }
+    result.map(|()| Some(robot))
 }
 
 /// Starts the ROS subscribers.

@@ -94,6 +94,7 @@ async fn run_robot(
                 frame_id: "sim_lidar".into(),
             }),
             map_from_sensor: Some(pose_to_pb(&pose)),
+            sequence: published.load(std::sync::atomic::Ordering::Relaxed) + 1,
         };
         session
             .put(

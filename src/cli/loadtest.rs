@@ -8,6 +8,7 @@
 //! 127.0.0.1 on ephemeral ports); `--connect` + `--grpc` aim at a running one.
 
 use crate::api::pb;
+use crate::cli::hostile_load;
 use crate::cli::serve::{ServeArgs, config_from};
 use crate::config::ZenohConfig;
 use crate::error::{Error, Result};
@@ -87,6 +88,33 @@ pub struct LoadtestArgs {
     /// In-process service: threads per session (config `model.intra_threads`).
     #[arg(long)]
     pub intra_threads: Option<usize>,
+    /// Mix in hostile traffic (garbage, a flood of robot ids, slow and idle
+    /// connections) and keep a cost-map stream open on `load-0`; see
+    /// `cli::hostile_load`.
+    #[arg(long)]
+    pub hostile: bool,
+    /// Keep a `SubscribeCostMaps` stream open on `load-0` (on with --hostile).
+    #[arg(long)]
+    pub stream: bool,
+    /// With --hostile: slow and idle TCP connections held open, 0 to 1000.
+    #[arg(long, default_value_t = 50, requires = "hostile")]
+    pub slow_connections: usize,
+    /// With --hostile: new robot ids per second (one tiny scan each), 0 to 200.
+    #[arg(long, default_value_t = 20.0, requires = "hostile")]
+    pub flood_per_s: f64,
+    /// With --hostile: garbage payloads per second on junk robots' keys, 0 to 100.
+    #[arg(long, default_value_t = 5.0, requires = "hostile")]
+    pub garbage_hz: f64,
+    /// Seconds between two samples (RSS, threads, fds, counters, latency), 1 to 600.
+    #[arg(long, default_value_t = 10.0)]
+    pub sample_s: f64,
+    /// HTTP address (host:port) of the service at --connect: slow
+    /// connections and /metrics of --hostile.
+    #[arg(long, requires = "connect")]
+    pub http: Option<String>,
+    /// Process id of the service at --connect, for its RSS, threads and fds.
+    #[arg(long, requires = "connect")]
+    pub server_pid: Option<u32>,
 }
 
 impl LoadtestArgs {
@@ -110,7 +138,7 @@ impl LoadtestArgs {
                 ));
             }
         }
-        Ok(())
+        crate::cli::hostile_load::validate(self)
     }
 }
 
@@ -215,6 +243,12 @@ pub struct Report {
     pub costmap: CostMapReport,
     /// Server memory.
     pub rss: RssReport,
+    /// Seconds between two samples.
+    pub sample_s: f64,
+    /// Every `sample_s` s (and the last, partial interval).
+    pub samples: Vec<hostile_load::Sample>,
+    /// The hostile traffic and the stream (with --hostile or --stream).
+    pub hostile: Option<hostile_load::HostileReport>,
 }
 
 /// Where the load goes; holds the in-process server when there is one.
@@ -222,6 +256,7 @@ struct Target {
     server: Option<Running>,
     zenoh: String,
     grpc: String,
+    http: Option<String>,
 }
 
 /// The service's fused, dropped and rejected counts per robot.
@@ -253,6 +288,28 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
     let sessions = robot_sessions(&target.zenoh, ids.len()).await?;
     let payload = Arc::new(points_payload(&points));
     let mut rss_samples = Vec::new();
+    let targets = hostile_load::Targets {
+        zenoh: target.zenoh.clone(),
+        grpc: target.grpc.clone(),
+        http: target.http.clone(),
+    };
+    let hostile = if a.hostile || a.stream {
+        Some(hostile_load::Hostile::start(a, &targets, &ids[0]).await?)
+    } else {
+        None
+    };
+    let server_proc = match (&target.server, a.server_pid) {
+        (Some(_), _) => Some(hostile_load::ServerProc::this()),
+        (None, pid) => pid.map(hostile_load::ServerProc::pid),
+    };
+    let mut sampler = hostile_load::Sampler::new(
+        client.clone(),
+        &ids,
+        server_proc,
+        a.sample_s,
+        hostile.as_ref().map(|h| h.counters()),
+    )
+    .await;
     let (published, costmap) = drive(
         a,
         &ids,
@@ -260,14 +317,22 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
         payload,
         client.clone(),
         &mut rss_samples,
+        &mut sampler,
     )
     .await?;
+    let mut hostile = match hostile {
+        Some(h) => Some(h.stop().await),
+        None => None,
+    };
     if target.server.is_none() {
         // this process's memory says nothing about a remote server
         rss_samples.clear();
     }
     let done = drain(&mut client, &baseline, &ids, &published).await?;
     let rss_end = target.server.as_ref().and_then(|_| vm_rss_mib());
+    if let (Some(h), Some(http)) = (hostile.as_mut().filter(|h| h.config.hostile), &target.http) {
+        h.metrics_end = hostile_load::metrics_end(http, &ids).await.ok();
+    }
     for s in sessions {
         let _ = s.close().await;
     }
@@ -293,6 +358,9 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
         per_robot,
         costmap,
         rss: rss_report(rss_start, rss_samples, rss_end),
+        sample_s: a.sample_s,
+        samples: sampler.samples,
+        hostile,
     })
 }
 
@@ -308,6 +376,7 @@ async fn target(a: &LoadtestArgs) -> Result<Target> {
             server: None,
             zenoh: zenoh.clone(),
             grpc,
+            http: a.http.clone(),
         });
     }
     let port = std::net::TcpListener::bind("127.0.0.1:0")
@@ -333,6 +402,7 @@ async fn target(a: &LoadtestArgs) -> Result<Target> {
     let server = crate::server::start(config.into_valid()?).await?;
     Ok(Target {
         grpc: format!("http://{}", server.grpc_addr),
+        http: Some(server.http_addr.to_string()),
         server: Some(server),
         zenoh,
     })
@@ -347,6 +417,7 @@ async fn drive(
     payload: Arc<Vec<u8>>,
     client: Client,
     rss: &mut Vec<[f64; 2]>,
+    sampler: &mut hostile_load::Sampler,
 ) -> Result<(Vec<u64>, CostMapReport)> {
     let until = Instant::now() + Duration::from_secs_f64(a.duration);
     let counts: Vec<Arc<AtomicU64>> = ids.iter().map(|_| Arc::default()).collect();
@@ -367,7 +438,14 @@ async fn drive(
         robots.push(tokio::spawn(robot.run(a.hz, until)));
     }
     let ok = Arc::new(AtomicU64::new(0));
-    let planner = tokio::spawn(plan(client, ids.to_vec(), a.planner_hz, until, ok.clone()));
+    let planner = tokio::spawn(plan(
+        client,
+        ids.to_vec(),
+        a.planner_hz,
+        until,
+        ok.clone(),
+        sampler.latencies(),
+    ));
     let (bar, start) = (progress_bar(a), Instant::now());
     let warm_s = WARM_UP_S.min(a.duration / 3.0);
     let mut next_sample = warm_s;
@@ -384,12 +462,16 @@ async fn drive(
                 next_sample + 10.0
             };
         }
+        sampler.tick(t.min(a.duration)).await;
         let published: u64 = counts.iter().map(|c| c.load(Ordering::Relaxed)).sum();
         let ok = ok.load(Ordering::Relaxed);
         bar.set_position(start.elapsed().as_secs());
         bar.set_message(format!("{published} scans published, {ok} cost maps"));
     }
     bar.finish_and_clear();
+    sampler
+        .finish(start.elapsed().as_secs_f64().min(a.duration))
+        .await;
     for r in robots {
         r.await
             .map_err(|e| Error::internal("loadtest robot", e))??;
@@ -476,6 +558,7 @@ impl SimRobot {
         let cloud_key = format!("{KEY_PREFIX}/robots/{}/cloud", self.id);
         let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / hz));
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut sequence = 0;
         loop {
             tick.tick().await;
             if Instant::now() >= until {
@@ -490,7 +573,8 @@ impl SimRobot {
                 map_from_sensor: Some(pose),
             };
             self.put(&pose_key, pose_msg.encode_to_vec()).await?;
-            let scan = scan_payload(&self.payload, &self.id, stamp_ns, pose);
+            sequence += 1;
+            let scan = scan_payload(&self.payload, &self.id, stamp_ns, pose, sequence);
             self.put(&cloud_key, scan).await?;
             self.published.fetch_add(1, Ordering::Relaxed);
         }
@@ -521,7 +605,13 @@ pub fn points_payload(points: &[[f32; 3]]) -> Vec<u8> {
 /// stamp and pose. Protobuf merges concatenated messages (the `cloud`
 /// fields are merged field by field), so the points are copied, not
 /// re-encoded.
-pub fn scan_payload(points: &[u8], robot_id: &str, stamp_ns: u64, pose: pb::Pose) -> Vec<u8> {
+pub fn scan_payload(
+    points: &[u8],
+    robot_id: &str,
+    stamp_ns: u64,
+    pose: pb::Pose,
+    sequence: u64,
+) -> Vec<u8> {
     let rest = pb::RobotCloud {
         robot_id: robot_id.into(),
         cloud: Some(pb::PointCloud {
@@ -530,6 +620,7 @@ pub fn scan_payload(points: &[u8], robot_id: &str, stamp_ns: u64, pose: pb::Pose
             frame_id: "load_lidar".into(),
         }),
         map_from_sensor: Some(pose),
+        sequence,
     };
     let mut bytes = Vec::with_capacity(points.len() + rest.encoded_len());
     bytes.extend_from_slice(points);
@@ -561,6 +652,7 @@ async fn plan(
     hz: f64,
     until: Instant,
     ok: Arc<AtomicU64>,
+    window: Arc<std::sync::Mutex<Vec<f64>>>,
 ) -> CostMapReport {
     let mut r = CostMapReport::default();
     let period = Duration::from_secs_f64(1.0 / (hz * robots.len() as f64));
@@ -578,7 +670,11 @@ async fn plan(
             .await
         {
             Ok(_) => {
-                r.samples_ms.push(crate::cli::ms_since(t));
+                let ms = crate::cli::ms_since(t);
+                if let Ok(mut w) = window.lock() {
+                    w.push(ms);
+                }
+                r.samples_ms.push(ms);
                 ok.fetch_add(1, Ordering::Relaxed);
             }
             Err(e) if e.code() == tonic::Code::NotFound => r.not_found += 1,
@@ -776,6 +872,11 @@ fn print_report(r: &Report) {
         or_na(r.rss.growth_after_warm_up_pct, "%"),
         or_na(r.rss.growth_pct, "%")
     );
+    println!("every {} s:", r.sample_s);
+    hostile_load::print_samples(&r.samples);
+    if let Some(h) = &r.hostile {
+        hostile_load::print_hostile(h);
+    }
 }
 
 #[cfg(test)]
@@ -785,7 +886,7 @@ mod tests {
     #[test]
     fn a_scan_payload_decodes_as_one_robot_cloud() {
         let points = [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]];
-        let bytes = scan_payload(&points_payload(&points), "load-3", 42, path_pose(3, 1.0));
+        let bytes = scan_payload(&points_payload(&points), "load-3", 42, path_pose(3, 1.0), 7);
         let msg = pb::RobotCloud::decode(bytes.as_slice()).unwrap();
         assert_eq!(msg.robot_id, "load-3");
         let cloud = msg.cloud.unwrap();

@@ -6,11 +6,13 @@ pub mod config;
 pub mod datagen;
 pub mod demo;
 pub mod features;
+pub mod hostile_load;
 pub mod loadtest;
 pub mod pillarize;
 pub mod predict;
 pub mod query;
 pub mod serve;
+pub mod token;
 pub mod traversability;
 
 use clap::{Parser, Subcommand};
@@ -49,6 +51,8 @@ pub enum Command {
     Config(config::ConfigArgs),
     /// Load a service with a simulated fleet (Zenoh) and a planner (gRPC); report what it kept up with.
     Loadtest(loadtest::LoadtestArgs),
+    /// Make a bearer token and its tokens-file entry, or hash one (`[auth]`).
+    Token(token::TokenArgs),
 }
 
 /// Runs a parsed command line.
@@ -65,6 +69,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Query(a) => query::run(&a),
         Command::Config(a) => config::run(&a),
         Command::Loadtest(a) => loadtest::run(&a),
+        Command::Token(a) => token::run(&a),
     }
 }
 

@@ -69,7 +69,7 @@ pub fn config_from(a: &ServeArgs) -> crate::Result<Config> {
 pub fn run(a: &ServeArgs) -> anyhow::Result<()> {
     let config = build_config(a)?;
     let rt = tokio::runtime::Runtime::new()?;
-    rt.block_on(async move {
+    let served = rt.block_on(async move {
         let running = crate::server::start(config).await?;
         let m = running.service.model().metadata();
         tracing::info!(
@@ -82,10 +82,16 @@ pub fn run(a: &ServeArgs) -> anyhow::Result<()> {
             running.http_addr
         );
         shutdown_signal().await;
-        tracing::info!("shutting down");
+        let grace_s = running.service.config().server.shutdown_grace_s;
+        tracing::info!(grace_s, "shutting down");
         running.shutdown().await;
-        Ok(())
-    })
+        tracing::info!("stopped");
+        anyhow::Ok(())
+    });
+    // work still running after the grace period (a scan in the model, a
+    // query past its deadline check) is not waited for
+    rt.shutdown_timeout(std::time::Duration::from_millis(500));
+    served
 }
 
 /// Resolves on Ctrl-C (SIGINT) or SIGTERM (containers, systemd).

@@ -30,6 +30,31 @@ pub struct RequestLabel {
     pub outcome: String,
 }
 
+/// A connection event per front-end.
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct ConnLabel {
+    /// grpc or http.
+    pub frontend: String,
+    /// Why it was closed or refused: `limit`, `limit_per_ip`, `idle`,
+    /// `first_byte_timeout`, `header_timeout`, `tls_handshake`.
+    pub reason: String,
+}
+
+/// A front-end.
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct FrontendLabel {
+    /// grpc or http.
+    pub frontend: String,
+}
+
+/// Why a checkpoint file was skipped at start.
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct ReasonLabel {
+    /// `truncated`, `checksum`, `corrupt`, `version`, `grid`, `too_large`,
+    /// `robot_id`, `max_robots`, `io` (`service::checkpoint::Skip`).
+    pub reason: String,
+}
+
 /// All metrics.
 pub struct Metrics {
     registry: Registry,
@@ -47,6 +72,28 @@ pub struct Metrics {
     pub requests: Family<RequestLabel, Counter>,
     /// NaN/Inf points removed from ROS PointCloud2 messages (no-return pixels).
     pub ros_nonfinite_removed: Family<RobotLabel, Counter>,
+    /// Fused-map checkpoints written (`state.dir`).
+    pub checkpoints_written: Counter,
+    /// Checkpoint writes that failed (retried at the next interval).
+    pub checkpoint_write_failures: Counter,
+    /// Robots restored from checkpoints at start.
+    pub checkpoints_restored: Counter,
+    /// Checkpoint files skipped at start, by reason.
+    pub checkpoints_skipped: Family<ReasonLabel, Counter>,
+    /// Wall time of the latest checkpoint run, s.
+    pub checkpoint_seconds: Gauge<f64, std::sync::atomic::AtomicU64>,
+    /// Open connections per front-end.
+    pub connections_open: Family<FrontendLabel, Gauge>,
+    /// Connections refused at accept or closed by the server, by reason.
+    pub connections_closed: Family<ConnLabel, Counter>,
+    /// Requests whose deadline passed, by the stage that stopped.
+    pub deadline_exceeded: Family<StageLabel, Counter>,
+    /// Scans refused by a robot's rate limit (admitted robots only).
+    pub rate_limited: Family<RobotLabel, Counter>,
+    /// Scans a robot sent that never arrived (gaps in its sequence numbers).
+    pub scans_lost_in_transport: Family<RobotLabel, Counter>,
+    /// Zenoh payloads over `server.max_message_bytes`, dropped unread.
+    pub zenoh_oversize: Counter,
 }
 
 impl std::fmt::Debug for Metrics {
@@ -70,6 +117,72 @@ impl Default for Metrics {
         let queue_depth = Family::<RobotLabel, Gauge>::default();
         let requests = Family::<RequestLabel, Counter>::default();
         let ros_nonfinite_removed = Family::<RobotLabel, Counter>::default();
+        let checkpoints_written = Counter::default();
+        let checkpoint_write_failures = Counter::default();
+        let checkpoints_restored = Counter::default();
+        let checkpoints_skipped = Family::<ReasonLabel, Counter>::default();
+        let checkpoint_seconds = Gauge::<f64, std::sync::atomic::AtomicU64>::default();
+        registry.register(
+            "checkpoints_written",
+            "Fused-map checkpoints written to state.dir",
+            checkpoints_written.clone(),
+        );
+        registry.register(
+            "checkpoint_write_failures",
+            "Fused-map checkpoint writes that failed",
+            checkpoint_write_failures.clone(),
+        );
+        registry.register(
+            "checkpoints_restored",
+            "Robots restored from checkpoints at start",
+            checkpoints_restored.clone(),
+        );
+        registry.register(
+            "checkpoints_skipped",
+            "Checkpoint files skipped at start (corrupt, truncated, other version or grid, ...)",
+            checkpoints_skipped.clone(),
+        );
+        registry.register(
+            "checkpoint_duration_seconds",
+            "Wall time of the latest checkpoint run",
+            checkpoint_seconds.clone(),
+        );
+        let connections_open = Family::<FrontendLabel, Gauge>::default();
+        let connections_closed = Family::<ConnLabel, Counter>::default();
+        let deadline_exceeded = Family::<StageLabel, Counter>::default();
+        let rate_limited = Family::<RobotLabel, Counter>::default();
+        let scans_lost_in_transport = Family::<RobotLabel, Counter>::default();
+        let zenoh_oversize = Counter::default();
+        registry.register(
+            "connections_open",
+            "Open connections per front-end",
+            connections_open.clone(),
+        );
+        registry.register(
+            "connections_closed",
+            "Connections refused or closed by the server, by reason",
+            connections_closed.clone(),
+        );
+        registry.register(
+            "deadline_exceeded",
+            "Requests stopped at their deadline, by stage",
+            deadline_exceeded.clone(),
+        );
+        registry.register(
+            "scans_rate_limited",
+            "Scans refused by a robot's rate limit",
+            rate_limited.clone(),
+        );
+        registry.register(
+            "scans_lost_in_transport",
+            "Scans missing from a robot's sequence numbers",
+            scans_lost_in_transport.clone(),
+        );
+        registry.register(
+            "zenoh_oversize_payloads",
+            "Zenoh payloads over server.max_message_bytes, dropped",
+            zenoh_oversize.clone(),
+        );
         registry.register(
             "stage_seconds",
             "Wall time of each pipeline stage",
@@ -114,6 +227,17 @@ impl Default for Metrics {
             queue_depth,
             requests,
             ros_nonfinite_removed,
+            checkpoints_written,
+            checkpoint_write_failures,
+            checkpoints_restored,
+            checkpoints_skipped,
+            checkpoint_seconds,
+            connections_open,
+            connections_closed,
+            deadline_exceeded,
+            rate_limited,
+            scans_lost_in_transport,
+            zenoh_oversize,
         }
     }
 }
@@ -129,6 +253,8 @@ impl Metrics {
         self.scans_rejected.remove(&label);
         self.queue_depth.remove(&label);
         self.ros_nonfinite_removed.remove(&label);
+        self.rate_limited.remove(&label);
+        self.scans_lost_in_transport.remove(&label);
     }
 
     /// Records `ms` for `stage`.
@@ -148,6 +274,25 @@ impl Metrics {
                 outcome: outcome.into(),
             })
             .inc();
+    }
+
+    /// Counts a connection refused or closed by the server.
+    pub fn connection_closed(&self, frontend: &str, reason: &str) {
+        self.connections_closed
+            .get_or_create(&ConnLabel {
+                frontend: frontend.into(),
+                reason: reason.into(),
+            })
+            .inc();
+    }
+
+    /// The open-connection gauge of `frontend`.
+    pub fn connections(&self, frontend: &str) -> Gauge {
+        self.connections_open
+            .get_or_create(&FrontendLabel {
+                frontend: frontend.into(),
+            })
+            .clone()
     }
 
     /// The text exposition format.

@@ -9,7 +9,9 @@
 //! Blocking work (inference, fusion, traversability) runs on tokio's blocking
 //! pool; the front-ends stay responsive.
 
+pub mod checkpoint;
 pub mod cloud;
+pub mod intake;
 pub mod metrics;
 pub mod query;
 pub mod robot;
@@ -59,6 +61,11 @@ pub struct RobotStatus {
     /// Time since the robot last sent a scan or a pose, s (its slot may be
     /// given to a new robot after `limits.robot_idle_expiry_s`).
     pub idle_s: f64,
+    /// Scans refused by the robot's rate limit (`limits.max_scans_per_s`).
+    pub scans_rate_limited: u64,
+    /// Scans the robot numbered but that never arrived (gaps in
+    /// `RobotCloud.sequence`).
+    pub scans_lost_in_transport: u64,
 }
 
 /// Pose as `[x, y, z, qx, qy, qz, qw]`.
@@ -78,21 +85,66 @@ pub struct Service {
     /// Announces each robot's id when it is first admitted.
     new_robots: tokio::sync::broadcast::Sender<String>,
     /// Metrics of every front-end and pipeline.
-    pub metrics: Metrics,
+    pub metrics: Arc<Metrics>,
+    /// Checkpoints of the fused maps (`state.dir`; `None`: off).
+    checkpointer: Option<checkpoint::Checkpointer>,
+    /// Set once shutdown begins (open streams end on it).
+    stopping: tokio::sync::watch::Sender<bool>,
+    /// Open cost-map subscriptions (`server.max_subscriptions`).
+    subscriptions: Arc<tokio::sync::Semaphore>,
+    /// The gRPC and HTTP front-ends' tokens (`[auth]`), loaded once here.
+    auth: crate::api::auth::Gate,
 }
 
 impl Service {
     /// A service over a loaded model.
     pub fn new(model: Arc<Model>, config: ValidConfig) -> Result<Arc<Self>> {
         let fused_grid = config.fusion.grid()?;
-        Ok(Arc::new(Service {
+        let max_subscriptions = config.server.max_subscriptions;
+        let auth = crate::api::auth::Gate::from_config(&config.auth)?;
+        let checkpointer = match &config.state.dir {
+            Some(dir) => {
+                if tokio::runtime::Handle::try_current().is_err() {
+                    return Err(Error::internal(
+                        "checkpoint restore",
+                        "state.dir is set but the service was built outside a tokio runtime",
+                    ));
+                }
+                Some(checkpoint::Checkpointer::new(dir)?)
+            }
+            None => None,
+        };
+        let svc = Arc::new(Service {
             model,
             config,
             fused_grid,
             robots: RwLock::new(BTreeMap::new()),
             new_robots: tokio::sync::broadcast::channel(NEW_ROBOTS_CHANNEL).0,
-            metrics: Metrics::default(),
-        }))
+            metrics: Arc::new(Metrics::default()),
+            stopping: tokio::sync::watch::channel(false).0,
+            subscriptions: Arc::new(tokio::sync::Semaphore::new(max_subscriptions)),
+            auth,
+            checkpointer,
+        });
+        checkpoint::restore(&svc)?;
+        Ok(svc)
+    }
+
+    /// Writes the checkpoint of every robot whose fused map changed since
+    /// its last one into `state.dir` (atomically, checksummed; see
+    /// [`checkpoint`]); a no-op reporting `enabled: false` when `state.dir`
+    /// is unset. Blocking (file I/O): call it from a blocking thread. A
+    /// robot whose write fails is logged and counted, and the others are
+    /// still written.
+    pub fn checkpoint_all(&self) -> Result<checkpoint::CheckpointReport> {
+        checkpoint::checkpoint_all(self)
+    }
+
+    /// The checkpoint interval, when checkpoints are on.
+    pub fn checkpoint_interval(&self) -> Option<std::time::Duration> {
+        self.checkpointer.as_ref().map(|_| {
+            std::time::Duration::from_secs_f64(self.config.state.checkpoint_interval_s)
+        })
     }
 
     /// Loads the configured model and builds the service.
@@ -114,6 +166,11 @@ impl Service {
     /// The configuration.
     pub fn config(&self) -> &crate::config::Config {
         &self.config
+    }
+
+    /// The token table the gRPC and HTTP front-ends check calls against.
+    pub fn auth(&self) -> &crate::api::auth::Gate {
+        &self.auth
     }
 
     /// The grid of every robot's fused map (its centre follows the robot).
@@ -155,6 +212,31 @@ impl Service {
     /// Blocking.
     pub fn predict(&self, cloud: &ValidatedCloud) -> Result<Prediction> {
         self.predict_at(cloud.points(), cloud.map_from_sensor())
+    }
+
+    /// [`Service::predict`] that is not started once `deadline` has passed
+    /// (e.g. while the request waited for a worker thread).
+    pub fn predict_until(
+        &self,
+        cloud: &ValidatedCloud,
+        deadline: &crate::core::deadline::Deadline,
+    ) -> Result<Prediction> {
+        self.count_deadline("predict", deadline.check("the prediction"))?;
+        self.predict(cloud)
+    }
+
+    /// Counts a [`Error::DeadlineExceeded`] of `stage` in
+    /// `unrealnet_deadline_exceeded_total` and passes the result on.
+    fn count_deadline<T>(&self, stage: &str, r: Result<T>) -> Result<T> {
+        if let Err(Error::DeadlineExceeded { .. }) = &r {
+            self.metrics
+                .deadline_exceeded
+                .get_or_create(&metrics::StageLabel {
+                    stage: stage.into(),
+                })
+                .inc();
+        }
+        r
     }
 
     /// [`Service::predict`] with the pose given apart (the pipeline's pose,
@@ -246,6 +328,10 @@ impl Service {
         let mut map = FusedMap::new(self.fused_grid)?;
         map.set_error_correlation(self.config.fusion.error_correlation)?;
         let robot = Arc::new(Robot::new(id, map));
+        robot.set_intake(intake::Intake::new(
+            self.config.limits.max_scans_per_s,
+            self.config.limits.max_scans_per_s.max(1.0),
+        ));
         robots.insert(id.to_string(), robot.clone());
         drop(robots);
         // no receiver (no Zenoh front-end) is fine
@@ -268,6 +354,9 @@ impl Service {
             if let Some(r) = robots.remove(&id) {
                 r.close();
                 self.metrics.forget_robot(&id);
+                if let Some(cp) = &self.checkpointer {
+                    cp.forget(&id);
+                }
                 tracing::info!(robot = %id, "robot slot expired (idle)");
             }
         }
@@ -332,6 +421,42 @@ impl Service {
             .get_or_create(&metrics::robot(robot_id))
             .set(robot.queued() as i64);
         Ok(rx)
+    }
+
+    /// Admits one scan message of `robot_id` before any work is spent on it:
+    /// refused with [`Error::RateLimited`] (and counted) past the robot's
+    /// `limits.max_scans_per_s`. `sequence` (the sender's counter, 0 = none)
+    /// makes gaps visible as `scans_lost_in_transport`. Robots not yet
+    /// admitted pass (admission itself is bounded by `limits.max_robots`).
+    pub fn admit_scan(&self, robot_id: &str, sequence: u64) -> Result<()> {
+        let Ok(robot) = self.robot(robot_id) else {
+            return Ok(());
+        };
+        let mut intake = robot.intake();
+        // a refused scan still arrived: it is no gap
+        let lost = intake.gaps.note(sequence);
+        if lost > 0 {
+            self.metrics
+                .scans_lost_in_transport
+                .get_or_create(&metrics::robot(robot_id))
+                .inc_by(lost);
+        }
+        if !intake.bucket.take_at(Instant::now()) {
+            intake.rate_limited += 1;
+            drop(intake);
+            self.metrics
+                .rate_limited
+                .get_or_create(&metrics::robot(robot_id))
+                .inc();
+            return Err(Error::RateLimited {
+                what: format!(
+                    "robot `{robot_id}` sends more than {} scans/s (limits.max_scans_per_s); this scan was refused",
+                    self.config.limits.max_scans_per_s
+                ),
+            });
+        }
+        drop(intake);
+        Ok(())
     }
 
     /// Records a robot's pose message.
@@ -449,6 +574,10 @@ impl Service {
         robots
             .iter()
             .map(|r| {
+                let (scans_rate_limited, scans_lost_in_transport) = {
+                    let i = r.intake();
+                    (i.rate_limited, i.gaps.lost)
+                };
                 let s = r.lock()?;
                 Ok(RobotStatus {
                     robot_id: r.id.clone(),
@@ -462,6 +591,8 @@ impl Service {
                     last_error: s.last_error.clone(),
                     last_pipeline_ms: s.last_pipeline_ms,
                     idle_s: r.idle_for().as_secs_f64(),
+                    scans_rate_limited,
+                    scans_lost_in_transport,
                 })
             })
             .collect()
@@ -475,7 +606,13 @@ impl Service {
 
     /// Answers a traversability query (blocking: runs the maths).
     pub fn traversability(&self, q: &TravQuery) -> Result<TravResult> {
+        let r = self.traversability_inner(q);
+        self.count_deadline("traversability", r)
+    }
+
+    fn traversability_inner(&self, q: &TravQuery) -> Result<TravResult> {
         let t = Instant::now();
+        q.deadline().check("the traversability query")?;
         let fetched;
         let (map, robot_id, stamp_ns, sequence, age_ms, map_from_grid) = match q.source() {
             Source::Inline(map) => (&**map, String::new(), 0, 0, 0.0, Isometry3::identity()),
@@ -534,6 +671,33 @@ impl Service {
             map_from_grid,
             traversability_ms,
         })
+    }
+
+    /// Marks the service as shutting down: open streams end.
+    pub fn begin_shutdown(&self) {
+        self.stopping.send_replace(true);
+    }
+
+    /// Resolves once shutdown has begun.
+    pub fn stopped(&self) -> impl std::future::Future<Output = ()> + Send + 'static {
+        let mut rx = self.stopping.subscribe();
+        async move {
+            let _ = rx.wait_for(|s| *s).await;
+        }
+    }
+
+    /// A place for one more cost-map subscription, held while its stream
+    /// lives, or RESOURCE_EXHAUSTED past `server.max_subscriptions`.
+    pub fn subscription_slot(&self) -> Result<tokio::sync::OwnedSemaphorePermit> {
+        self.subscriptions
+            .clone()
+            .try_acquire_owned()
+            .map_err(|_| Error::ResourceExhausted {
+                what: format!(
+                    "{} cost-map subscriptions are open (server.max_subscriptions); close one or retry later",
+                    self.config.server.max_subscriptions
+                ),
+            })
     }
 
     /// Update notifications of a robot's fused map (the sequence number).

@@ -16,6 +16,7 @@
 //! | ROS cell order | off |
 //! | source (HTTP, where the path names only the robot) | the fused map |
 
+use crate::core::deadline::Deadline;
 use crate::core::feature_map::FeatureMap;
 use crate::core::grid::GridSpec;
 use crate::core::profile::RobotProfile;
@@ -140,6 +141,7 @@ pub struct TravQuery {
     risk_tolerance: f64,
     encoding: Encoding,
     ros_layout: bool,
+    deadline: Deadline,
 }
 
 impl TravQuery {
@@ -170,7 +172,20 @@ impl TravQuery {
             risk_tolerance,
             encoding: params.encoding.unwrap_or(DEFAULT_ENCODING),
             ros_layout: params.ros_layout.unwrap_or(false),
+            deadline: Deadline::NONE,
         })
+    }
+
+    /// The same query, stopped with DEADLINE_EXCEEDED once `deadline`
+    /// passes.
+    pub fn with_deadline(mut self, deadline: Deadline) -> Self {
+        self.deadline = deadline;
+        self
+    }
+
+    /// When the query's work stops.
+    pub fn deadline(&self) -> &Deadline {
+        &self.deadline
     }
 
     /// Where the features come from.
@@ -263,17 +278,21 @@ pub fn evaluate(map: &FeatureMap, q: &TravQuery) -> Result<Cells> {
         risk_tolerance,
         encoding,
         ros_layout,
+        ref deadline,
         ..
     } = *q;
+    deadline.check("the traversability query")?;
     let p = traversability::traversability(map, profile, method)?;
+    deadline.check("the traversability")?;
     let cells = match encoding {
         Encoding::Probability => Cells::Probability(p),
         Encoding::Nav2 | Encoding::Occupancy => {
-            let nav2 = traversability::nav2_costs(
+            let nav2 = traversability::nav2_costs_until(
                 &map.grid,
                 &p,
                 risk_tolerance,
                 profile.inscribed_radius_m(),
+                deadline,
             )?;
             if encoding == Encoding::Nav2 {
                 Cells::Nav2(nav2)

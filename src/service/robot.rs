@@ -91,6 +91,8 @@ pub struct Robot {
     last_seen: Mutex<std::time::Instant>,
     /// Set when the robot's slot expired: its worker stops.
     closed: std::sync::atomic::AtomicBool,
+    /// Rate limit and sequence gaps of its scans.
+    intake: Mutex<super::intake::Intake>,
 }
 
 /// A consistent copy of a robot's fused map.
@@ -136,7 +138,18 @@ impl Robot {
             updates: watch::channel(0).0,
             last_seen: Mutex::new(std::time::Instant::now()),
             closed: std::sync::atomic::AtomicBool::new(false),
+            intake: Mutex::new(super::intake::Intake::new(f64::INFINITY, f64::INFINITY)),
         }
+    }
+
+    /// The robot's intake (rate limit, sequence gaps).
+    pub fn intake(&self) -> std::sync::MutexGuard<'_, super::intake::Intake> {
+        self.intake.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Replaces the intake (the service sets its configured rate).
+    pub fn set_intake(&self, intake: super::intake::Intake) {
+        *self.intake() = intake;
     }
 
     /// Notes that the robot sent something now.

@@ -95,6 +95,7 @@ pub async fn ingest(
         robot_id: robot.into(),
         cloud: Some(cloud(xyz, stamp)),
         map_from_sensor: Some(pose(x, 0.0)),
+        sequence: 0,
     })
     .await
     .unwrap()
@@ -228,6 +229,7 @@ async fn two_robots_fuse_independently_and_bad_input_leaves_others_served() {
             robot_id: "b".into(),
             cloud: Some(cloud(bad, 4)),
             map_from_sensor: None,
+            sequence: 0,
         })
         .await
         .unwrap_err(),
@@ -547,6 +549,7 @@ async fn zenoh_clouds_in_costmaps_out_queries_answered() {
         robot_id: "zr1".into(),
         cloud: Some(cloud(ouster_xyz(), 11)),
         map_from_sensor: Some(pose(2.0, 1.0)),
+        sequence: 0,
     };
     robot
         .put("unrealnet/robots/zr1/cloud", msg.encode_to_vec())
@@ -699,6 +702,7 @@ async fn rust_client_crate_and_query_subcommand() {
                 frame_id: String::new(),
             }),
             map_from_sensor: None,
+            sequence: 0,
         })
         .await
         .unwrap();

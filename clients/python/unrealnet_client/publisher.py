@@ -199,6 +199,9 @@ class RobotPublisher(ZenohNode):
             raise ValueError(f"robot_id must be one key segment without wildcards, got {robot_id!r}")
         super().__init__(connect, key_prefix, mode=mode, listen=listen, session=session)
         self.robot_id = robot_id
+        #: clouds published so far; each carries the next number so the
+        #: service counts scans lost in transport
+        self.sequence = 0
         cc = {} if congestion_control is None else {"congestion_control": congestion_control}
         self._cloud = self.session.declare_publisher(self.key("robots", robot_id, "cloud"), **cc)
         self._pose = self.session.declare_publisher(self.key("robots", robot_id, "pose"), **cc)
@@ -207,9 +210,12 @@ class RobotPublisher(ZenohNode):
         """Publishes a cloud (sensor frame, ``[n, 3]`` float32 m) taken at
         ``stamp_ns`` (default: now). ``pose``: the sensor's pose in the map
         frame, ``(xyz, quat_xyzw)``; ``None`` lets the service use the pose
-        message nearest in time (see :meth:`publish_pose`)."""
+        message nearest in time (see :meth:`publish_pose`). Each cloud is
+        numbered (``RobotCloud.sequence``: 1, 2, ...) so that the service
+        counts the ones lost in transport."""
         stamp = time.time_ns() if stamp_ns is None else int(stamp_ns)
-        msg = pb.RobotCloud(robot_id=self.robot_id, cloud=point_cloud_pb(points, stamp, frame_id))
+        self.sequence += 1
+        msg = pb.RobotCloud(robot_id=self.robot_id, cloud=point_cloud_pb(points, stamp, frame_id), sequence=self.sequence)
         if pose is not None:
             msg.map_from_sensor.CopyFrom(Pose.of(pose).to_pb())
         self._cloud.put(msg.SerializeToString())

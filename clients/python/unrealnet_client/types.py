@@ -382,10 +382,14 @@ class RobotStatus:
     #: seconds since the robot last sent a scan or a pose (its slot may go to
     #: a new robot after the service's ``limits.robot_idle_expiry_s``)
     idle_s: float
+    #: scans refused by the robot's rate limit (``limits.max_scans_per_s``)
+    scans_rate_limited: int = 0
+    #: scans the robot numbered (``RobotCloud.sequence``) that never arrived
+    scans_lost_in_transport: int = 0
 
     @classmethod
     def from_pb(cls, r: pb.RobotStatus) -> "RobotStatus":
-        return cls(r.robot_id, int(r.scans_fused), int(r.scans_dropped), int(r.scans_rejected), int(r.stamp_ns), int(r.sequence), Pose.from_pb(r.map_from_sensor), r.last_error, float(r.idle_s))
+        return cls(r.robot_id, int(r.scans_fused), int(r.scans_dropped), int(r.scans_rejected), int(r.stamp_ns), int(r.sequence), Pose.from_pb(r.map_from_sensor), r.last_error, float(r.idle_s), int(r.scans_rate_limited), int(r.scans_lost_in_transport))
 
 
 @dataclass

@@ -52,6 +52,13 @@ pub enum Error {
         /// Which limit and by how much.
         what: String,
     },
+    /// A caller sends faster than a configured rate (gRPC
+    /// RESOURCE_EXHAUSTED, HTTP 429).
+    #[error("rate limited: {what}")]
+    RateLimited {
+        /// Which rate and what was refused.
+        what: String,
+    },
     /// A needed component is not available (e.g. the ONNX Runtime library or
     /// the model); the message says how to fix it.
     #[error("unavailable: {what}")]
@@ -63,6 +70,26 @@ pub enum Error {
     #[error("aborted: {what}")]
     Aborted {
         /// What was abandoned and why.
+        what: String,
+    },
+    /// The caller did not prove who it is (no, malformed or unknown
+    /// credentials).
+    #[error("unauthenticated: {what}")]
+    Unauthenticated {
+        /// What was missing or wrong (never the presented secret).
+        what: String,
+    },
+    /// The caller is known but its role or scope does not allow the call.
+    #[error("permission denied: {what}")]
+    PermissionDenied {
+        /// Which role or scope was missing for what.
+        what: String,
+    },
+    /// The request's deadline passed before its work finished; the work was
+    /// stopped.
+    #[error("deadline exceeded: {what}")]
+    DeadlineExceeded {
+        /// Which stage was stopped and after how long.
         what: String,
     },
     /// A failure inside the service that the caller cannot fix; details are

@@ -84,6 +84,22 @@ pub struct FusedMap {
     scratch: Scratch,
 }
 
+/// A [`FusedMap`]'s filter state in the grid's row-major order
+/// ([`FusedMap::to_parts`], [`FusedMap::from_parts`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FusedParts {
+    /// The map's grid in the world frame, centre included.
+    pub grid: GridSpec,
+    /// Fused means, feature-major (`[feature][row][col]`); NaN unobserved.
+    pub mean: Vec<f32>,
+    /// Fused variances (not stddevs), same layout; +inf unobserved.
+    pub var: Vec<f32>,
+    /// Predictions fused per cell (`[row][col]`).
+    pub count: Vec<u32>,
+    /// The variance floor's error correlation.
+    pub error_correlation: f32,
+}
+
 /// Buffers of one [`FusedMap::fuse`], kept between updates.
 #[derive(Debug, Clone, Default)]
 struct Scratch {
@@ -354,6 +370,86 @@ impl FusedMap {
             *count += u32::from(u);
         }
         Ok(stats)
+    }
+
+    /// The map's whole filter state in the grid's row-major order (the ring
+    /// buffers unrolled, so the storage origin is not part of it): what
+    /// [`FusedMap::from_parts`] needs to continue fusing exactly where this
+    /// map is (checkpoints, `crate::fused_file`).
+    pub fn to_parts(&self) -> FusedParts {
+        let cells = self.grid.cell_count();
+        let mut mean = Vec::with_capacity(self.mean.len());
+        let mut var = Vec::with_capacity(self.var.len());
+        for k in 0..FEATURE_COUNT {
+            self.unroll_into(&self.mean[k * cells..(k + 1) * cells], &mut mean);
+            self.unroll_into(&self.var[k * cells..(k + 1) * cells], &mut var);
+        }
+        FusedParts {
+            grid: self.grid,
+            mean,
+            var,
+            count: self.counts(),
+            error_correlation: self.error_correlation,
+        }
+    }
+
+    /// A map from [`FusedMap::to_parts`]' state, checked: the grid, the
+    /// layer lengths, the error correlation, variances `+inf` (unobserved)
+    /// or finite and `>= 0` with a finite mean, and unobserved in every
+    /// layer where the count is 0. The result fuses bit for bit as the map
+    /// the parts came from.
+    pub fn from_parts(parts: FusedParts) -> Result<Self> {
+        let FusedParts {
+            grid,
+            mean,
+            var,
+            count,
+            error_correlation,
+        } = parts;
+        grid.validate()?;
+        let cells = grid.cell_count();
+        if mean.len() != FEATURE_COUNT * cells
+            || var.len() != FEATURE_COUNT * cells
+            || count.len() != cells
+        {
+            return Err(Error::invalid(
+                "fused.layers",
+                format!(
+                    "a {n} x {n} map needs {} means and variances and {cells} counts, got {}, {} and {}",
+                    FEATURE_COUNT * cells,
+                    mean.len(),
+                    var.len(),
+                    count.len(),
+                    n = grid.cells_per_side
+                ),
+            ));
+        }
+        for (i, (&m, &v)) in mean.iter().zip(&var).enumerate() {
+            let unobserved = v == f32::INFINITY && m.is_nan();
+            let observed = v.is_finite() && v >= 0.0 && m.is_finite() && count[i % cells] > 0;
+            if !(unobserved || observed) {
+                return Err(Error::invalid(
+                    "fused.var",
+                    format!(
+                        "layer {}, cell {}: mean {m} and variance {v} (count {}) are neither unobserved (NaN, +inf) nor an estimate (finite, variance >= 0, count > 0)",
+                        i / cells,
+                        i % cells,
+                        count[i % cells]
+                    ),
+                ));
+            }
+        }
+        let mut map = Self {
+            grid,
+            mean,
+            var,
+            count,
+            origin: [0, 0],
+            error_correlation: DEFAULT_ERROR_CORRELATION,
+            scratch: Scratch::default(),
+        };
+        map.set_error_correlation(error_correlation)?;
+        Ok(map)
     }
 
     /// The fused mean and stddev of `feature` at world point `(x, y)`, or

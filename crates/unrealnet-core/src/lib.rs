@@ -24,7 +24,8 @@
 //!   the paper's geometric features (the ground-truth baseline).
 //! * [`feature_map`], [`traversability`], [`profile`]: feature maps with
 //!   uncertainty, robot-agnostic traversability and costs.
-//! * [`fusion`]: per-cell Kalman fusion over time.
+//! * [`fusion`]: per-cell Kalman fusion over time; [`fused_file`]: a fused
+//!   map as checkpoint bytes (pure, no I/O).
 //! * [`io`], [`ros`], [`map_file`], [`render`]: cloud files, ROS 2 CDR
 //!   messages, feature maps on disk, PNG heat maps.
 //!
@@ -37,11 +38,13 @@
 #![deny(unsafe_code)]
 
 pub mod cloud;
+pub mod deadline;
 pub mod eigen3;
 pub mod error;
 pub mod feature_map;
 pub mod features;
 pub mod frames;
+pub mod fused_file;
 pub mod fusion;
 pub mod grid;
 pub mod io;

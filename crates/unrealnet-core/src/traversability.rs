@@ -18,6 +18,7 @@
 //! cells within it of a lethal cell 253. [`occupancy_values`] maps the same to
 //! ROS `OccupancyGrid` values: -1 unknown, 0..=99 graded, 100 lethal.
 
+use crate::deadline::Deadline;
 use crate::error::{Error, Result};
 use crate::feature_map::{FEATURE_COUNT, FeatureMap};
 use crate::grid::GridSpec;
@@ -176,6 +177,24 @@ pub fn nav2_costs(
     risk_tolerance: f64,
     inscribed_radius_m: Option<f64>,
 ) -> Result<Vec<u8>> {
+    nav2_costs_until(
+        grid,
+        probability,
+        risk_tolerance,
+        inscribed_radius_m,
+        &Deadline::NONE,
+    )
+}
+
+/// [`nav2_costs`] that stops with [`Error::DeadlineExceeded`] once
+/// `deadline` passes (checked every few rows of the inflation).
+pub fn nav2_costs_until(
+    grid: &GridSpec,
+    probability: &[f32],
+    risk_tolerance: f64,
+    inscribed_radius_m: Option<f64>,
+    deadline: &Deadline,
+) -> Result<Vec<u8>> {
     validate_risk(risk_tolerance)?;
     let scale = f64::from(NAV2_MAX_GRADED) / risk_tolerance;
     let mut cost: Vec<u8> = probability
@@ -193,7 +212,8 @@ pub fn nav2_costs(
         })
         .collect();
     if let Some(r) = inscribed_radius_m {
-        inflate_inscribed(grid, &mut cost, r);
+        deadline.check("the Nav2 costs")?;
+        inflate_inscribed(grid, &mut cost, r, deadline)?;
     }
     Ok(cost)
 }
@@ -201,13 +221,18 @@ pub fn nav2_costs(
 /// Marks graded cells within `radius_m` of a lethal cell as inscribed: a disc
 /// dilation done as, per row offset, a window count over row prefix sums of
 /// the lethal cells (O(cells x disc rows), whatever the number of obstacles).
-fn inflate_inscribed(grid: &GridSpec, cost: &mut [u8], radius_m: f64) {
+fn inflate_inscribed(
+    grid: &GridSpec,
+    cost: &mut [u8],
+    radius_m: f64,
+    deadline: &Deadline,
+) -> Result<()> {
     let n = grid.cells_per_side;
     let radius_cells = radius_m / grid.cell_size_m;
     // + 1e-9: 0.3 / 0.1 is 2.9999999999999996 in floating point
     let reach = (radius_cells + 1e-9).floor() as isize;
     if reach == 0 {
-        return;
+        return Ok(());
     }
     let half: Vec<usize> = (-reach..=reach)
         .map(|dy| {
@@ -226,6 +251,9 @@ fn inflate_inscribed(grid: &GridSpec, cost: &mut [u8], radius_m: f64) {
         }
     }
     for r in 0..n {
+        if r % 8 == 0 {
+            deadline.check("the inscribed-radius inflation")?;
+        }
         for c in 0..n {
             if cost[r * n + c] > NAV2_MAX_GRADED {
                 continue;
@@ -243,6 +271,7 @@ fn inflate_inscribed(grid: &GridSpec, cost: &mut [u8], radius_m: f64) {
             }
         }
     }
+    Ok(())
 }
 
 /// ROS `OccupancyGrid` values (grid order) from Nav2 costs: -1 unknown,

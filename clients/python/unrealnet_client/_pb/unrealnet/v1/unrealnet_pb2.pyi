@@ -248,14 +248,16 @@ class SubscribeCostMapsRequest(_message.Message):
     def __init__(self, robot_id: _Optional[str] = ..., limits: _Optional[_Union[RobotLimits, _Mapping]] = ..., method: _Optional[_Union[TraversabilityMethod, str]] = ..., risk_tolerance: _Optional[float] = ..., encoding: _Optional[_Union[CostEncoding, str]] = ..., ros_layout: _Optional[bool] = ...) -> None: ...
 
 class RobotCloud(_message.Message):
-    __slots__ = ("robot_id", "cloud", "map_from_sensor")
+    __slots__ = ("robot_id", "cloud", "map_from_sensor", "sequence")
     ROBOT_ID_FIELD_NUMBER: _ClassVar[int]
     CLOUD_FIELD_NUMBER: _ClassVar[int]
     MAP_FROM_SENSOR_FIELD_NUMBER: _ClassVar[int]
+    SEQUENCE_FIELD_NUMBER: _ClassVar[int]
     robot_id: str
     cloud: PointCloud
     map_from_sensor: Pose
-    def __init__(self, robot_id: _Optional[str] = ..., cloud: _Optional[_Union[PointCloud, _Mapping]] = ..., map_from_sensor: _Optional[_Union[Pose, _Mapping]] = ...) -> None: ...
+    sequence: int
+    def __init__(self, robot_id: _Optional[str] = ..., cloud: _Optional[_Union[PointCloud, _Mapping]] = ..., map_from_sensor: _Optional[_Union[Pose, _Mapping]] = ..., sequence: _Optional[int] = ...) -> None: ...
 
 class RobotPose(_message.Message):
     __slots__ = ("robot_id", "stamp_ns", "map_from_sensor")
@@ -284,7 +286,7 @@ class ListRobotsRequest(_message.Message):
     def __init__(self) -> None: ...
 
 class RobotStatus(_message.Message):
-    __slots__ = ("robot_id", "scans_fused", "scans_dropped", "scans_rejected", "stamp_ns", "sequence", "map_from_sensor", "last_error", "idle_s")
+    __slots__ = ("robot_id", "scans_fused", "scans_dropped", "scans_rejected", "stamp_ns", "sequence", "map_from_sensor", "last_error", "idle_s", "scans_rate_limited", "scans_lost_in_transport")
     ROBOT_ID_FIELD_NUMBER: _ClassVar[int]
     SCANS_FUSED_FIELD_NUMBER: _ClassVar[int]
     SCANS_DROPPED_FIELD_NUMBER: _ClassVar[int]
@@ -294,6 +296,8 @@ class RobotStatus(_message.Message):
     MAP_FROM_SENSOR_FIELD_NUMBER: _ClassVar[int]
     LAST_ERROR_FIELD_NUMBER: _ClassVar[int]
     IDLE_S_FIELD_NUMBER: _ClassVar[int]
+    SCANS_RATE_LIMITED_FIELD_NUMBER: _ClassVar[int]
+    SCANS_LOST_IN_TRANSPORT_FIELD_NUMBER: _ClassVar[int]
     robot_id: str
     scans_fused: int
     scans_dropped: int
@@ -303,7 +307,9 @@ class RobotStatus(_message.Message):
     map_from_sensor: Pose
     last_error: str
     idle_s: float
-    def __init__(self, robot_id: _Optional[str] = ..., scans_fused: _Optional[int] = ..., scans_dropped: _Optional[int] = ..., scans_rejected: _Optional[int] = ..., stamp_ns: _Optional[int] = ..., sequence: _Optional[int] = ..., map_from_sensor: _Optional[_Union[Pose, _Mapping]] = ..., last_error: _Optional[str] = ..., idle_s: _Optional[float] = ...) -> None: ...
+    scans_rate_limited: int
+    scans_lost_in_transport: int
+    def __init__(self, robot_id: _Optional[str] = ..., scans_fused: _Optional[int] = ..., scans_dropped: _Optional[int] = ..., scans_rejected: _Optional[int] = ..., stamp_ns: _Optional[int] = ..., sequence: _Optional[int] = ..., map_from_sensor: _Optional[_Union[Pose, _Mapping]] = ..., last_error: _Optional[str] = ..., idle_s: _Optional[float] = ..., scans_rate_limited: _Optional[int] = ..., scans_lost_in_transport: _Optional[int] = ...) -> None: ...
 
 class ListRobotsResponse(_message.Message):
     __slots__ = ("robots",)

@@ -1,0 +1,121 @@
+//! What a robot's messages are checked against on arrival, before any
+//! decoding or prediction work: a token bucket of scans per second, and the
+//! sender's sequence numbers, whose gaps are scans lost in transport.
+
+use std::time::Instant;
+
+/// A token bucket: `rate_per_s` tokens a second, at most `burst` saved.
+#[derive(Debug, Clone)]
+pub struct TokenBucket {
+    rate_per_s: f64,
+    burst: f64,
+    tokens: f64,
+    at: Instant,
+}
+
+impl TokenBucket {
+    /// A full bucket.
+    pub fn new(rate_per_s: f64, burst: f64) -> Self {
+        Self {
+            rate_per_s,
+            burst,
+            tokens: burst,
+            at: Instant::now(),
+        }
+    }
+
+    /// Takes one token at `now`; false when the bucket is empty.
+    pub fn take_at(&mut self, now: Instant) -> bool {
+        let dt = now.saturating_duration_since(self.at).as_secs_f64();
+        self.at = now;
+        self.tokens = (self.tokens + dt * self.rate_per_s).min(self.burst);
+        if self.tokens >= 1.0 {
+            self.tokens -= 1.0;
+            true
+        } else {
+            false
+        }
+    }
+}
+
+/// Gaps in a sender's sequence numbers (1, 2, 3, ...; 0 = not numbered).
+#[derive(Debug, Clone, Default)]
+pub struct SequenceGaps {
+    last: Option<u64>,
+    /// Scans missing between received sequence numbers, in all.
+    pub lost: u64,
+}
+
+impl SequenceGaps {
+    /// Notes sequence number `seq`; returns how many scans it shows lost.
+    /// A number at or below the last one (a restarted sender, or one
+    /// overtaken in transport) starts counting afresh without a loss.
+    pub fn note(&mut self, seq: u64) -> u64 {
+        if seq == 0 {
+            return 0;
+        }
+        let lost = match self.last {
+            Some(last) if seq > last => seq - last - 1,
+            _ => 0,
+        };
+        self.last = Some(seq);
+        self.lost += lost;
+        lost
+    }
+}
+
+/// A robot's intake state.
+#[derive(Debug, Clone)]
+pub struct Intake {
+    /// Scans per second.
+    pub bucket: TokenBucket,
+    /// Scans refused by the bucket.
+    pub rate_limited: u64,
+    /// Gaps in the cloud sequence numbers.
+    pub gaps: SequenceGaps,
+}
+
+impl Intake {
+    /// Intake of `rate_per_s` scans a second, bursts of `burst`.
+    pub fn new(rate_per_s: f64, burst: f64) -> Self {
+        Self {
+            bucket: TokenBucket::new(rate_per_s, burst),
+            rate_limited: 0,
+            gaps: SequenceGaps::default(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    #[test]
+    fn bucket_refills_at_its_rate_up_to_its_burst() {
+        let t0 = Instant::now();
+        let mut b = TokenBucket::new(10.0, 3.0);
+        assert!((0..3).all(|_| b.take_at(t0)));
+        assert!(!b.take_at(t0));
+        // 0.1 s at 10/s: one more
+        assert!(b.take_at(t0 + Duration::from_millis(100)));
+        assert!(!b.take_at(t0 + Duration::from_millis(100)));
+        // a long pause saves no more than the burst
+        let later = t0 + Duration::from_secs(60);
+        assert!((0..3).all(|_| b.take_at(later)));
+        assert!(!b.take_at(later));
+    }
+
+    #[test]
+    fn gaps_count_missing_numbers_only() {
+        let mut g = SequenceGaps::default();
+        assert_eq!(g.note(1), 0);
+        assert_eq!(g.note(2), 0);
+        assert_eq!(g.note(5), 2);
+        assert_eq!(g.note(0), 0);
+        // restart: no loss counted
+        assert_eq!(g.note(1), 0);
+        assert_eq!(g.note(3), 1);
+        assert_eq!(g.lost, 3);
+    }
+}

@@ -1,0 +1,312 @@
+//! Zenoh authentication and access control (issue 18): the deploy example
+//! `deploy/zenoh/router-acl.json5` itself (only its listen endpoint and the
+//! path of its credentials file replaced), with the example credentials,
+//! `robot-client.json5` and `service-client.json5`, on loopback with
+//! multicast scouting off. A robot's session may put clouds for its own id
+//! only: a put for another robot never reaches the service, while its own
+//! put, sent after it on the same link, is fused; its cost map and the
+//! answer to its query come back through the router. Sessions with a wrong
+//! password or none are refused at the handshake. (The TLS sections of the
+//! examples are commented out and not exercised here.)
+
+use super::service::{cloud, eventually, free_port, ouster_xyz, pose, spot_nav2};
+use prost::Message;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+use unrealnet::api::pb;
+use unrealnet::config::{Config, ValidConfig, ZenohConfig};
+use unrealnet::server;
+use unrealnet::service::Service;
+
+fn deploy(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("deploy/zenoh")
+        .join(name)
+}
+
+/// A user's password in the example credentials file.
+fn password(user: &str) -> String {
+    let text = std::fs::read_to_string(deploy("credentials.example.txt")).unwrap();
+    text.lines()
+        .find_map(|l| l.strip_prefix(&format!("{user}:")))
+        .unwrap_or_else(|| panic!("no `{user}` in credentials.example.txt"))
+        .trim()
+        .to_string()
+}
+
+/// `router-acl.json5` as text, its credentials file replaced by the example.
+fn router_acl_text() -> String {
+    let text = std::fs::read_to_string(deploy("router-acl.json5")).unwrap();
+    let dict = "\"/etc/zenoh/credentials.txt\"";
+    assert_eq!(
+        text.matches(dict).count(),
+        1,
+        "router-acl.json5 no longer names {dict} once: update this test"
+    );
+    let example = deploy("credentials.example.txt");
+    text.replace(dict, &serde_json::to_string(&example).unwrap())
+}
+
+fn endpoints(e: &str) -> String {
+    serde_json::to_string(&[e]).unwrap()
+}
+
+/// The example router, in process, listening on `endpoint` only.
+async fn router(endpoint: &str) -> zenoh::Session {
+    let mut c = zenoh::Config::from_json5(&router_acl_text()).unwrap();
+    c.insert_json5("listen/endpoints", &endpoints(endpoint))
+        .unwrap();
+    zenoh::open(c).await.unwrap()
+}
+
+/// `robot-client.json5` (robot fleet-a-01) connecting to `endpoint`; with
+/// `login`, another user name and password.
+async fn robot(endpoint: &str, login: Option<(&str, &str)>) -> zenoh::Result<zenoh::Session> {
+    let mut c = zenoh::Config::from_file(deploy("robot-client.json5")).unwrap();
+    c.insert_json5("connect/endpoints", &endpoints(endpoint))
+        .unwrap();
+    if let Some((user, pwd)) = login {
+        c.insert_json5("transport/auth/usrpwd/user", &serde_json::to_string(user)?)?;
+        c.insert_json5(
+            "transport/auth/usrpwd/password",
+            &serde_json::to_string(pwd)?,
+        )?;
+    }
+    zenoh::open(c).await
+}
+
+/// A client without any credentials.
+async fn anonymous(endpoint: &str) -> zenoh::Result<zenoh::Session> {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"client\"")?;
+    c.insert_json5("connect/endpoints", &endpoints(endpoint))?;
+    c.insert_json5("scouting/multicast/enabled", "false")?;
+    zenoh::open(c).await
+}
+
+/// The service on ephemeral gRPC/HTTP ports, its Zenoh section set by `z`.
+fn service_config(z: impl FnOnce(&mut ZenohConfig)) -> ValidConfig {
+    let mut c = Config::default();
+    c.server.http_addr = "127.0.0.1:0".into();
+    c.server.grpc_addr = "127.0.0.1:0".into();
+    c.model.path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/unrealnet-v1.onnx");
+    c.limits.max_points = 150_000;
+    z(&mut c.zenoh);
+    c.into_valid().unwrap()
+}
+
+/// The real Ouster frame as `robot`'s `RobotCloud`.
+fn robot_cloud(robot: &str, stamp_ns: u64) -> Vec<u8> {
+    pb::RobotCloud {
+        robot_id: robot.into(),
+        cloud: Some(cloud(ouster_xyz(), stamp_ns)),
+        map_from_sensor: Some(pose(0.0, 0.0)),
+        ..Default::default()
+    }
+    .encode_to_vec()
+}
+
+/// Scans fused for `robot` (its map's update sequence); `None`: the service
+/// does not know the robot (its slot is made when its first cloud is
+/// decoded, before any fusion).
+fn fused(svc: &Arc<Service>, robot: &str) -> Option<u64> {
+    svc.subscribe(robot).ok().map(|rx| *rx.borrow())
+}
+
+/// From fleet-a-01's session: a cloud for fleet-a-02, then its own. Its own
+/// is fused; fleet-a-02 is then still unknown to the service. The service
+/// handles the clouds of one subscriber in order and lists a robot as soon
+/// as its cloud is decoded, so had fleet-a-02's (earlier, same link) cloud
+/// come through, fleet-a-02 would be listed by now: without the ACL this
+/// fails.
+async fn publish_for_self_and_other(a: &zenoh::Session, svc: &Arc<Service>) {
+    a.put(
+        "unrealnet/robots/fleet-a-02/cloud",
+        robot_cloud("fleet-a-02", 1),
+    )
+    .await
+    .unwrap();
+    a.put(
+        "unrealnet/robots/fleet-a-01/cloud",
+        robot_cloud("fleet-a-01", 2),
+    )
+    .await
+    .unwrap();
+    eventually(60, "fleet-a-01's own cloud fused", || {
+        fused(svc, "fleet-a-01").is_some_and(|n| n >= 1)
+    })
+    .await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert_eq!(
+        fused(svc, "fleet-a-02"),
+        None,
+        "a cloud for fleet-a-02 from fleet-a-01's session reached the service"
+    );
+}
+
+/// The deployment: robots, the service (a client, `zenoh.config_file =
+/// deploy/zenoh/service-client.json5`) and the router with access control.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn router_acl_confines_each_robot_to_its_own_keys() {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let router = router(&endpoint).await;
+    let cfg = service_config(|z| {
+        z.mode = "client".into();
+        z.connect = vec![endpoint.clone()];
+        z.listen = Vec::new();
+        z.config_file = Some(deploy("service-client.json5"));
+    });
+    let r = server::start(cfg).await.unwrap();
+    let svc = r.service.clone();
+
+    let a = robot(&endpoint, None).await.unwrap();
+    let costmaps = a
+        .declare_subscriber("unrealnet/robots/fleet-a-01/costmap")
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await; // declarations
+    publish_for_self_and_other(&a, &svc).await;
+    // the cost map comes back to the robot through the router
+    let sample = tokio::time::timeout(Duration::from_secs(20), costmaps.recv_async())
+        .await
+        .expect("fleet-a-01's cost map within 20 s")
+        .unwrap();
+    let t = pb::TraversabilityResponse::decode(&*sample.payload().to_bytes()).unwrap();
+    assert_eq!(t.robot_id, "fleet-a-01");
+    // and so does the answer to its query
+    let replies = a
+        .get("unrealnet/query/costmap")
+        .payload(spot_nav2("fleet-a-01").encode_to_vec())
+        .await
+        .unwrap();
+    let reply = tokio::time::timeout(Duration::from_secs(20), replies.recv_async())
+        .await
+        .expect("a reply to fleet-a-01's query within 20 s")
+        .unwrap();
+    let t =
+        pb::TraversabilityResponse::decode(&*reply.result().unwrap().payload().to_bytes()).unwrap();
+    assert_eq!(t.robot_id, "fleet-a-01");
+
+    // the control: the very same message from fleet-a-02's own session is fused
+    let b = robot(&endpoint, Some(("fleet-a-02", &password("fleet-a-02"))))
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    b.put(
+        "unrealnet/robots/fleet-a-02/cloud",
+        robot_cloud("fleet-a-02", 1),
+    )
+    .await
+    .unwrap();
+    eventually(60, "fleet-a-02's cloud from its own session fused", || {
+        fused(&svc, "fleet-a-02").is_some_and(|n| n >= 1)
+    })
+    .await;
+
+    // a wrong password, or none, is refused at the handshake
+    assert!(
+        robot(&endpoint, Some(("fleet-a-01", "not-the-password")))
+            .await
+            .is_err(),
+        "a wrong password opened a session"
+    );
+    assert!(
+        anonymous(&endpoint).await.is_err(),
+        "a session without credentials was let in"
+    );
+
+    a.close().await.unwrap();
+    b.close().await.unwrap();
+    r.shutdown().await;
+    router.close().await.unwrap();
+}
+
+/// No router: the service's own peer session loads the router's file as
+/// `zenoh.config_file` (its mode and endpoints replaced by the service
+/// config) and enforces the same rules on the robots connecting to it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn service_peer_enforces_the_example_acl_itself() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("unrealnet-zenoh.json5");
+    std::fs::write(&file, router_acl_text()).unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let cfg = service_config(|z| {
+        z.listen = vec![endpoint.clone()];
+        z.config_file = Some(file.clone());
+    });
+    assert_eq!(cfg.zenoh.mode, "peer");
+    let r = server::start(cfg).await.unwrap();
+    let svc = r.service.clone();
+    let a = robot(&endpoint, None).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    publish_for_self_and_other(&a, &svc).await;
+    assert!(
+        anonymous(&endpoint).await.is_err(),
+        "a session without credentials was let in"
+    );
+    a.close().await.unwrap();
+    r.shutdown().await;
+}
+
+#[test]
+fn a_missing_or_broken_zenoh_config_file_is_refused_by_validation() {
+    let mut c = Config::default();
+    c.zenoh.config_file = Some(PathBuf::from("/nonexistent/zenoh.json5"));
+    let e = c.clone().into_valid().unwrap_err().to_string();
+    assert!(
+        e.contains("zenoh.config_file") && e.contains("/nonexistent/zenoh.json5"),
+        "{e}"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.json5");
+    std::fs::write(&bad, "{ mode: \"peer\", access_control: { enabled: 3 } }").unwrap();
+    c.zenoh.config_file = Some(bad);
+    let e = c.clone().into_valid().unwrap_err().to_string();
+    assert!(e.contains("zenoh.config_file"), "{e}");
+    // every deploy example loads, and our fields win over the file's
+    for f in [
+        "router-acl.json5",
+        "robot-client.json5",
+        "service-client.json5",
+    ] {
+        c.zenoh.config_file = Some(deploy(f));
+        c.zenoh.listen = vec!["tcp/127.0.0.1:17447".into()];
+        let z = unrealnet::api::zenoh::session_config(&c.zenoh).unwrap();
+        assert_eq!(z.get_json("mode").unwrap(), "\"peer\"", "{f}");
+        assert!(
+            z.get_json("listen/endpoints")
+                .unwrap()
+                .contains("tcp/127.0.0.1:17447"),
+            "{f}"
+        );
+        c.clone().into_valid().unwrap();
+    }
+    // disabled Zenoh does not look at the file
+    c.zenoh.enabled = false;
+    c.zenoh.config_file = Some(PathBuf::from("/nonexistent/zenoh.json5"));
+    c.into_valid().unwrap();
+}
+
+/// Rules that parse but do not hold together fail when the session opens,
+/// not silently.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_policy_naming_an_unknown_rule_fails_at_open() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("broken-acl.json5");
+    let text = router_acl_text();
+    let good = "\"fleet-a-01-publishes\", \"fleet-a-01-subscribes\"";
+    assert_eq!(text.matches(good).count(), 1);
+    std::fs::write(
+        &file,
+        text.replace(good, "\"no-such-rule\", \"fleet-a-01-subscribes\""),
+    )
+    .unwrap();
+    let cfg = service_config(|z| z.config_file = Some(file.clone()));
+    let e = unrealnet::api::zenoh::open(&cfg.zenoh)
+        .await
+        .map(drop)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("Zenoh session"), "{e}");
+}
