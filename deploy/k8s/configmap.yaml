@@ -30,7 +30,8 @@ data:
     #   Environment: UNREALNET_HTTP_ADDR, UNREALNET_GRPC_ADDR, UNREALNET_MODEL,
     #     UNREALNET_ZENOH_ENABLED (true|false), UNREALNET_ZENOH_MODE,
     #     UNREALNET_ZENOH_LISTEN, UNREALNET_ZENOH_CONNECT (comma-separated
-    #     endpoints; an empty value clears the list), UNREALNET_ZENOH_ROBOTS.
+    #     endpoints; an empty value clears the list), UNREALNET_ZENOH_ROBOTS,
+    #     UNREALNET_STATE_DIR (empty: checkpoints off).
     #   Secrets (deploy/README.md, "Secrets"): UNREALNET_AUTH_ENABLED,
     #     UNREALNET_AUTH_TOKENS_FILE, UNREALNET_TLS_ENABLED,
     #     UNREALNET_TLS_CERT_FILE, UNREALNET_TLS_KEY_FILE,
@@ -169,6 +170,12 @@ data:
     # Multicast scouting (discovery on the LAN). Off: explicit endpoints only,
     # which is what works across container networks. Default: false.
     multicast_scouting = false
+    # Zenoh's own security (user/password login, TLS, access control): a Zenoh
+    # json5 config used as the session's base; mode, listen, connect and
+    # multicast_scouting here always win. With the access-control router
+    # deploy/zenoh/router-acl.json5, replicas load deploy/zenoh/service-client.json5
+    # (deploy/README.md, "Zenoh security"). Default: none.
+    # config_file = "/run/secrets/unrealnet/zenoh-service.json5"
     # First key segment of the service's keys:
     #   {key_prefix}/robots/{robot}/cloud    robot -> service (RobotCloud protobuf)
     #   {key_prefix}/robots/{robot}/pose     robot -> service (RobotPose)

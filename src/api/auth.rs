@@ -169,7 +169,6 @@ impl Action<'_> {
 
 /// The one rule (see the module's table): may `p` do `a`?
 pub fn authorize(p: &Principal, a: Action<'_>) -> Result<()> {
-    if std::env::var_os("MUTANT").is_some() { return Ok(()); }
     let allowed = match (p.role, a) {
         (Role::Admin, _) => true,
         (Role::Planner, Action::Ingest(_) | Action::Other) => false,
@@ -453,7 +452,6 @@ impl Gate {
         let Some(table) = &self.table else {
             return Ok(None);
         };
-        if std::env::var_os("MUTANT2").is_some() { return Ok(None); }
         let token = match (authorization, access_token) {
             (Some(v), _) => bearer(v)?,
             (None, Some(t)) if !t.is_empty() => t,

@@ -290,8 +290,12 @@ pub async fn serve(
             // no answer waits for a delayed ACK (40 ms per cost map without)
             tracing::debug!("TCP_NODELAY not set: {e}");
         }
-        let (builder, settings, metrics, tls) =
-            (builder.clone(), settings.clone(), metrics.clone(), tls.clone());
+        let (builder, settings, metrics, tls) = (
+            builder.clone(),
+            settings.clone(),
+            metrics.clone(),
+            tls.clone(),
+        );
         let app = app.clone();
         let watcher = graceful.watcher();
         tokio::spawn(async move {
@@ -392,7 +396,8 @@ pub async fn request_timeout(
             if frontend == "grpc" {
                 tonic::Status::deadline_exceeded(msg).into_http::<axum::body::Body>()
             } else {
-                let body = serde_json::json!({ "error": { "code": "deadline_exceeded", "message": msg } });
+                let body =
+                    serde_json::json!({ "error": { "code": "deadline_exceeded", "message": msg } });
                 (axum::http::StatusCode::GATEWAY_TIMEOUT, axum::Json(body)).into_response()
             }
         }

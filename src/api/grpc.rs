@@ -324,7 +324,10 @@ pub async fn serve(
 }
 
 /// Runs each call inside a `grpc` span naming its method path.
-async fn grpc_span(req: axum::extract::Request, next: axum::middleware::Next) -> axum::response::Response {
+async fn grpc_span(
+    req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> axum::response::Response {
     use tracing::Instrument;
     let span = tracing::info_span!("grpc", path = %req.uri().path());
     next.run(req).instrument(span).await

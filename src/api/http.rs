@@ -104,15 +104,39 @@ fn route_action(path: &str) -> Option<Action<'_>> {
         return Some(Action::Other);
     }
     Some(match s {
-        [Some(""), Some("" | "healthz" | "readyz" | "metrics"), None, ..] => return None,
+        [
+            Some(""),
+            Some("" | "healthz" | "readyz" | "metrics"),
+            None,
+            ..,
+        ] => return None,
         [Some(""), Some("v1"), Some("model"), None, ..] => Action::ModelInfo,
         [Some(""), Some("v1"), Some("predict"), None, ..] => Action::Compute,
         [Some(""), Some("v1"), Some("robots"), None, ..] => Action::ListRobots,
-        [Some(""), Some("v1"), Some("robots"), Some(r), Some("cloud"), None] => Action::Ingest(r),
-        [Some(""), Some("v1"), Some("robots"), Some(r), Some("map" | "costmap"), None]
-        | [Some(""), Some("v1"), Some("robots"), Some(r), Some("layers"), Some(_)] => {
-            Action::ReadRobot(r)
-        }
+        [
+            Some(""),
+            Some("v1"),
+            Some("robots"),
+            Some(r),
+            Some("cloud"),
+            None,
+        ] => Action::Ingest(r),
+        [
+            Some(""),
+            Some("v1"),
+            Some("robots"),
+            Some(r),
+            Some("map" | "costmap"),
+            None,
+        ]
+        | [
+            Some(""),
+            Some("v1"),
+            Some("robots"),
+            Some(r),
+            Some("layers"),
+            Some(_),
+        ] => Action::ReadRobot(r),
         _ => Action::Other,
     })
 }
@@ -196,7 +220,9 @@ async fn require_token(
                 match robot {
                     Some(r) if r.contains('%') => Err(Error::invalid(
                         "robot",
-                        format!("`{r}`: robot ids (A-Z, a-z, 0-9, `_`, `-`) are not percent-encoded"),
+                        format!(
+                            "`{r}`: robot ids (A-Z, a-z, 0-9, `_`, `-`) are not percent-encoded"
+                        ),
                     )),
                     _ => Ok(()),
                 }

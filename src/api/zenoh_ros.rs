@@ -66,6 +66,7 @@ pub fn handle(
     let result = match kind {
         TopicKind::Cloud => service.admit_scan(&robot, 0).and_then(|()| {
             let msg = pointcloud2::decode(payload)?;
+            service.note_stamp(&robot, msg.stamp_ns);
             removed = msg.nonfinite;
             let mut cloud = msg.cloud;
             cloud.remove_nonfinite();

@@ -10,8 +10,8 @@
 //! * **slow and idle TCP connections**, `--slow-connections` in all, a
 //!   quarter each of: HTTP with half a request header and one more header
 //!   byte every [`TRICKLE_S`] s (never finished), HTTP sending nothing, gRPC
-//!   with half the HTTP/2 preface and the rest (then an empty SETTINGS
-//!   frame) a byte at a time, gRPC sending nothing; each is reopened when
+//!   with the HTTP/2 preface and then its first SETTINGS frame a byte at a
+//!   time (then nothing), gRPC sending nothing; each is reopened when
 //!   the server closes it, and the closes are counted;
 //! * **one `SubscribeCostMaps` stream** on `load-0` (Spot, Nav2) for the
 //!   whole run (also without `--hostile`, with `--stream`), counting messages.
@@ -346,7 +346,8 @@ impl ConnKind {
     /// Sent at once, then trickled a byte at a time (then, when the trickle
     /// ends, nothing more); `cycle`: the trickle repeats forever.
     fn script(self) -> (&'static [u8], &'static [u8], bool) {
-        // the HTTP/2 preface, then an empty SETTINGS frame
+        // the HTTP/2 preface at once (half of it is answered at once as a
+        // bad HTTP/1 request), then an empty SETTINGS frame a byte at a time
         const H2: &[u8] = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n\0\0\0\x04\0\0\0\0\0";
         match self {
             Self::HttpSlowHeader => (
@@ -354,7 +355,7 @@ impl ConnKind {
                 b"X-Soak: 1\r\n",
                 true,
             ),
-            Self::GrpcSlowPreface => (&H2[..12], &H2[12..], false),
+            Self::GrpcSlowPreface => (&H2[..24], &H2[24..], false),
             Self::HttpIdle | Self::GrpcIdle => (b"", b"", false),
         }
     }
@@ -949,8 +950,9 @@ pub async fn metrics_end(http: &str, ids: &[String]) -> Result<MetricsEnd> {
 }
 
 /// Families kept (by name prefix).
-const RELEVANT: [&str; 9] = [
+const RELEVANT: [&str; 10] = [
     "unrealnet_connections_",
+    "unrealnet_scans_fused",
     "unrealnet_requests_total",
     "unrealnet_scans_rejected",
     "unrealnet_scans_rate_limited",
@@ -1128,6 +1130,7 @@ mod tests {
                 "unrealnet_connections_closed_total{frontend=\"http\",reason=\"idle\"} 7",
                 "unrealnet_scans_rejected_total{robots=\"load-*\",series=\"1\"} 2",
                 "unrealnet_scans_rejected_total{robots=\"flood-*\",series=\"2\"} 2",
+                "unrealnet_scans_fused_total{robots=\"load-*\",series=\"1\"} 9",
             ]
         );
     }

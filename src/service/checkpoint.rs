@@ -450,7 +450,16 @@ fn admit(svc: &Arc<Service>, c: fused_file::FusedCheckpoint) -> Result<()> {
         s.sequence = robot.sequence;
         s.scans_fused = robot.scans_fused;
         s.map_from_sensor = pose;
+        // the last pose, so that a pose-less cloud long after the restart
+        // is refused (no pose within fusion.max_pose_age_ms) instead of
+        // being fused at the origin of a restored map; a robot whose pose
+        // is the identity (clouds without any poses) keeps identity
+        if pose != nalgebra::Isometry3::identity() {
+            s.poses.push_back((robot.stamp_ns, pose));
+        }
     }
+    let rate = svc.config.limits.max_scans_per_s;
+    r.set_intake(super::intake::Intake::new(rate, rate.max(1.0)));
     r.updates.send_replace(robot.sequence);
     {
         let mut robots = svc

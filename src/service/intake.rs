@@ -64,6 +64,54 @@ impl SequenceGaps {
     }
 }
 
+/// Gaps in a sender's stamps, for messages without a counter (ROS 2
+/// PointCloud2 headers): once eight intervals are known, an interval of
+/// more than 1.5 times their median counts `round(dt / median) - 1` scans
+/// as lost.
+#[derive(Debug, Clone, Default)]
+pub struct StampGaps {
+    last_ns: Option<u64>,
+    intervals_ns: std::collections::VecDeque<u64>,
+}
+
+impl StampGaps {
+    /// Intervals the period estimate is the median of.
+    pub const WINDOW: usize = 8;
+
+    /// Notes a scan stamped `stamp_ns`; returns how many scans the gap
+    /// before it shows lost. Stamps going back (a restarted sender, a
+    /// reordered message) reset the estimate.
+    pub fn note(&mut self, stamp_ns: u64) -> u64 {
+        let Some(last) = self.last_ns.replace(stamp_ns) else {
+            return 0;
+        };
+        if stamp_ns <= last {
+            self.intervals_ns.clear();
+            return 0;
+        }
+        let dt = stamp_ns - last;
+        let lost = if self.intervals_ns.len() == Self::WINDOW {
+            let mut sorted: Vec<u64> = self.intervals_ns.iter().copied().collect();
+            sorted.sort_unstable();
+            let period = sorted[Self::WINDOW / 2].max(1);
+            if dt as f64 > 1.5 * period as f64 {
+                ((dt as f64 / period as f64).round() as u64).saturating_sub(1)
+            } else {
+                0
+            }
+        } else {
+            0
+        };
+        if lost == 0 {
+            if self.intervals_ns.len() == Self::WINDOW {
+                self.intervals_ns.pop_front();
+            }
+            self.intervals_ns.push_back(dt);
+        }
+        lost
+    }
+}
+
 /// A robot's intake state.
 #[derive(Debug, Clone)]
 pub struct Intake {
@@ -73,6 +121,8 @@ pub struct Intake {
     pub rate_limited: u64,
     /// Gaps in the cloud sequence numbers.
     pub gaps: SequenceGaps,
+    /// Gaps in the stamps of clouds without sequence numbers (ROS 2).
+    pub stamp_gaps: StampGaps,
 }
 
 impl Intake {
@@ -82,6 +132,7 @@ impl Intake {
             bucket: TokenBucket::new(rate_per_s, burst),
             rate_limited: 0,
             gaps: SequenceGaps::default(),
+            stamp_gaps: StampGaps::default(),
         }
     }
 }
@@ -117,5 +168,25 @@ mod tests {
         assert_eq!(g.note(1), 0);
         assert_eq!(g.note(3), 1);
         assert_eq!(g.lost, 3);
+    }
+
+    #[test]
+    fn stamp_gaps_count_missing_periods_once_the_period_is_known() {
+        let mut g = StampGaps::default();
+        let ms = 1_000_000;
+        // 10 Hz with jitter: no loss while learning or on time
+        let mut t = 0;
+        for i in 0..12 {
+            t += 100 * ms + (i % 3) * ms;
+            assert_eq!(g.note(t), 0, "scan {i}");
+        }
+        // three scans missing
+        t += 400 * ms;
+        assert_eq!(g.note(t), 3);
+        t += 100 * ms;
+        assert_eq!(g.note(t), 0);
+        // back in time: reset, nothing counted
+        assert_eq!(g.note(t - 50 * ms), 0);
+        assert_eq!(g.note(t + 500 * ms), 0);
     }
 }

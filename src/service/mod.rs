@@ -142,9 +142,9 @@ impl Service {
 
     /// The checkpoint interval, when checkpoints are on.
     pub fn checkpoint_interval(&self) -> Option<std::time::Duration> {
-        self.checkpointer.as_ref().map(|_| {
-            std::time::Duration::from_secs_f64(self.config.state.checkpoint_interval_s)
-        })
+        self.checkpointer
+            .as_ref()
+            .map(|_| std::time::Duration::from_secs_f64(self.config.state.checkpoint_interval_s))
     }
 
     /// Loads the configured model and builds the service.
@@ -457,6 +457,23 @@ impl Service {
         }
         drop(intake);
         Ok(())
+    }
+
+    /// Notes the stamp of an admitted robot's cloud that carries no sequence
+    /// number (ROS 2): gaps of whole periods count as scans lost in
+    /// transport ([`intake::StampGaps`]).
+    pub fn note_stamp(&self, robot_id: &str, stamp_ns: u64) {
+        let Ok(robot) = self.robot(robot_id) else {
+            return;
+        };
+        let lost = robot.intake().stamp_gaps.note(stamp_ns);
+        if lost > 0 {
+            robot.intake().gaps.lost += lost;
+            self.metrics
+                .scans_lost_in_transport
+                .get_or_create(&metrics::robot(robot_id))
+                .inc_by(lost);
+        }
     }
 
     /// Records a robot's pose message.

@@ -15,7 +15,8 @@ fn base_config() -> Config {
     let mut c = Config::default();
     c.server.http_addr = "127.0.0.1:0".into();
     c.server.grpc_addr = "127.0.0.1:0".into();
-    c.model.path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/unrealnet-v1.onnx");
+    c.model.path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/unrealnet-v1.onnx");
     c.zenoh.enabled = false;
     c
 }
@@ -188,7 +189,10 @@ async fn connections_are_limited_and_silent_ones_time_out() {
         assert!(closed_by_server(s, Duration::from_secs(3)).await);
     }
     let waited = t.elapsed();
-    assert!(waited > Duration::from_millis(700), "closed after {waited:?}");
+    assert!(
+        waited > Duration::from_millis(700),
+        "closed after {waited:?}"
+    );
     let (code, _) = HttpClient::new()
         .get(&format!("http://{addr}/healthz"))
         .await;
@@ -205,9 +209,14 @@ async fn connections_are_limited_and_silent_ones_time_out() {
     assert!(metric(addr, &text("limit_per_ip")).await >= 1.0);
     let firsts = metric(addr, &text("first_byte_timeout")).await
         + metric(addr, &text("header_timeout")).await;
-    let (_, all) = HttpClient::new().get(&format!("http://{addr}/metrics")).await;
+    let (_, all) = HttpClient::new()
+        .get(&format!("http://{addr}/metrics"))
+        .await;
     let all = String::from_utf8(all).unwrap();
-    let closed: Vec<&str> = all.lines().filter(|l| l.contains("connections_closed")).collect();
+    let closed: Vec<&str> = all
+        .lines()
+        .filter(|l| l.contains("connections_closed"))
+        .collect();
     // the three silent ones and the slow loris
     assert!(firsts >= 4.0, "{closed:?}");
     // gRPC shares the loop: a silent connection there is closed as well
@@ -337,7 +346,10 @@ async fn sigterm_ends_streams_and_half_sent_requests_and_exits_within_grace() {
         .await
         .unwrap();
     assert!(status.success(), "exit {status:?}: {err}");
-    assert!(took < Duration::from_secs(4), "exited after {took:?}: {err}");
+    assert!(
+        took < Duration::from_secs(4),
+        "exited after {took:?}: {err}"
+    );
     // the half-sent request's connection was dropped, not left hanging
     assert!(closed_by_server(&mut half, Duration::from_secs(1)).await);
 }
