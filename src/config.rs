@@ -229,8 +229,12 @@ pub struct LimitsConfig {
     /// (map, worker, metric series) when a new robot needs one and
     /// `max_robots` are tracked.
     pub robot_idle_expiry_s: f64,
+    /// The same for a robot none of whose scans was ever fused (only
+    /// refusals or poses: a flood of junk ids), s; the shorter of the two
+    /// applies.
+    pub unfused_robot_expiry_s: f64,
     /// Scans per second accepted from one robot (bursts of as many); more
-    /// are refused with RESOURCE_EXHAUSTED and counted
+    /// are refused with 429 / RESOURCE_EXHAUSTED and counted
     /// (`unrealnet_scans_rate_limited_total`).
     pub max_scans_per_s: f64,
     /// Half-width of the world box on x and y, m: a pose outside it is refused.
@@ -247,6 +251,7 @@ impl Default for LimitsConfig {
             max_inline_map_cells: 250_000,
             max_inscribed_radius_cells: 40,
             robot_idle_expiry_s: 600.0,
+            unfused_robot_expiry_s: 30.0,
             max_scans_per_s: 50.0,
             world_box_m: 100_000.0,
             world_box_z_m: 10_000.0,
@@ -263,6 +268,15 @@ impl LimitsConfig {
                 format!(
                     "must be a finite number of scans per second > 0, got {}",
                     self.max_scans_per_s
+                ),
+            ));
+        }
+        if !(self.unfused_robot_expiry_s.is_finite() && self.unfused_robot_expiry_s > 0.0) {
+            return Err(Error::invalid(
+                "limits.unfused_robot_expiry_s",
+                format!(
+                    "must be a finite number of seconds > 0, got {}",
+                    self.unfused_robot_expiry_s
                 ),
             ));
         }

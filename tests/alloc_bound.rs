@@ -78,10 +78,9 @@ async fn the_24_byte_inline_map_is_refused_fast_without_a_big_allocation() {
     let r = unrealnet::server::start(c.into_valid().unwrap())
         .await
         .unwrap();
-    let mut g =
-        pb::unrealnet_client::UnrealnetClient::connect(format!("http://{}", r.grpc_addr))
-            .await
-            .unwrap();
+    let mut g = pb::unrealnet_client::UnrealnetClient::connect(format!("http://{}", r.grpc_addr))
+        .await
+        .unwrap();
     let req = tiny_huge_request();
     assert_eq!(req.encode_to_vec().len(), 24);
     // a first call warms the connection and the handlers up
@@ -94,10 +93,7 @@ async fn the_24_byte_inline_map_is_refused_fast_without_a_big_allocation() {
         took.push(t.elapsed());
         let largest = LARGEST.load(Ordering::Relaxed);
         assert_eq!(e.code(), tonic::Code::ResourceExhausted, "{e:?}");
-        assert!(
-            e.message().contains("limits.max_inline_map_cells"),
-            "{e:?}"
-        );
+        assert!(e.message().contains("limits.max_inline_map_cells"), "{e:?}");
         // the unguarded path asked for 7 x 8192² f32 (1.9 GB) at once
         assert!(
             largest < 10 << 20,

@@ -107,6 +107,9 @@ data:
     # worker, metric series) to a new robot when max_robots are tracked; > 0.
     # Default: 600.
     robot_idle_expiry_s = 600.0
+    # The same for a robot none of whose scans was ever fused (only refusals,
+    # e.g. a flood of junk ids); the shorter of the two applies. Default: 30.
+    unfused_robot_expiry_s = 30.0
     # Scans per second accepted from one robot (bursts of as many); more are
     # refused with RESOURCE_EXHAUSTED and counted
     # (unrealnet_scans_rate_limited_total). Default: 50.0.

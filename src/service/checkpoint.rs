@@ -254,13 +254,7 @@ pub(crate) fn checkpoint_all(svc: &Service) -> Result<CheckpointReport> {
         enabled: true,
         ..Default::default()
     };
-    let robots: Vec<Arc<Robot>> = svc
-        .robots
-        .read()
-        .map_err(|_| Error::internal("robots", "lock poisoned"))?
-        .values()
-        .cloned()
-        .collect();
+    let robots = svc.robot_handles()?;
     for robot in robots {
         // copy under the lock, serialise and write without it
         let (sequence, parts, record) = {

@@ -340,14 +340,25 @@ impl Service {
         Ok(robot)
     }
 
-    /// Frees the slots of robots idle for `limits.robot_idle_expiry_s` with
-    /// no scan waiting: their maps, workers and metric series go (a flood of
+    /// Frees the slots of robots idle for `limits.robot_idle_expiry_s` (or
+    /// `limits.unfused_robot_expiry_s` when none of their scans was ever
+    /// fused) with no scan waiting: their maps, workers and metric series go (a flood of
     /// one-off ids cannot keep a real robot out for longer than that).
     fn expire_idle(&self, robots: &mut BTreeMap<String, Arc<Robot>>) {
-        let expiry = std::time::Duration::from_secs_f64(self.config.limits.robot_idle_expiry_s);
+        let limits = &self.config.limits;
+        let expiry = std::time::Duration::from_secs_f64(limits.robot_idle_expiry_s);
+        let unfused = std::time::Duration::from_secs_f64(
+            limits
+                .unfused_robot_expiry_s
+                .min(limits.robot_idle_expiry_s),
+        );
+        let never_fused = |r: &Robot| r.lock().is_ok_and(|s| s.scans_fused == 0);
         let idle: Vec<String> = robots
             .values()
-            .filter(|r| r.idle_for() >= expiry && r.queued() == 0)
+            .filter(|r| {
+                let idle = r.idle_for();
+                r.queued() == 0 && (idle >= expiry || (idle >= unfused && never_fused(r)))
+            })
             .map(|r| r.id.clone())
             .collect();
         for id in idle {
@@ -579,15 +590,20 @@ impl Service {
         self.robot(robot_id)?.snapshot()
     }
 
-    /// All robots, by id.
-    pub fn robots(&self) -> Result<Vec<RobotStatus>> {
-        let robots: Vec<Arc<Robot>> = self
+    /// The robots admitted now, by id (the list lock is not held after).
+    pub fn robot_handles(&self) -> Result<Vec<Arc<Robot>>> {
+        Ok(self
             .robots
             .read()
             .map_err(|_| Error::internal("robots", "lock poisoned"))?
             .values()
             .cloned()
-            .collect();
+            .collect())
+    }
+
+    /// All robots, by id.
+    pub fn robots(&self) -> Result<Vec<RobotStatus>> {
+        let robots = self.robot_handles()?;
         robots
             .iter()
             .map(|r| {

@@ -3,12 +3,12 @@
 //! SIGTERM that ends open streams and half-sent requests within the grace
 //! period.
 
+use crate::it::hostile::{custom_radius, inline_map};
 use crate::it::service::{HttpClient, client, free_port, ingest, ouster_xyz, spot_nav2};
 use std::time::{Duration, Instant};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use unrealnet::api::pb;
 use unrealnet::config::Config;
-use unrealnet::core::feature_map::Feature;
 use unrealnet::server;
 
 fn base_config() -> Config {
@@ -37,38 +37,11 @@ async fn metric(http: std::net::SocketAddr, prefix: &str) -> f64 {
 /// An inline map of `side` x `side` flat, free cells of `cell_m` whose Nav2
 /// answer with an inscribed radius of `radius_m` costs seconds of inflation.
 fn slow_query(side: u32, cell_m: f64, radius_m: f64) -> pb::TraversabilityRequest {
-    let n = (side * side) as usize;
     pb::TraversabilityRequest {
-        source: Some(pb::traversability_request::Source::InlineMap(
-            pb::FeatureMap {
-                grid: Some(pb::GridSpec {
-                    cell_size_m: cell_m,
-                    cells_per_side: side,
-                    centre_x_m: 0.0,
-                    centre_y_m: 0.0,
-                }),
-                layers: Feature::ALL
-                    .iter()
-                    .map(|f| pb::FeatureLayer {
-                        name: f.name().into(),
-                        unit: f.unit().into(),
-                        mean: vec![0.0; n],
-                        stddev: vec![],
-                    })
-                    .collect(),
-                observed: vec![],
-            },
-        )),
-        limits: Some(pb::RobotLimits {
-            limits: Some(pb::robot_limits::Limits::Custom(pb::CustomLimits {
-                thresholds: vec![pb::FeatureThreshold {
-                    feature: "step".into(),
-                    critical: 0.3,
-                    weight: 0.0,
-                }],
-                inscribed_radius_m: radius_m,
-            })),
-        }),
+        source: Some(pb::traversability_request::Source::InlineMap(inline_map(
+            side, cell_m,
+        ))),
+        limits: Some(custom_radius(radius_m)),
         encoding: pb::CostEncoding::Nav2 as i32,
         ..Default::default()
     }

@@ -61,7 +61,7 @@ fn tiny_huge_request() -> pb::TraversabilityRequest {
 }
 
 /// An inline map of `side` x `side` cells of `cell_m`, every layer 0.
-fn inline_map(side: u32, cell_m: f64) -> pb::FeatureMap {
+pub fn inline_map(side: u32, cell_m: f64) -> pb::FeatureMap {
     let n = (side * side) as usize;
     pb::FeatureMap {
         grid: Some(pb::GridSpec {
@@ -83,7 +83,7 @@ fn inline_map(side: u32, cell_m: f64) -> pb::FeatureMap {
     }
 }
 
-fn custom_radius(radius_m: f64) -> pb::RobotLimits {
+pub fn custom_radius(radius_m: f64) -> pb::RobotLimits {
     pb::RobotLimits {
         limits: Some(pb::robot_limits::Limits::Custom(pb::CustomLimits {
             thresholds: vec![pb::FeatureThreshold {

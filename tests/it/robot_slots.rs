@@ -71,6 +71,30 @@ async fn a_flood_of_ids_does_not_lock_out_a_new_robot_after_the_idle_expiry() {
     assert!(flood2.idle_s < 0.3, "{}", flood2.idle_s);
 }
 
+#[tokio::test]
+async fn ids_that_never_got_a_scan_fused_expire_sooner() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/unrealnet-v1.onnx");
+    let model = Arc::new(Model::load(&path, &GridSpec::default(), 1).unwrap());
+    let mut c = Config::default();
+    c.zenoh.enabled = false;
+    c.limits.max_robots = 3;
+    c.limits.robot_idle_expiry_s = 600.0;
+    c.limits.unfused_robot_expiry_s = 0.3;
+    let svc = Service::new(model, c.into_valid().unwrap()).unwrap();
+    let junk = unrealnet::Error::invalid("cloud.xyz_m", "a NaN point");
+    for i in 0..3 {
+        svc.record_rejection(&format!("junk-{i}"), &junk);
+    }
+    assert_eq!(ids(&svc).len(), 3);
+    let pose = Isometry3::identity();
+    assert!(svc.record_pose("real-robot", 1, pose).is_err());
+    tokio::time::sleep(std::time::Duration::from_millis(400)).await;
+    // 0.4 s < robot_idle_expiry_s, but none of the junk ids fused a scan
+    svc.record_pose("real-robot", 1, pose)
+        .expect("the junk ids' slots expired after unfused_robot_expiry_s");
+    assert_eq!(ids(&svc), ["real-robot"]);
+}
+
 #[test]
 fn the_expiry_must_be_a_positive_number_of_seconds() {
     for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
