@@ -262,32 +262,31 @@ impl Default for LimitsConfig {
 impl LimitsConfig {
     /// Checks the limits (part of [`Config::validate`]).
     pub fn validate(&self) -> Result<()> {
-        if !(self.max_scans_per_s.is_finite() && self.max_scans_per_s > 0.0) {
-            return Err(Error::invalid(
+        for (field, v, unit) in [
+            (
                 "limits.max_scans_per_s",
-                format!(
-                    "must be a finite number of scans per second > 0, got {}",
-                    self.max_scans_per_s
-                ),
-            ));
-        }
-        if !(self.unfused_robot_expiry_s.is_finite() && self.unfused_robot_expiry_s > 0.0) {
-            return Err(Error::invalid(
+                self.max_scans_per_s,
+                "scans per second",
+            ),
+            (
                 "limits.unfused_robot_expiry_s",
-                format!(
-                    "must be a finite number of seconds > 0, got {}",
-                    self.unfused_robot_expiry_s
-                ),
-            ));
-        }
-        if !(self.robot_idle_expiry_s.is_finite() && self.robot_idle_expiry_s > 0.0) {
-            return Err(Error::invalid(
+                self.unfused_robot_expiry_s,
+                "seconds",
+            ),
+            (
                 "limits.robot_idle_expiry_s",
-                format!(
-                    "must be a finite number of seconds > 0, got {}",
-                    self.robot_idle_expiry_s
-                ),
-            ));
+                self.robot_idle_expiry_s,
+                "seconds",
+            ),
+            ("limits.world_box_m", self.world_box_m, "metres"),
+            ("limits.world_box_z_m", self.world_box_z_m, "metres"),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::invalid(
+                    field,
+                    format!("must be a finite number of {unit} > 0, got {v}"),
+                ));
+            }
         }
         if self.max_points == 0 || self.max_robots == 0 {
             return Err(Error::invalid(
@@ -306,17 +305,6 @@ impl LimitsConfig {
                 "limits.max_inscribed_radius_cells",
                 "must be at least 1",
             ));
-        }
-        for (field, v) in [
-            ("limits.world_box_m", self.world_box_m),
-            ("limits.world_box_z_m", self.world_box_z_m),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(Error::invalid(
-                    field,
-                    format!("must be a positive number of metres, got {v}"),
-                ));
-            }
         }
         Ok(())
     }

@@ -301,35 +301,18 @@ pub async fn serve(
         tokio::spawn(async move {
             let _slot = slot;
             let activity = Activity::new();
-            let svc = TowerToHyperService::new(app);
+            let watched = Watched {
+                inner: tcp,
+                activity: activity.clone(),
+            };
             let closed = match tls {
-                None => {
-                    let io = TokioIo::new(Watched {
-                        inner: tcp,
-                        activity: activity.clone(),
-                    });
-                    let conn = watcher.watch(builder.serve_connection_with_upgrades(io, svc));
-                    tokio::select! {
-                        r = conn => log_end(frontend, r),
-                        reason = idle_watch(activity, &settings) => Some(reason),
-                    }
-                }
+                None => drive(watched, &builder, app, watcher, activity, &settings).await,
                 Some(acceptor) => {
-                    let watched = Watched {
-                        inner: tcp,
-                        activity: activity.clone(),
-                    };
                     let handshake =
                         tokio::time::timeout(settings.header_timeout, acceptor.accept(watched));
                     match handshake.await {
                         Ok(Ok(stream)) => {
-                            let io = TokioIo::new(stream);
-                            let conn =
-                                watcher.watch(builder.serve_connection_with_upgrades(io, svc));
-                            tokio::select! {
-                                r = conn => log_end(frontend, r),
-                                reason = idle_watch(activity, &settings) => Some(reason),
-                            }
+                            drive(stream, &builder, app, watcher, activity, &settings).await
                         }
                         Ok(Err(e)) => {
                             tracing::debug!(frontend, %peer, "TLS handshake failed: {e}");
@@ -360,6 +343,27 @@ pub async fn serve(
         tracing::info!(frontend, connections = still_open, "connections drained");
     }
     Ok(())
+}
+
+/// Serves `app` on one connection's stream (plain or TLS) until it ends
+/// or goes silent; the reason when the server closed it.
+async fn drive<I>(
+    io: I,
+    builder: &auto::Builder<TokioExecutor>,
+    app: axum::Router,
+    watcher: hyper_util::server::graceful::Watcher,
+    activity: Arc<Activity>,
+    s: &ConnSettings,
+) -> Option<&'static str>
+where
+    I: AsyncRead + AsyncWrite + Unpin + Send + 'static,
+{
+    let svc = TowerToHyperService::new(app);
+    let conn = watcher.watch(builder.serve_connection_with_upgrades(TokioIo::new(io), svc));
+    tokio::select! {
+        r = conn => log_end(s.frontend, r),
+        reason = idle_watch(activity, s) => Some(reason),
+    }
 }
 
 /// Logs how a connection ended; a timeout of hyper's own (HTTP/1 headers

@@ -437,7 +437,7 @@ fn admit(svc: &Arc<Service>, c: fused_file::FusedCheckpoint) -> Result<()> {
     map.set_error_correlation(rho)?;
     let [x, y, z, qx, qy, qz, qw] = robot.map_from_sensor;
     let pose = super::pose_from_parts("map_from_sensor", [x, y, z], [qx, qy, qz, qw])?;
-    let r = Arc::new(Robot::new(&robot.robot_id, map));
+    let r = Arc::new(Robot::new(&robot.robot_id, map, svc.intake()));
     {
         let mut s = r.lock()?;
         s.stamp_ns = robot.stamp_ns;
@@ -452,8 +452,6 @@ fn admit(svc: &Arc<Service>, c: fused_file::FusedCheckpoint) -> Result<()> {
             s.poses.push_back((robot.stamp_ns, pose));
         }
     }
-    let rate = svc.config.limits.max_scans_per_s;
-    r.set_intake(super::intake::Intake::new(rate, rate.max(1.0)));
     r.updates.send_replace(robot.sequence);
     {
         let mut robots = svc

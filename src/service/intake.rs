@@ -126,10 +126,11 @@ pub struct Intake {
 }
 
 impl Intake {
-    /// Intake of `rate_per_s` scans a second, bursts of `burst`.
-    pub fn new(rate_per_s: f64, burst: f64) -> Self {
+    /// Intake of `rate_per_s` scans a second, in bursts of as many (at
+    /// least one).
+    pub fn new(rate_per_s: f64) -> Self {
         Self {
-            bucket: TokenBucket::new(rate_per_s, burst),
+            bucket: TokenBucket::new(rate_per_s, rate_per_s.max(1.0)),
             rate_limited: 0,
             gaps: SequenceGaps::default(),
             stamp_gaps: StampGaps::default(),

@@ -327,11 +327,7 @@ impl Service {
         }
         let mut map = FusedMap::new(self.fused_grid)?;
         map.set_error_correlation(self.config.fusion.error_correlation)?;
-        let robot = Arc::new(Robot::new(id, map));
-        robot.set_intake(intake::Intake::new(
-            self.config.limits.max_scans_per_s,
-            self.config.limits.max_scans_per_s.max(1.0),
-        ));
+        let robot = Arc::new(Robot::new(id, map, self.intake()));
         robots.insert(id.to_string(), robot.clone());
         drop(robots);
         // no receiver (no Zenoh front-end) is fine
@@ -434,6 +430,21 @@ impl Service {
         Ok(rx)
     }
 
+    /// A new robot's intake: `limits.max_scans_per_s`.
+    fn intake(&self) -> intake::Intake {
+        intake::Intake::new(self.config.limits.max_scans_per_s)
+    }
+
+    /// Counts `lost` scans of `robot_id` in `unrealnet_scans_lost_in_transport_total`.
+    fn count_lost(&self, robot_id: &str, lost: u64) {
+        if lost > 0 {
+            self.metrics
+                .scans_lost_in_transport
+                .get_or_create(&metrics::robot(robot_id))
+                .inc_by(lost);
+        }
+    }
+
     /// Admits one scan message of `robot_id` before any work is spent on it:
     /// refused with [`Error::RateLimited`] (and counted) past the robot's
     /// `limits.max_scans_per_s`. `sequence` (the sender's counter, 0 = none)
@@ -445,13 +456,7 @@ impl Service {
         };
         let mut intake = robot.intake();
         // a refused scan still arrived: it is no gap
-        let lost = intake.gaps.note(sequence);
-        if lost > 0 {
-            self.metrics
-                .scans_lost_in_transport
-                .get_or_create(&metrics::robot(robot_id))
-                .inc_by(lost);
-        }
+        self.count_lost(robot_id, intake.gaps.note(sequence));
         if !intake.bucket.take_at(Instant::now()) {
             intake.rate_limited += 1;
             drop(intake);
@@ -477,14 +482,14 @@ impl Service {
         let Ok(robot) = self.robot(robot_id) else {
             return;
         };
-        let lost = robot.intake().stamp_gaps.note(stamp_ns);
-        if lost > 0 {
-            robot.intake().gaps.lost += lost;
-            self.metrics
-                .scans_lost_in_transport
-                .get_or_create(&metrics::robot(robot_id))
-                .inc_by(lost);
-        }
+        let lost = {
+            let mut intake = robot.intake();
+            let lost = intake.stamp_gaps.note(stamp_ns);
+            // one total per robot, whichever way the gap was seen
+            intake.gaps.lost += lost;
+            lost
+        };
+        self.count_lost(robot_id, lost);
     }
 
     /// Records a robot's pose message.

@@ -115,8 +115,8 @@ pub struct FusedSnapshot {
 }
 
 impl Robot {
-    /// A robot with an empty fused map on `fused`.
-    pub fn new(id: &str, fused: FusedMap) -> Self {
+    /// A robot with the fused map `fused` whose scans pass `intake`.
+    pub fn new(id: &str, fused: FusedMap, intake: super::intake::Intake) -> Self {
         Robot {
             id: id.to_string(),
             state: Mutex::new(RobotState {
@@ -138,18 +138,13 @@ impl Robot {
             updates: watch::channel(0).0,
             last_seen: Mutex::new(std::time::Instant::now()),
             closed: std::sync::atomic::AtomicBool::new(false),
-            intake: Mutex::new(super::intake::Intake::new(f64::INFINITY, f64::INFINITY)),
+            intake: Mutex::new(intake),
         }
     }
 
     /// The robot's intake (rate limit, sequence gaps).
     pub fn intake(&self) -> std::sync::MutexGuard<'_, super::intake::Intake> {
         self.intake.lock().unwrap_or_else(|p| p.into_inner())
-    }
-
-    /// Replaces the intake (the service sets its configured rate).
-    pub fn set_intake(&self, intake: super::intake::Intake) {
-        *self.intake() = intake;
     }
 
     /// Notes that the robot sent something now.
