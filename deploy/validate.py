@@ -117,7 +117,13 @@ NON_CONFIG_ENV = {"UNREALNET_ORT_LIB", "UNREALNET_LOG_FORMAT"}
 # src/config.rs), so `unrealnet config defaults` cannot print them: their
 # TOML type, kept here by hand. `config check` still parses and validates
 # the files that set them.
-OPTIONAL_KEYS = {("state", "dir"): "/var/lib/unrealnet", ("model", "sha256"): "0" * 64}
+OPTIONAL_KEYS = {
+    ("state", "dir"): "/var/lib/unrealnet",
+    ("model", "sha256"): "0" * 64,
+    ("robot_defaults", "base_frame"): "base_link",
+    ("robot_defaults", "sensor_frame"): "lidar",
+    ("robot_defaults", "base_from_sensor"): {"translation_m": [0.0, 0.0, 0.0]},
+}
 
 # Secret files the configs name (auth.tokens_file, tls.*_file): not in the
 # repository, so `config check` runs with stand-ins made at start
@@ -376,6 +382,19 @@ def check_keys(name: str, cfg: dict, schema: dict) -> None:
             continue
         if not isinstance(body, dict):
             fail(f"{name}: [{section}] is not a table")
+            continue
+        if section == "robots":
+            # [robots.NAME]: a robot id, then [robot_defaults]' optional keys
+            for robot, setup in body.items():
+                if not isinstance(setup, dict):
+                    fail(f"{name}: [robots.{robot}] is not a table")
+                    continue
+                for key, value in setup.items():
+                    want = OPTIONAL_KEYS.get(("robot_defaults", key))
+                    if want is None:
+                        fail(f"{name}: unknown key robots.{robot}.{key}")
+                    elif not type_ok(value, want):
+                        fail(f"{name}: robots.{robot}.{key} = {value!r} is not a TOML {toml_type(want)}")
             continue
         for key, value in body.items():
             if key not in schema[section] and (section, key) in OPTIONAL_KEYS:

@@ -34,6 +34,9 @@ pub const ENV_VARS: &[&str] = &[
     "UNREALNET_ZENOH_CONFIG_FILE",
 ];
 
+mod ros2;
+pub use ros2::{MountConfig, RobotConfig, RobotSetup, Ros2Config, check_frame_id};
+
 use crate::core::grid::GridSpec;
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -60,6 +63,13 @@ pub struct Config {
     pub auth: crate::api::auth::AuthConfig,
     /// TLS (and mTLS) on gRPC and HTTP (`crate::api::tls`).
     pub tls: crate::api::tls::TlsConfig,
+    /// ROS 2 outputs of the fused maps over Zenoh.
+    pub ros2: Ros2Config,
+    /// Every robot's setup (sensor mount, base frame) unless its own
+    /// `[robots.NAME]` section says otherwise.
+    pub robot_defaults: RobotConfig,
+    /// Per-robot setups by robot id.
+    pub robots: std::collections::BTreeMap<String, RobotConfig>,
 }
 
 /// Sockets.
@@ -670,6 +680,8 @@ impl Config {
             .map_err(|e| Error::invalid("zenoh.publish_risk_tolerance", e.to_string()))?;
         crate::core::robot_id::check_robot_id(&z.ros_default_robot)
             .map_err(|e| Error::invalid("zenoh.ros_default_robot", e.to_string()))?;
+        self.ros2.validate()?;
+        ros2::validate_robots(&self.robot_defaults, &self.robots)?;
         if let (true, Some(path)) = (z.enabled, &z.config_file) {
             if !path.is_file() {
                 return Err(Error::invalid(
@@ -681,6 +693,11 @@ impl Config {
             crate::api::zenoh::session_config(z)?;
         }
         Ok(())
+    }
+
+    /// `robot`'s setup: its `[robots.NAME]` section over `[robot_defaults]`.
+    pub fn robot_setup(&self, robot: &str) -> RobotSetup {
+        ros2::robot_setup(&self.robot_defaults, &self.robots, robot)
     }
 
     /// Validates the config into a [`ValidConfig`], the only form the

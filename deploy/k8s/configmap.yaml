@@ -237,6 +237,71 @@ data:
     # mutual TLS (every client, probes included, then needs a certificate).
     # Default: "" (no client certificates asked for).
     client_ca_file = ""
+
+    [ros2]
+    # Every robot's fused map as ROS 2 topics over Zenoh, in the robot's
+    # namespace: nav_msgs/msg/OccupancyGrid on /{robot}/{occupancy_topic} and
+    # grid_map_msgs/msg/GridMap on /{robot}/{grid_map_topic} (docs/ros2.md).
+    # Needs zenoh.enabled. Default: true.
+    publish = true
+    # ROS 2 domain id of the rmw_zenoh keys and liveliness tokens, 0..=232.
+    # Default: 0.
+    domain_id = 0
+    # rmw_zenoh publications (ROS 2 Jazzy or newer with rmw_zenoh_cpp): typed
+    # keys {domain}/{robot}/{topic}/{dds type}/{RIHS01 hash}, rmw_zenoh's
+    # attachment on each sample, and liveliness tokens. Default: true.
+    rmw_zenoh = true
+    # Also the bare keys {bridge_prefix/}{robot}/{topic} that
+    # zenoh-bridge-ros2dds maps to DDS topics. Default: true.
+    bridge = true
+    # Key segments before the bare keys, e.g. "fleet" when the bridge runs with
+    # a namespace/prefix; "" for none. Default: "".
+    bridge_prefix = ""
+    # The ROS node name in the liveliness tokens (A-Z a-z 0-9 _).
+    # Default: "unrealnet".
+    node_name = "unrealnet"
+    # Topic names under the robot's namespace (segments of A-Z a-z 0-9 _ joined
+    # by /). Defaults: "traversability/occupancy", "traversability/grid_map".
+    occupancy_topic = "traversability/occupancy"
+    grid_map_topic = "traversability/grid_map"
+    # header.frame_id of both messages: the frame the robots' odometry is in
+    # (the fused map is world-aligned in it). Default: "map".
+    frame_id = "map"
+    # Robot profile (a preset, "spot" or "aliengo") and risk tolerance in
+    # (0, 1] of the OccupancyGrid values and of the GridMap's traversability
+    # layer. Planners needing another profile or risk query gRPC/HTTP/Zenoh.
+    # Defaults: "spot", 0.1.
+    profile = "spot"
+    risk_tolerance = 0.1
+    # Most publications per robot per second, in (0, 100]; updates in between
+    # fold into the next publication (the latest map). Default: 2.0.
+    max_rate_hz = 2.0
+
+    [robot_defaults]
+    # Every robot's setup unless its own [robots.NAME] section says otherwise
+    # (field by field). A ROS cloud's pose is the robot's odometry (of its base)
+    # interpolated at the cloud's stamp, times the sensor's mount
+    # base_from_sensor. The mount of a cloud in frame F (PointCloud2.header.frame_id)
+    # is, in order: identity when F is the base frame; the chain base .. F on the
+    # robot's /tf_static and /tf; base_from_sensor below when sensor_frame is F
+    # or unset; identity when no base frame is known at all; otherwise the cloud
+    # is refused naming both frames.
+    # base_frame: the robot's base frame when it sends no odometry (the
+    # odometry's child_frame_id wins). Default: not set.
+    # base_frame = "base_link"
+    # base_from_sensor: the sensor's pose on the base, metres and degrees (roll,
+    # pitch, yaw about x, y, z; a positive pitch tilts the sensor down), or
+    # rotation_xyzw = [x, y, z, w]. Default: not set.
+    # base_from_sensor = { translation_m = [0.3, 0.0, 0.2], rotation_rpy_deg = [0.0, 10.0, 0.0] }
+    # sensor_frame: the frame that mount is for (not set: any frame without a
+    # transform on /tf_static). Default: not set.
+    # sensor_frame = "lidar"
+
+    # [robots.spot-01]
+    # A robot's own setup, same fields as [robot_defaults]; NAME is the robot id
+    # (the ROS namespace). At most 4096 sections.
+    # base_from_sensor = { translation_m = [0.3, 0.0, 0.2], rotation_rpy_deg = [0.0, 10.0, 0.0] }
+    # sensor_frame = "os_sensor"
 ---
 # The preset robot profiles. The service's presets (`spot`, `aliengo`) are
 # compiled into the binary from these same files; this ConfigMap makes them

@@ -13,6 +13,7 @@ pub mod status;
 pub mod tls;
 pub mod zenoh;
 pub mod zenoh_ros;
+pub mod zenoh_ros_out;
 
 /// Generated protobuf and tonic code of `proto/unrealnet/v1/unrealnet.proto`
 /// (the workspace's one copy, in `unrealnet-proto`).

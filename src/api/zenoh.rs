@@ -85,6 +85,8 @@ pub struct ZenohFrontend {
     /// The session (tests use it to learn the bound endpoints).
     pub session: zenoh::Session,
     tasks: Vec<tokio::task::JoinHandle<()>>,
+    /// The ROS 2 node's liveliness token (`ros2.rmw_zenoh`).
+    _node_token: Option<zenoh::liveliness::LivelinessToken>,
 }
 
 impl Drop for ZenohFrontend {
@@ -258,6 +260,61 @@ async fn publish_costmaps(
     }
 }
 
+/// Runs `task(service, robot_id)` once for every robot, those admitted now
+/// and those announced later, until the front-end stops: new robots are
+/// announced by the service; the JoinSet lives in the returned task, so
+/// aborting it stops every robot's task too.
+fn per_robot<F, Fut>(svc: Arc<Service>, task: F) -> tokio::task::JoinHandle<()>
+where
+    F: Fn(Arc<Service>, String) -> Fut + Send + Sync + 'static,
+    Fut: std::future::Future<Output = ()> + Send + 'static,
+{
+    tokio::spawn(async move {
+        let (known, mut announced) = svc.watch_robots();
+        let mut running = tokio::task::JoinSet::new();
+        // ids with a task now; a robot whose slot expired and that comes
+        // back later gets a new one
+        let mut started = std::collections::HashSet::new();
+        let start = |id: String,
+                     running: &mut tokio::task::JoinSet<String>,
+                     started: &mut std::collections::HashSet<String>| {
+            if started.insert(id.clone()) {
+                let fut = task(svc.clone(), id.clone());
+                running.spawn(async move {
+                    fut.await;
+                    id
+                });
+            }
+        };
+        for id in known {
+            start(id, &mut running, &mut started);
+        }
+        loop {
+            tokio::select! {
+                Some(Ok(done)) = running.join_next(), if !running.is_empty() => {
+                    started.remove(&done);
+                }
+                announced_id = announced.recv() => match announced_id {
+                    Ok(id) => start(id, &mut running, &mut started),
+                    // more robots than the channel holds arrived at once:
+                    // take the ones not yet served from the service's list
+                    Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {
+                        tracing::warn!(
+                            "zenoh per-robot publisher lagged behind new robots; resynchronising"
+                        );
+                        let (known, rx) = svc.watch_robots();
+                        announced = rx;
+                        for id in known {
+                            start(id, &mut running, &mut started);
+                        }
+                    }
+                    Err(tokio::sync::broadcast::error::RecvError::Closed) => return,
+                },
+            }
+        }
+    })
+}
+
 /// Starts the subscribers, the cost-map publisher and the queryable.
 pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<ZenohFrontend> {
     let cfg = service.config().zenoh.clone();
@@ -310,48 +367,21 @@ pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<Zen
     }
 
     // cost maps after each update, for the configured profile: one task per
-    // robot, woken by the robot's own update channel (no polling); new
-    // robots are announced by the service. The JoinSet lives in the task,
-    // so stopping the front-end stops every robot's publisher too.
-    let svc = service.clone();
-    let pub_session = session.clone();
-    let prefix = p.clone();
-    tasks.push(tokio::spawn(async move {
-        let (known, mut announced) = svc.watch_robots();
-        let mut publishers = tokio::task::JoinSet::new();
-        let mut started = std::collections::HashSet::new();
-        let mut start = |id: String, publishers: &mut tokio::task::JoinSet<()>| {
-            if started.insert(id.clone()) {
-                publishers.spawn(publish_costmaps(
-                    svc.clone(),
-                    pub_session.clone(),
-                    prefix.clone(),
-                    id,
-                ));
-            }
-        };
-        for id in known {
-            start(id, &mut publishers);
-        }
-        loop {
-            match announced.recv().await {
-                Ok(id) => start(id, &mut publishers),
-                // more robots than the channel holds arrived at once: take
-                // the ones not yet served from the service's own list
-                Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {
-                    tracing::warn!(
-                        "zenoh cost-map publisher lagged behind new robots; resynchronising"
-                    );
-                    let (known, rx) = svc.watch_robots();
-                    announced = rx;
-                    for id in known {
-                        start(id, &mut publishers);
-                    }
-                }
-                Err(tokio::sync::broadcast::error::RecvError::Closed) => return,
-            }
-        }
+    // robot, woken by the robot's own update channel (no polling)
+    let (session2, prefix) = (session.clone(), p.clone());
+    tasks.push(per_robot(service.clone(), move |svc, id| {
+        publish_costmaps(svc, session2.clone(), prefix.clone(), id)
     }));
+    // the same maps as ROS 2 topics (api::zenoh_ros_out)
+    let mut node_token = None;
+    if service.config().ros2.publish {
+        node_token =
+            crate::api::zenoh_ros_out::declare_node(&session, &service.config().ros2).await?;
+        let session2 = session.clone();
+        tasks.push(per_robot(service.clone(), move |svc, id| {
+            crate::api::zenoh_ros_out::publish_robot(svc, session2.clone(), id)
+        }));
+    }
 
     let queryable = session
         .declare_queryable(format!("{p}/query/costmap"))
@@ -395,5 +425,9 @@ pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<Zen
         }
     }));
 
-    Ok(ZenohFrontend { session, tasks })
+    Ok(ZenohFrontend {
+        session,
+        tasks,
+        _node_token: node_token,
+    })
 }

@@ -4,27 +4,36 @@
 //! from the topic name, [`TopicKinds`]). Decoding is [`crate::ros`].
 //!
 //! The robot id is the topic's namespace (`robot1` for `/robot1/points`),
-//! or `zenoh.ros_default_robot` for a topic without one. Odometry is taken
-//! as the sensor's pose (`map_from_sensor`): publish the sensor's odometry,
-//! or a pose whose child frame is the sensor. Organised clouds carry NaN for
+//! or `zenoh.ros_default_robot` for a topic without one. Odometry is the
+//! pose of the robot's base (`child_frame_id`, e.g. `base_link`); a cloud's
+//! pose is the odometry interpolated at its stamp times the sensor's mount,
+//! `map_from_base(stamp) * base_from_sensor`, the mount looked up from the
+//! cloud's `header.frame_id` in the robot's /tf_static and /tf
+//! (`tf2_msgs/msg/TFMessage`) or its configured `base_from_sensor`
+//! ([`Service::base_from_sensor`]). Organised clouds carry NaN for
 //! pixels without a return: those points are removed and counted
 //! (`unrealnet_ros_nonfinite_points_removed_total`), every other problem
 //! refuses the message.
 
 use crate::error::{Error, Result};
 use crate::ros::keys::{TopicKind, TopicKinds, parse_key};
-use crate::ros::{odometry, pointcloud2};
+use crate::ros::{odometry, pointcloud2, tf};
 use crate::service::Service;
 use std::sync::Arc;
 
 /// Key expressions subscribed to: rmw_zenoh's typed keys and the bridge's
 /// bare topics for the default topic names.
 pub fn subscriptions() -> Vec<String> {
-    let mut keys: Vec<String> = [TopicKind::Cloud, TopicKind::Odometry]
-        .iter()
-        .map(|k| format!("*/**/{}/*", k.dds_type()))
-        .collect();
-    for topic in ["points", "cloud", "odom", "odometry"] {
+    let mut keys: Vec<String> = [
+        TopicKind::Cloud,
+        TopicKind::Odometry,
+        TopicKind::Pose,
+        TopicKind::Transforms,
+    ]
+    .iter()
+    .map(|k| format!("*/**/{}/*", k.dds_type()))
+    .collect();
+    for topic in ["points", "cloud", "odom", "odometry", "tf", "tf_static"] {
         keys.push(format!("*/{topic}"));
         keys.push(topic.to_string());
     }
@@ -68,6 +77,7 @@ pub fn handle(
             let msg = pointcloud2::decode(payload)?;
             service.note_stamp(&robot, msg.stamp_ns);
             removed = msg.nonfinite;
+            let base_from_sensor = service.base_from_sensor(&robot, &msg.frame_id)?;
             let mut cloud = msg.cloud;
             cloud.remove_nonfinite();
             if cloud.xyz.is_empty() {
@@ -76,14 +86,23 @@ pub fn handle(
                     format!("all {removed} points are NaN or infinite"),
                 ));
             }
-            let cloud =
-                service.validate_cloud(cloud.xyz, msg.stamp_ns, None, "PointCloud2.data")?;
+            let cloud = service
+                .validate_cloud(cloud.xyz, msg.stamp_ns, None, "PointCloud2.data")?
+                .with_base_from_sensor(base_from_sensor, &service.config().limits)?;
             service.ingest(&robot, cloud).map(drop)
         }),
-        TopicKind::Odometry => odometry::decode_odometry(payload)
-            .and_then(|o| service.record_pose(&robot, o.stamp_ns, o.map_from_child)),
+        TopicKind::Odometry => odometry::decode_odometry(payload).and_then(|o| {
+            service.record_base_pose(
+                &robot,
+                o.stamp_ns,
+                o.map_from_child,
+                Some(&o.child_frame_id),
+            )
+        }),
         TopicKind::Pose => odometry::decode_pose_stamped(payload)
-            .and_then(|p| service.record_pose(&robot, p.stamp_ns, p.map_from_body)),
+            .and_then(|p| service.record_base_pose(&robot, p.stamp_ns, p.map_from_body, None)),
+        TopicKind::Transforms => tf::decode_tf_message(payload)
+            .and_then(|transforms| service.record_transforms(&robot, &transforms)),
     };
     match &result {
         // counted apart (scans_rate_limited), not as a bad scan

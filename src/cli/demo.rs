@@ -42,6 +42,30 @@ pub struct DemoArgs {
     /// zenohd router); no server, no planner.
     #[arg(long)]
     pub robot_only: Option<String>,
+    /// The simulated robot speaks ROS 2 (rmw_zenoh keys): PointCloud2 in
+    /// its `lidar` frame on /{robot}/points, Odometry of its `base_link` on
+    /// /{robot}/odom, the lidar's mount on /{robot}/tf_static. The robot id
+    /// becomes a ROS namespace (`-` turns into `_`), and the service's ROS 2
+    /// outputs appear on /{robot}/traversability/*.
+    #[arg(long)]
+    pub ros: bool,
+}
+
+/// The ROS demo robot's lidar mount: `base_from_lidar` (0.25 m forward,
+/// 0.15 m up, level), published on its /tf_static.
+fn demo_mount() -> nalgebra::Isometry3<f64> {
+    nalgebra::Isometry3::translation(0.25, 0.0, 0.15)
+}
+
+impl DemoArgs {
+    /// The robot id the service sees: a valid ROS namespace with `--ros`.
+    pub fn robot_id(&self) -> String {
+        if self.ros {
+            self.robot.replace('-', "_")
+        } else {
+            self.robot.clone()
+        }
+    }
 }
 
 async fn robot_session(endpoint: &str) -> anyhow::Result<zenoh::Session> {
@@ -59,6 +83,7 @@ async fn run_robot(
     seed: u64,
     rate_hz: f64,
     published: Arc<AtomicU64>,
+    ros: bool,
 ) -> anyhow::Result<()> {
     let mut walker = tokio::task::spawn_blocking(move || Walker::new(seed)).await??;
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rate_hz.max(0.1)));
@@ -74,37 +99,92 @@ async fn run_robot(
         let stamp_ns = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos() as u64);
-        let pose_msg = pb::RobotPose {
-            robot_id: robot.clone(),
-            stamp_ns,
-            map_from_sensor: Some(pose_to_pb(&pose)),
-        };
-        session
-            .put(
-                format!("unrealnet/robots/{robot}/pose"),
-                pose_msg.encode_to_vec(),
-            )
-            .await
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        let cloud = pb::RobotCloud {
-            robot_id: robot.clone(),
-            cloud: Some(pb::PointCloud {
-                xyz_m: points.iter().flatten().copied().collect(),
-                stamp_ns,
-                frame_id: "sim_lidar".into(),
-            }),
-            map_from_sensor: Some(pose_to_pb(&pose)),
-            sequence: published.load(std::sync::atomic::Ordering::Relaxed) + 1,
-        };
-        session
-            .put(
-                format!("unrealnet/robots/{robot}/cloud"),
-                cloud.encode_to_vec(),
-            )
-            .await
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let sequence = published.load(Ordering::Relaxed) + 1;
+        if ros {
+            put_ros(&session, &robot, stamp_ns, &pose, &points, sequence).await?;
+        } else {
+            put_unrealnet(&session, &robot, stamp_ns, &pose, &points, sequence).await?;
+        }
         published.fetch_add(1, Ordering::Relaxed);
     }
+}
+
+fn zput_err(e: Box<dyn std::error::Error + Send + Sync>) -> anyhow::Error {
+    anyhow::anyhow!("{e}")
+}
+
+/// One scan and pose as unrealnet protobufs on `unrealnet/robots/{robot}/*`.
+async fn put_unrealnet(
+    session: &zenoh::Session,
+    robot: &str,
+    stamp_ns: u64,
+    pose: &nalgebra::Isometry3<f64>,
+    points: &[[f32; 3]],
+    sequence: u64,
+) -> anyhow::Result<()> {
+    let pose_msg = pb::RobotPose {
+        robot_id: robot.to_string(),
+        stamp_ns,
+        map_from_sensor: Some(pose_to_pb(pose)),
+    };
+    session
+        .put(
+            format!("unrealnet/robots/{robot}/pose"),
+            pose_msg.encode_to_vec(),
+        )
+        .await
+        .map_err(zput_err)?;
+    let cloud = pb::RobotCloud {
+        robot_id: robot.to_string(),
+        cloud: Some(pb::PointCloud {
+            xyz_m: points.iter().flatten().copied().collect(),
+            stamp_ns,
+            frame_id: "sim_lidar".into(),
+        }),
+        map_from_sensor: Some(pose_to_pb(pose)),
+        sequence,
+    };
+    session
+        .put(
+            format!("unrealnet/robots/{robot}/cloud"),
+            cloud.encode_to_vec(),
+        )
+        .await
+        .map_err(zput_err)?;
+    Ok(())
+}
+
+/// One scan as a ROS 2 robot sends it over rmw_zenoh: the lidar's mount on
+/// /tf_static (every 10th scan, the topic being volatile), the base's
+/// odometry, then the cloud in the lidar's frame.
+async fn put_ros(
+    session: &zenoh::Session,
+    robot: &str,
+    stamp_ns: u64,
+    map_from_lidar: &nalgebra::Isometry3<f64>,
+    points: &[[f32; 3]],
+    sequence: u64,
+) -> anyhow::Result<()> {
+    use crate::ros::{encode, rmw, tf::TransformStamped};
+    let mount = demo_mount();
+    if sequence % 10 == 1 {
+        let tf = encode::encode_tf_message(&[TransformStamped {
+            stamp_ns,
+            parent_frame: "base_link".into(),
+            child_frame: "lidar".into(),
+            parent_from_child: mount,
+        }])?;
+        let key = rmw::data_key(0, &format!("{robot}/tf_static"), &rmw::TF_MESSAGE);
+        session.put(key, tf).await.map_err(zput_err)?;
+    }
+    let map_from_base = map_from_lidar * mount.inverse();
+    let odom = encode::encode_odometry(stamp_ns, "map", "base_link", &map_from_base)?;
+    let key = rmw::data_key(0, &format!("{robot}/odom"), &rmw::ODOMETRY);
+    session.put(key, odom).await.map_err(zput_err)?;
+    let cloud = encode::encode_point_cloud2(stamp_ns, "lidar", points)?;
+    let key = rmw::data_key(0, &format!("{robot}/points"), &rmw::POINT_CLOUD2);
+    session.put(key, cloud).await.map_err(zput_err)?;
+    Ok(())
 }
 
 /// The planner: cost maps for two profiles at two risks, once a second.
@@ -154,8 +234,8 @@ pub fn run(a: &DemoArgs) -> anyhow::Result<()> {
         let deadline = a.duration.map(|d| Instant::now() + Duration::from_secs_f64(d));
         if let Some(endpoint) = &a.robot_only {
             let session = robot_session(endpoint).await?;
-            eprintln!("unrealnet demo: robot `{}` publishing to {endpoint} at {} Hz", a.robot, a.rate_hz);
-            let robot = tokio::spawn(run_robot(session, a.robot.clone(), a.env_seed, a.rate_hz, published.clone()));
+            eprintln!("unrealnet demo: robot `{}` publishing to {endpoint} at {} Hz{}", a.robot_id(), a.rate_hz, if a.ros { " as ROS 2" } else { "" });
+            let robot = tokio::spawn(run_robot(session, a.robot_id(), a.env_seed, a.rate_hz, published.clone(), a.ros));
             wait(deadline).await;
             robot.abort();
             return Ok(());
@@ -174,11 +254,16 @@ pub fn run(a: &DemoArgs) -> anyhow::Result<()> {
             a.zenoh_listen,
             running.service.model().metadata().name
         );
-        eprintln!("unrealnet demo: generating the environment and starting robot `{}` ...", a.robot);
+        eprintln!(
+            "unrealnet demo: generating the environment and starting robot `{}`{} ...",
+            a.robot_id(),
+            if a.ros { " (ROS 2: /points, /odom, /tf_static; outputs on /traversability/*)" } else { "" }
+        );
         let session = robot_session(&a.zenoh_listen).await?;
         let (queries, failures) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
-        let robot = tokio::spawn(run_robot(session, a.robot.clone(), a.env_seed, a.rate_hz, published.clone()));
-        let planner = tokio::spawn(run_planner(running.grpc_addr.to_string(), a.robot.clone(), queries.clone(), failures.clone()));
+        let robot_id = a.robot_id();
+        let robot = tokio::spawn(run_robot(session, robot_id.clone(), a.env_seed, a.rate_hz, published.clone(), a.ros));
+        let planner = tokio::spawn(run_planner(running.grpc_addr.to_string(), robot_id.clone(), queries.clone(), failures.clone()));
         let svc = running.service.clone();
         let start = Instant::now();
         let status = async {
@@ -186,7 +271,7 @@ pub fn run(a: &DemoArgs) -> anyhow::Result<()> {
             tick.tick().await;
             loop {
                 tick.tick().await;
-                let s = svc.robots().ok().and_then(|rs| rs.into_iter().find(|r| r.robot_id == a.robot));
+                let s = svc.robots().ok().and_then(|rs| rs.into_iter().find(|r| r.robot_id == robot_id));
                 let (fused, dropped, rejected, latency) =
                     s.as_ref().map_or((0, 0, 0, 0.0), |s| (s.scans_fused, s.scans_dropped, s.scans_rejected, s.last_pipeline_ms));
                 println!(

@@ -18,6 +18,7 @@ pub struct ValidatedCloud {
     points: Vec<[f32; 3]>,
     stamp_ns: u64,
     map_from_sensor: Option<Isometry3<f64>>,
+    base_from_sensor: Isometry3<f64>,
 }
 
 impl ValidatedCloud {
@@ -35,6 +36,7 @@ impl ValidatedCloud {
             points,
             stamp_ns,
             map_from_sensor,
+            base_from_sensor: Isometry3::identity(),
         })
     }
 
@@ -63,6 +65,27 @@ impl ValidatedCloud {
     /// The pose the message carried, if any.
     pub fn map_from_sensor(&self) -> Option<&Isometry3<f64>> {
         self.map_from_sensor.as_ref()
+    }
+
+    /// The sensor's mount on the robot, for clouds whose pose is looked up
+    /// in the robot's pose messages (ROS odometry is of the base): the scan's
+    /// pose is then `map_from_base(stamp) * base_from_sensor`. Identity
+    /// unless set with [`ValidatedCloud::with_base_from_sensor`].
+    pub fn base_from_sensor(&self) -> &Isometry3<f64> {
+        &self.base_from_sensor
+    }
+
+    /// The cloud with its sensor's mount (see [`Self::base_from_sensor`]),
+    /// checked like a pose.
+    pub fn with_base_from_sensor(
+        mut self,
+        base_from_sensor: Isometry3<f64>,
+        limits: &LimitsConfig,
+    ) -> Result<Self> {
+        super::check_pose(Some(&base_from_sensor), limits)
+            .map_err(|e| Error::invalid("base_from_sensor", e.to_string()))?;
+        self.base_from_sensor = base_from_sensor;
+        Ok(self)
     }
 }
 

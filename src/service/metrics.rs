@@ -47,6 +47,13 @@ pub struct FrontendLabel {
     pub frontend: String,
 }
 
+/// A kind of published message (`occupancy_grid`, `grid_map`).
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct KindLabel {
+    /// The kind.
+    pub kind: String,
+}
+
 /// Why a checkpoint file was skipped at start.
 #[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
 pub struct ReasonLabel {
@@ -72,6 +79,10 @@ pub struct Metrics {
     pub requests: Family<RequestLabel, Counter>,
     /// NaN/Inf points removed from ROS PointCloud2 messages (no-return pixels).
     pub ros_nonfinite_removed: Family<RobotLabel, Counter>,
+    /// ROS clouds refused for a frame with no known transform to the base.
+    pub ros_unknown_frame: Family<RobotLabel, Counter>,
+    /// ROS 2 messages published (OccupancyGrid, GridMap), by topic kind.
+    pub ros_published: Family<KindLabel, Counter>,
     /// Fused-map checkpoints written (`state.dir`).
     pub checkpoints_written: Counter,
     /// Checkpoint writes that failed (retried at the next interval).
@@ -117,6 +128,8 @@ impl Default for Metrics {
         let queue_depth = Family::<RobotLabel, Gauge>::default();
         let requests = Family::<RequestLabel, Counter>::default();
         let ros_nonfinite_removed = Family::<RobotLabel, Counter>::default();
+        let ros_unknown_frame = Family::<RobotLabel, Counter>::default();
+        let ros_published = Family::<KindLabel, Counter>::default();
         let checkpoints_written = Counter::default();
         let checkpoint_write_failures = Counter::default();
         let checkpoints_restored = Counter::default();
@@ -218,6 +231,16 @@ impl Default for Metrics {
             "NaN/Inf points removed from ROS clouds",
             ros_nonfinite_removed.clone(),
         );
+        registry.register(
+            "ros_unknown_frame",
+            "ROS clouds refused: no transform from the robot's base frame to the cloud's frame",
+            ros_unknown_frame.clone(),
+        );
+        registry.register(
+            "ros_published",
+            "ROS 2 messages published over Zenoh, by kind (occupancy_grid, grid_map)",
+            ros_published.clone(),
+        );
         Self {
             registry,
             stage_seconds,
@@ -227,6 +250,8 @@ impl Default for Metrics {
             queue_depth,
             requests,
             ros_nonfinite_removed,
+            ros_unknown_frame,
+            ros_published,
             checkpoints_written,
             checkpoint_write_failures,
             checkpoints_restored,
@@ -253,6 +278,7 @@ impl Metrics {
         self.scans_rejected.remove(&label);
         self.queue_depth.remove(&label);
         self.ros_nonfinite_removed.remove(&label);
+        self.ros_unknown_frame.remove(&label);
         self.rate_limited.remove(&label);
         self.scans_lost_in_transport.remove(&label);
     }

@@ -15,6 +15,7 @@ pub mod intake;
 pub mod metrics;
 pub mod query;
 pub mod robot;
+pub mod ros_out;
 
 use crate::config::{LimitsConfig, ValidConfig};
 use crate::core::frames::{level_from_sensor, world_from_gravity_aligned};
@@ -504,6 +505,134 @@ impl Service {
             .record_pose(stamp_ns, map_from_sensor)
     }
 
+    /// Records a ROS odometry (or pose) message of the robot's base:
+    /// `map_from_base` at `stamp_ns`; `base_frame` (the odometry's
+    /// `child_frame_id`; `None` for a PoseStamped) becomes the frame that
+    /// clouds' transforms are looked up from.
+    pub fn record_base_pose(
+        self: &Arc<Self>,
+        robot_id: &str,
+        stamp_ns: u64,
+        map_from_base: Isometry3<f64>,
+        base_frame: Option<&str>,
+    ) -> Result<()> {
+        check_pose(Some(&map_from_base), &self.config.limits)?;
+        let robot = self.robot_or_create(robot_id)?;
+        if let Some(frame) = base_frame.map(crate::ros::tf::normalize_frame_id)
+            && !frame.is_empty()
+        {
+            crate::config::check_frame_id("Odometry.child_frame_id", frame)?;
+            let mut frames = robot.frames();
+            if frames.base_frame.as_deref() != Some(frame) {
+                frames.base_frame = Some(frame.to_string());
+            }
+        }
+        robot.record_pose(stamp_ns, map_from_base)
+    }
+
+    /// Records the transforms of a robot's `tf2_msgs/msg/TFMessage` (from
+    /// its /tf_static or /tf) in its frame tree.
+    pub fn record_transforms(
+        self: &Arc<Self>,
+        robot_id: &str,
+        transforms: &[crate::ros::tf::TransformStamped],
+    ) -> Result<()> {
+        let robot = self.robot_or_create(robot_id)?;
+        let mut frames = robot.frames();
+        for t in transforms {
+            frames.tree.insert(t)?;
+        }
+        Ok(())
+    }
+
+    /// The mount of the sensor whose cloud is in `cloud_frame`, for
+    /// `robot_id`: `base_from_sensor`, with B the robot's base frame (its
+    /// latest odometry's `child_frame_id`, else the configured `base_frame`):
+    ///
+    /// 1. identity when the cloud is in B (or names no frame);
+    /// 2. the chain B .. cloud frame in the robot's /tf_static and /tf;
+    /// 3. the configured `base_from_sensor` when its `sensor_frame` is the
+    ///    cloud's frame or unset;
+    /// 4. identity when no base frame is known at all (no odometry, none
+    ///    configured: the cloud is taken as the robot's pose frame);
+    /// 5. otherwise an error naming both frames, counted in
+    ///    `unrealnet_ros_unknown_frame_total`.
+    pub fn base_from_sensor(&self, robot_id: &str, cloud_frame: &str) -> Result<Isometry3<f64>> {
+        let cloud_frame = crate::ros::tf::normalize_frame_id(cloud_frame);
+        let setup = self.config.robot_setup(robot_id);
+        let robot = self.robot(robot_id).ok();
+        let (base, from_tree) = match &robot {
+            Some(r) => {
+                let frames = r.frames();
+                let base = frames.base_frame.clone().or(setup.base_frame.clone());
+                let found = base
+                    .as_deref()
+                    .filter(|b| !cloud_frame.is_empty() && *b != cloud_frame)
+                    .and_then(|b| frames.tree.lookup(b, cloud_frame).ok());
+                (base, found)
+            }
+            None => (setup.base_frame.clone(), None),
+        };
+        let Some(base) = base else {
+            return Ok(setup
+                .base_from_sensor
+                .filter(|_| {
+                    setup
+                        .sensor_frame
+                        .as_deref()
+                        .is_none_or(|f| f == cloud_frame)
+                })
+                .unwrap_or_else(Isometry3::identity));
+        };
+        if cloud_frame.is_empty() || cloud_frame == base {
+            return Ok(Isometry3::identity());
+        }
+        if let Some(t) = from_tree {
+            return Ok(t);
+        }
+        if let Some(m) = setup.base_from_sensor
+            && setup
+                .sensor_frame
+                .as_deref()
+                .is_none_or(|f| f == cloud_frame)
+        {
+            return Ok(m);
+        }
+        if robot.is_some() {
+            self.metrics
+                .ros_unknown_frame
+                .get_or_create(&metrics::robot(robot_id))
+                .inc();
+        }
+        let known: Vec<String> = robot
+            .map(|r| {
+                r.frames()
+                    .tree
+                    .frames()
+                    .into_iter()
+                    .map(String::from)
+                    .collect()
+            })
+            .unwrap_or_default();
+        Err(Error::invalid(
+            "PointCloud2.header.frame_id",
+            format!(
+                "robot `{robot_id}`: no transform from its base frame `{base}` to the cloud's frame `{cloud_frame}`: \
+                 none on its /tf_static or /tf (frames known: {}) and no [robots.{robot_id}] or [robot_defaults] \
+                 base_from_sensor{}",
+                if known.is_empty() {
+                    "none".to_string()
+                } else {
+                    known.join(", ")
+                },
+                setup
+                    .sensor_frame
+                    .map(|f| format!(" for it (the configured mount is for `{f}`)"))
+                    .unwrap_or_default()
+            ),
+        ))
+    }
+
     /// Counts a refused message against a robot (created if new and valid,
     /// so a robot whose every message is refused is listed with its last
     /// error; such slots expire like any idle robot's).
@@ -546,12 +675,15 @@ impl Service {
         let cloud = &job.cloud;
         let pose = match cloud.map_from_sensor() {
             Some(p) => *p,
-            None => Robot::pose_at(
-                &*robot.lock()?,
-                &robot.id,
-                cloud.stamp_ns(),
-                self.config.fusion.max_pose_age_ms,
-            )?,
+            None => {
+                let map_from_base = Robot::pose_at(
+                    &*robot.lock()?,
+                    &robot.id,
+                    cloud.stamp_ns(),
+                    self.config.fusion.max_pose_age_ms,
+                )?;
+                map_from_base * cloud.base_from_sensor()
+            }
         };
         let prediction = self.predict_at(cloud.points(), Some(&pose))?;
         let (preprocess_ms, inference_ms) = (prediction.preprocess_ms, prediction.inference_ms);

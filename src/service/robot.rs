@@ -93,6 +93,33 @@ pub struct Robot {
     closed: std::sync::atomic::AtomicBool,
     /// Rate limit and sequence gaps of its scans.
     intake: Mutex<super::intake::Intake>,
+    /// Its ROS frames: the transform tree from /tf_static and /tf, and the
+    /// base frame its odometry is of.
+    frames: Mutex<RobotFrames>,
+}
+
+/// Most frames in one robot's transform tree.
+pub const MAX_FRAMES: usize = 256;
+
+/// A robot's ROS frames.
+#[derive(Debug)]
+pub struct RobotFrames {
+    /// Transforms from the robot's /tf_static and /tf (latest per child).
+    pub tree: crate::ros::tf::FrameTree,
+    /// `child_frame_id` of the latest odometry: the robot's base frame.
+    pub base_frame: Option<String>,
+}
+
+/// The pose a fraction `s` (0..=1) of the way from `a` to `b`: translation
+/// linearly, rotation along the shorter great arc (slerp; `a`'s rotation
+/// when the two are opposite).
+pub fn interpolate(a: &Isometry3<f64>, b: &Isometry3<f64>, s: f64) -> Isometry3<f64> {
+    let t = a.translation.vector.lerp(&b.translation.vector, s);
+    let r = a
+        .rotation
+        .try_slerp(&b.rotation, s, 1e-9)
+        .unwrap_or(a.rotation);
+    Isometry3::from_parts(t.into(), r)
 }
 
 /// A consistent copy of a robot's fused map.
@@ -139,7 +166,16 @@ impl Robot {
             last_seen: Mutex::new(std::time::Instant::now()),
             closed: std::sync::atomic::AtomicBool::new(false),
             intake: Mutex::new(intake),
+            frames: Mutex::new(RobotFrames {
+                tree: crate::ros::tf::FrameTree::new(MAX_FRAMES),
+                base_frame: None,
+            }),
         }
+    }
+
+    /// The robot's ROS frames.
+    pub fn frames(&self) -> std::sync::MutexGuard<'_, RobotFrames> {
+        self.frames.lock().unwrap_or_else(|p| p.into_inner())
     }
 
     /// The robot's intake (rate limit, sequence gaps).
@@ -227,8 +263,11 @@ impl Robot {
         Ok(())
     }
 
-    /// The pose for a cloud at `stamp_ns`: the recorded pose nearest in time,
-    /// if within `max_age_ms`; identity for a robot that never sent a pose.
+    /// The pose for a cloud at `stamp_ns`, interpolated between the two
+    /// recorded poses around it (translation linearly, rotation by slerp),
+    /// or the nearest one when the stamp lies outside them; refused when the
+    /// nearest recorded pose is more than `max_age_ms` away. Identity for a
+    /// robot that never sent a pose.
     pub fn pose_at(
         state: &RobotState,
         robot: &str,
@@ -239,16 +278,31 @@ impl Robot {
             return Ok(Isometry3::identity());
         };
         let age_ms = t.abs_diff(stamp_ns) as f64 * 1e-6;
-        if age_ms <= max_age_ms {
-            Ok(pose)
-        } else {
-            Err(Error::invalid(
+        if age_ms > max_age_ms {
+            return Err(Error::invalid(
                 "map_from_sensor",
                 format!(
                     "robot `{robot}`'s cloud at {stamp_ns} ns has no pose and its nearest pose message is {age_ms:.0} ms away (fusion.max_pose_age_ms = {max_age_ms})"
                 ),
-            ))
+            ));
         }
+        let before = state
+            .poses
+            .iter()
+            .filter(|(t, _)| *t <= stamp_ns)
+            .max_by_key(|(t, _)| *t);
+        let after = state
+            .poses
+            .iter()
+            .filter(|(t, _)| *t >= stamp_ns)
+            .min_by_key(|(t, _)| *t);
+        Ok(match (before, after) {
+            (Some(&(t0, p0)), Some(&(t1, p1))) if t1 > t0 => {
+                let s = (stamp_ns - t0) as f64 / (t1 - t0) as f64;
+                interpolate(&p0, &p1, s)
+            }
+            _ => pose,
+        })
     }
 
     /// A copy of the fused map.
@@ -265,5 +319,25 @@ impl Robot {
                 .updated_at
                 .map_or(0.0, |t| t.elapsed().as_secs_f64() * 1e3),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    #[test]
+    fn interpolation_is_linear_in_position_and_slerps_rotation() {
+        let a = Isometry3::from_parts(Translation3::new(0.0, 0.0, 1.0), UnitQuaternion::identity());
+        let b = Isometry3::from_parts(
+            Translation3::new(2.0, -1.0, 1.0),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, 1.0),
+        );
+        let m = interpolate(&a, &b, 0.25);
+        assert!((m.translation.vector - nalgebra::Vector3::new(0.5, -0.25, 1.0)).norm() < 1e-12);
+        let (_, _, yaw) = m.rotation.euler_angles();
+        assert!((yaw - 0.25).abs() < 1e-12, "{yaw}");
+        assert_eq!(interpolate(&a, &b, 0.0), a);
     }
 }

@@ -17,6 +17,7 @@ mod model_outputs;
 mod model_split;
 mod robot_slots;
 mod ros;
+mod ros2_out;
 mod same_answer;
 mod service;
 mod sim;

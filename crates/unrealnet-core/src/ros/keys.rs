@@ -35,11 +35,18 @@ pub enum TopicKind {
     Odometry,
     /// `geometry_msgs/msg/PoseStamped`.
     Pose,
+    /// `tf2_msgs/msg/TFMessage` (`/tf`, `/tf_static`).
+    Transforms,
 }
 
 impl TopicKind {
     /// Every kind.
-    pub const ALL: [TopicKind; 3] = [TopicKind::Cloud, TopicKind::Odometry, TopicKind::Pose];
+    pub const ALL: [TopicKind; 4] = [
+        TopicKind::Cloud,
+        TopicKind::Odometry,
+        TopicKind::Pose,
+        TopicKind::Transforms,
+    ];
 
     /// The ROS type name, e.g. `sensor_msgs/msg/PointCloud2`.
     pub fn ros_type(self) -> &'static str {
@@ -47,6 +54,7 @@ impl TopicKind {
             TopicKind::Cloud => "sensor_msgs/msg/PointCloud2",
             TopicKind::Odometry => "nav_msgs/msg/Odometry",
             TopicKind::Pose => "geometry_msgs/msg/PoseStamped",
+            TopicKind::Transforms => "tf2_msgs/msg/TFMessage",
         }
     }
 
@@ -57,6 +65,7 @@ impl TopicKind {
             TopicKind::Cloud => "sensor_msgs::msg::dds_::PointCloud2_",
             TopicKind::Odometry => "nav_msgs::msg::dds_::Odometry_",
             TopicKind::Pose => "geometry_msgs::msg::dds_::PoseStamped_",
+            TopicKind::Transforms => "tf2_msgs::msg::dds_::TFMessage_",
         }
     }
 
@@ -125,7 +134,8 @@ pub struct TopicKinds {
 
 impl Default for TopicKinds {
     /// Last segment `points`, `cloud` or `*points*` → cloud; `odom` or
-    /// `odometry` → odometry; `pose` → pose.
+    /// `odometry` → odometry; `pose` → pose; `tf` or `tf_static` →
+    /// transforms.
     fn default() -> Self {
         let rule = |pattern: &str, kind| KindRule {
             pattern: pattern.to_owned(),
@@ -139,6 +149,8 @@ impl Default for TopicKinds {
                 rule("odom", TopicKind::Odometry),
                 rule("odometry", TopicKind::Odometry),
                 rule("pose", TopicKind::Pose),
+                rule("tf", TopicKind::Transforms),
+                rule("tf_static", TopicKind::Transforms),
             ],
         }
     }

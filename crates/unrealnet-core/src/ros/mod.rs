@@ -1,15 +1,28 @@
-//! ROS 2 messages as they arrive over Zenoh, decoded without a ROS install.
+//! ROS 2 messages as they travel over Zenoh, decoded and encoded without a ROS install.
 //!
 //! Robots running ROS 2 publish over Zenoh, either natively (rmw_zenoh) or
 //! through zenoh-bridge-ros2dds. Either way a sample's payload is the
 //! message in CDR with a 4-byte encapsulation header. This module is the pure
-//! decoding layer: bytes in, domain values out, no I/O.
+//! message layer: bytes in, domain values out (and back), no I/O.
 //!
 //! * [`cdr`]: the CDR reader (encapsulation header, alignment, bounds checks).
 //! * [`pointcloud2`]: `sensor_msgs/msg/PointCloud2` to a [`PointCloud`](crate::PointCloud).
 //! * [`odometry`]: `nav_msgs/msg/Odometry` and `geometry_msgs/msg/PoseStamped`
 //!   to `nalgebra::Isometry3<f64>` poses.
 //! * [`keys`]: Zenoh key expressions to (robot id, topic kind).
+//! * [`tf`]: `tf2_msgs/msg/TFMessage` to transforms, and the per-robot
+//!   [`FrameTree`](tf::FrameTree) that chains them (`target_from_source`).
+//!
+//! And the way out, for what the service publishes:
+//!
+//! * [`cdr_write`]: the CDR writer (little-endian, encapsulation header
+//!   `00 01 00 00`, the reader's alignment).
+//! * [`encode`]: `nav_msgs/msg/OccupancyGrid`, `grid_map_msgs/msg/GridMap`,
+//!   `sensor_msgs/msg/PointCloud2`, `nav_msgs/msg/Odometry`,
+//!   `geometry_msgs/msg/PoseStamped` and `tf2_msgs/msg/TFMessage` to
+//!   payloads; the decoders above read them back.
+//! * [`rmw`]: rmw_zenoh naming: type names and RIHS01 hashes, data keys,
+//!   liveliness tokens, the sample attachment.
 //!
 //! Units: metres, radians, metres per second; stamps are nanoseconds since
 //! the Unix epoch (ROS time), as `u64`. Frames are the messages' own
@@ -18,9 +31,13 @@
 //! field on malformed input, and never panics.
 
 pub mod cdr;
+pub mod cdr_write;
+pub mod encode;
 pub mod keys;
 pub mod odometry;
 pub mod pointcloud2;
+pub mod rmw;
+pub mod tf;
 
 use crate::error::{Error, Result};
 use cdr::CdrReader;

@@ -1,0 +1,850 @@
+"""ROS 2 outputs and sensor extrinsics (issue 16), end to end.
+
+A real ``unrealnet serve`` on one side; on the other an independent
+implementation of what a ROS 2 robot and a ROS 2 subscriber do: every message
+is encoded and decoded by ``rosbags`` (a pure-Python ROS 2 typesystem, no ROS
+install), type hashes are ``rosbags``' RIHS01, and samples travel with
+eclipse-zenoh on the keys rmw_zenoh_cpp uses (``<domain>/<topic>/<dds
+type>/<hash>``, the attachment, ``@ros2_lv`` liveliness tokens) and on the bare
+keys of zenoh-bridge-ros2dds.
+
+The scene: legged robots standing on flat ground (z = 0 in ``map``), base
+0.55 m up, heading 30 degrees left, walking forward at 1 m/s; a lidar mounted
+0.3 m forward and 0.2 m up on the base, pitched 10 degrees down; a 0.4 m box
+ahead to the left. Each robot sends odometry of ``base_link`` every 100 ms
+and a dense ground cloud in the ``lidar`` frame between two odometry
+messages.
+
+* ``rosbot`` (rmw_zenoh keys) gets its mount from ``/rosbot/tf_static`` (a
+  URDF-like chain base_link -> lidar_mount -> lidar);
+* ``rosbot_cfg`` (bridge keys) from ``[robots.rosbot_cfg] base_from_sensor``;
+* ``rosbot_nomount`` has neither: its clouds must be refused, naming both
+  frames, while the others are served.
+
+Without the extrinsic (odometry taken as the sensor's pose) the fused ground
+would sit 0.2 m low and tilt by 10 degrees (about 0.4 m between the front and
+back halves of a 2.5 m disc); the checks below allow a fraction of that. The
+whole scenario runs once per module (a module-scoped fixture); each test
+checks one thing a ROS user relies on.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import threading
+import time
+import urllib.request
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rosbags.typesys")
+zenoh = pytest.importorskip("zenoh")
+
+import zenoh.ext as zext  # noqa: E402
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: E402
+
+from unrealnet_client.publisher import zenoh_config  # noqa: E402
+
+from .conftest import READY_TIMEOUT_S, REPO, Server, _ready, find_binary, free_ports  # noqa: E402
+
+# ---------------------------------------------------------------------------
+# Types: rosbags' ROS 2 Jazzy store, plus grid_map_msgs from its ROS 2 .msg
+# files (ANYbotics/grid_map, ROS 2 branches; comments dropped).
+
+GRID_MAP_INFO_MSG = """\
+float64 resolution
+float64 length_x
+float64 length_y
+geometry_msgs/Pose pose
+"""
+GRID_MAP_MSG = """\
+std_msgs/Header header
+GridMapInfo info
+string[] layers
+string[] basic_layers
+std_msgs/Float32MultiArray[] data
+uint16 outer_start_index
+uint16 inner_start_index
+"""
+
+TS = get_typestore(Stores.ROS2_JAZZY)
+_gm_types = {}
+_gm_types.update(get_types_from_msg(GRID_MAP_INFO_MSG, "grid_map_msgs/msg/GridMapInfo"))
+_gm_types.update(get_types_from_msg(GRID_MAP_MSG, "grid_map_msgs/msg/GridMap"))
+TS.register(_gm_types)
+T = TS.types
+
+OCCUPANCY = "nav_msgs/msg/OccupancyGrid"
+GRID_MAP = "grid_map_msgs/msg/GridMap"
+CLOUD = "sensor_msgs/msg/PointCloud2"
+ODOMETRY = "nav_msgs/msg/Odometry"
+TF = "tf2_msgs/msg/TFMessage"
+
+DOMAIN = 0
+NODE_NAME = "unrealnet"
+OCC_TOPIC = "traversability/occupancy"
+GM_TOPIC = "traversability/grid_map"
+
+#: The 15 GridMap layers, in order (docs/ros2.md).
+LAYERS = [
+    "terrain", "elevation", "step", "local_slope", "local_rough", "slope", "rough",
+    "terrain_stddev", "elevation_stddev", "step_stddev", "local_slope_stddev",
+    "local_rough_stddev", "slope_stddev", "rough_stddev", "traversability",
+]
+N = 200  # cells per side (fusion default)
+RES = 0.05  # m per cell
+
+ROBOT_TF = "rosbot"  # rmw_zenoh keys, mount from /rosbot/tf_static
+ROBOT_CFG = "rosbot_cfg"  # bridge keys, mount from the config file
+ROBOT_NOMOUNT = "rosbot_nomount"  # rmw_zenoh keys, no mount anywhere: refused
+
+# The robot and its mount.
+BASE_Z = 0.55  # m: a standing legged robot, ground at z = 0
+HEADING_DEG = 30.0  # base yaw in map
+SPEED = 1.0  # m/s along the heading
+MOUNT_T = (0.3, 0.0, 0.2)  # base_from_lidar translation, m
+MOUNT_PITCH_DEG = 10.0  # + about y: the lidar's x axis tilts down
+CLOUDS = 3  # per robot
+CLOUD_DT_NS = 100_000_000  # clouds 100 ms apart, odometry 50 ms either side
+BOX = ((1.6, 2.3), (0.9, 1.6), 0.40)  # x range, y range (map), height: an obstacle
+PROFILE_RISK = 0.1  # ros2.risk_tolerance default
+
+# The fused ground within GROUND_DISC_M of the sensor (box excluded), fitted
+# with a plane. Calibrated on this scene with the shipped model, the sensor
+# pose right: median -0.007 m, height under the sensor +0.004 m, tilt 0.28
+# deg, front-back +0.004 m; with odometry taken as the sensor's pose (no
+# extrinsic): median -0.09 m, tilt 8.8 deg, front-back +0.30 m. The learned
+# model is not exact; the bounds leave it ~7x room and still catch a missing
+# rotation (tilt, front-back) or translation (0.2 m offset) several times over.
+GROUND_MEDIAN_MAX_M = 0.05
+GROUND_AT_SENSOR_MAX_M = 0.05
+GROUND_TILT_MAX_DEG = 2.0
+GROUND_FRONT_BACK_MAX_M = 0.05
+GROUND_DISC_M = 2.5
+
+
+# ---------------------------------------------------------------------------
+# Geometry (numpy; independent of the service's nalgebra).
+
+
+def quat_mul(a, b):
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array([
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    ])
+
+
+def quat_rpy(roll_deg=0.0, pitch_deg=0.0, yaw_deg=0.0):
+    """x, y, z, w of R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    r, p, y = (math.radians(v) / 2 for v in (roll_deg, pitch_deg, yaw_deg))
+    qx = np.array([math.sin(r), 0, 0, math.cos(r)])
+    qy = np.array([0, math.sin(p), 0, math.cos(p)])
+    qz = np.array([0, 0, math.sin(y), math.cos(y)])
+    return quat_mul(qz, quat_mul(qy, qx))
+
+
+def rot(q):
+    x, y, z, w = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+@dataclass(frozen=True)
+class Pose:
+    t: np.ndarray  # x, y, z
+    q: np.ndarray  # x, y, z, w
+
+    def __mul__(self, o: "Pose") -> "Pose":
+        return Pose(self.t + rot(self.q) @ o.t, quat_mul(self.q, o.q))
+
+    def inverse_apply(self, p: np.ndarray) -> np.ndarray:
+        """Points [n, 3] of the outer frame into this pose's frame."""
+        return (p - self.t) @ rot(self.q)
+
+
+MOUNT = Pose(np.array(MOUNT_T), quat_rpy(pitch_deg=MOUNT_PITCH_DEG))
+HEADING = np.array([math.cos(math.radians(HEADING_DEG)), math.sin(math.radians(HEADING_DEG)), 0.0])
+
+
+def base_pose(along_m: float) -> Pose:
+    """map_from_base with the base `along_m` along its heading from the origin."""
+    return Pose(np.array([0.0, 0.0, BASE_Z]) + along_m * HEADING, quat_rpy(yaw_deg=HEADING_DEG))
+
+
+def along_at(k: int) -> float:
+    """Where the base is at cloud k's stamp (the last cloud at 0)."""
+    return -SPEED * (CLOUDS - 1 - k) * CLOUD_DT_NS * 1e-9
+
+
+def scene_points(centre_xy, rng) -> np.ndarray:
+    """The world in `map`: a 0.03 m lattice of flat ground (z = 0, 5 mm noise)
+    within 4 m of `centre_xy`, and the box (top and sides)."""
+    s = 0.03
+    g = np.arange(-4.0, 4.0 + 1e-9, s)
+    gx, gy = np.meshgrid(g + centre_xy[0], g + centre_xy[1])
+    gx, gy = gx.ravel(), gy.ravel()
+    keep = np.hypot(gx - centre_xy[0], gy - centre_xy[1]) <= 4.0
+    (x0, x1), (y0, y1), h = BOX
+    inside = (gx >= x0) & (gx <= x1) & (gy >= y0) & (gy <= y1)
+    ground = np.stack([gx[keep & ~inside], gy[keep & ~inside], np.zeros(np.count_nonzero(keep & ~inside))], 1)
+    top = np.stack([gx[keep & inside], gy[keep & inside], np.full(np.count_nonzero(keep & inside), h)], 1)
+    zs = np.arange(s, h, s)
+    sides = []
+    for xs in np.arange(x0, x1 + 1e-9, s):
+        for yv in (y0, y1):
+            sides.append(np.stack([np.full_like(zs, xs), np.full_like(zs, yv), zs], 1))
+    for ys in np.arange(y0, y1 + 1e-9, s):
+        for xv in (x0, x1):
+            sides.append(np.stack([np.full_like(zs, xv), np.full_like(zs, ys), zs], 1))
+    pts = np.concatenate([ground, top, *sides])
+    pts[:, 2] += rng.normal(0.0, 0.005, len(pts))
+    return pts
+
+
+def cloud_in_lidar(k: int, rng) -> np.ndarray:
+    """Cloud k as the lidar sees it: the scene in the lidar frame at its stamp."""
+    map_from_lidar = base_pose(along_at(k)) * MOUNT
+    return map_from_lidar.inverse_apply(scene_points(map_from_lidar.t[:2], rng)).astype(np.float32)
+
+
+# ---------------------------------------------------------------------------
+# Messages (rosbags).
+
+
+def stamp(ns: int):
+    return T["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def header(ns: int, frame_id: str):
+    return T["std_msgs/msg/Header"](stamp=stamp(ns), frame_id=frame_id)
+
+
+def ser(msg, typename: str) -> bytes:
+    return bytes(TS.serialize_cdr(msg, typename))
+
+
+def vec3(v):
+    return T["geometry_msgs/msg/Vector3"](x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+
+def quat(q):
+    return T["geometry_msgs/msg/Quaternion"](x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
+
+
+def tf_static_msg(ns: int) -> bytes:
+    """A URDF-like chain: base_link -> lidar_mount (translation) -> lidar (pitch)."""
+    def tf(parent, child, t, q):
+        return T["geometry_msgs/msg/TransformStamped"](
+            header=header(ns, parent), child_frame_id=child,
+            transform=T["geometry_msgs/msg/Transform"](translation=vec3(t), rotation=quat(q)))
+    return ser(T[TF](transforms=[
+        tf("base_link", "lidar_mount", MOUNT_T, (0.0, 0.0, 0.0, 1.0)),
+        tf("lidar_mount", "lidar", (0.0, 0.0, 0.0), quat_rpy(pitch_deg=MOUNT_PITCH_DEG)),
+    ]), TF)
+
+
+def odometry_msg(ns: int, pose: Pose, child: str = "base_link") -> bytes:
+    p = T["geometry_msgs/msg/Pose"](
+        position=T["geometry_msgs/msg/Point"](x=float(pose.t[0]), y=float(pose.t[1]), z=float(pose.t[2])),
+        orientation=quat(pose.q))
+    twist = T["geometry_msgs/msg/Twist"](linear=vec3(SPEED * HEADING), angular=vec3((0, 0, 0)))
+    return ser(T[ODOMETRY](
+        header=header(ns, "odom"), child_frame_id=child,
+        pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=p, covariance=np.zeros(36)),
+        twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=np.zeros(36))), ODOMETRY)
+
+
+def cloud_msg(ns: int, xyz: np.ndarray, frame_id: str = "lidar") -> bytes:
+    n = len(xyz)
+    data = np.zeros((n, 16), np.uint8)  # x y z intensity, float32
+    data[:, 0:12] = np.ascontiguousarray(xyz, np.float32).view(np.uint8).reshape(n, 12)
+    data[:, 12:16] = np.full(n, 50.0, np.float32).view(np.uint8).reshape(n, 4)
+    F = T["sensor_msgs/msg/PointField"]
+    return ser(T[CLOUD](
+        header=header(ns, frame_id), height=1, width=n,
+        fields=[F(name="x", offset=0, datatype=7, count=1), F(name="y", offset=4, datatype=7, count=1),
+                F(name="z", offset=8, datatype=7, count=1), F(name="intensity", offset=12, datatype=7, count=1)],
+        is_bigendian=False, point_step=16, row_step=16 * n, data=data.reshape(-1), is_dense=True), CLOUD)
+
+
+# ---------------------------------------------------------------------------
+# rmw_zenoh key shapes (independent of src/: from rmw_zenoh_cpp's design).
+
+
+def dds_type(typename: str) -> str:
+    pkg, kind, name = typename.split("/")
+    return f"{pkg}::{kind}::dds_::{name}_"
+
+
+def rmw_key(topic: str, typename: str) -> str:
+    """`<domain>/<topic>/<dds type>/<RIHS01 hash>`, topic without leading '/'."""
+    return f"{DOMAIN}/{topic.strip('/')}/{dds_type(typename)}/{TS.hash_rihs01(typename)}"
+
+
+class RmwPublisher:
+    """A Zenoh publisher on an rmw_zenoh key whose samples carry the rmw_zenoh
+    attachment (sequence number, source timestamp, gid), as rmw_zenoh_cpp's do."""
+
+    def __init__(self, session, key: str, gid: bytes):
+        self.pub = session.declare_publisher(key)
+        self.gid = gid
+        self.seq = 0
+
+    def put(self, payload: bytes):
+        self.seq += 1
+        att = zext.z_serialize((zext.Int64(self.seq), zext.Int64(time.time_ns()), [zext.UInt8(b) for b in self.gid]))
+        self.pub.put(payload, attachment=att)
+
+
+# ---------------------------------------------------------------------------
+# The server.
+
+CONFIG = """\
+# written by clients/python/tests/test_ros2.py
+[server]
+http_addr = "127.0.0.1:{http}"
+grpc_addr = "127.0.0.1:{grpc}"
+
+[zenoh]
+mode = "peer"
+listen = ["tcp/127.0.0.1:{zenoh}"]
+connect = []
+multicast_scouting = false
+
+[ros2]
+max_rate_hz = 20.0
+
+[robots.{cfg_robot}]
+sensor_frame = "lidar"
+base_from_sensor = {{ translation_m = [{tx}, {ty}, {tz}], rotation_rpy_deg = [0.0, {pitch}, 0.0] }}
+"""
+
+
+@pytest.fixture(scope="module")
+def ros2_server(tmp_path_factory):
+    binary = find_binary()
+    if binary is None or not binary.is_file():
+        pytest.skip(f"no unrealnet binary (set UNREALNET_BIN or build {REPO / 'target/debug/unrealnet'})")
+    http_port, grpc_port, zenoh_port = free_ports(3)
+    d = tmp_path_factory.mktemp("unrealnet_ros2")
+    config = d / "unrealnet.toml"
+    config.write_text(CONFIG.format(http=http_port, grpc=grpc_port, zenoh=zenoh_port, cfg_robot=ROBOT_CFG,
+                                    tx=MOUNT_T[0], ty=MOUNT_T[1], tz=MOUNT_T[2], pitch=MOUNT_PITCH_DEG))
+    log_path = d / "serve.log"
+    srv = Server(f"127.0.0.1:{grpc_port}", f"http://127.0.0.1:{http_port}", f"tcp/127.0.0.1:{zenoh_port}", log_path)
+    cmd = [str(binary), "serve", "--config", str(config)]
+    with open(log_path, "wb") as log:
+        proc = subprocess.Popen(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while not _ready(srv.http_url):
+            if proc.poll() is not None:
+                pytest.fail(f"`{' '.join(cmd)}` exited with {proc.returncode} (config:\n{config.read_text()}):\n"
+                            f"{srv.log_tail()}")
+            if time.monotonic() > deadline:
+                pytest.fail(f"the server was not ready after {READY_TIMEOUT_S} s:\n{srv.log_tail()}")
+            time.sleep(0.1)
+        yield srv
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+
+
+def http_json(srv: Server, path: str):
+    with urllib.request.urlopen(srv.http_url + path, timeout=10) as r:
+        return json.loads(r.read())
+
+
+def http_text(srv: Server, path: str) -> str:
+    with urllib.request.urlopen(srv.http_url + path, timeout=10) as r:
+        return r.read().decode()
+
+
+def robot_status(srv: Server, robot: str):
+    return next((r for r in http_json(srv, "/v1/robots")["robots"] if r["robot_id"] == robot), None)
+
+
+# ---------------------------------------------------------------------------
+# The scenario, run once.
+
+
+@dataclass
+class Received:
+    key: str
+    payload: bytes
+    attachment: bytes | None
+    recv_ns: int
+
+
+@dataclass
+class Scenario:
+    srv: Server
+    last_stamp_ns: dict  # robot -> stamp of its last cloud
+    samples: dict  # subscription name -> [Received]
+    tokens: list  # liveliness token keys
+    peers: list  # zids (str) our session is connected to
+    statuses: dict  # robot -> /v1/robots entry
+    metrics: str
+    errors: list = field(default_factory=list)  # what went wrong while running it
+
+    def rx(self, name: str) -> list:
+        return list(self.samples[name])
+
+    def latest(self, name: str, typename: str):
+        """The decoded sample of `name` whose header stamp is the robot's last
+        cloud's, with its Received record."""
+        robot = name.split(":")[1]
+        want = self.last_stamp_ns[robot]
+        for r in reversed(self.rx(name)):
+            msg = TS.deserialize_cdr(r.payload, typename)
+            if msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec == want:
+                return msg, r
+        stamps = []
+        for r in self.rx(name):
+            m = TS.deserialize_cdr(r.payload, typename)
+            stamps.append(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
+        pytest.fail(f"no {typename} on `{sub_names(robot)[name]}` with the last cloud's stamp {want}; "
+                    f"got {len(stamps)} samples, last stamps {stamps[-5:]}; keys the service published for "
+                    f"{robot}: {wild(self, robot)}\nerrors: {self.errors}\nserver log:\n{self.srv.log_tail()}")
+
+
+def wild(sc: Scenario, robot: str) -> list:
+    return sorted({r.key for r in sc.rx("any:" + robot)})
+
+
+def sub_names(robot: str) -> dict:
+    """Subscription name -> key expression: the exact keys a stock rmw_zenoh
+    subscriber and a zenoh-bridge-ros2dds would use, and a diagnostic wildcard."""
+    return {
+        f"occ_rmw:{robot}": rmw_key(f"{robot}/{OCC_TOPIC}", OCCUPANCY),
+        f"gm_rmw:{robot}": rmw_key(f"{robot}/{GM_TOPIC}", GRID_MAP),
+        f"occ_bridge:{robot}": f"{robot}/{OCC_TOPIC}",
+        f"gm_bridge:{robot}": f"{robot}/{GM_TOPIC}",
+        f"any:{robot}": f"*/{robot}/traversability/**",
+    }
+
+
+def _stamp_of(payload: bytes, typename: str) -> int:
+    m = TS.deserialize_cdr(payload, typename)
+    return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+
+
+@pytest.fixture(scope="module")
+def scenario(ros2_server) -> Scenario:
+    srv = ros2_server
+    rng = np.random.default_rng(16)
+    samples: dict = {}
+    lock = threading.Lock()
+    errors: list = []
+    session = zenoh.open(zenoh_config(srv.zenoh_endpoint))
+    subs = []
+    try:
+        end = time.monotonic() + 10
+        while not list(session.info.peers_zid()) and time.monotonic() < end:
+            time.sleep(0.05)
+        peers = [str(z) for z in session.info.peers_zid()]
+        assert peers, f"no Zenoh connection to the service at {srv.zenoh_endpoint}:\n{srv.log_tail()}"
+
+        # Subscribe to the outputs before anything is published.
+        for robot in (ROBOT_TF, ROBOT_CFG, ROBOT_NOMOUNT):
+            for name, key in sub_names(robot).items():
+                samples[name] = []
+
+                def cb(s, name=name):
+                    att = s.attachment
+                    with lock:
+                        samples[name].append(Received(str(s.key_expr), s.payload.to_bytes(),
+                                                      att.to_bytes() if att is not None else None, time.time_ns()))
+                subs.append(session.declare_subscriber(key, cb))
+
+        # The robots' publishers. rmw_zenoh: `<domain>/<ns>/<topic>/<type>/<hash>`; bridge: `<ns>/<topic>`.
+        def rmw_pub(robot, topic, typename, i):
+            return RmwPublisher(session, rmw_key(f"{robot}/{topic}", typename), bytes([i] * 16))
+
+        tf_pub = rmw_pub(ROBOT_TF, "tf_static", TF, 1)
+        pubs = {
+            ROBOT_TF: (rmw_pub(ROBOT_TF, "odom", ODOMETRY, 2), rmw_pub(ROBOT_TF, "points", CLOUD, 3)),
+            ROBOT_NOMOUNT: (rmw_pub(ROBOT_NOMOUNT, "odom", ODOMETRY, 4), rmw_pub(ROBOT_NOMOUNT, "points", CLOUD, 5)),
+            ROBOT_CFG: (session.declare_publisher(f"{ROBOT_CFG}/odom"), session.declare_publisher(f"{ROBOT_CFG}/points")),
+        }
+        every = [tf_pub.pub, *[p.pub if isinstance(p, RmwPublisher) else p for ps in pubs.values() for p in ps]]
+        end = time.monotonic() + 10
+        while not all(p.matching_status.matching for p in every) and time.monotonic() < end:
+            time.sleep(0.05)
+        unmatched = [str(p.key_expr) for p in every if not p.matching_status.matching]
+        assert not unmatched, f"the service subscribes to none of {unmatched}:\n{srv.log_tail()}"
+
+        t0 = (time.time_ns() // 1_000_000) * 1_000_000
+        tf_pub.put(tf_static_msg(t0))
+        time.sleep(0.3)  # the mount is known before the first cloud (as on a robot that booted)
+        last_stamp: dict = {}
+
+        def send(robot, k, frame="lidar"):
+            odom, points = pubs[robot]
+            c = t0 + k * CLOUD_DT_NS
+            if k == 0:
+                odom.put(odometry_msg(c - CLOUD_DT_NS // 2, base_pose(along_at(k) - SPEED * 0.05)))
+            odom.put(odometry_msg(c + CLOUD_DT_NS // 2, base_pose(along_at(k) + SPEED * 0.05)))
+            time.sleep(0.1)  # both odometry messages around the stamp are in
+            points.put(cloud_msg(c, cloud_in_lidar(k, rng), frame))
+            last_stamp[robot] = c
+
+        def wait_counted(robot, fused, rejected=0, timeout=30.0):
+            end = time.monotonic() + timeout
+            st = None
+            while time.monotonic() < end:
+                st = robot_status(srv, robot)
+                if st and (st["scans_fused"] >= fused and st["scans_rejected"] >= rejected):
+                    return st
+                if st and st["scans_rejected"] > rejected:
+                    break
+                time.sleep(0.05)
+            errors.append(f"{robot}: waited for {fused} fused / {rejected} rejected scans, status {st}")
+            return st
+
+        send(ROBOT_TF, 0)
+        wait_counted(ROBOT_TF, 1)
+        send(ROBOT_NOMOUNT, 0)  # refused, while rosbot goes on
+        wait_counted(ROBOT_NOMOUNT, 0, 1)
+        for k in range(1, CLOUDS):
+            send(ROBOT_TF, k)
+            wait_counted(ROBOT_TF, k + 1)
+        for k in range(CLOUDS):
+            send(ROBOT_CFG, k)
+            wait_counted(ROBOT_CFG, k + 1)
+
+        # Outputs with the last cloud's stamp on all four keys of both robots.
+        def arrived():
+            with lock:
+                for robot in (ROBOT_TF, ROBOT_CFG):
+                    for name, tn in (("occ_rmw", OCCUPANCY), ("gm_rmw", GRID_MAP),
+                                     ("occ_bridge", OCCUPANCY), ("gm_bridge", GRID_MAP)):
+                        got = samples[f"{name}:{robot}"]
+                        if not got or _stamp_of(got[-1].payload, tn) != last_stamp[robot]:
+                            return False
+            return True
+
+        end = time.monotonic() + 15
+        while not arrived() and time.monotonic() < end:
+            time.sleep(0.1)
+        if not arrived():
+            errors.append("not every output with the last cloud's stamp arrived within 15 s")
+        time.sleep(0.3)  # anything still in flight (and nothing for rosbot_nomount)
+
+        tokens = sorted(str(r.ok.key_expr) for r in session.liveliness().get(f"@ros2_lv/{DOMAIN}/**", timeout=5.0)
+                        if r.ok is not None)
+        statuses = {r["robot_id"]: r for r in http_json(srv, "/v1/robots")["robots"]}
+        metrics = http_text(srv, "/metrics")
+        with lock:
+            frozen = {k: list(v) for k, v in samples.items()}
+        return Scenario(srv, last_stamp, frozen, tokens, peers, statuses, metrics, errors)
+    finally:
+        for s in subs:
+            s.undeclare()
+        session.close()
+
+
+# ---------------------------------------------------------------------------
+# Helpers on decoded maps.
+
+
+def time_ns(t) -> int:
+    return t.sec * 1_000_000_000 + t.nanosec
+
+
+def stamp_ns(h) -> int:
+    return time_ns(h.stamp)
+
+
+def expected_sensor(robot_k: int = CLOUDS - 1) -> Pose:
+    return base_pose(along_at(robot_k)) * MOUNT
+
+
+def grid_map_layers(gm) -> dict:
+    """name -> [n, n] array indexed [c, r] (grid_map's column-major buffer)."""
+    return {name: np.asarray(a.data, np.float32).reshape(N, N) for name, a in zip(gm.layers, gm.data)}
+
+
+def grid_map_xy(gm):
+    """World x, y of each cell [c, r]: index (0, 0) at the max-x, max-y corner,
+    r towards -x, c towards -y, start indices 0."""
+    px, py = gm.info.pose.position.x, gm.info.pose.position.y
+    r = np.arange(N)[None, :]
+    c = np.arange(N)[:, None]
+    x = px + gm.info.length_x / 2 - (r + 0.5) * gm.info.resolution
+    y = py + gm.info.length_y / 2 - (c + 0.5) * gm.info.resolution
+    return np.broadcast_to(x, (N, N)), np.broadcast_to(y, (N, N))
+
+
+def occupancy_xy(og):
+    """World x, y of each cell [iy, ix] of an OccupancyGrid (row-major from the origin)."""
+    ix = np.arange(og.info.width)[None, :]
+    iy = np.arange(og.info.height)[:, None]
+    x = og.info.origin.position.x + (ix + 0.5) * og.info.resolution
+    y = og.info.origin.position.y + (iy + 0.5) * og.info.resolution
+    return np.broadcast_to(x, (og.info.height, og.info.width)), np.broadcast_to(y, (og.info.height, og.info.width))
+
+
+def in_box(x, y, margin=0.0):
+    (x0, x1), (y0, y1), _ = BOX
+    return (x >= x0 - margin) & (x <= x1 + margin) & (y >= y0 - margin) & (y <= y1 + margin)
+
+
+@dataclass
+class Ground:
+    cells: int
+    median_m: float
+    tilt_deg: float
+    front_minus_back_m: float
+    height_at_sensor_m: float
+
+
+def ground_fit(gm, sensor_xy) -> Ground:
+    z = grid_map_layers(gm)["elevation"]
+    x, y = grid_map_xy(gm)
+    dx, dy = x - sensor_xy[0], y - sensor_xy[1]
+    sel = np.isfinite(z) & (np.hypot(dx, dy) <= GROUND_DISC_M) & ~in_box(x, y, margin=0.4)
+    zs, xs, ys = z[sel].astype(np.float64), dx[sel], dy[sel]
+    if len(zs) < 100:
+        return Ground(len(zs), math.nan, math.nan, math.nan, math.nan)
+    a = np.stack([np.ones_like(xs), xs, ys], 1)
+    (c0, bx, by), *_ = np.linalg.lstsq(a, zs, rcond=None)
+    along = xs * HEADING[0] + ys * HEADING[1]
+    return Ground(len(zs), float(np.median(zs)), math.degrees(math.atan(math.hypot(bx, by))),
+                  float(zs[along > 0].mean() - zs[along < 0].mean()), float(c0))
+
+
+# ---------------------------------------------------------------------------
+# The tests.
+
+PUBLISHED = [ROBOT_TF, ROBOT_CFG]
+
+
+@pytest.mark.parametrize("robot", PUBLISHED)
+def test_occupancy_grid_decodes_with_rosbags(scenario, robot):
+    og, _ = scenario.latest(f"occ_rmw:{robot}", OCCUPANCY)
+    assert og.header.frame_id == "map"
+    assert stamp_ns(og.header) == scenario.last_stamp_ns[robot]
+    assert time_ns(og.info.map_load_time) == scenario.last_stamp_ns[robot]
+    assert og.info.width == N and og.info.height == N
+    assert og.info.resolution == np.float32(RES)  # float32 on the wire
+    o = og.info.origin
+    assert (o.orientation.x, o.orientation.y, o.orientation.z, o.orientation.w) == (0.0, 0.0, 0.0, 1.0)
+    assert o.position.z == 0.0
+    # The map is centred on the cell holding the sensor (map_from_base * base_from_sensor).
+    centre = np.array([o.position.x, o.position.y]) + N * RES / 2
+    sensor = expected_sensor().t[:2]
+    assert np.all(np.abs(centre - sensor) <= RES / 2 + 1e-6), (centre, sensor)
+    data = np.asarray(og.data, np.int8)
+    assert data.shape == (N * N,)
+    assert set(np.unique(data).tolist()) <= {-1, *range(0, 101)}
+    known = data != -1
+    assert known.sum() > 2000, f"only {known.sum()} known cells"
+
+
+@pytest.mark.parametrize("robot", PUBLISHED)
+def test_occupancy_grid_cells_are_where_the_world_is(scenario, robot):
+    """Row-major from the min corner, x along a row: the free ground around the
+    robot and the box ahead-left land in the right cells."""
+    og, _ = scenario.latest(f"occ_rmw:{robot}", OCCUPANCY)
+    data = np.asarray(og.data, np.int16).reshape(N, N)  # [iy, ix]
+    x, y = occupancy_xy(og)
+    sensor = expected_sensor().t[:2]
+    near = (np.hypot(x - sensor[0], y - sensor[1]) <= 1.5) & ~in_box(x, y, 0.5)
+    ground = data[near]
+    # calibrated: 2664 of 2667 ground cells 0 (3 inscribed, 99); all 100 box cells 100
+    assert np.mean(ground != -1) > 0.95, "the ground around the robot should be known"
+    assert np.mean((ground >= 0) & (ground <= 10)) > 0.9, f"free ground: {np.unique(ground, return_counts=True)}"
+    box = data[in_box(x, y, margin=-0.1)]
+    assert np.mean(box == 100) > 0.8, f"box cells: {np.unique(box, return_counts=True)}"
+
+
+@pytest.mark.parametrize("robot", PUBLISHED)
+def test_grid_map_decodes_with_rosbags(scenario, robot):
+    gm, _ = scenario.latest(f"gm_rmw:{robot}", GRID_MAP)
+    og, _ = scenario.latest(f"occ_rmw:{robot}", OCCUPANCY)
+    assert gm.header.frame_id == "map"
+    assert stamp_ns(gm.header) == scenario.last_stamp_ns[robot]
+    assert list(gm.layers) == LAYERS
+    assert list(gm.basic_layers) == ["elevation"]
+    assert gm.info.resolution == pytest.approx(RES, abs=1e-6)
+    assert gm.info.length_x == pytest.approx(N * RES, abs=1e-6) and gm.info.length_y == pytest.approx(N * RES, abs=1e-6)
+    p, q = gm.info.pose.position, gm.info.pose.orientation
+    assert (q.x, q.y, q.z, q.w) == (0.0, 0.0, 0.0, 1.0) and p.z == 0.0
+    # pose = the map centre = the OccupancyGrid's origin + half the map
+    assert p.x == pytest.approx(og.info.origin.position.x + N * RES / 2, abs=1e-6)
+    assert p.y == pytest.approx(og.info.origin.position.y + N * RES / 2, abs=1e-6)
+    assert gm.outer_start_index == 0 and gm.inner_start_index == 0
+    assert len(gm.data) == len(LAYERS)
+    for name, arr in zip(gm.layers, gm.data):
+        dims = arr.layout.dim
+        assert [(d.label, d.size, d.stride) for d in dims] == [("column_index", N, N * N), ("row_index", N, N)], name
+        assert arr.layout.data_offset == 0
+        assert len(arr.data) == N * N, name
+    layers = grid_map_layers(gm)
+    for name in LAYERS:
+        v = layers[name]
+        assert np.isfinite(v).sum() > 1000, f"{name}: only {np.isfinite(v).sum()} finite cells"
+        if name.endswith("_stddev"):
+            assert np.all(v[np.isfinite(v)] >= 0), name
+    t = layers["traversability"]
+    assert np.all((t[np.isfinite(t)] >= 0) & (t[np.isfinite(t)] <= 1))
+
+
+@pytest.mark.parametrize("robot", PUBLISHED)
+def test_grid_map_and_occupancy_grid_agree_cell_by_cell(scenario, robot):
+    """The GridMap buffer, read with grid_map's conventions (column-major, index
+    (0, 0) at max x / max y), is the OccupancyGrid's grid flipped on both axes:
+    the traversability layer decides each cell's occupancy at the configured
+    risk (accepted when 1 - p <= risk)."""
+    gm, _ = scenario.latest(f"gm_rmw:{robot}", GRID_MAP)
+    og, _ = scenario.latest(f"occ_rmw:{robot}", OCCUPANCY)
+    trav = grid_map_layers(gm)["traversability"][::-1, ::-1]  # [c, r] -> [iy, ix]
+    occ = np.asarray(og.data, np.int16).reshape(N, N)
+    known = np.isfinite(trav)
+    assert np.array_equal(occ == -1, ~known), "unknown cells differ between the GridMap and the OccupancyGrid"
+    risky = known & (1 - trav > PROFILE_RISK + 1e-3)
+    accepted = known & (1 - trav < PROFILE_RISK - 1e-3)
+    assert np.all(occ[risky] >= 99), np.unique(occ[risky], return_counts=True)
+    assert np.all(occ[accepted] <= 99), np.unique(occ[accepted], return_counts=True)
+    assert accepted.sum() > 500 and risky.sum() > 10, (accepted.sum(), risky.sum())
+    # and the box stands where the world has it
+    x, y = grid_map_xy(gm)
+    e = grid_map_layers(gm)["elevation"]
+    box = in_box(x, y, margin=-0.1) & np.isfinite(e)
+    # calibrated: 100 cells, median 0.33 m (the box is 0.40 m; the ground around it ~0)
+    assert box.sum() > 50 and np.median(e[box]) > 0.25, f"box elevation {np.median(e[box]) if box.any() else None}"
+
+
+@pytest.mark.parametrize("robot", PUBLISHED)
+def test_bridge_keys_carry_the_same_payload(scenario, robot):
+    for kind, tn in (("occ", OCCUPANCY), ("gm", GRID_MAP)):
+        _, r_rmw = scenario.latest(f"{kind}_rmw:{robot}", tn)
+        _, r_bridge = scenario.latest(f"{kind}_bridge:{robot}", tn)
+        assert r_bridge.payload == r_rmw.payload
+        assert r_rmw.payload[:4] == b"\x00\x01\x00\x00"  # CDR little endian
+
+
+@pytest.mark.parametrize("robot", PUBLISHED)
+def test_rmw_zenoh_attachment(scenario, robot):
+    gids = set()
+    for kind in ("occ", "gm"):
+        rx = scenario.rx(f"{kind}_rmw:{robot}")
+        assert rx, f"nothing on {sub_names(robot)[f'{kind}_rmw:{robot}']}; keys seen: {wild(scenario, robot)}"
+        seqs, gid = [], None
+        for r in rx:
+            a = r.attachment
+            assert a is not None and len(a) == 33, a
+            seq = int.from_bytes(a[0:8], "little", signed=True)
+            ts = int.from_bytes(a[8:16], "little", signed=True)
+            assert a[16] == 0x10
+            assert abs(ts - r.recv_ns) < 10_000_000_000, (ts, r.recv_ns)
+            got = zext.z_deserialize(tuple[zext.Int64, zext.Int64, list[zext.UInt8]], zenoh.ZBytes(a))
+            assert tuple(got[:2]) == (seq, ts) and bytes(got[2]) == a[17:]
+            gid = gid or a[17:]
+            assert a[17:] == gid, "one gid per publisher"
+            seqs.append(seq)
+        assert seqs == list(range(1, len(seqs) + 1)), seqs
+        assert gid != bytes(16)
+        gids.add(gid)
+    assert len(gids) == 2, "the two publishers have different gids"
+
+
+def parse_token(key: str) -> dict | None:
+    p = key.split("/")
+    if len(p) < 9 or p[0] != "@ros2_lv":
+        return None
+    t = dict(domain=p[1], zid=p[2], nid=p[3], id=p[4], kind=p[5], enclave=p[6], ns=p[7], node=p[8])
+    if len(p) >= 13:
+        t.update(topic=p[9], type=p[10], hash=p[11], qos=p[12])
+    return t
+
+
+def qos_of(s: str) -> dict:
+    """rmw_zenoh_cpp's keyexpr_to_qos: empty fields are its defaults
+    (reliable, volatile, keep last 42)."""
+    parts = s.split(":")
+    assert len(parts) == 6, s
+    hist = parts[2].split(",")
+    return {"reliability": parts[0] or "1", "durability": parts[1] or "2", "history": hist[0] or "1",
+            "depth": int(hist[1]) if hist[1] else 42}
+
+
+def test_liveliness_tokens(scenario):
+    toks = [t for t in map(parse_token, scenario.tokens) if t]
+    ours = [t for t in toks if t["node"] == NODE_NAME]
+    nodes = [t for t in ours if t["kind"] == "NN"]
+    assert nodes, f"no node token for `{NODE_NAME}` among {scenario.tokens}"
+    node = nodes[0]
+    assert (node["domain"], node["nid"], node["id"], node["enclave"], node["ns"]) == (str(DOMAIN), "0", "0", "%", "%")
+    assert node["zid"] in scenario.peers, (node["zid"], scenario.peers)
+    pubs = [t for t in ours if t["kind"] == "MP"]
+    ids = [t["id"] for t in pubs]
+    assert len(set(ids)) == len(ids), "entity ids are unique"
+    for robot in PUBLISHED:
+        for topic, tn in ((OCC_TOPIC, OCCUPANCY), (GM_TOPIC, GRID_MAP)):
+            mangled = "%" + f"{robot}/{topic}".replace("/", "%")
+            mine = [t for t in pubs if t.get("topic") == mangled]
+            assert len(mine) == 1, f"one publisher token for /{robot}/{topic}: {scenario.tokens}"
+            t = mine[0]
+            assert t["type"] == dds_type(tn) and t["hash"] == TS.hash_rihs01(tn), t
+            assert t["zid"] == node["zid"] and t["nid"] == node["nid"] and t["id"].isdigit()
+            q = qos_of(t["qos"])
+            assert q["reliability"] == "1" and q["durability"] == "2" and q["history"] == "1", q
+    assert not [t for t in pubs if ROBOT_NOMOUNT in t.get("topic", "")], "no publisher for a robot never fused"
+
+
+@pytest.mark.parametrize("robot", PUBLISHED)
+def test_extrinsic_puts_the_ground_at_its_height_and_level(scenario, robot):
+    """map_from_sensor = map_from_base(stamp, interpolated) * base_from_sensor:
+    from /tf_static (rosbot) or from the config (rosbot_cfg)."""
+    st = scenario.statuses[robot]
+    want = expected_sensor()
+    got = np.array(st["map_from_sensor"], np.float64)
+    if np.dot(got[3:], want.q) < 0:
+        got[3:] *= -1
+    assert got[:3] == pytest.approx(want.t, abs=2e-3), f"sensor position {got[:3]} vs {want.t}"
+    assert got[3:] == pytest.approx(want.q, abs=2e-3), f"sensor rotation {got[3:]} vs {want.q}"
+    assert st["scans_fused"] == CLOUDS and st["scans_rejected"] == 0, st
+    gm, _ = scenario.latest(f"gm_rmw:{robot}", GRID_MAP)
+    g = ground_fit(gm, want.t[:2])
+    print(f"{robot}: {g}")
+    assert g.cells > 2000, g
+    assert abs(g.median_m) < GROUND_MEDIAN_MAX_M, g
+    assert abs(g.height_at_sensor_m) < GROUND_AT_SENSOR_MAX_M, g
+    assert g.tilt_deg < GROUND_TILT_MAX_DEG, g
+    assert abs(g.front_minus_back_m) < GROUND_FRONT_BACK_MAX_M, g
+
+
+def test_cloud_in_an_unknown_frame_is_refused_naming_both_frames(scenario):
+    st = scenario.statuses.get(ROBOT_NOMOUNT)
+    assert st is not None, f"{ROBOT_NOMOUNT} not listed: {list(scenario.statuses)}"
+    assert st["scans_rejected"] >= 1 and st["scans_fused"] == 0, st
+    assert "lidar" in st["last_error"] and "base_link" in st["last_error"], st["last_error"]
+    line = next((ln for ln in scenario.metrics.splitlines()
+                 if ln.startswith("unrealnet_ros_unknown_frame_total") and f'robot="{ROBOT_NOMOUNT}"' in ln), None)
+    assert line is not None and float(line.split()[-1]) >= 1, line
+    for name in sub_names(ROBOT_NOMOUNT):
+        assert not scenario.rx(name), f"{name}: nothing is published for a robot whose scans were all refused"
+    # and the others were served meanwhile (rosbot's clouds 1.. came after the refusal)
+    assert scenario.statuses[ROBOT_TF]["scans_fused"] == CLOUDS
+
+
+def test_scenario_ran_cleanly(scenario):
+    assert not scenario.errors, f"{scenario.errors}\nserver log:\n{scenario.srv.log_tail()}"

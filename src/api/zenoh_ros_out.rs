@@ -1,0 +1,220 @@
+//! ROS 2 outputs over Zenoh (`[ros2]`): every robot's fused map as a
+//! `nav_msgs/msg/OccupancyGrid` and a `grid_map_msgs/msg/GridMap` in the
+//! robot's namespace, readable by a stock ROS 2 node without a bridge node
+//! (the messages are built in [`crate::service::ros_out`]).
+//!
+//! For each robot `{robot}` and topic `{topic}` (`ros2.occupancy_topic`,
+//! `ros2.grid_map_topic`):
+//!
+//! * **rmw_zenoh** (`ros2.rmw_zenoh`): the data key
+//!   `{domain}/{robot}/{topic}/{dds type}/{RIHS01 hash}`, each sample with
+//!   rmw_zenoh's attachment (sequence number, source timestamp, publisher
+//!   gid); a liveliness token for the node (`ros2.node_name`) and one per
+//!   publisher, so `ros2 topic list` and the graph see them. QoS: reliable,
+//!   volatile, keep-last 10 (rmw_zenoh's defaults).
+//! * **zenoh-bridge-ros2dds** (`ros2.bridge`): the bare key
+//!   `{bridge_prefix/}{robot}/{topic}`, same payload, no attachment.
+//!
+//! A robot's maps go out after updates of its fused map, at most
+//! `ros2.max_rate_hz` times a second (updates in between fold into the
+//! next publication, which carries the latest map).
+
+use crate::config::Ros2Config;
+use crate::error::{Error, Result};
+use crate::ros::rmw::{self, RosType};
+use crate::service::Service;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+/// rmw_zenoh node id of the service's node in its tokens.
+const NODE_ID: u64 = 0;
+
+/// Entity ids of publishers in this process's tokens (the node is 0).
+static NEXT_ENTITY_ID: AtomicU64 = AtomicU64::new(1);
+
+/// One output topic of one robot: its publishers and, for rmw_zenoh, its
+/// liveliness token and attachment state.
+struct Output {
+    ros: Option<RosOutput>,
+    bridge: Option<zenoh::pubsub::Publisher<'static>>,
+    kind: &'static str,
+}
+
+struct RosOutput {
+    publisher: zenoh::pubsub::Publisher<'static>,
+    _token: zenoh::liveliness::LivelinessToken,
+    gid: [u8; 16],
+    sequence: i64,
+}
+
+fn zerr(what: String) -> impl FnOnce(Box<dyn std::error::Error + Send + Sync>) -> Error {
+    move |e| Error::Unavailable {
+        what: format!("zenoh: {what}: {e}"),
+    }
+}
+
+impl Output {
+    async fn declare(
+        session: &zenoh::Session,
+        cfg: &Ros2Config,
+        robot: &str,
+        topic: &str,
+        ty: &'static RosType,
+        kind: &'static str,
+    ) -> Result<Self> {
+        let full_topic = format!("{robot}/{topic}");
+        let ros = if cfg.rmw_zenoh {
+            let key = rmw::data_key(cfg.domain_id, &full_topic, ty);
+            let publisher = session
+                .declare_publisher(key.clone())
+                .await
+                .map_err(zerr(format!("cannot declare a publisher on `{key}`")))?;
+            let token_key = rmw::publisher_token(
+                cfg.domain_id,
+                &session.zid().to_string(),
+                NODE_ID,
+                NEXT_ENTITY_ID.fetch_add(1, Ordering::Relaxed),
+                &cfg.node_name,
+                &full_topic,
+                ty,
+            );
+            let token = session
+                .liveliness()
+                .declare_token(token_key.clone())
+                .await
+                .map_err(zerr(format!("cannot declare the token `{token_key}`")))?;
+            Some(RosOutput {
+                publisher,
+                _token: token,
+                gid: rmw::gid_of(&token_key),
+                sequence: 0,
+            })
+        } else {
+            None
+        };
+        let bridge = if cfg.bridge {
+            let key = cfg.bridge_key(robot, topic);
+            Some(
+                session
+                    .declare_publisher(key.clone())
+                    .await
+                    .map_err(zerr(format!("cannot declare a publisher on `{key}`")))?,
+            )
+        } else {
+            None
+        };
+        Ok(Self { ros, bridge, kind })
+    }
+
+    async fn put(&mut self, svc: &Service, payload: &[u8]) -> Result<()> {
+        if let Some(r) = &mut self.ros {
+            r.sequence += 1;
+            let now_ns = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX));
+            let attachment = rmw::attachment(r.sequence, now_ns, r.gid);
+            r.publisher
+                .put(payload.to_vec())
+                .attachment(attachment.to_vec())
+                .await
+                .map_err(zerr(format!("put on `{}`", r.publisher.key_expr())))?;
+        }
+        if let Some(b) = &self.bridge {
+            b.put(payload.to_vec())
+                .await
+                .map_err(zerr(format!("put on `{}`", b.key_expr())))?;
+        }
+        svc.metrics
+            .ros_published
+            .get_or_create(&crate::service::metrics::KindLabel {
+                kind: self.kind.to_string(),
+            })
+            .inc();
+        Ok(())
+    }
+}
+
+/// The service's node token; held for the session's life.
+pub async fn declare_node(
+    session: &zenoh::Session,
+    cfg: &Ros2Config,
+) -> Result<Option<zenoh::liveliness::LivelinessToken>> {
+    if !cfg.rmw_zenoh {
+        return Ok(None);
+    }
+    let key = rmw::node_token(cfg.domain_id, &session.zid().to_string(), &cfg.node_name);
+    session
+        .liveliness()
+        .declare_token(key.clone())
+        .await
+        .map(Some)
+        .map_err(zerr(format!("cannot declare the node token `{key}`")))
+}
+
+/// Publishes `robot_id`'s maps after its updates until the robot goes away.
+pub async fn publish_robot(svc: Arc<Service>, session: zenoh::Session, robot_id: String) {
+    let cfg = svc.config().ros2.clone();
+    let Ok(mut updates) = svc.subscribe(&robot_id) else {
+        return;
+    };
+    let outputs = async {
+        Ok::<_, Error>((
+            Output::declare(
+                &session,
+                &cfg,
+                &robot_id,
+                &cfg.occupancy_topic,
+                &rmw::OCCUPANCY_GRID,
+                "occupancy_grid",
+            )
+            .await?,
+            Output::declare(
+                &session,
+                &cfg,
+                &robot_id,
+                &cfg.grid_map_topic,
+                &rmw::GRID_MAP,
+                "grid_map",
+            )
+            .await?,
+        ))
+    };
+    let (mut occupancy, mut grid_map) = match outputs.await {
+        Ok(o) => o,
+        Err(e) => {
+            tracing::warn!(robot = %robot_id, "ROS 2 outputs not started: {e}");
+            return;
+        }
+    };
+    let period = Duration::from_secs_f64(1.0 / cfg.max_rate_hz);
+    let mut last: Option<tokio::time::Instant> = None;
+    while updates.changed().await.is_ok() {
+        if let Some(t) = last {
+            tokio::time::sleep_until(t + period).await;
+        }
+        // what arrived while waiting is in the map taken now
+        updates.borrow_and_update();
+        last = Some(tokio::time::Instant::now());
+        let (s2, id) = (svc.clone(), robot_id.clone());
+        let maps = match tokio::task::spawn_blocking(move || s2.ros_maps(&id)).await {
+            Ok(Ok(m)) => m,
+            Ok(Err(e)) => {
+                tracing::warn!(robot = %robot_id, "ROS 2 maps: {}", super::status::public_message(&e));
+                continue;
+            }
+            Err(e) => {
+                tracing::error!(robot = %robot_id, "ROS 2 map task failed: {e}");
+                continue;
+            }
+        };
+        for (out, bytes) in [
+            (&mut occupancy, &maps.occupancy_grid),
+            (&mut grid_map, &maps.grid_map),
+        ] {
+            if let Err(e) = out.put(&svc, bytes).await {
+                tracing::warn!(robot = %robot_id, "ROS 2 publication failed: {e}");
+            }
+        }
+    }
+}

@@ -1,0 +1,385 @@
+//! ROS 2 sections of the config: the outputs (`[ros2]`) and each robot's
+//! sensor mount (`[robot_defaults]`, `[robots.NAME]`).
+//!
+//! Frames: x forward, y left, z up, metres; rotations are roll, pitch, yaw
+//! in degrees about the parent's x, y, z (applied x first:
+//! `R = Rz(yaw) * Ry(pitch) * Rx(roll)`), so a positive pitch tilts the
+//! sensor's x axis down towards the ground.
+
+use crate::error::{Error, Result};
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Largest ROS 2 domain id (rmw_zenoh and DDS accept 0..=232).
+pub const MAX_DOMAIN_ID: u32 = 232;
+/// Most `[robots.NAME]` sections.
+pub const MAX_ROBOT_SECTIONS: usize = 4096;
+/// Longest frame id accepted in the config (as in ROS messages).
+pub const MAX_FRAME_ID_LEN: usize = 256;
+/// Largest accepted mount offset, metres (a sensor on the robot, not a typo).
+pub const MAX_MOUNT_OFFSET_M: f64 = 10.0;
+
+/// `[ros2]`: every robot's fused map published as ROS 2 topics over Zenoh.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Ros2Config {
+    /// Publish at all (needs `zenoh.enabled`).
+    pub publish: bool,
+    /// The ROS 2 domain id of the rmw_zenoh keys and tokens, 0..=232.
+    pub domain_id: u32,
+    /// rmw_zenoh publications: typed keys, liveliness tokens, attachments.
+    pub rmw_zenoh: bool,
+    /// Bare keys `{bridge_prefix/}{robot}/{topic}` for zenoh-bridge-ros2dds.
+    pub bridge: bool,
+    /// Key segments before the bare keys (empty: none), e.g. `fleet`.
+    pub bridge_prefix: String,
+    /// The ROS node name in the liveliness tokens.
+    pub node_name: String,
+    /// `nav_msgs/msg/OccupancyGrid` topic, under the robot's namespace.
+    pub occupancy_topic: String,
+    /// `grid_map_msgs/msg/GridMap` topic, under the robot's namespace.
+    pub grid_map_topic: String,
+    /// `header.frame_id` of both messages: the frame of the robots' poses.
+    pub frame_id: String,
+    /// Robot profile (preset) of the occupancy values and the
+    /// `traversability` layer.
+    pub profile: String,
+    /// Risk tolerance of the same, in (0, 1].
+    pub risk_tolerance: f64,
+    /// Most publications per robot per second; updates in between are
+    /// folded into the next one (the latest map is sent).
+    pub max_rate_hz: f64,
+}
+
+impl Default for Ros2Config {
+    fn default() -> Self {
+        Self {
+            publish: true,
+            domain_id: 0,
+            rmw_zenoh: true,
+            bridge: true,
+            bridge_prefix: String::new(),
+            node_name: "unrealnet".into(),
+            occupancy_topic: "traversability/occupancy".into(),
+            grid_map_topic: "traversability/grid_map".into(),
+            frame_id: "map".into(),
+            profile: "spot".into(),
+            risk_tolerance: 0.1,
+            max_rate_hz: 2.0,
+        }
+    }
+}
+
+/// A ROS name (topic or node): segments of ASCII letters, digits and `_`,
+/// not starting with a digit, separated by `/` (`allow_slash`).
+fn check_ros_name(field: &str, name: &str, allow_slash: bool) -> Result<()> {
+    let bad = |why: &str| Error::invalid(field, format!("`{name}` {why}"));
+    if name.is_empty() || name.len() > 256 {
+        return Err(bad("must have 1 to 256 characters"));
+    }
+    for seg in name.split('/') {
+        if seg.is_empty() {
+            return Err(bad(if allow_slash {
+                "has an empty segment (no leading, trailing or double `/`)"
+            } else {
+                "must not contain `/`"
+            }));
+        }
+        if !allow_slash && name.contains('/') {
+            return Err(bad("must not contain `/`"));
+        }
+        if seg.starts_with(|c: char| c.is_ascii_digit()) {
+            return Err(bad("has a segment starting with a digit"));
+        }
+        if !seg.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_') {
+            return Err(bad("may hold only A-Z a-z 0-9 _ (and / between segments)"));
+        }
+    }
+    Ok(())
+}
+
+/// A frame id: 1 to 256 printable ASCII characters without spaces.
+pub fn check_frame_id(field: &str, frame: &str) -> Result<()> {
+    if frame.is_empty()
+        || frame.len() > MAX_FRAME_ID_LEN
+        || !frame.bytes().all(|b| b.is_ascii_graphic())
+    {
+        return Err(Error::invalid(
+            field,
+            format!(
+                "`{frame}` must be 1 to {MAX_FRAME_ID_LEN} printable ASCII characters without spaces"
+            ),
+        ));
+    }
+    Ok(())
+}
+
+impl Ros2Config {
+    /// Checks the section (part of `Config::validate`).
+    pub fn validate(&self) -> Result<()> {
+        if self.domain_id > MAX_DOMAIN_ID {
+            return Err(Error::invalid(
+                "ros2.domain_id",
+                format!("must be 0 to {MAX_DOMAIN_ID}, got {}", self.domain_id),
+            ));
+        }
+        check_ros_name("ros2.node_name", &self.node_name, false)?;
+        check_ros_name("ros2.occupancy_topic", &self.occupancy_topic, true)?;
+        check_ros_name("ros2.grid_map_topic", &self.grid_map_topic, true)?;
+        if self.occupancy_topic == self.grid_map_topic {
+            return Err(Error::invalid(
+                "ros2.grid_map_topic",
+                "must differ from ros2.occupancy_topic",
+            ));
+        }
+        check_frame_id("ros2.frame_id", &self.frame_id)?;
+        if !self.bridge_prefix.is_empty()
+            && (self.bridge_prefix.split('/').any(str::is_empty)
+                || self.bridge_prefix.contains(['*', '$', '?', '#']))
+        {
+            return Err(Error::invalid(
+                "ros2.bridge_prefix",
+                format!(
+                    "`{}` must be key segments without wildcards, e.g. fleet or fleet/site1",
+                    self.bridge_prefix
+                ),
+            ));
+        }
+        crate::core::profile::RobotProfile::preset(&self.profile)
+            .map_err(|e| Error::invalid("ros2.profile", e.to_string()))?;
+        crate::core::traversability::validate_risk(self.risk_tolerance)
+            .map_err(|e| Error::invalid("ros2.risk_tolerance", e.to_string()))?;
+        let r = self.max_rate_hz;
+        if !(r.is_finite() && r > 0.0 && r <= 100.0) {
+            return Err(Error::invalid(
+                "ros2.max_rate_hz",
+                format!("must be in (0, 100] publications per second, got {r}"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The bare key of `topic` for `robot`: `{bridge_prefix/}{robot}/{topic}`.
+    pub fn bridge_key(&self, robot: &str, topic: &str) -> String {
+        if self.bridge_prefix.is_empty() {
+            format!("{robot}/{topic}")
+        } else {
+            format!("{}/{robot}/{topic}", self.bridge_prefix)
+        }
+    }
+}
+
+/// A sensor mount: `base_from_sensor`, the sensor's pose in the robot's
+/// base frame (`p_base = base_from_sensor * p_sensor`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MountConfig {
+    /// Sensor origin in the base frame, metres `[x, y, z]`.
+    pub translation_m: [f64; 3],
+    /// Roll, pitch, yaw in degrees (see the module docs); or give
+    /// `rotation_xyzw`; neither: no rotation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotation_rpy_deg: Option<[f64; 3]>,
+    /// Unit quaternion `[x, y, z, w]` (as in ROS messages).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotation_xyzw: Option<[f64; 4]>,
+}
+
+impl MountConfig {
+    /// The checked transform; `field` names the section in errors.
+    pub fn isometry(&self, field: &str) -> Result<Isometry3<f64>> {
+        let t = self.translation_m;
+        if !t
+            .iter()
+            .all(|v| v.is_finite() && v.abs() <= MAX_MOUNT_OFFSET_M)
+        {
+            return Err(Error::invalid(
+                format!("{field}.translation_m"),
+                format!("needs finite values within ±{MAX_MOUNT_OFFSET_M} m, got {t:?}"),
+            ));
+        }
+        let rotation = match (self.rotation_rpy_deg, self.rotation_xyzw) {
+            (Some(_), Some(_)) => {
+                return Err(Error::invalid(
+                    field,
+                    "give rotation_rpy_deg or rotation_xyzw, not both",
+                ));
+            }
+            (Some(rpy), None) => {
+                if !rpy.iter().all(|v| v.is_finite() && v.abs() <= 360.0) {
+                    return Err(Error::invalid(
+                        format!("{field}.rotation_rpy_deg"),
+                        format!("needs finite angles within ±360 degrees, got {rpy:?}"),
+                    ));
+                }
+                let [r, p, y] = rpy.map(f64::to_radians);
+                UnitQuaternion::from_euler_angles(r, p, y)
+            }
+            (None, Some([x, y, z, w])) => {
+                let q = Quaternion::new(w, x, y, z);
+                let norm = q.norm();
+                if !(norm.is_finite() && (norm - 1.0).abs() <= 1e-3) {
+                    return Err(Error::invalid(
+                        format!("{field}.rotation_xyzw"),
+                        format!("must be a unit quaternion [x, y, z, w], its norm is {norm}"),
+                    ));
+                }
+                UnitQuaternion::from_quaternion(q)
+            }
+            (None, None) => UnitQuaternion::identity(),
+        };
+        Ok(Isometry3::from_parts(
+            Translation3::new(t[0], t[1], t[2]),
+            rotation,
+        ))
+    }
+}
+
+/// One robot's setup (`[robot_defaults]` or `[robots.NAME]`); every field
+/// optional, a robot's own section overriding the defaults field by field.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobotConfig {
+    /// The robot's base frame (what its odometry is of). The latest
+    /// odometry message's `child_frame_id` wins over this.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub base_frame: Option<String>,
+    /// The frame the configured mount is for; unset: clouds in any frame
+    /// without a transform from the robot's own /tf_static.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sensor_frame: Option<String>,
+    /// The sensor's mount.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub base_from_sensor: Option<MountConfig>,
+}
+
+/// A robot's setup with the defaults applied and the mount checked.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RobotSetup {
+    /// Configured base frame.
+    pub base_frame: Option<String>,
+    /// Frame of the configured mount (`None`: any).
+    pub sensor_frame: Option<String>,
+    /// Configured mount.
+    pub base_from_sensor: Option<Isometry3<f64>>,
+}
+
+impl RobotConfig {
+    /// Checks the section named `field`.
+    pub fn validate(&self, field: &str) -> Result<()> {
+        if let Some(f) = &self.base_frame {
+            check_frame_id(&format!("{field}.base_frame"), f)?;
+        }
+        if let Some(f) = &self.sensor_frame {
+            check_frame_id(&format!("{field}.sensor_frame"), f)?;
+        }
+        if let Some(m) = &self.base_from_sensor {
+            m.isometry(&format!("{field}.base_from_sensor"))?;
+        }
+        Ok(())
+    }
+}
+
+/// Checks `[robot_defaults]` and every `[robots.NAME]`.
+pub fn validate_robots(
+    defaults: &RobotConfig,
+    robots: &BTreeMap<String, RobotConfig>,
+) -> Result<()> {
+    defaults.validate("robot_defaults")?;
+    if robots.len() > MAX_ROBOT_SECTIONS {
+        return Err(Error::invalid(
+            "robots",
+            format!("{} sections, at most {MAX_ROBOT_SECTIONS}", robots.len()),
+        ));
+    }
+    for (name, r) in robots {
+        crate::core::robot_id::check_robot_id(name)
+            .map_err(|e| Error::invalid(format!("robots.{name}"), e.to_string()))?;
+        r.validate(&format!("robots.{name}"))?;
+    }
+    Ok(())
+}
+
+/// `robot`'s setup: its section over the defaults (validated configs only,
+/// so the mount is known to be valid).
+pub fn robot_setup(
+    defaults: &RobotConfig,
+    robots: &BTreeMap<String, RobotConfig>,
+    robot: &str,
+) -> RobotSetup {
+    let own = robots.get(robot);
+    let pick =
+        |f: fn(&RobotConfig) -> Option<&String>| own.and_then(f).or_else(|| f(defaults)).cloned();
+    let mount = own
+        .and_then(|r| r.base_from_sensor.as_ref())
+        .or(defaults.base_from_sensor.as_ref());
+    RobotSetup {
+        base_frame: pick(|r| r.base_frame.as_ref()),
+        sensor_frame: pick(|r| r.sensor_frame.as_ref()),
+        base_from_sensor: mount.and_then(|m| m.isometry("base_from_sensor").ok()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ros2_defaults_validate_and_bad_names_are_refused() {
+        Ros2Config::default().validate().unwrap();
+        for (topic, why) in [
+            ("/map", "empty segment"),
+            ("a//b", "empty segment"),
+            ("9map", "digit"),
+            ("map-1", "A-Z"),
+        ] {
+            let c = Ros2Config {
+                occupancy_topic: topic.into(),
+                ..Default::default()
+            };
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains("ros2.occupancy_topic") && e.contains(why), "{e}");
+        }
+        let c = Ros2Config {
+            domain_id: 233,
+            ..Default::default()
+        };
+        assert!(c.validate().unwrap_err().to_string().contains("domain_id"));
+    }
+
+    #[test]
+    fn a_pitched_mount_tilts_x_down_and_sections_override_defaults() {
+        let m = MountConfig {
+            translation_m: [0.3, 0.0, 0.2],
+            rotation_rpy_deg: Some([0.0, 10.0, 0.0]),
+            rotation_xyzw: None,
+        };
+        let iso = m.isometry("robots.a.base_from_sensor").unwrap();
+        let x_in_base = iso.rotation * nalgebra::Vector3::x();
+        assert!(x_in_base.z < -0.17 && x_in_base.z > -0.18, "{x_in_base}");
+        let defaults = RobotConfig {
+            base_frame: Some("base_link".into()),
+            ..Default::default()
+        };
+        let mut robots = BTreeMap::new();
+        robots.insert(
+            "a".to_string(),
+            RobotConfig {
+                base_from_sensor: Some(m.clone()),
+                ..Default::default()
+            },
+        );
+        validate_robots(&defaults, &robots).unwrap();
+        let a = robot_setup(&defaults, &robots, "a");
+        assert_eq!(a.base_frame.as_deref(), Some("base_link"));
+        assert_eq!(a.base_from_sensor, Some(iso));
+        assert_eq!(robot_setup(&defaults, &robots, "b").base_from_sensor, None);
+        let both = MountConfig {
+            rotation_xyzw: Some([0.0, 0.0, 0.0, 1.0]),
+            ..m
+        };
+        let e = both.isometry("robots.a.base_from_sensor").unwrap_err();
+        assert!(e.to_string().contains("not both"), "{e}");
+    }
+}

@@ -1,0 +1,145 @@
+//! A robot's fused map as ROS 2 messages (`[ros2]`): a
+//! `nav_msgs/msg/OccupancyGrid` of its cost for `ros2.profile` and
+//! `ros2.risk_tolerance`, and a `grid_map_msgs/msg/GridMap` of every
+//! feature's mean and stddev and the traversability probability. The bytes
+//! are CDR (encoders in [`crate::ros::encode`]); the Zenoh front-end puts
+//! them on the wire (`api::zenoh_ros_out`).
+//!
+//! Both are in `ros2.frame_id` (the frame of the robot's poses: the fused
+//! map is world-aligned) and stamped with the latest fused scan.
+
+use super::Service;
+use crate::core::feature_map::Feature;
+use crate::core::profile::RobotProfile;
+use crate::core::traversability::{self, Method};
+use crate::error::Result;
+use crate::ros::encode::{self, GridMapMsg, OccupancyGridMsg};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+
+/// Layer names of the published GridMap, in order: the seven feature means,
+/// their stddevs, then `traversability`.
+pub const GRID_MAP_LAYERS: [&str; 15] = [
+    "terrain",
+    "elevation",
+    "step",
+    "local_slope",
+    "local_rough",
+    "slope",
+    "rough",
+    "terrain_stddev",
+    "elevation_stddev",
+    "step_stddev",
+    "local_slope_stddev",
+    "local_rough_stddev",
+    "slope_stddev",
+    "rough_stddev",
+    "traversability",
+];
+
+/// GridMap `basic_layers`: a cell is valid where its elevation is.
+pub const GRID_MAP_BASIC_LAYERS: [&str; 1] = ["elevation"];
+
+/// One robot's maps, encoded.
+#[derive(Debug, Clone)]
+pub struct RosMaps {
+    /// Stamp of the latest fused scan, ns (both headers).
+    pub stamp_ns: u64,
+    /// The fused map's sequence number.
+    pub sequence: u64,
+    /// `nav_msgs/msg/OccupancyGrid`, CDR.
+    pub occupancy_grid: Vec<u8>,
+    /// `grid_map_msgs/msg/GridMap`, CDR.
+    pub grid_map: Vec<u8>,
+}
+
+impl Service {
+    /// `robot_id`'s fused map as ROS 2 messages (see the module docs).
+    pub fn ros_maps(&self, robot_id: &str) -> Result<RosMaps> {
+        let cfg = &self.config.ros2;
+        let snap = self.fused_map(robot_id)?;
+        let map = &snap.map;
+        let grid = map.grid;
+        let profile = RobotProfile::preset(&cfg.profile)?;
+        let traversable = traversability::traversability(map, &profile, Method::Probabilistic)?;
+        let nav2 = traversability::nav2_costs(
+            &grid,
+            &traversable,
+            cfg.risk_tolerance,
+            profile.inscribed_radius_m(),
+        )?;
+        let occupancy = grid.to_ros_layout(&traversability::occupancy_values(&nav2));
+        let half = grid.extent_m() / 2.0;
+        let [cx, cy] = grid.centre_xy_m;
+        let origin = Isometry3::from_parts(
+            Translation3::new(cx - half, cy - half, 0.0),
+            UnitQuaternion::identity(),
+        );
+        let side = u32::try_from(grid.cells_per_side)
+            .map_err(|_| crate::error::Error::internal("ros_maps", "grid side does not fit u32"))?;
+        let occupancy_grid = encode::encode_occupancy_grid(&OccupancyGridMsg {
+            stamp_ns: snap.stamp_ns,
+            frame_id: &cfg.frame_id,
+            resolution_m: grid.cell_size_m as f32,
+            width: side,
+            height: side,
+            origin,
+            data: &occupancy,
+        })?;
+
+        // grid_map's index (0, 0) is the max-x, max-y corner with rows
+        // towards -x and columns towards -y: the service's own row-major
+        // layout, so each layer goes out transposed (column-major).
+        let unknown = vec![f32::NAN; grid.cell_count()];
+        let mut row_major: Vec<&[f32]> = Vec::with_capacity(GRID_MAP_LAYERS.len());
+        row_major.extend(Feature::ALL.iter().map(|&f| map.layer(f)));
+        row_major.extend(
+            Feature::ALL
+                .iter()
+                .map(|&f| map.stddev_layer(f).unwrap_or(&unknown)),
+        );
+        row_major.push(&traversable);
+        let columns: Vec<Vec<f32>> = row_major
+            .iter()
+            .map(|l| encode::column_major(l, side, side))
+            .collect();
+        let layers: Vec<(&str, &[f32])> = GRID_MAP_LAYERS
+            .iter()
+            .zip(&columns)
+            .map(|(name, data)| (*name, data.as_slice()))
+            .collect();
+        let grid_map = encode::encode_grid_map(&GridMapMsg {
+            stamp_ns: snap.stamp_ns,
+            frame_id: &cfg.frame_id,
+            resolution_m: grid.cell_size_m,
+            length_x_m: grid.extent_m(),
+            length_y_m: grid.extent_m(),
+            pose: Isometry3::from_parts(Translation3::new(cx, cy, 0.0), UnitQuaternion::identity()),
+            layers: &layers,
+            rows: side,
+            cols: side,
+            basic_layers: &GRID_MAP_BASIC_LAYERS,
+            outer_start_index: 0,
+            inner_start_index: 0,
+        })?;
+        Ok(RosMaps {
+            stamp_ns: snap.stamp_ns,
+            sequence: snap.sequence,
+            occupancy_grid,
+            grid_map,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn layer_names_follow_the_features() {
+        for (k, f) in Feature::ALL.iter().enumerate() {
+            assert_eq!(GRID_MAP_LAYERS[k], f.name());
+            assert_eq!(GRID_MAP_LAYERS[k + 7], format!("{}_stddev", f.name()));
+        }
+        assert_eq!(GRID_MAP_LAYERS[14], "traversability");
+    }
+}
