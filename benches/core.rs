@@ -4,7 +4,10 @@
 //!   at 0.1 m (where the vehicle-mounted sensor sees the ground) and on the
 //!   paper's 7 m grid at 5 cm, on one thread and split over two;
 //! * probabilistic and deterministic traversability over 140 x 140 x 7 cells;
-//! * one Kalman update of the whole 140 x 140 x 7 fused map.
+//! * one Kalman update of the whole 140 x 140 x 7 fused map;
+//! * the ROS 2 messages of a fused map at the service's default 200 x 200
+//!   cells (`[ros2]`, published up to `max_rate_hz` per robot): the
+//!   OccupancyGrid and the 15-layer GridMap (transposes and CDR).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
@@ -121,9 +124,61 @@ fn fusion(c: &mut Criterion) {
     });
 }
 
+fn ros2_messages(c: &mut Criterion) {
+    use unrealnet::ros::encode::{self, GridMapMsg, OccupancyGridMsg};
+    let grid = GridSpec {
+        cells_per_side: 200,
+        ..GridSpec::default()
+    };
+    let map = dense_map(grid);
+    let n = grid.cell_count();
+    let occupancy: Vec<i8> = (0..n).map(|i| (i % 101) as i8).collect();
+    let side = grid.cells_per_side as u32;
+    let mut g = c.benchmark_group("ros2_200x200");
+    g.bench_function("occupancy_grid", |b| {
+        b.iter(|| {
+            encode::encode_occupancy_grid(&OccupancyGridMsg {
+                stamp_ns: 1,
+                frame_id: "map",
+                resolution_m: 0.05,
+                width: side,
+                height: side,
+                origin: Isometry3::identity(),
+                data: black_box(&occupancy),
+            })
+            .expect("encode")
+        })
+    });
+    g.bench_function("grid_map_15_layers", |b| {
+        b.iter(|| {
+            let columns: Vec<Vec<f32>> = (0..15)
+                .map(|k| encode::column_major(&map.mean[(k % 7) * n..(k % 7 + 1) * n], side, side))
+                .collect();
+            let layers: Vec<(&str, &[f32])> =
+                columns.iter().map(|c| ("layer", c.as_slice())).collect();
+            encode::encode_grid_map(&GridMapMsg {
+                stamp_ns: 1,
+                frame_id: "map",
+                resolution_m: 0.05,
+                length_x_m: 10.0,
+                length_y_m: 10.0,
+                pose: Isometry3::identity(),
+                layers: black_box(&layers),
+                rows: side,
+                cols: side,
+                basic_layers: &["elevation"],
+                outer_start_index: 0,
+                inner_start_index: 0,
+            })
+            .expect("encode")
+        })
+    });
+    g.finish();
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(3)).warm_up_time(std::time::Duration::from_secs(1));
-    targets = features, traversability, fusion
+    targets = features, traversability, fusion, ros2_messages
 }
 criterion_main!(benches);

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Loads the web view in headless Chromium (Debian's `chromium`) against a
 # running demo and checks that the map canvas shows data, not a blank; saves a
-# screenshot. Usage: scripts/webview_check.sh [BIN] [OUT_PNG]
+# screenshot. The demo's robot speaks ROS 2 (`demo --ros`: PointCloud2,
+# Odometry and /tf_static over rmw_zenoh keys), so the check also covers a
+# robot that came in as ROS. Usage: scripts/webview_check.sh [BIN] [OUT_PNG]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 BIN="${1:-target/release/unrealnet}"
@@ -10,7 +12,7 @@ CHROMIUM="${CHROMIUM:-$(command -v chromium || command -v chromium-browser || tr
 [ -n "$CHROMIUM" ] || { echo "error: chromium not found (apt-get install chromium)" >&2; exit 1; }
 HTTP=127.0.0.1:18480 GRPC=127.0.0.1:18451 ZEN=tcp/127.0.0.1:18447
 mkdir -p "$(dirname "$PNG")"
-"$BIN" demo --duration 300 --http-addr $HTTP --grpc-addr $GRPC --zenoh-listen $ZEN > out/webview_demo.log 2>&1 &
+"$BIN" demo --ros --duration 300 --http-addr $HTTP --grpc-addr $GRPC --zenoh-listen $ZEN > out/webview_demo.log 2>&1 &
 DEMO=$!
 trap 'kill $DEMO 2>/dev/null || true' EXIT
 # wait until the robot has fused a few scans
@@ -19,7 +21,7 @@ for _ in $(seq 1 120); do
   sleep 0.5
 done
 sleep 3
-URL="http://$HTTP/?robot=demo-robot&layer=elevation"
+URL="http://$HTTP/?robot=demo_robot&layer=elevation"
 FLAGS=(--headless --no-sandbox --disable-gpu --disable-quic --no-first-run --disable-background-networking
        --disable-component-update --disable-sync --virtual-time-budget=8000)
 # a fresh Chromium profile can stall on its first start: bound each run and retry

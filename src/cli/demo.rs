@@ -87,7 +87,9 @@ async fn run_robot(
 ) -> anyhow::Result<()> {
     let mut walker = tokio::task::spawn_blocking(move || Walker::new(seed)).await??;
     let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / rate_hz.max(0.1)));
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    // a late step delays the next rather than skipping it: ROS clouds carry no
+    // counter, and a skipped period would read as a scan lost in transport
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
         tick.tick().await;
         let (w, pose, points) = tokio::task::spawn_blocking(move || {

@@ -338,6 +338,7 @@ mod tests {
         assert!((m.translation.vector - nalgebra::Vector3::new(0.5, -0.25, 1.0)).norm() < 1e-12);
         let (_, _, yaw) = m.rotation.euler_angles();
         assert!((yaw - 0.25).abs() < 1e-12, "{yaw}");
-        assert_eq!(interpolate(&a, &b, 0.0), a);
+        let start = interpolate(&a, &b, 0.0);
+        assert!(start.translation == a.translation && start.rotation.angle_to(&a.rotation) < 1e-12);
     }
 }

@@ -165,6 +165,15 @@ async fn router_acl_confines_each_robot_to_its_own_keys() {
         .declare_subscriber("unrealnet/robots/fleet-a-01/costmap")
         .await
         .unwrap();
+    // its ROS 2 output, as a ROS node on that robot subscribes to it
+    let occupancy = a
+        .declare_subscriber(unrealnet::ros::rmw::data_key(
+            0,
+            "fleet-a-01/traversability/occupancy",
+            &unrealnet::ros::rmw::OCCUPANCY_GRID,
+        ))
+        .await
+        .unwrap();
     tokio::time::sleep(Duration::from_millis(500)).await; // declarations
     publish_for_self_and_other(&a, &svc).await;
     // the cost map comes back to the robot through the router
@@ -174,6 +183,17 @@ async fn router_acl_confines_each_robot_to_its_own_keys() {
         .unwrap();
     let t = pb::TraversabilityResponse::decode(&*sample.payload().to_bytes()).unwrap();
     assert_eq!(t.robot_id, "fleet-a-01");
+    // so does its OccupancyGrid (the service-publishes-ros2 rule), with
+    // rmw_zenoh's attachment
+    let sample = tokio::time::timeout(Duration::from_secs(20), occupancy.recv_async())
+        .await
+        .unwrap_or_else(|_| {
+            let m = svc.metrics.encode();
+            let published: Vec<&str> = m.lines().filter(|l| l.contains("ros_published")).collect();
+            panic!("no OccupancyGrid for fleet-a-01 within 20 s; the service's counters: {published:?}")
+        })
+        .unwrap();
+    assert_eq!(sample.attachment().map(|a| a.len()), Some(33));
     // and so does the answer to its query
     let replies = a
         .get("unrealnet/query/costmap")

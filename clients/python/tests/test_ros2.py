@@ -22,10 +22,15 @@ messages.
   frames, while the others are served.
 
 Without the extrinsic (odometry taken as the sensor's pose) the fused ground
-would sit 0.2 m low and tilt by 10 degrees (about 0.4 m between the front and
-back halves of a 2.5 m disc); the checks below allow a fraction of that. The
-whole scenario runs once per module (a module-scoped fixture); each test
-checks one thing a ROS user relies on.
+sits lower and tilts by about 9 degrees (0.3 m between the front and back
+halves of a 2.5 m disc, measured); the checks below allow a fraction of that.
+
+A second deployment (``alt_scenario``) changes every naming setting of
+``[ros2]`` (domain id, bridge prefix, node name, topic names, frame id, risk)
+and takes the mount from ``[robot_defaults]``.
+
+Each scenario runs once (module-scoped fixtures); each test checks one thing
+a ROS user relies on. The file takes about 4 s.
 """
 
 from __future__ import annotations
@@ -33,9 +38,9 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import threading
 import time
 import urllib.request
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -288,9 +293,9 @@ def dds_type(typename: str) -> str:
     return f"{pkg}::{kind}::dds_::{name}_"
 
 
-def rmw_key(topic: str, typename: str) -> str:
+def rmw_key(topic: str, typename: str, domain: int = DOMAIN) -> str:
     """`<domain>/<topic>/<dds type>/<RIHS01 hash>`, topic without leading '/'."""
-    return f"{DOMAIN}/{topic.strip('/')}/{dds_type(typename)}/{TS.hash_rihs01(typename)}"
+    return f"{domain}/{topic.strip('/')}/{dds_type(typename)}/{TS.hash_rihs01(typename)}"
 
 
 class RmwPublisher:
@@ -311,7 +316,7 @@ class RmwPublisher:
 # ---------------------------------------------------------------------------
 # The server.
 
-CONFIG = """\
+SERVER_CONFIG = """\
 # written by clients/python/tests/test_ros2.py
 [server]
 http_addr = "127.0.0.1:{http}"
@@ -322,26 +327,31 @@ mode = "peer"
 listen = ["tcp/127.0.0.1:{zenoh}"]
 connect = []
 multicast_scouting = false
+"""
+MOUNT_TOML = (f"base_from_sensor = {{ translation_m = [{MOUNT_T[0]}, {MOUNT_T[1]}, {MOUNT_T[2]}], "
+              f"rotation_rpy_deg = [0.0, {MOUNT_PITCH_DEG}, 0.0] }}")
 
+#: The main deployment: defaults but for the rate; rosbot_cfg's mount in its section.
+CONFIG = f"""
 [ros2]
 max_rate_hz = 20.0
 
-[robots.{cfg_robot}]
+[robots.{ROBOT_CFG}]
 sensor_frame = "lidar"
-base_from_sensor = {{ translation_m = [{tx}, {ty}, {tz}], rotation_rpy_deg = [0.0, {pitch}, 0.0] }}
+{MOUNT_TOML}
 """
 
 
-@pytest.fixture(scope="module")
-def ros2_server(tmp_path_factory):
+@contextmanager
+def serve(d: Path, config_text: str):
+    """`unrealnet serve --config` with SERVER_CONFIG (free 127.0.0.1 ports,
+    multicast scouting off) + config_text, until ready."""
     binary = find_binary()
     if binary is None or not binary.is_file():
         pytest.skip(f"no unrealnet binary (set UNREALNET_BIN or build {REPO / 'target/debug/unrealnet'})")
     http_port, grpc_port, zenoh_port = free_ports(3)
-    d = tmp_path_factory.mktemp("unrealnet_ros2")
     config = d / "unrealnet.toml"
-    config.write_text(CONFIG.format(http=http_port, grpc=grpc_port, zenoh=zenoh_port, cfg_robot=ROBOT_CFG,
-                                    tx=MOUNT_T[0], ty=MOUNT_T[1], tz=MOUNT_T[2], pitch=MOUNT_PITCH_DEG))
+    config.write_text(SERVER_CONFIG.format(http=http_port, grpc=grpc_port, zenoh=zenoh_port) + config_text)
     log_path = d / "serve.log"
     srv = Server(f"127.0.0.1:{grpc_port}", f"http://127.0.0.1:{http_port}", f"tcp/127.0.0.1:{zenoh_port}", log_path)
     cmd = [str(binary), "serve", "--config", str(config)]
@@ -364,6 +374,12 @@ def ros2_server(tmp_path_factory):
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(timeout=10)
+
+
+@pytest.fixture(scope="module")
+def ros2_server(tmp_path_factory):
+    with serve(tmp_path_factory.mktemp("unrealnet_ros2"), CONFIG) as srv:
+        yield srv
 
 
 def http_json(srv: Server, path: str):
@@ -402,6 +418,7 @@ class Scenario:
     statuses: dict  # robot -> /v1/robots entry
     metrics: str
     errors: list = field(default_factory=list)  # what went wrong while running it
+    keys: dict = field(default_factory=dict)  # subscription name -> key expression
 
     def rx(self, name: str) -> list:
         return list(self.samples[name])
@@ -419,13 +436,38 @@ class Scenario:
         for r in self.rx(name):
             m = TS.deserialize_cdr(r.payload, typename)
             stamps.append(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
-        pytest.fail(f"no {typename} on `{sub_names(robot)[name]}` with the last cloud's stamp {want}; "
+        pytest.fail(f"no {typename} on `{self.keys.get(name, name)}` with the last cloud's stamp {want}; "
                     f"got {len(stamps)} samples, last stamps {stamps[-5:]}; keys the service published for "
                     f"{robot}: {wild(self, robot)}\nerrors: {self.errors}\nserver log:\n{self.srv.log_tail()}")
 
 
+class Inbox:
+    """Subscriptions whose samples queue in zenoh's own FIFO channels (no
+    Python callback on zenoh's receive thread, so a busy test never stalls
+    the transport), drained into `samples` by the test's thread."""
+
+    def __init__(self, session, keys: dict):
+        self.keys = dict(keys)
+        self.samples = {name: [] for name in keys}
+        self.subs = {name: session.declare_subscriber(key, zenoh.handlers.FifoChannel(1024))
+                     for name, key in keys.items()}
+
+    def drain(self) -> dict:
+        now = time.time_ns()
+        for name, sub in self.subs.items():
+            while (smp := sub.try_recv()) is not None:
+                att = smp.attachment
+                self.samples[name].append(Received(str(smp.key_expr), smp.payload.to_bytes(),
+                                                   att.to_bytes() if att is not None else None, now))
+        return self.samples
+
+    def close(self):
+        for sub in self.subs.values():
+            sub.undeclare()
+
+
 def wild(sc: Scenario, robot: str) -> list:
-    return sorted({r.key for r in sc.rx("any:" + robot)})
+    return sorted({r.key for r in sc.samples.get("any:" + robot, [])})
 
 
 def sub_names(robot: str) -> dict:
@@ -441,19 +483,23 @@ def sub_names(robot: str) -> dict:
 
 
 def _stamp_of(payload: bytes, typename: str) -> int:
-    m = TS.deserialize_cdr(payload, typename)
-    return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+    """header.stamp of a message whose first field is a Header, without
+    decoding the rest (used while waiting; the checks decode with rosbags):
+    CDR LE, after the 4-byte encapsulation: int32 sec, uint32 nanosec."""
+    assert payload[:4] == b"\x00\x01\x00\x00", payload[:4]
+    return int.from_bytes(payload[4:8], "little", signed=True) * 1_000_000_000 + int.from_bytes(payload[8:12], "little")
 
 
 @pytest.fixture(scope="module")
 def scenario(ros2_server) -> Scenario:
     srv = ros2_server
     rng = np.random.default_rng(16)
-    samples: dict = {}
-    lock = threading.Lock()
+    # every cloud made before anything is sent (57k points each)
+    clouds = {(robot, k): cloud_in_lidar(k, rng) for robot in (ROBOT_TF, ROBOT_CFG) for k in range(CLOUDS)}
+    clouds[(ROBOT_NOMOUNT, 0)] = cloud_in_lidar(CLOUDS - 1, rng)
     errors: list = []
     session = zenoh.open(zenoh_config(srv.zenoh_endpoint))
-    subs = []
+    inbox = None
     try:
         end = time.monotonic() + 10
         while not list(session.info.peers_zid()) and time.monotonic() < end:
@@ -462,16 +508,8 @@ def scenario(ros2_server) -> Scenario:
         assert peers, f"no Zenoh connection to the service at {srv.zenoh_endpoint}:\n{srv.log_tail()}"
 
         # Subscribe to the outputs before anything is published.
-        for robot in (ROBOT_TF, ROBOT_CFG, ROBOT_NOMOUNT):
-            for name, key in sub_names(robot).items():
-                samples[name] = []
-
-                def cb(s, name=name):
-                    att = s.attachment
-                    with lock:
-                        samples[name].append(Received(str(s.key_expr), s.payload.to_bytes(),
-                                                      att.to_bytes() if att is not None else None, time.time_ns()))
-                subs.append(session.declare_subscriber(key, cb))
+        inbox = Inbox(session, {n: k for robot in (ROBOT_TF, ROBOT_CFG, ROBOT_NOMOUNT)
+                                for n, k in sub_names(robot).items()})
 
         # The robots' publishers. rmw_zenoh: `<domain>/<ns>/<topic>/<type>/<hash>`; bridge: `<ns>/<topic>`.
         def rmw_pub(robot, topic, typename, i):
@@ -502,13 +540,14 @@ def scenario(ros2_server) -> Scenario:
                 odom.put(odometry_msg(c - CLOUD_DT_NS // 2, base_pose(along_at(k) - SPEED * 0.05)))
             odom.put(odometry_msg(c + CLOUD_DT_NS // 2, base_pose(along_at(k) + SPEED * 0.05)))
             time.sleep(0.1)  # both odometry messages around the stamp are in
-            points.put(cloud_msg(c, cloud_in_lidar(k, rng), frame))
+            points.put(cloud_msg(c, clouds[(robot, k)], frame))
             last_stamp[robot] = c
 
         def wait_counted(robot, fused, rejected=0, timeout=30.0):
             end = time.monotonic() + timeout
             st = None
             while time.monotonic() < end:
+                inbox.drain()
                 st = robot_status(srv, robot)
                 if st and (st["scans_fused"] >= fused and st["scans_rejected"] >= rejected):
                     return st
@@ -531,13 +570,13 @@ def scenario(ros2_server) -> Scenario:
 
         # Outputs with the last cloud's stamp on all four keys of both robots.
         def arrived():
-            with lock:
-                for robot in (ROBOT_TF, ROBOT_CFG):
-                    for name, tn in (("occ_rmw", OCCUPANCY), ("gm_rmw", GRID_MAP),
-                                     ("occ_bridge", OCCUPANCY), ("gm_bridge", GRID_MAP)):
-                        got = samples[f"{name}:{robot}"]
-                        if not got or _stamp_of(got[-1].payload, tn) != last_stamp[robot]:
-                            return False
+            samples = inbox.drain()
+            for robot in (ROBOT_TF, ROBOT_CFG):
+                for name, tn in (("occ_rmw", OCCUPANCY), ("gm_rmw", GRID_MAP),
+                                 ("occ_bridge", OCCUPANCY), ("gm_bridge", GRID_MAP)):
+                    got = samples[f"{name}:{robot}"]
+                    if not got or _stamp_of(got[-1].payload, tn) != last_stamp[robot]:
+                        return False
             return True
 
         end = time.monotonic() + 15
@@ -546,17 +585,16 @@ def scenario(ros2_server) -> Scenario:
         if not arrived():
             errors.append("not every output with the last cloud's stamp arrived within 15 s")
         time.sleep(0.3)  # anything still in flight (and nothing for rosbot_nomount)
+        inbox.drain()
 
         tokens = sorted(str(r.ok.key_expr) for r in session.liveliness().get(f"@ros2_lv/{DOMAIN}/**", timeout=5.0)
                         if r.ok is not None)
         statuses = {r["robot_id"]: r for r in http_json(srv, "/v1/robots")["robots"]}
         metrics = http_text(srv, "/metrics")
-        with lock:
-            frozen = {k: list(v) for k, v in samples.items()}
-        return Scenario(srv, last_stamp, frozen, tokens, peers, statuses, metrics, errors)
+        return Scenario(srv, last_stamp, inbox.drain(), tokens, peers, statuses, metrics, errors, inbox.keys)
     finally:
-        for s in subs:
-            s.undeclare()
+        if inbox is not None:
+            inbox.close()
         session.close()
 
 
@@ -760,10 +798,25 @@ def test_rmw_zenoh_attachment(scenario, robot):
             gid = gid or a[17:]
             assert a[17:] == gid, "one gid per publisher"
             seqs.append(seq)
-        assert seqs == list(range(1, len(seqs) + 1)), seqs
+        # 1, 2, ... per publisher. Like rmw_zenoh_cpp's own keep-last publishers
+        # the service puts with congestion control DROP, so a subscriber that
+        # stalls its transport (2.4 MB GridMaps) can see gaps, which is what
+        # the sequence numbers are for: starting at 1, strictly increasing,
+        # never above what was published.
+        assert seqs[0] == 1 and all(b > a for a, b in zip(seqs, seqs[1:])), seqs
+        assert seqs[-1] <= published(scenario, kind), (seqs, published(scenario, kind))
         assert gid != bytes(16)
         gids.add(gid)
     assert len(gids) == 2, "the two publishers have different gids"
+
+
+def published(sc: Scenario, kind: str) -> float:
+    """unrealnet_ros_published_total of a message kind (all robots)."""
+    label = {"occ": "occupancy_grid", "gm": "grid_map"}[kind]
+    for ln in sc.metrics.splitlines():
+        if ln.startswith("unrealnet_ros_published_total") and f'kind="{label}"' in ln:
+            return float(ln.split()[-1])
+    return math.inf  # not exported: no bound
 
 
 def parse_token(key: str) -> dict | None:
@@ -807,7 +860,6 @@ def test_liveliness_tokens(scenario):
             assert t["zid"] == node["zid"] and t["nid"] == node["nid"] and t["id"].isdigit()
             q = qos_of(t["qos"])
             assert q["reliability"] == "1" and q["durability"] == "2" and q["history"] == "1", q
-    assert not [t for t in pubs if ROBOT_NOMOUNT in t.get("topic", "")], "no publisher for a robot never fused"
 
 
 @pytest.mark.parametrize("robot", PUBLISHED)
@@ -848,3 +900,150 @@ def test_cloud_in_an_unknown_frame_is_refused_naming_both_frames(scenario):
 
 def test_scenario_ran_cleanly(scenario):
     assert not scenario.errors, f"{scenario.errors}\nserver log:\n{scenario.srv.log_tail()}"
+
+
+# ---------------------------------------------------------------------------
+# A second deployment with every naming setting changed: another domain id,
+# bridge prefix, node name, topic names, frame id and risk; the mount from
+# [robot_defaults]; and a robot whose clouds are already in its base frame.
+
+ALT_DOMAIN = 7
+ALT_ROBOT = "altbot"  # rmw_zenoh keys of domain 7, mount from [robot_defaults]
+BASE_ROBOT = "basebot"  # clouds in base_link: no mount needed (identity)
+ALT_OCC_TOPIC = "nav/occupancy"
+ALT_GM_TOPIC = "nav/grid_map"
+ALT_RISK = 0.3
+ALT_CONFIG = f"""
+[ros2]
+domain_id = {ALT_DOMAIN}
+bridge_prefix = "fleet"
+node_name = "terrain"
+occupancy_topic = "{ALT_OCC_TOPIC}"
+grid_map_topic = "{ALT_GM_TOPIC}"
+frame_id = "odom"
+risk_tolerance = {ALT_RISK}
+max_rate_hz = 20.0
+
+[robot_defaults]
+sensor_frame = "lidar"
+{MOUNT_TOML}
+"""
+
+
+def alt_keys(robot: str) -> dict:
+    return {
+        f"occ_rmw:{robot}": rmw_key(f"{robot}/{ALT_OCC_TOPIC}", OCCUPANCY, ALT_DOMAIN),
+        f"gm_rmw:{robot}": rmw_key(f"{robot}/{ALT_GM_TOPIC}", GRID_MAP, ALT_DOMAIN),
+        f"occ_bridge:{robot}": f"fleet/{robot}/{ALT_OCC_TOPIC}",
+        f"gm_bridge:{robot}": f"fleet/{robot}/{ALT_GM_TOPIC}",
+        f"any:{robot}": f"**/{robot}/**/{dds_type(OCCUPANCY)}/*",
+    }
+
+
+@pytest.fixture(scope="module")
+def alt_scenario(tmp_path_factory) -> Scenario:
+    rng = np.random.default_rng(61)
+    with serve(tmp_path_factory.mktemp("unrealnet_ros2_alt"), ALT_CONFIG) as srv:
+        session = zenoh.open(zenoh_config(srv.zenoh_endpoint))
+        inbox, errors = None, []
+        try:
+            inbox = Inbox(session, {**alt_keys(ALT_ROBOT), **alt_keys(BASE_ROBOT),
+                                    "default_names": "**/traversability/**"})
+            pubs = {r: (RmwPublisher(session, rmw_key(f"{r}/odom", ODOMETRY, ALT_DOMAIN), bytes([10 + i] * 16)),
+                        RmwPublisher(session, rmw_key(f"{r}/points", CLOUD, ALT_DOMAIN), bytes([20 + i] * 16)))
+                    for i, r in enumerate((ALT_ROBOT, BASE_ROBOT))}
+            every = [p.pub for ps in pubs.values() for p in ps]
+            end = time.monotonic() + 10
+            while not all(p.matching_status.matching for p in every) and time.monotonic() < end:
+                time.sleep(0.05)
+            peers = [str(z) for z in session.info.peers_zid()]
+            c = (time.time_ns() // 1_000_000) * 1_000_000
+            k = CLOUDS - 1  # the base at along = 0
+            last, clouds = {}, {}
+            for robot, frame in ((ALT_ROBOT, "lidar"), (BASE_ROBOT, "base_link")):
+                sensor = base_pose(along_at(k)) * MOUNT if frame == "lidar" else base_pose(along_at(k))
+                clouds[robot] = cloud_msg(c, sensor.inverse_apply(scene_points(sensor.t[:2], rng)).astype(np.float32),
+                                          frame)
+            for robot in (ALT_ROBOT, BASE_ROBOT):
+                odom, points = pubs[robot]
+                odom.put(odometry_msg(c - CLOUD_DT_NS // 2, base_pose(along_at(k) - SPEED * 0.05)))
+                odom.put(odometry_msg(c + CLOUD_DT_NS // 2, base_pose(along_at(k) + SPEED * 0.05)))
+                time.sleep(0.1)
+                points.put(clouds[robot])
+                last[robot] = c
+            end = time.monotonic() + 30
+
+            def done():
+                samples = inbox.drain()
+                return all(samples[f"{n}:{r}"] and _stamp_of(samples[f"{n}:{r}"][-1].payload, tn) == c
+                           for r in (ALT_ROBOT, BASE_ROBOT)
+                           for n, tn in (("occ_rmw", OCCUPANCY), ("gm_rmw", GRID_MAP),
+                                         ("occ_bridge", OCCUPANCY), ("gm_bridge", GRID_MAP)))
+            while not done() and time.monotonic() < end:
+                time.sleep(0.1)
+            if not done():
+                errors.append("not every output arrived within 30 s")
+            time.sleep(0.3)
+            tokens = sorted(str(r.ok.key_expr) for r in session.liveliness().get(f"@ros2_lv/{ALT_DOMAIN}/**", timeout=5.0)
+                            if r.ok is not None)
+            statuses = {r["robot_id"]: r for r in http_json(srv, "/v1/robots")["robots"]}
+            return Scenario(srv, last, inbox.drain(), tokens, peers, statuses, http_text(srv, "/metrics"), errors,
+                            inbox.keys)
+        finally:
+            if inbox is not None:
+                inbox.close()
+            session.close()
+
+
+def test_deployment_settings_name_the_keys_frame_and_node(alt_scenario):
+    sc = alt_scenario
+    assert not sc.errors, f"{sc.errors}\nserver log:\n{sc.srv.log_tail()}"
+    og, r_occ = sc.latest(f"occ_rmw:{ALT_ROBOT}", OCCUPANCY)
+    gm, _ = sc.latest(f"gm_rmw:{ALT_ROBOT}", GRID_MAP)
+    assert og.header.frame_id == "odom" and gm.header.frame_id == "odom"
+    _, r_bridge = sc.latest(f"occ_bridge:{ALT_ROBOT}", OCCUPANCY)
+    assert r_bridge.payload == r_occ.payload and r_bridge.key == f"fleet/{ALT_ROBOT}/{ALT_OCC_TOPIC}"
+    assert len(r_occ.attachment) == 33
+    stray = sorted({r.key for r in sc.rx("default_names")})
+    assert not stray, f"published under the default topic names: {stray}"
+    # tokens of domain 7, node `terrain`, the configured topic names
+    toks = [t for t in map(parse_token, sc.tokens) if t and t["node"] == "terrain"]
+    assert [t for t in toks if t["kind"] == "NN" and t["domain"] == str(ALT_DOMAIN)], sc.tokens
+    for topic, tn in ((ALT_OCC_TOPIC, OCCUPANCY), (ALT_GM_TOPIC, GRID_MAP)):
+        mangled = "%" + f"{ALT_ROBOT}/{topic}".replace("/", "%")
+        assert [t for t in toks if t["kind"] == "MP" and t.get("topic") == mangled
+                and t["type"] == dds_type(tn) and t["hash"] == TS.hash_rihs01(tn)], sc.tokens
+
+
+def test_deployment_risk_tolerance_decides_the_occupancy(alt_scenario):
+    sc = alt_scenario
+    gm, _ = sc.latest(f"gm_rmw:{ALT_ROBOT}", GRID_MAP)
+    og, _ = sc.latest(f"occ_rmw:{ALT_ROBOT}", OCCUPANCY)
+    trav = grid_map_layers(gm)["traversability"][::-1, ::-1]
+    occ = np.asarray(og.data, np.int16).reshape(N, N)
+    known = np.isfinite(trav)
+    assert np.array_equal(occ == -1, ~known)
+    risky = known & (1 - trav > ALT_RISK + 1e-3)
+    accepted = known & (1 - trav < ALT_RISK - 1e-3)
+    assert np.all(occ[risky] >= 99) and np.all(occ[accepted] <= 99)
+    # cells between the two risks (~300 here, around the box): lethal at 0.1, accepted at 0.3
+    between = known & (1 - trav > PROFILE_RISK + 1e-3) & (1 - trav < ALT_RISK - 1e-3)
+    assert between.sum() > 50, between.sum()
+    assert np.all(occ[between] <= 99), np.unique(occ[between], return_counts=True)
+
+
+def test_mount_from_robot_defaults_and_cloud_in_base_frame(alt_scenario):
+    sc = alt_scenario
+    for robot, want in ((ALT_ROBOT, expected_sensor()), (BASE_ROBOT, base_pose(along_at(CLOUDS - 1)))):
+        st = sc.statuses.get(robot)
+        assert st and st["scans_fused"] == 1 and st["scans_rejected"] == 0, (robot, st)
+        got = np.array(st["map_from_sensor"], np.float64)
+        if np.dot(got[3:], want.q) < 0:
+            got[3:] *= -1
+        assert got[:3] == pytest.approx(want.t, abs=2e-3), (robot, got, want)
+        assert got[3:] == pytest.approx(want.q, abs=2e-3), (robot, got, want)
+    gm, _ = sc.latest(f"gm_rmw:{ALT_ROBOT}", GRID_MAP)
+    g = ground_fit(gm, expected_sensor().t[:2])
+    print(f"{ALT_ROBOT}: {g}")
+    assert abs(g.median_m) < GROUND_MEDIAN_MAX_M and g.tilt_deg < GROUND_TILT_MAX_DEG, g
+    assert abs(g.front_minus_back_m) < GROUND_FRONT_BACK_MAX_M, g

@@ -28,10 +28,11 @@ pub enum Target {
     PointCloud2,
     Odometry,
     PoseStamped,
+    TfMessage,
 }
 
 impl Target {
-    pub const ALL: [Target; 9] = [
+    pub const ALL: [Target; 10] = [
         Target::Pcd,
         Target::Ply,
         Target::Las,
@@ -41,6 +42,7 @@ impl Target {
         Target::PointCloud2,
         Target::Odometry,
         Target::PoseStamped,
+        Target::TfMessage,
     ];
 
     pub fn name(self) -> &'static str {
@@ -54,6 +56,7 @@ impl Target {
             Target::PointCloud2 => "pointcloud2",
             Target::Odometry => "odometry",
             Target::PoseStamped => "pose_stamped",
+            Target::TfMessage => "tf_message",
         }
     }
 
@@ -164,6 +167,21 @@ pub fn run(target: Target, data: &[u8], dir: &Path) -> Result<Outcome, String> {
         Target::PoseStamped => (
             unrealnet_core::ros::odometry::decode_pose_stamped(data).map(|_| Ok(1)),
             1,
+        ),
+        // the decoded transforms also go through a robot's frame tree and a
+        // lookup between two of their frames (bounded walks, no panic)
+        Target::TfMessage => (
+            unrealnet_core::ros::tf::decode_tf_message(data).map(|transforms| {
+                let mut tree = unrealnet_core::ros::tf::FrameTree::new(256);
+                for t in &transforms {
+                    let _ = tree.insert(t);
+                }
+                if let (Some(a), Some(b)) = (transforms.first(), transforms.last()) {
+                    let _ = tree.lookup(&a.parent_frame, &b.child_frame);
+                }
+                Ok(transforms.len())
+            }),
+            unrealnet_core::ros::tf::MAX_TRANSFORMS_PER_MESSAGE,
         ),
     };
     match points {

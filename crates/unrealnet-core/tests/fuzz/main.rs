@@ -76,6 +76,7 @@ fn corpus(target: Target) -> Vec<(String, Vec<u8>)> {
         }),
         Target::Odometry => files(&ros, |n| n.starts_with("odometry") || n.starts_with("bad_")),
         Target::PoseStamped => files(&ros, |n| n.starts_with("pose") || n.starts_with("odometry")),
+        Target::TfMessage => files(&fx.join("ros_out"), |n| n.starts_with("tf_message")),
     };
     paths.extend(files(&fc, |_| true));
     assert!(!paths.is_empty(), "no corpus for {}", target.name());
@@ -199,6 +200,11 @@ fn fuzz_odometry() {
 #[test]
 fn fuzz_pose_stamped() {
     fuzz(Target::PoseStamped);
+}
+
+#[test]
+fn fuzz_tf_message() {
+    fuzz(Target::TfMessage);
 }
 
 /// Every file of `tests/fuzz_corpus/las/` made the LAZ path of the `las`
