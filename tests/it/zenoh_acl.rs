@@ -190,7 +190,9 @@ async fn router_acl_confines_each_robot_to_its_own_keys() {
         .unwrap_or_else(|_| {
             let m = svc.metrics.encode();
             let published: Vec<&str> = m.lines().filter(|l| l.contains("ros_published")).collect();
-            panic!("no OccupancyGrid for fleet-a-01 within 20 s; the service's counters: {published:?}")
+            panic!(
+                "no OccupancyGrid for fleet-a-01 within 20 s; the service's counters: {published:?}"
+            )
         })
         .unwrap();
     assert_eq!(sample.attachment().map(|a| a.len()), Some(33));
