@@ -10,7 +10,8 @@
 //! | `{p}/robots/{robot}/pose` | robot -> service | `unrealnet.v1.RobotPose` |
 //! | `{p}/robots/{robot}/costmap` | service -> all | `unrealnet.v1.TraversabilityResponse`: Nav2 costs of the fused map for `zenoh.publish_profile` after each update |
 //! | `{p}/query/costmap` | queryable | query payload `unrealnet.v1.TraversabilityRequest`, reply `TraversabilityResponse`, or an error reply `{"code", "message"}` (JSON) |
-//! | ROS 2 (rmw_zenoh / zenoh-bridge-ros2dds) | robot -> service | `sensor_msgs/PointCloud2`, `nav_msgs/Odometry` in CDR; see [`crate::ros`] |
+//! | ROS 2 (rmw_zenoh / zenoh-bridge-ros2dds) | robot -> service | `sensor_msgs/PointCloud2`, `nav_msgs/Odometry`, `geometry_msgs/PoseStamped`, `tf2_msgs/TFMessage` (/tf_static, /tf) in CDR; see [`crate::ros`] and [`crate::api::zenoh_ros`] |
+//! | `{domain}/{robot}/traversability/{occupancy,grid_map}/{dds type}/{RIHS01 hash}`, bare `{robot}/traversability/...` | service -> ROS 2 | `nav_msgs/OccupancyGrid`, `grid_map_msgs/GridMap` after map updates (`[ros2]`); see [`crate::api::zenoh_ros_out`] |
 //!
 //! The robot id is the key's `{robot}` segment; a payload naming another
 //! robot is refused. Bad payloads are counted against the robot and logged;

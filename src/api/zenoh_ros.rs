@@ -33,7 +33,15 @@ pub fn subscriptions() -> Vec<String> {
     .iter()
     .map(|k| format!("*/**/{}/*", k.dds_type()))
     .collect();
-    for topic in ["points", "cloud", "odom", "odometry", "tf", "tf_static"] {
+    for topic in [
+        "points",
+        "cloud",
+        "odom",
+        "odometry",
+        "pose",
+        "tf",
+        "tf_static",
+    ] {
         keys.push(format!("*/{topic}"));
         keys.push(topic.to_string());
     }

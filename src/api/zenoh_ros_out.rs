@@ -10,14 +10,20 @@
 //!   `{domain}/{robot}/{topic}/{dds type}/{RIHS01 hash}`, each sample with
 //!   rmw_zenoh's attachment (sequence number, source timestamp, publisher
 //!   gid); a liveliness token for the node (`ros2.node_name`) and one per
-//!   publisher, so `ros2 topic list` and the graph see them. QoS: reliable,
-//!   volatile, keep-last 10 (rmw_zenoh's defaults).
+//!   publisher, so `ros2 topic list` and the graph see them. QoS: every
+//!   field empty in the token, i.e. rmw_zenoh's defaults (reliable,
+//!   volatile, keep-last of rmw_zenoh's default depth). Zenoh QoS: congestion
+//!   control BLOCK (a map is state: the latest one must arrive), priority
+//!   DataLow (behind the service's other traffic).
 //! * **zenoh-bridge-ros2dds** (`ros2.bridge`): the bare key
 //!   `{bridge_prefix/}{robot}/{topic}`, same payload, no attachment.
 //!
 //! A robot's maps go out after updates of its fused map, at most
 //! `ros2.max_rate_hz` times a second (updates in between fold into the
-//! next publication, which carries the latest map).
+//! next publication, which carries the latest map), and only while some
+//! subscriber matches (Zenoh's matching status): a fleet nobody reads costs
+//! no map encoding. A robot's publishers and tokens are declared at its
+//! first fused scan.
 
 use crate::config::Ros2Config;
 use crate::error::{Error, Result};
@@ -29,6 +35,16 @@ use std::time::Duration;
 
 /// rmw_zenoh node id of the service's node in its tokens.
 const NODE_ID: u64 = 0;
+
+/// Maps are state: the latest must arrive, so a publication waits for a
+/// congested link (only this robot's ROS task waits; the next map folds the
+/// updates in between) instead of being dropped, as Zenoh's default does.
+const CONGESTION: zenoh::qos::CongestionControl = zenoh::qos::CongestionControl::Block;
+/// Below clouds, poses and cost maps: a 2.4 MB GridMap does not hold them up.
+const PRIORITY: zenoh::qos::Priority = zenoh::qos::Priority::DataLow;
+
+/// How often a robot whose map found no readers looks for them again.
+const READER_POLL: Duration = Duration::from_millis(500);
 
 /// Entity ids of publishers in this process's tokens (the node is 0).
 static NEXT_ENTITY_ID: AtomicU64 = AtomicU64::new(1);
@@ -68,6 +84,8 @@ impl Output {
             let key = rmw::data_key(cfg.domain_id, &full_topic, ty);
             let publisher = session
                 .declare_publisher(key.clone())
+                .congestion_control(CONGESTION)
+                .priority(PRIORITY)
                 .await
                 .map_err(zerr(format!("cannot declare a publisher on `{key}`")))?;
             let token_key = rmw::publisher_token(
@@ -98,6 +116,8 @@ impl Output {
             Some(
                 session
                     .declare_publisher(key.clone())
+                    .congestion_control(CONGESTION)
+                    .priority(PRIORITY)
                     .await
                     .map_err(zerr(format!("cannot declare a publisher on `{key}`")))?,
             )
@@ -105,6 +125,23 @@ impl Output {
             None
         };
         Ok(Self { ros, bridge, kind })
+    }
+
+    /// Whether any subscriber matches one of the output's keys (Zenoh's
+    /// matching status; a failed lookup counts as yes).
+    async fn has_readers(&self) -> bool {
+        let publishers = self
+            .ros
+            .as_ref()
+            .map(|r| &r.publisher)
+            .into_iter()
+            .chain(self.bridge.as_ref());
+        for p in publishers {
+            if p.matching_status().await.map_or(true, |m| m.matching()) {
+                return true;
+            }
+        }
+        false
     }
 
     async fn put(&mut self, svc: &Service, payload: &[u8]) -> Result<()> {
@@ -152,49 +189,82 @@ pub async fn declare_node(
         .map_err(zerr(format!("cannot declare the node token `{key}`")))
 }
 
-/// Publishes `robot_id`'s maps after its updates until the robot goes away.
+/// The OccupancyGrid and GridMap outputs of `robot_id`.
+async fn declare_outputs(
+    session: &zenoh::Session,
+    cfg: &Ros2Config,
+    robot_id: &str,
+) -> Result<(Output, Output)> {
+    Ok((
+        Output::declare(
+            session,
+            cfg,
+            robot_id,
+            &cfg.occupancy_topic,
+            &rmw::OCCUPANCY_GRID,
+            "occupancy_grid",
+        )
+        .await?,
+        Output::declare(
+            session,
+            cfg,
+            robot_id,
+            &cfg.grid_map_topic,
+            &rmw::GRID_MAP,
+            "grid_map",
+        )
+        .await?,
+    ))
+}
+
+/// Publishes `robot_id`'s maps after its updates until the robot goes away,
+/// while anyone subscribes to them.
 pub async fn publish_robot(svc: Arc<Service>, session: zenoh::Session, robot_id: String) {
     let cfg = svc.config().ros2.clone();
     let Ok(mut updates) = svc.subscribe(&robot_id) else {
         return;
     };
-    let outputs = async {
-        Ok::<_, Error>((
-            Output::declare(
-                &session,
-                &cfg,
-                &robot_id,
-                &cfg.occupancy_topic,
-                &rmw::OCCUPANCY_GRID,
-                "occupancy_grid",
-            )
-            .await?,
-            Output::declare(
-                &session,
-                &cfg,
-                &robot_id,
-                &cfg.grid_map_topic,
-                &rmw::GRID_MAP,
-                "grid_map",
-            )
-            .await?,
-        ))
-    };
-    let (mut occupancy, mut grid_map) = match outputs.await {
-        Ok(o) => o,
-        Err(e) => {
-            tracing::warn!(robot = %robot_id, "ROS 2 outputs not started: {e}");
-            return;
-        }
-    };
+    // declared at the first update: an id none of whose scans is fused
+    // (a typo, a flood) gets no topics and no tokens
+    let mut outputs: Option<(Output, Output)> = None;
     let period = Duration::from_secs_f64(1.0 / cfg.max_rate_hz);
     let mut last: Option<tokio::time::Instant> = None;
-    while updates.changed().await.is_ok() {
+    // a map not yet sent for want of readers: looked at again every
+    // READER_POLL, so a subscriber that joins gets the current map soon
+    // even when the robot has stopped
+    let mut unsent = false;
+    loop {
+        if unsent {
+            tokio::select! {
+                changed = updates.changed() => if changed.is_err() { return },
+                () = tokio::time::sleep(READER_POLL) => {}
+            }
+        } else if updates.changed().await.is_err() {
+            return;
+        }
         if let Some(t) = last {
             tokio::time::sleep_until(t + period).await;
         }
         // what arrived while waiting is in the map taken now
         updates.borrow_and_update();
+        if outputs.is_none() {
+            match declare_outputs(&session, &cfg, &robot_id).await {
+                Ok(o) => outputs = Some(o),
+                Err(e) => {
+                    tracing::warn!(robot = %robot_id, "ROS 2 outputs not started: {e}");
+                    return;
+                }
+            }
+        }
+        let Some((occupancy, grid_map)) = outputs.as_mut() else {
+            return;
+        };
+        // nobody reads either topic: no map is computed or sent
+        if !(occupancy.has_readers().await || grid_map.has_readers().await) {
+            unsent = true;
+            continue;
+        }
+        unsent = false;
         last = Some(tokio::time::Instant::now());
         let (s2, id) = (svc.clone(), robot_id.clone());
         let maps = match tokio::task::spawn_blocking(move || s2.ros_maps(&id)).await {
@@ -209,8 +279,8 @@ pub async fn publish_robot(svc: Arc<Service>, session: zenoh::Session, robot_id:
             }
         };
         for (out, bytes) in [
-            (&mut occupancy, &maps.occupancy_grid),
-            (&mut grid_map, &maps.grid_map),
+            (occupancy, &maps.occupancy_grid),
+            (grid_map, &maps.grid_map),
         ] {
             if let Err(e) = out.put(&svc, bytes).await {
                 tracing::warn!(robot = %robot_id, "ROS 2 publication failed: {e}");

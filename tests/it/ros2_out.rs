@@ -430,6 +430,40 @@ async fn maps_come_back_as_rmw_zenoh_publications_with_tokens_and_attachments() 
         )),
         "{publisher}"
     );
+
+    // a robot nobody reads: nothing is sent; a subscriber that joins later
+    // gets its current map without a new scan
+    let cloud =
+        encode::encode_point_cloud2(T0_NS, "base_link", &ground_in(&map_from_base())).unwrap();
+    node.put(rmw_key("late/points", &rmw::POINT_CLOUD2), cloud)
+        .await
+        .unwrap();
+    let svc = r.service.clone();
+    eventually(60, "late fused", move || {
+        svc.robots()
+            .unwrap()
+            .iter()
+            .any(|s| s.robot_id == "late" && s.scans_fused == 1)
+    })
+    .await;
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let published = |m: &str| {
+        m.lines()
+            .find(|l| l.starts_with("unrealnet_ros_published_total{kind=\"grid_map\"}"))
+            .and_then(|l| l.rsplit(' ').next()?.parse::<u64>().ok())
+    };
+    let before = published(&r.service.metrics.encode());
+    assert_eq!(before, Some(1), "only rosbot's map went out");
+    let late = node
+        .declare_subscriber(rmw::data_key(
+            0,
+            "late/traversability/grid_map",
+            &rmw::GRID_MAP,
+        ))
+        .await
+        .unwrap();
+    let g = recv(&late).await;
+    assert!(g.payload().len() > 15 * 160_000);
     node.close().await.unwrap();
     r.shutdown().await;
 }
