@@ -12,7 +12,7 @@ import socket
 import subprocess
 import time
 import urllib.request
-from contextlib import ExitStack
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -69,27 +69,22 @@ def _ready(url: str) -> bool:
         return False
 
 
-@pytest.fixture(scope="session")
-def server(tmp_path_factory: pytest.TempPathFactory):
+@contextmanager
+def run_server(srv: Server, args: list[str], describe: str = ""):
+    """`unrealnet <args>` (cwd = the repository) logging to srv.log_path,
+    until /readyz answers; stopped on exit. `describe` goes into a failure
+    message (e.g. the config file's text)."""
     binary = find_binary()
     if binary is None or not binary.is_file():
         pytest.skip(f"no unrealnet binary (set UNREALNET_BIN or build {REPO / 'target/debug/unrealnet'})")
-    http_port, grpc_port, zenoh_port = free_ports(3)
-    log_path = tmp_path_factory.mktemp("unrealnet") / "serve.log"
-    srv = Server(f"127.0.0.1:{grpc_port}", f"http://127.0.0.1:{http_port}", f"tcp/127.0.0.1:{zenoh_port}", log_path)
-    cmd = [
-        str(binary), "serve",
-        "--http-addr", f"127.0.0.1:{http_port}",
-        "--grpc-addr", srv.grpc_addr,
-        "--zenoh-listen", srv.zenoh_endpoint,
-    ]
-    with open(log_path, "wb") as log:
+    cmd = [str(binary), *args]
+    with open(srv.log_path, "wb") as log:
         proc = subprocess.Popen(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + READY_TIMEOUT_S
         while not _ready(srv.http_url):
             if proc.poll() is not None:
-                pytest.fail(f"`{' '.join(cmd)}` exited with {proc.returncode}:\n{srv.log_tail()}")
+                pytest.fail(f"`{' '.join(cmd)}` exited with {proc.returncode}{describe}:\n{srv.log_tail()}")
             if time.monotonic() > deadline:
                 pytest.fail(f"the server was not ready after {READY_TIMEOUT_S} s:\n{srv.log_tail()}")
             time.sleep(0.1)
@@ -101,6 +96,21 @@ def server(tmp_path_factory: pytest.TempPathFactory):
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(timeout=10)
+
+
+@pytest.fixture(scope="session")
+def server(tmp_path_factory: pytest.TempPathFactory):
+    http_port, grpc_port, zenoh_port = free_ports(3)
+    log_path = tmp_path_factory.mktemp("unrealnet") / "serve.log"
+    srv = Server(f"127.0.0.1:{grpc_port}", f"http://127.0.0.1:{http_port}", f"tcp/127.0.0.1:{zenoh_port}", log_path)
+    args = [
+        "serve",
+        "--http-addr", f"127.0.0.1:{http_port}",
+        "--grpc-addr", srv.grpc_addr,
+        "--zenoh-listen", srv.zenoh_endpoint,
+    ]
+    with run_server(srv, args) as running:
+        yield running
 
 
 @pytest.fixture

@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
 import time
 import urllib.request
 from contextlib import contextmanager
@@ -55,7 +54,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: E
 
 from unrealnet_client.publisher import zenoh_config  # noqa: E402
 
-from .conftest import READY_TIMEOUT_S, REPO, Server, _ready, find_binary, free_ports  # noqa: E402
+from .conftest import Server, free_ports, run_server  # noqa: E402
 
 # ---------------------------------------------------------------------------
 # Types: rosbags' ROS 2 Jazzy store, plus grid_map_msgs from its ROS 2 .msg
@@ -346,34 +345,13 @@ sensor_frame = "lidar"
 def serve(d: Path, config_text: str):
     """`unrealnet serve --config` with SERVER_CONFIG (free 127.0.0.1 ports,
     multicast scouting off) + config_text, until ready."""
-    binary = find_binary()
-    if binary is None or not binary.is_file():
-        pytest.skip(f"no unrealnet binary (set UNREALNET_BIN or build {REPO / 'target/debug/unrealnet'})")
     http_port, grpc_port, zenoh_port = free_ports(3)
     config = d / "unrealnet.toml"
     config.write_text(SERVER_CONFIG.format(http=http_port, grpc=grpc_port, zenoh=zenoh_port) + config_text)
-    log_path = d / "serve.log"
-    srv = Server(f"127.0.0.1:{grpc_port}", f"http://127.0.0.1:{http_port}", f"tcp/127.0.0.1:{zenoh_port}", log_path)
-    cmd = [str(binary), "serve", "--config", str(config)]
-    with open(log_path, "wb") as log:
-        proc = subprocess.Popen(cmd, cwd=REPO, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + READY_TIMEOUT_S
-        while not _ready(srv.http_url):
-            if proc.poll() is not None:
-                pytest.fail(f"`{' '.join(cmd)}` exited with {proc.returncode} (config:\n{config.read_text()}):\n"
-                            f"{srv.log_tail()}")
-            if time.monotonic() > deadline:
-                pytest.fail(f"the server was not ready after {READY_TIMEOUT_S} s:\n{srv.log_tail()}")
-            time.sleep(0.1)
-        yield srv
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
+    srv = Server(f"127.0.0.1:{grpc_port}", f"http://127.0.0.1:{http_port}", f"tcp/127.0.0.1:{zenoh_port}",
+                 d / "serve.log")
+    with run_server(srv, ["serve", "--config", str(config)], f" (config:\n{config.read_text()})") as running:
+        yield running
 
 
 @pytest.fixture(scope="module")

@@ -100,18 +100,26 @@ fn read_vector3(r: &mut CdrReader<'_>, field: &str) -> Result<Vector3<f64>> {
 /// Reads a `geometry_msgs/Pose` named `field` and checks it (see the module
 /// documentation).
 fn read_pose(r: &mut CdrReader<'_>, field: &str) -> Result<Isometry3<f64>> {
-    let names = [
-        "position.x",
-        "position.y",
-        "position.z",
-        "orientation.x",
-        "orientation.y",
-        "orientation.z",
-        "orientation.w",
-    ];
+    read_isometry(r, field, "position", "orientation")
+}
+
+/// Reads a point or vector named `{field}.{translation}` and a quaternion
+/// `{field}.{rotation}` (x, y, z, w), as in `geometry_msgs/Pose` and
+/// `geometry_msgs/Transform`: every value finite, the quaternion's norm
+/// within [`QUATERNION_NORM_TOLERANCE`] of 1 (then normalised).
+pub(crate) fn read_isometry(
+    r: &mut CdrReader<'_>,
+    field: &str,
+    translation: &str,
+    rotation: &str,
+) -> Result<Isometry3<f64>> {
     let mut v = [0.0; 7];
-    for (slot, name) in v.iter_mut().zip(names) {
-        let place = format!("{field}.{name}");
+    let names = ["x", "y", "z"]
+        .map(|a| (translation, a))
+        .into_iter()
+        .chain(["x", "y", "z", "w"].map(|a| (rotation, a)));
+    for (slot, (part, axis)) in v.iter_mut().zip(names) {
+        let place = format!("{field}.{part}.{axis}");
         *slot = r.f64(&place)?;
         if !slot.is_finite() {
             return Err(r.value_error(&place, format!("a finite number, got {slot}")));
@@ -123,7 +131,7 @@ fn read_pose(r: &mut CdrReader<'_>, field: &str) -> Result<Isometry3<f64>> {
     if !norm.is_finite() || (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
         return Err(Error::format(
             r.msg_type(),
-            format!("{field}.orientation"),
+            format!("{field}.{rotation}"),
             format!(
                 "a unit quaternion (norm within {QUATERNION_NORM_TOLERANCE} of 1), got \
                  (x {qx}, y {qy}, z {qz}, w {qw}) of norm {norm}"

@@ -23,7 +23,7 @@ use super::Header;
 use super::cdr::CdrReader;
 pub use super::odometry::QUATERNION_NORM_TOLERANCE;
 use crate::error::{Error, Result};
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use nalgebra::Isometry3;
 use std::collections::{BTreeMap, HashMap};
 
 /// ROS type name of a TF message, also the `path` of its errors.
@@ -91,27 +91,12 @@ pub fn decode_tf_message(payload: &[u8]) -> Result<Vec<TransformStamped>> {
     for i in 0..n {
         let header = Header::read(&mut r)?;
         let child = r.string(&format!("transforms[{i}].child_frame_id"))?;
-        let place = format!("transforms[{i}].transform");
-        let names = [
-            "translation.x",
-            "translation.y",
-            "translation.z",
-            "rotation.x",
-            "rotation.y",
-            "rotation.z",
-            "rotation.w",
-        ];
-        let mut v = [0.0; 7];
-        for (slot, name) in v.iter_mut().zip(names) {
-            let field = format!("{place}.{name}");
-            *slot = r.f64(&field)?;
-            if !slot.is_finite() {
-                return Err(r.value_error(&field, format!("a finite number, got {slot}")));
-            }
-        }
-        let [tx, ty, tz, qx, qy, qz, qw] = v;
-        let rotation = unit_quaternion(qx, qy, qz, qw)
-            .map_err(|why| r.value_error(&format!("{place}.rotation"), why))?;
+        let parent_from_child = super::odometry::read_isometry(
+            &mut r,
+            &format!("transforms[{i}].transform"),
+            "translation",
+            "rotation",
+        )?;
         let parent = checked_frame_id(&header.frame_id)
             .map_err(|why| r.value_error(&format!("transforms[{i}].header.frame_id"), why))?;
         let child = checked_frame_id(&child)
@@ -120,23 +105,10 @@ pub fn decode_tf_message(payload: &[u8]) -> Result<Vec<TransformStamped>> {
             stamp_ns: header.stamp_ns,
             parent_frame: parent.to_owned(),
             child_frame: child.to_owned(),
-            parent_from_child: Isometry3::from_parts(Translation3::new(tx, ty, tz), rotation),
+            parent_from_child,
         });
     }
     Ok(out)
-}
-
-/// The unit quaternion of (x, y, z, w), or why it is not near one.
-fn unit_quaternion(x: f64, y: f64, z: f64, w: f64) -> Result<UnitQuaternion<f64>, String> {
-    let q = Quaternion::new(w, x, y, z);
-    let norm = q.norm();
-    if !norm.is_finite() || (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
-        return Err(format!(
-            "a unit quaternion (norm within {QUATERNION_NORM_TOLERANCE} of 1), got \
-             (x {x}, y {y}, z {z}, w {w}) of norm {norm}"
-        ));
-    }
-    Ok(UnitQuaternion::from_quaternion(q))
 }
 
 /// One edge of a [`FrameTree`]: where a child frame is in its parent.
