@@ -24,8 +24,10 @@ use crate::config::ZenohConfig;
 use crate::error::{Error, Result};
 use crate::service::Service;
 use crate::service::query::{Encoding, Limits, QueryParams, Source, TravQuery};
+use crate::service::robot::Robot;
 use prost::Message;
-use std::sync::Arc;
+use std::collections::HashMap;
+use std::sync::{Arc, Weak};
 use std::time::Duration;
 
 /// Builds the Zenoh session config from ours: `zenoh.config_file` (Zenoh's
@@ -273,19 +275,23 @@ where
     tokio::spawn(async move {
         let (known, mut announced) = svc.watch_robots();
         let mut running = tokio::task::JoinSet::new();
-        // ids with a task now; a robot whose slot expired and that comes
-        // back later gets a new one
-        let mut started = std::collections::HashSet::new();
+        // ids with a task now, each with the robot it serves; a robot whose
+        // slot expired and that comes back later gets a new one
+        let mut started: HashMap<String, Weak<Robot>> = HashMap::new();
         let start = |id: String,
                      running: &mut tokio::task::JoinSet<String>,
-                     started: &mut std::collections::HashSet<String>| {
-            if started.insert(id.clone()) {
-                let fut = task(svc.clone(), id.clone());
-                running.spawn(async move {
-                    fut.await;
-                    id
-                });
+                     started: &mut HashMap<String, Weak<Robot>>| {
+            if started.contains_key(&id) {
+                return;
             }
+            // gone again already: nothing to serve
+            let Ok(robot) = svc.robot(&id) else { return };
+            started.insert(id.clone(), Arc::downgrade(&robot));
+            let fut = task(svc.clone(), id.clone());
+            running.spawn(async move {
+                fut.await;
+                id
+            });
         };
         for id in known {
             start(id, &mut running, &mut started);
@@ -293,7 +299,15 @@ where
         loop {
             tokio::select! {
                 Some(Ok(done)) = running.join_next(), if !running.is_empty() => {
-                    started.remove(&done);
+                    // the robot came back (a new slot under the same id)
+                    // while its old task was still ending: its announcement
+                    // found the old task, so serve the new robot now
+                    let served = started.remove(&done);
+                    if let (Some(old), Ok(now)) = (served, svc.robot(&done)) {
+                        if !std::ptr::eq(old.as_ptr(), Arc::as_ptr(&now)) {
+                            start(done, &mut running, &mut started);
+                        }
+                    }
                 }
                 announced_id = announced.recv() => match announced_id {
                     Ok(id) => start(id, &mut running, &mut started),

@@ -531,7 +531,9 @@ impl Service {
     }
 
     /// Records the transforms of a robot's `tf2_msgs/msg/TFMessage` (from
-    /// its /tf_static or /tf) in its frame tree.
+    /// its /tf_static or /tf) in its frame tree, all or none: a message with
+    /// one refused transform (a cycle, a bad frame id, the frame limit)
+    /// leaves the tree as it was, and the error names that transform.
     pub fn record_transforms(
         self: &Arc<Self>,
         robot_id: &str,
@@ -539,9 +541,12 @@ impl Service {
     ) -> Result<()> {
         let robot = self.robot_or_create(robot_id)?;
         let mut frames = robot.frames();
+        // At most MAX_FRAMES frames: the copy is small.
+        let mut next = frames.tree.clone();
         for t in transforms {
-            frames.tree.insert(t)?;
+            next.insert(t)?;
         }
+        frames.tree = next;
         Ok(())
     }
 

@@ -271,6 +271,26 @@ async fn a_cloud_in_a_frame_with_no_transform_is_refused_naming_the_frames() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("imu"), "known frames are listed: {err}");
+    // a message with one bad transform is refused whole: the good one in
+    // it (this sensor's mount) is not kept
+    let mut bad = TransformStamped {
+        stamp_ns: T0_NS,
+        parent_frame: "imu".into(),
+        child_frame: "imu".into(),
+        parent_from_child: mount(),
+    };
+    let mut good = bad.clone();
+    (good.parent_frame, good.child_frame) = ("base_link".into(), "os_sensor".into());
+    let mixed = encode::encode_tf_message(&[good, bad]).unwrap();
+    let err = put(&svc, &rmw_key("lost/tf_static", &rmw::TF_MESSAGE), &mixed)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("`imu` cannot be its own parent"), "{err}");
+    let err = send_scan(&svc, "lost", "os_sensor", &mount(), T0_NS + 150_000_000)
+        .await
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("`os_sensor`"), "{err}");
     put(
         &svc,
         &rmw_key("lost/tf_static", &rmw::TF_MESSAGE),

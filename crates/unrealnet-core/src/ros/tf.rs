@@ -111,6 +111,12 @@ pub fn decode_tf_message(payload: &[u8]) -> Result<Vec<TransformStamped>> {
     Ok(out)
 }
 
+/// How far back (ns) a transform's stamp may be behind the stored one for
+/// it to be a late message (ignored) rather than the robot's clock jumping
+/// back (it replaces): 1 s, far more than a transform is delayed on a
+/// network, far less than a restarted simulation or a replayed bag jumps.
+pub const CLOCK_JUMP_NS: u64 = 1_000_000_000;
+
 /// One edge of a [`FrameTree`]: where a child frame is in its parent.
 #[derive(Debug, Clone, PartialEq)]
 struct Edge {
@@ -172,8 +178,12 @@ impl FrameTree {
     }
 
     /// Stores `t` as the transform of its child frame, replacing the one
-    /// stored unless that one has a later stamp (an older message arriving
-    /// late is ignored, `Ok`). A child may move to another parent.
+    /// stored unless that one has a later stamp by at most
+    /// [`CLOCK_JUMP_NS`] (an older message arriving late is ignored, `Ok`).
+    /// A stamp older than that is taken as the robot's clock jumping back
+    /// (a restarted simulation, a bag played again, a `/tf_static` sent
+    /// again with stamp 0) and replaces, as tf2 resets its buffer on a jump
+    /// back in time. A child may move to another parent.
     ///
     /// Refused, with an error naming the frames: empty or over-long frame
     /// ids, a non-finite transform, a frame that is its own parent, a
@@ -211,7 +221,8 @@ impl FrameTree {
             ));
         }
         let old = self.edges.get(child);
-        if old.is_some_and(|e| e.stamp_ns > t.stamp_ns) {
+        if old.is_some_and(|e| e.stamp_ns > t.stamp_ns && e.stamp_ns - t.stamp_ns <= CLOCK_JUMP_NS)
+        {
             return Ok(());
         }
         // A cycle: walking up from the new parent reaches the child.
@@ -435,6 +446,17 @@ mod tests {
         t.insert(&tf("/a", "/b", 11, shift(2.0, 0.0, 0.0))).unwrap();
         let p = t.lookup("/a", "c").unwrap() * Point3::origin();
         assert_eq!(p, Point3::new(2.0, 1.0, 0.0));
+        // A clock that jumps back by more than CLOCK_JUMP_NS (a replayed bag)
+        // replaces; the stamps then run from there.
+        let late = 11 + 2 * CLOCK_JUMP_NS;
+        t.insert(&tf("a", "b", late, shift(3.0, 0.0, 0.0))).unwrap();
+        t.insert(&tf("a", "b", late - CLOCK_JUMP_NS, shift(4.0, 0.0, 0.0)))
+            .unwrap();
+        let p = t.lookup("a", "c").unwrap() * Point3::origin();
+        assert_eq!(p, Point3::new(3.0, 1.0, 0.0), "1 s late is still late");
+        t.insert(&tf("a", "b", 11, shift(2.0, 0.0, 0.0))).unwrap();
+        let p = t.lookup("a", "c").unwrap() * Point3::origin();
+        assert_eq!(p, Point3::new(2.0, 1.0, 0.0), "a jump back replaces");
         // A fourth frame is refused...
         let e = t
             .insert(&tf("c", "d", 12, shift(0.0, 0.0, 1.0)))
