@@ -303,10 +303,10 @@ where
                     // while its old task was still ending: its announcement
                     // found the old task, so serve the new robot now
                     let served = started.remove(&done);
-                    if let (Some(old), Ok(now)) = (served, svc.robot(&done)) {
-                        if !std::ptr::eq(old.as_ptr(), Arc::as_ptr(&now)) {
-                            start(done, &mut running, &mut started);
-                        }
+                    if let (Some(old), Ok(now)) = (served, svc.robot(&done))
+                        && !std::ptr::eq(old.as_ptr(), Arc::as_ptr(&now))
+                    {
+                        start(done, &mut running, &mut started);
                     }
                 }
                 announced_id = announced.recv() => match announced_id {

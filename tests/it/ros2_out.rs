@@ -273,7 +273,7 @@ async fn a_cloud_in_a_frame_with_no_transform_is_refused_naming_the_frames() {
     assert!(err.contains("imu"), "known frames are listed: {err}");
     // a message with one bad transform is refused whole: the good one in
     // it (this sensor's mount) is not kept
-    let mut bad = TransformStamped {
+    let bad = TransformStamped {
         stamp_ns: T0_NS,
         parent_frame: "imu".into(),
         child_frame: "imu".into(),
