@@ -276,6 +276,11 @@ data:
     # Most publications per robot per second, in (0, 100]; updates in between
     # fold into the next publication (the latest map). Default: 2.0.
     max_rate_hz = 2.0
+    # rmw_zenoh durability: true = TRANSIENT_LOCAL, keep last 1 (as ROS map
+    # topics are; a subscriber that joins later, e.g. Nav2's StaticLayer, gets
+    # the latest map at once from the publisher's cache), false = volatile.
+    # Default: true.
+    transient_local = true
 
     [robot_defaults]
     # Every robot's setup unless its own [robots.NAME] section says otherwise

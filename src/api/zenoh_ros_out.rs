@@ -10,11 +10,17 @@
 //!   `{domain}/{robot}/{topic}/{dds type}/{RIHS01 hash}`, each sample with
 //!   rmw_zenoh's attachment (sequence number, source timestamp, publisher
 //!   gid); a liveliness token for the node (`ros2.node_name`) and one per
-//!   publisher, so `ros2 topic list` and the graph see them. QoS: every
-//!   field empty in the token, i.e. rmw_zenoh's defaults (reliable,
-//!   volatile, keep-last of rmw_zenoh's default depth). Zenoh QoS: congestion
-//!   control BLOCK (a map is state: the latest one must arrive), priority
-//!   DataLow (behind the service's other traffic).
+//!   publisher, so `ros2 topic list` and the graph see them. QoS
+//!   (`ros2.transient_local`, default on): reliable, TRANSIENT_LOCAL, keep
+//!   last 1, as ROS map topics are: each publisher is a zenoh-ext
+//!   AdvancedPublisher with a cache of its latest map, publisher detection
+//!   and sample-miss detection (a sporadic heartbeat), which is what
+//!   rmw_zenoh's own transient-local publishers declare, so a
+//!   transient-local subscriber that joins later (Nav2's StaticLayer by
+//!   default) gets the latest map from the cache at once. Off: volatile,
+//!   rmw_zenoh's default QoS (every field empty in the token), nothing
+//!   kept. Zenoh QoS: congestion control BLOCK (a map is state: the latest
+//!   one must arrive), priority DataLow (behind the service's other traffic).
 //! * **zenoh-bridge-ros2dds** (`ros2.bridge`): the bare key
 //!   `{bridge_prefix/}{robot}/{topic}`, same payload, no attachment.
 //!
@@ -32,6 +38,7 @@ use crate::service::Service;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
+use zenoh_ext::{AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
 
 /// rmw_zenoh node id of the service's node in its tokens.
 const NODE_ID: u64 = 0;
@@ -46,6 +53,11 @@ const PRIORITY: zenoh::qos::Priority = zenoh::qos::Priority::DataLow;
 /// How often a robot whose map found no readers looks for them again.
 const READER_POLL: Duration = Duration::from_millis(500);
 
+/// Period of a transient-local publisher's sporadic heartbeat (sent only
+/// when a new map went out since the last one), from which a subscriber
+/// that lost the last sample recovers it from the cache.
+const HEARTBEAT: Duration = Duration::from_secs(1);
+
 /// Entity ids of publishers in this process's tokens (the node is 0).
 static NEXT_ENTITY_ID: AtomicU64 = AtomicU64::new(1);
 
@@ -58,7 +70,7 @@ struct Output {
 }
 
 struct RosOutput {
-    publisher: zenoh::pubsub::Publisher<'static>,
+    publisher: zenoh_ext::AdvancedPublisher<'static>,
     _token: zenoh::liveliness::LivelinessToken,
     gid: [u8; 16],
     sequence: i64,
@@ -82,21 +94,33 @@ impl Output {
         let full_topic = format!("{robot}/{topic}");
         let ros = if cfg.rmw_zenoh {
             let key = rmw::data_key(cfg.domain_id, &full_topic, ty);
-            let publisher = session
+            let builder = session
                 .declare_publisher(key.clone())
                 .congestion_control(CONGESTION)
-                .priority(PRIORITY)
+                .priority(PRIORITY);
+            let (builder, qos) = if cfg.transient_local {
+                let b = builder
+                    .cache(CacheConfig::default().max_samples(1))
+                    .sample_miss_detection(
+                        MissDetectionConfig::default().sporadic_heartbeat(HEARTBEAT),
+                    )
+                    .publisher_detection();
+                (b, rmw::TRANSIENT_LOCAL_QOS)
+            } else {
+                (builder.advanced(), rmw::DEFAULT_QOS)
+            };
+            let publisher = builder
                 .await
                 .map_err(zerr(format!("cannot declare a publisher on `{key}`")))?;
-            let token_key = rmw::publisher_token(
-                cfg.domain_id,
-                &session.zid().to_string(),
-                NODE_ID,
-                NEXT_ENTITY_ID.fetch_add(1, Ordering::Relaxed),
-                &cfg.node_name,
-                &full_topic,
-                ty,
-            );
+            let zid = session.zid().to_string();
+            let node = rmw::RmwNode {
+                domain_id: cfg.domain_id,
+                zid: &zid,
+                node_id: NODE_ID,
+                node_name: &cfg.node_name,
+            };
+            let entity_id = NEXT_ENTITY_ID.fetch_add(1, Ordering::Relaxed);
+            let token_key = rmw::publisher_token(&node, entity_id, &full_topic, ty, qos);
             let token = session
                 .liveliness()
                 .declare_token(token_key.clone())
@@ -130,16 +154,17 @@ impl Output {
     /// Whether any subscriber matches one of the output's keys (Zenoh's
     /// matching status; a failed lookup counts as yes).
     async fn has_readers(&self) -> bool {
-        let publishers = self
-            .ros
-            .as_ref()
-            .map(|r| &r.publisher)
-            .into_iter()
-            .chain(self.bridge.as_ref());
-        for p in publishers {
-            if p.matching_status().await.map_or(true, |m| m.matching()) {
-                return true;
-            }
+        let matching =
+            |m: zenoh::Result<zenoh::matching::MatchingStatus>| m.map_or(true, |m| m.matching());
+        if let Some(r) = &self.ros
+            && matching(r.publisher.matching_status().await)
+        {
+            return true;
+        }
+        if let Some(b) = &self.bridge
+            && matching(b.matching_status().await)
+        {
+            return true;
         }
         false
     }

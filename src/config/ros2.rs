@@ -50,6 +50,11 @@ pub struct Ros2Config {
     /// Most publications per robot per second; updates in between are
     /// folded into the next one (the latest map is sent).
     pub max_rate_hz: f64,
+    /// rmw_zenoh durability TRANSIENT_LOCAL (keep last 1), as ROS map
+    /// topics are: each publisher keeps its latest map for subscribers that
+    /// join later (Nav2's StaticLayer subscribes transient-local by
+    /// default). `false`: volatile, nothing kept.
+    pub transient_local: bool,
 }
 
 impl Default for Ros2Config {
@@ -67,6 +72,7 @@ impl Default for Ros2Config {
             profile: "spot".into(),
             risk_tolerance: 0.1,
             max_rate_hz: 2.0,
+            transient_local: true,
         }
     }
 }

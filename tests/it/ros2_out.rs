@@ -17,6 +17,7 @@ use unrealnet::ros::keys::TopicKinds;
 use unrealnet::ros::tf::TransformStamped;
 use unrealnet::ros::{encode, rmw};
 use unrealnet::service::Service;
+use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig, RecoveryConfig};
 
 /// Stamp of the first cloud, ns.
 const T0_NS: u64 = 1_700_000_000_000_000_000;
@@ -445,11 +446,50 @@ async fn maps_come_back_as_rmw_zenoh_publications_with_tokens_and_attachments() 
         .unwrap_or_else(|| panic!("no publisher token in {tokens:?}"));
     assert!(
         publisher.ends_with(&format!(
-            "nav_msgs::msg::dds_::OccupancyGrid_/{}/::,:,:,:,,",
-            rmw::OCCUPANCY_GRID.rihs01
+            "nav_msgs::msg::dds_::OccupancyGrid_/{}/{}",
+            rmw::OCCUPANCY_GRID.rihs01,
+            rmw::TRANSIENT_LOCAL_QOS
         )),
-        "{publisher}"
+        "transient-local, keep last 1: {publisher}"
     );
+
+    // transient-local: a subscriber that joins after the map went out, as
+    // rmw_zenoh declares a TRANSIENT_LOCAL one (Nav2's StaticLayer, depth
+    // 1), gets that map from the publisher's cache, with its attachment;
+    // the service sends nothing new (rosbot sent one scan, and its map
+    // already had a reader)
+    let occupancy_sent = |svc: &Service| {
+        svc.metrics
+            .encode()
+            .lines()
+            .find(|l| l.starts_with("unrealnet_ros_published_total{kind=\"occupancy_grid\"}"))
+            .and_then(|l| l.rsplit(' ').next()?.parse::<u64>().ok())
+    };
+    assert_eq!(occupancy_sent(&r.service), Some(1));
+    let latched = node
+        .declare_subscriber(occ_key.clone())
+        .history(
+            HistoryConfig::default()
+                .detect_late_publishers()
+                .max_samples(1),
+        )
+        .recovery(RecoveryConfig::default().heartbeat())
+        .subscriber_detection()
+        .query_timeout(Duration::from_secs(60))
+        .await
+        .unwrap();
+    let cached = tokio::time::timeout(Duration::from_secs(60), latched.recv_async())
+        .await
+        .expect("the cached OccupancyGrid within 60 s")
+        .unwrap();
+    assert_eq!(cached.payload().to_bytes(), o_bytes, "the latest map");
+    assert_eq!(
+        cached.attachment().map(|a| a.to_bytes().to_vec()),
+        o.attachment().map(|a| a.to_bytes().to_vec()),
+        "with the attachment it went out with"
+    );
+    assert_eq!(occupancy_sent(&r.service), Some(1), "from the cache");
+    drop(latched);
 
     // a robot nobody reads: nothing is sent; a subscriber that joins later
     // gets its current map without a new scan

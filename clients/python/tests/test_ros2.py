@@ -565,6 +565,27 @@ def scenario(ros2_server) -> Scenario:
         time.sleep(0.3)  # anything still in flight (and nothing for rosbot_nomount)
         inbox.drain()
 
+        # A late transient-local subscriber, declared as rmw_zenoh_cpp declares
+        # one (reliable, TRANSIENT_LOCAL, depth 1), after rosbot's last map went
+        # out and with no scan after it: what it gets comes from the cache.
+        latched_sub = zext.declare_advanced_subscriber(
+            session, rmw_key(f"{ROBOT_TF}/{OCC_TOPIC}", OCCUPANCY), zenoh.handlers.FifoChannel(16),
+            history=zext.HistoryConfig(detect_late_publishers=True, max_samples=1),
+            recovery=zext.RecoveryConfig(periodic_queries=None, heartbeat=True),
+            subscriber_detection=True)
+        latched = []
+        end = time.monotonic() + 10
+        while not latched and time.monotonic() < end:
+            smp = latched_sub.try_recv()
+            if smp is None:
+                time.sleep(0.05)
+                continue
+            att = smp.attachment
+            latched.append(Received(str(smp.key_expr), smp.payload.to_bytes(),
+                                    att.to_bytes() if att is not None else None, time.time_ns()))
+        latched_sub.undeclare()
+        inbox.samples.setdefault(f"latched:{ROBOT_TF}", []).extend(latched)
+
         tokens = sorted(str(r.ok.key_expr) for r in session.liveliness().get(f"@ros2_lv/{DOMAIN}/**", timeout=5.0)
                         if r.ok is not None)
         statuses = {r["robot_id"]: r for r in http_json(srv, "/v1/robots")["robots"]}
@@ -837,7 +858,20 @@ def test_liveliness_tokens(scenario):
             assert t["type"] == dds_type(tn) and t["hash"] == TS.hash_rihs01(tn), t
             assert t["zid"] == node["zid"] and t["nid"] == node["nid"] and t["id"].isdigit()
             q = qos_of(t["qos"])
-            assert q["reliability"] == "1" and q["durability"] == "2" and q["history"] == "1", q
+            # reliable, TRANSIENT_LOCAL (1), keep last 1: a latched map topic
+            assert (q["reliability"], q["durability"], q["history"], q["depth"]) == ("1", "1", "1", 1), q
+
+
+def test_a_late_transient_local_subscriber_gets_the_latest_map_from_the_cache(scenario):
+    """ros2.transient_local (default): the publisher keeps its latest map, and a
+    zenoh-ext AdvancedSubscriber with history (as rmw_zenoh's TRANSIENT_LOCAL
+    subscriptions are) that joins afterwards gets exactly that message."""
+    got = scenario.rx(f"latched:{ROBOT_TF}")
+    assert got, f"nothing from the cache within 10 s\nserver log:\n{scenario.srv.log_tail()}"
+    og, last = scenario.latest(f"occ_rmw:{ROBOT_TF}", OCCUPANCY)
+    assert got[0].payload == last.payload, "the latest map, byte for byte"
+    assert got[0].attachment == last.attachment, "with the attachment it went out with"
+    assert stamp_ns(TS.deserialize_cdr(got[0].payload, OCCUPANCY).header) == scenario.last_stamp_ns[ROBOT_TF]
 
 
 @pytest.mark.parametrize("robot", PUBLISHED)

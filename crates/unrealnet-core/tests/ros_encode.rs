@@ -436,15 +436,37 @@ fn ros_rmw_keys_tokens_and_attachment() {
                 %rosbot%traversability%occupancy/nav_msgs::msg::dds_::OccupancyGrid_/\
                 RIHS01_8d348150c12913a31ee0ec170fbf25089e4745d17035792a1ba94d6f0bc0cfc7/\
                 ::,:,:,:,,";
+    let node = rmw::RmwNode {
+        domain_id: 0,
+        zid,
+        node_id: 0,
+        node_name: "unrealnet",
+    };
     for topic in [
         "/rosbot/traversability/occupancy",
         "rosbot/traversability/occupancy",
     ] {
         assert_eq!(
-            rmw::publisher_token(0, zid, 0, 3, "unrealnet", topic, &occ),
+            rmw::publisher_token(&node, 3, topic, &occ, rmw::DEFAULT_QOS),
             want
         );
     }
+    // Latched: durability TRANSIENT_LOCAL (1), depth 1, the rest defaults;
+    // rmw_zenoh's keyexpr_to_qos splits on `:` and then `,`.
+    let latched = rmw::publisher_token(
+        &node,
+        3,
+        "/rosbot/traversability/occupancy",
+        &occ,
+        rmw::TRANSIENT_LOCAL_QOS,
+    );
+    let qos = latched.rsplit('/').next().unwrap();
+    let parts: Vec<&str> = qos.split(':').collect();
+    assert_eq!(parts, ["", "1", ",1", ",", ",", ",,"], "{latched}");
+    assert_eq!(
+        latched.strip_suffix(qos),
+        want.strip_suffix(rmw::DEFAULT_QOS)
+    );
     // The data key parses back, kind included.
     let k = unrealnet_core::ros::keys::parse_rmw_zenoh(&rmw::data_key(0, "r/tf", &rmw::TF_MESSAGE))
         .unwrap();

@@ -110,6 +110,10 @@ impl RosType {
 /// The QoS field of a token for the default profile (reliable, volatile,
 /// keep last, default depth, no deadline, lifespan or liveliness settings).
 pub const DEFAULT_QOS: &str = "::,:,:,:,,";
+/// The QoS field of a token for a latched topic, as ROS map topics are:
+/// reliable, TRANSIENT_LOCAL (rmw's durability 1), keep last 1 (the rest
+/// rmw_zenoh's defaults).
+pub const TRANSIENT_LOCAL_QOS: &str = ":1:,1:,:,:,,";
 /// Prefix of every rmw_zenoh liveliness token.
 pub const LIVELINESS_PREFIX: &str = "@ros2_lv";
 /// Length of an rmw_zenoh attachment.
@@ -142,23 +146,38 @@ pub fn node_token(domain_id: u32, zid: &str, node_name: &str) -> String {
     )
 }
 
-/// The liveliness token of publisher `entity_id` of node `node_id`
-/// (`node_name`, root enclave, no namespace) on `topic` (absolute; a missing
-/// leading slash is added) with the default QoS:
-/// `@ros2_lv/{domain}/{zid}/{nid}/{id}/MP/%/%/{node}/{mangled topic}/{dds_name}/{rihs01}/::,:,:,:,,`.
+/// The node a publisher's token names: its ROS domain, the Zenoh id of its
+/// session, its node id there and its name (root enclave, no namespace).
+#[derive(Debug, Clone, Copy)]
+pub struct RmwNode<'a> {
+    /// ROS 2 domain id, 0..=232.
+    pub domain_id: u32,
+    /// The session's Zenoh id, lowercase hex.
+    pub zid: &'a str,
+    /// The node's id within its session.
+    pub node_id: u64,
+    /// The node's name (a ROS name without `/`).
+    pub node_name: &'a str,
+}
+
+/// The liveliness token of publisher `entity_id` of `node` on `topic`
+/// (absolute; a missing leading slash is added) with the QoS field `qos`
+/// ([`DEFAULT_QOS`], [`TRANSIENT_LOCAL_QOS`]):
+/// `@ros2_lv/{domain}/{zid}/{nid}/{id}/MP/%/%/{node}/{mangled topic}/{dds_name}/{rihs01}/{qos}`.
 pub fn publisher_token(
-    domain_id: u32,
-    zid: &str,
-    node_id: u64,
+    node: &RmwNode<'_>,
     entity_id: u64,
-    node_name: &str,
     topic: &str,
     ty: &RosType,
+    qos: &str,
 ) -> String {
     let topic = format!("/{}", topic.trim_start_matches('/'));
     format!(
-        "{LIVELINESS_PREFIX}/{domain_id}/{zid}/{node_id}/{entity_id}/MP/%/%/{}/{}/{}/{}/{DEFAULT_QOS}",
-        mangle(node_name),
+        "{LIVELINESS_PREFIX}/{}/{}/{}/{entity_id}/MP/%/%/{}/{}/{}/{}/{qos}",
+        node.domain_id,
+        node.zid,
+        node.node_id,
+        mangle(node.node_name),
         mangle(&topic),
         ty.dds_name,
         ty.rihs01
