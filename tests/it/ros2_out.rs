@@ -356,6 +356,33 @@ async fn odometry_is_interpolated_at_the_clouds_stamp() {
     .await;
 }
 
+/// The first sample a transient-local subscriber on `key` gets, declared
+/// as rmw_zenoh_cpp declares a reliable TRANSIENT_LOCAL subscription of
+/// depth 1 (history with late-publisher detection, heartbeat recovery,
+/// subscriber detection); `None` after `wait`.
+pub(super) async fn latched_sample(
+    session: &zenoh::Session,
+    key: &str,
+    wait: Duration,
+) -> Option<zenoh::sample::Sample> {
+    let sub = session
+        .declare_subscriber(key.to_string())
+        .history(
+            HistoryConfig::default()
+                .detect_late_publishers()
+                .max_samples(1),
+        )
+        .recovery(RecoveryConfig::default().heartbeat())
+        .subscriber_detection()
+        .query_timeout(wait)
+        .await
+        .unwrap();
+    tokio::time::timeout(wait, sub.recv_async())
+        .await
+        .ok()?
+        .ok()
+}
+
 /// The next sample of `s`, within 60 s.
 async fn recv(
     s: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
@@ -466,22 +493,9 @@ async fn maps_come_back_as_rmw_zenoh_publications_with_tokens_and_attachments() 
             .and_then(|l| l.rsplit(' ').next()?.parse::<u64>().ok())
     };
     assert_eq!(occupancy_sent(&r.service), Some(1));
-    let latched = node
-        .declare_subscriber(occ_key.clone())
-        .history(
-            HistoryConfig::default()
-                .detect_late_publishers()
-                .max_samples(1),
-        )
-        .recovery(RecoveryConfig::default().heartbeat())
-        .subscriber_detection()
-        .query_timeout(Duration::from_secs(60))
+    let cached = latched_sample(&node, &occ_key, Duration::from_secs(60))
         .await
-        .unwrap();
-    let cached = tokio::time::timeout(Duration::from_secs(60), latched.recv_async())
-        .await
-        .expect("the cached OccupancyGrid within 60 s")
-        .unwrap();
+        .expect("the cached OccupancyGrid within 60 s");
     assert_eq!(cached.payload().to_bytes(), o_bytes, "the latest map");
     assert_eq!(
         cached.attachment().map(|a| a.to_bytes().to_vec()),
@@ -489,7 +503,6 @@ async fn maps_come_back_as_rmw_zenoh_publications_with_tokens_and_attachments() 
         "with the attachment it went out with"
     );
     assert_eq!(occupancy_sent(&r.service), Some(1), "from the cache");
-    drop(latched);
 
     // a robot nobody reads: nothing is sent; a subscriber that joins later
     // gets its current map without a new scan

@@ -18,7 +18,6 @@ use unrealnet::api::pb;
 use unrealnet::config::{Config, ValidConfig, ZenohConfig};
 use unrealnet::server;
 use unrealnet::service::Service;
-use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig, RecoveryConfig};
 
 fn deploy(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -200,28 +199,15 @@ async fn router_acl_confines_each_robot_to_its_own_keys() {
     // a transient-local subscriber on the robot that joins later (as
     // rmw_zenoh declares one) gets that map from the service's cache through
     // the router (the robot's and service's `@adv` history rules)
-    let latched = a
-        .declare_subscriber(unrealnet::ros::rmw::data_key(
-            0,
-            "fleet-a-01/traversability/occupancy",
-            &unrealnet::ros::rmw::OCCUPANCY_GRID,
-        ))
-        .history(
-            HistoryConfig::default()
-                .detect_late_publishers()
-                .max_samples(1),
-        )
-        .recovery(RecoveryConfig::default().heartbeat())
-        .subscriber_detection()
-        .query_timeout(Duration::from_secs(20))
+    let key = unrealnet::ros::rmw::data_key(
+        0,
+        "fleet-a-01/traversability/occupancy",
+        &unrealnet::ros::rmw::OCCUPANCY_GRID,
+    );
+    let cached = super::ros2_out::latched_sample(&a, &key, Duration::from_secs(20))
         .await
-        .unwrap();
-    let cached = tokio::time::timeout(Duration::from_secs(20), latched.recv_async())
-        .await
-        .expect("fleet-a-01's cached OccupancyGrid through the router within 20 s")
-        .unwrap();
+        .expect("fleet-a-01's cached OccupancyGrid through the router within 20 s");
     assert_eq!(cached.payload().to_bytes(), sample.payload().to_bytes());
-    drop(latched);
     // and so does the answer to its query
     let replies = a
         .get("unrealnet/query/costmap")
