@@ -263,6 +263,72 @@ async fn publish_costmaps(
     }
 }
 
+/// The per-robot tasks of [`per_robot`], each with the robot it serves.
+struct RobotTasks<F> {
+    svc: Arc<Service>,
+    task: F,
+    running: tokio::task::JoinSet<String>,
+    /// Ids with a task now, each with the robot it serves (a robot whose
+    /// slot expired and that comes back later gets a new task).
+    started: HashMap<String, Weak<Robot>>,
+    /// The robot id of each running task, to name one that panicked.
+    ids: HashMap<tokio::task::Id, String>,
+}
+
+impl<F, Fut> RobotTasks<F>
+where
+    F: Fn(Arc<Service>, String) -> Fut,
+    Fut: std::future::Future<Output = ()> + Send + 'static,
+{
+    /// Starts `id`'s task unless it has one (or is gone again already).
+    fn start(&mut self, id: String) {
+        if self.started.contains_key(&id) {
+            return;
+        }
+        let Ok(robot) = self.svc.robot(&id) else {
+            return;
+        };
+        self.started.insert(id.clone(), Arc::downgrade(&robot));
+        let fut = (self.task)(self.svc.clone(), id.clone());
+        let tid = {
+            let id = id.clone();
+            self.running.spawn(async move {
+                fut.await;
+                id
+            })
+        }
+        .id();
+        self.ids.insert(tid, id);
+    }
+
+    /// A task ended. When its robot came back (a new slot under the same
+    /// id) while the task was still ending, the announcement found the old
+    /// task, so the new robot is served now. A task that panicked is
+    /// logged; its robot gets a task again when it comes back.
+    fn ended(
+        &mut self,
+        joined: std::result::Result<(tokio::task::Id, String), tokio::task::JoinError>,
+    ) {
+        match joined {
+            Ok((tid, done)) => {
+                self.ids.remove(&tid);
+                let served = self.started.remove(&done);
+                if let (Some(old), Ok(now)) = (served, self.svc.robot(&done))
+                    && !std::ptr::eq(old.as_ptr(), Arc::as_ptr(&now))
+                {
+                    self.start(done);
+                }
+            }
+            Err(e) => {
+                if let Some(done) = self.ids.remove(&e.id()) {
+                    tracing::error!(robot = %done, "per-robot Zenoh task failed: {e}");
+                    self.started.remove(&done);
+                }
+            }
+        }
+    }
+}
+
 /// Runs `task(service, robot_id)` once for every robot, those admitted now
 /// and those announced later, until the front-end stops: new robots are
 /// announced by the service; the JoinSet lives in the returned task, so
@@ -274,53 +340,33 @@ where
 {
     tokio::spawn(async move {
         let (known, mut announced) = svc.watch_robots();
-        let mut running = tokio::task::JoinSet::new();
-        // ids with a task now, each with the robot it serves; a robot whose
-        // slot expired and that comes back later gets a new one
-        let mut started: HashMap<String, Weak<Robot>> = HashMap::new();
-        let start = |id: String,
-                     running: &mut tokio::task::JoinSet<String>,
-                     started: &mut HashMap<String, Weak<Robot>>| {
-            if started.contains_key(&id) {
-                return;
-            }
-            // gone again already: nothing to serve
-            let Ok(robot) = svc.robot(&id) else { return };
-            started.insert(id.clone(), Arc::downgrade(&robot));
-            let fut = task(svc.clone(), id.clone());
-            running.spawn(async move {
-                fut.await;
-                id
-            });
+        let mut tasks = RobotTasks {
+            svc,
+            task,
+            running: tokio::task::JoinSet::new(),
+            started: HashMap::new(),
+            ids: HashMap::new(),
         };
         for id in known {
-            start(id, &mut running, &mut started);
+            tasks.start(id);
         }
         loop {
             tokio::select! {
-                Some(Ok(done)) = running.join_next(), if !running.is_empty() => {
-                    // the robot came back (a new slot under the same id)
-                    // while its old task was still ending: its announcement
-                    // found the old task, so serve the new robot now
-                    let served = started.remove(&done);
-                    if let (Some(old), Ok(now)) = (served, svc.robot(&done))
-                        && !std::ptr::eq(old.as_ptr(), Arc::as_ptr(&now))
-                    {
-                        start(done, &mut running, &mut started);
-                    }
+                Some(joined) = tasks.running.join_next_with_id(), if !tasks.running.is_empty() => {
+                    tasks.ended(joined);
                 }
                 announced_id = announced.recv() => match announced_id {
-                    Ok(id) => start(id, &mut running, &mut started),
+                    Ok(id) => tasks.start(id),
                     // more robots than the channel holds arrived at once:
                     // take the ones not yet served from the service's list
                     Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {
                         tracing::warn!(
                             "zenoh per-robot publisher lagged behind new robots; resynchronising"
                         );
-                        let (known, rx) = svc.watch_robots();
+                        let (known, rx) = tasks.svc.watch_robots();
                         announced = rx;
                         for id in known {
-                            start(id, &mut running, &mut started);
+                            tasks.start(id);
                         }
                     }
                     Err(tokio::sync::broadcast::error::RecvError::Closed) => return,
@@ -445,4 +491,111 @@ pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<Zen
         tasks,
         _node_token: node_token,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    /// A service with the committed model, no front-ends, `max_robots` 2
+    /// and slots that expire after 50 ms idle.
+    fn service() -> Arc<Service> {
+        let mut c = crate::config::Config::default();
+        c.model.path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/unrealnet-v1.onnx");
+        c.zenoh.enabled = false;
+        c.limits.max_robots = 2;
+        c.limits.robot_idle_expiry_s = 0.05;
+        c.limits.unfused_robot_expiry_s = 0.05;
+        Service::from_config(c.into_valid().unwrap()).unwrap()
+    }
+
+    /// A robot's task as the real ones run: until its robot's update
+    /// channel closes (its slot expired); `boom`'s task panics.
+    type Task = std::pin::Pin<Box<dyn std::future::Future<Output = ()> + Send>>;
+    fn robot_task(svc: Arc<Service>, id: String) -> Task {
+        Box::pin(async move {
+            assert_ne!(id, "boom", "a task that fails");
+            let Ok(mut updates) = svc.subscribe(&id) else {
+                return;
+            };
+            while updates.changed().await.is_ok() {}
+        })
+    }
+
+    /// [`robot_task`]s, their starts counted in `starts`.
+    fn tasks(
+        svc: &Arc<Service>,
+        starts: &Arc<AtomicUsize>,
+    ) -> RobotTasks<impl Fn(Arc<Service>, String) -> Task + use<>> {
+        let starts = starts.clone();
+        RobotTasks {
+            svc: svc.clone(),
+            task: move |svc: Arc<Service>, id: String| {
+                starts.fetch_add(1, Ordering::SeqCst);
+                robot_task(svc, id)
+            },
+            running: tokio::task::JoinSet::new(),
+            started: HashMap::new(),
+            ids: HashMap::new(),
+        }
+    }
+
+    /// Waits for the next task to end and hands it to `ended`.
+    async fn next_end<F, Fut>(t: &mut RobotTasks<F>)
+    where
+        F: Fn(Arc<Service>, String) -> Fut,
+        Fut: std::future::Future<Output = ()> + Send + 'static,
+    {
+        let joined = tokio::time::timeout(Duration::from_secs(30), t.running.join_next_with_id())
+            .await
+            .expect("a task ended within 30 s")
+            .expect("a task was running");
+        t.ended(joined);
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_robot_that_comes_back_while_its_old_task_ends_gets_a_new_one() {
+        let svc = service();
+        let starts = Arc::new(AtomicUsize::new(0));
+        let mut t = tasks(&svc, &starts);
+        let old = svc.robot_or_create("a").unwrap();
+        svc.robot_or_create("b").unwrap();
+        t.start("a".into());
+        assert_eq!(starts.load(Ordering::SeqCst), 1);
+        // both slots idle past their expiry; a third id frees them
+        tokio::time::sleep(Duration::from_millis(120)).await;
+        svc.robot_or_create("c").unwrap();
+        assert!(svc.robot("a").is_err(), "a's slot expired");
+        drop(old);
+        // "a" comes back before its old task has ended: the announcement
+        // finds that task, so nothing starts yet
+        let new = svc.robot_or_create("a").unwrap();
+        t.start("a".into());
+        assert_eq!(starts.load(Ordering::SeqCst), 1);
+        // the old task ends (its robot's channel closed): the new robot is
+        // served
+        next_end(&mut t).await;
+        assert_eq!(
+            starts.load(Ordering::SeqCst),
+            2,
+            "a new task for the new `a`"
+        );
+        let served = t.started.get("a").expect("a has a task");
+        assert!(std::ptr::eq(served.as_ptr(), Arc::as_ptr(&new)));
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_task_that_panics_is_forgotten_so_its_robot_can_get_another() {
+        let svc = service();
+        let starts = Arc::new(AtomicUsize::new(0));
+        let mut t = tasks(&svc, &starts);
+        let _boom = svc.robot_or_create("boom").unwrap();
+        t.start("boom".into());
+        next_end(&mut t).await;
+        assert!(t.started.is_empty() && t.ids.is_empty());
+        t.start("boom".into());
+        assert_eq!(starts.load(Ordering::SeqCst), 2);
+    }
 }
