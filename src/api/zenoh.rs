@@ -280,6 +280,17 @@ where
     F: Fn(Arc<Service>, String) -> Fut,
     Fut: std::future::Future<Output = ()> + Send + 'static,
 {
+    /// No task yet: `task(svc, robot_id)` makes each.
+    fn new(svc: Arc<Service>, task: F) -> Self {
+        Self {
+            svc,
+            task,
+            running: tokio::task::JoinSet::new(),
+            started: HashMap::new(),
+            ids: HashMap::new(),
+        }
+    }
+
     /// Starts `id`'s task unless it has one (or is gone again already).
     fn start(&mut self, id: String) {
         if self.started.contains_key(&id) {
@@ -290,15 +301,12 @@ where
         };
         self.started.insert(id.clone(), Arc::downgrade(&robot));
         let fut = (self.task)(self.svc.clone(), id.clone());
-        let tid = {
-            let id = id.clone();
-            self.running.spawn(async move {
-                fut.await;
-                id
-            })
-        }
-        .id();
-        self.ids.insert(tid, id);
+        let returned = id.clone();
+        let handle = self.running.spawn(async move {
+            fut.await;
+            returned
+        });
+        self.ids.insert(handle.id(), id);
     }
 
     /// A task ended. When its robot came back (a new slot under the same
@@ -340,13 +348,7 @@ where
 {
     tokio::spawn(async move {
         let (known, mut announced) = svc.watch_robots();
-        let mut tasks = RobotTasks {
-            svc,
-            task,
-            running: tokio::task::JoinSet::new(),
-            started: HashMap::new(),
-            ids: HashMap::new(),
-        };
+        let mut tasks = RobotTasks::new(svc, task);
         for id in known {
             tasks.start(id);
         }
@@ -530,16 +532,10 @@ mod tests {
         starts: &Arc<AtomicUsize>,
     ) -> RobotTasks<impl Fn(Arc<Service>, String) -> Task + use<>> {
         let starts = starts.clone();
-        RobotTasks {
-            svc: svc.clone(),
-            task: move |svc: Arc<Service>, id: String| {
-                starts.fetch_add(1, Ordering::SeqCst);
-                robot_task(svc, id)
-            },
-            running: tokio::task::JoinSet::new(),
-            started: HashMap::new(),
-            ids: HashMap::new(),
-        }
+        RobotTasks::new(svc.clone(), move |svc: Arc<Service>, id: String| {
+            starts.fetch_add(1, Ordering::SeqCst);
+            robot_task(svc, id)
+        })
     }
 
     /// Waits for the next task to end and hands it to `ended`.

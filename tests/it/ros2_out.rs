@@ -383,6 +383,16 @@ pub(super) async fn latched_sample(
         .ok()
 }
 
+/// `unrealnet_ros_published_total{kind}`: the ROS 2 maps of that kind the
+/// service has sent.
+fn published(svc: &Service, kind: &str) -> Option<u64> {
+    let series = format!("unrealnet_ros_published_total{{kind=\"{kind}\"}} ");
+    svc.metrics
+        .encode()
+        .lines()
+        .find_map(|l| l.strip_prefix(&series)?.parse().ok())
+}
+
 /// The next sample of `s`, within 60 s.
 async fn recv(
     s: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
@@ -485,14 +495,7 @@ async fn maps_come_back_as_rmw_zenoh_publications_with_tokens_and_attachments() 
     // 1), gets that map from the publisher's cache, with its attachment;
     // the service sends nothing new (rosbot sent one scan, and its map
     // already had a reader)
-    let occupancy_sent = |svc: &Service| {
-        svc.metrics
-            .encode()
-            .lines()
-            .find(|l| l.starts_with("unrealnet_ros_published_total{kind=\"occupancy_grid\"}"))
-            .and_then(|l| l.rsplit(' ').next()?.parse::<u64>().ok())
-    };
-    assert_eq!(occupancy_sent(&r.service), Some(1));
+    assert_eq!(published(&r.service, "occupancy_grid"), Some(1));
     let cached = latched_sample(&node, &occ_key, Duration::from_secs(60))
         .await
         .expect("the cached OccupancyGrid within 60 s");
@@ -502,7 +505,11 @@ async fn maps_come_back_as_rmw_zenoh_publications_with_tokens_and_attachments() 
         o.attachment().map(|a| a.to_bytes().to_vec()),
         "with the attachment it went out with"
     );
-    assert_eq!(occupancy_sent(&r.service), Some(1), "from the cache");
+    assert_eq!(
+        published(&r.service, "occupancy_grid"),
+        Some(1),
+        "from the cache"
+    );
 
     // a robot nobody reads: nothing is sent; a subscriber that joins later
     // gets its current map without a new scan
@@ -520,12 +527,7 @@ async fn maps_come_back_as_rmw_zenoh_publications_with_tokens_and_attachments() 
     })
     .await;
     tokio::time::sleep(Duration::from_secs(1)).await;
-    let published = |m: &str| {
-        m.lines()
-            .find(|l| l.starts_with("unrealnet_ros_published_total{kind=\"grid_map\"}"))
-            .and_then(|l| l.rsplit(' ').next()?.parse::<u64>().ok())
-    };
-    let before = published(&r.service.metrics.encode());
+    let before = published(&r.service, "grid_map");
     assert_eq!(before, Some(1), "only rosbot's map went out");
     let late = node
         .declare_subscriber(rmw::data_key(
