@@ -935,6 +935,7 @@ grid_map_topic = "{ALT_GM_TOPIC}"
 frame_id = "odom"
 risk_tolerance = {ALT_RISK}
 max_rate_hz = 20.0
+transient_local = false
 
 [robot_defaults]
 sensor_frame = "lidar"
@@ -996,6 +997,16 @@ def alt_scenario(tmp_path_factory) -> Scenario:
             if not done():
                 errors.append("not every output arrived within 30 s")
             time.sleep(0.3)
+            # transient_local = false: a late transient-local subscriber finds no cache
+            late = zext.declare_advanced_subscriber(
+                session, rmw_key(f"{ALT_ROBOT}/{ALT_OCC_TOPIC}", OCCUPANCY, ALT_DOMAIN),
+                zenoh.handlers.FifoChannel(16),
+                history=zext.HistoryConfig(detect_late_publishers=True, max_samples=1),
+                subscriber_detection=True)
+            time.sleep(2.0)
+            if late.try_recv() is not None:
+                errors.append("transient_local = false, yet a late subscriber got a map without a new scan")
+            late.undeclare()
             tokens = sorted(str(r.ok.key_expr) for r in session.liveliness().get(f"@ros2_lv/{ALT_DOMAIN}/**", timeout=5.0)
                             if r.ok is not None)
             statuses = {r["robot_id"]: r for r in http_json(srv, "/v1/robots")["robots"]}
@@ -1023,8 +1034,11 @@ def test_deployment_settings_name_the_keys_frame_and_node(alt_scenario):
     assert [t for t in toks if t["kind"] == "NN" and t["domain"] == str(ALT_DOMAIN)], sc.tokens
     for topic, tn in ((ALT_OCC_TOPIC, OCCUPANCY), (ALT_GM_TOPIC, GRID_MAP)):
         mangled = "%" + f"{ALT_ROBOT}/{topic}".replace("/", "%")
-        assert [t for t in toks if t["kind"] == "MP" and t.get("topic") == mangled
-                and t["type"] == dds_type(tn) and t["hash"] == TS.hash_rihs01(tn)], sc.tokens
+        mine = [t for t in toks if t["kind"] == "MP" and t.get("topic") == mangled
+                and t["type"] == dds_type(tn) and t["hash"] == TS.hash_rihs01(tn)]
+        assert mine, sc.tokens
+        # transient_local = false: volatile, rmw_zenoh's default depth
+        assert [(q["durability"], q["depth"]) for q in map(qos_of, (t["qos"] for t in mine))] == [("2", 42)], mine
 
 
 def test_deployment_risk_tolerance_decides_the_occupancy(alt_scenario):
