@@ -248,9 +248,14 @@ async fn maps_are_checkpointed_on_the_interval() {
     let mut c = client(&r).await;
     ingest(&mut c, "tick", ouster_xyz(), 1, 0.0).await;
     let file = dir.path().join("tick.unrealnet-map");
-    eventually(10, "the interval checkpoint", || file.exists()).await;
     let svc = r.service.clone();
-    assert!(metric(&svc, "unrealnet_checkpoints_written_total", "") >= 1.0);
+    // the counter goes up after the file is renamed into place: wait on the
+    // counter, not the file, or the read below can race the increment
+    eventually(10, "the interval checkpoint", || {
+        metric(&svc, "unrealnet_checkpoints_written_total", "") >= 1.0
+    })
+    .await;
+    assert!(file.exists());
     // the map did not change: the next ticks write nothing
     let written = metric(&svc, "unrealnet_checkpoints_written_total", "");
     tokio::time::sleep(std::time::Duration::from_millis(2500)).await;
