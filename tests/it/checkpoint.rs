@@ -5,7 +5,7 @@
 //! checkpoints are counted and skipped, never fatal; with `state.dir` unset
 //! nothing is written.
 
-use crate::it::service::{client, eventually, ingest, ouster_xyz};
+use crate::it::service::{client, eventually, ingest, metric, ouster_xyz};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use unrealnet::config::Config;
@@ -34,17 +34,6 @@ fn config(state_dir: Option<&Path>) -> Config {
 
 async fn start(c: Config) -> Running {
     server::start(c.into_valid().unwrap()).await.unwrap()
-}
-
-/// Sum of a metric's series in the text exposition (0 when absent).
-fn metric(svc: &unrealnet::service::Service, name: &str, labels: &str) -> f64 {
-    svc.metrics
-        .encode()
-        .lines()
-        .filter(|l| l.starts_with(name) && l.contains(labels))
-        .filter(|l| l[name.len()..].starts_with([' ', '{']))
-        .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
-        .sum()
 }
 
 fn files(dir: &Path) -> Vec<String> {

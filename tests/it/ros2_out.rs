@@ -6,7 +6,7 @@
 //! clients/python/tests/test_ros2.py drives the same paths with rosbags
 //! itself.
 
-use super::service::{eventually, free_port, test_config, zenoh_peer};
+use super::service::{eventually, free_port, metric, test_config, zenoh_peer};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 use std::sync::Arc;
 use std::time::Duration;
@@ -385,12 +385,12 @@ pub(super) async fn latched_sample(
 
 /// `unrealnet_ros_published_total{kind}`: the ROS 2 maps of that kind the
 /// service has sent.
-fn published(svc: &Service, kind: &str) -> Option<u64> {
-    let series = format!("unrealnet_ros_published_total{{kind=\"{kind}\"}} ");
-    svc.metrics
-        .encode()
-        .lines()
-        .find_map(|l| l.strip_prefix(&series)?.parse().ok())
+fn published(svc: &Service, kind: &str) -> f64 {
+    metric(
+        svc,
+        "unrealnet_ros_published_total",
+        &format!("kind=\"{kind}\""),
+    )
 }
 
 /// The next sample of `s`, within 60 s.
@@ -495,7 +495,7 @@ async fn maps_come_back_as_rmw_zenoh_publications_with_tokens_and_attachments() 
     // 1), gets that map from the publisher's cache, with its attachment;
     // the service sends nothing new (rosbot sent one scan, and its map
     // already had a reader)
-    assert_eq!(published(&r.service, "occupancy_grid"), Some(1));
+    assert_eq!(published(&r.service, "occupancy_grid"), 1.0);
     let cached = latched_sample(&node, &occ_key, Duration::from_secs(60))
         .await
         .expect("the cached OccupancyGrid within 60 s");
@@ -507,7 +507,7 @@ async fn maps_come_back_as_rmw_zenoh_publications_with_tokens_and_attachments() 
     );
     assert_eq!(
         published(&r.service, "occupancy_grid"),
-        Some(1),
+        1.0,
         "from the cache"
     );
 
@@ -528,7 +528,7 @@ async fn maps_come_back_as_rmw_zenoh_publications_with_tokens_and_attachments() 
     .await;
     tokio::time::sleep(Duration::from_secs(1)).await;
     let before = published(&r.service, "grid_map");
-    assert_eq!(before, Some(1), "only rosbot's map went out");
+    assert_eq!(before, 1.0, "only rosbot's map went out");
     let late = node
         .declare_subscriber(rmw::data_key(
             0,

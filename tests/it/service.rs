@@ -517,6 +517,18 @@ pub async fn zenoh_peer(port: u16) -> zenoh::Session {
     zenoh::open(c).await.unwrap()
 }
 
+/// Sum of the series of metric `name` whose labels contain `labels`, read
+/// from the service's text exposition (0 when absent).
+pub fn metric(svc: &unrealnet::service::Service, name: &str, labels: &str) -> f64 {
+    svc.metrics
+        .encode()
+        .lines()
+        .filter(|l| l.starts_with(name) && l.contains(labels))
+        .filter(|l| l[name.len()..].starts_with([' ', '{']))
+        .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
+        .sum()
+}
+
 /// Waits until `f` is true (polling), failing after `secs`.
 pub async fn eventually(secs: u64, what: &str, mut f: impl FnMut() -> bool) {
     let until = std::time::Instant::now() + Duration::from_secs(secs);
