@@ -15,7 +15,7 @@ use std::hint::black_box;
 use std::path::Path;
 use unrealnet::core::feature_map::{FEATURE_COUNT, FeatureMap};
 use unrealnet::core::features::{MappingParams, compute_features, compute_features_threaded};
-use unrealnet::core::fusion::FusedMap;
+use unrealnet::core::fusion::{FusedMap, ScanUpdate};
 use unrealnet::core::grid::GridSpec;
 use unrealnet::core::profile::RobotProfile;
 use unrealnet::core::traversability::{deterministic, nav2_costs, probabilistic};
@@ -119,7 +119,9 @@ fn fusion(c: &mut Criterion) {
                 Translation3::new(f64::from(k % 7) * 0.05, 0.0, 0.5),
                 UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
             );
-            fused.fuse(black_box(&pred), &pose).expect("fuse")
+            fused
+                .fuse(&ScanUpdate::new(black_box(&pred), pose, u64::from(k) * 100_000_000))
+                .expect("fuse")
         })
     });
 }

@@ -37,9 +37,11 @@ pub const ENV_VARS: &[&str] = &[
 mod ros2;
 pub use ros2::{MountConfig, RobotConfig, RobotSetup, Ros2Config, check_frame_id};
 
+use crate::core::fusion;
 use crate::core::grid::GridSpec;
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
@@ -337,6 +339,22 @@ pub struct FusionConfig {
     /// paper's filter.
     #[serde(default = "default_error_correlation")]
     pub error_correlation: f32,
+    /// Per feature: how fast a cell's variance grows while it is not
+    /// updated, unit²/s (the Kalman prediction step; `core::fusion`). A
+    /// table by feature name; features left out keep their defaults.
+    pub process_noise: BTreeMap<String, f32>,
+    /// Innovation gate, in stddevs of the map's estimate: a measured value
+    /// further than this from the fused one re-initialises the cell.
+    pub innovation_gate: f32,
+    /// How long a cell measured with points ignores the network's inferred
+    /// values, s.
+    pub observed_hold_s: f32,
+    /// Visibility clearing: rays passing below a mapped elevation clear it.
+    pub clearing: bool,
+    /// Least height a ray must pass below the fused elevation to clear, m.
+    pub clearing_margin_m: f32,
+    /// Stddevs of the fused elevation a ray must pass below it to clear.
+    pub clearing_sigmas: f32,
 }
 
 fn default_error_correlation() -> f32 {
@@ -350,11 +368,49 @@ impl Default for FusionConfig {
             cells_per_side: 200,
             max_pose_age_ms: 200.0,
             error_correlation: default_error_correlation(),
+            process_noise: BTreeMap::new(),
+            innovation_gate: fusion::DEFAULT_INNOVATION_GATE,
+            observed_hold_s: fusion::DEFAULT_OBSERVED_HOLD_S,
+            clearing: true,
+            clearing_margin_m: fusion::DEFAULT_CLEARING_MARGIN_M,
+            clearing_sigmas: fusion::DEFAULT_CLEARING_SIGMAS,
         }
     }
 }
 
 impl FusionConfig {
+    /// The filter's settings (checked by [`FusionConfig::validate_params`]
+    /// at load; unknown feature names there are refused).
+    pub fn params(&self) -> fusion::FusionParams {
+        let mut process_noise = fusion::DEFAULT_PROCESS_NOISE;
+        for (name, &q) in &self.process_noise {
+            if let Ok(f) = crate::core::feature_map::Feature::from_name(name) {
+                process_noise[f.index()] = q;
+            }
+        }
+        fusion::FusionParams {
+            error_correlation: self.error_correlation,
+            process_noise,
+            innovation_gate: self.innovation_gate,
+            observed_hold_s: self.observed_hold_s,
+            clearing: self.clearing,
+            clearing_margin_m: self.clearing_margin_m,
+            clearing_sigmas: self.clearing_sigmas,
+        }
+    }
+
+    /// Checks the filter's settings: known feature names in
+    /// `process_noise`, every value in range.
+    pub fn validate_params(&self) -> Result<()> {
+        for name in self.process_noise.keys() {
+            crate::core::feature_map::Feature::from_name(name)
+                .map_err(|e| Error::invalid(format!("fusion.process_noise.{name}"), e.to_string()))?;
+        }
+        self.params()
+            .validate()
+            .map_err(|e| Error::invalid("fusion", e.to_string()))
+    }
+
     /// The fused map's grid (centred at the origin until the robot moves).
     pub fn grid(&self) -> Result<GridSpec> {
         let g = GridSpec {
@@ -628,6 +684,7 @@ impl Config {
                 "must be a non-negative number",
             ));
         }
+        self.fusion.validate_params()?;
         if !(0.0..=1.0).contains(&self.fusion.error_correlation) {
             return Err(Error::invalid(
                 "fusion.error_correlation",

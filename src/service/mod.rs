@@ -19,7 +19,7 @@ pub mod ros_out;
 
 use crate::config::{LimitsConfig, ValidConfig};
 use crate::core::frames::{level_from_sensor, world_from_gravity_aligned};
-use crate::core::fusion::FusedMap;
+use crate::core::fusion::{FusedMap, Rays, ScanUpdate};
 use crate::core::grid::GridSpec;
 use crate::error::{Error, Result};
 use crate::model::{Model, Prediction};
@@ -327,7 +327,7 @@ impl Service {
             });
         }
         let mut map = FusedMap::new(self.fused_grid)?;
-        map.set_error_correlation(self.config.fusion.error_correlation)?;
+        map.set_params(self.config.fusion.params())?;
         let robot = Arc::new(Robot::new(id, map, self.intake()));
         robots.insert(id.to_string(), robot.clone());
         drop(robots);
@@ -696,7 +696,17 @@ impl Service {
         let t = Instant::now();
         let (sequence, cells_updated, fusion_ms, total_ms) = {
             let mut s = robot.lock()?;
-            let stats = s.fused.fuse(&prediction.map, &map_from_g)?;
+            let stats = s.fused.fuse(&ScanUpdate {
+                prediction: &prediction.map,
+                world_from_grid: map_from_g,
+                stamp_ns: cloud.stamp_ns(),
+                rays: Some(Rays {
+                    world_from_sensor: pose,
+                    points_sensor_m: cloud.points(),
+                }),
+                pose_covariance: None,
+                sensor_xy_m: Some([pose.translation.x, pose.translation.y]),
+            })?;
             s.sequence += 1;
             s.scans_fused += 1;
             s.stamp_ns = cloud.stamp_ns();

@@ -131,6 +131,11 @@ pub struct FusedSnapshot {
     pub map: FeatureMap,
     /// Predictions fused per cell.
     pub counts: Vec<u32>,
+    /// Per cell (grid order): stamp of the latest scan with points in the
+    /// cell, ns (the robot's clock); 0 never.
+    pub last_seen_ns: Vec<u64>,
+    /// Per cell: how many scans had points in the cell.
+    pub seen_count: Vec<u32>,
     /// The latest sensor pose.
     pub map_from_sensor: Isometry3<f64>,
     /// Stamp of the latest fused scan.
@@ -139,6 +144,33 @@ pub struct FusedSnapshot {
     pub sequence: u64,
     /// Time since the map last changed, ms.
     pub age_ms: f64,
+}
+
+impl FusedSnapshot {
+    /// Per cell (grid order): had points within `horizon_s` seconds before
+    /// the map's latest scan (`stamp_ns`), on the robot's clock.
+    pub fn measured_within(&self, horizon_s: f64) -> Vec<bool> {
+        let horizon_ns = (horizon_s.max(0.0) * 1e9).min(u64::MAX as f64) as u64;
+        self.last_seen_ns
+            .iter()
+            .map(|&t| t > 0 && self.stamp_ns.saturating_sub(t) <= horizon_ns)
+            .collect()
+    }
+
+    /// Per cell (grid order): seconds since the cell last had points
+    /// (before the map's latest scan), +inf never.
+    pub fn seen_age_s(&self) -> Vec<f32> {
+        self.last_seen_ns
+            .iter()
+            .map(|&t| {
+                if t == 0 {
+                    f32::INFINITY
+                } else {
+                    (self.stamp_ns.saturating_sub(t) as f64 * 1e-9) as f32
+                }
+            })
+            .collect()
+    }
 }
 
 impl Robot {
@@ -312,6 +344,8 @@ impl Robot {
             robot_id: self.id.clone(),
             map: s.fused.snapshot(),
             counts: s.fused.counts(),
+            last_seen_ns: s.fused.last_seen_ns(),
+            seen_count: s.fused.seen_counts(),
             map_from_sensor: s.map_from_sensor,
             stamp_ns: s.stamp_ns,
             sequence: s.sequence,

@@ -1,7 +1,26 @@
 use crate::it::common::Rng;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use unrealnet::core::feature_map::{FEATURE_COUNT, Feature, FeatureMap};
-use unrealnet::core::fusion::FusedMap;
+use unrealnet::core::fusion::{FuseStats, FusedMap, FusionParams, ScanUpdate};
+
+/// One update at stamp 0 (no time passes: no process noise), no rays.
+trait FuseAt {
+    fn fuse_at(
+        &mut self,
+        p: &FeatureMap,
+        world_from_grid: &Isometry3<f64>,
+    ) -> unrealnet::core::Result<FuseStats>;
+}
+
+impl FuseAt for FusedMap {
+    fn fuse_at(
+        &mut self,
+        p: &FeatureMap,
+        world_from_grid: &Isometry3<f64>,
+    ) -> unrealnet::core::Result<FuseStats> {
+        self.fuse(&ScanUpdate::new(p, *world_from_grid, 0))
+    }
+}
 use unrealnet::core::grid::GridSpec;
 
 fn prediction(grid: GridSpec, mean: f32, sd: f32) -> FeatureMap {
@@ -25,7 +44,7 @@ fn pose(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
 fn variance_never_increases_and_equal_sigma_converges_to_the_mean() {
     let grid = GridSpec::new(1.0, 0.05).unwrap();
     let mut fused = FusedMap::new(grid).unwrap();
-    fused.set_error_correlation(0.0).unwrap(); // the paper's filter
+    fused.set_params(FusionParams::paper()).unwrap();
     let mut rng = Rng(3);
     let truth = 0.3;
     let mut values = Vec::new();
@@ -35,7 +54,7 @@ fn variance_never_increases_and_equal_sigma_converges_to_the_mean() {
         values.push(f64::from(z));
         let sd = 0.1;
         fused
-            .fuse(&prediction(grid, z, sd), &Isometry3::identity())
+            .fuse_at(&prediction(grid, z, sd), &Isometry3::identity())
             .unwrap();
         let (m, s) = fused.value_at(Feature::Step, [0.0, 0.0]).unwrap();
         assert!(s <= last_sd, "stddev grew: {last_sd} -> {s}");
@@ -65,7 +84,7 @@ fn correlated_errors_floor_the_fused_variance_at_rho_times_the_prediction() {
     fused.set_error_correlation(0.5).unwrap();
     for _ in 0..50 {
         fused
-            .fuse(&prediction(grid, 0.3, 0.1), &Isometry3::identity())
+            .fuse_at(&prediction(grid, 0.3, 0.1), &Isometry3::identity())
             .unwrap();
     }
     let (m, s) = fused.value_at(Feature::Terrain, [0.0, 0.0]).unwrap();
@@ -73,7 +92,7 @@ fn correlated_errors_floor_the_fused_variance_at_rho_times_the_prediction() {
     assert!((s - 0.5f32.sqrt() * 0.1).abs() < 1e-5, "{s}");
     // a much surer prediction still lowers it, to its own floor
     fused
-        .fuse(&prediction(grid, 0.3, 0.01), &Isometry3::identity())
+        .fuse_at(&prediction(grid, 0.3, 0.01), &Isometry3::identity())
         .unwrap();
     let (_, s2) = fused.value_at(Feature::Terrain, [0.0, 0.0]).unwrap();
     assert!(
@@ -89,12 +108,18 @@ fn correlated_errors_floor_the_fused_variance_at_rho_times_the_prediction() {
 fn unequal_sigmas_weight_by_inverse_variance_and_never_raise_variance() {
     let grid = GridSpec::new(1.0, 0.05).unwrap();
     let mut fused = FusedMap::new(grid).unwrap();
+    fused
+        .set_params(FusionParams {
+            error_correlation: unrealnet::core::fusion::DEFAULT_ERROR_CORRELATION,
+            ..FusionParams::paper()
+        })
+        .unwrap();
     let mut rng = Rng(4);
     let mut last = f32::INFINITY;
     for _ in 0..50 {
         let sd = (0.01 + rng.uniform() * 1.0) as f32;
         fused
-            .fuse(
+            .fuse_at(
                 &prediction(grid, rng.uniform() as f32, sd),
                 &Isometry3::identity(),
             )
@@ -104,10 +129,10 @@ fn unequal_sigmas_weight_by_inverse_variance_and_never_raise_variance() {
         last = s;
     }
     let mut two = FusedMap::new(grid).unwrap();
-    two.set_error_correlation(0.0).unwrap();
-    two.fuse(&prediction(grid, 0.0, 0.1), &Isometry3::identity())
+    two.set_params(FusionParams::paper()).unwrap();
+    two.fuse_at(&prediction(grid, 0.0, 0.1), &Isometry3::identity())
         .unwrap();
-    two.fuse(&prediction(grid, 1.0, 0.2), &Isometry3::identity())
+    two.fuse_at(&prediction(grid, 1.0, 0.2), &Isometry3::identity())
         .unwrap();
     let (m, s) = two.value_at(Feature::Slope, [0.0, 0.0]).unwrap();
     // weights 1/0.01 and 1/0.04 -> 0.2 ; var 0.008
@@ -126,12 +151,12 @@ fn scrolling_keeps_a_world_fixed_obstacle_in_its_world_cell() {
     let mut first = prediction(grid, 0.0, 0.05);
     let (r, c) = grid.cell_of(obstacle[0], obstacle[1]).unwrap();
     first.layer_mut(Feature::Step)[grid.index(r, c)] = 0.4;
-    fused.fuse(&first, &pose(0.0, 0.0, 0.0, 0.0)).unwrap();
+    fused.fuse_at(&first, &pose(0.0, 0.0, 0.0, 0.0)).unwrap();
     // robot walks and turns; later scans see nothing (NaN) so nothing changes
     for (x, y, yaw) in [(0.33, -0.21, 0.3), (0.71, -0.46, 1.2), (-0.58, 0.37, -2.0)] {
         let mut blind = prediction(grid, f32::NAN, 0.05);
         blind.stddev = Some(vec![f32::NAN; blind.mean.len()]);
-        fused.fuse(&blind, &pose(x, y, 0.0, yaw)).unwrap();
+        fused.fuse_at(&blind, &pose(x, y, 0.0, yaw)).unwrap();
         assert!((fused.grid().centre_xy_m[0] - x).abs() <= 0.025 + 1e-9);
         let (m, _) = fused
             .value_at(Feature::Step, obstacle)
@@ -150,7 +175,7 @@ fn scrolling_keeps_a_world_fixed_obstacle_in_its_world_cell() {
     // 1.03 m ahead and 2 cm to the right
     let (r, c) = grid.cell_of(1.03, -0.02).unwrap();
     seen.layer_mut(Feature::Step)[grid.index(r, c)] = 0.4;
-    turned.fuse(&seen, &pose(0.5, 0.0, 0.0, yaw)).unwrap();
+    turned.fuse_at(&seen, &pose(0.5, 0.0, 0.0, yaw)).unwrap();
     assert!((turned.value_at(Feature::Step, [0.52, 1.03]).unwrap().0 - 0.4).abs() < 1e-6);
     // walking far away and back forgets what left the window
     fused.recentre([30.0, 0.0]).unwrap();
@@ -165,7 +190,7 @@ fn heights_fuse_in_the_world_frame_and_deterministic_maps_are_refused() {
     let mut fused = FusedMap::new(grid).unwrap();
     // terrain 0.6 m below the sensor, sensor 0.6 m above world z = 0.25
     fused
-        .fuse(&prediction(grid, -0.6, 0.05), &pose(0.0, 0.0, 0.85, 0.4))
+        .fuse_at(&prediction(grid, -0.6, 0.05), &pose(0.0, 0.0, 0.85, 0.4))
         .unwrap();
     let (t, _) = fused.value_at(Feature::Terrain, [0.1, 0.0]).unwrap();
     assert!((t - 0.25).abs() < 1e-5, "{t}");
@@ -174,7 +199,7 @@ fn heights_fuse_in_the_world_frame_and_deterministic_maps_are_refused() {
     let mut det = prediction(grid, 0.0, 0.1);
     det.stddev = None;
     let e = fused
-        .fuse(&det, &Isometry3::identity())
+        .fuse_at(&det, &Isometry3::identity())
         .unwrap_err()
         .to_string();
     assert!(e.contains("stddev"), "{e}");
@@ -209,7 +234,7 @@ fn check_against_brute_force(
         }
     }
     let mut fused = FusedMap::new(map_grid).unwrap();
-    fused.fuse(&pred, &world_from_grid).unwrap();
+    fused.fuse_at(&pred, &world_from_grid).unwrap();
     let g = *fused.grid();
     let (_, _, yaw) = world_from_grid.rotation.euler_angles();
     let t = world_from_grid.translation.vector;

@@ -1,4 +1,5 @@
 mod auth;
+mod changing_world;
 mod checkpoint;
 mod cli;
 mod common;

@@ -415,7 +415,7 @@ def test_kalman_update_matches_hand_computation():
     var = np.array([np.inf, 4.0, 4.0, 4.0, 1.0], np.float32)
     z = np.array([3.0, 3.0, np.nan, 3.0, 2.0], np.float32)
     s = np.array([2.0, 1.0, 1.0, np.inf, 0.0], np.float32)
-    m2, v2, ok = M.kalman_update(mean, var, z, s, rho=0.0)
+    m2, v2, ok = M.kalman_update(mean, var, z, s, rho=0.0, gate=np.inf)
     assert list(ok) == [True, True, False, False, True]
     assert m2[0] == 3.0 and v2[0] == 4.0  # unobserved: takes the measurement
     # gain 4 / (4 + 1) = 0.8: 1 + 0.8 * 2, var 0.8 * 1
@@ -425,13 +425,38 @@ def test_kalman_update_matches_hand_computation():
     # equal sigmas converge to the mean, variance 1/k of one
     m, v = np.full(1, np.nan, np.float32), np.full(1, np.inf, np.float32)
     for x in (1.0, 2.0, 6.0):
-        m, v, _ = M.kalman_update(m, v, np.float32([x]), np.float32([0.3]), rho=0.0)
+        m, v, _ = M.kalman_update(m, v, np.float32([x]), np.float32([0.3]), rho=0.0, gate=np.inf)
     assert m[0] == pytest.approx(3.0, rel=1e-6) and v[0] == pytest.approx(0.09 / 3, rel=1e-5)
     # the service's default floor: the variance stops at rho * 0.09, the mean is the same
     m, v = np.full(1, np.nan, np.float32), np.full(1, np.inf, np.float32)
     for x in (1.0, 2.0, 6.0):
-        m, v, _ = M.kalman_update(m, v, np.float32([x]), np.float32([0.3]))
+        m, v, _ = M.kalman_update(m, v, np.float32([x]), np.float32([0.3]), gate=np.inf)
     assert m[0] == pytest.approx(3.0, rel=1e-6) and v[0] == pytest.approx(0.5 * 0.09, rel=1e-5)
+
+
+def test_kalman_update_follows_change_and_keeps_inferred_apart():
+    # a confident floor (0 +- 0.08) and an uncertain measured box face (0.8 +- 0.85):
+    # beyond 3 sigma of the map, the cell is re-initialised, not averaged away
+    m, v = np.float32([0.0]), np.float32([0.0064])
+    m2, v2, _ = M.kalman_update(m, v, np.float32([0.8]), np.float32([0.85]))
+    assert m2[0] == pytest.approx(0.8) and v2[0] == pytest.approx(0.85 ** 2)
+    # the paper's filter barely moves
+    m3, _, _ = M.kalman_update(m, v, np.float32([0.8]), np.float32([0.85]), rho=0.0, gate=np.inf)
+    assert m3[0] < 0.01
+    # an inferred value does not override a held measurement, and never shrinks sigma
+    m4, v4, ok = M.kalman_update(m, v, np.float32([0.8]), np.float32([0.85]),
+                                 measured=[False], held=[True])
+    assert not ok[0] and m4[0] == 0.0 and v4[0] == pytest.approx(0.0064)
+    m5, v5, _ = M.kalman_update(np.float32([0.1]), np.float32([0.09]), np.float32([0.1]),
+                                np.float32([0.2]), measured=[False])
+    assert v5[0] == pytest.approx(0.04)
+    for _ in range(5):
+        m5, v5, _ = M.kalman_update(m5, v5, np.float32([0.1]), np.float32([0.2]), measured=[False])
+    assert v5[0] == pytest.approx(0.04)
+    # process noise grows the variance before the update
+    _, v6, _ = M.kalman_update(np.float32([0.0]), np.float32([0.01]), np.float32([np.nan]),
+                               np.float32([0.1]), q=0.0025, grow_s=2.0)
+    assert v6[0] == pytest.approx(0.015)
 
 
 def _pose(x, y, z, yaw):

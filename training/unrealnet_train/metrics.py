@@ -886,36 +886,65 @@ FUSION_VAR_FLOOR = 1e-12
 #: The service's default `fusion.error_correlation` (crates/unrealnet-core/src/fusion.rs).
 FUSION_ERROR_CORRELATION = 0.5
 
+#: The service's default process noise per feature, unit^2/s (``DEFAULT_PROCESS_NOISE``).
+FUSION_PROCESS_NOISE = (0.0025, 0.0025, 0.0025, 0.0025, 0.0004, 0.0025, 0.0004)
+
+#: The service's default innovation gate, stddevs of the map's estimate.
+FUSION_INNOVATION_GATE = 3.0
+
+#: The service's default hold of measured cells against inferred values, s.
+FUSION_OBSERVED_HOLD_S = 0.15
+
+#: The scan period assumed between samples fused here, s (10 Hz).
+FUSION_PERIOD_S = 0.1
+
 
 def kalman_update(
     mean_hat: np.ndarray, var_hat: np.ndarray, z: np.ndarray, sigma: np.ndarray,
-    rho: float = FUSION_ERROR_CORRELATION,
+    rho: float = FUSION_ERROR_CORRELATION, measured: np.ndarray | None = None,
+    held: np.ndarray | None = None, q: float | np.ndarray = 0.0, grow_s: float = 0.0,
+    gate: float = FUSION_INNOVATION_GATE,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One per-cell 1-D Kalman update, as ``crates/unrealnet-core/src/fusion.rs::kalman_row``
-    (float32, no process noise): the measurement variance is
-    ``v = max(sigma^2, 1e-12)``; a cell with a non-finite ``z`` or ``sigma``
-    keeps its state; an unobserved cell (infinite ``var_hat``) takes
-    ``(z, v)``; otherwise ``gain = var_hat / (var_hat + v)``, ``mean =
-    mean_hat + gain (z - mean_hat)``, ``var = min(max(gain v, rho v), v,
-    var_hat)``: the service's variance floor for correlated errors
-    (``fusion.error_correlation``, default 0.5; 0 is the paper's filter).
+    """One per-cell 1-D update, as ``crates/unrealnet-core/src/fusion.rs::kalman_row``
+    (float32): the map's variance first grows by ``q * grow_s`` (process
+    noise); the measurement variance is ``v = max(sigma^2, 1e-12)``; a cell
+    with a non-finite ``z`` or ``sigma`` keeps its state; an unobserved cell
+    (infinite ``var_hat``) takes ``(z, v)``. ``measured`` (default: all)
+    marks cells with points this scan; an inferred cell (not measured) that
+    is ``held`` (measured within the hold) keeps its state. Otherwise, where
+    ``(z - mean)^2 > gate^2 var`` the cell is re-initialised to ``(z, v)``;
+    else ``gain = var / (var + v)``, ``mean += gain (z - mean)``,
+    ``var = min(max(gain v, floor), v, var)`` with ``floor = rho v`` for
+    measured cells (``fusion.error_correlation``, default 0.5; 0 is the
+    paper's filter) and ``v`` for inferred ones. ``gate = inf``, ``q = 0``,
+    ``rho = 0`` and everything measured is the paper's filter.
 
     Returns ``(mean, var, fused)``, ``fused`` the cells that took the
     measurement. The unobserved state is ``(NaN, +inf)``.
     """
     m0 = np.asarray(mean_hat, dtype=np.float32)
-    v0 = np.asarray(var_hat, dtype=np.float32)
     z = np.asarray(z, dtype=np.float32)
     s = np.asarray(sigma, dtype=np.float32)
+    obs = np.ones(z.shape, bool) if measured is None else np.broadcast_to(np.asarray(measured, bool), z.shape)
+    hold = np.zeros(z.shape, bool) if held is None else np.broadcast_to(np.asarray(held, bool), z.shape)
     with np.errstate(invalid="ignore", over="ignore"):
+        v0 = (np.asarray(var_hat, dtype=np.float32)
+              + np.asarray(q, dtype=np.float32) * np.float32(grow_s)).astype(np.float32)
         v = np.maximum(s * s, np.float32(FUSION_VAR_FLOOR))
         valid = np.isfinite(z) & np.isfinite(v) & np.isfinite(s)
         seen = np.isfinite(v0)
+        skip = ~obs & hold & seen
+        d = z - m0
+        jump = seen & (d * d > np.float32(gate) ** 2 * v0)
         gain = v0 / (v0 + v)
-        new_mean = np.where(seen, m0 + gain * (z - m0), z)
-        new_var = np.where(seen, np.minimum(np.minimum(np.maximum(gain * v, np.float32(rho) * v), v), v0), v)
-    return (np.where(valid, new_mean, m0).astype(np.float32),
-            np.where(valid, new_var, v0).astype(np.float32), valid)
+        floor = np.where(obs, np.float32(rho) * v, v)
+        fused_var = np.minimum(np.minimum(np.maximum(gain * v, floor), v), v0)
+        take = ~seen | jump
+        new_mean = np.where(take, z, m0 + gain * d)
+        new_var = np.where(take, v, fused_var)
+        apply = valid & ~skip
+    return (np.where(apply, new_mean, m0).astype(np.float32),
+            np.where(apply, new_var, v0).astype(np.float32), apply)
 
 
 def yaw_of(pose: np.ndarray) -> float:
@@ -965,21 +994,35 @@ def resample_to_reference(
 
 def fuse_on_reference(
     means: list[np.ndarray], stddevs: list[np.ndarray], poses: list[np.ndarray],
-    ref_pose: np.ndarray, cell_size_m: float,
+    ref_pose: np.ndarray, cell_size_m: float, observed: list[np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Fuses predictions ``[7, N, N]`` of samples at ``poses`` (in order) with
-    :func:`kalman_update`, each looked up on the grid of ``ref_pose``
-    (:func:`resample_to_reference`); returns the fused mean and stddev
-    (``[7, N, N]`` float32, NaN where nothing fused), heights relative to the
-    reference sensor. A prediction at ``ref_pose`` itself is used as is."""
+    """Fuses predictions ``[7, N, N]`` of samples at ``poses`` (in order, one
+    scan period :data:`FUSION_PERIOD_S` apart) with the service's update
+    (:func:`kalman_update` with its default process noise, innovation gate,
+    hold and variance floors), each looked up on the grid of ``ref_pose``
+    (:func:`resample_to_reference`); ``observed`` (``[N, N]`` per sample,
+    default all) marks the cells with points (measured). Returns the fused
+    mean and stddev (``[7, N, N]`` float32, NaN where nothing fused),
+    heights relative to the reference sensor; stddevs as of the last sample.
+    A prediction at ``ref_pose`` itself is used as is."""
     shape = means[0].shape
     mean = np.full(shape, np.nan, dtype=np.float32)
     var = np.full(shape, np.inf, dtype=np.float32)
-    for mu, sd, pose in zip(means, stddevs, poses):
+    last_seen = np.full(shape[1:], -np.inf)
+    q = np.asarray(FUSION_PROCESS_NOISE, np.float32).reshape(-1, 1, 1)[: shape[0]]
+    for i, (mu, sd, pose) in enumerate(zip(means, stddevs, poses)):
+        obs = np.ones(shape[1:], bool) if observed is None else np.asarray(observed[i]) != 0
         if not np.array_equal(np.asarray(pose), np.asarray(ref_pose)):
             both = resample_to_reference(np.concatenate([mu, sd]), pose, ref_pose, cell_size_m)
             mu, sd = both[: shape[0]], both[shape[0]:]
-        mean, var, _ = kalman_update(mean, var, mu, sd)
+            o = resample_to_reference(obs[None].astype(np.float32), pose, ref_pose, cell_size_m,
+                                      heights=())[0]
+            obs = o > 0.5
+        t = i * FUSION_PERIOD_S
+        held = (t - last_seen) <= FUSION_OBSERVED_HOLD_S + 1e-9
+        mean, var, _ = kalman_update(mean, var, mu, sd, measured=obs[None], held=held[None],
+                                     q=q, grow_s=FUSION_PERIOD_S if i else 0.0)
+        last_seen = np.where(obs, t, last_seen)
     with np.errstate(invalid="ignore"):
         std = np.where(np.isfinite(var), np.sqrt(var), np.nan).astype(np.float32)
     return mean, std
@@ -1042,6 +1085,7 @@ class FusedCalibrationAccumulator:
             fm, fs = fuse_on_reference(
                 [e["mean"] for e in es] + [mean], [e["std"] for e in es] + [stddev],
                 [e["pose"] for e in es] + [pose], pose, self.cell_size_m,
+                observed=[e["observed"] for e in es] + [np.asarray(input_observed) != 0],
             )
             seen = np.asarray(input_observed) != 0
             for e in es:

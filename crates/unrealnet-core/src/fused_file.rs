@@ -9,9 +9,16 @@
 //! * `var` f32 `[7, N, N]`: fused **variances** (not stddevs, so that
 //!   nothing is lost to a square root), +inf unobserved;
 //! * `count` u32 `[N, N]`: predictions fused per cell;
+//! * `updated_ns` u64 `[N, N]`: stamp of each cell's latest update (the
+//!   variances hold the process noise up to it);
+//! * `last_seen_ns` u64 `[N, N]`, `seen_count` u32 `[N, N]`: the evidence
+//!   layers (latest scan with points in the cell, 0 never; scans with points);
+//! * `map_stamp_ns` u64 `[1]`: the map's clock;
 //!
 //! in the row-major order of the map's grid (the ring buffers unrolled), and
-//! metadata `format` (`unrealnet-fused-map`), `format_version` (`1`),
+//! metadata `format` (`unrealnet-fused-map`), `format_version` (`2`; version
+//! 1 files, written before the evidence layers, are read with every cell
+//! never seen and updated at the robot's stamp),
 //! `grid` (the [`GridSpec`] as JSON, centre included), `features` (the
 //! layer names), `error_correlation`, and `robot` (the robot's id, latest
 //! stamp, map sequence, scans fused and latest sensor pose as JSON).
@@ -30,8 +37,10 @@ use std::collections::HashMap;
 
 /// The value of the `format` metadata key.
 pub const FORMAT: &str = "unrealnet-fused-map";
-/// The version written; the only one read.
-pub const FORMAT_VERSION: u32 = 1;
+/// The version written.
+pub const FORMAT_VERSION: u32 = 2;
+/// The versions read.
+pub const READ_VERSIONS: [u32; 2] = [1, 2];
 /// Length of the `scalars` tensor.
 const SCALARS: usize = 11;
 
@@ -98,6 +107,10 @@ pub fn parts_to_bytes(parts: &FusedParts, robot: &RobotRecord) -> Result<Vec<u8>
     let mean = f32_bytes(&parts.mean);
     let var = f32_bytes(&parts.var);
     let count: Vec<u8> = parts.count.iter().flat_map(|c| c.to_le_bytes()).collect();
+    let updated: Vec<u8> = parts.updated_ns.iter().flat_map(|c| c.to_le_bytes()).collect();
+    let seen_at: Vec<u8> = parts.last_seen_ns.iter().flat_map(|c| c.to_le_bytes()).collect();
+    let seen: Vec<u8> = parts.seen_count.iter().flat_map(|c| c.to_le_bytes()).collect();
+    let stamp = parts.stamp_ns.to_le_bytes();
     let g = &parts.grid;
     let p = &robot.map_from_sensor;
     let scalars: Vec<u8> = [
@@ -122,6 +135,16 @@ pub fn parts_to_bytes(parts: &FusedParts, robot: &RobotRecord) -> Result<Vec<u8>
         ("mean".to_string(), view(Dtype::F32, shape.clone(), &mean)?),
         ("var".to_string(), view(Dtype::F32, shape, &var)?),
         ("count".to_string(), view(Dtype::U32, vec![n, n], &count)?),
+        (
+            "updated_ns".to_string(),
+            view(Dtype::U64, vec![n, n], &updated)?,
+        ),
+        (
+            "last_seen_ns".to_string(),
+            view(Dtype::U64, vec![n, n], &seen_at)?,
+        ),
+        ("seen_count".to_string(), view(Dtype::U32, vec![n, n], &seen)?),
+        ("map_stamp_ns".to_string(), view(Dtype::U64, vec![1], &stamp)?),
         (
             "scalars".to_string(),
             view(Dtype::F64, vec![SCALARS], &scalars)?,
@@ -166,12 +189,12 @@ pub fn from_bytes(bytes: &[u8]) -> std::result::Result<FusedCheckpoint, (Refusal
         return Err(bad(format!("metadata `format` is not `{FORMAT}`")));
     }
     let version = get("format_version")?;
-    if version != &FORMAT_VERSION.to_string() {
+    let Some(version) = READ_VERSIONS.into_iter().find(|v| version == &v.to_string()) else {
         return Err((
             Refusal::Version,
-            format!("format version {version}, this build reads {FORMAT_VERSION}"),
+            format!("format version {version}, this build reads {READ_VERSIONS:?}"),
         ));
-    }
+    };
     let mut grid: GridSpec = serde_json::from_str(get("grid")?)
         .map_err(|e| bad(format!("metadata `grid` is not a grid spec ({e})")))?;
     let names = Feature::ALL.map(Feature::name).join(",");
@@ -210,20 +233,48 @@ pub fn from_bytes(bytes: &[u8]) -> std::result::Result<FusedCheckpoint, (Refusal
                 t.shape()
             )));
         }
-        Ok(t.data()
-            .chunks_exact(4)
-            .map(|b| [b[0], b[1], b[2], b[3]])
-            .collect::<Vec<[u8; 4]>>())
+        Ok(t.data().to_vec())
+    };
+    let words = |b: Vec<u8>| -> Vec<[u8; 4]> {
+        b.chunks_exact(4).map(|b| [b[0], b[1], b[2], b[3]]).collect()
+    };
+    let u64s = |b: Vec<u8>| -> Vec<u64> {
+        b.chunks_exact(8)
+            .map(|b| u64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]))
+            .collect()
     };
     let layers = [FEATURE_COUNT, n, n];
-    let mean = tensor("mean", Dtype::F32, &layers)?;
-    let var = tensor("var", Dtype::F32, &layers)?;
-    let count = tensor("count", Dtype::U32, &[n, n])?;
+    let mean = words(tensor("mean", Dtype::F32, &layers)?);
+    let var = words(tensor("var", Dtype::F32, &layers)?);
+    let count: Vec<u32> = words(tensor("count", Dtype::U32, &[n, n])?)
+        .into_iter()
+        .map(u32::from_le_bytes)
+        .collect();
+    let (updated_ns, last_seen_ns, seen_count, stamp_ns) = if version >= 2 {
+        let stamp = u64s(tensor("map_stamp_ns", Dtype::U64, &[1])?)[0];
+        (
+            u64s(tensor("updated_ns", Dtype::U64, &[n, n])?),
+            u64s(tensor("last_seen_ns", Dtype::U64, &[n, n])?),
+            words(tensor("seen_count", Dtype::U32, &[n, n])?)
+                .into_iter()
+                .map(u32::from_le_bytes)
+                .collect(),
+            stamp,
+        )
+    } else {
+        // version 1: no evidence; every estimate as of the robot's stamp
+        let cells = n * n;
+        (vec![robot.stamp_ns; cells], vec![0; cells], vec![0; cells], robot.stamp_ns)
+    };
     let parts = FusedParts {
         grid,
         mean: mean.into_iter().map(f32::from_le_bytes).collect(),
         var: var.into_iter().map(f32::from_le_bytes).collect(),
-        count: count.into_iter().map(u32::from_le_bytes).collect(),
+        count,
+        updated_ns,
+        last_seen_ns,
+        seen_count,
+        stamp_ns,
         error_correlation,
     };
     let map = FusedMap::from_parts(parts).map_err(|e| bad(e.to_string()))?;
@@ -234,6 +285,7 @@ pub fn from_bytes(bytes: &[u8]) -> std::result::Result<FusedCheckpoint, (Refusal
 mod tests {
     use super::*;
     use crate::feature_map::FeatureMap;
+    use crate::fusion::ScanUpdate;
     use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 
     /// A prediction on a 1 m grid of 0.05 m cells with values varying per cell.
@@ -284,7 +336,9 @@ mod tests {
                 Translation3::new(x, y, 0.1 * i as f64),
                 UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
             );
-            map.fuse(&prediction(i as f32), &pose).unwrap();
+            let pred = prediction(i as f32);
+            map.fuse(&ScanUpdate::new(&pred, pose, 1_000_000_000 * (i as u64 + 1)))
+                .unwrap();
         }
         map
     }
@@ -305,6 +359,11 @@ mod tests {
         assert_eq!(bits(&a.mean), bits(&b.mean));
         assert_eq!(bits(&a.var), bits(&b.var));
         assert_eq!(a.count, b.count);
+        assert_eq!(
+            (&a.updated_ns, &a.last_seen_ns, &a.seen_count, a.stamp_ns),
+            (&b.updated_ns, &b.last_seen_ns, &b.seen_count, b.stamp_ns)
+        );
+        assert!(a.seen_count.contains(&3) && a.last_seen_ns.contains(&3_000_000_000));
         assert_eq!(a.error_correlation.to_bits(), b.error_correlation.to_bits());
         assert!(a.count.contains(&3) && a.count.contains(&0));
         // continuing to fuse (with a scroll) gives the same map
@@ -313,12 +372,14 @@ mod tests {
             UnitQuaternion::from_euler_angles(0.0, 0.0, 1.1),
         );
         let (mut m1, mut m2) = (map, back.map);
-        m1.fuse(&prediction(7.0), &pose).unwrap();
-        m2.fuse(&prediction(7.0), &pose).unwrap();
+        let pred = prediction(7.0);
+        m1.fuse(&ScanUpdate::new(&pred, pose, 9_000_000_000)).unwrap();
+        m2.fuse(&ScanUpdate::new(&pred, pose, 9_000_000_000)).unwrap();
         let (a, b) = (m1.to_parts(), m2.to_parts());
         assert_eq!(bits(&a.mean), bits(&b.mean));
         assert_eq!(bits(&a.var), bits(&b.var));
         assert_eq!(a.count, b.count);
+        assert_eq!(a.last_seen_ns, b.last_seen_ns);
         assert_eq!(a.grid, b.grid);
     }
 
@@ -329,13 +390,13 @@ mod tests {
             let (why, msg) = from_bytes(&bytes[..cut]).unwrap_err();
             assert_eq!(why, Refusal::Corrupt, "cut at {cut}: {msg}");
         }
-        let key = b"\"format_version\":\"1\"";
+        let key = b"\"format_version\":\"2\"";
         let at = bytes.windows(key.len()).position(|w| w == key).unwrap();
-        let mut v2 = bytes.clone();
-        v2[at + key.len() - 2] = b'2';
-        let (why, msg) = from_bytes(&v2).unwrap_err();
+        let mut v3 = bytes.clone();
+        v3[at + key.len() - 2] = b'3';
+        let (why, msg) = from_bytes(&v3).unwrap_err();
         assert_eq!(why, Refusal::Version, "{msg}");
-        assert!(msg.contains("version 2"), "{msg}");
+        assert!(msg.contains("version 3"), "{msg}");
         // a variance made negative in the data is caught by the value check
         let mut neg = bytes.clone();
         let (header, meta) = SafeTensors::read_metadata(&bytes).unwrap();

@@ -1,5 +1,6 @@
 //! Fusion of feature predictions over time: the paper's per-cell, per-feature
-//! one-dimensional Kalman filter (eq. kalman) on a robot-centric map.
+//! one-dimensional Kalman filter (eq. kalman) on a robot-centric map, made
+//! to follow a world that changes.
 //!
 //! # The map
 //! A [`FusedMap`] is a square grid in the world (odometry) frame, axis-aligned
@@ -7,51 +8,275 @@
 //! scrolls the window by whole cells (the centre snaps to a multiple of the
 //! cell size, so world cells never straddle map cells). Cells that leave the
 //! window are forgotten; cells that enter it start *unobserved*: NaN mean,
-//! infinite variance, count 0. The layers are stored as 2-D ring buffers, so
-//! a scroll only clears the rows and columns that enter instead of moving
-//! every cell; [`FusedMap::snapshot`] and [`FusedMap::counts`] return the
-//! map in the usual row-major order of its [`GridSpec`].
+//! infinite variance, count 0, never seen. The layers are stored as 2-D ring
+//! buffers, so a scroll only clears the rows and columns that enter instead
+//! of moving every cell; [`FusedMap::snapshot`] and the evidence accessors
+//! return the map in the usual row-major order of its [`GridSpec`].
+//!
+//! # Two kinds of evidence
+//! A scan's prediction covers the network's whole window, but only the cells
+//! with points in them (the prediction's `observed` mask) were *measured*;
+//! the network *inferred* the others from their neighbourhood (it inpaints
+//! occlusions). The two are different evidence and the filter treats them
+//! so. Per cell the map keeps, besides the estimates, when it last had points
+//! ([`FusedMap::last_seen_ns`], the robot's clock) and in how many scans
+//! ([`FusedMap::seen_counts`]): the evidence layers the query's unknown-cell
+//! policy reads, so that a planner can tell "seen free" from "guessed free".
 //!
 //! # An update
-//! [`FusedMap::fuse`] takes a prediction on a grid in the robot's
-//! gravity-aligned frame `G` (x forward, y left, z up, levelled) and the pose
-//! `world_from_grid`. Each map cell looks up the prediction cell under its
-//! centre (nearest cell, using the pose's yaw and translation); heights
-//! (`terrain`, `elevation`) are moved into the world frame with the full pose,
-//! the other features are frame-independent. Then, for each feature with a
-//! finite prediction `(μ, σ)`:
+//! [`FusedMap::fuse`] takes a [`ScanUpdate`]: a prediction on a grid in the
+//! robot's gravity-aligned frame `G` (x forward, y left, z up, levelled), the
+//! pose `world_from_grid`, the scan's stamp, optionally the returns and the
+//! sensor pose (for visibility clearing) and the pose's covariance. Each map
+//! cell looks up the prediction cell under its centre (nearest cell, using
+//! the pose's yaw and translation); heights (`terrain`, `elevation`) are
+//! moved into the world frame with the full pose, the other features are
+//! frame-independent. Then, per cell and feature, with map state `(μ̂, σ̂²)`
+//! last updated at `t₀` and a finite prediction `(z, σ²)` at `t`:
 //!
-//! * an unobserved cell takes `(μ, σ²)`;
-//! * an observed one becomes `μ̂' = (μ̂ σ² + μ σ̂²) / (σ̂² + σ²)`,
-//!   `σ̂'² = σ̂² σ² / (σ̂² + σ²)`.
+//! 1. **Prediction step.** `σ̂² += q_f (t - t₀)`: the world may have changed
+//!    since the cell was last updated, the more the longer ago
+//!    ([`FusionParams::process_noise`], per feature, unit² per second).
+//!    Applied lazily: a cell outside the scan keeps `t₀`, and the snapshot
+//!    adds the growth up to the map's stamp.
+//! 2. **Measured** (points in the cell this scan). Innovation test: where
+//!    `(z - μ̂)² > g² σ̂²`, the measurement lies outside what the map
+//!    believed ([`FusionParams::innovation_gate`] `g`, 3 by default), so the
+//!    cell is re-initialised from it, `(z, σ²)`. The test is against the
+//!    map's variance alone, as elevation_mapping's Mahalanobis test is:
+//!    against both (`σ̂² + σ²`) a confident floor could never be moved by an
+//!    uncertain prediction of the box that now stands on it (σ 0.85 m on a
+//!    box face against 0.08 m on the floor: the 0.8 m innovation is well
+//!    inside 3 σ of the sum, and the plain update moves the floor by 3 cm in
+//!    15 scans). Otherwise the Kalman update
+//!    `μ̂' = μ̂ + k (z - μ̂)`, `k = σ̂² / (σ̂² + σ²)`, `σ̂'² = k σ²`, floored as
+//!    below.
+//! 3. **Inferred** (no points in the cell). An inferred value never overrides
+//!    a measured one of similar age: a cell measured within
+//!    [`FusionParams::observed_hold_s`] keeps its state. Past that, or where
+//!    the cell was never measured, the same innovation test and update run,
+//!    but the variance never goes below the prediction's own `σ²`: the
+//!    network's inpainting errors repeat from scan to scan (the same
+//!    occlusion, the same guess), so averaging them is no gain.
 //!
-//! Variances therefore never grow, and equal-σ predictions converge to their
-//! mean. Prediction cells with a NaN mean or a non-finite stddev are
-//! skipped, so unobserved input never erases what the map knows.
+//! Prediction cells with a NaN mean or a non-finite stddev are skipped, so
+//! unobserved input never erases what the map knows.
 //!
 //! # Correlated errors: the variance floor
-//! The update above assumes that each prediction's error is independent of
+//! The Kalman update assumes that each prediction's error is independent of
 //! the map's. Predictions of consecutive scans are not: the same network
 //! looks at nearly the same points of the same place, so most of its error
 //! (a bias on a surface it misreads) repeats. If any two predictions' errors
 //! have correlation `ρ`, the mean of `N` of them, each of variance `σ²`, has
 //! variance `σ² (ρ + (1 - ρ) / N)`, which tends to `ρ σ²`, not to 0: the
 //! plain filter, whose `σ̂²` shrinks as `σ² / N`, becomes overconfident
-//! exactly where it has seen a place most often. So the fused variance is
-//! never taken below `ρ σ²`, `σ²` being the variance of the prediction
-//! being fused ([`FusedMap::set_error_correlation`], default
-//! [`DEFAULT_ERROR_CORRELATION`]; 0 gives the paper's filter), and still
-//! never above `σ̂²` (variances never grow). The mean update is unchanged.
+//! exactly where it has seen a place most often. So a measured update never
+//! takes the variance below `ρ σ²` ([`FusionParams::error_correlation`],
+//! default [`DEFAULT_ERROR_CORRELATION`]; 0 gives the paper's filter) and an
+//! inferred one never below `σ²` (ρ = 1), and neither ever above the
+//! predicted `σ̂²`.
+//!
+//! # Visibility clearing
+//! A return at `p` seen from the sensor at `o` says that nothing stood on the
+//! segment `o → p`. Where that segment passes over a map cell lower than the
+//! cell's fused elevation, by more than [`FusionParams::clearing_margin_m`]
+//! and [`FusionParams::clearing_sigmas`] stddevs, what was mapped there is
+//! gone: the cell's estimates are dropped (evidence layers kept) before this
+//! scan's prediction is fused, so the prediction fills it afresh. This is
+//! elevation_mapping's 2.5-D ray casting. Rays are traced per map cell, not
+//! per return: of the returns that end in one cell (or leave the window
+//! through it) only the lowest is traced, which clears the most, so a
+//! 110k-point frame costs a few thousand traces. The last
+//! [`CLEARING_END_CELLS`] cells before a hit are not cleared: the hit surface
+//! itself may reach into them.
+//!
+//! # Pose uncertainty
+//! With a [`PoseCovariance`] the heights' measurement variance of each cell
+//! grows by the height error the pose's uncertainty puts there (position z,
+//! attitude times distance from the sensor; see
+//! [`crate::pose_covariance`]).
 
 use crate::error::{Error, Result};
 use crate::feature_map::{FEATURE_COUNT, Feature, FeatureMap};
 use crate::grid::GridSpec;
+use crate::pose_covariance::PoseCovariance;
 use nalgebra::Isometry3;
 
 /// Default correlation of the errors of successive predictions of one cell
 /// (the variance floor of the module doc): 0.5, so fusing many scans of a
 /// place shrinks its stddev by at most √2 below a single prediction's.
 pub const DEFAULT_ERROR_CORRELATION: f32 = 0.5;
+
+/// Default process noise per feature, unit² per second (module doc, step
+/// 1): heights and step 0.0025 m²/s (a stddev of 5 cm after 1 s unseen, 16 cm
+/// after 10 s), slopes 0.0025 rad²/s, roughness 0.0004 m²/s. At 10 Hz a cell
+/// seen every scan gains 0.016 m of stddev per scan before its update.
+pub const DEFAULT_PROCESS_NOISE: [f32; FEATURE_COUNT] =
+    [0.0025, 0.0025, 0.0025, 0.0025, 0.0004, 0.0025, 0.0004];
+
+/// Default innovation gate, in stddevs of the map's estimate.
+pub const DEFAULT_INNOVATION_GATE: f32 = 3.0;
+
+/// Default time for which a measured cell ignores inferred values, s: 0.15,
+/// about one scan at 10 Hz. A cell measured in the previous scan keeps its
+/// value against the network's guess; from the second scan without points
+/// on, a guess that contradicts it beyond the gate replaces it (floor mapped
+/// before, now hidden behind the face of a box that was put there, takes
+/// the box the network infers behind the face), and a consistent guess
+/// fuses without making the cell surer.
+pub const DEFAULT_OBSERVED_HOLD_S: f32 = 0.15;
+
+/// Default least height by which a ray must pass below a cell's fused
+/// elevation to clear it, m.
+pub const DEFAULT_CLEARING_MARGIN_M: f32 = 0.1;
+
+/// Default number of the elevation's stddevs a ray must pass below it.
+pub const DEFAULT_CLEARING_SIGMAS: f32 = 2.0;
+
+/// Cells before a ray's hit that it does not clear.
+pub const CLEARING_END_CELLS: usize = 2;
+
+/// Most returns one [`ScanUpdate`] may carry for visibility clearing.
+pub const MAX_RAYS: usize = 4_000_000;
+
+/// The filter's settings (module doc). [`FusionParams::validate`] bounds
+/// every field.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FusionParams {
+    /// Correlation `ρ` of successive predictions' errors, in [0, 1].
+    pub error_correlation: f32,
+    /// Per feature (layer order), variance growth per second unseen,
+    /// unit²/s, `>= 0` (0: the world is static for that feature).
+    pub process_noise: [f32; FEATURE_COUNT],
+    /// Innovation gate `g` in stddevs of the map's estimate, `> 0`; `+inf`
+    /// turns re-initialisation off.
+    pub innovation_gate: f32,
+    /// How long a measured cell ignores inferred values, s, `>= 0`.
+    pub observed_hold_s: f32,
+    /// Visibility clearing on or off.
+    pub clearing: bool,
+    /// Least height a ray must pass below the fused elevation to clear, m.
+    pub clearing_margin_m: f32,
+    /// Stddevs of the fused elevation a ray must pass below it to clear.
+    pub clearing_sigmas: f32,
+}
+
+impl Default for FusionParams {
+    fn default() -> Self {
+        Self {
+            error_correlation: DEFAULT_ERROR_CORRELATION,
+            process_noise: DEFAULT_PROCESS_NOISE,
+            innovation_gate: DEFAULT_INNOVATION_GATE,
+            observed_hold_s: DEFAULT_OBSERVED_HOLD_S,
+            clearing: true,
+            clearing_margin_m: DEFAULT_CLEARING_MARGIN_M,
+            clearing_sigmas: DEFAULT_CLEARING_SIGMAS,
+        }
+    }
+}
+
+impl FusionParams {
+    /// The paper's filter: no process noise, no re-initialisation, no hold,
+    /// no clearing, no variance floor (inferred updates still keep theirs).
+    pub fn paper() -> Self {
+        Self {
+            error_correlation: 0.0,
+            process_noise: [0.0; FEATURE_COUNT],
+            innovation_gate: f32::INFINITY,
+            observed_hold_s: 0.0,
+            clearing: false,
+            ..Self::default()
+        }
+    }
+
+    /// Checks every field; errors name it (`error_correlation`,
+    /// `process_noise.<feature>`, ...).
+    pub fn validate(&self) -> Result<()> {
+        if !(0.0..=1.0).contains(&self.error_correlation) {
+            return Err(Error::invalid(
+                "error_correlation",
+                format!("must lie in [0, 1], got {}", self.error_correlation),
+            ));
+        }
+        for (f, &q) in Feature::ALL.iter().zip(&self.process_noise) {
+            if !(q.is_finite() && (0.0..=1e3).contains(&q)) {
+                return Err(Error::invalid(
+                    format!("process_noise.{}", f.name()),
+                    format!("must be a variance per second in [0, 1000] {}²/s, got {q}", f.unit()),
+                ));
+            }
+        }
+        if !(self.innovation_gate > 0.0) {
+            return Err(Error::invalid(
+                "innovation_gate",
+                format!(
+                    "must be a positive number of stddevs (inf: off), got {}",
+                    self.innovation_gate
+                ),
+            ));
+        }
+        let checks = [
+            ("observed_hold_s", self.observed_hold_s, 86_400.0),
+            ("clearing_margin_m", self.clearing_margin_m, 100.0),
+            ("clearing_sigmas", self.clearing_sigmas, 100.0),
+        ];
+        for (field, v, max) in checks {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return Err(Error::invalid(
+                    field,
+                    format!("must lie in [0, {max}], got {v}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Returns of one scan for visibility clearing: points in the sensor frame
+/// and the sensor's pose in the world.
+#[derive(Debug, Clone, Copy)]
+pub struct Rays<'a> {
+    /// `world_from_sensor` at the scan.
+    pub world_from_sensor: Isometry3<f64>,
+    /// The returns, sensor frame, m (at most [`MAX_RAYS`]; non-finite
+    /// points are skipped).
+    pub points_sensor_m: &'a [[f32; 3]],
+}
+
+/// One scan's evidence for [`FusedMap::fuse`].
+#[derive(Debug, Clone, Copy)]
+pub struct ScanUpdate<'a> {
+    /// The prediction on its grid in `G`; its `observed` mask marks the
+    /// cells that had points (measured), the rest are inferred.
+    pub prediction: &'a FeatureMap,
+    /// Pose of `G` in the world.
+    pub world_from_grid: Isometry3<f64>,
+    /// The scan's stamp, ns (the robot's clock; the process noise counts
+    /// from it). A stamp before the map's latest counts as no time passed.
+    pub stamp_ns: u64,
+    /// The returns, for visibility clearing; `None`: no clearing.
+    pub rays: Option<Rays<'a>>,
+    /// The pose's uncertainty (of `world_from_sensor`, whose position is
+    /// `sensor_xy_m`); `None`: exact.
+    pub pose_covariance: Option<PoseCovariance>,
+    /// Where the sensor is (world x, y, m), for the pose covariance's
+    /// height error; the grid's origin when `None`.
+    pub sensor_xy_m: Option<[f64; 2]>,
+}
+
+impl<'a> ScanUpdate<'a> {
+    /// A scan with only a prediction and its pose (no rays, exact pose).
+    pub fn new(prediction: &'a FeatureMap, world_from_grid: Isometry3<f64>, stamp_ns: u64) -> Self {
+        Self {
+            prediction,
+            world_from_grid,
+            stamp_ns,
+            rays: None,
+            pose_covariance: None,
+            sensor_xy_m: None,
+        }
+    }
+}
 
 /// Counts of one update, for logs and metrics.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -60,6 +285,14 @@ pub struct FuseStats {
     pub cells_updated: usize,
     /// Map cells that were unobserved before this update and are not now.
     pub cells_new: usize,
+    /// Map cells with points in this scan.
+    pub cells_measured: usize,
+    /// Cell-features re-initialised by the innovation test.
+    pub reinitialised: usize,
+    /// Map cells cleared by visibility (rays passing below them).
+    pub cells_cleared: usize,
+    /// Rays traced for clearing (one per end cell).
+    pub rays_traced: usize,
 }
 
 /// A robot-centric, world-aligned map of fused feature estimates.
@@ -70,16 +303,24 @@ pub struct FusedMap {
     /// Fused means, feature-major; each layer is a ring buffer (see
     /// `origin`); NaN unobserved.
     mean: Vec<f32>,
-    /// Fused variances, same layout; +inf unobserved.
+    /// Fused variances, same layout, as of `updated_ns`; +inf unobserved.
     var: Vec<f32>,
     /// Per cell: how many predictions have been fused into it (same ring).
     count: Vec<u32>,
+    /// Per cell: stamp (ns) of the latest update (the variances hold the
+    /// process noise up to it).
+    updated_ns: Vec<u64>,
+    /// Per cell: stamp (ns) of the latest scan with points in it; 0 never.
+    last_seen_ns: Vec<u64>,
+    /// Per cell: scans with points in it.
+    seen_count: Vec<u32>,
     /// Where map cell `(r, c)` is stored: at row `(r + origin[0]) % n`,
     /// column `(c + origin[1]) % n` of each `n x n` layer.
     origin: [usize; 2],
-    /// Correlation of successive predictions' errors, in [0, 1]: the fused
-    /// variance never goes below this times the fused prediction's variance.
-    error_correlation: f32,
+    /// Stamp of the latest fused scan, ns: the map's clock.
+    stamp_ns: u64,
+    /// The filter's settings.
+    params: FusionParams,
     /// Per-update buffers, kept between updates (no allocation per update).
     scratch: Scratch,
 }
@@ -92,11 +333,21 @@ pub struct FusedParts {
     pub grid: GridSpec,
     /// Fused means, feature-major (`[feature][row][col]`); NaN unobserved.
     pub mean: Vec<f32>,
-    /// Fused variances (not stddevs), same layout; +inf unobserved.
+    /// Fused variances (not stddevs) as of `updated_ns`, same layout; +inf
+    /// unobserved.
     pub var: Vec<f32>,
     /// Predictions fused per cell (`[row][col]`).
     pub count: Vec<u32>,
-    /// The variance floor's error correlation.
+    /// Per cell: stamp of its latest update, ns.
+    pub updated_ns: Vec<u64>,
+    /// Per cell: stamp of the latest scan with points in it, ns; 0 never.
+    pub last_seen_ns: Vec<u64>,
+    /// Per cell: scans with points in it.
+    pub seen_count: Vec<u32>,
+    /// Stamp of the latest fused scan, ns.
+    pub stamp_ns: u64,
+    /// The variance floor's error correlation (the other settings come from
+    /// the configuration).
     pub error_correlation: f32,
 }
 
@@ -113,15 +364,30 @@ struct Scratch {
     /// Per map cell (inside `spans`): world z of the grid-frame origin of
     /// the prediction cell under it (for heights, `z_world = z_offset + r22 h`).
     z_offset: Vec<f32>,
+    /// Per map cell (inside `spans`): the prediction cell under it had
+    /// points (1) or not (0).
+    measured: Vec<u8>,
+    /// Per map cell (inside `spans`): extra height variance from the pose's
+    /// covariance, m².
+    height_var: Vec<f32>,
+    /// Per cell (storage order): seconds since its last update, for the
+    /// cells under the prediction (0 elsewhere).
+    grow_s: Vec<f32>,
+    /// Per cell (storage order): measured within the hold before this scan.
+    held: Vec<u8>,
     /// One map row's gathered pairs.
     row: Vec<[f32; 2]>,
     /// Per map cell (storage order): did any feature fuse.
     updated: Vec<bool>,
+    /// Per map cell (storage order): lowest ray end height in the cell, or
+    /// +inf.
+    ray_end_z: Vec<f32>,
 }
 
 impl FusedMap {
     /// An empty map shaped like `grid` (its centre is ignored: the map starts
-    /// at the world origin and follows [`FusedMap::recentre`]).
+    /// at the world origin and follows [`FusedMap::recentre`]), with the
+    /// default [`FusionParams`].
     pub fn new(grid: GridSpec) -> Result<Self> {
         grid.validate()?;
         let cells = grid.cell_count();
@@ -130,30 +396,43 @@ impl FusedMap {
             mean: vec![f32::NAN; FEATURE_COUNT * cells],
             var: vec![f32::INFINITY; FEATURE_COUNT * cells],
             count: vec![0; cells],
+            updated_ns: vec![0; cells],
+            last_seen_ns: vec![0; cells],
+            seen_count: vec![0; cells],
             origin: [0, 0],
-            error_correlation: DEFAULT_ERROR_CORRELATION,
+            stamp_ns: 0,
+            params: FusionParams::default(),
             scratch: Scratch::default(),
         })
     }
 
-    /// Sets the assumed correlation `ρ` of successive predictions' errors
-    /// (module doc): the fused variance never goes below `ρ σ²` of the
-    /// prediction being fused. `ρ` must lie in [0, 1]; 0 is the paper's
-    /// filter, 1 never lets a map be surer than its latest prediction.
-    pub fn set_error_correlation(&mut self, rho: f32) -> Result<()> {
-        if !(0.0..=1.0).contains(&rho) {
-            return Err(Error::invalid(
-                "error_correlation",
-                format!("must lie in [0, 1], got {rho}"),
-            ));
-        }
-        self.error_correlation = rho;
+    /// Sets the filter's settings, checked by [`FusionParams::validate`].
+    pub fn set_params(&mut self, params: FusionParams) -> Result<()> {
+        params.validate()?;
+        self.params = params;
         Ok(())
+    }
+
+    /// The filter's settings.
+    pub fn params(&self) -> &FusionParams {
+        &self.params
+    }
+
+    /// Sets the assumed correlation `ρ` of successive predictions' errors
+    /// (module doc): a measured update never takes the variance below `ρ σ²`
+    /// of the prediction being fused. `ρ` must lie in [0, 1]; 0 is the
+    /// paper's filter, 1 never lets a map be surer than its latest
+    /// prediction.
+    pub fn set_error_correlation(&mut self, rho: f32) -> Result<()> {
+        self.set_params(FusionParams {
+            error_correlation: rho,
+            ..self.params
+        })
     }
 
     /// The assumed correlation of successive predictions' errors.
     pub fn error_correlation(&self) -> f32 {
-        self.error_correlation
+        self.params.error_correlation
     }
 
     /// The map's current grid (world frame).
@@ -161,23 +440,57 @@ impl FusedMap {
         &self.grid
     }
 
+    /// Stamp of the latest fused scan, ns (0 before any).
+    pub fn stamp_ns(&self) -> u64 {
+        self.stamp_ns
+    }
+
     /// Per cell, in the grid's row-major order: number of predictions fused
     /// into it.
     pub fn counts(&self) -> Vec<u32> {
-        let mut counts = Vec::with_capacity(self.count.len());
-        self.unroll_into(&self.count, &mut counts);
-        counts
+        self.unrolled(&self.count)
+    }
+
+    /// Per cell, in the grid's row-major order: stamp (ns, the robot's
+    /// clock) of the latest scan with points in the cell; 0 never.
+    pub fn last_seen_ns(&self) -> Vec<u64> {
+        self.unrolled(&self.last_seen_ns)
+    }
+
+    /// Per cell, in the grid's row-major order: how many scans had points
+    /// in the cell.
+    pub fn seen_counts(&self) -> Vec<u32> {
+        self.unrolled(&self.seen_count)
+    }
+
+    /// One per-cell layer unrolled into row-major grid order.
+    fn unrolled<T: Copy>(&self, layer: &[T]) -> Vec<T> {
+        let mut out = Vec::with_capacity(layer.len());
+        self.unroll_into(layer, &mut out);
+        out
+    }
+
+    /// Variance of storage cell `j` of layer `k` grown to the map's stamp.
+    fn var_now(&self, k: usize, j: usize) -> f32 {
+        let cells = self.grid.cell_count();
+        let dt = self.stamp_ns.saturating_sub(self.updated_ns[j]) as f32 * 1e-9;
+        self.var[k * cells + j] + self.params.process_noise[k] * dt
     }
 
     /// Fused means and stddevs as a probabilistic [`FeatureMap`] on the world
-    /// grid; `observed` marks cells with at least one fused prediction.
+    /// grid, stddevs grown by the process noise up to the map's stamp;
+    /// `observed` marks cells that ever had points.
     pub fn snapshot(&self) -> FeatureMap {
         let cells = self.grid.cell_count();
         let mut mean = Vec::with_capacity(self.mean.len());
         let mut stddev = Vec::with_capacity(self.var.len());
+        let mut grown = vec![0.0f32; cells];
         for k in 0..FEATURE_COUNT {
             self.unroll_into(&self.mean[k * cells..(k + 1) * cells], &mut mean);
-            self.unroll_into(&self.var[k * cells..(k + 1) * cells], &mut stddev);
+            for (j, g) in grown.iter_mut().enumerate() {
+                *g = self.var_now(k, j);
+            }
+            self.unroll_into(&grown, &mut stddev);
         }
         for v in &mut stddev {
             *v = if v.is_finite() { v.sqrt() } else { f32::NAN };
@@ -186,7 +499,7 @@ impl FusedMap {
             grid: self.grid,
             mean,
             stddev: Some(stddev),
-            observed: self.counts().iter().map(|&c| c > 0).collect(),
+            observed: self.seen_counts().iter().map(|&c| c > 0).collect(),
         }
     }
 
@@ -237,6 +550,9 @@ impl FusedMap {
             self.mean.fill(f32::NAN);
             self.var.fill(f32::INFINITY);
             self.count.fill(0);
+            self.updated_ns.fill(0);
+            self.last_seen_ns.fill(0);
+            self.seen_count.fill(0);
             return Ok((kx, ky));
         }
         let ni = n as i64;
@@ -254,17 +570,19 @@ impl FusedMap {
         };
         for r in entering(kx) {
             let start = (r + self.origin[0]) % n * n;
-            self.clear_cells(start..start + n);
+            self.clear_cells(start..start + n, true);
         }
         for c in entering(ky) {
             let col = (c + self.origin[1]) % n;
-            self.clear_cells((col..n * n).step_by(n));
+            self.clear_cells((col..n * n).step_by(n), true);
         }
         Ok((kx, ky))
     }
 
-    /// Makes the cells at storage indices `cells` unobserved in every layer.
-    fn clear_cells(&mut self, cells: impl Iterator<Item = usize> + Clone) {
+    /// Makes the cells at storage indices `cells` unobserved in every layer;
+    /// with `evidence`, their evidence layers are reset too (cells entering
+    /// the window), without it kept (cells cleared by visibility).
+    fn clear_cells(&mut self, cells: impl Iterator<Item = usize> + Clone, evidence: bool) {
         let per_layer = self.grid.cell_count();
         for k in 0..FEATURE_COUNT {
             let mean = &mut self.mean[k * per_layer..(k + 1) * per_layer];
@@ -276,17 +594,19 @@ impl FusedMap {
         }
         for i in cells {
             self.count[i] = 0;
+            self.updated_ns[i] = 0;
+            if evidence {
+                self.last_seen_ns[i] = 0;
+                self.seen_count[i] = 0;
+            }
         }
     }
 
-    /// Fuses one probabilistic prediction, laid on a grid in frame `G`, with
-    /// `world_from_grid` the pose of `G` in the world. The map is recentred on
-    /// the pose's position first.
-    pub fn fuse(
-        &mut self,
-        prediction: &FeatureMap,
-        world_from_grid: &Isometry3<f64>,
-    ) -> Result<FuseStats> {
+    /// Fuses one scan (module doc): the map is recentred on the pose's
+    /// position, cells that the rays show empty are cleared, then the
+    /// prediction is fused.
+    pub fn fuse(&mut self, scan: &ScanUpdate) -> Result<FuseStats> {
+        let prediction = scan.prediction;
         prediction.validate()?;
         let Some(pred_std) = prediction.stddev.as_deref() else {
             return Err(Error::invalid(
@@ -294,8 +614,30 @@ impl FusedMap {
                 "fusion needs a probabilistic map (means and stddevs); this map has no stddev layers",
             ));
         };
+        if let Some(rays) = &scan.rays
+            && rays.points_sensor_m.len() > MAX_RAYS
+        {
+            return Err(Error::invalid(
+                "rays",
+                format!(
+                    "{} returns, at most {MAX_RAYS} are traced",
+                    rays.points_sensor_m.len()
+                ),
+            ));
+        }
+        let world_from_grid = &scan.world_from_grid;
         let t = world_from_grid.translation.vector;
         self.recentre([t.x, t.y])?;
+        // the map's clock never goes back: a late scan counts as no time passed
+        let stamp_ns = scan.stamp_ns.max(self.stamp_ns);
+        let mut stats = FuseStats::default();
+        if self.params.clearing
+            && let Some(rays) = &scan.rays
+        {
+            let (traced, cleared) = self.clear_by_rays(rays);
+            stats.rays_traced = traced;
+            stats.cells_cleared = cleared;
+        }
         let (_, _, yaw) = world_from_grid.rotation.euler_angles();
         let (sin, cos) = yaw.sin_cos();
         // Height transform: z_world = t_z + r20 x + r21 y + r22 h in grid coords.
@@ -309,12 +651,24 @@ impl FusedMap {
             source,
             spans,
             z_offset,
+            measured,
+            height_var,
+            grow_s,
+            held,
             row,
             updated,
+            ..
         } = &mut self.scratch;
         source.resize(cells, 0);
         spans.resize(n, (0, 0));
         z_offset.resize(cells, 0.0);
+        measured.resize(cells, 0);
+        height_var.clear();
+        height_var.resize(cells, 0.0);
+        grow_s.clear();
+        grow_s.resize(cells, 0.0);
+        held.clear();
+        held.resize(cells, 0);
         row.resize(n, [0.0; 2]);
         updated.clear();
         updated.resize(cells, false);
@@ -337,13 +691,44 @@ impl FusedMap {
         // Pass 1, per map cell: the prediction cell under its centre and the
         // world height of that cell's grid-frame origin.
         lookup.fill(source, spans, z_offset);
+        // Per map cell under the prediction: measured or inferred, the
+        // pose's height variance, the time since its last update, whether a
+        // recent measurement holds it.
+        let hold_ns = (f64::from(self.params.observed_hold_s) * 1e9) as u64;
+        let coeffs = scan.pose_covariance.map(|c| c.height_variance_coefficients());
+        let sensor = scan.sensor_xy_m.unwrap_or([t.x, t.y]);
+        let [o_r, o_c] = self.origin;
+        for (r, &(c0, c1)) in spans.iter().enumerate() {
+            for c in c0..c1 {
+                let i = r * n + c;
+                let j = source[i] as usize;
+                if j >= pcells {
+                    continue;
+                }
+                measured[i] = u8::from(prediction.observed[j]);
+                if let Some([k0, kx, ky, kxx, kyy, kxy]) = coeffs {
+                    let [x, y] = self.grid.cell_centre(r, c);
+                    let (dx, dy) = (x - sensor[0], y - sensor[1]);
+                    height_var[i] =
+                        (k0 + kx * dx + ky * dy + kxx * dx * dx + kyy * dy * dy + kxy * dx * dy)
+                            .max(0.0) as f32;
+                }
+                let s = (r + o_r) % n * n + (c + o_c) % n;
+                let seen = self.last_seen_ns[s];
+                held[s] = u8::from(seen > 0 && stamp_ns.saturating_sub(seen) <= hold_ns);
+                grow_s[s] = stamp_ns.saturating_sub(self.updated_ns[s]) as f32 * 1e-9;
+            }
+        }
         // Pass 2, per feature and map row: gather the prediction under the
         // row's cells and fuse.
         let placement = Placement {
             source,
             spans,
             z_offset,
+            measured,
+            height_var,
         };
+        let mut reinitialised = 0;
         for f in Feature::ALL {
             let k = f.index();
             let layer = Layer {
@@ -353,23 +738,149 @@ impl FusedMap {
             };
             let state = State {
                 n,
-                rho: self.error_correlation,
+                rule: Rule {
+                    rho: self.params.error_correlation,
+                    q: self.params.process_noise[k],
+                    gate2: self.params.innovation_gate * self.params.innovation_gate,
+                },
                 origin: self.origin,
                 mean: &mut self.mean[k * cells..(k + 1) * cells],
                 var: &mut self.var[k * cells..(k + 1) * cells],
+                grow_s,
+                held,
                 updated,
                 row,
             };
-            update_layer(state, &layer, &placement);
+            reinitialised += update_layer(state, &layer, &placement);
         }
-        let mut stats = FuseStats::default();
+        stats.reinitialised = reinitialised;
+        // bookkeeping per cell under the prediction (storage order)
+        for (r, &(c0, c1)) in spans.iter().enumerate() {
+            for c in c0..c1 {
+                let i = r * n + c;
+                if source[i] as usize >= pcells {
+                    continue;
+                }
+                let s = (r + o_r) % n * n + (c + o_c) % n;
+                self.updated_ns[s] = stamp_ns;
+                if measured[i] != 0 {
+                    self.last_seen_ns[s] = stamp_ns;
+                    self.seen_count[s] = self.seen_count[s].saturating_add(1);
+                    stats.cells_measured += 1;
+                }
+            }
+        }
         // branch-free, so that it vectorises
         for (count, &u) in self.count.iter_mut().zip(updated.iter()) {
             stats.cells_new += usize::from(u & (*count == 0));
             stats.cells_updated += usize::from(u);
             *count += u32::from(u);
         }
+        self.stamp_ns = stamp_ns;
         Ok(stats)
+    }
+
+    /// Visibility clearing (module doc): traces, per map cell where returns
+    /// end (or leave the window), the lowest of them from the sensor, and
+    /// drops the estimates of the cells it passes below by more than the
+    /// margin. Returns the rays traced and the cells cleared.
+    fn clear_by_rays(&mut self, rays: &Rays) -> (usize, usize) {
+        let n = self.grid.cells_per_side;
+        let cells = n * n;
+        let s = self.grid.cell_size_m;
+        let o = rays.world_from_sensor.translation.vector;
+        let (ox, oy, oz) = (o.x, o.y, o.z);
+        // the map's front-left corner (world): row 0 is the largest x
+        let top = self.grid.centre_xy_m[0] + 0.5 * self.grid.extent_m();
+        let left = self.grid.centre_xy_m[1] + 0.5 * self.grid.extent_m();
+        // fractional (row, col) of a world point
+        let frac = |x: f64, y: f64| ((top - x) / s, (left - y) / s);
+        let (fr0, fc0) = frac(ox, oy);
+        let nf = n as f64;
+        let inside = |fr: f64, fc: f64| fr >= 0.0 && fc >= 0.0 && fr < nf && fc < nf;
+        if !inside(fr0, fc0) {
+            return (0, 0);
+        }
+        let m = rays.world_from_sensor.to_homogeneous().cast::<f32>();
+        let ends = &mut self.scratch.ray_end_z;
+        ends.clear();
+        ends.resize(cells, f32::INFINITY);
+        let [o_r, o_c] = self.origin;
+        for p in rays.points_sensor_m {
+            let (px, py, pz) = (p[0], p[1], p[2]);
+            let x = m[(0, 0)] * px + m[(0, 1)] * py + m[(0, 2)] * pz + m[(0, 3)];
+            let y = m[(1, 0)] * px + m[(1, 1)] * py + m[(1, 2)] * pz + m[(1, 3)];
+            let z = m[(2, 0)] * px + m[(2, 1)] * py + m[(2, 2)] * pz + m[(2, 3)];
+            if !(x.is_finite() && y.is_finite() && z.is_finite()) {
+                continue;
+            }
+            let (mut fr, mut fc) = frac(f64::from(x), f64::from(y));
+            let mut zf = f64::from(z);
+            if !inside(fr, fc) {
+                // where the ray leaves the window, and its height there
+                let (dr, dc) = (fr - fr0, fc - fc0);
+                let mut tmax = 1.0f64;
+                for (d, start) in [(dr, fr0), (dc, fc0)] {
+                    if d > 0.0 {
+                        tmax = tmax.min((nf - 1e-6 - start) / d);
+                    } else if d < 0.0 {
+                        tmax = tmax.min((start - 1e-6) / -d);
+                    }
+                }
+                let tmax = tmax.max(0.0);
+                fr = fr0 + tmax * dr;
+                fc = fc0 + tmax * dc;
+                zf = oz + tmax * (zf - oz);
+                if !inside(fr, fc) {
+                    continue;
+                }
+            }
+            let (r, c) = (fr as usize, fc as usize);
+            let j = (r + o_r) % n * n + (c + o_c) % n;
+            ends[j] = ends[j].min(zf as f32);
+        }
+        let k_el = Feature::Elevation.index();
+        let margin = self.params.clearing_margin_m;
+        let sig = self.params.clearing_sigmas;
+        let mut clear = std::mem::take(&mut self.scratch.updated);
+        clear.clear();
+        clear.resize(cells, false);
+        // storage offsets of map rows and columns (no division per step)
+        let row_at: Vec<usize> = (0..n).map(|r| (r + o_r) % n * n).collect();
+        let col_at: Vec<usize> = (0..n).map(|c| (c + o_c) % n).collect();
+        let mut traced = 0;
+        for r in 0..n {
+            for c in 0..n {
+                let j = row_at[r] + col_at[c];
+                let ez = self.scratch.ray_end_z[j];
+                if !ez.is_finite() {
+                    continue;
+                }
+                traced += 1;
+                // the end point: the cell's centre along the original ray is
+                // close enough at 5 cm cells; trace from the sensor's cell
+                let (er, ec) = (r as f64 + 0.5, c as f64 + 0.5);
+                trace(
+                    [fr0, fc0, oz],
+                    [er, ec, f64::from(ez)],
+                    n,
+                    |rr, cc, zr| {
+                        let jj = row_at[rr] + col_at[cc];
+                        let i = k_el * cells + jj;
+                        let (me, ve) = (self.mean[i], self.var[i]);
+                        // NaN and +inf compare false: unobserved cells stay
+                        if zr < me - margin.max(sig * ve.sqrt()) {
+                            clear[jj] = true;
+                        }
+                    },
+                );
+            }
+        }
+        let cleared: Vec<usize> = (0..cells).filter(|&j| clear[j]).collect();
+        self.scratch.updated = clear;
+        let count = cleared.len();
+        self.clear_cells(cleared.into_iter(), false);
+        (traced, count)
     }
 
     /// The map's whole filter state in the grid's row-major order (the ring
@@ -389,21 +900,30 @@ impl FusedMap {
             mean,
             var,
             count: self.counts(),
-            error_correlation: self.error_correlation,
+            updated_ns: self.unrolled(&self.updated_ns),
+            last_seen_ns: self.last_seen_ns(),
+            seen_count: self.seen_counts(),
+            stamp_ns: self.stamp_ns,
+            error_correlation: self.params.error_correlation,
         }
     }
 
     /// A map from [`FusedMap::to_parts`]' state, checked: the grid, the
     /// layer lengths, the error correlation, variances `+inf` (unobserved)
-    /// or finite and `>= 0` with a finite mean, and unobserved in every
-    /// layer where the count is 0. The result fuses bit for bit as the map
-    /// the parts came from.
+    /// or finite and `>= 0` with a finite mean, unobserved in every layer
+    /// where the count is 0, no stamp after the map's. The result fuses bit
+    /// for bit as the map the parts came from (with the same settings:
+    /// [`FusedMap::set_params`] sets the others).
     pub fn from_parts(parts: FusedParts) -> Result<Self> {
         let FusedParts {
             grid,
             mean,
             var,
             count,
+            updated_ns,
+            last_seen_ns,
+            seen_count,
+            stamp_ns,
             error_correlation,
         } = parts;
         grid.validate()?;
@@ -411,15 +931,21 @@ impl FusedMap {
         if mean.len() != FEATURE_COUNT * cells
             || var.len() != FEATURE_COUNT * cells
             || count.len() != cells
+            || updated_ns.len() != cells
+            || last_seen_ns.len() != cells
+            || seen_count.len() != cells
         {
             return Err(Error::invalid(
                 "fused.layers",
                 format!(
-                    "a {n} x {n} map needs {} means and variances and {cells} counts, got {}, {} and {}",
+                    "a {n} x {n} map needs {} means and variances and {cells} counts, update and seen stamps and seen counts, got {}, {}, {}, {}, {} and {}",
                     FEATURE_COUNT * cells,
                     mean.len(),
                     var.len(),
                     count.len(),
+                    updated_ns.len(),
+                    last_seen_ns.len(),
+                    seen_count.len(),
                     n = grid.cells_per_side
                 ),
             ));
@@ -439,26 +965,94 @@ impl FusedMap {
                 ));
             }
         }
+        if let Some(i) = (0..cells).find(|&i| updated_ns[i] > stamp_ns || last_seen_ns[i] > stamp_ns)
+        {
+            return Err(Error::invalid(
+                "fused.stamps",
+                format!(
+                    "cell {i}: updated at {} ns or seen at {} ns, after the map's stamp {stamp_ns} ns",
+                    updated_ns[i], last_seen_ns[i]
+                ),
+            ));
+        }
         let mut map = Self {
             grid,
             mean,
             var,
             count,
+            updated_ns,
+            last_seen_ns,
+            seen_count,
             origin: [0, 0],
-            error_correlation: DEFAULT_ERROR_CORRELATION,
+            stamp_ns,
+            params: FusionParams::default(),
             scratch: Scratch::default(),
         };
         map.set_error_correlation(error_correlation)?;
         Ok(map)
     }
 
-    /// The fused mean and stddev of `feature` at world point `(x, y)`, or
-    /// `None` outside the window or where unobserved.
+    /// The fused mean and stddev of `feature` at world point `(x, y)` (the
+    /// stddev grown to the map's stamp), or `None` outside the window or
+    /// where unobserved.
     pub fn value_at(&self, feature: Feature, world_xy_m: [f64; 2]) -> Option<(f32, f32)> {
         let (r, c) = self.grid.cell_of(world_xy_m[0], world_xy_m[1])?;
-        let j = feature.index() * self.grid.cell_count() + self.storage_index(r, c);
-        let v = self.var[j];
-        v.is_finite().then(|| (self.mean[j], v.sqrt()))
+        let j = self.storage_index(r, c);
+        let k = feature.index();
+        let v = self.var_now(k, j);
+        v.is_finite()
+            .then(|| (self.mean[k * self.grid.cell_count() + j], v.sqrt()))
+    }
+}
+
+/// Visits the cells that the ray from `a` to `b` crosses, in order, before
+/// the last [`CLEARING_END_CELLS`] cells and the end cell, with the ray's
+/// height where it enters each: `a`, `b` are `[fractional row, fractional
+/// column, z]` (map cells; z in m), both inside the `n x n` window. A 2-D
+/// DDA (Amanatides and Woo).
+fn trace(a: [f64; 3], b: [f64; 3], n: usize, mut visit: impl FnMut(usize, usize, f32)) {
+    let (dr, dc, dz) = (b[0] - a[0], b[1] - a[1], b[2] - a[2]);
+    let (mut r, mut c) = (a[0] as i64, a[1] as i64);
+    let (er, ec) = (b[0] as i64, b[1] as i64);
+    let steps = (er - r).abs() + (ec - c).abs();
+    let todo = steps - CLEARING_END_CELLS as i64;
+    if todo <= 0 {
+        return;
+    }
+    let (sr, sc) = (dr.signum() as i64, dc.signum() as i64);
+    // parameter t (0..1 along the ray) of the next row / column boundary
+    let next = |p: f64, d: f64, i: i64| {
+        if d > 0.0 {
+            ((i + 1) as f64 - p) / d
+        } else if d < 0.0 {
+            (i as f64 - p) / d
+        } else {
+            f64::INFINITY
+        }
+    };
+    let (mut tr, mut tc) = (next(a[0], dr, r), next(a[1], dc, c));
+    let (dtr, dtc) = (
+        if dr != 0.0 { 1.0 / dr.abs() } else { f64::INFINITY },
+        if dc != 0.0 { 1.0 / dc.abs() } else { f64::INFINITY },
+    );
+    let nn = n as i64;
+    let mut t = 0.0f64;
+    for _ in 0..todo {
+        // the ray's lowest height in the cell is where it leaves it (it
+        // descends towards a hit below the sensor) or enters it
+        let t_exit = tr.min(tc).min(1.0);
+        let z = (a[2] + dz * t).min(a[2] + dz * t_exit);
+        if (0..nn).contains(&r) && (0..nn).contains(&c) {
+            visit(r as usize, c as usize, z as f32);
+        }
+        t = t_exit;
+        if tr < tc {
+            r += sr;
+            tr += dtr;
+        } else {
+            c += sc;
+            tc += dtc;
+        }
     }
 }
 
@@ -588,16 +1182,31 @@ struct Layer<'a> {
     height: Option<f32>,
 }
 
+/// The update rule of one layer (module doc).
+#[derive(Debug, Clone, Copy)]
+struct Rule {
+    /// The variance floor's error correlation.
+    rho: f32,
+    /// Process noise, unit²/s.
+    q: f32,
+    /// Innovation gate², in variances of the map's estimate.
+    gate2: f32,
+}
+
 /// One layer of the map's state.
 struct State<'a> {
     /// Map cells per side.
     n: usize,
-    /// The variance floor's error correlation.
-    rho: f32,
+    /// How this layer fuses.
+    rule: Rule,
     /// The ring buffers' origin (see [`FusedMap`]).
     origin: [usize; 2],
     mean: &'a mut [f32],
     var: &'a mut [f32],
+    /// Per cell (storage order): seconds since its last update.
+    grow_s: &'a [f32],
+    /// Per cell (storage order): held by a recent measurement.
+    held: &'a [u8],
     /// Per map cell: did any feature fuse (shared by the layers).
     updated: &'a mut [bool],
     /// Buffer for one map row's gathered `(mean, stddev)` pairs.
@@ -610,33 +1219,37 @@ struct Placement<'a> {
     source: &'a [u32],
     spans: &'a [(usize, usize)],
     z_offset: &'a [f32],
+    measured: &'a [u8],
+    height_var: &'a [f32],
 }
 
 /// Per map row: gathers `layer` under the cells of the row's span and runs
-/// the Kalman update there.
-fn update_layer(state: State, layer: &Layer, placement: &Placement) {
-    crate::simd::with_avx512f(UpdateLayer(state, layer, placement));
+/// the update there. Returns the cells re-initialised.
+fn update_layer(state: State, layer: &Layer, placement: &Placement) -> usize {
+    crate::simd::with_avx512f(UpdateLayer(state, layer, placement))
 }
 
 /// [`update_layer_portable`] as a [`crate::simd::Kernel`].
 struct UpdateLayer<'a, 's>(State<'s>, &'a Layer<'a>, &'a Placement<'a>);
 
 impl crate::simd::Kernel for UpdateLayer<'_, '_> {
-    type Output = ();
+    type Output = usize;
     #[inline(always)]
-    fn run(self) {
-        update_layer_portable(self.0, self.1, self.2);
+    fn run(self) -> usize {
+        update_layer_portable(self.0, self.1, self.2)
     }
 }
 
 #[inline(always)]
-fn update_layer_portable(state: State, layer: &Layer, placement: &Placement) {
+fn update_layer_portable(state: State, layer: &Layer, placement: &Placement) -> usize {
     let State {
         n,
-        rho,
+        rule,
         origin: [o_r, o_c],
         mean,
         var,
+        grow_s,
+        held,
         updated,
         row,
     } = state;
@@ -644,7 +1257,10 @@ fn update_layer_portable(state: State, layer: &Layer, placement: &Placement) {
         source,
         spans,
         z_offset,
+        measured,
+        height_var,
     } = *placement;
+    let mut reinitialised = 0;
     for (r, &(c0, c1)) in spans.iter().enumerate() {
         if c0 >= c1 {
             continue;
@@ -666,15 +1282,23 @@ fn update_layer_portable(state: State, layer: &Layer, placement: &Placement) {
                 continue;
             }
             let cells = start + (lo + o_c) % n..start + (lo + o_c) % n + (hi - lo);
-            kalman_row(
-                &mut mean[cells.clone()],
-                &mut var[cells.clone()],
+            let in_map = r * n + lo..r * n + hi;
+            reinitialised += kalman_row(
+                Row {
+                    mean: &mut mean[cells.clone()],
+                    var: &mut var[cells.clone()],
+                    grow_s: &grow_s[cells.clone()],
+                    held: &held[cells.clone()],
+                    updated: &mut updated[cells],
+                },
                 &zv[lo - c0..hi - c0],
-                &mut updated[cells],
-                rho,
+                &measured[in_map.clone()],
+                layer.height.map(|_| &height_var[in_map]),
+                rule,
             );
         }
     }
+    reinitialised
 }
 
 /// How many map rows ahead [`prefetch`] asks for the prediction cells.
@@ -731,33 +1355,70 @@ fn gather_row(
     }
 }
 
-/// The Kalman update of one row segment, branch-free so that it vectorises:
-/// cells with a finite measurement `(z, σ)` are fused, others keep their
-/// state.
+/// One row segment of a layer's state (storage order).
+struct Row<'a> {
+    mean: &'a mut [f32],
+    var: &'a mut [f32],
+    grow_s: &'a [f32],
+    held: &'a [u8],
+    updated: &'a mut [bool],
+}
+
+/// The update of one row segment (module doc), branch-free so that it
+/// vectorises: cells with a finite prediction `(z, σ)` are fused, the
+/// others keep their state. `measured[i]`: points in the cell this scan;
+/// `height_var`: the pose's extra height variance (height layers only).
+/// Returns the cells re-initialised.
 #[inline(always)]
-fn kalman_row(mean: &mut [f32], var: &mut [f32], zv: &[[f32; 2]], updated: &mut [bool], rho: f32) {
+fn kalman_row(
+    row: Row,
+    zv: &[[f32; 2]],
+    measured: &[u8],
+    height_var: Option<&[f32]>,
+    rule: Rule,
+) -> usize {
+    let Row {
+        mean,
+        var,
+        grow_s,
+        held,
+        updated,
+    } = row;
     let n = mean.len();
-    let (var, zv, updated) = (&mut var[..n], &zv[..n], &mut updated[..n]);
+    let (var, grow_s, held, updated) = (&mut var[..n], &grow_s[..n], &held[..n], &mut updated[..n]);
+    let (zv, measured) = (&zv[..n], &measured[..n]);
+    let no_extra = [0.0f32; 0];
+    let extra = height_var.unwrap_or(&no_extra);
+    let has_extra = height_var.is_some() && extra.len() >= n;
+    let Rule { rho, q, gate2 } = rule;
+    let mut reinit = 0usize;
     for i in 0..n {
         let [z, s] = zv[i];
-        let v = (s * s).max(1e-12);
-        let (m_hat, v_hat) = (mean[i], var[i]);
+        let add = if has_extra { extra[i] } else { 0.0 };
+        let v = (s * s + add).max(1e-12);
+        let (m_hat, v_old) = (mean[i], var[i]);
+        // 1. prediction step (an unobserved +inf stays +inf)
+        let v_hat = v_old + q * grow_s[i];
         let valid = z.is_finite() & v.is_finite() & s.is_finite();
         let seen = v_hat.is_finite();
-        // one division: gain = v̂ / (v̂ + v), v̂' = v̂ v / (v̂ + v) = gain v,
-        // not below the correlation floor rho v, and capped by both
-        // variances so neither rounding nor the floor can make it grow
+        let obs = measured[i] != 0;
+        // 3. a recent measurement is not overridden by an inferred value
+        let skip = !obs & (held[i] != 0) & seen;
+        let d = z - m_hat;
+        let jump = seen & (d * d > gate2 * v_hat);
         let gain = v_hat / (v_hat + v);
-        let new_mean = if seen { m_hat + gain * (z - m_hat) } else { z };
-        let new_var = if seen {
-            (gain * v).max(rho * v).min(v).min(v_hat)
-        } else {
-            v
-        };
-        mean[i] = if valid { new_mean } else { m_hat };
-        var[i] = if valid { new_var } else { v_hat };
-        updated[i] |= valid;
+        let floor = if obs { rho * v } else { v };
+        let fused_var = (gain * v).max(floor).min(v).min(v_hat);
+        let take = !seen | jump;
+        let new_mean = if take { z } else { m_hat + gain * d };
+        let new_var = if take { v } else { fused_var };
+        let apply = valid & !skip;
+        mean[i] = if apply { new_mean } else { m_hat };
+        var[i] = if apply { new_var } else { v_hat };
+        updated[i] |= apply;
+        reinit += usize::from(apply & jump);
     }
+    reinit
 }
 
 #[cfg(test)]

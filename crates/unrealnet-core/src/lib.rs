@@ -51,6 +51,7 @@ pub mod io;
 pub mod map_file;
 pub mod pillar;
 pub mod pointnet;
+pub mod pose_covariance;
 pub mod profile;
 pub mod render;
 pub mod robot_id;
