@@ -4,7 +4,9 @@
 //!   at 0.1 m (where the vehicle-mounted sensor sees the ground) and on the
 //!   paper's 7 m grid at 5 cm, on one thread and split over two;
 //! * probabilistic and deterministic traversability over 140 x 140 x 7 cells;
-//! * one Kalman update of the whole 140 x 140 x 7 fused map;
+//! * one Kalman update of the whole 140 x 140 x 7 fused map, and one scan
+//!   of the service's default 200 x 200 fused map with visibility clearing
+//!   (2.5-D ray casting) of the real Ouster frame's 107k returns;
 //! * the ROS 2 messages of a fused map at the service's default 200 x 200
 //!   cells (`[ros2]`, published up to `max_rate_hz` per robot): the
 //!   OccupancyGrid and the 15-layer GridMap (transposes and CDR).
@@ -15,7 +17,7 @@ use std::hint::black_box;
 use std::path::Path;
 use unrealnet::core::feature_map::{FEATURE_COUNT, FeatureMap};
 use unrealnet::core::features::{MappingParams, compute_features, compute_features_threaded};
-use unrealnet::core::fusion::{FusedMap, ScanUpdate};
+use unrealnet::core::fusion::{FusedMap, Rays, ScanUpdate};
 use unrealnet::core::grid::GridSpec;
 use unrealnet::core::profile::RobotProfile;
 use unrealnet::core::traversability::{deterministic, nav2_costs, probabilistic};
@@ -124,6 +126,43 @@ fn fusion(c: &mut Criterion) {
                 .expect("fuse")
         })
     });
+    // The service's default fused map (200 x 200 cells of 5 cm) and a scan
+    // of the real Ouster frame: the network's 140 x 140 prediction plus
+    // visibility clearing along its 107k returns (the sensor 1.7 m above the
+    // street, as on the car; the dense map's elevations lie above the street,
+    // so rays clear cells every update, the expensive case).
+    let cloud = ouster_frame();
+    let mut big = FusedMap::new(GridSpec {
+        cells_per_side: 200,
+        ..GridSpec::default()
+    })
+    .expect("map");
+    let mut k = 0u64;
+    let mut cleared = 0usize;
+    let mut traced = 0usize;
+    c.bench_function("fusion_200x200x7_raycast_ouster_107k", |b| {
+        b.iter(|| {
+            k += 1;
+            let yaw = (k % 100) as f64 * 0.01;
+            let pose = Isometry3::from_parts(
+                Translation3::new((k % 7) as f64 * 0.05, 0.0, 1.7),
+                UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+            );
+            let stats = big
+                .fuse(&ScanUpdate {
+                    rays: Some(Rays {
+                        world_from_sensor: pose,
+                        points_sensor_m: black_box(&cloud.xyz),
+                    }),
+                    sensor_xy_m: Some([pose.translation.x, pose.translation.y]),
+                    ..ScanUpdate::new(black_box(&pred), pose, k * 100_000_000)
+                })
+                .expect("fuse");
+            cleared = stats.cells_cleared;
+            traced = stats.rays_traced;
+        })
+    });
+    println!("  (last update: {traced} rays traced, {cleared} cells cleared)");
 }
 
 fn ros2_messages(c: &mut Criterion) {
