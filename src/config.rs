@@ -35,7 +35,7 @@ pub const ENV_VARS: &[&str] = &[
 ];
 
 mod ros2;
-pub use ros2::{MountConfig, RobotConfig, RobotSetup, Ros2Config, check_frame_id};
+pub use ros2::{MountConfig, RobotConfig, RobotSetup, Ros2Config, SelfBox, check_frame_id};
 
 use crate::core::fusion;
 use crate::core::grid::GridSpec;

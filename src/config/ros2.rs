@@ -19,6 +19,10 @@ pub const MAX_ROBOT_SECTIONS: usize = 4096;
 pub const MAX_FRAME_ID_LEN: usize = 256;
 /// Largest accepted mount offset, metres (a sensor on the robot, not a typo).
 pub const MAX_MOUNT_OFFSET_M: f64 = 10.0;
+/// Most boxes in one robot's `self_filter`.
+pub const MAX_SELF_FILTER_BOXES: usize = 16;
+/// Largest coordinate of a `self_filter` box, metres from the base origin.
+pub const MAX_SELF_FILTER_COORD_M: f64 = 100.0;
 
 /// `[ros2]`: every robot's fused map published as ROS 2 topics over Zenoh.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -242,6 +246,58 @@ impl MountConfig {
     }
 }
 
+/// One box of a robot's self filter: an axis-aligned box in the robot's
+/// **base frame** (x forward, y left, z up; metres), e.g. the volume its own
+/// legs or body sweep. Points of a cloud that fall inside it (after the
+/// sensor's mount, `base_from_sensor`) are dropped before the model.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SelfBox {
+    /// The corner with the smallest coordinates, `[x, y, z]`, m.
+    pub min_m: [f64; 3],
+    /// The corner with the largest coordinates, `[x, y, z]`, m; above
+    /// `min_m` on every axis.
+    pub max_m: [f64; 3],
+}
+
+impl SelfBox {
+    /// Checks the box named `field` (e.g. `robots.spot-1.self_filter[0]`):
+    /// finite corners within ±[`MAX_SELF_FILTER_COORD_M`] m, `min_m` below
+    /// `max_m` on every axis.
+    pub fn validate(&self, field: &str) -> Result<()> {
+        for (name, c) in [("min_m", self.min_m), ("max_m", self.max_m)] {
+            if !c
+                .iter()
+                .all(|v| v.is_finite() && v.abs() <= MAX_SELF_FILTER_COORD_M)
+            {
+                return Err(Error::invalid(
+                    format!("{field}.{name}"),
+                    format!(
+                        "needs finite values within ±{MAX_SELF_FILTER_COORD_M} m of the base origin, got {c:?}"
+                    ),
+                ));
+            }
+        }
+        for (k, axis) in ["x", "y", "z"].into_iter().enumerate() {
+            if self.min_m[k] >= self.max_m[k] {
+                return Err(Error::invalid(
+                    format!("{field}.max_m"),
+                    format!(
+                        "must exceed min_m on every axis: on {axis} max {} <= min {}",
+                        self.max_m[k], self.min_m[k]
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether `p` (base frame, m) lies inside the box (bounds included).
+    pub fn contains(&self, p: [f64; 3]) -> bool {
+        (0..3).all(|k| self.min_m[k] <= p[k] && p[k] <= self.max_m[k])
+    }
+}
+
 /// One robot's setup (`[robot_defaults]` or `[robots.NAME]`); every field
 /// optional, a robot's own section overriding the defaults field by field.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -258,6 +314,13 @@ pub struct RobotConfig {
     /// The sensor's mount.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub base_from_sensor: Option<MountConfig>,
+    /// Boxes in the base frame whose points are dropped before the model
+    /// (the robot's own body and legs), at most
+    /// [`MAX_SELF_FILTER_BOXES`]. Unset: none (the default); a robot's own
+    /// list replaces the defaults' list whole (`self_filter = []` turns a
+    /// default filter off for that robot).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub self_filter: Option<Vec<SelfBox>>,
 }
 
 /// A robot's setup with the defaults applied and the mount checked.
@@ -269,6 +332,8 @@ pub struct RobotSetup {
     pub sensor_frame: Option<String>,
     /// Configured mount.
     pub base_from_sensor: Option<Isometry3<f64>>,
+    /// Self-filter boxes, base frame (empty: no filter).
+    pub self_filter: Vec<SelfBox>,
 }
 
 impl RobotConfig {
@@ -282,6 +347,20 @@ impl RobotConfig {
         }
         if let Some(m) = &self.base_from_sensor {
             m.isometry(&format!("{field}.base_from_sensor"))?;
+        }
+        if let Some(boxes) = &self.self_filter {
+            if boxes.len() > MAX_SELF_FILTER_BOXES {
+                return Err(Error::invalid(
+                    format!("{field}.self_filter"),
+                    format!(
+                        "has {} boxes, at most {MAX_SELF_FILTER_BOXES}",
+                        boxes.len()
+                    ),
+                ));
+            }
+            for (i, b) in boxes.iter().enumerate() {
+                b.validate(&format!("{field}.self_filter[{i}]"))?;
+            }
         }
         Ok(())
     }
@@ -324,6 +403,11 @@ pub fn robot_setup(
         base_frame: pick(|r| r.base_frame.as_ref()),
         sensor_frame: pick(|r| r.sensor_frame.as_ref()),
         base_from_sensor: mount.and_then(|m| m.isometry("base_from_sensor").ok()),
+        self_filter: own
+            .and_then(|r| r.self_filter.as_ref())
+            .or(defaults.self_filter.as_ref())
+            .cloned()
+            .unwrap_or_default(),
     }
 }
 
@@ -387,5 +471,96 @@ mod tests {
         };
         let e = both.isometry("robots.a.base_from_sensor").unwrap_err();
         assert!(e.to_string().contains("not both"), "{e}");
+    }
+
+    #[test]
+    fn self_filter_boxes_are_checked_and_a_robots_list_replaces_the_defaults() {
+        let text = r#"
+            [robot_defaults]
+            self_filter = [ { min_m = [-0.5, -0.3, -0.7], max_m = [0.5, 0.3, 0.2] } ]
+            [robots.spot-1]
+            self_filter = []
+            [robots.spot-2]
+            base_frame = "base_link"
+        "#;
+        #[derive(Deserialize)]
+        struct Robots {
+            robot_defaults: RobotConfig,
+            robots: BTreeMap<String, RobotConfig>,
+        }
+        let r: Robots = toml::from_str(text).unwrap();
+        validate_robots(&r.robot_defaults, &r.robots).unwrap();
+        let body = SelfBox {
+            min_m: [-0.5, -0.3, -0.7],
+            max_m: [0.5, 0.3, 0.2],
+        };
+        assert_eq!(
+            robot_setup(&r.robot_defaults, &r.robots, "spot-2").self_filter,
+            vec![body]
+        );
+        assert_eq!(
+            robot_setup(&r.robot_defaults, &r.robots, "spot-1").self_filter,
+            vec![],
+            "an empty list of its own turns the default off"
+        );
+        assert!(robot_setup(&RobotConfig::default(), &BTreeMap::new(), "x")
+            .self_filter
+            .is_empty());
+        assert!(body.contains([0.5, 0.0, 0.0]) && !body.contains([0.51, 0.0, 0.0]));
+
+        let check = |boxes: Vec<SelfBox>| {
+            let mut robots = BTreeMap::new();
+            robots.insert(
+                "spot-1".to_string(),
+                RobotConfig {
+                    self_filter: Some(boxes),
+                    ..Default::default()
+                },
+            );
+            validate_robots(&RobotConfig::default(), &robots)
+                .unwrap_err()
+                .to_string()
+        };
+        let e = check(vec![
+            body,
+            SelfBox {
+                min_m: [0.0, 0.0, 0.0],
+                max_m: [0.0, 1.0, 1.0],
+            },
+        ]);
+        assert!(
+            e.contains("robots.spot-1.self_filter[1].max_m") && e.contains("on x"),
+            "{e}"
+        );
+        let e = check(vec![SelfBox {
+            min_m: [f64::NAN, 0.0, 0.0],
+            max_m: [1.0, 1.0, 1.0],
+        }]);
+        assert!(e.contains("robots.spot-1.self_filter[0].min_m"), "{e}");
+        let e = check(vec![SelfBox {
+            min_m: [0.0, 0.0, 0.0],
+            max_m: [1.0, 1.0, 101.0],
+        }]);
+        assert!(e.contains("self_filter[0].max_m") && e.contains("100"), "{e}");
+        let e = check(vec![body; MAX_SELF_FILTER_BOXES + 1]);
+        assert!(
+            e.contains("robots.spot-1.self_filter") && e.contains("at most 16"),
+            "{e}"
+        );
+        let defaults = RobotConfig {
+            self_filter: Some(vec![SelfBox {
+                min_m: [1.0, 0.0, 0.0],
+                max_m: [0.0, 1.0, 1.0],
+            }]),
+            ..Default::default()
+        };
+        let e = validate_robots(&defaults, &BTreeMap::new())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("robot_defaults.self_filter[0].max_m"), "{e}");
+        let e = toml::from_str::<RobotConfig>("self_filter = [ { min_m = [0, 0, 0] } ]")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("max_m"), "{e}");
     }
 }

@@ -18,7 +18,9 @@ pub struct ValidatedCloud {
     points: Vec<[f32; 3]>,
     stamp_ns: u64,
     map_from_sensor: Option<Isometry3<f64>>,
-    base_from_sensor: Isometry3<f64>,
+    /// The mount resolved by the front-end (ROS 2: the cloud's frame in
+    /// the robot's base frame); `None`: none resolved (identity for the pose).
+    base_from_sensor: Option<Isometry3<f64>>,
 }
 
 impl ValidatedCloud {
@@ -36,7 +38,7 @@ impl ValidatedCloud {
             points,
             stamp_ns,
             map_from_sensor,
-            base_from_sensor: Isometry3::identity(),
+            base_from_sensor: None,
         })
     }
 
@@ -71,8 +73,15 @@ impl ValidatedCloud {
     /// in the robot's pose messages (ROS odometry is of the base): the scan's
     /// pose is then `map_from_base(stamp) * base_from_sensor`. Identity
     /// unless set with [`ValidatedCloud::with_base_from_sensor`].
-    pub fn base_from_sensor(&self) -> &Isometry3<f64> {
-        &self.base_from_sensor
+    pub fn base_from_sensor(&self) -> Isometry3<f64> {
+        self.base_from_sensor.unwrap_or_else(Isometry3::identity)
+    }
+
+    /// The mount the front-end resolved for this cloud (ROS 2 clouds: from
+    /// the robot's TF tree or the config), `None` when it resolved none
+    /// (unrealnet protobuf clouds, whose pose is the sensor's own).
+    pub fn resolved_base_from_sensor(&self) -> Option<&Isometry3<f64>> {
+        self.base_from_sensor.as_ref()
     }
 
     /// The cloud with its sensor's mount (see [`Self::base_from_sensor`]),
@@ -84,7 +93,7 @@ impl ValidatedCloud {
     ) -> Result<Self> {
         super::check_pose(Some(&base_from_sensor), limits)
             .map_err(|e| Error::invalid("base_from_sensor", e.to_string()))?;
-        self.base_from_sensor = base_from_sensor;
+        self.base_from_sensor = Some(base_from_sensor);
         Ok(self)
     }
 }

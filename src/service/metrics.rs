@@ -81,6 +81,8 @@ pub struct Metrics {
     pub ros_nonfinite_removed: Family<RobotLabel, Counter>,
     /// ROS clouds refused for a frame with no known transform to the base.
     pub ros_unknown_frame: Family<RobotLabel, Counter>,
+    /// Points dropped by a robot's self filter (`self_filter` boxes).
+    pub self_filtered_points: Family<RobotLabel, Counter>,
     /// ROS 2 messages published (OccupancyGrid, GridMap), by topic kind.
     pub ros_published: Family<KindLabel, Counter>,
     /// Fused-map checkpoints written (`state.dir`).
@@ -129,6 +131,7 @@ impl Default for Metrics {
         let requests = Family::<RequestLabel, Counter>::default();
         let ros_nonfinite_removed = Family::<RobotLabel, Counter>::default();
         let ros_unknown_frame = Family::<RobotLabel, Counter>::default();
+        let self_filtered_points = Family::<RobotLabel, Counter>::default();
         let ros_published = Family::<KindLabel, Counter>::default();
         let checkpoints_written = Counter::default();
         let checkpoint_write_failures = Counter::default();
@@ -237,6 +240,11 @@ impl Default for Metrics {
             ros_unknown_frame.clone(),
         );
         registry.register(
+            "self_filtered_points",
+            "Points dropped by a robot's self filter before the model",
+            self_filtered_points.clone(),
+        );
+        registry.register(
             "ros_published",
             "ROS 2 messages published over Zenoh, by kind (occupancy_grid, grid_map)",
             ros_published.clone(),
@@ -251,6 +259,7 @@ impl Default for Metrics {
             requests,
             ros_nonfinite_removed,
             ros_unknown_frame,
+            self_filtered_points,
             ros_published,
             checkpoints_written,
             checkpoint_write_failures,
@@ -279,6 +288,7 @@ impl Metrics {
         self.queue_depth.remove(&label);
         self.ros_nonfinite_removed.remove(&label);
         self.ros_unknown_frame.remove(&label);
+        self.self_filtered_points.remove(&label);
         self.rate_limited.remove(&label);
         self.scans_lost_in_transport.remove(&label);
     }

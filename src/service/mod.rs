@@ -16,6 +16,7 @@ pub mod metrics;
 pub mod query;
 pub mod robot;
 pub mod ros_out;
+pub mod self_filter;
 
 use crate::config::{LimitsConfig, ValidConfig};
 use crate::core::frames::{level_from_sensor, world_from_gravity_aligned};
@@ -690,7 +691,8 @@ impl Service {
                 map_from_base * cloud.base_from_sensor()
             }
         };
-        let prediction = self.predict_at(cloud.points(), Some(&pose))?;
+        let points = self.self_filter(&robot.id, cloud)?;
+        let prediction = self.predict_at(&points, Some(&pose))?;
         let (preprocess_ms, inference_ms) = (prediction.preprocess_ms, prediction.inference_ms);
         let map_from_g = world_from_gravity_aligned(&pose);
         let t = Instant::now();
@@ -702,7 +704,7 @@ impl Service {
                 stamp_ns: cloud.stamp_ns(),
                 rays: Some(Rays {
                     world_from_sensor: pose,
-                    points_sensor_m: cloud.points(),
+                    points_sensor_m: &points,
                 }),
                 pose_covariance: None,
                 sensor_xy_m: Some([pose.translation.x, pose.translation.y]),
@@ -735,6 +737,51 @@ impl Service {
             inference_ms,
             fusion_ms,
         })
+    }
+
+    /// The points of `cloud` outside `robot_id`'s self filter (all of them
+    /// when it has none), counted in `unrealnet_self_filtered_points_total`;
+    /// refused when none are left. The boxes are in the robot's base frame:
+    /// a ROS 2 cloud's resolved mount takes its points there, a protobuf
+    /// cloud's the robot's configured `base_from_sensor` (identity if none;
+    /// see [`self_filter`]).
+    fn self_filter<'a>(
+        &self,
+        robot_id: &str,
+        cloud: &'a ValidatedCloud,
+    ) -> Result<std::borrow::Cow<'a, [[f32; 3]]>> {
+        let setup = self.config.robot_setup(robot_id);
+        if setup.self_filter.is_empty() {
+            return Ok(std::borrow::Cow::Borrowed(cloud.points()));
+        }
+        let base_from_sensor = cloud
+            .resolved_base_from_sensor()
+            .copied()
+            .or(setup.base_from_sensor)
+            .unwrap_or_else(Isometry3::identity);
+        let own = self
+            .config
+            .robots
+            .get(robot_id)
+            .is_some_and(|r| r.self_filter.is_some());
+        let field = if own {
+            format!("robots.{robot_id}.self_filter")
+        } else {
+            "robot_defaults.self_filter".to_string()
+        };
+        let filtered = self_filter::apply(
+            cloud.points(),
+            &setup.self_filter,
+            &base_from_sensor,
+            &field,
+        )?;
+        if filtered.removed > 0 {
+            self.metrics
+                .self_filtered_points
+                .get_or_create(&metrics::robot(robot_id))
+                .inc_by(filtered.removed as u64);
+        }
+        Ok(filtered.points)
     }
 
     /// A robot's fused map.
