@@ -62,6 +62,7 @@ if cargo +nightly fuzz --help >/dev/null 2>&1; then
                 sidecar) python3 -c 'import struct,sys; j=open("tests/fixtures/cloud_sidecar.json","rb").read(); b=open("tests/fixtures/cloud_sidecar.bin","rb").read(); sys.stdout.buffer.write(struct.pack("<H",len(j))+j+b)' > "fuzz/corpus/$t/cloud_sidecar" ;;
                 pointcloud2) cp tests/fixtures/ros/cloud*.cdr tests/fixtures/ros/bad_*.cdr "fuzz/corpus/$t/" ;;
                 odometry|pose_stamped) cp tests/fixtures/ros/odometry*.cdr tests/fixtures/ros/pose_stamped.cdr "fuzz/corpus/$t/" ;;
+                pose_with_covariance_stamped) cp tests/fixtures/ros/pose_with_covariance_stamped*.cdr tests/fixtures/ros/odometry*.cdr "fuzz/corpus/$t/" ;;
                 tf_message) cp tests/fixtures/ros_out/tf_message.cdr "fuzz/corpus/$t/" ;;
             esac
         fi

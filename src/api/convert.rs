@@ -4,6 +4,7 @@ use crate::api::pb;
 use crate::config::LimitsConfig;
 use crate::core::feature_map::{FEATURE_COUNT, Feature, FeatureMap};
 use crate::core::grid::GridSpec;
+use crate::core::pose_covariance::PoseCovariance;
 use crate::core::traversability::Method;
 use crate::error::{Error, Result};
 use crate::model::Prediction;
@@ -49,6 +50,27 @@ pub fn cloud_from_pb(
         .map(|p| pose_from_pb(p, "map_from_sensor"))
         .transpose()?;
     service.validate_flat_cloud(&cloud.xyz_m, cloud.stamp_ns, pose, "cloud.xyz_m")
+}
+
+/// A `RobotCloud` (gRPC IngestCloud, Zenoh `.../cloud`) -> a validated
+/// cloud with its pose and the pose's covariance; errors name
+/// `cloud.xyz_m`, `map_from_sensor` or `map_from_sensor_covariance`.
+pub fn robot_cloud_from_pb(
+    service: &crate::service::Service,
+    msg: &pb::RobotCloud,
+) -> Result<ValidatedCloud> {
+    let covariance = pose_covariance_from_pb(
+        &msg.map_from_sensor_covariance,
+        "map_from_sensor_covariance",
+    )?;
+    cloud_from_pb(service, msg.cloud.as_ref(), msg.map_from_sensor.as_ref())?
+        .with_pose_covariance(covariance, "map_from_sensor_covariance")
+}
+
+/// A pose covariance message field (36 values row-major, ROS order, or
+/// empty: none) -> a checked covariance; errors name `field`.
+pub fn pose_covariance_from_pb(values: &[f64], field: &str) -> Result<Option<PoseCovariance>> {
+    PoseCovariance::from_row_major(values, field)
 }
 
 /// Grid -> message.

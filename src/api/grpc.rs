@@ -207,7 +207,7 @@ impl Unrealnet for GrpcApi {
         let svc = self.service.clone();
         let out = async {
             svc.admit_scan(&r.robot_id, r.sequence)?;
-            let cloud = convert::cloud_from_pb(&svc, r.cloud.as_ref(), r.map_from_sensor.as_ref())
+            let cloud = convert::robot_cloud_from_pb(&svc, &r)
                 .inspect_err(|e| svc.record_rejection(&r.robot_id, e))?;
             let rx = svc.ingest(&r.robot_id, cloud)?;
             let o = rx

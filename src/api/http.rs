@@ -328,6 +328,11 @@ struct CloudBody {
     /// `[x, y, z, qx, qy, qz, qw]`
     #[serde(default)]
     map_from_sensor: Option<[f64; 7]>,
+    /// Its covariance: 36 values, 6 x 6 row-major in ROS order (x, y, z,
+    /// rotation about the map's x, y, z; m², m·rad, rad²); absent or empty:
+    /// none. Only with `map_from_sensor`.
+    #[serde(default)]
+    map_from_sensor_covariance: Vec<f64>,
     #[serde(default)]
     stamp_ns: u64,
 }
@@ -399,7 +404,12 @@ fn parse_cloud(
                 )
             })
             .transpose()?;
-        svc.validate_flat_cloud(&b.xyz_m, b.stamp_ns, pose, "xyz_m")
+        let covariance = crate::core::pose_covariance::PoseCovariance::from_row_major(
+            &b.map_from_sensor_covariance,
+            "map_from_sensor_covariance",
+        )?;
+        svc.validate_flat_cloud(&b.xyz_m, b.stamp_ns, pose, "xyz_m")?
+            .with_pose_covariance(covariance, "map_from_sensor_covariance")
     } else {
         Err(Error::invalid(
             "content-type",

@@ -10,7 +10,7 @@
 //! | `{p}/robots/{robot}/pose` | robot -> service | `unrealnet.v1.RobotPose` |
 //! | `{p}/robots/{robot}/costmap` | service -> all | `unrealnet.v1.TraversabilityResponse`: Nav2 costs of the fused map for `zenoh.publish_profile` after each update |
 //! | `{p}/query/costmap` | queryable | query payload `unrealnet.v1.TraversabilityRequest`, reply `TraversabilityResponse`, or an error reply `{"code", "message"}` (JSON) |
-//! | ROS 2 (rmw_zenoh / zenoh-bridge-ros2dds) | robot -> service | `sensor_msgs/PointCloud2`, `nav_msgs/Odometry`, `geometry_msgs/PoseStamped`, `tf2_msgs/TFMessage` (/tf_static, /tf) in CDR; see [`crate::ros`] and [`crate::api::zenoh_ros`] |
+//! | ROS 2 (rmw_zenoh / zenoh-bridge-ros2dds) | robot -> service | `sensor_msgs/PointCloud2`, `nav_msgs/Odometry`, `geometry_msgs/PoseStamped`, `geometry_msgs/PoseWithCovarianceStamped`, `tf2_msgs/TFMessage` (/tf_static, /tf) in CDR; see [`crate::ros`] and [`crate::api::zenoh_ros`] |
 //! | `{domain}/{robot}/traversability/{occupancy,grid_map}/{dds type}/{RIHS01 hash}`, bare `{robot}/traversability/...` | service -> ROS 2 | `nav_msgs/OccupancyGrid`, `grid_map_msgs/GridMap` after map updates (`[ros2]`); see [`crate::api::zenoh_ros_out`] |
 //!
 //! The robot id is the key's `{robot}` segment; a payload naming another
@@ -152,7 +152,7 @@ fn ingest_cloud(service: &Arc<Service>, key: &str, payload: &[u8]) -> Result<()>
             ));
         }
         service.admit_scan(robot, msg.sequence)?;
-        convert::cloud_from_pb(service, msg.cloud.as_ref(), msg.map_from_sensor.as_ref())
+        convert::robot_cloud_from_pb(service, &msg)
     })();
     match result {
         Ok(cloud) => service.ingest(robot, cloud).map(drop),
@@ -188,10 +188,16 @@ fn ingest_pose(service: &Arc<Service>, key: &str, payload: &[u8]) -> Result<()> 
             .map_from_sensor
             .as_ref()
             .ok_or_else(|| Error::invalid("map_from_sensor", "is missing"))?;
-        Ok((msg.stamp_ns, pose_from_pb(pose, "map_from_sensor")?))
+        let covariance = convert::pose_covariance_from_pb(
+            &msg.map_from_sensor_covariance,
+            "map_from_sensor_covariance",
+        )?;
+        Ok((msg.stamp_ns, pose_from_pb(pose, "map_from_sensor")?, covariance))
     })();
     match result {
-        Ok((stamp, pose)) => service.record_pose(robot, stamp, pose),
+        Ok((stamp, pose, covariance)) => {
+            service.record_pose_with_covariance(robot, stamp, pose, covariance)
+        }
         Err(e) => {
             service.record_rejection(robot, &e);
             Err(e)

@@ -1,7 +1,9 @@
-//! ROS 2 ingestion over Zenoh, without a ROS install: `sensor_msgs/PointCloud2`
-//! and `nav_msgs/Odometry` in CDR, from rmw_zenoh keys (any domain, any type
-//! hash) and from zenoh-bridge-ros2dds keys (bare topic names; the kind comes
-//! from the topic name, [`TopicKinds`]). Decoding is [`crate::ros`].
+//! ROS 2 ingestion over Zenoh, without a ROS install: `sensor_msgs/PointCloud2`,
+//! `nav_msgs/Odometry`, `geometry_msgs/PoseStamped` and
+//! `geometry_msgs/PoseWithCovarianceStamped` in CDR, from rmw_zenoh keys (any
+//! domain, any type hash) and from zenoh-bridge-ros2dds keys (bare topic
+//! names; the kind comes from the topic name, [`TopicKinds`]). Decoding is
+//! [`crate::ros`].
 //!
 //! The robot id is the topic's namespace (`robot1` for `/robot1/points`),
 //! or `zenoh.ros_default_robot` for a topic without one. Odometry is the
@@ -14,9 +16,19 @@
 //! pixels without a return: those points are removed and counted
 //! (`unrealnet_ros_nonfinite_points_removed_total`), every other problem
 //! refuses the message.
+//!
+//! Pose covariances (Odometry's `pose.covariance`, PoseWithCovarianceStamped's)
+//! are read by the ROS conventions ([`odometry::pose_covariance`]: all zero
+//! or a negative first element is none) and travel with the pose: the
+//! clouds that take it get less certain heights. A NaN, infinite or
+//! otherwise invalid covariance refuses the message (counted as a rejected
+//! message of the robot, like any other refusal). Over a bridge key (no type
+//! name) a `pose` topic may carry either PoseStamped or
+//! PoseWithCovarianceStamped ([`odometry::decode_pose_untyped`]).
 
+use crate::core::pose_covariance::PoseCovariance;
 use crate::error::{Error, Result};
-use crate::ros::keys::{TopicKind, TopicKinds, parse_key};
+use crate::ros::keys::{KeyShape, TopicKind, TopicKinds, parse_key};
 use crate::ros::{odometry, pointcloud2, tf};
 use crate::service::Service;
 use std::sync::Arc;
@@ -24,14 +36,9 @@ use std::sync::Arc;
 /// Key expressions subscribed to: rmw_zenoh's typed keys and the bridge's
 /// bare topics for the default topic names.
 pub fn subscriptions() -> Vec<String> {
-    let mut keys: Vec<String> = [
-        TopicKind::Cloud,
-        TopicKind::Odometry,
-        TopicKind::Pose,
-        TopicKind::Transforms,
-    ]
-    .iter()
-    .map(|k| format!("*/**/{}/*", k.dds_type()))
+    let mut keys: Vec<String> = TopicKind::ALL
+        .iter()
+        .map(|k| format!("*/**/{}/*", k.dds_type()))
     .collect();
     for topic in [
         "points",
@@ -39,6 +46,8 @@ pub fn subscriptions() -> Vec<String> {
         "odom",
         "odometry",
         "pose",
+        "pose_with_covariance",
+        "amcl_pose",
         "tf",
         "tf_static",
     ] {
@@ -59,6 +68,30 @@ fn robot_served(pattern: &str, robot: &str) -> bool {
         (Ok(p), Ok(r)) => p.intersects(r),
         _ => false,
     }
+}
+
+/// A pose message of `kind` (`Pose` or `PoseWithCovariance`) as
+/// `(stamp_ns, map_from_base, covariance)`. A bridge key does not say which
+/// of the two types a `pose` topic carries; the payload's length does
+/// ([`odometry::decode_pose_untyped`]).
+fn decode_pose(
+    kind: TopicKind,
+    shape: &KeyShape,
+    payload: &[u8],
+) -> Result<(u64, nalgebra::Isometry3<f64>, Option<PoseCovariance>)> {
+    let p = match (kind, shape) {
+        (TopicKind::Pose, KeyShape::RmwZenoh { .. }) => {
+            let p = odometry::decode_pose_stamped(payload)?;
+            return Ok((p.stamp_ns, p.map_from_body, None));
+        }
+        (TopicKind::Pose, KeyShape::Bridge) => odometry::decode_pose_untyped(payload)?,
+        _ => odometry::decode_pose_with_covariance_stamped(payload)?,
+    };
+    let covariance = odometry::pose_covariance(
+        &p.pose_covariance,
+        "geometry_msgs/msg/PoseWithCovarianceStamped.pose.covariance",
+    )?;
+    Ok((p.stamp_ns, p.map_from_body, covariance))
 }
 
 /// Handles one ROS sample. Returns the robot id it was for, if any.
@@ -100,15 +133,23 @@ pub fn handle(
             service.ingest(&robot, cloud).map(drop)
         }),
         TopicKind::Odometry => odometry::decode_odometry(payload).and_then(|o| {
+            let covariance = odometry::pose_covariance(
+                &o.pose_covariance,
+                "nav_msgs/msg/Odometry.pose.covariance",
+            )?;
             service.record_base_pose(
                 &robot,
                 o.stamp_ns,
                 o.map_from_child,
+                covariance,
                 Some(&o.child_frame_id),
             )
         }),
-        TopicKind::Pose => odometry::decode_pose_stamped(payload)
-            .and_then(|p| service.record_base_pose(&robot, p.stamp_ns, p.map_from_body, None)),
+        TopicKind::Pose | TopicKind::PoseWithCovariance => {
+            decode_pose(kind, &parsed.shape, payload).and_then(|(stamp_ns, pose, covariance)| {
+                service.record_base_pose(&robot, stamp_ns, pose, covariance, None)
+            })
+        }
         TopicKind::Transforms => tf::decode_tf_message(payload)
             .and_then(|transforms| service.record_transforms(&robot, &transforms)),
     };

@@ -128,6 +128,7 @@ async fn put_unrealnet(
         robot_id: robot.to_string(),
         stamp_ns,
         map_from_sensor: Some(pose_to_pb(pose)),
+        ..Default::default()
     };
     session
         .put(
@@ -145,6 +146,7 @@ async fn put_unrealnet(
         }),
         map_from_sensor: Some(pose_to_pb(pose)),
         sequence,
+        ..Default::default()
     };
     session
         .put(

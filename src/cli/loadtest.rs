@@ -571,6 +571,7 @@ impl SimRobot {
                 robot_id: self.id.clone(),
                 stamp_ns,
                 map_from_sensor: Some(pose),
+                ..Default::default()
             };
             self.put(&pose_key, pose_msg.encode_to_vec()).await?;
             sequence += 1;
@@ -621,6 +622,7 @@ pub fn scan_payload(
         }),
         map_from_sensor: Some(pose),
         sequence,
+        ..Default::default()
     };
     let mut bytes = Vec::with_capacity(points.len() + rest.encoded_len());
     bytes.extend_from_slice(points);

@@ -449,7 +449,11 @@ fn admit(svc: &Arc<Service>, c: fused_file::FusedCheckpoint) -> Result<()> {
         // being fused at the origin of a restored map; a robot whose pose
         // is the identity (clouds without any poses) keeps identity
         if pose != nalgebra::Isometry3::identity() {
-            s.poses.push_back((robot.stamp_ns, pose));
+            s.poses.push_back(super::robot::PoseSample {
+                stamp_ns: robot.stamp_ns,
+                map_from_body: pose,
+                covariance: None,
+            });
         }
     }
     r.updates.send_replace(robot.sequence);

@@ -5,19 +5,22 @@
 //! never check the points or the pose again.
 
 use crate::config::LimitsConfig;
+use crate::core::pose_covariance::PoseCovariance;
 use crate::error::{Error, Result};
 use nalgebra::Isometry3;
 
 /// A cloud that passed every check: 1 to `limits.max_points` finite points
 /// in the sensor frame (m; x forward, y left, z up), its stamp (ns), and, if
 /// the message carried one, a `map_from_sensor` pose that
-/// [`super::check_pose`] accepted. Built only by [`ValidatedCloud::new`] and
+/// [`super::check_pose`] accepted, with that pose's covariance if it came
+/// with one. Built only by [`ValidatedCloud::new`] and
 /// [`ValidatedCloud::from_flat`].
 #[derive(Debug, Clone)]
 pub struct ValidatedCloud {
     points: Vec<[f32; 3]>,
     stamp_ns: u64,
     map_from_sensor: Option<Isometry3<f64>>,
+    map_from_sensor_covariance: Option<PoseCovariance>,
     base_from_sensor: Isometry3<f64>,
 }
 
@@ -36,6 +39,7 @@ impl ValidatedCloud {
             points,
             stamp_ns,
             map_from_sensor,
+            map_from_sensor_covariance: None,
             base_from_sensor: Isometry3::identity(),
         })
     }
@@ -65,6 +69,31 @@ impl ValidatedCloud {
     /// The pose the message carried, if any.
     pub fn map_from_sensor(&self) -> Option<&Isometry3<f64>> {
         self.map_from_sensor.as_ref()
+    }
+
+    /// The covariance of [`Self::map_from_sensor`], if the message carried
+    /// one (ROS order, map axes; [`PoseCovariance`]).
+    pub fn map_from_sensor_covariance(&self) -> Option<&PoseCovariance> {
+        self.map_from_sensor_covariance.as_ref()
+    }
+
+    /// The cloud with the covariance of its own pose (`None`: none, the
+    /// cloud as it was). A covariance needs the pose it is of: on a cloud
+    /// without `map_from_sensor` it is refused, naming `field`.
+    pub fn with_pose_covariance(
+        mut self,
+        covariance: Option<PoseCovariance>,
+        field: &str,
+    ) -> Result<Self> {
+        if covariance.is_some() && self.map_from_sensor.is_none() {
+            return Err(Error::invalid(
+                field,
+                "is given without map_from_sensor: a covariance is of the pose the message carries; \
+                 send the pose with it, or give the covariance with the robot's pose messages",
+            ));
+        }
+        self.map_from_sensor_covariance = covariance;
+        Ok(self)
     }
 
     /// The sensor's mount on the robot, for clouds whose pose is looked up

@@ -21,13 +21,14 @@ use crate::config::{LimitsConfig, ValidConfig};
 use crate::core::frames::{level_from_sensor, world_from_gravity_aligned};
 use crate::core::fusion::{FusedMap, Rays, ScanUpdate};
 use crate::core::grid::GridSpec;
+use crate::core::pose_covariance::PoseCovariance;
 use crate::error::{Error, Result};
 use crate::model::{Model, Prediction};
 use cloud::ValidatedCloud;
 use metrics::Metrics;
 use nalgebra::Isometry3;
 use query::{Source, TravQuery, TravResult};
-use robot::{FusedSnapshot, IngestOutcome, Job, Latest, Robot};
+use robot::{FusedSnapshot, IngestOutcome, Job, Latest, PoseSample, Robot};
 use std::collections::BTreeMap;
 use std::sync::{Arc, RwLock};
 use std::time::Instant;
@@ -493,27 +494,47 @@ impl Service {
         self.count_lost(robot_id, lost);
     }
 
-    /// Records a robot's pose message.
+    /// Records a robot's pose message (no covariance).
     pub fn record_pose(
         self: &Arc<Self>,
         robot_id: &str,
         stamp_ns: u64,
         map_from_sensor: Isometry3<f64>,
     ) -> Result<()> {
+        self.record_pose_with_covariance(robot_id, stamp_ns, map_from_sensor, None)
+    }
+
+    /// Records a robot's pose message with the pose's covariance, if it
+    /// carried one (checked at the boundary; clouds that take this pose take
+    /// it too, see [`Robot::pose_at`]).
+    pub fn record_pose_with_covariance(
+        self: &Arc<Self>,
+        robot_id: &str,
+        stamp_ns: u64,
+        map_from_sensor: Isometry3<f64>,
+        covariance: Option<PoseCovariance>,
+    ) -> Result<()> {
         check_pose(Some(&map_from_sensor), &self.config.limits)?;
-        self.robot_or_create(robot_id)?
-            .record_pose(stamp_ns, map_from_sensor)
+        self.robot_or_create(robot_id)?.record_pose(PoseSample {
+            stamp_ns,
+            map_from_body: map_from_sensor,
+            covariance,
+        })
     }
 
     /// Records a ROS odometry (or pose) message of the robot's base:
-    /// `map_from_base` at `stamp_ns`; `base_frame` (the odometry's
-    /// `child_frame_id`; `None` for a PoseStamped) becomes the frame that
-    /// clouds' transforms are looked up from.
+    /// `map_from_base` at `stamp_ns`, with its covariance if it carried one
+    /// (read by the ROS conventions at the boundary,
+    /// [`crate::ros::odometry::pose_covariance`]); `base_frame` (the
+    /// odometry's `child_frame_id`; `None` for a PoseStamped or
+    /// PoseWithCovarianceStamped) becomes the frame that clouds' transforms
+    /// are looked up from.
     pub fn record_base_pose(
         self: &Arc<Self>,
         robot_id: &str,
         stamp_ns: u64,
         map_from_base: Isometry3<f64>,
+        covariance: Option<PoseCovariance>,
         base_frame: Option<&str>,
     ) -> Result<()> {
         check_pose(Some(&map_from_base), &self.config.limits)?;
@@ -527,7 +548,11 @@ impl Service {
                 frames.base_frame = Some(frame.to_string());
             }
         }
-        robot.record_pose(stamp_ns, map_from_base)
+        robot.record_pose(PoseSample {
+            stamp_ns,
+            map_from_body: map_from_base,
+            covariance,
+        })
     }
 
     /// Records the transforms of a robot's `tf2_msgs/msg/TFMessage` (from
@@ -675,19 +700,32 @@ impl Service {
     /// Predict, then fuse. The robot's lock is taken once, for the fusion
     /// and its bookkeeping (and once more before inference only when the
     /// cloud came without a pose and one is looked up in the history).
+    ///
+    /// Pose uncertainty: the covariance of the pose the cloud came with, or
+    /// of the pose messages it was matched to, goes to the fusion with the
+    /// position of the pose it is of (`ScanUpdate::sensor_xy_m`). A ROS
+    /// odometry covariance is of the base, while the cloud's pose is
+    /// `map_from_base * base_from_sensor`; to first order the sensor's pose
+    /// has the base's rotation error (about the map's fixed axes) and a
+    /// position error of the base's plus the rotation error times the lever
+    /// arm, so a cell's height error from the sensor's covariance at its
+    /// offset from the sensor equals the base's covariance at its offset
+    /// from the base (`δz = δt_z + (δθ × r)_z`, `r` from the base, the
+    /// lever arm included). The base covariance is therefore passed as is,
+    /// with the base's position.
     fn process_inner(&self, robot: &Robot, job: Job) -> Result<IngestOutcome> {
         let t_all = Instant::now();
         let cloud = &job.cloud;
-        let pose = match cloud.map_from_sensor() {
-            Some(p) => *p,
+        let (pose, pose_covariance, covariance_origin) = match cloud.map_from_sensor() {
+            Some(p) => (*p, cloud.map_from_sensor_covariance().copied(), *p),
             None => {
-                let map_from_base = Robot::pose_at(
+                let (map_from_base, covariance) = Robot::pose_at(
                     &*robot.lock()?,
                     &robot.id,
                     cloud.stamp_ns(),
                     self.config.fusion.max_pose_age_ms,
                 )?;
-                map_from_base * cloud.base_from_sensor()
+                (map_from_base * cloud.base_from_sensor(), covariance, map_from_base)
             }
         };
         let prediction = self.predict_at(cloud.points(), Some(&pose))?;
@@ -704,8 +742,11 @@ impl Service {
                     world_from_sensor: pose,
                     points_sensor_m: cloud.points(),
                 }),
-                pose_covariance: None,
-                sensor_xy_m: Some([pose.translation.x, pose.translation.y]),
+                pose_covariance,
+                sensor_xy_m: Some([
+                    covariance_origin.translation.x,
+                    covariance_origin.translation.y,
+                ]),
             })?;
             s.sequence += 1;
             s.scans_fused += 1;

@@ -3,6 +3,7 @@
 
 use crate::core::feature_map::FeatureMap;
 use crate::core::fusion::FusedMap;
+use crate::core::pose_covariance::PoseCovariance;
 use crate::error::{Error, Result};
 use crate::model::Prediction;
 use nalgebra::Isometry3;
@@ -54,8 +55,8 @@ pub struct RobotState {
     pub fused: FusedMap,
     /// The latest prediction.
     pub latest: Option<Latest>,
-    /// Recent `(stamp_ns, map_from_sensor)`, oldest first.
-    pub poses: VecDeque<(u64, Isometry3<f64>)>,
+    /// Recent pose messages, oldest first.
+    pub poses: VecDeque<PoseSample>,
     /// Latest sensor pose used.
     pub map_from_sensor: Isometry3<f64>,
     /// Stamp of the latest fused scan.
@@ -74,6 +75,21 @@ pub struct RobotState {
     pub last_error: String,
     /// Wall time of the latest scan's pipeline (predict + fuse), ms.
     pub last_pipeline_ms: f64,
+}
+
+/// One pose message of a robot, kept for clouds that come without a pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseSample {
+    /// The pose's stamp, ns (the robot's clock).
+    pub stamp_ns: u64,
+    /// The pose, `p_map = map_from_body * p_body`, m: of the sensor
+    /// (`RobotPose.map_from_sensor`), or of the robot's base (ROS odometry,
+    /// PoseStamped, PoseWithCovarianceStamped), which the cloud's
+    /// `base_from_sensor` then follows.
+    pub map_from_body: Isometry3<f64>,
+    /// Its uncertainty, if the message carried one (of this pose, position
+    /// in the map frame, rotation about the map's axes).
+    pub covariance: Option<PoseCovariance>,
 }
 
 /// A robot known to the service.
@@ -284,14 +300,14 @@ impl Robot {
         self.slot.lock().map_or(0, |s| usize::from(s.is_some()))
     }
 
-    /// Records a pose message.
-    pub fn record_pose(&self, stamp_ns: u64, map_from_sensor: Isometry3<f64>) -> Result<()> {
+    /// Records a pose message (see [`PoseSample`]).
+    pub fn record_pose(&self, pose: PoseSample) -> Result<()> {
         self.touch();
         let mut s = self.lock()?;
         if s.poses.len() == POSE_HISTORY {
             s.poses.pop_front();
         }
-        s.poses.push_back((stamp_ns, map_from_sensor));
+        s.poses.push_back(pose);
         Ok(())
     }
 
@@ -299,16 +315,24 @@ impl Robot {
     /// recorded poses around it (translation linearly, rotation by slerp),
     /// or the nearest one when the stamp lies outside them; refused when the
     /// nearest recorded pose is more than `max_age_ms` away. Identity for a
-    /// robot that never sent a pose.
+    /// robot that never sent a pose. With it its covariance: the nearest
+    /// pose's, or between two poses the larger of their variances
+    /// ([`PoseCovariance::conservative_max`]; where only one of the two has
+    /// a covariance, that one); `None` where none had one.
     pub fn pose_at(
         state: &RobotState,
         robot: &str,
         stamp_ns: u64,
         max_age_ms: f64,
-    ) -> Result<Isometry3<f64>> {
-        let Some(&(t, pose)) = state.poses.iter().min_by_key(|(t, _)| t.abs_diff(stamp_ns)) else {
-            return Ok(Isometry3::identity());
+    ) -> Result<(Isometry3<f64>, Option<PoseCovariance>)> {
+        let Some(nearest) = state
+            .poses
+            .iter()
+            .min_by_key(|p| p.stamp_ns.abs_diff(stamp_ns))
+        else {
+            return Ok((Isometry3::identity(), None));
         };
+        let t = nearest.stamp_ns;
         let age_ms = t.abs_diff(stamp_ns) as f64 * 1e-6;
         if age_ms > max_age_ms {
             return Err(Error::invalid(
@@ -321,19 +345,23 @@ impl Robot {
         let before = state
             .poses
             .iter()
-            .filter(|(t, _)| *t <= stamp_ns)
-            .max_by_key(|(t, _)| *t);
+            .filter(|p| p.stamp_ns <= stamp_ns)
+            .max_by_key(|p| p.stamp_ns);
         let after = state
             .poses
             .iter()
-            .filter(|(t, _)| *t >= stamp_ns)
-            .min_by_key(|(t, _)| *t);
+            .filter(|p| p.stamp_ns >= stamp_ns)
+            .min_by_key(|p| p.stamp_ns);
         Ok(match (before, after) {
-            (Some(&(t0, p0)), Some(&(t1, p1))) if t1 > t0 => {
-                let s = (stamp_ns - t0) as f64 / (t1 - t0) as f64;
-                interpolate(&p0, &p1, s)
+            (Some(a), Some(b)) if b.stamp_ns > a.stamp_ns => {
+                let s = (stamp_ns - a.stamp_ns) as f64 / (b.stamp_ns - a.stamp_ns) as f64;
+                let covariance = match (a.covariance, b.covariance) {
+                    (Some(ca), Some(cb)) => Some(ca.conservative_max(&cb)),
+                    (one, other) => one.or(other),
+                };
+                (interpolate(&a.map_from_body, &b.map_from_body, s), covariance)
             }
-            _ => pose,
+            _ => (nearest.map_from_body, nearest.covariance),
         })
     }
 
@@ -374,5 +402,39 @@ mod tests {
         assert!((yaw - 0.25).abs() < 1e-12, "{yaw}");
         let start = interpolate(&a, &b, 0.0);
         assert!(start.translation == a.translation && start.rotation.angle_to(&a.rotation) < 1e-12);
+    }
+
+    #[test]
+    fn pose_at_carries_the_covariance_conservatively() {
+        let robot = Robot::new(
+            "r",
+            FusedMap::new(crate::core::grid::GridSpec::new(1.0, 0.5).unwrap()).unwrap(),
+            super::super::intake::Intake::new(10.0),
+        );
+        let at = |x: f64| Isometry3::translation(x, 0.0, 0.0);
+        let c1 = PoseCovariance::diagonal([0.01, 0.02, 0.03], [0.001, 0.004, 0.01]).unwrap();
+        let c2 = PoseCovariance::diagonal([0.04, 0.01, 0.01], [0.002, 0.001, 0.02]).unwrap();
+        for (t, x, c) in [(100, 0.0, Some(c1)), (200, 1.0, Some(c2)), (300, 2.0, None)] {
+            robot
+                .record_pose(PoseSample {
+                    stamp_ns: t,
+                    map_from_body: at(x),
+                    covariance: c,
+                })
+                .unwrap();
+        }
+        let s = robot.lock().unwrap();
+        let get = |t| Robot::pose_at(&s, "r", t, 1e3).unwrap();
+        // on a sample, and outside the samples: that sample's
+        assert_eq!(get(100).1, Some(c1));
+        assert_eq!(get(50).1, Some(c1));
+        assert_eq!(get(400), (at(2.0), None));
+        // between two: the larger variance of each, no correlations
+        let (pose, c) = get(150);
+        assert!((pose.translation.x - 0.5).abs() < 1e-12);
+        let want = PoseCovariance::diagonal([0.04, 0.02, 0.03], [0.002, 0.004, 0.02]).unwrap();
+        assert_eq!(c, Some(want));
+        // between one with and one without: the one given
+        assert_eq!(get(250).1, Some(c2));
     }
 }

@@ -74,6 +74,7 @@ fn robot_cloud(robot: &str) -> pb::RobotCloud {
         cloud: Some(cloud(xyz(), 1)),
         map_from_sensor: Some(pose(0.0, 0.0)),
         sequence: 0,
+        ..Default::default()
     }
 }
 

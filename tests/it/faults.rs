@@ -343,6 +343,7 @@ async fn rate_limits_sequence_gaps_and_oversize_payloads_are_counted() {
         cloud: Some(crate::it::service::cloud(ouster_xyz(), seq)),
         map_from_sensor: Some(crate::it::service::pose(0.0, 0.0)),
         sequence: seq,
+        ..Default::default()
     };
     g.ingest_cloud(scan(1)).await.unwrap();
     // a burst past 1 scan/s: refused by name, the robot's map untouched

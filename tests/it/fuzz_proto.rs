@@ -2,7 +2,8 @@
 //! from untrusted bytes (`RobotCloud`, `RobotPose` over Zenoh,
 //! `TraversabilityRequest` over Zenoh and gRPC, `PredictFeaturesRequest`,
 //! `SubscribeCostMapsRequest`), each decoded by prost and, where the
-//! conversion is a pure function, converted (`api::convert`), under
+//! conversion is a pure function, converted (`api::convert`, pose
+//! covariances included), under
 //! `catch_unwind`. The mutator is the core crate's
 //! (`crates/unrealnet-core/tests/fuzz/mutator.rs`); `UNREALNET_FUZZ_CASES`
 //! and `UNREALNET_FUZZ_SEED` as there (default 2000 cases a message).
@@ -27,6 +28,17 @@ fn pose() -> pb::Pose {
         qz: 0.0,
         qw: 1.0,
     }
+}
+
+/// A valid pose covariance, row-major: a diagonal and one correlation.
+fn covariance() -> Vec<f64> {
+    let mut m = vec![0.0; 36];
+    for (k, v) in [0.04, 0.04, 0.0025, 0.0012, 0.0012, 0.03].into_iter().enumerate() {
+        m[k * 7] = v;
+    }
+    m[1] = 0.01;
+    m[6] = 0.01;
+    m
 }
 
 fn cloud() -> pb::PointCloud {
@@ -76,6 +88,15 @@ fn seeds() -> Vec<(&'static str, Vec<Vec<u8>>)> {
                     cloud: Some(cloud()),
                     map_from_sensor: Some(pose()),
                     sequence: 7,
+                    ..Default::default()
+                }
+                .encode_to_vec(),
+                pb::RobotCloud {
+                    robot_id: "robot1".into(),
+                    cloud: Some(cloud()),
+                    map_from_sensor: Some(pose()),
+                    sequence: 8,
+                    map_from_sensor_covariance: covariance(),
                 }
                 .encode_to_vec(),
             ],
@@ -87,6 +108,14 @@ fn seeds() -> Vec<(&'static str, Vec<Vec<u8>>)> {
                     robot_id: "robot1".into(),
                     stamp_ns: 5,
                     map_from_sensor: Some(pose()),
+                    ..Default::default()
+                }
+                .encode_to_vec(),
+                pb::RobotPose {
+                    robot_id: "robot1".into(),
+                    stamp_ns: 6,
+                    map_from_sensor: Some(pose()),
+                    map_from_sensor_covariance: covariance(),
                 }
                 .encode_to_vec(),
             ],
@@ -152,6 +181,7 @@ fn decode(name: &str, data: &[u8], lim: &LimitsConfig) -> bool {
                 if let Some(p) = &m.map_from_sensor {
                     let _ = convert::pose_from_pb(p, "map_from_sensor");
                 }
+                let _ = convert::pose_covariance_from_pb(&m.map_from_sensor_covariance, "c");
             })
             .is_ok(),
         "RobotPose" => pb::RobotPose::decode(data)
@@ -159,6 +189,7 @@ fn decode(name: &str, data: &[u8], lim: &LimitsConfig) -> bool {
                 if let Some(p) = &m.map_from_sensor {
                     let _ = convert::pose_from_pb(p, "map_from_sensor");
                 }
+                let _ = convert::pose_covariance_from_pb(&m.map_from_sensor_covariance, "c");
             })
             .is_ok(),
         "TraversabilityRequest" => pb::TraversabilityRequest::decode(data)

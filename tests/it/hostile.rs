@@ -371,6 +371,7 @@ async fn absurd_poses_are_refused_and_the_map_is_kept() {
             cloud: Some(cloud(xyz.clone(), 10 + i as u64)),
             map_from_sensor: Some(*p),
             sequence: 0,
+            ..Default::default()
         };
         let e = c.ingest_cloud(msg).await.unwrap_err();
         assert_eq!(e.code(), tonic::Code::InvalidArgument, "{e:?}");

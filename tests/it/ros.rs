@@ -170,16 +170,54 @@ fn ros_pose_stamped() {
     check_pose("pose_stamped", &p.map_from_body, &e);
 }
 
+#[test]
+fn ros_pose_with_covariance_stamped_little_and_big_endian() {
+    for name in [
+        "pose_with_covariance_stamped",
+        "pose_with_covariance_stamped_be",
+    ] {
+        let bytes = fixture(name);
+        let e = expected(name);
+        assert_eq!(bytes.len() as u64, e["bytes"].as_u64().unwrap());
+        let p = odometry::decode_pose_with_covariance_stamped(&bytes)
+            .unwrap_or_else(|err| panic!("{name}: {err}"));
+        assert_eq!(p.stamp_ns, e["stamp_ns"].as_u64().unwrap(), "{name}");
+        assert_eq!(p.frame_id, "map");
+        check_pose(name, &p.map_from_body, &e);
+        assert_eq!(p.pose_covariance.to_vec(), f64s(&e["pose_covariance"]));
+        // read by the ROS conventions: a valid covariance, kept as sent
+        let c = odometry::pose_covariance(&p.pose_covariance, "c")
+            .unwrap()
+            .unwrap();
+        assert_eq!(c.as_array(), &p.pose_covariance);
+        // a bridge key does not name the type: told apart by length
+        assert_eq!(odometry::decode_pose_untyped(&bytes).unwrap(), p);
+    }
+    let ps = odometry::decode_pose_untyped(&fixture("pose_stamped")).unwrap();
+    assert_eq!(ps.pose_covariance, [0.0; 36]);
+    assert_eq!(ps.stamp_ns, 42_000_000_007);
+    // the odometry fixture's covariance (0, 0.01, 0.02, ...) is not
+    // symmetric: refused, naming the field
+    let o = odometry::decode_odometry(&fixture("odometry")).unwrap();
+    let e = odometry::pose_covariance(&o.pose_covariance, "Odometry.pose.covariance")
+        .unwrap_err()
+        .to_string();
+    has_all(&e, &["Odometry.pose.covariance", "not symmetric"]);
+}
+
 type Decoder = fn(&[u8]) -> Result<(), unrealnet::Error>;
 
 fn decoders() -> Vec<(&'static str, Decoder)> {
     let cloud: Decoder = |b| pointcloud2::decode(b).map(|_| ());
     let odom: Decoder = |b| odometry::decode_odometry(b).map(|_| ());
     let pose: Decoder = |b| odometry::decode_pose_stamped(b).map(|_| ());
+    let pwcs: Decoder = |b| odometry::decode_pose_with_covariance_stamped(b).map(|_| ());
     let mut out: Vec<(&'static str, Decoder)> = CLOUDS.iter().map(|n| (*n, cloud)).collect();
     out.push(("odometry", odom));
     out.push(("odometry_be", odom));
     out.push(("pose_stamped", pose));
+    out.push(("pose_with_covariance_stamped", pwcs));
+    out.push(("pose_with_covariance_stamped_be", pwcs));
     out
 }
 
@@ -412,6 +450,23 @@ fn ros_keys_bridge() {
     assert_eq!(
         parse_key("robot3/pose", None, &kinds).unwrap().kind,
         Some(TopicKind::Pose)
+    );
+    for topic in ["robot3/amcl_pose", "robot3/pose_with_covariance"] {
+        assert_eq!(
+            parse_key(topic, None, &kinds).unwrap().kind,
+            Some(TopicKind::PoseWithCovariance),
+            "{topic}"
+        );
+    }
+    let got = parse_key(
+        "0/robot3/amcl_pose/geometry_msgs::msg::dds_::PoseWithCovarianceStamped_/RIHS01_26432f9803e43727d3c8f668d1fdb3c630f548af631e2f4e31382371bfea3b6e",
+        None,
+        &kinds,
+    )
+    .unwrap();
+    assert_eq!(
+        (got.robot.as_deref(), got.kind),
+        (Some("robot3"), Some(TopicKind::PoseWithCovariance))
     );
     assert_eq!(
         parse_key("robot3/cmd_vel", None, &kinds).unwrap().kind,

@@ -96,6 +96,7 @@ pub async fn ingest(
         cloud: Some(cloud(xyz, stamp)),
         map_from_sensor: Some(pose(x, 0.0)),
         sequence: 0,
+        ..Default::default()
     })
     .await
     .unwrap()
@@ -230,6 +231,7 @@ async fn two_robots_fuse_independently_and_bad_input_leaves_others_served() {
             cloud: Some(cloud(bad, 4)),
             map_from_sensor: None,
             sequence: 0,
+            ..Default::default()
         })
         .await
         .unwrap_err(),
@@ -562,6 +564,7 @@ async fn zenoh_clouds_in_costmaps_out_queries_answered() {
         cloud: Some(cloud(ouster_xyz(), 11)),
         map_from_sensor: Some(pose(2.0, 1.0)),
         sequence: 0,
+        ..Default::default()
     };
     robot
         .put("unrealnet/robots/zr1/cloud", msg.encode_to_vec())
@@ -715,6 +718,7 @@ async fn rust_client_crate_and_query_subcommand() {
             }),
             map_from_sensor: None,
             sequence: 0,
+            ..Default::default()
         })
         .await
         .unwrap();

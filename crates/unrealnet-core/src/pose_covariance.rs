@@ -88,6 +88,24 @@ impl PoseCovariance {
         Ok(Self { m })
     }
 
+    /// A covariance sent as a flat list (a protobuf `repeated double`, a
+    /// JSON array): empty is none, 36 values are checked as
+    /// [`PoseCovariance::new`], any other length is refused. Errors name
+    /// `field`.
+    pub fn from_row_major(values: &[f64], field: &str) -> Result<Option<Self>> {
+        match <[f64; 36]>::try_from(values) {
+            Ok(m) => Self::new(m, field).map(Some),
+            Err(_) if values.is_empty() => Ok(None),
+            Err(_) => Err(Error::invalid(
+                field,
+                format!(
+                    "has {} values: a pose covariance is 36 (6 x 6 row-major, x, y, z, rot_x, rot_y, rot_z), or none",
+                    values.len()
+                ),
+            )),
+        }
+    }
+
     /// A covariance with only a diagonal: position variances (m²) and
     /// rotation variances (rad²), checked as [`PoseCovariance::new`].
     pub fn diagonal(position_var_m2: [f64; 3], rotation_var_rad2: [f64; 3]) -> Result<Self> {
@@ -191,6 +209,21 @@ mod tests {
             }
         }
         assert!((c.height_variance_m2([x, y]) - want).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_flat_list_is_none_or_36_values() {
+        assert_eq!(PoseCovariance::from_row_major(&[], "cov").unwrap(), None);
+        let mut m = [0.0; 36];
+        m[0] = 0.25;
+        m[35] = 0.01;
+        let c = PoseCovariance::from_row_major(&m, "cov").unwrap().unwrap();
+        assert_eq!(c.as_array(), &m);
+        let e = PoseCovariance::from_row_major(&m[..35], "f.cov").unwrap_err().to_string();
+        assert!(e.contains("f.cov") && e.contains("35 values"), "{e}");
+        m[7] = f64::INFINITY;
+        let e = PoseCovariance::from_row_major(&m, "f.cov").unwrap_err().to_string();
+        assert!(e.contains("f.cov") && e.contains("finite"), "{e}");
     }
 
     #[test]

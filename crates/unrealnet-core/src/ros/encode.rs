@@ -5,8 +5,11 @@
 //! * `nav_msgs/msg/OccupancyGrid` ([`encode_occupancy_grid`]),
 //! * `grid_map_msgs/msg/GridMap`, ROS 2 definition ([`encode_grid_map`]),
 //! * `sensor_msgs/msg/PointCloud2` with float32 x, y, z ([`encode_point_cloud2`]),
-//! * `nav_msgs/msg/Odometry` ([`encode_odometry`]) and
-//!   `geometry_msgs/msg/PoseStamped` ([`encode_pose_stamped`]),
+//! * `nav_msgs/msg/Odometry` ([`encode_odometry`],
+//!   [`encode_odometry_with_covariance`]),
+//!   `geometry_msgs/msg/PoseStamped` ([`encode_pose_stamped`]) and
+//!   `geometry_msgs/msg/PoseWithCovarianceStamped`
+//!   ([`encode_pose_with_covariance_stamped`]),
 //! * `tf2_msgs/msg/TFMessage` ([`encode_tf_message`]).
 //!
 //! Units: metres, radians; stamps are nanoseconds since the epoch and must be
@@ -20,7 +23,7 @@
 //! these write.
 
 use super::cdr_write::CdrWriter;
-use super::odometry::{ODOMETRY_TYPE, POSE_STAMPED_TYPE};
+use super::odometry::{ODOMETRY_TYPE, POSE_STAMPED_TYPE, POSE_WITH_COVARIANCE_STAMPED_TYPE};
 use super::pointcloud2::{self, datatype};
 use super::tf::{TF_MESSAGE_TYPE, TransformStamped};
 use crate::error::Result;
@@ -256,11 +259,24 @@ pub fn encode_odometry(
     child_frame_id: &str,
     parent_from_child: &Isometry3<f64>,
 ) -> Result<Vec<u8>> {
+    encode_odometry_with_covariance(stamp_ns, frame_id, child_frame_id, parent_from_child, &[0.0; 36])
+}
+
+/// [`encode_odometry`] with `pose.covariance` (row-major 6 x 6 over x, y,
+/// z, rotation about x, y, z; m², m·rad, rad²) written as given; twist and
+/// its covariance zero.
+pub fn encode_odometry_with_covariance(
+    stamp_ns: u64,
+    frame_id: &str,
+    child_frame_id: &str,
+    parent_from_child: &Isometry3<f64>,
+    pose_covariance: &[f64; 36],
+) -> Result<Vec<u8>> {
     let mut w = CdrWriter::with_capacity(ODOMETRY_TYPE, 720);
     w.header(stamp_ns, frame_id)?;
     w.string("child_frame_id", child_frame_id)?;
     pose(&mut w, parent_from_child);
-    w.f64_array(&[0.0; 36]); // pose.covariance
+    w.f64_array(pose_covariance);
     w.f64_array(&[0.0; 6]); // twist.twist linear, angular
     w.f64_array(&[0.0; 36]); // twist.covariance
     Ok(w.finish())
@@ -276,6 +292,22 @@ pub fn encode_pose_stamped(
     let mut w = CdrWriter::with_capacity(POSE_STAMPED_TYPE, 96);
     w.header(stamp_ns, frame_id)?;
     pose(&mut w, frame_from_body);
+    Ok(w.finish())
+}
+
+/// Encodes a `geometry_msgs/msg/PoseWithCovarianceStamped`: the pose of a
+/// body in `frame_id` (`frame_from_body`) and its covariance (row-major, as
+/// [`encode_odometry_with_covariance`]), written as given.
+pub fn encode_pose_with_covariance_stamped(
+    stamp_ns: u64,
+    frame_id: &str,
+    frame_from_body: &Isometry3<f64>,
+    pose_covariance: &[f64; 36],
+) -> Result<Vec<u8>> {
+    let mut w = CdrWriter::with_capacity(POSE_WITH_COVARIANCE_STAMPED_TYPE, 384);
+    w.header(stamp_ns, frame_id)?;
+    pose(&mut w, frame_from_body);
+    w.f64_array(pose_covariance);
     Ok(w.finish())
 }
 
@@ -343,6 +375,38 @@ mod tests {
         let s = odometry::decode_pose_stamped(&p).unwrap();
         assert_eq!((s.stamp_ns, s.frame_id.as_str()), (9, "map"));
         assert!((s.map_from_body.translation.vector - iso().translation.vector).norm() < 1e-12);
+        // the bridge's untyped pose topic: a PoseStamped, no covariance
+        let u = odometry::decode_pose_untyped(&p).unwrap();
+        assert_eq!((u.stamp_ns, u.pose_covariance), (9, [0.0; 36]));
+    }
+
+    #[test]
+    fn ros_encode_covariances_round_trip() {
+        let cov: [f64; 36] = std::array::from_fn(|i| i as f64 * 0.5 - 3.0);
+        let p = encode_odometry_with_covariance(7, "odom", "base_link", &iso(), &cov).unwrap();
+        let o = odometry::decode_odometry(&p).unwrap();
+        assert_eq!((o.pose_covariance, o.twist_covariance), (cov, [0.0; 36]));
+        assert_eq!(p.len(), encode_odometry(7, "odom", "base_link", &iso()).unwrap().len());
+        let p = encode_pose_with_covariance_stamped(11, "map", &iso(), &cov).unwrap();
+        let s = odometry::decode_pose_with_covariance_stamped(&p).unwrap();
+        assert_eq!((s.stamp_ns, s.frame_id.as_str()), (11, "map"));
+        assert_eq!(s.pose_covariance, cov);
+        assert!((s.map_from_body.to_homogeneous() - iso().to_homogeneous()).abs().max() < 1e-12);
+        // the same bytes through the untyped (bridge) decoder; a truncation
+        // is an error, except one that ends where a PoseStamped would (it
+        // is one, without covariance)
+        assert_eq!(odometry::decode_pose_untyped(&p).unwrap(), s);
+        let pose_end = p.len() - 36 * 8;
+        for n in 0..p.len() {
+            assert!(odometry::decode_pose_with_covariance_stamped(&p[..n]).is_err(), "{n}");
+            match odometry::decode_pose_untyped(&p[..n]) {
+                Ok(u) => {
+                    assert!((pose_end..pose_end + 8).contains(&n), "{n}");
+                    assert_eq!(u.pose_covariance, [0.0; 36]);
+                }
+                Err(e) => assert!(!(pose_end..pose_end + 8).contains(&n), "{n}: {e}"),
+            }
+        }
     }
 
     #[test]

@@ -33,18 +33,23 @@ pub enum TopicKind {
     Cloud,
     /// `nav_msgs/msg/Odometry`.
     Odometry,
-    /// `geometry_msgs/msg/PoseStamped`.
+    /// `geometry_msgs/msg/PoseStamped` (on a bridge key, whose type is not
+    /// named, also a `PoseWithCovarianceStamped`:
+    /// [`crate::ros::odometry::decode_pose_untyped`]).
     Pose,
+    /// `geometry_msgs/msg/PoseWithCovarianceStamped`.
+    PoseWithCovariance,
     /// `tf2_msgs/msg/TFMessage` (`/tf`, `/tf_static`).
     Transforms,
 }
 
 impl TopicKind {
     /// Every kind.
-    pub const ALL: [TopicKind; 4] = [
+    pub const ALL: [TopicKind; 5] = [
         TopicKind::Cloud,
         TopicKind::Odometry,
         TopicKind::Pose,
+        TopicKind::PoseWithCovariance,
         TopicKind::Transforms,
     ];
 
@@ -54,6 +59,7 @@ impl TopicKind {
             TopicKind::Cloud => "sensor_msgs/msg/PointCloud2",
             TopicKind::Odometry => "nav_msgs/msg/Odometry",
             TopicKind::Pose => "geometry_msgs/msg/PoseStamped",
+            TopicKind::PoseWithCovariance => "geometry_msgs/msg/PoseWithCovarianceStamped",
             TopicKind::Transforms => "tf2_msgs/msg/TFMessage",
         }
     }
@@ -65,6 +71,7 @@ impl TopicKind {
             TopicKind::Cloud => "sensor_msgs::msg::dds_::PointCloud2_",
             TopicKind::Odometry => "nav_msgs::msg::dds_::Odometry_",
             TopicKind::Pose => "geometry_msgs::msg::dds_::PoseStamped_",
+            TopicKind::PoseWithCovariance => "geometry_msgs::msg::dds_::PoseWithCovarianceStamped_",
             TopicKind::Transforms => "tf2_msgs::msg::dds_::TFMessage_",
         }
     }
@@ -134,7 +141,8 @@ pub struct TopicKinds {
 
 impl Default for TopicKinds {
     /// Last segment `points`, `cloud` or `*points*` → cloud; `odom` or
-    /// `odometry` → odometry; `pose` → pose; `tf` or `tf_static` →
+    /// `odometry` → odometry; `pose` → pose; `pose_with_covariance` or
+    /// `amcl_pose` → pose with covariance; `tf` or `tf_static` →
     /// transforms.
     fn default() -> Self {
         let rule = |pattern: &str, kind| KindRule {
@@ -149,6 +157,8 @@ impl Default for TopicKinds {
                 rule("odom", TopicKind::Odometry),
                 rule("odometry", TopicKind::Odometry),
                 rule("pose", TopicKind::Pose),
+                rule("pose_with_covariance", TopicKind::PoseWithCovariance),
+                rule("amcl_pose", TopicKind::PoseWithCovariance),
                 rule("tf", TopicKind::Transforms),
                 rule("tf_static", TopicKind::Transforms),
             ],

@@ -78,6 +78,13 @@ pub const POSE_STAMPED: RosType = RosType {
     rihs01: "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8",
 };
 
+/// `geometry_msgs/msg/PoseWithCovarianceStamped`.
+pub const POSE_WITH_COVARIANCE_STAMPED: RosType = RosType {
+    ros_name: "geometry_msgs/msg/PoseWithCovarianceStamped",
+    dds_name: "geometry_msgs::msg::dds_::PoseWithCovarianceStamped_",
+    rihs01: "RIHS01_26432f9803e43727d3c8f668d1fdb3c630f548af631e2f4e31382371bfea3b6e",
+};
+
 /// `tf2_msgs/msg/TFMessage`.
 pub const TF_MESSAGE: RosType = RosType {
     ros_name: "tf2_msgs/msg/TFMessage",
@@ -86,12 +93,13 @@ pub const TF_MESSAGE: RosType = RosType {
 };
 
 /// Every type above.
-pub const ALL_TYPES: [RosType; 6] = [
+pub const ALL_TYPES: [RosType; 7] = [
     OCCUPANCY_GRID,
     GRID_MAP,
     POINT_CLOUD2,
     ODOMETRY,
     POSE_STAMPED,
+    POSE_WITH_COVARIANCE_STAMPED,
     TF_MESSAGE,
 ];
 
@@ -102,6 +110,7 @@ impl RosType {
             TopicKind::Cloud => POINT_CLOUD2,
             TopicKind::Odometry => ODOMETRY,
             TopicKind::Pose => POSE_STAMPED,
+            TopicKind::PoseWithCovariance => POSE_WITH_COVARIANCE_STAMPED,
             TopicKind::Transforms => TF_MESSAGE,
         }
     }

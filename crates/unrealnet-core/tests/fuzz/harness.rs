@@ -28,11 +28,12 @@ pub enum Target {
     PointCloud2,
     Odometry,
     PoseStamped,
+    PoseWithCovarianceStamped,
     TfMessage,
 }
 
 impl Target {
-    pub const ALL: [Target; 10] = [
+    pub const ALL: [Target; 11] = [
         Target::Pcd,
         Target::Ply,
         Target::Las,
@@ -42,6 +43,7 @@ impl Target {
         Target::PointCloud2,
         Target::Odometry,
         Target::PoseStamped,
+        Target::PoseWithCovarianceStamped,
         Target::TfMessage,
     ];
 
@@ -56,6 +58,7 @@ impl Target {
             Target::PointCloud2 => "pointcloud2",
             Target::Odometry => "odometry",
             Target::PoseStamped => "pose_stamped",
+            Target::PoseWithCovarianceStamped => "pose_with_covariance_stamped",
             Target::TfMessage => "tf_message",
         }
     }
@@ -160,14 +163,31 @@ pub fn run(target: Target, data: &[u8], dir: &Path) -> Result<Outcome, String> {
             let res = unrealnet_core::ros::pointcloud2::decode(data);
             (res.map(|m| cloud_points(&m.cloud)), data.len())
         }
+        // the covariance also goes through its ROS reading and checks
         Target::Odometry => (
-            unrealnet_core::ros::odometry::decode_odometry(data).map(|_| Ok(1)),
+            unrealnet_core::ros::odometry::decode_odometry(data).map(|o| {
+                let _ = unrealnet_core::ros::odometry::pose_covariance(&o.pose_covariance, "c");
+                Ok(1)
+            }),
             1,
         ),
         Target::PoseStamped => (
             unrealnet_core::ros::odometry::decode_pose_stamped(data).map(|_| Ok(1)),
             1,
         ),
+        // both decoders of the type (typed key, bridge key), and the
+        // covariance's ROS reading and checks
+        Target::PoseWithCovarianceStamped => {
+            use unrealnet_core::ros::odometry as o;
+            let _ = o::decode_pose_untyped(data);
+            (
+                o::decode_pose_with_covariance_stamped(data).map(|p| {
+                    let _ = o::pose_covariance(&p.pose_covariance, "c");
+                    Ok(1)
+                }),
+                1,
+            )
+        }
         // the decoded transforms also go through a robot's frame tree and a
         // lookup between two of their frames (bounded walks, no panic)
         Target::TfMessage => (

@@ -76,6 +76,9 @@ fn corpus(target: Target) -> Vec<(String, Vec<u8>)> {
         }),
         Target::Odometry => files(&ros, |n| n.starts_with("odometry") || n.starts_with("bad_")),
         Target::PoseStamped => files(&ros, |n| n.starts_with("pose") || n.starts_with("odometry")),
+        Target::PoseWithCovarianceStamped => files(&ros, |n| {
+            n.starts_with("pose_with_covariance") || n.starts_with("odometry")
+        }),
         Target::TfMessage => files(&fx.join("ros_out"), |n| n.starts_with("tf_message")),
     };
     paths.extend(files(&fc, |_| true));
@@ -200,6 +203,11 @@ fn fuzz_odometry() {
 #[test]
 fn fuzz_pose_stamped() {
     fuzz(Target::PoseStamped);
+}
+
+#[test]
+fn fuzz_pose_with_covariance_stamped() {
+    fuzz(Target::PoseWithCovarianceStamped);
 }
 
 #[test]
