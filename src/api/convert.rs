@@ -8,7 +8,10 @@ use crate::core::traversability::Method;
 use crate::error::{Error, Result};
 use crate::model::Prediction;
 use crate::service::cloud::ValidatedCloud;
-use crate::service::query::{Cells, Encoding, Limits, QueryParams, Source, TravQuery, TravResult};
+use crate::service::query::{
+    Cells, Encoding, Limits, QueryParams, Source, TravQuery, TravResult, UnknownPolicy,
+    validate_unknown_horizon,
+};
 use crate::service::robot::FusedSnapshot;
 use crate::service::{check_inline_cells, pose_from_parts, pose7};
 use nalgebra::Isometry3;
@@ -239,34 +242,81 @@ pub fn encoding_from_pb(v: i32) -> Result<Encoding> {
     }
 }
 
+/// Unknown-cell policy enum -> domain (`None` for the zero value, "the
+/// default").
+pub fn unknown_policy_from_pb(v: i32) -> Result<Option<UnknownPolicy>> {
+    match pb::UnknownPolicy::try_from(v) {
+        Ok(pb::UnknownPolicy::Default) => Ok(None),
+        Ok(pb::UnknownPolicy::Unknown) => Ok(Some(UnknownPolicy::Unknown)),
+        Ok(pb::UnknownPolicy::Lethal) => Ok(Some(UnknownPolicy::Lethal)),
+        Ok(pb::UnknownPolicy::Inferred) => Ok(Some(UnknownPolicy::Inferred)),
+        Ok(pb::UnknownPolicy::Free) => Ok(Some(UnknownPolicy::Free)),
+        Err(_) => Err(Error::invalid(
+            "unknown",
+            format!(
+                "unknown value {v}: must be UNKNOWN_POLICY_DEFAULT, _UNKNOWN, _LETHAL, _INFERRED or _FREE (0 to 4)"
+            ),
+        )),
+    }
+}
+
+/// Domain unknown-cell policy -> enum.
+pub fn unknown_policy_to_pb(p: UnknownPolicy) -> pb::UnknownPolicy {
+    match p {
+        UnknownPolicy::Unknown => pb::UnknownPolicy::Unknown,
+        UnknownPolicy::Lethal => pb::UnknownPolicy::Lethal,
+        UnknownPolicy::Inferred => pb::UnknownPolicy::Inferred,
+        UnknownPolicy::Free => pb::UnknownPolicy::Free,
+    }
+}
+
+/// The question fields of a traversability request or subscription, as
+/// they come on the wire.
+#[derive(Debug, Clone, Copy)]
+pub struct PbParams<'a> {
+    /// `limits`.
+    pub limits: Option<&'a pb::RobotLimits>,
+    /// `method` (enum value).
+    pub method: i32,
+    /// `risk_tolerance`.
+    pub risk_tolerance: f64,
+    /// `encoding` (enum value).
+    pub encoding: i32,
+    /// `ros_layout`.
+    pub ros_layout: bool,
+    /// `unknown` (enum value).
+    pub unknown: i32,
+    /// `unknown_horizon_s`.
+    pub unknown_horizon_s: f64,
+}
+
 /// The question fields of a traversability request or subscription. Proto3
-/// has no field presence: a risk of 0 means "none given"; the method and
-/// encoding enums' zero values are the query model's defaults.
-pub fn params_from_pb(
-    limits: Option<&pb::RobotLimits>,
-    method: i32,
-    risk_tolerance: f64,
-    encoding: i32,
-    ros_layout: bool,
-) -> Result<QueryParams> {
+/// has no field presence: a risk or unknown horizon of 0 means "none
+/// given"; the method, encoding and unknown-policy enums' zero values are
+/// the query model's defaults.
+pub fn params_from_pb(p: PbParams<'_>) -> Result<QueryParams> {
     Ok(QueryParams {
-        limits: limits_from_pb(limits, "limits")?,
-        method: Some(method_from_pb(method)?),
-        risk_tolerance: (risk_tolerance != 0.0).then_some(risk_tolerance),
-        encoding: Some(encoding_from_pb(encoding)?),
-        ros_layout: Some(ros_layout),
+        limits: limits_from_pb(p.limits, "limits")?,
+        method: Some(method_from_pb(p.method)?),
+        risk_tolerance: (p.risk_tolerance != 0.0).then_some(p.risk_tolerance),
+        encoding: Some(encoding_from_pb(p.encoding)?),
+        ros_layout: Some(p.ros_layout),
+        unknown: unknown_policy_from_pb(p.unknown)?,
+        unknown_horizon_s: (p.unknown_horizon_s != 0.0).then_some(p.unknown_horizon_s),
     })
 }
 
 /// Subscription -> the query it asks of each new fused map.
 pub fn subscription_from_pb(r: &pb::SubscribeCostMapsRequest) -> Result<TravQuery> {
-    let params = params_from_pb(
-        r.limits.as_ref(),
-        r.method,
-        r.risk_tolerance,
-        r.encoding,
-        r.ros_layout,
-    )?;
+    let params = params_from_pb(PbParams {
+        limits: r.limits.as_ref(),
+        method: r.method,
+        risk_tolerance: r.risk_tolerance,
+        encoding: r.encoding,
+        ros_layout: r.ros_layout,
+        unknown: r.unknown,
+        unknown_horizon_s: r.unknown_horizon_s,
+    })?;
     TravQuery::new(Source::Fused(r.robot_id.clone()), params)
 }
 
@@ -274,6 +324,11 @@ pub fn subscription_from_pb(r: &pb::SubscribeCostMapsRequest) -> Result<TravQuer
 /// allocated (see [`map_from_pb`]).
 pub fn query_from_pb(r: &pb::TraversabilityRequest, limits: &LimitsConfig) -> Result<TravQuery> {
     use pb::traversability_request::Source as S;
+    // the unknown-cell fields are checked before an inline map is copied
+    unknown_policy_from_pb(r.unknown)?;
+    if r.unknown_horizon_s != 0.0 {
+        validate_unknown_horizon("unknown_horizon_s", r.unknown_horizon_s)?;
+    }
     let source = match &r.source {
         None => {
             return Err(Error::invalid(
@@ -285,13 +340,15 @@ pub fn query_from_pb(r: &pb::TraversabilityRequest, limits: &LimitsConfig) -> Re
         Some(S::FusedRobot(id)) => Source::Fused(id.clone()),
         Some(S::LatestRobot(id)) => Source::Latest(id.clone()),
     };
-    let params = params_from_pb(
-        r.limits.as_ref(),
-        r.method,
-        r.risk_tolerance,
-        r.encoding,
-        r.ros_layout,
-    )?;
+    let params = params_from_pb(PbParams {
+        limits: r.limits.as_ref(),
+        method: r.method,
+        risk_tolerance: r.risk_tolerance,
+        encoding: r.encoding,
+        ros_layout: r.ros_layout,
+        unknown: r.unknown,
+        unknown_horizon_s: r.unknown_horizon_s,
+    })?;
     TravQuery::new(source, params)
 }
 
@@ -324,6 +381,10 @@ pub fn trav_to_pb(t: &TravResult) -> pb::TraversabilityResponse {
         age_ms: t.age_ms,
         map_from_grid: Some(pose_to_pb(&t.map_from_grid)),
         traversability_ms: t.traversability_ms,
+        unknown: unknown_policy_to_pb(t.unknown) as i32,
+        unknown_horizon_s: t.unknown_horizon_s,
+        unknown_cells: t.unknown_cells as u64,
+        unmeasured_cells: t.unmeasured_cells as u64,
         ..Default::default()
     };
     match &t.cells {

@@ -9,7 +9,7 @@
 //! | `POST /v1/predict` | a cloud in, features out: JSON `{"xyz_m": [...], "map_from_sensor": {...}}` or raw little-endian float32 (`application/octet-stream`, `?fields=3` x,y,z or `4` x,y,z,intensity per point) |
 //! | `GET /v1/robots` | robots and their pipeline counters |
 //! | `GET /v1/robots/{robot}/map` | the fused map (`?layers=true` for all cells) |
-//! | `GET /v1/robots/{robot}/costmap` | traversability of the fused (or `?source=latest`) map: `profile=spot` or `critical=step:0.3,slope:0.5` (required), `weights=...`, `inscribed_radius_m`, `method`, `risk`, `encoding=probability|nav2|occupancy`, `ros_layout`; defaults are the query model's (`service::query`) |
+//! | `GET /v1/robots/{robot}/costmap` | traversability of the fused (or `?source=latest`) map: `profile=spot` or `critical=step:0.3,slope:0.5` (required), `weights=...`, `inscribed_radius_m`, `method`, `risk`, `encoding=probability|nav2|occupancy`, `ros_layout`, `unknown=unknown|lethal|inferred|free` (cells without points within the horizon), `unknown_horizon_s`; defaults are the query model's (`service::query`) |
 //! | `GET /v1/robots/{robot}/layers/{layer}.png` | a picture: a feature name (mean), `{feature}_stddev`, `observed`, `count`, `traversability` or `nav2` (with the costmap parameters) |
 //! | `POST /v1/robots/{robot}/cloud` | ingest a cloud: JSON as for predict, plus `stamp_ns`, or raw float32 with `?fields=` as for predict (no pose: the robot's pose messages are used); `?sequence=N` numbers the scan (gaps: `scans_lost_in_transport`) |
 //!
@@ -23,7 +23,9 @@ use crate::core::traversability::Method;
 use crate::error::{Error, Result};
 use crate::render;
 use crate::service::cloud::ValidatedCloud;
-use crate::service::query::{Cells, Encoding, Limits, QueryParams, Source, TravQuery, TravResult};
+use crate::service::query::{
+    Cells, Encoding, Limits, QueryParams, Source, TravQuery, TravResult, UnknownPolicy,
+};
 use crate::service::{Service, pose_from_parts, pose7};
 use axum::body::Bytes;
 use axum::extract::{DefaultBodyLimit, Path, Query, State};
@@ -539,6 +541,8 @@ fn query_from_params(robot: &str, q: &HashMap<String, String>) -> Result<TravQue
         "risk",
         "encoding",
         "ros_layout",
+        "unknown",
+        "unknown_horizon_s",
     ];
     if let Some(k) = q.keys().find(|k| !known.contains(&k.as_str())) {
         return Err(Error::invalid(
@@ -612,6 +616,18 @@ fn query_from_params(robot: &str, q: &HashMap<String, String>) -> Result<TravQue
             )),
         })
         .transpose()?;
+    let unknown: Option<UnknownPolicy> = q.get("unknown").map(|u| u.parse()).transpose()?;
+    let unknown_horizon_s = q
+        .get("unknown_horizon_s")
+        .map(|h| {
+            h.parse().map_err(|_| {
+                Error::invalid(
+                    "unknown_horizon_s",
+                    format!("`{h}` is not a number of seconds"),
+                )
+            })
+        })
+        .transpose()?;
     TravQuery::new(
         source,
         QueryParams {
@@ -620,6 +636,8 @@ fn query_from_params(robot: &str, q: &HashMap<String, String>) -> Result<TravQue
             risk_tolerance,
             encoding,
             ros_layout,
+            unknown,
+            unknown_horizon_s,
         },
     )
 }
@@ -643,6 +661,8 @@ fn trav_json(t: &TravResult) -> Value {
         "grid": t.grid, "cells": cells, "encoding": encoding, "source": t.source, "robot_id": t.robot_id,
         "profile": { "name": t.profile.name(), "critical": t.profile.critical_by_name(), "inscribed_radius_m": t.profile.inscribed_radius_m() },
         "method": t.method, "risk_tolerance": t.risk_tolerance, "ros_layout": t.ros_layout,
+        "unknown": t.unknown, "unknown_horizon_s": t.unknown_horizon_s,
+        "unknown_cells": t.unknown_cells, "unmeasured_cells": t.unmeasured_cells,
         "stamp_ns": t.stamp_ns, "sequence": t.sequence, "age_ms": t.age_ms,
         "map_from_grid": pose7(&t.map_from_grid), "traversability_ms": t.traversability_ms,
     })

@@ -7,6 +7,9 @@
 //! sensor's x axis down towards the ground.
 
 use crate::error::{Error, Result};
+use crate::service::query::{
+    DEFAULT_UNKNOWN_HORIZON_S, DEFAULT_UNKNOWN_POLICY, UnknownPolicy, validate_unknown_horizon,
+};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -47,6 +50,13 @@ pub struct Ros2Config {
     pub profile: String,
     /// Risk tolerance of the same, in (0, 1].
     pub risk_tolerance: f64,
+    /// What cells without points within `unknown_horizon_s` are in both:
+    /// `unknown` (OccupancyGrid -1, `traversability` NaN; the default),
+    /// `lethal`, `inferred` or `free` (see `service::query`).
+    pub unknown: UnknownPolicy,
+    /// How long a cell stays measured after its latest scan with points, s,
+    /// in (0, 3600].
+    pub unknown_horizon_s: f64,
     /// Most publications per robot per second; updates in between are
     /// folded into the next one (the latest map is sent).
     pub max_rate_hz: f64,
@@ -71,6 +81,8 @@ impl Default for Ros2Config {
             frame_id: "map".into(),
             profile: "spot".into(),
             risk_tolerance: 0.1,
+            unknown: DEFAULT_UNKNOWN_POLICY,
+            unknown_horizon_s: DEFAULT_UNKNOWN_HORIZON_S,
             max_rate_hz: 2.0,
             transient_local: true,
         }
@@ -156,6 +168,7 @@ impl Ros2Config {
             .map_err(|e| Error::invalid("ros2.profile", e.to_string()))?;
         crate::core::traversability::validate_risk(self.risk_tolerance)
             .map_err(|e| Error::invalid("ros2.risk_tolerance", e.to_string()))?;
+        validate_unknown_horizon("ros2.unknown_horizon_s", self.unknown_horizon_s)?;
         let r = self.max_rate_hz;
         if !(r.is_finite() && r > 0.0 && r <= 100.0) {
             return Err(Error::invalid(
@@ -352,6 +365,25 @@ mod tests {
             ..Default::default()
         };
         assert!(c.validate().unwrap_err().to_string().contains("domain_id"));
+    }
+
+    #[test]
+    fn the_unknown_policy_defaults_to_unknown_and_its_horizon_is_checked() {
+        let d = Ros2Config::default();
+        assert_eq!((d.unknown, d.unknown_horizon_s), (UnknownPolicy::Unknown, 10.0));
+        for h in [0.0, -1.0, f64::NAN, f64::INFINITY, 3600.5] {
+            let c = Ros2Config {
+                unknown_horizon_s: h,
+                ..Default::default()
+            };
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains("ros2.unknown_horizon_s"), "{h}: {e}");
+        }
+        let c: Ros2Config = toml::from_str("unknown = \"lethal\"\nunknown_horizon_s = 3600").unwrap();
+        assert_eq!((c.unknown, c.unknown_horizon_s), (UnknownPolicy::Lethal, 3600.0));
+        c.validate().unwrap();
+        let e = toml::from_str::<Ros2Config>("unknown = \"maybe\"").unwrap_err().to_string();
+        assert!(e.contains("unknown") && e.contains("inferred") && e.contains("free"), "{e}");
     }
 
     #[test]

@@ -799,11 +799,19 @@ impl Service {
         let t = Instant::now();
         q.deadline().check("the traversability query")?;
         let fetched;
+        // per cell (grid order): measured, i.e. costed from its values
+        // whatever the unknown-cell policy (query.rs, "Measured and unknown
+        // cells")
+        let measured: std::borrow::Cow<'_, [bool]>;
         let (map, robot_id, stamp_ns, sequence, age_ms, map_from_grid) = match q.source() {
-            Source::Inline(map) => (&**map, String::new(), 0, 0, 0.0, Isometry3::identity()),
+            Source::Inline(map) => {
+                measured = query::measured_of_inline(map).into();
+                (&**map, String::new(), 0, 0, 0.0, Isometry3::identity())
+            }
             Source::Fused(id) => {
                 let s = self.fused_map(id)?;
                 let c = s.map.grid.centre_xy_m;
+                measured = s.measured_within(q.unknown_horizon_s()).into();
                 fetched = s.map;
                 (
                     &fetched,
@@ -827,6 +835,9 @@ impl Service {
                 let map_from_g = latest.map_from_g;
                 fetched = latest.prediction.map.clone();
                 drop(s);
+                // the scan's own cells with points: the prediction is one
+                // scan, stamped at the map's stamp, so the horizon holds it
+                measured = fetched.observed.clone().into();
                 (
                     &fetched,
                     id.clone(),
@@ -838,16 +849,20 @@ impl Service {
             }
         };
         check_query_radius(q, &map.grid, &self.config.limits)?;
-        let cells = query::evaluate(map, q)?;
+        let e = query::evaluate(map, &measured, q)?;
         let traversability_ms = t.elapsed().as_secs_f64() * 1e3;
         self.metrics.observe_ms("traversability", traversability_ms);
         Ok(TravResult {
             grid: map.grid,
-            cells,
+            cells: e.cells,
             profile: q.profile().clone(),
             method: q.method(),
             risk_tolerance: q.risk_tolerance(),
             ros_layout: q.ros_layout(),
+            unknown: q.unknown(),
+            unknown_horizon_s: q.unknown_horizon_s(),
+            unknown_cells: e.unknown_cells,
+            unmeasured_cells: e.unmeasured_cells,
             source: q.source().kind(),
             robot_id,
             stamp_ns,

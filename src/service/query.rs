@@ -15,6 +15,38 @@
 //! | encoding | probability ([`DEFAULT_ENCODING`], the proto's zero value) |
 //! | ROS cell order | off |
 //! | source (HTTP, where the path names only the robot) | the fused map |
+//! | unknown-cell policy | `unknown` ([`DEFAULT_UNKNOWN_POLICY`], the proto's zero value): cells without points within the horizon are NaN / Nav2 255 / OccupancyGrid -1 |
+//! | unknown horizon | 10 s ([`DEFAULT_UNKNOWN_HORIZON_S`]; in (0, 3600] s) |
+//!
+//! ## Measured and unknown cells
+//!
+//! The network fills its whole window: a KITTI frame has points in 764 of
+//! its 19,600 cells, and the other cells hold the network's inferred
+//! values. A cell is **measured** when points fell in it: for a fused map
+//! (`fused`), a scan with points in the cell at most `unknown_horizon_s`
+//! before the map's latest scan (on the robot's clock, from the evidence
+//! layer `last_seen_ns`); for a single-scan prediction (`latest`), the
+//! scan had points in it (the horizon does not apply: the scan is the map's
+//! only evidence); for an inline map, its `observed` bytes, and where the
+//! caller sent none, every cell with a value (see [`measured_of_inline`]).
+//! Measured cells are always costed from their values; the others by the
+//! [`UnknownPolicy`]:
+//!
+//! | policy | probability | Nav2 | OccupancyGrid |
+//! |---|---|---|---|
+//! | `unknown` (default) | NaN | 255 | -1 |
+//! | `lethal` | 0 | 254 (inflated like any lethal cell) | 100 |
+//! | `inferred` | from the inferred values (NaN where there are none) | costed | costed |
+//! | `free` | 1 | 0 | 0 |
+//!
+//! Why `unknown` by default: Nav2 and OccupancyGrid consumers already give
+//! 255 and -1 a documented meaning (`track_unknown_space`,
+//! `allow_unknown`), so a planner decides what an unseen cell is worth, and
+//! a guess must never reach a planner as "free" unless it asked for that;
+//! the inferred values stay one parameter away (`unknown=inferred`). Why
+//! 10 s: a robot walking at 1 m/s keeps a cell of its 10 m window in view
+//! for several seconds, and what was seen longer ago than that (people,
+//! doors, carts) may have moved.
 
 use crate::core::deadline::Deadline;
 use crate::core::feature_map::FeatureMap;
@@ -34,6 +66,112 @@ pub const DEFAULT_METHOD: Method = Method::Probabilistic;
 /// Encoding used when the caller gives none (the proto's zero value, so a
 /// gRPC or Zenoh request that leaves the field out means the same).
 pub const DEFAULT_ENCODING: Encoding = Encoding::Probability;
+
+/// Unknown-cell policy used when the caller gives none (the proto's zero
+/// value means the same); see the module docs for why.
+pub const DEFAULT_UNKNOWN_POLICY: UnknownPolicy = UnknownPolicy::Unknown;
+
+/// How long a cell stays measured after its latest scan with points, s,
+/// when the caller gives no horizon.
+pub const DEFAULT_UNKNOWN_HORIZON_S: f64 = 10.0;
+
+/// Longest accepted unknown horizon, s (an hour: older evidence says
+/// nothing about a world with people in it).
+pub const MAX_UNKNOWN_HORIZON_S: f64 = 3600.0;
+
+/// What a cost map says about a cell that is not measured (no points in it
+/// within the horizon; see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum UnknownPolicy {
+    /// Unknown: probability NaN, Nav2 255, OccupancyGrid -1.
+    Unknown,
+    /// Lethal: probability 0, Nav2 254 (inflated), OccupancyGrid 100.
+    Lethal,
+    /// Costed from the network's inferred values (NaN where it has none).
+    Inferred,
+    /// Free: probability 1, Nav2 0, OccupancyGrid 0 (exploration planners
+    /// that want the optimistic map).
+    Free,
+}
+
+impl UnknownPolicy {
+    /// Every policy, in the proto's order.
+    pub const ALL: [UnknownPolicy; 4] = [
+        UnknownPolicy::Unknown,
+        UnknownPolicy::Lethal,
+        UnknownPolicy::Inferred,
+        UnknownPolicy::Free,
+    ];
+
+    /// `unknown`, `lethal`, `inferred` or `free`.
+    pub fn name(self) -> &'static str {
+        match self {
+            UnknownPolicy::Unknown => "unknown",
+            UnknownPolicy::Lethal => "lethal",
+            UnknownPolicy::Inferred => "inferred",
+            UnknownPolicy::Free => "free",
+        }
+    }
+
+    /// The probability an unmeasured cell gets (`None`: its own value).
+    fn probability(self) -> Option<f32> {
+        match self {
+            UnknownPolicy::Unknown => Some(f32::NAN),
+            UnknownPolicy::Lethal => Some(0.0),
+            UnknownPolicy::Inferred => None,
+            UnknownPolicy::Free => Some(1.0),
+        }
+    }
+}
+
+impl std::fmt::Display for UnknownPolicy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for UnknownPolicy {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        UnknownPolicy::ALL
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| {
+                Error::invalid(
+                    "unknown",
+                    format!("`{s}` must be unknown, lethal, inferred or free"),
+                )
+            })
+    }
+}
+
+/// Refuses an unknown horizon (s) that is not finite or outside
+/// (0, [`MAX_UNKNOWN_HORIZON_S`]]; `field` names it in the error.
+pub fn validate_unknown_horizon(field: &str, horizon_s: f64) -> Result<()> {
+    if horizon_s.is_finite() && horizon_s > 0.0 && horizon_s <= MAX_UNKNOWN_HORIZON_S {
+        return Ok(());
+    }
+    Err(Error::invalid(
+        field,
+        format!(
+            "must be a number of seconds in (0, {MAX_UNKNOWN_HORIZON_S}], got {horizon_s}"
+        ),
+    ))
+}
+
+/// The measured cells of an inline map: its `observed` layer. A map sent
+/// without `observed` bytes carries no evidence of its own; the front-ends
+/// then mark every cell with a value as observed (`api::convert`), so those
+/// cells count as measured. The caller built that map and vouches for its
+/// values (a map from another mapper holds what that mapper measured); a
+/// map from `PredictFeatures` carries its bytes, so its inferred cells stay
+/// told apart. Refusing such maps under the default policy would break
+/// every hand-made map for no safety gain: the service cannot know more
+/// than the caller told it.
+pub fn measured_of_inline(map: &FeatureMap) -> &[bool] {
+    &map.observed
+}
 
 /// Where the feature map comes from.
 #[derive(Debug, Clone)]
@@ -128,6 +266,11 @@ pub struct QueryParams {
     pub encoding: Option<Encoding>,
     /// Reorder cells into ROS OccupancyGrid order.
     pub ros_layout: Option<bool>,
+    /// What cells without points within the horizon are.
+    pub unknown: Option<UnknownPolicy>,
+    /// How long a cell stays measured after its latest scan with points, s
+    /// (robot's clock, before the map's latest scan), in (0, 3600].
+    pub unknown_horizon_s: Option<f64>,
 }
 
 /// A validated traversability query: the limits resolved into a profile,
@@ -141,13 +284,16 @@ pub struct TravQuery {
     risk_tolerance: f64,
     encoding: Encoding,
     ros_layout: bool,
+    unknown: UnknownPolicy,
+    unknown_horizon_s: f64,
     deadline: Deadline,
 }
 
 impl TravQuery {
     /// Applies the defaults to `params` and checks them: the limits must be
     /// given and name a preset or valid critical values, the risk must lie
-    /// in (0, 1], an inline map must be a valid map.
+    /// in (0, 1], the unknown horizon in (0, 3600] s, an inline map must be
+    /// a valid map.
     pub fn new(source: Source, params: QueryParams) -> Result<Self> {
         let limits = params.limits.ok_or_else(|| {
             Error::invalid(
@@ -161,6 +307,10 @@ impl TravQuery {
         let profile = limits.profile()?;
         let risk_tolerance = params.risk_tolerance.unwrap_or(DEFAULT_RISK_TOLERANCE);
         traversability::validate_risk(risk_tolerance)?;
+        let unknown_horizon_s = params
+            .unknown_horizon_s
+            .unwrap_or(DEFAULT_UNKNOWN_HORIZON_S);
+        validate_unknown_horizon("unknown_horizon_s", unknown_horizon_s)?;
         if let Source::Inline(map) = &source {
             map.validate()?;
             map.validate_values()?;
@@ -172,6 +322,8 @@ impl TravQuery {
             risk_tolerance,
             encoding: params.encoding.unwrap_or(DEFAULT_ENCODING),
             ros_layout: params.ros_layout.unwrap_or(false),
+            unknown: params.unknown.unwrap_or(DEFAULT_UNKNOWN_POLICY),
+            unknown_horizon_s,
             deadline: Deadline::NONE,
         })
     }
@@ -218,6 +370,17 @@ impl TravQuery {
         self.ros_layout
     }
 
+    /// What unmeasured cells are.
+    pub fn unknown(&self) -> UnknownPolicy {
+        self.unknown
+    }
+
+    /// How long a cell of a fused map stays measured after its latest scan
+    /// with points, s.
+    pub fn unknown_horizon_s(&self) -> f64 {
+        self.unknown_horizon_s
+    }
+
     /// The same question about another source (a subscription asks it of
     /// each new map).
     pub fn with_source(&self, source: Source) -> Self {
@@ -254,6 +417,15 @@ pub struct TravResult {
     pub risk_tolerance: f64,
     /// Whether cells are in ROS order.
     pub ros_layout: bool,
+    /// The unknown-cell policy used.
+    pub unknown: UnknownPolicy,
+    /// The unknown horizon used, s.
+    pub unknown_horizon_s: f64,
+    /// Cells of the answer that are unknown (NaN, Nav2 255, OccupancyGrid
+    /// -1): unmeasured cells under `unknown`, and cells without a value.
+    pub unknown_cells: usize,
+    /// Cells that were not measured (the policy decided them).
+    pub unmeasured_cells: usize,
     /// `inline`, `fused` or `latest`.
     pub source: &'static str,
     /// The robot, for robot sources.
@@ -270,44 +442,100 @@ pub struct TravResult {
     pub traversability_ms: f64,
 }
 
-/// Computes the cells of query `q` for `map` (the pure part of a query).
-pub fn evaluate(map: &FeatureMap, q: &TravQuery) -> Result<Cells> {
-    let TravQuery {
-        ref profile,
-        method,
-        risk_tolerance,
-        encoding,
-        ros_layout,
-        ref deadline,
-        ..
-    } = *q;
-    deadline.check("the traversability query")?;
-    let p = traversability::traversability(map, profile, method)?;
-    deadline.check("the traversability")?;
-    let cells = match encoding {
+/// The cells of a query and what the policy did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Evaluation {
+    /// The cells, encoded and laid out as asked.
+    pub cells: Cells,
+    /// Cells of the answer that are unknown (NaN, 255, -1).
+    pub unknown_cells: usize,
+    /// Cells that were not measured.
+    pub unmeasured_cells: usize,
+}
+
+/// The traversability probability of each cell of `map` (grid order) for
+/// query `q`, with the unknown-cell policy applied to the cells that are not
+/// `measured` (grid order, one per cell).
+pub fn probability(map: &FeatureMap, measured: &[bool], q: &TravQuery) -> Result<Vec<f32>> {
+    let n = map.grid.cell_count();
+    if measured.len() != n {
+        return Err(Error::internal(
+            "the unknown-cell policy",
+            format!("{} measured flags for {n} cells", measured.len()),
+        ));
+    }
+    q.deadline.check("the traversability query")?;
+    let mut p = traversability::traversability(map, &q.profile, q.method)?;
+    q.deadline.check("the traversability")?;
+    if let Some(v) = q.unknown.probability() {
+        for (p, _) in p.iter_mut().zip(measured).filter(|(_, m)| !**m) {
+            *p = v;
+        }
+    }
+    Ok(p)
+}
+
+/// Encodes `p` (from [`probability`], grid order) as query `q` asks: Nav2
+/// costs and OccupancyGrid values with the unmeasured cells of the
+/// `lethal` policy lethal before the inflation (so they inflate as lethal,
+/// whatever the risk tolerance), then the ROS order if asked.
+pub fn encode(grid: &GridSpec, p: Vec<f32>, measured: &[bool], q: &TravQuery) -> Result<Cells> {
+    let cells = match q.encoding {
         Encoding::Probability => Cells::Probability(p),
         Encoding::Nav2 | Encoding::Occupancy => {
-            let nav2 = traversability::nav2_costs_until(
-                &map.grid,
-                &p,
-                risk_tolerance,
-                profile.inscribed_radius_m(),
-                deadline,
-            )?;
-            if encoding == Encoding::Nav2 {
+            let mut nav2 =
+                traversability::nav2_costs_until(grid, &p, q.risk_tolerance, None, &q.deadline)?;
+            if q.unknown == UnknownPolicy::Lethal {
+                for (c, _) in nav2.iter_mut().zip(measured).filter(|(_, m)| !**m) {
+                    *c = traversability::NAV2_LETHAL;
+                }
+            }
+            if let Some(r) = q.profile.inscribed_radius_m() {
+                q.deadline.check("the Nav2 costs")?;
+                traversability::inflate_inscribed(grid, &mut nav2, r, &q.deadline)?;
+            }
+            if q.encoding == Encoding::Nav2 {
                 Cells::Nav2(nav2)
             } else {
                 Cells::Occupancy(traversability::occupancy_values(&nav2))
             }
         }
     };
-    Ok(if ros_layout {
+    Ok(if q.ros_layout {
         match cells {
-            Cells::Probability(v) => Cells::Probability(map.grid.to_ros_layout(&v)),
-            Cells::Nav2(v) => Cells::Nav2(map.grid.to_ros_layout(&v)),
-            Cells::Occupancy(v) => Cells::Occupancy(map.grid.to_ros_layout(&v)),
+            Cells::Probability(v) => Cells::Probability(grid.to_ros_layout(&v)),
+            Cells::Nav2(v) => Cells::Nav2(grid.to_ros_layout(&v)),
+            Cells::Occupancy(v) => Cells::Occupancy(grid.to_ros_layout(&v)),
         }
     } else {
         cells
+    })
+}
+
+impl Cells {
+    /// Cells that are unknown: NaN, Nav2 255, OccupancyGrid -1.
+    pub fn unknown_count(&self) -> usize {
+        match self {
+            Cells::Probability(v) => v.iter().filter(|p| p.is_nan()).count(),
+            Cells::Nav2(v) => v
+                .iter()
+                .filter(|&&c| c == traversability::NAV2_UNKNOWN)
+                .count(),
+            Cells::Occupancy(v) => v.iter().filter(|&&o| o == -1).count(),
+        }
+    }
+}
+
+/// Computes the cells of query `q` for `map` (the pure part of a query):
+/// `measured` holds, per cell in grid order, whether the cell is measured
+/// (see the module docs for each source); the others follow the query's
+/// unknown-cell policy.
+pub fn evaluate(map: &FeatureMap, measured: &[bool], q: &TravQuery) -> Result<Evaluation> {
+    let p = probability(map, measured, q)?;
+    let cells = encode(&map.grid, p, measured, q)?;
+    Ok(Evaluation {
+        unknown_cells: cells.unknown_count(),
+        unmeasured_cells: measured.iter().filter(|m| !**m).count(),
+        cells,
     })
 }

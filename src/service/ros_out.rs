@@ -7,12 +7,20 @@
 //!
 //! Both are in `ros2.frame_id` (the frame of the robot's poses: the fused
 //! map is world-aligned) and stamped with the latest fused scan.
+//!
+//! Both go through the query model ([`crate::service::query`]) with
+//! `ros2.unknown` and `ros2.unknown_horizon_s`: cells without points within
+//! the horizon are -1 in the OccupancyGrid and NaN in the `traversability`
+//! layer under the default `unknown` policy (100 / 0 under `lethal`, costed
+//! under `inferred`, 0 / 1 under `free`), so -1 means what ROS says it
+//! means. The feature layers of the GridMap are the fused values as they
+//! are, measured or inferred.
 
 use super::Service;
+use super::query::{self, Cells, Encoding, Limits, QueryParams, Source, TravQuery};
 use crate::core::feature_map::Feature;
-use crate::core::profile::RobotProfile;
-use crate::core::traversability::{self, Method};
-use crate::error::Result;
+use crate::core::traversability::Method;
+use crate::error::{Error, Result};
 use crate::ros::encode::{self, GridMapMsg, OccupancyGridMsg};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 
@@ -56,18 +64,27 @@ impl Service {
     /// `robot_id`'s fused map as ROS 2 messages (see the module docs).
     pub fn ros_maps(&self, robot_id: &str) -> Result<RosMaps> {
         let cfg = &self.config.ros2;
+        let q = TravQuery::new(
+            Source::Fused(robot_id.to_string()),
+            QueryParams {
+                limits: Some(Limits::Profile(cfg.profile.clone())),
+                method: Some(Method::Probabilistic),
+                risk_tolerance: Some(cfg.risk_tolerance),
+                encoding: Some(Encoding::Occupancy),
+                ros_layout: Some(true),
+                unknown: Some(cfg.unknown),
+                unknown_horizon_s: Some(cfg.unknown_horizon_s),
+            },
+        )?;
         let snap = self.fused_map(robot_id)?;
         let map = &snap.map;
         let grid = map.grid;
-        let profile = RobotProfile::preset(&cfg.profile)?;
-        let traversable = traversability::traversability(map, &profile, Method::Probabilistic)?;
-        let nav2 = traversability::nav2_costs(
-            &grid,
-            &traversable,
-            cfg.risk_tolerance,
-            profile.inscribed_radius_m(),
-        )?;
-        let occupancy = grid.to_ros_layout(&traversability::occupancy_values(&nav2));
+        let measured = snap.measured_within(q.unknown_horizon_s());
+        let traversable = query::probability(map, &measured, &q)?;
+        let Cells::Occupancy(occupancy) = query::encode(&grid, traversable.clone(), &measured, &q)?
+        else {
+            return Err(Error::internal("ros_maps", "occupancy cells expected"));
+        };
         let half = grid.extent_m() / 2.0;
         let [cx, cy] = grid.centre_xy_m;
         let origin = Isometry3::from_parts(
@@ -75,7 +92,7 @@ impl Service {
             UnitQuaternion::identity(),
         );
         let side = u32::try_from(grid.cells_per_side)
-            .map_err(|_| crate::error::Error::internal("ros_maps", "grid side does not fit u32"))?;
+            .map_err(|_| Error::internal("ros_maps", "grid side does not fit u32"))?;
         let occupancy_grid = encode::encode_occupancy_grid(&OccupancyGridMsg {
             stamp_ns: snap.stamp_ns,
             frame_id: &cfg.frame_id,

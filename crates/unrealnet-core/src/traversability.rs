@@ -221,13 +221,23 @@ pub fn nav2_costs_until(
 /// Marks graded cells within `radius_m` of a lethal cell as inscribed: a disc
 /// dilation done as, per row offset, a window count over row prefix sums of
 /// the lethal cells (O(cells x disc rows), whatever the number of obstacles).
-fn inflate_inscribed(
+/// The inflation step of [`nav2_costs_until`], for callers that mark lethal
+/// cells of their own first (the service's unknown-cell policy); `cost` is
+/// in grid order, stopped with [`Error::DeadlineExceeded`] once `deadline`
+/// passes.
+pub fn inflate_inscribed(
     grid: &GridSpec,
     cost: &mut [u8],
     radius_m: f64,
     deadline: &Deadline,
 ) -> Result<()> {
     let n = grid.cells_per_side;
+    if cost.len() != grid.cell_count() {
+        return Err(Error::invalid(
+            "cost",
+            format!("has {} cells, the grid has {}", cost.len(), grid.cell_count()),
+        ));
+    }
     let radius_cells = radius_m / grid.cell_size_m;
     // + 1e-9: 0.3 / 0.1 is 2.9999999999999996 in floating point
     let reach = (radius_cells + 1e-9).floor() as isize;
