@@ -435,6 +435,9 @@ pub fn fused_to_pb(s: &FusedSnapshot) -> pb::FusedMap {
         map_from_sensor: Some(pose_to_pb(&s.map_from_sensor)),
         stamp_ns: s.stamp_ns,
         sequence: s.sequence,
+        seen_count: s.seen_count.clone(),
+        seen_age_s: s.seen_age_s(),
+        measured_cells: s.measured_cells() as u64,
     }
 }
 

@@ -10,7 +10,7 @@
 //! | `GET /v1/robots` | robots and their pipeline counters |
 //! | `GET /v1/robots/{robot}/map` | the fused map (`?layers=true` for all cells) |
 //! | `GET /v1/robots/{robot}/costmap` | traversability of the fused (or `?source=latest`) map: `profile=spot` or `critical=step:0.3,slope:0.5` (required), `weights=...`, `inscribed_radius_m`, `method`, `risk`, `encoding=probability|nav2|occupancy`, `ros_layout`, `unknown=unknown|lethal|inferred|free` (cells without points within the horizon), `unknown_horizon_s`; defaults are the query model's (`service::query`) |
-//! | `GET /v1/robots/{robot}/layers/{layer}.png` | a picture: a feature name (mean), `{feature}_stddev`, `observed`, `count`, `traversability` or `nav2` (with the costmap parameters) |
+//! | `GET /v1/robots/{robot}/layers/{layer}.png` | a picture: a feature name (mean), `{feature}_stddev`, `observed`, `count`, `seen_count` (scans with points), `seen_age` (s since the cell last had points; never: grey), `traversability` or `nav2` (with the costmap parameters) |
 //! | `POST /v1/robots/{robot}/cloud` | ingest a cloud: JSON as for predict, plus `stamp_ns`, or raw float32 with `?fields=` as for predict (no pose: the robot's pose messages are used); `?sequence=N` numbers the scan (gaps: `scans_lost_in_transport`) |
 //!
 //! Errors are JSON `{"error": {"code": "invalid_argument", "message": "..."}}`
@@ -511,12 +511,17 @@ async fn fused_map(
     let r = st.service.fused_map(&robot).map(|s| {
         let mut v = json!({
             "robot_id": s.robot_id, "grid": s.map.grid, "observed_cells": s.map.observed_cells(),
+            "measured_cells": s.measured_cells(),
             "map_from_sensor": pose7(&s.map_from_sensor), "stamp_ns": s.stamp_ns, "sequence": s.sequence, "age_ms": s.age_ms,
             "features": summaries(&s.map),
         });
         if q.layers {
             v["layers"] = layers_json(&s.map);
             v["observation_count"] = json!(s.counts);
+            v["seen_count"] = json!(s.seen_count);
+            // JSON has no infinity: null is "never had points"
+            let ages: Vec<Option<f32>> = s.seen_age_s().into_iter().map(|a| a.is_finite().then_some(a)).collect();
+            v["seen_age_s"] = json!(ages);
         }
         Json(v)
     });
@@ -734,10 +739,19 @@ async fn layer_png(
                 let v: Vec<f32> = snap.counts.iter().map(|&c| c as f32).collect();
                 render::heat_map_rgb(&v, side, render::finite_range(&v), scale)
             }
+            "seen_count" => {
+                let v: Vec<f32> = snap.seen_count.iter().map(|&c| c as f32).collect();
+                render::heat_map_rgb(&v, side, render::finite_range(&v), scale)
+            }
+            "seen_age" => {
+                // never seen (+inf) is drawn as unknown
+                let v: Vec<f32> = snap.seen_age_s().into_iter().map(|a| if a.is_finite() { a } else { f32::NAN }).collect();
+                render::heat_map_rgb(&v, side, render::finite_range(&v), scale)
+            }
             other => {
                 let (fname, std) = match other.strip_suffix("_stddev") { Some(f) => (f, true), None => (other, false) };
                 let f = Feature::from_name(fname).map_err(|_| Error::NotFound {
-                    what: format!("layer `{other}` (layers: the feature names, `<feature>_stddev`, observed, count, traversability, nav2)"),
+                    what: format!("layer `{other}` (layers: the feature names, `<feature>_stddev`, observed, count, seen_count, seen_age, traversability, nav2)"),
                 })?;
                 let v = if std {
                     snap.map.stddev_layer(f).map(<[f32]>::to_vec).unwrap_or_default()

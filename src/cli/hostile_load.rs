@@ -889,6 +889,7 @@ async fn follow(
             risk_tolerance: 0.1,
             encoding: pb::CostEncoding::Nav2 as i32,
             ros_layout: false,
+            ..Default::default()
         };
         let pause = tokio::select! {
             r = client.raw().subscribe_cost_maps(req) => match r {

@@ -167,10 +167,21 @@ impl FusedSnapshot {
     /// the map's latest scan (`stamp_ns`), on the robot's clock.
     pub fn measured_within(&self, horizon_s: f64) -> Vec<bool> {
         let horizon_ns = (horizon_s.max(0.0) * 1e9).min(u64::MAX as f64) as u64;
+        // a cell seen at stamp 0 is seen: `seen_count` says whether it ever was
         self.last_seen_ns
             .iter()
-            .map(|&t| t > 0 && self.stamp_ns.saturating_sub(t) <= horizon_ns)
+            .zip(&self.seen_count)
+            .map(|(&t, &n)| n > 0 && self.stamp_ns.saturating_sub(t) <= horizon_ns)
             .collect()
+    }
+
+    /// Cells with points within the default unknown horizon
+    /// ([`super::query::DEFAULT_UNKNOWN_HORIZON_S`]).
+    pub fn measured_cells(&self) -> usize {
+        self.measured_within(super::query::DEFAULT_UNKNOWN_HORIZON_S)
+            .iter()
+            .filter(|m| **m)
+            .count()
     }
 
     /// Per cell (grid order): seconds since the cell last had points
@@ -178,8 +189,9 @@ impl FusedSnapshot {
     pub fn seen_age_s(&self) -> Vec<f32> {
         self.last_seen_ns
             .iter()
-            .map(|&t| {
-                if t == 0 {
+            .zip(&self.seen_count)
+            .map(|(&t, &n)| {
+                if n == 0 {
                     f32::INFINITY
                 } else {
                     (self.stamp_ns.saturating_sub(t) as f64 * 1e-9) as f32

@@ -25,8 +25,10 @@ use crate::ros::encode::{self, GridMapMsg, OccupancyGridMsg};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 
 /// Layer names of the published GridMap, in order: the seven feature means,
-/// their stddevs, then `traversability`.
-pub const GRID_MAP_LAYERS: [&str; 15] = [
+/// their stddevs, `traversability`, then the evidence layers `seen_count`
+/// (scans with points in the cell) and `seen_age_s` (seconds since the cell
+/// last had points, before the map's stamp; NaN: never).
+pub const GRID_MAP_LAYERS: [&str; 17] = [
     "terrain",
     "elevation",
     "step",
@@ -42,6 +44,8 @@ pub const GRID_MAP_LAYERS: [&str; 15] = [
     "slope_stddev",
     "rough_stddev",
     "traversability",
+    "seen_count",
+    "seen_age_s",
 ];
 
 /// GridMap `basic_layers`: a cell is valid where its elevation is.
@@ -115,6 +119,14 @@ impl Service {
                 .map(|&f| map.stddev_layer(f).unwrap_or(&unknown)),
         );
         row_major.push(&traversable);
+        let seen_count: Vec<f32> = snap.seen_count.iter().map(|&c| c as f32).collect();
+        let seen_age_s: Vec<f32> = snap
+            .seen_age_s()
+            .into_iter()
+            .map(|a| if a.is_finite() { a } else { f32::NAN })
+            .collect();
+        row_major.push(&seen_count);
+        row_major.push(&seen_age_s);
         let columns: Vec<Vec<f32>> = row_major
             .iter()
             .map(|l| encode::column_major(l, side, side))
@@ -157,6 +169,6 @@ mod tests {
             assert_eq!(GRID_MAP_LAYERS[k], f.name());
             assert_eq!(GRID_MAP_LAYERS[k + 7], format!("{}_stddev", f.name()));
         }
-        assert_eq!(GRID_MAP_LAYERS[14], "traversability");
+        assert_eq!(GRID_MAP_LAYERS[14..], ["traversability", "seen_count", "seen_age_s"]);
     }
 }

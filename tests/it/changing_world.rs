@@ -15,7 +15,7 @@ use unrealnet::core::traversability::{NAV2_INSCRIBED, NAV2_UNKNOWN};
 use unrealnet::service::Service;
 use unrealnet::service::cloud::ValidatedCloud;
 use unrealnet::service::query::{
-    Cells, Encoding, Limits, QueryParams, Source, TravQuery, TravResult,
+    Cells, Encoding, Limits, QueryParams, Source, TravQuery, TravResult, UnknownPolicy,
 };
 use unrealnet::sim::lidar::{LidarModel, SpatialIndex, simulate};
 
@@ -168,12 +168,18 @@ async fn fuse(svc: &Arc<Service>, robot: &str, points: Vec<[f32; 3]>, k: u64, po
 /// The fused Spot Nav2 cost map (risk 0.1) of `robot` with the default
 /// unknown-cell policy.
 fn costmap(svc: &Service, robot: &str) -> (TravResult, Vec<u8>) {
+    costmap_with(svc, robot, None)
+}
+
+/// [`costmap`] with the unknown-cell policy `unknown` (`None`: the default).
+fn costmap_with(svc: &Service, robot: &str, unknown: Option<UnknownPolicy>) -> (TravResult, Vec<u8>) {
     let q = TravQuery::new(
         Source::Fused(robot.into()),
         QueryParams {
             limits: Some(Limits::Profile("spot".into())),
             risk_tolerance: Some(0.1),
             encoding: Some(Encoding::Nav2),
+            unknown,
             ..QueryParams::default()
         },
     )
@@ -366,4 +372,14 @@ async fn a_pit_is_unknown_or_blocked_not_free_floor() {
         inside.len() - bad
     );
     assert!(bad as f64 >= 0.9 * inside.len() as f64, "{bad} of {}", inside.len());
+    // a planner that asks for unknown cells as lethal gets the pit blocked
+    let (t, c) = costmap_with(&svc, "pit", Some(UnknownPolicy::Lethal));
+    let inside = cells_where(&t, &c, |x, y| pit.contains(x, y));
+    let blocked_share = blocked(&inside);
+    println!("pit, unknown=lethal: {blocked_share:.2} of its cells blocked");
+    assert!(blocked_share >= 0.9, "{blocked_share}");
+    // and the optimistic map says free where it knows nothing
+    let (t, c) = costmap_with(&svc, "pit", Some(UnknownPolicy::Free));
+    assert_eq!(t.unknown_cells, 0);
+    assert!(c.iter().all(|&v| v != NAV2_UNKNOWN));
 }

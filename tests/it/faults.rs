@@ -214,6 +214,7 @@ async fn cost_map_streams_are_bounded_and_freed_when_abandoned() {
             risk_tolerance: q.risk_tolerance,
             encoding: q.encoding,
             ros_layout: false,
+            ..Default::default()
         }
     };
     let a = g.subscribe_cost_maps(sub()).await.unwrap().into_inner();
@@ -277,6 +278,7 @@ async fn sigterm_ends_streams_and_half_sent_requests_and_exits_within_grace() {
             risk_tolerance: q.risk_tolerance,
             encoding: q.encoding,
             ros_layout: false,
+            ..Default::default()
         })
         .await
         .unwrap()

@@ -130,6 +130,7 @@ fn seeds() -> Vec<(&'static str, Vec<Vec<u8>>)> {
                     risk_tolerance: 0.1,
                     encoding: 0,
                     ros_layout: false,
+                    ..Default::default()
                 }
                 .encode_to_vec(),
                 pb::TraversabilityRequest {
@@ -141,6 +142,7 @@ fn seeds() -> Vec<(&'static str, Vec<Vec<u8>>)> {
                     risk_tolerance: 0.2,
                     encoding: 1,
                     ros_layout: true,
+                    ..Default::default()
                 }
                 .encode_to_vec(),
             ],
@@ -165,6 +167,7 @@ fn seeds() -> Vec<(&'static str, Vec<Vec<u8>>)> {
                     risk_tolerance: 0.1,
                     encoding: 2,
                     ros_layout: false,
+                    ..Default::default()
                 }
                 .encode_to_vec(),
             ],

@@ -61,7 +61,7 @@ fn ground_in(map_from_frame: &Isometry3<f64>) -> Vec<[f32; 3]> {
     pts
 }
 
-fn service(config: Config) -> Arc<Service> {
+pub fn service(config: Config) -> Arc<Service> {
     let mut c = config;
     c.model.path = test_config(None).model.path.clone();
     c.limits.max_points = 150_000;
@@ -69,11 +69,11 @@ fn service(config: Config) -> Arc<Service> {
     Service::from_config(c.into_valid().unwrap()).unwrap()
 }
 
-fn put(svc: &Arc<Service>, key: &str, payload: &[u8]) -> unrealnet::Result<Option<String>> {
+pub fn put(svc: &Arc<Service>, key: &str, payload: &[u8]) -> unrealnet::Result<Option<String>> {
     handle(svc, key, payload, &TopicKinds::default())
 }
 
-fn rmw_key(topic: &str, ty: &rmw::RosType) -> String {
+pub fn rmw_key(topic: &str, ty: &rmw::RosType) -> String {
     rmw::data_key(0, topic, ty)
 }
 
@@ -147,7 +147,7 @@ fn flat_and_level((height, tilt): (f32, f32)) -> bool {
     height.abs() < 0.1 && tilt.abs() < 0.1
 }
 
-async fn fused(svc: &Arc<Service>, robot: &str, scans: u64) {
+pub async fn fused(svc: &Arc<Service>, robot: &str, scans: u64) {
     let s2 = svc.clone();
     let id = robot.to_string();
     eventually(60, &format!("{robot} fused {scans}"), move || {

@@ -19,6 +19,10 @@ struct Answer {
     risk_tolerance: f64,
     ros_layout: bool,
     sequence: u64,
+    unknown: String,
+    unknown_horizon_s: f64,
+    unknown_cells: u64,
+    unmeasured_cells: u64,
 }
 
 fn from_pb(t: &pb::TraversabilityResponse) -> Answer {
@@ -37,6 +41,16 @@ fn from_pb(t: &pb::TraversabilityResponse) -> Answer {
         risk_tolerance: t.risk_tolerance,
         ros_layout: t.ros_layout,
         sequence: t.sequence,
+        unknown: match t.unknown() {
+            pb::UnknownPolicy::Default => "default".into(),
+            pb::UnknownPolicy::Unknown => "unknown".into(),
+            pb::UnknownPolicy::Lethal => "lethal".into(),
+            pb::UnknownPolicy::Inferred => "inferred".into(),
+            pb::UnknownPolicy::Free => "free".into(),
+        },
+        unknown_horizon_s: t.unknown_horizon_s,
+        unknown_cells: t.unknown_cells,
+        unmeasured_cells: t.unmeasured_cells,
     }
 }
 
@@ -61,6 +75,10 @@ fn from_json(v: &serde_json::Value) -> Answer {
         risk_tolerance: v["risk_tolerance"].as_f64().unwrap(),
         ros_layout: v["ros_layout"].as_bool().unwrap(),
         sequence: v["sequence"].as_u64().unwrap(),
+        unknown: v["unknown"].as_str().unwrap().into(),
+        unknown_horizon_s: v["unknown_horizon_s"].as_f64().unwrap(),
+        unknown_cells: v["unknown_cells"].as_u64().unwrap(),
+        unmeasured_cells: v["unmeasured_cells"].as_u64().unwrap(),
     }
 }
 
@@ -187,6 +205,142 @@ async fn one_question_one_answer_on_grpc_http_and_zenoh() {
         e.message(),
         "the same message on both doors"
     );
+    z.close().await.unwrap();
+    r.shutdown().await;
+}
+
+/// The unknown-cell policy asked through every door: the same answer on
+/// each, and each policy does what it says to the cells without points
+/// within the horizon while the measured cells keep their values.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn each_unknown_policy_one_answer_on_grpc_http_and_zenoh() {
+    let port = free_port();
+    let r = server::start(test_config(Some(port))).await.unwrap();
+    let mut grpc = client(&r).await;
+    // two scans 20 s apart, the second 3 m further on: the first scan's own
+    // cells are 20 s old when asked
+    ingest(&mut grpc, "same1", ouster_xyz(), 1_000_000_000, 0.0).await;
+    ingest(&mut grpc, "same1", ouster_xyz(), 21_000_000_000, 3.0).await;
+    let z = zenoh_peer(port).await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+
+    let ask = |unknown: pb::UnknownPolicy, horizon_s: f64, encoding: pb::CostEncoding| {
+        let mut req = request("same1", Some("spot"));
+        req.unknown = unknown as i32;
+        req.unknown_horizon_s = horizon_s;
+        req.encoding = encoding as i32;
+        let name = match unknown {
+            pb::UnknownPolicy::Default => "",
+            pb::UnknownPolicy::Unknown => "unknown",
+            pb::UnknownPolicy::Lethal => "lethal",
+            pb::UnknownPolicy::Inferred => "inferred",
+            pb::UnknownPolicy::Free => "free",
+        };
+        let mut query = "profile=spot".to_string();
+        if !name.is_empty() {
+            query += &format!("&unknown={name}");
+        }
+        if horizon_s != 0.0 {
+            query += &format!("&unknown_horizon_s={horizon_s}");
+        }
+        if encoding == pb::CostEncoding::Nav2 {
+            query += "&encoding=nav2";
+        }
+        (req, query)
+    };
+    use pb::CostEncoding::{Nav2, Probability};
+    use pb::UnknownPolicy as U;
+    let mut by_policy = Vec::new();
+    for policy in [U::Default, U::Unknown, U::Lethal, U::Inferred, U::Free] {
+        let (req, query) = ask(policy, 0.0, Probability);
+        by_policy.push(ask_every_door(&r, &z, req, &query).await);
+    }
+    let [default, unknown, lethal, inferred, free] = <[Answer; 5]>::try_from(by_policy).unwrap();
+    assert_eq!(
+        (default.unknown.as_str(), default.unknown_horizon_s),
+        ("unknown", 10.0),
+        "the default policy and horizon are echoed"
+    );
+    assert_eq!(default.probability, unknown.probability);
+    let n = unknown.probability.len();
+    let unmeasured = unknown.unmeasured_cells as usize;
+    assert!(
+        unmeasured > n / 2 && unmeasured < n,
+        "most of the window is inferred, some measured: {unmeasured} of {n}"
+    );
+    for a in [&unknown, &lethal, &inferred, &free] {
+        assert_eq!(a.unmeasured_cells, unknown.unmeasured_cells, "{}", a.unknown);
+    }
+    // a cell the `unknown` answer leaves unknown is an unmeasured cell (with
+    // or without an inferred value): lethal and free decide it; every other
+    // cell is measured and keeps its value under every policy
+    let mut decided = 0;
+    for k in 0..n {
+        match unknown.probability[k] {
+            None => {
+                decided += 1;
+                assert_eq!(lethal.probability[k], Some(0.0), "cell {k}");
+                assert_eq!(free.probability[k], Some(1.0), "cell {k}");
+            }
+            u => {
+                assert_eq!(inferred.probability[k], u, "cell {k}: a measured cell keeps its value");
+                assert_eq!(lethal.probability[k], u, "cell {k}");
+                assert_eq!(free.probability[k], u, "cell {k}");
+            }
+        }
+    }
+    assert_eq!(decided, unmeasured, "the unknown cells are the unmeasured ones");
+    assert_eq!(unknown.unknown_cells as usize, unmeasured);
+    assert_eq!((lethal.unknown_cells, free.unknown_cells), (0, 0));
+    let inferred_nan = inferred.probability.iter().filter(|p| p.is_none()).count();
+    assert_eq!(inferred.unknown_cells as usize, inferred_nan);
+    assert!(inferred_nan < unmeasured, "the inferred values cost most unmeasured cells");
+
+    // Nav2: unknown is 255, lethal unmeasured cells are 254 (and inflate)
+    let (req, query) = ask(U::Unknown, 0.0, Nav2);
+    let nav_unknown = ask_every_door(&r, &z, req, &query).await;
+    let (req, query) = ask(U::Lethal, 0.0, Nav2);
+    let nav_lethal = ask_every_door(&r, &z, req, &query).await;
+    let n255 = nav_unknown.nav2.iter().filter(|&&c| c == 255).count();
+    assert_eq!(n255, unmeasured);
+    assert!(nav_lethal.nav2.iter().all(|&c| c != 255));
+    for k in 0..n {
+        if nav_unknown.nav2[k] == 255 {
+            assert_eq!(nav_lethal.nav2[k], 254, "cell {k}");
+        }
+    }
+
+    // the horizon: an hour keeps the first scan's cells measured
+    let (req, query) = ask(U::Unknown, 3600.0, Probability);
+    let long = ask_every_door(&r, &z, req, &query).await;
+    assert_eq!(long.unknown_horizon_s, 3600.0);
+    assert!(
+        long.unmeasured_cells < unknown.unmeasured_cells,
+        "the first scan's cells (20 s old) count within an hour: {} vs {}",
+        long.unmeasured_cells,
+        unknown.unmeasured_cells
+    );
+
+    // bad values are refused the same way by every door
+    for (policy, horizon, query, field) in [
+        (7, 0.0, "profile=spot&unknown=maybe", "unknown"),
+        (1, -1.0, "profile=spot&unknown_horizon_s=-1", "unknown_horizon_s"),
+        (1, 3601.0, "profile=spot&unknown_horizon_s=3601", "unknown_horizon_s"),
+    ] {
+        let mut req = request("same1", Some("spot"));
+        req.unknown = policy;
+        req.unknown_horizon_s = horizon;
+        let e = grpc.query_traversability(req.clone()).await.unwrap_err();
+        assert_eq!(e.code(), tonic::Code::InvalidArgument, "{e}");
+        assert!(e.message().contains(field), "{e}");
+        let ze = zenoh_ask(&z, &req).await.unwrap_err();
+        assert!(ze.contains("invalid_argument") && ze.contains(field), "{ze}");
+        let url = format!("http://{}/v1/robots/same1/costmap?{query}", r.http_addr);
+        let (code, body) = HttpClient::new().get(&url).await;
+        let v: serde_json::Value = serde_json::from_slice(&body).unwrap();
+        assert_eq!(code, 400, "{v}");
+        assert!(v["error"]["message"].as_str().unwrap().contains(field), "{v}");
+    }
     z.close().await.unwrap();
     r.shutdown().await;
 }

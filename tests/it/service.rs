@@ -81,6 +81,7 @@ pub fn spot_nav2(robot: &str) -> pb::TraversabilityRequest {
         risk_tolerance: 0.2,
         encoding: pb::CostEncoding::Nav2 as i32,
         ros_layout: false,
+        ..Default::default()
     }
 }
 

@@ -501,10 +501,14 @@ def test_fused_accumulator_sharpens_sigma_and_scores_against_labels():
     # independent errors: the fused map stays calibrated (sigma^2 = 1/2, 1/3)
     assert r["fused"]["both"]["mean_z2"] == pytest.approx(1.0, abs=0.15)
     assert r["rmse"]["fused"]["both"] < r["rmse"]["single"]["both"]
-    # the same error fused k times is overconfident: mean z^2 ~ k
+    # the same error fused k times: the paper's filter would make it k times
+    # overconfident (mean z^2 ~ k); the error-correlation floor stops the
+    # variance at rho sigma^2, so mean z^2 is at most 1 / rho (2) times the
+    # single scan's, whatever k
     acc = M.FusedCalibrationAccumulator(k=3, radius_m=2.0, cell_size_m=0.1)
     mean = rng.normal(0, 1, (7, n, n)).astype(np.float32)
     for i in range(3):
         acc.add(0, mean, np.ones_like(mean), _pose(0, 0, 0, 0), label, mask, obs)
     r = acc.result()
-    assert r["fused"]["both"]["mean_z2"] > 2.0 * r["single"]["both"]["mean_z2"]
+    single = r["single"]["both"]["mean_z2"]
+    assert r["fused"]["both"]["mean_z2"] == pytest.approx(single / M.FUSION_ERROR_CORRELATION, rel=0.05)

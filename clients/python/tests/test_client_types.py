@@ -5,8 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from unrealnet_client import FEATURES, FeatureMap, Grid, Pose, pb
-from unrealnet_client.types import limits_pb, point_cloud_pb, points_array, traversability_request
+from unrealnet_client import FEATURES, UNKNOWN_POLICIES, CostMap, FeatureMap, FusedMap, Grid, Pose, pb
+from unrealnet_client.types import (
+    limits_pb,
+    point_cloud_pb,
+    points_array,
+    pose_covariance,
+    traversability_request,
+    unknown_horizon_pb,
+    unknown_policy_pb,
+)
 
 
 def test_grid_geometry_matches_the_cell_order():
@@ -80,3 +88,81 @@ def test_limits_and_requests():
         traversability_request("r1", source="nope")
     with pytest.raises(ValueError):
         traversability_request()
+
+
+def test_unknown_policy_in_requests():
+    assert UNKNOWN_POLICIES == ("unknown", "lethal", "inferred", "free")
+    want = {
+        None: pb.UNKNOWN_POLICY_DEFAULT,
+        "unknown": pb.UNKNOWN_POLICY_UNKNOWN,
+        "lethal": pb.UNKNOWN_POLICY_LETHAL,
+        "inferred": pb.UNKNOWN_POLICY_INFERRED,
+        "free": pb.UNKNOWN_POLICY_FREE,
+    }
+    for name, value in want.items():
+        assert unknown_policy_pb(name) == value
+        req = traversability_request("r1", unknown=name)
+        assert req.unknown == value
+    assert traversability_request("r1").unknown_horizon_s == 0.0  # the service's default
+    assert traversability_request("r1", unknown_horizon_s=2.5).unknown_horizon_s == 2.5
+    for bad in ("UNKNOWN", "default", "", 0.5, True):
+        with pytest.raises(ValueError, match="'unknown', 'lethal', 'inferred', 'free'"):
+            traversability_request("r1", unknown=bad)
+    assert unknown_horizon_pb(None) == 0.0 and unknown_horizon_pb(3600) == 3600.0
+    for bad in (0, -1, float("nan"), float("inf"), "x"):
+        with pytest.raises(ValueError, match="unknown_horizon_s"):
+            unknown_horizon_pb(bad)
+
+
+def test_pose_covariance_forms():
+    m = np.arange(36, dtype=float).reshape(6, 6)
+    assert pose_covariance(m) == list(range(36))
+    assert pose_covariance(m.ravel()) == list(range(36))
+    assert pose_covariance(m.tolist()) == list(range(36))
+    for bad in (np.eye(3), np.zeros(35), np.zeros((6, 6, 1)), np.zeros(37)):
+        with pytest.raises(ValueError, match="36 numbers or a 6x6"):
+            pose_covariance(bad)
+    bad = np.eye(6)
+    bad[2, 3] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        pose_covariance(bad)
+
+
+def test_cost_map_echoes_the_policy():
+    n = 2
+    r = pb.TraversabilityResponse(
+        grid=Grid(0.05, n).to_pb(),
+        encoding=pb.COST_ENCODING_PROBABILITY,
+        probability=[1.0, float("nan"), 0.5, float("nan")],
+        unknown=pb.UNKNOWN_POLICY_INFERRED,
+        unknown_horizon_s=4.0,
+        unknown_cells=2,
+        unmeasured_cells=3,
+    )
+    cm = CostMap.from_pb(pb.TraversabilityResponse.FromString(r.SerializeToString()))
+    assert cm.unknown == "inferred" and cm.unknown_horizon_s == 4.0
+    assert (cm.unknown_cells, cm.unmeasured_cells) == (2, 3)
+    np.testing.assert_array_equal(cm.unknown_mask, [[False, True], [False, True]])
+    nav2 = CostMap.from_pb(pb.TraversabilityResponse(grid=Grid(0.05, n).to_pb(), encoding=pb.COST_ENCODING_NAV2, nav2_cost=bytes([0, 255, 254, 253])))
+    np.testing.assert_array_equal(nav2.unknown_mask, [[False, True], [False, False]])
+    np.testing.assert_array_equal(nav2.lethal, [[False, False], [True, True]])
+
+
+def test_fused_map_evidence_reshaped_like_counts():
+    n = 3
+    fm = FeatureMap(Grid(0.05, n), np.full((7, n, n), np.nan, np.float32), None, np.zeros((n, n), bool))
+    counts = np.arange(n * n, dtype=np.uint32)
+    seen = np.array([0, 1, 2, 0, 0, 3, 0, 1, 0], dtype=np.uint32)
+    age = np.where(seen > 0, np.arange(n * n, dtype=np.float32) / 2, np.inf).astype(np.float32)
+    msg = pb.FusedMap(robot_id="r1", map=fm.to_pb(), observation_count=counts, seen_count=seen, seen_age_s=age, measured_cells=4, stamp_ns=7, sequence=2)
+    back = FusedMap.from_pb(pb.FusedMap.FromString(msg.SerializeToString()))
+    np.testing.assert_array_equal(back.observation_count, counts.reshape(n, n))
+    np.testing.assert_array_equal(back.seen_count, seen.reshape(n, n))
+    np.testing.assert_array_equal(back.seen_age_s, age.reshape(n, n))
+    assert back.seen_count.dtype == np.uint32 and back.seen_age_s.dtype == np.float32
+    assert back.measured_cells == 4
+    np.testing.assert_array_equal(back.measured(2.0), (seen > 0).reshape(n, n) & (age <= 2.0).reshape(n, n))
+    # an older service sends no evidence: never seen
+    old = FusedMap.from_pb(pb.FusedMap(robot_id="r1", map=fm.to_pb(), observation_count=counts))
+    assert old.seen_count.shape == old.seen_age_s.shape == (n, n)
+    assert (old.seen_count == 0).all() and np.isinf(old.seen_age_s).all() and old.measured_cells == 0

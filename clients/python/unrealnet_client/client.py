@@ -6,7 +6,8 @@ helpers that take and return numpy arrays.
         fm = c.predict(points)               # FeatureMap, mean/stddev [7, N, N]
         c.ingest("spot1", points, pose=((0, 0, 0.5), (0, 0, 0, 1)))
         cm = c.traversability("spot1", profile="spot", encoding="nav2")
-        print(cm.values.shape, cm.sequence)
+        print(cm.values.shape, cm.sequence, cm.unknown_cells)
+        free = c.traversability("spot1", unknown="free")   # exploration: unseen = free
 """
 
 from __future__ import annotations
@@ -34,7 +35,10 @@ from .types import (
     limits_pb,
     method_pb,
     point_cloud_pb,
+    pose_covariance,
     traversability_request,
+    unknown_horizon_pb,
+    unknown_policy_pb,
 )
 
 #: The service accepts messages up to 64 MiB; so does the client.
@@ -168,6 +172,8 @@ class Client:
         risk: float = 0.1,
         encoding: str = "nav2",
         ros_layout: bool = False,
+        unknown: Optional[str] = None,
+        unknown_horizon_s: Optional[float] = None,
         timeout: Optional[float] = None,
     ) -> CostMap:
         """Traversability of ``robot``'s fused map (``source="fused"``), its
@@ -177,7 +183,19 @@ class Client:
         features not listed do not limit). ``risk``: accepted probability of
         failure in (0, 1]. ``encoding``: ``"nav2"`` (uint8), ``"probability"``
         (float32) or ``"occupancy"`` (int8). With neither profile nor
-        critical, ``"spot"``."""
+        critical, ``"spot"``.
+
+        ``unknown``: what the cells that are not measured (no points within
+        ``unknown_horizon_s`` seconds, on the robot's clock, before the
+        map's latest scan; a ``"latest"`` map: no points in its scan) are:
+        ``"unknown"`` (NaN / Nav2 255 / OccupancyGrid -1), ``"lethal"``
+        (0 / 254 / 100), ``"inferred"`` (costed from the network's inferred
+        values) or ``"free"`` (1 / 0 / 0); ``None``: the service's default,
+        ``"unknown"``. ``unknown_horizon_s``: seconds in (0, 3600];
+        ``None``: the service's default, 10 s. Both are checked before
+        anything is sent (``ValueError``); the answer's ``unknown``,
+        ``unknown_horizon_s``, ``unknown_cells`` and ``unmeasured_cells``
+        say what was used and how many cells it decided."""
         req = traversability_request(
             robot,
             source=source,
@@ -190,11 +208,14 @@ class Client:
             risk=risk,
             encoding=encoding,
             ros_layout=ros_layout,
+            unknown=unknown,
+            unknown_horizon_s=unknown_horizon_s,
         )
         return CostMap.from_pb(self._call(self.stub.QueryTraversability, req, timeout))
 
     def fused_map(self, robot: str, *, timeout: Optional[float] = None) -> FusedMap:
-        """A snapshot of ``robot``'s fused map."""
+        """A snapshot of ``robot``'s fused map, with its evidence per cell
+        (``seen_count``, ``seen_age_s``) and ``measured_cells``."""
         return FusedMap.from_pb(self._call(self.stub.GetFusedMap, pb.GetFusedMapRequest(robot_id=robot), timeout))
 
     def robots(self, *, timeout: Optional[float] = None) -> list:
@@ -215,15 +236,36 @@ class Client:
             meta = {"raw": m.metadata_json}
         return ModelInfo(m.name, m.model_version, Grid.from_pb(m.grid), tuple(m.features), tuple(m.units), meta, m.path, m.sha256)
 
-    def ingest(self, robot: str, points: Any, stamp_ns: Optional[int] = None, pose: Optional[PoseLike] = None, *, frame_id: str = "", timeout: Optional[float] = None) -> IngestResult:
+    def ingest(
+        self,
+        robot: str,
+        points: Any,
+        stamp_ns: Optional[int] = None,
+        pose: Optional[PoseLike] = None,
+        *,
+        covariance: Any = None,
+        frame_id: str = "",
+        timeout: Optional[float] = None,
+    ) -> IngestResult:
         """Sends one cloud (sensor frame) into ``robot``'s pipeline and returns
         once it is fused. ``pose``: the sensor's pose in the robot's map frame
         at ``stamp_ns`` (default: now); ``None`` uses the latest pose the
-        service received for the robot (or identity)."""
+        service received for the robot (or identity).
+
+        ``covariance``: the uncertainty of ``pose`` (only with it), 36
+        numbers or a ``[6, 6]`` array, row-major in ROS order (x, y, z in the
+        map frame, then rotation about its x, y, z axes; m², m·rad, rad²);
+        ``None``: the pose is taken as exact. Its shape and finiteness are
+        checked here (``ValueError``), the rest by the service."""
+        if covariance is not None and pose is None:
+            raise ValueError("covariance is of the pose sent with the cloud: give pose=... with it")
+        cov = None if covariance is None else pose_covariance(covariance)
         stamp = time.time_ns() if stamp_ns is None else int(stamp_ns)
         req = pb.RobotCloud(robot_id=robot, cloud=point_cloud_pb(points, stamp, frame_id))
         if pose is not None:
             req.map_from_sensor.CopyFrom(Pose.of(pose).to_pb())
+        if cov is not None:
+            req.map_from_sensor_covariance.extend(cov)
         r = self._call(self.stub.IngestCloud, req, timeout)
         return IngestResult(r.robot_id, int(r.sequence), int(r.cells_updated), _timings(r.timings))
 
@@ -239,6 +281,8 @@ class Client:
         risk: float = 0.1,
         encoding: str = "nav2",
         ros_layout: bool = False,
+        unknown: Optional[str] = None,
+        unknown_horizon_s: Optional[float] = None,
         wait: bool = True,
     ) -> CostMapStream:
         """Cost maps of ``robot``'s fused map, one each time it is updated
@@ -256,6 +300,8 @@ class Client:
             risk_tolerance=float(risk),
             encoding=encoding_pb(encoding),
             ros_layout=bool(ros_layout),
+            unknown=unknown_policy_pb(unknown),
+            unknown_horizon_s=unknown_horizon_pb(unknown_horizon_s),
         )
         call = self.stub.SubscribeCostMaps(req)
         if wait:

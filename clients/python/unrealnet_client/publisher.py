@@ -14,6 +14,7 @@ Keys (``{p}`` = ``key_prefix``, default ``unrealnet``):
     with RobotPublisher("spot1", connect="tcp/127.0.0.1:7447") as pub:
         pub.publish_pose(stamp_ns, ((0, 0, 0.5), (0, 0, 0, 1)))
         pub.publish_cloud(points, stamp_ns)   # uses the latest pose
+        pub.publish_pose(stamp_ns, pose, covariance=np.diag([0.01, 0.01, 0.01, 1e-4, 1e-4, 1e-3]))
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import zenoh
 
 from ._pb.unrealnet.v1 import unrealnet_pb2 as pb
 from .errors import UnrealnetError
-from .types import CostMap, Pose, PoseLike, point_cloud_pb, traversability_request
+from .types import CostMap, Pose, PoseLike, point_cloud_pb, pose_covariance, traversability_request
 
 log = logging.getLogger(__name__)
 
@@ -155,7 +156,7 @@ class ZenohNode:
         """Asks the service's queryable for a cost map: the same arguments as
         :meth:`Client.traversability` (``source``, ``profile`` or
         ``critical``, ``method``, ``risk``, ``encoding``, ``ros_layout``,
-        ``feature_map``). Raises :class:`UnrealnetError` on an error reply
+        ``unknown``, ``unknown_horizon_s``, ``feature_map``). Raises :class:`UnrealnetError` on an error reply
         (its code and message) or when no service answers in ``timeout`` s
         (``UNAVAILABLE``)."""
         req = traversability_request(robot, **request_kwargs)
@@ -206,25 +207,41 @@ class RobotPublisher(ZenohNode):
         self._cloud = self.session.declare_publisher(self.key("robots", robot_id, "cloud"), **cc)
         self._pose = self.session.declare_publisher(self.key("robots", robot_id, "pose"), **cc)
 
-    def publish_cloud(self, points: Any, stamp_ns: Optional[int] = None, pose: Optional[PoseLike] = None, *, frame_id: str = "") -> None:
+    def publish_cloud(self, points: Any, stamp_ns: Optional[int] = None, pose: Optional[PoseLike] = None, *, covariance: Any = None, frame_id: str = "") -> None:
         """Publishes a cloud (sensor frame, ``[n, 3]`` float32 m) taken at
         ``stamp_ns`` (default: now). ``pose``: the sensor's pose in the map
         frame, ``(xyz, quat_xyzw)``; ``None`` lets the service use the pose
-        message nearest in time (see :meth:`publish_pose`). Each cloud is
-        numbered (``RobotCloud.sequence``: 1, 2, ...) so that the service
-        counts the ones lost in transport."""
+        message nearest in time (see :meth:`publish_pose`). ``covariance``:
+        the uncertainty of ``pose`` (only with it), 36 numbers or a
+        ``[6, 6]`` array, row-major in ROS order (x, y, z, rotation about
+        x, y, z; m², m·rad, rad²); shape and finiteness are checked here
+        (``ValueError``), the rest by the service, which counts a refused
+        cloud as rejected. Each cloud is numbered (``RobotCloud.sequence``:
+        1, 2, ...) so that the service counts the ones lost in transport."""
+        if covariance is not None and pose is None:
+            raise ValueError("covariance is of the pose sent with the cloud: give pose=... with it (or send it with publish_pose)")
+        cov = None if covariance is None else pose_covariance(covariance)
         stamp = time.time_ns() if stamp_ns is None else int(stamp_ns)
-        self.sequence += 1
-        msg = pb.RobotCloud(robot_id=self.robot_id, cloud=point_cloud_pb(points, stamp, frame_id), sequence=self.sequence)
+        msg = pb.RobotCloud(robot_id=self.robot_id, cloud=point_cloud_pb(points, stamp, frame_id))
         if pose is not None:
             msg.map_from_sensor.CopyFrom(Pose.of(pose).to_pb())
+        if cov is not None:
+            msg.map_from_sensor_covariance.extend(cov)
+        self.sequence += 1
+        msg.sequence = self.sequence
         self._cloud.put(msg.SerializeToString())
 
-    def publish_pose(self, stamp_ns: Optional[int], pose: PoseLike) -> None:
+    def publish_pose(self, stamp_ns: Optional[int], pose: PoseLike, *, covariance: Any = None) -> None:
         """Publishes the sensor's pose in the map frame at ``stamp_ns``
-        (default: now)."""
+        (default: now). ``covariance``: its uncertainty, 36 numbers or a
+        ``[6, 6]`` array row-major in ROS order (m², m·rad, rad²; checked as
+        in :meth:`publish_cloud`); clouds that take their pose from these
+        messages take its covariance too. ``None``: exact."""
+        cov = None if covariance is None else pose_covariance(covariance)
         stamp = time.time_ns() if stamp_ns is None else int(stamp_ns)
         msg = pb.RobotPose(robot_id=self.robot_id, stamp_ns=stamp, map_from_sensor=Pose.of(pose).to_pb())
+        if cov is not None:
+            msg.map_from_sensor_covariance.extend(cov)
         self._pose.put(msg.SerializeToString())
 
     def close(self) -> None:

@@ -46,6 +46,19 @@ _ENCODINGS = {
 }
 _ENCODING_NAMES = {v: k for k, v in _ENCODINGS.items()}
 _SOURCES = ("fused", "latest")
+#: What a cost map says about cells that are not measured (no points within
+#: the unknown horizon): ``unknown`` (NaN / Nav2 255 / OccupancyGrid -1, the
+#: service's default), ``lethal`` (0 / 254 / 100), ``inferred`` (costed
+#: from the network's inferred values) or ``free`` (1 / 0 / 0).
+UNKNOWN_POLICIES: Tuple[str, ...] = ("unknown", "lethal", "inferred", "free")
+_UNKNOWN_POLICIES = {
+    "unknown": pb.UNKNOWN_POLICY_UNKNOWN,
+    "lethal": pb.UNKNOWN_POLICY_LETHAL,
+    "inferred": pb.UNKNOWN_POLICY_INFERRED,
+    "free": pb.UNKNOWN_POLICY_FREE,
+}
+_UNKNOWN_POLICY_NAMES = {v: k for k, v in _UNKNOWN_POLICIES.items()}
+_UNKNOWN_POLICY_NAMES[pb.UNKNOWN_POLICY_DEFAULT] = "default"  # never in a response of a current service
 
 
 # --------------------------------------------------------------------------
@@ -257,7 +270,15 @@ class FeatureMap:
 
 @dataclass
 class FusedMap:
-    """A robot's fused map (grid axis-aligned with the map frame)."""
+    """A robot's fused map (grid axis-aligned with the map frame).
+
+    The per-cell arrays are ``[N, N]`` in the layout of ``map`` (see
+    :class:`Grid`). ``observation_count`` counts the predictions fused into a
+    cell, measured or inferred; ``seen_count`` and ``seen_age_s`` are its
+    evidence: the scans that had points in the cell and how long ago the
+    latest did. A traversability query's ``unknown`` policy applies to the
+    cells whose ``seen_age_s`` exceeds its ``unknown_horizon_s``.
+    """
 
     robot_id: str
     map: FeatureMap
@@ -266,6 +287,26 @@ class FusedMap:
     map_from_sensor: Pose
     stamp_ns: int
     sequence: int
+    #: ``[N, N]`` uint32: scans that had points in each cell.
+    seen_count: Optional[np.ndarray] = None
+    #: ``[N, N]`` float32: seconds (robot's clock) from the cell's latest scan
+    #: with points to ``stamp_ns``; ``inf``: never had points.
+    seen_age_s: Optional[np.ndarray] = None
+    #: Cells with points within the service's default unknown horizon (10 s).
+    measured_cells: int = 0
+
+    def __post_init__(self) -> None:
+        shape = self.observation_count.shape
+        if self.seen_count is None:
+            self.seen_count = np.zeros(shape, dtype=np.uint32)
+        if self.seen_age_s is None:
+            self.seen_age_s = np.full(shape, np.inf, dtype=np.float32)
+
+    def measured(self, horizon_s: float = 10.0) -> np.ndarray:
+        """Bool ``[N, N]``: cells with points within ``horizon_s`` seconds
+        before ``stamp_ns``: what a query with that ``unknown_horizon_s``
+        counts as measured (up to the float32 rounding of ``seen_age_s``)."""
+        return np.asarray(self.seen_age_s) <= horizon_s
 
     @classmethod
     def from_pb(cls, m: pb.FusedMap) -> "FusedMap":
@@ -273,7 +314,22 @@ class FusedMap:
         n = fm.grid.cells_per_side
         counts = np.array(m.observation_count, dtype=np.uint32).ravel()
         counts = counts.reshape(n, n) if counts.size == n * n else np.zeros((n, n), dtype=np.uint32)
-        return cls(m.robot_id, fm, counts, Pose.from_pb(m.map_from_sensor), int(m.stamp_ns), int(m.sequence))
+        # an older service sends no evidence: nothing counts as seen
+        seen = np.array(m.seen_count, dtype=np.uint32).ravel()
+        seen = seen.reshape(n, n) if seen.size == n * n else np.zeros((n, n), dtype=np.uint32)
+        age = np.array(m.seen_age_s, dtype=np.float32).ravel()
+        age = age.reshape(n, n) if age.size == n * n else np.full((n, n), np.inf, dtype=np.float32)
+        return cls(
+            m.robot_id,
+            fm,
+            counts,
+            Pose.from_pb(m.map_from_sensor),
+            int(m.stamp_ns),
+            int(m.sequence),
+            seen_count=seen,
+            seen_age_s=age,
+            measured_cells=int(m.measured_cells),
+        )
 
 
 @dataclass
@@ -287,6 +343,12 @@ class CostMap:
     ``[row, col]`` in the service's layout, or ``[iy, ix]`` when
     ``ros_layout`` (see :class:`Grid`). The other fields echo what the
     service used.
+
+    ``unknown`` is the unknown-cell policy the service applied to the cells
+    not measured within ``unknown_horizon_s`` (one of
+    :data:`UNKNOWN_POLICIES`); ``unknown_cells`` counts the cells of
+    ``values`` that are unknown (see :attr:`unknown_mask`) and
+    ``unmeasured_cells`` those the policy decided.
     """
 
     grid: Grid
@@ -308,10 +370,21 @@ class CostMap:
     age_ms: float
     map_from_grid: Pose
     traversability_ms: float
+    #: The unknown-cell policy used: ``"unknown"``, ``"lethal"``,
+    #: ``"inferred"`` or ``"free"``.
+    unknown: str = "unknown"
+    #: The horizon (s, robot's clock) within which a cell with points counts
+    #: as measured.
+    unknown_horizon_s: float = 0.0
+    #: Cells of ``values`` that are unknown (NaN, Nav2 255, OccupancyGrid -1).
+    unknown_cells: int = 0
+    #: Cells that were not measured (their value is the policy's).
+    unmeasured_cells: int = 0
 
     @property
-    def unknown(self) -> np.ndarray:
-        """Bool ``[N, N]``: cells without a value."""
+    def unknown_mask(self) -> np.ndarray:
+        """Bool ``[N, N]``: cells without a value (NaN, Nav2 255,
+        OccupancyGrid -1); ``unknown_mask.sum() == unknown_cells``."""
         if self.encoding == "probability":
             return ~np.isfinite(self.values)
         if self.encoding == "nav2":
@@ -364,6 +437,10 @@ class CostMap:
             age_ms=r.age_ms,
             map_from_grid=Pose.from_pb(r.map_from_grid),
             traversability_ms=r.traversability_ms,
+            unknown=_UNKNOWN_POLICY_NAMES.get(r.unknown, str(r.unknown)),
+            unknown_horizon_s=r.unknown_horizon_s,
+            unknown_cells=int(r.unknown_cells),
+            unmeasured_cells=int(r.unmeasured_cells),
         )
 
 
@@ -487,6 +564,48 @@ def encoding_pb(encoding: Union[str, int]) -> int:
         raise ValueError(f"encoding must be one of {list(_ENCODINGS)}, got {encoding!r}") from None
 
 
+def unknown_policy_pb(unknown: Union[str, int, None]) -> int:
+    """The ``UnknownPolicy`` enum value of a policy name (``None``: the
+    service's default, ``"unknown"``). Raises ``ValueError`` naming the
+    allowed values."""
+    if unknown is None:
+        return pb.UNKNOWN_POLICY_DEFAULT
+    if isinstance(unknown, int) and not isinstance(unknown, bool):
+        return unknown
+    try:
+        return _UNKNOWN_POLICIES[unknown]  # type: ignore[index]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown must be one of {list(UNKNOWN_POLICIES)} (or None for the service default), got {unknown!r}") from None
+
+
+def unknown_horizon_pb(unknown_horizon_s: Optional[float]) -> float:
+    """``unknown_horizon_s`` as the message field: seconds > 0 (the service
+    accepts up to 3600); ``None``: the service's default (10 s), sent as 0."""
+    if unknown_horizon_s is None:
+        return 0.0
+    try:
+        h = float(unknown_horizon_s)
+    except (TypeError, ValueError):
+        raise ValueError(f"unknown_horizon_s must be a number of seconds, got {unknown_horizon_s!r}") from None
+    if not (math.isfinite(h) and h > 0.0):
+        raise ValueError(f"unknown_horizon_s must be finite and > 0 s (None for the service default, 10 s), got {unknown_horizon_s!r}")
+    return h
+
+
+def pose_covariance(covariance: Any, what: str = "covariance") -> list:
+    """A pose covariance as the 36 values of ``map_from_sensor_covariance``:
+    from 36 numbers or a ``[6, 6]`` array, row-major in ROS order (x, y, z
+    in the map frame, then rotation about its x, y, z axes; m², m·rad,
+    rad²). Checks the shape and that every value is finite; the service
+    checks the rest (symmetry, variance ranges, correlations)."""
+    a = np.asarray(covariance, dtype=np.float64)
+    if a.shape not in ((36,), (6, 6)):
+        raise ValueError(f"{what} must be 36 numbers or a 6x6 array (row-major, ROS order x, y, z, rot x, rot y, rot z), got shape {a.shape}")
+    if not np.isfinite(a).all():
+        raise ValueError(f"{what} must be finite, got {int((~np.isfinite(a)).sum())} non-finite values")
+    return a.ravel().tolist()
+
+
 def traversability_request(
     robot: Optional[str] = None,
     *,
@@ -500,16 +619,22 @@ def traversability_request(
     risk: float = 0.1,
     encoding: Union[str, int] = "nav2",
     ros_layout: bool = False,
+    unknown: Union[str, int, None] = None,
+    unknown_horizon_s: Optional[float] = None,
 ) -> pb.TraversabilityRequest:
     """A ``TraversabilityRequest``: of ``robot``'s fused (``source="fused"``)
     or latest single-scan (``"latest"``) map, or of ``feature_map`` sent
-    inline (then ``robot`` is not given)."""
+    inline (then ``robot`` is not given). ``unknown``: the policy for cells
+    not measured within ``unknown_horizon_s`` seconds (see
+    :data:`UNKNOWN_POLICIES`; ``None``: the service's defaults)."""
     req = pb.TraversabilityRequest(
         limits=limits_pb(profile, critical, weights, inscribed_radius_m),
         method=method_pb(method),
         risk_tolerance=float(risk),
         encoding=encoding_pb(encoding),
         ros_layout=bool(ros_layout),
+        unknown=unknown_policy_pb(unknown),
+        unknown_horizon_s=unknown_horizon_pb(unknown_horizon_s),
     )
     if feature_map is not None:
         if robot is not None:
@@ -564,6 +689,7 @@ __all__ = [
     "NAV2_LETHAL",
     "NAV2_UNKNOWN",
     "OCCUPANCY_UNKNOWN",
+    "UNKNOWN_POLICIES",
     "Pose",
     "PoseLike",
     "Grid",
@@ -576,5 +702,8 @@ __all__ = [
     "points_array",
     "point_cloud_pb",
     "limits_pb",
+    "unknown_policy_pb",
+    "unknown_horizon_pb",
+    "pose_covariance",
     "traversability_request",
 ]

@@ -64,13 +64,39 @@ impl Client {
     }
 
     /// A cost map for a named profile (`spot`, `aliengo`) at `risk_tolerance`
-    /// in (0, 1], encoded per `encoding`.
+    /// in (0, 1], encoded per `encoding`, with the service's default
+    /// unknown-cell policy (cells without points in the last 10 s are
+    /// unknown: NaN, Nav2 255, OccupancyGrid -1).
     pub async fn cost_map(
         &mut self,
         source: Source,
         profile: &str,
         risk_tolerance: f64,
         encoding: pb::CostEncoding,
+    ) -> Result<pb::TraversabilityResponse, tonic::Status> {
+        self.cost_map_with_unknown(
+            source,
+            profile,
+            risk_tolerance,
+            encoding,
+            pb::UnknownPolicy::Default,
+            0.0,
+        )
+        .await
+    }
+
+    /// [`Self::cost_map`] with an unknown-cell policy: what cells without
+    /// points within `unknown_horizon_s` seconds (in (0, 3600]; 0: the
+    /// default 10 s) are: unknown, lethal, costed from the inferred values,
+    /// or free.
+    pub async fn cost_map_with_unknown(
+        &mut self,
+        source: Source,
+        profile: &str,
+        risk_tolerance: f64,
+        encoding: pb::CostEncoding,
+        unknown: pb::UnknownPolicy,
+        unknown_horizon_s: f64,
     ) -> Result<pb::TraversabilityResponse, tonic::Status> {
         use pb::traversability_request::Source as S;
         let req = pb::TraversabilityRequest {
@@ -85,6 +111,8 @@ impl Client {
             risk_tolerance,
             encoding: encoding as i32,
             ros_layout: false,
+            unknown: unknown as i32,
+            unknown_horizon_s,
         };
         Ok(self.inner.query_traversability(req).await?.into_inner())
     }

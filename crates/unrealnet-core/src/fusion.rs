@@ -715,7 +715,7 @@ impl FusedMap {
                 }
                 let s = (r + o_r) % n * n + (c + o_c) % n;
                 let seen = self.last_seen_ns[s];
-                held[s] = u8::from(seen > 0 && stamp_ns.saturating_sub(seen) <= hold_ns);
+                held[s] = u8::from(self.seen_count[s] > 0 && stamp_ns.saturating_sub(seen) <= hold_ns);
                 grow_s[s] = stamp_ns.saturating_sub(self.updated_ns[s]) as f32 * 1e-9;
             }
         }

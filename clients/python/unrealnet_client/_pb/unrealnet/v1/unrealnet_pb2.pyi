@@ -17,11 +17,24 @@ class CostEncoding(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     COST_ENCODING_PROBABILITY: _ClassVar[CostEncoding]
     COST_ENCODING_NAV2: _ClassVar[CostEncoding]
     COST_ENCODING_OCCUPANCY: _ClassVar[CostEncoding]
+
+class UnknownPolicy(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    UNKNOWN_POLICY_DEFAULT: _ClassVar[UnknownPolicy]
+    UNKNOWN_POLICY_UNKNOWN: _ClassVar[UnknownPolicy]
+    UNKNOWN_POLICY_LETHAL: _ClassVar[UnknownPolicy]
+    UNKNOWN_POLICY_INFERRED: _ClassVar[UnknownPolicy]
+    UNKNOWN_POLICY_FREE: _ClassVar[UnknownPolicy]
 TRAVERSABILITY_METHOD_PROBABILISTIC: TraversabilityMethod
 TRAVERSABILITY_METHOD_DETERMINISTIC: TraversabilityMethod
 COST_ENCODING_PROBABILITY: CostEncoding
 COST_ENCODING_NAV2: CostEncoding
 COST_ENCODING_OCCUPANCY: CostEncoding
+UNKNOWN_POLICY_DEFAULT: UnknownPolicy
+UNKNOWN_POLICY_UNKNOWN: UnknownPolicy
+UNKNOWN_POLICY_LETHAL: UnknownPolicy
+UNKNOWN_POLICY_INFERRED: UnknownPolicy
+UNKNOWN_POLICY_FREE: UnknownPolicy
 
 class Pose(_message.Message):
     __slots__ = ("x_m", "y_m", "z_m", "qx", "qy", "qz", "qw")
@@ -150,7 +163,7 @@ class CustomLimits(_message.Message):
     def __init__(self, thresholds: _Optional[_Iterable[_Union[FeatureThreshold, _Mapping]]] = ..., inscribed_radius_m: _Optional[float] = ...) -> None: ...
 
 class TraversabilityRequest(_message.Message):
-    __slots__ = ("inline_map", "fused_robot", "latest_robot", "limits", "method", "risk_tolerance", "encoding", "ros_layout")
+    __slots__ = ("inline_map", "fused_robot", "latest_robot", "limits", "method", "risk_tolerance", "encoding", "ros_layout", "unknown", "unknown_horizon_s")
     INLINE_MAP_FIELD_NUMBER: _ClassVar[int]
     FUSED_ROBOT_FIELD_NUMBER: _ClassVar[int]
     LATEST_ROBOT_FIELD_NUMBER: _ClassVar[int]
@@ -159,6 +172,8 @@ class TraversabilityRequest(_message.Message):
     RISK_TOLERANCE_FIELD_NUMBER: _ClassVar[int]
     ENCODING_FIELD_NUMBER: _ClassVar[int]
     ROS_LAYOUT_FIELD_NUMBER: _ClassVar[int]
+    UNKNOWN_FIELD_NUMBER: _ClassVar[int]
+    UNKNOWN_HORIZON_S_FIELD_NUMBER: _ClassVar[int]
     inline_map: FeatureMap
     fused_robot: str
     latest_robot: str
@@ -167,10 +182,12 @@ class TraversabilityRequest(_message.Message):
     risk_tolerance: float
     encoding: CostEncoding
     ros_layout: bool
-    def __init__(self, inline_map: _Optional[_Union[FeatureMap, _Mapping]] = ..., fused_robot: _Optional[str] = ..., latest_robot: _Optional[str] = ..., limits: _Optional[_Union[RobotLimits, _Mapping]] = ..., method: _Optional[_Union[TraversabilityMethod, str]] = ..., risk_tolerance: _Optional[float] = ..., encoding: _Optional[_Union[CostEncoding, str]] = ..., ros_layout: _Optional[bool] = ...) -> None: ...
+    unknown: UnknownPolicy
+    unknown_horizon_s: float
+    def __init__(self, inline_map: _Optional[_Union[FeatureMap, _Mapping]] = ..., fused_robot: _Optional[str] = ..., latest_robot: _Optional[str] = ..., limits: _Optional[_Union[RobotLimits, _Mapping]] = ..., method: _Optional[_Union[TraversabilityMethod, str]] = ..., risk_tolerance: _Optional[float] = ..., encoding: _Optional[_Union[CostEncoding, str]] = ..., ros_layout: _Optional[bool] = ..., unknown: _Optional[_Union[UnknownPolicy, str]] = ..., unknown_horizon_s: _Optional[float] = ...) -> None: ...
 
 class TraversabilityResponse(_message.Message):
-    __slots__ = ("grid", "probability", "nav2_cost", "occupancy", "source", "robot_id", "thresholds", "profile_name", "method", "risk_tolerance", "encoding", "ros_layout", "inscribed_radius_m", "stamp_ns", "sequence", "age_ms", "map_from_grid", "traversability_ms")
+    __slots__ = ("grid", "probability", "nav2_cost", "occupancy", "source", "robot_id", "thresholds", "profile_name", "method", "risk_tolerance", "encoding", "ros_layout", "inscribed_radius_m", "stamp_ns", "sequence", "age_ms", "map_from_grid", "traversability_ms", "unknown", "unknown_horizon_s", "unknown_cells", "unmeasured_cells")
     GRID_FIELD_NUMBER: _ClassVar[int]
     PROBABILITY_FIELD_NUMBER: _ClassVar[int]
     NAV2_COST_FIELD_NUMBER: _ClassVar[int]
@@ -189,6 +206,10 @@ class TraversabilityResponse(_message.Message):
     AGE_MS_FIELD_NUMBER: _ClassVar[int]
     MAP_FROM_GRID_FIELD_NUMBER: _ClassVar[int]
     TRAVERSABILITY_MS_FIELD_NUMBER: _ClassVar[int]
+    UNKNOWN_FIELD_NUMBER: _ClassVar[int]
+    UNKNOWN_HORIZON_S_FIELD_NUMBER: _ClassVar[int]
+    UNKNOWN_CELLS_FIELD_NUMBER: _ClassVar[int]
+    UNMEASURED_CELLS_FIELD_NUMBER: _ClassVar[int]
     grid: GridSpec
     probability: _containers.RepeatedScalarFieldContainer[float]
     nav2_cost: bytes
@@ -207,7 +228,11 @@ class TraversabilityResponse(_message.Message):
     age_ms: float
     map_from_grid: Pose
     traversability_ms: float
-    def __init__(self, grid: _Optional[_Union[GridSpec, _Mapping]] = ..., probability: _Optional[_Iterable[float]] = ..., nav2_cost: _Optional[bytes] = ..., occupancy: _Optional[bytes] = ..., source: _Optional[str] = ..., robot_id: _Optional[str] = ..., thresholds: _Optional[_Iterable[_Union[FeatureThreshold, _Mapping]]] = ..., profile_name: _Optional[str] = ..., method: _Optional[_Union[TraversabilityMethod, str]] = ..., risk_tolerance: _Optional[float] = ..., encoding: _Optional[_Union[CostEncoding, str]] = ..., ros_layout: _Optional[bool] = ..., inscribed_radius_m: _Optional[float] = ..., stamp_ns: _Optional[int] = ..., sequence: _Optional[int] = ..., age_ms: _Optional[float] = ..., map_from_grid: _Optional[_Union[Pose, _Mapping]] = ..., traversability_ms: _Optional[float] = ...) -> None: ...
+    unknown: UnknownPolicy
+    unknown_horizon_s: float
+    unknown_cells: int
+    unmeasured_cells: int
+    def __init__(self, grid: _Optional[_Union[GridSpec, _Mapping]] = ..., probability: _Optional[_Iterable[float]] = ..., nav2_cost: _Optional[bytes] = ..., occupancy: _Optional[bytes] = ..., source: _Optional[str] = ..., robot_id: _Optional[str] = ..., thresholds: _Optional[_Iterable[_Union[FeatureThreshold, _Mapping]]] = ..., profile_name: _Optional[str] = ..., method: _Optional[_Union[TraversabilityMethod, str]] = ..., risk_tolerance: _Optional[float] = ..., encoding: _Optional[_Union[CostEncoding, str]] = ..., ros_layout: _Optional[bool] = ..., inscribed_radius_m: _Optional[float] = ..., stamp_ns: _Optional[int] = ..., sequence: _Optional[int] = ..., age_ms: _Optional[float] = ..., map_from_grid: _Optional[_Union[Pose, _Mapping]] = ..., traversability_ms: _Optional[float] = ..., unknown: _Optional[_Union[UnknownPolicy, str]] = ..., unknown_horizon_s: _Optional[float] = ..., unknown_cells: _Optional[int] = ..., unmeasured_cells: _Optional[int] = ...) -> None: ...
 
 class GetFusedMapRequest(_message.Message):
     __slots__ = ("robot_id",)
@@ -216,58 +241,72 @@ class GetFusedMapRequest(_message.Message):
     def __init__(self, robot_id: _Optional[str] = ...) -> None: ...
 
 class FusedMap(_message.Message):
-    __slots__ = ("robot_id", "map", "observation_count", "map_from_sensor", "stamp_ns", "sequence")
+    __slots__ = ("robot_id", "map", "observation_count", "map_from_sensor", "stamp_ns", "sequence", "seen_count", "seen_age_s", "measured_cells")
     ROBOT_ID_FIELD_NUMBER: _ClassVar[int]
     MAP_FIELD_NUMBER: _ClassVar[int]
     OBSERVATION_COUNT_FIELD_NUMBER: _ClassVar[int]
     MAP_FROM_SENSOR_FIELD_NUMBER: _ClassVar[int]
     STAMP_NS_FIELD_NUMBER: _ClassVar[int]
     SEQUENCE_FIELD_NUMBER: _ClassVar[int]
+    SEEN_COUNT_FIELD_NUMBER: _ClassVar[int]
+    SEEN_AGE_S_FIELD_NUMBER: _ClassVar[int]
+    MEASURED_CELLS_FIELD_NUMBER: _ClassVar[int]
     robot_id: str
     map: FeatureMap
     observation_count: _containers.RepeatedScalarFieldContainer[int]
     map_from_sensor: Pose
     stamp_ns: int
     sequence: int
-    def __init__(self, robot_id: _Optional[str] = ..., map: _Optional[_Union[FeatureMap, _Mapping]] = ..., observation_count: _Optional[_Iterable[int]] = ..., map_from_sensor: _Optional[_Union[Pose, _Mapping]] = ..., stamp_ns: _Optional[int] = ..., sequence: _Optional[int] = ...) -> None: ...
+    seen_count: _containers.RepeatedScalarFieldContainer[int]
+    seen_age_s: _containers.RepeatedScalarFieldContainer[float]
+    measured_cells: int
+    def __init__(self, robot_id: _Optional[str] = ..., map: _Optional[_Union[FeatureMap, _Mapping]] = ..., observation_count: _Optional[_Iterable[int]] = ..., map_from_sensor: _Optional[_Union[Pose, _Mapping]] = ..., stamp_ns: _Optional[int] = ..., sequence: _Optional[int] = ..., seen_count: _Optional[_Iterable[int]] = ..., seen_age_s: _Optional[_Iterable[float]] = ..., measured_cells: _Optional[int] = ...) -> None: ...
 
 class SubscribeCostMapsRequest(_message.Message):
-    __slots__ = ("robot_id", "limits", "method", "risk_tolerance", "encoding", "ros_layout")
+    __slots__ = ("robot_id", "limits", "method", "risk_tolerance", "encoding", "ros_layout", "unknown", "unknown_horizon_s")
     ROBOT_ID_FIELD_NUMBER: _ClassVar[int]
     LIMITS_FIELD_NUMBER: _ClassVar[int]
     METHOD_FIELD_NUMBER: _ClassVar[int]
     RISK_TOLERANCE_FIELD_NUMBER: _ClassVar[int]
     ENCODING_FIELD_NUMBER: _ClassVar[int]
     ROS_LAYOUT_FIELD_NUMBER: _ClassVar[int]
+    UNKNOWN_FIELD_NUMBER: _ClassVar[int]
+    UNKNOWN_HORIZON_S_FIELD_NUMBER: _ClassVar[int]
     robot_id: str
     limits: RobotLimits
     method: TraversabilityMethod
     risk_tolerance: float
     encoding: CostEncoding
     ros_layout: bool
-    def __init__(self, robot_id: _Optional[str] = ..., limits: _Optional[_Union[RobotLimits, _Mapping]] = ..., method: _Optional[_Union[TraversabilityMethod, str]] = ..., risk_tolerance: _Optional[float] = ..., encoding: _Optional[_Union[CostEncoding, str]] = ..., ros_layout: _Optional[bool] = ...) -> None: ...
+    unknown: UnknownPolicy
+    unknown_horizon_s: float
+    def __init__(self, robot_id: _Optional[str] = ..., limits: _Optional[_Union[RobotLimits, _Mapping]] = ..., method: _Optional[_Union[TraversabilityMethod, str]] = ..., risk_tolerance: _Optional[float] = ..., encoding: _Optional[_Union[CostEncoding, str]] = ..., ros_layout: _Optional[bool] = ..., unknown: _Optional[_Union[UnknownPolicy, str]] = ..., unknown_horizon_s: _Optional[float] = ...) -> None: ...
 
 class RobotCloud(_message.Message):
-    __slots__ = ("robot_id", "cloud", "map_from_sensor", "sequence")
+    __slots__ = ("robot_id", "cloud", "map_from_sensor", "sequence", "map_from_sensor_covariance")
     ROBOT_ID_FIELD_NUMBER: _ClassVar[int]
     CLOUD_FIELD_NUMBER: _ClassVar[int]
     MAP_FROM_SENSOR_FIELD_NUMBER: _ClassVar[int]
     SEQUENCE_FIELD_NUMBER: _ClassVar[int]
+    MAP_FROM_SENSOR_COVARIANCE_FIELD_NUMBER: _ClassVar[int]
     robot_id: str
     cloud: PointCloud
     map_from_sensor: Pose
     sequence: int
-    def __init__(self, robot_id: _Optional[str] = ..., cloud: _Optional[_Union[PointCloud, _Mapping]] = ..., map_from_sensor: _Optional[_Union[Pose, _Mapping]] = ..., sequence: _Optional[int] = ...) -> None: ...
+    map_from_sensor_covariance: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, robot_id: _Optional[str] = ..., cloud: _Optional[_Union[PointCloud, _Mapping]] = ..., map_from_sensor: _Optional[_Union[Pose, _Mapping]] = ..., sequence: _Optional[int] = ..., map_from_sensor_covariance: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class RobotPose(_message.Message):
-    __slots__ = ("robot_id", "stamp_ns", "map_from_sensor")
+    __slots__ = ("robot_id", "stamp_ns", "map_from_sensor", "map_from_sensor_covariance")
     ROBOT_ID_FIELD_NUMBER: _ClassVar[int]
     STAMP_NS_FIELD_NUMBER: _ClassVar[int]
     MAP_FROM_SENSOR_FIELD_NUMBER: _ClassVar[int]
+    MAP_FROM_SENSOR_COVARIANCE_FIELD_NUMBER: _ClassVar[int]
     robot_id: str
     stamp_ns: int
     map_from_sensor: Pose
-    def __init__(self, robot_id: _Optional[str] = ..., stamp_ns: _Optional[int] = ..., map_from_sensor: _Optional[_Union[Pose, _Mapping]] = ...) -> None: ...
+    map_from_sensor_covariance: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, robot_id: _Optional[str] = ..., stamp_ns: _Optional[int] = ..., map_from_sensor: _Optional[_Union[Pose, _Mapping]] = ..., map_from_sensor_covariance: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class IngestCloudResponse(_message.Message):
     __slots__ = ("robot_id", "sequence", "cells_updated", "timings")
