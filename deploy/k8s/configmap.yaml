@@ -142,6 +142,31 @@ data:
     # same network misreads a place the same way scan after scan); 0 is the
     # paper's plain filter. Default: 0.5.
     error_correlation = 0.5
+    # The change-aware filter (docs/service.md, "The fused map: change, evidence
+    # and unknown cells"); every key optional, the defaults shown.
+    # process_noise: per feature, how fast a cell's variance grows while it is
+    # not updated, unit^2 per second, each in [0, 1000]; a table by feature name,
+    # features left out keep their defaults. Defaults: terrain, elevation, step
+    # 0.0025 m^2/s (a height unseen for 1 s gains a stddev of 5 cm, for 10 s
+    # 16 cm); local_slope, slope 0.0025 rad^2/s; local_rough, rough 0.0004 m^2/s.
+    process_noise = { terrain = 0.0025, elevation = 0.0025, step = 0.0025, local_slope = 0.0025, local_rough = 0.0004, slope = 0.0025, rough = 0.0004 }
+    # innovation_gate: a measured value further than this many stddevs of the
+    # map's estimate from it re-initialises the cell (an obstacle put on floor
+    # mapped free); > 0, inf turns re-initialisation off. Default: 3.0.
+    innovation_gate = 3.0
+    # observed_hold_s: how long a cell measured with points ignores the
+    # network's inferred values, s, in [0, 86400]. Default: 0.15.
+    observed_hold_s = 0.15
+    # clearing: visibility clearing, rays passing below a mapped elevation clear
+    # it (an obstacle taken away). Default: true.
+    clearing = true
+    # clearing_margin_m, clearing_sigmas: a ray clears a cell only when it passes
+    # below the fused elevation by more than this many metres and this many of
+    # its stddevs, each in [0, 100]. Defaults: 0.1, 2.0.
+    clearing_margin_m = 0.1
+    clearing_sigmas = 2.0
+    # The filter without change-awareness: process_noise 0 for every feature,
+    # innovation_gate = inf, observed_hold_s = 0.0, clearing = false.
 
     [state]
     # Fused maps that survive restarts: each robot's map is checkpointed to
@@ -192,8 +217,10 @@ data:
     # Default: "*".
     robots = "*"
     # Also ingest ROS 2 sensor_msgs/PointCloud2 and nav_msgs/Odometry (CDR) from
-    # rmw_zenoh and zenoh-bridge-ros2dds keys; the robot id is the topic's
-    # namespace. Default: true.
+    # rmw_zenoh and zenoh-bridge-ros2dds keys, as well as
+    # geometry_msgs/PoseStamped, geometry_msgs/PoseWithCovarianceStamped and
+    # tf2_msgs/TFMessage (a pose covariance makes the fused heights less
+    # certain); the robot id is the topic's namespace. Default: true.
     ros = true
     # Robot id for ROS topics without a namespace (e.g. a bare /points):
     # 1-64 characters of A-Z a-z 0-9 _ -. Default: "robot".
@@ -273,6 +300,14 @@ data:
     # Defaults: "spot", 0.1.
     profile = "spot"
     risk_tolerance = 0.1
+    # unknown: what cells without points within unknown_horizon_s are in both
+    # messages: "unknown" (OccupancyGrid -1, traversability NaN), "lethal" (100,
+    # 0), "inferred" (costed from the network's inferred values) or "free" (0,
+    # 1). Default: "unknown", so a guess never reaches a planner as free.
+    unknown = "unknown"
+    # unknown_horizon_s: how long a cell stays measured after its latest scan
+    # with points, s on the robot's clock, in (0, 3600]. Default: 10.0.
+    unknown_horizon_s = 10.0
     # Most publications per robot per second, in (0, 100]; updates in between
     # fold into the next publication (the latest map). Default: 2.0.
     max_rate_hz = 2.0
@@ -301,6 +336,16 @@ data:
     # sensor_frame: the frame that mount is for (not set: any frame without a
     # transform on /tf_static). Default: not set.
     # sensor_frame = "lidar"
+    # self_filter: up to 16 boxes in the base frame (x forward, y left, z up, m;
+    # corners within +-100 m, min_m below max_m on every axis) whose points are
+    # dropped before the model and the ray casting: the robot's own body and
+    # legs. ROS 2 clouds reach the base frame through the mount resolved above;
+    # unrealnet protobuf clouds through base_from_sensor, or identity when it is
+    # not set (the boxes are then in the sensor frame). Dropped points:
+    # unrealnet_self_filtered_points_total. A robot's own list replaces this one
+    # whole (self_filter = [] turns it off for that robot). Default: not set.
+    # A Spot-sized body and legs around base_link:
+    # self_filter = [ { min_m = [-0.5, -0.3, -0.7], max_m = [0.5, 0.3, 0.2] } ]
 
     # [robots.spot-01]
     # A robot's own setup, same fields as [robot_defaults]; NAME is the robot id

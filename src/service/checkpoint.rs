@@ -314,8 +314,10 @@ fn read_one(
 ) -> std::result::Result<fused_file::FusedCheckpoint, Skip> {
     let grid = svc.fused_grid;
     let n = grid.cells_per_side as u64;
-    // a checkpoint of the configured grid: 15 f32/u32 per cell plus headers
-    let max_len = HEADER_LEN as u64 + 15 * 4 * n * n + (64 << 10);
+    // a checkpoint of the configured grid: per cell 15 f32/u32 (means,
+    // variances, count) and the evidence (updated_ns and last_seen_ns u64,
+    // seen_count u32), plus headers
+    let max_len = HEADER_LEN as u64 + (15 * 4 + 8 + 8 + 4) * n * n + (64 << 10);
     let len = std::fs::metadata(path)
         .map_err(|e| skip("io", e.to_string()))?
         .len();

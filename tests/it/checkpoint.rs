@@ -60,6 +60,11 @@ fn assert_same_map(a: &FusedSnapshot, b: &FusedSnapshot) {
     assert_eq!(a.map.observed, b.map.observed, "observed cells");
     assert_eq!(a.counts, b.counts, "counts");
     assert_eq!(
+        (&a.seen_count, &a.last_seen_ns),
+        (&b.seen_count, &b.last_seen_ns),
+        "evidence: scans with points and when"
+    );
+    assert_eq!(
         (a.stamp_ns, a.sequence, a.map_from_sensor),
         (b.stamp_ns, b.sequence, b.map_from_sensor)
     );
@@ -87,7 +92,7 @@ async fn fuse_and_stop(dir: &Path, robots: &[&str]) -> Vec<FusedSnapshot> {
 async fn a_fused_map_reloads_bit_for_bit_after_a_restart() {
     let dir = tempfile::tempdir().unwrap();
     let before = fuse_and_stop(dir.path(), &["ckpt-1"]).await.remove(0);
-    assert!(before.map.observed.iter().filter(|&&o| o).count() > 1000);
+    assert!(before.counts.iter().filter(|&&c| c > 0).count() > 1000);
     assert_ne!(before.map.grid.centre_xy_m, [0.0, 0.0], "the map scrolled");
     assert_eq!(files(dir.path()), ["ckpt-1.unrealnet-map"]);
 

@@ -339,7 +339,7 @@ async fn absurd_poses_are_refused_and_the_map_is_kept() {
     let xyz = ouster_xyz();
     assert_eq!(ingest(&mut c, "p1", xyz.clone(), 1, 0.0).await.sequence, 1);
     let before = r.service.fused_map("p1").unwrap();
-    assert!(before.map.observed_cells() > 1000);
+    assert!(before.counts.iter().filter(|&&c| c > 0).count() > 1000);
 
     let bad = |x: f64, z: f64, qw: f64| pb::Pose {
         z_m: z,

@@ -17,6 +17,7 @@ mod loadtest;
 mod model_outputs;
 mod model_split;
 mod pose_uncertainty;
+mod real_sequence;
 mod robot_slots;
 mod ros;
 mod ros2_out;
