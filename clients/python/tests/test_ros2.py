@@ -94,12 +94,16 @@ NODE_NAME = "unrealnet"
 OCC_TOPIC = "traversability/occupancy"
 GM_TOPIC = "traversability/grid_map"
 
-#: The 15 GridMap layers, in order (docs/ros2.md).
-LAYERS = [
+#: The 17 GridMap layers, in order (docs/ros2.md): 15 of values, then the
+#: fused map's evidence (EVIDENCE_LAYERS).
+VALUE_LAYERS = [
     "terrain", "elevation", "step", "local_slope", "local_rough", "slope", "rough",
     "terrain_stddev", "elevation_stddev", "step_stddev", "local_slope_stddev",
     "local_rough_stddev", "slope_stddev", "rough_stddev", "traversability",
 ]
+#: Scans with points in the cell; seconds since the latest (NaN: never).
+EVIDENCE_LAYERS = ["seen_count", "seen_age_s"]
+LAYERS = VALUE_LAYERS + EVIDENCE_LAYERS
 N = 200  # cells per side (fusion default)
 RES = 0.05  # m per cell
 
@@ -735,13 +739,19 @@ def test_grid_map_decodes_with_rosbags(scenario, robot):
         assert arr.layout.data_offset == 0
         assert len(arr.data) == N * N, name
     layers = grid_map_layers(gm)
-    for name in LAYERS:
+    for name in VALUE_LAYERS:
         v = layers[name]
         assert np.isfinite(v).sum() > 1000, f"{name}: only {np.isfinite(v).sum()} finite cells"
         if name.endswith("_stddev"):
             assert np.all(v[np.isfinite(v)] >= 0), name
     t = layers["traversability"]
     assert np.all((t[np.isfinite(t)] >= 0) & (t[np.isfinite(t)] <= 1))
+    # evidence: whole scan counts everywhere; an age (s, >= 0) exactly where a scan had points
+    seen, age = layers["seen_count"], layers["seen_age_s"]
+    assert np.isfinite(seen).all() and np.all(seen >= 0) and np.all(seen == np.round(seen))
+    assert (seen > 0).sum() > 100, f"only {(seen > 0).sum()} cells with points"
+    assert np.array_equal(np.isfinite(age), seen > 0)
+    assert np.all(age[seen > 0] >= 0)
 
 
 @pytest.mark.parametrize("robot", PUBLISHED)

@@ -46,14 +46,23 @@ def cells_hit(grid: Grid, points_sensor: np.ndarray, sensor_xyz=LEVEL[0]) -> np.
     return hit
 
 
+def _ingest(server, robot: str, *clouds) -> None:
+    """Ingests ``(points, stamp_ns)`` clouds, level sensor at LEVEL."""
+    from unrealnet_client import Client
+
+    with Client(server.grpc_addr, timeout=60.0) as c:
+        c.wait_ready(10)
+        for i, (points, stamp_ns) in enumerate(clouds, 1):
+            assert c.ingest(robot, points, stamp_ns, LEVEL).sequence == i
+
+
 @pytest.fixture(scope="module")
-def one_scan(client):
+def one_scan(server):
     """A robot whose fused map is one synthetic cloud covering a 1 m x 1 m
     patch of the 10 m x 10 m window (and of the network's 7 m one)."""
     robot = "pytest-unknown-one"
     points = ground_patch(0.5, 1.5, -0.5, 0.5)
-    r = client.ingest(robot, points, 2_000_000_000, LEVEL)
-    assert r.sequence == 1
+    _ingest(server, robot, (points, 2_000_000_000))
     return robot, points
 
 
@@ -128,7 +137,8 @@ def test_nav2_and_occupancy_values_of_unmeasured_cells(client, one_scan):
     occ_lethal = client.traversability(robot, encoding="occupancy", unknown="lethal")
     np.testing.assert_array_equal(occ_lethal.values[unmeasured], 100)
     occ_free = client.traversability(robot, encoding="occupancy", unknown="free")
-    np.testing.assert_array_equal(occ_free.values[unmeasured], 0)
+    # OccupancyGrid values follow the Nav2 costs: inscribed (253) is 99
+    np.testing.assert_array_equal(occ_free.values[unmeasured], np.where(free.values[unmeasured] == 253, 99, 0))
 
 
 def test_policy_in_ros_layout_and_latest(client, one_scan):
@@ -176,14 +186,13 @@ def test_horizon_past_the_service_limit_names_the_field(client, one_scan):
 
 
 @pytest.fixture(scope="module")
-def two_scans(client):
+def two_scans(server):
     """A robot with two clouds 2.5 s apart: patch A (x 0.5..1.5 m) at 1 s,
     patch B (x 1.0..2.0 m, half over A) at 3.5 s."""
     robot = "pytest-unknown-two"
     a = ground_patch(0.5, 1.5, -0.5, 0.5, seed=1)
     b = ground_patch(1.0, 2.0, -0.5, 0.5, seed=2)
-    client.ingest(robot, a, 1_000_000_000, LEVEL)
-    client.ingest(robot, b, 3_500_000_000, LEVEL)
+    _ingest(server, robot, (a, 1_000_000_000), (b, 3_500_000_000))
     return robot, a, b
 
 
@@ -274,7 +283,17 @@ def test_zenoh_pose_and_cloud_with_covariance(server, client, wait_for):
         assert pub.sequence == 0  # nothing was sent
         pub.publish_pose(None, LEVEL, covariance=COVARIANCE)
         pub.publish_cloud(points)  # takes the pose message and its covariance
+        status = wait_for(lambda: (r := client.robot(robot)) and r.scans_fused >= 1 and r, timeout=20)
+        assert status, f"robot never fused; server log:\n{server.log_tail()}"
+        # one at a time: a robot's queue keeps only its newest scan
         pub.publish_cloud(points, None, LEVEL, covariance=COVARIANCE)
         status = wait_for(lambda: (r := client.robot(robot)) and r.scans_fused >= 2 and r, timeout=20)
-        assert status, f"robot never fused; server log:\n{server.log_tail()}"
+        assert status, f"second cloud never fused; server log:\n{server.log_tail()}"
         assert status.scans_rejected == 0 and status.scans_lost_in_transport == 0
+        # a covariance the service refuses (not symmetric) is counted as a rejected cloud
+        asym = COVARIANCE.copy()
+        asym[0, 1] = 0.005
+        pub.publish_cloud(points, None, LEVEL, covariance=asym)
+        status = wait_for(lambda: (r := client.robot(robot)) and r.scans_rejected >= 1 and r, timeout=20)
+        assert status and status.scans_fused == 2
+        assert "map_from_sensor_covariance" in status.last_error
