@@ -83,10 +83,12 @@
 //! and [`FusionParams::clearing_sigmas`] stddevs, what was mapped there is
 //! gone: the cell's estimates are dropped (evidence layers kept) before this
 //! scan's prediction is fused, so the prediction fills it afresh. This is
-//! elevation_mapping's 2.5-D ray casting. Rays are traced per map cell, not
+//! elevation_mapping's 2.5-D ray casting. Rays are taken per map cell, not
 //! per return: of the returns that end in one cell (or leave the window
-//! through it) only the lowest is traced, which clears the most, so a
-//! 110k-point frame costs a few thousand traces. The last
+//! through it) only the lowest counts, which clears the most, so a
+//! 110k-point frame gives a few thousand rays; and they are not walked cell
+//! by cell but binned by direction and distance, each cell reading the
+//! steepest ray that reaches past it ([`crate::visibility`]). The last
 //! [`CLEARING_END_CELLS`] cells before a hit are not cleared: the hit surface
 //! itself may reach into them.
 //!
@@ -382,6 +384,14 @@ struct Scratch {
     /// Per map cell (storage order): lowest ray end height in the cell, or
     /// +inf.
     ray_end_z: Vec<f32>,
+    /// Per cell (storage order): a ray lower than this clears it, m (NaN:
+    /// unobserved, never cleared).
+    clear_below_z: Vec<f32>,
+    /// Per return: the storage index of the cell its ray ends in (u32::MAX:
+    /// none) and its height there, m.
+    ray_hits: Vec<(u32, f32)>,
+    /// The polar clearing's tables.
+    clearing: crate::visibility::Clearing,
 }
 
 impl FusedMap {
@@ -699,6 +709,7 @@ impl FusedMap {
         let sensor = scan.sensor_xy_m.unwrap_or([t.x, t.y]);
         let [o_r, o_c] = self.origin;
         for (r, &(c0, c1)) in spans.iter().enumerate() {
+            let storage_row = wrap_col(r + o_r, n) * n;
             for c in c0..c1 {
                 let i = r * n + c;
                 let j = source[i] as usize;
@@ -713,7 +724,7 @@ impl FusedMap {
                         (k0 + kx * dx + ky * dy + kxx * dx * dx + kyy * dy * dy + kxy * dx * dy)
                             .max(0.0) as f32;
                 }
-                let s = (r + o_r) % n * n + (c + o_c) % n;
+                let s = storage_row + wrap_col(c + o_c, n);
                 let seen = self.last_seen_ns[s];
                 held[s] = u8::from(self.seen_count[s] > 0 && stamp_ns.saturating_sub(seen) <= hold_ns);
                 grow_s[s] = stamp_ns.saturating_sub(self.updated_ns[s]) as f32 * 1e-9;
@@ -756,12 +767,13 @@ impl FusedMap {
         stats.reinitialised = reinitialised;
         // bookkeeping per cell under the prediction (storage order)
         for (r, &(c0, c1)) in spans.iter().enumerate() {
+            let storage_row = wrap_col(r + o_r, n) * n;
             for c in c0..c1 {
                 let i = r * n + c;
                 if source[i] as usize >= pcells {
                     continue;
                 }
-                let s = (r + o_r) % n * n + (c + o_c) % n;
+                let s = storage_row + wrap_col(c + o_c, n);
                 self.updated_ns[s] = stamp_ns;
                 if measured[i] != 0 {
                     self.last_seen_ns[s] = stamp_ns;
@@ -780,10 +792,11 @@ impl FusedMap {
         Ok(stats)
     }
 
-    /// Visibility clearing (module doc): traces, per map cell where returns
-    /// end (or leave the window), the lowest of them from the sensor, and
-    /// drops the estimates of the cells it passes below by more than the
-    /// margin. Returns the rays traced and the cells cleared.
+    /// Visibility clearing (module doc): per map cell where returns end (or
+    /// leave the window), the lowest of them is a ray from the sensor; the
+    /// cells a ray passes below by more than the margin lose their
+    /// estimates ([`crate::visibility`]). Returns the rays (end cells) used
+    /// and the cells cleared.
     fn clear_by_rays(&mut self, rays: &Rays) -> (usize, usize) {
         let n = self.grid.cells_per_side;
         let cells = n * n;
@@ -801,81 +814,86 @@ impl FusedMap {
         if !inside(fr0, fc0) {
             return (0, 0);
         }
-        let m = rays.world_from_sensor.to_homogeneous().cast::<f32>();
+        // sensor frame -> (fractional row, fractional column, world z): the
+        // pose and the cell lookup folded into one affine map, in f32
+        // (a point 200 m out is 4,000 cells: well within f32's precision)
+        let m = rays.world_from_sensor.to_homogeneous();
+        let affine = |k: usize, scale: f64, offset: f64| -> [f32; 4] {
+            [
+                (scale * m[(k, 0)]) as f32,
+                (scale * m[(k, 1)]) as f32,
+                (scale * m[(k, 2)]) as f32,
+                (offset + scale * m[(k, 3)]) as f32,
+            ]
+        };
+        let ar = affine(0, -1.0 / s, top / s);
+        let ac = affine(1, -1.0 / s, left / s);
+        let az = affine(2, 1.0, 0.0);
+        let (fr0f, fc0f, ozf) = (fr0 as f32, fc0 as f32, oz as f32);
+        // a hair inside the far edges, so that truncation stays in the window
+        let (hi, lo) = (n as f32 - 1e-3, 1e-3f32);
         let ends = &mut self.scratch.ray_end_z;
         ends.clear();
         ends.resize(cells, f32::INFINITY);
         let [o_r, o_c] = self.origin;
-        for p in rays.points_sensor_m {
-            let (px, py, pz) = (p[0], p[1], p[2]);
-            let x = m[(0, 0)] * px + m[(0, 1)] * py + m[(0, 2)] * pz + m[(0, 3)];
-            let y = m[(1, 0)] * px + m[(1, 1)] * py + m[(1, 2)] * pz + m[(1, 3)];
-            let z = m[(2, 0)] * px + m[(2, 1)] * py + m[(2, 2)] * pz + m[(2, 3)];
-            if !(x.is_finite() && y.is_finite() && z.is_finite()) {
-                continue;
+        // where each return's ray ends in the window: the return itself, or
+        // where the ray leaves the window (t < 1 along it) at its height
+        // there. Branch-free (returns inside and outside the window are
+        // mixed at random in a scan), so that it vectorises; then a scatter
+        // keeps the lowest end per cell.
+        let hits = &mut self.scratch.ray_hits;
+        hits.clear();
+        hits.resize(rays.points_sensor_m.len(), (u32::MAX, 0.0));
+        crate::simd::with_avx512f(RayEnds {
+            points: rays.points_sensor_m,
+            to_cell: [ar, ac, az],
+            sensor: [fr0f, fc0f, ozf],
+            edges: [lo, hi],
+            n: n as u32,
+            origin: [o_r as u32, o_c as u32],
+            out: hits,
+        });
+        let fmin = |a: f32, b: f32| if a < b { a } else { b };
+        for &(j, z) in hits.iter() {
+            if let Some(e) = ends.get_mut(j as usize) {
+                *e = fmin(*e, z);
             }
-            let (mut fr, mut fc) = frac(f64::from(x), f64::from(y));
-            let mut zf = f64::from(z);
-            if !inside(fr, fc) {
-                // where the ray leaves the window, and its height there
-                let (dr, dc) = (fr - fr0, fc - fc0);
-                let mut tmax = 1.0f64;
-                for (d, start) in [(dr, fr0), (dc, fc0)] {
-                    if d > 0.0 {
-                        tmax = tmax.min((nf - 1e-6 - start) / d);
-                    } else if d < 0.0 {
-                        tmax = tmax.min((start - 1e-6) / -d);
-                    }
-                }
-                let tmax = tmax.max(0.0);
-                fr = fr0 + tmax * dr;
-                fc = fc0 + tmax * dc;
-                zf = oz + tmax * (zf - oz);
-                if !inside(fr, fc) {
-                    continue;
-                }
-            }
-            let (r, c) = (fr as usize, fc as usize);
-            let j = (r + o_r) % n * n + (c + o_c) % n;
-            ends[j] = ends[j].min(zf as f32);
         }
         let k_el = Feature::Elevation.index();
         let margin = self.params.clearing_margin_m;
         let sig = self.params.clearing_sigmas;
+        // per cell: the height a ray must pass below to clear it (NaN and
+        // +inf give NaN: unobserved cells stay)
+        let thr = &mut self.scratch.clear_below_z;
+        thr.clear();
+        thr.extend(
+            self.mean[k_el * cells..(k_el + 1) * cells]
+                .iter()
+                .zip(&self.var[k_el * cells..(k_el + 1) * cells])
+                .map(|(&m, &v)| {
+                    let t = m - margin.max(sig * v.sqrt());
+                    if t.is_finite() { t } else { f32::NAN }
+                }),
+        );
         let mut clear = std::mem::take(&mut self.scratch.updated);
         clear.clear();
         clear.resize(cells, false);
-        // storage offsets of map rows and columns (no division per step)
-        let row_at: Vec<usize> = (0..n).map(|r| (r + o_r) % n * n).collect();
-        let col_at: Vec<usize> = (0..n).map(|c| (c + o_c) % n).collect();
-        let mut traced = 0;
-        for r in 0..n {
-            for c in 0..n {
-                let j = row_at[r] + col_at[c];
-                let ez = self.scratch.ray_end_z[j];
-                if !ez.is_finite() {
-                    continue;
-                }
-                traced += 1;
-                // the end point: the cell's centre along the original ray is
-                // close enough at 5 cm cells; trace from the sensor's cell
-                let (er, ec) = (r as f64 + 0.5, c as f64 + 0.5);
-                trace(
-                    [fr0, fc0, oz],
-                    [er, ec, f64::from(ez)],
-                    n,
-                    |rr, cc, zr| {
-                        let jj = row_at[rr] + col_at[cc];
-                        let i = k_el * cells + jj;
-                        let (me, ve) = (self.mean[i], self.var[i]);
-                        // NaN and +inf compare false: unobserved cells stay
-                        if zr < me - margin.max(sig * ve.sqrt()) {
-                            clear[jj] = true;
-                        }
-                    },
-                );
-            }
-        }
+        // storage offsets of map rows and columns (no division per cell)
+        let row_at: Vec<usize> = (0..n).map(|r| wrap_col(r + o_r, n) * n).collect();
+        let col_at: Vec<usize> = (0..n).map(|c| wrap_col(c + o_c, n)).collect();
+        let traced = self.scratch.clearing.clear(
+            &crate::visibility::Scan {
+                n,
+                sensor_cell: (fr0 as usize, fc0 as usize),
+                sensor_z_m: oz as f32,
+                row_at: &row_at,
+                col_at: &col_at,
+                end_z_m: &self.scratch.ray_end_z,
+                threshold_m: &self.scratch.clear_below_z,
+                skip_end_cells: CLEARING_END_CELLS,
+            },
+            &mut clear,
+        );
         let cleared: Vec<usize> = (0..cells).filter(|&j| clear[j]).collect();
         self.scratch.updated = clear;
         let count = cleared.len();
@@ -1005,53 +1023,65 @@ impl FusedMap {
     }
 }
 
-/// Visits the cells that the ray from `a` to `b` crosses, in order, before
-/// the last [`CLEARING_END_CELLS`] cells and the end cell, with the ray's
-/// height where it enters each: `a`, `b` are `[fractional row, fractional
-/// column, z]` (map cells; z in m), both inside the `n x n` window. A 2-D
-/// DDA (Amanatides and Woo).
-fn trace(a: [f64; 3], b: [f64; 3], n: usize, mut visit: impl FnMut(usize, usize, f32)) {
-    let (dr, dc, dz) = (b[0] - a[0], b[1] - a[1], b[2] - a[2]);
-    let (mut r, mut c) = (a[0] as i64, a[1] as i64);
-    let (er, ec) = (b[0] as i64, b[1] as i64);
-    let steps = (er - r).abs() + (ec - c).abs();
-    let todo = steps - CLEARING_END_CELLS as i64;
-    if todo <= 0 {
-        return;
-    }
-    let (sr, sc) = (dr.signum() as i64, dc.signum() as i64);
-    // parameter t (0..1 along the ray) of the next row / column boundary
-    let next = |p: f64, d: f64, i: i64| {
-        if d > 0.0 {
-            ((i + 1) as f64 - p) / d
-        } else if d < 0.0 {
-            (i as f64 - p) / d
-        } else {
-            f64::INFINITY
-        }
-    };
-    let (mut tr, mut tc) = (next(a[0], dr, r), next(a[1], dc, c));
-    let (dtr, dtc) = (
-        if dr != 0.0 { 1.0 / dr.abs() } else { f64::INFINITY },
-        if dc != 0.0 { 1.0 / dc.abs() } else { f64::INFINITY },
-    );
-    let nn = n as i64;
-    let mut t = 0.0f64;
-    for _ in 0..todo {
-        // the ray's lowest height in the cell is where it leaves it (it
-        // descends towards a hit below the sensor) or enters it
-        let t_exit = tr.min(tc).min(1.0);
-        let z = (a[2] + dz * t).min(a[2] + dz * t_exit);
-        if (0..nn).contains(&r) && (0..nn).contains(&c) {
-            visit(r as usize, c as usize, z as f32);
-        }
-        t = t_exit;
-        if tr < tc {
-            r += sr;
-            tr += dtr;
-        } else {
-            c += sc;
-            tc += dtc;
+/// Where each return's ray ends in the map window (the visibility
+/// clearing's first pass, as a [`crate::simd::Kernel`] so that it is
+/// compiled for the CPU's vector unit): the return itself, or where its ray
+/// leaves the window, at the ray's height there; `out[i]` is the storage
+/// index of that cell (`u32::MAX`: none, e.g. a non-finite return) and the
+/// height, m. Branch-free: returns inside and outside the window are mixed
+/// at random in a scan.
+struct RayEnds<'a> {
+    /// Returns, sensor frame, m.
+    points: &'a [[f32; 3]],
+    /// Sensor frame -> fractional map row, fractional map column, world z
+    /// (affine rows).
+    to_cell: [[f32; 4]; 3],
+    /// The sensor: fractional row, column, world z.
+    sensor: [f32; 3],
+    /// A hair inside the window's near and far edges, cells.
+    edges: [f32; 2],
+    /// Cells per side.
+    n: u32,
+    /// The ring buffer's storage origin (row, column).
+    origin: [u32; 2],
+    out: &'a mut [(u32, f32)],
+}
+
+impl crate::simd::Kernel for RayEnds<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        let RayEnds {
+            points,
+            to_cell: [ar, ac, az],
+            sensor: [fr0, fc0, oz],
+            edges: [lo, hi],
+            n,
+            origin: [o_r, o_c],
+            out,
+        } = self;
+        let nf = n as f32;
+        let dot = |a: &[f32; 4], p: &[f32; 3]| a[0] * p[0] + a[1] * p[1] + a[2] * p[2] + a[3];
+        // t along the ray where it crosses the window's edge on one axis
+        // (+inf when it runs parallel to it); selects, no branch
+        let bound = |d: f32, start: f32| {
+            let to_edge = if d > 0.0 { hi - start } else { start - lo };
+            let t = to_edge / d.abs();
+            if d == 0.0 { f32::INFINITY } else { t }
+        };
+        let fmin = |a: f32, b: f32| if a < b { a } else { b };
+        let wrap = |i: u32| if i >= n { i - n } else { i };
+        for (p, o) in points.iter().zip(out.iter_mut()) {
+            let (fr, fc, z) = (dot(&ar, p), dot(&ac, p), dot(&az, p));
+            let (dr, dc) = (fr - fr0, fc - fc0);
+            let t = fmin(fmin(bound(dr, fr0), bound(dc, fc0)), 1.0);
+            let t = if t > 0.0 { t } else { 0.0 };
+            let (fr, fc, z) = (fr0 + t * dr, fc0 + t * dc, oz + t * (z - oz));
+            // NaN fails every comparison: a non-finite return is dropped
+            let ok = (fr >= 0.0) & (fc >= 0.0) & (fr < nf) & (fc < nf) & (z.abs() < f32::MAX);
+            let (r, c) = (fr as u32, fc as u32);
+            let j = wrap(r.min(n - 1) + o_r) * n + wrap(c.min(n - 1) + o_c);
+            *o = (if ok { j } else { u32::MAX }, z);
         }
     }
 }
@@ -1301,6 +1331,13 @@ fn update_layer_portable(state: State, layer: &Layer, placement: &Placement) -> 
     reinitialised
 }
 
+/// `i mod n` for `i < 2 n` (a map index plus the ring's origin), without a
+/// division.
+#[inline(always)]
+fn wrap_col(i: usize, n: usize) -> usize {
+    if i >= n { i - n } else { i }
+}
+
 /// How many map rows ahead [`prefetch`] asks for the prediction cells.
 const PREFETCH_ROWS: usize = 3;
 
@@ -1385,16 +1422,48 @@ fn kalman_row(
         updated,
     } = row;
     let n = mean.len();
+    let row = Row {
+        mean,
+        var: &mut var[..n],
+        grow_s: &grow_s[..n],
+        held: &held[..n],
+        updated: &mut updated[..n],
+    };
+    let (zv, measured) = (&zv[..n], &measured[..n]);
+    // one loop per case, so that neither carries a branch or a bounds check
+    // per cell (they vectorise)
+    match height_var {
+        Some(extra) if extra.len() >= n => kalman_cells::<true>(row, zv, measured, &extra[..n], rule),
+        _ => kalman_cells::<false>(row, zv, measured, &[], rule),
+    }
+}
+
+/// The loop of [`kalman_row`] over slices of one length; `EXTRA`: add
+/// `extra[i]` (the pose's height variance) to each measurement variance.
+#[inline(always)]
+fn kalman_cells<const EXTRA: bool>(
+    row: Row,
+    zv: &[[f32; 2]],
+    measured: &[u8],
+    extra: &[f32],
+    rule: Rule,
+) -> usize {
+    let Row {
+        mean,
+        var,
+        grow_s,
+        held,
+        updated,
+    } = row;
+    let n = mean.len();
     let (var, grow_s, held, updated) = (&mut var[..n], &grow_s[..n], &held[..n], &mut updated[..n]);
     let (zv, measured) = (&zv[..n], &measured[..n]);
-    let no_extra = [0.0f32; 0];
-    let extra = height_var.unwrap_or(&no_extra);
-    let has_extra = height_var.is_some() && extra.len() >= n;
+    let extra = if EXTRA { &extra[..n] } else { extra };
     let Rule { rho, q, gate2 } = rule;
     let mut reinit = 0usize;
     for i in 0..n {
         let [z, s] = zv[i];
-        let add = if has_extra { extra[i] } else { 0.0 };
+        let add = if EXTRA { extra[i] } else { 0.0 };
         let v = (s * s + add).max(1e-12);
         let (m_hat, v_old) = (mean[i], var[i]);
         // 1. prediction step (an unobserved +inf stays +inf)

@@ -59,6 +59,7 @@ pub mod ros;
 #[allow(unsafe_code)]
 pub mod simd;
 pub mod traversability;
+pub mod visibility;
 
 pub use crate::cloud::PointCloud;
 pub use crate::error::{Error, Result};
