@@ -122,7 +122,11 @@ fn fusion(c: &mut Criterion) {
                 UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
             );
             fused
-                .fuse(&ScanUpdate::new(black_box(&pred), pose, u64::from(k) * 100_000_000))
+                .fuse(&ScanUpdate::new(
+                    black_box(&pred),
+                    pose,
+                    u64::from(k) * 100_000_000,
+                ))
                 .expect("fuse")
         })
     });

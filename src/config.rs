@@ -403,8 +403,9 @@ impl FusionConfig {
     /// `process_noise`, every value in range.
     pub fn validate_params(&self) -> Result<()> {
         for name in self.process_noise.keys() {
-            crate::core::feature_map::Feature::from_name(name)
-                .map_err(|e| Error::invalid(format!("fusion.process_noise.{name}"), e.to_string()))?;
+            crate::core::feature_map::Feature::from_name(name).map_err(|e| {
+                Error::invalid(format!("fusion.process_noise.{name}"), e.to_string())
+            })?;
         }
         self.params()
             .validate()

@@ -192,7 +192,11 @@ fn ingest_pose(service: &Arc<Service>, key: &str, payload: &[u8]) -> Result<()> 
             &msg.map_from_sensor_covariance,
             "map_from_sensor_covariance",
         )?;
-        Ok((msg.stamp_ns, pose_from_pb(pose, "map_from_sensor")?, covariance))
+        Ok((
+            msg.stamp_ns,
+            pose_from_pb(pose, "map_from_sensor")?,
+            covariance,
+        ))
     })();
     match result {
         Ok((stamp, pose, covariance)) => {

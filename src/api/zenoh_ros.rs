@@ -39,7 +39,7 @@ pub fn subscriptions() -> Vec<String> {
     let mut keys: Vec<String> = TopicKind::ALL
         .iter()
         .map(|k| format!("*/**/{}/*", k.dds_type()))
-    .collect();
+        .collect();
     for topic in [
         "points",
         "cloud",

@@ -365,10 +365,7 @@ impl RobotConfig {
             if boxes.len() > MAX_SELF_FILTER_BOXES {
                 return Err(Error::invalid(
                     format!("{field}.self_filter"),
-                    format!(
-                        "has {} boxes, at most {MAX_SELF_FILTER_BOXES}",
-                        boxes.len()
-                    ),
+                    format!("has {} boxes, at most {MAX_SELF_FILTER_BOXES}", boxes.len()),
                 ));
             }
             for (i, b) in boxes.iter().enumerate() {
@@ -454,7 +451,10 @@ mod tests {
     #[test]
     fn the_unknown_policy_defaults_to_unknown_and_its_horizon_is_checked() {
         let d = Ros2Config::default();
-        assert_eq!((d.unknown, d.unknown_horizon_s), (UnknownPolicy::Unknown, 10.0));
+        assert_eq!(
+            (d.unknown, d.unknown_horizon_s),
+            (UnknownPolicy::Unknown, 10.0)
+        );
         for h in [0.0, -1.0, f64::NAN, f64::INFINITY, 3600.5] {
             let c = Ros2Config {
                 unknown_horizon_s: h,
@@ -463,11 +463,20 @@ mod tests {
             let e = c.validate().unwrap_err().to_string();
             assert!(e.contains("ros2.unknown_horizon_s"), "{h}: {e}");
         }
-        let c: Ros2Config = toml::from_str("unknown = \"lethal\"\nunknown_horizon_s = 3600").unwrap();
-        assert_eq!((c.unknown, c.unknown_horizon_s), (UnknownPolicy::Lethal, 3600.0));
+        let c: Ros2Config =
+            toml::from_str("unknown = \"lethal\"\nunknown_horizon_s = 3600").unwrap();
+        assert_eq!(
+            (c.unknown, c.unknown_horizon_s),
+            (UnknownPolicy::Lethal, 3600.0)
+        );
         c.validate().unwrap();
-        let e = toml::from_str::<Ros2Config>("unknown = \"maybe\"").unwrap_err().to_string();
-        assert!(e.contains("unknown") && e.contains("inferred") && e.contains("free"), "{e}");
+        let e = toml::from_str::<Ros2Config>("unknown = \"maybe\"")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("unknown") && e.contains("inferred") && e.contains("free"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -535,9 +544,11 @@ mod tests {
             vec![],
             "an empty list of its own turns the default off"
         );
-        assert!(robot_setup(&RobotConfig::default(), &BTreeMap::new(), "x")
-            .self_filter
-            .is_empty());
+        assert!(
+            robot_setup(&RobotConfig::default(), &BTreeMap::new(), "x")
+                .self_filter
+                .is_empty()
+        );
         assert!(body.contains([0.5, 0.0, 0.0]) && !body.contains([0.51, 0.0, 0.0]));
 
         let check = |boxes: Vec<SelfBox>| {
@@ -573,7 +584,10 @@ mod tests {
             min_m: [0.0, 0.0, 0.0],
             max_m: [1.0, 1.0, 101.0],
         }]);
-        assert!(e.contains("self_filter[0].max_m") && e.contains("100"), "{e}");
+        assert!(
+            e.contains("self_filter[0].max_m") && e.contains("100"),
+            "{e}"
+        );
         let e = check(vec![body; MAX_SELF_FILTER_BOXES + 1]);
         assert!(
             e.contains("robots.spot-1.self_filter") && e.contains("at most 16"),

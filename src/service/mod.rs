@@ -726,7 +726,11 @@ impl Service {
                     cloud.stamp_ns(),
                     self.config.fusion.max_pose_age_ms,
                 )?;
-                (map_from_base * cloud.base_from_sensor(), covariance, map_from_base)
+                (
+                    map_from_base * cloud.base_from_sensor(),
+                    covariance,
+                    map_from_base,
+                )
             }
         };
         let points = self.self_filter(&robot.id, cloud)?;

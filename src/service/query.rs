@@ -154,9 +154,7 @@ pub fn validate_unknown_horizon(field: &str, horizon_s: f64) -> Result<()> {
     }
     Err(Error::invalid(
         field,
-        format!(
-            "must be a number of seconds in (0, {MAX_UNKNOWN_HORIZON_S}], got {horizon_s}"
-        ),
+        format!("must be a number of seconds in (0, {MAX_UNKNOWN_HORIZON_S}], got {horizon_s}"),
     ))
 }
 

@@ -371,7 +371,10 @@ impl Robot {
                     (Some(ca), Some(cb)) => Some(ca.conservative_max(&cb)),
                     (one, other) => one.or(other),
                 };
-                (interpolate(&a.map_from_body, &b.map_from_body, s), covariance)
+                (
+                    interpolate(&a.map_from_body, &b.map_from_body, s),
+                    covariance,
+                )
             }
             _ => (nearest.map_from_body, nearest.covariance),
         })

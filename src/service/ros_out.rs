@@ -169,6 +169,9 @@ mod tests {
             assert_eq!(GRID_MAP_LAYERS[k], f.name());
             assert_eq!(GRID_MAP_LAYERS[k + 7], format!("{}_stddev", f.name()));
         }
-        assert_eq!(GRID_MAP_LAYERS[14..], ["traversability", "seen_count", "seen_age_s"]);
+        assert_eq!(
+            GRID_MAP_LAYERS[14..],
+            ["traversability", "seen_count", "seen_age_s"]
+        );
     }
 }

@@ -73,10 +73,19 @@ pub fn apply<'a>(
     let inside = |p: &[f32; 3]| {
         let q = r * Vector3::new(p[0], p[1], p[2]) + t;
         boxes.iter().any(|(lo, hi)| {
-            lo[0] <= q.x && q.x <= hi[0] && lo[1] <= q.y && q.y <= hi[1] && lo[2] <= q.z && q.z <= hi[2]
+            lo[0] <= q.x
+                && q.x <= hi[0]
+                && lo[1] <= q.y
+                && q.y <= hi[1]
+                && lo[2] <= q.z
+                && q.z <= hi[2]
         })
     };
-    let kept: Vec<[f32; 3]> = points_sensor.iter().filter(|p| !inside(p)).copied().collect();
+    let kept: Vec<[f32; 3]> = points_sensor
+        .iter()
+        .filter(|p| !inside(p))
+        .copied()
+        .collect();
     let removed = points_sensor.len() - kept.len();
     if kept.is_empty() {
         return Err(Error::invalid(
@@ -138,9 +147,14 @@ mod tests {
         let pts = [[0.0f32, 0.0, 0.0], [0.1, 0.1, 0.1]];
         let f = apply(&pts, &[], &Isometry3::identity(), "f").unwrap();
         assert!(matches!(f.points, Cow::Borrowed(_)) && f.removed == 0);
-        let e = apply(&pts, &[body()], &Isometry3::identity(), "robots.r.self_filter")
-            .unwrap_err()
-            .to_string();
+        let e = apply(
+            &pts,
+            &[body()],
+            &Isometry3::identity(),
+            "robots.r.self_filter",
+        )
+        .unwrap_err()
+        .to_string();
         assert!(
             e.contains("robots.r.self_filter") && e.contains("all 2 points"),
             "{e}"

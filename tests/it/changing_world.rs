@@ -78,7 +78,11 @@ fn scene(blocks: &[Block], pit: Option<Pit>) -> SpatialIndex {
             for b in 0..=m {
                 // the bottom
                 let v = b as f64 * s;
-                xyz.push([(p.x0_m + u) as f32, (p.y_m - 0.5 * p.edge_m + v) as f32, -p.depth_m as f32]);
+                xyz.push([
+                    (p.x0_m + u) as f32,
+                    (p.y_m - 0.5 * p.edge_m + v) as f32,
+                    -p.depth_m as f32,
+                ]);
             }
             for k in 0..=d {
                 let z = -(k as f64) * s;
@@ -159,9 +163,16 @@ fn service(old_filter: bool) -> Arc<Service> {
 }
 
 /// Fuses one scan taken at `world_from_sensor` into `robot`'s map.
-async fn fuse(svc: &Arc<Service>, robot: &str, points: Vec<[f32; 3]>, k: u64, pose: Isometry3<f64>) {
+async fn fuse(
+    svc: &Arc<Service>,
+    robot: &str,
+    points: Vec<[f32; 3]>,
+    k: u64,
+    pose: Isometry3<f64>,
+) {
     let limits = &svc.config().limits;
-    let cloud = ValidatedCloud::new(points, (k + 1) * PERIOD_NS, Some(pose), "cloud", limits).unwrap();
+    let cloud =
+        ValidatedCloud::new(points, (k + 1) * PERIOD_NS, Some(pose), "cloud", limits).unwrap();
     svc.ingest(robot, cloud).unwrap().await.unwrap().unwrap();
 }
 
@@ -172,7 +183,11 @@ fn costmap(svc: &Service, robot: &str) -> (TravResult, Vec<u8>) {
 }
 
 /// [`costmap`] with the unknown-cell policy `unknown` (`None`: the default).
-fn costmap_with(svc: &Service, robot: &str, unknown: Option<UnknownPolicy>) -> (TravResult, Vec<u8>) {
+fn costmap_with(
+    svc: &Service,
+    robot: &str,
+    unknown: Option<UnknownPolicy>,
+) -> (TravResult, Vec<u8>) {
     let q = TravQuery::new(
         Source::Fused(robot.into()),
         QueryParams {
@@ -208,7 +223,10 @@ fn cells_where(t: &TravResult, cells: &[u8], inside: impl Fn(f64, f64) -> bool) 
 
 /// Fraction of `v` that is inscribed or lethal (253, 254).
 fn blocked(v: &[u8]) -> f64 {
-    v.iter().filter(|&&c| c == NAV2_INSCRIBED || c == 254).count() as f64 / v.len() as f64
+    v.iter()
+        .filter(|&&c| c == NAV2_INSCRIBED || c == 254)
+        .count() as f64
+        / v.len() as f64
 }
 
 /// Fraction of `v` that is free to plan through (graded 0..=252).
@@ -252,7 +270,9 @@ async fn a_box_placed_on_mapped_floor_appears_within_three_scans() {
     for walk in [0.0, 0.5] {
         let new = appear(false, walk).await;
         let old = appear(true, walk).await;
-        println!("box appears (robot at {walk} m/s): blocked footprint per scan new {new:.2?}, old {old:.2?}");
+        println!(
+            "box appears (robot at {walk} m/s): blocked footprint per scan new {new:.2?}, old {old:.2?}"
+        );
         assert!(new[2] >= 0.8, "new fusion, {walk} m/s: {new:?}");
         assert!(old[2] < 0.8, "the old filter hid it: {old:?}");
     }
@@ -290,7 +310,11 @@ async fn a_removed_box_clears_and_empty_floor_stays_free() {
         let d = ((x - x_now).powi(2) + y * y).sqrt();
         (0.8..3.0).contains(&d)
     });
-    let known: Vec<u8> = near.iter().copied().filter(|&v| v != NAV2_UNKNOWN).collect();
+    let known: Vec<u8> = near
+        .iter()
+        .copied()
+        .filter(|&v| v != NAV2_UNKNOWN)
+        .collect();
     println!(
         "empty floor: {} of {} cells within 0.8-3 m measured, {:.3} of them free",
         known.len(),
@@ -336,7 +360,9 @@ async fn walking_person(old: bool) -> Vec<(f64, usize)> {
 async fn a_walking_person_stays_visible_and_leaves_no_trail() {
     let new = walking_person(false).await;
     let old = walking_person(true).await;
-    println!("walking person, (blocked footprint, lethal trail cells) per scan:\n new {new:.2?}\n old {old:.2?}");
+    println!(
+        "walking person, (blocked footprint, lethal trail cells) per scan:\n new {new:.2?}\n old {old:.2?}"
+    );
     for (i, &(on, trail)) in new.iter().enumerate().skip(2) {
         assert!(on >= 0.5, "scan {}: footprint blocked {on:.2}", i + 1);
         assert!(trail <= 10, "scan {}: {trail} lethal cells behind", i + 1);
@@ -371,7 +397,11 @@ async fn a_pit_is_unknown_or_blocked_not_free_floor() {
         bad - unknown,
         inside.len() - bad
     );
-    assert!(bad as f64 >= 0.9 * inside.len() as f64, "{bad} of {}", inside.len());
+    assert!(
+        bad as f64 >= 0.9 * inside.len() as f64,
+        "{bad} of {}",
+        inside.len()
+    );
     // a planner that asks for unknown cells as lethal gets the pit blocked
     let (t, c) = costmap_with(&svc, "pit", Some(UnknownPolicy::Lethal));
     let inside = cells_where(&t, &c, |x, y| pit.contains(x, y));

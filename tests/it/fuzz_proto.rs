@@ -33,7 +33,10 @@ fn pose() -> pb::Pose {
 /// A valid pose covariance, row-major: a diagonal and one correlation.
 fn covariance() -> Vec<f64> {
     let mut m = vec![0.0; 36];
-    for (k, v) in [0.04, 0.04, 0.0025, 0.0012, 0.0012, 0.03].into_iter().enumerate() {
+    for (k, v) in [0.04, 0.04, 0.0025, 0.0012, 0.0012, 0.03]
+        .into_iter()
+        .enumerate()
+    {
         m[k * 7] = v;
     }
     m[1] = 0.01;

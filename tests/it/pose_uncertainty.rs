@@ -29,8 +29,11 @@ fn ouster() -> Vec<[f32; 3]> {
 /// 5 cm of height, 3 cm of position and 1 degree of roll and pitch.
 fn shaky() -> PoseCovariance {
     let deg = 1f64.to_radians();
-    PoseCovariance::diagonal([0.03 * 0.03, 0.03 * 0.03, 0.05 * 0.05], [deg * deg, deg * deg, 0.01])
-        .unwrap()
+    PoseCovariance::diagonal(
+        [0.03 * 0.03, 0.03 * 0.03, 0.05 * 0.05],
+        [deg * deg, deg * deg, 0.01],
+    )
+    .unwrap()
 }
 
 /// Per fused cell where both maps have an elevation: (offset from the
@@ -80,8 +83,14 @@ fn check_inflation(cells: &[([f64; 2], f64)], cov: &PoseCovariance) {
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     let (near, far) = (mean(&near), mean(&far));
     eprintln!("extra elevation variance: {near:.5} m² within 1.5 m, {far:.5} m² beyond 4 m");
-    assert!(near >= 0.0025 * 0.98, "the height variance is there at the sensor: {near}");
-    assert!(far > 2.0 * near, "attitude error grows with the lever arm: {far} vs {near}");
+    assert!(
+        near >= 0.0025 * 0.98,
+        "the height variance is there at the sensor: {near}"
+    );
+    assert!(
+        far > 2.0 * near,
+        "attitude error grows with the lever arm: {far} vs {near}"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -96,12 +105,19 @@ async fn a_cloud_pose_covariance_inflates_the_fused_height_sigma_with_distance()
             .unwrap();
         svc.ingest(robot, cloud).unwrap().await.unwrap().unwrap();
     }
-    check_inflation(&extra_variance(&svc, "exact", "shaky", [0.0, 0.0]), &shaky());
+    check_inflation(
+        &extra_variance(&svc, "exact", "shaky", [0.0, 0.0]),
+        &shaky(),
+    );
     // the other layers are untouched: slopes do not depend on the height
-    let (a, b) = (svc.fused_map("exact").unwrap(), svc.fused_map("shaky").unwrap());
+    let (a, b) = (
+        svc.fused_map("exact").unwrap(),
+        svc.fused_map("shaky").unwrap(),
+    );
     let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     assert!(
-        bits(a.map.stddev_layer(Feature::Slope).unwrap()) == bits(b.map.stddev_layer(Feature::Slope).unwrap()),
+        bits(a.map.stddev_layer(Feature::Slope).unwrap())
+            == bits(b.map.stddev_layer(Feature::Slope).unwrap()),
         "the slope's sigma does not depend on the pose's height error"
     );
     assert!(
@@ -144,7 +160,12 @@ async fn ros_odometry_covariance_inflates_the_fused_height_sigma() {
                 &c,
             )
             .unwrap();
-            put(&svc, &rmw_key(&format!("{robot}/odom"), &rmw::ODOMETRY), &odom).unwrap();
+            put(
+                &svc,
+                &rmw_key(&format!("{robot}/odom"), &rmw::ODOMETRY),
+                &odom,
+            )
+            .unwrap();
         }
         let cloud = encode::encode_point_cloud2(T0_NS, "os_sensor", &ouster()).unwrap();
         put(
@@ -156,5 +177,8 @@ async fn ros_odometry_covariance_inflates_the_fused_height_sigma() {
         fused(&svc, robot, 1).await;
     }
     // the base's covariance, about the base's position (see process_inner)
-    check_inflation(&extra_variance(&svc, "odom-exact", "odom-shaky", [0.0, 0.0]), &cov);
+    check_inflation(
+        &extra_variance(&svc, "odom-exact", "odom-shaky", [0.0, 0.0]),
+        &cov,
+    );
 }

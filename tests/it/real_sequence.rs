@@ -35,10 +35,18 @@ fn poses() -> Vec<Isometry3<f64>> {
         .collect()
 }
 
-fn ingest(svc: &std::sync::Arc<Service>, robot: &str, k: usize, pose: Isometry3<f64>) -> impl std::future::Future<Output = ()> {
-    let points = read_cloud(&real_data(&format!("ouster_os1_128_seq/frame{k}.bin")), None)
-        .unwrap()
-        .xyz;
+fn ingest(
+    svc: &std::sync::Arc<Service>,
+    robot: &str,
+    k: usize,
+    pose: Isometry3<f64>,
+) -> impl std::future::Future<Output = ()> {
+    let points = read_cloud(
+        &real_data(&format!("ouster_os1_128_seq/frame{k}.bin")),
+        None,
+    )
+    .unwrap()
+    .xyz;
     let cloud = ValidatedCloud::new(
         points,
         T0_NS + k as u64 * 100_000_000,
@@ -81,10 +89,14 @@ async fn fusing_the_real_sequence_keeps_the_inferred_terrain_sigma_under_the_sen
     for row in 0..n {
         for col in 0..n {
             let [x, y] = grid.cell_centre(row, col);
-            if (x - sensor.x).hypot(y - sensor.y) > 1.5 || fused.seen_count[grid.index(row, col)] > 0 {
+            if (x - sensor.x).hypot(y - sensor.y) > 1.5
+                || fused.seen_count[grid.index(row, col)] > 0
+            {
                 continue;
             }
-            let Some(f) = sigma(&fused, row, col) else { continue };
+            let Some(f) = sigma(&fused, row, col) else {
+                continue;
+            };
             let s: Vec<f32> = singles.iter().filter_map(|m| sigma(m, row, col)).collect();
             if s.len() < 3 {
                 continue;
@@ -93,7 +105,11 @@ async fn fusing_the_real_sequence_keeps_the_inferred_terrain_sigma_under_the_sen
             single_min.push(s.iter().copied().fold(f32::INFINITY, f32::min));
         }
     }
-    assert!(fused_sigmas.len() > 1000, "{} cells under the sensor", fused_sigmas.len());
+    assert!(
+        fused_sigmas.len() > 1000,
+        "{} cells under the sensor",
+        fused_sigmas.len()
+    );
     let below = fused_sigmas
         .iter()
         .zip(&single_min)
@@ -110,5 +126,8 @@ async fn fusing_the_real_sequence_keeps_the_inferred_terrain_sigma_under_the_sen
         median(&fused_sigmas),
         median(&single_min)
     );
-    assert_eq!(below, 0, "fusing repeated guesses made them look more certain");
+    assert_eq!(
+        below, 0,
+        "fusing repeated guesses made them look more certain"
+    );
 }

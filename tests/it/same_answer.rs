@@ -269,7 +269,11 @@ async fn each_unknown_policy_one_answer_on_grpc_http_and_zenoh() {
         "most of the window is inferred, some measured: {unmeasured} of {n}"
     );
     for a in [&unknown, &lethal, &inferred, &free] {
-        assert_eq!(a.unmeasured_cells, unknown.unmeasured_cells, "{}", a.unknown);
+        assert_eq!(
+            a.unmeasured_cells, unknown.unmeasured_cells,
+            "{}",
+            a.unknown
+        );
     }
     // a cell the `unknown` answer leaves unknown is an unmeasured cell (with
     // or without an inferred value): lethal and free decide it; every other
@@ -283,18 +287,27 @@ async fn each_unknown_policy_one_answer_on_grpc_http_and_zenoh() {
                 assert_eq!(free.probability[k], Some(1.0), "cell {k}");
             }
             u => {
-                assert_eq!(inferred.probability[k], u, "cell {k}: a measured cell keeps its value");
+                assert_eq!(
+                    inferred.probability[k], u,
+                    "cell {k}: a measured cell keeps its value"
+                );
                 assert_eq!(lethal.probability[k], u, "cell {k}");
                 assert_eq!(free.probability[k], u, "cell {k}");
             }
         }
     }
-    assert_eq!(decided, unmeasured, "the unknown cells are the unmeasured ones");
+    assert_eq!(
+        decided, unmeasured,
+        "the unknown cells are the unmeasured ones"
+    );
     assert_eq!(unknown.unknown_cells as usize, unmeasured);
     assert_eq!((lethal.unknown_cells, free.unknown_cells), (0, 0));
     let inferred_nan = inferred.probability.iter().filter(|p| p.is_none()).count();
     assert_eq!(inferred.unknown_cells as usize, inferred_nan);
-    assert!(inferred_nan < unmeasured, "the inferred values cost most unmeasured cells");
+    assert!(
+        inferred_nan < unmeasured,
+        "the inferred values cost most unmeasured cells"
+    );
 
     // Nav2: unknown is 255, lethal unmeasured cells are 254 (and inflate)
     let (req, query) = ask(U::Unknown, 0.0, Nav2);
@@ -324,8 +337,18 @@ async fn each_unknown_policy_one_answer_on_grpc_http_and_zenoh() {
     // bad values are refused the same way by every door
     for (policy, horizon, query, field) in [
         (7, 0.0, "profile=spot&unknown=maybe", "unknown"),
-        (1, -1.0, "profile=spot&unknown_horizon_s=-1", "unknown_horizon_s"),
-        (1, 3601.0, "profile=spot&unknown_horizon_s=3601", "unknown_horizon_s"),
+        (
+            1,
+            -1.0,
+            "profile=spot&unknown_horizon_s=-1",
+            "unknown_horizon_s",
+        ),
+        (
+            1,
+            3601.0,
+            "profile=spot&unknown_horizon_s=3601",
+            "unknown_horizon_s",
+        ),
     ] {
         let mut req = request("same1", Some("spot"));
         req.unknown = policy;
@@ -334,12 +357,18 @@ async fn each_unknown_policy_one_answer_on_grpc_http_and_zenoh() {
         assert_eq!(e.code(), tonic::Code::InvalidArgument, "{e}");
         assert!(e.message().contains(field), "{e}");
         let ze = zenoh_ask(&z, &req).await.unwrap_err();
-        assert!(ze.contains("invalid_argument") && ze.contains(field), "{ze}");
+        assert!(
+            ze.contains("invalid_argument") && ze.contains(field),
+            "{ze}"
+        );
         let url = format!("http://{}/v1/robots/same1/costmap?{query}", r.http_addr);
         let (code, body) = HttpClient::new().get(&url).await;
         let v: serde_json::Value = serde_json::from_slice(&body).unwrap();
         assert_eq!(code, 400, "{v}");
-        assert!(v["error"]["message"].as_str().unwrap().contains(field), "{v}");
+        assert!(
+            v["error"]["message"].as_str().unwrap().contains(field),
+            "{v}"
+        );
     }
     z.close().await.unwrap();
     r.shutdown().await;

@@ -72,9 +72,13 @@ fn config() -> Config {
 /// then the frame as a PointCloud2 in `os_sensor`.
 fn send_ros(svc: &Arc<Service>, robot: &str, points: &[[f32; 3]], stamp_ns: u64) {
     for t in [stamp_ns - 50_000_000, stamp_ns + 50_000_000] {
-        let odom =
-            encode::encode_odometry(t, "odom", "base_link", &Isometry3::identity()).unwrap();
-        put(svc, &rmw_key(&format!("{robot}/odom"), &rmw::ODOMETRY), &odom).unwrap();
+        let odom = encode::encode_odometry(t, "odom", "base_link", &Isometry3::identity()).unwrap();
+        put(
+            svc,
+            &rmw_key(&format!("{robot}/odom"), &rmw::ODOMETRY),
+            &odom,
+        )
+        .unwrap();
     }
     let cloud = encode::encode_point_cloud2(stamp_ns, "os_sensor", points).unwrap();
     put(
@@ -129,7 +133,9 @@ fn status(svc: &Service, robot: &str) -> (u64, u64, String) {
         .unwrap()
         .into_iter()
         .find(|s| s.robot_id == robot)
-        .map_or((0, 0, String::new()), |s| (s.scans_fused, s.scans_rejected, s.last_error))
+        .map_or((0, 0, String::new()), |s| {
+            (s.scans_fused, s.scans_rejected, s.last_error)
+        })
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -148,7 +154,10 @@ async fn a_self_box_around_the_car_clears_its_returns_from_the_real_ouster_frame
                 box_.contains([q.x, q.y, q.z])
             })
             .count();
-        assert!(inside > 0, "frame {k}: the car's own returns are in the box");
+        assert!(
+            inside > 0,
+            "frame {k}: the car's own returns are in the box"
+        );
         dropped += inside;
         let stamp = T0_NS + k as u64 * 100_000_000;
         let mut outcome = Vec::new();
@@ -165,9 +174,16 @@ async fn a_self_box_around_the_car_clears_its_returns_from_the_real_ouster_frame
             outcome.push(status(&svc, robot));
         }
         let (raw_fused, raw_rejected, _) = outcome[1];
-        assert_eq!((raw_fused, raw_rejected), (k as u64 + 1, 0), "car-raw fuses every frame");
+        assert_eq!(
+            (raw_fused, raw_rejected),
+            (k as u64 + 1, 0),
+            "car-raw fuses every frame"
+        );
         let raw = blocked_on_the_car(&svc, "car-raw");
-        assert!(raw > 0, "frame {k}: without the filter the car is an obstacle");
+        assert!(
+            raw > 0,
+            "frame {k}: without the filter the car is an obstacle"
+        );
         let (fused_now, rejected, last_error) = &outcome[0];
         if *rejected > rejected_before {
             // the car's returns were the only points on the model's 7 m
@@ -183,16 +199,30 @@ async fn a_self_box_around_the_car_clears_its_returns_from_the_real_ouster_frame
         eprintln!(
             "frame {k}: {inside} points in the car box; blocked cells on the car: unfiltered {raw}, filtered {filtered} ({fused_now} fused, {rejected} refused)"
         );
-        assert_eq!(filtered, 0, "frame {k}: with the filter nothing on the car is blocked");
+        assert_eq!(
+            filtered, 0,
+            "frame {k}: with the filter nothing on the car is blocked"
+        );
     }
-    assert!(status(&svc, "car").0 >= 1, "at least one filtered frame fused");
+    assert!(
+        status(&svc, "car").0 >= 1,
+        "at least one filtered frame fused"
+    );
     assert_eq!(
-        metric(&svc, "unrealnet_self_filtered_points_total", "robot=\"car\""),
+        metric(
+            &svc,
+            "unrealnet_self_filtered_points_total",
+            "robot=\"car\""
+        ),
         dropped as f64,
         "every dropped point counted for its robot"
     );
     assert_eq!(
-        metric(&svc, "unrealnet_self_filtered_points_total", "robot=\"car-raw\""),
+        metric(
+            &svc,
+            "unrealnet_self_filtered_points_total",
+            "robot=\"car-raw\""
+        ),
         0.0
     );
 }
@@ -223,7 +253,11 @@ async fn protobuf_clouds_are_filtered_in_the_configured_mount_and_a_cloud_all_in
         .count();
     assert!(want > 0);
     assert_eq!(
-        metric(&svc, "unrealnet_self_filtered_points_total", "robot=\"car\""),
+        metric(
+            &svc,
+            "unrealnet_self_filtered_points_total",
+            "robot=\"car\""
+        ),
         want as f64
     );
     // every point on the car: refused, naming the filter, and the robot
@@ -237,7 +271,12 @@ async fn protobuf_clouds_are_filtered_in_the_configured_mount_and_a_cloud_all_in
         &svc.config().limits,
     )
     .unwrap();
-    let e = svc.ingest("car", cloud).unwrap().await.unwrap().unwrap_err();
+    let e = svc
+        .ingest("car", cloud)
+        .unwrap()
+        .await
+        .unwrap()
+        .unwrap_err();
     let msg = e.to_string();
     assert!(
         msg.contains("robots.car.self_filter") && msg.contains("all 50 points"),

@@ -107,9 +107,21 @@ pub fn parts_to_bytes(parts: &FusedParts, robot: &RobotRecord) -> Result<Vec<u8>
     let mean = f32_bytes(&parts.mean);
     let var = f32_bytes(&parts.var);
     let count: Vec<u8> = parts.count.iter().flat_map(|c| c.to_le_bytes()).collect();
-    let updated: Vec<u8> = parts.updated_ns.iter().flat_map(|c| c.to_le_bytes()).collect();
-    let seen_at: Vec<u8> = parts.last_seen_ns.iter().flat_map(|c| c.to_le_bytes()).collect();
-    let seen: Vec<u8> = parts.seen_count.iter().flat_map(|c| c.to_le_bytes()).collect();
+    let updated: Vec<u8> = parts
+        .updated_ns
+        .iter()
+        .flat_map(|c| c.to_le_bytes())
+        .collect();
+    let seen_at: Vec<u8> = parts
+        .last_seen_ns
+        .iter()
+        .flat_map(|c| c.to_le_bytes())
+        .collect();
+    let seen: Vec<u8> = parts
+        .seen_count
+        .iter()
+        .flat_map(|c| c.to_le_bytes())
+        .collect();
     let stamp = parts.stamp_ns.to_le_bytes();
     let g = &parts.grid;
     let p = &robot.map_from_sensor;
@@ -143,8 +155,14 @@ pub fn parts_to_bytes(parts: &FusedParts, robot: &RobotRecord) -> Result<Vec<u8>
             "last_seen_ns".to_string(),
             view(Dtype::U64, vec![n, n], &seen_at)?,
         ),
-        ("seen_count".to_string(), view(Dtype::U32, vec![n, n], &seen)?),
-        ("map_stamp_ns".to_string(), view(Dtype::U64, vec![1], &stamp)?),
+        (
+            "seen_count".to_string(),
+            view(Dtype::U32, vec![n, n], &seen)?,
+        ),
+        (
+            "map_stamp_ns".to_string(),
+            view(Dtype::U64, vec![1], &stamp)?,
+        ),
         (
             "scalars".to_string(),
             view(Dtype::F64, vec![SCALARS], &scalars)?,
@@ -189,7 +207,10 @@ pub fn from_bytes(bytes: &[u8]) -> std::result::Result<FusedCheckpoint, (Refusal
         return Err(bad(format!("metadata `format` is not `{FORMAT}`")));
     }
     let version = get("format_version")?;
-    let Some(version) = READ_VERSIONS.into_iter().find(|v| version == &v.to_string()) else {
+    let Some(version) = READ_VERSIONS
+        .into_iter()
+        .find(|v| version == &v.to_string())
+    else {
         return Err((
             Refusal::Version,
             format!("format version {version}, this build reads {READ_VERSIONS:?}"),
@@ -236,7 +257,9 @@ pub fn from_bytes(bytes: &[u8]) -> std::result::Result<FusedCheckpoint, (Refusal
         Ok(t.data().to_vec())
     };
     let words = |b: Vec<u8>| -> Vec<[u8; 4]> {
-        b.chunks_exact(4).map(|b| [b[0], b[1], b[2], b[3]]).collect()
+        b.chunks_exact(4)
+            .map(|b| [b[0], b[1], b[2], b[3]])
+            .collect()
     };
     let u64s = |b: Vec<u8>| -> Vec<u64> {
         b.chunks_exact(8)
@@ -264,7 +287,12 @@ pub fn from_bytes(bytes: &[u8]) -> std::result::Result<FusedCheckpoint, (Refusal
     } else {
         // version 1: no evidence; every estimate as of the robot's stamp
         let cells = n * n;
-        (vec![robot.stamp_ns; cells], vec![0; cells], vec![0; cells], robot.stamp_ns)
+        (
+            vec![robot.stamp_ns; cells],
+            vec![0; cells],
+            vec![0; cells],
+            robot.stamp_ns,
+        )
     };
     let parts = FusedParts {
         grid,
@@ -337,8 +365,12 @@ mod tests {
                 UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
             );
             let pred = prediction(i as f32);
-            map.fuse(&ScanUpdate::new(&pred, pose, 1_000_000_000 * (i as u64 + 1)))
-                .unwrap();
+            map.fuse(&ScanUpdate::new(
+                &pred,
+                pose,
+                1_000_000_000 * (i as u64 + 1),
+            ))
+            .unwrap();
         }
         map
     }
@@ -373,8 +405,10 @@ mod tests {
         );
         let (mut m1, mut m2) = (map, back.map);
         let pred = prediction(7.0);
-        m1.fuse(&ScanUpdate::new(&pred, pose, 9_000_000_000)).unwrap();
-        m2.fuse(&ScanUpdate::new(&pred, pose, 9_000_000_000)).unwrap();
+        m1.fuse(&ScanUpdate::new(&pred, pose, 9_000_000_000))
+            .unwrap();
+        m2.fuse(&ScanUpdate::new(&pred, pose, 9_000_000_000))
+            .unwrap();
         let (a, b) = (m1.to_parts(), m2.to_parts());
         assert_eq!(bits(&a.mean), bits(&b.mean));
         assert_eq!(bits(&a.var), bits(&b.var));

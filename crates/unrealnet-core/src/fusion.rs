@@ -204,11 +204,14 @@ impl FusionParams {
             if !(q.is_finite() && (0.0..=1e3).contains(&q)) {
                 return Err(Error::invalid(
                     format!("process_noise.{}", f.name()),
-                    format!("must be a variance per second in [0, 1000] {}²/s, got {q}", f.unit()),
+                    format!(
+                        "must be a variance per second in [0, 1000] {}²/s, got {q}",
+                        f.unit()
+                    ),
                 ));
             }
         }
-        if !(self.innovation_gate > 0.0) {
+        if self.innovation_gate.is_nan() || self.innovation_gate <= 0.0 {
             return Err(Error::invalid(
                 "innovation_gate",
                 format!(
@@ -705,7 +708,9 @@ impl FusedMap {
         // pose's height variance, the time since its last update, whether a
         // recent measurement holds it.
         let hold_ns = (f64::from(self.params.observed_hold_s) * 1e9) as u64;
-        let coeffs = scan.pose_covariance.map(|c| c.height_variance_coefficients());
+        let coeffs = scan
+            .pose_covariance
+            .map(|c| c.height_variance_coefficients());
         let sensor = scan.sensor_xy_m.unwrap_or([t.x, t.y]);
         let [o_r, o_c] = self.origin;
         for (r, &(c0, c1)) in spans.iter().enumerate() {
@@ -726,7 +731,8 @@ impl FusedMap {
                 }
                 let s = storage_row + wrap_col(c + o_c, n);
                 let seen = self.last_seen_ns[s];
-                held[s] = u8::from(self.seen_count[s] > 0 && stamp_ns.saturating_sub(seen) <= hold_ns);
+                held[s] =
+                    u8::from(self.seen_count[s] > 0 && stamp_ns.saturating_sub(seen) <= hold_ns);
                 grow_s[s] = stamp_ns.saturating_sub(self.updated_ns[s]) as f32 * 1e-9;
             }
         }
@@ -983,7 +989,8 @@ impl FusedMap {
                 ));
             }
         }
-        if let Some(i) = (0..cells).find(|&i| updated_ns[i] > stamp_ns || last_seen_ns[i] > stamp_ns)
+        if let Some(i) =
+            (0..cells).find(|&i| updated_ns[i] > stamp_ns || last_seen_ns[i] > stamp_ns)
         {
             return Err(Error::invalid(
                 "fused.stamps",
@@ -1433,7 +1440,9 @@ fn kalman_row(
     // one loop per case, so that neither carries a branch or a bounds check
     // per cell (they vectorise)
     match height_var {
-        Some(extra) if extra.len() >= n => kalman_cells::<true>(row, zv, measured, &extra[..n], rule),
+        Some(extra) if extra.len() >= n => {
+            kalman_cells::<true>(row, zv, measured, &extra[..n], rule)
+        }
         _ => kalman_cells::<false>(row, zv, measured, &[], rule),
     }
 }

@@ -42,7 +42,12 @@ impl PoseCovariance {
         if let Some(i) = m.iter().position(|v| !v.is_finite()) {
             return Err(Error::invalid(
                 field,
-                format!("element {i} (row {}, col {}) is {}: every value must be finite", i / 6, i % 6, m[i]),
+                format!(
+                    "element {i} (row {}, col {}) is {}: every value must be finite",
+                    i / 6,
+                    i % 6,
+                    m[i]
+                ),
             ));
         }
         for k in 0..6 {
@@ -174,8 +179,8 @@ mod tests {
     #[test]
     fn attitude_error_grows_with_distance_squared() {
         let deg = 1f64.to_radians();
-        let c = PoseCovariance::diagonal([0.0, 0.0, 0.01 * 0.01], [deg * deg, deg * deg, 0.1])
-            .unwrap();
+        let c =
+            PoseCovariance::diagonal([0.0, 0.0, 0.01 * 0.01], [deg * deg, deg * deg, 0.1]).unwrap();
         let at = |x: f64, y: f64| c.height_variance_m2([x, y]).sqrt();
         assert!((at(0.0, 0.0) - 0.01).abs() < 1e-12);
         // 2 m ahead: sqrt(0.01² + (2 tan 1°)²) to first order
@@ -219,10 +224,14 @@ mod tests {
         m[35] = 0.01;
         let c = PoseCovariance::from_row_major(&m, "cov").unwrap().unwrap();
         assert_eq!(c.as_array(), &m);
-        let e = PoseCovariance::from_row_major(&m[..35], "f.cov").unwrap_err().to_string();
+        let e = PoseCovariance::from_row_major(&m[..35], "f.cov")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("f.cov") && e.contains("35 values"), "{e}");
         m[7] = f64::INFINITY;
-        let e = PoseCovariance::from_row_major(&m, "f.cov").unwrap_err().to_string();
+        let e = PoseCovariance::from_row_major(&m, "f.cov")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("f.cov") && e.contains("finite"), "{e}");
     }
 
@@ -236,14 +245,29 @@ mod tests {
         m[14] = 1.0;
         m[21] = 1.0;
         m[2 * 6 + 3] = 0.5;
-        assert!(PoseCovariance::new(m, "cov").unwrap_err().to_string().contains("symmetric"));
+        assert!(
+            PoseCovariance::new(m, "cov")
+                .unwrap_err()
+                .to_string()
+                .contains("symmetric")
+        );
         m[3 * 6 + 2] = 0.5;
         assert!(PoseCovariance::new(m, "cov").is_ok());
         m[2 * 6 + 3] = 2.0;
         m[3 * 6 + 2] = 2.0;
-        assert!(PoseCovariance::new(m, "cov").unwrap_err().to_string().contains("not a covariance"));
+        assert!(
+            PoseCovariance::new(m, "cov")
+                .unwrap_err()
+                .to_string()
+                .contains("not a covariance")
+        );
         let mut m = [0.0; 36];
         m[5] = f64::NAN;
-        assert!(PoseCovariance::new(m, "cov").unwrap_err().to_string().contains("finite"));
+        assert!(
+            PoseCovariance::new(m, "cov")
+                .unwrap_err()
+                .to_string()
+                .contains("finite")
+        );
     }
 }

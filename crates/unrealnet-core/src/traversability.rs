@@ -235,7 +235,11 @@ pub fn inflate_inscribed(
     if cost.len() != grid.cell_count() {
         return Err(Error::invalid(
             "cost",
-            format!("has {} cells, the grid has {}", cost.len(), grid.cell_count()),
+            format!(
+                "has {} cells, the grid has {}",
+                cost.len(),
+                grid.cell_count()
+            ),
         ));
     }
     let radius_cells = radius_m / grid.cell_size_m;

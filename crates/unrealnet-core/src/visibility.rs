@@ -151,7 +151,8 @@ impl Clearing {
         };
         // distance bins: one per cell edge, up to the far corner, plus the
         // skipped cells beyond it
-        let radial = (n as f64 * std::f64::consts::SQRT_2).ceil() as usize + scan.skip_end_cells + 3;
+        let radial =
+            (n as f64 * std::f64::consts::SQRT_2).ceil() as usize + scan.skip_end_cells + 3;
         self.steepest.clear();
         self.steepest.resize(ANGLE_BINS * radial, f32::INFINITY);
         let (sr, sc) = (scan.sensor_cell.0 as i64, scan.sensor_cell.1 as i64);
@@ -233,7 +234,13 @@ mod tests {
 
     /// An `n x n` map in plain row-major storage, the sensor at `sensor`,
     /// `ends` (row, col, z) and a flat threshold.
-    fn run(n: usize, sensor: (usize, usize), z_s: f32, ends: &[(usize, usize, f32)], thr: f32) -> Vec<bool> {
+    fn run(
+        n: usize,
+        sensor: (usize, usize),
+        z_s: f32,
+        ends: &[(usize, usize, f32)],
+        thr: f32,
+    ) -> Vec<bool> {
         let row_at: Vec<usize> = (0..n).map(|r| r * n).collect();
         let col_at: Vec<usize> = (0..n).collect();
         let mut end_z = vec![f32::INFINITY; n * n];
@@ -286,7 +293,15 @@ mod tests {
     fn every_direction_and_only_cells_the_ray_crosses() {
         let n = 61;
         let s = (30usize, 30usize);
-        for (er, ec) in [(0usize, 0usize), (0, 60), (60, 0), (60, 60), (30, 0), (0, 30), (10, 55)] {
+        for (er, ec) in [
+            (0usize, 0usize),
+            (0, 60),
+            (60, 0),
+            (60, 60),
+            (30, 0),
+            (0, 30),
+            (10, 55),
+        ] {
             let clear = run(n, s, 0.5, &[(er, ec, -3.0)], 0.0);
             let (dr, dc) = (er as f64 - 30.0, ec as f64 - 30.0);
             let len = dr.hypot(dc);
@@ -301,11 +316,20 @@ mod tests {
                     let (pr, pc) = (r as f64 - 30.0, c as f64 - 30.0);
                     let t = ((pr * dr + pc * dc) / (len * len)).clamp(0.0, 1.0);
                     let off = (pr - t * dr).hypot(pc - t * dc);
-                    assert!(off <= 1.0, "end ({er}, {ec}): cell ({r}, {c}) is {off} cells off the ray");
-                    assert!(t * len < len - 2.0, "end ({er}, {ec}): cell ({r}, {c}) is in the skipped end");
+                    assert!(
+                        off <= 1.0,
+                        "end ({er}, {ec}): cell ({r}, {c}) is {off} cells off the ray"
+                    );
+                    assert!(
+                        t * len < len - 2.0,
+                        "end ({er}, {ec}): cell ({r}, {c}) is in the skipped end"
+                    );
                 }
             }
-            assert!(hits as f64 >= 0.8 * (len - 6.0), "end ({er}, {ec}): {hits} cells cleared");
+            assert!(
+                hits as f64 >= 0.8 * (len - 6.0),
+                "end ({er}, {ec}): {hits} cells cleared"
+            );
         }
     }
 
@@ -333,7 +357,13 @@ mod tests {
         assert_eq!(c.clear(&scan, &mut clear), 1, "the sensor's cell is no ray");
         assert!(!clear.contains(&true));
         let threshold = vec![0.0; n * n];
-        c.clear(&Scan { threshold_m: &threshold, ..scan }, &mut clear);
+        c.clear(
+            &Scan {
+                threshold_m: &threshold,
+                ..scan
+            },
+            &mut clear,
+        );
         assert!(!clear[10 * n + 10]);
         assert!(clear[15 * n + 10]);
     }

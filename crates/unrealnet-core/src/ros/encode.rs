@@ -259,7 +259,13 @@ pub fn encode_odometry(
     child_frame_id: &str,
     parent_from_child: &Isometry3<f64>,
 ) -> Result<Vec<u8>> {
-    encode_odometry_with_covariance(stamp_ns, frame_id, child_frame_id, parent_from_child, &[0.0; 36])
+    encode_odometry_with_covariance(
+        stamp_ns,
+        frame_id,
+        child_frame_id,
+        parent_from_child,
+        &[0.0; 36],
+    )
 }
 
 /// [`encode_odometry`] with `pose.covariance` (row-major 6 x 6 over x, y,
@@ -386,19 +392,32 @@ mod tests {
         let p = encode_odometry_with_covariance(7, "odom", "base_link", &iso(), &cov).unwrap();
         let o = odometry::decode_odometry(&p).unwrap();
         assert_eq!((o.pose_covariance, o.twist_covariance), (cov, [0.0; 36]));
-        assert_eq!(p.len(), encode_odometry(7, "odom", "base_link", &iso()).unwrap().len());
+        assert_eq!(
+            p.len(),
+            encode_odometry(7, "odom", "base_link", &iso())
+                .unwrap()
+                .len()
+        );
         let p = encode_pose_with_covariance_stamped(11, "map", &iso(), &cov).unwrap();
         let s = odometry::decode_pose_with_covariance_stamped(&p).unwrap();
         assert_eq!((s.stamp_ns, s.frame_id.as_str()), (11, "map"));
         assert_eq!(s.pose_covariance, cov);
-        assert!((s.map_from_body.to_homogeneous() - iso().to_homogeneous()).abs().max() < 1e-12);
+        assert!(
+            (s.map_from_body.to_homogeneous() - iso().to_homogeneous())
+                .abs()
+                .max()
+                < 1e-12
+        );
         // the same bytes through the untyped (bridge) decoder; a truncation
         // is an error, except one that ends where a PoseStamped would (it
         // is one, without covariance)
         assert_eq!(odometry::decode_pose_untyped(&p).unwrap(), s);
         let pose_end = p.len() - 36 * 8;
         for n in 0..p.len() {
-            assert!(odometry::decode_pose_with_covariance_stamped(&p[..n]).is_err(), "{n}");
+            assert!(
+                odometry::decode_pose_with_covariance_stamped(&p[..n]).is_err(),
+                "{n}"
+            );
             match odometry::decode_pose_untyped(&p[..n]) {
                 Ok(u) => {
                     assert!((pose_end..pose_end + 8).contains(&n), "{n}");

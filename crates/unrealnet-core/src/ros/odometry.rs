@@ -250,7 +250,12 @@ mod tests {
         let c = pose_covariance(&m, field).unwrap().unwrap();
         assert_eq!(c.as_array(), &m);
         // NaN, a negative variance past the first, asymmetry: refused, named
-        for bad in [(3, f64::NAN), (0, f64::NEG_INFINITY), (14, -0.5), (1, 0.001)] {
+        for bad in [
+            (3, f64::NAN),
+            (0, f64::NEG_INFINITY),
+            (14, -0.5),
+            (1, 0.001),
+        ] {
             let mut b = m;
             b[bad.0] = bad.1;
             let e = pose_covariance(&b, field).unwrap_err().to_string();
