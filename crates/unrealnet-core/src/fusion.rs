@@ -1421,22 +1421,7 @@ fn kalman_row(
     height_var: Option<&[f32]>,
     rule: Rule,
 ) -> usize {
-    let Row {
-        mean,
-        var,
-        grow_s,
-        held,
-        updated,
-    } = row;
-    let n = mean.len();
-    let row = Row {
-        mean,
-        var: &mut var[..n],
-        grow_s: &grow_s[..n],
-        held: &held[..n],
-        updated: &mut updated[..n],
-    };
-    let (zv, measured) = (&zv[..n], &measured[..n]);
+    let n = row.mean.len();
     // one loop per case, so that neither carries a branch or a bounds check
     // per cell (they vectorise)
     match height_var {
