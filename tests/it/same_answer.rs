@@ -373,3 +373,70 @@ async fn each_unknown_policy_one_answer_on_grpc_http_and_zenoh() {
     z.close().await.unwrap();
     r.shutdown().await;
 }
+
+/// The evidence layers of one fused map read the same over gRPC
+/// (`GetFusedMap`) and HTTP (`/map?layers=true`): scans with points per
+/// cell, seconds since (never: +inf / null), and the measured cells the
+/// default horizon counts, which a cost map's `unmeasured_cells` mirrors.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn evidence_layers_are_the_same_on_grpc_and_http() {
+    let r = server::start(test_config(None)).await.unwrap();
+    let mut grpc = client(&r).await;
+    // the first scan's own cells are 20 s old at the second
+    ingest(&mut grpc, "ev1", ouster_xyz(), 1_000_000_000, 0.0).await;
+    ingest(&mut grpc, "ev1", ouster_xyz(), 21_000_000_000, 3.0).await;
+    let m = grpc
+        .get_fused_map(pb::GetFusedMapRequest {
+            robot_id: "ev1".into(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let n = m.observation_count.len();
+    assert_eq!((m.seen_count.len(), m.seen_age_s.len()), (n, n));
+    let url = format!("http://{}/v1/robots/ev1/map?layers=true", r.http_addr);
+    let (code, body) = HttpClient::new().get(&url).await;
+    assert_eq!(code, 200);
+    let v: serde_json::Value = serde_json::from_slice(&body).unwrap();
+    let http_count: Vec<u32> = v["seen_count"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_u64().unwrap() as u32)
+        .collect();
+    assert_eq!(http_count, m.seen_count);
+    let ages = v["seen_age_s"].as_array().unwrap();
+    let (mut twice, mut old, mut fresh) = (0, 0, 0);
+    for k in 0..n {
+        let (count, age) = (m.seen_count[k], m.seen_age_s[k]);
+        match ages[k].as_f64() {
+            None => assert!(
+                count == 0 && age == f32::INFINITY,
+                "cell {k}: {count} {age}"
+            ),
+            Some(a) => {
+                assert!(count > 0 && (a as f32 - age).abs() < 1e-6, "cell {k}");
+                match (count, age) {
+                    (2, a) if a == 0.0 => twice += 1,
+                    (1, a) if (a - 20.0).abs() < 1e-3 => old += 1,
+                    (1, a) if a == 0.0 => fresh += 1,
+                    other => panic!("cell {k}: {other:?}"),
+                }
+            }
+        }
+    }
+    assert!(
+        old > 0 && fresh > 0,
+        "cells of one scan each: {old} old, {fresh} fresh, {twice} both"
+    );
+    let measured = m.seen_age_s.iter().filter(|a| **a <= 10.0).count() as u64;
+    assert_eq!(m.measured_cells, measured);
+    assert_eq!(v["measured_cells"].as_u64().unwrap(), measured);
+    let t = grpc
+        .query_traversability(request("ev1", Some("spot")))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(t.unmeasured_cells, n as u64 - measured);
+    r.shutdown().await;
+}
