@@ -407,9 +407,9 @@ async fn evidence_layers_are_the_same_on_grpc_and_http() {
     assert_eq!(http_count, m.seen_count);
     let ages = v["seen_age_s"].as_array().unwrap();
     let (mut twice, mut old, mut fresh) = (0, 0, 0);
-    for k in 0..n {
+    for (k, json_age) in ages.iter().enumerate() {
         let (count, age) = (m.seen_count[k], m.seen_age_s[k]);
-        match ages[k].as_f64() {
+        match json_age.as_f64() {
             None => assert!(
                 count == 0 && age == f32::INFINITY,
                 "cell {k}: {count} {age}"
@@ -417,9 +417,9 @@ async fn evidence_layers_are_the_same_on_grpc_and_http() {
             Some(a) => {
                 assert!(count > 0 && (a as f32 - age).abs() < 1e-6, "cell {k}");
                 match (count, age) {
-                    (2, a) if a == 0.0 => twice += 1,
+                    (2, 0.0) => twice += 1,
                     (1, a) if (a - 20.0).abs() < 1e-3 => old += 1,
-                    (1, a) if a == 0.0 => fresh += 1,
+                    (1, 0.0) => fresh += 1,
                     other => panic!("cell {k}: {other:?}"),
                 }
             }
