@@ -253,7 +253,16 @@ pub struct LimitsConfig {
     pub world_box_m: f64,
     /// Half-height of the world box on z, m.
     pub world_box_z_m: f64,
+    /// The largest gap in a sender's numbering (sequence numbers, or whole
+    /// periods between ROS 2 stamps) counted as scans lost in transport; a
+    /// longer jump is the sender restarting its numbering (or a forged
+    /// number), counted in `unrealnet_sequence_restarts_total` and never as
+    /// loss. 1 to 1,000,000 scans.
+    pub max_sequence_gap: u64,
 }
+
+/// Largest accepted `limits.max_sequence_gap`, scans.
+pub const MAX_SEQUENCE_GAP: u64 = 1_000_000;
 
 impl Default for LimitsConfig {
     fn default() -> Self {
@@ -267,6 +276,7 @@ impl Default for LimitsConfig {
             max_scans_per_s: 50.0,
             world_box_m: 100_000.0,
             world_box_z_m: 10_000.0,
+            max_sequence_gap: 1_000,
         }
     }
 }
@@ -316,6 +326,15 @@ impl LimitsConfig {
             return Err(Error::invalid(
                 "limits.max_inscribed_radius_cells",
                 "must be at least 1",
+            ));
+        }
+        if !(1..=MAX_SEQUENCE_GAP).contains(&self.max_sequence_gap) {
+            return Err(Error::invalid(
+                "limits.max_sequence_gap",
+                format!(
+                    "must be 1 to {MAX_SEQUENCE_GAP} scans, got {}",
+                    self.max_sequence_gap
+                ),
             ));
         }
         Ok(())

@@ -114,6 +114,12 @@ data:
     # refused with RESOURCE_EXHAUSTED and counted
     # (unrealnet_scans_rate_limited_total). Default: 50.0.
     max_scans_per_s = 50.0
+    # A gap in a robot's numbering (sequence numbers, or whole periods between
+    # ROS 2 stamps) of more than this many scans is the sender restarting its
+    # numbering (or a forged number): counted in
+    # unrealnet_sequence_restarts_total, never as scans lost in transport;
+    # 1..=1000000. Default: 1000.
+    max_sequence_gap = 1000
     # Most cells (cells_per_side squared) of a map sent inline with a
     # traversability query, checked before anything is allocated (500 x 500);
     # at least 1. Default: 250000.

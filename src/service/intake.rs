@@ -38,29 +38,62 @@ impl TokenBucket {
     }
 }
 
+/// What one sequence number or stamp says about the sender's numbering.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Gap {
+    /// Scans it shows lost in transport (at most `limits.max_sequence_gap`).
+    pub lost: u64,
+    /// The numbering jumped further than a plausible gap (a restarted
+    /// sender, or a forged number): counted apart, never as loss.
+    pub restart: bool,
+}
+
 /// Gaps in a sender's sequence numbers (1, 2, 3, ...; 0 = not numbered).
 #[derive(Debug, Clone, Default)]
 pub struct SequenceGaps {
     last: Option<u64>,
-    /// Scans missing between received sequence numbers, in all.
+    /// Scans missing between received sequence numbers, in all (saturating).
     pub lost: u64,
+    /// Jumps beyond the plausible gap, in all.
+    pub restarts: u64,
 }
 
 impl SequenceGaps {
-    /// Notes sequence number `seq`; returns how many scans it shows lost.
-    /// A number at or below the last one (a restarted sender, or one
-    /// overtaken in transport) starts counting afresh without a loss.
-    pub fn note(&mut self, seq: u64) -> u64 {
+    /// Notes sequence number `seq`: a number after the last one shows the
+    /// numbers between lost, unless more than `max_gap` are missing, which
+    /// is a restart of the numbering (as is a number at or below the last:
+    /// a restarted sender, or one overtaken in transport); counting goes on
+    /// from `seq`. The loss total never goes down.
+    pub fn note(&mut self, seq: u64, max_gap: u64) -> Gap {
         if seq == 0 {
-            return 0;
+            return Gap::default();
         }
-        let lost = match self.last {
-            Some(last) if seq > last => seq - last - 1,
-            _ => 0,
+        let gap = match self.last {
+            Some(last) if seq > last => {
+                let missing = seq - last - 1;
+                if missing > max_gap {
+                    Gap {
+                        lost: 0,
+                        restart: true,
+                    }
+                } else {
+                    Gap {
+                        lost: missing,
+                        restart: false,
+                    }
+                }
+            }
+            _ => Gap::default(),
         };
         self.last = Some(seq);
-        self.lost += lost;
-        lost
+        self.record(gap);
+        gap
+    }
+
+    /// Adds `gap` to the totals (saturating).
+    pub fn record(&mut self, gap: Gap) {
+        self.lost = self.lost.saturating_add(gap.lost);
+        self.restarts += u64::from(gap.restart);
     }
 }
 
@@ -78,16 +111,17 @@ impl StampGaps {
     /// Intervals the period estimate is the median of.
     pub const WINDOW: usize = 8;
 
-    /// Notes a scan stamped `stamp_ns`; returns how many scans the gap
-    /// before it shows lost. Stamps going back (a restarted sender, a
-    /// reordered message) reset the estimate.
-    pub fn note(&mut self, stamp_ns: u64) -> u64 {
+    /// Notes a scan stamped `stamp_ns`: how many scans the gap before it
+    /// shows lost, or, past `max_gap` periods, a restart (a clock jump or a
+    /// forged stamp; the period estimate starts afresh). Stamps going back
+    /// (a restarted sender, a reordered message) reset the estimate.
+    pub fn note(&mut self, stamp_ns: u64, max_gap: u64) -> Gap {
         let Some(last) = self.last_ns.replace(stamp_ns) else {
-            return 0;
+            return Gap::default();
         };
         if stamp_ns <= last {
             self.intervals_ns.clear();
-            return 0;
+            return Gap::default();
         }
         let dt = stamp_ns - last;
         let lost = if self.intervals_ns.len() == Self::WINDOW {
@@ -102,13 +136,23 @@ impl StampGaps {
         } else {
             0
         };
+        if lost > max_gap {
+            self.intervals_ns.clear();
+            return Gap {
+                lost: 0,
+                restart: true,
+            };
+        }
         if lost == 0 {
             if self.intervals_ns.len() == Self::WINDOW {
                 self.intervals_ns.pop_front();
             }
             self.intervals_ns.push_back(dt);
         }
-        lost
+        Gap {
+            lost,
+            restart: false,
+        }
     }
 }
 
@@ -158,17 +202,47 @@ mod tests {
         assert!(!b.take_at(later));
     }
 
+    /// A loss of `n` scans.
+    fn lost(n: u64) -> Gap {
+        Gap {
+            lost: n,
+            restart: false,
+        }
+    }
+
+    const RESTART: Gap = Gap {
+        lost: 0,
+        restart: true,
+    };
+
     #[test]
     fn gaps_count_missing_numbers_only() {
         let mut g = SequenceGaps::default();
-        assert_eq!(g.note(1), 0);
-        assert_eq!(g.note(2), 0);
-        assert_eq!(g.note(5), 2);
-        assert_eq!(g.note(0), 0);
+        assert_eq!(g.note(1, 1000), lost(0));
+        assert_eq!(g.note(2, 1000), lost(0));
+        assert_eq!(g.note(5, 1000), lost(2));
+        assert_eq!(g.note(0, 1000), lost(0));
         // restart: no loss counted
-        assert_eq!(g.note(1), 0);
-        assert_eq!(g.note(3), 1);
+        assert_eq!(g.note(1, 1000), lost(0));
+        assert_eq!(g.note(3, 1000), lost(1));
         assert_eq!(g.lost, 3);
+    }
+
+    #[test]
+    fn an_absurd_number_is_a_restart_and_the_loss_never_goes_down() {
+        let mut g = SequenceGaps::default();
+        g.note(1, 1000);
+        g.note(2, 1000);
+        // the poison: 2^64 - 1 after 2, then 2^63, then on again
+        assert_eq!(g.note(u64::MAX, 1000), RESTART);
+        assert_eq!(g.note(1 << 63, 1000), lost(0));
+        assert_eq!(g.note((1 << 63) + 1001, 1000), lost(1000));
+        assert_eq!(g.note((1 << 63) + 2003, 1000), RESTART);
+        assert_eq!((g.lost, g.restarts), (1000, 2));
+        // the totals saturate instead of wrapping
+        g.lost = u64::MAX - 1;
+        g.record(lost(5));
+        assert_eq!(g.lost, u64::MAX);
     }
 
     #[test]
@@ -179,15 +253,21 @@ mod tests {
         let mut t = 0;
         for i in 0..12 {
             t += 100 * ms + (i % 3) * ms;
-            assert_eq!(g.note(t), 0, "scan {i}");
+            assert_eq!(g.note(t, 1000), lost(0), "scan {i}");
         }
         // three scans missing
         t += 400 * ms;
-        assert_eq!(g.note(t), 3);
+        assert_eq!(g.note(t, 1000), lost(3));
         t += 100 * ms;
-        assert_eq!(g.note(t), 0);
+        assert_eq!(g.note(t, 1000), lost(0));
+        // a clock jump of a year is no loss of 300 million scans
+        for _ in 0..9 {
+            t += 100 * ms;
+            g.note(t, 1000);
+        }
+        assert_eq!(g.note(t + 365 * 86_400_000 * ms, 1000), RESTART);
         // back in time: reset, nothing counted
-        assert_eq!(g.note(t - 50 * ms), 0);
-        assert_eq!(g.note(t + 500 * ms), 0);
+        assert_eq!(g.note(t - 50 * ms, 1000), lost(0));
+        assert_eq!(g.note(t + 500 * ms, 1000), lost(0));
     }
 }

@@ -105,6 +105,9 @@ pub struct Metrics {
     pub rate_limited: Family<RobotLabel, Counter>,
     /// Scans a robot sent that never arrived (gaps in its sequence numbers).
     pub scans_lost_in_transport: Family<RobotLabel, Counter>,
+    /// Jumps in a robot's numbering beyond `limits.max_sequence_gap` (a
+    /// restarted sender or a forged number; never counted as loss).
+    pub sequence_restarts: Family<RobotLabel, Counter>,
     /// Zenoh payloads over `server.max_message_bytes`, dropped unread.
     pub zenoh_oversize: Counter,
 }
@@ -168,6 +171,7 @@ impl Default for Metrics {
         let deadline_exceeded = Family::<StageLabel, Counter>::default();
         let rate_limited = Family::<RobotLabel, Counter>::default();
         let scans_lost_in_transport = Family::<RobotLabel, Counter>::default();
+        let sequence_restarts = Family::<RobotLabel, Counter>::default();
         let zenoh_oversize = Counter::default();
         registry.register(
             "connections_open",
@@ -193,6 +197,11 @@ impl Default for Metrics {
             "scans_lost_in_transport",
             "Scans missing from a robot's sequence numbers",
             scans_lost_in_transport.clone(),
+        );
+        registry.register(
+            "sequence_restarts",
+            "Jumps in a robot's numbering (sequence or ROS 2 stamps) beyond limits.max_sequence_gap: a restarted sender or a forged number, not counted as loss",
+            sequence_restarts.clone(),
         );
         registry.register(
             "zenoh_oversize_payloads",
@@ -271,6 +280,7 @@ impl Default for Metrics {
             deadline_exceeded,
             rate_limited,
             scans_lost_in_transport,
+            sequence_restarts,
             zenoh_oversize,
         }
     }
@@ -291,6 +301,7 @@ impl Metrics {
         self.self_filtered_points.remove(&label);
         self.rate_limited.remove(&label);
         self.scans_lost_in_transport.remove(&label);
+        self.sequence_restarts.remove(&label);
     }
 
     /// Records `ms` for `stage`.

@@ -439,12 +439,18 @@ impl Service {
     }
 
     /// Counts `lost` scans of `robot_id` in `unrealnet_scans_lost_in_transport_total`.
-    fn count_lost(&self, robot_id: &str, lost: u64) {
-        if lost > 0 {
+    fn count_lost(&self, robot_id: &str, gap: intake::Gap) {
+        if gap.lost > 0 {
             self.metrics
                 .scans_lost_in_transport
                 .get_or_create(&metrics::robot(robot_id))
-                .inc_by(lost);
+                .inc_by(gap.lost);
+        }
+        if gap.restart {
+            self.metrics
+                .sequence_restarts
+                .get_or_create(&metrics::robot(robot_id))
+                .inc();
         }
     }
 
@@ -459,7 +465,8 @@ impl Service {
         };
         let mut intake = robot.intake();
         // a refused scan still arrived: it is no gap
-        self.count_lost(robot_id, intake.gaps.note(sequence));
+        let max_gap = self.config.limits.max_sequence_gap;
+        self.count_lost(robot_id, intake.gaps.note(sequence, max_gap));
         if !intake.bucket.take_at(Instant::now()) {
             intake.rate_limited += 1;
             drop(intake);
@@ -485,14 +492,16 @@ impl Service {
         let Ok(robot) = self.robot(robot_id) else {
             return;
         };
-        let lost = {
+        let gap = {
             let mut intake = robot.intake();
-            let lost = intake.stamp_gaps.note(stamp_ns);
+            let gap = intake
+                .stamp_gaps
+                .note(stamp_ns, self.config.limits.max_sequence_gap);
             // one total per robot, whichever way the gap was seen
-            intake.gaps.lost += lost;
-            lost
+            intake.gaps.record(gap);
+            gap
         };
-        self.count_lost(robot_id, lost);
+        self.count_lost(robot_id, gap);
     }
 
     /// Records a robot's pose message (no covariance).

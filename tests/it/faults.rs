@@ -329,6 +329,55 @@ async fn sigterm_ends_streams_and_half_sent_requests_and_exits_within_grace() {
     assert!(closed_by_server(&mut half, Duration::from_secs(1)).await);
 }
 
+/// A sender's absurd sequence number (2^64 - 1 after 2, then 2^63: the
+/// poison of issue 27) is a restart of its numbering, counted apart; the
+/// loss counter keeps reading the real gaps and never goes down.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_absurd_sequence_number_does_not_poison_the_loss_counter() {
+    let r = server::start(base_config().into_valid().unwrap())
+        .await
+        .unwrap();
+    let mut g = client(&r).await;
+    let xyz = ouster_xyz();
+    for (k, seq) in [1, 2, u64::MAX, 1 << 63, (1 << 63) + 3]
+        .into_iter()
+        .enumerate()
+    {
+        g.ingest_cloud(pb::RobotCloud {
+            robot_id: "seq1".into(),
+            cloud: Some(crate::it::service::cloud(xyz.clone(), 1 + k as u64)),
+            map_from_sensor: Some(crate::it::service::pose(0.0, 0.0)),
+            sequence: seq,
+            ..Default::default()
+        })
+        .await
+        .unwrap();
+    }
+    let robots = g
+        .list_robots(pb::ListRobotsRequest {})
+        .await
+        .unwrap()
+        .into_inner()
+        .robots;
+    let s = robots.iter().find(|s| s.robot_id == "seq1").unwrap();
+    assert_eq!(
+        s.scans_lost_in_transport, 2,
+        "only 2^63 + 1 and + 2 are missing: {s:?}"
+    );
+    let lost = metric(
+        r.http_addr,
+        "unrealnet_scans_lost_in_transport_total{robot=\"seq1\"}",
+    )
+    .await;
+    let restarts = metric(
+        r.http_addr,
+        "unrealnet_sequence_restarts_total{robot=\"seq1\"}",
+    )
+    .await;
+    assert_eq!((lost, restarts), (2.0, 1.0));
+    r.shutdown().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn rate_limits_sequence_gaps_and_oversize_payloads_are_counted() {
     let port = free_port();
