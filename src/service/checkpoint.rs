@@ -56,7 +56,7 @@ pub const HEADER_LEN: usize = 56;
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Skip {
     /// The metric label: `truncated`, `checksum`, `corrupt`, `version`,
-    /// `grid`, `too_large`, `robot_id`, `max_robots`, `io`.
+    /// `grid`, `too_large`, `robot_id`, `max_robots`, `not_regular`, `io`.
     pub reason: &'static str,
     /// For the log.
     pub detail: String,
@@ -200,6 +200,17 @@ impl Checkpointer {
         std::fs::create_dir_all(dir).map_err(|e| Error::Unavailable {
             what: format!("state.dir {} cannot be created: {e}", dir.display()),
         })?;
+        // found now, not at the first checkpoint minutes later
+        let probe = dir.join(format!(".write-probe-{}.tmp", std::process::id()));
+        std::fs::write(&probe, b"")
+            .and_then(|()| std::fs::remove_file(&probe))
+            .map_err(|e| Error::Unavailable {
+                what: format!(
+                    "state.dir {} is not writable ({e}): checkpoints could not be kept; \
+                     make it writable or unset state.dir",
+                    dir.display()
+                ),
+            })?;
         Ok(Self {
             dir: dir.to_path_buf(),
             written: Mutex::new(HashMap::new()),
@@ -306,6 +317,40 @@ pub(crate) fn checkpoint_all(svc: &Service) -> Result<CheckpointReport> {
     Ok(report)
 }
 
+/// Opens a checkpoint for reading only if it is a regular file: a symbolic
+/// link is not followed (`O_NOFOLLOW`: a link to `/dev/zero` or to another
+/// user's file is refused), and the open does not block (`O_NONBLOCK`: a
+/// FIFO cannot hang the start); FIFOs, devices, sockets and directories are
+/// refused after the open, by the opened file's own type.
+fn open_regular(path: &Path) -> std::result::Result<std::fs::File, Skip> {
+    use std::os::unix::fs::OpenOptionsExt;
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NOFOLLOW | libc::O_NONBLOCK)
+        .open(path)
+        .map_err(|e| {
+            if e.raw_os_error() == Some(libc::ELOOP) {
+                skip(
+                    "not_regular",
+                    "is a symbolic link: only regular files are read",
+                )
+            } else {
+                skip("io", e.to_string())
+            }
+        })?;
+    let kind = file
+        .metadata()
+        .map_err(|e| skip("io", e.to_string()))?
+        .file_type();
+    if !kind.is_file() {
+        return Err(skip(
+            "not_regular",
+            format!("is not a regular file ({kind:?}): only regular files are read"),
+        ));
+    }
+    Ok(file)
+}
+
 /// One file's checked content, or why it is skipped.
 fn read_one(
     svc: &Service,
@@ -318,7 +363,9 @@ fn read_one(
     // variances, count) and the evidence (updated_ns and last_seen_ns u64,
     // seen_count u32), plus headers
     let max_len = HEADER_LEN as u64 + (15 * 4 + 8 + 8 + 4) * n * n + (64 << 10);
-    let len = std::fs::metadata(path)
+    let file = open_regular(path)?;
+    let len = file
+        .metadata()
         .map_err(|e| skip("io", e.to_string()))?
         .len();
     if len > max_len {
@@ -330,7 +377,16 @@ fn read_one(
             ),
         ));
     }
-    let bytes = std::fs::read(path).map_err(|e| skip("io", e.to_string()))?;
+    // read with the bound, whatever the file claims (it may grow meanwhile)
+    let mut bytes = Vec::with_capacity(len as usize);
+    std::io::Read::read_to_end(&mut std::io::Read::take(file, max_len + 1), &mut bytes)
+        .map_err(|e| skip("io", e.to_string()))?;
+    if bytes.len() as u64 > max_len {
+        return Err(skip(
+            "too_large",
+            format!("grew past {max_len} bytes while being read"),
+        ));
+    }
     let payload = decode_file(&bytes)?;
     let cp = fused_file::from_bytes(payload).map_err(|(why, detail)| skip(why.label(), detail))?;
     let g = cp.map.grid();
@@ -379,7 +435,8 @@ pub(crate) fn restore(svc: &Arc<Service>) -> Result<RestoreReport> {
         let Some(id) = name.strip_suffix(&format!(".{EXTENSION}")) else {
             continue;
         };
-        let mtime = std::fs::metadata(&path)
+        // the entry itself, not what a link points to
+        let mtime = std::fs::symlink_metadata(&path)
             .and_then(|m| m.modified())
             .unwrap_or(std::time::SystemTime::UNIX_EPOCH);
         files.push((mtime, id.to_string(), path));

@@ -139,6 +139,71 @@ fn synthetic(id: &str, grid: GridSpec) -> Vec<u8> {
     checkpoint::encode_file(&fused_file::to_bytes(&map, &record).unwrap())
 }
 
+/// A state dir turned against the server (issue 27): a checkpoint name
+/// that is a symlink to `/dev/zero`, a FIFO and a directory. The service
+/// starts at once with those skipped and counted, and the good checkpoint
+/// loads; a state dir it cannot write is refused at start, by name.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn symlinks_fifos_and_directories_in_the_state_dir_are_skipped_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let before = fuse_and_stop(dir.path(), &["good"]).await;
+    let path = |id: &str| dir.path().join(format!("{id}.unrealnet-map"));
+    std::os::unix::fs::symlink("/dev/zero", path("zero")).unwrap();
+    // a link to a good checkpoint is refused too: links are not followed
+    std::os::unix::fs::symlink(path("good"), path("link")).unwrap();
+    let made = std::process::Command::new("mkfifo")
+        .arg(path("fifo"))
+        .status()
+        .unwrap();
+    assert!(made.success(), "mkfifo");
+    std::fs::create_dir(path("folder")).unwrap();
+
+    let t = std::time::Instant::now();
+    let r = start(config(Some(dir.path()))).await;
+    let took = t.elapsed();
+    let ids: Vec<String> = r
+        .service
+        .robots()
+        .unwrap()
+        .into_iter()
+        .map(|s| s.robot_id)
+        .collect();
+    assert_eq!(ids, ["good"]);
+    assert_same_map(&before[0], &r.service.fused_map("good").unwrap());
+    let not_regular = metric(
+        &r.service,
+        "unrealnet_checkpoints_skipped_total",
+        "reason=\"not_regular\"",
+    );
+    assert_eq!(not_regular, 4.0, "{}", r.service.metrics.encode());
+    assert!(
+        took < std::time::Duration::from_secs(2),
+        "start took {took:?}"
+    );
+    r.shutdown().await;
+
+    // a state dir that cannot be written: refused at start, naming it
+    let ro = tempfile::tempdir().unwrap();
+    let mut perms = std::fs::metadata(ro.path()).unwrap().permissions();
+    std::os::unix::fs::PermissionsExt::set_mode(&mut perms, 0o500);
+    std::fs::set_permissions(ro.path(), perms).unwrap();
+    let probe = ro.path().join("x");
+    if std::fs::write(&probe, b"").is_ok() {
+        // running as root: permissions do not stop the write; nothing to test
+        let _ = std::fs::remove_file(&probe);
+    } else {
+        let e = server::start(config(Some(ro.path())).into_valid().unwrap())
+            .await
+            .err()
+            .expect("a read-only state.dir is refused");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("state.dir") && msg.contains("not writable"),
+            "{msg}"
+        );
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn corrupt_truncated_and_foreign_checkpoints_are_skipped_and_counted() {
     let dir = tempfile::tempdir().unwrap();
