@@ -251,8 +251,13 @@ pub fn run(a: &DemoArgs) -> anyhow::Result<()> {
             ..ServeArgs::default()
         })?;
         let running = crate::server::start(config).await?;
+        let scheme = if running.service.config().tls.enabled {
+            "https"
+        } else {
+            "http"
+        };
         eprintln!(
-            "unrealnet demo: web view http://{}/  gRPC {}  Zenoh {}  (model {})",
+            "unrealnet demo: web view {scheme}://{}/  gRPC {}  Zenoh {}  (model {})",
             running.http_addr,
             running.grpc_addr,
             a.zenoh_listen,

@@ -72,13 +72,19 @@ pub fn run(a: &ServeArgs) -> anyhow::Result<()> {
     let served = rt.block_on(async move {
         let running = crate::server::start(config).await?;
         let m = running.service.model().metadata();
+        // the scheme the listeners really speak (TLS on: https only)
+        let scheme = if running.service.config().tls.enabled {
+            "https"
+        } else {
+            "http"
+        };
         tracing::info!(
             model = %m.name,
             version = %m.model_version,
             http = %running.http_addr,
             grpc = %running.grpc_addr,
             zenoh = running.zenoh.is_some(),
-            "unrealnet serving: web view http://{}/",
+            "unrealnet serving: web view {scheme}://{}/",
             running.http_addr
         );
         shutdown_signal().await;
