@@ -311,6 +311,7 @@ pub async fn serve(
         .build_v1()?;
     let settings = crate::api::conn::ConnSettings::new("grpc", &service.config().server);
     let metrics = service.metrics.clone();
+    let gate = service.clone();
     let api = UnrealnetServer::new(GrpcApi::new(service))
         .max_decoding_message_size(max)
         .max_encoding_message_size(max);
@@ -319,8 +320,40 @@ pub async fn serve(
         .add_service(api)
         .prepare()
         .into_axum_router()
+        .layer(axum::middleware::from_fn_with_state(
+            gate,
+            authenticate_first,
+        ))
         .layer(axum::middleware::from_fn(grpc_span));
     crate::api::conn::serve(listener, app, tls, settings, metrics, shutdown).await
+}
+
+/// The path prefix of the unrealnet API's calls (health and reflection,
+/// which carry no robot data, stay open).
+const API_PATH_PREFIX: &str = "/unrealnet.v1.Unrealnet/";
+
+/// Authenticates a call of the unrealnet API from its headers, before its
+/// message is read: with auth on, a call without a valid bearer token is
+/// answered UNAUTHENTICATED at once (the same status and message as the
+/// handlers give, counted the same way), so an anonymous 60 MB message is
+/// never buffered. Authorisation for a robot needs the message (the robot
+/// id is in it) and stays in each handler.
+async fn authenticate_first(
+    axum::extract::State(service): axum::extract::State<Arc<Service>>,
+    req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> axum::response::Response {
+    if service.auth().enabled() && req.uri().path().starts_with(API_PATH_PREFIX) {
+        let value = req
+            .headers()
+            .get("authorization")
+            .map(|v| v.to_str().unwrap_or(""));
+        if let Err(e) = service.auth().authenticate(value, None) {
+            service.metrics.request("grpc", class(&e));
+            return to_status(&e).into_http::<axum::body::Body>();
+        }
+    }
+    next.run(req).await
 }
 
 /// Runs each call inside a `grpc` span naming its method path.

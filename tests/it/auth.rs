@@ -471,3 +471,93 @@ fn auth_is_off_by_default_and_bad_settings_are_named() {
         assert!(c.auth.enabled && c.auth.tokens_file.is_some(), "{f}");
     }
 }
+
+/// One HTTP/2 frame: 9-byte header (length, type, flags, stream) + payload.
+fn h2_frame(kind: u8, flags: u8, stream: u32, payload: &[u8]) -> Vec<u8> {
+    let n = payload.len() as u32;
+    let mut f = vec![(n >> 16) as u8, (n >> 8) as u8, n as u8, kind, flags];
+    f.extend_from_slice(&stream.to_be_bytes());
+    f.extend_from_slice(payload);
+    f
+}
+
+/// An HPACK string literal (no Huffman coding; short strings only).
+fn hpack_str(s: &str) -> Vec<u8> {
+    assert!(s.len() < 127);
+    let mut v = vec![s.len() as u8];
+    v.extend_from_slice(s.as_bytes());
+    v
+}
+
+/// Issue 27: an anonymous call is refused from its headers, before its
+/// message is read. Over a raw HTTP/2 connection, an `IngestCloud` call
+/// without a token announces a 60 MB message and sends only its first
+/// bytes: the server answers it at once (a HEADERS frame on the call's
+/// stream, UNAUTHENTICATED) instead of waiting for (and buffering) the
+/// rest. (Not shown to fail on the code before the check moved: in this
+/// setup that code answered early as well; the check in front of the
+/// handlers makes it a rule, whatever the handler or codec does.)
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_anonymous_grpc_call_is_refused_before_its_body_is_read() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let (r, _dir) = authed_server().await;
+    let mut s = tokio::net::TcpStream::connect(r.grpc_addr).await.unwrap();
+    let mut out = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n".to_vec();
+    out.extend(h2_frame(0x4, 0, 0, &[])); // SETTINGS
+    let mut block = vec![0x83, 0x86]; // :method POST, :scheme http
+    block.push(0x04); // :path, literal value
+    block.extend(hpack_str("/unrealnet.v1.Unrealnet/IngestCloud"));
+    block.push(0x01); // :authority
+    block.extend(hpack_str(&r.grpc_addr.to_string()));
+    block.extend([0x0f, 0x10]); // content-type (static index 31)
+    block.extend(hpack_str("application/grpc"));
+    block.push(0x00); // te: trailers (new name)
+    block.extend(hpack_str("te"));
+    block.extend(hpack_str("trailers"));
+    out.extend(h2_frame(0x1, 0x4, 1, &block)); // HEADERS, END_HEADERS
+    // the gRPC message prefix: not compressed, 60,000,000 bytes; then 16 of them
+    let mut data = vec![0u8];
+    data.extend(60_000_000u32.to_be_bytes());
+    data.extend([0u8; 16]);
+    out.extend(h2_frame(0x0, 0, 1, &data)); // DATA, stream stays open
+    s.write_all(&out).await.unwrap();
+    // read frames until a HEADERS frame on stream 1 (or 3 s pass)
+    let mut buf = Vec::new();
+    let answered = tokio::time::timeout(std::time::Duration::from_secs(3), async {
+        let mut chunk = [0u8; 4096];
+        loop {
+            let n = s.read(&mut chunk).await.unwrap();
+            assert!(n > 0, "the server closed the connection");
+            buf.extend_from_slice(&chunk[..n]);
+            let mut at = 0;
+            while buf.len() >= at + 9 {
+                let len = (usize::from(buf[at]) << 16)
+                    | (usize::from(buf[at + 1]) << 8)
+                    | usize::from(buf[at + 2]);
+                let (kind, stream) = (
+                    buf[at + 3],
+                    u32::from_be_bytes([buf[at + 5], buf[at + 6], buf[at + 7], buf[at + 8]])
+                        & 0x7fff_ffff,
+                );
+                if kind == 0x1 && stream == 1 {
+                    return;
+                }
+                at += 9 + len;
+            }
+        }
+    })
+    .await;
+    assert!(
+        answered.is_ok(),
+        "no answer on the call's stream within 3 s: the server waits for the body"
+    );
+    assert_eq!(
+        crate::it::service::metric(
+            &r.service,
+            "unrealnet_requests_total",
+            "outcome=\"unauthenticated\""
+        ),
+        1.0
+    );
+    r.shutdown().await;
+}
