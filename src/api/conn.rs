@@ -3,9 +3,13 @@
 //! shutdown of `[server]` in the config.
 //!
 //! * At most `max_connections` open connections per front-end, and
-//!   `max_connections_per_ip` from one peer; a connection past either is
-//!   closed right after `accept` (so it holds no file descriptor) and counted
-//!   in `unrealnet_connections_closed_total{reason="limit"|"limit_per_ip"}`.
+//!   `max_connections_per_ip` from one peer. At a limit, the oldest
+//!   connection that has not sent a byte yet (from that peer, or from anyone
+//!   for the total) is closed to make room (`reason="evicted"`), so idle
+//!   sockets cannot lock a health probe, or the robots behind one NAT, out;
+//!   when every connection is in use the new one is closed right after
+//!   `accept` (so it holds no file descriptor). Both are counted in
+//!   `unrealnet_connections_closed_total{reason="evicted"|"limit"|"limit_per_ip"}`.
 //! * A connection that sends nothing within `header_timeout_s`, or whose
 //!   HTTP/1 request headers take longer, is closed; so is one without a byte
 //!   in either direction for `idle_timeout_s`. HTTP/2 pings every
@@ -75,7 +79,26 @@ impl ConnSettings {
 /// Open connections, in all and per peer address.
 #[derive(Default)]
 struct Open {
-    per_ip: Mutex<HashMap<IpAddr, usize>>,
+    per_ip: Mutex<HashMap<IpAddr, PerIp>>,
+}
+
+/// One peer address's open connections.
+#[derive(Default)]
+struct PerIp {
+    /// How many.
+    n: usize,
+    /// Their activity (dropped with their task), for eviction.
+    conns: Vec<std::sync::Weak<Activity>>,
+}
+
+/// The oldest connection among `conns` that has not sent a byte yet and is
+/// not being evicted already.
+fn evictable(conns: &[std::sync::Weak<Activity>]) -> Option<Arc<Activity>> {
+    conns
+        .iter()
+        .filter_map(std::sync::Weak::upgrade)
+        .filter(|a| !a.got_bytes.load(Ordering::Relaxed) && !a.evicting.load(Ordering::Relaxed))
+        .min_by_key(|a| a.since)
 }
 
 /// One admitted connection; dropping it frees its place.
@@ -86,23 +109,43 @@ struct Slot {
 }
 
 impl Open {
-    /// A place for a connection from `ip`, or the limit it would break.
+    /// A place for a connection from `ip` (whose traffic `activity` will
+    /// record), or the limit it would break. At a limit, the oldest
+    /// connection that has not sent a byte yet (from `ip` for the per-peer
+    /// limit, from anyone for the total) is evicted to make room: idle
+    /// sockets cannot lock out a health probe or a robot behind the same
+    /// address. The evicted one closes at once; its place is freed when
+    /// its task ends, so the count may pass the limit by the evicted
+    /// connections for that moment.
     fn admit(
         self: &Arc<Self>,
         ip: IpAddr,
+        activity: &Arc<Activity>,
         s: &ConnSettings,
         gauge: &prometheus_client::metrics::gauge::Gauge,
     ) -> Result<Slot, &'static str> {
         let mut m = self.per_ip.lock().unwrap_or_else(|p| p.into_inner());
-        let total: usize = m.values().sum();
+        let total: usize = m.values().map(|p| p.n).sum();
         if total >= s.max_connections {
-            return Err("limit");
+            let victim = m
+                .values()
+                .filter_map(|p| evictable(&p.conns))
+                .min_by_key(|a| a.since);
+            match victim {
+                Some(v) => v.evict(),
+                None => return Err("limit"),
+            }
         }
-        let n = m.entry(ip).or_insert(0);
-        if *n >= s.max_connections_per_ip {
-            return Err("limit_per_ip");
+        let entry = m.entry(ip).or_default();
+        entry.conns.retain(|w| w.strong_count() > 0);
+        if entry.n >= s.max_connections_per_ip {
+            match evictable(&entry.conns) {
+                Some(v) => v.evict(),
+                None => return Err("limit_per_ip"),
+            }
         }
-        *n += 1;
+        entry.n += 1;
+        entry.conns.push(Arc::downgrade(activity));
         gauge.inc();
         Ok(Slot {
             open: self.clone(),
@@ -115,9 +158,9 @@ impl Open {
 impl Drop for Slot {
     fn drop(&mut self) {
         let mut m = self.open.per_ip.lock().unwrap_or_else(|p| p.into_inner());
-        if let Some(n) = m.get_mut(&self.ip) {
-            *n -= 1;
-            if *n == 0 {
+        if let Some(p) = m.get_mut(&self.ip) {
+            p.n -= 1;
+            if p.n == 0 {
                 m.remove(&self.ip);
             }
         }
@@ -125,11 +168,15 @@ impl Drop for Slot {
     }
 }
 
-/// When a connection last moved a byte, and whether it has sent one yet.
+/// When a connection last moved a byte, and whether it has sent one yet;
+/// how the accept loop evicts it.
 struct Activity {
     since: Instant,
     last_ms: AtomicU64,
     got_bytes: AtomicBool,
+    /// Asked to close to make room ([`Open::admit`]).
+    evicting: AtomicBool,
+    evict: tokio::sync::Notify,
 }
 
 impl Activity {
@@ -138,7 +185,15 @@ impl Activity {
             since: Instant::now(),
             last_ms: AtomicU64::new(0),
             got_bytes: AtomicBool::new(false),
+            evicting: AtomicBool::new(false),
+            evict: tokio::sync::Notify::new(),
         })
+    }
+
+    /// Asks the connection to close (it has sent nothing yet).
+    fn evict(&self) {
+        self.evicting.store(true, Ordering::Relaxed);
+        self.evict.notify_one();
     }
 
     fn touch(&self) {
@@ -278,7 +333,8 @@ pub async fn serve(
             },
             () = &mut shutdown => break,
         };
-        let slot = match open.admit(peer.ip(), &settings, &gauge) {
+        let activity = Activity::new();
+        let slot = match open.admit(peer.ip(), &activity, &settings, &gauge) {
             Ok(s) => s,
             Err(reason) => {
                 metrics.connection_closed(frontend, reason);
@@ -300,7 +356,6 @@ pub async fn serve(
         let watcher = graceful.watcher();
         tokio::spawn(async move {
             let _slot = slot;
-            let activity = Activity::new();
             let watched = Watched {
                 inner: tcp,
                 activity: activity.clone(),
@@ -310,15 +365,25 @@ pub async fn serve(
                 Some(acceptor) => {
                     let handshake =
                         tokio::time::timeout(settings.header_timeout, acceptor.accept(watched));
+                    let evicted = activity.clone();
+                    let handshake = async {
+                        tokio::select! {
+                            r = handshake => Some(r),
+                            () = evicted.evict.notified() => None,
+                        }
+                    };
                     match handshake.await {
-                        Ok(Ok(stream)) => {
-                            drive(stream, &builder, app, watcher, activity, &settings).await
-                        }
-                        Ok(Err(e)) => {
-                            tracing::debug!(frontend, %peer, "TLS handshake failed: {e}");
-                            Some("tls_handshake")
-                        }
-                        Err(_) => Some("first_byte_timeout"),
+                        None => Some("evicted"),
+                        Some(r) => match r {
+                            Ok(Ok(stream)) => {
+                                drive(stream, &builder, app, watcher, activity, &settings).await
+                            }
+                            Ok(Err(e)) => {
+                                tracing::debug!(frontend, %peer, "TLS handshake failed: {e}");
+                                Some("tls_handshake")
+                            }
+                            Err(_) => Some("first_byte_timeout"),
+                        },
                     }
                 }
             };
@@ -360,9 +425,11 @@ where
 {
     let svc = TowerToHyperService::new(app);
     let conn = watcher.watch(builder.serve_connection_with_upgrades(TokioIo::new(io), svc));
+    let evicted = activity.clone();
     tokio::select! {
         r = conn => log_end(s.frontend, r),
         reason = idle_watch(activity, s) => Some(reason),
+        () = evicted.evict.notified() => Some("evicted"),
     }
 }
 

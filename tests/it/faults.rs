@@ -151,21 +151,50 @@ async fn connections_are_limited_and_silent_ones_time_out() {
     let mut silent = Vec::new();
     for _ in 0..3 {
         silent.push(tokio::net::TcpStream::connect(addr).await.unwrap());
+        tokio::time::sleep(Duration::from_millis(20)).await;
     }
     tokio::time::sleep(Duration::from_millis(100)).await;
-    // the fourth from the same address is closed at once
-    let mut fourth = tokio::net::TcpStream::connect(addr).await.unwrap();
-    assert!(closed_by_server(&mut fourth, Duration::from_millis(500)).await);
-    // the silent ones are closed after header_timeout_s, freeing the places
+    // the limit is full of sockets that never sent a byte: a fourth from the
+    // same address (a health probe) evicts the oldest of them instead of
+    // being locked out (issue 27)
+    let (code, _) = HttpClient::new()
+        .get(&format!("http://{addr}/healthz"))
+        .await;
+    assert_eq!(code, 200, "a probe gets through idle sockets");
+    assert!(closed_by_server(&mut silent[0], Duration::from_millis(500)).await);
+    // the other silent ones are closed after header_timeout_s
     let t = Instant::now();
-    for s in &mut silent {
+    for s in &mut silent[1..] {
         assert!(closed_by_server(s, Duration::from_secs(3)).await);
     }
     let waited = t.elapsed();
     assert!(
-        waited > Duration::from_millis(700),
+        waited > Duration::from_millis(500),
         "closed after {waited:?}"
     );
+    // connections that are in use are not evicted: with three keep-alive
+    // connections that sent a request, a fourth is closed at once
+    let mut busy = Vec::new();
+    for _ in 0..3 {
+        let mut b = tokio::net::TcpStream::connect(addr).await.unwrap();
+        b.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+            .await
+            .unwrap();
+        let mut buf = [0u8; 256];
+        let n = tokio::io::AsyncReadExt::read(&mut b, &mut buf)
+            .await
+            .unwrap();
+        assert!(
+            buf[..n].starts_with(b"HTTP/1.1 200"),
+            "{:?}",
+            String::from_utf8_lossy(&buf[..n])
+        );
+        busy.push(b);
+    }
+    let mut fourth = tokio::net::TcpStream::connect(addr).await.unwrap();
+    assert!(closed_by_server(&mut fourth, Duration::from_millis(500)).await);
+    drop(busy);
+    tokio::time::sleep(Duration::from_millis(200)).await;
     let (code, _) = HttpClient::new()
         .get(&format!("http://{addr}/healthz"))
         .await;
@@ -190,8 +219,9 @@ async fn connections_are_limited_and_silent_ones_time_out() {
         .lines()
         .filter(|l| l.contains("connections_closed"))
         .collect();
-    // the three silent ones and the slow loris
-    assert!(firsts >= 4.0, "{closed:?}");
+    // two silent ones timed out, one was evicted; and the slow loris
+    assert!(firsts >= 3.0, "{closed:?}");
+    assert!(metric(addr, &text("evicted")).await >= 1.0, "{closed:?}");
     // gRPC shares the loop: a silent connection there is closed as well
     let mut g = tokio::net::TcpStream::connect(r.grpc_addr).await.unwrap();
     assert!(closed_by_server(&mut g, Duration::from_secs(3)).await);
