@@ -321,8 +321,9 @@ pub(crate) fn checkpoint_all(svc: &Service) -> Result<CheckpointReport> {
 /// link is not followed (`O_NOFOLLOW`: a link to `/dev/zero` or to another
 /// user's file is refused), and the open does not block (`O_NONBLOCK`: a
 /// FIFO cannot hang the start); FIFOs, devices, sockets and directories are
-/// refused after the open, by the opened file's own type.
-fn open_regular(path: &Path) -> std::result::Result<std::fs::File, Skip> {
+/// refused after the open, by the opened file's own type. With the file, its
+/// size in bytes.
+fn open_regular(path: &Path) -> std::result::Result<(std::fs::File, u64), Skip> {
     use std::os::unix::fs::OpenOptionsExt;
     let file = std::fs::OpenOptions::new()
         .read(true)
@@ -338,17 +339,15 @@ fn open_regular(path: &Path) -> std::result::Result<std::fs::File, Skip> {
                 skip("io", e.to_string())
             }
         })?;
-    let kind = file
-        .metadata()
-        .map_err(|e| skip("io", e.to_string()))?
-        .file_type();
+    let meta = file.metadata().map_err(|e| skip("io", e.to_string()))?;
+    let kind = meta.file_type();
     if !kind.is_file() {
         return Err(skip(
             "not_regular",
             format!("is not a regular file ({kind:?}): only regular files are read"),
         ));
     }
-    Ok(file)
+    Ok((file, meta.len()))
 }
 
 /// One file's checked content, or why it is skipped.
@@ -363,11 +362,7 @@ fn read_one(
     // variances, count) and the evidence (updated_ns and last_seen_ns u64,
     // seen_count u32), plus headers
     let max_len = HEADER_LEN as u64 + (15 * 4 + 8 + 8 + 4) * n * n + (64 << 10);
-    let file = open_regular(path)?;
-    let len = file
-        .metadata()
-        .map_err(|e| skip("io", e.to_string()))?
-        .len();
+    let (file, len) = open_regular(path)?;
     if len > max_len {
         return Err(skip(
             "too_large",

@@ -938,7 +938,7 @@ impl Service {
                 drop(s);
                 // the scan's own cells with points: the prediction is one
                 // scan, stamped at the map's stamp, so the horizon holds it
-                measured = fetched.observed.clone().into();
+                measured = fetched.observed.as_slice().into();
                 (
                     &fetched,
                     id.clone(),

@@ -36,6 +36,16 @@ async fn start(c: Config) -> Running {
     server::start(c.into_valid().unwrap()).await.unwrap()
 }
 
+/// The ids of the robots `r` serves.
+fn robot_ids(r: &Running) -> Vec<String> {
+    r.service
+        .robots()
+        .unwrap()
+        .into_iter()
+        .map(|s| s.robot_id)
+        .collect()
+}
+
 fn files(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(dir)
         .unwrap()
@@ -161,13 +171,7 @@ async fn symlinks_fifos_and_directories_in_the_state_dir_are_skipped_at_once() {
     let t = std::time::Instant::now();
     let r = start(config(Some(dir.path()))).await;
     let took = t.elapsed();
-    let ids: Vec<String> = r
-        .service
-        .robots()
-        .unwrap()
-        .into_iter()
-        .map(|s| s.robot_id)
-        .collect();
+    let ids = robot_ids(&r);
     assert_eq!(ids, ["good"]);
     assert_same_map(&before[0], &r.service.fused_map("good").unwrap());
     let not_regular = metric(
@@ -230,13 +234,7 @@ async fn corrupt_truncated_and_foreign_checkpoints_are_skipped_and_counted() {
     std::fs::copy(path("good"), path("impostor")).unwrap();
 
     let r = start(config(Some(dir.path()))).await;
-    let ids: Vec<String> = r
-        .service
-        .robots()
-        .unwrap()
-        .into_iter()
-        .map(|s| s.robot_id)
-        .collect();
+    let ids = robot_ids(&r);
     assert_eq!(ids, ["good"], "only the good checkpoint loads");
     assert_same_map(&before[0], &r.service.fused_map("good").unwrap());
     let skipped = |reason: &str| {

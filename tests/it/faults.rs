@@ -359,6 +359,21 @@ async fn sigterm_ends_streams_and_half_sent_requests_and_exits_within_grace() {
     assert!(closed_by_server(&mut half, Duration::from_secs(1)).await);
 }
 
+/// Robot `id` as ListRobots shows it.
+async fn listed(
+    g: &mut pb::unrealnet_client::UnrealnetClient<tonic::transport::Channel>,
+    id: &str,
+) -> pb::RobotStatus {
+    g.list_robots(pb::ListRobotsRequest {})
+        .await
+        .unwrap()
+        .into_inner()
+        .robots
+        .into_iter()
+        .find(|s| s.robot_id == id)
+        .unwrap()
+}
+
 /// A sender's absurd sequence number (2^64 - 1 after 2, then 2^63: the
 /// poison of issue 27) is a restart of its numbering, counted apart; the
 /// loss counter keeps reading the real gaps and never goes down.
@@ -383,13 +398,7 @@ async fn an_absurd_sequence_number_does_not_poison_the_loss_counter() {
         .await
         .unwrap();
     }
-    let robots = g
-        .list_robots(pb::ListRobotsRequest {})
-        .await
-        .unwrap()
-        .into_inner()
-        .robots;
-    let s = robots.iter().find(|s| s.robot_id == "seq1").unwrap();
+    let s = &listed(&mut g, "seq1").await;
     assert_eq!(
         s.scans_lost_in_transport, 2,
         "only 2^63 + 1 and + 2 are missing: {s:?}"
@@ -435,13 +444,7 @@ async fn rate_limits_sequence_gaps_and_oversize_payloads_are_counted() {
     // number 4 never arrives
     tokio::time::sleep(Duration::from_millis(5200)).await;
     g.ingest_cloud(scan(5)).await.unwrap();
-    let robots = g
-        .list_robots(pb::ListRobotsRequest {})
-        .await
-        .unwrap()
-        .into_inner()
-        .robots;
-    let r1 = robots.iter().find(|s| s.robot_id == "r1").unwrap();
+    let r1 = &listed(&mut g, "r1").await;
     assert!(r1.scans_rate_limited >= 1, "{r1:?}");
     // 3 was refused by the limit but arrived; 4 is the lost one
     assert_eq!(r1.scans_lost_in_transport, 1, "{r1:?}");

@@ -714,7 +714,7 @@ impl FusedMap {
         let sensor = scan.sensor_xy_m.unwrap_or([t.x, t.y]);
         let [o_r, o_c] = self.origin;
         for (r, &(c0, c1)) in spans.iter().enumerate() {
-            let storage_row = wrap_col(r + o_r, n) * n;
+            let storage_row = wrap_index(r + o_r, n) * n;
             for c in c0..c1 {
                 let i = r * n + c;
                 let j = source[i] as usize;
@@ -729,7 +729,7 @@ impl FusedMap {
                         (k0 + kx * dx + ky * dy + kxx * dx * dx + kyy * dy * dy + kxy * dx * dy)
                             .max(0.0) as f32;
                 }
-                let s = storage_row + wrap_col(c + o_c, n);
+                let s = storage_row + wrap_index(c + o_c, n);
                 let seen = self.last_seen_ns[s];
                 held[s] =
                     u8::from(self.seen_count[s] > 0 && stamp_ns.saturating_sub(seen) <= hold_ns);
@@ -773,13 +773,13 @@ impl FusedMap {
         stats.reinitialised = reinitialised;
         // bookkeeping per cell under the prediction (storage order)
         for (r, &(c0, c1)) in spans.iter().enumerate() {
-            let storage_row = wrap_col(r + o_r, n) * n;
+            let storage_row = wrap_index(r + o_r, n) * n;
             for c in c0..c1 {
                 let i = r * n + c;
                 if source[i] as usize >= pcells {
                     continue;
                 }
-                let s = storage_row + wrap_col(c + o_c, n);
+                let s = storage_row + wrap_index(c + o_c, n);
                 self.updated_ns[s] = stamp_ns;
                 if measured[i] != 0 {
                     self.last_seen_ns[s] = stamp_ns;
@@ -885,8 +885,8 @@ impl FusedMap {
         clear.clear();
         clear.resize(cells, false);
         // storage offsets of map rows and columns (no division per cell)
-        let row_at: Vec<usize> = (0..n).map(|r| wrap_col(r + o_r, n) * n).collect();
-        let col_at: Vec<usize> = (0..n).map(|c| wrap_col(c + o_c, n)).collect();
+        let row_at: Vec<usize> = (0..n).map(|r| wrap_index(r + o_r, n) * n).collect();
+        let col_at: Vec<usize> = (0..n).map(|c| wrap_index(c + o_c, n)).collect();
         let traced = self.scratch.clearing.clear(
             &crate::visibility::Scan {
                 n,
@@ -1341,7 +1341,7 @@ fn update_layer_portable(state: State, layer: &Layer, placement: &Placement) -> 
 /// `i mod n` for `i < 2 n` (a map index plus the ring's origin), without a
 /// division.
 #[inline(always)]
-fn wrap_col(i: usize, n: usize) -> usize {
+fn wrap_index(i: usize, n: usize) -> usize {
     if i >= n { i - n } else { i }
 }
 
