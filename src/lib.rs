@@ -5,20 +5,21 @@
 //! for any robot from its critical values, and fused over time.
 //!
 //! ## Layout
-//! The workspace's crates are its layers; the compiler keeps the edges:
-//! * `unrealnet-core` (re-exported here as [`core`], with [`io`], [`ros`],
-//!   [`map_file`], [`render`], [`error`]): the pure core. [`core::cloud`]
-//!   point clouds, [`core::grid`] grids, [`core::frames`] sensor / gravity /
-//!   world frames, [`core::features`] the paper's mapping baseline,
-//!   [`core::traversability`] and [`core::profile`] robot-agnostic
-//!   traversability and costs, [`core::fusion`] Kalman fusion over time; cloud
-//!   readers, ROS 2 message decoding, feature maps on disk and as pictures.
-//! * `unrealnet-sim` (re-exported as [`sim`]): environments, simulated lidar,
-//!   noising, label crops, dataset shards and the datagen orchestration.
-//! * `unrealnet-proto` (re-exported as [`api::pb`]): the generated gRPC code.
-//! * this crate: [`model`] (the ONNX network through `ort`), [`service`] (the
-//!   one service layer every front-end shares), [`api`] (gRPC, HTTP, Zenoh),
-//!   [`config`], [`server`], [`cli`].
+//! The workspace's crates are its layers, each using only those below it
+//! (the compiler keeps the edges; docs/service.md, "Where things live"):
+//! * `unrealnet-core` ([`core`], with [`io`], [`ros`], [`map_file`],
+//!   [`render`], [`error`]): the pure core, no async and no I/O but files:
+//!   clouds, grids, frames, the paper's mapping baseline, robot-agnostic
+//!   traversability, Kalman fusion, cloud readers, ROS 2 messages.
+//! * `unrealnet-sim` ([`sim`]): environments, simulated lidar, noising,
+//!   label crops, dataset shards.
+//! * `unrealnet-service` ([`service`], with [`model`], [`config`],
+//!   [`logging`]): the one service layer every front-end shares.
+//! * `unrealnet-proto` ([`api::pb`]): the generated gRPC code.
+//! * `unrealnet-api` ([`api`], with [`server`]): gRPC, HTTP/JSON and the web
+//!   view, Zenoh, ROS 2 in and out, TLS, connection handling.
+//! * `unrealnet-tools` ([`tools`]): the load and soak generators.
+//! * this crate: the command line ([`cli`]) and the `unrealnet` binary.
 //!
 //! ## Frames and units
 //! Metres, radians, seconds; timestamps are integer nanoseconds. Frames follow
@@ -28,18 +29,16 @@
 //! y); see [`core::grid`].
 #![forbid(unsafe_code)]
 
-pub mod api;
 pub mod cli;
-pub mod config;
-pub mod logging;
-pub mod model;
-pub mod server;
-pub mod service;
-pub mod util;
 
+pub use unrealnet_api as api;
+pub use unrealnet_api::server;
 pub use unrealnet_core as core;
 pub use unrealnet_core::{error, io, map_file, render, ros};
+pub use unrealnet_service as service;
+pub use unrealnet_service::{config, logging, model, util};
 pub use unrealnet_sim as sim;
+pub use unrealnet_tools as tools;
 
 pub use crate::core::cloud::PointCloud;
 pub use crate::error::{Error, Result};

@@ -15,8 +15,7 @@
 //! row sees the same phase of a shared machine and the rows compare.
 
 use crate::api::convert::prediction_to_pb;
-use crate::cli::predict::{read_points, resolve_model};
-use crate::config::resolve_data_path;
+use crate::cli::predict::resolve_model;
 use crate::core::grid::GridSpec;
 use crate::core::profile::RobotProfile;
 use crate::core::traversability::{Method, nav2_costs, traversability};
@@ -108,50 +107,10 @@ fn stats(v: &mut [f64]) -> (f64, f64) {
 fn load_cloud(spec: &str, format: Option<CloudFormat>) -> crate::Result<BenchCloud> {
     Ok(BenchCloud {
         label: spec.to_string(),
-        points: read_bench_cloud(spec, format)?,
+        points: unrealnet_tools::cloud_spec::read_bench_cloud(spec, format)?,
         times: Default::default(),
         points_on_grid: 0,
         reference_ms: Vec::new(),
-    })
-}
-
-/// The points of a `--cloud` value: a cloud file, `PATH@F` (scaled by F)
-/// or `sim[:SEED]` (see [`BenchArgs::cloud`]); in `G`, m.
-pub fn read_bench_cloud(spec: &str, format: Option<CloudFormat>) -> crate::Result<Vec<[f32; 3]>> {
-    Ok(if spec == "sim" || spec.starts_with("sim:") {
-        let seed = match spec.strip_prefix("sim:") {
-            Some(s) => s.parse::<u64>().map_err(|_| {
-                Error::invalid(
-                    "--cloud",
-                    format!("`{spec}`: sim:SEED needs an integer seed"),
-                )
-            })?,
-            None => 5,
-        };
-        let mut walker = crate::sim::walker::Walker::with_lidar(seed, "os1-128", 1024)?;
-        walker.step().1
-    } else {
-        let (path, scale) = match spec.rsplit_once('@') {
-            Some((p, f)) => {
-                let f: f32 = f.parse().map_err(|_| {
-                    Error::invalid("--cloud", format!("`{spec}`: PATH@F needs a number F"))
-                })?;
-                if !(f.is_finite() && f > 0.0) {
-                    return Err(Error::invalid(
-                        "--cloud",
-                        format!("`{spec}`: the scale must be > 0"),
-                    ));
-                }
-                (p, f)
-            }
-            None => (spec, 1.0),
-        };
-        let path = resolve_data_path(std::path::Path::new(path)).unwrap_or_else(|| path.into());
-        let (mut points, _) = read_points(&path, format, false)?;
-        if scale != 1.0 {
-            points.iter_mut().for_each(|p| *p = p.map(|v| v * scale));
-        }
-        points
     })
 }
 

@@ -83,7 +83,7 @@ pub fn run(a: &ConfigArgs) -> anyhow::Result<()> {
                 c.apply_env()?;
             }
             c.apply_vars(|k| vars.get(k).cloned())?;
-            c.into_valid()?;
+            unrealnet_api::validate(c)?;
             println!("ok: {}", config.display());
             Ok(())
         }

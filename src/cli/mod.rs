@@ -6,8 +6,6 @@ pub mod config;
 pub mod datagen;
 pub mod demo;
 pub mod features;
-pub mod hostile_load;
-pub mod loadtest;
 pub mod pillarize;
 pub mod predict;
 pub mod query;
@@ -50,7 +48,7 @@ pub enum Command {
     /// Print the default configuration, or check a config file.
     Config(config::ConfigArgs),
     /// Load a service with a simulated fleet (Zenoh) and a planner (gRPC); report what it kept up with.
-    Loadtest(loadtest::LoadtestArgs),
+    Loadtest(unrealnet_tools::LoadtestArgs),
     /// Make a bearer token and its tokens-file entry, or hash one (`[auth]`).
     Token(token::TokenArgs),
 }
@@ -68,7 +66,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench(a) => bench::run(&a),
         Command::Query(a) => query::run(&a),
         Command::Config(a) => config::run(&a),
-        Command::Loadtest(a) => loadtest::run(&a),
+        Command::Loadtest(a) => unrealnet_tools::loadtest::run(&a),
         Command::Token(a) => token::run(&a),
     }
 }

@@ -5,9 +5,10 @@ use crate::config::resolve_data_path;
 use crate::core::feature_map::{Feature, LayerSummary};
 use crate::core::grid::GridSpec;
 use crate::error::Error;
-use crate::io::{CloudFormat, read_cloud};
+use crate::io::CloudFormat;
 use crate::model::Model;
 use crate::render::write_layer_png;
+use crate::service::cloud::read_points;
 use clap::Args;
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -56,18 +57,6 @@ pub fn resolve_model(path: &Path) -> crate::Result<PathBuf> {
 /// Loads a model by a path that may be relative to the install or source tree.
 pub fn load_model(path: &Path, threads: usize) -> crate::Result<Model> {
     Model::load(&resolve_model(path)?, &GridSpec::default(), threads)
-}
-
-/// Reads a cloud, refusing (or with `drop` removing and counting) NaN points.
-pub fn read_points(
-    path: &Path,
-    format: Option<CloudFormat>,
-    drop: bool,
-) -> crate::Result<(Vec<[f32; 3]>, usize)> {
-    let mut cloud = read_cloud(path, format)?;
-    let dropped = if drop { cloud.remove_nonfinite() } else { 0 };
-    crate::service::cloud::check_points(&cloud.xyz, &path.display().to_string(), usize::MAX)?;
-    Ok((cloud.xyz, dropped))
 }
 
 /// Runs `unrealnet predict`.

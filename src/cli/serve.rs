@@ -33,17 +33,13 @@ pub struct ServeArgs {
 
 /// The config from file, environment and arguments, validated.
 pub fn build_config(a: &ServeArgs) -> crate::Result<ValidConfig> {
-    config_from(a)?.into_valid()
+    unrealnet_api::validate(config_from(a)?)
 }
 
 /// The config from file, environment and arguments, not yet validated (for
 /// callers that adjust it first, e.g. `loadtest` raising `limits.max_robots`).
 pub fn config_from(a: &ServeArgs) -> crate::Result<Config> {
-    let mut c = match &a.config {
-        Some(p) => Config::from_file(p)?,
-        None => Config::default(),
-    };
-    c.apply_env()?;
+    let mut c = Config::load(a.config.as_deref())?;
     if let Some(v) = &a.http_addr {
         c.server.http_addr = v.clone();
     }

@@ -6,7 +6,7 @@
 //!   tokens file (only the token's SHA-256);
 //! * `unrealnet token hash`: reads a token on stdin, prints its SHA-256 hex.
 
-use crate::api::auth::{TokenTable, token_sha256_hex};
+use crate::service::auth::{TokenTable, token_sha256_hex};
 use clap::{Args, Subcommand};
 use std::io::Read;
 

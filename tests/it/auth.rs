@@ -7,10 +7,10 @@ use crate::it::common::lattice;
 use crate::it::service::{client, cloud, pose, spot_nav2, test_config};
 use std::net::SocketAddr;
 use tonic::Code;
-use unrealnet::api::auth::token_sha256_hex;
 use unrealnet::api::pb;
 use unrealnet::config::Config;
 use unrealnet::server::{self, Running};
+use unrealnet::service::auth::token_sha256_hex;
 
 const ROBOT_A: &str = "unrealnet_test_robot_a";
 const FLEET: &str = "unrealnet_test_fleet";

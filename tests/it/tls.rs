@@ -232,7 +232,7 @@ fn tls_files_are_checked_by_the_config() {
         },
         ..Default::default()
     };
-    c.clone().into_valid().unwrap();
+    unrealnet::api::validate(c.clone()).unwrap();
     let acc = unrealnet::api::tls::acceptor(&c.tls).unwrap();
     assert!(acc.is_some());
     let sc = unrealnet::api::tls::server_config(&c.tls).unwrap().unwrap();
@@ -243,31 +243,31 @@ fn tls_files_are_checked_by_the_config() {
     // mTLS: a client-cert verifier over the CA
     let mut m = c.clone();
     m.tls.client_ca_file = Some(p.ca.clone());
-    m.clone().into_valid().unwrap();
+    unrealnet::api::validate(m.clone()).unwrap();
     // a key that is not the certificate's
     let other = dir.path().join("other.key");
     std::fs::write(&other, KeyPair::generate().unwrap().serialize_pem()).unwrap();
     let mut bad = c.clone();
     bad.tls.key_file = Some(other);
-    let e = bad.into_valid().unwrap_err().to_string();
+    let e = unrealnet::api::validate(bad).unwrap_err().to_string();
     assert!(e.contains("tls.key_file"), "{e}");
     // a missing file, a key where a certificate belongs, a CA file of junk
     let mut bad = c.clone();
     bad.tls.cert_file = Some(dir.path().join("missing.crt"));
-    let e = bad.into_valid().unwrap_err().to_string();
+    let e = unrealnet::api::validate(bad).unwrap_err().to_string();
     assert!(
         e.contains("tls.cert_file") && e.contains("missing.crt"),
         "{e}"
     );
     let mut bad = c.clone();
     bad.tls.cert_file = Some(p.server_key.clone());
-    let e = bad.into_valid().unwrap_err().to_string();
+    let e = unrealnet::api::validate(bad).unwrap_err().to_string();
     assert!(e.contains("tls.cert_file"), "{e}");
     let mut bad = m.clone();
     let junk = dir.path().join("junk.pem");
     std::fs::write(&junk, "not pem").unwrap();
     bad.tls.client_ca_file = Some(junk);
-    let e = bad.into_valid().unwrap_err().to_string();
+    let e = unrealnet::api::validate(bad).unwrap_err().to_string();
     assert!(e.contains("tls.client_ca_file"), "{e}");
     // the environment
     let mut e = Config::default();
@@ -279,5 +279,5 @@ fn tls_files_are_checked_by_the_config() {
     })
     .unwrap();
     assert_eq!(e.tls, c.tls);
-    e.into_valid().unwrap();
+    unrealnet::api::validate(e).unwrap();
 }

@@ -287,7 +287,7 @@ async fn service_peer_enforces_the_example_acl_itself() {
 fn a_missing_or_broken_zenoh_config_file_is_refused_by_validation() {
     let mut c = Config::default();
     c.zenoh.config_file = Some(PathBuf::from("/nonexistent/zenoh.json5"));
-    let e = c.clone().into_valid().unwrap_err().to_string();
+    let e = unrealnet::api::validate(c.clone()).unwrap_err().to_string();
     assert!(
         e.contains("zenoh.config_file") && e.contains("/nonexistent/zenoh.json5"),
         "{e}"
@@ -296,7 +296,7 @@ fn a_missing_or_broken_zenoh_config_file_is_refused_by_validation() {
     let bad = dir.path().join("bad.json5");
     std::fs::write(&bad, "{ mode: \"peer\", access_control: { enabled: 3 } }").unwrap();
     c.zenoh.config_file = Some(bad);
-    let e = c.clone().into_valid().unwrap_err().to_string();
+    let e = unrealnet::api::validate(c.clone()).unwrap_err().to_string();
     assert!(e.contains("zenoh.config_file"), "{e}");
     // every deploy example loads, and our fields win over the file's
     for f in [

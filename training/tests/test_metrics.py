@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from unrealnet_train import fused_metrics as FM
 from unrealnet_train import metrics as M
 
 H = W = 4
@@ -415,7 +416,7 @@ def test_kalman_update_matches_hand_computation():
     var = np.array([np.inf, 4.0, 4.0, 4.0, 1.0], np.float32)
     z = np.array([3.0, 3.0, np.nan, 3.0, 2.0], np.float32)
     s = np.array([2.0, 1.0, 1.0, np.inf, 0.0], np.float32)
-    m2, v2, ok = M.kalman_update(mean, var, z, s, rho=0.0, gate=np.inf)
+    m2, v2, ok = FM.kalman_update(mean, var, z, s, rho=0.0, gate=np.inf)
     assert list(ok) == [True, True, False, False, True]
     assert m2[0] == 3.0 and v2[0] == 4.0  # unobserved: takes the measurement
     # gain 4 / (4 + 1) = 0.8: 1 + 0.8 * 2, var 0.8 * 1
@@ -425,12 +426,12 @@ def test_kalman_update_matches_hand_computation():
     # equal sigmas converge to the mean, variance 1/k of one
     m, v = np.full(1, np.nan, np.float32), np.full(1, np.inf, np.float32)
     for x in (1.0, 2.0, 6.0):
-        m, v, _ = M.kalman_update(m, v, np.float32([x]), np.float32([0.3]), rho=0.0, gate=np.inf)
+        m, v, _ = FM.kalman_update(m, v, np.float32([x]), np.float32([0.3]), rho=0.0, gate=np.inf)
     assert m[0] == pytest.approx(3.0, rel=1e-6) and v[0] == pytest.approx(0.09 / 3, rel=1e-5)
     # the service's default floor: the variance stops at rho * 0.09, the mean is the same
     m, v = np.full(1, np.nan, np.float32), np.full(1, np.inf, np.float32)
     for x in (1.0, 2.0, 6.0):
-        m, v, _ = M.kalman_update(m, v, np.float32([x]), np.float32([0.3]), gate=np.inf)
+        m, v, _ = FM.kalman_update(m, v, np.float32([x]), np.float32([0.3]), gate=np.inf)
     assert m[0] == pytest.approx(3.0, rel=1e-6) and v[0] == pytest.approx(0.5 * 0.09, rel=1e-5)
 
 
@@ -438,23 +439,23 @@ def test_kalman_update_follows_change_and_keeps_inferred_apart():
     # a confident floor (0 +- 0.08) and an uncertain measured box face (0.8 +- 0.85):
     # beyond 3 sigma of the map, the cell is re-initialised, not averaged away
     m, v = np.float32([0.0]), np.float32([0.0064])
-    m2, v2, _ = M.kalman_update(m, v, np.float32([0.8]), np.float32([0.85]))
+    m2, v2, _ = FM.kalman_update(m, v, np.float32([0.8]), np.float32([0.85]))
     assert m2[0] == pytest.approx(0.8) and v2[0] == pytest.approx(0.85 ** 2)
     # the paper's filter barely moves
-    m3, _, _ = M.kalman_update(m, v, np.float32([0.8]), np.float32([0.85]), rho=0.0, gate=np.inf)
+    m3, _, _ = FM.kalman_update(m, v, np.float32([0.8]), np.float32([0.85]), rho=0.0, gate=np.inf)
     assert m3[0] < 0.01
     # an inferred value does not override a held measurement, and never shrinks sigma
-    m4, v4, ok = M.kalman_update(m, v, np.float32([0.8]), np.float32([0.85]),
+    m4, v4, ok = FM.kalman_update(m, v, np.float32([0.8]), np.float32([0.85]),
                                  measured=[False], held=[True])
     assert not ok[0] and m4[0] == 0.0 and v4[0] == pytest.approx(0.0064)
-    m5, v5, _ = M.kalman_update(np.float32([0.1]), np.float32([0.09]), np.float32([0.1]),
+    m5, v5, _ = FM.kalman_update(np.float32([0.1]), np.float32([0.09]), np.float32([0.1]),
                                 np.float32([0.2]), measured=[False])
     assert v5[0] == pytest.approx(0.04)
     for _ in range(5):
-        m5, v5, _ = M.kalman_update(m5, v5, np.float32([0.1]), np.float32([0.2]), measured=[False])
+        m5, v5, _ = FM.kalman_update(m5, v5, np.float32([0.1]), np.float32([0.2]), measured=[False])
     assert v5[0] == pytest.approx(0.04)
     # process noise grows the variance before the update
-    _, v6, _ = M.kalman_update(np.float32([0.0]), np.float32([0.01]), np.float32([np.nan]),
+    _, v6, _ = FM.kalman_update(np.float32([0.0]), np.float32([0.01]), np.float32([np.nan]),
                                np.float32([0.1]), q=0.0025, grow_s=2.0)
     assert v6[0] == pytest.approx(0.015)
 
@@ -468,15 +469,15 @@ def test_resample_to_reference_shifts_and_rotates():
     layer = np.arange(n * n, dtype=np.float32).reshape(1, n, n)
     ref = _pose(0.0, 0.0, 1.0, 0.0)
     # the other sample 1 m ahead (+x) and 0.2 m higher: ref row r is its row r + 2
-    out = M.resample_to_reference(layer, _pose(1.0, 0.0, 1.2, 0.0), ref, cs, heights=(0,))
+    out = FM.resample_to_reference(layer, _pose(1.0, 0.0, 1.2, 0.0), ref, cs, heights=(0,))
     np.testing.assert_allclose(out[0, :-2], layer[0, 2:] + 0.2, rtol=1e-6)
     assert np.isnan(out[0, -2:]).all()
     # the other sample turned by 90 deg at the same place: its x axis is the ref's y
-    out = M.resample_to_reference(layer, _pose(0.0, 0.0, 1.0, math.pi / 2), ref, cs, heights=())
+    out = FM.resample_to_reference(layer, _pose(0.0, 0.0, 1.0, math.pi / 2), ref, cs, heights=())
     # ref cell (r, c) at x = 1.75 - 0.5 r, y = 1.75 - 0.5 c; in the other frame x' = y, y' = -x
     for r, c in ((0, 0), (1, 5), (7, 2)):
         assert out[0, r, c] == layer[0, c, n - 1 - r]
-    assert M.yaw_of(np.zeros(7)) == 0.0
+    assert FM.yaw_of(np.zeros(7)) == 0.0
 
 
 def test_fused_accumulator_sharpens_sigma_and_scores_against_labels():
@@ -485,7 +486,7 @@ def test_fused_accumulator_sharpens_sigma_and_scores_against_labels():
     label = np.zeros((7, n, n), np.float32)
     mask = np.ones((n, n), np.uint8)
     obs = np.ones((n, n), np.uint8)
-    acc = M.FusedCalibrationAccumulator(k=3, radius_m=2.0, cell_size_m=0.1)
+    acc = FM.FusedCalibrationAccumulator(k=3, radius_m=2.0, cell_size_m=0.1)
     sizes = []
     # three samples at one place with independent unit-variance errors and sigma = 1
     for i in range(3):
@@ -505,10 +506,10 @@ def test_fused_accumulator_sharpens_sigma_and_scores_against_labels():
     # overconfident (mean z^2 ~ k); the error-correlation floor stops the
     # variance at rho sigma^2, so mean z^2 is at most 1 / rho (2) times the
     # single scan's, whatever k
-    acc = M.FusedCalibrationAccumulator(k=3, radius_m=2.0, cell_size_m=0.1)
+    acc = FM.FusedCalibrationAccumulator(k=3, radius_m=2.0, cell_size_m=0.1)
     mean = rng.normal(0, 1, (7, n, n)).astype(np.float32)
     for i in range(3):
         acc.add(0, mean, np.ones_like(mean), _pose(0, 0, 0, 0), label, mask, obs)
     r = acc.result()
     single = r["single"]["both"]["mean_z2"]
-    assert r["fused"]["both"]["mean_z2"] == pytest.approx(single / M.FUSION_ERROR_CORRELATION, rel=0.05)
+    assert r["fused"]["both"]["mean_z2"] == pytest.approx(single / FM.FUSION_ERROR_CORRELATION, rel=0.05)

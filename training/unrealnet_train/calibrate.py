@@ -61,13 +61,14 @@ from pathlib import Path
 import numpy as np
 
 from .metrics import FEATURES, GAUSSIAN_WITHIN_1SIGMA, MIN_STDDEV, SETS, cell_sets
+from .sigma_scale import METADATA_KEY, apply_sigma_scale, parse_sigma_scale, scale_vector
+
+__all__ = ["METADATA_KEY", "apply_sigma_scale", "parse_sigma_scale", "scale_vector"]
 
 COVERAGE_BOUNDS = (0.62, 0.74)
 """Allowed share of cells with ``|z| <= 1`` after scaling."""
 MEAN_Z2_MAX = 1.5
 """Largest mean z^2 wanted after scaling (met where the coverage allows)."""
-METADATA_KEY = "sigma_scale"
-"""Key of the scales in the model's ``unrealnet`` metadata."""
 
 RULE = (
     "per feature: s minimising the Gaussian NLL of z = (y - mu) / (s sigma) subject to "
@@ -200,41 +201,6 @@ def fit_sigma_scale(
     ``[K, 7, H, W]``, NaN label = no value; ``label_mask`` ``[H, W]`` or
     ``[K, H, W]``) by the module docstring's rule."""
     return fit_sigma_scale_details(mean, std, label_mean, label_mask)[0]
-
-
-def parse_sigma_scale(value) -> dict[str, float] | None:
-    """Validated scales from a model's metadata (None stays None): a dict of
-    known feature names to finite positive numbers."""
-    if value is None:
-        return None
-    if not isinstance(value, dict):
-        raise ValueError(f"{METADATA_KEY} must be a {{feature: scale}} object, got {value!r}")
-    out = {}
-    for f, s in value.items():
-        if f not in FEATURES:
-            raise ValueError(f"{METADATA_KEY}: unknown feature {f!r} (known: {', '.join(FEATURES)})")
-        s = float(s)
-        if not (math.isfinite(s) and s > 0):
-            raise ValueError(f"{METADATA_KEY}[{f!r}] = {s} is not a finite positive number")
-        out[f] = s
-    return out
-
-
-def scale_vector(scales: dict[str, float] | None) -> np.ndarray:
-    """``[7]`` scales in feature order (1 for features not in ``scales``)."""
-    s = np.array([1.0 if not scales else float(scales.get(f, 1.0)) for f in FEATURES])
-    if not (np.isfinite(s).all() and (s > 0).all()):
-        raise ValueError(f"sigma scales must be finite and positive: {scales}")
-    return s
-
-
-def apply_sigma_scale(std: np.ndarray, scales: dict[str, float] | None) -> np.ndarray:
-    """``std`` (``[..., 7, H, W]``) times each feature's scale (features not
-    in ``scales`` unchanged; None: ``std`` itself), in ``std``'s dtype."""
-    if not scales:
-        return std
-    s = scale_vector(scales).reshape(len(FEATURES), 1, 1)
-    return (np.asarray(std) * s).astype(np.asarray(std).dtype, copy=False)
 
 
 # --------------------------------------------------------------------------

@@ -26,13 +26,13 @@ Writes ``DIR/results.json``::
 * ``calibration`` / ``calibration_raw``: coverage (within 1 and 2 sigma) and
   mean z^2 per cell set (observed, inpaint = unobserved, both = all labelled)
   and feature (:class:`metrics.CalibrationAccumulator`), of the stddev scaled
-  by the model metadata's ``sigma_scale`` (:mod:`unrealnet_train.calibrate`;
+  by the model metadata's ``sigma_scale`` (:mod:`unrealnet_train.sigma_scale`, fitted by :mod:`unrealnet_train.calibrate`;
   ``sigma_scale`` null and the two equal without one) and of the raw stddev;
 * ``fused`` (``fused_raw`` only with scales): the same for the net's
   predictions of up to 3 nearby samples of one environment (poses within
   2 m) fused with the Rust service's Kalman update, beside the single
   predictions of the same reference samples
-  (:class:`metrics.FusedCalibrationAccumulator`);
+  (:class:`fused_metrics.FusedCalibrationAccumulator`);
 * ``invalid_values``: counts of impossible predicted values over all grid
   cells (:class:`metrics.InvalidAccumulator`);
 * ``lattice``: the flat-floor terrain artefact (:class:`metrics.LatticeAccumulator`);
@@ -67,7 +67,7 @@ from safetensors import safe_open
 from safetensors.numpy import load_file
 from tqdm import tqdm
 
-from . import baselines, calibrate, metrics
+from . import baselines, fused_metrics, metrics, sigma_scale
 from .data import find_shards, sha256_file
 from .pillars import PillarSpec, pillarize
 
@@ -293,7 +293,7 @@ class OnnxModel:
         props = self.session.get_modelmeta().custom_metadata_map
         self.metadata = json.loads(props["unrealnet"]) if "unrealnet" in props else {}
         self._check_features()
-        self.sigma_scale = calibrate.parse_sigma_scale(self.metadata.get(calibrate.METADATA_KEY))
+        self.sigma_scale = sigma_scale.parse_sigma_scale(self.metadata.get(sigma_scale.METADATA_KEY))
         """The metadata's per-feature stddev scales (None without); ``predict``
         returns the raw stddev, :meth:`predict_calibrated` the scaled one."""
         self.spec = self._pillar_spec()
@@ -326,7 +326,7 @@ class OnnxModel:
         """Mean, stddev scaled by :attr:`sigma_scale` (the raw one without
         scales) and the raw stddev."""
         mean, std = self.predict(points)
-        return mean, calibrate.apply_sigma_scale(std, self.sigma_scale), std
+        return mean, sigma_scale.apply_sigma_scale(std, self.sigma_scale), std
 
     def info(self) -> dict:
         return {
@@ -377,8 +377,8 @@ def evaluate(
     height_source = {"tensor": 0, "label": 0, "unknown": 0}
     scaled = net is not None and bool(net.sigma_scale)
     cell_m = net.spec.cell_size_m if net is not None else PillarSpec().cell_size_m
-    fused = metrics.FusedCalibrationAccumulator(cell_size_m=cell_m)
-    fused_raw = metrics.FusedCalibrationAccumulator(cell_size_m=cell_m) if scaled else None
+    fused = fused_metrics.FusedCalibrationAccumulator(cell_size_m=cell_m)
+    fused_raw = fused_metrics.FusedCalibrationAccumulator(cell_size_m=cell_m) if scaled else None
     sensor_names: dict[Path, list[str]] = {}
     unreached = {m: 0 for m in INPAINT_NAMES}
     hole_cells = 0

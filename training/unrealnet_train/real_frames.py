@@ -25,7 +25,7 @@ Per frame (``DIR/real_frames.json``; printed):
   over the whole grid (the street is flat);
 * with ``--poses`` (KITTI 3 x 4 rows, frame 0 = origin): the same terrain
   error and coverage of the frames fused on frame 0's grid with the service's
-  filter (:func:`metrics.fuse_on_reference`, variance floor included).
+  filter (:func:`fused_metrics.fuse_on_reference`, variance floor included).
 
 Targets (issue 14): median error <= 0.1 m overall and in the blind disc,
 invalid values 0, lattice span under 2 cm.
@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import metrics
+from . import fused_metrics, metrics
 from .evaluate import OnnxModel
 from .pillars import pillarize
 
@@ -152,7 +152,7 @@ def run(model: OnnxModel, frames: list[str], poses_path: str | None = None, ring
         refs.append(ref)
     if poses_path:
         poses = kitti_poses(poses_path)[: len(frames)]
-        fm, fs = metrics.fuse_on_reference(means, sigmas, poses, poses[0], cell)
+        fm, fs = fused_metrics.fuse_on_reference(means, sigmas, poses, poses[0], cell)
         all_cells = np.ones((n, n), bool)
         blind0 = rr < results["frames"][Path(frames[0]).name]["ground"]["nearest_ground_m"]
         results["fused"] = {"frames": len(frames),

@@ -5,11 +5,11 @@
 //! `structure`, levels, ramps, stairs and pits in `levels`, loose content
 //! in `content`, the interiors' furniture and services in `interiors`.
 
-use super::ProceduralParams;
 use super::field::{Area, Field, Form, Ground, Layer, Shape, ValueNoise};
 use super::geometry::{Aabb, Rect2, wrap_angle};
+use super::landmark::{Landmark, LandmarkKind};
+use super::params::ProceduralParams;
 use super::sampling::{Lattice, Panel, Tube, sample_height_field, sample_panel, sample_tube};
-use super::{Landmark, LandmarkKind};
 use crate::rng::Rng;
 use std::f64::consts::PI;
 

@@ -1,0 +1,914 @@
+//! The service's configuration: one typed TOML file, environment overrides,
+//! command-line overrides, validated before anything binds or loads.
+//!
+//! Every field has a default that runs on a fresh checkout
+//! (`unrealnet serve` with no file). Environment overrides:
+//! `UNREALNET_HTTP_ADDR`, `UNREALNET_GRPC_ADDR`, `UNREALNET_MODEL`,
+//! `UNREALNET_ZENOH_ENABLED` (true/false), `UNREALNET_ZENOH_MODE`,
+//! `UNREALNET_ZENOH_LISTEN` and `UNREALNET_ZENOH_CONNECT` (comma-separated
+//! endpoints), `UNREALNET_ZENOH_ROBOTS` (key expression of served robots),
+//! `UNREALNET_ZENOH_CONFIG_FILE` (a Zenoh json5 config; empty: none),
+//! `UNREALNET_STATE_DIR` (the checkpoint directory; empty: none),
+//! `UNREALNET_AUTH_ENABLED`, `UNREALNET_AUTH_TOKENS_FILE`,
+//! `UNREALNET_TLS_ENABLED`, `UNREALNET_TLS_CERT_FILE`,
+//! `UNREALNET_TLS_KEY_FILE`, `UNREALNET_TLS_CLIENT_CA_FILE` (`[auth]`,
+//! `[tls]`; an empty path: none).
+
+/// The environment variables [`Config::apply_env`] reads.
+pub const ENV_VARS: &[&str] = &[
+    "UNREALNET_HTTP_ADDR",
+    "UNREALNET_GRPC_ADDR",
+    "UNREALNET_MODEL",
+    "UNREALNET_ZENOH_ENABLED",
+    "UNREALNET_ZENOH_MODE",
+    "UNREALNET_ZENOH_LISTEN",
+    "UNREALNET_ZENOH_CONNECT",
+    "UNREALNET_ZENOH_ROBOTS",
+    "UNREALNET_STATE_DIR",
+    "UNREALNET_AUTH_ENABLED",
+    "UNREALNET_AUTH_TOKENS_FILE",
+    "UNREALNET_TLS_ENABLED",
+    "UNREALNET_TLS_CERT_FILE",
+    "UNREALNET_TLS_KEY_FILE",
+    "UNREALNET_TLS_CLIENT_CA_FILE",
+    "UNREALNET_ZENOH_CONFIG_FILE",
+];
+
+mod ros2;
+mod tls;
+pub use ros2::{MountConfig, RobotConfig, RobotSetup, Ros2Config, SelfBox, check_frame_id};
+pub use tls::TlsConfig;
+
+use crate::core::fusion;
+use crate::core::grid::GridSpec;
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Listening sockets and message limits.
+    pub server: ServerConfig,
+    /// The model.
+    pub model: ModelConfig,
+    /// Input limits.
+    pub limits: LimitsConfig,
+    /// Per-robot fused maps.
+    pub fusion: FusionConfig,
+    /// Zenoh ingestion and publication.
+    pub zenoh: ZenohConfig,
+    /// Where fused maps are checkpointed (off unless `state.dir` is set).
+    pub state: StateConfig,
+    /// Bearer tokens and roles on gRPC and HTTP ([`crate::auth`]).
+    pub auth: crate::auth::AuthConfig,
+    /// TLS (and mTLS) on gRPC and HTTP (`unrealnet_api::tls` reads the files).
+    pub tls: TlsConfig,
+    /// ROS 2 outputs of the fused maps over Zenoh.
+    pub ros2: Ros2Config,
+    /// Every robot's setup (sensor mount, base frame) unless its own
+    /// `[robots.NAME]` section says otherwise.
+    pub robot_defaults: RobotConfig,
+    /// Per-robot setups by robot id.
+    pub robots: std::collections::BTreeMap<String, RobotConfig>,
+}
+
+/// Default of `server.max_message_bytes`: the largest gRPC message the
+/// clients send or accept (`unrealnet_proto::MAX_MESSAGE_BYTES`, the same
+/// value; the front-end's tests hold them equal).
+pub const DEFAULT_MAX_MESSAGE_BYTES: usize = 64 << 20;
+
+/// Sockets.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServerConfig {
+    /// HTTP/JSON and web view.
+    pub http_addr: String,
+    /// gRPC.
+    pub grpc_addr: String,
+    /// Largest accepted request (gRPC message or HTTP body), bytes. The
+    /// defaults of tonic (4 MiB) and axum (2 MB) are too small for a 130k-point
+    /// cloud with extra fields.
+    pub max_message_bytes: usize,
+    /// Open connections per front-end (gRPC and HTTP each); a connection
+    /// past it is closed at once and counted
+    /// (`unrealnet_connections_refused_total`).
+    pub max_connections: usize,
+    /// Open connections per front-end from one peer IP address.
+    pub max_connections_per_ip: usize,
+    /// Seconds a client has to send a request's headers (HTTP/1) or its
+    /// first bytes (any protocol) before the connection is closed.
+    pub header_timeout_s: f64,
+    /// Seconds a connection may stay without a byte in either direction
+    /// before it is closed (HTTP/2 keep-alive pings keep live streams busy).
+    pub idle_timeout_s: f64,
+    /// Seconds between HTTP/2 keep-alive pings; a peer that does not answer
+    /// one within the same time is dropped (abandoned streams end).
+    pub keepalive_s: f64,
+    /// Longest a request may run, seconds; a caller's shorter deadline
+    /// (`grpc-timeout`, HTTP `x-request-timeout-ms`) wins. Work past it
+    /// stops with DEADLINE_EXCEEDED / 504.
+    pub request_timeout_s: f64,
+    /// Concurrent HTTP/2 streams (gRPC calls) per connection.
+    pub max_streams_per_connection: u32,
+    /// Open cost-map subscriptions (gRPC streams) in all.
+    pub max_subscriptions: usize,
+    /// Seconds SIGTERM waits for in-flight requests before the process
+    /// exits anyway (streams are ended with a final status at once).
+    pub shutdown_grace_s: f64,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        Self {
+            http_addr: "127.0.0.1:8080".into(),
+            grpc_addr: "127.0.0.1:50051".into(),
+            max_message_bytes: DEFAULT_MAX_MESSAGE_BYTES,
+            max_connections: 1024,
+            max_connections_per_ip: 256,
+            header_timeout_s: 10.0,
+            idle_timeout_s: 120.0,
+            keepalive_s: 20.0,
+            request_timeout_s: 30.0,
+            max_streams_per_connection: 64,
+            max_subscriptions: 256,
+            shutdown_grace_s: 5.0,
+        }
+    }
+}
+
+impl ServerConfig {
+    /// Checks the connection and request limits.
+    pub fn validate_limits(&self) -> Result<()> {
+        let counts = [
+            ("server.max_connections", self.max_connections),
+            ("server.max_connections_per_ip", self.max_connections_per_ip),
+            (
+                "server.max_streams_per_connection",
+                self.max_streams_per_connection as usize,
+            ),
+            ("server.max_subscriptions", self.max_subscriptions),
+        ];
+        for (field, v) in counts {
+            if v == 0 {
+                return Err(Error::invalid(field, "must be at least 1"));
+            }
+        }
+        let seconds = [
+            ("server.header_timeout_s", self.header_timeout_s),
+            ("server.idle_timeout_s", self.idle_timeout_s),
+            ("server.keepalive_s", self.keepalive_s),
+            ("server.request_timeout_s", self.request_timeout_s),
+            ("server.shutdown_grace_s", self.shutdown_grace_s),
+        ];
+        for (field, v) in seconds {
+            if !(v.is_finite() && v > 0.0 && v <= 86_400.0) {
+                return Err(Error::invalid(
+                    field,
+                    format!("must be a number of seconds in (0, 86400], got {v}"),
+                ));
+            }
+        }
+        if self.idle_timeout_s <= self.keepalive_s {
+            return Err(Error::invalid(
+                "server.idle_timeout_s",
+                format!(
+                    "must exceed server.keepalive_s ({} s), or live idle streams are cut, got {}",
+                    self.keepalive_s, self.idle_timeout_s
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// The ONNX file; a relative path is looked up from the current
+    /// directory, then beside the executable and in the source tree.
+    pub path: PathBuf,
+    /// Cores per inference (ONNX Runtime intra-op threads of a session).
+    pub intra_threads: usize,
+    /// ONNX Runtime sessions running scans side by side, 1..=16 (each with
+    /// `intra_threads` threads): with several robots, `sessions = 2,
+    /// intra_threads = 1` keeps two cores busier than one session of two.
+    pub sessions: usize,
+    /// Whether idle ONNX Runtime threads spin between runs (lower latency
+    /// for one robot, a busy core for everyone else).
+    pub spinning: bool,
+    /// The model file's SHA-256 (64 hex digits), pinned: a file with any
+    /// other content is refused before it is parsed. `None`: not checked
+    /// (the hash is still logged and reported by GetModelInfo).
+    pub sha256: Option<String>,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self {
+            path: PathBuf::from("models/unrealnet-v1.onnx"),
+            intra_threads: 2,
+            sessions: 1,
+            spinning: false,
+            sha256: None,
+        }
+    }
+}
+
+impl ModelConfig {
+    /// How ONNX Runtime is to run the model.
+    pub fn ort_settings(&self) -> crate::model::OrtSettings {
+        crate::model::OrtSettings {
+            intra_threads: self.intra_threads,
+            spinning: self.spinning,
+            sessions: self.sessions,
+        }
+    }
+}
+
+/// Input limits.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LimitsConfig {
+    /// Largest cloud, points.
+    pub max_points: usize,
+    /// Most robots tracked at once.
+    pub max_robots: usize,
+    /// Most cells (`cells_per_side`²) of a map sent inline with a
+    /// traversability query; checked before anything is allocated.
+    pub max_inline_map_cells: usize,
+    /// Largest inscribed (inflation) radius of a cost-map query, in cells of
+    /// the queried map's grid (the inflation costs cells x radius).
+    pub max_inscribed_radius_cells: usize,
+    /// A robot that sent no scan or pose for this long (s) loses its slot
+    /// (map, worker, metric series) when a new robot needs one and
+    /// `max_robots` are tracked.
+    pub robot_idle_expiry_s: f64,
+    /// The same for a robot none of whose scans was ever fused (only
+    /// refusals or poses: a flood of junk ids), s; the shorter of the two
+    /// applies.
+    pub unfused_robot_expiry_s: f64,
+    /// Scans per second accepted from one robot (bursts of as many); more
+    /// are refused with 429 / RESOURCE_EXHAUSTED and counted
+    /// (`unrealnet_scans_rate_limited_total`).
+    pub max_scans_per_s: f64,
+    /// Half-width of the world box on x and y, m: a pose outside it is refused.
+    pub world_box_m: f64,
+    /// Half-height of the world box on z, m.
+    pub world_box_z_m: f64,
+    /// The largest gap in a sender's numbering (sequence numbers, or whole
+    /// periods between ROS 2 stamps) counted as scans lost in transport; a
+    /// longer jump is the sender restarting its numbering (or a forged
+    /// number), counted in `unrealnet_sequence_restarts_total` and never as
+    /// loss. 1 to 1,000,000 scans.
+    pub max_sequence_gap: u64,
+}
+
+/// Largest accepted `limits.max_sequence_gap`, scans.
+pub const MAX_SEQUENCE_GAP: u64 = 1_000_000;
+
+impl Default for LimitsConfig {
+    fn default() -> Self {
+        Self {
+            max_points: 1 << 20,
+            max_robots: 64,
+            max_inline_map_cells: 250_000,
+            max_inscribed_radius_cells: 40,
+            robot_idle_expiry_s: 600.0,
+            unfused_robot_expiry_s: 30.0,
+            max_scans_per_s: 50.0,
+            world_box_m: 100_000.0,
+            world_box_z_m: 10_000.0,
+            max_sequence_gap: 1_000,
+        }
+    }
+}
+
+impl LimitsConfig {
+    /// Checks the limits (part of [`Config::validate`]).
+    pub fn validate(&self) -> Result<()> {
+        for (field, v, unit) in [
+            (
+                "limits.max_scans_per_s",
+                self.max_scans_per_s,
+                "scans per second",
+            ),
+            (
+                "limits.unfused_robot_expiry_s",
+                self.unfused_robot_expiry_s,
+                "seconds",
+            ),
+            (
+                "limits.robot_idle_expiry_s",
+                self.robot_idle_expiry_s,
+                "seconds",
+            ),
+            ("limits.world_box_m", self.world_box_m, "metres"),
+            ("limits.world_box_z_m", self.world_box_z_m, "metres"),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::invalid(
+                    field,
+                    format!("must be a finite number of {unit} > 0, got {v}"),
+                ));
+            }
+        }
+        if self.max_points == 0 || self.max_robots == 0 {
+            return Err(Error::invalid(
+                "limits",
+                "max_points and max_robots must be at least 1",
+            ));
+        }
+        if self.max_inline_map_cells == 0 {
+            return Err(Error::invalid(
+                "limits.max_inline_map_cells",
+                "must be at least 1",
+            ));
+        }
+        if self.max_inscribed_radius_cells == 0 {
+            return Err(Error::invalid(
+                "limits.max_inscribed_radius_cells",
+                "must be at least 1",
+            ));
+        }
+        if !(1..=MAX_SEQUENCE_GAP).contains(&self.max_sequence_gap) {
+            return Err(Error::invalid(
+                "limits.max_sequence_gap",
+                format!(
+                    "must be 1 to {MAX_SEQUENCE_GAP} scans, got {}",
+                    self.max_sequence_gap
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Per-robot fused maps (world-aligned, robot-centred, scrolling).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FusionConfig {
+    /// Cell edge, m (the model's 0.05 m).
+    pub cell_size_m: f64,
+    /// Cells per side (10 m at the default).
+    pub cells_per_side: usize,
+    /// A cloud without a pose uses the robot's pose message nearest in time
+    /// if within this, ms; otherwise it is refused.
+    pub max_pose_age_ms: f64,
+    /// Assumed correlation of successive predictions' errors, in [0, 1]:
+    /// the fused variance never goes below this times the latest
+    /// prediction's (see `core::fusion`, "the variance floor"); 0 is the
+    /// paper's filter.
+    #[serde(default = "default_error_correlation")]
+    pub error_correlation: f32,
+    /// Per feature: how fast a cell's variance grows while it is not
+    /// updated, unit²/s (the Kalman prediction step; `core::fusion`). A
+    /// table by feature name; features left out keep their defaults.
+    pub process_noise: BTreeMap<String, f32>,
+    /// Innovation gate, in stddevs of the map's estimate: a measured value
+    /// further than this from the fused one re-initialises the cell.
+    pub innovation_gate: f32,
+    /// How long a cell measured with points ignores the network's inferred
+    /// values, s.
+    pub observed_hold_s: f32,
+    /// Visibility clearing: rays passing below a mapped elevation clear it.
+    pub clearing: bool,
+    /// Least height a ray must pass below the fused elevation to clear, m.
+    pub clearing_margin_m: f32,
+    /// Stddevs of the fused elevation a ray must pass below it to clear.
+    pub clearing_sigmas: f32,
+}
+
+fn default_error_correlation() -> f32 {
+    crate::core::fusion::DEFAULT_ERROR_CORRELATION
+}
+
+impl Default for FusionConfig {
+    fn default() -> Self {
+        Self {
+            cell_size_m: 0.05,
+            cells_per_side: 200,
+            max_pose_age_ms: 200.0,
+            error_correlation: default_error_correlation(),
+            process_noise: BTreeMap::new(),
+            innovation_gate: fusion::DEFAULT_INNOVATION_GATE,
+            observed_hold_s: fusion::DEFAULT_OBSERVED_HOLD_S,
+            clearing: true,
+            clearing_margin_m: fusion::DEFAULT_CLEARING_MARGIN_M,
+            clearing_sigmas: fusion::DEFAULT_CLEARING_SIGMAS,
+        }
+    }
+}
+
+impl FusionConfig {
+    /// The filter's settings (checked by [`FusionConfig::validate_params`]
+    /// at load; unknown feature names there are refused).
+    pub fn params(&self) -> fusion::FusionParams {
+        let mut process_noise = fusion::DEFAULT_PROCESS_NOISE;
+        for (name, &q) in &self.process_noise {
+            if let Ok(f) = crate::core::feature_map::Feature::from_name(name) {
+                process_noise[f.index()] = q;
+            }
+        }
+        fusion::FusionParams {
+            error_correlation: self.error_correlation,
+            process_noise,
+            innovation_gate: self.innovation_gate,
+            observed_hold_s: self.observed_hold_s,
+            clearing: self.clearing,
+            clearing_margin_m: self.clearing_margin_m,
+            clearing_sigmas: self.clearing_sigmas,
+        }
+    }
+
+    /// Checks the filter's settings: known feature names in
+    /// `process_noise`, every value in range.
+    pub fn validate_params(&self) -> Result<()> {
+        for name in self.process_noise.keys() {
+            crate::core::feature_map::Feature::from_name(name).map_err(|e| {
+                Error::invalid(format!("fusion.process_noise.{name}"), e.to_string())
+            })?;
+        }
+        self.params()
+            .validate()
+            .map_err(|e| Error::invalid("fusion", e.to_string()))
+    }
+
+    /// The fused map's grid (centred at the origin until the robot moves).
+    pub fn grid(&self) -> Result<GridSpec> {
+        let g = GridSpec {
+            cell_size_m: self.cell_size_m,
+            cells_per_side: self.cells_per_side,
+            centre_xy_m: [0.0, 0.0],
+        };
+        g.validate()?;
+        Ok(g)
+    }
+}
+
+/// Checkpoints of the fused maps (`crate::checkpoint`): written
+/// to `dir` on an interval and at shutdown, reloaded at start.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StateConfig {
+    /// The state directory (created if missing); `None`: no checkpoints
+    /// (the default; the deploy profiles set it).
+    pub dir: Option<PathBuf>,
+    /// Seconds between checkpoints of the maps that changed, in [1, 86400].
+    pub checkpoint_interval_s: f64,
+}
+
+impl Default for StateConfig {
+    fn default() -> Self {
+        Self {
+            dir: None,
+            checkpoint_interval_s: 30.0,
+        }
+    }
+}
+
+impl StateConfig {
+    /// Checks the state section (part of [`Config::validate`]).
+    pub fn validate(&self) -> Result<()> {
+        if self.dir.as_ref().is_some_and(|d| d.as_os_str().is_empty()) {
+            return Err(Error::invalid(
+                "state.dir",
+                "must be a directory path; leave it out to turn checkpoints off",
+            ));
+        }
+        let s = self.checkpoint_interval_s;
+        if !(s.is_finite() && (1.0..=86_400.0).contains(&s)) {
+            return Err(Error::invalid(
+                "state.checkpoint_interval_s",
+                format!("must be a number of seconds in [1, 86400], got {s}"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Zenoh.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ZenohConfig {
+    /// Open a Zenoh session at all.
+    pub enabled: bool,
+    /// `peer` or `client` (client needs `connect`, e.g. a zenohd router).
+    pub mode: String,
+    /// Endpoints to listen on, e.g. `tcp/0.0.0.0:7447`.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to.
+    pub connect: Vec<String>,
+    /// Multicast scouting (off by default: explicit endpoints only).
+    pub multicast_scouting: bool,
+    /// First key segment of the service's own keys.
+    pub key_prefix: String,
+    /// Key expression (one segment) of the robots this replica serves, e.g.
+    /// `*` or `fleet-a-*`; replicas split a fleet by disjoint expressions.
+    pub robots: String,
+    /// Ingest ROS 2 PointCloud2 / Odometry (rmw_zenoh and zenoh-bridge-ros2dds keys).
+    pub ros: bool,
+    /// Robot id for ROS topics without a namespace.
+    pub ros_default_robot: String,
+    /// Profile of the cost maps published after each update.
+    pub publish_profile: String,
+    /// Risk tolerance of the published cost maps.
+    pub publish_risk_tolerance: f64,
+    /// A Zenoh json5 (or yaml) config file loaded as the base of the
+    /// session's config, for Zenoh's own security: `transport.link.tls`
+    /// (TLS, mTLS), `transport.auth.usrpwd` (user/password), and
+    /// `access_control`. `mode`, `listen`, `connect` and
+    /// `multicast_scouting` above always replace the file's values (an empty
+    /// `listen` listens nowhere); every other key comes from the file. Paths
+    /// in it (and this one) are relative to the working directory. See
+    /// docs/service.md, "Zenoh security", and deploy/zenoh/.
+    pub config_file: Option<PathBuf>,
+}
+
+impl Default for ZenohConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            mode: "peer".into(),
+            listen: Vec::new(),
+            connect: Vec::new(),
+            multicast_scouting: false,
+            key_prefix: "unrealnet".into(),
+            robots: "*".into(),
+            ros: true,
+            ros_default_robot: "robot".into(),
+            publish_profile: "spot".into(),
+            publish_risk_tolerance: 0.1,
+            config_file: None,
+        }
+    }
+}
+
+impl ZenohConfig {
+    /// `robots` as a Zenoh key-expression segment: a `*` inside a segment
+    /// (`fleet-a-*`) is Zenoh's `$*`.
+    pub fn robots_key_expr(&self) -> String {
+        if self.robots == "*" {
+            "*".into()
+        } else {
+            self.robots.replace("$*", "*").replace('*', "$*")
+        }
+    }
+}
+
+fn parse_addr(field: &str, s: &str) -> Result<SocketAddr> {
+    s.parse().map_err(|_| {
+        Error::invalid(
+            field,
+            format!("`{s}` is not a socket address like 127.0.0.1:8080"),
+        )
+    })
+}
+
+fn check_endpoint(field: &str, e: &str) -> Result<()> {
+    let ok = e
+        .split_once('/')
+        .is_some_and(|(proto, addr)| !proto.is_empty() && !addr.is_empty());
+    if ok {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            field,
+            format!("`{e}` is not a Zenoh endpoint like tcp/127.0.0.1:7447"),
+        ))
+    }
+}
+
+/// A [`Config`] that passed [`Config::validate`]: built only by
+/// [`Config::into_valid`], read-only afterwards (it derefs to `Config`). The
+/// edge (CLI, tests) validates once; the server and the service take this
+/// type and never check again.
+#[derive(Debug, Clone)]
+pub struct ValidConfig(Config);
+
+impl std::ops::Deref for ValidConfig {
+    type Target = Config;
+    fn deref(&self) -> &Config {
+        &self.0
+    }
+}
+
+impl Config {
+    /// The config of `path` (the defaults without one), with the
+    /// `UNREALNET_*` environment applied; not yet validated.
+    pub fn load(path: Option<&Path>) -> Result<Self> {
+        let mut c = match path {
+            Some(p) => Config::from_file(p)?,
+            None => Config::default(),
+        };
+        c.apply_env()?;
+        Ok(c)
+    }
+
+    /// Reads a TOML file (every field optional).
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        toml::from_str(&text).map_err(|e| {
+            let place = e
+                .span()
+                .map_or("the file".to_string(), |s| format!("byte {}", s.start));
+            Error::format(
+                path,
+                place,
+                format!("a valid unrealnet config ({})", e.message()),
+            )
+        })
+    }
+
+    /// Applies the `UNREALNET_*` environment overrides.
+    pub fn apply_env(&mut self) -> Result<()> {
+        self.apply_vars(|k| std::env::var(k).ok())
+    }
+
+    /// Applies overrides from `get` (the environment, or a test's map).
+    pub fn apply_vars(&mut self, get: impl Fn(&str) -> Option<String>) -> Result<()> {
+        let list = |v: String| {
+            v.split(',')
+                .map(str::trim)
+                .filter(|s| !s.is_empty())
+                .map(String::from)
+                .collect()
+        };
+        if let Some(v) = get("UNREALNET_HTTP_ADDR") {
+            self.server.http_addr = v;
+        }
+        if let Some(v) = get("UNREALNET_GRPC_ADDR") {
+            self.server.grpc_addr = v;
+        }
+        if let Some(v) = get("UNREALNET_MODEL") {
+            self.model.path = v.into();
+        }
+        if let Some(v) = get("UNREALNET_ZENOH_ENABLED") {
+            self.zenoh.enabled = v.parse().map_err(|_| {
+                Error::invalid(
+                    "UNREALNET_ZENOH_ENABLED",
+                    format!("`{v}` is not true or false"),
+                )
+            })?;
+        }
+        if let Some(v) = get("UNREALNET_ZENOH_MODE") {
+            self.zenoh.mode = v;
+        }
+        if let Some(v) = get("UNREALNET_ZENOH_LISTEN") {
+            self.zenoh.listen = list(v);
+        }
+        if let Some(v) = get("UNREALNET_ZENOH_CONNECT") {
+            self.zenoh.connect = list(v);
+        }
+        if let Some(v) = get("UNREALNET_ZENOH_ROBOTS") {
+            self.zenoh.robots = v;
+        }
+        if let Some(v) = get("UNREALNET_STATE_DIR") {
+            // empty: checkpoints off
+            self.state.dir = (!v.is_empty()).then(|| v.into());
+        }
+        if let Some(v) = get("UNREALNET_AUTH_ENABLED") {
+            self.auth.enabled = v.parse().map_err(|_| {
+                Error::invalid(
+                    "UNREALNET_AUTH_ENABLED",
+                    format!("`{v}` is not true or false"),
+                )
+            })?;
+        }
+        if let Some(v) = get(crate::auth::ENV_TOKENS_FILE) {
+            self.auth.tokens_file = (!v.trim().is_empty()).then(|| PathBuf::from(v.trim()));
+        }
+        self.tls.apply_vars(&get)?;
+        if let Some(v) = get("UNREALNET_ZENOH_CONFIG_FILE") {
+            self.zenoh.config_file = (!v.trim().is_empty()).then(|| PathBuf::from(v.trim()));
+        }
+        Ok(())
+    }
+
+    /// Checks every field; run before anything binds.
+    pub fn validate(&self) -> Result<()> {
+        self.auth.validate()?;
+        parse_addr("server.http_addr", &self.server.http_addr)?;
+        parse_addr("server.grpc_addr", &self.server.grpc_addr)?;
+        if self.server.max_message_bytes < 1024 {
+            return Err(Error::invalid(
+                "server.max_message_bytes",
+                "must be at least 1024",
+            ));
+        }
+        self.server.validate_limits()?;
+        self.model.ort_settings().validate()?;
+        if let Some(pin) = &self.model.sha256
+            && !(pin.len() == 64 && pin.bytes().all(|b| b.is_ascii_hexdigit()))
+        {
+            return Err(Error::invalid(
+                "model.sha256",
+                format!("needs 64 hex digits (the file's SHA-256), got `{pin}`"),
+            ));
+        }
+        self.limits.validate()?;
+        self.state.validate()?;
+        self.fusion
+            .grid()
+            .map_err(|e| Error::invalid("fusion", e.to_string()))?;
+        if !(self.fusion.max_pose_age_ms.is_finite() && self.fusion.max_pose_age_ms >= 0.0) {
+            return Err(Error::invalid(
+                "fusion.max_pose_age_ms",
+                "must be a non-negative number",
+            ));
+        }
+        self.fusion.validate_params()?;
+        if !(0.0..=1.0).contains(&self.fusion.error_correlation) {
+            return Err(Error::invalid(
+                "fusion.error_correlation",
+                format!("must lie in [0, 1], got {}", self.fusion.error_correlation),
+            ));
+        }
+        let z = &self.zenoh;
+        if !matches!(z.mode.as_str(), "peer" | "client") {
+            return Err(Error::invalid(
+                "zenoh.mode",
+                format!("`{}` must be peer or client", z.mode),
+            ));
+        }
+        if z.mode == "client" && z.connect.is_empty() {
+            return Err(Error::invalid(
+                "zenoh.connect",
+                "client mode needs at least one endpoint (a router)",
+            ));
+        }
+        for e in &z.listen {
+            check_endpoint("zenoh.listen", e)?;
+        }
+        for e in &z.connect {
+            check_endpoint("zenoh.connect", e)?;
+        }
+        let seg_ok = |s: &str| !s.is_empty() && !s.contains(['/', '?', '#', '$']) || s == "*";
+        if !seg_ok(&z.key_prefix) || z.key_prefix.contains('*') {
+            return Err(Error::invalid(
+                "zenoh.key_prefix",
+                format!(
+                    "`{}` must be one key segment without wildcards",
+                    z.key_prefix
+                ),
+            ));
+        }
+        if !seg_ok(&z.robots) {
+            return Err(Error::invalid(
+                "zenoh.robots",
+                format!(
+                    "`{}` must be one key-expression segment such as * or fleet-a-*",
+                    z.robots
+                ),
+            ));
+        }
+        crate::core::profile::RobotProfile::preset(&z.publish_profile)
+            .map_err(|e| Error::invalid("zenoh.publish_profile", e.to_string()))?;
+        crate::core::traversability::validate_risk(z.publish_risk_tolerance)
+            .map_err(|e| Error::invalid("zenoh.publish_risk_tolerance", e.to_string()))?;
+        crate::core::robot_id::check_robot_id(&z.ros_default_robot)
+            .map_err(|e| Error::invalid("zenoh.ros_default_robot", e.to_string()))?;
+        self.ros2.validate()?;
+        ros2::validate_robots(&self.robot_defaults, &self.robots)?;
+        if let (true, Some(path)) = (z.enabled, &z.config_file)
+            && !path.is_file()
+        {
+            // whether it parses in Zenoh's own parser is the front-end's check
+            return Err(Error::invalid(
+                "zenoh.config_file",
+                format!("`{}` is not a readable file", path.display()),
+            ));
+        }
+        Ok(())
+    }
+
+    /// `robot`'s setup: its `[robots.NAME]` section over `[robot_defaults]`.
+    pub fn robot_setup(&self, robot: &str) -> RobotSetup {
+        ros2::robot_setup(&self.robot_defaults, &self.robots, robot)
+    }
+
+    /// Validates the config into a [`ValidConfig`], the only form the
+    /// server and the service take.
+    pub fn into_valid(self) -> Result<ValidConfig> {
+        self.validate()?;
+        Ok(ValidConfig(self))
+    }
+
+    /// Refuses the model file `bytes` (read from `path`) when `model.sha256`
+    /// pins another content.
+    pub fn check_model_pin(&self, path: &Path, bytes: &[u8]) -> Result<()> {
+        let Some(pin) = &self.model.sha256 else {
+            return Ok(());
+        };
+        let actual = crate::util::sha256_hex(bytes);
+        if !actual.eq_ignore_ascii_case(pin) {
+            return Err(Error::invalid(
+                "model.sha256",
+                format!(
+                    "the model file {} has SHA-256 {actual}, the config pins {pin}: refusing a model that is not the one pinned",
+                    path.display()
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The model file: `model.path` as given if it exists, else looked up
+    /// beside the executable and in the source tree.
+    pub fn resolve_model_path(&self) -> Result<PathBuf> {
+        resolve_data_path(&self.model.path).ok_or_else(|| Error::Unavailable {
+            what: format!(
+                "model file `{}` not found (looked in the current directory, beside the executable and in the source tree); \
+                 set model.path in the config or UNREALNET_MODEL",
+                self.model.path.display()
+            ),
+        })
+    }
+}
+
+/// Finds a shipped file (model, web assets) by a relative path.
+pub fn resolve_data_path(p: &Path) -> Option<PathBuf> {
+    if p.is_absolute() || p.exists() {
+        return p.exists().then(|| p.to_path_buf());
+    }
+    let mut roots: Vec<PathBuf> = Vec::new();
+    if let Ok(exe) = std::env::current_exe() {
+        roots.extend(exe.ancestors().skip(1).take(4).map(Path::to_path_buf));
+    }
+    roots.push(crate::util::source_tree().to_path_buf());
+    roots.push(PathBuf::from("/usr/share/unrealnet"));
+    roots.into_iter().map(|r| r.join(p)).find(|c| c.exists())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_validate_and_bad_values_are_named() {
+        Config::default().validate().unwrap();
+        let mut c = Config::default();
+        c.server.grpc_addr = "nope".into();
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("server.grpc_addr")
+        );
+        let mut c = Config::default();
+        c.zenoh.mode = "client".into();
+        assert!(
+            c.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("zenoh.connect")
+        );
+        let mut c = Config::default();
+        let z = ZenohConfig {
+            robots: "fleet-a-*".into(),
+            ..Default::default()
+        };
+        assert_eq!(z.robots_key_expr(), "fleet-a-$*");
+        let mut c2 = Config::default();
+        c2.zenoh.robots = "fleet-a-*".into();
+        c2.validate().unwrap();
+        c.apply_vars(|k| {
+            (k == "UNREALNET_ZENOH_LISTEN").then(|| "tcp/127.0.0.1:7447, tcp/[::1]:7447".into())
+        })
+        .unwrap();
+        assert_eq!(c.zenoh.listen.len(), 2);
+        let e = toml::from_str::<Config>("[server]\nhttp_adr = \"x\"")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("http_adr"), "{e}");
+    }
+
+    #[test]
+    fn every_listed_variable_is_read() {
+        for var in ENV_VARS {
+            let mut c = Config::default();
+            let value = match *var {
+                "UNREALNET_ZENOH_ENABLED" => "false",
+                "UNREALNET_AUTH_ENABLED" | "UNREALNET_TLS_ENABLED" => "true",
+                "UNREALNET_ZENOH_MODE" => "client",
+                "UNREALNET_ZENOH_ROBOTS" => "fleet-*",
+                "UNREALNET_MODEL" => "other.onnx",
+                _ => "tcp/127.0.0.9:1",
+            };
+            c.apply_vars(|k| (k == *var).then(|| value.to_string()))
+                .unwrap();
+            assert_ne!(c, Config::default(), "{var} changed nothing");
+        }
+    }
+
+    #[test]
+    fn defaults_round_trip_through_toml() {
+        let text = toml::to_string_pretty(&Config::default()).unwrap();
+        let back: Config = toml::from_str(&text).unwrap();
+        assert_eq!(back, Config::default());
+    }
+}

@@ -1,0 +1,25 @@
+//! # unrealnet-tools
+//!
+//! Load and soak generators of unrealnet, apart from the service they load:
+//! `unrealnet loadtest` ([`loadtest`]: a simulated fleet over Zenoh and a
+//! planner over gRPC), its hostile traffic ([`hostile`]: garbage, id floods,
+//! slow and idle connections, a cost-map stream), the reports ([`report`]),
+//! the robots' payloads ([`payload`]), the arguments ([`args`]) and the
+//! `--cloud` value shared with `unrealnet bench` ([`cloud_spec`]).
+//!
+//! Layers: this crate uses the front-ends (`unrealnet-api`, to start an
+//! in-process server), the Rust client and the generated protobuf types;
+//! nothing in the service uses it.
+#![forbid(unsafe_code)]
+
+pub mod args;
+pub mod cloud_spec;
+pub mod hostile;
+pub mod loadtest;
+pub mod payload;
+pub mod report;
+
+pub use args::LoadtestArgs;
+pub use unrealnet_core::error::{Error, Result};
+
+use unrealnet_core::error;
