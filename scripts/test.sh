@@ -6,6 +6,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh --python
+# the layers: no import circle in any crate or Python package, no file over
+# 1,000 lines, the top crate small (issue 26)
+python3 scripts/check_layers.py
 cargo test --workspace --all-targets
 # the Python tests drive the debug binary that cargo test just built
 export UNREALNET_BIN="$PWD/target/debug/unrealnet"

@@ -1,13 +1,13 @@
 //! Simulated lidar, noising pipeline and label crops.
 
-use crate::it::common::{lattice, median};
+use crate::common::{lattice, median};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
-use unrealnet::PointCloud;
-use unrealnet::core::feature_map::Feature;
-use unrealnet::sim::dataset::{DatasetParams, Prepared, Split, generate_sample};
-use unrealnet::sim::lidar::{LidarModel, SpatialIndex, simulate};
-use unrealnet::sim::noise::{self, NoiseConfig, RobotMask};
-use unrealnet::sim::rng::Rng;
+use unrealnet_core::cloud::PointCloud;
+use unrealnet_core::feature_map::Feature;
+use unrealnet_sim::dataset::{DatasetParams, Prepared, Split, generate_sample};
+use unrealnet_sim::lidar::{LidarModel, SpatialIndex, simulate};
+use unrealnet_sim::noise::{self, NoiseConfig, RobotMask};
+use unrealnet_sim::rng::Rng;
 
 /// Points on the six faces of an axis-aligned box room `[0, lx] x [0, ly] x [0, lz]`.
 fn box_room(lx: f64, ly: f64, lz: f64, spacing: f64) -> PointCloud {
@@ -44,7 +44,7 @@ fn pose(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
 }
 
 /// Median range of near-horizontal beams looking along azimuth `az_deg`.
-fn range_towards(model: &LidarModel, scan: &unrealnet::sim::lidar::Scan, az_deg: f64) -> f32 {
+fn range_towards(model: &LidarModel, scan: &unrealnet_sim::lidar::Scan, az_deg: f64) -> f32 {
     let mut v = Vec::new();
     for row in 0..model.beams {
         if model.beam_elevation_rad(row).abs() > 2f64.to_radians() {
@@ -305,7 +305,7 @@ fn train_and_test_regions_never_overlap() {
                 &mut rng,
             )
             .unwrap();
-            let g = unrealnet::core::frames::world_from_gravity_aligned(&s.world_from_sensor);
+            let g = unrealnet_core::frames::world_from_gravity_aligned(&s.world_from_sensor);
             let world_x = |x: f64, y: f64| (g * nalgebra::Point3::new(x, y, 0.0)).x;
             let ok = |x: f64| match split {
                 Split::Train => x < env.split_x_m - env.buffer_m,

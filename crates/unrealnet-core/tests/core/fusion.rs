@@ -1,7 +1,7 @@
-use crate::it::common::Rng;
+use crate::common::Rng;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
-use unrealnet::core::feature_map::{FEATURE_COUNT, Feature, FeatureMap};
-use unrealnet::core::fusion::{FuseStats, FusedMap, FusionParams, ScanUpdate};
+use unrealnet_core::feature_map::{FEATURE_COUNT, Feature, FeatureMap};
+use unrealnet_core::fusion::{FuseStats, FusedMap, FusionParams, ScanUpdate};
 
 /// One update at stamp 0 (no time passes: no process noise), no rays.
 trait FuseAt {
@@ -9,7 +9,7 @@ trait FuseAt {
         &mut self,
         p: &FeatureMap,
         world_from_grid: &Isometry3<f64>,
-    ) -> unrealnet::core::Result<FuseStats>;
+    ) -> unrealnet_core::Result<FuseStats>;
 }
 
 impl FuseAt for FusedMap {
@@ -17,11 +17,11 @@ impl FuseAt for FusedMap {
         &mut self,
         p: &FeatureMap,
         world_from_grid: &Isometry3<f64>,
-    ) -> unrealnet::core::Result<FuseStats> {
+    ) -> unrealnet_core::Result<FuseStats> {
         self.fuse(&ScanUpdate::new(p, *world_from_grid, 0))
     }
 }
-use unrealnet::core::grid::GridSpec;
+use unrealnet_core::grid::GridSpec;
 
 fn prediction(grid: GridSpec, mean: f32, sd: f32) -> FeatureMap {
     let n = grid.cell_count();
@@ -79,7 +79,7 @@ fn correlated_errors_floor_the_fused_variance_at_rho_times_the_prediction() {
     let mut fused = FusedMap::new(grid).unwrap();
     assert_eq!(
         fused.error_correlation(),
-        unrealnet::core::fusion::DEFAULT_ERROR_CORRELATION
+        unrealnet_core::fusion::DEFAULT_ERROR_CORRELATION
     );
     fused.set_error_correlation(0.5).unwrap();
     for _ in 0..50 {
@@ -110,7 +110,7 @@ fn unequal_sigmas_weight_by_inverse_variance_and_never_raise_variance() {
     let mut fused = FusedMap::new(grid).unwrap();
     fused
         .set_params(FusionParams {
-            error_correlation: unrealnet::core::fusion::DEFAULT_ERROR_CORRELATION,
+            error_correlation: unrealnet_core::fusion::DEFAULT_ERROR_CORRELATION,
             ..FusionParams::paper()
         })
         .unwrap();

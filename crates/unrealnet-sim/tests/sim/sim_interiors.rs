@@ -1,4 +1,4 @@
-//! Interior environments (`unrealnet::sim::env`, [`INTERIOR_KINDS`]):
+//! Interior environments (`unrealnet_sim::env`, [`INTERIOR_KINDS`]):
 //! furnished rooms with real overhangs (tables, shelves, wall-mounted
 //! things, services overhead), doorways with frames and open doors, stairs.
 //!
@@ -14,9 +14,9 @@
 
 use std::collections::BTreeSet;
 use std::sync::OnceLock;
-use unrealnet::core::feature_map::Feature;
-use unrealnet::sim::dataset::{DatasetParams, Prepared};
-use unrealnet::sim::env::{
+use unrealnet_core::feature_map::Feature;
+use unrealnet_sim::dataset::{DatasetParams, Prepared};
+use unrealnet_sim::env::{
     Environment, INTERIOR_KINDS, INTERIOR_SEEDS, Landmark, LandmarkKind, MountedItem,
     PROCEDURAL_KINDS, ProceduralParams, procedural, procedural_kind,
 };

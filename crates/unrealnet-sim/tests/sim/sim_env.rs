@@ -1,19 +1,19 @@
-//! Procedural construction-site environments (`unrealnet::sim::env`).
+//! Procedural construction-site environments (`unrealnet_sim::env`).
 //!
 //! The environments are generated at 12 m and 2 cm spacing to stay fast in
 //! the debug profile; the six kinds (seeds 0..5) are generated once and
 //! shared by the tests. To run the checks over other layouts, set
 //! `UNREALNET_SIM_ENV_BASE_SEED` to a multiple of 6 (seeds base..base+5).
 
-use crate::it::common::median;
+use crate::common::median;
 use nalgebra::Isometry3;
 use std::collections::BTreeSet;
 use std::sync::OnceLock;
-use unrealnet::PointCloud;
-use unrealnet::core::feature_map::{Feature, FeatureMap};
-use unrealnet::core::features::{MappingParams, compute_features};
-use unrealnet::core::grid::GridSpec;
-use unrealnet::sim::env::{
+use unrealnet_core::cloud::PointCloud;
+use unrealnet_core::feature_map::{Feature, FeatureMap};
+use unrealnet_core::features::{MappingParams, compute_features};
+use unrealnet_core::grid::GridSpec;
+use unrealnet_sim::env::{
     Environment, Landmark, LandmarkKind, PROCEDURAL_KINDS, ProceduralParams, procedural,
 };
 

@@ -6,15 +6,15 @@
 //! "Own terrain" below is the rule before issue 14: a cell's 1st percentile
 //! of all its heights, with no cap at all.
 
-use crate::it::common::{lattice, median, real_data};
+use crate::common::{lattice, median, real_data};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
-use unrealnet::PointCloud;
-use unrealnet::core::feature_map::{Feature, FeatureMap};
-use unrealnet::core::features::{FLOOR_RADIUS_M, compute_features};
-use unrealnet::core::grid::GridSpec;
-use unrealnet::sim::dataset::{DatasetParams, Prepared, Split, crop_label};
-use unrealnet::sim::env::{ProceduralParams, procedural};
-use unrealnet::sim::lidar::{self, LidarModel};
+use unrealnet_core::cloud::PointCloud;
+use unrealnet_core::feature_map::{Feature, FeatureMap};
+use unrealnet_core::features::{FLOOR_RADIUS_M, compute_features};
+use unrealnet_core::grid::GridSpec;
+use unrealnet_sim::dataset::{DatasetParams, Prepared, Split, crop_label};
+use unrealnet_sim::env::{ProceduralParams, procedural};
+use unrealnet_sim::lidar::{self, LidarModel};
 
 /// Points on a vertical wall from `a` to `b` (x, y), heights `z0..=z1`.
 fn wall(out: &mut Vec<[f32; 3]>, a: [f64; 2], b: [f64; 2], z: [f64; 2], s: f64) {
@@ -461,7 +461,7 @@ fn procedural_terrain_changes_report() {
 /// The shared real room scan (scanner frame, z up, floor near z = -1.28 m).
 fn real_room() -> PointCloud {
     let path = real_data("pcl_room_scan1.bin");
-    let mut cloud = unrealnet::io::read_cloud(&path, None).unwrap();
+    let mut cloud = unrealnet_core::io::read_cloud(&path, None).unwrap();
     cloud.remove_nonfinite();
     cloud
 }
@@ -551,7 +551,7 @@ fn baseline_rmse(env: &Prepared, poses: &[Isometry3<f64>], params: &DatasetParam
         let (label, mask) = crop_label(
             env,
             &grid,
-            &unrealnet::core::frames::world_from_gravity_aligned(pose),
+            &unrealnet_core::frames::world_from_gravity_aligned(pose),
             Split::All,
         );
         for f in Feature::ALL {

@@ -1,11 +1,11 @@
-use crate::it::common::{Rng, lattice, median, real_data};
+use crate::common::{Rng, lattice, median, real_data};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
-use unrealnet::PointCloud;
-use unrealnet::core::feature_map::Feature;
-use unrealnet::core::features::{MappingParams, compute_features, compute_features_threaded};
-use unrealnet::core::grid::GridSpec;
+use unrealnet_core::cloud::PointCloud;
+use unrealnet_core::feature_map::Feature;
+use unrealnet_core::features::{MappingParams, compute_features, compute_features_threaded};
+use unrealnet_core::grid::GridSpec;
 
-fn features(cloud: &PointCloud, grid: &GridSpec) -> unrealnet::core::feature_map::FeatureMap {
+fn features(cloud: &PointCloud, grid: &GridSpec) -> unrealnet_core::feature_map::FeatureMap {
     let params = MappingParams {
         max_height_above_sensor_m: 100.0,
         ..MappingParams::default()
@@ -20,8 +20,8 @@ fn default_features(
     cloud: &PointCloud,
     grid: &GridSpec,
 ) -> (
-    unrealnet::core::feature_map::FeatureMap,
-    unrealnet::core::features::MappingStats,
+    unrealnet_core::feature_map::FeatureMap,
+    unrealnet_core::features::MappingStats,
 ) {
     compute_features(
         cloud,
@@ -202,7 +202,7 @@ fn nan_points_are_refused_with_their_index() {
 
 #[test]
 fn real_ouster_frame_finds_the_street_at_one_height_with_low_slope() {
-    let cloud = unrealnet::io::read_cloud(&real_data("ouster_os1_128_seq/frame0.bin"), None)
+    let cloud = unrealnet_core::io::read_cloud(&real_data("ouster_os1_128_seq/frame0.bin"), None)
         .expect("real frame");
     assert!(cloud.len() > 100_000);
     // the sensor is vehicle-mounted ~1.9 m up: the ground appears beyond 3.5 m
@@ -250,7 +250,7 @@ fn real_ouster_frame_finds_the_street_at_one_height_with_low_slope() {
 /// Slope and roughness of one cell by brute force: every elevation cell whose
 /// centre lies within `radius_m`, its covariance and nalgebra's eigen-solver.
 fn brute_force_fit(
-    map: &unrealnet::core::feature_map::FeatureMap,
+    map: &unrealnet_core::feature_map::FeatureMap,
     r: usize,
     c: usize,
     radius_m: f64,
@@ -289,7 +289,7 @@ fn brute_force_fit(
 
 #[test]
 fn threaded_and_vectorised_fits_equal_a_brute_force_fit_on_the_real_frame() {
-    let cloud = unrealnet::io::read_cloud(&real_data("ouster_os1_128_seq/frame0.bin"), None)
+    let cloud = unrealnet_core::io::read_cloud(&real_data("ouster_os1_128_seq/frame0.bin"), None)
         .expect("real frame");
     let grid = GridSpec::new(20.0, 0.1).unwrap();
     let params = MappingParams::default();

@@ -1,9 +1,9 @@
-use crate::it::common::Rng;
+use crate::common::Rng;
 use std::collections::BTreeMap;
-use unrealnet::core::feature_map::{FEATURE_COUNT, Feature, FeatureMap};
-use unrealnet::core::grid::GridSpec;
-use unrealnet::core::profile::RobotProfile;
-use unrealnet::core::traversability::{
+use unrealnet_core::feature_map::{FEATURE_COUNT, Feature, FeatureMap};
+use unrealnet_core::grid::GridSpec;
+use unrealnet_core::profile::RobotProfile;
+use unrealnet_core::traversability::{
     NAV2_INSCRIBED, NAV2_LETHAL, NAV2_UNKNOWN, deterministic, nav2_costs, occupancy_values,
     probabilistic,
 };

@@ -1,4 +1,4 @@
-use unrealnet::core::grid::GridSpec;
+use unrealnet_core::grid::GridSpec;
 
 #[test]
 fn default_grid_is_the_papers_7m_at_5cm() {

@@ -4,15 +4,16 @@
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
-use unrealnet::io::{CloudFormat, bin_sidecar, e57, read_cloud};
-use unrealnet::{Error, PointCloud};
+use unrealnet_core::cloud::PointCloud;
+use unrealnet_core::error::Error;
+use unrealnet_core::io::{CloudFormat, bin_sidecar, e57, read_cloud};
 
 const N: usize = 300;
-const REAL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/real");
+const REAL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/real");
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures")
+        .join("../../tests/fixtures")
         .join(name)
 }
 

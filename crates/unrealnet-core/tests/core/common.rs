@@ -1,13 +1,24 @@
-//! Helpers shared by the integration tests: deterministic synthetic clouds
+//! Helpers shared by the integration tests of the core, the simulation and
+//! the service (included by path from `unrealnet-sim` and the top crate): deterministic synthetic clouds
 //! and paths to the real data.
+// each including test crate uses a part of it
+#![allow(dead_code)]
 
-use unrealnet::PointCloud;
+use unrealnet_core::cloud::PointCloud;
+
+/// The workspace root (the folder of `Cargo.lock`) of whichever crate's
+/// tests include this file.
+pub fn workspace() -> std::path::PathBuf {
+    let here = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    here.ancestors()
+        .find(|p| p.join("Cargo.lock").is_file())
+        .unwrap_or(here)
+        .to_path_buf()
+}
 
 /// Path of a file in the shared real-data folder (beside the repository).
 pub fn real_data(rel: &str) -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data/real")
-        .join(rel)
+    workspace().join("../shared/data/real").join(rel)
 }
 
 /// A small deterministic PRNG (SplitMix64) so tests need no extra crates.
