@@ -11,7 +11,7 @@
 # Stages:
 #   ort      - the ONNX Runtime shared library, extracted from the PyPI wheel
 #              onnxruntime==${ORT_VERSION} (the version the `ort` crate is
-#              pinned to; see src/model/runtime.rs and scripts/setup.sh).
+#              pinned to; see crates/unrealnet-service/src/model/runtime.rs and scripts/setup.sh).
 #   builder  - `cargo build --release --locked` of the Cargo workspace (the
 #              root package plus crates/* and clients/rust; the generated
 #              gRPC code comes from crates/unrealnet-proto/build.rs).
@@ -24,7 +24,7 @@ ARG RUNTIME_IMAGE=debian:bookworm-slim
 
 # ---------------------------------------------------------------------------
 FROM ${PYTHON_IMAGE} AS ort
-# Must match ORT_VERSION in src/model/runtime.rs and scripts/setup.sh
+# Must match ORT_VERSION in crates/unrealnet-service/src/model/runtime.rs and scripts/setup.sh
 # (deploy/validate.py compares this with setup.sh).
 ARG ORT_VERSION=1.31.1
 WORKDIR /ort
@@ -80,7 +80,7 @@ COPY profiles/ /usr/share/unrealnet/profiles/
 COPY deploy/unrealnet.toml /etc/unrealnet/unrealnet.toml
 
 # The explicit path wins over the built-in lookup (which would also find
-# /usr/lib/unrealnet/); see src/model/runtime.rs.
+# /usr/lib/unrealnet/); see crates/unrealnet-service/src/model/runtime.rs.
 ENV UNREALNET_ORT_LIB=/usr/lib/unrealnet/libonnxruntime.so.${ORT_VERSION}
 
 USER 10001:10001

@@ -22,7 +22,7 @@ data:
     #
     # This is the file the image ships at /etc/unrealnet/unrealnet.toml and runs
     # by default (`unrealnet serve --config /etc/unrealnet/unrealnet.toml`).
-    # The schema is `src/config.rs`: every section and every field is optional
+    # The schema is `crates/unrealnet-service/src/config.rs`: every section and every field is optional
     # (a missing one takes the default shown here), and an unknown key is an
     # error, so a typo fails at start-up instead of being ignored.
     #

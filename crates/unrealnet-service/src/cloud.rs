@@ -35,7 +35,19 @@ impl ValidatedCloud {
         field: &str,
         limits: &LimitsConfig,
     ) -> Result<Self> {
-        check_points(&points, field, limits.max_points)?;
+        check_count(points.len(), field, limits.max_points)?;
+        Self::checked_count(points, stamp_ns, map_from_sensor, field, limits)
+    }
+
+    /// [`ValidatedCloud::new`] for points whose count was checked already.
+    fn checked_count(
+        points: Vec<[f32; 3]>,
+        stamp_ns: u64,
+        map_from_sensor: Option<Isometry3<f64>>,
+        field: &str,
+        limits: &LimitsConfig,
+    ) -> Result<Self> {
+        check_finite(&points, field)?;
         super::check_pose(map_from_sensor.as_ref(), limits)?;
         Ok(Self {
             points,
@@ -55,7 +67,7 @@ impl ValidatedCloud {
         limits: &LimitsConfig,
     ) -> Result<Self> {
         let points = points_from_flat(xyz, field, limits.max_points)?;
-        Self::new(points, stamp_ns, map_from_sensor, field, limits)
+        Self::checked_count(points, stamp_ns, map_from_sensor, field, limits)
     }
 
     /// The points, sensor frame, m.
@@ -127,10 +139,11 @@ impl ValidatedCloud {
     }
 }
 
-/// Validates a flat `x, y, z, x, y, z, ...` buffer (metres, sensor frame) and
-/// returns it as points. Refuses empty, oversized or non-finite clouds with a
-/// message naming `field` and the first offending point.
-pub fn points_from_flat(xyz: &[f32], field: &str, max_points: usize) -> Result<Vec<[f32; 3]>> {
+/// A flat `x, y, z, x, y, z, ...` buffer (metres, sensor frame) as points:
+/// refused when it is not whole points, empty or over `max_points` (before
+/// anything is allocated), errors naming `field`. Finiteness is checked once,
+/// by [`ValidatedCloud`].
+fn points_from_flat(xyz: &[f32], field: &str, max_points: usize) -> Result<Vec<[f32; 3]>> {
     if !xyz.len().is_multiple_of(3) {
         return Err(Error::invalid(
             field,
@@ -140,27 +153,36 @@ pub fn points_from_flat(xyz: &[f32], field: &str, max_points: usize) -> Result<V
             ),
         ));
     }
-    let points: Vec<[f32; 3]> = xyz.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-    check_points(&points, field, max_points)?;
-    Ok(points)
+    check_count(xyz.len() / 3, field, max_points)?;
+    Ok(xyz.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect())
 }
 
 /// Validates points: at least one, at most `max_points`, all finite.
 pub fn check_points(points: &[[f32; 3]], field: &str, max_points: usize) -> Result<()> {
-    if points.is_empty() {
+    check_count(points.len(), field, max_points)?;
+    check_finite(points, field)
+}
+
+/// At least one point, at most `max_points`.
+fn check_count(n: usize, field: &str, max_points: usize) -> Result<()> {
+    if n == 0 {
         return Err(Error::invalid(
             field,
             "is empty: a cloud needs at least one point",
         ));
     }
-    if points.len() > max_points {
+    if n > max_points {
         return Err(Error::ResourceExhausted {
             what: format!(
-                "`{field}` has {} points, over the limit of {max_points} (limits.max_points)",
-                points.len()
+                "`{field}` has {n} points, over the limit of {max_points} (limits.max_points)"
             ),
         });
     }
+    Ok(())
+}
+
+/// Every coordinate finite; the error names the first bad point.
+fn check_finite(points: &[[f32; 3]], field: &str) -> Result<()> {
     if let Some(i) = points.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
         let bad = points
             .iter()
@@ -208,7 +230,10 @@ mod tests {
                 .to_string()
                 .contains("empty")
         );
-        let e = points_from_flat(&[0.0, 0.0, 0.0, f32::NAN, 1.0, 1.0], "cloud.xyz_m", 10)
+        // finiteness is the checked cloud's (once, after the reshape)
+        let limits = LimitsConfig::default();
+        let flat = [0.0, 0.0, 0.0, f32::NAN, 1.0, 1.0];
+        let e = ValidatedCloud::from_flat(&flat, 0, None, "cloud.xyz_m", &limits)
             .unwrap_err()
             .to_string();
         assert!(e.contains("point 1") && e.contains("1 of 2"), "{e}");
