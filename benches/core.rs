@@ -20,7 +20,7 @@ use unrealnet::core::features::{MappingParams, compute_features, compute_feature
 use unrealnet::core::fusion::{FusedMap, Rays, ScanUpdate};
 use unrealnet::core::grid::GridSpec;
 use unrealnet::core::profile::RobotProfile;
-use unrealnet::core::traversability::{deterministic, nav2_costs, probabilistic};
+use unrealnet::core::traversability::{Risk, deterministic, nav2_costs, probabilistic};
 
 fn ouster_frame() -> unrealnet::PointCloud {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -38,16 +38,11 @@ fn dense_map(grid: GridSpec) -> FeatureMap {
             .wrapping_add(1442695040888963407);
         (state >> 40) as f32 / (1u64 << 24) as f32
     };
-    FeatureMap {
-        grid,
-        mean: (0..FEATURE_COUNT * n).map(|_| next() * 0.5).collect(),
-        stddev: Some(
-            (0..FEATURE_COUNT * n)
-                .map(|_| 0.01 + next() * 0.1)
-                .collect(),
-        ),
-        observed: vec![true; n],
-    }
+    let mean = (0..FEATURE_COUNT * n).map(|_| next() * 0.5).collect();
+    let stddev = (0..FEATURE_COUNT * n)
+        .map(|_| 0.01 + next() * 0.1)
+        .collect();
+    FeatureMap::new(grid, mean, Some(stddev), vec![true; n]).expect("layer sizes")
 }
 
 fn features(c: &mut Criterion) {
@@ -102,7 +97,8 @@ fn traversability(c: &mut Criterion) {
     });
     let p = probabilistic(&map, &spot).expect("p");
     g.bench_function("nav2_costs_inscribed", |b| {
-        b.iter(|| nav2_costs(&grid, black_box(&p), 0.2, spot.inscribed_radius_m()))
+        let risk = Risk::new(0.2).expect("risk");
+        b.iter(|| nav2_costs(&grid, black_box(&p), risk, spot.inscribed_radius_m()))
     });
     g.finish();
 }
@@ -136,11 +132,8 @@ fn fusion(c: &mut Criterion) {
     // street, as on the car; the dense map's elevations lie above the street,
     // so rays clear cells every update, the expensive case).
     let cloud = ouster_frame();
-    let mut big = FusedMap::new(GridSpec {
-        cells_per_side: 200,
-        ..GridSpec::default()
-    })
-    .expect("map");
+    let mut big =
+        FusedMap::new(GridSpec::from_parts(0.05, 200, [0.0, 0.0]).expect("grid")).expect("map");
     let mut k = 0u64;
     let mut cleared = 0usize;
     let mut traced = 0usize;
@@ -156,7 +149,7 @@ fn fusion(c: &mut Criterion) {
                 .fuse(&ScanUpdate {
                     rays: Some(Rays {
                         world_from_sensor: pose,
-                        points_sensor_m: black_box(&cloud.xyz),
+                        points_sensor_m: black_box(cloud.xyz()),
                     }),
                     sensor_xy_m: Some([pose.translation.x, pose.translation.y]),
                     ..ScanUpdate::new(black_box(&pred), pose, k * 100_000_000)
@@ -171,14 +164,11 @@ fn fusion(c: &mut Criterion) {
 
 fn ros2_messages(c: &mut Criterion) {
     use unrealnet::ros::encode::{self, GridMapMsg, OccupancyGridMsg};
-    let grid = GridSpec {
-        cells_per_side: 200,
-        ..GridSpec::default()
-    };
+    let grid = GridSpec::from_parts(0.05, 200, [0.0, 0.0]).expect("grid");
     let map = dense_map(grid);
     let n = grid.cell_count();
     let occupancy: Vec<i8> = (0..n).map(|i| (i % 101) as i8).collect();
-    let side = grid.cells_per_side as u32;
+    let side = grid.cells_per_side() as u32;
     let mut g = c.benchmark_group("ros2_200x200");
     g.bench_function("occupancy_grid", |b| {
         b.iter(|| {
@@ -197,7 +187,9 @@ fn ros2_messages(c: &mut Criterion) {
     g.bench_function("grid_map_15_layers", |b| {
         b.iter(|| {
             let columns: Vec<Vec<f32>> = (0..15)
-                .map(|k| encode::column_major(&map.mean[(k % 7) * n..(k % 7 + 1) * n], side, side))
+                .map(|k| {
+                    encode::column_major(&map.mean()[(k % 7) * n..(k % 7 + 1) * n], side, side)
+                })
                 .collect();
             let layers: Vec<(&str, &[f32])> =
                 columns.iter().map(|c| ("layer", c.as_slice())).collect();

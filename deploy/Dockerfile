@@ -44,7 +44,7 @@ WORKDIR /build
 # 0: keep the release profile's line tables (backtraces, perf).
 ARG STRIP=1
 # The whole (filtered) context: the workspace manifests, src/, crates/,
-# clients/rust/, proto/ and what the build compiles in (web/, profiles/).
+# clients/rust/, proto/ and what the build compiles in (web/, crates/unrealnet-core/profiles/).
 COPY . .
 # The registry and target caches survive between builds (BuildKit cache
 # mounts); the binary is copied out of the cached target/ into the layer.
@@ -76,7 +76,7 @@ RUN apt-get update \
 COPY --from=builder /out/unrealnet /usr/local/bin/unrealnet
 COPY --from=ort /ort/libonnxruntime.so.${ORT_VERSION} /usr/lib/unrealnet/libonnxruntime.so.${ORT_VERSION}
 COPY models/unrealnet-v1.onnx /usr/share/unrealnet/models/unrealnet-v1.onnx
-COPY profiles/ /usr/share/unrealnet/profiles/
+COPY crates/unrealnet-core/profiles/ /usr/share/unrealnet/profiles/
 COPY deploy/unrealnet.toml /etc/unrealnet/unrealnet.toml
 
 # The explicit path wins over the built-in lookup (which would also find

@@ -24,7 +24,7 @@ Static checks (need Python >= 3.11 and PyYAML or ruamel.yaml):
     args, systemd ExecStart) names a subcommand and flags that
     `unrealnet <cmd> --help` lists;
   * the copies inside the Kubernetes ConfigMaps equal deploy/unrealnet.toml,
-    profiles/*.toml and deploy/zenoh/router.json5;
+    crates/unrealnet-core/profiles/*.toml and deploy/zenoh/router.json5;
   * every Kubernetes object has its required fields; selectors match pod
     labels; probes, Services and volume mounts refer to ports, volumes and
     ConfigMap keys that exist; the HPA targets a Deployment that exists and
@@ -536,8 +536,8 @@ def check_k8s(docs, code: Code | None, tomls: set[str], known_env: set[str] | No
     # the copies
     copies = [
         ("unrealnet-config", "unrealnet.toml", ROOT / "deploy/unrealnet.toml"),
-        ("unrealnet-profiles", "spot.toml", ROOT / "profiles/spot.toml"),
-        ("unrealnet-profiles", "aliengo.toml", ROOT / "profiles/aliengo.toml"),
+        ("unrealnet-profiles", "spot.toml", ROOT / "crates/unrealnet-core/profiles/spot.toml"),
+        ("unrealnet-profiles", "aliengo.toml", ROOT / "crates/unrealnet-core/profiles/aliengo.toml"),
         ("zenohd-config", "router.json5", DEPLOY / "zenoh/router.json5"),
     ]
     for cm, key, src in copies:
@@ -548,9 +548,9 @@ def check_k8s(docs, code: Code | None, tomls: set[str], known_env: set[str] | No
             fail(f"ConfigMap {cm} key {key} differs from {src.relative_to(ROOT)}")
         else:
             ok(f"ConfigMap {cm}/{key} is a verbatim copy of {src.relative_to(ROOT)}")
-    profiles_dir = sorted(p.name for p in (ROOT / "profiles").glob("*.toml"))
+    profiles_dir = sorted(p.name for p in (ROOT / "crates/unrealnet-core/profiles").glob("*.toml"))
     if sorted(dig(cms.get("unrealnet-profiles", {}), "data") or {}) != profiles_dir:
-        fail(f"ConfigMap unrealnet-profiles does not hold exactly profiles/{profiles_dir}")
+        fail(f"ConfigMap unrealnet-profiles does not hold exactly crates/unrealnet-core/profiles/{profiles_dir}")
 
     deps = by_kind.get("Deployment", {})
     base = "deploy/unrealnet.toml" if "deploy/unrealnet.toml" in tomls else None

@@ -2,7 +2,7 @@
 # /etc/unrealnet (a projected volume, see deployment.yaml and fleet.yaml).
 #
 # unrealnet.toml is a copy of deploy/unrealnet.toml and the profiles are
-# verbatim copies of profiles/spot.toml and profiles/aliengo.toml;
+# verbatim copies of crates/unrealnet-core/profiles/spot.toml and crates/unrealnet-core/profiles/aliengo.toml;
 # `python deploy/validate.py` fails when they drift apart.
 # Per-Deployment differences (Zenoh on/off, client mode, the robots a
 # replica serves) are environment overrides in the Deployments, not here.

@@ -18,7 +18,7 @@ use crate::api::convert::prediction_to_pb;
 use crate::cli::predict::resolve_model;
 use crate::core::grid::GridSpec;
 use crate::core::profile::RobotProfile;
-use crate::core::traversability::{Method, nav2_costs, traversability};
+use crate::core::traversability::{Method, Risk, nav2_costs, traversability};
 use crate::error::Error;
 use crate::io::CloudFormat;
 use crate::model::{Model, OrtSettings, ReferenceGraph};
@@ -123,7 +123,12 @@ fn one_scan(model: &Model, profile: &RobotProfile, c: &mut BenchCloud) -> crate:
     let serialize_ms = crate::cli::ms_since(s);
     let s = Instant::now();
     let prob = traversability(&p.map, profile, Method::Probabilistic)?;
-    let costs = nav2_costs(&p.map.grid, &prob, 0.1, profile.inscribed_radius_m())?;
+    let costs = nav2_costs(
+        &p.map.grid(),
+        &prob,
+        Risk::new(0.1)?,
+        profile.inscribed_radius_m(),
+    )?;
     let trav_ms = crate::cli::ms_since(s);
     std::hint::black_box((bytes.len(), costs.len()));
     c.points_on_grid = p.points_used;

@@ -78,11 +78,11 @@ pub fn run(a: &FeaturesArgs) -> anyhow::Result<()> {
     let features_ms = ms_since(t);
 
     let t = Instant::now();
-    let side = grid.cells_per_side;
+    let side = grid.cells_per_side();
     let mut summary = serde_json::Map::new();
     for f in Feature::ALL {
         let layer = map.layer(f);
-        let s = LayerSummary::of(layer, &map.observed);
+        let s = LayerSummary::of(layer, map.observed());
         let range = write_layer_png(&a.out.join(format!("{}.png", f.name())), layer, side)?;
         summary.insert(
             f.name().to_string(),
@@ -93,7 +93,7 @@ pub fn run(a: &FeaturesArgs) -> anyhow::Result<()> {
         );
     }
     let observed: Vec<f32> = map
-        .observed
+        .observed()
         .iter()
         .map(|&o| f32::from(u8::from(o)))
         .collect();

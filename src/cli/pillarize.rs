@@ -26,7 +26,7 @@ pub struct PillarizeArgs {
 pub fn run(a: &PillarizeArgs) -> anyhow::Result<()> {
     let cloud = read_cloud(&a.cloud, a.format)?;
     let spec = PillarSpec::default();
-    let p = spec.pillarize(&cloud.xyz, &mut PillarWork::default());
+    let p = spec.pillarize(cloud.xyz(), &mut PillarWork::default());
     let n = p.cell_index.len();
     let feats: Vec<u8> = p
         .features

@@ -66,8 +66,8 @@ pub fn run(a: &PredictArgs) -> anyhow::Result<()> {
     let (points, dropped) = read_points(&i.cloud, i.format, i.drop_nonfinite)?;
     create_out_dir(&a.out)?;
     let p = model.predict(&points)?;
-    let side = p.map.grid.cells_per_side;
-    let n = p.map.grid.cell_count();
+    let side = p.map.grid().cells_per_side();
+    let n = p.map.grid().cell_count();
     let mut features = serde_json::Map::new();
     for f in Feature::ALL {
         let std = p
@@ -92,14 +92,14 @@ pub fn run(a: &PredictArgs) -> anyhow::Result<()> {
     }
     let obs: Vec<f32> = p
         .map
-        .observed
+        .observed()
         .iter()
         .map(|&o| f32::from(u8::from(o)))
         .collect();
     crate::render::write_layer_png_in(&a.out.join("observed.png"), &obs, side, (0.0, 1.0))?;
     let report = json!({
         "cloud": i.cloud, "model": { "path": model.path(), "sha256": model.sha256(), "name": model.metadata().name, "version": model.metadata().model_version },
-        "grid": p.map.grid, "frame": "G (the cloud taken as level: x forward, y left, z up; heights relative to the sensor)",
+        "grid": p.map.grid(), "frame": "G (the cloud taken as level: x forward, y left, z up; heights relative to the sensor)",
         "points_in": points.len(), "points_dropped_nonfinite": dropped, "points_used": p.points_used,
         "points_outside_grid": p.points_outside_grid, "points_outside_height_range": p.points_outside_height_range,
         "observed_cells": p.map.observed_cells(), "features": features,

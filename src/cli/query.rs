@@ -90,7 +90,7 @@ pub fn run(a: &QueryArgs) -> anyhow::Result<()> {
             }
             QueryWhat::Predict { cloud } => {
                 let pc = crate::io::read_cloud(cloud, None)?;
-                let p = c.predict(pc.xyz.iter().flatten().copied().collect()).await.map_err(status_err)?;
+                let p = c.predict(pc.xyz().iter().flatten().copied().collect()).await.map_err(status_err)?;
                 json!({ "points_used": p.points_used, "points_outside_grid": p.points_outside_grid,
                     "layers": p.map.map_or(0, |m| m.layers.len()), "model_version": p.model_version })
             }

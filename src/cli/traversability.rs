@@ -58,7 +58,7 @@ pub fn load_profile(robot: &str) -> crate::Result<RobotProfile> {
 /// Runs `unrealnet traversability`.
 pub fn run(a: &TraversabilityArgs) -> anyhow::Result<()> {
     let profile = load_profile(&a.robot)?;
-    crate::core::traversability::validate_risk(a.risk)?;
+    let risk = crate::core::traversability::Risk::new(a.risk)?;
     let map = map_file::load(&a.features.join("features.safetensors"))?;
     create_out_dir(&a.out)?;
     let method = match a.method {
@@ -69,9 +69,9 @@ pub fn run(a: &TraversabilityArgs) -> anyhow::Result<()> {
     let p = traversability(&map, &profile, method)?;
     let trav_ms = ms_since(t);
     let t = Instant::now();
-    let costs = nav2_costs(&map.grid, &p, a.risk, profile.inscribed_radius_m())?;
+    let costs = nav2_costs(&map.grid(), &p, risk, profile.inscribed_radius_m())?;
     let cost_ms = ms_since(t);
-    let side = map.grid.cells_per_side;
+    let side = map.grid().cells_per_side();
     write_layer_png_in(&a.out.join("traversability.png"), &p, side, (0.0, 1.0))?;
     let scale = scale_for(side);
     let mut rgb = Vec::with_capacity(side * side * scale * scale * 3);
@@ -88,7 +88,7 @@ pub fn run(a: &TraversabilityArgs) -> anyhow::Result<()> {
     )?;
     let count = |pred: &dyn Fn(u8) -> bool| costs.iter().filter(|&&c| pred(c)).count();
     let report = json!({
-        "grid": map.grid,
+        "grid": map.grid(),
         "robot": { "name": profile.name(), "critical": profile.critical_by_name(), "inscribed_radius_m": profile.inscribed_radius_m() },
         "method": method,
         "risk_tolerance": a.risk,
@@ -99,10 +99,10 @@ pub fn run(a: &TraversabilityArgs) -> anyhow::Result<()> {
         },
         "timings_ms": { "traversability": trav_ms, "costs": cost_ms },
         "layout": "probability and nav2_costs in grid order (row 0 = largest x, col 0 = largest y); occupancy_ros in ROS OccupancyGrid order (origin = ros_origin_xy_m, x along rows)",
-        "ros_origin_xy_m": map.grid.ros_origin_xy_m(),
+        "ros_origin_xy_m": map.grid().ros_origin_xy_m(),
         "probability": p.iter().map(|&v| if v.is_finite() { Some(v) } else { None }).collect::<Vec<_>>(),
         "nav2_costs": costs,
-        "occupancy_ros": map.grid.to_ros_layout(&occupancy_values(&costs)),
+        "occupancy_ros": map.grid().to_ros_layout(&occupancy_values(&costs)),
     });
     write_json(&a.out.join("traversability.json"), &report)?;
     println!(

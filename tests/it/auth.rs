@@ -49,7 +49,7 @@ async fn authed_server() -> (Running, tempfile::TempDir) {
 
 fn xyz() -> Vec<f32> {
     lattice(2.0, 0.1, |x, _| 0.1 * x)
-        .xyz
+        .xyz()
         .iter()
         .flatten()
         .copied()

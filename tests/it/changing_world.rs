@@ -210,8 +210,8 @@ fn costmap_with(
 fn cells_where(t: &TravResult, cells: &[u8], inside: impl Fn(f64, f64) -> bool) -> Vec<u8> {
     let g = t.grid;
     let mut out = Vec::new();
-    for r in 0..g.cells_per_side {
-        for c in 0..g.cells_per_side {
+    for r in 0..g.cells_per_side() {
+        for c in 0..g.cells_per_side() {
             let [x, y] = g.cell_centre(r, c);
             if inside(x, y) {
                 out.push(cells[g.index(r, c)]);

@@ -60,14 +60,14 @@ fn bits(v: &[f32]) -> Vec<u32> {
 }
 
 fn assert_same_map(a: &FusedSnapshot, b: &FusedSnapshot) {
-    assert_eq!(a.map.grid, b.map.grid, "grid and centre");
-    assert_eq!(bits(&a.map.mean), bits(&b.map.mean), "means");
+    assert_eq!(a.map.grid(), b.map.grid(), "grid and centre");
+    assert_eq!(bits(a.map.mean()), bits(b.map.mean()), "means");
     assert_eq!(
-        bits(a.map.stddev.as_deref().unwrap()),
-        bits(b.map.stddev.as_deref().unwrap()),
+        bits(a.map.stddev().unwrap()),
+        bits(b.map.stddev().unwrap()),
         "stddevs"
     );
-    assert_eq!(a.map.observed, b.map.observed, "observed cells");
+    assert_eq!(a.map.observed(), b.map.observed(), "observed cells");
     assert_eq!(a.counts, b.counts, "counts");
     assert_eq!(
         (&a.seen_count, &a.last_seen_ns),
@@ -103,7 +103,11 @@ async fn a_fused_map_reloads_bit_for_bit_after_a_restart() {
     let dir = tempfile::tempdir().unwrap();
     let before = fuse_and_stop(dir.path(), &["ckpt-1"]).await.remove(0);
     assert!(before.counts.iter().filter(|&&c| c > 0).count() > 1000);
-    assert_ne!(before.map.grid.centre_xy_m, [0.0, 0.0], "the map scrolled");
+    assert_ne!(
+        before.map.grid().centre_xy_m(),
+        [0.0, 0.0],
+        "the map scrolled"
+    );
     assert_eq!(files(dir.path()), ["ckpt-1.unrealnet-map"]);
 
     let r = start(config(Some(dir.path()))).await;

@@ -268,11 +268,11 @@ async fn http_cloud_reads_the_fields_parameter() {
         r.service.fused_map("f4").unwrap().map,
     );
     assert!(m3.observed_cells() > 0);
-    assert_eq!(m3.observed, m4.observed);
+    assert_eq!(m3.observed(), m4.observed());
     assert!(
-        m3.mean
+        m3.mean()
             .iter()
-            .zip(&m4.mean)
+            .zip(m4.mean())
             .all(|(a, b)| a.to_bits() == b.to_bits()),
         "the same fused means"
     );
@@ -385,8 +385,8 @@ async fn absurd_poses_are_refused_and_the_map_is_kept() {
     let after = r.service.fused_map("p1").unwrap();
     assert_eq!((after.sequence, after.stamp_ns), (1, 1));
     assert_eq!(after.counts, before.counts);
-    assert_eq!(after.map.observed, before.map.observed);
-    assert_eq!(after.map.grid, before.map.grid);
+    assert_eq!(after.map.observed(), before.map.observed());
+    assert_eq!(after.map.grid(), before.map.grid());
     assert_eq!(after.map_from_sensor, before.map_from_sensor);
     // counted as rejections
     let s = r

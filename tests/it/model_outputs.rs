@@ -58,7 +58,7 @@ fn real_frames_give_no_invalid_value() {
         .map(|k| {
             let name = format!("ouster_os1_128_seq/frame{k}.bin");
             let cloud = read_cloud(&real_data(&name), None).unwrap();
-            (name, cloud.xyz)
+            (name, cloud.into_xyz())
         })
         .collect();
     // the interior scan, and the Ouster frame lowered to legged-robot height
@@ -67,7 +67,7 @@ fn real_frames_give_no_invalid_value() {
         "pcl_room_scan1.bin".into(),
         read_cloud(&real_data("pcl_room_scan1.bin"), None)
             .unwrap()
-            .xyz,
+            .into_xyz(),
     ));
     let dense: Vec<[f32; 3]> = frames[0]
         .1
@@ -78,8 +78,8 @@ fn real_frames_give_no_invalid_value() {
     let cells = model.pillar_spec().grid.cell_count();
     for (name, xyz) in &frames {
         let p = model.predict(xyz).unwrap();
-        let sd = p.map.stddev.as_deref().unwrap();
-        let bad = invalid_counts(&p.map.mean, sd, cells);
+        let sd = p.map.stddev().unwrap();
+        let bad = invalid_counts(p.map.mean(), sd, cells);
         assert_eq!(
             bad, [0; FEATURE_COUNT],
             "{name}: invalid values per feature {bad:?}"

@@ -24,13 +24,13 @@ fn real_frames() -> Vec<(String, Vec<[f32; 3]>)> {
             let name = format!("ouster_os1_128_seq/frame{k}.bin");
             (
                 name.clone(),
-                read_cloud(&real_data(&name), None).unwrap().xyz,
+                read_cloud(&real_data(&name), None).unwrap().into_xyz(),
             )
         })
         .collect();
     let room = read_cloud(&real_data("pcl_room_scan1.bin"), None)
         .unwrap()
-        .xyz;
+        .into_xyz();
     frames.push(("pcl_room_scan1.bin".into(), room));
     let dense = frames[0].1.iter().map(|p| p.map(|v| v / 4.0)).collect();
     frames.push(("frame0 scaled by 1/4".into(), dense));
@@ -64,13 +64,13 @@ fn the_cut_model_gives_the_whole_graphs_numbers_on_real_frames() {
     for (name, xyz) in real_frames() {
         let p = model.predict(&xyz).unwrap();
         let (mean, stddev, _) = whole.predict(&xyz).unwrap();
-        let sd = p.map.stddev.as_deref().unwrap();
+        let sd = p.map.stddev().unwrap();
         assert_eq!(
-            (p.map.mean.len(), sd.len()),
+            (p.map.mean().len(), sd.len()),
             (FEATURE_COUNT * cells, FEATURE_COUNT * cells)
         );
         let (rm, rs) = (
-            max_relative(&p.map.mean, &mean, cells),
+            max_relative(p.map.mean(), &mean, cells),
             max_relative(sd, &stddev, cells),
         );
         eprintln!(

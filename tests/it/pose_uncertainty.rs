@@ -23,7 +23,7 @@ const SENSOR_HEIGHT_M: f64 = 1.95;
 fn ouster() -> Vec<[f32; 3]> {
     read_cloud(&real_data("ouster_os1_128_seq/frame0.bin"), None)
         .unwrap()
-        .xyz
+        .into_xyz()
 }
 
 /// 5 cm of height, 3 cm of position and 1 degree of roll and pitch.
@@ -40,13 +40,13 @@ fn shaky() -> PoseCovariance {
 /// sensor [x, y] m, extra variance of `b` over `a` m²).
 fn extra_variance(svc: &Service, a: &str, b: &str, sensor_xy: [f64; 2]) -> Vec<([f64; 2], f64)> {
     let (sa, sb) = (svc.fused_map(a).unwrap(), svc.fused_map(b).unwrap());
-    assert_eq!(sa.map.grid, sb.map.grid);
-    let grid = sa.map.grid;
+    assert_eq!(sa.map.grid(), sb.map.grid());
+    let grid = sa.map.grid();
     let (va, vb) = (
         sa.map.stddev_layer(Feature::Elevation).unwrap(),
         sb.map.stddev_layer(Feature::Elevation).unwrap(),
     );
-    let n = grid.cells_per_side;
+    let n = grid.cells_per_side();
     let mut out = Vec::new();
     for row in 0..n {
         for col in 0..n {

@@ -46,7 +46,7 @@ fn ingest(
         None,
     )
     .unwrap()
-    .xyz;
+    .into_xyz();
     let cloud = ValidatedCloud::new(
         points,
         T0_NS + k as u64 * 100_000_000,
@@ -74,17 +74,17 @@ async fn fusing_the_real_sequence_keeps_the_inferred_terrain_sigma_under_the_sen
     let singles: Vec<_> = (0..3)
         .map(|k| svc.fused_map(&format!("single{k}")).unwrap())
         .collect();
-    let grid = fused.map.grid;
+    let grid = fused.map.grid();
     let sensor = poses[2].translation.vector;
     let sigma = |s: &unrealnet::service::robot::FusedSnapshot, row: usize, col: usize| {
         // the singles' grids are centred elsewhere: look the cell up by
         // its world position
         let [x, y] = grid.cell_centre(row, col);
-        let (r, c) = s.map.grid.cell_of(x, y)?;
-        let v = s.map.stddev_layer(Feature::Terrain)?[s.map.grid.index(r, c)];
+        let (r, c) = s.map.grid().cell_of(x, y)?;
+        let v = s.map.stddev_layer(Feature::Terrain)?[s.map.grid().index(r, c)];
         v.is_finite().then_some(v)
     };
-    let n = grid.cells_per_side;
+    let n = grid.cells_per_side();
     let (mut fused_sigmas, mut single_min) = (Vec::new(), Vec::new());
     for row in 0..n {
         for col in 0..n {

@@ -70,7 +70,7 @@ fn check_cloud(name: &str) {
     assert_eq!(names, want, "{name}");
     let xyz = e["xyz"].as_array().unwrap();
     assert_eq!(m.cloud.len(), xyz.len(), "{name}");
-    for (i, (got, want)) in m.cloud.xyz.iter().zip(xyz).enumerate() {
+    for (i, (got, want)) in m.cloud.xyz().iter().zip(xyz).enumerate() {
         for k in 0..3 {
             let w = f32_of(&want[k]);
             assert!(
@@ -80,7 +80,7 @@ fn check_cloud(name: &str) {
             );
         }
     }
-    match (&m.cloud.intensity, e["intensity"].as_array()) {
+    match (&m.cloud.intensity(), e["intensity"].as_array()) {
         (None, None) => {}
         (Some(got), Some(want)) => {
             assert_eq!(got.len(), want.len(), "{name}");
@@ -121,7 +121,7 @@ fn ros_pointcloud2_nan_point_kept_and_counted() {
     check_cloud("cloud_nan");
     let mut m = pointcloud2::decode(&fixture("cloud_nan")).unwrap();
     assert_eq!((m.cloud.len(), m.nonfinite), (4, 1));
-    assert!(m.cloud.xyz[1].iter().all(|v| v.is_nan()));
+    assert!(m.cloud.xyz()[1].iter().all(|v| v.is_nan()));
     assert!(!m.is_dense);
     assert_eq!(m.cloud.remove_nonfinite(), 1);
 }

@@ -107,9 +107,9 @@ async fn send_scan(
 /// mean height over 1..2.5 m either side of the sensor).
 fn ground_shape(svc: &Service, robot: &str) -> (f32, f32) {
     let snap = svc.fused_map(robot).unwrap();
-    let grid = snap.map.grid;
+    let grid = snap.map.grid();
     let elevation = snap.map.layer(Feature::Elevation);
-    let n = grid.cells_per_side;
+    let n = grid.cells_per_side();
     let (mut all, mut front, mut back) = (Vec::new(), Vec::new(), Vec::new());
     for row in 0..n {
         for col in 0..n {

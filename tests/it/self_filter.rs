@@ -42,7 +42,7 @@ fn frame(k: usize) -> Vec<[f32; 3]> {
         None,
     )
     .unwrap()
-    .xyz
+    .into_xyz()
 }
 
 /// Both robots carry the sensor on the car's roof; only `car` filters.
@@ -107,7 +107,7 @@ fn blocked_on_the_car(svc: &Service, robot: &str) -> usize {
     let unrealnet::service::query::Cells::Nav2(cost) = &t.cells else {
         panic!("nav2 cells expected")
     };
-    let n = t.grid.cells_per_side;
+    let n = t.grid.cells_per_side();
     let b = car();
     let mut blocked = 0;
     for row in 0..n {

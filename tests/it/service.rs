@@ -18,7 +18,7 @@ fn model_path() -> std::path::PathBuf {
 /// The real Ouster frame's xyz (sensor frame), flattened.
 pub fn ouster_xyz() -> Vec<f32> {
     let cloud = read_cloud(&real_data("ouster_os1_128_seq/frame0.bin"), None).unwrap();
-    cloud.xyz.iter().flatten().copied().collect()
+    cloud.xyz().iter().flatten().copied().collect()
 }
 
 pub fn free_port() -> u16 {
@@ -131,7 +131,7 @@ async fn grpc_predict_matches_the_model_run_directly() {
     for (f, layer) in map.layers.iter().enumerate() {
         assert_eq!(
             layer.mean.as_slice(),
-            &direct.map.mean[f * 19600..(f + 1) * 19600]
+            &direct.map.mean()[f * 19600..(f + 1) * 19600]
         );
         assert!(
             layer.stddev.iter().all(|s| s.is_finite() && *s > 0.0),
@@ -413,7 +413,7 @@ async fn http_json_png_metrics_and_errors() {
     // predict over HTTP with a raw float32 body (x, y, z, intensity)
     let cloud = read_cloud(&real_data("ouster_os1_128_seq/frame0.bin"), None).unwrap();
     let raw: Vec<u8> = cloud
-        .xyz
+        .xyz()
         .iter()
         .flat_map(|p| [p[0], p[1], p[2], 0.0])
         .flat_map(f32::to_le_bytes)

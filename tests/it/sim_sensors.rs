@@ -79,14 +79,13 @@ fn delivered(model: &LidarModel, mut scan: Scan, rng: &mut Rng) -> Scan {
 fn ouster_scans_and_noise_are_bit_identical_to_the_single_model_simulator() {
     // hashes taken with the simulator before other sensors existed: the
     // Ouster models' scans and the paper's noising of them must not change
-    let mut floor = lattice(10.0, 0.03, |x, y| 0.05 * (x * 0.9).sin() * (y * 0.6).cos());
+    let mut xyz = lattice(10.0, 0.03, |x, y| 0.05 * (x * 0.9).sin() * (y * 0.6).cos()).into_xyz();
     for k in 0..100 {
         for i in 0..300 {
-            floor
-                .xyz
-                .push([4.0, -5.0 + i as f32 * 0.03, k as f32 * 0.03]);
+            xyz.push([4.0, -5.0 + i as f32 * 0.03, k as f32 * 0.03]);
         }
     }
+    let floor = PointCloud::from_xyz(xyz);
     let index = SpatialIndex::new(&floor, 1.0).unwrap();
     let at = Isometry3::from_parts(
         Translation3::new(0.3, -0.2, 0.6),

@@ -79,24 +79,22 @@ pub fn pose_covariance_from_pb(values: &[f64], field: &str) -> Result<Option<Pos
 /// Grid -> message.
 pub fn grid_to_pb(g: &GridSpec) -> pb::GridSpec {
     pb::GridSpec {
-        cell_size_m: g.cell_size_m,
-        cells_per_side: g.cells_per_side as u32,
-        centre_x_m: g.centre_xy_m[0],
-        centre_y_m: g.centre_xy_m[1],
+        cell_size_m: g.cell_size_m(),
+        cells_per_side: g.cells_per_side() as u32,
+        centre_x_m: g.centre_xy_m()[0],
+        centre_y_m: g.centre_xy_m()[1],
     }
 }
 
 /// Message -> grid (validated).
 pub fn grid_from_pb(g: Option<&pb::GridSpec>, field: &str) -> Result<GridSpec> {
     let g = g.ok_or_else(|| Error::invalid(field, "is missing"))?;
-    let grid = GridSpec {
-        cell_size_m: g.cell_size_m,
-        cells_per_side: g.cells_per_side as usize,
-        centre_xy_m: [g.centre_x_m, g.centre_y_m],
-    };
-    grid.validate()
-        .map_err(|e| Error::invalid(field, e.to_string()))?;
-    Ok(grid)
+    GridSpec::from_parts(
+        g.cell_size_m,
+        g.cells_per_side as usize,
+        [g.centre_x_m, g.centre_y_m],
+    )
+    .map_err(|e| Error::invalid(field, e.to_string()))
 }
 
 /// Feature map -> message.
@@ -111,9 +109,9 @@ pub fn map_to_pb(m: &FeatureMap) -> pb::FeatureMap {
         })
         .collect();
     pb::FeatureMap {
-        grid: Some(grid_to_pb(&m.grid)),
+        grid: Some(grid_to_pb(&m.grid())),
         layers,
-        observed: m.observed.iter().map(|&o| u8::from(o)).collect(),
+        observed: m.observed().iter().map(|&o| u8::from(o)).collect(),
     }
 }
 
@@ -198,12 +196,7 @@ pub fn map_from_pb(m: &pb::FeatureMap, field: &str, limits: &LimitsConfig) -> Re
     } else {
         m.observed.iter().map(|&b| b != 0).collect()
     };
-    let map = FeatureMap {
-        grid,
-        mean,
-        stddev,
-        observed,
-    };
+    let map = FeatureMap::new(grid, mean, stddev, observed)?;
     map.validate_values()
         .map_err(|e| Error::invalid(field, e.to_string()))?;
     Ok(map)

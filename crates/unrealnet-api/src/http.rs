@@ -423,10 +423,10 @@ fn parse_cloud(
 fn summaries(map: &FeatureMap) -> Value {
     let mut out = serde_json::Map::new();
     for f in Feature::ALL {
-        let mean = LayerSummary::of(map.layer(f), &map.observed);
+        let mean = LayerSummary::of(map.layer(f), map.observed());
         let std = map
             .stddev_layer(f)
-            .and_then(|s| LayerSummary::of(s, &map.observed));
+            .and_then(|s| LayerSummary::of(s, map.observed()));
         out.insert(
             f.name().into(),
             json!({ "unit": f.unit(), "mean": mean, "stddev": std }),
@@ -464,7 +464,7 @@ async fn predict(
         let cloud = parse_cloud(&svc, &headers, &q, &body)?;
         let p = svc.predict_until(&cloud, &deadline)?;
         let mut v = json!({
-            "grid": p.map.grid, "observed_cells": p.map.observed_cells(), "points_used": p.points_used,
+            "grid": p.map.grid(), "observed_cells": p.map.observed_cells(), "points_used": p.points_used,
             "points_outside_grid": p.points_outside_grid, "points_outside_height_range": p.points_outside_height_range,
             "features": summaries(&p.map),
             "timings_ms": { "preprocess": p.preprocess_ms, "inference": p.inference_ms },
@@ -509,7 +509,7 @@ async fn fused_map(
 ) -> ApiResult<Json<Value>> {
     let r = st.service.fused_map(&robot).map(|s| {
         let mut v = json!({
-            "robot_id": s.robot_id, "grid": s.map.grid, "observed_cells": s.map.observed_cells(),
+            "robot_id": s.robot_id, "grid": s.map.grid(), "observed_cells": s.map.observed_cells(),
             "measured_cells": s.measured_cells(),
             "map_from_sensor": pose7(&s.map_from_sensor), "stamp_ns": s.stamp_ns, "sequence": s.sequence, "age_ms": s.age_ms,
             "features": summaries(&s.map),
@@ -718,7 +718,7 @@ async fn layer_png(
     let r = blocking(move || {
         let name = layer.strip_suffix(".png").unwrap_or(&layer).to_string();
         let snap = svc.fused_map(&robot)?;
-        let side = snap.map.grid.cells_per_side;
+        let side = snap.map.grid().cells_per_side();
         let scale = render::scale_for(side);
         let rgb = match name.as_str() {
             "traversability" | "nav2" => {
@@ -731,7 +731,7 @@ async fn layer_png(
                 }
             }
             "observed" => {
-                let v: Vec<f32> = snap.map.observed.iter().map(|&o| f32::from(u8::from(o))).collect();
+                let v: Vec<f32> = snap.map.observed().iter().map(|&o| f32::from(u8::from(o))).collect();
                 render::heat_map_rgb(&v, side, (0.0, 1.0), scale)
             }
             "count" => {

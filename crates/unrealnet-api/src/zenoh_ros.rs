@@ -123,14 +123,14 @@ pub fn handle(
                 let base_from_sensor = service.base_from_sensor(&robot, &msg.frame_id)?;
                 let mut cloud = msg.cloud;
                 cloud.remove_nonfinite();
-                if cloud.xyz.is_empty() {
+                if cloud.xyz().is_empty() {
                     return Err(Error::invalid(
                         "PointCloud2.data",
                         format!("all {removed} points are NaN or infinite"),
                     ));
                 }
                 service
-                    .validate_cloud(cloud.xyz, msg.stamp_ns, None, "PointCloud2.data")?
+                    .validate_cloud(cloud.into_xyz(), msg.stamp_ns, None, "PointCloud2.data")?
                     .with_base_from_sensor(base_from_sensor, &service.config().limits)
             })
             .map(drop),

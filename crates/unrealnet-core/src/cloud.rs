@@ -9,13 +9,16 @@ use nalgebra::{Isometry3, Point3};
 /// (for a sensor: x forward, y left, z up, origin at the sensor). Points are
 /// kept as `f32` triples, the precision every lidar and scanner format here
 /// stores; maths that accumulates over many points promotes to `f64`.
+///
+/// Valid by construction: the intensity channel, when there is one, has a
+/// value per point ([`PointCloud::with_intensity`]).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct PointCloud {
     /// Point positions `[x, y, z]` in metres.
-    pub xyz: Vec<[f32; 3]>,
+    pub(crate) xyz: Vec<[f32; 3]>,
     /// Per-point intensity or reflectivity in the source's own unit, when the
     /// source has one; same length as `xyz`.
-    pub intensity: Option<Vec<f32>>,
+    pub(crate) intensity: Option<Vec<f32>>,
 }
 
 impl PointCloud {
@@ -25,6 +28,40 @@ impl PointCloud {
             xyz,
             intensity: None,
         }
+    }
+
+    /// A cloud with an intensity per point, refused when the lengths differ.
+    pub fn with_intensity(xyz: Vec<[f32; 3]>, intensity: Vec<f32>) -> Result<Self> {
+        if intensity.len() != xyz.len() {
+            return Err(Error::invalid(
+                "intensity",
+                format!("has {} values for {} points", intensity.len(), xyz.len()),
+            ));
+        }
+        Ok(Self {
+            xyz,
+            intensity: Some(intensity),
+        })
+    }
+
+    /// Point positions `[x, y, z]`, m.
+    pub fn xyz(&self) -> &[[f32; 3]] {
+        &self.xyz
+    }
+
+    /// Point positions, mutable (the count stays).
+    pub fn xyz_mut(&mut self) -> &mut [[f32; 3]] {
+        &mut self.xyz
+    }
+
+    /// Per-point intensity, when the source had one.
+    pub fn intensity(&self) -> Option<&[f32]> {
+        self.intensity.as_deref()
+    }
+
+    /// The positions, the cloud consumed.
+    pub fn into_xyz(self) -> Vec<[f32; 3]> {
+        self.xyz
     }
 
     /// Number of points.

@@ -96,21 +96,99 @@ impl Feature {
 /// Layers are stored feature-major (`[feature][row][col]`, the network's
 /// `C x H x W`), each layer in the grid's row-major order. A NaN mean means the
 /// feature has no value in that cell, as in ETH's `grid_map`.
+///
+/// Valid by construction ([`FeatureMap::new`], [`FeatureMap::empty`]): the
+/// layers' sizes agree with the grid; the fields are read through their
+/// accessors outside the core, and the mutable ones hand out slices, which
+/// cannot change a size.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FeatureMap {
     /// The grid the layers are laid on.
-    pub grid: GridSpec,
+    pub(crate) grid: GridSpec,
     /// Feature means, `FEATURE_COUNT * grid.cell_count()` values.
-    pub mean: Vec<f32>,
+    pub(crate) mean: Vec<f32>,
     /// Feature standard deviations in the same layout, for probabilistic maps
     /// (network predictions, fused maps); `None` for deterministic maps such
     /// as the mapping baseline, whose values are taken as exact.
-    pub stddev: Option<Vec<f32>>,
+    pub(crate) stddev: Option<Vec<f32>>,
     /// Per cell: did the input hold at least one point in it.
-    pub observed: Vec<bool>,
+    pub(crate) observed: Vec<bool>,
 }
 
 impl FeatureMap {
+    /// A map of the given layers, refused (naming `mean`, `stddev` or
+    /// `observed`) when their sizes disagree with `grid`.
+    pub fn new(
+        grid: GridSpec,
+        mean: Vec<f32>,
+        stddev: Option<Vec<f32>>,
+        observed: Vec<bool>,
+    ) -> Result<Self> {
+        let map = Self {
+            grid,
+            mean,
+            stddev,
+            observed,
+        };
+        map.validate()?;
+        Ok(map)
+    }
+
+    /// The grid the layers are laid on.
+    pub fn grid(&self) -> GridSpec {
+        self.grid
+    }
+
+    /// Feature means, feature-major, `FEATURE_COUNT * grid.cell_count()`.
+    pub fn mean(&self) -> &[f32] {
+        &self.mean
+    }
+
+    /// Feature means, mutable (the size stays).
+    pub fn mean_mut(&mut self) -> &mut [f32] {
+        &mut self.mean
+    }
+
+    /// Feature stddevs in the means' layout, when the map is probabilistic.
+    pub fn stddev(&self) -> Option<&[f32]> {
+        self.stddev.as_deref()
+    }
+
+    /// Feature stddevs, mutable (the size stays).
+    pub fn stddev_mut(&mut self) -> Option<&mut [f32]> {
+        self.stddev.as_deref_mut()
+    }
+
+    /// Per cell: did the input hold a point in it.
+    pub fn observed(&self) -> &[bool] {
+        &self.observed
+    }
+
+    /// Per cell observed flags, mutable (the size stays).
+    pub fn observed_mut(&mut self) -> &mut [bool] {
+        &mut self.observed
+    }
+
+    /// Gives the map stddevs (or takes them away with `None`), refused when
+    /// their size is not the means'.
+    pub fn set_stddev(&mut self, stddev: Option<Vec<f32>>) -> Result<()> {
+        if let Some(s) = &stddev
+            && s.len() != self.mean.len()
+        {
+            return Err(Error::invalid(
+                "stddev",
+                format!("has {} values, expected {}", s.len(), self.mean.len()),
+            ));
+        }
+        self.stddev = stddev;
+        Ok(())
+    }
+
+    /// The grid, means, stddevs and observed flags.
+    pub fn into_parts(self) -> (GridSpec, Vec<f32>, Option<Vec<f32>>, Vec<bool>) {
+        (self.grid, self.mean, self.stddev, self.observed)
+    }
+
     /// A map with every value missing.
     pub fn empty(grid: GridSpec) -> Self {
         let cells = grid.cell_count();
@@ -147,10 +225,9 @@ impl FeatureMap {
         self.observed.iter().filter(|&&o| o).count()
     }
 
-    /// Checks that the layer sizes agree with the grid (cheap: no pass over
+    /// The sizes' invariant every constructor checks (cheap: no pass over
     /// the values; see [`FeatureMap::validate_values`] for input from outside).
-    pub fn validate(&self) -> Result<()> {
-        self.grid.validate()?;
+    pub(crate) fn validate(&self) -> Result<()> {
         let cells = self.grid.cell_count();
         if self.mean.len() != FEATURE_COUNT * cells {
             return Err(Error::invalid(
@@ -178,11 +255,10 @@ impl FeatureMap {
         Ok(())
     }
 
-    /// [`FeatureMap::validate`] plus the values: no infinite mean and no
-    /// negative or infinite stddev. For maps that arrive from outside
-    /// (files, requests); maps the core computes hold by construction.
+    /// The values: no infinite mean and no negative or infinite stddev. For
+    /// maps that arrive from outside (files, requests); maps the core
+    /// computes hold by construction.
     pub fn validate_values(&self) -> Result<()> {
-        self.validate()?;
         let cells = self.grid.cell_count();
         let place = |i: usize| format!("[{}][{}]", Feature::ALL[i / cells].name(), i % cells);
         if let Some(i) = self.mean.iter().position(|v| v.is_infinite()) {

@@ -213,7 +213,6 @@ pub fn compute_features_threaded(
     params: &MappingParams,
     threads: usize,
 ) -> Result<(FeatureMap, MappingStats)> {
-    grid.validate()?;
     params.validate()?;
     cloud.check_finite()?;
     let threads = threads.clamp(1, grid.cells_per_side);

@@ -237,9 +237,8 @@ pub fn from_bytes(bytes: &[u8]) -> std::result::Result<FusedCheckpoint, (Refusal
         .chunks_exact(8)
         .map(|b| f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]))
         .collect();
-    grid.cell_size_m = x[0];
-    grid.centre_xy_m = [x[1], x[2]];
-    grid.validate().map_err(|e| bad(e.to_string()))?;
+    grid = GridSpec::from_parts(x[0], grid.cells_per_side, [x[1], x[2]])
+        .map_err(|e| bad(e.to_string()))?;
     let error_correlation = x[3] as f32;
     robot.map_from_sensor.copy_from_slice(&x[4..11]);
     let n = grid.cells_per_side;

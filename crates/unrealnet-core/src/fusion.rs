@@ -280,10 +280,9 @@ impl FusedMap {
     /// at the world origin and follows [`FusedMap::recentre`]), with the
     /// default [`FusionParams`].
     pub fn new(grid: GridSpec) -> Result<Self> {
-        grid.validate()?;
         let cells = grid.cell_count();
         Ok(Self {
-            grid: grid.centred_at([0.0, 0.0]),
+            grid: grid.centred_at([0.0, 0.0])?,
             mean: vec![f32::NAN; FEATURE_COUNT * cells],
             var: vec![f32::INFINITY; FEATURE_COUNT * cells],
             count: vec![0; cells],
@@ -828,7 +827,6 @@ impl FusedMap {
             stamp_ns,
             error_correlation,
         } = parts;
-        grid.validate()?;
         let cells = grid.cell_count();
         if mean.len() != FEATURE_COUNT * cells
             || var.len() != FEATURE_COUNT * cells

@@ -25,15 +25,34 @@ pub const DEFAULT_EXTENT_M: f64 = 7.0;
 /// Largest accepted number of cells per side (8192² cells ≈ 67 M).
 pub const MAX_CELLS_PER_SIDE: usize = 8192;
 
-/// A square grid of square cells.
+/// A square grid of square cells. Valid by construction ([`GridSpec::new`],
+/// [`GridSpec::from_parts`], deserialisation): a positive finite cell size,
+/// 1 to [`MAX_CELLS_PER_SIDE`] cells per side, a finite centre; the fields
+/// are read through their accessors outside the core.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "GridSpecFields")]
 pub struct GridSpec {
     /// Edge length of one cell, metres.
-    pub cell_size_m: f64,
+    pub(crate) cell_size_m: f64,
     /// Number of cells along each side (rows = cols).
-    pub cells_per_side: usize,
+    pub(crate) cells_per_side: usize,
     /// Centre of the grid in its frame, metres `[x, y]`.
-    pub centre_xy_m: [f64; 2],
+    pub(crate) centre_xy_m: [f64; 2],
+}
+
+/// A [`GridSpec`] as it is written down, before its checks.
+#[derive(Deserialize)]
+struct GridSpecFields {
+    cell_size_m: f64,
+    cells_per_side: usize,
+    centre_xy_m: [f64; 2],
+}
+
+impl TryFrom<GridSpecFields> for GridSpec {
+    type Error = Error;
+    fn try_from(f: GridSpecFields) -> Result<Self> {
+        GridSpec::from_parts(f.cell_size_m, f.cells_per_side, f.centre_xy_m)
+    }
 }
 
 impl Default for GridSpec {
@@ -82,14 +101,50 @@ impl GridSpec {
         Ok(spec)
     }
 
-    /// The same grid moved to another centre.
-    pub fn centred_at(mut self, centre_xy_m: [f64; 2]) -> Self {
-        self.centre_xy_m = centre_xy_m;
-        self
+    /// A grid of `cells_per_side` cells of `cell_size_m` centred at
+    /// `centre_xy_m`, checked (errors name `grid.<field>`): the constructor
+    /// of grids that arrive from outside (messages, files).
+    pub fn from_parts(
+        cell_size_m: f64,
+        cells_per_side: usize,
+        centre_xy_m: [f64; 2],
+    ) -> Result<Self> {
+        let spec = Self {
+            cell_size_m,
+            cells_per_side,
+            centre_xy_m,
+        };
+        spec.validate()?;
+        Ok(spec)
     }
 
-    /// Checks the invariants a hand-built or deserialised spec must hold.
-    pub fn validate(&self) -> Result<()> {
+    /// The same grid moved to another centre; a non-finite centre is refused.
+    pub fn centred_at(mut self, centre_xy_m: [f64; 2]) -> Result<Self> {
+        self.centre_xy_m = centre_xy_m;
+        self.validate()?;
+        Ok(self)
+    }
+
+    /// Edge length of one cell, metres.
+    #[inline]
+    pub fn cell_size_m(&self) -> f64 {
+        self.cell_size_m
+    }
+
+    /// Number of cells along each side (rows = cols).
+    #[inline]
+    pub fn cells_per_side(&self) -> usize {
+        self.cells_per_side
+    }
+
+    /// Centre of the grid in its frame, metres `[x, y]`.
+    #[inline]
+    pub fn centre_xy_m(&self) -> [f64; 2] {
+        self.centre_xy_m
+    }
+
+    /// The invariants every constructor checks.
+    fn validate(&self) -> Result<()> {
         if !(self.cell_size_m.is_finite() && self.cell_size_m > 0.0) {
             return Err(Error::invalid(
                 "grid.cell_size_m",

@@ -19,7 +19,6 @@ fn f32_bytes(v: &[f32]) -> Vec<u8> {
 
 /// Serialises a feature map to safetensors bytes.
 pub fn to_bytes(map: &FeatureMap) -> Result<Vec<u8>> {
-    map.validate()?;
     let n = map.grid.cells_per_side;
     let mean = f32_bytes(&map.mean);
     let stddev = map.stddev.as_deref().map(f32_bytes);
@@ -66,11 +65,12 @@ pub fn load(path: &Path) -> Result<FeatureMap> {
     let (_, meta) = SafeTensors::read_metadata(&bytes)
         .map_err(|e| bad("header", format!("a safetensors header ({e})")))?;
     let meta = meta.metadata().clone().unwrap_or_default();
-    let grid: GridSpec = meta
-        .get("grid")
-        .and_then(|g| serde_json::from_str(g).ok())
-        .ok_or_else(|| bad("metadata.grid", "a JSON grid spec".into()))?;
-    grid.validate()?;
+    // a grid that parses is a valid one (GridSpec's checks run on the way in)
+    let grid: GridSpec = serde_json::from_str(
+        meta.get("grid")
+            .ok_or_else(|| bad("metadata.grid", "a JSON grid spec".into()))?,
+    )
+    .map_err(|e| bad("metadata.grid", format!("a valid JSON grid spec ({e})")))?;
     let names = Feature::ALL.map(Feature::name).join(",");
     if meta.get("features") != Some(&names) {
         return Err(bad("metadata.features", format!("`{names}`")));

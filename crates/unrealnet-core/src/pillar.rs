@@ -102,7 +102,6 @@ pub struct PillarWork {
 impl PillarSpec {
     /// Checks the spec is usable.
     pub fn validate(&self) -> Result<()> {
-        self.grid.validate()?;
         if !(self.z_min_m.is_finite() && self.z_max_m.is_finite() && self.z_min_m < self.z_max_m) {
             return Err(Error::invalid(
                 "pillar.z_range_m",

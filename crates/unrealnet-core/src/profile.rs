@@ -27,6 +27,28 @@ use std::collections::BTreeMap;
 /// Names of the preset profiles.
 pub const PRESETS: [&str; 2] = ["spot", "aliengo"];
 
+/// The presets' embedded TOML, in [`PRESETS`] order.
+const PRESET_TOML: [(&str, &str); 2] = [
+    ("spot", include_str!("../profiles/spot.toml")),
+    ("aliengo", include_str!("../profiles/aliengo.toml")),
+];
+
+/// The presets, parsed on first use (a parse error is a build's bug, kept
+/// as text and reported by every [`RobotProfile::preset`]).
+static PRESET_PROFILES: std::sync::LazyLock<std::result::Result<Vec<RobotProfile>, String>> =
+    std::sync::LazyLock::new(|| {
+        PRESET_TOML
+            .iter()
+            .map(|(name, text)| {
+                RobotProfile::from_toml(
+                    text,
+                    &format!("crates/unrealnet-core/profiles/{name}.toml"),
+                )
+                .map_err(|e| e.to_string())
+            })
+            .collect()
+    });
+
 /// A robot's critical feature values and deterministic-cost weights. The
 /// fields are private: a profile is built only by the validating
 /// constructors ([`RobotProfile::new`], [`RobotProfile::preset`],
@@ -184,19 +206,18 @@ impl RobotProfile {
     }
 
     /// A named preset: `spot` or `aliengo`, from the TOML files in
-    /// `profiles/` (embedded in the binary; the sources of each value are
-    /// given there).
+    /// `crates/unrealnet-core/profiles/` (embedded in the binary; the
+    /// sources of each value are given there), parsed once per process.
     pub fn preset(name: &str) -> Result<Self> {
-        let text = match name {
-            "spot" => include_str!("../../../profiles/spot.toml"),
-            "aliengo" => include_str!("../../../profiles/aliengo.toml"),
-            _ => {
-                return Err(Error::NotFound {
-                    what: format!("robot profile `{name}` (presets: {})", PRESETS.join(", ")),
-                });
-            }
+        let Some(i) = PRESETS.iter().position(|p| *p == name) else {
+            return Err(Error::NotFound {
+                what: format!("robot profile `{name}` (presets: {})", PRESETS.join(", ")),
+            });
         };
-        Self::from_toml(text, &format!("profiles/{name}.toml"))
+        match &*PRESET_PROFILES {
+            Ok(profiles) => Ok(profiles[i].clone()),
+            Err(e) => Err(Error::internal("robot profile presets", e)),
+        }
     }
 
     /// Critical values by feature name, for echoing back to callers.

@@ -65,7 +65,6 @@ pub fn traversability(
 /// `Π_f Φ((c_f - μ_f) / σ_f)` per cell over the features with a critical
 /// value. A map without stddev layers is treated as exact (σ = [`MIN_STDDEV`]).
 pub fn probabilistic(map: &FeatureMap, profile: &RobotProfile) -> Result<Vec<f32>> {
-    map.validate()?;
     let n = map.grid.cell_count();
     let mut p = vec![1.0f32; n];
     let exact = vec![MIN_STDDEV; if map.stddev.is_some() { 0 } else { n }];
@@ -125,7 +124,6 @@ fn madd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
 
 /// `1 - Σ_f α_f max(μ_f, 0) / c_f`, or 0 where any `μ_f >= c_f`.
 pub fn deterministic(map: &FeatureMap, profile: &RobotProfile) -> Result<Vec<f32>> {
-    map.validate()?;
     let n = map.grid.cell_count();
     let mut cost = vec![0.0f32; n];
     let mut blocked = vec![false; n];
@@ -156,25 +154,44 @@ pub fn deterministic(map: &FeatureMap, profile: &RobotProfile) -> Result<Vec<f32
         .collect())
 }
 
-/// Checks a planner's risk tolerance.
-pub fn validate_risk(risk_tolerance: f64) -> Result<()> {
-    if risk_tolerance > 0.0 && risk_tolerance <= 1.0 {
-        Ok(())
-    } else {
-        Err(Error::invalid(
-            "risk_tolerance",
-            format!(
-                "is the largest accepted probability of a cell being untraversable and must be in (0, 1], got {risk_tolerance}"
-            ),
-        ))
+/// A planner's risk tolerance: the largest accepted probability that a cell
+/// is untraversable, in (0, 1]. Checked once, where it enters
+/// ([`Risk::new`]); the functions that take one do not check it again.
+#[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
+pub struct Risk(f64);
+
+impl Risk {
+    /// The tolerance `risk_tolerance`, refused outside (0, 1] (error names
+    /// `risk_tolerance`).
+    pub fn new(risk_tolerance: f64) -> Result<Self> {
+        if risk_tolerance > 0.0 && risk_tolerance <= 1.0 {
+            Ok(Risk(risk_tolerance))
+        } else {
+            Err(Error::invalid(
+                "risk_tolerance",
+                format!(
+                    "is the largest accepted probability of a cell being untraversable and must be in (0, 1], got {risk_tolerance}"
+                ),
+            ))
+        }
     }
+
+    /// The probability, in (0, 1].
+    pub fn get(self) -> f64 {
+        self.0
+    }
+}
+
+/// Checks a planner's risk tolerance ([`Risk::new`] without keeping it).
+pub fn validate_risk(risk_tolerance: f64) -> Result<()> {
+    Risk::new(risk_tolerance).map(drop)
 }
 
 /// Nav2 costs (grid order) from traversability probabilities.
 pub fn nav2_costs(
     grid: &GridSpec,
     probability: &[f32],
-    risk_tolerance: f64,
+    risk_tolerance: Risk,
     inscribed_radius_m: Option<f64>,
 ) -> Result<Vec<u8>> {
     nav2_costs_until(
@@ -191,11 +208,11 @@ pub fn nav2_costs(
 pub fn nav2_costs_until(
     grid: &GridSpec,
     probability: &[f32],
-    risk_tolerance: f64,
+    risk: Risk,
     inscribed_radius_m: Option<f64>,
     deadline: &Deadline,
 ) -> Result<Vec<u8>> {
-    validate_risk(risk_tolerance)?;
+    let risk_tolerance = risk.get();
     let scale = f64::from(NAV2_MAX_GRADED) / risk_tolerance;
     let mut cost: Vec<u8> = probability
         .iter()

@@ -173,7 +173,7 @@ fn ros_encode_point_cloud2_matches_rosbags() {
     let ours = encode_point_cloud2(u64_of(&x["stamp_ns"]), str_of(&x["frame_id"]), &xyz).unwrap();
     assert_same_bytes(&ours, &fixture("point_cloud2"), "PointCloud2");
     let back = unrealnet_core::ros::pointcloud2::decode(&ours).unwrap();
-    assert_eq!(back.cloud.xyz, xyz);
+    assert_eq!(back.cloud.xyz(), xyz);
 }
 
 #[test]

@@ -357,7 +357,7 @@ fn read_one(
     id: &str,
 ) -> std::result::Result<fused_file::FusedCheckpoint, Skip> {
     let grid = svc.fused_grid;
-    let n = grid.cells_per_side as u64;
+    let n = grid.cells_per_side() as u64;
     // a checkpoint of the configured grid: per cell 15 f32/u32 (means,
     // variances, count) and the evidence (updated_ns and last_seen_ns u64,
     // seen_count u32), plus headers
@@ -385,13 +385,16 @@ fn read_one(
     let payload = decode_file(&bytes)?;
     let cp = fused_file::from_bytes(payload).map_err(|(why, detail)| skip(why.label(), detail))?;
     let g = cp.map.grid();
-    if g.cell_size_m != grid.cell_size_m || g.cells_per_side != grid.cells_per_side {
+    if g.cell_size_m() != grid.cell_size_m() || g.cells_per_side() != grid.cells_per_side() {
         return Err(skip(
             "grid",
             format!(
                 "the checkpoint's grid ({} cells of {} m) differs from the configured fusion grid \
                  (fusion.cells_per_side = {}, fusion.cell_size_m = {}); its map cannot continue",
-                g.cells_per_side, g.cell_size_m, grid.cells_per_side, grid.cell_size_m
+                g.cells_per_side(),
+                g.cell_size_m(),
+                grid.cells_per_side(),
+                grid.cell_size_m()
             ),
         ));
     }

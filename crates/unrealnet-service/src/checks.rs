@@ -90,14 +90,14 @@ pub fn check_inscribed_radius(
     limits: &LimitsConfig,
 ) -> Result<()> {
     let Some(r) = radius_m else { return Ok(()) };
-    let cells = r / grid.cell_size_m;
+    let cells = r / grid.cell_size_m();
     let max = limits.max_inscribed_radius_cells;
     if cells.is_nan() || cells > max as f64 {
         return Err(Error::invalid(
             "inscribed_radius_m",
             format!(
                 "{r} m (profile `{profile}`) is {cells:.0} cells of {} m on the queried map, over the limit of {max} cells (limits.max_inscribed_radius_cells)",
-                grid.cell_size_m
+                grid.cell_size_m()
             ),
         ));
     }
@@ -112,10 +112,12 @@ pub fn pose_from_parts(field: &str, t: [f64; 3], q: [f64; 4]) -> Result<Isometry
     }
     let quat = nalgebra::Quaternion::new(q[3], q[0], q[1], q[2]);
     let norm = quat.norm();
-    if (norm - 1.0).abs() > 1e-3 {
+    if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
         return Err(Error::invalid(
             field,
-            format!("rotation quaternion has norm {norm:.6}, expected 1 (qx, qy, qz, qw)"),
+            format!(
+                "rotation quaternion has norm {norm:.6}, expected 1 within {QUATERNION_NORM_TOLERANCE} (qx, qy, qz, qw)"
+            ),
         ));
     }
     Ok(Isometry3::from_parts(

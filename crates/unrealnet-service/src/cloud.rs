@@ -208,8 +208,8 @@ pub fn read_points(
 ) -> Result<(Vec<[f32; 3]>, usize)> {
     let mut cloud = unrealnet_core::io::read_cloud(path, format)?;
     let dropped = if drop { cloud.remove_nonfinite() } else { 0 };
-    check_points(&cloud.xyz, &path.display().to_string(), usize::MAX)?;
-    Ok((cloud.xyz, dropped))
+    check_points(cloud.xyz(), &path.display().to_string(), usize::MAX)?;
+    Ok((cloud.into_xyz(), dropped))
 }
 
 #[cfg(test)]

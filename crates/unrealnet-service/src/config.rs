@@ -440,13 +440,7 @@ impl FusionConfig {
 
     /// The fused map's grid (centred at the origin until the robot moves).
     pub fn grid(&self) -> Result<GridSpec> {
-        let g = GridSpec {
-            cell_size_m: self.cell_size_m,
-            cells_per_side: self.cells_per_side,
-            centre_xy_m: [0.0, 0.0],
-        };
-        g.validate()?;
-        Ok(g)
+        GridSpec::from_parts(self.cell_size_m, self.cells_per_side, [0.0, 0.0])
     }
 }
 

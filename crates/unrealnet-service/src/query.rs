@@ -52,7 +52,7 @@ use crate::core::deadline::Deadline;
 use crate::core::feature_map::FeatureMap;
 use crate::core::grid::GridSpec;
 use crate::core::profile::RobotProfile;
-use crate::core::traversability::{self, Method};
+use crate::core::traversability::{self, Method, Risk};
 use crate::error::{Error, Result};
 use nalgebra::Isometry3;
 use std::collections::BTreeMap;
@@ -168,7 +168,7 @@ pub fn validate_unknown_horizon(field: &str, horizon_s: f64) -> Result<()> {
 /// every hand-made map for no safety gain: the service cannot know more
 /// than the caller told it.
 pub fn measured_of_inline(map: &FeatureMap) -> &[bool] {
-    &map.observed
+    map.observed()
 }
 
 /// Where the feature map comes from.
@@ -279,7 +279,7 @@ pub struct TravQuery {
     source: Source,
     profile: RobotProfile,
     method: Method,
-    risk_tolerance: f64,
+    risk: Risk,
     encoding: Encoding,
     ros_layout: bool,
     unknown: UnknownPolicy,
@@ -303,21 +303,20 @@ impl TravQuery {
             )
         })?;
         let profile = limits.profile()?;
-        let risk_tolerance = params.risk_tolerance.unwrap_or(DEFAULT_RISK_TOLERANCE);
-        traversability::validate_risk(risk_tolerance)?;
+        let risk = Risk::new(params.risk_tolerance.unwrap_or(DEFAULT_RISK_TOLERANCE))?;
         let unknown_horizon_s = params
             .unknown_horizon_s
             .unwrap_or(DEFAULT_UNKNOWN_HORIZON_S);
         validate_unknown_horizon("unknown_horizon_s", unknown_horizon_s)?;
+        // an inline map's sizes hold by its type; its values are checked here
         if let Source::Inline(map) = &source {
-            map.validate()?;
             map.validate_values()?;
         }
         Ok(Self {
             source,
             profile,
             method: params.method.unwrap_or(DEFAULT_METHOD),
-            risk_tolerance,
+            risk,
             encoding: params.encoding.unwrap_or(DEFAULT_ENCODING),
             ros_layout: params.ros_layout.unwrap_or(false),
             unknown: params.unknown.unwrap_or(DEFAULT_UNKNOWN_POLICY),
@@ -355,7 +354,12 @@ impl TravQuery {
 
     /// The risk tolerance, in (0, 1].
     pub fn risk_tolerance(&self) -> f64 {
-        self.risk_tolerance
+        self.risk.get()
+    }
+
+    /// The risk tolerance, checked.
+    pub fn risk(&self) -> Risk {
+        self.risk
     }
 
     /// The encoding of the answer.
@@ -455,7 +459,7 @@ pub struct Evaluation {
 /// query `q`, with the unknown-cell policy applied to the cells that are not
 /// `measured` (grid order, one per cell).
 pub fn probability(map: &FeatureMap, measured: &[bool], q: &TravQuery) -> Result<Vec<f32>> {
-    let n = map.grid.cell_count();
+    let n = map.grid().cell_count();
     if measured.len() != n {
         return Err(Error::internal(
             "the unknown-cell policy",
@@ -481,8 +485,7 @@ pub fn encode(grid: &GridSpec, p: Vec<f32>, measured: &[bool], q: &TravQuery) ->
     let cells = match q.encoding {
         Encoding::Probability => Cells::Probability(p),
         Encoding::Nav2 | Encoding::Occupancy => {
-            let mut nav2 =
-                traversability::nav2_costs_until(grid, &p, q.risk_tolerance, None, &q.deadline)?;
+            let mut nav2 = traversability::nav2_costs_until(grid, &p, q.risk, None, &q.deadline)?;
             if q.unknown == UnknownPolicy::Lethal {
                 for (c, _) in nav2.iter_mut().zip(measured).filter(|(_, m)| !**m) {
                     *c = traversability::NAV2_LETHAL;
@@ -530,7 +533,7 @@ impl Cells {
 /// unknown-cell policy.
 pub fn evaluate(map: &FeatureMap, measured: &[bool], q: &TravQuery) -> Result<Evaluation> {
     let p = probability(map, measured, q)?;
-    let cells = encode(&map.grid, p, measured, q)?;
+    let cells = encode(&map.grid(), p, measured, q)?;
     Ok(Evaluation {
         unknown_cells: cells.unknown_count(),
         unmeasured_cells: measured.iter().filter(|m| !**m).count(),

@@ -82,25 +82,23 @@ impl Service {
         )?;
         let snap = self.fused_map(robot_id)?;
         let map = &snap.map;
-        let grid = map.grid;
+        let grid = map.grid();
         let measured = snap.measured_within(q.unknown_horizon_s());
         let traversable = query::probability(map, &measured, &q)?;
         let Cells::Occupancy(occupancy) = query::encode(&grid, traversable.clone(), &measured, &q)?
         else {
             return Err(Error::internal("ros_maps", "occupancy cells expected"));
         };
-        let half = grid.extent_m() / 2.0;
-        let [cx, cy] = grid.centre_xy_m;
-        let origin = Isometry3::from_parts(
-            Translation3::new(cx - half, cy - half, 0.0),
-            UnitQuaternion::identity(),
-        );
-        let side = u32::try_from(grid.cells_per_side)
+        let [ox, oy] = grid.ros_origin_xy_m();
+        let origin =
+            Isometry3::from_parts(Translation3::new(ox, oy, 0.0), UnitQuaternion::identity());
+        let [cx, cy] = grid.centre_xy_m();
+        let side = u32::try_from(grid.cells_per_side())
             .map_err(|_| Error::internal("ros_maps", "grid side does not fit u32"))?;
         let occupancy_grid = encode::encode_occupancy_grid(&OccupancyGridMsg {
             stamp_ns: snap.stamp_ns,
             frame_id: &cfg.frame_id,
-            resolution_m: grid.cell_size_m as f32,
+            resolution_m: grid.cell_size_m() as f32,
             width: side,
             height: side,
             origin,
@@ -139,7 +137,7 @@ impl Service {
         let grid_map = encode::encode_grid_map(&GridMapMsg {
             stamp_ns: snap.stamp_ns,
             frame_id: &cfg.frame_id,
-            resolution_m: grid.cell_size_m,
+            resolution_m: grid.cell_size_m(),
             length_x_m: grid.extent_m(),
             length_y_m: grid.extent_m(),
             pose: Isometry3::from_parts(Translation3::new(cx, cy, 0.0), UnitQuaternion::identity()),

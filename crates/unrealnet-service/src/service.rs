@@ -463,7 +463,7 @@ impl Service {
             }
             Source::Fused(id) => {
                 let s = self.fused_map(id)?;
-                let c = s.map.grid.centre_xy_m;
+                let c = s.map.grid().centre_xy_m();
                 measured = s.measured_within(q.unknown_horizon_s()).into();
                 fetched = s.map;
                 (
@@ -490,7 +490,7 @@ impl Service {
                 drop(s);
                 // the scan's own cells with points: the prediction is one
                 // scan, stamped at the map's stamp, so the horizon holds it
-                measured = fetched.observed.as_slice().into();
+                measured = fetched.observed().into();
                 (
                     &fetched,
                     id.clone(),
@@ -501,12 +501,12 @@ impl Service {
                 )
             }
         };
-        check_query_radius(q, &map.grid, &self.config.limits)?;
+        check_query_radius(q, &map.grid(), &self.config.limits)?;
         let e = query::evaluate(map, &measured, q)?;
         let traversability_ms = t.elapsed().as_secs_f64() * 1e3;
         self.metrics.observe_ms("traversability", traversability_ms);
         Ok(TravResult {
-            grid: map.grid,
+            grid: map.grid(),
             cells: e.cells,
             profile: q.profile().clone(),
             method: q.method(),

@@ -306,7 +306,7 @@ fn prepare(plan: &DatagenPlan, progress: &dyn Progress) -> Result<Ground> {
     progress.environment(&EnvReport {
         source: &plan.env.source,
         points: cloud.len(),
-        cells_per_side: env.truth.grid.cells_per_side,
+        cells_per_side: env.truth.grid().cells_per_side(),
         observed_cells: env.truth.observed_cells(),
         free_cells: free_cells(&env),
         pose_cells: pose_cells.len(),
@@ -490,7 +490,7 @@ fn manifest(
         "noise": plan.noise,
         "dataset": plan.dataset,
         "ground_truth": {
-            "grid": env.truth.grid, "observed_cells": env.truth.observed_cells(),
+            "grid": env.truth.grid(), "observed_cells": env.truth.observed_cells(),
             "free_cells": free_cells(env), "pose_cells": ground.pose_cells.len(),
         },
         "noise_stats": done.noise.to_json(),
@@ -513,7 +513,7 @@ fn baseline_maps(samples: &[Sample], params: &DatasetParams) -> Result<Vec<Vec<f
                 &params.grid,
                 &params.mapping,
             )?;
-            Ok(map.mean)
+            Ok(map.into_parts().1)
         })
         .collect()
 }
@@ -569,7 +569,7 @@ fn preview(
     let (w, h) = (model.columns, model.beams);
     let row_scale = (256 / h).max(1);
     let panels = preview_panels(s, params)?;
-    let pw = params.grid.cells_per_side * PREVIEW_SCALE;
+    let pw = params.grid.cells_per_side() * PREVIEW_SCALE;
     let width = (2 * w).max(4 * pw + 30);
     let height = h * row_scale + 10 + pw;
     let mut canvas = vec![255u8; width * height * 3];
@@ -614,7 +614,7 @@ fn range_image_rgb(r: &[f32], w: usize, h: usize, row_scale: usize) -> Vec<u8> {
 
 /// The highest z of `pts` per cell of `grid` (NaN where none).
 fn top_z(pts: &[[f32; 3]], grid: &GridSpec) -> Vec<f32> {
-    let side = grid.cells_per_side;
+    let side = grid.cells_per_side();
     let mut top = vec![f32::NAN; side * side];
     for p in pts {
         if let Some((r, c)) = grid.cell_of(f64::from(p[0]), f64::from(p[1])) {
@@ -629,14 +629,14 @@ fn top_z(pts: &[[f32; 3]], grid: &GridSpec) -> Vec<f32> {
 /// clouds, the ground-truth elevation and Spot's untraversability.
 fn preview_panels(s: &Sample, params: &DatasetParams) -> Result<[Vec<u8>; 4]> {
     let grid = params.grid;
-    let side = grid.cells_per_side;
+    let side = grid.cells_per_side();
     let n = grid.cell_count();
-    let label = FeatureMap {
+    let label = FeatureMap::new(
         grid,
-        mean: s.label_mean.clone(),
-        stddev: None,
-        observed: s.label_mask.iter().map(|&m| m != 0).collect(),
-    };
+        s.label_mean.clone(),
+        None,
+        s.label_mask.iter().map(|&m| m != 0).collect(),
+    )?;
     let trav = probabilistic(&label, &RobotProfile::preset("spot")?)?;
     let elevation =
         &s.label_mean[Feature::Elevation.index() * n..(Feature::Elevation.index() + 1) * n];

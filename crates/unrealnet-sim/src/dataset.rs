@@ -148,25 +148,21 @@ impl Prepared {
             return Err(Error::invalid("environment", "the dense cloud is empty"));
         }
         let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-        for p in &cloud.xyz {
+        for p in cloud.xyz() {
             for k in 0..2 {
                 lo[k] = lo[k].min(f64::from(p[k]));
                 hi[k] = hi[k].max(f64::from(p[k]));
             }
         }
-        let s = params.grid.cell_size_m;
+        let s = params.grid.cell_size_m();
         let side = (((hi[0] - lo[0]).max(hi[1] - lo[1]) / s).ceil() as usize + 2).max(4);
-        let grid = GridSpec {
-            cell_size_m: s,
-            cells_per_side: side,
-            centre_xy_m: [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])],
-        };
+        let grid = GridSpec::from_parts(s, side, [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])])?;
         let (truth, _) = compute_features(cloud, &Isometry3::identity(), &grid, &params.mapping)?;
         let free = free_space(&truth, params);
         let mut per_cell = vec![0u32; grid.cell_count()];
         let mut headroom_m = vec![f32::INFINITY; grid.cell_count()];
         let terrain = truth.layer(Feature::Terrain);
-        for p in &cloud.xyz {
+        for p in cloud.xyz() {
             if let Some((r, c)) = grid.cell_of(f64::from(p[0]), f64::from(p[1])) {
                 let i = grid.index(r, c);
                 per_cell[i] += 1;
@@ -217,12 +213,12 @@ impl Prepared {
     /// Ground-truth cells where a pose of `split` may stand: free, and with
     /// room above for the lowest sensor height.
     pub fn pose_cells(&self, split: Split, params: &DatasetParams) -> Vec<usize> {
-        let g = &self.truth.grid;
+        let g = &self.truth.grid();
         (0..g.cell_count())
             .filter(|&i| self.free[i])
             .filter(|&i| self.max_sensor_height_m(i, params) >= params.sensor_height_m[0])
             .filter(|&i| {
-                let [x, _] = g.cell_centre(i / g.cells_per_side, i % g.cells_per_side);
+                let [x, _] = g.cell_centre(i / g.cells_per_side(), i % g.cells_per_side());
                 self.in_split(x, split)
             })
             .collect()
@@ -248,11 +244,11 @@ fn free_space(truth: &FeatureMap, p: &DatasetParams) -> Vec<bool> {
         .collect();
     let blocked: Vec<bool> = ok
         .iter()
-        .zip(&truth.observed)
+        .zip(truth.observed())
         .map(|(&ok, &seen)| seen && !ok)
         .collect();
-    let n = truth.grid.cells_per_side as isize;
-    let reach = (p.free_clearance_m / truth.grid.cell_size_m).round() as isize;
+    let n = truth.grid().cells_per_side() as isize;
+    let reach = (p.free_clearance_m / truth.grid().cell_size_m()).round() as isize;
     let mut free = ok.clone();
     for r in 0..n {
         for c in 0..n {
@@ -318,12 +314,12 @@ pub fn generate_sample(
             format!("has no free space in the {split:?} region to place a sensor"),
         ));
     }
-    let g = &env.truth.grid;
+    let g = &env.truth.grid();
     let cell = pose_cells[rng.below(pose_cells.len() as u64) as usize];
-    let [cx, cy] = g.cell_centre(cell / g.cells_per_side, cell % g.cells_per_side);
+    let [cx, cy] = g.cell_centre(cell / g.cells_per_side(), cell % g.cells_per_side());
     let (x, y) = (
-        cx + rng.range(-0.5, 0.5) * g.cell_size_m,
-        cy + rng.range(-0.5, 0.5) * g.cell_size_m,
+        cx + rng.range(-0.5, 0.5) * g.cell_size_m(),
+        cy + rng.range(-0.5, 0.5) * g.cell_size_m(),
     );
     let height_m = rng.range(
         params.sensor_height_m[0],
@@ -351,7 +347,7 @@ pub fn generate_sample(
         env.point_spacing_m,
     );
     let range_clean = scan.range_m.clone();
-    let clean_points = scan.to_gravity_aligned(&world_from_sensor).xyz;
+    let clean_points = scan.to_gravity_aligned(&world_from_sensor).into_xyz();
     let level = frames::level_from_sensor(&world_from_sensor);
     let noise = noise::apply(noise_cfg, model, &mut scan, &level, rng);
     let world_from_g = frames::world_from_gravity_aligned(&world_from_sensor);
@@ -362,7 +358,7 @@ pub fn generate_sample(
         |p: &[f32; 3]| (world_from_g * Point3::new(f64::from(p[0]), f64::from(p[1]), 0.0)).x;
     let mut input_observed = vec![0u8; grid.cell_count()];
     let points: Vec<[f32; 3]> = cloud
-        .xyz
+        .into_xyz()
         .into_iter()
         .filter(|p| env.in_split(to_world_x(p), split))
         .filter_map(|p| {
@@ -395,15 +391,15 @@ pub fn crop_label(
     split: Split,
 ) -> (Vec<f32>, Vec<u8>) {
     let n = grid.cell_count();
-    let tg = &env.truth.grid;
+    let tg = &env.truth.grid();
     let tn = tg.cell_count();
     let yaw = world_from_g.rotation.euler_angles().2;
     let (sin, cos) = yaw.sin_cos();
     let t = world_from_g.translation.vector;
     let mut mean = vec![f32::NAN; FEATURE_COUNT * n];
     let mut mask = vec![0u8; n];
-    for r in 0..grid.cells_per_side {
-        for c in 0..grid.cells_per_side {
+    for r in 0..grid.cells_per_side() {
+        for c in 0..grid.cells_per_side() {
             let [xg, yg] = grid.cell_centre(r, c);
             let (xw, yw) = (t.x + cos * xg - sin * yg, t.y + sin * xg + cos * yg);
             if !env.in_split(xw, split) {
@@ -413,13 +409,13 @@ pub fn crop_label(
                 continue;
             };
             let ti = tg.index(tr, tc);
-            if !env.truth.observed[ti] {
+            if !env.truth.observed()[ti] {
                 continue;
             }
             let i = grid.index(r, c);
             let mut complete = true;
             for f in Feature::ALL {
-                let mut v = env.truth.mean[f.index() * tn + ti];
+                let mut v = env.truth.mean()[f.index() * tn + ti];
                 if f.is_height() {
                     v -= t.z as f32;
                 }

@@ -474,7 +474,7 @@ impl SpatialIndex {
         }
         cloud.check_finite()?;
         let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-        for p in &cloud.xyz {
+        for p in cloud.xyz() {
             for k in 0..2 {
                 lo[k] = lo[k].min(f64::from(p[k]));
                 hi[k] = hi[k].max(f64::from(p[k]));
@@ -490,7 +490,7 @@ impl SpatialIndex {
             iy.min(dims[1] - 1) * dims[0] + ix.min(dims[0] - 1)
         };
         let mut start = vec![0u32; dims[0] * dims[1] + 1];
-        for p in &cloud.xyz {
+        for p in cloud.xyz() {
             start[bin(p) + 1] += 1;
         }
         for i in 1..start.len() {
@@ -498,7 +498,7 @@ impl SpatialIndex {
         }
         let mut fill = start.clone();
         let mut xyz = vec![[0f32; 3]; cloud.len()];
-        for p in &cloud.xyz {
+        for p in cloud.xyz() {
             let b = bin(p);
             xyz[fill[b] as usize] = *p;
             fill[b] += 1;

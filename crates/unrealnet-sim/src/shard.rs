@@ -50,7 +50,7 @@ pub fn to_bytes(
             format!("need one per sample: {k}, got {}", sensor_ids.len()),
         ));
     }
-    let n = grid.cells_per_side;
+    let n = grid.cells_per_side();
     let mut points = Vec::new();
     let mut offsets = vec![0i64];
     let mut label_mean = Vec::with_capacity(k * FEATURE_COUNT * n * n);

@@ -51,9 +51,9 @@ impl Walker {
             ));
         }
         let mut rng = Rng::new(seed ^ 0x5eed);
-        let g = env.truth.grid;
+        let g = env.truth.grid();
         let start = cells[rng.below(cells.len() as u64) as usize];
-        let xy_m = g.cell_centre(start / g.cells_per_side, start % g.cells_per_side);
+        let xy_m = g.cell_centre(start / g.cells_per_side(), start % g.cells_per_side());
         Ok(Walker {
             env,
             model,
@@ -67,13 +67,13 @@ impl Walker {
     }
 
     fn free_at(&self, xy: [f64; 2]) -> bool {
-        let g = &self.env.truth.grid;
+        let g = &self.env.truth.grid();
         g.cell_of(xy[0], xy[1])
             .is_some_and(|(r, c)| self.env.free[g.index(r, c)])
     }
 
     fn terrain_at(&self, xy: [f64; 2]) -> f64 {
-        let g = &self.env.truth.grid;
+        let g = &self.env.truth.grid();
         g.cell_of(xy[0], xy[1]).map_or(0.0, |(r, c)| {
             f64::from(self.env.truth.layer(Feature::Terrain)[g.index(r, c)])
         })
@@ -111,7 +111,7 @@ impl Walker {
         );
         let level = frames::level_from_sensor(&pose);
         noise::apply(&self.noise, &self.model, &mut scan, &level, &mut self.rng);
-        let points = scan.to_gravity_aligned(&pose).xyz;
+        let points = scan.to_gravity_aligned(&pose).into_xyz();
         (pose, points)
     }
 }

@@ -66,7 +66,7 @@ fn box_gives_its_height_as_step_at_its_edges() {
     let height = 0.25;
     let (x0, x1, y0, y1) = (0.52, 1.33, -0.41, 0.47);
     let inside = |x: f64, y: f64| x >= x0 && x <= x1 && y >= y0 && y <= y1;
-    let mut cloud = lattice(1.5, 0.01, |x, y| if inside(x, y) { height } else { 0.0 });
+    let mut xyz = lattice(1.5, 0.01, |x, y| if inside(x, y) { height } else { 0.0 }).into_xyz();
     // the box's vertical sides, as a scanner sees them
     let mut z = 0.0;
     while z < height {
@@ -78,12 +78,13 @@ fn box_gives_its_height_as_step_at_its_edges() {
                 (x0, y0 + s * (y1 - y0)),
                 (x1, y0 + s * (y1 - y0)),
             ] {
-                cloud.xyz.push([x as f32, y as f32, z as f32]);
+                xyz.push([x as f32, y as f32, z as f32]);
             }
             s += 0.01;
         }
         z += 0.01;
     }
+    let cloud = PointCloud::from_xyz(xyz);
     let grid = GridSpec::new(3.0, 0.05).unwrap();
     let map = features(&cloud, &grid);
     let step = map.layer(Feature::Step);
@@ -97,8 +98,8 @@ fn box_gives_its_height_as_step_at_its_edges() {
         (f64::from(max_step) - height).abs() < 0.011,
         "max step {max_step}"
     );
-    for r in 0..grid.cells_per_side {
-        for c in 0..grid.cells_per_side {
+    for r in 0..grid.cells_per_side() {
+        for c in 0..grid.cells_per_side() {
             let [x, y] = grid.cell_centre(r, c);
             let i = grid.index(r, c);
             let far = x < x0 - 0.1 || x > x1 + 0.1 || y < y0 - 0.1 || y > y1 + 0.1;
@@ -129,8 +130,8 @@ fn height_noise_of_known_spread_gives_that_roughness() {
     let mut rng = Rng(7);
     // one point per cell, at its centre, on a gently tilted plane plus noise
     let mut xyz = Vec::new();
-    for r in 0..grid.cells_per_side {
-        for c in 0..grid.cells_per_side {
+    for r in 0..grid.cells_per_side() {
+        for c in 0..grid.cells_per_side() {
             let [x, y] = grid.cell_centre(r, c);
             let z = 0.1 * x - 0.05 * y + sigma * rng.normal();
             xyz.push([x as f32, y as f32, z as f32]);
@@ -155,9 +156,10 @@ fn height_noise_of_known_spread_gives_that_roughness() {
 
 #[test]
 fn points_above_the_height_cap_and_outside_the_grid_are_counted_not_hidden() {
-    let mut cloud = lattice(1.0, 0.05, |_, _| -0.5);
-    cloud.xyz.push([0.0, 0.0, 2.0]); // ceiling, 2 m above the sensor
-    cloud.xyz.push([50.0, 0.0, -0.5]); // far away
+    let mut xyz = lattice(1.0, 0.05, |_, _| -0.5).into_xyz();
+    xyz.push([0.0, 0.0, 2.0]); // ceiling, 2 m above the sensor
+    xyz.push([50.0, 0.0, -0.5]); // far away
+    let cloud = PointCloud::from_xyz(xyz);
     let grid = GridSpec::new(3.0, 0.05).unwrap();
     let (map, stats) = default_features(&cloud, &grid);
     assert_eq!(stats.points_in, cloud.len());
@@ -179,7 +181,10 @@ fn a_pose_moves_heights_into_the_map_frame() {
         Translation3::new(5.0, 2.0, 0.6),
         UnitQuaternion::from_euler_angles(0.0, 0.0, 0.7),
     );
-    let grid = GridSpec::new(2.0, 0.05).unwrap().centred_at([5.0, 2.0]);
+    let grid = GridSpec::new(2.0, 0.05)
+        .unwrap()
+        .centred_at([5.0, 2.0])
+        .unwrap();
     let (map, _) = compute_features(&cloud, &pose, &grid, &MappingParams::default()).unwrap();
     let t = median(map.layer(Feature::Terrain).iter().copied());
     assert!(t.abs() < 1e-5, "ground should be at map z = 0, got {t}");
@@ -188,7 +193,7 @@ fn a_pose_moves_heights_into_the_map_frame() {
 #[test]
 fn nan_points_are_refused_with_their_index() {
     let mut cloud = lattice(1.0, 0.1, |_, _| 0.0);
-    cloud.xyz[17][1] = f32::NAN;
+    cloud.xyz_mut()[17][1] = f32::NAN;
     let e = compute_features(
         &cloud,
         &Isometry3::identity(),
@@ -215,8 +220,8 @@ fn real_ouster_frame_finds_the_street_at_one_height_with_low_slope() {
     // ground cells: flat (tiny step) cells in the ring 4..9 m
     let mut ground_heights = Vec::new();
     let mut ground_slopes = Vec::new();
-    for r in 0..grid.cells_per_side {
-        for c in 0..grid.cells_per_side {
+    for r in 0..grid.cells_per_side() {
+        for c in 0..grid.cells_per_side() {
             let [x, y] = grid.cell_centre(r, c);
             let d = (x * x + y * y).sqrt();
             let i = grid.index(r, c);
@@ -255,12 +260,12 @@ fn brute_force_fit(
     c: usize,
     radius_m: f64,
 ) -> Option<(f64, f64)> {
-    let g = &map.grid;
+    let g = &map.grid();
     let elevation = map.layer(Feature::Elevation);
     let centre = g.cell_centre(r, c);
     let mut pts = Vec::new();
-    for rr in 0..g.cells_per_side {
-        for cc in 0..g.cells_per_side {
+    for rr in 0..g.cells_per_side() {
+        for cc in 0..g.cells_per_side() {
             let [x, y] = g.cell_centre(rr, cc);
             let e = elevation[g.index(rr, cc)];
             if e.is_finite() && (x - centre[0]).hypot(y - centre[1]) <= radius_m + 1e-9 {
@@ -299,22 +304,22 @@ fn threaded_and_vectorised_fits_equal_a_brute_force_fit_on_the_real_frame() {
             compute_features_threaded(&cloud, &Isometry3::identity(), &grid, &params, threads)
                 .unwrap();
         assert_eq!(stats, stats1, "{threads} threads");
-        assert_eq!(many.observed, one.observed, "{threads} threads");
+        assert_eq!(many.observed(), one.observed(), "{threads} threads");
         let same = one
-            .mean
+            .mean()
             .iter()
-            .zip(&many.mean)
+            .zip(many.mean())
             .all(|(a, b)| a.to_bits() == b.to_bits());
         assert!(same, "{threads} threads changed a value");
     }
     // every 7th observed cell, the grid's edge rows and columns included
-    let n = grid.cells_per_side;
+    let n = grid.cells_per_side();
     let mut checked = 0;
     for r in 0..n {
         for c in 0..n {
             let i = grid.index(r, c);
             let edge = r < 4 || c < 4 || r + 4 >= n || c + 4 >= n;
-            if !one.observed[i] || !(edge || i.is_multiple_of(7)) {
+            if !one.observed()[i] || !(edge || i.is_multiple_of(7)) {
                 continue;
             }
             for (radius, slope, rough) in [

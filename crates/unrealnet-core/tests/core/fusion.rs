@@ -25,12 +25,13 @@ use unrealnet_core::grid::GridSpec;
 
 fn prediction(grid: GridSpec, mean: f32, sd: f32) -> FeatureMap {
     let n = grid.cell_count();
-    FeatureMap {
+    FeatureMap::new(
         grid,
-        mean: vec![mean; FEATURE_COUNT * n],
-        stddev: Some(vec![sd; FEATURE_COUNT * n]),
-        observed: vec![true; n],
-    }
+        vec![mean; FEATURE_COUNT * n],
+        Some(vec![sd; FEATURE_COUNT * n]),
+        vec![true; n],
+    )
+    .unwrap()
 }
 
 fn pose(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
@@ -155,9 +156,10 @@ fn scrolling_keeps_a_world_fixed_obstacle_in_its_world_cell() {
     // robot walks and turns; later scans see nothing (NaN) so nothing changes
     for (x, y, yaw) in [(0.33, -0.21, 0.3), (0.71, -0.46, 1.2), (-0.58, 0.37, -2.0)] {
         let mut blind = prediction(grid, f32::NAN, 0.05);
-        blind.stddev = Some(vec![f32::NAN; blind.mean.len()]);
+        let n = blind.mean().len();
+        blind.set_stddev(Some(vec![f32::NAN; n])).unwrap();
         fused.fuse_at(&blind, &pose(x, y, 0.0, yaw)).unwrap();
-        assert!((fused.grid().centre_xy_m[0] - x).abs() <= 0.025 + 1e-9);
+        assert!((fused.grid().centre_xy_m()[0] - x).abs() <= 0.025 + 1e-9);
         let (m, _) = fused
             .value_at(Feature::Step, obstacle)
             .expect("obstacle stays mapped");
@@ -197,7 +199,7 @@ fn heights_fuse_in_the_world_frame_and_deterministic_maps_are_refused() {
     let (s, _) = fused.value_at(Feature::Step, [0.1, 0.0]).unwrap();
     assert!((s + 0.6).abs() < 1e-5, "step is frame-independent: {s}");
     let mut det = prediction(grid, 0.0, 0.1);
-    det.stddev = None;
+    det.set_stddev(None).unwrap();
     let e = fused
         .fuse_at(&det, &Isometry3::identity())
         .unwrap_err()
@@ -216,11 +218,12 @@ fn check_against_brute_force(
 ) {
     let pn = pred_grid.cell_count();
     let mut pred = prediction(pred_grid, 0.0, 0.0);
-    let sd = pred.stddev.as_mut().unwrap();
+    let mut mean = pred.mean().to_vec();
+    let mut sd = pred.stddev().unwrap().to_vec();
     for k in 0..FEATURE_COUNT {
         for i in 0..pn {
             // distinct per cell and feature; every 11th cell unobserved in one layer
-            pred.mean[k * pn + i] = if (i + k) % 11 == 0 {
+            mean[k * pn + i] = if (i + k) % 11 == 0 {
                 f32::NAN
             } else {
                 (k * 1000 + i) as f32 * 1e-4
@@ -233,16 +236,18 @@ fn check_against_brute_force(
             };
         }
     }
+    pred.mean_mut().copy_from_slice(&mean);
+    pred.set_stddev(Some(sd)).unwrap();
     let mut fused = FusedMap::new(map_grid).unwrap();
     fused.fuse_at(&pred, &world_from_grid).unwrap();
     let g = *fused.grid();
     let (_, _, yaw) = world_from_grid.rotation.euler_angles();
     let t = world_from_grid.translation.vector;
     let (sin, cos) = yaw.sin_cos();
-    let sd = pred.stddev.as_ref().unwrap();
+    let sd = pred.stddev().unwrap();
     let (mut seen, mut off) = (0, 0);
-    for r in 0..g.cells_per_side {
-        for c in 0..g.cells_per_side {
+    for r in 0..g.cells_per_side() {
+        for c in 0..g.cells_per_side() {
             let [xw, yw] = g.cell_centre(r, c);
             let (dx, dy) = (xw - t.x, yw - t.y);
             let (xg, yg) = (cos * dx + sin * dy, -sin * dx + cos * dy);
@@ -252,7 +257,7 @@ fn check_against_brute_force(
                 let k = f.index();
                 let want = under.and_then(|(pr, pc)| {
                     let i = k * pn + pred_grid.index(pr, pc);
-                    let h = pred.mean[i];
+                    let h = pred.mean()[i];
                     (h.is_finite() && sd[i].is_finite()).then(|| {
                         let m = if f.is_height() {
                             let [xc, yc] = pred_grid.cell_centre(pr, pc);

@@ -3,22 +3,25 @@ use unrealnet_core::grid::GridSpec;
 #[test]
 fn default_grid_is_the_papers_7m_at_5cm() {
     let g = GridSpec::default();
-    assert_eq!(g.cells_per_side, 140);
-    assert_eq!(g.cell_size_m, 0.05);
+    assert_eq!(g.cells_per_side(), 140);
+    assert_eq!(g.cell_size_m(), 0.05);
     assert_eq!(GridSpec::new(7.0, 0.05).unwrap(), g);
 }
 
 #[test]
 fn cell_zero_zero_is_front_left_and_centres_round_trip() {
-    let g = GridSpec::new(2.0, 0.1).unwrap().centred_at([10.0, -3.0]);
+    let g = GridSpec::new(2.0, 0.1)
+        .unwrap()
+        .centred_at([10.0, -3.0])
+        .unwrap();
     // front-left corner: largest x, largest y
     let [x, y] = g.cell_centre(0, 0);
     assert!(
         (x - 10.95).abs() < 1e-9 && (y - (-2.05)).abs() < 1e-9,
         "{x} {y}"
     );
-    for r in 0..g.cells_per_side {
-        for c in 0..g.cells_per_side {
+    for r in 0..g.cells_per_side() {
+        for c in 0..g.cells_per_side() {
             let [x, y] = g.cell_centre(r, c);
             assert_eq!(g.cell_of(x, y), Some((r, c)));
         }

@@ -28,13 +28,13 @@ fn grid(i: usize) -> ([f32; 3], f32) {
 /// Checks `cloud` is the grid, within `tol`, with intensity `scale * grid` or none.
 fn assert_grid(cloud: &PointCloud, tol: f32, intensity_scale: Option<f32>) {
     assert_eq!(cloud.len(), N);
-    for (i, p) in cloud.xyz.iter().enumerate() {
+    for (i, p) in cloud.xyz().iter().enumerate() {
         let (q, _) = grid(i);
         for k in 0..3 {
             assert!((p[k] - q[k]).abs() <= tol, "point {i}: {p:?} != {q:?}");
         }
     }
-    match (intensity_scale, &cloud.intensity) {
+    match (intensity_scale, &cloud.intensity()) {
         (None, None) => {}
         (Some(s), Some(v)) => {
             assert_eq!(v.len(), N);
@@ -151,8 +151,8 @@ fn e57_fixture_matches_pye57() {
         want["skipped_invalid"].as_u64().expect("skipped")
     );
     assert_eq!(r.cloud.len(), pts.len());
-    let got_i = r.cloud.intensity.as_ref().expect("intensity");
-    for (i, (p, q)) in r.cloud.xyz.iter().zip(pts).enumerate() {
+    let got_i = r.cloud.intensity().expect("intensity");
+    for (i, (p, q)) in r.cloud.xyz().iter().zip(pts).enumerate() {
         for k in 0..3 {
             let q = q[k].as_f64().expect("number") as f32;
             assert!((p[k] - q).abs() < 1e-5, "point {i}: {p:?} vs {:?}", pts[i]);
@@ -174,15 +174,19 @@ fn check_real(rel: &str, with_intensity: bool) {
     let car = bin_sidecar::read_sidecar(&path).expect("sidecar");
     let cloud = read_cloud(&path, None).expect("real cloud");
     assert_eq!(cloud.len(), car.point_count);
-    assert_eq!(cloud.intensity.is_some(), with_intensity);
+    assert_eq!(cloud.intensity().is_some(), with_intensity);
     let meta: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(bin_sidecar::sidecar_path(&path)).expect("json"),
     )
     .expect("json");
     for k in 0..3 {
-        let lo = cloud.xyz.iter().map(|p| p[k]).fold(f32::INFINITY, f32::min);
+        let lo = cloud
+            .xyz()
+            .iter()
+            .map(|p| p[k])
+            .fold(f32::INFINITY, f32::min);
         let hi = cloud
-            .xyz
+            .xyz()
             .iter()
             .map(|p| p[k])
             .fold(f32::NEG_INFINITY, f32::max);
@@ -217,9 +221,9 @@ fn pcd_old_header_without_count_viewpoint_points() {
     std::fs::write(&path, text).expect("write");
     let c = read_cloud(&path, None).expect("old pcd");
     assert_eq!(c.len(), 2);
-    assert_eq!(c.xyz[0], [1.0, 2.0, 3.0]);
-    assert!(c.xyz[1][1].is_nan() && c.xyz[1][0] == -4.5 && c.xyz[1][2] == 0.6);
-    assert!(c.intensity.is_none());
+    assert_eq!(c.xyz()[0], [1.0, 2.0, 3.0]);
+    assert!(c.xyz()[1][1].is_nan() && c.xyz()[1][0] == -4.5 && c.xyz()[1][2] == 0.6);
+    assert!(c.intensity().is_none());
 }
 
 // ---- broken files: each is an Error::Format naming the file and what was expected

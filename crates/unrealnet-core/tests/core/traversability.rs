@@ -4,23 +4,19 @@ use unrealnet_core::feature_map::{FEATURE_COUNT, Feature, FeatureMap};
 use unrealnet_core::grid::GridSpec;
 use unrealnet_core::profile::RobotProfile;
 use unrealnet_core::traversability::{
-    NAV2_INSCRIBED, NAV2_LETHAL, NAV2_UNKNOWN, deterministic, nav2_costs, occupancy_values,
+    NAV2_INSCRIBED, NAV2_LETHAL, NAV2_UNKNOWN, Risk, deterministic, nav2_costs, occupancy_values,
     probabilistic,
 };
 
 fn random_map(rng: &mut Rng, grid: GridSpec) -> FeatureMap {
     let n = grid.cell_count();
-    let mut map = FeatureMap::empty(grid);
-    map.mean = (0..FEATURE_COUNT * n)
+    let mean = (0..FEATURE_COUNT * n)
         .map(|_| (rng.uniform() * 0.6) as f32)
         .collect();
-    map.stddev = Some(
-        (0..FEATURE_COUNT * n)
-            .map(|_| (0.01 + rng.uniform() * 0.2) as f32)
-            .collect(),
-    );
-    map.observed = vec![true; n];
-    map
+    let stddev = (0..FEATURE_COUNT * n)
+        .map(|_| (0.01 + rng.uniform() * 0.2) as f32)
+        .collect();
+    FeatureMap::new(grid, mean, Some(stddev), vec![true; n]).unwrap()
 }
 
 fn profile(pairs: &[(&str, f64)]) -> RobotProfile {
@@ -61,7 +57,7 @@ fn cdf_product_moves_towards_one_half_as_sigma_grows() {
     // one feature: below the threshold more doubt lowers p, above it raises p
     let grid = GridSpec::new(0.1, 0.05).unwrap(); // 2 x 2 cells
     let mut map = FeatureMap::empty(grid);
-    map.observed = vec![true; 4];
+    map.observed_mut().fill(true);
     let n = grid.cell_count();
     map.layer_mut(Feature::Step)
         .copy_from_slice(&[0.10, 0.10, 0.30, 0.30]);
@@ -70,7 +66,7 @@ fn cdf_product_moves_towards_one_half_as_sigma_grows() {
     for sigma in [0.01f32, 0.05, 0.1, 0.2, 0.5] {
         let mut s = vec![0.1f32; FEATURE_COUNT * n];
         s[Feature::Step.index() * n..(Feature::Step.index() + 1) * n].fill(sigma);
-        map.stddev = Some(s);
+        map.set_stddev(Some(s)).unwrap();
         let p = probabilistic(&map, &prof).unwrap();
         if let Some(prev) = &last {
             assert!(
@@ -104,7 +100,7 @@ fn product_of_features_is_below_each_factor_and_unknown_stays_unknown() {
 fn deterministic_sum_follows_fankhauser() {
     let grid = GridSpec::new(0.1, 0.05).unwrap();
     let mut map = FeatureMap::empty(grid);
-    map.observed = vec![true; 4];
+    map.observed_mut().fill(true);
     map.layer_mut(Feature::Step)
         .copy_from_slice(&[0.0, 0.1, 0.1, 0.25]);
     map.layer_mut(Feature::Slope)
@@ -136,15 +132,15 @@ fn risk_tolerance_turns_probability_into_nav2_and_occupancy_values() {
     p[1] = 0.95; // risk 0.05
     p[2] = 0.85; // risk 0.15
     p[55] = 0.0; // lethal, in the middle
-    let c = nav2_costs(&grid, &p, 0.1, None).unwrap();
+    let c = nav2_costs(&grid, &p, risk(0.1), None).unwrap();
     assert_eq!(c[0], NAV2_UNKNOWN);
     assert_eq!(c[1], 126); // 252 * 0.05 / 0.1
     assert_eq!(c[2], NAV2_LETHAL);
     assert_eq!(c[3], 0);
     // a looser planner accepts cell 2
-    assert!(nav2_costs(&grid, &p, 0.2, None).unwrap()[2] < NAV2_LETHAL);
+    assert!(nav2_costs(&grid, &p, risk(0.2), None).unwrap()[2] < NAV2_LETHAL);
     // inscribed inflation around the lethal cell
-    let c = nav2_costs(&grid, &p, 0.1, Some(0.1)).unwrap();
+    let c = nav2_costs(&grid, &p, risk(0.1), Some(0.1)).unwrap();
     assert_eq!(c[55], NAV2_LETHAL);
     assert_eq!(c[56], NAV2_INSCRIBED);
     assert_eq!(c[57], NAV2_INSCRIBED); // 2 cells = 0.1 m
@@ -155,7 +151,8 @@ fn risk_tolerance_turns_probability_into_nav2_and_occupancy_values() {
         (-1, 100, 99, 99, 0)
     );
     for r in [0.0, -0.1, 1.5, f64::NAN] {
-        let e = nav2_costs(&grid, &p, r, None).unwrap_err().to_string();
+        // refused where it enters: a Risk cannot hold it
+        let e = Risk::new(r).unwrap_err().to_string();
         assert!(e.contains("risk_tolerance"), "{e}");
     }
 }
@@ -195,4 +192,9 @@ fn profiles_parse_from_toml_and_bad_ones_name_the_field() {
         RobotProfile::preset("aliengo").unwrap(),
     );
     assert!(a.critical()[Feature::Step.index()] < s.critical()[Feature::Step.index()]);
+}
+
+/// A risk tolerance known to be valid.
+fn risk(r: f64) -> Risk {
+    Risk::new(r).unwrap()
 }

@@ -109,16 +109,16 @@ fn write(path: &Path, bytes: &[u8]) -> Result<(), String> {
 }
 
 fn cloud_points(c: &PointCloud) -> Result<usize, String> {
-    if let Some(i) = &c.intensity
-        && i.len() != c.xyz.len()
+    if let Some(i) = &c.intensity()
+        && i.len() != c.xyz().len()
     {
         return Err(format!(
             "intensity has {} values for {} points",
             i.len(),
-            c.xyz.len()
+            c.xyz().len()
         ));
     }
-    Ok(c.xyz.len())
+    Ok(c.xyz().len())
 }
 
 /// Runs `target` on `data`. `Ok(outcome)`: the decoder returned (either

@@ -232,7 +232,7 @@ fn laz_fuzz_corpus_is_a_clean_error() {
         let res = catch_unwind(|| unrealnet_core::io::las::read(&path));
         let res = res.unwrap_or_else(|_| panic!("{} panicked", path.display()));
         let err = match res {
-            Ok(c) => panic!("{} read as {} points", path.display(), c.xyz.len()),
+            Ok(c) => panic!("{} read as {} points", path.display(), c.xyz().len()),
             Err(e) => e,
         };
         assert!(
@@ -336,7 +336,7 @@ fn laz_child() {
     } else {
         println!(
             "OUTCOME {:?}",
-            unrealnet_core::io::las::read(&path).map(|c| c.xyz.len())
+            unrealnet_core::io::las::read(&path).map(|c| c.xyz().len())
         );
     }
 }

@@ -22,17 +22,6 @@ pub struct FeatureInfo {
     pub unit: String,
 }
 
-/// The grid the model predicts on (in `G`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ModelGrid {
-    /// Cell edge, m.
-    pub cell_size_m: f64,
-    /// Cells per side.
-    pub cells_per_side: usize,
-    /// Grid centre in `G`, m.
-    pub centre_xy_m: [f64; 2],
-}
-
 /// The pillar input the model was trained on.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ModelPillar {
@@ -55,8 +44,9 @@ pub struct ModelMetadata {
     pub model_version: String,
     /// Predicted features, in output channel order.
     pub features: Vec<FeatureInfo>,
-    /// The output grid.
-    pub grid: ModelGrid,
+    /// The output grid, in `G` (checked as it is parsed: a positive cell
+    /// size, 1 to 8192 cells per side, a finite centre).
+    pub grid: GridSpec,
     /// The input.
     pub pillar: ModelPillar,
     /// Post-hoc stddev calibration (model 2.0 on): feature name -> factor
@@ -106,11 +96,7 @@ impl ModelMetadata {
     }
 
     pub fn grid_spec(&self) -> GridSpec {
-        GridSpec {
-            cell_size_m: self.grid.cell_size_m,
-            cells_per_side: self.grid.cells_per_side,
-            centre_xy_m: self.grid.centre_xy_m,
-        }
+        self.grid
     }
 
     /// The pillar input this model expects.
@@ -156,14 +142,17 @@ impl ModelMetadata {
                 "grid",
                 format!(
                     "the service's grid ({} x {} cells of {} m centred at {:?})",
-                    expected.cells_per_side,
-                    expected.cells_per_side,
-                    expected.cell_size_m,
-                    expected.centre_xy_m
+                    expected.cells_per_side(),
+                    expected.cells_per_side(),
+                    expected.cell_size_m(),
+                    expected.centre_xy_m()
                 ),
                 format!(
                     "{} x {} cells of {} m centred at {:?}",
-                    grid.cells_per_side, grid.cells_per_side, grid.cell_size_m, grid.centre_xy_m
+                    grid.cells_per_side(),
+                    grid.cells_per_side(),
+                    grid.cell_size_m(),
+                    grid.centre_xy_m()
                 ),
             ));
         }
@@ -225,11 +214,7 @@ mod tests {
             name: "t".into(),
             model_version: "0".into(),
             features,
-            grid: ModelGrid {
-                cell_size_m: 0.05,
-                cells_per_side: 140,
-                centre_xy_m: [0.0, 0.0],
-            },
+            grid: GridSpec::default(),
             pillar: ModelPillar {
                 version: PILLAR_VERSION,
                 z_min_m: -4.0,
@@ -245,10 +230,7 @@ mod tests {
     fn grid_mismatch_is_refused_naming_both_grids() {
         let m = sample();
         assert!(m.check(&GridSpec::default(), "m.onnx").is_ok());
-        let other = GridSpec {
-            cells_per_side: 100,
-            ..GridSpec::default()
-        };
+        let other = GridSpec::from_parts(0.05, 100, [0.0, 0.0]).unwrap();
         let e = m.check(&other, "m.onnx").unwrap_err().to_string();
         assert!(
             e.contains("grid") && e.contains("100 x 100") && e.contains("140 x 140"),

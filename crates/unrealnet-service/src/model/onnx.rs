@@ -229,7 +229,7 @@ struct Runner {
 
 impl Runner {
     fn new(session: Session, grid_input: &str, grid_spec: &GridSpec) -> Result<Self> {
-        let (side, cells) = (grid_spec.cells_per_side, grid_spec.cell_count());
+        let (side, cells) = (grid_spec.cells_per_side(), grid_spec.cell_count());
         let alloc = Allocator::default();
         let tensor =
             |shape: Vec<usize>| Tensor::<f32>::new(&alloc, shape).map_err(ort_err("model.load"));
@@ -429,12 +429,12 @@ impl Model {
         apply_sigma_scale(&mut stddev, &self.metadata.sigma_factors(), cells);
         let inference_ms = ms_since(t_run);
         Ok(Prediction {
-            map: FeatureMap {
-                grid: self.spec.grid,
+            map: FeatureMap::new(
+                self.spec.grid,
                 mean,
-                stddev: Some(stddev),
-                observed: observed_cells(&pillars, cells),
-            },
+                Some(stddev),
+                observed_cells(&pillars, cells),
+            )?,
             points_used: pillars.cell_index.len(),
             points_outside_grid: pillars.outside_grid,
             points_outside_height_range: pillars.outside_height_range,

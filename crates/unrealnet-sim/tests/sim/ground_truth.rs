@@ -81,7 +81,7 @@ fn own_terrain(cloud: &PointCloud, grid: &GridSpec) -> Vec<f32> {
 /// percentile of the heights at most 1.6 m above the own terrain.
 fn own_maps(cloud: &PointCloud, grid: &GridSpec) -> (Vec<f32>, Vec<f32>) {
     let mut per_cell: Vec<Vec<f32>> = vec![Vec::new(); grid.cell_count()];
-    for p in &cloud.xyz {
+    for p in cloud.xyz() {
         if let Some((r, c)) = grid.cell_of(f64::from(p[0]), f64::from(p[1])) {
             per_cell[grid.index(r, c)].push(p[2]);
         }
@@ -103,8 +103,13 @@ fn own_maps(cloud: &PointCloud, grid: &GridSpec) -> (Vec<f32>, Vec<f32>) {
 
 /// World x, y of every cell of `map`, with its index.
 fn cells(map: &FeatureMap) -> impl Iterator<Item = (usize, [f64; 2])> + '_ {
-    let g = map.grid;
-    (0..g.cell_count()).map(move |i| (i, g.cell_centre(i / g.cells_per_side, i % g.cells_per_side)))
+    let g = map.grid();
+    (0..g.cell_count()).map(move |i| {
+        (
+            i,
+            g.cell_centre(i / g.cells_per_side(), i % g.cells_per_side()),
+        )
+    })
 }
 
 fn inside(p: [f64; 2], x: [f64; 2], y: [f64; 2], margin: f64) -> bool {
@@ -121,7 +126,7 @@ fn a_ceiling_over_a_hidden_floor_never_becomes_terrain() {
     let (box_x, box_y) = ([-2.5, -1.5], [-2.5, -1.5]);
     let floor = lattice(HALF, 0.02, |_, _| 0.0);
     let mut xyz: Vec<[f32; 3]> = floor
-        .xyz
+        .into_xyz()
         .into_iter()
         .filter(|p| {
             let xy = [f64::from(p[0]), f64::from(p[1])];
@@ -141,7 +146,7 @@ fn a_ceiling_over_a_hidden_floor_never_becomes_terrain() {
     );
 
     // the rule before: the hole's cells took the ceiling (or the lamp) as terrain
-    let own = own_terrain(&cloud, &env.truth.grid);
+    let own = own_terrain(&cloud, &env.truth.grid());
     let ceiling_cells = own.iter().filter(|&&t| t > 2.0).count();
     assert!(
         ceiling_cells > 3000,
@@ -150,7 +155,7 @@ fn a_ceiling_over_a_hidden_floor_never_becomes_terrain() {
 
     let (mut hole, mut floor_cells) = (0, 0);
     for (i, xy) in cells(&env.truth) {
-        if !env.truth.observed[i] {
+        if !env.truth.observed()[i] {
             continue;
         }
         if inside(xy, box_x, box_y, -0.05) {
@@ -171,7 +176,7 @@ fn a_ceiling_over_a_hidden_floor_never_becomes_terrain() {
         if inside(xy, hole_x, hole_y, 0.1) {
             hole += 1;
             assert!(
-                !env.truth.observed[i],
+                !env.truth.observed()[i],
                 "hole cell {xy:?} observed, terrain {}",
                 terrain[i]
             );
@@ -180,7 +185,7 @@ fn a_ceiling_over_a_hidden_floor_never_becomes_terrain() {
             && !inside(xy, box_x, box_y, -0.1)
         {
             floor_cells += 1;
-            assert!(env.truth.observed[i], "floor cell {xy:?} unobserved");
+            assert!(env.truth.observed()[i], "floor cell {xy:?} unobserved");
             assert!(
                 terrain[i].abs() < 1e-6,
                 "floor cell {xy:?}: terrain {}",
@@ -213,9 +218,9 @@ fn a_ceiling_over_a_hidden_floor_never_becomes_terrain() {
     let params = DatasetParams::default();
     let poses = env.pose_cells(Split::All, &params);
     assert!(poses.len() > 5000, "{} pose cells", poses.len());
-    let g = env.truth.grid;
+    let g = env.truth.grid();
     for &i in &poses {
-        let xy = g.cell_centre(i / g.cells_per_side, i % g.cells_per_side);
+        let xy = g.cell_centre(i / g.cells_per_side(), i % g.cells_per_side());
         assert!(
             terrain[i] <= 0.3,
             "pose cell {xy:?} at terrain {}",
@@ -250,7 +255,7 @@ fn stairs_rising_two_metres_keep_every_tread() {
         "the flight must rise more than the cap within the radius"
     );
     for ceiling in [None, Some(4.2)] {
-        let mut xyz = lattice(HALF, 0.02, |x, _| flight(x, x0, steps, riser, tread)).xyz;
+        let mut xyz = lattice(HALF, 0.02, |x, _| flight(x, x0, steps, riser, tread)).into_xyz();
         // the risers and a side wall along the flight
         for k in 0..steps {
             let x = x0 + f64::from(k) * tread;
@@ -269,10 +274,10 @@ fn stairs_rising_two_metres_keep_every_tread() {
         let cloud = PointCloud::from_xyz(xyz);
         let env = prepare(&cloud);
         let terrain = env.truth.layer(Feature::Terrain);
-        let own = own_terrain(&cloud, &env.truth.grid);
+        let own = own_terrain(&cloud, &env.truth.grid());
         for (i, xy) in cells(&env.truth) {
             assert_eq!(
-                env.truth.observed[i],
+                env.truth.observed()[i],
                 own[i].is_finite(),
                 "{ceiling:?}: cell {xy:?}"
             );
@@ -281,7 +286,7 @@ fn stairs_rising_two_metres_keep_every_tread() {
             }
         }
         // each tread, the landing included, at its height mid-tread
-        let g = env.truth.grid;
+        let g = env.truth.grid();
         for k in 0..steps {
             let x = x0 + (f64::from(k) + 0.5) * tread;
             let (r, c) = g.cell_of(x, 0.5).unwrap();
@@ -316,7 +321,7 @@ fn the_ground_around_a_deep_pit_keeps_its_terrain_and_loads_keep_their_tops() {
                 0.0
             }
         })
-        .xyz
+        .into_xyz()
         .into_iter()
         .filter(|p| !inside([f64::from(p[0]), f64::from(p[1])], load_x, load_y, 0.0))
         .collect();
@@ -336,10 +341,10 @@ fn the_ground_around_a_deep_pit_keeps_its_terrain_and_loads_keep_their_tops() {
         let cloud = PointCloud::from_xyz(xyz);
         let env = prepare(&cloud);
         let terrain = env.truth.layer(Feature::Terrain);
-        let own = own_terrain(&cloud, &env.truth.grid);
+        let own = own_terrain(&cloud, &env.truth.grid());
         for (i, xy) in cells(&env.truth) {
             assert_eq!(
-                env.truth.observed[i],
+                env.truth.observed()[i],
                 own[i].is_finite(),
                 "depth {depth}: cell {xy:?}"
             );
@@ -366,16 +371,16 @@ fn terrain_changes(map: &FeatureMap, own: &[f32]) -> (usize, usize, usize, usize
     let t = map.layer(Feature::Terrain);
     let (mut changed, mut high, mut low, mut total) = (0, 0, 0, 0);
     for i in 0..own.len() {
-        if !(map.observed[i] || own[i].is_finite()) {
+        if !(map.observed()[i] || own[i].is_finite()) {
             continue;
         }
         total += 1;
-        if map.observed[i] && t[i] == own[i] {
+        if map.observed()[i] && t[i] == own[i] {
             continue;
         }
         changed += 1;
         assert!(
-            !map.observed[i] && own[i] > 1.55,
+            !map.observed()[i] && own[i] > 1.55,
             "cell {i}: own terrain {}, now {}",
             own[i],
             t[i]
@@ -401,10 +406,11 @@ fn procedural_terrain_changes(base: u64) -> Vec<(String, [usize; 4])> {
         .map(|seed| {
             let env = procedural(seed, &params).unwrap();
             let prepared = prepare(&env.cloud);
-            let (own, own_elevation) = own_maps(&env.cloud, &prepared.truth.grid);
+            let (own, own_elevation) = own_maps(&env.cloud, &prepared.truth.grid());
             let (changed, high, low, total) = terrain_changes(&prepared.truth, &own);
             let elevation = prepared.truth.layer(Feature::Elevation);
-            let both = (0..own.len()).filter(|&i| prepared.truth.observed[i] && own[i].is_finite());
+            let both =
+                (0..own.len()).filter(|&i| prepared.truth.observed()[i] && own[i].is_finite());
             let (mut kept, mut lower) = (0, 0);
             for i in both {
                 kept += 1;
@@ -480,10 +486,10 @@ fn agreement(a: &FeatureMap, b: &FeatureMap) -> (f64, f32, f32) {
     let (mut both, mut either) = (0usize, 0usize);
     let mut diff = Vec::new();
     for i in 0..ta.len() {
-        if a.observed[i] || b.observed[i] {
+        if a.observed()[i] || b.observed()[i] {
             either += 1;
         }
-        if a.observed[i] && b.observed[i] {
+        if a.observed()[i] && b.observed()[i] {
             both += 1;
             diff.push((ta[i] - tb[i]).abs());
         }
@@ -498,7 +504,7 @@ fn the_real_room_without_a_crop_agrees_with_the_cropped_one() {
     let cloud = real_room();
     let params = DatasetParams::default();
     let env = prepare(&cloud);
-    let grid = env.truth.grid;
+    let grid = env.truth.grid();
     // the cropped room on the same grid (Prepared would size its own grid
     // from the cropped bounds)
     let crop = cropped(&cloud, 0.3);
@@ -509,11 +515,11 @@ fn the_real_room_without_a_crop_agrees_with_the_cropped_one() {
     let before = own.iter().filter(|t| t.is_finite()).count();
     let high_before = own.iter().filter(|&&t| t > 0.3).count();
     let terrain = env.truth.layer(Feature::Terrain);
-    let observed = env.truth.observed.iter().filter(|&&o| o).count();
+    let observed = env.truth.observed().iter().filter(|&&o| o).count();
     let high = (0..terrain.len())
-        .filter(|&i| env.truth.observed[i] && terrain[i] > 0.3)
+        .filter(|&i| env.truth.observed()[i] && terrain[i] > 0.3)
         .count();
-    let crop_observed = crop_truth.observed.iter().filter(|&&o| o).count();
+    let crop_observed = crop_truth.observed().iter().filter(|&&o| o).count();
     println!(
         "real room: observed {observed} cells (cropped {crop_observed}, own-terrain rule {before}); \
          terrain above z = 0.3: {high} (own-terrain rule {high_before}); \
@@ -558,7 +564,7 @@ fn baseline_rmse(env: &Prepared, poses: &[Isometry3<f64>], params: &DatasetParam
             let k = f.index();
             for i in 0..n {
                 if mask[i] == 1 {
-                    let b = baseline.mean[k * n + i];
+                    let b = baseline.mean()[k * n + i];
                     let b = if b.is_finite() { b } else { 0.0 };
                     sum[k] += f64::from(b - label[k * n + i]).powi(2);
                     count[k] += 1;
@@ -578,12 +584,12 @@ fn the_real_room_baseline_rmse_agrees_with_the_cropped_one() {
     let env = prepare(&cloud);
     let crop_env = prepare(&cropped(&cloud, 0.3));
     let cells = env.pose_cells(Split::All, &params);
-    let g = env.truth.grid;
+    let g = env.truth.grid();
     let terrain = env.truth.layer(Feature::Terrain);
     let poses: Vec<Isometry3<f64>> = (0..24)
         .map(|k| {
             let i = cells[k * cells.len() / 24];
-            let [x, y] = g.cell_centre(i / g.cells_per_side, i % g.cells_per_side);
+            let [x, y] = g.cell_centre(i / g.cells_per_side(), i % g.cells_per_side());
             let yaw = f64::from(k as u32) * 0.7;
             Isometry3::from_parts(
                 Translation3::new(x, y, f64::from(terrain[i]) + 0.5),

@@ -99,14 +99,13 @@ fn a_scan_from_the_middle_of_a_box_room_sees_the_walls_at_their_ranges() {
 #[test]
 fn nothing_behind_a_surface_is_seen() {
     // a 1 m wide, 2 m tall panel 1.5 m in front of the sensor, room wall at 3 m
-    let mut cloud = box_room(6.0, 4.0, 3.0, 0.02);
+    let mut xyz = box_room(6.0, 4.0, 3.0, 0.02).into_xyz();
     for i in 0..=50 {
         for k in 0..=100 {
-            cloud
-                .xyz
-                .push([4.5, 1.5 + i as f32 * 0.02, k as f32 * 0.02]);
+            xyz.push([4.5, 1.5 + i as f32 * 0.02, k as f32 * 0.02]);
         }
     }
+    let cloud = PointCloud::from_xyz(xyz);
     let index = SpatialIndex::new(&cloud, 1.0).unwrap();
     let model = LidarModel::os1_64(1024).unwrap();
     let scan = simulate(&model, &index, &pose(3.0, 2.0, 0.5, 0.0), 20.0, 0.02);
@@ -320,8 +319,8 @@ fn train_and_test_regions_never_overlap() {
                 );
             }
             let grid = params.grid;
-            for r in 0..grid.cells_per_side {
-                for c in 0..grid.cells_per_side {
+            for r in 0..grid.cells_per_side() {
+                for c in 0..grid.cells_per_side() {
                     if s.label_mask[grid.index(r, c)] == 1 {
                         let [x, y] = grid.cell_centre(r, c);
                         assert!(ok(world_x(x, y)), "{split:?} label cell across the split");

@@ -60,7 +60,7 @@ fn feature_at(env: &Environment, f: Feature, xy: [f64; 2], cell: f64, cap_z: f64
     const LIFT: f32 = 10.0;
     let near = points_near(&env.cloud, xy, cell);
     let lifted = PointCloud::from_xyz(near.iter().map(|p| [p[0], p[1], p[2] + LIFT]).collect());
-    let grid = GridSpec::new(cell, cell).unwrap().centred_at(xy);
+    let grid = GridSpec::new(cell, cell).unwrap().centred_at(xy).unwrap();
     let value = features(&lifted, &grid, cap_z + f64::from(LIFT)).layer(f)[0];
     if f.is_height() { value - LIFT } else { value }
 }
@@ -68,7 +68,7 @@ fn feature_at(env: &Environment, f: Feature, xy: [f64; 2], cell: f64, cap_z: f64
 /// Points whose x, y lie within `r` of `xy`.
 fn points_near(cloud: &PointCloud, xy: [f64; 2], r: f64) -> Vec<[f32; 3]> {
     cloud
-        .xyz
+        .xyz()
         .iter()
         .filter(|p| (f64::from(p[0]) - xy[0]).hypot(f64::from(p[1]) - xy[1]) <= r)
         .copied()
@@ -101,9 +101,9 @@ fn same_seed_same_cloud_bit_for_bit_and_other_seeds_differ() {
     assert_eq!(a.cloud.len(), b.cloud.len());
     assert!(
         a.cloud
-            .xyz
+            .xyz()
             .iter()
-            .zip(&b.cloud.xyz)
+            .zip(b.cloud.xyz())
             .all(|(p, q)| p.map(f32::to_bits) == q.map(f32::to_bits)),
         "same seed, different points"
     );
@@ -111,7 +111,7 @@ fn same_seed_same_cloud_bit_for_bit_and_other_seeds_differ() {
     // seed 9 is the same kind as seed 3, with another layout
     let c = procedural(9, &small()).unwrap();
     assert_eq!(a.kind, c.kind);
-    assert_ne!(a.cloud.xyz, c.cloud.xyz);
+    assert_ne!(a.cloud.xyz(), c.cloud.xyz());
     assert_ne!(a.landmarks, c.landmarks);
 }
 
@@ -130,7 +130,7 @@ fn points_lie_within_bounds_and_the_footprint() {
     for env in six() {
         env.cloud.check_finite().unwrap();
         let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
-        for p in &env.cloud.xyz {
+        for p in env.cloud.xyz() {
             for k in 0..3 {
                 lo[k] = lo[k].min(f64::from(p[k]));
                 hi[k] = hi[k].max(f64::from(p[k]));
@@ -171,7 +171,7 @@ fn clear_floor_has_the_spacing_and_the_noise() {
         // a 0.4 m square at its centre
         let patch: Vec<[f64; 3]> = env
             .cloud
-            .xyz
+            .xyz()
             .iter()
             .map(|p| p.map(f64::from))
             .filter(|p| {
@@ -230,7 +230,8 @@ fn ramps_have_their_slope() {
             let extent = (fit / 0.05).floor() * 0.05;
             let grid = GridSpec::new(extent, 0.05)
                 .unwrap()
-                .centred_at(ramp.centre_xy);
+                .centred_at(ramp.centre_xy)
+                .unwrap();
             let map = features(&env.cloud, &grid, ramp.z_max + 0.5);
             let slope = f64::from(median(map.layer(Feature::Slope).iter().copied())).to_degrees();
             assert!(
@@ -400,12 +401,13 @@ fn a_third_of_every_footprint_is_walkable_floor() {
     for env in six() {
         let grid = GridSpec::new(SIZE_M, 0.1)
             .unwrap()
-            .centred_at([SIZE_M / 2.0; 2]);
+            .centred_at([SIZE_M / 2.0; 2])
+            .unwrap();
         // drop ceilings: keep what a robot 0.6 m tall could meet on a 1 m high floor
         let map = features(&env.cloud, &grid, 2.2);
         let (step, slope) = (map.layer(Feature::Step), map.layer(Feature::Slope));
         let walkable = (0..grid.cell_count())
-            .filter(|&i| map.observed[i] && step[i] < 0.05 && slope[i] < 0.4)
+            .filter(|&i| map.observed()[i] && step[i] < 0.05 && slope[i] < 0.4)
             .count();
         let fraction = walkable as f64 / grid.cell_count() as f64;
         assert!(fraction >= 0.3, "{}: {fraction:.2} walkable", env.name);

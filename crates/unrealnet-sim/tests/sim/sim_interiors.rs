@@ -42,10 +42,10 @@ struct Case {
 impl Case {
     /// Ground-truth terrain and elevation of the cell holding `xy`.
     fn truth_at(&self, xy: [f64; 2]) -> Option<(f32, f32)> {
-        let g = &self.prep.truth.grid;
+        let g = &self.prep.truth.grid();
         let (r, c) = g.cell_of(xy[0], xy[1])?;
         let i = g.index(r, c);
-        self.prep.truth.observed[i].then(|| {
+        self.prep.truth.observed()[i].then(|| {
             (
                 self.prep.truth.layer(Feature::Terrain)[i],
                 self.prep.truth.layer(Feature::Elevation)[i],
@@ -54,7 +54,7 @@ impl Case {
     }
 
     fn free_at(&self, xy: [f64; 2]) -> bool {
-        let g = &self.prep.truth.grid;
+        let g = &self.prep.truth.grid();
         g.cell_of(xy[0], xy[1])
             .is_some_and(|(r, c)| self.prep.free[g.index(r, c)])
     }
@@ -92,7 +92,7 @@ fn named<'a>(env: &'a Environment, name: &'a str) -> Vec<&'a Landmark> {
 /// Points whose x, y lie within `r` of `xy`.
 fn points_near(env: &Environment, xy: [f64; 2], r: f64) -> Vec<[f64; 3]> {
     env.cloud
-        .xyz
+        .xyz()
         .iter()
         .map(|p| p.map(f64::from))
         .filter(|p| (p[0] - xy[0]).hypot(p[1] - xy[1]) <= r)
@@ -128,7 +128,7 @@ fn env_hash(env: &Environment) -> u64 {
             h = h.wrapping_mul(0x0100_0000_01b3);
         }
     };
-    for p in &env.cloud.xyz {
+    for p in env.cloud.xyz() {
         for c in p {
             eat(&c.to_bits().to_le_bytes());
         }
@@ -823,7 +823,7 @@ fn interiors_leave_free_floor_for_poses() {
     for case in cases() {
         let env = &case.env;
         let poses = case.prep.free.iter().filter(|&&f| f).count();
-        let cells = case.prep.truth.grid.cell_count();
+        let cells = case.prep.truth.grid().cell_count();
         assert!(
             poses as f64 >= 0.05 * cells as f64,
             "{}: {poses} free of {cells} cells",
