@@ -26,9 +26,7 @@ MAX_FILE_LINES = 1000
 MAX_TOP_LINES = 6000
 # Files over the line limit that are known and not yet split (reported as
 # notes, not failures): each names why.
-KNOWN_LONG = {
-    "deploy/validate.py": "the deploy validator, one script with its smoke run; to be split",
-}
+KNOWN_LONG: dict[str, str] = {}
 RUST_CRATES = ["src", *sorted(str(p.parent.relative_to(ROOT)) + "/src" for p in ROOT.glob("crates/*/Cargo.toml")), "clients/rust/src"]
 PY_PACKAGES = ["training/unrealnet_train", "clients/python/unrealnet_client"]
 

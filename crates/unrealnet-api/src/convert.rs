@@ -11,7 +11,6 @@ use crate::pb;
 use crate::service::cloud::ValidatedCloud;
 use crate::service::query::{
     Cells, Encoding, Limits, QueryParams, Source, TravQuery, TravResult, UnknownPolicy,
-    validate_unknown_horizon,
 };
 use crate::service::robot::FusedSnapshot;
 use crate::service::{check_inline_cells, pose_from_parts, pose7};
@@ -222,13 +221,8 @@ pub fn limits_from_pb(l: Option<&pb::RobotLimits>, field: &str) -> Result<Option
                     weights.insert(t.feature.clone(), t.weight);
                 }
             }
+            // 0: none; the value is checked once, by the profile it makes
             let radius = (c.inscribed_radius_m != 0.0).then_some(c.inscribed_radius_m);
-            if let Some(r) = radius.filter(|r| !(r.is_finite() && *r > 0.0)) {
-                return Err(Error::invalid(
-                    format!("{field}.custom.inscribed_radius_m"),
-                    format!("must be a positive number of metres, got {r}"),
-                ));
-            }
             Ok(Some(Limits::Custom {
                 critical,
                 weights,
@@ -339,21 +333,11 @@ pub fn subscription_from_pb(r: &pb::SubscribeCostMapsRequest) -> Result<TravQuer
 /// allocated (see [`map_from_pb`]).
 pub fn query_from_pb(r: &pb::TraversabilityRequest, limits: &LimitsConfig) -> Result<TravQuery> {
     use pb::traversability_request::Source as S;
-    // the unknown-cell fields are checked before an inline map is copied
-    unknown_policy_from_pb(r.unknown)?;
-    if r.unknown_horizon_s != 0.0 {
-        validate_unknown_horizon("unknown_horizon_s", r.unknown_horizon_s)?;
-    }
-    let source = match &r.source {
-        None => {
-            return Err(Error::invalid(
-                "source",
-                "is missing: give inline_map, fused_robot or latest_robot",
-            ));
-        }
-        Some(S::InlineMap(m)) => Source::Inline(Box::new(map_from_pb(m, "inline_map", limits)?)),
-        Some(S::FusedRobot(id)) => Source::Fused(id.clone()),
-        Some(S::LatestRobot(id)) => Source::Latest(id.clone()),
+    let Some(source) = &r.source else {
+        return Err(Error::invalid(
+            "source",
+            "is missing: give inline_map, fused_robot or latest_robot",
+        ));
     };
     let params = params_from_pb(PbParams {
         limits: r.limits.as_ref(),
@@ -364,7 +348,14 @@ pub fn query_from_pb(r: &pb::TraversabilityRequest, limits: &LimitsConfig) -> Re
         unknown: r.unknown,
         unknown_horizon_s: r.unknown_horizon_s,
     })?;
-    TravQuery::new(source, params)
+    // the fields are checked before an inline map is copied
+    TravQuery::build(params, || {
+        Ok(match source {
+            S::InlineMap(m) => Source::Inline(Box::new(map_from_pb(m, "inline_map", limits)?)),
+            S::FusedRobot(id) => Source::Fused(id.clone()),
+            S::LatestRobot(id) => Source::Latest(id.clone()),
+        })
+    })
 }
 
 /// Result -> response.

@@ -293,6 +293,15 @@ impl TravQuery {
     /// in (0, 1], the unknown horizon in (0, 3600] s, an inline map must be
     /// a valid map.
     pub fn new(source: Source, params: QueryParams) -> Result<Self> {
+        Self::build(params, || Ok(source))
+    }
+
+    /// [`TravQuery::new`] whose source is made only once the parameters
+    /// passed their checks: a front-end decoding an inline map (an
+    /// allocation of up to `limits.max_inline_map_cells`) does it in
+    /// `source`, after the cheap fields were refused or accepted, each
+    /// checked once.
+    pub fn build(params: QueryParams, source: impl FnOnce() -> Result<Source>) -> Result<Self> {
         let limits = params.limits.ok_or_else(|| {
             Error::invalid(
                 "limits",
@@ -308,6 +317,7 @@ impl TravQuery {
             .unknown_horizon_s
             .unwrap_or(DEFAULT_UNKNOWN_HORIZON_S);
         validate_unknown_horizon("unknown_horizon_s", unknown_horizon_s)?;
+        let source = source()?;
         // an inline map's sizes hold by its type; its values are checked here
         if let Source::Inline(map) = &source {
             map.validate_values()?;
