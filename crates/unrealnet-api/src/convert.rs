@@ -299,6 +299,22 @@ pub struct PbParams<'a> {
     pub unknown_horizon_s: f64,
 }
 
+/// The [`PbParams`] of a request or subscription message `r` (both carry
+/// the same question fields under the same names).
+macro_rules! pb_params {
+    ($r:expr) => {
+        PbParams {
+            limits: $r.limits.as_ref(),
+            method: $r.method,
+            risk_tolerance: $r.risk_tolerance,
+            encoding: $r.encoding,
+            ros_layout: $r.ros_layout,
+            unknown: $r.unknown,
+            unknown_horizon_s: $r.unknown_horizon_s,
+        }
+    };
+}
+
 /// The question fields of a traversability request or subscription. Proto3
 /// has no field presence: a risk or unknown horizon of 0 means "none
 /// given"; the method, encoding and unknown-policy enums' zero values are
@@ -317,15 +333,7 @@ pub fn params_from_pb(p: PbParams<'_>) -> Result<QueryParams> {
 
 /// Subscription -> the query it asks of each new fused map.
 pub fn subscription_from_pb(r: &pb::SubscribeCostMapsRequest) -> Result<TravQuery> {
-    let params = params_from_pb(PbParams {
-        limits: r.limits.as_ref(),
-        method: r.method,
-        risk_tolerance: r.risk_tolerance,
-        encoding: r.encoding,
-        ros_layout: r.ros_layout,
-        unknown: r.unknown,
-        unknown_horizon_s: r.unknown_horizon_s,
-    })?;
+    let params = params_from_pb(pb_params!(r))?;
     TravQuery::new(Source::Fused(r.robot_id.clone()), params)
 }
 
@@ -339,15 +347,7 @@ pub fn query_from_pb(r: &pb::TraversabilityRequest, limits: &LimitsConfig) -> Re
             "is missing: give inline_map, fused_robot or latest_robot",
         ));
     };
-    let params = params_from_pb(PbParams {
-        limits: r.limits.as_ref(),
-        method: r.method,
-        risk_tolerance: r.risk_tolerance,
-        encoding: r.encoding,
-        ros_layout: r.ros_layout,
-        unknown: r.unknown,
-        unknown_horizon_s: r.unknown_horizon_s,
-    })?;
+    let params = params_from_pb(pb_params!(r))?;
     // the fields are checked before an inline map is copied
     TravQuery::build(params, || {
         Ok(match source {
