@@ -78,6 +78,8 @@ COPY --from=ort /ort/libonnxruntime.so.${ORT_VERSION} /usr/lib/unrealnet/libonnx
 COPY models/unrealnet-v1.onnx /usr/share/unrealnet/models/unrealnet-v1.onnx
 COPY crates/unrealnet-core/profiles/ /usr/share/unrealnet/profiles/
 COPY deploy/unrealnet.toml /etc/unrealnet/unrealnet.toml
+# the standalone listener's login (zenoh.config_file in unrealnet.toml)
+COPY deploy/zenoh/listener-login.json5 /etc/unrealnet/zenoh-listener.json5
 
 # The explicit path wins over the built-in lookup (which would also find
 # /usr/lib/unrealnet/); see crates/unrealnet-service/src/model/runtime.rs.

@@ -56,6 +56,9 @@ services:
       UNREALNET_ZENOH_MODE: client
       UNREALNET_ZENOH_CONNECT: tcp/zenohd:7447
       UNREALNET_ZENOH_LISTEN: ""
+      # no listener here: the router is the door (unrealnet.toml's
+      # standalone login listener is not used)
+      UNREALNET_ZENOH_CONFIG_FILE: ""
       UNREALNET_ZENOH_ROBOTS: "*"
     ports:
       - "8080:8080"

@@ -196,6 +196,14 @@ def make_standins(tmp: Path) -> None:
     digest = hashlib.sha256(STANDIN_ADMIN_TOKEN.encode()).hexdigest()
     tokens.write_text(f'[[tokens]]\nname = "validate-admin"\nsha256 = "{digest}"\nrole = "admin"\n')
     standins["UNREALNET_AUTH_TOKENS_FILE"] = str(tokens)
+    # the profiles' Zenoh listener login (/etc/unrealnet/zenoh-listener.json5,
+    # from deploy/zenoh/listener-login.json5) with a stand-in dictionary
+    login = (DEPLOY / "zenoh/listener-login.json5").read_text()
+    dictionary = tmp / "zenoh-credentials.txt"
+    dictionary.write_text("robot:validate-py-stand-in\n")
+    login = login.replace('"/run/secrets/unrealnet/zenoh-credentials.txt"', json.dumps(str(dictionary)))
+    (tmp / "zenoh-listener.json5").write_text(login)
+    standins["UNREALNET_ZENOH_CONFIG_FILE"] = str(tmp / "zenoh-listener.json5")
     crt, key = tmp / "tls.crt", tmp / "tls.key"
     if shutil.which("openssl"):
         r = subprocess.run(["openssl", "req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1",

@@ -57,6 +57,7 @@ OPTIONAL_KEYS = {
     ("robot_defaults", "base_frame"): "base_link",
     ("robot_defaults", "sensor_frame"): "lidar",
     ("robot_defaults", "base_from_sensor"): {"translation_m": [0.0, 0.0, 0.0]},
+    ("zenoh", "config_file"): "/etc/unrealnet/zenoh-listener.json5",
 }
 
 # Secret files the configs name (auth.tokens_file, tls.*_file): not in the

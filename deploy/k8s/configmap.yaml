@@ -208,8 +208,20 @@ data:
     # json5 config used as the session's base; mode, listen, connect and
     # multicast_scouting here always win. With the access-control router
     # deploy/zenoh/router-acl.json5, replicas load deploy/zenoh/service-client.json5
-    # (deploy/README.md, "Zenoh security"). Default: none.
-    # config_file = "/run/secrets/unrealnet/zenoh-service.json5"
+    # (deploy/README.md, "Zenoh security"). The standalone container's listener
+    # asks every peer for a login: deploy/zenoh/listener-login.json5, copied
+    # into the image here, reads the dictionary from the mounted secret
+    # /run/secrets/unrealnet/zenoh-credentials.txt. Behind a router (compose,
+    # Kubernetes: client mode, no listener) the deployments set
+    # UNREALNET_ZENOH_CONFIG_FILE="" (none), or service-client.json5 for the
+    # access-control router. Default: none.
+    config_file = "/etc/unrealnet/zenoh-listener.json5"
+    # With [auth] on, serve a listener that does not ask its peers to
+    # authenticate (no transport.auth.usrpwd.dictionary_file, no mutual TLS on
+    # every tls/ endpoint in config_file): anyone who reaches the port could
+    # publish for any robot. Refused at start unless true (then a warning at
+    # every start). Default: false.
+    allow_anonymous = false
     # First key segment of the service's keys:
     #   {key_prefix}/robots/{robot}/cloud    robot -> service (RobotCloud protobuf)
     #   {key_prefix}/robots/{robot}/pose     robot -> service (RobotPose)

@@ -78,6 +78,10 @@ spec:
             # Clear the config file's peer listen endpoint.
             - name: UNREALNET_ZENOH_LISTEN
               value: ""
+            # no listener: the router is the door (unrealnet.toml's
+            # standalone login listener is not used)
+            - name: UNREALNET_ZENOH_CONFIG_FILE
+              value: ""
             # `*` inside the chunk is sent to Zenoh as `$*` (config.rs,
             # ZenohConfig::robots_key_expr): fleet-a-* matches fleet-a-01.
             - name: UNREALNET_ZENOH_ROBOTS
@@ -266,6 +270,10 @@ spec:
               value: tcp/zenohd:7447
             # Clear the config file's peer listen endpoint.
             - name: UNREALNET_ZENOH_LISTEN
+              value: ""
+            # no listener: the router is the door (unrealnet.toml's
+            # standalone login listener is not used)
+            - name: UNREALNET_ZENOH_CONFIG_FILE
               value: ""
             # `*` inside the chunk is sent to Zenoh as `$*` (config.rs,
             # ZenohConfig::robots_key_expr): fleet-a-* matches fleet-a-01.

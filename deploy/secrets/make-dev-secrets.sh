@@ -11,11 +11,14 @@
 #   tokens.txt           the tokens themselves (role: token), mode 0600:
 #                        hand them out, then delete the file
 #   tls.crt, tls.key     self-signed, CN/SAN localhost and 127.0.0.1
+#   zenoh-credentials.txt  `robot:<password>`, the login the standalone
+#                        container's Zenoh listener asks for
+#                        (deploy/zenoh/listener-login.json5), mode 0640
 # Needs openssl and sha256sum. Refuses to overwrite existing files.
 set -euo pipefail
 cd "$(dirname "$0")"
 robots="${1:-*}"
-for f in tokens.toml tokens.txt tls.crt tls.key; do
+for f in tokens.toml tokens.txt tls.crt tls.key zenoh-credentials.txt; do
   if [[ -e "$f" ]]; then echo "$f exists: remove it first" >&2; exit 1; fi
 done
 umask 077
@@ -34,8 +37,9 @@ openssl req -x509 -newkey ec -pkeyopt ec_paramgen_curve:prime256v1 -nodes \
   -days 30 -subj "/CN=localhost" \
   -addext "subjectAltName=DNS:localhost,IP:127.0.0.1" \
   -keyout tls.key -out tls.crt 2>/dev/null
+printf 'robot:%s\n' "$(openssl rand -hex 24)" > zenoh-credentials.txt
 # The container runs as uid 10001: let it read the bind-mounted files.
 chmod 0644 tokens.toml tls.crt
-chmod 0640 tls.key
-echo "wrote $(pwd)/{tokens.toml,tokens.txt,tls.crt,tls.key}; the tokens are in tokens.txt" >&2
+chmod 0640 tls.key zenoh-credentials.txt
+echo "wrote $(pwd)/{tokens.toml,tokens.txt,tls.crt,tls.key,zenoh-credentials.txt}; the tokens are in tokens.txt" >&2
 echo "tls.key is mode 0640: give it to uid/gid 10001 (sudo chown 10001:10001 tls.key) or the container cannot read it" >&2

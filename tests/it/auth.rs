@@ -17,7 +17,7 @@ const FLEET: &str = "unrealnet_test_fleet";
 const PLANNER: &str = "unrealnet_test_planner";
 const ADMIN: &str = "unrealnet_test_admin";
 
-fn tokens_file(dir: &std::path::Path) -> std::path::PathBuf {
+pub(super) fn tokens_file(dir: &std::path::Path) -> std::path::PathBuf {
     let entry = |name: &str, token: &str, role: &str, robots: &str| {
         format!(
             "[[tokens]]\nname = \"{name}\"\nsha256 = \"{}\"\nrole = \"{role}\"\n{robots}\n",

@@ -344,3 +344,118 @@ async fn a_policy_naming_an_unknown_rule_fails_at_open() {
         .to_string();
     assert!(e.contains("Zenoh session"), "{e}");
 }
+
+/// A config with `[auth]` on (the test tokens) and the service a Zenoh peer
+/// listening on `endpoint`, its session's base `zenoh_file` (if any).
+fn authed_listener(dir: &std::path::Path, endpoint: &str, zenoh_file: Option<PathBuf>) -> Config {
+    let mut c = Config::default();
+    c.server.http_addr = "127.0.0.1:0".into();
+    c.server.grpc_addr = "127.0.0.1:0".into();
+    c.model.path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/unrealnet-v1.onnx");
+    c.limits.max_points = 150_000;
+    c.auth.enabled = true;
+    c.auth.tokens_file = Some(super::auth::tokens_file(dir));
+    c.zenoh.mode = "peer".into();
+    c.zenoh.listen = vec![endpoint.to_string()];
+    c.zenoh.config_file = zenoh_file;
+    c
+}
+
+/// A Zenoh config whose listener asks every peer for a login from
+/// deploy/zenoh/credentials.example.txt.
+fn login_listener_file(dir: &std::path::Path) -> PathBuf {
+    let p = dir.join("listener.json5");
+    let dict = serde_json::to_string(&deploy("credentials.example.txt")).unwrap();
+    std::fs::write(
+        &p,
+        format!("{{ transport: {{ auth: {{ usrpwd: {{ dictionary_file: {dict} }} }} }} }}"),
+    )
+    .unwrap();
+    p
+}
+
+/// Issue 27: with `[auth]` on, a Zenoh listener that lets anyone in is
+/// refused at start (the old code served it: an anonymous put was fused
+/// into any robot's map), unless the config says so explicitly.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn auth_on_with_an_anonymous_zenoh_listener_is_refused_at_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let open = authed_listener(dir.path(), &endpoint, None);
+    let e = unrealnet::api::validate(open.clone())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("zenoh.allow_anonymous") && e.contains(&endpoint),
+        "{e}"
+    );
+    // server::start checks it too, before anything binds
+    let e = server::start(open.clone().into_valid().unwrap())
+        .await
+        .err()
+        .expect("started with an anonymous listener")
+        .to_string();
+    assert!(e.contains("zenoh.allow_anonymous"), "{e}");
+    // said explicitly: allowed
+    let mut allowed = open.clone();
+    allowed.zenoh.allow_anonymous = true;
+    unrealnet::api::validate(allowed).unwrap();
+    // a listener that asks for a login, or none (client behind a router)
+    let login = authed_listener(dir.path(), &endpoint, Some(login_listener_file(dir.path())));
+    unrealnet::api::validate(login).unwrap();
+    let mut client = open.clone();
+    client.zenoh.mode = "client".into();
+    client.zenoh.listen = Vec::new();
+    client.zenoh.connect = vec![endpoint.clone()];
+    unrealnet::api::validate(client).unwrap();
+    // auth off: nothing to protect with it
+    let mut off = open;
+    off.auth.enabled = false;
+    unrealnet::api::validate(off).unwrap();
+}
+
+/// Issue 27, over real Zenoh sessions: with `[auth]` on and the listener
+/// asking for a login, an anonymous peer's cloud is never fused; a robot
+/// that logs in is.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_auth_on_only_a_zenoh_peer_that_logs_in_is_fused() {
+    let dir = tempfile::tempdir().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let cfg = authed_listener(dir.path(), &endpoint, Some(login_listener_file(dir.path())));
+    let r = server::start(unrealnet::api::validate(cfg).unwrap())
+        .await
+        .unwrap();
+    let svc = r.service.clone();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    // anonymous: the session is refused, or its put goes nowhere
+    if let Ok(anon) = anonymous(&endpoint).await {
+        anon.put(
+            "unrealnet/robots/fleet-a-01/cloud",
+            robot_cloud("fleet-a-01", 1),
+        )
+        .await
+        .unwrap();
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        let _ = anon.close().await;
+    }
+    assert_eq!(
+        fused(&svc, "fleet-a-01"),
+        None,
+        "an anonymous Zenoh put was fused with auth on"
+    );
+    // the robot logs in with its credentials
+    let pwd = password("fleet-a-01");
+    let a = robot(&endpoint, Some(("fleet-a-01", &pwd))).await.unwrap();
+    a.put(
+        "unrealnet/robots/fleet-a-01/cloud",
+        robot_cloud("fleet-a-01", 2),
+    )
+    .await
+    .unwrap();
+    eventually(60, "the logged-in robot's cloud fused", || {
+        fused(&svc, "fleet-a-01").is_some_and(|n| n >= 1)
+    })
+    .await;
+    let _ = a.close().await;
+    r.shutdown().await;
+}

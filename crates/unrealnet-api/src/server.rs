@@ -44,7 +44,15 @@ pub async fn start_with(service: Arc<Service>) -> Result<Running> {
     let cfg = service.config().clone();
     // the front-ends' own checks before anything binds (crate::validate):
     // the Zenoh config here, the certificates as the acceptor is built
-    crate::zenoh::check_config(&cfg.zenoh)?;
+    crate::zenoh::check_config(&cfg.zenoh, cfg.auth.enabled)?;
+    if cfg.auth.enabled
+        && let Some(why) = crate::zenoh::anonymous_listener(&cfg.zenoh)?
+    {
+        // allowed (zenoh.allow_anonymous), and said so at every start
+        tracing::warn!(
+            "zenoh.allow_anonymous = true: {why}; gRPC and HTTP check tokens, Zenoh does not"
+        );
+    }
     let tls = crate::tls::acceptor(&cfg.tls)?;
     let http = bind("server.http_addr", &cfg.server.http_addr).await?;
     let grpc = bind("server.grpc_addr", &cfg.server.grpc_addr).await?;

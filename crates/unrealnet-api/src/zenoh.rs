@@ -65,11 +65,47 @@ pub fn session_config(cfg: &ZenohConfig) -> Result<zenoh::Config> {
     Ok(c)
 }
 
+/// Why the session would accept peers that did not authenticate, or `None`
+/// when it does not: it listens nowhere (client mode, or no
+/// `zenoh.listen` endpoints: the router it connects to is the door), or
+/// `zenoh.config_file` asks every peer for a login
+/// (`transport.auth.usrpwd.dictionary_file`) or, with every endpoint
+/// `tls/`, for a client certificate (`transport.link.tls.enable_mtls`).
+pub fn anonymous_listener(cfg: &ZenohConfig) -> Result<Option<String>> {
+    if !cfg.enabled || cfg.mode == "client" || cfg.listen.is_empty() {
+        return Ok(None);
+    }
+    let c = session_config(cfg)?;
+    let set = |key: &str| {
+        c.get_json(key)
+            .is_ok_and(|v| !matches!(v.as_str(), "null" | "false" | "\"\""))
+    };
+    if set("transport/auth/usrpwd/dictionary_file") {
+        return Ok(None);
+    }
+    let all_tls = cfg.listen.iter().all(|e| e.starts_with("tls/"));
+    if all_tls && set("transport/link/tls/enable_mtls") {
+        return Ok(None);
+    }
+    let source = cfg.config_file.as_ref().map_or_else(
+        || "no zenoh.config_file asks for".to_string(),
+        |p| format!("zenoh.config_file `{}` asks for", p.display()),
+    );
+    Ok(Some(format!(
+        "zenoh.listen {:?} accepts peers that do not authenticate ({source} neither a login, \
+         transport.auth.usrpwd.dictionary_file, nor client certificates on every endpoint, tls/ \
+         and transport.link.tls.enable_mtls), so anyone who reaches the port can publish for any robot",
+        cfg.listen
+    )))
+}
+
 /// The Zenoh checks [`crate::validate`] adds to the service's own: the
-/// robots' key expression (`zenoh.robots`) is one Zenoh accepts, and an
+/// robots' key expression (`zenoh.robots`) is one Zenoh accepts, an
 /// enabled `zenoh.config_file` parses in Zenoh's own parser with our fields
-/// applied on top.
-pub fn check_config(cfg: &ZenohConfig) -> Result<()> {
+/// applied on top, and with `[auth]` on (`auth_enabled`) the listener
+/// authenticates its peers unless `zenoh.allow_anonymous` says otherwise
+/// ([`anonymous_listener`]).
+pub fn check_config(cfg: &ZenohConfig, auth_enabled: bool) -> Result<()> {
     if zenoh::key_expr::OwnedKeyExpr::autocanonize(cfg.robots_key_expr()).is_err() {
         return Err(Error::invalid(
             "zenoh.robots",
@@ -81,6 +117,19 @@ pub fn check_config(cfg: &ZenohConfig) -> Result<()> {
     }
     if cfg.enabled && cfg.config_file.is_some() {
         session_config(cfg)?;
+    }
+    if auth_enabled
+        && !cfg.allow_anonymous
+        && let Some(why) = anonymous_listener(cfg)?
+    {
+        return Err(Error::invalid(
+            "zenoh.allow_anonymous",
+            format!(
+                "[auth] is on but {why}; give the listener a login or client certificates in \
+                 zenoh.config_file (docs/service.md, \"Zenoh security\"), listen nowhere \
+                 (client mode behind an authenticating router), or set zenoh.allow_anonymous = true"
+            ),
+        ));
     }
     Ok(())
 }

@@ -521,6 +521,12 @@ pub struct ZenohConfig {
     /// in it (and this one) are relative to the working directory. See
     /// docs/service.md, "Zenoh security", and deploy/zenoh/.
     pub config_file: Option<PathBuf>,
+    /// With `[auth]` on: serve a Zenoh listener that does not authenticate
+    /// its peers (no `transport.auth.usrpwd.dictionary_file`, no mutual TLS
+    /// on every endpoint in `config_file`), so that anyone who reaches the
+    /// port can publish for any robot. Refused at start unless set (then
+    /// logged as a warning); meaningless with auth off. Default: false.
+    pub allow_anonymous: bool,
 }
 
 impl Default for ZenohConfig {
@@ -538,6 +544,7 @@ impl Default for ZenohConfig {
             publish_profile: "spot".into(),
             publish_risk_tolerance: 0.1,
             config_file: None,
+            allow_anonymous: false,
         }
     }
 }
