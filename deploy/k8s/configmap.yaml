@@ -49,6 +49,12 @@ data:
     # gRPC API (unrealnet.v1.Unrealnet), grpc.health.v1 and server reflection.
     # Default: "127.0.0.1:50051".
     grpc_addr = "0.0.0.0:50051"
+    # A listener of its own for /healthz, /readyz and /metrics (plain HTTP, no
+    # token, no TLS; for probes and scrapers on an internal network, firewalled
+    # apart from the API), with its own connection limits: a neighbour holding
+    # the API's per-IP slots cannot take the probes down. The API's listener
+    # keeps answering them too. e.g. "0.0.0.0:8081"; "": none. Default: "".
+    health_addr = ""
     # Largest accepted request (gRPC message or HTTP body), bytes; at least 1024.
     # 64 MiB fits a ~130k-point cloud with extra fields. Default: 67108864.
     max_message_bytes = 67108864

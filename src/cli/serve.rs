@@ -79,6 +79,7 @@ pub fn run(a: &ServeArgs) -> anyhow::Result<()> {
             version = %m.model_version,
             http = %running.http_addr,
             grpc = %running.grpc_addr,
+            health = ?running.health_addr,
             zenoh = running.zenoh.is_some(),
             "unrealnet serving: web view {scheme}://{}/",
             running.http_addr

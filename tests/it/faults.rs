@@ -139,6 +139,61 @@ async fn closed_by_server(s: &mut tokio::net::TcpStream, within: Duration) -> bo
     }
 }
 
+/// Issue 27: the health listener (`server.health_addr`) has connection
+/// limits of its own. With every per-IP slot of the API's listener held by
+/// connections in use (they sent a request, so none is evicted), a probe
+/// from that address is refused there but answered on the health listener,
+/// and so is a scrape of `/metrics`; the API's routes are not served there.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_health_listener_answers_when_the_api_is_full() {
+    let mut c = base_config();
+    c.server.max_connections_per_ip = 3;
+    c.server.health_addr = "127.0.0.1:0".into();
+    let r = server::start(c.into_valid().unwrap()).await.unwrap();
+    let (addr, health) = (r.http_addr, r.health_addr.expect("a health listener"));
+    let mut busy = Vec::new();
+    for _ in 0..3 {
+        let mut b = tokio::net::TcpStream::connect(addr).await.unwrap();
+        b.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+            .await
+            .unwrap();
+        let mut buf = [0u8; 256];
+        let n = tokio::io::AsyncReadExt::read(&mut b, &mut buf)
+            .await
+            .unwrap();
+        assert!(buf[..n].starts_with(b"HTTP/1.1 200"));
+        busy.push(b);
+    }
+    let mut locked_out = tokio::net::TcpStream::connect(addr).await.unwrap();
+    assert!(closed_by_server(&mut locked_out, Duration::from_millis(500)).await);
+    let t = Instant::now();
+    let (code, body) = HttpClient::new()
+        .get(&format!("http://{health}/healthz"))
+        .await;
+    let took = t.elapsed();
+    assert_eq!((code, body.as_slice()), (200, b"ok\n".as_slice()));
+    assert!(took < Duration::from_millis(500), "{took:?}");
+    let (code, body) = HttpClient::new()
+        .get(&format!("http://{health}/metrics"))
+        .await;
+    assert_eq!(code, 200);
+    assert!(
+        String::from_utf8(body)
+            .unwrap()
+            .contains("unrealnet_connections_closed_total")
+    );
+    let (code, _) = HttpClient::new()
+        .get(&format!("http://{health}/readyz"))
+        .await;
+    assert_eq!(code, 200);
+    let (code, _) = HttpClient::new()
+        .get(&format!("http://{health}/v1/robots"))
+        .await;
+    assert_eq!(code, 404, "the API is not served on the health listener");
+    drop(busy);
+    r.shutdown().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn connections_are_limited_and_silent_ones_time_out() {
     let mut c = base_config();

@@ -662,12 +662,18 @@ async fn ros2_pointcloud2_and_odometry_over_zenoh() {
         s.map_from_sensor
     );
     // zenoh-bridge-ros2dds: the bare topic name; a malformed message is refused and counted
+    // (Block: under a loaded test run Zenoh's default, Drop, may drop the
+    // second put of a burst, and the refusal would never be counted)
     ros.put("bridged/points", fixture("organised_cloud.cdr"))
+        .congestion_control(zenoh::qos::CongestionControl::Block)
         .await
         .unwrap();
     let mut truncated = fixture("organised_cloud.cdr");
     truncated.truncate(truncated.len() / 2);
-    ros.put("bridged/points", truncated).await.unwrap();
+    ros.put("bridged/points", truncated)
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .unwrap();
     eventually(30, "bridged robot fused, bad message counted", || {
         status("bridged").is_some_and(|s| s.scans_fused == 1 && s.scans_rejected == 1)
     })

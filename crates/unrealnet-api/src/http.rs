@@ -95,6 +95,43 @@ pub fn router(service: Arc<Service>) -> Router {
         .with_state(AppState { service })
 }
 
+/// The health listener's router (`server.health_addr`): `/healthz`,
+/// `/readyz` and `/metrics` only, no token (as on the API's listener).
+pub fn health_router(service: Arc<Service>) -> Router {
+    Router::new()
+        .route("/healthz", get(|| async { "ok\n" }))
+        .route("/readyz", get(readyz))
+        .route("/metrics", get(metrics))
+        .fallback(|| async {
+            ApiError(Error::NotFound {
+                what: "this route: the health listener serves /healthz, /readyz and /metrics"
+                    .into(),
+            })
+        })
+        .with_state(AppState { service })
+}
+
+/// Serves the health listener on `listener` until `shutdown` resolves: plain
+/// HTTP with the connection limits of `[server]` counted apart (`frontend =
+/// "health"`), so the API's open connections do not count against it.
+pub async fn serve_health(
+    service: Arc<Service>,
+    listener: tokio::net::TcpListener,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
+    let settings = crate::conn::ConnSettings::new("health", &service.config().server);
+    let metrics = service.metrics.clone();
+    crate::conn::serve(
+        listener,
+        health_router(service),
+        None,
+        settings,
+        metrics,
+        shutdown,
+    )
+    .await
+}
+
 /// What a request to `path` does, for [`crate::service::auth::authorize`]:
 /// `None` for the open routes (`/`, `/healthz`, `/readyz`, `/metrics`);
 /// a path with no rule of its own is [`Action::Other`] (admin only), so a

@@ -15,6 +15,8 @@ pub struct Running {
     pub http_addr: SocketAddr,
     /// Bound gRPC address.
     pub grpc_addr: SocketAddr,
+    /// Bound health listener address (`server.health_addr`), when set.
+    pub health_addr: Option<SocketAddr>,
     /// The Zenoh front-end, when enabled.
     pub zenoh: Option<crate::zenoh::ZenohFrontend>,
     stop: tokio::sync::watch::Sender<bool>,
@@ -56,6 +58,14 @@ pub async fn start_with(service: Arc<Service>) -> Result<Running> {
     let tls = crate::tls::acceptor(&cfg.tls)?;
     let http = bind("server.http_addr", &cfg.server.http_addr).await?;
     let grpc = bind("server.grpc_addr", &cfg.server.grpc_addr).await?;
+    let health = match cfg.server.health_addr.as_str() {
+        "" => None,
+        addr => Some(bind("server.health_addr", addr).await?),
+    };
+    let health_addr = health
+        .as_ref()
+        .map(|l| l.local_addr().map_err(|e| Error::internal("bind", e)))
+        .transpose()?;
     let (http_addr, grpc_addr) = (
         http.local_addr().map_err(|e| Error::internal("bind", e))?,
         grpc.local_addr().map_err(|e| Error::internal("bind", e))?,
@@ -78,6 +88,13 @@ pub async fn start_with(service: Arc<Service>) -> Result<Running> {
             until(stop_rx.clone()),
         )),
     ];
+    if let Some(listener) = health {
+        tasks.push(tokio::spawn(crate::http::serve_health(
+            service.clone(),
+            listener,
+            until(stop_rx.clone()),
+        )));
+    }
     if let Some(every) = service.checkpoint_interval() {
         tasks.push(tokio::spawn(crate::service::checkpoint::run_interval(
             Arc::downgrade(&service),
@@ -95,6 +112,7 @@ pub async fn start_with(service: Arc<Service>) -> Result<Running> {
         service,
         http_addr,
         grpc_addr,
+        health_addr,
         zenoh,
         stop,
         tasks,

@@ -18,6 +18,7 @@
 pub const ENV_VARS: &[&str] = &[
     "UNREALNET_HTTP_ADDR",
     "UNREALNET_GRPC_ADDR",
+    "UNREALNET_HEALTH_ADDR",
     "UNREALNET_MODEL",
     "UNREALNET_ZENOH_ENABLED",
     "UNREALNET_ZENOH_MODE",
@@ -89,6 +90,13 @@ pub struct ServerConfig {
     pub http_addr: String,
     /// gRPC.
     pub grpc_addr: String,
+    /// A listener of its own for `/healthz`, `/readyz` and `/metrics`
+    /// (plain HTTP, no token, no TLS: for probes and scrapers on an internal
+    /// network, firewalled apart from the API), with its own connection
+    /// limits, so that a neighbour holding the API's per-IP slots cannot
+    /// take the probes down. The API's listener keeps answering them too.
+    /// `""`: none. Default: "".
+    pub health_addr: String,
     /// Largest accepted request (gRPC message or HTTP body), bytes. The
     /// defaults of tonic (4 MiB) and axum (2 MB) are too small for a 130k-point
     /// cloud with extra fields.
@@ -126,6 +134,7 @@ impl Default for ServerConfig {
         Self {
             http_addr: "127.0.0.1:8080".into(),
             grpc_addr: "127.0.0.1:50051".into(),
+            health_addr: String::new(),
             max_message_bytes: DEFAULT_MAX_MESSAGE_BYTES,
             max_connections: 1024,
             max_connections_per_ip: 256,
@@ -645,6 +654,9 @@ impl Config {
         if let Some(v) = get("UNREALNET_GRPC_ADDR") {
             self.server.grpc_addr = v;
         }
+        if let Some(v) = get("UNREALNET_HEALTH_ADDR") {
+            self.server.health_addr = v;
+        }
         if let Some(v) = get("UNREALNET_MODEL") {
             self.model.path = v.into();
         }
@@ -694,6 +706,9 @@ impl Config {
     pub fn validate(&self) -> Result<()> {
         self.auth.validate()?;
         parse_addr("server.http_addr", &self.server.http_addr)?;
+        if !self.server.health_addr.is_empty() {
+            parse_addr("server.health_addr", &self.server.health_addr)?;
+        }
         parse_addr("server.grpc_addr", &self.server.grpc_addr)?;
         if self.server.max_message_bytes < 1024 {
             return Err(Error::invalid(
