@@ -80,6 +80,11 @@ data:
     max_streams_per_connection = 64
     # Open cost-map subscriptions (gRPC streams) in all. Default: 256.
     max_subscriptions = 256
+    # Request body bytes in flight, all gRPC calls and HTTP requests together,
+    # at least max_message_bytes: a request whose bytes would pass it is
+    # refused as they arrive (gRPC RESOURCE_EXHAUSTED, HTTP 400 naming it), so
+    # concurrent large requests cannot sum in memory. Default: 268435456 (256 MiB).
+    max_request_bytes_in_flight = 268435456
     # Seconds SIGTERM waits for in-flight requests before exiting anyway
     # (streams end with a final status at once). Default: 5.0.
     shutdown_grace_s = 5.0

@@ -429,6 +429,53 @@ async fn listed(
         .unwrap()
 }
 
+/// Issue 27: request bodies in flight share one budget
+/// (`server.max_request_bytes_in_flight`). An HTTP upload that has sent
+/// 1.5 of its 2 MB holds that much; a gRPC scan of 1.3 MB beside it would
+/// pass the 2 MiB budget and is refused RESOURCE_EXHAUSTED, naming it,
+/// instead of both summing in memory (the old code buffered both). Once the
+/// upload is gone the same scan is fused.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn request_bytes_in_flight_share_one_budget() {
+    let mut c = base_config();
+    c.server.max_message_bytes = 2 << 20;
+    c.server.max_request_bytes_in_flight = 2 << 20;
+    let r = server::start(c.into_valid().unwrap()).await.unwrap();
+    let mut upload = tokio::net::TcpStream::connect(r.http_addr).await.unwrap();
+    upload
+        .write_all(
+            b"POST /v1/robots/big/cloud HTTP/1.1\r\nHost: x\r\n\
+              Content-Type: application/octet-stream\r\nContent-Length: 2000000\r\n\r\n",
+        )
+        .await
+        .unwrap();
+    upload.write_all(&vec![0u8; 1_500_000]).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let mut g = client(&r).await;
+    let scan = || pb::RobotCloud {
+        robot_id: "beside".into(),
+        cloud: Some(crate::it::service::cloud(ouster_xyz(), 1)),
+        map_from_sensor: Some(crate::it::service::pose(0.0, 0.0)),
+        ..Default::default()
+    };
+    let e = g.ingest_cloud(scan()).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::ResourceExhausted, "{e:?}");
+    assert!(
+        e.message().contains("server.max_request_bytes_in_flight"),
+        "{e:?}"
+    );
+    drop(upload);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let ok = g.ingest_cloud(scan()).await.unwrap().into_inner();
+    assert_eq!(ok.robot_id, "beside");
+    assert_eq!(
+        r.service.request_bytes().available_permits(),
+        2 << 20,
+        "every byte given back"
+    );
+    r.shutdown().await;
+}
+
 /// A sender's absurd sequence number (2^64 - 1 after 2, then 2^63: the
 /// poison of issue 27) is a restart of its numbering, counted apart; the
 /// loss counter keeps reading the real gaps and never goes down.

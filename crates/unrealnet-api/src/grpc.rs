@@ -327,7 +327,8 @@ const API_PATH_PREFIX: &str = "/unrealnet.v1.Unrealnet/";
 /// answered UNAUTHENTICATED at once (the same status and message as the
 /// handlers give, counted the same way), so an anonymous 60 MB message is
 /// never buffered. Authorisation for a robot needs the message (the robot
-/// id is in it) and stays in each handler.
+/// id is in it) and stays in each handler. Then the body is counted
+/// against `server.max_request_bytes_in_flight` ([`crate::budget`]).
 async fn authenticate_first(
     axum::extract::State(service): axum::extract::State<Arc<Service>>,
     req: axum::extract::Request,
@@ -343,6 +344,12 @@ async fn authenticate_first(
             return to_status(&e).into_http::<axum::body::Body>();
         }
     }
+    // the message's bytes count against the server-wide budget as they come
+    let req = req.map(|body| {
+        axum::body::Body::new(crate::budget::Budgeted::new(body, &service, |m| {
+            Box::new(Status::resource_exhausted(m))
+        }))
+    });
     next.run(req).await
 }
 

@@ -89,6 +89,10 @@ pub fn router(service: Arc<Service>) -> Router {
         .layer(DefaultBodyLimit::max(limit))
         .layer(axum::middleware::from_fn_with_state(
             service.clone(),
+            budget_bodies,
+        ))
+        .layer(axum::middleware::from_fn_with_state(
+            service.clone(),
             require_token,
         ))
         .layer(axum::middleware::from_fn(request_span))
@@ -287,6 +291,20 @@ async fn require_token(
             Err(e) => return refused(&svc, Error::invalid("uri", e.to_string())),
         }
     }
+    next.run(req).await
+}
+
+/// Counts a request's body against `server.max_request_bytes_in_flight`
+/// ([`crate::budget`]); past it the body ends with an error naming the
+/// budget (the handler's body extraction answers it).
+async fn budget_bodies(
+    State(service): State<Arc<Service>>,
+    req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    let req = req.map(|body| {
+        axum::body::Body::new(crate::budget::Budgeted::new(body, &service, |m| m.into()))
+    });
     next.run(req).await
 }
 

@@ -14,6 +14,7 @@
 //! `unrealnet-proto`; nothing below it knows a wire format.
 #![forbid(unsafe_code)]
 
+pub mod budget;
 pub mod conn;
 pub mod convert;
 pub mod deadline;

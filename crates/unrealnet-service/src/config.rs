@@ -124,6 +124,12 @@ pub struct ServerConfig {
     pub max_streams_per_connection: u32,
     /// Open cost-map subscriptions (gRPC streams) in all.
     pub max_subscriptions: usize,
+    /// Request body bytes in flight, all gRPC calls and HTTP requests
+    /// together, at least `max_message_bytes`: a request whose bytes would
+    /// pass it is refused (RESOURCE_EXHAUSTED / 413) as they arrive, so
+    /// concurrent large requests cannot sum in memory. Default: 268435456
+    /// (256 MiB, four messages of the default size).
+    pub max_request_bytes_in_flight: usize,
     /// Seconds SIGTERM waits for in-flight requests before the process
     /// exits anyway (streams are ended with a final status at once).
     pub shutdown_grace_s: f64,
@@ -144,6 +150,7 @@ impl Default for ServerConfig {
             request_timeout_s: 30.0,
             max_streams_per_connection: 64,
             max_subscriptions: 256,
+            max_request_bytes_in_flight: 4 * DEFAULT_MAX_MESSAGE_BYTES,
             shutdown_grace_s: 5.0,
         }
     }
@@ -187,6 +194,18 @@ impl ServerConfig {
                 format!(
                     "must exceed server.keepalive_s ({} s), or live idle streams are cut, got {}",
                     self.keepalive_s, self.idle_timeout_s
+                ),
+            ));
+        }
+        // at most what a semaphore counts (2^61 - 1 permits)
+        if self.max_request_bytes_in_flight < self.max_message_bytes
+            || self.max_request_bytes_in_flight > 1 << 60
+        {
+            return Err(Error::invalid(
+                "server.max_request_bytes_in_flight",
+                format!(
+                    "must be at least server.max_message_bytes ({}) and at most 2^60, got {}",
+                    self.max_message_bytes, self.max_request_bytes_in_flight
                 ),
             ));
         }

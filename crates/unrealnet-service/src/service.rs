@@ -78,6 +78,10 @@ pub struct Service {
     pub(crate) stopping: tokio::sync::watch::Sender<bool>,
     /// Open cost-map subscriptions (`server.max_subscriptions`).
     pub(crate) subscriptions: Arc<tokio::sync::Semaphore>,
+    /// Request body bytes in flight, one permit per byte
+    /// (`server.max_request_bytes_in_flight`), taken by the front-ends as
+    /// bodies arrive.
+    pub(crate) request_bytes: Arc<tokio::sync::Semaphore>,
     /// The gRPC and HTTP front-ends' tokens (`[auth]`), loaded once here.
     pub(crate) auth: crate::auth::Gate,
 }
@@ -87,6 +91,7 @@ impl Service {
     pub fn new(model: Arc<Model>, config: ValidConfig) -> Result<Arc<Self>> {
         let fused_grid = config.fusion.grid()?;
         let max_subscriptions = config.server.max_subscriptions;
+        let max_request_bytes = config.server.max_request_bytes_in_flight;
         let auth = crate::auth::Gate::from_config(&config.auth)?;
         let checkpointer = match &config.state.dir {
             Some(dir) => {
@@ -109,6 +114,7 @@ impl Service {
             metrics: Arc::new(Metrics::default()),
             stopping: tokio::sync::watch::channel(false).0,
             subscriptions: Arc::new(tokio::sync::Semaphore::new(max_subscriptions)),
+            request_bytes: Arc::new(tokio::sync::Semaphore::new(max_request_bytes)),
             auth,
             checkpointer,
         });
@@ -537,6 +543,12 @@ impl Service {
         async move {
             let _ = rx.wait_for(|s| *s).await;
         }
+    }
+
+    /// The budget of request body bytes in flight
+    /// (`server.max_request_bytes_in_flight`), one permit per byte.
+    pub fn request_bytes(&self) -> &Arc<tokio::sync::Semaphore> {
+        &self.request_bytes
     }
 
     /// A place for one more cost-map subscription, held while its stream
