@@ -302,8 +302,18 @@ async fn budget_bodies(
     req: axum::extract::Request,
     next: axum::middleware::Next,
 ) -> Response {
+    let length = req
+        .headers()
+        .get(axum::http::header::CONTENT_LENGTH)
+        .and_then(|v| v.to_str().ok()?.parse::<usize>().ok());
+    let announced = crate::budget::Announced::Length(length);
     let req = req.map(|body| {
-        axum::body::Body::new(crate::budget::Budgeted::new(body, &service, |m| m.into()))
+        axum::body::Body::new(crate::budget::Budgeted::new(
+            body,
+            &service,
+            announced,
+            |m| m.into(),
+        ))
     });
     next.run(req).await
 }
