@@ -139,6 +139,25 @@ async fn closed_by_server(s: &mut tokio::net::TcpStream, within: Duration) -> bo
     }
 }
 
+/// A keep-alive HTTP connection to `addr` that sent a request and got its
+/// answer: in use, so never evicted for a newcomer.
+async fn busy_connection(addr: std::net::SocketAddr) -> tokio::net::TcpStream {
+    let mut b = tokio::net::TcpStream::connect(addr).await.unwrap();
+    b.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+        .await
+        .unwrap();
+    let mut buf = [0u8; 256];
+    let n = tokio::io::AsyncReadExt::read(&mut b, &mut buf)
+        .await
+        .unwrap();
+    assert!(
+        buf[..n].starts_with(b"HTTP/1.1 200"),
+        "{:?}",
+        String::from_utf8_lossy(&buf[..n])
+    );
+    b
+}
+
 /// Issue 27: the health listener (`server.health_addr`) has connection
 /// limits of its own. With every per-IP slot of the API's listener held by
 /// connections in use (they sent a request, so none is evicted), a probe
@@ -153,16 +172,7 @@ async fn the_health_listener_answers_when_the_api_is_full() {
     let (addr, health) = (r.http_addr, r.health_addr.expect("a health listener"));
     let mut busy = Vec::new();
     for _ in 0..3 {
-        let mut b = tokio::net::TcpStream::connect(addr).await.unwrap();
-        b.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
-            .await
-            .unwrap();
-        let mut buf = [0u8; 256];
-        let n = tokio::io::AsyncReadExt::read(&mut b, &mut buf)
-            .await
-            .unwrap();
-        assert!(buf[..n].starts_with(b"HTTP/1.1 200"));
-        busy.push(b);
+        busy.push(busy_connection(addr).await);
     }
     let mut locked_out = tokio::net::TcpStream::connect(addr).await.unwrap();
     assert!(closed_by_server(&mut locked_out, Duration::from_millis(500)).await);
@@ -231,20 +241,7 @@ async fn connections_are_limited_and_silent_ones_time_out() {
     // connections that sent a request, a fourth is closed at once
     let mut busy = Vec::new();
     for _ in 0..3 {
-        let mut b = tokio::net::TcpStream::connect(addr).await.unwrap();
-        b.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
-            .await
-            .unwrap();
-        let mut buf = [0u8; 256];
-        let n = tokio::io::AsyncReadExt::read(&mut b, &mut buf)
-            .await
-            .unwrap();
-        assert!(
-            buf[..n].starts_with(b"HTTP/1.1 200"),
-            "{:?}",
-            String::from_utf8_lossy(&buf[..n])
-        );
-        busy.push(b);
+        busy.push(busy_connection(addr).await);
     }
     let mut fourth = tokio::net::TcpStream::connect(addr).await.unwrap();
     assert!(closed_by_server(&mut fourth, Duration::from_millis(500)).await);
