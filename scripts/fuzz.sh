@@ -15,7 +15,8 @@
 # UNREALNET_FUZZ_SEED (default: the date as YYYYMMDD, so each day's run
 # differs and a failure names the seed that replays it), FUZZ_MEM (the cap,
 # default 4G), SECONDS_PER_TARGET (default 60), PROTO=1 to include the
-# protobuf test (builds the main integration-test binary).
+# protobuf test (builds the main integration-test binary), SKIP_STABLE=1 to
+# run only the libFuzzer targets, TARGETS="pcd ply" to run only those.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -32,13 +33,15 @@ cap() {
     fi
 }
 
-echo "== stable fuzz tests: $UNREALNET_FUZZ_CASES cases per decoder, seed $UNREALNET_FUZZ_SEED, cap $FUZZ_MEM"
-cargo test -p unrealnet-core --test fuzz --no-run
-bin="$(cargo test -p unrealnet-core --test fuzz --no-run --message-format=json 2>/dev/null \
-    | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | tail -1)"
-start=$(date +%s)
-cap "$bin" --test-threads=2 --nocapture fuzz_
-echo "== stable fuzz tests took $(( $(date +%s) - start )) s"
+if [ "${SKIP_STABLE:-0}" != 1 ]; then
+    echo "== stable fuzz tests: $UNREALNET_FUZZ_CASES cases per decoder, seed $UNREALNET_FUZZ_SEED, cap $FUZZ_MEM"
+    cargo test -p unrealnet-core --test fuzz --no-run
+    bin="$(cargo test -p unrealnet-core --test fuzz --no-run --message-format=json 2>/dev/null \
+        | sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | tail -1)"
+    start=$(date +%s)
+    cap "$bin" --test-threads=2 --nocapture fuzz_
+    echo "== stable fuzz tests took $(( $(date +%s) - start )) s"
+fi
 
 if [ "${PROTO:-0}" = 1 ]; then
     cargo test --test tests --no-run
@@ -48,7 +51,7 @@ if [ "${PROTO:-0}" = 1 ]; then
 fi
 
 if cargo +nightly fuzz --help >/dev/null 2>&1; then
-    for t in $(cargo +nightly fuzz list --fuzz-dir fuzz); do
+    for t in ${TARGETS:-$(cargo +nightly fuzz list --fuzz-dir fuzz)}; do
         echo "== libFuzzer: $t for $SECONDS_PER_TARGET s"
         mkdir -p "fuzz/corpus/$t"
         # seed an empty corpus with the fixtures of that decoder
