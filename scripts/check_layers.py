@@ -24,9 +24,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 MAX_FILE_LINES = 1000
 MAX_TOP_LINES = 6000
-# Files over the line limit that are known and not yet split (reported as
-# notes, not failures): each names why.
-KNOWN_LONG: dict[str, str] = {}
 RUST_CRATES = ["src", *sorted(str(p.parent.relative_to(ROOT)) + "/src" for p in ROOT.glob("crates/*/Cargo.toml")), "clients/rust/src"]
 PY_PACKAGES = ["training/unrealnet_train", "clients/python/unrealnet_client"]
 
@@ -85,7 +82,7 @@ def check_rust(src: Path, problems: list[str]) -> None:
 
     def resolve(base: tuple[str, ...], segs: list[str], depth: int = 0) -> tuple[str, ...] | None:
         node = base
-        for i, s in enumerate(segs):
+        for s in segs:
             if node + (s,) in mods:
                 node = node + (s,)
                 continue
@@ -211,11 +208,8 @@ def main() -> int:
              and ".venv" not in p.parts and "egg-info" not in str(p)]
     for p in sorted(files):
         n = len(p.read_text(errors="replace").splitlines())
-        name = str(p.relative_to(ROOT))
-        if n > MAX_FILE_LINES and name in KNOWN_LONG:
-            print(f"note: {name}: {n} lines, over {MAX_FILE_LINES} ({KNOWN_LONG[name]})")
-        elif n > MAX_FILE_LINES:
-            problems.append(f"{name}: {n} lines, over {MAX_FILE_LINES}")
+        if n > MAX_FILE_LINES:
+            problems.append(f"{p.relative_to(ROOT)}: {n} lines, over {MAX_FILE_LINES}")
     top = sum(len(p.read_text().splitlines()) for p in (ROOT / "src").rglob("*.rs"))
     if top > MAX_TOP_LINES:
         problems.append(f"src/ (the top crate): {top} lines, over {MAX_TOP_LINES}")

@@ -25,6 +25,18 @@ use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 /// Boxed body error (what axum and tonic take).
 type BoxError = Box<dyn std::error::Error + Send + Sync>;
 
+/// `req` with its body counted against `service`'s budget (the one wrapping
+/// the gRPC and HTTP front-ends share); `refuse` makes the error a refused
+/// body ends with.
+pub fn budgeted(
+    req: axum::extract::Request,
+    service: &Service,
+    announced: Announced,
+    refuse: fn(String) -> BoxError,
+) -> axum::extract::Request {
+    req.map(|body| axum::body::Body::new(Budgeted::new(body, service, announced, refuse)))
+}
+
 /// What a body announces of its size before it is read.
 #[derive(Debug, Clone, Copy)]
 pub enum Announced {

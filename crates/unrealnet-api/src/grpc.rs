@@ -345,13 +345,8 @@ async fn authenticate_first(
         }
     }
     // the message's bytes count against the server-wide budget as they come
-    let req = req.map(|body| {
-        axum::body::Body::new(crate::budget::Budgeted::new(
-            body,
-            &service,
-            crate::budget::Announced::GrpcPrefix,
-            |m| Box::new(Status::resource_exhausted(m)),
-        ))
+    let req = crate::budget::budgeted(req, &service, crate::budget::Announced::GrpcPrefix, |m| {
+        Box::new(Status::resource_exhausted(m))
     });
     next.run(req).await
 }

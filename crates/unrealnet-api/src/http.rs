@@ -69,11 +69,8 @@ struct AppState {
 /// The router over `service`.
 pub fn router(service: Arc<Service>) -> Router {
     let limit = service.config().server.max_message_bytes;
-    Router::new()
+    health_routes()
         .route("/", get(|| async { Html(INDEX_HTML) }))
-        .route("/healthz", get(|| async { "ok\n" }))
-        .route("/readyz", get(readyz))
-        .route("/metrics", get(metrics))
         .route("/v1/model", get(model_info))
         .route("/v1/predict", post(predict))
         .route("/v1/robots", get(robots))
@@ -99,13 +96,19 @@ pub fn router(service: Arc<Service>) -> Router {
         .with_state(AppState { service })
 }
 
-/// The health listener's router (`server.health_addr`): `/healthz`,
-/// `/readyz` and `/metrics` only, no token (as on the API's listener).
-pub fn health_router(service: Arc<Service>) -> Router {
+/// `/healthz`, `/readyz` and `/metrics`: served on the API's listener and
+/// on the health listener, without a token on either.
+fn health_routes() -> Router<AppState> {
     Router::new()
         .route("/healthz", get(|| async { "ok\n" }))
         .route("/readyz", get(readyz))
         .route("/metrics", get(metrics))
+}
+
+/// The health listener's router (`server.health_addr`): [`health_routes`]
+/// only.
+pub fn health_router(service: Arc<Service>) -> Router {
+    health_routes()
         .fallback(|| async {
             ApiError(Error::NotFound {
                 what: "this route: the health listener serves /healthz, /readyz and /metrics"
@@ -307,15 +310,10 @@ async fn budget_bodies(
         .get(axum::http::header::CONTENT_LENGTH)
         .and_then(|v| v.to_str().ok()?.parse::<usize>().ok());
     let announced = crate::budget::Announced::Length(length);
-    let req = req.map(|body| {
-        axum::body::Body::new(crate::budget::Budgeted::new(
-            body,
-            &service,
-            announced,
-            |m| m.into(),
-        ))
-    });
-    next.run(req).await
+    next.run(crate::budget::budgeted(req, &service, announced, |m| {
+        m.into()
+    }))
+    .await
 }
 
 /// Serves HTTP on `listener` until `shutdown` resolves (connection limits,

@@ -51,5 +51,5 @@ pub fn validate(config: config::Config) -> Result<config::ValidConfig> {
 /// The front-end half of [`validate`] on an already valid config.
 pub fn check_front_ends(config: &config::Config) -> Result<()> {
     tls::server_config(&config.tls)?;
-    zenoh::check_config(&config.zenoh, config.auth.enabled)
+    zenoh::check_config(&config.zenoh, config.auth.enabled).map(drop)
 }

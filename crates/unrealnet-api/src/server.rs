@@ -46,10 +46,7 @@ pub async fn start_with(service: Arc<Service>) -> Result<Running> {
     let cfg = service.config().clone();
     // the front-ends' own checks before anything binds (crate::validate):
     // the Zenoh config here, the certificates as the acceptor is built
-    crate::zenoh::check_config(&cfg.zenoh, cfg.auth.enabled)?;
-    if cfg.auth.enabled
-        && let Some(why) = crate::zenoh::anonymous_listener(&cfg.zenoh)?
-    {
+    if let Some(why) = crate::zenoh::check_config(&cfg.zenoh, cfg.auth.enabled)? {
         // allowed (zenoh.allow_anonymous), and said so at every start
         tracing::warn!(
             "zenoh.allow_anonymous = true: {why}; gRPC and HTTP check tokens, Zenoh does not"

@@ -65,47 +65,54 @@ pub fn session_config(cfg: &ZenohConfig) -> Result<zenoh::Config> {
     Ok(c)
 }
 
-/// Why the session would accept peers that did not authenticate, or `None`
-/// when it does not: it listens nowhere (client mode, or no
-/// `zenoh.listen` endpoints: the router it connects to is the door), or
-/// `zenoh.config_file` asks every peer for a login
+/// Whether the session listens for peers (peer or router mode with
+/// `zenoh.listen` endpoints); in client mode the router it connects to is
+/// the door.
+fn listens(cfg: &ZenohConfig) -> bool {
+    cfg.enabled && cfg.mode != "client" && !cfg.listen.is_empty()
+}
+
+/// Why the session (its config `session`) would accept peers that did not
+/// authenticate, or `None` when it does not: it listens nowhere
+/// ([`listens`]), or `zenoh.config_file` asks every peer for a login
 /// (`transport.auth.usrpwd.dictionary_file`) or, with every endpoint
 /// `tls/`, for a client certificate (`transport.link.tls.enable_mtls`).
-pub fn anonymous_listener(cfg: &ZenohConfig) -> Result<Option<String>> {
-    if !cfg.enabled || cfg.mode == "client" || cfg.listen.is_empty() {
-        return Ok(None);
+fn anonymous_listener(cfg: &ZenohConfig, session: &zenoh::Config) -> Option<String> {
+    if !listens(cfg) {
+        return None;
     }
-    let c = session_config(cfg)?;
     let set = |key: &str| {
-        c.get_json(key)
+        session
+            .get_json(key)
             .is_ok_and(|v| !matches!(v.as_str(), "null" | "false" | "\"\""))
     };
     if set("transport/auth/usrpwd/dictionary_file") {
-        return Ok(None);
+        return None;
     }
     let all_tls = cfg.listen.iter().all(|e| e.starts_with("tls/"));
     if all_tls && set("transport/link/tls/enable_mtls") {
-        return Ok(None);
+        return None;
     }
     let source = cfg.config_file.as_ref().map_or_else(
         || "no zenoh.config_file asks for".to_string(),
         |p| format!("zenoh.config_file `{}` asks for", p.display()),
     );
-    Ok(Some(format!(
+    Some(format!(
         "zenoh.listen {:?} accepts peers that do not authenticate ({source} neither a login, \
          transport.auth.usrpwd.dictionary_file, nor client certificates on every endpoint, tls/ \
          and transport.link.tls.enable_mtls), so anyone who reaches the port can publish for any robot",
         cfg.listen
-    )))
+    ))
 }
 
 /// The Zenoh checks [`crate::validate`] adds to the service's own: the
 /// robots' key expression (`zenoh.robots`) is one Zenoh accepts, an
 /// enabled `zenoh.config_file` parses in Zenoh's own parser with our fields
 /// applied on top, and with `[auth]` on (`auth_enabled`) the listener
-/// authenticates its peers unless `zenoh.allow_anonymous` says otherwise
-/// ([`anonymous_listener`]).
-pub fn check_config(cfg: &ZenohConfig, auth_enabled: bool) -> Result<()> {
+/// authenticates its peers unless `zenoh.allow_anonymous` says otherwise.
+/// Returns why the listener is anonymous when that is allowed (for the
+/// start-up warning), else `None`. The session config is built once.
+pub fn check_config(cfg: &ZenohConfig, auth_enabled: bool) -> Result<Option<String>> {
     if zenoh::key_expr::OwnedKeyExpr::autocanonize(cfg.robots_key_expr()).is_err() {
         return Err(Error::invalid(
             "zenoh.robots",
@@ -115,12 +122,16 @@ pub fn check_config(cfg: &ZenohConfig, auth_enabled: bool) -> Result<()> {
             ),
         ));
     }
-    if cfg.enabled && cfg.config_file.is_some() {
-        session_config(cfg)?;
-    }
-    if auth_enabled
+    let checked = auth_enabled && listens(cfg);
+    let session = (checked || (cfg.enabled && cfg.config_file.is_some()))
+        .then(|| session_config(cfg))
+        .transpose()?;
+    let anonymous = session
+        .as_ref()
+        .filter(|_| checked)
+        .and_then(|s| anonymous_listener(cfg, s));
+    if let Some(why) = &anonymous
         && !cfg.allow_anonymous
-        && let Some(why) = anonymous_listener(cfg)?
     {
         return Err(Error::invalid(
             "zenoh.allow_anonymous",
@@ -131,7 +142,7 @@ pub fn check_config(cfg: &ZenohConfig, auth_enabled: bool) -> Result<()> {
             ),
         ));
     }
-    Ok(())
+    Ok(anonymous)
 }
 
 /// Opens a session.

@@ -24,14 +24,15 @@ use crate::feature_map::{FEATURE_COUNT, Feature};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
-/// Names of the preset profiles.
-pub const PRESETS: [&str; 2] = ["spot", "aliengo"];
-
-/// The presets' embedded TOML, in [`PRESETS`] order.
+/// The presets' names and embedded TOML: the one list [`PRESETS`] and
+/// [`RobotProfile::preset`] read.
 const PRESET_TOML: [(&str, &str); 2] = [
     ("spot", include_str!("../profiles/spot.toml")),
     ("aliengo", include_str!("../profiles/aliengo.toml")),
 ];
+
+/// Names of the preset profiles.
+pub const PRESETS: [&str; 2] = [PRESET_TOML[0].0, PRESET_TOML[1].0];
 
 /// The presets, parsed on first use (a parse error is a build's bug, kept
 /// as text and reported by every [`RobotProfile::preset`]).
