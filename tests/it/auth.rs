@@ -12,10 +12,10 @@ use unrealnet::config::Config;
 use unrealnet::server::{self, Running};
 use unrealnet::service::auth::token_sha256_hex;
 
-const ROBOT_A: &str = "unrealnet_test_robot_a";
-const FLEET: &str = "unrealnet_test_fleet";
+pub(super) const ROBOT_A: &str = "unrealnet_test_robot_a";
+pub(super) const FLEET: &str = "unrealnet_test_fleet";
 const PLANNER: &str = "unrealnet_test_planner";
-const ADMIN: &str = "unrealnet_test_admin";
+pub(super) const ADMIN: &str = "unrealnet_test_admin";
 
 pub(super) fn tokens_file(dir: &std::path::Path) -> std::path::PathBuf {
     let entry = |name: &str, token: &str, role: &str, robots: &str| {
@@ -47,7 +47,7 @@ async fn authed_server() -> (Running, tempfile::TempDir) {
     (r, dir)
 }
 
-fn xyz() -> Vec<f32> {
+pub(super) fn xyz() -> Vec<f32> {
     lattice(2.0, 0.1, |x, _| 0.1 * x)
         .xyz()
         .iter()
@@ -56,7 +56,7 @@ fn xyz() -> Vec<f32> {
         .collect()
 }
 
-fn req<T>(msg: T, auth: Option<&str>) -> tonic::Request<T> {
+pub(super) fn req<T>(msg: T, auth: Option<&str>) -> tonic::Request<T> {
     let mut r = tonic::Request::new(msg);
     if let Some(a) = auth {
         r.metadata_mut().insert("authorization", a.parse().unwrap());
@@ -64,11 +64,11 @@ fn req<T>(msg: T, auth: Option<&str>) -> tonic::Request<T> {
     r
 }
 
-fn bearer(token: &str) -> Option<String> {
+pub(super) fn bearer(token: &str) -> Option<String> {
     Some(format!("Bearer {token}"))
 }
 
-fn robot_cloud(robot: &str) -> pb::RobotCloud {
+pub(super) fn robot_cloud(robot: &str) -> pb::RobotCloud {
     pb::RobotCloud {
         robot_id: robot.into(),
         cloud: Some(cloud(xyz(), 1)),
@@ -282,7 +282,7 @@ async fn grpc_tokens_roles_and_robot_scopes() {
 }
 
 /// One HTTP/1.1 request over a fresh connection: (status, head, body).
-async fn http(
+pub(super) async fn http(
     addr: SocketAddr,
     method: &str,
     path: &str,

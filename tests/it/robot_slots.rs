@@ -83,7 +83,11 @@ async fn ids_that_never_got_a_scan_fused_expire_sooner() {
     let svc = Service::new(model, c.into_valid().unwrap()).unwrap();
     let junk = unrealnet::Error::invalid("cloud.xyz_m", "a NaN point");
     for i in 0..3 {
-        svc.record_rejection(&format!("junk-{i}"), &junk);
+        svc.record_rejection(
+            &format!("junk-{i}"),
+            &unrealnet::service::sender::Sender::Local,
+            &junk,
+        );
     }
     assert_eq!(ids(&svc).len(), 3);
     let pose = Isometry3::identity();

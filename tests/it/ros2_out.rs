@@ -17,6 +17,7 @@ use unrealnet::ros::keys::TopicKinds;
 use unrealnet::ros::tf::TransformStamped;
 use unrealnet::ros::{encode, rmw};
 use unrealnet::service::Service;
+use unrealnet::service::sender::Sender;
 use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig, RecoveryConfig};
 
 /// Stamp of the first cloud, ns.
@@ -70,7 +71,7 @@ pub fn service(config: Config) -> Arc<Service> {
 }
 
 pub fn put(svc: &Arc<Service>, key: &str, payload: &[u8]) -> unrealnet::Result<Option<String>> {
-    handle(svc, key, payload, &TopicKinds::default())
+    handle(svc, &Sender::Local, key, payload, &TopicKinds::default())
 }
 
 pub fn rmw_key(topic: &str, ty: &rmw::RosType) -> String {

@@ -97,7 +97,7 @@ fn service_config(z: impl FnOnce(&mut ZenohConfig)) -> ValidConfig {
 }
 
 /// The real Ouster frame as `robot`'s `RobotCloud`.
-fn robot_cloud(robot: &str, stamp_ns: u64) -> Vec<u8> {
+pub(super) fn robot_cloud(robot: &str, stamp_ns: u64) -> Vec<u8> {
     pb::RobotCloud {
         robot_id: robot.into(),
         cloud: Some(cloud(ouster_xyz(), stamp_ns)),
@@ -110,7 +110,7 @@ fn robot_cloud(robot: &str, stamp_ns: u64) -> Vec<u8> {
 /// Scans fused for `robot` (its map's update sequence); `None`: the service
 /// does not know the robot (its slot is made when its first cloud is
 /// decoded, before any fusion).
-fn fused(svc: &Arc<Service>, robot: &str) -> Option<u64> {
+pub(super) fn fused(svc: &Arc<Service>, robot: &str) -> Option<u64> {
     svc.subscribe(robot).ok().map(|rx| *rx.borrow())
 }
 
@@ -337,7 +337,7 @@ async fn a_policy_naming_an_unknown_rule_fails_at_open() {
     )
     .unwrap();
     let cfg = service_config(|z| z.config_file = Some(file.clone()));
-    let e = unrealnet::api::zenoh::open(&cfg.zenoh)
+    let e = unrealnet::api::zenoh::open(&cfg.zenoh, None)
         .await
         .map(drop)
         .unwrap_err()
@@ -345,7 +345,29 @@ async fn a_policy_naming_an_unknown_rule_fails_at_open() {
     assert!(e.contains("Zenoh session"), "{e}");
 }
 
-/// A config with `[auth]` on (the test tokens) and the service a Zenoh peer
+/// A tokens file whose entries are named as the Zenoh users of
+/// deploy/zenoh/credentials.example.txt: robots fleet-a-01 and fleet-a-02,
+/// each for itself, and a planner. The dictionary's `unrealnet` user has no
+/// entry.
+pub(super) fn zenoh_tokens_file(dir: &std::path::Path) -> PathBuf {
+    let entry = |name: &str, role: &str, robots: &str| {
+        format!(
+            "[[tokens]]\nname = \"{name}\"\nsha256 = \"{}\"\nrole = \"{role}\"\n{robots}\n",
+            unrealnet::service::auth::token_sha256_hex(&format!("{name}-grpc-token"))
+        )
+    };
+    let text = [
+        entry("fleet-a-01", "robot", "robots = [\"fleet-a-01\"]"),
+        entry("fleet-a-02", "robot", "robots = [\"fleet-a-02\"]"),
+        entry("planner", "planner", ""),
+    ]
+    .concat();
+    let p = dir.join("zenoh-tokens.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// A config with `[auth]` on (the Zenoh users' tokens file) and the service a Zenoh peer
 /// listening on `endpoint`, its session's base `zenoh_file` (if any).
 fn authed_listener(dir: &std::path::Path, endpoint: &str, zenoh_file: Option<PathBuf>) -> Config {
     let mut c = Config::default();
@@ -354,7 +376,7 @@ fn authed_listener(dir: &std::path::Path, endpoint: &str, zenoh_file: Option<Pat
     c.model.path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("models/unrealnet-v1.onnx");
     c.limits.max_points = 150_000;
     c.auth.enabled = true;
-    c.auth.tokens_file = Some(super::auth::tokens_file(dir));
+    c.auth.tokens_file = Some(zenoh_tokens_file(dir));
     c.zenoh.mode = "peer".into();
     c.zenoh.listen = vec![endpoint.to_string()];
     c.zenoh.config_file = zenoh_file;
@@ -458,4 +480,94 @@ async fn with_auth_on_only_a_zenoh_peer_that_logs_in_is_fused() {
     .await;
     let _ = a.close().await;
     r.shutdown().await;
+}
+
+/// Issue 27: with `[auth]` on and no access control in its Zenoh config,
+/// the service's listener holds every peer that logs in to the robots of
+/// its tokens-file entry (the old code let any logged-in peer put for any
+/// robot): fleet-a-01 cannot put fleet-a-02's cloud, nor can the planner or
+/// the `unrealnet` user (in the Zenoh dictionary, not in the tokens file);
+/// fleet-a-01's own cloud is fused, its cost map and its query's answer
+/// come back; fleet-a-02's own session is fused (the control).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_auth_on_zenoh_peers_are_held_to_their_tokens_file_robots() {
+    let dir = tempfile::tempdir().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let cfg = authed_listener(dir.path(), &endpoint, Some(login_listener_file(dir.path())));
+    let r = server::start(unrealnet::api::validate(cfg).unwrap())
+        .await
+        .unwrap();
+    let svc = r.service.clone();
+    for user in ["planner", "unrealnet"] {
+        let s = robot(&endpoint, Some((user, &password(user))))
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        s.put(
+            "unrealnet/robots/fleet-a-02/cloud",
+            robot_cloud("fleet-a-02", 1),
+        )
+        .await
+        .unwrap();
+        tokio::time::sleep(Duration::from_millis(800)).await;
+        assert_eq!(
+            fused(&svc, "fleet-a-02"),
+            None,
+            "`{user}` put a cloud for fleet-a-02 over Zenoh"
+        );
+        s.close().await.unwrap();
+    }
+    let a = robot(&endpoint, None).await.unwrap(); // fleet-a-01
+    let costmaps = a
+        .declare_subscriber("unrealnet/robots/fleet-a-01/costmap")
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await; // declarations
+    publish_for_self_and_other(&a, &svc).await;
+    let sample = tokio::time::timeout(Duration::from_secs(20), costmaps.recv_async())
+        .await
+        .expect("fleet-a-01's cost map within 20 s")
+        .unwrap();
+    let t = pb::TraversabilityResponse::decode(&*sample.payload().to_bytes()).unwrap();
+    assert_eq!(t.robot_id, "fleet-a-01");
+    let replies = a
+        .get("unrealnet/query/costmap")
+        .payload(spot_nav2("fleet-a-01").encode_to_vec())
+        .await
+        .unwrap();
+    let reply = tokio::time::timeout(Duration::from_secs(20), replies.recv_async())
+        .await
+        .expect("a reply to fleet-a-01's query within 20 s")
+        .unwrap();
+    assert!(reply.result().is_ok());
+    let b = robot(&endpoint, Some(("fleet-a-02", &password("fleet-a-02"))))
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    b.put(
+        "unrealnet/robots/fleet-a-02/cloud",
+        robot_cloud("fleet-a-02", 3),
+    )
+    .await
+    .unwrap();
+    eventually(60, "fleet-a-02's cloud from its own session fused", || {
+        fused(&svc, "fleet-a-02").is_some_and(|n| n >= 1)
+    })
+    .await;
+    a.close().await.unwrap();
+    b.close().await.unwrap();
+    r.shutdown().await;
+}
+
+/// With `[auth]` on, a listener whose peers get the tokens file's access
+/// control and a `zenoh.connect` beside it (whose router would match no
+/// entry) is refused by validation, naming the key.
+#[test]
+fn a_tokens_acl_listener_that_also_connects_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut c = authed_listener(dir.path(), &endpoint, Some(login_listener_file(dir.path())));
+    c.zenoh.connect = vec!["tcp/127.0.0.1:7447".into()];
+    let e = unrealnet::api::validate(c).unwrap_err().to_string();
+    assert!(e.contains("zenoh.connect"), "{e}");
 }

@@ -2,7 +2,7 @@
 
     python -m unrealnet_train.evaluate --model net.onnx [--no-aug-model noaug.onnx] \\
         (--env PATH|procedural:SEED | --data DIR) [--samples N] [--seed S] \\
-        [--split all|test] --out DIR
+        [--split all|test] --out DIR [--reliability-png PATH]
 
 ``--env`` first generates ``N`` samples with ``unrealnet datagen --env ENV
 --samples N --seed S --split SPLIT --baseline --out DIR/samples`` (binary:
@@ -17,6 +17,11 @@ Writes ``DIR/results.json``::
                     "per_feature": {set: {feature: rmse}}, "cells": {...}}},
      "trav_mae": {"prob": a, "det": b}, "trav_mae_std": {"prob": .., "det": ..},
      "trav_samples": n, "calibration": {...}, "samples": N, "env": ..,
+     "trav_cells": c, "trav_traversable_share": s, "trav_calibration": {x, y, ...} | null,
+     "trav_brier": {"prob", "det"}, "trav_log_loss": {"prob", "det"},
+     "risk": {r: {"declared", "false_safe", ...}}, "risk_det": {...},
+     "reliability": {"bins", "edges", "prob", "det"}, "trav_brier_raw": {...},
+     "trav_log_loss_raw": {...}, "risk_raw": {...}, "reliability_raw": {...},
      "model": {"path", "sha256", "name", "version", "metadata"},
      "sigma_scale": {feature: s} | null, "calibration_raw": {...},
      "fused": {...}, "fused_raw": {...}, "invalid_values": {...}, "lattice": {...},
@@ -33,6 +38,15 @@ Writes ``DIR/results.json``::
   2 m) fused with the Rust service's Kalman update, beside the single
   predictions of the same reference samples
   (:class:`fused_metrics.FusedCalibrationAccumulator`);
+* ``trav_brier``, ``trav_log_loss``, ``risk`` (prob), ``risk_det`` and
+  ``reliability``: the traversability of ``trav_mae``'s cells pooled
+  (:mod:`unrealnet_train.risk`), with ``prob`` mapped by the model
+  metadata's ``trav_calibration`` (:mod:`unrealnet_train.trav_calibration`,
+  fitted by :mod:`unrealnet_train.trav_calibrate`); the ``*_raw`` keys (and
+  ``trav_mae``) are of the unmapped ``prob``, equal to the others without a
+  map (``trav_calibration`` null). ``trav_mae_calibrated`` (only with a
+  map) is ``trav_mae`` of the mapped ``prob``. The reliability diagram is
+  drawn to ``DIR/reliability.png`` (or ``--reliability-png``);
 * ``invalid_values``: counts of impossible predicted values over all grid
   cells (:class:`metrics.InvalidAccumulator`);
 * ``lattice``: the flat-floor terrain artefact (:class:`metrics.LatticeAccumulator`);
@@ -67,7 +81,7 @@ from safetensors import safe_open
 from safetensors.numpy import load_file
 from tqdm import tqdm
 
-from . import baselines, fused_metrics, metrics, sigma_scale
+from . import baselines, fused_metrics, metrics, risk, sigma_scale, trav_calibration
 from .data import find_shards, sha256_file
 from .pillars import PillarSpec, pillarize
 
@@ -296,6 +310,8 @@ class OnnxModel:
         self.sigma_scale = sigma_scale.parse_sigma_scale(self.metadata.get(sigma_scale.METADATA_KEY))
         """The metadata's per-feature stddev scales (None without); ``predict``
         returns the raw stddev, :meth:`predict_calibrated` the scaled one."""
+        self.trav_calibration = trav_calibration.parse(self.metadata.get(trav_calibration.METADATA_KEY))
+        """The metadata's map of the traversability probability (None without)."""
         self.spec = self._pillar_spec()
 
     def _pillar_spec(self) -> PillarSpec:
@@ -365,7 +381,11 @@ def evaluate(
         if model is not None:
             rmse[name] = metrics.RmseAccumulator()
     oracle = baselines.OracleAccumulator()
-    trav = metrics.TravAccumulator(seed)
+    trav_cal = net.trav_calibration if net is not None else None
+    risk_raw = risk.RiskAccumulator()
+    risk_cal = risk.RiskAccumulator(
+        transform=lambda p: trav_calibration.apply(p, trav_cal)) if trav_cal is not None else None
+    trav = metrics.TravAccumulator(seed, sinks=[a for a in (risk_raw, risk_cal) if a is not None])
     calib = metrics.CalibrationAccumulator()
     calib_raw = metrics.CalibrationAccumulator()
     height = metrics.HeightBandAccumulator()
@@ -483,6 +503,22 @@ def evaluate(
         out["trav_mae"] = t["mean"]
         out["trav_mae_std"] = t["std"]
         out["trav_samples"] = t["samples"]
+        rr = risk_raw.result()
+        rc = risk_cal.result() if risk_cal is not None else rr
+        out["trav_cells"] = rr["cells"]
+        out["trav_traversable_share"] = rr["traversable_share"]
+        out["trav_calibration"] = trav_cal
+        out["trav_brier"] = rc["brier"]
+        out["trav_log_loss"] = rc["log_loss"]
+        out["risk"] = rc["risk"]["prob"]
+        out["risk_det"] = rc["risk"]["det"]
+        out["reliability"] = rc["reliability"]
+        out["trav_brier_raw"] = rr["brier"]
+        out["trav_log_loss_raw"] = rr["log_loss"]
+        out["risk_raw"] = rr["risk"]["prob"]
+        out["reliability_raw"] = rr["reliability"]
+        if risk_cal is not None:
+            out["trav_mae_calibrated"] = {"prob": rc["mae"]["prob"]}
         out["trav_thresholds"] = {
             "seed": seed,
             "ranges": {k: list(v) for k, v in metrics.THRESHOLD_RANGES.items()},
@@ -502,13 +538,21 @@ def evaluate(
 def summary_lines(res: dict) -> list[str]:
     """The printed summary of a results.json body."""
     lines = []
+
+    def g(x, d=3):
+        return "n/a" if x is None else f"{x:.{d}f}"
+
     both = {m: v["both"] for m, v in res["methods"].items()}
     lines.append("RMSE (both): " + ", ".join(f"{m} {v:.4f}" for m, v in both.items() if v is not None))
     if "trav_mae" in res:
         lines.append(f"trav MAE: prob {res['trav_mae']['prob']}, det {res['trav_mae']['det']}")
-
-    def g(x, d=3):
-        return "n/a" if x is None else f"{x:.{d}f}"
+    for suffix, what in (("_raw", "raw prob"), ("", "calibrated prob")):
+        if "trav_brier" + suffix not in res or (not suffix and not res.get("trav_calibration")):
+            continue
+        b, rk = res["trav_brier" + suffix], res["risk" + suffix]
+        fs = ", ".join(f"r={k}: {g(v['false_safe'])} ({100 * (v['declared'] or 0):.1f} % declared)"
+                       for k, v in rk.items())
+        lines.append(f"trav Brier ({what}): prob {g(b['prob'], 4)}, det {g(b['det'], 4)}; false safe {fs}")
 
     inv = res.get("invalid_values")
     if inv:
@@ -550,6 +594,18 @@ def summary_lines(res: dict) -> list[str]:
     return lines
 
 
+def reliability_png(res: dict, path: Path, title: str = "") -> Path:
+    """Draws ``res``'s reliability diagram: prob (calibrated where the model
+    has a ``trav_calibration``, then also ``prob_raw``) and det."""
+    rel = res["reliability"]
+    if res.get("trav_calibration"):
+        curves = {"prob (calibrated)": rel["prob"], "prob raw": res["reliability_raw"]["prob"]}
+    else:
+        curves = {"prob": rel["prob"]}
+    curves["det"] = rel["det"]
+    return risk.reliability_png(path, curves, title)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m unrealnet_train.evaluate",
@@ -569,6 +625,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--env-max-z-m", type=float,
                     help="drop the scan's points above this z first (single-viewpoint scans: the ceiling)")
     ap.add_argument("--out", required=True, help="output folder (results.json)")
+    ap.add_argument("--reliability-png", help="reliability diagram to draw (default OUT/reliability.png)")
     ap.add_argument("--threads", type=int, default=2,
                     help="threads for datagen, onnxruntime and the inpainting (default 2)")
     ap.add_argument("--no-progress", action="store_true")
@@ -601,6 +658,10 @@ def main(argv: list[str] | None = None) -> int:
     path = out / "results.json"
     path.write_text(json.dumps(res, indent=2, allow_nan=False) + "\n")
     print(f"wrote {path}")
+    if "reliability" in res:
+        png = reliability_png(res, Path(a.reliability_png) if a.reliability_png else out / "reliability.png",
+                              title=f"{env_name}"[:60])
+        print(f"wrote {png}")
     for line in summary_lines(res):
         print(line)
     return 0

@@ -27,7 +27,9 @@ feature is valid. Prob. is eq. prob_trav2, ``prod_f Phi((c_f - mu_f) /
 sigma_f)``; Det. is the Fankhauser/Chilian function exactly as the Rust crate
 implements it (``crates/unrealnet-core/src/traversability.rs::deterministic``) on the predicted
 means with equal weights. Per sample the MAE over the evaluated cells; the
-result is the mean and standard deviation over samples.
+result is the mean and standard deviation over samples. The same cells,
+pooled, give the risk scores of :mod:`unrealnet_train.risk` (Brier, log
+loss, false-safe share at risk r, reliability).
 
 **Calibration** (:class:`CalibrationAccumulator`): per feature and pooled
 over all features, the fraction of valid cells with ``|y - mu| <= sigma`` and
@@ -278,13 +280,16 @@ class TravAccumulator:
     """Per-sample traversability MAE of Prob. and Det. (mean, std over samples).
 
     Thresholds come from ``np.random.default_rng(seed)``, one draw per added
-    sample in the order the samples are added.
+    sample in the order the samples are added. Each of ``sinks`` (e.g.
+    :class:`unrealnet_train.risk.RiskAccumulator`) gets ``sink.add(prob,
+    det, gt, valid)`` of every sample with valid cells, after the MAE.
     """
 
-    def __init__(self, seed: int) -> None:
+    def __init__(self, seed: int, sinks=()) -> None:
         self.rng = np.random.default_rng(seed)
         self.mae: dict[str, list[float]] = {"prob": [], "det": []}
         self.skipped = 0
+        self.sinks = list(sinks)
 
     def add(
         self,
@@ -306,6 +311,8 @@ class TravAccumulator:
             if not np.isfinite(err).all():
                 raise ValueError(f"{name} traversability is not finite on valid cells")
             self.mae[name].append(float(err.mean()))
+        for sink in self.sinks:
+            sink.add(prob, det, gt, valid)
 
     def result(self) -> dict:
         """``{"mean": {prob, det}, "std": {prob, det}, "samples", "skipped"}``."""

@@ -21,6 +21,14 @@ and a verdict per environment against the targets:
 5. flat-floor terrain span (1st-99th percentile after removing a plane,
    median over samples) under 2 cm (only where results.json has ``lattice``).
 
+The "Risk" section (only where results.json has ``trav_brier``) has the
+pooled Brier score and log loss of Prob. (raw and mapped by the model's
+``trav_calibration``) and Det., the declared and false-safe shares at each
+risk r (:mod:`unrealnet_train.risk`) and its own targets (Brier of Prob.
+below Det.'s, false-safe <= 1.25 r for r = 0.05, 0.1, 0.2), and links the
+reliability diagrams: per ``NAME=DIR/X.json`` the first of
+``DIR/X_reliability.png`` and ``DIR/reliability.png`` that exists.
+
 Results from an older evaluate, without the newer keys, render without the
 tables they lack.
 
@@ -32,10 +40,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
 from .metrics import FEATURES, SETS, SENSOR_HEIGHT_BANDS
+from .risk import FALSE_SAFE_SLACK, RISK_TARGETS, risk_key, targets
 
 ROWS = [
     ("net", "net (ours)"),
@@ -430,6 +440,93 @@ def verdict(env: str, r: dict) -> tuple[list[str], list[str]]:
     return lines, missed
 
 
+def risk_section(envs: list[tuple[str, dict]], figures: dict[str, str] | None = None) -> list[str]:
+    """The "Risk" section: Brier / log loss, declared / false-safe per r,
+    the targets, the reliability diagrams ([] without ``trav_brier``)."""
+    envs = [(e, r) for e, r in envs if "trav_brier" in r]
+    if not envs:
+        return []
+    cal = any(r.get("trav_calibration") for _, r in envs)
+    fitted = next((r["trav_calibration"] for _, r in envs if r.get("trav_calibration")), None)
+    out = [
+        "",
+        "## Risk: can a planner trust \"traversable at risk r\"?",
+        "",
+        "The traversability MAE's cells (same critical values, ground truth and cells), pooled over the test "
+        "set. A planner asking for risk r takes the cells with p >= 1 − r: *declared* is their share of the "
+        "valid cells, *false safe* the share of those that are not traversable (a calibrated p has false "
+        "safe <= r). Brier = mean (p − gt)²; log loss with p clipped to [1e-6, 1 − 1e-6]. Det. scored as "
+        "a probability the same way. "
+        + ("*raw*: Prob. as the graph gives it; *calibrated*: mapped by the model's `trav_calibration` "
+           f"({len(fitted['x'])} knots, isotonic, fitted on {fitted['fitted_on'].split(':')[0]}, "
+           f"{fitted['cells']} cells; never on a test set)." if fitted else
+           "The model has no `trav_calibration`: Prob. is raw."),
+        "",
+        "| Env | cells | traversable | Brier Prob. raw | " + ("Brier Prob. calibrated | " if cal else "")
+        + "Brier Det. | log loss Prob. raw | " + ("log loss Prob. calibrated | " if cal else "") + "log loss Det. |",
+        "|---|---|---|---|" + ("---|" if cal else "") + "---|---|" + ("---|" if cal else "") + "---|",
+    ]
+    for env, r in envs:
+        b, braw, ll, llraw = r["trav_brier"], r["trav_brier_raw"], r["trav_log_loss"], r["trav_log_loss_raw"]
+        has = bool(r.get("trav_calibration"))
+        row = [env, str(r.get("trav_cells", "")), _f(r.get("trav_traversable_share"), 3), _f(braw["prob"])]
+        if cal:
+            row.append(_f(b["prob"]) if has else "n/a")
+        row += [_f(b["det"]), _f(llraw["prob"], 3)]
+        if cal:
+            row.append(_f(ll["prob"], 3) if has else "n/a")
+        row.append(_f(ll["det"], 3))
+        out.append("| " + " | ".join(row) + " |")
+    out += ["", "| Env | r | declared raw | false safe raw | " + ("declared calibrated | false safe calibrated | "
+                                                                  if cal else "") + "declared Det. | false safe Det. |",
+            "|---|---|---|---|" + ("---|---|" if cal else "") + "---|---|"]
+    for env, r in envs:
+        has = bool(r.get("trav_calibration"))
+        for i, k in enumerate(r["risk_raw"]):
+            raw, c, d = r["risk_raw"][k], r["risk"][k], r["risk_det"][k]
+            row = [env if i == 0 else "", k, _pct(raw["declared"], 1), _fs(raw, float(k))]
+            if cal:
+                row += [_pct(c["declared"], 1), _fs(c, float(k))] if has else ["n/a", "n/a"]
+            row += [_pct(d["declared"], 1), _fs(d, float(k))]
+            out.append("| " + " | ".join(row) + " |")
+    out += ["", f"False safe in bold where it exceeds {FALSE_SAFE_SLACK} r.", ""]
+    what = "calibrated Prob. (what the service gives with the model's map)" if cal else "raw Prob."
+    out += [f"Targets, on the {what}: Brier(Prob.) < Brier(Det.); false safe <= {FALSE_SAFE_SLACK} r for r = "
+            + ", ".join(risk_key(x) for x in RISK_TARGETS) + ".", ""]
+    missed = []
+    for env, r in envs:
+        t = targets(r)
+        parts = ["Brier " + ("n/a" if t["brier"] is None else ("MET" if t["brier"] else "**MISSED**"))]
+        for k, ok in t["false_safe"].items():
+            parts.append(f"r={k} " + ("n/a (none declared)" if ok is None else ("MET" if ok else "**MISSED**")))
+            if ok is False:
+                missed.append(f"{env} r={k}")
+        if t["brier"] is False:
+            missed.append(f"{env} Brier")
+        if cal and r.get("trav_calibration"):
+            rt = targets({"trav_brier": {"prob": r["trav_brier_raw"]["prob"], "det": r["trav_brier"]["det"]},
+                          "risk": r["risk_raw"]})
+            raw_missed = (["Brier"] if rt["brier"] is False else []) + [
+                f"r={k}" for k, ok in rt["false_safe"].items() if ok is False]
+            parts[-1] += " (raw: " + ("all met" if not raw_missed else "missed " + ", ".join(raw_missed)) + ")"
+        out.append(f"- {env}: " + ", ".join(parts))
+    out += ["", "**Risk targets missed:** " + "; ".join(missed) + "." if missed else "All risk targets met."]
+    if figures:
+        out += ["", "Reliability diagrams (per bin of p, 10 equal-width bins: observed traversable share against "
+                "mean p; bins under 30 cells not drawn; bars: share of cells per bin):", ""]
+        out += [f"![{env} reliability]({figures[env]})" for env, _ in envs if env in figures]
+    return out
+
+
+def _fs(d: dict, r: float) -> str:
+    """A false-safe share, bold above the target."""
+    fs = d.get("false_safe")
+    if fs is None:
+        return "n/a"
+    txt = f"{fs:.3f}"
+    return f"**{txt}**" if fs > FALSE_SAFE_SLACK * r + 1e-12 else txt
+
+
 def real_frames_section(rf: dict) -> list[str]:
     """The model on real lidar frames (``python -m unrealnet_train.real_frames``)."""
     out = ["", "## Real lidar frames (Ouster OS1-128, vehicle-mounted, flat street)", "",
@@ -455,7 +552,10 @@ def real_frames_section(rf: dict) -> list[str]:
     return out
 
 
-def render(envs: list[tuple[str, dict]], notes: str | None = None, real_frames: dict | None = None) -> str:
+def render(envs: list[tuple[str, dict]], notes: str | None = None, real_frames: dict | None = None,
+           figures: dict[str, str] | None = None) -> str:
+    """The report; ``figures`` maps set names to reliability PNG links
+    (relative to the report)."""
     out = ["# UNRealNet evaluation results", ""]
     out += ["Generated by `python -m unrealnet_train.report` from:", ""]
     for env, r in envs:
@@ -496,6 +596,7 @@ def render(envs: list[tuple[str, dict]], notes: str | None = None, real_frames: 
         "",
     ]
     out += trav_table(envs)
+    out += risk_section(envs, figures)
     out += ["", "## Calibration of the predicted σ", ""] + calibration_tables(envs)
     scales = sigma_scale_table(envs)
     if scales:
@@ -573,6 +674,15 @@ def render(envs: list[tuple[str, dict]], notes: str | None = None, real_frames: 
     return "\n".join(out) + "\n"
 
 
+def find_reliability_png(results_json: Path) -> Path | None:
+    """``DIR/X_reliability.png`` beside ``DIR/X.json``, else ``DIR/reliability.png``."""
+    p = Path(results_json).resolve()
+    for c in (p.with_name(p.stem + "_reliability.png"), p.parent / "reliability.png"):
+        if c.is_file():
+            return c
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m unrealnet_train.report", description=__doc__.split("\n")[0])
     ap.add_argument("--results", action="append", required=True, metavar="NAME=PATH",
@@ -586,7 +696,13 @@ def main(argv: list[str] | None = None) -> int:
     rf = json.loads(Path(a.real_frames).read_text()) if a.real_frames else None
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(render(envs, notes, rf))
+    figures = {}
+    for spec in a.results:
+        name, _, path = spec.partition("=")
+        png = find_reliability_png(Path(path))
+        if png is not None:
+            figures[name] = os.path.relpath(png, out.parent.resolve())
+    out.write_text(render(envs, notes, rf, figures))
     print(f"wrote {out}")
     return 0
 

@@ -23,6 +23,7 @@
 
 use crate::config::ServerConfig;
 use crate::service::metrics::Metrics;
+use crate::service::sender::Sender;
 use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
 use hyper_util::server::conn::auto;
 use hyper_util::service::TowerToHyperService;
@@ -74,6 +75,21 @@ impl ConnSettings {
             request_timeout: Duration::from_secs_f64(c.request_timeout_s),
         }
     }
+}
+
+/// The peer address of a request's connection (a request extension).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PeerIp(pub IpAddr);
+
+/// Who sent a request, from its extensions: the [`Sender`] the auth check
+/// put there (a token's entry), else its connection's peer address, else
+/// the process itself (a request that came through no listener).
+pub fn sender_of(ext: &axum::http::Extensions) -> Sender {
+    if let Some(s) = ext.get::<Sender>() {
+        return s.clone();
+    }
+    ext.get::<PeerIp>()
+        .map_or(Sender::Local, |p| Sender::Peer(p.0))
 }
 
 /// Open connections, in all and per peer address.
@@ -352,7 +368,8 @@ pub async fn serve(
             metrics.clone(),
             tls.clone(),
         );
-        let app = app.clone();
+        // every request of the connection knows its peer (per-sender admission)
+        let app = app.clone().layer(axum::Extension(PeerIp(peer.ip())));
         let watcher = graceful.watcher();
         tokio::spawn(async move {
             let _slot = slot;

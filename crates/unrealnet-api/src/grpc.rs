@@ -10,7 +10,8 @@ use crate::pb::{
     unrealnet_server::{Unrealnet, UnrealnetServer},
 };
 use crate::service::Service;
-use crate::service::auth::Action;
+use crate::service::auth::{Action, authorize};
+use crate::service::sender::Sender;
 use crate::status::{class, to_status};
 use std::pin::Pin;
 use std::sync::Arc;
@@ -46,24 +47,30 @@ impl GrpcApi {
     /// authorises what `action` says the call does (`auth::authorize`, the
     /// rule HTTP applies too; everything passes when auth is off), then reads
     /// the call's deadline (its `grpc-timeout`, else
-    /// `server.request_timeout_s`). Handlers open with [`open!`].
+    /// `server.request_timeout_s`), and who sent it (the token's entry,
+    /// else the peer address: [`Sender`]). Handlers open with [`open!`].
     fn open<T>(
         &self,
         req: Request<T>,
         action: impl for<'a> FnOnce(&'a T) -> Action<'a>,
-    ) -> Result<(T, Deadline)> {
+    ) -> Result<(T, Deadline, Sender)> {
         let value = req
             .metadata()
             .get("authorization")
             .map(|v| v.to_str().unwrap_or(""));
-        self.service
-            .auth()
-            .check(value, None, action(req.get_ref()))?;
+        let who = self.service.auth().authenticate(value, None)?;
+        if let Some(p) = who {
+            authorize(p, action(req.get_ref()))?;
+        }
+        let sender = match who {
+            Some(p) => Sender::Token(p.name.clone()),
+            None => crate::conn::sender_of(req.extensions()),
+        };
         let deadline = crate::deadline::of_request(
             req.metadata().as_ref(),
             self.service.config().server.request_timeout_s,
         )?;
-        Ok((req.into_inner(), deadline))
+        Ok((req.into_inner(), deadline, sender))
     }
 
     fn done<T>(&self, r: Result<T>) -> std::result::Result<Response<T>, Status> {
@@ -105,7 +112,7 @@ impl Unrealnet for GrpcApi {
         &self,
         req: Request<pb::PredictFeaturesRequest>,
     ) -> std::result::Result<Response<pb::PredictFeaturesResponse>, Status> {
-        let (r, deadline) = open!(self, req, |_| Action::Compute);
+        let (r, deadline, _) = open!(self, req, |_| Action::Compute);
         let svc = self.service.clone();
         let out = blocking(move || {
             let cloud = convert::cloud_from_pb(&svc, r.cloud.as_ref(), r.map_from_sensor.as_ref())?;
@@ -127,7 +134,7 @@ impl Unrealnet for GrpcApi {
         &self,
         req: Request<pb::TraversabilityRequest>,
     ) -> std::result::Result<Response<pb::TraversabilityResponse>, Status> {
-        let (r, deadline) = open!(self, req, query_action);
+        let (r, deadline, _) = open!(self, req, query_action);
         let svc = self.service.clone();
         let out = blocking(move || {
             let q = convert::query_from_pb(&r, &svc.config().limits)?.with_deadline(deadline);
@@ -141,7 +148,7 @@ impl Unrealnet for GrpcApi {
         &self,
         req: Request<pb::GetFusedMapRequest>,
     ) -> std::result::Result<Response<pb::FusedMap>, Status> {
-        let (r, _deadline) = open!(self, req, |r| Action::ReadRobot(&r.robot_id));
+        let (r, _deadline, _) = open!(self, req, |r| Action::ReadRobot(&r.robot_id));
         let out = self.service.fused_map(&r.robot_id).map(|s| fused_to_pb(&s));
         self.done(out)
     }
@@ -152,7 +159,7 @@ impl Unrealnet for GrpcApi {
         &self,
         req: Request<pb::SubscribeCostMapsRequest>,
     ) -> std::result::Result<Response<CostMapStream>, Status> {
-        let (r, _deadline) = open!(self, req, |r| Action::ReadRobot(&r.robot_id));
+        let (r, _deadline, _) = open!(self, req, |r| Action::ReadRobot(&r.robot_id));
         let setup = (|| -> Result<_> {
             // refuse bad limits, radius or risk now, not in the stream
             let q = convert::subscription_from_pb(&r)?;
@@ -198,10 +205,10 @@ impl Unrealnet for GrpcApi {
         &self,
         req: Request<pb::RobotCloud>,
     ) -> std::result::Result<Response<pb::IngestCloudResponse>, Status> {
-        let (r, _deadline) = open!(self, req, |r| Action::Ingest(&r.robot_id));
+        let (r, _deadline, sender) = open!(self, req, |r| Action::Ingest(&r.robot_id));
         let svc = self.service.clone();
         let out = async {
-            let rx = svc.submit(&r.robot_id, r.sequence, || {
+            let rx = svc.submit(&r.robot_id, &sender, r.sequence, || {
                 convert::robot_cloud_from_pb(&svc, &r)
             })?;
             let o = rx
@@ -227,7 +234,7 @@ impl Unrealnet for GrpcApi {
         &self,
         req: Request<pb::ListRobotsRequest>,
     ) -> std::result::Result<Response<pb::ListRobotsResponse>, Status> {
-        let (_, _deadline) = open!(self, req, |_| Action::ListRobots);
+        let (_, _deadline, _) = open!(self, req, |_| Action::ListRobots);
         let out = self.service.robots().map(|rs| pb::ListRobotsResponse {
             robots: rs
                 .into_iter()
@@ -253,7 +260,7 @@ impl Unrealnet for GrpcApi {
         &self,
         req: Request<pb::GetModelInfoRequest>,
     ) -> std::result::Result<Response<pb::ModelInfo>, Status> {
-        let (_, _deadline) = open!(self, req, |_| Action::ModelInfo);
+        let (_, _deadline, _) = open!(self, req, |_| Action::ModelInfo);
         let m = self.service.model();
         let meta = m.metadata();
         let info = pb::ModelInfo {

@@ -19,11 +19,12 @@
 use crate::core::feature_map::{Feature, FeatureMap, LayerSummary};
 use crate::core::traversability::Method;
 use crate::error::{Error, Result};
-use crate::service::auth::Action;
+use crate::service::auth::{Action, authorize};
 use crate::service::cloud::ValidatedCloud;
 use crate::service::query::{
     Cells, Encoding, Limits, QueryParams, Source, TravQuery, TravResult, UnknownPolicy,
 };
+use crate::service::sender::Sender;
 use crate::service::{Service, pose_from_parts, pose7};
 use crate::status::{class, http_code, public_message};
 use axum::body::Bytes;
@@ -241,6 +242,7 @@ async fn require_token(
     let token_param = query
         .split('&')
         .find_map(|kv| kv.strip_prefix("access_token="));
+    let mut sender = None;
     let verdict = match route_action(req.uri().path()) {
         None => return next.run(req).await,
         Some(action) => {
@@ -260,7 +262,10 @@ async fn require_token(
                     Action::Ingest(r) | Action::ReadRobot(r) => Some(r),
                     _ => None,
                 };
-                svc.auth().check(header, t.as_deref(), action)?;
+                if let Some(p) = svc.auth().authenticate(header, t.as_deref())? {
+                    authorize(p, action)?;
+                    sender = Some(Sender::Token(p.name.clone()));
+                }
                 // robot ids need no escapes: an escaped one could match a
                 // scope that its decoded form does not
                 match robot {
@@ -293,6 +298,9 @@ async fn require_token(
             Ok(uri) => *req.uri_mut() = uri,
             Err(e) => return refused(&svc, Error::invalid("uri", e.to_string())),
         }
+    }
+    if let Some(s) = sender {
+        req.extensions_mut().insert(s);
     }
     next.run(req).await
 }
@@ -547,11 +555,15 @@ async fn ingest(
     Path(robot): Path<String>,
     Query(q): Query<LayersQuery>,
     headers: HeaderMap,
+    ext: axum::http::Extensions,
     body: Bytes,
 ) -> ApiResult<Json<Value>> {
     let svc = st.service.clone();
+    let sender = crate::conn::sender_of(&ext);
     let r = async {
-        let rx = svc.submit(&robot, q.sequence, || parse_cloud(&svc, &headers, &q, &body))?;
+        let rx = svc.submit(&robot, &sender, q.sequence, || {
+            parse_cloud(&svc, &headers, &q, &body)
+        })?;
         let o = rx.await.map_err(|_| Error::internal("ingest", "worker stopped"))??;
         Ok(Json(json!({ "robot_id": robot, "sequence": o.sequence, "cells_updated": o.cells_updated,
             "timings_ms": { "preprocess": o.preprocess_ms, "inference": o.inference_ms, "fusion": o.fusion_ms } })))

@@ -24,6 +24,7 @@ pub mod server;
 pub mod status;
 pub mod tls;
 pub mod zenoh;
+pub mod zenoh_acl;
 pub mod zenoh_ros;
 pub mod zenoh_ros_out;
 

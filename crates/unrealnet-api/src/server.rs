@@ -4,6 +4,7 @@
 use crate::config::ValidConfig;
 use crate::error::{Error, Result};
 use crate::service::Service;
+use crate::service::sender::Sender;
 use std::net::SocketAddr;
 use std::sync::Arc;
 
@@ -46,7 +47,8 @@ pub async fn start_with(service: Arc<Service>) -> Result<Running> {
     let cfg = service.config().clone();
     // the front-ends' own checks before anything binds (crate::validate):
     // the Zenoh config here, the certificates as the acceptor is built
-    if let Some(why) = crate::zenoh::check_config(&cfg.zenoh, cfg.auth.enabled)? {
+    let anonymous_zenoh = crate::zenoh::check_config(&cfg.zenoh, cfg.auth.enabled)?;
+    if let Some(why) = &anonymous_zenoh {
         // allowed (zenoh.allow_anonymous), and said so at every start
         tracing::warn!(
             "zenoh.allow_anonymous = true: {why}; gRPC and HTTP check tokens, Zenoh does not"
@@ -100,8 +102,12 @@ pub async fn start_with(service: Arc<Service>) -> Result<Running> {
         )));
     }
     let zenoh = if cfg.zenoh.enabled {
-        let session = crate::zenoh::open(&cfg.zenoh).await?;
-        Some(crate::zenoh::start(service.clone(), session).await?)
+        let principals = cfg.auth.enabled.then(|| service.auth().principals());
+        let session = crate::zenoh::open(&cfg.zenoh, principals.as_deref()).await?;
+        // its peers authenticated (a login, certificates, or the router's)
+        // with auth on and no anonymous listener allowed
+        let sender = Sender::zenoh(cfg.auth.enabled && anonymous_zenoh.is_none());
+        Some(crate::zenoh::start(service.clone(), session, sender).await?)
     } else {
         None
     };

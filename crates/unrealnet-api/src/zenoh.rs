@@ -22,8 +22,10 @@ use crate::convert::{self, pose_from_pb, trav_to_pb};
 use crate::error::{Error, Result};
 use crate::pb;
 use crate::service::Service;
+use crate::service::auth::Principal;
 use crate::service::query::{Encoding, Limits, QueryParams, Source, TravQuery};
 use crate::service::robot::Robot;
+use crate::service::sender::Sender;
 use crate::status::{class, public_message};
 use prost::Message;
 use std::collections::HashMap;
@@ -142,16 +144,57 @@ pub fn check_config(cfg: &ZenohConfig, auth_enabled: bool) -> Result<Option<Stri
             ),
         ));
     }
+    if let Some(session) = session.as_ref().filter(|_| checked)
+        && acl_from_tokens(cfg, true, session)
+        && !cfg.connect.is_empty()
+    {
+        return Err(Error::invalid(
+            "zenoh.connect",
+            format!(
+                "[auth] is on, so the listener's peers get access control from the tokens file \
+                 (each peer's login or certificate name is a tokens-file entry), under which the \
+                 peers this session connects to ({:?}) match no entry and would be denied \
+                 everything; listen only, connect only (client mode behind an authenticating \
+                 router), or give zenoh.config_file its own access_control",
+                cfg.connect
+            ),
+        ));
+    }
     Ok(anonymous)
 }
 
-/// Opens a session.
-pub async fn open(cfg: &ZenohConfig) -> Result<zenoh::Session> {
-    zenoh::open(session_config(cfg)?)
-        .await
-        .map_err(|e| Error::Unavailable {
-            what: format!("cannot open the Zenoh session: {e}"),
-        })
+/// Whether the session (its config `session`) gets access control built
+/// from the tokens file ([`crate::zenoh_acl`]): `[auth]` on, a listener that
+/// authenticates its peers, and no `access_control` of its own.
+fn acl_from_tokens(cfg: &ZenohConfig, auth_enabled: bool, session: &zenoh::Config) -> bool {
+    auth_enabled
+        && listens(cfg)
+        && anonymous_listener(cfg, session).is_none()
+        && !crate::zenoh_acl::has_own(session)
+}
+
+/// Opens a session. With `[auth]` on (`principals`, the tokens file's
+/// entries) and an authenticating listener, its peers are held to their
+/// entries' robots ([`crate::zenoh_acl`]).
+pub async fn open(cfg: &ZenohConfig, principals: Option<&[Principal]>) -> Result<zenoh::Session> {
+    let mut session = session_config(cfg)?;
+    if let Some(principals) = principals
+        && acl_from_tokens(cfg, true, &session)
+    {
+        let acl = crate::zenoh_acl::access_control(principals, cfg);
+        session
+            .insert_json5("access_control", &acl.to_string())
+            .map_err(|e| Error::internal("zenoh access control", e))?;
+        tracing::info!(
+            "zenoh: peers on {:?} are held to the robots of their tokens-file entry ({} entries; \
+             a login or certificate name that is no entry is denied)",
+            cfg.listen,
+            principals.len()
+        );
+    }
+    zenoh::open(session).await.map_err(|e| Error::Unavailable {
+        what: format!("cannot open the Zenoh session: {e}"),
+    })
 }
 
 /// The robot segment of `{p}/robots/{robot}/...`.
@@ -235,19 +278,19 @@ fn decode_for<T: Message + Default>(
     Ok(msg)
 }
 
-fn ingest_cloud(service: &Arc<Service>, key: &str, payload: &[u8]) -> Result<()> {
+fn ingest_cloud(service: &Arc<Service>, sender: &Sender, key: &str, payload: &[u8]) -> Result<()> {
     let robot = robot_of_key(key)
         .ok_or_else(|| Error::invalid("key", format!("`{key}` has no robot segment")))?;
     let msg = decode_for::<pb::RobotCloud>(robot, payload, "RobotCloud", |m| &m.robot_id)
-        .inspect_err(|e| service.record_rejection(robot, e))?;
+        .inspect_err(|e| service.record_rejection(robot, sender, e))?;
     service
-        .submit(robot, msg.sequence, || {
+        .submit(robot, sender, msg.sequence, || {
             convert::robot_cloud_from_pb(service, &msg)
         })
         .map(drop)
 }
 
-fn ingest_pose(service: &Arc<Service>, key: &str, payload: &[u8]) -> Result<()> {
+fn ingest_pose(service: &Arc<Service>, sender: &Sender, key: &str, payload: &[u8]) -> Result<()> {
     let robot = robot_of_key(key)
         .ok_or_else(|| Error::invalid("key", format!("`{key}` has no robot segment")))?;
     let pose = (|| {
@@ -266,9 +309,9 @@ fn ingest_pose(service: &Arc<Service>, key: &str, payload: &[u8]) -> Result<()> 
             covariance,
         ))
     })()
-    .inspect_err(|e| service.record_rejection(robot, e))?;
+    .inspect_err(|e| service.record_rejection(robot, sender, e))?;
     let (stamp_ns, map_from_sensor, covariance) = pose;
-    service.record_pose_with_covariance(robot, stamp_ns, map_from_sensor, covariance)
+    service.record_pose_with_covariance(robot, sender, stamp_ns, map_from_sensor, covariance)
 }
 
 /// The query the cost-map publisher asks of each new fused map: the
@@ -433,7 +476,14 @@ where
 }
 
 /// Starts the subscribers, the cost-map publisher and the queryable.
-pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<ZenohFrontend> {
+/// Starts the Zenoh front-end on `session`; everything its subscribers
+/// receive is `sender`'s (anonymous or authenticated peers,
+/// [`Sender::zenoh`]).
+pub async fn start(
+    service: Arc<Service>,
+    session: zenoh::Session,
+    sender: Sender,
+) -> Result<ZenohFrontend> {
     let cfg = service.config().zenoh.clone();
     let p = &cfg.key_prefix;
     let zerr = |e: Box<dyn std::error::Error + Send + Sync>| Error::Unavailable {
@@ -445,7 +495,7 @@ pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<Zen
         .declare_subscriber(format!("{p}/robots/{}/cloud", cfg.robots_key_expr()))
         .await
         .map_err(zerr)?;
-    let svc = service.clone();
+    let (svc, from) = (service.clone(), sender.clone());
     tasks.push(tokio::spawn(async move {
         let mut oversize = OversizeLog::default();
         while let Ok(sample) = clouds.recv_async().await {
@@ -453,7 +503,7 @@ pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<Zen
             if oversize.refuse(&svc, &key, sample.payload().len()) {
                 continue;
             }
-            if let Err(e) = ingest_cloud(&svc, &key, &sample.payload().to_bytes()) {
+            if let Err(e) = ingest_cloud(&svc, &from, &key, &sample.payload().to_bytes()) {
                 svc.metrics.request("zenoh", class(&e));
                 crate::status::log_refusal("cloud", &key, &e);
             }
@@ -464,7 +514,7 @@ pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<Zen
         .declare_subscriber(format!("{p}/robots/{}/pose", cfg.robots_key_expr()))
         .await
         .map_err(zerr)?;
-    let svc = service.clone();
+    let (svc, from) = (service.clone(), sender.clone());
     tasks.push(tokio::spawn(async move {
         let mut oversize = OversizeLog::default();
         while let Ok(sample) = poses.recv_async().await {
@@ -472,7 +522,7 @@ pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<Zen
             if oversize.refuse(&svc, &key, sample.payload().len()) {
                 continue;
             }
-            if let Err(e) = ingest_pose(&svc, &key, &sample.payload().to_bytes()) {
+            if let Err(e) = ingest_pose(&svc, &from, &key, &sample.payload().to_bytes()) {
                 svc.metrics.request("zenoh", class(&e));
                 crate::status::log_refusal("pose", &key, &e);
             }
@@ -480,7 +530,7 @@ pub async fn start(service: Arc<Service>, session: zenoh::Session) -> Result<Zen
     }));
 
     if cfg.ros {
-        tasks.extend(crate::zenoh_ros::start(service.clone(), &session).await?);
+        tasks.extend(crate::zenoh_ros::start(service.clone(), &session, &sender).await?);
     }
 
     // cost maps after each update, for the configured profile: one task per

@@ -31,7 +31,22 @@ use crate::error::{Error, Result};
 use crate::ros::keys::{KeyShape, TopicKind, TopicKinds, parse_key};
 use crate::ros::{odometry, pointcloud2, tf};
 use crate::service::Service;
+use crate::service::sender::Sender;
 use std::sync::Arc;
+
+/// The default topic names, subscribed to with a namespace (the robot) or
+/// without (`zenoh.ros_default_robot`).
+pub const DEFAULT_TOPICS: [&str; 9] = [
+    "points",
+    "cloud",
+    "odom",
+    "odometry",
+    "pose",
+    "pose_with_covariance",
+    "amcl_pose",
+    "tf",
+    "tf_static",
+];
 
 /// Key expressions subscribed to: rmw_zenoh's typed keys and the bridge's
 /// bare topics for the default topic names.
@@ -40,17 +55,7 @@ pub fn subscriptions() -> Vec<String> {
         .iter()
         .map(|k| format!("*/**/{}/*", k.dds_type()))
         .collect();
-    for topic in [
-        "points",
-        "cloud",
-        "odom",
-        "odometry",
-        "pose",
-        "pose_with_covariance",
-        "amcl_pose",
-        "tf",
-        "tf_static",
-    ] {
+    for topic in DEFAULT_TOPICS {
         keys.push(format!("*/{topic}"));
         keys.push(topic.to_string());
     }
@@ -97,6 +102,7 @@ fn decode_pose(
 /// Handles one ROS sample. Returns the robot id it was for, if any.
 pub fn handle(
     service: &Arc<Service>,
+    sender: &Sender,
     key: &str,
     payload: &[u8],
     kinds: &TopicKinds,
@@ -116,7 +122,7 @@ pub fn handle(
     let result = match kind {
         // no sequence number on ROS 2: gaps are seen in the stamps
         TopicKind::Cloud => service
-            .submit(&robot, 0, || {
+            .submit(&robot, sender, 0, || {
                 let msg = pointcloud2::decode(payload)?;
                 service.note_stamp(&robot, msg.stamp_ns);
                 removed = msg.nonfinite;
@@ -141,6 +147,7 @@ pub fn handle(
             )?;
             service.record_base_pose(
                 &robot,
+                sender,
                 o.stamp_ns,
                 o.map_from_child,
                 covariance,
@@ -149,15 +156,15 @@ pub fn handle(
         }),
         TopicKind::Pose | TopicKind::PoseWithCovariance => {
             decode_pose(kind, &parsed.shape, payload).and_then(|(stamp_ns, pose, covariance)| {
-                service.record_base_pose(&robot, stamp_ns, pose, covariance, None)
+                service.record_base_pose(&robot, sender, stamp_ns, pose, covariance, None)
             })
         }
         TopicKind::Transforms => tf::decode_tf_message(payload)
-            .and_then(|transforms| service.record_transforms(&robot, &transforms)),
+            .and_then(|transforms| service.record_transforms(&robot, sender, &transforms)),
     };
     // a scan's refusal is counted at the door; a pose's or transform's here
     if let (Err(e), false) = (&result, kind == TopicKind::Cloud) {
-        service.record_rejection(&robot, e);
+        service.record_rejection(&robot, sender, e);
     }
     // per-robot series only for admitted robots (a flood of namespaces
     // refused by limits.max_robots creates none)
@@ -175,6 +182,7 @@ pub fn handle(
 pub async fn start(
     service: Arc<Service>,
     session: &zenoh::Session,
+    sender: &Sender,
 ) -> Result<Vec<tokio::task::JoinHandle<()>>> {
     let mut tasks = Vec::new();
     for key in subscriptions() {
@@ -185,12 +193,12 @@ pub async fn start(
                 .map_err(|e| Error::Unavailable {
                     what: format!("zenoh: cannot subscribe to `{key}`: {e}"),
                 })?;
-        let svc = service.clone();
+        let (svc, from) = (service.clone(), sender.clone());
         tasks.push(tokio::spawn(async move {
             let kinds = TopicKinds::default();
             while let Ok(sample) = sub.recv_async().await {
                 let k = sample.key_expr().as_str().to_string();
-                if let Err(e) = handle(&svc, &k, &sample.payload().to_bytes(), &kinds) {
+                if let Err(e) = handle(&svc, &from, &k, &sample.payload().to_bytes(), &kinds) {
                     svc.metrics.request("zenoh", crate::status::class(&e));
                     crate::status::log_refusal("ROS message", &k, &e);
                 }

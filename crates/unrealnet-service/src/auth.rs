@@ -391,6 +391,11 @@ impl TokenTable {
         found
     }
 
+    /// The entries' principals, in the file's order.
+    pub fn principals(&self) -> impl Iterator<Item = &Principal> {
+        self.entries.iter().map(|(_, p)| p)
+    }
+
     /// How many entries.
     pub fn len(&self) -> usize {
         self.entries.len()
@@ -421,6 +426,14 @@ pub struct Gate {
 }
 
 impl Gate {
+    /// The loaded tokens' principals (none with auth off).
+    pub fn principals(&self) -> Vec<Principal> {
+        self.table
+            .iter()
+            .flat_map(|t| t.principals().cloned())
+            .collect()
+    }
+
     /// No authentication: every call is allowed.
     pub fn off() -> Self {
         Gate { table: None }

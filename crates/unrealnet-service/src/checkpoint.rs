@@ -494,7 +494,12 @@ fn admit(svc: &Arc<Service>, c: fused_file::FusedCheckpoint) -> Result<()> {
     map.set_params(svc.config.fusion.params())?;
     let [x, y, z, qx, qy, qz, qw] = robot.map_from_sensor;
     let pose = super::pose_from_parts("map_from_sensor", [x, y, z], [qx, qy, qz, qw])?;
-    let r = Arc::new(Robot::new(&robot.robot_id, map, svc.intake()));
+    let r = Arc::new(Robot::new(
+        &robot.robot_id,
+        crate::sender::Sender::Local,
+        map,
+        svc.intake(),
+    ));
     {
         let mut s = r.lock()?;
         s.stamp_ns = robot.stamp_ns;

@@ -294,6 +294,13 @@ pub struct LimitsConfig {
     /// number), counted in `unrealnet_sequence_restarts_total` and never as
     /// loss. 1 to 1,000,000 scans.
     pub max_sequence_gap: u64,
+    /// At most this many robots tracked at once that one sender brought
+    /// (a token's entry, a peer address without auth, or all anonymous Zenoh
+    /// peers together; see [`crate::sender::Sender`]), so that one caller
+    /// cannot take every slot of `max_robots` with made-up ids.
+    /// Authenticated Zenoh peers are held to their robots by access control
+    /// instead. At least 1; above `max_robots` it is `max_robots`.
+    pub max_robots_per_source: usize,
 }
 
 /// Largest accepted `limits.max_sequence_gap`, scans.
@@ -312,6 +319,7 @@ impl Default for LimitsConfig {
             world_box_m: 100_000.0,
             world_box_z_m: 10_000.0,
             max_sequence_gap: 1_000,
+            max_robots_per_source: 32,
         }
     }
 }
@@ -344,6 +352,12 @@ impl LimitsConfig {
                     format!("must be a finite number of {unit} > 0, got {v}"),
                 ));
             }
+        }
+        if self.max_robots_per_source == 0 {
+            return Err(Error::invalid(
+                "limits.max_robots_per_source",
+                "must be at least 1",
+            ));
         }
         if self.max_points == 0 || self.max_robots == 0 {
             return Err(Error::invalid(

@@ -8,6 +8,7 @@ use crate::core::fusion::{Rays, ScanUpdate};
 use crate::core::pose_covariance::PoseCovariance;
 use crate::error::{Error, Result};
 use crate::robot::{IngestOutcome, Job, Latest, PoseSample, Robot};
+use crate::sender::Sender;
 use nalgebra::Isometry3;
 use std::sync::Arc;
 use std::time::Instant;
@@ -21,28 +22,42 @@ impl Service {
     /// sender's counter, 0 = none, for gaps), runs `check` (the front-end's
     /// conversion of its payload into a checked cloud, only once admitted),
     /// counts a refused scan against the robot, and queues the cloud
-    /// ([`Service::ingest`]). A scan over the rate limit is counted as
+    /// ([`Service::ingest_from`]; a new robot is `sender`'s, within
+    /// `limits.max_robots_per_source`). A scan over the rate limit is counted as
     /// rate-limited, not as a bad scan. The receiver yields the outcome once
     /// fused; a front-end that does not answer drops it.
     pub fn submit(
         self: &Arc<Self>,
         robot_id: &str,
+        sender: &Sender,
         sequence: u64,
         check: impl FnOnce() -> Result<ValidatedCloud>,
     ) -> Result<tokio::sync::oneshot::Receiver<Result<IngestOutcome>>> {
         self.admit_scan(robot_id, sequence)?;
-        let cloud = check().inspect_err(|e| self.record_rejection(robot_id, e))?;
-        self.ingest(robot_id, cloud)
+        let cloud = check().inspect_err(|e| self.record_rejection(robot_id, sender, e))?;
+        self.ingest_from(robot_id, sender, cloud)
     }
 
-    /// Queues a robot's scan (validated at the boundary). The returned
-    /// receiver yields the outcome once fused (or `Aborted` if superseded).
+    /// Queues a robot's scan (validated at the boundary) from the service
+    /// itself ([`Sender::Local`]). The returned receiver yields the outcome
+    /// once fused (or `Aborted` if superseded).
     pub fn ingest(
         self: &Arc<Self>,
         robot_id: &str,
         cloud: ValidatedCloud,
     ) -> Result<tokio::sync::oneshot::Receiver<Result<IngestOutcome>>> {
-        let robot = self.robot_or_create(robot_id)?;
+        self.ingest_from(robot_id, &Sender::Local, cloud)
+    }
+
+    /// [`Service::ingest`] of a scan `sender` brought (a new robot is
+    /// theirs, within `limits.max_robots_per_source`).
+    pub fn ingest_from(
+        self: &Arc<Self>,
+        robot_id: &str,
+        sender: &Sender,
+        cloud: ValidatedCloud,
+    ) -> Result<tokio::sync::oneshot::Receiver<Result<IngestOutcome>>> {
+        let robot = self.robot_or_admit(robot_id, sender)?;
         let (tx, rx) = tokio::sync::oneshot::channel();
         let dropped = robot.enqueue(Job {
             cloud,
@@ -139,7 +154,7 @@ impl Service {
         stamp_ns: u64,
         map_from_sensor: Isometry3<f64>,
     ) -> Result<()> {
-        self.record_pose_with_covariance(robot_id, stamp_ns, map_from_sensor, None)
+        self.record_pose_with_covariance(robot_id, &Sender::Local, stamp_ns, map_from_sensor, None)
     }
 
     /// Records a robot's pose message with the pose's covariance, if it
@@ -148,16 +163,18 @@ impl Service {
     pub fn record_pose_with_covariance(
         self: &Arc<Self>,
         robot_id: &str,
+        sender: &Sender,
         stamp_ns: u64,
         map_from_sensor: Isometry3<f64>,
         covariance: Option<PoseCovariance>,
     ) -> Result<()> {
         check_pose(Some(&map_from_sensor), &self.config.limits)?;
-        self.robot_or_create(robot_id)?.record_pose(PoseSample {
-            stamp_ns,
-            map_from_body: map_from_sensor,
-            covariance,
-        })
+        self.robot_or_admit(robot_id, sender)?
+            .record_pose(PoseSample {
+                stamp_ns,
+                map_from_body: map_from_sensor,
+                covariance,
+            })
     }
 
     /// Records a ROS odometry (or pose) message of the robot's base:
@@ -170,13 +187,14 @@ impl Service {
     pub fn record_base_pose(
         self: &Arc<Self>,
         robot_id: &str,
+        sender: &Sender,
         stamp_ns: u64,
         map_from_base: Isometry3<f64>,
         covariance: Option<PoseCovariance>,
         base_frame: Option<&str>,
     ) -> Result<()> {
         check_pose(Some(&map_from_base), &self.config.limits)?;
-        let robot = self.robot_or_create(robot_id)?;
+        let robot = self.robot_or_admit(robot_id, sender)?;
         if let Some(frame) = base_frame.map(crate::ros::tf::normalize_frame_id)
             && !frame.is_empty()
         {
@@ -200,9 +218,10 @@ impl Service {
     pub fn record_transforms(
         self: &Arc<Self>,
         robot_id: &str,
+        sender: &Sender,
         transforms: &[crate::ros::tf::TransformStamped],
     ) -> Result<()> {
-        let robot = self.robot_or_create(robot_id)?;
+        let robot = self.robot_or_admit(robot_id, sender)?;
         let mut frames = robot.frames();
         // At most MAX_FRAMES frames: the copy is small.
         let mut next = frames.tree.clone();
@@ -304,8 +323,8 @@ impl Service {
     /// Counts a refused message against a robot (created if new and valid,
     /// so a robot whose every message is refused is listed with its last
     /// error; such slots expire like any idle robot's).
-    pub fn record_rejection(self: &Arc<Self>, robot_id: &str, e: &Error) {
-        if let Ok(robot) = self.robot_or_create(robot_id) {
+    pub fn record_rejection(self: &Arc<Self>, robot_id: &str, sender: &Sender, e: &Error) {
+        if let Ok(robot) = self.robot_or_admit(robot_id, sender) {
             self.reject(&robot, e);
         }
     }

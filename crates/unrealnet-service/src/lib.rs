@@ -42,6 +42,7 @@ pub mod query;
 pub mod robot;
 pub mod ros_out;
 pub mod self_filter;
+pub mod sender;
 pub mod service;
 pub mod util;
 

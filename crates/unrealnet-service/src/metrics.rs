@@ -110,6 +110,9 @@ pub struct Metrics {
     pub sequence_restarts: Family<RobotLabel, Counter>,
     /// Zenoh payloads over `server.max_message_bytes`, dropped unread.
     pub zenoh_oversize: Counter,
+    /// New robots refused because their sender already brought
+    /// `limits.max_robots_per_source` robots.
+    pub robots_refused_per_source: Counter,
 }
 
 impl std::fmt::Debug for Metrics {
@@ -173,6 +176,12 @@ impl Default for Metrics {
         let scans_lost_in_transport = Family::<RobotLabel, Counter>::default();
         let sequence_restarts = Family::<RobotLabel, Counter>::default();
         let zenoh_oversize = Counter::default();
+        let robots_refused_per_source = Counter::default();
+        registry.register(
+            "robots_refused_per_source",
+            "New robots refused because their sender already brought limits.max_robots_per_source robots",
+            robots_refused_per_source.clone(),
+        );
         registry.register(
             "connections_open",
             "Open connections per front-end",
@@ -282,6 +291,7 @@ impl Default for Metrics {
             scans_lost_in_transport,
             sequence_restarts,
             zenoh_oversize,
+            robots_refused_per_source,
         }
     }
 }

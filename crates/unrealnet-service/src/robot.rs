@@ -97,6 +97,8 @@ pub struct PoseSample {
 pub struct Robot {
     /// Its id.
     pub id: String,
+    /// Who brought its first message (per-source admission).
+    pub source: crate::sender::Sender,
     /// State, reached through [`Robot::lock`] only.
     state: Mutex<RobotState>,
     slot: Mutex<Option<Job>>,
@@ -203,9 +205,15 @@ impl FusedSnapshot {
 
 impl Robot {
     /// A robot with the fused map `fused` whose scans pass `intake`.
-    pub fn new(id: &str, fused: FusedMap, intake: super::intake::Intake) -> Self {
+    pub fn new(
+        id: &str,
+        source: crate::sender::Sender,
+        fused: FusedMap,
+        intake: super::intake::Intake,
+    ) -> Self {
         Robot {
             id: id.to_string(),
+            source,
             state: Mutex::new(RobotState {
                 fused,
                 latest: None,
@@ -423,6 +431,7 @@ mod tests {
     fn pose_at_carries_the_covariance_conservatively() {
         let robot = Robot::new(
             "r",
+            crate::sender::Sender::Local,
             FusedMap::new(crate::core::grid::GridSpec::new(1.0, 0.5).unwrap()).unwrap(),
             super::super::intake::Intake::new(10.0),
         );

@@ -11,6 +11,7 @@ use crate::metrics::Metrics;
 use crate::model::{Model, Prediction};
 use crate::query::{self, Source, TravQuery, TravResult};
 use crate::robot::{FusedSnapshot, Robot};
+use crate::sender::Sender;
 use crate::{checkpoint, checks::check_query_radius, metrics};
 use nalgebra::Isometry3;
 use std::collections::BTreeMap;
@@ -291,8 +292,17 @@ impl Service {
         (known, rx)
     }
 
-    /// The robot, created (with its worker) on first contact.
+    /// The robot, created (with its worker) on first contact, by the
+    /// service itself ([`Sender::Local`]: not capped per sender).
     pub fn robot_or_create(self: &Arc<Self>, id: &str) -> Result<Arc<Robot>> {
+        self.robot_or_admit(id, &Sender::Local)
+    }
+
+    /// The robot, created (with its worker) on first contact by `source`:
+    /// refused past `limits.max_robots` robots, and past
+    /// `limits.max_robots_per_source` robots created by one capped source
+    /// ([`Sender::capped`]), once idle slots are expired.
+    pub fn robot_or_admit(self: &Arc<Self>, id: &str, source: &Sender) -> Result<Arc<Robot>> {
         crate::core::robot_id::check_robot_id(id)?;
         if let Ok(r) = self.robot(id) {
             return Ok(r);
@@ -304,8 +314,26 @@ impl Service {
         if let Some(r) = robots.get(id) {
             return Ok(r.clone());
         }
-        if robots.len() >= self.config.limits.max_robots {
+        let limits = &self.config.limits;
+        let per_source = limits.max_robots_per_source.min(limits.max_robots);
+        let of_source = |robots: &BTreeMap<String, Arc<Robot>>| {
+            robots.values().filter(|r| r.source == *source).count()
+        };
+        let source_full = |robots: &BTreeMap<String, Arc<Robot>>| {
+            source.capped() && of_source(robots) >= per_source
+        };
+        if robots.len() >= limits.max_robots || source_full(&robots) {
             self.expire_idle(&mut robots);
+        }
+        if source_full(&robots) {
+            self.metrics.robots_refused_per_source.inc();
+            return Err(Error::ResourceExhausted {
+                what: format!(
+                    "{source} already brought {} robots still tracked (limits.max_robots_per_source \
+                     = {per_source}), none idle; `{id}` refused",
+                    of_source(&robots)
+                ),
+            });
         }
         if robots.len() >= self.config.limits.max_robots {
             return Err(Error::ResourceExhausted {
@@ -319,7 +347,7 @@ impl Service {
         }
         let mut map = FusedMap::new(self.fused_grid)?;
         map.set_params(self.config.fusion.params())?;
-        let robot = Arc::new(Robot::new(id, map, self.intake()));
+        let robot = Arc::new(Robot::new(id, source.clone(), map, self.intake()));
         robots.insert(id.to_string(), robot.clone());
         drop(robots);
         // no receiver (no Zenoh front-end) is fine

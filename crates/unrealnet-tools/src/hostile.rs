@@ -476,7 +476,7 @@ async fn session(endpoint: &str) -> Result<zenoh::Session> {
         connect: vec![endpoint.to_string()],
         ..ZenohConfig::default()
     };
-    let s = unrealnet_api::zenoh::open(&cfg).await?;
+    let s = unrealnet_api::zenoh::open(&cfg, None).await?;
     let until = Instant::now() + Duration::from_secs(10);
     loop {
         let info = s.info();

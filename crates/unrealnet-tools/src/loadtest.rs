@@ -404,7 +404,7 @@ async fn robot_session(endpoint: String) -> Result<zenoh::Session> {
         connect: vec![endpoint.clone()],
         ..ZenohConfig::default()
     };
-    let session = unrealnet_api::zenoh::open(&cfg).await?;
+    let session = unrealnet_api::zenoh::open(&cfg, None).await?;
     let until = Instant::now() + Duration::from_secs(10);
     loop {
         let info = session.info();

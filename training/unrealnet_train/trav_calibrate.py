@@ -1,0 +1,234 @@
+"""Fits the monotone calibration of the traversability probability
+(metadata ``trav_calibration``, :mod:`unrealnet_train.trav_calibration`)
+on a calibration split, and can write it into the model.
+
+    python -m unrealnet_train.trav_calibrate --model M.onnx --data DIR [DIR ...] --out calib.json \\
+        [--samples N] [--cells-per-sample C] [--seed S] [--knots K] [--fitted-on TEXT] \\
+        [--write-metadata] [--threads T] [--no-progress]
+    python -m unrealnet_train.trav_calibrate --model M.onnx --from calib.json --write-metadata
+
+Runs the model on the shards of the calibration split (not a test set;
+``data/calib2`` of ``training/scripts/calibset_v2.sh``, where the
+``sigma_scale`` was fitted) with its ``sigma_scale`` applied, and scores
+``prob`` / ``det`` of :class:`metrics.TravAccumulator` (critical values
+drawn per sample from ``np.random.default_rng(seed)``, as ``evaluate``
+does). A ``trav_calibration`` already in the model is ignored (the fit is
+of the unmapped ``prob``) and recorded as ``previous``. Writes
+``calib.json``::
+
+    {"trav_calibration": {x, y, method, fitted_on, cells}, "fit": {"blocks", "pooled_blocks"},
+     "before": {...}, "after": {...}, "samples", "data", "model", "seed",
+     "cells_per_sample", "previous"}
+
+``before`` / ``after``: :meth:`risk.RiskAccumulator.result` of the fitted
+cells without and with the map (in-sample). ``--write-metadata`` puts the
+map into the model's ``unrealnet`` metadata in place (every other key and
+the graph kept; the initializers are checked to be byte-identical after
+saving).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from . import metrics, risk, trav_calibration
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+class CellCollector:
+    """A :class:`metrics.TravAccumulator` sink keeping the valid cells'
+    ``prob``, ``det`` and ``gt`` (at most ``cells_per_sample`` random ones
+    per sample, from ``np.random.default_rng(seed)``; None: all)."""
+
+    def __init__(self, cells_per_sample: int | None = None, seed: int = 0) -> None:
+        self.cps = cells_per_sample
+        self.rng = np.random.default_rng(seed)
+        self.parts: dict[str, list[np.ndarray]] = {"prob": [], "det": [], "gt": []}
+
+    def add(self, prob, det, gt, valid) -> None:
+        idx = np.flatnonzero(np.asarray(valid, dtype=bool).ravel())
+        if self.cps is not None and idx.size > self.cps:
+            idx = np.sort(self.rng.choice(idx, self.cps, replace=False))
+        for k, v in (("prob", prob), ("det", det), ("gt", gt)):
+            self.parts[k].append(np.asarray(v, dtype=np.float64).ravel()[idx])
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.concatenate(v) if v else np.zeros(0) for k, v in self.parts.items()}
+
+
+def collect(model, shards: list[Path], seed: int = 0, limit: int | None = None,
+            cells_per_sample: int | None = None, progress: bool = True) -> tuple[dict, int]:
+    """The valid cells of the model (an :class:`evaluate.OnnxModel`, its
+    sigma-scaled stddev) on ``shards``; returns ``(arrays, samples)``."""
+    from tqdm import tqdm
+
+    from .evaluate import count_samples, iter_samples
+
+    col = CellCollector(cells_per_sample, seed + 1)
+    trav = metrics.TravAccumulator(seed, sinks=[col])
+    total = count_samples(shards) if limit is None else min(limit, count_samples(shards))
+    n = 0
+    for s in tqdm(iter_samples(shards, limit), total=total, desc="trav_calibrate", unit="sample",
+                  disable=not progress):
+        mean, std, _ = model.predict_calibrated(s["points"])
+        if mean.shape != s["label_mean"].shape:
+            raise ValueError(f"model output {mean.shape} != label {s['label_mean'].shape}")
+        trav.add(mean, std, s["label_mean"], s["label_mask"])
+        n += 1
+    if n == 0:
+        raise ValueError("no samples to calibrate on")
+    return col.arrays(), n
+
+
+def scores(cells: dict, cal: dict | None = None) -> dict:
+    """:meth:`risk.RiskAccumulator.result` of collected cells (``prob``
+    mapped by ``cal``); its ``mae`` is of the pooled cells."""
+    acc = risk.RiskAccumulator(transform=(lambda p: trav_calibration.apply(p, cal)) if cal else None)
+    acc.add(cells["prob"], cells["det"], cells["gt"], np.ones(cells["gt"].shape, dtype=bool))
+    return acc.result()
+
+
+def _initializer_digests(proto) -> dict[str, str]:
+    return {i.name: hashlib.sha256(i.SerializeToString()).hexdigest() for i in proto.graph.initializer}
+
+
+def write_metadata(path: str | Path, cal: dict) -> dict:
+    """Puts ``cal`` (validated again) into the ``unrealnet`` metadata of the
+    model at ``path`` as ``trav_calibration``, in place; other keys, the
+    graph and the weights are kept. Returns ``{"initializers", "sha256"}``;
+    raises if an initializer changed or onnxruntime cannot load the file."""
+    import onnx
+    import onnxruntime as ort
+
+    from .data import sha256_file
+    from .export import METADATA_KEY
+
+    cal = trav_calibration.parse(cal)
+    path = Path(path)
+    proto = onnx.load(str(path))
+    entries = {e.key: e for e in proto.metadata_props}
+    if METADATA_KEY not in entries:
+        raise ValueError(f"{path} has no `{METADATA_KEY}` metadata (not exported by this package)")
+    before = _initializer_digests(proto)
+    graph_before = hashlib.sha256(proto.graph.SerializeToString()).hexdigest()
+    meta = json.loads(entries[METADATA_KEY].value)
+    meta[trav_calibration.METADATA_KEY] = cal
+    entries[METADATA_KEY].value = json.dumps(meta, sort_keys=True)
+    tmp = path.with_name(path.name + ".tmp")
+    onnx.save_model(proto, str(tmp), save_as_external_data=False)
+    saved = onnx.load(str(tmp))
+    after = _initializer_digests(saved)
+    if after != before or hashlib.sha256(saved.graph.SerializeToString()).hexdigest() != graph_before:
+        tmp.unlink()
+        raise RuntimeError(f"saving {path} changed its graph or initializers; the model was left as it was")
+    sess = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
+    got = json.loads(sess.get_modelmeta().custom_metadata_map[METADATA_KEY])
+    if trav_calibration.parse(got.get(trav_calibration.METADATA_KEY)) != cal:
+        tmp.unlink()
+        raise RuntimeError(f"{tmp}: the written trav_calibration does not read back")
+    tmp.replace(path)
+    return {"initializers": len(before), "sha256": sha256_file(path)}
+
+
+def describe(data: list[str], samples: int, seed: int, cps: int | None) -> str:
+    """The default ``fitted_on`` text."""
+    def rel(d: str) -> str:
+        p = Path(d).resolve()
+        try:
+            return str(p.relative_to(REPO_ROOT))
+        except ValueError:
+            return str(d)
+
+    return (f"{', '.join(rel(d) for d in data)}: {samples} samples, "
+            f"{'all' if cps is None else f'up to {cps}'} valid cells each; p = prod Phi((c - mu) / "
+            f"(sigma_scale * sigma)) with critical values drawn per sample uniformly from "
+            f"unrealnet_train.metrics.THRESHOLD_RANGES (seed {seed})")
+
+
+def _line(name: str, r: dict) -> str:
+    b, rk = r["brier"], r["risk"]["prob"]
+
+    def g(x):
+        return "n/a" if x is None else f"{x:.3f}"
+
+    return (f"{name}: Brier prob {b['prob']:.4f} det {b['det']:.4f}, log loss prob {r['log_loss']['prob']:.3f}; "
+            + ", ".join(f"false safe r={k} {g(v['false_safe'])} ({100 * (v['declared'] or 0):.1f} % declared)"
+                        for k, v in rk.items()))
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .data import find_shards
+    from .evaluate import OnnxModel
+
+    ap = argparse.ArgumentParser(
+        prog="python -m unrealnet_train.trav_calibrate",
+        description="Isotonic calibration of the traversability probability, fitted on a calibration split",
+    )
+    ap.add_argument("--model", required=True, help="ONNX model (its sigma_scale is applied)")
+    ap.add_argument("--data", nargs="+", help="shard folder(s) of the calibration split (not a test set)")
+    ap.add_argument("--out", help="calib.json to write")
+    ap.add_argument("--from", dest="from_json", help="a calib.json already fitted: write its map (--write-metadata)")
+    ap.add_argument("--samples", type=int, help="use only the first N samples")
+    ap.add_argument("--cells-per-sample", type=int, default=0,
+                    help="random valid cells per sample (0: all, the default)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the critical values (and the cell subsampling)")
+    ap.add_argument("--knots", type=int, default=trav_calibration.MAX_KNOTS,
+                    help=f"most knots of the map ({trav_calibration.MIN_KNOTS}-{trav_calibration.MAX_KNOTS})")
+    ap.add_argument("--fitted-on", help="the map's fitted_on text (default: data, samples, protocol)")
+    ap.add_argument("--write-metadata", action="store_true",
+                    help="write the map into --model's metadata in place (weights untouched)")
+    ap.add_argument("--threads", type=int, default=2, help="onnxruntime threads (default 2)")
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+
+    if a.from_json:
+        if not a.write_metadata:
+            ap.error("--from only makes sense with --write-metadata")
+        cal = trav_calibration.parse(json.loads(Path(a.from_json).read_text())[trav_calibration.METADATA_KEY])
+        w = write_metadata(a.model, cal)
+        print(f"wrote {trav_calibration.METADATA_KEY} ({len(cal['x'])} knots) into {a.model}: "
+              f"{w['initializers']} initializers unchanged, sha256 {w['sha256']}")
+        return 0
+    if not a.data or not a.out:
+        ap.error("--data and --out are required (or --from calib.json --write-metadata)")
+
+    model = OnnxModel(a.model, a.threads)
+    shards = find_shards([Path(d) for d in a.data])
+    cps = a.cells_per_sample or None
+    cells, n = collect(model, shards, a.seed, a.samples, cps, not a.no_progress)
+    fitted_on = a.fitted_on or describe(a.data, n, a.seed, cps)
+    cal, info = trav_calibration.fit(cells["prob"], cells["gt"], fitted_on, a.knots)
+    out = {
+        trav_calibration.METADATA_KEY: cal,
+        "fit": info,
+        "before": scores(cells),
+        "after": scores(cells, cal),
+        "samples": n,
+        "data": [str(d) for d in a.data],
+        "model": model.info(),
+        "seed": a.seed,
+        "cells_per_sample": cps,
+        "previous": model.trav_calibration,
+    }
+    path = Path(a.out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=2, allow_nan=False) + "\n")
+    print(f"wrote {path} ({n} samples, {cal['cells']} cells, {info['blocks']} PAV blocks, {len(cal['x'])} knots)")
+    print(_line("before", out["before"]))
+    print(_line("after (in-sample)", out["after"]))
+    if a.write_metadata:
+        w = write_metadata(a.model, cal)
+        print(f"wrote {trav_calibration.METADATA_KEY} into {a.model}: {w['initializers']} initializers "
+              f"unchanged, sha256 {w['sha256']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
