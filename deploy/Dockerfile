@@ -89,17 +89,18 @@ USER 10001:10001
 WORKDIR /var/lib/unrealnet
 
 # HTTP (web view, /healthz, /readyz, /metrics), gRPC, Zenoh (peer mode listen).
-EXPOSE 8080 50051 7447
+EXPOSE 8080 8081 50051 7447
 
 # `serve` shuts down gracefully on SIGINT (Ctrl-C). As PID 1 with no SIGTERM
 # handler it would ignore `docker stop`'s default SIGTERM until the SIGKILL.
 STOPSIGNAL SIGINT
 
-# GET /healthz over TLS with openssl s_client (the config turns TLS on; no
-# certificate check, /healthz needs no token), else in plaintext over bash's
-# /dev/tcp (a config with tls.enabled = false). No curl or wget in the image.
+# GET /healthz on the health listener (server.health_addr = 0.0.0.0:8081 in
+# deploy/unrealnet.toml: plain HTTP, no token, its own connection limits, so
+# a neighbour holding the API's per-IP slots cannot fail the check), over
+# bash's /dev/tcp. No curl or wget in the image.
 HEALTHCHECK --interval=15s --timeout=3s --start-period=20s --retries=3 \
-    CMD ["bash", "-c", "printf 'GET /healthz HTTP/1.0\\r\\nHost: localhost\\r\\n\\r\\n' | openssl s_client -quiet -connect 127.0.0.1:8080 2>/dev/null | head -n 1 | grep -q ' 200 ' || { exec 3<>/dev/tcp/127.0.0.1/8080 && printf 'GET /healthz HTTP/1.0\\r\\nHost: localhost\\r\\n\\r\\n' >&3 && head -n 1 <&3 | grep -q ' 200 '; }"]
+    CMD ["bash", "-c", "exec 3<>/dev/tcp/127.0.0.1/8081 && printf 'GET /healthz HTTP/1.0\\r\\nHost: localhost\\r\\n\\r\\n' >&3 && head -n 1 <&3 | grep -q ' 200 '"]
 
 ENTRYPOINT ["unrealnet"]
 CMD ["serve", "--config", "/etc/unrealnet/unrealnet.toml"]

@@ -64,13 +64,13 @@ services:
       - "8080:8080"
       - "50051:50051"
     healthcheck:
-      # The image's HEALTHCHECK: GET /healthz over TLS (openssl s_client),
-      # else plaintext over bash's /dev/tcp (the image has no curl).
+      # The image's HEALTHCHECK: GET /healthz on the health listener (:8081,
+      # plain HTTP, its own connection limits) over bash's /dev/tcp.
       test:
         - CMD
         - bash
         - -c
-        - "printf 'GET /healthz HTTP/1.0\\r\\nHost: localhost\\r\\n\\r\\n' | openssl s_client -quiet -connect 127.0.0.1:8080 2>/dev/null | head -n 1 | grep -q ' 200 ' || { exec 3<>/dev/tcp/127.0.0.1/8080 && printf 'GET /healthz HTTP/1.0\\r\\nHost: localhost\\r\\n\\r\\n' >&3 && head -n 1 <&3 | grep -q ' 200 '; }"
+        - "exec 3<>/dev/tcp/127.0.0.1/8081 && printf 'GET /healthz HTTP/1.0\\r\\nHost: localhost\\r\\n\\r\\n' >&3 && head -n 1 <&3 | grep -q ' 200 '"
       interval: 15s
       timeout: 3s
       start_period: 20s

@@ -492,7 +492,15 @@ def check_k8s(docs, code: Code | None, tomls: set[str], known_env: set[str] | No
                     fail(f"{where}: runAsNonRoot is not set")
                 env_here = {e["name"]: e.get("value", "") for e in c.get("env", [])}
                 base_cfg = tomllib.loads((ROOT / base).read_text()) if base else {}
-                if tls_on(base_cfg, env_here):
+                health = env_here.get("UNREALNET_HEALTH_ADDR", dig(base_cfg, "server.health_addr") or "")
+                if health:
+                    # the health listener: plain HTTP, its own limits
+                    hport = int(health.rsplit(":", 1)[1])
+                    for probe in ("startupProbe", "readinessProbe", "livenessProbe"):
+                        pport = dig(c, f"{probe}.httpGet.port")
+                        if ports.get(pport, pport) != hport or dig(c, f"{probe}.httpGet.scheme") not in (None, "HTTP"):
+                            fail(f"{where}: server.health_addr is {health} but {probe} is not an HTTP httpGet on port {hport}")
+                elif tls_on(base_cfg, env_here):
                     # the kubelet's gRPC probe speaks plaintext only
                     for probe in ("startupProbe", "readinessProbe", "livenessProbe"):
                         if dig(c, f"{probe}.httpGet.scheme") != "HTTPS":
@@ -766,7 +774,7 @@ def check_dockerfile(code: Code | None, exe: Path | None) -> None:
         ok(f"Dockerfile.dockerignore admits the {len(needed)} paths the build reads (COPY sources, "
            f"workspace manifests, build scripts, benches{src}); keeps target/.venv/vendor/.git/training out")
     expose = set(re.search(r"^EXPOSE (.+)$", text, re.M).group(1).split())
-    if expose != {"8080", "50051", "7447"}:
+    if expose != {"8080", "8081", "50051", "7447"}:
         fail(f"Dockerfile EXPOSE {expose}")
     cmd = re.search(r"^CMD (\[.*\])$", text, re.M)
     entry = re.search(r"^ENTRYPOINT (\[.*\])$", text, re.M)

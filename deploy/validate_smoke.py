@@ -83,17 +83,19 @@ def smoke(fleet_exprs: list[str] | None = None) -> None:
         raise KeyError(name)
 
     replicas = {}
+    health_ports = {}
     procs = []
     try:
         for name, manifest in (("unrealnet-fleet-a", "fleet.yaml"), ("unrealnet-fleet-b", "fleet.yaml"), ("unrealnet", "deployment.yaml")):
             env = env_of(manifest, name)
             if fleet_exprs and name.startswith("unrealnet-fleet-"):
                 env["UNREALNET_ZENOH_ROBOTS"] = fleet_exprs[0 if name.endswith("-a") else 1]
-            hp, gp = free_port(), free_port()
+            hp, gp, healthp = free_port(), free_port(), free_port()
             env.update(standins)
             env["UNREALNET_TLS_ENABLED"] = "false"  # the smoke's clients are plaintext
             env.update({
                 "UNREALNET_HTTP_ADDR": f"127.0.0.1:{hp}", "UNREALNET_GRPC_ADDR": f"127.0.0.1:{gp}",
+                "UNREALNET_HEALTH_ADDR": f"127.0.0.1:{healthp}",
                 "UNREALNET_ORT_LIB": lib, "UNREALNET_MODEL": str(ROOT / "models/unrealnet-v1.onnx"),
             })
             if env.get("UNREALNET_ZENOH_CONNECT"):
@@ -102,6 +104,7 @@ def smoke(fleet_exprs: list[str] | None = None) -> None:
                                  env={**os.environ, **env}, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
             procs.append(p)
             replicas[name] = (p, hp, gp)
+            health_ports[name] = healthp
         for name, (p, hp, gp) in replicas.items():
             if not wait_ready(p, hp, name):
                 return
@@ -113,7 +116,7 @@ def smoke(fleet_exprs: list[str] | None = None) -> None:
                 fail(f"smoke {name}: exited {p.returncode} after binding:\n{p.stderr.read()[-2000:]}")
                 return
             ok(f"smoke {name}: /readyz ready with deploy/unrealnet.toml + its Deployment env, still running")
-            r = subprocess.run(["bash", "-c", health_cmd.replace("/8080", f"/{hp}")], capture_output=True, timeout=5)
+            r = subprocess.run(["bash", "-c", health_cmd.replace("/8081", f"/{health_ports[name]}")], capture_output=True, timeout=5)
             (ok if r.returncode == 0 else fail)(f"smoke {name}: the image's HEALTHCHECK command (rc {r.returncode})")
             try:
                 import grpc
@@ -159,7 +162,7 @@ def smoke(fleet_exprs: list[str] | None = None) -> None:
                 (ok if rc == 0 else fail)(f"smoke {name}: SIGINT (the image's STOPSIGNAL) -> exit {rc}")
             except subprocess.TimeoutExpired:
                 fail(f"smoke {name}: still running 20 s after SIGINT")
-            r = subprocess.run(["bash", "-c", health_cmd.replace("/8080", f"/{hp}")], capture_output=True, timeout=5)
+            r = subprocess.run(["bash", "-c", health_cmd.replace("/8081", f"/{health_ports[name]}")], capture_output=True, timeout=5)
             if r.returncode == 0:
                 fail(f"smoke {name}: the HEALTHCHECK command passes with the service stopped")
     finally:

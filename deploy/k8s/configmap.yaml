@@ -54,7 +54,8 @@ data:
     # apart from the API), with its own connection limits: a neighbour holding
     # the API's per-IP slots cannot take the probes down. The API's listener
     # keeps answering them too. e.g. "0.0.0.0:8081"; "": none. Default: "".
-    health_addr = ""
+    # Here the probes (deploy/k8s, the image's HEALTHCHECK) and Prometheus use it.
+    health_addr = "0.0.0.0:8081"
     # Largest accepted request (gRPC message or HTTP body), bytes; at least 1024.
     # 64 MiB fits a ~130k-point cloud with extra fields. Default: 67108864.
     max_message_bytes = 67108864
@@ -131,6 +132,13 @@ data:
     # unrealnet_sequence_restarts_total, never as scans lost in transport;
     # 1..=1000000. Default: 1000.
     max_sequence_gap = 1000
+    # Most robots tracked at once that one sender brought: a token's entry (auth
+    # on), a peer address (auth off), or all anonymous Zenoh peers together; a
+    # new id past it is refused (RESOURCE_EXHAUSTED naming this key), so one
+    # caller cannot take every max_robots slot. Authenticated Zenoh peers are
+    # held to their tokens-file robots by access control instead. At least 1.
+    # Default: 32.
+    max_robots_per_source = 32
     # Most cells (cells_per_side squared) of a map sent inline with a
     # traversability query, checked before anything is allocated (500 x 500);
     # at least 1. Default: 250000.
@@ -381,6 +389,7 @@ data:
     # (the ROS namespace). At most 4096 sections.
     # base_from_sensor = { translation_m = [0.3, 0.0, 0.2], rotation_rpy_deg = [0.0, 10.0, 0.0] }
     # sensor_frame = "os_sensor"
+
 ---
 # The preset robot profiles. The service's presets (`spot`, `aliengo`) are
 # compiled into the binary from these same files; this ConfigMap makes them

@@ -65,6 +65,10 @@ spec:
             - name: grpc
               containerPort: 50051
               protocol: TCP
+            # server.health_addr: /healthz, /readyz, /metrics, plain HTTP
+            - name: health
+              containerPort: 8081
+              protocol: TCP
           env:
             - name: UNREALNET_ZENOH_ENABLED
               value: "false"
@@ -77,32 +81,32 @@ spec:
             limits:
               cpu: "2"
               memory: 1Gi
-          # The model loads before the sockets bind, so HTTP answering
-          # /readyz means the model is loaded. HTTPS: the config turns TLS
-          # on, and the kubelet's gRPC probe speaks plaintext only (its
-          # HTTPS probe skips certificate checks; /readyz and /healthz need
-          # no token).
+          # The model loads before the sockets bind, so /readyz answering
+          # means the model is loaded. The probes use the health listener
+          # (server.health_addr, :8081, plain HTTP, no token, its own
+          # connection limits): a neighbour holding the API's per-IP slots
+          # (the kubelet shares the node's address) cannot fail them.
           startupProbe:
             httpGet:
               path: /readyz
-              port: http
-              scheme: HTTPS
+              port: health
+              scheme: HTTP
             periodSeconds: 2
             failureThreshold: 30
             timeoutSeconds: 2
           readinessProbe:
             httpGet:
               path: /readyz
-              port: http
-              scheme: HTTPS
+              port: health
+              scheme: HTTP
             periodSeconds: 5
             timeoutSeconds: 2
             failureThreshold: 2
           livenessProbe:
             httpGet:
               path: /healthz
-              port: http
-              scheme: HTTPS
+              port: health
+              scheme: HTTP
             periodSeconds: 10
             timeoutSeconds: 3
             failureThreshold: 3

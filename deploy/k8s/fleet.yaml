@@ -67,6 +67,10 @@ spec:
             - name: grpc
               containerPort: 50051
               protocol: TCP
+            # server.health_addr: /healthz, /readyz, /metrics, plain HTTP
+            - name: health
+              containerPort: 8081
+              protocol: TCP
           env:
             # A Zenoh client of the router, serving fleet-a-* only.
             - name: UNREALNET_ZENOH_ENABLED
@@ -97,29 +101,29 @@ spec:
               memory: 1Gi
           # A client that cannot reach zenohd at start exits; the pod restarts
           # (CrashLoopBackOff) until the router is up.
-          # HTTPS probes: TLS is on, and the kubelet's gRPC probe speaks
-          # plaintext only (see deployment.yaml).
+          # Probes on the health listener (:8081, plain HTTP; see
+          # deployment.yaml).
           startupProbe:
             httpGet:
               path: /readyz
-              port: http
-              scheme: HTTPS
+              port: health
+              scheme: HTTP
             periodSeconds: 2
             failureThreshold: 30
             timeoutSeconds: 2
           readinessProbe:
             httpGet:
               path: /readyz
-              port: http
-              scheme: HTTPS
+              port: health
+              scheme: HTTP
             periodSeconds: 5
             timeoutSeconds: 2
             failureThreshold: 2
           livenessProbe:
             httpGet:
               path: /healthz
-              port: http
-              scheme: HTTPS
+              port: health
+              scheme: HTTP
             periodSeconds: 10
             timeoutSeconds: 3
             failureThreshold: 3
@@ -260,6 +264,10 @@ spec:
             - name: grpc
               containerPort: 50051
               protocol: TCP
+            # server.health_addr: /healthz, /readyz, /metrics, plain HTTP
+            - name: health
+              containerPort: 8081
+              protocol: TCP
           env:
             # A Zenoh client of the router, serving fleet-b-* only.
             - name: UNREALNET_ZENOH_ENABLED
@@ -290,29 +298,29 @@ spec:
               memory: 1Gi
           # A client that cannot reach zenohd at start exits; the pod restarts
           # (CrashLoopBackOff) until the router is up.
-          # HTTPS probes: TLS is on, and the kubelet's gRPC probe speaks
-          # plaintext only (see deployment.yaml).
+          # Probes on the health listener (:8081, plain HTTP; see
+          # deployment.yaml).
           startupProbe:
             httpGet:
               path: /readyz
-              port: http
-              scheme: HTTPS
+              port: health
+              scheme: HTTP
             periodSeconds: 2
             failureThreshold: 30
             timeoutSeconds: 2
           readinessProbe:
             httpGet:
               path: /readyz
-              port: http
-              scheme: HTTPS
+              port: health
+              scheme: HTTP
             periodSeconds: 5
             timeoutSeconds: 2
             failureThreshold: 2
           livenessProbe:
             httpGet:
               path: /healthz
-              port: http
-              scheme: HTTPS
+              port: health
+              scheme: HTTP
             periodSeconds: 10
             timeoutSeconds: 3
             failureThreshold: 3

@@ -612,7 +612,8 @@ def render(envs: list[tuple[str, dict]], notes: str | None = None, real_frames: 
             "### Fused maps",
             "",
             "Each sample with earlier samples of the same environment within 2 m is fused with up to two of "
-            "them (the nearest) by the service's per-cell Kalman update (no process noise), on its own grid, "
+            "them (the nearest) by the service's per-cell Kalman update with its defaults (`fused_metrics`: "
+            "error correlation 0.5, per-feature process noise at 10 Hz, innovation gate 3), on its own grid, "
             "and scored against its labels; *single* is its own prediction. Overlapping predictions with "
             "correlated errors make the fused σ too small (mean z² above single's).",
             "",

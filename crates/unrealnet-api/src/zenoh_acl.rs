@@ -12,8 +12,9 @@
 //!   allowed nothing.
 //! * **robot** role, robots `G` (ids or globs; `fleet-a-*` becomes the key
 //!   chunk `fleet-a-$*`): may put `{p}/robots/{g}/cloud` and `/pose` and its
-//!   ROS 2 topics (rmw_zenoh `*/{g}/**`, bridge `{g}/*`; the un-namespaced
-//!   default topics when `G` covers `zenoh.ros_default_robot`); may
+//!   ROS 2 inputs (rmw_zenoh `*/{g}/**/{input type}/*`, bridge
+//!   `{g}/{topic}`; the un-namespaced default topics when `G` covers
+//!   `zenoh.ros_default_robot`); may
 //!   subscribe to and receive only its own cost map and ROS 2 outputs (and
 //!   their transient-local history, the `@adv` keys below them).
 //! * **planner**: subscribes to and receives every robot's cost map and
@@ -28,7 +29,9 @@
 //! never reaches a subscriber callback. A `zenoh.config_file` that turns on
 //! its own `access_control` keeps it, and nothing is generated.
 use crate::config::ZenohConfig;
+use crate::ros::keys::TopicKind;
 use crate::service::auth::{Principal, Role};
+use crate::zenoh_ros::DEFAULT_TOPICS;
 use serde_json::{Value, json};
 
 /// Zenoh's key-expression form of a robot glob: a whole `*` stays a chunk
@@ -41,12 +44,26 @@ fn robot_chunk(glob: &str) -> String {
     }
 }
 
-/// The un-namespaced ROS 2 input topics (whose robot is
-/// `zenoh.ros_default_robot`), as rmw_zenoh and bridge key expressions.
-fn default_ros_topics() -> Vec<String> {
-    crate::zenoh_ros::DEFAULT_TOPICS
+/// A robot's ROS 2 input keys, exactly the shapes the service subscribes
+/// to ([`crate::zenoh_ros::subscriptions`]): rmw_zenoh's
+/// `{domain}/{g}/.../{dds type}/{hash}` for the input types, and the
+/// bridge's `{g}/{topic}` for the default topic names. (No wider: a robot
+/// glob that matches `robots` must not match `{p}/robots/...`.)
+fn ros_inputs(g: &str) -> Vec<String> {
+    let rmw = TopicKind::ALL
         .iter()
-        .flat_map(|t| [format!("*/{t}/**"), (*t).to_string()])
+        .map(|k| format!("*/{g}/**/{}/*", k.dds_type()));
+    let bridge = DEFAULT_TOPICS.iter().map(|t| format!("{g}/{t}"));
+    rmw.chain(bridge).collect()
+}
+
+/// The un-namespaced ROS 2 input topics (whose robot is
+/// `zenoh.ros_default_robot`): rmw_zenoh `{domain}/{topic}/{type}/{hash}`
+/// and the bridge's bare `{topic}`.
+fn default_ros_topics() -> Vec<String> {
+    DEFAULT_TOPICS
+        .iter()
+        .flat_map(|t| [format!("*/{t}/*/*"), (*t).to_string()])
         .collect()
 }
 
@@ -135,9 +152,9 @@ fn principal_rules(n: usize, who: &Principal, cfg: &ZenohConfig) -> Vec<Value> {
                 [
                     format!("{p}/robots/{g}/cloud"),
                     format!("{p}/robots/{g}/pose"),
-                    format!("*/{g}/**"),
-                    format!("{g}/*"),
                 ]
+                .into_iter()
+                .chain(ros_inputs(g))
             })
             .collect();
         if who.covers(&cfg.ros_default_robot) {
@@ -272,6 +289,33 @@ mod tests {
         assert_eq!(acl["subjects"][1]["cert_common_names"][0], "r1");
     }
 
+    /// Whether any of `allowed` (key expressions) includes `key`.
+    fn allows(allowed: &[String], key: &str) -> bool {
+        let key = zenoh::key_expr::KeyExpr::new(key.to_string()).unwrap();
+        allowed.iter().any(|a| {
+            zenoh::key_expr::KeyExpr::new(a.clone())
+                .unwrap()
+                .includes(&key)
+        })
+    }
+
+    #[test]
+    fn a_robot_glob_that_matches_robots_does_not_reach_other_robots_keys() {
+        let cfg = ZenohConfig::default();
+        let acl = access_control(&[principal("r", Role::Robot, &["rob*"])], &cfg);
+        let puts = keys_of(&acl, "0-publishes");
+        assert!(!allows(&puts, "unrealnet/robots/other/cloud"), "{puts:?}");
+        assert!(allows(&puts, "unrealnet/robots/robby/cloud"));
+        let rmw = unrealnet_core::ros::rmw::data_key(
+            0,
+            "robby/points",
+            &unrealnet_core::ros::rmw::POINT_CLOUD2,
+        );
+        assert!(allows(&puts, &rmw), "{rmw} not in {puts:?}");
+        assert!(allows(&puts, "robby/points"));
+        assert!(!allows(&puts, "other/points"));
+    }
+
     #[test]
     fn the_default_ros_topics_belong_to_the_robot_that_covers_the_default_robot() {
         let cfg = ZenohConfig {
@@ -285,7 +329,12 @@ mod tests {
             ],
             &cfg,
         );
-        assert!(keys_of(&acl, "0-publishes").contains(&"*/points/**".to_string()));
-        assert!(!keys_of(&acl, "1-publishes").contains(&"*/points/**".to_string()));
+        let rmw = unrealnet_core::ros::rmw::data_key(
+            0,
+            "points",
+            &unrealnet_core::ros::rmw::POINT_CLOUD2,
+        );
+        assert!(allows(&keys_of(&acl, "0-publishes"), &rmw));
+        assert!(!allows(&keys_of(&acl, "1-publishes"), &rmw));
     }
 }
