@@ -39,6 +39,35 @@ pub enum QueryWhat {
         #[arg(long)]
         latest: bool,
     },
+    /// Is a path safe? Per-pose probabilities that the robot's footprint is
+    /// traversable and the first unsafe pose, as JSON.
+    Path {
+        /// Robot id.
+        #[arg(long)]
+        robot: String,
+        /// Preset profile (its footprint unless --footprint).
+        #[arg(long, default_value = "spot")]
+        profile: String,
+        /// Risk tolerance in (0, 1].
+        #[arg(long, default_value_t = 0.1)]
+        risk: f64,
+        /// What unmeasured cells are: unknown, lethal, inferred or free.
+        #[arg(long, default_value = "unknown")]
+        unknown: String,
+        /// Poses `x,y,yaw;x,y,yaw;...` (m, m, rad; the map frame).
+        #[arg(long)]
+        poses: String,
+        /// Footprint polygon `x,y;x,y;x,y;...` (m, body frame).
+        #[arg(long)]
+        footprint: Option<String>,
+        /// Multiply the cells' probabilities (independent cells) instead of
+        /// taking the worst.
+        #[arg(long)]
+        independent: bool,
+        /// Use the latest single-scan prediction instead of the fused map.
+        #[arg(long)]
+        latest: bool,
+    },
     /// A robot's fused map: summary as JSON.
     FusedMap {
         /// Robot id.
@@ -51,6 +80,25 @@ pub enum QueryWhat {
         #[arg(long)]
         cloud: PathBuf,
     },
+}
+
+/// `a,b,c;a,b,c;...` as groups of `n` finite numbers; errors name `flag`.
+fn numbers(flag: &str, text: &str, n: usize) -> anyhow::Result<Vec<Vec<f64>>> {
+    text.split(';')
+        .filter(|g| !g.trim().is_empty())
+        .enumerate()
+        .map(|(i, g)| {
+            let v: Vec<f64> = g
+                .split(',')
+                .map(|x| x.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .map_err(|e| anyhow::anyhow!("{flag}: group {i} `{g}`: {e}"))?;
+            if v.len() != n || !v.iter().all(|x| x.is_finite()) {
+                anyhow::bail!("{flag}: group {i} `{g}` must be {n} finite numbers");
+            }
+            Ok(v)
+        })
+        .collect()
 }
 
 fn status_err(s: tonic::Status) -> anyhow::Error {
@@ -81,6 +129,29 @@ pub fn run(a: &QueryArgs) -> anyhow::Result<()> {
                     "sequence": t.sequence, "stamp_ns": t.stamp_ns, "age_ms": t.age_ms, "cells": t.nav2_cost.len(),
                     "free": count(&|v| v == 0), "graded": count(&|v| (1..=252).contains(&v)), "inscribed": count(&|v| v == 253),
                     "lethal": count(&|v| v == 254), "unknown": count(&|v| v == 255) })
+            }
+            QueryWhat::Path { robot, profile, risk, unknown, poses, footprint, independent, latest } => {
+                let src = if *latest { Source::Latest(robot.clone()) } else { Source::Fused(robot.clone()) };
+                let poses: Vec<(f64, f64, f64)> = numbers("--poses", poses, 3)?.into_iter().map(|v| (v[0], v[1], v[2])).collect();
+                let footprint: Vec<(f64, f64)> = match footprint {
+                    Some(f) => numbers("--footprint", f, 2)?.into_iter().map(|v| (v[0], v[1])).collect(),
+                    None => Vec::new(),
+                };
+                let unknown = match unknown.as_str() {
+                    "unknown" => pb::UnknownPolicy::Unknown,
+                    "lethal" => pb::UnknownPolicy::Lethal,
+                    "inferred" => pb::UnknownPolicy::Inferred,
+                    "free" => pb::UnknownPolicy::Free,
+                    u => anyhow::bail!("--unknown `{u}` must be unknown, lethal, inferred or free"),
+                };
+                let combine = if *independent { pb::PathCombine::Independent } else { pb::PathCombine::WorstCell };
+                let r = c.check_path(src, profile, *risk, unknown, &poses, &footprint, combine).await.map_err(status_err)?;
+                json!({ "robot_id": r.robot_id, "profile": r.profile_name, "risk_tolerance": r.risk_tolerance,
+                    "sequence": r.sequence, "safe": r.safe, "first_unsafe": r.first_unsafe,
+                    "path_probability": r.path_probability,
+                    "probabilities": r.poses.iter().map(|p| p.probability).collect::<Vec<_>>(),
+                    "unsafe_cells": r.unsafe_cells.iter().map(|c| json!([c.x_m, c.y_m, c.probability])).collect::<Vec<_>>(),
+                    "check_ms": r.check_ms })
             }
             QueryWhat::FusedMap { robot } => {
                 let f = c.fused_map(robot).await.map_err(status_err)?;

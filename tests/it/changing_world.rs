@@ -28,10 +28,10 @@ const PERIOD_NS: u64 = 100_000_000;
 
 /// An axis-aligned box standing on the floor: centre x, y, half extents, height (m, world).
 #[derive(Debug, Clone, Copy)]
-struct Block {
-    centre_xy_m: [f64; 2],
-    half_xy_m: [f64; 2],
-    height_m: f64,
+pub(super) struct Block {
+    pub(super) centre_xy_m: [f64; 2],
+    pub(super) half_xy_m: [f64; 2],
+    pub(super) height_m: f64,
 }
 
 impl Block {
@@ -43,7 +43,7 @@ impl Block {
 
 /// A square pit: near edge x, y centre, edge, depth (m, world).
 #[derive(Debug, Clone, Copy)]
-struct Pit {
+pub(super) struct Pit {
     x0_m: f64,
     y_m: f64,
     edge_m: f64,
@@ -57,7 +57,7 @@ impl Pit {
 }
 
 /// A dense cloud of a 14 m floor with `blocks` on it and `pit` in it.
-fn scene(blocks: &[Block], pit: Option<Pit>) -> SpatialIndex {
+pub(super) fn scene(blocks: &[Block], pit: Option<Pit>) -> SpatialIndex {
     let s = SPACING_M;
     let mut xyz: Vec<[f32; 3]> = Vec::new();
     let n = (14.0 / s) as i64;
@@ -128,7 +128,7 @@ fn scene(blocks: &[Block], pit: Option<Pit>) -> SpatialIndex {
 }
 
 /// `world_from_sensor` of a level sensor at (x, y, SENSOR_Z_M), facing +x.
-fn sensor_at(x: f64, y: f64) -> Isometry3<f64> {
+pub(super) fn sensor_at(x: f64, y: f64) -> Isometry3<f64> {
     Isometry3::from_parts(
         Translation3::new(x, y, SENSOR_Z_M),
         UnitQuaternion::identity(),
@@ -136,7 +136,7 @@ fn sensor_at(x: f64, y: f64) -> Isometry3<f64> {
 }
 
 /// The returns of one simulated revolution (sensor frame).
-fn scan(index: &SpatialIndex, world_from_sensor: &Isometry3<f64>) -> Vec<[f32; 3]> {
+pub(super) fn scan(index: &SpatialIndex, world_from_sensor: &Isometry3<f64>) -> Vec<[f32; 3]> {
     let lidar = LidarModel::os1_128(1024).unwrap();
     let s = simulate(&lidar, index, world_from_sensor, 12.0, SPACING_M);
     s.range_m
@@ -163,7 +163,7 @@ fn service(old_filter: bool) -> Arc<Service> {
 }
 
 /// Fuses one scan taken at `world_from_sensor` into `robot`'s map.
-async fn fuse(
+pub(super) async fn fuse(
     svc: &Arc<Service>,
     robot: &str,
     points: Vec<[f32; 3]>,

@@ -90,3 +90,276 @@ fn loadtest_refuses_out_of_bounds_arguments_and_unreadable_clouds() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--grpc"));
 }
+
+/// A `unrealnet loadtest --json` run's report (panics, with stderr, when it
+/// failed).
+fn report(out: &std::process::Output) -> serde_json::Value {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stdout)))
+}
+
+fn write(dir: &std::path::Path, name: &str, text: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p.to_str().unwrap().to_string()
+}
+
+/// The robot `x` of a report fused scans and every scan of it is accounted
+/// for: `published = fused + dropped + rejected + lost`.
+fn assert_fused(x: &serde_json::Value, transport: &str) {
+    let n = |k: &str| x[k].as_i64().unwrap_or_else(|| panic!("{k} in {x}"));
+    assert_eq!(x["transport"], transport, "{x}");
+    assert!(n("published") > 0 && n("fused") > 0, "{x}");
+    assert_eq!(n("rejected"), 0, "{x}");
+    assert_eq!(
+        n("published"),
+        n("fused") + n("dropped") + n("rejected") + n("lost"),
+        "{x}"
+    );
+}
+
+/// Issue 27: the in-process service with `[auth]` on and a Zenoh listener
+/// that asks for a login (the tokens file's ACL): the planner token on the
+/// gRPC calls and the fleet's Zenoh login (`--zenoh-config`, user
+/// `load-fleet`, robots `load-*`) get both robots fused and their cost
+/// maps; without the token the run stops at its first gRPC call, naming
+/// --token.
+#[test]
+fn loadtest_with_auth_on_sends_its_token_and_zenoh_login() {
+    use unrealnet::service::auth::token_sha256_hex;
+    let cloud = real_data("ouster_os1_128_seq/frame0.bin");
+    let cloud = format!("{}@0.25", cloud.display());
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let entry = |name: &str, token: &str, role: &str, robots: &str| {
+        format!(
+            "[[tokens]]\nname = \"{name}\"\nsha256 = \"{}\"\nrole = \"{role}\"\n{robots}\n",
+            token_sha256_hex(token)
+        )
+    };
+    let tokens = write(
+        d,
+        "tokens.toml",
+        &[
+            entry(
+                "load-fleet",
+                "fleet-grpc-token",
+                "robot",
+                "robots = [\"load-*\"]",
+            ),
+            entry("load-planner", "planner-token", "planner", ""),
+        ]
+        .concat(),
+    );
+    let dict = write(d, "zenoh-dict.txt", "load-fleet:fleet-zenoh-password\n");
+    let listener = write(
+        d,
+        "listener.json5",
+        &format!("{{ transport: {{ auth: {{ usrpwd: {{ dictionary_file: {dict:?} }} }} }} }}"),
+    );
+    let robot = write(
+        d,
+        "robot.json5",
+        "{ transport: { auth: { usrpwd: { user: \"load-fleet\", password: \"fleet-zenoh-password\" } } } }",
+    );
+    let config = write(
+        d,
+        "auth.toml",
+        &format!(
+            "[auth]\nenabled = true\ntokens_file = {tokens:?}\n\n[zenoh]\nconfig_file = {listener:?}\n"
+        ),
+    );
+    let token_file = write(d, "planner.token", "planner-token\n");
+    let base = [
+        "--robots",
+        "2",
+        "--hz",
+        "5",
+        "--duration",
+        "3",
+        "--cloud",
+        &cloud,
+        "--config",
+        &config,
+        "--zenoh-config",
+        &robot,
+        "--json",
+    ];
+    let r = report(&loadtest(
+        &[&base[..], &["--token-file", &token_file, "--stream"]].concat(),
+    ));
+    assert_eq!(r["token"], true, "{r}");
+    for x in r["per_robot"].as_array().unwrap() {
+        assert_fused(x, "unrealnet");
+    }
+    let c = &r["costmap"];
+    assert!(c["ok"].as_u64().unwrap() > 0, "{c}");
+    assert_eq!(c["errors"], 0, "{c}");
+    let s = &r["hostile"]["stream"];
+    assert_eq!(s["errors"], 0, "{s}");
+    assert!(s["messages"].as_u64().unwrap() > 0, "{s}");
+    // no token: refused at the first call, the flag named
+    let out = loadtest(&base);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("Unauthenticated") && stderr.contains("--token"),
+        "{stderr}"
+    );
+}
+
+/// A CA and a server certificate for localhost / 127.0.0.1 (PEM: CA,
+/// certificate, key).
+fn test_pki() -> (String, String, String) {
+    use rcgen::{BasicConstraints, CertificateParams, CertifiedIssuer, IsCa, KeyPair};
+    let mut p = CertificateParams::new(Vec::<String>::new()).unwrap();
+    p.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+    p.distinguished_name
+        .push(rcgen::DnType::CommonName, "loadtest CA");
+    let ca = CertifiedIssuer::self_signed(p, KeyPair::generate().unwrap()).unwrap();
+    let key = KeyPair::generate().unwrap();
+    let leaf = CertificateParams::new(vec!["localhost".to_string(), "127.0.0.1".to_string()])
+        .unwrap()
+        .signed_by(&key, &ca)
+        .unwrap();
+    (ca.pem(), leaf.pem(), key.serialize_pem())
+}
+
+/// Issue 27: mixed fleet over TLS: `load-0` publishes ROS 2 (PointCloud2 +
+/// Odometry on rmw_zenoh keys), `load-1` RobotCloud; the in-process service
+/// has `[tls]` on, the planner and the stream verify it against
+/// `--tls-ca`. Both robots' scans are fused (the ROS 2 one only if its keys,
+/// CDR and frames are right) and the cost maps come over TLS; without
+/// --tls-ca the run is refused before the service starts.
+#[test]
+fn loadtest_mixes_ros2_and_robotcloud_robots_over_tls() {
+    let cloud = real_data("ouster_os1_128_seq/frame0.bin");
+    let cloud = format!("{}@0.25", cloud.display());
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (ca, cert, key) = test_pki();
+    let ca = write(d, "ca.pem", &ca);
+    let cert = write(d, "tls.crt", &cert);
+    let key = write(d, "tls.key", &key);
+    let config = write(
+        d,
+        "tls.toml",
+        &format!("[tls]\nenabled = true\ncert_file = {cert:?}\nkey_file = {key:?}\n"),
+    );
+    let base = [
+        "--robots",
+        "2",
+        "--ros2-robots",
+        "1",
+        "--hz",
+        "5",
+        "--duration",
+        "3",
+        "--cloud",
+        &cloud,
+        "--config",
+        &config,
+        "--json",
+    ];
+    let r = report(&loadtest(
+        &[&base[..], &["--tls-ca", &ca, "--stream"]].concat(),
+    ));
+    assert_eq!(
+        (&r["tls"], &r["ros2_robots"]),
+        (&true.into(), &1.into()),
+        "{r}"
+    );
+    let robots = r["per_robot"].as_array().unwrap();
+    assert_fused(&robots[0], "ros2");
+    assert_fused(&robots[1], "unrealnet");
+    let kinds: Vec<_> = r["by_transport"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["transport"].as_str().unwrap())
+        .collect();
+    assert_eq!(kinds, ["unrealnet", "ros2"], "{r}");
+    let c = &r["costmap"];
+    assert!(c["ok"].as_u64().unwrap() > 0, "{c}");
+    assert_eq!(c["errors"], 0, "{c}");
+    assert!(
+        r["hostile"]["stream"]["messages"].as_u64().unwrap() > 0,
+        "{r}"
+    );
+    let out = loadtest(&base);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("`--tls-ca`") && stderr.contains("[tls]"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn loadtest_refuses_bad_token_tls_zenoh_and_ros2_flags() {
+    let cloud = real_data("ouster_os1_128_seq/frame0.bin");
+    let cloud = cloud.to_str().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let not_pem = write(d, "not.pem", "hello\n");
+    let two_lines = write(d, "two.token", "a\nb\n");
+    let big = write(d, "big.token", &"x".repeat(9000));
+    let bad_json = write(d, "bad.json5", "{ transport: ");
+    let ca = write(d, "ca.pem", &test_pki().0);
+    for (args, says) in [
+        (
+            vec!["--token", ""],
+            "`--token`: the token must be 1 to 4096 bytes",
+        ),
+        (
+            vec!["--token", "a b"],
+            "`--token`: the token must be printable ASCII",
+        ),
+        (
+            vec!["--token-file", "/nonexistent/t"],
+            "`--token-file`: cannot read `/nonexistent/t`",
+        ),
+        (vec!["--token-file", &two_lines], "more than one line"),
+        (vec!["--token-file", &big], "over the 8192 allowed"),
+        (vec!["--tls-ca", &not_pem], "`--tls-ca`"),
+        (
+            vec!["--tls-ca", &ca, "--tls-domain", "a b"],
+            "`--tls-domain`",
+        ),
+        (
+            vec!["--zenoh-config", "/nonexistent/z.json5"],
+            "`--zenoh-config`",
+        ),
+        (
+            vec!["--zenoh-config", &bad_json],
+            "is not a valid Zenoh config",
+        ),
+        (
+            vec!["--robots", "2", "--ros2-robots", "3"],
+            "`--ros2-robots`: must be 0 to --robots (2)",
+        ),
+        (
+            vec![
+                "--connect",
+                "tcp/127.0.0.1:1",
+                "--grpc",
+                "http://127.0.0.1:1",
+                "--tls-ca",
+                &ca,
+            ],
+            "`--grpc`: `http://127.0.0.1:1` is plaintext",
+        ),
+        // usage errors
+        (vec!["--ros2", "--ros2-robots", "1"], "--ros2"),
+        (vec!["--token", "a", "--token-file", &ca], "--token"),
+        (vec!["--tls-domain", "localhost"], "--tls-ca"),
+        (vec!["--hostile", "--hostile-login"], "--zenoh-config"),
+    ] {
+        let out = loadtest(&[&["--cloud", cloud, "--duration", "1"], args.as_slice()].concat());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && stderr.contains(says),
+            "{args:?}: {stderr}"
+        );
+    }
+}

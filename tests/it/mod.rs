@@ -12,6 +12,7 @@ mod integrity;
 mod loadtest;
 mod model_outputs;
 mod model_split;
+mod path;
 mod pose_uncertainty;
 mod real_sequence;
 mod robot_slots;

@@ -117,6 +117,51 @@ impl Client {
         Ok(self.inner.query_traversability(req).await?.into_inner())
     }
 
+    /// Is this path safe? `poses` `(x_m, y_m, yaw_rad)` in the map's grid
+    /// frame (a fused map: the map frame); the profile's footprint
+    /// (`footprint` empty) or a polygon `(x_m, y_m)` in the body frame (x
+    /// forward, y left); `unknown`: what unmeasured cells are (a pose over
+    /// unknown cells is unsafe unless `Free`). The answer has, per pose, the
+    /// probability that the whole footprint is traversable, and the first
+    /// pose unsafe at `risk_tolerance` (`first_unsafe`, absent when safe).
+    #[allow(clippy::too_many_arguments)]
+    pub async fn check_path(
+        &mut self,
+        source: Source,
+        profile: &str,
+        risk_tolerance: f64,
+        unknown: pb::UnknownPolicy,
+        poses: &[(f64, f64, f64)],
+        footprint: &[(f64, f64)],
+        combine: pb::PathCombine,
+    ) -> Result<pb::CheckPathResponse, tonic::Status> {
+        use pb::traversability_request::Source as S;
+        let req = pb::CheckPathRequest {
+            query: Some(pb::TraversabilityRequest {
+                source: Some(match source {
+                    Source::Fused(r) => S::FusedRobot(r),
+                    Source::Latest(r) => S::LatestRobot(r),
+                }),
+                limits: Some(pb::RobotLimits {
+                    limits: Some(pb::robot_limits::Limits::Profile(profile.into())),
+                }),
+                risk_tolerance,
+                unknown: unknown as i32,
+                ..Default::default()
+            }),
+            poses: poses
+                .iter()
+                .map(|&(x_m, y_m, yaw_rad)| pb::PathPose { x_m, y_m, yaw_rad })
+                .collect(),
+            footprint: footprint
+                .iter()
+                .map(|&(x_m, y_m)| pb::FootprintPoint { x_m, y_m })
+                .collect(),
+            combine: combine as i32,
+        };
+        Ok(self.inner.check_path(req).await?.into_inner())
+    }
+
     /// A robot's fused map.
     pub async fn fused_map(&mut self, robot_id: &str) -> Result<pb::FusedMap, tonic::Status> {
         Ok(self

@@ -4,6 +4,7 @@ use crate::config::LimitsConfig;
 use crate::core::feature_map::{FEATURE_COUNT, Feature, FeatureMap};
 use crate::core::grid::GridSpec;
 use crate::core::pose_covariance::PoseCovariance;
+use crate::core::profile::RobotProfile;
 use crate::core::traversability::Method;
 use crate::error::{Error, Result};
 use crate::model::Prediction;
@@ -314,6 +315,7 @@ macro_rules! pb_params {
         }
     };
 }
+pub(crate) use pb_params;
 
 /// The question fields of a traversability request or subscription. Proto3
 /// has no field presence: a risk or unknown horizon of 0 means "none
@@ -340,22 +342,58 @@ pub fn subscription_from_pb(r: &pb::SubscribeCostMapsRequest) -> Result<TravQuer
 /// Request -> query; an inline map is checked against `limits` before it is
 /// allocated (see [`map_from_pb`]).
 pub fn query_from_pb(r: &pb::TraversabilityRequest, limits: &LimitsConfig) -> Result<TravQuery> {
-    use pb::traversability_request::Source as S;
-    let Some(source) = &r.source else {
-        return Err(Error::invalid(
-            "source",
-            "is missing: give inline_map, fused_robot or latest_robot",
-        ));
-    };
+    let source = source_of(r)?;
     let params = params_from_pb(pb_params!(r))?;
     // the fields are checked before an inline map is copied
-    TravQuery::build(params, || {
-        Ok(match source {
-            S::InlineMap(m) => Source::Inline(Box::new(map_from_pb(m, "inline_map", limits)?)),
-            S::FusedRobot(id) => Source::Fused(id.clone()),
-            S::LatestRobot(id) => Source::Latest(id.clone()),
-        })
+    TravQuery::build(params, || source_from_pb(source, limits))
+}
+
+/// A request's source, present.
+pub(crate) fn source_of(
+    r: &pb::TraversabilityRequest,
+) -> Result<&pb::traversability_request::Source> {
+    r.source.as_ref().ok_or_else(|| {
+        Error::invalid(
+            "source",
+            "is missing: give inline_map, fused_robot or latest_robot",
+        )
     })
+}
+
+/// A request's source; an inline map is checked against `limits` before it
+/// is allocated.
+pub(crate) fn source_from_pb(
+    source: &pb::traversability_request::Source,
+    limits: &LimitsConfig,
+) -> Result<Source> {
+    use pb::traversability_request::Source as S;
+    Ok(match source {
+        S::InlineMap(m) => Source::Inline(Box::new(map_from_pb(m, "inline_map", limits)?)),
+        S::FusedRobot(id) => Source::Fused(id.clone()),
+        S::LatestRobot(id) => Source::Latest(id.clone()),
+    })
+}
+
+/// A profile's critical values and weights, for echoing.
+pub(crate) fn thresholds_to_pb(profile: &RobotProfile) -> Vec<pb::FeatureThreshold> {
+    Feature::ALL
+        .iter()
+        .filter_map(|f| {
+            profile.critical()[f.index()].map(|c| pb::FeatureThreshold {
+                feature: f.name().into(),
+                critical: f64::from(c),
+                weight: f64::from(profile.weights()[f.index()]),
+            })
+        })
+        .collect()
+}
+
+/// A method's enum value.
+pub(crate) fn method_to_pb(m: Method) -> pb::TraversabilityMethod {
+    match m {
+        Method::Probabilistic => pb::TraversabilityMethod::Probabilistic,
+        Method::Deterministic => pb::TraversabilityMethod::Deterministic,
+    }
 }
 
 /// Result -> response.
@@ -364,21 +402,9 @@ pub fn trav_to_pb(t: &TravResult) -> pb::TraversabilityResponse {
         grid: Some(grid_to_pb(&t.grid)),
         source: t.source.into(),
         robot_id: t.robot_id.clone(),
-        thresholds: Feature::ALL
-            .iter()
-            .filter_map(|f| {
-                t.profile.critical()[f.index()].map(|c| pb::FeatureThreshold {
-                    feature: f.name().into(),
-                    critical: f64::from(c),
-                    weight: f64::from(t.profile.weights()[f.index()]),
-                })
-            })
-            .collect(),
+        thresholds: thresholds_to_pb(&t.profile),
         profile_name: t.profile.name().to_string(),
-        method: match t.method {
-            Method::Probabilistic => pb::TraversabilityMethod::Probabilistic,
-            Method::Deterministic => pb::TraversabilityMethod::Deterministic,
-        } as i32,
+        method: method_to_pb(t.method) as i32,
         risk_tolerance: t.risk_tolerance,
         ros_layout: t.ros_layout,
         inscribed_radius_m: t.profile.inscribed_radius_m().unwrap_or(0.0),

@@ -144,6 +144,24 @@ impl Unrealnet for GrpcApi {
         self.done(out)
     }
 
+    async fn check_path(
+        &self,
+        req: Request<pb::CheckPathRequest>,
+    ) -> std::result::Result<Response<pb::CheckPathResponse>, Status> {
+        let (r, deadline, _) = open!(self, req, |r: &pb::CheckPathRequest| r
+            .query
+            .as_ref()
+            .map_or(Action::Compute, query_action));
+        let svc = self.service.clone();
+        let out = blocking(move || {
+            let q = crate::convert_path::path_from_pb(&r, &svc.config().limits)?
+                .with_deadline(deadline);
+            Ok(crate::convert_path::path_to_pb(&svc.check_path(&q)?))
+        })
+        .await;
+        self.done(out)
+    }
+
     async fn get_fused_map(
         &self,
         req: Request<pb::GetFusedMapRequest>,

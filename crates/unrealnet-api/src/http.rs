@@ -17,10 +17,12 @@
 //! with 400, 401, 403, 404, 409, 413, 429, 503, 504 or 500.
 
 use crate::core::feature_map::{Feature, FeatureMap, LayerSummary};
+use crate::core::path::{PathCell, PathPose};
 use crate::core::traversability::Method;
 use crate::error::{Error, Result};
 use crate::service::auth::{Action, authorize};
 use crate::service::cloud::ValidatedCloud;
+use crate::service::path_query::{PathQuery, PathResult};
 use crate::service::query::{
     Cells, Encoding, Limits, QueryParams, Source, TravQuery, TravResult, UnknownPolicy,
 };
@@ -77,6 +79,7 @@ pub fn router(service: Arc<Service>) -> Router {
         .route("/v1/robots", get(robots))
         .route("/v1/robots/{robot}/map", get(fused_map))
         .route("/v1/robots/{robot}/costmap", get(costmap))
+        .route("/v1/robots/{robot}/path", post(check_path))
         .route("/v1/robots/{robot}/layers/{layer}", get(layer_png))
         .route("/v1/robots/{robot}/cloud", post(ingest))
         .fallback(|| async {
@@ -173,7 +176,7 @@ fn route_action(path: &str) -> Option<Action<'_>> {
             Some("v1"),
             Some("robots"),
             Some(r),
-            Some("map" | "costmap"),
+            Some("map" | "costmap" | "path"),
             None,
         ]
         | [
@@ -620,6 +623,18 @@ fn pairs(field: &str, s: &str) -> Result<BTreeMap<String, f64>> {
 }
 
 fn query_from_params(robot: &str, q: &HashMap<String, String>) -> Result<TravQuery> {
+    let (source, params) = params_from_query(robot, q, &[])?;
+    TravQuery::new(source, params)
+}
+
+/// The cost-map question of a query string (`extra`: more keys the route
+/// accepts, read by its handler): the source and the parameters, unknown
+/// keys refused.
+fn params_from_query(
+    robot: &str,
+    q: &HashMap<String, String>,
+    extra: &[&str],
+) -> Result<(Source, QueryParams)> {
     let known = [
         "source",
         "profile",
@@ -633,10 +648,14 @@ fn query_from_params(robot: &str, q: &HashMap<String, String>) -> Result<TravQue
         "unknown",
         "unknown_horizon_s",
     ];
-    if let Some(k) = q.keys().find(|k| !known.contains(&k.as_str())) {
+    if let Some(k) = q
+        .keys()
+        .find(|k| !known.contains(&k.as_str()) && !extra.contains(&k.as_str()))
+    {
+        let all: Vec<&str> = known.iter().chain(extra).copied().collect();
         return Err(Error::invalid(
             k.as_str(),
-            format!("unknown parameter; known: {}", known.join(", ")),
+            format!("unknown parameter; known: {}", all.join(", ")),
         ));
     }
     let source = match q.get("source").map(String::as_str).unwrap_or("fused") {
@@ -717,7 +736,7 @@ fn query_from_params(robot: &str, q: &HashMap<String, String>) -> Result<TravQue
             })
         })
         .transpose()?;
-    TravQuery::new(
+    Ok((
         source,
         QueryParams {
             limits,
@@ -728,7 +747,7 @@ fn query_from_params(robot: &str, q: &HashMap<String, String>) -> Result<TravQue
             unknown,
             unknown_horizon_s,
         },
-    )
+    ))
 }
 
 fn trav_json(t: &TravResult) -> Value {
@@ -771,6 +790,82 @@ async fn costmap(
     })
     .await;
     counted(&st.service, r)
+}
+
+/// `POST /v1/robots/{robot}/path`: the body's poses.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PathBody {
+    /// `[x_m, y_m, yaw_rad]` per pose, the grid's frame.
+    poses: Vec<[f64; 3]>,
+    /// `[x_m, y_m]` per footprint vertex, body frame; absent: the profile's.
+    #[serde(default)]
+    footprint: Option<Vec<[f64; 2]>>,
+}
+
+/// Is this path safe? The query string as for the cost map (`profile` or
+/// `critical`, `risk`, `unknown`, `source`, ...) plus `combine`; the body
+/// `{"poses": [[x, y, yaw], ...], "footprint": [[x, y], ...]}`.
+async fn check_path(
+    State(st): State<AppState>,
+    Path(robot): Path<String>,
+    Query(q): Query<HashMap<String, String>>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> ApiResult<Json<Value>> {
+    let svc = st.service.clone();
+    let r = blocking(move || {
+        let deadline = deadline_of(&svc, &headers)?;
+        let (source, params) = params_from_query(&robot, &q, &["combine"])?;
+        let combine = q.get("combine").map(|c| c.parse()).transpose()?;
+        let b: PathBody = serde_json::from_slice(&body)
+            .map_err(|e| Error::invalid("body", format!("not a path ({{\"poses\": [[x, y, yaw], ...], \"footprint\": [[x, y], ...]}}): {e}")))?;
+        let poses = b
+            .poses
+            .iter()
+            .map(|p| PathPose { x_m: p[0], y_m: p[1], yaw_rad: p[2] })
+            .collect();
+        let query = PathQuery::build(params, poses, b.footprint, combine, &svc.config().limits, || Ok(source))?
+            .with_deadline(deadline);
+        Ok(Json(path_json(&svc.check_path(&query)?)))
+    })
+    .await;
+    counted(&st.service, r)
+}
+
+fn cell_json(c: &PathCell) -> Value {
+    json!({
+        "row": c.row, "col": c.col, "x_m": c.x_m, "y_m": c.y_m, "inside": c.inside,
+        "probability": if c.probability.is_finite() { json!(c.probability) } else { Value::Null },
+    })
+}
+
+fn path_json(r: &PathResult) -> Value {
+    let c = &r.check;
+    let poses: Vec<Value> = c
+        .poses
+        .iter()
+        .map(|p| {
+            json!({
+                "probability": p.probability, "safe": p.safe, "cells": p.cells,
+                "unknown_cells": p.unknown_cells, "outside_cells": p.outside_cells,
+                "worst_cell": cell_json(&p.worst),
+            })
+        })
+        .collect();
+    json!({
+        "poses": poses, "first_unsafe": c.first_unsafe, "safe": c.first_unsafe.is_none(),
+        "path_probability": c.path_probability,
+        "unsafe_cells": c.unsafe_cells.iter().map(cell_json).collect::<Vec<_>>(),
+        "unsafe_cells_truncated": c.unsafe_cells_truncated,
+        "footprint": r.footprint.vertices_m(), "combine": r.combine,
+        "profile": { "name": r.profile.name(), "critical": r.profile.critical_by_name(), "footprint_m": r.profile.footprint_m() },
+        "method": r.method, "risk_tolerance": r.risk_tolerance,
+        "unknown": r.unknown, "unknown_horizon_s": r.unknown_horizon_s,
+        "source": r.source, "robot_id": r.robot_id,
+        "stamp_ns": r.stamp_ns, "sequence": r.sequence, "age_ms": r.age_ms,
+        "map_from_grid": pose7(&r.map_from_grid), "check_ms": r.check_ms,
+    })
 }
 
 fn png_response(bytes: Vec<u8>) -> Response {

@@ -17,6 +17,7 @@
 pub mod budget;
 pub mod conn;
 pub mod convert;
+pub mod convert_path;
 pub mod deadline;
 pub mod grpc;
 pub mod http;

@@ -10,6 +10,7 @@
 //! | `{p}/robots/{robot}/pose` | robot -> service | `unrealnet.v1.RobotPose` |
 //! | `{p}/robots/{robot}/costmap` | service -> all | `unrealnet.v1.TraversabilityResponse`: Nav2 costs of the fused map for `zenoh.publish_profile` after each update |
 //! | `{p}/query/costmap` | queryable | query payload `unrealnet.v1.TraversabilityRequest`, reply `TraversabilityResponse`, or an error reply `{"code", "message"}` (JSON) |
+//! | `{p}/query/path` | queryable | query payload `unrealnet.v1.CheckPathRequest`, reply `CheckPathResponse`, or an error reply as above |
 //! | ROS 2 (rmw_zenoh / zenoh-bridge-ros2dds) | robot -> service | `sensor_msgs/PointCloud2`, `nav_msgs/Odometry`, `geometry_msgs/PoseStamped`, `geometry_msgs/PoseWithCovarianceStamped`, `tf2_msgs/TFMessage` (/tf_static, /tf) in CDR; see [`crate::ros`] and [`crate::zenoh_ros`] |
 //! | `{domain}/{robot}/traversability/{occupancy,grid_map}/{dds type}/{RIHS01 hash}`, bare `{robot}/traversability/...` | service -> ROS 2 | `nav_msgs/OccupancyGrid`, `grid_map_msgs/GridMap` after map updates (`[ros2]`); see [`crate::zenoh_ros_out`] |
 //!
@@ -549,32 +550,73 @@ pub async fn start(
         }));
     }
 
-    let queryable = session
+    let costmaps = session
         .declare_queryable(format!("{p}/query/costmap"))
         .await
         .map_err(zerr)?;
-    let svc = service.clone();
-    tasks.push(tokio::spawn(async move {
+    tasks.push(serve_queries(
+        service.clone(),
+        costmaps,
+        "TraversabilityRequest",
+        |svc, req: pb::TraversabilityRequest| {
+            let q = convert::query_from_pb(&req, &svc.config().limits)?;
+            Ok(trav_to_pb(&svc.traversability(&q)?).encode_to_vec())
+        },
+    ));
+    let paths = session
+        .declare_queryable(format!("{p}/query/path"))
+        .await
+        .map_err(zerr)?;
+    tasks.push(serve_queries(
+        service.clone(),
+        paths,
+        "CheckPathRequest",
+        |svc, req: pb::CheckPathRequest| {
+            let q = crate::convert_path::path_from_pb(&req, &svc.config().limits)?;
+            Ok(crate::convert_path::path_to_pb(&svc.check_path(&q)?).encode_to_vec())
+        },
+    ));
+
+    Ok(ZenohFrontend {
+        session,
+        tasks,
+        _node_token: node_token,
+    })
+}
+
+/// Answers the queries of `queryable`: each payload decoded as an
+/// `unrealnet.v1.{name}` protobuf and answered by `answer` off the async
+/// threads; a refusal is an error reply `{"code", "message"}` (JSON).
+fn serve_queries<Req, F>(
+    svc: Arc<Service>,
+    queryable: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
+    name: &'static str,
+    answer: F,
+) -> tokio::task::JoinHandle<()>
+where
+    Req: Message + Default + 'static,
+    F: Fn(&Service, Req) -> Result<Vec<u8>> + Send + Sync + Clone + 'static,
+{
+    tokio::spawn(async move {
         while let Ok(query) = queryable.recv_async().await {
             let payload = query
                 .payload()
                 .map(|b| b.to_bytes().into_owned())
                 .unwrap_or_default();
-            let s2 = svc.clone();
-            let answer = tokio::task::spawn_blocking(move || -> Result<Vec<u8>> {
-                let req = pb::TraversabilityRequest::decode(payload.as_slice()).map_err(|e| {
+            let (s2, answer) = (svc.clone(), answer.clone());
+            let reply = tokio::task::spawn_blocking(move || -> Result<Vec<u8>> {
+                let req = Req::decode(payload.as_slice()).map_err(|e| {
                     Error::invalid(
                         "payload",
-                        format!("not an unrealnet.v1.TraversabilityRequest protobuf ({e})"),
+                        format!("not an unrealnet.v1.{name} protobuf ({e})"),
                     )
                 })?;
-                let q = convert::query_from_pb(&req, &s2.config().limits)?;
-                Ok(trav_to_pb(&s2.traversability(&q)?).encode_to_vec())
+                answer(&s2, req)
             })
             .await
             .unwrap_or_else(|e| Err(Error::internal("zenoh query", e)));
             let key = query.key_expr().clone();
-            match answer {
+            match reply {
                 Ok(bytes) => {
                     svc.metrics.request("zenoh", "ok");
                     let _ = query.reply(key, bytes).await;
@@ -589,12 +631,6 @@ pub async fn start(
                 }
             }
         }
-    }));
-
-    Ok(ZenohFrontend {
-        session,
-        tasks,
-        _node_token: node_token,
     })
 }
 

@@ -20,7 +20,8 @@
 //! * **planner**: subscribes to and receives every robot's cost map and
 //!   ROS 2 outputs; never puts.
 //! * **admin**: everything.
-//! * every subject: the cost-map query (`{p}/query/costmap`) and its reply.
+//! * every subject: the cost-map and path queries (`{p}/query/costmap`,
+//!   `{p}/query/path`) and their replies.
 //!   The query's payload names the robot and carries no token, so Zenoh
 //!   reads are not confined by robot (as in deploy/zenoh/router-acl.json5).
 //!
@@ -169,15 +170,10 @@ fn principal_rules(n: usize, who: &Principal, cfg: &ZenohConfig) -> Vec<Value> {
 /// over the service's keys (`cfg`): the module doc's rules, default deny.
 pub fn access_control(principals: &[Principal], cfg: &ZenohConfig) -> Value {
     let p = cfg.key_prefix.as_str();
-    let query = format!("{p}/query/costmap");
+    let queries = vec![format!("{p}/query/costmap"), format!("{p}/query/path")];
     let mut rules = vec![
-        rule(
-            "all-query".into(),
-            &["query"],
-            "ingress",
-            vec![query.clone()],
-        ),
-        rule("all-reply".into(), &["reply"], "egress", vec![query]),
+        rule("all-query".into(), &["query"], "ingress", queries.clone()),
+        rule("all-reply".into(), &["reply"], "egress", queries),
         // the service's own declarations, so that peers route to it: its
         // subscribers, queryable, liveliness tokens and history caches
         rule(

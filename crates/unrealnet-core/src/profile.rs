@@ -9,6 +9,8 @@
 //! ```toml
 //! name = "my-robot"
 //! inscribed_radius_m = 0.25      # optional, for Nav2's 253 "inscribed" cost
+//! footprint_m = [1.1, 0.5]       # optional: body length (x) and width (y), m,
+//!                                # the rectangle a path query checks
 //! [critical]                     # feature name -> critical value
 //! step = 0.20                    # m
 //! slope = 0.44                   # rad
@@ -62,7 +64,11 @@ pub struct RobotProfile {
     critical: [Option<f32>; FEATURE_COUNT],
     weights: [f32; FEATURE_COUNT],
     inscribed_radius_m: Option<f64>,
+    footprint_m: Option<[f64; 2]>,
 }
+
+/// Largest footprint edge a profile or a path query accepts, m.
+pub const MAX_FOOTPRINT_M: f64 = 5.0;
 
 /// The TOML / JSON shape of a profile.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -71,6 +77,8 @@ struct ProfileFile {
     name: String,
     #[serde(default)]
     inscribed_radius_m: Option<f64>,
+    #[serde(default)]
+    footprint_m: Option<[f64; 2]>,
     critical: BTreeMap<String, f64>,
     #[serde(default)]
     weights: BTreeMap<String, f64>,
@@ -186,7 +194,29 @@ impl RobotProfile {
             critical: crit,
             weights: w,
             inscribed_radius_m,
+            footprint_m: None,
         })
+    }
+
+    /// The profile with the robot's footprint: a rectangle `length_m` along
+    /// its x (forward) by `width_m` along y (left), centred on the body
+    /// origin; each edge in (0, [`MAX_FOOTPRINT_M`]] m.
+    pub fn with_footprint(mut self, [length_m, width_m]: [f64; 2]) -> Result<Self> {
+        for (name, v) in [("length", length_m), ("width", width_m)] {
+            if !(v.is_finite() && v > 0.0 && v <= MAX_FOOTPRINT_M) {
+                return Err(Error::invalid(
+                    "footprint_m",
+                    format!("the {name} must be in (0, {MAX_FOOTPRINT_M}] m, got {v}"),
+                ));
+            }
+        }
+        self.footprint_m = Some([length_m, width_m]);
+        Ok(self)
+    }
+
+    /// The footprint rectangle `[length, width]` (m, body x and y), if known.
+    pub fn footprint_m(&self) -> Option<[f64; 2]> {
+        self.footprint_m
     }
 
     /// Parses a TOML profile; `source` names the file in errors.
@@ -198,12 +228,16 @@ impl RobotProfile {
                 format!("a valid profile ({})", e.message()),
             )
         })?;
-        Self::new(
+        let p = Self::new(
             &file.name,
             &file.critical,
             &file.weights,
             file.inscribed_radius_m,
-        )
+        )?;
+        match file.footprint_m {
+            Some(f) => p.with_footprint(f),
+            None => Ok(p),
+        }
     }
 
     /// A named preset: `spot` or `aliengo`, from the TOML files in

@@ -301,7 +301,19 @@ pub struct LimitsConfig {
     /// Authenticated Zenoh peers are held to their robots by access control
     /// instead. At least 1; above `max_robots` it is `max_robots`.
     pub max_robots_per_source: usize,
+    /// Most poses of one path query (`CheckPath`), checked before the
+    /// footprints are laid down. 1 to 1,000,000.
+    pub max_path_poses: usize,
+    /// Most footprint cells of one path query, summed over its poses (an
+    /// upper bound from the footprint's extent and the map's cell size,
+    /// checked before any work). At least 1.
+    pub max_path_cells: usize,
+    /// Most cells an answer lists as the reason a path is unsafe.
+    pub max_path_unsafe_cells: usize,
 }
+
+/// Largest accepted `limits.max_path_poses`.
+pub const MAX_PATH_POSES: usize = 1_000_000;
 
 /// Largest accepted `limits.max_sequence_gap`, scans.
 pub const MAX_SEQUENCE_GAP: u64 = 1_000_000;
@@ -320,6 +332,9 @@ impl Default for LimitsConfig {
             world_box_z_m: 10_000.0,
             max_sequence_gap: 1_000,
             max_robots_per_source: 32,
+            max_path_poses: 10_000,
+            max_path_cells: 4_000_000,
+            max_path_unsafe_cells: 1_000,
         }
     }
 }
@@ -352,6 +367,18 @@ impl LimitsConfig {
                     format!("must be a finite number of {unit} > 0, got {v}"),
                 ));
             }
+        }
+        if !(1..=MAX_PATH_POSES).contains(&self.max_path_poses) {
+            return Err(Error::invalid(
+                "limits.max_path_poses",
+                format!("must be 1 to {MAX_PATH_POSES}, got {}", self.max_path_poses),
+            ));
+        }
+        if self.max_path_cells == 0 {
+            return Err(Error::invalid(
+                "limits.max_path_cells",
+                "must be at least 1",
+            ));
         }
         if self.max_robots_per_source == 0 {
             return Err(Error::invalid(

@@ -38,6 +38,7 @@ pub mod intake;
 pub mod logging;
 pub mod metrics;
 pub mod model;
+pub mod path_query;
 pub mod query;
 pub mod robot;
 pub mod ros_out;

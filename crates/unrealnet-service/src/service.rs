@@ -220,7 +220,7 @@ impl Service {
 
     /// Counts a [`Error::DeadlineExceeded`] of `stage` in
     /// `unrealnet_deadline_exceeded_total` and passes the result on.
-    fn count_deadline<T>(&self, stage: &str, r: Result<T>) -> Result<T> {
+    pub(crate) fn count_deadline<T>(&self, stage: &str, r: Result<T>) -> Result<T> {
         if let Err(Error::DeadlineExceeded { .. }) = &r {
             self.metrics
                 .deadline_exceeded
@@ -482,32 +482,31 @@ impl Service {
         self.count_deadline("traversability", r)
     }
 
-    fn traversability_inner(&self, q: &TravQuery) -> Result<TravResult> {
-        let t = Instant::now();
+    /// The map a query reads and its provenance (see [`QueryMap`]).
+    pub(crate) fn query_map<'q>(&self, q: &'q TravQuery) -> Result<QueryMap<'q>> {
         q.deadline().check("the traversability query")?;
-        let fetched;
-        // per cell (grid order): measured, i.e. costed from its values
-        // whatever the unknown-cell policy (query.rs, "Measured and unknown
-        // cells")
-        let measured: std::borrow::Cow<'_, [bool]>;
-        let (map, robot_id, stamp_ns, sequence, age_ms, map_from_grid) = match q.source() {
-            Source::Inline(map) => {
-                measured = query::measured_of_inline(map).into();
-                (&**map, String::new(), 0, 0, 0.0, Isometry3::identity())
-            }
+        Ok(match q.source() {
+            Source::Inline(map) => QueryMap {
+                measured: query::measured_of_inline(map).to_vec(),
+                map: std::borrow::Cow::Borrowed(&**map),
+                robot_id: String::new(),
+                stamp_ns: 0,
+                sequence: 0,
+                age_ms: 0.0,
+                map_from_grid: Isometry3::identity(),
+            },
             Source::Fused(id) => {
                 let s = self.fused_map(id)?;
                 let c = s.map.grid().centre_xy_m();
-                measured = s.measured_within(q.unknown_horizon_s()).into();
-                fetched = s.map;
-                (
-                    &fetched,
-                    s.robot_id,
-                    s.stamp_ns,
-                    s.sequence,
-                    s.age_ms,
-                    Isometry3::translation(c[0], c[1], 0.0),
-                )
+                QueryMap {
+                    measured: s.measured_within(q.unknown_horizon_s()),
+                    map: std::borrow::Cow::Owned(s.map),
+                    robot_id: s.robot_id,
+                    stamp_ns: s.stamp_ns,
+                    sequence: s.sequence,
+                    age_ms: s.age_ms,
+                    map_from_grid: Isometry3::translation(c[0], c[1], 0.0),
+                }
             }
             Source::Latest(id) => {
                 let robot = self.robot(id)?;
@@ -515,28 +514,35 @@ impl Service {
                 let latest = s.latest.as_ref().ok_or_else(|| Error::NotFound {
                     what: format!("a prediction of robot `{id}` (no scan fused yet)"),
                 })?;
-                let age = s
+                let age_ms = s
                     .updated_at
                     .map_or(0.0, |t| t.elapsed().as_secs_f64() * 1e3);
-                let stamp_sequence = (s.stamp_ns, s.sequence);
-                let map_from_g = latest.map_from_g;
-                fetched = latest.prediction.map.clone();
+                let map = latest.prediction.map.clone();
+                let map_from_grid = latest.map_from_g;
+                let (stamp_ns, sequence) = (s.stamp_ns, s.sequence);
                 drop(s);
-                // the scan's own cells with points: the prediction is one
-                // scan, stamped at the map's stamp, so the horizon holds it
-                measured = fetched.observed().into();
-                (
-                    &fetched,
-                    id.clone(),
-                    stamp_sequence.0,
-                    stamp_sequence.1,
-                    age,
-                    map_from_g,
-                )
+                QueryMap {
+                    // the scan's own cells with points: the prediction is
+                    // one scan, stamped at the map's stamp, so the horizon
+                    // holds it
+                    measured: map.observed().to_vec(),
+                    map: std::borrow::Cow::Owned(map),
+                    robot_id: id.clone(),
+                    stamp_ns,
+                    sequence,
+                    age_ms,
+                    map_from_grid,
+                }
             }
-        };
+        })
+    }
+
+    fn traversability_inner(&self, q: &TravQuery) -> Result<TravResult> {
+        let t = Instant::now();
+        let m = self.query_map(q)?;
+        let map = &*m.map;
         check_query_radius(q, &map.grid(), &self.config.limits)?;
-        let e = query::evaluate(map, &measured, q)?;
+        let e = query::evaluate(map, &m.measured, q)?;
         let traversability_ms = t.elapsed().as_secs_f64() * 1e3;
         self.metrics.observe_ms("traversability", traversability_ms);
         Ok(TravResult {
@@ -551,11 +557,11 @@ impl Service {
             unknown_cells: e.unknown_cells,
             unmeasured_cells: e.unmeasured_cells,
             source: q.source().kind(),
-            robot_id,
-            stamp_ns,
-            sequence,
-            age_ms,
-            map_from_grid,
+            robot_id: m.robot_id,
+            stamp_ns: m.stamp_ns,
+            sequence: m.sequence,
+            age_ms: m.age_ms,
+            map_from_grid: m.map_from_grid,
             traversability_ms,
         })
     }
@@ -597,4 +603,23 @@ impl Service {
     pub fn subscribe(&self, robot_id: &str) -> Result<tokio::sync::watch::Receiver<u64>> {
         Ok(self.robot(robot_id)?.updates.subscribe())
     }
+}
+
+/// The map a query reads: borrowed for an inline map, a copy of a robot's.
+pub(crate) struct QueryMap<'q> {
+    /// The features.
+    pub map: std::borrow::Cow<'q, crate::core::feature_map::FeatureMap>,
+    /// Per cell (grid order): measured, i.e. costed from its values whatever
+    /// the unknown-cell policy (query.rs, "Measured and unknown cells").
+    pub measured: Vec<bool>,
+    /// The robot, for robot sources.
+    pub robot_id: String,
+    /// Stamp of its latest cloud (0 for inline maps).
+    pub stamp_ns: u64,
+    /// Its update sequence number (0 for inline maps).
+    pub sequence: u64,
+    /// Its age, ms (0 for inline maps).
+    pub age_ms: f64,
+    /// Pose of the grid (fused: map frame; latest: map_from_G).
+    pub map_from_grid: Isometry3<f64>,
 }

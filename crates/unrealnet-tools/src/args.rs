@@ -19,6 +19,16 @@ pub const MAX_FLOOD_PER_S: f64 = 200.0;
 pub const MAX_GARBAGE_HZ: f64 = 100.0;
 /// Shortest and longest sample interval, s.
 pub const SAMPLE_S: (f64, f64) = (1.0, 600.0);
+/// Longest bearer token, bytes.
+pub const MAX_TOKEN_BYTES: usize = 4096;
+/// Largest `--token-file`, bytes (one token and a newline; checked before
+/// it is read).
+pub const MAX_TOKEN_FILE_BYTES: u64 = 8192;
+/// Largest `--tls-ca` and `--zenoh-config` file, bytes (checked before
+/// either is read).
+pub const MAX_FILE_BYTES: u64 = 1 << 20;
+/// Longest `--tls-domain` (a DNS name).
+pub const MAX_DOMAIN_LEN: usize = 253;
 /// Arguments of `unrealnet loadtest`.
 #[derive(Debug, Args)]
 pub struct LoadtestArgs {
@@ -94,6 +104,46 @@ pub struct LoadtestArgs {
     /// Process id of the service at --connect, for its RSS, threads and fds.
     #[arg(long, requires = "connect")]
     pub server_pid: Option<u32>,
+    /// Bearer token sent as `authorization: Bearer TOKEN` on every gRPC
+    /// call (cost maps, ListRobots, the cost-map stream) and the /metrics
+    /// fetch, for a service with `[auth]` on: a planner or admin token
+    /// (ListRobots and every robot's cost maps). Visible in `ps`: prefer
+    /// --token-file.
+    #[arg(long, conflicts_with = "token_file")]
+    pub token: Option<String>,
+    /// A file holding the bearer token (one line; at most 8 KiB).
+    #[arg(long)]
+    pub token_file: Option<std::path::PathBuf>,
+    /// CA certificate (PEM) of a service with `[tls]` on: gRPC (and the
+    /// /metrics fetch, and the hostile slow connections) over TLS, the
+    /// server's certificate verified against it.
+    #[arg(long)]
+    pub tls_ca: Option<std::path::PathBuf>,
+    /// The name the server's certificate is checked for (default: the host
+    /// of --grpc / --http).
+    #[arg(long, requires = "tls_ca")]
+    pub tls_domain: Option<String>,
+    /// A Zenoh json5 file used as the base config of the robots' Zenoh
+    /// sessions (e.g. `transport.auth.usrpwd.user` / `password` for a
+    /// listener that asks for a login, or `transport.link.tls`); mode,
+    /// connect and listen are still the loadtest's own.
+    #[arg(long)]
+    pub zenoh_config: Option<std::path::PathBuf>,
+    /// With --hostile: the garbage and the flood log in with --zenoh-config
+    /// too (an insider with the fleet's Zenoh login) instead of an anonymous
+    /// session.
+    #[arg(long, requires_all = ["hostile", "zenoh_config"])]
+    pub hostile_login: bool,
+    /// Every robot publishes ROS 2 (sensor_msgs/PointCloud2 in `base_link`
+    /// and nav_msgs/Odometry `odom` -> `base_link`, CDR on rmw_zenoh keys
+    /// `0/load-K/points/...` and `0/load-K/odom/...`) instead of
+    /// RobotCloud / RobotPose.
+    #[arg(long, conflicts_with = "ros2_robots")]
+    pub ros2: bool,
+    /// The first N robots publish ROS 2 (as --ros2), the others RobotCloud;
+    /// 0 to --robots.
+    #[arg(long)]
+    pub ros2_robots: Option<usize>,
 }
 
 impl LoadtestArgs {
@@ -117,7 +167,124 @@ impl LoadtestArgs {
                 ));
             }
         }
-        self.validate_hostile()
+        self.validate_hostile()?;
+        self.validate_security()
+    }
+
+    /// How many of the robots (the first ones) publish ROS 2.
+    pub fn ros2_count(&self) -> usize {
+        if self.ros2 {
+            self.robots
+        } else {
+            self.ros2_robots.unwrap_or(0).min(self.robots)
+        }
+    }
+
+    /// The bearer token of --token or --token-file, checked (`None`: none).
+    pub fn bearer_token(&self) -> Result<Option<String>> {
+        let (flag, token) = match (&self.token, &self.token_file) {
+            (Some(t), _) => ("--token", t.clone()),
+            (None, Some(path)) => {
+                let text = read_bounded("--token-file", path, MAX_TOKEN_FILE_BYTES)?;
+                let text = String::from_utf8(text).map_err(|_| {
+                    Error::invalid(
+                        "--token-file",
+                        format!("`{}` is not UTF-8 text", path.display()),
+                    )
+                })?;
+                let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
+                let token = lines.next().unwrap_or_default().to_string();
+                if lines.next().is_some() {
+                    return Err(Error::invalid(
+                        "--token-file",
+                        format!("`{}` holds more than one line", path.display()),
+                    ));
+                }
+                ("--token-file", token)
+            }
+            (None, None) => return Ok(None),
+        };
+        if token.is_empty() || token.len() > MAX_TOKEN_BYTES {
+            return Err(Error::invalid(
+                flag,
+                format!(
+                    "the token must be 1 to {MAX_TOKEN_BYTES} bytes, got {}",
+                    token.len()
+                ),
+            ));
+        }
+        if !token.bytes().all(|b| b.is_ascii_graphic()) {
+            return Err(Error::invalid(
+                flag,
+                "the token must be printable ASCII without spaces",
+            ));
+        }
+        Ok(Some(token))
+    }
+
+    /// The PEM of --tls-ca (`None`: plain gRPC and HTTP).
+    pub fn tls_ca_pem(&self) -> Result<Option<Vec<u8>>> {
+        let Some(path) = &self.tls_ca else {
+            return Ok(None);
+        };
+        let pem = read_bounded("--tls-ca", path, MAX_FILE_BYTES)?;
+        if !String::from_utf8_lossy(&pem).contains("-----BEGIN CERTIFICATE-----") {
+            return Err(Error::invalid(
+                "--tls-ca",
+                format!("`{}` holds no PEM certificate", path.display()),
+            ));
+        }
+        Ok(Some(pem))
+    }
+
+    /// Refuses unreadable or oversized token, CA and Zenoh files, a bad
+    /// domain, a plaintext --grpc URL with --tls-ca and a --ros2-robots
+    /// over --robots, naming the flag.
+    fn validate_security(&self) -> Result<()> {
+        self.bearer_token()?;
+        self.tls_ca_pem()?;
+        if let Some(d) = &self.tls_domain {
+            let ok = !d.is_empty()
+                && d.len() <= MAX_DOMAIN_LEN
+                && d.bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || b"-.:_".contains(&b));
+            if !ok {
+                return Err(Error::invalid(
+                    "--tls-domain",
+                    format!(
+                        "must be a host name or IP address of 1 to {MAX_DOMAIN_LEN} characters, got `{d}`"
+                    ),
+                ));
+            }
+        }
+        if let (Some(_), Some(g)) = (&self.tls_ca, &self.grpc)
+            && g.starts_with("http://")
+        {
+            return Err(Error::invalid(
+                "--grpc",
+                format!(
+                    "`{g}` is plaintext but --tls-ca asks for TLS: give host:port or https://host:port"
+                ),
+            ));
+        }
+        if let Some(path) = &self.zenoh_config {
+            read_bounded("--zenoh-config", path, MAX_FILE_BYTES)?;
+            zenoh::Config::from_file(path).map_err(|e| {
+                Error::invalid(
+                    "--zenoh-config",
+                    format!("`{}` is not a valid Zenoh config: {e}", path.display()),
+                )
+            })?;
+        }
+        if let Some(n) = self.ros2_robots
+            && n > self.robots
+        {
+            return Err(Error::invalid(
+                "--ros2-robots",
+                format!("must be 0 to --robots ({}), got {n}", self.robots),
+            ));
+        }
+        Ok(())
     }
 
     /// Refuses out-of-range hostile and sampling flags, naming the flag.
@@ -163,4 +330,38 @@ impl LoadtestArgs {
         }
         Ok(())
     }
+}
+
+/// The bytes of `path` when it is a file of at most `max` bytes (its size
+/// checked before it is read); errors name `flag`.
+fn read_bounded(flag: &str, path: &std::path::Path, max: u64) -> Result<Vec<u8>> {
+    let shown = path.display();
+    let meta = std::fs::metadata(path)
+        .map_err(|e| Error::invalid(flag, format!("cannot read `{shown}`: {e}")))?;
+    if !meta.is_file() {
+        return Err(Error::invalid(flag, format!("`{shown}` is not a file")));
+    }
+    if meta.len() > max {
+        return Err(Error::invalid(
+            flag,
+            format!("`{shown}` is {} bytes, over the {max} allowed", meta.len()),
+        ));
+    }
+    let mut bytes = Vec::new();
+    std::io::Read::read_to_end(
+        &mut std::io::Read::take(
+            std::fs::File::open(path)
+                .map_err(|e| Error::invalid(flag, format!("cannot read `{shown}`: {e}")))?,
+            max + 1,
+        ),
+        &mut bytes,
+    )
+    .map_err(|e| Error::invalid(flag, format!("cannot read `{shown}`: {e}")))?;
+    if bytes.len() as u64 > max {
+        return Err(Error::invalid(
+            flag,
+            format!("`{shown}` grew over the {max} bytes allowed"),
+        ));
+    }
+    Ok(bytes)
 }

@@ -12,9 +12,18 @@
 //!   byte every [`TRICKLE_S`] s (never finished), HTTP sending nothing, gRPC
 //!   with the HTTP/2 preface and then its first SETTINGS frame a byte at a
 //!   time (then nothing), gRPC sending nothing; each is reopened when
-//!   the server closes it, and the closes are counted;
+//!   the server closes it, and the closes are counted. With `--tls-ca` the
+//!   two slow kinds complete the TLS handshake first and trickle inside it;
+//!   the idle kinds stay plain TCP that never starts the handshake;
 //! * **one `SubscribeCostMaps` stream** on `load-0` (Spot, Nav2) for the
 //!   whole run (also without `--hostile`, with `--stream`), counting messages.
+//!
+//! The garbage and the flood publish over sessions of their own:
+//! anonymous, or with `--hostile-login` logged in with `--zenoh-config` (an
+//! insider). Against a listener that asks for a login the anonymous ones
+//! never meet the service (Zenoh refuses them at the handshake and they keep
+//! retrying); the report says whether they got in. The stream and the
+//! samples use the run's token.
 //!
 //! Every sample: the server's RSS, threads and open file descriptors
 //! (`/proc/self` in-process, `/proc/{--server-pid}` for a remote one, none
@@ -24,17 +33,17 @@
 //! of the server's `/metrics` (per-robot series summed per kind of robot).
 
 use crate::args::LoadtestArgs;
-use crate::error::{Error, Result};
+use crate::client::{GrpcClient, Security, host_of};
+use crate::error::Result;
 use crate::payload::{KEY_PREFIX, path_pose, points_payload, scan_payload};
 use crate::report::*;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio::sync::watch;
-use unrealnet_client::Client;
 use unrealnet_proto::pb;
 use unrealnet_service::config::ZenohConfig;
 use zenoh::qos::CongestionControl;
@@ -85,7 +94,7 @@ impl ServerProc {
 
 /// Takes a [`Sample`] every `every_s` s of the load.
 pub struct Sampler {
-    client: Client,
+    client: GrpcClient,
     ids: Vec<String>,
     server: Option<ServerProc>,
     every_s: f64,
@@ -102,7 +111,7 @@ impl Sampler {
     /// A sampler of the fleet `ids`; the service's counters now are the
     /// baseline.
     pub async fn new(
-        client: Client,
+        client: GrpcClient,
         ids: &[String],
         server: Option<ServerProc>,
         every_s: f64,
@@ -312,6 +321,10 @@ pub struct Targets {
     pub grpc: String,
     /// HTTP `host:port`, when known.
     pub http: Option<String>,
+    /// Token and TLS of the run.
+    pub security: Security,
+    /// `--zenoh-config` (used with `--hostile-login`).
+    pub zenoh_config: Option<PathBuf>,
 }
 
 /// The running hostile tasks.
@@ -321,6 +334,7 @@ pub struct Hostile {
     tasks: Vec<tokio::task::JoinHandle<()>>,
     sessions: Vec<zenoh::Session>,
     config: HostileConfig,
+    zenoh: Option<ZenohOutcome>,
 }
 
 impl Hostile {
@@ -348,15 +362,13 @@ impl Hostile {
             grpc: grpc_hostport.clone(),
             stream_robot: stream_on.then(|| stream_robot.to_string()),
             hostile: a.hostile,
+            zenoh_login: a.hostile_login,
+            tls: t.security.tls(),
         };
         let mut tasks = Vec::new();
         let mut sessions = Vec::new();
         if stream_on {
-            let client = Client::connect(t.grpc.clone())
-                .await
-                .map_err(|e| Error::Unavailable {
-                    what: format!("stream: cannot connect to gRPC {}: {e}", t.grpc),
-                })?;
+            let client = t.security.connect(&t.grpc).await?;
             tasks.push(tokio::spawn(follow(
                 client,
                 stream_robot.to_string(),
@@ -364,9 +376,20 @@ impl Hostile {
                 stopped.clone(),
             )));
         }
-        if a.hostile {
-            if a.garbage_hz > 0.0 {
-                let s = session(&t.zenoh).await?;
+        let mut zenoh = None;
+        if a.hostile && (a.garbage_hz > 0.0 || a.flood_per_s > 0.0) {
+            let base = if a.hostile_login {
+                t.zenoh_config.clone()
+            } else {
+                None
+            };
+            let (g, f) = tokio::join!(
+                session(&t.zenoh, base.clone(), a.garbage_hz > 0.0),
+                session(&t.zenoh, base, a.flood_per_s > 0.0)
+            );
+            let (g, f) = (g?, f?);
+            let connected = [&g, &f].iter().any(|s| s.as_ref().is_some_and(|s| s.1));
+            if let Some((s, _)) = g {
                 tasks.push(tokio::spawn(garbage(
                     s.clone(),
                     a.garbage_hz,
@@ -375,8 +398,7 @@ impl Hostile {
                 )));
                 sessions.push(s);
             }
-            if a.flood_per_s > 0.0 {
-                let s = session(&t.zenoh).await?;
+            if let Some((s, _)) = f {
                 tasks.push(tokio::spawn(flood(
                     s.clone(),
                     a.flood_per_s,
@@ -385,6 +407,13 @@ impl Hostile {
                 )));
                 sessions.push(s);
             }
+            zenoh = Some(ZenohOutcome {
+                login: a.hostile_login,
+                connected_at_start: connected,
+                peers_at_end: 0,
+            });
+        }
+        if a.hostile {
             for i in 0..a.slow_connections {
                 let kind = KINDS[i % KINDS.len()];
                 let addr = if kind.is_http() {
@@ -392,9 +421,18 @@ impl Hostile {
                 } else {
                     grpc_hostport.clone()
                 };
+                // the slow kinds talk TLS when the service does
+                let tls = match kind {
+                    ConnKind::HttpSlowHeader => {
+                        t.security.tls_connector(host_of(&addr), b"http/1.1")?
+                    }
+                    ConnKind::GrpcSlowPreface => t.security.tls_connector(host_of(&addr), b"h2")?,
+                    ConnKind::HttpIdle | ConnKind::GrpcIdle => None,
+                };
                 tasks.push(tokio::spawn(hold(
                     addr,
                     kind,
+                    tls,
                     counters.clone(),
                     stopped.clone(),
                 )));
@@ -406,6 +444,7 @@ impl Hostile {
             tasks,
             sessions,
             config,
+            zenoh,
         })
     }
 
@@ -419,6 +458,13 @@ impl Hostile {
         let _ = self.stop.send(true);
         for t in self.tasks {
             let _ = tokio::time::timeout(Duration::from_secs(5), t).await;
+        }
+        let mut zenoh = self.zenoh;
+        if let Some(z) = zenoh.as_mut() {
+            for s in &self.sessions {
+                let info = s.info();
+                z.peers_at_end += info.peers_zid().await.count() + info.routers_zid().await.count();
+            }
         }
         for s in self.sessions {
             let _ = s.close().await;
@@ -440,6 +486,7 @@ impl Hostile {
                 new_ids: get(&c.flood),
                 put_errors: get(&c.flood_failed),
             },
+            zenoh,
             connections: KINDS
                 .iter()
                 .enumerate()
@@ -471,23 +518,32 @@ impl Hostile {
     }
 }
 
-async fn session(endpoint: &str) -> Result<zenoh::Session> {
+/// A hostile session to `endpoint` (`base`: the login's config, else
+/// anonymous) when `wanted`, and whether it met a peer within 5 s. One that
+/// did not stays open and keeps publishing into nothing while Zenoh keeps
+/// retrying the connection (a listener that asks for a login refuses it).
+async fn session(
+    endpoint: &str,
+    base: Option<PathBuf>,
+    wanted: bool,
+) -> Result<Option<(zenoh::Session, bool)>> {
+    if !wanted {
+        return Ok(None);
+    }
     let cfg = ZenohConfig {
         connect: vec![endpoint.to_string()],
+        config_file: base,
         ..ZenohConfig::default()
     };
     let s = unrealnet_api::zenoh::open(&cfg, None).await?;
-    let until = Instant::now() + Duration::from_secs(10);
+    let until = Instant::now() + Duration::from_secs(5);
     loop {
         let info = s.info();
         if info.peers_zid().await.next().is_some() || info.routers_zid().await.next().is_some() {
-            return Ok(s);
+            return Ok(Some((s, true)));
         }
         if Instant::now() > until {
-            let _ = s.close().await;
-            return Err(Error::Unavailable {
-                what: format!("hostile: no Zenoh peer at {endpoint} within 10 s"),
-            });
+            return Ok(Some((s, false)));
         }
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
@@ -587,9 +643,21 @@ async fn flood(s: zenoh::Session, per_s: f64, c: Arc<Counters>, mut stop: watch:
     }
 }
 
-/// Holds one slow or idle connection of `kind` to `addr`, reopened after
-/// each close by the server, until stopped.
-async fn hold(addr: String, kind: ConnKind, c: Arc<Counters>, mut stop: watch::Receiver<bool>) {
+/// A TLS connector and the server name it verifies.
+type Tls = (
+    tokio_rustls::TlsConnector,
+    rustls::pki_types::ServerName<'static>,
+);
+
+/// Holds one slow or idle connection of `kind` to `addr` (inside TLS with
+/// `tls`), reopened after each close by the server, until stopped.
+async fn hold(
+    addr: String,
+    kind: ConnKind,
+    tls: Option<Tls>,
+    c: Arc<Counters>,
+    mut stop: watch::Receiver<bool>,
+) {
     let x = &c.conns[KINDS.iter().position(|k| *k == kind).unwrap_or(0)];
     loop {
         if *stop.borrow() {
@@ -609,7 +677,20 @@ async fn hold(addr: String, kind: ConnKind, c: Arc<Counters>, mut stop: watch::R
         };
         inc(&x.opened);
         inc(&x.open);
-        let closed = trickle(&mut s, kind, x, &mut stop).await;
+        let closed = match &tls {
+            None => trickle(&mut s, kind, x, &mut stop).await,
+            Some((connector, name)) => {
+                let hs = tokio::time::timeout(
+                    Duration::from_secs(5),
+                    connector.connect(name.clone(), s),
+                );
+                match hs.await {
+                    Ok(Ok(mut t)) => trickle(&mut t, kind, x, &mut stop).await,
+                    // refused or cut by the server during the handshake
+                    _ => true,
+                }
+            }
+        };
         x.open.fetch_sub(1, Ordering::Relaxed);
         if !closed {
             return;
@@ -626,14 +707,14 @@ async fn hold(addr: String, kind: ConnKind, c: Arc<Counters>, mut stop: watch::R
 
 /// Plays `kind`'s script on `s`; true when the server closed it, false when
 /// stopped.
-async fn trickle(
-    s: &mut TcpStream,
+async fn trickle<S: AsyncRead + AsyncWrite + Unpin>(
+    s: &mut S,
     kind: ConnKind,
     x: &ConnCounters,
     stop: &mut watch::Receiver<bool>,
 ) -> bool {
     let (head, drip, cycle) = kind.script();
-    if !head.is_empty() && s.write_all(head).await.is_err() {
+    if !head.is_empty() && (s.write_all(head).await.is_err() || s.flush().await.is_err()) {
         return true;
     }
     let mut buf = [0u8; 4096];
@@ -656,7 +737,7 @@ async fn trickle(
             drip.get(i)
         };
         if let Some(b) = byte
-            && s.write_all(std::slice::from_ref(b)).await.is_err()
+            && (s.write_all(std::slice::from_ref(b)).await.is_err() || s.flush().await.is_err())
         {
             return true;
         }
@@ -667,7 +748,7 @@ async fn trickle(
 /// Follows `robot`'s cost maps (Spot, Nav2) for the whole run,
 /// resubscribing when the stream ends.
 async fn follow(
-    mut client: Client,
+    mut client: GrpcClient,
     robot: String,
     c: Arc<Counters>,
     mut stop: watch::Receiver<bool>,

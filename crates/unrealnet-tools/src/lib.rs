@@ -4,8 +4,10 @@
 //! `unrealnet loadtest` ([`loadtest`]: a simulated fleet over Zenoh and a
 //! planner over gRPC), its hostile traffic ([`hostile`]: garbage, id floods,
 //! slow and idle connections, a cost-map stream), the reports ([`report`]),
-//! the robots' payloads ([`payload`]), the arguments ([`args`]) and the
-//! `--cloud` value shared with `unrealnet bench` ([`cloud_spec`]).
+//! the robots' payloads ([`payload`]), ROS 2 robots ([`ros2`]), the token
+//! and TLS of the gRPC and HTTP clients ([`client`]), the arguments
+//! ([`args`]) and the `--cloud` value shared with `unrealnet bench`
+//! ([`cloud_spec`]).
 //!
 //! Layers: this crate uses the front-ends (`unrealnet-api`, to start an
 //! in-process server), the Rust client and the generated protobuf types;
@@ -13,11 +15,13 @@
 #![forbid(unsafe_code)]
 
 pub mod args;
+pub mod client;
 pub mod cloud_spec;
 pub mod hostile;
 pub mod loadtest;
 pub mod payload;
 pub mod report;
+pub mod ros2;
 
 pub use args::LoadtestArgs;
 pub use unrealnet_core::error::{Error, Result};

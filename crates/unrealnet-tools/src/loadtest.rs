@@ -6,11 +6,20 @@
 //!
 //! By default the service runs in-process (shipped model, default config,
 //! 127.0.0.1 on ephemeral ports); `--connect` + `--grpc` aim at a running one.
+//!
+//! A service with `[auth]` on gets `--token` on every gRPC call, one with
+//! `[tls]` on is spoken to over TLS (`--tls-ca`), a Zenoh listener that asks
+//! for a login gets it from `--zenoh-config`; with `--ros2` / `--ros2-robots
+//! N` (the first N) robots publish ROS 2 PointCloud2 + Odometry on rmw_zenoh
+//! keys instead ([`crate::ros2`]). Either way the service's own counters
+//! say what happened to each scan.
 
 use crate::args::LoadtestArgs;
+use crate::client::{GrpcClient, Security};
 use crate::hostile;
 use crate::payload::{KEY_PREFIX, path_pose, points_payload, scan_payload};
 use crate::report::{self};
+use crate::ros2::Ros2Robot;
 use unrealnet_proto::pb;
 
 use crate::error::{Error, Result};
@@ -24,7 +33,6 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 use unrealnet_api::server::Running;
-use unrealnet_client::{Client, Source};
 use zenoh::qos::CongestionControl;
 
 /// Longest wait for the service to account for the last scans, s.
@@ -35,6 +43,10 @@ const DRAIN_S: f64 = 30.0;
 pub struct RobotReport {
     /// The robot id.
     pub robot_id: String,
+    /// What it published: `unrealnet` (RobotCloud + RobotPose, numbered
+    /// scans) or `ros2` (PointCloud2 + Odometry, no sequence number); in the
+    /// totals also `all`.
+    pub transport: &'static str,
     /// Scans the robot published.
     pub published: u64,
     /// Scans fused into its map (service counter).
@@ -43,10 +55,21 @@ pub struct RobotReport {
     pub dropped: u64,
     /// Scans refused or failed (service counter; pose refusals count here too).
     pub rejected: u64,
+    /// Scans refused by the robot's rate limit (service counter; not in
+    /// `rejected`).
+    pub rate_limited: u64,
     /// Scans no counter saw: `published - fused - dropped - rejected`
-    /// (dropped in Zenoh transport under congestion control Drop, or refused
-    /// before the robot was admitted).
+    /// (dropped in Zenoh transport under congestion control Drop, refused
+    /// before the robot was admitted, or rate-limited).
     pub lost: i64,
+    /// Scans the service itself counted as lost in transport (gaps in the
+    /// RobotCloud sequence numbers, or whole periods missing between ROS 2
+    /// stamps).
+    pub lost_in_transport: u64,
+    /// Scans neither counted nor seen missing by the service: `lost -
+    /// rate_limited - lost_in_transport` (0 when every scan is accounted
+    /// for; a scan lost after the robot's last counted one is no gap yet).
+    pub unaccounted: i64,
     /// Fused scans per second of the run, Hz.
     pub fused_hz: f64,
 }
@@ -123,10 +146,20 @@ pub struct Report {
     pub congestion: &'static str,
     /// Points in the published cloud.
     pub cloud_points: usize,
+    /// A bearer token was sent on the gRPC calls (`--token`, `--token-file`).
+    pub token: bool,
+    /// gRPC (and HTTP) over TLS (`--tls-ca`).
+    pub tls: bool,
+    /// The robots' base Zenoh config (`--zenoh-config`), if any.
+    pub zenoh_config: Option<String>,
+    /// Robots publishing ROS 2 (the first ones).
+    pub ros2_robots: usize,
     /// Per robot, in id order.
     pub per_robot: Vec<RobotReport>,
     /// The sums over the robots (`fused_hz`: the fleet's).
     pub total: RobotReport,
+    /// The sums per transport (`unrealnet`, `ros2`; those with robots).
+    pub by_transport: Vec<RobotReport>,
     /// The planner's cost maps.
     pub costmap: CostMapReport,
     /// Server memory.
@@ -147,8 +180,9 @@ struct Target {
     http: Option<String>,
 }
 
-/// The service's fused, dropped and rejected counts per robot.
-type Counters = HashMap<String, [u64; 3]>;
+/// The service's fused, dropped, rejected, rate-limited and
+/// lost-in-transport counts per robot.
+type Counters = HashMap<String, [u64; 5]>;
 
 /// Runs `unrealnet loadtest`.
 pub fn run(a: &LoadtestArgs) -> anyhow::Result<()> {
@@ -165,21 +199,23 @@ pub fn run(a: &LoadtestArgs) -> anyhow::Result<()> {
 /// Runs the load and returns its report (in-process server stopped after).
 pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
     a.validate()?;
+    let security = Security::from_args(a)?;
     let points = crate::cloud_spec::read_bench_cloud(&a.cloud, a.format)?;
-    let target = target(a).await?;
+    let target = target(a, &security).await?;
     let rss_start = target.server.as_ref().and_then(|_| vm_rss_mib());
-    let mut client = Client::connect(target.grpc.clone())
-        .await
-        .map_err(|e| unavailable(format!("cannot connect to gRPC {}: {e}", target.grpc)))?;
+    let mut client = security.connect(&target.grpc).await?;
     let baseline = counters(&mut client).await?;
     let ids: Vec<String> = (0..a.robots).map(|i| format!("load-{i}")).collect();
-    let sessions = robot_sessions(&target.zenoh, ids.len()).await?;
+    let sessions = robot_sessions(&target.zenoh, a.zenoh_config.as_deref(), ids.len()).await?;
     let payload = Arc::new(points_payload(&points));
+    let ros2_points = Arc::new(points.clone());
     let mut rss_samples = Vec::new();
     let targets = hostile::Targets {
         zenoh: target.zenoh.clone(),
         grpc: target.grpc.clone(),
         http: target.http.clone(),
+        security: security.clone(),
+        zenoh_config: a.zenoh_config.clone(),
     };
     let hostile = if a.hostile || a.stream {
         Some(hostile::Hostile::start(a, &targets, &ids[0]).await?)
@@ -202,7 +238,7 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
         a,
         &ids,
         &sessions,
-        payload,
+        (payload, ros2_points),
         client.clone(),
         &mut rss_samples,
         &mut sampler,
@@ -219,7 +255,7 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
     let done = drain(&mut client, &baseline, &ids, &published).await?;
     let rss_end = target.server.as_ref().and_then(|_| vm_rss_mib());
     if let (Some(h), Some(http)) = (hostile.as_mut().filter(|h| h.config.hostile), &target.http) {
-        h.metrics_end = report::metrics_end(http, &ids).await.ok();
+        h.metrics_end = report::metrics_end(http, &ids, &security).await.ok();
     }
     for s in sessions {
         let _ = s.close().await;
@@ -227,7 +263,7 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
     if let Some(server) = target.server {
         server.shutdown().await;
     }
-    let per_robot = robot_reports(&ids, &published, &done, a.duration);
+    let per_robot = robot_reports(&ids, &published, &done, a);
     Ok(Report {
         target: if a.connect.is_some() {
             "remote"
@@ -242,7 +278,23 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
         planner_hz: a.planner_hz,
         congestion: if a.block { "block" } else { "drop" },
         cloud_points: points.len(),
-        total: total(&per_robot, a.duration),
+        token: security.token.is_some(),
+        tls: security.tls(),
+        zenoh_config: a.zenoh_config.as_ref().map(|p| p.display().to_string()),
+        ros2_robots: a.ros2_count(),
+        total: total(&per_robot, "all", a.duration),
+        by_transport: ["unrealnet", "ros2"]
+            .into_iter()
+            .filter(|t| per_robot.iter().any(|r| r.transport == *t))
+            .map(|t| {
+                let of: Vec<RobotReport> = per_robot
+                    .iter()
+                    .filter(|r| r.transport == t)
+                    .cloned()
+                    .collect();
+                total(&of, t, a.duration)
+            })
+            .collect(),
         per_robot,
         costmap,
         rss: rss_report(rss_start, rss_samples, rss_end),
@@ -253,13 +305,9 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
 }
 
 /// The running service to load: the one named, or a fresh in-process one.
-async fn target(a: &LoadtestArgs) -> Result<Target> {
+async fn target(a: &LoadtestArgs, security: &Security) -> Result<Target> {
     if let (Some(zenoh), Some(grpc)) = (&a.connect, &a.grpc) {
-        let grpc = if grpc.contains("://") {
-            grpc.clone()
-        } else {
-            format!("http://{grpc}")
-        };
+        let grpc = security.grpc_url(grpc);
         return Ok(Target {
             server: None,
             zenoh: zenoh.clone(),
@@ -284,9 +332,15 @@ async fn target(a: &LoadtestArgs) -> Result<Target> {
     }
     // the default (64) would refuse a larger fleet
     config.limits.max_robots = config.limits.max_robots.max(a.robots);
+    if config.tls.enabled && !security.tls() {
+        return Err(Error::invalid(
+            "--tls-ca",
+            "the in-process service's config has [tls] on: name its CA (--tls-ca PATH)",
+        ));
+    }
     let server = unrealnet_api::server::start(unrealnet_api::validate(config)?).await?;
     Ok(Target {
-        grpc: format!("http://{}", server.grpc_addr),
+        grpc: security.grpc_url(&server.grpc_addr.to_string()),
         http: Some(server.http_addr.to_string()),
         server: Some(server),
         zenoh,
@@ -299,26 +353,39 @@ async fn drive(
     a: &LoadtestArgs,
     ids: &[String],
     sessions: &[zenoh::Session],
-    payload: Arc<Vec<u8>>,
-    client: Client,
+    (payload, ros2_points): (Arc<Vec<u8>>, Arc<Vec<[f32; 3]>>),
+    client: GrpcClient,
     rss: &mut Vec<[f64; 2]>,
     sampler: &mut hostile::Sampler,
 ) -> Result<(Vec<u64>, CostMapReport)> {
     let until = Instant::now() + Duration::from_secs_f64(a.duration);
     let counts: Vec<Arc<AtomicU64>> = ids.iter().map(|_| Arc::default()).collect();
+    let congestion = if a.block {
+        CongestionControl::Block
+    } else {
+        CongestionControl::Drop
+    };
     let mut robots = Vec::new();
     for (i, (id, s)) in ids.iter().zip(sessions).enumerate() {
+        if i < a.ros2_count() {
+            let robot = Ros2Robot {
+                session: s.clone(),
+                id: id.clone(),
+                index: i,
+                points: ros2_points.clone(),
+                published: counts[i].clone(),
+                congestion,
+            };
+            robots.push(tokio::spawn(robot.run(a.hz, until)));
+            continue;
+        }
         let robot = SimRobot {
             session: s.clone(),
             id: id.clone(),
             index: i,
             payload: payload.clone(),
             published: counts[i].clone(),
-            congestion: if a.block {
-                CongestionControl::Block
-            } else {
-                CongestionControl::Drop
-            },
+            congestion,
         };
         robots.push(tokio::spawn(robot.run(a.hz, until)));
     }
@@ -384,11 +451,21 @@ fn progress_bar(a: &LoadtestArgs) -> ProgressBar {
     bar
 }
 
-/// One Zenoh session per robot, each connected to `endpoint` (waits up to
-/// 10 s for each to meet a peer or router).
-async fn robot_sessions(endpoint: &str, n: usize) -> Result<Vec<zenoh::Session>> {
+/// One Zenoh session per robot, each connected to `endpoint` with
+/// `base` (`--zenoh-config`) as its base config (waits up to 10 s for each
+/// to meet a peer or router).
+async fn robot_sessions(
+    endpoint: &str,
+    base: Option<&std::path::Path>,
+    n: usize,
+) -> Result<Vec<zenoh::Session>> {
     let opening: Vec<_> = (0..n)
-        .map(|_| tokio::spawn(robot_session(endpoint.to_string())))
+        .map(|_| {
+            tokio::spawn(robot_session(
+                endpoint.to_string(),
+                base.map(std::path::Path::to_path_buf),
+            ))
+        })
         .collect();
     let mut sessions = Vec::with_capacity(n);
     for s in opening {
@@ -399,12 +476,22 @@ async fn robot_sessions(endpoint: &str, n: usize) -> Result<Vec<zenoh::Session>>
     Ok(sessions)
 }
 
-async fn robot_session(endpoint: String) -> Result<zenoh::Session> {
+async fn robot_session(
+    endpoint: String,
+    base: Option<std::path::PathBuf>,
+) -> Result<zenoh::Session> {
+    let login = base.is_some();
     let cfg = ZenohConfig {
         connect: vec![endpoint.clone()],
+        config_file: base,
         ..ZenohConfig::default()
     };
-    let session = unrealnet_api::zenoh::open(&cfg, None).await?;
+    let session = unrealnet_api::zenoh::open(&cfg, None)
+        .await
+        .map_err(|e| match e {
+            Error::InvalidArgument { reason, .. } => Error::invalid("--zenoh-config", reason),
+            e => e,
+        })?;
     let until = Instant::now() + Duration::from_secs(10);
     loop {
         let info = session.info();
@@ -413,8 +500,13 @@ async fn robot_session(endpoint: String) -> Result<zenoh::Session> {
         }
         if Instant::now() > until {
             let _ = session.close().await;
+            let hint = if login {
+                " (check the login of --zenoh-config: transport.auth.usrpwd user and password)"
+            } else {
+                " (a listener that asks for a login refuses this session: --zenoh-config)"
+            };
             return Err(unavailable(format!(
-                "no Zenoh peer or router answered at {endpoint} within 10 s"
+                "no Zenoh peer or router answered at {endpoint} within 10 s{hint}"
             )));
         }
         tokio::time::sleep(Duration::from_millis(50)).await;
@@ -478,7 +570,7 @@ impl SimRobot {
 /// The planner: Nav2 cost maps (Spot, risk 0.1) of the robots' fused maps,
 /// round-robin, `hz` per robot, until `until`; `ok` counts the answers.
 async fn plan(
-    mut client: Client,
+    mut client: GrpcClient,
     robots: Vec<String>,
     hz: f64,
     until: Instant,
@@ -495,11 +587,7 @@ async fn plan(
             break;
         }
         let t = Instant::now();
-        let src = Source::Fused(robot.clone());
-        match client
-            .cost_map(src, "spot", 0.1, pb::CostEncoding::Nav2)
-            .await
-        {
+        match client.fused_cost_map(robot).await {
             Ok(_) => {
                 let ms = t.elapsed().as_secs_f64() * 1e3;
                 if let Ok(mut w) = window.lock() {
@@ -540,17 +628,27 @@ impl CostMapReport {
 }
 
 /// The service's counters per robot (gRPC `ListRobots`).
-async fn counters(client: &mut Client) -> Result<Counters> {
-    let robots = client
-        .robots()
-        .await
-        .map_err(|e| unavailable(format!("ListRobots: {:?}: {}", e.code(), e.message())))?;
+async fn counters(client: &mut GrpcClient) -> Result<Counters> {
+    let robots = client.robots().await.map_err(|e| {
+        let hint = match e.code() {
+            tonic::Code::Unauthenticated => " (the service has [auth] on: --token or --token-file)",
+            tonic::Code::PermissionDenied => " (ListRobots needs a planner or admin token)",
+            _ => "",
+        };
+        unavailable(format!("ListRobots: {:?}: {}{hint}", e.code(), e.message()))
+    })?;
     Ok(robots
         .into_iter()
         .map(|r| {
             (
                 r.robot_id,
-                [r.scans_fused, r.scans_dropped, r.scans_rejected],
+                [
+                    r.scans_fused,
+                    r.scans_dropped,
+                    r.scans_rejected,
+                    r.scans_rate_limited,
+                    r.scans_lost_in_transport,
+                ],
             )
         })
         .collect())
@@ -561,7 +659,7 @@ async fn counters(client: &mut Client) -> Result<Counters> {
 /// stop changing for 2 s, or [`DRAIN_S`]; returns the counts of the run
 /// (`baseline` subtracted: a remote service may know the ids already).
 async fn drain(
-    client: &mut Client,
+    client: &mut GrpcClient,
     baseline: &Counters,
     ids: &[String],
     published: &[u64],
@@ -572,7 +670,7 @@ async fn drain(
         let mut now = counters(client).await?;
         for (id, c) in &mut now {
             let b = baseline.get(id).copied().unwrap_or_default();
-            *c = [0, 1, 2].map(|k| c[k].saturating_sub(b[k]));
+            *c = [0, 1, 2, 3, 4].map(|k| c[k].saturating_sub(b[k]));
         }
         let seen = |id: &String| now.get(id).map_or(0, |c| c.iter().sum::<u64>());
         if ids.iter().zip(published).all(|(id, &p)| seen(id) >= p)
@@ -592,35 +690,55 @@ fn robot_reports(
     ids: &[String],
     published: &[u64],
     done: &Counters,
-    duration_s: f64,
+    a: &LoadtestArgs,
 ) -> Vec<RobotReport> {
     ids.iter()
         .zip(published)
-        .map(|(id, &published)| {
-            let [fused, dropped, rejected] = done.get(id).copied().unwrap_or_default();
+        .enumerate()
+        .map(|(i, (id, &published))| {
+            let [fused, dropped, rejected, rate_limited, lost_in_transport] =
+                done.get(id).copied().unwrap_or_default();
+            let lost = published as i64 - (fused + dropped + rejected) as i64;
             RobotReport {
                 robot_id: id.clone(),
+                transport: if i < a.ros2_count() {
+                    "ros2"
+                } else {
+                    "unrealnet"
+                },
                 published,
                 fused,
                 dropped,
                 rejected,
-                lost: published as i64 - (fused + dropped + rejected) as i64,
-                fused_hz: fused as f64 / duration_s,
+                rate_limited,
+                lost,
+                lost_in_transport,
+                unaccounted: lost - (rate_limited + lost_in_transport) as i64,
+                fused_hz: fused as f64 / a.duration,
             }
         })
         .collect()
 }
 
-fn total(robots: &[RobotReport], duration_s: f64) -> RobotReport {
+fn total(robots: &[RobotReport], transport: &'static str, duration_s: f64) -> RobotReport {
     let sum = |f: fn(&RobotReport) -> u64| robots.iter().map(f).sum::<u64>();
     let fused = sum(|r| r.fused);
     RobotReport {
-        robot_id: "total".into(),
+        robot_id: if transport == "all" {
+            "total"
+        } else {
+            transport
+        }
+        .into(),
+        transport,
         published: sum(|r| r.published),
         fused,
         dropped: sum(|r| r.dropped),
         rejected: sum(|r| r.rejected),
+        rate_limited: sum(|r| r.rate_limited),
         lost: robots.iter().map(|r| r.lost).sum(),
+        lost_in_transport: sum(|r| r.lost_in_transport),
+        unaccounted: robots.iter().map(|r| r.unaccounted).sum(),
         fused_hz: fused as f64 / duration_s,
     }
 }
@@ -663,17 +781,45 @@ fn or_na(x: Option<f64>, unit: &str) -> String {
 
 fn print_report(r: &Report) {
     println!(
-        "{} robots x {} Hz for {} s, {} points per scan, {} server (gRPC {}, Zenoh {}, congestion {})",
-        r.robots, r.hz, r.duration_s, r.cloud_points, r.target, r.grpc, r.zenoh, r.congestion
+        "{} robots x {} Hz for {} s ({} ROS 2), {} points per scan, {} server (gRPC {}, Zenoh {}, congestion {}; token {}, TLS {})",
+        r.robots,
+        r.hz,
+        r.duration_s,
+        r.ros2_robots,
+        r.cloud_points,
+        r.target,
+        r.grpc,
+        r.zenoh,
+        r.congestion,
+        if r.token { "yes" } else { "no" },
+        if r.tls { "yes" } else { "no" }
     );
     println!(
-        "{:<10} {:>9} {:>7} {:>8} {:>8} {:>6} {:>9}",
-        "robot", "published", "fused", "dropped", "rejected", "lost", "fused Hz"
+        "{:<10} {:<9} {:>9} {:>7} {:>8} {:>8} {:>6} {:>7} {:>11} {:>9}",
+        "robot",
+        "transport",
+        "published",
+        "fused",
+        "dropped",
+        "rejected",
+        "lost",
+        "l_trans",
+        "unaccounted",
+        "fused Hz"
     );
-    for x in r.per_robot.iter().chain([&r.total]) {
+    for x in r.per_robot.iter().chain(&r.by_transport).chain([&r.total]) {
         println!(
-            "{:<10} {:>9} {:>7} {:>8} {:>8} {:>6} {:>9.2}",
-            x.robot_id, x.published, x.fused, x.dropped, x.rejected, x.lost, x.fused_hz
+            "{:<10} {:<9} {:>9} {:>7} {:>8} {:>8} {:>6} {:>7} {:>11} {:>9.2}",
+            x.robot_id,
+            x.transport,
+            x.published,
+            x.fused,
+            x.dropped,
+            x.rejected,
+            x.lost,
+            x.lost_in_transport,
+            x.unaccounted,
+            x.fused_hz
         );
     }
     let c = &r.costmap;

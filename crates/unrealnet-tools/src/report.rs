@@ -2,10 +2,11 @@
 //! each hostile attack did, the server's `/metrics` at the end, and how they
 //! are printed.
 
+use crate::client::{Security, host_of};
 use crate::error::{Error, Result};
 use serde::Serialize;
 use std::time::Duration;
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 use tokio::net::TcpStream;
 
 /// What was asked.
@@ -27,6 +28,11 @@ pub struct HostileConfig {
     pub stream_robot: Option<String>,
     /// Hostile traffic on (else only the stream).
     pub hostile: bool,
+    /// The garbage and the flood logged in with `--zenoh-config`
+    /// (`--hostile-login`; else anonymous Zenoh sessions).
+    pub zenoh_login: bool,
+    /// The slow connections do the TLS handshake first (`--tls-ca`).
+    pub tls: bool,
 }
 
 /// One sample: the state at `t_s` and what happened since the previous one.
@@ -78,6 +84,8 @@ pub struct HostileReport {
     pub garbage: GarbageReport,
     /// The flood of ids.
     pub flood: FloodReport,
+    /// Whether the garbage and flood sessions reached the service at all.
+    pub zenoh: Option<ZenohOutcome>,
     /// Per kind of slow or idle connection.
     pub connections: Vec<ConnReport>,
     /// The `SubscribeCostMaps` stream.
@@ -106,6 +114,18 @@ pub struct FloodReport {
     pub new_ids: u64,
     /// Puts Zenoh refused locally.
     pub put_errors: u64,
+}
+
+/// Whether the hostile Zenoh sessions (garbage, flood) got in.
+#[derive(Debug, Clone, Serialize)]
+pub struct ZenohOutcome {
+    /// They logged in with `--zenoh-config` (else anonymous).
+    pub login: bool,
+    /// Any of them met a peer (the service) within 5 s of the start.
+    pub connected_at_start: bool,
+    /// Peers and routers they were connected to at the end, summed over the
+    /// sessions (0: the service never let them in, every put went nowhere).
+    pub peers_at_end: usize,
 }
 
 /// One kind of slow or idle connection.
@@ -155,19 +175,28 @@ pub struct MetricsEnd {
     pub lines: Vec<String>,
 }
 
-/// The relevant lines of the server's `/metrics` at `http` (`host:port`),
-/// per-robot series summed per kind of robot (`ids`: the fleet).
-pub async fn metrics_end(http: &str, ids: &[String]) -> Result<MetricsEnd> {
+/// The relevant lines of the server's `/metrics` at `http` (`host:port`;
+/// over TLS and with the token when `security` has them), per-robot series
+/// summed per kind of robot (`ids`: the fleet).
+pub async fn metrics_end(http: &str, ids: &[String], security: &Security) -> Result<MetricsEnd> {
+    let scheme = if security.tls() { "https" } else { "http" };
     let fail = |what: String| Error::Unavailable {
-        what: format!("GET http://{http}/metrics: {what}"),
+        what: format!("GET {scheme}://{http}/metrics: {what}"),
     };
+    let tls = security.tls_connector(host_of(http), b"http/1.1")?;
+    let auth = security
+        .token
+        .as_ref()
+        .map_or(String::new(), |t| format!("Authorization: Bearer {t}\r\n"));
+    let req = format!("GET /metrics HTTP/1.0\r\nHost: {http}\r\n{auth}\r\n");
     let get = async {
-        let mut s = TcpStream::connect(http).await?;
-        s.write_all(format!("GET /metrics HTTP/1.0\r\nHost: {http}\r\n\r\n").as_bytes())
-            .await?;
-        let mut body = Vec::new();
-        s.read_to_end(&mut body).await?;
-        std::io::Result::Ok(body)
+        let s = TcpStream::connect(http).await?;
+        match tls {
+            None => exchange(s, req.as_bytes()).await,
+            Some((connector, name)) => {
+                exchange(connector.connect(name, s).await?, req.as_bytes()).await
+            }
+        }
     };
     let raw = tokio::time::timeout(Duration::from_secs(10), get)
         .await
@@ -182,6 +211,22 @@ pub async fn metrics_end(http: &str, ids: &[String]) -> Result<MetricsEnd> {
         bytes: body.len(),
         lines: summarise_metrics(body, ids),
     })
+}
+
+/// Sends `req` on `s` and reads to the end.
+async fn exchange<S: AsyncRead + AsyncWrite + Unpin>(
+    mut s: S,
+    req: &[u8],
+) -> std::io::Result<Vec<u8>> {
+    s.write_all(req).await?;
+    s.flush().await?;
+    let mut body = Vec::new();
+    match s.read_to_end(&mut body).await {
+        Ok(_) => Ok(body),
+        // a TLS peer that closes without close_notify: what came is enough
+        Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof && !body.is_empty() => Ok(body),
+        Err(e) => Err(e),
+    }
 }
 
 /// Families kept (by name prefix).
@@ -305,6 +350,18 @@ pub fn print_samples(samples: &[Sample]) {
 /// What each attack did.
 pub fn print_hostile(h: &HostileReport) {
     let g = &h.garbage;
+    if let Some(z) = &h.zenoh {
+        println!(
+            "hostile Zenoh sessions ({}): {} at the start, {} peers at the end",
+            if z.login { "logged in" } else { "anonymous" },
+            if z.connected_at_start {
+                "connected"
+            } else {
+                "refused (no peer within 5 s)"
+            },
+            z.peers_at_end
+        );
+    }
     println!(
         "garbage: {} random, {} truncated, {} spoofed as load-0 ({} put errors); flood: {} new ids ({} put errors)",
         g.random_bytes,
