@@ -109,6 +109,11 @@ data:
     # in GetModelInfo): any other content is refused before it is parsed.
     # Default: not pinned.
     # sha256 = "<64 hex digits>"
+    # Apply the model's trav_calibration (a monotone map of the probabilistic
+    # traversability, fitted on a simulated calibration split) to every
+    # probability answered. It improves the simulated test sets and makes the
+    # real room worse (docs/results.md, "Risk"), so it is off. Default: false.
+    trav_calibration = false
 
     [limits]
     # Largest accepted cloud, points; at least 1. Default: 1048576.
@@ -139,6 +144,14 @@ data:
     # held to their tokens-file robots by access control instead. At least 1.
     # Default: 32.
     max_robots_per_source = 32
+    # Path queries (CheckPath, POST /v1/robots/{robot}/path, unrealnet/query/path):
+    # most poses (1..=1000000; Default: 10000), most footprint cells summed over
+    # the poses (an upper bound from the footprint's extent, checked before any
+    # work; Default: 4000000) and most cells an answer lists as the reason a path
+    # is unsafe (Default: 1000).
+    max_path_poses = 10000
+    max_path_cells = 4000000
+    max_path_unsafe_cells = 1000
     # Most cells (cells_per_side squared) of a map sent inline with a
     # traversability query, checked before anything is allocated (500 x 500);
     # at least 1. Default: 250000.

@@ -102,3 +102,63 @@ fn the_shipped_model_carries_a_valid_sigma_calibration() {
         "{factors:?}"
     );
 }
+
+/// Issue 28: the shipped model's traversability calibration (an isotonic
+/// map fitted on data/calib2) is valid, and with `model.trav_calibration`
+/// on the service answers every probability through it: a cost map of the
+/// real Ouster frame's prediction is the uncalibrated one mapped cell by
+/// cell, and the calibration is no identity on these cells.
+#[test]
+fn with_trav_calibration_on_every_probability_goes_through_the_models_map() {
+    use unrealnet::service::Service;
+    use unrealnet::service::query::{
+        Cells, Encoding, Limits, QueryParams, Source, TravQuery, UnknownPolicy,
+    };
+    let model = shipped();
+    let cal = model
+        .metadata()
+        .trav_calibration()
+        .unwrap()
+        .expect("the shipped model has no trav_calibration");
+    let cloud = read_cloud(&real_data("ouster_os1_128_seq/frame0.bin"), None).unwrap();
+    let map = model.predict(cloud.xyz()).unwrap().map;
+    let service = |on: bool| {
+        let mut c: unrealnet::config::Config = (*crate::it::service::test_config(None)).clone();
+        c.model.trav_calibration = on;
+        Service::from_config(c.into_valid().unwrap()).unwrap()
+    };
+    let probabilities = |svc: &Service| {
+        let q = TravQuery::new(
+            Source::Inline(Box::new(map.clone())),
+            QueryParams {
+                limits: Some(Limits::Profile("spot".into())),
+                encoding: Some(Encoding::Probability),
+                // every cell the network predicts, not only those with points
+                unknown: Some(UnknownPolicy::Inferred),
+                ..QueryParams::default()
+            },
+        )
+        .unwrap();
+        match svc.traversability(&q).unwrap().cells {
+            Cells::Probability(p) => p,
+            other => panic!("{other:?}"),
+        }
+    };
+    let (raw, calibrated) = (
+        probabilities(&service(false)),
+        probabilities(&service(true)),
+    );
+    let mut changed = 0;
+    for (r, c) in raw.iter().zip(&calibrated) {
+        if r.is_nan() {
+            assert!(c.is_nan());
+            continue;
+        }
+        assert_eq!(*c, cal.apply(*r));
+        changed += usize::from((c - r).abs() > 1e-3);
+    }
+    assert!(
+        changed > 100,
+        "the calibration changed only {changed} cells"
+    );
+}

@@ -137,7 +137,10 @@ async fn a_path_through_a_box_is_unsafe_where_the_footprint_meets_it_and_beside_
     assert!(!a.unsafe_cells.is_empty());
     // the cells that made it unsafe are at the box (within the features' 0.30 m window)
     for cell in &a.unsafe_cells {
-        assert!(cell.x_m >= 1.5 - 0.35 && cell.y_m.abs() <= 0.3 + 0.35, "{cell:?}");
+        assert!(
+            cell.x_m >= 1.5 - 0.35 && cell.y_m.abs() <= 0.3 + 0.35,
+            "{cell:?}"
+        );
     }
     // 1.3 m to the side: safe
     let beside = line(-1.0, 2.8, 1.3);

@@ -59,6 +59,7 @@ pub mod robot_id;
 pub mod ros;
 #[allow(unsafe_code)]
 pub mod simd;
+pub mod trav_calibration;
 pub mod traversability;
 pub mod visibility;
 

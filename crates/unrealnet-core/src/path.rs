@@ -311,10 +311,28 @@ fn footprint_cells(
     };
     let (own_row, own_col) = (row_of(pose.x_m), col_of(pose.y_m));
     let mut own = false;
+    // one scanline per row of cells: where the row's centre line x crosses
+    // the polygon's edges, sorted, pairs bound the inside (even-odd rule);
+    // the cells whose centres lie strictly between a pair are in
+    let mut ys: Vec<f64> = Vec::with_capacity(poly.len());
     for row in row_of(x1)..=row_of(x0) {
-        for col in col_of(y1)..=col_of(y0) {
-            let [x, y] = centre(row, col);
-            if contains(&poly, x, y) {
+        let x = centre(row, 0)[0];
+        ys.clear();
+        let mut j = poly.len() - 1;
+        for i in 0..poly.len() {
+            let (a, b) = (poly[i], poly[j]);
+            if (a[0] > x) != (b[0] > x) {
+                ys.push(a[1] + (x - a[0]) * (b[1] - a[1]) / (b[0] - a[0]));
+            }
+            j = i;
+        }
+        ys.sort_by(f64::total_cmp);
+        for pair in ys.chunks_exact(2) {
+            let (lo, hi) = (pair[0], pair[1]);
+            // a centre y_c = cy + half - (col + 0.5) cs in (lo, hi)
+            let first = ((cy + half - hi) / cs - 0.5).floor() as i64 + 1;
+            let last = ((cy + half - lo) / cs - 0.5).ceil() as i64 - 1;
+            for col in first..=last {
                 own |= row == own_row && col == own_col;
                 out.push(cell(row, col));
             }
@@ -325,7 +343,9 @@ fn footprint_cells(
     }
 }
 
-/// Whether `(x, y)` lies inside `poly` (even-odd rule).
+/// Whether `(x, y)` lies inside `poly` (even-odd rule; the reference the
+/// scanlines are tested against).
+#[cfg(test)]
 fn contains(poly: &[[f64; 2]], x: f64, y: f64) -> bool {
     let mut inside = false;
     let mut j = poly.len() - 1;
@@ -549,6 +569,67 @@ mod tests {
                 let (s, co) = yaw.sin_cos();
                 let (bx, by) = (co * dx + s * dy, -s * dx + co * dy);
                 assert!(bx.abs() <= 0.5 + 0.08 && by.abs() <= 0.25 + 0.08, "{c:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_scanlines_cover_exactly_the_cells_whose_centres_lie_inside() {
+        let g = grid();
+        let p = vec![1.0; g.cell_count()];
+        // a concave L and a triangle, at several poses
+        let shapes = [
+            Footprint::polygon(vec![
+                [0.6, 0.3],
+                [-0.4, 0.3],
+                [-0.4, -0.3],
+                [0.0, -0.3],
+                [0.0, 0.0],
+                [0.6, 0.0],
+            ])
+            .unwrap(),
+            Footprint::polygon(vec![[0.5, 0.0], [-0.3, 0.27], [-0.21, -0.33]]).unwrap(),
+        ];
+        let mut cells = Vec::new();
+        for fp in &shapes {
+            for (k, yaw) in [0.0, 0.41, 1.3, -2.2, 3.0].iter().enumerate() {
+                let pose = PathPose {
+                    x_m: 0.013 * k as f64 - 0.3,
+                    y_m: 0.021 * k as f64,
+                    yaw_rad: *yaw,
+                };
+                footprint_cells(&g, &p, f32::NAN, fp, &pose, &mut cells);
+                let (s, c) = yaw.sin_cos();
+                let poly: Vec<[f64; 2]> = fp
+                    .vertices_m()
+                    .iter()
+                    .map(|v| {
+                        [
+                            pose.x_m + c * v[0] - s * v[1],
+                            pose.y_m + s * v[0] + c * v[1],
+                        ]
+                    })
+                    .collect();
+                let mut want = Vec::new();
+                for r in 0..g.cells_per_side() {
+                    for col in 0..g.cells_per_side() {
+                        let [x, y] = g.cell_centre(r, col);
+                        if contains(&poly, x, y) {
+                            want.push((r as i64, col as i64));
+                        }
+                    }
+                }
+                let mut got: Vec<(i64, i64)> = cells.iter().map(|c| (c.row, c.col)).collect();
+                let own = g
+                    .cell_of(pose.x_m, pose.y_m)
+                    .map(|(r, c)| (r as i64, c as i64))
+                    .unwrap();
+                if !want.contains(&own) {
+                    want.push(own);
+                }
+                got.sort_unstable();
+                want.sort_unstable();
+                assert_eq!(got, want, "yaw {yaw}");
             }
         }
     }

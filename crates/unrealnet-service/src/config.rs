@@ -233,6 +233,13 @@ pub struct ModelConfig {
     /// other content is refused before it is parsed. `None`: not checked
     /// (the hash is still logged and reported by GetModelInfo).
     pub sha256: Option<String>,
+    /// Apply the model's `trav_calibration` (a monotone map of the
+    /// probabilistic traversability fitted on a calibration split) to every
+    /// probability the service answers. Off by default: fitted on simulated
+    /// scans, it improves every simulated test set but makes the real room
+    /// worse (docs/results.md, "Risk"). A model without one is refused at
+    /// start when this is on.
+    pub trav_calibration: bool,
 }
 
 impl Default for ModelConfig {
@@ -243,6 +250,7 @@ impl Default for ModelConfig {
             sessions: 1,
             spinning: false,
             sha256: None,
+            trav_calibration: false,
         }
     }
 }

@@ -177,7 +177,7 @@ impl Service {
                 ),
             ));
         }
-        let p = query::probability(&m.map, &m.measured, tq)?;
+        let p = query::probability(&m.map, &m.measured, tq, self.trav_calibration.as_ref())?;
         tq.deadline().check("the path's probabilities")?;
         // off the grid nothing is known: free only for the `free` policy
         let outside = if tq.unknown() == UnknownPolicy::Free {

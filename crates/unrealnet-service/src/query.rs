@@ -52,6 +52,7 @@ use crate::core::deadline::Deadline;
 use crate::core::feature_map::FeatureMap;
 use crate::core::grid::GridSpec;
 use crate::core::profile::RobotProfile;
+use crate::core::trav_calibration::TravCalibration;
 use crate::core::traversability::{self, Method, Risk};
 use crate::error::{Error, Result};
 use nalgebra::Isometry3;
@@ -467,8 +468,15 @@ pub struct Evaluation {
 
 /// The traversability probability of each cell of `map` (grid order) for
 /// query `q`, with the unknown-cell policy applied to the cells that are not
-/// `measured` (grid order, one per cell).
-pub fn probability(map: &FeatureMap, measured: &[bool], q: &TravQuery) -> Result<Vec<f32>> {
+/// `measured` (grid order, one per cell). With `calibration` (the model's,
+/// when `model.trav_calibration` is on) the probabilistic method's values
+/// go through it before the policy.
+pub fn probability(
+    map: &FeatureMap,
+    measured: &[bool],
+    q: &TravQuery,
+    calibration: Option<&TravCalibration>,
+) -> Result<Vec<f32>> {
     let n = map.grid().cell_count();
     if measured.len() != n {
         return Err(Error::internal(
@@ -479,6 +487,9 @@ pub fn probability(map: &FeatureMap, measured: &[bool], q: &TravQuery) -> Result
     q.deadline.check("the traversability query")?;
     let mut p = traversability::traversability(map, &q.profile, q.method)?;
     q.deadline.check("the traversability")?;
+    if let Some(c) = calibration.filter(|_| q.method == Method::Probabilistic) {
+        c.apply_all(&mut p);
+    }
     if let Some(v) = q.unknown.probability() {
         for (p, _) in p.iter_mut().zip(measured).filter(|(_, m)| !**m) {
             *p = v;
@@ -541,8 +552,13 @@ impl Cells {
 /// `measured` holds, per cell in grid order, whether the cell is measured
 /// (see the module docs for each source); the others follow the query's
 /// unknown-cell policy.
-pub fn evaluate(map: &FeatureMap, measured: &[bool], q: &TravQuery) -> Result<Evaluation> {
-    let p = probability(map, measured, q)?;
+pub fn evaluate(
+    map: &FeatureMap,
+    measured: &[bool],
+    q: &TravQuery,
+    calibration: Option<&TravCalibration>,
+) -> Result<Evaluation> {
+    let p = probability(map, measured, q, calibration)?;
     let cells = encode(&map.grid(), p, measured, q)?;
     Ok(Evaluation {
         unknown_cells: cells.unknown_count(),

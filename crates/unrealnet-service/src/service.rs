@@ -85,6 +85,9 @@ pub struct Service {
     pub(crate) request_bytes: Arc<tokio::sync::Semaphore>,
     /// The gRPC and HTTP front-ends' tokens (`[auth]`), loaded once here.
     pub(crate) auth: crate::auth::Gate,
+    /// The model's traversability calibration when `model.trav_calibration`
+    /// is on.
+    pub(crate) trav_calibration: Option<crate::core::trav_calibration::TravCalibration>,
 }
 
 impl Service {
@@ -94,6 +97,16 @@ impl Service {
         let max_subscriptions = config.server.max_subscriptions;
         let max_request_bytes = config.server.max_request_bytes_in_flight;
         let auth = crate::auth::Gate::from_config(&config.auth)?;
+        let trav_calibration = if config.model.trav_calibration {
+            Some(model.metadata().trav_calibration()?.ok_or_else(|| {
+                Error::invalid(
+                    "model.trav_calibration",
+                    "is on but the model's metadata has no trav_calibration",
+                )
+            })?)
+        } else {
+            None
+        };
         let checkpointer = match &config.state.dir {
             Some(dir) => {
                 if tokio::runtime::Handle::try_current().is_err() {
@@ -118,6 +131,7 @@ impl Service {
             request_bytes: Arc::new(tokio::sync::Semaphore::new(max_request_bytes)),
             auth,
             checkpointer,
+            trav_calibration,
         });
         checkpoint::restore(&svc)?;
         Ok(svc)
@@ -542,7 +556,7 @@ impl Service {
         let m = self.query_map(q)?;
         let map = &*m.map;
         check_query_radius(q, &map.grid(), &self.config.limits)?;
-        let e = query::evaluate(map, &m.measured, q)?;
+        let e = query::evaluate(map, &m.measured, q, self.trav_calibration.as_ref())?;
         let traversability_ms = t.elapsed().as_secs_f64() * 1e3;
         self.metrics.observe_ms("traversability", traversability_ms);
         Ok(TravResult {

@@ -104,7 +104,8 @@ pub struct CostMapReport {
     samples_ms: Vec<f64>,
 }
 
-/// The server's resident memory (in-process only; `None` for a remote one).
+/// The server's resident memory (this process in-process, `/proc/{pid}` of
+/// `--server-pid` for a remote one; `None` for a remote one without it).
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct RssReport {
     /// After the server started, before the load, MiB.
@@ -114,6 +115,8 @@ pub struct RssReport {
     pub warm_mib: Option<f64>,
     /// After the last scan was accounted for, MiB.
     pub end_mib: Option<f64>,
+    /// The largest of start, the samples and end, MiB.
+    pub peak_mib: Option<f64>,
     /// `end / start - 1`, %.
     pub growth_pct: Option<f64>,
     /// `end / warm - 1`, %: growth under steady load (a leak shows here).
@@ -202,7 +205,13 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
     let security = Security::from_args(a)?;
     let points = crate::cloud_spec::read_bench_cloud(&a.cloud, a.format)?;
     let target = target(a, &security).await?;
-    let rss_start = target.server.as_ref().and_then(|_| vm_rss_mib());
+    let server_proc = match (&target.server, a.server_pid) {
+        (Some(_), _) => Some(hostile::ServerProc::this()),
+        (None, pid) => pid.map(hostile::ServerProc::pid),
+    };
+    let rss_of =
+        |p: &Option<hostile::ServerProc>| p.as_ref().and_then(hostile::ServerProc::rss_mib);
+    let rss_start = rss_of(&server_proc);
     let mut client = security.connect(&target.grpc).await?;
     let baseline = counters(&mut client).await?;
     let ids: Vec<String> = (0..a.robots).map(|i| format!("load-{i}")).collect();
@@ -222,14 +231,10 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
     } else {
         None
     };
-    let server_proc = match (&target.server, a.server_pid) {
-        (Some(_), _) => Some(hostile::ServerProc::this()),
-        (None, pid) => pid.map(hostile::ServerProc::pid),
-    };
     let mut sampler = hostile::Sampler::new(
         client.clone(),
         &ids,
-        server_proc,
+        server_proc.clone(),
         a.sample_s,
         hostile.as_ref().map(|h| h.counters()),
     )
@@ -240,7 +245,7 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
         &sessions,
         (payload, ros2_points),
         client.clone(),
-        &mut rss_samples,
+        (server_proc.clone(), &mut rss_samples),
         &mut sampler,
     )
     .await?;
@@ -248,12 +253,8 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
         Some(h) => Some(h.stop().await),
         None => None,
     };
-    if target.server.is_none() {
-        // this process's memory says nothing about a remote server
-        rss_samples.clear();
-    }
     let done = drain(&mut client, &baseline, &ids, &published).await?;
-    let rss_end = target.server.as_ref().and_then(|_| vm_rss_mib());
+    let rss_end = rss_of(&server_proc);
     if let (Some(h), Some(http)) = (hostile.as_mut().filter(|h| h.config.hostile), &target.http) {
         h.metrics_end = report::metrics_end(http, &ids, &security).await.ok();
     }
@@ -355,7 +356,7 @@ async fn drive(
     sessions: &[zenoh::Session],
     (payload, ros2_points): (Arc<Vec<u8>>, Arc<Vec<[f32; 3]>>),
     client: GrpcClient,
-    rss: &mut Vec<[f64; 2]>,
+    (server, rss): (Option<hostile::ServerProc>, &mut Vec<[f64; 2]>),
     sampler: &mut hostile::Sampler,
 ) -> Result<(Vec<u64>, CostMapReport)> {
     let until = Instant::now() + Duration::from_secs_f64(a.duration);
@@ -405,7 +406,7 @@ async fn drive(
         tokio::time::sleep(Duration::from_millis(250)).await;
         let t = start.elapsed().as_secs_f64();
         if t >= next_sample {
-            if let Some(mib) = vm_rss_mib() {
+            if let Some(mib) = server.as_ref().and_then(hostile::ServerProc::rss_mib) {
                 rss.push([t, mib]);
             }
             next_sample = if next_sample < 10.0 {
@@ -743,21 +744,19 @@ fn total(robots: &[RobotReport], transport: &'static str, duration_s: f64) -> Ro
     }
 }
 
-/// This process's resident memory (`VmRSS` in /proc/self/status), MiB.
-fn vm_rss_mib() -> Option<f64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
-    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib / 1024.0)
-}
-
 fn rss_report(start_mib: Option<f64>, samples: Vec<[f64; 2]>, end_mib: Option<f64>) -> RssReport {
     let growth = |from: Option<f64>| from.zip(end_mib).map(|(s, e)| (e / s - 1.0) * 100.0);
     let warm_mib = samples.first().map(|s| s[1]);
+    let peak_mib = start_mib
+        .into_iter()
+        .chain(samples.iter().map(|s| s[1]))
+        .chain(end_mib)
+        .reduce(f64::max);
     RssReport {
         start_mib,
         warm_mib,
         end_mib,
+        peak_mib,
         growth_pct: growth(start_mib),
         growth_after_warm_up_pct: growth(warm_mib),
         samples,
@@ -842,10 +841,11 @@ fn print_report(r: &Report) {
         or_na(l.max, "ms")
     );
     println!(
-        "server RSS: {} at start, {} after warm-up, {} at end; growth {} since warm-up ({} since start)",
+        "server RSS: {} at start, {} after warm-up, {} at end, {} peak; growth {} since warm-up ({} since start)",
         or_na(r.rss.start_mib, "MiB"),
         or_na(r.rss.warm_mib, "MiB"),
         or_na(r.rss.end_mib, "MiB"),
+        or_na(r.rss.peak_mib, "MiB"),
         or_na(r.rss.growth_after_warm_up_pct, "%"),
         or_na(r.rss.growth_pct, "%")
     );

@@ -6,6 +6,7 @@
 use crate::core::feature_map::Feature;
 use crate::core::grid::GridSpec;
 use crate::core::pillar::{PILLAR_VERSION, PillarSpec};
+use crate::core::trav_calibration::TravCalibration;
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 
@@ -60,12 +61,55 @@ pub struct ModelMetadata {
     /// [`crate::model::split`].
     #[serde(default)]
     pub split: Option<crate::model::split::SplitMeta>,
+    /// A monotone calibration of the probabilistic traversability (an
+    /// isotonic fit on a calibration split, `python -m
+    /// unrealnet_train.trav_calibrate`); applied only when the config says
+    /// so (`model.trav_calibration`). `None`: none.
+    #[serde(default)]
+    pub trav_calibration: Option<TravCalibrationMeta>,
     /// Everything else (inputs, outputs, training, dataset hash), kept as is.
     #[serde(flatten)]
     pub extra: serde_json::Map<String, serde_json::Value>,
 }
 
+/// The metadata's `trav_calibration`, as written.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TravCalibrationMeta {
+    /// Knots of `p`.
+    pub x: Vec<f64>,
+    /// Calibrated values at the knots.
+    pub y: Vec<f64>,
+    /// `isotonic`.
+    pub method: String,
+    /// What it was fitted on.
+    pub fitted_on: String,
+    /// Cells it was fitted on.
+    pub cells: u64,
+}
+
 impl ModelMetadata {
+    /// The traversability calibration, validated ([`ModelMetadata::check`]
+    /// refuses a model whose calibration does not hold).
+    pub fn trav_calibration(&self) -> Result<Option<TravCalibration>> {
+        let Some(c) = &self.trav_calibration else {
+            return Ok(None);
+        };
+        let field = "trav_calibration";
+        if c.method != "isotonic" {
+            return Err(Error::invalid(
+                format!("{field}.method"),
+                format!("must be isotonic, got `{}`", c.method),
+            ));
+        }
+        if c.fitted_on.trim().is_empty() || c.cells == 0 {
+            return Err(Error::invalid(
+                field,
+                "fitted_on must name the data and cells be at least 1",
+            ));
+        }
+        TravCalibration::new(c.x.clone(), c.y.clone(), field).map(Some)
+    }
+
     /// Parses the JSON of [`METADATA_KEY`]; `source` names the model file.
     pub fn from_json(text: &str, source: &str) -> Result<Self> {
         let meta: ModelMetadata = serde_json::from_str(text).map_err(|e| Error::Format {
@@ -187,6 +231,13 @@ impl ModelMetadata {
                 ));
             }
         }
+        self.trav_calibration().map_err(|e| {
+            Error::format(
+                source,
+                format!("metadata_props[{METADATA_KEY}].trav_calibration"),
+                e.to_string(),
+            )
+        })?;
         if self.pillar.version != PILLAR_VERSION {
             return Err(mismatch(
                 "pillar.version",
@@ -222,6 +273,7 @@ mod tests {
             },
             sigma_scale: None,
             split: None,
+            trav_calibration: None,
             extra: Default::default(),
         }
     }

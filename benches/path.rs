@@ -1,0 +1,145 @@
+//! Path queries (`cargo bench --bench path`): a 100-pose path with Spot's
+//! 1.1 x 0.5 m footprint over the service's default 200 x 200 fused grid
+//! (10 m at 5 cm), issue 28's target (<= 2 ms on the 2-core machine).
+//!
+//! * `core_check/*`: the pure check (footprints laid down and combined) over
+//!   probabilities computed beforehand;
+//! * `core_probability_and_check`: Spot's probabilities of every cell, then
+//!   the check (the query's maths);
+//! * `service_check_path_fused`: `Service::check_path` on a robot's fused
+//!   map of the real Ouster frame (the snapshot copy, the unknown-cell
+//!   policy, the probabilities and the check: what a gRPC call costs besides
+//!   its transport).
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::Isometry3;
+use std::hint::black_box;
+use std::path::Path;
+use unrealnet::core::feature_map::{FEATURE_COUNT, FeatureMap};
+use unrealnet::core::grid::GridSpec;
+use unrealnet::core::path::{Combine, Footprint, PathBounds, PathPose, PathSpec, check_path};
+use unrealnet::core::profile::RobotProfile;
+use unrealnet::core::traversability::{Risk, probabilistic};
+use unrealnet::service::Service;
+use unrealnet::service::cloud::ValidatedCloud;
+use unrealnet::service::path_query::PathQuery;
+use unrealnet::service::query::{Limits, QueryParams, Source, UnknownPolicy};
+
+const BOUNDS: PathBounds = PathBounds {
+    max_poses: 10_000,
+    max_cells: 4_000_000,
+    max_unsafe_cells: 1_000,
+};
+
+/// 100 poses over 4 m, turning a quarter circle (every heading exercised).
+fn poses() -> Vec<PathPose> {
+    (0..100)
+        .map(|i| {
+            let t = i as f64 / 99.0;
+            let a = t * std::f64::consts::FRAC_PI_2;
+            PathPose {
+                x_m: 2.5 * a.sin() - 1.0,
+                y_m: 2.5 * (1.0 - a.cos()) - 1.0,
+                yaw_rad: a,
+            }
+        })
+        .collect()
+}
+
+/// A dense map with plausible values (deterministic LCG), every cell measured.
+fn dense_map(grid: GridSpec) -> FeatureMap {
+    let n = grid.cell_count();
+    let mut state = 7u64;
+    let mut next = move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 40) as f32 / (1u64 << 24) as f32
+    };
+    let mean = (0..FEATURE_COUNT * n).map(|_| next() * 0.05).collect();
+    let stddev = (0..FEATURE_COUNT * n)
+        .map(|_| 0.01 + next() * 0.02)
+        .collect();
+    FeatureMap::new(grid, mean, Some(stddev), vec![true; n]).expect("layer sizes")
+}
+
+fn core(c: &mut Criterion) {
+    let grid = GridSpec::new(10.0, 0.05).expect("grid");
+    let map = dense_map(grid);
+    let spot = RobotProfile::preset("spot").expect("spot");
+    let [l, w] = spot.footprint_m().expect("spot's footprint");
+    let spec = |combine| PathSpec {
+        poses: poses(),
+        footprint: Footprint::rectangle(l, w).expect("footprint"),
+        risk: Risk::new(0.1).expect("risk"),
+        combine,
+    };
+    let p = probabilistic(&map, &spot).expect("p");
+    let mut g = c.benchmark_group("path_spot_100_poses_200x200");
+    for combine in [Combine::WorstCell, Combine::Independent] {
+        let s = spec(combine);
+        g.bench_function(format!("core_check/{}", combine.name()), |b| {
+            b.iter(|| check_path(&grid, black_box(&p), f32::NAN, &s, &BOUNDS).expect("check"))
+        });
+    }
+    let s = spec(Combine::WorstCell);
+    g.bench_function("core_probability_and_check", |b| {
+        b.iter(|| {
+            let p = probabilistic(black_box(&map), &spot).expect("p");
+            check_path(&grid, &p, f32::NAN, &s, &BOUNDS).expect("check")
+        })
+    });
+    g.finish();
+}
+
+fn service(c: &mut Criterion) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut cfg = unrealnet::config::Config::default();
+    cfg.model.path = root.join("models/unrealnet-v1.onnx");
+    cfg.zenoh.enabled = false;
+    cfg.limits.max_points = 150_000;
+    let svc = Service::from_config(cfg.into_valid().expect("config")).expect("service");
+    let cloud = unrealnet::io::read_cloud(
+        &root.join("../shared/data/real/ouster_os1_128_seq/frame0.bin"),
+        None,
+    )
+    .expect("the real Ouster frame in ../shared/data/real");
+    let limits = svc.config().limits.clone();
+    let v = ValidatedCloud::new(
+        cloud.into_xyz(),
+        1,
+        Some(Isometry3::identity()),
+        "cloud",
+        &limits,
+    )
+    .expect("cloud");
+    let rt = tokio::runtime::Runtime::new().expect("runtime");
+    rt.block_on(async { svc.ingest("bench", v).expect("ingest").await })
+        .expect("worker")
+        .expect("fused");
+    let q = PathQuery::build(
+        QueryParams {
+            limits: Some(Limits::Profile("spot".into())),
+            risk_tolerance: Some(0.1),
+            unknown: Some(UnknownPolicy::Inferred),
+            ..QueryParams::default()
+        },
+        poses(),
+        None,
+        None,
+        &limits,
+        || Ok(Source::Fused("bench".into())),
+    )
+    .expect("query");
+    c.bench_function(
+        "path_spot_100_poses_200x200/service_check_path_fused",
+        |b| b.iter(|| svc.check_path(black_box(&q)).expect("check")),
+    );
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(30);
+    targets = core, service
+}
+criterion_main!(benches);
