@@ -1,9 +1,9 @@
 """Python client of the unrealnet traversability service.
 
-* :class:`Client`: the gRPC API (predict, traversability, fused maps,
-  ingestion, cost-map streams) with numpy arrays in and out.
+* :class:`Client`: the gRPC API (predict, traversability, path checks,
+  fused maps, ingestion, cost-map streams) with numpy arrays in and out.
 * :class:`RobotPublisher` / :class:`ZenohNode`: the Zenoh keys (publish a
-  robot's clouds and poses; receive or query cost maps).
+  robot's clouds and poses; receive or query cost maps; query path checks).
 
 Conventions: metres, radians, nanoseconds since the Unix epoch; x forward,
 y left, z up. Grid layers are ``[row, col]`` arrays, row 0 the largest x,
@@ -20,6 +20,8 @@ from .types import (
     NAV2_LETHAL,
     NAV2_UNKNOWN,
     OCCUPANCY_UNKNOWN,
+    PATH_CELL_DTYPE,
+    PATH_COMBINES,
     UNITS,
     UNKNOWN_POLICIES,
     CostMap,
@@ -28,6 +30,7 @@ from .types import (
     Grid,
     IngestResult,
     ModelInfo,
+    PathCheck,
     Pose,
     RobotStatus,
 )
@@ -50,12 +53,15 @@ __all__ = [
     "NAV2_UNKNOWN",
     "OCCUPANCY_UNKNOWN",
     "UNKNOWN_POLICIES",
+    "PATH_COMBINES",
+    "PATH_CELL_DTYPE",
     "CostMap",
     "FeatureMap",
     "FusedMap",
     "Grid",
     "IngestResult",
     "ModelInfo",
+    "PathCheck",
     "Pose",
     "RobotStatus",
     "pb",

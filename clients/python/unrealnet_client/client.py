@@ -8,6 +8,8 @@ helpers that take and return numpy arrays.
         cm = c.traversability("spot1", profile="spot", encoding="nav2")
         print(cm.values.shape, cm.sequence, cm.unknown_cells)
         free = c.traversability("spot1", unknown="free")   # exploration: unseen = free
+        pc = c.check_path("spot1", [(0, 0, 0), (0.5, 0, 0), (1.0, 0, 0)], profile="spot", risk=0.1)
+        print(pc.probabilities, pc.first_unsafe, pc.path_probability)
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import time
 from typing import Any, Iterator, Mapping, Optional
 
 import grpc
+import numpy as np
 
 from ._pb.unrealnet.v1 import unrealnet_pb2 as pb
 from ._pb.unrealnet.v1 import unrealnet_pb2_grpc as pb_grpc
@@ -28,9 +31,11 @@ from .types import (
     Grid,
     IngestResult,
     ModelInfo,
+    PathCheck,
     Pose,
     PoseLike,
     RobotStatus,
+    check_path_request,
     encoding_pb,
     limits_pb,
     method_pb,
@@ -212,6 +217,70 @@ class Client:
             unknown_horizon_s=unknown_horizon_s,
         )
         return CostMap.from_pb(self._call(self.stub.QueryTraversability, req, timeout))
+
+    def check_path(
+        self,
+        robot: Optional[str],
+        poses: Any,
+        *,
+        profile: Optional[str] = None,
+        critical: Optional[Mapping[str, float]] = None,
+        weights: Optional[Mapping[str, float]] = None,
+        risk: float = 0.1,
+        footprint: Any = None,
+        unknown: Optional[str] = None,
+        source: str = "fused",
+        feature_map: Optional[FeatureMap] = None,
+        method: str = "probabilistic",
+        combine: Optional[str] = None,
+        unknown_horizon_s: Optional[float] = None,
+        timeout: Optional[float] = None,
+    ) -> PathCheck:
+        """Is this path safe for my robot at my risk? Per pose, the
+        probability that the robot's whole footprint is traversable on
+        ``robot``'s fused map (``source="fused"``), its latest single-scan
+        prediction (``"latest"``) or ``feature_map`` (then ``robot`` is
+        ``None``); the first unsafe pose; the cells that made it unsafe.
+
+        ``poses``: ``[N, 3]`` array-like of ``(x_m, y_m, yaw_rad)``,
+        ``N >= 1``, in the frame of the queried map's grid (a fused map:
+        the robot's map frame; yaw about +z from +x). ``footprint``: the
+        robot's polygon, ``[M, 2]`` array-like of body-frame ``(x_m, y_m)``
+        (x forward, y left), 3 to 64 vertices, either winding; ``None``: the
+        profile's rectangle (spot 1.1 x 0.5 m, aliengo 0.65 x 0.31 m).
+        ``combine``: ``"worst_cell"`` (``None``, the service's default: the
+        worst cell under the footprint) or ``"independent"`` (the product of
+        the cells' probabilities).
+
+        ``profile`` / ``critical`` / ``weights``, ``method``, ``risk``,
+        ``unknown`` and ``unknown_horizon_s`` as for :meth:`traversability`.
+        A pose is safe when its probability is at least ``1 - risk``; a
+        pose over cells that are not measured (or off the grid) is unsafe
+        unless ``unknown="free"`` (the default ``"unknown"`` and
+        ``"lethal"`` both count them as probability 0; ``"inferred"``
+        costs them from the network's inferred values).
+
+        Poses, footprint, combine and the unknown-cell arguments are checked
+        before anything is sent (``ValueError`` naming the argument); the
+        service's refusals raise :class:`UnrealnetError`."""
+        req = check_path_request(
+            robot,
+            poses,
+            footprint=footprint,
+            combine=combine,
+            source=source,
+            feature_map=feature_map,
+            profile=profile,
+            critical=critical,
+            weights=weights,
+            method=method,
+            risk=risk,
+            unknown=unknown,
+            unknown_horizon_s=unknown_horizon_s,
+        )
+        result = PathCheck.from_pb(self._call(self.stub.CheckPath, req, timeout))
+        result.poses = np.array([(p.x_m, p.y_m, p.yaw_rad) for p in req.poses], dtype=np.float64)
+        return result
 
     def fused_map(self, robot: str, *, timeout: Optional[float] = None) -> FusedMap:
         """A snapshot of ``robot``'s fused map, with its evidence per cell

@@ -9,6 +9,8 @@ Keys (``{p}`` = ``key_prefix``, default ``unrealnet``):
   (Nav2 costs of the fused map for the service's ``zenoh.publish_profile``)
 * ``{p}/query/costmap``: queryable, ``TraversabilityRequest`` ->
   ``TraversabilityResponse`` or an error reply ``{"code", "message"}``
+* ``{p}/query/path``: queryable, ``CheckPathRequest`` ->
+  ``CheckPathResponse`` or an error reply as above
 
     from unrealnet_client import RobotPublisher
     with RobotPublisher("spot1", connect="tcp/127.0.0.1:7447") as pub:
@@ -26,11 +28,12 @@ import time
 from typing import Any, Callable, Optional, Sequence, Union
 
 import grpc
+import numpy as np
 import zenoh
 
 from ._pb.unrealnet.v1 import unrealnet_pb2 as pb
 from .errors import UnrealnetError
-from .types import CostMap, Pose, PoseLike, point_cloud_pb, pose_covariance, traversability_request
+from .types import CostMap, PathCheck, Pose, PoseLike, check_path_request, point_cloud_pb, pose_covariance, traversability_request
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +66,8 @@ def zenoh_config(
 
 class ZenohNode:
     """A Zenoh session on the service's keys: receive published cost maps
-    (:meth:`subscribe_costmaps`) or query one (:meth:`query_costmap`).
+    (:meth:`subscribe_costmaps`), query one (:meth:`query_costmap`) or ask
+    whether a path is safe (:meth:`query_path`).
 
     ``session``: an already open ``zenoh.Session`` to use (not closed by
     :meth:`close`); otherwise one is opened from ``connect``, ``mode`` and
@@ -160,13 +164,33 @@ class ZenohNode:
         (its code and message) or when no service answers in ``timeout`` s
         (``UNAVAILABLE``)."""
         req = traversability_request(robot, **request_kwargs)
-        replies = self.session.get(self.key("query", "costmap"), payload=req.SerializeToString(), timeout=timeout)
+        return self._query("costmap", req.SerializeToString(), lambda b: CostMap.from_pb(pb.TraversabilityResponse.FromString(b)), timeout)
+
+    def query_path(self, robot: Optional[str], poses: Any, *, timeout: float = 10.0, **request_kwargs: Any) -> PathCheck:
+        """Asks the service's path queryable (``{p}/query/path``) whether a
+        path is safe: the same arguments as :meth:`Client.check_path`
+        (``poses``, ``footprint``, ``combine``, ``source``, ``profile`` or
+        ``critical``, ``method``, ``risk``, ``unknown``,
+        ``unknown_horizon_s``, ``feature_map``), checked before anything is
+        sent (``ValueError``). Raises :class:`UnrealnetError` on an error
+        reply (its code and message) or when no service answers in
+        ``timeout`` s (``UNAVAILABLE``)."""
+        req = check_path_request(robot, poses, **request_kwargs)
+        result = self._query("path", req.SerializeToString(), lambda b: PathCheck.from_pb(pb.CheckPathResponse.FromString(b)), timeout)
+        result.poses = np.array([(p.x_m, p.y_m, p.yaw_rad) for p in req.poses], dtype=np.float64)
+        return result
+
+    def _query(self, name: str, payload: bytes, parse: Callable[[bytes], Any], timeout: float) -> Any:
+        """Queries ``{p}/query/{name}`` with ``payload``: ``parse`` of the
+        first reply that parses, else the service's error reply raised."""
+        key = self.key("query", name)
+        replies = self.session.get(key, payload=payload, timeout=timeout)
         error: Optional[UnrealnetError] = None
         for reply in replies:
             ok = reply.ok
             if ok is not None:
                 try:
-                    return CostMap.from_pb(pb.TraversabilityResponse.FromString(ok.payload.to_bytes()))
+                    return parse(ok.payload.to_bytes())
                 except Exception as e:
                     error = UnrealnetError(grpc.StatusCode.INTERNAL, f"undecodable reply on {ok.key_expr}: {e}")
                     continue
@@ -175,7 +199,7 @@ class ZenohNode:
                 error = UnrealnetError.from_zenoh_reply(err.payload.to_bytes())
         if error is not None:
             raise error
-        raise UnrealnetError(grpc.StatusCode.UNAVAILABLE, f"no reply on {self.key('query', 'costmap')} within {timeout} s (is the service connected?)")
+        raise UnrealnetError(grpc.StatusCode.UNAVAILABLE, f"no reply on {key} within {timeout} s (is the service connected?)")
 
 
 class RobotPublisher(ZenohNode):

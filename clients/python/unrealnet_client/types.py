@@ -33,6 +33,8 @@ NAV2_LETHAL = 254
 NAV2_UNKNOWN = 255
 #: OccupancyGrid unknown (``encoding="occupancy"``): 0..100 otherwise.
 OCCUPANCY_UNKNOWN = -1
+#: Most vertices of a path query's footprint polygon.
+MAX_FOOTPRINT_VERTICES = 64
 
 _METHODS = {
     "probabilistic": pb.TRAVERSABILITY_METHOD_PROBABILISTIC,
@@ -59,6 +61,18 @@ _UNKNOWN_POLICIES = {
 }
 _UNKNOWN_POLICY_NAMES = {v: k for k, v in _UNKNOWN_POLICIES.items()}
 _UNKNOWN_POLICY_NAMES[pb.UNKNOWN_POLICY_DEFAULT] = "default"  # never in a response of a current service
+#: How the cells under a footprint combine (``Client.check_path``):
+#: ``worst_cell`` (the service's default: the worst cell's probability) or
+#: ``independent`` (the product of the cells').
+PATH_COMBINES: Tuple[str, ...] = ("worst_cell", "independent")
+_COMBINES = {"worst_cell": pb.PATH_COMBINE_WORST_CELL, "independent": pb.PATH_COMBINE_INDEPENDENT}
+_COMBINE_NAMES = {v: k for k, v in _COMBINES.items()}
+_COMBINE_NAMES[pb.PATH_COMBINE_DEFAULT] = "default"  # never in a response of a current service
+#: The numpy dtype of :attr:`PathCheck.unsafe_cells` / ``worst_cells``: a
+#: cell's ``row``, ``col`` (may lie off the grid), centre ``x_m``, ``y_m``
+#: (grid frame), ``probability`` of being traversable (NaN: unknown) and
+#: whether it is ``inside`` the grid.
+PATH_CELL_DTYPE = np.dtype([("row", "<i8"), ("col", "<i8"), ("x_m", "<f8"), ("y_m", "<f8"), ("probability", "<f4"), ("inside", "?")])
 
 
 # --------------------------------------------------------------------------
@@ -494,6 +508,108 @@ class ModelInfo:
     sha256: str
 
 
+@dataclass
+class PathCheck:
+    """The service's verdict on a path (``Client.check_path``,
+    ``ZenohNode.query_path``): per pose, the probability that the robot's
+    whole footprint is traversable, and where the path first is not.
+
+    Poses and cells are in the frame of the queried map's grid (a fused
+    map: the robot's map frame; ``map_from_grid`` says where the grid
+    lies). Per-pose arrays have one entry per pose sent, in order.
+
+    ``unsafe_cells`` and ``worst_cells`` are numpy structured arrays of
+    :data:`PATH_CELL_DTYPE` (fields ``row``, ``col``, ``x_m``, ``y_m``,
+    ``probability``, ``inside``): ``unsafe_cells`` the cells of the first
+    unsafe pose below ``1 - risk_tolerance`` (its worst cell when none is
+    on its own; empty when the path is safe; ``unsafe_cells_truncated``
+    when the service cut the list at its ``limits.max_path_unsafe_cells``),
+    ``worst_cells[i]`` the worst cell under pose ``i``. ``unsafe_xy`` is
+    ``unsafe_cells``' centres as a ``[K, 2]`` array.
+    """
+
+    #: float64 ``[N]``: probability that the footprint at each pose is traversable.
+    probabilities: np.ndarray
+    #: bool ``[N]``: ``probabilities >= 1 - risk_tolerance``.
+    safe: np.ndarray
+    #: The first pose that is not safe; ``None``: the path is safe.
+    first_unsafe: Optional[int]
+    #: Probability that the whole path is traversable (``worst_cell``: its
+    #: worst pose; ``independent``: the product over the distinct cells swept).
+    path_probability: float
+    #: Every pose is safe.
+    is_safe: bool
+    unsafe_cells: np.ndarray
+    unsafe_cells_truncated: bool
+    worst_cells: np.ndarray
+    #: uint32 ``[N]``: cells under each footprint, of those unknown (NaN,
+    #: counted as probability 0; off the grid included unless ``unknown="free"``),
+    #: and of those off the grid.
+    cells: np.ndarray
+    unknown_cells: np.ndarray
+    outside_cells: np.ndarray
+    #: float64 ``[M, 2]``: the footprint polygon used, body frame (x forward, y left), m.
+    footprint: np.ndarray
+    #: ``"worst_cell"`` or ``"independent"``.
+    combine: str
+    profile_name: str
+    #: feature -> critical value used.
+    thresholds: dict
+    method: str
+    risk_tolerance: float
+    #: The unknown-cell policy used (one of :data:`UNKNOWN_POLICIES`).
+    unknown: str
+    unknown_horizon_s: float
+    source: str
+    robot_id: str
+    stamp_ns: int
+    sequence: int
+    age_ms: float
+    map_from_grid: Pose
+    check_ms: float
+    #: float64 ``[N, 3]``: the poses sent (filled by the client; ``None`` from ``from_pb``).
+    poses: Optional[np.ndarray] = None
+
+    @property
+    def unsafe_xy(self) -> np.ndarray:
+        """float64 ``[K, 2]``: the centres (x, y, grid frame) of ``unsafe_cells``."""
+        return np.stack([self.unsafe_cells["x_m"], self.unsafe_cells["y_m"]], axis=1).reshape(-1, 2)
+
+    @classmethod
+    def from_pb(cls, r: pb.CheckPathResponse) -> "PathCheck":
+        def cells(cs: Sequence[pb.PathCell]) -> np.ndarray:
+            return np.array([(c.row, c.col, c.x_m, c.y_m, c.probability, c.inside) for c in cs], dtype=PATH_CELL_DTYPE)
+
+        return cls(
+            probabilities=np.array([p.probability for p in r.poses], dtype=np.float64),
+            safe=np.array([p.safe for p in r.poses], dtype=bool),
+            first_unsafe=int(r.first_unsafe) if r.HasField("first_unsafe") else None,
+            path_probability=r.path_probability,
+            is_safe=r.safe,
+            unsafe_cells=cells(r.unsafe_cells),
+            unsafe_cells_truncated=r.unsafe_cells_truncated,
+            worst_cells=cells([p.worst_cell for p in r.poses]),
+            cells=np.array([p.cells for p in r.poses], dtype=np.uint32),
+            unknown_cells=np.array([p.unknown_cells for p in r.poses], dtype=np.uint32),
+            outside_cells=np.array([p.outside_cells for p in r.poses], dtype=np.uint32),
+            footprint=np.array([(v.x_m, v.y_m) for v in r.footprint], dtype=np.float64).reshape(-1, 2),
+            combine=_COMBINE_NAMES.get(r.combine, str(r.combine)),
+            profile_name=r.profile_name,
+            thresholds={t.feature: t.critical for t in r.thresholds},
+            method=_METHOD_NAMES.get(r.method, str(r.method)),
+            risk_tolerance=r.risk_tolerance,
+            unknown=_UNKNOWN_POLICY_NAMES.get(r.unknown, str(r.unknown)),
+            unknown_horizon_s=r.unknown_horizon_s,
+            source=r.source,
+            robot_id=r.robot_id,
+            stamp_ns=int(r.stamp_ns),
+            sequence=int(r.sequence),
+            age_ms=r.age_ms,
+            map_from_grid=Pose.from_pb(r.map_from_grid),
+            check_ms=r.check_ms,
+        )
+
+
 # --------------------------------------------------------------------------
 # requests
 
@@ -651,6 +767,80 @@ def traversability_request(
     return req
 
 
+def _number_array(value: Any, what: str, cols: int, min_rows: int, hint: str) -> np.ndarray:
+    """``value`` as a finite float64 ``[n, cols]`` array with ``n >= min_rows``."""
+    try:
+        a = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be an [n, {cols}] array-like of numbers ({hint}), got {value!r:.80}") from None
+    if a.ndim != 2 or a.shape[1] != cols or a.shape[0] < min_rows:
+        raise ValueError(f"{what} must be an [n, {cols}] array ({hint}) with n >= {min_rows}, got shape {a.shape}")
+    bad = ~np.isfinite(a).all(axis=1)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ValueError(f"{what}[{i}] must be finite, got {a[i].tolist()}")
+    return a
+
+
+def path_poses(poses: Any) -> np.ndarray:
+    """``poses`` (``[N, 3]`` array-like of ``(x_m, y_m, yaw_rad)``, grid
+    frame, ``N >= 1``, finite) as float64 ``[N, 3]``; ``ValueError``
+    naming ``poses`` otherwise."""
+    return _number_array(poses, "poses", 3, 1, "x_m, y_m, yaw_rad per pose")
+
+
+def path_footprint(footprint: Any) -> np.ndarray:
+    """``footprint`` (a polygon, ``[M, 2]`` array-like of body-frame
+    ``(x_m, y_m)``, 3 to 64 finite vertices, either winding, non-zero area)
+    as float64 ``[M, 2]``; ``ValueError`` naming ``footprint`` otherwise.
+    The service checks the rest (each vertex within 5 m of the body origin)."""
+    a = _number_array(footprint, "footprint", 2, 3, "x_m, y_m per vertex, body frame")
+    if len(a) > MAX_FOOTPRINT_VERTICES:
+        raise ValueError(f"footprint must have 3 to {MAX_FOOTPRINT_VERTICES} vertices, got {len(a)}")
+    x, y = a[:, 0], a[:, 1]
+    if 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))) < 1e-6:
+        raise ValueError("footprint has no area (its vertices lie on a line or a point)")
+    return a
+
+
+def combine_pb(combine: Union[str, int, None]) -> int:
+    """The ``PathCombine`` enum value of ``"worst_cell"`` / ``"independent"``
+    (``None``: the service's default, ``worst_cell``)."""
+    if combine is None:
+        return pb.PATH_COMBINE_DEFAULT
+    if isinstance(combine, int) and not isinstance(combine, bool):
+        return combine
+    try:
+        return _COMBINES[combine]  # type: ignore[index]
+    except (KeyError, TypeError):
+        raise ValueError(f"combine must be one of {list(PATH_COMBINES)} (or None for the service default), got {combine!r}") from None
+
+
+def check_path_request(
+    robot: Optional[str],
+    poses: Any,
+    *,
+    footprint: Any = None,
+    combine: Union[str, int, None] = None,
+    **query: Any,
+) -> pb.CheckPathRequest:
+    """A ``CheckPathRequest``: ``poses`` (see :func:`path_poses`), an
+    optional ``footprint`` (see :func:`path_footprint`; ``None``: the
+    profile's rectangle), ``combine`` (see :data:`PATH_COMBINES`) and the
+    map, limits, method, risk and unknown-cell policy as
+    :func:`traversability_request` takes them (``query``: ``source``,
+    ``feature_map``, ``profile``, ``critical``, ``weights``, ``method``,
+    ``risk``, ``unknown``, ``unknown_horizon_s``). Everything is checked
+    before a message is built (``ValueError`` naming the argument)."""
+    xyyaw = path_poses(poses)
+    fp = None if footprint is None else path_footprint(footprint)
+    req = pb.CheckPathRequest(query=traversability_request(robot, encoding="probability", **query), combine=combine_pb(combine))
+    req.poses.extend(pb.PathPose(x_m=x, y_m=y, yaw_rad=t) for x, y, t in xyyaw.tolist())
+    if fp is not None:
+        req.footprint.extend(pb.FootprintPoint(x_m=x, y_m=y) for x, y in fp.tolist())
+    return req
+
+
 # --------------------------------------------------------------------------
 # fast packed floats
 
@@ -690,6 +880,9 @@ __all__ = [
     "NAV2_UNKNOWN",
     "OCCUPANCY_UNKNOWN",
     "UNKNOWN_POLICIES",
+    "PATH_COMBINES",
+    "PATH_CELL_DTYPE",
+    "MAX_FOOTPRINT_VERTICES",
     "Pose",
     "PoseLike",
     "Grid",
@@ -699,6 +892,7 @@ __all__ = [
     "RobotStatus",
     "IngestResult",
     "ModelInfo",
+    "PathCheck",
     "points_array",
     "point_cloud_pb",
     "limits_pb",
@@ -706,4 +900,8 @@ __all__ = [
     "unknown_horizon_pb",
     "pose_covariance",
     "traversability_request",
+    "path_poses",
+    "path_footprint",
+    "combine_pb",
+    "check_path_request",
 ]

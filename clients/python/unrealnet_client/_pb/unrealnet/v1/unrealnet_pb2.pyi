@@ -25,6 +25,12 @@ class UnknownPolicy(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     UNKNOWN_POLICY_LETHAL: _ClassVar[UnknownPolicy]
     UNKNOWN_POLICY_INFERRED: _ClassVar[UnknownPolicy]
     UNKNOWN_POLICY_FREE: _ClassVar[UnknownPolicy]
+
+class PathCombine(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
+    __slots__ = ()
+    PATH_COMBINE_DEFAULT: _ClassVar[PathCombine]
+    PATH_COMBINE_WORST_CELL: _ClassVar[PathCombine]
+    PATH_COMBINE_INDEPENDENT: _ClassVar[PathCombine]
 TRAVERSABILITY_METHOD_PROBABILISTIC: TraversabilityMethod
 TRAVERSABILITY_METHOD_DETERMINISTIC: TraversabilityMethod
 COST_ENCODING_PROBABILITY: CostEncoding
@@ -35,6 +41,9 @@ UNKNOWN_POLICY_UNKNOWN: UnknownPolicy
 UNKNOWN_POLICY_LETHAL: UnknownPolicy
 UNKNOWN_POLICY_INFERRED: UnknownPolicy
 UNKNOWN_POLICY_FREE: UnknownPolicy
+PATH_COMBINE_DEFAULT: PathCombine
+PATH_COMBINE_WORST_CELL: PathCombine
+PATH_COMBINE_INDEPENDENT: PathCombine
 
 class Pose(_message.Message):
     __slots__ = ("x_m", "y_m", "z_m", "qx", "qy", "qz", "qw")
@@ -379,3 +388,111 @@ class ModelInfo(_message.Message):
     path: str
     sha256: str
     def __init__(self, name: _Optional[str] = ..., model_version: _Optional[str] = ..., grid: _Optional[_Union[GridSpec, _Mapping]] = ..., features: _Optional[_Iterable[str]] = ..., units: _Optional[_Iterable[str]] = ..., metadata_json: _Optional[str] = ..., path: _Optional[str] = ..., sha256: _Optional[str] = ...) -> None: ...
+
+class PathPose(_message.Message):
+    __slots__ = ("x_m", "y_m", "yaw_rad")
+    X_M_FIELD_NUMBER: _ClassVar[int]
+    Y_M_FIELD_NUMBER: _ClassVar[int]
+    YAW_RAD_FIELD_NUMBER: _ClassVar[int]
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    def __init__(self, x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., yaw_rad: _Optional[float] = ...) -> None: ...
+
+class FootprintPoint(_message.Message):
+    __slots__ = ("x_m", "y_m")
+    X_M_FIELD_NUMBER: _ClassVar[int]
+    Y_M_FIELD_NUMBER: _ClassVar[int]
+    x_m: float
+    y_m: float
+    def __init__(self, x_m: _Optional[float] = ..., y_m: _Optional[float] = ...) -> None: ...
+
+class CheckPathRequest(_message.Message):
+    __slots__ = ("query", "poses", "footprint", "combine")
+    QUERY_FIELD_NUMBER: _ClassVar[int]
+    POSES_FIELD_NUMBER: _ClassVar[int]
+    FOOTPRINT_FIELD_NUMBER: _ClassVar[int]
+    COMBINE_FIELD_NUMBER: _ClassVar[int]
+    query: TraversabilityRequest
+    poses: _containers.RepeatedCompositeFieldContainer[PathPose]
+    footprint: _containers.RepeatedCompositeFieldContainer[FootprintPoint]
+    combine: PathCombine
+    def __init__(self, query: _Optional[_Union[TraversabilityRequest, _Mapping]] = ..., poses: _Optional[_Iterable[_Union[PathPose, _Mapping]]] = ..., footprint: _Optional[_Iterable[_Union[FootprintPoint, _Mapping]]] = ..., combine: _Optional[_Union[PathCombine, str]] = ...) -> None: ...
+
+class PathCell(_message.Message):
+    __slots__ = ("row", "col", "x_m", "y_m", "probability", "inside")
+    ROW_FIELD_NUMBER: _ClassVar[int]
+    COL_FIELD_NUMBER: _ClassVar[int]
+    X_M_FIELD_NUMBER: _ClassVar[int]
+    Y_M_FIELD_NUMBER: _ClassVar[int]
+    PROBABILITY_FIELD_NUMBER: _ClassVar[int]
+    INSIDE_FIELD_NUMBER: _ClassVar[int]
+    row: int
+    col: int
+    x_m: float
+    y_m: float
+    probability: float
+    inside: bool
+    def __init__(self, row: _Optional[int] = ..., col: _Optional[int] = ..., x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., probability: _Optional[float] = ..., inside: _Optional[bool] = ...) -> None: ...
+
+class PoseCheck(_message.Message):
+    __slots__ = ("probability", "worst_cell", "cells", "unknown_cells", "outside_cells", "safe")
+    PROBABILITY_FIELD_NUMBER: _ClassVar[int]
+    WORST_CELL_FIELD_NUMBER: _ClassVar[int]
+    CELLS_FIELD_NUMBER: _ClassVar[int]
+    UNKNOWN_CELLS_FIELD_NUMBER: _ClassVar[int]
+    OUTSIDE_CELLS_FIELD_NUMBER: _ClassVar[int]
+    SAFE_FIELD_NUMBER: _ClassVar[int]
+    probability: float
+    worst_cell: PathCell
+    cells: int
+    unknown_cells: int
+    outside_cells: int
+    safe: bool
+    def __init__(self, probability: _Optional[float] = ..., worst_cell: _Optional[_Union[PathCell, _Mapping]] = ..., cells: _Optional[int] = ..., unknown_cells: _Optional[int] = ..., outside_cells: _Optional[int] = ..., safe: _Optional[bool] = ...) -> None: ...
+
+class CheckPathResponse(_message.Message):
+    __slots__ = ("poses", "first_unsafe", "safe", "path_probability", "unsafe_cells", "unsafe_cells_truncated", "footprint", "combine", "profile_name", "thresholds", "method", "risk_tolerance", "unknown", "unknown_horizon_s", "source", "robot_id", "stamp_ns", "sequence", "age_ms", "map_from_grid", "check_ms")
+    POSES_FIELD_NUMBER: _ClassVar[int]
+    FIRST_UNSAFE_FIELD_NUMBER: _ClassVar[int]
+    SAFE_FIELD_NUMBER: _ClassVar[int]
+    PATH_PROBABILITY_FIELD_NUMBER: _ClassVar[int]
+    UNSAFE_CELLS_FIELD_NUMBER: _ClassVar[int]
+    UNSAFE_CELLS_TRUNCATED_FIELD_NUMBER: _ClassVar[int]
+    FOOTPRINT_FIELD_NUMBER: _ClassVar[int]
+    COMBINE_FIELD_NUMBER: _ClassVar[int]
+    PROFILE_NAME_FIELD_NUMBER: _ClassVar[int]
+    THRESHOLDS_FIELD_NUMBER: _ClassVar[int]
+    METHOD_FIELD_NUMBER: _ClassVar[int]
+    RISK_TOLERANCE_FIELD_NUMBER: _ClassVar[int]
+    UNKNOWN_FIELD_NUMBER: _ClassVar[int]
+    UNKNOWN_HORIZON_S_FIELD_NUMBER: _ClassVar[int]
+    SOURCE_FIELD_NUMBER: _ClassVar[int]
+    ROBOT_ID_FIELD_NUMBER: _ClassVar[int]
+    STAMP_NS_FIELD_NUMBER: _ClassVar[int]
+    SEQUENCE_FIELD_NUMBER: _ClassVar[int]
+    AGE_MS_FIELD_NUMBER: _ClassVar[int]
+    MAP_FROM_GRID_FIELD_NUMBER: _ClassVar[int]
+    CHECK_MS_FIELD_NUMBER: _ClassVar[int]
+    poses: _containers.RepeatedCompositeFieldContainer[PoseCheck]
+    first_unsafe: int
+    safe: bool
+    path_probability: float
+    unsafe_cells: _containers.RepeatedCompositeFieldContainer[PathCell]
+    unsafe_cells_truncated: bool
+    footprint: _containers.RepeatedCompositeFieldContainer[FootprintPoint]
+    combine: PathCombine
+    profile_name: str
+    thresholds: _containers.RepeatedCompositeFieldContainer[FeatureThreshold]
+    method: TraversabilityMethod
+    risk_tolerance: float
+    unknown: UnknownPolicy
+    unknown_horizon_s: float
+    source: str
+    robot_id: str
+    stamp_ns: int
+    sequence: int
+    age_ms: float
+    map_from_grid: Pose
+    check_ms: float
+    def __init__(self, poses: _Optional[_Iterable[_Union[PoseCheck, _Mapping]]] = ..., first_unsafe: _Optional[int] = ..., safe: _Optional[bool] = ..., path_probability: _Optional[float] = ..., unsafe_cells: _Optional[_Iterable[_Union[PathCell, _Mapping]]] = ..., unsafe_cells_truncated: _Optional[bool] = ..., footprint: _Optional[_Iterable[_Union[FootprintPoint, _Mapping]]] = ..., combine: _Optional[_Union[PathCombine, str]] = ..., profile_name: _Optional[str] = ..., thresholds: _Optional[_Iterable[_Union[FeatureThreshold, _Mapping]]] = ..., method: _Optional[_Union[TraversabilityMethod, str]] = ..., risk_tolerance: _Optional[float] = ..., unknown: _Optional[_Union[UnknownPolicy, str]] = ..., unknown_horizon_s: _Optional[float] = ..., source: _Optional[str] = ..., robot_id: _Optional[str] = ..., stamp_ns: _Optional[int] = ..., sequence: _Optional[int] = ..., age_ms: _Optional[float] = ..., map_from_grid: _Optional[_Union[Pose, _Mapping]] = ..., check_ms: _Optional[float] = ...) -> None: ...

@@ -45,6 +45,11 @@ class UnrealnetStub:
                 request_serializer=unrealnet_dot_v1_dot_unrealnet__pb2.TraversabilityRequest.SerializeToString,
                 response_deserializer=unrealnet_dot_v1_dot_unrealnet__pb2.TraversabilityResponse.FromString,
                 _registered_method=True)
+        self.CheckPath = channel.unary_unary(
+                '/unrealnet.v1.Unrealnet/CheckPath',
+                request_serializer=unrealnet_dot_v1_dot_unrealnet__pb2.CheckPathRequest.SerializeToString,
+                response_deserializer=unrealnet_dot_v1_dot_unrealnet__pb2.CheckPathResponse.FromString,
+                _registered_method=True)
         self.GetFusedMap = channel.unary_unary(
                 '/unrealnet.v1.Unrealnet/GetFusedMap',
                 request_serializer=unrealnet_dot_v1_dot_unrealnet__pb2.GetFusedMapRequest.SerializeToString,
@@ -85,6 +90,15 @@ class UnrealnetServicer:
 
     def QueryTraversability(self, request, context):
         """Traversability of a feature map for the caller's thresholds and risk.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
+    def CheckPath(self, request, context):
+        """Is this path safe for my robot at my risk? Per pose, the probability
+        that the robot's whole footprint is traversable; for the path, the
+        first unsafe pose and the cells that made it unsafe.
         """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
@@ -138,6 +152,11 @@ def add_UnrealnetServicer_to_server(servicer, server):
                     servicer.QueryTraversability,
                     request_deserializer=unrealnet_dot_v1_dot_unrealnet__pb2.TraversabilityRequest.FromString,
                     response_serializer=unrealnet_dot_v1_dot_unrealnet__pb2.TraversabilityResponse.SerializeToString,
+            ),
+            'CheckPath': grpc.unary_unary_rpc_method_handler(
+                    servicer.CheckPath,
+                    request_deserializer=unrealnet_dot_v1_dot_unrealnet__pb2.CheckPathRequest.FromString,
+                    response_serializer=unrealnet_dot_v1_dot_unrealnet__pb2.CheckPathResponse.SerializeToString,
             ),
             'GetFusedMap': grpc.unary_unary_rpc_method_handler(
                     servicer.GetFusedMap,
@@ -220,6 +239,33 @@ class Unrealnet:
             '/unrealnet.v1.Unrealnet/QueryTraversability',
             unrealnet_dot_v1_dot_unrealnet__pb2.TraversabilityRequest.SerializeToString,
             unrealnet_dot_v1_dot_unrealnet__pb2.TraversabilityResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def CheckPath(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/unrealnet.v1.Unrealnet/CheckPath',
+            unrealnet_dot_v1_dot_unrealnet__pb2.CheckPathRequest.SerializeToString,
+            unrealnet_dot_v1_dot_unrealnet__pb2.CheckPathResponse.FromString,
             options,
             channel_credentials,
             insecure,
