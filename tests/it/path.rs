@@ -282,3 +282,53 @@ async fn reqwest_post(url: &str, body: &serde_json::Value) -> serde_json::Value 
     let split = buf.windows(4).position(|w| w == b"\r\n\r\n").unwrap();
     serde_json::from_slice(&buf[split + 4..]).unwrap_or(serde_json::Value::Null)
 }
+
+/// A path past `limits.max_path_poses` or `limits.max_path_cells` is
+/// refused naming the key, before any cell is looked at (the check's stage
+/// never runs), while a path within them is answered.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_path_past_its_limits_is_refused_before_any_work() {
+    let mut cfg: unrealnet::config::Config = (*test_config(None)).clone();
+    cfg.limits.max_path_poses = 50;
+    cfg.limits.max_path_cells = 20_000;
+    let r = server::start(cfg.into_valid().unwrap()).await.unwrap();
+    let index = scene(&[BOX], None);
+    let pose = sensor_at(0.0, 0.0);
+    fuse(&r.service, "r", scan(&index, &pose), 0, pose).await;
+    let mut c = client(&r).await;
+    let runs = || {
+        super::service::metric(
+            &r.service,
+            "unrealnet_stage_seconds_count",
+            "stage=\"check_path\"",
+        )
+    };
+    // 51 poses
+    let e = c
+        .check_path(request("r", line(0.0, 2.5, 0.0), pb::UnknownPolicy::Free))
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument);
+    assert!(
+        e.message().contains("limits.max_path_poses"),
+        "{}",
+        e.message()
+    );
+    // 41 poses of Spot's ~600-cell bounding square: past 20,000 cells
+    let e = c
+        .check_path(request("r", line(0.0, 2.0, 0.0), pb::UnknownPolicy::Free))
+        .await
+        .unwrap_err();
+    assert!(
+        e.message().contains("limits.max_path_cells"),
+        "{}",
+        e.message()
+    );
+    assert_eq!(runs(), 0.0, "a refused path was checked");
+    // within both
+    c.check_path(request("r", line(0.0, 0.5, 0.0), pb::UnknownPolicy::Free))
+        .await
+        .unwrap();
+    assert_eq!(runs(), 1.0);
+    r.shutdown().await;
+}
