@@ -112,6 +112,7 @@ pub use params::{
 
 mod kernels;
 mod params;
+pub mod tiles;
 
 use kernels::*;
 
@@ -206,6 +207,8 @@ pub struct FusedMap {
     params: FusionParams,
     /// Per-update buffers, kept between updates (no allocation per update).
     scratch: Scratch,
+    /// What scrolled out of the window ([`tiles`]).
+    tiles: tiles::TileStore,
 }
 
 /// A [`FusedMap`]'s filter state in the grid's row-major order
@@ -293,6 +296,7 @@ impl FusedMap {
             stamp_ns: 0,
             params: FusionParams::default(),
             scratch: Scratch::default(),
+            tiles: tiles::TileStore::default(),
         })
     }
 
@@ -431,11 +435,22 @@ impl FusedMap {
         if kx == 0 && ky == 0 {
             return Ok((0, 0));
         }
+        let n = self.grid.cells_per_side;
+        // the cells that leave go to their tiles (tiles.rs): old (r, c)
+        // leaves when r + kx or c + ky falls outside [0, n)
+        let leaves = |v: usize, k: i64| !(0..n as i64).contains(&(v as i64 + k));
+        for r in 0..n {
+            for c in 0..n {
+                if leaves(r, kx) || leaves(c, ky) {
+                    self.stow_cell(old, r, c);
+                }
+            }
+        }
         self.grid.centre_xy_m = [new[0] as f64 * s, new[1] as f64 * s];
+        let enters = |v: usize, k: i64| !(0..n as i64).contains(&(v as i64 - k));
         // New cell (r, c) shows world cell of old (r - kx, c - ky): moving +x
         // shifts content towards higher rows. In storage nothing moves: the
         // origin moves by (-kx, -ky) and the cells that enter are cleared.
-        let n = self.grid.cells_per_side;
         if kx.unsigned_abs() >= n as u64 || ky.unsigned_abs() >= n as u64 {
             self.mean.fill(f32::NAN);
             self.var.fill(f32::INFINITY);
@@ -443,6 +458,8 @@ impl FusedMap {
             self.updated_ns.fill(0);
             self.last_seen_ns.fill(0);
             self.seen_count.fill(0);
+            self.unstow_entering(new, |_, _| true);
+            self.tiles.evict();
             return Ok((kx, ky));
         }
         let ni = n as i64;
@@ -466,7 +483,24 @@ impl FusedMap {
             let col = (c + self.origin[1]) % n;
             self.clear_cells((col..n * n).step_by(n), true);
         }
+        self.unstow_entering(new, |r, c| enters(r, kx) || enters(c, ky));
+        self.tiles.evict();
         Ok((kx, ky))
+    }
+
+    /// Takes the window's entering cells (`enters(r, c)`) from their tiles.
+    fn unstow_entering(&mut self, centre: [i64; 2], enters: impl Fn(usize, usize) -> bool) {
+        if self.tiles.is_empty() {
+            return;
+        }
+        let n = self.grid.cells_per_side;
+        for r in 0..n {
+            for c in 0..n {
+                if enters(r, c) {
+                    self.unstow_cell(centre, r, c);
+                }
+            }
+        }
     }
 
     /// Makes the cells at storage indices `cells` unobserved in every layer;
@@ -888,6 +922,7 @@ impl FusedMap {
             stamp_ns,
             params: FusionParams::default(),
             scratch: Scratch::default(),
+            tiles: tiles::TileStore::default(),
         };
         map.set_error_correlation(error_correlation)?;
         Ok(map)

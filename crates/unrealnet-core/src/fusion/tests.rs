@@ -12,70 +12,135 @@ fn set(map: &mut FusedMap, r: usize, c: usize, value: f32) {
     map.count[j] = 1;
 }
 
+/// The world key of map cell `(r, c)`: twice its centre in cells (whole
+/// numbers for odd and even windows alike).
+fn world_key(map: &FusedMap, r: usize, c: usize) -> (i64, i64) {
+    let [x, y] = map.grid.cell_centre(r, c);
+    let s = map.grid.cell_size_m;
+    ((2.0 * x / s).round() as i64, (2.0 * y / s).round() as i64)
+}
+
+/// Scrolling moves every cell with the world: a cell that leaves the window
+/// is kept in its tile and comes back, bit for bit, when the window returns
+/// (issue 29); a world cell never mapped enters unobserved.
 #[test]
 fn scrolling_the_ring_matches_moving_every_cell() {
-    let n = 7;
-    let mut map = FusedMap::new(GridSpec::new(0.35, 0.05).unwrap()).unwrap();
-    // `want`: the map in row-major order, moved cell by cell by definition
-    let mut want = vec![f32::NAN; n * n];
-    let mut next = 0.0;
-    let moves = [
-        (1, 0),
-        (0, -1),
-        (3, 2),
-        (-2, 5),
-        (6, -6),
-        (-1, -1),
-        (0, 0),
-        (7, 0),
-        (2, -9),
-        (-3, 1),
-    ];
-    for (step, (kx, ky)) in moves.into_iter().enumerate() {
-        // fill every unobserved cell with a new value
-        for (i, w) in want.iter_mut().enumerate() {
-            if w.is_nan() {
-                next += 10.0;
-                *w = next;
-                set(&mut map, i / n, i % n, next);
-            }
-        }
-        let [x, y] = map.grid.centre_xy_m;
-        let got = map
-            .recentre([x + kx as f64 * 0.05, y + ky as f64 * 0.05])
-            .unwrap();
-        assert_eq!(got, (kx, ky));
-        let old = want.clone();
-        for r in 0..n as i64 {
-            for c in 0..n as i64 {
-                let (ro, co) = (r - kx, c - ky);
-                let inside = (0..n as i64).contains(&ro) && (0..n as i64).contains(&co);
-                want[(r * n as i64 + c) as usize] = if inside {
-                    old[(ro * n as i64 + co) as usize]
-                } else {
-                    f32::NAN
-                };
-            }
-        }
-        let snap = map.snapshot();
-        let counts = map.counts();
-        for k in 0..FEATURE_COUNT {
+    for n in [7usize, 8] {
+        let mut map = FusedMap::new(GridSpec::new(0.05 * n as f64, 0.05).unwrap()).unwrap();
+        // `world`: every value ever set, by world cell
+        let mut world = std::collections::HashMap::new();
+        let mut next = 0.0;
+        let moves = [
+            (1, 0),
+            (0, -1),
+            (3, 2),
+            (-2, 5),
+            (6, -6),
+            (-1, -1),
+            (0, 0),
+            (7, 0),
+            (2, -9),
+            (-3, 1),
+            (40, 3),
+            (-47, -3),
+            (-5, 9),
+            (0, -9),
+        ];
+        for (step, (kx, ky)) in moves.into_iter().enumerate() {
+            // fill every unobserved cell with a new value
+            let counts = map.counts();
             for i in 0..n * n {
-                let (m, w) = (snap.mean[k * n * n + i], want[i] + k as f32);
-                assert!(
-                    m == w || (m.is_nan() && w.is_nan()),
-                    "move {step} ({kx}, {ky}), layer {k}, cell {i}: {m} vs {w}"
-                );
+                if counts[i] == 0 {
+                    next += 10.0;
+                    set(&mut map, i / n, i % n, next);
+                    world.insert(world_key(&map, i / n, i % n), next);
+                }
+            }
+            let [x, y] = map.grid.centre_xy_m;
+            let got = map
+                .recentre([x + kx as f64 * 0.05, y + ky as f64 * 0.05])
+                .unwrap();
+            assert_eq!(got, (kx, ky));
+            let snap = map.snapshot();
+            let counts = map.counts();
+            for i in 0..n * n {
+                let w = world
+                    .get(&world_key(&map, i / n, i % n))
+                    .copied()
+                    .unwrap_or(f32::NAN);
+                for k in 0..FEATURE_COUNT {
+                    let (m, w) = (snap.mean[k * n * n + i], w + k as f32);
+                    assert!(
+                        m == w || (m.is_nan() && w.is_nan()),
+                        "n {n}, move {step} ({kx}, {ky}), layer {k}, cell {i}: {m} vs {w}"
+                    );
+                    let [cx, cy] = map.grid.cell_centre(i / n, i % n);
+                    let at = map.value_at(Feature::ALL[k], [cx, cy]).map(|(m, _)| m);
+                    assert_eq!(
+                        at,
+                        w.is_finite().then_some(w),
+                        "value_at, move {step}, cell {i}"
+                    );
+                }
                 assert_eq!(counts[i], u32::from(w.is_finite()), "move {step}, cell {i}");
-                let r = (i / n, i % n);
-                let [cx, cy] = map.grid.cell_centre(r.0, r.1);
-                let at = map.value_at(Feature::ALL[k], [cx, cy]).map(|(m, _)| m);
-                assert_eq!(
-                    at,
-                    w.is_finite().then_some(w),
-                    "value_at, move {step}, cell {i}"
-                );
             }
         }
+        // every cell is in one place: the window or a tile
+        let in_tiles: usize = map
+            .tiles()
+            .keys()
+            .map(|k| map.tiles().get(k).unwrap().live_cells())
+            .sum();
+        let in_window = map.counts().iter().filter(|&&c| c > 0).count();
+        assert_eq!(in_tiles + in_window, world.len());
+    }
+}
+
+/// Past its bound the store spills the least recently used tiles; given
+/// back before the window returns, they restore the cells.
+#[test]
+fn spilled_tiles_come_back_when_inserted_before_the_window_returns() {
+    let n = 40;
+    let mut map = FusedMap::new(GridSpec::new(0.05 * n as f64, 0.05).unwrap()).unwrap();
+    let bound = map.min_tiles();
+    map.tiles_mut().set_max_tiles(bound);
+    let fill = |map: &mut FusedMap| {
+        let counts = map.counts();
+        for r in 0..n {
+            for c in 0..n {
+                if counts[r * n + c] == 0 {
+                    set(map, r, c, (r * n + c) as f32);
+                }
+            }
+        }
+    };
+    fill(&mut map);
+    let before = map.snapshot();
+    let mut spilled = Vec::new();
+    // walk 30 m along +x in 1 m steps, mapping as it goes, keeping what spills
+    for k in 1..=30 {
+        map.recentre([k as f64, 0.0]).unwrap();
+        fill(&mut map);
+        spilled.extend(map.tiles_mut().take_spilled());
+    }
+    assert!(map.tiles().len() <= bound);
+    assert!(!spilled.is_empty());
+    // back home: the tiles the window needs, given back first
+    let keys = map.tiles_for_window([0.0, 0.0]);
+    for (key, tile) in spilled.drain(..) {
+        if keys.contains(&key) {
+            map.insert_tile(key, tile).unwrap();
+        }
+    }
+    assert!(
+        map.tiles_mut()
+            .take_spilled()
+            .iter()
+            .all(|(k, _)| !keys.contains(k))
+    );
+    map.recentre([0.0, 0.0]).unwrap();
+    let after = map.snapshot();
+    for (a, b) in before.mean.iter().zip(&after.mean) {
+        assert!(a == b || (a.is_nan() && b.is_nan()), "{a} vs {b}");
     }
 }
