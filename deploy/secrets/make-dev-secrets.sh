@@ -11,8 +11,10 @@
 #   tokens.txt           the tokens themselves (role: token), mode 0600:
 #                        hand them out, then delete the file
 #   tls.crt, tls.key     self-signed, CN/SAN localhost and 127.0.0.1
-#   zenoh-credentials.txt  `robot:<password>`, the login the standalone
-#                        container's Zenoh listener asks for
+#   zenoh-credentials.txt  `dev-robot:<password>`, the login the standalone
+#                        container's Zenoh listener asks for (its user is
+#                        the robot token's entry name: the service holds a
+#                        Zenoh login to that entry's robots)
 #                        (deploy/zenoh/listener-login.json5), mode 0640
 # Needs openssl and sha256sum. Refuses to overwrite existing files.
 set -euo pipefail
@@ -37,7 +39,7 @@ openssl req -x509 -newkey ec -pkeyopt ec_paramgen_curve:prime256v1 -nodes \
   -days 30 -subj "/CN=localhost" \
   -addext "subjectAltName=DNS:localhost,IP:127.0.0.1" \
   -keyout tls.key -out tls.crt 2>/dev/null
-printf 'robot:%s\n' "$(openssl rand -hex 24)" > zenoh-credentials.txt
+printf 'dev-robot:%s\n' "$(openssl rand -hex 24)" > zenoh-credentials.txt
 # The container runs as uid 10001: let it read the bind-mounted files.
 chmod 0644 tokens.toml tls.crt
 chmod 0640 tls.key zenoh-credentials.txt

@@ -120,19 +120,18 @@ fn assert_fused(x: &serde_json::Value, transport: &str) {
     );
 }
 
-/// Issue 27: the in-process service with `[auth]` on and a Zenoh listener
-/// that asks for a login (the tokens file's ACL): the planner token on the
-/// gRPC calls and the fleet's Zenoh login (`--zenoh-config`, user
-/// `load-fleet`, robots `load-*`) get both robots fused and their cost
-/// maps; without the token the run stops at its first gRPC call, naming
-/// --token.
-#[test]
-fn loadtest_with_auth_on_sends_its_token_and_zenoh_login() {
+/// Files of an in-process service with `[auth]` on and a Zenoh listener
+/// that asks for a login (so the tokens file's ACL holds each login to its
+/// entry's robots): the config, the robots' Zenoh config (user
+/// `load-fleet`, a robot entry for `load-*`) and the planner's token file.
+struct AuthFiles {
+    config: String,
+    robot_zenoh: String,
+    planner_token: String,
+}
+
+fn auth_files(d: &std::path::Path) -> AuthFiles {
     use unrealnet::service::auth::token_sha256_hex;
-    let cloud = real_data("ouster_os1_128_seq/frame0.bin");
-    let cloud = format!("{}@0.25", cloud.display());
-    let dir = tempfile::tempdir().unwrap();
-    let d = dir.path();
     let entry = |name: &str, token: &str, role: &str, robots: &str| {
         format!(
             "[[tokens]]\nname = \"{name}\"\nsha256 = \"{}\"\nrole = \"{role}\"\n{robots}\n",
@@ -159,19 +158,35 @@ fn loadtest_with_auth_on_sends_its_token_and_zenoh_login() {
         "listener.json5",
         &format!("{{ transport: {{ auth: {{ usrpwd: {{ dictionary_file: {dict:?} }} }} }} }}"),
     );
-    let robot = write(
-        d,
-        "robot.json5",
-        "{ transport: { auth: { usrpwd: { user: \"load-fleet\", password: \"fleet-zenoh-password\" } } } }",
-    );
-    let config = write(
-        d,
-        "auth.toml",
-        &format!(
-            "[auth]\nenabled = true\ntokens_file = {tokens:?}\n\n[zenoh]\nconfig_file = {listener:?}\n"
+    AuthFiles {
+        config: write(
+            d,
+            "auth.toml",
+            &format!(
+                "[server]\nheader_timeout_s = 1.0\n\n[auth]\nenabled = true\ntokens_file = {tokens:?}\n\n\
+                 [zenoh]\nconfig_file = {listener:?}\n"
+            ),
         ),
-    );
-    let token_file = write(d, "planner.token", "planner-token\n");
+        robot_zenoh: write(
+            d,
+            "robot.json5",
+            "{ transport: { auth: { usrpwd: { user: \"load-fleet\", password: \"fleet-zenoh-password\" } } } }",
+        ),
+        planner_token: write(d, "planner.token", "planner-token\n"),
+    }
+}
+
+/// Issue 27: the in-process service with `[auth]` on and a Zenoh listener
+/// that asks for a login: the planner token on the gRPC calls and the
+/// fleet's Zenoh login (`--zenoh-config`) get both robots fused and their
+/// cost maps and stream; without the token the run stops at its first gRPC
+/// call, naming --token.
+#[test]
+fn loadtest_with_auth_on_sends_its_token_and_zenoh_login() {
+    let cloud = real_data("ouster_os1_128_seq/frame0.bin");
+    let cloud = format!("{}@0.25", cloud.display());
+    let dir = tempfile::tempdir().unwrap();
+    let f = auth_files(dir.path());
     let base = [
         "--robots",
         "2",
@@ -182,13 +197,13 @@ fn loadtest_with_auth_on_sends_its_token_and_zenoh_login() {
         "--cloud",
         &cloud,
         "--config",
-        &config,
+        &f.config,
         "--zenoh-config",
-        &robot,
+        &f.robot_zenoh,
         "--json",
     ];
     let r = report(&loadtest(
-        &[&base[..], &["--token-file", &token_file, "--stream"]].concat(),
+        &[&base[..], &["--token-file", &f.planner_token, "--stream"]].concat(),
     ));
     assert_eq!(r["token"], true, "{r}");
     for x in r["per_robot"].as_array().unwrap() {
@@ -207,6 +222,73 @@ fn loadtest_with_auth_on_sends_its_token_and_zenoh_login() {
         !out.status.success() && stderr.contains("Unauthenticated") && stderr.contains("--token"),
         "{stderr}"
     );
+}
+
+/// Issue 27, the hostile Zenoh traffic with auth on: anonymous garbage and
+/// flood sessions never get past the login (no peer, no junk or flood id
+/// admitted); with `--hostile-login` (an insider with the fleet's login,
+/// robots `load-*`) they connect, yet the tokens file's ACL drops every put
+/// for `junk-*` and `flood-*` at Zenoh's ingress: the service still lists
+/// only the fleet, which is fused.
+#[test]
+fn loadtest_hostile_zenoh_traffic_is_refused_with_auth_on() {
+    let cloud = real_data("ouster_os1_128_seq/frame0.bin");
+    let cloud = format!("{}@0.25", cloud.display());
+    let dir = tempfile::tempdir().unwrap();
+    let f = auth_files(dir.path());
+    let run = |login: &[&str]| {
+        let base = [
+            "--robots",
+            "1",
+            "--hz",
+            "5",
+            "--duration",
+            "3",
+            "--cloud",
+            &cloud,
+            "--config",
+            &f.config,
+            "--zenoh-config",
+            &f.robot_zenoh,
+            "--token-file",
+            &f.planner_token,
+            "--hostile",
+            "--slow-connections",
+            "4",
+            "--flood-per-s",
+            "20",
+            "--garbage-hz",
+            "10",
+            "--sample-s",
+            "1",
+            "--json",
+        ];
+        report(&loadtest(&[&base[..], login].concat()))
+    };
+    for (login, connected) in [(&[][..], false), (&["--hostile-login"][..], true)] {
+        let r = run(login);
+        let h = &r["hostile"];
+        assert_eq!(h["zenoh"]["login"], connected, "{h}");
+        assert_eq!(h["zenoh"]["connected_at_start"], connected, "{h}");
+        assert_eq!(
+            h["zenoh"]["peers_at_end"].as_u64().unwrap() > 0,
+            connected,
+            "{h}"
+        );
+        assert!(h["flood"]["new_ids"].as_u64().unwrap() > 10, "{h}");
+        assert!(h["garbage"]["random_bytes"].as_u64().unwrap() > 3, "{h}");
+        assert_fused(&r["per_robot"][0], "unrealnet");
+        for s in r["samples"].as_array().unwrap() {
+            assert_eq!(s["robots_listed"], 1, "{login:?}: {s}");
+        }
+        let lines = h["metrics_end"]["lines"].as_array().unwrap();
+        assert!(
+            !lines.iter().any(|l| {
+                l.as_str().unwrap().contains("flood-") || l.as_str().unwrap().contains("junk-")
+            }),
+            "{login:?}: {lines:?}"
+        );
+    }
 }
 
 /// A CA and a server certificate for localhost / 127.0.0.1 (PEM: CA,

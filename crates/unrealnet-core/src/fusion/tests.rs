@@ -144,3 +144,44 @@ fn spilled_tiles_come_back_when_inserted_before_the_window_returns() {
         assert!(a == b || (a.is_nan() && b.is_nan()), "{a} vs {b}");
     }
 }
+
+#[test]
+fn a_tile_round_trips_through_its_bytes_and_bad_bytes_are_named() {
+    use super::tiles::{decode_tile, encode_tile};
+    let n = 40;
+    let mut map = FusedMap::new(GridSpec::new(0.05 * n as f64, 0.05).unwrap()).unwrap();
+    for r in 0..n {
+        for c in 0..n {
+            set(&mut map, r, c, (r * n + c) as f32);
+        }
+    }
+    map.recentre([10.0, 0.0]).unwrap();
+    let key = *map.tiles().keys().next().unwrap();
+    let tile = map.tiles().get(&key).unwrap().clone();
+    let bytes = encode_tile(key, 0.05, &tile);
+    // (NaN != NaN: compared as bytes)
+    let back = decode_tile(&bytes, key, 0.05).unwrap();
+    assert!(
+        encode_tile(key, 0.05, &back) == bytes,
+        "the tile changed on its way through bytes"
+    );
+    assert_eq!(back.live_cells(), tile.live_cells());
+    assert!(
+        decode_tile(&bytes, (key.0 + 1, key.1), 0.05)
+            .unwrap_err()
+            .to_string()
+            .contains("expected")
+    );
+    assert!(decode_tile(&bytes, key, 0.1).is_err());
+    assert!(decode_tile(&bytes[1..], key, 0.05).is_err());
+    let mut bad = bytes.clone();
+    // a variance of -1 in the first cell
+    let at = 40 + 4 * FEATURE_COUNT * 32 * 32;
+    bad[at..at + 4].copy_from_slice(&(-1.0f32).to_le_bytes());
+    assert!(
+        decode_tile(&bad, key, 0.05)
+            .unwrap_err()
+            .to_string()
+            .contains("variance")
+    );
+}

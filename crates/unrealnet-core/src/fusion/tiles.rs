@@ -412,3 +412,96 @@ pub struct CellState {
     /// Whether a scan ever had points in it.
     pub seen: bool,
 }
+
+/// The first bytes of a tile's bytes ([`encode_tile`]).
+const TILE_MAGIC: &[u8; 8] = b"UNRTILE1";
+/// Length of [`encode_tile`]'s bytes.
+pub const TILE_BYTES: usize = 8 + 8 + 8 + 8 + 8 + Tile::BYTES;
+
+/// A tile as bytes (little-endian): the magic, the cell size (f64, m),
+/// [`TILE_CELLS`] (u64), the key (two i64), then the layers in the order of
+/// [`Tile`]'s fields (`present` one byte a cell). Pure: the service adds
+/// the checksummed envelope and writes the file.
+pub fn encode_tile(key: TileKey, cell_size_m: f64, t: &Tile) -> Vec<u8> {
+    let mut b = Vec::with_capacity(TILE_BYTES);
+    b.extend_from_slice(TILE_MAGIC);
+    b.extend_from_slice(&cell_size_m.to_le_bytes());
+    b.extend_from_slice(&(TILE_CELLS as u64).to_le_bytes());
+    b.extend_from_slice(&key.0.to_le_bytes());
+    b.extend_from_slice(&key.1.to_le_bytes());
+    t.mean
+        .iter()
+        .for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
+    t.var
+        .iter()
+        .for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
+    t.count
+        .iter()
+        .for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
+    t.updated_ns
+        .iter()
+        .for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
+    t.last_seen_ns
+        .iter()
+        .for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
+    t.seen_count
+        .iter()
+        .for_each(|v| b.extend_from_slice(&v.to_le_bytes()));
+    b.extend(t.present.iter().map(|&p| u8::from(p)));
+    b
+}
+
+/// [`encode_tile`]'s bytes back: the tile of `key` at `cell_size_m`, checked
+/// ([`Tile::validate`]); anything else is an error naming what differs.
+pub fn decode_tile(bytes: &[u8], key: TileKey, cell_size_m: f64) -> Result<Tile> {
+    let bad = |what: String| Error::invalid("tile file", what);
+    if bytes.len() != TILE_BYTES || &bytes[..8] != TILE_MAGIC {
+        return Err(bad(format!(
+            "{} bytes, not a tile of {TILE_BYTES} bytes starting {:?}",
+            bytes.len(),
+            std::str::from_utf8(TILE_MAGIC).unwrap_or("")
+        )));
+    }
+    let mut at = 8;
+    let mut take = |n: usize| {
+        let s = &bytes[at..at + n];
+        at += n;
+        s
+    };
+    let f64_of = |s: &[u8]| f64::from_le_bytes(s.try_into().unwrap_or([0; 8]));
+    let i64_of = |s: &[u8]| i64::from_le_bytes(s.try_into().unwrap_or([0; 8]));
+    let size = f64_of(take(8));
+    let cells = i64_of(take(8));
+    let k = (i64_of(take(8)), i64_of(take(8)));
+    if size != cell_size_m || cells != TILE_CELLS as i64 || k != key {
+        return Err(bad(format!(
+            "tile {k:?} of {cells} cells of {size} m, expected {key:?} of {TILE_CELLS} cells of {cell_size_m} m"
+        )));
+    }
+    let f32s = |s: &[u8]| -> Vec<f32> {
+        s.chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect()
+    };
+    let u32s = |s: &[u8]| -> Vec<u32> {
+        s.chunks_exact(4)
+            .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect()
+    };
+    let u64s = |s: &[u8]| -> Vec<u64> {
+        s.chunks_exact(8)
+            .map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+            .collect()
+    };
+    let t = Tile {
+        mean: f32s(take(4 * FEATURE_COUNT * TILE_AREA)),
+        var: f32s(take(4 * FEATURE_COUNT * TILE_AREA)),
+        count: u32s(take(4 * TILE_AREA)),
+        updated_ns: u64s(take(8 * TILE_AREA)),
+        last_seen_ns: u64s(take(8 * TILE_AREA)),
+        seen_count: u32s(take(4 * TILE_AREA)),
+        present: take(TILE_AREA).iter().map(|&p| p != 0).collect(),
+    };
+    t.validate()?;
+    Ok(t)
+}
