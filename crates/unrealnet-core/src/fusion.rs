@@ -112,6 +112,7 @@ pub use params::{
 
 mod kernels;
 mod params;
+pub mod region;
 pub mod tiles;
 
 use kernels::*;

@@ -239,6 +239,7 @@ impl Checkpointer {
         if let Ok(mut w) = self.written.lock() {
             w.remove(id);
         }
+        crate::tile_files::forget(&self.dir, id);
         let path = path_for(&self.dir, id);
         match std::fs::remove_file(&path) {
             Ok(()) => {}
@@ -269,10 +270,15 @@ pub(crate) fn checkpoint_all(svc: &Service) -> Result<CheckpointReport> {
     for robot in robots {
         // copy under the lock, serialise and write without it
         let (sequence, parts, record) = {
-            let s = robot.lock()?;
+            let mut s = robot.lock()?;
             if s.sequence == 0 || cp.last_written(&robot.id) == Some(s.sequence) {
                 report.unchanged += 1;
                 continue;
+            }
+            // the tiles it holds, so that a restart finds them
+            if let Err(e) = crate::tile_files::write_held(&cp.dir, &robot.id, &mut s) {
+                svc.metrics.checkpoint_write_failures.inc();
+                tracing::warn!(robot = %robot.id, "tiles not written: {e}");
             }
             let record = RobotRecord {
                 robot_id: robot.id.clone(),
@@ -323,7 +329,7 @@ pub(crate) fn checkpoint_all(svc: &Service) -> Result<CheckpointReport> {
 /// FIFO cannot hang the start); FIFOs, devices, sockets and directories are
 /// refused after the open, by the opened file's own type. With the file, its
 /// size in bytes.
-fn open_regular(path: &Path) -> std::result::Result<(std::fs::File, u64), Skip> {
+pub(crate) fn open_regular(path: &Path) -> std::result::Result<(std::fs::File, u64), Skip> {
     use std::os::unix::fs::OpenOptionsExt;
     let file = std::fs::OpenOptions::new()
         .read(true)
@@ -492,6 +498,8 @@ fn admit(svc: &Arc<Service>, c: fused_file::FusedCheckpoint) -> Result<()> {
         );
     }
     map.set_params(svc.config.fusion.params())?;
+    map.tiles_mut()
+        .set_max_tiles(svc.config.fusion.tiles_in_memory);
     let [x, y, z, qx, qy, qz, qw] = robot.map_from_sensor;
     let pose = super::pose_from_parts("map_from_sensor", [x, y, z], [qx, qy, qz, qw])?;
     let r = Arc::new(Robot::new(

@@ -458,7 +458,19 @@ pub struct FusionConfig {
     pub clearing_margin_m: f32,
     /// Stddevs of the fused elevation a ray must pass below it to clear.
     pub clearing_sigmas: f32,
+    /// World-frame tiles each robot holds in memory (32 x 32 cells each,
+    /// about 81 KiB): what scrolled out of the window, kept for when the
+    /// robot returns. Past it the least recently used go to `state.dir`
+    /// (`tiles/<robot>/`), or are dropped and counted
+    /// (`unrealnet_tiles_dropped_total`) without one. At least the tiles
+    /// one window overlaps ((ceil(cells_per_side / 32) + 1)^2, 64 at the
+    /// default), at most 65536. The service holds at most this times
+    /// `limits.max_robots` tiles.
+    pub tiles_in_memory: usize,
 }
+
+/// Largest accepted `fusion.tiles_in_memory`.
+pub const MAX_TILES_IN_MEMORY: usize = 65_536;
 
 fn default_error_correlation() -> f32 {
     crate::core::fusion::DEFAULT_ERROR_CORRELATION
@@ -477,6 +489,7 @@ impl Default for FusionConfig {
             clearing: true,
             clearing_margin_m: fusion::DEFAULT_CLEARING_MARGIN_M,
             clearing_sigmas: fusion::DEFAULT_CLEARING_SIGMAS,
+            tiles_in_memory: 128,
         }
     }
 }
@@ -505,6 +518,20 @@ impl FusionConfig {
     /// Checks the filter's settings: known feature names in
     /// `process_noise`, every value in range.
     pub fn validate_params(&self) -> Result<()> {
+        let side = self
+            .cells_per_side
+            .div_ceil(crate::core::fusion::tiles::TILE_CELLS)
+            + 1;
+        let least = side * side;
+        if !(least..=MAX_TILES_IN_MEMORY).contains(&self.tiles_in_memory) {
+            return Err(Error::invalid(
+                "fusion.tiles_in_memory",
+                format!(
+                    "must be {least} (the tiles one window of {} cells overlaps) to {MAX_TILES_IN_MEMORY}, got {}",
+                    self.cells_per_side, self.tiles_in_memory
+                ),
+            ));
+        }
         for name in self.process_noise.keys() {
             crate::core::feature_map::Feature::from_name(name).map_err(|e| {
                 Error::invalid(format!("fusion.process_noise.{name}"), e.to_string())

@@ -396,6 +396,8 @@ impl Service {
         let t = Instant::now();
         let (sequence, cells_updated, fusion_ms, total_ms) = {
             let mut s = robot.lock()?;
+            let at = map_from_g.translation.vector;
+            self.load_tiles(&robot.id, &mut s, [at.x, at.y]);
             let stats = s.fused.fuse(&ScanUpdate {
                 prediction: &prediction.map,
                 world_from_grid: map_from_g,
@@ -410,6 +412,7 @@ impl Service {
                     covariance_origin.translation.y,
                 ]),
             })?;
+            self.spill_tiles(&robot.id, &mut s);
             s.sequence += 1;
             s.scans_fused += 1;
             s.stamp_ns = cloud.stamp_ns();

@@ -45,6 +45,7 @@ pub mod ros_out;
 pub mod self_filter;
 pub mod sender;
 pub mod service;
+pub mod tile_files;
 pub mod util;
 
 pub use checks::{

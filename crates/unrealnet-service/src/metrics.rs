@@ -113,6 +113,15 @@ pub struct Metrics {
     /// New robots refused because their sender already brought
     /// `limits.max_robots_per_source` robots.
     pub robots_refused_per_source: Counter,
+    /// World tiles moved to `state.dir` past `fusion.tiles_in_memory`.
+    pub tiles_spilled: Counter,
+    /// World tiles read back from `state.dir`.
+    pub tiles_loaded: Counter,
+    /// World tiles dropped past `fusion.tiles_in_memory` (no `state.dir`,
+    /// or a write that failed).
+    pub tiles_dropped: Counter,
+    /// Tile files that could not be read (left in place, logged).
+    pub tile_read_failures: Counter,
 }
 
 impl std::fmt::Debug for Metrics {
@@ -177,6 +186,36 @@ impl Default for Metrics {
         let sequence_restarts = Family::<RobotLabel, Counter>::default();
         let zenoh_oversize = Counter::default();
         let robots_refused_per_source = Counter::default();
+        let (tiles_spilled, tiles_loaded, tiles_dropped, tile_read_failures) = (
+            Counter::default(),
+            Counter::default(),
+            Counter::default(),
+            Counter::default(),
+        );
+        for (name, help, c) in [
+            (
+                "tiles_spilled",
+                "World tiles moved to state.dir past fusion.tiles_in_memory",
+                &tiles_spilled,
+            ),
+            (
+                "tiles_loaded",
+                "World tiles read back from state.dir",
+                &tiles_loaded,
+            ),
+            (
+                "tiles_dropped",
+                "World tiles dropped past fusion.tiles_in_memory (no state.dir, or a failed write)",
+                &tiles_dropped,
+            ),
+            (
+                "tile_read_failures",
+                "Tile files that could not be read",
+                &tile_read_failures,
+            ),
+        ] {
+            registry.register(name, help, c.clone());
+        }
         registry.register(
             "robots_refused_per_source",
             "New robots refused because their sender already brought limits.max_robots_per_source robots",
@@ -292,6 +331,10 @@ impl Default for Metrics {
             sequence_restarts,
             zenoh_oversize,
             robots_refused_per_source,
+            tiles_spilled,
+            tiles_loaded,
+            tiles_dropped,
+            tile_read_failures,
         }
     }
 }

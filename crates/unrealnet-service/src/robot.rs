@@ -75,6 +75,10 @@ pub struct RobotState {
     pub last_error: String,
     /// Wall time of the latest scan's pipeline (predict + fuse), ms.
     pub last_pipeline_ms: f64,
+    /// Keys of its tile files in `state.dir` (listed at first need).
+    pub tiles_on_disk: Option<std::collections::HashSet<crate::core::fusion::tiles::TileKey>>,
+    /// The tile generation of its latest checkpoint.
+    pub tiles_written: u64,
 }
 
 /// One pose message of a robot, kept for clouds that come without a pose.
@@ -227,6 +231,8 @@ impl Robot {
                 scans_rejected: 0,
                 last_error: String::new(),
                 last_pipeline_ms: 0.0,
+                tiles_on_disk: None,
+                tiles_written: 0,
             }),
             slot: Mutex::new(None),
             notify: Notify::new(),

@@ -361,6 +361,8 @@ impl Service {
         }
         let mut map = FusedMap::new(self.fused_grid)?;
         map.set_params(self.config.fusion.params())?;
+        map.tiles_mut()
+            .set_max_tiles(self.config.fusion.tiles_in_memory);
         let robot = Arc::new(Robot::new(id, source.clone(), map, self.intake()));
         robots.insert(id.to_string(), robot.clone());
         drop(robots);

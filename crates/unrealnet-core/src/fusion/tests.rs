@@ -24,6 +24,7 @@ fn world_key(map: &FusedMap, r: usize, c: usize) -> (i64, i64) {
 /// is kept in its tile and comes back, bit for bit, when the window returns
 /// (issue 29); a world cell never mapped enters unobserved.
 #[test]
+#[allow(clippy::needless_range_loop)]
 fn scrolling_the_ring_matches_moving_every_cell() {
     for n in [7usize, 8] {
         let mut map = FusedMap::new(GridSpec::new(0.05 * n as f64, 0.05).unwrap()).unwrap();
@@ -183,5 +184,111 @@ fn a_tile_round_trips_through_its_bytes_and_bad_bytes_are_named() {
             .unwrap_err()
             .to_string()
             .contains("variance")
+    );
+}
+
+/// A region query reads what scrolled out (tiles) as well as the window:
+/// after a 30 m walk the home area comes back exactly at the map's cell
+/// size, and at twice it the heights are block means, the others block
+/// maxima (issue 29).
+#[test]
+fn a_region_query_reads_the_tiles_at_the_cell_size_and_coarser() {
+    use super::region::{RegionBounds, RegionSpec};
+    let n = 40;
+    let mut map = FusedMap::new(GridSpec::new(0.05 * n as f64, 0.05).unwrap()).unwrap();
+    for r in 0..n {
+        for c in 0..n {
+            set(&mut map, r, c, (r * n + c) as f32);
+        }
+    }
+    let home = map.snapshot();
+    let bounds = RegionBounds {
+        max_cells: 1 << 20,
+        max_world_cells: 1 << 22,
+    };
+    for k in 1..=30 {
+        map.recentre([k as f64, 0.0]).unwrap();
+    }
+    // home: 2 m x 2 m around the origin, every cell now in tiles
+    let spec = RegionSpec {
+        x_min_m: -0.999,
+        y_min_m: -0.999,
+        x_max_m: 0.999,
+        y_max_m: 0.999,
+        cell_m: None,
+    };
+    let r = map.region(&spec, &bounds, &|_, _| None).unwrap();
+    assert_eq!(r.grid().cells_per_side(), n);
+    assert_eq!(r.grid().centre_xy_m(), home.grid().centre_xy_m());
+    for (a, b) in r.mean().iter().zip(home.mean()) {
+        assert!(a == b || (a.is_nan() && b.is_nan()), "{a} vs {b}");
+    }
+    // at 0.1 m: 20 x 20 blocks of 2 x 2 cells
+    let coarse = map
+        .region(
+            &RegionSpec {
+                cell_m: Some(0.1),
+                ..spec
+            },
+            &bounds,
+            &|_, _| None,
+        )
+        .unwrap();
+    assert_eq!(coarse.grid().cells_per_side(), n / 2);
+    let cells = (n / 2) * (n / 2);
+    for br in 0..n / 2 {
+        for bc in 0..n / 2 {
+            let home_cells: Vec<usize> = [(0, 0), (0, 1), (1, 0), (1, 1)]
+                .iter()
+                .map(|(dr, dc)| (2 * br + dr) * n + 2 * bc + dc)
+                .collect();
+            for f in Feature::ALL {
+                let k = f.index();
+                let vals: Vec<f32> = home_cells
+                    .iter()
+                    .map(|&i| home.mean()[k * n * n + i])
+                    .collect();
+                let want = if matches!(f, Feature::Terrain | Feature::Elevation) {
+                    vals.iter().sum::<f32>() / 4.0
+                } else {
+                    vals.iter().copied().fold(f32::MIN, f32::max)
+                };
+                let got = coarse.mean()[k * cells + br * (n / 2) + bc];
+                assert!(
+                    (got - want).abs() < 1e-3,
+                    "{f:?} block ({br}, {bc}): {got} vs {want}"
+                );
+            }
+        }
+    }
+    // bad boxes and cell sizes, named; a box past the bounds refused
+    let e = |s: RegionSpec| {
+        map.region(&s, &bounds, &|_, _| None)
+            .unwrap_err()
+            .to_string()
+    };
+    assert!(
+        e(RegionSpec {
+            cell_m: Some(0.07),
+            ..spec
+        })
+        .contains("cell_m")
+    );
+    assert!(
+        e(RegionSpec {
+            x_max_m: -2.0,
+            ..spec
+        })
+        .contains("region")
+    );
+    let tight = RegionBounds {
+        max_cells: 100,
+        max_world_cells: 1 << 22,
+    };
+    assert!(
+        map.region(&spec, &tight, &|_, _| None)
+            .unwrap_err()
+            .to_string()
+            .contains("limits.max_region_cells")
     );
 }

@@ -114,6 +114,7 @@ pub struct TileStore {
     max_tiles: usize,
     clock: u64,
     spilled: Vec<(TileKey, Tile)>,
+    generation: u64,
 }
 
 impl Default for TileStore {
@@ -123,6 +124,7 @@ impl Default for TileStore {
             max_tiles: 256,
             clock: 0,
             spilled: Vec::new(),
+            generation: 0,
         }
     }
 }
@@ -132,6 +134,12 @@ impl TileStore {
     pub fn set_max_tiles(&mut self, max_tiles: usize) {
         self.max_tiles = max_tiles.max(1);
         self.evict();
+    }
+
+    /// A number that changes whenever a held tile does (for the caller's
+    /// "written since" bookkeeping).
+    pub fn generation(&self) -> u64 {
+        self.generation
     }
 
     /// Tiles held.
@@ -185,6 +193,7 @@ impl TileStore {
 
     fn entry(&mut self, key: TileKey) -> &mut Tile {
         self.clock += 1;
+        self.generation += 1;
         let clock = self.clock;
         &mut self
             .tiles
@@ -196,6 +205,7 @@ impl TileStore {
     /// Puts a tile back (read from where a spill went); a held tile of that
     /// key keeps its present cells, the others come from `tile`.
     pub fn insert(&mut self, key: TileKey, tile: Tile) {
+        self.generation += 1;
         match self.tiles.get_mut(&key) {
             Some((held, _)) => {
                 for i in 0..TILE_AREA {
@@ -302,6 +312,7 @@ impl FusedMap {
         if !t.present[i] {
             return;
         }
+        self.tiles.generation += 1;
         for k in 0..FEATURE_COUNT {
             self.mean[k * cells + j] = t.mean[k * TILE_AREA + i];
             self.var[k * cells + j] = t.var[k * TILE_AREA + i];

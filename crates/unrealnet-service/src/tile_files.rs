@@ -1,0 +1,164 @@
+//! A robot's world-frame tiles in `state.dir` (`tiles/<robot>/<tx>_<ty>.unrealnet-tile`):
+//! the tiles its fused map spilled past `fusion.tiles_in_memory`, and at
+//! each checkpoint the tiles it holds, so that a restart (or a robot coming
+//! back) starts from what was mapped there. Each file is one tile's bytes
+//! ([`crate::core::fusion::tiles::encode_tile`]) in the checkpoints'
+//! checksummed envelope, written atomically; read only if a regular file
+//! (no links followed, no FIFOs), with the tile's exact size as the bound.
+//! A tile read back into memory has its file removed: a cell lives in one
+//! place (the window, a tile in memory, or a file).
+
+use crate::checkpoint::{decode_file, encode_file, open_regular, write_atomic};
+use crate::core::fusion::tiles::{TILE_BYTES, Tile, TileKey, decode_tile, encode_tile};
+use crate::error::{Error, Result};
+use crate::robot::RobotState;
+use crate::service::Service;
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+
+/// The extension of a tile file.
+pub const EXTENSION: &str = "unrealnet-tile";
+
+/// The tiles folder of robot `id` in `state_dir`.
+pub fn robot_dir(state_dir: &Path, id: &str) -> PathBuf {
+    state_dir.join("tiles").join(id)
+}
+
+fn path_for(dir: &Path, key: TileKey) -> PathBuf {
+    dir.join(format!("{}_{}.{EXTENSION}", key.0, key.1))
+}
+
+/// The keys of the tile files in `dir` (none if it does not exist; names
+/// that are not tiles are ignored).
+pub fn list(dir: &Path) -> HashSet<TileKey> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return HashSet::new();
+    };
+    entries
+        .flatten()
+        .filter_map(|e| {
+            let name = e.file_name().into_string().ok()?;
+            let stem = name.strip_suffix(&format!(".{EXTENSION}"))?;
+            let (a, b) = stem.split_once('_')?;
+            Some((a.parse().ok()?, b.parse().ok()?))
+        })
+        .collect()
+}
+
+/// Writes tile `key` into `dir` (created if missing), atomically.
+pub fn write(dir: &Path, key: TileKey, cell_size_m: f64, tile: &Tile) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let path = path_for(dir, key);
+    write_atomic(&path, &encode_file(&encode_tile(key, cell_size_m, tile)))
+        .map_err(|e| Error::io(&path, e))
+}
+
+/// Reads tile `key` from `dir` and removes its file (the tile now lives in
+/// memory). A file that is not a valid tile of `key` at `cell_size_m` is an
+/// error naming it, and is left where it is.
+pub fn take(dir: &Path, key: TileKey, cell_size_m: f64) -> Result<Tile> {
+    let path = path_for(dir, key);
+    let bad = |why: String| Error::format(path.display().to_string(), "tile file", why);
+    let (file, len) = open_regular(&path).map_err(|s| bad(s.detail))?;
+    let max = (TILE_BYTES + (64 << 10)) as u64;
+    if len > max {
+        return Err(bad(format!("{len} bytes, more than a tile can be ({max})")));
+    }
+    let mut bytes = Vec::with_capacity(len as usize);
+    std::io::Read::read_to_end(&mut std::io::Read::take(file, max + 1), &mut bytes)
+        .map_err(|e| Error::io(&path, e))?;
+    let payload = decode_file(&bytes).map_err(|s| bad(s.detail))?;
+    let tile = decode_tile(payload, key, cell_size_m).map_err(|e| bad(e.to_string()))?;
+    let _ = std::fs::remove_file(&path);
+    Ok(tile)
+}
+
+/// Removes robot `id`'s tiles folder (its slot expired).
+pub fn forget(state_dir: &Path, id: &str) {
+    let dir = robot_dir(state_dir, id);
+    match std::fs::remove_dir_all(&dir) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => tracing::warn!(robot = %id, "cannot remove tiles {}: {e}", dir.display()),
+    }
+}
+
+impl Service {
+    /// Before robot `id`'s window moves to `robot_xy_m` (world, m): its
+    /// tiles the window will overlap that are in `state.dir` are read back
+    /// into memory (a bad file is logged, counted and left in place).
+    pub(crate) fn load_tiles(&self, id: &str, s: &mut RobotState, robot_xy_m: [f64; 2]) {
+        let keys = s.fused.tiles_for_window(robot_xy_m);
+        let Some(cp) = &self.checkpointer else {
+            return;
+        };
+        let dir = robot_dir(cp.dir(), id);
+        let on_disk = s.tiles_on_disk.get_or_insert_with(|| list(&dir));
+        if on_disk.is_empty() {
+            return;
+        }
+        let cell = s.fused.grid().cell_size_m();
+        for key in keys {
+            if !on_disk.remove(&key) {
+                continue;
+            }
+            match take(&dir, key, cell).and_then(|t| s.fused.insert_tile(key, t)) {
+                Ok(()) => {
+                    self.metrics.tiles_loaded.inc();
+                }
+                Err(e) => {
+                    self.metrics.tile_read_failures.inc();
+                    tracing::warn!(robot = %id, "tile {key:?} not restored: {e}");
+                }
+            }
+        }
+    }
+
+    /// After a fuse: the tiles robot `id`'s map spilled go to `state.dir`,
+    /// or are dropped and counted without one.
+    pub(crate) fn spill_tiles(&self, id: &str, s: &mut RobotState) {
+        let spilled = s.fused.tiles_mut().take_spilled();
+        if spilled.is_empty() {
+            return;
+        }
+        let Some(cp) = &self.checkpointer else {
+            self.metrics.tiles_dropped.inc_by(spilled.len() as u64);
+            return;
+        };
+        let dir = robot_dir(cp.dir(), id);
+        let cell = s.fused.grid().cell_size_m();
+        for (key, tile) in spilled {
+            match write(&dir, key, cell, &tile) {
+                Ok(()) => {
+                    self.metrics.tiles_spilled.inc();
+                    s.tiles_on_disk
+                        .get_or_insert_with(|| list(&dir))
+                        .insert(key);
+                }
+                Err(e) => {
+                    self.metrics.tiles_dropped.inc();
+                    tracing::warn!(robot = %id, "tile {key:?} dropped: {e}");
+                }
+            }
+        }
+    }
+}
+
+/// The tiles robot `id`'s map holds, written into `state_dir` (at a
+/// checkpoint, so that a restart finds them). Returns how many were written.
+pub(crate) fn write_held(state_dir: &Path, id: &str, s: &mut RobotState) -> Result<usize> {
+    let tiles = s.fused.tiles();
+    if tiles.generation() == s.tiles_written {
+        return Ok(0);
+    }
+    let dir = robot_dir(state_dir, id);
+    let cell = s.fused.grid().cell_size_m();
+    let keys: Vec<TileKey> = tiles.keys().copied().collect();
+    for key in &keys {
+        if let Some(t) = tiles.get(key) {
+            write(&dir, *key, cell, t)?;
+        }
+    }
+    s.tiles_written = tiles.generation();
+    Ok(keys.len())
+}
