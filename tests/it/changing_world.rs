@@ -35,7 +35,7 @@ pub(super) struct Block {
 }
 
 impl Block {
-    fn contains(&self, x: f64, y: f64) -> bool {
+    pub(super) fn contains(&self, x: f64, y: f64) -> bool {
         (x - self.centre_xy_m[0]).abs() < self.half_xy_m[0]
             && (y - self.centre_xy_m[1]).abs() < self.half_xy_m[1]
     }
@@ -51,7 +51,7 @@ pub(super) struct Pit {
 }
 
 impl Pit {
-    fn contains(&self, x: f64, y: f64) -> bool {
+    pub(super) fn contains(&self, x: f64, y: f64) -> bool {
         x > self.x0_m && x < self.x0_m + self.edge_m && (y - self.y_m).abs() < 0.5 * self.edge_m
     }
 }

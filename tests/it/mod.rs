@@ -24,6 +24,7 @@ mod senders;
 mod service;
 mod sim_sensors;
 mod soak;
+mod tiles;
 mod tls;
 mod zenoh_acl;
 mod zenoh_tls;

@@ -371,6 +371,22 @@ pub(crate) fn source_from_pb(
         S::InlineMap(m) => Source::Inline(Box::new(map_from_pb(m, "inline_map", limits)?)),
         S::FusedRobot(id) => Source::Fused(id.clone()),
         S::LatestRobot(id) => Source::Latest(id.clone()),
+        S::Region(r) => Source::Region(r.robot_id.clone(), region_from_pb(r.r#box.as_ref())?),
+    })
+}
+
+/// A region's box -> the core's spec (`cell_m` 0: the map's cell size).
+pub fn region_from_pb(
+    b: Option<&pb::RegionBox>,
+) -> Result<crate::core::fusion::region::RegionSpec> {
+    let b =
+        b.ok_or_else(|| Error::invalid("box", "is missing: x_min_m, y_min_m, x_max_m, y_max_m"))?;
+    Ok(crate::core::fusion::region::RegionSpec {
+        x_min_m: b.x_min_m,
+        y_min_m: b.y_min_m,
+        x_max_m: b.x_max_m,
+        y_max_m: b.y_max_m,
+        cell_m: (b.cell_m != 0.0).then_some(b.cell_m),
     })
 }
 

@@ -92,6 +92,7 @@ fn query_action(r: &pb::TraversabilityRequest) -> Action<'_> {
     use pb::traversability_request::Source;
     match &r.source {
         Some(Source::FusedRobot(id) | Source::LatestRobot(id)) => Action::ReadRobot(id),
+        Some(Source::Region(r)) => Action::ReadRobot(&r.robot_id),
         Some(Source::InlineMap(_)) | None => Action::Compute,
     }
 }
@@ -157,6 +158,27 @@ impl Unrealnet for GrpcApi {
             let q = crate::convert_path::path_from_pb(&r, &svc.config().limits)?
                 .with_deadline(deadline);
             Ok(crate::convert_path::path_to_pb(&svc.check_path(&q)?))
+        })
+        .await;
+        self.done(out)
+    }
+
+    async fn get_region(
+        &self,
+        req: Request<pb::GetRegionRequest>,
+    ) -> std::result::Result<Response<pb::RegionResponse>, Status> {
+        let (r, _deadline, _) = open!(self, req, |r| Action::ReadRobot(&r.robot_id));
+        let svc = self.service.clone();
+        let out = blocking(move || {
+            let spec = convert::region_from_pb(r.r#box.as_ref())?;
+            let g = svc.region(&r.robot_id, &spec)?;
+            Ok(pb::RegionResponse {
+                robot_id: g.robot_id,
+                map: Some(convert::map_to_pb(&g.map)),
+                stamp_ns: g.stamp_ns,
+                sequence: g.sequence,
+                region_ms: g.region_ms,
+            })
         })
         .await;
         self.done(out)

@@ -17,6 +17,7 @@
 //! with 400, 401, 403, 404, 409, 413, 429, 503, 504 or 500.
 
 use crate::core::feature_map::{Feature, FeatureMap, LayerSummary};
+use crate::core::fusion::region::RegionSpec;
 use crate::core::path::{PathCell, PathPose};
 use crate::core::traversability::Method;
 use crate::error::{Error, Result};
@@ -80,6 +81,7 @@ pub fn router(service: Arc<Service>) -> Router {
         .route("/v1/robots/{robot}/map", get(fused_map))
         .route("/v1/robots/{robot}/costmap", get(costmap))
         .route("/v1/robots/{robot}/path", post(check_path))
+        .route("/v1/robots/{robot}/region", get(region))
         .route("/v1/robots/{robot}/layers/{layer}", get(layer_png))
         .route("/v1/robots/{robot}/cloud", post(ingest))
         .fallback(|| async {
@@ -176,7 +178,7 @@ fn route_action(path: &str) -> Option<Action<'_>> {
             Some("v1"),
             Some("robots"),
             Some(r),
-            Some("map" | "costmap" | "path"),
+            Some("map" | "costmap" | "path" | "region"),
             None,
         ]
         | [
@@ -605,6 +607,64 @@ async fn fused_map(
     counted(&st.service, r)
 }
 
+/// `x0,y0,x1,y1` (m) and an optional `cell_m` as a region's spec.
+fn region_of(text: &str, cell_m: Option<&String>) -> Result<RegionSpec> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|e| Error::invalid("region", format!("`{text}`: {e}")))?;
+    let [x_min_m, y_min_m, x_max_m, y_max_m] = v[..] else {
+        return Err(Error::invalid(
+            "region",
+            format!("`{text}` must be x_min,y_min,x_max,y_max (m)"),
+        ));
+    };
+    let cell_m = cell_m
+        .map(|c| {
+            c.parse::<f64>()
+                .map_err(|_| Error::invalid("cell_m", format!("`{c}` is not a number")))
+        })
+        .transpose()?;
+    Ok(RegionSpec {
+        x_min_m,
+        y_min_m,
+        x_max_m,
+        y_max_m,
+        cell_m,
+    })
+}
+
+/// `GET /v1/robots/{robot}/region?box=x0,y0,x1,y1&cell_m=0.1`: the features
+/// over a world box, beyond the window (tiles included).
+async fn region(
+    State(st): State<AppState>,
+    Path(robot): Path<String>,
+    Query(q): Query<HashMap<String, String>>,
+) -> ApiResult<Json<Value>> {
+    let svc = st.service.clone();
+    let r = blocking(move || {
+        if let Some(k) = q.keys().find(|k| !["box", "cell_m"].contains(&k.as_str())) {
+            return Err(Error::invalid(
+                k.as_str(),
+                "unknown parameter; known: box, cell_m",
+            ));
+        }
+        let b = q
+            .get("box")
+            .ok_or_else(|| Error::invalid("box", "is missing: box=x_min,y_min,x_max,y_max (m)"))?;
+        let g = svc.region(&robot, &region_of(b, q.get("cell_m"))?)?;
+        Ok(Json(json!({
+            "robot_id": g.robot_id, "grid": g.map.grid(), "observed_cells": g.map.observed_cells(),
+            "stamp_ns": g.stamp_ns, "sequence": g.sequence, "region_ms": g.region_ms,
+            "layers": layers_json(&g.map),
+            "observed": g.map.observed().iter().map(|&o| u8::from(o)).collect::<Vec<_>>(),
+        })))
+    })
+    .await;
+    counted(&st.service, r)
+}
+
 /// Parses `name:value,name:value`.
 fn pairs(field: &str, s: &str) -> Result<BTreeMap<String, f64>> {
     s.split(',')
@@ -647,6 +707,8 @@ fn params_from_query(
         "ros_layout",
         "unknown",
         "unknown_horizon_s",
+        "box",
+        "cell_m",
     ];
     if let Some(k) = q
         .keys()
@@ -661,10 +723,16 @@ fn params_from_query(
     let source = match q.get("source").map(String::as_str).unwrap_or("fused") {
         "fused" => Source::Fused(robot.into()),
         "latest" => Source::Latest(robot.into()),
+        "region" => {
+            let b = q.get("box").ok_or_else(|| {
+                Error::invalid("box", "source=region needs box=x_min,y_min,x_max,y_max (m)")
+            })?;
+            Source::Region(robot.into(), region_of(b, q.get("cell_m"))?)
+        }
         s => {
             return Err(Error::invalid(
                 "source",
-                format!("`{s}` must be fused or latest"),
+                format!("`{s}` must be fused, latest or region"),
             ));
         }
     };

@@ -318,6 +318,12 @@ pub struct LimitsConfig {
     pub max_path_cells: usize,
     /// Most cells an answer lists as the reason a path is unsafe.
     pub max_path_unsafe_cells: usize,
+    /// Most cells of a region query's answer (`GetRegion`, a cost map of a
+    /// region). At least 1.
+    pub max_region_cells: usize,
+    /// Most world cells (of the fused map's cell size) a region query looks
+    /// at: the answer's cells times the square of its coarsening. At least 1.
+    pub max_region_world_cells: usize,
 }
 
 /// Largest accepted `limits.max_path_poses`.
@@ -343,6 +349,8 @@ impl Default for LimitsConfig {
             max_path_poses: 10_000,
             max_path_cells: 4_000_000,
             max_path_unsafe_cells: 1_000,
+            max_region_cells: 1_000_000,
+            max_region_world_cells: 4_000_000,
         }
     }
 }
@@ -380,6 +388,12 @@ impl LimitsConfig {
             return Err(Error::invalid(
                 "limits.max_path_poses",
                 format!("must be 1 to {MAX_PATH_POSES}, got {}", self.max_path_poses),
+            ));
+        }
+        if self.max_region_cells == 0 || self.max_region_world_cells == 0 {
+            return Err(Error::invalid(
+                "limits.max_region_cells",
+                "max_region_cells and max_region_world_cells must be at least 1",
             ));
         }
         if self.max_path_cells == 0 {

@@ -40,6 +40,7 @@ pub mod metrics;
 pub mod model;
 pub mod path_query;
 pub mod query;
+pub mod region;
 pub mod robot;
 pub mod ros_out;
 pub mod self_filter;

@@ -181,6 +181,9 @@ pub enum Source {
     Fused(String),
     /// A robot's latest single-scan prediction.
     Latest(String),
+    /// A world box of a robot's fused map and its tiles
+    /// ([`crate::region`]), at the map's cell size or coarser.
+    Region(String, crate::core::fusion::region::RegionSpec),
 }
 
 impl Source {
@@ -190,6 +193,7 @@ impl Source {
             Source::Inline(_) => "inline",
             Source::Fused(_) => "fused",
             Source::Latest(_) => "latest",
+            Source::Region(..) => "region",
         }
     }
 }

@@ -524,6 +524,22 @@ impl Service {
                     map_from_grid: Isometry3::translation(c[0], c[1], 0.0),
                 }
             }
+            Source::Region(id, spec) => {
+                let r = self.region(id, spec)?;
+                let c = r.map.grid().centre_xy_m();
+                QueryMap {
+                    // a region reaches past the window into tiles mapped
+                    // long ago: a cell is measured when it ever had points
+                    // (the unknown horizon does not apply)
+                    measured: r.map.observed().to_vec(),
+                    map: std::borrow::Cow::Owned(r.map),
+                    robot_id: r.robot_id,
+                    stamp_ns: r.stamp_ns,
+                    sequence: r.sequence,
+                    age_ms: 0.0,
+                    map_from_grid: Isometry3::translation(c[0], c[1], 0.0),
+                }
+            }
             Source::Latest(id) => {
                 let robot = self.robot(id)?;
                 let s = robot.lock()?;

@@ -53,10 +53,9 @@ pub fn write(dir: &Path, key: TileKey, cell_size_m: f64, tile: &Tile) -> Result<
         .map_err(|e| Error::io(&path, e))
 }
 
-/// Reads tile `key` from `dir` and removes its file (the tile now lives in
-/// memory). A file that is not a valid tile of `key` at `cell_size_m` is an
-/// error naming it, and is left where it is.
-pub fn take(dir: &Path, key: TileKey, cell_size_m: f64) -> Result<Tile> {
+/// Reads tile `key` from `dir`. A file that is not a valid tile of `key`
+/// at `cell_size_m` is an error naming it.
+pub fn read(dir: &Path, key: TileKey, cell_size_m: f64) -> Result<Tile> {
     let path = path_for(dir, key);
     let bad = |why: String| Error::format(path.display().to_string(), "tile file", why);
     let (file, len) = open_regular(&path).map_err(|s| bad(s.detail))?;
@@ -68,8 +67,14 @@ pub fn take(dir: &Path, key: TileKey, cell_size_m: f64) -> Result<Tile> {
     std::io::Read::read_to_end(&mut std::io::Read::take(file, max + 1), &mut bytes)
         .map_err(|e| Error::io(&path, e))?;
     let payload = decode_file(&bytes).map_err(|s| bad(s.detail))?;
-    let tile = decode_tile(payload, key, cell_size_m).map_err(|e| bad(e.to_string()))?;
-    let _ = std::fs::remove_file(&path);
+    decode_tile(payload, key, cell_size_m).map_err(|e| bad(e.to_string()))
+}
+
+/// [`read`], then removes the file (the tile now lives in memory); a bad
+/// file is left where it is.
+pub fn take(dir: &Path, key: TileKey, cell_size_m: f64) -> Result<Tile> {
+    let tile = read(dir, key, cell_size_m)?;
+    let _ = std::fs::remove_file(path_for(dir, key));
     Ok(tile)
 }
 

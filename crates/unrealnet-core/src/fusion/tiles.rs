@@ -236,6 +236,25 @@ fn copy_cell(from: &Tile, i: usize, to: &mut Tile, j: usize) {
     to.present[j] = from.present[i];
 }
 
+/// The key of the tile holding world cell `(ix, iy)`.
+pub fn tile_key_of(ix: i64, iy: i64) -> TileKey {
+    tile_of(ix, iy).0
+}
+
+impl Tile {
+    /// World cell `(ix, iy)`'s state if this tile (the tile of that cell)
+    /// holds it.
+    pub fn cell_state(&self, ix: i64, iy: i64) -> Option<CellState> {
+        let (_, i) = tile_of(ix, iy);
+        self.present[i].then(|| CellState {
+            mean: std::array::from_fn(|k| self.mean[k * TILE_AREA + i]),
+            var: std::array::from_fn(|k| self.var[k * TILE_AREA + i]),
+            updated_ns: self.updated_ns[i],
+            seen: self.seen_count[i] > 0,
+        })
+    }
+}
+
 /// `a div 2` rounded towards -inf.
 fn half_floor(a: i64) -> i64 {
     a.div_euclid(2)
