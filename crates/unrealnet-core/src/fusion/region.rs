@@ -99,7 +99,7 @@ impl FusedMap {
         }
         let f = f as i64;
         // world cell of a coordinate (the window's lattice: see tiles.rs)
-        let off = if self.grid.cells_per_side % 2 == 0 {
+        let off = if self.grid.cells_per_side.is_multiple_of(2) {
             0.5
         } else {
             0.0
