@@ -152,6 +152,12 @@ data:
     max_path_poses = 10000
     max_path_cells = 4000000
     max_path_unsafe_cells = 1000
+    # Region queries (GetRegion, GET /v1/robots/{robot}/region, cost maps and
+    # path queries of a region): most cells of an answer (Default: 1000000) and
+    # most world cells of the fused map's size looked at (the answer's cells
+    # times its coarsening squared; Default: 4000000).
+    max_region_cells = 1000000
+    max_region_world_cells = 4000000
     # Most cells (cells_per_side squared) of a map sent inline with a
     # traversability query, checked before anything is allocated (500 x 500);
     # at least 1. Default: 250000.
@@ -203,6 +209,13 @@ data:
     # its stddevs, each in [0, 100]. Defaults: 0.1, 2.0.
     clearing_margin_m = 0.1
     clearing_sigmas = 2.0
+    # World tiles each robot keeps in memory (32 x 32 cells, about 81 KiB each):
+    # what scrolled out of the window, for when the robot returns and for region
+    # queries. Past it the least recently used go to state.dir/tiles/<robot>/,
+    # or are dropped and counted (unrealnet_tiles_dropped_total) without a
+    # state.dir. At least the 64 one window overlaps, at most 65536; the service
+    # holds at most this times limits.max_robots. Default: 128 (10 MiB a robot).
+    tiles_in_memory = 128
     # The filter without change-awareness: process_noise 0 for every feature,
     # innovation_gate = inf, observed_hold_s = 0.0, clearing = false.
 
@@ -428,6 +441,7 @@ data:
     # unevenness of 8 cm is about a third of its ~0.5 m leg clearance.
     name = "spot"
     inscribed_radius_m = 0.25   # half of Spot's 0.5 m body width
+    footprint_m = [1.1, 0.5]    # body length x width (Spot specifications: 1100 x 500 mm)
 
     [critical]
     step = 0.30          # m
@@ -435,6 +449,7 @@ data:
     local_rough = 0.04   # m
     slope = 0.52         # rad
     rough = 0.08         # m
+
   aliengo.toml: |
     # Unitree AlienGo (standing height ~0.4 m, two 0.25 m leg links).
     # Argued values, not a published spec: about half Spot's step (0.15 m),
@@ -442,6 +457,7 @@ data:
     # foot, and proportionally less unevenness for its smaller (~2 cm) feet.
     name = "aliengo"
     inscribed_radius_m = 0.15   # half of its ~0.3 m body width
+    footprint_m = [0.65, 0.31]  # body length x width (Unitree: 650 x 310 mm)
 
     [critical]
     step = 0.15          # m
