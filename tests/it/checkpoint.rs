@@ -374,3 +374,33 @@ fn the_state_section_is_validated_and_read_from_the_environment() {
         toml::from_str("[state]\ndir = \"/tmp/x\"\ncheckpoint_interval_s = 5.0").unwrap();
     assert_eq!(c.state.checkpoint_interval_s, 5.0);
 }
+
+/// A fleet group restores only the robots its `zenoh.robots` serves (a
+/// shared state dir, or a group whose expression changed, must not serve
+/// another group's robots); the others are skipped as `not_served` and
+/// left in place.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_fleet_group_restores_only_its_own_robots() {
+    let dir = tempfile::tempdir().unwrap();
+    fuse_and_stop(dir.path(), &["fleet-a-01", "fleet-b-01"]).await;
+    let mut c = config(Some(dir.path()));
+    c.zenoh.enabled = true;
+    c.zenoh.listen = vec![format!("tcp/127.0.0.1:{}", super::service::free_port())];
+    c.zenoh.robots = "fleet-a-*".into();
+    let r = start(c).await;
+    assert_eq!(robot_ids(&r), vec!["fleet-a-01".to_string()]);
+    assert_eq!(
+        super::service::metric(
+            &r.service,
+            "unrealnet_checkpoints_skipped_total",
+            "not_served"
+        ),
+        1.0
+    );
+    assert!(
+        files(dir.path())
+            .iter()
+            .any(|f| f.starts_with("fleet-b-01"))
+    );
+    r.shutdown().await;
+}

@@ -56,7 +56,8 @@ pub const HEADER_LEN: usize = 56;
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Skip {
     /// The metric label: `truncated`, `checksum`, `corrupt`, `version`,
-    /// `grid`, `too_large`, `robot_id`, `max_robots`, `not_regular`, `io`.
+    /// `grid`, `too_large`, `robot_id`, `max_robots`, `not_regular`,
+    /// `not_served` (not in `zenoh.robots`), `io`.
     pub reason: &'static str,
     /// For the log.
     pub detail: String,
@@ -449,8 +450,18 @@ pub(crate) fn restore(svc: &Arc<Service>) -> Result<RestoreReport> {
     files.sort_by(|a, b| b.0.cmp(&a.0).then_with(|| a.1.cmp(&b.1)));
     let max = svc.config.limits.max_robots;
     for (_, id, path) in files {
+        let zenoh = &svc.config.zenoh;
+        let served =
+            !zenoh.enabled || crate::auth::glob_match(&zenoh.robots.replace("$*", "*"), &id);
         let outcome = if crate::core::robot_id::check_robot_id(&id).is_err() {
             Err(skip("robot_id", format!("`{id}` is not a valid robot id")))
+        } else if !served {
+            // another fleet group's robot (a shared state dir, or a group
+            // whose expression changed): not served here, left in place
+            Err(skip(
+                "not_served",
+                format!("robot `{id}` is not in zenoh.robots `{}`", zenoh.robots),
+            ))
         } else if report.restored.len() >= max {
             Err(skip(
                 "max_robots",

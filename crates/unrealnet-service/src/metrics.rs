@@ -58,7 +58,7 @@ pub struct KindLabel {
 #[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
 pub struct ReasonLabel {
     /// `truncated`, `checksum`, `corrupt`, `version`, `grid`, `too_large`,
-    /// `robot_id`, `max_robots`, `io` (`service::checkpoint::Skip`).
+    /// `robot_id`, `max_robots`, `not_served`, `io` (`service::checkpoint::Skip`).
     pub reason: String,
 }
 
