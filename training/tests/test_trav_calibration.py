@@ -204,3 +204,81 @@ def test_trav_calibrate_cli_fits_on_shards_and_writes_the_model(tmp_path):
     net2 = make_tiny_onnx(tmp_path / "net2.onnx")
     assert TC.main(["--model", str(net2), "--from", str(out), "--write-metadata"]) == 0
     assert OnnxModel(net2, threads=1).trav_calibration == cal
+
+
+# --------------------------------------------------------------------------
+# weighted fits and --source (fits on part of a folder, sources with shares)
+
+
+def test_weighted_fit_equals_duplicated_cells_and_unit_weights_change_nothing():
+    rng = np.random.default_rng(3)
+    p = rng.uniform(0, 1, 400)
+    gt = (rng.uniform(0, 1, 400) < p ** 2).astype(float)
+    plain, _ = T.fit(p, gt, "x")
+    ones, _ = T.fit(p, gt, "x", w=np.ones(400))
+    assert ones["x"] == pytest.approx(plain["x"], abs=1e-12) and ones["y"] == pytest.approx(plain["y"], abs=1e-12)
+    w = rng.integers(1, 4, 400)
+    weighted = T.isotonic_blocks(T.as_service_p(p), gt, w.astype(float))
+    dup = T.isotonic_blocks(T.as_service_p(np.repeat(p, w)), np.repeat(gt, w))
+    for k in ("value", "weight", "mean_p"):
+        np.testing.assert_allclose(weighted[k], dup[k], atol=1e-12)
+    with pytest.raises(ValueError):
+        T.fit(p, gt, "x", w=np.zeros(400))
+
+
+def test_parse_source_and_weights():
+    s = TC.parse_source(["d", "share=0.5", "pose_x_lt=median", "cell_x_gt=1.5"])
+    assert s == {"dir": "d", "share": 0.5, "pose_x_lt": "median", "cell_x_gt": 1.5}
+    for bad in (["d", "share=0"], ["d", "share=2"], ["d", "nope=1"], ["d", "cell_x_lt=median"], ["d", "x"], []):
+        with pytest.raises(ValueError):
+            TC.parse_source(bad)
+    w = TC.source_weights([10, 30], [0.5, 0.5])
+    assert w.mean() == pytest.approx(1.0) and w[:10].sum() == pytest.approx(w[10:].sum())
+    assert TC.source_weights([10, 30], [None, None]) is None
+    with pytest.raises(ValueError):
+        TC.source_weights([10, 30], [0.5, None])
+    with pytest.raises(ValueError):
+        TC.source_weights([10, 30], [0.5, 0.6])
+
+
+def test_placed_cells_have_world_x_and_the_filters_split_by_place():
+    col = TC.PlacedCellCollector()
+    valid = np.zeros((4, 4), dtype=bool)
+    valid[0, 0] = valid[3, 3] = True
+    z = np.zeros((4, 4))
+    pose = np.array([10.0, 0, 0, 0, 0, 0, 1.0])  # identity rotation
+    col.current = (0, pose, 1.0)
+    col.add(z, z, z, valid)
+    yaw90 = np.array([-5.0, 0, 0, 0, 0, np.sin(np.pi / 4), np.cos(np.pi / 4)])  # x_world = -y_grid
+    col.current = (1, yaw90, 1.0)
+    col.add(z, z, z, valid)
+    c = col.arrays()
+    # grid x of row r is half - (r + 0.5) = 1.5 (row 0) / -1.5 (row 3); grid y of column 0 is 1.5
+    np.testing.assert_allclose(c["cell_x"], [11.5, 8.5, -6.5, -3.5], atol=1e-12)
+    assert c["sample"].tolist() == [0, 0, 1, 1] and c["pose_x"].tolist() == [10, 10, -5, -5]
+    keep, used = TC.source_mask(c, {"dir": "d", "pose_x_ge": "median"})
+    assert used == {"pose_x_ge": 2.5} and keep.tolist() == [True, True, False, False]
+    keep, _ = TC.source_mask(c, {"dir": "d", "pose_x_ge": "median", "cell_x_gt": 10.0})
+    assert keep.tolist() == [True, False, False, False]
+
+
+def test_trav_calibrate_cli_with_sources(tmp_path):
+    from test_evaluate import make_tiny_onnx, write_synthetic_shards
+
+    net = make_tiny_onnx(tmp_path / "net.onnx")
+    poses = np.zeros((4, 7))
+    poses[:, 6] = 1.0
+    poses[:, 0] = [0.0, 1.0, 2.0, 3.0]
+    a = write_synthetic_shards(tmp_path / "a", k=4, baseline=False, extra={"pose": poses})
+    b = write_synthetic_shards(tmp_path / "b", k=3, baseline=False)
+    out = tmp_path / "tc.json"
+    assert TC.main(["--model", str(net), "--source", str(a), "share=0.25", "pose_x_lt=median",
+                    "--source", str(b), "share=0.75", "--out", str(out), "--threads", "1", "--no-progress"]) == 0
+    res = json.loads(out.read_text())
+    cal = T.parse(res["trav_calibration"])
+    ra, rb = res["sources"]
+    assert ra["samples"] == 4 and ra["samples_kept"] == 2 and ra["filters"] == {"pose_x_lt": 1.5}
+    assert rb["samples_kept"] == 3 and cal["cells"] == ra["cells"] + rb["cells"] == res["before"]["cells"]
+    assert "25 % of the weight" in cal["fitted_on"] and "pose_x_lt 1.500" in cal["fitted_on"]
+    with pytest.raises(SystemExit):
+        TC.main(["--model", str(net), "--source", str(a), "--data", str(b), "--out", str(out)])

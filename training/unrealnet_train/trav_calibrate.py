@@ -6,6 +6,21 @@ on a calibration split, and can write it into the model.
         [--samples N] [--cells-per-sample C] [--seed S] [--knots K] [--fitted-on TEXT] \\
         [--write-metadata] [--threads T] [--no-progress]
     python -m unrealnet_train.trav_calibrate --model M.onnx --from calib.json --write-metadata
+    python -m unrealnet_train.trav_calibrate --model M.onnx --out calib.json \
+        --source DIR [share=F] [pose_x_lt=V|median] [pose_x_ge=V|median] [cell_x_lt=V] [cell_x_gt=V] \
+        [--source DIR ...]
+
+``--source`` (repeatable, instead of ``--data``) fits on a filtered part of
+a folder and/or gives folders set shares of the fit's weight: ``pose_x_*``
+keep the samples whose sensor pose x is below / at or above a value
+(``median``: the median pose x of that folder's samples), ``cell_x_*`` keep
+the cells whose centre's world x is below / above a value (a spatial split
+of one scene: neighbouring samples overlap, so splitting samples alone leaves
+both halves covering much the same floor); ``share``: the fraction of the
+total weight that this source's kept cells carry (given for every source or
+for none, summing to 1; without, every cell weighs 1). The critical values
+are drawn for every sample of a folder, kept or not, so a cell gets the
+same ones as in ``evaluate`` of the whole folder.
 
 Runs the model on the shards of the calibration split (not a test set;
 ``data/calib2`` of ``training/scripts/calibset_v2.sh``, where the
@@ -40,6 +55,131 @@ import numpy as np
 from . import metrics, risk, trav_calibration
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+class PlacedCellCollector:
+    """A :class:`metrics.TravAccumulator` sink keeping every valid cell's
+    ``prob``, ``det``, ``gt``, sample index, the sample's pose x and the
+    cell centre's world x (NaN without a pose); set :attr:`current` to
+    ``(index, pose, cell_size_m)`` before each sample."""
+
+    KEYS = ("prob", "det", "gt", "sample", "pose_x", "cell_x")
+
+    def __init__(self) -> None:
+        self.current: tuple[int, np.ndarray | None, float] = (0, None, 0.05)
+        self.parts: dict[str, list[np.ndarray]] = {k: [] for k in self.KEYS}
+
+    def add(self, prob, det, gt, valid) -> None:
+        from .fused_metrics import yaw_of
+
+        valid = np.asarray(valid, dtype=bool)
+        idx = np.flatnonzero(valid.ravel())
+        i, pose, cs = self.current
+        n = valid.shape[-1]
+        half = 0.5 * n * cs
+        r, c = np.divmod(idx, n)
+        xg, yg = half - (r + 0.5) * cs, half - (c + 0.5) * cs  # the grid's x / y (fused_metrics' convention)
+        if pose is None:
+            px, wx = np.nan, np.full(idx.size, np.nan)
+        else:
+            a = yaw_of(pose)
+            px, wx = float(pose[0]), float(pose[0]) + np.cos(a) * xg - np.sin(a) * yg
+        for k, v in (("prob", prob), ("det", det), ("gt", gt)):
+            self.parts[k].append(np.asarray(v, dtype=np.float64).ravel()[idx])
+        self.parts["sample"].append(np.full(idx.size, i, dtype=np.int64))
+        self.parts["pose_x"].append(np.full(idx.size, px))
+        self.parts["cell_x"].append(np.asarray(wx, dtype=np.float64))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.concatenate(v) if v else np.zeros(0) for k, v in self.parts.items()}
+
+
+SOURCE_KEYS = ("share", "pose_x_lt", "pose_x_ge", "cell_x_lt", "cell_x_gt")
+
+
+def parse_source(tokens: list[str]) -> dict:
+    """``["DIR", "key=value", ...]`` of ``--source`` as ``{"dir", key: value}``
+    (``share`` a float in (0, 1]; ``pose_x_*`` a float or ``"median"``;
+    ``cell_x_*`` a float). Raises ValueError naming a bad token."""
+    if not tokens:
+        raise ValueError("--source wants a folder")
+    out: dict = {"dir": tokens[0]}
+    for t in tokens[1:]:
+        k, eq, v = t.partition("=")
+        if not eq or k not in SOURCE_KEYS:
+            raise ValueError(f"--source option {t!r}: want key=value with key in {', '.join(SOURCE_KEYS)}")
+        if k in out:
+            raise ValueError(f"--source option {k} given twice")
+        if k.startswith("pose_x") and v == "median":
+            out[k] = "median"
+            continue
+        try:
+            x = float(v)
+        except ValueError:
+            raise ValueError(f"--source option {t!r}: {v!r} is not a number") from None
+        if not np.isfinite(x) or (k == "share" and not 0.0 < x <= 1.0):
+            raise ValueError(f"--source option {t!r} is out of range")
+        out[k] = x
+    return out
+
+
+def source_mask(cells: dict, src: dict) -> tuple[np.ndarray, dict]:
+    """The cells of :class:`PlacedCellCollector` ``cells`` that ``src``
+    (:func:`parse_source`) keeps, and the thresholds used (medians
+    resolved; over the samples, not the cells)."""
+    keep = np.ones(cells["gt"].shape, dtype=bool)
+    used = {}
+    if any(k in src for k in ("pose_x_lt", "pose_x_ge")):
+        _, first = np.unique(cells["sample"], return_index=True)
+        sample_x = cells["pose_x"][first]
+        if not np.isfinite(sample_x).all():
+            raise ValueError(f"{src['dir']}: pose_x_* needs every sample to have a pose")
+    for k in ("pose_x_lt", "pose_x_ge", "cell_x_lt", "cell_x_gt"):
+        if k not in src:
+            continue
+        v = float(np.median(sample_x)) if src[k] == "median" else src[k]
+        used[k] = v
+        x = cells["pose_x" if k.startswith("pose") else "cell_x"]
+        keep &= (x < v) if k.endswith("_lt") else (x >= v) if k.endswith("_ge") else (x > v)
+    return keep, used
+
+
+def collect_placed(model, shards: list[Path], seed: int = 0, progress: bool = True) -> tuple[dict, int]:
+    """Every valid cell of the model on ``shards`` with its place
+    (:class:`PlacedCellCollector`); returns ``(arrays, samples)``."""
+    from tqdm import tqdm
+
+    from .evaluate import count_samples, iter_samples
+
+    col = PlacedCellCollector()
+    trav = metrics.TravAccumulator(seed, sinks=[col])
+    n = 0
+    for s in tqdm(iter_samples(shards), total=count_samples(shards), desc="trav_calibrate", unit="sample",
+                  disable=not progress):
+        mean, std, _ = model.predict_calibrated(s["points"])
+        if mean.shape != s["label_mean"].shape:
+            raise ValueError(f"model output {mean.shape} != label {s['label_mean'].shape}")
+        col.current = (n, s["pose"], model.spec.cell_size_m)
+        trav.add(mean, std, s["label_mean"], s["label_mask"])
+        n += 1
+    if n == 0:
+        raise ValueError("no samples to calibrate on")
+    return col.arrays(), n
+
+
+def source_weights(counts: list[int], shares: list[float | None]) -> np.ndarray | None:
+    """Per-cell weights giving each source its share of the total (mean
+    weight 1), or None where no source has a share."""
+    if all(s is None for s in shares):
+        return None
+    if any(s is None for s in shares):
+        raise ValueError("give share= to every --source or to none")
+    if abs(sum(shares) - 1.0) > 1e-9:
+        raise ValueError(f"the sources' shares sum to {sum(shares)}, not 1")
+    if any(c == 0 for c in counts):
+        raise ValueError("a --source with a share keeps no cells")
+    total = sum(counts)
+    return np.concatenate([np.full(c, s * total / c) for c, s in zip(counts, shares)])
 
 
 class CellCollector:
@@ -173,6 +313,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--model", required=True, help="ONNX model (its sigma_scale is applied)")
     ap.add_argument("--data", nargs="+", help="shard folder(s) of the calibration split (not a test set)")
+    ap.add_argument("--source", nargs="+", action="append", metavar="DIR [key=value]",
+                    help="instead of --data (repeatable): a folder with options " + ", ".join(SOURCE_KEYS)
+                    + " (see the module doc)")
     ap.add_argument("--out", help="calib.json to write")
     ap.add_argument("--from", dest="from_json", help="a calib.json already fitted: write its map (--write-metadata)")
     ap.add_argument("--samples", type=int, help="use only the first N samples")
@@ -196,10 +339,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {trav_calibration.METADATA_KEY} ({len(cal['x'])} knots) into {a.model}: "
               f"{w['initializers']} initializers unchanged, sha256 {w['sha256']}")
         return 0
-    if not a.data or not a.out:
-        ap.error("--data and --out are required (or --from calib.json --write-metadata)")
+    if not (a.data or a.source) or not a.out:
+        ap.error("--data (or --source) and --out are required (or --from calib.json --write-metadata)")
+    if a.data and a.source:
+        ap.error("give --data or --source, not both")
 
     model = OnnxModel(a.model, a.threads)
+    if a.source:
+        return _main_sources(a, model)
     shards = find_shards([Path(d) for d in a.data])
     cps = a.cells_per_sample or None
     cells, n = collect(model, shards, a.seed, a.samples, cps, not a.no_progress)
@@ -227,6 +374,63 @@ def main(argv: list[str] | None = None) -> int:
         w = write_metadata(a.model, cal)
         print(f"wrote {trav_calibration.METADATA_KEY} into {a.model}: {w['initializers']} initializers "
               f"unchanged, sha256 {w['sha256']}")
+    return 0
+
+
+def _main_sources(a, model) -> int:
+    """``main`` with ``--source``: cells of every source kept by its
+    filters, weighted by the shares, fitted as one set."""
+    from .data import find_shards
+
+    try:
+        srcs = [parse_source(t) for t in a.source]
+    except ValueError as e:
+        raise SystemExit(f"trav_calibrate: {e}") from None
+    keys = ("prob", "det", "gt")
+    parts, records, samples = [], [], 0
+    for src in srcs:
+        cells, n = collect_placed(model, find_shards([Path(src["dir"])]), a.seed, not a.no_progress)
+        keep, used = source_mask(cells, src)
+        kept = {k: cells[k][keep] for k in keys}
+        parts.append(kept)
+        samples += n
+        cx = cells["cell_x"][keep]
+        records.append({"dir": src["dir"], "samples": n, "samples_kept": int(np.unique(cells["sample"][keep]).size),
+                        "cells": int(keep.sum()), "share": src.get("share"), "filters": used,
+                        "cell_x_range": [float(np.nanmin(cx)), float(np.nanmax(cx))] if cx.size and np.isfinite(cx).any()
+                        else None})
+    w = source_weights([r["cells"] for r in records], [r["share"] for r in records])
+    cells = {k: np.concatenate([p[k] for p in parts]) for k in keys}
+    if cells["gt"].size == 0:
+        raise SystemExit("trav_calibrate: the sources keep no cells")
+    fitted_on = a.fitted_on or ("; ".join(
+        f"{r['dir']}: {r['cells']} valid cells of {r['samples_kept']}/{r['samples']} samples"
+        + "".join(f", {k} {v:.3f}" for k, v in r["filters"].items())
+        + (f", {100 * r['share']:g} % of the weight" if r["share"] is not None else "") for r in records)
+        + f"; critical values as evaluate (seed {a.seed})")
+    cal, info = trav_calibration.fit(cells["prob"], cells["gt"], fitted_on, a.knots, w=w)
+    out = {
+        trav_calibration.METADATA_KEY: cal,
+        "fit": info,
+        "before": scores(cells),
+        "after": scores(cells, cal),
+        "samples": samples,
+        "sources": records,
+        "model": model.info(),
+        "seed": a.seed,
+        "previous": model.trav_calibration,
+    }
+    path = Path(a.out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=2, allow_nan=False) + "\n")
+    print(f"wrote {path} ({cal['cells']} cells of {len(records)} sources, {info['blocks']} PAV blocks, "
+          f"{len(cal['x'])} knots)")
+    print(_line("before", out["before"]))
+    print(_line("after (in-sample, unweighted)", out["after"]))
+    if a.write_metadata:
+        w_ = write_metadata(a.model, cal)
+        print(f"wrote {trav_calibration.METADATA_KEY} into {a.model}: {w_['initializers']} initializers "
+              f"unchanged, sha256 {w_['sha256']}")
     return 0
 
 

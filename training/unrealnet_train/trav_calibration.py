@@ -165,10 +165,11 @@ def pav(y: np.ndarray, w: np.ndarray | None = None) -> tuple[np.ndarray, np.ndar
     return np.array(vals), np.array(wts), np.array(cnt, dtype=np.int64)
 
 
-def isotonic_blocks(p: np.ndarray, gt: np.ndarray) -> dict:
+def isotonic_blocks(p: np.ndarray, gt: np.ndarray, w: np.ndarray | None = None) -> dict:
     """Isotonic regression of ``gt`` on ``p`` (1-D, equal length): cells with
     equal ``p`` are pooled first (ties share one value), then :func:`pav`.
-    Returns the blocks: ``{"value", "weight" (cells), "mean_p", "lo", "hi"}``
+    ``w``: optional per-cell weights (finite, > 0; None: 1 each).
+    Returns the blocks: ``{"value", "weight" (cells, or summed ``w``), "mean_p", "lo", "hi"}``
     arrays, ``mean_p`` strictly increasing."""
     p = np.asarray(p, dtype=np.float64).ravel()
     gt = np.asarray(gt, dtype=np.float64).ravel()
@@ -177,7 +178,14 @@ def isotonic_blocks(p: np.ndarray, gt: np.ndarray) -> dict:
     if not (np.isfinite(p).all() and np.isfinite(gt).all()):
         raise ValueError("p and gt must be finite")
     ux, inv, n = np.unique(p, return_inverse=True, return_counts=True)
-    sy = np.bincount(inv, weights=gt, minlength=ux.size)
+    if w is None:
+        sy = np.bincount(inv, weights=gt, minlength=ux.size)
+    else:
+        w = np.asarray(w, dtype=np.float64).ravel()
+        if w.shape != p.shape or not (np.isfinite(w).all() and (w > 0).all()):
+            raise ValueError("w must be finite, > 0 and as long as p")
+        sy = np.bincount(inv, weights=gt * w, minlength=ux.size)
+        n = np.bincount(inv, weights=w, minlength=ux.size)
     vals, wts, cnt = pav(sy / n, n.astype(np.float64))
     ends = np.cumsum(cnt)
     starts = ends - cnt
@@ -250,15 +258,18 @@ def reduce_knots(x: np.ndarray, y: np.ndarray, w: np.ndarray, max_knots: int = M
     return x[alive].tolist(), y[alive].tolist()
 
 
-def fit(p: np.ndarray, gt: np.ndarray, fitted_on: str, max_knots: int = MAX_KNOTS) -> tuple[dict, dict]:
-    """The calibration map of ``gt`` (0/1) on ``p`` (1-D, same length):
+def fit(p: np.ndarray, gt: np.ndarray, fitted_on: str, max_knots: int = MAX_KNOTS,
+        w: np.ndarray | None = None) -> tuple[dict, dict]:
+    """The calibration map of ``gt`` (0/1) on ``p`` (1-D, same length;
+    ``w``: optional per-cell weights, e.g. to give two data sources set
+    shares of the fit):
     returns ``(cal, info)``, ``cal`` in the metadata format (valid for
     :func:`parse`), ``info = {"blocks", "pooled_blocks"}`` (PAV blocks
     before and after pooling to :data:`MAX_BLOCKS`)."""
     if not MIN_KNOTS <= max_knots <= MAX_KNOTS:
         raise ValueError(f"max_knots must be in [{MIN_KNOTS}, {MAX_KNOTS}]")
     p = np.clip(as_service_p(p).ravel(), 0.0, 1.0)
-    b = isotonic_blocks(p, gt)
+    b = isotonic_blocks(p, gt, w)
     info = {"blocks": int(b["value"].size)}
     if b["value"].size > MAX_BLOCKS:
         b = _pool_blocks(b, MAX_BLOCKS)

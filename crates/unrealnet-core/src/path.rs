@@ -372,6 +372,48 @@ pub struct PathSpec {
     pub combine: Combine,
 }
 
+/// Refuses `poses` unless there are 1 to `max_poses` of them, each finite
+/// (`poses[i]` named).
+pub fn check_poses(poses: &[PathPose], max_poses: usize) -> Result<()> {
+    if poses.is_empty() || poses.len() > max_poses {
+        return Err(Error::invalid(
+            "poses",
+            format!(
+                "needs 1 to {max_poses} poses (limits.max_path_poses), got {}",
+                poses.len()
+            ),
+        ));
+    }
+    for (i, p) in poses.iter().enumerate() {
+        p.check(&format!("poses[{i}]"))?;
+    }
+    Ok(())
+}
+
+impl PathSpec {
+    /// Refuses a path past `bounds` on `grid` before any work: the poses
+    /// ([`check_poses`]) and an upper bound of the footprint cells over all
+    /// poses (from the footprint's extent).
+    pub fn check_bounds(&self, grid: &GridSpec, bounds: &PathBounds) -> Result<()> {
+        check_poses(&self.poses, bounds.max_poses)?;
+        let per_pose = self.footprint.max_cells(grid);
+        let total = per_pose.saturating_mul(self.poses.len());
+        if total > bounds.max_cells {
+            return Err(Error::invalid(
+                "poses",
+                format!(
+                    "{} poses of a footprint covering up to {per_pose} cells of {} m are up to {total} \
+                     cells, more than limits.max_path_cells ({})",
+                    self.poses.len(),
+                    grid.cell_size_m(),
+                    bounds.max_cells
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// Checks `spec` over `probability` (one per cell of `grid`, grid order;
 /// NaN unknown), cells outside the grid taking `outside`. Refuses a path
 /// past `bounds` before any work.
@@ -393,33 +435,8 @@ pub fn check_path(
             ),
         ));
     }
-    if poses.is_empty() || poses.len() > bounds.max_poses {
-        return Err(Error::invalid(
-            "poses",
-            format!(
-                "needs 1 to {} poses (limits.max_path_poses), got {}",
-                bounds.max_poses,
-                poses.len()
-            ),
-        ));
-    }
-    for (i, p) in poses.iter().enumerate() {
-        p.check(&format!("poses[{i}]"))?;
-    }
+    spec.check_bounds(grid, bounds)?;
     let per_pose = fp.max_cells(grid);
-    let total = per_pose.saturating_mul(poses.len());
-    if total > bounds.max_cells {
-        return Err(Error::invalid(
-            "poses",
-            format!(
-                "{} poses of a footprint covering up to {per_pose} cells of {} m are up to {total} \
-                 cells, more than limits.max_path_cells ({})",
-                poses.len(),
-                grid.cell_size_m(),
-                bounds.max_cells
-            ),
-        ));
-    }
     let threshold = 1.0 - risk.get();
     let mut seen = match combine {
         Combine::Independent => vec![false; grid.cell_count()],

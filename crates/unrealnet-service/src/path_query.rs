@@ -63,19 +63,7 @@ impl PathQuery {
         limits: &LimitsConfig,
         source: impl FnOnce() -> Result<Source>,
     ) -> Result<Self> {
-        if poses.is_empty() || poses.len() > limits.max_path_poses {
-            return Err(Error::invalid(
-                "poses",
-                format!(
-                    "needs 1 to {} poses (limits.max_path_poses), got {}",
-                    limits.max_path_poses,
-                    poses.len()
-                ),
-            ));
-        }
-        for (i, p) in poses.iter().enumerate() {
-            p.check(&format!("poses[{i}]"))?;
-        }
+        path::check_poses(&poses, limits.max_path_poses)?;
         let footprint = footprint.map(Footprint::polygon).transpose()?;
         let trav = TravQuery::build(params, source)?;
         let footprint = match footprint {
@@ -165,18 +153,7 @@ impl Service {
             max_unsafe_cells: limits.max_path_unsafe_cells,
         };
         // the size bound before the probabilities are computed
-        let per_pose = q.spec.footprint.max_cells(&grid);
-        if per_pose.saturating_mul(q.spec.poses.len()) > bounds.max_cells {
-            return Err(Error::invalid(
-                "poses",
-                format!(
-                    "{} poses of a footprint covering up to {per_pose} cells are more than \
-                     limits.max_path_cells ({})",
-                    q.spec.poses.len(),
-                    bounds.max_cells
-                ),
-            ));
-        }
+        q.spec.check_bounds(&grid, &bounds)?;
         let p = query::probability(&m.map, &m.measured, tq, self.trav_calibration.as_ref())?;
         tq.deadline().check("the path's probabilities")?;
         // off the grid nothing is known: free only for the `free` policy
