@@ -5,6 +5,7 @@ pub mod bench;
 pub mod config;
 pub mod datagen;
 pub mod demo;
+pub mod export;
 pub mod features;
 pub mod pillarize;
 pub mod predict;
@@ -79,6 +80,25 @@ pub(crate) fn threads_or_all_cores(threads: Option<usize>) -> usize {
 }
 
 pub(crate) use crate::util::ms_since;
+
+/// `a,b,c;a,b,c;...` as groups of `n` finite numbers; errors name `flag`.
+pub(crate) fn numbers(flag: &str, text: &str, n: usize) -> anyhow::Result<Vec<Vec<f64>>> {
+    text.split(';')
+        .filter(|g| !g.trim().is_empty())
+        .enumerate()
+        .map(|(i, g)| {
+            let v: Vec<f64> = g
+                .split(',')
+                .map(|x| x.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .map_err(|e| anyhow::anyhow!("{flag}: group {i} `{g}`: {e}"))?;
+            if v.len() != n || !v.iter().all(|x| x.is_finite()) {
+                anyhow::bail!("{flag}: group {i} `{g}` must be {n} finite numbers");
+            }
+            Ok(v)
+        })
+        .collect()
+}
 
 /// Creates the output folder, naming it in the error.
 pub(crate) fn create_out_dir(dir: &std::path::Path) -> crate::Result<()> {

@@ -9,8 +9,14 @@ use unrealnet_client::{Client, Source, pb};
 /// Arguments of `unrealnet query`.
 #[derive(Debug, Args)]
 pub struct QueryArgs {
-    /// The service's gRPC address.
-    #[arg(long, default_value = "http://127.0.0.1:50051")]
+    /// The service's gRPC address (`--grpc` too; before or after the
+    /// query's name; `host:port` means `http://host:port`).
+    #[arg(
+        long,
+        visible_alias = "grpc",
+        global = true,
+        default_value = "http://127.0.0.1:50051"
+    )]
     pub addr: String,
     /// What to ask.
     #[command(subcommand)]
@@ -74,31 +80,17 @@ pub enum QueryWhat {
         #[arg(long)]
         robot: String,
     },
+    /// Export a robot's map (a region, or its current window): a Nav2
+    /// map_server map (R.yaml + R.pgm) of the profile's cost map and the
+    /// features as a float32 GeoTIFF (R_features.tif + R_features.json);
+    /// prints a summary as JSON (docs/export.md).
+    MapExport(super::export::MapExportArgs),
     /// Predict the features of a cloud file (sent as is, sensor frame).
     Predict {
         /// The cloud.
         #[arg(long)]
         cloud: PathBuf,
     },
-}
-
-/// `a,b,c;a,b,c;...` as groups of `n` finite numbers; errors name `flag`.
-fn numbers(flag: &str, text: &str, n: usize) -> anyhow::Result<Vec<Vec<f64>>> {
-    text.split(';')
-        .filter(|g| !g.trim().is_empty())
-        .enumerate()
-        .map(|(i, g)| {
-            let v: Vec<f64> = g
-                .split(',')
-                .map(|x| x.trim().parse::<f64>())
-                .collect::<Result<_, _>>()
-                .map_err(|e| anyhow::anyhow!("{flag}: group {i} `{g}`: {e}"))?;
-            if v.len() != n || !v.iter().all(|x| x.is_finite()) {
-                anyhow::bail!("{flag}: group {i} `{g}` must be {n} finite numbers");
-            }
-            Ok(v)
-        })
-        .collect()
 }
 
 fn status_err(s: tonic::Status) -> anyhow::Error {
@@ -109,7 +101,8 @@ fn status_err(s: tonic::Status) -> anyhow::Error {
 pub fn run(a: &QueryArgs) -> anyhow::Result<()> {
     let rt = tokio::runtime::Runtime::new()?;
     let out = rt.block_on(async {
-        let mut c = Client::connect(a.addr.clone()).await.map_err(|e| anyhow::anyhow!("cannot connect to {}: {e}", a.addr))?;
+        let addr = if a.addr.contains("://") { a.addr.clone() } else { format!("http://{}", a.addr) };
+        let mut c = Client::connect(addr.clone()).await.map_err(|e| anyhow::anyhow!("cannot connect to {addr}: {e}"))?;
         let v = match &a.what {
             QueryWhat::Robots => {
                 let rs = c.robots().await.map_err(status_err)?;
@@ -132,9 +125,9 @@ pub fn run(a: &QueryArgs) -> anyhow::Result<()> {
             }
             QueryWhat::Path { robot, profile, risk, unknown, poses, footprint, independent, latest } => {
                 let src = if *latest { Source::Latest(robot.clone()) } else { Source::Fused(robot.clone()) };
-                let poses: Vec<(f64, f64, f64)> = numbers("--poses", poses, 3)?.into_iter().map(|v| (v[0], v[1], v[2])).collect();
+                let poses: Vec<(f64, f64, f64)> = super::numbers("--poses", poses, 3)?.into_iter().map(|v| (v[0], v[1], v[2])).collect();
                 let footprint: Vec<(f64, f64)> = match footprint {
-                    Some(f) => numbers("--footprint", f, 2)?.into_iter().map(|v| (v[0], v[1])).collect(),
+                    Some(f) => super::numbers("--footprint", f, 2)?.into_iter().map(|v| (v[0], v[1])).collect(),
                     None => Vec::new(),
                 };
                 let unknown = match unknown.as_str() {
@@ -159,6 +152,7 @@ pub fn run(a: &QueryArgs) -> anyhow::Result<()> {
                 json!({ "robot_id": f.robot_id, "sequence": f.sequence, "stamp_ns": f.stamp_ns,
                     "cells": f.observation_count.len(), "observed_cells": observed })
             }
+            QueryWhat::MapExport(x) => super::export::run(&mut c, x).await?,
             QueryWhat::Predict { cloud } => {
                 let pc = crate::io::read_cloud(cloud, None)?;
                 let p = c.predict(pc.xyz().iter().flatten().copied().collect()).await.map_err(status_err)?;

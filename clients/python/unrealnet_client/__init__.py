@@ -1,7 +1,7 @@
 """Python client of the unrealnet traversability service.
 
 * :class:`Client`: the gRPC API (predict, traversability, path checks,
-  fused maps, ingestion, cost-map streams) with numpy arrays in and out.
+  fused maps, regions beyond the window, ingestion, cost-map streams) with numpy arrays in and out.
 * :class:`RobotPublisher` / :class:`ZenohNode`: the Zenoh keys (publish a
   robot's clouds and poses; receive or query cost maps; query path checks).
 
@@ -32,6 +32,7 @@ from .types import (
     ModelInfo,
     PathCheck,
     Pose,
+    Region,
     RobotStatus,
 )
 from ._pb.unrealnet.v1 import unrealnet_pb2 as pb
@@ -63,6 +64,7 @@ __all__ = [
     "ModelInfo",
     "PathCheck",
     "Pose",
+    "Region",
     "RobotStatus",
     "pb",
 ]

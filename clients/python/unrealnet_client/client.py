@@ -8,6 +8,9 @@ helpers that take and return numpy arrays.
         cm = c.traversability("spot1", profile="spot", encoding="nav2")
         print(cm.values.shape, cm.sequence, cm.unknown_cells)
         free = c.traversability("spot1", unknown="free")   # exploration: unseen = free
+        rg = c.region("spot1", (-20, -5, 20, 5), cell_m=0.1)  # beyond the window
+        print(rg.map.grid, rg.map.layer("elevation").shape)
+        old = c.traversability("spot1", region=(-20, -5, 20, 5), encoding="occupancy", ros_layout=True)
         pc = c.check_path("spot1", [(0, 0, 0), (0.5, 0, 0), (1.0, 0, 0)], profile="spot", risk=0.1)
         print(pc.probabilities, pc.first_unsafe, pc.path_probability)
 """
@@ -34,6 +37,7 @@ from .types import (
     PathCheck,
     Pose,
     PoseLike,
+    Region,
     RobotStatus,
     check_path_request,
     encoding_pb,
@@ -41,6 +45,7 @@ from .types import (
     method_pb,
     point_cloud_pb,
     pose_covariance,
+    region_box_pb,
     traversability_request,
     unknown_horizon_pb,
     unknown_policy_pb,
@@ -179,6 +184,8 @@ class Client:
         ros_layout: bool = False,
         unknown: Optional[str] = None,
         unknown_horizon_s: Optional[float] = None,
+        region: Any = None,
+        cell_m: Optional[float] = None,
         timeout: Optional[float] = None,
     ) -> CostMap:
         """Traversability of ``robot``'s fused map (``source="fused"``), its
@@ -200,10 +207,18 @@ class Client:
         ``None``: the service's default, 10 s. Both are checked before
         anything is sent (``ValueError``); the answer's ``unknown``,
         ``unknown_horizon_s``, ``unknown_cells`` and ``unmeasured_cells``
-        say what was used and how many cells it decided."""
+        say what was used and how many cells it decided.
+
+        ``region=(x_min, y_min, x_max, y_max)`` (m, map frame; with an
+        optional ``cell_m``): the cost map of that world box of ``robot``'s
+        map, beyond its window, on the grid :meth:`region` answers; its
+        cells are measured when they ever had points (the horizon does not
+        apply)."""
         req = traversability_request(
             robot,
             source=source,
+            region=region,
+            cell_m=cell_m,
             feature_map=feature_map,
             profile=profile,
             critical=critical,
@@ -286,6 +301,22 @@ class Client:
         """A snapshot of ``robot``'s fused map, with its evidence per cell
         (``seen_count``, ``seen_age_s``) and ``measured_cells``."""
         return FusedMap.from_pb(self._call(self.stub.GetFusedMap, pb.GetFusedMapRequest(robot_id=robot), timeout))
+
+    def region(self, robot: str, box: Any, *, cell_m: Optional[float] = None, timeout: Optional[float] = None) -> Region:
+        """``robot``'s map over the world box ``box`` = ``(x_min, y_min,
+        x_max, y_max)`` (m, map frame), from its window and the tiles of
+        what scrolled out of it, at the map's cell size (``cell_m=None``)
+        or a whole multiple of it. The answer's ``map`` is the square grid
+        around the box (on the world lattice: the extra cells along the
+        shorter side hold what the map has there): heights block means
+        (stddev the mean of the cells'), step / slopes / roughness block
+        maxima, NaN where nothing was mapped, ``map.observed`` where a cell
+        ever had points. An inverted or non-finite box raises
+        ``INVALID_ARGUMENT`` naming ``region``, a ``cell_m`` that is not a
+        whole multiple one naming ``cell_m``."""
+        req = pb.GetRegionRequest(robot_id=robot, box=region_box_pb(box, cell_m))
+        b = req.box
+        return Region.from_pb(self._call(self.stub.GetRegion, req, timeout), (b.x_min_m, b.y_min_m, b.x_max_m, b.y_max_m))
 
     def robots(self, *, timeout: Optional[float] = None) -> list:
         """The robots the service knows (``list[RobotStatus]``)."""

@@ -47,7 +47,7 @@ _ENCODINGS = {
     "occupancy": pb.COST_ENCODING_OCCUPANCY,
 }
 _ENCODING_NAMES = {v: k for k, v in _ENCODINGS.items()}
-_SOURCES = ("fused", "latest")
+_SOURCES = ("fused", "latest", "region")
 #: What a cost map says about cells that are not measured (no points within
 #: the unknown horizon): ``unknown`` (NaN / Nav2 255 / OccupancyGrid -1, the
 #: service's default), ``lethal`` (0 / 254 / 100), ``inferred`` (costed
@@ -344,6 +344,27 @@ class FusedMap:
             seen_age_s=age,
             measured_cells=int(m.measured_cells),
         )
+
+
+@dataclass
+class Region:
+    """A world box of a robot's map (:meth:`Client.region`), beyond its
+    window: ``map`` is the square grid of cells of the asked size around
+    the box (its ``grid`` in the map frame, on the world lattice), heights
+    block means, step / slopes / roughness block maxima, NaN where nothing
+    was mapped; ``map.observed`` is where a cell ever had points."""
+
+    robot_id: str
+    map: FeatureMap
+    stamp_ns: int
+    sequence: int
+    region_ms: float
+    #: The box asked for, ``(x_min, y_min, x_max, y_max)`` (m).
+    box: Tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+    @classmethod
+    def from_pb(cls, r: pb.RegionResponse, box: Sequence[float] = (0.0, 0.0, 0.0, 0.0)) -> "Region":
+        return cls(r.robot_id, FeatureMap.from_pb(r.map), int(r.stamp_ns), int(r.sequence), r.region_ms, tuple(float(v) for v in box))  # type: ignore[arg-type]
 
 
 @dataclass
@@ -722,10 +743,32 @@ def pose_covariance(covariance: Any, what: str = "covariance") -> list:
     return a.ravel().tolist()
 
 
+def region_box_pb(box: Any, cell_m: Optional[float] = None) -> pb.RegionBox:
+    """A ``RegionBox``: ``box`` ``(x_min, y_min, x_max, y_max)`` (m, map
+    frame), ``cell_m`` the answer's cell edge (``None``: the map's cell
+    size, sent as 0). Checks only that these are numbers (``ValueError``);
+    the service refuses an inverted or non-finite box (naming ``region``)
+    and a ``cell_m`` that is not a whole multiple of the map's cell size
+    (naming ``cell_m``)."""
+    try:
+        v = [float(x) for x in box]
+    except (TypeError, ValueError):
+        raise ValueError(f"region must be 4 numbers (x_min, y_min, x_max, y_max), got {box!r:.80}") from None
+    if len(v) != 4:
+        raise ValueError(f"region must be 4 numbers (x_min, y_min, x_max, y_max), got {len(v)}")
+    try:
+        c = 0.0 if cell_m is None else float(cell_m)
+    except (TypeError, ValueError):
+        raise ValueError(f"cell_m must be a number of metres or None, got {cell_m!r}") from None
+    return pb.RegionBox(x_min_m=v[0], y_min_m=v[1], x_max_m=v[2], y_max_m=v[3], cell_m=c)
+
+
 def traversability_request(
     robot: Optional[str] = None,
     *,
     source: str = "fused",
+    region: Any = None,
+    cell_m: Optional[float] = None,
     feature_map: Optional[Union[FeatureMap, pb.FeatureMap]] = None,
     profile: Optional[str] = None,
     critical: Optional[Mapping[str, float]] = None,
@@ -739,10 +782,13 @@ def traversability_request(
     unknown_horizon_s: Optional[float] = None,
 ) -> pb.TraversabilityRequest:
     """A ``TraversabilityRequest``: of ``robot``'s fused (``source="fused"``)
-    or latest single-scan (``"latest"``) map, or of ``feature_map`` sent
-    inline (then ``robot`` is not given). ``unknown``: the policy for cells
-    not measured within ``unknown_horizon_s`` seconds (see
-    :data:`UNKNOWN_POLICIES`; ``None``: the service's defaults)."""
+    or latest single-scan (``"latest"``) map, of a world box of its map
+    (``region=(x_min, y_min, x_max, y_max)``, optional ``cell_m``; then
+    ``source`` is ``"region"`` or left at its default), or of
+    ``feature_map`` sent inline (then ``robot`` is not given). ``unknown``:
+    the policy for cells not measured within ``unknown_horizon_s`` seconds
+    (see :data:`UNKNOWN_POLICIES`; ``None``: the service's defaults; a
+    region's cells are measured when they ever had points)."""
     req = pb.TraversabilityRequest(
         limits=limits_pb(profile, critical, weights, inscribed_radius_m),
         method=method_pb(method),
@@ -752,12 +798,21 @@ def traversability_request(
         unknown=unknown_policy_pb(unknown),
         unknown_horizon_s=unknown_horizon_pb(unknown_horizon_s),
     )
+    if cell_m is not None and region is None:
+        raise ValueError("cell_m goes with region=(x_min, y_min, x_max, y_max)")
     if feature_map is not None:
-        if robot is not None:
-            raise ValueError("give either robot or feature_map, not both")
+        if robot is not None or region is not None:
+            raise ValueError("give either robot (and region) or feature_map, not both")
         req.inline_map.CopyFrom(feature_map.to_pb() if isinstance(feature_map, FeatureMap) else feature_map)
     elif robot is None:
-        raise ValueError("give robot (with source='fused' or 'latest') or feature_map")
+        raise ValueError("give robot (with source='fused', 'latest' or 'region') or feature_map")
+    elif region is not None or source == "region":
+        if region is None:
+            raise ValueError("source='region' needs region=(x_min, y_min, x_max, y_max)")
+        if source not in ("fused", "region"):
+            raise ValueError(f"region=... is the source; source must be 'region' (or left out), got {source!r}")
+        req.region.CopyFrom(pb.RegionSource(robot_id=robot, box=region_box_pb(region, cell_m)))
+        return req
     elif source == "fused":
         req.fused_robot = robot
     elif source == "latest":
@@ -888,6 +943,7 @@ __all__ = [
     "Grid",
     "FeatureMap",
     "FusedMap",
+    "Region",
     "CostMap",
     "RobotStatus",
     "IngestResult",
@@ -899,6 +955,7 @@ __all__ = [
     "unknown_policy_pb",
     "unknown_horizon_pb",
     "pose_covariance",
+    "region_box_pb",
     "traversability_request",
     "path_poses",
     "path_footprint",

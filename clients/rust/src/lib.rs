@@ -30,6 +30,62 @@ pub enum Source {
     Fused(String),
     /// The robot's latest single-scan prediction.
     Latest(String),
+    /// A world box `[x_min, y_min, x_max, y_max]` (m, map frame) of the
+    /// robot's map, beyond its window (its tiles), at the map's cell size
+    /// (`None`) or a whole multiple of it (see [`Client::region`]). A cell
+    /// is measured when it ever had points (no unknown horizon).
+    Region(String, [f64; 4], Option<f64>),
+}
+
+/// A region's box message: `[x_min, y_min, x_max, y_max]` (m) and the cell
+/// edge (`None`: the map's cell size, sent as 0).
+pub fn region_box(bbox: [f64; 4], cell_m: Option<f64>) -> pb::RegionBox {
+    let [x_min_m, y_min_m, x_max_m, y_max_m] = bbox;
+    pb::RegionBox {
+        x_min_m,
+        y_min_m,
+        x_max_m,
+        y_max_m,
+        cell_m: cell_m.unwrap_or(0.0),
+    }
+}
+
+impl Source {
+    /// The request's `source` field.
+    pub fn to_pb(&self) -> pb::traversability_request::Source {
+        use pb::traversability_request::Source as S;
+        match self {
+            Source::Fused(r) => S::FusedRobot(r.clone()),
+            Source::Latest(r) => S::LatestRobot(r.clone()),
+            Source::Region(r, bbox, cell_m) => S::Region(pb::RegionSource {
+                robot_id: r.clone(),
+                r#box: Some(region_box(*bbox, *cell_m)),
+            }),
+        }
+    }
+}
+
+/// A cost-map request of `source` for a named profile at `risk_tolerance`
+/// with the service's defaults otherwise (probabilistic method, service
+/// layout, default unknown-cell policy and horizon): set its other fields
+/// (`ros_layout`, `unknown`, ...) and send it with
+/// [`Client::query_traversability`].
+pub fn traversability_request(
+    source: &Source,
+    profile: &str,
+    risk_tolerance: f64,
+    encoding: pb::CostEncoding,
+) -> pb::TraversabilityRequest {
+    pb::TraversabilityRequest {
+        source: Some(source.to_pb()),
+        limits: Some(pb::RobotLimits {
+            limits: Some(pb::robot_limits::Limits::Profile(profile.into())),
+        }),
+        method: pb::TraversabilityMethod::Probabilistic as i32,
+        risk_tolerance,
+        encoding: encoding as i32,
+        ..Default::default()
+    }
 }
 
 impl Client {
@@ -98,22 +154,20 @@ impl Client {
         unknown: pb::UnknownPolicy,
         unknown_horizon_s: f64,
     ) -> Result<pb::TraversabilityResponse, tonic::Status> {
-        use pb::traversability_request::Source as S;
         let req = pb::TraversabilityRequest {
-            source: Some(match source {
-                Source::Fused(r) => S::FusedRobot(r),
-                Source::Latest(r) => S::LatestRobot(r),
-            }),
-            limits: Some(pb::RobotLimits {
-                limits: Some(pb::robot_limits::Limits::Profile(profile.into())),
-            }),
-            method: pb::TraversabilityMethod::Probabilistic as i32,
-            risk_tolerance,
-            encoding: encoding as i32,
-            ros_layout: false,
             unknown: unknown as i32,
             unknown_horizon_s,
+            ..traversability_request(&source, profile, risk_tolerance, encoding)
         };
+        self.query_traversability(req).await
+    }
+
+    /// Sends a cost-map request as it is (e.g. one from
+    /// [`traversability_request`] with `ros_layout` set).
+    pub async fn query_traversability(
+        &mut self,
+        req: pb::TraversabilityRequest,
+    ) -> Result<pb::TraversabilityResponse, tonic::Status> {
         Ok(self.inner.query_traversability(req).await?.into_inner())
     }
 
@@ -135,13 +189,9 @@ impl Client {
         footprint: &[(f64, f64)],
         combine: pb::PathCombine,
     ) -> Result<pb::CheckPathResponse, tonic::Status> {
-        use pb::traversability_request::Source as S;
         let req = pb::CheckPathRequest {
             query: Some(pb::TraversabilityRequest {
-                source: Some(match source {
-                    Source::Fused(r) => S::FusedRobot(r),
-                    Source::Latest(r) => S::LatestRobot(r),
-                }),
+                source: Some(source.to_pb()),
                 limits: Some(pb::RobotLimits {
                     limits: Some(pb::robot_limits::Limits::Profile(profile.into())),
                 }),
@@ -168,6 +218,31 @@ impl Client {
             .inner
             .get_fused_map(pb::GetFusedMapRequest {
                 robot_id: robot_id.into(),
+            })
+            .await?
+            .into_inner())
+    }
+
+    /// Robot `robot_id`'s map over a world box `(x_min, y_min, x_max,
+    /// y_max)` (m, map frame), from its window and the tiles of what
+    /// scrolled out of it, at the map's cell size (`cell_m` `None`) or a
+    /// whole multiple of it. The answer is the square grid of cells around
+    /// the box (on the world lattice); heights are block means, step,
+    /// slopes and roughness block maxima, NaN where nothing was mapped;
+    /// `map.observed` is 1 where a cell ever had points. An inverted or
+    /// non-finite box is refused (`INVALID_ARGUMENT` naming `region`), so
+    /// is a `cell_m` that is not a whole multiple (naming `cell_m`).
+    pub async fn region(
+        &mut self,
+        robot_id: &str,
+        (x_min, y_min, x_max, y_max): (f64, f64, f64, f64),
+        cell_m: Option<f64>,
+    ) -> Result<pb::RegionResponse, tonic::Status> {
+        Ok(self
+            .inner
+            .get_region(pb::GetRegionRequest {
+                robot_id: robot_id.into(),
+                r#box: Some(region_box([x_min, y_min, x_max, y_max], cell_m)),
             })
             .await?
             .into_inner())

@@ -16,8 +16,10 @@
 //!   mean (a conservative value for the block: it is as hard to cross as
 //!   its hardest cell), with that cell's stddev.
 //!
-//! Variances are grown by the process noise to the map's stamp (as
-//! [`FusedMap::snapshot`] does). A block is `observed` when any of its
+//! Variances of window cells are grown by the process noise to the map's
+//! stamp (as [`FusedMap::snapshot`] does); tile cells keep the variance
+//! they had when they left the window (a region is the map of what was
+//! mapped; the live window grows them again when it returns). A block is `observed` when any of its
 //! cells ever had points; one whose cells hold nothing is unknown (NaN).
 use super::FusedMap;
 use super::tiles::CellState;
@@ -105,8 +107,17 @@ impl FusedMap {
             0.0
         };
         let world = |v: f64| (v / s - off + 0.5).floor() as i64;
-        let (bx0, bx1) = (world(x_min_m).div_euclid(f), world(x_max_m).div_euclid(f));
-        let (by0, by1) = (world(y_min_m).div_euclid(f), world(y_max_m).div_euclid(f));
+        // the upper edges are exclusive: a box ending on a cell boundary
+        // does not take the next cell
+        let upper = |v: f64| v - 1e-9 * s;
+        let (bx0, bx1) = (
+            world(x_min_m).div_euclid(f),
+            world(upper(x_max_m)).div_euclid(f),
+        );
+        let (by0, by1) = (
+            world(y_min_m).div_euclid(f),
+            world(upper(y_max_m)).div_euclid(f),
+        );
         let m = (bx1 - bx0).max(by1 - by0) + 1;
         let (mu, fu) = (m as u128, f as u128);
         if mu * mu > bounds.max_cells as u128 || mu * mu * fu * fu > bounds.max_world_cells as u128
@@ -135,7 +146,12 @@ impl FusedMap {
         let mut mean = vec![f32::NAN; FEATURE_COUNT * cells];
         let mut stddev = vec![f32::NAN; FEATURE_COUNT * cells];
         let mut observed = vec![false; cells];
+        // window cells as the snapshot has them; tile cells as they were
+        // when they left the window (a global map of what was mapped)
         let grown = |c: &CellState, k: usize| {
+            if !c.in_window {
+                return c.var[k];
+            }
             let dt = self.stamp_ns.saturating_sub(c.updated_ns) as f32 * 1e-9;
             c.var[k] + self.params.process_noise[k] * dt
         };

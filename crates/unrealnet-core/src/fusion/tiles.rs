@@ -251,6 +251,7 @@ impl Tile {
             var: std::array::from_fn(|k| self.var[k * TILE_AREA + i]),
             updated_ns: self.updated_ns[i],
             seen: self.seen_count[i] > 0,
+            in_window: false,
         })
     }
 }
@@ -299,10 +300,13 @@ impl FusedMap {
         let (ix, iy) = self.world_cell(centre, r, c);
         let (key, i) = tile_of(ix, iy);
         let mean: [f32; FEATURE_COUNT] = std::array::from_fn(|k| self.mean[k * cells + j]);
-        let var: [f32; FEATURE_COUNT] = std::array::from_fn(|k| self.var[k * cells + j]);
+        // the variance grown to the map's stamp (the moment it left), and
+        // that stamp as its update: the same growth later on, and a region
+        // query reads the cell as it was when the robot last had it
+        let var: [f32; FEATURE_COUNT] = std::array::from_fn(|k| self.var_now(k, j));
         let (count, updated, seen, seen_n) = (
             self.count[j],
-            self.updated_ns[j],
+            self.updated_ns[j].max(self.stamp_ns),
             self.last_seen_ns[j],
             self.seen_count[j],
         );
@@ -416,6 +420,7 @@ impl FusedMap {
                 var: std::array::from_fn(|k| self.var[k * cells + j]),
                 updated_ns: self.updated_ns[j],
                 seen: self.seen_count[j] > 0,
+                in_window: true,
             })
             .filter(|s| s.var.iter().any(|v| v.is_finite()) || s.seen);
         }
@@ -426,6 +431,7 @@ impl FusedMap {
             var: std::array::from_fn(|k| t.var[k * TILE_AREA + i]),
             updated_ns: t.updated_ns[i],
             seen: t.seen_count[i] > 0,
+            in_window: false,
         })
     }
 }
@@ -441,6 +447,9 @@ pub struct CellState {
     pub updated_ns: u64,
     /// Whether a scan ever had points in it.
     pub seen: bool,
+    /// Whether it is in the window (else in a tile: its variance is as it
+    /// was when it left the window).
+    pub in_window: bool,
 }
 
 /// The first bytes of a tile's bytes ([`encode_tile`]).

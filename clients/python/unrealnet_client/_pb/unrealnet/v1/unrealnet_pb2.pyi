@@ -172,10 +172,11 @@ class CustomLimits(_message.Message):
     def __init__(self, thresholds: _Optional[_Iterable[_Union[FeatureThreshold, _Mapping]]] = ..., inscribed_radius_m: _Optional[float] = ...) -> None: ...
 
 class TraversabilityRequest(_message.Message):
-    __slots__ = ("inline_map", "fused_robot", "latest_robot", "limits", "method", "risk_tolerance", "encoding", "ros_layout", "unknown", "unknown_horizon_s")
+    __slots__ = ("inline_map", "fused_robot", "latest_robot", "region", "limits", "method", "risk_tolerance", "encoding", "ros_layout", "unknown", "unknown_horizon_s")
     INLINE_MAP_FIELD_NUMBER: _ClassVar[int]
     FUSED_ROBOT_FIELD_NUMBER: _ClassVar[int]
     LATEST_ROBOT_FIELD_NUMBER: _ClassVar[int]
+    REGION_FIELD_NUMBER: _ClassVar[int]
     LIMITS_FIELD_NUMBER: _ClassVar[int]
     METHOD_FIELD_NUMBER: _ClassVar[int]
     RISK_TOLERANCE_FIELD_NUMBER: _ClassVar[int]
@@ -186,6 +187,7 @@ class TraversabilityRequest(_message.Message):
     inline_map: FeatureMap
     fused_robot: str
     latest_robot: str
+    region: RegionSource
     limits: RobotLimits
     method: TraversabilityMethod
     risk_tolerance: float
@@ -193,7 +195,7 @@ class TraversabilityRequest(_message.Message):
     ros_layout: bool
     unknown: UnknownPolicy
     unknown_horizon_s: float
-    def __init__(self, inline_map: _Optional[_Union[FeatureMap, _Mapping]] = ..., fused_robot: _Optional[str] = ..., latest_robot: _Optional[str] = ..., limits: _Optional[_Union[RobotLimits, _Mapping]] = ..., method: _Optional[_Union[TraversabilityMethod, str]] = ..., risk_tolerance: _Optional[float] = ..., encoding: _Optional[_Union[CostEncoding, str]] = ..., ros_layout: _Optional[bool] = ..., unknown: _Optional[_Union[UnknownPolicy, str]] = ..., unknown_horizon_s: _Optional[float] = ...) -> None: ...
+    def __init__(self, inline_map: _Optional[_Union[FeatureMap, _Mapping]] = ..., fused_robot: _Optional[str] = ..., latest_robot: _Optional[str] = ..., region: _Optional[_Union[RegionSource, _Mapping]] = ..., limits: _Optional[_Union[RobotLimits, _Mapping]] = ..., method: _Optional[_Union[TraversabilityMethod, str]] = ..., risk_tolerance: _Optional[float] = ..., encoding: _Optional[_Union[CostEncoding, str]] = ..., ros_layout: _Optional[bool] = ..., unknown: _Optional[_Union[UnknownPolicy, str]] = ..., unknown_horizon_s: _Optional[float] = ...) -> None: ...
 
 class TraversabilityResponse(_message.Message):
     __slots__ = ("grid", "probability", "nav2_cost", "occupancy", "source", "robot_id", "thresholds", "profile_name", "method", "risk_tolerance", "encoding", "ros_layout", "inscribed_radius_m", "stamp_ns", "sequence", "age_ms", "map_from_grid", "traversability_ms", "unknown", "unknown_horizon_s", "unknown_cells", "unmeasured_cells")
@@ -496,3 +498,47 @@ class CheckPathResponse(_message.Message):
     map_from_grid: Pose
     check_ms: float
     def __init__(self, poses: _Optional[_Iterable[_Union[PoseCheck, _Mapping]]] = ..., first_unsafe: _Optional[int] = ..., safe: _Optional[bool] = ..., path_probability: _Optional[float] = ..., unsafe_cells: _Optional[_Iterable[_Union[PathCell, _Mapping]]] = ..., unsafe_cells_truncated: _Optional[bool] = ..., footprint: _Optional[_Iterable[_Union[FootprintPoint, _Mapping]]] = ..., combine: _Optional[_Union[PathCombine, str]] = ..., profile_name: _Optional[str] = ..., thresholds: _Optional[_Iterable[_Union[FeatureThreshold, _Mapping]]] = ..., method: _Optional[_Union[TraversabilityMethod, str]] = ..., risk_tolerance: _Optional[float] = ..., unknown: _Optional[_Union[UnknownPolicy, str]] = ..., unknown_horizon_s: _Optional[float] = ..., source: _Optional[str] = ..., robot_id: _Optional[str] = ..., stamp_ns: _Optional[int] = ..., sequence: _Optional[int] = ..., age_ms: _Optional[float] = ..., map_from_grid: _Optional[_Union[Pose, _Mapping]] = ..., check_ms: _Optional[float] = ...) -> None: ...
+
+class RegionBox(_message.Message):
+    __slots__ = ("x_min_m", "y_min_m", "x_max_m", "y_max_m", "cell_m")
+    X_MIN_M_FIELD_NUMBER: _ClassVar[int]
+    Y_MIN_M_FIELD_NUMBER: _ClassVar[int]
+    X_MAX_M_FIELD_NUMBER: _ClassVar[int]
+    Y_MAX_M_FIELD_NUMBER: _ClassVar[int]
+    CELL_M_FIELD_NUMBER: _ClassVar[int]
+    x_min_m: float
+    y_min_m: float
+    x_max_m: float
+    y_max_m: float
+    cell_m: float
+    def __init__(self, x_min_m: _Optional[float] = ..., y_min_m: _Optional[float] = ..., x_max_m: _Optional[float] = ..., y_max_m: _Optional[float] = ..., cell_m: _Optional[float] = ...) -> None: ...
+
+class RegionSource(_message.Message):
+    __slots__ = ("robot_id", "box")
+    ROBOT_ID_FIELD_NUMBER: _ClassVar[int]
+    BOX_FIELD_NUMBER: _ClassVar[int]
+    robot_id: str
+    box: RegionBox
+    def __init__(self, robot_id: _Optional[str] = ..., box: _Optional[_Union[RegionBox, _Mapping]] = ...) -> None: ...
+
+class GetRegionRequest(_message.Message):
+    __slots__ = ("robot_id", "box")
+    ROBOT_ID_FIELD_NUMBER: _ClassVar[int]
+    BOX_FIELD_NUMBER: _ClassVar[int]
+    robot_id: str
+    box: RegionBox
+    def __init__(self, robot_id: _Optional[str] = ..., box: _Optional[_Union[RegionBox, _Mapping]] = ...) -> None: ...
+
+class RegionResponse(_message.Message):
+    __slots__ = ("robot_id", "map", "stamp_ns", "sequence", "region_ms")
+    ROBOT_ID_FIELD_NUMBER: _ClassVar[int]
+    MAP_FIELD_NUMBER: _ClassVar[int]
+    STAMP_NS_FIELD_NUMBER: _ClassVar[int]
+    SEQUENCE_FIELD_NUMBER: _ClassVar[int]
+    REGION_MS_FIELD_NUMBER: _ClassVar[int]
+    robot_id: str
+    map: FeatureMap
+    stamp_ns: int
+    sequence: int
+    region_ms: float
+    def __init__(self, robot_id: _Optional[str] = ..., map: _Optional[_Union[FeatureMap, _Mapping]] = ..., stamp_ns: _Optional[int] = ..., sequence: _Optional[int] = ..., region_ms: _Optional[float] = ...) -> None: ...

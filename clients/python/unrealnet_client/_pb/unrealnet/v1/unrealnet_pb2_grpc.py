@@ -55,6 +55,11 @@ class UnrealnetStub:
                 request_serializer=unrealnet_dot_v1_dot_unrealnet__pb2.GetFusedMapRequest.SerializeToString,
                 response_deserializer=unrealnet_dot_v1_dot_unrealnet__pb2.FusedMap.FromString,
                 _registered_method=True)
+        self.GetRegion = channel.unary_unary(
+                '/unrealnet.v1.Unrealnet/GetRegion',
+                request_serializer=unrealnet_dot_v1_dot_unrealnet__pb2.GetRegionRequest.SerializeToString,
+                response_deserializer=unrealnet_dot_v1_dot_unrealnet__pb2.RegionResponse.FromString,
+                _registered_method=True)
         self.SubscribeCostMaps = channel.unary_stream(
                 '/unrealnet.v1.Unrealnet/SubscribeCostMaps',
                 request_serializer=unrealnet_dot_v1_dot_unrealnet__pb2.SubscribeCostMapsRequest.SerializeToString,
@@ -111,6 +116,14 @@ class UnrealnetServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def GetRegion(self, request, context):
+        """Any world box of a robot's map, beyond its window (the tiles of what
+        scrolled out), at the map's cell size or a whole multiple of it.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
     def SubscribeCostMaps(self, request, context):
         """Cost maps of a robot's fused map, one each time it is updated.
         """
@@ -162,6 +175,11 @@ def add_UnrealnetServicer_to_server(servicer, server):
                     servicer.GetFusedMap,
                     request_deserializer=unrealnet_dot_v1_dot_unrealnet__pb2.GetFusedMapRequest.FromString,
                     response_serializer=unrealnet_dot_v1_dot_unrealnet__pb2.FusedMap.SerializeToString,
+            ),
+            'GetRegion': grpc.unary_unary_rpc_method_handler(
+                    servicer.GetRegion,
+                    request_deserializer=unrealnet_dot_v1_dot_unrealnet__pb2.GetRegionRequest.FromString,
+                    response_serializer=unrealnet_dot_v1_dot_unrealnet__pb2.RegionResponse.SerializeToString,
             ),
             'SubscribeCostMaps': grpc.unary_stream_rpc_method_handler(
                     servicer.SubscribeCostMaps,
@@ -293,6 +311,33 @@ class Unrealnet:
             '/unrealnet.v1.Unrealnet/GetFusedMap',
             unrealnet_dot_v1_dot_unrealnet__pb2.GetFusedMapRequest.SerializeToString,
             unrealnet_dot_v1_dot_unrealnet__pb2.FusedMap.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def GetRegion(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/unrealnet.v1.Unrealnet/GetRegion',
+            unrealnet_dot_v1_dot_unrealnet__pb2.GetRegionRequest.SerializeToString,
+            unrealnet_dot_v1_dot_unrealnet__pb2.RegionResponse.FromString,
             options,
             channel_credentials,
             insecure,
