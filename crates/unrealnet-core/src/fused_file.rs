@@ -403,6 +403,13 @@ mod tests {
             UnitQuaternion::from_euler_angles(0.0, 0.0, 1.1),
         );
         let (mut m1, mut m2) = (map, back.map);
+        // the bytes hold the window; the tiles of what scrolled out travel
+        // apart (the service's tile files), given back as it does at a restart
+        let keys: Vec<_> = m1.tiles().keys().copied().collect();
+        for key in keys {
+            let tile = m1.tiles().get(&key).unwrap().clone();
+            m2.insert_tile(key, tile).unwrap();
+        }
         let pred = prediction(7.0);
         m1.fuse(&ScanUpdate::new(&pred, pose, 9_000_000_000))
             .unwrap();
