@@ -55,7 +55,11 @@ fn walk_1km() {
 }
 
 fn walking(c: &mut Criterion) {
-    walk_1km();
+    // the record only under `cargo bench` (criterion's `--bench`), not when
+    // `cargo test --all-targets` runs the benches once
+    if std::env::args().any(|a| a == "--bench") {
+        walk_1km();
+    }
     let pred = prediction();
     let mut g = c.benchmark_group("fusion_200x200_walking_0.1m_per_scan");
     for held in [128usize, 64] {

@@ -179,11 +179,18 @@ fn scrolling_keeps_a_world_fixed_obstacle_in_its_world_cell() {
     seen.layer_mut(Feature::Step)[grid.index(r, c)] = 0.4;
     turned.fuse_at(&seen, &pose(0.5, 0.0, 0.0, yaw)).unwrap();
     assert!((turned.value_at(Feature::Step, [0.52, 1.03]).unwrap().0 - 0.4).abs() < 1e-6);
-    // walking far away and back forgets what left the window
+    // walking far away empties the window; back, the obstacle returns from
+    // its world tile to its world cell (issue 29; it was forgotten before)
+    let counts = fused.counts();
     fused.recentre([30.0, 0.0]).unwrap();
-    fused.recentre([0.0, 0.0]).unwrap();
-    assert!(fused.value_at(Feature::Step, obstacle).is_none());
     assert!(fused.counts().iter().all(|&c| c == 0));
+    assert!(fused.value_at(Feature::Step, obstacle).is_none());
+    fused.recentre([-0.58, 0.37]).unwrap();
+    let (m, _) = fused
+        .value_at(Feature::Step, obstacle)
+        .expect("the obstacle came back");
+    assert!((m - 0.4).abs() < 1e-6, "{m}");
+    assert_eq!(fused.counts(), counts);
 }
 
 #[test]
