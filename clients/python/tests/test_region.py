@@ -224,7 +224,8 @@ def test_a_region_beyond_the_window_returns_the_box(rc, walked):
     assert g.cell_size_m == pytest.approx(CELL_M)
     # the square grid around the box, on the world lattice
     x0, y0 = g.ros_origin_xy_m
-    assert x0 <= AROUND[0] and y0 <= AROUND[1] and x0 + g.extent_m >= AROUND[2] and y0 + g.extent_m >= AROUND[3], g
+    eps = 1e-9  # the grid's edges are sums of floats
+    assert x0 <= AROUND[0] + eps and y0 <= AROUND[1] + eps and x0 + g.extent_m >= AROUND[2] - eps and y0 + g.extent_m >= AROUND[3] - eps, g
     assert g.extent_m < AROUND[2] - AROUND[0] + 2 * CELL_M + 1e-9, g
     assert r.map.mean.shape == (7, g.cells_per_side, g.cells_per_side) and r.map.stddev is not None
     el = r.map.layer("elevation")
