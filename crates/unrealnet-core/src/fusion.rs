@@ -440,13 +440,11 @@ impl FusedMap {
         // the cells that leave go to their tiles (tiles.rs): old (r, c)
         // leaves when r + kx or c + ky falls outside [0, n)
         let leaves = |v: usize, k: i64| !(0..n as i64).contains(&(v as i64 + k));
-        for r in 0..n {
-            for c in 0..n {
-                if leaves(r, kx) || leaves(c, ky) {
-                    self.stow_cell(old, r, c);
-                }
-            }
-        }
+        self.for_edge_cells(
+            |r| leaves(r, kx),
+            |c| leaves(c, ky),
+            |m, r, c| m.stow_cell(old, r, c),
+        );
         self.grid.centre_xy_m = [new[0] as f64 * s, new[1] as f64 * s];
         let enters = |v: usize, k: i64| !(0..n as i64).contains(&(v as i64 - k));
         // New cell (r, c) shows world cell of old (r - kx, c - ky): moving +x
@@ -459,7 +457,7 @@ impl FusedMap {
             self.updated_ns.fill(0);
             self.last_seen_ns.fill(0);
             self.seen_count.fill(0);
-            self.unstow_entering(new, |_, _| true);
+            self.unstow_entering(new, |_| true, |_| true);
             self.tiles.evict();
             return Ok((kx, ky));
         }
@@ -484,22 +482,44 @@ impl FusedMap {
             let col = (c + self.origin[1]) % n;
             self.clear_cells((col..n * n).step_by(n), true);
         }
-        self.unstow_entering(new, |r, c| enters(r, kx) || enters(c, ky));
+        self.unstow_entering(new, |r| enters(r, kx), |c| enters(c, ky));
         self.tiles.evict();
         Ok((kx, ky))
     }
 
-    /// Takes the window's entering cells (`enters(r, c)`) from their tiles.
-    fn unstow_entering(&mut self, centre: [i64; 2], enters: impl Fn(usize, usize) -> bool) {
+    /// Takes the window's entering cells (whole rows `row(r)`, whole
+    /// columns `col(c)`) from their tiles.
+    fn unstow_entering(
+        &mut self,
+        centre: [i64; 2],
+        row: impl Fn(usize) -> bool,
+        col: impl Fn(usize) -> bool,
+    ) {
         if self.tiles.is_empty() {
             return;
         }
+        self.for_edge_cells(row, col, |m, r, c| m.unstow_cell(centre, r, c));
+    }
+
+    /// Calls `f` once on every cell of the rows `row(r)` and the columns
+    /// `col(c)` (the cells a scroll makes leave or enter), in O(n) plus the
+    /// cells visited.
+    fn for_edge_cells(
+        &mut self,
+        row: impl Fn(usize) -> bool,
+        col: impl Fn(usize) -> bool,
+        mut f: impl FnMut(&mut Self, usize, usize),
+    ) {
         let n = self.grid.cells_per_side;
-        for r in 0..n {
+        let rows: Vec<bool> = (0..n).map(&row).collect();
+        for r in (0..n).filter(|&r| rows[r]) {
             for c in 0..n {
-                if enters(r, c) {
-                    self.unstow_cell(centre, r, c);
-                }
+                f(self, r, c);
+            }
+        }
+        for c in (0..n).filter(|&c| col(c)) {
+            for r in (0..n).filter(|&r| !rows[r]) {
+                f(self, r, c);
             }
         }
     }
