@@ -218,7 +218,10 @@ async fn thirty_metres_past_a_box_a_region_query_still_finds_it() {
             .cells_per_side,
     );
     // blocks of 2 x 2 cells (one more where the box ends inside a block)
-    assert!(nc * 2 >= nf && nc * 2 <= nf + 2, "{nc} blocks for {nf} cells");
+    assert!(
+        nc * 2 >= nf && nc * 2 <= nf + 2,
+        "{nc} blocks for {nf} cells"
+    );
     let (on, off) = box_and_floor(&coarse);
     let mean = |v: &[f32]| v.iter().filter(|x| x.is_finite()).sum::<f32>() / v.len().max(1) as f32;
     assert!(
