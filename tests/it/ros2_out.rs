@@ -543,3 +543,42 @@ async fn maps_come_back_as_rmw_zenoh_publications_with_tokens_and_attachments() 
     node.close().await.unwrap();
     r.shutdown().await;
 }
+
+/// Issue 29 (found by the fleet topology run): a map restored from a
+/// checkpoint is published at start, not at the robot's next scan, so a
+/// map server that subscribes (transient local) after a restart gets it
+/// from a robot that has stopped sending. The old code published nothing
+/// until a new scan was fused.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_map_restored_at_start_is_published_before_the_next_scan() {
+    use super::changing_world::{fuse, scan, scene, sensor_at};
+    let dir = tempfile::tempdir().unwrap();
+    let config = |port: u16| {
+        let mut c = (*test_config(Some(port))).clone();
+        c.state.dir = Some(dir.path().to_path_buf());
+        c.into_valid().unwrap()
+    };
+    let r = unrealnet::server::start(config(free_port())).await.unwrap();
+    let pose = sensor_at(0.0, 0.0);
+    fuse(
+        &r.service,
+        "rosbot",
+        scan(&scene(&[], None), &pose),
+        0,
+        pose,
+    )
+    .await;
+    r.service.checkpoint_all().unwrap();
+    r.shutdown().await;
+    let port = free_port();
+    let again = unrealnet::server::start(config(port)).await.unwrap();
+    let node = zenoh_peer(port).await;
+    let key = rmw::data_key(0, "rosbot/traversability/occupancy", &rmw::OCCUPANCY_GRID);
+    let sample = latched_sample(&node, &key, Duration::from_secs(30))
+        .await
+        .expect("no OccupancyGrid of the restored map within 30 s");
+    assert_eq!(sample.payload().to_bytes()[..4], [0, 1, 0, 0]);
+    assert!(published(&again.service, "occupancy_grid") >= 1.0);
+    node.close().await.unwrap();
+    again.shutdown().await;
+}

@@ -345,6 +345,10 @@ async fn publish_costmaps(
         return;
     };
     let key = format!("{prefix}/robots/{robot_id}/costmap");
+    // a map restored from a checkpoint is published at once
+    if *updates.borrow() > 0 {
+        updates.mark_changed();
+    }
     while updates.changed().await.is_ok() {
         let (s2, q2) = (svc.clone(), q.clone());
         match tokio::task::spawn_blocking(move || s2.traversability(&q2)).await {

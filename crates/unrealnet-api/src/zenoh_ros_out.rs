@@ -249,6 +249,11 @@ pub async fn publish_robot(svc: Arc<Service>, session: zenoh::Session, robot_id:
     let Ok(mut updates) = svc.subscribe(&robot_id) else {
         return;
     };
+    // a map restored from a checkpoint is published at once, not at the
+    // robot's next scan (a map server joining after a restart gets it)
+    if *updates.borrow() > 0 {
+        updates.mark_changed();
+    }
     // declared at the first update: an id none of whose scans is fused
     // (a typo, a flood) gets no topics and no tokens
     let mut outputs: Option<(Output, Output)> = None;

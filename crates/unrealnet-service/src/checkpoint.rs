@@ -525,6 +525,9 @@ fn admit(svc: &Arc<Service>, c: fused_file::FusedCheckpoint) -> Result<()> {
         s.sequence = robot.sequence;
         s.scans_fused = robot.scans_fused;
         s.map_from_sensor = pose;
+        // its update channel holds the restored sequence: the publishers
+        // send the restored map at once
+        r.updates.send_replace(robot.sequence);
         // the last pose, so that a pose-less cloud long after the restart
         // is refused (no pose within fusion.max_pose_age_ms) instead of
         // being fused at the origin of a restored map; a robot whose pose
