@@ -120,7 +120,7 @@ pub(super) fn fused(svc: &Arc<Service>, robot: &str) -> Option<u64> {
 /// as its cloud is decoded, so had fleet-a-02's (earlier, same link) cloud
 /// come through, fleet-a-02 would be listed by now: without the ACL this
 /// fails.
-async fn publish_for_self_and_other(a: &zenoh::Session, svc: &Arc<Service>) {
+pub(super) async fn publish_for_self_and_other(a: &zenoh::Session, svc: &Arc<Service>) {
     a.put(
         "unrealnet/robots/fleet-a-02/cloud",
         robot_cloud("fleet-a-02", 1),

@@ -6,9 +6,9 @@
 //! with a certificate of another CA, or none, never gets a session.
 //! Certificates are made here with rcgen.
 
-use super::service::{eventually, free_port};
+use super::service::free_port;
 use super::tls::ca;
-use super::zenoh_acl::{fused, robot_cloud, zenoh_tokens_file};
+use super::zenoh_acl::{publish_for_self_and_other, zenoh_tokens_file};
 use rcgen::{CertificateParams, CertifiedIssuer, DnType, KeyPair};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -115,28 +115,8 @@ async fn zenoh_over_mtls_holds_each_certificate_to_its_robots() {
     );
     let a = tls_client(&endpoint, &ca_file, Some(&robot)).await.unwrap();
     tokio::time::sleep(Duration::from_millis(500)).await;
-    a.put(
-        "unrealnet/robots/fleet-a-02/cloud",
-        robot_cloud("fleet-a-02", 1),
-    )
-    .await
-    .unwrap();
-    a.put(
-        "unrealnet/robots/fleet-a-01/cloud",
-        robot_cloud("fleet-a-01", 2),
-    )
-    .await
-    .unwrap();
-    eventually(60, "fleet-a-01's cloud over TLS fused", || {
-        fused(&svc, "fleet-a-01").is_some_and(|n| n >= 1)
-    })
-    .await;
-    tokio::time::sleep(Duration::from_millis(500)).await;
-    assert_eq!(
-        fused(&svc, "fleet-a-02"),
-        None,
-        "fleet-a-01's certificate put a cloud for fleet-a-02"
-    );
+    // its own cloud is fused, the one for fleet-a-02 (sent first) never
+    publish_for_self_and_other(&a, &svc).await;
     a.close().await.unwrap();
     r.shutdown().await;
 }

@@ -424,15 +424,7 @@ impl FusedMap {
             })
             .filter(|s| s.var.iter().any(|v| v.is_finite()) || s.seen);
         }
-        let (key, i) = tile_of(ix, iy);
-        let t = self.tiles.get(&key)?;
-        t.present[i].then(|| CellState {
-            mean: std::array::from_fn(|k| t.mean[k * TILE_AREA + i]),
-            var: std::array::from_fn(|k| t.var[k * TILE_AREA + i]),
-            updated_ns: t.updated_ns[i],
-            seen: t.seen_count[i] > 0,
-            in_window: false,
-        })
+        self.tiles.get(&tile_key_of(ix, iy))?.cell_state(ix, iy)
     }
 }
 
