@@ -77,8 +77,6 @@ pub struct RobotState {
     pub last_pipeline_ms: f64,
     /// Keys of its tile files in `state.dir` (listed at first need).
     pub tiles_on_disk: Option<std::collections::HashSet<crate::core::fusion::tiles::TileKey>>,
-    /// The tile generation of its latest checkpoint.
-    pub tiles_written: u64,
 }
 
 /// One pose message of a robot, kept for clouds that come without a pose.
@@ -232,7 +230,6 @@ impl Robot {
                 last_error: String::new(),
                 last_pipeline_ms: 0.0,
                 tiles_on_disk: None,
-                tiles_written: 0,
             }),
             slot: Mutex::new(None),
             notify: Notify::new(),

@@ -149,21 +149,28 @@ impl Service {
     }
 }
 
-/// The tiles robot `id`'s map holds, written into `state_dir` (at a
-/// checkpoint, so that a restart finds them). Returns how many were written.
+/// The tiles robot `id`'s map changed since the last checkpoint, written
+/// into `state_dir` (so that a restart finds them); the file of a tile that
+/// was emptied into the window is removed (its cells live in the window's
+/// checkpoint now). Returns how many files were written. A key whose write
+/// failed is kept for the next checkpoint.
 pub(crate) fn write_held(state_dir: &Path, id: &str, s: &mut RobotState) -> Result<usize> {
-    let tiles = s.fused.tiles();
-    if tiles.generation() == s.tiles_written {
-        return Ok(0);
-    }
+    let keys = s.fused.tiles_mut().take_changed();
     let dir = robot_dir(state_dir, id);
     let cell = s.fused.grid().cell_size_m();
-    let keys: Vec<TileKey> = tiles.keys().copied().collect();
-    for key in &keys {
-        if let Some(t) = tiles.get(key) {
-            write(&dir, *key, cell, t)?;
+    let mut written = 0;
+    for (n, key) in keys.iter().enumerate() {
+        let done = match s.fused.tiles().get(key) {
+            Some(t) => write(&dir, *key, cell, t).map(|()| written += 1),
+            None => match std::fs::remove_file(path_for(&dir, *key)) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(Error::io(&dir, e)),
+                _ => Ok(()),
+            },
+        };
+        if let Err(e) = done {
+            s.fused.tiles_mut().keep_changed(&keys[n..]);
+            return Err(e);
         }
     }
-    s.tiles_written = tiles.generation();
-    Ok(keys.len())
+    Ok(written)
 }

@@ -114,7 +114,9 @@ pub struct TileStore {
     max_tiles: usize,
     clock: u64,
     spilled: Vec<(TileKey, Tile)>,
-    generation: u64,
+    /// Keys whose tile changed (written into, taken from, given back, or
+    /// emptied and dropped) since [`TileStore::take_changed`].
+    changed: std::collections::HashSet<TileKey>,
 }
 
 impl Default for TileStore {
@@ -124,7 +126,7 @@ impl Default for TileStore {
             max_tiles: 256,
             clock: 0,
             spilled: Vec::new(),
-            generation: 0,
+            changed: Default::default(),
         }
     }
 }
@@ -136,10 +138,16 @@ impl TileStore {
         self.evict();
     }
 
-    /// A number that changes whenever a held tile does (for the caller's
-    /// "written since" bookkeeping).
-    pub fn generation(&self) -> u64 {
-        self.generation
+    /// The keys whose tile changed since the last call (a key no longer
+    /// held was emptied into the window, not spilled: spilled tiles are
+    /// the caller's through [`TileStore::take_spilled`]).
+    pub fn take_changed(&mut self) -> Vec<TileKey> {
+        self.changed.drain().collect()
+    }
+
+    /// Marks `keys` changed again (their write failed).
+    pub fn keep_changed(&mut self, keys: &[TileKey]) {
+        self.changed.extend(keys.iter().copied());
     }
 
     /// Tiles held.
@@ -186,6 +194,7 @@ impl TileStore {
                 return;
             };
             if let Some((t, _)) = self.tiles.remove(&oldest) {
+                self.changed.remove(&oldest);
                 self.spilled.push((oldest, t));
             }
         }
@@ -193,7 +202,7 @@ impl TileStore {
 
     fn entry(&mut self, key: TileKey) -> &mut Tile {
         self.clock += 1;
-        self.generation += 1;
+        self.changed.insert(key);
         let clock = self.clock;
         &mut self
             .tiles
@@ -205,7 +214,7 @@ impl TileStore {
     /// Puts a tile back (read from where a spill went); a held tile of that
     /// key keeps its present cells, the others come from `tile`.
     pub fn insert(&mut self, key: TileKey, tile: Tile) {
-        self.generation += 1;
+        self.changed.insert(key);
         match self.tiles.get_mut(&key) {
             Some((held, _)) => {
                 for i in 0..TILE_AREA {
@@ -335,7 +344,7 @@ impl FusedMap {
         if !t.present[i] {
             return;
         }
-        self.tiles.generation += 1;
+        self.tiles.changed.insert(key);
         for k in 0..FEATURE_COUNT {
             self.mean[k * cells + j] = t.mean[k * TILE_AREA + i];
             self.var[k * cells + j] = t.var[k * TILE_AREA + i];
