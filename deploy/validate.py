@@ -393,7 +393,22 @@ REQUIRED = {
     "Deployment": ["spec.selector.matchLabels", "spec.template.metadata.labels", "spec.template.spec.containers"],
     "Service": ["spec.ports", "spec.selector"],
     "HorizontalPodAutoscaler": ["spec.scaleTargetRef", "spec.maxReplicas", "spec.metrics"],
+    "PersistentVolumeClaim": ["spec.accessModes", "spec.resources.requests.storage"],
 }
+
+# Bytes of one world tile file (the tile and its checksummed envelope) and
+# of one robot's window checkpoint at the default grid, upper bounds.
+TILE_FILE_BYTES = 83_200
+CHECKPOINT_BYTES = 2 << 20
+
+
+def quantity_bytes(q: str) -> float:
+    """A Kubernetes storage quantity (`24Gi`, `500M`, `1e9`) in bytes."""
+    units = {"Ki": 2**10, "Mi": 2**20, "Gi": 2**30, "Ti": 2**40, "k": 1e3, "M": 1e6, "G": 1e9, "T": 1e12}
+    for u, f in sorted(units.items(), key=lambda kv: -len(kv[0])):
+        if q.endswith(u):
+            return float(q[: -len(u)]) * f
+    return float(q)
 
 
 def dig(obj, dotted: str):
@@ -402,6 +417,32 @@ def dig(obj, dotted: str):
             return None
         obj = obj[part]
     return obj
+
+
+def check_fleet_state(name: str, volumes: dict, by_kind: dict, cfg: dict) -> None:
+    """A fleet group's `state` volume is a ReadWriteOnce claim big enough
+    for every robot's tile files and checkpoint (an emptyDir with a size
+    limit would get the pod evicted as the tiles grow, and loses the maps
+    with the pod)."""
+    claim = dig(volumes.get("state") or {}, "persistentVolumeClaim.claimName")
+    if claim is None:
+        fail(f"Deployment/{name}: a fleet group's `state` volume is not a PersistentVolumeClaim")
+        return
+    pvc = by_kind.get("PersistentVolumeClaim", {}).get(claim)
+    if pvc is None:
+        fail(f"Deployment/{name}: claim {claim} is not defined")
+        return
+    if "ReadWriteOnce" not in (dig(pvc, "spec.accessModes") or []):
+        fail(f"PersistentVolumeClaim/{claim}: not ReadWriteOnce")
+    robots = dig(cfg, "limits.max_robots") or 64
+    files = dig(cfg, "fusion.tile_files_per_robot") or 4096
+    need = robots * (files * TILE_FILE_BYTES + CHECKPOINT_BYTES)
+    have = quantity_bytes(str(dig(pvc, "spec.resources.requests.storage")))
+    if have < need:
+        fail(f"PersistentVolumeClaim/{claim}: {have / 2**30:.1f} GiB, under the {need / 2**30:.1f} GiB "
+             f"that limits.max_robots = {robots} robots with fusion.tile_files_per_robot = {files} can write")
+    else:
+        ok(f"PersistentVolumeClaim/{claim}: {have / 2**30:.1f} GiB covers {robots} robots' tiles and checkpoints ({need / 2**30:.1f} GiB)")
 
 
 def load_k8s() -> list[tuple[str, dict]]:
@@ -533,6 +574,7 @@ def check_k8s(docs, code: Code | None, tomls: set[str], known_env: set[str] | No
                         fail(f"Deployment/{name}: a fleet group must use strategy Recreate")
                     if env.get("UNREALNET_ZENOH_CONNECT", "").split(":")[0] != "tcp/zenohd":
                         fail(f"Deployment/{name}: does not connect to the zenohd Service")
+                    check_fleet_state(name, volumes, by_kind, base_cfg)
             for m in c.get("volumeMounts", []):
                 v = volumes.get(m["name"])
                 if v is None:

@@ -213,9 +213,22 @@ data:
     # what scrolled out of the window, for when the robot returns and for region
     # queries. Past it the least recently used go to state.dir/tiles/<robot>/,
     # or are dropped and counted (unrealnet_tiles_dropped_total) without a
-    # state.dir. At least the 64 one window overlaps, at most 65536; the service
-    # holds at most this times limits.max_robots. Default: 128 (10 MiB a robot).
+    # state.dir. At least the 64 one window overlaps, at most 65536.
+    # Default: 128 (10 MiB a robot).
     tiles_in_memory = 128
+    # World tiles all robots together hold in memory: each robot's share is
+    # min(tiles_in_memory, this / robots tracked), and a scan that takes the
+    # total past it makes the robots above their share spill down to it
+    # (unrealnet_tiles_in_memory shows the total). At least 64 times
+    # limits.max_robots, at most 4194304. Default: 4096 (324 MiB).
+    tiles_in_memory_total = 4096
+    # Tile files each robot keeps in state.dir/tiles/<robot>/ (81 KiB each).
+    # Past it the file of the tile farthest from the robot is removed, counted
+    # (unrealnet_tiles_forgotten_total) and logged: that area is forgotten.
+    # The tiles take at most this times limits.max_robots files on disk: size
+    # the state volume for it. 1 to 1048576. Default: 4096 (324 MiB a robot,
+    # about a 1 km walk).
+    tile_files_per_robot = 4096
     # The filter without change-awareness: process_noise 0 for every feature,
     # innovation_gate = inf, observed_hold_s = 0.0, clearing = false.
 

@@ -180,11 +180,12 @@ spec:
         - name: tmp
           emptyDir:
             sizeLimit: 64Mi
-        # Fused-map checkpoints (state.dir); a PersistentVolumeClaim keeps
-        # them across pod deletion (see deployment.yaml).
+        # state.dir: fused-map checkpoints and the world tiles. A claim of
+        # its own (below), so that the maps outlive the pod (a Recreate
+        # update, a move to another node), not only a container restart.
         - name: state
-          emptyDir:
-            sizeLimit: 256Mi
+          persistentVolumeClaim:
+            claimName: unrealnet-fleet-a-state
 ---
 apiVersion: v1
 kind: Service
@@ -377,11 +378,12 @@ spec:
         - name: tmp
           emptyDir:
             sizeLimit: 64Mi
-        # Fused-map checkpoints (state.dir); a PersistentVolumeClaim keeps
-        # them across pod deletion (see deployment.yaml).
+        # state.dir: fused-map checkpoints and the world tiles. A claim of
+        # its own (below), so that the maps outlive the pod (a Recreate
+        # update, a move to another node), not only a container restart.
         - name: state
-          emptyDir:
-            sizeLimit: 256Mi
+          persistentVolumeClaim:
+            claimName: unrealnet-fleet-b-state
 ---
 apiVersion: v1
 kind: Service
@@ -410,3 +412,47 @@ spec:
       targetPort: grpc
       protocol: TCP
       appProtocol: kubernetes.io/h2c
+---
+# Group A's state.dir. ReadWriteOnce is enough: the group is one replica
+# and Recreate stops the old pod before the new one mounts it. Size: at
+# most limits.max_robots (64) robots, each with fusion.tile_files_per_robot
+# (4096) tile files of 81 KiB and a 2 MiB checkpoint: 20.4 GiB
+# (`deploy/validate.py` checks the request covers it).
+apiVersion: v1
+kind: PersistentVolumeClaim
+metadata:
+  name: unrealnet-fleet-a-state
+  namespace: unrealnet
+  labels:
+    app.kubernetes.io/name: unrealnet
+    app.kubernetes.io/component: fleet
+    app.kubernetes.io/instance: fleet-a
+    app.kubernetes.io/part-of: unrealnet
+spec:
+  accessModes:
+    - ReadWriteOnce
+  resources:
+    requests:
+      storage: 24Gi
+---
+# Group B's state.dir. ReadWriteOnce is enough: the group is one replica
+# and Recreate stops the old pod before the new one mounts it. Size: at
+# most limits.max_robots (64) robots, each with fusion.tile_files_per_robot
+# (4096) tile files of 81 KiB and a 2 MiB checkpoint: 20.4 GiB
+# (`deploy/validate.py` checks the request covers it).
+apiVersion: v1
+kind: PersistentVolumeClaim
+metadata:
+  name: unrealnet-fleet-b-state
+  namespace: unrealnet
+  labels:
+    app.kubernetes.io/name: unrealnet
+    app.kubernetes.io/component: fleet
+    app.kubernetes.io/instance: fleet-b
+    app.kubernetes.io/part-of: unrealnet
+spec:
+  accessModes:
+    - ReadWriteOnce
+  resources:
+    requests:
+      storage: 24Gi

@@ -63,15 +63,25 @@ async fn walked(
     c.state.dir = state_dir.map(|d| d.to_path_buf());
     c.fusion.tiles_in_memory = tiles_in_memory;
     let r = server::start(c.into_valid().unwrap()).await.unwrap();
-    let index = long_scene();
+    let (seen, _) = walk(&r, "r", &long_scene()).await;
+    (r, seen)
+}
+
+/// Robot `robot` of `r` walks from x = -2 m to x = 32 m in 0.5 m steps
+/// along y = 0; returns the elevation its window had over each cell of the
+/// box's area the last time that cell was inside the window, and the most
+/// tiles all robots held in memory after a step.
+async fn walk(r: &Running, robot: &str, index: &SpatialIndex) -> (Vec<(f64, f64, f32)>, f64) {
+    let mut most_held: f64 = 0.0;
     // per world cell of the box's area: its value the last time it was in
     // the window
     let mut last = std::collections::BTreeMap::new();
     for k in 0..=68u64 {
         let x = -2.0 + 0.5 * k as f64;
         let pose = sensor_at(x, 0.0);
-        fuse(&r.service, "r", scan(&index, &pose), k, pose).await;
-        let m = r.service.fused_map("r").unwrap().map;
+        fuse(&r.service, robot, scan(index, &pose), k, pose).await;
+        most_held = most_held.max(metric(&r.service, "unrealnet_tiles_in_memory", ""));
+        let m = r.service.fused_map(robot).unwrap().map;
         let g = m.grid();
         let n = g.cells_per_side();
         for row in 0..n {
@@ -87,15 +97,19 @@ async fn walked(
             }
         }
     }
-    let seen: Vec<(f64, f64, f32)> = last.into_values().collect();
-    (r, seen)
+    (last.into_values().collect(), most_held)
 }
 
 /// GetRegion over the box's area (x 0.5..3.5, y -1.5..1.5) at `cell_m`.
 async fn box_region(r: &Running, cell_m: f64) -> pb::RegionResponse {
+    box_region_of(r, "r", cell_m).await
+}
+
+/// GetRegion of `robot` over the box's area at `cell_m`.
+async fn box_region_of(r: &Running, robot: &str, cell_m: f64) -> pb::RegionResponse {
     let mut c = client(r).await;
     c.get_region(pb::GetRegionRequest {
-        robot_id: "r".into(),
+        robot_id: robot.into(),
         r#box: Some(pb::RegionBox {
             x_min_m: 0.5,
             y_min_m: -1.5,
@@ -273,4 +287,86 @@ async fn spilled_tiles_and_a_restart_keep_the_box() {
     let again = server::start(c.into_valid().unwrap()).await.unwrap();
     assert_box_found(&box_region(&again, 0.0).await, &seen, "after the restart");
     again.shutdown().await;
+}
+
+/// Tile files of `robot` in `state_dir`.
+fn tile_files(state_dir: &std::path::Path, robot: &str) -> usize {
+    std::fs::read_dir(state_dir.join("tiles").join(robot)).map_or(0, |d| {
+        d.flatten()
+            .filter(|e| e.file_name().to_string_lossy().ends_with(".unrealnet-tile"))
+            .count()
+    })
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn robots_together_hold_at_most_tiles_in_memory_total() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c: unrealnet::config::Config = (*test_config(None)).clone();
+    c.state.dir = Some(dir.path().to_path_buf());
+    c.limits.max_robots = 2;
+    c.fusion.tiles_in_memory = 128;
+    c.fusion.tiles_in_memory_total = 128;
+    let r = server::start(c.into_valid().unwrap()).await.unwrap();
+    let index = long_scene();
+    let (seen, _) = walk(&r, "a", &index).await;
+    let held_a = metric(&r.service, "unrealnet_tiles_in_memory", "");
+    // alone, `a` may hold its whole 128: more than a share of two robots
+    assert!(
+        held_a > 64.0,
+        "`a` holds only {held_a} tiles: the test needs more than 64"
+    );
+    let files_a = tile_files(dir.path(), "a");
+    // a second robot walks: each robot's share is now 128 / 2, and `b`'s
+    // tiles push `a` down to it
+    let (_, most_held) = walk(&r, "b", &index).await;
+    assert!(
+        most_held <= 128.0,
+        "the robots held {most_held} tiles after a scan, over the total of 128"
+    );
+    assert!(
+        tile_files(dir.path(), "a") >= files_a + (held_a as usize - 64),
+        "`a` did not spill down to its share of 64 tiles ({} files, {files_a} before)",
+        tile_files(dir.path(), "a")
+    );
+    assert_eq!(metric(&r.service, "unrealnet_tiles_dropped_total", ""), 0.0);
+    // what `a` spilled is still its map
+    assert_box_found(
+        &box_region_of(&r, "a", 0.0).await,
+        &seen,
+        "after `a` spilled to its share",
+    );
+    r.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn past_tile_files_per_robot_the_farthest_area_is_forgotten_and_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c: unrealnet::config::Config = (*test_config(None)).clone();
+    c.state.dir = Some(dir.path().to_path_buf());
+    c.fusion.tiles_in_memory = 64;
+    c.fusion.tile_files_per_robot = 16;
+    let r = server::start(c.into_valid().unwrap()).await.unwrap();
+    let _ = walk(&r, "r", &long_scene()).await;
+    assert!(
+        metric(&r.service, "unrealnet_tiles_spilled_total", "") > 16.0,
+        "too few tiles spilled to reach the bound"
+    );
+    assert_eq!(tile_files(dir.path(), "r"), 16);
+    let forgotten = metric(&r.service, "unrealnet_tiles_forgotten_total", "");
+    let spilled = metric(&r.service, "unrealnet_tiles_spilled_total", "");
+    assert_eq!(
+        forgotten,
+        spilled - 16.0,
+        "every spilled file past the bound is counted"
+    );
+    // the box, 30 m behind the robot, was the farthest: it is gone from
+    // the region (unknown), not made up
+    let g = box_region(&r, 0.0).await;
+    let elevation = &g.map.as_ref().unwrap().layers[Feature::Elevation.index()].mean;
+    let known = elevation.iter().filter(|v| v.is_finite()).count();
+    assert_eq!(
+        known, 0,
+        "{known} cells of the forgotten area still have a value"
+    );
+    r.shutdown().await;
 }

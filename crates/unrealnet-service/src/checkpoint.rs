@@ -525,6 +525,7 @@ fn admit(svc: &Arc<Service>, c: fused_file::FusedCheckpoint) -> Result<()> {
         s.sequence = robot.sequence;
         s.scans_fused = robot.scans_fused;
         s.map_from_sensor = pose;
+        svc.account_tiles(&mut s);
         // its update channel holds the restored sequence: the publishers
         // send the restored map at once
         r.updates.send_replace(robot.sequence);

@@ -308,9 +308,27 @@ pub struct FusionConfig {
     /// (`unrealnet_tiles_dropped_total`) without one. At least the tiles
     /// one window overlaps ((ceil(cells_per_side / 32) + 1)^2, 64 at the
     /// default), at most 65536. The service holds at most this times
-    /// `limits.max_robots` tiles.
+    /// `limits.max_robots` tiles, and at most `tiles_in_memory_total`.
     pub tiles_in_memory: usize,
+    /// World-frame tiles all robots together hold in memory. Each robot's
+    /// share is `min(tiles_in_memory, tiles_in_memory_total / robots
+    /// tracked)`, applied at each of its scans; a scan that takes the
+    /// total past it makes the robots above their share spill down to it.
+    /// At least the tiles one window overlaps times `limits.max_robots`
+    /// (so every robot's share holds its window), at most 4194304.
+    pub tiles_in_memory_total: usize,
+    /// Tile files each robot keeps in `state.dir/tiles/<robot>/` (about
+    /// 81 KiB each). Past it the file of the tile farthest from the robot
+    /// is removed, counted (`unrealnet_tiles_forgotten_total`) and logged:
+    /// that area is forgotten. The disk the tiles take is at most this
+    /// times `limits.max_robots` files. 1 to 1048576.
+    pub tile_files_per_robot: usize,
 }
+
+/// Largest accepted `fusion.tiles_in_memory_total`.
+pub const MAX_TILES_IN_MEMORY_TOTAL: usize = 1 << 22;
+/// Largest accepted `fusion.tile_files_per_robot`.
+pub const MAX_TILE_FILES_PER_ROBOT: usize = 1 << 20;
 
 /// Largest accepted `fusion.tiles_in_memory`.
 pub const MAX_TILES_IN_MEMORY: usize = 65_536;
@@ -333,6 +351,8 @@ impl Default for FusionConfig {
             clearing_margin_m: fusion::DEFAULT_CLEARING_MARGIN_M,
             clearing_sigmas: fusion::DEFAULT_CLEARING_SIGMAS,
             tiles_in_memory: 128,
+            tiles_in_memory_total: 4096,
+            tile_files_per_robot: 4096,
         }
     }
 }
@@ -358,14 +378,45 @@ impl FusionConfig {
         }
     }
 
-    /// Checks the filter's settings: known feature names in
-    /// `process_noise`, every value in range.
-    pub fn validate_params(&self) -> Result<()> {
+    /// The tiles one window overlaps: the least a robot may hold.
+    pub fn window_tiles(&self) -> usize {
         let side = self
             .cells_per_side
             .div_ceil(crate::core::fusion::tiles::TILE_CELLS)
             + 1;
-        let least = side * side;
+        side * side
+    }
+
+    /// Checks the tile bounds against `max_robots` (`limits.max_robots`).
+    pub fn validate_tile_bounds(&self, max_robots: usize) -> Result<()> {
+        let least = self.window_tiles().saturating_mul(max_robots);
+        if !(least..=MAX_TILES_IN_MEMORY_TOTAL).contains(&self.tiles_in_memory_total) {
+            return Err(Error::invalid(
+                "fusion.tiles_in_memory_total",
+                format!(
+                    "must be {least} (the {} tiles one window overlaps times limits.max_robots = \
+                     {max_robots}) to {MAX_TILES_IN_MEMORY_TOTAL}, got {}",
+                    self.window_tiles(),
+                    self.tiles_in_memory_total
+                ),
+            ));
+        }
+        if !(1..=MAX_TILE_FILES_PER_ROBOT).contains(&self.tile_files_per_robot) {
+            return Err(Error::invalid(
+                "fusion.tile_files_per_robot",
+                format!(
+                    "must be 1 to {MAX_TILE_FILES_PER_ROBOT}, got {}",
+                    self.tile_files_per_robot
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Checks the filter's settings: known feature names in
+    /// `process_noise`, every value in range.
+    pub fn validate_params(&self) -> Result<()> {
+        let least = self.window_tiles();
         if !(least..=MAX_TILES_IN_MEMORY).contains(&self.tiles_in_memory) {
             return Err(Error::invalid(
                 "fusion.tiles_in_memory",
@@ -676,6 +727,7 @@ impl Config {
             ));
         }
         self.fusion.validate_params()?;
+        self.fusion.validate_tile_bounds(self.limits.max_robots)?;
         if !(0.0..=1.0).contains(&self.fusion.error_correlation) {
             return Err(Error::invalid(
                 "fusion.error_correlation",
@@ -801,6 +853,29 @@ pub fn resolve_data_path(p: &Path) -> Option<PathBuf> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn tile_bounds_must_hold_every_robots_window() {
+        let refused = |f: &dyn Fn(&mut Config)| {
+            let mut c = Config::default();
+            f(&mut c);
+            c.validate().unwrap_err().to_string()
+        };
+        // 64 robots x the 64 tiles one window overlaps
+        let e = refused(&|c| c.fusion.tiles_in_memory_total = 4095);
+        assert!(
+            e.contains("fusion.tiles_in_memory_total") && e.contains("4096"),
+            "{e}"
+        );
+        let e = refused(&|c| c.limits.max_robots = 65);
+        assert!(e.contains("fusion.tiles_in_memory_total"), "{e}");
+        let e = refused(&|c| c.fusion.tile_files_per_robot = 0);
+        assert!(e.contains("fusion.tile_files_per_robot"), "{e}");
+        let mut c = Config::default();
+        c.limits.max_robots = 2;
+        c.fusion.tiles_in_memory_total = 128;
+        c.validate().unwrap();
+    }
 
     #[test]
     fn defaults_validate_and_bad_values_are_named() {

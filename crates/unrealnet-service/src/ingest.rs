@@ -394,9 +394,11 @@ impl Service {
         let (preprocess_ms, inference_ms) = (prediction.preprocess_ms, prediction.inference_ms);
         let map_from_g = world_from_gravity_aligned(&pose);
         let t = Instant::now();
+        let tile_share = self.tile_share();
         let (sequence, cells_updated, fusion_ms, total_ms) = {
             let mut s = robot.lock()?;
             let at = map_from_g.translation.vector;
+            s.fused.tiles_mut().set_max_tiles(tile_share);
             self.load_tiles(&robot.id, &mut s, [at.x, at.y]);
             let stats = s.fused.fuse(&ScanUpdate {
                 prediction: &prediction.map,
@@ -413,6 +415,7 @@ impl Service {
                 ]),
             })?;
             self.spill_tiles(&robot.id, &mut s);
+            self.account_tiles(&mut s);
             s.sequence += 1;
             s.scans_fused += 1;
             s.stamp_ns = cloud.stamp_ns();
@@ -427,6 +430,7 @@ impl Service {
             s.last_pipeline_ms = total_ms;
             (s.sequence, stats.cells_updated, fusion_ms, total_ms)
         };
+        self.balance_tiles(&robot.id);
         self.metrics.observe_ms("fusion", fusion_ms);
         self.metrics.observe_ms("total", total_ms);
         self.metrics

@@ -122,6 +122,12 @@ pub struct Metrics {
     pub tiles_dropped: Counter,
     /// Tile files that could not be read (left in place, logged).
     pub tile_read_failures: Counter,
+    /// Tile files removed past `fusion.tile_files_per_robot` (the area
+    /// farthest from the robot is forgotten; logged).
+    pub tiles_forgotten: Counter,
+    /// World tiles all robots hold in memory (`fusion.tiles_in_memory_total`
+    /// bounds it).
+    pub tiles_in_memory: Gauge,
 }
 
 impl std::fmt::Debug for Metrics {
@@ -186,7 +192,8 @@ impl Default for Metrics {
         let sequence_restarts = Family::<RobotLabel, Counter>::default();
         let zenoh_oversize = Counter::default();
         let robots_refused_per_source = Counter::default();
-        let (tiles_spilled, tiles_loaded, tiles_dropped, tile_read_failures) = (
+        let (tiles_spilled, tiles_loaded, tiles_dropped, tile_read_failures, tiles_forgotten) = (
+            Counter::default(),
             Counter::default(),
             Counter::default(),
             Counter::default(),
@@ -213,9 +220,20 @@ impl Default for Metrics {
                 "Tile files that could not be read",
                 &tile_read_failures,
             ),
+            (
+                "tiles_forgotten",
+                "Tile files removed past fusion.tile_files_per_robot (the area farthest from the robot)",
+                &tiles_forgotten,
+            ),
         ] {
             registry.register(name, help, c.clone());
         }
+        let tiles_in_memory = Gauge::default();
+        registry.register(
+            "tiles_in_memory",
+            "World tiles all robots hold in memory (bounded by fusion.tiles_in_memory_total)",
+            tiles_in_memory.clone(),
+        );
         registry.register(
             "robots_refused_per_source",
             "New robots refused because their sender already brought limits.max_robots_per_source robots",
@@ -335,6 +353,8 @@ impl Default for Metrics {
             tiles_loaded,
             tiles_dropped,
             tile_read_failures,
+            tiles_forgotten,
+            tiles_in_memory,
         }
     }
 }

@@ -77,6 +77,9 @@ pub struct RobotState {
     pub last_pipeline_ms: f64,
     /// Keys of its tile files in `state.dir` (listed at first need).
     pub tiles_on_disk: Option<std::collections::HashSet<crate::core::fusion::tiles::TileKey>>,
+    /// Its tiles in memory as last counted into the service-wide total
+    /// (`Service::account_tiles`).
+    pub tiles_counted: usize,
 }
 
 /// One pose message of a robot, kept for clouds that come without a pose.
@@ -230,6 +233,7 @@ impl Robot {
                 last_error: String::new(),
                 last_pipeline_ms: 0.0,
                 tiles_on_disk: None,
+                tiles_counted: 0,
             }),
             slot: Mutex::new(None),
             notify: Notify::new(),
@@ -285,6 +289,11 @@ impl Robot {
         self.state
             .lock()
             .map_err(|_| Error::internal("robot state", "lock poisoned"))
+    }
+
+    /// Its state if no one holds it now (`None`: busy, or poisoned).
+    pub fn try_lock(&self) -> Option<std::sync::MutexGuard<'_, RobotState>> {
+        self.state.try_lock().ok()
     }
 
     /// Puts `job` in the queue; a job already waiting is superseded (its

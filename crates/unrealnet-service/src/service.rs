@@ -396,6 +396,9 @@ impl Service {
         for id in idle {
             if let Some(r) = robots.remove(&id) {
                 r.close();
+                if let Ok(mut s) = r.lock() {
+                    self.unaccount_tiles(&mut s);
+                }
                 self.metrics.forget_robot(&id);
                 if let Some(cp) = &self.checkpointer {
                     cp.forget(&id);

@@ -119,8 +119,72 @@ impl Service {
         }
     }
 
+    /// The tiles one robot may hold in memory now:
+    /// `min(fusion.tiles_in_memory, fusion.tiles_in_memory_total / robots
+    /// tracked)`, never under the tiles one window overlaps (validation
+    /// makes the total hold that for `limits.max_robots` robots). Takes the
+    /// robots' lock: call it holding no robot's.
+    pub(crate) fn tile_share(&self) -> usize {
+        let f = &self.config.fusion;
+        let robots = self.robots.read().map(|r| r.len()).unwrap_or(1).max(1);
+        f.tiles_in_memory
+            .min(f.tiles_in_memory_total / robots)
+            .max(f.window_tiles())
+    }
+
+    /// Counts the change in robot `s`'s tiles in memory into the
+    /// service-wide total (`unrealnet_tiles_in_memory`).
+    pub(crate) fn account_tiles(&self, s: &mut RobotState) {
+        let now = s.fused.tiles().len();
+        let gauge = &self.metrics.tiles_in_memory;
+        if now >= s.tiles_counted {
+            gauge.inc_by((now - s.tiles_counted) as i64);
+        } else {
+            gauge.dec_by((s.tiles_counted - now) as i64);
+        }
+        s.tiles_counted = now;
+    }
+
+    /// Robot `s` goes (its slot expired): its tiles leave the total.
+    pub(crate) fn unaccount_tiles(&self, s: &mut RobotState) {
+        self.metrics.tiles_in_memory.dec_by(s.tiles_counted as i64);
+        s.tiles_counted = 0;
+    }
+
+    /// After robot `id`'s scan, when all robots together hold more than
+    /// `fusion.tiles_in_memory_total` tiles: every other robot above its
+    /// share spills down to it (to `state.dir`, as at its own scans). A
+    /// robot busy with a scan of its own is skipped: that scan applies the
+    /// share. Takes the robots' lock: call it holding no robot's.
+    pub(crate) fn balance_tiles(&self, id: &str) {
+        let total = self.config.fusion.tiles_in_memory_total;
+        if self.metrics.tiles_in_memory.get() <= total as i64 {
+            return;
+        }
+        let share = self.tile_share();
+        let others: Vec<_> = match self.robots.read() {
+            Ok(r) => r.values().filter(|r| r.id != id).cloned().collect(),
+            Err(_) => return,
+        };
+        for robot in others {
+            if self.metrics.tiles_in_memory.get() <= total as i64 {
+                return;
+            }
+            let Some(mut s) = robot.try_lock() else {
+                continue;
+            };
+            if s.fused.tiles().len() > share {
+                s.fused.tiles_mut().set_max_tiles(share);
+                self.spill_tiles(&robot.id, &mut s);
+                self.account_tiles(&mut s);
+            }
+        }
+    }
+
     /// After a fuse: the tiles robot `id`'s map spilled go to `state.dir`,
-    /// or are dropped and counted without one.
+    /// or are dropped and counted without one. Past
+    /// `fusion.tile_files_per_robot` files, those farthest from the robot
+    /// are removed, counted and logged.
     pub(crate) fn spill_tiles(&self, id: &str, s: &mut RobotState) {
         let spilled = s.fused.tiles_mut().take_spilled();
         if spilled.is_empty() {
@@ -146,7 +210,52 @@ impl Service {
                 }
             }
         }
+        self.forget_far_tiles(id, &dir, s);
     }
+
+    /// Removes robot `id`'s tile files past `fusion.tile_files_per_robot`,
+    /// farthest from its latest pose first.
+    fn forget_far_tiles(&self, id: &str, dir: &Path, s: &mut RobotState) {
+        let max = self.config.fusion.tile_files_per_robot;
+        let tile_m = s.fused.grid().cell_size_m() * crate::core::fusion::tiles::TILE_CELLS as f64;
+        let at = s.map_from_sensor.translation.vector;
+        let Some(on_disk) = s.tiles_on_disk.as_mut() else {
+            return;
+        };
+        if on_disk.len() <= max {
+            return;
+        }
+        let far = farthest(on_disk, on_disk.len() - max, [at.x / tile_m, at.y / tile_m]);
+        for key in &far {
+            on_disk.remove(key);
+            match std::fs::remove_file(path_for(dir, *key)) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                    tracing::warn!(robot = %id, "cannot remove tile file {key:?}: {e}");
+                }
+                _ => {}
+            }
+        }
+        self.metrics.tiles_forgotten.inc_by(far.len() as u64);
+        tracing::warn!(
+            robot = %id,
+            "{} tile files forgotten past fusion.tile_files_per_robot = {max} (the farthest from the robot)",
+            far.len()
+        );
+    }
+}
+
+/// The `n` keys of `keys` whose tile centres lie farthest from `at_tiles`
+/// (a position in tile units).
+fn farthest(keys: &HashSet<TileKey>, n: usize, at_tiles: [f64; 2]) -> Vec<TileKey> {
+    let d2 = |k: &TileKey| {
+        let dx = k.0 as f64 + 0.5 - at_tiles[0];
+        let dy = k.1 as f64 + 0.5 - at_tiles[1];
+        dx * dx + dy * dy
+    };
+    let mut all: Vec<TileKey> = keys.iter().copied().collect();
+    all.sort_by(|a, b| d2(b).total_cmp(&d2(a)).then(a.cmp(b)));
+    all.truncate(n);
+    all
 }
 
 /// The tiles robot `id`'s map changed since the last checkpoint, written

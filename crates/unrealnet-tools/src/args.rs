@@ -144,7 +144,21 @@ pub struct LoadtestArgs {
     /// 0 to --robots.
     #[arg(long)]
     pub ros2_robots: Option<usize>,
+    /// Every robot walks out and back along a straight leg at this speed,
+    /// m/s (above 0, at most 5) instead of a 5 m circle at 0.5 m/s: its
+    /// window leaves what it mapped, which goes to world tiles, and comes
+    /// back over it.
+    #[arg(long)]
+    pub walk_m_s: Option<f64>,
+    /// With --walk-m-s: length of the leg, m (1 to 10000).
+    #[arg(long, default_value_t = 250.0, requires = "walk_m_s")]
+    pub walk_leg_m: f64,
 }
+
+/// Fastest --walk-m-s, m/s.
+pub const MAX_WALK_M_S: f64 = 5.0;
+/// Longest --walk-leg-m, m.
+pub const MAX_WALK_LEG_M: f64 = 10_000.0;
 
 impl LoadtestArgs {
     /// Refuses values outside the documented bounds, naming the flag.
@@ -167,8 +181,33 @@ impl LoadtestArgs {
                 ));
             }
         }
+        if let Some(v) = self.walk_m_s
+            && !(v > 0.0 && v <= MAX_WALK_M_S)
+        {
+            return Err(Error::invalid(
+                "--walk-m-s",
+                format!("must be above 0 and at most {MAX_WALK_M_S}, got {v}"),
+            ));
+        }
+        if !(1.0..=MAX_WALK_LEG_M).contains(&self.walk_leg_m) {
+            return Err(Error::invalid(
+                "--walk-leg-m",
+                format!("must be 1 to {MAX_WALK_LEG_M}, got {}", self.walk_leg_m),
+            ));
+        }
         self.validate_hostile()?;
         self.validate_security()
+    }
+
+    /// The robots' path.
+    pub fn path(&self) -> crate::payload::Path {
+        match self.walk_m_s {
+            Some(speed_m_s) => crate::payload::Path::Walk {
+                speed_m_s,
+                leg_m: self.walk_leg_m,
+            },
+            None => crate::payload::Path::Circle,
+        }
     }
 
     /// How many of the robots (the first ones) publish ROS 2.

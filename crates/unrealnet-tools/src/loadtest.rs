@@ -17,7 +17,7 @@
 use crate::args::LoadtestArgs;
 use crate::client::{GrpcClient, Security};
 use crate::hostile;
-use crate::payload::{KEY_PREFIX, path_pose, points_payload, scan_payload};
+use crate::payload::{KEY_PREFIX, points_payload, scan_payload};
 use crate::report::{self};
 use crate::ros2::Ros2Robot;
 use unrealnet_proto::pb;
@@ -157,6 +157,10 @@ pub struct Report {
     pub zenoh_config: Option<String>,
     /// Robots publishing ROS 2 (the first ones).
     pub ros2_robots: usize,
+    /// The out-and-back walk's speed, m/s (`None`: the 5 m circle).
+    pub walk_m_s: Option<f64>,
+    /// Metres each robot walked.
+    pub walked_m: f64,
     /// Per robot, in id order.
     pub per_robot: Vec<RobotReport>,
     /// The sums over the robots (`fused_hz`: the fleet's).
@@ -283,6 +287,8 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
         tls: security.tls(),
         zenoh_config: a.zenoh_config.as_ref().map(|p| p.display().to_string()),
         ros2_robots: a.ros2_count(),
+        walk_m_s: a.walk_m_s,
+        walked_m: a.path().distance_m(a.duration),
         total: total(&per_robot, "all", a.duration),
         by_transport: ["unrealnet", "ros2"]
             .into_iter()
@@ -376,6 +382,7 @@ async fn drive(
                 points: ros2_points.clone(),
                 published: counts[i].clone(),
                 congestion,
+                path: a.path(),
             };
             robots.push(tokio::spawn(robot.run(a.hz, until)));
             continue;
@@ -387,6 +394,7 @@ async fn drive(
             payload: payload.clone(),
             published: counts[i].clone(),
             congestion,
+            path: a.path(),
         };
         robots.push(tokio::spawn(robot.run(a.hz, until)));
     }
@@ -526,6 +534,8 @@ struct SimRobot {
     published: Arc<AtomicU64>,
     /// What a put does when the link is congested.
     congestion: CongestionControl,
+    /// The path it walks.
+    path: crate::payload::Path,
 }
 
 impl SimRobot {
@@ -544,7 +554,7 @@ impl SimRobot {
             }
             let t = start.elapsed();
             let stamp_ns = epoch_ns + t.as_nanos() as u64;
-            let pose = path_pose(self.index, t.as_secs_f64());
+            let pose = self.path.pose(self.index, t.as_secs_f64());
             let pose_msg = pb::RobotPose {
                 robot_id: self.id.clone(),
                 stamp_ns,
@@ -793,6 +803,12 @@ fn print_report(r: &Report) {
         if r.token { "yes" } else { "no" },
         if r.tls { "yes" } else { "no" }
     );
+    if let Some(v) = r.walk_m_s {
+        println!(
+            "each robot walked {:.0} m out and back at {v} m/s",
+            r.walked_m
+        );
+    }
     println!(
         "{:<10} {:<9} {:>9} {:>7} {:>8} {:>8} {:>6} {:>7} {:>11} {:>9}",
         "robot",
@@ -859,6 +875,7 @@ fn print_report(r: &Report) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::payload::path_pose;
 
     #[test]
     fn a_scan_payload_decodes_as_one_robot_cloud() {

@@ -1,5 +1,5 @@
-//! What the simulated robots publish: `RobotCloud` payloads on a circular
-//! path, in the service's default key space.
+//! What the simulated robots publish: `RobotCloud` payloads on a circle or
+//! an out-and-back walk, in the service's default key space.
 
 use prost::Message;
 use unrealnet_proto::pb;
@@ -50,6 +50,59 @@ pub fn scan_payload(
     bytes
 }
 
+/// The path the simulated robots walk (map frame, x forward, z up).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Path {
+    /// A circle of [`PATH_RADIUS_M`] at [`SPEED_M_S`] (the window scrolls a
+    /// little; nothing leaves it for long).
+    Circle,
+    /// Out and back along a straight leg from the origin, robot `index`'s
+    /// leg heading `0.7 * index` rad: far past the window (its tiles spill)
+    /// and back over what it mapped (they come back).
+    Walk {
+        /// Walking speed, m/s.
+        speed_m_s: f64,
+        /// Length of the leg, m.
+        leg_m: f64,
+    },
+}
+
+impl Path {
+    /// Robot `index`'s sensor pose `t_s` s into the run, facing along the path.
+    pub fn pose(self, index: usize, t_s: f64) -> pb::Pose {
+        match self {
+            Path::Circle => path_pose(index, t_s),
+            Path::Walk { speed_m_s, leg_m } => {
+                let heading = index as f64 * 0.7;
+                let along = (speed_m_s * t_s).rem_euclid(2.0 * leg_m);
+                let (s, yaw) = if along <= leg_m {
+                    (along, heading)
+                } else {
+                    (2.0 * leg_m - along, heading + std::f64::consts::PI)
+                };
+                let half_yaw = yaw / 2.0;
+                pb::Pose {
+                    x_m: s * heading.cos(),
+                    y_m: s * heading.sin(),
+                    z_m: 0.0,
+                    qx: 0.0,
+                    qy: 0.0,
+                    qz: half_yaw.sin(),
+                    qw: half_yaw.cos(),
+                }
+            }
+        }
+    }
+
+    /// Metres walked in `t_s` s.
+    pub fn distance_m(self, t_s: f64) -> f64 {
+        match self {
+            Path::Circle => SPEED_M_S * t_s,
+            Path::Walk { speed_m_s, .. } => speed_m_s * t_s,
+        }
+    }
+}
+
 /// Robot `index`'s sensor pose `t_s` s into the run: on a circle of
 /// [`PATH_RADIUS_M`] at [`SPEED_M_S`], facing along it, level.
 pub fn path_pose(index: usize, t_s: f64) -> pb::Pose {
@@ -63,5 +116,31 @@ pub fn path_pose(index: usize, t_s: f64) -> pb::Pose {
         qy: 0.0,
         qz: half_yaw.sin(),
         qw: half_yaw.cos(),
+    }
+}
+
+#[cfg(test)]
+mod walk_tests {
+    use super::*;
+
+    #[test]
+    fn a_walk_goes_out_along_its_heading_and_comes_back() {
+        let walk = Path::Walk {
+            speed_m_s: 2.0,
+            leg_m: 100.0,
+        };
+        let out = walk.pose(1, 25.0);
+        let (h, r) = (0.7f64, 50.0);
+        assert!((out.x_m - r * h.cos()).abs() < 1e-9 && (out.y_m - r * h.sin()).abs() < 1e-9);
+        let end = walk.pose(1, 50.0);
+        assert!((end.x_m.hypot(end.y_m) - 100.0).abs() < 1e-9);
+        let back = walk.pose(1, 75.0);
+        assert!((back.x_m.hypot(back.y_m) - 50.0).abs() < 1e-9);
+        // facing home on the way back: yaw = heading + pi
+        let yaw = 2.0 * back.qz.atan2(back.qw);
+        assert!(((yaw - h - std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)).abs() < 1e-9);
+        let home = walk.pose(1, 100.0);
+        assert!(home.x_m.hypot(home.y_m) < 1e-9);
+        assert_eq!(walk.distance_m(500.0), 1000.0);
     }
 }

@@ -16,7 +16,6 @@
 //! (`scans_lost_in_transport`).
 
 use crate::error::{Error, Result};
-use crate::payload::path_pose;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -62,6 +61,8 @@ pub struct Ros2Robot {
     pub published: Arc<AtomicU64>,
     /// What a put does when the link is congested.
     pub congestion: CongestionControl,
+    /// The path it walks.
+    pub path: crate::payload::Path,
 }
 
 impl Ros2Robot {
@@ -82,7 +83,7 @@ impl Ros2Robot {
             }
             let t = start.elapsed();
             let stamp_ns = epoch_ns + t.as_nanos() as u64;
-            let pose = isometry(&path_pose(self.index, t.as_secs_f64()));
+            let pose = isometry(&self.path.pose(self.index, t.as_secs_f64()));
             sequence += 1;
             let odom = encode::encode_odometry(stamp_ns, ODOM_FRAME, BASE_FRAME, &pose)?;
             let stamp = i64::try_from(stamp_ns).unwrap_or(i64::MAX);
@@ -125,6 +126,7 @@ fn unix_ns() -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::payload::path_pose;
     use unrealnet_core::ros::keys::{TopicKind, TopicKinds, parse_key};
     use unrealnet_core::ros::{odometry, pointcloud2};
 
