@@ -12,7 +12,10 @@
 //! on the same clouds.
 //!
 //! The clouds' runs are interleaved (cloud A, B, C, A, B, C, ...), so every
-//! row sees the same phase of a shared machine and the rows compare.
+//! row sees the same phase of a shared machine and the rows compare. With
+//! `--baseline OTHER.onnx` each cloud also runs through that model, scan by
+//! scan after the first (A new, A baseline, B new, B baseline, ...): before
+//! and after in one sitting.
 
 use crate::api::convert::prediction_to_pb;
 use crate::cli::predict::resolve_model;
@@ -50,6 +53,11 @@ pub struct BenchArgs {
     /// The ONNX model.
     #[arg(long, default_value = "models/unrealnet-v1.onnx")]
     pub model: PathBuf,
+    /// Another ONNX model timed on the same clouds, its scans alternating
+    /// with `--model`'s (e.g. the model file before a change); its rows are
+    /// marked `baseline`.
+    #[arg(long)]
+    pub baseline: Option<PathBuf>,
     /// ONNX Runtime threads per inference.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
@@ -69,8 +77,11 @@ pub struct BenchArgs {
 }
 
 /// One cloud to time.
+#[derive(Clone)]
 struct BenchCloud {
     label: String,
+    /// Which model runs it: 0 `--model`, 1 `--baseline`.
+    model: usize,
     points: Vec<[f32; 3]>,
     /// ms per stage, per timed run.
     times: [Vec<f64>; STAGES.len()],
@@ -107,6 +118,7 @@ fn stats(v: &mut [f64]) -> (f64, f64) {
 fn load_cloud(spec: &str, format: Option<CloudFormat>) -> crate::Result<BenchCloud> {
     Ok(BenchCloud {
         label: spec.to_string(),
+        model: 0,
         points: unrealnet_tools::cloud_spec::read_bench_cloud(spec, format)?,
         times: Default::default(),
         points_on_grid: 0,
@@ -182,6 +194,23 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     };
     let path = resolve_model(&a.model)?;
     let model = Model::load_with(&path, &GridSpec::default(), &ort)?;
+    let mut models = vec![model];
+    if let Some(b) = &a.baseline {
+        models.push(Model::load_with(
+            &resolve_model(b)?,
+            &GridSpec::default(),
+            &ort,
+        )?);
+        clouds = clouds
+            .into_iter()
+            .flat_map(|c| {
+                let mut base = c.clone();
+                base.model = 1;
+                [c, base]
+            })
+            .collect();
+    }
+    let model = &models[0];
     let reference = if a.reference {
         Some(ReferenceGraph::load(&path, &GridSpec::default(), &ort)?)
     } else {
@@ -199,8 +228,8 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     );
     for i in 0..a.iterations + 5 {
         for c in clouds.iter_mut() {
-            let t = one_scan(&model, &profile, c)?;
-            if let Some(r) = &reference {
+            let t = one_scan(&models[c.model], &profile, c)?;
+            if let Some(r) = reference.as_ref().filter(|_| c.model == 0) {
                 let (_, _, ms) = r.predict(&c.points)?;
                 if i >= 5 {
                     c.reference_ms.push(ms);
@@ -213,11 +242,11 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
         }
     }
     bar.finish_and_clear();
-    let report = report(a, &model, &mut clouds);
+    let report = report(a, &models, &mut clouds);
     if a.json {
         println!("{report}");
     } else {
-        print_table(a, &model, &report);
+        print_table(a, model, &report);
     }
     Ok(())
 }
@@ -255,19 +284,25 @@ fn machine() -> Value {
 
 /// The JSON report: machine, settings, and per cloud the stage medians and
 /// p95, points on the grid and the total relative to the first cloud's.
-fn report(a: &BenchArgs, model: &Model, clouds: &mut [BenchCloud]) -> Value {
+fn report(a: &BenchArgs, models: &[Model], clouds: &mut [BenchCloud]) -> Value {
     let mut rows = Vec::new();
-    let mut first_total = None;
+    let mut first_total = [None, None];
     for c in clouds.iter_mut() {
         let mut row = serde_json::Map::new();
         row.insert("cloud".into(), c.label.clone().into());
+        let m = models[c.model].metadata();
+        let role = ["model", "baseline"][c.model];
+        row.insert(
+            "model".into(),
+            json!({ "role": role, "name": m.name, "version": m.model_version }),
+        );
         row.insert("points".into(), c.points.len().into());
         row.insert("points_on_grid".into(), c.points_on_grid.into());
         for (name, v) in STAGES.iter().zip(c.times.iter_mut()) {
             let (median, p95) = stats(v);
             row.insert((*name).into(), json!({ "median": median, "p95": p95 }));
             if *name == "total_ms" {
-                let base = *first_total.get_or_insert(median);
+                let base = *first_total[c.model].get_or_insert(median);
                 row.insert("total_vs_first".into(), (median / base).into());
             }
         }
@@ -282,7 +317,8 @@ fn report(a: &BenchArgs, model: &Model, clouds: &mut [BenchCloud]) -> Value {
     }
     json!({
         "machine": machine(),
-        "model": model.metadata().name,
+        "model": models[0].metadata().name,
+        "baseline": a.baseline.as_ref().map(|p| p.display().to_string()),
         "inference_threads": a.threads,
         "spinning": a.spinning,
         "iterations": a.iterations,
@@ -303,9 +339,19 @@ fn print_table(a: &BenchArgs, model: &Model, report: &Value) {
         m["vector_units"]
     );
     for row in report["clouds"].as_array().into_iter().flatten() {
+        let role = row["model"]["role"].as_str().unwrap_or("model");
         println!(
-            "\n{}: {} points, {} on the grid, total x{:.2} of the first cloud's",
+            "\n{}{}: {} points, {} on the grid, total x{:.2} of the first cloud's",
             row["cloud"].as_str().unwrap_or(""),
+            if role == "baseline" {
+                format!(
+                    " [baseline {} {}]",
+                    row["model"]["name"].as_str().unwrap_or(""),
+                    row["model"]["version"].as_str().unwrap_or("")
+                )
+            } else {
+                String::new()
+            },
             row["points"],
             row["points_on_grid"],
             row["total_vs_first"].as_f64().unwrap_or(f64::NAN)
