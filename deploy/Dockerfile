@@ -84,6 +84,10 @@ COPY deploy/zenoh/listener-login.json5 /etc/unrealnet/zenoh-listener.json5
 # The explicit path wins over the built-in lookup (which would also find
 # /usr/lib/unrealnet/); see crates/unrealnet-service/src/model/runtime.rs.
 ENV UNREALNET_ORT_LIB=/usr/lib/unrealnet/libonnxruntime.so.${ORT_VERSION}
+# glibc's allocator held to two arenas: with its default (8 per core) the
+# resident size of a walking fleet grows by about 40 % (docs/reliability.md,
+# "A 1 km walk"); glibc reads it at process start.
+ENV MALLOC_ARENA_MAX=2
 
 USER 10001:10001
 WORKDIR /var/lib/unrealnet

@@ -747,6 +747,29 @@ def check_ort(docs) -> None:
         ok(f"UNREALNET_ORT_LIB names {want} in {len(libs)} places (Dockerfile, k8s, systemd)")
 
 
+def check_malloc_arenas(docs) -> None:
+    """The image and the systemd unit set MALLOC_ARENA_MAX (glibc reads it at
+    start; crates/unrealnet-service/src/malloc.rs), and no Deployment
+    overrides it with something else."""
+    want = "2"
+    text = (DEPLOY / "Dockerfile").read_text()
+    unit = (DEPLOY / "systemd/unrealnet.service").read_text()
+    found = {"Dockerfile ENV": re.findall(r"^ENV MALLOC_ARENA_MAX=(\S+)", text, re.M),
+             "systemd/unrealnet.service": re.findall(r"^Environment=MALLOC_ARENA_MAX=(\S+)", unit, re.M)}
+    for fname, d in docs:
+        if d.get("kind") == "Deployment":
+            for c in dig(d, "spec.template.spec.containers") or []:
+                vals = [e.get("value", "") for e in c.get("env", []) if e.get("name") == "MALLOC_ARENA_MAX"]
+                if vals:
+                    found[f"k8s/{fname} Deployment/{d['metadata']['name']}"] = vals
+    bad = {w: v for w, v in found.items() if v != [want] and not (w.startswith("k8s/") and v == [want])}
+    missing = [w for w in ("Dockerfile ENV", "systemd/unrealnet.service") if not found[w]]
+    if missing or bad:
+        fail(f"MALLOC_ARENA_MAX={want} is not set (or is overridden): missing in {missing}, other values {bad}")
+    else:
+        ok(f"MALLOC_ARENA_MAX={want} in the image and the systemd unit")
+
+
 def dockerignore_allows(path: str, patterns: list[str]) -> bool:
     allowed = True
     for pat in patterns:
@@ -951,6 +974,7 @@ def main() -> int:
     check_compose(code, tomls, known_env)
     check_systemd(code, known_env)
     check_ort(docs)
+    check_malloc_arenas(docs)
     check_dockerfile(code, exe)
     check_zenoh_json5()
     if not a.no_tools:

@@ -84,6 +84,9 @@ pub fn run(a: &ServeArgs) -> anyhow::Result<()> {
             "unrealnet serving: web view {scheme}://{}/",
             running.http_addr
         );
+        if let Some(w) = crate::service::malloc::arena_warning() {
+            tracing::warn!("{w}");
+        }
         shutdown_signal().await;
         let grace_s = running.service.config().server.shutdown_grace_s;
         tracing::info!(grace_s, "shutting down");

@@ -36,6 +36,7 @@ pub mod config;
 pub mod ingest;
 pub mod intake;
 pub mod logging;
+pub mod malloc;
 pub mod metrics;
 pub mod model;
 pub mod path_query;

@@ -80,16 +80,7 @@ impl Path {
                 } else {
                     (2.0 * leg_m - along, heading + std::f64::consts::PI)
                 };
-                let half_yaw = yaw / 2.0;
-                pb::Pose {
-                    x_m: s * heading.cos(),
-                    y_m: s * heading.sin(),
-                    z_m: 0.0,
-                    qx: 0.0,
-                    qy: 0.0,
-                    qz: half_yaw.sin(),
-                    qw: half_yaw.cos(),
-                }
+                level_pose(s * heading.cos(), s * heading.sin(), yaw)
             }
         }
     }
@@ -107,10 +98,20 @@ impl Path {
 /// [`PATH_RADIUS_M`] at [`SPEED_M_S`], facing along it, level.
 pub fn path_pose(index: usize, t_s: f64) -> pb::Pose {
     let theta = index as f64 * 0.7 + SPEED_M_S / PATH_RADIUS_M * t_s;
-    let half_yaw = (theta + std::f64::consts::FRAC_PI_2) / 2.0;
+    level_pose(
+        PATH_RADIUS_M * theta.cos(),
+        PATH_RADIUS_M * theta.sin(),
+        theta + std::f64::consts::FRAC_PI_2,
+    )
+}
+
+/// A level pose at `(x_m, y_m, 0)` in the map frame facing `yaw` rad
+/// (about z, from x).
+fn level_pose(x_m: f64, y_m: f64, yaw: f64) -> pb::Pose {
+    let half_yaw = yaw / 2.0;
     pb::Pose {
-        x_m: PATH_RADIUS_M * theta.cos(),
-        y_m: PATH_RADIUS_M * theta.sin(),
+        x_m,
+        y_m,
         z_m: 0.0,
         qx: 0.0,
         qy: 0.0,
