@@ -20,8 +20,8 @@ Then, in order:
    router; each is fused only by its own group, and ``fleet-c-01`` (matched
    by no group) by nobody.
 2. A planner's Zenoh query on ``unrealnet/query/costmap`` for ``fleet-b-01``
-   gets exactly one cost map, from group B's session; group A's session
-   answers with a NOT_FOUND error reply (it does not know the robot).
+   gets exactly one reply, group B's cost map: group A does not serve the
+   robot (``zenoh.robots``) and stays silent.
 3. A ROS 2 subscriber on the rmw_zenoh key of ``/fleet-a-01/traversability/
    occupancy`` receives group A's OccupancyGrid (the publisher's liveliness
    token names A's session).
@@ -374,9 +374,11 @@ def test_fleet_topology_kill_one_group_and_restore(tmp_path, ouster):
               f"one cost map for {ROBOTS['b']}, from group B ({zid['b']}): {replies}")
         m = good[0][1]
         check(m.robot_id == ROBOTS["b"] and m.sequence == b.fmap(ROBOTS["b"])["sequence"], f"{m.robot_id} {m.sequence}")
-        # the non-owner is not silent: it answers NOT_FOUND (a planner must
-        # take the good reply among the errors, as ZenohNode.query_costmap does)
-        check([(r, e["code"]) for r, e in errs] == [(zid["a"], "not_found")], f"group A's answer: {errs}")
+        # the non-owner is silent: no NOT_FOUND from group A (which would
+        # hide "owner down" and listed A's own robots)
+        check(errs == [], f"group A answered a query about group B's robot: {errs}")
+        check(a.metric("unrealnet_requests_total", 'frontend="zenoh",outcome="not_served"') >= 1,
+              "group A counted the query it left to the owner")
         check(planner.query_costmap(ROBOTS["b"], profile="spot").robot_id == ROBOTS["b"], "ZenohNode.query_costmap")
 
         # ... and the ROS 2 subscriber gets group A's map of fleet-a-01.
@@ -430,7 +432,9 @@ def test_fleet_topology_kill_one_group_and_restore(tmp_path, ouster):
         check([(r, m is not None) for r, m, _ in replies] == [(zid["b"], True)],
               f"during A's downtime one reply for {ROBOTS['b']}, B's cost map: {replies}")
         down_a = query(ROBOTS["a"])
-        check(not any(m is not None for _, m, _ in down_a), f"nobody has {ROBOTS['a']}'s map while A is down: {down_a}")
+        # the owner is down: no reply at all (B does not serve fleet-a-*), so
+        # a planner tells "owner down" from "no such robot" (the owner's NOT_FOUND)
+        check(down_a == [], f"a reply about {ROBOTS['a']} while its group is down: {down_a}")
         send("b", 1, 0.3)
         fused("b", 2)
 

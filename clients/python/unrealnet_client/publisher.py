@@ -199,7 +199,9 @@ class ZenohNode:
                 error = UnrealnetError.from_zenoh_reply(err.payload.to_bytes())
         if error is not None:
             raise error
-        raise UnrealnetError(grpc.StatusCode.UNAVAILABLE, f"no reply on {key} within {timeout} s (is the service connected?)")
+        raise UnrealnetError(grpc.StatusCode.UNAVAILABLE,
+                             f"no reply on {key} within {timeout} s: no service that serves this robot is connected "
+                             "(a fleet group answers only for the robots of its zenoh.robots; is the owner up?)")
 
 
 class RobotPublisher(ZenohNode):

@@ -562,6 +562,7 @@ pub async fn start(
         service.clone(),
         costmaps,
         "TraversabilityRequest",
+        |req: &pb::TraversabilityRequest| robot_of(req),
         |svc, req: pb::TraversabilityRequest| {
             let q = convert::query_from_pb(&req, &svc.config().limits)?;
             Ok(trav_to_pb(&svc.traversability(&q)?).encode_to_vec())
@@ -575,6 +576,7 @@ pub async fn start(
         service.clone(),
         paths,
         "CheckPathRequest",
+        |req: &pb::CheckPathRequest| req.query.as_ref().and_then(robot_of),
         |svc, req: pb::CheckPathRequest| {
             let q = crate::convert_path::path_from_pb(&req, &svc.config().limits)?;
             Ok(crate::convert_path::path_to_pb(&svc.check_path(&q)?).encode_to_vec())
@@ -588,17 +590,36 @@ pub async fn start(
     })
 }
 
+/// The robot a query's map source names (`None`: an inline map).
+fn robot_of(req: &pb::TraversabilityRequest) -> Option<String> {
+    use pb::traversability_request::Source as S;
+    match req.source.as_ref()? {
+        S::InlineMap(_) => None,
+        S::FusedRobot(id) | S::LatestRobot(id) => Some(id.clone()),
+        S::Region(r) => Some(r.robot_id.clone()),
+    }
+}
+
 /// Answers the queries of `queryable`: each payload decoded as an
 /// `unrealnet.v1.{name}` protobuf and answered by `answer` off the async
 /// threads; a refusal is an error reply `{"code", "message"}` (JSON).
-fn serve_queries<Req, F>(
+///
+/// A query about a robot outside `zenoh.robots` (`robot` names it) gets no
+/// reply at all: every fleet group declares the same queryable, so a
+/// planner's `get` reaches them all, and only the owner may answer. The
+/// planner then sees the owner's answer (a map, or NOT_FOUND for a robot
+/// the owner does not know), or no reply when the owner is down, never
+/// another group's NOT_FOUND (which also listed that group's robots).
+fn serve_queries<Req, R, F>(
     svc: Arc<Service>,
     queryable: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
     name: &'static str,
+    robot: R,
     answer: F,
 ) -> tokio::task::JoinHandle<()>
 where
     Req: Message + Default + 'static,
+    R: Fn(&Req) -> Option<String> + Send + Sync + Clone + 'static,
     F: Fn(&Service, Req) -> Result<Vec<u8>> + Send + Sync + Clone + 'static,
 {
     tokio::spawn(async move {
@@ -607,21 +628,27 @@ where
                 .payload()
                 .map(|b| b.to_bytes().into_owned())
                 .unwrap_or_default();
-            let (s2, answer) = (svc.clone(), answer.clone());
-            let reply = tokio::task::spawn_blocking(move || -> Result<Vec<u8>> {
+            let (s2, answer, robot) = (svc.clone(), answer.clone(), robot.clone());
+            let reply = tokio::task::spawn_blocking(move || -> Result<Option<Vec<u8>>> {
                 let req = Req::decode(payload.as_slice()).map_err(|e| {
                     Error::invalid(
                         "payload",
                         format!("not an unrealnet.v1.{name} protobuf ({e})"),
                     )
                 })?;
-                answer(&s2, req)
+                if robot(&req).is_some_and(|id| !s2.serves_robot(&id)) {
+                    return Ok(None);
+                }
+                answer(&s2, req).map(Some)
             })
             .await
             .unwrap_or_else(|e| Err(Error::internal("zenoh query", e)));
             let key = query.key_expr().clone();
             match reply {
-                Ok(bytes) => {
+                Ok(None) => {
+                    svc.metrics.request("zenoh", "not_served");
+                }
+                Ok(Some(bytes)) => {
                     svc.metrics.request("zenoh", "ok");
                     let _ = query.reply(key, bytes).await;
                 }

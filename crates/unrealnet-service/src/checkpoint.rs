@@ -451,8 +451,7 @@ pub(crate) fn restore(svc: &Arc<Service>) -> Result<RestoreReport> {
     let max = svc.config.limits.max_robots;
     for (_, id, path) in files {
         let zenoh = &svc.config.zenoh;
-        let served =
-            !zenoh.enabled || crate::auth::glob_match(&zenoh.robots.replace("$*", "*"), &id);
+        let served = svc.serves_robot(&id);
         let outcome = if crate::core::robot_id::check_robot_id(&id).is_err() {
             Err(skip("robot_id", format!("`{id}` is not a valid robot id")))
         } else if !served {

@@ -175,6 +175,14 @@ impl Service {
         &self.config
     }
 
+    /// Whether this process serves robot `id` over Zenoh: always with Zenoh
+    /// off, else when `id` matches `zenoh.robots` (a fleet group serves its
+    /// own robots only).
+    pub fn serves_robot(&self, id: &str) -> bool {
+        let z = &self.config.zenoh;
+        !z.enabled || crate::auth::glob_match(&z.robots.replace("$*", "*"), id)
+    }
+
     /// The token table the gRPC and HTTP front-ends check calls against.
     pub fn auth(&self) -> &crate::auth::Gate {
         &self.auth
