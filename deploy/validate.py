@@ -435,12 +435,14 @@ def check_fleet_state(name: str, volumes: dict, by_kind: dict, cfg: dict) -> Non
     if "ReadWriteOnce" not in (dig(pvc, "spec.accessModes") or []):
         fail(f"PersistentVolumeClaim/{claim}: not ReadWriteOnce")
     robots = dig(cfg, "limits.max_robots") or 64
-    files = dig(cfg, "fusion.tile_files_per_robot") or 4096
+    # the spilled files, plus the tiles held in memory that checkpoints write
+    files = (dig(cfg, "fusion.tile_files_per_robot") or 4096) + (dig(cfg, "fusion.tiles_in_memory") or 128)
     need = robots * (files * TILE_FILE_BYTES + CHECKPOINT_BYTES)
     have = quantity_bytes(str(dig(pvc, "spec.resources.requests.storage")))
     if have < need:
         fail(f"PersistentVolumeClaim/{claim}: {have / 2**30:.1f} GiB, under the {need / 2**30:.1f} GiB "
-             f"that limits.max_robots = {robots} robots with fusion.tile_files_per_robot = {files} can write")
+             f"that limits.max_robots = {robots} robots with {files} tile files each (tile_files_per_robot + "
+             "tiles_in_memory) can write")
     else:
         ok(f"PersistentVolumeClaim/{claim}: {have / 2**30:.1f} GiB covers {robots} robots' tiles and checkpoints ({need / 2**30:.1f} GiB)")
 

@@ -225,8 +225,9 @@ data:
     # Tile files each robot keeps in state.dir/tiles/<robot>/ (81 KiB each).
     # Past it the file of the tile farthest from the robot is removed, counted
     # (unrealnet_tiles_forgotten_total) and logged: that area is forgotten.
-    # The tiles take at most this times limits.max_robots files on disk: size
-    # the state volume for it. 1 to 1048576. Default: 4096 (324 MiB a robot,
+    # Checkpoints also write the tiles a robot holds (tiles_in_memory), so the
+    # state volume holds at most limits.max_robots x (this + tiles_in_memory)
+    # tile files: size it for that. 1 to 1048576. Default: 4096 (324 MiB a robot,
     # about a 1 km walk).
     tile_files_per_robot = 4096
     # The filter without change-awareness: process_noise 0 for every feature,

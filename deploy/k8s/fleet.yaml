@@ -416,8 +416,9 @@ spec:
 # Group A's state.dir. ReadWriteOnce is enough: the group is one replica
 # and Recreate stops the old pod before the new one mounts it. Size: at
 # most limits.max_robots (64) robots, each with fusion.tile_files_per_robot
-# (4096) tile files of 81 KiB and a 2 MiB checkpoint: 20.4 GiB
-# (`deploy/validate.py` checks the request covers it).
+# (4096) tile files of 81 KiB, the fusion.tiles_in_memory (128) tiles its
+# checkpoints write and a 2 MiB checkpoint: 21.1 GiB (`deploy/validate.py`
+# checks the request covers it).
 apiVersion: v1
 kind: PersistentVolumeClaim
 metadata:
@@ -438,8 +439,9 @@ spec:
 # Group B's state.dir. ReadWriteOnce is enough: the group is one replica
 # and Recreate stops the old pod before the new one mounts it. Size: at
 # most limits.max_robots (64) robots, each with fusion.tile_files_per_robot
-# (4096) tile files of 81 KiB and a 2 MiB checkpoint: 20.4 GiB
-# (`deploy/validate.py` checks the request covers it).
+# (4096) tile files of 81 KiB, the fusion.tiles_in_memory (128) tiles its
+# checkpoints write and a 2 MiB checkpoint: 21.1 GiB (`deploy/validate.py`
+# checks the request covers it).
 apiVersion: v1
 kind: PersistentVolumeClaim
 metadata:

@@ -320,8 +320,10 @@ pub struct FusionConfig {
     /// Tile files each robot keeps in `state.dir/tiles/<robot>/` (about
     /// 81 KiB each). Past it the file of the tile farthest from the robot
     /// is removed, counted (`unrealnet_tiles_forgotten_total`) and logged:
-    /// that area is forgotten. The disk the tiles take is at most this
-    /// times `limits.max_robots` files. 1 to 1048576.
+    /// that area is forgotten. Checkpoints also write the tiles a robot
+    /// holds in memory, so a robot has at most this plus
+    /// `tiles_in_memory` files, and the service `limits.max_robots` times
+    /// that. 1 to 1048576.
     pub tile_files_per_robot: usize,
 }
 

@@ -253,8 +253,14 @@ fn farthest(keys: &HashSet<TileKey>, n: usize, at_tiles: [f64; 2]) -> Vec<TileKe
         dx * dx + dy * dy
     };
     let mut all: Vec<TileKey> = keys.iter().copied().collect();
-    all.sort_by(|a, b| d2(b).total_cmp(&d2(a)).then(a.cmp(b)));
-    all.truncate(n);
+    if n == 0 {
+        return Vec::new();
+    }
+    if n < all.len() {
+        // the n farthest first, in O(len) (ties broken by key)
+        all.select_nth_unstable_by(n - 1, |a, b| d2(b).total_cmp(&d2(a)).then(a.cmp(b)));
+        all.truncate(n);
+    }
     all
 }
 
