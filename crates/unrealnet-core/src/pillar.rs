@@ -84,19 +84,45 @@ pub struct Pillars {
 }
 
 /// Per-cell accumulators, reused between calls.
+///
+/// The cells a scan touches get compact slots in the order first met, so
+/// each point reads and writes one small record of its cell (its
+/// accumulators, then its statistics) instead of a value in each of several
+/// grid-sized arrays: at 68k points on the grid that is one cache line per
+/// point and pass instead of three or four.
 #[derive(Debug, Default)]
 pub struct PillarWork {
-    count: Vec<u32>,
-    sum_z: Vec<f64>,
-    min_z: Vec<f64>,
+    /// Per grid cell: its slot, or [`NO_SLOT`] (all of them between calls).
+    slot_of: Vec<u32>,
+    /// Per slot: points, sum of z, lowest z.
+    acc: Vec<CellAcc>,
+    /// Per slot: the values every point of the cell shares.
+    stats: Vec<CellStats>,
+    /// Per kept point, in input order: its slot and its point.
     kept: Vec<(u32, [f32; 3])>,
-    /// Cells holding a kept point, each once.
+    /// Per slot: the grid cell (the cells holding a kept point, each once,
+    /// in the order first met).
     touched: Vec<u32>,
-    /// Per touched cell: mean z, ln(1 + count) and the cell's centre
-    /// (computed once per cell, the same values as per point).
-    mean_z: Vec<f64>,
-    ln1p_count: Vec<f32>,
-    centre: Vec<[f64; 2]>,
+}
+
+/// A cell without a slot in [`PillarWork::slot_of`].
+const NO_SLOT: u32 = u32::MAX;
+
+#[derive(Debug, Clone, Copy)]
+struct CellAcc {
+    count: u32,
+    sum_z: f64,
+    min_z: f64,
+}
+
+/// Mean z, lowest z, the cell's centre, ln(1 + count): the same values as
+/// computed per point before.
+#[derive(Debug, Clone, Copy)]
+struct CellStats {
+    centre: [f64; 2],
+    mean_z: f64,
+    min_z: f64,
+    ln1p_count: f32,
 }
 
 impl PillarSpec {
@@ -118,12 +144,12 @@ impl PillarSpec {
     pub fn pillarize(&self, points_g: &[[f32; 3]], work: &mut PillarWork) -> Pillars {
         let grid = &self.grid;
         let n = grid.cell_count();
-        work.count.clear();
-        work.count.resize(n, 0);
-        work.sum_z.clear();
-        work.sum_z.resize(n, 0.0);
-        work.min_z.clear();
-        work.min_z.resize(n, f64::INFINITY);
+        if work.slot_of.len() != n {
+            work.slot_of.clear();
+            work.slot_of.resize(n, NO_SLOT);
+        }
+        work.acc.clear();
+        work.stats.clear();
         work.kept.clear();
         work.touched.clear();
         let mut out = Pillars::default();
@@ -142,31 +168,42 @@ impl PillarSpec {
                 continue;
             }
             let i = grid.index(r, c);
-            if work.count[i] == 0 {
+            let mut slot = work.slot_of[i];
+            if slot == NO_SLOT {
+                slot = work.touched.len() as u32;
+                work.slot_of[i] = slot;
                 work.touched.push(i as u32);
+                work.acc.push(CellAcc {
+                    count: 0,
+                    sum_z: 0.0,
+                    min_z: f64::INFINITY,
+                });
             }
-            work.count[i] += 1;
-            work.sum_z[i] += z;
-            work.min_z[i] = work.min_z[i].min(z);
-            work.kept.push((i as u32, *p));
+            let a = &mut work.acc[slot as usize];
+            a.count += 1;
+            a.sum_z += z;
+            a.min_z = a.min_z.min(z);
+            work.kept.push((slot, *p));
         }
-        work.mean_z.resize(n, 0.0);
-        work.ln1p_count.resize(n, 0.0);
-        work.centre.resize(n, [0.0; 2]);
         let side = grid.cells_per_side;
-        for &i in &work.touched {
+        for (&i, a) in work.touched.iter().zip(&work.acc) {
             let i = i as usize;
-            let count = f64::from(work.count[i]);
-            work.mean_z[i] = work.sum_z[i] / count;
-            work.ln1p_count[i] = count.ln_1p() as f32;
-            work.centre[i] = grid.cell_centre(i / side, i % side);
+            let count = f64::from(a.count);
+            work.stats.push(CellStats {
+                centre: grid.cell_centre(i / side, i % side),
+                mean_z: a.sum_z / count,
+                min_z: a.min_z,
+                ln1p_count: count.ln_1p() as f32,
+            });
+            // every cell without a slot again, for the next call
+            work.slot_of[i] = NO_SLOT;
         }
         out.occupied_cells.extend_from_slice(&work.touched);
         out.features.reserve(work.kept.len());
         out.cell_index.reserve(work.kept.len());
-        for &(i, p) in &work.kept {
-            let i = i as usize;
-            let [xc, yc] = work.centre[i];
+        for &(slot, p) in &work.kept {
+            let st = &work.stats[slot as usize];
+            let [xc, yc] = st.centre;
             let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
             out.features.push([
                 p[0],
@@ -174,11 +211,11 @@ impl PillarSpec {
                 p[2],
                 (x - xc) as f32,
                 (y - yc) as f32,
-                (z - work.mean_z[i]) as f32,
-                (z - work.min_z[i]) as f32,
-                work.ln1p_count[i],
+                (z - st.mean_z) as f32,
+                (z - st.min_z) as f32,
+                st.ln1p_count,
             ]);
-            out.cell_index.push(i as i64);
+            out.cell_index.push(i64::from(work.touched[slot as usize]));
         }
         out
     }
