@@ -237,3 +237,70 @@ fn bench_times_several_clouds_side_by_side_and_reports_points_on_the_grid() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("scale must be > 0"));
 }
+
+#[test]
+fn bench_times_a_baseline_model_beside_the_model_cloud_by_cloud() {
+    let frame = real_data("ouster_os1_128_seq/frame0.bin");
+    let frame = frame.to_str().unwrap();
+    let dense = format!("{frame}@0.25");
+    let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/unrealnet-v1.onnx");
+    let model = model.to_str().unwrap();
+    let args = |baseline: &str| -> Vec<String> {
+        [
+            "bench",
+            "--cloud",
+            frame,
+            "--cloud",
+            &dense,
+            "--iterations",
+            "2",
+            "--threads",
+            "1",
+            "--json",
+            "--baseline",
+            baseline,
+        ]
+        .map(String::from)
+        .to_vec()
+    };
+    let a = args(model);
+    let out = unrealnet(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    let rows = report["clouds"].as_array().expect("clouds");
+    // each cloud twice, the model's row then the baseline's
+    let roles: Vec<(&str, &str)> = rows
+        .iter()
+        .map(|r| {
+            (
+                r["cloud"].as_str().unwrap(),
+                r["model"]["role"].as_str().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        roles,
+        [
+            (frame, "model"),
+            (frame, "baseline"),
+            (dense.as_str(), "model"),
+            (dense.as_str(), "baseline")
+        ]
+    );
+    // each model's rows are relative to its own first cloud
+    assert_eq!(rows[0]["total_vs_first"].as_f64(), Some(1.0));
+    assert_eq!(rows[1]["total_vs_first"].as_f64(), Some(1.0));
+    assert_eq!(rows[1]["points_on_grid"], rows[0]["points_on_grid"]);
+    let b = args("no/such/model.onnx");
+    let bad = unrealnet(&b.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(!bad.status.success());
+    assert!(
+        String::from_utf8_lossy(&bad.stderr).contains("no/such/model.onnx"),
+        "{}",
+        String::from_utf8_lossy(&bad.stderr)
+    );
+}
