@@ -59,12 +59,20 @@ async fn walked(
     state_dir: Option<&std::path::Path>,
     tiles_in_memory: usize,
 ) -> (Running, Vec<(f64, f64, f32)>) {
-    let mut c: unrealnet::config::Config = (*test_config(None)).clone();
-    c.state.dir = state_dir.map(|d| d.to_path_buf());
-    c.fusion.tiles_in_memory = tiles_in_memory;
-    let r = server::start(c.into_valid().unwrap()).await.unwrap();
+    let r = server_with(state_dir, |c| c.fusion.tiles_in_memory = tiles_in_memory).await;
     let (seen, _) = walk(&r, "r", &long_scene()).await;
     (r, seen)
+}
+
+/// A server of the test config with `state_dir`, changed by `set`.
+async fn server_with(
+    state_dir: Option<&std::path::Path>,
+    set: impl FnOnce(&mut unrealnet::config::Config),
+) -> Running {
+    let mut c: unrealnet::config::Config = (*test_config(None)).clone();
+    c.state.dir = state_dir.map(|d| d.to_path_buf());
+    set(&mut c);
+    server::start(c.into_valid().unwrap()).await.unwrap()
 }
 
 /// Robot `robot` of `r` walks from x = -2 m to x = 32 m in 0.5 m steps
@@ -281,10 +289,7 @@ async fn spilled_tiles_and_a_restart_keep_the_box() {
     r.service.checkpoint_all().unwrap();
     r.shutdown().await;
     // a new process on the same state dir
-    let mut c: unrealnet::config::Config = (*test_config(None)).clone();
-    c.state.dir = Some(dir.path().to_path_buf());
-    c.fusion.tiles_in_memory = 64;
-    let again = server::start(c.into_valid().unwrap()).await.unwrap();
+    let again = server_with(Some(dir.path()), |c| c.fusion.tiles_in_memory = 64).await;
     assert_box_found(&box_region(&again, 0.0).await, &seen, "after the restart");
     again.shutdown().await;
 }
@@ -301,12 +306,12 @@ fn tile_files(state_dir: &std::path::Path, robot: &str) -> usize {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn robots_together_hold_at_most_tiles_in_memory_total() {
     let dir = tempfile::tempdir().unwrap();
-    let mut c: unrealnet::config::Config = (*test_config(None)).clone();
-    c.state.dir = Some(dir.path().to_path_buf());
-    c.limits.max_robots = 2;
-    c.fusion.tiles_in_memory = 128;
-    c.fusion.tiles_in_memory_total = 128;
-    let r = server::start(c.into_valid().unwrap()).await.unwrap();
+    let r = server_with(Some(dir.path()), |c| {
+        c.limits.max_robots = 2;
+        c.fusion.tiles_in_memory = 128;
+        c.fusion.tiles_in_memory_total = 128;
+    })
+    .await;
     let index = long_scene();
     let (seen, _) = walk(&r, "a", &index).await;
     let held_a = metric(&r.service, "unrealnet_tiles_in_memory", "");
@@ -341,11 +346,11 @@ async fn robots_together_hold_at_most_tiles_in_memory_total() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn past_tile_files_per_robot_the_farthest_area_is_forgotten_and_counted() {
     let dir = tempfile::tempdir().unwrap();
-    let mut c: unrealnet::config::Config = (*test_config(None)).clone();
-    c.state.dir = Some(dir.path().to_path_buf());
-    c.fusion.tiles_in_memory = 64;
-    c.fusion.tile_files_per_robot = 16;
-    let r = server::start(c.into_valid().unwrap()).await.unwrap();
+    let r = server_with(Some(dir.path()), |c| {
+        c.fusion.tiles_in_memory = 64;
+        c.fusion.tile_files_per_robot = 16;
+    })
+    .await;
     let _ = walk(&r, "r", &long_scene()).await;
     assert!(
         metric(&r.service, "unrealnet_tiles_spilled_total", "") > 16.0,

@@ -75,18 +75,31 @@ def _grid_tensor(graph) -> str:
     raise ValueError("no Conv with model.down1.0.weight: not a UNRealNet 2.x graph")
 
 
-def _needed_nodes(graph, target: str) -> list:
-    """The nodes `target` depends on, in graph order."""
+def needed_nodes(graph, targets: list[str], stop: str | None = None) -> list:
+    """The nodes `targets` depend on, in graph order; the walk does not go
+    past tensor `stop` (a graph input from then on)."""
     producer = {o: i for i, n in enumerate(graph.node) for o in n.output}
-    keep, todo = set(), [target]
+    keep, todo = set(), list(targets)
     while todo:
         t = todo.pop()
         i = producer.get(t)
-        if i is None or i in keep:
+        if t == stop or i is None or i in keep:
             continue
         keep.add(i)
         todo.extend(x for x in graph.node[i].input if x)
     return [graph.node[i] for i in sorted(keep)]
+
+
+def metadata_of(proto) -> dict:
+    """The `unrealnet` metadata JSON of a loaded ModelProto."""
+    return json.loads({p.key: p.value for p in proto.metadata_props}[METADATA_KEY])
+
+
+def copy_metadata(src, dst, meta: dict) -> None:
+    """`src`'s metadata entries into `dst`, the `unrealnet` one as `meta`."""
+    for p in src.metadata_props:
+        entry = dst.metadata_props.add()
+        entry.key, entry.value = p.key, (json.dumps(meta, sort_keys=True) if p.key == METADATA_KEY else p.value)
 
 
 def mean_head_map() -> np.ndarray:
@@ -126,7 +139,7 @@ def rebuild(proto, model_version: str | None = None, *, _resize_mode: str = "asy
     g = proto.graph
     inits = {i.name: numpy_helper.to_array(i) for i in g.initializer}
     grid = _grid_tensor(g)
-    kept = _needed_nodes(g, grid)
+    kept = needed_nodes(g, [grid])
     nodes = list(kept)
     new_inits: dict[str, np.ndarray] = {}
 
@@ -222,15 +235,13 @@ def rebuild(proto, model_version: str | None = None, *, _resize_mode: str = "asy
     graph = helper.make_graph(nodes, g.name, list(g.input), list(g.output), keep_inits)
     out = helper.make_model(graph, opset_imports=list(proto.opset_import), producer_name="unrealnet_train.fast_graph")
     out.ir_version = proto.ir_version
-    meta = json.loads({p.key: p.value for p in proto.metadata_props}[METADATA_KEY])
+    meta = metadata_of(proto)
     meta["graph"] = {"version": GRAPH_VERSION, "rebuilt_from": {
         "model_version": meta.get("model_version"),
         "sha256": hashlib.sha256(proto.SerializeToString()).hexdigest()}}
     if model_version:
         meta["model_version"] = model_version
-    for p in proto.metadata_props:
-        entry = out.metadata_props.add()
-        entry.key, entry.value = p.key, (json.dumps(meta, sort_keys=True) if p.key == METADATA_KEY else p.value)
+    copy_metadata(proto, out, meta)
     # value_info for every tensor (onnx.utils.Extractor, which cuts at the
     # split's grid tensor, needs it)
     out = onnx.shape_inference.infer_shapes(out, strict_mode=True)
@@ -272,16 +283,11 @@ def exporter_graph(model: str | Path, out: str | Path) -> None:
 
     src = onnx.load(str(model))
     proto = onnx.load(str(out))
-    for p in src.metadata_props:
-        value = p.value
-        if p.key == METADATA_KEY:
-            meta = json.loads(value)
-            was = meta.pop("graph", {}).get("rebuilt_from", {}).get("model_version")
-            if was:
-                meta["model_version"] = was
-            value = json.dumps(meta, sort_keys=True)
-        entry = proto.metadata_props.add()
-        entry.key, entry.value = p.key, value
+    meta = metadata_of(src)
+    was = meta.pop("graph", {}).get("rebuilt_from", {}).get("model_version")
+    if was:
+        meta["model_version"] = was
+    copy_metadata(src, proto, meta)
     onnx.save_model(proto, str(out), save_as_external_data=False)
 
 

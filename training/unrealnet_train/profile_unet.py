@@ -27,28 +27,21 @@ from pathlib import Path
 
 import numpy as np
 
-from .export import METADATA_KEY
+from .fast_graph import metadata_of, needed_nodes, real_clouds
 
 
-def cut(model: Path, out: Path) -> str:
+def cut(model: Path, out: Path) -> tuple[str, tuple]:
     """Writes the graph from the split's grid tensor to `mean` and `stddev`
-    into `out`; returns the grid tensor's name."""
+    into `out`; returns the grid tensor's name and the PointNet's weight,
+    bias and input scale (the split's initializers, for [`pooled_grid`])."""
     import onnx
+    from onnx import numpy_helper
 
     proto = onnx.load(str(model))
-    meta = json.loads({p.key: p.value for p in proto.metadata_props}[METADATA_KEY])
+    meta = metadata_of(proto)
     grid = meta["split"]["grid"]["tensor"]
     g = proto.graph
-    producer = {o: i for i, n in enumerate(g.node) for o in n.output}
-    need, todo = set(), ["mean", "stddev"]
-    while todo:
-        t = todo.pop()
-        i = producer.get(t)
-        if t == grid or i is None or i in need:
-            continue
-        need.add(i)
-        todo.extend(x for x in g.node[i].input if x)
-    nodes = [g.node[i] for i in sorted(need)]
+    nodes = needed_nodes(g, ["mean", "stddev"], stop=grid)
     used = {x for n in nodes for x in n.input}
     cells = meta["grid"]["cells_per_side"] ** 2
     channels = meta["split"]["grid"]["shape"][1]
@@ -59,31 +52,23 @@ def cut(model: Path, out: Path) -> str:
     m = onnx.helper.make_model(graph, opset_imports=list(proto.opset_import))
     m.ir_version = proto.ir_version
     onnx.save_model(m, str(out))
-    return grid
+    s = meta["split"]["pointnet"]
+    inits = {i.name: i for i in g.initializer}
+    pointnet = tuple(numpy_helper.to_array(inits[s[k]]) for k in ("weight", "bias", "input_scale"))
+    return grid, pointnet
 
 
-def pooled_grid(cloud: np.ndarray, channels_of) -> np.ndarray:
+def pooled_grid(cloud: np.ndarray, pointnet) -> np.ndarray:
     """The PointNet + max pool the service computes, from the model's
-    PointNet initializers (`channels_of`: the split's weight, bias, scale)."""
+    PointNet initializers (`pointnet`: the split's weight, bias, scale)."""
     from .pillars import pillarize
 
     f, c = pillarize(cloud)
-    w, b, scale = channels_of
+    w, b, scale = pointnet
     y = (f / scale) @ w + b
     out = np.zeros((140 * 140, w.shape[1]), np.float32)
     np.maximum.at(out, c, y.astype(np.float32))
     return out
-
-
-def pointnet_of(model: Path):
-    import onnx
-    from onnx import numpy_helper
-
-    proto = onnx.load(str(model))
-    meta = json.loads({p.key: p.value for p in proto.metadata_props}[METADATA_KEY])
-    s = meta["split"]["pointnet"]
-    inits = {i.name: numpy_helper.to_array(i) for i in proto.graph.initializer}
-    return inits[s["weight"]], inits[s["bias"]], inits[s["input_scale"]]
 
 
 def op_table(profile_json: Path, runs: int) -> tuple[dict, list]:
@@ -115,15 +100,13 @@ def main(argv=None) -> dict:
     a = ap.parse_args(argv)
     import onnxruntime as ort
 
-    from .fast_graph import real_clouds
-
     cloud = real_clouds()[0]
     tmp = Path(tempfile.mkdtemp())
     cuts = []
     for i, m in enumerate(a.model):
         p = tmp / f"cut{i}.onnx"
-        grid = cut(Path(m), p)
-        cuts.append((m, p, grid, pooled_grid(cloud, pointnet_of(Path(m)))))
+        grid, pointnet = cut(Path(m), p)
+        cuts.append((m, p, grid, pooled_grid(cloud, pointnet)))
     result = {"cloud_points": int(len(cloud)), "runs": a.runs, "models": {}}
     for threads in a.threads:
         sessions, lat = [], []

@@ -348,6 +348,17 @@ pub fn query_from_pb(r: &pb::TraversabilityRequest, limits: &LimitsConfig) -> Re
     TravQuery::build(params, || source_from_pb(source, limits))
 }
 
+/// The robot whose map a request's source reads (`None`: an inline map, or
+/// no source).
+pub(crate) fn robot_of_source(r: &pb::TraversabilityRequest) -> Option<&str> {
+    use pb::traversability_request::Source as S;
+    match r.source.as_ref()? {
+        S::FusedRobot(id) | S::LatestRobot(id) => Some(id),
+        S::Region(r) => Some(&r.robot_id),
+        S::InlineMap(_) => None,
+    }
+}
+
 /// A request's source, present.
 pub(crate) fn source_of(
     r: &pb::TraversabilityRequest,

@@ -89,12 +89,7 @@ impl GrpcApi {
 
 /// What a traversability query reads: a robot's map, or an inline one.
 fn query_action(r: &pb::TraversabilityRequest) -> Action<'_> {
-    use pb::traversability_request::Source;
-    match &r.source {
-        Some(Source::FusedRobot(id) | Source::LatestRobot(id)) => Action::ReadRobot(id),
-        Some(Source::Region(r)) => Action::ReadRobot(&r.robot_id),
-        Some(Source::InlineMap(_)) | None => Action::Compute,
-    }
+    crate::convert::robot_of_source(r).map_or(Action::Compute, Action::ReadRobot)
 }
 
 /// Runs blocking work off the async threads.

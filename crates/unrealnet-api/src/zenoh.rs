@@ -562,7 +562,7 @@ pub async fn start(
         service.clone(),
         costmaps,
         "TraversabilityRequest",
-        |req: &pb::TraversabilityRequest| robot_of(req),
+        |req: &pb::TraversabilityRequest| convert::robot_of_source(req).map(str::to_string),
         |svc, req: pb::TraversabilityRequest| {
             let q = convert::query_from_pb(&req, &svc.config().limits)?;
             Ok(trav_to_pb(&svc.traversability(&q)?).encode_to_vec())
@@ -576,7 +576,12 @@ pub async fn start(
         service.clone(),
         paths,
         "CheckPathRequest",
-        |req: &pb::CheckPathRequest| req.query.as_ref().and_then(robot_of),
+        |req: &pb::CheckPathRequest| {
+            req.query
+                .as_ref()
+                .and_then(convert::robot_of_source)
+                .map(str::to_string)
+        },
         |svc, req: pb::CheckPathRequest| {
             let q = crate::convert_path::path_from_pb(&req, &svc.config().limits)?;
             Ok(crate::convert_path::path_to_pb(&svc.check_path(&q)?).encode_to_vec())
@@ -588,16 +593,6 @@ pub async fn start(
         tasks,
         _node_token: node_token,
     })
-}
-
-/// The robot a query's map source names (`None`: an inline map).
-fn robot_of(req: &pb::TraversabilityRequest) -> Option<String> {
-    use pb::traversability_request::Source as S;
-    match req.source.as_ref()? {
-        S::InlineMap(_) => None,
-        S::FusedRobot(id) | S::LatestRobot(id) => Some(id.clone()),
-        S::Region(r) => Some(r.robot_id.clone()),
-    }
 }
 
 /// Answers the queries of `queryable`: each payload decoded as an

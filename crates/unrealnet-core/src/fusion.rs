@@ -424,14 +424,7 @@ impl FusedMap {
             return Err(Error::invalid("pose.translation", "must be finite"));
         }
         let s = self.grid.cell_size_m;
-        let old = [
-            (self.grid.centre_xy_m[0] / s).round() as i64,
-            (self.grid.centre_xy_m[1] / s).round() as i64,
-        ];
-        let new = [
-            (robot_xy_m[0] / s).round() as i64,
-            (robot_xy_m[1] / s).round() as i64,
-        ];
+        let (old, new) = (self.centre_cells(), self.whole_cells(robot_xy_m));
         let (kx, ky) = (new[0] - old[0], new[1] - old[1]);
         if kx == 0 && ky == 0 {
             return Ok((0, 0));

@@ -382,11 +382,7 @@ impl FusionConfig {
 
     /// The tiles one window overlaps: the least a robot may hold.
     pub fn window_tiles(&self) -> usize {
-        let side = self
-            .cells_per_side
-            .div_ceil(crate::core::fusion::tiles::TILE_CELLS)
-            + 1;
-        side * side
+        crate::core::fusion::tiles::window_tiles(self.cells_per_side)
     }
 
     /// Checks the tile bounds against `max_robots` (`limits.max_robots`).

@@ -245,6 +245,14 @@ fn copy_cell(from: &Tile, i: usize, to: &mut Tile, j: usize) {
     to.present[j] = from.present[i];
 }
 
+/// The tiles a window of `cells_per_side` cells can overlap
+/// (`(ceil(n / T) + 1)^2`), all needed at once when it returns: the fewest a
+/// map's store must be able to hold.
+pub fn window_tiles(cells_per_side: usize) -> usize {
+    let side = cells_per_side.div_ceil(TILE_CELLS) + 1;
+    side * side
+}
+
 /// The key of the tile holding world cell `(ix, iy)`.
 pub fn tile_key_of(ix: i64, iy: i64) -> TileKey {
     tile_of(ix, iy).0
@@ -281,11 +289,13 @@ fn tile_of(ix: i64, iy: i64) -> (TileKey, usize) {
 impl FusedMap {
     /// The window's centre in whole cells.
     pub(super) fn centre_cells(&self) -> [i64; 2] {
+        self.whole_cells(self.grid.centre_xy_m)
+    }
+
+    /// A world point (m) in whole cells, rounded to the nearest.
+    pub(super) fn whole_cells(&self, xy_m: [f64; 2]) -> [i64; 2] {
         let s = self.grid.cell_size_m;
-        [
-            (self.grid.centre_xy_m[0] / s).round() as i64,
-            (self.grid.centre_xy_m[1] / s).round() as i64,
-        ]
+        [(xy_m[0] / s).round() as i64, (xy_m[1] / s).round() as i64]
     }
 
     /// World cell of window cell `(r, c)` when the window's centre is at
@@ -361,12 +371,10 @@ impl FusedMap {
         }
     }
 
-    /// The fewest tiles a store must be able to hold for this window: those
-    /// one window can overlap (`(ceil(n / T) + 1)^2`), all needed at once
-    /// when it returns.
+    /// The fewest tiles a store must be able to hold for this window
+    /// ([`window_tiles`]).
     pub fn min_tiles(&self) -> usize {
-        let side = self.grid.cells_per_side.div_ceil(TILE_CELLS) + 1;
-        side * side
+        window_tiles(self.grid.cells_per_side)
     }
 
     /// The map's tiles.
@@ -392,11 +400,7 @@ impl FusedMap {
     /// overlaps, and marks the held ones as just used (so that the bound
     /// spills others first).
     pub fn tiles_for_window(&mut self, robot_xy_m: [f64; 2]) -> Vec<TileKey> {
-        let s = self.grid.cell_size_m;
-        let centre = [
-            (robot_xy_m[0] / s).round() as i64,
-            (robot_xy_m[1] / s).round() as i64,
-        ];
+        let centre = self.whole_cells(robot_xy_m);
         let n = self.grid.cells_per_side;
         let (x_hi, y_hi) = self.world_cell(centre, 0, 0);
         let (x_lo, y_lo) = self.world_cell(centre, n - 1, n - 1);
