@@ -421,6 +421,14 @@ fn loadtest_refuses_bad_token_tls_zenoh_and_ros2_flags() {
             "`--ros2-robots`: must be 0 to --robots (2)",
         ),
         (
+            vec!["--walk-m-s", "0"],
+            "`--walk-m-s`: must be above 0 and at most 5",
+        ),
+        (
+            vec!["--walk-m-s", "1", "--walk-leg-m", "0.5"],
+            "`--walk-leg-m`: must be 1 to 10000",
+        ),
+        (
             vec![
                 "--connect",
                 "tcp/127.0.0.1:1",
