@@ -1,3 +1,4 @@
+mod answer_cache;
 mod auth;
 mod changing_world;
 mod checkpoint;

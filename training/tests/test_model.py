@@ -12,7 +12,7 @@ from torch import nn
 from unrealnet_train.loss import gaussian_nll
 from unrealnet_train.model import (
     LOG_STD_MAX, LOG_STD_MIN, OUTPUT_SCALE, ModelConfig, PointLinearBN, UNRealNet, build_model,
-    parameter_count, predict, scatter_max,
+    parameter_count, predict, scatter_max, warm_start_state,
 )
 from unrealnet_train.pillars import pillarize
 from unrealnet_train import FEATURE_NAMES
@@ -288,9 +288,12 @@ def test_warm_start_from_the_shipped_onnx_reproduces_it():
 
     from unrealnet_train import warmstart
 
+    from unrealnet_train.export import read_metadata
+
     path = Path(__file__).resolve().parents[2] / "models" / "unrealnet-v1.onnx"
     f, c = batch_of([cloud(0)])
-    m = UNRealNet()
+    # the architecture the file records (a distilled student's separable layers)
+    m = UNRealNet(ModelConfig.from_dict(read_metadata(path).get("model_config") or {}))
     warmstart.init_from_onnx(m, path, f, log=lambda *_: None)
     m.eval()
     with torch.no_grad():
@@ -299,3 +302,58 @@ def test_warm_start_from_the_shipped_onnx_reproduces_it():
     om, os_ = sess.run(["mean", "stddev"], {"points": f.numpy(), "cell_index": c.numpy()})
     np.testing.assert_allclose(mean.numpy(), om, atol=2e-4)
     np.testing.assert_allclose(std.numpy(), os_, rtol=1e-3, atol=1e-5)
+
+
+# --------------------------------------------------------------------------
+# depthwise-separable layers (issue 30: the distilled student)
+
+
+def test_separable_config_is_validated_and_round_trips():
+    with pytest.raises(ValueError, match="separable"):
+        ModelConfig(separable=("down2",))
+    with pytest.raises(ValueError, match="separable"):
+        ModelConfig(separable=("up4", "up4"))
+    cfg = ModelConfig(separable=("down1", "heads"))
+    assert ModelConfig.from_dict(cfg.to_dict()) == cfg
+    assert ModelConfig.from_dict({}).separable == ()
+
+
+def test_separable_factors_reproduce_a_kernel_that_is_rank_one_per_input_channel():
+    from unrealnet_train.model import separable_from_full
+
+    g = torch.Generator().manual_seed(3)
+    dw, pw = torch.randn(16, 1, 3, 3, generator=g), torch.randn(24, 16, 1, 1, generator=g)
+    full = pw[:, :, 0, 0][:, :, None, None] * dw[:, 0][None]  # [24, 16, 3, 3]
+    d2, p2 = separable_from_full(full)
+    x = torch.randn(2, 16, 11, 11, generator=g)
+    want = torch.nn.functional.conv2d(x, full, padding=1)
+    got = torch.nn.functional.conv2d(torch.nn.functional.conv2d(x, d2, padding=1, groups=16), p2)
+    torch.testing.assert_close(got, want, atol=1e-4, rtol=1e-4)
+    # a kernel that is not rank one is only approximated: the factors are its best rank-1 slices
+    noisy = full + 0.5 * torch.randn(full.shape, generator=g)
+    d3, p3 = separable_from_full(noisy)
+    err = (p3[:, :, 0, 0][:, :, None, None] * d3[:, 0][None] - noisy).square().sum()
+    assert err < (full - noisy).square().sum()
+
+
+def test_a_separable_student_has_fewer_multiply_adds_and_starts_from_the_teacher():
+    from unrealnet_train.model import SepConv
+
+    teacher = UNRealNet().eval()
+    student = UNRealNet(ModelConfig(separable=("down1", "up3", "up4", "heads")))
+    student.load_state_dict(warm_start_state(teacher.state_dict(), student))
+    assert isinstance(student.down1[0], SepConv) and isinstance(student.up4.conv, SepConv)
+    assert student.heads_dw is not None and student.mean_head.kernel_size == (1, 1)
+    # the unchanged layers are the teacher's
+    for k in ("down2.0.weight", "up1.conv.weight", "channel_fc.weight", "pointnet.0.linear.weight"):
+        assert torch.equal(student.state_dict()[k], teacher.state_dict()[k]), k
+    # down1's factors are the rank-1 fit of the teacher's kernel, its bias the teacher's
+    assert torch.equal(student.down1[0].pw.bias, teacher.down1[0].bias)
+    f, c = batch_of([cloud(0)])
+    student.eval()
+    with torch.no_grad():
+        mean, std = student(f, c, 1)
+    assert mean.shape == (1, 7, 140, 140) and torch.isfinite(mean).all() and (std > 0).all()
+    n_full = sum(p.numel() for p in teacher.parameters())
+    n_sep = sum(p.numel() for p in student.parameters())
+    assert n_sep < n_full

@@ -244,6 +244,8 @@ def build_metadata(ck: dict, name: str, model_version: str, spec: PillarSpec, su
             "step >= 0", "elevation = terrain + step", "local_slope, slope in [0, pi/2]",
             "local_rough, rough >= 0", "stddev > 0"]},
         "upsampling": UPSAMPLING,
+        # the architecture's knobs (ModelConfig): what `warmstart.model_from_onnx` builds
+        "model_config": ck.get("model_config"),
         "trained_on": trained_on(ck),
         "sigma_scale": {f: float(sigma_scale[f]) for f, _ in FEATURES} if sigma_scale else None,
         "dataset_manifest_sha256": ck.get("dataset_manifest_sha256", {}),

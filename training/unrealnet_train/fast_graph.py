@@ -27,6 +27,10 @@ node does it and ONNX Runtime folds it into a constant at load:
   terrain = 0.05 z0, step = 0.02 s1, elevation = terrain + step, the
   roughnesses 0.001 s3 and 0.003 s5, the slopes (pi / 2) tanh(...). The
   1x1 conv also puts the features in output order.
+* **Depthwise-separable layers** (`ModelConfig.separable`, a distilled
+  student): a `Conv` with one group per channel, then the 1x1 `Conv` with
+  the bias (and the ReLU); separable heads: the shared depthwise conv, then
+  the two heads' 1x1 kernels as one 13-channel 1x1 conv.
 * **Stddev head**: the conv's bias plus 7 (the lower bound's shift), then
   Softplus, Sub, Softplus, Sub, Exp: log_std = 3 + log(scale) -
   softplus(10 - softplus(raw + 7)), the exported bound exactly.
@@ -70,9 +74,10 @@ ANGLES = ("local_slope", "slope")
 def _grid_tensor(graph) -> str:
     """The NCHW pillar grid: the input of the first convolution (down1)."""
     for n in graph.node:
-        if n.op_type == "Conv" and n.input[1] == "model.down1.0.weight":
+        # down1's kernel, or its depthwise factor in a separable student
+        if n.op_type == "Conv" and n.input[1] in ("model.down1.0.weight", "model.down1.0.dw.weight"):
             return n.input[0]
-    raise ValueError("no Conv with model.down1.0.weight: not a UNRealNet 2.x graph")
+    raise ValueError("no Conv with model.down1.0.weight (or .dw.weight): not a UNRealNet 2.x graph")
 
 
 def needed_nodes(graph, targets: list[str], stop: str | None = None) -> list:
@@ -165,13 +170,21 @@ def rebuild(proto, model_version: str | None = None, *, _resize_mode: str = "asy
         p1 = node("Add", [e, const("fast.one", np.float32(1.0))], name + ".1p")
         return node("Add", [r, node("Log", [p1], name + ".log")], name)
 
-    def conv(x, w, b, name, stride=1, pad=1, k=3):
+    def conv(x, w, b, name, stride=1, pad=1, k=3, group=1):
         return node("Conv", [x, w, b] if b else [x, w], name, kernel_shape=[k, k], strides=[stride, stride],
-                    pads=[pad] * 4, dilations=[1, 1], group=1)
+                    pads=[pad] * 4, dilations=[1, 1], group=group)
+
+    def depthwise(x, w, name, stride=1, pad=1):
+        """A depthwise 3x3 (model.SepConv.dw, no bias): one group per channel."""
+        return conv(x, w, None, name, stride, pad, group=int(inits[w].shape[0]))
 
     def conv_relu(x, layer, name, stride, pad):
-        return node("Relu", [conv(x, f"model.{layer}.weight", f"model.{layer}.bias", name + ".conv", stride, pad)],
-                    name)
+        if f"model.{layer}.dw.weight" in inits:  # model.SepConv: depthwise 3x3, then 1x1 with the bias
+            d = depthwise(x, f"model.{layer}.dw.weight", name + ".dw", stride, pad)
+            c = conv(d, f"model.{layer}.pw.weight", f"model.{layer}.pw.bias", name + ".conv", k=1, pad=0)
+        else:
+            c = conv(x, f"model.{layer}.weight", f"model.{layer}.bias", name + ".conv", stride, pad)
+        return node("Relu", [c], name)
 
     d1 = conv_relu(grid, "down1.0", "fast.down1", 2, 1)
     d2 = conv_relu(d1, "down2.0", "fast.down2", 2, 1)
@@ -208,7 +221,10 @@ def rebuild(proto, model_version: str | None = None, *, _resize_mode: str = "asy
     b = node("Concat", [node("Mul", ["model.mean_head.bias", beta], "fast.mean.bias"),
                         node("Sub", ["model.std_head.bias", const("fast.std.min", np.float32(LOG_STD_MIN))],
                              "fast.std.bias")], "fast.heads.bias", axis=0)
-    h = conv(x, w, b, "fast.heads")
+    if "model.heads_dw.weight" in inits:  # separable heads: the shared depthwise 3x3, then both 1x1s as one
+        h = conv(depthwise(x, "model.heads_dw.weight", "fast.heads.dw"), w, b, "fast.heads", k=1, pad=0)
+    else:
+        h = conv(x, w, b, "fast.heads")
     sp = softplus(h, "fast.heads.softplus", _softplus)
     n_mean, n_std = len(RAW), inits["model.std_head.weight"].shape[0]
     sizes = const("fast.heads.sizes", np.array([n_mean, n_std], np.int64))
@@ -258,23 +274,9 @@ def exporter_graph(model: str | Path, out: str | Path) -> None:
     import torch
 
     from . import export as ex
-    from .model import UNRealNet
-    from .warmstart import folded_pointnet, onnx_initializers
+    from .warmstart import model_from_onnx
 
-    inits = onnx_initializers(model)
-    net = UNRealNet()
-    state = net.state_dict()
-    for k in state:
-        if "model." + k in inits:
-            state[k] = inits["model." + k]
-    w, b = folded_pointnet(inits, 8, net.config.pointnet_channels)
-    bn = net.pointnet[0].bn
-    c = net.config.pointnet_channels
-    state.update({"pointnet.0.linear.weight": w.t().contiguous(), "pointnet.0.linear.bias": b,
-                  "pointnet.0.bn.running_mean": torch.zeros(c), "pointnet.0.bn.running_var": torch.full((c,), 1 - bn.eps),
-                  "pointnet.0.bn.weight": torch.ones(c), "pointnet.0.bn.bias": torch.zeros(c)})
-    net.load_state_dict(state)
-    net.eval()
+    net = model_from_onnx(model)
     g = torch.Generator().manual_seed(0)
     f, cells = torch.randn(1000, 8, generator=g), torch.randint(0, 140 * 140, (1000,), generator=g)
     ex._export_graph(ex.ExportModel(net).eval(), f, cells, Path(out), lambda *_: None)

@@ -126,17 +126,63 @@ class ModelConfig:
     pointnet_layers: int = 1  # 1 = the table; 2 adds Linear(32, 32) + BN + ReLU
     channels: tuple = (32, 64, 128, 256)
     features: int = FEATURE_COUNT
+    #: Convolutions made depthwise-separable (:class:`SepConv`), a subset
+    #: of :data:`SEPARABLE_LAYERS`; () = the table's full 3x3 convolutions.
+    separable: tuple = ()
+
+    def __post_init__(self) -> None:
+        self.separable = tuple(self.separable)
+        unknown = [n for n in self.separable if n not in SEPARABLE_LAYERS]
+        if unknown or len(set(self.separable)) != len(self.separable):
+            raise ValueError(f"separable: {list(self.separable)} must be distinct names among {list(SEPARABLE_LAYERS)}")
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["channels"] = list(self.channels)
+        d["separable"] = list(self.separable)
         return d
 
     @staticmethod
     def from_dict(d: dict) -> "ModelConfig":
         d = dict(d)
         d["channels"] = tuple(d.get("channels", (32, 64, 128, 256)))
+        d["separable"] = tuple(d.get("separable", ()))
         return ModelConfig(**d)
+
+
+#: The convolutions :attr:`ModelConfig.separable` may name: the ones at the
+#: 140 x 140 and 70 x 70 levels and the last decoder level at 35 x 35 (2/3
+#: of the UNet's multiply-adds; "heads" = both heads, which then share one
+#: depthwise 3x3 and keep a 1x1 each).
+SEPARABLE_LAYERS = ("down1", "up3", "up4", "heads")
+
+
+class SepConv(nn.Module):
+    """A depthwise-separable 3x3 convolution (MobileNet): one 3x3 kernel per
+    input channel (`dw`, no bias) and a 1x1 convolution (`pw`, with bias).
+    cin (9 + cout) weights instead of 9 cin cout, the same receptive field."""
+
+    def __init__(self, cin: int, cout: int, stride: int = 1, padding: int = 1):
+        super().__init__()
+        self.dw = nn.Conv2d(cin, cin, 3, stride=stride, padding=padding, groups=cin, bias=False)
+        self.pw = nn.Conv2d(cin, cout, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.pw(self.dw(x))
+
+
+def separable_from_full(weight: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The depthwise [cin, 1, 3, 3] and pointwise [cout, cin, 1, 1] weights
+    whose product is nearest (least squares) to a full 3x3 kernel [cout, cin,
+    3, 3]: per input channel, the best rank-1 factor of its [cout, 9] slice
+    (its leading singular pair, split evenly between the two factors)."""
+    cout, cin = weight.shape[:2]
+    m = weight.detach().double().permute(1, 0, 2, 3).reshape(cin, cout, 9)
+    u, s, vh = torch.linalg.svd(m, full_matrices=False)
+    r = s[:, 0].sqrt()
+    dw = (vh[:, 0, :] * r[:, None]).reshape(cin, 1, 3, 3)
+    pw = (u[:, :, 0] * r[:, None]).t().reshape(cout, cin, 1, 1)
+    return dw.to(weight.dtype), pw.to(weight.dtype)
 
 
 class ChannelWiseFC(nn.Module):
@@ -155,8 +201,9 @@ class ChannelWiseFC(nn.Module):
         return y.reshape(b, c, h, w)
 
 
-def _conv(cin, cout, k=3, s=1, p=1):
-    return nn.Sequential(nn.Conv2d(cin, cout, k, stride=s, padding=p), nn.ReLU(inplace=True))
+def _conv(cin, cout, k=3, s=1, p=1, separable=False):
+    conv = SepConv(cin, cout, stride=s, padding=p) if separable else nn.Conv2d(cin, cout, k, stride=s, padding=p)
+    return nn.Sequential(conv, nn.ReLU(inplace=True))
 
 
 def softplus(x: torch.Tensor, beta: float = 1.0) -> torch.Tensor:
@@ -200,9 +247,9 @@ class Up(nn.Module):
     """Upsampling block: 3x3 conv + ReLU at the input resolution, then
     :class:`LinearUp2` (resolution x 2, the old transposed conv's geometry)."""
 
-    def __init__(self, cin: int, cout: int, odd: bool):
+    def __init__(self, cin: int, cout: int, odd: bool, separable: bool = False):
         super().__init__()
-        self.conv = nn.Conv2d(cin, cout, 3, padding=1)
+        self.conv = SepConv(cin, cout) if separable else nn.Conv2d(cin, cout, 3, padding=1)
         self.up = LinearUp2(odd)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -307,19 +354,23 @@ class UNRealNet(nn.Module):
         self.pointnet = nn.Sequential(*layers)
         self.register_buffer("input_scale", torch.tensor(INPUT_SCALE, dtype=torch.float32))
 
-        self.down1 = _conv(c0, c1, s=2, p=1)  # 140 -> 70
+        sep = set(cfg.separable)
+        self.down1 = _conv(c0, c1, s=2, p=1, separable="down1" in sep)  # 140 -> 70
         self.down2 = _conv(c1, c2, s=2, p=1)  # 70 -> 35
         self.down3 = _conv(c2, c3, s=2, p=0)  # 35 -> 17
         self.down4 = _conv(c3, c4, s=2, p=0)  # 17 -> 8
         self.channel_fc = ChannelWiseFC(c4, 8 * 8)
         self.up1 = Up(c4, c3, odd=True)  # 8 -> 17
         self.up2 = Up(2 * c3, c2, odd=True)  # 17 -> 35, input [up1, down3]
-        self.up3 = Up(2 * c2, c1, odd=False)  # 35 -> 70, input [up2, down2]
-        self.up4 = Up(2 * c1, c0, odd=False)  # 70 -> 140, input [up3, down1]
+        self.up3 = Up(2 * c2, c1, odd=False, separable="up3" in sep)  # 35 -> 70, input [up2, down2]
+        self.up4 = Up(2 * c1, c0, odd=False, separable="up4" in sep)  # 70 -> 140, input [up3, down1]
         if cfg.features != len(FEATURE_NAMES):
             raise ValueError(f"the heads are for the {len(FEATURE_NAMES)} features {FEATURE_NAMES}")
-        self.mean_head = nn.Conv2d(c0, len(RAW_MEAN_FEATURES), 3, padding=1)
-        self.std_head = nn.Conv2d(c0, cfg.features, 3, padding=1)
+        # separable heads: one shared depthwise 3x3, then a 1x1 per head
+        self.heads_dw = nn.Conv2d(c0, c0, 3, padding=1, groups=c0, bias=False) if "heads" in sep else None
+        k, pad = (1, 0) if "heads" in sep else (3, 1)
+        self.mean_head = nn.Conv2d(c0, len(RAW_MEAN_FEATURES), k, padding=pad)
+        self.std_head = nn.Conv2d(c0, cfg.features, k, padding=pad)
         for head in (self.mean_head, self.std_head):
             nn.init.normal_(head.weight, std=1e-3)
             nn.init.zeros_(head.bias)
@@ -362,6 +413,8 @@ class UNRealNet(nn.Module):
         """(mean, stddev) in m / rad from the UNet output x and the pillar grid g."""
         with _float32(x.device.type):
             x = x.float() + g
+            if self.heads_dw is not None:
+                x = self.heads_dw(x)
             mean = valid_features(self.mean_head(x))
         raw = self.std_head(x).float()
         # smooth bounds [LOG_STD_MIN, LOG_STD_MAX] (no clamp: a gradient everywhere)
@@ -429,9 +482,43 @@ def warm_start_state(old: dict, new_model: "UNRealNet") -> dict:
             rows = [FEATURE_NAMES.index(n) for n in RAW_MEAN_FEATURES]
             out["mean_head.weight"] = w[rows].clone()
             out["mean_head.bias"] = b[rows].clone()
+    out.update(separable_state(old, state))
     missing = [k for k in state if k not in out]
     for k in missing:
         out[k] = state[k]
+    return out
+
+
+def separable_state(old: dict, state: dict) -> dict:
+    """The separable layers of `state` (a model with `separable`) from a
+    full model's weights `old`: each :class:`SepConv` `L.dw` / `L.pw` from
+    the full kernel `L.weight` by :func:`separable_from_full` (its bias to
+    `L.pw.bias`); separable heads: one depthwise factor of both heads'
+    kernels stacked, and each head's 1x1 the least-squares fit of its own
+    kernel on that factor. The starting point of a distillation
+    (`unrealnet_train.distill`), not the same function."""
+    out = {}
+    for k in state:
+        if not k.endswith(".dw.weight"):
+            continue
+        layer = k[: -len(".dw.weight")]
+        w, b = old.get(layer + ".weight"), old.get(layer + ".bias")
+        if w is None or w.dim() != 4 or w.shape[-1] != 3:
+            continue
+        dw, pw = separable_from_full(w)
+        out[k], out[layer + ".pw.weight"] = dw, pw
+        if b is not None:
+            out[layer + ".pw.bias"] = b.clone()
+    if "heads_dw.weight" in state and "mean_head.weight" in old and old["mean_head.weight"].shape[-1] == 3:
+        wm, ws = old["mean_head.weight"], old["std_head.weight"]
+        dw, _ = separable_from_full(torch.cat([wm, ws], 0))
+        out["heads_dw.weight"] = dw
+        d = dw.double().reshape(-1, 9)  # [cin, 9]
+        for name, w in (("mean_head", wm), ("std_head", ws)):
+            # per (out, in): the scalar a minimising |w[o, i] - a d[i]|^2
+            a = (w.double().reshape(w.shape[0], w.shape[1], 9) * d[None]).sum(-1) / (d * d).sum(-1).clamp(min=1e-12)
+            out[name + ".weight"] = a.reshape(w.shape[0], w.shape[1], 1, 1).to(w.dtype)
+            out[name + ".bias"] = old[name + ".bias"].clone()
     return out
 
 

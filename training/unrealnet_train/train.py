@@ -297,6 +297,14 @@ def build_model(args: argparse.Namespace, resume: dict | None, data, train_idx, 
     """The network (the checkpoint's config on resume), warm-started from `--init-onnx` on a
     fresh run: (cfg, model, parameter count)."""
     cfg = ModelConfig.from_dict(resume["model_config"]) if resume else ModelConfig(pointnet_layers=args.pointnet_layers)
+    if args.init_onnx and resume is None:
+        # the architecture of the model warm-started from (a distilled
+        # student has separable layers: model_config in its metadata)
+        from .export import read_metadata
+
+        mc = read_metadata(args.init_onnx).get("model_config")
+        if mc:
+            cfg = ModelConfig.from_dict({**mc, "pointnet_layers": args.pointnet_layers})
     model = UNRealNet(cfg).to(device)
     nparams = parameter_count(model)
     log(f"model UNRealNet, {nparams} parameters ({nparams / 1e6:.2f} M), config {cfg.to_dict()}")

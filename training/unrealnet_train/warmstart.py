@@ -86,3 +86,32 @@ def sample_features(data, indices, spec, count: int = 16, seed: int = 0) -> torc
     pick = rng.choice(np.asarray(indices), size=min(count, len(indices)), replace=False)
     ds = SampleSet(data, indices=None, augment=False)
     return collate([ds[int(i)] for i in pick], spec=spec)["features"]
+
+
+@torch.no_grad()
+def model_from_onnx(path: str | Path, config=None) -> UNRealNet:
+    """The UNRealNet (eval mode) that computes what the ONNX model at `path`
+    computes: its `model.*` initializers, the PointNet the folded affine map
+    with an identity BatchNorm (no training data needed, unlike
+    :func:`init_from_onnx`). `config` (a ModelConfig) defaults to the one in
+    the model's metadata (`model_config`; the table's without one)."""
+    from .model import ModelConfig
+
+    if config is None:
+        from .export import read_metadata
+
+        config = ModelConfig.from_dict(read_metadata(path).get("model_config") or {})
+    inits = onnx_initializers(path)
+    net = UNRealNet(config)
+    state = net.state_dict()
+    for k in state:
+        if "model." + k in inits:
+            state[k] = inits["model." + k]
+    c = net.config.pointnet_channels
+    w, b = folded_pointnet(inits, 8, c)
+    eps = net.pointnet[0].bn.eps
+    state.update({"pointnet.0.linear.weight": w.t().contiguous(), "pointnet.0.linear.bias": b,
+                  "pointnet.0.bn.running_mean": torch.zeros(c), "pointnet.0.bn.running_var": torch.full((c,), 1 - eps),
+                  "pointnet.0.bn.weight": torch.ones(c), "pointnet.0.bn.bias": torch.zeros(c)})
+    net.load_state_dict(state)
+    return net.eval()

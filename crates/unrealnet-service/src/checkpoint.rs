@@ -526,7 +526,9 @@ fn admit(svc: &Arc<Service>, c: fused_file::FusedCheckpoint) -> Result<()> {
         s.map_from_sensor = pose;
         svc.account_tiles(&mut s);
         // its update channel holds the restored sequence: the publishers
-        // send the restored map at once
+        // send the restored map at once (and no answer of an earlier map
+        // under the same sequence is kept)
+        r.forget_answer();
         r.updates.send_replace(robot.sequence);
         // the last pose, so that a pose-less cloud long after the restart
         // is refused (no pose within fusion.max_pose_age_ms) instead of

@@ -128,6 +128,10 @@ pub struct Metrics {
     /// World tiles all robots hold in memory (`fusion.tiles_in_memory_total`
     /// bounds it).
     pub tiles_in_memory: Gauge,
+    /// Fused-map traversability queries answered from the robot's last
+    /// answer (the same question of the same map, e.g. a planner asking
+    /// for the cost map the Zenoh publisher just computed).
+    pub cost_map_cache_hits: Counter,
 }
 
 impl std::fmt::Debug for Metrics {
@@ -228,6 +232,12 @@ impl Default for Metrics {
         ] {
             registry.register(name, help, c.clone());
         }
+        let cost_map_cache_hits = Counter::default();
+        registry.register(
+            "cost_map_cache_hits",
+            "Fused-map traversability queries answered from the last answer to the same question of the same map",
+            cost_map_cache_hits.clone(),
+        );
         let tiles_in_memory = Gauge::default();
         registry.register(
             "tiles_in_memory",
@@ -355,6 +365,7 @@ impl Default for Metrics {
             tile_read_failures,
             tiles_forgotten,
             tiles_in_memory,
+            cost_map_cache_hits,
         }
     }
 }

@@ -398,6 +398,21 @@ impl TravQuery {
         self.unknown_horizon_s
     }
 
+    /// Whether `other` asks the same of the same robot's fused map, so that
+    /// one answer serves both: every parameter but the deadline equal
+    /// (floats bit for bit). Only fused sources: an inline map is the
+    /// caller's, and latest and region answers are not cached.
+    pub fn same_fused_question(&self, other: &TravQuery) -> bool {
+        matches!((&self.source, &other.source), (Source::Fused(a), Source::Fused(b)) if a == b)
+            && self.profile == other.profile
+            && self.method == other.method
+            && self.risk == other.risk
+            && self.encoding == other.encoding
+            && self.ros_layout == other.ros_layout
+            && self.unknown == other.unknown
+            && self.unknown_horizon_s.to_bits() == other.unknown_horizon_s.to_bits()
+    }
+
     /// The same question about another source (a subscription asks it of
     /// each new map).
     pub fn with_source(&self, source: Source) -> Self {

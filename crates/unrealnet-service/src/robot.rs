@@ -119,6 +119,17 @@ pub struct Robot {
     /// Its ROS frames: the transform tree from /tf_static and /tf, and the
     /// base frame its odometry is of.
     frames: Mutex<RobotFrames>,
+    /// The last answer to a traversability query of its fused map
+    /// ([`Robot::cached_answer`]).
+    answer: Mutex<Option<CachedAnswer>>,
+}
+
+/// One answer to a fused-map query and when it was computed.
+#[derive(Debug)]
+struct CachedAnswer {
+    query: crate::query::TravQuery,
+    result: crate::query::TravResult,
+    at: Instant,
 }
 
 /// Most frames in one robot's transform tree.
@@ -245,7 +256,43 @@ impl Robot {
                 tree: crate::ros::tf::FrameTree::new(MAX_FRAMES),
                 base_frame: None,
             }),
+            answer: Mutex::new(None),
         }
+    }
+
+    /// The answer to `q` (a query of this robot's fused map) when the last
+    /// one computed was to the same question
+    /// ([`crate::query::TravQuery::same_fused_question`]) of the map as it
+    /// is now: the same update sequence, which every change of the map
+    /// (a fused scan, a restore) advances or republishes. Its age is
+    /// brought up to now; its `traversability_ms` is the lookup's.
+    pub fn cached_answer(&self, q: &crate::query::TravQuery) -> Option<crate::query::TravResult> {
+        let t = Instant::now();
+        let now = *self.updates.borrow();
+        let guard = self.answer.lock().unwrap_or_else(|p| p.into_inner());
+        let c = guard.as_ref()?;
+        if c.result.sequence != now || !c.query.same_fused_question(q) {
+            return None;
+        }
+        let mut r = c.result.clone();
+        r.age_ms += c.at.elapsed().as_secs_f64() * 1e3;
+        r.traversability_ms = t.elapsed().as_secs_f64() * 1e3;
+        Some(r)
+    }
+
+    /// Keeps `result`, the answer to `q` of this robot's fused map, for
+    /// [`Robot::cached_answer`] (one answer a robot: the newest).
+    pub fn keep_answer(&self, q: &crate::query::TravQuery, result: &crate::query::TravResult) {
+        *self.answer.lock().unwrap_or_else(|p| p.into_inner()) = Some(CachedAnswer {
+            query: q.clone(),
+            result: result.clone(),
+            at: Instant::now(),
+        });
+    }
+
+    /// Forgets the kept answer (its map was replaced, e.g. by a restore).
+    pub fn forget_answer(&self) {
+        *self.answer.lock().unwrap_or_else(|p| p.into_inner()) = None;
     }
 
     /// The robot's ROS frames.

@@ -581,6 +581,21 @@ impl Service {
     }
 
     fn traversability_inner(&self, q: &TravQuery) -> Result<TravResult> {
+        let Source::Fused(id) = q.source() else {
+            return self.traversability_computed(q);
+        };
+        // the Zenoh publisher and a planner often ask the same of the same map
+        let robot = self.robot(id)?;
+        if let Some(hit) = robot.cached_answer(q) {
+            self.metrics.cost_map_cache_hits.inc();
+            return Ok(hit);
+        }
+        let r = self.traversability_computed(q)?;
+        robot.keep_answer(q, &r);
+        Ok(r)
+    }
+
+    fn traversability_computed(&self, q: &TravQuery) -> Result<TravResult> {
         let t = Instant::now();
         let m = self.query_map(q)?;
         let map = &*m.map;

@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# Model 2.2 (issue 30): distils the shipped model (2.1.0, the teacher) into
+# a student whose 3x3 convolutions at the 140^2 and 70^2 levels, the last
+# decoder level (35^2) and the heads are depthwise-separable. Data: the
+# model-2.0 training shards of phases 2 and 3 (every simulated sensor,
+# training environments and interiors), regenerated from their seeds if
+# missing (a few minutes). CPU only: 10 min layer by layer, then end to end.
+# Then training/scripts/finish_distill.sh. Run from the repository root.
+set -euo pipefail
+RUN=${RUN:-runs/distill/sep4}
+MINUTES=${MINUTES:-65}
+TEACHER=${TEACHER:-models/unrealnet-v1.onnx}
+[ -d data/v2b/env11 ] || OUT=data/v2b bash training/scripts/datagen_v2_phase2.sh
+[ -d data/v2c/env100011 ] || OUT=data/v2c bash training/scripts/datagen_v2_phase3.sh
+mkdir -p "$RUN"
+cp "$TEACHER" "$RUN/teacher.onnx"
+cd training
+../.venv/bin/python -m unrealnet_train.distill --teacher "../$RUN/teacher.onnx" --data ../data/v2b ../data/v2c \
+    --out "../$RUN" --separable down1,up3,up4,heads --local-minutes 10 --max-minutes "$MINUTES" \
+    --val-samples 48 --val-every 200 --no-progress ${EXTRA:-}

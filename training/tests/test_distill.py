@@ -1,0 +1,68 @@
+"""The distillation of a cheaper student from the shipped model (issue 30):
+it starts from the teacher, learns towards it, and its checkpoint exports to
+a graph the service's graph 2 rebuild reproduces."""
+
+from __future__ import annotations
+
+import json
+
+import onnx
+import pytest
+import torch
+
+from conftest import REPO_ROOT
+from unrealnet_train import distill, export
+from unrealnet_train.fast_graph import compare, real_clouds, rebuild
+from unrealnet_train.warmstart import model_from_onnx
+
+MODEL = REPO_ROOT / "models" / "unrealnet-v1.onnx"
+
+
+@pytest.fixture(scope="module")
+def run(tiny_data, tmp_path_factory):
+    out = tmp_path_factory.mktemp("distill")
+    summary = distill.main(["--teacher", str(MODEL), "--data", str(tiny_data), "--out", str(out),
+                            "--separable", "down1,up4,heads", "--batch-size", "2", "--max-steps", "6",
+                            "--local-minutes", "0.15", "--val-samples", "2", "--val-every", "3",
+                            "--lr", "1e-3", "--no-progress", "--threads", "1"])
+    return out, summary
+
+
+def test_the_student_learns_towards_the_teacher(run):
+    out, summary = run
+    start, final = summary["start"], summary["final"]
+    # the layer-by-layer phase alone brings the student nearer than the rank-1 factors
+    assert start["after_local"]["loss"] < start["loss"], start
+    assert final["loss"] <= start["after_local"]["loss"], summary["history"]
+    assert summary["model"]["config"]["separable"] == ["down1", "up4", "heads"]
+    assert json.loads((out / "summary.json").read_text())["steps"] == summary["steps"] == 6
+
+
+def test_a_students_checkpoint_exports_and_rebuilds_to_the_same_function(run, tmp_path):
+    out, _ = run
+    g1 = tmp_path / "student.onnx"
+    export.export(out / "checkpoint.pt", g1, model_version="0.0.1-test", verbose=False)
+    meta = export.read_metadata(g1)
+    assert meta["model_config"]["separable"] == ["down1", "up4", "heads"]
+    # the file is a warm-start source: the architecture comes back from its metadata
+    back = model_from_onnx(g1)
+    assert back.config.separable == ("down1", "up4", "heads") and back.heads_dw is not None
+    g2 = tmp_path / "student_graph2.onnx"
+    proto = rebuild(onnx.load(str(g1)))
+    ops = [n.op_type for n in proto.graph.node]
+    grouped = [n for n in proto.graph.node if n.op_type == "Conv"
+               and any(a.name == "group" and a.i > 1 for a in n.attribute)]
+    assert len(grouped) == 3, ops  # down1, up4 and the heads' depthwise convs
+    onnx.save_model(proto, str(g2))
+    worst = compare(g1, g2, real_clouds()[:2], 1e-5, 1e-6)
+    for k, (d_abs, ratio) in worst.items():
+        assert ratio <= 1.0, f"{k}: off by {d_abs:.3g}"
+
+
+def test_distill_loss_is_zero_only_on_the_teachers_output():
+    m = torch.randn(1, 7, 4, 4)
+    s = torch.rand(1, 7, 4, 4) + 0.1
+    scale = distill._scales()
+    assert float(distill.distill_loss(m, s, m, s, scale)) == 0.0
+    assert float(distill.distill_loss(m + 0.01, s, m, s, scale)) > 0.0
+    assert float(distill.distill_loss(m, s * 1.1, m, s, scale)) > 0.0
