@@ -23,13 +23,21 @@ async fn the_same_question_of_the_same_map_is_answered_once() {
     let again = ask(spot_nav2("a")).await;
     assert_eq!(hits(), 1, "the second identical query is a hit");
     assert_eq!((again.sequence, &again.nav2_cost), (1, &first.nav2_cost));
-    assert!(again.age_ms >= first.age_ms, "the age runs on: {} < {}", again.age_ms, first.age_ms);
+    assert!(
+        again.age_ms >= first.age_ms,
+        "the age runs on: {} < {}",
+        again.age_ms,
+        first.age_ms
+    );
     // another risk is another question: computed, and its own answer
     let mut bolder = spot_nav2("a");
     bolder.risk_tolerance = 0.6;
     let b = ask(bolder).await;
     assert_eq!(hits(), 1);
-    assert_ne!(b.nav2_cost, first.nav2_cost, "risk 0.6 marks fewer cells lethal than 0.2");
+    assert_ne!(
+        b.nav2_cost, first.nav2_cost,
+        "risk 0.6 marks fewer cells lethal than 0.2"
+    );
     // a new scan moves the map: the answer is of sequence 2, never the kept one
     assert_eq!(ingest(&mut c, "a", xyz, 2, 1.0).await.sequence, 2);
     let after = ask(spot_nav2("a")).await;
