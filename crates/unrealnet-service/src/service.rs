@@ -584,7 +584,9 @@ impl Service {
         let Source::Fused(id) = q.source() else {
             return self.traversability_computed(q);
         };
-        // the Zenoh publisher and a planner often ask the same of the same map
+        // the Zenoh publisher and a planner often ask the same of the same
+        // map; a query already past its deadline is refused all the same
+        q.deadline().check("the traversability query")?;
         let robot = self.robot(id)?;
         if let Some(hit) = robot.cached_answer(q) {
             self.metrics.cost_map_cache_hits.inc();
