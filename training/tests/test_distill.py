@@ -66,3 +66,22 @@ def test_distill_loss_is_zero_only_on_the_teachers_output():
     assert float(distill.distill_loss(m, s, m, s, scale)) == 0.0
     assert float(distill.distill_loss(m + 0.01, s, m, s, scale)) > 0.0
     assert float(distill.distill_loss(m, s * 1.1, m, s, scale)) > 0.0
+
+
+def test_lattice_scenes_are_dense_flat_ground_below_the_sensor_with_boxes():
+    import numpy as np
+
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        pts = distill.lattice_scene(rng)
+        assert pts.dtype == np.float32 and pts.shape[1] == 3 and np.isfinite(pts).all()
+        z = pts[:, 2]
+        ground = np.median(z)  # most points are ground
+        assert -2.05 < ground < -0.25, ground
+        assert np.percentile(z, 10) > ground - 0.03  # 5 mm noise, nothing below the floor
+        assert len(pts) > 5000
+    # the share replaces samples (and blanks their labels), 0 leaves them
+    sample = {"points": torch.zeros(4, 3), "label_mask": torch.ones(140, 140, dtype=torch.bool), "index": 0}
+    assert distill.with_lattices([sample], 0.0, rng)[0] is sample
+    swapped = distill.with_lattices([sample], 1.0, rng)[0]
+    assert swapped["points"].shape[0] > 5000 and not swapped["label_mask"].any()

@@ -72,6 +72,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--init-checkpoint", default=None,
                    help="continue from a distillation checkpoint (RUN/checkpoint.pt) instead of the teacher's "
                         "factors; the local phase is skipped")
+    p.add_argument("--lattice-share", type=float, default=0.0,
+                   help="share of training samples replaced by a synthetic dense lattice scene (flat ground and "
+                        "boxes, camera-like, not a lidar scan): the teacher's outputs there are learned too")
     p.add_argument("--unlabelled-weight", type=float, default=1.0,
                    help="weight of the cells without a valid label (the labelled cells weigh 1): the teacher "
                         "answers everywhere, the test sets score the labelled cells")
@@ -101,6 +104,49 @@ def distill_loss(mean_s, std_s, mean_t, std_t, scale, weight=None) -> torch.Tens
     if weight is None:
         return per_cell.mean()
     return (per_cell * weight).sum() / weight.sum().clamp(min=1e-12)
+
+
+def lattice_scene(rng: np.random.Generator) -> np.ndarray:
+    """A dense camera-like cloud in G (float32 [n, 3], m): a square lattice
+    of flat ground (spacing 2-6 cm, 5 mm noise) 0.3-2.0 m below the sensor
+    within 3-7 m of it, and up to 3 boxes (0.3-1.0 m sides, 0.1-0.6 m high;
+    tops and sides at the same spacing). No lidar pattern: inputs the
+    shards do not hold, on which the student is to follow the teacher."""
+    s, h, r = rng.uniform(0.02, 0.06), rng.uniform(0.3, 2.0), rng.uniform(3.0, 7.0)
+    g = np.arange(-r, r + 1e-9, s)
+    gx, gy = (a.ravel() for a in np.meshgrid(g, g))
+    keep = np.hypot(gx, gy) <= r
+    gx, gy = gx[keep], gy[keep]
+    gz = np.zeros_like(gx)
+    parts = []
+    for _ in range(int(rng.integers(0, 4))):
+        cx, cy = rng.uniform(-r * 0.7, r * 0.7, 2)
+        hx, hy = rng.uniform(0.15, 0.5, 2)
+        bh = rng.uniform(0.1, 0.6)
+        inside = (np.abs(gx - cx) <= hx) & (np.abs(gy - cy) <= hy)
+        gz[inside] = bh
+        zs = np.arange(s, bh, s)
+        for xs in np.arange(cx - hx, cx + hx + 1e-9, s):
+            for yv in (cy - hy, cy + hy):
+                parts.append(np.stack([np.full_like(zs, xs), np.full_like(zs, yv), zs], 1))
+        for ys in np.arange(cy - hy, cy + hy + 1e-9, s):
+            for xv in (cx - hx, cx + hx):
+                parts.append(np.stack([np.full_like(zs, xv), np.full_like(zs, ys), zs], 1))
+    pts = np.concatenate([np.stack([gx, gy, gz], 1), *parts])
+    pts[:, 2] += rng.normal(0.0, 0.005, len(pts)) - h
+    return pts.astype(np.float32)
+
+
+def with_lattices(samples: list[dict], share: float, rng: np.random.Generator) -> list[dict]:
+    """`samples` with each replaced, with probability `share`, by a
+    :func:`lattice_scene` (no label: an all-invalid label mask)."""
+    out = []
+    for smp in samples:
+        if share > 0 and rng.random() < share:
+            smp = {**smp, "points": torch.from_numpy(lattice_scene(rng)),
+                   "label_mask": torch.zeros_like(torch.as_tensor(smp["label_mask"]))}
+        out.append(smp)
+    return out
 
 
 def student_of(teacher: UNRealNet, separable: tuple[str, ...]) -> UNRealNet:
@@ -253,9 +299,11 @@ def main(argv=None) -> dict:
                    for i in range(0, len(val_set), args.batch_size)]
     start = score(student, teacher, val_batches)
     log(f"start (the rank-1 factors): {json.dumps(start)}")
+    lat_rng = np.random.default_rng(args.seed + 1)
     loader = torch.utils.data.DataLoader(SampleSet(data, indices=train_idx, augment=True),
                                          batch_size=args.batch_size, shuffle=True, drop_last=True,
-                                         collate_fn=lambda s: collate(s, spec), num_workers=0)
+                                         collate_fn=lambda s: collate(with_lattices(s, args.lattice_share, lat_rng),
+                                                                      spec), num_workers=0)
     local = local_phase(student, teacher, loader, args.local_minutes, args.local_lr, log)
     if local:
         s = score(student, teacher, val_batches)
@@ -316,6 +364,7 @@ def main(argv=None) -> dict:
         log("kept the best held-out weights")
     log(f"final after {step} steps, {time.time() - t0:.0f} s: {json.dumps(final)}")
     summary = {"distilled_from": str(args.teacher), "init_checkpoint": args.init_checkpoint,
+               "lattice_share": args.lattice_share,
                "unlabelled_weight": args.unlabelled_weight, "separable": list(separable), "steps": step,
                "batch_size": args.batch_size, "lr": args.lr, "wall_time_s": round(time.time() - t0, 1),
                "start": start, "final": final, "history": history, "stopped": stopped,
