@@ -91,17 +91,15 @@ PROFILE_RISK = 0.1  # ros2.risk_tolerance default
 # The fused ground within GROUND_DISC_M of the sensor (box excluded), fitted
 # with a plane. Measured on this scene, the sensor pose right: model 2.1.0
 # median -0.007 m, height under the sensor +0.004 m, tilt 0.28 deg,
-# front-back +0.004 m; model 2.2.0 (the distilled student) median +0.062 m,
-# under the sensor +0.052 m, tilt 0.44 deg, front-back -0.003 m. With
-# odometry taken as the sensor's pose (no extrinsic): median -0.09 m, tilt
-# 8.8 deg, front-back +0.30 m. The heights are the learned model's, and this
-# 3 cm lattice of perfect ground is no lidar scan: on such a lattice alone
-# both models put the ground -0.07 to +0.24 m off depending on the sensor
-# height (docs/results_notes.md, model 2.2.0), so the height bounds leave
-# the model 0.1 m. They still catch the 0.2 m translation error twice over;
-# a missing rotation is caught by the tilt (4x) and front-back (6x) bounds.
-GROUND_MEDIAN_MAX_M = 0.1
-GROUND_AT_SENSOR_MAX_M = 0.1
+# front-back +0.004 m; model 2.2.0 +0.002 / +0.011 m, 0.19 deg, +0.0004 m
+# (a student distilled without lattice inputs gave +0.062 m here:
+# docs/results_notes.md, model 2.2.0); with odometry taken as the sensor's
+# pose (no extrinsic): median -0.09 m, tilt 8.8 deg, front-back +0.30 m.
+# The learned model is not exact; the bounds leave it ~5x room and still
+# catch a missing rotation (tilt, front-back) or translation (0.2 m offset)
+# several times over.
+GROUND_MEDIAN_MAX_M = 0.05
+GROUND_AT_SENSOR_MAX_M = 0.05
 GROUND_TILT_MAX_DEG = 2.0
 GROUND_FRONT_BACK_MAX_M = 0.05
 GROUND_DISC_M = 2.5
