@@ -193,23 +193,31 @@ fn bad_input_gets_a_one_line_error_naming_the_problem() {
     }
 }
 
-#[test]
-fn bench_times_several_clouds_side_by_side_and_reports_points_on_the_grid() {
-    let frame = real_data("ouster_os1_128_seq/frame0.bin");
-    let frame = frame.to_str().unwrap();
-    let dense = format!("{frame}@0.25");
-    let out = unrealnet(&[
+/// `unrealnet bench --json` of the sparse `frame` and its `dense` scaling,
+/// two runs each on one thread, with `extra` arguments.
+fn bench_json(frame: &str, dense: &str, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
         "bench",
         "--cloud",
         frame,
         "--cloud",
-        &dense,
+        dense,
         "--iterations",
         "2",
         "--threads",
         "1",
         "--json",
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    unrealnet(&args)
+}
+
+#[test]
+fn bench_times_several_clouds_side_by_side_and_reports_points_on_the_grid() {
+    let frame = real_data("ouster_os1_128_seq/frame0.bin");
+    let frame = frame.to_str().unwrap();
+    let dense = format!("{frame}@0.25");
+    let out = bench_json(frame, &dense, &[]);
     assert!(
         out.status.success(),
         "{}",
@@ -245,26 +253,7 @@ fn bench_times_a_baseline_model_beside_the_model_cloud_by_cloud() {
     let dense = format!("{frame}@0.25");
     let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/unrealnet-v1.onnx");
     let model = model.to_str().unwrap();
-    let args = |baseline: &str| -> Vec<String> {
-        [
-            "bench",
-            "--cloud",
-            frame,
-            "--cloud",
-            &dense,
-            "--iterations",
-            "2",
-            "--threads",
-            "1",
-            "--json",
-            "--baseline",
-            baseline,
-        ]
-        .map(String::from)
-        .to_vec()
-    };
-    let a = args(model);
-    let out = unrealnet(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let out = bench_json(frame, &dense, &["--baseline", model]);
     assert!(
         out.status.success(),
         "{}",
@@ -295,8 +284,7 @@ fn bench_times_a_baseline_model_beside_the_model_cloud_by_cloud() {
     assert_eq!(rows[0]["total_vs_first"].as_f64(), Some(1.0));
     assert_eq!(rows[1]["total_vs_first"].as_f64(), Some(1.0));
     assert_eq!(rows[1]["points_on_grid"], rows[0]["points_on_grid"]);
-    let b = args("no/such/model.onnx");
-    let bad = unrealnet(&b.iter().map(String::as_str).collect::<Vec<_>>());
+    let bad = bench_json(frame, &dense, &["--baseline", "no/such/model.onnx"]);
     assert!(!bad.status.success());
     assert!(
         String::from_utf8_lossy(&bad.stderr).contains("no/such/model.onnx"),

@@ -90,8 +90,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
-#: [1, 7, 1, 1] output scales (model.OUTPUT_SCALE in FEATURE_NAMES order).
 def _scales() -> torch.Tensor:
+    """[1, 7, 1, 1] output scales (model.OUTPUT_SCALE in FEATURE_NAMES order)."""
     return torch.tensor([OUTPUT_SCALE[n] for n in FEATURE_NAMES], dtype=torch.float32).view(1, -1, 1, 1)
 
 
@@ -149,6 +149,14 @@ def with_lattices(samples: list[dict], share: float, rng: np.random.Generator) -
     return out
 
 
+@torch.no_grad()
+def teacher_outputs(teacher: UNRealNet, b: dict):
+    """The pillar grid of batch `b` and the teacher's (mean, stddev) on it."""
+    g = teacher.grid_features(b["features"], b["cell_index"], b["batch_size"])
+    mt, st = teacher.heads(teacher.unet(g), g)
+    return g, mt, st
+
+
 def student_of(teacher: UNRealNet, separable: tuple[str, ...]) -> UNRealNet:
     """The student, its weights from `teacher` (see the module doc)."""
     cfg = ModelConfig.from_dict({**teacher.config.to_dict(), "separable": list(separable)})
@@ -200,9 +208,7 @@ def local_phase(student, teacher, loader, minutes: float, lr: float, log) -> dic
                 if time.time() - t0 >= minutes * 60:
                     break
                 seen.clear()
-                with torch.no_grad():
-                    g = teacher.grid_features(b["features"], b["cell_index"], b["batch_size"])
-                    teacher.heads(teacher.unet(g), g)
+                teacher_outputs(teacher, b)  # the hooks record each layer's input and output
                 total = 0.0
                 for name, mods, fn in pairs:
                     x = seen[(name, 0)][0]
@@ -241,8 +247,7 @@ def score(student, teacher, batches) -> dict:
     sl, loss, n, n_lab = 0.0, 0.0, 0, 0
     scale = _scales()
     for b in batches:
-        g = teacher.grid_features(b["features"], b["cell_index"], b["batch_size"])
-        mt, st = teacher.heads(teacher.unet(g), g)
+        g, mt, st = teacher_outputs(teacher, b)
         ms, ss = student.heads(student.unet(g), g)
         d2 = (ms - mt).double().square()
         sq += d2.mean(dim=(0, 2, 3)) * b["batch_size"]
@@ -330,9 +335,7 @@ def main(argv=None) -> dict:
             lr = args.lr * min(1.0, (step + 1) / args.warmup_steps) * 0.5 * (1 + math.cos(math.pi * frac))
             for gr in opt.param_groups:
                 gr["lr"] = lr
-            with torch.no_grad():
-                g = teacher.grid_features(b["features"], b["cell_index"], b["batch_size"])
-                mt, st = teacher.heads(teacher.unet(g), g)
+            g, mt, st = teacher_outputs(teacher, b)
             ms, ss = student.heads(student.unet(g), g)
             w = None
             if args.unlabelled_weight != 1.0:

@@ -45,6 +45,23 @@ def folded_pointnet(inits: dict[str, torch.Tensor], cin: int, cout: int) -> tupl
     return mats[0].float(), biases[0].float()
 
 
+def unfolded_pointnet(w: torch.Tensor, b: torch.Tensor, mean: torch.Tensor, var: torch.Tensor,
+                      eps: float) -> dict[str, torch.Tensor]:
+    """State-dict entries of the PointNet's Linear + BatchNorm that compute
+    the folded map (`w` [8, C], `b` [C]) in eval mode, with BatchNorm running
+    statistics `mean` and `var` (its gamma and beta undo them)."""
+    bn = "pointnet.0.bn."
+    return {
+        "pointnet.0.linear.weight": w.t().contiguous(),
+        "pointnet.0.linear.bias": b,
+        bn + "running_mean": mean,
+        bn + "running_var": var,
+        bn + "weight": torch.sqrt(var + eps),
+        bn + "bias": mean,
+        bn + "num_batches_tracked": torch.tensor(0),
+    }
+
+
 @torch.no_grad()
 def init_from_onnx(model: UNRealNet, path: str | Path, features: torch.Tensor, log=print) -> None:
     """Loads the weights of the ONNX model at `path` into `model` (in place).
@@ -60,17 +77,7 @@ def init_from_onnx(model: UNRealNet, path: str | Path, features: torch.Tensor, l
     w, b = folded_pointnet(inits, features.shape[1], c)
     z = (features.float() / model.input_scale) @ w + b
     mean, var = z.mean(0), z.var(0, unbiased=False)
-    bn = "pointnet.0.bn."
-    eps = model.pointnet[0].bn.eps
-    old.update({
-        "pointnet.0.linear.weight": w.t().contiguous(),
-        "pointnet.0.linear.bias": b,
-        bn + "running_mean": mean,
-        bn + "running_var": var,
-        bn + "weight": torch.sqrt(var + eps),
-        bn + "bias": mean,
-        bn + "num_batches_tracked": torch.tensor(0),
-    })
+    old.update(unfolded_pointnet(w, b, mean, var, model.pointnet[0].bn.eps))
     state = warm_start_state(old, model)
     model.load_state_dict(state)
     copied = sum(1 for k in state if k in old)
@@ -110,8 +117,7 @@ def model_from_onnx(path: str | Path, config=None) -> UNRealNet:
     c = net.config.pointnet_channels
     w, b = folded_pointnet(inits, 8, c)
     eps = net.pointnet[0].bn.eps
-    state.update({"pointnet.0.linear.weight": w.t().contiguous(), "pointnet.0.linear.bias": b,
-                  "pointnet.0.bn.running_mean": torch.zeros(c), "pointnet.0.bn.running_var": torch.full((c,), 1 - eps),
-                  "pointnet.0.bn.weight": torch.ones(c), "pointnet.0.bn.bias": torch.zeros(c)})
+    # the identity BatchNorm: running mean 0 and variance 1 - eps (gamma 1, beta 0)
+    state.update(unfolded_pointnet(w, b, torch.zeros(c), torch.full((c,), 1 - eps), eps))
     net.load_state_dict(state)
     return net.eval()
