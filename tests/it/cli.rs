@@ -212,18 +212,22 @@ fn bench_json(frame: &str, dense: &str, extra: &[&str]) -> std::process::Output 
     unrealnet(&args)
 }
 
-#[test]
-fn bench_times_several_clouds_side_by_side_and_reports_points_on_the_grid() {
-    let frame = real_data("ouster_os1_128_seq/frame0.bin");
-    let frame = frame.to_str().unwrap();
-    let dense = format!("{frame}@0.25");
-    let out = bench_json(frame, &dense, &[]);
+/// The one JSON object a successful `--json` run printed.
+fn json_report(out: std::process::Output) -> serde_json::Value {
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    serde_json::from_slice(&out.stdout).expect("one JSON object")
+}
+
+#[test]
+fn bench_times_several_clouds_side_by_side_and_reports_points_on_the_grid() {
+    let frame = real_data("ouster_os1_128_seq/frame0.bin");
+    let frame = frame.to_str().unwrap();
+    let dense = format!("{frame}@0.25");
+    let report = json_report(bench_json(frame, &dense, &[]));
     let rows = report["clouds"].as_array().expect("clouds");
     assert_eq!(rows.len(), 2);
     let on_grid: Vec<u64> = rows
@@ -253,13 +257,7 @@ fn bench_times_a_baseline_model_beside_the_model_cloud_by_cloud() {
     let dense = format!("{frame}@0.25");
     let model = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/unrealnet-v1.onnx");
     let model = model.to_str().unwrap();
-    let out = bench_json(frame, &dense, &["--baseline", model]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    let report = json_report(bench_json(frame, &dense, &["--baseline", model]));
     let rows = report["clouds"].as_array().expect("clouds");
     // each cloud twice, the model's row then the baseline's
     let roles: Vec<(&str, &str)> = rows
