@@ -85,3 +85,11 @@ def test_lattice_scenes_are_dense_flat_ground_below_the_sensor_with_boxes():
     assert distill.with_lattices([sample], 0.0, rng)[0] is sample
     swapped = distill.with_lattices([sample], 1.0, rng)[0]
     assert swapped["points"].shape[0] > 5000 and not swapped["label_mask"].any()
+
+
+@pytest.mark.parametrize("flag,value", [("--lattice-share", "1.5"), ("--unlabelled-weight", "-1"),
+                                        ("--val-every", "0"), ("--batch-size", "0")])
+def test_out_of_range_arguments_are_refused_by_name(flag, value, capsys):
+    with pytest.raises(SystemExit):
+        distill.parse_args(["--teacher", "t.onnx", "--data", "d", "--out", "o", flag, value])
+    assert flag in capsys.readouterr().err

@@ -87,6 +87,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = p.parse_args(argv)
     if args.batch_size < 1 or args.lr <= 0 or args.max_minutes <= 0:
         p.error("--batch-size must be >= 1, --lr and --max-minutes > 0")
+    if not 0.0 <= args.lattice_share <= 1.0:
+        p.error(f"--lattice-share must lie in [0, 1], not {args.lattice_share}")
+    if args.unlabelled_weight < 0 or args.local_minutes < 0 or args.local_lr <= 0:
+        p.error("--unlabelled-weight and --local-minutes must be >= 0, --local-lr > 0")
+    if args.val_samples < 1 or args.val_every < 1:
+        p.error("--val-samples and --val-every must be >= 1")
     return args
 
 
