@@ -3,6 +3,9 @@
 //! * features on the real Ouster OS1-128 frame (107k points): on a 20 m grid
 //!   at 0.1 m (where the vehicle-mounted sensor sees the ground) and on the
 //!   paper's 7 m grid at 5 cm, on one thread and split over two;
+//! * the network's input (pillarisation) of the real frame on the model's
+//!   7 m grid: as recorded (12 points on the grid) and scaled by 1/4 (67,842
+//!   of its 107k points on the grid, `unrealnet bench`'s dense cloud);
 //! * probabilistic and deterministic traversability over 140 x 140 x 7 cells;
 //! * one Kalman update of the whole 140 x 140 x 7 fused map, and one scan
 //!   of the service's default 200 x 200 fused map with visibility clearing
@@ -71,6 +74,22 @@ fn features(c: &mut Criterion) {
                 )
                 .expect("features")
             })
+        });
+    }
+    g.finish();
+}
+
+fn pillarize(c: &mut Criterion) {
+    use unrealnet::core::pillar::{PillarSpec, PillarWork};
+    let cloud = ouster_frame();
+    let spec = PillarSpec::default();
+    let mut g = c.benchmark_group("pillarize");
+    for (name, scale) in [("ouster_107k", 1.0f32), ("ouster_107k_at_0.25", 0.25)] {
+        let points: Vec<[f32; 3]> = cloud.xyz().iter().map(|p| p.map(|v| v * scale)).collect();
+        let mut work = PillarWork::default();
+        let on_grid = spec.pillarize(&points, &mut work).cell_index.len();
+        g.bench_function(format!("{name}/{on_grid}_on_grid"), |b| {
+            b.iter(|| spec.pillarize(black_box(&points), &mut work))
         });
     }
     g.finish();
@@ -216,6 +235,6 @@ fn ros2_messages(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(3)).warm_up_time(std::time::Duration::from_secs(1));
-    targets = features, traversability, fusion, ros2_messages
+    targets = features, pillarize, traversability, fusion, ros2_messages
 }
 criterion_main!(benches);

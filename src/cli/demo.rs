@@ -73,7 +73,7 @@ async fn robot_session(endpoint: &str) -> anyhow::Result<zenoh::Session> {
         connect: vec![endpoint.to_string()],
         ..Default::default()
     };
-    Ok(crate::api::zenoh::open(&cfg, None).await?)
+    Ok(crate::api::zenoh::open_scan_publisher(&cfg).await?)
 }
 
 /// The simulated robot: a scan and a pose every `1 / rate_hz` s.

@@ -73,3 +73,19 @@ def test_client_mode_without_service_is_unavailable():
     with pytest.raises(UnrealnetError) as e:
         ZenohNode("tcp/127.0.0.1:1", mode="client")
     assert e.value.code == grpc.StatusCode.UNAVAILABLE
+
+
+def test_a_publisher_config_queues_a_whole_scan():
+    import json
+
+    from unrealnet_client.publisher import (
+        SCAN_PUBLISHER_MAX_WAIT_FRAGMENTS_US,
+        SCAN_PUBLISHER_TX_BATCHES,
+        zenoh_config,
+    )
+
+    c = zenoh_config("tcp/127.0.0.1:7447")
+    q = "transport/link/tx/queue/"
+    assert json.loads(c.get_json(q + "size/data")) == SCAN_PUBLISHER_TX_BATCHES
+    wait = json.loads(c.get_json(q + "congestion_control/drop/max_wait_before_drop_fragments"))
+    assert wait == SCAN_PUBLISHER_MAX_WAIT_FRAGMENTS_US

@@ -44,6 +44,13 @@ def _endpoints(v: Union[str, Sequence[str], None]) -> list:
     return [v] if isinstance(v, str) else list(v)
 
 
+#: Transmit-queue batches of a session that publishes scans (see
+#: :func:`zenoh_config`).
+SCAN_PUBLISHER_TX_BATCHES = 16
+#: Longest wait, µs, to queue every fragment of one scan (one period at 10 Hz).
+SCAN_PUBLISHER_MAX_WAIT_FRAGMENTS_US = 100_000
+
+
 def zenoh_config(
     connect: Union[str, Sequence[str], None] = "tcp/127.0.0.1:7447",
     *,
@@ -52,7 +59,13 @@ def zenoh_config(
     multicast_scouting: bool = False,
 ) -> "zenoh.Config":
     """A Zenoh config: ``mode`` ``"peer"`` or ``"client"``, explicit
-    endpoints, multicast scouting off (as the service's default)."""
+    endpoints, multicast scouting off (as the service's default), and the
+    transmit queue of a scan publisher: room for 16 batches of 64 KiB and up
+    to 100 ms to queue every fragment of one message before congestion
+    control DROP drops it (Zenoh's defaults, 2 batches and 50 ms, drop a
+    68k-point cloud, about 27 batches, whenever the robot's CPU is busy for
+    that long; the Rust robots use the same values,
+    ``unrealnet_api::zenoh::scan_publisher_config``)."""
     if mode not in ("peer", "client"):
         raise ValueError(f"mode must be 'peer' or 'client', got {mode!r}")
     c = zenoh.Config()
@@ -61,6 +74,11 @@ def zenoh_config(
     if mode == "peer":
         c.insert_json5("listen/endpoints", json.dumps(_endpoints(listen)))
     c.insert_json5("scouting/multicast/enabled", "true" if multicast_scouting else "false")
+    c.insert_json5("transport/link/tx/queue/size/data", str(SCAN_PUBLISHER_TX_BATCHES))
+    c.insert_json5(
+        "transport/link/tx/queue/congestion_control/drop/max_wait_before_drop_fragments",
+        str(SCAN_PUBLISHER_MAX_WAIT_FRAGMENTS_US),
+    )
     return c
 
 

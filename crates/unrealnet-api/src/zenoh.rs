@@ -68,6 +68,48 @@ pub fn session_config(cfg: &ZenohConfig) -> Result<zenoh::Config> {
     Ok(c)
 }
 
+/// Transmit-queue batches of a session that publishes scans (a robot):
+/// Zenoh's default is 2 of 64 KiB, while one 68k-point cloud is about 27.
+pub const SCAN_PUBLISHER_TX_BATCHES: u32 = 16;
+
+/// How long (µs) such a session may wait to queue every fragment of one
+/// scan before Zenoh drops it under congestion control Drop: one period at
+/// 10 Hz, after which the robot's next scan supersedes it anyway. Zenoh's
+/// default, 50 ms, drops a large cloud whenever the robot's CPU is busy
+/// for that long (a fleet of 8 on the 2-core machine lost 1.9 % of its
+/// scans so; docs/benchmarks.md, issue 30).
+pub const SCAN_PUBLISHER_MAX_WAIT_FRAGMENTS_US: u32 = 100_000;
+
+/// [`session_config`] with the transmit queue of a scan publisher
+/// ([`SCAN_PUBLISHER_TX_BATCHES`], [`SCAN_PUBLISHER_MAX_WAIT_FRAGMENTS_US`])
+/// unless `zenoh.config_file` is given: that file then decides (the
+/// robots' files in deploy/zenoh/ carry the same values).
+pub fn scan_publisher_config(cfg: &ZenohConfig) -> Result<zenoh::Config> {
+    let mut c = session_config(cfg)?;
+    if cfg.config_file.is_none() {
+        for (key, v) in [
+            ("size/data", SCAN_PUBLISHER_TX_BATCHES),
+            (
+                "congestion_control/drop/max_wait_before_drop_fragments",
+                SCAN_PUBLISHER_MAX_WAIT_FRAGMENTS_US,
+            ),
+        ] {
+            c.insert_json5(&format!("transport/link/tx/queue/{key}"), &v.to_string())
+                .map_err(|e| Error::internal("zenoh transmit queue", e))?;
+        }
+    }
+    Ok(c)
+}
+
+/// Opens the session of a robot that publishes scans
+/// ([`scan_publisher_config`]).
+pub async fn open_scan_publisher(cfg: &ZenohConfig) -> Result<zenoh::Session> {
+    let c = scan_publisher_config(cfg)?;
+    zenoh::open(c).await.map_err(|e| Error::Unavailable {
+        what: format!("cannot open the Zenoh session: {e}"),
+    })
+}
+
 /// Whether the session listens for peers (peer or router mode with
 /// `zenoh.listen` endpoints); in client mode the router it connects to is
 /// the door.
@@ -759,5 +801,43 @@ mod tests {
         assert!(t.started.is_empty() && t.ids.is_empty());
         t.start("boom".into());
         assert_eq!(starts.load(Ordering::SeqCst), 2);
+    }
+
+    #[test]
+    fn a_scan_publisher_queues_a_whole_scan_unless_its_file_decides() {
+        let get = |c: &zenoh::Config, key: &str| {
+            c.get_json(&format!("transport/link/tx/queue/{key}"))
+                .unwrap()
+        };
+        let wait = "congestion_control/drop/max_wait_before_drop_fragments";
+        let own = scan_publisher_config(&ZenohConfig::default()).unwrap();
+        assert_eq!(
+            get(&own, "size/data"),
+            SCAN_PUBLISHER_TX_BATCHES.to_string()
+        );
+        assert_eq!(
+            get(&own, wait),
+            SCAN_PUBLISHER_MAX_WAIT_FRAGMENTS_US.to_string()
+        );
+        // the service's own session keeps Zenoh's defaults
+        let plain = session_config(&ZenohConfig::default()).unwrap();
+        assert_ne!(
+            get(&plain, "size/data"),
+            SCAN_PUBLISHER_TX_BATCHES.to_string()
+        );
+        // a robot's file is taken as it is
+        let file = std::env::temp_dir().join(format!("unrealnet-tx-{}.json5", std::process::id()));
+        std::fs::write(
+            &file,
+            "{ transport: { link: { tx: { queue: { size: { data: 3 } } } } } }",
+        )
+        .unwrap();
+        let cfg = ZenohConfig {
+            config_file: Some(file.clone()),
+            ..ZenohConfig::default()
+        };
+        let from_file = scan_publisher_config(&cfg).unwrap();
+        std::fs::remove_file(&file).ok();
+        assert_eq!(get(&from_file, "size/data"), "3");
     }
 }

@@ -377,18 +377,25 @@ impl FusedMap {
     /// `observed` marks cells that ever had points.
     pub fn snapshot(&self) -> FeatureMap {
         let cells = self.grid.cell_count();
+        // seconds each cell's variances have grown since its update, once
+        // for all seven layers (as `var_now`, the same arithmetic)
+        let grow_s: Vec<f32> = self
+            .updated_ns
+            .iter()
+            .map(|&u| self.stamp_ns.saturating_sub(u) as f32 * 1e-9)
+            .collect();
         let mut mean = Vec::with_capacity(self.mean.len());
         let mut stddev = Vec::with_capacity(self.var.len());
         let mut grown = vec![0.0f32; cells];
         for k in 0..FEATURE_COUNT {
-            self.unroll_into(&self.mean[k * cells..(k + 1) * cells], &mut mean);
-            for (j, g) in grown.iter_mut().enumerate() {
-                *g = self.var_now(k, j);
+            let layer = k * cells..(k + 1) * cells;
+            self.unroll_into(&self.mean[layer.clone()], &mut mean);
+            let q = self.params.process_noise[k];
+            for ((g, &var), &dt) in grown.iter_mut().zip(&self.var[layer]).zip(&grow_s) {
+                let v = var + q * dt;
+                *g = if v.is_finite() { v.sqrt() } else { f32::NAN };
             }
             self.unroll_into(&grown, &mut stddev);
-        }
-        for v in &mut stddev {
-            *v = if v.is_finite() { v.sqrt() } else { f32::NAN };
         }
         FeatureMap {
             grid: self.grid,

@@ -85,45 +85,53 @@ pub struct Pillars {
 
 /// Per-cell accumulators, reused between calls.
 ///
-/// The cells a scan touches get compact slots in the order first met, so
-/// each point reads and writes one small record of its cell (its
-/// accumulators, then its statistics) instead of a value in each of several
-/// grid-sized arrays: at 68k points on the grid that is one cache line per
-/// point and pass instead of three or four.
+/// Both per-cell arrays are indexed by grid cell, so a point finds its cell's
+/// record with one load: its accumulators in the first pass, its statistics
+/// in the second (one cache line per point and pass; an earlier layout put a
+/// slot table in front of compact records, two dependent loads per point).
 #[derive(Debug, Default)]
 pub struct PillarWork {
-    /// Per grid cell: its slot, or [`NO_SLOT`] (all of them between calls).
-    slot_of: Vec<u32>,
-    /// Per slot: points, sum of z, lowest z.
+    /// Per grid cell: points, sum of z, lowest z (all zero between calls).
     acc: Vec<CellAcc>,
-    /// Per slot: the values every point of the cell shares.
+    /// Per grid cell: the values every point of the cell shares (valid for
+    /// the cells of `touched` only).
     stats: Vec<CellStats>,
-    /// Per kept point, in input order: its slot and its point.
-    kept: Vec<(u32, [f32; 3])>,
-    /// Per slot: the grid cell (the cells holding a kept point, each once,
-    /// in the order first met).
+    /// Per kept point, in input order: its row, column and point.
+    kept: Vec<Kept>,
+    /// The cells holding a kept point, each once, in the order first met.
     touched: Vec<u32>,
+    /// Per row: x of the row's cell centres (m); per column: y.
+    row_x_m: Vec<f64>,
+    col_y_m: Vec<f64>,
 }
 
-/// A cell without a slot in [`PillarWork::slot_of`].
-const NO_SLOT: u32 = u32::MAX;
-
-#[derive(Debug, Clone, Copy)]
+/// `lowest_z` is f32: the points are f32, so their minimum is one of them
+/// exactly, and comparing or subtracting it in f64 gives the same values as
+/// an f64 minimum would.
+#[derive(Debug, Clone, Copy, Default)]
 struct CellAcc {
-    count: u32,
     sum_z: f64,
-    min_z: f64,
+    lowest_z: f32,
+    count: u32,
 }
 
-/// Mean z, lowest z, the cell's centre, ln(1 + count): the same values as
-/// computed per point before.
-#[derive(Debug, Clone, Copy)]
+/// Mean z, lowest z, ln(1 + count) of a cell (its centre comes from the
+/// row and column tables).
+#[derive(Debug, Clone, Copy, Default)]
 struct CellStats {
-    centre: [f64; 2],
     mean_z: f64,
-    min_z: f64,
+    lowest_z: f32,
     ln1p_count: f32,
 }
+
+#[derive(Debug, Clone, Copy)]
+struct Kept {
+    row: u16,
+    col: u16,
+    p: [f32; 3],
+}
+
+const _: () = assert!(crate::grid::MAX_CELLS_PER_SIDE <= u16::MAX as usize + 1);
 
 impl PillarSpec {
     /// Checks the spec is usable.
@@ -144,14 +152,21 @@ impl PillarSpec {
     pub fn pillarize(&self, points_g: &[[f32; 3]], work: &mut PillarWork) -> Pillars {
         let grid = &self.grid;
         let n = grid.cell_count();
-        if work.slot_of.len() != n {
-            work.slot_of.clear();
-            work.slot_of.resize(n, NO_SLOT);
+        let side = grid.cells_per_side;
+        if work.acc.len() != n {
+            work.acc.clear();
+            work.acc.resize(n, CellAcc::default());
+            work.stats.clear();
+            work.stats.resize(n, CellStats::default());
         }
-        work.acc.clear();
-        work.stats.clear();
         work.kept.clear();
         work.touched.clear();
+        work.row_x_m.clear();
+        work.row_x_m
+            .extend((0..side).map(|r| grid.cell_centre(r, 0)[0]));
+        work.col_y_m.clear();
+        work.col_y_m
+            .extend((0..side).map(|c| grid.cell_centre(0, c)[1]));
         let mut out = Pillars::default();
         for p in points_g {
             if !p.iter().all(|v| v.is_finite()) {
@@ -167,56 +182,56 @@ impl PillarSpec {
                 out.outside_height_range += 1;
                 continue;
             }
-            let i = grid.index(r, c);
-            let mut slot = work.slot_of[i];
-            if slot == NO_SLOT {
-                slot = work.touched.len() as u32;
-                work.slot_of[i] = slot;
+            let i = r * side + c;
+            let a = &mut work.acc[i];
+            if a.count == 0 {
                 work.touched.push(i as u32);
-                work.acc.push(CellAcc {
-                    count: 0,
-                    sum_z: 0.0,
-                    min_z: f64::INFINITY,
-                });
+                a.lowest_z = p[2];
             }
-            let a = &mut work.acc[slot as usize];
             a.count += 1;
             a.sum_z += z;
-            a.min_z = a.min_z.min(z);
-            work.kept.push((slot, *p));
-        }
-        let side = grid.cells_per_side;
-        for (&i, a) in work.touched.iter().zip(&work.acc) {
-            let i = i as usize;
-            let count = f64::from(a.count);
-            work.stats.push(CellStats {
-                centre: grid.cell_centre(i / side, i % side),
-                mean_z: a.sum_z / count,
-                min_z: a.min_z,
-                ln1p_count: count.ln_1p() as f32,
+            a.lowest_z = a.lowest_z.min(p[2]);
+            // r, c < side <= MAX_CELLS_PER_SIDE fit u16 (asserted above)
+            work.kept.push(Kept {
+                row: r as u16,
+                col: c as u16,
+                p: *p,
             });
-            // every cell without a slot again, for the next call
-            work.slot_of[i] = NO_SLOT;
+        }
+        for &i in &work.touched {
+            let i = i as usize;
+            // leaves the accumulator zero for the next call
+            let a = std::mem::take(&mut work.acc[i]);
+            let count = f64::from(a.count);
+            work.stats[i] = CellStats {
+                mean_z: a.sum_z / count,
+                lowest_z: a.lowest_z,
+                ln1p_count: count.ln_1p() as f32,
+            };
         }
         out.occupied_cells.extend_from_slice(&work.touched);
-        out.features.reserve(work.kept.len());
-        out.cell_index.reserve(work.kept.len());
-        for &(slot, p) in &work.kept {
-            let st = &work.stats[slot as usize];
-            let [xc, yc] = st.centre;
+        let (stats, row_x, col_y) = (&work.stats, &work.row_x_m, &work.col_y_m);
+        out.features.extend(work.kept.iter().map(|k| {
+            let (r, c) = (usize::from(k.row), usize::from(k.col));
+            let st = &stats[r * side + c];
+            let p = k.p;
             let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-            out.features.push([
+            [
                 p[0],
                 p[1],
                 p[2],
-                (x - xc) as f32,
-                (y - yc) as f32,
+                (x - row_x[r]) as f32,
+                (y - col_y[c]) as f32,
                 (z - st.mean_z) as f32,
-                (z - st.min_z) as f32,
+                (z - f64::from(st.lowest_z)) as f32,
                 st.ln1p_count,
-            ]);
-            out.cell_index.push(i64::from(work.touched[slot as usize]));
-        }
+            ]
+        }));
+        out.cell_index.extend(
+            work.kept
+                .iter()
+                .map(|k| (usize::from(k.row) * side + usize::from(k.col)) as i64),
+        );
         out
     }
 }
@@ -244,5 +259,111 @@ mod tests {
         assert!((dzm + 0.1).abs() < 1e-6 && dzmin.abs() < 1e-6);
         assert!((lnc - 3f32.ln()).abs() < 1e-6);
         assert!((p.features[1][6] - 0.2).abs() < 1e-6);
+    }
+
+    /// The computation as the module's table states it, per point with a
+    /// scan over all kept points: what the two-pass layout must equal, bit
+    /// for bit.
+    fn reference(spec: &PillarSpec, pts: &[[f32; 3]]) -> (Vec<[f32; 8]>, Vec<i64>, Vec<u32>) {
+        let g = &spec.grid;
+        let kept: Vec<(usize, [f32; 3])> = pts
+            .iter()
+            .filter(|p| p.iter().all(|v| v.is_finite()))
+            .filter_map(|p| {
+                let (r, c) = g.cell_of(f64::from(p[0]), f64::from(p[1]))?;
+                let z = f64::from(p[2]);
+                (spec.z_min_m..=spec.z_max_m)
+                    .contains(&z)
+                    .then_some((g.index(r, c), *p))
+            })
+            .collect();
+        let mut order: Vec<u32> = Vec::new();
+        for &(i, _) in &kept {
+            if !order.contains(&(i as u32)) {
+                order.push(i as u32);
+            }
+        }
+        let features = kept
+            .iter()
+            .map(|&(i, p)| {
+                let zs: Vec<f64> = kept
+                    .iter()
+                    .filter(|k| k.0 == i)
+                    .map(|k| f64::from(k.1[2]))
+                    .collect();
+                let mean = zs.iter().sum::<f64>() / zs.len() as f64;
+                let low = zs.iter().copied().fold(f64::INFINITY, f64::min);
+                let [xc, yc] = g.cell_centre(i / g.cells_per_side(), i % g.cells_per_side());
+                let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+                [
+                    p[0],
+                    p[1],
+                    p[2],
+                    (x - xc) as f32,
+                    (y - yc) as f32,
+                    (z - mean) as f32,
+                    (z - low) as f32,
+                    (zs.len() as f64).ln_1p() as f32,
+                ]
+            })
+            .collect();
+        (features, kept.iter().map(|k| k.0 as i64).collect(), order)
+    }
+
+    #[test]
+    fn equals_the_per_point_definition_bit_for_bit_call_after_call() {
+        let spec = PillarSpec::default();
+        let half = spec.grid.extent_m() as f32 / 2.0;
+        // a deterministic spray over and past the grid, with repeats per
+        // cell, the grid's edges, out-of-range heights and non-finite values
+        let mut state = 7u64;
+        let mut next = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let mut pts: Vec<[f32; 3]> = (0..8000)
+            .map(|k| {
+                // every fourth point in a 0.2 m square: many per cell
+                let spread = if k % 4 == 0 { 0.2 } else { 2.6 * half };
+                let x = (next() - 0.5) * spread;
+                let y = (next() - 0.5) * spread;
+                [x, y, (next() - 0.5) * 10.0]
+            })
+            .collect();
+        pts.extend([
+            [half, half, 0.0],
+            [-half, -half, 0.0],
+            [half, 0.0, 0.0],
+            [0.0, -half, 0.1],
+        ]);
+        pts.extend([
+            [f32::NAN, 0.0, 0.0],
+            [0.0, f32::INFINITY, 0.0],
+            [0.1, 0.1, f32::NAN],
+        ]);
+        let mut work = PillarWork::default();
+        for round in 0..3 {
+            // a different cloud each round: the work buffers must be clean
+            let cloud: Vec<[f32; 3]> = pts.iter().skip(round * 1500).copied().collect();
+            let p = spec.pillarize(&cloud, &mut work);
+            let (features, cells, order) = reference(&spec, &cloud);
+            // many cells hold several points (the square)
+            assert!(
+                order.len() + 1000 < features.len(),
+                "{} {}",
+                order.len(),
+                features.len()
+            );
+            assert_eq!(p.cell_index, cells);
+            assert_eq!(p.occupied_cells, order);
+            let bits =
+                |f: &[[f32; 8]]| -> Vec<u32> { f.iter().flatten().map(|v| v.to_bits()).collect() };
+            assert_eq!(bits(&p.features), bits(&features));
+            assert_eq!(p.non_finite, 3);
+            let total = p.features.len() + p.outside_grid + p.outside_height_range + p.non_finite;
+            assert_eq!(total, cloud.len());
+        }
     }
 }

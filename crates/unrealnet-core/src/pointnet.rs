@@ -89,7 +89,7 @@ impl PointNet {
     pub fn pool(&self, pillars: &Pillars, cells: usize, grid: &mut [f32]) -> Result<()> {
         check_grid(cells, grid)?;
         grid.fill(0.0);
-        self.pool_onto_zeros(pillars, cells, grid)
+        self.pool_onto_zeros(pillars, cells, grid, 1)
     }
 
     /// [`PointNet::pool`] for a grid reused scan after scan: only the cells
@@ -104,6 +104,22 @@ impl PointNet {
         grid: &mut [f32],
         dirty: &mut Vec<u32>,
     ) -> Result<()> {
+        self.pool_reusing_on(pillars, cells, grid, dirty, 1)
+    }
+
+    /// [`PointNet::pool_reusing`] on up to `threads` threads (this one and
+    /// `threads - 1` scoped ones), each owning a contiguous range of the
+    /// grid's cells and the points that fall in it, from
+    /// [`PARALLEL_MIN_POINTS`] points on. The grid is the same bit for
+    /// bit: each cell's maximum is taken over the same values.
+    pub fn pool_reusing_on(
+        &self,
+        pillars: &Pillars,
+        cells: usize,
+        grid: &mut [f32],
+        dirty: &mut Vec<u32>,
+        threads: usize,
+    ) -> Result<()> {
         check_grid(cells, grid)?;
         for &cell in dirty.iter() {
             let start = cell as usize * POINTNET_CHANNELS;
@@ -112,7 +128,7 @@ impl PointNet {
             }
         }
         dirty.clear();
-        let result = self.pool_onto_zeros(pillars, cells, grid);
+        let result = self.pool_onto_zeros(pillars, cells, grid, threads);
         // a refused call wrote nothing: the grid is all zeros again
         if result.is_ok() {
             dirty.extend_from_slice(&pillars.occupied_cells);
@@ -120,8 +136,14 @@ impl PointNet {
         result
     }
 
-    /// The pool into a grid of zeros.
-    fn pool_onto_zeros(&self, pillars: &Pillars, cells: usize, grid: &mut [f32]) -> Result<()> {
+    /// The pool into a grid of zeros, on up to `threads` threads.
+    fn pool_onto_zeros(
+        &self,
+        pillars: &Pillars,
+        cells: usize,
+        grid: &mut [f32],
+        threads: usize,
+    ) -> Result<()> {
         if let Some(&bad) = pillars
             .cell_index
             .iter()
@@ -142,10 +164,50 @@ impl PointNet {
                 ),
             ));
         }
-        crate::simd::with_fma(Pool(self, pillars, grid));
+        let threads = if pillars.cell_index.len() < PARALLEL_MIN_POINTS {
+            1
+        } else {
+            threads.clamp(1, MAX_POOL_THREADS)
+        };
+        if threads == 1 {
+            crate::simd::with_fma(Pool {
+                net: self,
+                pillars,
+                first_cell: 0,
+                grid,
+            });
+            return Ok(());
+        }
+        let part_cells = cells.div_ceil(threads);
+        std::thread::scope(|scope| {
+            let mut parts = grid
+                .chunks_mut(part_cells * POINTNET_CHANNELS)
+                .enumerate()
+                .map(|(k, grid)| Pool {
+                    net: self,
+                    pillars,
+                    first_cell: k * part_cells,
+                    grid,
+                });
+            // the first part on this thread, after the others started
+            let mine = parts.next();
+            for part in parts {
+                scope.spawn(move || crate::simd::with_fma(part));
+            }
+            if let Some(part) = mine {
+                crate::simd::with_fma(part);
+            }
+        });
         Ok(())
     }
 }
+
+/// Points from which [`PointNet::pool_reusing_on`] splits the pool over
+/// threads (below, starting a thread costs more than it saves).
+pub const PARALLEL_MIN_POINTS: usize = 16_384;
+
+/// Most threads one pool uses.
+const MAX_POOL_THREADS: usize = 8;
 
 fn check_grid(cells: usize, grid: &[f32]) -> Result<()> {
     if grid.len() != PointNet::grid_len(cells) {
@@ -164,32 +226,53 @@ fn check_grid(cells: usize, grid: &[f32]) -> Result<()> {
 /// How many points ahead [`pool_points`] prefetches the grid cell.
 const PREFETCH_AHEAD: usize = 16;
 
-/// The loop of [`PointNet::pool`] as a [`crate::simd::FmaKernel`].
-struct Pool<'a>(&'a PointNet, &'a Pillars, &'a mut [f32]);
+/// The loop of [`PointNet::pool`] over the cells from `first_cell` on that
+/// `grid` (a part of the whole grid) holds, as a [`crate::simd::FmaKernel`].
+struct Pool<'a> {
+    net: &'a PointNet,
+    pillars: &'a Pillars,
+    first_cell: usize,
+    grid: &'a mut [f32],
+}
 
 impl crate::simd::FmaKernel for Pool<'_> {
     type Output = ();
     #[inline(always)]
     fn run<const FMA: bool>(self) {
-        pool_points::<FMA>(self.0, self.1, self.2);
+        pool_points::<FMA>(self.net, self.pillars, self.first_cell, self.grid);
     }
 }
 
-/// The loop of [`PointNet::pool`]; `FUSED` uses `mul_add` (one instruction
-/// with FMA). Indices were checked by the caller.
+/// The loop of [`PointNet::pool`] for the points whose cells `grid` holds
+/// (cells `first_cell..`); `FUSED` uses `mul_add` (one instruction with
+/// FMA). Indices were checked by the caller.
 #[inline(always)]
-fn pool_points<const FUSED: bool>(net: &PointNet, pillars: &Pillars, grid: &mut [f32]) {
+fn pool_points<const FUSED: bool>(
+    net: &PointNet,
+    pillars: &Pillars,
+    first_cell: usize,
+    grid: &mut [f32],
+) {
     let cells = &pillars.cell_index;
+    let part_cells = grid.len() / POINTNET_CHANNELS;
+    // a cell's place in this part, `part_cells` or more when not in it
+    let local = |cell: i64| (cell as usize).wrapping_sub(first_cell);
     for (i, (x, &cell)) in pillars.features.iter().zip(cells).enumerate() {
+        let k = local(cell);
+        if k >= part_cells {
+            continue;
+        }
         // the grid (2.5 MB) is written in the points' order, not the
         // cells': ask for a later point's cell (two cache lines) early
-        if let Some(&ahead) = cells.get(i + PREFETCH_AHEAD) {
-            let at = ahead as usize * POINTNET_CHANNELS;
+        if let Some(&ahead) = cells.get(i + PREFETCH_AHEAD)
+            && local(ahead) < part_cells
+        {
+            let at = local(ahead) * POINTNET_CHANNELS;
             crate::simd::prefetch(grid, at);
             crate::simd::prefetch(grid, at + POINTNET_CHANNELS / 2);
         }
         let y = affine::<FUSED>(net, x);
-        let start = cell as usize * POINTNET_CHANNELS;
+        let start = k * POINTNET_CHANNELS;
         let out = &mut grid[start..start + POINTNET_CHANNELS];
         for (o, v) in out.iter_mut().zip(y) {
             *o = o.max(v);
@@ -330,5 +413,44 @@ mod tests {
         assert!(e.to_string().contains("cell 9"), "{e}");
         let e = net().pool(&pillars, 4, &mut grid[1..]).unwrap_err();
         assert!(e.to_string().contains("pointnet.grid"), "{e}");
+    }
+
+    #[test]
+    fn the_pool_on_several_threads_is_the_same_grid_bit_for_bit() {
+        let net = net();
+        let cells = 140 * 140;
+        // a cloud past the threshold, cells all over the grid (and many
+        // points per cell), values that differ per point
+        let n = PARALLEL_MIN_POINTS + 5_000;
+        let features: Vec<[f32; 8]> = (0..n)
+            .map(|i| std::array::from_fn(|k| ((i * 31 + k * 7) % 97) as f32 / 48.0 - 1.0))
+            .collect();
+        let cell_index: Vec<i64> = (0..n)
+            .map(|i| ((i * 7919) % cells) as i64 / 3 * 3)
+            .collect();
+        let mut occupied: Vec<u32> = cell_index.iter().map(|&c| c as u32).collect();
+        occupied.sort_unstable();
+        occupied.dedup();
+        let pillars = Pillars {
+            features,
+            cell_index,
+            occupied_cells: occupied,
+            ..Pillars::default()
+        };
+        let mut one = vec![0.0; PointNet::grid_len(cells)];
+        net.pool_reusing_on(&pillars, cells, &mut one, &mut Vec::new(), 1)
+            .unwrap();
+        assert!(one.iter().filter(|v| **v > 0.0).count() > 10_000);
+        for threads in [2, 3, 8] {
+            let mut many = vec![0.0; PointNet::grid_len(cells)];
+            let mut dirty = Vec::new();
+            // twice: the second call clears what the first wrote
+            for _ in 0..2 {
+                net.pool_reusing_on(&pillars, cells, &mut many, &mut dirty, threads)
+                    .unwrap();
+                let bits = |g: &[f32]| g.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&many), bits(&one), "{threads} threads");
+            }
+        }
     }
 }

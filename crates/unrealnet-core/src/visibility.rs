@@ -25,6 +25,7 @@
 //! sensor's own cell is never cleared.
 
 use std::f64::consts::PI;
+use std::sync::{Arc, Mutex, OnceLock, PoisonError};
 
 /// Direction bins over the full turn: a cell at the corner of a 200-cell
 /// map (141 cells out) spans about one bin.
@@ -45,7 +46,7 @@ struct Entry {
 }
 
 /// The offset table of an `n x n` map (offsets in `[-(n-1), n-1]`), built
-/// once per map size.
+/// once per map size and process ([`shared_table`]).
 #[derive(Debug, Clone)]
 struct Table {
     n: usize,
@@ -106,10 +107,35 @@ impl Table {
     }
 }
 
+/// The table of `n x n` maps, shared by every map of that size in the
+/// process: at 200 cells it is 1.9 MB and some 800,000 `atan2`, about 20 ms
+/// of a core, which every robot's first scan paid before (a fleet that
+/// starts together dropped scans in its first second for it). Built once,
+/// under the lock, so a second map of the size waits for the first's.
+fn shared_table(n: usize) -> Arc<Table> {
+    static TABLES: OnceLock<Mutex<Vec<Arc<Table>>>> = OnceLock::new();
+    let mut tables = TABLES
+        .get_or_init(Mutex::default)
+        .lock()
+        .unwrap_or_else(PoisonError::into_inner);
+    if let Some(t) = tables.iter().find(|t| t.n == n) {
+        return t.clone();
+    }
+    let t = Arc::new(Table::new(n));
+    tables.push(t.clone());
+    t
+}
+
+/// Builds the offset table of `n x n` maps now, so that no scan waits for
+/// it (the service does at start, for its fused grid).
+pub fn prepare(n: usize) {
+    shared_table(n);
+}
+
 /// Reusable state of [`Clearing::clear`] (the offset table and the bins).
 #[derive(Debug, Clone, Default)]
 pub struct Clearing {
-    table: Option<Table>,
+    table: Option<Arc<Table>>,
     /// `[distance][direction]`: steepest slope (m per cell) of the rays
     /// ending there, then its running minimum from the far end (a cell's
     /// bins are contiguous: one distance, neighbouring directions).
@@ -144,7 +170,7 @@ impl Clearing {
     pub fn clear(&mut self, scan: &Scan, clear: &mut [bool]) -> usize {
         let n = scan.n;
         if self.table.as_ref().is_none_or(|t| t.n != n) {
-            self.table = Some(Table::new(n));
+            self.table = Some(shared_table(n));
         }
         let Some(table) = self.table.as_ref() else {
             return 0;
@@ -366,5 +392,17 @@ mod tests {
         );
         assert!(!clear[10 * n + 10]);
         assert!(clear[15 * n + 10]);
+    }
+
+    #[test]
+    fn maps_of_one_size_share_one_table() {
+        let (a, b) = (shared_table(17), shared_table(17));
+        assert!(Arc::ptr_eq(&a, &b));
+        let c = shared_table(18);
+        assert_eq!((a.n, c.n), (17, 18));
+        assert!(!Arc::ptr_eq(&a, &c));
+        // what a fresh Clearing takes on its first scan is that table
+        prepare(17);
+        assert!(Arc::ptr_eq(&a, &shared_table(17)));
     }
 }

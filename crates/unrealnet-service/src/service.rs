@@ -94,6 +94,10 @@ impl Service {
     /// A service over a loaded model.
     pub fn new(model: Arc<Model>, config: ValidConfig) -> Result<Arc<Self>> {
         let fused_grid = config.fusion.grid()?;
+        if config.fusion.clearing {
+            // about 20 ms of a core, once: not on the first robot's first scan
+            crate::core::visibility::prepare(fused_grid.cells_per_side());
+        }
         let max_subscriptions = config.server.max_subscriptions;
         let max_request_bytes = config.server.max_request_bytes_in_flight;
         let auth = crate::auth::Gate::from_config(&config.auth)?;

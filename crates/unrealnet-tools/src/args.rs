@@ -65,6 +65,12 @@ pub struct LoadtestArgs {
     /// transport, a congested link slows the robots instead.
     #[arg(long)]
     pub block: bool,
+    /// Start robot i's clock i / (robots x hz) s after the first, so the
+    /// fleet's scans arrive evenly over each period, as independent robots'
+    /// would. Default: all robots publish at the same instants, a burst of
+    /// one scan per robot every period (the worst case for the queues).
+    #[arg(long)]
+    pub spread_phases: bool,
     /// Print one JSON object instead of the table (and no progress bar).
     #[arg(long)]
     pub json: bool,

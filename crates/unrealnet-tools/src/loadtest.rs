@@ -119,8 +119,19 @@ pub struct RssReport {
     pub peak_mib: Option<f64>,
     /// `end / start - 1`, %.
     pub growth_pct: Option<f64>,
-    /// `end / warm - 1`, %: growth under steady load (a leak shows here).
+    /// `end / warm - 1`, %: growth under steady load, the robots' maps of
+    /// new ground included.
     pub growth_after_warm_up_pct: Option<f64>,
+    /// Seconds for the robots to go once round their paths
+    /// ([`crate::payload::Path::circuit_s`]): from then on they map no new
+    /// ground, so their world tiles are allocated.
+    pub circuit_s: f64,
+    /// The first sample at or after `circuit_s`, MiB (`None` when the run
+    /// ended first).
+    pub after_circuit_mib: Option<f64>,
+    /// `end / after_circuit - 1`, %: growth while the robots go over ground
+    /// they have mapped (a leak shows here).
+    pub growth_after_circuit_pct: Option<f64>,
     /// `[seconds into the load, MiB]` every 10 s.
     pub samples: Vec<[f64; 2]>,
 }
@@ -147,6 +158,9 @@ pub struct Report {
     pub planner_hz: f64,
     /// Zenoh congestion control of the robots' puts: `drop` or `block`.
     pub congestion: &'static str,
+    /// `aligned` (every robot publishes at the same instants) or `spread`
+    /// (`--spread-phases`).
+    pub phases: &'static str,
     /// Points in the published cloud.
     pub cloud_points: usize,
     /// A bearer token was sent on the gRPC calls (`--token`, `--token-file`).
@@ -282,6 +296,7 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
         duration_s: a.duration,
         planner_hz: a.planner_hz,
         congestion: if a.block { "block" } else { "drop" },
+        phases: if a.spread_phases { "spread" } else { "aligned" },
         cloud_points: points.len(),
         token: security.token.is_some(),
         tls: security.tls(),
@@ -304,7 +319,7 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
             .collect(),
         per_robot,
         costmap,
-        rss: rss_report(rss_start, rss_samples, rss_end),
+        rss: rss_report(rss_start, rss_samples, rss_end, a.path().circuit_s()),
         sample_s: a.sample_s,
         samples: sampler.samples,
         hostile,
@@ -373,6 +388,14 @@ async fn drive(
         CongestionControl::Drop
     };
     let mut robots = Vec::new();
+    // robot i's first scan: at once, or i / robots of a period later
+    let phase = |i: usize| {
+        Duration::from_secs_f64(if a.spread_phases {
+            i as f64 / (ids.len() as f64 * a.hz)
+        } else {
+            0.0
+        })
+    };
     for (i, (id, s)) in ids.iter().zip(sessions).enumerate() {
         if i < a.ros2_count() {
             let robot = Ros2Robot {
@@ -384,7 +407,7 @@ async fn drive(
                 congestion,
                 path: a.path(),
             };
-            robots.push(tokio::spawn(robot.run(a.hz, until)));
+            robots.push(tokio::spawn(robot.run(a.hz, phase(i), until)));
             continue;
         }
         let robot = SimRobot {
@@ -396,7 +419,7 @@ async fn drive(
             congestion,
             path: a.path(),
         };
-        robots.push(tokio::spawn(robot.run(a.hz, until)));
+        robots.push(tokio::spawn(robot.run(a.hz, phase(i), until)));
     }
     let ok = Arc::new(AtomicU64::new(0));
     let planner = tokio::spawn(plan(
@@ -495,7 +518,7 @@ async fn robot_session(
         config_file: base,
         ..ZenohConfig::default()
     };
-    let session = unrealnet_api::zenoh::open(&cfg, None)
+    let session = unrealnet_api::zenoh::open_scan_publisher(&cfg)
         .await
         .map_err(|e| match e {
             Error::InvalidArgument { reason, .. } => Error::invalid("--zenoh-config", reason),
@@ -539,12 +562,16 @@ struct SimRobot {
 }
 
 impl SimRobot {
-    /// A pose and a cloud every `1 / hz` s until `until`; stamps increase.
-    async fn run(self, hz: f64, until: Instant) -> Result<()> {
+    /// A pose and a cloud every `1 / hz` s, the first `phase` after now,
+    /// until `until`; stamps increase.
+    async fn run(self, hz: f64, phase: Duration, until: Instant) -> Result<()> {
         let (start, epoch_ns) = (Instant::now(), unix_ns());
         let pose_key = format!("{KEY_PREFIX}/robots/{}/pose", self.id);
         let cloud_key = format!("{KEY_PREFIX}/robots/{}/cloud", self.id);
-        let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / hz));
+        let mut tick = tokio::time::interval_at(
+            (Instant::now() + phase).into(),
+            Duration::from_secs_f64(1.0 / hz),
+        );
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         let mut sequence = 0;
         loop {
@@ -754,9 +781,20 @@ fn total(robots: &[RobotReport], transport: &'static str, duration_s: f64) -> Ro
     }
 }
 
-fn rss_report(start_mib: Option<f64>, samples: Vec<[f64; 2]>, end_mib: Option<f64>) -> RssReport {
+fn rss_report(
+    start_mib: Option<f64>,
+    samples: Vec<[f64; 2]>,
+    end_mib: Option<f64>,
+    circuit_s: f64,
+) -> RssReport {
     let growth = |from: Option<f64>| from.zip(end_mib).map(|(s, e)| (e / s - 1.0) * 100.0);
     let warm_mib = samples.first().map(|s| s[1]);
+    // the last sample is the end: a circuit that ends with the run has no
+    // steady part to measure
+    let after_circuit_mib = samples[..samples.len().saturating_sub(1)]
+        .iter()
+        .find(|s| s[0] >= circuit_s)
+        .map(|s| s[1]);
     let peak_mib = start_mib
         .into_iter()
         .chain(samples.iter().map(|s| s[1]))
@@ -769,6 +807,9 @@ fn rss_report(start_mib: Option<f64>, samples: Vec<[f64; 2]>, end_mib: Option<f6
         peak_mib,
         growth_pct: growth(start_mib),
         growth_after_warm_up_pct: growth(warm_mib),
+        circuit_s,
+        after_circuit_mib,
+        growth_after_circuit_pct: growth(after_circuit_mib),
         samples,
     }
 }
@@ -790,7 +831,7 @@ fn or_na(x: Option<f64>, unit: &str) -> String {
 
 fn print_report(r: &Report) {
     println!(
-        "{} robots x {} Hz for {} s ({} ROS 2), {} points per scan, {} server (gRPC {}, Zenoh {}, congestion {}; token {}, TLS {})",
+        "{} robots x {} Hz for {} s ({} ROS 2), {} points per scan, {} server (gRPC {}, Zenoh {}, congestion {}, phases {}; token {}, TLS {})",
         r.robots,
         r.hz,
         r.duration_s,
@@ -800,6 +841,7 @@ fn print_report(r: &Report) {
         r.grpc,
         r.zenoh,
         r.congestion,
+        r.phases,
         if r.token { "yes" } else { "no" },
         if r.tls { "yes" } else { "no" }
     );
@@ -865,6 +907,12 @@ fn print_report(r: &Report) {
         or_na(r.rss.growth_after_warm_up_pct, "%"),
         or_na(r.rss.growth_pct, "%")
     );
+    println!(
+        "server RSS after the robots' first circuit of their paths ({:.0} s, their ground mapped once): {}, growth {} since",
+        r.rss.circuit_s,
+        or_na(r.rss.after_circuit_mib, "MiB"),
+        or_na(r.rss.growth_after_circuit_pct, "%"),
+    );
     println!("every {} s:", r.sample_s);
     report::print_samples(&r.samples);
     if let Some(h) = &r.hostile {
@@ -906,5 +954,24 @@ mod tests {
         let mut empty = CostMapReport::default();
         empty.summarise(1.0);
         assert_eq!(empty.latency_ms.p50, None);
+    }
+
+    #[test]
+    fn rss_growth_is_measured_from_the_first_sample_after_the_circuit() {
+        let samples = vec![[10.0, 290.0], [40.0, 320.0], [70.0, 358.0], [80.0, 360.0]];
+        let r = rss_report(Some(100.0), samples.clone(), Some(361.0), 62.8);
+        assert_eq!(
+            (r.warm_mib, r.after_circuit_mib),
+            (Some(290.0), Some(358.0))
+        );
+        let pct = r.growth_after_circuit_pct.unwrap();
+        assert!((pct - (361.0 / 358.0 - 1.0) * 100.0).abs() < 1e-9, "{pct}");
+        // a run that ends with its first circuit has nothing after it: the
+        // last sample is the end, not a steady state
+        let short = rss_report(Some(100.0), samples[..3].to_vec(), Some(358.0), 62.8);
+        assert_eq!(
+            (short.after_circuit_mib, short.growth_after_circuit_pct),
+            (None, None)
+        );
     }
 }

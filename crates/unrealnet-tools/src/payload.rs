@@ -85,6 +85,15 @@ impl Path {
         }
     }
 
+    /// Seconds to go once round the path (the circle, or out and back):
+    /// after it a robot maps no ground it has not mapped before.
+    pub fn circuit_s(self) -> f64 {
+        match self {
+            Path::Circle => 2.0 * std::f64::consts::PI * PATH_RADIUS_M / SPEED_M_S,
+            Path::Walk { speed_m_s, leg_m } => 2.0 * leg_m / speed_m_s,
+        }
+    }
+
     /// Metres walked in `t_s` s.
     pub fn distance_m(self, t_s: f64) -> f64 {
         match self {
@@ -123,6 +132,27 @@ fn level_pose(x_m: f64, y_m: f64, yaw: f64) -> pb::Pose {
 #[cfg(test)]
 mod walk_tests {
     use super::*;
+
+    #[test]
+    fn after_one_circuit_every_robot_is_where_it_was() {
+        let walk = Path::Walk {
+            speed_m_s: 2.0,
+            leg_m: 30.0,
+        };
+        for path in [Path::Circle, walk] {
+            let t = path.circuit_s();
+            for (i, s) in [(0, 3.0), (5, 11.5)] {
+                let (a, b) = (path.pose(i, s), path.pose(i, s + t));
+                assert!(
+                    (a.x_m - b.x_m).abs() < 1e-9 && (a.y_m - b.y_m).abs() < 1e-9,
+                    "{path:?}"
+                );
+                // and half a circuit on, somewhere else
+                let c = path.pose(i, s + t / 2.0);
+                assert!((a.x_m - c.x_m).hypot(a.y_m - c.y_m) > 1.0, "{path:?}");
+            }
+        }
+    }
 
     #[test]
     fn a_walk_goes_out_along_its_heading_and_comes_back() {

@@ -66,14 +66,17 @@ pub struct Ros2Robot {
 }
 
 impl Ros2Robot {
-    /// An odometry and a cloud every `1 / hz` s until `until`; stamps
-    /// increase.
-    pub async fn run(self, hz: f64, until: Instant) -> Result<()> {
+    /// An odometry and a cloud every `1 / hz` s, the first `phase` after
+    /// now, until `until`; stamps increase.
+    pub async fn run(self, hz: f64, phase: Duration, until: Instant) -> Result<()> {
         let (start, epoch_ns) = (Instant::now(), unix_ns());
         let (cloud_key, odom_key) = keys(&self.id);
         let cloud_gid = rmw::gid_of(&cloud_key);
         let odom_gid = rmw::gid_of(&odom_key);
-        let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / hz));
+        let mut tick = tokio::time::interval_at(
+            (Instant::now() + phase).into(),
+            Duration::from_secs_f64(1.0 / hz),
+        );
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         let mut sequence: i64 = 0;
         loop {

@@ -266,6 +266,9 @@ pub struct Model {
     /// Free pillarisation buffers; a scan takes one (or makes one) and
     /// gives it back.
     work: Mutex<Vec<PillarWork>>,
+    /// Threads of a scan's PointNet pool: the session's `intra_threads`,
+    /// the cores one inference is given.
+    pool_threads: usize,
     pointnet: PointNet,
     metadata: ModelMetadata,
     spec: PillarSpec,
@@ -330,6 +333,7 @@ impl Model {
             runners,
             next_runner: AtomicUsize::new(0),
             work: Mutex::new(Vec::new()),
+            pool_threads: ort.intra_threads,
             pointnet: cut.pointnet,
             metadata,
             spec,
@@ -418,8 +422,13 @@ impl Model {
             grid,
             dirty,
         } = &mut *runner;
-        self.pointnet
-            .pool_reusing(&pillars, cells, grid.extract_tensor_mut().1, dirty)?;
+        self.pointnet.pool_reusing_on(
+            &pillars,
+            cells,
+            grid.extract_tensor_mut().1,
+            dirty,
+            self.pool_threads,
+        )?;
         let pointnet_ms = ms_since(t_pointnet);
         let t_run = Instant::now();
         let outputs = session.run_binding(binding).map_err(ort_err("inference"))?;
