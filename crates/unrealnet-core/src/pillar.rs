@@ -314,22 +314,17 @@ mod tests {
     fn equals_the_per_point_definition_bit_for_bit_call_after_call() {
         let spec = PillarSpec::default();
         let half = spec.grid.extent_m() as f32 / 2.0;
-        // a deterministic spray over and past the grid, with repeats per
-        // cell, the grid's edges, out-of-range heights and non-finite values
-        let mut state = 7u64;
-        let mut next = move || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (state >> 40) as f32 / (1u64 << 24) as f32
-        };
+        // a deterministic spray over and past the grid (a Weyl sequence per
+        // axis), with repeats per cell, the grid's edges, out-of-range
+        // heights and non-finite values
+        let weyl = |k: usize, step: f64| (k as f64 * step).fract() as f32;
         let mut pts: Vec<[f32; 3]> = (0..8000)
             .map(|k| {
                 // every fourth point in a 0.2 m square: many per cell
                 let spread = if k % 4 == 0 { 0.2 } else { 2.6 * half };
-                let x = (next() - 0.5) * spread;
-                let y = (next() - 0.5) * spread;
-                [x, y, (next() - 0.5) * 10.0]
+                let x = (weyl(k, 0.618_033_988_749_9) - 0.5) * spread;
+                let y = (weyl(k, 0.754_877_666_246_7) - 0.5) * spread;
+                [x, y, (weyl(k, 0.569_840_290_998_1) - 0.5) * 10.0]
             })
             .collect();
         pts.extend([
@@ -349,12 +344,13 @@ mod tests {
             let cloud: Vec<[f32; 3]> = pts.iter().skip(round * 1500).copied().collect();
             let p = spec.pillarize(&cloud, &mut work);
             let (features, cells, order) = reference(&spec, &cloud);
-            // many cells hold several points (the square)
+            // cells holding many points (the square) and cells holding one
+            let per_cell = |i: i64| cells.iter().filter(|&&c| c == i).count();
+            let most = order.iter().map(|&i| per_cell(i64::from(i))).max();
             assert!(
-                order.len() + 1000 < features.len(),
-                "{} {}",
-                order.len(),
-                features.len()
+                most > Some(50) && order.len() > 1000,
+                "{most:?} {}",
+                order.len()
             );
             assert_eq!(p.cell_index, cells);
             assert_eq!(p.occupied_cells, order);

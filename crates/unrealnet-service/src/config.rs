@@ -222,7 +222,8 @@ pub struct ModelConfig {
     /// The ONNX file; a relative path is looked up from the current
     /// directory, then beside the executable and in the source tree.
     pub path: PathBuf,
-    /// Cores per inference (ONNX Runtime intra-op threads of a session).
+    /// Cores per inference: ONNX Runtime intra-op threads of a session, and
+    /// the threads of a scan's PointNet pool from 16,384 points on.
     pub intra_threads: usize,
     /// ONNX Runtime sessions running scans side by side, 1..=16 (each with
     /// `intra_threads` threads): with several robots, `sessions = 2,
