@@ -17,7 +17,7 @@
 use crate::args::LoadtestArgs;
 use crate::client::{GrpcClient, Security};
 use crate::hostile;
-use crate::payload::{KEY_PREFIX, points_payload, scan_payload};
+use crate::payload::{KEY_PREFIX, points_payload, scan_zbytes};
 use crate::report::{self};
 use crate::ros2::Ros2Robot;
 use unrealnet_proto::pb;
@@ -234,7 +234,7 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
     let baseline = counters(&mut client).await?;
     let ids: Vec<String> = (0..a.robots).map(|i| format!("load-{i}")).collect();
     let sessions = robot_sessions(&target.zenoh, a.zenoh_config.as_deref(), ids.len()).await?;
-    let payload = Arc::new(points_payload(&points));
+    let payload = bytes::Bytes::from(points_payload(&points));
     let ros2_points = Arc::new(points.clone());
     let mut rss_samples = Vec::new();
     let targets = hostile::Targets {
@@ -375,7 +375,7 @@ async fn drive(
     a: &LoadtestArgs,
     ids: &[String],
     sessions: &[zenoh::Session],
-    (payload, ros2_points): (Arc<Vec<u8>>, Arc<Vec<[f32; 3]>>),
+    (payload, ros2_points): (bytes::Bytes, Arc<Vec<[f32; 3]>>),
     client: GrpcClient,
     (server, rss): (Option<hostile::ServerProc>, &mut Vec<[f64; 2]>),
     sampler: &mut hostile::Sampler,
@@ -551,8 +551,8 @@ struct SimRobot {
     id: String,
     /// Its place in the fleet (phase on its path).
     index: usize,
-    /// The encoded points (see [`points_payload`]).
-    payload: Arc<Vec<u8>>,
+    /// The encoded points (see [`points_payload`]), shared by every scan.
+    payload: bytes::Bytes,
     /// Scans published so far.
     published: Arc<AtomicU64>,
     /// What a put does when the link is congested.
@@ -590,13 +590,13 @@ impl SimRobot {
             };
             self.put(&pose_key, pose_msg.encode_to_vec()).await?;
             sequence += 1;
-            let scan = scan_payload(&self.payload, &self.id, stamp_ns, pose, sequence);
+            let scan = scan_zbytes(&self.payload, &self.id, stamp_ns, pose, sequence);
             self.put(&cloud_key, scan).await?;
             self.published.fetch_add(1, Ordering::Relaxed);
         }
     }
 
-    async fn put(&self, key: &str, bytes: Vec<u8>) -> Result<()> {
+    async fn put(&self, key: &str, bytes: impl Into<zenoh::bytes::ZBytes>) -> Result<()> {
         self.session
             .put(key, bytes)
             .congestion_control(self.congestion)
@@ -923,7 +923,7 @@ fn print_report(r: &Report) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::payload::path_pose;
+    use crate::payload::{path_pose, scan_payload};
 
     #[test]
     fn a_scan_payload_decodes_as_one_robot_cloud() {
@@ -939,6 +939,10 @@ mod tests {
         );
         let q = msg.map_from_sensor.unwrap();
         assert!((q.qz * q.qz + q.qw * q.qw - 1.0).abs() < 1e-12);
+        // the robots' zero-copy form is the same bytes
+        let shared = bytes::Bytes::from(points_payload(&points));
+        let z = scan_zbytes(&shared, "load-3", 42, path_pose(3, 1.0), 7);
+        assert_eq!(z.to_bytes().as_ref(), bytes.as_slice());
     }
 
     #[test]

@@ -33,7 +33,33 @@ pub fn scan_payload(
     pose: pb::Pose,
     sequence: u64,
 ) -> Vec<u8> {
-    let rest = pb::RobotCloud {
+    let rest = scan_fields(robot_id, stamp_ns, pose, sequence);
+    let mut bytes = Vec::with_capacity(points.len() + rest.len());
+    bytes.extend_from_slice(points);
+    bytes.extend(rest);
+    bytes
+}
+
+/// [`scan_payload`] as Zenoh bytes in two slices, the shared points
+/// (refcounted, not copied) and the scan's own fields: a simulated robot
+/// then spends no copy of its 1.7 MB cloud per scan on the cores it shares
+/// with the service under test.
+pub fn scan_zbytes(
+    points: &bytes::Bytes,
+    robot_id: &str,
+    stamp_ns: u64,
+    pose: pb::Pose,
+    sequence: u64,
+) -> zenoh::bytes::ZBytes {
+    let mut w = zenoh::bytes::ZBytes::writer();
+    w.append(points.clone().into());
+    w.append(scan_fields(robot_id, stamp_ns, pose, sequence).into());
+    w.finish()
+}
+
+/// The encoded `RobotCloud` fields of one scan but its points.
+fn scan_fields(robot_id: &str, stamp_ns: u64, pose: pb::Pose, sequence: u64) -> Vec<u8> {
+    pb::RobotCloud {
         robot_id: robot_id.into(),
         cloud: Some(pb::PointCloud {
             xyz_m: Vec::new(),
@@ -43,11 +69,8 @@ pub fn scan_payload(
         map_from_sensor: Some(pose),
         sequence,
         ..Default::default()
-    };
-    let mut bytes = Vec::with_capacity(points.len() + rest.encoded_len());
-    bytes.extend_from_slice(points);
-    bytes.extend(rest.encode_to_vec());
-    bytes
+    }
+    .encode_to_vec()
 }
 
 /// The path the simulated robots walk (map frame, x forward, z up).
