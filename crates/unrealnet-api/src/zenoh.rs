@@ -104,7 +104,11 @@ pub fn scan_publisher_config(cfg: &ZenohConfig) -> Result<zenoh::Config> {
 /// Opens the session of a robot that publishes scans
 /// ([`scan_publisher_config`]).
 pub async fn open_scan_publisher(cfg: &ZenohConfig) -> Result<zenoh::Session> {
-    let c = scan_publisher_config(cfg)?;
+    open_session(scan_publisher_config(cfg)?).await
+}
+
+/// Opens a session of config `c`, a failure as unavailable.
+async fn open_session(c: zenoh::Config) -> Result<zenoh::Session> {
     zenoh::open(c).await.map_err(|e| Error::Unavailable {
         what: format!("cannot open the Zenoh session: {e}"),
     })
@@ -235,9 +239,7 @@ pub async fn open(cfg: &ZenohConfig, principals: Option<&[Principal]>) -> Result
             principals.len()
         );
     }
-    zenoh::open(session).await.map_err(|e| Error::Unavailable {
-        what: format!("cannot open the Zenoh session: {e}"),
-    })
+    open_session(session).await
 }
 
 /// The robot segment of `{p}/robots/{robot}/...`.

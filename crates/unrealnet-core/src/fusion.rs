@@ -117,6 +117,12 @@ pub mod tiles;
 
 use kernels::*;
 
+/// Seconds a cell's variances have grown by the process noise: from its
+/// update at `updated_ns` to `now_ns` (0 when the update is later).
+fn grown_s(now_ns: u64, updated_ns: u64) -> f32 {
+    now_ns.saturating_sub(updated_ns) as f32 * 1e-9
+}
+
 /// Returns of one scan for visibility clearing: points in the sensor frame
 /// and the sensor's pose in the world.
 #[derive(Debug, Clone, Copy)]
@@ -368,7 +374,7 @@ impl FusedMap {
     /// Variance of storage cell `j` of layer `k` grown to the map's stamp.
     fn var_now(&self, k: usize, j: usize) -> f32 {
         let cells = self.grid.cell_count();
-        let dt = self.stamp_ns.saturating_sub(self.updated_ns[j]) as f32 * 1e-9;
+        let dt = grown_s(self.stamp_ns, self.updated_ns[j]);
         self.var[k * cells + j] + self.params.process_noise[k] * dt
     }
 
@@ -378,11 +384,11 @@ impl FusedMap {
     pub fn snapshot(&self) -> FeatureMap {
         let cells = self.grid.cell_count();
         // seconds each cell's variances have grown since its update, once
-        // for all seven layers (as `var_now`, the same arithmetic)
+        // for all seven layers
         let grow_s: Vec<f32> = self
             .updated_ns
             .iter()
-            .map(|&u| self.stamp_ns.saturating_sub(u) as f32 * 1e-9)
+            .map(|&u| grown_s(self.stamp_ns, u))
             .collect();
         let mut mean = Vec::with_capacity(self.mean.len());
         let mut stddev = Vec::with_capacity(self.var.len());
@@ -665,7 +671,7 @@ impl FusedMap {
                 let seen = self.last_seen_ns[s];
                 held[s] =
                     u8::from(self.seen_count[s] > 0 && stamp_ns.saturating_sub(seen) <= hold_ns);
-                grow_s[s] = stamp_ns.saturating_sub(self.updated_ns[s]) as f32 * 1e-9;
+                grow_s[s] = grown_s(stamp_ns, self.updated_ns[s]);
             }
         }
         // Pass 2, per feature and map row: gather the prediction under the

@@ -100,9 +100,6 @@ pub struct PillarWork {
     kept: Vec<Kept>,
     /// The cells holding a kept point, each once, in the order first met.
     touched: Vec<u32>,
-    /// Per row: x of the row's cell centres (m); per column: y.
-    row_x_m: Vec<f64>,
-    col_y_m: Vec<f64>,
 }
 
 /// `lowest_z` is f32: the points are f32, so their minimum is one of them
@@ -115,8 +112,7 @@ struct CellAcc {
     count: u32,
 }
 
-/// Mean z, lowest z, ln(1 + count) of a cell (its centre comes from the
-/// row and column tables).
+/// Mean z, lowest z, ln(1 + count) of a cell.
 #[derive(Debug, Clone, Copy, Default)]
 struct CellStats {
     mean_z: f64,
@@ -152,7 +148,6 @@ impl PillarSpec {
     pub fn pillarize(&self, points_g: &[[f32; 3]], work: &mut PillarWork) -> Pillars {
         let grid = &self.grid;
         let n = grid.cell_count();
-        let side = grid.cells_per_side;
         if work.acc.len() != n {
             work.acc.clear();
             work.acc.resize(n, CellAcc::default());
@@ -161,12 +156,6 @@ impl PillarSpec {
         }
         work.kept.clear();
         work.touched.clear();
-        work.row_x_m.clear();
-        work.row_x_m
-            .extend((0..side).map(|r| grid.cell_centre(r, 0)[0]));
-        work.col_y_m.clear();
-        work.col_y_m
-            .extend((0..side).map(|c| grid.cell_centre(0, c)[1]));
         let mut out = Pillars::default();
         for p in points_g {
             if !p.iter().all(|v| v.is_finite()) {
@@ -182,7 +171,7 @@ impl PillarSpec {
                 out.outside_height_range += 1;
                 continue;
             }
-            let i = r * side + c;
+            let i = grid.index(r, c);
             let a = &mut work.acc[i];
             if a.count == 0 {
                 work.touched.push(i as u32);
@@ -191,7 +180,7 @@ impl PillarSpec {
             a.count += 1;
             a.sum_z += z;
             a.lowest_z = a.lowest_z.min(p[2]);
-            // r, c < side <= MAX_CELLS_PER_SIDE fit u16 (asserted above)
+            // r, c < cells_per_side <= MAX_CELLS_PER_SIDE fit u16 (asserted above)
             work.kept.push(Kept {
                 row: r as u16,
                 col: c as u16,
@@ -210,18 +199,19 @@ impl PillarSpec {
             };
         }
         out.occupied_cells.extend_from_slice(&work.touched);
-        let (stats, row_x, col_y) = (&work.stats, &work.row_x_m, &work.col_y_m);
+        let stats = &work.stats;
         out.features.extend(work.kept.iter().map(|k| {
             let (r, c) = (usize::from(k.row), usize::from(k.col));
-            let st = &stats[r * side + c];
+            let st = &stats[grid.index(r, c)];
+            let [xc, yc] = grid.cell_centre(r, c);
             let p = k.p;
             let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
             [
                 p[0],
                 p[1],
                 p[2],
-                (x - row_x[r]) as f32,
-                (y - col_y[c]) as f32,
+                (x - xc) as f32,
+                (y - yc) as f32,
                 (z - st.mean_z) as f32,
                 (z - f64::from(st.lowest_z)) as f32,
                 st.ln1p_count,
@@ -230,7 +220,7 @@ impl PillarSpec {
         out.cell_index.extend(
             work.kept
                 .iter()
-                .map(|k| (usize::from(k.row) * side + usize::from(k.col)) as i64),
+                .map(|k| grid.index(usize::from(k.row), usize::from(k.col)) as i64),
         );
         out
     }

@@ -169,15 +169,7 @@ impl PointNet {
         } else {
             threads.clamp(1, MAX_POOL_THREADS)
         };
-        if threads == 1 {
-            crate::simd::with_fma(Pool {
-                net: self,
-                pillars,
-                first_cell: 0,
-                grid,
-            });
-            return Ok(());
-        }
+        // one part per thread (one part, on this thread, below the threshold)
         let part_cells = cells.div_ceil(threads);
         std::thread::scope(|scope| {
             let mut parts = grid

@@ -568,11 +568,7 @@ impl SimRobot {
         let (start, epoch_ns) = (Instant::now(), unix_ns());
         let pose_key = format!("{KEY_PREFIX}/robots/{}/pose", self.id);
         let cloud_key = format!("{KEY_PREFIX}/robots/{}/cloud", self.id);
-        let mut tick = tokio::time::interval_at(
-            (Instant::now() + phase).into(),
-            Duration::from_secs_f64(1.0 / hz),
-        );
-        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut tick = crate::payload::scan_ticker(hz, phase);
         let mut sequence = 0;
         loop {
             tick.tick().await;

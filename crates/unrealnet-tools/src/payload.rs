@@ -73,6 +73,17 @@ fn scan_fields(robot_id: &str, stamp_ns: u64, pose: pb::Pose, sequence: u64) -> 
     .encode_to_vec()
 }
 
+/// A simulated robot's clock: a tick every `1 / hz` s, the first `phase`
+/// after now; a tick missed under load is skipped, not made up.
+pub(crate) fn scan_ticker(hz: f64, phase: std::time::Duration) -> tokio::time::Interval {
+    let mut tick = tokio::time::interval_at(
+        (std::time::Instant::now() + phase).into(),
+        std::time::Duration::from_secs_f64(1.0 / hz),
+    );
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    tick
+}
+
 /// The path the simulated robots walk (map frame, x forward, z up).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Path {

@@ -73,11 +73,7 @@ impl Ros2Robot {
         let (cloud_key, odom_key) = keys(&self.id);
         let cloud_gid = rmw::gid_of(&cloud_key);
         let odom_gid = rmw::gid_of(&odom_key);
-        let mut tick = tokio::time::interval_at(
-            (Instant::now() + phase).into(),
-            Duration::from_secs_f64(1.0 / hz),
-        );
-        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut tick = crate::payload::scan_ticker(hz, phase);
         let mut sequence: i64 = 0;
         loop {
             tick.tick().await;

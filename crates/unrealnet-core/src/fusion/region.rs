@@ -152,7 +152,7 @@ impl FusedMap {
             if !c.in_window {
                 return c.var[k];
             }
-            let dt = self.stamp_ns.saturating_sub(c.updated_ns) as f32 * 1e-9;
+            let dt = super::grown_s(self.stamp_ns, c.updated_ns);
             c.var[k] + self.params.process_noise[k] * dt
         };
         let mut sum = [0f64; FEATURE_COUNT];
