@@ -58,6 +58,49 @@ fn loadtest_two_robots_account_for_every_scan() {
     assert!(c["errors"].as_u64().is_some(), "{c}");
     assert!(r["rss"]["start_mib"].as_f64().unwrap() > 0.0, "{r}");
     assert!(r["rss"]["growth_pct"].as_f64().is_some(), "{r}");
+    assert_eq!(r["phases"], "aligned", "{r}");
+}
+
+#[test]
+fn loadtest_spread_phases_account_for_every_scan_and_report_the_circuit() {
+    let cloud = real_data("ouster_os1_128_seq/frame0.bin");
+    let out = loadtest(&[
+        "--robots",
+        "2",
+        "--hz",
+        "5",
+        "--duration",
+        "3",
+        "--cloud",
+        cloud.to_str().unwrap(),
+        "--spread-phases",
+        "--json",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stdout)));
+    assert_eq!(r["phases"], "spread", "{r}");
+    for x in r["per_robot"].as_array().unwrap() {
+        let n = |k: &str| x[k].as_i64().unwrap_or_else(|| panic!("{k} in {x}"));
+        assert!(n("published") > 0 && n("fused") > 0, "{x}");
+        assert_eq!(
+            n("published"),
+            n("fused") + n("dropped") + n("rejected") + n("lost"),
+            "{x}"
+        );
+    }
+    // the 5 m circle at 0.5 m/s: 2 pi 5 / 0.5 s; a 3 s run ends long before
+    let rss = &r["rss"];
+    let circuit = rss["circuit_s"].as_f64().unwrap();
+    assert!(
+        (circuit - 20.0 * std::f64::consts::PI).abs() < 1e-9,
+        "{rss}"
+    );
+    assert!(
+        rss["after_circuit_mib"].is_null() && rss["growth_after_circuit_pct"].is_null(),
+        "{rss}"
+    );
 }
 
 #[test]
