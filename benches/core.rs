@@ -88,9 +88,11 @@ fn pillarize(c: &mut Criterion) {
         let points: Vec<[f32; 3]> = cloud.xyz().iter().map(|p| p.map(|v| v * scale)).collect();
         let mut work = PillarWork::default();
         let on_grid = spec.pillarize(&points, &mut work).cell_index.len();
-        g.bench_function(format!("{name}/{on_grid}_on_grid"), |b| {
-            b.iter(|| spec.pillarize(black_box(&points), &mut work))
-        });
+        for threads in [1, 2] {
+            g.bench_function(format!("{name}/{on_grid}_on_grid/{threads}_threads"), |b| {
+                b.iter(|| spec.pillarize_on(black_box(&points), &mut work, threads))
+            });
+        }
     }
     g.finish();
 }

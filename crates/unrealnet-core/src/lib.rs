@@ -49,6 +49,7 @@ pub mod fusion;
 pub mod grid;
 pub mod io;
 pub mod map_file;
+pub mod parts;
 pub mod path;
 pub mod pillar;
 pub mod pointnet;

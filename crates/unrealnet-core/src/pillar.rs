@@ -26,6 +26,8 @@ use crate::error::{Error, Result};
 use crate::grid::GridSpec;
 use serde::{Deserialize, Serialize};
 
+mod passes;
+
 /// Values per point.
 pub const PILLAR_FEATURES: usize = 8;
 
@@ -86,9 +88,10 @@ pub struct Pillars {
 /// Per-cell accumulators, reused between calls.
 ///
 /// Both per-cell arrays are indexed by grid cell, so a point finds its cell's
-/// record with one load: its accumulators in the first pass, its statistics
-/// in the second (one cache line per point and pass; an earlier layout put a
-/// slot table in front of compact records, two dependent loads per point).
+/// record with one load: its accumulators when they are summed, its
+/// statistics when its features are written (one cache line per point and
+/// pass; an earlier layout put a slot table in front of compact records, two
+/// dependent loads per point). The passes are described in `passes.rs`.
 #[derive(Debug, Default)]
 pub struct PillarWork {
     /// Per grid cell: points, sum of z, lowest z (all zero between calls).
@@ -96,10 +99,12 @@ pub struct PillarWork {
     /// Per grid cell: the values every point of the cell shares (valid for
     /// the cells of `touched` only).
     stats: Vec<CellStats>,
-    /// Per kept point, in input order: its row, column and point.
-    kept: Vec<Kept>,
-    /// The cells holding a kept point, each once, in the order first met.
-    touched: Vec<u32>,
+    /// Per part of the input: its kept points in input order, with their
+    /// row and column.
+    kept: Vec<Vec<Kept>>,
+    /// Per row range: its cells holding a kept point, each once, in the
+    /// order first met, with the index (among all kept) of that point.
+    first_met: Vec<Vec<(usize, u32)>>,
 }
 
 /// `lowest_z` is f32: the points are f32, so their minimum is one of them
@@ -110,6 +115,17 @@ struct CellAcc {
     sum_z: f64,
     lowest_z: f32,
     count: u32,
+}
+
+impl CellAcc {
+    fn stats(self) -> CellStats {
+        let count = f64::from(self.count);
+        CellStats {
+            mean_z: self.sum_z / count,
+            lowest_z: self.lowest_z,
+            ln1p_count: count.ln_1p() as f32,
+        }
+    }
 }
 
 /// Mean z, lowest z, ln(1 + count) of a cell.
@@ -129,6 +145,28 @@ struct Kept {
 
 const _: () = assert!(crate::grid::MAX_CELLS_PER_SIDE <= u16::MAX as usize + 1);
 
+/// The eight values of point `p` in the cell centred at `centre_xy_m` with
+/// statistics `st` (the module's table).
+#[inline]
+fn features_of(p: &[f32; 3], centre_xy_m: [f64; 2], st: &CellStats) -> [f32; PILLAR_FEATURES] {
+    let [xc, yc] = centre_xy_m;
+    let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+    [
+        p[0],
+        p[1],
+        p[2],
+        (x - xc) as f32,
+        (y - yc) as f32,
+        (z - st.mean_z) as f32,
+        (z - f64::from(st.lowest_z)) as f32,
+        st.ln1p_count,
+    ]
+}
+
+/// Clouds from this many points on are pillarised on several threads when
+/// [`PillarSpec::pillarize_on`] is given more than one.
+pub const PARALLEL_MIN_POINTS: usize = 16_384;
+
 impl PillarSpec {
     /// Checks the spec is usable.
     pub fn validate(&self) -> Result<()> {
@@ -144,85 +182,30 @@ impl PillarSpec {
         Ok(())
     }
 
-    /// Pillarises `points_g` (in `G`), reusing `work`'s buffers.
+    /// Pillarises `points_g` (in `G`), reusing `work`'s buffers, on this
+    /// thread.
     pub fn pillarize(&self, points_g: &[[f32; 3]], work: &mut PillarWork) -> Pillars {
-        let grid = &self.grid;
-        let n = grid.cell_count();
+        self.pillarize_on(points_g, work, 1)
+    }
+
+    /// Pillarises `points_g` (in `G`), reusing `work`'s buffers, on up to
+    /// `threads` threads from [`PARALLEL_MIN_POINTS`] points on (one below).
+    /// The result is the same bit for bit on any number of threads.
+    pub fn pillarize_on(
+        &self,
+        points_g: &[[f32; 3]],
+        work: &mut PillarWork,
+        threads: usize,
+    ) -> Pillars {
+        let n = self.grid.cell_count();
         if work.acc.len() != n {
             work.acc.clear();
             work.acc.resize(n, CellAcc::default());
             work.stats.clear();
             work.stats.resize(n, CellStats::default());
         }
-        work.kept.clear();
-        work.touched.clear();
-        let mut out = Pillars::default();
-        for p in points_g {
-            if !p.iter().all(|v| v.is_finite()) {
-                out.non_finite += 1;
-                continue;
-            }
-            let Some((r, c)) = grid.cell_of(f64::from(p[0]), f64::from(p[1])) else {
-                out.outside_grid += 1;
-                continue;
-            };
-            let z = f64::from(p[2]);
-            if !(self.z_min_m..=self.z_max_m).contains(&z) {
-                out.outside_height_range += 1;
-                continue;
-            }
-            let i = grid.index(r, c);
-            let a = &mut work.acc[i];
-            if a.count == 0 {
-                work.touched.push(i as u32);
-                a.lowest_z = p[2];
-            }
-            a.count += 1;
-            a.sum_z += z;
-            a.lowest_z = a.lowest_z.min(p[2]);
-            // r, c < cells_per_side <= MAX_CELLS_PER_SIDE fit u16 (asserted above)
-            work.kept.push(Kept {
-                row: r as u16,
-                col: c as u16,
-                p: *p,
-            });
-        }
-        for &i in &work.touched {
-            let i = i as usize;
-            // leaves the accumulator zero for the next call
-            let a = std::mem::take(&mut work.acc[i]);
-            let count = f64::from(a.count);
-            work.stats[i] = CellStats {
-                mean_z: a.sum_z / count,
-                lowest_z: a.lowest_z,
-                ln1p_count: count.ln_1p() as f32,
-            };
-        }
-        out.occupied_cells.extend_from_slice(&work.touched);
-        let stats = &work.stats;
-        out.features.extend(work.kept.iter().map(|k| {
-            let (r, c) = (usize::from(k.row), usize::from(k.col));
-            let st = &stats[grid.index(r, c)];
-            let [xc, yc] = grid.cell_centre(r, c);
-            let p = k.p;
-            let (x, y, z) = (f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-            [
-                p[0],
-                p[1],
-                p[2],
-                (x - xc) as f32,
-                (y - yc) as f32,
-                (z - st.mean_z) as f32,
-                (z - f64::from(st.lowest_z)) as f32,
-                st.ln1p_count,
-            ]
-        }));
-        out.cell_index.extend(
-            work.kept
-                .iter()
-                .map(|k| grid.index(usize::from(k.row), usize::from(k.col)) as i64),
-        );
-        out
+        let threads = threads.clamp(1, self.grid.cells_per_side());
+        passes::pillarize(self, points_g, work, threads)
     }
 }
 
@@ -268,19 +251,21 @@ mod tests {
             })
             .collect();
         let mut order: Vec<u32> = Vec::new();
+        let mut seen = std::collections::HashSet::new();
         for &(i, _) in &kept {
-            if !order.contains(&(i as u32)) {
+            if seen.insert(i) {
                 order.push(i as u32);
             }
+        }
+        // each cell's heights, in input order
+        let mut heights = std::collections::HashMap::<usize, Vec<f64>>::new();
+        for &(i, p) in &kept {
+            heights.entry(i).or_default().push(f64::from(p[2]));
         }
         let features = kept
             .iter()
             .map(|&(i, p)| {
-                let zs: Vec<f64> = kept
-                    .iter()
-                    .filter(|k| k.0 == i)
-                    .map(|k| f64::from(k.1[2]))
-                    .collect();
+                let zs = &heights[&i];
                 let mean = zs.iter().sum::<f64>() / zs.len() as f64;
                 let low = zs.iter().copied().fold(f64::INFINITY, f64::min);
                 let [xc, yc] = g.cell_centre(i / g.cells_per_side(), i % g.cells_per_side());
@@ -328,11 +313,35 @@ mod tests {
             [0.0, f32::INFINITY, 0.0],
             [0.1, 0.1, f32::NAN],
         ]);
+        // past the parallel threshold, so 2, 3 and 8 threads split the work
+        let base = pts.clone();
+        // (about half of them kept)
+        while pts.len() < 2 * PARALLEL_MIN_POINTS + 8000 {
+            let k = pts.len() as f32;
+            pts.extend(
+                base.iter()
+                    .map(|p| [p[0] * 0.999 + 1e-4 * k.sin(), p[1], p[2]]),
+            );
+        }
+        // as many points, fewer than the threshold kept: the parallel pass
+        // classifies on several threads and does the rest on one
+        let mostly_off_grid: Vec<[f32; 3]> = base
+            .iter()
+            .copied()
+            .chain((0..PARALLEL_MIN_POINTS).map(|k| [3.0 * half, k as f32 * 1e-3, 0.0]))
+            .collect();
         let mut work = PillarWork::default();
-        for round in 0..3 {
+        let rounds = [1, 2, 3, 8, 1, 2].into_iter().enumerate();
+        for (round, threads) in rounds.chain([(9, 2), (10, 3)]) {
             // a different cloud each round: the work buffers must be clean
-            let cloud: Vec<[f32; 3]> = pts.iter().skip(round * 1500).copied().collect();
-            let p = spec.pillarize(&cloud, &mut work);
+            let cloud: Vec<[f32; 3]> = match round {
+                9.. => mostly_off_grid.iter().skip(round * 100).copied().collect(),
+                _ => pts.iter().skip(round * 1500).copied().collect(),
+            };
+            let p = spec.pillarize_on(&cloud, &mut work, threads);
+            let kept = p.features.len();
+            assert!(cloud.len() >= PARALLEL_MIN_POINTS);
+            assert_eq!(kept >= PARALLEL_MIN_POINTS, round < 9, "{kept} kept");
             let (features, cells, order) = reference(&spec, &cloud);
             // cells holding many points (the square) and cells holding one
             let per_cell = |i: i64| cells.iter().filter(|&&c| c == i).count();
@@ -347,7 +356,9 @@ mod tests {
             let bits =
                 |f: &[[f32; 8]]| -> Vec<u32> { f.iter().flatten().map(|v| v.to_bits()).collect() };
             assert_eq!(bits(&p.features), bits(&features));
-            assert_eq!(p.non_finite, 3);
+            // three per copy of `base`, all copies in every round's cloud
+            let copies = if round < 9 { pts.len() / base.len() } else { 1 };
+            assert_eq!(p.non_finite, 3 * copies);
             let total = p.features.len() + p.outside_grid + p.outside_height_range + p.non_finite;
             assert_eq!(total, cloud.len());
         }

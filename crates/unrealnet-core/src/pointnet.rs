@@ -108,7 +108,7 @@ impl PointNet {
     }
 
     /// [`PointNet::pool_reusing`] on up to `threads` threads (this one and
-    /// `threads - 1` scoped ones), each owning a contiguous range of the
+    /// `threads - 1` of [`crate::parts`]' pool), each owning a contiguous range of the
     /// grid's cells and the points that fall in it, from
     /// [`PARALLEL_MIN_POINTS`] points on. The grid is the same bit for
     /// bit: each cell's maximum is taken over the same values.
@@ -171,31 +171,23 @@ impl PointNet {
         };
         // one part per thread (one part, on this thread, below the threshold)
         let part_cells = cells.div_ceil(threads);
-        std::thread::scope(|scope| {
-            let mut parts = grid
-                .chunks_mut(part_cells * POINTNET_CHANNELS)
-                .enumerate()
-                .map(|(k, grid)| Pool {
-                    net: self,
-                    pillars,
-                    first_cell: k * part_cells,
-                    grid,
-                });
-            // the first part on this thread, after the others started
-            let mine = parts.next();
-            for part in parts {
-                scope.spawn(move || crate::simd::with_fma(part));
-            }
-            if let Some(part) = mine {
-                crate::simd::with_fma(part);
-            }
-        });
+        let parts = grid
+            .chunks_mut(part_cells * POINTNET_CHANNELS)
+            .enumerate()
+            .map(|(k, grid)| Pool {
+                net: self,
+                pillars,
+                first_cell: k * part_cells,
+                grid,
+            })
+            .map(|part| move || crate::simd::with_fma(part));
+        crate::parts::run(parts, threads > 1);
         Ok(())
     }
 }
 
 /// Points from which [`PointNet::pool_reusing_on`] splits the pool over
-/// threads (below, starting a thread costs more than it saves).
+/// threads (below, handing a part over costs more than it saves).
 pub const PARALLEL_MIN_POINTS: usize = 16_384;
 
 /// Most threads one pool uses.

@@ -266,8 +266,8 @@ pub struct Model {
     /// Free pillarisation buffers; a scan takes one (or makes one) and
     /// gives it back.
     work: Mutex<Vec<PillarWork>>,
-    /// Threads of a scan's PointNet pool: the session's `intra_threads`,
-    /// the cores one inference is given.
+    /// Threads of a scan's pillarisation and PointNet pool: the session's
+    /// `intra_threads`, the cores one inference is given.
     pool_threads: usize,
     pointnet: PointNet,
     metadata: ModelMetadata,
@@ -406,7 +406,7 @@ impl Model {
 
     fn predict_in(&self, points_g: &[[f32; 3]], work: &mut PillarWork) -> Result<Prediction> {
         let t = Instant::now();
-        let pillars = self.spec.pillarize(points_g, work);
+        let pillars = self.spec.pillarize_on(points_g, work, self.pool_threads);
         if pillars.cell_index.is_empty() {
             return Err(no_point_on_grid(&self.spec, &pillars));
         }
