@@ -62,6 +62,7 @@ impl Service {
         let dropped = robot.enqueue(Job {
             cloud,
             reply: Some(tx),
+            queued_at: Instant::now(),
         })?;
         if dropped {
             self.metrics
@@ -342,6 +343,8 @@ impl Service {
 
     /// Runs one scan through predict and fuse (blocking).
     pub(crate) fn process(&self, robot: &Robot, job: Job) -> Result<IngestOutcome> {
+        let queue_wait_ms = job.queued_at.elapsed().as_secs_f64() * 1e3;
+        self.metrics.observe_ms("queue_wait", queue_wait_ms);
         let _span = tracing::info_span!("scan", robot = %robot.id).entered();
         let result = self.process_inner(robot, job);
         match &result {

@@ -37,6 +37,9 @@ pub struct Job {
     pub cloud: super::cloud::ValidatedCloud,
     /// Where to send the outcome (gRPC IngestCloud waits on it).
     pub reply: Option<oneshot::Sender<Result<IngestOutcome>>>,
+    /// When the scan entered the robot's queue (the `queue_wait` stage ends
+    /// when its worker takes it).
+    pub queued_at: std::time::Instant,
 }
 
 /// The robot's latest single-scan prediction.

@@ -103,6 +103,7 @@ pub struct Sampler {
     last: Option<[u64; 4]>,
     latencies: Arc<Mutex<Vec<f64>>>,
     hostile: Option<Arc<Counters>>,
+    cpu: Option<crate::host::CpuTimes>,
     /// The samples so far.
     pub samples: Vec<Sample>,
 }
@@ -127,6 +128,7 @@ impl Sampler {
             last: None,
             latencies: Arc::default(),
             hostile,
+            cpu: crate::host::CpuTimes::now(),
             samples: Vec::new(),
         };
         s.last = s.counts().await.map(|(c, _)| c);
@@ -190,6 +192,9 @@ impl Sampler {
         lat.sort_by(f64::total_cmp);
         let h = self.hostile.as_deref();
         let p = self.server.as_ref();
+        let cpu = crate::host::CpuTimes::now();
+        let share = cpu.zip(self.cpu).and_then(|(now, then)| now.since(&then));
+        self.cpu = cpu;
         self.samples.push(Sample {
             t_s,
             interval_s,
@@ -205,6 +210,8 @@ impl Sampler {
             costmaps: lat.len() as u64,
             costmap_p50_ms: percentile(&lat, 0.5),
             costmap_p99_ms: percentile(&lat, 0.99),
+            host_busy_pct: share.map(|s| s.busy_pct),
+            host_steal_pct: share.map(|s| s.steal_pct),
             stream_messages: h
                 .filter(|h| h.stream_on)
                 .map(|h| h.stream.messages.load(Ordering::Relaxed)),

@@ -6,8 +6,8 @@
 //! slow and idle connections, a cost-map stream), the reports ([`report`]),
 //! the robots' payloads ([`payload`]), ROS 2 robots ([`ros2`]), the token
 //! and TLS of the gRPC and HTTP clients ([`client`]), the arguments
-//! ([`args`]) and the `--cloud` value shared with `unrealnet bench`
-//! ([`cloud_spec`]).
+//! ([`args`]), the `--cloud` value shared with `unrealnet bench`
+//! ([`cloud_spec`]) and the load machine's CPU time ([`host`]).
 //!
 //! Layers: this crate uses the front-ends (`unrealnet-api`, to start an
 //! in-process server), the Rust client and the generated protobuf types;
@@ -17,6 +17,7 @@
 pub mod args;
 pub mod client;
 pub mod cloud_spec;
+pub mod host;
 pub mod hostile;
 pub mod loadtest;
 pub mod payload;

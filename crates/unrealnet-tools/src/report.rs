@@ -67,6 +67,13 @@ pub struct Sample {
     pub costmap_p50_ms: Option<f64>,
     /// Their latency, 99th percentile, ms.
     pub costmap_p99_ms: Option<f64>,
+    /// The load machine's cores busy in the interval, % of all their time
+    /// (`None` without `/proc/stat`; the whole machine, the load generator
+    /// included).
+    pub host_busy_pct: Option<f64>,
+    /// Of the load machine's time in the interval, % the hypervisor gave to
+    /// other guests (a stall of the whole VM).
+    pub host_steal_pct: Option<f64>,
     /// Stream messages received so far.
     pub stream_messages: Option<u64>,
     /// Hostile connections open now.
@@ -308,7 +315,7 @@ fn f1(x: Option<f64>) -> String {
 /// The samples as a table.
 pub fn print_samples(samples: &[Sample]) {
     println!(
-        "{:>6} {:>8} {:>7} {:>5} {:>8} {:>7} {:>8} {:>8} {:>8} {:>7} {:>7} {:>6} {:>7} {:>6} {:>7}",
+        "{:>6} {:>8} {:>7} {:>5} {:>8} {:>7} {:>8} {:>8} {:>8} {:>7} {:>7} {:>6} {:>6} {:>6} {:>7} {:>6} {:>7}",
         "t s",
         "RSS MiB",
         "threads",
@@ -320,6 +327,8 @@ pub fn print_samples(samples: &[Sample]) {
         "costmaps",
         "p50 ms",
         "p99 ms",
+        "busy %",
+        "steal%",
         "robots",
         "stream",
         "h_open",
@@ -327,7 +336,7 @@ pub fn print_samples(samples: &[Sample]) {
     );
     for s in samples {
         println!(
-            "{:>6.0} {:>8} {:>7} {:>5} {:>8} {:>7} {:>8} {:>8} {:>8} {:>7} {:>7} {:>6} {:>7} {:>6} {:>7}",
+            "{:>6.0} {:>8} {:>7} {:>5} {:>8} {:>7} {:>8} {:>8} {:>8} {:>7} {:>7} {:>6} {:>6} {:>6} {:>7} {:>6} {:>7}",
             s.t_s,
             f1(s.rss_mib),
             or_dash(s.threads),
@@ -339,6 +348,8 @@ pub fn print_samples(samples: &[Sample]) {
             s.costmaps,
             f1(s.costmap_p50_ms),
             f1(s.costmap_p99_ms),
+            f1(s.host_busy_pct),
+            f1(s.host_steal_pct),
             or_dash(s.robots_listed),
             or_dash(s.stream_messages),
             or_dash(s.hostile_open),
