@@ -119,12 +119,29 @@ struct CellAcc {
 
 impl CellAcc {
     fn stats(self) -> CellStats {
-        let count = f64::from(self.count);
         CellStats {
-            mean_z: self.sum_z / count,
+            mean_z: self.sum_z / f64::from(self.count),
             lowest_z: self.lowest_z,
-            ln1p_count: count.ln_1p() as f32,
+            ln1p_count: ln1p_count(self.count),
         }
+    }
+}
+
+/// Counts below which `ln(1 + count)` is read from a table.
+const LN1P_TABLE_LEN: usize = 1024;
+
+/// `ln(1 + count)` as f32: the same expression for every count, the first
+/// [`LN1P_TABLE_LEN`] computed once (a cell's value was a libm call per
+/// occupied cell, 8 % of a dense scan's pillarisation).
+fn ln1p_count(count: u32) -> f32 {
+    fn exact(count: u32) -> f32 {
+        f64::from(count).ln_1p() as f32
+    }
+    static TABLE: std::sync::OnceLock<[f32; LN1P_TABLE_LEN]> = std::sync::OnceLock::new();
+    let table = TABLE.get_or_init(|| std::array::from_fn(|k| exact(k as u32)));
+    match table.get(count as usize) {
+        Some(&v) => v,
+        None => exact(count),
     }
 }
 
@@ -212,6 +229,14 @@ impl PillarSpec {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ln1p_table_is_the_expression() {
+        for count in (0..LN1P_TABLE_LEN as u32 + 10).chain([65_535, u32::MAX]) {
+            let want = f64::from(count).ln_1p() as f32;
+            assert_eq!(ln1p_count(count).to_bits(), want.to_bits(), "count {count}");
+        }
+    }
 
     #[test]
     fn cell_statistics_per_point() {
