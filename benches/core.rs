@@ -90,7 +90,10 @@ fn pillarize(c: &mut Criterion) {
         let on_grid = spec.pillarize(&points, &mut work).cell_index.len();
         for threads in [1, 2] {
             g.bench_function(format!("{name}/{on_grid}_on_grid/{threads}_threads"), |b| {
-                b.iter(|| spec.pillarize_on(black_box(&points), &mut work, threads))
+                b.iter(|| {
+                    let p = spec.pillarize_on(black_box(&points), &mut work, threads);
+                    work.recycle(black_box(p));
+                })
             });
         }
     }

@@ -82,19 +82,24 @@ pub(super) fn pillarize(
         spread,
     );
 
-    let mut out = Pillars {
-        non_finite: counts.iter().map(|c| c.non_finite).sum(),
-        outside_grid: counts.iter().map(|c| c.outside_grid).sum(),
-        outside_height_range: counts.iter().map(|c| c.outside_height_range).sum(),
-        ..Pillars::default()
-    };
+    // the vectors of the last result given back ([`PillarWork::recycle`]),
+    // or new ones
+    let mut out = std::mem::take(&mut work.spare);
+    out.occupied_cells.clear();
+    out.non_finite = counts.iter().map(|c| c.non_finite).sum();
+    out.outside_grid = counts.iter().map(|c| c.outside_grid).sum();
+    out.outside_height_range = counts.iter().map(|c| c.outside_height_range).sum();
     merge_first_met(&work.first_met[..row_parts], &mut out.occupied_cells);
 
     // pass 3: features and cell indices in input order
     let stats = &work.stats;
     if spread {
-        out.features = vec![[0.0; PILLAR_FEATURES]; kept];
-        out.cell_index = vec![0; kept];
+        // every row below `kept` is written by exactly one part, so rows
+        // left from the last call are overwritten, not cleared first
+        out.features.resize(kept, [0.0; PILLAR_FEATURES]);
+        out.features.truncate(kept);
+        out.cell_index.resize(kept, 0);
+        out.cell_index.truncate(kept);
         let mut features = out.features.as_mut_slice();
         let mut cells = out.cell_index.as_mut_slice();
         let mut jobs = Vec::with_capacity(parts);
@@ -107,6 +112,8 @@ pub(super) fn pillarize(
         run(jobs.into_iter(), true);
     } else {
         let grid = &spec.grid;
+        out.features.clear();
+        out.cell_index.clear();
         out.features.reserve_exact(kept);
         out.cell_index.reserve_exact(kept);
         for part in kept_parts {

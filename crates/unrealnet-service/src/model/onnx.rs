@@ -437,7 +437,7 @@ impl Model {
         drop(runner);
         apply_sigma_scale(&mut stddev, &self.metadata.sigma_factors(), cells);
         let inference_ms = ms_since(t_run);
-        Ok(Prediction {
+        let prediction = Prediction {
             map: FeatureMap::new(
                 self.spec.grid,
                 mean,
@@ -451,7 +451,10 @@ impl Model {
             pointnet_ms,
             session_wait_ms,
             inference_ms,
-        })
+        };
+        // the next scan with this work writes its features into these
+        work.recycle(pillars);
+        Ok(prediction)
     }
 }
 
