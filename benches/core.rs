@@ -12,7 +12,10 @@
 //!   (2.5-D ray casting) of the real Ouster frame's 107k returns;
 //! * the ROS 2 messages of a fused map at the service's default 200 x 200
 //!   cells (`[ros2]`, published up to `max_rate_hz` per robot): the
-//!   OccupancyGrid and the 15-layer GridMap (transposes and CDR).
+//!   OccupancyGrid and the 15-layer GridMap (transposes and CDR);
+//! * decoding a robot's scan message (`RobotCloud` of the real frame, 1.3 MB
+//!   of points): prost's own decoder and the service's
+//!   (`unrealnet_proto::points`).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
@@ -97,6 +100,30 @@ fn pillarize(c: &mut Criterion) {
             });
         }
     }
+    g.finish();
+}
+
+fn scan_decode(c: &mut Criterion) {
+    use prost::Message;
+    use unrealnet_proto::pb;
+    let msg = pb::RobotCloud {
+        robot_id: "ouster".into(),
+        cloud: Some(pb::PointCloud {
+            xyz_m: ouster_frame().xyz().iter().flatten().copied().collect(),
+            stamp_ns: 1,
+            frame_id: "os_sensor".into(),
+        }),
+        sequence: 1,
+        ..Default::default()
+    };
+    let bytes = msg.encode_to_vec();
+    let mut g = c.benchmark_group("robot_cloud_decode_ouster_107k");
+    g.bench_function("prost", |b| {
+        b.iter(|| pb::RobotCloud::decode(black_box(bytes.as_slice())))
+    });
+    g.bench_function("points_in_one_pass", |b| {
+        b.iter(|| unrealnet_proto::points::decode_robot_cloud(black_box(&bytes)))
+    });
     g.finish();
 }
 
@@ -240,6 +267,6 @@ fn ros2_messages(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(3)).warm_up_time(std::time::Duration::from_secs(1));
-    targets = features, pillarize, traversability, fusion, ros2_messages
+    targets = features, pillarize, scan_decode, traversability, fusion, ros2_messages
 }
 criterion_main!(benches);

@@ -335,6 +335,17 @@ async fn two_robots_fuse_independently_and_bad_input_leaves_others_served() {
     let b = robots.iter().find(|s| s.robot_id == "b").unwrap();
     assert_eq!((b.scans_fused, b.scans_rejected), (1, 1));
     assert!(b.last_error.contains("NaN"), "{}", b.last_error);
+    // every fused scan waited in its robot's queue first, and was timed
+    let fused: u64 = robots.iter().map(|s| s.scans_fused).sum();
+    let waited = metric(
+        &r.service,
+        "unrealnet_stage_seconds_count",
+        "stage=\"queue_wait\"",
+    );
+    assert!(
+        fused >= 3 && waited >= fused as f64,
+        "{waited} timed, {fused} fused"
+    );
     r.shutdown().await;
 }
 

@@ -307,7 +307,18 @@ fn decode_for<T: Message + Default>(
     name: &str,
     robot_id_of: impl Fn(&T) -> &str,
 ) -> Result<T> {
-    let msg = T::decode(payload).map_err(|e| {
+    decode_with(robot, payload, name, |b| T::decode(b), robot_id_of)
+}
+
+/// [`decode_for`] with the decoder `decode` (the same message, faster).
+fn decode_with<T>(
+    robot: &str,
+    payload: &[u8],
+    name: &str,
+    decode: impl FnOnce(&[u8]) -> std::result::Result<T, prost::DecodeError>,
+    robot_id_of: impl Fn(&T) -> &str,
+) -> Result<T> {
+    let msg = decode(payload).map_err(|e| {
         Error::invalid(
             "payload",
             format!("not an unrealnet.v1.{name} protobuf ({e})"),
@@ -326,7 +337,9 @@ fn decode_for<T: Message + Default>(
 fn ingest_cloud(service: &Arc<Service>, sender: &Sender, key: &str, payload: &[u8]) -> Result<()> {
     let robot = robot_of_key(key)
         .ok_or_else(|| Error::invalid("key", format!("`{key}` has no robot segment")))?;
-    let msg = decode_for::<pb::RobotCloud>(robot, payload, "RobotCloud", |m| &m.robot_id)
+    // the points converted in one pass, not value by value
+    let decode = unrealnet_proto::points::decode_robot_cloud;
+    let msg = decode_with(robot, payload, "RobotCloud", decode, |m| &m.robot_id)
         .inspect_err(|e| service.record_rejection(robot, sender, e))?;
     service
         .submit(robot, sender, msg.sequence, || {

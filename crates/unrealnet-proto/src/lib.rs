@@ -9,6 +9,7 @@
 #![forbid(unsafe_code)]
 
 pub mod codec;
+pub mod points;
 
 /// Generated protobuf and tonic code (package `unrealnet.v1`).
 #[allow(missing_docs, clippy::all, clippy::pedantic)]
