@@ -4,6 +4,7 @@
 //! INTERNAL.
 
 use prost::Message;
+use prost::bytes::Buf;
 use std::marker::PhantomData;
 use tonic::Status;
 use tonic::codec::{Codec, DecodeBuf, Decoder};
@@ -42,12 +43,12 @@ where
 #[derive(Debug, Clone, Copy)]
 pub struct MessageDecoder<U>(PhantomData<U>);
 
-impl<U: Message + Default> Decoder for MessageDecoder<U> {
+impl<U: Message + Default + 'static> Decoder for MessageDecoder<U> {
     type Item = U;
     type Error = Status;
 
     fn decode(&mut self, buf: &mut DecodeBuf<'_>) -> Result<Option<U>, Status> {
-        U::decode(buf).map(Some).map_err(|e| {
+        decode_message::<U>(buf).map(Some).map_err(|e| {
             let name = std::any::type_name::<U>()
                 .rsplit("::")
                 .next()
@@ -56,5 +57,28 @@ impl<U: Message + Default> Decoder for MessageDecoder<U> {
                 "malformed protobuf: not a valid unrealnet.v1.{name} ({e})"
             ))
         })
+    }
+}
+
+/// `U::decode(buf)`, except that a robot's scan (`RobotCloud`, gRPC
+/// IngestCloud) held in one contiguous chunk is decoded by
+/// [`crate::points::decode_robot_cloud`]: the same message or error, its
+/// points converted in one pass.
+fn decode_message<U: Message + Default + 'static>(
+    buf: &mut DecodeBuf<'_>,
+) -> Result<U, prost::DecodeError> {
+    let mut out: Option<U> = None;
+    let len = buf.remaining();
+    // `U` is `RobotCloud` exactly when `out` is an `Option<RobotCloud>`
+    if let Some(slot) =
+        (&mut out as &mut dyn std::any::Any).downcast_mut::<Option<crate::pb::RobotCloud>>()
+        && buf.chunk().len() >= len
+    {
+        *slot = Some(crate::points::decode_robot_cloud(&buf.chunk()[..len])?);
+        buf.advance(len);
+    }
+    match out {
+        Some(msg) => Ok(msg),
+        None => U::decode(buf),
     }
 }
