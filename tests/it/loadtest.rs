@@ -26,24 +26,14 @@ fn loadtest_two_robots_account_for_every_scan() {
         cloud.to_str().unwrap(),
         "--json",
     ]);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
-    let r: serde_json::Value = serde_json::from_slice(&out.stdout)
-        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stdout)));
+    let r = report(&out);
     assert_eq!(r["target"], "in-process");
     assert!(r["cloud_points"].as_u64().unwrap() > 100_000, "{r}");
     let robots = r["per_robot"].as_array().unwrap();
     assert_eq!(robots.len(), 2);
     for (i, x) in robots.iter().enumerate() {
         assert_eq!(x["robot_id"], format!("load-{i}"));
-        let n = |k: &str| x[k].as_i64().unwrap_or_else(|| panic!("{k} in {x}"));
-        assert!(n("published") > 0 && n("fused") > 0, "{x}");
-        assert_eq!(
-            n("published"),
-            n("fused") + n("dropped") + n("rejected") + n("lost"),
-            "{x}"
-        );
-        assert_eq!(n("rejected"), 0, "{x}");
+        assert_fused(x, "unrealnet");
         assert!(x["fused_hz"].as_f64().unwrap() > 0.0, "{x}");
     }
     let c = &r["costmap"];
@@ -76,19 +66,10 @@ fn loadtest_spread_phases_account_for_every_scan_and_report_the_circuit() {
         "--spread-phases",
         "--json",
     ]);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
-    let r: serde_json::Value = serde_json::from_slice(&out.stdout)
-        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stdout)));
+    let r = report(&out);
     assert_eq!(r["phases"], "spread", "{r}");
     for x in r["per_robot"].as_array().unwrap() {
-        let n = |k: &str| x[k].as_i64().unwrap_or_else(|| panic!("{k} in {x}"));
-        assert!(n("published") > 0 && n("fused") > 0, "{x}");
-        assert_eq!(
-            n("published"),
-            n("fused") + n("dropped") + n("rejected") + n("lost"),
-            "{x}"
-        );
+        assert_fused(x, "unrealnet");
     }
     // the 5 m circle at 0.5 m/s: 2 pi 5 / 0.5 s; a 3 s run ends long before
     let rss = &r["rss"];

@@ -9,6 +9,13 @@
 //! free worker when all are busy (the results are the same either way: a
 //! part's output depends on its input only).
 
+/// Points from which a pass is split over threads, when it is given more
+/// than one (below, handing a part over costs more than it saves): the
+/// pillarisation ([`crate::pillar::PillarSpec::pillarize_on`], of the input
+/// and then of the kept points) and the PointNet pool
+/// ([`crate::pointnet::PointNet::pool_reusing_on`], of the kept points).
+pub const PARALLEL_MIN_POINTS: usize = 16_384;
+
 /// Runs `jobs` and returns their results in order. With `spread`, the first
 /// job runs on the calling thread and the others on rayon's pool at the same
 /// time; without, all run one after another on the calling thread.

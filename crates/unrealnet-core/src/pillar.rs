@@ -192,9 +192,7 @@ fn features_of(p: &[f32; 3], centre_xy_m: [f64; 2], st: &CellStats) -> [f32; PIL
     ]
 }
 
-/// Clouds from this many points on are pillarised on several threads when
-/// [`PillarSpec::pillarize_on`] is given more than one.
-pub const PARALLEL_MIN_POINTS: usize = 16_384;
+pub use crate::parts::PARALLEL_MIN_POINTS;
 
 impl PillarSpec {
     /// Checks the spec is usable.

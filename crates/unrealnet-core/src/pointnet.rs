@@ -186,9 +186,7 @@ impl PointNet {
     }
 }
 
-/// Points from which [`PointNet::pool_reusing_on`] splits the pool over
-/// threads (below, handing a part over costs more than it saves).
-pub const PARALLEL_MIN_POINTS: usize = 16_384;
+pub use crate::parts::PARALLEL_MIN_POINTS;
 
 /// Most threads one pool uses.
 const MAX_POOL_THREADS: usize = 8;

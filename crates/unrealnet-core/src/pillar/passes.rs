@@ -91,42 +91,22 @@ pub(super) fn pillarize(
     out.outside_height_range = counts.iter().map(|c| c.outside_height_range).sum();
     merge_first_met(&work.first_met[..row_parts], &mut out.occupied_cells);
 
-    // pass 3: features and cell indices in input order
+    // pass 3: features and cell indices in input order. Every row below
+    // `kept` is written by exactly one part, so rows left from the last call
+    // ([`PillarWork::recycle`]) are overwritten, not cleared first
+    out.features.resize(kept, [0.0; PILLAR_FEATURES]);
+    out.cell_index.resize(kept, 0);
     let stats = &work.stats;
-    if spread {
-        // every row below `kept` is written by exactly one part, so rows
-        // left from the last call are overwritten, not cleared first
-        out.features.resize(kept, [0.0; PILLAR_FEATURES]);
-        out.features.truncate(kept);
-        out.cell_index.resize(kept, 0);
-        out.cell_index.truncate(kept);
-        let mut features = out.features.as_mut_slice();
-        let mut cells = out.cell_index.as_mut_slice();
-        let mut jobs = Vec::with_capacity(parts);
-        for part in kept_parts {
-            let (f, f_rest) = features.split_at_mut(part.len());
-            let (i, i_rest) = cells.split_at_mut(part.len());
-            (features, cells) = (f_rest, i_rest);
-            jobs.push(move || write(spec, part, stats, f, i));
-        }
-        run(jobs.into_iter(), true);
-    } else {
-        let grid = &spec.grid;
-        out.features.clear();
-        out.cell_index.clear();
-        out.features.reserve_exact(kept);
-        out.cell_index.reserve_exact(kept);
-        for part in kept_parts {
-            out.features.extend(part.iter().map(|k| {
-                let (r, c) = (usize::from(k.row), usize::from(k.col));
-                features_of(&k.p, grid.cell_centre(r, c), &stats[grid.index(r, c)])
-            }));
-            out.cell_index.extend(
-                part.iter()
-                    .map(|k| grid.index(usize::from(k.row), usize::from(k.col)) as i64),
-            );
-        }
+    let mut features = out.features.as_mut_slice();
+    let mut cells = out.cell_index.as_mut_slice();
+    let mut jobs = Vec::with_capacity(parts);
+    for part in kept_parts {
+        let (f, f_rest) = features.split_at_mut(part.len());
+        let (i, i_rest) = cells.split_at_mut(part.len());
+        (features, cells) = (f_rest, i_rest);
+        jobs.push(move || write(spec, part, stats, f, i));
     }
+    run(jobs.into_iter(), spread);
     out
 }
 
