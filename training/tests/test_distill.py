@@ -1,6 +1,7 @@
-"""The distillation of a cheaper student from the shipped model (issue 30):
-it starts from the teacher, learns towards it, and its checkpoint exports to
-a graph the service's graph 2 rebuild reproduces."""
+"""The distillation of a cheaper student (issue 30): it starts from the
+teacher, learns towards it, and its checkpoint exports to a graph the
+rebuild (graph 3) reproduces. The teacher is the tiny run's full model (the
+shipped 2.3.0 has every layer separable already)."""
 
 from __future__ import annotations
 
@@ -10,19 +11,19 @@ import onnx
 import pytest
 import torch
 
-from conftest import REPO_ROOT
 from unrealnet_train import distill, export
 from unrealnet_train.fast_graph import compare, real_clouds, rebuild
 from unrealnet_train.warmstart import model_from_onnx
 
-MODEL = REPO_ROOT / "models" / "unrealnet-v1.onnx"
 
 
 @pytest.fixture(scope="module")
-def run(tiny_data, tmp_path_factory):
+def run(tiny_data, tiny_run, tmp_path_factory):
     out = tmp_path_factory.mktemp("distill")
-    summary = distill.main(["--teacher", str(MODEL), "--data", str(tiny_data), "--out", str(out),
-                            "--separable", "down1,up4,heads", "--batch-size", "2", "--max-steps", "6",
+    teacher = out / "teacher.onnx"
+    export.export(tiny_run / "checkpoint.pt", teacher, model_version="0.0.1-test", verbose=False)
+    summary = distill.main(["--teacher", str(teacher), "--data", str(tiny_data), "--out", str(out),
+                            "--separable", "down1,down2,up3,up4,heads", "--batch-size", "2", "--max-steps", "6",
                             "--local-minutes", "0.15", "--val-samples", "2", "--val-every", "3",
                             "--lr", "1e-3", "--no-progress", "--threads", "1"])
     return out, summary
@@ -34,7 +35,9 @@ def test_the_student_learns_towards_the_teacher(run):
     # the layer-by-layer phase alone brings the student nearer than the rank-1 factors
     assert start["after_local"]["loss"] < start["loss"], start
     assert final["loss"] <= start["after_local"]["loss"], summary["history"]
-    assert summary["model"]["config"]["separable"] == ["down1", "up4", "heads"]
+    assert summary["model"]["config"]["separable"] == ["down1", "down2", "up3", "up4", "heads"]
+    # each separable layer was fitted alone (the teacher has none)
+    assert list(start["local_error"]) == ["down1", "down2", "up3", "up4", "heads"], start["local_error"]
     assert json.loads((out / "summary.json").read_text())["steps"] == summary["steps"] == 6
 
 
@@ -43,16 +46,16 @@ def test_a_students_checkpoint_exports_and_rebuilds_to_the_same_function(run, tm
     g1 = tmp_path / "student.onnx"
     export.export(out / "checkpoint.pt", g1, model_version="0.0.1-test", verbose=False)
     meta = export.read_metadata(g1)
-    assert meta["model_config"]["separable"] == ["down1", "up4", "heads"]
+    assert meta["model_config"]["separable"] == ["down1", "down2", "up3", "up4", "heads"]
     # the file is a warm-start source: the architecture comes back from its metadata
     back = model_from_onnx(g1)
-    assert back.config.separable == ("down1", "up4", "heads") and back.heads_dw is not None
+    assert back.config.separable == ("down1", "down2", "up3", "up4", "heads") and back.heads_dw is not None
     g2 = tmp_path / "student_graph2.onnx"
     proto = rebuild(onnx.load(str(g1)))
     ops = [n.op_type for n in proto.graph.node]
     grouped = [n for n in proto.graph.node if n.op_type == "Conv"
                and any(a.name == "group" and a.i > 1 for a in n.attribute)]
-    assert len(grouped) == 3, ops  # down1, up4 and the heads' depthwise convs
+    assert len(grouped) == 5, ops  # down1, down2, up3, up4 and the heads' depthwise convs
     onnx.save_model(proto, str(g2))
     worst = compare(g1, g2, real_clouds()[:2], 1e-5, 1e-6)
     for k, (d_abs, ratio) in worst.items():
@@ -93,3 +96,18 @@ def test_out_of_range_arguments_are_refused_by_name(flag, value, capsys):
     with pytest.raises(SystemExit):
         distill.parse_args(["--teacher", "t.onnx", "--data", "d", "--out", "o", flag, value])
     assert flag in capsys.readouterr().err
+
+
+def test_a_student_of_a_separable_teacher_keeps_its_layers_and_factors_the_rest():
+    """Model 2.3's start: the teacher's separable layers as they are, each
+    full 3x3 the rank-1 factors of the teacher's kernel (its bias kept)."""
+    from unrealnet_train.model import SEPARABLE_LAYERS, ModelConfig, UNRealNet
+
+    teacher = UNRealNet(ModelConfig(separable=("down1", "up3", "up4", "heads"))).eval()  # 2.2.0's layers
+    student = distill.student_of(teacher, SEPARABLE_LAYERS)
+    t, s = teacher.state_dict(), student.state_dict()
+    for k in ("down1.0.dw.weight", "up3.conv.pw.weight", "heads_dw.weight", "mean_head.weight", "channel_fc.weight"):
+        assert torch.equal(s[k], t[k]), k
+    for layer in ("down2.0", "down3.0", "down4.0", "up1.conv", "up2.conv"):
+        assert torch.equal(s[layer + ".pw.bias"], t[layer + ".bias"]), layer
+    assert [name for name, _, _ in distill.layer_pairs(student, teacher)] == ["down2", "down3", "down4", "up1", "up2"]

@@ -310,7 +310,7 @@ def test_warm_start_from_the_shipped_onnx_reproduces_it():
 
 def test_separable_config_is_validated_and_round_trips():
     with pytest.raises(ValueError, match="separable"):
-        ModelConfig(separable=("down2",))
+        ModelConfig(separable=("down5",))
     with pytest.raises(ValueError, match="separable"):
         ModelConfig(separable=("up4", "up4"))
     cfg = ModelConfig(separable=("down1", "heads"))

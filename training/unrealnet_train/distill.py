@@ -178,14 +178,17 @@ def layer_pairs(student: UNRealNet, teacher: UNRealNet) -> list[tuple[str, list,
     function of the recorded input) per separable layer."""
     pairs = []
     for name in student.config.separable:
+        if name in teacher.config.separable:  # copied from the teacher as it is
+            continue
         if name == "heads":
             def heads(x, s=student):
                 h = s.heads_dw(x)
                 return [s.mean_head(h), s.std_head(h)]
             pairs.append((name, [teacher.mean_head, teacher.std_head], heads))
         else:
-            t = teacher.down1[0] if name == "down1" else getattr(teacher, name).conv
-            m = student.down1[0] if name == "down1" else getattr(student, name).conv
+            down = name.startswith("down")
+            t = getattr(teacher, name)[0] if down else getattr(teacher, name).conv
+            m = getattr(student, name)[0] if down else getattr(student, name).conv
             pairs.append((name, [t], lambda x, m=m: [m(x)]))
     return pairs
 

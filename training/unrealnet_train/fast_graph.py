@@ -1,4 +1,4 @@
-"""The model-2.0 function in fewer passes over memory (graph 2, issue 30).
+"""The model-2.0 function in fewer passes over memory (graph 3, issue 30).
 
     python -m unrealnet_train.fast_graph --model models/unrealnet-v1.onnx \\
         --out models/unrealnet-v1.onnx [--model-version 2.1.0]
@@ -21,9 +21,10 @@ node does it and ONNX Runtime folds it into a constant at load:
 * **Channel-wise FC**: one batched `MatMul` ([256, 64, 64] x [256, 64, 1])
   and an `Add` instead of `Einsum` with its reshapes.
 * **Mean head** (`valid_features`): the 3x3 conv's weights and bias times
-  the softplus sharpness 10 (so its output is z = 10 raw), one `Softplus`,
-  one `Mul` and one `Tanh` (the slopes' argument), then one 1x1 `Conv` that
-  forms every feature as a fixed linear map of (z, softplus(z), tanh(...)):
+  the softplus sharpness 10 (so its output is z = 10 raw), a softplus of
+  the five channels after terrain (terrain has none), one `Mul` and one
+  `Tanh` (the slopes' argument), then one 1x1 `Conv` that forms every
+  feature as a fixed linear map of (z, softplus(z1..5), tanh(...)):
   terrain = 0.05 z0, step = 0.02 s1, elevation = terrain + step, the
   roughnesses 0.001 s3 and 0.003 s5, the slopes (pi / 2) tanh(...). The
   1x1 conv also puts the features in output order.
@@ -31,12 +32,20 @@ node does it and ONNX Runtime folds it into a constant at load:
   student): a `Conv` with one group per channel, then the 1x1 `Conv` with
   the bias (and the ReLU); separable heads: the shared depthwise conv, then
   the two heads' 1x1 kernels as one 13-channel 1x1 conv.
-* **Stddev head**: the conv's bias plus 7 (the lower bound's shift), then
-  Softplus, Sub, Softplus, Sub, Exp: log_std = 3 + log(scale) -
-  softplus(10 - softplus(raw + 7)), the exported bound exactly.
+* **Stddev head**: the conv's bias plus 7 (the lower bound's shift), so
+  its output is u = raw + 7, and the exported bound log_std = 3 + log(scale)
+  - softplus(10 - softplus(u)) exactly, as stddev = exp(3 + log scale) /
+  (1 + e^10 / (1 + exp(u))): one `Exp`, two `Add`, two `Div`, and no `Log`
+  (ONNX Runtime's `Log` is a scalar loop, 3.5 ns a value here, the others
+  vectorised). It cannot overflow: exp(u) = inf gives the top of the range,
+  exp(u) = 0 the bottom.
 
-ONNX Runtime's `Softplus` is the stable form the exporter spelled out
-(x + log(1 + exp(-x)) for x > 0). The PointNet, the pool and the grid's
+Graph 2 (models 2.1.0 and 2.2.0 as shipped) took a softplus of all 13 head
+channels and the stddev as exp(10 - softplus(u)); graph 3 computes the
+same values (within 1e-5 relative) with a softplus of 5 channels and no log
+for the stddev: 0.5 ms less of a 7.6 ms UNet on one thread (docs/benchmarks.md,
+issue 30, section 8). ONNX Runtime's own `Softplus` is the stable form the
+exporter spelled out (x + log(1 + exp(-x)) for x > 0). The PointNet, the pool and the grid's
 reshape are the exported nodes, untouched, so the service's `split` (where
 it cuts the graph) stays the same. After writing, the new graph's outputs
 are checked against the old one's on the real Ouster frame (within
@@ -57,8 +66,8 @@ import numpy as np
 from .export import METADATA_KEY
 
 #: Version of the graph layout (metadata `graph.version`): 1 = the
-#: exporter's, 2 = this module's.
-GRAPH_VERSION = 2
+#: exporter's, 2 = this module's until model 2.2.0, 3 = this module's now.
+GRAPH_VERSION = 3
 #: The softplus sharpness of the mean head (model.SOFTPLUS_BETA).
 BETA = 10.0
 #: model.LOG_STD_MIN, model.LOG_STD_MAX.
@@ -107,36 +116,42 @@ def copy_metadata(src, dst, meta: dict) -> None:
         entry.key, entry.value = p.key, (json.dumps(meta, sort_keys=True) if p.key == METADATA_KEY else p.value)
 
 
+#: The raw mean channels that pass a softplus (all but terrain, RAW[0]).
+SOFT = RAW[1:]
+
+
 def mean_head_map() -> np.ndarray:
-    """The 1x1 conv [7, 18, 1, 1] from (z [6], softplus(z) [6], tanh [6]) to
-    the features in output order (see the module doc)."""
-    p = np.zeros((len(OUT), 3 * len(RAW), 1, 1), np.float32)
-    z, s, t = 0, len(RAW), 2 * len(RAW)
+    """The 1x1 conv [7, 16, 1, 1] from (z [6], softplus(z) [5], tanh [5]) to
+    the features in output order (see the module doc); softplus and tanh of
+    the channels in :data:`SOFT`."""
+    p = np.zeros((len(OUT), len(RAW) + 2 * len(SOFT), 1, 1), np.float32)
+    z, s, t = 0, len(RAW), len(RAW) + len(SOFT)
     for o, name in enumerate(OUT):
         if name == "terrain":
             p[o, z + RAW.index("terrain")] = SCALE["terrain"] / BETA
         elif name == "elevation":
             p[o, z + RAW.index("terrain")] = SCALE["terrain"] / BETA
-            p[o, s + RAW.index("step")] = SCALE["step"] / BETA
+            p[o, s + SOFT.index("step")] = SCALE["step"] / BETA
         elif name in ANGLES:
-            p[o, t + RAW.index(name)] = math.pi / 2
+            p[o, t + SOFT.index(name)] = math.pi / 2
         else:
-            p[o, s + RAW.index(name)] = SCALE[name] / BETA
+            p[o, s + SOFT.index(name)] = SCALE[name] / BETA
     return p
 
 
 def slope_argument() -> np.ndarray:
-    """[1, 6, 1, 1]: softplus(z) times this is the slopes' tanh argument,
-    softplus_10(raw) * scale / (pi / 2); 0 on the other channels."""
-    k = np.zeros((1, len(RAW), 1, 1), np.float32)
+    """[1, 5, 1, 1]: softplus(z) of the :data:`SOFT` channels times this is
+    the slopes' tanh argument, softplus_10(raw) * scale / (pi / 2); 0 on the
+    other channels."""
+    k = np.zeros((1, len(SOFT), 1, 1), np.float32)
     for name in ANGLES:
-        k[0, RAW.index(name)] = SCALE[name] / (BETA * math.pi / 2)
+        k[0, SOFT.index(name)] = SCALE[name] / (BETA * math.pi / 2)
     return k
 
 
 def rebuild(proto, model_version: str | None = None, *, _resize_mode: str = "asymmetric",
             _softplus: str = "sigmoid"):
-    """A new ModelProto with graph 2 after the pillar grid (see the module doc).
+    """A new ModelProto with graph 3 after the pillar grid (see the module doc).
     (`_resize_mode`: only for the test that a wrong upsampling is caught.)"""
     import onnx
     from onnx import helper, numpy_helper
@@ -190,7 +205,8 @@ def rebuild(proto, model_version: str | None = None, *, _resize_mode: str = "asy
     d2 = conv_relu(d1, "down2.0", "fast.down2", 2, 1)
     d3 = conv_relu(d2, "down3.0", "fast.down3", 2, 0)
     d4 = conv_relu(d3, "down4.0", "fast.down4", 2, 0)
-    c4, side4 = inits["model.down4.0.weight"].shape[0], 8
+    c4 = inits["model.channel_fc.weight"].shape[0]  # down4's channels (its kernel may be separable)
+    side4 = 8
     positions = side4 * side4
     # channel-wise FC: y[c, j] = sum_i W[c, j, i] x[c, i] + b[c, j]
     x = node("Reshape", [d4, const("fast.fc.shape_in", np.array([c4, positions, 1], np.int64))], "fast.fc.in")
@@ -225,28 +241,31 @@ def rebuild(proto, model_version: str | None = None, *, _resize_mode: str = "asy
         h = conv(depthwise(x, "model.heads_dw.weight", "fast.heads.dw"), w, b, "fast.heads", k=1, pad=0)
     else:
         h = conv(x, w, b, "fast.heads")
-    sp = softplus(h, "fast.heads.softplus", _softplus)
-    n_mean, n_std = len(RAW), inits["model.std_head.weight"].shape[0]
-    sizes = const("fast.heads.sizes", np.array([n_mean, n_std], np.int64))
-    nodes.append(helper.make_node("Split", [h, sizes], ["fast.mean.z", "fast.std.u"], name="fast.heads.split",
-                                  axis=1))
-    nodes.append(helper.make_node("Split", [sp, sizes], ["fast.mean.s", "fast.std.s"],
-                                  name="fast.heads.softplus_split", axis=1))
-    # mean: one 1x1 conv over (z, softplus(z), tanh(slope argument))
-    t = node("Tanh", [node("Mul", ["fast.mean.s", const("fast.mean.slope_arg", slope_argument())],
+    n_std = inits["model.std_head.weight"].shape[0]
+    sizes = const("fast.heads.sizes", np.array([1, len(SOFT), n_std], np.int64))
+    nodes.append(helper.make_node("Split", [h, sizes], ["fast.mean.z0", "fast.mean.z", "fast.std.u"],
+                                  name="fast.heads.split", axis=1))
+    # mean: softplus of the five channels that have one, then one 1x1 conv
+    # over (z, softplus, tanh(slope argument))
+    sp = softplus("fast.mean.z", "fast.mean.softplus", _softplus)
+    t = node("Tanh", [node("Mul", [sp, const("fast.mean.slope_arg", slope_argument())],
                            "fast.mean.arg")], "fast.mean.tanh")
-    zst = node("Concat", ["fast.mean.z", "fast.mean.s", t], "fast.mean.zst", axis=1)
+    zst = node("Concat", ["fast.mean.z0", "fast.mean.z", sp, t], "fast.mean.zst", axis=1)
     node("Conv", [zst, const("fast.mean.map", mean_head_map())], "mean", kernel_shape=[1, 1])
-    # stddev = exp(3 + log scale - softplus(10 - s)) = exp(3 + log scale) / (1 + exp(10 - s)), s = softplus(u)
-    span = const("fast.std.span", np.float32(LOG_STD_MAX - LOG_STD_MIN))
-    e = node("Exp", [node("Sub", [span, "fast.std.s"], "fast.std.left")], "fast.std.exp")
-    den = node("Add", [e, const("fast.one", np.float32(1.0))], "fast.std.den")
+    # stddev = exp(3 + log scale - softplus(10 - s)) = exp(3 + log scale) / (1 + exp(10 - s)),
+    # s = softplus(u), and exp(10 - softplus(u)) = e^10 / (1 + e^u): no log, and
+    # no overflow (e^u = inf gives the top, e^u = 0 the bottom of the range)
+    one = const("fast.one", np.float32(1.0))
+    span_exp = const("fast.std.span_exp", np.float32(math.exp(LOG_STD_MAX - LOG_STD_MIN)))
+    eu1 = node("Add", [node("Exp", ["fast.std.u"], "fast.std.exp_u"), one], "fast.std.exp_u1")
+    den = node("Add", [node("Div", [span_exp, eu1], "fast.std.exp"), one], "fast.std.den")
     top = node("Exp", [node("Add", ["model.log_output_scale", const("fast.std.max", np.float32(LOG_STD_MAX))],
                             "fast.std.log_top")], "fast.std.top")
     node("Div", [top, den], "stddev")
 
     used = {i for n in nodes for i in n.input}
-    keep_inits = [i for i in g.initializer if i.name in used]
+    # (a source already rebuilt holds `fast.*` constants of its own: the new ones win)
+    keep_inits = [i for i in g.initializer if i.name in used and i.name not in new_inits]
     keep_inits += [numpy_helper.from_array(v.astype(v.dtype), k) for k, v in new_inits.items()]
     graph = helper.make_graph(nodes, g.name, list(g.input), list(g.output), keep_inits)
     out = helper.make_model(graph, opset_imports=list(proto.opset_import), producer_name="unrealnet_train.fast_graph")

@@ -150,11 +150,12 @@ class ModelConfig:
         return ModelConfig(**d)
 
 
-#: The convolutions :attr:`ModelConfig.separable` may name: the ones at the
-#: 140 x 140 and 70 x 70 levels and the last decoder level at 35 x 35 (2/3
-#: of the UNet's multiply-adds; "heads" = both heads, which then share one
-#: depthwise 3x3 and keep a 1x1 each).
-SEPARABLE_LAYERS = ("down1", "up3", "up4", "heads")
+#: The convolutions :attr:`ModelConfig.separable` may name: every 3x3
+#: convolution of the UNet ("heads" = both heads, which then share one
+#: depthwise 3x3 and keep a 1x1 each). Model 2.2 makes the ones at the
+#: 140 x 140 and 70 x 70 levels and the last decoder level separable (2/3 of
+#: the UNet's multiply-adds), model 2.3 all of them.
+SEPARABLE_LAYERS = ("down1", "down2", "down3", "down4", "up1", "up2", "up3", "up4", "heads")
 
 
 class SepConv(nn.Module):
@@ -356,12 +357,12 @@ class UNRealNet(nn.Module):
 
         sep = set(cfg.separable)
         self.down1 = _conv(c0, c1, s=2, p=1, separable="down1" in sep)  # 140 -> 70
-        self.down2 = _conv(c1, c2, s=2, p=1)  # 70 -> 35
-        self.down3 = _conv(c2, c3, s=2, p=0)  # 35 -> 17
-        self.down4 = _conv(c3, c4, s=2, p=0)  # 17 -> 8
+        self.down2 = _conv(c1, c2, s=2, p=1, separable="down2" in sep)  # 70 -> 35
+        self.down3 = _conv(c2, c3, s=2, p=0, separable="down3" in sep)  # 35 -> 17
+        self.down4 = _conv(c3, c4, s=2, p=0, separable="down4" in sep)  # 17 -> 8
         self.channel_fc = ChannelWiseFC(c4, 8 * 8)
-        self.up1 = Up(c4, c3, odd=True)  # 8 -> 17
-        self.up2 = Up(2 * c3, c2, odd=True)  # 17 -> 35, input [up1, down3]
+        self.up1 = Up(c4, c3, odd=True, separable="up1" in sep)  # 8 -> 17
+        self.up2 = Up(2 * c3, c2, odd=True, separable="up2" in sep)  # 17 -> 35, input [up1, down3]
         self.up3 = Up(2 * c2, c1, odd=False, separable="up3" in sep)  # 35 -> 70, input [up2, down2]
         self.up4 = Up(2 * c1, c0, odd=False, separable="up4" in sep)  # 70 -> 140, input [up3, down1]
         if cfg.features != len(FEATURE_NAMES):
