@@ -135,10 +135,13 @@ async fn a_path_through_a_box_is_unsafe_where_the_footprint_meets_it_and_beside_
     assert!(!a.safe);
     assert!(a.path_probability < 0.1, "{}", a.path_probability);
     assert!(!a.unsafe_cells.is_empty());
-    // the cells that made it unsafe are at the box (within the features' 0.30 m window)
+    // the cells that made it unsafe are at the box: within the features'
+    // 0.30 m window of it, plus two cells of the net's blur (model 2.3.0
+    // puts p 0.78 on a cell centred 0.375 m before the face; 2.2.0 kept to
+    // one cell)
     for cell in &a.unsafe_cells {
         assert!(
-            cell.x_m >= 1.5 - 0.35 && cell.y_m.abs() <= 0.3 + 0.35,
+            cell.x_m >= 1.5 - 0.40 && cell.y_m.abs() <= 0.3 + 0.40,
             "{cell:?}"
         );
     }
