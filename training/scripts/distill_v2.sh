@@ -12,11 +12,7 @@ set -euo pipefail
 RUN=${RUN:-runs/distill/sep4}
 MINUTES=${MINUTES:-65}
 TEACHER=${TEACHER:-models/unrealnet-v1.onnx}
-[ -d data/v2b/env11 ] || OUT=data/v2b bash training/scripts/datagen_v2_phase2.sh
-[ -d data/v2c/env100011 ] || OUT=data/v2c bash training/scripts/datagen_v2_phase3.sh
-mkdir -p "$RUN"
-cp "$TEACHER" "$RUN/teacher.onnx"
-cd training
+source training/scripts/distill_prepare.sh
 ../.venv/bin/python -m unrealnet_train.distill --teacher "../$RUN/teacher.onnx" --data ../data/v2b ../data/v2c \
     --out "../$RUN/phase2" --separable down1,up3,up4,heads --local-minutes 10 --max-minutes "$MINUTES" \
     --val-samples 48 --val-every 200 --no-progress ${EXTRA:-}

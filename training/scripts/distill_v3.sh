@@ -13,11 +13,7 @@ set -euo pipefail
 RUN=${RUN:-runs/distill/sep9}
 MINUTES=${MINUTES:-60}
 TEACHER=${TEACHER:-models/unrealnet-v1.onnx}
-[ -d data/v2b/env11 ] || OUT=data/v2b bash training/scripts/datagen_v2_phase2.sh
-[ -d data/v2c/env100011 ] || OUT=data/v2c bash training/scripts/datagen_v2_phase3.sh
-mkdir -p "$RUN"
-cp "$TEACHER" "$RUN/teacher.onnx"
-cd training
+source training/scripts/distill_prepare.sh
 ../.venv/bin/python -m unrealnet_train.distill --teacher "../$RUN/teacher.onnx" --data ../data/v2b ../data/v2c \
     --out "../$RUN" --separable down1,down2,down3,down4,up1,up2,up3,up4,heads --local-minutes 10 \
     --max-minutes "$MINUTES" --lattice-share 0.25 --val-samples 48 --val-every 400 --no-progress ${EXTRA:-}

@@ -186,11 +186,16 @@ def layer_pairs(student: UNRealNet, teacher: UNRealNet) -> list[tuple[str, list,
                 return [s.mean_head(h), s.std_head(h)]
             pairs.append((name, [teacher.mean_head, teacher.std_head], heads))
         else:
-            down = name.startswith("down")
-            t = getattr(teacher, name)[0] if down else getattr(teacher, name).conv
-            m = getattr(student, name)[0] if down else getattr(student, name).conv
-            pairs.append((name, [t], lambda x, m=m: [m(x)]))
+            m = _conv_of(student, name)
+            pairs.append((name, [_conv_of(teacher, name)], lambda x, m=m: [m(x)]))
     return pairs
+
+
+def _conv_of(net: UNRealNet, name: str):
+    """The convolution of layer `name` (`downK`: the first module of its
+    Sequential; `upK`: its `conv`)."""
+    layer = getattr(net, name)
+    return layer[0] if name.startswith("down") else layer.conv
 
 
 def local_phase(student, teacher, loader, minutes: float, lr: float, log) -> dict:

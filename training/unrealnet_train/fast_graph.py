@@ -43,10 +43,10 @@ node does it and ONNX Runtime folds it into a constant at load:
 Graph 2 (models 2.1.0 and 2.2.0 as shipped) took a softplus of all 13 head
 channels and the stddev as exp(10 - softplus(u)); graph 3 computes the
 same values (within 1e-5 relative) with a softplus of 5 channels and no log
-for the stddev: 0.5 ms less of a 7.6 ms UNet on one thread (docs/benchmarks.md,
-issue 30, section 8). ONNX Runtime's own `Softplus` is the stable form the
-exporter spelled out (x + log(1 + exp(-x)) for x > 0). The PointNet, the pool and the grid's
-reshape are the exported nodes, untouched, so the service's `split` (where
+for the stddev: 0.5 ms less of a 7.6 ms UNet on one thread
+(docs/benchmarks.md, issue 30, section 8). ONNX Runtime's own `Softplus` is
+the stable form the exporter spelled out (x + log(1 + exp(-x)) for x > 0).
+The PointNet, the pool and the grid's reshape are the exported nodes, untouched, so the service's `split` (where
 it cuts the graph) stays the same. After writing, the new graph's outputs
 are checked against the old one's on the real Ouster frame (within
 `--rtol`, 1e-5 relative, plus 1e-6 absolute for values near 0).
