@@ -4,7 +4,8 @@
 //!   at 0.1 m (where the vehicle-mounted sensor sees the ground) and on the
 //!   paper's 7 m grid at 5 cm, on one thread and split over two;
 //! * the network's input (pillarisation) of the real frame on the model's
-//!   7 m grid: as recorded (12 points on the grid) and scaled by 1/4 (67,842
+//!   7 m grid, the PointNet's max-pool of it into the grid, and the two in
+//!   one (the service's pooled pass): as recorded (12 points on the grid) and scaled by 1/4 (67,842
 //!   of its 107k points on the grid, `unrealnet bench`'s dense cloud);
 //! * probabilistic and deterministic traversability over 140 x 140 x 7 cells;
 //! * one Kalman update of the whole 140 x 140 x 7 fused map, and one scan
@@ -83,8 +84,14 @@ fn features(c: &mut Criterion) {
 }
 
 fn pillarize(c: &mut Criterion) {
-    use unrealnet::core::pillar::{PillarSpec, PillarWork};
+    use unrealnet::core::pillar::{PILLAR_FEATURES, PillarSpec, PillarWork};
+    use unrealnet::core::pointnet::{POINTNET_CHANNELS, PointNet};
     let cloud = ouster_frame();
+    let weight: Vec<f32> = (0..PILLAR_FEATURES * POINTNET_CHANNELS)
+        .map(|i| ((i * 37 % 17) as f32 - 8.0) / 8.0)
+        .collect();
+    let pointnet = PointNet::new(&[1.0; PILLAR_FEATURES], &weight, &[0.1; POINTNET_CHANNELS])
+        .expect("weights");
     let spec = PillarSpec::default();
     let mut g = c.benchmark_group("pillarize");
     for (name, scale) in [("ouster_107k", 1.0f32), ("ouster_107k_at_0.25", 0.25)] {
@@ -98,6 +105,52 @@ fn pillarize(c: &mut Criterion) {
                     work.recycle(black_box(p));
                 })
             });
+        }
+        // the PointNet and its max-pool into the grid as the service runs
+        // them (a grid reused scan after scan); the weights' values do not
+        // change the cost
+        let pillars = spec.pillarize(&points, &mut PillarWork::default());
+        let cells = spec.grid.cell_count();
+        let mut grid = vec![0.0; PointNet::grid_len(cells)];
+        let mut dirty = Vec::new();
+        for threads in [1, 2] {
+            g.bench_function(
+                format!("{name}/{on_grid}_on_grid/pool/{threads}_threads"),
+                |b| {
+                    b.iter(|| {
+                        pointnet
+                            .pool_reusing_on(
+                                black_box(&pillars),
+                                cells,
+                                &mut grid,
+                                &mut dirty,
+                                threads,
+                            )
+                            .expect("pool")
+                    })
+                },
+            );
+        }
+        // what the service runs: the points straight into the pooled grid
+        // (the two above together, without the per-point features)
+        let mut work = PillarWork::default();
+        for threads in [1, 2] {
+            g.bench_function(
+                format!("{name}/{on_grid}_on_grid/pooled/{threads}_threads"),
+                |b| {
+                    b.iter(|| {
+                        spec.pillarize_pooled_on(
+                            black_box(&points),
+                            &mut work,
+                            &pointnet,
+                            &mut grid,
+                            &mut dirty,
+                            threads,
+                        )
+                        .expect("pooled")
+                    })
+                },
+            );
         }
     }
     g.finish();

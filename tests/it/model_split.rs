@@ -73,13 +73,28 @@ fn the_cut_model_gives_the_whole_graphs_numbers_on_real_frames() {
             max_relative(p.map.mean(), &mean, cells),
             max_relative(sd, &stddev, cells),
         );
+        // The service pools the points with the PointNet's map split into a
+        // part per point and a part per cell (unrealnet_core's
+        // `cell_split.rs`): its grid differs from the graph's by rounding
+        // (under 1e-6 of a channel's largest value on these frames). How far
+        // the network carries that is measured on the whole graph itself:
+        // every z one ulp higher (no point changes cell).
+        let nudged: Vec<[f32; 3]> = xyz.iter().map(|p| [p[0], p[1], p[2].next_up()]).collect();
+        let (mean_n, stddev_n, _) = whole.predict(&nudged).unwrap();
+        let (nm, ns) = (
+            max_relative(&mean_n, &mean, cells),
+            max_relative(&stddev_n, &stddev, cells),
+        );
         eprintln!(
-            "{name}: {} points on the grid, max relative difference mean {rm:.2e}, stddev {rs:.2e}",
+            "{name}: {} points on the grid, max relative difference mean {rm:.2e}, stddev {rs:.2e}; the whole graph with z one ulp up: {nm:.2e}, {ns:.2e}",
             p.points_used
         );
+        // 1e-5, or 3 x the graph's own move from one ulp where that is more
+        // (the real room: 1.4e-5 for the ulp, 2.5e-5 for the cut)
+        let (tm, ts) = (1e-5f64.max(3.0 * nm), 1e-5f64.max(3.0 * ns));
         assert!(
-            rm <= 1e-5 && rs <= 1e-5,
-            "{name}: mean {rm:.3e}, stddev {rs:.3e} > 1e-5"
+            rm <= tm && rs <= ts,
+            "{name}: mean {rm:.3e} > {tm:.1e} or stddev {rs:.3e} > {ts:.1e}"
         );
         // a wrong pool (e.g. the grid transposed) moves the terrain by
         // decimetres: the comparison above would see it

@@ -21,12 +21,19 @@
 //! PointNet runs on each point and max-pools per cell (a scatter-max), which
 //! equals the paper's dense `140 x 140 x P x 8` tensor with P the largest
 //! per-cell count and empty pillars zero.
+//!
+//! [`PillarSpec::pillarize_on`] writes the `[N][8]` values (the model's
+//! whole graph, the CLI and the parity tests take them);
+//! [`PillarSpec::pillarize_pooled_on`] (`pooled.rs`, what the service runs)
+//! takes the points straight into the PointNet's pooled grid instead.
 
 use crate::error::{Error, Result};
 use crate::grid::GridSpec;
 use serde::{Deserialize, Serialize};
 
 mod passes;
+mod pooled;
+pub use pooled::{PointCounts, PooledScan};
 
 /// Values per point.
 pub const PILLAR_FEATURES: usize = 8;
@@ -109,6 +116,9 @@ pub struct PillarWork {
     /// vectors, so a dense cloud's 2.7 MB of features are not allocated
     /// (and, split over threads, zeroed) per scan.
     spare: Pillars,
+    /// What the last [`PillarSpec::classify_on`] left in `kept`, with the
+    /// threads it was given (taken by [`PillarSpec::pool_classified`]).
+    classified: Option<(passes::Classified, usize)>,
 }
 
 impl PillarWork {
@@ -126,6 +136,9 @@ impl PillarWork {
 struct CellAcc {
     sum_z: f64,
     lowest_z: f32,
+    /// z of the cell's first point (input order; the pooled pass's
+    /// reference height).
+    first_z: f32,
     count: u32,
 }
 
@@ -224,6 +237,14 @@ impl PillarSpec {
         work: &mut PillarWork,
         threads: usize,
     ) -> Pillars {
+        self.prepare(work);
+        work.classified = None;
+        let threads = threads.clamp(1, self.grid.cells_per_side());
+        passes::pillarize(self, points_g, work, threads)
+    }
+
+    /// Sizes `work`'s per-cell arrays for this grid.
+    fn prepare(&self, work: &mut PillarWork) {
         let n = self.grid.cell_count();
         if work.acc.len() != n {
             work.acc.clear();
@@ -231,8 +252,6 @@ impl PillarSpec {
             work.stats.clear();
             work.stats.resize(n, CellStats::default());
         }
-        let threads = threads.clamp(1, self.grid.cells_per_side());
-        passes::pillarize(self, points_g, work, threads)
     }
 }
 

@@ -14,9 +14,19 @@
 //! Grid layout: `[cells][channels]` row-major (`cell = row *
 //! cells_per_side + col`), i.e. the graph's `[cells, 32]` pool output, which
 //! the graph then reshapes to `[1, 140, 140, 32]` and transposes to NCHW.
+//!
+//! The service does not run [`PointNet::pool`] on per-point features: it
+//! pools the points straight into the grid
+//! ([`crate::pillar::PillarSpec::pillarize_pooled_on`]) with the same map
+//! split into a part per point and a part per cell (`cell_split.rs`), equal
+//! up to rounding. [`PointNet::pool`] stays the definition that path is
+//! tested against, summing the products in ONNX Runtime's order.
 
 use crate::error::{Error, Result};
 use crate::pillar::{PILLAR_FEATURES, Pillars};
+
+mod cell_split;
+pub(crate) use cell_split::{CellSplit, Row};
 
 /// Output channels of the PointNet this build runs (the paper's table).
 pub const POINTNET_CHANNELS: usize = 32;
@@ -28,6 +38,9 @@ pub struct PointNet {
     /// `[input][channel]`.
     weight: [[f32; POINTNET_CHANNELS]; PILLAR_FEATURES],
     bias: [f32; POINTNET_CHANNELS],
+    /// The same map as a part per point and a part per cell, for the
+    /// pooled pillarisation.
+    split: Box<CellSplit>,
 }
 
 impl PointNet {
@@ -63,6 +76,7 @@ impl PointNet {
             input_scale: [0.0; PILLAR_FEATURES],
             weight: [[0.0; POINTNET_CHANNELS]; PILLAR_FEATURES],
             bias: [0.0; POINTNET_CHANNELS],
+            split: Box::default(),
         };
         out.input_scale.copy_from_slice(input_scale);
         out.bias.copy_from_slice(bias);
@@ -73,7 +87,13 @@ impl PointNet {
         {
             row.copy_from_slice(w);
         }
+        out.split = Box::new(CellSplit::of(&out));
         Ok(out)
+    }
+
+    /// The map split per point and per cell (`cell_split.rs`).
+    pub(crate) fn cell_split(&self) -> &CellSplit {
+        &self.split
     }
 
     /// Values of the grid for `cells` cells (`cells * 32`).
@@ -191,7 +211,7 @@ pub use crate::parts::PARALLEL_MIN_POINTS;
 /// Most threads one pool uses.
 const MAX_POOL_THREADS: usize = 8;
 
-fn check_grid(cells: usize, grid: &[f32]) -> Result<()> {
+pub(crate) fn check_grid(cells: usize, grid: &[f32]) -> Result<()> {
     if grid.len() != PointNet::grid_len(cells) {
         return Err(Error::invalid(
             "pointnet.grid",
@@ -395,6 +415,62 @@ mod tests {
         assert!(e.to_string().contains("cell 9"), "{e}");
         let e = net().pool(&pillars, 4, &mut grid[1..]).unwrap_err();
         assert!(e.to_string().contains("pointnet.grid"), "{e}");
+    }
+
+    /// One point at a time, the products summed in input order with the
+    /// instruction the CPU's kernel uses: the grid the pool must equal bit
+    /// for bit, whatever it does to go faster (points two at a time, an odd
+    /// last point, several points of one cell in a row).
+    #[test]
+    fn the_pool_is_one_point_at_a_time_bit_for_bit() {
+        let net = net();
+        #[cfg(target_arch = "x86_64")]
+        let fused = std::arch::is_x86_feature_detected!("fma");
+        #[cfg(not(target_arch = "x86_64"))]
+        let fused = false;
+        let cells = 50;
+        for n in [1usize, 2, 7, 301] {
+            let features: Vec<[f32; 8]> = (0..n)
+                .map(|i| std::array::from_fn(|k| ((i * 29 + k * 11) % 89) as f32 / 37.0 - 1.1))
+                .collect();
+            // runs of one cell, then cells in a scattered order
+            let cell_index: Vec<i64> = (0..n)
+                .map(|i| {
+                    if i < n / 2 {
+                        (i / 4 % cells) as i64
+                    } else {
+                        ((i * 17) % cells) as i64
+                    }
+                })
+                .collect();
+            let pillars = Pillars {
+                features: features.clone(),
+                cell_index: cell_index.clone(),
+                ..Pillars::default()
+            };
+            let mut grid = vec![0.0; PointNet::grid_len(cells)];
+            net.pool(&pillars, cells, &mut grid).unwrap();
+            let mut want = vec![0.0f32; PointNet::grid_len(cells)];
+            for (x, &cell) in features.iter().zip(&cell_index) {
+                for c in 0..POINTNET_CHANNELS {
+                    let mut acc = 0.0f32;
+                    for ((&xk, s), w) in x.iter().zip(&net.input_scale).zip(&net.weight) {
+                        let xk = xk / s;
+                        acc = if fused {
+                            xk.mul_add(w[c], acc)
+                        } else {
+                            acc + xk * w[c]
+                        };
+                    }
+                    let y = acc + net.bias[c];
+                    let g = &mut want[cell as usize * POINTNET_CHANNELS + c];
+                    *g = g.max(y);
+                }
+            }
+            let bits = |g: &[f32]| g.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&grid), bits(&want), "{n} points");
+            assert!(grid.iter().any(|&v| v > 0.0));
+        }
     }
 
     #[test]

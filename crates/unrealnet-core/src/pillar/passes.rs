@@ -26,10 +26,10 @@ use crate::parts::run;
 
 /// What pass 1 counted in one part of the points.
 #[derive(Debug, Clone, Copy, Default)]
-struct Counts {
-    non_finite: usize,
-    outside_grid: usize,
-    outside_height_range: usize,
+pub(super) struct Counts {
+    pub non_finite: usize,
+    pub outside_grid: usize,
+    pub outside_height_range: usize,
 }
 
 pub(super) fn pillarize(
@@ -39,23 +39,13 @@ pub(super) fn pillarize(
     threads: usize,
 ) -> Pillars {
     let side = spec.grid.cells_per_side();
-    let spread = threads > 1 && points_g.len() >= PARALLEL_MIN_POINTS;
-    let threads = if spread { threads } else { 1 };
-
-    // pass 1: the kept points of each part of the input
-    let part_points = points_g.len().div_ceil(threads).max(1);
-    let parts = points_g.len().div_ceil(part_points);
-    work.kept.resize_with(parts, Vec::new);
-    let counts = run(
-        points_g
-            .chunks(part_points)
-            .zip(work.kept.iter_mut())
-            .map(|(points, kept)| move || classify(spec, points, kept)),
+    let Classified {
+        counts,
+        parts,
         spread,
-    );
+    } = classify_all(spec, points_g, work, threads);
     let kept_parts = &work.kept[..parts];
     let kept: usize = kept_parts.iter().map(Vec::len).sum();
-    let spread = spread && kept >= PARALLEL_MIN_POINTS;
 
     // pass 2: per-cell accumulators and statistics, split by rows
     let part_rows = side.div_ceil(if spread { threads } else { 1 });
@@ -86,9 +76,9 @@ pub(super) fn pillarize(
     // or new ones
     let mut out = std::mem::take(&mut work.spare);
     out.occupied_cells.clear();
-    out.non_finite = counts.iter().map(|c| c.non_finite).sum();
-    out.outside_grid = counts.iter().map(|c| c.outside_grid).sum();
-    out.outside_height_range = counts.iter().map(|c| c.outside_height_range).sum();
+    out.non_finite = counts.non_finite;
+    out.outside_grid = counts.outside_grid;
+    out.outside_height_range = counts.outside_height_range;
     merge_first_met(&work.first_met[..row_parts], &mut out.occupied_cells);
 
     // pass 3: features and cell indices in input order. Every row below
@@ -108,6 +98,51 @@ pub(super) fn pillarize(
     }
     run(jobs.into_iter(), spread);
     out
+}
+
+/// What pass 1 left in `work.kept`.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Classified {
+    /// The points not kept, by reason.
+    pub counts: Counts,
+    /// Parts of `work.kept` filled (in input order).
+    pub parts: usize,
+    /// Whether the later passes split over threads: more than one thread
+    /// and at least [`PARALLEL_MIN_POINTS`] points kept.
+    pub spread: bool,
+}
+
+/// Pass 1: the kept points of `points_g`, split by points over up to
+/// `threads` threads from [`PARALLEL_MIN_POINTS`] input points on.
+pub(super) fn classify_all(
+    spec: &PillarSpec,
+    points_g: &[[f32; 3]],
+    work: &mut PillarWork,
+    threads: usize,
+) -> Classified {
+    let spread = threads > 1 && points_g.len() >= PARALLEL_MIN_POINTS;
+    let threads = if spread { threads } else { 1 };
+    let part_points = points_g.len().div_ceil(threads).max(1);
+    let parts = points_g.len().div_ceil(part_points);
+    work.kept.resize_with(parts, Vec::new);
+    let per_part = run(
+        points_g
+            .chunks(part_points)
+            .zip(work.kept.iter_mut())
+            .map(|(points, kept)| move || classify(spec, points, kept)),
+        spread,
+    );
+    let kept: usize = work.kept[..parts].iter().map(Vec::len).sum();
+    let counts = per_part.iter().fold(Counts::default(), |a, c| Counts {
+        non_finite: a.non_finite + c.non_finite,
+        outside_grid: a.outside_grid + c.outside_grid,
+        outside_height_range: a.outside_height_range + c.outside_height_range,
+    });
+    Classified {
+        counts,
+        parts,
+        spread: spread && kept >= PARALLEL_MIN_POINTS,
+    }
 }
 
 /// Pass 1 on one part: the kept points into `kept` (cleared first).
@@ -180,7 +215,7 @@ impl Cells<'_> {
 
 /// Merges the row ranges' lists (each increasing in first point) into the
 /// cells in the order first met.
-fn merge_first_met(parts: &[Vec<(usize, u32)>], out: &mut Vec<u32>) {
+pub(super) fn merge_first_met(parts: &[Vec<(usize, u32)>], out: &mut Vec<u32>) {
     if let [only] = parts {
         out.extend(only.iter().map(|&(_, cell)| cell));
         return;

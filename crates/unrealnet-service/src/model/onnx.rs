@@ -9,7 +9,7 @@
 
 use crate::core::feature_map::{FEATURE_COUNT, FeatureMap};
 use crate::core::grid::GridSpec;
-use crate::core::pillar::{PILLAR_FEATURES, PillarSpec, PillarWork, Pillars};
+use crate::core::pillar::{PILLAR_FEATURES, PillarSpec, PillarWork, PointCounts};
 use crate::core::pointnet::{POINTNET_CHANNELS, PointNet};
 use crate::error::{Error, Result};
 use crate::model::metadata::ModelMetadata;
@@ -40,11 +40,12 @@ pub struct Prediction {
     pub points_outside_grid: usize,
     /// Points outside the pillar height range.
     pub points_outside_height_range: usize,
-    /// Time before ONNX Runtime, ms: pillarisation plus
+    /// Time before ONNX Runtime, ms: keeping the points on the grid plus
     /// [`Prediction::pointnet_ms`].
     pub preprocess_ms: f64,
-    /// The PointNet and the cell max-pool (in Rust), ms; part of
-    /// `preprocess_ms`.
+    /// The pass that adds the kept points to their cells and pools the
+    /// PointNet into the grid (in Rust, [`PillarSpec::pool_classified`]),
+    /// ms; part of `preprocess_ms`.
     pub pointnet_ms: f64,
     /// Time waiting for a free ONNX Runtime session (other scans held them
     /// all), ms; not part of `inference_ms`.
@@ -406,11 +407,13 @@ impl Model {
 
     fn predict_in(&self, points_g: &[[f32; 3]], work: &mut PillarWork) -> Result<Prediction> {
         let t = Instant::now();
-        let pillars = self.spec.pillarize_on(points_g, work, self.pool_threads);
-        if pillars.cell_index.is_empty() {
-            return Err(no_point_on_grid(&self.spec, &pillars));
+        // the points kept, before a session is taken: the pooled pass
+        // writes into the session's input
+        let counts = self.spec.classify_on(points_g, work, self.pool_threads);
+        if counts.kept == 0 {
+            return Err(no_point_on_grid(&self.spec, &counts));
         }
-        let pillarize_ms = ms_since(t);
+        let classify_ms = ms_since(t);
         let cells = self.spec.grid.cell_count();
         let waited = Instant::now();
         let mut runner = self.free_runner()?;
@@ -422,13 +425,9 @@ impl Model {
             grid,
             dirty,
         } = &mut *runner;
-        self.pointnet.pool_reusing_on(
-            &pillars,
-            cells,
-            grid.extract_tensor_mut().1,
-            dirty,
-            self.pool_threads,
-        )?;
+        let scan =
+            self.spec
+                .pool_classified(work, &self.pointnet, grid.extract_tensor_mut().1, dirty)?;
         let pointnet_ms = ms_since(t_pointnet);
         let t_run = Instant::now();
         let outputs = session.run_binding(binding).map_err(ort_err("inference"))?;
@@ -437,36 +436,33 @@ impl Model {
         drop(runner);
         apply_sigma_scale(&mut stddev, &self.metadata.sigma_factors(), cells);
         let inference_ms = ms_since(t_run);
-        let prediction = Prediction {
+        Ok(Prediction {
             map: FeatureMap::new(
                 self.spec.grid,
                 mean,
                 Some(stddev),
-                observed_cells(&pillars, cells),
+                observed_cells(&scan.occupied_cells, cells),
             )?,
-            points_used: pillars.cell_index.len(),
-            points_outside_grid: pillars.outside_grid,
-            points_outside_height_range: pillars.outside_height_range,
-            preprocess_ms: pillarize_ms + pointnet_ms,
+            points_used: scan.counts.kept,
+            points_outside_grid: scan.counts.outside_grid,
+            points_outside_height_range: scan.counts.outside_height_range,
+            preprocess_ms: classify_ms + pointnet_ms,
             pointnet_ms,
             session_wait_ms,
             inference_ms,
-        };
-        // the next scan with this work writes its features into these
-        work.recycle(pillars);
-        Ok(prediction)
+        })
     }
 }
 
-fn observed_cells(pillars: &Pillars, cells: usize) -> Vec<bool> {
+fn observed_cells(occupied_cells: &[u32], cells: usize) -> Vec<bool> {
     let mut observed = vec![false; cells];
-    for &i in &pillars.occupied_cells {
+    for &i in occupied_cells {
         observed[i as usize] = true;
     }
     observed
 }
 
-fn no_point_on_grid(spec: &PillarSpec, pillars: &Pillars) -> Error {
+fn no_point_on_grid(spec: &PillarSpec, counts: &PointCounts) -> Error {
     Error::invalid(
         "cloud",
         format!(
@@ -474,8 +470,8 @@ fn no_point_on_grid(spec: &PillarSpec, pillars: &Pillars) -> Error {
             spec.grid.extent_m(),
             spec.z_min_m,
             spec.z_max_m,
-            pillars.outside_grid,
-            pillars.outside_height_range
+            counts.outside_grid,
+            counts.outside_height_range
         ),
     )
 }
@@ -510,7 +506,13 @@ impl ReferenceGraph {
     pub fn predict(&self, points_g: &[[f32; 3]]) -> Result<(Vec<f32>, Vec<f32>, f64)> {
         let pillars = self.spec.pillarize(points_g, &mut PillarWork::default());
         if pillars.cell_index.is_empty() {
-            return Err(no_point_on_grid(&self.spec, &pillars));
+            let counts = PointCounts {
+                kept: 0,
+                outside_grid: pillars.outside_grid,
+                outside_height_range: pillars.outside_height_range,
+                non_finite: pillars.non_finite,
+            };
+            return Err(no_point_on_grid(&self.spec, &counts));
         }
         let n = pillars.cell_index.len();
         let flat: &[f32] = pillars.features.as_flattened();
