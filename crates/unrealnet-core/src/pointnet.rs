@@ -308,19 +308,24 @@ fn affine<const FUSED: bool>(
     acc
 }
 
+/// A layer for tests: input scales `scale`, fixed weights of both signs.
+#[cfg(test)]
+pub(crate) fn test_net(scale: [f32; PILLAR_FEATURES]) -> PointNet {
+    let weight: Vec<f32> = (0..PILLAR_FEATURES * POINTNET_CHANNELS)
+        .map(|i| ((i * 37 % 17) as f32 - 8.0) / 8.0)
+        .collect();
+    let bias: Vec<f32> = (0..POINTNET_CHANNELS)
+        .map(|c| c as f32 / 32.0 - 0.5)
+        .collect();
+    PointNet::new(&scale, &weight, &bias).expect("test weights")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn net() -> PointNet {
-        let scale = [1.0, 2.0, 1.0, 0.5, 1.0, 1.0, 4.0, 1.0];
-        let weight: Vec<f32> = (0..PILLAR_FEATURES * POINTNET_CHANNELS)
-            .map(|i| ((i * 37 % 17) as f32 - 8.0) / 8.0)
-            .collect();
-        let bias: Vec<f32> = (0..POINTNET_CHANNELS)
-            .map(|c| c as f32 / 32.0 - 0.5)
-            .collect();
-        PointNet::new(&scale, &weight, &bias).unwrap()
+        test_net([1.0, 2.0, 1.0, 0.5, 1.0, 1.0, 4.0, 1.0])
     }
 
     /// The textbook formula, in f64.

@@ -286,20 +286,11 @@ fn cell_mut(grid: &mut [f32], local: usize) -> &mut Row {
 mod tests {
     use super::*;
     use crate::parts::PARALLEL_MIN_POINTS;
-    use crate::pillar::PILLAR_FEATURES;
 
     /// Scales like a trained model's (the offsets in a cell scaled by
-    /// centimetres: the terms the split must not cancel), weights of both
-    /// signs.
+    /// centimetres: the terms the split must not cancel).
     fn net() -> PointNet {
-        let scale = [2.0, 2.0, 0.5, 0.0144, 0.0144, 0.05, 0.08, 1.5];
-        let weight: Vec<f32> = (0..PILLAR_FEATURES * POINTNET_CHANNELS)
-            .map(|i| ((i * 37 % 17) as f32 - 8.0) / 16.0)
-            .collect();
-        let bias: Vec<f32> = (0..POINTNET_CHANNELS)
-            .map(|c| c as f32 / 64.0 - 0.25)
-            .collect();
-        PointNet::new(&scale, &weight, &bias).unwrap()
+        crate::pointnet::test_net([2.0, 2.0, 0.5, 0.0144, 0.0144, 0.05, 0.08, 1.5])
     }
 
     /// A deterministic spray over and past the grid, with many points per
