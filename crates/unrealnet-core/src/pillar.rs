@@ -24,16 +24,19 @@
 //!
 //! [`PillarSpec::pillarize_on`] writes the `[N][8]` values (the model's
 //! whole graph, the CLI and the parity tests take them);
-//! [`PillarSpec::pillarize_pooled_on`] (`pooled.rs`, what the service runs)
-//! takes the points straight into the PointNet's pooled grid instead.
+//! [`PillarSpec::pillarize_pooled_on`]
+//! (`crate::pointnet`'s `pooled.rs`, what the service runs, after
+//! [`PillarSpec::classify_on`] here) takes the points straight into the
+//! PointNet's pooled grid instead.
 
 use crate::error::{Error, Result};
 use crate::grid::GridSpec;
 use serde::{Deserialize, Serialize};
 
+mod classify;
 mod passes;
-mod pooled;
-pub use pooled::{PointCounts, PooledScan};
+pub use classify::PointCounts;
+pub(crate) use passes::{Classified, merge_first_met};
 
 /// Values per point.
 pub const PILLAR_FEATURES: usize = 8;
@@ -102,23 +105,23 @@ pub struct Pillars {
 #[derive(Debug, Default)]
 pub struct PillarWork {
     /// Per grid cell: points, sum of z, lowest z (all zero between calls).
-    acc: Vec<CellAcc>,
+    pub(crate) acc: Vec<CellAcc>,
     /// Per grid cell: the values every point of the cell shares (valid for
     /// the cells of `touched` only).
     stats: Vec<CellStats>,
     /// Per part of the input: its kept points in input order, with their
     /// row and column.
-    kept: Vec<Vec<Kept>>,
+    pub(crate) kept: Vec<Vec<Kept>>,
     /// Per row range: its cells holding a kept point, each once, in the
     /// order first met, with the index (among all kept) of that point.
-    first_met: Vec<Vec<(usize, u32)>>,
+    pub(crate) first_met: Vec<Vec<(usize, u32)>>,
     /// A result given back ([`PillarWork::recycle`]): the next result's
     /// vectors, so a dense cloud's 2.7 MB of features are not allocated
     /// (and, split over threads, zeroed) per scan.
     spare: Pillars,
     /// What the last [`PillarSpec::classify_on`] left in `kept`, with the
     /// threads it was given (taken by [`PillarSpec::pool_classified`]).
-    classified: Option<(passes::Classified, usize)>,
+    pub(crate) classified: Option<(passes::Classified, usize)>,
 }
 
 impl PillarWork {
@@ -133,17 +136,17 @@ impl PillarWork {
 /// exactly, and comparing or subtracting it in f64 gives the same values as
 /// an f64 minimum would.
 #[derive(Debug, Clone, Copy, Default)]
-struct CellAcc {
-    sum_z: f64,
-    lowest_z: f32,
+pub(crate) struct CellAcc {
+    pub sum_z: f64,
+    pub lowest_z: f32,
     /// z of the cell's first point (input order; the pooled pass's
     /// reference height).
-    first_z: f32,
-    count: u32,
+    pub first_z: f32,
+    pub count: u32,
 }
 
 impl CellAcc {
-    fn stats(self) -> CellStats {
+    pub(crate) fn stats(self) -> CellStats {
         CellStats {
             mean_z: self.sum_z / f64::from(self.count),
             lowest_z: self.lowest_z,
@@ -172,17 +175,17 @@ fn ln1p_count(count: u32) -> f32 {
 
 /// Mean z, lowest z, ln(1 + count) of a cell.
 #[derive(Debug, Clone, Copy, Default)]
-struct CellStats {
-    mean_z: f64,
-    lowest_z: f32,
-    ln1p_count: f32,
+pub(crate) struct CellStats {
+    pub mean_z: f64,
+    pub lowest_z: f32,
+    pub ln1p_count: f32,
 }
 
 #[derive(Debug, Clone, Copy)]
-struct Kept {
-    row: u16,
-    col: u16,
-    p: [f32; 3],
+pub(crate) struct Kept {
+    pub row: u16,
+    pub col: u16,
+    pub p: [f32; 3],
 }
 
 const _: () = assert!(crate::grid::MAX_CELLS_PER_SIDE <= u16::MAX as usize + 1);
@@ -244,7 +247,7 @@ impl PillarSpec {
     }
 
     /// Sizes `work`'s per-cell arrays for this grid.
-    fn prepare(&self, work: &mut PillarWork) {
+    pub(crate) fn prepare(&self, work: &mut PillarWork) {
         let n = self.grid.cell_count();
         if work.acc.len() != n {
             work.acc.clear();

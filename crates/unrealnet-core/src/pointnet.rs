@@ -26,7 +26,9 @@ use crate::error::{Error, Result};
 use crate::pillar::{PILLAR_FEATURES, Pillars};
 
 mod cell_split;
+mod pooled;
 pub(crate) use cell_split::{CellSplit, Row};
+pub use pooled::PooledScan;
 
 /// Output channels of the PointNet this build runs (the paper's table).
 pub const POINTNET_CHANNELS: usize = 32;

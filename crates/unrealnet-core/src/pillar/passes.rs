@@ -26,7 +26,7 @@ use crate::parts::run;
 
 /// What pass 1 counted in one part of the points.
 #[derive(Debug, Clone, Copy, Default)]
-pub(super) struct Counts {
+pub(crate) struct Counts {
     pub non_finite: usize,
     pub outside_grid: usize,
     pub outside_height_range: usize,
@@ -102,7 +102,7 @@ pub(super) fn pillarize(
 
 /// What pass 1 left in `work.kept`.
 #[derive(Debug, Clone, Copy)]
-pub(super) struct Classified {
+pub(crate) struct Classified {
     /// The points not kept, by reason.
     pub counts: Counts,
     /// Parts of `work.kept` filled (in input order).
@@ -215,7 +215,7 @@ impl Cells<'_> {
 
 /// Merges the row ranges' lists (each increasing in first point) into the
 /// cells in the order first met.
-pub(super) fn merge_first_met(parts: &[Vec<(usize, u32)>], out: &mut Vec<u32>) {
+pub(crate) fn merge_first_met(parts: &[Vec<(usize, u32)>], out: &mut Vec<u32>) {
     if let [only] = parts {
         out.extend(only.iter().map(|&(_, cell)| cell));
         return;

@@ -3,34 +3,23 @@
 //!
 //! The service needs the grid, not the `[N][8]` features: writing them
 //! (2.2 MB at 68k points) and reading them back for the pool was two of a
-//! dense scan's four passes over its points. Here, after pass 1 (classify,
-//! as in `passes.rs`), one pass split by rows adds each point to its cell's
+//! dense scan's four passes over its points. Here, after pass 1
+//! ([`PillarSpec::classify_on`], in `crate::pillar`), one pass split by rows adds each point to its cell's
 //! accumulators *and* maxes the part of the PointNet's map that varies
 //! within the cell into the cell's 32 channels of the grid
 //! ([`crate::pointnet`]'s `cell_split.rs`); then each occupied cell adds
 //! the part its points share and takes the ReLU. Same grid as
 //! [`PillarSpec::pillarize_on`] then [`PointNet::pool_reusing_on`] up to
-//! rounding (a test compares both on the real frames), the same on any
+//! rounding (a test below compares both; `tests/it/model_split.rs` the
+//! model's outputs on the real frames), the same on any
 //! number of threads bit for bit, and the same counts and occupied cells.
 
-use super::passes::{Classified, classify_all, merge_first_met};
-use super::{CellAcc, Kept, PillarSpec, PillarWork};
+use super::{CellSplit, POINTNET_CHANNELS, PointNet, Row, check_grid};
 use crate::error::{Error, Result};
 use crate::parts::run;
-use crate::pointnet::{CellSplit, POINTNET_CHANNELS, PointNet, Row, check_grid};
-
-/// Where a cloud's points went ([`PillarSpec::classify_on`]).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct PointCounts {
-    /// Input points kept (finite, on the grid, in the height range).
-    pub kept: usize,
-    /// Input points outside the grid.
-    pub outside_grid: usize,
-    /// Input points on the grid but outside `[z_min_m, z_max_m]`.
-    pub outside_height_range: usize,
-    /// Non-finite input points.
-    pub non_finite: usize,
-}
+use crate::pillar::{
+    CellAcc, Classified, Kept, PillarSpec, PillarWork, PointCounts, merge_first_met,
+};
 
 /// What [`PillarSpec::pool_classified`] did with a cloud (its grid is the
 /// caller's).
@@ -57,24 +46,6 @@ impl PillarSpec {
     ) -> Result<PooledScan> {
         self.classify_on(points_g, work, threads);
         self.pool_classified(work, net, grid, dirty)
-    }
-
-    /// The pooled pillarisation's first step, which needs no grid: keeps
-    /// the points of `points_g` (in `G`) that are finite, on the grid and
-    /// in the height range, in `work`, on up to `threads` threads from
-    /// [`crate::parts::PARALLEL_MIN_POINTS`] points on (the step after
-    /// splits over as many).
-    pub fn classify_on(
-        &self,
-        points_g: &[[f32; 3]],
-        work: &mut PillarWork,
-        threads: usize,
-    ) -> PointCounts {
-        self.prepare(work);
-        let threads = threads.clamp(1, self.grid.cells_per_side());
-        let classified = classify_all(self, points_g, work, threads);
-        work.classified = Some((classified, threads));
-        counts_of(work, &classified)
     }
 
     /// The pooled pillarisation's second step: the points `work` kept in
@@ -116,7 +87,7 @@ impl PillarSpec {
             grid[start..start + POINTNET_CHANNELS].fill(0.0);
         }
         dirty.clear();
-        let counts = counts_of(work, &classified);
+        let counts = PointCounts::of(work, &classified);
         let Classified { parts, spread, .. } = classified;
         let kept = &work.kept[..parts];
 
@@ -157,16 +128,6 @@ impl PillarSpec {
         merge_first_met(&work.first_met[..row_parts], &mut scan.occupied_cells);
         dirty.extend_from_slice(&scan.occupied_cells);
         Ok(scan)
-    }
-}
-
-fn counts_of(work: &PillarWork, classified: &Classified) -> PointCounts {
-    let c = classified.counts;
-    PointCounts {
-        kept: work.kept[..classified.parts].iter().map(Vec::len).sum(),
-        outside_grid: c.outside_grid,
-        outside_height_range: c.outside_height_range,
-        non_finite: c.non_finite,
     }
 }
 
