@@ -31,8 +31,11 @@ pub fn decode_robot_cloud(payload: &[u8]) -> Result<pb::RobotCloud, prost::Decod
     }
 }
 
-/// Byte ranges of the one `cloud` field (key included) and, inside it, of
-/// the one packed `xyz_m` field (key included) and its values.
+/// Byte ranges of the `cloud` field (key included) holding the message's
+/// one packed `xyz_m` field, and of that field (key included) and its
+/// values. A message may carry `cloud` more than once (protobuf merges
+/// them: a message sent in parts, as `unrealnet loadtest`'s robots send
+/// theirs); `xyz_m` must appear exactly once over all of them.
 struct Parts {
     cloud_field: std::ops::Range<usize>,
     cloud_value: std::ops::Range<usize>,
@@ -41,34 +44,32 @@ struct Parts {
 }
 
 fn split(payload: &[u8]) -> Option<Parts> {
-    let mut cloud = None;
+    let mut parts = None;
     for f in Fields::new(payload, 0..payload.len()) {
-        let f = f?;
-        if f.number == CLOUD_FIELD {
-            if cloud.is_some() || f.wire_type != LENGTH_DELIMITED {
-                return None;
+        let cloud = f?;
+        if cloud.number != CLOUD_FIELD {
+            continue;
+        }
+        if cloud.wire_type != LENGTH_DELIMITED {
+            return None;
+        }
+        for f in Fields::new(payload, cloud.value.clone()) {
+            let xyz = f?;
+            if xyz.number == XYZ_FIELD {
+                if parts.is_some() || xyz.wire_type != LENGTH_DELIMITED || xyz.value.len() % 4 != 0
+                {
+                    return None;
+                }
+                parts = Some(Parts {
+                    cloud_field: cloud.field.clone(),
+                    cloud_value: cloud.value.clone(),
+                    xyz_field: xyz.field,
+                    xyz_values: xyz.value,
+                });
             }
-            cloud = Some(f);
         }
     }
-    let cloud = cloud?;
-    let mut xyz = None;
-    for f in Fields::new(payload, cloud.value.clone()) {
-        let f = f?;
-        if f.number == XYZ_FIELD {
-            if xyz.is_some() || f.wire_type != LENGTH_DELIMITED || f.value.len() % 4 != 0 {
-                return None;
-            }
-            xyz = Some(f);
-        }
-    }
-    let xyz = xyz?;
-    Some(Parts {
-        cloud_field: cloud.field,
-        cloud_value: cloud.value,
-        xyz_field: xyz.field,
-        xyz_values: xyz.value,
-    })
+    parts
 }
 
 fn decode_split(payload: &[u8], p: &Parts) -> Result<pb::RobotCloud, prost::DecodeError> {
@@ -231,6 +232,29 @@ mod tests {
         let mut m = scan(0);
         m.cloud.as_mut().unwrap().xyz_m.clear();
         same(&m.encode_to_vec());
+    }
+
+    /// A message in two parts, the points in one and the other fields in
+    /// the other (how `unrealnet loadtest`'s robots send a scan without
+    /// re-encoding the points): the points appear once, so the fast path
+    /// takes it, and the later part's stamp and frame win as in prost.
+    #[test]
+    fn a_message_in_parts_with_the_points_once() {
+        let points = pb::RobotCloud {
+            cloud: Some(pb::PointCloud {
+                xyz_m: (0..300).map(|k| k as f32 * 0.01).collect(),
+                stamp_ns: 5,
+                ..Default::default()
+            }),
+            ..Default::default()
+        };
+        let mut rest = scan(0);
+        rest.cloud.as_mut().unwrap().xyz_m.clear();
+        for parts in [[&points, &rest], [&rest, &points]] {
+            let bytes: Vec<u8> = parts.iter().flat_map(|m| m.encode_to_vec()).collect();
+            assert!(split(&bytes).is_some(), "fast path taken");
+            same(&bytes);
+        }
     }
 
     #[test]
