@@ -143,13 +143,7 @@ impl PointNet {
         threads: usize,
     ) -> Result<()> {
         check_grid(cells, grid)?;
-        for &cell in dirty.iter() {
-            let start = cell as usize * POINTNET_CHANNELS;
-            if let Some(c) = grid.get_mut(start..start + POINTNET_CHANNELS) {
-                c.fill(0.0);
-            }
-        }
-        dirty.clear();
+        clear_cells(grid, dirty);
         let result = self.pool_onto_zeros(pillars, cells, grid, threads);
         // a refused call wrote nothing: the grid is all zeros again
         if result.is_ok() {
@@ -212,6 +206,18 @@ pub use crate::parts::PARALLEL_MIN_POINTS;
 
 /// Most threads one pool uses.
 const MAX_POOL_THREADS: usize = 8;
+
+/// Zeroes the channels of the cells in `dirty` (a reused grid's cells the
+/// last pool wrote; one past the grid is skipped) and empties `dirty`.
+pub(crate) fn clear_cells(grid: &mut [f32], dirty: &mut Vec<u32>) {
+    for &cell in dirty.iter() {
+        let start = cell as usize * POINTNET_CHANNELS;
+        if let Some(c) = grid.get_mut(start..start + POINTNET_CHANNELS) {
+            c.fill(0.0);
+        }
+    }
+    dirty.clear();
+}
 
 pub(crate) fn check_grid(cells: usize, grid: &[f32]) -> Result<()> {
     if grid.len() != PointNet::grid_len(cells) {
@@ -426,8 +432,8 @@ mod tests {
 
     /// One point at a time, the products summed in input order with the
     /// instruction the CPU's kernel uses: the grid the pool must equal bit
-    /// for bit, whatever it does to go faster (points two at a time, an odd
-    /// last point, several points of one cell in a row).
+    /// for bit, whatever it does to go faster (one point or several, runs
+    /// of points in one cell, cells in a scattered order).
     #[test]
     fn the_pool_is_one_point_at_a_time_bit_for_bit() {
         let net = net();

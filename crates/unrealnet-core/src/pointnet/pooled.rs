@@ -14,7 +14,7 @@
 //! model's outputs on the real frames), the same on any
 //! number of threads bit for bit, and the same counts and occupied cells.
 
-use super::{CellSplit, POINTNET_CHANNELS, PointNet, Row, check_grid};
+use super::{CellSplit, POINTNET_CHANNELS, PointNet, Row, check_grid, clear_cells};
 use crate::error::{Error, Result};
 use crate::parts::run;
 use crate::pillar::{
@@ -82,11 +82,7 @@ impl PillarSpec {
                 "the points were classified for another grid",
             ));
         }
-        for &cell in dirty.iter() {
-            let start = cell as usize * POINTNET_CHANNELS;
-            grid[start..start + POINTNET_CHANNELS].fill(0.0);
-        }
-        dirty.clear();
+        clear_cells(grid, dirty);
         let counts = PointCounts::of(work, &classified);
         let Classified { parts, spread, .. } = classified;
         let kept = &work.kept[..parts];
