@@ -49,10 +49,14 @@ fn loadtest_two_robots_account_for_every_scan() {
     assert!(r["rss"]["start_mib"].as_f64().unwrap() > 0.0, "{r}");
     assert!(r["rss"]["growth_pct"].as_f64().is_some(), "{r}");
     assert_eq!(r["phases"], "aligned", "{r}");
+    assert!(
+        r["zenoh_cost_maps_received"].is_null(),
+        "no listeners asked: {r}"
+    );
 }
 
 #[test]
-fn loadtest_spread_phases_account_for_every_scan_and_report_the_circuit() {
+fn loadtest_spread_phases_account_for_every_scan_hear_their_cost_maps_and_report_the_circuit() {
     let cloud = real_data("ouster_os1_128_seq/frame0.bin");
     let out = loadtest(&[
         "--robots",
@@ -64,6 +68,7 @@ fn loadtest_spread_phases_account_for_every_scan_and_report_the_circuit() {
         "--cloud",
         cloud.to_str().unwrap(),
         "--spread-phases",
+        "--zenoh-listeners",
         "--json",
     ]);
     let r = report(&out);
@@ -71,6 +76,13 @@ fn loadtest_spread_phases_account_for_every_scan_and_report_the_circuit() {
     for x in r["per_robot"].as_array().unwrap() {
         assert_fused(x, "unrealnet");
     }
+    // each robot heard its own cost maps, at most one per fused scan
+    let heard = r["zenoh_cost_maps_received"].as_u64().unwrap();
+    let fused = r["total"]["fused"].as_u64().unwrap();
+    assert!(
+        0 < heard && heard <= fused,
+        "{heard} cost maps for {fused} scans: {r}"
+    );
     // the 5 m circle at 0.5 m/s: 2 pi 5 / 0.5 s; a 3 s run ends long before
     let rss = &r["rss"];
     let circuit = rss["circuit_s"].as_f64().unwrap();

@@ -159,6 +159,12 @@ pub struct LoadtestArgs {
     /// With --walk-m-s: length of the leg, m (1 to 10000).
     #[arg(long, default_value_t = 250.0, requires = "walk_m_s")]
     pub walk_leg_m: f64,
+    /// Each robot's session also subscribes to its own Zenoh cost map
+    /// (`unrealnet/robots/{robot}/costmap`), as a robot's local planner
+    /// would; without it no one listens there and the service computes no
+    /// Zenoh cost map. The report counts the maps received.
+    #[arg(long)]
+    pub zenoh_listeners: bool,
 }
 
 /// Fastest --walk-m-s, m/s.

@@ -183,6 +183,9 @@ pub struct Report {
     pub by_transport: Vec<RobotReport>,
     /// The planner's cost maps.
     pub costmap: CostMapReport,
+    /// Cost maps the robots' own Zenoh subscribers received
+    /// (`--zenoh-listeners`; `None` without).
+    pub zenoh_cost_maps_received: Option<u64>,
     /// Server memory.
     pub rss: RssReport,
     /// Seconds between two samples.
@@ -234,6 +237,11 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
     let baseline = counters(&mut client).await?;
     let ids: Vec<String> = (0..a.robots).map(|i| format!("load-{i}")).collect();
     let sessions = robot_sessions(&target.zenoh, a.zenoh_config.as_deref(), ids.len()).await?;
+    let listeners = if a.zenoh_listeners {
+        Some(crate::payload::listen_to_cost_maps(&sessions, &ids).await?)
+    } else {
+        None
+    };
     let payload = bytes::Bytes::from(points_payload(&points));
     let ros2_points = Arc::new(points.clone());
     let mut rss_samples = Vec::new();
@@ -276,6 +284,10 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
     if let (Some(h), Some(http)) = (hostile.as_mut().filter(|h| h.config.hostile), &target.http) {
         h.metrics_end = report::metrics_end(http, &ids, &security).await.ok();
     }
+    let zenoh_cost_maps_received = listeners.map(|(received, subscribers)| {
+        drop(subscribers);
+        received.load(Ordering::Relaxed)
+    });
     for s in sessions {
         let _ = s.close().await;
     }
@@ -319,6 +331,7 @@ pub async fn loadtest(a: &LoadtestArgs) -> Result<Report> {
             .collect(),
         per_robot,
         costmap,
+        zenoh_cost_maps_received,
         rss: rss_report(rss_start, rss_samples, rss_end, a.path().circuit_s()),
         sample_s: a.sample_s,
         samples: sampler.samples,
@@ -887,6 +900,9 @@ fn print_report(r: &Report) {
             .as_ref()
             .map_or(String::new(), |e| format!(" (latest: {e})"))
     );
+    if let Some(n) = r.zenoh_cost_maps_received {
+        println!("zenoh cost maps received by the robots' own subscribers: {n}");
+    }
     let l = &c.latency_ms;
     println!(
         "cost-map latency: p50 {}, p99 {}, max {}",

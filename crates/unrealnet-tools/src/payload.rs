@@ -1,7 +1,11 @@
 //! What the simulated robots publish: `RobotCloud` payloads on a circle or
-//! an out-and-back walk, in the service's default key space.
+//! an out-and-back walk, in the service's default key space (and, with
+//! `--zenoh-listeners`, the cost maps they listen to).
 
+use crate::error::{Error, Result};
 use prost::Message;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use unrealnet_proto::pb;
 
 /// The service's default `zenoh.key_prefix`.
@@ -161,6 +165,28 @@ fn level_pose(x_m: f64, y_m: f64, yaw: f64) -> pb::Pose {
         qz: half_yaw.sin(),
         qw: half_yaw.cos(),
     }
+}
+
+/// Each robot's session subscribes to its own Zenoh cost map; the count of
+/// maps received, and the subscribers (alive while held).
+pub(crate) async fn listen_to_cost_maps(
+    sessions: &[zenoh::Session],
+    ids: &[String],
+) -> Result<(Arc<AtomicU64>, Vec<zenoh::pubsub::Subscriber<()>>)> {
+    let received = Arc::new(AtomicU64::new(0));
+    let mut subscribers = Vec::with_capacity(ids.len());
+    for (session, id) in sessions.iter().zip(ids) {
+        let n = received.clone();
+        let sub = session
+            .declare_subscriber(format!("{KEY_PREFIX}/robots/{id}/costmap"))
+            .callback(move |_| {
+                n.fetch_add(1, Ordering::Relaxed);
+            })
+            .await
+            .map_err(|e| Error::internal("zenoh subscribe", e))?;
+        subscribers.push(sub);
+    }
+    Ok((received, subscribers))
 }
 
 #[cfg(test)]
