@@ -49,7 +49,7 @@ pub enum Command {
     /// Print the default configuration, or check a config file.
     Config(config::ConfigArgs),
     /// Load a service with a simulated fleet (Zenoh) and a planner (gRPC); report what it kept up with.
-    Loadtest(unrealnet_tools::LoadtestArgs),
+    Loadtest(Box<unrealnet_tools::LoadtestArgs>),
     /// Make a bearer token and its tokens-file entry, or hash one (`[auth]`).
     Token(token::TokenArgs),
 }
