@@ -106,9 +106,9 @@ fn pillarize(c: &mut Criterion) {
                 })
             });
         }
-        // the PointNet and its max-pool into the grid as the service runs
-        // them (a grid reused scan after scan); the weights' values do not
-        // change the cost
+        // the PointNet and its max-pool into the grid from the per-point
+        // features (the reference path; a grid reused scan after scan); the
+        // weights' values do not change the cost
         let pillars = spec.pillarize(&points, &mut PillarWork::default());
         let cells = spec.grid.cell_count();
         let mut grid = vec![0.0; PointNet::grid_len(cells)];

@@ -161,8 +161,8 @@ pub struct LoadtestArgs {
     pub walk_leg_m: f64,
     /// Each robot's session also subscribes to its own Zenoh cost map
     /// (`unrealnet/robots/{robot}/costmap`), as a robot's local planner
-    /// would; without it no one listens there and the service computes no
-    /// Zenoh cost map. The report counts the maps received.
+    /// would; without it no one listens there (the service publishes the
+    /// maps all the same). The report counts the maps received.
     #[arg(long)]
     pub zenoh_listeners: bool,
 }
