@@ -207,10 +207,19 @@ pub use crate::parts::PARALLEL_MIN_POINTS;
 /// Most threads one pool uses.
 const MAX_POOL_THREADS: usize = 8;
 
+/// How many cells ahead [`clear_cells`] prefetches a row.
+const CLEAR_PREFETCH_AHEAD: usize = 16;
+
 /// Zeroes the channels of the cells in `dirty` (a reused grid's cells the
 /// last pool wrote; one past the grid is skipped) and empties `dirty`.
 pub(crate) fn clear_cells(grid: &mut [f32], dirty: &mut Vec<u32>) {
-    for &cell in dirty.iter() {
+    for (j, &cell) in dirty.iter().enumerate() {
+        // the cells are in the order a scan met them: ask for a later
+        // one's row early
+        if let Some(&ahead) = dirty.get(j + CLEAR_PREFETCH_AHEAD) {
+            crate::simd::prefetch(grid, ahead as usize * POINTNET_CHANNELS);
+            crate::simd::prefetch(grid, ahead as usize * POINTNET_CHANNELS + 16);
+        }
         let start = cell as usize * POINTNET_CHANNELS;
         if let Some(c) = grid.get_mut(start..start + POINTNET_CHANNELS) {
             c.fill(0.0);

@@ -204,7 +204,15 @@ impl PooledRows<'_> {
             }
             offset += part.len();
         }
-        for &(_, cell) in self.first_met.iter() {
+        for (j, &(_, cell)) in self.first_met.iter().enumerate() {
+            // the cells are met in a random order, long after the points'
+            // pass brought them in: ask for a later one's early
+            if let Some(&(_, ahead)) = self.first_met.get(j + PREFETCH_AHEAD) {
+                let ahead = ahead as usize - first_cell;
+                crate::simd::prefetch(self.acc, ahead);
+                crate::simd::prefetch(self.grid, ahead * POINTNET_CHANNELS);
+                crate::simd::prefetch(self.grid, ahead * POINTNET_CHANNELS + 16);
+            }
             let local = cell as usize - first_cell;
             let acc = std::mem::take(&mut self.acc[local]);
             let st = acc.stats();
