@@ -168,9 +168,7 @@ impl PooledRows<'_> {
                 // the cells (accumulators 470 kB, grid 2.5 MB) are met in the
                 // points' order: ask for a later point's early
                 if let Some(ahead) = part.get(i + PREFETCH_AHEAD).and_then(local_of) {
-                    crate::simd::prefetch(self.acc, ahead);
-                    crate::simd::prefetch(self.grid, ahead * POINTNET_CHANNELS);
-                    crate::simd::prefetch(self.grid, ahead * POINTNET_CHANNELS + 16);
+                    prefetch_cell(self.acc, self.grid, ahead);
                 }
                 let Some(local) = local_of(k) else {
                     continue;
@@ -208,10 +206,7 @@ impl PooledRows<'_> {
             // the cells are met in a random order, long after the points'
             // pass brought them in: ask for a later one's early
             if let Some(&(_, ahead)) = self.first_met.get(j + PREFETCH_AHEAD) {
-                let ahead = ahead as usize - first_cell;
-                crate::simd::prefetch(self.acc, ahead);
-                crate::simd::prefetch(self.grid, ahead * POINTNET_CHANNELS);
-                crate::simd::prefetch(self.grid, ahead * POINTNET_CHANNELS + 16);
+                prefetch_cell(self.acc, self.grid, ahead as usize - first_cell);
             }
             let local = cell as usize - first_cell;
             let acc = std::mem::take(&mut self.acc[local]);
@@ -233,6 +228,15 @@ impl PooledRows<'_> {
             }
         }
     }
+}
+
+/// Asks for the accumulators and the grid row (two cache lines) of cell
+/// `local` of a part.
+#[inline(always)]
+fn prefetch_cell(acc: &[CellAcc], grid: &[f32], local: usize) {
+    crate::simd::prefetch(acc, local);
+    crate::simd::prefetch(grid, local * POINTNET_CHANNELS);
+    crate::simd::prefetch(grid, local * POINTNET_CHANNELS + 16);
 }
 
 /// How many points ahead [`PooledRows`] prefetches a cell.
