@@ -191,7 +191,11 @@ impl GridSpec {
         let c = (self.centre_xy_m[1] + half - y_m) / self.cell_size_m;
         let n = self.cells_per_side as f64;
         if r >= 0.0 && r < n && c >= 0.0 && c < n {
-            Some((r as usize, c as usize))
+            // r, c lie in [0, n) with n <= MAX_CELLS_PER_SIDE < 2^32, so
+            // through u32 the cell is the same; that conversion takes a
+            // few instructions where a saturating one to usize takes a
+            // dozen, and a dense cloud's pillarisation does it per point
+            Some((r as u32 as usize, c as u32 as usize))
         } else {
             None
         }
