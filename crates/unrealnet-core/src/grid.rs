@@ -195,6 +195,7 @@ impl GridSpec {
             // through u32 the cell is the same; that conversion takes a
             // few instructions where a saturating one to usize takes a
             // dozen, and a dense cloud's pillarisation does it per point
+            const _: () = assert!(MAX_CELLS_PER_SIDE <= u32::MAX as usize);
             Some((r as u32 as usize, c as u32 as usize))
         } else {
             None

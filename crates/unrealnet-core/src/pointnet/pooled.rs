@@ -239,7 +239,8 @@ fn prefetch_cell(acc: &[CellAcc], grid: &[f32], local: usize) {
     crate::simd::prefetch(grid, local * POINTNET_CHANNELS + 16);
 }
 
-/// How many points ahead [`PooledRows`] prefetches a cell.
+/// How far ahead [`PooledRows`] prefetches a cell: points in the loop over
+/// the points, cells in the loop over the cells.
 const PREFETCH_AHEAD: usize = 16;
 
 /// The 32 channels of cell `local` of a part of the grid.
