@@ -207,18 +207,14 @@ pub use crate::parts::PARALLEL_MIN_POINTS;
 /// Most threads one pool uses.
 const MAX_POOL_THREADS: usize = 8;
 
-/// How many cells ahead [`clear_cells`] prefetches a row.
-const CLEAR_PREFETCH_AHEAD: usize = 16;
-
 /// Zeroes the channels of the cells in `dirty` (a reused grid's cells the
 /// last pool wrote; one past the grid is skipped) and empties `dirty`.
 pub(crate) fn clear_cells(grid: &mut [f32], dirty: &mut Vec<u32>) {
     for (j, &cell) in dirty.iter().enumerate() {
         // the cells are in the order a scan met them: ask for a later
         // one's row early
-        if let Some(&ahead) = dirty.get(j + CLEAR_PREFETCH_AHEAD) {
-            crate::simd::prefetch(grid, ahead as usize * POINTNET_CHANNELS);
-            crate::simd::prefetch(grid, ahead as usize * POINTNET_CHANNELS + 16);
+        if let Some(&ahead) = dirty.get(j + PREFETCH_AHEAD) {
+            prefetch_row(grid, ahead as usize);
         }
         let start = cell as usize * POINTNET_CHANNELS;
         if let Some(c) = grid.get_mut(start..start + POINTNET_CHANNELS) {
@@ -242,8 +238,18 @@ pub(crate) fn check_grid(cells: usize, grid: &[f32]) -> Result<()> {
     Ok(())
 }
 
-/// How many points ahead [`pool_points`] prefetches the grid cell.
-const PREFETCH_AHEAD: usize = 16;
+/// How far ahead the pools' loops ask for a cell ([`prefetch_row`]):
+/// points in a loop over the points ([`pool_points`], the pooled pass's),
+/// cells in a loop over cells ([`clear_cells`], the pooled pass's finish).
+pub(crate) const PREFETCH_AHEAD: usize = 16;
+
+/// Asks for the grid row (two cache lines) of cell `cell` of `grid`; a cell
+/// past the end is harmless ([`crate::simd::prefetch`]).
+#[inline(always)]
+pub(crate) fn prefetch_row(grid: &[f32], cell: usize) {
+    crate::simd::prefetch(grid, cell * POINTNET_CHANNELS);
+    crate::simd::prefetch(grid, cell * POINTNET_CHANNELS + POINTNET_CHANNELS / 2);
+}
 
 /// The loop of [`PointNet::pool`] over the cells from `first_cell` on that
 /// `grid` (a part of the whole grid) holds, as a [`crate::simd::FmaKernel`].
@@ -286,9 +292,7 @@ fn pool_points<const FUSED: bool>(
         if let Some(&ahead) = cells.get(i + PREFETCH_AHEAD)
             && local(ahead) < part_cells
         {
-            let at = local(ahead) * POINTNET_CHANNELS;
-            crate::simd::prefetch(grid, at);
-            crate::simd::prefetch(grid, at + POINTNET_CHANNELS / 2);
+            prefetch_row(grid, local(ahead));
         }
         let y = affine::<FUSED>(net, x);
         let start = k * POINTNET_CHANNELS;

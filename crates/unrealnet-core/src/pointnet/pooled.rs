@@ -14,7 +14,10 @@
 //! model's outputs on the real frames), the same on any
 //! number of threads bit for bit, and the same counts and occupied cells.
 
-use super::{CellSplit, POINTNET_CHANNELS, PointNet, Row, check_grid, clear_cells};
+use super::{
+    CellSplit, POINTNET_CHANNELS, PREFETCH_AHEAD, PointNet, Row, check_grid, clear_cells,
+    prefetch_row,
+};
 use crate::error::{Error, Result};
 use crate::parts::run;
 use crate::pillar::{
@@ -235,13 +238,8 @@ impl PooledRows<'_> {
 #[inline(always)]
 fn prefetch_cell(acc: &[CellAcc], grid: &[f32], local: usize) {
     crate::simd::prefetch(acc, local);
-    crate::simd::prefetch(grid, local * POINTNET_CHANNELS);
-    crate::simd::prefetch(grid, local * POINTNET_CHANNELS + 16);
+    prefetch_row(grid, local);
 }
-
-/// How far ahead [`PooledRows`] prefetches a cell: points in the loop over
-/// the points, cells in the loop over the cells.
-const PREFETCH_AHEAD: usize = 16;
 
 /// The 32 channels of cell `local` of a part of the grid.
 #[inline(always)]
