@@ -17,8 +17,10 @@
 //!    the other pair the robot-footprint radius.
 //!
 //! Cells without points have NaN in every layer; slope and roughness are
-//! also NaN where the disc holds fewer than `min_fit_cells` elevations or the
-//! elevations are collinear.
+//! also NaN where the disc holds fewer than `min_fit_cells` elevations, the
+//! elevations are collinear, or their cells' centres lie on one line in xy
+//! (a floor seen as a single scan line: the fit would be the vertical plane
+//! through it; `planes::MIN_XY_DET_CELLS4`).
 //!
 //! # Ground-truth mode
 //! With [`MappingParams::cap_above_terrain_m`] set (the dataset's ground

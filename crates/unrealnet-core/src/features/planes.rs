@@ -41,6 +41,7 @@ pub(super) fn fit_planes(
         .fold((0.0f64, 0usize), |(s, c), &e| (s + f64::from(e), c + 1));
     let z_ref = if count > 0 { sum / count as f64 } else { 0.0 };
     let discs = radii_m.map(|r| disc(r, grid.cell_size_m));
+    let min_xy_det = MIN_XY_DET_CELLS4 * grid.cell_size_m.powi(4);
     // a few thousand fits cost less than starting a thread
     let threads = if mask.iter().filter(|&&m| m).count() < 4096 {
         1
@@ -91,9 +92,13 @@ pub(super) fn fit_planes(
                 for c in first..=last {
                     if row_mask[c] && moments[0][c] >= min_cells as f64 {
                         let m: [f64; 10] = std::array::from_fn(|k| moments[k][c]);
+                        let cov = covariance(&m);
+                        if !spans_an_area(&cov, min_xy_det) {
+                            continue;
+                        }
                         fit.cells.push(((r - rows.start) * n + c) as u32);
                         fit.counts.push(m[0]);
-                        fit.cov.push(covariance(&m));
+                        fit.cov.push(cov);
                     }
                 }
                 // solve in batches that stay small (cache, no fresh pages)
@@ -106,6 +111,28 @@ pub(super) fn fit_planes(
             fit.solve_into(slope, rough);
         }
     });
+}
+
+/// Smallest determinant of the cell centres' xy covariance (cell⁴) for a
+/// disc to define a plane.
+///
+/// Elevations whose cells lie on one line in xy (a floor seen by a single
+/// scan line, the one row of cells a thin wall's top fills) say nothing
+/// about the slope across that line: the PCA then returns the vertical plane
+/// through the line, slope π/2, however flat the cells are. Such discs get
+/// no plane (NaN), like discs with too few cells. On the cell lattice the
+/// determinant is 0 for collinear centres (about 1e-10 cell⁴ after rounding
+/// in the moments) and 1/27 cell⁴ for the least spread centres that are not
+/// (three neighbours in a right triangle; no subset of the 113-cell disc of
+/// the footprint radius, searched over every line plus one cell and 200,000
+/// random subsets, goes lower).
+pub(super) const MIN_XY_DET_CELLS4: f64 = 1e-6;
+
+/// Whether the cells of a disc with covariance `cov` (`[cxx, cxy, cxz, cyy,
+/// cyz, czz]`, m²) span an area: xy determinant above `min_det` (m⁴).
+#[inline]
+pub(super) fn spans_an_area(cov: &[f64; 6], min_det: f64) -> bool {
+    cov[0] * cov[3] - cov[1] * cov[1] > min_det
 }
 
 /// One row of disc sums to compute: row `r`, columns `cols`, of the disc

@@ -278,6 +278,15 @@ fn brute_force_fit(
     }
     let n = pts.len() as f64;
     let mean = pts.iter().sum::<nalgebra::Vector3<f64>>() / n;
+    // centres on one line in xy: no plane (the vertical one through them)
+    let xy = pts
+        .iter()
+        .map(|p| (p - mean).xy() * (p - mean).xy().transpose())
+        .sum::<nalgebra::Matrix2<f64>>()
+        / n;
+    if xy.determinant() <= 1e-6 * g.cell_size_m().powi(4) {
+        return None;
+    }
     let cov = pts
         .iter()
         .map(|p| (p - mean) * (p - mean).transpose())
@@ -290,6 +299,41 @@ fn brute_force_fit(
         nz.acos(),
         (eig.eigenvalues[k].max(0.0) * n / (n - 1.0)).sqrt(),
     ))
+}
+
+#[test]
+fn a_floor_seen_as_one_scan_line_has_no_slope_and_two_lines_have_theirs() {
+    // a sparse scan's floor far from the scanner: rows of points 0.3 m apart,
+    // each a line of cells 5 cm wide on a 0.05 m grid, flat to 2 mm
+    let grid = GridSpec::new(4.0, 0.05).unwrap();
+    let mut rng = Rng(11);
+    let line = |x0: f32, rng: &mut Rng| -> Vec<[f32; 3]> {
+        (0..300)
+            .map(|j| [x0, -1.5 + 0.01 * j as f32, -0.5 + 0.002 * rng.normal() as f32])
+            .collect()
+    };
+    let mut xyz = line(0.51, &mut rng);
+    xyz.extend(line(0.81, &mut rng));
+    let map = features(&PointCloud::from_xyz(xyz.clone()), &grid);
+    let at = |map: &unrealnet_core::feature_map::FeatureMap, f: Feature, x: f64| {
+        let (r, c) = grid.cell_of(x, 0.0).unwrap();
+        map.layer(f)[grid.index(r, c)]
+    };
+    // the foothold disc (0.1 m) of a line's cell holds that line only
+    for x in [0.51, 0.81] {
+        assert!(map.observed()[grid.cell_of(x, 0.0).map(|(r, c)| grid.index(r, c)).unwrap()]);
+        let s = at(&map, Feature::LocalSlope, x);
+        assert!(s.is_nan(), "local slope {s} rad on a single line at x = {x}");
+        assert!(at(&map, Feature::LocalRough, x).is_nan());
+        // the footprint disc (0.3 m) reaches the other line: a plane, flat
+        let s = at(&map, Feature::Slope, x);
+        assert!(s < 0.05, "slope {s} rad over two flat lines at x = {x}");
+    }
+    // two adjacent lines (0.05 m apart) give the foothold disc its plane
+    xyz.extend(line(0.56, &mut rng));
+    let map = features(&PointCloud::from_xyz(xyz), &grid);
+    let s = at(&map, Feature::LocalSlope, 0.51);
+    assert!(s < 0.2, "local slope {s} rad over two adjacent flat lines");
 }
 
 #[test]
