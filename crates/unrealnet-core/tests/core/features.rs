@@ -309,7 +309,13 @@ fn a_floor_seen_as_one_scan_line_has_no_slope_and_two_lines_have_theirs() {
     let mut rng = Rng(11);
     let line = |x0: f32, rng: &mut Rng| -> Vec<[f32; 3]> {
         (0..300)
-            .map(|j| [x0, -1.5 + 0.01 * j as f32, -0.5 + 0.002 * rng.normal() as f32])
+            .map(|j| {
+                [
+                    x0,
+                    -1.5 + 0.01 * j as f32,
+                    -0.5 + 0.002 * rng.normal() as f32,
+                ]
+            })
             .collect()
     };
     let mut xyz = line(0.51, &mut rng);
@@ -323,7 +329,10 @@ fn a_floor_seen_as_one_scan_line_has_no_slope_and_two_lines_have_theirs() {
     for x in [0.51, 0.81] {
         assert!(map.observed()[grid.cell_of(x, 0.0).map(|(r, c)| grid.index(r, c)).unwrap()]);
         let s = at(&map, Feature::LocalSlope, x);
-        assert!(s.is_nan(), "local slope {s} rad on a single line at x = {x}");
+        assert!(
+            s.is_nan(),
+            "local slope {s} rad on a single line at x = {x}"
+        );
         assert!(at(&map, Feature::LocalRough, x).is_nan());
         // the footprint disc (0.3 m) reaches the other line: a plane, flat
         let s = at(&map, Feature::Slope, x);
