@@ -176,6 +176,52 @@ def test_trav_accumulator_feeds_its_cells_and_keeps_the_draws():
     assert r["brier"]["prob"] == pytest.approx(pooled.mean())
 
 
+def test_split_risk_scores_each_group_on_its_own_cells_only():
+    """Each group's scores are a RiskAccumulator's on exactly its cells; a
+    scan-wide bool puts the whole sample in or out; a wrong mask set is refused."""
+    rng = np.random.default_rng(5)
+    shape = (6, 7)
+    split = risk.SplitRisk(("left", "right", "scan"))
+    want = {g: risk.RiskAccumulator() for g in ("left", "right", "scan")}
+    left = np.zeros(shape, bool)
+    left[:, :3] = True
+    total = 0
+    for k in range(4):
+        prob, det = rng.random(shape), rng.random(shape)
+        gt = (rng.random(shape) < 0.7).astype(float)
+        valid = rng.random(shape) < 0.8
+        total += int(valid.sum())
+        split.set({"left": left, "right": ~left, "scan": k % 2 == 0})
+        split.add(prob, det, gt, valid)
+        want["left"].add(prob, det, gt, valid & left)
+        want["right"].add(prob, det, gt, valid & ~left)
+        if k % 2 == 0:
+            want["scan"].add(prob, det, gt, valid)
+    res = split.result()
+    for g, acc in want.items():
+        w = acc.result()
+        assert res[g]["cells"] == w["cells"] and res[g]["brier"] == w["brier"]
+        assert res[g]["risk"] == w["risk"]["prob"] and res[g]["risk_det"] == w["risk"]["det"]
+    assert res["scan"]["samples"] == 2 and res["left"]["samples"] == 4
+    assert res["left"]["cells"] + res["right"]["cells"] == total
+    with pytest.raises(ValueError, match="groups"):
+        split.set({"left": left})
+    with pytest.raises(ValueError, match="before set"):
+        split.add(prob, det, gt, valid)  # each set feeds one sample
+
+
+def test_saw_floor_counts_returns_near_the_floor_under_the_sensor():
+    floor = np.zeros((risk.FLOOR_RETURNS_MIN, 3))
+    floor[:, 2] = -1.5 + 0.1  # 0.1 m above the floor of a sensor 1.5 m up
+    walls = np.zeros((500, 3))
+    walls[:, 2] = -1.5 + 0.3  # above the band
+    assert risk.saw_floor(np.vstack([floor, walls]), 1.5) is True
+    assert risk.saw_floor(np.vstack([floor[1:], walls]), 1.5) is False  # one return short
+    assert risk.saw_floor(walls, 1.5) is False
+    assert risk.saw_floor(np.zeros((0, 3)), 1.5) is False
+    assert risk.saw_floor(floor, None) is None and risk.saw_floor(floor, float("nan")) is None
+
+
 def test_targets():
     res = {"trav_brier": {"prob": 0.1, "det": 0.2},
            "risk": {"0.05": {"false_safe": 0.0625}, "0.1": {"false_safe": 0.13}, "0.2": {"false_safe": None}}}
@@ -221,6 +267,11 @@ def test_evaluate_writes_the_risk_keys_and_the_png(tmp_path):
     assert R.main(["--results", f"s={out / 'results.json'}", "--out", str(md)]) == 0
     text = md.read_text()
     assert "## Risk" in text and "| s | 0.05 |" in text and "![s reliability](eval/reliability.png)" in text
+    # the evidence split: observed + inferred cells are all the cells, and so are the scans' groups
+    ev = res["risk_by_evidence"]
+    assert ev["cells"]["observed"]["cells"] + ev["cells"]["inferred"]["cells"] == res["trav_cells"]
+    assert sum(ev["scans"][g]["cells"] for g in ("floor_seen", "no_floor", "floor_unknown")) == res["trav_cells"]
+    assert "| s | observed cells |" in text
 
     # a map in the metadata: evaluate applies it to prob, keeps raw beside it
     cal = {"x": [0.0, 0.5, 1.0], "y": [0.0, 0.1, 0.2], "method": "isotonic", "fitted_on": "test", "cells": 9}

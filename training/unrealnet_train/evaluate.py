@@ -22,6 +22,8 @@ Writes ``DIR/results.json``::
      "risk": {r: {"declared", "false_safe", ...}}, "risk_det": {...},
      "reliability": {"bins", "edges", "prob", "det"}, "trav_brier_raw": {...},
      "trav_log_loss_raw": {...}, "risk_raw": {...}, "reliability_raw": {...},
+     "risk_by_evidence": {"what", "cells": {"observed"|"inferred": {...}},
+                          "scans": {"floor_seen"|"no_floor"|"floor_unknown": {...}}},
      "model": {"path", "sha256", "name", "version", "metadata"},
      "sigma_scale": {feature: s} | null, "calibration_raw": {...},
      "fused": {...}, "fused_raw": {...}, "invalid_values": {...}, "lattice": {...},
@@ -47,6 +49,11 @@ Writes ``DIR/results.json``::
   map (``trav_calibration`` null). ``trav_mae_calibrated`` (only with a
   map) is ``trav_mae`` of the mapped ``prob``. The reliability diagram is
   drawn to ``DIR/reliability.png`` (or ``--reliability-png``);
+* ``risk_by_evidence``: the same scores (mapped ``prob`` and ``det``) on
+  subsets of those cells (:class:`risk.SplitRisk`): ``cells`` splits them by
+  whether the input had points in the cell, ``scans`` by whether the scan
+  saw the floor under the sensor (:func:`risk.saw_floor`; a diagnostic of
+  the data, the service does not know the floor);
 * ``invalid_values``: counts of impossible predicted values over all grid
   cells (:class:`metrics.InvalidAccumulator`);
 * ``lattice``: the flat-floor terrain artefact (:class:`metrics.LatticeAccumulator`);
@@ -358,6 +365,15 @@ class OnnxModel:
 # evaluation
 
 
+def sample_sensor_height(s: dict) -> float | None:
+    """The sample's sensor height above the floor (m): the shard's
+    ``sensor_height_m`` where it has one, else read off the labels."""
+    h = s["sensor_height_m"]
+    if h is not None and np.isfinite(h):
+        return float(h)
+    return metrics.label_sensor_height(s["label_mean"], s["label_mask"])
+
+
 def evaluate(
     shards: list[Path],
     net: OnnxModel | None,
@@ -385,7 +401,11 @@ def evaluate(
     risk_raw = risk.RiskAccumulator()
     risk_cal = risk.RiskAccumulator(
         transform=lambda p: trav_calibration.apply(p, trav_cal)) if trav_cal is not None else None
-    trav = metrics.TravAccumulator(seed, sinks=[a for a in (risk_raw, risk_cal) if a is not None])
+    cal_map = risk_cal.transform if risk_cal is not None else None
+    by_cells = risk.SplitRisk(("observed", "inferred"), transform=cal_map)
+    by_floor = risk.SplitRisk(("floor_seen", "no_floor", "floor_unknown"), transform=cal_map)
+    trav = metrics.TravAccumulator(
+        seed, sinks=[a for a in (risk_raw, risk_cal, by_cells, by_floor) if a is not None])
     calib = metrics.CalibrationAccumulator()
     calib_raw = metrics.CalibrationAccumulator()
     height = metrics.HeightBandAccumulator()
@@ -437,6 +457,11 @@ def evaluate(
                 if band is not None:
                     height.add(name, mean, label, band, sets)
                 if name == "net":
+                    seen = s["input_observed"] != 0
+                    by_cells.set({"observed": seen, "inferred": ~seen})
+                    floor = risk.saw_floor(s["points"], sample_sensor_height(s))
+                    by_floor.set({"floor_seen": floor is True, "no_floor": floor is False,
+                                  "floor_unknown": floor is None})
                     trav.add(mean, std, label, s["label_mask"])
                     calib.add(mean, std, label, sets)
                     calib_raw.add(mean, std_raw, label, sets)
@@ -451,7 +476,7 @@ def evaluate(
             if h is not None and np.isfinite(h):
                 height_source["tensor"] += 1
             else:
-                h = metrics.label_sensor_height(label, s["label_mask"])
+                h = sample_sensor_height(s)
                 height_source["label" if h is not None else "unknown"] += 1
             folder = Path(s["shard"]).parent
             if folder not in sensor_names:
@@ -519,6 +544,14 @@ def evaluate(
         out["reliability_raw"] = rr["reliability"]
         if risk_cal is not None:
             out["trav_mae_calibrated"] = {"prob": rc["mae"]["prob"]}
+        out["risk_by_evidence"] = {
+            "what": "the calibrated Prob. (raw without a trav_calibration) and Det. on the same cells, split "
+                    "by whether the input had points in the cell (observed / inferred) and by whether the scan "
+                    f"held >= {risk.FLOOR_RETURNS_MIN} returns within {risk.FLOOR_BAND_M} m of the floor "
+                    "under the sensor (floor_seen / no_floor; floor_unknown without a sensor height)",
+            "cells": by_cells.result(),
+            "scans": by_floor.result(),
+        }
         out["trav_thresholds"] = {
             "seed": seed,
             "ranges": {k: list(v) for k, v in metrics.THRESHOLD_RANGES.items()},

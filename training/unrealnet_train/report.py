@@ -511,10 +511,43 @@ def risk_section(envs: list[tuple[str, dict]], figures: dict[str, str] | None = 
             parts[-1] += " (raw: " + ("all met" if not raw_missed else "missed " + ", ".join(raw_missed)) + ")"
         out.append(f"- {env}: " + ", ".join(parts))
     out += ["", "**Risk targets missed:** " + "; ".join(missed) + "." if missed else "All risk targets met."]
+    out += evidence_table(envs)
     if figures:
         out += ["", "Reliability diagrams (per bin of p, 10 equal-width bins: observed traversable share against "
                 "mean p; bins under 30 cells not drawn; bars: share of cells per bin):", ""]
         out += [f"![{env} reliability]({figures[env]})" for env, _ in envs if env in figures]
+    return out
+
+
+EVIDENCE_GROUPS = (("cells", "observed", "observed cells"), ("cells", "inferred", "inferred cells"),
+                   ("scans", "floor_seen", "scans that saw the floor"),
+                   ("scans", "no_floor", "scans that did not"))
+
+
+def evidence_table(envs: list[tuple[str, dict]]) -> list[str]:
+    """The targets' scores on the cells with and without input points and
+    on the scans that did and did not see the floor (``risk_by_evidence``;
+    [] where no set has it)."""
+    envs = [(e, r) for e, r in envs if r.get("risk_by_evidence")]
+    if not envs:
+        return []
+    rs = ", ".join(risk_key(x) for x in RISK_TARGETS)
+    out = ["", "The same scores on parts of the cells (`risk_by_evidence`; calibrated Prob.): the cells the "
+           "input had points in (*observed*) or not (*inferred*), and the cells of the scans that held at least "
+           "50 returns within 0.15 m of the floor under the sensor (*saw the floor*) or not. Whether a scan saw "
+           "the floor is read off the data (the sensor height), which the service does not know.", "",
+           f"| Env | cells of | samples | cells | Brier Prob. / Det. | false safe (declared) at r = {rs} |",
+           "|---|---|---|---|---|---|"]
+    for env, r in envs:
+        ev = r["risk_by_evidence"]
+        for i, (kind, group, label) in enumerate(EVIDENCE_GROUPS):
+            g = (ev.get(kind) or {}).get(group)
+            if not g or not g.get("cells"):
+                continue
+            fs = " / ".join(f"{_fs(g['risk'][risk_key(x)], x)} ({_pct(g['risk'][risk_key(x)]['declared'], 1)})"
+                            for x in RISK_TARGETS)
+            out.append(f"| {env if i == 0 else ''} | {label} | {g['samples']} | {g['cells']} | "
+                       f"{_f(g['brier']['prob'])} / {_f(g['brier']['det'])} | {fs} |")
     return out
 
 

@@ -155,6 +155,71 @@ class RiskAccumulator:
         }
 
 
+FLOOR_BAND_M = 0.15
+"""A return counts as the floor's when it lies at most this far above the
+floor under the sensor (``z <= FLOOR_BAND_M - sensor height`` in ``G``)."""
+FLOOR_RETURNS_MIN = 50
+"""A scan *saw the floor* with at least this many floor returns."""
+
+
+def saw_floor(points: np.ndarray, sensor_height_m: float | None) -> bool | None:
+    """Whether a scan (``points`` [n, 3] in ``G``, m) holds at least
+    :data:`FLOOR_RETURNS_MIN` returns within :data:`FLOOR_BAND_M` of the
+    floor ``sensor_height_m`` below the sensor (None where the height is
+    unknown). An evaluation diagnostic: the service does not know the floor.
+    """
+    if sensor_height_m is None or not np.isfinite(sensor_height_m):
+        return None
+    z = np.asarray(points)[:, 2] if len(points) else np.zeros(0)
+    return bool(int(np.count_nonzero(z <= FLOOR_BAND_M - sensor_height_m)) >= FLOOR_RETURNS_MIN)
+
+
+class SplitRisk:
+    """The calibrated Prob.'s and Det.'s pooled scores on groups of cells:
+    one :class:`RiskAccumulator` per group, fed as a
+    :class:`metrics.TravAccumulator` sink. Before each sample,
+    :meth:`set` gives every group its mask of that sample's cells (a
+    boolean ``[H, W]`` or one bool for the whole scan); a cell may be in
+    several groups or none. ``samples`` counts, per group, the samples that
+    gave it at least one valid cell.
+    """
+
+    def __init__(self, groups: tuple[str, ...], transform=None) -> None:
+        self.groups = tuple(groups)
+        self.acc = {g: RiskAccumulator(transform=transform) for g in self.groups}
+        self.samples = dict.fromkeys(self.groups, 0)
+        self.masks: dict | None = None
+
+    def set(self, masks: dict) -> None:
+        """The next sample's group masks (every group named)."""
+        if set(masks) != set(self.groups):
+            raise ValueError(f"masks for {sorted(masks)}, groups are {list(self.groups)}")
+        self.masks = masks
+
+    def add(self, prob: np.ndarray, det: np.ndarray, gt: np.ndarray, valid: np.ndarray) -> None:
+        if self.masks is None:
+            raise ValueError("SplitRisk.add before set")
+        valid = np.asarray(valid, dtype=bool)
+        for g, m in self.masks.items():
+            cells = valid & np.broadcast_to(np.asarray(m, dtype=bool), valid.shape)
+            if cells.any():
+                self.acc[g].add(prob, det, gt, cells)
+                self.samples[g] += 1
+        self.masks = None
+
+    def result(self) -> dict:
+        """Per group ``{"samples", "cells", "traversable_share", "brier":
+        {prob, det}, "risk": {r: {"declared", "false_safe", ...}} (prob),
+        "risk_det": {...}}``."""
+        out = {}
+        for g, a in self.acc.items():
+            r = a.result()
+            out[g] = {"samples": self.samples[g], "cells": r["cells"],
+                      "traversable_share": r["traversable_share"], "brier": r["brier"],
+                      "risk": r["risk"]["prob"], "risk_det": r["risk"]["det"]}
+        return out
+
+
 def targets(res: dict) -> dict:
     """The issue's targets on one evaluate results.json body: ``{"brier":
     bool | None (Brier prob < det), "false_safe": {r: bool | None}
