@@ -611,3 +611,69 @@ fn the_real_room_baseline_rmse_agrees_with_the_cropped_one() {
     let ratio = mean(&full) / mean(&crop);
     assert!((ratio - 1.0).abs() < 0.05, "mean RMSE ratio {ratio}");
 }
+
+#[test]
+fn the_real_rooms_flat_floor_is_never_labelled_vertical() {
+    // The room's far floor is rows of single cells (a tilting 2-D scanner's
+    // lines). A foothold disc holding one such row gets no plane; before
+    // 2026-12-25 it got the vertical one through the row (local slope π/2).
+    let env = prepare(&real_room());
+    let map = &env.truth;
+    let g = map.grid();
+    let n = g.cells_per_side();
+    let (elevation, local_slope) = (
+        map.layer(Feature::Elevation),
+        map.layer(Feature::LocalSlope),
+    );
+    let reach = 2; // the foothold disc: 0.10 m over 0.05 m cells
+    let (mut flat, mut unlabelled_lines, mut vertical) = (0usize, 0usize, Vec::new());
+    for r in reach..n - reach {
+        for c in reach..n - reach {
+            let i = g.index(r, c);
+            if !map.observed()[i] {
+                continue;
+            }
+            let disc: Vec<(usize, usize, f32)> = (r - reach..=r + reach)
+                .flat_map(|rr| (c - reach..=c + reach).map(move |cc| (rr, cc)))
+                .filter(|&(rr, cc)| {
+                    let (dr, dc) = (rr.abs_diff(r), cc.abs_diff(c));
+                    dr * dr + dc * dc <= reach * reach
+                })
+                .map(|(rr, cc)| (rr, cc, elevation[g.index(rr, cc)]))
+                .filter(|e| e.2.is_finite())
+                .collect();
+            let (lo, hi) = disc
+                .iter()
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), e| {
+                    (a.min(e.2), b.max(e.2))
+                });
+            // flat to 2 cm over the disc, and at least 3 cells: a plane would be level
+            if disc.len() < 3 || hi - lo > 0.02 {
+                continue;
+            }
+            flat += 1;
+            let one_row = disc.iter().all(|e| e.0 == r) || disc.iter().all(|e| e.1 == c);
+            if local_slope[i].is_nan() && one_row {
+                unlabelled_lines += 1;
+            }
+            if local_slope[i] > 1.0 {
+                vertical.push((r, c, local_slope[i]));
+            }
+        }
+    }
+    println!(
+        "real room: {flat} flat foothold discs, {unlabelled_lines} of them one row or column \
+         of cells (no plane), {} labelled steeper than 1 rad",
+        vertical.len()
+    );
+    assert!(flat > 1000, "only {flat} flat discs: is the floor there?");
+    assert!(
+        unlabelled_lines > 0,
+        "no single-row discs: the case this test guards is gone"
+    );
+    assert!(
+        vertical.is_empty(),
+        "flat discs labelled vertical: {:?}",
+        &vertical[..vertical.len().min(5)]
+    );
+}
