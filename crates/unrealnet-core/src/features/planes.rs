@@ -92,23 +92,19 @@ pub(super) fn fit_planes(
                 for c in first..=last {
                     if row_mask[c] && moments[0][c] >= min_cells as f64 {
                         let m: [f64; 10] = std::array::from_fn(|k| moments[k][c]);
-                        let cov = covariance(&m);
-                        if !spans_an_area(&cov, min_xy_det) {
-                            continue;
-                        }
                         fit.cells.push(((r - rows.start) * n + c) as u32);
                         fit.counts.push(m[0]);
-                        fit.cov.push(cov);
+                        fit.cov.push(covariance(&m));
                     }
                 }
                 // solve in batches that stay small (cache, no fresh pages)
                 if fit.cells.len() >= Fits::BATCH {
-                    fit.solve_into(slope, rough);
+                    fit.solve_into(slope, rough, min_xy_det);
                 }
             }
         }
         for (fit, (slope, rough)) in fits.iter_mut().zip(outs) {
-            fit.solve_into(slope, rough);
+            fit.solve_into(slope, rough, min_xy_det);
         }
     });
 }
@@ -164,8 +160,10 @@ impl Fits {
     const BATCH: usize = 2048;
 
     /// Solves the pending fits, writes slope (rad) and roughness (m) of
-    /// each, and empties the batch.
-    fn solve_into(&mut self, slope: &mut [f32], rough: &mut [f32]) {
+    /// each whose cells span an area (xy determinant above `min_xy_det`,
+    /// m⁴: [`MIN_XY_DET_CELLS4`]; the others stay NaN), and empties the
+    /// batch.
+    fn solve_into(&mut self, slope: &mut [f32], rough: &mut [f32], min_xy_det: f64) {
         let k = self.cells.len();
         for v in [&mut self.lambda, &mut self.normal_z] {
             v.clear();
@@ -180,7 +178,7 @@ impl Fits {
             &mut self.ok,
         );
         for i in 0..k {
-            if self.ok[i] {
+            if self.ok[i] && spans_an_area(&self.cov[i], min_xy_det) {
                 let cell = self.cells[i] as usize;
                 slope[cell] = acos_unit(self.normal_z[i].min(1.0)) as f32;
                 let n = self.counts[i];
