@@ -399,9 +399,8 @@ def evaluate(
     oracle = baselines.OracleAccumulator()
     trav_cal = net.trav_calibration if net is not None else None
     risk_raw = risk.RiskAccumulator()
-    risk_cal = risk.RiskAccumulator(
-        transform=lambda p: trav_calibration.apply(p, trav_cal)) if trav_cal is not None else None
-    cal_map = risk_cal.transform if risk_cal is not None else None
+    cal_map = (lambda p: trav_calibration.apply(p, trav_cal)) if trav_cal is not None else None
+    risk_cal = risk.RiskAccumulator(transform=cal_map) if cal_map is not None else None
     by_cells = risk.SplitRisk(("observed", "inferred"), transform=cal_map)
     by_floor = risk.SplitRisk(("floor_seen", "no_floor", "floor_unknown"), transform=cal_map)
     trav = metrics.TravAccumulator(
@@ -443,6 +442,7 @@ def evaluate(
             if band is not None:
                 height.add("baseline", base0, label, band, sets)
             group_preds = {"baseline": base0}
+            h = sample_sensor_height(s)
             for name, model in models.items():
                 if model is None:
                     continue
@@ -459,7 +459,7 @@ def evaluate(
                 if name == "net":
                     seen = s["input_observed"] != 0
                     by_cells.set({"observed": seen, "inferred": ~seen})
-                    floor = risk.saw_floor(s["points"], sample_sensor_height(s))
+                    floor = risk.saw_floor(s["points"], h)
                     by_floor.set({"floor_seen": floor is True, "no_floor": floor is False,
                                   "floor_unknown": floor is None})
                     trav.add(mean, std, label, s["label_mask"])
@@ -472,11 +472,10 @@ def evaluate(
                         fused.add(key, mean, std, *args)
                         if fused_raw is not None:
                             fused_raw.add(key, mean, std_raw, *args)
-            h = s["sensor_height_m"]
-            if h is not None and np.isfinite(h):
+            tensor_h = s["sensor_height_m"]
+            if tensor_h is not None and np.isfinite(tensor_h):
                 height_source["tensor"] += 1
             else:
-                h = sample_sensor_height(s)
                 height_source["label" if h is not None else "unknown"] += 1
             folder = Path(s["shard"]).parent
             if folder not in sensor_names:

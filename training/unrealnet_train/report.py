@@ -45,7 +45,7 @@ import sys
 from pathlib import Path
 
 from .metrics import FEATURES, SETS, SENSOR_HEIGHT_BANDS
-from .risk import FALSE_SAFE_SLACK, RISK_TARGETS, risk_key, targets
+from .risk import FALSE_SAFE_SLACK, FLOOR_BAND_M, FLOOR_RETURNS_MIN, RISK_TARGETS, risk_key, targets
 
 ROWS = [
     ("net", "net (ours)"),
@@ -534,7 +534,8 @@ def evidence_table(envs: list[tuple[str, dict]]) -> list[str]:
     rs = ", ".join(risk_key(x) for x in RISK_TARGETS)
     out = ["", "The same scores on parts of the cells (`risk_by_evidence`; calibrated Prob.): the cells the "
            "input had points in (*observed*) or not (*inferred*), and the cells of the scans that held at least "
-           "50 returns within 0.15 m of the floor under the sensor (*saw the floor*) or not. Whether a scan saw "
+           f"{FLOOR_RETURNS_MIN} returns within {FLOOR_BAND_M} m of the floor under the sensor (*saw the floor*) "
+           "or not. Whether a scan saw "
            "the floor is read off the data (the sensor height), which the service does not know.", "",
            f"| Env | cells of | samples | cells | Brier Prob. / Det. | false safe (declared) at r = {rs} |",
            "|---|---|---|---|---|---|"]
