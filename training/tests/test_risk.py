@@ -222,6 +222,47 @@ def test_saw_floor_counts_returns_near_the_floor_under_the_sensor():
     assert risk.saw_floor(floor, None) is None and risk.saw_floor(floor, float("nan")) is None
 
 
+def _quat(axis: str, deg: float) -> list[float]:
+    """``[qx, qy, qz, qw]`` of a rotation by ``deg`` about one axis."""
+    h = math.radians(deg) / 2
+    v = [0.0, 0.0, 0.0]
+    v["xyz".index(axis)] = math.sin(h)
+    return v + [math.cos(h)]
+
+
+def _along_x(blind: np.ndarray, x_m: float, n: int = 140, cell: float = 0.05) -> bool:
+    """The blind flag of the cell at (x_m, ~0) in G (row 0 at the largest x)."""
+    return bool(blind[int((n * cell / 2 - x_m) / cell), n // 2])
+
+
+def test_floor_below_view_is_the_disc_under_the_lowest_beam():
+    n, cell = 140, 0.05
+    k = 0.5 * n * cell - (np.arange(n) + 0.5) * cell
+    x, y = np.meshgrid(k, k, indexing="ij")
+    dist = np.hypot(x, y)
+    level = [0.0, 0.0, 1.2] + _quat("z", 0.0)
+    # level, 1 m up, lowest beam -45 deg: the floor is seen from 1 m out
+    blind = risk.floor_below_view(np.array(level), 1.0, -45.0, n, cell)
+    assert blind.shape == (n, n) and blind.dtype == bool
+    edge = np.abs(dist - 1.0) < 1e-9
+    assert np.array_equal(blind[~edge], dist[~edge] < 1.0)
+    # 2 m up with a -7 deg beam (a Mid-360 on a mast): the whole 7 m grid is blind
+    assert risk.floor_below_view(np.array(level), 2.0, -7.0, n, cell).all()
+    # yaw does not move it (G turns with the sensor)
+    yawed = [0.0, 0.0, 1.2] + _quat("z", 73.0)
+    assert np.array_equal(risk.floor_below_view(np.array(yawed), 1.0, -45.0, n, cell), blind)
+    # pitched 10 deg nose down: the beam ahead meets the floor at 1 / tan 55 = 0.70 m,
+    # behind at 1 / tan 35 = 1.43 m
+    down = risk.floor_below_view(np.array([0.0, 0.0, 1.2] + _quat("y", 10.0)), 1.0, -45.0, n, cell)
+    assert _along_x(down, 0.6) and not _along_x(down, 0.8)
+    assert _along_x(down, -1.35) and not _along_x(down, -1.5)
+    assert down.sum() != blind.sum()
+    # a sensor whose beams all point up sees no floor
+    assert risk.floor_below_view(np.array(level), 1.0, 5.0, n, cell).all()
+    for args in ((None, 1.0, -45.0), (level, None, -45.0), (level, float("nan"), -45.0), (level, 1.0, None)):
+        assert risk.floor_below_view(args[0], args[1], args[2], n, cell) is None
+
+
 def test_targets():
     res = {"trav_brier": {"prob": 0.1, "det": 0.2},
            "risk": {"0.05": {"false_safe": 0.0625}, "0.1": {"false_safe": 0.13}, "0.2": {"false_safe": None}}}
@@ -271,6 +312,8 @@ def test_evaluate_writes_the_risk_keys_and_the_png(tmp_path):
     ev = res["risk_by_evidence"]
     assert ev["cells"]["observed"]["cells"] + ev["cells"]["inferred"]["cells"] == res["trav_cells"]
     assert sum(ev["scans"][g]["cells"] for g in ("floor_seen", "no_floor", "floor_unknown")) == res["trav_cells"]
+    # no sensor model in the manifest: the view of every cell is unknown
+    assert ev["view"]["view_unknown"]["cells"] == res["trav_cells"]
     assert "| s | observed cells |" in text
 
     # a map in the metadata: evaluate applies it to prob, keeps raw beside it
@@ -290,3 +333,32 @@ def test_evaluate_writes_the_risk_keys_and_the_png(tmp_path):
     assert all(v["declared"] == 0.0 and v["false_safe"] is None for v in res2["risk"].values())
     assert sum(res2["reliability"]["prob"]["count"][3:]) == 0
     assert "trav_mae_calibrated" in res2
+
+
+def test_evaluate_splits_the_cells_by_the_sensors_view(tmp_path):
+    from test_evaluate import make_tiny_onnx, write_synthetic_shards
+
+    net = make_tiny_onnx(tmp_path / "net.onnx")
+    k = 3
+    # the synthetic floor lies 0.6 m under the sensor; a -30 deg beam meets it 1.04 m out
+    data = write_synthetic_shards(
+        tmp_path / "data", k=k, extra={"sensor_height_m": np.full(k, 0.6, np.float32),
+                                       "sensor_id": np.zeros(k, np.int32)},
+        manifest={"sensors": [{"name": "test", "elevation_min_deg": -30.0}]})
+    out = tmp_path / "eval"
+    assert E.main(["--model", str(net), "--data", str(data), "--seed", "4", "--out", str(out),
+                   "--threads", "1", "--no-progress"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    view = res["risk_by_evidence"]["view"]
+    assert view["view_unknown"]["cells"] == 0
+    assert view["floor_in_view"]["cells"] + view["floor_below_view"]["cells"] == res["trav_cells"]
+    # every sample's valid cells within 1.04 m of the sensor, pooled
+    blind = risk.floor_below_view(np.zeros(7), 0.6, -30.0, 140, 0.05)
+    valid = np.ones((140, 140), bool)
+    valid[:, :10] = False  # write_synthetic_shards' unlabelled columns
+    assert view["floor_below_view"]["cells"] == k * int((blind & valid).sum()) > 0
+    # the inferred cells of each part are that part's cells without input points
+    for part in ("in_view", "below_view"):
+        assert 0 < view[f"inferred_{part}"]["cells"] < view[f"floor_{part}"]["cells"]
+    assert (view["inferred_in_view"]["cells"] + view["inferred_below_view"]["cells"]
+            == res["risk_by_evidence"]["cells"]["inferred"]["cells"])

@@ -23,7 +23,9 @@ Writes ``DIR/results.json``::
      "reliability": {"bins", "edges", "prob", "det"}, "trav_brier_raw": {...},
      "trav_log_loss_raw": {...}, "risk_raw": {...}, "reliability_raw": {...},
      "risk_by_evidence": {"what", "cells": {"observed"|"inferred": {...}},
-                          "scans": {"floor_seen"|"no_floor"|"floor_unknown": {...}}},
+                          "scans": {"floor_seen"|"no_floor"|"floor_unknown": {...}},
+                          "view": {"floor_in_view"|"floor_below_view"|"view_unknown"|
+                                   "inferred_in_view"|"inferred_below_view": {...}}},
      "model": {"path", "sha256", "name", "version", "metadata"},
      "sigma_scale": {feature: s} | null, "calibration_raw": {...},
      "fused": {...}, "fused_raw": {...}, "invalid_values": {...}, "lattice": {...},
@@ -53,7 +55,12 @@ Writes ``DIR/results.json``::
   subsets of those cells (:class:`risk.SplitRisk`): ``cells`` splits them by
   whether the input had points in the cell, ``scans`` by whether the scan
   saw the floor under the sensor (:func:`risk.saw_floor`; a diagnostic of
-  the data, the service does not know the floor);
+  the data, the service does not know the floor), ``view`` by whether the
+  floor of the cell lay in the sensor's field of view or below its lowest
+  beam (:func:`risk.floor_below_view`, the blind disc; the beam from the
+  manifest's sensor entry, the height as the floor split's), and the
+  inferred cells of each (``inferred_in_view``: gaps between rings and
+  shadows; ``inferred_below_view``);
 * ``invalid_values``: counts of impossible predicted values over all grid
   cells (:class:`metrics.InvalidAccumulator`);
 * ``lattice``: the flat-floor terrain artefact (:class:`metrics.LatticeAccumulator`);
@@ -234,22 +241,35 @@ def iter_samples(shards: list[Path], limit: int | None = None):
             k += 1
 
 
-def manifest_sensor_names(folder: Path) -> list[str]:
-    """Sensor names of ``folder/manifest.json``: its ``sensors`` list (entries'
-    ``name``), else the single ``sensor`` of older manifests; [] without."""
+def manifest_sensors(folder: Path) -> list:
+    """The sensor entries of ``folder/manifest.json``, by ``sensor_id``: its
+    ``sensors`` list, else the single ``sensor`` of older manifests (a dict
+    of the model, or only its name); [] without."""
     try:
         m = json.loads((Path(folder) / "manifest.json").read_text())
     except (OSError, json.JSONDecodeError):
         return []
-
-    def name(e) -> str:
-        return str(e.get("name", "unknown")) if isinstance(e, dict) else str(e)
-
     if isinstance(m.get("sensors"), list):
-        return [name(e) for e in m["sensors"]]
+        return list(m["sensors"])
     if m.get("sensor") is not None:
-        return [name(m["sensor"])]
+        return [m["sensor"]]
     return []
+
+
+def entry_name(entry) -> str:
+    """The name of a :func:`manifest_sensors` entry."""
+    return str(entry.get("name", "unknown")) if isinstance(entry, dict) else str(entry)
+
+
+def sensor_entry(entries: list, sensor_id: int | None) -> dict | None:
+    """A sample's sensor model from :func:`manifest_sensors` (by
+    ``sensor_id``, or the only one without), None where unknown or only
+    named."""
+    if sensor_id is None:
+        e = entries[0] if len(entries) == 1 else None
+    else:
+        e = entries[sensor_id] if 0 <= sensor_id < len(entries) else None
+    return e if isinstance(e, dict) else None
 
 
 def sensor_name(names: list[str], sensor_id: int | None) -> str:
@@ -403,8 +423,10 @@ def evaluate(
     risk_cal = risk.RiskAccumulator(transform=cal_map) if cal_map is not None else None
     by_cells = risk.SplitRisk(("observed", "inferred"), transform=cal_map)
     by_floor = risk.SplitRisk(("floor_seen", "no_floor", "floor_unknown"), transform=cal_map)
+    by_view = risk.SplitRisk(("floor_in_view", "floor_below_view", "view_unknown",
+                              "inferred_in_view", "inferred_below_view"), transform=cal_map)
     trav = metrics.TravAccumulator(
-        seed, sinks=[a for a in (risk_raw, risk_cal, by_cells, by_floor) if a is not None])
+        seed, sinks=[a for a in (risk_raw, risk_cal, by_cells, by_floor, by_view) if a is not None])
     calib = metrics.CalibrationAccumulator()
     calib_raw = metrics.CalibrationAccumulator()
     height = metrics.HeightBandAccumulator()
@@ -418,7 +440,14 @@ def evaluate(
     cell_m = net.spec.cell_size_m if net is not None else PillarSpec().cell_size_m
     fused = fused_metrics.FusedCalibrationAccumulator(cell_size_m=cell_m)
     fused_raw = fused_metrics.FusedCalibrationAccumulator(cell_size_m=cell_m) if scaled else None
-    sensor_names: dict[Path, list[str]] = {}
+    sensors: dict[Path, list] = {}
+
+    def folder_sensors(sample: dict) -> list:
+        folder = Path(sample["shard"]).parent
+        if folder not in sensors:
+            sensors[folder] = manifest_sensors(folder)
+        return sensors[folder]
+
     unreached = {m: 0 for m in INPAINT_NAMES}
     hole_cells = 0
     total = count_samples(shards) if limit is None else min(limit, count_samples(shards))
@@ -462,6 +491,16 @@ def evaluate(
                     floor = risk.saw_floor(s["points"], h)
                     by_floor.set({"floor_seen": floor is True, "no_floor": floor is False,
                                   "floor_unknown": floor is None})
+                    entry = sensor_entry(folder_sensors(s), s["sensor_id"])
+                    blind = risk.floor_below_view(
+                        s["pose"], h, entry.get("elevation_min_deg") if entry else None,
+                        label.shape[-1], cell_m)
+                    if blind is None:
+                        by_view.set({"floor_in_view": False, "floor_below_view": False, "view_unknown": True,
+                                     "inferred_in_view": False, "inferred_below_view": False})
+                    else:
+                        by_view.set({"floor_in_view": ~blind, "floor_below_view": blind, "view_unknown": False,
+                                     "inferred_in_view": ~blind & ~seen, "inferred_below_view": blind & ~seen})
                     trav.add(mean, std, label, s["label_mask"])
                     calib.add(mean, std, label, sets)
                     calib_raw.add(mean, std_raw, label, sets)
@@ -477,11 +516,9 @@ def evaluate(
                 height_source["tensor"] += 1
             else:
                 height_source["label" if h is not None else "unknown"] += 1
-            folder = Path(s["shard"]).parent
-            if folder not in sensor_names:
-                sensor_names[folder] = manifest_sensor_names(folder)
             by_height.add(metrics.sensor_height_band(h), group_preds, label, sets)
-            by_sensor.add(sensor_name(sensor_names[folder], s["sensor_id"]), group_preds, label, sets)
+            names = [entry_name(e) for e in folder_sensors(s)]
+            by_sensor.add(sensor_name(names, s["sensor_id"]), group_preds, label, sets)
             for m, job in jobs.items():
                 filled, miss = job.result()
                 unreached[m] += miss
@@ -547,9 +584,13 @@ def evaluate(
             "what": "the calibrated Prob. (raw without a trav_calibration) and Det. on the same cells, split "
                     "by whether the input had points in the cell (observed / inferred) and by whether the scan "
                     f"held >= {risk.FLOOR_RETURNS_MIN} returns within {risk.FLOOR_BAND_M} m of the floor "
-                    "under the sensor (floor_seen / no_floor; floor_unknown without a sensor height)",
+                    "under the sensor (floor_seen / no_floor; floor_unknown without a sensor height), and by "
+                    "whether the cell's floor lay in the sensor's field of view or below its lowest beam "
+                    "(floor_in_view / floor_below_view, the blind disc; view_unknown without a pose, height "
+                    "or beam), and the inferred cells of each (inferred_in_view / inferred_below_view)",
             "cells": by_cells.result(),
             "scans": by_floor.result(),
+            "view": by_view.result(),
         }
         out["trav_thresholds"] = {
             "seed": seed,

@@ -521,12 +521,17 @@ def risk_section(envs: list[tuple[str, dict]], figures: dict[str, str] | None = 
 
 EVIDENCE_GROUPS = (("cells", "observed", "observed cells"), ("cells", "inferred", "inferred cells"),
                    ("scans", "floor_seen", "scans that saw the floor"),
-                   ("scans", "no_floor", "scans that did not"))
+                   ("scans", "no_floor", "scans that did not"),
+                   ("view", "floor_in_view", "floor in the sensor's view"),
+                   ("view", "floor_below_view", "floor below its lowest beam"),
+                   ("view", "inferred_in_view", "inferred cells in view"),
+                   ("view", "inferred_below_view", "inferred cells below the beam"))
 
 
 def evidence_table(envs: list[tuple[str, dict]]) -> list[str]:
-    """The targets' scores on the cells with and without input points and
-    on the scans that did and did not see the floor (``risk_by_evidence``;
+    """The targets' scores on the cells with and without input points, on
+    the scans that did and did not see the floor and on the cells whose
+    floor lay in and below the sensor's field of view (``risk_by_evidence``;
     [] where no set has it)."""
     envs = [(e, r) for e, r in envs if r.get("risk_by_evidence")]
     if not envs:
@@ -535,8 +540,12 @@ def evidence_table(envs: list[tuple[str, dict]]) -> list[str]:
     out = ["", "The same scores on parts of the cells (`risk_by_evidence`; calibrated Prob.): the cells the "
            "input had points in (*observed*) or not (*inferred*), and the cells of the scans that held at least "
            f"{FLOOR_RETURNS_MIN} returns within {FLOOR_BAND_M} m of the floor under the sensor (*saw the floor*) "
-           "or not. Whether a scan saw "
-           "the floor is read off the data (the sensor height), which the service does not know.", "",
+           "or not, and the cells whose floor lay in the sensor's field of view or below its lowest beam (the "
+           "*blind disc*: no return can come from the floor there, nor from anything on it lower than that "
+           "beam; from the sensor's pose, its height and its model's lowest beam, the floor taken level), and "
+           "the inferred cells of each (in view: the gaps between rings and the shadows of what the scan did "
+           "see). Both "
+           "splits read the floor off the data (the sensor height), which the service does not know.", "",
            f"| Env | cells of | samples | cells | Brier Prob. / Det. | false safe (declared) at r = {rs} |",
            "|---|---|---|---|---|---|"]
     for env, r in envs:

@@ -24,6 +24,7 @@ sample), for ``prob`` (eq. prob_trav2, after the model's
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -172,6 +173,54 @@ def saw_floor(points: np.ndarray, sensor_height_m: float | None) -> bool | None:
         return None
     z = np.asarray(points)[:, 2] if len(points) else np.zeros(0)
     return bool(int(np.count_nonzero(z <= FLOOR_BAND_M - sensor_height_m)) >= FLOOR_RETURNS_MIN)
+
+
+def _rotation(q: np.ndarray) -> np.ndarray:
+    """The rotation matrix of a unit quaternion ``[qx, qy, qz, qw]`` (an
+    all-zero one is the identity)."""
+    x, y, z, w = (float(v) for v in q)
+    if x == y == z == w == 0.0:
+        return np.eye(3)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def floor_below_view(
+    pose: np.ndarray | None, sensor_height_m: float | None, elevation_min_deg: float | None,
+    cells_per_side: int, cell_size_m: float,
+) -> np.ndarray | None:
+    """The *blind disc* of a scan: per cell (``[N, N]``, the grid of
+    :mod:`pillars`: centred at the sensor in ``G``, row 0 at the largest x,
+    column 0 at the largest y), whether the floor there lies below the
+    sensor's lowest beam, so that no return can come from it, nor from
+    anything on it lower than the beam at that distance.
+
+    The floor is taken as the plane ``sensor_height_m`` (m) below the sensor;
+    a cell centre's direction on it is turned into the sensor's own frame
+    with the roll and pitch of ``pose`` (``world_from_sensor``, ``[tx, ty,
+    tz, qx, qy, qz, qw]``; ``G`` has its yaw) and is blind where its
+    elevation is under ``elevation_min_deg``. None where the pose, the height
+    or the sensor's field of view is unknown. An evaluation diagnostic, like
+    :func:`saw_floor`.
+    """
+    if (pose is None or sensor_height_m is None or elevation_min_deg is None
+            or not np.isfinite(sensor_height_m) or not np.isfinite(elevation_min_deg)):
+        return None
+    pose = np.asarray(pose, dtype=np.float64)
+    r_ws = _rotation(pose[3:7])
+    yaw = math.atan2(r_ws[1, 0], r_ws[0, 0])
+    c, s = math.cos(yaw), math.sin(yaw)
+    # G from sensor: the attitude without its yaw (frames.rs level_from_sensor)
+    g_from_s = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]) @ r_ws
+    half = 0.5 * cells_per_side * cell_size_m
+    k = half - (np.arange(cells_per_side) + 0.5) * cell_size_m
+    xg, yg = np.meshgrid(k, k, indexing="ij")  # x by row, y by column
+    d = np.stack([xg, yg, np.full_like(xg, -float(sensor_height_m))], axis=-1) @ g_from_s
+    elevation = np.arctan2(d[..., 2], np.hypot(d[..., 0], d[..., 1]))
+    return elevation < math.radians(float(elevation_min_deg))
 
 
 class SplitRisk:
