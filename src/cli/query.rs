@@ -57,7 +57,7 @@ pub enum QueryWhat {
         /// Risk tolerance in (0, 1].
         #[arg(long, default_value_t = 0.1)]
         risk: f64,
-        /// What unmeasured cells are: unknown, lethal, inferred or free.
+        /// What unmeasured cells are: unknown, lethal, inferred, free or in_view.
         #[arg(long, default_value = "unknown")]
         unknown: String,
         /// Poses `x,y,yaw;x,y,yaw;...` (m, m, rad; the map frame).
@@ -135,7 +135,8 @@ pub fn run(a: &QueryArgs) -> anyhow::Result<()> {
                     "lethal" => pb::UnknownPolicy::Lethal,
                     "inferred" => pb::UnknownPolicy::Inferred,
                     "free" => pb::UnknownPolicy::Free,
-                    u => anyhow::bail!("--unknown `{u}` must be unknown, lethal, inferred or free"),
+                    "in_view" => pb::UnknownPolicy::InView,
+                    u => anyhow::bail!("--unknown `{u}` must be unknown, lethal, inferred, free or in_view"),
                 };
                 let combine = if *independent { pb::PathCombine::Independent } else { pb::PathCombine::WorstCell };
                 let r = c.check_path(src, profile, *risk, unknown, &poses, &footprint, combine).await.map_err(status_err)?;

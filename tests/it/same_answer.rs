@@ -2,7 +2,9 @@
 //! same answer: the query model (defaults and checks) lives in the service,
 //! the front-ends only translate fields.
 
-use super::service::{HttpClient, client, free_port, ingest, ouster_xyz, test_config, zenoh_peer};
+use super::service::{
+    HttpClient, client, free_port, ingest, ouster_xyz, test_config, test_config_with, zenoh_peer,
+};
 use prost::Message;
 use std::time::Duration;
 use unrealnet::api::pb;
@@ -47,6 +49,7 @@ fn from_pb(t: &pb::TraversabilityResponse) -> Answer {
             pb::UnknownPolicy::Lethal => "lethal".into(),
             pb::UnknownPolicy::Inferred => "inferred".into(),
             pb::UnknownPolicy::Free => "free".into(),
+            pb::UnknownPolicy::InView => "in_view".into(),
         },
         unknown_horizon_s: t.unknown_horizon_s,
         unknown_cells: t.unknown_cells,
@@ -235,6 +238,7 @@ async fn each_unknown_policy_one_answer_on_grpc_http_and_zenoh() {
             pb::UnknownPolicy::Lethal => "lethal",
             pb::UnknownPolicy::Inferred => "inferred",
             pb::UnknownPolicy::Free => "free",
+            pb::UnknownPolicy::InView => "in_view",
         };
         let mut query = "profile=spot".to_string();
         if !name.is_empty() {
@@ -438,5 +442,140 @@ async fn evidence_layers_are_the_same_on_grpc_and_http() {
         .unwrap()
         .into_inner();
     assert_eq!(t.unmeasured_cells, n as u64 - measured);
+    r.shutdown().await;
+}
+
+/// The `in_view` policy through every door: measured cells keep their
+/// values, unmeasured cells take their inferred values where the floor lies
+/// in view of the latest scan and are unknown in the blind disc under the
+/// lidar and off the scan's grid; refused, by name, for a robot without a
+/// `sensor_view` and for an inline map.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn in_view_costs_the_inferred_cells_in_view_and_leaves_the_blind_disc_unknown() {
+    use unrealnet::core::sensor_view::SensorView;
+    // an OS0-like lowest beam (-45 deg) 1.5 m above the ground: the floor is
+    // in view from 1.5 m out, on the scan's 7 m grid
+    let (beam_deg, height_m) = (-45.0, 1.5);
+    let port = free_port();
+    let cfg = test_config_with(Some(port), |c| {
+        c.robots.entry("same1".into()).or_default().sensor_view = Some(SensorView {
+            lowest_beam_deg: beam_deg,
+            height_above_ground_m: height_m,
+        });
+    });
+    let r = server::start(cfg).await.unwrap();
+    let mut grpc = client(&r).await;
+    let sensor_x = 0.4; // level, at z = 0, facing +x
+    ingest(&mut grpc, "same1", ouster_xyz(), 1_000_000_000, sensor_x).await;
+    ingest(&mut grpc, "blind1", ouster_xyz(), 1_000_000_000, 0.0).await;
+    let z = zenoh_peer(port).await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+
+    let ask = |policy: pb::UnknownPolicy, name: &str| {
+        let mut req = request("same1", Some("spot"));
+        req.unknown = policy as i32;
+        (req, format!("profile=spot&unknown={name}"))
+    };
+    let (req, q) = ask(pb::UnknownPolicy::Unknown, "unknown");
+    let unknown = ask_every_door(&r, &z, req, &q).await;
+    let (req, q) = ask(pb::UnknownPolicy::Inferred, "inferred");
+    let inferred = ask_every_door(&r, &z, req.clone(), &q).await;
+    let (req, q) = ask(pb::UnknownPolicy::InView, "in_view");
+    let in_view = ask_every_door(&r, &z, req.clone(), &q).await;
+    assert_eq!(in_view.unknown, "in_view");
+    assert_eq!(in_view.unmeasured_cells, unknown.unmeasured_cells);
+
+    // where each cell's centre lies, from the answer's grid
+    let grid = grpc
+        .query_traversability(req)
+        .await
+        .unwrap()
+        .into_inner()
+        .grid
+        .unwrap();
+    let (n, cell) = (grid.cells_per_side as usize, grid.cell_size_m);
+    let half = 0.5 * n as f64 * cell;
+    let blind_m = height_m / f64::to_radians(-beam_deg).tan();
+    let (mut seen, mut blind, mut off) = (0, 0, 0);
+    for k in 0..n * n {
+        let x = grid.centre_x_m + half - ((k / n) as f64 + 0.5) * cell - sensor_x;
+        let y = grid.centre_y_m + half - ((k % n) as f64 + 0.5) * cell;
+        let (d, edge) = (x.hypot(y), 3.5 - x.abs().max(y.abs()));
+        if unknown.probability[k].is_some() {
+            assert_eq!(
+                in_view.probability[k], unknown.probability[k],
+                "measured cell {k}"
+            );
+        } else if edge > 0.03 && d > blind_m + 0.03 {
+            seen += 1;
+            assert_eq!(
+                in_view.probability[k], inferred.probability[k],
+                "cell {k} in view"
+            );
+        } else if edge < -0.03 || d < blind_m - 0.03 {
+            if edge < -0.03 {
+                off += 1
+            } else {
+                blind += 1
+            }
+            assert_eq!(
+                in_view.probability[k], None,
+                "cell {k}, {d:.2} m out, not in view"
+            );
+        }
+    }
+    assert!(
+        seen > 1000 && blind > 500 && off > 1000,
+        "{seen} in view, {blind} blind, {off} off the grid"
+    );
+    let in_view_unknown = in_view.probability.iter().filter(|p| p.is_none()).count();
+    assert_eq!(in_view.unknown_cells as usize, in_view_unknown);
+    assert!(in_view_unknown > inferred.unknown_cells as usize);
+    assert!(in_view_unknown < unknown.unknown_cells as usize);
+
+    // a robot without a sensor_view, and an inline map: refused by name
+    let mut no_view = request("blind1", Some("spot"));
+    no_view.unknown = pb::UnknownPolicy::InView as i32;
+    let e = grpc
+        .query_traversability(no_view.clone())
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument, "{e}");
+    assert!(
+        e.message().contains("sensor_view") && e.message().contains("blind1"),
+        "{e}"
+    );
+    let ze = zenoh_ask(&z, &no_view).await.unwrap_err();
+    assert!(
+        ze.contains("invalid_argument") && ze.contains("sensor_view"),
+        "{ze}"
+    );
+    let url = format!(
+        "http://{}/v1/robots/blind1/costmap?profile=spot&unknown=in_view",
+        r.http_addr
+    );
+    let (code, body) = HttpClient::new().get(&url).await;
+    assert_eq!(code, 400, "{}", String::from_utf8_lossy(&body));
+    assert!(String::from_utf8_lossy(&body).contains("sensor_view"));
+    let fm = grpc
+        .predict_features(pb::PredictFeaturesRequest {
+            cloud: Some(super::service::cloud(ouster_xyz(), 1)),
+            map_from_sensor: None,
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .map
+        .unwrap();
+    let mut inline = request("same1", Some("spot"));
+    inline.source = Some(pb::traversability_request::Source::InlineMap(fm));
+    inline.unknown = pb::UnknownPolicy::InView as i32;
+    let e = grpc.query_traversability(inline).await.unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument, "{e}");
+    assert!(
+        e.message().contains("in_view") && e.message().contains("inline"),
+        "{e}"
+    );
+    z.close().await.unwrap();
     r.shutdown().await;
 }

@@ -31,6 +31,14 @@ pub fn free_port() -> u16 {
 
 /// A config on ephemeral ports; Zenoh listening on `zenoh_port` when given.
 pub fn test_config(zenoh_port: Option<u16>) -> unrealnet::config::ValidConfig {
+    test_config_with(zenoh_port, |_| {})
+}
+
+/// [`test_config`] with `edit` applied before validation.
+pub fn test_config_with(
+    zenoh_port: Option<u16>,
+    edit: impl FnOnce(&mut Config),
+) -> unrealnet::config::ValidConfig {
     let mut c = Config::default();
     c.server.http_addr = "127.0.0.1:0".into();
     c.server.grpc_addr = "127.0.0.1:0".into();
@@ -40,6 +48,7 @@ pub fn test_config(zenoh_port: Option<u16>) -> unrealnet::config::ValidConfig {
         Some(p) => c.zenoh.listen = vec![format!("tcp/127.0.0.1:{p}")],
         None => c.zenoh.enabled = false,
     }
+    edit(&mut c);
     c.into_valid().unwrap()
 }
 

@@ -362,3 +362,5 @@ def test_evaluate_splits_the_cells_by_the_sensors_view(tmp_path):
         assert 0 < view[f"inferred_{part}"]["cells"] < view[f"floor_{part}"]["cells"]
     assert (view["inferred_in_view"]["cells"] + view["inferred_below_view"]["cells"]
             == res["risk_by_evidence"]["cells"]["inferred"]["cells"])
+    # the in_view policy costs every cell but the inferred ones below the beam
+    assert view["in_view_policy"]["cells"] == res["trav_cells"] - view["inferred_below_view"]["cells"]

@@ -25,7 +25,7 @@ Writes ``DIR/results.json``::
      "risk_by_evidence": {"what", "cells": {"observed"|"inferred": {...}},
                           "scans": {"floor_seen"|"no_floor"|"floor_unknown": {...}},
                           "view": {"floor_in_view"|"floor_below_view"|"view_unknown"|
-                                   "inferred_in_view"|"inferred_below_view": {...}}},
+                                   "inferred_in_view"|"inferred_below_view"|"in_view_policy": {...}}},
      "model": {"path", "sha256", "name", "version", "metadata"},
      "sigma_scale": {feature: s} | null, "calibration_raw": {...},
      "fused": {...}, "fused_raw": {...}, "invalid_values": {...}, "lattice": {...},
@@ -60,7 +60,9 @@ Writes ``DIR/results.json``::
   beam (:func:`risk.floor_below_view`, the blind disc; the beam from the
   manifest's sensor entry, the height as the floor split's), and the
   inferred cells of each (``inferred_in_view``: gaps between rings and
-  shadows; ``inferred_below_view``);
+  shadows; ``inferred_below_view``), and ``in_view_policy``: the cells the
+  service's ``in_view`` unknown-cell policy costs (observed, or floor in
+  view; it leaves the others unknown);
 * ``invalid_values``: counts of impossible predicted values over all grid
   cells (:class:`metrics.InvalidAccumulator`);
 * ``lattice``: the flat-floor terrain artefact (:class:`metrics.LatticeAccumulator`);
@@ -423,8 +425,8 @@ def evaluate(
     risk_cal = risk.RiskAccumulator(transform=cal_map) if cal_map is not None else None
     by_cells = risk.SplitRisk(("observed", "inferred"), transform=cal_map)
     by_floor = risk.SplitRisk(("floor_seen", "no_floor", "floor_unknown"), transform=cal_map)
-    by_view = risk.SplitRisk(("floor_in_view", "floor_below_view", "view_unknown",
-                              "inferred_in_view", "inferred_below_view"), transform=cal_map)
+    by_view = risk.SplitRisk(("floor_in_view", "floor_below_view", "view_unknown", "inferred_in_view",
+                              "inferred_below_view", "in_view_policy"), transform=cal_map)
     trav = metrics.TravAccumulator(
         seed, sinks=[a for a in (risk_raw, risk_cal, by_cells, by_floor, by_view) if a is not None])
     calib = metrics.CalibrationAccumulator()
@@ -497,10 +499,12 @@ def evaluate(
                         label.shape[-1], cell_m)
                     if blind is None:
                         by_view.set({"floor_in_view": False, "floor_below_view": False, "view_unknown": True,
-                                     "inferred_in_view": False, "inferred_below_view": False})
+                                     "inferred_in_view": False, "inferred_below_view": False,
+                                     "in_view_policy": False})
                     else:
                         by_view.set({"floor_in_view": ~blind, "floor_below_view": blind, "view_unknown": False,
-                                     "inferred_in_view": ~blind & ~seen, "inferred_below_view": blind & ~seen})
+                                     "inferred_in_view": ~blind & ~seen, "inferred_below_view": blind & ~seen,
+                                     "in_view_policy": seen | ~blind})
                     trav.add(mean, std, label, s["label_mask"])
                     calib.add(mean, std, label, sets)
                     calib_raw.add(mean, std_raw, label, sets)
@@ -587,7 +591,8 @@ def evaluate(
                     "under the sensor (floor_seen / no_floor; floor_unknown without a sensor height), and by "
                     "whether the cell's floor lay in the sensor's field of view or below its lowest beam "
                     "(floor_in_view / floor_below_view, the blind disc; view_unknown without a pose, height "
-                    "or beam), and the inferred cells of each (inferred_in_view / inferred_below_view)",
+                    "or beam), the inferred cells of each (inferred_in_view / inferred_below_view), and the "
+                    "cells the service's in_view policy costs (in_view_policy: observed, or floor in view)",
             "cells": by_cells.result(),
             "scans": by_floor.result(),
             "view": by_view.result(),

@@ -525,7 +525,8 @@ EVIDENCE_GROUPS = (("cells", "observed", "observed cells"), ("cells", "inferred"
                    ("view", "floor_in_view", "floor in the sensor's view"),
                    ("view", "floor_below_view", "floor below its lowest beam"),
                    ("view", "inferred_in_view", "inferred cells in view"),
-                   ("view", "inferred_below_view", "inferred cells below the beam"))
+                   ("view", "inferred_below_view", "inferred cells below the beam"),
+                   ("view", "in_view_policy", "costed by the `in_view` policy"))
 
 
 def evidence_table(envs: list[tuple[str, dict]]) -> list[str]:
@@ -544,7 +545,8 @@ def evidence_table(envs: list[tuple[str, dict]]) -> list[str]:
            "*blind disc*: no return can come from the floor there, nor from anything on it lower than that "
            "beam; from the sensor's pose, its height and its model's lowest beam, the floor taken level), and "
            "the inferred cells of each (in view: the gaps between rings and the shadows of what the scan did "
-           "see). Both "
+           "see), and the cells the service's `in_view` unknown-cell policy costs (observed, or floor in view; "
+           "it leaves the others unknown). Both "
            "splits read the floor off the data (the sensor height), which the service does not know.", "",
            f"| Env | cells of | samples | cells | Brier Prob. / Det. | false safe (declared) at r = {rs} |",
            "|---|---|---|---|---|---|"]

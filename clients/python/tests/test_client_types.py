@@ -91,13 +91,14 @@ def test_limits_and_requests():
 
 
 def test_unknown_policy_in_requests():
-    assert UNKNOWN_POLICIES == ("unknown", "lethal", "inferred", "free")
+    assert UNKNOWN_POLICIES == ("unknown", "lethal", "inferred", "free", "in_view")
     want = {
         None: pb.UNKNOWN_POLICY_DEFAULT,
         "unknown": pb.UNKNOWN_POLICY_UNKNOWN,
         "lethal": pb.UNKNOWN_POLICY_LETHAL,
         "inferred": pb.UNKNOWN_POLICY_INFERRED,
         "free": pb.UNKNOWN_POLICY_FREE,
+        "in_view": pb.UNKNOWN_POLICY_IN_VIEW,
     }
     for name, value in want.items():
         assert unknown_policy_pb(name) == value

@@ -51,13 +51,17 @@ _SOURCES = ("fused", "latest", "region")
 #: What a cost map says about cells that are not measured (no points within
 #: the unknown horizon): ``unknown`` (NaN / Nav2 255 / OccupancyGrid -1, the
 #: service's default), ``lethal`` (0 / 254 / 100), ``inferred`` (costed
-#: from the network's inferred values) or ``free`` (1 / 0 / 0).
-UNKNOWN_POLICIES: Tuple[str, ...] = ("unknown", "lethal", "inferred", "free")
+#: from the network's inferred values), ``free`` (1 / 0 / 0) or ``in_view``
+#: (``inferred`` where the floor lies in view of the robot's latest scan,
+#: ``unknown`` in the blind disc under its lidar; needs the robot's
+#: ``sensor_view`` in the service's config).
+UNKNOWN_POLICIES: Tuple[str, ...] = ("unknown", "lethal", "inferred", "free", "in_view")
 _UNKNOWN_POLICIES = {
     "unknown": pb.UNKNOWN_POLICY_UNKNOWN,
     "lethal": pb.UNKNOWN_POLICY_LETHAL,
     "inferred": pb.UNKNOWN_POLICY_INFERRED,
     "free": pb.UNKNOWN_POLICY_FREE,
+    "in_view": pb.UNKNOWN_POLICY_IN_VIEW,
 }
 _UNKNOWN_POLICY_NAMES = {v: k for k, v in _UNKNOWN_POLICIES.items()}
 _UNKNOWN_POLICY_NAMES[pb.UNKNOWN_POLICY_DEFAULT] = "default"  # never in a response of a current service

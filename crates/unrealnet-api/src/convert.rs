@@ -261,10 +261,11 @@ pub fn unknown_policy_from_pb(v: i32) -> Result<Option<UnknownPolicy>> {
         Ok(pb::UnknownPolicy::Lethal) => Ok(Some(UnknownPolicy::Lethal)),
         Ok(pb::UnknownPolicy::Inferred) => Ok(Some(UnknownPolicy::Inferred)),
         Ok(pb::UnknownPolicy::Free) => Ok(Some(UnknownPolicy::Free)),
+        Ok(pb::UnknownPolicy::InView) => Ok(Some(UnknownPolicy::InView)),
         Err(_) => Err(Error::invalid(
             "unknown",
             format!(
-                "unknown value {v}: must be UNKNOWN_POLICY_DEFAULT, _UNKNOWN, _LETHAL, _INFERRED or _FREE (0 to 4)"
+                "unknown value {v}: must be UNKNOWN_POLICY_DEFAULT, _UNKNOWN, _LETHAL, _INFERRED, _FREE or _IN_VIEW (0 to 5)"
             ),
         )),
     }
@@ -277,6 +278,7 @@ pub fn unknown_policy_to_pb(p: UnknownPolicy) -> pb::UnknownPolicy {
         UnknownPolicy::Lethal => pb::UnknownPolicy::Lethal,
         UnknownPolicy::Inferred => pb::UnknownPolicy::Inferred,
         UnknownPolicy::Free => pb::UnknownPolicy::Free,
+        UnknownPolicy::InView => pb::UnknownPolicy::InView,
     }
 }
 

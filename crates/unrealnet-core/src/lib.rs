@@ -26,6 +26,8 @@
 //!   uncertainty, robot-agnostic traversability and costs.
 //! * [`fusion`]: per-cell Kalman fusion over time; [`fused_file`]: a fused
 //!   map as checkpoint bytes (pure, no I/O).
+//! * [`sensor_view`]: where a lidar can see the floor (the blind disc under
+//!   its lowest beam).
 //! * [`io`], [`ros`], [`map_file`], [`render`]: cloud files, ROS 2 CDR
 //!   messages, feature maps on disk, PNG heat maps.
 //!
@@ -58,6 +60,7 @@ pub mod profile;
 pub mod render;
 pub mod robot_id;
 pub mod ros;
+pub mod sensor_view;
 #[allow(unsafe_code)]
 pub mod simd;
 pub mod trav_calibration;

@@ -779,6 +779,14 @@ impl Config {
             .map_err(|e| Error::invalid("zenoh.ros_default_robot", e.to_string()))?;
         self.ros2.validate()?;
         ros2::validate_robots(&self.robot_defaults, &self.robots)?;
+        if self.ros2.unknown.needs_view() && self.robot_defaults.sensor_view.is_none() {
+            // the ROS 2 maps are published for every robot, configured or not
+            return Err(Error::invalid(
+                "ros2.unknown",
+                "`in_view` needs every robot's lidar: set [robot_defaults] sensor_view \
+                 (a robot's own section may override it)",
+            ));
+        }
         if let (true, Some(path)) = (z.enabled, &z.config_file)
             && !path.is_file()
         {
@@ -913,6 +921,22 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("http_adr"), "{e}");
+    }
+
+    #[test]
+    fn ros2_in_view_needs_a_default_sensor_view() {
+        let mut c = Config::default();
+        c.ros2.unknown = crate::query::UnknownPolicy::InView;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("ros2.unknown") && e.contains("sensor_view"),
+            "{e}"
+        );
+        c.robot_defaults.sensor_view = Some(crate::core::sensor_view::SensorView {
+            lowest_beam_deg: -22.5,
+            height_above_ground_m: 0.6,
+        });
+        c.validate().unwrap();
     }
 
     #[test]

@@ -154,7 +154,13 @@ impl Service {
         };
         // the size bound before the probabilities are computed
         q.spec.check_bounds(&grid, &bounds)?;
-        let p = query::probability(&m.map, &m.measured, tq, self.trav_calibration.as_ref())?;
+        let p = query::probability(
+            &m.map,
+            &m.measured,
+            m.in_view.as_deref(),
+            tq,
+            self.trav_calibration.as_ref(),
+        )?;
         tq.deadline().check("the path's probabilities")?;
         // off the grid nothing is known: free only for the `free` policy
         let outside = if tq.unknown() == UnknownPolicy::Free {

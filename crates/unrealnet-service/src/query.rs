@@ -37,7 +37,17 @@
 //! | `unknown` (default) | NaN | 255 | -1 |
 //! | `lethal` | 0 | 254 (inflated like any lethal cell) | 100 |
 //! | `inferred` | from the inferred values (NaN where there are none) | costed | costed |
+//! | `in_view` | from the inferred values where the floor is in view of the robot's latest scan, else NaN | costed / 255 | costed / -1 |
 //! | `free` | 1 | 0 | 0 |
+//!
+//! `in_view` is `inferred` for the cells whose floor the robot's latest scan
+//! could see (on the scan's grid, at or above its lidar's lowest beam; the
+//! robot's `sensor_view` config, `crate::core::sensor_view`) and `unknown`
+//! for the rest: the blind disc under the sensor, where the network can
+//! only give its prior (on the real room of docs/results.md its cells
+//! declared traversable fail 2-3 times the asked risk, in view within it),
+//! and cells off the scan's grid. It is refused for a robot without a
+//! `sensor_view` and for inline maps (no scan).
 //!
 //! Why `unknown` by default: Nav2 and OccupancyGrid consumers already give
 //! 255 and -1 a documented meaning (`track_unknown_space`,
@@ -94,35 +104,49 @@ pub enum UnknownPolicy {
     /// Free: probability 1, Nav2 0, OccupancyGrid 0 (exploration planners
     /// that want the optimistic map).
     Free,
+    /// Costed from the inferred values where the floor is in view of the
+    /// robot's latest scan, unknown elsewhere (see the module docs).
+    InView,
 }
 
 impl UnknownPolicy {
     /// Every policy, in the proto's order.
-    pub const ALL: [UnknownPolicy; 4] = [
+    pub const ALL: [UnknownPolicy; 5] = [
         UnknownPolicy::Unknown,
         UnknownPolicy::Lethal,
         UnknownPolicy::Inferred,
         UnknownPolicy::Free,
+        UnknownPolicy::InView,
     ];
 
-    /// `unknown`, `lethal`, `inferred` or `free`.
+    /// `unknown`, `lethal`, `inferred`, `free` or `in_view`.
     pub fn name(self) -> &'static str {
         match self {
             UnknownPolicy::Unknown => "unknown",
             UnknownPolicy::Lethal => "lethal",
             UnknownPolicy::Inferred => "inferred",
             UnknownPolicy::Free => "free",
+            UnknownPolicy::InView => "in_view",
         }
     }
 
-    /// The probability an unmeasured cell gets (`None`: its own value).
+    /// The probability an unmeasured cell gets (`None`: its own value; for
+    /// `in_view`, its own value in view and NaN elsewhere, per cell).
     fn probability(self) -> Option<f32> {
         match self {
             UnknownPolicy::Unknown => Some(f32::NAN),
             UnknownPolicy::Lethal => Some(0.0),
-            UnknownPolicy::Inferred => None,
+            UnknownPolicy::Inferred | UnknownPolicy::InView => None,
             UnknownPolicy::Free => Some(1.0),
         }
+    }
+
+    /// Whether answering needs the robot's view ([`floor_in_view`]
+    /// of its latest scan).
+    ///
+    /// [`floor_in_view`]: crate::core::sensor_view::floor_in_view
+    pub fn needs_view(self) -> bool {
+        self == UnknownPolicy::InView
     }
 }
 
@@ -141,7 +165,7 @@ impl std::str::FromStr for UnknownPolicy {
             .ok_or_else(|| {
                 Error::invalid(
                     "unknown",
-                    format!("`{s}` must be unknown, lethal, inferred or free"),
+                    format!("`{s}` must be unknown, lethal, inferred, free or in_view"),
                 )
             })
     }
@@ -325,6 +349,12 @@ impl TravQuery {
         let source = source()?;
         // an inline map's sizes hold by its type; its values are checked here
         if let Source::Inline(map) = &source {
+            if params.unknown.is_some_and(UnknownPolicy::needs_view) {
+                return Err(Error::invalid(
+                    "unknown",
+                    "`in_view` reads a robot's latest scan; an inline map has none: ask a robot's map",
+                ));
+            }
             map.validate_values()?;
         }
         Ok(Self {
@@ -487,12 +517,15 @@ pub struct Evaluation {
 
 /// The traversability probability of each cell of `map` (grid order) for
 /// query `q`, with the unknown-cell policy applied to the cells that are not
-/// `measured` (grid order, one per cell). With `calibration` (the model's,
-/// when `model.trav_calibration` is on) the probabilistic method's values
-/// go through it before the policy.
+/// `measured` (grid order, one per cell). `in_view` (grid order) marks the
+/// cells whose floor the robot's latest scan could see: required by the
+/// `in_view` policy, ignored by the others. With `calibration` (the
+/// model's, when `model.trav_calibration` is on) the probabilistic method's
+/// values go through it before the policy.
 pub fn probability(
     map: &FeatureMap,
     measured: &[bool],
+    in_view: Option<&[bool]>,
     q: &TravQuery,
     calibration: Option<&TravCalibration>,
 ) -> Result<Vec<f32>> {
@@ -503,6 +536,16 @@ pub fn probability(
             format!("{} measured flags for {n} cells", measured.len()),
         ));
     }
+    let in_view = match (q.unknown.needs_view(), in_view) {
+        (false, _) => None,
+        (true, Some(v)) if v.len() == n => Some(v),
+        (true, v) => {
+            return Err(Error::internal(
+                "the in_view policy",
+                format!("{:?} view flags for {n} cells", v.map(<[bool]>::len)),
+            ));
+        }
+    };
     q.deadline.check("the traversability query")?;
     let mut p = traversability::traversability(map, &q.profile, q.method)?;
     q.deadline.check("the traversability")?;
@@ -512,6 +555,13 @@ pub fn probability(
     if let Some(v) = q.unknown.probability() {
         for (p, _) in p.iter_mut().zip(measured).filter(|(_, m)| !**m) {
             *p = v;
+        }
+    }
+    if let Some(view) = in_view {
+        for ((p, &m), &seen) in p.iter_mut().zip(measured).zip(view) {
+            if !m && !seen {
+                *p = f32::NAN;
+            }
         }
     }
     Ok(p)
@@ -574,10 +624,11 @@ impl Cells {
 pub fn evaluate(
     map: &FeatureMap,
     measured: &[bool],
+    in_view: Option<&[bool]>,
     q: &TravQuery,
     calibration: Option<&TravCalibration>,
 ) -> Result<Evaluation> {
-    let p = probability(map, measured, q, calibration)?;
+    let p = probability(map, measured, in_view, q, calibration)?;
     let cells = encode(&map.grid(), p, measured, q)?;
     Ok(Evaluation {
         unknown_cells: cells.unknown_count(),

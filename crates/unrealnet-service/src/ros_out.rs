@@ -84,7 +84,18 @@ impl Service {
         let map = &snap.map;
         let grid = map.grid();
         let measured = snap.measured_within(q.unknown_horizon_s());
-        let traversable = query::probability(map, &measured, &q, self.trav_calibration.as_ref())?;
+        let in_view = if q.unknown().needs_view() {
+            Some(self.floor_in_view(robot_id, &grid, &Isometry3::identity())?)
+        } else {
+            None
+        };
+        let traversable = query::probability(
+            map,
+            &measured,
+            in_view.as_deref(),
+            &q,
+            self.trav_calibration.as_ref(),
+        )?;
         let Cells::Occupancy(occupancy) = query::encode(&grid, traversable.clone(), &measured, &q)?
         else {
             return Err(Error::internal("ros_maps", "occupancy cells expected"));

@@ -513,8 +513,57 @@ impl Service {
         self.count_deadline("traversability", r)
     }
 
-    /// The map a query reads and its provenance (see [`QueryMap`]).
+    /// The map a query reads and its provenance (see [`QueryMap`]), with
+    /// the view of the robot's latest scan where the policy needs it.
     pub(crate) fn query_map<'q>(&self, q: &'q TravQuery) -> Result<QueryMap<'q>> {
+        let mut m = self.query_map_only(q)?;
+        if q.unknown().needs_view() {
+            // an inline map has no robot: TravQuery refuses the pair
+            let grid_frame = match q.source() {
+                Source::Latest(_) => m.map_from_grid,
+                _ => Isometry3::identity(), // fused and region cells are in the map frame
+            };
+            m.in_view = Some(self.floor_in_view(&m.robot_id, &m.map.grid(), &grid_frame)?);
+        }
+        Ok(m)
+    }
+
+    /// Per cell of `grid` (its centres mapped into the map frame by
+    /// `map_from_grid`): whether the floor lies in view of `robot_id`'s
+    /// latest scan (`crate::core::sensor_view::floor_in_view`, with the
+    /// robot's configured `sensor_view`). Refused for a robot without one,
+    /// not found before its first scan (a restored map has none).
+    pub(crate) fn floor_in_view(
+        &self,
+        robot_id: &str,
+        grid: &crate::core::grid::GridSpec,
+        map_from_grid: &Isometry3<f64>,
+    ) -> Result<Vec<bool>> {
+        let view = self.config.robot_setup(robot_id).sensor_view.ok_or_else(|| {
+            Error::invalid(
+                "unknown",
+                format!(
+                    "`in_view` needs robot `{robot_id}`'s lidar: set sensor_view = {{ lowest_beam_deg = .., \
+                     height_above_ground_m = .. }} in [robots.{robot_id}] or [robot_defaults]"
+                ),
+            )
+        })?;
+        let robot = self.robot(robot_id)?;
+        let s = robot.lock()?;
+        let latest = s.latest.as_ref().ok_or_else(|| Error::NotFound {
+            what: format!("a scan of robot `{robot_id}` since the service started (the in_view policy reads the latest)"),
+        })?;
+        Ok(crate::core::sensor_view::floor_in_view(
+            grid,
+            map_from_grid,
+            &s.map_from_sensor,
+            &latest.prediction.map.grid(),
+            &latest.map_from_g,
+            &view,
+        ))
+    }
+
+    fn query_map_only<'q>(&self, q: &'q TravQuery) -> Result<QueryMap<'q>> {
         q.deadline().check("the traversability query")?;
         Ok(match q.source() {
             Source::Inline(map) => QueryMap {
@@ -525,6 +574,7 @@ impl Service {
                 sequence: 0,
                 age_ms: 0.0,
                 map_from_grid: Isometry3::identity(),
+                in_view: None,
             },
             Source::Fused(id) => {
                 let s = self.fused_map(id)?;
@@ -537,6 +587,7 @@ impl Service {
                     sequence: s.sequence,
                     age_ms: s.age_ms,
                     map_from_grid: Isometry3::translation(c[0], c[1], 0.0),
+                    in_view: None,
                 }
             }
             Source::Region(id, spec) => {
@@ -553,6 +604,7 @@ impl Service {
                     sequence: r.sequence,
                     age_ms: 0.0,
                     map_from_grid: Isometry3::translation(c[0], c[1], 0.0),
+                    in_view: None,
                 }
             }
             Source::Latest(id) => {
@@ -579,6 +631,7 @@ impl Service {
                     sequence,
                     age_ms,
                     map_from_grid,
+                    in_view: None,
                 }
             }
         })
@@ -606,7 +659,13 @@ impl Service {
         let m = self.query_map(q)?;
         let map = &*m.map;
         check_query_radius(q, &map.grid(), &self.config.limits)?;
-        let e = query::evaluate(map, &m.measured, q, self.trav_calibration.as_ref())?;
+        let e = query::evaluate(
+            map,
+            &m.measured,
+            m.in_view.as_deref(),
+            q,
+            self.trav_calibration.as_ref(),
+        )?;
         let traversability_ms = t.elapsed().as_secs_f64() * 1e3;
         self.metrics.observe_ms("traversability", traversability_ms);
         Ok(TravResult {
@@ -686,4 +745,7 @@ pub(crate) struct QueryMap<'q> {
     pub age_ms: f64,
     /// Pose of the grid (fused: map frame; latest: map_from_G).
     pub map_from_grid: Isometry3<f64>,
+    /// Per cell (grid order): the floor is in view of the robot's latest
+    /// scan; only for the `in_view` policy.
+    pub in_view: Option<Vec<bool>>,
 }

@@ -6,6 +6,7 @@
 //! `R = Rz(yaw) * Ry(pitch) * Rx(roll)`), so a positive pitch tilts the
 //! sensor's x axis down towards the ground.
 
+use crate::core::sensor_view::SensorView;
 use crate::error::{Error, Result};
 use crate::query::{
     DEFAULT_UNKNOWN_HORIZON_S, DEFAULT_UNKNOWN_POLICY, UnknownPolicy, validate_unknown_horizon,
@@ -334,6 +335,12 @@ pub struct RobotConfig {
     /// default filter off for that robot).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub self_filter: Option<Vec<SelfBox>>,
+    /// How the robot carries its lidar (lowest beam, height above the
+    /// ground): where its scans can see the floor, for the `in_view`
+    /// unknown-cell policy (`crate::core::sensor_view`). Unset: that policy
+    /// is refused for the robot.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sensor_view: Option<SensorView>,
 }
 
 /// A robot's setup with the defaults applied and the mount checked.
@@ -347,6 +354,8 @@ pub struct RobotSetup {
     pub base_from_sensor: Option<Isometry3<f64>>,
     /// Self-filter boxes, base frame (empty: no filter).
     pub self_filter: Vec<SelfBox>,
+    /// How the robot carries its lidar (`None`: not configured).
+    pub sensor_view: Option<SensorView>,
 }
 
 impl RobotConfig {
@@ -371,6 +380,9 @@ impl RobotConfig {
             for (i, b) in boxes.iter().enumerate() {
                 b.validate(&format!("{field}.self_filter[{i}]"))?;
             }
+        }
+        if let Some(v) = &self.sensor_view {
+            v.validate(&format!("{field}.sensor_view"))?;
         }
         Ok(())
     }
@@ -418,6 +430,7 @@ pub fn robot_setup(
             .or(defaults.self_filter.as_ref())
             .cloned()
             .unwrap_or_default(),
+        sensor_view: own.and_then(|r| r.sensor_view).or(defaults.sensor_view),
     }
 }
 
@@ -608,5 +621,47 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("max_m"), "{e}");
+    }
+
+    #[test]
+    fn a_sensor_view_is_checked_by_name_and_a_robots_own_wins() {
+        #[derive(Deserialize)]
+        struct Robots {
+            robot_defaults: RobotConfig,
+            robots: BTreeMap<String, RobotConfig>,
+        }
+        let text = r#"
+            [robot_defaults]
+            sensor_view = { lowest_beam_deg = -22.5, height_above_ground_m = 0.6 }
+            [robots.tall-1]
+            sensor_view = { lowest_beam_deg = -15.0, height_above_ground_m = 1.9 }
+            [robots.spot-2]
+            base_frame = "base_link"
+        "#;
+        let r: Robots = toml::from_str(text).unwrap();
+        validate_robots(&r.robot_defaults, &r.robots).unwrap();
+        let view = |robot| robot_setup(&r.robot_defaults, &r.robots, robot).sensor_view;
+        assert_eq!(view("tall-1").map(|v| v.height_above_ground_m), Some(1.9));
+        assert_eq!(view("spot-2").map(|v| v.lowest_beam_deg), Some(-22.5));
+        assert_eq!(view("unlisted").map(|v| v.lowest_beam_deg), Some(-22.5));
+        let bad = r#"
+            [robot_defaults]
+            [robots.tall-1]
+            sensor_view = { lowest_beam_deg = -95.0, height_above_ground_m = 1.9 }
+        "#;
+        let r: Robots = toml::from_str(bad).unwrap();
+        let e = validate_robots(&r.robot_defaults, &r.robots)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("robots.tall-1.sensor_view.lowest_beam_deg"),
+            "{e}"
+        );
+        let typo =
+            "[robot_defaults]\nsensor_view = { lowest_beam = -15.0, height_above_ground_m = 1.0 }";
+        assert!(
+            toml::from_str::<Robots>(typo).is_err(),
+            "unknown fields are refused"
+        );
     }
 }

@@ -25,6 +25,7 @@ class UnknownPolicy(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     UNKNOWN_POLICY_LETHAL: _ClassVar[UnknownPolicy]
     UNKNOWN_POLICY_INFERRED: _ClassVar[UnknownPolicy]
     UNKNOWN_POLICY_FREE: _ClassVar[UnknownPolicy]
+    UNKNOWN_POLICY_IN_VIEW: _ClassVar[UnknownPolicy]
 
 class PathCombine(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
@@ -41,6 +42,7 @@ UNKNOWN_POLICY_UNKNOWN: UnknownPolicy
 UNKNOWN_POLICY_LETHAL: UnknownPolicy
 UNKNOWN_POLICY_INFERRED: UnknownPolicy
 UNKNOWN_POLICY_FREE: UnknownPolicy
+UNKNOWN_POLICY_IN_VIEW: UnknownPolicy
 PATH_COMBINE_DEFAULT: PathCombine
 PATH_COMBINE_WORST_CELL: PathCombine
 PATH_COMBINE_INDEPENDENT: PathCombine
