@@ -9,7 +9,9 @@
 //! * `service_check_path_fused`: `Service::check_path` on a robot's fused
 //!   map of the real Ouster frame (the snapshot copy, the unknown-cell
 //!   policy, the probabilities and the check: what a gRPC call costs besides
-//!   its transport).
+//!   its transport), under the `inferred` and the `in_view` policies;
+//! * `floor_in_view_200x200`: the `in_view` policy's view of the latest
+//!   scan (`core::sensor_view::floor_in_view`) over the fused grid.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::Isometry3;
@@ -19,6 +21,7 @@ use unrealnet::core::feature_map::{FEATURE_COUNT, FeatureMap};
 use unrealnet::core::grid::GridSpec;
 use unrealnet::core::path::{Combine, Footprint, PathBounds, PathPose, PathSpec, check_path};
 use unrealnet::core::profile::RobotProfile;
+use unrealnet::core::sensor_view::{SensorView, floor_in_view};
 use unrealnet::core::traversability::{Risk, probabilistic};
 use unrealnet::service::Service;
 use unrealnet::service::cloud::ValidatedCloud;
@@ -98,6 +101,10 @@ fn service(c: &mut Criterion) {
     cfg.model.path = root.join("models/unrealnet-v1.onnx");
     cfg.zenoh.enabled = false;
     cfg.limits.max_points = 150_000;
+    cfg.robots.entry("bench".into()).or_default().sensor_view = Some(SensorView {
+        lowest_beam_deg: -22.5,
+        height_above_ground_m: 0.6,
+    });
     let svc = Service::from_config(cfg.into_valid().expect("config")).expect("service");
     let cloud = unrealnet::io::read_cloud(
         &root.join("../shared/data/real/ouster_os1_128_seq/frame0.bin"),
@@ -117,29 +124,55 @@ fn service(c: &mut Criterion) {
     rt.block_on(async { svc.ingest("bench", v).expect("ingest").await })
         .expect("worker")
         .expect("fused");
-    let q = PathQuery::build(
-        QueryParams {
-            limits: Some(Limits::Profile("spot".into())),
-            risk_tolerance: Some(0.1),
-            unknown: Some(UnknownPolicy::Inferred),
-            ..QueryParams::default()
-        },
-        poses(),
-        None,
-        None,
-        &limits,
-        || Ok(Source::Fused("bench".into())),
-    )
-    .expect("query");
-    c.bench_function(
-        "path_spot_100_poses_200x200/service_check_path_fused",
-        |b| b.iter(|| svc.check_path(black_box(&q)).expect("check")),
+    for (policy, name) in [
+        (UnknownPolicy::Inferred, "service_check_path_fused"),
+        (UnknownPolicy::InView, "service_check_path_fused_in_view"),
+    ] {
+        let q = PathQuery::build(
+            QueryParams {
+                limits: Some(Limits::Profile("spot".into())),
+                risk_tolerance: Some(0.1),
+                unknown: Some(policy),
+                ..QueryParams::default()
+            },
+            poses(),
+            None,
+            None,
+            &limits,
+            || Ok(Source::Fused("bench".into())),
+        )
+        .expect("query");
+        c.bench_function(&format!("path_spot_100_poses_200x200/{name}"), |b| {
+            b.iter(|| svc.check_path(black_box(&q)).expect("check"))
+        });
+    }
+}
+
+fn view(c: &mut Criterion) {
+    let fused = GridSpec::new(10.0, 0.05).expect("grid");
+    let scan = GridSpec::new(7.0, 0.05).expect("grid");
+    let sensor = Isometry3::new(
+        nalgebra::Vector3::new(0.3, -0.2, 0.6),
+        nalgebra::Vector3::new(0.02, 0.05, 0.7),
     );
+    let view = SensorView {
+        lowest_beam_deg: -22.5,
+        height_above_ground_m: 0.6,
+    };
+    // the scan's grid G: the sensor's position and yaw only
+    let g = Isometry3::new(
+        sensor.translation.vector,
+        nalgebra::Vector3::new(0.0, 0.0, 0.7),
+    );
+    let id = Isometry3::identity();
+    c.bench_function("floor_in_view_200x200", |b| {
+        b.iter(|| floor_in_view(&fused, &id, black_box(&sensor), &scan, &g, &view))
+    });
 }
 
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30);
-    targets = core, service
+    targets = core, service, view
 }
 criterion_main!(benches);

@@ -72,7 +72,7 @@ def test_points_fit_the_model_grid(client, one_scan):
     assert all(info.grid.cell_of(float(x), float(y)) is not None for x, y, _ in points)
 
 
-@pytest.mark.parametrize("policy", UNKNOWN_POLICIES)
+@pytest.mark.parametrize("policy", [p for p in UNKNOWN_POLICIES if p != "in_view"])
 @pytest.mark.parametrize("encoding", ["probability", "nav2", "occupancy"])
 def test_each_policy_round_trips(client, one_scan, policy, encoding):
     robot, _ = one_scan
@@ -90,6 +90,16 @@ def test_each_policy_round_trips(client, one_scan, policy, encoding):
         assert cm.unknown_cells == 0
     else:  # inferred: NaN only where the network gave no value (outside its window)
         assert cm.unknown_cells < cm.unmeasured_cells
+
+
+def test_in_view_without_a_sensor_view_is_refused_by_name(client, one_scan):
+    # the session's server configures no robot's lidar; the policy's answers
+    # are checked over every door in tests/it/same_answer.rs
+    robot, _ = one_scan
+    with pytest.raises(UnrealnetError) as e:
+        client.traversability(robot, profile="spot", unknown="in_view")
+    assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT
+    assert "sensor_view" in e.value.message and robot in e.value.message
 
 
 def test_default_policy_is_unknown(client, one_scan):

@@ -19,7 +19,7 @@
 
 use crate::error::{Error, Result};
 use crate::grid::GridSpec;
-use nalgebra::{Isometry3, Point3};
+use nalgebra::{Isometry3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// Highest accepted `height_above_ground_m`, m.
@@ -90,20 +90,36 @@ pub fn floor_in_view(
     let floor_z = sensor.z - view.height_above_ground_m;
     let sensor_from_map = map_from_sensor.rotation.inverse();
     let scan_from_map = map_from_scan_grid.inverse();
-    let lowest = view.lowest_beam_deg.to_radians();
+    // elevation >= lowest <=> z >= tan(lowest) * horizontal distance
+    // (lowest in (-90, 90) deg, so the tangent is finite), without an atan2
+    let rise = view.lowest_beam_deg.to_radians().tan();
+    // Both the point on the scan's grid and the direction to the floor are
+    // affine in (row, col): their value at cell (0, 0) and their steps.
+    let centre = |r: usize, c: usize| {
+        let [x, y] = grid.cell_centre(r, c);
+        map_from_grid * Point3::new(x, y, 0.0)
+    };
+    let p00 = centre(0, 0);
+    let (step_r, step_c) = (centre(1, 0) - p00, centre(0, 1) - p00);
+    let level = |v: Vector3<f64>| Vector3::new(v.x, v.y, 0.0);
+    let q00 = scan_from_map * p00;
+    let (qr, qc) = (
+        scan_from_map.rotation * step_r,
+        scan_from_map.rotation * step_c,
+    );
+    let d00 = sensor_from_map * (Vector3::new(p00.x, p00.y, floor_z) - sensor);
+    let (dr, dc) = (
+        sensor_from_map * level(step_r),
+        sensor_from_map * level(step_c),
+    );
     let mut out = Vec::with_capacity(grid.cell_count());
     for r in 0..n {
+        let (q_row, d_row) = (q00 + qr * r as f64, d00 + dr * r as f64);
         for c in 0..n {
-            let [x, y] = grid.cell_centre(r, c);
-            let p = map_from_grid * Point3::new(x, y, 0.0);
-            let q = scan_from_map * p;
-            if scan_grid.cell_of(q.x, q.y).is_none() {
-                out.push(false);
-                continue;
-            }
-            let d = sensor_from_map * (Point3::new(p.x, p.y, floor_z).coords - sensor);
-            let elevation = d.z.atan2(d.x.hypot(d.y));
-            out.push(elevation >= lowest);
+            let q = q_row + qc * c as f64;
+            let on_scan = scan_grid.cell_of(q.x, q.y).is_some();
+            let d = d_row + dc * c as f64;
+            out.push(on_scan && d.z >= rise * d.x.hypot(d.y));
         }
     }
     out
@@ -212,6 +228,51 @@ mod tests {
             on.abs_diff(want) < 12,
             "{on} cells in view, about {want} expected"
         );
+    }
+
+    #[test]
+    fn the_stepped_cells_match_a_per_cell_reference_under_any_pose() {
+        // a latest-scan grid in G (yaw only) seen on a fused grid with its own
+        // centre; the sensor rolled, pitched and turned
+        let fused = GridSpec::new(10.0, 0.05)
+            .unwrap()
+            .centred_at([1.25, -0.5])
+            .unwrap();
+        let scan = GridSpec::new(7.0, 0.05).unwrap();
+        let view = SensorView {
+            lowest_beam_deg: -22.5,
+            height_above_ground_m: 0.7,
+        };
+        for (k, (roll, pitch, yaw)) in [(0.03, 0.08, 0.6), (-0.05, -0.1, 2.5), (0.0, 0.2, -1.2)]
+            .into_iter()
+            .enumerate()
+        {
+            let t = Translation3::new(1.0 + k as f64, -0.3, 0.7 + 0.1 * k as f64);
+            let sensor =
+                Isometry3::from_parts(t, UnitQuaternion::from_euler_angles(roll, pitch, yaw));
+            let g = Isometry3::from_parts(t, UnitQuaternion::from_euler_angles(0.0, 0.0, yaw));
+            let v = floor_in_view(&fused, &Isometry3::identity(), &sensor, &scan, &g, &view);
+            let lowest = view.lowest_beam_deg.to_radians();
+            let mut checked = 0;
+            for r in 0..fused.cells_per_side() {
+                for c in 0..fused.cells_per_side() {
+                    let [x, y] = fused.cell_centre(r, c);
+                    let q = g.inverse() * Point3::new(x, y, 0.0);
+                    let floor = Point3::new(x, y, t.z - view.height_above_ground_m);
+                    let d = sensor.inverse() * floor;
+                    let elevation = d.z.atan2(d.x.hypot(d.y));
+                    let half = 0.5 * scan.extent_m();
+                    let margin = (half - q.x.abs()).min(half - q.y.abs());
+                    if (elevation - lowest).abs() < 1e-9 || margin.abs() < 1e-9 {
+                        continue;
+                    }
+                    let want = margin > 0.0 && elevation >= lowest;
+                    assert_eq!(v[fused.index(r, c)], want, "pose {k}, cell ({r}, {c})");
+                    checked += 1;
+                }
+            }
+            assert!(checked > 39_000 && v.iter().any(|&s| s) && v.iter().any(|&s| !s));
+        }
     }
 
     #[test]
