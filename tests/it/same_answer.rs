@@ -533,6 +533,33 @@ async fn in_view_costs_the_inferred_cells_in_view_and_leaves_the_blind_disc_unkn
     assert!(in_view_unknown > inferred.unknown_cells as usize);
     assert!(in_view_unknown < unknown.unknown_cells as usize);
 
+    // the latest single-scan prediction (grid in G): the same split
+    let latest = |policy: pb::UnknownPolicy| {
+        let mut req = request("same1", Some("spot"));
+        req.source = Some(pb::traversability_request::Source::LatestRobot(
+            "same1".into(),
+        ));
+        req.unknown = policy as i32;
+        req
+    };
+    let mut counts = Vec::new();
+    for policy in [
+        pb::UnknownPolicy::Inferred,
+        pb::UnknownPolicy::InView,
+        pb::UnknownPolicy::Unknown,
+    ] {
+        let t = grpc
+            .query_traversability(latest(policy))
+            .await
+            .unwrap()
+            .into_inner();
+        counts.push(t.unknown_cells);
+    }
+    assert!(
+        counts[0] < counts[1] && counts[1] < counts[2],
+        "latest: inferred < in_view < unknown cells unknown: {counts:?}"
+    );
+
     // a robot without a sensor_view, and an inline map: refused by name
     let mut no_view = request("blind1", Some("spot"));
     no_view.unknown = pb::UnknownPolicy::InView as i32;

@@ -80,15 +80,19 @@ impl Service {
                 unknown_horizon_s: Some(cfg.unknown_horizon_s),
             },
         )?;
-        let snap = self.fused_map(robot_id)?;
+        let (snap, in_view) = if q.unknown().needs_view() {
+            let (snap, view) = self.read_with_view(
+                robot_id,
+                || self.fused_map(robot_id),
+                |s| (s.map.grid(), Isometry3::identity(), s.sequence),
+            )?;
+            (snap, Some(view))
+        } else {
+            (self.fused_map(robot_id)?, None)
+        };
         let map = &snap.map;
         let grid = map.grid();
         let measured = snap.measured_within(q.unknown_horizon_s());
-        let in_view = if q.unknown().needs_view() {
-            Some(self.floor_in_view(robot_id, &grid, &Isometry3::identity())?)
-        } else {
-            None
-        };
         let traversable = query::probability(
             map,
             &measured,

@@ -22,6 +22,10 @@ use std::time::Instant;
 /// re-reads the list).
 const NEW_ROBOTS_CHANNEL: usize = 256;
 
+/// Reads of a robot's map and view an `in_view` query makes before it gives
+/// up on a robot that fuses a scan between every two of them.
+const VIEW_ATTEMPTS: usize = 3;
+
 /// A robot's status for listings.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct RobotStatus {
@@ -516,29 +520,70 @@ impl Service {
     /// The map a query reads and its provenance (see [`QueryMap`]), with
     /// the view of the robot's latest scan where the policy needs it.
     pub(crate) fn query_map<'q>(&self, q: &'q TravQuery) -> Result<QueryMap<'q>> {
-        let mut m = self.query_map_only(q)?;
-        if q.unknown().needs_view() {
-            // an inline map has no robot: TravQuery refuses the pair
-            let grid_frame = match q.source() {
-                Source::Latest(_) => m.map_from_grid,
-                _ => Isometry3::identity(), // fused and region cells are in the map frame
-            };
-            m.in_view = Some(self.floor_in_view(&m.robot_id, &m.map.grid(), &grid_frame)?);
+        if !q.unknown().needs_view() {
+            return self.query_map_only(q);
         }
+        // an inline map has no robot: TravQuery refuses the pair
+        let robot_id = match q.source() {
+            Source::Fused(id) | Source::Latest(id) | Source::Region(id, _) => id.clone(),
+            Source::Inline(_) => String::new(),
+        };
+        let (mut m, view) = self.read_with_view(
+            &robot_id,
+            || self.query_map_only(q),
+            |m| {
+                let frame = match q.source() {
+                    Source::Latest(_) => m.map_from_grid,
+                    _ => Isometry3::identity(), // fused and region cells are in the map frame
+                };
+                (m.map.grid(), frame, m.sequence)
+            },
+        )?;
+        m.in_view = Some(view);
         Ok(m)
+    }
+
+    /// A robot's map read with `read` and, per cell of it, whether the
+    /// floor lay in view of the scan that made it ([`Self::floor_in_view`]);
+    /// `frame` gives the map's grid, the pose of its cell centres in the
+    /// map frame and its sequence. A scan fused between the two reads (each
+    /// under the robot's lock) moves the robot on, so the map is read again,
+    /// at most [`VIEW_ATTEMPTS`] times (at 10 Hz a read of a few ms rarely
+    /// meets one).
+    pub(crate) fn read_with_view<T>(
+        &self,
+        robot_id: &str,
+        read: impl Fn() -> Result<T>,
+        frame: impl Fn(&T) -> (crate::core::grid::GridSpec, Isometry3<f64>, u64),
+    ) -> Result<(T, Vec<bool>)> {
+        for _ in 0..VIEW_ATTEMPTS {
+            let m = read()?;
+            let (grid, map_from_grid, sequence) = frame(&m);
+            let (view, seen_at) = self.floor_in_view(robot_id, &grid, &map_from_grid)?;
+            if seen_at == sequence {
+                return Ok((m, view));
+            }
+        }
+        Err(Error::Aborted {
+            what: format!(
+                "the in_view map of robot `{robot_id}`: a new scan was fused during each of \
+                 {VIEW_ATTEMPTS} reads of its map and view; ask again"
+            ),
+        })
     }
 
     /// Per cell of `grid` (its centres mapped into the map frame by
     /// `map_from_grid`): whether the floor lies in view of `robot_id`'s
     /// latest scan (`crate::core::sensor_view::floor_in_view`, with the
-    /// robot's configured `sensor_view`). Refused for a robot without one,
-    /// not found before its first scan (a restored map has none).
+    /// robot's configured `sensor_view`), and the robot's map sequence that
+    /// scan made. Refused for a robot without one, not found before its
+    /// first scan (a restored map has none).
     pub(crate) fn floor_in_view(
         &self,
         robot_id: &str,
         grid: &crate::core::grid::GridSpec,
         map_from_grid: &Isometry3<f64>,
-    ) -> Result<Vec<bool>> {
+    ) -> Result<(Vec<bool>, u64)> {
         let view = self.config.robot_setup(robot_id).sensor_view.ok_or_else(|| {
             Error::invalid(
                 "unknown",
@@ -553,14 +598,15 @@ impl Service {
         let latest = s.latest.as_ref().ok_or_else(|| Error::NotFound {
             what: format!("a scan of robot `{robot_id}` since the service started (the in_view policy reads the latest)"),
         })?;
-        Ok(crate::core::sensor_view::floor_in_view(
+        let view = crate::core::sensor_view::floor_in_view(
             grid,
             map_from_grid,
             &s.map_from_sensor,
             &latest.prediction.map.grid(),
             &latest.map_from_g,
             &view,
-        ))
+        );
+        Ok((view, s.sequence))
     }
 
     fn query_map_only<'q>(&self, q: &'q TravQuery) -> Result<QueryMap<'q>> {
