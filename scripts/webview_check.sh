@@ -21,6 +21,11 @@ for _ in $(seq 1 120); do
   sleep 0.5
 done
 sleep 3
+# the demo configures its walker's lidar: the in_view policy answers for its robot
+IN_VIEW=$(curl -fs "http://$HTTP/v1/robots/demo_robot/costmap?profile=spot&unknown=in_view" || true)
+printf '%s' "$IN_VIEW" | grep -q '"unknown":"in_view"' \
+  || { echo "error: the demo robot's in_view cost map failed: ${IN_VIEW:0:300}" >&2; exit 1; }
+echo "web view: the demo robot's in_view cost map answers"
 URL="http://$HTTP/?robot=demo_robot&layer=elevation"
 FLAGS=(--headless --no-sandbox --disable-gpu --disable-quic --no-first-run --disable-background-networking
        --disable-component-update --disable-sync --virtual-time-budget=8000)

@@ -6,8 +6,10 @@
 
 use crate::api::convert::pose_to_pb;
 use crate::api::pb;
-use crate::cli::serve::{ServeArgs, build_config};
-use crate::sim::walker::Walker;
+use crate::cli::serve::{ServeArgs, config_from};
+use crate::core::sensor_view::SensorView;
+use crate::sim::lidar::LidarModel;
+use crate::sim::walker::{self, Walker};
 use clap::Args;
 use prost::Message;
 use std::sync::Arc;
@@ -55,6 +57,17 @@ pub struct DemoArgs {
 /// 0.15 m up, level), published on its /tf_static.
 fn demo_mount() -> nalgebra::Isometry3<f64> {
     nalgebra::Isometry3::translation(0.25, 0.0, 0.15)
+}
+
+/// How the demo robot carries its lidar: the walker's ([`walker::DEFAULT_LIDAR`]'s
+/// lowest beam, [`walker::DEFAULT_SENSOR_HEIGHT_M`] above the ground).
+fn demo_sensor_view() -> anyhow::Result<SensorView> {
+    let (name, columns) = walker::DEFAULT_LIDAR;
+    let lidar = LidarModel::by_name(name, columns)?;
+    Ok(SensorView {
+        lowest_beam_deg: lidar.elevation_min_deg,
+        height_above_ground_m: walker::DEFAULT_SENSOR_HEIGHT_M,
+    })
 }
 
 impl DemoArgs {
@@ -244,12 +257,16 @@ pub fn run(a: &DemoArgs) -> anyhow::Result<()> {
             robot.abort();
             return Ok(());
         }
-        let config = build_config(&ServeArgs {
+        let mut config = config_from(&ServeArgs {
             http_addr: Some(a.http_addr.clone()),
             grpc_addr: Some(a.grpc_addr.clone()),
             zenoh_listen: vec![a.zenoh_listen.clone()],
             ..ServeArgs::default()
         })?;
+        // the walker's lidar, so that the `in_view` policy (web view, queries)
+        // works on the demo robot out of the box
+        config.robot_defaults.sensor_view.get_or_insert(demo_sensor_view()?);
+        let config = unrealnet_api::validate(config)?;
         let running = crate::server::start(config).await?;
         let scheme = if running.service.config().tls.enabled {
             "https"

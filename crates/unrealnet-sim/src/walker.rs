@@ -29,11 +29,18 @@ pub struct Walker {
     pub sensor_height_m: f64,
 }
 
+/// The lidar of [`Walker::new`]: `os1-64` at 512 columns keeps a scan near
+/// 20 ms.
+pub const DEFAULT_LIDAR: (&str, usize) = ("os1-64", 512);
+
+/// The sensor's height above the terrain a walker starts with, m.
+pub const DEFAULT_SENSOR_HEIGHT_M: f64 = 0.6;
+
 impl Walker {
     /// A walker in procedural environment `seed`, starting at a random free
-    /// cell; `os1-64` at 512 columns keeps a scan near 20 ms.
+    /// cell, with the [`DEFAULT_LIDAR`].
     pub fn new(seed: u64) -> Result<Self> {
-        Self::with_lidar(seed, "os1-64", 512)
+        Self::with_lidar(seed, DEFAULT_LIDAR.0, DEFAULT_LIDAR.1)
     }
 
     /// A walker as [`Walker::new`] with the lidar `sensor` (a
@@ -62,7 +69,7 @@ impl Walker {
             rng,
             xy_m,
             step_m: 0.1,
-            sensor_height_m: 0.6,
+            sensor_height_m: DEFAULT_SENSOR_HEIGHT_M,
         })
     }
 
