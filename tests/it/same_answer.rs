@@ -455,13 +455,13 @@ async fn in_view_costs_the_inferred_cells_in_view_and_leaves_the_blind_disc_unkn
     use unrealnet::core::sensor_view::SensorView;
     // an OS0-like lowest beam (-45 deg) 1.5 m above the ground: the floor is
     // in view from 1.5 m out, on the scan's 7 m grid
-    let (beam_deg, height_m) = (-45.0, 1.5);
+    let view = SensorView {
+        lowest_beam_deg: -45.0,
+        height_above_ground_m: 1.5,
+    };
     let port = free_port();
     let cfg = test_config_with(Some(port), |c| {
-        c.robots.entry("same1".into()).or_default().sensor_view = Some(SensorView {
-            lowest_beam_deg: beam_deg,
-            height_above_ground_m: height_m,
-        });
+        c.robots.entry("same1".into()).or_default().sensor_view = Some(view);
     });
     let r = server::start(cfg).await.unwrap();
     let mut grpc = client(&r).await;
@@ -495,7 +495,7 @@ async fn in_view_costs_the_inferred_cells_in_view_and_leaves_the_blind_disc_unkn
         .unwrap();
     let (n, cell) = (grid.cells_per_side as usize, grid.cell_size_m);
     let half = 0.5 * n as f64 * cell;
-    let blind_m = height_m / f64::to_radians(-beam_deg).tan();
+    let blind_m = view.blind_radius_m();
     let (mut seen, mut blind, mut off) = (0, 0, 0);
     for k in 0..n * n {
         let x = grid.centre_x_m + half - ((k / n) as f64 + 0.5) * cell - sensor_x;
