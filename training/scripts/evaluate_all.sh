@@ -19,10 +19,9 @@ evaluate() {  # name data-dir
   cp "../$RUN/eval/$1/reliability.png" "../docs/results/$1_reliability.png"
 }
 mkdir -p ../$RUN/eval
-for pair in "env0 env1" "env2 env3" "env4 env5" "heldout17 real_room" "interiors"; do
+for pair in "env0 env1" "env2 env3" "env4 env5" "heldout17 real_room" "interiors crowded"; do
   for name in $pair; do
-    case $name in interiors) dir=$T/interiors ;; *) dir=$T/$name ;; esac
-    evaluate "$name" "$dir" &
+    evaluate "$name" "$T/$name" &
   done
   wait
 done
@@ -31,6 +30,6 @@ $PY -m unrealnet_train.real_frames --model ../models/unrealnet-v1.onnx \
     --out ../$RUN/eval/real_frames
 cp ../$RUN/eval/real_frames/real_frames.json ../docs/results/real_frames.json
 args=()
-for name in env0 env1 env2 env3 env4 env5 heldout17 real_room interiors; do args+=(--results "$name=../docs/results/$name.json"); done
+for name in env0 env1 env2 env3 env4 env5 heldout17 real_room interiors crowded; do args+=(--results "$name=../docs/results/$name.json"); done
 $PY -m unrealnet_train.report "${args[@]}" --real-frames ../docs/results/real_frames.json \
     --notes ../docs/results_notes.md --out ../docs/results.md

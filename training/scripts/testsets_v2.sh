@@ -22,3 +22,8 @@ for s in 100020 100021 100022; do
   "$BIN" datagen --env procedural:$s --samples 24 --seed $((s - 98000)) --split all --env-id $((s - 99800)) \
       --sensor $SENSORS --columns 1024 --baseline --threads 2 --out "$OUT/interiors/env$s"
 done
+# held-out crowded interiors (training/scripts/datagen_crowded.sh trains on 300000-300011)
+for s in 300020 300021 300022; do
+  "$BIN" datagen --env procedural:$s --samples 24 --seed $((s - 294000)) --split all --env-id $((s - 299700)) \
+      --sensor $SENSORS --columns 1024 --baseline --threads 2 --out "$OUT/crowded/env$s"
+done

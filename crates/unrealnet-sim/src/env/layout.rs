@@ -68,6 +68,9 @@ pub(super) struct Layout {
     pub(super) panels: Vec<Panel>,
     pub(super) landmarks: Vec<Landmark>,
     pub(super) reserved: Vec<Reserved>,
+    /// How crowded the interior's rooms are ([`super::crowding`]): 1, or a
+    /// factor above it for a crowded interior.
+    pub(super) crowding: f64,
 }
 
 impl Layout {
@@ -87,6 +90,7 @@ impl Layout {
             panels: Vec::new(),
             landmarks: Vec::new(),
             reserved: Vec::new(),
+            crowding: 1.0,
         }
     }
 

@@ -10,6 +10,10 @@
 //!   [`INTERIOR_KINDS`] (`office`, `apartment`, `plant_room`), by
 //!   `(seed - 100000) % 3`: `procedural:100000` is an office,
 //!   `procedural:100001` an apartment, `procedural:100002` a plant room;
+//! * seeds in [`CROWDED_SEEDS`] (300000-399999): the same kinds by
+//!   `(seed - 300000) % 3`, *crowded*: [`crowding`] times the desks, loose
+//!   chairs and clutter per square metre, closer together (a room as used,
+//!   not as planned; the floor a free pose stands on is fuller);
 //! * every other seed: the construction sites [`PROCEDURAL_KINDS`], by
 //!   `seed % 6`. These seeds define existing datasets and test sets and keep
 //!   producing the same environments bit for bit (the integration test
@@ -157,6 +161,29 @@ pub const INTERIOR_KINDS: [&str; 3] = ["office", "apartment", "plant_room"];
 /// construction-site kind `PROCEDURAL_KINDS[seed % 6]`.
 pub const INTERIOR_SEEDS: std::ops::Range<u64> = 100_000..200_000;
 
+/// The seeds of the crowded [`INTERIOR_KINDS`]:
+/// `INTERIOR_KINDS[(seed - 300_000) % 3]` with a [`crowding`] above 1.
+pub const CROWDED_SEEDS: std::ops::Range<u64> = 300_000..400_000;
+
+/// Range of the crowding factor a crowded interior draws from its seed
+/// (uniform): desk blocks, loose chairs and clutter per square metre are this
+/// many times an ordinary interior's, and the walkways round desk blocks that
+/// much narrower.
+pub const CROWDING_RANGE: (f64, f64) = (1.5, 3.0);
+
+/// How crowded `procedural(seed, _)`'s rooms are: 1 for every seed outside
+/// [`CROWDED_SEEDS`], a factor in [`CROWDING_RANGE`] drawn from the seed
+/// (its own stream: the layout's draws are those of an ordinary interior
+/// until the crowding adds to them) inside.
+pub fn crowding(seed: u64) -> f64 {
+    if CROWDED_SEEDS.contains(&seed) {
+        let (lo, hi) = CROWDING_RANGE;
+        Rng::new(seed).fork(STREAM_CROWDING).range(lo, hi)
+    } else {
+        1.0
+    }
+}
+
 /// The kind `procedural(seed, _)` generates: one of [`PROCEDURAL_KINDS`], or
 /// of [`INTERIOR_KINDS`] for a seed in [`INTERIOR_SEEDS`].
 pub fn procedural_kind(seed: u64) -> &'static str {
@@ -164,8 +191,11 @@ pub fn procedural_kind(seed: u64) -> &'static str {
 }
 
 fn kind_and_composer(seed: u64) -> (&'static str, fn(&mut Layout)) {
-    if INTERIOR_SEEDS.contains(&seed) {
-        let k = ((seed - INTERIOR_SEEDS.start) % INTERIOR_COMPOSERS.len() as u64) as usize;
+    let interior = [INTERIOR_SEEDS, CROWDED_SEEDS]
+        .into_iter()
+        .find(|range| range.contains(&seed));
+    if let Some(range) = interior {
+        let k = ((seed - range.start) % INTERIOR_COMPOSERS.len() as u64) as usize;
         (INTERIOR_KINDS[k], INTERIOR_COMPOSERS[k])
     } else {
         let k = (seed % COMPOSERS.len() as u64) as usize;
@@ -184,6 +214,8 @@ pub struct Environment {
     pub seed: u64,
     /// The parameters it was generated with.
     pub params: ProceduralParams,
+    /// How crowded its rooms are ([`crowding`]; 1 for an ordinary one).
+    pub crowding: f64,
     /// The points, world frame (m, z up, x and y in `[0, size_m]`).
     pub cloud: PointCloud,
     /// Smallest x, y, z over the points (m, world frame).
@@ -210,6 +242,7 @@ pub fn procedural(seed: u64, params: &ProceduralParams) -> Result<Environment> {
     let (kind, compose) = kind_and_composer(seed);
     let root = Rng::new(seed);
     let mut layout = Layout::new(params.size_m, root.fork(STREAM_LAYOUT));
+    layout.crowding = crowding(seed);
     compose(&mut layout);
     let mut xyz = layout.render(params, &root.fork(STREAM_SAMPLING));
     let symmetry = Symmetry::draw(&mut root.fork(STREAM_SYMMETRY), params.size_m);
@@ -223,11 +256,20 @@ pub fn procedural(seed: u64, params: &ProceduralParams) -> Result<Environment> {
         .map(|l| symmetry.landmark(l))
         .collect();
     let (bounds_min, bounds_max) = bounds(&xyz)?;
+    let name = if layout.crowding > 1.0 {
+        format!(
+            "procedural:{seed} ({kind}, crowded x{:.2})",
+            layout.crowding
+        )
+    } else {
+        format!("procedural:{seed} ({kind})")
+    };
     Ok(Environment {
-        name: format!("procedural:{seed} ({kind})"),
+        name,
         kind: kind.to_string(),
         seed,
         params: *params,
+        crowding: layout.crowding,
         cloud: PointCloud::from_xyz(xyz),
         bounds_min,
         bounds_max,
@@ -238,6 +280,7 @@ pub fn procedural(seed: u64, params: &ProceduralParams) -> Result<Environment> {
 const STREAM_LAYOUT: u64 = 1;
 const STREAM_SAMPLING: u64 = 2;
 const STREAM_SYMMETRY: u64 = 3;
+const STREAM_CROWDING: u64 = 4;
 
 /// One composition function per kind, in [`PROCEDURAL_KINDS`] order.
 const COMPOSERS: [fn(&mut Layout); 6] = [offices, split_level, yard, hall, excavation, mixed];

@@ -17,8 +17,9 @@ use std::sync::OnceLock;
 use unrealnet_core::feature_map::Feature;
 use unrealnet_sim::dataset::{DatasetParams, Prepared};
 use unrealnet_sim::env::{
-    Environment, INTERIOR_KINDS, INTERIOR_SEEDS, Landmark, LandmarkKind, MountedItem,
-    PROCEDURAL_KINDS, ProceduralParams, procedural, procedural_kind,
+    CROWDED_SEEDS, CROWDING_RANGE, Environment, INTERIOR_KINDS, INTERIOR_SEEDS, Landmark,
+    LandmarkKind, MountedItem, PROCEDURAL_KINDS, ProceduralParams, crowding, procedural,
+    procedural_kind,
 };
 
 const SIZE_M: f64 = 12.0;
@@ -66,12 +67,12 @@ fn cases() -> &'static [Case] {
     CASES.get_or_init(|| {
         let base: u64 = std::env::var("UNREALNET_SIM_INTERIORS_BASE_SEED")
             .map_or(INTERIOR_SEEDS.start, |s| s.parse().unwrap());
-        assert!(
-            INTERIOR_SEEDS.contains(&base) && INTERIOR_SEEDS.contains(&(base + 8)),
-            "the base seed must be an interior seed"
-        );
+        let range = [INTERIOR_SEEDS, CROWDED_SEEDS]
+            .into_iter()
+            .find(|r| r.contains(&base) && r.contains(&(base + 8)))
+            .expect("the base seed must be an interior or crowded interior seed");
         assert_eq!(
-            (base - INTERIOR_SEEDS.start) % 3,
+            (base - range.start) % 3,
             0,
             "the base seed must start at an office"
         );
@@ -210,6 +211,19 @@ const MID_HASHES: [(u64, u64); 7] = [
     (17, 0x80b3f09ef94afc97),
 ];
 const DEFAULT_HASHES: [(u64, u64); 2] = [(0, 0x08f24332ce80c901), (17, 0x20b60b3a9dc74778)];
+/// Interior seeds of the training, calibration and test sets at 12 m and
+/// 5 cm, recorded before the crowded interiors were added.
+const INTERIOR_HASHES: [(u64, u64); 9] = [
+    (100_000, 0x0ee30aeeaf2bb1cf),
+    (100_001, 0x626548e17c4a0f5d),
+    (100_002, 0x1dc4fe56c0d61893),
+    (100_003, 0xbfdab5c28006642e),
+    (100_012, 0xc3ae8d5b9012b6b1),
+    (100_019, 0x493a8793ec33f7b7),
+    (100_020, 0x854e7a16be7e2f9d),
+    (100_021, 0xd74814a4527fe983),
+    (100_022, 0xf2ee9a3588bb13b6),
+];
 
 #[test]
 fn old_seeds_keep_their_environments() {
@@ -220,6 +234,7 @@ fn old_seeds_keep_their_environments() {
         (12.0, 0.05, &SMALL_HASHES[..]),
         (24.0, 0.02, &MID_HASHES[..]),
         (24.0, 0.01, &DEFAULT_HASHES[..]),
+        (12.0, 0.05, &INTERIOR_HASHES[..]),
     ];
     let mut changed = Vec::new();
     for (size_m, spacing_m, hashes) in cases {
@@ -259,12 +274,64 @@ fn interior_seeds_give_the_interior_kinds_and_others_keep_theirs() {
         procedural_kind(INTERIOR_SEEDS.end - 1),
         INTERIOR_KINDS[(99_999 % 3) as usize]
     );
+    for k in 0..6u64 {
+        let seed = CROWDED_SEEDS.start + k;
+        assert_eq!(procedural_kind(seed), INTERIOR_KINDS[(k % 3) as usize]);
+        let c = crowding(seed);
+        assert!(
+            (CROWDING_RANGE.0..CROWDING_RANGE.1).contains(&c),
+            "seed {seed}: crowding {c}"
+        );
+        assert_eq!(crowding(INTERIOR_SEEDS.start + k), 1.0);
+    }
+    assert_eq!(crowding(17), 1.0);
     for case in cases() {
         let env = &case.env;
         assert_eq!(env.kind, procedural_kind(env.seed));
         assert!(INTERIOR_KINDS.contains(&env.kind.as_str()));
-        assert_eq!(env.name, format!("procedural:{} ({})", env.seed, env.kind));
+        if env.crowding > 1.0 {
+            let want = format!(
+                "procedural:{} ({}, crowded x{:.2})",
+                env.seed, env.kind, env.crowding
+            );
+            assert_eq!(env.name, want);
+        } else {
+            assert_eq!(env.name, format!("procedural:{} ({})", env.seed, env.kind));
+        }
     }
+}
+
+/// Chairs per square metre of the footprint and the share of free cells
+/// (the dataset's poses stand there) over six interiors from `base`.
+fn chairs_and_free(base: u64) -> (f64, f64) {
+    let (mut chairs, mut area, mut free, mut cells) = (0usize, 0.0, 0usize, 0usize);
+    for seed in base..base + 6 {
+        let env = procedural(seed, &small()).unwrap();
+        let prep = Prepared::new(&env.cloud, &DatasetParams::default()).unwrap();
+        chairs += named(&env, "chair").len();
+        area += SIZE_M * SIZE_M;
+        free += prep.free.iter().filter(|&&f| f).count();
+        cells += prep.free.len();
+    }
+    (chairs as f64 / area, free as f64 / cells as f64)
+}
+
+#[test]
+fn crowded_interiors_hold_more_chairs_on_less_free_floor() {
+    let (chairs, free) = chairs_and_free(INTERIOR_SEEDS.start);
+    let (crowded_chairs, crowded_free) = chairs_and_free(CROWDED_SEEDS.start);
+    assert!(
+        crowded_chairs > 1.4 * chairs,
+        "chairs per m2: crowded {crowded_chairs:.3}, ordinary {chairs:.3}"
+    );
+    assert!(
+        crowded_free < 0.9 * free,
+        "free share: crowded {crowded_free:.3}, ordinary {free:.3}"
+    );
+    assert!(
+        crowded_free > 0.02,
+        "a crowded interior still has free floor: {crowded_free:.3}"
+    );
 }
 
 #[test]
@@ -824,8 +891,10 @@ fn interiors_leave_free_floor_for_poses() {
         let env = &case.env;
         let poses = case.prep.free.iter().filter(|&&f| f).count();
         let cells = case.prep.truth.grid().cell_count();
+        // a crowded interior's rooms are fuller, still with room for poses
+        let least = if env.crowding > 1.0 { 0.03 } else { 0.05 };
         assert!(
-            poses as f64 >= 0.05 * cells as f64,
+            poses as f64 >= least * cells as f64,
             "{}: {poses} free of {cells} cells",
             env.name
         );

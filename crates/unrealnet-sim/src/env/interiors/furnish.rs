@@ -45,7 +45,8 @@ pub(super) fn furnish_room(l: &mut Layout, room: &Room, u: Use, top: f64) {
     }
     match u {
         Use::OpenPlan => {
-            let blocks = ((area / 18.0).round() as usize).clamp(1, 8);
+            let c = l.crowding;
+            let blocks = ((area / 18.0 * c).round() as usize).clamp(1, (8.0 * c) as usize);
             let mut placed = 0;
             for _ in 0..blocks {
                 placed += usize::from(l.desk_block(region));
@@ -221,9 +222,10 @@ pub(super) fn furnish_room(l: &mut Layout, room: &Room, u: Use, top: f64) {
     }
     // open floor between the furniture, then what lies about
     l.clear_floor(region);
+    let c = l.crowding;
     if homely || offices {
         let per_m2 = if homely { 0.15 } else { 0.1 };
-        for _ in 0..l.clutter_count(region, per_m2) {
+        for _ in 0..l.clutter_count(region, per_m2 * c) {
             l.room_clutter(region);
         }
     } else {
@@ -231,10 +233,13 @@ pub(super) fn furnish_room(l: &mut Layout, room: &Room, u: Use, top: f64) {
             pallets: l.some(0, 1) + usize::from(u == Use::Store),
             box_stacks: l.some(0, 2),
             pipes: l.some(0, 2),
-            clutter: l.clutter_count(region, 0.15),
+            clutter: l.clutter_count(region, 0.15 * c),
             ..Contents::default()
         };
         l.furnish(region, contents);
+    }
+    if c > 1.0 {
+        crowd(l, region, u, offices || homely);
     }
     let n = l.some(1, 2);
     l.cables(region, n);
@@ -260,5 +265,30 @@ pub(super) fn furnish_room(l: &mut Layout, room: &Room, u: Use, top: f64) {
             l.pipe_run(line, 1, (d, d), low, low, false);
         }
         _ => {}
+    }
+}
+
+/// What a crowded room ([`Layout::crowding`] above 1) holds besides its
+/// furniture: chairs pushed away from their desks and tables, and in rooms
+/// not lived or worked in at desks, more box stacks and pallets; all of it
+/// `crowding - 1` times an ordinary room's clutter per square metre.
+fn crowd(l: &mut Layout, region: crate::env::geometry::Aabb, u: Use, seated: bool) {
+    let extra = l.crowding - 1.0;
+    if seated {
+        let office = matches!(u, Use::OpenPlan | Use::Meeting | Use::SmallOffice);
+        for _ in 0..l.clutter_count(region, 0.12 * extra) {
+            if let Some(r) = l.find_spot(region, [0.26, 0.26], Some(0.0), 0.03) {
+                l.reserve(r.aabb(), true);
+                let heading = l.rng.range(-std::f64::consts::PI, std::f64::consts::PI);
+                l.chair(r.centre, heading, office);
+            }
+        }
+    } else {
+        let contents = Contents {
+            box_stacks: l.clutter_count(region, 0.05 * extra),
+            pallets: l.clutter_count(region, 0.02 * extra),
+            ..Contents::default()
+        };
+        l.furnish(region, contents);
     }
 }

@@ -235,11 +235,13 @@ impl Layout {
         let (mut n, mut rows) = (self.some(2, 4), self.some(1, 2));
         let heading = if self.rng.chance(0.5) { 0.0 } else { FRAC_PI_2 };
         // fewer desks where the block does not fit
+        // walkways round it, narrower in a crowded room
+        let margin = 0.5 / self.crowding;
         let zone = loop {
             let half = [n as f64 * w / 2.0, rows as f64 * d / 2.0 + 0.75];
             let spot = self
-                .find_spot(region, half, Some(heading), 0.5)
-                .or_else(|| self.find_spot(region, half, Some(heading + FRAC_PI_2), 0.5));
+                .find_spot(region, half, Some(heading), margin)
+                .or_else(|| self.find_spot(region, half, Some(heading + FRAC_PI_2), margin));
             match spot {
                 Some(zone) => break zone,
                 None if n > 1 => n -= 1,
