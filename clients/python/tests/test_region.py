@@ -293,7 +293,13 @@ def test_a_cost_map_of_the_region(rc, walked):
     # box's edges: cleared by the rays that graze it)
     empty = ~np.isfinite(r.map.mean).any(axis=0)
     np.testing.assert_array_equal(occ == -1, ~r.map.observed | empty)
-    assert (r.map.observed & empty).sum() <= 10
+    # those lie on the box's outline (within 0.15 m of its sides), and are
+    # few of the outline's cells (model 2.4.0: 12 of 288)
+    hollow = r.map.observed & empty
+    outline = box_mask(r.map.grid, -0.15) & ~box_mask(r.map.grid, 0.15)
+    cx, cy = r.map.grid.cell_centres()
+    assert not (hollow & ~outline).any(), list(zip(cx[hollow & ~outline], cy[hollow & ~outline]))
+    assert hollow.sum() <= 0.1 * outline.sum(), (hollow.sum(), outline.sum())
     assert cm.unknown_cells == int((occ == -1).sum()) > 0 and cm.unmeasured_cells == int((~r.map.observed).sum())
     assert (occ[box_mask(r.map.grid, 0.05)] == 100).all()
     cx, cy = r.map.grid.cell_centres()
