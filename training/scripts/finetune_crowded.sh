@@ -9,11 +9,17 @@
 # traversability map fitted again on data/calib2 weighted to stage 2's
 # training mix: construction sites 18 %, interiors 27 %, crowded interiors
 # 55 %. Regenerates missing data folders from their seeds. Run from the
-# repository root; writes $RUN/unrealnet-v1.onnx (copy it to models/, then
+# repository root (a git checkout: the warm start is read from its history,
+# or give INIT=FILE, relative to the root); writes $RUN/unrealnet-v1.onnx (copy it to models/, then
 # evaluate_all.sh).
 set -euo pipefail
 RUN=${RUN:-runs/crowded}
-INIT=${INIT:-models/unrealnet-v1.onnx}
+mkdir -p "$RUN"
+# the warm start: model 2.3.0, from the commit before 2.4.0 replaced it
+if [ -z "${INIT:-}" ]; then
+  INIT=$RUN/unrealnet-2.3.0.onnx
+  git show f54500b:models/unrealnet-v1.onnx > "$INIT"
+fi
 SENSORS=os1-128,os1-64,os0-128,vlp16,xt32,mid360
 export UNREALNET_BIN=${UNREALNET_BIN:-target/release/unrealnet}
 [ -d data/v2b ] || OUT=data/v2b bash training/scripts/datagen_v2_phase2.sh
