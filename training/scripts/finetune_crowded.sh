@@ -24,16 +24,13 @@ SENSORS=os1-128,os1-64,os0-128,vlp16,xt32,mid360
 export UNREALNET_BIN=${UNREALNET_BIN:-target/release/unrealnet}
 [ -d data/v2b ] || OUT=data/v2b bash training/scripts/datagen_v2_phase2.sh
 [ -d data/v2c ] || OUT=data/v2c bash training/scripts/datagen_v2_phase3.sh
-[ -d data/v2e ] || OUT=data/v2e bash training/scripts/datagen_crowded.sh
+OUT=data/v2e bash training/scripts/datagen_crowded.sh
+OUT=data/v2f FIRST=300030 LAST=300053 bash training/scripts/datagen_crowded.sh  # 24 more layouts
 [ -d data/calib2/env300011 ] || OUT=data/calib2 bash training/scripts/calibset_v2.sh
-gen() {  # out-folder first-seed last-seed seed-offset env-id-offset
-  for s in $(seq "$2" "$3"); do
-    [ -d "$1/env$s" ] || "$UNREALNET_BIN" datagen --env procedural:$s --samples 150 --seed $((s - $4)) \
-        --split all --env-id $((s - $5)) --sensor $SENSORS --columns 1024 --threads 2 --out "$1/env$s"
-  done
-}
-gen data/v2d 100012 100019 97000 99800   # issue 28's second interior fine-tune
-gen data/v2f 300030 300053 295000 299700 # 24 more crowded layouts
+for s in $(seq 100012 100019); do  # data/v2d: the layouts of issue 28's second interior fine-tune
+  [ -d data/v2d/env$s ] || "$UNREALNET_BIN" datagen --env procedural:$s --samples 150 --seed $((s - 97000)) \
+      --split all --env-id $((s - 99800)) --sensor $SENSORS --columns 1024 --threads 2 --out data/v2d/env$s
+done
 cd training
 train() {  # out init epochs data...
   local out=$1 init=$2 epochs=$3; shift 3

@@ -38,6 +38,7 @@ pub(super) fn furnish_room(l: &mut Layout, room: &Room, u: Use, top: f64) {
         Use::Living | Use::Kitchen | Use::Bedroom | Use::Bathroom | Use::Study
     );
     let offices = matches!(u, Use::OpenPlan | Use::Meeting | Use::SmallOffice);
+    let c = l.crowding;
     if (homely || offices) && !ext.is_empty() {
         for _ in 0..l.some(1, 2) {
             l.wall_fixture(room, &ext, MountedItem::Radiator);
@@ -45,7 +46,6 @@ pub(super) fn furnish_room(l: &mut Layout, room: &Room, u: Use, top: f64) {
     }
     match u {
         Use::OpenPlan => {
-            let c = l.crowding;
             let blocks = ((area / 18.0 * c).round() as usize).clamp(1, (8.0 * c) as usize);
             let mut placed = 0;
             for _ in 0..blocks {
@@ -222,7 +222,6 @@ pub(super) fn furnish_room(l: &mut Layout, room: &Room, u: Use, top: f64) {
     }
     // open floor between the furniture, then what lies about
     l.clear_floor(region);
-    let c = l.crowding;
     if homely || offices {
         let per_m2 = if homely { 0.15 } else { 0.1 };
         for _ in 0..l.clutter_count(region, per_m2 * c) {
@@ -239,7 +238,7 @@ pub(super) fn furnish_room(l: &mut Layout, room: &Room, u: Use, top: f64) {
         l.furnish(region, contents);
     }
     if c > 1.0 {
-        crowd(l, region, u, offices || homely);
+        crowd(l, region, offices, homely);
     }
     let n = l.some(1, 2);
     l.cables(region, n);
@@ -272,15 +271,14 @@ pub(super) fn furnish_room(l: &mut Layout, room: &Room, u: Use, top: f64) {
 /// furniture: chairs pushed away from their desks and tables, and in rooms
 /// not lived or worked in at desks, more box stacks and pallets; all of it
 /// `crowding - 1` times an ordinary room's clutter per square metre.
-fn crowd(l: &mut Layout, region: crate::env::geometry::Aabb, u: Use, seated: bool) {
+fn crowd(l: &mut Layout, region: crate::env::geometry::Aabb, offices: bool, homely: bool) {
     let extra = l.crowding - 1.0;
-    if seated {
-        let office = matches!(u, Use::OpenPlan | Use::Meeting | Use::SmallOffice);
+    if offices || homely {
         for _ in 0..l.clutter_count(region, 0.12 * extra) {
             if let Some(r) = l.find_spot(region, [0.26, 0.26], Some(0.0), 0.03) {
                 l.reserve(r.aabb(), true);
                 let heading = l.rng.range(-std::f64::consts::PI, std::f64::consts::PI);
-                l.chair(r.centre, heading, office);
+                l.chair(r.centre, heading, offices);
             }
         }
     } else {
