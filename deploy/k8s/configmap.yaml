@@ -109,11 +109,12 @@ data:
     # in GetModelInfo): any other content is refused before it is parsed.
     # Default: not pinned.
     # sha256 = "<64 hex digits>"
-    # Apply the model's trav_calibration (a monotone map of the probabilistic
-    # traversability, fitted on a simulated calibration split) to every
-    # probability answered. It improves the simulated test sets and makes the
-    # real room worse (docs/results.md, "Risk"), so it is off. Default: false.
-    trav_calibration = false
+    # Apply the model's trav_calibration: p with its feature dependence (2.4.1:
+    # comonotone, the minimum of the features' CDFs) through its monotone map
+    # (2.4.1: only ever lowers p). With it every test set, the real room
+    # included, meets the risk targets (docs/results.md, "Risk"); false: the
+    # paper's product, unmapped. Default: true.
+    trav_calibration = true
 
     [limits]
     # Largest accepted cloud, points; at least 1. Default: 1048576.

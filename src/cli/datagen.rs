@@ -83,6 +83,13 @@ pub struct DatagenArgs {
     /// become "terrain" (and a place for poses).
     #[arg(long)]
     pub env_max_z_m: Option<f64>,
+    /// Replace the environment by what one survey scanner, standing level
+    /// 1.2-1.7 m up at a free pose drawn from this seed, records (one
+    /// viewpoint, as the real room's scan): the ground truth then has the
+    /// holes of a one-viewpoint scan and the simulated lidar sees through
+    /// them, as on the real room
+    #[arg(long)]
+    pub single_view: Option<u64>,
 }
 
 impl DatagenArgs {
@@ -99,6 +106,7 @@ impl DatagenArgs {
                     ..ProceduralParams::default()
                 },
                 max_z_m: self.env_max_z_m,
+                single_view: self.single_view,
             },
             samples: self.samples,
             seed: self.seed,

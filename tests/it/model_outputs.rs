@@ -104,10 +104,12 @@ fn the_shipped_model_carries_a_valid_sigma_calibration() {
 }
 
 /// Issue 28: the shipped model's traversability calibration (an isotonic
-/// map fitted on data/calib2) is valid, and with `model.trav_calibration`
-/// on the service answers every probability through it: a cost map of the
-/// real Ouster frame's prediction is the uncalibrated one mapped cell by
-/// cell, and the calibration is no identity on these cells.
+/// map fitted on data/calib2, on `p` with the features comonotone) is
+/// valid, and with `model.trav_calibration` on the service answers every
+/// probability through it: a cost map of the real Ouster frame's prediction
+/// is the map applied cell by cell to `min_f Φ_f`, the cost map with it off
+/// is the paper's product, the calibration never raises a probability and
+/// is no identity on these cells.
 #[test]
 fn with_trav_calibration_on_every_probability_goes_through_the_models_map() {
     use unrealnet::service::Service;
@@ -148,14 +150,23 @@ fn with_trav_calibration_on_every_probability_goes_through_the_models_map() {
         probabilities(&service(false)),
         probabilities(&service(true)),
     );
+    use unrealnet::core::profile::RobotProfile;
+    use unrealnet::core::traversability::{Dependence, probabilistic, probabilistic_with};
+    assert_eq!(cal.dependence(), Dependence::Comonotone);
+    assert!(cal.lowers_only());
+    let spot = RobotProfile::preset("spot").unwrap();
+    let product = probabilistic(&map, &spot).unwrap();
+    let minimum = probabilistic_with(&map, &spot, Dependence::Comonotone).unwrap();
     let mut changed = 0;
-    for (r, c) in raw.iter().zip(&calibrated) {
+    for (((r, c), prod), min) in raw.iter().zip(&calibrated).zip(&product).zip(&minimum) {
         if r.is_nan() {
             assert!(c.is_nan());
             continue;
         }
-        assert_eq!(*c, cal.apply(*r));
-        changed += usize::from((c - r).abs() > 1e-3);
+        assert_eq!(r, prod, "off: the paper's product");
+        assert_eq!(*c, cal.apply(*min));
+        assert!(*c <= *min + 1e-6, "the map raised {min} to {c}");
+        changed += usize::from((c - min).abs() > 1e-3);
     }
     assert!(
         changed > 100,

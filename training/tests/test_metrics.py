@@ -154,6 +154,44 @@ def test_prob_traversability_hand_cases():
     assert got[2] == pytest.approx(0.25, abs=1e-6)
 
 
+def test_prob_traversability_comonotone_is_the_worst_factor():
+    mean = _map(step=[0.2, 0.0, 0.2, 0.0], slope=[0.0, 0.0, 0.4, np.nan])
+    std = np.full_like(mean, 0.1)
+    prod = M.prob_traversability(mean, std, CRIT)[0]
+    got = M.prob_traversability(mean, std, CRIT, "comonotone")[0]
+    phi = lambda z: 0.5 * (1 + math.erf(z / math.sqrt(2)))
+    # cell 0: step at its critical value is the worst factor
+    assert got[0] == pytest.approx(phi(0.0), rel=1e-6) and got[0] > prod[0]
+    # cell 2: step and slope both at theirs: one hazard, 0.5, not the product's 0.25
+    assert got[2] == pytest.approx(0.5, abs=1e-6)
+    assert (got[:3] >= prod[:3]).all() and np.isnan(got[3]) and np.isnan(prod[3])
+    with pytest.raises(ValueError, match="dependence"):
+        M.prob_traversability(mean, std, CRIT, "gaussian")
+
+
+def test_trav_accumulator_feeds_each_sink_the_p_of_its_dependence():
+    rng = np.random.default_rng(1)
+    label = np.abs(rng.normal(0, 0.05, (7, 8, 8)))
+    mean = label + rng.normal(0, 0.05, label.shape)
+    std = np.full_like(label, 0.05)
+
+    class Sink:
+        def __init__(self, dependence=None):
+            if dependence:
+                self.dependence = dependence
+            self.got = None
+
+        def add(self, prob, det, gt, valid):
+            self.got = prob
+
+    plain, co = Sink(), Sink("comonotone")
+    M.TravAccumulator(seed=4, sinks=[plain, co]).add(mean, std, label, np.ones((8, 8)))
+    crit = M.draw_thresholds(np.random.default_rng(4))
+    np.testing.assert_array_equal(plain.got, M.prob_traversability(mean, std, crit))
+    np.testing.assert_array_equal(co.got, M.prob_traversability(mean, std, crit, "comonotone"))
+    assert (co.got > plain.got + 1e-3).mean() > 0.5
+
+
 def test_gt_traversability():
     label = _map(step=[0.1, 0.25, 0.2, 0.1], rough=[0.0, 0.0, 0.0, np.nan])
     gt, valid = M.gt_traversability(label, np.ones((1, 4)), CRIT)

@@ -18,7 +18,7 @@ GOOD = {"x": [0.0, 0.3, 0.9, 1.0], "y": [0.05, 0.2, 0.6, 0.97], "method": "isoto
 
 def test_parse_accepts_the_format_and_ignores_extra_keys():
     c = T.parse({**GOOD, "note": "kept out"})
-    assert c == GOOD and "note" not in c
+    assert c == {**GOOD, "dependence": "independent", "lowers_only": False} and "note" not in c
     assert T.parse(None) is None
     assert T.parse({**GOOD, "x": [0, 1], "y": [0, 1]})["x"] == [0.0, 1.0]  # ints are numbers
 
@@ -40,6 +40,9 @@ def test_parse_accepts_the_format_and_ignores_extra_keys():
     ({"fitted_on": ""}, "trav_calibration.fitted_on must be a non-empty string"),
     ({"cells": 0}, "trav_calibration.cells must be an integer >= 1"),
     ({"cells": 2.5}, "trav_calibration.cells must be an integer >= 1"),
+    ({"dependence": "gaussian"}, "trav_calibration.dependence must be one of"),
+    ({"lowers_only": "yes"}, "trav_calibration.lowers_only must be true or false"),
+    ({"lowers_only": True}, r"says lowers_only but y\[0\] = 0.05 > x\[0\] = 0.0"),
 ])
 def test_bad_metadata_is_refused_naming_the_field(change, field):
     with pytest.raises(ValueError, match=field):
@@ -151,6 +154,25 @@ def test_fit_calibrates_a_miscalibrated_p_and_gives_a_valid_map():
     assert np.mean((T.apply(p, cal4) - gt) ** 2) < brier_raw
 
 
+def test_a_lowers_only_fit_never_raises_p_and_still_trims_overconfidence():
+    rng = np.random.default_rng(1)
+    q = rng.random(200_000)
+    gt = (rng.random(q.size) < q).astype(float)
+    # over-confident above 0.5, under-confident below
+    p = np.where(q > 0.5, 0.5 + 0.5 * np.sqrt(np.abs(2 * q - 1)), 0.5 * (2 * q) ** 2)
+    full, _ = T.fit(p, gt, "synthetic")
+    low, _ = T.fit(p, gt, "synthetic", lowers_only=True, dependence="comonotone")
+    assert T.parse(low) == low and low["lowers_only"] and low["dependence"] == "comonotone"
+    grid = np.linspace(0, 1, 2001)
+    assert (T.apply(grid, low) <= T.as_service_p(grid) + 1e-12).all()
+    assert (T.apply(grid, full) > grid + 0.05).any()  # the full map lifts the low part
+    # where p is over-confident the lowered map follows the full one
+    hi = np.array([0.7, 0.8, 0.9])
+    np.testing.assert_allclose(T.apply(hi, low), T.apply(hi, full), atol=0.02)
+    b = lambda x: np.mean((x - gt) ** 2)
+    assert b(T.apply(p, full)) <= b(T.apply(p, low)) < b(p)
+
+
 def test_fit_degenerate_inputs():
     cal, _ = T.fit(np.zeros(10), np.ones(10), "all p 0")
     assert cal["x"] == [0.0, 1.0] and cal["y"] == [1.0, 1.0]
@@ -174,13 +196,13 @@ def test_write_metadata_keeps_weights_and_other_keys(tmp_path):
     assert w["initializers"] == len(before.graph.initializer)
     assert before.graph.SerializeToString() == after.graph.SerializeToString()
     m = OnnxModel(path, threads=1)
-    assert m.trav_calibration == GOOD and m.sigma_scale == {"terrain": 2.0}
+    assert m.trav_calibration == T.parse(GOOD) and m.sigma_scale == {"terrain": 2.0}
     assert m.metadata["name"] == "tiny"
     bad = copy.deepcopy(GOOD)
     bad["y"][0] = 0.9
     with pytest.raises(ValueError, match="non-decreasing"):
         TC.write_metadata(path, bad)
-    assert OnnxModel(path, threads=1).trav_calibration == GOOD  # left as it was
+    assert OnnxModel(path, threads=1).trav_calibration == T.parse(GOOD)  # left as it was
 
 
 def test_trav_calibrate_cli_fits_on_shards_and_writes_the_model(tmp_path):
@@ -200,6 +222,16 @@ def test_trav_calibrate_cli_fits_on_shards_and_writes_the_model(tmp_path):
     # in-sample, the isotonic map cannot be worse than the raw p
     assert res["after"]["brier"]["prob"] <= res["before"]["brier"]["prob"] + 1e-12
     assert OnnxModel(net, threads=1).trav_calibration == cal
+    assert cal["dependence"] == "independent" and not cal["lowers_only"]
+    # the comonotone, lowering fit, and a new model_version
+    out_co = tmp_path / "tc_co.json"
+    assert TC.main(["--model", str(net), "--data", str(data), "--out", str(out_co), "--threads", "1",
+                    "--no-progress", "--dependence", "comonotone", "--lowers-only", "--write-metadata",
+                    "--model-version", "9.9.9"]) == 0
+    co = OnnxModel(net, threads=1)
+    assert co.trav_calibration["dependence"] == "comonotone" and co.trav_calibration["lowers_only"]
+    assert co.metadata["model_version"] == "9.9.9"
+    assert all(y <= x for x, y in zip(co.trav_calibration["x"], co.trav_calibration["y"]))
     # and --from writes a stored map
     net2 = make_tiny_onnx(tmp_path / "net2.onnx")
     assert TC.main(["--model", str(net2), "--from", str(out), "--write-metadata"]) == 0

@@ -422,11 +422,12 @@ def evaluate(
     trav_cal = net.trav_calibration if net is not None else None
     risk_raw = risk.RiskAccumulator()
     cal_map = (lambda p: trav_calibration.apply(p, trav_cal)) if trav_cal is not None else None
-    risk_cal = risk.RiskAccumulator(transform=cal_map) if cal_map is not None else None
-    by_cells = risk.SplitRisk(("observed", "inferred"), transform=cal_map)
-    by_floor = risk.SplitRisk(("floor_seen", "no_floor", "floor_unknown"), transform=cal_map)
+    dep = trav_cal["dependence"] if trav_cal is not None else "independent"
+    risk_cal = risk.RiskAccumulator(transform=cal_map, dependence=dep) if cal_map is not None else None
+    by_cells = risk.SplitRisk(("observed", "inferred"), transform=cal_map, dependence=dep)
+    by_floor = risk.SplitRisk(("floor_seen", "no_floor", "floor_unknown"), transform=cal_map, dependence=dep)
     by_view = risk.SplitRisk(("floor_in_view", "floor_below_view", "view_unknown", "inferred_in_view",
-                              "inferred_below_view", "in_view_policy"), transform=cal_map)
+                              "inferred_below_view", "in_view_policy"), transform=cal_map, dependence=dep)
     trav = metrics.TravAccumulator(
         seed, sinks=[a for a in (risk_raw, risk_cal, by_cells, by_floor, by_view) if a is not None])
     calib = metrics.CalibrationAccumulator()

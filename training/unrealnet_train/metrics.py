@@ -245,16 +245,24 @@ def gt_traversability(
 
 
 def prob_traversability(
-    mean: np.ndarray, stddev: np.ndarray, crit: np.ndarray
+    mean: np.ndarray, stddev: np.ndarray, crit: np.ndarray, dependence: str = "independent"
 ) -> np.ndarray:
-    """Eq. prob_trav2: ``prod_f Phi((c_f - mu_f) / sigma_f)``, ``[H, W]``.
+    """Eq. prob_trav, the probability that every used feature is below its
+    critical value, ``[H, W]``: for ``dependence="independent"`` eq.
+    prob_trav2, ``prod_f Phi((c_f - mu_f) / sigma_f)``; for
+    ``"comonotone"`` (features that exceed together, the Frechet upper
+    bound) ``min_f`` of the same factors, as Rust's
+    ``traversability::probabilistic_with``.
 
     Sigmas below :data:`MIN_STDDEV` are raised to it (as in Rust).
     """
+    if dependence not in ("independent", "comonotone"):
+        raise ValueError(f"dependence must be independent or comonotone, got {dependence!r}")
     p = np.ones(mean.shape[1:], dtype=np.float64)
     for f in np.flatnonzero(np.isfinite(crit)):
         sigma = np.maximum(stddev[f].astype(np.float64), MIN_STDDEV)
-        p = p * norm_cdf((crit[f] - mean[f].astype(np.float64)) / sigma)
+        phi = norm_cdf((crit[f] - mean[f].astype(np.float64)) / sigma)
+        p = p * phi if dependence == "independent" else np.minimum(p, phi)  # NaN propagates
     return p
 
 
@@ -282,7 +290,9 @@ class TravAccumulator:
     Thresholds come from ``np.random.default_rng(seed)``, one draw per added
     sample in the order the samples are added. Each of ``sinks`` (e.g.
     :class:`unrealnet_train.risk.RiskAccumulator`) gets ``sink.add(prob,
-    det, gt, valid)`` of every sample with valid cells, after the MAE.
+    det, gt, valid)`` of every sample with valid cells, after the MAE, its
+    ``prob`` computed with the sink's ``dependence`` attribute (default
+    ``"independent"``; the MAE is of that, the paper's eq. prob_trav2).
     """
 
     def __init__(self, seed: int, sinks=()) -> None:
@@ -311,8 +321,12 @@ class TravAccumulator:
             if not np.isfinite(err).all():
                 raise ValueError(f"{name} traversability is not finite on valid cells")
             self.mae[name].append(float(err.mean()))
+        probs = {"independent": prob}
         for sink in self.sinks:
-            sink.add(prob, det, gt, valid)
+            dep = getattr(sink, "dependence", "independent")
+            if dep not in probs:
+                probs[dep] = prob_traversability(mean, stddev, crit, dep)
+            sink.add(probs[dep], det, gt, valid)
 
     def result(self) -> dict:
         """``{"mean": {prob, det}, "std": {prob, det}, "samples", "skipped"}``."""

@@ -457,9 +457,13 @@ def risk_section(envs: list[tuple[str, dict]], figures: dict[str, str] | None = 
         "valid cells, *false safe* the share of those that are not traversable (a calibrated p has false "
         "safe <= r). Brier = mean (p − gt)²; log loss with p clipped to [1e-6, 1 − 1e-6]. Det. scored as "
         "a probability the same way. "
-        + ("*raw*: Prob. as the graph gives it; *calibrated*: mapped by the model's `trav_calibration` "
-           f"({len(fitted['x'])} knots, isotonic, fitted on {fitted['fitted_on'].split(':')[0]}, "
-           f"{fitted['cells']} cells; never on a test set)." if fitted else
+        + ("*raw*: Prob. as the graph gives it, the paper's product of the features' CDFs; *calibrated*: "
+           + ("the features taken as comonotone (p = min_f Φ_f, the upper Fréchet bound), then "
+              if fitted.get("dependence") == "comonotone" else "")
+           + f"mapped by the model's `trav_calibration` ({len(fitted['x'])} knots, isotonic"
+           + (", lowering p only" if fitted.get("lowers_only") else "")
+           + f", fitted on {fitted['fitted_on'].split(';')[0]}, {fitted['cells']} cells; never on a test set)."
+           if fitted else
            "The model has no `trav_calibration`: Prob. is raw."),
         "",
         "| Env | cells | traversable | Brier Prob. raw | " + ("Brier Prob. calibrated | " if cal else "")

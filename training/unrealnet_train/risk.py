@@ -105,12 +105,15 @@ class RiskAccumulator:
     bins of ``prob`` and ``det`` over the cells it is fed.
 
     ``transform`` (e.g. a ``trav_calibration`` map) is applied to ``prob``
-    before scoring; ``det`` is scored as it comes.
+    before scoring; ``det`` is scored as it comes. ``dependence`` tells a
+    :class:`metrics.TravAccumulator` which ``prob`` to feed it (that of the
+    map, :func:`metrics.prob_traversability`).
     """
 
     def __init__(self, levels: tuple[float, ...] = RISK_LEVELS, bins: int = RELIABILITY_BINS,
-                 transform=None) -> None:
+                 transform=None, dependence: str = "independent") -> None:
         self.levels, self.bins, self.transform = tuple(levels), bins, transform
+        self.dependence = dependence
         self.scores = {m: _Scores(self.levels, bins) for m in METHODS}
 
     def add(self, prob: np.ndarray, det: np.ndarray, gt: np.ndarray, valid: np.ndarray) -> None:
@@ -233,8 +236,9 @@ class SplitRisk:
     gave it at least one valid cell.
     """
 
-    def __init__(self, groups: tuple[str, ...], transform=None) -> None:
+    def __init__(self, groups: tuple[str, ...], transform=None, dependence: str = "independent") -> None:
         self.groups = tuple(groups)
+        self.dependence = dependence
         self.acc = {g: RiskAccumulator(transform=transform) for g in self.groups}
         self.samples = dict.fromkeys(self.groups, 0)
         self.masks: dict | None = None

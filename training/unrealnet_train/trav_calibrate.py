@@ -4,6 +4,7 @@ on a calibration split, and can write it into the model.
 
     python -m unrealnet_train.trav_calibrate --model M.onnx --data DIR [DIR ...] --out calib.json \\
         [--samples N] [--cells-per-sample C] [--seed S] [--knots K] [--fitted-on TEXT] \\
+        [--dependence independent|comonotone] [--lowers-only] \
         [--write-metadata] [--threads T] [--no-progress]
     python -m unrealnet_train.trav_calibrate --model M.onnx --from calib.json --write-metadata
     python -m unrealnet_train.trav_calibrate --model M.onnx --out calib.json \
@@ -36,7 +37,11 @@ of the unmapped ``prob``) and recorded as ``previous``. Writes
      "cells_per_sample", "previous"}
 
 ``before`` / ``after``: :meth:`risk.RiskAccumulator.result` of the fitted
-cells without and with the map (in-sample). ``--write-metadata`` puts the
+cells without and with the map (in-sample). ``--dependence`` (default
+``independent``, the paper's product) is how the features' probabilities
+combine into the ``p`` that is fitted (and recorded in the map, so that the
+service and ``evaluate`` compute the same ``p``); ``--lowers-only`` fits a
+map that never raises a probability (:func:`trav_calibration.fit`). ``--write-metadata`` puts the
 map into the model's ``unrealnet`` metadata in place (every other key and
 the graph kept; the initializers are checked to be byte-identical after
 saving).
@@ -144,14 +149,17 @@ def source_mask(cells: dict, src: dict) -> tuple[np.ndarray, dict]:
     return keep, used
 
 
-def collect_placed(model, shards: list[Path], seed: int = 0, progress: bool = True) -> tuple[dict, int]:
+def collect_placed(model, shards: list[Path], seed: int = 0, progress: bool = True,
+                   dependence: str = "independent") -> tuple[dict, int]:
     """Every valid cell of the model on ``shards`` with its place
-    (:class:`PlacedCellCollector`); returns ``(arrays, samples)``."""
+    (:class:`PlacedCellCollector`), ``prob`` computed with ``dependence``;
+    returns ``(arrays, samples)``."""
     from tqdm import tqdm
 
     from .evaluate import count_samples, iter_samples
 
     col = PlacedCellCollector()
+    col.dependence = dependence
     trav = metrics.TravAccumulator(seed, sinks=[col])
     n = 0
     for s in tqdm(iter_samples(shards), total=count_samples(shards), desc="trav_calibrate", unit="sample",
@@ -204,14 +212,17 @@ class CellCollector:
 
 
 def collect(model, shards: list[Path], seed: int = 0, limit: int | None = None,
-            cells_per_sample: int | None = None, progress: bool = True) -> tuple[dict, int]:
+            cells_per_sample: int | None = None, progress: bool = True,
+            dependence: str = "independent") -> tuple[dict, int]:
     """The valid cells of the model (an :class:`evaluate.OnnxModel`, its
-    sigma-scaled stddev) on ``shards``; returns ``(arrays, samples)``."""
+    sigma-scaled stddev) on ``shards``, ``prob`` computed with
+    ``dependence``; returns ``(arrays, samples)``."""
     from tqdm import tqdm
 
     from .evaluate import count_samples, iter_samples
 
     col = CellCollector(cells_per_sample, seed + 1)
+    col.dependence = dependence
     trav = metrics.TravAccumulator(seed, sinks=[col])
     total = count_samples(shards) if limit is None else min(limit, count_samples(shards))
     n = 0
@@ -239,10 +250,11 @@ def _initializer_digests(proto) -> dict[str, str]:
     return {i.name: hashlib.sha256(i.SerializeToString()).hexdigest() for i in proto.graph.initializer}
 
 
-def write_metadata(path: str | Path, cal: dict) -> dict:
+def write_metadata(path: str | Path, cal: dict, model_version: str | None = None) -> dict:
     """Puts ``cal`` (validated again) into the ``unrealnet`` metadata of the
-    model at ``path`` as ``trav_calibration``, in place; other keys, the
-    graph and the weights are kept. Returns ``{"initializers", "sha256"}``;
+    model at ``path`` as ``trav_calibration`` (and ``model_version`` when
+    given: the metadata changed, the weights did not), in place; other keys,
+    the graph and the weights are kept. Returns ``{"initializers", "sha256"}``;
     raises if an initializer changed or onnxruntime cannot load the file."""
     import onnx
     import onnxruntime as ort
@@ -260,6 +272,8 @@ def write_metadata(path: str | Path, cal: dict) -> dict:
     graph_before = hashlib.sha256(proto.graph.SerializeToString()).hexdigest()
     meta = json.loads(entries[METADATA_KEY].value)
     meta[trav_calibration.METADATA_KEY] = cal
+    if model_version is not None:
+        meta["model_version"] = model_version
     entries[METADATA_KEY].value = json.dumps(meta, sort_keys=True)
     tmp = path.with_name(path.name + ".tmp")
     onnx.save_model(proto, str(tmp), save_as_external_data=False)
@@ -325,8 +339,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--knots", type=int, default=trav_calibration.MAX_KNOTS,
                     help=f"most knots of the map ({trav_calibration.MIN_KNOTS}-{trav_calibration.MAX_KNOTS})")
     ap.add_argument("--fitted-on", help="the map's fitted_on text (default: data, samples, protocol)")
+    ap.add_argument("--dependence", choices=trav_calibration.DEPENDENCES, default=trav_calibration.DEPENDENCES[0],
+                    help="how the features' probabilities combine into the fitted p: independent (the paper's "
+                    "product, the default) or comonotone (their minimum)")
+    ap.add_argument("--lowers-only", action="store_true",
+                    help="fit a map that never raises a probability (it only corrects over-confidence)")
     ap.add_argument("--write-metadata", action="store_true",
                     help="write the map into --model's metadata in place (weights untouched)")
+    ap.add_argument("--model-version", help="with --write-metadata: also set the metadata's model_version")
     ap.add_argument("--threads", type=int, default=2, help="onnxruntime threads (default 2)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
@@ -335,7 +355,7 @@ def main(argv: list[str] | None = None) -> int:
         if not a.write_metadata:
             ap.error("--from only makes sense with --write-metadata")
         cal = trav_calibration.parse(json.loads(Path(a.from_json).read_text())[trav_calibration.METADATA_KEY])
-        w = write_metadata(a.model, cal)
+        w = write_metadata(a.model, cal, a.model_version)
         print(f"wrote {trav_calibration.METADATA_KEY} ({len(cal['x'])} knots) into {a.model}: "
               f"{w['initializers']} initializers unchanged, sha256 {w['sha256']}")
         return 0
@@ -349,9 +369,10 @@ def main(argv: list[str] | None = None) -> int:
         return _main_sources(a, model)
     shards = find_shards([Path(d) for d in a.data])
     cps = a.cells_per_sample or None
-    cells, n = collect(model, shards, a.seed, a.samples, cps, not a.no_progress)
+    cells, n = collect(model, shards, a.seed, a.samples, cps, not a.no_progress, a.dependence)
     fitted_on = a.fitted_on or describe(a.data, n, a.seed, cps)
-    cal, info = trav_calibration.fit(cells["prob"], cells["gt"], fitted_on, a.knots)
+    cal, info = trav_calibration.fit(cells["prob"], cells["gt"], fitted_on, a.knots,
+                                     dependence=a.dependence, lowers_only=a.lowers_only)
     out = {
         trav_calibration.METADATA_KEY: cal,
         "fit": info,
@@ -371,7 +392,7 @@ def main(argv: list[str] | None = None) -> int:
     print(_line("before", out["before"]))
     print(_line("after (in-sample)", out["after"]))
     if a.write_metadata:
-        w = write_metadata(a.model, cal)
+        w = write_metadata(a.model, cal, a.model_version)
         print(f"wrote {trav_calibration.METADATA_KEY} into {a.model}: {w['initializers']} initializers "
               f"unchanged, sha256 {w['sha256']}")
     return 0
@@ -389,7 +410,7 @@ def _main_sources(a, model) -> int:
     keys = ("prob", "det", "gt")
     parts, records, samples = [], [], 0
     for src in srcs:
-        cells, n = collect_placed(model, find_shards([Path(src["dir"])]), a.seed, not a.no_progress)
+        cells, n = collect_placed(model, find_shards([Path(src["dir"])]), a.seed, not a.no_progress, a.dependence)
         keep, used = source_mask(cells, src)
         kept = {k: cells[k][keep] for k in keys}
         parts.append(kept)
@@ -408,7 +429,8 @@ def _main_sources(a, model) -> int:
         + "".join(f", {k} {v:.3f}" for k, v in r["filters"].items())
         + (f", {100 * r['share']:g} % of the weight" if r["share"] is not None else "") for r in records)
         + f"; critical values as evaluate (seed {a.seed})")
-    cal, info = trav_calibration.fit(cells["prob"], cells["gt"], fitted_on, a.knots, w=w)
+    cal, info = trav_calibration.fit(cells["prob"], cells["gt"], fitted_on, a.knots, w=w,
+                                     dependence=a.dependence, lowers_only=a.lowers_only)
     out = {
         trav_calibration.METADATA_KEY: cal,
         "fit": info,
@@ -428,7 +450,7 @@ def _main_sources(a, model) -> int:
     print(_line("before", out["before"]))
     print(_line("after (in-sample, unweighted)", out["after"]))
     if a.write_metadata:
-        w_ = write_metadata(a.model, cal)
+        w_ = write_metadata(a.model, cal, a.model_version)
         print(f"wrote {trav_calibration.METADATA_KEY} into {a.model}: {w_['initializers']} initializers "
               f"unchanged, sha256 {w_['sha256']}")
     return 0

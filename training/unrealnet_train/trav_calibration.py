@@ -7,7 +7,8 @@
 ``sigma_scale``)::
 
     "trav_calibration": {"x": [x0, ..., xK-1], "y": [y0, ..., yK-1],
-                         "method": "isotonic", "fitted_on": "<data>", "cells": N}
+                         "method": "isotonic", "fitted_on": "<data>", "cells": N,
+                         "dependence": "comonotone", "lowers_only": true}
 
 * ``x``, ``y``: lists of 2 to 32 finite numbers of equal length (the knots);
   ``x`` strictly increasing with ``x[0] == 0`` and ``x[-1] == 1`` exactly;
@@ -15,10 +16,18 @@
 * ``method``: ``"isotonic"`` (the only one known);
 * ``fitted_on``: a non-empty string describing the calibration data;
 * ``cells``: an integer >= 1, the number of cells the map was fitted on;
+* ``dependence`` (optional, default ``"independent"``): how the features'
+  probabilities combine into the ``p`` the map was fitted on and is applied
+  to, one of :data:`DEPENDENCES` (see
+  :func:`unrealnet_train.metrics.prob_traversability`);
+* ``lowers_only`` (optional, default false): the fit was asked never to
+  raise a probability, and then ``y[i] <= x[i]`` holds at every knot (so
+  ``q <= p`` everywhere, the segments being linear);
 * other keys are ignored; JSON null (or no key) means no calibration.
 
-**Applied** (:func:`apply`) to the probability ``p = prod_f Phi((c_f - mu_f)
-/ sigma_f)`` that the service computes with the ``sigma_scale``-scaled sigma
+**Applied** (:func:`apply`) to the probability ``p`` (``prod_f Phi((c_f -
+mu_f) / sigma_f)`` for ``independent``, ``min_f`` of the same for
+``comonotone``) that the service computes with the ``sigma_scale``-scaled sigma
 (the map was fitted on that ``p``, so it must be refitted when the scales
 change), as the service has it: a float32. ``p`` is rounded to float32
 (Python computes it in float64), widened to float64 and clamped to
@@ -49,6 +58,8 @@ import numpy as np
 METADATA_KEY = "trav_calibration"
 """Key of the map in the model's ``unrealnet`` metadata."""
 METHOD = "isotonic"
+DEPENDENCES = ("independent", "comonotone")
+"""Feature dependences a map may be fitted on (the first is the default)."""
 MAX_KNOTS = 32
 MIN_KNOTS = 2
 MAX_BLOCKS = 4096
@@ -110,7 +121,18 @@ def parse(value) -> dict | None:
             raise ValueError(f"{k}.y[{i}] = {v} is outside [0, 1]")
         if i and v < y[i - 1]:
             raise ValueError(f"{k}.y must be non-decreasing: y[{i}] = {v} < y[{i - 1}] = {y[i - 1]}")
-    return {"x": x, "y": y, "method": METHOD, "fitted_on": value["fitted_on"], "cells": int(cells)}
+    dependence = value.get("dependence", DEPENDENCES[0])
+    if dependence not in DEPENDENCES:
+        raise ValueError(f"{k}.dependence must be one of {DEPENDENCES}, got {dependence!r}")
+    lowers_only = value.get("lowers_only", False)
+    if not isinstance(lowers_only, bool):
+        raise ValueError(f"{k}.lowers_only must be true or false, got {lowers_only!r}")
+    if lowers_only:
+        for i, (xv, yv) in enumerate(zip(x, y)):
+            if yv > xv:
+                raise ValueError(f"{k} says lowers_only but y[{i}] = {yv} > x[{i}] = {xv}")
+    return {"x": x, "y": y, "method": METHOD, "fitted_on": value["fitted_on"], "cells": int(cells),
+            "dependence": dependence, "lowers_only": lowers_only}
 
 
 def as_service_p(p: np.ndarray) -> np.ndarray:
@@ -259,10 +281,14 @@ def reduce_knots(x: np.ndarray, y: np.ndarray, w: np.ndarray, max_knots: int = M
 
 
 def fit(p: np.ndarray, gt: np.ndarray, fitted_on: str, max_knots: int = MAX_KNOTS,
-        w: np.ndarray | None = None) -> tuple[dict, dict]:
+        w: np.ndarray | None = None, dependence: str = DEPENDENCES[0],
+        lowers_only: bool = False) -> tuple[dict, dict]:
     """The calibration map of ``gt`` (0/1) on ``p`` (1-D, same length;
     ``w``: optional per-cell weights, e.g. to give two data sources set
-    shares of the fit):
+    shares of the fit; ``dependence``: what ``p`` was computed with, recorded;
+    ``lowers_only``: each block's value is cut to its mean ``p`` before the
+    knots are reduced, so the map never raises a probability, and it only
+    corrects where ``p`` is over-confident):
     returns ``(cal, info)``, ``cal`` in the metadata format (valid for
     :func:`parse`), ``info = {"blocks", "pooled_blocks"}`` (PAV blocks
     before and after pooling to :data:`MAX_BLOCKS`)."""
@@ -283,11 +309,16 @@ def fit(p: np.ndarray, gt: np.ndarray, fitted_on: str, max_knots: int = MAX_KNOT
         xs, ys, ws = xs + [1.0], ys + [ys[-1]], ws + [0.0]
     else:
         xs[-1] = 1.0
+    if lowers_only:
+        ys = [min(xv, yv) for xv, yv in zip(xs, ys)]
     if len(xs) < MIN_KNOTS:  # one block with every p equal to 0 (or to 1)
         xs, ys = [0.0, 1.0], [ys[0], ys[0]]
     else:
         xs, ys = reduce_knots(np.array(xs), np.array(ys), np.array(ws), max_knots)
     ys = np.clip(np.maximum.accumulate(np.array(ys)), 0.0, 1.0).tolist()  # guards rounding only
+    if dependence not in DEPENDENCES:
+        raise ValueError(f"dependence must be one of {DEPENDENCES}, got {dependence!r}")
     cal = {"x": [float(v) for v in xs], "y": [float(v) for v in ys], "method": METHOD,
-           "fitted_on": fitted_on, "cells": int(p.size)}
+           "fitted_on": fitted_on, "cells": int(p.size), "dependence": dependence,
+           "lowers_only": bool(lowers_only)}
     return parse(cal), info

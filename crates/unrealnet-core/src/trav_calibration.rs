@@ -9,8 +9,13 @@
 //! (non-decreasing in [0, 1]), 2 to [`MAX_KNOTS`]; `p` (clamped to [0, 1])
 //! maps to `y[i] + (y[i+1] - y[i]) (p - x[i]) / (x[i+1] - x[i])` on the
 //! first segment with `x[i] <= p <= x[i+1]`, in f64; NaN stays NaN.
+//!
+//! The map is fitted on one [`Dependence`] of the features (the metadata's
+//! `dependence`; `independent`, the paper's product, when absent), and the
+//! service computes `p` with that dependence before applying it.
 
 use crate::error::{Error, Result};
+use crate::traversability::Dependence;
 
 /// Most knots.
 pub const MAX_KNOTS: usize = 32;
@@ -20,6 +25,7 @@ pub const MAX_KNOTS: usize = 32;
 pub struct TravCalibration {
     x: Vec<f64>,
     y: Vec<f64>,
+    dependence: Dependence,
 }
 
 impl TravCalibration {
@@ -64,7 +70,29 @@ impl TravCalibration {
                 ));
             }
         }
-        Ok(TravCalibration { x, y })
+        Ok(TravCalibration {
+            x,
+            y,
+            dependence: Dependence::Independent,
+        })
+    }
+
+    /// The same map, fitted on `p` computed with `dependence`.
+    pub fn with_dependence(mut self, dependence: Dependence) -> Self {
+        self.dependence = dependence;
+        self
+    }
+
+    /// The dependence of the features that `p` must be computed with
+    /// before [`TravCalibration::apply`].
+    pub fn dependence(&self) -> Dependence {
+        self.dependence
+    }
+
+    /// True when the map never raises a probability (`y <= x` at every
+    /// knot, so everywhere between them).
+    pub fn lowers_only(&self) -> bool {
+        self.x.iter().zip(&self.y).all(|(x, y)| y <= x)
     }
 
     /// The knots.

@@ -3,6 +3,14 @@
 //! * [`probabilistic`]: the paper's eq. (prob_trav2), the probability that every
 //!   feature is below the robot's critical value, `Π_f Φ((c_f - μ_f) / σ_f)`,
 //!   with the features taken as independent Gaussians.
+//!   [`probabilistic_with`] evaluates the same probability (eq. prob_trav)
+//!   under another [`Dependence`] between the features: `Comonotone` takes
+//!   them as one underlying hazard (the Fréchet upper bound,
+//!   `min_f Φ((c_f - μ_f) / σ_f)`). Step, slopes and roughnesses are all
+//!   measures of the same surface, so their exceedances come together; on
+//!   the calibration set the product is under-confident and the minimum
+//!   nearly calibrated (docs/results_notes.md, "Features that fail
+//!   together").
 //! * [`deterministic`]: the Fankhauser / Chilian weighted sum, eq. (fank_trav),
 //!   turned into a traversability in `[0, 1]` as Fankhauser et al. do:
 //!   `1 - Σ_f α_f μ_f / c_f`, and 0 when any feature reaches its critical
@@ -50,6 +58,36 @@ pub enum Method {
     Deterministic,
 }
 
+/// How the per-feature probabilities `Φ_f = Φ((c_f - μ_f) / σ_f)` combine
+/// into the probability that every feature is below its critical value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Dependence {
+    /// Independent features: `Π_f Φ_f` (the paper's eq. prob_trav2).
+    #[default]
+    Independent,
+    /// Features that exceed together (comonotone): `min_f Φ_f`, the largest
+    /// probability any dependence allows.
+    Comonotone,
+}
+
+impl Dependence {
+    /// Its name as written in model metadata (`independent`, `comonotone`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Dependence::Independent => "independent",
+            Dependence::Comonotone => "comonotone",
+        }
+    }
+
+    /// The dependence named `name`, if it is one.
+    pub fn from_name(name: &str) -> Option<Self> {
+        [Dependence::Independent, Dependence::Comonotone]
+            .into_iter()
+            .find(|d| d.name() == name)
+    }
+}
+
 /// Traversability of every cell by `method`.
 pub fn traversability(
     map: &FeatureMap,
@@ -65,6 +103,18 @@ pub fn traversability(
 /// `Π_f Φ((c_f - μ_f) / σ_f)` per cell over the features with a critical
 /// value. A map without stddev layers is treated as exact (σ = [`MIN_STDDEV`]).
 pub fn probabilistic(map: &FeatureMap, profile: &RobotProfile) -> Result<Vec<f32>> {
+    probabilistic_with(map, profile, Dependence::Independent)
+}
+
+/// The probability that every feature with a critical value is below it,
+/// per cell, with the features combined by `dependence`: the product of
+/// [`probabilistic`], or `min_f Φ((c_f - μ_f) / σ_f)`. NaN where a used
+/// feature is unknown; 1 where the profile uses no feature.
+pub fn probabilistic_with(
+    map: &FeatureMap,
+    profile: &RobotProfile,
+    dependence: Dependence,
+) -> Result<Vec<f32>> {
     let n = map.grid.cell_count();
     let mut p = vec![1.0f32; n];
     let exact = vec![MIN_STDDEV; if map.stddev.is_some() { 0 } else { n }];
@@ -77,9 +127,24 @@ pub fn probabilistic(map: &FeatureMap, profile: &RobotProfile) -> Result<Vec<f32
             Some(s) => &s[f * n..(f + 1) * n],
             None => exact.as_slice(),
         };
-        multiply_cdf(&mut p, mu, sigma, crit);
+        match dependence {
+            Dependence::Independent => multiply_cdf(&mut p, mu, sigma, crit),
+            Dependence::Comonotone => min_cdf(&mut p, mu, sigma, crit),
+        }
     }
     Ok(p)
+}
+
+/// `p = min(p, Φ((crit - μ) / σ))` over a layer; NaN propagates.
+fn min_cdf(p: &mut [f32], mu: &[f32], sigma: &[f32], crit: f32) {
+    for ((p, &m), &s) in p.iter_mut().zip(mu).zip(sigma) {
+        let q = norm_cdf((crit - m) / s.max(MIN_STDDEV));
+        *p = if p.is_nan() || q.is_nan() {
+            f32::NAN
+        } else {
+            p.min(q)
+        };
+    }
 }
 
 /// Probabilities below this are taken as 0, per feature factor and for the

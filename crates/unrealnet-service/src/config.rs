@@ -236,12 +236,14 @@ pub struct ModelConfig {
     /// other content is refused before it is parsed. `None`: not checked
     /// (the hash is still logged and reported by GetModelInfo).
     pub sha256: Option<String>,
-    /// Apply the model's `trav_calibration` (a monotone map of the
-    /// probabilistic traversability fitted on a calibration split) to every
-    /// probability the service answers. Off by default: fitted on simulated
-    /// scans, it improves every simulated test set but makes the real room
-    /// worse (docs/results.md, "Risk"). A model without one is refused at
-    /// start when this is on.
+    /// Apply the model's `trav_calibration` to every probability the
+    /// service answers: `p` computed with the calibration's feature
+    /// dependence (model 2.4.1: comonotone, `min_f Φ_f`) and mapped by its
+    /// monotone map (2.4.1: fitted on the simulated calibration split, and
+    /// only ever lowering `p`). On by default: with it every test set, the
+    /// real room included, meets the risk targets (docs/results.md, "Risk").
+    /// Off: the paper's product of the features' CDFs, unmapped. A model
+    /// without one is refused at start when this is on.
     pub trav_calibration: bool,
 }
 
@@ -253,7 +255,7 @@ impl Default for ModelConfig {
             sessions: 1,
             spinning: false,
             sha256: None,
-            trav_calibration: false,
+            trav_calibration: true,
         }
     }
 }

@@ -521,7 +521,8 @@ pub struct Evaluation {
 /// cells whose floor the robot's latest scan could see: required by the
 /// `in_view` policy, ignored by the others. With `calibration` (the
 /// model's, when `model.trav_calibration` is on) the probabilistic method's
-/// values go through it before the policy.
+/// values are computed with the calibration's feature dependence and go
+/// through its map before the policy.
 pub fn probability(
     map: &FeatureMap,
     measured: &[bool],
@@ -547,9 +548,13 @@ pub fn probability(
         }
     };
     q.deadline.check("the traversability query")?;
-    let mut p = traversability::traversability(map, &q.profile, q.method)?;
+    let calibration = calibration.filter(|_| q.method == Method::Probabilistic);
+    let mut p = match calibration {
+        Some(c) => traversability::probabilistic_with(map, &q.profile, c.dependence())?,
+        None => traversability::traversability(map, &q.profile, q.method)?,
+    };
     q.deadline.check("the traversability")?;
-    if let Some(c) = calibration.filter(|_| q.method == Method::Probabilistic) {
+    if let Some(c) = calibration {
         c.apply_all(&mut p);
     }
     if let Some(v) = q.unknown.probability() {

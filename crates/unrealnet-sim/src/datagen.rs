@@ -12,6 +12,7 @@
 
 use crate::dataset::{DatasetParams, Prepared, Sample, Split, generate_sample};
 use crate::env::{ProceduralParams, procedural};
+use crate::single_view::survey_scan;
 use crate::lidar::LidarModel;
 use crate::noise::NoiseConfig;
 use crate::rng::Rng;
@@ -43,6 +44,10 @@ pub struct EnvSpec {
     /// Drop the environment's points above this z (m, the scan's frame)
     /// before anything else.
     pub max_z_m: Option<f64>,
+    /// Replace the environment by what one survey scanner at a free pose
+    /// drawn from this seed records ([`crate::single_view`]), after the
+    /// crop above.
+    pub single_view: Option<u64>,
 }
 
 /// Everything a run does, resolved (no defaults left to fill in).
@@ -297,7 +302,14 @@ fn free_cells(env: &Prepared) -> usize {
 /// Loads the environment and computes its ground truth and pose cells.
 fn prepare(plan: &DatagenPlan, progress: &dyn Progress) -> Result<Ground> {
     let t = Instant::now();
-    let (cloud, desc) = load_env(&plan.env)?;
+    let (mut cloud, mut desc) = load_env(&plan.env)?;
+    if let Some(seed) = plan.env.single_view {
+        let survey = survey_scan(&cloud, &plan.dataset, seed)?;
+        desc["single_view"] = json!({ "seed": seed, "scanner_m": survey.scanner_m,
+            "height_m": survey.height_m, "points_before": survey.points_before,
+            "points": survey.cloud.len() });
+        cloud = survey.cloud;
+    }
     let env_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
     let env = Prepared::new(&cloud, &plan.dataset)?;

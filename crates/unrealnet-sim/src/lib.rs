@@ -16,4 +16,5 @@ pub mod lidar;
 pub mod noise;
 pub mod rng;
 pub mod shard;
+pub mod single_view;
 pub mod walker;

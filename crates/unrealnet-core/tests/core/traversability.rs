@@ -4,8 +4,8 @@ use unrealnet_core::feature_map::{FEATURE_COUNT, Feature, FeatureMap};
 use unrealnet_core::grid::GridSpec;
 use unrealnet_core::profile::RobotProfile;
 use unrealnet_core::traversability::{
-    NAV2_INSCRIBED, NAV2_LETHAL, NAV2_UNKNOWN, Risk, deterministic, nav2_costs, occupancy_values,
-    probabilistic,
+    Dependence, NAV2_INSCRIBED, NAV2_LETHAL, NAV2_UNKNOWN, Risk, deterministic, nav2_costs,
+    occupancy_values, probabilistic, probabilistic_with,
 };
 
 fn random_map(rng: &mut Rng, grid: GridSpec) -> FeatureMap {
@@ -94,6 +94,36 @@ fn product_of_features_is_below_each_factor_and_unknown_stays_unknown() {
     assert!(p[5].is_nan());
     // a feature the profile does not use does not matter
     assert!(!probabilistic(&map, &profile(&[("step", 0.3)])).unwrap()[5].is_nan());
+}
+
+#[test]
+fn comonotone_features_give_the_worst_factor_above_the_product() {
+    let mut rng = Rng(3);
+    let mut map = random_map(&mut rng, GridSpec::new(1.0, 0.05).unwrap());
+    let two = profile(&[("step", 0.3), ("slope", 0.3)]);
+    let min = probabilistic_with(&map, &two, Dependence::Comonotone).unwrap();
+    let prod = probabilistic_with(&map, &two, Dependence::Independent).unwrap();
+    assert_eq!(prod, probabilistic(&map, &two).unwrap());
+    let step = probabilistic(&map, &profile(&[("step", 0.3)])).unwrap();
+    let slope = probabilistic(&map, &profile(&[("slope", 0.3)])).unwrap();
+    let mut above = 0;
+    for i in 0..min.len() {
+        assert_eq!(min[i], step[i].min(slope[i]), "cell {i}");
+        assert!(min[i] >= prod[i]);
+        above += usize::from(min[i] > prod[i] + 1e-3);
+    }
+    assert!(above > min.len() / 2, "the minimum equals the product on most cells");
+    // one feature alone: both dependences are its CDF
+    let one = profile(&[("step", 0.3)]);
+    assert_eq!(probabilistic_with(&map, &one, Dependence::Comonotone).unwrap(), step);
+    // an unknown used feature makes the cell unknown, wherever it comes in the order
+    map.layer_mut(Feature::Step)[5] = f32::NAN;
+    map.layer_mut(Feature::Slope)[6] = f32::NAN;
+    let p = probabilistic_with(&map, &two, Dependence::Comonotone).unwrap();
+    assert!(p[5].is_nan() && p[6].is_nan() && !p[7].is_nan());
+    assert_eq!(Dependence::from_name("comonotone"), Some(Dependence::Comonotone));
+    assert_eq!(Dependence::from_name("independent"), Some(Dependence::Independent));
+    assert_eq!(Dependence::from_name("gaussian"), None);
 }
 
 #[test]

@@ -7,6 +7,7 @@ use crate::core::feature_map::Feature;
 use crate::core::grid::GridSpec;
 use crate::core::pillar::{PILLAR_VERSION, PillarSpec};
 use crate::core::trav_calibration::TravCalibration;
+use crate::core::traversability::Dependence;
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 
@@ -85,6 +86,15 @@ pub struct TravCalibrationMeta {
     pub fitted_on: String,
     /// Cells it was fitted on.
     pub cells: u64,
+    /// How the features' probabilities combine before the map
+    /// (`independent`, the paper's product, or `comonotone`, their
+    /// minimum); absent: `independent`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dependence: Option<String>,
+    /// The fit was asked never to raise a probability; then `y <= x` at
+    /// every knot is checked. Absent: false.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lowers_only: Option<bool>,
 }
 
 impl ModelMetadata {
@@ -107,7 +117,23 @@ impl ModelMetadata {
                 "fitted_on must name the data and cells be at least 1",
             ));
         }
-        TravCalibration::new(c.x.clone(), c.y.clone(), field).map(Some)
+        let dependence = match c.dependence.as_deref() {
+            None => Dependence::Independent,
+            Some(name) => Dependence::from_name(name).ok_or_else(|| {
+                Error::invalid(
+                    format!("{field}.dependence"),
+                    format!("must be `independent` or `comonotone`, got `{name}`"),
+                )
+            })?,
+        };
+        let cal = TravCalibration::new(c.x.clone(), c.y.clone(), field)?.with_dependence(dependence);
+        if c.lowers_only == Some(true) && !cal.lowers_only() {
+            return Err(Error::invalid(
+                format!("{field}.y"),
+                "says lowers_only but a knot's y is above its x",
+            ));
+        }
+        Ok(Some(cal))
     }
 
     /// Parses the JSON of [`METADATA_KEY`]; `source` names the model file.
