@@ -135,15 +135,28 @@ pub fn probabilistic_with(
     Ok(p)
 }
 
-/// `p = min(p, Φ((crit - μ) / σ))` over a layer; NaN propagates.
+/// `p = min(p, Φ((crit - μ) / σ))` over a layer, NaN propagating, with the
+/// same CDF as [`multiply_cdf`] (so one feature gives the same p either way).
 fn min_cdf(p: &mut [f32], mu: &[f32], sigma: &[f32], crit: f32) {
-    for ((p, &m), &s) in p.iter_mut().zip(mu).zip(sigma) {
-        let q = norm_cdf((crit - m) / s.max(MIN_STDDEV));
-        *p = if p.is_nan() || q.is_nan() {
-            f32::NAN
-        } else {
-            p.min(q)
-        };
+    crate::simd::with_fma(MinCdf(p, mu, sigma, crit));
+}
+
+/// [`min_cdf`] as a [`crate::simd::FmaKernel`].
+struct MinCdf<'a>(&'a mut [f32], &'a [f32], &'a [f32], f32);
+
+impl crate::simd::FmaKernel for MinCdf<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<const FMA: bool>(self) {
+        let MinCdf(p, mu, sigma, crit) = self;
+        for ((p, &m), &s) in p.iter_mut().zip(mu).zip(sigma) {
+            let q = norm_cdf_impl::<FMA>((crit - m) / s.max(MIN_STDDEV));
+            *p = if p.is_nan() || q.is_nan() {
+                f32::NAN
+            } else {
+                p.min(q)
+            };
+        }
     }
 }
 

@@ -12,11 +12,11 @@
 
 use crate::dataset::{DatasetParams, Prepared, Sample, Split, generate_sample};
 use crate::env::{ProceduralParams, procedural};
-use crate::single_view::survey_scan;
 use crate::lidar::LidarModel;
 use crate::noise::NoiseConfig;
 use crate::rng::Rng;
 use crate::shard;
+use crate::single_view::survey_scan;
 use nalgebra::Isometry3;
 use serde_json::json;
 use std::path::{Path, PathBuf};

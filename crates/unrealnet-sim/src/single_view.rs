@@ -86,8 +86,13 @@ pub fn survey_scan(cloud: &PointCloud, params: &DatasetParams, seed: u64) -> Res
     let cell = cells[rng.below(cells.len() as u64) as usize];
     let g = env.truth.grid();
     let [x, y] = g.cell_centre(cell / g.cells_per_side(), cell % g.cells_per_side());
-    let top = env.max_sensor_height_m(cell, params).min(SURVEY_HEIGHT_M[1]);
-    let height_m = rng.range(SURVEY_HEIGHT_M[0].min(top), top.max(SURVEY_HEIGHT_M[0].min(top)));
+    let top = env
+        .max_sensor_height_m(cell, params)
+        .min(SURVEY_HEIGHT_M[1]);
+    let height_m = rng.range(
+        SURVEY_HEIGHT_M[0].min(top),
+        top.max(SURVEY_HEIGHT_M[0].min(top)),
+    );
     let z = f64::from(env.truth.layer(Feature::Terrain)[cell]) + height_m;
     let pose = Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::identity());
     let scan = lidar::simulate(

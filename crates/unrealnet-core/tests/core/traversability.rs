@@ -112,17 +112,29 @@ fn comonotone_features_give_the_worst_factor_above_the_product() {
         assert!(min[i] >= prod[i]);
         above += usize::from(min[i] > prod[i] + 1e-3);
     }
-    assert!(above > min.len() / 2, "the minimum equals the product on most cells");
+    assert!(
+        above > min.len() / 2,
+        "the minimum equals the product on most cells"
+    );
     // one feature alone: both dependences are its CDF
     let one = profile(&[("step", 0.3)]);
-    assert_eq!(probabilistic_with(&map, &one, Dependence::Comonotone).unwrap(), step);
+    assert_eq!(
+        probabilistic_with(&map, &one, Dependence::Comonotone).unwrap(),
+        step
+    );
     // an unknown used feature makes the cell unknown, wherever it comes in the order
     map.layer_mut(Feature::Step)[5] = f32::NAN;
     map.layer_mut(Feature::Slope)[6] = f32::NAN;
     let p = probabilistic_with(&map, &two, Dependence::Comonotone).unwrap();
     assert!(p[5].is_nan() && p[6].is_nan() && !p[7].is_nan());
-    assert_eq!(Dependence::from_name("comonotone"), Some(Dependence::Comonotone));
-    assert_eq!(Dependence::from_name("independent"), Some(Dependence::Independent));
+    assert_eq!(
+        Dependence::from_name("comonotone"),
+        Some(Dependence::Comonotone)
+    );
+    assert_eq!(
+        Dependence::from_name("independent"),
+        Some(Dependence::Independent)
+    );
     assert_eq!(Dependence::from_name("gaussian"), None);
 }
 

@@ -126,7 +126,8 @@ impl ModelMetadata {
                 )
             })?,
         };
-        let cal = TravCalibration::new(c.x.clone(), c.y.clone(), field)?.with_dependence(dependence);
+        let cal =
+            TravCalibration::new(c.x.clone(), c.y.clone(), field)?.with_dependence(dependence);
         if c.lowers_only == Some(true) && !cal.lowers_only() {
             return Err(Error::invalid(
                 format!("{field}.y"),

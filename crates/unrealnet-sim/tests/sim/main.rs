@@ -7,3 +7,4 @@ mod ground_truth;
 mod sim;
 mod sim_env;
 mod sim_interiors;
+mod single_view;
