@@ -5,11 +5,13 @@
 //! * `core_check/*`: the pure check (footprints laid down and combined) over
 //!   probabilities computed beforehand;
 //! * `core_probability_and_check`: Spot's probabilities of every cell, then
-//!   the check (the query's maths);
+//!   the check (the query's maths); `/comonotone`: the probabilities as the
+//!   calibrated service computes them (`min_f Φ_f`, model 2.4.1);
 //! * `service_check_path_fused`: `Service::check_path` on a robot's fused
 //!   map of the real Ouster frame (the snapshot copy, the unknown-cell
 //!   policy, the probabilities and the check: what a gRPC call costs besides
-//!   its transport), under the `inferred` and the `in_view` policies;
+//!   its transport), under the `inferred` and the `in_view` policies, with
+//!   the default calibration and (`/product`) without it;
 //! * `floor_in_view_200x200`: the `in_view` policy's view of the latest
 //!   scan (`core::sensor_view::floor_in_view`) over the fused grid.
 
@@ -22,7 +24,7 @@ use unrealnet::core::grid::GridSpec;
 use unrealnet::core::path::{Combine, Footprint, PathBounds, PathPose, PathSpec, check_path};
 use unrealnet::core::profile::RobotProfile;
 use unrealnet::core::sensor_view::{SensorView, floor_in_view};
-use unrealnet::core::traversability::{Risk, probabilistic};
+use unrealnet::core::traversability::{Dependence, Risk, probabilistic, probabilistic_with};
 use unrealnet::service::Service;
 use unrealnet::service::cloud::ValidatedCloud;
 use unrealnet::service::path_query::PathQuery;
@@ -92,12 +94,28 @@ fn core(c: &mut Criterion) {
             check_path(&grid, &p, f32::NAN, &s, &BOUNDS).expect("check")
         })
     });
+    // the probabilities as the calibrated service computes them (model 2.4.1)
+    g.bench_function("core_probability_and_check/comonotone", |b| {
+        b.iter(|| {
+            let p = probabilistic_with(black_box(&map), &spot, Dependence::Comonotone).expect("p");
+            check_path(&grid, &p, f32::NAN, &s, &BOUNDS).expect("check")
+        })
+    });
     g.finish();
 }
 
 fn service(c: &mut Criterion) {
+    // the default (calibrated: comonotone p through the model's map), and
+    // the paper's product unmapped (`model.trav_calibration = false`)
+    for (calibrated, suffix) in [(true, ""), (false, "/product")] {
+        service_with(c, calibrated, suffix);
+    }
+}
+
+fn service_with(c: &mut Criterion, calibrated: bool, suffix: &str) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut cfg = unrealnet::config::Config::default();
+    cfg.model.trav_calibration = calibrated;
     cfg.model.path = root.join("models/unrealnet-v1.onnx");
     cfg.zenoh.enabled = false;
     cfg.limits.max_points = 150_000;
@@ -142,7 +160,7 @@ fn service(c: &mut Criterion) {
             || Ok(Source::Fused("bench".into())),
         )
         .expect("query");
-        c.bench_function(&format!("path_spot_100_poses_200x200/{name}"), |b| {
+        c.bench_function(&format!("path_spot_100_poses_200x200/{name}{suffix}"), |b| {
             b.iter(|| svc.check_path(black_box(&q)).expect("check"))
         });
     }
