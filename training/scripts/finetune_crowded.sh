@@ -47,12 +47,7 @@ cd ..
 RUN=$RUN VERSION=2.4.0 bash training/scripts/finish_distill.sh
 # the calibration set's folders by kind (hard links), weighted as stage 2 trained
 G=$RUN/calib_groups
-rm -rf "$G" && mkdir -p "$G/sites" "$G/interiors" "$G/crowded"
-for d in data/calib2/env*; do
-  i=${d##*/env}
-  if [ "$i" -ge 300000 ]; then g=crowded; elif [ "$i" -ge 100000 ]; then g=interiors; else g=sites; fi
-  cp -al "$d" "$G/$g/"
-done
+bash training/scripts/calib_groups.sh "$G"
 cd training
 ../.venv/bin/python -m unrealnet_train.trav_calibrate --model "../$RUN/unrealnet-v1.onnx" \
     --source "../$G/sites" share=0.18 --source "../$G/interiors" share=0.27 --source "../$G/crowded" share=0.55 \

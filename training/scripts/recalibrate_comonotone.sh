@@ -9,12 +9,7 @@
 set -euo pipefail
 MODEL=${MODEL:-models/unrealnet-v1.onnx}
 G=${G:-runs/calib_groups}
-rm -rf "$G" && mkdir -p "$G/sites" "$G/interiors" "$G/crowded"
-for d in data/calib2/env*; do
-  i=${d##*/env}
-  if [ "$i" -ge 300000 ]; then g=crowded; elif [ "$i" -ge 100000 ]; then g=interiors; else g=sites; fi
-  cp -al "$d" "$G/$g/"
-done
+bash training/scripts/calib_groups.sh "$G"
 cd training
 ../.venv/bin/python -m unrealnet_train.trav_calibrate --model "../$MODEL" \
     --source "../$G/sites" share=0.18 --source "../$G/interiors" share=0.27 --source "../$G/crowded" share=0.55 \
