@@ -160,9 +160,10 @@ fn service_with(c: &mut Criterion, calibrated: bool, suffix: &str) {
             || Ok(Source::Fused("bench".into())),
         )
         .expect("query");
-        c.bench_function(&format!("path_spot_100_poses_200x200/{name}{suffix}"), |b| {
-            b.iter(|| svc.check_path(black_box(&q)).expect("check"))
-        });
+        c.bench_function(
+            &format!("path_spot_100_poses_200x200/{name}{suffix}"),
+            |b| b.iter(|| svc.check_path(black_box(&q)).expect("check")),
+        );
     }
 }
 
