@@ -340,6 +340,40 @@ mod tests {
     }
 
     #[test]
+    fn trav_calibration_dependence_and_lowers_only_are_checked() {
+        let mut m = sample();
+        let meta = |dependence: Option<&str>, lowers_only, y: Vec<f64>| TravCalibrationMeta {
+            x: vec![0.0, 0.5, 1.0],
+            y,
+            method: "isotonic".into(),
+            fitted_on: "calib".into(),
+            cells: 10,
+            dependence: dependence.map(str::to_string),
+            lowers_only,
+        };
+        m.trav_calibration = Some(meta(None, None, vec![0.1, 0.6, 0.9]));
+        let c = m.trav_calibration().unwrap().unwrap();
+        assert_eq!(c.dependence(), Dependence::Independent);
+        assert!(!c.lowers_only());
+        m.trav_calibration = Some(meta(Some("comonotone"), Some(true), vec![0.0, 0.4, 0.98]));
+        let c = m.trav_calibration().unwrap().unwrap();
+        assert_eq!(c.dependence(), Dependence::Comonotone);
+        assert!(c.lowers_only());
+        m.trav_calibration = Some(meta(Some("gaussian"), None, vec![0.0, 0.4, 0.98]));
+        let e = m.trav_calibration().unwrap_err().to_string();
+        assert!(
+            e.contains("trav_calibration.dependence") && e.contains("gaussian"),
+            "{e}"
+        );
+        m.trav_calibration = Some(meta(Some("comonotone"), Some(true), vec![0.0, 0.6, 0.98]));
+        let e = m.trav_calibration().unwrap_err().to_string();
+        assert!(
+            e.contains("trav_calibration.y") && e.contains("lowers_only"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn feature_order_and_pillar_version_are_checked() {
         let mut m = sample();
         m.features.swap(0, 1);
