@@ -112,7 +112,8 @@ pub fn run(a: &QueryArgs) -> anyhow::Result<()> {
             }
             QueryWhat::Model => {
                 let m = c.model_info().await.map_err(status_err)?;
-                json!({ "name": m.name, "model_version": m.model_version, "features": m.features, "sha256": m.sha256 })
+                json!({ "name": m.name, "model_version": m.model_version, "features": m.features, "sha256": m.sha256,
+                    "trav_calibration_applied": m.trav_calibration_applied, "trav_dependence": m.trav_dependence })
             }
             QueryWhat::Costmap { robot, profile, risk, latest } => {
                 let src = if *latest { Source::Latest(robot.clone()) } else { Source::Fused(robot.clone()) };

@@ -173,3 +173,39 @@ fn with_trav_calibration_on_every_probability_goes_through_the_models_map() {
         "the calibration changed only {changed} cells"
     );
 }
+
+/// What the probabilistic answers mean, as GetModelInfo and `GET /v1/model`
+/// tell a planner: with the default config the shipped model's calibration
+/// is applied and the features are comonotone; with `model.trav_calibration`
+/// off, neither (the paper's product). Both doors say the same.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn model_info_says_whether_the_calibration_is_applied_and_its_dependence() {
+    use crate::it::service::{client, test_config_with};
+    use unrealnet::api::pb;
+    for (on, dependence) in [(true, "comonotone"), (false, "independent")] {
+        let r = unrealnet::server::start(test_config_with(None, |c| {
+            c.model.trav_calibration = on;
+        }))
+        .await
+        .unwrap();
+        let info = client(&r)
+            .await
+            .get_model_info(pb::GetModelInfoRequest {})
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(info.trav_calibration_applied, on);
+        assert_eq!(info.trav_dependence, dependence);
+        let (code, _, body) =
+            crate::it::auth::http(r.http_addr, "GET", "/v1/model", None, b"").await;
+        assert_eq!(code, 200);
+        assert_eq!(body["trav_calibration_applied"], on);
+        assert_eq!(body["trav_dependence"], dependence);
+        // the metadata is the model's either way
+        assert_eq!(
+            body["metadata"]["trav_calibration"]["dependence"],
+            "comonotone"
+        );
+        r.shutdown().await;
+    }
+}

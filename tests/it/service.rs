@@ -173,6 +173,9 @@ async fn grpc_predict_matches_the_model_run_directly() {
         .into_inner();
     assert_eq!(info.features.len(), 7);
     assert_eq!(info.sha256.len(), 64);
+    // what the probabilistic answers mean, as served (the default config)
+    assert!(info.trav_calibration_applied);
+    assert_eq!(info.trav_dependence, "comonotone");
     r.shutdown().await;
 }
 

@@ -22,6 +22,9 @@ def test_model_info(client):
     assert info.model_version
     assert len(info.sha256) == 64
     assert isinstance(info.metadata, dict) and info.metadata
+    # the default config applies the shipped model's calibration, comonotone
+    assert info.trav_calibration_applied and info.trav_dependence == "comonotone"
+    assert info.metadata["trav_calibration"]["dependence"] == "comonotone"
 
 
 def test_predict_real_ouster(client, ouster):

@@ -334,7 +334,8 @@ class Client:
             meta = json.loads(m.metadata_json) if m.metadata_json else {}
         except ValueError:
             meta = {"raw": m.metadata_json}
-        return ModelInfo(m.name, m.model_version, Grid.from_pb(m.grid), tuple(m.features), tuple(m.units), meta, m.path, m.sha256)
+        return ModelInfo(m.name, m.model_version, Grid.from_pb(m.grid), tuple(m.features), tuple(m.units), meta, m.path,
+                         m.sha256, m.trav_calibration_applied, m.trav_dependence or "independent")
 
     def ingest(
         self,

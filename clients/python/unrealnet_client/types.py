@@ -531,6 +531,13 @@ class ModelInfo:
     metadata: dict
     path: str
     sha256: str
+    #: Whether the service maps the probabilistic method's answers through the
+    #: model's ``trav_calibration`` (its config's ``model.trav_calibration``).
+    trav_calibration_applied: bool = False
+    #: How those answers combine the features' CDFs: ``"independent"`` (the
+    #: paper's product) or ``"comonotone"`` (their minimum; model 2.4.1's
+    #: calibration).
+    trav_dependence: str = "independent"
 
 
 @dataclass

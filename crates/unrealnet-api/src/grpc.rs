@@ -307,6 +307,8 @@ impl Unrealnet for GrpcApi {
             metadata_json: serde_json::to_string(meta).unwrap_or_default(),
             path: m.path().display().to_string(),
             sha256: m.sha256().to_string(),
+            trav_calibration_applied: self.service.trav_calibration_applied(),
+            trav_dependence: self.service.trav_dependence().name().to_string(),
         };
         self.done(Ok(info))
     }

@@ -392,7 +392,11 @@ async fn metrics(State(st): State<AppState>) -> impl IntoResponse {
 
 async fn model_info(State(st): State<AppState>) -> Json<Value> {
     let m = st.service.model();
-    Json(json!({ "path": m.path(), "sha256": m.sha256(), "metadata": m.metadata() }))
+    Json(
+        json!({ "path": m.path(), "sha256": m.sha256(), "metadata": m.metadata(),
+        "trav_calibration_applied": st.service.trav_calibration_applied(),
+        "trav_dependence": st.service.trav_dependence().name() }),
+    )
 }
 
 /// JSON body of predict and ingest.

@@ -178,6 +178,21 @@ impl Service {
         &self.model
     }
 
+    /// Whether the probabilistic method's answers go through the model's
+    /// traversability calibration (`model.trav_calibration`).
+    pub fn trav_calibration_applied(&self) -> bool {
+        self.trav_calibration.is_some()
+    }
+
+    /// How the probabilistic method combines the features' CDFs in the
+    /// service's answers: the calibration's dependence when it is applied,
+    /// else the paper's product.
+    pub fn trav_dependence(&self) -> crate::core::traversability::Dependence {
+        self.trav_calibration
+            .as_ref()
+            .map_or(Default::default(), |c| c.dependence())
+    }
+
     /// The configuration.
     pub fn config(&self) -> &crate::config::Config {
         &self.config

@@ -374,7 +374,7 @@ class GetModelInfoRequest(_message.Message):
     def __init__(self) -> None: ...
 
 class ModelInfo(_message.Message):
-    __slots__ = ("name", "model_version", "grid", "features", "units", "metadata_json", "path", "sha256")
+    __slots__ = ("name", "model_version", "grid", "features", "units", "metadata_json", "path", "sha256", "trav_calibration_applied", "trav_dependence")
     NAME_FIELD_NUMBER: _ClassVar[int]
     MODEL_VERSION_FIELD_NUMBER: _ClassVar[int]
     GRID_FIELD_NUMBER: _ClassVar[int]
@@ -383,6 +383,8 @@ class ModelInfo(_message.Message):
     METADATA_JSON_FIELD_NUMBER: _ClassVar[int]
     PATH_FIELD_NUMBER: _ClassVar[int]
     SHA256_FIELD_NUMBER: _ClassVar[int]
+    TRAV_CALIBRATION_APPLIED_FIELD_NUMBER: _ClassVar[int]
+    TRAV_DEPENDENCE_FIELD_NUMBER: _ClassVar[int]
     name: str
     model_version: str
     grid: GridSpec
@@ -391,7 +393,9 @@ class ModelInfo(_message.Message):
     metadata_json: str
     path: str
     sha256: str
-    def __init__(self, name: _Optional[str] = ..., model_version: _Optional[str] = ..., grid: _Optional[_Union[GridSpec, _Mapping]] = ..., features: _Optional[_Iterable[str]] = ..., units: _Optional[_Iterable[str]] = ..., metadata_json: _Optional[str] = ..., path: _Optional[str] = ..., sha256: _Optional[str] = ...) -> None: ...
+    trav_calibration_applied: bool
+    trav_dependence: str
+    def __init__(self, name: _Optional[str] = ..., model_version: _Optional[str] = ..., grid: _Optional[_Union[GridSpec, _Mapping]] = ..., features: _Optional[_Iterable[str]] = ..., units: _Optional[_Iterable[str]] = ..., metadata_json: _Optional[str] = ..., path: _Optional[str] = ..., sha256: _Optional[str] = ..., trav_calibration_applied: _Optional[bool] = ..., trav_dependence: _Optional[str] = ...) -> None: ...
 
 class PathPose(_message.Message):
     __slots__ = ("x_m", "y_m", "yaw_rad")
