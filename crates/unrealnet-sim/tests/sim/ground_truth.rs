@@ -17,7 +17,7 @@ use unrealnet_sim::env::{ProceduralParams, procedural};
 use unrealnet_sim::lidar::{self, LidarModel};
 
 /// Points on a vertical wall from `a` to `b` (x, y), heights `z0..=z1`.
-fn wall(out: &mut Vec<[f32; 3]>, a: [f64; 2], b: [f64; 2], z: [f64; 2], s: f64) {
+pub(crate) fn wall(out: &mut Vec<[f32; 3]>, a: [f64; 2], b: [f64; 2], z: [f64; 2], s: f64) {
     let len = (b[0] - a[0]).hypot(b[1] - a[1]);
     let (nu, nz) = (
         (len / s).round() as usize,
@@ -33,7 +33,7 @@ fn wall(out: &mut Vec<[f32; 3]>, a: [f64; 2], b: [f64; 2], z: [f64; 2], s: f64) 
 }
 
 /// Points on a horizontal rectangle `x` x `y` at height `z`.
-fn panel(out: &mut Vec<[f32; 3]>, x: [f64; 2], y: [f64; 2], z: f64, s: f64) {
+pub(crate) fn panel(out: &mut Vec<[f32; 3]>, x: [f64; 2], y: [f64; 2], z: f64, s: f64) {
     let (nx, ny) = (
         ((x[1] - x[0]) / s).round() as usize,
         ((y[1] - y[0]) / s).round() as usize,
@@ -47,7 +47,7 @@ fn panel(out: &mut Vec<[f32; 3]>, x: [f64; 2], y: [f64; 2], z: f64, s: f64) {
 }
 
 /// A box `x` x `y` x `[0, h]`: its top and its four sides.
-fn solid_box(out: &mut Vec<[f32; 3]>, x: [f64; 2], y: [f64; 2], h: f64, s: f64) {
+pub(crate) fn solid_box(out: &mut Vec<[f32; 3]>, x: [f64; 2], y: [f64; 2], h: f64, s: f64) {
     panel(out, x, y, h, s);
     for (a, b) in [
         ([x[0], y[0]], [x[1], y[0]]),
@@ -60,7 +60,7 @@ fn solid_box(out: &mut Vec<[f32; 3]>, x: [f64; 2], y: [f64; 2], h: f64, s: f64) 
 }
 
 /// The four walls of the square `[-half, half]²`, up to `top`.
-fn room_walls(out: &mut Vec<[f32; 3]>, half: f64, top: f64, s: f64) {
+pub(crate) fn room_walls(out: &mut Vec<[f32; 3]>, half: f64, top: f64, s: f64) {
     let c = [[-half, -half], [half, -half], [half, half], [-half, half]];
     for k in 0..4 {
         wall(out, c[k], c[(k + 1) % 4], [0.0, top], s);

@@ -1,6 +1,7 @@
 //! One-viewpoint survey scans (`unrealnet_sim::single_view`): what the
 //! scanner records of a room with a box on its floor.
 
+use crate::ground_truth::{panel, room_walls, solid_box};
 use unrealnet_core::cloud::PointCloud;
 use unrealnet_sim::dataset::DatasetParams;
 use unrealnet_sim::single_view::{SURVEY_HEIGHT_M, survey_scan};
@@ -12,51 +13,10 @@ const BOX: ([f64; 2], [f64; 2], f64) = ([0.7, 1.3], [0.2, 0.8], 0.8);
 /// 0.8 m box on it, sampled every 2 cm.
 fn room() -> PointCloud {
     let mut xyz = Vec::new();
-    let n = (6.0 / S).round() as usize;
-    let grid = |i: usize| -3.0 + i as f64 * S;
-    for i in 0..=n {
-        for j in 0..=n {
-            xyz.push([grid(i) as f32, grid(j) as f32, 0.0]);
-        }
-    }
+    panel(&mut xyz, [-3.0, 3.0], [-3.0, 3.0], 0.0, S);
+    room_walls(&mut xyz, 3.0, 2.5, S);
     let (bx, by, bh) = BOX;
-    let mut wall = |a: [f64; 2], b: [f64; 2], top: f64| {
-        let len = (b[0] - a[0]).hypot(b[1] - a[1]);
-        let (nu, nz) = ((len / S).round() as usize, (top / S).round() as usize);
-        for i in 0..=nu {
-            let t = i as f64 / nu as f64;
-            for k in 0..=nz {
-                let (x, y) = (a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]));
-                xyz.push([x as f32, y as f32, (k as f64 * S) as f32]);
-            }
-        }
-    };
-    let c = [[-3.0, -3.0], [3.0, -3.0], [3.0, 3.0], [-3.0, 3.0]];
-    for k in 0..4 {
-        wall(c[k], c[(k + 1) % 4], 2.5);
-    }
-    let b = [
-        [bx[0], by[0]],
-        [bx[1], by[0]],
-        [bx[1], by[1]],
-        [bx[0], by[1]],
-    ];
-    for k in 0..4 {
-        wall(b[k], b[(k + 1) % 4], bh);
-    }
-    let (nx, ny) = (
-        ((bx[1] - bx[0]) / S).round() as usize,
-        ((by[1] - by[0]) / S).round() as usize,
-    );
-    for i in 0..=nx {
-        for j in 0..=ny {
-            xyz.push([
-                (bx[0] + i as f64 * S) as f32,
-                (by[0] + j as f64 * S) as f32,
-                bh as f32,
-            ]);
-        }
-    }
+    solid_box(&mut xyz, bx, by, bh, S);
     PointCloud::from_xyz(xyz)
 }
 
