@@ -86,13 +86,11 @@ pub fn survey_scan(cloud: &PointCloud, params: &DatasetParams, seed: u64) -> Res
     let cell = cells[rng.below(cells.len() as u64) as usize];
     let g = env.truth.grid();
     let [x, y] = g.cell_centre(cell / g.cells_per_side(), cell % g.cells_per_side());
+    // under an overhang the range is lowered, its bottom with it if need be
     let top = env
         .max_sensor_height_m(cell, params)
         .min(SURVEY_HEIGHT_M[1]);
-    let height_m = rng.range(
-        SURVEY_HEIGHT_M[0].min(top),
-        top.max(SURVEY_HEIGHT_M[0].min(top)),
-    );
+    let height_m = rng.range(SURVEY_HEIGHT_M[0].min(top), top);
     let z = f64::from(env.truth.layer(Feature::Terrain)[cell]) + height_m;
     let pose = Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::identity());
     let scan = lidar::simulate(
@@ -102,13 +100,12 @@ pub fn survey_scan(cloud: &PointCloud, params: &DatasetParams, seed: u64) -> Res
         2.0 * SURVEY_MAX_RANGE_M,
         env.point_spacing_m,
     );
-    // the scanner is level: world = its frame shifted by its position
+    // the scanner is level: world = its gravity-aligned frame shifted by its position
     let xyz: Vec<[f32; 3]> = scan
-        .range_m
-        .iter()
-        .zip(&scan.xyz_sensor)
-        .filter(|(r, _)| **r > 0.0)
-        .map(|(_, p)| {
+        .to_gravity_aligned(&pose)
+        .into_xyz()
+        .into_iter()
+        .map(|p| {
             [
                 (f64::from(p[0]) + x) as f32,
                 (f64::from(p[1]) + y) as f32,
