@@ -104,6 +104,10 @@ THRESHOLD_RANGES: dict[str, tuple[float, float]] = {
 }
 """Ranges of the uniformly drawn critical values (feature unit) per sample."""
 
+DEPENDENCES: tuple[str, ...] = ("independent", "comonotone")
+"""How :func:`prob_traversability` may combine the features' CDFs (the first,
+the paper's product, is the default)."""
+
 MIN_STDDEV = 1e-6
 """Smallest predicted sigma used (feature unit), as the Rust crate's."""
 
@@ -256,8 +260,8 @@ def prob_traversability(
 
     Sigmas below :data:`MIN_STDDEV` are raised to it (as in Rust).
     """
-    if dependence not in ("independent", "comonotone"):
-        raise ValueError(f"dependence must be independent or comonotone, got {dependence!r}")
+    if dependence not in DEPENDENCES:
+        raise ValueError(f"dependence must be one of {DEPENDENCES}, got {dependence!r}")
     p = np.ones(mean.shape[1:], dtype=np.float64)
     for f in np.flatnonzero(np.isfinite(crit)):
         sigma = np.maximum(stddev[f].astype(np.float64), MIN_STDDEV)

@@ -1,6 +1,6 @@
 """The model's monotone calibration of the traversability probability
-(metadata ``trav_calibration``): parsed, applied and fitted. A leaf module
-(numpy only): :mod:`trav_calibrate` fits a map and writes it into a model,
+(metadata ``trav_calibration``): parsed, applied and fitted. Numpy and
+:data:`metrics.DEPENDENCES` only: :mod:`trav_calibrate` fits a map and writes it into a model,
 :mod:`evaluate` applies it.
 
 **Format** (in the ONNX model's ``unrealnet`` metadata JSON, beside
@@ -55,11 +55,11 @@ import math
 
 import numpy as np
 
+from .metrics import DEPENDENCES
+
 METADATA_KEY = "trav_calibration"
 """Key of the map in the model's ``unrealnet`` metadata."""
 METHOD = "isotonic"
-DEPENDENCES = ("independent", "comonotone")
-"""Feature dependences a map may be fitted on (the first is the default)."""
 MAX_KNOTS = 32
 MIN_KNOTS = 2
 MAX_BLOCKS = 4096
@@ -294,6 +294,8 @@ def fit(p: np.ndarray, gt: np.ndarray, fitted_on: str, max_knots: int = MAX_KNOT
     before and after pooling to :data:`MAX_BLOCKS`)."""
     if not MIN_KNOTS <= max_knots <= MAX_KNOTS:
         raise ValueError(f"max_knots must be in [{MIN_KNOTS}, {MAX_KNOTS}]")
+    if dependence not in DEPENDENCES:
+        raise ValueError(f"dependence must be one of {DEPENDENCES}, got {dependence!r}")
     p = np.clip(as_service_p(p).ravel(), 0.0, 1.0)
     b = isotonic_blocks(p, gt, w)
     info = {"blocks": int(b["value"].size)}
@@ -316,8 +318,6 @@ def fit(p: np.ndarray, gt: np.ndarray, fitted_on: str, max_knots: int = MAX_KNOT
     else:
         xs, ys = reduce_knots(np.array(xs), np.array(ys), np.array(ws), max_knots)
     ys = np.clip(np.maximum.accumulate(np.array(ys)), 0.0, 1.0).tolist()  # guards rounding only
-    if dependence not in DEPENDENCES:
-        raise ValueError(f"dependence must be one of {DEPENDENCES}, got {dependence!r}")
     cal = {"x": [float(v) for v in xs], "y": [float(v) for v in ys], "method": METHOD,
            "fitted_on": fitted_on, "cells": int(p.size), "dependence": dependence,
            "lowers_only": bool(lowers_only)}
