@@ -66,11 +66,13 @@ class PlacedCellCollector:
     """A :class:`metrics.TravAccumulator` sink keeping every valid cell's
     ``prob``, ``det``, ``gt``, sample index, the sample's pose x and the
     cell centre's world x (NaN without a pose); set :attr:`current` to
-    ``(index, pose, cell_size_m)`` before each sample."""
+    ``(index, pose, cell_size_m)`` before each sample. ``prob`` is computed
+    with ``dependence`` (the accumulator reads the attribute)."""
 
     KEYS = ("prob", "det", "gt", "sample", "pose_x", "cell_x")
 
-    def __init__(self) -> None:
+    def __init__(self, dependence: str = "independent") -> None:
+        self.dependence = dependence
         self.current: tuple[int, np.ndarray | None, float] = (0, None, 0.05)
         self.parts: dict[str, list[np.ndarray]] = {k: [] for k in self.KEYS}
 
@@ -158,8 +160,7 @@ def collect_placed(model, shards: list[Path], seed: int = 0, progress: bool = Tr
 
     from .evaluate import count_samples, iter_samples
 
-    col = PlacedCellCollector()
-    col.dependence = dependence
+    col = PlacedCellCollector(dependence)
     trav = metrics.TravAccumulator(seed, sinks=[col])
     n = 0
     for s in tqdm(iter_samples(shards), total=count_samples(shards), desc="trav_calibrate", unit="sample",
@@ -193,9 +194,12 @@ def source_weights(counts: list[int], shares: list[float | None]) -> np.ndarray 
 class CellCollector:
     """A :class:`metrics.TravAccumulator` sink keeping the valid cells'
     ``prob``, ``det`` and ``gt`` (at most ``cells_per_sample`` random ones
-    per sample, from ``np.random.default_rng(seed)``; None: all)."""
+    per sample, from ``np.random.default_rng(seed)``; None: all), ``prob``
+    computed with ``dependence``."""
 
-    def __init__(self, cells_per_sample: int | None = None, seed: int = 0) -> None:
+    def __init__(self, cells_per_sample: int | None = None, seed: int = 0,
+                 dependence: str = "independent") -> None:
+        self.dependence = dependence
         self.cps = cells_per_sample
         self.rng = np.random.default_rng(seed)
         self.parts: dict[str, list[np.ndarray]] = {"prob": [], "det": [], "gt": []}
@@ -221,8 +225,7 @@ def collect(model, shards: list[Path], seed: int = 0, limit: int | None = None,
 
     from .evaluate import count_samples, iter_samples
 
-    col = CellCollector(cells_per_sample, seed + 1)
-    col.dependence = dependence
+    col = CellCollector(cells_per_sample, seed + 1, dependence)
     trav = metrics.TravAccumulator(seed, sinks=[col])
     total = count_samples(shards) if limit is None else min(limit, count_samples(shards))
     n = 0
