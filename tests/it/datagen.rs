@@ -91,3 +91,54 @@ fn bad_environments_are_refused_by_name() {
         assert!(!o.status.success() && err.contains(needle), "{env}: {err}");
     }
 }
+
+/// `--single-view SEED`: the shards are built on one survey scan of the
+/// environment, and the manifest says where the scanner stood and how much
+/// of the environment it kept.
+#[test]
+fn single_view_builds_the_samples_on_one_survey_scan() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |out: &std::path::Path, view: Option<&str>| {
+        let mut args = vec![
+            "datagen",
+            "--env",
+            "procedural:100020",
+            "--env-size-m",
+            "12",
+            "--env-spacing-m",
+            "0.02",
+            "--samples",
+            "2",
+            "--columns",
+            "512",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        if let Some(v) = view {
+            args.extend(["--single-view", v]);
+        }
+        let o = Command::new(env!("CARGO_BIN_EXE_unrealnet"))
+            .args(&args)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let m: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("manifest.json")).unwrap()).unwrap();
+        m["environment"].clone()
+    };
+    let (whole, view) = (dir.path().join("whole"), dir.path().join("view"));
+    assert!(run(&whole, None).get("single_view").is_none());
+    let env = run(&view, Some("7"));
+    let sv = &env["single_view"];
+    assert_eq!(sv["seed"], 7);
+    let (kept, before) = (
+        sv["points"].as_u64().unwrap(),
+        sv["points_before"].as_u64().unwrap(),
+    );
+    assert!(kept > 1000 && kept < before, "{kept} of {before} points");
+    let h = sv["height_m"].as_f64().unwrap();
+    assert!((0.3..=1.7).contains(&h), "scanner {h} m up");
+    let a = std::fs::read(whole.join("shard-00000.safetensors")).unwrap();
+    let b = std::fs::read(view.join("shard-00000.safetensors")).unwrap();
+    assert!(a != b, "the survey scan changed nothing");
+}
